@@ -9,6 +9,16 @@ dense steps up to 1000 unknowns, lsmr above); its parametrisation is x ↦ Value
 Each run is a separate process so that its peak memory (ru_maxrss) is its own.
 
     .venv/bin/python tools/bench_solve.py [--sizes 70 300 1000] [--out docs/bench-solve.json]
+
+``--demo`` times (wall and process CPU time) the default graph path on the bundled demo dataset
+(datasets/ur5-ram-sim, made by
+``make demo``) instead: the staged start once, then ``--repeat`` times the default solve (outlier gate and
+refit, noise re-estimation rounds, covariance, validation) and the single graph solve (no outlier stages, no
+noise rounds). ``--save FILE`` writes the default solve's parameters, sigmas and metrics; ``--against FILE``
+prints their largest differences from such a file (e.g. one saved before a change):
+
+    .venv/bin/python tools/bench_solve.py --demo --repeat 3 --save /tmp/before.json
+    .venv/bin/python tools/bench_solve.py --demo --repeat 3 --against /tmp/before.json
 """
 
 from __future__ import annotations
@@ -102,14 +112,119 @@ def one(method: str, n: int) -> None:
     print(json.dumps(out))
 
 
+def _numbers(d, prefix: str = "") -> dict[str, float]:
+    """Every numeric leaf of a nested dict / list, by its path."""
+    out: dict[str, float] = {}
+    items = d.items() if isinstance(d, dict) else enumerate(d) if isinstance(d, list | tuple) else []
+    for k, v in items:
+        path = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, bool):
+            continue
+        if isinstance(v, int | float):
+            out[path] = float(v)
+        else:
+            out.update(_numbers(v, path))
+    return out
+
+
+#: metrics that describe how a solve went (iterations, times, costs along the way), not what it computed
+_PROCESS_KEYS = ("iterations", "staged_initialisation_s", "noise_estimation.rounds")
+
+
+def demo_snapshot(res) -> dict:  # noqa: ANN001 - CalibrationResult
+    """What the default solve computed: parameters, sigmas, validation / truth metrics, estimated sigmas."""
+    metrics = {k: v for k, v in _numbers(res.metrics).items() if not k.startswith(_PROCESS_KEYS)}
+    return {"names": list(res.parameter_names), "values": np.asarray(res.parameter_values).tolist(),
+            "sigmas": np.asarray(res.parameter_sigmas).tolist(), "metrics": metrics, "status": res.status,
+            "n_skipped": len(res.skipped)}
+
+
+def compare_snapshots(new: dict, old: dict) -> list[str]:
+    """Lines with the largest differences of two :func:`demo_snapshot` s."""
+    if new["names"] != old["names"]:
+        return ["parameter names differ"]
+    lines = [f"status {old['status']} -> {new['status']}, skipped {old['n_skipped']} -> {new['n_skipped']}"]
+    for key in ("values", "sigmas"):
+        a, b = np.asarray(new[key]), np.asarray(old[key])
+        i = int(np.nanargmax(np.abs(a - b)))
+        rel = np.abs(a - b) / np.maximum(np.abs(b), 1e-300)
+        j = int(np.nanargmax(rel))
+        lines.append(f"{key}: max |diff| {abs(a[i] - b[i]):.3g} ({new['names'][i]}), max rel diff {rel[j]:.3g} "
+                     f"({new['names'][j]})")
+    sig = np.asarray(old["sigmas"])
+    z = np.abs(np.asarray(new["values"]) - np.asarray(old["values"])) / np.where(sig > 0, sig, np.inf)
+    k = int(np.nanargmax(z))
+    lines.append(f"values: max |diff| / sigma {z[k]:.3g} ({new['names'][k]})")
+    common = sorted(set(new["metrics"]) & set(old["metrics"]))
+    lines.append(f"metrics only before / after: {sorted(set(old['metrics']) - set(new['metrics']))} / "
+                 f"{sorted(set(new['metrics']) - set(old['metrics']))}")
+    # relative to the old value, with a floor of 1e-6 (model metrics hold exact zeros that come out as 1e-19)
+    rel = {k: abs(new["metrics"][k] - old["metrics"][k]) / max(abs(old["metrics"][k]), 1e-6) for k in common}
+    for k in sorted(rel, key=rel.get, reverse=True)[:8]:
+        lines.append(f"metric {k}: {old['metrics'][k]:.10g} -> {new['metrics'][k]:.10g} (rel {rel[k]:.2g})")
+    return lines
+
+
+def run_demo(repeat: int) -> tuple[dict, dict]:
+    """Timings [s] of the default and the single graph solve on the demo dataset, and the default's snapshot."""
+    import os
+
+    import fgcal
+    from fgcal.solvers.pipeline import CalibrationRun, SolveOptions, solve_problem
+
+    root = REPO / "datasets" / "ur5-ram-sim"
+    if not (root / "dataset.yaml").is_file():
+        raise SystemExit(f"{root} is missing: run `make demo` (or `fgcal demo`) once to render it")
+    run = CalibrationRun(fgcal.load_dataset(root))
+    problem = run.problem                                   # detections come from the dataset's cache
+    staged = solve_problem(problem, "staged", options=SolveOptions())
+    variants = {"default": SolveOptions(), "single": SolveOptions(outliers=None, estimate_noise=False)}
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    cpu: dict[str, list[float]] = {k: [] for k in variants}
+    results = {}
+    for _ in range(repeat):
+        for name, opts in variants.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            results[name] = solve_problem(problem, "graph", options=opts, staged=staged)
+            times[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.process_time() - c0)
+    res = results["default"]
+    rounds = res.metrics.get("noise_estimation", {}).get("rounds", [])
+    info = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_1min": os.getloadavg()[0],
+            "seconds": times, "cpu_seconds": cpu, "noise_rounds": len(rounds),
+            "final_iterations": res.metrics.get("iterations"),
+            "outliers": res.metrics.get("outliers")}
+    return info, demo_snapshot(res)
+
+
+def demo_main(args: argparse.Namespace) -> None:
+    info, snap = run_demo(args.repeat)
+    for name, ts in info["seconds"].items():
+        print(f"{name:8s} min {min(ts):6.2f} s  median {float(np.median(ts)):6.2f} s  ({len(ts)} runs: "
+              + ", ".join(f"{t:.2f}" for t in ts) + f"); CPU min {min(info['cpu_seconds'][name]):.2f} s")
+    print(f"{info['date']}, load {info['load_1min']:.2f}; {info['noise_rounds']} noise rounds; outliers "
+          f"{info['outliers']}")
+    if args.save:
+        Path(args.save).write_text(json.dumps({"info": info, "snapshot": snap}, indent=1))
+    if args.against:
+        print("\n".join(compare_snapshots(snap, json.loads(Path(args.against).read_text())["snapshot"])))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[70, 300, 1000])
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-solve.json"))
+    ap.add_argument("--demo", action="store_true", help="time the default graph path on the demo dataset")
+    ap.add_argument("--repeat", type=int, default=3, help="--demo: solves of each variant")
+    ap.add_argument("--save", help="--demo: write the default solve's parameters / sigmas / metrics here")
+    ap.add_argument("--against", help="--demo: print the largest differences from a --save file")
     ap.add_argument("--one", nargs=2, metavar=("METHOD", "N"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
         one(args.one[0], int(args.one[1]))
+        return
+    if args.demo:
+        demo_main(args)
         return
     rows = []
     for n in args.sizes:

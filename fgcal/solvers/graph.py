@@ -162,6 +162,7 @@ class _Layout:
     left_out: set[int] = field(default_factory=set)   # markers seen in one calibration image: not in the result
     model: ErrorModel | None = None             # an error model with one δ variable instead of the twists
     robot: object = None                        # its chart centre (the nominal robot)
+    memo: dict = field(default_factory=dict, repr=False)   # name -> (δ bytes, value): see _of_delta
 
     @property
     def kin_keys(self) -> list[int]:
@@ -184,7 +185,7 @@ def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.
         twists = np.stack([values.atVector(k) for k in L.twist_keys])
     else:
         d = _delta(values, L)
-        twists, Q = L.model.twists(L.robot, d), L.model.effective_joints(L.robot, d, Q)
+        twists, Q = _of_delta(L, "twists", d), L.model.effective_joints(L.robot, d, Q)
     Tm = np.stack([values.atPose3(L.marker_keys[i]).matrix() if i in L.marker_keys else L.marker_const[i]
                    for i in marker_ids])
     intr = values.atVector(L.intr_key) if L.intr_key is not None else L.intr_const
@@ -196,6 +197,19 @@ def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.
 
 def _delta(values: gtsam.Values, L: _Layout) -> np.ndarray:
     return values.atVector(K.MODEL_PARAMS) if L.model.n_params else np.zeros(0)
+
+
+def _of_delta(L: _Layout, name: str, d: np.ndarray) -> np.ndarray:
+    """``L.model.<name>(L.robot, d)`` (``twists`` or ``twist_jacobian``: functions of δ alone), kept for the last δ:
+    every batch factor of one linearisation (and every image of :func:`_assemble`) asks for the same δ, and the
+    model's per-joint geometry is the costliest Python of the error function. Read-only (shared between calls)."""
+    key = np.asarray(d, float).tobytes()
+    hit = L.memo.get(name)
+    if hit is None or hit[0] != key:
+        value = np.asarray(getattr(L.model, name)(L.robot, d))
+        value.flags.writeable = False
+        hit = L.memo[name] = (key, value)
+    return hit[1]
 
 
 def _batch_blocks(L: _Layout, configs: list[int], marker_ids: np.ndarray
@@ -244,7 +258,7 @@ def _chain_model(L: _Layout, values: gtsam.Values, configs: list[int], J: dict) 
     Q = np.stack([values.atVector(L.joint_keys[c]) if c in L.joint_keys else L.joints_const[c] for c in configs])
     Jq = J["q"][: len(configs)]                                             # (B, rows, n)
     out = dict(J)
-    out["delta"] = J["twists"] @ L.model.twist_jacobian(L.robot, d) + np.einsum(
+    out["delta"] = J["twists"] @ _of_delta(L, "twist_jacobian", d) + np.einsum(
         "brn,bnp->rp", Jq, L.model.joint_parameter_jacobian(L.robot, d, Q))
     out["q"] = Jq @ L.model.joint_jacobian(L.robot, d, Q)
     return out
