@@ -6,7 +6,7 @@ import pytest
 from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_so3, inv_se3, make_transform
 from fgcal.solvers.graph import GraphOptions, build_graph
-from fgcal.solvers.pipeline import solve_problem
+from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.solvers.problem import VisionProblem
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, board_target
 from fgcal.vision.observations import ImageCorners
@@ -58,7 +58,7 @@ def test_board_corners_solved_by_both_methods(name, tmp_path):
     board, whole = BOARDS[name]
     problem = board_problem(board, seed=5, whole_board=whole)
     staged = solve_problem(problem, "staged")
-    graph = solve_problem(problem, "graph", compute_covariance=False)
+    graph = solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(compute_covariance=False)))
     assert staged.converged and graph.converged
     # a rigid board adds no feature-pose variables: its geometry is known
     assert not any(p.startswith("marker") for p in graph.parameter_names)

@@ -11,7 +11,8 @@ import fgcal
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers import noise
-from fgcal.solvers.pipeline import solve_problem
+from fgcal.solvers.graph import GraphOptions
+from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.solvers.result import CalibrationResult
 from tests.scenes import small_scene
 from tests.test_handeye_only import make_dataset
@@ -38,10 +39,12 @@ def marker_z(scene, res: CalibrationResult) -> np.ndarray:
 
 def test_corner_sigma_5x_wrong_is_recovered_and_the_covariance_follows(corner_cell):
     scene, problem = corner_cell
-    declared = dict(pixel_sigma_px=1.5, outliers=None, model="poe")       # 5x the true 0.3 px
+    declared = GraphOptions(pixel_sigma_px=1.5, model="poe")            # 5x the true 0.3 px
     staged = solve_problem(problem, "staged")
-    plain = solve_problem(problem, "graph", staged=staged, estimate_noise=False, **declared)
-    est = solve_problem(problem, "graph", staged=staged, estimate_noise=True, **declared)
+    plain = solve_problem(problem, "graph", staged=staged,
+                          options=SolveOptions(graph=declared, outliers=None, estimate_noise=False))
+    est = solve_problem(problem, "graph", staged=staged,
+                        options=SolveOptions(graph=declared, outliers=None, estimate_noise=True))
     g = est.metrics["noise_estimation"]["groups"]["corners"]
     assert g["declared"] == 1.5 and g["identifiable"]
     assert abs(g["estimated"] / 0.3 - 1) < 0.10
@@ -96,10 +99,9 @@ def test_tracker_position_and_rotation_sigmas_are_recovered():
     assert g["tracker_position"]["n"] == 300 and "corners" not in g
 
 
-def test_estimate_noise_on_a_staged_solve_is_an_error(corner_cell):
-    _, problem = corner_cell
+def test_estimate_noise_on_a_staged_solve_is_an_error():
     with pytest.raises(InputError, match="estimate_noise applies to the graph only"):
-        solve_problem(problem, "staged", estimate_noise=True)
+        SolveOptions.from_keywords(method="staged", estimate_noise=True)
 
 
 def test_rendered_datasets_declare_the_measured_corner_noise_of_their_target():

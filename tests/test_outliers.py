@@ -8,7 +8,7 @@ import pytest
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.outliers import DROPPED_SIGMA_PX, OutlierOptions, Rejections, reject_image, robust_sigma
-from fgcal.solvers.pipeline import solve_problem
+from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.vision.observations import ImageCorners
 from tests.scenes import small_scene
 
@@ -35,7 +35,8 @@ def solved():
     clean = simulate_corner_problem(scene, Q, np.arange(24) < 18, rng, pixel_sigma_px=0.3)
     dirty, n_bad = contaminate(clean, 0.2, np.random.default_rng(6))
     staged = solve_problem(dirty, "staged")
-    return (solve_problem(clean, "graph"), solve_problem(dirty, "graph", staged=staged, outliers=None),
+    return (solve_problem(clean, "graph"),
+            solve_problem(dirty, "graph", staged=staged, options=SolveOptions(outliers=None)),
             solve_problem(dirty, "graph", staged=staged), n_bad)
 
 

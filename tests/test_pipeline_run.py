@@ -41,8 +41,6 @@ def test_one_staged_solve_starts_the_graph_and_options_reach_it(problem) -> None
     alone = solve_problem(problem, "graph", options=opts)
     np.testing.assert_allclose(graph.robot.twists, alone.robot.twists, atol=1e-12)
     assert staged.metrics["validation_vs_truth"]["position_mean_mm"] > 0
-    with pytest.raises(InputError, match="either options"):
-        solve_problem(problem, "graph", options=opts, loss="huber")
 
 
 def test_a_failed_staged_solve_falls_back_to_the_hand_eye_start(problem) -> None:

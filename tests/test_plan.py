@@ -162,7 +162,8 @@ def test_planned_poses_beat_random_ones_and_the_prediction_holds():
     """End to end on corner-level data: planned 12 poses vs 12 random feasible ones, solved by the graph."""
     from fgcal.plan.planner import predict_validation_error
     from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.pipeline import solve_problem
+    from fgcal.solvers.graph import GraphOptions
+    from fgcal.solvers.pipeline import SolveOptions, solve_problem
 
     scene, spread = _eye_to_hand(seed=4)
     cell = cell_from_scene(scene)
@@ -174,7 +175,7 @@ def test_planned_poses_beat_random_ones_and_the_prediction_holds():
     for name, Qc in (("planned", plan.Q), ("random", Q_rand)):
         Q = np.vstack([Qc, Q_val])
         problem = simulate_corner_problem(scene, Q, np.arange(len(Q)) < 12, np.random.default_rng(5))
-        res = solve_problem(problem, "graph", model="poe")   # the model the plan predicted for
+        res = solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(model="poe")))  # as planned
         assert res.converged or name == "random"   # 12 random poses can leave the graph poorly conditioned
         errors[name] = res.metrics["validation_vs_truth"]["position_mean_mm"]
         predicted[name] = predict_validation_error(cell, Qc, Q_val, rules=RULES)

@@ -6,7 +6,7 @@ import pytest
 from fgcal.errors import SolveError
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.graph import GraphOptions, solve_graph
-from fgcal.solvers.pipeline import solve_problem
+from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.solvers.result import ResultError, load_result
 from fgcal.vision.observations import ImageCorners
 from tests.scenes import small_scene
@@ -82,14 +82,15 @@ def test_robust_loss_survives_corrupted_corners(cell, solved):
     clean = solved[1].metrics["validation_vs_truth"]["position_mean_mm"]
     assert robust.converged
     assert robust.metrics["validation_vs_truth"]["position_mean_mm"] < 1.5 * clean
-    plain = solve_problem(corrupted, "graph", loss="none", outliers=None)   # no loss and no outlier stages
+    plain = solve_problem(corrupted, "graph",              # no loss and no outlier stages
+                          options=SolveOptions(graph=GraphOptions(loss="none"), outliers=None))
     assert plain.metrics["validation_vs_truth"]["position_mean_mm"] > robust.metrics["validation_vs_truth"][
         "position_mean_mm"]
 
 
 def test_iteration_limit_is_not_reported_as_converged(cell):
     _, problem = cell
-    res = solve_problem(problem, "graph", max_iterations=1)
+    res = solve_problem(problem, "graph", options=SolveOptions.from_keywords(max_iterations=1))  # staged too
     assert not res.converged and res.status == "max_iterations"
 
 
@@ -167,13 +168,6 @@ def test_graph_options_bad_input(kwargs, message):
         GraphOptions(**kwargs)
 
 
-def test_unknown_option_is_rejected(cell):
-    from fgcal.errors import InputError
-
-    with pytest.raises(InputError, match=r"unknown option\(s\) \['colour'\]"):
-        solve_problem(cell[1], "graph", colour="red")
-
-
 def test_target_scale_recovers_a_printer_scaling():
     """Markers printed 1 % too large: the target-scale variable finds it, with the robot's dimensions as the
     metric reference; without it the solve absorbs the error as a wrong-sized cell."""
@@ -185,7 +179,8 @@ def test_target_scale_recovers_a_printer_scaling():
     scene = replace(scene, marker_map_true=big)
     problem = simulate_corner_problem(scene, Q, np.arange(40) < 30, rng, pixel_sigma_px=0.1)
     fixed = solve_problem(problem, "graph")
-    free = solve_problem(problem, "graph", estimate_target_scale=True, twist_prior_sigma_v_m=0.002)
+    free = solve_problem(problem, "graph", options=SolveOptions(
+        graph=GraphOptions(estimate_target_scale=True, twist_prior_sigma_v_m=0.002)))
     s, sig = free.metrics["target_scale"], free.metrics["target_scale_sigma"]
     assert abs(s - 1.01) < max(3 * sig, 1e-3) and sig < 0.005 and free.metrics["scale_determined"]
     assert free.metrics["validation_vs_truth"]["position_mean_mm"] < fixed.metrics["validation_vs_truth"][

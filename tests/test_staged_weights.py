@@ -9,7 +9,7 @@ import pytest
 
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers.pipeline import solve_problem
+from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.solvers.staged import StagedOptions, solve_staged
 from fgcal.vision.observations import ImageCorners
 from fgcal.vision.pnp import pnp_marker_map, solve_pnp
@@ -52,7 +52,7 @@ def test_staged_weighted_by_corner_noise_ignores_fallback_bias(problems):
     clean, mixed = problems
     ref = dP(solve_problem(clean, "staged"))
     weighted = dP(solve_problem(mixed, "staged"))                       # the default: weight_corners=True
-    uniform = dP(solve_problem(mixed, "staged", weight_corners=False))
+    uniform = dP(solve_problem(mixed, "staged", options=SolveOptions(staged=StagedOptions(weight_corners=False))))
     assert weighted < 1.3 * ref
     assert uniform > 3 * weighted          # the paper's uniform weights: the biased corners pull the map and PnP
 

@@ -11,7 +11,7 @@ from fgcal.kinematics.lie import exp_so3
 from fgcal.report.compare import comparison_from_results
 from fgcal.report.markdown import render_markdown
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers.pipeline import solve_problem
+from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.solvers.result import load_result
 from fgcal.solvers.verdict import (
     CALIBRATED,
@@ -32,7 +32,7 @@ def frozen_wrist():
     scene, Q = small_scene(rng, n=18)
     Q[:, 5] = 0.3
     problem = simulate_corner_problem(scene, Q, np.arange(18) < 14, rng, pixel_sigma_px=0.3)
-    return problem, solve_problem(problem, "graph", max_iterations=30)
+    return problem, solve_problem(problem, "graph", options=SolveOptions.from_keywords(max_iterations=30))
 
 
 def test_a_joint_that_never_moves_is_not_calibrated(frozen_wrist):

@@ -16,7 +16,8 @@ The cell (issue 10's "physically realistic" camera simulation for a compliant UR
 * calibration configurations with the shoulder in the lower part of a wide shoulder / elbow box, validation
   configurations with the shoulder beyond it (extrapolation); 0.3 px corner noise, 1e-4 rad encoder noise;
 * the existing corner-level simulator (:func:`fgcal.sim.corners.simulate_corner_problem`) and the camera graph
-  (``solve_problem(problem, "graph", model=...)``), models ``dh+compliance[2,3]``, ``dh`` and ``poe``.
+  (``solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(model=...)))``), models
+  ``dh+compliance[2,3]``, ``dh`` and ``poe``.
 
 Reported per seed: c2, c3 ± 1σ (graph marginals) vs the truth, and the validation tool-position error against
 the truth [mm]. Sets OPENBLAS_NUM_THREADS=1 before numpy is imported (small dense products; threads are slower).
@@ -49,7 +50,8 @@ from fgcal.kinematics.lie import make_transform  # noqa: E402
 from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
 from fgcal.sim.robots import compliant_robot  # noqa: E402
 from fgcal.sim.scene import Scene, look_at, perturb_marker_map  # noqa: E402
-from fgcal.solvers.pipeline import solve_problem  # noqa: E402
+from fgcal.solvers.graph import GraphOptions  # noqa: E402
+from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
 from fgcal.solvers.problem import VisionProblem  # noqa: E402
 from fgcal.vision.camera import Camera  # noqa: E402
 from fgcal.vision.targets import rhombicuboctahedron_target  # noqa: E402
@@ -118,7 +120,7 @@ def run(cell: Cell, seed: int, models: tuple[str, ...] = MODELS) -> dict:
     out: dict = {"seed": seed, "torque_range_nm": torque_range_nm(problem), "models": {}}
     for name in models:
         t0 = time.perf_counter()
-        res = solve_problem(problem, "graph", model=name)
+        res = solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(model=name)))
         v = res.metrics.get("validation_vs_truth") or {}
         m = res.metrics["model"]
         out["models"][name] = {

@@ -46,8 +46,9 @@ from _machine import cpu_model  # noqa: E402
 
 from fgcal.sim.robots import compliant_robot  # noqa: E402
 from fgcal.solvers.camera_model_selection import CAMERA_CANDIDATES, select_camera_model  # noqa: E402
+from fgcal.solvers.graph import GraphOptions  # noqa: E402
 from fgcal.solvers.model_selection import selection_markdown  # noqa: E402
-from fgcal.solvers.pipeline import solve_problem  # noqa: E402
+from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
 
 
 def _machine() -> str:
@@ -61,10 +62,10 @@ def _held_out(problem, sel, log) -> list[dict]:  # noqa: ANN001
     if sel.chosen_model != "poe" and sel.chosen_prior_scale != 1.0:   # the chosen ridge too
         runs.append((sel.chosen_model, sel.chosen_prior_scale))
     for name, scale in runs:
-        kw = {"model": name, "model_prior_scale": scale}
-        res = solve_problem(problem, "graph", **kw)
+        graph = GraphOptions(model=name, model_prior_scale=scale)
+        res = solve_problem(problem, "graph", options=SolveOptions(graph=graph))
         v = res.metrics.get("validation_vs_truth") or {}
-        out.append({"model": res.metrics["model"]["model"], "prior_scale": kw.get("model_prior_scale", 1.0),
+        out.append({"model": res.metrics["model"]["model"], "prior_scale": scale,
                     "status": res.status, "val_reprojection_rms_px": res.metrics.get("validation_reprojection_rms_px"),
                     "val_position_mean_mm": v.get("position_mean_mm"),
                     "compliance_urad_per_nm": res.metrics["model"].get("compliance_urad_per_nm", {})})

@@ -151,7 +151,8 @@ def camera_simulation(log) -> list[dict]:
     from dataclasses import replace
 
     from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.pipeline import solve_problem
+    from fgcal.solvers.graph import GraphOptions
+    from fgcal.solvers.pipeline import SolveOptions, solve_problem
     from tests.scenes import Q_CENTER, Q_SPREAD, small_scene
 
     rng = np.random.default_rng(21)
@@ -166,7 +167,7 @@ def camera_simulation(log) -> list[dict]:
     problem = simulate_corner_problem(scene, np.concatenate([Qc, Qv]), np.arange(70) < 50, rng, pixel_sigma_px=0.3)
     out = []
     for name in ("dh+compliance", "dh", "poe", "poe+compliance"):
-        res = solve_problem(problem, "graph", model=name)
+        res = solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(model=name)))
         v = res.metrics["validation_vs_truth"]
         out.append({"model": res.metrics["model"]["model"], "status": res.status,
                     "val_position_mean_mm": v["position_mean_mm"],

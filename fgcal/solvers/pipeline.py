@@ -126,14 +126,14 @@ def handeye_initial(problem: VisionProblem) -> dict[str, np.ndarray]:
 
 
 def solve_problem(problem: VisionProblem, method: str = "graph", *, options: SolveOptions | None = None,
-                  staged: CalibrationResult | None = None, progress: Callable[[str, int, int], None] | None = None,
-                  init: str | None = None, **keywords: Any) -> CalibrationResult:
+                  staged: CalibrationResult | None = None, progress: Callable[[str, int, int], None] | None = None
+                  ) -> CalibrationResult:
     """Solve a prepared problem with either method and score it on its validation configurations.
 
     Args:
         method: ``"staged"`` or ``"graph"``.
-        options: every option, typed; or, instead, ``init`` and ``**keywords`` (see
-            :meth:`SolveOptions.from_keywords`).
+        options: every option, typed (None: the defaults, ``SolveOptions()``). Keyword options of a user
+            (``fgcal.solve(ds, **options)``, the CLI) become one with :meth:`SolveOptions.from_keywords`.
         staged: the staged result of this same problem, if already solved (the graph starts from it with
             ``init="staged"`` instead of solving it again).
         progress: ``f("solve", iteration, max_iterations)`` of the graph.
@@ -145,10 +145,7 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
 
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
-    if options is None:
-        options = SolveOptions.from_keywords(init or "staged", method, **keywords)
-    elif keywords or init is not None:
-        raise InputError("solve_problem: pass either options=SolveOptions(...) or keyword options, not both")
+    options = options or SolveOptions()
     log.info("solving %s (init %s) on %d images, %d calibration configurations", method, options.init,
              len(problem.observations), int(problem.is_calibration.sum()))
     if method == "staged" or options.init == "staged":
