@@ -155,6 +155,9 @@ def test_bad_input_raises() -> None:
         refine_corners_edge(np.zeros((20, 20), np.uint8), np.full((1, 4, 2), np.nan))
     out, ok, reasons = refine_corners_edge(np.zeros((20, 20), np.uint8), np.zeros((0, 4, 2)))
     assert out.shape == (0, 4, 2) and ok.shape == (0,) and reasons == []
+    # keyword settings of refine / detect_refined become EdgeRefineOptions once; a misspelt one is named
+    with pytest.raises(InputError, match=r"unknown setting\(s\) \['n_cell'\]"):
+        refine(np.zeros((20, 20), np.uint8), corners, "edge", n_cell=6)
 
 
 def test_decompose_errors_scale_shift_residual() -> None:

@@ -24,7 +24,7 @@ if str(REPO) not in sys.path:
 from fgcal.kinematics.lie import exp_so3, make_transform  # noqa: E402
 from fgcal.sim.render import default_camera, render_board  # noqa: E402
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec  # noqa: E402
-from fgcal.vision.corners import refine_corners_edge  # noqa: E402
+from fgcal.vision.corners import EdgeRefineOptions, refine_corners_edge  # noqa: E402
 from fgcal.vision.detect import detect_board_corners, detect_markers, make_detector  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         keep = np.isin(mids, list(visible))
         mids, mc = mids[keep], mc[keep]
         if len(mids):
-            edge, ok, _ = refine_corners_edge(img, mc, cam, n_cells=6)
+            edge, ok, _ = refine_corners_edge(img, mc, cam, EdgeRefineOptions(n_cells=6))
             both = np.where(ok[:, None, None], edge, mc)
             n_fb += int((~ok).sum())
             n_mk += len(mids)

@@ -35,7 +35,7 @@ Pixel convention: OpenCV's, integer coordinates at pixel centres.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import cv2
@@ -235,6 +235,16 @@ class EdgeRefineOptions:
         if not 0 < self.profile_fraction < 1:
             raise InputError(f"profile_fraction must be in (0, 1) cells, got {self.profile_fraction}")
 
+    @classmethod
+    def from_keywords(cls, **settings: Any) -> EdgeRefineOptions:
+        """From keyword settings (``detect_refined(..., **edge_options)``, ``refine(...)``); a name that is not
+        a field is an :class:`InputError` naming it."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(settings) - known)
+        if unknown:
+            raise InputError(f"refine_corners_edge: unknown setting(s) {unknown}; known: {sorted(known)}")
+        return cls(**settings)
+
 
 class _Rejections:
     """Which markers are still refined (``ok``) and why the others were skipped (the first reason wins)."""
@@ -367,8 +377,7 @@ def _corners_from_edges(ex: np.ndarray, ey: np.ndarray, good: np.ndarray, ux: np
 
 
 def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camera | None = None,
-                        options: EdgeRefineOptions | None = None, **settings: Any
-                        ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+                        options: EdgeRefineOptions | None = None) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Refine marker corners by fitting straight lines to the four outer edges (see the module docstring).
 
     Each pass places profiles across the edges (:func:`_edge_profiles`), finds their black-to-white
@@ -380,7 +389,8 @@ def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camer
             ``detect_markers``; must be within ~1 px of the truth (OpenCV's are).
         camera: intrinsics with distortion; None treats the image as undistorted (lines are then fitted
             in the distorted image, which is only right without lens distortion).
-        options: :class:`EdgeRefineOptions`; or, instead, its fields as keyword ``settings``.
+        options: :class:`EdgeRefineOptions` (None: the defaults; keyword settings become one with
+            :meth:`EdgeRefineOptions.from_keywords`).
 
     Returns:
         corners_px: (k, 4, 2) refined corners [px] (the input corners where ``ok`` is False);
@@ -394,12 +404,7 @@ def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camer
     k = len(init)
     if k == 0:
         return np.zeros((0, 4, 2)), np.zeros(0, bool), []
-    if options is not None and settings:
-        raise InputError("refine_corners_edge: pass options=EdgeRefineOptions(...) or keyword settings, not both")
-    try:
-        opts = options or EdgeRefineOptions(**settings)
-    except TypeError as exc:
-        raise InputError(f"refine_corners_edge: {exc}") from None
+    opts = options or EdgeRefineOptions()
     H, W = img.shape
     reject = _Rejections(k)
     ux, uy = _undistort_xy(init[..., 0], init[..., 1], camera)          # (k, 4) undistorted corners

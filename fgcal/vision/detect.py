@@ -32,7 +32,14 @@ import numpy as np
 from fgcal.errors import DetectionError, FgcalError, InputError
 from fgcal.vision.boards import aruco_dictionary
 from fgcal.vision.camera import Camera
-from fgcal.vision.corners import REFINE_METHODS, as_corners, as_grey_image, n_cells_of, refine_corners_edge
+from fgcal.vision.corners import (
+    REFINE_METHODS,
+    EdgeRefineOptions,
+    as_corners,
+    as_grey_image,
+    n_cells_of,
+    refine_corners_edge,
+)
 
 CACHE_FORMAT = "fgcal-detections/2"
 
@@ -592,7 +599,7 @@ def detect_refined(image: np.ndarray, dictionary: str, method: str = "edge", cam
     if method != "edge":
         return ids, corners, np.ones(len(ids), bool), ["ok"] * len(ids)
     edge_options.setdefault("n_cells", n_cells_of(dictionary))
-    refined, ok, reasons = refine_corners_edge(image, corners, camera, **edge_options)  # type: ignore[arg-type]
+    refined, ok, reasons = refine_corners_edge(image, corners, camera, EdgeRefineOptions.from_keywords(**edge_options))
     return ids, refined, ok, reasons
 
 
@@ -619,7 +626,7 @@ def refine(image: np.ndarray, corners_px: np.ndarray, method: str = "edge", came
         return corners.copy(), np.ones(k, bool), ["ok"] * k
     if method == "edge":
         edge_options.setdefault("n_cells", n_cells_of(dictionary))
-        return refine_corners_edge(image, corners, camera, **edge_options)  # type: ignore[arg-type]
+        return refine_corners_edge(image, corners, camera, EdgeRefineOptions.from_keywords(**edge_options))
     if ids is None or dictionary is None:
         raise InputError(f"refine(method={method!r}) re-detects with OpenCV: pass ids= and dictionary=")
     ids = np.asarray(ids, int).ravel()
