@@ -47,6 +47,15 @@ def test_simulation_is_deterministic(corner_dataset, tmp_path):
     assert (other / "samples.csv").read_text() != (corner_dataset / "samples.csv").read_text()
 
 
+def test_corners_csv_reads_back_what_it_writes(corner_dataset, tmp_path):
+    from fgcal.io.corners_file import read_corners_csv, write_corners_csv
+
+    read = read_corners_csv(corner_dataset / "corners.csv", 4)
+    assert len(read) == 16 and all(c.shape == (len(i), 4, 2) for i, c in read.values())
+    again = write_corners_csv(tmp_path / "corners.csv", read)
+    assert again.read_bytes() == (corner_dataset / "corners.csv").read_bytes()
+
+
 def test_simulate_refuses_to_overwrite(corner_dataset):
     cfg = load_sim_config(CONFIG, {"mode": "corners", "n_calibration": 2, "n_validation": 0})
     with pytest.raises(fgcal.InputError, match="exists; pass --force"):

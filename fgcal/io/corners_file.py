@@ -1,4 +1,5 @@
-"""corners.csv: the detected (or simulated) corners of a corner-level dataset, one row per corner.
+"""corners.csv: the detected (or simulated) corners of a corner-level dataset, one row per corner (read and
+written here only).
 
 Header ``image,marker_id,corner,u,v``. Marker targets have corners 0..3 per marker; saddle-corner boards one
 row per corner (``corner`` 0, ``marker_id`` the board's corner id). Pixels ``u, v`` [px].
@@ -6,12 +7,16 @@ row per corner (``corner`` 0, ``marker_id`` the board's corner id). Pixels ``u, 
 
 from __future__ import annotations
 
+import csv
+import io
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from fgcal import validate
 from fgcal.errors import DatasetError
+from fgcal.io.atomic import atomic_write_text
 
 HEADER = ["image", "marker_id", "corner", "u", "v"]
 
@@ -45,3 +50,16 @@ def read_corners_csv(path: str | Path, points_per_feature: int) -> dict[str, tup
             raise DatasetError(f"{path}: image {name}: a marker is missing some of its {P} corners")
         out[name] = (ids, corners)
     return out
+
+
+def write_corners_csv(path: str | Path, corners: Mapping[str, tuple[Sequence[int], Sequence[np.ndarray]]]) -> Path:
+    """Write ``corners.csv`` (atomically): image name -> (marker ids (k,), corners (k, P, 2) [px]), the layout
+    :func:`read_corners_csv` reads; rows in the given order, pixels with 6 decimals (1e-6 px)."""
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(HEADER)
+    for name, (ids, points) in corners.items():
+        for mid, pts in zip(ids, points, strict=True):
+            for c, (u, v) in enumerate(np.asarray(pts, float)):
+                w.writerow([name, int(mid), c, f"{u:.6f}", f"{v:.6f}"])
+    return atomic_write_text(path, out.getvalue())

@@ -8,8 +8,6 @@ encoder noise. Deterministic for a given seed. See configs/sim/paper_ur5_ram.yam
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
@@ -22,6 +20,7 @@ import numpy as np
 from fgcal import validate
 from fgcal.errors import FgcalError, InputError
 from fgcal.io.atomic import writing_folder
+from fgcal.io.corners_file import write_corners_csv
 from fgcal.io.dataset import Samples, truth_to_mapping, write_dataset_files
 from fgcal.io.robot_file import load_robot, robot_to_mapping
 from fgcal.io.yamlio import as_float_array, pose_from_yaml, read_yaml
@@ -385,17 +384,14 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
             with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
                 list(pool.map(render_one, range(n_img)))
         else:
-            rows = io.StringIO()
-            w = csv.writer(rows, lineterminator="\n")
-            w.writerow(["image", "marker_id", "corner", "u", "v"])
+            per_image = {}
             for k in range(n_img):
                 vis = sc.visible_corners(T_ct[cfg_of[k]])
-                for mid in sorted(vis):
-                    px = vis[mid] + rng.normal(0, config.pixel_noise_px, vis[mid].shape)
-                    for c in range(len(px)):
-                        w.writerow([names[k], mid, c, f"{px[c, 0]:.6f}", f"{px[c, 1]:.6f}"])
+                ids = sorted(vis)
+                per_image[names[k]] = (ids, [vis[mid] + rng.normal(0, config.pixel_noise_px, vis[mid].shape)
+                                             for mid in ids])
                 tick()
-            (tmp / "corners.csv").write_text(rows.getvalue())
+            write_corners_csv(tmp / "corners.csv", per_image)
         dataset: dict[str, Any] = {"name": config.name, "setup": sc.setup}
         if config.samples == "joints":
             dataset["robot"] = robot_to_mapping(sc.robot_nominal)   # inline: the folder is self-contained
