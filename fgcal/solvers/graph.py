@@ -28,6 +28,7 @@ every iteration is recorded and a failed or non-decreasing solve is reported as 
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -45,11 +46,13 @@ from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.lie import pose_parameters
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup
-from fgcal.solvers import noise
+from fgcal.solvers import noise, rounds
 from fgcal.solvers.lm import levenberg_marquardt
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult, Residuals
 from fgcal.vision.observations import ImageCorners
+
+log = logging.getLogger(__name__)
 
 #: LM's initial damping of the joint graph
 LAMBDA_INITIAL = 1e-7
@@ -491,33 +494,67 @@ def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = 
 
 
 def solve_graph(problem: VisionProblem, options: GraphOptions | None = None, init: dict | None = None,
-                progress: Callable[[int, float], None] | None = None) -> CalibrationResult:
-    """Calibrate from the calibration images of ``problem`` with the joint factor graph (see module doc)."""
+                progress: Callable[[int, float], None] | None = None,
+                start: gtsam.Values | None = None) -> CalibrationResult:
+    """Calibrate from the calibration images of ``problem`` with the joint factor graph (see module doc).
+
+    The graph (priors, gauge factor) is built at ``init``; ``start`` (e.g. :func:`solution` of an earlier solve
+    of the same variables) is only where LM starts. Inside :func:`fgcal.solvers.rounds.rounds` the previous
+    round's solution takes its place; inside :func:`~fgcal.solvers.rounds.deferred_covariance` the covariance
+    waits for :func:`~fgcal.solvers.rounds.finish_covariance`.
+    """
     opts = options or GraphOptions()
     t0 = time.perf_counter()
     graph, data_graph, values0, L, skipped = build_graph(problem, opts, init)
     n_dof = sum(f.dim() for f in (data_graph.at(k) for k in range(data_graph.size())))
     n_var = values0.dim()
     t_build = time.perf_counter() - t0
-    result, history, status, message = levenberg_marquardt(graph, values0, opts.max_iterations,
-                                                           opts.relative_tolerance, LAMBDA_INITIAL, progress)
+    result, history, status, message = _minimise(graph, values0, rounds.warm_start(values0, start), opts, progress)
+    rounds.record(result if status == "converged" else None)
     t_solve = time.perf_counter() - t0 - t_build
     out = _assemble(problem, opts, L, result, history, status, message, skipped)
     noise.keep(out, graph, result)   # for the variance-component estimate (solvers/noise.py)
-    t2 = time.perf_counter()
-    if opts.compute_covariance:
-        from fgcal.solvers.graph_covariance import covariance_and_identifiability
-
-        covariance_and_identifiability(out, graph, data_graph, result, L)
-        if L.model is not None and L.model.compliance:   # compliance sigmas in the model's units
-            out.metrics["model"]["compliance_sigma_urad_per_nm"] = {
-                nm.split(".")[0]: float(sg * 1e6) for nm, sg in zip(out.parameter_names, out.parameter_sigmas,
-                                                                    strict=False) if nm.endswith(".compliance")}
-    out.timings = {"build": t_build, "solve": t_solve, "covariance": time.perf_counter() - t2,
-                   "total": time.perf_counter() - t0}
+    out.timings = {"build": t_build, "solve": t_solve, "covariance": 0.0, "total": time.perf_counter() - t0}
     out.metrics["n_residuals"] = int(n_dof)
     out.metrics["n_variables"] = int(n_var)
+    if opts.compute_covariance:
+        rounds.covariance(out, lambda: _covariance(out, graph, data_graph, result, L))
     return out
+
+
+def _minimise(graph: gtsam.NonlinearFactorGraph, values0: gtsam.Values, warm: gtsam.Values | None,
+              opts: GraphOptions, progress: Callable[[int, float], None] | None) -> tuple:
+    """LM from ``warm`` (if given) or ``values0``: (values, history, status, message).
+
+    A warm start is a converged solution of the same variables (see :mod:`fgcal.solvers.rounds`). A warm-started
+    LM that does not converge — including ``no_decrease``: with the reweighted robust Jacobian LM can stall at
+    its start, which would leave the previous round's solution unchanged — is repeated from ``values0``, so that
+    the result is what the cold solve computes whenever the warm one is in doubt."""
+    if warm is not None:
+        values, history, status, message = levenberg_marquardt(graph, warm, opts.max_iterations,
+                                                               opts.relative_tolerance, LAMBDA_INITIAL, progress)
+        if status == "converged":
+            return values, history, status, f"{message} (warm start)"
+        log.info("graph: the warm-started solve ended %s; solving again from the initial values", status)
+    return levenberg_marquardt(graph, values0, opts.max_iterations, opts.relative_tolerance, LAMBDA_INITIAL,
+                               progress)
+
+
+def _covariance(out: CalibrationResult, graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.NonlinearFactorGraph,
+                values: gtsam.Values, L: _Layout) -> None:
+    """Marginal covariances and the identifiability report of a solved graph, into ``out``."""
+    from fgcal.solvers.graph_covariance import covariance_and_identifiability
+
+    covariance_and_identifiability(out, graph, data_graph, values, L)
+    if L.model is not None and L.model.compliance:   # compliance sigmas in the model's units
+        out.metrics["model"]["compliance_sigma_urad_per_nm"] = {
+            nm.split(".")[0]: float(sg * 1e6) for nm, sg in zip(out.parameter_names, out.parameter_sigmas,
+                                                                strict=False) if nm.endswith(".compliance")}
+
+
+def solution(result: CalibrationResult) -> gtsam.Values:
+    """The solved values a :func:`solve_graph` result keeps (a warm start for a solve of the same variables)."""
+    return noise.kept_values(result)
 
 
 def _pose_params(T: np.ndarray) -> list[float]:
@@ -609,4 +646,4 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     return res
 
 
-__all__ = ["GENERIC_INTRINSICS_SIGMAS", "GraphOptions", "build_graph", "solve_graph"]
+__all__ = ["GENERIC_INTRINSICS_SIGMAS", "GraphOptions", "build_graph", "solution", "solve_graph"]

@@ -37,6 +37,7 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.factors import keys as K
+from fgcal.solvers import rounds
 from fgcal.solvers.result import CalibrationResult
 
 log = logging.getLogger(__name__)
@@ -56,6 +57,11 @@ def keep(result: CalibrationResult, graph: gtsam.NonlinearFactorGraph, values: g
     """Keep a solver's graph and solution on its result (not saved) for :func:`group_statistics`
     (``tracker``: the measurement type ``"pose"`` / ``"point"`` of a tracker graph)."""
     result._noise_linearization = (graph, values, tracker)   # noqa: SLF001 - a private, unsaved attachment
+
+
+def kept_values(result: CalibrationResult) -> gtsam.Values:
+    """The solution a solver kept with :func:`keep`."""
+    return _kept(result)[1]
 
 
 def _kept(result: CalibrationResult) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, str | None]:
@@ -244,9 +250,17 @@ def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int =
     declared = {"corners": graph_options.pixel_sigma_px or problem.pixel_sigma_px}
     if graph_options.estimate_joints:
         declared["encoder"] = graph_options.joint_sigma_rad or problem.joint_sigma_rad
-    return iterate(lambda s: solve(replace(graph_options, pixel_sigma_px=s["corners"],
-                                           joint_sigma_rad=s.get("encoder", graph_options.joint_sigma_rad))),
-                   declared, max_rounds)[0]
+
+    def one_round(s: dict[str, float]) -> CalibrationResult:
+        r.next_round()
+        return solve(replace(graph_options, pixel_sigma_px=s["corners"],
+                             joint_sigma_rad=s.get("encoder", graph_options.joint_sigma_rad)))
+
+    # each round's solves start from the previous round's solutions; the covariance only of the returned one
+    with rounds.rounds() as r, rounds.deferred_covariance():
+        result = iterate(one_round, declared, max_rounds)[0]
+    rounds.finish_covariance(result)
+    return result
 
 
 def solve_tracker(measurement_type: str, sigma_xyz: float, sigma_rot: float, joint_sigma_rad: float | None,

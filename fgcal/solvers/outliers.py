@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.solvers import rounds
 from fgcal.solvers.problem import VisionProblem
 from fgcal.vision.observations import ImageCorners
 
@@ -167,19 +168,23 @@ def solve_graph_robust(problem: VisionProblem, graph_opts, init: dict, staged,  
     the final :class:`~fgcal.solvers.result.CalibrationResult` and the problem it was solved on (with the
     rejected corners at zero weight).
     """
-    from fgcal.solvers.graph import solve_graph
+    from fgcal.solvers.graph import solution, solve_graph
 
     rej = Rejections({}, 0, [])
     problem = gate_by_initial(problem, staged, opts, rej)
-    result = solve_graph(problem, graph_opts, init, progress=progress)
-    threshold = refit_threshold(result, opts)
-    if threshold is not None:
-        n_before = sum(rej.corners.values()) + rej.markers
-        problem = reject(problem, residual_lookup(result.residuals), threshold, "refit", opts.marker_min_corners,
-                         rej)
-        if sum(rej.corners.values()) + rej.markers > n_before or opts.final_loss != graph_opts.loss:
-            final = replace(graph_opts, loss=opts.final_loss)
-            result = solve_graph(problem, final, initial_values(result), progress=progress)
+    with rounds.deferred_covariance():      # the covariance of the final solve only
+        result = solve_graph(problem, graph_opts, init, progress=progress)
+        threshold = refit_threshold(result, opts)
+        if threshold is not None:
+            n_before = sum(rej.corners.values()) + rej.markers
+            problem = reject(problem, residual_lookup(result.residuals), threshold, "refit",
+                             opts.marker_min_corners, rej)
+            if sum(rej.corners.values()) + rej.markers > n_before or opts.final_loss != graph_opts.loss:
+                final = replace(graph_opts, loss=opts.final_loss)
+                # built at the robust solve's values as before; LM starts at its full solution (incl. δ, joints)
+                start = solution(result) if result.status == "converged" else None
+                result = solve_graph(problem, final, initial_values(result), progress=progress, start=start)
+    rounds.finish_covariance(result)
     result.skipped = list(result.skipped) + rej.skipped
     result.metrics["outliers"] = rej.to_dict()
     result.options = {**result.options, "outliers": {k: getattr(opts, k) for k in opts.__dataclass_fields__}}
