@@ -48,6 +48,7 @@ def test_every_seed_loads_unmutated(seeds, tmp_path):
         {k: o.detail for k, o in outcomes.items() if o.kind != "ok"}
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")   # a numpy overflow in a loader is a crash, not a print
 def test_fuzzed_loaders_raise_only_fgcal_errors(seeds, tmp_path):
     tally = fuzz(seeds, N_CASES, seed=12, workdir=tmp_path, time_limit_s=TIME_LIMIT_S)
     bad = [f"{o.kind} [{o.seed}] {o.mutation}: {o.detail[:200]}" for o in tally.failures]
@@ -413,3 +414,24 @@ def test_sim_config_overrides_are_checked_like_keys():
     assert load_sim_config(path, {"min_markers": 2, "n_calibration": 5}).min_markers == 2
     with pytest.raises(SimConfigError, match=r"paper_ur5_ram\.yaml: unknown key 'min_marker'; allowed keys: T_tool"):
         load_sim_config(path, {"min_marker": 2})
+
+
+def test_a_huge_twist_is_refused_before_any_arithmetic(tmp_path):
+    """A twist number of 1e300 (a fuzz case) overflowed numpy's norm (RuntimeWarning) before the joint checks;
+    it is refused with the file and joint named instead."""
+    import warnings
+
+    import yaml
+
+    from fgcal.io.robot_file import load_robot
+    from tests.fuzzing import REPO
+
+    data = yaml.safe_load((REPO / "configs" / "robots" / "ur5.yaml").read_text())
+    data["joints"][1]["twist"][2] = 1e300
+    path = tmp_path / "ur5.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        with pytest.raises(RobotFileError, match=r"ur5\.yaml: joints\[1\]: joint 'shoulder_lift': twist numbers "
+                                                 r"must be within ±1e\+06"):
+            load_robot(path)
