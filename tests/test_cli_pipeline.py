@@ -100,12 +100,15 @@ def test_import_and_solve_real_charuco_set(shared_datasets, tmp_path, capsys):
     assert g.metrics["reprojection_rms_px"] < 3.0
     # no split column: 30 % of the images are held out (seed 0) and scored
     assert g.metrics["n_images"] + g.metrics["validation"]["n_images"] >= 14 and g.metrics["n_validation"] == 5
-    # the source's intrinsics have no distortion: refining them lets the corners, not the robot's reported
-    # poses, absorb the lens model
+    # the source states no tool-pose accuracy: the graph chose the tool-pose prior by CV on the calibration images
+    cv = g.metrics["tool_pose_prior_cv"]
+    assert g.options["tool_pose_prior"] == "cv" and g.options["tool_sigma_m"] == cv["chosen_sigma"]
+    # the source's intrinsics have no distortion: refining them fits the held-out images better
     assert main(["solve", str(ds), "--out", str(tmp_path / "gk"), "--refine", "subpix", "--estimate-intrinsics"]) == 0
     gk = fgcal.load_result(tmp_path / "gk")
     assert gk.metrics["reprojection_rms_px"] < g.metrics["reprojection_rms_px"]
-    assert gk.metrics["tool_pose_correction_mean_mm"] < 0.5 * g.metrics["tool_pose_correction_mean_mm"]
+    assert (gk.metrics["validation"]["reprojection_rms_px"]
+            < 0.8 * g.metrics["validation"]["reprojection_rms_px"])
 
 
 def test_import_and_solve_tracker_series(shared_datasets, tmp_path, capsys):

@@ -73,6 +73,8 @@ def _edit(path, old, new):
      r"dataset.yaml: format: expected 'fgcal-dataset/1'"),
     (("dataset.yaml", "setup: eye-to-hand", "setup: sideways"), r"setup: expected one of"),
     (("dataset.yaml", "  pixel_sigma: 0.3", "  pixel_sigma: -1"), r"noise.pixel_sigma: a sigma must be > 0"),
+    (("dataset.yaml", "  pixel_sigma: 0.3", "  pixel_sigma: 0.3\n  tool_sigma_m: 0\n  tool_sigma_rad: 1.0e-3"),
+     r"noise.tool_sigma_m: 0 holds the reported tool poses exactly, which needs tool_sigma_rad: 0 too"),
     (("dataset.yaml", "  dictionary: DICT_4X4_50", "  dictionary: DICT_NOPE"), r"target.*DICT_NOPE"),
     (("samples.csv", "image,pose_id,split,q1,q2,q3,q4,q5,q6", "image,pose_id,split,q1,q2,q3,q4,q5"),
      r"samples.csv line 2: expected 8 fields like the header, got 9"),
@@ -84,6 +86,13 @@ def test_bad_dataset_files(corner_dataset, tmp_path, edit, message):
     _edit(root / edit[0], edit[1], edit[2])
     with pytest.raises(DatasetError, match=message):
         fgcal.load_dataset(root)
+
+
+def test_zero_tool_sigmas_hold_the_poses(corner_dataset, tmp_path):
+    root = _copy(corner_dataset, tmp_path)
+    _edit(root / "dataset.yaml", "  pixel_sigma: 0.3", "  pixel_sigma: 0.3\n  tool_sigma_m: 0\n  tool_sigma_rad: 0")
+    noise = fgcal.load_dataset(root).noise
+    assert noise["tool_sigma_m"] == 0 and noise["tool_sigma_rad"] == 0
 
 
 def test_bad_sample_values(corner_dataset, tmp_path):

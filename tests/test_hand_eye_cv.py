@@ -8,6 +8,8 @@ and 1 pick 1e-5, the held-out score through the noisy reported poses barely sepa
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -15,7 +17,7 @@ from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.setup import get_setup
 from fgcal.solvers.hand_eye_cv import one_standard_error, select_tool_prior
-from fgcal.solvers.hand_eye_only import HandEyeProblem, solve_hand_eye_graph
+from fgcal.solvers.hand_eye_only import HandEyeProblem, refine_reprojection, solve_hand_eye_graph
 from tests.test_handeye_only import CAMERA, TRUTH, grid_target, observe, target_views
 
 
@@ -51,9 +53,32 @@ def test_really_noisy_poses_do_not_get_the_stiffest_prior():
     assert cv["mean_px"][-1] < cv["mean_px"][0] - cv["se_px"][0]
 
 
-def test_declared_is_the_default_and_adds_no_cv():
+def test_declared_sigmas_are_used_by_default_and_add_no_cv():
     res = solve_hand_eye_graph(problem(4, 1e-4, m=8, n_val=2), loss="none")
-    assert "tool_pose_prior_cv" not in res.metrics
+    assert "tool_pose_prior_cv" not in res.metrics and res.options["tool_sigma_m"] == 1e-3
+
+
+def test_undeclared_sigmas_are_chosen_by_cv_by_default():
+    p = replace(problem(4, 1e-4, m=14, n_val=2), tool_sigma_m=None, tool_sigma_rad=None)
+    res = solve_hand_eye_graph(p, loss="none")
+    assert res.options["tool_pose_prior"] == "cv"
+    assert res.options["tool_sigma_m"] == res.metrics["tool_pose_prior_cv"]["chosen_sigma"]
+
+
+def test_held_tool_poses_are_the_reprojection_refinement():
+    """Sigma 0 keeps the reported poses as constants: the graph is then the closed form + refinement estimator
+    (the same minimum from the same start), and its poses do not move."""
+    p = replace(problem(5, 3e-4, m=10, n_val=2), tool_sigma_m=0.0, tool_sigma_rad=0.0)
+    res = solve_hand_eye_graph(p, loss="none")
+    s = p.setup
+    X_b, X_t, info = refine_reprojection(p, res.transforms[s.base_side] @ exp_se3(np.full(6, 1e-3)),
+                                         res.transforms[s.tool_side], loss="none")
+    assert res.metrics["tool_poses_held"] and res.metrics["tool_pose_correction_mean_mm"] == 0.0
+    assert info["status"] == "converged"
+    np.testing.assert_allclose(X_b, res.transforms[s.base_side], atol=1e-7)
+    np.testing.assert_allclose(X_t, res.transforms[s.tool_side], atol=1e-7)
+    loose = solve_hand_eye_graph(replace(p, tool_sigma_m=1e-3, tool_sigma_rad=1e-3), loss="none")
+    assert loose.metrics["tool_pose_correction_mean_mm"] > 1e-3     # a real prior lets them move
 
 
 def test_paired_one_standard_error_rule_prefers_the_stronger_prior():
@@ -69,13 +94,18 @@ def test_paired_one_standard_error_rule_prefers_the_stronger_prior():
 def test_bad_input_is_named():
     p = problem(2, 1e-4, m=6, n_val=2)
     with pytest.raises(InputError, match="tool_pose_prior must be one of"):
-        solve_hand_eye_graph(p, tool_pose_prior="auto")
+        solve_hand_eye_graph(p, tool_pose_prior="bogus")
     with pytest.raises(InputError, match="choose one"):
         solve_hand_eye_graph(p, tool_pose_prior="cv", estimate_noise=True)
     with pytest.raises(InputError, match="too few for 5 folds"):
         solve_hand_eye_graph(p, tool_pose_prior="cv")
-    with pytest.raises(InputError, match="finite and > 0"):
-        select_tool_prior(np.arange(10), lambda a, b, s: 1.0, grid=(1e-3, 0.0))
+    with pytest.raises(InputError, match="finite and >= 0"):
+        select_tool_prior(np.arange(10), lambda a, b, s: 1.0, grid=(1e-3, -1e-4))
+    undeclared = replace(p, tool_sigma_m=None, tool_sigma_rad=None)
+    with pytest.raises(InputError, match="declares no tool-pose sigmas"):
+        solve_hand_eye_graph(undeclared, tool_pose_prior="declared")
+    with pytest.raises(InputError, match="held exactly"):
+        solve_hand_eye_graph(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), estimate_noise=True)
 
 
 def test_cli_option_reaches_the_result_file(tmp_path):
@@ -88,5 +118,5 @@ def test_cli_option_reaches_the_result_file(tmp_path):
     assert main(["solve", str(root), "--out", str(tmp_path / "r"), "--tool-pose-prior", "cv", "-q"]) == 0
     data = yaml.safe_load((tmp_path / "r" / "calibration.yaml").read_text())
     cv = data["metrics"]["tool_pose_prior_cv"]
-    assert cv["chosen_sigma"] in cv["sigmas"] and len(cv["mean_px"]) == 7
+    assert cv["chosen_sigma"] in cv["sigmas"] and len(cv["mean_px"]) == 8 and cv["sigmas"][0] == 0.0
     assert data["options"]["tool_pose_prior"] == "cv"

@@ -48,7 +48,7 @@ def test_compare_cli_on_hand_eye_only_data(tmp_path, capsys):
         assert (out / f).is_file(), f
     summary = json.loads((out / "summary.json").read_text())
     names = [r["name"] for r in summary["rows"]]
-    assert len(names) == 17 and "TSAI + reprojection" in names
+    assert len(names) == 24 and "TSAI + reprojection" in names and "LI + reprojection, intrinsics refined" in names
     assert names[-3:] == ["fgcal staged", "fgcal graph", "fgcal graph, intrinsics refined"]
     assert summary["setup"] == setup and summary["info"]["n_validation"] == 6
     rows = {r["name"]: r for r in summary["rows"]}
@@ -56,6 +56,26 @@ def test_compare_cli_on_hand_eye_only_data(tmp_path, capsys):
     g = rows["fgcal graph"]["validation"]["reprojection_rms_px"]
     assert g < 1.2
     assert rows["SHAH + reprojection"]["validation"]["reprojection_rms_px"] < 1.5 * g
+    assert rows["SHAH + reprojection, intrinsics refined"]["family"] == "OpenCV + refinement (intrinsics refined)"
+    assert "intrinsics refined: fgcal graph, intrinsics refined" in summary["verdict"]
+    assert any("fgcal graph: tool poses" in n for n in summary["notes"])
     assert main(["compare", str(root), "--out", str(out)]) == 1            # exists, no --force
     assert main(["compare", str(root), "--out", str(tmp_path / "r2"), "--sizes", "6,10"]) == 1
     assert "do not apply to a hand-eye-only dataset" in capsys.readouterr().err
+
+
+def test_verdict_calls_a_tie_within_a_tenth_of_a_percent():
+    from fgcal.report.hand_eye import HandEyeComparison, HandEyeRow
+
+    def row(name, family, px):
+        return HandEyeRow(name, family, {}, {}, {"reprojection_rms_px": px}, 0.0, "ok")
+
+    def verdict(fgcal_px, opencv_px):
+        rows = [row("fgcal graph", "fgcal", fgcal_px), row("LI + reprojection", "OpenCV + refinement", opencv_px),
+                row("LI", "OpenCV closed form", 1.0)]
+        return HandEyeComparison("t", "eye-to-hand", rows, {}, {"n_validation": 3}, []).verdict()
+
+    assert " = best OpenCV" in verdict(4.6005, 4.6)
+    assert " < best OpenCV" in verdict(4.59, 4.6)
+    assert " > best OpenCV" in verdict(4.61, 4.6)
+    assert "intrinsics refined" not in verdict(4.59, 4.6)      # no such rows: nothing claimed for them

@@ -38,6 +38,8 @@ from fgcal.vision.pnp import solve_pnp  # noqa: E402
 
 DEFAULT_DIR = Path("/work/shared/datasets/ical-charuco-static/test_set_charuco")
 DICTIONARY_BY_ID = {10: "DICT_6X6_250"}
+#: a relative difference this small is a tie (the compare report's verdict rule, fgcal.report.hand_eye)
+TIE = 1e-3
 
 
 def load_pose_yaml(path: Path) -> np.ndarray:
@@ -120,24 +122,31 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
             # gap is the tool-pose freedom (the importer's 1 mm / 1 mrad prior) rather than the intrinsics
             p, _ = hand_eye_problem(ds, refine=refine, split_seed=seed)
             held = solve_hand_eye_graph(replace(p, tool_sigma_m=1e-5, tool_sigma_rad=1e-5), estimate_intrinsics=True)
-            # the tool-pose prior chosen by grouped k-fold CV on the calibration images (solvers.hand_eye_cv)
-            cv = solve_hand_eye_graph(p, tool_pose_prior="cv")
+            # the graph with the 1 mm / 1 mrad tool-pose prior the importer declared before 2026-12-15 (the
+            # default graph row now chooses the prior by grouped k-fold CV: the import declares none)
+            guess = solve_hand_eye_graph(replace(p, tool_sigma_m=1e-3, tool_sigma_rad=1e-3))
+            cv = comp.results["graph"]
             best_cf, best_ref = comp.best("OpenCV closed form"), comp.best("OpenCV + refinement")
+            best_ref_k = comp.best("OpenCV + refinement (intrinsics refined)")
+            cv_table = cv.metrics.get("tool_pose_prior_cv", {})
             out.append({"split_seed": seed, "n_calibration": comp.info["n_calibration"],
                         "n_validation": comp.info["n_validation"],
                         "graph_px": rows["fgcal graph"].validation_reprojection_px,
+                        "cv_sigma": cv_table.get("chosen_sigma", float("nan")),
+                        "cv_mean_px": cv_table.get("mean_px", []),
+                        "guess_px": guess.metrics["validation"]["reprojection_rms_px"],
                         "staged_px": rows["fgcal staged"].validation_reprojection_px,
                         "graph_intrinsics_px": rows["fgcal graph, intrinsics refined"].validation_reprojection_px
                         if "fgcal graph, intrinsics refined" in rows else float("nan"),
                         "best_closed_form": best_cf.name, "best_closed_form_px": best_cf.validation_reprojection_px,
                         "best_refined": best_ref.name, "best_refined_px": best_ref.validation_reprojection_px,
+                        "best_refined_intrinsics_px": best_ref_k.validation_reprojection_px
+                        if best_ref_k is not None else float("nan"),
                         "graph_held_intrinsics_px": held.metrics["validation"]["reprojection_rms_px"],
-                        "graph_cv_px": cv.metrics["validation"]["reprojection_rms_px"],
-                        "cv_sigma": cv.metrics["tool_pose_prior_cv"]["chosen_sigma"],
-                        "graph_cv_dP_mm": cv.metrics["validation"].get("position_mean_mm", float("nan")),
                         "graph_dP_mm": rows["fgcal graph"].validation.get("position_mean_mm", float("nan")),
+                        "guess_dP_mm": guess.metrics["validation"].get("position_mean_mm", float("nan")),
                         "best_refined_dP_mm": best_ref.validation.get("position_mean_mm", float("nan")),
-                        "seconds": time.perf_counter() - t0})
+                        "verdict": comp.verdict(), "seconds": time.perf_counter() - t0})
     return out
 
 
@@ -158,22 +167,26 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.splits:
         rows = splits_study(args.dataset, args.splits, args.refine)
-        print("| split seed | cal / val images | fgcal graph [px] | fgcal graph, CV tool-pose prior [px] (sigma) | "
-              "fgcal staged [px] | best closed form [px] | "
-              "best closed form + refinement [px] | graph, intrinsics refined [px] | same, tool poses held "
-              "(1e-5 prior) [px] | graph ΔP / CV ΔP / refined ΔP [mm] |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
+        print("| split seed | cal / val | fgcal graph (default: CV prior, chosen σ) [px] | graph, 1 mm / 1 mrad "
+              "prior [px] | fgcal staged [px] | best closed form [px] | best closed form + refinement [px] | "
+              "graph, intrinsics refined [px] | same, tool poses held (1e-5 prior) [px] | best closed form + "
+              "refinement, intrinsics refined [px] | ΔP graph / 1 mm prior / best refined [mm] | s |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
-            print(f"| {r['split_seed']} | {r['n_calibration']} / {r['n_validation']} | {r['graph_px']:.3f} | "
-                  f"{r['graph_cv_px']:.3f} ({r['cv_sigma']:.0e}) | "
-                  f"{r['staged_px']:.3f} | {r['best_closed_form']} {r['best_closed_form_px']:.3f} | "
-                  f"{r['best_refined']} {r['best_refined_px']:.3f} | {r['graph_intrinsics_px']:.3f} | "
+            print(f"| {r['split_seed']} | {r['n_calibration']} / {r['n_validation']} | {r['graph_px']:.3f} "
+                  f"({r['cv_sigma']:.0e}) | {r['guess_px']:.3f} | {r['staged_px']:.3f} | "
+                  f"{r['best_closed_form']} {r['best_closed_form_px']:.3f} | {r['best_refined']} "
+                  f"{r['best_refined_px']:.3f} | {r['graph_intrinsics_px']:.3f} | "
                   f"{r['graph_held_intrinsics_px']:.3f} | "
-                  f"{r['graph_dP_mm']:.2f} / {r['graph_cv_dP_mm']:.2f} / {r['best_refined_dP_mm']:.2f} |")
-        for key, name in (("graph_px", "fgcal graph (declared tool-pose prior)"),
-                          ("graph_cv_px", "fgcal graph (CV tool-pose prior)")):
-            wins = sum(r[key] <= r["best_refined_px"] for r in rows)
-            print(f"{name} <= best OpenCV closed form + refinement on {wins} of {len(rows)} splits")
+                  f"{r['best_refined_intrinsics_px']:.3f} | {r['graph_dP_mm']:.2f} / {r['guess_dP_mm']:.2f} / "
+                  f"{r['best_refined_dP_mm']:.2f} | {r['seconds']:.0f} |")
+        for r in rows:
+            print(f"split {r['split_seed']}: {r['verdict']}; CV mean px per σ: "
+                  f"{', '.join(f'{v:.3f}' for v in r['cv_mean_px'])}")
+        for key, name in (("graph_px", "fgcal graph (default)"), ("guess_px", "fgcal graph, 1 mm / 1 mrad prior")):
+            wins = sum(r[key] <= r["best_refined_px"] * (1 + TIE) for r in rows)
+            print(f"{name} <= best OpenCV closed form + refinement (ties within {TIE:.1%}) on {wins} of "
+                  f"{len(rows)} splits")
         return 0
     out = run(args.dataset, args.method, args.self_calibrate)
     print(f"{out['n_images']} images, ChArUco corners per image: {out['corners_per_image']}")

@@ -66,9 +66,10 @@ def add_solver_arguments(p: argparse.ArgumentParser) -> None:
                             "variance components, docs/noise-estimation.md) and re-solve with them")
     noise.add_argument("--no-estimate-noise", dest="estimate_noise", action="store_const", const=False,
                        help="graph: use the declared sigmas as they are")
-    p.add_argument("--tool-pose-prior", choices=["declared", "cv"], default=None,
-                   help="hand-eye-only graph: the reported tool poses' prior sigma from dataset.yaml (declared) or "
-                        "chosen by grouped k-fold CV on the calibration images (cv; docs/hand-eye.md)")
+    p.add_argument("--tool-pose-prior", choices=["auto", "declared", "cv"], default=None,
+                   help="hand-eye-only graph: the reported tool poses' prior sigma from dataset.yaml (declared; 0 "
+                        "holds them) or chosen by grouped k-fold CV on the calibration images (cv); default auto: "
+                        "declared when dataset.yaml declares noise.tool_sigma_m/_rad, else cv (docs/hand-eye.md)")
     p.add_argument("--no-outlier-rejection", action="store_true",
                    help="graph: no corner gating by the staged solution, refit or marker rejection (the robust "
                         "loss alone; docs/reliability-solvers.md)")

@@ -43,6 +43,8 @@ DATASET_KEYS = ("format", "name", "setup", "robot", "camera", "target", "calibra
                 "measurement", "tool_poses", "payload", "source", "simulation", "temperature_c")
 #: the keys of ``noise:`` [rad], [px], [m], [rad]
 NOISE_KEYS = ("joint_sigma", "pixel_sigma", "tool_sigma_m", "tool_sigma_rad")
+#: the tool-pose sigmas of hand-eye-only data: both 0 = the reported poses held exactly; absent = chosen by CV
+TOOL_SIGMA_KEYS = ("tool_sigma_m", "tool_sigma_rad")
 #: the keys of ``measurement:``
 MEASUREMENT_KEYS = ("type", "frame", "sigma_xyz", "sigma_rot")
 #: the keys of ``simulation:`` (written by ``fgcal simulate``)
@@ -397,9 +399,17 @@ def _parse_noise(value: Any, where: str) -> dict[str, float]:
             raise DatasetError(f"{where}.joint_sigma: 0 (exact encoders) cannot weight a measurement; write a "
                                "tiny sigma such as 1.0e-7 [rad], or keep your sigma and solve with --fixed-joints "
                                "(graph: joint readings taken as exact)")
+        if key in TOOL_SIGMA_KEYS and s == 0:
+            out[key] = s            # the reported tool poses held exactly (docs/hand-eye.md)
+            continue
         if not s > 0:
             raise DatasetError(f"{where}.{key}: a sigma must be > 0, got {s}")
         out[key] = s
+    held = [k for k in TOOL_SIGMA_KEYS if out.get(k) == 0]
+    if held and len(held) != len(TOOL_SIGMA_KEYS):
+        other = next(k for k in TOOL_SIGMA_KEYS if k not in held)
+        raise DatasetError(f"{where}.{held[0]}: 0 holds the reported tool poses exactly, which needs "
+                           f"{other}: 0 too (got {out.get(other, 'nothing')})")
     return out
 
 

@@ -7,8 +7,9 @@ On one split (the dataset's ``split`` column or a seeded random one) and the sam
   hand-eye transforms with the tool poses fixed at the robot's report
   (:func:`fgcal.solvers.hand_eye_only.refine_reprojection`);
 * fgcal's staged (PnP + AX = ZB, refined on pose consistency) and graph (corners + tool-pose variables), and,
-  when the graph kept the intrinsics fixed, the graph with the intrinsics refined too (a separate family, not
-  in the verdict: every other row uses the dataset's intrinsics).
+  when the graph kept the intrinsics fixed, the graph with the intrinsics refined too, next to the OpenCV closed
+  forms + a refinement of the hand-eye and the intrinsics (a family of its own: the other rows keep the
+  dataset's intrinsics). The verdict compares like with like; within 0.1 % is a tie.
 
 Every row is scored the same way on the calibration and on the held-out validation images: reprojection through
 the reported tool poses [px] and consistency of the camera-implied tool pose with the reported one [mm, deg].
@@ -35,6 +36,7 @@ from fgcal.report.compare import Table
 from fgcal.solvers.hand_eye_only import (
     HandEyeProblem,
     consistency,
+    hand_eye_intrinsics_sigmas,
     hand_eye_problem,
     refine_reprojection,
     reprojection,
@@ -44,6 +46,9 @@ from fgcal.solvers.hand_eye_only import (
 )
 from fgcal.solvers.handeye import OPENCV_METHODS, opencv_hand_eye
 from fgcal.solvers.result import CalibrationResult, plain
+
+#: held-out reprojection RMS this close (relative) are reported as a tie
+TIE_RELATIVE = 1e-3
 
 
 @dataclass
@@ -93,17 +98,19 @@ class HandEyeComparison:
         return min(rows, key=lambda r: r.validation_reprojection_px) if rows else None
 
     def verdict(self) -> str:
-        """One line: fgcal's best held-out reprojection against the best OpenCV closed form + refinement."""
+        """One line: fgcal's best held-out reprojection against the best OpenCV closed form + refinement, like
+        for like (dataset intrinsics; and, when present, both with the intrinsics refined). Held-out RMS within
+        :data:`TIE_RELATIVE` of each other are a tie ("=")."""
         f, o = self.best("fgcal"), self.best("OpenCV + refinement")
         if f is None or o is None or not self.info.get("n_validation"):
             return "no held-out images: nothing to compare"
-        rel = "<=" if f.validation_reprojection_px <= o.validation_reprojection_px else ">"
-        line = (f"held-out reprojection: {f.name} {f.validation_reprojection_px:.3f} px {rel} best OpenCV closed "
-                f"form + refinement ({o.name}) {o.validation_reprojection_px:.3f} px")
-        k = self.best("fgcal (intrinsics refined)")
-        if k is not None:
-            rel = "<=" if k.validation_reprojection_px <= o.validation_reprojection_px else ">"
-            line += f"; {k.name}: {k.validation_reprojection_px:.3f} px {rel} (not like for like)"
+        line = (f"held-out reprojection: {f.name} {f.validation_reprojection_px:.3f} px "
+                f"{_relation(f, o)} best OpenCV closed form + refinement ({o.name}) "
+                f"{o.validation_reprojection_px:.3f} px")
+        k, ok = self.best("fgcal (intrinsics refined)"), self.best("OpenCV + refinement (intrinsics refined)")
+        if k is not None and ok is not None:
+            line += (f"; intrinsics refined: {k.name} {k.validation_reprojection_px:.3f} px {_relation(k, ok)} "
+                     f"{ok.name} {ok.validation_reprojection_px:.3f} px")
         return line
 
     def table(self) -> Table:
@@ -139,7 +146,17 @@ def _score(p: HandEyeProblem, T_ct_cal: np.ndarray, used: np.ndarray, X_b: np.nd
     return cal, validation_metrics(p, X_b, X_t, camera)
 
 
-def _opencv_rows(p: HandEyeProblem, T_ct: np.ndarray, used: np.ndarray) -> list[HandEyeRow]:
+def _relation(a: HandEyeRow, b: HandEyeRow) -> str:
+    """"<", "=" (within TIE_RELATIVE) or ">" between two rows' held-out reprojection."""
+    x, y = a.validation_reprojection_px, b.validation_reprojection_px
+    return "=" if abs(x - y) <= TIE_RELATIVE * max(abs(y), 1e-12) else "<" if x < y else ">"
+
+
+def _opencv_rows(p: HandEyeProblem, T_ct: np.ndarray, used: np.ndarray,
+                 intrinsics_sigmas: np.ndarray | None = None) -> list[HandEyeRow]:
+    """Each OpenCV closed form alone and + the reprojection refinement; with ``intrinsics_sigmas`` also + the
+    refinement of both transforms and the intrinsics (the family the graph with intrinsics refined is
+    compared with)."""
     s = p.setup
     rows = []
     for method in OPENCV_METHODS:
@@ -156,6 +173,14 @@ def _opencv_rows(p: HandEyeProblem, T_ct: np.ndarray, used: np.ndarray) -> list[
         rows.append(HandEyeRow(f"{method} + reprojection", "OpenCV + refinement", s.named(R_b, R_t),
                                *_score(p, T_ct, used, R_b, R_t), seconds=time.perf_counter() - t0,
                                status="ok" if info["status"] == "converged" else info["status"]))
+        if intrinsics_sigmas is not None:
+            t2 = time.perf_counter()
+            R_b, R_t, info = refine_reprojection(p, X_b, X_t, intrinsics_sigmas=intrinsics_sigmas)
+            rows.append(HandEyeRow(f"{method} + reprojection, intrinsics refined",
+                                   "OpenCV + refinement (intrinsics refined)", s.named(R_b, R_t),
+                                   *_score(p, T_ct, used, R_b, R_t, info["camera"]),
+                                   seconds=time.perf_counter() - t2 + (t1 - t0),
+                                   status="ok" if info["status"] == "converged" else info["status"]))
     return rows
 
 
@@ -178,15 +203,17 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
     t1 = time.perf_counter()
     graph = solve_hand_eye_graph(p, **(graph_options or {}))
     t2 = time.perf_counter()
-    rows = _opencv_rows(p, T_ct, used)
+    also_intrinsics = not graph.metrics.get("intrinsics_estimated")
+    rows = _opencv_rows(p, T_ct, used, hand_eye_intrinsics_sigmas(
+        p, True, (graph_options or {}).get("intrinsics_prior_sigmas")) if also_intrinsics else None)
     s = p.setup
     for name, res, secs in (("fgcal staged", staged, t1 - t0), ("fgcal graph", graph, t2 - t1)):
         X_b, X_t = res.transforms[s.base_side], res.transforms[s.tool_side]
         cal, val = _score(p, T_ct, used, X_b, X_t, res.camera)
         rows.append(HandEyeRow(name, "fgcal", dict(res.transforms), cal, val, secs,
                                "ok" if res.converged else res.status))
-    if not graph.metrics.get("intrinsics_estimated"):
-        # informative, outside the verdict: the other rows all keep the dataset's intrinsics
+    if also_intrinsics:
+        # a family of its own: compared with the OpenCV refinements that refine the intrinsics too
         t3 = time.perf_counter()
         gk = solve_hand_eye_graph(p, **{**(graph_options or {}), "estimate_intrinsics": True})
         X_b, X_t = gk.transforms[s.base_side], gk.transforms[s.tool_side]
@@ -194,6 +221,7 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
         rows.append(HandEyeRow("fgcal graph, intrinsics refined", "fgcal (intrinsics refined)", dict(gk.transforms),
                                cal, val, time.perf_counter() - t3, "ok" if gk.converged else gk.status))
     notes = list(dict.fromkeys(staged.metrics.get("warnings", []) + graph.metrics.get("warnings", [])))
+    notes.append(_tool_prior_note(graph))
     if graph.metrics.get("intrinsics_estimated"):
         notes.append("the fgcal graph refined the intrinsics (its rows use its own camera); all other rows use "
                      "the dataset's")
@@ -202,6 +230,19 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
     comp = HandEyeComparison(title or f"fgcal compare (hand-eye only): {ds.root.name}", s.name, rows,
                              {"staged": staged, "graph": graph}, info, notes)
     return comp
+
+
+def _tool_prior_note(graph: CalibrationResult) -> str:
+    """Which tool-pose prior the fgcal graph used, in words."""
+    o, cv = graph.options, graph.metrics.get("tool_pose_prior_cv")
+    sig = o.get("tool_sigma_m")
+    what = ("held at the robot's report (sigma 0)" if sig == 0 else
+            f"prior sigma {sig:g} m / {o.get('tool_sigma_rad'):g} rad")
+    if cv:
+        return (f"fgcal graph: tool poses {what}, chosen by {cv['k']}-fold cross-validation on the calibration "
+                f"images (best mean {min(cv['mean_px']):.3f} px at sigma {cv['best_sigma']:g}; rule: the strongest "
+                "prior within one paired standard error)")
+    return f"fgcal graph: tool poses {what}, as declared in dataset.yaml"
 
 
 def _cell(v: Any) -> str:

@@ -12,7 +12,9 @@ image. Rule: the strongest prior (smallest sigma) whose mean score is within one
 *paired* difference to the best: all candidates are scored on the same images, and the image-to-image spread
 of the reported poses' own noise (which no prior can remove, and which dominates when the poses are noisy)
 cancels in the difference (the unpaired fold spread made the rule pick the stiffest prior even for simulated
-poses with 1 cm / 10 mrad of noise).
+poses with 1 cm / 10 mrad of noise). The strongest candidate, sigma 0, holds the reported poses exactly: the
+graph is then the usual "closed form + reprojection refinement" estimator, which the rule picks whenever
+letting the poses move does not predict left-out images measurably better.
 
 This module does not import the hand-eye solver: the caller passes ``fit_and_score(train, test, sigma)``.
 """
@@ -30,10 +32,12 @@ from fgcal.solvers.model_selection import grouped_kfold
 
 log = logging.getLogger(__name__)
 
-#: candidate tool-pose prior sigmas (m and rad together), a half-decade grid 1e-5 .. 1e-2
-DEFAULT_GRID: tuple[float, ...] = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
-#: accepted values of the ``tool_pose_prior`` option
-TOOL_POSE_PRIORS = ("declared", "cv")
+#: candidate tool-pose prior sigmas (m and rad together): 0 = the reported poses held exactly (the usual
+#: "closed form + reprojection refinement" estimator), then a half-decade grid 1e-5 .. 1e-2
+DEFAULT_GRID: tuple[float, ...] = (0.0, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
+#: accepted values of the ``tool_pose_prior`` option: "auto" = "declared" when dataset.yaml declares both
+#: tool-pose sigmas, else "cv"
+TOOL_POSE_PRIORS = ("auto", "declared", "cv")
 
 
 @dataclass
@@ -83,13 +87,13 @@ def select_tool_prior(calibration: np.ndarray,
         fit_and_score: ``(train indices, test indices, sigma) -> per-test-image reprojection RMS [px]``, the
             test images predicted through their reported tool poses after a solve on the train images with
             that prior.
-        grid: candidate sigmas (m and rad), > 0; sorted strongest (smallest) first here.
+        grid: candidate sigmas (m and rad), >= 0 (0: the reported poses held); sorted strongest first here.
         k: folds (at most the number of calibration images; at least 2 training images must remain).
     """
     calibration = np.asarray(calibration, int)
     sigmas = np.sort(np.asarray(grid, float))
-    if not len(sigmas) or not np.all(np.isfinite(sigmas)) or np.any(sigmas <= 0):
-        raise InputError(f"tool-pose prior grid: sigmas must be finite and > 0, got {list(grid)}")
+    if not len(sigmas) or not np.all(np.isfinite(sigmas)) or np.any(sigmas < 0):
+        raise InputError(f"tool-pose prior grid: sigmas must be finite and >= 0, got {list(grid)}")
     if int(k) > len(calibration) or len(calibration) - int(np.ceil(len(calibration) / max(int(k), 1))) < 3:
         raise InputError(f"tool-pose prior CV: {len(calibration)} calibration images are too few for {k} folds "
                          "(each fold must keep at least 3 images to calibrate on)")
@@ -109,7 +113,7 @@ def select_tool_prior(calibration: np.ndarray,
 
 
 def check_tool_pose_prior(value: str) -> str:
-    """The ``tool_pose_prior`` option, checked: ``"declared"`` (dataset.yaml's sigmas) or ``"cv"``."""
+    """The ``tool_pose_prior`` option, checked: ``"auto"``, ``"declared"`` (dataset.yaml's sigmas) or ``"cv"``."""
     if value not in TOOL_POSE_PRIORS:
         raise InputError(f"tool_pose_prior must be one of {TOOL_POSE_PRIORS}, got {value!r}")
     return value

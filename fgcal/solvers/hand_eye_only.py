@@ -58,7 +58,8 @@ class HandEyeProblem:
         setup: the camera setup; camera: intrinsics; marker_map: the target.
         image_names, T_base_tool (m, 4, 4) [m], marker_ids (per image (k,)), corners_px (per image (k, 4, 2)).
         is_calibration: (m,) True for calibration images, False for held-out validation images.
-        pixel_sigma_px: corner noise; tool_sigma_m / tool_sigma_rad: noise of the reported tool poses.
+        pixel_sigma_px: corner noise; tool_sigma_m / tool_sigma_rad: noise of the reported tool poses [m], [rad]
+            (both 0: the poses held at the report; None: not declared, the graph chooses them by CV).
         camera_sigma: (9,) std of the intrinsics when fgcal calibrated them (else None).
     """
 
@@ -71,8 +72,8 @@ class HandEyeProblem:
     corners_px: list[np.ndarray]
     is_calibration: np.ndarray | None = None
     pixel_sigma_px: float = 0.5
-    tool_sigma_m: float = 1e-3
-    tool_sigma_rad: float = 1e-3
+    tool_sigma_m: float | None = 1e-3
+    tool_sigma_rad: float | None = 1e-3
     skipped: list[tuple[str, str]] = field(default_factory=list)
     camera_sigma: np.ndarray | None = None
 
@@ -213,6 +214,8 @@ def reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.nda
     intr = intrinsics_vector(camera)
     per_image = []
     for i in images:
+        if not len(p.marker_ids[i]):
+            continue                    # every feature of this image rejected (outlier stage): nothing to score
         pts = mm.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
         r, _ = tool_pose_residual(T_base_side, p.T_base_tool[i], T_tool_side, pts, p.corners_px[i].reshape(-1, 2),
                                   intr, 1.0, setup=p.setup)
@@ -314,7 +317,7 @@ def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames:
     return StagedHandEye(_finish(res, p, warnings, fc), T_ct, used)
 
 
-def _intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas) -> np.ndarray | None:
+def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas) -> np.ndarray | None:
     """Prior std of the intrinsics, or None to keep them fixed (the rule of GraphOptions.estimate_intrinsics)."""
     from fgcal.solvers.graph import GENERIC_INTRINSICS_SIGMAS
 
@@ -333,71 +336,45 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
                          tool_pose_prior: str | None = None) -> CalibrationResult:
     """The joint hand-eye graph from the raw corners of the calibration images (see module docstring).
 
-    ``tool_pose_prior``: ``"declared"`` (the problem's ``tool_sigma_m`` / ``tool_sigma_rad``) or ``"cv"`` (one
-    sigma for both chosen by grouped k-fold CV on the calibration images, :mod:`fgcal.solvers.hand_eye_cv`);
-    None: :data:`TOOL_POSE_PRIOR_DEFAULT`.
+    ``tool_pose_prior``: ``"declared"`` (the problem's ``tool_sigma_m`` / ``tool_sigma_rad``; both 0 hold the
+    reported poses exactly), ``"cv"`` (one sigma for both, 0 included, chosen by grouped k-fold CV on the
+    calibration images, :mod:`fgcal.solvers.hand_eye_cv`) or ``"auto"`` (None, the default): ``"declared"``
+    when the problem declares the sigmas, ``"cv"`` when they are None (dataset.yaml gives none).
 
     ``estimate_noise`` (None: ``fgcal.solvers.noise.DEFAULTS["hand_eye"]``) estimates the corner, tool-position and
-    tool-rotation sigmas from the residuals and re-solves with them (:func:`fgcal.solvers.noise.solve_hand_eye`).
+    tool-rotation sigmas from the residuals and re-solves with them (:func:`fgcal.solvers.noise.solve_hand_eye`),
+    starting from the declared sigmas (1e-3 m / 1e-3 rad when none are declared).
 
     ``estimate_intrinsics`` adds [fx, fy, cx, cy, k1, k2, p1, p2, k3] as a variable with a prior
     (``intrinsics_prior_sigmas``, default 3x fgcal's ChArUco calibration std, or the generic sigmas of
     :data:`fgcal.solvers.graph.GENERIC_INTRINSICS_SIGMAS` for intrinsics from dataset.yaml); None estimates
     them only when fgcal calibrated them.
     """
-    if check_tool_pose_prior(tool_pose_prior or TOOL_POSE_PRIOR_DEFAULT) == "cv":
-        if estimate_noise:
-            raise InputError("tool_pose_prior='cv' and estimate_noise=True both set the tool-pose sigmas; choose one")
-        return _solve_with_cv_prior(p, lambda q, check: solve_hand_eye_graph(
-            q, loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, method, check, False,
-            "declared"), check_frames)
-    if noise.DEFAULTS["hand_eye"] if estimate_noise is None else estimate_noise:
-        return noise.solve_hand_eye(p, lambda q: solve_hand_eye_graph(
-            q, loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, method, check_frames, False))
+    def again(q: HandEyeProblem, check: bool, noise_flag: bool | None = False) -> CalibrationResult:
+        return solve_hand_eye_graph(q, loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas,
+                                    method, check, noise_flag, "declared")
+
+    estimate_noise = noise.DEFAULTS["hand_eye"] if estimate_noise is None else estimate_noise
+    prior = resolve_tool_pose_prior(p, tool_pose_prior, bool(estimate_noise))
+    if prior == "cv":
+        return _solve_with_cv_prior(p, again, check_frames)
+    if estimate_noise:
+        if p.tool_sigma_m is None:
+            p = replace(p, tool_sigma_m=NOISE_START_TOOL_SIGMA, tool_sigma_rad=NOISE_START_TOOL_SIGMA)
+        return noise.solve_hand_eye(p, lambda q: again(q, check_frames))
     t0 = time.perf_counter()
     st = solve_hand_eye_staged(p, method, check_frames)
     staged, used = st.result, st.used
     s = p.setup
-    intr0 = intrinsics_vector(p.camera)
-    sig_k = _intrinsics_sigmas(p, estimate_intrinsics, intrinsics_prior_sigmas)
-    B, T, Kk = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
-    values = gtsam.Values()
-    values.insert(B, gtsam.Pose3(staged.transforms[s.base_side]))
-    values.insert(T, gtsam.Pose3(staged.transforms[s.tool_side]))
-    graph = gtsam.NonlinearFactorGraph()
-    if sig_k is not None:
-        values.insert(Kk, intr0)
-        graph.add(gtsam.PriorFactorVector(Kk, intr0, gtsam.noiseModel.Diagonal.Sigmas(sig_k)))
-    tool_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([p.tool_sigma_rad] * 3 + [p.tool_sigma_m] * 3))
-    points = {}
-    for i in used:
-        E = gtsam.symbol("e", i)
-        values.insert(E, gtsam.Pose3(p.T_base_tool[i]))
-        graph.add(gtsam.PriorFactorPose3(E, gtsam.Pose3(p.T_base_tool[i]), tool_noise))
-        pts = p.marker_map.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
-        uv = p.corners_px[i].reshape(-1, 2)
-        points[i] = (pts, uv)
-
-        def error(this, v, H, E=E, pts=pts, uv=uv):
-            intr = v.atVector(Kk) if sig_k is not None else intr0
-            e, J = tool_pose_residual(v.atPose3(B).matrix(), v.atPose3(E).matrix(), v.atPose3(T).matrix(), pts, uv,
-                                      intr, p.pixel_sigma_px, loss, loss_k, H is not None, s)
-            if H is not None:
-                H[0], H[1], H[2] = J["base_side"], J["tool"], J["tool_side"]
-                if sig_k is not None:
-                    H[3] = J["intrinsics"]
-            return e
-
-        keys = [B, E, T, Kk] if sig_k is not None else [B, E, T]
-        graph.add(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(uv)), keys, error))
-    result, history, status, message = levenberg_marquardt(graph, values, max_iterations, 1e-8, 1e-7, None)
-    X_b, X_t = result.atPose3(B).matrix(), result.atPose3(T).matrix()
-    intr = result.atVector(Kk) if sig_k is not None else intr0
-    camera = camera_from_intrinsics(intr, p.camera.width, p.camera.height)
+    sig_k = hand_eye_intrinsics_sigmas(p, estimate_intrinsics, intrinsics_prior_sigmas)
+    g = _HandEyeGraph(p, used, staged.transforms[s.base_side], staged.transforms[s.tool_side], sig_k, loss, loss_k)
+    result, history, status, message = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
+    intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
     per_image, moved_mm, moved_deg = [], [], []
     for i in used:
-        pts, uv = points[i]
-        E_i = result.atPose3(gtsam.symbol("e", i)).matrix()
+        pts, uv = g.points[i]
+        E_i = g.tool_pose(result, i)
         r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=s)
         per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
         d = inv_se3(p.T_base_tool[i]) @ E_i
@@ -406,8 +383,8 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
     residuals = Residuals.from_markers(per_image)
     sig = np.full(12, np.nan)
     try:
-        m = gtsam.Marginals(graph, result)
-        sig = np.sqrt(np.concatenate([np.diag(m.marginalCovariance(B)), np.diag(m.marginalCovariance(T))]))
+        m = gtsam.Marginals(g.graph, result)
+        sig = np.sqrt(np.concatenate([np.diag(m.marginalCovariance(g.B)), np.diag(m.marginalCovariance(g.T))]))
     except RuntimeError:
         log.info("hand-eye graph: marginals unavailable (ill-conditioned); sigmas left NaN")
     names = [f"{n}.{c}" for n in (s.base_side, s.tool_side)
@@ -415,24 +392,97 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
     vals = [*log_so3(X_b[:3, :3]), *X_b[:3, 3], *log_so3(X_t[:3, :3]), *X_t[:3, 3]]
     res = CalibrationResult(
         method="graph", setup=s.name, robot=None, robot_nominal=None, converged=status == "converged",
-        status=status, message=message, transforms=s.named(X_b, X_t),
-        marker_map=p.marker_map, camera=camera, parameter_names=names, parameter_values=np.array(vals),
-        parameter_sigmas=sig, history=history, residuals=residuals, skipped=staged.skipped,
+        status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
+        camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height), parameter_names=names,
+        parameter_values=np.array(vals), parameter_sigmas=sig, history=history, residuals=residuals,
+        skipped=staged.skipped,
         metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(used),
                  "staged_reprojection_rms_px": staged.metrics["reprojection_rms_px"],
                  "tool_pose_correction_mean_mm": float(np.mean(moved_mm)),
                  "tool_pose_correction_mean_deg": float(np.mean(moved_deg)),
+                 "tool_poses_held": g.held,
                  "staged_hand_eye_consistency_mean_mm": staged.metrics["hand_eye_consistency_mean_mm"],
                  "intrinsics_estimated": sig_k is not None},
         timings={"total": time.perf_counter() - t0},
         options={"loss": loss, "loss_k": loss_k, "max_iterations": max_iterations, "handeye_method": method,
-                 "estimate_intrinsics": sig_k is not None})
-    noise.keep(res, graph, result)
+                 "estimate_intrinsics": sig_k is not None, "tool_pose_prior": "declared",
+                 "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad})
+    noise.keep(res, g.graph, result)
     return _finish(res, p, list(staged.metrics["warnings"]), staged.metrics.get("frame_check"))
 
 
 #: the hand-eye graph's tool-pose prior when none is asked for (docs/hand-eye.md: chosen by the evidence)
-TOOL_POSE_PRIOR_DEFAULT = "declared"
+TOOL_POSE_PRIOR_DEFAULT = "auto"
+#: where the noise estimate starts when dataset.yaml declares no tool-pose sigmas [m], [rad]
+NOISE_START_TOOL_SIGMA = 1e-3
+
+
+def resolve_tool_pose_prior(p: HandEyeProblem, tool_pose_prior: str | None, estimate_noise: bool) -> str:
+    """``"declared"`` or ``"cv"``: the ``tool_pose_prior`` option for this problem (None: the default, "auto");
+    an option the problem cannot honour is an :class:`~fgcal.errors.InputError`."""
+    asked = check_tool_pose_prior(tool_pose_prior or TOOL_POSE_PRIOR_DEFAULT)
+    declared = p.tool_sigma_m is not None and p.tool_sigma_rad is not None
+    if asked == "declared" and not declared and not estimate_noise:
+        raise InputError("tool_pose_prior='declared', but the dataset declares no tool-pose sigmas (dataset.yaml "
+                         "noise.tool_sigma_m / noise.tool_sigma_rad; 0 holds the poses): declare them or use 'cv'")
+    if asked == "cv" and estimate_noise:
+        raise InputError("tool_pose_prior='cv' and estimate_noise=True both set the tool-pose sigmas; choose one")
+    if estimate_noise and declared and p.tool_sigma_m == 0:
+        raise InputError("estimate_noise: the tool poses are held exactly (tool sigmas 0), so their sigma cannot be "
+                         "estimated; declare sigmas > 0 or solve without estimate_noise")
+    if asked == "auto":
+        return "declared" if declared or estimate_noise else "cv"
+    return asked
+
+
+class _HandEyeGraph:
+    """The hand-eye factor graph: both hand-eye transforms (keys ``B``, ``T``), optionally the intrinsics (``K``),
+    and one reprojection factor per image of ``used``. The image's T_base_tool is a variable tied to the
+    robot's report by a prior of ``p.tool_sigma_rad`` / ``p.tool_sigma_m``, or (both 0: ``held``) the report
+    itself, fixed — the "closed form + reprojection refinement" of hand-eye tools."""
+
+    def __init__(self, p: HandEyeProblem, used, X_b0: np.ndarray, X_t0: np.ndarray, sig_k: np.ndarray | None,
+                 loss: str, loss_k: float) -> None:
+        self.B, self.T, self.K = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
+        self.p, self.intrinsics, self.points = p, intrinsics_vector(p.camera), {}
+        self.held = p.tool_sigma_m == 0 and p.tool_sigma_rad == 0
+        self.values, self.graph = gtsam.Values(), gtsam.NonlinearFactorGraph()
+        self.values.insert(self.B, gtsam.Pose3(X_b0))
+        self.values.insert(self.T, gtsam.Pose3(X_t0))
+        if sig_k is not None:
+            self.values.insert(self.K, self.intrinsics)
+            self.graph.add(gtsam.PriorFactorVector(self.K, self.intrinsics, gtsam.noiseModel.Diagonal.Sigmas(sig_k)))
+        if not self.held:
+            tool_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([p.tool_sigma_rad] * 3 + [p.tool_sigma_m] * 3))
+        for i in used:
+            pts = p.marker_map.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
+            uv = p.corners_px[i].reshape(-1, 2)
+            self.points[i] = (pts, uv)
+            keys = [self.B, self.T] + ([] if self.held else [gtsam.symbol("e", i)]) + ([self.K] if sig_k is not None
+                                                                                         else [])
+            if not self.held:
+                self.values.insert(keys[2], gtsam.Pose3(p.T_base_tool[i]))
+                self.graph.add(gtsam.PriorFactorPose3(keys[2], gtsam.Pose3(p.T_base_tool[i]), tool_noise))
+            self.graph.add(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(uv)), keys,
+                                              self._error(i, pts, uv, sig_k is not None, loss, loss_k)))
+
+    def tool_pose(self, values: gtsam.Values, i: int) -> np.ndarray:
+        """Image ``i``'s T_base_tool in ``values`` (the report when held)."""
+        return self.p.T_base_tool[i] if self.held else values.atPose3(gtsam.symbol("e", i)).matrix()
+
+    def _error(self, i: int, pts: np.ndarray, uv: np.ndarray, with_k: bool, loss: str, loss_k: float):
+        p = self.p
+
+        def error(this, v, H):
+            intr = v.atVector(self.K) if with_k else self.intrinsics
+            e, J = tool_pose_residual(v.atPose3(self.B).matrix(), self.tool_pose(v, i), v.atPose3(self.T).matrix(),
+                                      pts, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup)
+            if H is not None:
+                blocks = [J["base_side"], J["tool_side"]] + ([] if self.held else [J["tool"]])
+                for n, b in enumerate(blocks + ([J["intrinsics"]] if with_k else [])):
+                    H[n] = b
+            return e
+        return error
 
 
 def _solve_with_cv_prior(p: HandEyeProblem, solve, check_frames: bool) -> CalibrationResult:
@@ -446,7 +496,8 @@ def _solve_with_cv_prior(p: HandEyeProblem, solve, check_frames: bool) -> Calibr
         return np.array([reprojection(p, r.transforms[s.base_side], r.transforms[s.tool_side], [i], r.camera).rms()
                          for i in test])
 
-    sel = select_tool_prior(p.indices(calibration=True), fit_and_score)
+    sel = select_tool_prior(np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int),
+                            fit_and_score)
     res = solve(replace(p, tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen), check_frames)
     res.metrics["tool_pose_prior_cv"] = sel.to_dict()
     res.options = {**res.options, "tool_pose_prior": "cv", "tool_sigma_m": sel.chosen, "tool_sigma_rad": sel.chosen}
@@ -454,38 +505,22 @@ def _solve_with_cv_prior(p: HandEyeProblem, solve, check_frames: bool) -> Calibr
 
 
 def refine_reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray,
-                        loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 50
-                        ) -> tuple[np.ndarray, np.ndarray, dict]:
+                        loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 50,
+                        intrinsics_sigmas: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """Both hand-eye transforms refined on the corner reprojection of the calibration images, tool poses fixed
-    at the robot's report (the usual "closed form + reprojection refinement" of hand-eye tools).
+    at the robot's report (the usual "closed form + reprojection refinement" of hand-eye tools): the hand-eye
+    graph with the poses held, and the intrinsics fixed unless ``intrinsics_sigmas`` (prior std of [fx, fy, cx,
+    cy, k1, k2, p1, p2, k3] around the problem's camera) are given.
 
-    Returns (base side, tool side, info with ``status`` and ``reprojection_rms_px``).
+    Returns (base side, tool side, info with ``status`` and ``camera``).
     """
-    s = p.setup
-    B, T = gtsam.symbol("b", 0), gtsam.symbol("t", 0)
-    values = gtsam.Values()
-    values.insert(B, gtsam.Pose3(T_base_side))
-    values.insert(T, gtsam.Pose3(T_tool_side))
-    graph = gtsam.NonlinearFactorGraph()
-    intr = intrinsics_vector(p.camera)
-    for i in p.indices(calibration=True):
-        if not len(p.marker_ids[i]):
-            continue
-        pts = p.marker_map.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
-        uv = p.corners_px[i].reshape(-1, 2)
-        E_i = p.T_base_tool[i]
-
-        def error(this, v, H, pts=pts, uv=uv, E_i=E_i):
-            e, J = tool_pose_residual(v.atPose3(B).matrix(), E_i, v.atPose3(T).matrix(), pts, uv, intr,
-                                      p.pixel_sigma_px, loss, loss_k, H is not None, s)
-            if H is not None:
-                H[0], H[1] = J["base_side"], J["tool_side"]
-            return e
-
-        graph.add(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(uv)), [B, T], error))
-    result, _, status, _ = levenberg_marquardt(graph, values, max_iterations, 1e-8, 1e-7, None)
-    X_b, X_t = result.atPose3(B).matrix(), result.atPose3(T).matrix()
-    return X_b, X_t, {"status": status}
+    used = [i for i in p.indices(calibration=True) if len(p.marker_ids[i])]
+    g = _HandEyeGraph(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), used, T_base_side, T_tool_side,
+                      intrinsics_sigmas, loss, loss_k)
+    result, _, status, _ = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    camera = p.camera if intrinsics_sigmas is None else camera_from_intrinsics(
+        result.atVector(g.K), p.camera.width, p.camera.height)
+    return result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix(), {"status": status, "camera": camera}
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -550,7 +585,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
                          "least 3")
     pix = float(pixel_sigma_px or ds.noise.get("pixel_sigma", 0.5))
     p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
-                       ds.noise.get("tool_sigma_m", 1e-3), ds.noise.get("tool_sigma_rad", 1e-3), skipped, cam.sigma)
+                       ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma)
     return p, {**cam.metrics(), **det.stats, "refine": refine,
                "features_dropped": {"id not in the target": n_unknown} if n_unknown else {},
                "split": "samples.csv" if split_seed is None and np.any(s.split != "") else

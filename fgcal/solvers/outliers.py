@@ -292,8 +292,9 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions): 
     1. gate by the initial (staged) solution: corners beyond ``max(gate_min_px, gate_k · robust σ)`` of their
        per-image PnP, then images whose reported tool pose disagrees with the camera (PnP + hand-eye
        consistency) beyond ``gate_k`` robust sigmas;
-    2. refit: after the robust solve, corners beyond ``refit_k`` robust sigmas of the graph's residuals and
-       images beyond ``refit_k`` robust sigmas of its tool-pose consistency are left out, and it is solved again.
+    2. refit: after the robust solve, images beyond ``refit_k`` robust sigmas of its tool-pose consistency, then
+       corners beyond ``refit_k`` robust sigmas of the remaining images' residuals are left out, and it is solved
+       again.
 
     Corners are left out one by one (each marker corner becomes a point feature); everything left out is in
     ``result.skipped`` with its reason and counted in ``result.metrics["outliers"]``.
@@ -318,10 +319,14 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions): 
     result = solve(q)
     if opts.refit_k is not None:
         n_before = rej.total()
-        q = _gate_points(q, result.residuals, opts.refit_k * robust_sigma(result.residuals.norm), "refit", rej)
         s = q.setup
+        # tool poses first: a wrong pose held by a stiff prior shows as large residuals on all of its image's
+        # corners, which the corner gate would otherwise take out one by one
         q = _gate_tool_poses(q, result.transforms[s.base_side], result.transforms[s.tool_side], consistency,
                              opts.refit_k, "refit", rej)
+        r = result.residuals
+        still = np.isin(r.image, [q.image_names[i] for i in q.indices(calibration=True)])
+        q = _gate_points(q, r, opts.refit_k * robust_sigma(r.norm[still]), "refit", rej)
         if rej.total() > n_before:
             result = solve(q)
     return _as_markers(result, original, rej, opts)

@@ -105,7 +105,9 @@ def import_ical_charuco(src: str | Path, out: str | Path, force: bool = False) -
             # the source gives pinhole intrinsics without distortion
             "camera": camera.to_dict(),
             "target": board.to_dict(),
-            "noise": {"pixel_sigma": 0.5, "tool_sigma_m": 1e-3, "tool_sigma_rad": 1e-3},
+            # the source states no tool-pose accuracy: no tool_sigma_m / _rad, so the hand-eye graph chooses
+            # the tool-pose prior by cross-validation (docs/hand-eye.md)
+            "noise": {"pixel_sigma": 0.5},
         }
         m = len(names)
         samples = Samples(np.array(names), np.arange(m), np.array([""] * m), None, np.stack(poses), None,
