@@ -156,12 +156,18 @@ def default_compliance_joints(robot: Robot, samples: int = 200, seed: int = 0) -
     return tuple(int(j) for j in np.nonzero(peak >= _COMPLIANCE_SHARE * peak.max())[0])
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors: np.cross's formula without its axis handling, which made it ~40 µs a call, the
+    costliest part of the per-joint geometry below (called 8 times per joint on every factor evaluation)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _tangent_basis(u: np.ndarray) -> np.ndarray:
     """(2, 3) orthonormal vectors ⊥ unit u (deterministic)."""
     e = np.eye(3)[int(np.argmin(np.abs(u)))]
-    b1 = np.cross(u, e)
+    b1 = _cross(u, e)
     b1 /= np.linalg.norm(b1)
-    return np.stack([b1, np.cross(u, b1)])
+    return np.stack([b1, _cross(u, b1)])
 
 
 class ErrorModel:
@@ -292,18 +298,18 @@ class ErrorModel:
             s0 = float(np.linalg.norm(w0))
             u = w0 / s0
             h = float(w0 @ xi0[3:]) / s0**2                       # pitch
-            p0 = np.cross(w0, xi0[3:]) / s0**2                     # foot point of the line
+            p0 = _cross(w0, xi0[3:]) / s0**2                     # foot point of the line
             B = _tangent_basis(u)
             wt = u + d[0] * B[0] + d[1] * B[1]
             nt = float(np.linalg.norm(wt))
             uh = wt / nt
             p = p0 + d[2] * B[0] + d[3] * B[1]
-            xi = s0 * np.concatenate([uh, -np.cross(uh, p) + h * uh])
+            xi = s0 * np.concatenate([uh, -_cross(uh, p) + h * uh])
             for k in range(2):
                 du = (B[k] - uh * (uh @ B[k])) / nt
                 J[:3, k] = s0 * du
-                J[3:, k] = s0 * (-np.cross(du, p) + h * du)
-                J[3:, 2 + k] = -s0 * np.cross(uh, B[k])
+                J[3:, k] = s0 * (-_cross(du, p) + h * du)
+                J[3:, 2 + k] = -s0 * _cross(uh, B[k])
         if self.gains:
             g = 1.0 + d[-1]
             J[:, :-1] *= g
