@@ -91,7 +91,7 @@ def test_bad_declarations(tmp_path):
         parse_tool_pose_format({"format": "yaskawa"}, "dataset.yaml: tool_poses")
     with pytest.raises(DatasetError,
                        match=r"tool_poses: unknown key 'unit' \(did you mean 'units'\?\); "
-                             r"allowed keys: format, frame, units"):
+                             r"allowed keys: angles, format, frame, units"):
         parse_tool_pose_format({"unit": "mm"}, "dataset.yaml: tool_poses")
     with pytest.raises(DatasetError, match=r"tool_poses.units: expected one of \['m', 'mm'\]"):
         parse_tool_pose_format({"units": "inch"}, "dataset.yaml: tool_poses")
@@ -104,3 +104,33 @@ def test_bad_declarations(tmp_path):
     f = ToolPoseFormat("abb_quat")
     with pytest.raises(DatasetError, match=r"line 7: quaternion \(q1, q2, q3, q4\) has norm 2"):
         tool_poses_from_columns(f, np.array([[0, 0, 0, 2.0, 0, 0, 0]]), np.array([7]))
+
+
+def test_angles_in_the_wrong_unit_are_refused():
+    rng = np.random.default_rng(4)
+    T = _random_poses(rng)
+    rad = columns_from_tool_poses(ToolPoseFormat("kuka_abc", angles="rad"), T)
+    assert np.abs(rad[:, 3:]).max() <= np.pi
+    # radians read as KUKA's degrees: refused, and the message says how to declare them
+    with pytest.raises(DatasetError, match=r"samples.csv: every a b c value lies within ±π .* look like radians, "
+                                           r"but kuka_abc angles are degrees; declare tool_poses: \{angles: rad\}"):
+        tool_poses_from_columns(ToolPoseFormat("kuka_abc"), rad)
+    np.testing.assert_allclose(tool_poses_from_columns(ToolPoseFormat("kuka_abc", angles="rad"), rad), T, atol=1e-10)
+    # really degrees, all within ±3 deg: accepted once declared
+    small = np.c_[np.zeros((3, 3)), [[0.5, -2.0, 3.0], [1.0, 0.0, -3.0], [0.0, 1.0, 0.0]]]
+    with pytest.raises(DatasetError, match="look like radians"):
+        tool_poses_from_columns(ToolPoseFormat("fanuc_wpr"), small)
+    assert tool_poses_from_columns(ToolPoseFormat("fanuc_wpr", angles="deg"), small).shape == (3, 4, 4)
+    # degrees declared as radians, and a UR rotation vector in degrees
+    deg = columns_from_tool_poses(ToolPoseFormat("fanuc_wpr"), T)
+    with pytest.raises(DatasetError, match=r"line 7: w p r value -150.1 beyond ±2π with tool_poses.angles: rad"):
+        tool_poses_from_columns(ToolPoseFormat("fanuc_wpr", angles="rad"), deg, np.arange(2, 22))
+    rv = np.c_[np.zeros((2, 3)), [[0.1, 0.2, 0.3], [90.0, 0.0, 45.0]]]
+    with pytest.raises(DatasetError, match=r"line 9: rotation vector \(rx ry rz\) of length 100.6, beyond 2π: "
+                                           r"degrees\? ur_rotvec is in radians"):
+        tool_poses_from_columns(ToolPoseFormat("ur_rotvec"), rv, np.array([8, 9]))
+    with pytest.raises(DatasetError, match=r"tool_poses.angles: only the Euler-angle formats"):
+        parse_tool_pose_format({"format": "ur_rotvec", "angles": "rad"}, "dataset.yaml: tool_poses")
+    with pytest.raises(DatasetError, match=r"tool_poses.angles: expected one of \['deg', 'rad'\]"):
+        parse_tool_pose_format({"format": "kuka_abc", "angles": "grad"}, "dataset.yaml: tool_poses")
+    assert parse_tool_pose_format({"format": "kuka_abc", "angles": "rad"}, "x").angle_unit == "rad"

@@ -6,6 +6,7 @@ Declared in dataset.yaml (docs/hand-eye.md)::
       format: ur_rotvec        # quat_wxyz (default) | ur_rotvec | kuka_abc | abb_quat | fanuc_wpr
       units: mm                # m (default) | mm: of the x, y, z columns
       frame: T_base_tool       # T_base_tool (default: the tool's pose in the base frame) | T_tool_base
+      angles: deg              # kuka_abc / fanuc_wpr only: deg (their default) | rad
 
 ========== ======================== ===================================================================
 format     samples.csv columns      orientation
@@ -20,6 +21,12 @@ fanuc_wpr  x y z w p r              Fanuc: W about x, P about y, R about z, fixe
 
 ``frame: T_tool_base`` inverts every pose after the conversion. Everything inside fgcal is T_base_tool in
 metres (T_a_b maps b-points into a).
+
+Angles in the wrong unit are the commonest silent mistake with these columns, so the reader checks them
+(:func:`check_angle_units`): a UR rotation vector longer than 2π is refused (degrees?); Euler angles in
+degrees (the default of kuka_abc / fanuc_wpr) that all lie within ±π yet vary by more than
+:data:`RADIAN_LIKE_SPREAD` look like radians and are refused unless ``angles:`` is declared; declared radians
+beyond ±2π are refused (degrees?).
 """
 
 from __future__ import annotations
@@ -42,6 +49,11 @@ FORMATS: dict[str, tuple[str, ...]] = {
 }
 UNITS = {"m": 1.0, "mm": 1e-3}
 FRAMES = ("T_base_tool", "T_tool_base")
+#: the Euler-angle formats and the unit their controllers print
+EULER_FORMATS = {"kuka_abc": "deg", "fanuc_wpr": "deg"}
+ANGLE_UNITS = ("deg", "rad")
+#: Euler "degrees" all within ±π that vary this much (in the unit as read) look like radians
+RADIAN_LIKE_SPREAD = 0.3
 
 
 @dataclass(frozen=True)
@@ -51,6 +63,12 @@ class ToolPoseFormat:
     format: str = "quat_wxyz"
     units: str = "m"
     frame: str = "T_base_tool"
+    angles: str | None = None       # Euler formats: "deg" | "rad"; None: the format's own (deg), checked
+
+    @property
+    def angle_unit(self) -> str | None:
+        """The unit the Euler-angle columns are read in (None for the other formats)."""
+        return self.angles or EULER_FORMATS.get(self.format)
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -67,13 +85,52 @@ def parse_tool_pose_format(value: object, where: str) -> ToolPoseFormat:
         return ToolPoseFormat()
     if not isinstance(value, dict):
         raise DatasetError(f"{where}: expected a mapping with format, units, frame; got {value!r}")
-    validate.allowed_keys(value, ("format", "units", "frame"), where, DatasetError)
+    validate.allowed_keys(value, ("format", "units", "frame", "angles"), where, DatasetError)
     f = ToolPoseFormat(str(value.get("format", "quat_wxyz")), str(value.get("units", "m")),
-                       str(value.get("frame", "T_base_tool")))
+                       str(value.get("frame", "T_base_tool")),
+                       None if value.get("angles") is None else str(value["angles"]))
     for key, allowed in (("format", FORMATS), ("units", UNITS), ("frame", FRAMES)):
         if getattr(f, key) not in allowed:
             raise DatasetError(f"{where}.{key}: expected one of {list(allowed)}, got {getattr(f, key)!r}")
+    if f.angles is not None:
+        if f.format not in EULER_FORMATS:
+            raise DatasetError(f"{where}.angles: only the Euler-angle formats {list(EULER_FORMATS)} take an angle "
+                               f"unit; {f.format!r} has none")
+        if f.angles not in ANGLE_UNITS:
+            raise DatasetError(f"{where}.angles: expected one of {list(ANGLE_UNITS)}, got {f.angles!r}")
     return f
+
+
+def check_angle_units(f: ToolPoseFormat, angles: np.ndarray, rows: np.ndarray | None = None,
+                      where: str = "samples.csv") -> None:
+    """Refuse orientation columns whose values do not fit their unit (see the module docstring)."""
+    v = np.asarray(angles, float)
+    if not len(v):
+        return
+    cols = " ".join(FORMATS[f.format])
+
+    def line(k: int) -> str:
+        return f"line {rows[k] if rows is not None else k}"
+
+    if f.format == "ur_rotvec":
+        norm = np.linalg.norm(v, axis=1)
+        k = int(np.argmax(norm))
+        if norm[k] > 2 * np.pi + 1e-9:
+            raise DatasetError(f"{where} {line(k)}: rotation vector ({cols}) of length {norm[k]:.4g}, beyond 2π: "
+                               "degrees? ur_rotvec is in radians, as UR controllers print it")
+        return
+    if f.format not in EULER_FORMATS:
+        return
+    k = np.unravel_index(int(np.argmax(np.abs(v))), v.shape)[0]
+    if f.angle_unit == "rad" and np.abs(v).max() > 2 * np.pi + 1e-9:
+        raise DatasetError(f"{where} {line(k)}: {cols} value {v.flat[np.argmax(np.abs(v))]:.4g} beyond ±2π with "
+                           "tool_poses.angles: rad declared: degrees?")
+    spread = float((v.max(axis=0) - v.min(axis=0)).max())
+    if f.angles is None and np.abs(v).max() <= np.pi + 1e-9 and spread > RADIAN_LIKE_SPREAD:
+        raise DatasetError(f"{where}: every {cols} value lies within ±π (largest |value| {np.abs(v).max():.4g}) "
+                           f"yet they vary by up to {spread:.3g}: these look like radians, but {f.format} angles "
+                           "are degrees; declare tool_poses: {angles: rad} in dataset.yaml (or {angles: deg} if "
+                           "they really are degrees)")
 
 
 def _rx(a: np.ndarray) -> np.ndarray:
@@ -88,10 +145,10 @@ def _rz(a: np.ndarray) -> np.ndarray:
     return exp_so3(np.stack([0 * a, 0 * a, a], axis=-1))
 
 
-def rotations(fmt: str, values: np.ndarray, rows: np.ndarray | None = None, where: str = "samples.csv"
-              ) -> np.ndarray:
-    """(m, 3, 3) rotations from the orientation columns (m, k) of ``fmt``; bad quaternions raise DatasetError
-    naming the line (``rows``: line numbers)."""
+def rotations(fmt: str, values: np.ndarray, rows: np.ndarray | None = None, where: str = "samples.csv",
+              angle_unit: str = "deg") -> np.ndarray:
+    """(m, 3, 3) rotations from the orientation columns (m, k) of ``fmt`` (Euler angles in ``angle_unit``);
+    bad quaternions raise DatasetError naming the line (``rows``: line numbers)."""
     v = np.asarray(values, float)
     if fmt in ("quat_wxyz", "abb_quat"):
         norm = np.linalg.norm(v, axis=1)
@@ -104,7 +161,7 @@ def rotations(fmt: str, values: np.ndarray, rows: np.ndarray | None = None, wher
         return np.stack([matrix_from_quat_wxyz(q) for q in v])
     if fmt == "ur_rotvec":
         return exp_so3(v)
-    a = np.radians(v)
+    a = np.radians(v) if angle_unit == "deg" else v
     if fmt == "kuka_abc":
         return _rz(a[:, 0]) @ _ry(a[:, 1]) @ _rx(a[:, 2])
     if fmt == "fanuc_wpr":
@@ -117,7 +174,8 @@ def tool_poses_from_columns(f: ToolPoseFormat, values: np.ndarray, rows: np.ndar
     """(m, 4, 4) T_base_tool [m] from the (m, 3 + k) columns ``f.columns`` of samples.csv."""
     v = np.asarray(values, float)
     T = np.tile(np.eye(4), (len(v), 1, 1))
-    T[:, :3, :3] = rotations(f.format, v[:, 3:], rows, where)
+    check_angle_units(f, v[:, 3:], rows, where)
+    T[:, :3, :3] = rotations(f.format, v[:, 3:], rows, where, f.angle_unit or "deg")
     T[:, :3, 3] = v[:, :3] * UNITS[f.units]
     return inv_se3(T) if f.frame == "T_tool_base" else T
 
@@ -138,6 +196,7 @@ def columns_from_tool_poses(f: ToolPoseFormat, T_base_tool: np.ndarray) -> np.nd
         a = np.arctan2(R[:, 1, 0], R[:, 0, 0])
         b = np.arcsin(np.clip(-R[:, 2, 0], -1, 1))
         c = np.arctan2(R[:, 2, 1], R[:, 2, 2])
-        abc = np.degrees(np.stack([a, b, c], axis=1))
+        abc = np.stack([a, b, c], axis=1)
+        abc = np.degrees(abc) if f.angle_unit == "deg" else abc
         o = abc if f.format == "kuka_abc" else abc[:, ::-1]   # Fanuc: W (x), P (y), R (z)
     return np.concatenate([p, o], axis=1)
