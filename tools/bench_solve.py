@@ -8,7 +8,7 @@ scipy's trust region needs). scipy gets the analytic Jacobian of the linearised 
 dense steps up to 1000 unknowns, lsmr above); its parametrisation is x ↦ Values.retract(x) around the start.
 Each run is a separate process so that its peak memory (ru_maxrss) is its own.
 
-    .venv/bin/python tools/bench_solve.py [--sizes 70 300 1000] [--out docs/bench-solve.json]
+    .venv/bin/python tools/bench_solve.py [--sizes 70 300 1000] [--methods gtsam scipy] [--out docs/bench-solve.json]
 
 ``--demo`` times (wall and process CPU time) the default graph path on the bundled demo dataset
 (datasets/ur5-ram-sim, made by
@@ -213,6 +213,7 @@ def demo_main(args: argparse.Namespace) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[70, 300, 1000])
+    ap.add_argument("--methods", nargs="+", choices=("gtsam", "scipy"), default=["gtsam", "scipy"])
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-solve.json"))
     ap.add_argument("--demo", action="store_true", help="time the default graph path on the demo dataset")
     ap.add_argument("--repeat", type=int, default=3, help="--demo: solves of each variant")
@@ -228,7 +229,7 @@ def main() -> None:
         return
     rows = []
     for n in args.sizes:
-        for method in ("gtsam", "scipy"):
+        for method in args.methods:
             proc = subprocess.run([sys.executable, __file__, "--one", method, str(n)], capture_output=True, text=True)
             if proc.returncode != 0:
                 print(proc.stderr[-2000:], file=sys.stderr)
