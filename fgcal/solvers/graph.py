@@ -557,6 +557,21 @@ def solution(result: CalibrationResult) -> gtsam.Values:
     return noise.kept_values(result)
 
 
+def _residuals_per_image(problem: VisionProblem, L: _Layout, values: gtsam.Values
+                         ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(image name, marker ids, (k, 2) residuals [px]) of every calibration image at the solution: raw pixels,
+    before whitening / robust loss; all images in one vectorised batch (one slot per configuration)."""
+    configs = sorted({int(problem.config_of_image[i]) for i in L.images})
+    slot = {c: s for s, c in enumerate(configs)}
+    units = [ImageCorners(o.marker_ids, o.corners_px, np.ones_like(o.sigma_px)) for o in L.obs]
+    batch = CornerBatch.from_images(units, problem.marker_map.feature_points_local(),   # _state applies the scale
+                                    [slot[int(problem.config_of_image[i])] for i in L.images])
+    r, _ = reprojection_residual(_state(values, L, configs, batch.marker_ids), batch, L.setup, "none")
+    ends = np.cumsum([o.corners_px.shape[0] * o.corners_px.shape[1] for o in L.obs])
+    return [(problem.image_names[i], o.marker_ids, ri) for i, o, ri in
+            zip(L.images, L.obs, np.split(r.reshape(-1, 2), ends[:-1]), strict=True)]
+
+
 def _pose_params(T: np.ndarray) -> list[float]:
     return pose_parameters(T)   # the one definition: fgcal.kinematics.lie.pose_parameters
 
@@ -609,18 +624,8 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     if L.scale_key is not None:
         names.append("target_scale")
         vals.append(float(values.atVector(L.scale_key)[0]))
-    # residuals at the solution (raw pixels, before whitening / robust loss), one image at a time
-    per_image = []
-    per_image_rms = {}
-    corners_local = problem.marker_map.feature_points_local()   # _state applies the scale
-    for i, obs in zip(L.images, L.obs, strict=True):
-        c = int(problem.config_of_image[i])
-        unit = ImageCorners(obs.marker_ids, obs.corners_px, np.ones_like(obs.sigma_px))
-        batch = CornerBatch.from_images([unit], corners_local)
-        r, _ = reprojection_residual(_state(values, L, [c], batch.marker_ids), batch, L.setup, "none")
-        r = r.reshape(-1, 2)
-        per_image.append((problem.image_names[i], obs.marker_ids, r))
-        per_image_rms[problem.image_names[i]] = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+    per_image = _residuals_per_image(problem, L, values)
+    per_image_rms = {name: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for name, _, r in per_image}
     residuals = Residuals.from_markers(per_image)
     converged = status == "converged"
     res = CalibrationResult(
