@@ -59,6 +59,7 @@ def test_compare_cli_on_hand_eye_only_data(tmp_path, capsys):
     assert rows["SHAH + reprojection, intrinsics refined"]["family"] == "OpenCV + refinement (intrinsics refined)"
     assert "intrinsics refined: fgcal graph, intrinsics refined" in summary["verdict"]
     assert any("fgcal graph: tool poses" in n for n in summary["notes"])
+    assert any("outlier stages of `fgcal solve` (its default) left nothing out" in n for n in summary["notes"])
     assert main(["compare", str(root), "--out", str(out)]) == 1            # exists, no --force
     assert main(["compare", str(root), "--out", str(tmp_path / "r2"), "--sizes", "6,10"]) == 1
     assert "do not apply to a hand-eye-only dataset" in capsys.readouterr().err
@@ -79,3 +80,58 @@ def test_verdict_calls_a_tie_within_a_tenth_of_a_percent():
     assert " < best OpenCV" in verdict(4.59, 4.6)
     assert " > best OpenCV" in verdict(4.61, 4.6)
     assert "intrinsics refined" not in verdict(4.59, 4.6)      # no such rows: nothing claimed for them
+
+
+def _with_wrong_pose(tmp_path, image: int = 2):
+    """A hand-eye-only dataset whose calibration image ``image`` has its reported pose 40 mm off (a gross
+    pairing-type error), and the problem built from it."""
+    import fgcal
+    from fgcal.solvers.hand_eye_only import hand_eye_problem
+
+    root, truth = make_dataset(tmp_path / "ds", "eye-in-hand", m=18, seed=3)
+    lines = (root / "samples.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    cells = lines[1 + image].split(",")
+    x = header.index("x")
+    cells[x] = f"{float(cells[x]) + 0.04:.6f}"
+    lines[1 + image] = ",".join(cells)
+    (root / "samples.csv").write_text("\n".join(lines) + "\n")
+    ds = fgcal.load_dataset(root)
+    return ds, hand_eye_problem(ds)[0], truth
+
+
+def test_image_rejection_stands_only_when_it_helps_the_other_images(tmp_path):
+    from dataclasses import replace
+
+    from fgcal.solvers.hand_eye_only import image_drop_confirmation, solve_hand_eye_graph
+
+    _, p, _ = _with_wrong_pose(tmp_path)
+    confirm = image_drop_confirmation(("none", 3.0, 100, False, None, "shah"))
+    res = solve_hand_eye_graph(p, loss="none")
+
+    def without(q, i):
+        keep = np.arange(len(q.image_names)) != i
+        return replace(q, image_names=[n for n, k in zip(q.image_names, keep, strict=True) if k],
+                       T_base_tool=q.T_base_tool[keep], marker_ids=[m for m, k in zip(q.marker_ids, keep, strict=True)
+                                                                      if k],
+                       corners_px=[c for c, k in zip(q.corners_px, keep, strict=True) if k],
+                       is_calibration=q.is_calibration[keep])
+    ok, cv = confirm(p, without(p, 2), res)            # the wrong pose: leaving it out predicts the others better
+    assert ok and cv["cv_px_without_images"] < cv["cv_px_with_images"] - cv["paired_se_px"]
+    ok, cv = confirm(p, without(p, 5), res)            # a good image: no evidence to leave it out
+    assert not ok
+
+
+def test_compare_shows_the_outlier_stage_row_when_it_leaves_something_out(tmp_path):
+    from fgcal.report.hand_eye import compare_hand_eye
+
+    ds, _, _ = _with_wrong_pose(tmp_path)
+    comp = compare_hand_eye(ds, options={"loss": "none"})
+    rows = {r.name: r for r in comp.rows}
+    robust = rows["fgcal graph, outlier stages"]
+    assert robust.family == "fgcal (outlier stages)" and "graph_outlier_stages" in comp.results
+    assert any("left out img_002.png: reported tool pose" in n for n in comp.notes)
+    # the verdict is about the rows that use every image, like the OpenCV rows
+    assert "fgcal graph, outlier stages" not in comp.verdict()
+    with pytest.raises(InputError, match="do not apply to a hand-eye-only dataset"):
+        compare_hand_eye(ds, options={"estimate_joints": False})

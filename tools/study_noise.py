@@ -60,7 +60,7 @@ def ical(emit, n_splits: int = 5) -> None:
             out = {"part": "ical", "split_seed": seed}
             for est in (False, True):
                 t0 = time.perf_counter()
-                comp = compare_hand_eye(ds, refine="subpix", split_seed=seed, graph_options={"estimate_noise": est})
+                comp = compare_hand_eye(ds, refine="subpix", split_seed=seed, options={"estimate_noise": est})
                 rows = {r.name: r for r in comp.rows}
                 key = "estimated" if est else "declared"
                 out[f"graph_{key}_px"] = rows["fgcal graph"].validation_reprojection_px

@@ -17,20 +17,13 @@ def run_hand_eye(args: argparse.Namespace, ds: Any, out: Path, progress: Any) ->
 
     if args.sizes is not None or args.seed != 0:
         raise InputError("--sizes and --seed (the learning curve) do not apply to a hand-eye-only dataset")
-    try:
-        from fgcal.cli.cmd_solve import solver_keywords
-    except ImportError:          # older CLI without the shared solve options
-        keywords: dict = {}
-    else:
-        keywords = solver_keywords(args)
+    from fgcal.cli.cmd_solve import solver_keywords
+
+    keywords = solver_keywords(args)
     if getattr(args, "init", "staged") != "staged":
         raise InputError("--init nominal does not apply to a hand-eye-only dataset (the graph starts from staged)")
-    options = check_hand_eye_options(keywords)
-    graph_options = {k: v for k, v in options.items() if k in ("loss", "loss_k", "max_iterations",
-                                                                  "estimate_intrinsics", "intrinsics_prior_sigmas",
-                                                                  "estimate_noise", "tool_pose_prior")}
     comp = compare_hand_eye(ds, workers=args.workers, progress=progress, refine=getattr(args, "refine", "auto"),
-                            split_seed=args.split_seed, graph_options=graph_options)
+                            split_seed=args.split_seed, options=check_hand_eye_options(keywords))
     progress.close()
     folder = write_hand_eye_report(comp, out, force=args.force)
     if not args.quiet:

@@ -10,11 +10,13 @@ On one split (the dataset's ``split`` column or a seeded random one) and the sam
   when the graph kept the intrinsics fixed, the graph with the intrinsics refined too, next to the OpenCV closed
   forms + a refinement of the hand-eye and the intrinsics (a family of its own: the other rows keep the
   dataset's intrinsics). The verdict compares like with like; within 0.1 % is a tie.
+* when the outlier stages of ``fgcal solve`` (its default) leave images or corners out, that result too, as
+  "fgcal graph, outlier stages" outside the verdict (every other row uses the same images).
 
 Every row is scored the same way on the calibration and on the held-out validation images: reprojection through
 the reported tool poses [px] and consistency of the camera-implied tool pose with the reported one [mm, deg].
 The report folder has report.md, report.html (self-contained), data/hand_eye_methods.csv, summary.json and
-results/<staged|graph>/.
+results/<staged|graph|graph_outlier_stages>/.
 """
 
 from __future__ import annotations
@@ -35,12 +37,13 @@ from fgcal.io.atomic import writing_folder
 from fgcal.report.compare import Table
 from fgcal.solvers.hand_eye_only import (
     HandEyeProblem,
+    check_hand_eye_options,
     consistency,
     hand_eye_intrinsics_sigmas,
     hand_eye_problem,
     refine_reprojection,
     reprojection,
-    solve_hand_eye_graph,
+    solve_hand_eye_problem,
     solve_hand_eye_staged,
     validation_metrics,
 )
@@ -185,51 +188,75 @@ def _opencv_rows(p: HandEyeProblem, T_ct: np.ndarray, used: np.ndarray,
 
 
 def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int, int], None] | None = None,
-                     refine: str = "auto", split_seed: int | None = None, graph_options: dict | None = None,
+                     refine: str = "auto", split_seed: int | None = None, options: dict | None = None,
                      title: str | None = None) -> HandEyeComparison:
     """All hand-eye methods on one split of a hand-eye-only dataset (see module docstring).
 
-    ``graph_options``: keyword options of :func:`fgcal.solvers.hand_eye_only.solve_hand_eye_graph` (``loss``,
-    ``loss_k``, ``max_iterations``, ``estimate_intrinsics``, ...). The frame check runs first: a dataset
-    whose tool poses look inverted or in millimetres raises :class:`~fgcal.errors.SolveError`.
+    ``options``: the hand-eye solve options (:data:`fgcal.solvers.hand_eye_only.HAND_EYE_OPTIONS`; any other is an
+    InputError). The fgcal rows are :func:`~fgcal.solvers.hand_eye_only.solve_hand_eye_problem` on the same
+    images as the OpenCV rows (no outlier stages); when the default outlier stages of ``fgcal solve`` leave
+    something out, their result is an extra row ("fgcal graph, outlier stages") outside the verdict. The frame
+    check runs first: a dataset whose tool poses look inverted or in millimetres raises
+    :class:`~fgcal.errors.SolveError`.
     """
-    p, info = hand_eye_problem(ds, workers=workers, progress=progress, refine=refine, split_seed=split_seed)
+    opts = check_hand_eye_options(dict(options or {}))
+    p, info = hand_eye_problem(ds, workers=workers, progress=progress, refine=refine, split_seed=split_seed,
+                               pixel_sigma_px=opts.get("pixel_sigma_px"))
     info = {"dataset": str(ds.root), "n_calibration": int(p.is_calibration.sum()),
             "n_validation": int((~p.is_calibration).sum()),
             **{k: v for k, v in info.items() if isinstance(v, int | float | str)}}
     t0 = time.perf_counter()
-    st = solve_hand_eye_staged(p)
+    st = solve_hand_eye_staged(p, str(opts.get("handeye_method", "shah")), bool(opts.get("check_frames", True)))
     staged, T_ct, used = st.result, st.T_cam_target, st.used
     t1 = time.perf_counter()
-    graph = solve_hand_eye_graph(p, **(graph_options or {}))
+    same_images = {**opts, "outliers": None}
+    graph = solve_hand_eye_problem(p, "graph", same_images)
     t2 = time.perf_counter()
     also_intrinsics = not graph.metrics.get("intrinsics_estimated")
     rows = _opencv_rows(p, T_ct, used, hand_eye_intrinsics_sigmas(
-        p, True, (graph_options or {}).get("intrinsics_prior_sigmas")) if also_intrinsics else None)
+        p, True, opts.get("intrinsics_prior_sigmas")) if also_intrinsics else None)
     s = p.setup
     for name, res, secs in (("fgcal staged", staged, t1 - t0), ("fgcal graph", graph, t2 - t1)):
-        X_b, X_t = res.transforms[s.base_side], res.transforms[s.tool_side]
-        cal, val = _score(p, T_ct, used, X_b, X_t, res.camera)
-        rows.append(HandEyeRow(name, "fgcal", dict(res.transforms), cal, val, secs,
-                               "ok" if res.converged else res.status))
+        rows.append(_fgcal_row(p, T_ct, used, name, "fgcal", res, secs))
     if also_intrinsics:
         # a family of its own: compared with the OpenCV refinements that refine the intrinsics too
         t3 = time.perf_counter()
-        gk = solve_hand_eye_graph(p, **{**(graph_options or {}), "estimate_intrinsics": True})
-        X_b, X_t = gk.transforms[s.base_side], gk.transforms[s.tool_side]
-        cal, val = _score(p, T_ct, used, X_b, X_t, gk.camera)
-        rows.append(HandEyeRow("fgcal graph, intrinsics refined", "fgcal (intrinsics refined)", dict(gk.transforms),
-                               cal, val, time.perf_counter() - t3, "ok" if gk.converged else gk.status))
+        gk = solve_hand_eye_problem(p, "graph", {**same_images, "estimate_intrinsics": True})
+        rows.append(_fgcal_row(p, T_ct, used, "fgcal graph, intrinsics refined", "fgcal (intrinsics refined)", gk,
+                               time.perf_counter() - t3))
     notes = list(dict.fromkeys(staged.metrics.get("warnings", []) + graph.metrics.get("warnings", [])))
     notes.append(_tool_prior_note(graph))
+    results = {"staged": staged, "graph": graph}
+    if opts.get("outliers", True):
+        t4 = time.perf_counter()
+        robust = solve_hand_eye_problem(p, "graph", opts)
+        out = robust.metrics.get("outliers", {})
+        left_out = [f"{n}: {why}" for n, why in robust.skipped if "left out" in why]
+        if left_out:
+            rows.append(_fgcal_row(p, T_ct, used, "fgcal graph, outlier stages", "fgcal (outlier stages)", robust,
+                                   time.perf_counter() - t4))
+            results["graph_outlier_stages"] = robust
+            notes.append("the outlier stages of `fgcal solve` (its default) left out " + "; ".join(left_out)
+                         + " — row 'fgcal graph, outlier stages', outside the verdict (the other rows use every "
+                         "image)")
+        else:
+            notes.append("the outlier stages of `fgcal solve` (its default) left nothing out"
+                         + (f" ({out['images_kept_after_cv']} image rejection(s) undone by cross-validation)"
+                            if out.get("images_kept_after_cv") else "") + ": it returns the 'fgcal graph' row")
     if graph.metrics.get("intrinsics_estimated"):
         notes.append("the fgcal graph refined the intrinsics (its rows use its own camera); all other rows use "
                      "the dataset's")
     for name, why in p.skipped:
         notes.append(f"skipped {name}: {why}")
-    comp = HandEyeComparison(title or f"fgcal compare (hand-eye only): {ds.root.name}", s.name, rows,
-                             {"staged": staged, "graph": graph}, info, notes)
-    return comp
+    return HandEyeComparison(title or f"fgcal compare (hand-eye only): {ds.root.name}", s.name, rows, results, info,
+                             notes)
+
+
+def _fgcal_row(p: HandEyeProblem, T_ct: np.ndarray, used: np.ndarray, name: str, family: str,
+               res: CalibrationResult, seconds: float) -> HandEyeRow:
+    s = p.setup
+    cal, val = _score(p, T_ct, used, res.transforms[s.base_side], res.transforms[s.tool_side], res.camera)
+    return HandEyeRow(name, family, dict(res.transforms), cal, val, seconds, "ok" if res.converged else res.status)
 
 
 def _tool_prior_note(graph: CalibrationResult) -> str:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import gtsam
@@ -606,6 +607,79 @@ def check_hand_eye_options(options: dict) -> dict:
     return {k: v for k, v in options.items() if k in HAND_EYE_OPTIONS}
 
 
+def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> CalibrationResult:
+    """One hand-eye-only method on a built problem with checked options (:func:`check_hand_eye_options`): what
+    ``fgcal solve`` returns and what every fgcal row of ``fgcal compare`` is. The graph runs inside the outlier
+    stages (``opts["outliers"]``, default on; None / False: none), whose image rejections stand only when
+    leaving the images out predicts the other calibration images better (:func:`image_drop_confirmation`)."""
+    from fgcal.solvers.outliers import OutlierOptions, solve_hand_eye_robust
+
+    he_method = str(opts.get("handeye_method", "shah"))
+    check = bool(opts.get("check_frames", True))
+    if method == "staged":
+        if opts.get("estimate_noise"):
+            raise InputError("estimate_noise applies to the hand-eye graph only, not to method 'staged'")
+        if opts.get("tool_pose_prior") == "cv":
+            raise InputError("tool_pose_prior='cv' applies to the hand-eye graph only, not to method 'staged'")
+        return solve_hand_eye_staged(p, he_method, check).result
+    if method != "graph":
+        raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
+    settings = (opts.get("loss", "huber"), opts.get("loss_k", 3.0), opts.get("max_iterations", 100),
+                opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
+
+    def graph(q: HandEyeProblem) -> CalibrationResult:
+        return solve_hand_eye_graph(q, *settings, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+    outliers = opts.get("outliers", OutlierOptions())
+    if not outliers:
+        return graph(p)
+    return solve_hand_eye_robust(p, graph, lambda q: solve_hand_eye_staged(q, he_method, False).result,
+                                 consistency, outliers, image_drop_confirmation(settings))
+
+
+def image_drop_confirmation(settings: tuple, k: int = 5) -> Callable:
+    """``confirm(q_keep, q_drop, result) -> (bool, cv numbers)`` for
+    :func:`fgcal.solvers.outliers.solve_hand_eye_robust`: True when leaving the rejected images out predicts the
+    *other* calibration images better.
+
+    Grouped k-fold CV over the calibration images of ``q_drop`` (each image its own group): every fold is solved
+    on the other images with and without the rejected ones (graph with the result's tool-pose sigma, ``settings``
+    = loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, handeye_method), and each
+    left-out image is scored by its reprojection RMS through its reported tool pose. The rejection stands only
+    when the mean score without the images is lower by more than one paired standard error (the rule of
+    :func:`fgcal.solvers.hand_eye_cv.one_standard_error`, "keep" being the default). A wrong reported pose bends
+    the hand-eye for every image; an image that only shows where the camera model is poor does not.
+    """
+    from fgcal.solvers.hand_eye_cv import one_standard_error
+    from fgcal.solvers.model_selection import grouped_kfold
+
+    def confirm(q_keep: HandEyeProblem, q_drop: HandEyeProblem, result: CalibrationResult) -> tuple[bool, dict]:
+        sig_m, sig_r = result.options.get("tool_sigma_m"), result.options.get("tool_sigma_rad")
+        cal = [i for i in q_drop.indices(calibration=True) if len(q_drop.marker_ids[i])]
+        if len(cal) < 4:
+            log.info("hand-eye outliers: %d calibration images are too few to cross-validate the image "
+                     "rejections; they stand", len(cal))
+            return True, {}
+        names = np.array(q_drop.image_names)
+        scores = np.full((2, len(cal)), np.nan)
+        for sp in grouped_kfold(np.arange(len(cal)), min(k, len(cal)), 0):
+            held = set(names[np.asarray(cal)[sp.validation]])
+            for row, q in enumerate((q_keep, q_drop)):
+                mask = q.is_calibration & ~np.isin(q.image_names, list(held))
+                r = solve_hand_eye_graph(replace(q, is_calibration=mask, tool_sigma_m=sig_m, tool_sigma_rad=sig_r),
+                                         *settings, False, False, "declared")
+                s = q.setup
+                for j in np.asarray(cal)[sp.validation]:
+                    n = list(q.image_names).index(names[j])
+                    scores[row, cal.index(j)] = reprojection(q, r.transforms[s.base_side], r.transforms[s.tool_side],
+                                                             [n], r.camera).rms()
+        best, chosen, mean, se = one_standard_error(scores)
+        log.info("hand-eye outliers: CV of the image rejections: with them %.3f px, without %.3f px (paired SE "
+                 "%.3f) -> %s", mean[0], mean[1], se[1 - best], "left out" if chosen == 1 else "kept")
+        return chosen == 1, {"cv_px_with_images": float(mean[0]), "cv_px_without_images": float(mean[1]),
+                             "paired_se_px": float(se[1 - best])}
+    return confirm
+
+
 def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progress=None, refine: str = "auto",
                            split_seed: int | None = None, **options) -> CalibrationResult:
     """Hand-eye only (robot-reported tool poses, no joints), either setup, scored on held-out images.
@@ -627,25 +701,7 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
     t0 = time.perf_counter()
     p, info = hand_eye_problem(ds, workers=workers, progress=progress, refine=refine, split_seed=split_seed,
                                pixel_sigma_px=opts.get("pixel_sigma_px"))
-    he_method = str(opts.get("handeye_method", "shah"))
-    check = bool(opts.get("check_frames", True))
-    if method == "staged":
-        if opts.get("estimate_noise"):
-            raise InputError("estimate_noise applies to the hand-eye graph only, not to method 'staged'")
-        if opts.get("tool_pose_prior") == "cv":
-            raise InputError("tool_pose_prior='cv' applies to the hand-eye graph only, not to method 'staged'")
-        result = solve_hand_eye_staged(p, he_method, check).result
-    else:
-        from fgcal.solvers.outliers import OutlierOptions, solve_hand_eye_robust
-
-        def graph(q: HandEyeProblem) -> CalibrationResult:
-            return solve_hand_eye_graph(q, opts.get("loss", "huber"), opts.get("loss_k", 3.0),
-                                        opts.get("max_iterations", 100), opts.get("estimate_intrinsics"),
-                                        opts.get("intrinsics_prior_sigmas"), he_method, check,
-                                        opts.get("estimate_noise"), opts.get("tool_pose_prior"))
-        outliers = opts.get("outliers", OutlierOptions())     # None / False: no outlier stages
-        result = solve_hand_eye_robust(p, graph, lambda q: solve_hand_eye_staged(q, he_method, False).result,
-                                       consistency, outliers) if outliers else graph(p)
+    result = solve_hand_eye_problem(p, method, opts)
     result.metrics.update(info)
     result.metrics["n_images_skipped"] = len(result.skipped)
     result.timings["wall_total"] = time.perf_counter() - t0

@@ -19,7 +19,7 @@ its reason, into ``result.skipped`` and ``result.metrics["outliers"]``.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -78,9 +78,17 @@ class Rejections:
     markers: int
     skipped: list[tuple[str, str]]
     images: int = 0          # whole images left out (hand-eye only: a reported tool pose the camera contradicts)
+    #: hand-eye only: the images left out, as (name, T_base_tool, ids, corners, is_calibration), to put back
+    dropped: list[tuple] = field(default_factory=list)
+    images_kept: int = 0     # image rejections undone: leaving them out did not predict the others better (CV)
+    image_cv: dict = field(default_factory=dict)     # the numbers of that check [px]
 
     def to_dict(self) -> dict:
         out = {"corners_dropped": dict(self.corners), "markers_dropped": int(self.markers)}
+        if self.images_kept:
+            out["images_kept_after_cv"] = int(self.images_kept)
+        if self.image_cv:
+            out["image_rejection_cv"] = dict(self.image_cv)
         return {**out, "images_dropped": int(self.images)} if self.images else out
 
     def total(self) -> int:
@@ -234,7 +242,9 @@ def _keep_points(p, bad: dict[int, np.ndarray]):  # noqa: ANN001, ANN202 - HandE
     return replace(p, marker_ids=ids, corners_px=corners)
 
 
-def _drop_images(p, drop: np.ndarray):  # noqa: ANN001, ANN202 - HandEyeProblem
+def _drop_images(p, drop: np.ndarray, rej: Rejections):  # noqa: ANN001, ANN202 - HandEyeProblem
+    rej.dropped += [(p.image_names[i], p.T_base_tool[i], p.marker_ids[i], p.corners_px[i], bool(p.is_calibration[i]))
+                    for i in np.flatnonzero(drop)]
     idx = np.flatnonzero(~drop)
     return replace(p, image_names=[p.image_names[i] for i in idx], T_base_tool=p.T_base_tool[idx],
                    marker_ids=[p.marker_ids[i] for i in idx], corners_px=[p.corners_px[i] for i in idx],
@@ -280,10 +290,39 @@ def _gate_tool_poses(p, X_b: np.ndarray, X_t: np.ndarray, consistency, k: float,
     for i, a, b in zip(used[bad], dp[bad], dr[bad], strict=True):
         rej.skipped.append((p.image_names[i], f"reported tool pose {a:.2f} mm / {b:.3f} deg from the camera's "
                                               f"(beyond {tp:.2f} mm / {tr:.3f} deg, {stage}) left out"))
-    return _drop_images(p, drop)
+    return _drop_images(p, drop, rej)
 
 
-def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions):  # noqa: ANN001, ANN201
+def _restore_images(p, dropped: list[tuple]):  # noqa: ANN001, ANN202 - HandEyeProblem
+    """``p`` with the images of ``Rejections.dropped`` put back (at the end)."""
+    if not dropped:
+        return p
+    names, T, ids, corners, cal = zip(*dropped, strict=True)
+    return replace(p, image_names=list(p.image_names) + list(names),
+                   T_base_tool=np.concatenate([p.T_base_tool, np.stack(T)]),
+                   marker_ids=list(p.marker_ids) + list(ids), corners_px=list(p.corners_px) + list(corners),
+                   is_calibration=np.concatenate([p.is_calibration, np.array(cal, bool)]))
+
+
+def _confirm_image_drops(q, result, solve, confirm, rej: Rejections):  # noqa: ANN001, ANN202
+    """Undo the image rejections unless ``confirm(with the images, without them, result)`` (-> (bool, numbers))
+    says leaving them out predicts the other calibration images better; returns (problem, result)."""
+    if not rej.images or confirm is None:
+        return q, result
+    q_keep = _restore_images(q, rej.dropped)
+    confirmed, rej.image_cv = confirm(q_keep, q, result)
+    if confirmed:
+        return q, result
+    names = {d[0] for d in rej.dropped}
+    rej.skipped = [(n, why) for n, why in rej.skipped if not (n in names and why.startswith("reported tool pose"))]
+    rej.images_kept, rej.images, rej.dropped = rej.images, 0, []
+    log.info("hand-eye outliers: %d image rejection(s) undone: leaving them out did not predict the other "
+             "calibration images better (cross-validation)", rej.images_kept)
+    return q_keep, solve(q_keep)
+
+
+def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  # noqa: ANN001, ANN201
+                          confirm=None):  # noqa: ANN001
     """The hand-eye-only graph ``solve(problem) -> CalibrationResult`` with outlier stages around it.
 
     ``staged(problem)``: the staged (PnP + AX = ZB) result without the frame check; ``consistency``:
@@ -295,6 +334,10 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions): 
     2. refit: after the robust solve, images beyond ``refit_k`` robust sigmas of its tool-pose consistency, then
        corners beyond ``refit_k`` robust sigmas of the remaining images' residuals are left out, and it is solved
        again.
+
+    3. ``confirm(problem with the left-out images, problem without them, result) -> (bool, dict)`` (optional): whole
+       images stay out only when it says so (the hand-eye path: leaving them out must predict the other
+       calibration images better in cross-validation); otherwise they are put back and it is solved again.
 
     Corners are left out one by one (each marker corner becomes a point feature); everything left out is in
     ``result.skipped`` with its reason and counted in ``result.metrics["outliers"]``.
@@ -329,6 +372,7 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions): 
         q = _gate_points(q, r, opts.refit_k * robust_sigma(r.norm[still]), "refit", rej)
         if rej.total() > n_before:
             result = solve(q)
+    q, result = _confirm_image_drops(q, result, solve, confirm, rej)
     return _as_markers(result, original, rej, opts)
 
 
