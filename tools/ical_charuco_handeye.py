@@ -132,6 +132,9 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
             out.append({"split_seed": seed, "n_calibration": comp.info["n_calibration"],
                         "n_validation": comp.info["n_validation"],
                         "graph_px": rows["fgcal graph"].validation_reprojection_px,
+                        # fgcal solve's default (outlier stages): its own row only when they left something out
+                        "solve_px": rows.get("fgcal graph, outlier stages", rows["fgcal graph"]
+                                             ).validation_reprojection_px,
                         "cv_sigma": cv_table.get("chosen_sigma", float("nan")),
                         "cv_mean_px": cv_table.get("mean_px", []),
                         "guess_px": guess.metrics["validation"]["reprojection_rms_px"],
@@ -170,8 +173,9 @@ def main(argv: list[str] | None = None) -> int:
         print("| split seed | cal / val | fgcal graph (default: CV prior, chosen σ) [px] | graph, 1 mm / 1 mrad "
               "prior [px] | fgcal staged [px] | best closed form [px] | best closed form + refinement [px] | "
               "graph, intrinsics refined [px] | same, tool poses held (1e-5 prior) [px] | best closed form + "
-              "refinement, intrinsics refined [px] | ΔP graph / 1 mm prior / best refined [mm] | s |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+              "refinement, intrinsics refined [px] | ΔP graph / 1 mm prior / best refined [mm] | fgcal solve "
+              "default (outlier stages) [px] | s |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in rows:
             print(f"| {r['split_seed']} | {r['n_calibration']} / {r['n_validation']} | {r['graph_px']:.3f} "
                   f"({r['cv_sigma']:.0e}) | {r['guess_px']:.3f} | {r['staged_px']:.3f} | "
@@ -179,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['best_refined_px']:.3f} | {r['graph_intrinsics_px']:.3f} | "
                   f"{r['graph_held_intrinsics_px']:.3f} | "
                   f"{r['best_refined_intrinsics_px']:.3f} | {r['graph_dP_mm']:.2f} / {r['guess_dP_mm']:.2f} / "
-                  f"{r['best_refined_dP_mm']:.2f} | {r['seconds']:.0f} |")
+                  f"{r['best_refined_dP_mm']:.2f} | {r['solve_px']:.3f} | {r['seconds']:.0f} |")
         for r in rows:
             print(f"split {r['split_seed']}: {r['verdict']}; CV mean px per σ: "
                   f"{', '.join(f'{v:.3f}' for v in r['cv_mean_px'])}")
