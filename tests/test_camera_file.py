@@ -110,3 +110,22 @@ def test_missing_file_and_unknown_format(tmp_path):
         load_camera_file(tmp_path / "nope.yaml")
     with pytest.raises(CameraFileError, match=r"format must be one of \('opencv', 'ros'\)"):
         camera_file_text(CAM, "kalibr")
+
+
+def test_opencv_filestorage_xml(tmp_path):
+    """OpenCV's calibration sample writes XML by default; it was refused as 'expected a mapping'."""
+    cv2 = pytest.importorskip("cv2")
+    fs = cv2.FileStorage(str(tmp_path / "cam.xml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 1280)
+    fs.write("image_height", 720)
+    fs.write("camera_matrix", CAM.K)
+    fs.write("distortion_coefficients", CAM.dist.reshape(5, 1))
+    fs.release()
+    assert _same(load_camera_file(tmp_path / "cam.xml"), CAM)
+    text = (tmp_path / "cam.xml").read_text()
+    (tmp_path / "broken.xml").write_text(text.replace("</opencv_storage>", ""))
+    with pytest.raises(CameraFileError, match="broken.xml: not a readable OpenCV FileStorage XML file"):
+        load_camera_file(tmp_path / "broken.xml")
+    (tmp_path / "nosize.xml").write_text(text.replace("image_width", "imagewidth"))
+    with pytest.raises(CameraFileError, match="nosize.xml: missing key 'image_width'"):
+        load_camera_file(tmp_path / "nosize.xml")

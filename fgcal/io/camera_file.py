@@ -1,5 +1,8 @@
 """Camera intrinsics files: OpenCV FileStorage YAML (as ``calibrateCamera`` users save it) and ROS camera_info YAML.
 
+OpenCV FileStorage XML (``<?xml ...><opencv_storage>``, what OpenCV's calibration sample writes by default) is
+read too, with the same keys, through ``cv2.FileStorage``.
+
 Both hold a pinhole matrix and OpenCV's distortion vector ``[k1, k2, p1, p2, k3]`` (ROS ``plumb_bob`` has the
 same order), which is fgcal's :class:`~fgcal.vision.camera.Camera`::
 
@@ -59,8 +62,40 @@ class CameraFileError(FgcalError):
     """A camera intrinsics file is missing, unreadable, invalid, or uses a model fgcal does not support."""
 
 
+def _parse_xml(text: str, path: Path) -> dict:
+    """An OpenCV FileStorage XML file (OpenCV's calibration sample writes these) -> the mapping of the YAML form."""
+    import cv2
+
+    try:
+        fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+        ok = fs.isOpened()
+    except (cv2.error, SystemError) as exc:   # the binding wraps a parse error into a SystemError
+        cause = exc.__cause__ or exc
+        raise CameraFileError(f"{path}: not a readable OpenCV FileStorage XML file "
+                              f"({str(cause).strip().splitlines()[-1][:200]})") from None
+    if not ok:
+        raise CameraFileError(f"{path}: not a readable OpenCV FileStorage XML file")
+    data: dict[str, Any] = {}
+    for key in fs.root().keys():
+        node = fs.getNode(key)
+        if node.isInt():
+            data[key] = int(node.real())
+        elif node.isReal():
+            data[key] = float(node.real())
+        elif node.isString():
+            data[key] = node.string()
+        elif node.isMap() and node.mat() is not None:
+            m = np.asarray(node.mat(), float)
+            data[key] = {"rows": int(m.shape[0]), "cols": int(m.shape[1]) if m.ndim > 1 else 1,
+                         "data": m.ravel().tolist()}
+    fs.release()
+    return data
+
+
 def _parse(path: Path) -> dict:
     text = validate.read_text(path, CameraFileError, what="camera file")
+    if text.lstrip().startswith(("<?xml", "<opencv_storage")):
+        return _parse_xml(text, path)
     text = re.sub(r"^%YAML[: ]\d\.\d\s*\n", "", text)           # OpenCV's non-standard directive
     text = text.replace("!!opencv-matrix", "")                   # and its matrix tag
     data = parse_yaml(text, path, CameraFileError)              # size, nesting, alias and integer limits
@@ -116,7 +151,7 @@ def _size(data: dict, path: Path) -> tuple[int, int]:
 
 
 def load_camera_file(path: str | Path) -> Camera:
-    """Read an OpenCV FileStorage or ROS camera_info YAML file into a :class:`Camera`."""
+    """Read an OpenCV FileStorage (YAML or XML) or ROS camera_info YAML file into a :class:`Camera`."""
     path = Path(path)
     data = _parse(path)
     for key in _MODEL_KEYS:
