@@ -19,7 +19,8 @@ Renderer (:func:`render_board`):
 True corner pixels are ``cv2.projectPoints`` of the board corners (ChArUco: ``getChessboardCorners()``).
 
 Datasets (``make``): (a) eye-in-hand 9x6 chessboard fixed in the cell, joints; (b) eye-to-hand 7x5 ChArUco on
-the tool, joints; (c) hand-eye only, eye-in-hand 9x7 ChArUco, KUKA ``x y z a b c`` [mm, deg] tool poses.
+the tool, joints; (c) hand-eye only, eye-in-hand 9x7 ChArUco, KUKA ``x y z a b c`` [mm, deg] tool poses;
+(d) hand-eye only, eye-to-hand 9x6 chessboard on the tool, UR rotation vectors of T_tool_base [m, rad].
 ``evaluate`` scores a ``fgcal solve`` result folder against this script's truth; ``detect`` scores fgcal's
 detector on the images against the true projections. Numbers: docs/independent-renders.md.
 
@@ -127,7 +128,8 @@ class Board:
         else:   # numpy chessboard, top-left square black (docs/targets.md)
             i = (np.arange(w) - m) // p
             j = (np.arange(h) - m) // p
-            inside = (i[None, :] >= 0) & (i[None, :] < self.squares_x) & (j[:, None] >= 0) & (j[:, None] < self.squares_y)
+            inside = ((i[None, :] >= 0) & (i[None, :] < self.squares_x)
+                      & (j[:, None] >= 0) & (j[:, None] < self.squares_y))
             img = np.where(inside & ((i[None, :] + j[:, None]) % 2 == 0), 0, 255).astype(np.uint8)
         return img.astype(np.float32) / 255.0
 
@@ -335,6 +337,11 @@ def scenarios(jpeg: int | None = None) -> dict[str, Scenario]:
     T_tool_cam = make_T(rodrigues([0.02, -0.03, 0.015]), [0.012, 0.063, 0.047])
     T_tool_board = make_T(rodrigues([np.pi, 0, 0]) @ rodrigues([0.03, -0.02, 0.12]), [0.0, 0.0, 0.0])
     T_tool_board[:3, 3] = np.array([0.004, -0.006, 0.021]) - T_tool_board[:3, :3] @ ch75.outline().mean(axis=0)
+    # hand-eye-only sets: a camera rolled by ~90 deg and a board turned on the flange (a transpose or
+    # axis-order mistake anywhere shows as degrees, not hundredths)
+    T_tool_cam_rolled = make_T(rodrigues([0.1, -0.2, 1.5]), [-0.03, 0.07, 0.05])
+    T_tool_chess = make_T(rodrigues([np.pi, 0, 0]) @ rodrigues([0.05, 0.08, -0.9]), [0.0, 0.0, 0.0])
+    T_tool_chess[:3, 3] = np.array([0.01, 0.02, 0.03]) - T_tool_chess[:3, :3] @ chess.outline().mean(axis=0)
     return {
         "a": Scenario("indep-a-eih-chessboard", "eye-in-hand", chess, q_eih, (0.25, 0.2, 0.2, 0.25, 0.25, 1.2),
                       T_tool_cam, _centred(chess, [0.05, -0.04, 0.25], 0.62), min_corners=40, whole_board=True,
@@ -343,8 +350,12 @@ def scenarios(jpeg: int | None = None) -> dict[str, Scenario]:
                       (0.4, 0.3, 0.3, 0.4, 0.4, 1.2), T_tool_board, _centred(ch75, [0.12, -0.18, 0.3], 0.8),
                       look=Look(blur_sigma_px=0.9, noise_sigma=2.5, jpeg_quality=jpeg or 92)),
         "c": Scenario("indep-c-handeye-kuka", "eye-in-hand", ch97, q_eih, (0.35, 0.25, 0.25, 0.4, 0.4, 1.4),
-                      T_tool_cam, _centred(ch97, [-0.04, 0.06, -0.2], 0.6), samples="kuka_abc",
+                      T_tool_cam_rolled, _centred(ch97, [-0.04, 0.06, -0.2], 0.6), samples="kuka_abc",
                       look=Look(blur_sigma_px=1.0, gamma=0.7, jpeg_quality=jpeg)),
+        "d": Scenario("indep-d-handeye-eth-chessboard-urrotvec", "eye-to-hand", chess,
+                      (0.0, -1.2, 1.8, -0.6, 1.57, 0.0), (0.4, 0.3, 0.3, 0.4, 0.4, 1.4), T_tool_chess,
+                      _centred(chess, [0.1, 0.15, -0.35], 0.85), samples="ur_rotvec_T_tool_base", min_corners=40,
+                      whole_board=True, max_view_deg=55.0, look=Look(gradient=0.6, vignetting=0.4, jpeg_quality=jpeg)),
     }
 
 
@@ -427,14 +438,20 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
     if sc.samples == "joints":
         header += [f"q{j + 1}" for j in range(6)]
         rows = [[names[k], k, split[k], *map(repr, map(float, readings[k]))] for k in range(len(Q))]
-    else:   # robot-reported tool poses: the actual tool pose + small noise, KUKA x y z [mm] a b c [deg]
-        header += ["x", "y", "z", "a", "b", "c"]
+    else:   # robot-reported tool poses: the actual tool pose + small noise
+        kuka = sc.samples == "kuka_abc"    # KUKA x y z [mm] a b c [deg], else UR x y z [m] rx ry rz of T_tool_base
+        header += ["x", "y", "z", "a", "b", "c"] if kuka else ["x", "y", "z", "rx", "ry", "rz"]
         rep = []
         for k, T in enumerate(T_tool_true):
-            R = rodrigues(rng.normal(0, tool_sigma[1], 3)) @ T[:3, :3]
-            p = T[:3, 3] + rng.normal(0, tool_sigma[0], 3)
-            rep.append(make_T(R, p))
-            rows.append([names[k], k, split[k], *(repr(float(x * 1e3)) for x in p), *map(repr, kuka_abc_deg(R))])
+            Tr = make_T(rodrigues(rng.normal(0, tool_sigma[1], 3)) @ T[:3, :3],
+                        T[:3, 3] + rng.normal(0, tool_sigma[0], 3))
+            rep.append(Tr)
+            if kuka:
+                vals = [*(float(x * 1e3) for x in Tr[:3, 3]), *kuka_abc_deg(Tr[:3, :3])]
+            else:
+                Ti = inv_T(Tr)
+                vals = [*(float(x) for x in Ti[:3, 3]), *(float(x) for x in cv2.Rodrigues(Ti[:3, :3])[0].ravel())]
+            rows.append([names[k], k, split[k], *map(repr, vals)])
         T_tool_reported = np.array(rep)
     with open(out / "samples.csv", "w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
@@ -453,7 +470,8 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
         truth["robot"] = robot_to_mapping(actual)
         truth["joints"] = [[float(x) for x in q] for q in Q]
     else:
-        ds["tool_poses"] = {"format": "kuka_abc", "units": "mm", "frame": "T_base_tool"}
+        ds["tool_poses"] = ({"format": "kuka_abc", "units": "mm", "frame": "T_base_tool"} if sc.samples == "kuka_abc"
+                            else {"format": "ur_rotvec", "units": "m", "frame": "T_tool_base"})
     (out / "dataset.yaml").write_text(yaml.safe_dump(ds, sort_keys=False))
     (out / "truth.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
     extra = {"T_tool_reported": T_tool_reported} if sc.samples != "joints" else {}
@@ -574,7 +592,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     mk = sub.add_parser("make", help="render the datasets")
     mk.add_argument("--out", type=Path, required=True)
-    mk.add_argument("--which", nargs="+", default=["a", "b", "c"], choices=["a", "b", "c"])
+    mk.add_argument("--which", nargs="+", default=["a", "b", "c", "d"], choices=["a", "b", "c", "d"])
     mk.add_argument("--n-cal", type=int, default=40)
     mk.add_argument("--n-val", type=int, default=15)
     mk.add_argument("--seed", type=int, default=0)
