@@ -432,6 +432,5 @@ def test_a_huge_twist_is_refused_before_any_arithmetic(tmp_path):
     path.write_text(yaml.safe_dump(data))
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
-        with pytest.raises(RobotFileError, match=r"ur5\.yaml: joints\[1\]: joint 'shoulder_lift': twist numbers "
-                                                 r"must be within ±1e\+06"):
+        with pytest.raises(RobotFileError, match=r"ur5\.yaml: joints\[1\]\.twist: numbers must be within ±1e\+06"):
             load_robot(path)

@@ -70,6 +70,8 @@ ROBOT_KEYS = ("format", "name", "source", "joints", "home", "dh", "mdh", "base",
               "tool_link", "mass_model", "compliance", "calibration")
 #: the keys of one ``joints:`` entry
 JOINT_KEYS = ("name", "type", "twist", "limits")
+#: largest magnitude of a twist number in a file (‖ω‖ is ~1 for a revolute joint, v = −ω × p is metres)
+MAX_TWIST = 1e6
 
 
 def _attach_calibration(robot: Robot, data: dict, where: str) -> Robot:
@@ -236,6 +238,9 @@ def _parse_joints(value: Any, where: str) -> tuple[Joint, ...]:
         if "twist" not in row:
             raise RobotFileError(f"{w}: missing key 'twist' (6 numbers [ω, v] in the base frame at q = 0)")
         twist = as_float_array(row["twist"], (6,), f"{w}.twist", RobotFileError)
+        if np.abs(twist).max() > MAX_TWIST:   # before any arithmetic: 1e300 overflows the joint's norms
+            raise RobotFileError(f"{w}.twist: numbers must be within ±{MAX_TWIST:g} (ω [rad per joint unit], v [m]), "
+                                 f"got {validate.show(twist.tolist())}")
         jtype = _parse_type(row, w)
         limits = _parse_limits(row["limits"], f"{w}.limits") if "limits" in row else _DEFAULT_LIMITS
         try:

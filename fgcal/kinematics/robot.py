@@ -28,8 +28,6 @@ from fgcal.kinematics.gravity import MassModel, gravity_torque
 from fgcal.kinematics.lie import check_transform, exp_se3, inv_se3, log_se3
 
 JOINT_TYPES = ("revolute", "prismatic")
-#: largest magnitude of a twist component (‖ω‖ is ~1 for a revolute joint, v = −ω × p is metres from the base)
-MAX_TWIST = 1e6
 
 
 @dataclass(frozen=True)
@@ -47,9 +45,6 @@ class Joint:
             raise InputError(f"joint {self.name!r}: twist must have 6 numbers [ω, v], got shape {twist.shape}")
         if not np.all(np.isfinite(twist)):
             raise InputError(f"joint {self.name!r}: twist has NaN or inf: {twist.tolist()}")
-        if np.abs(twist).max() > MAX_TWIST:   # before any arithmetic: 1e300 would overflow the norms below
-            raise InputError(f"joint {self.name!r}: twist numbers must be within ±{MAX_TWIST:g} (ω [rad per joint "
-                             f"unit], v [m]), got {twist.tolist()}")
         if self.type not in JOINT_TYPES:
             raise InputError(f"joint {self.name!r}: type must be one of {JOINT_TYPES}, got {self.type!r}")
         if self.type == "revolute" and np.linalg.norm(twist[:3]) < 1e-9:
