@@ -241,6 +241,9 @@ def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult
 def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int = 8) -> CalibrationResult:
     """The joint kinematic graph with corner and encoder sigmas estimated.
 
+    The graph solves of a round start LM from the previous round's final solution, and only the returned
+    result's covariance is computed (:mod:`fgcal.solvers.rounds`; docs/joint-graph.md "Speed").
+
     Args:
         problem: the :class:`fgcal.solvers.problem.VisionProblem`; graph_options: its GraphOptions.
         solve: ``solve(graph_options) -> result`` (one graph solve, e.g. with the outlier gate around it).
