@@ -61,9 +61,12 @@ def observe(mm, T_ct: np.ndarray, rng: np.random.Generator, sigma_px: float) -> 
 
 def make_dataset(root: Path, setup: str = "eye-in-hand", m: int = 24, seed: int = 0, split: bool = True,
                  poses: str = "T_base_tool", sigma_px: float = 0.2, tool_noise_m: float = 2e-4,
-                 yaml_extra: dict | None = None, write_setup: str | None = None) -> tuple[Path, dict]:
+                 yaml_extra: dict | None = None, write_setup: str | None = None,
+                 declare_tool_sigma: bool = True) -> tuple[Path, dict]:
     """Write a corner-level hand-eye-only dataset; returns (root, truth by transform name).
 
+    The tool-pose noise it adds (2e-4 rad, ``tool_noise_m``) is declared in dataset.yaml unless
+    ``declare_tool_sigma=False`` (then the graph chooses the prior by cross-validation).
     ``poses="T_tool_base"`` writes the inverted tool poses (a frame mistake); ``write_setup`` writes another
     setup into dataset.yaml than the one simulated.
     """
@@ -88,6 +91,8 @@ def make_dataset(root: Path, setup: str = "eye-in-hand", m: int = 24, seed: int 
     samples = Samples(np.array(names), np.arange(m), sp, None, T_report, None, np.arange(m) + 2)
     meta = {"name": "he-only", "setup": write_setup or setup, "camera": CAMERA.to_dict(),
             "target": marker_map_to_dict(mm), "noise": {"pixel_sigma": sigma_px}, **(yaml_extra or {})}
+    if declare_tool_sigma:
+        meta["noise"] = {**meta["noise"], "tool_sigma_m": max(tool_noise_m, 1e-6), "tool_sigma_rad": 2e-4}
     write_dataset_files(root, meta, samples)
     return root, s.named(X_base, X_tool)
 
