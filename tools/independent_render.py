@@ -20,7 +20,8 @@ True corner pixels are ``cv2.projectPoints`` of the board corners (ChArUco: ``ge
 
 Datasets (``make``): (a) eye-in-hand 9x6 chessboard fixed in the cell, joints; (b) eye-to-hand 7x5 ChArUco on
 the tool, joints; (c) hand-eye only, eye-in-hand 9x7 ChArUco, KUKA ``x y z a b c`` [mm, deg] tool poses;
-(d) hand-eye only, eye-to-hand 9x6 chessboard on the tool, UR rotation vectors of T_tool_base [m, rad].
+(d) hand-eye only, eye-to-hand 9x6 chessboard on the tool, UR rotation vectors of T_tool_base [m, rad];
+(e) hand-eye only, eye-in-hand 5x4 ArUco grid (marker features), fgcal's default x y z qw qx qy qz [m].
 ``evaluate`` scores a ``fgcal solve`` result folder against this script's truth; ``detect`` scores fgcal's
 detector on the images against the true projections. Numbers: docs/independent-renders.md.
 
@@ -99,13 +100,14 @@ def yaml_pose(d: dict) -> np.ndarray:
 class Board:
     """A printed board: its texture, the texture's scale and the true saddle corners in the board frame."""
 
-    kind: str                 # "chessboard" | "charuco"
-    squares_x: int
-    squares_y: int
-    square_length: float      # [m]
+    kind: str                 # "chessboard" | "charuco" | "aruco-grid"
+    squares_x: int            # aruco-grid: markers_x
+    squares_y: int            # aruco-grid: markers_y
+    square_length: float      # [m]; aruco-grid: the marker side
     marker_length: float = 0.0
     dictionary: str = "DICT_5X5_100"
-    px_per_square: int = 160  # texture resolution
+    px_per_square: int = 160  # texture resolution (aruco-grid: per marker side)
+    separation: float = 0.0   # aruco-grid: gap between markers [m] (an integer number of texture pixels)
 
     @property
     def margin_px(self) -> int:
@@ -119,11 +121,24 @@ class Board:
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         return cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_length, self.marker_length, d)
 
+    def cv_grid(self) -> cv2.aruco.GridBoard:
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        return cv2.aruco.GridBoard((self.squares_x, self.squares_y), self.square_length, self.separation, d,
+                                   np.arange(self.squares_x * self.squares_y, dtype=np.int32))
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        g = self.separation
+        return (self.squares_x * self.square_length + (self.squares_x - 1) * g,
+                self.squares_y * self.square_length + (self.squares_y - 1) * g)
+
     def texture(self) -> np.ndarray:
         """float32 reflectance image (0 black .. 1 white) of the board with its margin."""
         p, m = self.px_per_square, self.margin_px
-        w, h = self.squares_x * p + 2 * m, self.squares_y * p + 2 * m
-        if self.kind == "charuco":
+        w, h = (int(round(v * self.px_per_m)) + 2 * m for v in self.size_m)
+        if self.kind == "aruco-grid":
+            img = self.cv_grid().generateImage((w, h), marginSize=m, borderBits=1)
+        elif self.kind == "charuco":
             img = self.cv_board().generateImage((w, h), marginSize=m, borderBits=1)
         else:   # numpy chessboard, top-left square black (docs/targets.md)
             i = (np.arange(w) - m) // p
@@ -134,7 +149,10 @@ class Board:
         return img.astype(np.float32) / 255.0
 
     def corners(self) -> np.ndarray:
-        """(N, 3) true inner corners in the board frame [m], id = row * (squares_x - 1) + column."""
+        """(N, 3) true inner corners in the board frame [m], id = row * (squares_x - 1) + column;
+        aruco-grid: (4 M, 3) the marker corners, marker by marker in OpenCV order (``getObjPoints()``)."""
+        if self.kind == "aruco-grid":
+            return np.asarray(self.cv_grid().getObjPoints(), float).reshape(-1, 3)
         if self.kind == "charuco":
             return np.asarray(self.cv_board().getChessboardCorners(), float).reshape(-1, 3)
         s = self.square_length
@@ -142,11 +160,15 @@ class Board:
         return np.column_stack([gx.ravel() * s, gy.ravel() * s, np.zeros(gx.size)])
 
     def outline(self) -> np.ndarray:
-        """(4, 3) outer corners of the squares (without margin) [m]."""
-        w, h = self.squares_x * self.square_length, self.squares_y * self.square_length
+        """(4, 3) outer corners of the squares / markers (without margin) [m]."""
+        w, h = self.size_m
         return np.array([[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0]], float)
 
     def target_yaml(self) -> dict:
+        if self.kind == "aruco-grid":
+            return {"type": "aruco-grid", "markers_x": self.squares_x, "markers_y": self.squares_y,
+                    "marker_length": self.square_length, "marker_separation": self.separation,
+                    "dictionary": self.dictionary, "first_id": 0}
         if self.kind == "charuco":
             return {"type": "charuco", "squares_x": self.squares_x, "squares_y": self.squares_y,
                     "square_length": self.square_length, "marker_length": self.marker_length,
@@ -333,6 +355,7 @@ def scenarios(jpeg: int | None = None) -> dict[str, Scenario]:
     chess = Board("chessboard", 9, 6, 0.04)
     ch75 = Board("charuco", 7, 5, 0.04, 0.03, "DICT_5X5_100")
     ch97 = Board("charuco", 9, 7, 0.04, 0.03, "DICT_5X5_100")
+    grid = Board("aruco-grid", 5, 4, 0.04, 0.0, "DICT_4X4_50", separation=0.01)
     q_eih = (0.0, -1.6, 1.6, -1.6, -1.57, 0.0)
     T_tool_cam = make_T(rodrigues([0.02, -0.03, 0.015]), [0.012, 0.063, 0.047])
     T_tool_board = make_T(rodrigues([np.pi, 0, 0]) @ rodrigues([0.03, -0.02, 0.12]), [0.0, 0.0, 0.0])
@@ -356,6 +379,9 @@ def scenarios(jpeg: int | None = None) -> dict[str, Scenario]:
                       (0.0, -1.2, 1.8, -0.6, 1.57, 0.0), (0.4, 0.3, 0.3, 0.4, 0.4, 1.4), T_tool_chess,
                       _centred(chess, [0.1, 0.15, -0.35], 0.85), samples="ur_rotvec_T_tool_base", min_corners=40,
                       whole_board=True, max_view_deg=55.0, look=Look(gradient=0.6, vignetting=0.4, jpeg_quality=jpeg)),
+        "e": Scenario("indep-e-handeye-eih-grid-quat", "eye-in-hand", grid, q_eih, (0.35, 0.25, 0.25, 0.4, 0.4, 1.4),
+                      T_tool_cam_rolled, _centred(grid, [0.08, 0.02, 0.4], 0.65), samples="quat_wxyz", min_corners=32,
+                      look=Look(blur_sigma_px=0.7, noise_sigma=1.5, jpeg_quality=jpeg)),
     }
 
 
@@ -393,9 +419,34 @@ def kuka_abc_deg(R: np.ndarray) -> tuple[float, float, float]:
     return float(np.degrees(a)), float(np.degrees(b)), float(np.degrees(c))
 
 
+def quat_wxyz(R: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (from the axis-angle of cv2.Rodrigues)."""
+    rv = cv2.Rodrigues(np.asarray(R, float))[0].ravel()
+    ang = float(np.linalg.norm(rv))
+    axis = rv / ang if ang > 0 else np.zeros(3)
+    q = np.r_[np.cos(ang / 2), np.sin(ang / 2) * axis]
+    return tuple(float(x) for x in (q if q[0] >= 0 else -q))
+
+
+def intrinsics_poses(cam: Cam, board: Board, rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Board poses for an intrinsics calibration: 0.35-0.75 m, tilted up to ~45°, whole board in view."""
+    out = []
+    while len(out) < n:
+        z = rng.uniform(0.35, 0.75)
+        T = _centred(board, rng.normal(0, 0.4, 3) * [1, 1, 0.5], z)
+        T[:2, 3] += rng.uniform(-0.3, 0.3, 2) * z * [1, 0.6]
+        if view_angle_deg(T, board) < 50 and visible(cam, T, board.outline(), border=10).all() \
+                and _in_fov(cam, T, board.outline()):
+            out.append(T)
+    return out
+
+
 def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joint_sigma: float = 5e-5,
-                 tool_sigma: tuple[float, float] = (5e-5, 5e-5)) -> dict:
-    """Render one dataset folder ``out`` and return a summary; the per-image truth goes to ``out``.truth.npz."""
+                 tool_sigma: tuple[float, float] = (5e-5, 5e-5), calibration_images: int = 0) -> dict:
+    """Render one dataset folder ``out`` and return a summary; the per-image truth goes to ``out``.truth.npz.
+
+    ``calibration_images`` > 0: also a calibration/ folder of ChArUco images and no ``camera:`` (fgcal then
+    calibrates the intrinsics itself)."""
     import fgcal
     from fgcal.io.robot_file import robot_to_mapping
     from fgcal.sim.robots import perturb_robot
@@ -432,6 +483,14 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
         img = render_board(cam, b, tex, T, rng, sc.look)
         params = [cv2.IMWRITE_JPEG_QUALITY, 100] if ext == "jpg" else []   # already JPEG-degraded once
         cv2.imwrite(str(out / "images" / names[k]), img, params)
+    calib_board = None
+    if calibration_images:
+        calib_board = Board("charuco", 7, 5, 0.04, 0.03, "DICT_5X5_100")
+        (out / "calibration").mkdir()
+        ctex = calib_board.texture()
+        for k, T in enumerate(intrinsics_poses(cam, calib_board, rng, calibration_images)):
+            cv2.imwrite(str(out / "calibration" / f"charuco_{k:03d}.png"), render_board(cam, calib_board, ctex, T, rng,
+                                                                                          sc.look))
     readings = Q + rng.normal(0, joint_sigma, Q.shape)
     T_tool_true = actual.fk(Q)
     rows, header = [], ["image", "pose_id", "split"]
@@ -440,7 +499,9 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
         rows = [[names[k], k, split[k], *map(repr, map(float, readings[k]))] for k in range(len(Q))]
     else:   # robot-reported tool poses: the actual tool pose + small noise
         kuka = sc.samples == "kuka_abc"    # KUKA x y z [mm] a b c [deg], else UR x y z [m] rx ry rz of T_tool_base
-        header += ["x", "y", "z", "a", "b", "c"] if kuka else ["x", "y", "z", "rx", "ry", "rz"]
+        quat = sc.samples == "quat_wxyz"   # or fgcal's default columns x y z [m] qw qx qy qz
+        header += (["x", "y", "z", "a", "b", "c"] if kuka else ["x", "y", "z", "qw", "qx", "qy", "qz"] if quat
+                   else ["x", "y", "z", "rx", "ry", "rz"])
         rep = []
         for k, T in enumerate(T_tool_true):
             Tr = make_T(rodrigues(rng.normal(0, tool_sigma[1], 3)) @ T[:3, :3],
@@ -448,6 +509,8 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
             rep.append(Tr)
             if kuka:
                 vals = [*(float(x * 1e3) for x in Tr[:3, 3]), *kuka_abc_deg(Tr[:3, :3])]
+            elif quat:
+                vals = [*(float(x) for x in Tr[:3, 3]), *quat_wxyz(Tr[:3, :3])]
             else:
                 Ti = inv_T(Tr)
                 vals = [*(float(x) for x in Ti[:3, 3]), *(float(x) for x in cv2.Rodrigues(Ti[:3, :3])[0].ravel())]
@@ -463,6 +526,9 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
           "source": "tools/independent_render.py (OpenCV/numpy renderer, not fgcal's)",
           "camera": cam.to_yaml(), "target": b.target_yaml(),
           "noise": {"pixel_sigma": 0.1}}
+    if calib_board is not None:
+        del ds["camera"]
+        ds["calibration_board"] = {k: v for k, v in calib_board.target_yaml().items() if k != "type"}
     truth = {tool_key: mat_yaml(sc.T_tool_side), base_key: mat_yaml(T_base_side), "camera": cam.to_yaml()}
     if sc.samples == "joints":
         ds["robot"] = os.path.relpath(robot_path, out)
@@ -470,8 +536,10 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
         truth["robot"] = robot_to_mapping(actual)
         truth["joints"] = [[float(x) for x in q] for q in Q]
     else:
-        ds["tool_poses"] = ({"format": "kuka_abc", "units": "mm", "frame": "T_base_tool"} if sc.samples == "kuka_abc"
-                            else {"format": "ur_rotvec", "units": "m", "frame": "T_tool_base"})
+        if sc.samples == "kuka_abc":
+            ds["tool_poses"] = {"format": "kuka_abc", "units": "mm", "frame": "T_base_tool"}
+        elif sc.samples != "quat_wxyz":     # quat_wxyz in metres of T_base_tool: the default, undeclared
+            ds["tool_poses"] = {"format": "ur_rotvec", "units": "m", "frame": "T_tool_base"}
     (out / "dataset.yaml").write_text(yaml.safe_dump(ds, sort_keys=False))
     (out / "truth.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
     extra = {"T_tool_reported": T_tool_reported} if sc.samples != "joints" else {}
@@ -488,6 +556,9 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
 def _board_of(target: dict) -> Board:
     t = dict(target)
     kind = t.pop("type")
+    if kind == "aruco-grid":
+        return Board(kind, t["markers_x"], t["markers_y"], t["marker_length"], 0.0, t["dictionary"],
+                     separation=t["marker_separation"])
     return Board(kind, t["squares_x"], t["squares_y"], t["square_length"], t.get("marker_length", 0.0),
                  t.get("dictionary", "DICT_5X5_100"))
 
@@ -506,24 +577,39 @@ def score_detection(dataset: Path) -> dict:
     ds, truth, z = _load(dataset)
     spec = board_spec_from_dict(ds["target"])
     board, cam = _board_of(ds["target"]), CAMERA
+    markers = spec.features == "markers"
+    if markers:   # the ArUco path of fgcal solve: detect_images with the target's default refinement
+        from fgcal.vision.camera import Camera
+        from fgcal.vision.detect import DetectorSettings, detect_images, resolve_refine
+
+        settings = DetectorSettings(spec.dictionary, resolve_refine(spec, "auto"))
+        det = detect_images([dataset / "images" / str(n) for n in z["names"]], spec.dictionary, settings=settings,
+                            camera=Camera.from_dict(ds["camera"]))
     errs, found, vis_total, wrong, missed_images, reasons = [], 0, 0, 0, 0, {}
-    for name, T in zip(z["names"], z["T_cam_board"], strict=True):
-        img = cv2.imread(str(dataset / "images" / str(name)), cv2.IMREAD_GRAYSCALE)
-        ids, cc, why = detect_board_corners(img, spec)
+    for k, (name, T) in enumerate(zip(z["names"], z["T_cam_board"], strict=True)):
         true_px = cam.project(T, board.corners())
         vis = visible(cam, T, board.corners())
+        if markers:   # one feature = 4 corners; visible = all 4 visible
+            vis = vis.reshape(-1, 4).all(axis=1)
+            mid, mc = det.for_image(k)
+            ids, cc, why = mid, mc, det.skipped.get(k)
+            true_px = true_px.reshape(-1, 4, 2)
+        else:
+            img = cv2.imread(str(dataset / "images" / str(name)), cv2.IMREAD_GRAYSCALE)
+            ids, cc, why = detect_board_corners(img, spec)
         vis_total += int(vis.sum())
         if why:
             missed_images += 1
             reasons[why] = reasons.get(why, 0) + 1
             continue
         found += len(ids)
-        e = cc.reshape(-1, 2) - true_px[ids]
+        e = cc.reshape(-1, 2) - true_px[ids].reshape(-1, 2)
         bad = np.linalg.norm(e, axis=1) > 2.0          # a wrong id or a wrong orientation, not noise
         wrong += int(bad.sum())
         errs.append(e[~bad])
     e = np.concatenate(errs) if errs else np.zeros((0, 2))
     return {"images": len(z["names"]), "images_without_detection": missed_images, "reasons": reasons,
+            "features": "markers (4 corners each)" if markers else "saddle corners",
             "corners_visible": vis_total, "corners_found": found, "corners_wrong_gt_2px": wrong,
             "rms_px_per_axis": float(np.sqrt((e ** 2).mean())) if len(e) else None,
             "mean_px": [float(v) for v in e.mean(axis=0)] if len(e) else None,
@@ -531,11 +617,13 @@ def score_detection(dataset: Path) -> dict:
             "max_px": float(np.linalg.norm(e, axis=1).max()) if len(e) else None}
 
 
-def _chain_errors(T_pred: np.ndarray, T_true: np.ndarray, board: Board, cam: Cam) -> dict:
-    """Camera pose in the board frame: position [mm], rotation [deg]; true corners reprojected [px]."""
+def _chain_errors(T_pred: np.ndarray, T_true: np.ndarray, board: Board, cam: Cam, cam_est: Cam | None = None) -> dict:
+    """Camera pose in the board frame: position [mm], rotation [deg]; the board corners where the calibration
+    predicts them (predicted pose, estimated camera) vs. where they are (true pose, true camera) [px]."""
+    cam_est = cam_est or cam
     pe = np.array([pose_error(inv_T(a), inv_T(b)) for a, b in zip(T_pred, T_true, strict=True)])
-    px = np.array([np.linalg.norm(cam.project(a, board.corners()) - cam.project(b, board.corners()), axis=1).mean()
-                   for a, b in zip(T_pred, T_true, strict=True)])
+    px = np.array([np.linalg.norm(cam_est.project(a, board.corners()) - cam.project(b, board.corners()),
+                                  axis=1).mean() for a, b in zip(T_pred, T_true, strict=True)])
     return {"dP_mean_mm": float(pe[:, 0].mean()), "dP_max_mm": float(pe[:, 0].max()),
             "dR_mean_deg": float(pe[:, 1].mean()), "reproj_mean_px": float(px.mean())}
 
@@ -554,6 +642,7 @@ def score_result(dataset: Path, result: Path, n_workspace: int = 200) -> dict:
         dp, dr = pose_error(tr[k], yaml_pose(truth[k]))
         out[f"{k}_err_mm"], out[f"{k}_err_deg"] = dp, dr
     val = z["split"] == "validation"
+    cam_est = _cam(cal["camera"])
 
     def chain(T_base_tool: np.ndarray) -> np.ndarray:
         if eih:
@@ -562,7 +651,8 @@ def score_result(dataset: Path, result: Path, n_workspace: int = 200) -> dict:
 
     if "robot" in ds:
         robot = fgcal.load_robot(result / "robot.yaml")
-        out["validation"] = _chain_errors(chain(robot.fk(z["readings"][val])), z["T_cam_board"][val], board, CAMERA)
+        out["validation"] = _chain_errors(chain(robot.fk(z["readings"][val])), z["T_cam_board"][val], board, CAMERA,
+                                          cam_est)
         # kinematic recovery, gauge-free: the whole chain at random configurations of the working range with
         # exact joints, calibrated vs actual robot (hand-eye: each its own)
         actual = fgcal.load_robot(truth["robot"])
@@ -570,15 +660,38 @@ def score_result(dataset: Path, result: Path, n_workspace: int = 200) -> dict:
         lo, hi = z["Q_true"].min(axis=0), z["Q_true"].max(axis=0)
         Qw = lo + rng.uniform(0, 1, (n_workspace, 6)) * (hi - lo)
         T_true = np.array([T_cam_board_of_truth(eih, T, truth) for T in actual.fk(Qw)])
-        out["workspace"] = _chain_errors(chain(robot.fk(Qw)), T_true, board, CAMERA)
+        out["workspace"] = _chain_errors(chain(robot.fk(Qw)), T_true, board, CAMERA, cam_est)
         nominal = fgcal.load_robot(dataset / ds["robot"])
         Tn = np.array([T_cam_board_of_truth(eih, T, truth) for T in nominal.fk(Qw)])
         out["workspace_nominal_true_handeye"] = _chain_errors(Tn, T_true, board, CAMERA)
     else:
-        out["validation"] = _chain_errors(chain(z["T_tool_reported"][val]), z["T_cam_board"][val], board, CAMERA)
+        out["validation"] = _chain_errors(chain(z["T_tool_reported"][val]), z["T_cam_board"][val], board, CAMERA,
+                                          cam_est)
+    if "camera" not in ds:        # fgcal calibrated the intrinsics from calibration/
+        out["intrinsics"] = intrinsics_errors(cal["camera"], truth["camera"])
     out["fgcal_metrics_validation"] = {k: v for k, v in (cal.get("metrics", {}).get("validation") or {}).items()
                                        if isinstance(v, int | float)}
     return out
+
+
+def _cam(d: dict) -> Cam:
+    return Cam(int(d["width"]), int(d["height"]), np.array([[d["fx"], 0, d["cx"]], [0, d["fy"], d["cy"]],
+                                                           [0, 0, 1.0]]), np.asarray(d["dist"], float))
+
+
+def intrinsics_errors(est: dict, true: dict) -> dict:
+    """fx, fy, cx, cy differences [px] and the largest pixel displacement over the image between the two
+    cameras for the same rays (the true camera's pixels, through the estimate) [px]."""
+    ce, ct = _cam(est), _cam(true)
+    gx, gy = np.meshgrid(np.linspace(0, ct.width - 1, 33), np.linspace(0, ct.height - 1, 19))
+    px = np.column_stack([gx.ravel(), gy.ravel()]).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    rays = cv2.undistortPoints(px, ct.K, ct.dist, None, None, None, crit).reshape(-1, 2)
+    back = ce.project(np.eye(4), np.column_stack([rays, np.ones(len(rays))]))
+    d = np.linalg.norm(back - px.reshape(-1, 2), axis=1)
+    return {**{f"{k}_err_px": float(est[k] - true[k]) for k in ("fx", "fy", "cx", "cy")},
+            "dist_est": [float(x) for x in est["dist"]], "pixel_displacement_max_px": float(d.max()),
+            "pixel_displacement_mean_px": float(d.mean())}
 
 
 def T_cam_board_of_truth(eih: bool, T_base_tool: np.ndarray, truth: dict) -> np.ndarray:
@@ -592,11 +705,13 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     mk = sub.add_parser("make", help="render the datasets")
     mk.add_argument("--out", type=Path, required=True)
-    mk.add_argument("--which", nargs="+", default=["a", "b", "c", "d"], choices=["a", "b", "c", "d"])
+    mk.add_argument("--which", nargs="+", default=["a", "b", "c", "d", "e"], choices=["a", "b", "c", "d", "e"])
     mk.add_argument("--n-cal", type=int, default=40)
     mk.add_argument("--n-val", type=int, default=15)
     mk.add_argument("--seed", type=int, default=0)
     mk.add_argument("--jpeg", type=int, default=None, help="JPEG quality for every dataset (default: b only, 92)")
+    mk.add_argument("--calibration-images", type=int, default=0,
+                    help="also render N ChArUco intrinsics images into calibration/ and omit camera:")
     de = sub.add_parser("detect", help="score fgcal's detector against the truth")
     de.add_argument("dataset", type=Path)
     ev = sub.add_parser("evaluate", help="score a fgcal solve result folder against the truth")
@@ -609,7 +724,8 @@ def main(argv: list[str] | None = None) -> int:
             out = a.out / w
             if out.exists():
                 raise SystemExit(f"{out} exists")
-            print(json.dumps(make_dataset(scs[w], out, a.n_cal, a.n_val, a.seed + ord(w))))
+            print(json.dumps(make_dataset(scs[w], out, a.n_cal, a.n_val, a.seed + ord(w),
+                                          calibration_images=a.calibration_images)))
     elif a.cmd == "detect":
         print(json.dumps(score_detection(a.dataset), indent=1))
     else:
