@@ -112,7 +112,8 @@ def test_hand_eye_graph_at_20_percent_outliers_within_1_5x_of_clean(tmp_path, wh
     """Mean over 3 seeds of the hand-eye position error vs truth: the default outlier stages at 20 % gross
     outliers stay within 1.5x of the clean solve; the graph without them does not."""
     import fgcal
-    from fgcal.solvers.hand_eye_only import consistency, hand_eye_problem, solve_hand_eye_graph, solve_hand_eye_staged
+    from fgcal.solvers.hand_eye_frames import consistency
+    from fgcal.solvers.hand_eye_only import hand_eye_problem, solve_hand_eye_graph, solve_hand_eye_staged
     from fgcal.solvers.outliers import OutlierOptions, solve_hand_eye_robust
     from tests.test_handeye_only import make_dataset
 

@@ -35,10 +35,10 @@ import numpy as np
 from fgcal.errors import FgcalError, SolveError
 from fgcal.io.atomic import writing_folder
 from fgcal.report.compare import Table
+from fgcal.solvers.hand_eye_frames import consistency
 from fgcal.solvers.hand_eye_only import (
     HandEyeProblem,
     check_hand_eye_options,
-    consistency,
     hand_eye_intrinsics_sigmas,
     hand_eye_problem,
     refine_reprojection,

@@ -12,9 +12,9 @@ Both are scored on the validation images (the dataset's ``split`` column, or a s
 not enter the solve: held-out reprojection with the *reported* tool poses [px], and the consistency of the
 camera-implied tool pose (eq. 36) with the reported one [mm, deg].
 
-Before a result is returned the frames are checked (:func:`frame_check`): when the hand-eye consistency is poor
-and the inverted tool poses (T_tool_base), the other setup or millimetres fit clearly better, a
-:class:`~fgcal.errors.SolveError` says which one fits instead of returning a silently wrong hand-eye.
+Before a result is returned the frames are checked (:mod:`fgcal.solvers.hand_eye_frames`): when the hand-eye
+consistency is poor and the inverted tool poses (T_tool_base), the other setup or millimetres fit clearly
+better, a :class:`~fgcal.errors.SolveError` says which one fits instead of returning a silently wrong hand-eye.
 """
 
 from __future__ import annotations
@@ -31,9 +31,10 @@ from fgcal.errors import InputError, SolveError
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_vector
 from fgcal.factors.tool_pose import tool_pose_residual
 from fgcal.kinematics.lie import inv_se3, log_so3
-from fgcal.kinematics.setup import SETUPS, Setup, get_setup
+from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.solvers import noise
 from fgcal.solvers.hand_eye_cv import check_tool_pose_prior, select_tool_prior
+from fgcal.solvers.hand_eye_frames import check_frames_or_raise, consistency
 from fgcal.solvers.handeye import handeye_for_setup
 from fgcal.solvers.lm import levenberg_marquardt
 from fgcal.solvers.result import CalibrationResult, Residuals
@@ -42,14 +43,6 @@ from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MarkerMap
 
 log = logging.getLogger(__name__)
-
-#: a hand-eye consistency this poor (mean over the poses) means the frames are wrong, not the data noisy
-POOR_POSITION_MM = 5.0
-POOR_ROTATION_DEG = 0.5
-#: hopeless even without a better alternative: refuse to return a result (override: check_frames=False)
-HOPELESS_POSITION_MM = 50.0
-HOPELESS_ROTATION_DEG = 5.0
-
 
 @dataclass
 class HandEyeProblem:
@@ -89,123 +82,7 @@ class HandEyeProblem:
 
 
 # ---------------------------------------------------------------------------------------------------------
-# consistency, frame check, validation
-
-def consistency(setup: Setup, T_base_tool: np.ndarray, T_cam_target: np.ndarray, T_base_side: np.ndarray,
-                T_tool_side: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per pose: (position [mm], angle [deg]) between the reported tool pose and the one the camera implies."""
-    T_cam = setup.T_base_tool(T_cam_target, T_base_side, T_tool_side)
-    d = inv_se3(T_base_tool) @ T_cam
-    return (1e3 * np.linalg.norm(T_cam[:, :3, 3] - T_base_tool[:, :3, 3], axis=1),
-            np.degrees(np.linalg.norm(log_so3(d[:, :3, :3]), axis=1)))
-
-
-def _other(setup: Setup) -> Setup:
-    """The other camera setup."""
-    return next(s for s in SETUPS.values() if s is not setup)
-
-
-def _hypotheses(setup: Setup, T: np.ndarray) -> dict[str, tuple[Setup, np.ndarray]]:
-    other = _other(setup)
-    mm = T.copy()
-    mm[:, :3, 3] *= 1e-3
-    return {"as given": (setup, T), "inverted": (setup, inv_se3(T)), "other setup": (other, T),
-            "millimetres": (setup, mm), "inverted millimetres": (setup, inv_se3(mm))}
-
-
-@dataclass(frozen=True)
-class FrameCheck:
-    """Hand-eye consistency of the tool poses as given and of the usual frame mistakes (:func:`frame_check`).
-
-    Attributes:
-        hypotheses: per hypothesis ``{"position_mean_mm", "rotation_mean_deg"}`` (and ``"error"`` when its
-            hand-eye could not be solved: then both are inf).
-        best: the best-fitting hypothesis; poor: the poses as given fit worse than the poor thresholds.
-        scores: per hypothesis ``position / POOR_POSITION_MM + rotation / POOR_ROTATION_DEG`` [-] (what
-            "best" and "clearly better" compare).
-    """
-
-    hypotheses: dict[str, dict]
-    best: str
-    poor: bool
-    scores: dict[str, float]
-
-    def to_dict(self) -> dict:
-        """As results store it (``metrics["frame_check"]``): the hypotheses by name, ``best`` and ``poor``."""
-        return {**self.hypotheses, "best": self.best, "poor": self.poor}
-
-
-def frame_check(setup: Setup, T_base_tool: np.ndarray, T_cam_target: np.ndarray, method: str = "shah"
-                ) -> FrameCheck:
-    """Hand-eye consistency of the poses as given and of the usual frame mistakes.
-
-    Tries: as given; inverted (T_tool_base); the other setup; translations in millimetres; inverted and in
-    millimetres. Inverted poses and the other setup are not always distinguishable from the poses alone
-    (eye-in-hand with inverted poses is the same equation as eye-to-hand with the poses as given).
-    The consistency of a hypothesis is measured in metres after its conversion.
-    """
-    out: dict = {}
-    for name, (s, T) in _hypotheses(setup, T_base_tool).items():
-        try:
-            # the alternatives by their closed form only (fast; conservative: refining would only lower them)
-            U, V, _ = handeye_for_setup(s, T, T_cam_target, method, check_motion=False, refine=name == "as given")
-            dp, dr = consistency(s, T, T_cam_target, U, V)
-            out[name] = {"position_mean_mm": float(dp.mean()), "rotation_mean_deg": float(dr.mean())}
-        except (SolveError, np.linalg.LinAlgError) as exc:
-            out[name] = {"position_mean_mm": float("inf"), "rotation_mean_deg": float("inf"), "error": str(exc)}
-
-    scores = {h: v["position_mean_mm"] / POOR_POSITION_MM + v["rotation_mean_deg"] / POOR_ROTATION_DEG
-              for h, v in out.items()}
-    g = out["as given"]
-    return FrameCheck(out, min(scores, key=scores.__getitem__),
-                      bool(g["position_mean_mm"] > POOR_POSITION_MM or g["rotation_mean_deg"] > POOR_ROTATION_DEG),
-                      scores)
-
-
-def _frame_message(setup: Setup, fc: FrameCheck) -> str | None:
-    """The one-line diagnosis when the frames look wrong (None when the poses fit as given)."""
-    g, best = fc.hypotheses["as given"], fc.best
-    got = f"{g['position_mean_mm']:.1f} mm / {g['rotation_mean_deg']:.2f} deg"
-    if not fc.poor:
-        return None
-    b = fc.hypotheses[best]
-    fits = f"{b['position_mean_mm']:.2f} mm / {b['rotation_mean_deg']:.3f} deg"
-    other = _other(setup).name
-    clearly = best != "as given" and fc.scores[best] * 3 < fc.scores["as given"]
-    if clearly and best in ("inverted", "other setup"):
-        return (f"hand-eye consistency {got} with the tool poses as given; inverted they fit ({fits}): the tool "
-                f"poses look like T_tool_base, not T_base_tool (or the dataset's setup is wrong: with poses "
-                f"as given the data fit setup: {other} — the two are the same equation); declare tool_poses: "
-                f"{{frame: T_tool_base}} or setup: {other} in dataset.yaml")
-    if clearly and "millimetres" in best:
-        inv = best.startswith("inverted")
-        return (f"hand-eye consistency {got} with the tool poses as given; {'inverted and ' if inv else ''}read as "
-                f"millimetres they fit ({fits}): the tool positions look like millimetres, not metres"
-                f"{' (and the poses like T_tool_base)' if inv else ''}; declare tool_poses: {{units: mm"
-                f"{', frame: T_tool_base' if inv else ''}}} in dataset.yaml")
-    if g["position_mean_mm"] > HOPELESS_POSITION_MM or g["rotation_mean_deg"] > HOPELESS_ROTATION_DEG:
-        return (f"hand-eye consistency {got}: the tool poses and the camera disagree, and neither inverted "
-                f"poses, the other setup nor millimetres fit better (best: {best}, {fits}); check the "
-                f"image/pose pairing, the target geometry and the intrinsics (check_frames=False to solve anyway)")
-    return None
-
-
-def _check_frames(p: HandEyeProblem, T_bt: np.ndarray, T_ct: np.ndarray, method: str, enforce: bool,
-                  warnings: list[str]) -> dict:
-    """The frame check (raises when ``enforce`` and the frames look wrong, else warns); its dict for results."""
-    fc = frame_check(p.setup, T_bt, T_ct, method)
-    msg = _frame_message(p.setup, fc)
-    if msg is not None:
-        if enforce:
-            raise SolveError(f"hand-eye ({p.setup.name}): {msg}")
-        warnings.append(f"frame check (not enforced): {msg}")
-        log.warning("hand-eye frame check: %s", msg)
-    elif fc.poor:
-        g = fc.hypotheses["as given"]
-        warnings.append(f"hand-eye consistency is poor ({g['position_mean_mm']:.1f} mm / "
-                        f"{g['rotation_mean_deg']:.2f} deg) but no frame fix fits better")
-    return fc.to_dict()
-
+# validation
 
 def reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray, images: np.ndarray,
                  camera: Camera | None = None, marker_map: MarkerMap | None = None) -> Residuals:
@@ -279,7 +156,7 @@ def _staged_core(p: HandEyeProblem, method: str, check_frames: bool, warnings: l
     if len(used) < 3:
         raise SolveError(f"hand-eye: only {len(used)} calibration images gave a target pose; need at least 3")
     T_bt = p.T_base_tool[used]
-    fc = _check_frames(p, T_bt, T_ct, method, check_frames, warnings)
+    fc = check_frames_or_raise(p.setup, T_bt, T_ct, method, check_frames, warnings)
     X_b, X_t, stats = handeye_for_setup(p.setup, T_bt, T_ct, method)
     return X_b, X_t, stats, T_ct, used, residuals, skipped, fc
 
