@@ -21,7 +21,9 @@ True corner pixels are ``cv2.projectPoints`` of the board corners (ChArUco: ``ge
 Datasets (``make``): (a) eye-in-hand 9x6 chessboard fixed in the cell, joints; (b) eye-to-hand 7x5 ChArUco on
 the tool, joints; (c) hand-eye only, eye-in-hand 9x7 ChArUco, KUKA ``x y z a b c`` [mm, deg] tool poses;
 (d) hand-eye only, eye-to-hand 9x6 chessboard on the tool, UR rotation vectors of T_tool_base [m, rad];
-(e) hand-eye only, eye-in-hand 5x4 ArUco grid (marker features), fgcal's default x y z qw qx qy qz [m].
+(e) hand-eye only, eye-in-hand 5x4 ArUco grid (marker features), fgcal's default x y z qw qx qy qz [m];
+(f) eye-to-hand, the same grid printed flat but declared as a ``marker-map`` (the paper's target type; target
+frame = marker 0's: centre, z out of the print), joints.
 ``evaluate`` scores a ``fgcal solve`` result folder against this script's truth; ``detect`` scores fgcal's
 detector on the images against the true projections. Numbers: docs/independent-renders.md.
 
@@ -343,6 +345,7 @@ class Scenario:
     whole_board: bool = False
     max_view_deg: float = 60.0
     look: Look = Look()
+    as_marker_map: bool = False    # aruco-grid printed, declared as a marker-map (target frame = marker 0's)
 
 
 def _centred(board: Board, rvec, depth: float) -> np.ndarray:
@@ -356,6 +359,8 @@ def scenarios(jpeg: int | None = None) -> dict[str, Scenario]:
     ch75 = Board("charuco", 7, 5, 0.04, 0.03, "DICT_5X5_100")
     ch97 = Board("charuco", 9, 7, 0.04, 0.03, "DICT_5X5_100")
     grid = Board("aruco-grid", 5, 4, 0.04, 0.0, "DICT_4X4_50", separation=0.01)
+    T_tool_grid = make_T(rodrigues([np.pi, 0, 0]) @ rodrigues([-0.04, 0.03, 0.5]), [0.0, 0.0, 0.0])
+    T_tool_grid[:3, 3] = np.array([-0.01, 0.005, 0.025]) - T_tool_grid[:3, :3] @ grid.outline().mean(axis=0)
     q_eih = (0.0, -1.6, 1.6, -1.6, -1.57, 0.0)
     T_tool_cam = make_T(rodrigues([0.02, -0.03, 0.015]), [0.012, 0.063, 0.047])
     T_tool_board = make_T(rodrigues([np.pi, 0, 0]) @ rodrigues([0.03, -0.02, 0.12]), [0.0, 0.0, 0.0])
@@ -379,6 +384,9 @@ def scenarios(jpeg: int | None = None) -> dict[str, Scenario]:
                       (0.0, -1.2, 1.8, -0.6, 1.57, 0.0), (0.4, 0.3, 0.3, 0.4, 0.4, 1.4), T_tool_chess,
                       _centred(chess, [0.1, 0.15, -0.35], 0.85), samples="ur_rotvec_T_tool_base", min_corners=40,
                       whole_board=True, max_view_deg=55.0, look=Look(gradient=0.6, vignetting=0.4, jpeg_quality=jpeg)),
+        "f": Scenario("indep-f-eth-planar-marker-map", "eye-to-hand", grid, (0.0, -1.2, 1.8, -0.6, 1.57, 0.0),
+                      (0.4, 0.3, 0.3, 0.4, 0.4, 1.2), T_tool_grid, _centred(grid, [-0.1, 0.12, 0.25], 0.7),
+                      min_corners=32, as_marker_map=True, look=Look(blur_sigma_px=0.7, jpeg_quality=jpeg)),
         "e": Scenario("indep-e-handeye-eih-grid-quat", "eye-in-hand", grid, q_eih, (0.35, 0.25, 0.25, 0.4, 0.4, 1.4),
                       T_tool_cam_rolled, _centred(grid, [0.08, 0.02, 0.4], 0.65), samples="quat_wxyz", min_corners=32,
                       look=Look(blur_sigma_px=0.7, noise_sigma=1.5, jpeg_quality=jpeg)),
@@ -417,6 +425,24 @@ def kuka_abc_deg(R: np.ndarray) -> tuple[float, float, float]:
     a = np.arctan2(R[1, 0], R[0, 0])
     c = np.arctan2(R[2, 1], R[2, 2])
     return float(np.degrees(a)), float(np.degrees(b)), float(np.degrees(c))
+
+
+def marker_map_of(board: Board) -> tuple[dict, np.ndarray, dict]:
+    """A flat grid as a documented ``marker-map``: (target mapping, T_board_target, true T_target_marker).
+
+    Marker frame (docs/conventions.md): centre, z out of the printed face, TL corner at (-s/2, s/2, 0); in the
+    board frame (y down, z into the board) that is R = Rx(pi) at the marker centre. Target = marker 0's frame.
+    """
+    ids = np.arange(board.squares_x * board.squares_y)
+    c = board.corners().reshape(-1, 4, 3)
+    T_board_marker = {int(i): make_T(rodrigues([np.pi, 0, 0]), c[k].mean(axis=0)) for k, i in enumerate(ids)}
+    T_board_target = T_board_marker[0]
+    T_target_marker = {i: inv_T(T_board_target) @ T for i, T in T_board_marker.items()}
+    target = {"type": "marker-map", "dictionary": board.dictionary, "marker_length": board.square_length,
+              "reference_marker": 0,
+              "markers": {i: {"xyz": [float(x) for x in T[:3, 3]], "quat_wxyz": list(quat_wxyz(T[:3, :3]))}
+                          for i, T in T_target_marker.items()}}
+    return target, T_board_target, T_target_marker
 
 
 def quat_wxyz(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -530,6 +556,12 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
         del ds["camera"]
         ds["calibration_board"] = {k: v for k, v in calib_board.target_yaml().items() if k != "type"}
     truth = {tool_key: mat_yaml(sc.T_tool_side), base_key: mat_yaml(T_base_side), "camera": cam.to_yaml()}
+    T_board_target = np.eye(4)
+    if sc.as_marker_map:
+        ds["target"], T_board_target, T_tm = marker_map_of(b)
+        side = tool_key if sc.setup == "eye-to-hand" else base_key
+        truth[side] = mat_yaml(yaml_pose(truth[side]) @ T_board_target)
+        truth["markers"] = {i: mat_yaml(T) for i, T in T_tm.items()}
     if sc.samples == "joints":
         ds["robot"] = os.path.relpath(robot_path, out)
         ds["noise"]["joint_sigma"] = float(joint_sigma)
@@ -543,7 +575,8 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
     (out / "dataset.yaml").write_text(yaml.safe_dump(ds, sort_keys=False))
     (out / "truth.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
     extra = {"T_tool_reported": T_tool_reported} if sc.samples != "joints" else {}
-    np.savez(str(out) + ".truth.npz", T_cam_board=T_cb, Q_true=Q, readings=readings, T_base_tool=T_tool_true,
+    np.savez(str(out) + ".truth.npz", T_cam_board=T_cb, T_board_target=T_board_target,
+             board_json=json.dumps(b.__dict__), Q_true=Q, readings=readings, T_base_tool=T_tool_true,
              split=np.array(split), names=np.array(names), T_base_side=T_base_side, T_tool_side=sc.T_tool_side,
              **extra)
     return {"name": sc.name, "images": len(Q), "tries": tries}
@@ -553,7 +586,10 @@ def make_dataset(sc: Scenario, out: Path, n_cal: int, n_val: int, seed: int, joi
 # scoring
 
 
-def _board_of(target: dict) -> Board:
+def _board_of(target: dict, z=None) -> Board:  # noqa: ANN001 - the .truth.npz
+    """The rendered board: from the .truth.npz (it also holds marker-map renders) or the target mapping."""
+    if z is not None and "board_json" in z:
+        return Board(**json.loads(str(z["board_json"])))
     t = dict(target)
     kind = t.pop("type")
     if kind == "aruco-grid":
@@ -575,15 +611,18 @@ def score_detection(dataset: Path) -> dict:
     from fgcal.vision.detect import detect_board_corners
 
     ds, truth, z = _load(dataset)
-    spec = board_spec_from_dict(ds["target"])
-    board, cam = _board_of(ds["target"]), CAMERA
-    markers = spec.features == "markers"
+    spec = None if ds["target"]["type"] == "marker-map" else board_spec_from_dict(ds["target"])
+    board, cam = _board_of(ds["target"], z), CAMERA
+    markers = spec is None or spec.features == "markers"
     if markers:   # the ArUco path of fgcal solve: detect_images with the target's default refinement
+        from types import SimpleNamespace
+
         from fgcal.vision.camera import Camera
         from fgcal.vision.detect import DetectorSettings, detect_images, resolve_refine
 
-        settings = DetectorSettings(spec.dictionary, resolve_refine(spec, "auto"))
-        det = detect_images([dataset / "images" / str(n) for n in z["names"]], spec.dictionary, settings=settings,
+        dictionary = ds["target"]["dictionary"]
+        settings = DetectorSettings(dictionary, resolve_refine(spec or SimpleNamespace(kind="marker-map"), "auto"))
+        det = detect_images([dataset / "images" / str(n) for n in z["names"]], dictionary, settings=settings,
                             camera=Camera.from_dict(ds["camera"]))
     errs, found, vis_total, wrong, missed_images, reasons = [], 0, 0, 0, 0, {}
     for k, (name, T) in enumerate(zip(z["names"], z["T_cam_board"], strict=True)):
@@ -635,7 +674,8 @@ def score_result(dataset: Path, result: Path, n_workspace: int = 200) -> dict:
     ds, truth, z = _load(dataset)
     cal = yaml.safe_load((result / "calibration.yaml").read_text())
     tr = {k: yaml_pose(v) for k, v in cal["transforms"].items()}
-    board, eih = _board_of(ds["target"]), ds["setup"] == "eye-in-hand"
+    board, eih = _board_of(ds["target"], z), ds["setup"] == "eye-in-hand"
+    T_target_board = inv_T(z["T_board_target"]) if "T_board_target" in z else np.eye(4)
     base_key, tool_key = ("T_base_target", "T_tool_cam") if eih else ("T_base_cam", "T_tool_target")
     out: dict = {"converged": cal.get("converged"), "status": cal.get("status")}
     for k in (base_key, tool_key):
@@ -645,9 +685,10 @@ def score_result(dataset: Path, result: Path, n_workspace: int = 200) -> dict:
     cam_est = _cam(cal["camera"])
 
     def chain(T_base_tool: np.ndarray) -> np.ndarray:
+        """Predicted T_cam_board (the target frame moved back to the rendered board's)."""
         if eih:
-            return np.array([inv_T(T @ tr[tool_key]) @ tr[base_key] for T in T_base_tool])
-        return np.array([inv_T(tr[base_key]) @ T @ tr[tool_key] for T in T_base_tool])
+            return np.array([inv_T(T @ tr[tool_key]) @ tr[base_key] @ T_target_board for T in T_base_tool])
+        return np.array([inv_T(tr[base_key]) @ T @ tr[tool_key] @ T_target_board for T in T_base_tool])
 
     if "robot" in ds:
         robot = fgcal.load_robot(result / "robot.yaml")
@@ -659,10 +700,10 @@ def score_result(dataset: Path, result: Path, n_workspace: int = 200) -> dict:
         rng = np.random.default_rng(7)
         lo, hi = z["Q_true"].min(axis=0), z["Q_true"].max(axis=0)
         Qw = lo + rng.uniform(0, 1, (n_workspace, 6)) * (hi - lo)
-        T_true = np.array([T_cam_board_of_truth(eih, T, truth) for T in actual.fk(Qw)])
+        T_true = np.array([T_cam_board_of_truth(eih, T, truth) @ T_target_board for T in actual.fk(Qw)])
         out["workspace"] = _chain_errors(chain(robot.fk(Qw)), T_true, board, CAMERA, cam_est)
         nominal = fgcal.load_robot(dataset / ds["robot"])
-        Tn = np.array([T_cam_board_of_truth(eih, T, truth) for T in nominal.fk(Qw)])
+        Tn = np.array([T_cam_board_of_truth(eih, T, truth) @ T_target_board for T in nominal.fk(Qw)])
         out["workspace_nominal_true_handeye"] = _chain_errors(Tn, T_true, board, CAMERA)
     else:
         out["validation"] = _chain_errors(chain(z["T_tool_reported"][val]), z["T_cam_board"][val], board, CAMERA,
@@ -705,7 +746,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     mk = sub.add_parser("make", help="render the datasets")
     mk.add_argument("--out", type=Path, required=True)
-    mk.add_argument("--which", nargs="+", default=["a", "b", "c", "d", "e"], choices=["a", "b", "c", "d", "e"])
+    mk.add_argument("--which", nargs="+", default=list("abcdef"), choices=list("abcdef"))
     mk.add_argument("--n-cal", type=int, default=40)
     mk.add_argument("--n-val", type=int, default=15)
     mk.add_argument("--seed", type=int, default=0)
