@@ -59,3 +59,24 @@ def test_console_script_runs():
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "status: converged" in proc.stdout
+
+
+def test_the_cli_runs_with_one_blas_thread_unless_told_otherwise(monkeypatch):
+    import contextlib
+
+    from threadpoolctl import threadpool_info
+
+    from fgcal.cli.main import BLAS_THREAD_VARIABLES, _blas_threads
+    from fgcal.errors import InputError
+
+    for v in (*BLAS_THREAD_VARIABLES, "FGCAL_BLAS_THREADS"):
+        monkeypatch.delenv(v, raising=False)
+    with _blas_threads():
+        assert all(p["num_threads"] == 1 for p in threadpool_info() if p["user_api"] == "blas")
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")           # the user's own setting is left alone
+    assert isinstance(_blas_threads(), contextlib.nullcontext)
+    monkeypatch.setenv("FGCAL_BLAS_THREADS", "2")
+    assert not isinstance(_blas_threads(), contextlib.nullcontext)
+    monkeypatch.setenv("FGCAL_BLAS_THREADS", "many")
+    with pytest.raises(InputError, match="FGCAL_BLAS_THREADS: expected a positive integer, got 'many'"):
+        _blas_threads()

@@ -6,11 +6,13 @@ Exit codes: 0 success; 1 bad input (one clear line on stderr); 2 a solve failed 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
 
-from fgcal.errors import FgcalError, SolveError
+from fgcal.errors import FgcalError, InputError, SolveError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2
 
@@ -58,7 +60,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _configure_logging(args)
     try:
-        return int(args.run(args))
+        with _blas_threads():
+            return int(args.run(args))
     except SolveError as exc:
         print(f"fgcal {args.command}: solve failed: {exc}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
@@ -68,6 +71,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"fgcal {args.command}: interrupted; nothing half-written was left behind", file=sys.stderr)
         return 130
+
+
+#: environment variables by which a user sets the BLAS / OpenMP thread count (then fgcal leaves it alone)
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _blas_threads() -> contextlib.AbstractContextManager:
+    """One BLAS thread for the command unless the user set a thread count in the environment.
+
+    fgcal's numpy work is many small dense operations (3x3 .. 6x40 blocks per factor), for which OpenBLAS'
+    thread hand-off costs more than it saves: ``fgcal solve`` on the bundled demo took 10.1 s with numpy's default
+    threads and 3.8 s with one, on 2 cores with one other job (2026-12-15, docs/joint-graph.md). GTSAM's own
+    linear algebra (Eigen, TBB) is not affected. ``FGCAL_BLAS_THREADS=N`` (or OPENBLAS_NUM_THREADS, ...) overrides.
+    """
+    from threadpoolctl import threadpool_limits
+
+    n = os.environ.get("FGCAL_BLAS_THREADS", "").strip()
+    if n and not (n.isdigit() and int(n) > 0):
+        raise InputError(f"environment variable FGCAL_BLAS_THREADS: expected a positive integer, got {n!r}")
+    if not n and any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES):
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=int(n or 1), user_api="blas")
 
 
 class _CliLogHandler(logging.StreamHandler):
