@@ -751,6 +751,7 @@ def main(argv: list[str] | None = None) -> int:
     mk.add_argument("--n-val", type=int, default=15)
     mk.add_argument("--seed", type=int, default=0)
     mk.add_argument("--jpeg", type=int, default=None, help="JPEG quality for every dataset (default: b only, 92)")
+    mk.add_argument("--gamma", type=float, default=None, help="override every scenario's gamma (1: linear images)")
     mk.add_argument("--calibration-images", type=int, default=0,
                     help="also render N ChArUco intrinsics images into calibration/ and omit camera:")
     de = sub.add_parser("detect", help="score fgcal's detector against the truth")
@@ -761,6 +762,10 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.cmd == "make":
         scs = scenarios(a.jpeg)
+        if a.gamma is not None:
+            from dataclasses import replace
+
+            scs = {k: replace(v, look=replace(v.look, gamma=a.gamma)) for k, v in scs.items()}
         for w in a.which:
             out = a.out / w
             if out.exists():
