@@ -202,6 +202,18 @@ def solve_graph_robust(problem: VisionProblem, graph_opts, init: dict, staged,  
 def initial_values(result) -> dict:  # noqa: ANN001 - CalibrationResult
     """Init values for :func:`fgcal.solvers.graph.solve_graph` from a graph result (warm start)."""
     init = {"twists": result.robot.twists, "markers": dict(result.marker_map.T_target_marker), **result.transforms}
+    from fgcal.factors import keys as K
+    from fgcal.solvers.noise import kept_values
+
+    try:
+        values = kept_values(result)
+    except InputError:          # a result without its solved values (e.g. loaded from disk)
+        values = None
+    if values is not None and values.exists(K.MODEL_PARAMS):
+        # the error model's δ with the hand-eye it was solved with: the refit graph's gauge factor pins the gauge
+        # at these initial values, so δ at the nominal robot beside the solved hand-eye would be an inconsistent
+        # anchor
+        init["delta"] = values.atVector(K.MODEL_PARAMS)
     if result.camera is not None:
         from fgcal.factors.projection import intrinsics_vector
 
