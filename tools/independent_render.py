@@ -30,6 +30,7 @@ detector on the images against the true projections. Numbers: docs/independent-r
     .venv/bin/python tools/independent_render.py make --out out/indep [--which a b c] [--jpeg 92]
     .venv/bin/python tools/independent_render.py detect out/indep/a
     .venv/bin/python tools/independent_render.py evaluate out/indep/a out/indep/a-graph
+    .venv/bin/python tools/independent_render.py gamma-study
 """
 
 from __future__ import annotations
@@ -741,6 +742,41 @@ def T_cam_board_of_truth(eih: bool, T_base_tool: np.ndarray, truth: dict) -> np.
     return inv_T(yaml_pose(truth["T_base_cam"])) @ T_base_tool @ yaml_pose(truth["T_tool_target"])
 
 
+def gamma_study(n_images: int = 6, seed: int = 5) -> list[dict]:
+    """Marker scale bias [%] of fgcal's marker corners (edge, subpix; edge on the image linearised with the true
+    gamma) on a 5x4 grid at 0.7 m, for blur 0.5 / 0.8 / 1.2 px and gamma 1, 0.8, 1/2.2 (docs/independent-renders.md)."""
+    from fgcal.vision.camera import Camera
+    from fgcal.vision.detect import detect_markers, make_detector, refine
+
+    cam = CAMERA
+    fcam = Camera(cam.width, cam.height, cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2], cam.dist)
+    b = Board("aruco-grid", 5, 4, 0.04, 0.0, "DICT_4X4_50", separation=0.01)
+    tex, det, true_c = b.texture(), make_detector("DICT_4X4_50", "subpix"), b.corners().reshape(-1, 4, 3)
+    rows = []
+    for method in ("edge", "subpix", "edge-linearised"):
+        for blur in (0.5, 0.8, 1.2):
+            for gamma in (1.0, 0.8, 1 / 2.2):
+                rng, bias = np.random.default_rng(seed), []
+                for _ in range(n_images):
+                    R = rodrigues(rng.normal(0, 0.3, 3))
+                    T = make_T(R, np.array([0, 0, 0.7]) - R @ b.outline().mean(axis=0))
+                    img = render_board(cam, b, tex, T, rng, Look(gamma=gamma, blur_sigma_px=blur, noise_sigma=1.0,
+                                                                 gradient=0.2))
+                    if method == "edge-linearised":
+                        img = np.clip(np.round(255 * (img / 255.0) ** (1 / gamma)), 0, 255).astype(np.uint8)
+                    ids, cc = detect_markers(img, det)
+                    if method != "subpix":
+                        cc = refine(img, cc, "edge", fcam)
+                        cc = cc[0] if isinstance(cc, tuple) else cc
+                    for i, c in zip(ids, np.asarray(cc).reshape(-1, 4, 2), strict=True):
+                        t = cam.project(T, true_c[i])
+                        bias.append(np.linalg.norm(c - c.mean(0), axis=1).mean()
+                                    / np.linalg.norm(t - t.mean(0), axis=1).mean() - 1)
+                rows.append({"refine": method, "blur_px": blur, "gamma": round(gamma, 4),
+                             "scale_bias_pct": float(100 * np.mean(bias)), "markers": len(bias)})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -759,6 +795,7 @@ def main(argv: list[str] | None = None) -> int:
     ev = sub.add_parser("evaluate", help="score a fgcal solve result folder against the truth")
     ev.add_argument("dataset", type=Path)
     ev.add_argument("result", type=Path)
+    sub.add_parser("gamma-study", help="marker scale bias of fgcal's corner refinements vs. gamma and blur")
     a = ap.parse_args(argv)
     if a.cmd == "make":
         scs = scenarios(a.jpeg)
@@ -772,6 +809,9 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"{out} exists")
             print(json.dumps(make_dataset(scs[w], out, a.n_cal, a.n_val, a.seed + ord(w),
                                           calibration_images=a.calibration_images)))
+    elif a.cmd == "gamma-study":
+        for row in gamma_study():
+            print(json.dumps(row))
     elif a.cmd == "detect":
         print(json.dumps(score_detection(a.dataset), indent=1))
     else:
