@@ -43,14 +43,18 @@ def test_round_trip(tmp_path, fmt):
     assert _same(load_camera_file(path), CAM)
 
 
-def test_opencv_filestorage_both_ways(tmp_path):
-    cv2 = pytest.importorskip("cv2")
-    fs = cv2.FileStorage(str(tmp_path / "cv.yaml"), cv2.FILE_STORAGE_WRITE)   # as calibrateCamera users save it
+def _write_filestorage(cv2, path, dist_shape=(1, 5)):  # noqa: ANN001
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)   # as calibrateCamera users save it
     fs.write("image_width", 1280)
     fs.write("image_height", 720)
     fs.write("camera_matrix", CAM.K)
-    fs.write("distortion_coefficients", CAM.dist.reshape(1, 5))
+    fs.write("distortion_coefficients", CAM.dist.reshape(dist_shape))
     fs.release()
+
+
+def test_opencv_filestorage_both_ways(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    _write_filestorage(cv2, tmp_path / "cv.yaml")
     assert _same(load_camera_file(tmp_path / "cv.yaml"), CAM)
     save_camera_file(CAM, tmp_path / "ours.yaml", "opencv")
     fs = cv2.FileStorage(str(tmp_path / "ours.yaml"), cv2.FILE_STORAGE_READ)       # OpenCV reads ours
@@ -115,12 +119,7 @@ def test_missing_file_and_unknown_format(tmp_path):
 def test_opencv_filestorage_xml(tmp_path):
     """OpenCV's calibration sample writes XML by default; it was refused as 'expected a mapping'."""
     cv2 = pytest.importorskip("cv2")
-    fs = cv2.FileStorage(str(tmp_path / "cam.xml"), cv2.FILE_STORAGE_WRITE)
-    fs.write("image_width", 1280)
-    fs.write("image_height", 720)
-    fs.write("camera_matrix", CAM.K)
-    fs.write("distortion_coefficients", CAM.dist.reshape(5, 1))
-    fs.release()
+    _write_filestorage(cv2, tmp_path / "cam.xml", (5, 1))
     assert _same(load_camera_file(tmp_path / "cam.xml"), CAM)
     text = (tmp_path / "cam.xml").read_text()
     (tmp_path / "broken.xml").write_text(text.replace("</opencv_storage>", ""))
