@@ -777,6 +777,49 @@ def gamma_study(n_images: int = 6, seed: int = 5) -> list[dict]:
     return rows
 
 
+def charuco_marker_scale(paths: list[Path], squares: tuple[int, int], square_m: float, marker_m: float,
+                         dictionary: str) -> dict:
+    """Marker scale bias of fgcal's edge-refined ArUco corners on ChArUco images *without truth* (real images):
+    each inner marker's corners are predicted from the four saddle corners around its square (symmetric, so
+    unbiased; a local homography) and compared in size with the refined ones [%]."""
+    from fgcal.vision.detect import detect_markers, make_detector, refine
+
+    sx, sy = squares
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+    board = cv2.aruco.CharucoBoard((sx, sy), square_m, marker_m, d)
+    cdet, mdet = cv2.aruco.CharucoDetector(board), make_detector(dictionary, "subpix")
+    obj = np.asarray(board.getObjPoints(), float)            # (M, 4, 3) marker corners, board frame
+    ids_board = np.asarray(board.getIds()).ravel()
+    out: dict[str, list[float]] = {"edge": [], "subpix": []}
+    for path in paths:
+        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        cc, ci, _, _ = cdet.detectBoard(img)
+        if ci is None:
+            continue
+        saddle = dict(zip(np.asarray(ci).ravel().tolist(), np.asarray(cc, float).reshape(-1, 2), strict=True))
+        mids, mc = detect_markers(img, mdet)
+        ref = refine(img, mc, "edge", None)
+        ref = ref[0] if isinstance(ref, tuple) else ref
+        for name, corners in (("subpix", mc), ("edge", ref)):
+            for mid, c in zip(mids, np.asarray(corners, float).reshape(-1, 4, 2), strict=True):
+                k = int(np.flatnonzero(ids_board == mid)[0]) if mid in ids_board else -1
+                if k < 0:
+                    continue
+                col, row = np.floor(obj[k].mean(axis=0)[:2] / square_m).astype(int)
+                around = [(row - 1) * (sx - 1) + col - 1, (row - 1) * (sx - 1) + col,
+                          row * (sx - 1) + col, row * (sx - 1) + col - 1]     # saddle ids TL TR BR BL of the square
+                if min(col, row) < 1 or col > sx - 2 or row > sy - 2 or not all(a in saddle for a in around):
+                    continue
+                sq = np.array([[col, row], [col + 1, row], [col + 1, row + 1], [col, row + 1]], float) * square_m
+                Hm = cv2.getPerspectiveTransform(sq.astype(np.float32),
+                                                 np.array([saddle[a] for a in around], np.float32))
+                pred = cv2.perspectiveTransform(obj[k][None, :, :2].astype(np.float64), Hm)[0]
+                out[name].append(np.linalg.norm(c - c.mean(0), axis=1).mean()
+                                 / np.linalg.norm(pred - pred.mean(0), axis=1).mean() - 1)
+    return {k: {"markers": len(v), "scale_bias_pct": float(100 * np.mean(v)) if v else None,
+                "sem_pct": float(100 * np.std(v) / np.sqrt(len(v))) if v else None} for k, v in out.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -796,6 +839,12 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("dataset", type=Path)
     ev.add_argument("result", type=Path)
     sub.add_parser("gamma-study", help="marker scale bias of fgcal's corner refinements vs. gamma and blur")
+    cm = sub.add_parser("charuco-marker-scale", help="marker scale bias on ChArUco images without truth")
+    cm.add_argument("images", type=Path, nargs="+")
+    cm.add_argument("--squares", type=int, nargs=2, required=True)
+    cm.add_argument("--square-length", type=float, required=True)
+    cm.add_argument("--marker-length", type=float, required=True)
+    cm.add_argument("--dictionary", required=True)
     a = ap.parse_args(argv)
     if a.cmd == "make":
         scs = scenarios(a.jpeg)
@@ -812,6 +861,9 @@ def main(argv: list[str] | None = None) -> int:
     elif a.cmd == "gamma-study":
         for row in gamma_study():
             print(json.dumps(row))
+    elif a.cmd == "charuco-marker-scale":
+        print(json.dumps(charuco_marker_scale(a.images, tuple(a.squares), a.square_length, a.marker_length,
+                                              a.dictionary)))
     elif a.cmd == "detect":
         print(json.dumps(score_detection(a.dataset), indent=1))
     else:
