@@ -128,9 +128,11 @@ class _Step:
 
 
 def _linearise(model: Robot, Q: np.ndarray, T_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(y (6m,), J (6m, p)) of eqs. 10 and 27 at ``model``."""
-    y = pose_error_space(T_a, model.fk(Q)).reshape(-1)
-    return y, model.identification_jacobian(Q).reshape(len(y), -1)
+    """(y (6m,), J (6m, p)) of eqs. 10 and 27 at ``model`` (non-finite where the plain iteration ran away: the
+    step solve then raises LinAlgError, which the callers handle)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        y = pose_error_space(T_a, model.fk(Q)).reshape(-1)
+        return y, model.identification_jacobian(Q).reshape(len(y), -1)
 
 
 def _plain_steps(robot: Robot, P: np.ndarray, model: Robot, cost: float, Q: np.ndarray, T_a: np.ndarray,
@@ -179,9 +181,11 @@ def _cost(robot: Robot, P: np.ndarray, Q: np.ndarray, T_a: np.ndarray) -> tuple[
     """(Σ‖y_j‖², model) of the parameter vector P (inf when the model is not finite)."""
     if not np.all(np.isfinite(P)):
         return float("inf"), robot
-    model = robot.with_parameters(P)
-    y = pose_error_space(T_a, model.fk(Q))
-    return (float(np.sum(y * y)) if np.all(np.isfinite(y)) else float("inf")), model
+    with np.errstate(over="ignore", invalid="ignore"):    # a trial step may run away: then the cost is inf
+        model = robot.with_parameters(P)
+        y = pose_error_space(T_a, model.fk(Q))
+        cost = float(np.sum(y * y))
+    return (cost if np.all(np.isfinite(y)) and np.isfinite(cost) else float("inf")), model
 
 
 def identify(robot: Robot, Q: np.ndarray, T_base_tool_measured: np.ndarray, *,
