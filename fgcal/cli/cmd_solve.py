@@ -151,7 +151,9 @@ def summary_line(res, out) -> str:  # noqa: ANN001
         parts.append(f"validation reprojection RMS {res.validation_reprojection_rms_px:.3f} px")
     t, v = res.accuracy("measured"), res.accuracy("truth")
     if t is not None:
-        parts.append(f"validation ΔP mean {t.position_mean_mm:.3f} mm (RMS {t.position_rms_mm:.3f}, max "
+        # hand-eye only: the reported pose vs each held-out image's own PnP (its PnP noise included)
+        label = "validation ΔP (reported pose vs single-image PnP)" if res.robot is None else "validation ΔP"
+        parts.append(f"{label} mean {t.position_mean_mm:.3f} mm (RMS {t.position_rms_mm:.3f}, max "
                      f"{t.position_max_mm:.3f}), ΔR mean {t.orientation_mean_deg:.4f} deg")
     if v is not None:
         parts.append(f"validation vs truth ΔP {v.position_mean_mm:.3f} mm, ΔR {v.orientation_mean_deg:.4f} deg")

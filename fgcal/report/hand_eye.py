@@ -125,9 +125,10 @@ class HandEyeComparison:
                  r.validation.get("position_max_mm", math.nan), r.calibration.get("reprojection_rms_px", math.nan),
                  r.calibration.get("position_mean_mm", math.nan), r.calibration.get("orientation_mean_deg", math.nan),
                  r.seconds, r.status] for r in self.rows]
-        note = ("Reprojection: corners predicted through the robot-reported tool pose and the hand-eye. ΔP / ΔR: "
-                "reported tool pose vs. the one the camera implies (PnP + eq. 36). Validation images are not used "
-                "by any method.")
+        note = ("Reprojection: corners predicted through the robot-reported tool pose and the hand-eye (the "
+                "verdict's measure). ΔP / ΔR: reported tool pose vs. the one the camera implies (single-image PnP + "
+                "eq. 36): it includes each image's own PnP error (large for views with few corners), so it ranks "
+                "methods less reliably than the reprojection. Validation images are not used by any method.")
         return Table("hand_eye_methods", f"Hand-eye methods on one split ({self.setup})", cols, rows, note)
 
     def to_dict(self) -> dict:
