@@ -75,6 +75,8 @@ def _edit(path, old, new):
     (("dataset.yaml", "  pixel_sigma: 0.3", "  pixel_sigma: -1"), r"noise.pixel_sigma: a sigma must be > 0"),
     (("dataset.yaml", "  pixel_sigma: 0.3", "  pixel_sigma: 0.3\n  tool_sigma_m: 0\n  tool_sigma_rad: 1.0e-3"),
      r"noise.tool_sigma_m: 0 holds the reported tool poses exactly, which needs tool_sigma_rad: 0 too"),
+    (("dataset.yaml", "  pixel_sigma: 0.3", "  pixel_sigma: 0.3\n  tool_sigma_m: 1.0e-3"),
+     r"noise.tool_sigma_m: the tool-pose sigmas go together: declare tool_sigma_rad too"),
     (("dataset.yaml", "  dictionary: DICT_4X4_50", "  dictionary: DICT_NOPE"), r"target.*DICT_NOPE"),
     (("samples.csv", "image,pose_id,split,q1,q2,q3,q4,q5,q6", "image,pose_id,split,q1,q2,q3,q4,q5"),
      r"samples.csv line 2: expected 8 fields like the header, got 9"),

@@ -97,8 +97,14 @@ def test_bad_input_is_named():
         solve_hand_eye_graph(p, tool_pose_prior="bogus")
     with pytest.raises(InputError, match="choose one"):
         solve_hand_eye_graph(p, tool_pose_prior="cv", estimate_noise=True)
-    with pytest.raises(InputError, match="too few for 5 folds"):
-        solve_hand_eye_graph(p, tool_pose_prior="cv")
+    res = solve_hand_eye_graph(p, tool_pose_prior="cv", loss="none")       # 4 calibration images: 4 folds of 1
+    assert res.metrics["tool_pose_prior_cv"]["k"] == 4
+    small = problem(2, 1e-4, m=5, n_val=2)                                   # 3: no CV possible
+    res = solve_hand_eye_graph(small, tool_pose_prior="cv", loss="none")
+    assert res.options["tool_sigma_m"] == 0 and "tool_pose_prior_cv" not in res.metrics
+    assert any("too few to choose it by cross-validation" in w for w in res.metrics["warnings"])
+    with pytest.raises(InputError, match="3 calibration images at 3 poses are too few"):
+        select_tool_prior(np.arange(3), lambda a, b, s: np.ones(len(b)))
     with pytest.raises(InputError, match="finite and >= 0"):
         select_tool_prior(np.arange(10), lambda a, b, s: 1.0, grid=(1e-3, -1e-4))
     undeclared = replace(p, tool_sigma_m=None, tool_sigma_rad=None)
@@ -123,3 +129,59 @@ def test_cli_option_reaches_the_result_file(tmp_path):
     declared, _ = make_dataset(tmp_path / "he2", m=9, seed=2)
     assert main(["solve", str(declared), "--out", str(tmp_path / "r2"), "--tool-pose-prior", "cv", "-q"]) == 0
     assert yaml.safe_load((tmp_path / "r2" / "calibration.yaml").read_text())["options"]["tool_pose_prior"] == "cv"
+
+
+def test_cv_folds_keep_the_images_of_one_pose_together():
+    groups = np.repeat(np.arange(6), 2)                     # two images per robot pose
+    seen = []
+
+    def fit_and_score(train, test, sigma):
+        seen.append((set(groups[train]), set(groups[test])))
+        return np.ones(len(test))
+    sel = select_tool_prior(np.arange(12), fit_and_score, groups=groups)
+    assert sel.k == 5 and all(not (a & b) for a, b in seen)
+
+
+def test_the_cv_runs_once_per_solve_and_the_outlier_stages_reuse_its_choice(monkeypatch):
+    import fgcal.solvers.hand_eye_only as he
+
+    calls = []
+    real = he.select_tool_prior
+    monkeypatch.setattr(he, "select_tool_prior", lambda *a, **k: calls.append(1) or real(*a, **k))
+    p = replace(problem(6, 1e-4, m=14, n_val=2), tool_sigma_m=None, tool_sigma_rad=None)
+    T = p.T_base_tool.copy()
+    T[3] = T[3] @ exp_se3(np.r_[0.05, 0, 0, 0.04, 0, 0])        # a gross pose error: the refit runs
+    res = he.solve_hand_eye_problem(replace(p, T_base_tool=T), "graph", {"loss": "none"})
+    out = res.metrics["outliers"]
+    assert out.get("images_dropped") or out.get("images_kept_after_cv")      # the refit and its check did solve
+    assert len(calls) == 1 and res.options["tool_pose_prior"] == "cv"
+    assert res.metrics["tool_pose_prior_cv"]["chosen_sigma"] == res.options["tool_sigma_m"]
+
+
+def test_options_a_method_cannot_honour_are_named():
+    from fgcal.solvers.hand_eye_only import check_hand_eye_options, solve_hand_eye_problem
+    from fgcal.solvers.outliers import OutlierOptions
+
+    p = problem(7, 1e-4, m=8, n_val=2)
+    with pytest.raises(InputError, match=r"option\(s\) loss='cauchy', max_iterations=5 apply to the hand-eye graph "
+                                         r"only, not to method 'staged'"):
+        solve_hand_eye_problem(p, "staged", {"loss": "cauchy", "max_iterations": 5})
+    assert isinstance(check_hand_eye_options({"outliers": True})["outliers"], OutlierOptions)
+    with pytest.raises(InputError, match="outliers must be an OutlierOptions, True .* got 'yes'"):
+        check_hand_eye_options({"outliers": "yes"})
+
+
+def test_images_put_back_keep_their_original_order():
+    from fgcal.solvers.outliers import Rejections, _drop_images, _restore_images
+
+    p = problem(8, 1e-4, m=8, n_val=2)
+    rej = Rejections({}, 0, [])
+    drop = np.zeros(8, bool)
+    drop[[1, 4]] = True
+    q = _drop_images(p, drop, rej)
+    assert len(q.image_names) == 6 and list(q.pose_id) == [0, 2, 3, 5, 6, 7]
+    back = _restore_images(q, rej.dropped, list(p.image_names))
+    assert back.image_names == p.image_names and list(back.pose_id) == list(p.pose_id)
+    np.testing.assert_array_equal(back.T_base_tool, p.T_base_tool)
+    np.testing.assert_array_equal(back.is_calibration, p.is_calibration)
+    assert all(np.array_equal(a, b) for a, b in zip(back.marker_ids, p.marker_ids, strict=True))

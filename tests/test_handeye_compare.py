@@ -115,7 +115,7 @@ def test_image_rejection_stands_only_when_it_helps_the_other_images(tmp_path):
                        T_base_tool=q.T_base_tool[keep], marker_ids=[m for m, k in zip(q.marker_ids, keep, strict=True)
                                                                       if k],
                        corners_px=[c for c, k in zip(q.corners_px, keep, strict=True) if k],
-                       is_calibration=q.is_calibration[keep])
+                       is_calibration=q.is_calibration[keep], pose_id=q.pose_id[keep])
     ok, cv = confirm(p, without(p, 2), res)            # the wrong pose: leaving it out predicts the others better
     assert ok and cv["cv_px_without_images"] < cv["cv_px_with_images"] - cv["paired_se_px"]
     ok, cv = confirm(p, without(p, 5), res)            # a good image: no evidence to leave it out

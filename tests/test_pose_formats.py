@@ -116,6 +116,10 @@ def test_angles_in_the_wrong_unit_are_refused():
                                            r"but kuka_abc angles are degrees; declare tool_poses: \{angles: rad\}"):
         tool_poses_from_columns(ToolPoseFormat("kuka_abc"), rad)
     np.testing.assert_allclose(tool_poses_from_columns(ToolPoseFormat("kuka_abc", angles="rad"), rad), T, atol=1e-10)
+    # radians printed with 3 decimals: 180 deg reads 3.142, just past pi
+    printed = np.c_[np.zeros((3, 3)), [[3.142, 0.2, -1.1], [-3.142, 0.5, 0.9], [1.571, -0.4, 0.0]]]
+    with pytest.raises(DatasetError, match="look like radians"):
+        tool_poses_from_columns(ToolPoseFormat("kuka_abc"), printed)
     # really degrees, all within ±3 deg: accepted once declared
     small = np.c_[np.zeros((3, 3)), [[0.5, -2.0, 3.0], [1.0, 0.0, -3.0], [0.0, 1.0, 0.0]]]
     with pytest.raises(DatasetError, match="look like radians"):

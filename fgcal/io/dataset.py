@@ -405,6 +405,11 @@ def _parse_noise(value: Any, where: str) -> dict[str, float]:
         if not s > 0:
             raise DatasetError(f"{where}.{key}: a sigma must be > 0, got {s}")
         out[key] = s
+    given = [k for k in TOOL_SIGMA_KEYS if k in out]
+    if len(given) == 1:
+        other = next(k for k in TOOL_SIGMA_KEYS if k not in given)
+        raise DatasetError(f"{where}.{given[0]}: the tool-pose sigmas go together: declare {other} too (or "
+                           "neither: the hand-eye graph then chooses them by cross-validation)")
     held = [k for k in TOOL_SIGMA_KEYS if out.get(k) == 0]
     if held and len(held) != len(TOOL_SIGMA_KEYS):
         other = next(k for k in TOOL_SIGMA_KEYS if k not in held)

@@ -54,6 +54,8 @@ EULER_FORMATS = {"kuka_abc": "deg", "fanuc_wpr": "deg"}
 ANGLE_UNITS = ("deg", "rad")
 #: Euler "degrees" all within ±π that vary this much (in the unit as read) look like radians
 RADIAN_LIKE_SPREAD = 0.3
+#: how far past π a radian value printed with few decimals may be (3.142 for 180°)
+RADIAN_ROUNDING = 5e-3
 
 
 @dataclass(frozen=True)
@@ -126,7 +128,7 @@ def check_angle_units(f: ToolPoseFormat, angles: np.ndarray, rows: np.ndarray | 
         raise DatasetError(f"{where} {line(k)}: {cols} value {v.flat[np.argmax(np.abs(v))]:.4g} beyond ±2π with "
                            "tool_poses.angles: rad declared: degrees?")
     spread = float((v.max(axis=0) - v.min(axis=0)).max())
-    if f.angles is None and np.abs(v).max() <= np.pi + 1e-9 and spread > RADIAN_LIKE_SPREAD:
+    if f.angles is None and np.abs(v).max() <= np.pi + RADIAN_ROUNDING and spread > RADIAN_LIKE_SPREAD:
         raise DatasetError(f"{where}: every {cols} value lies within ±π (largest |value| {np.abs(v).max():.4g}) "
                            f"yet they vary by up to {spread:.3g}: these look like radians, but {f.format} angles "
                            "are degrees; declare tool_poses: {angles: rad} in dataset.yaml (or {angles: deg} if "

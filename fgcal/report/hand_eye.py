@@ -6,10 +6,10 @@ On one split (the dataset's ``split`` column or a seeded random one) and the sam
   ``calibrateRobotWorldHandEye`` (SHAH, LI), each alone and followed by a reprojection refinement of both
   hand-eye transforms with the tool poses fixed at the robot's report
   (:func:`fgcal.solvers.hand_eye_only.refine_reprojection`);
-* fgcal's staged (PnP + AX = ZB, refined on pose consistency) and graph (corners + tool-pose variables), and,
-  when the graph kept the intrinsics fixed, the graph with the intrinsics refined too, next to the OpenCV closed
-  forms + a refinement of the hand-eye and the intrinsics (a family of its own: the other rows keep the
-  dataset's intrinsics). The verdict compares like with like; within 0.1 % is a tie.
+* fgcal's staged (PnP + AX = ZB, refined on pose consistency) and graph (corners + tool-pose variables) with the
+  dataset's intrinsics, and the graph with the intrinsics refined next to the OpenCV closed forms + a refinement
+  of the hand-eye and the intrinsics (a family of its own). The verdict compares like with like; within 0.1 % is
+  a tie. A note says which row `fgcal solve` gives with the same options.
 * when the outlier stages of ``fgcal solve`` (its default) leave images or corners out, that result too, as
   "fgcal graph, outlier stages" outside the verdict (every other row uses the same images).
 
@@ -211,23 +211,22 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
     staged, T_ct, used = st.result, st.T_cam_target, st.used
     t1 = time.perf_counter()
     same_images = {**opts, "outliers": None}
-    graph = solve_hand_eye_problem(p, "graph", same_images)
+    graph = solve_hand_eye_problem(p, "graph", {**same_images, "estimate_intrinsics": False})
     t2 = time.perf_counter()
-    also_intrinsics = not graph.metrics.get("intrinsics_estimated")
-    rows = _opencv_rows(p, T_ct, used, hand_eye_intrinsics_sigmas(
-        p, True, opts.get("intrinsics_prior_sigmas")) if also_intrinsics else None)
+    refined = solve_hand_eye_problem(p, "graph", {**same_images, "estimate_intrinsics": True})
+    t3 = time.perf_counter()
+    # both families, each compared like for like: the dataset's intrinsics, and intrinsics refined by every method
+    rows = _opencv_rows(p, T_ct, used, hand_eye_intrinsics_sigmas(p, True, opts.get("intrinsics_prior_sigmas")))
     s = p.setup
-    for name, res, secs in (("fgcal staged", staged, t1 - t0), ("fgcal graph", graph, t2 - t1)):
-        rows.append(_fgcal_row(p, T_ct, used, name, "fgcal", res, secs))
-    if also_intrinsics:
-        # a family of its own: compared with the OpenCV refinements that refine the intrinsics too
-        t3 = time.perf_counter()
-        gk = solve_hand_eye_problem(p, "graph", {**same_images, "estimate_intrinsics": True})
-        rows.append(_fgcal_row(p, T_ct, used, "fgcal graph, intrinsics refined", "fgcal (intrinsics refined)", gk,
-                               time.perf_counter() - t3))
-    notes = list(dict.fromkeys(staged.metrics.get("warnings", []) + graph.metrics.get("warnings", [])))
-    notes.append(_tool_prior_note(graph))
-    results = {"staged": staged, "graph": graph}
+    rows += [_fgcal_row(p, T_ct, used, "fgcal staged", "fgcal", staged, t1 - t0),
+             _fgcal_row(p, T_ct, used, "fgcal graph", "fgcal", graph, t2 - t1),
+             _fgcal_row(p, T_ct, used, "fgcal graph, intrinsics refined", "fgcal (intrinsics refined)", refined,
+                        t3 - t2)]
+    refines = hand_eye_intrinsics_sigmas(p, opts.get("estimate_intrinsics"), None) is not None
+    default, default_row = (refined, "fgcal graph, intrinsics refined") if refines else (graph, "fgcal graph")
+    notes = list(dict.fromkeys(staged.metrics.get("warnings", []) + default.metrics.get("warnings", [])))
+    notes.append(_tool_prior_note(default))
+    results = {"staged": staged, "graph": default}
     if opts.get("outliers", True):
         t4 = time.perf_counter()
         robust = solve_hand_eye_problem(p, "graph", opts)
@@ -243,10 +242,10 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
         else:
             notes.append("the outlier stages of `fgcal solve` (its default) left nothing out"
                          + (f" ({out['images_kept_after_cv']} image rejection(s) undone by cross-validation)"
-                            if out.get("images_kept_after_cv") else "") + ": it returns the 'fgcal graph' row")
-    if graph.metrics.get("intrinsics_estimated"):
-        notes.append("the fgcal graph refined the intrinsics (its rows use its own camera); all other rows use "
-                     "the dataset's")
+                            if out.get("images_kept_after_cv") else "") + f": it returns the '{default_row}' row")
+    notes.append(f"`fgcal solve` with these options gives the '{default_row}' row (" +
+                 ("it refines the intrinsics: fgcal calibrated them or estimate_intrinsics was asked" if refines else
+                  "the dataset's intrinsics are kept") + "); results/graph/ holds it")
     for name, why in p.skipped:
         notes.append(f"skipped {name}: {why}")
     return HandEyeComparison(title or f"fgcal compare (hand-eye only): {ds.root.name}", s.name, rows, results, info,
@@ -264,6 +263,9 @@ def _tool_prior_note(graph: CalibrationResult) -> str:
     """Which tool-pose prior the fgcal graph used, in words."""
     o, cv = graph.options, graph.metrics.get("tool_pose_prior_cv")
     sig = o.get("tool_sigma_m")
+    if "noise_estimation" in graph.metrics:
+        return (f"fgcal graph: tool-pose sigmas estimated from the residuals (estimate_noise): {sig:g} m / "
+                f"{o.get('tool_sigma_rad'):g} rad")
     what = ("held at the robot's report (sigma 0)" if sig == 0 else
             f"prior sigma {sig:g} m / {o.get('tool_sigma_rad'):g} rad")
     if cv:

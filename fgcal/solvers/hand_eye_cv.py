@@ -35,6 +35,8 @@ log = logging.getLogger(__name__)
 #: candidate tool-pose prior sigmas (m and rad together): 0 = the reported poses held exactly (the usual
 #: "closed form + reprojection refinement" estimator), then a half-decade grid 1e-5 .. 1e-2
 DEFAULT_GRID: tuple[float, ...] = (0.0, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
+#: images every CV fold must keep to calibrate on (the hand-eye needs 3 poses)
+MIN_TRAIN_IMAGES = 3
 #: accepted values of the ``tool_pose_prior`` option: "auto" = "declared" when dataset.yaml declares both
 #: tool-pose sigmas, else "cv"
 TOOL_POSE_PRIORS = ("auto", "declared", "cv")
@@ -79,7 +81,8 @@ def one_standard_error(scores: np.ndarray) -> tuple[int, int, np.ndarray, np.nda
 
 def select_tool_prior(calibration: np.ndarray,
                       fit_and_score: Callable[[np.ndarray, np.ndarray, float], np.ndarray],
-                      grid: Sequence[float] = DEFAULT_GRID, k: int = 5, seed: int = 0) -> ToolPriorSelection:
+                      grid: Sequence[float] = DEFAULT_GRID, k: int = 5, seed: int = 0,
+                      groups: np.ndarray | None = None) -> ToolPriorSelection:
     """Choose the tool-pose prior sigma by grouped k-fold CV over the ``calibration`` image indices.
 
     Args:
@@ -88,16 +91,22 @@ def select_tool_prior(calibration: np.ndarray,
             test images predicted through their reported tool poses after a solve on the train images with
             that prior.
         grid: candidate sigmas (m and rad), >= 0 (0: the reported poses held); sorted strongest first here.
-        k: folds (at most the number of calibration images; at least 2 training images must remain).
+        k: folds, at most the number of groups (fewer groups: one fold per group); every fold must keep at least
+            :data:`MIN_TRAIN_IMAGES` images to calibrate on.
+        groups: per calibration image its group (the pose_id: images taken at one robot pose stay together);
+            None: each image its own group.
     """
     calibration = np.asarray(calibration, int)
     sigmas = np.sort(np.asarray(grid, float))
     if not len(sigmas) or not np.all(np.isfinite(sigmas)) or np.any(sigmas < 0):
         raise InputError(f"tool-pose prior grid: sigmas must be finite and >= 0, got {list(grid)}")
-    if int(k) > len(calibration) or len(calibration) - int(np.ceil(len(calibration) / max(int(k), 1))) < 3:
-        raise InputError(f"tool-pose prior CV: {len(calibration)} calibration images are too few for {k} folds "
-                         "(each fold must keep at least 3 images to calibrate on)")
-    splits = grouped_kfold(np.arange(len(calibration)), k, seed)
+    groups = np.arange(len(calibration)) if groups is None else np.asarray(groups)
+    k = min(int(k), len(np.unique(groups)))
+    splits = grouped_kfold(groups, k, seed) if k >= 2 else []
+    if not splits or min(int(sp.calibration.sum()) for sp in splits) < MIN_TRAIN_IMAGES:
+        raise InputError(f"tool-pose prior CV: {len(calibration)} calibration images at {len(np.unique(groups))} "
+                         f"poses are too few (each fold must keep at least {MIN_TRAIN_IMAGES} images to calibrate "
+                         "on)")
     scores = np.full((len(sigmas), len(calibration)), np.nan)
     for sp in splits:
         train, test = calibration[sp.calibration], calibration[sp.validation]
@@ -112,6 +121,15 @@ def select_tool_prior(calibration: np.ndarray,
     return ToolPriorSelection(sigmas, mean, se, scores, float(sigmas[chosen]), float(sigmas[best]), len(splits))
 
 
+def can_cross_validate(groups: np.ndarray, k: int = 5) -> bool:
+    """Whether :func:`select_tool_prior` can run on calibration images with these groups."""
+    groups = np.asarray(groups)
+    k = min(int(k), len(np.unique(groups)))
+    if k < 2:
+        return False
+    return min(int(sp.calibration.sum()) for sp in grouped_kfold(groups, k, 0)) >= MIN_TRAIN_IMAGES
+
+
 def check_tool_pose_prior(value: str) -> str:
     """The ``tool_pose_prior`` option, checked: ``"auto"``, ``"declared"`` (dataset.yaml's sigmas) or ``"cv"``."""
     if value not in TOOL_POSE_PRIORS:
@@ -119,5 +137,5 @@ def check_tool_pose_prior(value: str) -> str:
     return value
 
 
-__all__ = ["DEFAULT_GRID", "TOOL_POSE_PRIORS", "ToolPriorSelection", "check_tool_pose_prior", "one_standard_error",
-           "select_tool_prior"]
+__all__ = ["DEFAULT_GRID", "MIN_TRAIN_IMAGES", "TOOL_POSE_PRIORS", "ToolPriorSelection", "can_cross_validate",
+           "check_tool_pose_prior", "one_standard_error", "select_tool_prior"]

@@ -33,7 +33,7 @@ from fgcal.factors.tool_pose import tool_pose_residual
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.solvers import noise
-from fgcal.solvers.hand_eye_cv import check_tool_pose_prior, select_tool_prior
+from fgcal.solvers.hand_eye_cv import can_cross_validate, check_tool_pose_prior, select_tool_prior
 from fgcal.solvers.hand_eye_frames import check_frames_or_raise, consistency
 from fgcal.solvers.handeye import handeye_for_setup
 from fgcal.solvers.lm import levenberg_marquardt
@@ -55,6 +55,8 @@ class HandEyeProblem:
         pixel_sigma_px: corner noise; tool_sigma_m / tool_sigma_rad: noise of the reported tool poses [m], [rad]
             (both 0: the poses held at the report; None: not declared, the graph chooses them by CV).
         camera_sigma: (9,) std of the intrinsics when fgcal calibrated them (else None).
+        pose_id: (m,) the robot pose of each image (images at one pose stay together in every CV fold); None:
+            each image its own pose.
     """
 
     setup: Setup
@@ -70,12 +72,16 @@ class HandEyeProblem:
     tool_sigma_rad: float | None = 1e-3
     skipped: list[tuple[str, str]] = field(default_factory=list)
     camera_sigma: np.ndarray | None = None
+    pose_id: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.setup = get_setup(self.setup)
         if self.is_calibration is None:
             self.is_calibration = np.ones(len(self.image_names), bool)
         self.is_calibration = np.asarray(self.is_calibration, bool)
+        if self.pose_id is None:
+            self.pose_id = np.arange(len(self.image_names))
+        self.pose_id = np.asarray(self.pose_id)
 
     def indices(self, calibration: bool) -> np.ndarray:
         return np.flatnonzero(self.is_calibration == calibration)
@@ -374,8 +380,16 @@ def _solve_with_cv_prior(p: HandEyeProblem, solve, check_frames: bool) -> Calibr
         return np.array([reprojection(p, r.transforms[s.base_side], r.transforms[s.tool_side], [i], r.camera).rms()
                          for i in test])
 
-    sel = select_tool_prior(np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int),
-                            fit_and_score)
+    cal = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
+    if not can_cross_validate(p.pose_id[cal]):
+        res = solve(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), check_frames)
+        res.metrics.setdefault("warnings", []).append(
+            f"tool-pose prior: {len(cal)} calibration images at {len(np.unique(p.pose_id[cal]))} poses are too few "
+            "to choose it by cross-validation; the reported poses were held (sigma 0). Declare "
+            "noise.tool_sigma_m / noise.tool_sigma_rad in dataset.yaml to use your own")
+        res.options = {**res.options, "tool_pose_prior": "held (too few images for cv)"}
+        return res
+    sel = select_tool_prior(cal, fit_and_score, groups=p.pose_id[cal])
     res = solve(replace(p, tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen), check_frames)
     res.metrics["tool_pose_prior_cv"] = sel.to_dict()
     res.options = {**res.options, "tool_pose_prior": "cv", "tool_sigma_m": sel.chosen, "tool_sigma_rad": sel.chosen}
@@ -437,7 +451,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     mm = dataset_marker_map(ds)
     n_unknown = 0
     is_cal_all = split_images(s.split, s.pose_id, split_seed)
-    names, poses, ids_l, corners_l, is_cal = [], [], [], [], []
+    names, poses, ids_l, corners_l, is_cal, pose_ids = [], [], [], [], [], []
     skipped = list(det.skipped)
     for k, name in enumerate(s.image):
         name = str(name)
@@ -458,12 +472,14 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
         ids_l.append(np.asarray(ids)[keep])
         corners_l.append(np.asarray(corners)[keep])
         is_cal.append(bool(is_cal_all[k]))
+        pose_ids.append(s.pose_id[k])
     if sum(is_cal) < 3:
         raise SolveError(f"{ds.root}: only {sum(is_cal)} calibration images show the target; hand-eye needs at "
                          "least 3")
     pix = float(pixel_sigma_px or ds.noise.get("pixel_sigma", 0.5))
     p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
-                       ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma)
+                       ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma,
+                       np.asarray(pose_ids))
     return p, {**cam.metrics(), **det.stats, "refine": refine,
                "features_dropped": {"id not in the target": n_unknown} if n_unknown else {},
                "split": "samples.csv" if split_seed is None and np.any(s.split != "") else
@@ -474,14 +490,27 @@ def check_hand_eye_options(options: dict) -> dict:
     """The options a hand-eye-only solve honours; any other option given is an :class:`~fgcal.errors.InputError`
     (never silently ignored; callers pass only the options the user gave). ``estimate_marker_map=False``
     (``--fixed-marker-map``) is accepted: a fixed marker map is what the hand-eye solve does anyway."""
-    from fgcal.errors import InputError
+    from fgcal.solvers.outliers import OutlierOptions
 
     ignorable = {k for k, v in options.items() if k == "estimate_marker_map" and v is False}
     unknown = sorted(set(options) - set(HAND_EYE_OPTIONS) - ignorable)
     if unknown:
         raise InputError(f"option(s) {', '.join(f'{k}={options[k]!r}' for k in unknown)} do not apply to a "
                          f"hand-eye-only dataset (tool poses, no joints); it takes {', '.join(HAND_EYE_OPTIONS)}")
-    return {k: v for k, v in options.items() if k in HAND_EYE_OPTIONS}
+    out = {k: v for k, v in options.items() if k in HAND_EYE_OPTIONS}
+    if "outliers" in out:
+        o = out["outliers"]
+        if o is True:
+            out["outliers"] = OutlierOptions()
+        elif not (o is None or o is False or isinstance(o, OutlierOptions)):
+            raise InputError(f"outliers must be an OutlierOptions, True (the defaults) or None / False (no outlier "
+                             f"stages), got {o!r}")
+    return out
+
+
+#: options only the hand-eye graph uses: given to method "staged" (not at their default) they are an error
+GRAPH_ONLY_OPTIONS = ("loss", "loss_k", "max_iterations", "pixel_sigma_px", "estimate_intrinsics",
+                      "intrinsics_prior_sigmas", "estimate_noise", "outliers", "tool_pose_prior")
 
 
 def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> CalibrationResult:
@@ -494,18 +523,28 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
     he_method = str(opts.get("handeye_method", "shah"))
     check = bool(opts.get("check_frames", True))
     if method == "staged":
-        if opts.get("estimate_noise"):
-            raise InputError("estimate_noise applies to the hand-eye graph only, not to method 'staged'")
-        if opts.get("tool_pose_prior") == "cv":
-            raise InputError("tool_pose_prior='cv' applies to the hand-eye graph only, not to method 'staged'")
+        given = [k for k in GRAPH_ONLY_OPTIONS if k in opts and opts[k] not in (None, False)]
+        if given:
+            raise InputError(f"option(s) {', '.join(f'{k}={opts[k]!r}' for k in given)} apply to the hand-eye graph "
+                             "only, not to method 'staged' (PnP + AX = ZB)")
         return solve_hand_eye_staged(p, he_method, check).result
     if method != "graph":
         raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
     settings = (opts.get("loss", "huber"), opts.get("loss_k", 3.0), opts.get("max_iterations", 100),
                 opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
+    chosen: dict = {}        # the CV's choice, made once: the outlier stages' later solves reuse it
 
     def graph(q: HandEyeProblem) -> CalibrationResult:
-        return solve_hand_eye_graph(q, *settings, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+        if chosen:
+            r = solve_hand_eye_graph(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]),
+                                     *settings, check, False, "declared")
+            r.metrics["tool_pose_prior_cv"] = chosen["table"]
+            r.options = {**r.options, "tool_pose_prior": "cv"}
+            return r
+        r = solve_hand_eye_graph(q, *settings, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+        if "tool_pose_prior_cv" in r.metrics:
+            chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
+        return r
     outliers = opts.get("outliers", OutlierOptions())
     if not outliers:
         return graph(p)
@@ -518,13 +557,14 @@ def image_drop_confirmation(settings: tuple, k: int = 5) -> Callable:
     :func:`fgcal.solvers.outliers.solve_hand_eye_robust`: True when leaving the rejected images out predicts the
     *other* calibration images better.
 
-    Grouped k-fold CV over the calibration images of ``q_drop`` (each image its own group): every fold is solved
+    Grouped k-fold CV over the calibration images of ``q_drop`` (grouped by pose_id): every fold is solved
     on the other images with and without the rejected ones (graph with the result's tool-pose sigma, ``settings``
     = loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, handeye_method), and each
     left-out image is scored by its reprojection RMS through its reported tool pose. The rejection stands only
     when the mean score without the images is lower by more than one paired standard error (the rule of
     :func:`fgcal.solvers.hand_eye_cv.one_standard_error`, "keep" being the default). A wrong reported pose bends
-    the hand-eye for every image; an image that only shows where the camera model is poor does not.
+    the hand-eye for every image; an image that only shows where the camera model is poor does not. Too few
+    images to cross-validate: the images are kept (the rule's default).
     """
     from fgcal.solvers.hand_eye_cv import one_standard_error
     from fgcal.solvers.model_selection import grouped_kfold
@@ -532,13 +572,14 @@ def image_drop_confirmation(settings: tuple, k: int = 5) -> Callable:
     def confirm(q_keep: HandEyeProblem, q_drop: HandEyeProblem, result: CalibrationResult) -> tuple[bool, dict]:
         sig_m, sig_r = result.options.get("tool_sigma_m"), result.options.get("tool_sigma_rad")
         cal = [i for i in q_drop.indices(calibration=True) if len(q_drop.marker_ids[i])]
-        if len(cal) < 4:
+        groups = q_drop.pose_id[cal]
+        if not can_cross_validate(groups, k):
             log.info("hand-eye outliers: %d calibration images are too few to cross-validate the image "
-                     "rejections; they stand", len(cal))
-            return True, {}
+                     "rejections; the images are kept", len(cal))
+            return False, {"too_few_images": len(cal)}
         names = np.array(q_drop.image_names)
         scores = np.full((2, len(cal)), np.nan)
-        for sp in grouped_kfold(np.arange(len(cal)), min(k, len(cal)), 0):
+        for sp in grouped_kfold(groups, min(k, len(np.unique(groups))), 0):
             held = set(names[np.asarray(cal)[sp.validation]])
             for row, q in enumerate((q_keep, q_drop)):
                 mask = q.is_calibration & ~np.isin(q.image_names, list(held))

@@ -255,12 +255,16 @@ def _keep_points(p, bad: dict[int, np.ndarray]):  # noqa: ANN001, ANN202 - HandE
 
 
 def _drop_images(p, drop: np.ndarray, rej: Rejections):  # noqa: ANN001, ANN202 - HandEyeProblem
-    rej.dropped += [(p.image_names[i], p.T_base_tool[i], p.marker_ids[i], p.corners_px[i], bool(p.is_calibration[i]))
-                    for i in np.flatnonzero(drop)]
-    idx = np.flatnonzero(~drop)
+    rej.dropped += [(p.image_names[i], p.T_base_tool[i], p.marker_ids[i], p.corners_px[i], bool(p.is_calibration[i]),
+                     p.pose_id[i]) for i in np.flatnonzero(drop)]
+    return _select_images(p, np.flatnonzero(~drop))
+
+
+def _select_images(p, idx: np.ndarray):  # noqa: ANN001, ANN202 - HandEyeProblem
+    """``p`` with only the images ``idx``, in that order."""
     return replace(p, image_names=[p.image_names[i] for i in idx], T_base_tool=p.T_base_tool[idx],
                    marker_ids=[p.marker_ids[i] for i in idx], corners_px=[p.corners_px[i] for i in idx],
-                   is_calibration=p.is_calibration[idx])
+                   is_calibration=p.is_calibration[idx], pose_id=p.pose_id[idx])
 
 
 def _gate_points(p, residuals, threshold_px: float, stage: str, rej: Rejections):  # noqa: ANN001, ANN202
@@ -305,23 +309,27 @@ def _gate_tool_poses(p, X_b: np.ndarray, X_t: np.ndarray, consistency, k: float,
     return _drop_images(p, drop, rej)
 
 
-def _restore_images(p, dropped: list[tuple]):  # noqa: ANN001, ANN202 - HandEyeProblem
-    """``p`` with the images of ``Rejections.dropped`` put back (at the end)."""
+def _restore_images(p, dropped: list[tuple], order: list[str]):  # noqa: ANN001, ANN202 - HandEyeProblem
+    """``p`` with the images of ``Rejections.dropped`` put back, all in their ``order`` (the original problem's
+    image order: the CV folds are drawn by position)."""
     if not dropped:
         return p
-    names, T, ids, corners, cal = zip(*dropped, strict=True)
-    return replace(p, image_names=list(p.image_names) + list(names),
-                   T_base_tool=np.concatenate([p.T_base_tool, np.stack(T)]),
-                   marker_ids=list(p.marker_ids) + list(ids), corners_px=list(p.corners_px) + list(corners),
-                   is_calibration=np.concatenate([p.is_calibration, np.array(cal, bool)]))
+    names, T, ids, corners, cal, pose = zip(*dropped, strict=True)
+    q = replace(p, image_names=list(p.image_names) + list(names),
+                T_base_tool=np.concatenate([p.T_base_tool, np.stack(T)]),
+                marker_ids=list(p.marker_ids) + list(ids), corners_px=list(p.corners_px) + list(corners),
+                is_calibration=np.concatenate([p.is_calibration, np.array(cal, bool)]),
+                pose_id=np.concatenate([p.pose_id, np.asarray(pose)]))
+    rank = {n: k for k, n in enumerate(order)}
+    return _select_images(q, np.argsort([rank[n] for n in q.image_names], kind="stable"))
 
 
-def _confirm_image_drops(q, result, solve, confirm, rej: Rejections):  # noqa: ANN001, ANN202
+def _confirm_image_drops(q, result, solve, confirm, rej: Rejections, order: list[str]):  # noqa: ANN001, ANN202
     """Undo the image rejections unless ``confirm(with the images, without them, result)`` (-> (bool, numbers))
     says leaving them out predicts the other calibration images better; returns (problem, result)."""
     if not rej.images or confirm is None:
         return q, result
-    q_keep = _restore_images(q, rej.dropped)
+    q_keep = _restore_images(q, rej.dropped, order)
     confirmed, rej.image_cv = confirm(q_keep, q, result)
     if confirmed:
         return q, result
@@ -384,7 +392,7 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
         q = _gate_points(q, r, opts.refit_k * robust_sigma(r.norm[still]), "refit", rej)
         if rej.total() > n_before:
             result = solve(q)
-    q, result = _confirm_image_drops(q, result, solve, confirm, rej)
+    q, result = _confirm_image_drops(q, result, solve, confirm, rej, list(original.image_names))
     return _as_markers(result, original, rej, opts)
 
 
