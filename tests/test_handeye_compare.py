@@ -103,10 +103,10 @@ def _with_wrong_pose(tmp_path, image: int = 2):
 def test_image_rejection_stands_only_when_it_helps_the_other_images(tmp_path):
     from dataclasses import replace
 
-    from fgcal.solvers.hand_eye_only import image_drop_confirmation, solve_hand_eye_graph
+    from fgcal.solvers.hand_eye_only import GraphSettings, image_drop_confirmation, solve_hand_eye_graph
 
     _, p, _ = _with_wrong_pose(tmp_path)
-    confirm = image_drop_confirmation(("none", 3.0, 100, False, None, "shah"))
+    confirm = image_drop_confirmation(GraphSettings(loss="none", estimate_intrinsics=False))
     res = solve_hand_eye_graph(p, loss="none")
 
     def without(q, i):

@@ -246,31 +246,23 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
         if p.tool_sigma_m is None:
             p = replace(p, tool_sigma_m=NOISE_START_TOOL_SIGMA, tool_sigma_rad=NOISE_START_TOOL_SIGMA)
         return noise.solve_hand_eye(p, lambda q: again(q, check_frames))
+    return _solve_graph_once(p, loss, loss_k, max_iterations,
+                             hand_eye_intrinsics_sigmas(p, estimate_intrinsics, intrinsics_prior_sigmas), method,
+                             check_frames)
+
+
+def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iterations: int, sig_k: np.ndarray | None,
+                      method: str, check_frames: bool) -> CalibrationResult:
+    """One LM solve of the hand-eye graph at the problem's sigmas, started from the staged solution."""
     t0 = time.perf_counter()
     st = solve_hand_eye_staged(p, method, check_frames)
     staged, used = st.result, st.used
     s = p.setup
-    sig_k = hand_eye_intrinsics_sigmas(p, estimate_intrinsics, intrinsics_prior_sigmas)
     g = _HandEyeGraph(p, used, staged.transforms[s.base_side], staged.transforms[s.tool_side], sig_k, loss, loss_k)
     result, history, status, message = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
     X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
-    per_image, moved_mm, moved_deg = [], [], []
-    for i in used:
-        pts, uv = g.points[i]
-        E_i = g.tool_pose(result, i)
-        r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=s)
-        per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
-        d = inv_se3(p.T_base_tool[i]) @ E_i
-        moved_mm.append(1e3 * np.linalg.norm(E_i[:3, 3] - p.T_base_tool[i][:3, 3]))
-        moved_deg.append(np.degrees(np.linalg.norm(log_so3(d[:3, :3]))))
-    residuals = Residuals.from_markers(per_image)
-    sig = np.full(12, np.nan)
-    try:
-        m = gtsam.Marginals(g.graph, result)
-        sig = np.sqrt(np.concatenate([np.diag(m.marginalCovariance(g.B)), np.diag(m.marginalCovariance(g.T))]))
-    except RuntimeError:
-        log.info("hand-eye graph: marginals unavailable (ill-conditioned); sigmas left NaN")
+    residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
     names = [f"{n}.{c}" for n in (s.base_side, s.tool_side)
              for c in ("rx_rad", "ry_rad", "rz_rad", "x_m", "y_m", "z_m")]
     vals = [*log_so3(X_b[:3, :3]), *X_b[:3, 3], *log_so3(X_t[:3, :3]), *X_t[:3, 3]]
@@ -278,8 +270,8 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
         method="graph", setup=s.name, robot=None, robot_nominal=None, converged=status == "converged",
         status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
         camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height), parameter_names=names,
-        parameter_values=np.array(vals), parameter_sigmas=sig, history=history, residuals=residuals,
-        skipped=staged.skipped,
+        parameter_values=np.array(vals), parameter_sigmas=_hand_eye_sigmas(g, result), history=history,
+        residuals=residuals, skipped=staged.skipped,
         metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(used),
                  "staged_reprojection_rms_px": staged.metrics["reprojection_rms_px"],
                  "tool_pose_correction_mean_mm": float(np.mean(moved_mm)),
@@ -293,6 +285,32 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
                  "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad})
     noise.keep(res, g.graph, result)
     return _finish(res, p, list(staged.metrics["warnings"]), staged.metrics.get("frame_check"))
+
+
+def _residuals_and_corrections(g: _HandEyeGraph, values: gtsam.Values, used, X_b: np.ndarray, X_t: np.ndarray,
+                               intr: np.ndarray) -> tuple[Residuals, list[float], list[float]]:
+    """Corner residuals [px] at the solution, and how far each tool pose moved from the report [mm], [deg]."""
+    p = g.p
+    per_image, moved_mm, moved_deg = [], [], []
+    for i in used:
+        pts, uv = g.points[i]
+        E_i = g.tool_pose(values, i)
+        r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=p.setup)
+        per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
+        d = inv_se3(p.T_base_tool[i]) @ E_i
+        moved_mm.append(1e3 * np.linalg.norm(E_i[:3, 3] - p.T_base_tool[i][:3, 3]))
+        moved_deg.append(np.degrees(np.linalg.norm(log_so3(d[:3, :3]))))
+    return Residuals.from_markers(per_image), moved_mm, moved_deg
+
+
+def _hand_eye_sigmas(g: _HandEyeGraph, values: gtsam.Values) -> np.ndarray:
+    """Marginal std of both hand-eye transforms ([rx ry rz x y z] each), NaN when ill-conditioned."""
+    try:
+        m = gtsam.Marginals(g.graph, values)
+        return np.sqrt(np.concatenate([np.diag(m.marginalCovariance(g.B)), np.diag(m.marginalCovariance(g.T))]))
+    except RuntimeError:
+        log.info("hand-eye graph: marginals unavailable (ill-conditioned); sigmas left NaN")
+        return np.full(12, np.nan)
 
 
 #: the hand-eye graph's tool-pose prior when none is asked for (docs/hand-eye.md: chosen by the evidence)
@@ -369,16 +387,21 @@ class _HandEyeGraph:
         return error
 
 
+def image_scores(p: HandEyeProblem, result: CalibrationResult, images) -> np.ndarray:
+    """Per image of ``images`` (indices into ``p``): its reprojection RMS [px] through its *reported* tool pose
+    and ``result``'s hand-eye and camera (what the CVs score a left-out image by)."""
+    s = p.setup
+    return np.array([reprojection(p, result.transforms[s.base_side], result.transforms[s.tool_side], [i],
+                                  result.camera).rms() for i in images])
+
+
 def _solve_with_cv_prior(p: HandEyeProblem, solve, check_frames: bool) -> CalibrationResult:
     """``solve(problem, check_frames)`` with the tool-pose sigma chosen by CV on the calibration images."""
-    s = p.setup
-
     def fit_and_score(train: np.ndarray, test: np.ndarray, sigma: float) -> np.ndarray:
         mask = np.zeros(len(p.image_names), bool)
         mask[train] = True
-        r = solve(replace(p, is_calibration=mask, tool_sigma_m=sigma, tool_sigma_rad=sigma), False)
-        return np.array([reprojection(p, r.transforms[s.base_side], r.transforms[s.tool_side], [i], r.camera).rms()
-                         for i in test])
+        return image_scores(p, solve(replace(p, is_calibration=mask, tool_sigma_m=sigma, tool_sigma_rad=sigma),
+                                     False), test)
 
     cal = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
     if not can_cross_validate(p.pose_id[cal]):
@@ -530,18 +553,17 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         return solve_hand_eye_staged(p, he_method, check).result
     if method != "graph":
         raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
-    settings = (opts.get("loss", "huber"), opts.get("loss_k", 3.0), opts.get("max_iterations", 100),
-                opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
+    settings = GraphSettings(opts.get("loss", "huber"), opts.get("loss_k", 3.0), opts.get("max_iterations", 100),
+                             opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
     chosen: dict = {}        # the CV's choice, made once: the outlier stages' later solves reuse it
 
     def graph(q: HandEyeProblem) -> CalibrationResult:
         if chosen:
-            r = solve_hand_eye_graph(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]),
-                                     *settings, check, False, "declared")
+            r = settings.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
             r.metrics["tool_pose_prior_cv"] = chosen["table"]
             r.options = {**r.options, "tool_pose_prior": "cv"}
             return r
-        r = solve_hand_eye_graph(q, *settings, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+        r = settings.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
         if "tool_pose_prior_cv" in r.metrics:
             chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
         return r
@@ -552,14 +574,33 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
                                  consistency, outliers, image_drop_confirmation(settings))
 
 
-def image_drop_confirmation(settings: tuple, k: int = 5) -> Callable:
+@dataclass(frozen=True)
+class GraphSettings:
+    """The hand-eye graph's solve settings (the options of :func:`solve_hand_eye_graph` besides the problem)."""
+
+    loss: str = "huber"
+    loss_k: float = 3.0
+    max_iterations: int = 100
+    estimate_intrinsics: bool | None = None
+    intrinsics_prior_sigmas: np.ndarray | None = None
+    handeye_method: str = "shah"
+
+    def solve(self, q: HandEyeProblem, check_frames: bool = False, estimate_noise: bool | None = False,
+              tool_pose_prior: str | None = "declared") -> CalibrationResult:
+        """:func:`solve_hand_eye_graph` with these settings (default: the problem's sigmas, no frame check)."""
+        return solve_hand_eye_graph(q, self.loss, self.loss_k, self.max_iterations, self.estimate_intrinsics,
+                                    self.intrinsics_prior_sigmas, self.handeye_method, check_frames, estimate_noise,
+                                    tool_pose_prior)
+
+
+def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
     """``confirm(q_keep, q_drop, result) -> (bool, cv numbers)`` for
     :func:`fgcal.solvers.outliers.solve_hand_eye_robust`: True when leaving the rejected images out predicts the
     *other* calibration images better.
 
     Grouped k-fold CV over the calibration images of ``q_drop`` (grouped by pose_id): every fold is solved
-    on the other images with and without the rejected ones (graph with the result's tool-pose sigma, ``settings``
-    = loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, handeye_method), and each
+    on the other images with and without the rejected ones (the graph with ``settings`` at the result's tool-pose
+    sigma), and each
     left-out image is scored by its reprojection RMS through its reported tool pose. The rejection stands only
     when the mean score without the images is lower by more than one paired standard error (the rule of
     :func:`fgcal.solvers.hand_eye_cv.one_standard_error`, "keep" being the default). A wrong reported pose bends
@@ -583,13 +624,10 @@ def image_drop_confirmation(settings: tuple, k: int = 5) -> Callable:
             held = set(names[np.asarray(cal)[sp.validation]])
             for row, q in enumerate((q_keep, q_drop)):
                 mask = q.is_calibration & ~np.isin(q.image_names, list(held))
-                r = solve_hand_eye_graph(replace(q, is_calibration=mask, tool_sigma_m=sig_m, tool_sigma_rad=sig_r),
-                                         *settings, False, False, "declared")
-                s = q.setup
-                for j in np.asarray(cal)[sp.validation]:
-                    n = list(q.image_names).index(names[j])
-                    scores[row, cal.index(j)] = reprojection(q, r.transforms[s.base_side], r.transforms[s.tool_side],
-                                                             [n], r.camera).rms()
+                r = settings.solve(replace(q, is_calibration=mask, tool_sigma_m=sig_m, tool_sigma_rad=sig_r))
+                left_out = np.asarray(cal)[sp.validation]
+                at = [list(q.image_names).index(names[j]) for j in left_out]
+                scores[row, [cal.index(j) for j in left_out]] = image_scores(q, r, at)
         best, chosen, mean, se = one_standard_error(scores)
         log.info("hand-eye outliers: CV of the image rejections: with them %.3f px, without %.3f px (paired SE "
                  "%.3f) -> %s", mean[0], mean[1], se[1 - best], "left out" if chosen == 1 else "kept")
