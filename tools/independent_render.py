@@ -765,10 +765,10 @@ def gamma_study(n_images: int = 6, seed: int = 5) -> list[dict]:
                     if method == "edge-linearised":
                         img = np.clip(np.round(255 * (img / 255.0) ** (1 / gamma)), 0, 255).astype(np.uint8)
                     ids, cc = detect_markers(img, det)
+                    ok = np.ones(len(ids), bool)
                     if method != "subpix":
-                        cc = refine(img, cc, "edge", fcam)
-                        cc = cc[0] if isinstance(cc, tuple) else cc
-                    for i, c in zip(ids, np.asarray(cc).reshape(-1, 4, 2), strict=True):
+                        cc, ok, _ = refine(img, cc, "edge", fcam)
+                    for i, c in zip(ids[ok], np.asarray(cc).reshape(-1, 4, 2)[ok], strict=True):
                         t = cam.project(T, true_c[i])
                         bias.append(np.linalg.norm(c - c.mean(0), axis=1).mean()
                                     / np.linalg.norm(t - t.mean(0), axis=1).mean() - 1)
@@ -798,12 +798,11 @@ def charuco_marker_scale(paths: list[Path], squares: tuple[int, int], square_m: 
             continue
         saddle = dict(zip(np.asarray(ci).ravel().tolist(), np.asarray(cc, float).reshape(-1, 2), strict=True))
         mids, mc = detect_markers(img, mdet)
-        ref = refine(img, mc, "edge", None)
-        ref = ref[0] if isinstance(ref, tuple) else ref
+        ref, ok, _ = refine(img, mc, "edge", None, dictionary=dictionary)    # n_cells of the dictionary
         for name, corners in (("subpix", mc), ("edge", ref)):
-            for mid, c in zip(mids, np.asarray(corners, float).reshape(-1, 4, 2), strict=True):
+            for mid, c, good in zip(mids, np.asarray(corners, float).reshape(-1, 4, 2), ok, strict=True):
                 k = int(np.flatnonzero(ids_board == mid)[0]) if mid in ids_board else -1
-                if k < 0:
+                if k < 0 or (name == "edge" and not good):      # skipped markers keep their subpix corners
                     continue
                 col, row = np.floor(obj[k].mean(axis=0)[:2] / square_m).astype(int)
                 around = [(row - 1) * (sx - 1) + col - 1, (row - 1) * (sx - 1) + col,

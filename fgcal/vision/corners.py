@@ -19,7 +19,10 @@ Algorithm of :func:`refine_corners_edge`, vectorised over all markers of an imag
    normalised profile (``x0 = s_b - integral_{s_a}^{s_b} q(s) ds``). For a symmetrically blurred step
    this equals the 50 % crossing, uses all samples (less noise than interpolating between two), has no
    pixel-phase bias (trapezoid sums of a blurred step are exact to ~1e-5 px) and adapts to local
-   illumination because the levels are per profile.
+   illumination because the levels are per profile. It assumes grey values linear in light: a gamma
+   encoding or clipped whites move it towards the dark side (markers too small, docs/corner-accuracy.md);
+   ``EdgeRefineOptions.response`` linearises the samples first with a declared exponent (``"gamma"``) or
+   an exponent estimated per image from the symmetry of the profiles (``"auto"``, experimental).
 4. The edge points are undistorted; one total-least-squares line per edge, with iterative outlier
    rejection (``outlier_k`` robust sigmas, MAD-based, at least ``min_outlier_px``).
 5. Adjacent lines are intersected; the intersections are re-distorted. Steps 2-5 run ``iterations``
@@ -35,6 +38,7 @@ Pixel convention: OpenCV's, integer coordinates at pixel centres.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -44,9 +48,14 @@ import numpy as np
 from fgcal.errors import InputError
 from fgcal.vision.camera import Camera, distort_normalized
 
+logger = logging.getLogger(__name__)
+
 REFINE_METHODS = ("edge", "subpix", "contour", "apriltag", "none")
 _IMAGE_DTYPES = (np.uint8, np.uint16, np.float32, np.float64)
 _EDGE_NAMES = ("top (TL-TR)", "right (TR-BR)", "bottom (BR-BL)", "left (BL-TL)")
+_RESPONSES = ("linear", "gamma", "auto")
+_MAX_RESPONSE_PROFILES = 2048        # profiles per image used to estimate the response (evenly subsampled)
+_RECENTRE_STEPS = 4                  # re-centrings of a profile on its crossing before its asymmetry is measured
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-10)
 
 
@@ -114,22 +123,24 @@ def _undistort_xy(u: np.ndarray, v: np.ndarray, camera: Camera | None) -> tuple[
     return out[..., 0], out[..., 1]
 
 
-def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``img`` at float coordinates (clamped to the image) as float64."""
+def _bilinear_taps(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The four neighbours (4, ...) of float coordinates (clamped to the image) as float64 and the weights
+    (fx, fy): :func:`_interpolate` combines them, after a response linearisation if wanted."""
     h, w = img.shape
     x = np.clip(x, 0.0, w - 1.000001)
     y = np.clip(y, 0.0, h - 1.000001)
     x0 = x.astype(np.intp)
     y0 = y.astype(np.intp)
-    fx, fy = x - x0, y - y0
     flat = img.reshape(-1)
     i00 = y0 * w + x0
-    v00 = flat[i00].astype(float)
-    v01 = flat[i00 + 1].astype(float)
-    v10 = flat[i00 + w].astype(float)
-    v11 = flat[i00 + w + 1].astype(float)
-    top = v00 + fx * (v01 - v00)
-    bot = v10 + fx * (v11 - v10)
+    taps = np.stack([flat[i00], flat[i00 + 1], flat[i00 + w], flat[i00 + w + 1]]).astype(float)
+    return taps, x - x0, y - y0
+
+
+def _interpolate(taps: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of :func:`_bilinear_taps`' neighbours."""
+    top = taps[0] + fx * (taps[1] - taps[0])
+    bot = taps[2] + fx * (taps[3] - taps[2])
     return top + fy * (bot - top)
 
 
@@ -206,6 +217,14 @@ class EdgeRefineOptions:
             [px] from the line are outliers.
         max_line_rms_px: inlier RMS an edge line may have [px].
         max_shift_cells: refined corners may move at most this many cells (at least 1 px) from the input.
+        response: how grey values relate to light before the 50 % crossing is taken. ``"linear"`` (default):
+            as they are; ``"gamma"``: linearised as ``(v / max) ** response_gamma`` (2.2 for sRGB-like
+            encoding; a known response removes the gamma bias, docs/corner-accuracy.md); ``"auto"``
+            (experimental, opt-in): the exponent is estimated per image, within ``response_bounds``, as the
+            one that makes the profiles most point-symmetric, from at least ``min_response_profiles`` clean,
+            unclipped profiles (else linear, with a warning). Measured: it removes ~90 % of a true gamma's
+            bias on renders with many large markers, but lighting gradients, hot spots and small cells also
+            make profiles asymmetric, and there it is worse than ``"linear"`` (fgcal's renders, real ChArUco).
     """
 
     n_cells: int = 6
@@ -226,12 +245,25 @@ class EdgeRefineOptions:
     min_outlier_px: float = 0.1
     max_line_rms_px: float = 0.5
     max_shift_cells: float = 0.35
+    response: str = "linear"
+    response_gamma: float = 1.0
+    response_bounds: tuple[float, float] = (0.3, 3.0)
+    min_response_profiles: int = 48
 
     def __post_init__(self) -> None:
         if (int(self.n_cells) < 3 or int(self.profiles_per_edge) < 4 or int(self.samples_per_profile) < 7
                 or int(self.iterations) < 1):
             raise InputError("refine_corners_edge: need n_cells >= 3, profiles_per_edge >= 4, "
                              "samples_per_profile >= 7, iterations >= 1")
+        if self.response not in _RESPONSES:
+            raise InputError(f"refine_corners_edge: response must be one of {_RESPONSES}, got {self.response!r}")
+        if not (np.isfinite(self.response_gamma) and self.response_gamma > 0):
+            raise InputError(f"refine_corners_edge: response_gamma must be a positive exponent, "
+                             f"got {self.response_gamma}")
+        lo, hi = self.response_bounds
+        if not 0 < lo < 1 < hi:
+            raise InputError(f"refine_corners_edge: response_bounds must satisfy 0 < low < 1 < high, "
+                             f"got {self.response_bounds}")
         if not 0 < self.profile_fraction < 1:
             raise InputError(f"profile_fraction must be in (0, 1) cells, got {self.profile_fraction}")
 
@@ -314,14 +346,93 @@ def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, n
     return _Profiles(cx[..., None] + s * nx[..., None], cy[..., None] + s * ny[..., None], cx, cy, nx, ny, s, half)
 
 
+def _area_crossing(vals: np.ndarray, s: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Edge position of profiles ``vals`` (..., ns) sampled at uniform offsets ``s`` (..., ns) (broadcastable):
+    the 50 % crossing from the area under the profile normalised between its end levels (module docstring,
+    step 3) [px along the normal]; also the black level and the contrast."""
+    ns = vals.shape[-1]
+    black = vals[..., :m].mean(-1)
+    contrast = vals[..., -m:].mean(-1) - black
+    inner = vals[..., m - 1:ns - m + 1]
+    step = s[..., 1] - s[..., 0]
+    raw = inner.sum(-1) - 0.5 * (inner[..., 0] + inner[..., -1])       # trapezoid sum of the samples
+    area = step * (raw - (ns - 2 * m + 1) * black) / np.where(contrast > 0, contrast, 1.0)
+    return s[..., ns - m] - area, black, contrast
+
+
+def _linearised(taps: np.ndarray, scale: float, gamma: float) -> np.ndarray:
+    """Response linearisation ``(v / scale) ** gamma`` of grey values (negative ones clipped to 0)."""
+    return np.maximum(taps / scale, 0.0) ** gamma
+
+
+def _asymmetry(img: np.ndarray, cx: np.ndarray, cy: np.ndarray, nx: np.ndarray, ny: np.ndarray, s: np.ndarray,
+               m: int, scale: float, gamma: float) -> float:
+    """How far profiles linearised with ``gamma`` are from point symmetry about their edge: each profile is
+    re-sampled centred on its own crossing (a window off the edge pulls the crossing towards its centre, so
+    a few times); then sum over the offsets d of (mean over profiles of q(d) + q(-d) - 1) ** 2, q the profile
+    normalised between its end levels (zero for a linear response and a symmetric blur)."""
+    def sample(shift: np.ndarray) -> np.ndarray:
+        u = s + shift[:, None]
+        taps, fx, fy = _bilinear_taps(img, cx[:, None] + u * nx[:, None], cy[:, None] + u * ny[:, None])
+        return _interpolate(_linearised(taps, scale, gamma), fx, fy)
+    x0 = np.zeros(len(cx))
+    for _ in range(_RECENTRE_STEPS):
+        x0 = np.clip(x0 + _area_crossing(sample(x0), s, m)[0], s[:, m - 1], s[:, -m])
+    vals = sample(x0)
+    black, contrast = vals[:, :m].mean(-1), vals[:, -m:].mean(-1) - vals[:, :m].mean(-1)
+    q = (vals - black[:, None]) / np.where(contrast > 0, contrast, 1.0)[:, None]
+    ns = vals.shape[-1]
+    r = (q[:, :ns // 2] + q[:, ::-1][:, :ns // 2] - 1.0).mean(axis=0)
+    return float(np.sum(r ** 2))
+
+
+def estimate_response_gamma(img: np.ndarray, cx: np.ndarray, cy: np.ndarray, nx: np.ndarray, ny: np.ndarray,
+                            s: np.ndarray, m: int, bounds: tuple[float, float] = (0.3, 3.0)) -> float:
+    """The exponent ``gamma`` of the linearisation ``(v / max) ** gamma`` that makes edge profiles most
+    point-symmetric (:func:`_asymmetry`).
+
+    Args:
+        img: grey image; cx, cy, nx, ny: (n,) profile centres and unit normals [px]; s: (n, ns) sample offsets
+            along the normals [px], symmetric about 0; m: level samples at each end.
+        bounds: search interval of gamma.
+
+    Returns:
+        gamma: the minimiser in ``bounds`` (a 9-point grid in log gamma, then golden-section search between
+        the neighbours of the best grid point).
+    """
+    scale = max(float(img.max()), 1e-12)
+    def cost(lg: float) -> float:
+        return _asymmetry(img, cx, cy, nx, ny, s, m, scale, float(np.exp(lg)))
+    grid = np.linspace(np.log(bounds[0]), np.log(bounds[1]), 9)
+    j = int(np.argmin([cost(g) for g in grid]))
+    a, b = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
+    ratio = (np.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - ratio * (b - a), a + ratio * (b - a)
+    fc, fd = cost(c), cost(d)
+    while b - a > 0.01:                                                # golden section in log gamma
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - ratio * (b - a)
+            fc = cost(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + ratio * (b - a)
+            fd = cost(d)
+    return float(np.exp(0.5 * (a + b)))
+
+
 def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera: Camera | None,
-                 reject: _Rejections) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The 50 % black-to-white crossing of every clean profile: undistorted edge points (ex, ey) (k, 4, P)
-    and which profiles are usable (``good``)."""
+                 reject: _Rejections, clip_level: float, gamma: float | None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The 50 % black-to-white crossing of every clean profile: undistorted edge points (ex, ey) (k, 4, P),
+    which profiles are usable (``good``) and the response exponent used. The crossing is taken on the
+    profiles linearised with ``(v / max) ** gamma``; ``gamma`` None (``response="auto"``, first pass):
+    :func:`estimate_response_gamma` from the clean profiles whose samples stay below ``clip_level``."""
     k, n_prof = p.cx.shape[0], p.cx.shape[2]
     ns = p.px.shape[-1]
     m = max(2, ns // 5)                                               # level samples at each end
-    vals = _bilinear(img, p.px, p.py)                                  # (k, 4, P, ns)
+    taps, fx, fy = _bilinear_taps(img, p.px, p.py)                     # (4, k, 4, P, ns)
+    vals = _interpolate(taps, fx, fy)                                  # (k, 4, P, ns)
     black = vals[..., :m].mean(-1)
     white = vals[..., -m:].mean(-1)
     contrast = white - black
@@ -339,16 +450,25 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
     # a clean edge profile rises monotonically from black to white; a dip means a blob edge or a stain
     q = (vals - black[..., None]) / np.maximum(contrast, 1e-9)[..., None]
     good &= (np.maximum.accumulate(q, axis=-1) - q).max(axis=-1) <= opts.level_tolerance
-    inner = vals[..., m - 1:ns - m + 1]
-    step = 2.0 * p.half[..., None] / (ns - 1)                          # (k, 4, 1) [px]
-    raw = inner.sum(-1) - 0.5 * (inner[..., 0] + inner[..., -1])       # trapezoid sum of the samples
-    area = step * (raw - (ns - 2 * m + 1) * black) / np.where(good, contrast, 1.0)
-    s_a = p.s[..., 0, m - 1][..., None]                                # (k, 4, 1)
-    s_b = p.s[..., 0, ns - m][..., None]
-    x0 = s_b - area                                                    # 50 % crossing [px along n]
-    good &= (x0 > s_a) & (x0 < s_b)
+    s = np.broadcast_to(p.s, vals.shape)
+    if gamma is None:
+        use = good & reject.ok[:, None, None] & (vals.max(axis=-1) < clip_level)
+        gamma = 1.0
+        if use.sum() < opts.min_response_profiles:
+            logger.warning("edge refinement, response='auto': only %d clean unclipped profiles (< %d): "
+                           "treating the image as linear", int(use.sum()), opts.min_response_profiles)
+        else:
+            pick = np.flatnonzero(use.ravel())[::max(1, int(use.sum()) // _MAX_RESPONSE_PROFILES)]
+            sel = np.unravel_index(pick, use.shape)
+            gamma = estimate_response_gamma(img, p.cx[sel], p.cy[sel], p.nx[sel], p.ny[sel], s[sel], m,
+                                            opts.response_bounds)
+        logger.debug("edge refinement: response gamma %.3f from %d profiles", gamma, int(use.sum()))
+    if gamma != 1.0:
+        vals = _interpolate(_linearised(taps, max(float(img.max()), 1e-12), gamma), fx, fy)
+    x0, _, _ = _area_crossing(vals, s, m)                              # 50 % crossing [px along n]
+    good &= (x0 > s[..., m - 1]) & (x0 < s[..., ns - m])
     ex, ey = _undistort_xy(p.cx + x0 * p.nx, p.cy + x0 * p.ny, camera)  # (k, 4, P) undistorted edge points
-    return ex, ey, good
+    return ex, ey, good, gamma
 
 
 def _corners_from_edges(ex: np.ndarray, ey: np.ndarray, good: np.ndarray, ux: np.ndarray, uy: np.ndarray,
@@ -407,15 +527,17 @@ def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camer
     opts = options or EdgeRefineOptions()
     H, W = img.shape
     reject = _Rejections(k)
+    clip_level = float(np.iinfo(img.dtype).max) - 1.0 if img.dtype.kind == "u" else np.inf
     ux, uy = _undistort_xy(init[..., 0], init[..., 1], camera)          # (k, 4) undistorted corners
     centroid = init[..., 0].mean(1), init[..., 1].mean(1)
+    gamma = {"linear": 1.0, "gamma": float(opts.response_gamma)}.get(opts.response)   # None: estimate
     lo, hi = opts.border_margin_px, np.array([W - 1 - opts.border_margin_px, H - 1 - opts.border_margin_px])
     for it in range(int(opts.iterations)):
         p = _edge_profiles(ux, uy, centroid, it == 0, opts, camera, reject)
         inside = (p.px.min(axis=(1, 2, 3)) >= lo) & (p.px.max(axis=(1, 2, 3)) <= hi[0]) & (
             p.py.min(axis=(1, 2, 3)) >= lo) & (p.py.max(axis=(1, 2, 3)) <= hi[1])
         reject(~inside, "touches the image border")
-        ex, ey, good = _edge_points(img, p, opts, camera, reject)
+        ex, ey, good, gamma = _edge_points(img, p, opts, camera, reject, clip_level, gamma)   # estimated once
         ux, uy = _corners_from_edges(ex, ey, good, ux, uy, opts, reject)
 
     rx, ry = _distort_xy(ux, uy, camera)
