@@ -90,6 +90,20 @@ def test_bad_dataset_files(corner_dataset, tmp_path, edit, message):
         fgcal.load_dataset(root)
 
 
+def test_images_gamma_is_read_and_checked(corner_dataset, tmp_path):
+    root = _copy(corner_dataset, tmp_path)
+    text = (root / "dataset.yaml").read_text()
+    (root / "dataset.yaml").write_text(text + "images: {gamma: 2.2}\n")
+    assert fgcal.load_dataset(root).image_gamma == 2.2
+    (root / "dataset.yaml").write_text(text + "images: {gamma: 22}\n")
+    with pytest.raises(DatasetError, match=r"images.gamma: expected 0.2 .. 5 \(2.2 for sRGB-like images"):
+        fgcal.load_dataset(root)
+    (root / "dataset.yaml").write_text(text + "images: {gama: 2.2}\n")
+    with pytest.raises(DatasetError, match=r"unknown key 'gama' \(did you mean 'gamma'\?\)"):
+        fgcal.load_dataset(root)
+    assert fgcal.load_dataset(corner_dataset).image_gamma is None
+
+
 def test_zero_tool_sigmas_hold_the_poses(corner_dataset, tmp_path):
     root = _copy(corner_dataset, tmp_path)
     _edit(root / "dataset.yaml", "  pixel_sigma: 0.3", "  pixel_sigma: 0.3\n  tool_sigma_m: 0\n  tool_sigma_rad: 0")

@@ -234,3 +234,14 @@ def test_fgcal_detect_prints_fallbacks_by_reason(tmp_path, capsys):
     assert "2 markers (refine edge)" in out
     assert "1 of 2 markers kept their subpix corners because the edge fit failed (none dropped)" in out
     assert "1 x edge fit failed (too small: # px across" in out
+
+
+def test_dataset_detection_refines_edges_with_the_dictionarys_cells_and_the_declared_response():
+    """The detection path of datasets used 6 cells (DICT_4X4's) for every dictionary; the tools measured with
+    the dictionary's own. images: {gamma} reaches the edge refinement and the cache key."""
+    assert DetectorSettings("DICT_4X4_50").edge_options().n_cells == 6
+    assert DetectorSettings("DICT_6X6_250").edge_options().n_cells == 8
+    assert DetectorSettings("DICT_5X5_100").edge_options().response == "linear"
+    o = DetectorSettings("DICT_5X5_100", image_gamma=2.2).edge_options()
+    assert (o.n_cells, o.response, o.response_gamma) == (7, "gamma", 2.2)
+    assert DetectorSettings("DICT_5X5_100", image_gamma=2.2).key() != DetectorSettings("DICT_5X5_100").key()

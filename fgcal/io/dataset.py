@@ -40,7 +40,9 @@ HANDEYE_KEYS = {s.name: (s.camera_side, s.target_side) for s in _SETUP_TYPES.val
 #: the keys of dataset.yaml (any other is an error naming the closest, :func:`fgcal.validate.allowed_keys`);
 #: ``source`` / ``simulation`` / ``temperature_c`` are provenance written by the importers and ``fgcal simulate``
 DATASET_KEYS = ("format", "name", "setup", "robot", "camera", "target", "calibration_board", "initial", "noise",
-                "measurement", "tool_poses", "payload", "source", "simulation", "temperature_c")
+                "measurement", "tool_poses", "payload", "images", "source", "simulation", "temperature_c")
+#: the keys of ``images:`` (how the image files encode light; docs/corner-accuracy.md)
+IMAGES_KEYS = ("gamma",)
 #: the keys of ``noise:`` [rad], [px], [m], [rad]
 NOISE_KEYS = ("joint_sigma", "pixel_sigma", "tool_sigma_m", "tool_sigma_rad")
 #: the tool-pose sigmas of hand-eye-only data: both 0 = the reported poses held exactly; absent = chosen by CV
@@ -132,6 +134,7 @@ class Dataset:
     measurement: Measurement | None = None
     truth: Truth | None = None
     missing_images: tuple[str, ...] = ()
+    image_gamma: float | None = None       # images: {gamma}: pixel values are (light)^(1/gamma); None: linear
     raw: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -235,6 +238,7 @@ def load_dataset(path: str | Path) -> Dataset:
                for k, v in validate.mapping(data.get("initial", {}), f"{where}: initial", DatasetError,
                                             known=INITIAL_KEYS).items()}
     noise = _parse_noise(data.get("noise", {}), f"{where}: noise")
+    image_gamma = _parse_image_gamma(data.get("images"), f"{where}: images")
     from fgcal.io.pose_formats import parse_tool_pose_format
 
     tool_format = parse_tool_pose_format(data.get("tool_poses"), f"{where}: tool_poses")
@@ -250,7 +254,7 @@ def load_dataset(path: str | Path) -> Dataset:
     return Dataset(root=root, name=str(data.get("name", root.name)), setup=setup, samples=samples, robot=robot,
                    camera=camera, target=target, calibration_board=board, calibration_images=calib_images,
                    initial=initial, noise=noise, measurement=measurement, truth=truth, missing_images=missing,
-                   raw=data)
+                   image_gamma=image_gamma, raw=data)
 
 
 def _check_keys(data: dict, where: str) -> None:
@@ -258,7 +262,7 @@ def _check_keys(data: dict, where: str) -> None:
     tool_poses are checked by their own parsers); one message naming the file, the key and the closest."""
     validate.allowed_keys(data, DATASET_KEYS, where, DatasetError)
     for block, keys in (("noise", NOISE_KEYS), ("measurement", MEASUREMENT_KEYS), ("initial", INITIAL_KEYS),
-                        ("simulation", SIMULATION_KEYS)):
+                        ("simulation", SIMULATION_KEYS), ("images", IMAGES_KEYS)):
         if data.get(block) is not None:
             validate.mapping(data[block], f"{where}: {block}", DatasetError, known=keys)
 
@@ -388,6 +392,20 @@ def _parse_measurement(value: Any, where: str) -> Measurement | None:
         sig[key] = s
     frame = validate.text(value.get("frame", "tracker"), f"{where}: measurement.frame", DatasetError, max_len=128)
     return Measurement(kind, frame, **sig)
+
+
+def _parse_image_gamma(value: Any, where: str) -> float | None:
+    """``images: {gamma: g}``: the files hold light^(1/g) (2.2 for sRGB-like PNG renders and cameras with gamma
+    on); the edge corner refinement linearises with v^g. None: linear (the default)."""
+    if value is None:
+        return None
+    g = validate.mapping(value, where, DatasetError, known=IMAGES_KEYS).get("gamma")
+    if g is None:
+        return None
+    g = validate.number(g, f"{where}.gamma", DatasetError)
+    if not 0.2 <= g <= 5.0:
+        raise DatasetError(f"{where}.gamma: expected 0.2 .. 5 (2.2 for sRGB-like images, 1 for linear), got {g}")
+    return None if g == 1.0 else g
 
 
 def _parse_noise(value: Any, where: str) -> dict[str, float]:

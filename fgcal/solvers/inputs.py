@@ -116,7 +116,7 @@ def detection_stage(ds: Dataset, workers: int = 1, progress: Callable[[int, int]
     refine = resolve_refine(ds.target, refine)     # "auto": the measured default of the target type
     mm = dataset_marker_map(ds)
     board = ds.target if getattr(ds.target, "features", "markers") == "corners" else None
-    settings = DetectorSettings(mm.dictionary, refine=refine)
+    settings = DetectorSettings(mm.dictionary, refine=refine, image_gamma=ds.image_gamma)
     cache_path = None
     if cache:
         cache_dir = ds.root / ".fgcal-cache"

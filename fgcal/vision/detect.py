@@ -96,6 +96,8 @@ class DetectorSettings:
         min_marker_distance_rate: OpenCV's default 0.125 merges a marker's outline with a white
             border's and drops ~1 % of squarely-facing markers; 0.05 finds them (docs/pitfalls.md).
         board_key: the board (JSON of its spec) when saddle corners are detected instead of markers.
+        image_gamma: ``"edge"``: the images hold light^(1/gamma) and the edge profiles are linearised with
+            v^gamma (``EdgeRefineOptions(response="gamma")``, docs/corner-accuracy.md); None: linear images.
     """
 
     dictionary: str
@@ -106,6 +108,12 @@ class DetectorSettings:
     min_marker_distance_rate: float = 0.05
     camera_key: str = ""
     board_key: str = ""
+    image_gamma: float | None = None
+
+    def edge_options(self) -> EdgeRefineOptions:
+        """The edge refinement of these settings: the dictionary's cells across a marker, the image response."""
+        response = {} if self.image_gamma is None else {"response": "gamma", "response_gamma": self.image_gamma}
+        return EdgeRefineOptions(n_cells=n_cells_of(self.dictionary), **response)
 
     def key(self) -> str:
         return json.dumps(asdict(self), sort_keys=True)
@@ -536,7 +544,7 @@ def _detect_one(img: np.ndarray | None, header_problem: str | None, detector, se
     ids, corners = detect_markers(img, detector)
     fallback = np.full(len(ids), "", dtype=object)
     if settings.refine == "edge" and len(ids):
-        refined, ok, reasons = refine_corners_edge(img, corners, camera)
+        refined, ok, reasons = refine_corners_edge(img, corners, camera, settings.edge_options())
         # a marker the edge fit rejects keeps its subpix corners, flagged with the reason (never dropped)
         corners = np.where(ok[:, None, None], refined, corners)
         fallback[~ok] = [f"edge fit failed ({reasons[k]}): subpix corners kept" for k in np.nonzero(~ok)[0]]
