@@ -185,3 +185,12 @@ def test_images_put_back_keep_their_original_order():
     np.testing.assert_array_equal(back.T_base_tool, p.T_base_tool)
     np.testing.assert_array_equal(back.is_calibration, p.is_calibration)
     assert all(np.array_equal(a, b) for a, b in zip(back.marker_ids, p.marker_ids, strict=True))
+
+
+def test_noise_estimation_without_declared_tool_sigmas_starts_from_a_millimetre():
+    p = replace(problem(9, 3e-4, m=12, n_val=2), tool_sigma_m=None, tool_sigma_rad=None)
+    res = solve_hand_eye_graph(p, loss="none", estimate_noise=True)
+    est = res.metrics["noise_estimation"]
+    assert "tool_pose_prior_cv" not in res.metrics
+    assert est["groups"]["tool_position"]["declared"] == 1e-3       # the documented start
+    assert res.options["tool_sigma_m"] == est["groups"]["tool_position"]["estimated"]
