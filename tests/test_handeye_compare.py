@@ -131,6 +131,7 @@ def test_compare_shows_the_outlier_stage_row_when_it_leaves_something_out(tmp_pa
     robust = rows["fgcal graph, outlier stages"]
     assert robust.family == "fgcal (outlier stages)" and "graph_outlier_stages" in comp.results
     assert any("left out img_002.png: reported tool pose" in n for n in comp.notes)
+    assert any("`fgcal solve` with these options gives the 'fgcal graph, outlier stages' row" in n for n in comp.notes)
     # the verdict is about the rows that use every image, like the OpenCV rows
     assert "fgcal graph, outlier stages" not in comp.verdict()
     with pytest.raises(InputError, match="do not apply to a hand-eye-only dataset"):

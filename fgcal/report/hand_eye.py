@@ -227,6 +227,7 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
     notes = list(dict.fromkeys(staged.metrics.get("warnings", []) + default.metrics.get("warnings", [])))
     notes.append(_tool_prior_note(default))
     results = {"staged": staged, "graph": default}
+    solve_row = default_row
     if opts.get("outliers", True):
         t4 = time.perf_counter()
         robust = solve_hand_eye_problem(p, "graph", opts)
@@ -236,6 +237,7 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
             rows.append(_fgcal_row(p, T_ct, used, "fgcal graph, outlier stages", "fgcal (outlier stages)", robust,
                                    time.perf_counter() - t4))
             results["graph_outlier_stages"] = robust
+            solve_row = "fgcal graph, outlier stages"
             notes.append("the outlier stages of `fgcal solve` (its default) left out " + "; ".join(left_out)
                          + " — row 'fgcal graph, outlier stages', outside the verdict (the other rows use every "
                          "image)")
@@ -243,9 +245,10 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
             notes.append("the outlier stages of `fgcal solve` (its default) left nothing out"
                          + (f" ({out['images_kept_after_cv']} image rejection(s) undone by cross-validation)"
                             if out.get("images_kept_after_cv") else "") + f": it returns the '{default_row}' row")
-    notes.append(f"`fgcal solve` with these options gives the '{default_row}' row (" +
+    notes.append(f"`fgcal solve` with these options gives the '{solve_row}' row (" +
                  ("it refines the intrinsics: fgcal calibrated them or estimate_intrinsics was asked" if refines else
-                  "the dataset's intrinsics are kept") + "); results/graph/ holds it")
+                  "the dataset's intrinsics are kept") + f"); results/graph/ holds the '{default_row}' row"
+                 + (", results/graph_outlier_stages/ the outlier-stage one" if solve_row != default_row else ""))
     for name, why in p.skipped:
         notes.append(f"skipped {name}: {why}")
     return HandEyeComparison(title or f"fgcal compare (hand-eye only): {ds.root.name}", s.name, rows, results, info,
