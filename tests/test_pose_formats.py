@@ -138,3 +138,31 @@ def test_angles_in_the_wrong_unit_are_refused():
     with pytest.raises(DatasetError, match=r"tool_poses.angles: expected one of \['deg', 'rad'\]"):
         parse_tool_pose_format({"format": "kuka_abc", "angles": "grad"}, "dataset.yaml: tool_poses")
     assert parse_tool_pose_format({"format": "kuka_abc", "angles": "rad"}, "x").angle_unit == "rad"
+
+
+@pytest.mark.parametrize("mistake", ["xyzw", "fanuc_as_kuka"])
+def test_the_frame_check_names_a_column_mistake(tmp_path, mistake):
+    """Quaternions written x y z w under qw qx qy qz, or Fanuc W P R angles declared as KUKA A B C: the solve
+    refuses and says which reading fits (it returned a wrong hand-eye or a hopeless-consistency error before)."""
+    from fgcal.errors import SolveError
+
+    root, _ = make_dataset(tmp_path / "ds", "eye-in-hand")
+    if mistake == "xyzw":
+        ds = fgcal.load_dataset(root)
+        cols = columns_from_tool_poses(ToolPoseFormat(), ds.samples.T_base_tool)
+        cols[:, 3:] = cols[:, [4, 5, 6, 3]]                    # x y z w written under qw qx qy qz
+        header = ["image", "pose_id", "split", *ToolPoseFormat().columns]
+        lines = [",".join(header)] + [",".join([ds.samples.image[k], str(ds.samples.pose_id[k]), ds.samples.split[k],
+                                               *(repr(float(v)) for v in cols[k])]) for k in range(len(cols))]
+        (root / "samples.csv").write_text("\n".join(lines) + "\n")
+        expected = r"with the quaternion columns \(qw qx qy qz\) read as x y z w they fit .*write the quaternion w"
+    else:
+        _rewrite_samples(root, ToolPoseFormat("fanuc_wpr"))
+        text = (root / "samples.csv").read_text().replace(",w,p,r", ",a,b,c", 1)
+        (root / "samples.csv").write_text(text)
+        with (root / "dataset.yaml").open("a") as fh:
+            fh.write("tool_poses: {format: kuka_abc}\n")
+        expected = (r"with the angles \(a b c\) read as fanuc_wpr \(w p r\) they fit .*"
+                    r"declare tool_poses: \{format: fanuc_wpr\}")
+    with pytest.raises(SolveError, match=expected):
+        fgcal.solve(fgcal.load_dataset(root), "staged")

@@ -83,6 +83,8 @@ class Samples:
         T_base_tool: (m, 4, 4) robot-reported tool poses [m], or None.
         measured: (m, 3) points or (m, 4, 4) poses in the device frame [m], or None.
         line: (m,) line numbers in samples.csv (header = line 1), for messages.
+        tool_pose_alternatives: the tool poses under common column mistakes
+            (:func:`fgcal.io.pose_formats.alternative_readings`; for the hand-eye frame check).
     """
 
     image: np.ndarray
@@ -92,6 +94,7 @@ class Samples:
     T_base_tool: np.ndarray | None = None
     measured: np.ndarray | None = None
     line: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    tool_pose_alternatives: tuple = ()
 
     def __len__(self) -> int:
         return len(self.pose_id)
@@ -519,19 +522,20 @@ def _joint_values(t: _SampleTable, robot: Robot | None) -> np.ndarray | None:
     return t.numeric(q_cols, "joint value [rad or m]")
 
 
-def _tool_poses(t: _SampleTable, tool_format: Any) -> np.ndarray | None:
-    """(m, 4, 4) robot-reported tool poses [m] in the declared (or default) format, None without its columns."""
-    from fgcal.io.pose_formats import ToolPoseFormat, tool_poses_from_columns
+def _tool_poses(t: _SampleTable, tool_format: Any) -> tuple[np.ndarray | None, tuple]:
+    """(m, 4, 4) robot-reported tool poses [m] in the declared (or default) format (None without its columns),
+    and the same columns under common mistakes (for the frame check)."""
+    from fgcal.io.pose_formats import ToolPoseFormat, alternative_readings, tool_poses_from_columns
 
     tf = tool_format or ToolPoseFormat()
     if all(c in t.col for c in tf.columns):
         vals = t.numeric(list(tf.columns), f"tool pose ({tf.format}, {tf.units})")
-        return tool_poses_from_columns(tf, vals, t.lines, str(t.path))
+        return tool_poses_from_columns(tf, vals, t.lines, str(t.path)), tuple(alternative_readings(tf, vals))
     if tf.declared:
         missing = [c for c in tf.columns if c not in t.col]
         raise DatasetError(f"{t.path}: dataset.yaml declares tool_poses format {tf.format!r}, which needs the "
                            f"column(s) {missing}")
-    return None
+    return None, ()
 
 
 def _measurements(t: _SampleTable, measurement: Measurement) -> np.ndarray:
@@ -565,7 +569,7 @@ def _read_samples(path: Path, robot: Robot | None, measurement: Measurement | No
     t = _read_table(path)
     image = _image_names(t, measurement)
     joints = _joint_values(t, robot)
-    T_tool = _tool_poses(t, tool_format)
+    T_tool, alternatives = _tool_poses(t, tool_format)
     if joints is None and T_tool is None:
         raise DatasetError(f"{path}: needs joint columns q1..qn or tool-pose columns {', '.join(TOOL_POSE_COLUMNS)}")
     if joints is not None and robot is None:
@@ -576,7 +580,7 @@ def _read_samples(path: Path, robot: Robot | None, measurement: Measurement | No
         dup = [n for n in set(image.tolist()) if (image == n).sum() > 1]
         if dup:
             raise DatasetError(f"{path}: image {sorted(dup)[0]!r} is listed more than once")
-    return Samples(image, pose_id, split, joints, T_tool, measured, t.lines)
+    return Samples(image, pose_id, split, joints, T_tool, measured, t.lines, alternatives)
 
 
 def _poses_from_rows(vals: np.ndarray, path: Path, lines: np.ndarray, qname: str) -> np.ndarray:

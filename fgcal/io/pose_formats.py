@@ -31,7 +31,7 @@ beyond ±2π are refused (degrees?).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -175,8 +175,48 @@ def tool_poses_from_columns(f: ToolPoseFormat, values: np.ndarray, rows: np.ndar
                             where: str = "samples.csv") -> np.ndarray:
     """(m, 4, 4) T_base_tool [m] from the (m, 3 + k) columns ``f.columns`` of samples.csv."""
     v = np.asarray(values, float)
-    T = np.tile(np.eye(4), (len(v), 1, 1))
     check_angle_units(f, v[:, 3:], rows, where)
+    return _poses(f, v, rows, where)
+
+
+@dataclass(frozen=True)
+class AlternativeReading:
+    """The tool poses as they would be under a common column mistake (for the hand-eye frame check).
+
+    Attributes:
+        what: the mistake in words; fix: what to declare or change; T_base_tool: (m, 4, 4) [m].
+    """
+
+    what: str
+    fix: str
+    T_base_tool: np.ndarray
+
+
+def alternative_readings(f: ToolPoseFormat, values: np.ndarray) -> list[AlternativeReading]:
+    """The same (m, 3 + k) columns read under the orientation mistakes users make with ``f.format``:
+    quaternions written x y z w under w-first column names; KUKA A B C given as Fanuc W P R and the reverse."""
+    v = np.asarray(values, float)
+    cols = " ".join(FORMATS[f.format])
+    with np.errstate(all="ignore"):
+        if f.format in ("quat_wxyz", "abb_quat"):
+            xyzw = v.copy()
+            xyzw[:, 3:] = v[:, [6, 3, 4, 5]]          # the values were x y z w under the w-first names
+            return [AlternativeReading(f"the quaternion columns ({cols}) read as x y z w",
+                                       "write the quaternion w first (w x y z; ROS and Eigen print x y z w)",
+                                       _poses(f, xyzw))]
+        if f.format in EULER_FORMATS:
+            other = "fanuc_wpr" if f.format == "kuka_abc" else "kuka_abc"
+            names = " ".join(FORMATS[other])
+            return [AlternativeReading(f"the angles ({cols}) read as {other} ({names})",
+                                       f"declare tool_poses: {{format: {other}}} and name the columns {names}",
+                                       _poses(replace(f, format=other), v))]
+    return []
+
+
+def _poses(f: ToolPoseFormat, v: np.ndarray, rows: np.ndarray | None = None, where: str = "samples.csv"
+           ) -> np.ndarray:
+    """(m, 4, 4) T_base_tool [m] of the (m, 3 + k) columns under ``f`` (bad quaternions named by line)."""
+    T = np.tile(np.eye(4), (len(v), 1, 1))
     T[:, :3, :3] = rotations(f.format, v[:, 3:], rows, where, f.angle_unit or "deg")
     T[:, :3, 3] = v[:, :3] * UNITS[f.units]
     return inv_se3(T) if f.frame == "T_tool_base" else T

@@ -73,17 +73,19 @@ class FrameCheck:
         return {**self.hypotheses, "best": self.best, "poor": self.poor}
 
 
-def frame_check(setup: Setup, T_base_tool: np.ndarray, T_cam_target: np.ndarray, method: str = "shah"
-                ) -> FrameCheck:
+def frame_check(setup: Setup, T_base_tool: np.ndarray, T_cam_target: np.ndarray, method: str = "shah",
+                alternatives: dict[str, np.ndarray] | None = None) -> FrameCheck:
     """Hand-eye consistency of the poses as given and of the usual frame mistakes.
 
     Tries: as given; inverted (T_tool_base); the other setup; translations in millimetres; inverted and in
-    millimetres. Inverted poses and the other setup are not always distinguishable from the poses alone
+    millimetres; and ``alternatives`` (name -> T_base_tool of the same images, e.g. the columns under a format
+    mistake). Inverted poses and the other setup are not always distinguishable from the poses alone
     (eye-in-hand with inverted poses is the same equation as eye-to-hand with the poses as given).
     The consistency of a hypothesis is measured in metres after its conversion.
     """
     out: dict = {}
-    for name, (s, T) in _hypotheses(setup, T_base_tool).items():
+    hypotheses = {**_hypotheses(setup, T_base_tool), **{w: (setup, T) for w, T in (alternatives or {}).items()}}
+    for name, (s, T) in hypotheses.items():
         try:
             # the alternatives by their closed form only (fast; conservative: refining would only lower them)
             U, V, _ = handeye_for_setup(s, T, T_cam_target, method, check_motion=False, refine=name == "as given")
@@ -100,7 +102,7 @@ def frame_check(setup: Setup, T_base_tool: np.ndarray, T_cam_target: np.ndarray,
                       scores)
 
 
-def _frame_message(setup: Setup, fc: FrameCheck) -> str | None:
+def _frame_message(setup: Setup, fc: FrameCheck, fixes: dict[str, str] | None = None) -> str | None:
     """The one-line diagnosis when the frames look wrong (None when the poses fit as given)."""
     g, best = fc.hypotheses["as given"], fc.best
     got = f"{g['position_mean_mm']:.1f} mm / {g['rotation_mean_deg']:.2f} deg"
@@ -110,6 +112,9 @@ def _frame_message(setup: Setup, fc: FrameCheck) -> str | None:
     fits = f"{b['position_mean_mm']:.2f} mm / {b['rotation_mean_deg']:.3f} deg"
     other = _other(setup).name
     clearly = best != "as given" and fc.scores[best] * 3 < fc.scores["as given"]
+    if clearly and best in (fixes or {}):
+        return (f"hand-eye consistency {got} with the tool poses as given; with {best} they fit ({fits}): "
+                f"{fixes[best]}")
     if clearly and best in ("inverted", "other setup"):
         return (f"hand-eye consistency {got} with the tool poses as given; inverted they fit ({fits}): the tool "
                 f"poses look like T_tool_base, not T_base_tool (or the dataset's setup is wrong: with poses "
@@ -129,12 +134,15 @@ def _frame_message(setup: Setup, fc: FrameCheck) -> str | None:
 
 
 def check_frames_or_raise(setup: Setup, T_bt: np.ndarray, T_ct: np.ndarray, method: str, enforce: bool,
-                          warnings: list[str]) -> dict:
+                          warnings: list[str], alternatives: dict[str, tuple[np.ndarray, str]] | None = None
+                          ) -> dict:
     """The frame check of the calibration poses ``T_bt`` (T_base_tool) and their PnP ``T_ct`` (T_cam_target):
     raises :class:`~fgcal.errors.SolveError` when ``enforce`` and the frames look wrong, else appends the
-    diagnosis to ``warnings``; returns its dict for results (``metrics["frame_check"]``)."""
-    fc = frame_check(setup, T_bt, T_ct, method)
-    msg = _frame_message(setup, fc)
+    diagnosis to ``warnings``; returns its dict for results (``metrics["frame_check"]``). ``alternatives``: more
+    hypotheses, what -> (T_base_tool of the same images under a column mistake, the fix to name)."""
+    alternatives = alternatives or {}
+    fc = frame_check(setup, T_bt, T_ct, method, {w: T for w, (T, _) in alternatives.items()})
+    msg = _frame_message(setup, fc, {w: fix for w, (_, fix) in alternatives.items()})
     if msg is not None:
         if enforce:
             raise SolveError(f"hand-eye ({setup.name}): {msg}")

@@ -57,6 +57,8 @@ class HandEyeProblem:
         camera_sigma: (9,) std of the intrinsics when fgcal calibrated them (else None).
         pose_id: (m,) the robot pose of each image (images at one pose stay together in every CV fold); None:
             each image its own pose.
+        tool_pose_alternatives: per common column mistake (what, fix, image name -> T_base_tool [m]): the frame
+            check tries them too (:func:`fgcal.io.pose_formats.alternative_readings`).
     """
 
     setup: Setup
@@ -73,6 +75,7 @@ class HandEyeProblem:
     skipped: list[tuple[str, str]] = field(default_factory=list)
     camera_sigma: np.ndarray | None = None
     pose_id: np.ndarray | None = None
+    tool_pose_alternatives: tuple = ()
 
     def __post_init__(self) -> None:
         self.setup = get_setup(self.setup)
@@ -162,7 +165,9 @@ def _staged_core(p: HandEyeProblem, method: str, check_frames: bool, warnings: l
     if len(used) < 3:
         raise SolveError(f"hand-eye: only {len(used)} calibration images gave a target pose; need at least 3")
     T_bt = p.T_base_tool[used]
-    fc = check_frames_or_raise(p.setup, T_bt, T_ct, method, check_frames, warnings)
+    names = [p.image_names[i] for i in used]
+    alternatives = {what: (np.stack([poses[n] for n in names]), fix) for what, fix, poses in p.tool_pose_alternatives}
+    fc = check_frames_or_raise(p.setup, T_bt, T_ct, method, check_frames, warnings, alternatives)
     X_b, X_t, stats = handeye_for_setup(p.setup, T_bt, T_ct, method)
     return X_b, X_t, stats, T_ct, used, residuals, skipped, fc
 
@@ -502,7 +507,9 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     pix = float(pixel_sigma_px or ds.noise.get("pixel_sigma", 0.5))
     p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
                        ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma,
-                       np.asarray(pose_ids))
+                       np.asarray(pose_ids), tuple((a.what, a.fix, dict(zip(map(str, s.image), a.T_base_tool,
+                                                                             strict=True)))
+                                                   for a in s.tool_pose_alternatives))
     return p, {**cam.metrics(), **det.stats, "refine": refine,
                "features_dropped": {"id not in the target": n_unknown} if n_unknown else {},
                "split": "samples.csv" if split_seed is None and np.any(s.split != "") else
