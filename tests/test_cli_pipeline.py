@@ -156,3 +156,22 @@ def test_missing_and_unreadable_images_are_skipped_and_counted(rendered, tmp_pat
     assert res.metrics["n_images_skipped"] >= 2 and res.converged
     assert main(["solve", str(ds), "--corner-refine", "subpix", "--method", "staged", "--out",
                  str(tmp_path / "r")]) == 0
+
+
+def test_declared_image_gamma_reaches_the_detector(rendered, monkeypatch):
+    from dataclasses import replace
+
+    import fgcal
+    import fgcal.vision.detect as detect
+    from fgcal.solvers.inputs import detection_stage
+
+    class Seen(Exception):
+        pass
+
+    def fake(paths, dictionary, *a, settings=None, **k):
+        raise Seen(settings)
+    monkeypatch.setattr(detect, "detect_images", fake)
+    with pytest.raises(Seen) as exc:
+        detection_stage(replace(fgcal.load_dataset(rendered), image_gamma=2.2), cache=False)
+    settings = exc.value.args[0]
+    assert settings.image_gamma == 2.2 and settings.edge_options().response == "gamma"
