@@ -507,13 +507,17 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     pix = float(pixel_sigma_px or ds.noise.get("pixel_sigma", 0.5))
     p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
                        ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma,
-                       np.asarray(pose_ids), tuple((a.what, a.fix, dict(zip(map(str, s.image), a.T_base_tool,
-                                                                             strict=True)))
-                                                   for a in s.tool_pose_alternatives))
+                       np.asarray(pose_ids), _alternatives_by_image(s))
     return p, {**cam.metrics(), **det.stats, "refine": refine,
                "features_dropped": {"id not in the target": n_unknown} if n_unknown else {},
                "split": "samples.csv" if split_seed is None and np.any(s.split != "") else
                f"random, seed {0 if split_seed is None else split_seed}"}
+
+
+def _alternatives_by_image(samples) -> tuple:  # noqa: ANN001 - fgcal.io.dataset.Samples
+    """The samples' tool poses under column mistakes as (what, fix, image name -> T_base_tool) (frame check)."""
+    return tuple((a.what, a.fix, dict(zip(map(str, samples.image), a.T_base_tool, strict=True)))
+                 for a in samples.tool_pose_alternatives)
 
 
 def check_hand_eye_options(options: dict) -> dict:
