@@ -411,6 +411,12 @@ def test_cli_export_residual_over_a_dataset_sample(tmp_path, result_dir, capsys)
     assert main(["export", str(result_dir), "--format", "urdf", "--sample", str(tmp_path / "samples.csv"),
                  "--out", str(out)]) == 0
     assert "over 7 configurations" in capsys.readouterr().out
+    assert main(["export", str(result_dir), "--format", "json", "--sample", str(tmp_path / "samples.csv"),
+                 "--out", str(tmp_path / "r.json")]) == 0
+    assert "over 7 configurations" in capsys.readouterr().out           # JSON ignored --sample before
+    assert main(["export", str(result_dir), "--format", "tf", "--sample", str(tmp_path / "samples.csv"),
+                 "--out", str(tmp_path / "tf.yaml")]) == 1
+    assert "--sample checks a robot model's FK; the tf export writes no robot" in capsys.readouterr().err
     (tmp_path / "samples.csv").write_text("image,q1,q2,q3,q4,q5,q6\na.png,0,0,x,0,0,0\n")
     assert main(["export", str(result_dir), "--format", "urdf", "--sample", str(tmp_path / "samples.csv"),
                  "--out", str(tmp_path / "r2.urdf")]) == 1

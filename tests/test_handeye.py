@@ -130,3 +130,20 @@ def test_real_charuco_handeye():
     assert s.mean_position_mm < 3.0 and s.max_position_mm < 10.0 and s.mean_rotation_deg < 0.5
     # the camera sits where the dataset's own guess puts it (within a few cm)
     assert np.linalg.norm(r["T_base_cam"][:3, 3] - [-0.019646, 1.27843, 0.283965]) < 0.05
+
+
+def test_an_opencv_failure_is_a_one_line_solve_error(monkeypatch):
+    import cv2
+
+    from fgcal.errors import SolveError
+    from fgcal.solvers import handeye
+
+    def broken(*a, **k):
+        raise cv2.error("OpenCV(5.1) calibration.cpp:42: error: (-7:Iterations do not converge) Rotation "
+                        "normalization issue: determinant(R) is null in function 'normalizeRotation'")
+    monkeypatch.setattr(handeye.cv2, "calibrateRobotWorldHandEye", broken)
+    rng = np.random.default_rng(3)
+    T = random_tool_poses(rng, 6)
+    with pytest.raises(SolveError, match=r"cv2.calibrateRobotWorldHandEye \(li\) failed on these 6 poses .*"
+                                         r"determinant\(R\) is null.*try the other method"):
+        handeye._solve_uv(T, T, "li", False, 1e-3, 1e-3, "none", check_motion=False)

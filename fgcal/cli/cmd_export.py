@@ -98,6 +98,8 @@ def export_one(fmt: str, res, out: Path, args: argparse.Namespace):  # noqa: ANN
                               parallel_tol_rad=math.radians(args.parallel_tol_deg))[0]
     if fmt == "ur":
         return write_ur_kinematics(robot, out, approximate=args.approximate, sample=_sample(args, robot))
+    if args.sample and fmt in ("tf", "camera-ros", "camera-opencv") and getattr(args, "format", fmt) == fmt:
+        raise InputError(f"--sample checks a robot model's FK; the {fmt} export writes no robot")
     if fmt == "tf":
         return _write_tf(res, out, args, write_static_transform)
     if fmt in ("camera-ros", "camera-opencv"):
@@ -105,7 +107,8 @@ def export_one(fmt: str, res, out: Path, args: argparse.Namespace):  # noqa: ANN
             raise InputError(f"{args.result}: no camera in this result: nothing for {fmt}")
         save_camera_file(res.camera, out, fmt.split("-")[1], camera_name=args.camera_name)
         return ExportReport(path=out, format=fmt, exact=True)
-    return write_result_json(robot, plain(res.to_mapping(), nan_as_none=True), out)
+    return write_result_json(robot, plain(res.to_mapping(), nan_as_none=True), out,
+                             sample=_sample(args, robot) if robot is not None else None)
 
 
 def _write_tf(res, out: Path, args: argparse.Namespace, write):  # noqa: ANN001, ANN202

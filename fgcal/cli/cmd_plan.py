@@ -31,7 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace files in --out")
     p.add_argument("--existing", help="dataset whose calibration configurations are already recorded: plan the "
                                       "next best poses to add and report the predicted gain")
-    p.add_argument("--model", default="poe", help="error model to calibrate: poe (the joint graph's), offsets")
+    p.add_argument("--model", default="poe", help="error model to calibrate (docs/error-models.md: frames, offsets, "
+                                                   "dh, poe, +compliance...; default: poe, the most general — "
+                                                   "fgcal solve's camera graph defaults to dh)")
     p.add_argument("--criterion", choices=("D", "A"), default="D",
                    help="D: log det of the information; A: predicted mean squared validation position error")
     p.add_argument("--candidates", type=int, default=20000, help="feasible candidate configurations to sample")

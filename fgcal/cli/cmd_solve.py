@@ -63,7 +63,9 @@ def add_solver_arguments(p: argparse.ArgumentParser) -> None:
     noise = p.add_mutually_exclusive_group()
     noise.add_argument("--estimate-noise", dest="estimate_noise", action="store_const", const=True,
                        help="graph: estimate the corner / encoder / tool-pose sigmas from the residuals (iterated "
-                            "variance components, docs/noise-estimation.md) and re-solve with them")
+                            "variance components, docs/noise-estimation.md) and re-solve with them; neither flag "
+                            "(None): the solver's default, on for the camera graph, off for hand-eye-only and "
+                            "tracker solves")
     noise.add_argument("--no-estimate-noise", dest="estimate_noise", action="store_const", const=False,
                        help="graph: use the declared sigmas as they are")
     p.add_argument("--tool-pose-prior", choices=["auto", "declared", "cv"], default=None,

@@ -123,9 +123,14 @@ def _solve_uv(B: np.ndarray, C: np.ndarray, method: str, refine: bool, sigma_pos
     if check_motion:
         check_rotation_diversity(B)
     A_cv, B_cv = inv_se3(C), inv_se3(B)
-    R_x, t_x, R_z, t_z = cv2.calibrateRobotWorldHandEye(
-        list(A_cv[:, :3, :3]), list(A_cv[:, :3, 3].reshape(-1, 3, 1)),
-        list(B_cv[:, :3, :3]), list(B_cv[:, :3, 3].reshape(-1, 3, 1)), method=_METHODS[method])
+    try:
+        R_x, t_x, R_z, t_z = cv2.calibrateRobotWorldHandEye(
+            list(A_cv[:, :3, :3]), list(A_cv[:, :3, 3].reshape(-1, 3, 1)),
+            list(B_cv[:, :3, :3]), list(B_cv[:, :3, 3].reshape(-1, 3, 1)), method=_METHODS[method])
+    except cv2.error as exc:
+        why = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise SolveError(f"hand-eye: cv2.calibrateRobotWorldHandEye ({method}) failed on these {len(B)} poses "
+                         f"({why}); try the other method (handeye_method='shah' / 'li')") from None
     X = np.eye(4)
     X[:3, :3], X[:3, 3] = R_x, np.ravel(t_x)
     Z = np.eye(4)

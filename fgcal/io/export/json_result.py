@@ -22,8 +22,10 @@ from fgcal.kinematics.robot import Robot
 FORMAT = "fgcal-export/1"
 
 
-def write_result_json(robot: Robot | None, calibration: dict, path: str | Path) -> ExportReport:
-    """Write ``robot`` and the ``calibration`` mapping (plain Python, no NaN) as JSON; checks the round trip."""
+def write_result_json(robot: Robot | None, calibration: dict, path: str | Path,
+                      sample: np.ndarray | None = None) -> ExportReport:
+    """Write ``robot`` and the ``calibration`` mapping (plain Python, no NaN) as JSON; checks the round trip over
+    ``sample`` (m, n) joint configurations [rad] (default: 200 of the workspace)."""
     data = {"format": FORMAT, "robot": None if robot is None else robot_to_mapping(robot), "calibration": calibration}
     try:
         text = json.dumps(data, indent=1, allow_nan=False)
@@ -32,7 +34,7 @@ def write_result_json(robot: Robot | None, calibration: dict, path: str | Path) 
                           "numbers") from None
     residual = None
     if robot is not None:
-        Q = workspace_sample(robot, 200)
+        Q = workspace_sample(robot, 200) if sample is None else np.asarray(sample, float)
         residual = fk_residual(robot.fk(Q), _robot(json.loads(text), str(path)).fk(Q))
     atomic_write_text(path, text + "\n")
     return ExportReport(path=Path(path), format="json", exact=residual is None or residual.exact, residual=residual)
