@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import platform
+import time
 
 
 def cpu_model() -> str:
@@ -15,3 +17,9 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
+
+
+def machine_line() -> str:
+    """One line for a study's report: cores, CPU model, Python version and the UTC date and time."""
+    date = time.strftime("%a %b %e %H:%M:%S UTC %Y", time.gmtime())
+    return f"{os.cpu_count()} cores, {cpu_model()}, Python {platform.python_version()}, {date}"

@@ -31,8 +31,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass, replace  # noqa: E402
@@ -43,7 +41,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _machine import cpu_model  # noqa: E402
+from _machine import machine_line  # noqa: E402
 
 from fgcal.io.robot_file import load_robot  # noqa: E402
 from fgcal.kinematics.lie import make_transform  # noqa: E402
@@ -132,10 +130,6 @@ def run(cell: Cell, seed: int, models: tuple[str, ...] = MODELS) -> dict:
     return out
 
 
-def _machine() -> str:
-    date = subprocess.run(["date", "-u"], capture_output=True, text=True).stdout.strip()
-    return f"{os.cpu_count()} cores, {cpu_model()}, Python {platform.python_version()}, {date}"
-
 
 def _line(cell: Cell, r: dict) -> str:
     c = r["models"].get("dh+compliance[2,3]", {})
@@ -178,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
             scaling.append({"n_cal": n, **run(big, seed, ("dh+compliance[2,3]",))})
             sys.stdout.write(_line(big, scaling[-1]) + "\n")
             sys.stdout.flush()
-    res = {"machine": _machine(), "seconds": time.perf_counter() - t0, "cell": cell.__dict__, "runs": rows,
+    res = {"machine": machine_line(), "seconds": time.perf_counter() - t0, "cell": cell.__dict__, "runs": rows,
            "scaling": scaling}
     sys.stdout.write(f"{res['machine']}; {res['seconds']:.0f} s\n")
     if a.out:

@@ -29,8 +29,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -42,18 +40,13 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _machine import cpu_model  # noqa: E402
+from _machine import machine_line  # noqa: E402
 
 from fgcal.sim.robots import compliant_robot  # noqa: E402
 from fgcal.solvers.camera_model_selection import CAMERA_CANDIDATES, select_camera_model  # noqa: E402
 from fgcal.solvers.graph import GraphOptions  # noqa: E402
 from fgcal.solvers.model_selection import selection_markdown  # noqa: E402
 from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
-
-
-def _machine() -> str:
-    date = subprocess.run(["date", "-u"], capture_output=True, text=True).stdout.strip()
-    return f"{os.cpu_count()} cores, {cpu_model()}, Python {platform.python_version()}, {date}"
 
 
 def _held_out(problem, sel, log) -> list[dict]:  # noqa: ANN001
@@ -163,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    res: dict = {"machine": _machine(), "cases": []}
+    res: dict = {"machine": machine_line(), "cases": []}
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
     if "corners" in parts:
         res["cases"] += corners(log)

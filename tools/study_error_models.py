@@ -28,8 +28,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -39,7 +37,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _machine import cpu_model  # noqa: E402
+from _machine import machine_line  # noqa: E402
 
 from fgcal.io.importers.ipa_ur10 import load_ipa_series  # noqa: E402
 from fgcal.io.robot_file import load_robot  # noqa: E402
@@ -56,10 +54,6 @@ from fgcal.solvers.tracker import TrackerOptions, evaluate, fit_frames, solve_tr
 DEFAULT_DATA = ROOT.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"
 SIG = (2.5e-4, 5e-4)   # whitening at the model-error level, as docs/tracker.md
 
-
-def _machine() -> str:
-    date = subprocess.run(["date", "-u"], capture_output=True, text=True).stdout.strip()
-    return f"{os.cpu_count()} cores, {cpu_model()}, Python {platform.python_version()}, {date}"
 
 
 def _transfer(robot_cal, fit_probe, S) -> dict:
@@ -241,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    res: dict = {"machine": _machine()}
+    res: dict = {"machine": machine_line()}
     cands = ("dh", "dh+compliance", "poe") if args.quick else DEFAULT_CANDIDATES
     scales = (None, 0.1) if args.quick else DEFAULT_PRIOR_SCALES
     if (args.data / "Series_B").is_dir():
