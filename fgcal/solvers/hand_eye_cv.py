@@ -101,9 +101,8 @@ def select_tool_prior(calibration: np.ndarray,
     if not len(sigmas) or not np.all(np.isfinite(sigmas)) or np.any(sigmas < 0):
         raise InputError(f"tool-pose prior grid: sigmas must be finite and >= 0, got {list(grid)}")
     groups = np.arange(len(calibration)) if groups is None else np.asarray(groups)
-    k = min(int(k), len(np.unique(groups)))
-    splits = grouped_kfold(groups, k, seed) if k >= 2 else []
-    if not splits or min(int(sp.calibration.sum()) for sp in splits) < MIN_TRAIN_IMAGES:
+    splits = cv_folds(groups, k, seed)
+    if splits is None:
         raise InputError(f"tool-pose prior CV: {len(calibration)} calibration images at {len(np.unique(groups))} "
                          f"poses are too few (each fold must keep at least {MIN_TRAIN_IMAGES} images to calibrate "
                          "on)")
@@ -121,13 +120,20 @@ def select_tool_prior(calibration: np.ndarray,
     return ToolPriorSelection(sigmas, mean, se, scores, float(sigmas[chosen]), float(sigmas[best]), len(splits))
 
 
-def can_cross_validate(groups: np.ndarray, k: int = 5) -> bool:
-    """Whether :func:`select_tool_prior` can run on calibration images with these groups."""
+def cv_folds(groups: np.ndarray, k: int = 5, seed: int = 0) -> list | None:
+    """The grouped folds of the calibration images (``groups``: one entry per image): ``min(k, groups)`` folds,
+    or None when that is fewer than 2 or a fold would keep fewer than :data:`MIN_TRAIN_IMAGES` images."""
     groups = np.asarray(groups)
     k = min(int(k), len(np.unique(groups)))
     if k < 2:
-        return False
-    return min(int(sp.calibration.sum()) for sp in grouped_kfold(groups, k, 0)) >= MIN_TRAIN_IMAGES
+        return None
+    splits = grouped_kfold(groups, k, seed)
+    return splits if min(int(sp.calibration.sum()) for sp in splits) >= MIN_TRAIN_IMAGES else None
+
+
+def can_cross_validate(groups: np.ndarray, k: int = 5) -> bool:
+    """Whether :func:`select_tool_prior` can run on calibration images with these groups."""
+    return cv_folds(groups, k) is not None
 
 
 def check_tool_pose_prior(value: str) -> str:
@@ -138,4 +144,4 @@ def check_tool_pose_prior(value: str) -> str:
 
 
 __all__ = ["DEFAULT_GRID", "MIN_TRAIN_IMAGES", "TOOL_POSE_PRIORS", "ToolPriorSelection", "can_cross_validate",
-           "check_tool_pose_prior", "one_standard_error", "select_tool_prior"]
+           "check_tool_pose_prior", "cv_folds", "one_standard_error", "select_tool_prior"]

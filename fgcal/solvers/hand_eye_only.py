@@ -33,7 +33,13 @@ from fgcal.factors.tool_pose import tool_pose_residual
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.solvers import noise
-from fgcal.solvers.hand_eye_cv import can_cross_validate, check_tool_pose_prior, select_tool_prior
+from fgcal.solvers.hand_eye_cv import (
+    can_cross_validate,
+    check_tool_pose_prior,
+    cv_folds,
+    one_standard_error,
+    select_tool_prior,
+)
 from fgcal.solvers.hand_eye_frames import check_frames_or_raise, consistency
 from fgcal.solvers.handeye import handeye_for_setup
 from fgcal.solvers.lm import levenberg_marquardt
@@ -239,18 +245,15 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
     :data:`fgcal.solvers.graph.GENERIC_INTRINSICS_SIGMAS` for intrinsics from dataset.yaml); None estimates
     them only when fgcal calibrated them.
     """
-    def again(q: HandEyeProblem, check: bool, noise_flag: bool | None = False) -> CalibrationResult:
-        return solve_hand_eye_graph(q, loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas,
-                                    method, check, noise_flag, "declared")
-
+    settings = GraphSettings(loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, method)
     estimate_noise = noise.DEFAULTS["hand_eye"] if estimate_noise is None else estimate_noise
     prior = resolve_tool_pose_prior(p, tool_pose_prior, bool(estimate_noise))
     if prior == "cv":
-        return _solve_with_cv_prior(p, again, check_frames)
+        return _solve_with_cv_prior(p, settings.solve, check_frames)
     if estimate_noise:
         if p.tool_sigma_m is None:
             p = replace(p, tool_sigma_m=NOISE_START_TOOL_SIGMA, tool_sigma_rad=NOISE_START_TOOL_SIGMA)
-        return noise.solve_hand_eye(p, lambda q: again(q, check_frames))
+        return noise.solve_hand_eye(p, lambda q: settings.solve(q, check_frames))
     return _solve_graph_once(p, loss, loss_k, max_iterations,
                              hand_eye_intrinsics_sigmas(p, estimate_intrinsics, intrinsics_prior_sigmas), method,
                              check_frames)
@@ -618,20 +621,17 @@ def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
     the hand-eye for every image; an image that only shows where the camera model is poor does not. Too few
     images to cross-validate: the images are kept (the rule's default).
     """
-    from fgcal.solvers.hand_eye_cv import one_standard_error
-    from fgcal.solvers.model_selection import grouped_kfold
-
     def confirm(q_keep: HandEyeProblem, q_drop: HandEyeProblem, result: CalibrationResult) -> tuple[bool, dict]:
         sig_m, sig_r = result.options.get("tool_sigma_m"), result.options.get("tool_sigma_rad")
         cal = [i for i in q_drop.indices(calibration=True) if len(q_drop.marker_ids[i])]
-        groups = q_drop.pose_id[cal]
-        if not can_cross_validate(groups, k):
+        splits = cv_folds(q_drop.pose_id[cal], k)
+        if splits is None:
             log.info("hand-eye outliers: %d calibration images are too few to cross-validate the image "
                      "rejections; the images are kept", len(cal))
             return False, {"too_few_images": len(cal)}
         names = np.array(q_drop.image_names)
         scores = np.full((2, len(cal)), np.nan)
-        for sp in grouped_kfold(groups, min(k, len(np.unique(groups))), 0):
+        for sp in splits:
             held = set(names[np.asarray(cal)[sp.validation]])
             for row, q in enumerate((q_keep, q_drop)):
                 mask = q.is_calibration & ~np.isin(q.image_names, list(held))
