@@ -162,7 +162,7 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: 
 # ---------------------------------------------------------------------------------------------------------
 # solvers
 
-def _staged_core(p: HandEyeProblem, method: str, check_frames: bool, warnings: list[str]):
+def _staged_core(p: HandEyeProblem, method: str, check_frames: bool | None, warnings: list[str]):
     skipped = list(p.skipped)
     cal = p.indices(calibration=True)
     T_ct, used, residuals = pnp_per_image([p.image_names[i] for i in cal], [p.marker_ids[i] for i in cal],
@@ -171,9 +171,12 @@ def _staged_core(p: HandEyeProblem, method: str, check_frames: bool, warnings: l
     if len(used) < 3:
         raise SolveError(f"hand-eye: only {len(used)} calibration images gave a target pose; need at least 3")
     T_bt = p.T_base_tool[used]
-    names = [p.image_names[i] for i in used]
-    alternatives = {what: (np.stack([poses[n] for n in names]), fix) for what, fix, poses in p.tool_pose_alternatives}
-    fc = check_frames_or_raise(p.setup, T_bt, T_ct, method, check_frames, warnings, alternatives)
+    fc = None
+    if check_frames is not None:    # None: an internal solve on part of images whose frames the caller checks
+        names = [p.image_names[i] for i in used]
+        alternatives = {what: (np.stack([poses[n] for n in names]), fix)
+                        for what, fix, poses in p.tool_pose_alternatives}
+        fc = check_frames_or_raise(p.setup, T_bt, T_ct, method, check_frames, warnings, alternatives)
     X_b, X_t, stats = handeye_for_setup(p.setup, T_bt, T_ct, method)
     return X_b, X_t, stats, T_ct, used, residuals, skipped, fc
 
@@ -193,9 +196,12 @@ class StagedHandEye:
     used: np.ndarray
 
 
-def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames: bool = True) -> StagedHandEye:
+def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames: bool | None = True
+                          ) -> StagedHandEye:
     """PnP + AX = ZB on the calibration images (result, PnP poses and the images used: :class:`StagedHandEye`).
-    Raises :class:`SolveError` when the frame check finds a better-fitting frame convention."""
+    Raises :class:`SolveError` when the frame check finds a better-fitting frame convention; ``check_frames=False``
+    lists the diagnosis in the warnings instead, None skips the check (the internal solves of the CVs and the
+    outlier gate, on images whose frames the returned solve checks)."""
     t0 = time.perf_counter()
     warnings: list[str] = []
     X_b, X_t, stats, T_ct, used, residuals, skipped, fc = _staged_core(p, method, check_frames, warnings)
@@ -227,7 +233,7 @@ def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas)
 
 def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 100,
                          estimate_intrinsics: bool | None = None, intrinsics_prior_sigmas=None,
-                         method: str = "shah", check_frames: bool = True, estimate_noise: bool | None = None,
+                         method: str = "shah", check_frames: bool | None = True, estimate_noise: bool | None = None,
                          tool_pose_prior: str | None = None) -> CalibrationResult:
     """The joint hand-eye graph from the raw corners of the calibration images (see module docstring).
 
@@ -239,6 +245,8 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
     ``estimate_noise`` (None: ``fgcal.solvers.noise.DEFAULTS["hand_eye"]``) estimates the corner, tool-position and
     tool-rotation sigmas from the residuals and re-solves with them (:func:`fgcal.solvers.noise.solve_hand_eye`),
     starting from the declared sigmas (1e-3 m / 1e-3 rad when none are declared).
+
+    ``check_frames``: as :func:`solve_hand_eye_staged` (True: refuse wrong-looking frames; False: warn; None: skip).
 
     ``estimate_intrinsics`` adds [fx, fy, cx, cy, k1, k2, p1, p2, k3] as a variable with a prior
     (``intrinsics_prior_sigmas``, default 3x fgcal's ChArUco calibration std, or the generic sigmas of
@@ -260,7 +268,7 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
 
 
 def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iterations: int, sig_k: np.ndarray | None,
-                      method: str, check_frames: bool) -> CalibrationResult:
+                      method: str, check_frames: bool | None) -> CalibrationResult:
     """One LM solve of the hand-eye graph at the problem's sigmas, started from the staged solution."""
     t0 = time.perf_counter()
     st = solve_hand_eye_staged(p, method, check_frames)
@@ -409,7 +417,7 @@ def _solve_with_cv_prior(p: HandEyeProblem, solve, check_frames: bool) -> Calibr
         mask = np.zeros(len(p.image_names), bool)
         mask[train] = True
         return image_scores(p, solve(replace(p, is_calibration=mask, tool_sigma_m=sigma, tool_sigma_rad=sigma),
-                                     False), test)
+                                     None), test)
 
     cal = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
     if not can_cross_validate(p.pose_id[cal]):
@@ -584,7 +592,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
     outliers = opts.get("outliers", OutlierOptions())
     if not outliers:
         return graph(p)
-    return solve_hand_eye_robust(p, graph, lambda q: solve_hand_eye_staged(q, he_method, False).result,
+    return solve_hand_eye_robust(p, graph, lambda q: solve_hand_eye_staged(q, he_method, None).result,
                                  consistency, outliers, image_drop_confirmation(settings))
 
 
@@ -599,9 +607,10 @@ class GraphSettings:
     intrinsics_prior_sigmas: np.ndarray | None = None
     handeye_method: str = "shah"
 
-    def solve(self, q: HandEyeProblem, check_frames: bool = False, estimate_noise: bool | None = False,
+    def solve(self, q: HandEyeProblem, check_frames: bool | None = None, estimate_noise: bool | None = False,
               tool_pose_prior: str | None = "declared") -> CalibrationResult:
-        """:func:`solve_hand_eye_graph` with these settings (default: the problem's sigmas, no frame check)."""
+        """:func:`solve_hand_eye_graph` with these settings (default: the problem's sigmas, no frame check: an
+        internal solve)."""
         return solve_hand_eye_graph(q, self.loss, self.loss_k, self.max_iterations, self.estimate_intrinsics,
                                     self.intrinsics_prior_sigmas, self.handeye_method, check_frames, estimate_noise,
                                     tool_pose_prior)
