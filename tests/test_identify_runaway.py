@@ -112,3 +112,40 @@ def test_where_the_plain_iteration_converges_after_an_excursion_its_end_point_is
     res = identify(nominal, Q, T, max_iterations=20)
     assert res.converged and res.history[-1].cost == pytest.approx(plain.history[-1].cost, rel=1e-9)
     assert res.history[-1].cost < plain.history[0].cost / 10
+
+
+def test_last_bit_noise_in_the_cost_changes_nothing(monkeypatch):
+    """What differs between CPUs (AMD vs Intel, BLAS builds): the rounding of each cost evaluation. With every
+    cost perturbed by 1e-13 relative (the size of the FK's rounding here), the well-posed set still takes only
+    the paper's plain steps and ends at the same parameters: a step counts as lowering the cost only beyond
+    rounding (pose_cost_rounding). With exact comparisons it took a damped step (damping 1e4) in 2 of 5 runs,
+    as on AMD EPYC."""
+    import fgcal.solvers.identify as ident_mod
+
+    nominal, Q, T = pose_set(0, 1.0, 0.0, 0.0)
+    clean = identify(nominal, Q, T)
+    real_cost = ident_mod._cost
+    rng = np.random.default_rng(5)
+
+    def jittered(robot, P, Q_, T_):
+        c, model = real_cost(robot, P, Q_, T_)
+        return c * (1 + 1e-13 * rng.uniform(-1, 1)), model
+
+    monkeypatch.setattr(ident_mod, "_cost", jittered)
+    for _ in range(5):
+        res = identify(nominal, Q, T)
+        assert res.converged
+        assert all(h.step_fraction == 1.0 and h.damping == 0.0 for h in res.history)
+        np.testing.assert_allclose(res.parameters, clean.parameters, atol=1e-9)
+
+
+def test_cost_rounding_scales_with_the_cost_and_the_pose_size():
+    from fgcal.kinematics.robot import pose_cost_rounding
+
+    _, _, T = pose_set(0, 1.0, 0.0, 0.0)
+    small, large = pose_cost_rounding(1e-20, T), pose_cost_rounding(1e-4, T)
+    assert 0 < small < large < 1e-4 * 1e-10          # far below any real decrease of the cost
+    T2 = T.copy()
+    T2[:, :3, 3] *= 10
+    assert pose_cost_rounding(1e-4, T2) > 5 * large   # poses 10x as far from the origin round 10x coarser
+    assert pose_cost_rounding(float("inf"), T) == 0.0

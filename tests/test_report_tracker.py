@@ -6,10 +6,6 @@ import json
 import math
 import os
 import re
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -138,26 +134,26 @@ def test_cli_compare_tracker(synthetic, tmp_path, capsys):
     assert main(["compare", str(synthetic), "--out", str(out), "--no-learning-curve"]) == 1     # exists, no --force
 
 
-def test_cli_compare_interrupted_leaves_nothing(synthetic, tmp_path):
-    """SIGINT while the report folder is being written: exit 130, no report folder, no temp folder."""
+def test_cli_compare_interrupted_leaves_nothing(synthetic, tmp_path, monkeypatch, capsys):
+    """Ctrl-C (KeyboardInterrupt) while the report folder is being written: exit 130, no report folder, no
+    temp folder. The interrupt is raised right after the figures were written into the temp folder, so the
+    test does not race a real signal against the writer (it used to, and lost under load)."""
+    import fgcal.report.figures as figures_mod
+
+    real = figures_mod.make_figures
+    seen = []
+
+    def figures_then_ctrl_c(comparison, folder, *args, **kwargs):
+        real(comparison, folder, *args, **kwargs)
+        seen.append(folder)
+        assert folder.is_dir() and folder.parent.name.startswith(".interrupted.")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(figures_mod, "make_figures", figures_then_ctrl_c)
     out = tmp_path / "interrupted"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "fgcal.cli.main", "compare", str(synthetic), "--out", str(out),
-                             "--no-learning-curve", "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            env=env, cwd=tmp_path)
-    deadline = time.monotonic() + 120
-    started = False
-    while time.monotonic() < deadline and proc.poll() is None:
-        tmp = [p for p in tmp_path.glob(".interrupted.*") if (p / "figures").is_dir()]
-        if tmp:                                   # the atomic writer has started writing figures
-            started = True
-            proc.send_signal(signal.SIGINT)
-            break
-        time.sleep(0.01)
-    _, err = proc.communicate(timeout=120)
-    assert started, "the report was written before it could be interrupted"
-    assert proc.returncode == 130, err.decode()
-    assert "interrupted" in err.decode()
+    assert main(["compare", str(synthetic), "--out", str(out), "--no-learning-curve", "-q"]) == 130
+    assert seen, "the report writer never reached its figures"
+    assert "interrupted" in capsys.readouterr().err
     assert not out.exists()
     assert list(tmp_path.glob(".interrupted*")) == []
 

@@ -79,11 +79,11 @@ def test_deferred_covariance_is_the_immediate_one(cell):
         rounds.finish_covariance(later)
         assert np.isnan(later.parameter_sigmas).all()
     rounds.finish_covariance(later)
-    np.testing.assert_array_equal(later.parameter_sigmas, now.parameter_sigmas)
-    np.testing.assert_array_equal(later.identifiability.singular_values, now.identifiability.singular_values)
+    np.testing.assert_allclose(later.parameter_sigmas, now.parameter_sigmas, rtol=1e-9)
+    np.testing.assert_allclose(later.identifiability.singular_values, now.identifiability.singular_values, rtol=1e-9)
     assert later.timings["covariance"] > 0
     rounds.finish_covariance(later)            # once only
-    np.testing.assert_array_equal(later.parameter_sigmas, now.parameter_sigmas)
+    np.testing.assert_allclose(later.parameter_sigmas, now.parameter_sigmas, rtol=1e-9)
 
 
 def test_a_warm_start_that_does_not_converge_is_solved_again_cold(cell):

@@ -214,3 +214,19 @@ def test_eye_in_hand_cell_is_calibrated_by_both_methods():
     assert crb_ratio(graph, problem)["z_rms_all"] < 2.0
     assert graph.identifiability.full_rank
     assert graph.metrics["reprojection_rms_px"] < 0.5
+
+
+def test_gram_threshold_sits_above_the_rounding_of_the_normal_equations():
+    """Singular values taken as sqrt(eig(AᵀA)) are exact only to ~sqrt(n eps) s_max: the threshold is raised to
+    10 sqrt(n eps), so a null direction that rounding puts at 1e-8 (seen on AMD EPYC) does not count as rank."""
+    from fgcal.solvers.graph_covariance import gram_rcond, identifiability_from_information
+
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(400, 60))
+    A[:, -3:] = A[:, :3] @ rng.normal(size=(3, 3))         # 3 exact dependencies
+    info = A.T @ A
+    info += 1e-15 * np.abs(info).max() * rng.normal(size=info.shape)   # rounding of the elimination
+    info = (info + info.T) / 2
+    ident = identifiability_from_information(info, [f"p{k}" for k in range(60)], 1e-8)
+    assert ident.rank == 57 and ident.rcond == gram_rcond(1e-8, 60) > 1e-7
+    assert gram_rcond(1e-3, 60) == 1e-3                   # a coarser threshold is kept as asked

@@ -261,6 +261,26 @@ def pose_error_space(T_measured: np.ndarray, T_model: np.ndarray) -> np.ndarray:
     return log_se3(np.asarray(T_measured) @ inv_se3(np.asarray(T_model)))
 
 
+#: rounding of one evaluation of Σ‖pose_error_space‖², in units of eps: the summation of the squares plus the
+#: forward kinematics' own rounding (about eps x the pose size per residual component), with a margin of 16
+_COST_ROUNDING_EPS = 16.0
+
+
+def pose_cost_rounding(cost: float, T_measured: np.ndarray) -> float:
+    """How much two evaluations of ``cost = Σ‖pose_error_space(T_measured, ·)‖²`` may differ by rounding alone
+    (absolute, rad² + m²).
+
+    A step whose cost is lower by less than this did not lower the cost: comparing costs exactly lets the last
+    bits of floating point (which differ between CPUs and BLAS builds) decide whether a step counts.
+    """
+    if not np.isfinite(cost) or cost < 0:
+        return 0.0
+    T = np.asarray(T_measured)
+    n = T.shape[0] * 6
+    scale = max(1.0, float(np.max(np.abs(T[:, :3, 3]))) if len(T) else 1.0)
+    return float(_COST_ROUNDING_EPS * np.finfo(float).eps * (cost + np.sqrt(cost * n) * scale))
+
+
 def revolute_twist(axis: Sequence[float], point: Sequence[float]) -> np.ndarray:
     """Twist ``[ω, -ω × p]`` of a revolute joint with direction ``axis`` through ``point`` [m]."""
     w = np.asarray(axis, dtype=float)

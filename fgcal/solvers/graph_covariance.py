@@ -29,10 +29,26 @@ def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, p
     return np.asarray(info)
 
 
+#: margin over the rounding floor of singular values taken as sqrt(eig(AᵀA)) (see gram_rcond)
+_GRAM_FLOOR_MARGIN = 10.0
+
+
+def gram_rcond(rcond: float, n: int) -> float:
+    """The relative singular-value threshold usable when the singular values come from the Gram matrix.
+
+    ``eig(AᵀA)`` is exact only to about ``n · eps · λ_max``, so singular values taken as its square roots carry
+    rounding of ``sqrt(n · eps) · s_max`` (1.5e-7 for 100 parameters): a null direction comes out anywhere
+    below that, depending on the CPU and BLAS build. A threshold under the floor (DEFAULT_RCOND = 1e-8) would
+    count rounding as rank; the threshold is raised to ``10 · sqrt(n · eps)`` there.
+    """
+    return max(float(rcond), _GRAM_FLOOR_MARGIN * float(np.sqrt(max(n, 1) * np.finfo(float).eps)))
+
+
 def identifiability_from_information(info: np.ndarray, names: list[str], rcond: float) -> Identifiability:
     """Identifiability from an information matrix Λ = AᵀA: singular values of A are sqrt(eig(Λ)).
 
-    Column equilibration as in :mod:`fgcal.solvers.identifiability` (D = diag(Λ)^-1/2).
+    Column equilibration as in :mod:`fgcal.solvers.identifiability` (D = diag(Λ)^-1/2); the threshold is
+    ``gram_rcond(rcond, n)`` (the Gram matrix's rounding floor), which the result records as its rcond.
     """
     d = np.sqrt(np.clip(np.diag(info), 0, None))
     D = np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 1.0)
@@ -40,6 +56,7 @@ def identifiability_from_information(info: np.ndarray, names: list[str], rcond: 
     order = np.argsort(w)[::-1]
     s = np.sqrt(np.clip(w[order], 0, None))
     V = V[:, order]
+    rcond = gram_rcond(rcond, len(s))
     keep = s > rcond * s[0] if s.size else np.zeros(0, bool)
     rank = int(keep.sum())
     null = (V[:, ~keep].T * D)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fgcal.errors import InputError, SolveError
-from fgcal.kinematics.robot import Robot, pose_error_space
+from fgcal.kinematics.robot import Robot, pose_cost_rounding, pose_error_space
 from fgcal.metrics import ErrorSummary, summarize_errors
 from fgcal.solvers.identifiability import DEFAULT_RCOND, Identifiability, SubspaceSolve, analyse, solve_identifiable
 from fgcal.solvers.identifiability import _svd as identifiability_svd
@@ -100,6 +100,9 @@ _SHORTENINGS = 6
 #: plain steps tried past one that raised the cost before it is refused (Chamberlain's watchdog)
 _WATCHDOG = 2
 _DAMPING_FIRST, _DAMPING_GROWTH, _DAMPING_MAX = 1e-10, 10.0, 1e6
+def _lower(new: float, old: float, T_a: np.ndarray) -> bool:
+    """True when ``new`` is below ``old`` by more than rounding (a real decrease of the cost)."""
+    return bool(new < old - pose_cost_rounding(old, T_a))
 
 
 def _damped_step(J: np.ndarray, y: np.ndarray, lam: float, rcond: float, names: list[str]) -> SubspaceSolve:
@@ -150,7 +153,7 @@ def _plain_steps(robot: Robot, P: np.ndarray, model: Robot, cost: float, Q: np.n
         P = P + step.x
         c, model = _cost(robot, P, Q, T_a)
         out.append(_Step(P, model, c, float(np.linalg.norm(step.x)), step.identifiability))
-        if tries == 1 or c < cost:
+        if tries == 1 or _lower(c, cost, T_a):
             return out
         if not np.isfinite(c):
             break
@@ -172,7 +175,7 @@ def _descent_step(robot: Robot, P: np.ndarray, model: Robot, cost: float, Q: np.
         cand = cand if cand is not None else _damped_step(J, y, lam, rcond, names)
         x = fraction * cand.x
         new_cost, new_model = _cost(robot, P + x, Q, T_a)
-        if new_cost < cost:
+        if _lower(new_cost, cost, T_a):
             break
     return _Step(P + x, new_model, new_cost, float(np.linalg.norm(x)), cand.identifiability, fraction, lam)
 
@@ -263,7 +266,7 @@ def identify(robot: Robot, Q: np.ndarray, T_base_tool_measured: np.ndarray, *,
         # converges (after an excursion longer than the watchdog), it is run too and the converged end point
         # of lower cost is returned (the plain one is the paper's answer)
         plain = _iterate(robot, P0, Q, T_a, max_iterations, tol, rcond, names, False, record)
-        if plain[0] == "converged" and (out[0] != "converged" or plain[1][-1].cost < history[-1].cost):
+        if plain[0] == "converged" and (out[0] != "converged" or _lower(plain[1][-1].cost, history[-1].cost, T_a)):
             out = plain
     status, history, ident, fit, P = out
     if ident is None:
@@ -296,7 +299,7 @@ def _iterate(robot: Robot, P0: np.ndarray, Q: np.ndarray, T_a: np.ndarray, max_i
             break
         new = steps[-1]
         ident = new.identifiability
-        if damping and not new.cost < cost:
+        if damping and not _lower(new.cost, cost, T_a):
             status = "converged"      # no shortened or damped step lowers the cost: a minimum of the cost
             break
         if not np.isfinite(new.cost):

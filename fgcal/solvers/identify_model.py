@@ -14,7 +14,7 @@ import numpy as np
 
 from fgcal.errors import InputError, SolveError
 from fgcal.kinematics.error_model import ErrorModel
-from fgcal.kinematics.robot import Robot, pose_error_space
+from fgcal.kinematics.robot import Robot, pose_cost_rounding, pose_error_space
 from fgcal.metrics import summarize_errors
 from fgcal.solvers.identifiability import DEFAULT_RCOND, analyse, solve_identifiable
 
@@ -61,10 +61,11 @@ def identify_with_model(robot: Robot, Q: np.ndarray, T_a: np.ndarray, model: str
             b = y if lam == 0 else np.concatenate([y, np.zeros(em.n_params)])
             step = solve_identifiable(A, b, rcond, names)
             c, y_n = cost_of(d + step.x)
-            if c < cost or lam > 1e6:
+            lower = c < cost - pose_cost_rounding(cost, T_a)    # a decrease beyond rounding
+            if lower or lam > 1e6:
                 break
             lam = max(lam * 10, 1e-8)
-        if not c < cost:
+        if not lower:
             status = "converged"    # no damped step lowers the cost: a minimum
             break
         rel = (cost - c) / max(cost, 1e-300)
