@@ -16,10 +16,13 @@ source: >-
   axis 3 +70/-110 deg, axis 4 +-160 deg, axis 5 +-120 deg, axis 6 +-400 deg); DH rows derived from
   them for this file (joint zeros and signs as ABB's), cross-checked against the joint origins of the
   ROS-Industrial abb_irb120_support description.
+# velocity [rad/s] (rated maxima, written into URDF <limit>): the product specification's "Axis max speed"
+# (250, 250, 250, 320, 320, 420 deg/s, as ROS-Industrial's abb_irb120_support has them). ABB publishes no joint
+# torques, so there is no effort key (URDF exports write effort="0", ROS-Industrial's "unknown").
 dh:
-  - {name: axis_1, d: 0.290, theta: 0.0,                 a: 0.0,   alpha: -1.5707963267948966, limits: [-2.8797932657906435, 2.8797932657906435]}
-  - {name: axis_2, d: 0.0,   theta: -1.5707963267948966, a: 0.270, alpha: 0.0,                 limits: [-1.9198621771937625, 1.9198621771937625]}
-  - {name: axis_3, d: 0.0,   theta: 0.0,                 a: 0.070, alpha: -1.5707963267948966, limits: [-1.9198621771937625, 1.2217304763960306]}
-  - {name: axis_4, d: 0.302, theta: 0.0,                 a: 0.0,   alpha: 1.5707963267948966,  limits: [-2.792526803190927, 2.792526803190927]}
-  - {name: axis_5, d: 0.0,   theta: 0.0,                 a: 0.0,   alpha: -1.5707963267948966, limits: [-2.0943951023931953, 2.0943951023931953]}
-  - {name: axis_6, d: 0.072, theta: 3.141592653589793,   a: 0.0,   alpha: 0.0,                 limits: [-6.981317007977318, 6.981317007977318]}
+  - {name: axis_1, d: 0.290, theta: 0.0,                 a: 0.0,   alpha: -1.5707963267948966, limits: [-2.8797932657906435, 2.8797932657906435], velocity: 4.363323129985824}
+  - {name: axis_2, d: 0.0,   theta: -1.5707963267948966, a: 0.270, alpha: 0.0,                 limits: [-1.9198621771937625, 1.9198621771937625], velocity: 4.363323129985824}
+  - {name: axis_3, d: 0.0,   theta: 0.0,                 a: 0.070, alpha: -1.5707963267948966, limits: [-1.9198621771937625, 1.2217304763960306], velocity: 4.363323129985824}
+  - {name: axis_4, d: 0.302, theta: 0.0,                 a: 0.0,   alpha: 1.5707963267948966,  limits: [-2.792526803190927, 2.792526803190927], velocity: 5.585053606381854}
+  - {name: axis_5, d: 0.0,   theta: 0.0,                 a: 0.0,   alpha: -1.5707963267948966, limits: [-2.0943951023931953, 2.0943951023931953], velocity: 5.585053606381854}
+  - {name: axis_6, d: 0.072, theta: 3.141592653589793,   a: 0.0,   alpha: 0.0,                 limits: [-6.981317007977318, 6.981317007977318], velocity: 7.3303828583761845}

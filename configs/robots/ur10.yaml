@@ -11,13 +11,15 @@ source: >-
   universal-robots.com), table "UR10" (CB3): d1 = 0.1273, a2 = -0.612, a3 = -0.5723, d4 = 0.163941,
   d5 = 0.1157, d6 = 0.0922, alpha = [pi/2, 0, 0, pi/2, -pi/2, 0]; joint limits: UR10/CB3 user manual,
   technical specifications (+-360 deg), elbow restricted to +-180 deg.
+# velocity [rad/s] / effort [Nm] (rated maxima, written into URDF <limit>): ros-industrial/universal_robot
+# ur_description/config/ur10/joint_limits.yaml (UR10 CB3 user manual v3.13; UR article "Max. joint torques").
 dh:
-  - {name: shoulder_pan,  d: 0.1273,   theta: 0, a: 0.0,     alpha: 1.5707963267948966,  limits: [-6.283185307179586, 6.283185307179586]}
-  - {name: shoulder_lift, d: 0.0,      theta: 0, a: -0.612,  alpha: 0.0,                 limits: [-6.283185307179586, 6.283185307179586]}
-  - {name: elbow,         d: 0.0,      theta: 0, a: -0.5723, alpha: 0.0,                 limits: [-3.141592653589793, 3.141592653589793]}
-  - {name: wrist_1,       d: 0.163941, theta: 0, a: 0.0,     alpha: 1.5707963267948966,  limits: [-6.283185307179586, 6.283185307179586]}
-  - {name: wrist_2,       d: 0.1157,   theta: 0, a: 0.0,     alpha: -1.5707963267948966, limits: [-6.283185307179586, 6.283185307179586]}
-  - {name: wrist_3,       d: 0.0922,   theta: 0, a: 0.0,     alpha: 0.0,                 limits: [-6.283185307179586, 6.283185307179586]}
+  - {name: shoulder_pan,  d: 0.1273,   theta: 0, a: 0.0,     alpha: 1.5707963267948966,  limits: [-6.283185307179586, 6.283185307179586], velocity: 2.0943951023931953, effort: 330.0}
+  - {name: shoulder_lift, d: 0.0,      theta: 0, a: -0.612,  alpha: 0.0,                 limits: [-6.283185307179586, 6.283185307179586], velocity: 2.0943951023931953, effort: 330.0}
+  - {name: elbow,         d: 0.0,      theta: 0, a: -0.5723, alpha: 0.0,                 limits: [-3.141592653589793, 3.141592653589793], velocity: 3.141592653589793, effort: 150.0}
+  - {name: wrist_1,       d: 0.163941, theta: 0, a: 0.0,     alpha: 1.5707963267948966,  limits: [-6.283185307179586, 6.283185307179586], velocity: 3.141592653589793, effort: 56.0}
+  - {name: wrist_2,       d: 0.1157,   theta: 0, a: 0.0,     alpha: -1.5707963267948966, limits: [-6.283185307179586, 6.283185307179586], velocity: 3.141592653589793, effort: 56.0}
+  - {name: wrist_3,       d: 0.0922,   theta: 0, a: 0.0,     alpha: 0.0,                 limits: [-6.283185307179586, 6.283185307179586], velocity: 3.141592653589793, effort: 56.0}
 # Mass model (gravity compliance, docs/error-models.md). Link i moves with joints 1..i; COM in link i's DH frame.
 # Masses: ros-industrial/universal_robot, ur_description/config/ur10/physical_parameters.yaml (UR10 CB3).
 # COMs: Universal Robots support article 45257 "DH Parameters for calculations of kinematics and dynamics",

@@ -11,13 +11,15 @@ source: >-
   universal-robots.com), table "UR16e": d1 = 0.1807, a2 = -0.4784, a3 = -0.36, d4 = 0.17415, d5 = 0.11985,
   d6 = 0.11655, alpha = [pi/2, 0, 0, pi/2, -pi/2, 0]; joint limits: UR16e user manual (e-Series),
   technical specifications (+-360 deg), elbow restricted to +-180 deg.
+# velocity [rad/s] / effort [Nm] (rated maxima, written into URDF <limit>): ros-industrial/universal_robot
+# ur_description/config/ur16e/joint_limits.yaml (UR16e user manual v5.8; UR article "Max. joint torques").
 dh:
-  - {name: shoulder_pan,  d: 0.1807,  theta: 0, a: 0.0,     alpha: 1.5707963267948966,  limits: [-6.283185307179586, 6.283185307179586]}
-  - {name: shoulder_lift, d: 0.0,     theta: 0, a: -0.4784, alpha: 0.0,                 limits: [-6.283185307179586, 6.283185307179586]}
-  - {name: elbow,         d: 0.0,     theta: 0, a: -0.36,   alpha: 0.0,                 limits: [-3.141592653589793, 3.141592653589793]}
-  - {name: wrist_1,       d: 0.17415, theta: 0, a: 0.0,     alpha: 1.5707963267948966,  limits: [-6.283185307179586, 6.283185307179586]}
-  - {name: wrist_2,       d: 0.11985, theta: 0, a: 0.0,     alpha: -1.5707963267948966, limits: [-6.283185307179586, 6.283185307179586]}
-  - {name: wrist_3,       d: 0.11655, theta: 0, a: 0.0,     alpha: 0.0,                 limits: [-6.283185307179586, 6.283185307179586]}
+  - {name: shoulder_pan,  d: 0.1807,  theta: 0, a: 0.0,     alpha: 1.5707963267948966,  limits: [-6.283185307179586, 6.283185307179586], velocity: 2.0943951023931953, effort: 330.0}
+  - {name: shoulder_lift, d: 0.0,     theta: 0, a: -0.4784, alpha: 0.0,                 limits: [-6.283185307179586, 6.283185307179586], velocity: 2.0943951023931953, effort: 330.0}
+  - {name: elbow,         d: 0.0,     theta: 0, a: -0.36,   alpha: 0.0,                 limits: [-3.141592653589793, 3.141592653589793], velocity: 3.141592653589793, effort: 150.0}
+  - {name: wrist_1,       d: 0.17415, theta: 0, a: 0.0,     alpha: 1.5707963267948966,  limits: [-6.283185307179586, 6.283185307179586], velocity: 3.141592653589793, effort: 56.0}
+  - {name: wrist_2,       d: 0.11985, theta: 0, a: 0.0,     alpha: -1.5707963267948966, limits: [-6.283185307179586, 6.283185307179586], velocity: 3.141592653589793, effort: 56.0}
+  - {name: wrist_3,       d: 0.11655, theta: 0, a: 0.0,     alpha: 0.0,                 limits: [-6.283185307179586, 6.283185307179586], velocity: 3.141592653589793, effort: 56.0}
 # Mass model (gravity compliance, docs/error-models.md). Link i moves with joints 1..i; COM in link i's DH frame.
 # Universal Robots support article 45257 ("DH Parameters for calculations of kinematics and dynamics"), UR16e
 # row, as transcribed in UniversalRobots/Universal_Robots_ROS2_Description config/ur16e/physical_parameters.yaml

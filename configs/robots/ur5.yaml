@@ -6,13 +6,15 @@
 format: fgcal-robot/1
 name: ur5
 source: "nominal twists: Balanji et al., Table 1; home orientation: UR5 DH (Universal Robots), tool on the axis of xi6"
+# velocity [rad/s] / effort [Nm] (rated maxima, written into URDF <limit>): ros-industrial/universal_robot
+# ur_description/config/ur5/joint_limits.yaml (UR5 CB3 user manual v3.13; UR article "Max. joint torques").
 joints:
-  - {name: shoulder_pan,  type: revolute, twist: [0, 0, 1, 0, 0, 0],               limits: [-6.2832, 6.2832]}
-  - {name: shoulder_lift, type: revolute, twist: [0, -1, 0, 0.089159, 0, 0],       limits: [-6.2832, 6.2832]}
-  - {name: elbow,         type: revolute, twist: [0, -1, 0, 0.089159, 0, 0.425],   limits: [-3.1416, 3.1416]}
-  - {name: wrist_1,       type: revolute, twist: [0, -1, 0, 0.089159, 0, 0.81725], limits: [-6.2832, 6.2832]}
-  - {name: wrist_2,       type: revolute, twist: [0, 0, -1, 0.10915, -0.81725, 0], limits: [-6.2832, 6.2832]}
-  - {name: wrist_3,       type: revolute, twist: [0, -1, 0, -0.00445, 0, 0.81725], limits: [-6.2832, 6.2832]}
+  - {name: shoulder_pan,  type: revolute, twist: [0, 0, 1, 0, 0, 0],               limits: [-6.2832, 6.2832], velocity: 3.141592653589793, effort: 150.0}
+  - {name: shoulder_lift, type: revolute, twist: [0, -1, 0, 0.089159, 0, 0],       limits: [-6.2832, 6.2832], velocity: 3.141592653589793, effort: 150.0}
+  - {name: elbow,         type: revolute, twist: [0, -1, 0, 0.089159, 0, 0.425],   limits: [-3.1416, 3.1416], velocity: 3.141592653589793, effort: 150.0}
+  - {name: wrist_1,       type: revolute, twist: [0, -1, 0, 0.089159, 0, 0.81725], limits: [-6.2832, 6.2832], velocity: 3.141592653589793, effort: 28.0}
+  - {name: wrist_2,       type: revolute, twist: [0, 0, -1, 0.10915, -0.81725, 0], limits: [-6.2832, 6.2832], velocity: 3.141592653589793, effort: 28.0}
+  - {name: wrist_3,       type: revolute, twist: [0, -1, 0, -0.00445, 0, 0.81725], limits: [-6.2832, 6.2832], velocity: 3.141592653589793, effort: 28.0}
 home:
   xyz: [-0.81725, -0.19145, -0.00445]
   quat_wxyz: [0.7071067811865476, 0.7071067811865476, 0.0, 0.0]

@@ -7,8 +7,9 @@ import math
 from pathlib import Path
 
 HELP = ("Export a result folder: URDF (fresh chain, or --source-urdf edited in place), DH / modified DH table, "
-        "Universal Robots kinematics file (ur_description / ur_calibration), hand-eye as a ROS static transform, "
-        "camera intrinsics as ROS camera_info or OpenCV YAML, the whole result as JSON; or all of them into a "
+        "Universal Robots kinematics file (ur_description / ur_calibration) with the tool-mounted frames relative "
+        "to UR's tool0, hand-eye as a ROS static transform and ROS 2 launch file, camera intrinsics as ROS "
+        "camera_info or OpenCV YAML, the whole result as JSON; or all of them into a "
         "folder. Every model file is read back and its FK residual printed; one that is not exact is refused "
         "unless --approximate.")
 
@@ -64,25 +65,48 @@ def _sample(args: argparse.Namespace, robot):  # noqa: ANN001, ANN202 - Robot ->
     return columns(header, data, [f"q{i + 1}" for i in range(robot.n_joints)], args.sample, "joint values [rad]")
 
 
-def _print(report) -> None:  # noqa: ANN001 - ExportReport
-    tag = "exact" if report.exact else "APPROXIMATE"
-    line = f"wrote {report.path} ({report.format}, {tag})"
-    if report.residual is not None:
-        line += f": {report.residual.describe()}"
-    print(line)
-    for note in report.notes:
-        print(f"  note: {note}")
+def _print(reports) -> None:  # noqa: ANN001 - list of ExportReport
+    for report in reports:
+        tag = "exact" if report.exact else "APPROXIMATE"
+        line = f"wrote {report.path} ({report.format}, {tag})"
+        if report.residual is not None:
+            line += f": {report.residual.describe()}"
+        print(line)
+        for note in report.notes:
+            print(f"  note: {note}")
 
 
-def export_one(fmt: str, res, out: Path, args: argparse.Namespace):  # noqa: ANN001, ANN201
-    """Write one format; returns its ExportReport."""
+def _tool_mounts(res, out: Path, args: argparse.Namespace) -> list:  # noqa: ANN001
+    """The result's tool-mounted frames (``T_tool_X``) as :class:`ToolMount` files beside the UR file ``out``."""
+    from fgcal.io.export.ur_kinematics import ToolMount
+
+    ids = _frame_ids(args.frame_id)
+    stem = out.name.removesuffix(out.suffix)
+    frames = [name.removeprefix("T_tool_") for name in res.transforms if name.startswith("T_tool_")]
+    return [ToolMount(x, res.transforms[f"T_tool_{x}"], out.with_name(f"{stem}_tool0_{x}.yaml"), ids["tool"],
+                      ids.get(x, x)) for x in frames if x and "_" not in x]
+
+
+def companion_paths(fmt: str, res, out: Path, args: argparse.Namespace) -> list[Path]:  # noqa: ANN001
+    """The files a single-format export writes beside ``out`` (checked like ``out`` before anything is written)."""
+    from fgcal.io.export.ros_tf import launch_path
+
+    if fmt == "tf":
+        return [launch_path(out)]
+    if fmt == "ur" and res.robot is not None:
+        return [p for m in _tool_mounts(res, out, args) for p in (m.path, launch_path(m.path))]
+    return []
+
+
+def export_one(fmt: str, res, out: Path, args: argparse.Namespace) -> list:  # noqa: ANN001
+    """Write one format (and its companion files); returns their ExportReports."""
     from fgcal.errors import InputError
     from fgcal.io.camera_file import save_camera_file
     from fgcal.io.export.common import ExportReport
     from fgcal.io.export.dh_table import write_dh_table
     from fgcal.io.export.json_result import write_result_json
-    from fgcal.io.export.ros_tf import write_static_transform
-    from fgcal.io.export.ur_kinematics import write_ur_kinematics
+    from fgcal.io.export.ros_tf import launch_path, read_static_transform, write_launch_file, write_static_transform
+    from fgcal.io.export.ur_kinematics import write_ur_pair
     from fgcal.io.export.urdf_writer import write_urdf
     from fgcal.solvers.result import plain
 
@@ -90,28 +114,33 @@ def export_one(fmt: str, res, out: Path, args: argparse.Namespace):  # noqa: ANN
     if fmt in ("urdf", "dh", "mdh", "ur") and robot is None:
         raise InputError(f"{args.result}: no calibrated robot in this result (hand-eye only): nothing for {fmt}")
     if fmt == "urdf":
-        return write_urdf(robot, out, source=args.source_urdf, base_link=args.base_link, tool_link=args.tool_link,
-                          robot_base_link=args.robot_base_link, approximate=args.approximate,
-                          sample=_sample(args, robot))
+        return [write_urdf(robot, out, source=args.source_urdf, base_link=args.base_link, tool_link=args.tool_link,
+                           robot_base_link=args.robot_base_link, approximate=args.approximate,
+                           sample=_sample(args, robot))]
     if fmt in ("dh", "mdh"):
-        return write_dh_table(robot, out, convention=fmt, approximate=args.approximate, sample=_sample(args, robot),
-                              parallel_tol_rad=math.radians(args.parallel_tol_deg))[0]
+        return [write_dh_table(robot, out, convention=fmt, approximate=args.approximate, sample=_sample(args, robot),
+                               parallel_tol_rad=math.radians(args.parallel_tol_deg))[0]]
     if fmt == "ur":
-        return write_ur_kinematics(robot, out, approximate=args.approximate, sample=_sample(args, robot))
+        mounts = _tool_mounts(res, out, args)
+        reports = write_ur_pair(robot, out, mounts, approximate=args.approximate, sample=_sample(args, robot))
+        return reports + [write_launch_file(launch_path(m.path), [read_static_transform(m.path)],
+                                            f"T_tool0_{m.name} for {out.name}") for m in mounts]
     if args.sample and fmt in ("tf", "camera-ros", "camera-opencv") and getattr(args, "format", fmt) == fmt:
         raise InputError(f"--sample checks a robot model's FK; the {fmt} export writes no robot")
     if fmt == "tf":
-        return _write_tf(res, out, args, write_static_transform)
+        T, parent, child, name = _tf_choice(res, args)
+        return [write_static_transform(T, out, parent, child, name),
+                write_launch_file(launch_path(out), [(T, parent, child)], name)]
     if fmt in ("camera-ros", "camera-opencv"):
         if res.camera is None:
             raise InputError(f"{args.result}: no camera in this result: nothing for {fmt}")
         save_camera_file(res.camera, out, fmt.split("-")[1], camera_name=args.camera_name)
-        return ExportReport(path=out, format=fmt, exact=True)
-    return write_result_json(robot, plain(res.to_mapping(), nan_as_none=True), out,
-                             sample=_sample(args, robot) if robot is not None else None)
+        return [ExportReport(path=out, format=fmt, exact=True)]
+    return [write_result_json(robot, plain(res.to_mapping(), nan_as_none=True), out,
+                              sample=_sample(args, robot) if robot is not None else None)]
 
 
-def _write_tf(res, out: Path, args: argparse.Namespace, write):  # noqa: ANN001, ANN202
+def _tf_choice(res, args: argparse.Namespace):  # noqa: ANN001, ANN202 - (T, parent id, child id, name)
     from fgcal.errors import InputError
 
     names = [args.transform] if args.transform else [n for n in ("T_base_cam", "T_tool_cam") if n in res.transforms]
@@ -123,19 +152,7 @@ def _write_tf(res, out: Path, args: argparse.Namespace, write):  # noqa: ANN001,
     if len(parts) != 3 or parts[0] != "T":
         raise InputError(f"--transform {name!r}: expected a name T_<parent>_<child>")
     ids = _frame_ids(args.frame_id)
-    return write(res.transforms[name], out, ids.get(parts[1], parts[1]), ids.get(parts[2], parts[2]), name)
-
-
-def _write_ur_hand_eye(res, out: Path, args: argparse.Namespace):  # noqa: ANN001, ANN202
-    """Eye-in-hand with the UR file: ``T_tool0_cam`` that folds in the tool offset the UR file drops."""
-    from fgcal.io.export.ros_tf import write_static_transform
-    from fgcal.io.export.ur_kinematics import ur_tool_offset
-
-    ids = _frame_ids(args.frame_id)
-    T = ur_tool_offset(res.robot) @ res.transforms["T_tool_cam"]
-    return write_static_transform(T, out, ids["tool"], ids["cam"],
-                                  "T_tool0_cam for the UR kinematics file (T_tool_cam with the file's dropped tool "
-                                  "offset folded in)")
+    return res.transforms[name], ids.get(parts[1], parts[1]), ids.get(parts[2], parts[2]), name
 
 
 def _export_all(res, folder: Path, args: argparse.Namespace) -> int:  # noqa: ANN001
@@ -155,17 +172,13 @@ def _export_all(res, folder: Path, args: argparse.Namespace) -> int:  # noqa: AN
     reports, skipped = [], {}
     for fmt, name in plan:
         try:
-            rep = export_one(fmt, res, folder / name, args)
+            reps = export_one(fmt, res, folder / name, args)
         except FgcalError as exc:
             skipped[name] = str(exc)
             print(f"skipped {folder / name}: {exc}")
             continue
-        reports.append(rep.to_dict())
-        _print(rep)
-        if fmt == "ur" and "T_tool_cam" in res.transforms:
-            rep = _write_ur_hand_eye(res, folder / "hand_eye_tf_ur_tool0.yaml", args)
-            reports.append(rep.to_dict())
-            _print(rep)
+        reports += [rep.to_dict() for rep in reps]
+        _print(reps)
     atomic_write_text(folder / "export_report.yaml", dump_yaml({"written": reports, "skipped": skipped}))
     print(f"wrote {folder / 'export_report.yaml'}")
     return 0
@@ -181,5 +194,8 @@ def run(args: argparse.Namespace) -> int:
     res = load_result(args.result)
     if args.format == "all":
         return _export_all(res, out, args)
+    taken = [p for p in companion_paths(args.format, res, out, args) if p.exists()]
+    if taken and not args.force:
+        raise InputError(f"{taken[0]} exists (written with {out.name}); pass --force to overwrite it")
     _print(export_one(args.format, res, out, args))
     return 0

@@ -7,6 +7,7 @@ the file and the field, e.g. ``ur5.yaml: joints[2].twist: expected 6 numbers, go
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -68,8 +69,10 @@ CALIBRATION_KEYS = ("status", "method", "reasons", "predicted_position_error_mm"
 #: the top-level keys of a robot file (any other is an error, :func:`fgcal.validate.allowed_keys`)
 ROBOT_KEYS = ("format", "name", "source", "joints", "home", "dh", "mdh", "base", "tool", "urdf", "base_link",
               "tool_link", "mass_model", "compliance", "calibration")
-#: the keys of one ``joints:`` entry
-JOINT_KEYS = ("name", "type", "twist", "limits")
+#: the keys of one ``joints:`` entry (``velocity`` [rad/s or m/s] and ``effort`` [Nm or N]: optional rated maxima)
+JOINT_KEYS = ("name", "type", "twist", "limits", "velocity", "effort")
+#: the keys of one ``dh:`` / ``mdh:`` row
+DH_ROW_KEYS = ("name", "d", "theta", "a", "alpha", "type", "limits", "velocity", "effort")
 #: largest magnitude of a twist number in a file (‖ω‖ is ~1 for a revolute joint, v = −ω × p is metres)
 MAX_TWIST = 1e6
 
@@ -91,8 +94,6 @@ def _attach_calibration(robot: Robot, data: dict, where: str) -> Robot:
     if block["status"] != "calibrated":
         logging.getLogger(__name__).warning("%s: this robot is %s: %s", where, block["status"],
                                             "; ".join(reasons) or "see its result folder")
-    from dataclasses import replace
-
     return replace(robot, extra={**robot.extra, "calibration": dict(block)})
 
 
@@ -127,7 +128,9 @@ def _kinematics_from_mapping(data: Any, where: str, base_dir: Path) -> tuple[Rob
             T = T @ link_transform(row, 0.0, kind)
             frames.append(T)
         robot = robot_from_dh(rows, kind, name=name, source=source, T_base_link0=T_base, T_flange_tool=T_tool)
-        return robot, np.stack(frames)
+        rates = [_joint_rates(row, f"{where}: {kind}[{i}]") for i, row in enumerate(data[kind])]
+        joints = tuple(replace(j, velocity=v, effort=e) for j, (v, e) in zip(robot.joints, rates, strict=True))
+        return replace(robot, joints=joints), np.stack(frames)
     # urdf
     from fgcal.io.urdf import robot_from_urdf
 
@@ -191,8 +194,6 @@ def _attach_gravity(robot: Robot, data: dict, where: str, dh_frames: np.ndarray 
             raise RobotFileError(f"{where}: compliance: non-zero compliances need a 'mass_model' (gravity torques)")
     if mm is None and comp is None:
         return robot
-    from dataclasses import replace
-
     return replace(robot, mass_model=mm, compliance=comp)
 
 
@@ -219,6 +220,21 @@ def _parse_limits(value: Any, where: str) -> tuple[float, float]:
     return float(lim[0]), float(lim[1])
 
 
+def _joint_rates(row: dict, where: str) -> tuple[float | None, float | None]:
+    """The optional ``velocity`` [rad/s or m/s] and ``effort`` [Nm or N] of a joint row (None when absent)."""
+    out = []
+    for key in ("velocity", "effort"):
+        if key not in row:
+            out.append(None)
+            continue
+        value = float(as_float_array(row[key], (), f"{where}.{key}", RobotFileError))
+        if not value > 0:
+            raise RobotFileError(f"{where}.{key}: expected a rated maximum > 0, got {row[key]!r} (leave the key out "
+                                 "when it is not known)")
+        out.append(value)
+    return out[0], out[1]
+
+
 def _parse_type(row: dict, where: str) -> str:
     jtype = row.get("type", "revolute")
     if jtype not in JOINT_TYPES:
@@ -243,8 +259,9 @@ def _parse_joints(value: Any, where: str) -> tuple[Joint, ...]:
                                  f"got {validate.show(twist.tolist())}")
         jtype = _parse_type(row, w)
         limits = _parse_limits(row["limits"], f"{w}.limits") if "limits" in row else _DEFAULT_LIMITS
+        velocity, effort = _joint_rates(row, w)
         try:
-            joints.append(Joint(str(row.get("name", f"joint{i + 1}")), jtype, twist, limits))
+            joints.append(Joint(str(row.get("name", f"joint{i + 1}")), jtype, twist, limits, velocity, effort))
         except InputError as exc:
             raise RobotFileError(f"{w}: {exc}") from None
     return tuple(joints)
@@ -258,8 +275,7 @@ def _parse_dh_rows(value: Any, where: str) -> list[DHRow]:
         w = f"{where}[{i}]"
         if not isinstance(row, dict):
             raise RobotFileError(f"{w}: expected a mapping {{name, d, theta, a, alpha, type, limits}}, got {row!r}")
-        validate.allowed_keys(row, ("name", "d", "theta", "a", "alpha", "type", "limits"), w,
-                              RobotFileError)
+        validate.allowed_keys(row, DH_ROW_KEYS, w, RobotFileError)
         nums = {k: float(as_float_array(row.get(k, 0.0), (), f"{w}.{k}", RobotFileError))
                 for k in ("d", "theta", "a", "alpha")}
         limits = _parse_limits(row["limits"], f"{w}.limits") if "limits" in row else _DEFAULT_LIMITS
@@ -276,7 +292,7 @@ def robot_to_mapping(robot: Robot) -> dict:
         "name": robot.name,
         "source": robot.source,
         "joints": [{"name": j.name, "type": j.type, "twist": [float(x) for x in j.twist],
-                    "limits": [float(x) for x in j.limits]} for j in robot.joints],
+                    "limits": [float(x) for x in j.limits], **joint_rates_mapping(j)} for j in robot.joints],
         # the matrix form round-trips bit-exactly; xyz + quaternion would not
         "home": pose_to_yaml(robot.T_home, exact=True),
     }
@@ -295,6 +311,11 @@ def robot_to_mapping(robot: Robot) -> dict:
     if robot.extra.get("calibration"):
         out["calibration"] = dict(robot.extra["calibration"])
     return out
+
+
+def joint_rates_mapping(joint: Joint) -> dict:
+    """``{velocity, effort}`` of a joint for a robot file row, only the keys that are known."""
+    return {k: float(getattr(joint, k)) for k in ("velocity", "effort") if getattr(joint, k) is not None}
 
 
 def save_robot(robot: Robot, path: str | Path) -> Path:

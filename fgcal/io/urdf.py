@@ -44,6 +44,7 @@ class UrdfJoint:
         axis: (3,) unit joint axis in the joint frame (``<axis>``).
         limits: (lower, upper) [rad] or [m]; None where the URDF gives none (fixed, floating, planar).
         mimic: True if the joint has a ``<mimic>`` element.
+        velocity, effort: ``<limit velocity effort>`` [rad/s or m/s, Nm or N]; None when absent or 0 (unknown).
     """
 
     name: str
@@ -54,6 +55,8 @@ class UrdfJoint:
     axis: np.ndarray
     limits: tuple[float, float] | None
     mimic: bool = False
+    velocity: float | None = None
+    effort: float | None = None
 
     @property
     def movable(self) -> bool:
@@ -157,8 +160,21 @@ def _parse_joint(el: ET.Element, index: int, where: str, links: set[str]) -> Urd
         if not lo < hi:
             raise RobotFileError(f"{w}: <limit> needs lower < upper, got lower={lo}, upper={hi}")
         limits = (lo, hi)
+    rates = _rates(el.find("limit"), f"{w}: <limit>") if jtype != "fixed" else (None, None)
     return UrdfJoint(name=name, type=jtype, parent=ends["parent"], child=ends["child"], T_parent_joint=T,
-                     axis=axis, limits=limits, mimic=el.find("mimic") is not None)
+                     axis=axis, limits=limits, mimic=el.find("mimic") is not None, velocity=rates[0],
+                     effort=rates[1])
+
+
+def _rates(lim: ET.Element | None, where: str) -> tuple[float | None, float | None]:
+    """``velocity`` and ``effort`` of a ``<limit>`` element: None when absent or 0 (ROS-Industrial's "unknown")."""
+    out = []
+    for attr in ("velocity", "effort"):
+        value = _scalar(lim, attr, 0.0, where) if lim is not None else 0.0
+        if value < 0:
+            raise RobotFileError(f"{where}: {attr}=\"{lim.get(attr)}\" must be >= 0")
+        out.append(value if value > 0 else None)
+    return out[0], out[1]
 
 
 def _vector3(el: ET.Element | None, attr: str, default: tuple[float, float, float], where: str) -> np.ndarray:
@@ -253,7 +269,7 @@ def robot_from_urdf(path: str | Path | UrdfModel, base_link: str, tool_link: str
         else:
             twist, jtype = revolute_twist(w, p), "revolute"
         try:
-            joints.append(Joint(uj.name, jtype, twist, uj.limits))
+            joints.append(Joint(uj.name, jtype, twist, uj.limits, uj.velocity, uj.effort))
         except InputError as exc:
             raise RobotFileError(f"{model.path}: joint {uj.name!r}: {exc}") from None
     if not joints:

@@ -32,12 +32,18 @@ JOINT_TYPES = ("revolute", "prismatic")
 
 @dataclass(frozen=True)
 class Joint:
-    """One joint: its twist ``[ω, v]`` in the base frame at q = 0, type and limits [rad] or [m]."""
+    """One joint: its twist ``[ω, v]`` in the base frame at q = 0, type and limits [rad] or [m].
+
+    ``velocity`` [rad/s or m/s] and ``effort`` [Nm or N] are the joint's rated maxima when the robot file gives
+    them (None: unknown); kinematics ignores them, URDF exports write them into ``<limit>``.
+    """
 
     name: str
     type: str
     twist: np.ndarray
     limits: tuple[float, float] = (-np.pi, np.pi)
+    velocity: float | None = None
+    effort: float | None = None
 
     def __post_init__(self) -> None:
         twist = np.asarray(self.twist, dtype=float)
@@ -54,6 +60,11 @@ class Joint:
         lo, hi = (float(x) for x in self.limits)
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
             raise InputError(f"joint {self.name!r}: limits must be finite with lower < upper, got {self.limits}")
+        for key in ("velocity", "effort"):
+            value = getattr(self, key)
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise InputError(f"joint {self.name!r}: {key} must be a finite number > 0 (or absent), got {value!r}")
+            object.__setattr__(self, key, None if value is None else float(value))
         twist.setflags(write=False)
         object.__setattr__(self, "twist", twist)
         object.__setattr__(self, "limits", (lo, hi))

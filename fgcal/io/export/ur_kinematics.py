@@ -24,6 +24,7 @@ nominal UR10 this gives back ur_description's default file).
 from __future__ import annotations
 
 import hashlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -51,42 +52,57 @@ KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
 def ur_segments(robot: Robot) -> tuple[np.ndarray, list[str]]:
-    """(6, 4, 4) segment transforms of a 6-axis revolute robot, and the approximations made (notes)."""
-    segments, _, notes = _ur_chain(robot)
-    return segments, notes
+    """(6, 4, 4) segment transforms of a 6-axis revolute robot, and the approximations of the file alone."""
+    segments, offset, notes = _ur_chain(robot)
+    return segments, [*notes, *_offset_note(offset, None)]
 
 
 def ur_tool_offset(robot: Robot) -> np.ndarray:
     """(4, 4) ``T_tool0_tool``: the calibrated tool frame in the UR file's tool0 (identity for DH models).
 
-    ``FK(q) = FK_ur(q) · T_tool0_tool`` whenever the tool offset is the file's only approximation, so an
-    eye-in-hand ``T_tool_cam`` becomes ``T_tool0_cam = T_tool0_tool · T_tool_cam`` for a ROS setup that uses
-    the UR file, and the camera chain stays exact.
+    ``FK(q) = FK_ur(q) · T_tool0_tool`` whenever the robot has unit, zero-pitch twists and no compliance, so a
+    tool-mounted ``T_tool_X`` (camera, target, probe) becomes ``T_tool0_X = T_tool0_tool · T_tool_X`` for a ROS
+    setup that uses the UR file, and the chain base -> X stays exact (:func:`write_ur_pair`).
     """
     return _ur_chain(robot)[1]
 
 
+def ur_joint_frames(rigid: Robot) -> np.ndarray:
+    """(6, 4, 4) UR joint frames at q = 0 in the base frame of a 6-axis robot with unit, zero-pitch twists.
+
+    UR's split: joint frame i at the foot of the common normal to axis i+1 (Craig's frame), axes closer than
+    1 deg taken as parallel so near-parallel calibrated axes keep compact numbers (exact either way: a joint
+    frame may sit anywhere on its axis); the last frame on axis 6 at the foot of the tool origin.
+    """
+    if rigid.n_joints != 6 or any(j.type != "revolute" for j in rigid.joints):
+        raise ExportError(f"robot {rigid.name!r}: the UR kinematics file needs 6 revolute joints, got "
+                          f"{[j.type for j in rigid.joints]}")
+    return normal_frames(rigid, parallel_tol_rad=np.radians(1.0))[0][1:]
+
+
 def _ur_chain(robot: Robot) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    if robot.n_joints != 6 or any(j.type != "revolute" for j in robot.joints):
-        raise ExportError(f"robot {robot.name!r}: the UR kinematics file needs 6 revolute joints, got "
-                          f"{[j.type for j in robot.joints]}")
+    """(segments (6, 4, 4), T_tool0_tool (4, 4), notes on what the rigid UR chain drops: gains, pitch, ...)."""
+    ur_joint_frames(robot)                                   # the 6-revolute check, before any arithmetic
     rigid, notes = proper_robot(robot)
-    # UR's split: joint frame i at the foot of the common normal to axis i+1 (Craig's frame), axes closer than
-    # 1 deg taken as parallel so near-parallel calibrated axes keep compact numbers (exact either way: a joint
-    # frame may sit anywhere on its axis); the last frame on axis 6 at the foot of the tool origin.
-    F = normal_frames(rigid, parallel_tol_rad=np.radians(1.0))[0][1:]
-    T_home = rigid.T_home
-    offset = inv_se3(F[5]) @ T_home
+    F = ur_joint_frames(rigid)
+    prev = np.vstack([np.eye(4)[None], F[:-1]])
+    return inv_se3(prev) @ F, inv_se3(F[5]) @ rigid.T_home, notes
+
+
+def _offset_note(offset: np.ndarray, moved_into: list[str] | None) -> list[str]:
+    """The note on the tool offset from axis 6: dropped (file alone), or moved into the tool-mounted frames."""
     d_mm = np.linalg.norm(offset[:3, 3]) * 1e3
     a_deg = np.degrees(np.linalg.norm(log_so3(offset[:3, :3])))
-    if d_mm > 1e-9 or a_deg > 1e-9:
-        xyz = ", ".join(f"{x:.6g}" for x in offset[:3, 3] * 1e3)
-        rv = ", ".join(f"{x:.6g}" for x in log_so3(offset[:3, :3]))
-        notes.append(f"tool0 is not on the last axis (offset {d_mm:.4g} mm, tilt {a_deg:.4g} deg from the "
-                     "wrist_3 frame): the UR file cannot hold it and it is dropped; add it after tool0 as a fixed "
-                     f"transform / TCP: xyz [{xyz}] mm, rotation vector [{rv}] rad")
-    prev = np.vstack([np.eye(4)[None], F[:-1]])
-    return inv_se3(prev) @ F, offset, notes
+    if d_mm <= 1e-9 and a_deg <= 1e-9:
+        return []
+    what = f"offset {d_mm:.4g} mm, tilt {a_deg:.4g} deg from the wrist_3 frame"
+    if moved_into:
+        return [f"the calibrated tool is off UR's tool0 ({what}; UR's tool0 lies on the last axis): moved into "
+                f"{', '.join(moved_into)}, so UR's tool0 -> those frames is exact with this file"]
+    xyz = ", ".join(f"{x:.6g}" for x in offset[:3, 3] * 1e3)
+    rv = ", ".join(f"{x:.6g}" for x in log_so3(offset[:3, :3]))
+    return [f"tool0 is not on the last axis ({what}): the UR file cannot hold it and it is dropped; add it after "
+            f"tool0 as a fixed transform / TCP: xyz [{xyz}] mm, rotation vector [{rv}] rad"]
 
 
 def ur_kinematics_mapping(segments: np.ndarray) -> dict:
@@ -102,23 +118,82 @@ def ur_kinematics_mapping(segments: np.ndarray) -> dict:
 
 def write_ur_kinematics(robot: Robot, path: str | Path, *, approximate: bool = False,
                         sample: np.ndarray | None = None) -> ExportReport:
-    """Write the UR kinematics file of ``robot`` (a UR, in the controller's Base frame, tool = tool0).
+    """Write the UR kinematics file of ``robot`` alone (a UR, in the controller's Base frame, tool = tool0).
 
     Raises :class:`ExportError` when the file cannot reproduce the robot exactly and ``approximate`` is
-    False (see :mod:`fgcal.io.export.common`).
+    False (see :mod:`fgcal.io.export.common`); a tool off the last axis is such a case, which
+    :func:`write_ur_pair` makes exact by moving it into a tool-mounted frame.
     """
-    segments, notes = ur_segments(robot)
-    text = dump_yaml(ur_kinematics_mapping(segments))
+    segments, offset, notes = _ur_chain(robot)
     Q = workspace_sample(robot) if sample is None else np.asarray(sample, dtype=float)
+    return _write_file(robot, path, segments, [*notes, *_offset_note(offset, None)], robot.fk(Q), Q,
+                       lambda ur: ur.fk(Q), approximate)
+
+
+@dataclass(frozen=True)
+class ToolMount:
+    """A frame carried by the tool for :func:`write_ur_pair`: ``T_tool_X`` written as ``T_tool0_X`` at ``path``.
+
+    Attributes:
+        name: fgcal's frame (``cam``, ``target``, ``probe``); T_tool_frame: (4, 4) [m]; path: static transform
+        file; parent, child: its ROS frame ids (UR's ``tool0`` and e.g. ``camera_optical_frame``).
+    """
+
+    name: str
+    T_tool_frame: np.ndarray
+    path: Path
+    parent: str
+    child: str
+
+
+def write_ur_pair(robot: Robot, path: str | Path, mounts: list[ToolMount], *, approximate: bool = False,
+                  sample: np.ndarray | None = None) -> list[ExportReport]:
+    """The UR kinematics file and, per tool-mounted frame, ``T_tool0_X`` as a static transform: an exact pair.
+
+    ur_description's tool0 lies on the last axis, so a calibrated tool offset from it cannot be in the UR file;
+    it is moved into the tool-mounted frames (``T_tool0_X = T_tool0_tool · T_tool_X``). The check is the
+    pair's: ``FK_ur(q) · T_tool0_X`` (both files read back) against ``FK(q) · T_tool_X`` over the sample, for
+    every mount; a pair that is not exact (joint gains, pitch, compliance) is refused unless ``approximate``.
+    Returns the reports of the UR file and of each transform file.
+    """
+    from fgcal.io.export.ros_tf import read_static_transform, write_static_transform
+
+    if not mounts:
+        return [write_ur_kinematics(robot, path, approximate=approximate, sample=sample)]
+    segments, offset, notes = _ur_chain(robot)
+    Q = workspace_sample(robot) if sample is None else np.asarray(sample, dtype=float)
+    T_tool0 = {m.name: offset @ np.asarray(m.T_tool_frame, float) for m in mounts}
+    T_ref = np.concatenate([robot.fk(Q) @ m.T_tool_frame for m in mounts])
+    files = [str(Path(m.path).name) for m in mounts]
+    notes = [*notes, *_offset_note(offset, [f"T_tool0_{m.name} ({f})" for m, f in zip(mounts, files, strict=True)])]
+    report = _write_file(robot, path, segments, notes, T_ref, Q,
+                         lambda ur: np.concatenate([ur.fk(Q) @ T_tool0[m.name] for m in mounts]), approximate)
+    reports = [report]
+    for m in mounts:
+        write_static_transform(T_tool0[m.name], m.path, m.parent, m.child,
+                               f"T_tool0_{m.name} for {Path(path).name} (T_tool_{m.name} with the calibrated tool "
+                               "offset from UR's tool0 folded in)")
+        off = float(np.abs(read_static_transform(m.path)[0] - T_tool0[m.name]).max())
+        if off > 1e-12:
+            raise ExportError(f"{m.path}: the written transform reads back {off:.3g} off (a bug: please report it)")
+        reports.append(ExportReport(path=Path(m.path), format="ros-static-transform", exact=report.exact,
+                                    residual=report.residual,
+                                    notes=(f"pair with {Path(path).name}: base -> tool0 -> {m.child} reproduces the "
+                                           f"calibrated base -> {m.name}",)))
+    return reports
+
+
+def _write_file(robot: Robot, path: str | Path, segments: np.ndarray, notes: list[str], T_ref: np.ndarray,
+                Q: np.ndarray, fk_of, approximate: bool) -> ExportReport:  # noqa: ANN001 - Robot -> (m, 4, 4)
+    text = dump_yaml(ur_kinematics_mapping(segments))
 
     def render(header: list[str]) -> str:
         lines = [f"fgcal: calibrated kinematics of {robot.name!r} for ur_description (kinematics_parameters_file)",
                  *header]
         return "".join(f"# {line}\n" for line in lines) + text
 
-    def read_back(p: Path, Q: np.ndarray) -> np.ndarray:
-        return robot_from_ur_kinematics(p).fk(Q)
-    return write_checked(path, render, "ur-kinematics", read_back, robot.fk(Q), Q, notes, approximate)
+    return write_checked(path, render, "ur-kinematics", lambda p, Q: fk_of(robot_from_ur_kinematics(p)), T_ref, Q,
+                         notes, approximate)
 
 
 def read_ur_kinematics(path: str | Path) -> np.ndarray:

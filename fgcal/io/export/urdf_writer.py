@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fgcal.errors import FgcalError
 from fgcal.io.export.common import (
     UR_JOINT_NAMES,
     ExportError,
@@ -32,7 +33,7 @@ from fgcal.io.export.common import (
     write_checked,
 )
 from fgcal.io.urdf import parse_urdf, urdf_chain, urdf_fk
-from fgcal.kinematics.lie import adjoint, exp_so3, inv_se3
+from fgcal.kinematics.lie import adjoint, exp_so3, inv_se3, make_transform
 from fgcal.kinematics.robot import Robot
 
 UR_LINKS = ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
@@ -62,29 +63,86 @@ def _comment(lines: list[str]) -> str:
     return f"<!-- {body} -->\n"
 
 
+def _fixed(name: str, parent: str, child: str, T: np.ndarray) -> list[str]:
+    return [f'  <joint name="{name}" type="fixed">', f"    {_origin(T)}", f'    <parent link="{parent}"/>',
+            f'    <child link="{child}"/>', "  </joint>"]
+
+
+def joint_rate_notes(robot: Robot) -> list[str]:
+    """Refuse a fresh chain without joint velocities; one note when efforts are missing (written as 0).
+
+    URDF's ``<limit>`` needs ``velocity`` and ``effort``; ``velocity="0"`` stops MoveIt's time parameterisation,
+    so it is never written. ``effort="0"`` is what ROS-Industrial writes for unpublished torques.
+    """
+    no_velocity = [j.name for j in robot.joints if j.velocity is None]
+    if no_velocity:
+        raise ExportError(f"robot {robot.name!r}: joints {no_velocity} have no velocity: a URDF <limit> needs the "
+                          "rated joint velocity (MoveIt's time parameterisation cannot use velocity=\"0\"); add "
+                          "'velocity: <rad/s or m/s>' (and 'effort: <Nm or N>') to those joints of the robot file "
+                          "(for a result folder: its robot.yaml), or pass your robot's own URDF (CLI: --source-urdf), "
+                          "whose limits are kept")
+    no_effort = [j.name for j in robot.joints if j.effort is None]
+    if no_effort:
+        return [f"joints {no_effort}: effort not in the robot file, written as effort=\"0\" (unknown, as "
+                "ROS-Industrial writes it; MoveIt does not read it, a ros2_control effort interface does)"]
+    return []
+
+
+def _movable(j, name: str, parent: str, child: str, T: np.ndarray) -> list[str]:  # noqa: ANN001 - Joint
+    lo, hi = j.limits
+    effort = num(j.effort) if j.effort is not None else "0"
+    return [f'  <joint name="{name}" type="{j.type}">', f"    {_origin(T)}", f'    <parent link="{parent}"/>',
+            f'    <child link="{child}"/>', '    <axis xyz="0 0 1"/>',
+            f'    <limit lower="{num(lo)}" upper="{num(hi)}" effort="{effort}" velocity="{num(j.velocity)}"/>',
+            "  </joint>"]
+
+
+#: ur_description's fixed frames: ``base_link`` (REP-103, x forward) -> ``base_link_inertia`` and ``base`` (the
+#: controller's Base, which fgcal's UR robot files use) are turned by pi about z; ``flange`` -> ``tool0``
+UR_BASE_LINK_BASE = np.diag([-1.0, -1.0, 1.0, 1.0])
+UR_FLANGE_TOOL0_RPY = (np.pi / 2, 0.0, np.pi / 2)
+
+
 def fresh_urdf_text(robot: Robot, header: list[str], base_link: str = "base_link", tool_link: str = "tool0") -> str:
-    """URDF text of a fresh chain for a robot with unit, zero-pitch twists (see :func:`proper_robot`)."""
+    """URDF text of a fresh chain for a robot with unit, zero-pitch twists (see :func:`proper_robot`).
+
+    A UR robot gets ur_description's frames: ``base_link`` -> ``base_link_inertia`` (pi about z, the robot
+    file's base) -> UR's joints with the UR kinematics file's joint frames -> ``wrist_3_link`` -> ``flange``
+    (placed so that ``tool0`` is the calibrated tool) -> ``tool0``, and a ``base`` link as ur_description has.
+    """
     joints, links = urdf_names(robot)
-    all_links = [base_link, *links, tool_link]
+    ur = is_ur(robot)
+    root = [base_link, "base_link_inertia", "base"] if ur else [base_link]
+    ends = ["flange", tool_link] if ur else [tool_link]
+    all_links = [*root, *links, *ends]
     if len(set(all_links)) != len(all_links):
         raise ExportError(f"URDF link names are not unique: {all_links}")
-    F = joint_frames(robot)
     out = ['<?xml version="1.0"?>', _comment([f"fgcal: calibrated kinematics of {robot.name!r} as a URDF chain "
                                               f"{base_link} -> {tool_link}", *header]).rstrip(),
            f'<robot name="{robot.name}">']
     out += [f'  <link name="{n}"/>' for n in all_links]
+    if ur:
+        from fgcal.io.export.ur_kinematics import ur_joint_frames
+        from fgcal.io.urdf import rotation_from_rpy
+
+        F = ur_joint_frames(robot)
+        out += _fixed(f"{base_link}-base_link_inertia", base_link, "base_link_inertia", UR_BASE_LINK_BASE)
+        out += _fixed(f"{base_link}-base_fixed_joint", base_link, "base", UR_BASE_LINK_BASE)
+        T_flange_tool0 = make_transform(rotation_from_rpy(UR_FLANGE_TOOL0_RPY), np.zeros(3))
+        tail = [("wrist_3-flange", links[-1], "flange", inv_se3(F[-1]) @ robot.T_home @ inv_se3(T_flange_tool0)),
+                ("flange-tool0", "flange", tool_link, T_flange_tool0)]
+        parents = ["base_link_inertia", *links[:-1]]
+    else:
+        F = joint_frames(robot)
+        tail = [(f"{tool_link}_fixed_joint", links[-1], tool_link, inv_se3(F[-1]) @ robot.T_home)]
+        parents = [base_link, *links[:-1]]
     prev = np.eye(4)
     for i, (j, name) in enumerate(zip(robot.joints, joints, strict=True)):
-        lo, hi = j.limits
-        out += [f'  <joint name="{name}" type="{j.type}">', f"    {_origin(inv_se3(prev) @ F[i])}",
-                f'    <parent link="{all_links[i]}"/>', f'    <child link="{all_links[i + 1]}"/>',
-                '    <axis xyz="0 0 1"/>',
-                f'    <limit lower="{num(lo)}" upper="{num(hi)}" effort="0" velocity="0"/>  '
-                "<!-- effort / velocity: not calibrated, fill in -->", "  </joint>"]
+        out += _movable(j, name, parents[i], links[i], inv_se3(prev) @ F[i])
         prev = F[i]
-    out += [f'  <joint name="{tool_link}_fixed_joint" type="fixed">', f"    {_origin(inv_se3(prev) @ robot.T_home)}",
-            f'    <parent link="{all_links[-2]}"/>', f'    <child link="{tool_link}"/>', "  </joint>", "</robot>", ""]
-    return "\n".join(out)
+    for name, parent, child, T in tail:
+        out += _fixed(name, parent, child, T)
+    return "\n".join([*out, "</robot>", ""])
 
 
 def write_urdf(robot: Robot, path: str | Path, *, source: str | Path | None = None, base_link: str = "base_link",
@@ -105,9 +163,11 @@ def write_urdf(robot: Robot, path: str | Path, *, source: str | Path | None = No
     Q = workspace_sample(robot) if sample is None else np.asarray(sample, dtype=float)
     rigid, notes = proper_robot(robot)
     if source is None:
+        notes += joint_rate_notes(robot)
+
         def render(header: list[str]) -> str:
             return fresh_urdf_text(rigid, header, base_link, tool_link)
-        T_ref = robot.fk(Q)
+        T_ref = (UR_BASE_LINK_BASE @ robot.fk(Q)) if is_ur(robot) else robot.fk(Q)
     else:
         render, T_bl_rb = _edited_renderer(rigid, source, base_link, tool_link, robot_base_link, notes)
         T_ref = T_bl_rb @ robot.fk(Q)
@@ -127,6 +187,37 @@ def _fixed_transform(model, base_link: str, link: str | None) -> np.ndarray:  # 
     for j in chain:
         T = T @ j.T_parent_joint
     return T
+
+
+def _in_frame(robot: Robot, T_bl_rb: np.ndarray) -> Robot:
+    """``robot`` with its base frame moved to the URDF's base link (``T_bl_rb``: robot base in base_link)."""
+    return robot.with_twists((adjoint(T_bl_rb) @ robot.twists.T).T, T_bl_rb @ robot.T_home)
+
+
+def _axes_agree(robot: Robot, chain: list) -> bool:
+    """Every calibrated joint axis within 60 deg of the URDF's (the check of :func:`_calibrated_frame`)."""
+    P, k = np.eye(4), 0
+    for uj in chain:
+        P = P @ uj.T_parent_joint
+        if uj.movable:
+            j = robot.joints[k]
+            w = j.twist[:3] if j.type == "revolute" else j.twist[3:]
+            if (P[:3, :3] @ uj.axis) @ w < 0.5:
+                return False
+            k += 1
+    return True
+
+
+def _base_link_hint(model, robot: Robot, chain: list, base_link: str) -> str | None:  # noqa: ANN001 - UrdfModel
+    """A link fixed to ``base_link`` (e.g. ur_description's ``base``) in which every calibrated axis matches."""
+    for link in sorted(model.links - {base_link}):
+        try:
+            T = _fixed_transform(model, base_link, link)
+        except (ExportError, FgcalError):
+            continue
+        if _axes_agree(_in_frame(robot, T), chain):
+            return link
+    return None
 
 
 def _rotation_between(u: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -150,8 +241,15 @@ def _edited_renderer(robot: Robot, source: str | Path, base_link: str, tool_link
         if (uj.type == "prismatic") != (j.type == "prismatic"):
             raise ExportError(f"{source}: joint {uj.name!r} is {uj.type}, robot joint {j.name!r} is {j.type}")
     T_bl_rb = _fixed_transform(model, base_link, robot_base_link)
-    robot = robot.with_twists((adjoint(T_bl_rb) @ robot.twists.T).T, T_bl_rb @ robot.T_home)
-    new_origin = _new_origins(robot, chain, source, tool_link)
+    try:
+        new_origin = _new_origins(_in_frame(robot, T_bl_rb), chain, source, tool_link)
+    except ExportError as exc:
+        hint = _base_link_hint(model, robot, chain, base_link) if robot_base_link is None else None
+        if hint is None:
+            raise
+        raise ExportError(f"{exc}; the robot file's base looks like link {hint!r} of {Path(source).name}, not "
+                          f"{base_link!r}: pass robot_base_link={hint!r} (CLI: --robot-base-link {hint})") from None
+    robot = _in_frame(robot, T_bl_rb)
     changed = [uj.name for uj in chain if uj.name in new_origin]
     notes.append(f"edited {Path(source).name}: origins of joints {changed} changed, everything else kept")
 
