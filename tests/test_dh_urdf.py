@@ -61,7 +61,8 @@ def _max_err(A: np.ndarray, B: np.ndarray) -> float:
 def test_robot_file_dh_table_matches_dh_fk(path: Path) -> None:
     data = _read(path)
     convention = "dh" if "dh" in data else "mdh"
-    rows = [DHRow(**{**r, "limits": tuple(r["limits"])} if "limits" in r else r) for r in data[convention]]
+    kin = [{k: v for k, v in r.items() if k not in ("velocity", "effort")} for r in data[convention]]
+    rows = [DHRow(**{**r, "limits": tuple(r["limits"])} if "limits" in r else r) for r in kin]
     T_base = pose_from_yaml(data["base"], "base", RobotFileError) if "base" in data else None
     T_tool = pose_from_yaml(data["tool"], "tool", RobotFileError) if "tool" in data else None
     robot = load_robot(path)
@@ -254,8 +255,8 @@ def _dh_file(tmp_path: Path, rows: object) -> Path:
 
 def test_dh_row_unknown_key(tmp_path: Path) -> None:
     path = _dh_file(tmp_path, [{"name": "j1", "d": 0.1, "offset": 0.2}])
-    with pytest.raises(RobotFileError,
-                       match=r"bad_dh\.yaml: dh\[0\]: unknown key 'offset'; allowed keys: a, alpha, d, limits, name"):
+    with pytest.raises(RobotFileError, match=r"bad_dh\.yaml: dh\[0\]: unknown key 'offset'; allowed keys: a, alpha, "
+                                             r"d, effort, limits, name"):
         load_robot(path)
 
 

@@ -14,8 +14,11 @@ A free POE robot (joint gains ‖ω‖ ≠ 1, screw pitch, gravity compliance) h
 starts from its closest unit-twist robot and, with ``refine=True``, a least-squares fit of all table
 numbers over a workspace sample lowers the FK residual, which is always measured and returned.
 
-Near-parallel axes make the common normal's foot run far along the axis (the classic DH ill-conditioning);
-``max_offset_m`` flags tables whose d or a exceed it.
+Near-parallel axes make the common normal's foot run far along the axis (the classic DH ill-conditioning):
+a table whose |d| or |a| exceeds ``max_offset_m`` (default: twice the arm's reach over the sample, the largest
+distance of the tool from the base origin) is flagged in ``oversized``: its FK may be exact, but its numbers
+are not the arm's (a calibration that tilts two parallel axes by 0.1 mrad turns d into tens of metres), so
+the exporters refuse it unless asked for an approximation.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ class DHFit:
             the robot over ``n_configurations`` sample configurations.
         refined: a least-squares refinement was run (the construction alone was not exact).
         notes: what the table could not hold (gains, pitch, compliance, ill-conditioning).
+        oversized: one ``"row: d = …, a = …"`` entry per row whose |d| or |a| exceeds ``max_offset_m`` [m].
+        max_offset_m: the bound used for ``oversized`` [m].
     """
 
     convention: str
@@ -59,6 +64,8 @@ class DHFit:
     n_configurations: int
     refined: bool = False
     notes: tuple[str, ...] = field(default_factory=tuple)
+    oversized: tuple[str, ...] = ()
+    max_offset_m: float = np.inf
 
     def robot(self, name: str = "robot", source: str = "") -> Robot:
         """The table as a POE :class:`Robot` (via :func:`fgcal.kinematics.dh.robot_from_dh`)."""
@@ -183,7 +190,7 @@ def _residual(robot_fit: Robot, T_ref: np.ndarray, Q: np.ndarray) -> tuple[float
 
 
 def fit_dh(robot: Robot, convention: str = "dh", sample: np.ndarray | None = None, refine: bool = True,
-           max_offset_m: float = 10.0, parallel_tol_rad: float = 0.0, seed: int = 0) -> DHFit:
+           max_offset_m: float | None = None, parallel_tol_rad: float = 0.0, seed: int = 0) -> DHFit:
     """The DH (``"dh"``) or modified DH (``"mdh"``) table closest to ``robot`` and its FK residual.
 
     Args:
@@ -192,7 +199,8 @@ def fit_dh(robot: Robot, convention: str = "dh", sample: np.ndarray | None = Non
         sample: (m, n) joint values for the residual and the refinement (default: 500 uniform in the limits).
         refine: when the construction is not exact (residual > 1e-9 m), fit all table numbers plus base and
             tool poses by least squares over the sample (rotation weighted 1 m per rad).
-        max_offset_m: a note is added when any |d| or |a| exceeds this (near-parallel axes).
+        max_offset_m: rows whose |d| or |a| exceed this go into ``oversized`` with a note (near-parallel
+            axes); default: twice the arm's reach (largest ‖p_tool‖ over the sample).
         parallel_tol_rad: treat consecutive axes closer than this as parallel, which keeps d and a at the size
             of the arm but makes the table approximate (no refinement then: it would undo it); 0: exact.
         seed: seed of the default sample.
@@ -209,12 +217,15 @@ def fit_dh(robot: Robot, convention: str = "dh", sample: np.ndarray | None = Non
         rows, T_base, T_tool = _refine(rows, T_base, T_tool, convention, T_ref, Q)
         res = _residual(robot_from_dh(rows, convention, T_base_link0=T_base, T_flange_tool=T_tool), T_ref, Q)
         refined = True
+    if max_offset_m is None:
+        max_offset_m = 2.0 * float(np.linalg.norm(T_ref[:, :3, 3], axis=1).max())
     big = [f"{r.name}: d = {r.d:.4g} m, a = {r.a:.4g} m" for r in rows if max(abs(r.d), abs(r.a)) > max_offset_m]
     if big:
-        notes.append(f"near-parallel axes make the table ill-conditioned ({'; '.join(big)})")
+        notes.append(f"near-parallel axes make the table ill-conditioned ({'; '.join(big)}; more than "
+                     f"{max_offset_m:.3g} m, twice the arm's reach)")
     log.info("DH fit (%s) of %s: position residual max %.3g mm", convention, robot.name, res[0] * 1e3)
     return DHFit(convention, tuple(rows), T_base, T_tool, *res, n_configurations=len(Q), refined=refined,
-                 notes=tuple(notes))
+                 notes=tuple(notes), oversized=tuple(big), max_offset_m=max_offset_m)
 
 
 def _refine(rows: list[DHRow], T_base: np.ndarray, T_tool: np.ndarray, convention: str, T_ref: np.ndarray,
