@@ -264,3 +264,96 @@ def test_cli_ur_format_writes_the_pair_beside_the_file(tmp_path, capsys):
                       status="converged").save(tmp_path / "res2")
     assert main(["export", str(tmp_path / "res2"), "--format", "ur", "--out", str(tmp_path / "k2.yaml")]) == 1
     assert "tool0 is not on the last axis" in capsys.readouterr().err
+
+
+# ---- controller frames: KUKA X Y Z A B C, ABB tooldata / wobjdata ---------------------------------------
+
+def _frames(rng, n=4):
+    from fgcal.io.export.controller_frames import ControllerFrame
+
+    Ts = [exp_se3(np.r_[rng.normal(0, 0.3, 3), rng.normal(0, 1.5, 3)]) for _ in range(n)]
+    Ts.append(np.eye(4))
+    Ts[-1][:3, :3] = Rotation.from_euler("ZYX", [30, 90, 0], degrees=True).as_matrix()   # gimbal lock: B = 90
+    return [ControllerFrame(f"T_{'tool' if i % 2 == 0 else 'base'}_f{i}", "tool" if i % 2 == 0 else "base", T)
+            for i, T in enumerate(Ts)]
+
+
+def test_kuka_frames_round_trip_with_kukas_zyx_euler_angles(tmp_path, rng):
+    from fgcal.io.export.controller_frames import read_kuka_frames, write_kuka_frames
+
+    frames = _frames(rng)
+    rep = write_kuka_frames(frames, tmp_path / "f.dat")
+    assert rep.exact and "32-bit" in rep.notes[0]
+    text = (tmp_path / "f.dat").read_text()
+    assert text.startswith("&ACCESS RVP") and "DEFDAT FGCAL_FRAMES PUBLIC" in text and text.rstrip().endswith("ENDDAT")
+    back = read_kuka_frames(tmp_path / "f.dat")
+    for f in frames:
+        line = next(x for x in text.splitlines() if x.startswith(f"DECL GLOBAL FRAME FGCAL_{f.name[2:].upper()}="))
+        vals = dict(item.split() for item in line.split("{")[1].rstrip("}").split(","))
+        # KUKA: A about z, B about the new y, C about the new x (intrinsic Z-Y'-X''), millimetres and degrees
+        R = Rotation.from_euler("ZYX", [float(vals[k]) for k in "ABC"], degrees=True).as_matrix()
+        assert np.abs(R - f.T[:3, :3]).max() < 1e-9
+        assert np.abs(np.array([float(vals[k]) for k in "XYZ"]) - f.T[:3, 3] * 1e3).max() < 1e-8
+        assert -90 <= float(vals["B"]) <= 90 and -180 < float(vals["A"]) <= 180
+        T = back[f"FGCAL_{f.name[2:].upper()}"]
+        assert _errors(T[None], f.T[None])[0] <= 1e-9 and _errors(T[None], f.T[None])[1] <= 1e-9
+
+
+def test_abb_tooldata_and_wobjdata_round_trip_with_wxyz_quaternions(tmp_path, rng):
+    from fgcal.io.export.controller_frames import read_abb_frames, write_abb_frames
+
+    frames = _frames(rng)
+    assert write_abb_frames(frames, tmp_path / "f.mod").exact
+    text = (tmp_path / "f.mod").read_text()
+    assert text.startswith("MODULE fgcal_frames") and text.rstrip().endswith("ENDMODULE")
+    back = read_abb_frames(tmp_path / "f.mod")
+    for f in frames:
+        kind, T = back[f"fgcal_{f.name[2:]}"]
+        assert kind == {"tool": "tooldata", "base": "wobjdata"}[f.kind]
+        assert _errors(T[None], f.T[None])[0] <= 1e-9 and _errors(T[None], f.T[None])[1] <= 1e-9
+        line = next(x for x in text.splitlines() if f" fgcal_{f.name[2:]}:=" in x)
+        q1, q2, q3, q4 = (float(v) for v in line.split("],[", 2)[1].split("]")[0].split(","))
+        x, y, z, w = Rotation.from_matrix(f.T[:3, :3]).as_quat()          # scipy: x y z w; RAPID: q1 = w
+        assert np.abs(np.array([q1, q2, q3, q4]) - np.sign(w) * np.array([w, x, y, z])).max() < 1e-11 and q1 >= 0
+        robhold = line.split(":=[")[1].split(",")[0]
+        assert robhold == ("TRUE" if f.kind == "tool" else "FALSE")       # a tool is robot-held, a base is not
+
+
+@pytest.mark.parametrize("text, match", [
+    ("DEFDAT X\nENDDAT\n", "no 'DECL FRAME"),
+    ("DECL FRAME F={X 1,Y 2,Z 3,A 4,B 5}\n", "line 1: FRAME F: missing C"),
+    ("DECL FRAME F={X 1,Y 2,Z 3,A 4,B 5,C x}\n", r"line 1: 'x' is not a number"),
+    ("DECL FRAME F={X 1,Y 2,Z 3,A 4,B 5,Q 6}\n", r"line 1: 'Q 6': expected one of X Y Z A B C"),
+])
+def test_kuka_bad_files(tmp_path, text, match):
+    from fgcal.io.export.controller_frames import read_kuka_frames
+
+    (tmp_path / "f.dat").write_text(text)
+    with pytest.raises(ExportError, match=match):
+        read_kuka_frames(tmp_path / "f.dat")
+
+
+@pytest.mark.parametrize("text, match", [
+    ("MODULE m\nENDMODULE\n", "no 'PERS tooldata"),
+    ("PERS tooldata t:=[TRUE,[[1,2,3],[2,0,0,0]],[1,[0,0,0],[1,0,0,0],0,0,0]];\n", r"line 1: quaternion .* norm 2"),
+    ('PERS wobjdata w:=[FALSE,TRUE,"",[[1,2,3],[1,0,0,0]]];\n', r"line 1: wobjdata w: expected 2 pose"),
+])
+def test_abb_bad_files(tmp_path, text, match):
+    from fgcal.io.export.controller_frames import read_abb_frames
+
+    (tmp_path / "f.mod").write_text(text)
+    with pytest.raises(ExportError, match=match):
+        read_abb_frames(tmp_path / "f.mod")
+
+
+def test_cli_controller_frames_of_a_solved_result(solved, tmp_path):
+    from fgcal.io.export.controller_frames import read_abb_frames, read_kuka_frames
+
+    setup, res, out = solved
+    kuka, abb = read_kuka_frames(out / "kuka_frames.dat"), read_abb_frames(out / "abb_frames.mod")
+    tool, base = ("cam", "target") if setup == "eye_in_hand" else ("target", "cam")
+    assert _errors(kuka[f"FGCAL_TOOL_{tool.upper()}"][None], res.transforms[f"T_tool_{tool}"][None])[0] <= 1e-9
+    assert _errors(kuka[f"FGCAL_BASE_{base.upper()}"][None], res.transforms[f"T_base_{base}"][None])[0] <= 1e-9
+    assert abb[f"fgcal_tool_{tool}"][0] == "tooldata" and abb[f"fgcal_base_{base}"][0] == "wobjdata"
+    assert main(["export", str(out.parent / "res"), "--format", "kuka", "--out", str(tmp_path / "k.dat")]) == 0
+    assert read_kuka_frames(tmp_path / "k.dat").keys() == kuka.keys()

@@ -9,11 +9,12 @@ from pathlib import Path
 HELP = ("Export a result folder: URDF (fresh chain, or --source-urdf edited in place), DH / modified DH table, "
         "Universal Robots kinematics file (ur_description / ur_calibration) with the tool-mounted frames relative "
         "to UR's tool0, hand-eye as a ROS static transform and ROS 2 launch file, camera intrinsics as ROS "
-        "camera_info or OpenCV YAML, the whole result as JSON; or all of them into a "
+        "camera_info or OpenCV YAML, tool / base frames for KUKA (X Y Z A B C) and ABB (tooldata / wobjdata), "
+        "the whole result as JSON; or all of them into a "
         "folder. Every model file is read back and its FK residual printed; one that is not exact is refused "
         "unless --approximate.")
 
-FORMATS = ("urdf", "dh", "mdh", "ur", "tf", "camera-ros", "camera-opencv", "json", "all")
+FORMATS = ("urdf", "dh", "mdh", "ur", "tf", "camera-ros", "camera-opencv", "kuka", "abb", "json", "all")
 DEFAULT_FRAME_IDS = {"base": "base", "tool": "tool0", "cam": "camera_optical_frame", "target": "target"}
 
 
@@ -103,6 +104,7 @@ def export_one(fmt: str, res, out: Path, args: argparse.Namespace) -> list:  # n
     from fgcal.errors import InputError
     from fgcal.io.camera_file import save_camera_file
     from fgcal.io.export.common import ExportReport
+    from fgcal.io.export.controller_frames import controller_frames, write_abb_frames, write_kuka_frames
     from fgcal.io.export.dh_table import write_dh_table
     from fgcal.io.export.json_result import write_result_json
     from fgcal.io.export.ros_tf import launch_path, read_static_transform, write_launch_file, write_static_transform
@@ -125,12 +127,20 @@ def export_one(fmt: str, res, out: Path, args: argparse.Namespace) -> list:  # n
         reports = write_ur_pair(robot, out, mounts, approximate=args.approximate, sample=_sample(args, robot))
         return reports + [write_launch_file(launch_path(m.path), [read_static_transform(m.path)],
                                             f"T_tool0_{m.name} for {out.name}") for m in mounts]
-    if args.sample and fmt in ("tf", "camera-ros", "camera-opencv") and getattr(args, "format", fmt) == fmt:
+    no_robot = ("tf", "camera-ros", "camera-opencv", "kuka", "abb")
+    if args.sample and fmt in no_robot and getattr(args, "format", fmt) == fmt:
         raise InputError(f"--sample checks a robot model's FK; the {fmt} export writes no robot")
     if fmt == "tf":
         T, parent, child, name = _tf_choice(res, args)
         return [write_static_transform(T, out, parent, child, name),
                 write_launch_file(launch_path(out), [(T, parent, child)], name)]
+    if fmt in ("kuka", "abb"):
+        frames = controller_frames(res.transforms)
+        if not frames:
+            raise InputError(f"{args.result}: no tool (T_tool_X) or base (T_base_X) transform: nothing for {fmt}")
+        write = write_kuka_frames if fmt == "kuka" else write_abb_frames
+        return [write(frames, out, f"tool / base frames of the {res.setup} result {Path(args.result).name}, in the "
+                                   "robot file's tool (flange) and base frames")]
     if fmt in ("camera-ros", "camera-opencv"):
         if res.camera is None:
             raise InputError(f"{args.result}: no camera in this result: nothing for {fmt}")
@@ -158,6 +168,7 @@ def _tf_choice(res, args: argparse.Namespace):  # noqa: ANN001, ANN202 - (T, par
 def _export_all(res, folder: Path, args: argparse.Namespace) -> int:  # noqa: ANN001
     from fgcal.errors import FgcalError
     from fgcal.io.atomic import atomic_write_text
+    from fgcal.io.export.controller_frames import controller_frames
     from fgcal.io.export.urdf_writer import is_ur
     from fgcal.io.yamlio import dump_yaml
 
@@ -169,6 +180,7 @@ def _export_all(res, folder: Path, args: argparse.Namespace) -> int:  # noqa: AN
             plan.append(("ur", "ur_kinematics.yaml"))
     plan += [("tf", "hand_eye_tf.yaml")] if any(n in res.transforms for n in ("T_base_cam", "T_tool_cam")) else []
     plan += [("camera-ros", "camera_info.yaml"), ("camera-opencv", "camera_opencv.yaml")] if res.camera else []
+    plan += [("kuka", "kuka_frames.dat"), ("abb", "abb_frames.mod")] if controller_frames(res.transforms) else []
     reports, skipped = [], {}
     for fmt, name in plan:
         try:
