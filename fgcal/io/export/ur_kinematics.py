@@ -16,7 +16,9 @@ turning about its own z axis, in the chain ``base_link_inertia -> shoulder_link 
 ``base_link_inertia`` is the controller's Base frame (ur_description's ``base``; fgcal's UR robot files use
 it), and ur_description's ``tool0`` coincides with ``wrist_3_link`` (its flange / tool0 rotations cancel).
 So the file is exact for a robot with unit, zero-pitch twists whose tool frame lies on the last axis with z
-along it (every DH model, UR's own calibration); otherwise the remaining tool offset is reported. The numbers
+along it (every DH model, UR's own calibration). A calibrated tool off the last axis cannot be in the file;
+:func:`write_ur_pair` moves it into the tool-mounted frames (``T_tool0_cam``, ``T_tool0_target``) and checks the
+pair, and the file alone reports it as a TCP offset. The numbers
 are split as ur_calibration splits them: joint frame i at the foot of the common normal to axis i+1 (for the
 nominal UR10 this gives back ur_description's default file).
 """
@@ -55,16 +57,6 @@ def ur_segments(robot: Robot) -> tuple[np.ndarray, list[str]]:
     """(6, 4, 4) segment transforms of a 6-axis revolute robot, and the approximations of the file alone."""
     segments, offset, notes = _ur_chain(robot)
     return segments, [*notes, *_offset_note(offset, None)]
-
-
-def ur_tool_offset(robot: Robot) -> np.ndarray:
-    """(4, 4) ``T_tool0_tool``: the calibrated tool frame in the UR file's tool0 (identity for DH models).
-
-    ``FK(q) = FK_ur(q) · T_tool0_tool`` whenever the robot has unit, zero-pitch twists and no compliance, so a
-    tool-mounted ``T_tool_X`` (camera, target, probe) becomes ``T_tool0_X = T_tool0_tool · T_tool_X`` for a ROS
-    setup that uses the UR file, and the chain base -> X stays exact (:func:`write_ur_pair`).
-    """
-    return _ur_chain(robot)[1]
 
 
 def ur_joint_frames(rigid: Robot) -> np.ndarray:
