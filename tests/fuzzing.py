@@ -117,6 +117,15 @@ def _load_ical(folder: Path) -> Any:
     return fgcal.load_dataset(out)
 
 
+def _load_ical_positioner(folder: Path) -> Any:
+    from fgcal.io.importers.ical_positioner import import_ical_positioner
+
+    out = import_ical_positioner(folder / "src", folder / "out")
+    import fgcal
+
+    return fgcal.load_dataset(out)
+
+
 def corner_dataset_seed(workdir: Path, n_calibration: int = 12, n_validation: int = 4,
                         config: str = "paper_ur5_ram") -> Seed:
     """A small corner-level dataset simulated from configs/sim/<config>.yaml (folder ``seed-corners`` for the
@@ -219,7 +228,7 @@ def robot_seeds() -> list[Seed]:
 
 
 def importer_seeds() -> list[Seed]:
-    """Small copies of the shared IPA UR10 series and ROS-I ChArUco set (none when they are absent)."""
+    """Small copies of the shared IPA UR10 series, ROS-I ChArUco set and positioner data (none when absent)."""
     seeds = []
     ipa = SHARED / "ipa-ur10-lasertracker" / "Series_B"
     if ipa.is_dir():
@@ -240,6 +249,14 @@ def importer_seeds() -> list[Seed]:
             files[f"src/{e['pose']}"] = (ical / e["pose"]).read_bytes()
             files[f"src/{e['image']}"] = png
         seeds.append(Seed("import-ical-charuco", files, _load_ical))
+    positioner = SHARED / "ical-charuco-static" / "kinematic_calibration"
+    if positioner.is_dir():
+        measurements = yaml.safe_load((positioner / "measurements.yaml").read_text())
+        head = dict(list(measurements.items())[:6])
+        seeds.append(Seed("import-ical-positioner", {
+            "src/measurements.yaml": yaml.safe_dump(head, sort_keys=False).encode(),
+            "src/pose_initial_guesses.yaml": (positioner / "pose_initial_guesses.yaml").read_bytes()},
+            _load_ical_positioner))
     return seeds
 
 

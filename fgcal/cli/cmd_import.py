@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 
 HELP = ("Import external data into an fgcal dataset folder: 'ical-charuco' (ROS-Industrial test_set_charuco: "
-        "real ChArUco images with robot-reported tool poses) or 'ipa-ur10' (a UR10 laser-tracker series, mm/deg "
-        "converted to m/rad).")
+        "real ChArUco images with robot-reported tool poses), 'ipa-ur10' (a UR10 laser-tracker series, mm/deg "
+        "converted to m/rad) or 'ical-positioner' (ROS-Industrial's 2-axis positioner seen by a fixed camera: "
+        "camera -> target poses as measurements, blocked validation split by joint-1 sweep).")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("kind", choices=("ical-charuco", "ipa-ur10"), help="source format")
-    p.add_argument("source", help="source folder (test_set_charuco/ or a Series_* folder)")
+    p.add_argument("kind", choices=("ical-charuco", "ipa-ur10", "ical-positioner"), help="source format")
+    p.add_argument("source", help="source folder (test_set_charuco/, a Series_* folder or kinematic_calibration/)")
     p.add_argument("--out", required=True, help="dataset folder to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.set_defaults(run=run)
@@ -26,6 +27,10 @@ def run(args: argparse.Namespace) -> int:
         from fgcal.io.importers.ical_charuco import import_ical_charuco
 
         out = import_ical_charuco(args.source, args.out, force=args.force)
+    elif args.kind == "ical-positioner":
+        from fgcal.io.importers.ical_positioner import import_ical_positioner
+
+        out = import_ical_positioner(args.source, args.out, force=args.force)
     else:
         from fgcal.io.importers.ipa_ur10 import import_ipa_series
 

@@ -12,8 +12,8 @@ from fgcal import validate
 from fgcal.errors import DatasetError
 from fgcal.io.atomic import check_output_folder, writing_folder
 from fgcal.io.dataset import Samples, write_dataset_files
+from fgcal.io.importers.common import ical_pose
 from fgcal.io.yamlio import read_yaml
-from fgcal.kinematics.lie import make_transform, matrix_from_quat_wxyz
 from fgcal.vision.boards import board_spec_from_dict
 from fgcal.vision.camera import Camera
 
@@ -24,13 +24,7 @@ DICTIONARIES = {0: "DICT_4X4_50", 1: "DICT_4X4_100", 2: "DICT_4X4_250", 3: "DICT
 
 
 def _pose(path: Path) -> np.ndarray:
-    d = validate.mapping(read_yaml(path, DatasetError), str(path), DatasetError)
-    missing = [k for k in ("x", "y", "z", "qw", "qx", "qy", "qz") if k not in d]
-    if missing:
-        raise DatasetError(f"{path}: missing key(s) {missing}; expected x, y, z [m] and qx, qy, qz, qw")
-    q = validate.unit_quaternion([d[k] for k in ("qw", "qx", "qy", "qz")], f"{path}: qw, qx, qy, qz", DatasetError)
-    xyz = [validate.number(d[k], f"{path}: {k}", DatasetError, unit="m") for k in ("x", "y", "z")]
-    return make_transform(matrix_from_quat_wxyz(q), xyz)
+    return ical_pose(read_yaml(path, DatasetError), str(path))
 
 
 def _source(cal: dict, where: str) -> tuple[dict, dict, list]:

@@ -25,6 +25,7 @@ from fgcal import validate
 from fgcal.errors import DatasetError
 from fgcal.io.atomic import check_output_folder, writing_folder
 from fgcal.io.dataset import Samples, write_dataset_files
+from fgcal.io.importers.common import pose_ids
 from fgcal.io.yamlio import pose_to_yaml
 from fgcal.kinematics.lie import check_transform
 
@@ -150,16 +151,6 @@ def probe_init_from_trafo(T_file: np.ndarray) -> np.ndarray:
     return T
 
 
-def _pose_ids(Q: np.ndarray, tol: float) -> np.ndarray:
-    """Configuration ids: rows whose joints round to the same multiple of ``tol`` [rad] share one (first-seen order)."""
-    key = np.round(Q / tol).astype(np.int64)
-    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return rank[inv.ravel()]
-
-
 def find_measurement_file(series_dir: str | Path) -> Path:
     """The single ``measurements_*.csv`` of a series folder."""
     d = Path(series_dir)
@@ -191,7 +182,7 @@ def load_ipa_series(series_dir: str | Path, max_rows: int | None = None, seed: i
     std_xyz = np.stack([cols[c] for c in STD_COLUMNS[:3]], axis=1) * 1e-3 if has_std else None
     std_rot = np.radians(np.stack([cols[c] for c in STD_COLUMNS[3:]], axis=1)) if has_std else None
     temp = cols.get("measurement_temperature", np.full(len(Q), np.nan))
-    pose_id = _pose_ids(Q, REPEAT_TOLERANCE_RAD)
+    pose_id = pose_ids(Q, REPEAT_TOLERANCE_RAD)
     X_t0 = probe_init_from_trafo(read_trafo_mm(d / "Trafo_TM_F_init.txt"))
     series = IpaSeries(d.name, path, Q, T, std_xyz, std_rot, temp, pose_id, lines, X_t0)
     if max_rows is not None and max_rows < len(series):
