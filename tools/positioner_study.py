@@ -130,7 +130,8 @@ def _cli(args: list[str]) -> tuple[int, str, str]:
             rc = main(args)
         except Exception:   # a traceback is what a user would see: record where it came from
             tb = traceback.extract_tb(sys.exc_info()[2])[-1]
-            return -1, out.getvalue(), f"{traceback.format_exc().strip().splitlines()[-1]} at {tb.filename}:{tb.lineno}"
+            where = os.path.relpath(tb.filename, ROOT)
+            return -1, out.getvalue(), f"{traceback.format_exc().strip().splitlines()[-1]} at {where}:{tb.lineno}"
     return rc, out.getvalue(), (err.getvalue().strip().splitlines() or [""])[-1]
 
 
