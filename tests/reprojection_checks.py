@@ -47,4 +47,5 @@ def check_reprojection_jacobians(st: ChainState, batch: CornerBatch, setup: str,
                           atol=1e-5, rtol=1e-4, what="intrinsics")
     if scale:
         assert_jacobian_close(J["scale"], numerical_jacobian(lambda x: with_(target_scale=float(x[0])),
-                                                             np.array([1.0])), atol=1e-4, what="target scale")
+                                                             np.array([st.target_scale])), atol=1e-4,
+                              what="target scale")

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_so3, inv_se3, make_transform
-from fgcal.solvers.graph import GraphOptions, build_graph
+from fgcal.solvers.graph import GraphOptions, solve_graph
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.solvers.problem import VisionProblem
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, board_target
@@ -81,11 +80,22 @@ def test_board_corners_solved_by_both_methods(name, tmp_path):
         np.testing.assert_allclose(back.marker_map.corners_target(), graph.marker_map.corners_target())
 
 
-def test_rigid_board_rejects_a_target_scale():
-    problem = board_problem(BOARDS["chessboard"][0], seed=1, n=6, whole_board=True)
+def test_rigid_board_target_scale_scales_the_whole_board():
+    """A chessboard declared 3 % larger than printed: with the robot's nominal dimensions as the metric reference,
+    the graph's target scale (acting on every board corner about the board origin) finds the print scale."""
+    from dataclasses import replace
+
+    problem = board_problem(BOARDS["chessboard"][0], seed=1, n=24, whole_board=True)
     problem.initial.update({"T_base_cam": problem.truth["T_base_cam"], "T_tool_target": problem.truth["T_tool_target"]})
-    with pytest.raises(InputError, match="not supported for board targets"):
-        build_graph(problem, GraphOptions(estimate_target_scale=True))
+    mm = problem.marker_map
+    big = replace(mm, marker_length=1.03 * mm.marker_length, T_target_marker={
+        m: np.vstack([np.c_[T[:3, :3], 1.03 * T[:3, 3]], [0, 0, 0, 1]]) for m, T in mm.T_target_marker.items()})
+    opts = GraphOptions(estimate_target_scale=True, model="poe", twist_prior_sigma_v_m=2e-3)
+    for board, expected in ((mm, 1.0), (big, 1 / 1.03)):
+        res = solve_graph(replace(problem, marker_map=board), opts)
+        s, sig = res.metrics["target_scale"], res.metrics["target_scale_sigma"]
+        assert res.converged and abs(s - expected) < max(3 * sig, 2e-3), (s, sig, expected)
+        assert sig < 0.005
 
 
 @pytest.mark.parametrize("setup", ["eye-to-hand", "eye-in-hand"])

@@ -90,9 +90,13 @@ def test_import_and_solve_real_charuco_set(shared_datasets, tmp_path, capsys):
     src = shared_datasets / "ical-charuco-static" / "test_set_charuco"
     ds = tmp_path / "ical"
     assert main(["import", "ical-charuco", str(src), "--out", str(ds)]) == 0
-    for method in ("staged", "graph"):
-        assert main(["solve", str(ds), "--method", method, "--out", str(tmp_path / method), "--refine",
-                     "subpix"]) == 0
+    # the set's own intrinsics (pinhole, no distortion) are refuted by its images: the staged pipeline, which
+    # keeps them, is NOT TRUSTED (exit 2, the reason on stderr); the graph refines them (its default) and is fine
+    assert main(["solve", str(ds), "--method", "staged", "--out", str(tmp_path / "staged"), "--refine",
+                 "subpix"]) == 2
+    assert "refute the declared camera" in capsys.readouterr().err
+    assert main(["solve", str(ds), "--method", "graph", "--out", str(tmp_path / "graph"), "--refine",
+                 "subpix"]) == 0
     import fgcal
 
     g = fgcal.load_result(tmp_path / "graph")
@@ -103,12 +107,14 @@ def test_import_and_solve_real_charuco_set(shared_datasets, tmp_path, capsys):
     # the source states no tool-pose accuracy: the graph chose the tool-pose prior by CV on the calibration images
     cv = g.metrics["tool_pose_prior_cv"]
     assert g.options["tool_pose_prior"] == "cv" and g.options["tool_sigma_m"] == cv["chosen_sigma"]
-    # the source's intrinsics have no distortion: refining them fits the held-out images better
-    assert main(["solve", str(ds), "--out", str(tmp_path / "gk"), "--refine", "subpix", "--estimate-intrinsics"]) == 0
+    # the source's intrinsics have no distortion: cross-validation on the calibration images chose to refine
+    # them, and the held-out images agree (the declared camera is much worse on them)
+    assert {c["what"]: c["chosen"] for c in g.metrics["choices"]}["intrinsics"] == "refined intrinsics"
+    assert main(["solve", str(ds), "--out", str(tmp_path / "gk"), "--refine", "subpix", "--fixed-intrinsics"]) == 0
     gk = fgcal.load_result(tmp_path / "gk")
-    assert gk.metrics["reprojection_rms_px"] < g.metrics["reprojection_rms_px"]
-    assert (gk.metrics["validation"]["reprojection_rms_px"]
-            < 0.8 * g.metrics["validation"]["reprojection_rms_px"])
+    assert gk.metrics["reprojection_rms_px"] > g.metrics["reprojection_rms_px"]
+    assert (g.metrics["validation"]["reprojection_rms_px"]
+            < 0.8 * gk.metrics["validation"]["reprojection_rms_px"])
 
 
 def test_import_and_solve_tracker_series(shared_datasets, tmp_path, capsys):

@@ -77,6 +77,19 @@ def test_reprojection_jacobians_against_central_differences(rng, ur5, setup):
     check_reprojection_jacobians(st, batch, setup)
 
 
+@pytest.mark.parametrize("setup", ["eye-to-hand", "eye-in-hand"])
+def test_whole_target_scale_jacobians_against_central_differences(rng, ur5, setup):
+    """A rigid board printed at the wrong scale: the scale acts on every feature position about the target origin
+    (scale_whole_target), away from 1, with every other block."""
+    st, batch = _chain_fixture(rng, ur5, setup)
+    st.scale_whole_target, st.target_scale = True, 1.03
+    check_reprojection_jacobians(st, batch, setup)
+    p_whole, _ = chain_points(st, batch, setup, False)
+    st.target_scale = 1.0
+    p_one, _ = chain_points(st, batch, setup, False)
+    assert np.abs(p_whole - p_one).max() > 1e-3            # the scale moves the features, not only the corners
+
+
 def test_robust_reprojection_jacobian_is_the_reweighted_one(rng, ur5):
     st, batch = _chain_fixture(rng, ur5, "eye-to-hand")
     e0, J0 = reprojection_residual(st, batch, "eye-to-hand", "none", jacobians=True)

@@ -59,6 +59,15 @@ def test_blocked_splits_hold_out_the_joint_extremes(scene):
         assert 0.15 < len(np.unique(pose_id[s.validation])) / 70 < 0.3
     with pytest.raises(InputError, match="share"):
         blocked_splits(Q, pose_id, (1,), 0.6)
+    with pytest.raises(InputError, match="joint indices"):
+        blocked_splits(Q, pose_id, (-1,), 0.2)
+
+
+def test_blocked_splits_skip_joints_a_small_robot_does_not_have(scene):
+    """The default joints q1..q3 on a 2-axis positioner (it crashed with an IndexError)."""
+    _, Q, _, pose_id, _ = scene
+    two = blocked_splits(Q[:, :2], pose_id, (0, 1, 2), 0.2)
+    assert [s.name for s in two] == ["q1 low 20 %", "q1 high 20 %", "q2 low 20 %", "q2 high 20 %"]
 
 
 def test_dense_fit_reaches_the_graph_minimum(scene):

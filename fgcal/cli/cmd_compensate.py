@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fgcal.cli.guards import add_allow_argument
+
 HELP = ("Corrected joint commands from a result folder: for desired tool poses (--poses) or the nominal joint "
         "commands a controller would send (--joints), the commands that make the CALIBRATED model reach the "
         "pose (damped least-squares IK started from the nominal solution, joint limits respected), with a "
@@ -33,6 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                                "row, comma-separated [rad], e.g. 0,-1.57,1.57,0,1.57,0")
     p.add_argument("--out", required=True, help="output CSV")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    add_allow_argument(p)
     p.add_argument("--position-tol-mm", type=float, default=1e-6, help="IK position tolerance [mm]")
     p.add_argument("--rotation-tol-deg", type=float, default=1e-7, help="IK rotation tolerance [deg]")
     p.add_argument("--singular-threshold-mm", type=float, default=1.0,
@@ -91,11 +94,13 @@ def _poses(xyzq: np.ndarray, path: str) -> np.ndarray:
 
 
 def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrated)
+    from fgcal.cli.guards import require_calibrated
     from fgcal.errors import InputError
     from fgcal.io.robot_file import load_robot
     from fgcal.solvers.result import load_result
 
     res = load_result(args.result)
+    require_calibrated(res, args.result, args.allow_uncalibrated, "fgcal compensate")
     if res.robot is None:
         raise InputError(f"{args.result}: this result has no calibrated robot (a hand-eye-only solve)")
     nominal_path = Path(args.nominal) if args.nominal else Path(args.result) / "robot_nominal.yaml"

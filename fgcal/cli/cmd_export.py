@@ -6,6 +6,8 @@ import argparse
 import math
 from pathlib import Path
 
+from fgcal.cli.guards import add_allow_argument
+
 HELP = ("Export a result folder: URDF (fresh chain, or --source-urdf edited in place), DH / modified DH table, "
         "Universal Robots kinematics file (ur_description / ur_calibration) with the tool-mounted frames relative "
         "to UR's tool0, hand-eye as a ROS static transform and ROS 2 launch file, camera intrinsics as ROS "
@@ -23,6 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", required=True, choices=FORMATS, help="what to write ('all': a folder of everything)")
     p.add_argument("--out", required=True, help="file to write (a folder for --format all)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    add_allow_argument(p)
     p.add_argument("--approximate", action="store_true",
                    help="write a model file even when the format cannot reproduce the calibrated robot exactly "
                         "(the residual and what was dropped are printed and written into the file)")
@@ -197,6 +200,7 @@ def _export_all(res, folder: Path, args: argparse.Namespace) -> int:  # noqa: AN
 
 
 def run(args: argparse.Namespace) -> int:
+    from fgcal.cli.guards import require_calibrated
     from fgcal.errors import InputError
     from fgcal.solvers.result import load_result
 
@@ -204,6 +208,7 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not args.force and not (args.format == "all" and out.is_dir() and not any(out.iterdir())):
         raise InputError(f"{out} exists; pass --force to overwrite it")
     res = load_result(args.result)
+    require_calibrated(res, args.result, args.allow_uncalibrated, "fgcal export")
     if args.format == "all":
         return _export_all(res, out, args)
     taken = [p for p in companion_paths(args.format, res, out, args) if p.exists()]

@@ -7,7 +7,8 @@ import math
 
 HELP = ("Calibrate a dataset folder and write a result folder (robot.yaml, calibration.yaml, residuals.csv, "
         "report.md). Detection runs in parallel and is cached in DATASET/.fgcal-cache. Exit code 2 when the "
-        "solve did not converge or its parameters are not all identifiable.")
+        "verdict is not CALIBRATED: the solve did not converge, its parameters are not all identifiable, or the "
+        "data refute it (NOT TRUSTED: held-out images, the nominal robot, the marker scale; docs/trust.md).")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -63,9 +64,10 @@ def add_solver_arguments(p: argparse.ArgumentParser) -> None:
     noise = p.add_mutually_exclusive_group()
     noise.add_argument("--estimate-noise", dest="estimate_noise", action="store_const", const=True,
                        help="graph: estimate the corner / encoder / tool-pose sigmas from the residuals (iterated "
-                            "variance components, docs/noise-estimation.md) and re-solve with them; neither flag "
-                            "(None): the solver's default, on for the camera graph, off for hand-eye-only and "
-                            "tracker solves")
+                            "variance components, docs/noise-estimation.md) and re-solve with them; neither flag: "
+                            "the solver's default — the camera graph estimates them and keeps the estimate only "
+                            "when cross-validation on the calibration configurations prefers it (docs/trust.md); "
+                            "hand-eye-only and tracker solves keep the declared sigmas")
     noise.add_argument("--no-estimate-noise", dest="estimate_noise", action="store_const", const=False,
                        help="graph: use the declared sigmas as they are")
     p.add_argument("--tool-pose-prior", choices=["auto", "declared", "cv"], default=None,
@@ -162,6 +164,9 @@ def summary_line(res, out) -> str:  # noqa: ANN001
     verdict = res.get_verdict()
     if verdict.predicted_position_error_mm is not None:
         parts.append(f"predicted target position in the camera 1σ {verdict.predicted_position_error_mm:.3f} mm")
+    chosen = [f"{c['what']} {c['chosen']}" for c in m.get("choices", [])]
+    if chosen:
+        parts.append("chosen by cross-validation: " + ", ".join(chosen))
     if "bootstrap" in m:
         parts.append(f"run-to-run {m['bootstrap']['position_spread_mean_mm']:.3f} mm "
                      f"({m['bootstrap']['n_runs']} bootstrap runs)")

@@ -85,6 +85,10 @@ class ChainState:
     T_target_marker: np.ndarray  # (M, 4, 4)
     intrinsics: np.ndarray      # (9,)
     target_scale: float = 1.0   # printed marker size / nominal (a printer's scaling)
+    #: True: the scale acts on the whole target about its origin (a rigid board printed at the wrong scale:
+    #: every feature position and corner scales); False: on each marker's corners about its centre (a marker map
+    #: whose marker poses are estimated)
+    scale_whole_target: bool = False
 
 
 def _point_D_pose(R: np.ndarray, p_local: np.ndarray) -> np.ndarray:
@@ -107,8 +111,10 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: str | Setup, jaco
     """Camera-frame corner points (K, 3) and, if asked, their Jacobians (K, 3, d) w.r.t. every block."""
     camera_on_tool = get_setup(setup).camera_on_tool
     Tm = state.T_target_marker[batch.marker_index]                                     # (K, 4, 4)
-    c = batch.corner_local * state.target_scale
-    p_target = (Tm[:, :3, :3] @ c[:, :, None])[..., 0] + Tm[:, :3, 3]
+    whole = state.scale_whole_target
+    c = batch.corner_local if whole else batch.corner_local * state.target_scale
+    p_nominal = (Tm[:, :3, :3] @ c[:, :, None])[..., 0] + Tm[:, :3, 3]
+    p_target = p_nominal * state.target_scale if whole else p_nominal
     P = prefix_products(state.twists, state.Q)                                 # (B, n + 1, 4, 4)
     T_fk = P[:, -1] @ state.T_home
     R_fk, t_fk = T_fk[batch.config_slot, :3, :3], T_fk[batch.config_slot, :3, 3]         # (K, 3, 3), (K, 3)
@@ -141,9 +147,10 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: str | Setup, jaco
         pc_D_ptarget = pc_D_pbase @ R_t
         pc_D_target_side = pc_D_pbase @ _point_D_pose(R_t, p_target)
     M_ = pc_D_chain @ A                                                          # (K, 3, 6)
+    pt_D_marker = (Tm[:, :3, :3] @ _space_point_D(c)) * (state.target_scale if whole else 1.0)
+    pt_D_scale = p_nominal[:, :, None] if whole else Tm[:, :3, :3] @ batch.corner_local[:, :, None]   # (K, 3, 1)
     jac = {"twists": M_ @ J_tw, "q": M_ @ J_q, "cam_side": pc_D_cam_side, "target_side": pc_D_target_side,
-           "markers": (pc_D_ptarget @ Tm[:, :3, :3]) @ _space_point_D(c),
-           "scale": pc_D_ptarget @ (Tm[:, :3, :3] @ batch.corner_local[:, :, None])}   # (K, 3, 1)
+           "markers": pc_D_ptarget @ pt_D_marker, "scale": pc_D_ptarget @ pt_D_scale}
     return p_cam, jac
 
 

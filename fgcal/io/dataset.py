@@ -45,6 +45,10 @@ DATASET_KEYS = ("format", "name", "setup", "robot", "camera", "target", "calibra
 IMAGES_KEYS = ("gamma",)
 #: the keys of ``noise:`` [rad], [px], [m], [rad]
 NOISE_KEYS = ("joint_sigma", "pixel_sigma", "tool_sigma_m", "tool_sigma_rad")
+#: the noise of a dataset that does not declare it: encoder [rad] and corner [px] sigma — the one place these
+#: fallbacks live (the loader fills ``Dataset.noise`` with them; planner, simulator and solvers read it). Tool-pose
+#: sigmas have no fallback: absent means "not declared" (the hand-eye graph then chooses them by CV).
+NOISE_DEFAULTS = {"joint_sigma": 1e-4, "pixel_sigma": 0.5}
 #: the tool-pose sigmas of hand-eye-only data: both 0 = the reported poses held exactly; absent = chosen by CV
 TOOL_SIGMA_KEYS = ("tool_sigma_m", "tool_sigma_rad")
 #: the keys of ``measurement:``
@@ -240,7 +244,7 @@ def load_dataset(path: str | Path) -> Dataset:
     initial = {k: pose_from_yaml(v, f"{where}: initial.{k}", DatasetError)
                for k, v in validate.mapping(data.get("initial", {}), f"{where}: initial", DatasetError,
                                             known=INITIAL_KEYS).items()}
-    noise = _parse_noise(data.get("noise", {}), f"{where}: noise")
+    noise = {**NOISE_DEFAULTS, **_parse_noise(data.get("noise", {}), f"{where}: noise")}
     image_gamma = _parse_image_gamma(data.get("images"), f"{where}: images")
     from fgcal.io.pose_formats import parse_tool_pose_format
 

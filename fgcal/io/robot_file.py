@@ -59,22 +59,41 @@ def robot_from_mapping(data: Any, where: str, base_dir: Path) -> Robot:
     ``compliance`` (rad/Nm per joint), see :func:`_attach_gravity`.
     """
     robot, frames = _kinematics_from_mapping(data, where, base_dir)
-    return _attach_calibration(_attach_gravity(robot, data, where, frames), data, where)
+    robot = _attach_calibration(_attach_gravity(robot, data, where, frames), data, where)
+    return _attach_tolerance(robot, data, where)
 
 
 #: values of ``calibration.status`` (written by fgcal solve, see :mod:`fgcal.solvers.verdict`)
-CALIBRATION_STATUSES = ("calibrated", "not converged", "not identifiable")
+CALIBRATION_STATUSES = ("calibrated", "not converged", "not identifiable", "not trusted")
 #: the keys of the ``calibration:`` block
 CALIBRATION_KEYS = ("status", "method", "reasons", "predicted_position_error_mm", "solver_status")
 #: the top-level keys of a robot file (any other is an error, :func:`fgcal.validate.allowed_keys`)
 ROBOT_KEYS = ("format", "name", "source", "joints", "home", "dh", "mdh", "base", "tool", "urdf", "base_link",
-              "tool_link", "mass_model", "compliance", "calibration")
+              "tool_link", "mass_model", "compliance", "calibration", "calibration_tolerance")
 #: the keys of one ``joints:`` entry (``velocity`` [rad/s or m/s] and ``effort`` [Nm or N]: optional rated maxima)
 JOINT_KEYS = ("name", "type", "twist", "limits", "velocity", "effort")
 #: the keys of one ``dh:`` / ``mdh:`` row
 DH_ROW_KEYS = ("name", "d", "theta", "a", "alpha", "type", "limits", "velocity", "effort")
 #: largest magnitude of a twist number in a file (‖ω‖ is ~1 for a revolute joint, v = −ω × p is metres)
 MAX_TWIST = 1e6
+
+
+#: the keys of the optional ``calibration_tolerance:`` block: how far a calibration of this robot may move its tool
+#: from the nominal model [mm] and the uniform scale it may find [-] before fgcal calls it NOT TRUSTED
+#: (fgcal.solvers.trust.plausibility / target_scale; defaults there)
+TOLERANCE_KEYS = ("position_mm", "scale")
+
+
+def _attach_tolerance(robot: Robot, data: dict, where: str) -> Robot:
+    """The optional ``calibration_tolerance:`` block into ``robot.extra["calibration_tolerance"]``."""
+    if "calibration_tolerance" not in data:
+        return robot
+    w = f"{where}: calibration_tolerance"
+    block = validate.mapping(data["calibration_tolerance"], w, RobotFileError, known=TOLERANCE_KEYS)
+    tol = {k: validate.number(v, f"{w}.{k}", RobotFileError, positive=True) for k, v in block.items()}
+    from dataclasses import replace
+
+    return replace(robot, extra={**robot.extra, "calibration_tolerance": tol})
 
 
 def _attach_calibration(robot: Robot, data: dict, where: str) -> Robot:
@@ -310,6 +329,8 @@ def robot_to_mapping(robot: Robot) -> dict:
         out["compliance"] = [float(x) for x in robot.compliance]
     if robot.extra.get("calibration"):
         out["calibration"] = dict(robot.extra["calibration"])
+    if robot.extra.get("calibration_tolerance"):
+        out["calibration_tolerance"] = {k: float(v) for k, v in robot.extra["calibration_tolerance"].items()}
     return out
 
 

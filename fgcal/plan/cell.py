@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.solvers.inputs import dataset_marker_map, marker_view_geometry
@@ -60,8 +61,8 @@ class PlanCell:
     marker_map: MarkerMap
     X_base_side: np.ndarray
     X_tool_side: np.ndarray
-    pixel_sigma_px: float = 0.3
-    joint_sigma_rad: float = 1e-4
+    pixel_sigma_px: float = NOISE_DEFAULTS["pixel_sigma"]
+    joint_sigma_rad: float = NOISE_DEFAULTS["joint_sigma"]
     noise_model: str | None = None
     scale_noise: bool = True
     point_sigma_px: float = SADDLE_SIGMA_PX
@@ -134,7 +135,7 @@ def cell_from_dataset(ds) -> PlanCell:  # noqa: ANN001 - fgcal.io.dataset.Datase
         raise InputError(f"{where}: planning needs rough hand-eye poses: add {missing} under 'initial:'")
     noise_model = "edge" if (ds.root / "images").is_dir() else None   # fgcal solve's default refinement
     return PlanCell(ds.robot, ds.setup, ds.camera, dataset_marker_map(ds), ds.initial[b], ds.initial[t],
-                    float(ds.noise.get("pixel_sigma", 0.3)), float(ds.noise.get("joint_sigma", 1e-4)), noise_model)
+                    float(ds.noise["pixel_sigma"]), float(ds.noise["joint_sigma"]), noise_model)
 
 
 def cell_from_scene(scene) -> PlanCell:  # noqa: ANN001 - fgcal.sim.scene.Scene

@@ -304,7 +304,7 @@ def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_S
             staged identification starts the graph from the hand-eye on the nominal model.
     """
     options = options or SolveOptions()
-    options = replace(options, graph=replace(options.graph, compute_covariance=False))
+    options = replace(options, graph=replace(options.graph, compute_covariance=False), check_camera=False)
     cal = np.nonzero(problem.is_calibration)[0]
     order = np.random.default_rng(seed).permutation(cal)
     ns = learning_curve_sizes(len(cal), sizes)

@@ -19,6 +19,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from fgcal.factors.projection import intrinsics_vector
@@ -36,38 +38,64 @@ def _sides(result: CalibrationResult, setup: str) -> tuple[np.ndarray, np.ndarra
     return result.transforms[s.camera_side], result.transforms[s.target_side]
 
 
-def validation_reprojection(result: CalibrationResult, problem: VisionProblem) -> dict:
-    """Per-image RMS [px] of validation corners predicted from the readings with the calibrated model."""
-    images = problem.images_of(calibration=False)
-    if len(images) == 0 or result.marker_map is None:
+def prediction_residuals(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]
+                         ) -> dict[int, np.ndarray]:
+    """Residuals [px] of images predicted from their joint readings alone by a calibrated model.
+
+    No per-image pose and no joint correction is fitted: the corners are predicted by the result's robot (FK of
+    the readings, with its compliance), hand-eye, marker map (with its estimated printed size) and camera.
+    Corners of markers the result's map does not hold, and corners an outlier stage left out (zero weight),
+    are not scored. Returns image index -> (k, 2) predicted minus measured [px] (images without a usable corner
+    are absent). All images in one vectorised batch.
+    """
+    from fgcal.solvers.outliers import DROPPED_SIGMA_PX
+    from fgcal.vision.observations import ImageCorners
+
+    if result.marker_map is None or result.robot is None or not len(images):
         return {}
-    cam_side, target_side = _sides(result, problem.setup)
-    intr = intrinsics_vector(result.camera if result.camera is not None else problem.camera)
     local = result.marker_map.feature_points_local()   # the estimated printed size, if any
-    # the robot result may carry its own home pose (staged) — FK uses it
-    rms, all_r = [], []
+    units, kept, usable = [], [], []
     for i in images:
         obs = problem.observations[i]
         known = np.isin(obs.marker_ids, result.marker_map.ids)
         if not known.any():
             continue
-        from fgcal.vision.observations import ImageCorners
-
-        o = ImageCorners(obs.marker_ids[known], obs.corners_px[known], np.ones((known.sum(), len(local))))
-        batch = CornerBatch.from_images([o], local)
-        Tm = np.stack([result.marker_map.T_target_marker[m] for m in batch.marker_ids])
-        st = ChainState(result.robot.twists, result.robot.T_home,
-                        result.robot.effective_joints(problem.joints[[problem.config_of_image[i]]]),  # compliance
-                        cam_side, target_side, Tm, intr)
-        r, _ = reprojection_residual(st, batch, problem.setup, "none")
-        r = r.reshape(-1, 2)
-        all_r.append(r)
-        rms.append(float(np.sqrt(np.mean(np.sum(r * r, axis=1)))))
-    if not all_r:
+        # unit sigmas: the residual comes back in pixels (reprojection_residual whitens by the batch's sigma)
+        units.append(ImageCorners(obs.marker_ids[known], obs.corners_px[known], np.ones(obs.sigma_px[known].shape)))
+        usable.append(obs.sigma_px[known].reshape(-1) < DROPPED_SIGMA_PX)
+        kept.append(int(i))
+    if not units:
         return {}
-    cat = np.concatenate(all_r)
+    batch = CornerBatch.from_images(units, local)
+    cam_side, target_side = _sides(result, problem.setup)
+    Q = problem.joints[[problem.config_of_image[i] for i in kept]]
+    st = ChainState(result.robot.twists, result.robot.T_home, result.robot.effective_joints(Q), cam_side,
+                    target_side, np.stack([result.marker_map.T_target_marker[m] for m in batch.marker_ids]),
+                    intrinsics_vector(result.camera if result.camera is not None else problem.camera))
+    r, _ = reprojection_residual(st, batch, problem.setup, "none")
+    r = r.reshape(-1, 2)
+    usable = np.concatenate(usable)
+    mine = [(batch.config_slot == b) & usable for b in range(len(kept))]      # one slot per image
+    return {i: r[m] for i, m in zip(kept, mine, strict=True) if m.any()}
+
+
+def per_image_rms_px(residuals: dict[int, np.ndarray]) -> dict[int, float]:
+    """RMS [px] of each image's residual vectors' lengths."""
+    return {i: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for i, r in residuals.items()}
+
+
+def validation_reprojection(result: CalibrationResult, problem: VisionProblem) -> dict:
+    """Reprojection [px] of the validation images predicted from their readings with the calibrated model:
+    overall RMS, median per-image RMS, and the per-image RMS by image name."""
+    res = prediction_residuals(result, problem, problem.images_of(calibration=False))
+    if not res:
+        return {}
+    cat = np.concatenate(list(res.values()))
+    rms = per_image_rms_px(res)
     return {"validation_reprojection_rms_px": float(np.sqrt(np.mean(np.sum(cat * cat, axis=1)))),
-            "validation_reprojection_median_image_rms_px": float(np.median(rms)), "n_validation_images": len(rms)}
+            "validation_reprojection_median_image_rms_px": float(np.median(list(rms.values()))),
+            "n_validation_images": len(rms),
+            "validation_per_image_rms_px": {problem.image_names[i]: v for i, v in rms.items()}}
 
 
 def _registration_from_handeye(result: CalibrationResult, problem: VisionProblem) -> tuple[np.ndarray, np.ndarray]:

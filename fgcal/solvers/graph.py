@@ -30,8 +30,8 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
 
 import gtsam
 import numpy as np
@@ -166,6 +166,8 @@ class _Layout:
     model: ErrorModel | None = None             # an error model with one δ variable instead of the twists
     robot: object = None                        # its chart centre (the nominal robot)
     memo: dict = field(default_factory=dict, repr=False)   # name -> (δ bytes, value): see _of_delta
+    factor_configs: list[tuple[int, ...]] = field(default_factory=list)   # graph factor -> its configurations
+    scale_whole_target: bool = False            # a rigid board: the target scale acts on the whole board
 
     @property
     def kin_keys(self) -> list[int]:
@@ -195,7 +197,7 @@ def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.
     Xb, Xt = values.atPose3(L.base_key).matrix(), values.atPose3(L.tool_key).matrix()
     cam, tgt = L.setup.split(Xb, Xt)
     scale = float(values.atVector(L.scale_key)[0]) if L.scale_key is not None else 1.0
-    return ChainState(twists, L.T_home, Q, cam, tgt, Tm, intr, scale)
+    return ChainState(twists, L.T_home, Q, cam, tgt, Tm, intr, scale, L.scale_whole_target)
 
 
 def _delta(values: gtsam.Values, L: _Layout) -> np.ndarray:
@@ -267,14 +269,23 @@ def _chain_model(L: _Layout, values: gtsam.Values, configs: list[int], J: dict) 
     return out
 
 
-def _batches(L: _Layout, problem: VisionProblem, size: int, corners_local: np.ndarray):
-    """Group the layout's images into batches of about ``size`` configurations: (configs, CornerBatch)."""
+def _batches(L: _Layout, problem: VisionProblem, size: int, corners_local: np.ndarray,
+             groups: dict[int, int] | None = None):
+    """Group the layout's images into batches of about ``size`` configurations: (configs, CornerBatch).
+
+    ``groups`` (configuration -> group, e.g. a cross-validation fold): no batch mixes two groups."""
     by_config: dict[int, list[int]] = {}
     for pos, i in enumerate(L.images):
         by_config.setdefault(int(problem.config_of_image[i]), []).append(pos)
-    cfgs = sorted(by_config)
-    for start in range(0, len(cfgs), size):
-        chunk = cfgs[start: start + size]
+    group_of = groups or {}
+    cfgs = sorted(by_config, key=lambda c: (group_of.get(c, -1), c))
+    chunks: list[list[int]] = []
+    for c in cfgs:
+        if chunks and len(chunks[-1]) < size and group_of.get(chunks[-1][0], -1) == group_of.get(c, -1):
+            chunks[-1].append(c)
+        else:
+            chunks.append([c])
+    for chunk in chunks:
         images, slots = [], []
         for slot, c in enumerate(chunk):
             for pos in by_config[c]:
@@ -332,7 +343,7 @@ def _drop_single_view_markers(images: list, ref: int, names: list[str], skipped:
             skipped.append((names[i], f"marker {int(m)} left out: seen in only 1 calibration image, its pose "
                                       "would rest on that image alone"))
         if not drop.all():
-            out.append((i, ImageCorners(o.marker_ids[~drop], o.corners_px[~drop], o.sigma_px[~drop])))
+            out.append((i, o.select(~drop)))
     return out, single
 
 
@@ -351,7 +362,7 @@ def _calibration_images(problem: VisionProblem, opts: GraphOptions, skipped: lis
             skipped.append((problem.image_names[i], "no known marker"))
             continue
         sigma = obs.sigma_px * (pix / problem.pixel_sigma_px)
-        images.append((i, ImageCorners(obs.marker_ids[known], obs.corners_px[known], sigma[known])))
+        images.append((i, obs.with_sigma(sigma).select(known)))
     if not images:
         raise SolveError("no calibration image shows a marker of the target")
     if not _estimates_marker_map(opts, problem):
@@ -374,9 +385,6 @@ def _layout(problem: VisionProblem, opts: GraphOptions, images: list, left_out: 
     seen = sorted({int(m) for _, o in images for m in o.marker_ids})
     if mm.reference_marker not in seen and estimate_map:
         raise SolveError(f"the reference marker {mm.reference_marker} is never seen: the target frame is undefined")
-    if opts.estimate_target_scale and mm.rigid:
-        raise InputError("estimate_target_scale scales the markers about their centres, which is not a model of "
-                         "a rigid board printed at the wrong scale; it is not supported for board targets")
     return _Layout(
         n=robot.n_joints, twist_keys=[K.twist(i) for i in range(robot.n_joints)],
         base_key=K.TRANSFORMS[setup.base_side], tool_key=K.TRANSFORMS[setup.tool_side],
@@ -388,7 +396,7 @@ def _layout(problem: VisionProblem, opts: GraphOptions, images: list, left_out: 
         joints_const=problem.joints, T_home=robot.T_home, setup=setup,
         images=[i for i, _ in images], obs=[o for _, o in images], left_out=left_out,
         model=None if model_name(opts, robot) == "poe" else ErrorModel.from_name(model_name(opts, robot), robot),
-        robot=robot)
+        robot=robot, scale_whole_target=bool(mm.rigid))
 
 
 def model_name(opts: GraphOptions, robot: Robot) -> str:
@@ -458,12 +466,16 @@ def _add_scene_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.Nonli
         data_graph.add(f)
 
 
-def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = None):
+def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = None,
+                batch_groups: dict[int, int] | None = None):
     """The factor graph, initial values and layout for the calibration images of ``problem``.
 
     ``init`` may hold ``twists`` (n, 6), ``markers`` (id -> 4x4), ``intrinsics`` (9,) and the two hand-eye
-    poses by name; missing entries start from the nominal model / ``problem.initial``.
-    Returns (graph, data graph (measurements + gauge only, for the identifiability), values, layout, skipped).
+    poses by name; missing entries start from the nominal model / ``problem.initial``. ``batch_groups``
+    (configuration -> group): no reprojection factor mixes configurations of two groups (for
+    :func:`leave_out_residuals`). Returns (graph, data graph (measurements + gauge only, for the
+    identifiability), values, layout, skipped); ``layout.factor_configs[k]`` are the configurations graph factor
+    k belongs to (empty for the shared priors and the gauge).
     """
     init = dict(init or {})
     b_name, t_name = problem.setup_type.hand_eye_names
@@ -482,14 +494,19 @@ def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = 
     _add_kinematic_priors(graph, data_graph, values, L, opts, init)
     _add_scene_priors(graph, data_graph, values, L, problem, opts, (Xb0, Xt0), markers0)
     corners_local = problem.marker_map.feature_points_local()
-    for configs_b, batch in _batches(L, problem, opts.configs_per_factor, corners_local):
+    joint_config = {k: c for c, k in L.joint_keys.items()}
+    L.factor_configs = [tuple(joint_config[k] for k in graph.at(i).keys() if k in joint_config)
+                        for i in range(graph.size())]
+    for configs_b, batch in _batches(L, problem, opts.configs_per_factor, corners_local, batch_groups):
         f = _reprojection_factor(L, configs_b, batch, opts.loss, opts.loss_k)
         graph.add(f)
         data_graph.add(f)
+        L.factor_configs.append(tuple(configs_b))
     g = _gauge_factor(L, values, opts.gauge_sigma)
     if g is not None:
         graph.add(g)
         data_graph.add(g)
+        L.factor_configs.append(())
     return graph, data_graph, values, L, skipped
 
 
@@ -514,6 +531,7 @@ def solve_graph(problem: VisionProblem, options: GraphOptions | None = None, ini
     t_solve = time.perf_counter() - t0 - t_build
     out = _assemble(problem, opts, L, result, history, status, message, skipped)
     noise.keep(out, graph, result)   # for the variance-component estimate (solvers/noise.py)
+    out._graph_inputs = (problem, opts, init)   # noqa: SLF001 - unsaved: leave_out_residuals rebuilds the graph
     out.timings = {"build": t_build, "solve": t_solve, "covariance": 0.0, "total": time.perf_counter() - t0}
     out.metrics["n_residuals"] = int(n_dof)
     out.metrics["n_variables"] = int(n_var)
@@ -552,6 +570,62 @@ def _covariance(out: CalibrationResult, graph: gtsam.NonlinearFactorGraph, data_
                                                                 strict=False) if nm.endswith(".compliance")}
 
 
+def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]]) -> dict[int, np.ndarray]:
+    """Cross-validation of a solved graph by one Gauss–Newton step per fold (no re-solve).
+
+    For each fold (calibration configurations), the graph of ``result`` without the factors of those
+    configurations (their images' corners and encoder priors) is linearised at ``result``'s solution and solved
+    once: at the full solution the gradient of the remaining factors is minus that of the left-out ones, so this
+    one step moves the parameters to (to first order) the solution without the fold. The fold's images are then
+    predicted from their joint readings (no joint correction) with those parameters.
+
+    Returns image index -> (k, 2) predicted minus measured corners [px] (corners an outlier stage left out are
+    not scored). Measured against full re-solves of each fold in tests/test_graph_cv.py.
+    """
+    problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
+    if problem is None:
+        raise InputError("leave_out_residuals: the result does not keep its graph (a result from solve_graph)")
+    values = noise.kept_values(result)
+    group = {int(c): k for k, fold in enumerate(folds) for c in fold}
+    graph, _, _, L, _ = build_graph(problem, opts, init, batch_groups=group)
+    lin = graph.linearize(values)
+    fold_of_factor = [group.get(cs[0], -1) if cs else -1 for cs in L.factor_configs]
+    out: dict[int, np.ndarray] = {}
+    for k, fold in enumerate(folds):
+        g = gtsam.GaussianFactorGraph()
+        for i in range(lin.size()):
+            if fold_of_factor[i] != k:
+                g.push_back(lin.at(i))
+        moved = values.retract(g.optimize())     # the left-out joint variables keep their values (unused)
+        out.update(_predict_from_readings(moved, L, problem, {int(c) for c in fold}))
+    return out
+
+
+def _predict_from_readings(values: gtsam.Values, L: _Layout, problem: VisionProblem, configs: set[int]
+                           ) -> dict[int, np.ndarray]:
+    """image index -> residuals [px] of the layout's images at ``configs`` predicted from the joint readings."""
+    from fgcal.solvers.outliers import DROPPED_SIGMA_PX
+
+    pos = [p for p, i in enumerate(L.images) if int(problem.config_of_image[L.images[p]]) in configs]
+    if not pos:
+        return {}
+    readings = replace(L, joint_keys={})          # joints at their readings: no joint variable is used
+    cfgs = sorted({int(problem.config_of_image[L.images[p]]) for p in pos})
+    slot = {c: s for s, c in enumerate(cfgs)}
+    units = [ImageCorners(L.obs[p].marker_ids, L.obs[p].corners_px, np.ones_like(L.obs[p].sigma_px)) for p in pos]
+    batch = CornerBatch.from_images(units, problem.marker_map.feature_points_local(),
+                                    [slot[int(problem.config_of_image[L.images[p]])] for p in pos])
+    r, _ = reprojection_residual(_state(values, readings, cfgs, batch.marker_ids), batch, L.setup, "none")
+    r = r.reshape(-1, 2)
+    ends = np.cumsum([L.obs[p].sigma_px.size for p in pos])
+    usable = np.concatenate([L.obs[p].sigma_px.reshape(-1) < DROPPED_SIGMA_PX for p in pos])
+    out = {}
+    for p, rp, up in zip(pos, np.split(r, ends[:-1]), np.split(usable, ends[:-1]), strict=True):
+        if up.any():
+            out[L.images[p]] = rp[up]
+    return out
+
+
 def solution(result: CalibrationResult) -> gtsam.Values:
     """The solved values a :func:`solve_graph` result keeps (a warm start for a solve of the same variables)."""
     return noise.kept_values(result)
@@ -578,7 +652,6 @@ def _pose_params(T: np.ndarray) -> list[float]:
 
 def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gtsam.Values, history: list,
               status: str, message: str, skipped: list) -> CalibrationResult:
-    from dataclasses import replace
 
     if L.model is None:
         twists = np.stack([values.atVector(k) for k in L.twist_keys])
@@ -594,6 +667,8 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     for m, key in L.marker_keys.items():
         markers[m] = values.atPose3(key).matrix()
     scale = float(values.atVector(L.scale_key)[0]) if L.scale_key is not None else 1.0
+    if L.scale_whole_target and scale != 1.0:       # a rigid board printed at another scale: every feature moves
+        markers = {m: np.vstack([np.c_[T[:3, :3], scale * T[:3, 3]], [0, 0, 0, 1]]) for m, T in markers.items()}
     # an estimated target scale is reported as the printed marker length
     faces = tuple(f if f.marker_id not in L.left_out else replace(f, marker_id=None)
                   for f in problem.marker_map.faces)        # a left-out marker's face stays, unmarked

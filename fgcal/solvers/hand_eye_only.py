@@ -30,6 +30,7 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_vector
 from fgcal.factors.tool_pose import tool_pose_residual
+from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.solvers import noise
@@ -75,7 +76,7 @@ class HandEyeProblem:
     marker_ids: list[np.ndarray]
     corners_px: list[np.ndarray]
     is_calibration: np.ndarray | None = None
-    pixel_sigma_px: float = 0.5
+    pixel_sigma_px: float = NOISE_DEFAULTS["pixel_sigma"]
     tool_sigma_m: float | None = 1e-3
     tool_sigma_rad: float | None = 1e-3
     skipped: list[tuple[str, str]] = field(default_factory=list)
@@ -515,7 +516,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     if sum(is_cal) < 3:
         raise SolveError(f"{ds.root}: only {sum(is_cal)} calibration images show the target; hand-eye needs at "
                          "least 3")
-    pix = float(pixel_sigma_px or ds.noise.get("pixel_sigma", 0.5))
+    pix = float(pixel_sigma_px or ds.noise["pixel_sigma"])
     p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
                        ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma,
                        np.asarray(pose_ids), _alternatives_by_image(s))
@@ -572,28 +573,105 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         if given:
             raise InputError(f"option(s) {', '.join(f'{k}={opts[k]!r}' for k in given)} apply to the hand-eye graph "
                              "only, not to method 'staged' (PnP + AX = ZB)")
-        return solve_hand_eye_staged(p, he_method, check).result
+        res = solve_hand_eye_staged(p, he_method, check).result
+        extra = []
+        if p.camera_sigma is None and res.converged:    # staged keeps the declared camera: do the images refute it?
+            from fgcal.solvers.trust import camera_refuted
+
+            held = (p.tool_sigma_m, p.tool_sigma_rad) if p.tool_sigma_m is not None else (0.0, 0.0)
+            c, _ = intrinsics_cv(p, GraphSettings(handeye_method=he_method), *held)
+            res.metrics["choices"] = [c.to_dict()]
+            extra = [camera_refuted(c.to_dict(), "staged")]
+        return _with_verdict(res, p, {}, extra)
     if method != "graph":
         raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
     settings = GraphSettings(opts.get("loss", "huber"), opts.get("loss_k", 3.0), opts.get("max_iterations", 100),
                              opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
     chosen: dict = {}        # the CV's choice, made once: the outlier stages' later solves reuse it
 
-    def graph(q: HandEyeProblem) -> CalibrationResult:
-        if chosen:
-            r = settings.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
-            r.metrics["tool_pose_prior_cv"] = chosen["table"]
-            r.options = {**r.options, "tool_pose_prior": "cv"}
+    def graph_with(st: GraphSettings) -> Callable[[HandEyeProblem], CalibrationResult]:
+        def graph(q: HandEyeProblem) -> CalibrationResult:
+            if chosen:
+                r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
+                r.metrics["tool_pose_prior_cv"] = chosen["table"]
+                r.options = {**r.options, "tool_pose_prior": "cv"}
+                return r
+            r = st.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+            if "tool_pose_prior_cv" in r.metrics:
+                chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
             return r
-        r = settings.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
-        if "tool_pose_prior_cv" in r.metrics:
-            chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
-        return r
+        return graph
     outliers = opts.get("outliers", OutlierOptions())
-    if not outliers:
-        return graph(p)
-    return solve_hand_eye_robust(p, graph, lambda q: solve_hand_eye_staged(q, he_method, None).result,
-                                 consistency, outliers, image_drop_confirmation(settings))
+
+    def solve_with(st: GraphSettings) -> CalibrationResult:
+        if not outliers:
+            return graph_with(st)(p)
+        return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None).result,
+                                     consistency, outliers, image_drop_confirmation(st))
+    result = solve_with(settings)
+    cv_ms: dict[str, float] = {}
+    if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # a declared camera: refine it?
+        result, cv_ms = _choose_intrinsics(p, settings, result, solve_with)
+    return _with_verdict(result, p, cv_ms)
+
+
+def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: CalibrationResult, solve_with: Callable
+                       ) -> tuple[CalibrationResult, dict[str, float]]:
+    """Keep the declared camera or refine its intrinsics (:func:`intrinsics_cv` at the result's tool-pose sigma).
+    Returns the chosen result (``solve_with`` the refined settings if they win) and its per-image left-out mean
+    squares [px²] by image name."""
+    c, ms = intrinsics_cv(p, settings, declared.options.get("tool_sigma_m"), declared.options.get("tool_sigma_rad"),
+                          declared.converged)
+    result = declared if c.chosen == c.baseline else solve_with(replace(settings, estimate_intrinsics=True))
+    result.metrics["choices"] = [*result.metrics.get("choices", []), c.to_dict()]
+    return result, ms
+
+
+def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | None, sigma_rad: float | None,
+                  can: bool = True):  # noqa: ANN201 - (Choice, dict)
+    """The declared camera against refined intrinsics: grouped k-fold CV on the calibration images (each fold
+    solved both ways at the given tool-pose sigmas, left-out images scored through their reported poses), the
+    paired one-standard-error rule with the declared camera first (:mod:`fgcal.solvers.choices`). Returns the
+    :class:`~fgcal.solvers.choices.Choice` and the chosen candidate's per-image left-out mean squares [px²]."""
+    from fgcal.solvers.choices import Choice
+
+    cal = [i for i in p.indices(calibration=True) if len(p.marker_ids[i])]
+    splits = cv_folds(p.pose_id[cal]) if can else None
+    what, names = "intrinsics", ("declared camera", "refined intrinsics")
+    if splits is None:
+        return Choice(what, names[0], names[0], note="too few calibration images (or no converged solve) to "
+                                                     "cross-validate: the declared camera was kept"), {}
+    variants = (replace(settings, estimate_intrinsics=False), replace(settings, estimate_intrinsics=True))
+    scores = np.full((2, len(cal)), np.nan)
+    for sp in splits:
+        mask = np.zeros(len(p.image_names), bool)
+        mask[np.asarray(cal)[sp.calibration]] = True
+        for row, st in enumerate(variants):
+            r = st.solve(replace(p, is_calibration=mask, tool_sigma_m=sigma_m, tool_sigma_rad=sigma_rad))
+            scores[row, sp.validation] = image_scores(p, r, np.asarray(cal)[sp.validation])
+    best, pick, mean, se = one_standard_error(scores)
+    c = Choice(what, names[0], names[pick], [{"candidate": n, "mean_px": float(mean[k]), "se_px": float(se[k]),
+                                              "n_images": len(cal), "chosen": k == pick} for k, n in enumerate(names)],
+               rule=HAND_EYE_CV_RULE)
+    log.info("hand-eye: %s", c.line())
+    return c, {p.image_names[i]: float(v) ** 2 for i, v in zip(cal, scores[pick], strict=True)}
+
+
+#: how the hand-eye graph's choices are made (:func:`_choose_intrinsics`)
+HAND_EYE_CV_RULE = ("grouped 5-fold cross-validation over the calibration images (grouped by pose_id; each fold "
+                    "solved again, left-out images scored through their reported tool poses); the first candidate, "
+                    "baseline first, within one paired standard error of the best mean per-image RMS")
+
+
+def _with_verdict(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float], extra: list | None = None
+                  ) -> CalibrationResult:
+    """The result with its verdict, with the hand-eye trust checks (:func:`fgcal.solvers.trust.hand_eye_checks`)."""
+    from fgcal.solvers.trust import hand_eye_checks
+    from fgcal.solvers.verdict import verdict_for
+
+    checks = hand_eye_checks(result, p, cv_ms) if result.converged else []
+    result.verdict = verdict_for(result, None, checks=checks + list(extra or []))
+    return result
 
 
 @dataclass(frozen=True)

@@ -184,7 +184,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
     joints = s.joints[first]
     is_cal = calibration_rows(s.split, s.pose_id, split_seed, validation_fraction=validation_fraction,
                               where=str(ds.root / "samples.csv"))[first]
-    pix = ds.noise.get("pixel_sigma", 0.5)
+    pix = ds.noise["pixel_sigma"]
     names, cfgs, obs, skipped = [], [], [], []
     known = set(mm.ids)
     n_pts = mm.points_per_feature
@@ -202,6 +202,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
             dropped["id not in the target"] = dropped.get("id not in the target", 0) + int((~keep).sum())
         ids, corners, fb = ids[keep], corners[keep], fb[keep]
         sigma = np.full((len(ids), n_pts), pix)
+        kind = np.full(len(ids), "saddle" if n_pts == 1 else "declared", dtype=object)
         if noise_model is not None and len(ids) and n_pts == 4:
             from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
 
@@ -217,12 +218,13 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
             if fb.any():
                 sig[fb] = corner_sigma_px(angle[fb], side[fb], "subpix")
             sigma = np.repeat(sig[:, None], 4, axis=1)
+            kind = np.where(fb, "subpix", noise_model).astype(object)
         if len(ids) == 0:
             skipped.append((name, "no marker of the target detected"))
             continue
         names.append(name)
         cfgs.append(int(cfg_of_image[k]))
-        obs.append(ImageCorners(ids, corners, sigma))
+        obs.append(ImageCorners(ids, corners, sigma, kind))
     if not obs:
         raise SolveError(f"{ds.root}: no image shows a marker of the target ({len(skipped)} skipped)")
     truth: dict[str, Any] = {}
@@ -238,7 +240,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
         if t.camera is not None:
             truth["camera"] = t.camera
     return VisionProblem(ds.setup, ds.robot, camera, mm, names, np.array(cfgs, int), joints, is_cal, obs,
-                         joint_sigma_rad=ds.noise.get("joint_sigma", 1e-4), pixel_sigma_px=pix,
+                         joint_sigma_rad=ds.noise["joint_sigma"], pixel_sigma_px=pix,
                          initial=dict(ds.initial), truth=truth, skipped=skipped, dropped=dropped)
 
 
@@ -261,6 +263,7 @@ def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int]
                                    noise_model=refine if from_images else None, fallback=det.fallback)
     problem.skipped = det.skipped + problem.skipped
     problem.camera_sigma = cam.sigma
+    problem.camera_rms_px = None if cam.sigma is None else float(cam.rms_px)
     log.info("%s: %d images of %d configurations (%d calibration), %d skipped", ds.root, len(problem.observations),
              problem.n_configs, int(problem.is_calibration.sum()), len(problem.skipped))
     return problem, {**cam.metrics(), **det.stats, "refine": refine, "features_dropped": dict(problem.dropped)}

@@ -74,11 +74,15 @@ def blocked_splits(Q: np.ndarray, pose_id: np.ndarray, joints: Sequence[int] = (
     """Hold out the configurations in the lowest / highest ``share`` of each joint's range (by configuration).
 
     A configuration's joint values are those of its first row; the threshold is the ``share`` quantile of
-    the joint over the configurations, so each fold holds out about ``share`` of them.
+    the joint over the configurations, so each fold holds out about ``share`` of them. Joints the robot does not
+    have (the default q1–q3 on a 2-axis positioner) are skipped; a joint index below 0 is an error.
     """
     if not 0 < share < 0.5:
         raise InputError(f"blocked splits: share must be in (0, 0.5), got {share}")
     Q, pose_id = np.asarray(Q, float), np.asarray(pose_id)
+    if any(int(j) < 0 for j in joints):
+        raise InputError(f"blocked splits: joint indices must be >= 0, got {list(joints)}")
+    joints = [int(j) for j in joints if int(j) < Q.shape[1]]
     ids, first = np.unique(pose_id, return_index=True)
     out = []
     for j in joints:

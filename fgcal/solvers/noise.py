@@ -163,13 +163,15 @@ class NoiseEstimate:
 
 
 def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: dict[str, float],
-            max_rounds: int = 8, tolerance: float = 0.02) -> tuple[CalibrationResult, NoiseEstimate]:
+            max_rounds: int = 8, tolerance: float = 0.02, first: CalibrationResult | None = None
+            ) -> tuple[CalibrationResult, NoiseEstimate]:
     """Solve → re-estimate the sigmas → re-solve, until the scales are within ``tolerance`` of 1.
 
     Args:
         solve: runs the solver with these sigmas (by group name) and returns its result with :func:`keep`.
         declared: the starting sigma of each group the solver has (groups without rows are left alone).
         max_rounds: at most this many solves (≥ 1); tolerance: relative change that counts as converged.
+        first: the first round's result, when the caller already solved with the declared sigmas.
 
     Returns:
         the last result (solved with the final sigmas) with ``metrics["noise_estimation"]``, and the estimate.
@@ -183,7 +185,7 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
     est = NoiseEstimate(dict(declared))
     sigmas, frozen = dict(declared), set()
     for k in range(int(max_rounds)):
-        result = solve(dict(sigmas))
+        result = first if k == 0 and first is not None else solve(dict(sigmas))
         stats = {g: s for g, s in group_statistics(*_kept(result)).items() if g in sigmas}
         scales = {g: s.scale for g, s in stats.items()}
         est.rounds.append({"round": k + 1, "sigmas": dict(sigmas), "scales": scales, "status": result.status,
@@ -217,11 +219,12 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
     return result, est
 
 
-#: whether each graph estimates its noise by default (chosen by the held-out study, docs/noise-estimation.md):
-#: the joint kinematic camera graph yes; the hand-eye-only graph no (on the real ChArUco set the estimate finds the
+#: whether each graph estimates its noise by default: the joint kinematic camera graph "auto" (estimated, and kept
+#: when cross-validation on the calibration configurations confirms it, fgcal.solvers.choices; docs/trust.md);
+#: the hand-eye-only graph no (on the real ChArUco set the estimate finds the
 #: tool poses 2-3x noisier than declared because the camera model misfits, and held-out reprojection through the
 #: reported poses gets worse); the tracker graph no (its declared model-error-level whitening is what it estimates)
-DEFAULTS = {"graph": True, "hand_eye": False, "tracker": False}
+DEFAULTS = {"graph": "auto", "hand_eye": False, "tracker": False}
 
 
 def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult:
@@ -238,7 +241,24 @@ def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult
                                            tool_sigma_rad=s["tool_rotation"])), declared, max_rounds)[0]
 
 
-def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int = 8) -> CalibrationResult:
+def joint_graph_sigmas(problem, graph_options) -> dict[str, float]:  # noqa: ANN001
+    """The declared sigma of each noise group of the joint kinematic graph (corners [px], encoder [rad])."""
+    declared = {"corners": graph_options.pixel_sigma_px or problem.pixel_sigma_px}
+    if graph_options.estimate_joints:
+        declared["encoder"] = graph_options.joint_sigma_rad or problem.joint_sigma_rad
+    return declared
+
+
+def with_sigmas(graph_options, sigmas: dict[str, float]):  # noqa: ANN001, ANN201 - GraphOptions
+    """``graph_options`` with the joint graph's group sigmas ``sigmas`` (see :func:`joint_graph_sigmas`)."""
+    from dataclasses import replace
+
+    return replace(graph_options, pixel_sigma_px=sigmas["corners"],
+                   joint_sigma_rad=sigmas.get("encoder", graph_options.joint_sigma_rad))
+
+
+def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int = 8,
+                      first: CalibrationResult | None = None) -> tuple[CalibrationResult, NoiseEstimate]:
     """The joint kinematic graph with corner and encoder sigmas estimated.
 
     The graph solves of a round start LM from the previous round's final solution, and only the returned
@@ -247,23 +267,24 @@ def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int =
     Args:
         problem: the :class:`fgcal.solvers.problem.VisionProblem`; graph_options: its GraphOptions.
         solve: ``solve(graph_options) -> result`` (one graph solve, e.g. with the outlier gate around it).
+        first: the solve with the declared sigmas, if the caller has it (the first round; its solution is the
+            warm start of the second).
+    Returns:
+        the result solved with the estimated sigmas, and the estimate.
     """
-    from dataclasses import replace
-
-    declared = {"corners": graph_options.pixel_sigma_px or problem.pixel_sigma_px}
-    if graph_options.estimate_joints:
-        declared["encoder"] = graph_options.joint_sigma_rad or problem.joint_sigma_rad
+    declared = joint_graph_sigmas(problem, graph_options)
 
     def one_round(s: dict[str, float]) -> CalibrationResult:
         r.next_round()
-        return solve(replace(graph_options, pixel_sigma_px=s["corners"],
-                             joint_sigma_rad=s.get("encoder", graph_options.joint_sigma_rad)))
+        return solve(with_sigmas(graph_options, s))
 
     # each round's solves start from the previous round's solutions; the covariance only of the returned one
     with rounds.rounds() as r, rounds.deferred_covariance():
-        result = iterate(one_round, declared, max_rounds)[0]
+        if first is not None:
+            rounds.record(kept_values(first) if first.status == "converged" else None)
+        result, est = iterate(one_round, declared, max_rounds, first=first)
     rounds.finish_covariance(result)
-    return result
+    return result, est
 
 
 def solve_tracker(measurement_type: str, sigma_xyz: float, sigma_rot: float, joint_sigma_rad: float | None,

@@ -3,11 +3,14 @@
 Three stages (docs/reliability-solvers.md has the study that chose them and their defaults):
 
 1. **gating by the initial solution**: every corner whose residual under the per-image PnP pose of the
-   staged solution exceeds ``max(gate_min_px, gate_k · robust σ)`` is left out before the graph sees it
-   (robust σ: 1.4826 · median absolute residual, over all corners);
-2. **refit**: after the robust (Huber) solve, corners beyond ``refit_k`` robust sigmas of the graph's own
+   staged solution exceeds ``max(gate_min_px, gate_k · s_kind · σ)`` is left out before the graph sees it
+   (σ: the corner's own sigma; s_kind: the robust scale, 1.4826 · median, of ``|r| / σ`` over the corners of its
+   feature kind — edge, subpix fallback, saddle, declared —, :func:`kind_scales`);
+2. **refit**: after the robust (Huber) solve, corners beyond ``refit_k · s_kind · σ`` of the graph's own
    residuals are left out and the graph is solved again from its solution (a hard-redescending last
-   stage; ``final_loss="cauchy"`` uses a Cauchy loss instead, graduated from the Huber solution);
+   stage; ``final_loss="cauchy"`` uses a Cauchy loss instead, graduated from the Huber solution).
+   Each kind judged by its own scale: a clean set loses < 1 % of its corners (one px threshold for a mix of
+   0.035 px edge corners and 0.5 px subpix fallbacks dropped 27 % of the demo's corners before);
 3. **marker-level rejection**: a marker that keeps fewer than ``marker_min_corners`` of its corners is
    dropped as a whole (one bad corner usually means a mis-detected marker).
 
@@ -110,30 +113,59 @@ def residual_lookup(residuals) -> dict[str, dict[tuple[int, int], float]]:  # no
     return out
 
 
-def reject(problem: VisionProblem, lookup: dict[str, dict[tuple[int, int], float]], threshold_px: float,
-           stage: str, marker_min_corners: int, rejections: Rejections) -> VisionProblem:
-    """A copy of ``problem`` where the calibration corners with a residual above ``threshold_px`` have zero
-    weight and markers left with fewer than ``marker_min_corners`` usable corners are removed."""
+def kind_scales(problem: VisionProblem, lookup: dict[str, dict[tuple[int, int], float]]) -> dict[str, float]:
+    """Robust scale (:func:`robust_sigma`) of the whitened residual lengths ``|r| / σ`` of each feature kind
+    (:data:`fgcal.vision.observations.FEATURE_KINDS`) over the calibration images: how far each kind's corners are
+    from the fit in units of their own declared sigma. Each kind is judged by its own scale, so a few
+    noisy fallback corners are not judged by the many precise edge corners (or the reverse)."""
+    z: dict[str, list[float]] = {}
+    for i in problem.images_of(calibration=True):
+        res = lookup.get(problem.image_names[i])
+        if not res:
+            continue
+        o = problem.observations[i]
+        for m, kind, sig in zip(o.marker_ids, o.kinds(), o.sigma_px, strict=True):
+            for c, s in enumerate(sig):
+                r = res.get((int(m), c))
+                if r is not None and s < DROPPED_SIGMA_PX:
+                    z.setdefault(str(kind), []).append(r / s)
+    return {k: robust_sigma(np.asarray(v)) for k, v in z.items()}
+
+
+def reject(problem: VisionProblem, lookup: dict[str, dict[tuple[int, int], float]], k_sigma: float,
+           floor_px: float, stage: str, marker_min_corners: int, rejections: Rejections) -> VisionProblem:
+    """A copy of ``problem`` where the calibration corners with a residual above ``max(floor_px, k_sigma · s ·
+    σ)`` (s: their kind's :func:`kind_scales`, σ: the corner's own sigma) have zero weight, and markers left with
+    fewer than ``marker_min_corners`` usable corners are removed."""
+    scales = kind_scales(problem, lookup)
+    log.info("%s: corners beyond %g x their kind's robust scale (%s) are left out", stage, k_sigma,
+             ", ".join(f"{k} {v:.2f} sigma" for k, v in sorted(scales.items())))
     obs = list(problem.observations)
     for i in problem.images_of(calibration=True):
         name = problem.image_names[i]
         if name in lookup:
-            obs[i] = reject_image(obs[i], lookup[name], threshold_px, name, stage, marker_min_corners, rejections)
+            o = obs[i]
+            scale = np.array([scales.get(str(k), 0.0) for k in o.kinds()])[:, None]
+            limit = np.maximum(floor_px, k_sigma * scale * o.sigma_px)
+            obs[i] = reject_image(o, lookup[name], limit, name, stage, marker_min_corners, rejections)
     return replace(problem, observations=obs)
 
 
-def reject_image(o: ImageCorners, residual_px: dict[tuple[int, int], float], threshold_px: float, name: str,
-                 stage: str, marker_min_corners: int, rejections: Rejections) -> ImageCorners:
-    """One image of :func:`reject`: ``residual_px`` maps (marker id, corner) to a residual length [px]."""
+def reject_image(o: ImageCorners, residual_px: dict[tuple[int, int], float], threshold_px: float | np.ndarray,
+                 name: str, stage: str, marker_min_corners: int, rejections: Rejections) -> ImageCorners:
+    """One image of :func:`reject`: ``residual_px`` maps (marker id, corner) to a residual length [px];
+    ``threshold_px``: one threshold, or one per corner (shape of ``o.sigma_px``)."""
     r = np.array([[residual_px.get((int(m), c), 0.0) for c in range(o.corners_px.shape[1])]
                   for m in o.marker_ids]).reshape(o.sigma_px.shape)
-    bad = (r > threshold_px) & (o.sigma_px < DROPPED_SIGMA_PX)
+    limit = np.broadcast_to(np.asarray(threshold_px, float), o.sigma_px.shape)
+    bad = (r > limit) & (o.sigma_px < DROPPED_SIGMA_PX)
     if bad.any():
         rejections.corners[stage] = rejections.corners.get(stage, 0) + int(bad.sum())
-        rejections.skipped.append((name, f"{int(bad.sum())} corner(s) beyond {threshold_px:.2f} px ({stage}) "
-                                         "left out"))
+        lo, hi = float(limit[bad].min()), float(limit[bad].max())
+        where = f"{lo:.2f} px" if np.isclose(lo, hi) else f"their thresholds ({lo:.2f}–{hi:.2f} px)"
+        rejections.skipped.append((name, f"{int(bad.sum())} corner(s) beyond {where} ({stage}) left out"))
     sigma = np.where(bad, DROPPED_SIGMA_PX, o.sigma_px)
-    return _drop_markers(ImageCorners(o.marker_ids, o.corners_px, sigma), name, marker_min_corners, rejections)
+    return _drop_markers(o.with_sigma(sigma), name, marker_min_corners, rejections)
 
 
 def _drop_markers(o: ImageCorners, name: str, min_corners: int, rejections: Rejections) -> ImageCorners:
@@ -146,26 +178,18 @@ def _drop_markers(o: ImageCorners, name: str, min_corners: int, rejections: Reje
     rejections.skipped.append((name, f"marker(s) {o.marker_ids[~keep].tolist()} with fewer than {min_corners} "
                                      "consistent corners dropped"))
     if not keep.any():      # the image keeps its zero-weight markers so that it stays in the problem
-        return ImageCorners(o.marker_ids, o.corners_px, np.full_like(o.sigma_px, DROPPED_SIGMA_PX))
-    return ImageCorners(o.marker_ids[keep], o.corners_px[keep], o.sigma_px[keep])
+        return o.with_sigma(np.full_like(o.sigma_px, DROPPED_SIGMA_PX))
+    return o.select(keep)
 
 
 def gate_by_initial(problem: VisionProblem, staged, opts: OutlierOptions,  # noqa: ANN001 - CalibrationResult
                     rejections: Rejections) -> VisionProblem:
-    """Stage 1: leave out corners the staged solution's per-image PnP poses do not explain."""
+    """Stage 1: leave out corners the staged solution's per-image PnP poses do not explain: beyond
+    ``max(gate_min_px, gate_k · s · σ)`` (s: the corner kind's robust scale of ``|r| / σ``, σ: the corner's sigma)."""
     if opts.gate_k is None or staged is None or staged.residuals is None or not len(staged.residuals.du):
         return problem
-    threshold = max(opts.gate_min_px, opts.gate_k * robust_sigma(staged.residuals.norm))
-    log.info("gating corners beyond %.2f px of the initial solution", threshold)
-    return reject(problem, residual_lookup(staged.residuals), threshold, "initial gate", opts.marker_min_corners,
-                  rejections)
-
-
-def refit_threshold(result, opts: OutlierOptions) -> float | None:  # noqa: ANN001 - CalibrationResult
-    """The refit stage's threshold [px] from the robust solve's own residuals (None: no refit)."""
-    if opts.refit_k is None or result.residuals is None or not len(result.residuals.du):
-        return None
-    return opts.refit_k * robust_sigma(result.residuals.norm)
+    return reject(problem, residual_lookup(staged.residuals), opts.gate_k, opts.gate_min_px, "initial gate",
+                  opts.marker_min_corners, rejections)
 
 
 def solve_graph_robust(problem: VisionProblem, graph_opts, init: dict, staged,  # noqa: ANN001
@@ -182,10 +206,9 @@ def solve_graph_robust(problem: VisionProblem, graph_opts, init: dict, staged,  
     problem = gate_by_initial(problem, staged, opts, rej)
     with rounds.deferred_covariance():      # the covariance of the final solve only
         result = solve_graph(problem, graph_opts, init, progress=progress)
-        threshold = refit_threshold(result, opts)
-        if threshold is not None:
+        if opts.refit_k is not None and result.residuals is not None and len(result.residuals.du):
             n_before = sum(rej.corners.values()) + rej.markers
-            problem = reject(problem, residual_lookup(result.residuals), threshold, "refit",
+            problem = reject(problem, residual_lookup(result.residuals), opts.refit_k, 0.0, "refit",
                              opts.marker_min_corners, rej)
             if sum(rej.corners.values()) + rej.markers > n_before or opts.final_loss != graph_opts.loss:
                 final = replace(graph_opts, loss=opts.final_loss)

@@ -59,8 +59,13 @@ class SolveOptions:
             around the graph), or None for the graph alone.
         bootstrap: number of bootstrap resamplings of the calibration configurations after the solve
             (:mod:`fgcal.solvers.bootstrap`; 0: none), by :meth:`CalibrationRun.solve`.
-        estimate_noise: estimate the corner and encoder sigmas of the graph from its residuals (iterated
-            variance components, :mod:`fgcal.solvers.noise`) and re-solve with them; False: the declared ones.
+        estimate_noise: ``"auto"`` (the default): estimate the corner and encoder sigmas of the graph from its
+            residuals (iterated variance components, :mod:`fgcal.solvers.noise`) and keep the estimate only when
+            cross-validation on the calibration configurations says it predicts left-out images better than the
+            declared sigmas (:mod:`fgcal.solvers.choices`); True: use the estimate; False: the declared ones.
+        check_camera: with method staged and a camera from dataset.yaml, cross-validate it against refined
+            intrinsics (two graph solves; :func:`fgcal.solvers.choices.camera_refutation`): a refuted camera makes
+            the result NOT TRUSTED. False skips it (learning curves, studies).
     """
 
     staged: Any = field(default_factory=_staged_options)
@@ -68,9 +73,12 @@ class SolveOptions:
     init: str = "staged"
     outliers: Any = field(default_factory=_outlier_options)
     bootstrap: int = 0
-    estimate_noise: bool = noise.DEFAULTS["graph"]
+    estimate_noise: bool | str = noise.DEFAULTS["graph"]
+    check_camera: bool = True
 
     def __post_init__(self) -> None:
+        if self.estimate_noise not in (True, False, "auto"):
+            raise InputError(f"estimate_noise must be True, False or 'auto', got {self.estimate_noise!r}")
         if self.init not in INITS:
             raise InputError(f"init must be one of {INITS}, got {self.init!r}")
         if self.bootstrap != 0 and not 2 <= int(self.bootstrap) <= 10000:
@@ -87,8 +95,10 @@ class SolveOptions:
         outliers = options.pop("outliers", _outlier_options())   # OutlierOptions, or None / False: off
         n_boot = int(options.pop("bootstrap", 0) or 0)
         given_noise = "estimate_noise" in options
-        est_noise = bool(options.pop("estimate_noise", noise.DEFAULTS["graph"]))
-        if method == "staged" and given_noise and est_noise:
+        est_noise = options.pop("estimate_noise", noise.DEFAULTS["graph"])
+        est_noise = est_noise if est_noise == "auto" or est_noise is None else bool(est_noise)
+        est_noise = noise.DEFAULTS["graph"] if est_noise is None else est_noise
+        if method == "staged" and given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the graph only, not to method 'staged'")
         g_names = {f.name for f in fields(GraphOptions)}
         s_names = {f.name for f in fields(StagedOptions)}
@@ -138,6 +148,7 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
             ``init="staged"`` instead of solving it again).
         progress: ``f("solve", iteration, max_iterations)`` of the graph.
     """
+    from fgcal.solvers.choices import solve_graph_with_choices
     from fgcal.solvers.evaluate import evaluate
     from fgcal.solvers.graph import solve_graph
     from fgcal.solvers.staged import solve_staged
@@ -152,7 +163,17 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
         if staged is None:
             staged = solve_staged(problem, options.staged)
             evaluate(staged, problem)
-            staged.verdict = verdict_for(staged, problem)     # calibrated / not converged / not identifiable
+            extra = []
+            if method == "staged" and options.check_camera and staged.converged and problem.camera_sigma is None \
+                    and options.graph.estimate_intrinsics is not False:
+                # the staged pipeline keeps a declared camera: do the images refute it?
+                from fgcal.solvers.choices import camera_refutation
+                from fgcal.solvers.trust import camera_refuted
+
+                choice = camera_refutation(problem, options, staged)
+                staged.metrics["choices"] = [choice.to_dict()]
+                extra = [camera_refuted(choice.to_dict(), "staged")]
+            staged.verdict = verdict_for(staged, problem, extra_checks=extra)
         if method == "staged":
             staged.options = {**staged.options, "init": options.init}
             return staged
@@ -170,12 +191,11 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
 
             return solve_graph_robust(problem, g_opts, init_values, staged, options.outliers, cb)[0]
         return solve_graph(problem, g_opts, init_values, progress=cb)
-    result = (noise.solve_joint_graph(problem, options.graph, graph_solve) if options.estimate_noise
-              else graph_solve(options.graph))
+    result, cv_reference = solve_graph_with_choices(problem, options, graph_solve)
     if options.init == "staged":
         result.metrics["staged_initialisation_s"] = staged.timings.get("total", float("nan"))
     evaluate(result, problem)
-    result.verdict = verdict_for(result, problem)
+    result.verdict = verdict_for(result, problem, cv_reference)
     result.options = {**result.options, "init": options.init}
     log.info("graph: %s after %d iterations", result.status, max(len(result.history) - 1, 0))
     return result
@@ -458,11 +478,23 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
                                    else None, tracker) if est_noise else tracker(sig_xyz, sig_rot, None))
         if selection is not None:
             res.metrics["model_selection"] = selection.to_dict()
+    ev = None
     if val.any():
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[val],
                       s.measured[val], meas.type)
         res.metrics["validation"] = {k: v for k, v in ev.items() if not k.endswith(("_errors_mm", "_errors_deg"))}
     res.metrics["n_calibration"], res.metrics["n_validation"] = int(cal.sum()), int(val.sum())
+    if res.converged and res.robot is not None:
+        from fgcal.solvers.trust import tracker_checks
+        from fgcal.solvers.verdict import verdict_for
+
+        fit = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[cal],
+                       s.measured[cal], meas.type)
+        lines = s.line if len(s.line) == len(s.image) else np.arange(len(s.image)) + 2
+        label = np.array([f"samples.csv line {n}" for n in lines])
+        res.verdict = verdict_for(res, None, checks=tracker_checks(
+            res, s.joints[cal], dict(zip(label[cal], fit["position_errors_mm"], strict=True)),
+            None if ev is None else dict(zip(label[val], ev["position_errors_mm"], strict=True))))
     res.timings["wall_total"] = time.perf_counter() - t0
     res.options = {**res.options, "split_seed": split_seed, "dataset": str(ds.root)}
     return res

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.vision.camera import Camera
@@ -34,6 +35,7 @@ class VisionProblem:
         truth: optional truth (``robot``, ``T_base_cam``, ``T_tool_target``, ``markers``, ``joints``).
         skipped: (image name, reason) of images dropped while building the problem.
         camera_sigma: 1-sigma of [fx, fy, cx, cy, k1, k2, p1, p2, k3] from the ChArUco calibration (or None).
+        camera_rms_px: that calibration's RMS reprojection [px] (None: the camera was given).
     """
 
     setup: str
@@ -45,13 +47,14 @@ class VisionProblem:
     joints: np.ndarray
     is_calibration: np.ndarray
     observations: list[ImageCorners]
-    joint_sigma_rad: float = 1e-4
-    pixel_sigma_px: float = 0.5
+    joint_sigma_rad: float = NOISE_DEFAULTS["joint_sigma"]
+    pixel_sigma_px: float = NOISE_DEFAULTS["pixel_sigma"]
     initial: dict[str, np.ndarray] = field(default_factory=dict)
     truth: dict = field(default_factory=dict)
     skipped: list[tuple[str, str]] = field(default_factory=list)
     camera_sigma: np.ndarray | None = None   # (9,) 1-sigma of the intrinsics, if they were calibrated
     dropped: dict[str, int] = field(default_factory=dict)   # features left out while building it, by reason
+    camera_rms_px: float | None = None
 
     def __post_init__(self) -> None:
         m = len(self.observations)

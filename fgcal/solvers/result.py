@@ -218,7 +218,7 @@ class CalibrationResult:
     skipped: list[tuple[str, str]] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     options: dict = field(default_factory=dict)
-    verdict: Verdict | None = None          # calibrated / not converged / not identifiable (solvers.verdict)
+    verdict: Verdict | None = None          # calibrated / not converged / not identifiable / not trusted
 
     def get_verdict(self) -> Verdict:
         """The verdict (computed from convergence + identifiability when the solve did not attach one)."""
@@ -507,7 +507,7 @@ def _verdict(value: Any, where: str) -> Verdict | None:
         return None
     d = validate.mapping(value, where, ResultError, known=("status", "calibrated", "reasons", "advice",
                                                           "predicted_position_error_mm",
-                                                          "predicted_position_error_max_mm", "bootstrap"))
+                                                          "predicted_position_error_max_mm", "bootstrap", "checks"))
     status = validate.choice(d.get("status"), CALIBRATION_STATUSES, f"{where}.status", ResultError)
     lists = {k: [_text(x, f"{where}.{k}[{i}]") for i, x in
                  enumerate(validate.sequence(d.get(k) or [], f"{where}.{k}", ResultError))]
@@ -518,7 +518,14 @@ def _verdict(value: Any, where: str) -> Verdict | None:
     boot = d.get("bootstrap")
     if boot is not None:
         validate.mapping(boot, f"{where}.bootstrap", ResultError)
-    return Verdict.from_dict({**d, "status": status, **lists, **nums, "bootstrap": boot})
+    checks = []
+    for k, c in enumerate(validate.sequence(d.get("checks") or [], f"{where}.checks", ResultError)):
+        cw = f"{where}.checks[{k}]"
+        validate.mapping(c, cw, ResultError, known=("name", "status", "summary", "reason", "advice", "values"))
+        validate.choice(c.get("status"), ("pass", "warn", "fail", "skip"), f"{cw}.status", ResultError)
+        checks.append({**c, **{f: _text(c.get(f, ""), f"{cw}.{f}", True) for f in ("name", "summary", "reason",
+                                                                               "advice")}})
+    return Verdict.from_dict({**d, "status": status, **lists, **nums, "bootstrap": boot, "checks": checks})
 
 
 def _residual_unit(header: list[str], path: Path) -> str:

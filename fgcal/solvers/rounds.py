@@ -62,6 +62,16 @@ def rounds() -> Iterator[Rounds]:
         _ROUNDS.reset(token)
 
 
+@contextmanager
+def starting_from(values: gtsam.Values | None) -> Iterator[Rounds]:
+    """Graph solves inside start LM from ``values`` (a converged solution of a related solve, e.g. another
+    candidate's) when they have the same variables — one round whose previous solution is ``values``."""
+    with rounds() as r:
+        r.current = values
+        r.next_round()
+        yield r
+
+
 def same_variables(a: gtsam.Values, b: gtsam.Values) -> bool:
     """Whether two Values hold the same keys with the same dimensions."""
     return sorted(a.keys()) == sorted(b.keys()) and a.dim() == b.dim()
@@ -69,12 +79,32 @@ def same_variables(a: gtsam.Values, b: gtsam.Values) -> bool:
 
 def warm_start(values0: gtsam.Values, start: gtsam.Values | None = None) -> gtsam.Values | None:
     """Where a graph solve with initial values ``values0`` starts LM: the previous round's final solution (inside
-    :func:`rounds`), else ``start`` (a converged solution the caller has), if it has the same variables (else
-    None: at ``values0``)."""
+    :func:`rounds`), else ``start`` (a converged solution the caller has), if it has the same variables — or a
+    subset of them (a solve that adds a variable, e.g. the intrinsics: the others start at ``start``, the new
+    ones at ``values0``) — else None (at ``values0``)."""
     r = _ROUNDS.get()
     if r is not None and r.previous is not None:
         start = r.previous
-    return start if start is not None and same_variables(start, values0) else None
+    if start is None:
+        return None
+    if same_variables(start, values0):
+        return start
+    return _extended(values0, start)
+
+
+def _extended(values0: gtsam.Values, start: gtsam.Values) -> gtsam.Values | None:
+    """``values0`` with the values of ``start`` where ``start``'s keys are a subset of its own with the same
+    dimensions (None otherwise)."""
+    dims0, dims = values0.dims(), start.dims()
+    if not set(dims) <= set(dims0) or len(dims) == len(dims0) or any(dims[k] != dims0[k] for k in dims):
+        return None
+    out = gtsam.Values(values0)
+    for k in dims:
+        try:
+            out.update(k, start.atPose3(k))
+        except RuntimeError:          # not a Pose3: the graph's other variables are vectors
+            out.update(k, start.atVector(k))
+    return out
 
 
 def record(values: gtsam.Values | None) -> None:

@@ -1,7 +1,10 @@
-"""A verdict a person can trust: calibrated / not converged / not identifiable, with reasons in the robot's terms.
+"""A verdict a person can trust: calibrated / not converged / not identifiable / not trusted, with reasons in the
+robot's terms.
 
 Built from the solver's convergence, the identifiability of its parameters (rank of the data-only Jacobian,
-:mod:`fgcal.solvers.identifiability`) and what the data show of the robot's motion:
+:mod:`fgcal.solvers.identifiability`), the checks of :mod:`fgcal.solvers.trust` (held-out data, a free pose per
+image, the nominal robot, the noise: a converged, identifiable result the data refute is NOT TRUSTED) and what
+the data show of the robot's motion:
 
 * joint ranges over the calibration configurations: a joint that barely moves leaves its twist undetermined
   ("joint 6 (wrist_3) barely moves (0.0° range): rotate it over >= 90°");
@@ -26,7 +29,9 @@ import numpy as np
 from fgcal.kinematics.lie import log_so3
 from fgcal.kinematics.setup import SETUPS
 
-CALIBRATED, NOT_CONVERGED, NOT_IDENTIFIABLE = "calibrated", "not converged", "not identifiable"
+CALIBRATED, NOT_CONVERGED, NOT_IDENTIFIABLE, NOT_TRUSTED = ("calibrated", "not converged", "not identifiable",
+                                                          "not trusted")
+STATUSES = (CALIBRATED, NOT_CONVERGED, NOT_IDENTIFIABLE, NOT_TRUSTED)
 
 #: a revolute joint moving less than this over the calibration configurations "barely moves" [deg]
 MIN_JOINT_RANGE_DEG = 10.0
@@ -57,9 +62,11 @@ class Verdict:
     """The plain answer to "is my calibration good?".
 
     Attributes:
-        status: ``"calibrated"``, ``"not converged"`` or ``"not identifiable"``.
+        status: ``"calibrated"``, ``"not converged"``, ``"not identifiable"`` or ``"not trusted"`` (converged and
+            identifiable, but the data refute it: a :mod:`fgcal.solvers.trust` check failed).
         reasons: why not (or warnings when calibrated), each in the robot's terms.
         advice: what to do, one sentence per reason.
+        checks: every :class:`fgcal.solvers.trust.Check` run on the result (passed ones too, with their numbers).
         predicted_position_error_mm: mean predicted 1σ tool-position error at the validation configurations
             (covariance), or None when the method has no covariance.
         predicted_position_error_max_mm: the largest of them (or None).
@@ -72,6 +79,7 @@ class Verdict:
     predicted_position_error_mm: float | None = None
     predicted_position_error_max_mm: float | None = None
     bootstrap: dict | None = None
+    checks: list = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -83,7 +91,8 @@ class Verdict:
         return 0 if self.ok else 2
 
     def headline(self) -> str:
-        """One line: ``CALIBRATED`` / ``NOT CONVERGED`` / ``NOT IDENTIFIABLE`` and the first reason."""
+        """One line: ``CALIBRATED`` / ``NOT CONVERGED`` / ``NOT IDENTIFIABLE`` / ``NOT TRUSTED`` and the first
+        reason."""
         head = self.status.upper()
         if not self.ok and self.reasons:
             head += f": {self.reasons[0]}"
@@ -104,6 +113,9 @@ class Verdict:
                        "after registration): "
                        f"{self.predicted_position_error_mm:.3f} mm mean, "
                        f"{self.predicted_position_error_max_mm:.3f} mm max (1σ, from the covariance)")
+        for c in self.checks:
+            if c.status in ("pass", "warn", "fail"):
+                out.append(f"- check {c.name} ({c.status}): {c.summary}")
         if self.bootstrap:
             b = self.bootstrap
             out.append(f"- run-to-run (bootstrap over {b['n_runs']} resamplings of the configurations): "
@@ -117,7 +129,7 @@ class Verdict:
         return {"status": self.status, "calibrated": self.ok, "reasons": list(self.reasons),
                 "advice": list(self.advice), "predicted_position_error_mm": self.predicted_position_error_mm,
                 "predicted_position_error_max_mm": self.predicted_position_error_max_mm,
-                "bootstrap": self.bootstrap}
+                "bootstrap": self.bootstrap, "checks": [c.to_dict() for c in self.checks]}
 
     @staticmethod
     def from_dict(d: dict) -> Verdict:
@@ -125,9 +137,12 @@ class Verdict:
             v = d.get(key)
             return None if v is None else float(v)
 
+        from fgcal.solvers.trust import Check
+
         return Verdict(str(d.get("status", NOT_CONVERGED)), [str(x) for x in d.get("reasons") or []],
                        [str(x) for x in d.get("advice") or []], num("predicted_position_error_mm"),
-                       num("predicted_position_error_max_mm"), d.get("bootstrap"))
+                       num("predicted_position_error_max_mm"), d.get("bootstrap"),
+                       [Check.from_dict(c) for c in d.get("checks") or []])
 
 
 def joint_motion(robot: Any, Q: np.ndarray) -> list[tuple[str, str]]:
@@ -247,9 +262,13 @@ def position_regression(result: Any) -> list[tuple[str, str]]:
              "use images that show more markers (PnP of one small marker can flip), or the graph method")]
 
 
-def verdict_for(result: Any, problem: Any = None) -> Verdict:
+def verdict_for(result: Any, problem: Any = None, cv_reference: dict[str, float] | None = None,
+                checks: list | None = None, extra_checks: list | None = None) -> Verdict:
     """The verdict of a :class:`~fgcal.solvers.result.CalibrationResult` (``problem``: its VisionProblem,
-    for the joint ranges and camera rotations of the calibration configurations)."""
+    for the joint ranges and camera rotations of the calibration configurations and the trust checks;
+    ``cv_reference``: the cross-validated mean squares of the calibration images, the held-out check's
+    reference, :func:`fgcal.solvers.trust.camera_checks`; ``checks``: trust checks computed by the caller, for
+    solvers without a VisionProblem; ``extra_checks``: checks added to the computed ones)."""
     Q = np.zeros((0, 0))
     if problem is not None and getattr(problem, "joints", None) is not None:
         Q = problem.joints[np.nonzero(problem.is_calibration)[0]]
@@ -259,6 +278,12 @@ def verdict_for(result: Any, problem: Any = None) -> Verdict:
     ident = result.identifiability
     reasons, advice = [], []
     bad_fit = (fit_quality(result, problem) + position_regression(result)) if result.converged else []
+    if checks is None:
+        checks = _camera_checks(result, problem, cv_reference) if result.converged else []
+    from fgcal.solvers.trust import diagnose
+
+    checks = diagnose(list(checks) + list(extra_checks or []))
+    failed = [c for c in checks if c.status == "fail"]
     if not result.converged:
         status = NOT_CONVERGED
         reasons.append(f"solver not converged ({result.status}): {result.message}".rstrip(": "))
@@ -276,12 +301,16 @@ def verdict_for(result: Any, problem: Any = None) -> Verdict:
         # rank is nominally full (encoder / pixel noise makes the columns independent) but what the poses do
         # not excite is fitted to that noise
         status = NOT_IDENTIFIABLE
+    elif failed:
+        status = NOT_TRUSTED
     else:
         status = CALIBRATED
     causes = motion + rotation
     if status != CALIBRATED:                         # the cause in the robot's terms goes first
-        reasons = [r for r, _ in causes] + reasons
-        advice = [a for _, a in causes] + advice
+        trust = [(c.reason, c.advice) for c in failed]
+        first = trust + causes if status == NOT_TRUSTED else causes + trust
+        reasons = [r for r, _ in first] + reasons
+        advice = [a for _, a in first] + advice
         if (status == NOT_IDENTIFIABLE and ident is not None and ident.full_rank
                 and ident.condition_number > WEAK_CONDITION):
             reasons.append(f"the rank is nominally full, but the weakest parameter combination is "
@@ -290,6 +319,19 @@ def verdict_for(result: Any, problem: Any = None) -> Verdict:
     else:
         reasons += [r for r, _ in causes]
         advice += [a for _, a in causes]
+    warnings = [c for c in checks if c.status == "warn"]
+    reasons += [c.reason for c in warnings]
+    advice += [c.advice for c in warnings]
     pred = result.metrics.get("validation_predicted_position_sigma_mm") if result.metrics else None
     return Verdict(status, reasons, advice, None if not pred else float(pred["mean_mm"]),
-                   None if not pred else float(pred["max_mm"]))
+                   None if not pred else float(pred["max_mm"]), checks=list(checks))
+
+
+def _camera_checks(result: Any, problem: Any, cv_reference: dict[str, float] | None) -> list:
+    """The trust checks of a joint-reading camera result ([] without its problem or a robot)."""
+    if problem is None or getattr(problem, "observations", None) is None or result.robot is None \
+            or result.marker_map is None:
+        return []
+    from fgcal.solvers.trust import camera_checks
+
+    return camera_checks(result, problem, cv_reference)

@@ -1,0 +1,32 @@
+"""Checks a command makes before it uses a result: a result that is not CALIBRATED is not deployed by accident."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+#: the flag that lets ``fgcal export`` / ``fgcal compensate`` use a result whose verdict is not CALIBRATED
+ALLOW_FLAG = "--allow-uncalibrated"
+
+
+def add_allow_argument(p) -> None:  # noqa: ANN001 - argparse.ArgumentParser
+    p.add_argument(ALLOW_FLAG, dest="allow_uncalibrated", action="store_true",
+                   help="use a result whose verdict is NOT CONVERGED, NOT IDENTIFIABLE or NOT TRUSTED (refused "
+                        "otherwise: its calibration.yaml says why)")
+
+
+def require_calibrated(result, where: str | Path, allow: bool, what: str) -> None:  # noqa: ANN001
+    """Refuse (InputError naming the verdict, its first reason and :data:`ALLOW_FLAG`) a result whose verdict is
+    not CALIBRATED, unless ``allow``; with ``allow`` it is logged as a warning and used."""
+    from fgcal.errors import InputError
+
+    v = result.get_verdict()
+    if v.ok:
+        return
+    why = f": {v.reasons[0]}" if v.reasons else ""
+    if not allow:
+        raise InputError(f"{where}: the result is {v.status.upper()}{why} — {what} refuses it; fix the calibration, "
+                         f"or pass {ALLOW_FLAG} to use it anyway")
+    log.warning("%s: using a result that is %s%s (%s)", where, v.status.upper(), why, ALLOW_FLAG)

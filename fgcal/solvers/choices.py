@@ -1,0 +1,300 @@
+"""Data-dependent defaults of a solve, decided on the dataset at hand by grouped cross-validation.
+
+A default chosen on simulations (noise re-estimation, refining a declared camera, ...) is a guess about the
+user's data; here each such choice is made on the user's calibration configurations instead: every candidate
+is solved on all of them, then k folds of configurations (a configuration with all its images on one side) are
+left out in turn and predicted from their joint readings by the candidate calibrated on the others
+(:func:`fgcal.solvers.graph.leave_out_residuals`: one Gauss–Newton step per fold from the candidate's solution).
+The validation configurations of the dataset take no part.
+
+Rule (the paired one-standard-error rule of :func:`fgcal.solvers.hand_eye_cv.one_standard_error`): the
+candidates are ordered baseline first — "leave it as declared" — and the first one whose mean left-out RMS
+[px] is within one paired standard error of the best is chosen. A candidate other than the baseline is taken
+only when it predicts left-out images better by more than the image-to-image noise of that difference.
+Every choice is recorded with its table (:class:`Choice`, ``result.metrics["choices"]``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fgcal.solvers.hand_eye_cv import one_standard_error
+from fgcal.solvers.result import CalibrationResult
+
+log = logging.getLogger(__name__)
+
+#: number of cross-validation folds (configurations) of the camera graph's choices
+FOLDS = 5
+#: fewest calibration configurations for a choice by cross-validation (else the baseline is kept, and said so)
+MIN_CONFIGURATIONS = 8
+RULE = ("grouped 5-fold cross-validation over the calibration configurations (one Gauss–Newton step per fold from "
+        "each candidate's solution; left-out images predicted from their joint readings); the first candidate, "
+        "baseline first, within one paired standard error of the best mean per-image RMS")
+
+
+@dataclass
+class Choice:
+    """One data-dependent choice of a solve and its evidence.
+
+    Attributes:
+        what: what was chosen (``noise``, ``intrinsics``, ...); baseline: the "as declared" candidate;
+        chosen: the candidate used. rows: per candidate ``{candidate, mean_px, se_px, n_images, chosen, note}``
+        (mean left-out per-image RMS [px], the standard error of its paired difference to the best).
+        rule: how; note: why the baseline was kept without a CV (too few configurations), if so.
+    """
+
+    what: str
+    baseline: str
+    chosen: str
+    rows: list[dict] = field(default_factory=list)
+    rule: str = RULE
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        return {"what": self.what, "baseline": self.baseline, "chosen": self.chosen, "rows": self.rows,
+                "rule": self.rule, "note": self.note}
+
+    @staticmethod
+    def from_dict(d: dict) -> Choice:
+        return Choice(str(d["what"]), str(d["baseline"]), str(d["chosen"]), list(d.get("rows") or []),
+                      str(d.get("rule", RULE)), str(d.get("note", "")))
+
+    def line(self) -> str:
+        """One line for summaries: ``noise: declared (CV 0.452 px; estimated 0.455 ± 0.003 px)``."""
+        if not self.rows:
+            return f"{self.what}: {self.chosen} ({self.note or 'no cross-validation'})"
+        parts = [f"{r['candidate']} {r['mean_px']:.3f}" + (f" ± {r['se_px']:.3f}" if r['se_px'] else "")
+                 for r in self.rows]
+        return f"{self.what}: {self.chosen} (left-out RMS px: {'; '.join(parts)})"
+
+
+def config_folds(problem, k: int = FOLDS, seed: int = 0) -> list[np.ndarray] | None:  # noqa: ANN001 - VisionProblem
+    """k random folds of the calibration configurations that have images (None: fewer than MIN_CONFIGURATIONS)."""
+    cal = problem.images_of(calibration=True)
+    configs = np.unique(problem.config_of_image[cal])
+    if len(configs) < max(MIN_CONFIGURATIONS, k):
+        return None
+    perm = np.random.default_rng(seed).permutation(configs)
+    return [np.sort(f) for f in np.array_split(perm, k)]
+
+
+def left_out_rms(result: CalibrationResult, folds: Sequence[np.ndarray]) -> dict[int, float]:
+    """image index -> RMS [px] of that calibration image predicted by the fold that left it out."""
+    from fgcal.solvers.graph import leave_out_residuals
+
+    return {i: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for i, r in leave_out_residuals(result, folds).items()}
+
+
+def choose(what: str, candidates: Sequence[tuple[str, CalibrationResult | None]], folds: Sequence[np.ndarray] | None,
+           names: Sequence[str], note: str = "", cache: dict[int, dict[int, float]] | None = None
+           ) -> tuple[Choice, CalibrationResult, dict[str, float]]:
+    """Pick one of ``candidates`` (name, result), baseline first, by the rule of the module doc.
+
+    A candidate whose solve failed or did not converge (None, or ``converged`` False) is listed and never chosen.
+    Returns the choice, the chosen result and the chosen candidate's left-out mean squares by image name
+    [px²] (the held-out check's reference, :func:`fgcal.solvers.trust.held_out`). ``cache`` (id of a result ->
+    its scores) lets a result that takes part in several choices be scored once.
+    """
+    cache = {} if cache is None else cache
+    base_name, base = candidates[0]
+    if folds is None:
+        return Choice(what, base_name, base_name, note=note or "too few calibration configurations to "
+                                                                "cross-validate: kept as declared"), base, {}
+    usable = [(n, r) for n, r in candidates if r is not None and r.converged]
+    if not any(n == base_name for n, _ in usable):
+        usable.insert(0, (base_name, base))
+    scores = {}
+    for n, r in usable:
+        if id(r) not in cache:
+            try:
+                cache[id(r)] = left_out_rms(r, folds)
+            except RuntimeError as exc:   # gtsam: a fold's linear system is indeterminate (e.g. a marker left bare)
+                log.info("choice of %s: candidate %s cannot be cross-validated (%s)", what, n,
+                         str(exc).splitlines()[0])
+                cache[id(r)] = {}
+        if cache[id(r)]:
+            scores[n] = cache[id(r)]
+    if base_name not in scores:
+        return Choice(what, base_name, base_name, note=note or "the baseline could not be cross-validated (a fold's "
+                                                                "linear system was indeterminate): kept as declared"
+                      ), base, {}
+    usable = [(n, r) for n, r in usable if n in scores]
+    common = sorted(set.intersection(*(set(s) for s in scores.values())))
+    if len(common) < 2:
+        return Choice(what, base_name, base_name, note="no calibration image could be scored"), base, {}
+    S = np.array([[scores[n][i] for i in common] for n, _ in usable])
+    best, pick, mean, se = one_standard_error(S)
+    rows = [{"candidate": n, "mean_px": float(mean[k]), "se_px": float(se[k]), "n_images": len(common),
+             "chosen": k == pick} for k, (n, _) in enumerate(usable)]
+    rows += [{"candidate": n, "mean_px": float("nan"), "se_px": float("nan"), "n_images": 0, "chosen": False,
+              "note": "solve failed or did not converge"} for n, r in candidates if all(n != u for u, _ in usable)]
+    chosen_name, chosen = usable[pick]
+    log.info("choice of %s by cross-validation: %s (%s)", what, chosen_name,
+             ", ".join(f"{r['candidate']} {r['mean_px']:.4f} px" for r in rows))
+    ms = {names[i]: scores[chosen_name][i] ** 2 for i in scores[chosen_name]}
+    return Choice(what, base_name, chosen_name, rows, note=note), chosen, ms
+
+
+__all__ = ["FOLDS", "MIN_CONFIGURATIONS", "Choice", "choose", "config_folds", "left_out_rms"]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the metric scale against the robot's nominal dimensions
+
+#: how well a robot's nominal link dimensions are known [m] when they serve as the metric reference of the
+#: target-scale check (manufacturing tolerances of industrial arms are 0.1–1 mm; calibrations move lengths by a few)
+ROBOT_DIMENSION_SIGMA_M = 2e-3
+#: the error models' documented line-shift sigma at prior scale 1 [m] (fgcal.kinematics.error_model)
+_MODEL_LINE_SHIFT_SIGMA_M = 0.010
+
+
+def target_scale_evidence(result: CalibrationResult) -> dict | None:
+    """The printed target's scale as the robot's nominal dimensions see it: ``result``'s graph solved again (from
+    its solution) with a free target scale and the kinematic prior tightened to ROBOT_DIMENSION_SIGMA_M on the
+    lengths. Returns ``{"scale", "sigma", "status"}`` (None when the result keeps no graph or the solve fails):
+    a scale far from 1 means the declared marker length / square size (or the focal lengths) is off."""
+    from dataclasses import replace
+
+    from fgcal.errors import FgcalError
+    from fgcal.solvers import noise
+    from fgcal.solvers.graph import model_name, solve_graph
+
+    problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
+    if problem is None or not result.converged:
+        return None
+    if model_name(opts, problem.robot) == "poe":
+        o = replace(opts, estimate_target_scale=True, twist_prior_sigma_v_m=ROBOT_DIMENSION_SIGMA_M)
+    else:
+        o = replace(opts, estimate_target_scale=True, model_prior_scale=min(
+            opts.model_prior_scale, ROBOT_DIMENSION_SIGMA_M / _MODEL_LINE_SHIFT_SIGMA_M))
+    o = replace(o, model=model_name(opts, problem.robot), compute_covariance=True)
+    try:
+        r = solve_graph(problem, o, init, start=noise.kept_values(result))
+    except (FgcalError, RuntimeError) as exc:       # gtsam's indeterminate system: no evidence
+        log.info("target-scale check: the solve failed (%s)", str(exc).splitlines()[0])
+        return None
+    if "target_scale" not in r.metrics:
+        return None
+    return {"scale": float(r.metrics["target_scale"]), "sigma": float(r.metrics["target_scale_sigma"]),
+            "status": r.status, "robot_dimension_sigma_m": ROBOT_DIMENSION_SIGMA_M}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the joint camera graph's defaults
+
+#: an estimated group sigma within this relative change of its declaration counts as unchanged (no candidate)
+SAME_SIGMA = 0.05
+
+
+def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[CalibrationResult, dict[str, float]]:  # noqa: ANN001
+    """The joint graph with its data-dependent defaults decided by cross-validation (module doc).
+
+    Args:
+        problem: the VisionProblem; options: its SolveOptions (``estimate_noise`` True / False / ``"auto"``,
+            ``graph.estimate_intrinsics`` None = decide for a camera given in dataset.yaml).
+        graph_solve: ``graph_solve(GraphOptions) -> CalibrationResult`` (one graph solve with the outlier stages).
+    Returns:
+        the chosen result (its covariance computed, ``metrics["choices"]`` with every choice and its table)
+        and the chosen candidate's left-out mean squares by image name [px²] ({} when no CV ran).
+
+    Choices: the noise (``declared`` / ``estimated`` / one group estimated, when the estimate moved more than one
+    group), then, for a declared camera, ``declared camera`` / ``refined intrinsics``.
+    """
+    from dataclasses import replace
+
+    from fgcal.solvers import noise, rounds
+
+    g = options.graph
+    mode = options.estimate_noise
+    intr_auto = g.estimate_intrinsics is None and problem.camera_sigma is None and problem.camera is not None
+    folds = config_folds(problem) if (mode == "auto" or intr_auto) else None
+    names = problem.image_names
+    cache: dict[int, dict[int, float]] = {}
+    choices: list[Choice] = []
+    ref_ms: dict[str, float] = {}
+    with rounds.deferred_covariance():
+        chosen = graph_solve(g)
+        chosen_opts, estimate = g, None
+        if mode is not False:
+            est_res, estimate = noise.solve_joint_graph(problem, g, graph_solve, first=chosen)
+            cands = _noise_candidates(problem, g, chosen, est_res, estimate, graph_solve)
+            if mode is True:
+                choices.append(Choice("noise", "declared", "estimated", note="asked for (estimate_noise=True)"))
+                chosen, chosen_opts = est_res, cands[-1][2] if len(cands) > 1 else g
+            else:
+                c, chosen, ref_ms = choose("noise", [(n, r) for n, r, _ in cands], folds, names, cache=cache)
+                choices.append(c)
+                chosen_opts = next(o for n, r, o in cands if n == c.chosen)
+        if intr_auto:
+            with rounds.starting_from(None):
+                refined = graph_solve(replace(chosen_opts, estimate_intrinsics=True))
+            c, chosen, ms = choose("intrinsics", [("declared camera", chosen), ("refined intrinsics", refined)], folds,
+                                   names, cache=cache)
+            choices.append(c)
+            ref_ms = ms or ref_ms
+    rounds.finish_covariance(chosen)
+    evidence = target_scale_evidence(chosen)
+    if evidence is not None:
+        chosen.metrics["target_scale_evidence"] = evidence
+    if estimate is not None:
+        used = any(c.what == "noise" and c.chosen != "declared" for c in choices)
+        chosen.metrics["noise_estimation"] = {**estimate.to_dict(), "used": used}
+    chosen.metrics["choices"] = [c.to_dict() for c in choices]
+    return chosen, ref_ms
+
+
+def _noise_candidates(problem, g, declared: CalibrationResult, estimated: CalibrationResult, estimate,  # noqa: ANN001
+                      graph_solve: Callable) -> list[tuple[str, CalibrationResult, object]]:
+    """(name, result, GraphOptions) of the noise candidates: declared, estimated, and each changed group alone."""
+    from fgcal.solvers import noise, rounds
+
+    base = noise.joint_graph_sigmas(problem, g)
+    changed = [k for k, v in estimate.estimated.items() if abs(v / base[k] - 1.0) > SAME_SIGMA]
+    out = [("declared", declared, g)]
+    if not changed:
+        return out
+    out.append(("estimated", estimated, noise.with_sigmas(g, estimate.estimated)))
+    if len(changed) > 1:
+        start = noise.kept_values(estimated) if estimated.status == "converged" else None
+        for k in changed:
+            sig = {**base, k: estimate.estimated[k]}
+            opts = noise.with_sigmas(g, sig)
+            with rounds.starting_from(start):
+                out.append((f"{k} estimated", graph_solve(opts), opts))
+    return out
+
+
+def camera_refutation(problem, options, staged: CalibrationResult) -> Choice:  # noqa: ANN001
+    """For a method that keeps a declared camera (staged): whether refining the intrinsics predicts left-out
+    calibration images better — the joint graph solved with the declared and with refined intrinsics (declared
+    noise, the outlier stages, started from ``staged``) and cross-validated as in :func:`choose`."""
+    from dataclasses import replace
+
+    from fgcal.solvers import rounds
+    from fgcal.solvers.graph import solve_graph
+    from fgcal.solvers.outliers import solve_graph_robust
+
+    folds = config_folds(problem)
+    names = ("declared camera", "refined intrinsics")
+    if folds is None:
+        return Choice("intrinsics", names[0], names[0], note="too few calibration configurations to cross-validate")
+    p = replace(problem, initial={**problem.initial, **staged.transforms})
+    init = {"markers": staged.marker_map.T_target_marker}
+    g = replace(options.graph, compute_covariance=False)
+
+    def solve(opts):  # noqa: ANN001, ANN202
+        if options.outliers is not None:
+            return solve_graph_robust(p, opts, init, staged, options.outliers)[0]
+        return solve_graph(p, opts, init)
+    with rounds.deferred_covariance():
+        cands = [(names[0], solve(replace(g, estimate_intrinsics=False))),
+                 (names[1], solve(replace(g, estimate_intrinsics=True)))]
+        choice = choose("intrinsics", cands, folds, p.image_names)[0]
+    evidence = target_scale_evidence(cands[0][1])
+    if evidence is not None:
+        staged.metrics["target_scale_evidence"] = evidence
+    return choice

@@ -1,0 +1,579 @@
+"""Whether the data refute a calibration: the checks behind the verdict's NOT TRUSTED.
+
+A solver can converge, its parameters can be identifiable, and the result can still be wrong: joint columns in
+the wrong order that the joint variables absorb, a marker length 2 % off that every link length absorbs, a
+robot file of another robot. Each check here compares what the data show with what the result's own model
+says they should show, and fails only when the data contradict the result by more than a tolerance *and* by
+more than chance allows (a one-sided confidence bound, so a clean set with few images does not trip it):
+
+* **held-out**: the validation images (or tracker rows) predicted from their joint readings, against the
+  calibration images predicted the same way (or their cross-validated prediction, when the solve ran one) —
+  a calibration that explains its own data but not new data is refuted by them;
+* **kinematic fit**: the calibration images predicted from their joint readings, against what each image alone
+  allows (a per-image PnP of the same target and camera) — the robot model and the readings must explain the
+  images nearly as well as a free pose per image does;
+* **plausibility**: how far the calibrated kinematics moved from the nominal robot over the calibration
+  configurations (after the base / tool registration the data cannot fix), and the uniform scale of that move
+  (a wrong marker length or board square scales every link);
+* **noise**: a noise group whose estimate is several times its declaration (model misfit taken for noise);
+* **intrinsics**: an intrinsics calibration whose RMS is far above its corners' noise.
+
+Each check returns a :class:`Check` (``pass`` / ``warn`` / ``fail`` / ``skip``) with the numbers, a reason in the
+user's terms and what to do; :mod:`fgcal.solvers.verdict` turns failures into NOT TRUSTED. The tolerances are the
+module constants below (docs/trust.md: what they are, why, and the evidence on real and simulated sets).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+PASS, WARN, FAIL, SKIP = "pass", "warn", "fail", "skip"
+
+#: one-sided confidence of every "worse than expected" bound (a clean set trips a check with at most this
+#: probability, given the check's own tolerance factor on top)
+CONFIDENCE = 0.999
+#: held-out RMS over its reference: fail when the ratio's lower confidence bound exceeds this, warn above the other
+HELD_OUT_FAIL, HELD_OUT_WARN = 2.0, 1.25
+#: calibration images predicted from the readings over a free pose per image (RMS ratio, lower bound)
+KINEMATIC_FIT_FAIL, KINEMATIC_FIT_WARN = 4.0, 2.0
+#: an estimated noise sigma this many times its declared value is a model misfit taken for noise (warning)
+NOISE_INFLATION_WARN = 3.0
+#: an intrinsics calibration RMS this many times the corner noise (and at least INTRINSICS_RMS_MIN_PX) fails
+INTRINSICS_RMS_FACTOR, INTRINSICS_RMS_MIN_PX = 3.0, 0.5
+#: the calibrated robot may move from its nominal model by this much over the calibration configurations, after
+#: the base / tool registration: max(position_mm, reach_fraction x reach); scale: |s - 1| (see plausibility)
+PLAUSIBLE_POSITION_MM, PLAUSIBLE_REACH_FRACTION, PLAUSIBLE_SCALE = 5.0, 0.01, 0.005
+#: at least this many samples on each side before a ratio bound is computed
+MIN_SAMPLES = 3
+
+
+@dataclass(frozen=True)
+class Check:
+    """One check of a result against its data.
+
+    Attributes:
+        name: ``held_out``, ``kinematic_fit``, ``plausibility``, ``scale``, ``noise``, ``intrinsics``, ...
+        status: ``pass``, ``warn`` (CALIBRATED with a warning), ``fail`` (NOT TRUSTED) or ``skip`` (no data).
+        summary: one line with the measured and the expected numbers.
+        reason, advice: for ``warn`` / ``fail``: what the data show in the user's terms, and what to do.
+        values: the numbers behind it (plain floats, lists, names).
+    """
+
+    name: str
+    status: str
+    summary: str
+    reason: str = ""
+    advice: str = ""
+    values: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "status": self.status, "summary": self.summary, "reason": self.reason,
+                "advice": self.advice, "values": _plain(self.values)}
+
+    @staticmethod
+    def from_dict(d: Mapping) -> Check:
+        return Check(str(d.get("name", "")), str(d.get("status", SKIP)), str(d.get("summary", "")),
+                     str(d.get("reason", "")), str(d.get("advice", "")), dict(d.get("values") or {}))
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple | np.ndarray):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+@dataclass(frozen=True)
+class RatioBound:
+    """An RMS ratio (geometric mean over samples) with its one-sided lower and upper confidence bounds."""
+
+    ratio: float
+    lower: float
+    upper: float
+    n: int
+
+
+def _t_quantile(df: float) -> float:
+    from scipy.special import stdtrit  # Student's t quantile (scipy.stats costs ~1 s to import)
+
+    return float(stdtrit(max(df, 1.0), CONFIDENCE))
+
+
+def rms_ratio_bound(sample_ms: Sequence[float], reference_ms: Sequence[float] | None = None) -> RatioBound | None:
+    """How many times the RMS of ``sample_ms`` is the reference's, with confidence bounds (level CONFIDENCE).
+
+    Each entry is one sample's mean squared residual (one image, one tracker row); the comparison is made on
+    their logarithms (per-image mean squares are skewed), so the ratio is a geometric mean. With a reference
+    set: Welch's two-sample t on the log mean squares; without: ``sample_ms`` are already paired ratios
+    (sample / reference of the same image) and the one-sample t is used. None with fewer than MIN_SAMPLES.
+    """
+    x = np.log(np.clip(np.asarray(sample_ms, float), 1e-300, None))
+    x = x[np.isfinite(x)]
+    if len(x) < MIN_SAMPLES:
+        return None
+    if reference_ms is None:
+        d, var, df = float(x.mean()), float(x.var(ddof=1)) / len(x), len(x) - 1.0
+    else:
+        y = np.log(np.clip(np.asarray(reference_ms, float), 1e-300, None))
+        y = y[np.isfinite(y)]
+        if len(y) < MIN_SAMPLES:
+            return None
+        vx, vy = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
+        d, var = float(x.mean() - y.mean()), float(vx + vy)
+        df = var**2 / max(vx**2 / (len(x) - 1) + vy**2 / (len(y) - 1), 1e-300)   # Welch–Satterthwaite
+    half = _t_quantile(df) * np.sqrt(max(var, 0.0))
+    # mean squares -> RMS: half the logarithm
+    return RatioBound(float(np.exp(d / 2)), float(np.exp((d - half) / 2)), float(np.exp((d + half) / 2)),
+                      int(len(x)))
+
+
+def _grade(bound: RatioBound, fail: float, warn: float) -> str:
+    return FAIL if bound.lower > fail else WARN if bound.lower > warn else PASS
+
+
+def held_out(val_ms: Mapping[str, float], reference_ms: Mapping[str, float], reference: str, unit: str,
+             what: str = "images") -> Check:
+    """Validation samples predicted from their readings against the reference (see module doc).
+
+    Args:
+        val_ms, reference_ms: sample name -> mean squared residual [unit²] (validation; calibration or CV).
+        reference: what the reference is (``"the calibration images"``, ``"cross-validation on the calibration
+            images"``), for the message; unit: ``"px"`` or ``"mm"``; what: ``"images"`` or ``"rows"``.
+    """
+    b = rms_ratio_bound(list(val_ms.values()), list(reference_ms.values()))
+    if b is None:
+        return Check("held_out", SKIP, f"fewer than {MIN_SAMPLES} validation {what} or reference {what}")
+    v_rms = float(np.sqrt(np.mean(list(val_ms.values()))))
+    r_rms = float(np.sqrt(np.mean(list(reference_ms.values()))))
+    status = _grade(b, HELD_OUT_FAIL, HELD_OUT_WARN)
+    ref_hi = float(np.sqrt(np.quantile(list(reference_ms.values()), 0.9)))
+    worst = sorted((n for n, m in val_ms.items() if np.sqrt(m) > HELD_OUT_FAIL * ref_hi),
+                   key=lambda n: -val_ms[n])
+    values = {"validation_rms": v_rms, "reference_rms": r_rms, "unit": unit, "ratio": b.ratio,
+              "ratio_lower_bound": b.lower, "ratio_upper_bound": b.upper, "n_validation": b.n,
+              "reference": reference, "confidence": CONFIDENCE, "fail_above": HELD_OUT_FAIL,
+              "warn_above": HELD_OUT_WARN, "worst_validation": worst[:10]}
+    summary = (f"validation {what} predicted from their readings: {v_rms:.3g} {unit} RMS vs {r_rms:.3g} {unit} for "
+               f"{reference} (x{b.ratio:.2f}, at least x{b.lower:.2f} at {100 * CONFIDENCE:.1f} %)")
+    if status == PASS:
+        return Check("held_out", PASS, summary, values=values)
+    named = (f"; worst: {', '.join(worst[:5])}" + (f" (+{len(worst) - 5} more)" if len(worst) > 5 else "")
+             if worst else "")
+    if status == FAIL:
+        reason = (f"held-out {what} refute the calibration: predicted from their joint readings they are off by "
+                  f"{v_rms:.3g} {unit} RMS, {b.ratio:.1f}x {reference} ({r_rms:.3g} {unit}){named}")
+        advice = ("check that the validation rows belong to their images (row order, pose_id), that they were "
+                  "recorded in the same session and cell as the calibration rows, and that they lie inside "
+                  "the calibration poses' joint ranges")
+    else:
+        reason = (f"held-out {what} are predicted {b.ratio:.2f}x worse than {reference} ({v_rms:.3g} vs "
+                  f"{r_rms:.3g} {unit}): the predicted uncertainty is optimistic by about that factor")
+        advice = "more calibration poses spread over the workspace in use make the prediction hold"
+    return Check("held_out", status, summary, reason, advice, values)
+
+
+def kinematic_fit(pred_ms: Mapping[str, float], floor_ms: Mapping[str, float], unit: str = "px") -> Check:
+    """Calibration images predicted from their readings against a free pose per image (paired per image).
+
+    ``pred_ms``: image -> mean squared residual of the corners predicted by robot + hand-eye from the joint
+    readings; ``floor_ms``: the same image's mean squared residual under its own best pose (PnP) with the same
+    target and camera. A correct model with right readings is within encoder noise and estimation error of it.
+    """
+    names = [n for n in pred_ms if n in floor_ms and floor_ms[n] > 0]
+    b = rms_ratio_bound([pred_ms[n] / floor_ms[n] for n in names])
+    if b is None:
+        return Check("kinematic_fit", SKIP, f"fewer than {MIN_SAMPLES} calibration images with a PnP pose")
+    p = float(np.sqrt(np.mean([pred_ms[n] for n in names])))
+    f = float(np.sqrt(np.mean([floor_ms[n] for n in names])))
+    status = _grade(b, KINEMATIC_FIT_FAIL, KINEMATIC_FIT_WARN)
+    worst = sorted(names, key=lambda n: -pred_ms[n] / floor_ms[n])[:5]
+    values = {"predicted_rms": p, "per_image_pose_rms": f, "unit": unit, "ratio": b.ratio,
+              "ratio_lower_bound": b.lower, "ratio_upper_bound": b.upper, "n_images": b.n,
+              "confidence": CONFIDENCE, "fail_above": KINEMATIC_FIT_FAIL, "warn_above": KINEMATIC_FIT_WARN,
+              "worst_images": worst}
+    summary = (f"calibration images predicted from their joint readings: {p:.3g} {unit} RMS vs {f:.3g} {unit} with "
+               f"a free pose per image (x{b.ratio:.2f}, at least x{b.lower:.2f})")
+    if status == PASS:
+        return Check("kinematic_fit", PASS, summary, values=values)
+    if status == FAIL:
+        reason = (f"the robot model and the joint readings do not explain the images: predicted from the readings "
+                  f"the calibration images are off by {p:.3g} {unit} RMS, while each image alone fits at {f:.3g} "
+                  f"{unit} ({b.ratio:.0f}x; worst: {', '.join(worst)})")
+        advice = ("check the joint columns of samples.csv (order q1..qn as in the robot file, radians, no row "
+                  "shifted against the images), that the robot file is this robot's, and the camera intrinsics")
+    else:
+        reason = (f"predicted from the joint readings the calibration images are {b.ratio:.1f}x worse than a free "
+                  f"pose per image allows ({p:.3g} vs {f:.3g} {unit}): the kinematic model leaves something out")
+        advice = "fgcal select-model compares error models on this data (e.g. gravity compliance)"
+    return Check("kinematic_fit", status, summary, reason, advice, values)
+
+
+def noise_inflation(noise_estimation: Mapping | None, used: bool | None = None) -> Check:
+    """A noise group estimated several times above its declared sigma: misfit taken for noise (a warning).
+
+    ``noise_estimation``: ``result.metrics["noise_estimation"]`` (:class:`fgcal.solvers.noise.NoiseEstimate`);
+    ``used``: whether the solve kept the estimated sigmas (the cross-validated choice), None if not decided.
+    """
+    if not noise_estimation or not noise_estimation.get("groups"):
+        return Check("noise", SKIP, "the noise was not estimated")
+    inflated = {g: d["estimated"] / d["declared"] for g, d in noise_estimation["groups"].items()
+                if d.get("identifiable") and d["declared"] > 0
+                and d["estimated"] / d["declared"] > NOISE_INFLATION_WARN}
+    groups = ", ".join(f"{g} x{s:.2f}" for g, s in ((g, d["estimated"] / d["declared"])
+                                                   for g, d in noise_estimation["groups"].items()))
+    if not inflated:
+        return Check("noise", PASS, f"estimated / declared sigma: {groups}", values={"scales": groups})
+    what = ", ".join(f"the {g} sigma {s:.1f}x its declared value" for g, s in inflated.items())
+    use = ("" if used is None else " (cross-validation kept the estimate)" if used else
+           " (cross-validation kept the declared sigmas)")
+    return Check("noise", WARN, f"estimated / declared sigma: {groups}",
+                 f"the residuals put {what}: more likely a model misfit than noise{use}",
+                 "fgcal select-model compares error models; a robot whose errors the model lacks (compliance, "
+                 "gear errors) shows this way", {"inflated": inflated})
+
+
+def intrinsics_fit(rms_px: float | None, corner_sigma_px: float, source: str) -> Check:
+    """The intrinsics calibration's RMS against its corners' noise (fgcal-calibrated intrinsics only)."""
+    if rms_px is None or not np.isfinite(rms_px):
+        return Check("intrinsics", SKIP, f"intrinsics from {source}: no calibration RMS to check")
+    limit = max(INTRINSICS_RMS_MIN_PX, INTRINSICS_RMS_FACTOR * corner_sigma_px)
+    summary = f"intrinsics calibration RMS {rms_px:.3f} px (limit {limit:.2f} px for {corner_sigma_px:.2f} px corners)"
+    if rms_px <= limit:
+        return Check("intrinsics", PASS, summary, values={"rms_px": rms_px, "limit_px": limit})
+    return Check("intrinsics", FAIL, summary,
+                 f"the intrinsics calibration fits its own images at {rms_px:.2f} px RMS, "
+                 f"{rms_px / corner_sigma_px:.1f}x its corners' noise: an image with wrong corners, or a lens the "
+                 "camera model lacks",
+                 "look at the per-image RMS of the intrinsics images (calibration.yaml), remove the bad ones, or "
+                 "give a camera model that fits the lens", {"rms_px": rms_px, "limit_px": limit})
+
+
+# ---------------------------------------------------------------------------------------------------------
+# plausibility of the calibrated kinematics against the nominal robot
+
+def _similarity(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Umeyama: (s, R, t) minimising Σ‖b − (s R a + t)‖² for point sets (m, 3)."""
+    ma, mb = a.mean(axis=0), b.mean(axis=0)
+    A, B = a - ma, b - mb
+    U, S, Vt = np.linalg.svd(B.T @ A / len(a))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    var_a = float(np.mean(np.sum(A * A, axis=1)))
+    s = float(np.trace(np.diag(S) @ D) / var_a) if var_a > 0 else 1.0
+    return s, R, mb - s * R @ ma
+
+
+@dataclass(frozen=True)
+class KinematicChange:
+    """How far a calibrated robot's tool positions moved from the nominal robot's (see :func:`kinematic_change`).
+
+    Attributes:
+        rigid_mean_mm, rigid_max_mm: position change after the best base / tool registration [mm].
+        scale: uniform scale of the calibrated tool positions relative to the nominal ones (1: none).
+        scaled_mean_mm: position change left after also removing that scale [mm].
+        reach_m: the nominal robot's reach (largest distance of a tool position from the base) [m].
+    """
+
+    rigid_mean_mm: float
+    rigid_max_mm: float
+    scale: float
+    scaled_mean_mm: float
+    reach_m: float
+
+
+def kinematic_change(nominal: Any, calibrated: Any, Q: np.ndarray) -> KinematicChange | None:
+    """The change between two robots' forward kinematics at the configurations ``Q``, free of the gauge.
+
+    No camera or tracker measurement fixes where the base frame is or where on the flange the tool frame sits,
+    so the calibrated robot is first registered to the nominal one (``FK_nom ≈ G · FK_cal · H``, rigid G, H);
+    what is left is the kinematic change the calibration made. A similarity on the registered tool positions
+    gives its uniform scale. None with fewer than 4 configurations.
+    """
+    from fgcal.solvers.handeye import handeye_eye_to_hand
+
+    if len(Q) < 4:
+        return None
+    A = calibrated.fk(calibrated.effective_joints(Q)) if hasattr(calibrated, "effective_joints") else calibrated.fk(Q)
+    B = nominal.fk(Q)
+    try:
+        G, H_inv, _ = handeye_eye_to_hand(B, A, refine=True, sigma_position_m=1e-4, sigma_rotation_rad=1e-4)
+    except Exception:   # noqa: BLE001 - a degenerate motion: nothing to register
+        return None
+    H = np.linalg.inv(H_inv)
+    pred = G @ A @ H
+    d = np.linalg.norm(pred[:, :3, 3] - B[:, :3, 3], axis=1)
+    a_pts = (A @ H)[:, :3, 3]
+    s, R, t = _similarity(a_pts, B[:, :3, 3])
+    ds = np.linalg.norm((s * a_pts @ R.T + t) - B[:, :3, 3], axis=1)
+    reach = float(np.max(np.linalg.norm(B[:, :3, 3], axis=1)))
+    return KinematicChange(float(1e3 * d.mean()), float(1e3 * d.max()), s, float(1e3 * ds.mean()), reach)
+
+
+def plausibility(nominal: Any, calibrated: Any, Q: np.ndarray, tolerance: Mapping | None = None) -> list[Check]:
+    """The calibrated robot against its nominal model: a ``plausibility`` check (and the uniform ``scale`` of the
+    change, :func:`kinematic_scale`, as a check of its own).
+
+    ``tolerance``: the robot file's ``calibration_tolerance`` (``position_mm``, ``scale``) or None for the
+    defaults (max(PLAUSIBLE_POSITION_MM, PLAUSIBLE_REACH_FRACTION x reach), PLAUSIBLE_SCALE).
+    """
+    ch = kinematic_change(nominal, calibrated, np.asarray(Q, float))
+    if ch is None:
+        return [Check("plausibility", SKIP, "too few configurations to compare with the nominal robot")]
+    tol = dict(tolerance or {})
+    pos_tol = float(tol.get("position_mm", max(PLAUSIBLE_POSITION_MM, PLAUSIBLE_REACH_FRACTION * 1e3 * ch.reach_m)))
+    name = getattr(nominal, "name", "the nominal robot")
+    values = {"rigid_mean_mm": ch.rigid_mean_mm, "rigid_max_mm": ch.rigid_max_mm, "scale": ch.scale,
+              "scaled_mean_mm": ch.scaled_mean_mm, "reach_m": ch.reach_m, "position_tolerance_mm": pos_tol}
+    summary = (f"calibrated vs nominal {name} over the calibration poses: {ch.rigid_mean_mm:.2f} mm mean "
+               f"({ch.rigid_max_mm:.2f} mm max) after base / tool registration (tolerance {pos_tol:.1f} mm)")
+    if ch.rigid_mean_mm <= pos_tol:
+        return [Check("plausibility", PASS, summary, values=values)]
+    return [Check(
+        "plausibility", FAIL, summary,
+        f"the calibration moved the tool {ch.rigid_mean_mm:.1f} mm on average from where nominal {name} puts it "
+        f"(tolerance {pos_tol:.1f} mm; {ch.scaled_mean_mm:.1f} mm after removing a uniform scale of "
+        f"{ch.scale:.3f}): more than a real {name} deviates from its model — the robot file or the joint columns "
+        "of samples.csv (order, units, rows) are probably not this robot's",
+        "check that the robot file is this robot's (model, joint order, zero offsets), the joint columns of "
+        "samples.csv, and the marker length and intrinsics; a tolerance for this robot can be set in its "
+        "robot file (calibration_tolerance: {position_mm: ..., scale: ...})", values)]
+
+
+def kinematic_scale(nominal: Any, calibrated: Any, Q: np.ndarray, tolerance: Mapping | None, hint: str) -> Check:
+    """The uniform scale of the calibrated tool positions against the nominal robot's (measurements in metres,
+    e.g. a tracker: a scale beyond PLAUSIBLE_SCALE means a wrong length unit or robot file)."""
+    ch = kinematic_change(nominal, calibrated, np.asarray(Q, float))
+    if ch is None:
+        return Check("scale", SKIP, "too few configurations")
+    tol = float(dict(tolerance or {}).get("scale", PLAUSIBLE_SCALE))
+    name = getattr(nominal, "name", "the nominal robot")
+    summary = f"uniform scale of the calibrated robot against nominal {name}: {ch.scale:.4f} (tolerance ±{tol:g})"
+    if abs(ch.scale - 1) <= tol:
+        return Check("scale", PASS, summary, values={"scale": ch.scale, "tolerance": tol})
+    return Check("scale", FAIL, summary,
+                 f"every length of the calibrated robot is {100 * (ch.scale - 1):+.1f} % of nominal {name}'s: "
+                 f"{hint} or the robot file is off, not the robot",
+                 "check the measurement unit and that the robot file is this robot's", {"scale": ch.scale,
+                                                                                       "tolerance": tol})
+
+
+def target_scale(evidence: Mapping | None, tolerance: Mapping | None, hint: str) -> Check:
+    """The printed target's scale as the robot's nominal dimensions see it (:func:`fgcal.solvers.choices.
+    target_scale_evidence`: ``scale`` ± ``sigma``) against 1: fails when it is off by more than the tolerance
+    (PLAUSIBLE_SCALE, or the robot file's ``calibration_tolerance.scale``) and by more than chance allows."""
+    if not evidence:
+        return Check("scale", SKIP, "no target-scale solve")
+    s, sig = float(evidence["scale"]), float(evidence["sigma"])
+    tol = float(dict(tolerance or {}).get("scale", PLAUSIBLE_SCALE))
+    z = (s - 1.0) / sig if sig > 0 else float("inf")
+    limit = float(_normal_quantile())
+    values = {"scale": s, "sigma": sig, "z": z, "tolerance": tol, "z_limit": limit,
+              "robot_dimension_sigma_m": evidence.get("robot_dimension_sigma_m")}
+    summary = (f"target scale against the robot's nominal dimensions: {s:.4f} ± {sig:.4f} (tolerance ±{tol:g}, "
+               f"|z| {abs(z):.1f} of {limit:.1f})")
+    if abs(s - 1.0) <= tol or abs(z) <= limit:
+        return Check("scale", PASS, summary, values=values)
+    return Check(
+        "scale", FAIL, summary,
+        f"the images and the robot's nominal dimensions disagree on the metric scale by {100 * (s - 1):+.1f} % "
+        f"(± {100 * sig:.1f} %): {hint} is probably off by that much — the calibration absorbed it into the "
+        "kinematics and the hand-eye",
+        "measure the printed target (marker length / square size) and correct dataset.yaml; wrong focal lengths "
+        "(fx, fy) can do the same: --estimate-intrinsics", values)
+
+
+def _normal_quantile() -> float:
+    from scipy.special import ndtri
+
+    return float(ndtri(CONFIDENCE))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# camera datasets with joint readings (staged and graph)
+
+def _mean_squares(res: Mapping[int, np.ndarray], names: Sequence[str]) -> dict[str, float]:
+    return {names[i]: float(np.mean(np.sum(r * r, axis=1))) for i, r in res.items() if len(r)}
+
+
+def pose_floor_ms(result: Any, problem: Any, images: Sequence[int]) -> dict[str, float]:
+    """image name -> mean squared residual [px²] of each image under its own best pose (PnP, weighted by the
+    corner sigmas) with the result's marker map and camera: what no kinematic model can beat."""
+    from fgcal.solvers.outliers import DROPPED_SIGMA_PX
+    from fgcal.vision.pnp import pnp_marker_map
+
+    cam = result.camera if result.camera is not None else problem.camera
+    out = {}
+    for i in images:
+        o = problem.observations[i]
+        use = (o.sigma_px < DROPPED_SIGMA_PX).all(axis=1) & np.isin(o.marker_ids, result.marker_map.ids)
+        if not use.any():
+            continue
+        p = pnp_marker_map(o.marker_ids[use], o.corners_px[use], result.marker_map, cam, sigma_px=o.sigma_px[use])
+        if p.ok and len(p.residuals_px):
+            out[problem.image_names[i]] = float(np.mean(np.sum(p.residuals_px ** 2, axis=1)))
+    return out
+
+
+def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None = None) -> list[Check]:
+    """Every check a joint-reading camera calibration (staged or graph) affords (see module doc).
+
+    ``cv_ms``: image name -> mean squared residual [px²] of the calibration images predicted by the
+    cross-validation folds that left them out (the held-out reference when the solve ran a CV; else the
+    calibration images' in-sample prediction is).
+    """
+    from fgcal.solvers.evaluate import prediction_residuals
+
+    cal, val = problem.images_of(calibration=True), problem.images_of(calibration=False)
+    names = problem.image_names
+    pred_cal = _mean_squares(prediction_residuals(result, problem, cal), names)
+    checks = []
+    if len(val):
+        pred_val = _mean_squares(prediction_residuals(result, problem, val), names)
+        ref, what = (cv_ms, "cross-validation on the calibration images") if cv_ms else \
+            (pred_cal, "the calibration images predicted the same way")
+        checks.append(held_out(pred_val, ref, what, "px"))
+    else:
+        checks.append(Check("held_out", SKIP, "no validation images"))
+    checks.append(kinematic_fit(pred_cal, pose_floor_ms(result, problem, cal)))
+    Q = problem.joints[np.unique(problem.config_of_image[cal])] if len(cal) else problem.joints[:0]
+    mm = problem.marker_map
+    hint = (f"the marker length ({mm.marker_length:g} m)" if mm.points_per_feature == 4 else
+            f"the board's square length ({mm.marker_length:g} m)")
+    if result.robot is not None and result.robot_nominal is not None:
+        tol = (getattr(result.robot_nominal, "extra", None) or {}).get("calibration_tolerance")
+        checks += plausibility(result.robot_nominal, result.robot, Q, tol)
+        checks.append(target_scale(result.metrics.get("target_scale_evidence"), tol, hint))
+    ne = result.metrics.get("noise_estimation") if result.metrics else None
+    checks.append(noise_inflation(ne, None if not ne else ne.get("used")))
+    if getattr(problem, "camera_sigma", None) is not None:
+        checks.append(intrinsics_fit(getattr(problem, "camera_rms_px", None), problem.pixel_sigma_px,
+                                     "fgcal's calibration from the calibration images"))
+    return checks
+
+
+# ---------------------------------------------------------------------------------------------------------
+# hand-eye-only datasets (robot-reported tool poses)
+
+def hand_eye_checks(result: Any, p: Any, cv_ms: Mapping[str, float] | None = None) -> list[Check]:
+    """The checks of a hand-eye-only result: held-out images through their reported tool poses against the
+    calibration images (their cross-validated scores when the solve ran a CV, ``cv_ms``: image name -> mean
+    squared residual [px²]; else the calibration images through their reported poses), and the noise."""
+    from fgcal.solvers.hand_eye_only import image_scores
+
+    def ms(images: Sequence[int]) -> dict[str, float]:
+        images = [i for i in images if len(p.marker_ids[i])]
+        return {p.image_names[i]: float(v) ** 2 for i, v in zip(images, image_scores(p, result, images),
+                                                                 strict=True) if np.isfinite(v)}
+
+    val = list(p.indices(calibration=False))
+    checks = []
+    if val:
+        ref, what = (cv_ms, "cross-validation on the calibration images") if cv_ms else \
+            (ms(p.indices(calibration=True)), "the calibration images through their reported poses")
+        checks.append(held_out(ms(val), ref, what, "px"))
+    else:
+        checks.append(Check("held_out", SKIP, "no validation images"))
+    ne = result.metrics.get("noise_estimation") if result.metrics else None
+    checks.append(noise_inflation(ne))
+    return checks
+
+
+def camera_refuted(choice: Mapping, method: str) -> Check:
+    """A declared camera against cross-validation (``choice``: the ``intrinsics`` :class:`fgcal.solvers.choices.
+    Choice` as a dict): when refining the intrinsics predicts left-out calibration images better by more than one
+    paired standard error, the declared camera is refuted — a failure for a method that keeps it (staged)."""
+    rows = {r["candidate"]: r for r in choice.get("rows", [])}
+    if choice.get("chosen") != "refined intrinsics" or len(rows) < 2:
+        return Check("intrinsics", PASS if rows else SKIP, "the declared camera: " + (
+            "refining its intrinsics does not predict left-out calibration images better" if rows else
+            choice.get("note", "not cross-validated")), values={"rows": list(rows.values())})
+    d, r = rows.get("declared camera", {}), rows["refined intrinsics"]
+    summary = (f"left-out calibration images: {d.get('mean_px', float('nan')):.3f} px with the declared camera, "
+               f"{r['mean_px']:.3f} px with refined intrinsics (paired SE {d.get('se_px', float('nan')):.3f} px)")
+    return Check("intrinsics", FAIL, summary,
+                 f"the images refute the declared camera: with refined intrinsics the left-out calibration images "
+                 f"are predicted at {r['mean_px']:.3f} px instead of {d.get('mean_px', float('nan')):.3f} px "
+                 f"({method} keeps the camera of dataset.yaml)",
+                 "recalibrate the camera, or let the graph refine it: fgcal solve --method graph (the default "
+                 "refines a refuted camera) or --estimate-intrinsics", {"rows": list(rows.values())})
+
+
+# ---------------------------------------------------------------------------------------------------------
+# laser-tracker (measurement) datasets
+
+def tracker_checks(result: Any, Q_cal: np.ndarray, calibration_mm: Mapping[str, float],
+                   validation_mm: Mapping[str, float] | None) -> list[Check]:
+    """The checks of a tracker result: held-out rows (row label -> position error [mm] of the validation rows
+    predicted from their readings) against the calibration rows', the calibrated robot against its nominal model,
+    the noise."""
+    checks = []
+    if validation_mm:
+        val = {k: float(v) ** 2 for k, v in validation_mm.items()}
+        cal = {k: float(v) ** 2 for k, v in calibration_mm.items()}
+        checks.append(held_out(val, cal, "the calibration rows", "mm", "rows"))
+    else:
+        checks.append(Check("held_out", SKIP, "no validation rows"))
+    if result.robot_nominal is not None:
+        tol = (getattr(result.robot_nominal, "extra", None) or {}).get("calibration_tolerance")
+        checks += plausibility(result.robot_nominal, result.robot, Q_cal, tol)
+        checks.append(kinematic_scale(result.robot_nominal, result.robot, Q_cal, tol, "the tracker's length unit"))
+    checks.append(noise_inflation(result.metrics.get("noise_estimation") if result.metrics else None))
+    return checks
+
+
+#: which failed check names the cause first: data that the robot model and readings cannot explain, then
+#: new data that refute the fit, the camera, the metric scale, the robot against its nominal model
+_PRIORITY = ("kinematic_fit", "held_out", "intrinsics", "scale", "plausibility", "noise")
+#: a failed scale explains a failed plausibility when the change left after removing the scale is within this
+#: many times the position tolerance (the kinematic prior keeps a calibration from scaling the robot exactly)
+_SCALE_EXPLAINS = 2.0
+
+
+def diagnose(checks: Sequence[Check]) -> list[Check]:
+    """The checks ordered by what most likely caused the failures (:data:`_PRIORITY`), the scale check's reason
+    qualified when something else explains it better: the joint readings do not explain the images either (the
+    scale is then a symptom), or the robot's change from nominal is far more than a uniform scale (a robot file of
+    another robot: the plausibility failure comes first)."""
+    by = {c.name: c for c in checks}
+    kin, plaus = by.get("kinematic_fit"), by.get("plausibility")
+    scale_first = True
+    out = []
+    for c in checks:
+        if c.name == "scale" and c.status == FAIL:
+            if kin is not None and kin.status in (WARN, FAIL):
+                c = _qualified(c, f"but the joint readings do not explain the images either "
+                                  f"(x{kin.values.get('ratio', float('nan')):.1f} a free pose per image): check the "
+                                  "joint columns and the robot file before the marker length")
+            elif plaus is not None and plaus.status == FAIL and plaus.values.get("scaled_mean_mm", 0.0) > \
+                    _SCALE_EXPLAINS * plaus.values.get("position_tolerance_mm", float("inf")):
+                scale_first = False
+                c = _qualified(c, "or the robot file is another robot's: a uniform scale explains only part of the "
+                                  f"change from the nominal model ({plaus.values['scaled_mean_mm']:.1f} mm are left)")
+        out.append(c)
+    rank = {n: k for k, n in enumerate(_PRIORITY if scale_first else
+                                       ("kinematic_fit", "held_out", "intrinsics", "plausibility", "scale", "noise"))}
+    return sorted(out, key=lambda c: (c.status != FAIL, rank.get(c.name, len(rank))))
+
+
+def _qualified(c: Check, note: str) -> Check:
+    return Check(c.name, c.status, c.summary, f"{c.reason}; {note}", c.advice, c.values)
+
+
+def failed(checks: Sequence[Check]) -> list[Check]:
+    return [c for c in checks if c.status == FAIL]
+
+
+def warned(checks: Sequence[Check]) -> list[Check]:
+    return [c for c in checks if c.status == WARN]
+
+
+__all__ = ["CONFIDENCE", "FAIL", "PASS", "SKIP", "WARN", "Check", "KinematicChange", "RatioBound", "failed",
+           "held_out", "intrinsics_fit", "kinematic_change", "kinematic_fit", "kinematic_scale", "noise_inflation",
+           "plausibility", "rms_ratio_bound", "target_scale", "warned"]

@@ -1,0 +1,181 @@
+"""NOT TRUSTED: what the data refute (fgcal.solvers.trust, issue 18's table), and no false alarm on clean data.
+
+Corner-level cells (tests/scenes.py: UR5, RAM target, 30 calibration + 10 validation configurations) with one
+mistake each; every case must end not CALIBRATED with a reason that names the cause, or be corrected to within 2x
+the clean error. The clean cell must be CALIBRATED.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fgcal.io.robot_file import load_robot
+from fgcal.sim.corners import simulate_corner_problem
+from fgcal.solvers import trust
+from fgcal.solvers.pipeline import solve_problem
+from fgcal.solvers.verdict import CALIBRATED, NOT_TRUSTED
+from tests.conftest import REPO
+from tests.scenes import small_scene
+
+
+def scaled_map(mm, s: float):
+    """The marker map as if every length were ``s`` times the printed one (a wrong declared marker length)."""
+    T = {m: np.vstack([np.c_[X[:3, :3], s * X[:3, 3]], [0, 0, 0, 1]]) for m, X in mm.T_target_marker.items()}
+    return replace(mm, marker_length=mm.marker_length * s, T_target_marker=T)
+
+
+@pytest.fixture(scope="module")
+def cell():
+    rng = np.random.default_rng(3)
+    scene, Q = small_scene(rng, n=40)
+    return simulate_corner_problem(scene, Q, np.arange(40) < 30, rng, pixel_sigma_px=0.3)
+
+
+@pytest.fixture(scope="module")
+def clean(cell):
+    return {m: solve_problem(cell, m) for m in ("graph", "staged")}
+
+
+def dP(res) -> float:
+    return res.metrics["validation_vs_truth"]["position_mean_mm"]
+
+
+def reasons(res) -> str:
+    return " ".join(res.get_verdict().reasons)
+
+
+def test_clean_cell_is_calibrated_by_both_methods(clean):
+    for m, res in clean.items():
+        v = res.get_verdict()
+        assert v.status == CALIBRATED, (m, v.reasons)
+        names = {c.name: c.status for c in v.checks}
+        assert names["held_out"] == names["kinematic_fit"] == names["plausibility"] == names["scale"] == "pass", names
+    # the graph's choices are recorded with their evidence
+    choices = {c["what"]: c for c in clean["graph"].metrics["choices"]}
+    assert choices["intrinsics"]["chosen"] == "declared camera" and len(choices["intrinsics"]["rows"]) == 2
+
+
+def test_swapped_joint_columns_are_not_calibrated(cell, clean):
+    J = cell.joints.copy()
+    J[:, [1, 2]] = J[:, [2, 1]]
+    for m in ("graph", "staged"):
+        res = solve_problem(replace(cell, joints=J), m)
+        assert res.get_verdict().status != CALIBRATED, m
+        assert dP(res) > 10 * dP(clean[m])
+        assert "joint" in reasons(res) and ("robot file" in reasons(res) or "samples.csv" in reasons(res)), reasons(res)
+
+
+def test_joints_shifted_by_one_row_are_not_calibrated(cell):
+    J = cell.joints.copy()
+    J[:-1] = J[1:].copy()
+    res = solve_problem(replace(cell, joints=J), "graph")
+    assert res.get_verdict().status != CALIBRATED
+
+
+@pytest.mark.parametrize("scale", [1.02, 1.10])
+def test_a_wrong_marker_length_is_named(cell, scale):
+    res = solve_problem(replace(cell, marker_map=scaled_map(cell.marker_map, scale)), "graph")
+    v = res.get_verdict()
+    assert v.status == NOT_TRUSTED, v.reasons
+    assert "marker length" in v.reasons[0]
+    check = next(c for c in v.checks if c.name == "scale")
+    assert check.status == "fail" and check.values["scale"] < 1 - 0.005
+
+
+def test_a_wrong_focal_length_is_corrected_by_the_graph_and_refuted_for_staged(cell, clean):
+    cam = replace(cell.camera, fx=cell.camera.fx * 1.05, fy=cell.camera.fy * 1.05)
+    graph = solve_problem(replace(cell, camera=cam), "graph")
+    choice = next(c for c in graph.metrics["choices"] if c["what"] == "intrinsics")
+    assert choice["chosen"] == "refined intrinsics"
+    assert dP(graph) < 2 * dP(clean["graph"])
+    staged = solve_problem(replace(cell, camera=cam), "staged")
+    v = staged.get_verdict()
+    assert v.status == NOT_TRUSTED and "refute the declared camera" in reasons(staged)
+
+
+def test_the_robot_file_of_another_robot_is_named(cell):
+    res = solve_problem(replace(cell, robot=load_robot(REPO / "configs" / "robots" / "ur10.yaml")), "graph")
+    v = res.get_verdict()
+    assert v.status == NOT_TRUSTED
+    assert any("robot file" in a for a in v.advice) and "ur10" in reasons(res)
+
+
+def test_a_staged_solve_on_one_to_three_markers_per_image_is_not_calibrated(cell):
+    rng = np.random.default_rng(7)
+    obs = [o.select(np.sort(rng.permutation(len(o.marker_ids))[:rng.integers(1, 4)])) for o in cell.observations]
+    res = solve_problem(replace(cell, observations=obs), "staged")
+    assert res.get_verdict().status != CALIBRATED
+
+
+# ---------------------------------------------------------------------------------------------------------
+# each check: a case that must trip it and a clean case that must not
+
+def test_ratio_bound_does_not_trip_on_samples_of_one_distribution():
+    rng = np.random.default_rng(0)
+    trips = 0
+    for _ in range(200):
+        a, b = rng.chisquare(8, 8) / 8, rng.chisquare(8, 30) / 8
+        trips += trust.rms_ratio_bound(a, b).lower > 1.0
+    assert trips <= 3      # 0.1 % one-sided: 0.2 expected in 200
+
+
+def test_ratio_bound_finds_a_doubled_rms():
+    rng = np.random.default_rng(1)
+    b = trust.rms_ratio_bound(4 * rng.chisquare(8, 10) / 8, rng.chisquare(8, 30) / 8)
+    assert b.lower > 1.2 and b.lower < b.ratio < b.upper
+    assert trust.rms_ratio_bound([1.0, 2.0], [1.0, 1.0, 1.0]) is None     # too few samples
+
+
+def test_held_out_check_trips_on_validation_images_that_do_not_belong(cell):
+    rng = np.random.default_rng(2)
+    ref = {f"c{k}": float(v) for k, v in enumerate(rng.chisquare(8, 30) / 8 * 0.2)}
+    good = {f"v{k}": float(v) for k, v in enumerate(rng.chisquare(8, 10) / 8 * 0.2)}
+    bad = {k: 25 * v for k, v in good.items()}
+    assert trust.held_out(good, ref, "the calibration images", "px").status == "pass"
+    c = trust.held_out(bad, ref, "the calibration images", "px")
+    assert c.status == "fail" and "v0" in c.reason and 4 < c.values["ratio"] < 6
+
+
+def test_kinematic_fit_check_trips_when_readings_do_not_explain_the_images():
+    floor = {f"i{k}": 0.09 for k in range(20)}
+    near = {k: v * 1.2 for k, v in floor.items()}
+    far = {k: v * 400 for k, v in floor.items()}
+    assert trust.kinematic_fit(near, floor).status == "pass"
+    c = trust.kinematic_fit(far, floor)
+    assert c.status == "fail" and "joint columns" in c.advice
+
+
+def test_noise_inflation_warns_and_clean_noise_passes():
+    def est(s):
+        return {"groups": {"corners": {"declared": 0.3, "estimated": 0.3, "identifiable": True},
+                           "encoder": {"declared": 1e-4, "estimated": s * 1e-4, "identifiable": True}}}
+    assert trust.noise_inflation(est(1.1)).status == "pass"
+    c = trust.noise_inflation(est(13.0), used=False)
+    assert c.status == "warn" and "encoder" in c.reason and "declared" in c.reason
+
+
+def test_intrinsics_rms_far_above_the_corner_noise_fails():
+    assert trust.intrinsics_fit(0.16, 0.3, "calibration images").status == "pass"
+    c = trust.intrinsics_fit(1.15, 0.3, "calibration images")
+    assert c.status == "fail" and "per-image RMS" in c.advice
+
+
+def test_target_scale_check_needs_size_and_significance():
+    assert trust.target_scale({"scale": 0.98, "sigma": 0.002}, None, "the marker length").status == "fail"
+    assert trust.target_scale({"scale": 0.996, "sigma": 0.001}, None, "x").status == "pass"    # within 0.5 %
+    assert trust.target_scale({"scale": 0.98, "sigma": 0.01}, None, "x").status == "pass"      # not significant
+    assert trust.target_scale({"scale": 0.98, "sigma": 0.002}, {"scale": 0.05}, "x").status == "pass"   # robot file
+
+
+def test_plausibility_passes_a_calibrated_robot_and_fails_another_robot(cell, clean):
+    Q = cell.joints[cell.is_calibration]
+    ok = trust.plausibility(cell.robot, clean["graph"].robot, Q)[0]
+    assert ok.status == "pass"
+    other = trust.plausibility(cell.robot, load_robot(REPO / "configs" / "robots" / "ur10.yaml"), Q)[0]
+    assert other.status == "fail" and other.values["rigid_mean_mm"] > 20
+    tolerant = trust.plausibility(cell.robot, load_robot(REPO / "configs" / "robots" / "ur10.yaml"), Q,
+                                  {"position_mm": 1e4})[0]
+    assert tolerant.status == "pass"
