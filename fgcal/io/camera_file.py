@@ -153,7 +153,12 @@ def _size(data: dict, path: Path) -> tuple[int, int]:
 def load_camera_file(path: str | Path) -> Camera:
     """Read an OpenCV FileStorage (YAML or XML) or ROS camera_info YAML file into a :class:`Camera`."""
     path = Path(path)
-    data = _parse(path)
+    return camera_from_mapping(_parse(path), path)
+
+
+def camera_from_mapping(data: dict, path: str | Path) -> Camera:
+    """A :class:`Camera` from the parsed mapping of a camera file (the keys of :func:`load_camera_file`; also what
+    the rosbag importer builds from a sensor_msgs/CameraInfo message); ``path`` names the source in messages."""
     for key in _MODEL_KEYS:
         if key in data and str(data[key]).lower() not in _SUPPORTED_MODELS:
             raise CameraFileError(f"{path}: {key}: {data[key]!r} is not supported: fgcal's camera is the pinhole "

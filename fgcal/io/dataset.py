@@ -40,7 +40,12 @@ HANDEYE_KEYS = {s.name: (s.camera_side, s.target_side) for s in _SETUP_TYPES.val
 #: the keys of dataset.yaml (any other is an error naming the closest, :func:`fgcal.validate.allowed_keys`);
 #: ``source`` / ``simulation`` / ``temperature_c`` are provenance written by the importers and ``fgcal simulate``
 DATASET_KEYS = ("format", "name", "setup", "robot", "camera", "target", "calibration_board", "initial", "noise",
-                "measurement", "tool_poses", "payload", "images", "source", "simulation", "temperature_c")
+                "measurement", "tool_poses", "payload", "images", "source", "simulation", "temperature_c",
+                "recording")
+#: the keys of ``recording:`` (provenance written by ``fgcal import rosbag``; docs/conventions.md)
+RECORDING_KEYS = ("importer", "bag", "storage", "mode", "topics", "stamps", "joint_names", "messages",
+                  "messages_of_other_joints", "reported_velocity", "tf_topics", "frames", "poses",
+                  "stamps_without_all_edges", "still", "stops", "images", "max_skew_s", "samples")
 #: the keys of ``images:`` (how the image files encode light; docs/corner-accuracy.md)
 IMAGES_KEYS = ("gamma",)
 #: the keys of ``noise:`` [rad], [px], [m], [rad]
@@ -265,7 +270,7 @@ def _check_keys(data: dict, where: str) -> None:
     tool_poses are checked by their own parsers); one message naming the file, the key and the closest."""
     validate.allowed_keys(data, DATASET_KEYS, where, DatasetError)
     for block, keys in (("noise", NOISE_KEYS), ("measurement", MEASUREMENT_KEYS), ("initial", INITIAL_KEYS),
-                        ("simulation", SIMULATION_KEYS), ("images", IMAGES_KEYS)):
+                        ("simulation", SIMULATION_KEYS), ("images", IMAGES_KEYS), ("recording", RECORDING_KEYS)):
         if data.get(block) is not None:
             validate.mapping(data[block], f"{where}: {block}", DatasetError, known=keys)
 
@@ -329,6 +334,11 @@ def calibration_board(value: Any, where: str) -> Any:
     if kind != "charuco":
         raise DatasetError(f"{where}.type: expected 'charuco' or 'chessboard', got {kind!r}")
     return CharucoBoardSpec.from_dict({"type": "charuco", **value}, where, DatasetError)
+
+
+def parse_target(value: Any, where: str) -> Any:
+    """``target:`` of dataset.yaml -> a MarkerMap or board spec (DatasetError naming ``where`` otherwise)."""
+    return _parse_target(value, where)
 
 
 def _parse_target(value: Any, where: str) -> Any:
