@@ -41,6 +41,8 @@ class Recording:
     extra_joint_messages: bool = False  # a gripper publishing its own JointState on /joint_states
     camera_info: dict = field(default_factory=dict)   # overrides of the CameraInfo fields
     image_topic: str = "/camera/image_raw"
+    images_per_stop: int = 1            # evenly spread over the stop
+    image_clock_offset_ns: int = 0      # added to the images' header stamps (a camera on another clock)
 
 
 def _typestore(storage: str):
@@ -139,8 +141,8 @@ def timeline(rec: Recording) -> list[tuple[str, int, object]]:
         n_stop = int(rec.stop_s * rec.rate_hz)
         for i in range(n_stop):
             ev.append(("joints", t, (rec.Q[k], np.zeros_like(rec.Q[k]), rec.T_base_tool[k])))
-            if i == n_stop // 2:
-                ev.append(("image", t + IMAGE_LATENCY_NS, (k, t)))
+            if i in {n_stop * (f + 1) // (rec.images_per_stop + 1) for f in range(rec.images_per_stop)}:
+                ev.append(("image", t + IMAGE_LATENCY_NS, (k, t + rec.image_clock_offset_ns)))
             if rec.extra_joint_messages and i == 3:
                 ev.append(("gripper", t + 1000, None))
             t += dt

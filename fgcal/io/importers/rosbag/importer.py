@@ -270,7 +270,7 @@ def _image_stamps(bag: bagio.Bag, topic: str, source: str) -> tuple[np.ndarray, 
 
 def _no_stops_message(bag: bagio.Bag, state: _State, opts: RosbagImportOptions, what: str) -> str:
     s = opts.still
-    longest = longest_still_s(state.stamps_ns, state.still)
+    longest = longest_still_s(state.stamps_ns, state.still, s.dwell_s / 2)
     return (f"{bag.path}: no stops found in {what}: the robot never stood still (speed below {s.velocity_rad_s:g} "
             f"rad/s and {s.velocity_m_s:g} m/s) for the dwell of {s.dwell_s:g} s (longest still interval "
             f"{longest:.2f} s in {len(state.stamps_ns)} messages); lower --dwell or raise --still-velocity")

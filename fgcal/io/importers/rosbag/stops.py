@@ -100,11 +100,13 @@ def speeds(stamps_ns: np.ndarray, change: Callable[[np.ndarray, np.ndarray], np.
     return v
 
 
-def find_stops(stamps_ns: np.ndarray, still: np.ndarray, dwell_s: float) -> list[Stop]:
-    """The runs of ``still`` messages without a gap longer than ``dwell_s / 2`` that last at least ``dwell_s``."""
+def find_stops(stamps_ns: np.ndarray, still: np.ndarray, dwell_s: float, max_gap_s: float | None = None
+               ) -> list[Stop]:
+    """The runs of ``still`` messages without a gap longer than ``max_gap_s`` (default ``dwell_s / 2``) that
+    last at least ``dwell_s``."""
     t = np.asarray(stamps_ns, np.int64)
     still = np.asarray(still, bool)
-    gap = np.diff(t) > dwell_s / 2 * 1e9
+    gap = np.diff(t) > (dwell_s / 2 if max_gap_s is None else max_gap_s) * 1e9
     stops, k, m = [], 0, len(t)
     while k < m:
         if not still[k]:
@@ -119,9 +121,9 @@ def find_stops(stamps_ns: np.ndarray, still: np.ndarray, dwell_s: float) -> list
     return stops
 
 
-def longest_still_s(stamps_ns: np.ndarray, still: np.ndarray) -> float:
-    """The longest run of still messages [s] (for the 'no stops' message)."""
-    runs = find_stops(stamps_ns, still, dwell_s=0.0)
+def longest_still_s(stamps_ns: np.ndarray, still: np.ndarray, max_gap_s: float) -> float:
+    """The longest run of still messages [s] without a gap longer than ``max_gap_s`` (for the 'no stops' message)."""
+    runs = find_stops(stamps_ns, still, 0.0, max_gap_s)
     return max((s.duration_s for s in runs), default=0.0)
 
 
