@@ -64,6 +64,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                           "marker size and obliqueness); default: edge for image datasets / "
                                           "configs, constant for corner-level ones")
     p.add_argument("--pixel-sigma", type=float, help="constant corner noise [px] (default: the cell's noise)")
+    prog = p.add_argument_group("robot programs (docs/real-robot.md)")
+    prog.add_argument("--program", action="append", choices=("urscript", "ros-trajectory", "csv"),
+                      help="also write a program that visits the poses and stands still at each: OUT/program.script "
+                           "(URScript movej list), OUT/trajectory.yaml (trajectory_msgs/JointTrajectory), "
+                           "OUT/program.csv; repeat for several")
+    prog.add_argument("--dwell", type=float, help="program: still time at each pose [s] (default 2)")
+    prog.add_argument("--joint-speed-deg-s", type=float,
+                      help="program: joint speed [deg/s] for every joint (default: 25 %% of the robot file's rated "
+                           "velocities, or 20 deg/s without them)")
+    prog.add_argument("--ros-joint-names", help="program: the controller's joint names in the robot file's order, "
+                                                "comma separated (default: each name + _joint, as ur_description)")
     p.set_defaults(run=run)
 
 
@@ -89,6 +100,26 @@ def _box(args: argparse.Namespace, cell, hints: dict):  # noqa: ANN001, ANN202
     return sampling_box(cell, centre, spread, limits)
 
 
+def _program_options(args: argparse.Namespace):  # noqa: ANN202
+    """The program options given (an error when given without --program)."""
+    from fgcal.errors import InputError
+    from fgcal.plan.program import ProgramOptions
+
+    given = {k: v for k, v in (("dwell", args.dwell), ("joint_speed_deg_s", args.joint_speed_deg_s),
+                               ("ros_joint_names", args.ros_joint_names)) if v is not None}
+    if given and not args.program:
+        raise InputError(f"--{next(iter(given)).replace('_', '-')} applies to the programs: add --program")
+    kw: dict = {}
+    if args.dwell is not None:
+        kw["dwell_s"] = args.dwell
+        kw["settle_s"] = min(ProgramOptions.settle_s, args.dwell / 4)
+    if args.joint_speed_deg_s is not None:
+        kw.update(speed_fraction=None, joint_speed_rad_s=math.radians(args.joint_speed_deg_s))
+    if args.ros_joint_names is not None:
+        kw["ros_joint_names"] = tuple(n.strip() for n in args.ros_joint_names.split(",") if n.strip())
+    return ProgramOptions(**kw)
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -99,13 +130,20 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.io.yamlio import dump_yaml
     from fgcal.plan import Feasibility, PlanOptions, load_cell, plan_poses
     from fgcal.plan.planner import poses_needed
+    from fgcal.plan.program import PROGRAM_FILES
     from fgcal.report.plan_figure import plot_plan
 
     out = Path(args.out)
-    files = [out / "poses.csv", out / "plan.yaml", out / "plan.png"]
+    options = _program_options(args)
+    files = [out / "poses.csv", out / "plan.yaml", out / "plan.png"] + [out / PROGRAM_FILES[k]
+                                                                          for k in args.program or ()]
     if any(f.exists() for f in files) and not args.force:
         raise InputError(f"{out} already holds a plan; pass --force to replace it")
     cell, hints = load_cell(args.cell)
+    if args.program:
+        from fgcal.plan.program import check_programs
+
+        check_programs(args.program, cell.robot, options)
     if args.corner_noise is not None or args.pixel_sigma is not None:
         from dataclasses import replace
 
@@ -150,6 +188,10 @@ def run(args: argparse.Namespace) -> int:
     plan.write_csv(files[0])
     atomic_write_text(files[1], dump_yaml({"format": "fgcal-plan/1", **plan.summary()}))
     plot_plan(plan, files[2])
+    if args.program:
+        from fgcal.plan.program import write_programs
+
+        write_programs(args.program, out, plan.Q, cell.robot, options, source=str(files[0]))
     if plan.unobservable:
         print(f"fgcal plan: not observable in this cell with model {plan.model!r} (no candidate pose determines "
               f"them): {'; '.join(plan.unobservable[:4])}", file=__import__("sys").stderr)
