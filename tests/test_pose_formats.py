@@ -54,6 +54,13 @@ def test_conventions_against_scipy():
     q = Rotation.random(10, random_state=3).as_quat()
     T = tool_poses_from_columns(ToolPoseFormat("abb_quat"), np.c_[xyz, q[:, [3, 0, 1, 2]]])
     np.testing.assert_allclose(T[:, :3, :3], Rotation.from_quat(q).as_matrix(), atol=1e-12)
+    # quat_xyzw = scipy's (and ROS's) scalar-last order, columns qx qy qz qw
+    f = ToolPoseFormat("quat_xyzw")
+    assert f.columns == ("x", "y", "z", "qx", "qy", "qz", "qw")
+    T = tool_poses_from_columns(f, np.c_[xyz, q])
+    np.testing.assert_allclose(T[:, :3, :3], Rotation.from_quat(q).as_matrix(), atol=1e-12)
+    back = columns_from_tool_poses(f, T)[:, 3:]
+    np.testing.assert_allclose(np.abs(np.sum(back * q, axis=1)), 1.0)   # the same x y z w quaternion (up to sign)
 
 
 def _rewrite_samples(root, f: ToolPoseFormat):
@@ -140,22 +147,29 @@ def test_angles_in_the_wrong_unit_are_refused():
     assert parse_tool_pose_format({"format": "kuka_abc", "angles": "rad"}, "x").angle_unit == "rad"
 
 
-@pytest.mark.parametrize("mistake", ["xyzw", "fanuc_as_kuka"])
+@pytest.mark.parametrize("mistake", ["xyzw", "wxyz", "fanuc_as_kuka"])
 def test_the_frame_check_names_a_column_mistake(tmp_path, mistake):
-    """Quaternions written x y z w under qw qx qy qz, or Fanuc W P R angles declared as KUKA A B C: the solve
+    """Quaternions written x y z w under qw qx qy qz (ROS output pasted into fgcal's header), w x y z under
+    qx qy qz qw (the reverse, with quat_xyzw declared), or Fanuc W P R angles declared as KUKA A B C: the solve
     refuses and says which reading fits (it returned a wrong hand-eye or a hopeless-consistency error before)."""
     from fgcal.errors import SolveError
 
     root, _ = make_dataset(tmp_path / "ds", "eye-in-hand")
-    if mistake == "xyzw":
+    if mistake in ("xyzw", "wxyz"):
         ds = fgcal.load_dataset(root)
-        cols = columns_from_tool_poses(ToolPoseFormat(), ds.samples.T_base_tool)
-        cols[:, 3:] = cols[:, [4, 5, 6, 3]]                    # x y z w written under qw qx qy qz
-        header = ["image", "pose_id", "split", *ToolPoseFormat().columns]
+        f = ToolPoseFormat("quat_wxyz" if mistake == "xyzw" else "quat_xyzw")
+        cols = columns_from_tool_poses(f, ds.samples.T_base_tool)
+        cols[:, 3:] = cols[:, [4, 5, 6, 3]] if mistake == "xyzw" else cols[:, [6, 3, 4, 5]]   # the other order
+        header = ["image", "pose_id", "split", *f.columns]
         lines = [",".join(header)] + [",".join([ds.samples.image[k], str(ds.samples.pose_id[k]), ds.samples.split[k],
                                                *(repr(float(v)) for v in cols[k])]) for k in range(len(cols))]
         (root / "samples.csv").write_text("\n".join(lines) + "\n")
-        expected = r"with the quaternion columns \(qw qx qy qz\) read as x y z w they fit .*write the quaternion w"
+        if mistake == "wxyz":
+            with (root / "dataset.yaml").open("a") as fh:
+                fh.write("tool_poses: {format: quat_xyzw}\n")
+        named = " ".join(f.columns[3:])
+        expected = (rf"with the quaternion values pasted {' '.join(mistake)} under the names {named} they fit .*: "
+                    rf"the values are in {' '.join(mistake)} order")
     else:
         _rewrite_samples(root, ToolPoseFormat("fanuc_wpr"))
         text = (root / "samples.csv").read_text().replace(",w,p,r", ",a,b,c", 1)

@@ -3,7 +3,7 @@
 Declared in dataset.yaml (docs/hand-eye.md)::
 
     tool_poses:
-      format: ur_rotvec        # quat_wxyz (default) | ur_rotvec | kuka_abc | abb_quat | fanuc_wpr
+      format: ur_rotvec        # quat_wxyz (default) | quat_xyzw | ur_rotvec | kuka_abc | abb_quat | fanuc_wpr
       units: mm                # m (default) | mm: of the x, y, z columns
       frame: T_base_tool       # T_base_tool (default: the tool's pose in the base frame) | T_tool_base
       angles: deg              # kuka_abc / fanuc_wpr only: deg (their default) | rad
@@ -12,12 +12,19 @@ Declared in dataset.yaml (docs/hand-eye.md)::
 format     samples.csv columns      orientation
 ========== ======================== ===================================================================
 quat_wxyz  x y z qw qx qy qz        unit quaternion, w first (fgcal's own)
+quat_xyzw  x y z qx qy qz qw        unit quaternion, w last: ROS (geometry_msgs, tf2_echo), Eigen's coeffs(),
+                                    scipy's as_quat, the TUM trajectory format
 ur_rotvec  x y z rx ry rz           Universal Robots: rotation vector (axis · angle) [rad]
 kuka_abc   x y z a b c              KUKA: A about z, B about y', C about x'' (R = Rz(A) Ry(B) Rx(C)) [deg]
 abb_quat   x y z q1 q2 q3 q4        ABB RAPID orient: q1 = w, q2 = x, q3 = y, q4 = z
 fanuc_wpr  x y z w p r              Fanuc: W about x, P about y, R about z, fixed axes
                                     (R = Rz(R) Ry(P) Rx(W)) [deg]
 ========== ======================== ===================================================================
+
+Columns are read by name wherever they stand, so ``quat_xyzw`` and ``quat_wxyz`` read the same numbers from the
+same header; the declared order is what :func:`columns_from_tool_poses` writes and what the frame check takes as
+intended: the quaternion values pasted in the *other* order (x y z w under w-first names, or w x y z under
+x-first names) are tried as alternative readings either way (:func:`alternative_readings`).
 
 ``frame: T_tool_base`` inverts every pose after the conversion. Everything inside fgcal is T_base_tool in
 metres (T_a_b maps b-points into a).
@@ -42,6 +49,7 @@ from fgcal.kinematics.lie import exp_so3, inv_se3, matrix_from_quat_wxyz
 #: format -> its orientation columns (after x, y, z)
 FORMATS: dict[str, tuple[str, ...]] = {
     "quat_wxyz": ("qw", "qx", "qy", "qz"),
+    "quat_xyzw": ("qx", "qy", "qz", "qw"),
     "ur_rotvec": ("rx", "ry", "rz"),
     "kuka_abc": ("a", "b", "c"),
     "abb_quat": ("q1", "q2", "q3", "q4"),
@@ -152,14 +160,15 @@ def rotations(fmt: str, values: np.ndarray, rows: np.ndarray | None = None, wher
     """(m, 3, 3) rotations from the orientation columns (m, k) of ``fmt`` (Euler angles in ``angle_unit``);
     bad quaternions raise DatasetError naming the line (``rows``: line numbers)."""
     v = np.asarray(values, float)
+    if fmt == "quat_xyzw":                        # scalar last -> first, then as quat_wxyz
+        fmt, v = "quat_wxyz", v[:, [3, 0, 1, 2]]
     if fmt in ("quat_wxyz", "abb_quat"):
         norm = np.linalg.norm(v, axis=1)
         bad = np.flatnonzero(np.abs(norm - 1) > 1e-3)
         if len(bad):
             line = rows[bad[0]] if rows is not None else bad[0]
             cols = ", ".join(FORMATS[fmt])
-            raise DatasetError(f"{where} line {line}: quaternion ({cols}) has norm {norm[bad[0]]:.6g}, expected 1 "
-                               "(w, x, y, z order)")
+            raise DatasetError(f"{where} line {line}: quaternion ({cols}) has norm {norm[bad[0]]:.6g}, expected 1")
         return np.stack([matrix_from_quat_wxyz(q) for q in v])
     if fmt == "ur_rotvec":
         return exp_so3(v)
@@ -192,13 +201,38 @@ class AlternativeReading:
     T_base_tool: np.ndarray
 
 
+#: quaternion-order mistakes: (the values as pasted, the order the names say, the fix)
+_QUAT_MISTAKES = (("x y z w", "w x y z", "the values are in x y z w order (as ROS prints them): rename those columns "
+                   "qx, qy, qz, qw, in the order they stand"),
+                  ("w x y z", "x y z w", "the values are in w x y z order: rename those columns qw, qx, qy, qz, in "
+                   "the order they stand"))
+
+
+def _quaternion_mistakes(f: ToolPoseFormat, v: np.ndarray) -> list[AlternativeReading]:
+    """quat_wxyz / quat_xyzw: the four values pasted in one order under column names in the other, both ways.
+    Column k of the declared order holds component ``pasted[k]``: e.g. ROS's x y z w under qw qx qy qz."""
+    declared = FORMATS[f.format]                                        # the names in v[:, 3:], in order
+    out = []
+    for pasted, named, fix in _QUAT_MISTAKES:
+        names = [f"q{c}" for c in named.split()]                        # the names in the order they stand
+        holds = dict(zip(pasted.split(), names, strict=True))          # component -> the column it was pasted in
+        w = v.copy()
+        w[:, 3:] = v[:, [3 + declared.index(holds[n[1]]) for n in declared]]
+        out.append(AlternativeReading(f"the quaternion values pasted {pasted} under the names {' '.join(names)}",
+                                      fix, _poses(f, w)))
+    return out
+
+
 def alternative_readings(f: ToolPoseFormat, values: np.ndarray) -> list[AlternativeReading]:
     """The same (m, 3 + k) columns read under the orientation mistakes users make with ``f.format``:
-    quaternions written x y z w under w-first column names; KUKA A B C given as Fanuc W P R and the reverse."""
+    quaternion values pasted x y z w under w-first column names and w x y z under x-first ones (quat_wxyz,
+    quat_xyzw); ABB q1..q4 written x y z w; KUKA A B C given as Fanuc W P R and the reverse."""
     v = np.asarray(values, float)
     cols = " ".join(FORMATS[f.format])
     with np.errstate(all="ignore"):
-        if f.format in ("quat_wxyz", "abb_quat"):
+        if f.format in ("quat_wxyz", "quat_xyzw"):
+            return _quaternion_mistakes(f, v)
+        if f.format == "abb_quat":
             xyzw = v.copy()
             xyzw[:, 3:] = v[:, [6, 3, 4, 5]]          # the values were x y z w under the w-first names
             return [AlternativeReading(f"the quaternion columns ({cols}) read as x y z w",
@@ -229,8 +263,9 @@ def columns_from_tool_poses(f: ToolPoseFormat, T_base_tool: np.ndarray) -> np.nd
     T = np.asarray(T_base_tool, float)
     T = inv_se3(T) if f.frame == "T_tool_base" else T
     R, p = T[:, :3, :3], T[:, :3, 3] / UNITS[f.units]
-    if f.format in ("quat_wxyz", "abb_quat"):
+    if f.format in ("quat_wxyz", "abb_quat", "quat_xyzw"):
         o = np.stack([quat_wxyz_from_matrix(r) for r in R])
+        o = o[:, [1, 2, 3, 0]] if f.format == "quat_xyzw" else o
     elif f.format == "ur_rotvec":
         o = log_so3(R)
     else:
