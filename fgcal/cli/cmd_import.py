@@ -28,6 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     g = p.add_argument_group("rosbag", "fgcal import rosbag BAG --out DS --setup S --target T (--robot R | "
                                        "--base-frame B --tool-frame F) [...]")
+    g.argument_default = argparse.SUPPRESS     # not set unless given (the help names each default)
     g.add_argument("--setup", choices=("eye-in-hand", "eye-to-hand"), help="camera on the tool or fixed in the cell")
     g.add_argument("--target", help="the target: fgcal target's target.yaml, a dataset.yaml, or a target mapping")
     g.add_argument("--robot", help="robot file: joints from joint_states, matched to its joints by name")
@@ -64,6 +65,8 @@ def _names(text: str | None) -> tuple[str, ...] | None:
 def _import_rosbag(args: argparse.Namespace):  # noqa: ANN202
     from dataclasses import replace
 
+    args = argparse.Namespace(**{**{o: None for o in ROSBAG_OPTIONS}, **vars(args)})
+
     from fgcal.errors import InputError
     from fgcal.io.camera_file import load_camera_file
     from fgcal.io.importers.rosbag import RosbagImportOptions, StillSettings, import_rosbag
@@ -99,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
                   f"({r.stops_without_images} stops without an image, {r.images_while_moving} of {r.images_total} "
                   f"images taken while moving; largest skew {r.max_skew_s * 1e3:.1f} ms)")
         return 0
-    given = [f"--{o.replace('_', '-')}" for o in ROSBAG_OPTIONS if getattr(args, o) is not None]
+    given = [f"--{o.replace('_', '-')}" for o in ROSBAG_OPTIONS if getattr(args, o, None) is not None]
     if given:
         raise InputError(f"{', '.join(given)}: only for fgcal import rosbag, not {args.kind}")
     if args.kind == "ical-charuco":

@@ -65,6 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                           "configs, constant for corner-level ones")
     p.add_argument("--pixel-sigma", type=float, help="constant corner noise [px] (default: the cell's noise)")
     prog = p.add_argument_group("robot programs (docs/real-robot.md)")
+    prog.argument_default = argparse.SUPPRESS    # not set unless given (the help names each default)
     prog.add_argument("--program", action="append", choices=("urscript", "ros-trajectory", "csv"),
                       help="also write a program that visits the poses and stands still at each: OUT/program.script "
                            "(URScript movej list), OUT/trajectory.yaml (trajectory_msgs/JointTrajectory), "
@@ -105,18 +106,17 @@ def _program_options(args: argparse.Namespace):  # noqa: ANN202
     from fgcal.errors import InputError
     from fgcal.plan.program import ProgramOptions
 
-    given = {k: v for k, v in (("dwell", args.dwell), ("joint_speed_deg_s", args.joint_speed_deg_s),
-                               ("ros_joint_names", args.ros_joint_names)) if v is not None}
-    if given and not args.program:
+    given = {k: getattr(args, k) for k in ("dwell", "joint_speed_deg_s", "ros_joint_names") if hasattr(args, k)}
+    if given and not getattr(args, "program", None):
         raise InputError(f"--{next(iter(given)).replace('_', '-')} applies to the programs: add --program")
     kw: dict = {}
-    if args.dwell is not None:
-        kw["dwell_s"] = args.dwell
-        kw["settle_s"] = min(ProgramOptions.settle_s, args.dwell / 4)
-    if args.joint_speed_deg_s is not None:
-        kw.update(speed_fraction=None, joint_speed_rad_s=math.radians(args.joint_speed_deg_s))
-    if args.ros_joint_names is not None:
-        kw["ros_joint_names"] = tuple(n.strip() for n in args.ros_joint_names.split(",") if n.strip())
+    if "dwell" in given:
+        kw["dwell_s"] = given["dwell"]
+        kw["settle_s"] = min(ProgramOptions.settle_s, given["dwell"] / 4)
+    if "joint_speed_deg_s" in given:
+        kw.update(speed_fraction=None, joint_speed_rad_s=math.radians(given["joint_speed_deg_s"]))
+    if "ros_joint_names" in given:
+        kw["ros_joint_names"] = tuple(n.strip() for n in given["ros_joint_names"].split(",") if n.strip())
     return ProgramOptions(**kw)
 
 
@@ -134,16 +134,17 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.report.plan_figure import plot_plan
 
     out = Path(args.out)
+    programs = getattr(args, "program", None) or []
     options = _program_options(args)
     files = [out / "poses.csv", out / "plan.yaml", out / "plan.png"] + [out / PROGRAM_FILES[k]
-                                                                          for k in args.program or ()]
+                                                                          for k in programs]
     if any(f.exists() for f in files) and not args.force:
         raise InputError(f"{out} already holds a plan; pass --force to replace it")
     cell, hints = load_cell(args.cell)
-    if args.program:
+    if programs:
         from fgcal.plan.program import check_programs
 
-        check_programs(args.program, cell.robot, options)
+        check_programs(programs, cell.robot, options)
     if args.corner_noise is not None or args.pixel_sigma is not None:
         from dataclasses import replace
 
@@ -188,10 +189,10 @@ def run(args: argparse.Namespace) -> int:
     plan.write_csv(files[0])
     atomic_write_text(files[1], dump_yaml({"format": "fgcal-plan/1", **plan.summary()}))
     plot_plan(plan, files[2])
-    if args.program:
+    if programs:
         from fgcal.plan.program import write_programs
 
-        write_programs(args.program, out, plan.Q, cell.robot, options, source=str(files[0]))
+        write_programs(programs, out, plan.Q, cell.robot, options, source=str(files[0]))
     if plan.unobservable:
         print(f"fgcal plan: not observable in this cell with model {plan.model!r} (no candidate pose determines "
               f"them): {'; '.join(plan.unobservable[:4])}", file=__import__("sys").stderr)
