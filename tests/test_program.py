@@ -79,11 +79,12 @@ def test_ros_trajectory_matches_the_poses(planned):
     t = np.array([p["time_from_start"]["sec"] + p["time_from_start"]["nanosec"] * 1e-9 for p in pts])
     assert t[0] == 10.0 and np.all(np.diff(t) > 0)
     np.testing.assert_allclose(t[1::2] - t[0::2], 3.0)
-    # every move keeps the cubic's peak speed (1.5 dq / T) within 20 deg/s (the UR5 file has no rated velocities)
-    # and its peak acceleration (6 dq / T^2) within the default 0.7 rad/s^2
+    # every move keeps the cubic's peak speed (1.5 dq / T) within 25 % of the UR5's rated 180 deg/s and its peak
+    # acceleration (6 dq / T^2) within the default 0.7 rad/s^2
+    v = 0.25 * np.array([j.velocity for j in UR5.joints])
     dq, T = np.abs(np.diff(P[0::2], axis=0)), (t[2::2] - t[1:-1:2])[:, None]
-    assert np.all(1.5 * dq / T <= 0.35 + 1e-9) and np.all(6 * dq / T**2 <= 0.7 + 1e-9)
-    assert np.any(np.isclose(1.5 * dq / T, 0.35) | np.isclose(6 * dq / T**2, 0.7))   # and no slower than needed
+    assert np.all(1.5 * dq / T <= v + 1e-9) and np.all(6 * dq / T**2 <= 0.7 + 1e-9)
+    assert np.any(np.isclose(1.5 * dq / T, v) | np.isclose(6 * dq / T**2, 0.7))   # and no slower than needed
     # the fields are those of the real message: rosbags builds and serializes a JointTrajectory from them
     from rosbags.typesys import Stores, get_typestore
 
@@ -127,8 +128,11 @@ def test_rated_velocities_are_used_when_the_robot_file_has_them():
     robot = SimpleNamespace(joints=joints, n_joints=3, name="r")
     speeds, source = joint_speeds(robot, ProgramOptions(speed_fraction=0.5))
     assert speeds.tolist() == [1.0, 1.0, 1.5] and source == "0.5 x the rated joint velocities"
-    speeds, source = joint_speeds(UR5, ProgramOptions())
+    unrated = SimpleNamespace(joints=[SimpleNamespace(name="j", velocity=None, limits=(-3, 3))] * 3, n_joints=3)
+    speeds, source = joint_speeds(unrated, ProgramOptions())
     assert np.all(speeds == 0.35) and "gives no rated joint velocities" in source
+    speeds, source = joint_speeds(UR5, ProgramOptions(speed_fraction=None))
+    assert np.all(speeds == 0.35) and source == "0.35 rad/s per joint"
     s = schedule(np.zeros((2, 3)) + [[0, 0, 0], [1.0, 0, 1.5]], robot, ProgramOptions(speed_fraction=0.5,
                                                                                        joint_acceleration_rad_s2=100))
     assert s.arrive_s[1] - s.leave_s[0] == pytest.approx(1.5)            # 1.5 * 1 rad / 1 rad/s, both joints

@@ -41,6 +41,7 @@ def test_fk_matches_the_ros_industrial_description():
 def test_datasheet_numbers():
     robot = fgcal.load_robot(KR6)
     np.testing.assert_allclose(np.degrees([j.limits for j in robot.joints]), DATASHEET_RANGES_DEG, atol=1e-9)
+    np.testing.assert_allclose(np.degrees([j.velocity for j in robot.joints]), [360, 300, 360, 381, 388, 615])
     # the wrist point (A4 / A5 / A6 axes' intersection) is 80 mm behind the flange, along tool0's z
     def wrist(q):
         T = robot.fk(np.asarray(q, float))

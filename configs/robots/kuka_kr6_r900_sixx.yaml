@@ -10,7 +10,8 @@
 # Dimensions [m]: base to the A2 axis height 0.400; A1 axis to A2 axis 0.025; A2 to A3 0.455; A3 to the A4
 # line 0.035; A3 to the wrist centre along A4 0.420; wrist centre to the flange 0.080 (maximum reach of the
 # wrist point 0.025 + 0.455 + sqrt(0.420^2 + 0.035^2) = 0.9015 m, the datasheet's 901.5 mm).
-# Rated axis speeds (deg/s): A1 360, A2 300, A3 360, A4 381, A5 388, A6 615.
+# velocity [rad/s] (rated maxima, written into URDF <limit>): the specification's axis speeds A1 360, A2 300,
+# A3 360, A4 381, A5 388, A6 615 deg/s. No effort key: the specification gives no rated axis torques.
 # The test suite (tests/test_robot_kuka.py) checks this table against the joint origins and axes of the
 # ROS-Industrial description, written out independently, and against the datasheet's reach.
 format: fgcal-robot/1
@@ -24,9 +25,9 @@ source: >-
 base: {xyz: [0.0, 0.0, 0.0], quat_wxyz: [0.0, 1.0, 0.0, 0.0]}
 tool: {xyz: [0.0, 0.0, 0.0], quat_wxyz: [0.0, 1.0, 0.0, 0.0]}
 dh:
-  - {name: joint_a1, d: -0.400, theta: 0.0,                 a: 0.025, alpha: 1.5707963267948966,  limits: [-2.9670597283903604, 2.9670597283903604]}
-  - {name: joint_a2, d: 0.0,    theta: 0.0,                 a: 0.455, alpha: 0.0,                 limits: [-3.3161255787892263, 0.7853981633974483]}
-  - {name: joint_a3, d: 0.0,    theta: -1.5707963267948966, a: 0.035, alpha: 1.5707963267948966,  limits: [-2.0943951023931953, 2.722713633111154]}
-  - {name: joint_a4, d: -0.420, theta: 0.0,                 a: 0.0,   alpha: -1.5707963267948966, limits: [-3.2288591161895095, 3.2288591161895095]}
-  - {name: joint_a5, d: 0.0,    theta: 0.0,                 a: 0.0,   alpha: 1.5707963267948966,  limits: [-2.0943951023931953, 2.0943951023931953]}
-  - {name: joint_a6, d: -0.080, theta: 3.141592653589793,   a: 0.0,   alpha: 0.0,                 limits: [-6.108652381980153, 6.108652381980153]}
+  - {name: joint_a1, d: -0.400, theta: 0.0,                 a: 0.025, alpha: 1.5707963267948966,  limits: [-2.9670597283903604, 2.9670597283903604], velocity: 6.283185307179586}
+  - {name: joint_a2, d: 0.0,    theta: 0.0,                 a: 0.455, alpha: 0.0,                 limits: [-3.3161255787892263, 0.7853981633974483], velocity: 5.235987755982989}
+  - {name: joint_a3, d: 0.0,    theta: -1.5707963267948966, a: 0.035, alpha: 1.5707963267948966,  limits: [-2.0943951023931953, 2.722713633111154], velocity: 6.283185307179586}
+  - {name: joint_a4, d: -0.420, theta: 0.0,                 a: 0.0,   alpha: -1.5707963267948966, limits: [-3.2288591161895095, 3.2288591161895095], velocity: 6.649704450098396}
+  - {name: joint_a5, d: 0.0,    theta: 0.0,                 a: 0.0,   alpha: 1.5707963267948966,  limits: [-2.0943951023931953, 2.0943951023931953], velocity: 6.771877497737998}
+  - {name: joint_a6, d: -0.080, theta: 3.141592653589793,   a: 0.0,   alpha: 0.0,                 limits: [-6.108652381980153, 6.108652381980153], velocity: 10.733774899765127}
