@@ -37,10 +37,12 @@ from fgcal.io.atomic import writing_folder
 from fgcal.report.compare import Table
 from fgcal.solvers.hand_eye_frames import consistency
 from fgcal.solvers.hand_eye_only import (
+    GraphSettings,
     HandEyeProblem,
     check_hand_eye_options,
     hand_eye_intrinsics_sigmas,
     hand_eye_problem,
+    intrinsics_cv,
     refine_reprojection,
     reprojection,
     solve_hand_eye_problem,
@@ -223,6 +225,12 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
              _fgcal_row(p, T_ct, used, "fgcal graph, intrinsics refined", "fgcal (intrinsics refined)", refined,
                         t3 - t2)]
     refines = hand_eye_intrinsics_sigmas(p, opts.get("estimate_intrinsics"), None) is not None
+    choice = None
+    if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # the default decides by CV
+        choice, _ = intrinsics_cv(p, GraphSettings(handeye_method=str(opts.get("handeye_method", "shah"))),
+                                  graph.options.get("tool_sigma_m"), graph.options.get("tool_sigma_rad"),
+                                  graph.converged)
+        refines = choice.chosen == "refined intrinsics"
     default, default_row = (refined, "fgcal graph, intrinsics refined") if refines else (graph, "fgcal graph")
     notes = list(dict.fromkeys(staged.metrics.get("warnings", []) + default.metrics.get("warnings", [])))
     notes.append(_tool_prior_note(default))
@@ -245,9 +253,13 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
             notes.append("the outlier stages of `fgcal solve` (its default) left nothing out"
                          + (f" ({out['images_kept_after_cv']} image rejection(s) undone by cross-validation)"
                             if out.get("images_kept_after_cv") else "") + f": it returns the '{default_row}' row")
+    why_refined = ("cross-validation on the calibration images chose to refine the declared camera ("
+                   + choice.line() + ")" if choice is not None else
+                   "it refines the intrinsics: fgcal calibrated them or estimate_intrinsics was asked")
+    why_kept = ("cross-validation kept the declared camera (" + choice.line() + ")" if choice is not None else
+                "the dataset's intrinsics are kept")
     notes.append(f"`fgcal solve` with these options gives the '{solve_row}' row (" +
-                 ("it refines the intrinsics: fgcal calibrated them or estimate_intrinsics was asked" if refines else
-                  "the dataset's intrinsics are kept") + f"); results/graph/ holds the '{default_row}' row"
+                 (why_refined if refines else why_kept) + f"); results/graph/ holds the '{default_row}' row"
                  + (", results/graph_outlier_stages/ the outlier-stage one" if solve_row != default_row else ""))
     for name, why in p.skipped:
         notes.append(f"skipped {name}: {why}")
