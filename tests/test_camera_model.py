@@ -53,15 +53,28 @@ def test_extra_distortion_terms_are_errors_naming_them(n):
     dist = [0.1, -0.05, 0.0, 0.0, 0.01] + [0.0] * (n - 5)
     assert np.allclose(Camera.from_dict({**BASE, "dist": dist}, "camera", DatasetError).dist, dist[:5])
     dist[5] = 0.3
-    with pytest.raises(DatasetError, match=rf"camera\.dist: {n} coefficients with k4 = 0\.3"):
+    with pytest.raises(DatasetError, match=rf"camera\.dist: {n} coefficients with k4 = 0\.3.*model: rational"):
         Camera.from_dict({**BASE, "dist": dist}, "camera", DatasetError)
     with pytest.raises(DatasetError, match="expected 4 or 5 numbers"):
         Camera.from_dict({**BASE, "dist": [0.1] * 6}, "camera", DatasetError)
+    if n > 8:     # the rational model has k4..k6, not the thin-prism / tilted terms
+        assert Camera.from_dict({**BASE, "dist": dist, "model": "rational"}, "camera", DatasetError).dist[5] == 0.3
+        dist[9] = 1e-3
+        with pytest.raises(DatasetError, match=r"s2 = 0\.001: the rational model has .*THIN_PRISM"):
+            Camera.from_dict({**BASE, "dist": dist, "model": "rational"}, "camera", DatasetError)
 
 
-def test_fisheye_and_unknown_keys_are_errors():
-    with pytest.raises(DatasetError, match=r"camera\.model: 'fisheye'"):
-        Camera.from_dict({**BASE, "model": "fisheye"}, "camera", DatasetError)
+def test_lens_models_and_unknown_keys():
+    cam = Camera.from_dict({**BASE, "model": "fisheye", "dist": [0.1, 0.01, 0, 0]}, "camera", DatasetError)
+    assert cam.model == "fisheye" and cam.to_dict()["model"] == "fisheye" and cam.dist.tolist() == [0.1, 0.01, 0, 0]
+    assert Camera.from_dict({**BASE, "model": "equidistant", "dist": [0] * 4}, "c", DatasetError).model == "fisheye"
+    assert Camera.from_dict({**BASE, "model": "rational_polynomial", "dist": [0] * 8}, "c", DatasetError).model \
+        == "rational"
+    assert "model" not in Camera.from_dict(BASE, "camera", DatasetError).to_dict()      # absent = pinhole-radtan
+    with pytest.raises(DatasetError, match=r"camera\.dist: expected 4 numbers \[k1, k2, k3, k4\] for model fisheye"):
+        Camera.from_dict({**BASE, "model": "fisheye", "dist": [0.1] * 5}, "camera", DatasetError)
+    with pytest.raises(DatasetError, match=r"camera\.model: 'omni' \(omnidirectional"):
+        Camera.from_dict({**BASE, "model": "omni"}, "camera", DatasetError)
     with pytest.raises(DatasetError, match=r"camera\.model: expected one of"):
         Camera.from_dict({**BASE, "model": "magic"}, "camera", DatasetError)
     with pytest.raises(DatasetError, match=r"unknown key 'k3'; allowed keys: cx, cy, dist"):

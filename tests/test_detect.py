@@ -87,11 +87,23 @@ def test_detect_images_skips_bad_files(image_folder):
     assert np.all(det.seconds > 0)
 
 
-def test_parallel_equals_serial(image_folder):
-    a = detect_images(image_folder, DICT, workers=1)
-    b = detect_images(image_folder, DICT, workers=2)
+def test_parallel_equals_serial(image_folder, monkeypatch):
+    """Worker processes give the serial result bit for bit (edge refinement included), bad files included."""
+    started = []
+    context = detect_mod._process_context
+    monkeypatch.setattr(detect_mod, "_process_context", lambda: started.append(1) or context())
+    paths = image_folder * 2                     # 14 images: enough for two workers
+    settings = DetectorSettings(DICT, refine="edge")
+    camera = None
+    a = detect_images(paths, DICT, workers=1, settings=settings, camera=camera)
+    assert not started
+    seen = []
+    b = detect_images(paths, DICT, workers=2, settings=settings, camera=camera,
+                      progress=lambda done, total: seen.append((done, total)))
+    assert started and seen[-1] == (14, 14)
     assert np.array_equal(a.image_index, b.image_index) and np.array_equal(a.marker_id, b.marker_id)
-    assert np.allclose(a.corners_px, b.corners_px) and a.skipped == b.skipped
+    assert np.array_equal(a.corners_px, b.corners_px) and a.skipped == b.skipped
+    assert a.fallback_reason.tolist() == b.fallback_reason.tolist()
 
 
 def test_cache_round_trip_and_hit(image_folder, tmp_path, monkeypatch):

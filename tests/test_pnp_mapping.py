@@ -11,7 +11,7 @@ from fgcal.kinematics.lie import exp_se3, exp_so3, inv_se3, log_so3, make_transf
 from fgcal.solvers.marker_map import estimate_marker_map
 from fgcal.vision.camera import Camera
 from fgcal.vision.detect import Detections
-from fgcal.vision.mapping import marker_map_error, pixel_D_point_cam, single_marker_poses
+from fgcal.vision.mapping import marker_map_error, single_marker_poses
 from fgcal.vision.pnp import pnp_marker_map, solve_pnp
 from fgcal.vision.targets import MarkerMap
 
@@ -122,7 +122,7 @@ def test_single_marker_poses_pick_the_right_solution():
 def test_pixel_jacobian_numerically():
     rng = np.random.default_rng(4)
     p = rng.normal([0, 0, 1.0], [0.3, 0.2, 0.1], (20, 3))
-    J = pixel_D_point_cam(CAM, p)
+    J = CAM.project_jacobian(p)
     for k in range(len(p)):
         Jn = approx_derivative(lambda q: CAM.project(q), p[k], method="3-point")
         assert np.allclose(J[k], Jn, rtol=1e-6, atol=1e-4)

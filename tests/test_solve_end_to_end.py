@@ -158,7 +158,7 @@ def test_marginals_fallback_gives_the_same_sigmas(cell, solved, monkeypatch):
     ({"pixel_sigma_px": 0.0}, r"pixel_sigma_px must be > 0"),
     ({"joint_sigma_rad": -1.0}, r"joint_sigma_rad must be > 0"),
     ({"loss": "tukey"}, r"loss must be one of"),
-    ({"intrinsics_prior_sigmas": (1.0,) * 8}, r"needs 9 values"),
+    ({"intrinsics_prior_sigmas": (1.0,) * 7}, r"needs 9 values"),
     ({"max_iterations": 0}, r"max_iterations must be >= 1"),
 ])
 def test_graph_options_bad_input(kwargs, message):

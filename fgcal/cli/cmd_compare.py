@@ -16,7 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", help="dataset folder (dataset.yaml, samples.csv, images/ or corners.csv)")
     p.add_argument("--out", required=True, metavar="DIR", help="report folder to write")
     p.add_argument("--force", action="store_true", help="replace an existing report folder")
-    p.add_argument("--workers", type=int, default=1, help="parallel marker-detection threads")
+    from fgcal.cli.cmd_solve import add_camera_model_argument, add_solver_arguments, add_workers_argument
+
+    add_workers_argument(p)
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the order in which calibration poses enter the learning-curve subsets")
     p.add_argument("--split-seed", type=int, default=None,
@@ -32,8 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine", "--corner-refine", dest="refine", default="auto",
                    choices=("auto", "edge", "subpix", "contour", "apriltag", "none"),
                    help="marker corner refinement; auto: the measured default of the target type (as fgcal solve)")
-    from fgcal.cli.cmd_solve import add_solver_arguments
-
+    add_camera_model_argument(p)
     add_solver_arguments(p)   # the same solve options as fgcal solve, for every method and the learning curve
     p.set_defaults(run=run)
 
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
 
         return run_hand_eye(args, ds, out, progress)
     sizes = parse_sizes(args.sizes) or PAPER_SIZES
-    run_ = CalibrationRun(ds, InputOptions(args.workers, args.refine, args.split_seed), progress)
+    run_ = CalibrationRun(ds, InputOptions(args.workers, args.refine, args.split_seed, args.camera_model), progress)
     keywords = solver_keywords(args)
     auto = keywords.get("model") == "auto"     # the model chosen once by camera CV, used by every graph solve
     options = SolveOptions.from_keywords(args.init, **{k: v for k, v in keywords.items()
@@ -122,8 +123,8 @@ def run_tracker(args: argparse.Namespace, ds, out, progress) -> int:  # noqa: AN
     from fgcal.cli.cmd_solve import solver_keywords
     from fgcal.errors import InputError
 
-    if args.init != "staged" or args.refine != "auto":
-        raise InputError("--init and --refine do not apply to a laser-tracker dataset")
+    if args.init != "staged" or args.refine != "auto" or args.camera_model is not None:
+        raise InputError("--init, --refine and --camera-model do not apply to a laser-tracker dataset")
     comp = compare_tracker(ds, split_seed=args.split_seed, learning_curve_sizes=None if args.no_learning_curve
                            else sizes, seed=args.seed, progress=progress, info={"dataset": str(ds.root)},
                            **solver_keywords(args))

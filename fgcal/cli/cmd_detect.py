@@ -11,7 +11,9 @@ HELP = ("Detect the markers of every image of a dataset (cached in DATASET/.fgca
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", help="dataset folder")
-    p.add_argument("--workers", type=int, default=1, help="parallel detector threads")
+    from fgcal.cli.cmd_solve import add_camera_model_argument, add_workers_argument
+
+    add_workers_argument(p)
     p.add_argument("--refine", "--corner-refine", dest="refine", default="auto",
                    choices=("auto", "edge", "subpix", "contour", "apriltag", "none"),
                    help="marker corner refinement; auto: the measured default of the target type (docs/vision.md; "
@@ -19,22 +21,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "counted). Saddle-corner boards use OpenCV's own refinement")
     p.add_argument("--against-truth", action="store_true", help="compare with the true corners (needs truth.yaml)")
     p.add_argument("--no-cache", action="store_true", help="detect again even if cached")
+    add_camera_model_argument(p)     # the camera the edge refinement undistorts with
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     import fgcal
     from fgcal.cli.progress import progress_for
-    from fgcal.errors import DatasetError
+    from fgcal.errors import DatasetError, InputError
     from fgcal.solvers.inputs import camera_stage, detection_stage
     from fgcal.vision.detect import count_reasons, resolve_refine
 
+    if args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
     ds = fgcal.load_dataset(args.dataset)
     refine = resolve_refine(ds.target, args.refine)
     bar = progress_for(args)
     try:
         stage = detection_stage(ds, args.workers, bar.stage("detect"), refine, cache=not args.no_cache,
-                                camera=camera_stage(ds).camera)
+                                camera=camera_stage(ds, args.camera_model).camera)
         det, stats = stage.detections, stage.stats
     finally:
         bar.close()

@@ -16,17 +16,44 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="joint factor graph or the paper's staged pipeline")
     p.add_argument("--out", required=True, help="result folder to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
-    p.add_argument("--workers", type=int, default=1, help="parallel detector threads")
+    add_workers_argument(p)
     p.add_argument("--refine", "--corner-refine", dest="refine", default="auto",
                    choices=("auto", "edge", "subpix", "contour", "apriltag", "none"),
                    help="marker corner refinement; auto: the measured default of the target type (docs/vision.md)")
     p.add_argument("--split-seed", type=int, help="re-split calibration/validation configurations with this seed")
+    add_camera_model_argument(p)
     p.add_argument("--bootstrap", type=int, metavar="N",
                    help="also solve N bootstrap resamplings of the calibration configurations (pose_ids) and report "
                         "the run-to-run spread of the parameters and of the predicted tool position next to the "
                         "covariance's (costs N solves)")
     add_solver_arguments(p)
     p.set_defaults(run=run)
+
+
+def cpu_cores() -> int:
+    """The cores this process may run on (its CPU affinity)."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:           # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def add_workers_argument(p: argparse.ArgumentParser) -> None:
+    """``--workers`` (fgcal solve, compare, detect): detection worker processes, default one per core."""
+    p.add_argument("--workers", type=int, default=cpu_cores(),
+                   help="detection worker processes (default: %(default)s, the cores of this machine; 1: detect in "
+                        "this process); results are the same for any number")
+
+
+def add_camera_model_argument(p: argparse.ArgumentParser) -> None:
+    """``--camera-model`` (fgcal solve, compare, detect): the lens model of intrinsics fgcal calibrates."""
+    p.add_argument("--camera-model", choices=("pinhole-radtan", "rational", "fisheye", "auto"), default=None,
+                   help="lens model of the intrinsics calibrated from calibration/ board images (docs/vision.md): "
+                        "pinhole-radtan (k1 k2 p1 p2 k3), rational (k1..k6, p1 p2), fisheye (equidistant k1..k4) or "
+                        "auto (the one with the lowest held-out reprojection, grouped CV over the board images); "
+                        "default: pinhole-radtan, or the camera given in dataset.yaml")
 
 
 def add_solver_arguments(p: argparse.ArgumentParser) -> None:
@@ -129,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
     bar = progress_for(args)
     try:
         res = fgcal.solve(ds, args.method, workers=args.workers, progress=bar, refine=args.refine,
-                          split_seed=args.split_seed, init=args.init, **options)
+                          split_seed=args.split_seed, init=args.init, camera_model=args.camera_model, **options)
     finally:
         bar.close()
     res.save(out, force=args.force)

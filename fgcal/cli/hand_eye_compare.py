@@ -23,6 +23,7 @@ def run_hand_eye(args: argparse.Namespace, ds: Any, out: Path, progress: Any) ->
     if getattr(args, "init", "staged") != "staged":
         raise InputError("--init nominal does not apply to a hand-eye-only dataset (the graph starts from staged)")
     comp = compare_hand_eye(ds, workers=args.workers, progress=progress, refine=getattr(args, "refine", "auto"),
+                            camera_model=getattr(args, "camera_model", None),
                             split_seed=args.split_seed, options=check_hand_eye_options(keywords))
     progress.close()
     folder = write_hand_eye_report(comp, out, force=args.force)

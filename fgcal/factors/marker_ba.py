@@ -14,8 +14,9 @@ from fgcal.kinematics.lie import skew
 
 def marker_ba_residual(T_cam_target: np.ndarray, T_target_marker: np.ndarray, corners_local: np.ndarray,
                        corners_px: np.ndarray, intrinsics: np.ndarray, sigma_px: float, loss: str = "none",
-                       loss_k: float = 3.0, jacobians: bool = False):
-    """Residuals (8k,) of k markers (T_target_marker (k, 4, 4), corners_px (k, 4, 2)) seen in one image.
+                       loss_k: float = 3.0, jacobians: bool = False, camera_model: str = "pinhole-radtan"):
+    """Residuals (8k,) of k markers (T_target_marker (k, 4, 4), corners_px (k, 4, 2)) seen in one image by a
+    ``camera_model`` camera with ``intrinsics`` (:mod:`fgcal.factors.projection`).
 
     Jacobians: ``image`` (8k, 6) w.r.t. T_cam_target and ``markers`` (k, 8k, 6) w.r.t. each marker pose.
     """
@@ -25,7 +26,8 @@ def marker_ba_residual(T_cam_target: np.ndarray, T_target_marker: np.ndarray, co
     p_t = (Rm @ c[:, :, None])[..., 0] + np.repeat(T_target_marker[:, :3, 3], 4, axis=0)
     R, t = T_cam_target[:3, :3], T_cam_target[:3, 3]
     p_c = p_t @ R.T + t
-    e, D, _ = whitened_reprojection(p_c, corners_px.reshape(-1, 2), intrinsics, sigma_px, loss, loss_k, jacobians)
+    e, D, _ = whitened_reprojection(p_c, corners_px.reshape(-1, 2), intrinsics, sigma_px, loss, loss_k, jacobians,
+                                    camera_model)
     if not jacobians:
         return e, None
     A_img = np.concatenate([-R @ skew(p_t), np.broadcast_to(R, (4 * k, 3, 3))], axis=-1)       # (4k, 3, 6)

@@ -83,8 +83,9 @@ class ChainState:
     T_cam_side: np.ndarray      # (4, 4)
     T_target_side: np.ndarray   # (4, 4)
     T_target_marker: np.ndarray  # (M, 4, 4)
-    intrinsics: np.ndarray      # (9,)
+    intrinsics: np.ndarray      # (4 + n,) [fx, fy, cx, cy, *coefficients] of camera_model
     target_scale: float = 1.0   # printed marker size / nominal (a printer's scaling)
+    camera_model: str = "pinhole-radtan"   # the lens model of ``intrinsics`` (fgcal.vision.camera)
 
 
 def _point_D_pose(R: np.ndarray, p_local: np.ndarray) -> np.ndarray:
@@ -152,12 +153,13 @@ def reprojection_residual(state: ChainState, batch: CornerBatch, setup: str | Se
     """Whitened, robustified corner residuals (2K,) of a batch; with Jacobians if asked.
 
     Jacobians (2K rows): ``twists`` (2K, 6n), ``q`` (B, 2K, n) (one block per image), ``cam_side`` (2K, 6),
-    ``target_side`` (2K, 6), ``markers`` (M, 2K, 6) (one block per marker), ``intrinsics`` (2K, 9),
+    ``target_side`` (2K, 6), ``markers`` (M, 2K, 6) (one block per marker), ``intrinsics`` (2K, 4 + n),
     ``scale`` (2K, 1) (the target-scale factor of the marker corners).
     A corner behind the camera gets a large constant residual with zero gradient.
     """
     p_cam, jac = chain_points(state, batch, setup, jacobians)
-    e, D, Di = whitened_reprojection(p_cam, batch.uv, state.intrinsics, batch.sigma, loss, loss_k, jacobians)
+    e, D, Di = whitened_reprojection(p_cam, batch.uv, state.intrinsics, batch.sigma, loss, loss_k, jacobians,
+                                     state.camera_model)
     if not jacobians:
         return e, None
     K = len(p_cam)
@@ -174,5 +176,5 @@ def reprojection_residual(state: ChainState, batch: CornerBatch, setup: str | Se
     out = {"twists": rows(jac["twists"]), "q": per_group(jac["q"], batch.config_slot, batch.n_images),
            "cam_side": rows(jac["cam_side"]), "target_side": rows(jac["target_side"]),
            "markers": per_group(jac["markers"], batch.marker_index, len(batch.marker_ids)),
-           "intrinsics": Di.reshape(2 * K, 9), "scale": rows(jac["scale"])}
+           "intrinsics": Di.reshape(2 * K, -1), "scale": rows(jac["scale"])}
     return e, out

@@ -57,20 +57,22 @@ def apply_robust(r: np.ndarray, loss: str, k: float, exact: bool = False) -> tup
 
 
 def whitened_reprojection(p_cam: np.ndarray, uv: np.ndarray, intrinsics: np.ndarray, sigma_px: np.ndarray | float,
-                          loss: str = "none", loss_k: float = 3.0, jacobians: bool = False):
-    """The shared tail of every reprojection factor: project camera-frame points (K, 3), whiten by
-    ``sigma_px`` (scalar or (K,)), apply the per-corner robust loss.
+                          loss: str = "none", loss_k: float = 3.0, jacobians: bool = False,
+                          camera_model: str = "pinhole-radtan"):
+    """The shared tail of every reprojection factor: project camera-frame points (K, 3) with a
+    ``camera_model`` camera (:mod:`fgcal.factors.projection`), whiten by ``sigma_px`` (scalar or (K,)),
+    apply the per-corner robust loss.
 
     Returns ``(e (2K,), D, D_intr)``: with ``jacobians`` the (K, 2, 3) Jacobian of e w.r.t. the point and
-    the (K, 2, 9) one w.r.t. the intrinsics (robust-reweighted), else ``(e, None, None)``. A point behind the
-    camera (z ≤ 1e-9) gets the constant residual 1e3 and zero Jacobians.
+    the (K, 2, 4 + n) one w.r.t. the intrinsics (robust-reweighted), else ``(e, None, None)``. A point behind
+    the camera (z ≤ 1e-9) gets the constant residual 1e3 and zero Jacobians.
     """
     from fgcal.factors.projection import project
 
     behind = p_cam[:, 2] <= 1e-9
     p_safe = np.where(behind[:, None], np.array([0.0, 0.0, 1.0]), p_cam)
     sig = np.broadcast_to(np.asarray(sigma_px, float), (len(p_cam),))
-    out = project(p_safe, intrinsics, jacobians=jacobians)
+    out = project(p_safe, intrinsics, jacobians=jacobians, model=camera_model)
     pred = out[0] if jacobians else out
     r = (pred - uv) / sig[:, None]
     r[behind] = 1e3

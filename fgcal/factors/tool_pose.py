@@ -66,17 +66,17 @@ def tool_pose_points(T_base_side: np.ndarray, T_base_tool: np.ndarray, T_tool_si
 def tool_pose_residual(T_base_side: np.ndarray, T_base_tool: np.ndarray, T_tool_side: np.ndarray,
                        points_target: np.ndarray, uv: np.ndarray, intrinsics: np.ndarray, sigma_px: float,
                        loss: str = "none", loss_k: float = 3.0, jacobians: bool = False,
-                       setup: Setup = EYE_TO_HAND):
-    """Whitened residuals (2K,) of K target points [m] seen at ``uv`` (K, 2) [px].
+                       setup: Setup = EYE_TO_HAND, camera_model: str = "pinhole-radtan"):
+    """Whitened residuals (2K,) of K target points [m] seen at ``uv`` (K, 2) [px] by a ``camera_model`` camera.
 
     With ``jacobians``: (2K, 6) blocks ``base_side``, ``tool`` and ``tool_side`` (right perturbations) and
-    ``intrinsics`` (2K, 9); else None.
+    ``intrinsics`` (2K, 4 + n); else None.
     """
     p_cam, dp = tool_pose_points(T_base_side, T_base_tool, T_tool_side, points_target, setup, jacobians)
-    e, D, Di = whitened_reprojection(p_cam, uv, intrinsics, sigma_px, loss, loss_k, jacobians)
+    e, D, Di = whitened_reprojection(p_cam, uv, intrinsics, sigma_px, loss, loss_k, jacobians, camera_model)
     if not jacobians:
         return e, None
     K = len(uv)
     jac = {k: (D @ v).reshape(2 * K, 6) for k, v in dp.items()}
-    jac["intrinsics"] = Di.reshape(2 * K, 9)
+    jac["intrinsics"] = Di.reshape(2 * K, -1)
     return e, jac

@@ -3,8 +3,10 @@
 OpenCV FileStorage XML (``<?xml ...><opencv_storage>``, what OpenCV's calibration sample writes by default) is
 read too, with the same keys, through ``cv2.FileStorage``.
 
-Both hold a pinhole matrix and OpenCV's distortion vector ``[k1, k2, p1, p2, k3]`` (ROS ``plumb_bob`` has the
-same order), which is fgcal's :class:`~fgcal.vision.camera.Camera`::
+Both hold a pinhole matrix and OpenCV's distortion vector of the camera's lens model
+(:mod:`fgcal.vision.camera`): ``[k1, k2, p1, p2, k3]`` (``pinhole-radtan``, ROS ``plumb_bob``), ``[k1, k2, p1, p2,
+k3, k4, k5, k6]`` (``rational``, ROS ``rational_polynomial``) or ``[k1, k2, k3, k4]`` (``fisheye``, ROS
+``equidistant``; OpenCV files mark it ``fisheye_model: 1`` as OpenCV's calibration sample does)::
 
     %YAML:1.0                          # OpenCV FileStorage (cv2.FileStorage writes this header and the tags)
     ---
@@ -31,9 +33,9 @@ same order), which is fgcal's :class:`~fgcal.vision.camera.Camera`::
     projection_matrix: {rows: 3, cols: 4, data: [fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0]}
 
 :func:`load_camera_file` reads either (also the common key variants ``cameraMatrix`` / ``K``, ``distCoeffs`` /
-``D``, a plain list for the coefficients); :func:`save_camera_file` writes either. Models fgcal does not
-have — fisheye / equidistant, rational (8), thin-prism (12) or tilted (14) coefficients that are not all
-zero beyond k3, skew — raise :class:`CameraFileError` naming the key.
+``D``, a plain list for the coefficients); :func:`save_camera_file` writes either. What fgcal does not have —
+other lens models (omnidirectional, double sphere), thin-prism (12) or tilted (14) coefficients that are not
+all zero, terms a declared model does not have, skew — raises :class:`CameraFileError` naming the key.
 """
 
 from __future__ import annotations
@@ -49,13 +51,12 @@ from fgcal import validate
 from fgcal.errors import FgcalError
 from fgcal.io.atomic import atomic_write_text
 from fgcal.io.yamlio import parse_yaml
-from fgcal.vision.camera import Camera
+from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera, distortion_coefficients, lens_model
 
 FORMATS = ("opencv", "ros")
 _MATRIX_KEYS = ("camera_matrix", "cameraMatrix", "K", "intrinsic_matrix")
 _DIST_KEYS = ("distortion_coefficients", "distortion_coefficents", "dist_coeffs", "distCoeffs", "D")
 _MODEL_KEYS = ("distortion_model", "camera_model", "model")
-_SUPPORTED_MODELS = ("plumb_bob", "radtan", "pinhole", "opencv", "brown", "brown_conrady")
 
 
 class CameraFileError(FgcalError):
@@ -150,14 +151,39 @@ def _size(data: dict, path: Path) -> tuple[int, int]:
     return out[0], out[1]
 
 
+def _declared_model(data: dict, path: Path) -> str | None:
+    """The lens model the file declares (``distortion_model`` / ``model`` / ``camera_model`` / OpenCV's
+    ``fisheye_model: 1``), or None. ``camera_model: pinhole`` (Kalibr's projection) declares none."""
+    found: dict[str, str] = {}
+    for key in _MODEL_KEYS:
+        if key not in data:
+            continue
+        name = str(data[key]).strip().lower()
+        if key == "camera_model" and name == "pinhole":
+            continue
+        found[key] = lens_model(name, f"{path}: {key}", CameraFileError).name
+    if "fisheye_model" in data:
+        flag = data["fisheye_model"]
+        if flag not in (0, 1, True, False):
+            raise CameraFileError(f"{path}: fisheye_model: expected 0 or 1 (OpenCV's calibration sample), got {flag!r}")
+        if flag:
+            found["fisheye_model"] = FISHEYE
+    if len(set(found.values())) > 1:
+        raise CameraFileError(f"{path}: the file declares different lens models: "
+                              + ", ".join(f"{k}: {v}" for k, v in found.items()))
+    return next(iter(found.values()), None)
+
+
 def load_camera_file(path: str | Path) -> Camera:
-    """Read an OpenCV FileStorage (YAML or XML) or ROS camera_info YAML file into a :class:`Camera`."""
+    """Read an OpenCV FileStorage (YAML or XML) or ROS camera_info YAML file into a :class:`Camera`.
+
+    The lens model is the declared one (ROS ``distortion_model: plumb_bob | rational_polynomial | equidistant``,
+    Kalibr's ``distortion_model: radtan | equidistant``, OpenCV's ``fisheye_model: 1``); without a declaration it
+    is OpenCV's reading of the vector: ``rational`` when any of k4 k5 k6 is non-zero, else ``pinhole-radtan``.
+    """
     path = Path(path)
     data = _parse(path)
-    for key in _MODEL_KEYS:
-        if key in data and str(data[key]).lower() not in _SUPPORTED_MODELS:
-            raise CameraFileError(f"{path}: {key}: {data[key]!r} is not supported: fgcal's camera is the pinhole "
-                                  f"model with OpenCV's k1 k2 p1 p2 k3 ({' / '.join(_SUPPORTED_MODELS[:2])})")
+    model = _declared_model(data, path)
     width, height = _size(data, path)
     kkey, kval = _find(data, _MATRIX_KEYS, path, "3x3 camera matrix [px]")
     K = _matrix(kval, kkey, path)
@@ -170,14 +196,15 @@ def load_camera_file(path: str | Path) -> Camera:
         raise CameraFileError(f"{path}: {kkey}: not a camera matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]")
     dkey, dval = _find(data, _DIST_KEYS, path, "distortion k1 k2 p1 p2 [k3]")
     dist = _matrix(dval, dkey, path).ravel()
-    if dist.size not in (4, 5, 8, 12, 14):
-        raise CameraFileError(f"{path}: {dkey}: expected 4 or 5 coefficients (k1 k2 p1 p2 [k3]), got {dist.size}")
-    if dist.size > 5 and np.any(dist[5:] != 0):
-        raise CameraFileError(f"{path}: {dkey}: {dist.size} coefficients with non-zero k4.. terms (rational / "
-                              "thin-prism / tilted model) are not supported; fgcal's camera has k1 k2 p1 p2 k3")
+    if model is None:
+        if dist.size not in (4, 5, 8, 12, 14):
+            raise CameraFileError(f"{path}: {dkey}: expected 4 or 5 coefficients (k1 k2 p1 p2 [k3]; 8 with the "
+                                  f"rational k4 k5 k6), got {dist.size}")
+        model = RATIONAL if np.any(dist[5:8] != 0) else RADTAN
+    coeffs = distortion_coefficients(dist, model, f"{path}: {dkey}", CameraFileError)
     if not (K[0, 0] > 0 and K[1, 1] > 0):
         raise CameraFileError(f"{path}: {kkey}: fx and fy must be > 0 [px], got {K[0, 0]}, {K[1, 1]}")
-    return Camera(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), dist[:5])
+    return Camera(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), coeffs, model)
 
 
 def _flow(values: np.ndarray) -> str:
@@ -185,21 +212,24 @@ def _flow(values: np.ndarray) -> str:
 
 
 def camera_file_text(camera: Camera, format: str = "opencv", camera_name: str = "camera") -> str:
-    """The text of :func:`save_camera_file`."""
+    """The text of :func:`save_camera_file`: the model's coefficients (5, 8 or 4); a fisheye's OpenCV file
+    carries ``fisheye_model: 1`` (as OpenCV's calibration sample writes it), a ROS file the model's
+    ``distortion_model`` (``plumb_bob``, ``rational_polynomial``, ``equidistant``)."""
     K = camera.K.ravel()
     d = np.asarray(camera.dist, dtype=float)
     if format == "opencv":
         def mat(name: str, rows: int, cols: int, v: np.ndarray) -> str:
             return f"{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: {_flow(v)}\n"
         return (f"%YAML:1.0\n---\nimage_width: {int(camera.width)}\nimage_height: {int(camera.height)}\n"
-                + mat("camera_matrix", 3, 3, K) + mat("distortion_coefficients", 1, 5, d))
+                + ("fisheye_model: 1\n" if camera.model == FISHEYE else "")
+                + mat("camera_matrix", 3, 3, K) + mat("distortion_coefficients", 1, len(d), d))
     if format == "ros":
         P = np.hstack([camera.K, np.zeros((3, 1))]).ravel()
         def mat(name: str, rows: int, cols: int, v: np.ndarray) -> str:  # noqa: E306
             return f"{name}:\n  rows: {rows}\n  cols: {cols}\n  data: {_flow(v)}\n"
         return (f"image_width: {int(camera.width)}\nimage_height: {int(camera.height)}\n"
                 f"camera_name: {yaml.safe_dump(camera_name).splitlines()[0]}\n" + mat("camera_matrix", 3, 3, K)
-                + "distortion_model: plumb_bob\n" + mat("distortion_coefficients", 1, 5, d)
+                + f"distortion_model: {camera.lens.ros_name}\n" + mat("distortion_coefficients", 1, len(d), d)
                 + mat("rectification_matrix", 3, 3, np.eye(3).ravel()) + mat("projection_matrix", 3, 4, P))
     raise CameraFileError(f"camera file format must be one of {FORMATS}, got {format!r}")
 

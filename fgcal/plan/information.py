@@ -128,7 +128,8 @@ def pose_information(cell: PlanCell, Q: np.ndarray, visible: np.ndarray) -> np.n
     cfg = np.repeat(mi, P)
     R_cb = T_cb[cfg, :3, :3]
     p_cam = np.einsum("nij,nj->ni", R_cb, p_base) + T_cb[cfg, :3, 3]
-    uv, uv_D_p, _ = project(p_cam, intrinsics_vector(cell.camera), jacobians=True)   # (K, 2), (K, 2, 3)
+    uv, uv_D_p, _ = project(p_cam, intrinsics_vector(cell.camera), jacobians=True,   # (K, 2), (K, 2, 3)
+                            model=cell.camera.model)
     sigma = np.repeat(cell.corner_sigmas(uv.reshape(-1, P, 2)), P)                  # (K,) [px]
     A = np.empty((len(p_base), 3, 6))
     A[:, :, :3] = -skew(p_base)

@@ -190,7 +190,7 @@ def _opencv_rows(p: HandEyeProblem, T_ct: np.ndarray, used: np.ndarray,
 
 def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int, int], None] | None = None,
                      refine: str = "auto", split_seed: int | None = None, options: dict | None = None,
-                     title: str | None = None) -> HandEyeComparison:
+                     title: str | None = None, camera_model: str | None = None) -> HandEyeComparison:
     """All hand-eye methods on one split of a hand-eye-only dataset (see module docstring).
 
     ``options``: the hand-eye solve options (:data:`fgcal.solvers.hand_eye_only.HAND_EYE_OPTIONS`; any other is an
@@ -202,7 +202,7 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
     """
     opts = check_hand_eye_options(dict(options or {}))
     p, info = hand_eye_problem(ds, workers=workers, progress=progress, refine=refine, split_seed=split_seed,
-                               pixel_sigma_px=opts.get("pixel_sigma_px"))
+                               pixel_sigma_px=opts.get("pixel_sigma_px"), camera_model=camera_model)
     info = {"dataset": str(ds.root), "n_calibration": int(p.is_calibration.sum()),
             "n_validation": int((~p.is_calibration).sum()),
             **{k: v for k, v in info.items() if isinstance(v, int | float | str)}}

@@ -8,8 +8,9 @@ How an image is made (docs/rendering.md has the details and the measured speed):
    chessboard) warped in with ``warpPerspective`` + ``INTER_NEAREST`` from a one-pixel-per-cell texture,
    which point-samples the exact cell geometry.
 3. Lens distortion is applied exactly by ``cv2.remap``: every supersampled pixel of the distorted image
-   looks up its undistorted position, from a per-camera map (Newton inversion of ``Camera.project``,
-   cached) interpolated to the supersampled grid; the result is box-filtered down to 1x (anti-aliasing).
+   looks up its undistorted position, from a per-camera map (the lens model's own Newton inversion,
+   ``Camera.normalized_from_pixels``, cached) interpolated to the supersampled grid; the result is
+   box-filtered down to 1x (anti-aliasing). Any lens model of :mod:`fgcal.vision.camera` renders this way.
 4. Optional occluding blobs, then uneven illumination (random gradient, vignetting, soft hot spots; per
    face Lambertian shading was applied in 2), Gaussian lens blur and Gaussian sensor noise.
 
@@ -134,20 +135,20 @@ def _undistort_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, tuple[float
     Returns (map_u, map_v) float32 (H, W) — invalid pixels (no preimage: Newton did not converge or the
     distortion folds over) hold -1e6 — and the valid extent (u_min, u_max, v_min, v_max) [px].
     """
-    key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, *camera.dist.tolist())
+    key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, camera.model,
+           *camera.dist.tolist())
     if key in _MAPS:
         _MAPS.move_to_end(key)
         return _MAPS[key]
     W, H = int(camera.width), int(camera.height)
     ud, vd = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    if not np.any(camera.dist):
+    if camera.is_pinhole:
         maps = (ud.astype(np.float32), vd.astype(np.float32), (0.0, W - 1.0, 0.0, H - 1.0))
     else:
-        x_target = (ud - camera.cx) / camera.fx
-        y_target = (vd - camera.cy) / camera.fy
-        x, y, det = _invert_distortion(camera.dist, x_target, y_target)
+        xy, ok = camera.normalized_from_pixels(np.stack([ud, vd], axis=-1))   # the lens model's own inverse
+        x, y = xy[..., 0], xy[..., 1]
         res = camera.project(np.stack([x, y, np.ones_like(x)], axis=-1)) - np.stack([ud, vd], axis=-1)
-        valid = (np.abs(res).max(axis=-1) < 1e-3) & (det > 0)
+        valid = ok & (np.abs(res).max(axis=-1) < 1e-3)
         map_u = np.where(valid, camera.fx * x + camera.cx, -1e6).astype(np.float32)
         map_v = np.where(valid, camera.fy * y + camera.cy, -1e6).astype(np.float32)
         if not valid.any():
@@ -159,32 +160,6 @@ def _undistort_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, tuple[float
     while len(_MAPS) > 4:
         _MAPS.popitem(last=False)
     return maps
-
-
-def _invert_distortion(dist: np.ndarray, xd: np.ndarray, yd: np.ndarray, iterations: int = 30
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Newton solve of OpenCV's distortion for normalised coordinates; returns x, y and det(Jacobian)."""
-    k1, k2, p1, p2, k3 = dist
-    x, y = xd.copy(), yd.copy()
-    det = np.ones_like(x)
-    for _ in range(iterations):
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        d_radial = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-        fx = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - xd
-        fy = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - yd
-        a = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
-        b = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
-        d = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x
-        det = a * d - b * b
-        safe = np.where(np.abs(det) > 1e-12, det, 1e-12)
-        dx = (d * fx - b * fy) / safe
-        dy = (a * fy - b * fx) / safe
-        x -= np.clip(dx, -0.5, 0.5)
-        y -= np.clip(dy, -0.5, 0.5)
-        if max(np.abs(fx).max(), np.abs(fy).max()) < 1e-13:
-            break
-    return x, y, det
 
 
 _TEXTURES: dict[tuple[str, int], np.ndarray] = {}
@@ -463,7 +438,7 @@ def _marker_status(camera: Camera, corners_cam: np.ndarray, normal_cam: np.ndarr
 
 def _in_valid_region(camera: Camera, px: np.ndarray, corners_cam: np.ndarray) -> bool:
     """False if the distortion map has no (or another) preimage at these pixels (fold-over region)."""
-    if not np.any(camera.dist):
+    if camera.is_pinhole:
         return True
     map_u, map_v, _ = _undistort_maps(camera)
     ij = np.round(px).astype(int)

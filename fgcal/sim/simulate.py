@@ -62,6 +62,7 @@ class SimConfig:
     robot_ref: Any
     samples: str = "joints"
     tool_pose_noise: tuple[float, float] = (2e-4, 2e-4)    # reported tool poses: (sigma_m, sigma_rad)
+    calibration_coverage: str = "centre"    # where calibration board poses are drawn (CALIBRATION_COVERAGES)
 
 
 def _get(d: dict, key: str, where: str, default: Any = ...) -> Any:
@@ -91,7 +92,8 @@ def _num(d: dict, key: str, where: str, default: Any = ..., positive: bool = Fal
 #: the top-level keys of a simulation config (any other is an error, :func:`fgcal.validate.allowed_keys`)
 SIM_KEYS = ("format", "name", "seed", "robot", "actual_robot", "camera", "target", "configurations", "setup",
             "T_tool_target", "T_tool_cam", "camera_placement", "target_placement", "mode", "calibration_board",
-            "calibration_images", "joint_noise_rad", "pixel_noise_px", "render", "samples", "tool_pose_noise")
+            "calibration_images", "joint_noise_rad", "pixel_noise_px", "render", "samples", "tool_pose_noise",
+            "calibration_coverage")
 #: the keys of its nested blocks
 SIM_BLOCK_KEYS = {"actual_robot": ("sigma_omega", "sigma_v_m"),
                   "configurations": ("q_center", "q_spread", "n_calibration", "n_validation", "repeats", "min_markers"),
@@ -175,6 +177,10 @@ def load_sim_config(path: str | Path, overrides: dict | None = None) -> SimConfi
         raise SimConfigError(f"{where}: mode: expected 'images' or 'corners', got {mode!r}")
     board = data.get("calibration_board")
     samples, tool_noise = _parse_samples(data, where)
+    coverage = str(data.get("calibration_coverage", "centre"))
+    if coverage not in CALIBRATION_COVERAGES:
+        raise SimConfigError(f"{where}: calibration_coverage: expected one of {CALIBRATION_COVERAGES}, got "
+                             f"{validate.show(data['calibration_coverage'])}")
     return SimConfig(path, data, str(data.get("name", path.stem)), seed, scene, q_center, q_spread,
                      int(_num(cfg, "n_calibration", cwh, integer=True)),
                      int(_num(cfg, "n_validation", cwh, integer=True)),
@@ -184,7 +190,7 @@ def load_sim_config(path: str | Path, overrides: dict | None = None) -> SimConfi
                      _num(data, "pixel_noise_px", where, 0.3, nonnegative=True),
                      dict(validate.mapping(data.get("render", {}), f"{where}: render", SimConfigError)),
                      int(_num(data, "calibration_images", where, 0, integer=True)),
-                     board, robot_ref, samples, tool_noise)
+                     board, robot_ref, samples, tool_noise, coverage)
 
 
 def _parse_samples(data: dict, where: str) -> tuple[str, tuple[float, float]]:
@@ -305,25 +311,55 @@ def _render_settings(d: dict):
     return RenderSettings(**d)
 
 
-def _charuco_poses(camera: Camera, board, rng: np.random.Generator, n: int) -> list[np.ndarray]:
-    """Varied board poses filling the view at 0.4–0.8 m, tilted up to ~40° (good intrinsics coverage)."""
+#: where the calibration board poses are drawn (``calibration_coverage``): ``centre`` within ±0.25 / ±0.15 of the
+#: optical axis (per metre of distance), ``field`` anywhere in the image, through the lens model (wide-angle lenses)
+CALIBRATION_COVERAGES = ("centre", "field")
+
+
+def _charuco_poses(camera: Camera, board, rng: np.random.Generator, n: int, coverage: str = "centre"
+                   ) -> list[np.ndarray]:
+    """Varied board poses filling the view at 0.35–0.7 m, tilted up to ~40° (good intrinsics coverage).
+
+    ``coverage="field"``: the board centre on the ray of a random pixel of the whole image (the lens model's
+    inverse), facing the camera, so that a wide-angle lens is calibrated out to its image border.
+    """
     w, h = board.size_m
     poses = []
     while len(poses) < n:
         z = rng.uniform(0.35, 0.7)
-        x = rng.uniform(-0.25, 0.25) * z
-        y = rng.uniform(-0.15, 0.15) * z
-        rot = rng.normal(0, 0.35, 3)
-        # board frame: origin at a corner, printed side towards -z (fgcal.vision.boards), i.e. towards a
-        # camera looking along +z when the rotation is small; centred on (x, y, z) and tilted by `rot`
-        T = make_transform(np.eye(3), [x, y, z]) @ exp_se3(np.r_[rot, 0, 0, 0]) @ make_transform(
-            np.eye(3), [-w / 2, -h / 2, 0])
+        if coverage == "field":
+            pixel = rng.uniform([0, 0], [camera.width - 1, camera.height - 1])
+            rot = rng.normal(0, 0.35, 3)
+            xy, ok = camera.normalized_from_pixels(pixel)
+            if not ok:
+                continue
+            ray = np.r_[xy, 1.0] / np.linalg.norm(np.r_[xy, 1.0])
+            R_face = _rotation_z_to(ray)               # the board's normal along the ray, then tilted
+            T = make_transform(R_face, z * ray) @ exp_se3(np.r_[rot, 0, 0, 0])
+        else:
+            x = rng.uniform(-0.25, 0.25) * z
+            y = rng.uniform(-0.15, 0.15) * z
+            rot = rng.normal(0, 0.35, 3)
+            # board frame: origin at a corner, printed side towards -z (fgcal.vision.boards), i.e. towards a
+            # camera looking along +z when the rotation is small; centred on (x, y, z) and tilted by `rot`
+            T = make_transform(np.eye(3), [x, y, z]) @ exp_se3(np.r_[rot, 0, 0, 0])
+        T = T @ make_transform(np.eye(3), [-w / 2, -h / 2, 0])
         corners = np.array([[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0]]) @ T[:3, :3].T + T[:3, 3]
-        if np.all(corners[:, 2] > 0.1):
+        if np.all(corners[:, 2] > (0.1 if coverage == "centre" else 0.02)):
             px = camera.project(corners)
             if np.all((px >= 5) & (px <= [camera.width - 6, camera.height - 6])):
                 poses.append(T)
     return poses
+
+
+def _rotation_z_to(direction: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking the z axis to the unit vector ``direction``."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, direction)
+    s, c = np.linalg.norm(axis), float(z @ direction)
+    if s < 1e-12:
+        return np.eye(3)
+    return exp_se3(np.r_[axis / s * np.arctan2(s, c), 0, 0, 0])[:3, :3]
 
 
 def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, workers: int = 1,
@@ -404,7 +440,8 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
                                                f"{config.path}: calibration_board", SimConfigError)
             (tmp / "calibration").mkdir()
             settings = _render_settings(config.render)
-            for k, T in enumerate(_charuco_poses(sc.camera, board, rng, config.calibration_images)):
+            for k, T in enumerate(_charuco_poses(sc.camera, board, rng, config.calibration_images,
+                                                 config.calibration_coverage)):
                 img, _ = render_board(sc.camera, board, T, int(rng.integers(2**31)), settings)
                 ok, buf = cv2.imencode(".png", img)
                 (tmp / "calibration" / f"charuco_{k:03d}.png").write_bytes(buf.tobytes())

@@ -42,7 +42,8 @@ def validation_reprojection(result: CalibrationResult, problem: VisionProblem) -
     if len(images) == 0 or result.marker_map is None:
         return {}
     cam_side, target_side = _sides(result, problem.setup)
-    intr = intrinsics_vector(result.camera if result.camera is not None else problem.camera)
+    camera = result.camera if result.camera is not None else problem.camera
+    intr = intrinsics_vector(camera)
     local = result.marker_map.feature_points_local()   # the estimated printed size, if any
     # the robot result may carry its own home pose (staged) — FK uses it
     rms, all_r = [], []
@@ -58,7 +59,7 @@ def validation_reprojection(result: CalibrationResult, problem: VisionProblem) -
         Tm = np.stack([result.marker_map.T_target_marker[m] for m in batch.marker_ids])
         st = ChainState(result.robot.twists, result.robot.T_home,
                         result.robot.effective_joints(problem.joints[[problem.config_of_image[i]]]),  # compliance
-                        cam_side, target_side, Tm, intr)
+                        cam_side, target_side, Tm, intr, camera_model=camera.model)
         r, _ = reprojection_residual(st, batch, problem.setup, "none")
         r = r.reshape(-1, 2)
         all_r.append(r)

@@ -39,7 +39,7 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_directions, gauge_factor, model_gauge_basis
-from fgcal.factors.projection import INTRINSICS_NAMES, camera_from_intrinsics, intrinsics_vector
+from fgcal.factors.projection import camera_from_intrinsics, intrinsics_names, intrinsics_vector
 from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
 from fgcal.factors.robust import LOSSES
 from fgcal.kinematics.error_model import ErrorModel, parse_model
@@ -50,6 +50,7 @@ from fgcal.solvers import noise, rounds
 from fgcal.solvers.lm import levenberg_marquardt
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult, Residuals
+from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera
 from fgcal.vision.observations import ImageCorners
 
 log = logging.getLogger(__name__)
@@ -59,6 +60,24 @@ LAMBDA_INITIAL = 1e-7
 
 #: intrinsics prior std when nothing better is known: [fx, fy, cx, cy] [px], k1, k2, p1, p2, k3
 GENERIC_INTRINSICS_SIGMAS = (20.0, 20.0, 20.0, 20.0, 0.1, 0.1, 0.01, 0.01, 0.1)
+#: the same per lens model (``Camera.intrinsics`` order): rational adds k4 k5 k6, fisheye has k1..k4
+_GENERIC_SIGMAS_BY_MODEL = {RADTAN: GENERIC_INTRINSICS_SIGMAS, RATIONAL: (*GENERIC_INTRINSICS_SIGMAS, 0.1, 0.1, 0.1),
+                            FISHEYE: (20.0, 20.0, 20.0, 20.0, 0.1, 0.1, 0.1, 0.1)}
+
+
+def generic_intrinsics_sigmas(model: str = RADTAN) -> np.ndarray:
+    """The generic intrinsics prior std of a lens model (:data:`GENERIC_INTRINSICS_SIGMAS` for pinhole-radtan)."""
+    return np.array(_GENERIC_SIGMAS_BY_MODEL[model], float)
+
+
+def intrinsics_prior_sigmas_checked(sigmas, camera: Camera) -> np.ndarray:  # noqa: ANN001
+    """User-given intrinsics prior sigmas as an array of the camera's ``4 + n`` values, or an InputError."""
+    s = np.asarray(sigmas, float).ravel()
+    names = camera.lens.intrinsics_names
+    if len(s) != len(names):
+        raise InputError(f"intrinsics_prior_sigmas: a {camera.model} camera needs {len(names)} values "
+                         f"({', '.join(names)}), got {len(s)}")
+    return s
 
 @dataclass(frozen=True)
 class GraphOptions:
@@ -73,7 +92,8 @@ class GraphOptions:
         pixel_sigma_px, joint_sigma_rad: measurement noise (None: the problem's / dataset's values).
         twist_prior_sigma: prior std of every twist component around nominal [-] for ω, [m] for v.
         marker_prior_sigma_rad, marker_prior_sigma_m: prior std of each marker pose around its nominal pose.
-        intrinsics_prior_sigmas: prior std of [fx, fy, cx, cy [px], k1, k2, p1, p2, k3]; None: 3x the
+        intrinsics_prior_sigmas: prior std of [fx, fy, cx, cy [px], *coefficients] (``Camera.intrinsics`` order:
+            k1, k2, p1, p2, k3 for pinhole-radtan; checked against the camera when the graph is built); None: 3x the
             ChArUco calibration's own std (OpenCV's std assumes white corner noise and is optimistic: the
             focal length of rendered calibrations is off by ~2.3 of its sigmas), or
             :data:`GENERIC_INTRINSICS_SIGMAS` when the intrinsics came from dataset.yaml.
@@ -127,10 +147,10 @@ class GraphOptions:
             v = getattr(self, name)
             if v is not None and not float(v) > 0:
                 raise InputError(f"GraphOptions.{name} must be > 0, got {v!r}")
-        if self.intrinsics_prior_sigmas is not None and (len(self.intrinsics_prior_sigmas) != 9
+        if self.intrinsics_prior_sigmas is not None and (len(self.intrinsics_prior_sigmas) not in (8, 9, 12)
                                                          or min(self.intrinsics_prior_sigmas) <= 0):
-            raise InputError("GraphOptions.intrinsics_prior_sigmas needs 9 values > 0 "
-                             "(fx, fy, cx, cy [px], k1, k2, p1, p2, k3)")
+            raise InputError("GraphOptions.intrinsics_prior_sigmas needs 9 values > 0 (fx, fy, cx, cy [px], k1, k2, "
+                             "p1, p2, k3; rational: 12 with k4 k5 k6, fisheye: 8 with k1..k4)")
         if self.loss not in LOSSES:
             raise InputError(f"GraphOptions.loss must be one of {LOSSES}, got {self.loss!r}")
         if int(self.configs_per_factor) < 1:
@@ -165,6 +185,7 @@ class _Layout:
     left_out: set[int] = field(default_factory=set)   # markers seen in one calibration image: not in the result
     model: ErrorModel | None = None             # an error model with one δ variable instead of the twists
     robot: object = None                        # its chart centre (the nominal robot)
+    camera_model: str = RADTAN                  # the lens model of the intrinsics (fgcal.vision.camera)
     memo: dict = field(default_factory=dict, repr=False)   # name -> (δ bytes, value): see _of_delta
 
     @property
@@ -195,7 +216,7 @@ def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.
     Xb, Xt = values.atPose3(L.base_key).matrix(), values.atPose3(L.tool_key).matrix()
     cam, tgt = L.setup.split(Xb, Xt)
     scale = float(values.atVector(L.scale_key)[0]) if L.scale_key is not None else 1.0
-    return ChainState(twists, L.T_home, Q, cam, tgt, Tm, intr, scale)
+    return ChainState(twists, L.T_home, Q, cam, tgt, Tm, intr, scale, L.camera_model)
 
 
 def _delta(values: gtsam.Values, L: _Layout) -> np.ndarray:
@@ -388,7 +409,7 @@ def _layout(problem: VisionProblem, opts: GraphOptions, images: list, left_out: 
         joints_const=problem.joints, T_home=robot.T_home, setup=setup,
         images=[i for i, _ in images], obs=[o for _, o in images], left_out=left_out,
         model=None if model_name(opts, robot) == "poe" else ErrorModel.from_name(model_name(opts, robot), robot),
-        robot=robot)
+        robot=robot, camera_model=problem.camera.model)
 
 
 def model_name(opts: GraphOptions, robot: Robot) -> str:
@@ -443,11 +464,11 @@ def _add_scene_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.Nonli
     if L.intr_key is not None:
         values.insert(L.intr_key, L.intr_const)
         if opts.intrinsics_prior_sigmas is not None:
-            sig_k = np.array(opts.intrinsics_prior_sigmas, float)
+            sig_k = intrinsics_prior_sigmas_checked(opts.intrinsics_prior_sigmas, problem.camera)
         elif problem.camera_sigma is not None:
             sig_k = np.maximum(3.0 * np.asarray(problem.camera_sigma, float), 1e-6)
         else:
-            sig_k = np.array(GENERIC_INTRINSICS_SIGMAS)
+            sig_k = generic_intrinsics_sigmas(problem.camera.model)
         graph.add(gtsam.PriorFactorVector(L.intr_key, intrinsics_vector(problem.camera),
                                           gtsam.noiseModel.Diagonal.Sigmas(sig_k)))
     jsig = opts.joint_sigma_rad or problem.joint_sigma_rad
@@ -600,7 +621,7 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     marker_map = replace(problem.marker_map, T_target_marker=markers,
                          marker_length=problem.marker_map.marker_length * scale, faces=faces)
     intr = values.atVector(L.intr_key) if L.intr_key is not None else L.intr_const
-    camera = camera_from_intrinsics(intr, problem.camera.width, problem.camera.height)
+    camera = camera_from_intrinsics(intr, problem.camera.width, problem.camera.height, problem.camera.model)
     names: list[str] = []
     vals: list[float] = []
     comps = ("wx", "wy", "wz", "vx", "vy", "vz")
@@ -619,7 +640,7 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
         names += [f"marker{m}.{c}" for c in pose_comps]
         vals += _pose_params(markers[m])
     if L.intr_key is not None:
-        names += list(INTRINSICS_NAMES)
+        names += list(intrinsics_names(problem.camera.model))
         vals += intr.tolist()
     if L.scale_key is not None:
         names.append("target_scale")

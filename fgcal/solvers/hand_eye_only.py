@@ -60,7 +60,8 @@ class HandEyeProblem:
         is_calibration: (m,) True for calibration images, False for held-out validation images.
         pixel_sigma_px: corner noise; tool_sigma_m / tool_sigma_rad: noise of the reported tool poses [m], [rad]
             (both 0: the poses held at the report; None: not declared, the graph chooses them by CV).
-        camera_sigma: (9,) std of the intrinsics when fgcal calibrated them (else None).
+        camera_sigma: (4 + n,) std of the intrinsics (``Camera.intrinsics`` order) when fgcal calibrated them
+            (else None).
         pose_id: (m,) the robot pose of each image (images at one pose stay together in every CV fold); None:
             each image its own pose.
         tool_pose_alternatives: per common column mistake (what, fix, image name -> T_base_tool [m]): the frame
@@ -111,7 +112,7 @@ def reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.nda
             continue                    # every feature of this image rejected (outlier stage): nothing to score
         pts = mm.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
         r, _ = tool_pose_residual(T_base_side, p.T_base_tool[i], T_tool_side, pts, p.corners_px[i].reshape(-1, 2),
-                                  intr, 1.0, setup=p.setup)
+                                  intr, 1.0, setup=p.setup, camera_model=camera.model)
         per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
     return Residuals.from_markers(per_image)
 
@@ -220,15 +221,15 @@ def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames:
 
 def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas) -> np.ndarray | None:
     """Prior std of the intrinsics, or None to keep them fixed (the rule of GraphOptions.estimate_intrinsics)."""
-    from fgcal.solvers.graph import GENERIC_INTRINSICS_SIGMAS
+    from fgcal.solvers.graph import generic_intrinsics_sigmas, intrinsics_prior_sigmas_checked
 
     if estimate is False or (estimate is None and p.camera_sigma is None):
         return None
     if sigmas is not None:
-        return np.asarray(sigmas, float)
+        return intrinsics_prior_sigmas_checked(sigmas, p.camera)
     if p.camera_sigma is not None:
-        return 3.0 * np.maximum(np.asarray(p.camera_sigma, float)[:9], 1e-9)
-    return np.array(GENERIC_INTRINSICS_SIGMAS)
+        return 3.0 * np.maximum(np.asarray(p.camera_sigma, float), 1e-9)
+    return generic_intrinsics_sigmas(p.camera.model)
 
 
 def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 100,
@@ -285,7 +286,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     res = CalibrationResult(
         method="graph", setup=s.name, robot=None, robot_nominal=None, converged=status == "converged",
         status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
-        camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height), parameter_names=names,
+        camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height, p.camera.model), parameter_names=names,
         parameter_values=np.array(vals), parameter_sigmas=_hand_eye_sigmas(g, result), history=history,
         residuals=residuals, skipped=staged.skipped,
         metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(used),
@@ -311,7 +312,7 @@ def _residuals_and_corrections(g: _HandEyeGraph, values: gtsam.Values, used, X_b
     for i in used:
         pts, uv = g.points[i]
         E_i = g.tool_pose(values, i)
-        r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=p.setup)
+        r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=p.setup, camera_model=p.camera.model)
         per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
         d = inv_se3(p.T_base_tool[i]) @ E_i
         moved_mm.append(1e3 * np.linalg.norm(E_i[:3, 3] - p.T_base_tool[i][:3, 3]))
@@ -394,7 +395,8 @@ class _HandEyeGraph:
         def error(this, v, H):
             intr = v.atVector(self.K) if with_k else self.intrinsics
             e, J = tool_pose_residual(v.atPose3(self.B).matrix(), self.tool_pose(v, i), v.atPose3(self.T).matrix(),
-                                      pts, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup)
+                                      pts, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup,
+                                      p.camera.model)
             if H is not None:
                 blocks = [J["base_side"], J["tool_side"]] + ([] if self.held else [J["tool"]])
                 for n, b in enumerate(blocks + ([J["intrinsics"]] if with_k else [])):
@@ -450,7 +452,7 @@ def refine_reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side:
                       intrinsics_sigmas, loss, loss_k)
     result, _, status, _ = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
     camera = p.camera if intrinsics_sigmas is None else camera_from_intrinsics(
-        result.atVector(g.K), p.camera.width, p.camera.height)
+        result.atVector(g.K), p.camera.width, p.camera.height, p.camera.model)
     return result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix(), {"status": status, "camera": camera}
 
 
@@ -473,7 +475,8 @@ def split_images(split: np.ndarray, pose_id: np.ndarray, split_seed: int | None 
 
 
 def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto", split_seed: int | None = None,
-                     pixel_sigma_px: float | None = None) -> tuple[HandEyeProblem, dict]:
+                     pixel_sigma_px: float | None = None, camera_model: str | None = None
+                     ) -> tuple[HandEyeProblem, dict]:
     """Intrinsics, detection (cached) and split of a hand-eye-only dataset: (problem, stage metrics)."""
     from fgcal.errors import DatasetError
     from fgcal.solvers.inputs import camera_stage, dataset_marker_map, detection_stage
@@ -484,7 +487,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     from fgcal.vision.detect import resolve_refine
 
     refine = resolve_refine(ds.target, refine)      # "auto": the measured default of the target type
-    cam = camera_stage(ds)
+    cam = camera_stage(ds, camera_model)
     det = detection_stage(ds, workers, None if progress is None else (lambda d, t: progress("detect", d, t)),
                           refine, camera=cam.camera)
     mm = dataset_marker_map(ds)
@@ -657,7 +660,8 @@ def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
 
 
 def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progress=None, refine: str = "auto",
-                           split_seed: int | None = None, **options) -> CalibrationResult:
+                           split_seed: int | None = None, camera_model: str | None = None,
+                           **options) -> CalibrationResult:
     """Hand-eye only (robot-reported tool poses, no joints), either setup, scored on held-out images.
 
     Args:
@@ -676,7 +680,7 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
     opts = check_hand_eye_options(options)
     t0 = time.perf_counter()
     p, info = hand_eye_problem(ds, workers=workers, progress=progress, refine=refine, split_seed=split_seed,
-                               pixel_sigma_px=opts.get("pixel_sigma_px"))
+                               pixel_sigma_px=opts.get("pixel_sigma_px"), camera_model=camera_model)
     result = solve_hand_eye_problem(p, method, opts)
     result.metrics.update(info)
     result.metrics["n_images_skipped"] = len(result.skipped)

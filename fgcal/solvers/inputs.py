@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from fgcal.errors import DatasetError, SolveError
+from fgcal.errors import DatasetError, InputError, SolveError
 from fgcal.io.corners_file import read_corners_csv
 from fgcal.io.dataset import Dataset, calibration_rows
 from fgcal.solvers.problem import VisionProblem
-from fgcal.vision.camera import Camera
+from fgcal.vision.camera import CAMERA_MODELS, RADTAN, Camera
 from fgcal.vision.observations import ImageCorners
 from fgcal.vision.target_map import as_marker_map
 from fgcal.vision.targets import MarkerMap
@@ -41,7 +41,8 @@ class CameraStage:
     Attributes:
         camera: the intrinsics; source: ``"dataset.yaml"`` or the calibration board's kind.
         rms_px: calibration RMS [px] (NaN when given); n_images_used: calibration images used;
-        sigma: (9,) 1-sigma of [fx, fy, cx, cy [px], k1, k2, p1, p2, k3] of the calibration (None when given).
+        sigma: (4 + n,) 1-sigma of the intrinsics [fx, fy, cx, cy [px], *coefficients] (``Camera.intrinsics``
+            order) of the calibration (None when given).
     """
 
     camera: Camera
@@ -49,27 +50,67 @@ class CameraStage:
     rms_px: float = float("nan")
     n_images_used: int = 0
     sigma: np.ndarray | None = None
+    model_selection: dict | None = None
+    model_warning: str = ""
 
     def metrics(self) -> dict:
         """Plain numbers for ``CalibrationResult.metrics``."""
-        if self.sigma is None:
-            return {"intrinsics": self.source}
-        return {"intrinsics": self.source, "intrinsics_rms_px": float(self.rms_px),
-                "intrinsics_images_used": int(self.n_images_used)}
+        out: dict[str, Any] = {"intrinsics": self.source, "camera_model": self.camera.model}
+        if self.sigma is not None:
+            out.update(intrinsics_rms_px=float(self.rms_px), intrinsics_images_used=int(self.n_images_used))
+        if self.model_selection is not None:
+            out["camera_model_selection"] = self.model_selection
+        if self.model_warning:
+            out["camera_model_warning"] = self.model_warning
+        return out
 
 
-def camera_stage(ds: Dataset) -> CameraStage:
+#: values of the ``camera_model`` input option: a lens model, ``auto`` (chosen by CV), None (the dataset's /
+#: pinhole-radtan)
+CAMERA_MODEL_CHOICES = (*CAMERA_MODELS, "auto")
+
+
+def camera_stage(ds: Dataset, camera_model: str | None = None) -> CameraStage:
     """The dataset's camera, or intrinsics calibrated from its calibration/ ChArUco or chessboard images
-    (paper stage 1)."""
+    (paper stage 1) with the lens model ``camera_model`` (:data:`CAMERA_MODEL_CHOICES`; None: pinhole-radtan;
+    ``"auto"``: :func:`fgcal.solvers.lens_model_selection.select_lens_model`). A camera given in dataset.yaml
+    keeps its own model: another ``camera_model`` is an InputError.
+
+    Calibrated intrinsics are checked against the other lens models by the same cross-validation (when the
+    images allow it, :func:`fgcal.solvers.lens_model_selection.can_select`; the table is in the metrics): when
+    the default pinhole-radtan misfits the images (:meth:`~fgcal.solvers.lens_model_selection.LensSelection.misfit`,
+    e.g. a fisheye lens) the stage refuses with a SolveError naming the better model; a model the user chose
+    is kept, with the misfit in ``model_warning``.
+    """
+    if camera_model is not None and camera_model not in CAMERA_MODEL_CHOICES:
+        raise InputError(f"camera model must be one of {CAMERA_MODEL_CHOICES}, got {camera_model!r}")
     if ds.camera is not None:
+        if camera_model not in (None, ds.camera.model):
+            raise InputError(f"{ds.root / 'dataset.yaml'}: the camera is given ({ds.camera.model}); --camera-model "
+                             f"{camera_model} applies when fgcal calibrates the intrinsics from calibration/ images "
+                             "(set camera.model in dataset.yaml to change a given camera's model)")
         return CameraStage(ds.camera, "dataset.yaml")
-    from fgcal.vision.intrinsics import calibrate_board
+    from fgcal.solvers.lens_model_selection import can_select, select_lens_model
+    from fgcal.vision.intrinsics import calibrate_observed, observe_board
 
     b = ds.calibration_board
-    res = calibrate_board([str(p) for p in ds.calibration_images], b)
-    log.info("intrinsics from %d %s images: RMS %.3f px", res.n_images_used, b.kind, res.rms_px)
+    obs = observe_board([str(p) for p in ds.calibration_images], b)
+    model, sel, warning = camera_model or RADTAN, None, ""
+    if camera_model == "auto" or can_select(len(obs.used)):
+        sel = select_lens_model(obs)
+        log.info("camera model cross-validation: %s", sel.reason)
+    if camera_model == "auto":
+        model = sel.chosen
+    elif sel is not None and (why := sel.misfit(model)):
+        if camera_model is None:
+            raise SolveError(f"{ds.root / 'calibration'}: intrinsics: {why}; calibrate with --camera-model "
+                             f"{sel.best} (or auto), or force --camera-model {model}")
+        warning = why
+        log.warning("intrinsics: %s (kept: --camera-model %s)", why, model)
+    res = calibrate_observed(obs, model)
+    log.info("%s intrinsics from %d %s images: RMS %.3f px", model, res.n_images_used, b.kind, res.rms_px)
     return CameraStage(res.camera, b.kind, float(res.rms_px), int(res.n_images_used),
-                       np.asarray(res.std_intrinsics, float)[:9])
+                       np.asarray(res.std_intrinsics, float), None if sel is None else sel.to_dict(), warning)
 
 
 def _corners_csv(ds: Dataset) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -243,9 +284,11 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
 
 
 def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int], None] | None = None,
-            refine: str = "auto", split_seed: int | None = None) -> tuple[VisionProblem, dict]:
+            refine: str = "auto", split_seed: int | None = None, camera_model: str | None = None
+            ) -> tuple[VisionProblem, dict]:
     """Intrinsics + detection (cached) + problem of a dataset: everything before a solve.
 
+    ``camera_model``: the lens model of calibrated intrinsics (:func:`camera_stage`).
     Returns the problem and a dict of stage metrics (intrinsics RMS, detection time, ...).
     """
     def stage(name):
@@ -254,7 +297,7 @@ def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int]
     from fgcal.vision.detect import resolve_refine
 
     refine = resolve_refine(ds.target, refine)
-    cam = camera_stage(ds)
+    cam = camera_stage(ds, camera_model)
     det = detection_stage(ds, workers, stage("detect"), refine, camera=cam.camera)
     from_images = det.stats.get("detection") != "corners.csv"
     problem = problem_from_dataset(ds, cam.camera, det.detections, split_seed,

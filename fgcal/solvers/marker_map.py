@@ -237,7 +237,7 @@ def _bundle_adjust(images, marker_ids, ref, img_idx, mk_id, corners, T_ct0, init
         def error(this, v, H, ikey=ikey, ids=ids, meas=meas, free=free, sig=sig):
             Tm = np.stack([v.atPose3(mkey[m]).matrix() if m in mkey else np.eye(4) for m in ids])
             e, J = marker_ba_residual(v.atPose3(ikey).matrix(), Tm, local, meas, intr, sig, loss_name,
-                                      f_scale_px, H is not None)
+                                      f_scale_px, H is not None, camera.model)
             if H is not None:
                 H[0] = J["image"]
                 for k, b in enumerate(free):
@@ -251,7 +251,7 @@ def _bundle_adjust(images, marker_ids, ref, img_idx, mk_id, corners, T_ct0, init
         out = {}
         for i, ikey, ids, meas in obs_rows:
             Tm = np.stack([v.atPose3(mkey[m]).matrix() if m in mkey else np.eye(4) for m in ids])
-            r, _ = marker_ba_residual(v.atPose3(ikey).matrix(), Tm, local, meas, intr, 1.0)
+            r, _ = marker_ba_residual(v.atPose3(ikey).matrix(), Tm, local, meas, intr, 1.0, camera_model=camera.model)
             out[i] = r.reshape(-1, 2)
         return out
 

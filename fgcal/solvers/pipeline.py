@@ -17,7 +17,7 @@ from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
 from fgcal.io.dataset import Dataset, calibration_rows
 from fgcal.kinematics.setup import get_setup
 from fgcal.solvers import noise
-from fgcal.solvers.inputs import prepare
+from fgcal.solvers.inputs import CAMERA_MODEL_CHOICES, prepare
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult
 
@@ -254,16 +254,22 @@ class InputOptions:
         workers: parallel detector threads; refine: corner refinement of the detector (``"auto"``: the
             measured default of the target type, :data:`fgcal.vision.detect.DEFAULT_REFINE`);
         split_seed: re-split calibration / validation configurations at random with this seed (None: the
-            ``split`` column of samples.csv).
+            ``split`` column of samples.csv);
+        camera_model: lens model of intrinsics calibrated from calibration/ images (``pinhole-radtan``,
+            ``rational``, ``fisheye``, ``auto``: chosen by held-out reprojection; None: pinhole-radtan, or the
+            dataset's camera), :func:`fgcal.solvers.inputs.camera_stage`.
     """
 
     workers: int = 1
     refine: str = "auto"
     split_seed: int | None = None
+    camera_model: str | None = None
 
     def __post_init__(self) -> None:
         if int(self.workers) < 1:
             raise InputError(f"workers must be >= 1, got {self.workers}")
+        if self.camera_model is not None and self.camera_model not in CAMERA_MODEL_CHOICES:
+            raise InputError(f"camera_model must be one of {CAMERA_MODEL_CHOICES}, got {self.camera_model!r}")
 
 
 class CalibrationRun:
@@ -287,7 +293,7 @@ class CalibrationRun:
         if self._prepared is None:
             i = self.inputs
             self._prepared = prepare(self.ds, workers=i.workers, progress=self.progress, refine=i.refine,
-                                     split_seed=i.split_seed)
+                                     split_seed=i.split_seed, camera_model=i.camera_model)
         return self._prepared
 
     @property
@@ -334,7 +340,7 @@ class CalibrationRun:
 
 def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Callable[[str, int, int], None] | None
           = None, refine: str = "auto", split_seed: int | None = None, init: str = "staged",
-          **options: Any) -> CalibrationResult:
+          camera_model: str | None = None, **options: Any) -> CalibrationResult:
     """Calibrate a dataset with the paper's staged pipeline or the joint factor graph.
 
     Joint-reading vision datasets go through one :class:`CalibrationRun`; laser-tracker datasets to
@@ -348,6 +354,7 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
         split_seed: re-split calibration / validation configurations at random with this seed (default:
             the ``split`` column of samples.csv).
         init: graph initialisation, one of :data:`INITS`.
+        camera_model: lens model of calibrated intrinsics (:class:`InputOptions`).
         **options: fields of :class:`fgcal.solvers.graph.GraphOptions` or
             :class:`fgcal.solvers.staged.StagedOptions` (see :meth:`SolveOptions.from_keywords`).
     """
@@ -358,7 +365,7 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
             raise InputError(f"init={init!r} does not apply to a hand-eye-only dataset (its graph starts from "
                              "the staged solve)")
         return solve_hand_eye(ds, method, workers=workers, progress=progress, refine=refine,
-                              split_seed=split_seed, **options)
+                              split_seed=split_seed, camera_model=camera_model, **options)
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
     auto = options.get("model") == "auto"      # error model + ridge by camera CV on the calibration configs
@@ -367,7 +374,7 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
             raise InputError("model 'auto' applies to the graph method only (the staged pipeline is free POE)")
         options = {k: v for k, v in options.items() if k != "model"}
     opts = SolveOptions.from_keywords(init, method, **options)
-    run = CalibrationRun(ds, InputOptions(workers, refine, split_seed), progress)
+    run = CalibrationRun(ds, InputOptions(workers, refine, split_seed, camera_model), progress)
     if not auto:
         return run.solve(method, opts)
     opts, selection = choose_camera_model(run.problem, opts)
@@ -390,13 +397,13 @@ def choose_camera_model(problem: VisionProblem, options: SolveOptions, **selecti
 
 def solve_hand_eye(ds: Dataset, method: str = "graph", *, workers: int = 1,
                    progress: Callable[[str, int, int], None] | None = None, refine: str = "auto",
-                   split_seed: int | None = None, **options: Any) -> CalibrationResult:
+                   split_seed: int | None = None, camera_model: str | None = None, **options: Any) -> CalibrationResult:
     """Hand-eye only (robot-reported tool poses, no joints), either setup, scored on the held-out images
     (see :func:`fgcal.solvers.hand_eye_only.solve_hand_eye_dataset`)."""
     from fgcal.solvers.hand_eye_only import solve_hand_eye_dataset
 
     return solve_hand_eye_dataset(ds, method, workers=workers, progress=progress, refine=refine,
-                                  split_seed=split_seed, **options)
+                                  split_seed=split_seed, camera_model=camera_model, **options)
 
 
 def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | None = None,

@@ -33,7 +33,8 @@ class VisionProblem:
         initial: optional initial guesses by name (``T_base_cam``, ``T_tool_target``, ...).
         truth: optional truth (``robot``, ``T_base_cam``, ``T_tool_target``, ``markers``, ``joints``).
         skipped: (image name, reason) of images dropped while building the problem.
-        camera_sigma: 1-sigma of [fx, fy, cx, cy, k1, k2, p1, p2, k3] from the ChArUco calibration (or None).
+        camera_sigma: 1-sigma of the intrinsics (``Camera.intrinsics`` order: fx, fy, cx, cy and the lens model's
+            coefficients) from the board calibration (or None).
     """
 
     setup: str
@@ -50,7 +51,7 @@ class VisionProblem:
     initial: dict[str, np.ndarray] = field(default_factory=dict)
     truth: dict = field(default_factory=dict)
     skipped: list[tuple[str, str]] = field(default_factory=list)
-    camera_sigma: np.ndarray | None = None   # (9,) 1-sigma of the intrinsics, if they were calibrated
+    camera_sigma: np.ndarray | None = None   # (4 + n,) 1-sigma of the intrinsics, if they were calibrated
     dropped: dict[str, int] = field(default_factory=dict)   # features left out while building it, by reason
 
     def __post_init__(self) -> None:

@@ -7,8 +7,9 @@ sub-pixel points on each edge, fits a line to each edge and intersects adjacent 
 
 Algorithm of :func:`refine_corners_edge`, vectorised over all markers of an image:
 
-1. Start from the given (OpenCV) corners; undistort them (``cv2.undistortPoints`` with ``P = K``) when a
-   camera is given, so that edges are straight.
+1. Start from the given (OpenCV) corners; undistort them into pinhole pixels of the same K with the camera's
+   own lens model (:meth:`fgcal.vision.camera.Camera.pinhole_from_pixels`) when a camera is given, so that edges
+   are straight.
 2. On each edge place ``profiles_per_edge`` profile centres, away from the corners, in the undistorted
    image; map them (and the edge tangent) back into the image with the camera model. Each profile runs
    perpendicular to the local edge, from inside the black border to the white quiet zone, over a
@@ -46,7 +47,7 @@ import cv2
 import numpy as np
 
 from fgcal.errors import InputError
-from fgcal.vision.camera import Camera, distort_normalized
+from fgcal.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
 
@@ -56,7 +57,6 @@ _EDGE_NAMES = ("top (TL-TR)", "right (TR-BR)", "bottom (BR-BL)", "left (BL-TL)")
 _RESPONSES = ("linear", "gamma", "auto")
 _MAX_RESPONSE_PROFILES = 2048        # profiles per image used to estimate the response (evenly subsampled)
 _RECENTRE_STEPS = 4                  # re-centrings of a profile on its crossing before its asymmetry is measured
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-10)
 
 
 def as_grey_image(image: np.ndarray) -> np.ndarray:
@@ -89,37 +89,37 @@ def as_corners(corners_px: np.ndarray) -> np.ndarray:
     return c
 
 
-def undistort_px(points_px: np.ndarray, camera: Camera | None) -> np.ndarray:
-    """(..., 2) distorted pixels -> undistorted pinhole pixels [px] (same K); identity without camera."""
+def undistort_px(points_px: np.ndarray, camera: Camera | None, guess_px: np.ndarray | None = None) -> np.ndarray:
+    """(..., 2) distorted pixels -> undistorted pinhole pixels [px] (same K) with the camera's own lens model;
+    identity without camera. ``guess_px``: undistorted start values (a close guess: a few Newton steps)."""
     p = np.asarray(points_px, float)
-    if camera is None or not np.any(camera.dist) or p.size == 0:
+    if camera is None or camera.is_pinhole or p.size == 0:
         return p.copy()
-    out = cv2.undistortPoints(p.reshape(-1, 1, 2), camera.K, camera.dist, None, None, camera.K,
-                              _UNDISTORT_CRITERIA)
-    return out.reshape(p.shape)
+    return camera.pinhole_from_pixels(p, guess_px)
 
 
 def distort_px(points_px: np.ndarray, camera: Camera | None) -> np.ndarray:
     """(..., 2) undistorted pinhole pixels -> distorted image pixels [px]; identity without camera."""
     p = np.asarray(points_px, float)
-    if camera is None or not np.any(camera.dist) or p.size == 0:
+    if camera is None or camera.is_pinhole or p.size == 0:
         return p.copy()
-    u, v = _distort_xy(p[..., 0], p[..., 1], camera)
-    return np.stack([u, v], axis=-1)
+    return camera.pixels_from_pinhole(p)
 
 
 def _distort_xy(u: np.ndarray, v: np.ndarray, camera: Camera | None) -> tuple[np.ndarray, np.ndarray]:
-    """Undistorted pinhole pixels (u, v) -> distorted pixels [px] (OpenCV's k1 k2 p1 p2 k3)."""
-    if camera is None or not np.any(camera.dist):
+    """Undistorted pinhole pixels (u, v) -> distorted pixels [px] (the camera's lens model)."""
+    if camera is None or camera.is_pinhole:
         return u, v
-    xd, yd = distort_normalized((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, camera.dist)
-    return camera.fx * xd + camera.cx, camera.fy * yd + camera.cy
+    out = camera.pixels_from_pinhole(np.stack([u, v], axis=-1))
+    return out[..., 0], out[..., 1]
 
 
-def _undistort_xy(u: np.ndarray, v: np.ndarray, camera: Camera | None) -> tuple[np.ndarray, np.ndarray]:
-    if camera is None or not np.any(camera.dist):
+def _undistort_xy(u: np.ndarray, v: np.ndarray, camera: Camera | None,
+                  guess: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    if camera is None or camera.is_pinhole:
         return u, v
-    out = undistort_px(np.stack([u, v], axis=-1), camera)
+    g = None if guess is None else np.stack(np.broadcast_arrays(*guess), axis=-1)
+    out = undistort_px(np.stack([u, v], axis=-1), camera, g)
     return out[..., 0], out[..., 1]
 
 
@@ -305,6 +305,8 @@ class _Profiles:
     ny: np.ndarray
     s: np.ndarray       # (k, 4, 1, ns) offsets along the normal (- inside, + outside)
     half: np.ndarray    # (k, 4) profile half-lengths
+    ucx: np.ndarray     # (k, 4, P) profile centres in the undistorted image (start of the edge points' inversion)
+    ucy: np.ndarray
 
 
 def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, np.ndarray], first: bool,
@@ -343,7 +345,8 @@ def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, n
                     -1.0, 1.0)
     nx, ny = nx * flip, ny * flip
     s = half[..., None, None] * s_unit                                 # (k, 4, 1, ns), - inside, + outside
-    return _Profiles(cx[..., None] + s * nx[..., None], cy[..., None] + s * ny[..., None], cx, cy, nx, ny, s, half)
+    return _Profiles(cx[..., None] + s * nx[..., None], cy[..., None] + s * ny[..., None], cx, cy, nx, ny, s, half,
+                     cxu, cyu)
 
 
 def _area_crossing(vals: np.ndarray, s: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -467,7 +470,7 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
         vals = _interpolate(_linearised(taps, max(float(img.max()), 1e-12), gamma), fx, fy)
     x0, _, _ = _area_crossing(vals, s, m)                              # 50 % crossing [px along n]
     good &= (x0 > s[..., m - 1]) & (x0 < s[..., ns - m])
-    ex, ey = _undistort_xy(p.cx + x0 * p.nx, p.cy + x0 * p.ny, camera)  # (k, 4, P) undistorted edge points
+    ex, ey = _undistort_xy(p.cx + x0 * p.nx, p.cy + x0 * p.ny, camera, (p.ucx, p.ucy))  # (k, 4, P) undistorted
     return ex, ey, good, gamma
 
 

@@ -5,16 +5,19 @@ arrays of (1, 4, 2) or (4, 2) — both are reshaped here to ``(N, 4, 2)``. Corne
 (top-left, top-right, bottom-right, bottom-left seen from the front), the order of
 :func:`fgcal.vision.targets.marker_corners_local`.
 
-Parallelism: ``detect_images(workers=k)`` runs k threads, each with its own detector. OpenCV releases
-the GIL in ``imread`` and ``detectMarkers``, so threads scale like processes here without pickling
-detectors or forking a process that holds OpenCV's own thread pool; OpenCV's internal threading is
-set to 1 for the duration of the run (``cv2.setNumThreads``) so k workers use k cores.
+Parallelism: ``detect_images(workers=k)`` runs k worker processes (``concurrent.futures.ProcessPoolExecutor``),
+each decoding its own images and holding its own detector, OpenCV single-threaded in each (``cv2.setNumThreads(1)``)
+so k workers use k cores; ``workers=1`` detects in this process. Threads did not scale: the edge refinement is
+numpy code that holds the GIL (1.28x on 2 cores). Workers are forked (tens of ms to start) when this process
+runs no other Python thread, else started by a fork server (a clean process, ~0.5 s once); either way the
+results are those of ``workers=1``, bit for bit (docs/vision.md "Detection speed").
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
 import os
 import tempfile
 import threading
@@ -22,7 +25,8 @@ import time
 import warnings
 import zipfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -449,7 +453,7 @@ def detect_images(paths: Sequence[str | Path], dictionary: str, workers: int = 1
     Args:
         paths: image files (png, jpg, bmp, ...).
         dictionary: OpenCV dictionary name (ignored if ``settings`` is given).
-        workers: number of parallel detector threads.
+        workers: number of worker processes (1: this process; see the module docstring).
         progress: called as ``progress(done, total)`` after each image.
         cache_path: ``.npz`` cache; images whose path, size and mtime and the detector settings match
             the cache are taken from it instead of being detected again.
@@ -481,20 +485,9 @@ def detect_images(paths: Sequence[str | Path], dictionary: str, workers: int = 1
             results[i] = (ids, corners, skip, np.nan, fb)
     if progress is not None and results:
         progress(len(results), len(paths))
-    local = threading.local()
-
-    def run(i: int) -> tuple[int, tuple]:
-        if not hasattr(local, "detector"):
-            local.detector = cv2.aruco.CharucoDetector(board.to_cv()) if corners_board and board.kind == "charuco" \
-                else None if corners_board else _detector_from_settings(settings)
-        t0 = time.perf_counter()
-        img = None if i in bad_header else cv2.imread(paths[i], cv2.IMREAD_GRAYSCALE)
-        ids, corners, skip, fallback = _detect_one(img, bad_header.get(i), local.detector, settings, camera,
-                                                   board if corners_board else None)
-        return i, (ids, corners, skip, time.perf_counter() - t0, fallback)
-
     if todo:
-        _run_threads(run, todo, workers, results, progress, len(paths))
+        job = _DetectJob(settings, camera, board if corners_board else None)
+        _run_workers(job, [(i, paths[i], bad_header.get(i)) for i in todo], workers, results, progress, len(paths))
     det = _assemble(paths, keys, results, settings)
     if cache_path is not None and todo:
         det.save(cache_path)
@@ -551,20 +544,81 @@ def _detect_one(img: np.ndarray | None, header_problem: str | None, detector, se
     return ids, corners, None if len(ids) else "no markers", fallback
 
 
-def _run_threads(run: Callable[[int], tuple[int, tuple]], todo: list[int], workers: int, results: dict[int, tuple],
-                 progress: Callable[[int, int], None] | None, total: int) -> None:
-    """``run`` over ``todo`` on ``workers`` threads (OpenCV single-threaded meanwhile), results and progress."""
-    old_threads = cv2.getNumThreads()
-    if workers > 1:
-        cv2.setNumThreads(1)
+#: per thread: settings / board key -> detector (a worker process builds its own once)
+_DETECTORS = threading.local()
+
+
+@dataclass(frozen=True)
+class _DetectJob:
+    """Detection of one image file, picklable for worker processes: ``job((index, path, header problem))`` ->
+    ``(index, (ids, corners, skip reason, seconds, fallback reasons))``; seconds: decode + detect [s]."""
+
+    settings: DetectorSettings
+    camera: Camera | None
+    board: object = None           # a board spec: its saddle corners instead of markers
+
+    def detector(self):  # noqa: ANN201 - ArucoDetector, CharucoDetector or None (chessboard)
+        cache = _DETECTORS.__dict__.setdefault("by_key", {})
+        key = (self.settings.key(), self.settings.board_key)
+        if key not in cache:
+            if self.board is None:
+                cache[key] = _detector_from_settings(self.settings)
+            else:
+                cache[key] = cv2.aruco.CharucoDetector(self.board.to_cv()) if self.board.kind == "charuco" else None
+        return cache[key]
+
+    def __call__(self, item: tuple[int, str, str | None]) -> tuple[int, tuple]:
+        i, path, header_problem = item
+        t0 = time.perf_counter()
+        img = None if header_problem is not None else cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+        ids, corners, skip, fallback = _detect_one(img, header_problem, self.detector(), self.settings, self.camera,
+                                                   self.board)
+        return i, (ids, corners, skip, time.perf_counter() - t0, fallback)
+
+
+#: fewest images per worker for which worker processes are started (fewer: detected in this process)
+MIN_IMAGES_PER_WORKER = 4
+
+
+def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], workers: int,
+                 results: dict[int, tuple], progress: Callable[[int, int], None] | None, total: int) -> None:
+    """``job`` over ``items``: in this process (``workers`` 1, or too few images), else on worker processes."""
+    workers = min(int(workers), len(items) // MIN_IMAGES_PER_WORKER)
+    if workers <= 1:
+        for item in items:
+            i, res = job(item)
+            results[i] = res
+            if progress is not None:
+                progress(len(results), total)
+        return
     try:
-        with ThreadPoolExecutor(max_workers=max(1, int(workers))) as pool:
-            for i, res in pool.map(run, todo):
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_process_context(),
+                                 initializer=_init_worker) as pool:
+            for fut in as_completed([pool.submit(job, item) for item in items]):
+                i, res = fut.result()
                 results[i] = res
                 if progress is not None:
                     progress(len(results), total)
-    finally:
-        cv2.setNumThreads(old_threads)
+    except BrokenProcessPool as exc:
+        raise DetectionError(f"a detection worker process died ({exc}); detect in this process with --workers 1"
+                             ) from None
+
+
+def _process_context() -> multiprocessing.context.BaseContext:
+    """``fork`` (workers start in tens of ms) when it is safe: this process runs no other Python thread that could
+    hold a lock in the child (OpenCV's and BLAS's native pools are re-created after a fork); else a fork server."""
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" in methods and threading.active_count() == 1:
+        return multiprocessing.get_context("fork")
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(["fgcal.vision.detect"])
+    return ctx
+
+
+def _init_worker() -> None:
+    """A worker process: OpenCV single-threaded (k workers use k cores)."""
+    cv2.setNumThreads(1)
 
 
 def _assemble(paths: list[str], keys: list[str], results: dict[int, tuple], settings: DetectorSettings

@@ -4,7 +4,8 @@ findChessboardCornersSB + calibrateCamera).
 :func:`calibrate_board` takes a board spec (:mod:`fgcal.vision.boards`); :func:`calibrate_charuco` takes a
 ChArUco board by plain values: ``squares_x`` columns and ``squares_y`` rows of chessboard squares (OpenCV's
 ``CharucoBoard((squares_x, squares_y), ...)``), square and marker side [m], dictionary name. The model is
-fgcal's camera model (docs/vision.md "Camera model"): fx, fy, cx, cy, no skew, k1 k2 p1 p2 k3.
+one of fgcal's camera models (docs/vision.md "Camera model"): fx, fy, cx, cy, no skew and the lens model's
+coefficients (``pinhole-radtan`` k1 k2 p1 p2 k3 by default, ``rational`` k1..k6 p1 p2, ``fisheye`` k1..k4).
 """
 
 from __future__ import annotations
@@ -16,10 +17,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fgcal.errors import DetectionError, InputError
+from fgcal.errors import DetectionError, InputError, SolveError
+from fgcal.kinematics.lie import skew
 from fgcal.vision.boards import aruco_dictionary
-from fgcal.vision.camera import Camera
+from fgcal.vision.camera import FISHEYE, LENS_MODELS, RADTAN, RATIONAL, Camera, project_points
 from fgcal.vision.detect import read_image_size
+from fgcal.vision.pnp import transform_from_rvec_tvec
 
 
 def charuco_board(squares_x: int, squares_y: int, square_length: float, marker_length: float,
@@ -74,13 +77,14 @@ class IntrinsicsResult:
     """Result of :func:`calibrate_charuco`.
 
     Attributes:
-        camera: the calibrated intrinsics (k1 k2 p1 p2 k3).
+        camera: the calibrated intrinsics (its ``model``: the lens model asked for).
         rms_px: overall RMS reprojection error [px] as returned by ``calibrateCamera``.
         per_image_rms_px: (n_images_used,) RMS per used image [px].
         n_images_used: images with at least ``min_corners`` corners.
         used: indices (into the input list) of the used images.
         skipped: input index -> reason.
-        std_intrinsics: (fx, fy, cx, cy, k1, k2, p1, p2, k3) 1-sigma [px or 1] from OpenCV.
+        std_intrinsics: (4 + n,) 1-sigma of ``camera.intrinsics`` (fx, fy, cx, cy [px], the model's coefficients);
+            OpenCV's for pinhole-radtan / rational, from the fit's Jacobian for a fisheye (:func:`fit_intrinsics`).
     """
 
     camera: Camera
@@ -92,34 +96,129 @@ class IntrinsicsResult:
     std_intrinsics: np.ndarray = field(default_factory=lambda: np.zeros(9))
 
 
-def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_images: int = 4,  # noqa: ANN001
-                    min_corners: int = 6, flags: int = 0) -> IntrinsicsResult:
-    """Calibrate the intrinsics from images of a ChArUco or chessboard spec (:mod:`fgcal.vision.boards`).
+@dataclass
+class BoardObservations:
+    """Board corners found in a list of calibration images (what a calibration fits).
 
-    Chessboard images count only when the whole board is found (``findChessboardCornersSB``); every image
-    that is not used is in ``skipped`` with the reason.
+    Attributes:
+        points_board: per used image (M_i, 3) corners in the board frame [m]; points_px: per used image
+            (M_i, 2) [px]; used: input indices of those images; skipped: input index -> reason;
+        size: (width, height) of the images [px] (None when no image was used); what: the board's kind
+        ("ChArUco", "chessboard") for messages.
     """
-    if board.kind == "charuco":
-        return calibrate_charuco(images, board.squares_x, board.squares_y, board.square_length,
-                                 board.marker_length, board.dictionary, min_images=min_images,
-                                 min_corners=min_corners, flags=flags)
-    if board.kind != "chessboard":
-        raise InputError(f"intrinsics need a ChArUco or chessboard calibration board, got {board.kind!r}")
-    from fgcal.vision.detect import detect_board_corners
 
-    points = board.corners_board()
+    points_board: list[np.ndarray]
+    points_px: list[np.ndarray]
+    used: list[int]
+    skipped: dict[int, str]
+    size: tuple[int, int] | None
+    what: str = "board"
 
-    def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
-        ids, corners, why = detect_board_corners(img, board)
-        return points[ids], corners.reshape(-1, 2), why
 
-    return _calibrate(images, detect, "chessboard", min_images, max(6, min_corners), flags)
+@dataclass
+class IntrinsicsFit:
+    """One fit of the intrinsics to board corners (:func:`fit_intrinsics`).
+
+    Attributes:
+        camera: the fitted camera; rms_px: RMS over all corners [px]; per_image_rms_px: (n,) [px];
+        std_intrinsics: (4 + n_coefficients,) 1-sigma of ``camera.intrinsics``; T_cam_board: (n, 4, 4) board poses [m].
+    """
+
+    camera: Camera
+    rms_px: float
+    per_image_rms_px: np.ndarray
+    std_intrinsics: np.ndarray
+    T_cam_board: np.ndarray
+
+
+#: OpenCV flags of each lens model's calibration (cv2.calibrateCamera / cv2.fisheye.calibrate)
+MODEL_FLAGS = {RADTAN: 0, RATIONAL: cv2.CALIB_RATIONAL_MODEL,
+               FISHEYE: cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW}
+_FISHEYE_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+
+
+def fit_intrinsics(points_board: Sequence[np.ndarray], points_px: Sequence[np.ndarray], size: tuple[int, int],
+                   model: str = RADTAN, flags: int = 0) -> IntrinsicsFit:
+    """Calibrate a ``model`` camera (:mod:`fgcal.vision.camera`) from per-image board corners [m] and pixels [px].
+
+    ``pinhole-radtan`` / ``rational``: ``cv2.calibrateCameraExtended`` (``rational`` adds CALIB_RATIONAL_MODEL);
+    ``fisheye``: ``cv2.fisheye.calibrate`` (RECOMPUTE_EXTRINSIC | FIX_SKEW), whose per-image RMS and intrinsics
+    sigmas fgcal computes itself (:func:`intrinsics_sigmas`). ``flags``: extra OpenCV flags of that function.
+    Raises SolveError naming the model when OpenCV fails (e.g. an ill-conditioned fisheye view).
+    """
+    lens = LENS_MODELS[model]
+    obj = [np.asarray(o, np.float64).reshape(-1, 3) for o in points_board]
+    img = [np.asarray(q, np.float64).reshape(-1, 2) for q in points_px]
+    try:
+        if model == FISHEYE:
+            _, K, D, rvecs, tvecs = cv2.fisheye.calibrate([o[None] for o in obj], [q[None] for q in img], size,
+                                                          None, None, flags=MODEL_FLAGS[model] | int(flags),
+                                                          criteria=_FISHEYE_CRITERIA)
+        else:
+            rms, K, D, rvecs, tvecs, std, _, per_view = cv2.calibrateCameraExtended(
+                [o.astype(np.float32) for o in obj], [q.astype(np.float32) for q in img], size, None, None,
+                flags=MODEL_FLAGS[model] | int(flags))
+    except cv2.error as exc:
+        raise SolveError(f"{model} intrinsics calibration: OpenCV failed on {len(obj)} images "
+                         f"({str(exc).strip().splitlines()[-1][:200]})") from None
+    camera = Camera(size[0], size[1], K[0, 0], K[1, 1], K[0, 2], K[1, 2],
+                    np.asarray(D, float).ravel()[: lens.n_coefficients], model)
+    T = np.stack([transform_from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)])
+    if model == FISHEYE:
+        res = [camera.project(o @ Ti[:3, :3].T + Ti[:3, 3]) - q for o, q, Ti in zip(obj, img, T, strict=True)]
+        per = np.array([np.sqrt(np.mean(np.sum(r * r, axis=1))) for r in res])
+        allr = np.concatenate(res)
+        return IntrinsicsFit(camera, float(np.sqrt(np.mean(np.sum(allr * allr, axis=1)))), per,
+                             intrinsics_sigmas(obj, img, camera, T), T)
+    std = np.asarray(std, float).ravel()
+    return IntrinsicsFit(camera, float(rms), np.asarray(per_view, float).ravel(), std[: 4 + lens.n_coefficients], T)
+
+
+def intrinsics_sigmas(points_board: Sequence[np.ndarray], points_px: Sequence[np.ndarray], camera: Camera,
+                      T_cam_board: np.ndarray) -> np.ndarray:
+    """1-sigma of ``camera.intrinsics`` of a converged board calibration, as OpenCV computes it: the inverse of
+    the Gauss-Newton information of intrinsics and board poses (poses eliminated, Schur complement), scaled by
+    the residual variance ``sum r² / (2N - parameters)``; Jacobians from :meth:`Camera.project` (analytic)."""
+    n_k = len(camera.intrinsics)
+    info = np.zeros((n_k, n_k))
+    rss, n_obs = 0.0, 0
+    for o, q, T in zip(points_board, points_px, T_cam_board, strict=True):
+        p_cam = o @ T[:3, :3].T + T[:3, 3]
+        uv, J_p, J_k = project_points(p_cam, camera.intrinsics, camera.model, jacobians=True)
+        r = (uv - q).reshape(-1)
+        J_pose = np.concatenate([J_p @ -skew(p_cam), J_p], axis=-1).reshape(-1, 6)
+        J_k = J_k.reshape(-1, n_k)
+        A, B, C = J_k.T @ J_k, J_k.T @ J_pose, J_pose.T @ J_pose
+        info += A - B @ np.linalg.solve(C, B.T)
+        rss += float(r @ r)
+        n_obs += len(r)
+    dof = max(n_obs - n_k - 6 * len(points_board), 1)
+    return np.sqrt(np.maximum(np.diag(np.linalg.pinv(info)), 0.0) * rss / dof)
 
 
 def _calibrate(images: Sequence[str | Path | np.ndarray], detect, what: str, min_images: int,  # noqa: ANN001
-               min_corners: int, flags: int) -> IntrinsicsResult:
-    """calibrateCameraExtended on the images where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds
-    at least ``min_corners`` points."""
+               min_corners: int, flags: int, model: str = RADTAN) -> IntrinsicsResult:
+    """:func:`fit_intrinsics` on the images where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds at least
+    ``min_corners`` points."""
+    return calibrate_observed(_observe(images, detect, what, min_corners), model, min_images=min_images, flags=flags)
+
+
+def calibrate_observed(obs: BoardObservations, model: str = RADTAN, *, min_images: int = 4,
+                       flags: int = 0) -> IntrinsicsResult:
+    """:func:`fit_intrinsics` of a ``model`` camera on board corners already found (:func:`observe_board`);
+    DetectionError when fewer than ``min_images`` images show the board."""
+    if len(obs.used) < max(int(min_images), 1):
+        raise DetectionError(f"{obs.what} calibration: only {len(obs.used)} usable images, need at least "
+                             f"{min_images}; skipped: {obs.skipped}")
+    assert obs.size is not None
+    fit = fit_intrinsics(obs.points_board, obs.points_px, obs.size, model, flags)
+    return IntrinsicsResult(fit.camera, fit.rms_px, fit.per_image_rms_px, len(obs.used), obs.used, obs.skipped,
+                            fit.std_intrinsics)
+
+
+def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # noqa: ANN001
+             min_corners: int) -> BoardObservations:
+    """The board corners of every image where ``detect`` finds at least ``min_corners`` of them."""
     obj_pts: list[np.ndarray] = []
     img_pts: list[np.ndarray] = []
     used: list[int] = []
@@ -147,27 +246,65 @@ def _calibrate(images: Sequence[str | Path | np.ndarray], detect, what: str, min
             skipped[k] = why or f"{len(px)} {what} corners (< {min_corners})"
             continue
         size = hw
-        obj_pts.append(np.asarray(obj, np.float32))
-        img_pts.append(np.asarray(px, np.float32))
+        obj_pts.append(np.asarray(obj, np.float64))
+        img_pts.append(np.asarray(px, np.float64))
         used.append(k)
-    if len(used) < max(int(min_images), 1):
-        raise DetectionError(f"{what} calibration: only {len(used)} usable images, need at least "
-                             f"{min_images}; skipped: {skipped}")
-    assert size is not None
-    rms, K, dist, _, _, std_intr, _, per_view = cv2.calibrateCameraExtended(
-        obj_pts, img_pts, size, None, None, flags=int(flags))
-    d = np.asarray(dist, float).ravel()[:5]
-    camera = Camera(size[0], size[1], K[0, 0], K[1, 1], K[0, 2], K[1, 2], d)
-    std = np.asarray(std_intr, float).ravel()
-    return IntrinsicsResult(camera, float(rms), np.asarray(per_view, float).ravel(), len(used), used,
-                            skipped, std[:9] if std.size >= 9 else std)
+    return BoardObservations(obj_pts, img_pts, used, skipped, size, what)
+
+
+def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_images: int = 4,  # noqa: ANN001
+                    min_corners: int = 6, flags: int = 0, model: str = RADTAN) -> IntrinsicsResult:
+    """Calibrate a ``model`` camera (:data:`fgcal.vision.camera.CAMERA_MODELS`) from images of a ChArUco or
+    chessboard spec (:mod:`fgcal.vision.boards`).
+
+    Chessboard images count only when the whole board is found (``findChessboardCornersSB``); every image
+    that is not used is in ``skipped`` with the reason.
+    """
+    detect, what = _board_detector(board)
+    return _calibrate(images, detect, what, min_images, max(6, min_corners), flags, model)
+
+
+def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners: int = 6  # noqa: ANN001
+                  ) -> BoardObservations:
+    """The corners of a ChArUco or chessboard spec in every image that shows at least ``min_corners`` of them
+    (what :func:`calibrate_board` fits; the lens-model selection cross-validates on it)."""
+    detect, what = _board_detector(board)
+    return _observe(images, detect, what, max(6, min_corners))
+
+
+def _board_detector(board):  # noqa: ANN001, ANN202
+    """``(detect(grey) -> (obj (M, 3), px (M, 2), why), what)`` of a ChArUco or chessboard spec."""
+    if board.kind == "charuco":
+        return _charuco_detect(charuco_board(board.squares_x, board.squares_y, board.square_length,
+                                             board.marker_length, board.dictionary)), "ChArUco"
+    if board.kind != "chessboard":
+        raise InputError(f"intrinsics need a ChArUco or chessboard calibration board, got {board.kind!r}")
+    from fgcal.vision.detect import detect_board_corners
+
+    points = board.corners_board()
+
+    def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
+        ids, corners, why = detect_board_corners(img, board)
+        return points[ids], corners.reshape(-1, 2), why
+
+    return detect, "chessboard"
+
+
+def _charuco_detect(board: cv2.aruco.CharucoBoard):  # noqa: ANN202
+    detector = cv2.aruco.CharucoDetector(board)
+
+    def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
+        view = detect_charuco(img, board, detector)
+        return view.points_board, view.corners_px, None
+
+    return detect
 
 
 def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int, squares_y: int,
                       square_length: float, marker_length: float, dictionary: str, *,
                       min_images: int = 4, min_corners: int = 6, legacy_pattern: bool = False,
-                      flags: int = 0) -> IntrinsicsResult:
-    """Calibrate pinhole + k1 k2 p1 p2 k3 intrinsics from ChArUco images.
+                      flags: int = 0, model: str = RADTAN) -> IntrinsicsResult:
+    """Calibrate a ``model`` camera (default pinhole + k1 k2 p1 p2 k3) from ChArUco images.
 
     Args:
         images: image file paths or grey/BGR arrays (all the same size).
@@ -175,13 +312,8 @@ def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int,
         dictionary: OpenCV dictionary name, e.g. ``"DICT_6X6_250"``.
         min_images: DetectionError when fewer images have ``min_corners`` corners.
         min_corners: corners an image needs to be used (>= 6, non-collinear are checked by OpenCV).
-        flags: extra ``cv2.CALIB_*`` flags.
+        flags: extra ``cv2.CALIB_*`` flags (``cv2.fisheye.CALIB_*`` for a fisheye).
+        model: the lens model (:data:`fgcal.vision.camera.CAMERA_MODELS`).
     """
     board = charuco_board(squares_x, squares_y, square_length, marker_length, dictionary, legacy_pattern)
-    detector = cv2.aruco.CharucoDetector(board)
-
-    def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
-        view = detect_charuco(img, board, detector)
-        return view.points_board, view.corners_px, None
-
-    return _calibrate(images, detect, "ChArUco", min_images, max(6, min_corners), flags)
+    return _calibrate(images, _charuco_detect(board), "ChArUco", min_images, max(6, min_corners), flags, model)

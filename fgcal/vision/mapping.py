@@ -1,7 +1,7 @@
 """Building blocks of marker-map estimation (the estimation itself: :mod:`fgcal.solvers.marker_map`).
 
-Single-marker poses by IPPE (the lower-error solution of the two), the pixel Jacobian of the camera model,
-and the error of an estimated map against a true one.
+Single-marker poses by IPPE (the lower-error solution of the two) and the error of an estimated map against a
+true one.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 from fgcal.errors import InputError
 from fgcal.kinematics.lie import inv_se3, kabsch, log_so3
 from fgcal.vision.camera import Camera
-from fgcal.vision.pnp import transform_from_rvec_tvec
+from fgcal.vision.pnp import opencv_pixels, transform_from_rvec_tvec
 from fgcal.vision.targets import MarkerMap, marker_corners_local
 
 
@@ -30,13 +30,13 @@ def single_marker_poses(corners_px: np.ndarray, marker_length: float, camera: Ca
     """
     corners_px = np.asarray(corners_px, float).reshape(-1, 4, 2)
     local = marker_corners_local(marker_length)
-    K, dist = camera.K, camera.dist
+    corners_cv, K, dist = opencv_pixels(camera, corners_px)     # a fisheye's undistorted pixels
     n = len(corners_px)
     T = np.tile(np.eye(4), (n, 1, 1))
     err = np.full(n, np.inf)
     amb = np.ones(n)
     for k in range(n):  # one C call per marker (not per corner)
-        _, rvecs, tvecs, errs = cv2.solvePnPGeneric(local, corners_px[k], K, dist,
+        _, rvecs, tvecs, errs = cv2.solvePnPGeneric(local, corners_cv[k], K, dist,
                                                     flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if not rvecs:
             continue
@@ -47,28 +47,6 @@ def single_marker_poses(corners_px: np.ndarray, marker_length: float, camera: Ca
         if len(e) > 1:
             amb[k] = e[best] / max(float(np.max(e)), 1e-12)
     return T, err, amb
-
-
-def pixel_D_point_cam(camera: Camera, p_cam: np.ndarray) -> np.ndarray:
-    """(..., 2, 3) Jacobian of :meth:`Camera.project` (with distortion) at (..., 3) points [px/m]."""
-    p = np.asarray(p_cam, float)
-    z = p[..., 2]
-    x, y = p[..., 0] / z, p[..., 1] / z
-    k1, k2, p1, p2, k3 = camera.dist
-    r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    d_radial = k1 + r2 * (2 * k2 + 3 * k3 * r2)                                  # d radial / d r2
-    xd_D_x = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
-    xd_D_y = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
-    yd_D_x = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
-    yd_D_y = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x
-    dist_D_xy = np.stack([np.stack([camera.fx * xd_D_x, camera.fx * xd_D_y], -1),
-                          np.stack([camera.fy * yd_D_x, camera.fy * yd_D_y], -1)], -2)   # (..., 2, 2)
-    zero = np.zeros_like(z)
-    inv_z = 1 / z
-    xy_D_p = np.stack([np.stack([inv_z, zero, -x * inv_z], -1),
-                       np.stack([zero, inv_z, -y * inv_z], -1)], -2)                     # (..., 2, 3)
-    return dist_D_xy @ xy_D_p
 
 
 @dataclass

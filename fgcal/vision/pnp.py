@@ -4,6 +4,9 @@ Initialisation: ``SOLVEPNP_IPPE`` when the points are coplanar (one marker, a Ch
 ``SOLVEPNP_SQPNP`` otherwise; then ``cv2.solvePnPRefineLM`` on the full distortion model. Given per-point
 noise (``sigma_px``), a weighted Gauss-Newton refinement follows (OpenCV's PnP weights every point alike), so
 corners of a noisier refinement (e.g. the subpix fallback of the edge fit) count for what they are worth.
+OpenCV's pinhole PnP cannot model a fisheye lens: a fisheye camera's pixels are first undistorted with the
+camera's own model (:meth:`~fgcal.vision.camera.Camera.pinhole_from_pixels`), OpenCV solves on those, and the
+Gauss-Newton refinement then minimises the error in the image's own pixels.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import cv2
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.kinematics.lie import exp_so3, skew
 from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MarkerMap
 
@@ -77,19 +81,33 @@ class PnPResult:
 
 def _refine_weighted(obj: np.ndarray, img: np.ndarray, camera: Camera, rvec: np.ndarray, tvec: np.ndarray,
                      sigma_px: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Newton on (rvec, tvec) minimising sum(|projected - measured|² / sigma²) (sigma (M,) [px])."""
+    """Gauss-Newton on the pose minimising sum(|projected - measured|² / sigma²) (sigma (M,) [px]) in the image's
+    pixels, with the camera model's own Jacobian (rotation perturbed on the left: R <- Exp(δω) R, t <- t + δt)."""
     w = np.repeat(1.0 / sigma_px, 2)
-    K, dist = camera.K, camera.dist
-    rvec, tvec = rvec.reshape(3, 1).astype(float), tvec.reshape(3, 1).astype(float)
+    R = cv2.Rodrigues(np.asarray(rvec, float).reshape(3, 1))[0]
+    t = np.asarray(tvec, float).reshape(3)
     for _ in range(iterations):
-        proj, J = cv2.projectPoints(obj, rvec, tvec, K, dist)
-        r = w * (proj.reshape(-1) - img.reshape(-1))
-        Jw = w[:, None] * J[:, :6]
-        step = np.linalg.lstsq(Jw, -r, rcond=None)[0]
-        rvec, tvec = rvec + step[:3, None], tvec + step[3:, None]
+        p_cam = obj @ R.T + t
+        if not np.all(p_cam[:, 2] > 0):
+            break
+        r = w * (camera.project(p_cam) - img).reshape(-1)
+        J_p = camera.project_jacobian(p_cam)                                   # (M, 2, 3)
+        J = np.concatenate([J_p @ -skew(p_cam), J_p], axis=-1).reshape(-1, 6)  # d p / d(δω, δt) = [-p̂, I]
+        step = np.linalg.lstsq(w[:, None] * J, -r, rcond=None)[0]
+        R, t = exp_so3(step[:3]) @ R, t + step[3:]
         if np.linalg.norm(step) < 1e-12:
             break
-    return rvec, tvec
+    return cv2.Rodrigues(R)[0], t.reshape(3, 1)
+
+
+def opencv_pixels(camera: Camera, points_px: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Pixels and ``(K, dist)`` to hand OpenCV's pinhole functions (solvePnP, ...): the pixels as they are for
+    the pinhole models, undistorted pinhole pixels (the camera's own inverse) and no distortion for a fisheye."""
+    K, dist = camera.opencv_pinhole()
+    img = np.asarray(points_px, float)
+    if dist is None:
+        img = np.ascontiguousarray(camera.pinhole_from_pixels(img))
+    return img, K, dist
 
 
 def solve_pnp(points_target: np.ndarray, points_px: np.ndarray, camera: Camera,
@@ -110,17 +128,19 @@ def solve_pnp(points_target: np.ndarray, points_px: np.ndarray, camera: Camera,
                          f"{np.array2string(sig, precision=3, threshold=6)}")
     if len(obj) < 4:
         return PnPResult(None, n_points=len(obj), reason=f"need at least 4 points, got {len(obj)}")
-    K, dist = camera.K, camera.dist
+    img_cv, K, dist = opencv_pixels(camera, img)
     if T_cam_target_guess is not None:
         rvec, tvec = rvec_tvec_from_transform(T_cam_target_guess)
     else:
         flag = cv2.SOLVEPNP_IPPE if _is_planar(obj) else cv2.SOLVEPNP_SQPNP
-        ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=flag)
+        ok, rvec, tvec = cv2.solvePnP(obj, img_cv, K, dist, flags=flag)
         if not ok:
             return PnPResult(None, n_points=len(obj), reason="cv2.solvePnP failed")
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec, criteria=_LM_CRITERIA)
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img_cv, K, dist, rvec, tvec, criteria=_LM_CRITERIA)
     if sig is not None and np.ptp(sig) > 1e-12 * sig.max():
         rvec, tvec = _refine_weighted(obj, img, camera, rvec, tvec, sig)
+    elif dist is None:               # OpenCV fitted undistorted pixels: finish in the image's own pixels
+        rvec, tvec = _refine_weighted(obj, img, camera, rvec, tvec, np.ones(len(obj)))
     T = transform_from_rvec_tvec(rvec, tvec)
     res = reprojection_residuals(T, obj, img, camera)
     if not np.all(np.isfinite(res)):
@@ -162,7 +182,8 @@ def pnp_marker_map(ids: np.ndarray, corners_px: np.ndarray, marker_map: MarkerMa
     res = solve_pnp(obj, img, camera, T_cam_target_guess, sig)
     if res.ok and len(obj) >= 8 and np.linalg.norm(res.residuals_px, axis=1).max() > outlier_px:
         # gross corner errors can pull the first solve into a wrong pose: let RANSAC find the inliers
-        ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, camera.K, camera.dist, iterationsCount=200,
+        img_cv, K, dist = opencv_pixels(camera, img)
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img_cv, K, dist, iterationsCount=200,
                                                  reprojectionError=outlier_px, confidence=0.999,
                                                  flags=cv2.SOLVEPNP_SQPNP)
         if ok and inl is not None and len(inl) >= 6:
