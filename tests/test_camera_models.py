@@ -16,7 +16,7 @@ from fgcal.vision.camera import CAMERA_MODELS, FISHEYE, RADTAN, RATIONAL, Camera
 CAMS = {
     RADTAN: Camera(1280, 720, 950.0, 940.0, 641.0, 359.0, np.array([-0.22, 0.06, 5e-4, -3e-4, -0.01])),
     RATIONAL: Camera(1280, 720, 700.0, 705.0, 642.0, 361.0,
-                     np.array([0.8, -0.3, 4e-4, -2e-4, 0.02, 1.1, -0.1, 0.05]), RATIONAL),
+                     np.array([2.0, 0.5, 4e-4, -2e-4, 0.01, 2.3, 1.0, 0.1]), RATIONAL),     # as OpenCV fits wide lenses
     FISHEYE: Camera(1280, 720, 420.0, 421.0, 640.5, 359.5, np.array([0.05, -0.02, 0.004, -0.001]), FISHEYE),
 }
 
@@ -122,3 +122,132 @@ def test_opencv_written_fisheye_and_rational_files(tmp_path):
         fs.write("distortion_coefficients", cam.dist.reshape(-1, 1))
         fs.release()
         assert load_camera_file(tmp_path / f"{model}.yaml").to_dict() == cam.to_dict()
+
+
+# ---------------------------------------------------------------- intrinsics calibration and the lens CV
+
+def board_observations(cam: Camera, n: int = 14, noise_px: float = 0.1, seed: int = 0):
+    """Corner-level board views over the whole field of view of ``cam`` (as ``calibration_coverage: field``)."""
+    from fgcal.sim.simulate import _charuco_poses
+    from fgcal.vision.boards import CharucoBoardSpec
+    from fgcal.vision.intrinsics import BoardObservations
+
+    board = CharucoBoardSpec.from_dict({"type": "charuco", "squares_x": 7, "squares_y": 5, "square_length": 0.04,
+                                        "marker_length": 0.03, "dictionary": "DICT_5X5_100"})
+    rng = np.random.default_rng(seed)
+    pts = board.corners_board()
+    obj, img = [], []
+    for T in _charuco_poses(cam, board, rng, n, "field"):
+        obj.append(pts)
+        img.append(cam.project(pts @ T[:3, :3].T + T[:3, 3]) + rng.normal(0, noise_px, (len(pts), 2)))
+    return BoardObservations(obj, img, list(range(n)), {}, (cam.width, cam.height), "ChArUco")
+
+
+@pytest.mark.parametrize("model", CAMERA_MODELS)
+def test_each_model_calibrates_to_the_corner_noise(model):
+    """fit_intrinsics of the right model: RMS at the corner noise (sqrt(2) x 0.1 px per axis), intrinsics within
+    a few of their sigmas (fisheye sigmas are fgcal's own, OpenCV's for the others)."""
+    from fgcal.vision.intrinsics import fit_intrinsics, intrinsics_sigmas
+
+    cam = CAMS[model]
+    obs = board_observations(cam)
+    fit = fit_intrinsics(obs.points_board, obs.points_px, obs.size, model)
+    assert fit.camera.model == model and len(fit.std_intrinsics) == len(cam.intrinsics)
+    assert 0.12 < fit.rms_px < 0.16 and fit.per_image_rms_px.shape == (len(obs.used),)
+    err = (fit.camera.intrinsics - cam.intrinsics)[:4] / fit.std_intrinsics[:4]
+    assert np.all(np.abs(err) < 5), err
+    ours = intrinsics_sigmas(obs.points_board, obs.points_px, fit.camera, fit.T_cam_board)
+    np.testing.assert_allclose(ours, fit.std_intrinsics, rtol=1e-3)   # = OpenCV's std where OpenCV gives one
+
+
+def test_lens_cv_chooses_the_fisheye_and_flags_radtan_on_it():
+    from fgcal.solvers.lens_model_selection import select_lens_model
+
+    sel = select_lens_model(board_observations(CAMS[FISHEYE]))
+    assert sel.chosen == FISHEYE and sel.misfit(FISHEYE) is None
+    i = sel.models.index(RADTAN)
+    # per-image held-out residuals of radtan far above the noise level (the fisheye's): the views near the image
+    # border, where a fisheye departs most from any polynomial in r
+    fisheye = sel.images_px[sel.models.index(FISHEYE)]
+    assert fisheye.max() < 0.25 and sel.images_px[i].mean() > 3 * fisheye.mean()
+    assert sel.images_px[i].max() > 10 * np.median(fisheye)
+    assert "the pinhole-radtan lens model does not fit" in sel.misfit(RADTAN)
+    assert sel.to_dict()["chosen"] == FISHEYE
+    sel = select_lens_model(board_observations(CAMS[RADTAN]))
+    assert sel.chosen == RADTAN and sel.misfit(RADTAN) is None
+
+
+def test_lens_cv_needs_enough_images():
+    from fgcal.solvers.lens_model_selection import select_lens_model
+
+    obs = board_observations(CAMS[RADTAN], n=4)
+    with pytest.raises(Exception, match="4 usable calibration images are too few"):
+        select_lens_model(obs)
+
+
+# ---------------------------------------------------------------- rendered calibration images (tiny: 640 x 360)
+
+SMALL = {FISHEYE: Camera(640, 360, 240.0, 240.5, 320.2, 179.8, np.array([0.05, -0.02, 0.004, -0.001]), FISHEYE),
+         RATIONAL: Camera(640, 360, 350.0, 352.5, 321.0, 180.5, np.array([2.0, 0.5, 4e-4, -2e-4, 0.01, 2.3, 1.0, 0.1]),
+                          RATIONAL)}
+
+
+def rendered_calibration_dataset(root, cam: Camera, n: int = 12):
+    """A dataset folder whose intrinsics come from n rendered ChArUco views over the whole field of ``cam``;
+    returns (folder, RMS of the detected corners against the renderer's truth [px, vector])."""
+    import yaml
+
+    from fgcal.sim.render import RenderSettings, render_board
+    from fgcal.sim.simulate import _charuco_poses
+    from fgcal.vision.boards import CharucoBoardSpec
+    from fgcal.vision.intrinsics import observe_board
+
+    board = CharucoBoardSpec.from_dict({"type": "charuco", "squares_x": 6, "squares_y": 4, "square_length": 0.08,
+                                        "marker_length": 0.06, "dictionary": "DICT_4X4_50"})
+    (root / "calibration").mkdir(parents=True)
+    truth = []
+    for k, T in enumerate(_charuco_poses(cam, board, np.random.default_rng(0), n, "field")):
+        img, _, info = render_board(cam, board, T, k, RenderSettings(), return_info=True)
+        cv2.imwrite(str(root / "calibration" / f"cal{k:02d}.png"), img)
+        truth.append(info.board_corners_px)
+    obs = observe_board(sorted((root / "calibration").glob("*.png")), board)
+    err = np.concatenate([np.linalg.norm(px[:, None] - np.array(list(truth[i].values()))[None], axis=-1).min(axis=1)
+                          for i, px in zip(obs.used, obs.points_px, strict=True)])
+    board_d = board.to_dict()
+    (root / "dataset.yaml").write_text(yaml.safe_dump({"format": "fgcal-dataset/1", "setup": "eye-to-hand",
+                                                      "calibration_board": board_d, "target": board_d}))
+    (root / "samples.csv").write_text("image,x,y,z,qw,qx,qy,qz\na.png,0,0,0,1,0,0,0\n")
+    return root, float(np.sqrt(np.mean(err ** 2)))
+
+
+def test_fisheye_render_calibrates_at_its_noise_and_radtan_is_refused(tmp_path):
+    """Acceptance (issue 19): the fisheye render calibrates to the render's corner noise; pinhole-radtan, the
+    default, is refused with the better model named; forced, it is kept with the misfit in the metrics."""
+    from fgcal.errors import SolveError
+    from fgcal.io.dataset import load_dataset
+    from fgcal.solvers.inputs import camera_stage
+
+    root, noise_px = rendered_calibration_dataset(tmp_path / "fisheye", SMALL[FISHEYE])
+    ds = load_dataset(root)
+    with pytest.raises(SolveError, match=r"pinhole-radtan lens model does not fit the calibration images.*"
+                                         r"--camera-model fisheye \(or auto\)"):
+        camera_stage(ds)
+    st = camera_stage(ds, "auto")
+    assert st.camera.model == FISHEYE and st.metrics()["camera_model_selection"]["chosen"] == FISHEYE
+    assert st.rms_px < 1.2 * noise_px, (st.rms_px, noise_px)
+    forced = camera_stage(ds, "pinhole-radtan")
+    assert forced.camera.model == RADTAN and "does not fit" in forced.metrics()["camera_model_warning"]
+    assert forced.rms_px > 1.5 * st.rms_px
+
+
+def test_rational_render_calibrates_at_its_noise(tmp_path):
+    from fgcal.io.dataset import load_dataset
+    from fgcal.solvers.inputs import camera_stage
+
+    cam = SMALL[RATIONAL]
+    root, noise_px = rendered_calibration_dataset(tmp_path / "rational", cam)
+    st = camera_stage(load_dataset(root), "rational")
+    assert st.camera.model == RATIONAL and st.rms_px < 1.2 * noise_px, (st.rms_px, noise_px)
+    rays = points(np.random.default_rng(5), 200, 0.7)            # the calibrated camera images like the true one
+    seen = np.all((cam.project(rays) > 20) & (cam.project(rays) < [cam.width - 20, cam.height - 20]), axis=1)
+    assert np.abs(st.camera.project(rays[seen]) - cam.project(rays[seen])).max() < 1.0

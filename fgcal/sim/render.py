@@ -237,11 +237,6 @@ def _draw_faces(camera: Camera, faces: list[_Face], shades: list[float], setting
     if not faces:
         return None, (0, 0, 0, 0)
     ss = int(settings.supersample)
-    pts_u = np.concatenate([_pinhole(camera, f.polygon_cam) for f in faces])
-    ux0 = int(np.floor(max(pts_u[:, 0].min(), eu0 - 2))) - 2
-    ux1 = int(np.ceil(min(pts_u[:, 0].max(), eu1 + 2))) + 3
-    uy0 = int(np.floor(max(pts_u[:, 1].min(), ev0 - 2))) - 2
-    uy1 = int(np.ceil(min(pts_u[:, 1].max(), ev1 + 2))) + 3
     # distorted bounding box: project densely sampled face edges (edges bulge under distortion)
     t = np.linspace(0.0, 1.0, 17)[:, None, None]
     edge_pts = np.concatenate([(f.polygon_cam[None] * (1 - t) + np.roll(f.polygon_cam, -1, axis=0)[None] * t)
@@ -249,8 +244,28 @@ def _draw_faces(camera: Camera, faces: list[_Face], shades: list[float], setting
     pd = camera.project(edge_pts)
     dx0, dy0 = (int(v) for v in np.clip(np.floor(np.nanmin(pd, axis=0)) - 2, 0, [W - 1, H - 1]))
     dx1, dy1 = (int(v) for v in np.clip(np.ceil(np.nanmax(pd, axis=0)) + 3, 1, [W, H]))
-    if ux1 <= ux0 or uy1 <= uy0 or dx1 <= dx0 or dy1 <= dy0:
+    if dx1 <= dx0 or dy1 <= dy0:
         return None, (0, 0, 0, 0)
+    # the undistorted canvas needs only what the distorted patch looks up (a wide-angle lens's pinhole image is
+    # unbounded): the faces' extent within the map's values over the patch
+    lu, lv = map_u[max(dy0 - 1, 0):dy1 + 1, max(dx0 - 1, 0):dx1 + 1], map_v[max(dy0 - 1, 0):dy1 + 1,
+                                                                           max(dx0 - 1, 0):dx1 + 1]
+    seen = lu > -1e5
+    if not seen.any():
+        return None, (0, 0, 0, 0)
+    eu0, eu1, ev0, ev1 = max(eu0, lu[seen].min()), min(eu1, lu[seen].max()), max(ev0, lv[seen].min()), min(
+        ev1, lv[seen].max())
+    pts_u = np.concatenate([_pinhole(camera, f.polygon_cam) for f in faces])
+    ux0 = int(np.floor(max(pts_u[:, 0].min(), eu0 - 2))) - 2
+    ux1 = int(np.ceil(min(pts_u[:, 0].max(), eu1 + 2))) + 3
+    uy0 = int(np.floor(max(pts_u[:, 1].min(), ev0 - 2))) - 2
+    uy1 = int(np.ceil(min(pts_u[:, 1].max(), ev1 + 2))) + 3
+    if ux1 <= ux0 or uy1 <= uy0:
+        return None, (0, 0, 0, 0)
+    if max(ux1 - ux0, uy1 - uy0) * ss >= 32767:          # cv2.remap's limit (SHRT_MAX)
+        off_axis = np.degrees(np.arctan(np.hypot(*((pts_u - [camera.cx, camera.cy]) / [camera.fx, camera.fy]).T)))
+        raise InputError(f"render: a face seen {off_axis.max():.0f}° off the optical axis needs an undistorted canvas "
+                         "larger than OpenCV's remap allows; keep targets within ~80° of the axis")
 
     def to_canvas(p_cam: np.ndarray) -> np.ndarray:
         u = _pinhole(camera, p_cam)

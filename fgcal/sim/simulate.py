@@ -316,6 +316,11 @@ def _render_settings(d: dict):
 CALIBRATION_COVERAGES = ("centre", "field")
 
 
+#: ``field`` coverage keeps the board within this angle of the optical axis (a wide-angle lens sees farther, but
+#: the renderer's undistorted canvas grows like tan(angle))
+_MAX_BOARD_ANGLE_RAD = np.radians(78.0)
+
+
 def _charuco_poses(camera: Camera, board, rng: np.random.Generator, n: int, coverage: str = "centre"
                    ) -> list[np.ndarray]:
     """Varied board poses filling the view at 0.35–0.7 m, tilted up to ~40° (good intrinsics coverage).
@@ -331,7 +336,7 @@ def _charuco_poses(camera: Camera, board, rng: np.random.Generator, n: int, cove
             pixel = rng.uniform([0, 0], [camera.width - 1, camera.height - 1])
             rot = rng.normal(0, 0.35, 3)
             xy, ok = camera.normalized_from_pixels(pixel)
-            if not ok:
+            if not ok or np.hypot(*xy) > np.tan(_MAX_BOARD_ANGLE_RAD):
                 continue
             ray = np.r_[xy, 1.0] / np.linalg.norm(np.r_[xy, 1.0])
             R_face = _rotation_z_to(ray)               # the board's normal along the ray, then tilted
@@ -345,7 +350,8 @@ def _charuco_poses(camera: Camera, board, rng: np.random.Generator, n: int, cove
             T = make_transform(np.eye(3), [x, y, z]) @ exp_se3(np.r_[rot, 0, 0, 0])
         T = T @ make_transform(np.eye(3), [-w / 2, -h / 2, 0])
         corners = np.array([[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0]]) @ T[:3, :3].T + T[:3, 3]
-        if np.all(corners[:, 2] > (0.1 if coverage == "centre" else 0.02)):
+        off_axis = np.arccos(np.clip(corners[:, 2] / np.linalg.norm(corners, axis=1), -1, 1))
+        if np.all(corners[:, 2] > 0.1) if coverage == "centre" else np.all(off_axis < _MAX_BOARD_ANGLE_RAD):
             px = camera.project(corners)
             if np.all((px >= 5) & (px <= [camera.width - 6, camera.height - 6])):
                 poses.append(T)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
+from math import comb
 
 import numpy as np
 
@@ -42,9 +43,11 @@ LENS_CANDIDATES: tuple[str, ...] = (RADTAN, FISHEYE, RATIONAL)
 #: images each fold keeps to fit the intrinsics on
 MIN_TRAIN_IMAGES = 4
 #: a lens model misfits the board images when its mean held-out RMS exceeds the best model's by this factor and
-#: by :data:`MISFIT_STANDARD_ERRORS` paired standard errors (:meth:`LensSelection.misfit`)
+#: it is worse on so many of the images that a one-sided sign test rejects "as good" at MISFIT_P
+#: (:meth:`LensSelection.misfit`; a sign test, since the misfit of a wrong model is heavy-tailed: largest at the
+#: image border, where a few views make the paired standard error large)
 MISFIT_RATIO = 1.5
-MISFIT_STANDARD_ERRORS = 3.0
+MISFIT_P = 0.01
 
 
 @dataclass
@@ -79,15 +82,17 @@ class LensSelection:
                 f"{', '.join(self.models)}")
 
     def misfit(self, model: str) -> str | None:
-        """Why ``model`` does not fit the board images (its held-out RMS > :data:`MISFIT_RATIO` x the best's and
-        more than :data:`MISFIT_STANDARD_ERRORS` paired standard errors above it), or None."""
+        """Why ``model`` does not fit the board images (its mean held-out RMS > :data:`MISFIT_RATIO` x the best's,
+        and worse than the best on enough images for a one-sided sign test at :data:`MISFIT_P`), or None."""
         i, b = self.models.index(model), self.models.index(self.best)
-        worse = self.mean_px[i] - self.mean_px[b]
-        if not (self.mean_px[i] > MISFIT_RATIO * self.mean_px[b] and worse > MISFIT_STANDARD_ERRORS * self.se_px[i]):
+        worse = int(np.sum(self.images_px[i] > self.images_px[b]))
+        n = self.images_px.shape[1]
+        p_value = sum(comb(n, j) for j in range(worse, n + 1)) / 2.0 ** n
+        if not (self.mean_px[i] > MISFIT_RATIO * self.mean_px[b] and p_value < MISFIT_P):
             return None
         return (f"the {model} lens model does not fit the calibration images: held-out reprojection "
-                f"{self.mean_px[i]:.3f} px against {self.mean_px[b]:.3f} px with {self.best} ({self.k}-fold CV over "
-                f"{self.images_px.shape[1]} board images, +{worse:.3f} ± {self.se_px[i]:.3f} px paired)")
+                f"{self.mean_px[i]:.3f} px against {self.mean_px[b]:.3f} px with {self.best}, worse on {worse} of {n} "
+                f"board images ({self.k}-fold CV; worst image {self.images_px[i].max():.2f} px)")
 
     def to_dict(self) -> dict:
         return {"rule": "first model (pinhole-radtan, fisheye, rational) within one paired standard error of the "
@@ -154,5 +159,5 @@ def can_select(n_images: int, k: int = 5) -> bool:
     return k >= 2 and n_images - int(np.ceil(n_images / k)) >= MIN_TRAIN_IMAGES
 
 
-__all__ = ["LENS_CANDIDATES", "MIN_TRAIN_IMAGES", "MISFIT_RATIO", "MISFIT_STANDARD_ERRORS", "LensSelection",
+__all__ = ["LENS_CANDIDATES", "MIN_TRAIN_IMAGES", "MISFIT_P", "MISFIT_RATIO", "LensSelection",
            "can_select", "held_out_scores", "select_lens_model"]

@@ -591,9 +591,13 @@ def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], work
             if progress is not None:
                 progress(len(results), total)
         return
+    old_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)      # before forking: no OpenCV pool thread waits on a condition a child would inherit
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=_process_context(),
-                                 initializer=_init_worker) as pool:
+        ctx = _process_context()
+        forked = ctx.get_start_method() == "fork"
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                 initializer=None if forked else _init_worker) as pool:
             for fut in as_completed([pool.submit(job, item) for item in items]):
                 i, res = fut.result()
                 results[i] = res
@@ -602,11 +606,15 @@ def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], work
     except BrokenProcessPool as exc:
         raise DetectionError(f"a detection worker process died ({exc}); detect in this process with --workers 1"
                              ) from None
+    finally:
+        cv2.setNumThreads(old_threads)
 
 
 def _process_context() -> multiprocessing.context.BaseContext:
-    """``fork`` (workers start in tens of ms) when it is safe: this process runs no other Python thread that could
-    hold a lock in the child (OpenCV's and BLAS's native pools are re-created after a fork); else a fork server."""
+    """``fork`` (workers start in tens of ms) when this process runs no other Python thread that could hold a
+    lock in the child, else a fork server (a clean process). A forked worker inherits OpenCV single-threaded
+    (set before the fork); it must not reconfigure OpenCV's thread pool: measured, ``cv2.setNumThreads`` in a
+    forked child can wait forever on a condition variable of the parent's pool threads."""
     methods = multiprocessing.get_all_start_methods()
     if "fork" in methods and threading.active_count() == 1:
         return multiprocessing.get_context("fork")
@@ -617,7 +625,7 @@ def _process_context() -> multiprocessing.context.BaseContext:
 
 
 def _init_worker() -> None:
-    """A worker process: OpenCV single-threaded (k workers use k cores)."""
+    """A worker process started clean (fork server, spawn): OpenCV single-threaded (k workers use k cores)."""
     cv2.setNumThreads(1)
 
 
