@@ -187,3 +187,54 @@ def test_noise_model_monotonic() -> None:
         corner_sigma_px(0.1, 50.0, "harris")
     with pytest.raises(InputError, match="> 0"):
         corner_sigma_px(0.1, 0.0, "edge")
+
+
+def test_edge_refinement_gives_the_corners_of_before_the_speed_up() -> None:
+    """tests/data/edge_refine_golden.npz: a crop of a render, OpenCV's subpix corners and the corners the edge
+    refinement gave before its speed-up (main at d1fdda0: float64 samples, cv2.undistortPoints). Now: float32
+    bilinear samples, edge points undistorted from their profile centre; the same corners to 1e-4 px (measured
+    2e-5 px on 50 renders of the demo cell)."""
+    from pathlib import Path
+
+    from fgcal.vision.camera import Camera
+    from fgcal.vision.corners import EdgeRefineOptions
+
+    z = np.load(Path(__file__).parent / "data" / "edge_refine_golden.npz")
+    fx, fy, cx, cy, *dist = z["camera"]
+    cam = Camera(1280, 720, fx, fy, cx, cy, np.array(dist))
+    out, ok, _ = refine_corners_edge(z["image"], z["corners_in"], cam, EdgeRefineOptions(n_cells=6))
+    assert ok.tolist() == z["ok"].tolist() and ok.all()
+    assert np.abs(out - z["corners_out"]).max() < 1e-4
+
+
+def test_fast_sampling_and_undistortion_match_the_exact_ones() -> None:
+    """The profiles' float32 bilinear sampler against the float64 one, and the edge points' undistortion from
+    their profile centre against the camera's full Newton inversion."""
+    from fgcal.vision.camera import Camera
+    from fgcal.vision.corners import (
+        EdgeRefineOptions,
+        _bilinear,
+        _bilinear_taps,
+        _edge_profiles,
+        _interpolate,
+        _Rejections,
+        _undistort_near,
+    )
+
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (60, 80)).astype(np.uint8)
+    x, y = rng.uniform(0, 78.9, 500), rng.uniform(0, 58.9, 500)
+    exact = _interpolate(*_bilinear_taps(img, x, y))
+    assert np.abs(_bilinear(img, x, y, inside=True) - exact).max() < 1e-3     # grey levels (float32)
+    assert np.abs(_bilinear(img, x + 100, y, inside=False) - _interpolate(*_bilinear_taps(img, x + 100, y))).max() \
+        < 1e-3
+    for cam in (CAM, Camera(1280, 720, 420.0, 421.0, 640.5, 359.5, np.array([0.05, -0.02, 0.004, -0.001]),
+                            "fisheye")):
+        ux = np.array([[300.0, 400.0, 410.0, 310.0]])
+        uy = np.array([[200.0, 205.0, 300.0, 295.0]])
+        p = _edge_profiles(ux, uy, (ux.mean(1), uy.mean(1)), True, EdgeRefineOptions(), cam, _Rejections(1))
+        off = rng.uniform(-6, 6, p.cx.shape)              # up to the longest profile half-length [px]
+        qx, qy = p.cx + off * p.nx, p.cy + off * p.ny
+        ex, ey = _undistort_near(qx, qy, p, cam)
+        full = cam.pinhole_from_pixels(np.stack([qx, qy], axis=-1))
+        assert np.abs(np.stack([ex, ey], axis=-1) - full).max() < 1e-6, cam.model   # [px], at up to 6 px

@@ -395,6 +395,18 @@ class Camera:
             return p.copy()
         return self.pixels_from_normalized(self._normalize(p))
 
+    def pixels_from_pinhole_xy(self, u: np.ndarray, v: np.ndarray, jacobian: bool = False):
+        """:meth:`pixels_from_pinhole` on separate coordinate arrays [px] (no stacking: the edge refinement's hot
+        path); with ``jacobian`` also the 2x2 pixel Jacobian ``d(image)/d(pinhole)`` as four arrays (a, b, c, d) =
+        (du/du', du/dv', dv/du', dv/dv')."""
+        x, y = (u - self.cx) / self.fx, (v - self.cy) / self.fy
+        xd, yd, J, _ = distortion(x, y, self.dist, self.model, jacobians=jacobian, coefficients=False)
+        ud, vd = self.fx * xd + self.cx, self.fy * yd + self.cy
+        if not jacobian:
+            return ud, vd
+        r = self.fx / self.fy
+        return ud, vd, (J[..., 0, 0], J[..., 0, 1] * r, J[..., 1, 0] / r, J[..., 1, 1])
+
     def _normalize(self, px: np.ndarray) -> np.ndarray:
         return np.stack([(px[..., 0] - self.cx) / self.fx, (px[..., 1] - self.cy) / self.fy], axis=-1)
 

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from typing import Any
 
 import cv2
@@ -110,17 +111,36 @@ def _distort_xy(u: np.ndarray, v: np.ndarray, camera: Camera | None) -> tuple[np
     """Undistorted pinhole pixels (u, v) -> distorted pixels [px] (the camera's lens model)."""
     if camera is None or camera.is_pinhole:
         return u, v
-    out = camera.pixels_from_pinhole(np.stack([u, v], axis=-1))
-    return out[..., 0], out[..., 1]
+    return camera.pixels_from_pinhole_xy(u, v)
 
 
-def _undistort_xy(u: np.ndarray, v: np.ndarray, camera: Camera | None,
-                  guess: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _undistort_xy(u: np.ndarray, v: np.ndarray, camera: Camera | None) -> tuple[np.ndarray, np.ndarray]:
     if camera is None or camera.is_pinhole:
         return u, v
-    g = None if guess is None else np.stack(np.broadcast_arrays(*guess), axis=-1)
-    out = undistort_px(np.stack([u, v], axis=-1), camera, g)
+    out = undistort_px(np.stack([u, v], axis=-1), camera)
     return out[..., 0], out[..., 1]
+
+
+def _undistort_near(qx: np.ndarray, qy: np.ndarray, p: _Profiles, camera: Camera | None,
+                    tol_px: float = 1e-7, max_steps: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """Undistorted pixels of image points (qx, qy) near the profile centres: the centres' inverse Jacobian applied
+    to the offset, then Newton corrections with that same Jacobian until they move less than ``tol_px`` (one for
+    a typical lens at sub-pixel offsets, a few for a strong fisheye at 6 px; tests/test_corner_refine.py)."""
+    if p.jac is None:
+        return qx, qy
+    a, b, c, d = p.jac
+    det = a * d - b * c
+    ex, ey = qx - p.cx, qy - p.cy
+    ux = p.ucx + (d * ex - b * ey) / det
+    uy = p.ucy + (a * ey - c * ex) / det
+    for _ in range(max_steps):
+        rx, ry = camera.pixels_from_pinhole_xy(ux, uy)
+        ex, ey = rx - qx, ry - qy
+        sx, sy = (d * ex - b * ey) / det, (a * ey - c * ex) / det
+        ux, uy = ux - sx, uy - sy
+        if max(np.abs(sx).max(initial=0.0), np.abs(sy).max(initial=0.0)) < tol_px:
+            break
+    return ux, uy
 
 
 def _bilinear_taps(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -142,6 +162,31 @@ def _interpolate(taps: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray
     top = taps[0] + fx * (taps[1] - taps[0])
     bot = taps[2] + fx * (taps[3] - taps[2])
     return top + fy * (bot - top)
+
+
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray, inside: bool) -> np.ndarray:
+    """Bilinear samples (float32) of a grey image at float coordinates [px] (clamped unless ``inside``: every
+    coordinate already within [0, size - 1)); the profiles' hot path: one gather per neighbour, float32 weights,
+    in-place arithmetic. Equal to :func:`_interpolate` of :func:`_bilinear_taps` to float32 rounding."""
+    h, w = img.shape
+    if not inside:
+        x, y = np.clip(x, 0.0, w - 1.000001), np.clip(y, 0.0, h - 1.000001)
+    x0, y0 = x.astype(np.intp), y.astype(np.intp)
+    fx, fy = np.subtract(x, x0, dtype=np.float32), np.subtract(y, y0, dtype=np.float32)
+    i00 = y0 * w
+    i00 += x0
+    flat = img.reshape(-1)
+    t00, t01, t10, t11 = flat[i00], flat[i00 + 1], flat[i00 + w], flat[i00 + (w + 1)]
+    top = np.subtract(t01, t00, dtype=np.float32)
+    top *= fx
+    top += t00
+    bot = np.subtract(t11, t10, dtype=np.float32)
+    bot *= fx
+    bot += t10
+    bot -= top
+    bot *= fy
+    bot += top
+    return bot
 
 
 def _fit_lines(x: np.ndarray, y: np.ndarray, valid: np.ndarray, outlier_k: float, min_outlier_px: float,
@@ -305,16 +350,16 @@ class _Profiles:
     ny: np.ndarray
     s: np.ndarray       # (k, 4, 1, ns) offsets along the normal (- inside, + outside)
     half: np.ndarray    # (k, 4) profile half-lengths
-    ucx: np.ndarray     # (k, 4, P) profile centres in the undistorted image (start of the edge points' inversion)
+    ucx: np.ndarray     # (k, 4, P) profile centres in the undistorted image
     ucy: np.ndarray
+    jac: tuple | None   # d(image)/d(undistorted) at the centres, (a, b, c, d) each (k, 4, P); None: no distortion
 
 
 def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, np.ndarray], first: bool,
                    opts: EdgeRefineOptions, camera: Camera | None, reject: _Rejections) -> _Profiles:
     """Profiles across each edge of the undistorted corners (ux, uy) (k, 4), placed in the image."""
     n_prof, ns = int(opts.profiles_per_edge), int(opts.samples_per_profile) | 1
-    t_unit = (np.arange(n_prof) + 0.5) / n_prof
-    s_unit = np.linspace(-1.0, 1.0, ns)
+    t_unit, s_unit = _unit_grids(n_prof, ns)
     ax, ay = ux, uy                                                  # edge i: corner i -> corner i+1
     vx, vy = ux[:, _NEXT] - ax, uy[:, _NEXT] - ay
     length = np.maximum(np.hypot(vx, vy), 1e-9)                      # (k, 4)
@@ -326,19 +371,24 @@ def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, n
         min_extent = opts.n_cells * opts.min_cell_px
         short = extent.min(axis=1)
         small = short < min_extent
-        reject(small, {i: f"too small: {short[i]:.1f} px across < {min_extent:.1f} px ({opts.min_cell_px:g} px "
-                          f"per cell x {opts.n_cells} cells)" for i in np.flatnonzero(small)})
+        if small.any():
+            reject(small, {i: f"too small: {short[i]:.1f} px across < {min_extent:.1f} px ({opts.min_cell_px:g} "
+                              f"px per cell x {opts.n_cells} cells)" for i in np.flatnonzero(small)})
     cell = extent / opts.n_cells
     half = np.clip((opts.profile_fraction if first else opts.refine_fraction) * cell, opts.min_half_px,
                    opts.max_half_px)
     margin = np.minimum(2.0 * half + opts.corner_margin_px, 0.3 * length)   # keep away from the corners
     t = margin[..., None] + t_unit * (length - 2 * margin)[..., None]  # (k, 4, P) [px along the edge]
-    cxu = ax[..., None] + t * dx[..., None]
-    cyu = ay[..., None] + t * dy[..., None]
-    both_x, both_y = _distort_xy(np.concatenate([cxu, cxu + 0.5 * dx[..., None]], axis=-1),
-                                 np.concatenate([cyu, cyu + 0.5 * dy[..., None]], axis=-1), camera)
-    cx, cy = both_x[..., :n_prof], both_y[..., :n_prof]               # profile centres in the image
-    tx, ty = both_x[..., n_prof:] - cx, both_y[..., n_prof:] - cy     # local edge tangent
+    dx3, dy3 = dx[..., None], dy[..., None]
+    cxu = ax[..., None] + t * dx3
+    cyu = ay[..., None] + t * dy3
+    if camera is None or camera.is_pinhole:
+        cx, cy, jac = cxu, cyu, None
+        tx, ty = np.broadcast_to(dx3, cx.shape), np.broadcast_to(dy3, cx.shape)   # local edge tangent
+    else:
+        cx, cy, jac = camera.pixels_from_pinhole_xy(cxu, cyu, jacobian=True)    # profile centres in the image
+        a, b, c, d = jac
+        tx, ty = a * dx3 + b * dy3, c * dx3 + d * dy3                 # the edge direction in the image
     tn = np.maximum(np.hypot(tx, ty), 1e-12)
     nx, ny = ty / tn, -tx / tn                                        # normal, made outward below
     flip = np.where((cx - centroid[0][:, None, None]) * nx + (cy - centroid[1][:, None, None]) * ny < 0,
@@ -346,7 +396,15 @@ def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, n
     nx, ny = nx * flip, ny * flip
     s = half[..., None, None] * s_unit                                 # (k, 4, 1, ns), - inside, + outside
     return _Profiles(cx[..., None] + s * nx[..., None], cy[..., None] + s * ny[..., None], cx, cy, nx, ny, s, half,
-                     cxu, cyu)
+                     cxu, cyu, jac)
+
+
+@lru_cache(maxsize=8)
+def _unit_grids(n_prof: int, ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Profile positions along an edge (fractions) and sample offsets along a profile (-1..1), read-only."""
+    t_unit, s_unit = (np.arange(n_prof) + 0.5) / n_prof, np.linspace(-1.0, 1.0, ns)
+    t_unit.flags.writeable = s_unit.flags.writeable = False
+    return t_unit, s_unit
 
 
 def _area_crossing(vals: np.ndarray, s: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -354,11 +412,11 @@ def _area_crossing(vals: np.ndarray, s: np.ndarray, m: int) -> tuple[np.ndarray,
     the 50 % crossing from the area under the profile normalised between its end levels (module docstring,
     step 3) [px along the normal]; also the black level and the contrast."""
     ns = vals.shape[-1]
-    black = vals[..., :m].mean(-1)
-    contrast = vals[..., -m:].mean(-1) - black
+    black = vals[..., :m].sum(-1, dtype=float) / m
+    contrast = vals[..., -m:].sum(-1, dtype=float) / m - black
     inner = vals[..., m - 1:ns - m + 1]
     step = s[..., 1] - s[..., 0]
-    raw = inner.sum(-1) - 0.5 * (inner[..., 0] + inner[..., -1])       # trapezoid sum of the samples
+    raw = inner.sum(-1, dtype=float) - 0.5 * (inner[..., 0] + inner[..., -1])   # trapezoid sum of the samples
     area = step * (raw - (ns - 2 * m + 1) * black) / np.where(contrast > 0, contrast, 1.0)
     return s[..., ns - m] - area, black, contrast
 
@@ -425,7 +483,7 @@ def estimate_response_gamma(img: np.ndarray, cx: np.ndarray, cy: np.ndarray, nx:
 
 
 def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera: Camera | None,
-                 reject: _Rejections, clip_level: float, gamma: float | None
+                 reject: _Rejections, clip_level: float, gamma: float | None, inside: bool = False
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """The 50 % black-to-white crossing of every clean profile: undistorted edge points (ex, ey) (k, 4, P),
     which profiles are usable (``good``) and the response exponent used. The crossing is taken on the
@@ -434,25 +492,31 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
     k, n_prof = p.cx.shape[0], p.cx.shape[2]
     ns = p.px.shape[-1]
     m = max(2, ns // 5)                                               # level samples at each end
-    taps, fx, fy = _bilinear_taps(img, p.px, p.py)                     # (4, k, 4, P, ns)
-    vals = _interpolate(taps, fx, fy)                                  # (k, 4, P, ns)
-    black = vals[..., :m].mean(-1)
-    white = vals[..., -m:].mean(-1)
+    if gamma == 1.0:
+        vals = _bilinear(img, p.px, p.py, inside)                      # (k, 4, P, ns) float32
+    else:                                                              # the taps are linearised below
+        taps, fx, fy = _bilinear_taps(img, p.px, p.py)                 # (4, k, 4, P, ns)
+        vals = _interpolate(taps, fx, fy)                              # (k, 4, P, ns)
+    black = vals[..., :m].sum(-1, dtype=float) / m
+    white = vals[..., -m:].sum(-1, dtype=float) / m
     contrast = white - black
-    flat_c = np.sort(contrast.reshape(k, -1), axis=1)
-    med = flat_c[:, flat_c.shape[1] // 2]                              # median contrast per marker
+    med = np.partition(contrast.reshape(k, -1), 2 * n_prof, axis=1)[:, 2 * n_prof]   # median contrast per marker
     dim = med < opts.min_contrast
-    reject(dim, {i: f"low contrast: {med[i]:.1f} < {opts.min_contrast:g} grey levels" for i in np.flatnonzero(dim)})
+    if dim.any():
+        reject(dim, {i: f"low contrast: {med[i]:.1f} < {opts.min_contrast:g} grey levels"
+                     for i in np.flatnonzero(dim)})
     # profiles whose black or white level departs from their edge's median are occluded or damaged
     mid_p = n_prof // 2
-    edge_black = np.sort(black, axis=-1)[..., mid_p:mid_p + 1]
-    edge_white = np.sort(white, axis=-1)[..., mid_p:mid_p + 1]
+    edge_black = np.partition(black, mid_p, axis=-1)[..., mid_p:mid_p + 1]
+    edge_white = np.partition(white, mid_p, axis=-1)[..., mid_p:mid_p + 1]
     tol = opts.level_tolerance * (edge_white - edge_black)
     good = ((contrast >= opts.min_contrast) & (contrast >= 0.4 * med[:, None, None])
             & (np.abs(black - edge_black) <= tol) & (np.abs(white - edge_white) <= tol))
-    # a clean edge profile rises monotonically from black to white; a dip means a blob edge or a stain
-    q = (vals - black[..., None]) / np.maximum(contrast, 1e-9)[..., None]
-    good &= (np.maximum.accumulate(q, axis=-1) - q).max(axis=-1) <= opts.level_tolerance
+    # a clean edge profile rises monotonically from black to white; a dip (of the profile normalised between its
+    # levels, by more than level_tolerance) means a blob edge or a stain
+    dip = np.maximum.accumulate(vals, axis=-1)
+    dip -= vals
+    good &= dip.max(axis=-1) <= opts.level_tolerance * np.maximum(contrast, 1e-9)
     s = np.broadcast_to(p.s, vals.shape)
     if gamma is None:
         use = good & reject.ok[:, None, None] & (vals.max(axis=-1) < clip_level)
@@ -470,7 +534,7 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
         vals = _interpolate(_linearised(taps, max(float(img.max()), 1e-12), gamma), fx, fy)
     x0, _, _ = _area_crossing(vals, s, m)                              # 50 % crossing [px along n]
     good &= (x0 > s[..., m - 1]) & (x0 < s[..., ns - m])
-    ex, ey = _undistort_xy(p.cx + x0 * p.nx, p.cy + x0 * p.ny, camera, (p.ucx, p.ucy))  # (k, 4, P) undistorted
+    ex, ey = _undistort_near(p.cx + x0 * p.nx, p.cy + x0 * p.ny, p, camera)   # (k, 4, P) undistorted edge points
     return ex, ey, good, gamma
 
 
@@ -540,7 +604,8 @@ def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camer
         inside = (p.px.min(axis=(1, 2, 3)) >= lo) & (p.px.max(axis=(1, 2, 3)) <= hi[0]) & (
             p.py.min(axis=(1, 2, 3)) >= lo) & (p.py.max(axis=(1, 2, 3)) <= hi[1])
         reject(~inside, "touches the image border")
-        ex, ey, good, gamma = _edge_points(img, p, opts, camera, reject, clip_level, gamma)   # estimated once
+        ex, ey, good, gamma = _edge_points(img, p, opts, camera, reject, clip_level, gamma,   # estimated once
+                                           bool(inside.all()))
         ux, uy = _corners_from_edges(ex, ey, good, ux, uy, opts, reject)
 
     rx, ry = _distort_xy(ux, uy, camera)
