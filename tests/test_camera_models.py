@@ -251,3 +251,50 @@ def test_rational_render_calibrates_at_its_noise(tmp_path):
     rays = points(np.random.default_rng(5), 200, 0.7)            # the calibrated camera images like the true one
     seen = np.all((cam.project(rays) > 20) & (cam.project(rays) < [cam.width - 20, cam.height - 20]), axis=1)
     assert np.abs(st.camera.project(rays[seen]) - cam.project(rays[seen])).max() < 1.0
+
+
+def test_fisheye_cell_solves_at_the_corner_noise(tmp_path):
+    """Corner-level UR5 cell seen by a fisheye camera (dataset.yaml camera.model: fisheye): the graph, with the
+    intrinsics estimated (8 of them), converges and predicts the held-out corners at the simulated noise; the
+    result folder keeps the model."""
+    import fgcal
+    from fgcal.sim.simulate import load_sim_config, simulate
+    from fgcal.solvers.result import load_result
+    from tests.conftest import REPO
+
+    cam = {"width": 1280, "height": 720, "fx": 560.0, "fy": 560.0, "cx": 640.0, "cy": 360.0, "model": "fisheye",
+           "dist": [0.05, -0.02, 0.004, -0.001]}
+    cfg = load_sim_config(REPO / "configs" / "sim" / "paper_ur5_ram.yaml",
+                          {"mode": "corners", "n_calibration": 25, "n_validation": 8, "calibration_images": 0,
+                           "camera": cam, "pixel_noise_px": 0.2})
+    ds = fgcal.load_dataset(simulate(cfg, tmp_path / "fisheye-cell"))
+    assert ds.camera.model == FISHEYE
+    res = fgcal.solve(ds, "graph", estimate_intrinsics=True, outliers=None, estimate_noise=False,
+                      compute_covariance=False)
+    assert res.converged and res.camera.model == FISHEYE
+    assert [n for n in res.parameter_names if n in ("k1", "k4")] == ["k1", "k4"]
+    assert res.metrics["validation_reprojection_rms_px"] < 1.5 * 0.2 * np.sqrt(2)
+    res.save(tmp_path / "out")
+    assert load_result(tmp_path / "out").camera.to_dict() == res.camera.to_dict()
+
+
+def test_camera_model_option_with_a_given_camera(tmp_path):
+    """A camera given in dataset.yaml keeps its model: another --camera-model is an error naming both; the same
+    model (or none) is fine; an unknown one is an error."""
+    import yaml
+
+    from fgcal.errors import InputError
+    from fgcal.io.dataset import load_dataset
+    from fgcal.solvers.inputs import camera_stage
+    from fgcal.solvers.pipeline import InputOptions
+
+    (tmp_path / "dataset.yaml").write_text(yaml.safe_dump({
+        "format": "fgcal-dataset/1", "setup": "eye-to-hand", "camera": SMALL[FISHEYE].to_dict(),
+        "target": {"type": "chessboard", "squares_x": 9, "squares_y": 6, "square_length": 0.03}}))
+    (tmp_path / "samples.csv").write_text("image,x,y,z,qw,qx,qy,qz\na.png,0,0,0,1,0,0,0\n")
+    ds = load_dataset(tmp_path)
+    assert camera_stage(ds).camera.model == FISHEYE and camera_stage(ds, FISHEYE).source == "dataset.yaml"
+    with pytest.raises(InputError, match=r"the camera is given \(fisheye\); --camera-model rational applies when"):
+        camera_stage(ds, RATIONAL)
+    with pytest.raises(InputError, match="camera_model must be one of"):
+        InputOptions(camera_model="omni")

@@ -80,3 +80,25 @@ def test_the_cli_runs_with_one_blas_thread_unless_told_otherwise(monkeypatch):
     monkeypatch.setenv("FGCAL_BLAS_THREADS", "many")
     with pytest.raises(InputError, match="FGCAL_BLAS_THREADS: expected a positive integer, got 'many'"):
         _blas_threads()
+
+
+def test_progress_is_log_lines_when_stderr_is_not_a_terminal(capsys, monkeypatch):
+    """No terminal (CI, a pipe): plain lines, the first after FIRST_LINE_S, then at most one per LINE_INTERVAL_S,
+    and the last one of a logged stage; a short stage prints nothing; --quiet prints nothing."""
+    from fgcal.cli import progress
+
+    clock = iter([0.0, 1.0, 2.5, 3.0, 8.0, 9.0, 0.0, 0.5])
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: next(clock))
+    bar = progress.StageProgress(True)
+    bar.tty = False
+    for done in range(1, 7):
+        bar("detect", done, 6)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == ["fgcal: detect 3/6 (50 %), 2.5 s", "fgcal: detect 5/6 (83 %), 8.0 s",
+                     "fgcal: detect 6/6 (100 %), 9.0 s"]
+    bar("render", 1, 2)
+    bar("render", 2, 2)              # a stage shorter than FIRST_LINE_S: silent
+    assert capsys.readouterr().err == ""
+    quiet = progress.StageProgress(False)
+    quiet("detect", 1, 1)
+    assert capsys.readouterr().err == ""

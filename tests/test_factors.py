@@ -173,3 +173,28 @@ def test_gauge_factor_jacobian_and_null_space(rng):
     for k in vec_keys + pose_keys:
         moved.insert(k, 0.1 * rng.normal(size=6))
     _central_check(factor, values.retract(moved))
+
+
+@pytest.mark.parametrize("model, intr", [
+    ("rational", np.r_[900.0, 905.0, 640.0, 360.0, 2.0, 0.5, 4e-4, -2e-4, 0.01, 2.3, 1.0, 0.1]),
+    ("fisheye", np.r_[420.0, 421.0, 640.5, 359.5, 0.05, -0.02, 0.004, -0.001])])
+def test_reprojection_jacobians_with_each_lens_model(rng, ur5, model, intr):
+    """The graph's factor with a rational / fisheye camera: every block against central differences, the
+    intrinsics block (12 / 8 columns) included; the robot-reported-pose factor's intrinsics block too."""
+    from fgcal.factors.tool_pose import tool_pose_residual
+
+    st, batch = _chain_fixture(rng, ur5, "eye-to-hand")
+    st.intrinsics, st.camera_model = intr, model
+    pc, _ = chain_points(st, batch, "eye-to-hand", False)
+    batch = CornerBatch(batch.n_images, batch.marker_ids, batch.config_slot, batch.marker_index, batch.corner_local,
+                        project(pc, intr, model=model) + rng.normal(size=(len(pc), 2)), batch.sigma)
+    _, J = reprojection_residual(st, batch, "eye-to-hand", "none", jacobians=True)
+    assert J["intrinsics"].shape == (2 * len(pc), len(intr))
+    check_reprojection_jacobians(st, batch, "eye-to-hand")
+    pts = rng.normal(0, 0.05, (6, 3))
+    T_b, T_e, T_t = exp_se3(np.r_[0.1, 0.2, 0.0, 0.0, 0.0, -1.0]), np.eye(4), np.eye(4)
+    uv = rng.normal([640, 360], 50, (6, 2))
+    _, Jt = tool_pose_residual(T_b, T_e, T_t, pts, uv, intr, 0.5, jacobians=True, camera_model=model)
+    num = numerical_jacobian(lambda x: tool_pose_residual(T_b, T_e, T_t, pts, uv, x, 0.5, camera_model=model)[0],
+                             intr, eps=1e-7)
+    assert_jacobian_close(Jt["intrinsics"], num, atol=1e-5, rtol=1e-4, what=f"{model} tool-pose intrinsics")
