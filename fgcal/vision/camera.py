@@ -79,6 +79,7 @@ UNSUPPORTED_MODELS = {"kannala_brandt": "Kannala-Brandt (if it is the 4-coeffici
 _OPENCV_COEFFS = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tau_x", "tau_y")
 _CAMERA_KEYS = ("width", "height", "fx", "fy", "cx", "cy", "dist", "skew", "model")
 _FISHEYE_SERIES_R = 1e-3     # below this r the fisheye factor θ_d / r is evaluated by its Taylor series
+_OPENCV_UNDISTORT_CRITERIA = (3, 30, 1e-12)    # cv2.TERM_CRITERIA_COUNT + EPS: the start of the Newton inversion
 
 
 def lens_model(name: str, where: str = "camera model", error: type[FgcalError] = InputError) -> LensModel:
@@ -377,6 +378,12 @@ class Camera:
         xd, yd = (p[..., 0] - self.cx) / self.fx, (p[..., 1] - self.cy) / self.fy
         if self.is_pinhole:
             return np.stack([xd, yd], axis=-1), np.ones(xd.shape, bool)
+        if guess is None and self.model != FISHEYE and p.size:
+            # OpenCV's own iteration of the same model (C, one call) as the start: Newton then confirms it in a step
+            import cv2
+
+            guess = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.dist, None, None, None,
+                                        _OPENCV_UNDISTORT_CRITERIA).reshape(p.shape)
         g = None if guess is None else (np.asarray(guess)[..., 0], np.asarray(guess)[..., 1])
         x, y, ok = undistort_normalized(xd, yd, self.dist, self.model, g)
         return np.stack([x, y], axis=-1), ok
