@@ -492,7 +492,8 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
     k, n_prof = p.cx.shape[0], p.cx.shape[2]
     ns = p.px.shape[-1]
     m = max(2, ns // 5)                                               # level samples at each end
-    if gamma == 1.0:
+    taps = None
+    if gamma is None or gamma == 1.0:                                  # linear (or not known yet)
         vals = _bilinear(img, p.px, p.py, inside)                      # (k, 4, P, ns) float32
     else:                                                              # the taps are linearised below
         taps, fx, fy = _bilinear_taps(img, p.px, p.py)                 # (4, k, 4, P, ns)
@@ -531,6 +532,8 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
                                             opts.response_bounds)
         logger.debug("edge refinement: response gamma %.3f from %d profiles", gamma, int(use.sum()))
     if gamma != 1.0:
+        if taps is None:
+            taps, fx, fy = _bilinear_taps(img, p.px, p.py)
         vals = _interpolate(_linearised(taps, max(float(img.max()), 1e-12), gamma), fx, fy)
     x0, _, _ = _area_crossing(vals, s, m)                              # 50 % crossing [px along n]
     good &= (x0 > s[..., m - 1]) & (x0 < s[..., ns - m])
