@@ -8,8 +8,9 @@ How an image is made (docs/rendering.md has the details and the measured speed):
    chessboard) warped in with ``warpPerspective`` + ``INTER_NEAREST`` from a one-pixel-per-cell texture,
    which point-samples the exact cell geometry.
 3. Lens distortion is applied exactly by ``cv2.remap``: every supersampled pixel of the distorted image
-   looks up its undistorted position, from a per-camera map (Newton inversion of ``Camera.project``,
-   cached) interpolated to the supersampled grid; the result is box-filtered down to 1x (anti-aliasing).
+   looks up its undistorted position, from a per-camera map (the lens model's own Newton inversion,
+   ``Camera.normalized_from_pixels``, cached) interpolated to the supersampled grid; the result is
+   box-filtered down to 1x (anti-aliasing). Any lens model of :mod:`fgcal.vision.camera` renders this way.
 4. Optional occluding blobs, then uneven illumination (random gradient, vignetting, soft hot spots; per
    face Lambertian shading was applied in 2), Gaussian lens blur and Gaussian sensor noise.
 
@@ -134,20 +135,20 @@ def _undistort_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, tuple[float
     Returns (map_u, map_v) float32 (H, W) — invalid pixels (no preimage: Newton did not converge or the
     distortion folds over) hold -1e6 — and the valid extent (u_min, u_max, v_min, v_max) [px].
     """
-    key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, *camera.dist.tolist())
+    key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, camera.model,
+           *camera.dist.tolist())
     if key in _MAPS:
         _MAPS.move_to_end(key)
         return _MAPS[key]
     W, H = int(camera.width), int(camera.height)
     ud, vd = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    if not np.any(camera.dist):
+    if camera.is_pinhole:
         maps = (ud.astype(np.float32), vd.astype(np.float32), (0.0, W - 1.0, 0.0, H - 1.0))
     else:
-        x_target = (ud - camera.cx) / camera.fx
-        y_target = (vd - camera.cy) / camera.fy
-        x, y, det = _invert_distortion(camera.dist, x_target, y_target)
+        xy, ok = camera.normalized_from_pixels(np.stack([ud, vd], axis=-1))   # the lens model's own inverse
+        x, y = xy[..., 0], xy[..., 1]
         res = camera.project(np.stack([x, y, np.ones_like(x)], axis=-1)) - np.stack([ud, vd], axis=-1)
-        valid = (np.abs(res).max(axis=-1) < 1e-3) & (det > 0)
+        valid = ok & (np.abs(res).max(axis=-1) < 1e-3)
         map_u = np.where(valid, camera.fx * x + camera.cx, -1e6).astype(np.float32)
         map_v = np.where(valid, camera.fy * y + camera.cy, -1e6).astype(np.float32)
         if not valid.any():
@@ -159,32 +160,6 @@ def _undistort_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, tuple[float
     while len(_MAPS) > 4:
         _MAPS.popitem(last=False)
     return maps
-
-
-def _invert_distortion(dist: np.ndarray, xd: np.ndarray, yd: np.ndarray, iterations: int = 30
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Newton solve of OpenCV's distortion for normalised coordinates; returns x, y and det(Jacobian)."""
-    k1, k2, p1, p2, k3 = dist
-    x, y = xd.copy(), yd.copy()
-    det = np.ones_like(x)
-    for _ in range(iterations):
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        d_radial = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-        fx = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - xd
-        fy = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - yd
-        a = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
-        b = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
-        d = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x
-        det = a * d - b * b
-        safe = np.where(np.abs(det) > 1e-12, det, 1e-12)
-        dx = (d * fx - b * fy) / safe
-        dy = (a * fy - b * fx) / safe
-        x -= np.clip(dx, -0.5, 0.5)
-        y -= np.clip(dy, -0.5, 0.5)
-        if max(np.abs(fx).max(), np.abs(fy).max()) < 1e-13:
-            break
-    return x, y, det
 
 
 _TEXTURES: dict[tuple[str, int], np.ndarray] = {}
@@ -262,11 +237,6 @@ def _draw_faces(camera: Camera, faces: list[_Face], shades: list[float], setting
     if not faces:
         return None, (0, 0, 0, 0)
     ss = int(settings.supersample)
-    pts_u = np.concatenate([_pinhole(camera, f.polygon_cam) for f in faces])
-    ux0 = int(np.floor(max(pts_u[:, 0].min(), eu0 - 2))) - 2
-    ux1 = int(np.ceil(min(pts_u[:, 0].max(), eu1 + 2))) + 3
-    uy0 = int(np.floor(max(pts_u[:, 1].min(), ev0 - 2))) - 2
-    uy1 = int(np.ceil(min(pts_u[:, 1].max(), ev1 + 2))) + 3
     # distorted bounding box: project densely sampled face edges (edges bulge under distortion)
     t = np.linspace(0.0, 1.0, 17)[:, None, None]
     edge_pts = np.concatenate([(f.polygon_cam[None] * (1 - t) + np.roll(f.polygon_cam, -1, axis=0)[None] * t)
@@ -274,8 +244,28 @@ def _draw_faces(camera: Camera, faces: list[_Face], shades: list[float], setting
     pd = camera.project(edge_pts)
     dx0, dy0 = (int(v) for v in np.clip(np.floor(np.nanmin(pd, axis=0)) - 2, 0, [W - 1, H - 1]))
     dx1, dy1 = (int(v) for v in np.clip(np.ceil(np.nanmax(pd, axis=0)) + 3, 1, [W, H]))
-    if ux1 <= ux0 or uy1 <= uy0 or dx1 <= dx0 or dy1 <= dy0:
+    if dx1 <= dx0 or dy1 <= dy0:
         return None, (0, 0, 0, 0)
+    # the undistorted canvas needs only what the distorted patch looks up (a wide-angle lens's pinhole image is
+    # unbounded): the faces' extent within the map's values over the patch
+    lu, lv = map_u[max(dy0 - 1, 0):dy1 + 1, max(dx0 - 1, 0):dx1 + 1], map_v[max(dy0 - 1, 0):dy1 + 1,
+                                                                           max(dx0 - 1, 0):dx1 + 1]
+    seen = lu > -1e5
+    if not seen.any():
+        return None, (0, 0, 0, 0)
+    eu0, eu1, ev0, ev1 = max(eu0, lu[seen].min()), min(eu1, lu[seen].max()), max(ev0, lv[seen].min()), min(
+        ev1, lv[seen].max())
+    pts_u = np.concatenate([_pinhole(camera, f.polygon_cam) for f in faces])
+    ux0 = int(np.floor(max(pts_u[:, 0].min(), eu0 - 2))) - 2
+    ux1 = int(np.ceil(min(pts_u[:, 0].max(), eu1 + 2))) + 3
+    uy0 = int(np.floor(max(pts_u[:, 1].min(), ev0 - 2))) - 2
+    uy1 = int(np.ceil(min(pts_u[:, 1].max(), ev1 + 2))) + 3
+    if ux1 <= ux0 or uy1 <= uy0:
+        return None, (0, 0, 0, 0)
+    if max(ux1 - ux0, uy1 - uy0) * ss >= 32767:          # cv2.remap's limit (SHRT_MAX)
+        off_axis = np.degrees(np.arctan(np.hypot(*((pts_u - [camera.cx, camera.cy]) / [camera.fx, camera.fy]).T)))
+        raise InputError(f"render: a face seen {off_axis.max():.0f}° off the optical axis needs an undistorted canvas "
+                         "larger than OpenCV's remap allows; keep targets within ~80° of the axis")
 
     def to_canvas(p_cam: np.ndarray) -> np.ndarray:
         u = _pinhole(camera, p_cam)
@@ -463,7 +453,7 @@ def _marker_status(camera: Camera, corners_cam: np.ndarray, normal_cam: np.ndarr
 
 def _in_valid_region(camera: Camera, px: np.ndarray, corners_cam: np.ndarray) -> bool:
     """False if the distortion map has no (or another) preimage at these pixels (fold-over region)."""
-    if not np.any(camera.dist):
+    if camera.is_pinhole:
         return True
     map_u, map_v, _ = _undistort_maps(camera)
     ij = np.round(px).astype(int)
