@@ -179,3 +179,12 @@ def test_plausibility_passes_a_calibrated_robot_and_fails_another_robot(cell, cl
     tolerant = trust.plausibility(cell.robot, load_robot(REPO / "configs" / "robots" / "ur10.yaml"), Q,
                                   {"position_mm": 1e4})[0]
     assert tolerant.status == "pass"
+
+
+def test_a_refuted_lens_model_fails_and_an_unrefuted_one_passes():
+    assert trust.lens_model("").status == "pass"
+    c = trust.lens_model("pinhole-radtan kept: the calibration images are predicted 13x better by fisheye")
+    assert c.status == "fail" and "--camera-model" in c.advice
+    order = [x.name for x in trust.diagnose([trust.Check("scale", "fail", "s"), c,
+                                             trust.Check("held_out", "pass", "h")])]
+    assert order[:2] == ["lens_model", "scale"]

@@ -84,6 +84,7 @@ class HandEyeProblem:
     camera_sigma: np.ndarray | None = None
     pose_id: np.ndarray | None = None
     tool_pose_alternatives: tuple = ()
+    camera_warning: str = ""        # the intrinsics stage's lens-model misfit warning (CameraStage.model_warning)
 
     def __post_init__(self) -> None:
         self.setup = get_setup(self.setup)
@@ -522,7 +523,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     pix = float(pixel_sigma_px or ds.noise["pixel_sigma"])
     p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
                        ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma,
-                       np.asarray(pose_ids), _alternatives_by_image(s))
+                       np.asarray(pose_ids), _alternatives_by_image(s), cam.model_warning)
     return p, {**cam.metrics(), **det.stats, "refine": refine,
                "features_dropped": {"id not in the target": n_unknown} if n_unknown else {},
                "split": "samples.csv" if split_seed is None and np.any(s.split != "") else

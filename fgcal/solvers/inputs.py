@@ -307,6 +307,7 @@ def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int]
     problem.skipped = det.skipped + problem.skipped
     problem.camera_sigma = cam.sigma
     problem.camera_rms_px = None if cam.sigma is None else float(cam.rms_px)
+    problem.camera_warning = cam.model_warning
     log.info("%s: %d images of %d configurations (%d calibration), %d skipped", ds.root, len(problem.observations),
              problem.n_configs, int(problem.is_calibration.sum()), len(problem.skipped))
     return problem, {**cam.metrics(), **det.stats, "refine": refine, "features_dropped": dict(problem.dropped)}

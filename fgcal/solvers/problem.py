@@ -37,6 +37,7 @@ class VisionProblem:
         camera_sigma: 1-sigma of the intrinsics (``Camera.intrinsics`` order: fx, fy, cx, cy and the lens model's
             coefficients) from the board calibration (or None).
         camera_rms_px: that calibration's RMS reprojection [px] (None: the camera was given).
+        camera_warning: that calibration's lens-model warning (the user kept a model its images refute), or "".
     """
 
     setup: str
@@ -56,6 +57,7 @@ class VisionProblem:
     camera_sigma: np.ndarray | None = None   # (4 + n,) 1-sigma of the intrinsics, if they were calibrated
     dropped: dict[str, int] = field(default_factory=dict)   # features left out while building it, by reason
     camera_rms_px: float | None = None
+    camera_warning: str = ""        # the intrinsics stage's lens-model misfit warning (CameraStage.model_warning)
 
     def __post_init__(self) -> None:
         m = len(self.observations)

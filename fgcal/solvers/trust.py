@@ -389,6 +389,15 @@ def target_scale(evidence: Mapping | None, tolerance: Mapping | None, hint: str)
         "(fx, fy) can do the same: --estimate-intrinsics", values)
 
 
+def lens_model(warning: str) -> Check:
+    """The intrinsics stage's lens-model cross-validation (fgcal.solvers.lens_model_selection): a lens model kept
+    although the calibration images prefer another one by far is a failure (the verdict's, not only a warning)."""
+    if not warning:
+        return Check("lens_model", PASS, "the lens model is not refuted by the intrinsics images")
+    return Check("lens_model", FAIL, "the intrinsics images refute the lens model", warning,
+                 "solve with the lens model they prefer (--camera-model NAME, or --camera-model auto)")
+
+
 def _normal_quantile() -> float:
     from scipy.special import ndtri
 
@@ -455,6 +464,7 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
     if getattr(problem, "camera_sigma", None) is not None:
         checks.append(intrinsics_fit(getattr(problem, "camera_rms_px", None), problem.pixel_sigma_px,
                                      "fgcal's calibration from the calibration images"))
+        checks.append(lens_model(getattr(problem, "camera_warning", "")))
     return checks
 
 
@@ -482,6 +492,8 @@ def hand_eye_checks(result: Any, p: Any, cv_ms: Mapping[str, float] | None = Non
         checks.append(Check("held_out", SKIP, "no validation images"))
     ne = result.metrics.get("noise_estimation") if result.metrics else None
     checks.append(noise_inflation(ne))
+    if getattr(p, "camera_sigma", None) is not None:
+        checks.append(lens_model(getattr(p, "camera_warning", "")))
     return checks
 
 
@@ -530,7 +542,7 @@ def tracker_checks(result: Any, Q_cal: np.ndarray, calibration_mm: Mapping[str, 
 
 #: which failed check names the cause first: data that the robot model and readings cannot explain, then
 #: new data that refute the fit, the camera, the metric scale, the robot against its nominal model
-_PRIORITY = ("kinematic_fit", "held_out", "intrinsics", "scale", "plausibility", "noise")
+_PRIORITY = ("kinematic_fit", "held_out", "lens_model", "intrinsics", "scale", "plausibility", "noise")
 #: a failed scale explains a failed plausibility when the change left after removing the scale is within this
 #: many times the position tolerance (the kinematic prior keeps a calibration from scaling the robot exactly)
 _SCALE_EXPLAINS = 2.0
@@ -557,8 +569,8 @@ def diagnose(checks: Sequence[Check]) -> list[Check]:
                 c = _qualified(c, "or the robot file is another robot's: a uniform scale explains only part of the "
                                   f"change from the nominal model ({plaus.values['scaled_mean_mm']:.1f} mm are left)")
         out.append(c)
-    rank = {n: k for k, n in enumerate(_PRIORITY if scale_first else
-                                       ("kinematic_fit", "held_out", "intrinsics", "plausibility", "scale", "noise"))}
+    order = _PRIORITY if scale_first else tuple(n for n in _PRIORITY if n != "scale") + ("scale",)
+    rank = {n: k for k, n in enumerate(order)}
     return sorted(out, key=lambda c: (c.status != FAIL, rank.get(c.name, len(rank))))
 
 
