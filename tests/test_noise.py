@@ -118,9 +118,13 @@ def test_rendered_datasets_declare_the_measured_corner_noise_of_their_target():
 def test_defaults_follow_the_study():
     from fgcal.solvers.pipeline import SolveOptions
 
-    assert noise.DEFAULTS == {"graph": True, "hand_eye": False, "tracker": False}   # docs/noise-estimation.md
-    assert SolveOptions().estimate_noise is True
+    # the camera graph estimates its noise and keeps the estimate only when CV confirms it (docs/trust.md)
+    assert noise.DEFAULTS == {"graph": "auto", "hand_eye": False, "tracker": False}
+    assert SolveOptions().estimate_noise == "auto"
     assert SolveOptions.from_keywords(estimate_noise=False).estimate_noise is False
+    assert SolveOptions.from_keywords(estimate_noise=True).estimate_noise is True
+    with pytest.raises(InputError, match="estimate_noise"):
+        SolveOptions(estimate_noise="sometimes")
 
 
 def test_cli_flag_reaches_the_result_file(tmp_path: Path):
