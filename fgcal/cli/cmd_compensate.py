@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from fgcal.cli.guards import add_allow_argument
+from fgcal.cli.outputs import add_follow_symlinks, output_path, summary_stream
+from fgcal.io.atomic import STDIO
 
 HELP = ("Corrected joint commands from a result folder: for desired tool poses (--poses) or the nominal joint "
         "commands a controller would send (--joints), the commands that make the CALIBRATED model reach the "
@@ -27,15 +29,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--poses", metavar="CSV",
                      help="desired T_base_tool per row: columns x y z [m] qw qx qy qz; optional seed joints "
-                          "q1..qn [rad] (the branch to stay on; else --seed)")
-    src.add_argument("--joints", metavar="CSV", help="nominal joint commands per row: columns q1..qn [rad or m]")
+                          "q1..qn [rad] (the branch to stay on; else --seed); '-' = standard input")
+    src.add_argument("--joints", metavar="CSV", help="nominal joint commands per row: columns q1..qn [rad or m]; "
+                                                     "'-' = standard input")
     p.add_argument("--nominal", metavar="ROBOT_FILE",
                    help="the controller's nominal robot file (default: RESULT_DIR/robot_nominal.yaml)")
     p.add_argument("--seed", metavar="Q", help="--poses without q columns: one start configuration for every "
                                                "row, comma-separated [rad], e.g. 0,-1.57,1.57,0,1.57,0")
-    p.add_argument("--out", required=True, help="output CSV")
+    p.add_argument("--out", required=True, help="output CSV ('-' = standard output; the summary then goes to stderr)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     add_allow_argument(p)
+    add_follow_symlinks(p)
     p.add_argument("--position-tol-mm", type=float, default=1e-6, help="IK position tolerance [mm]")
     p.add_argument("--rotation-tol-deg", type=float, default=1e-7, help="IK rotation tolerance [deg]")
     p.add_argument("--singular-threshold-mm", type=float, default=1.0,
@@ -45,11 +49,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def read_table(path: str) -> tuple[list[str], list[list[str]]]:
-    """A CSV file -> (header, data rows as text); other columns (image names, split, ...) may be anything."""
+    """A CSV file (``-``: standard input) -> (header, data rows as text); other columns (image names, split, ...)
+    may be anything."""
+    import sys
+
     from fgcal.errors import InputError
 
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = sys.stdin.read() if path == STDIO else Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
     rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
@@ -113,12 +120,10 @@ def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrat
 
 def run(args: argparse.Namespace) -> int:
     from fgcal.errors import InputError
-    from fgcal.io.atomic import atomic_write_text
+    from fgcal.io.atomic import atomic_write_text, check_output_file
     from fgcal.kinematics.ik import compensate_joints, compensate_poses, predict_poses
 
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise InputError(f"{out} exists; pass --force to overwrite it")
+    out = check_output_file(output_path(args), args.force, InputError)
     nominal, calibrated = _load_models(args)
     n = calibrated.n_joints
     qcols = [f"q{i + 1}" for i in range(n)]
@@ -146,11 +151,12 @@ def run(args: argparse.Namespace) -> int:
         nom, res = compensate_poses(nominal, calibrated, T_des, seed, **opts)
         extra = {f"nominal_{c}": np.where(nom.converged[:, None], nom.q, np.nan)[:, k] for k, c in enumerate(qcols)}
         extra["nominal_status"] = nom.status
-    atomic_write_text(out, _table(res, qcols, extra))
+    atomic_write_text(out, _table(res, qcols, extra), replace=args.force, error=InputError)
     counts = {k: v for k, v in res.counts().items() if v}
     solved = res.converged
     worst = res.position_error_m[solved].max() * 1e3 if solved.any() else float("nan")
-    print(f"{len(res.q)} rows: {counts}; solved {int(solved.sum())}, worst residual {worst:.3g} mm; wrote {out}")
+    print(f"{len(res.q)} rows: {counts}; solved {int(solved.sum())}, worst residual {worst:.3g} mm; wrote {out}",
+          file=summary_stream(out))
     return 0
 
 

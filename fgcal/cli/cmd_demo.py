@@ -6,17 +6,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
 HELP = ("Run the bundled default: the paper's simulation experiment (Table 1), then render the paper-like "
-        "dataset datasets/ur5-ram-sim (first run only, deterministic), calibrate it with the staged pipeline and "
-        "the joint graph, and write the comparison report (default out/demo-report).")
+        "dataset datasets/ur5-ram-sim (first run only, deterministic, from the bundled config sim/paper_ur5_ram.yaml), "
+        "calibrate it with the staged pipeline and the joint graph, and write the comparison report (default "
+        "out/demo-report). Both default paths are relative to the current folder.")
 DEMO_SIZES = "6,10,15,20,30,40,50,60,70"
+#: the demo dataset's recipe: a bundled simulation config (fgcal.io.bundled)
+DEMO_CONFIG = ("sim", "paper_ur5_ram.yaml")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--dataset", default=str(REPO / "datasets" / "ur5-ram-sim"),
+    p.add_argument("--dataset", default=str(Path("datasets") / "ur5-ram-sim"),
                    help="where the rendered demo dataset lives (made if missing)")
-    p.add_argument("--out", default=str(REPO / "out" / "demo-report"), help="report folder (replaced)")
+    p.add_argument("--out", default=str(Path("out") / "demo-report"), help="report folder (replaced)")
     p.add_argument("--workers", type=int, default=2, help="render / detection threads")
     p.set_defaults(run=run)
 
@@ -26,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
     from fgcal.cli import cmd_compare, cmd_paper_sim
     from fgcal.cli.main import build_parser
+    from fgcal.io.bundled import bundled_config
     from fgcal.sim.simulate import load_sim_config, simulate
 
     parser = build_parser()
@@ -34,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     dataset = Path(args.dataset)
     if not (dataset / "dataset.yaml").is_file():
         print(f"\n== rendering the demo dataset into {dataset} (first run only) ==", flush=True)
-        simulate(load_sim_config(REPO / "configs" / "sim" / "paper_ur5_ram.yaml"), dataset, force=True,
+        simulate(load_sim_config(bundled_config(*DEMO_CONFIG)), dataset, force=True,
                  workers=args.workers)
     print("\n== 2. Staged pipeline vs joint graph on rendered images of the paper's setup ==", flush=True)
     cargs = parser.parse_args(["compare", str(dataset), "--out", args.out, "--force", "--workers",

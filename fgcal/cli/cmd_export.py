@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from fgcal.cli.guards import add_allow_argument
+from fgcal.cli.outputs import add_follow_symlinks, output_path, summary_stream
 
 HELP = ("Export a result folder: URDF (fresh chain, or --source-urdf edited in place), DH / modified DH table, "
         "Universal Robots kinematics file (ur_description / ur_calibration) with the tool-mounted frames relative "
@@ -23,8 +24,11 @@ DEFAULT_FRAME_IDS = {"base": "base", "tool": "tool0", "cam": "camera_optical_fra
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("result", metavar="RESULT_DIR", help="result folder written by fgcal solve")
     p.add_argument("--format", required=True, choices=FORMATS, help="what to write ('all': a folder of everything)")
-    p.add_argument("--out", required=True, help="file to write (a folder for --format all)")
-    p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    p.add_argument("--out", required=True, help="file to write, '-' = standard output (a folder for --format all, "
+                                                "written whole or not at all)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite --out if it exists (--format all: replaces only a folder fgcal export wrote)")
+    add_follow_symlinks(p)
     add_allow_argument(p)
     p.add_argument("--approximate", action="store_true",
                    help="write a model file even when the format cannot reproduce the calibrated robot exactly "
@@ -71,13 +75,14 @@ def _sample(args: argparse.Namespace, robot):  # noqa: ANN001, ANN202 - Robot ->
 
 def _print(reports) -> None:  # noqa: ANN001 - list of ExportReport
     for report in reports:
+        stream = summary_stream(report.path)          # stderr when the file went to stdout
         tag = "exact" if report.exact else "APPROXIMATE"
         line = f"wrote {report.path} ({report.format}, {tag})"
         if report.residual is not None:
             line += f": {report.residual.describe()}"
-        print(line)
+        print(line, file=stream)
         for note in report.notes:
-            print(f"  note: {note}")
+            print(f"  note: {note}", file=stream)
 
 
 def _tool_mounts(res, out: Path, args: argparse.Namespace) -> list:  # noqa: ANN001
@@ -169,13 +174,16 @@ def _tf_choice(res, args: argparse.Namespace):  # noqa: ANN001, ANN202 - (T, par
 
 
 def _export_all(res, folder: Path, args: argparse.Namespace) -> int:  # noqa: ANN001
-    from fgcal.errors import FgcalError
-    from fgcal.io.atomic import atomic_write_text
+    """Every format into a temp folder renamed onto ``folder`` at the end (fgcal.io.atomic.writing_folder): an
+    error, an interrupt or a kill leaves no half-written folder; the files are printed after the rename."""
+    from dataclasses import replace
+
+    from fgcal.errors import FgcalError, InputError
+    from fgcal.io.atomic import atomic_write_text, writing_folder
     from fgcal.io.export.controller_frames import controller_frames
     from fgcal.io.export.urdf_writer import is_ur
     from fgcal.io.yamlio import dump_yaml
 
-    folder.mkdir(parents=True, exist_ok=True)
     plan = [("json", "result.json")]
     if res.robot is not None:
         plan += [("urdf", "robot.urdf"), ("dh", "robot_dh.yaml"), ("mdh", "robot_mdh.yaml")]
@@ -184,17 +192,27 @@ def _export_all(res, folder: Path, args: argparse.Namespace) -> int:  # noqa: AN
     plan += [("tf", "hand_eye_tf.yaml")] if any(n in res.transforms for n in ("T_base_cam", "T_tool_cam")) else []
     plan += [("camera-ros", "camera_info.yaml"), ("camera-opencv", "camera_opencv.yaml")] if res.camera else []
     plan += [("kuka", "kuka_frames.dat"), ("abb", "abb_frames.mod")] if controller_frames(res.transforms) else []
-    reports, skipped = [], {}
-    for fmt, name in plan:
-        try:
-            reps = export_one(fmt, res, folder / name, args)
-        except FgcalError as exc:
-            skipped[name] = str(exc)
-            print(f"skipped {folder / name}: {exc}")
-            continue
-        reports += [rep.to_dict() for rep in reps]
-        _print(reps)
-    atomic_write_text(folder / "export_report.yaml", dump_yaml({"written": reports, "skipped": skipped}))
+    reports, skipped, lines = [], {}, []
+    with writing_folder(folder, InputError, replace=args.force) as tmp:
+        def final(text: str) -> str:                      # what the user sees: the folder's path, not the temp one
+            return text.replace(str(tmp), str(folder))
+
+        for fmt, name in plan:
+            try:
+                reps = export_one(fmt, res, tmp / name, args)
+            except FgcalError as exc:
+                skipped[name] = final(str(exc))
+                lines.append(f"skipped {folder / name}: {skipped[name]}")
+                continue
+            reps = [replace(r, path=Path(final(str(r.path))), notes=tuple(map(final, r.notes))) for r in reps]
+            reports += [rep.to_dict() for rep in reps]
+            lines.append(reps)
+        atomic_write_text(tmp / "export_report.yaml", dump_yaml({"written": reports, "skipped": skipped}))
+    for line in lines:
+        if isinstance(line, str):
+            print(line)
+        else:
+            _print(line)
     print(f"wrote {folder / 'export_report.yaml'}")
     return 0
 
@@ -202,17 +220,27 @@ def _export_all(res, folder: Path, args: argparse.Namespace) -> int:  # noqa: AN
 def run(args: argparse.Namespace) -> int:
     from fgcal.cli.guards import require_calibrated
     from fgcal.errors import InputError
+    from fgcal.io.atomic import STDIO, check_output_file, check_output_folder
     from fgcal.solvers.result import load_result
 
-    out = Path(args.out)
-    if out.exists() and not args.force and not (args.format == "all" and out.is_dir() and not any(out.iterdir())):
-        raise InputError(f"{out} exists; pass --force to overwrite it")
+    out = output_path(args)
+    if args.format == "all":
+        if str(out) == STDIO:
+            raise InputError("--format all writes a folder; '-' (standard output) takes one format")
+        out = Path(out)
+        if not (out.is_dir() and not out.is_symlink() and not any(out.iterdir())):   # a new or empty folder
+            check_output_folder(out, args.force, "export", InputError)
+    else:
+        out = check_output_file(out, args.force, InputError)
     res = load_result(args.result)
     require_calibrated(res, args.result, args.allow_uncalibrated, "fgcal export")
     if args.format == "all":
         return _export_all(res, out, args)
-    taken = [p for p in companion_paths(args.format, res, out, args) if p.exists()]
-    if taken and not args.force:
-        raise InputError(f"{taken[0]} exists (written with {out.name}); pass --force to overwrite it")
+    companions = companion_paths(args.format, res, Path(out), args)
+    if companions and str(out) == STDIO:
+        raise InputError(f"--format {args.format} also writes {companions[0].name} beside --out; give a file name, "
+                         "not '-'")
+    for path in companions:                                  # checked like --out, before anything is written
+        check_output_file(path, args.force, InputError)
     _print(export_one(args.format, res, out, args))
     return 0

@@ -6,6 +6,8 @@ import argparse
 
 import numpy as np
 
+from fgcal.cli.outputs import add_follow_symlinks, output_path
+
 HELP = ("Show a robot file (POE, DH, MDH or URDF form): joints, twists [ω, v], home pose, FK at q = 0; "
         "optionally write it as a POE robot file.")
 
@@ -14,13 +16,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("robot", help="robot file (YAML)")
     p.add_argument("--out", help="write the robot in POE form to this file")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    add_follow_symlinks(p)
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from fgcal.errors import InputError
+    from fgcal.io.atomic import check_output_file
     from fgcal.io.robot_file import load_robot
 
     robot = load_robot(args.robot)
@@ -31,9 +33,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  {j.name:<16} {j.type:<9} twist {j.twist}  limits {np.array(j.limits)}")
             print(f"  home T_base_tool(0):\n{robot.T_home}")
     if args.out:
-        out = Path(args.out)
-        if out.exists() and not args.force:
-            raise InputError(f"{out} exists; pass --force to overwrite it")
+        out = check_output_file(output_path(args), args.force, InputError, stdout=False)
         robot.save(out)
         print(f"wrote {out}")
     return 0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from fgcal.cli.outputs import add_follow_symlinks
+
 HELP = ("Cross-validate kinematic error models (frames, offsets, dh, poe, +compliance, +gains) on a measurement "
         "(laser-tracker) dataset or a camera dataset with joint readings: grouped k-fold by configuration and "
         "blocked splits that hold out the extreme 20 %% of a joint's range, scored by the held-out position "
@@ -28,6 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="use only the rows of split 'calibration' (default: all rows)")
     p.add_argument("--out", help="write the table + choice to this file (.md or .json)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    add_follow_symlinks(p)
     p.set_defaults(run=run)
 
 
@@ -78,14 +81,13 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     import fgcal
+    from fgcal.cli.outputs import output_path
     from fgcal.errors import InputError
-    from fgcal.io.atomic import atomic_write_text
+    from fgcal.io.atomic import atomic_write_text, check_output_file
     from fgcal.kinematics.error_model import split_model_list
     from fgcal.solvers.model_selection import DEFAULT_CANDIDATES, select_model
 
-    out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not args.force:
-        raise InputError(f"{out} exists; pass --force to overwrite it")
+    out = Path(check_output_file(output_path(args), args.force, InputError, stdout=False)) if args.out else None
     ds = fgcal.load_dataset(args.dataset)
     try:
         joints = tuple(int(j) - 1 for j in args.blocked_joints.split(",") if j.strip())

@@ -7,19 +7,36 @@ import argparse
 HELP = ("Write what is needed to build a target: each marker (or the board) as a PNG at its physical size "
         "(DPI in the file), and target.yaml with the nominal marker poses for dataset.yaml. Lengths in metres.")
 
+#: the defaults of the options that depend on the target type (each type works with its own defaults)
+KIND_DEFAULTS = {
+    "rhombicuboctahedron": {"marker_length": 0.05},
+    "cube": {"marker_length": 0.05},
+    "charuco": {"squares": (7, 5), "square_length": 0.04, "marker_length": 0.03},   # markers 75 % of a square
+    "aruco-grid": {"squares": (7, 5), "marker_length": 0.05},
+    "chessboard": {"squares": (9, 6), "square_length": 0.04},      # one odd, one even: no 180° ambiguity
+}
+
+
+def _default_help(option: str) -> str:
+    def text(v: object) -> str:
+        return " x ".join(map(str, v)) if isinstance(v, tuple) else str(v)
+    return "default: " + ", ".join(f"{k} {text(d[option])}" for k, d in KIND_DEFAULTS.items() if option in d)
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("kind", choices=("rhombicuboctahedron", "cube", "charuco", "aruco-grid", "chessboard"),
                    help="target type")
     p.add_argument("--out", required=True, help="folder to write")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
-    p.add_argument("--marker-length", type=float, default=0.05, help="marker side [m]")
+    p.add_argument("--marker-length", type=float, default=argparse.SUPPRESS,
+                   help=f"marker side [m] ({_default_help('marker_length')})")
     p.add_argument("--edge-length", type=float, default=0.06, help="polyhedron face edge / cube side [m]")
     p.add_argument("--dictionary", default="DICT_4X4_50", help="OpenCV ArUco dictionary")
-    p.add_argument("--squares", type=int, nargs=2, default=(7, 5), metavar=("X", "Y"),
+    p.add_argument("--squares", type=int, nargs=2, metavar=("X", "Y"), default=argparse.SUPPRESS,
                    help="charuco, chessboard: squares (chessboard: one odd, one even, e.g. 9 6); aruco-grid: "
-                        "markers along x and y")
-    p.add_argument("--square-length", type=float, default=0.04, help="charuco square side [m]")
+                        f"markers along x and y ({_default_help('squares')})")
+    p.add_argument("--square-length", type=float, default=argparse.SUPPRESS,
+                   help=f"charuco, chessboard square side [m] ({_default_help('square_length')})")
     p.add_argument("--separation", type=float, default=0.01, help="aruco-grid gap between markers [m]")
     p.add_argument("--dpi", type=float, default=300.0, help="print resolution [dots per inch]")
     p.set_defaults(run=run)
@@ -30,6 +47,9 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, GridBoardSpec
     from fgcal.vision.targets import cube_target, rhombicuboctahedron_target
 
+    for option, value in KIND_DEFAULTS[args.kind].items():
+        if getattr(args, option, None) is None:        # SUPPRESS: absent unless given
+            setattr(args, option, value)
     if args.kind == "rhombicuboctahedron":
         target = rhombicuboctahedron_target(args.marker_length, args.edge_length, args.dictionary)
     elif args.kind == "cube":

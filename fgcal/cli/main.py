@@ -1,12 +1,14 @@
 """``fgcal`` entry point: subcommands, one-line errors, exit codes.
 
-Exit codes: 0 success; 1 bad input (one clear line on stderr); 2 a solve failed or did not converge.
+Exit codes (:data:`EXIT_CODES`): 0 success; 1 bad input, usage errors included (one clear line on stderr);
+2 a solve failed, did not converge, is not identifiable or not trusted; 130 interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import logging
 import os
 import sys
@@ -14,7 +16,22 @@ from collections.abc import Callable, Sequence
 
 from fgcal.errors import FgcalError, InputError, SolveError
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: the exit codes as ``fgcal --help`` and the README state them
+EXIT_CODES = ("Exit codes: 0 success; 1 bad input (a usage error, a bad file or value: one line on stderr); "
+              "2 solve failed, not converged, not identifiable or not trusted; 130 interrupted.")
+
+
+class UsageError(InputError):
+    """A command line argparse rejects (unknown option, bad choice, missing argument): one line, exit 1."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors as :class:`UsageError` (one line, exit 1) instead of a usage block and
+    exit 2 (2 is fgcal's "solve failed"); ``--help`` and ``--version`` are unchanged."""
+
+    def error(self, message: str):  # noqa: ANN201 - NoReturn
+        raise UsageError(f"{' '.join(message.split())}; see '{self.prog} --help'")
 
 
 def _commands() -> list[tuple[str, str, Callable[[argparse.ArgumentParser], None]]]:
@@ -36,12 +53,12 @@ def _commands() -> list[tuple[str, str, Callable[[argparse.ArgumentParser], None
 def build_parser() -> argparse.ArgumentParser:
     from fgcal import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fgcal",
         description="Calibrate robot arms with one camera and ArUco markers: the paper's staged pipeline "
                     "and a joint factor graph. Units: metres, radians, pixels (mm / deg only where a flag "
                     "says so).",
-        epilog="Exit codes: 0 success, 1 bad input, 2 solve failed or not converged.")
+        epilog=EXIT_CODES)
     parser.add_argument("--version", action="version", version=f"fgcal {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -57,7 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (also used as the process status by the console script)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        print(f"fgcal: usage error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     _configure_logging(args)
     try:
         with _blas_threads():
@@ -68,9 +89,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FgcalError as exc:
         print(f"fgcal {args.command}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except OSError as exc:
+        if exc.errno not in OUTPUT_ERRNOS:
+            raise
+        print(f"fgcal {args.command}: {exc.filename or 'output'}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"fgcal {args.command}: interrupted; nothing half-written was left behind", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+
+
+#: file-system errors that are the environment's, not fgcal's: one line, not a traceback (a safety net; the
+#: writers in fgcal.io.atomic already turn them into an OutputError naming the path)
+OUTPUT_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM)
 
 
 #: environment variables by which a user sets the BLAS / OpenMP thread count (then fgcal leaves it alone)

@@ -195,7 +195,11 @@ def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation  # imported on use: keeps `import fgcal` fast
 
     R = np.asarray(R, dtype=float)
-    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=True, scalar_first=True)
+    q = np.roll(Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(), 1, axis=-1)   # [x, y, z, w] -> [w, x, y, z]
+    # the sign scipy >= 1.11 calls canonical (spelled out: scipy 1.8 of ROS 2 Humble has no canonical=True):
+    # the first non-zero of w, x, y, z is positive
+    first = q[np.arange(len(q)), np.argmax(q != 0, axis=-1)]
+    q = np.where(first[:, None] < 0, -q, q)
     return q.reshape(R.shape[:-2] + (4,))
 
 
@@ -204,7 +208,7 @@ def matrix_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     q = np.asarray(q, dtype=float)
-    R = Rotation.from_quat(q.reshape(-1, 4), scalar_first=True).as_matrix()
+    R = Rotation.from_quat(np.roll(q.reshape(-1, 4), -1, axis=-1)).as_matrix()   # scipy's order: [x, y, z, w]
     return R.reshape(q.shape[:-1] + (3, 3))
 
 

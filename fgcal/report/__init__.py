@@ -137,7 +137,7 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ReportError(f"{out}: cannot create the report folder ({exc.strerror})") from None
-    with writing_folder(out) as tmp:
+    with writing_folder(out, replace=force) as tmp:
         figures = make_figures(comparison, tmp / "figures", TRACKER_FIGURES if tracker else None)
         tables = tracker_tables(comparison) if tracker else report_tables(comparison)
         (tmp / "data").mkdir()

@@ -339,7 +339,7 @@ def write_hand_eye_report(comp: HandEyeComparison, out_dir: str | Path, force: b
     if out.exists() and not force:
         raise HandEyeReportError(f"{out} exists; pass force=True (CLI: --force) to replace it")
     table = comp.table()
-    with writing_folder(out) as tmp:
+    with writing_folder(out, replace=force) as tmp:
         (tmp / "data").mkdir()
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")

@@ -8,16 +8,14 @@ scored on 50 other random validation configurations, per iteration of the least 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from fgcal.io.bundled import bundled_config
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.robot import Robot
 from fgcal.sim.robots import noisy_poses, random_configurations
 from fgcal.solvers.identify import IdentificationResult, identify
-
-UR5_FILE = Path(__file__).resolve().parents[2] / "configs" / "robots" / "ur5.yaml"
 
 #: Table 1, "Actual values" column: the twists ξ_1..ξ_6 as [ω, v] of the simulated actual UR5.
 TABLE1_ACTUAL = np.array([
@@ -70,7 +68,7 @@ def run_paper_experiment(n_calibration: int = 50, n_validation: int = 50, seed: 
         sigma_position_m: std of the measured tool position per axis [m].
         sigma_rotation_rad: std of the measured tool rotation per axis [rad].
     """
-    nominal = load_robot(UR5_FILE) if nominal is None else nominal
+    nominal = load_robot(bundled_config("robots", "ur5.yaml")) if nominal is None else nominal
     actual = nominal.with_twists(actual_twists)
     rng = np.random.default_rng(seed)
     Q_cal = random_configurations(nominal, n_calibration, rng)

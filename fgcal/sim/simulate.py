@@ -396,7 +396,7 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
     cfg_of = np.repeat(np.arange(m), config.repeats)
     names = [f"img_{k:05d}.png" for k in range(n_img)]
     T_ct = sc.T_cam_target(Q_true)
-    with writing_folder(out) as tmp:
+    with writing_folder(out, replace=force) as tmp:
         seeds = rng.integers(0, 2**31, n_img)
         total = n_img + (config.calibration_images if config.mode == "images" else 0)
         done = [0]

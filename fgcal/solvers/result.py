@@ -299,7 +299,7 @@ class CalibrationResult:
         folder = Path(folder)
         if folder.exists() and not force:
             raise ResultError(f"{folder} exists; pass force=True (CLI: --force) to replace it")
-        with writing_folder(folder) as tmp:
+        with writing_folder(folder, replace=force) as tmp:
             if self.robot is not None:
                 save_robot(self.robot_with_status(), tmp / "robot.yaml")
             if self.robot_nominal is not None:

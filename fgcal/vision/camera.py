@@ -382,8 +382,12 @@ class Camera:
             # OpenCV's own iteration of the same model (C, one call) as the start: Newton then confirms it in a step
             import cv2
 
-            guess = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.dist, None, None, None,
-                                        _OPENCV_UNDISTORT_CRITERIA).reshape(p.shape)
+            if hasattr(cv2, "undistortPointsIter"):   # OpenCV 4.x (5.x moved the criteria into undistortPoints)
+                guess = cv2.undistortPointsIter(p.reshape(-1, 1, 2), self.K, self.dist, None, None,
+                                                _OPENCV_UNDISTORT_CRITERIA).reshape(p.shape)
+            else:
+                guess = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.dist, None, None, None,
+                                            _OPENCV_UNDISTORT_CRITERIA).reshape(p.shape)
         g = None if guess is None else (np.asarray(guess)[..., 0], np.asarray(guess)[..., 1])
         x, y, ok = undistort_normalized(xd, yd, self.dist, self.model, g)
         return np.stack([x, y], axis=-1), ok

@@ -9,6 +9,7 @@ a free POE robot into the closest such robot and says what it dropped.
 
 from __future__ import annotations
 
+import tempfile
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from fgcal.errors import FgcalError
+from fgcal.io.atomic import STDIO, atomic_write_text
 from fgcal.kinematics.lie import log_so3
 from fgcal.kinematics.robot import Joint, Robot
 
@@ -199,25 +201,17 @@ def write_checked(path: str | Path, render, fmt: str, read_back_fk, T_reference:
     """Write a model file only after reading it back.
 
     ``render(header_lines) -> text`` makes the file (the header lines go into its leading comment);
-    ``read_back_fk(tmp_path, Q) -> (m, 4, 4)`` reads a written copy with the format's own reader. Its FK is
-    compared with ``T_reference`` (the calibrated robot at ``Q``); a non-exact file is refused unless
-    ``approximate`` (see :func:`check_exact`), and the notes and the measured residual go into the header.
+    ``read_back_fk(tmp_path, Q) -> (m, 4, 4)`` reads a written copy (a scratch file in the system's temp folder)
+    with the format's own reader. Its FK is compared with ``T_reference`` (the calibrated robot at ``Q``); a
+    non-exact file is refused unless ``approximate`` (see :func:`check_exact`), and the notes and the measured
+    residual go into the header. The file itself is written by :func:`fgcal.io.atomic.atomic_write_text`.
     """
-    import os
-    import tempfile
-
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
-    try:
-        tmp.write_text(render(notes), encoding="utf-8")
-        report = check_exact(fmt, path, fk_residual(T_reference, read_back_fk(tmp, Q)), notes, approximate)
-        header = [*notes, report.residual.describe() + (" (exact)" if report.exact else " (APPROXIMATION)")]
-        tmp.write_text(render(header), encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    suffix = path.suffix if str(path) != STDIO else (".urdf" if fmt == "urdf" else ".yaml")
+    with tempfile.TemporaryDirectory(prefix="fgcal-export-") as scratch:
+        copy = Path(scratch) / f"read-back{suffix}"
+        copy.write_text(render(notes), encoding="utf-8")
+        report = check_exact(fmt, path, fk_residual(T_reference, read_back_fk(copy, Q)), notes, approximate)
+    header = [*notes, report.residual.describe() + (" (exact)" if report.exact else " (APPROXIMATION)")]
+    atomic_write_text(path, render(header))
     return report

@@ -89,7 +89,7 @@ def import_ical_charuco(src: str | Path, out: str | Path, force: bool = False) -
                                   "square_length": tf.get("chessboard_dim"),
                                   "marker_length": tf.get("aruco_marker_dim"), "dictionary": dictionary},
                                  f"{where}: target_finder (rows, cols, chessboard_dim, aruco_marker_dim)", DatasetError)
-    with writing_folder(out, DatasetError) as tmp:
+    with writing_folder(out, DatasetError, replace=force) as tmp:
         (tmp / "images").mkdir()
         for img in images:
             shutil.copy2(img, tmp / "images" / img.name)

@@ -24,8 +24,10 @@ import numpy as np
 from fgcal import validate
 from fgcal.errors import DatasetError
 from fgcal.io.atomic import check_output_folder, writing_folder
+from fgcal.io.bundled import bundled_config
 from fgcal.io.dataset import Samples, write_dataset_files
 from fgcal.io.importers.common import pose_ids
+from fgcal.io.robot_file import load_robot, robot_to_mapping
 from fgcal.io.yamlio import pose_to_yaml
 from fgcal.kinematics.lie import check_transform
 
@@ -34,7 +36,8 @@ JOINT_COLUMNS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wr
 POSE_COLUMNS = ("measurement_x", "measurement_y", "measurement_z", "measurement_rx", "measurement_ry",
                 "measurement_rz")
 STD_COLUMNS = tuple(c.replace("measurement_", "measurement_std_") for c in POSE_COLUMNS)
-DEFAULT_ROBOT = Path(__file__).resolve().parents[3] / "configs" / "robots" / "ur10.yaml"
+#: the robot file used when none is given: fgcal's bundled UR10 (written inline into the dataset)
+DEFAULT_ROBOT = ("robots", "ur10.yaml")
 #: tracker noise from PROVENANCE.md: ~0.01 mm and ~0.003 deg
 TRACKER_SIGMA_XYZ_M = 1e-5
 TRACKER_SIGMA_ROT_RAD = float(np.radians(0.003))
@@ -194,28 +197,33 @@ def load_ipa_series(series_dir: str | Path, max_rows: int | None = None, seed: i
 
 
 def import_ipa_series(series_dir: str | Path, out_dir: str | Path, force: bool = False,
-                      robot_path: str | Path = DEFAULT_ROBOT, max_rows: int | None = None,
+                      robot_path: str | Path | None = None, max_rows: int | None = None,
                       seed: int = 0) -> Path:
     """Write a series as a measurement-only dataset folder (dataset.yaml + samples.csv, SI units, atomic).
 
-    ``robot:`` in dataset.yaml is ``robot_path`` relative to ``out_dir``. Refuses an existing ``out_dir``
+    ``robot:`` in dataset.yaml is ``robot_path`` relative to ``out_dir``; without ``robot_path``, fgcal's
+    bundled UR10 file written inline (the dataset then needs nothing outside its folder, as ``fgcal simulate``'s
+    datasets, and does not point into an installed package). Refuses an existing ``out_dir``
     without ``force``, and anything but an fgcal dataset folder even with it (checked before reading the
     series). Returns ``out_dir``.
     """
     out = check_output_folder(out_dir, force, "dataset", DatasetError)
-    robot_path = Path(robot_path)
-    if not robot_path.is_file():
-        raise DatasetError(f"{robot_path}: robot file not found")
+    if robot_path is None:
+        robot_ref = robot_to_mapping(load_robot(bundled_config(*DEFAULT_ROBOT)))
+    else:
+        robot_path = Path(robot_path)
+        if not robot_path.is_file():
+            raise DatasetError(f"{robot_path}: robot file not found")
+        robot_ref = os.path.relpath(robot_path.resolve(), out.absolute().resolve())
     s = load_ipa_series(series_dir, max_rows=max_rows, seed=seed)
     m = len(s)
     samples = Samples(image=np.array([""] * m), pose_id=s.pose_id, split=np.array([""] * m), joints=s.Q,
                       measured=s.T_tracker_probe, line=s.line)
-    rel = os.path.relpath(robot_path.resolve(), out.absolute().resolve())
     meta = {
         "name": f"ipa-ur10-{s.name.lower().replace('_', '-')}",
         "source": f"christianlandgraf/ipa-robot-accuracy (MIT), {s.name}/{s.source.name}; "
                   "converted by fgcal.io.importers.ipa_ur10 (mm -> m, intrinsic XYZ deg -> quaternion wxyz)",
-        "robot": rel,
+        "robot": robot_ref,
         "measurement": {"type": "pose", "frame": "tracker", "sigma_xyz": TRACKER_SIGMA_XYZ_M,
                         "sigma_rot": TRACKER_SIGMA_ROT_RAD},
         "initial": {"T_tool_probe": pose_to_yaml(s.T_tool_probe_init, exact=True)},
@@ -223,6 +231,6 @@ def import_ipa_series(series_dir: str | Path, out_dir: str | Path, force: bool =
     }
     if np.isfinite(s.temperature_c).any():
         meta["temperature_c"] = float(np.nanmean(s.temperature_c))
-    with writing_folder(out, DatasetError) as tmp:   # a sibling of out: the relative robot path holds
+    with writing_folder(out, DatasetError, replace=force) as tmp:   # a sibling of out: the relative robot path holds
         write_dataset_files(tmp, meta, samples)
     return out
