@@ -18,6 +18,8 @@ RANK = {name: i for i, name in enumerate(LAYERS)}
 #: Outside the order: ``fgcal/__init__.py``, the package's public face (imports any layer; only ``cli`` may
 #: import it back), and ``fgcal/testing.py``, the Jacobian-check helpers of the tests (import nothing of fgcal).
 OUTSIDE = {"__init__", "testing"}
+#: Modules at the top that belong to a layer: ``fgcal/__main__.py`` (``python -m fgcal``) is the CLI
+IN_LAYER = {"__main__": "cli"}
 #: Cycles between modules of one layer that are known and owned elsewhere; each entry is a debt (remove it
 #: when the cycle is gone: the test then keeps it gone).
 KNOWN_CYCLES: set[tuple[str, str]] = set()   # none left (issue 9 broke the last two)
@@ -63,7 +65,7 @@ def _imports(path: Path, source: str | None = None) -> list[tuple[int, str]]:
 def _layer(module: str) -> str | None:
     """Top-level part of an fgcal module name (``fgcal.io.dataset`` -> ``io``); None for the package itself."""
     parts = module.split(".")
-    return parts[1] if len(parts) > 1 else None
+    return IN_LAYER.get(parts[1], parts[1]) if len(parts) > 1 else None
 
 
 def _edges() -> list[tuple[str, int, str, str]]:

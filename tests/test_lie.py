@@ -88,7 +88,7 @@ def test_left_jacobian_matches_series(rng):
         Om, P, series = ad(xi), np.eye(6), np.eye(6)
         for k in range(1, 40):
             P = P @ Om
-            series = series + P / factorial(k + 1)
+            series = series + P / float(factorial(k + 1))   # float: numpy 1.x makes huge ints object arrays
         np.testing.assert_allclose(left_jacobian_se3(xi), series, atol=1e-13)
 
 

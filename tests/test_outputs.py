@@ -125,6 +125,20 @@ def test_cli_export_single_format_to_stdout(result_dir, capfd):
     assert "dh:" in out and "wrote -" not in out and "wrote -" in err
 
 
+def test_a_symlink_as_output_folder_is_refused(tmp_path, result_dir, capsys):
+    real = tmp_path / "real"
+    real.mkdir()
+    link = tmp_path / "deploy"
+    link.symlink_to(real)
+    assert main(["export", str(result_dir), "--format", "all", "--out", str(link), "--force"]) == 1
+    _one_line(capsys.readouterr().err, "deploy is a symbolic link")
+    with pytest.raises(OutputError, match="symbolic link"):
+        with writing_folder(link):
+            pass
+    assert link.is_symlink() and not any(real.iterdir()) and sorted(p.name for p in tmp_path.iterdir()) == \
+        ["deploy", "real"]
+
+
 # ---- modes, exclusive creation -------------------------------------------------------------------------
 
 def test_exports_and_results_get_the_umask_mode(tmp_path, result_dir):

@@ -218,6 +218,14 @@ class Look:
     jpeg_quality: int | None = None
 
 
+def _undistort_points(pts: np.ndarray, K: np.ndarray, dist: np.ndarray, P: np.ndarray | None,
+                      crit: tuple) -> np.ndarray:
+    """cv2.undistortPoints with iteration criteria: OpenCV 4.x spells it undistortPointsIter, 5.x undistortPoints."""
+    if hasattr(cv2, "undistortPointsIter"):
+        return cv2.undistortPointsIter(pts, K, dist, None, P, crit)
+    return cv2.undistortPoints(pts, K, dist, None, None, P, crit)
+
+
 _MAP_CACHE: dict = {}
 
 
@@ -234,7 +242,7 @@ def _distortion_maps(cam: Cam, S: int):
     gx, gy = np.meshgrid(xs, ys)
     pts = np.stack([gx.ravel(), gy.ravel()], axis=1).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    und = cv2.undistortPoints(pts, cam.K, cam.dist, None, None, cam.K, crit).reshape(-1, 2)
+    und = _undistort_points(pts, cam.K, cam.dist, cam.K, crit).reshape(-1, 2)
     # check: distorting the undistorted points again must give the pixel back
     idx = np.linspace(0, len(und) - 1, 20000).astype(int)
     norm = (und[idx] - cam.K[:2, 2]) / np.diag(cam.K)[:2]
@@ -728,7 +736,7 @@ def intrinsics_errors(est: dict, true: dict) -> dict:
     gx, gy = np.meshgrid(np.linspace(0, ct.width - 1, 33), np.linspace(0, ct.height - 1, 19))
     px = np.column_stack([gx.ravel(), gy.ravel()]).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    rays = cv2.undistortPoints(px, ct.K, ct.dist, None, None, None, crit).reshape(-1, 2)
+    rays = _undistort_points(px, ct.K, ct.dist, None, crit).reshape(-1, 2)
     back = ce.project(np.eye(4), np.column_stack([rays, np.ones(len(rays))]))
     d = np.linalg.norm(back - px.reshape(-1, 2), axis=1)
     return {**{f"{k}_err_px": float(est[k] - true[k]) for k in ("fx", "fy", "cx", "cy")},

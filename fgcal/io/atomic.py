@@ -161,8 +161,12 @@ def atomic_write_bytes(path: str | Path, data: bytes, *, replace: bool = True,
     new one, mode 0666 & ~umask); ``replace=False`` refuses an existing file, atomically. Returns ``path``."""
     if str(path) == STDIO:
         sys.stdout.flush()
-        sys.stdout.buffer.write(data)
-        sys.stdout.buffer.flush()
+        binary = getattr(sys.stdout, "buffer", None)        # None: a text-only stdout (an embedding's StringIO)
+        if binary is None:
+            sys.stdout.write(data.decode("utf-8"))
+        else:
+            binary.write(data)
+            binary.flush()
         return Path(STDIO)
     path = Path(path)
     kind = output_kind(path)
