@@ -120,9 +120,9 @@ def test_cli_compensate_link_fifo_and_stdio(tmp_path, result_dir, joints_csv, ca
 
 
 def test_cli_export_single_format_to_stdout(result_dir, capfd):
-    assert main(["export", str(result_dir), "--format", "dh", "--out", "-"]) == 0
+    assert main(["export", str(result_dir), "--format", "urdf", "--out", "-"]) == 0
     out, err = capfd.readouterr()
-    assert "dh:" in out and "wrote -" not in out and "wrote -" in err
+    assert "<robot" in out and "wrote -" not in out and "wrote -" in err
 
 
 def test_a_symlink_as_output_folder_is_refused(tmp_path, result_dir, capsys):
@@ -149,7 +149,7 @@ def test_exports_and_results_get_the_umask_mode(tmp_path, result_dir):
     finally:
         os.umask(old)
     files = [tmp_path / "r.urdf", *sorted((tmp_path / "deploy").iterdir())]
-    assert {"robot.urdf", "robot_dh.yaml", "result.json", "export_report.yaml"} <= {p.name for p in files}
+    assert {"robot.urdf", "result.json", "export_report.yaml"} <= {p.name for p in files}
     assert {oct(p.stat().st_mode & 0o777) for p in files} == {oct(0o640)}
     assert (tmp_path / "deploy").stat().st_mode & 0o777 == 0o750
 
@@ -203,12 +203,12 @@ def test_two_concurrent_solves_to_one_out(tmp_path):
 
 _KILL_DURING_EXPORT = """
 import os, signal, sys
-import fgcal.io.export.dh_table as dh
-real = dh.write_dh_table
+import fgcal.io.export.urdf_writer as urdf
+real = urdf.write_urdf
 def write_then_die(*a, **k):
-    real(*a, **k)                         # result.json and robot.urdf are written by now, robot_dh.yaml too
+    real(*a, **k)                         # result.json and robot.urdf are written by now
     os.kill(os.getpid(), signal.SIGKILL)
-dh.write_dh_table = write_then_die
+urdf.write_urdf = write_then_die
 from fgcal.cli.main import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -224,7 +224,7 @@ def test_kill_during_export_all_leaves_nothing(tmp_path, result_dir):
     assert len(left) == 1 and left[0].startswith(".deploy.tmp-")   # only the killed run's hidden temp folder
     assert main(["export", str(result_dir), "--format", "all", "--out", str(out), "-q"]) == 0
     assert [p.name for p in tmp_path.iterdir()] == ["deploy"]    # the next run removed it
-    assert (out / "export_report.yaml").is_file() and (out / "robot_dh.yaml").is_file()
+    assert (out / "export_report.yaml").is_file() and (out / "robot.urdf").is_file()
 
 
 def test_export_all_force_replaces_only_an_export_folder(tmp_path, result_dir, capsys):
@@ -239,7 +239,8 @@ def test_export_all_force_replaces_only_an_export_folder(tmp_path, result_dir, c
     assert main(["export", str(result_dir), "--format", "all", "--out", str(out), "-q"]) == 1
     assert main(["export", str(result_dir), "--format", "all", "--out", str(out), "--force", "-q"]) == 0
     report = (out / "export_report.yaml").read_text()
-    assert str(out / "robot.urdf") in report and ".tmp-" not in report   # final paths, not the temp folder's
+    assert str(out / "robot.urdf") in report                             # final paths, not the temp folder's
+    assert not [p.name for p in out.iterdir() if ".tmp-" in p.read_text(errors="replace")]
 
 
 # ---- full and read-only file systems ---------------------------------------------------------------------

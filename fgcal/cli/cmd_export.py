@@ -240,7 +240,10 @@ def run(args: argparse.Namespace) -> int:
     if companions and str(out) == STDIO:
         raise InputError(f"--format {args.format} also writes {companions[0].name} beside --out; give a file name, "
                          "not '-'")
-    for path in companions:                                  # checked like --out, before anything is written
-        check_output_file(path, args.force, InputError)
+    taken = [p for p in companions if p.exists() or p.is_symlink()]
+    if taken and not args.force:
+        raise InputError(f"{taken[0]} exists (written with {Path(out).name}); pass --force to overwrite it")
+    for path in companions:                                  # a link or a folder is refused like --out
+        check_output_file(path, True, InputError)
     _print(export_one(args.format, res, out, args))
     return 0
