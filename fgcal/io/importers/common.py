@@ -1,17 +1,36 @@
-"""Helpers shared by the importers: configuration ids from joint readings, ROS-Industrial pose mappings."""
+"""Helpers shared by the importers: configuration ids from joint readings, ROS-Industrial pose mappings, the
+dataset's robot (a given file, or a bundled one written inline)."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fgcal import validate
 from fgcal.errors import DatasetError
+from fgcal.io.bundled import bundled_config
+from fgcal.io.robot_file import load_robot, robot_to_mapping
 from fgcal.kinematics.lie import make_transform, matrix_from_quat_wxyz
+from fgcal.kinematics.robot import Robot
 
 #: the keys of a ROS-Industrial (industrial_calibration) pose mapping: position [m], quaternion (any key order)
 ICAL_POSE_KEYS = ("x", "y", "z", "qw", "qx", "qy", "qz")
+
+
+def dataset_robot(robot_path: str | Path | None, bundled: tuple[str, str], out: Path) -> tuple[Robot, str | dict]:
+    """The robot of an imported dataset and its ``robot:`` value in dataset.yaml: ``robot_path`` relative to the
+    dataset folder ``out``; without it, the bundled file ``bundled`` (:func:`fgcal.io.bundled.bundled_config`)
+    written inline, so the dataset needs nothing outside its folder and never points into an installed package."""
+    if robot_path is None:
+        robot = load_robot(bundled_config(*bundled))
+        return robot, robot_to_mapping(robot)
+    robot_path = Path(robot_path)
+    if not robot_path.is_file():
+        raise DatasetError(f"{robot_path}: robot file not found")
+    return load_robot(robot_path), os.path.relpath(robot_path.resolve(), out.absolute().resolve())
 
 
 def pose_ids(Q: np.ndarray, tol: float) -> np.ndarray:

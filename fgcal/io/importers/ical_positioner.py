@@ -23,7 +23,6 @@ measurement dataset (``measurement: {type: pose, frame: camera}``) with a blocke
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,13 +32,14 @@ import numpy as np
 from fgcal import validate
 from fgcal.errors import DatasetError
 from fgcal.io.atomic import check_output_folder, writing_folder
+from fgcal.io.bundled import bundled_config
 from fgcal.io.dataset import Samples, write_dataset_files
-from fgcal.io.importers.common import ical_pose, pose_ids
+from fgcal.io.importers.common import dataset_robot, ical_pose, pose_ids
 from fgcal.io.robot_file import load_robot
 from fgcal.io.yamlio import pose_to_yaml, read_yaml
 from fgcal.kinematics.lie import inv_se3
 
-DEFAULT_ROBOT = Path(__file__).resolve().parents[3] / "configs" / "robots" / "ical_positioner_2axis.yaml"
+DEFAULT_ROBOT = ("robots", "ical_positioner_2axis.yaml")   # bundled (fgcal.io.bundled); written inline
 MEASUREMENTS_FILE = "measurements.yaml"
 GUESSES_FILE = "pose_initial_guesses.yaml"
 #: the keys of one sample in measurements.yaml
@@ -131,7 +131,7 @@ def load_ical_positioner(src: str | Path, limits: np.ndarray | None = None) -> P
     default: the limits of :data:`DEFAULT_ROBOT`), and a ``pose``; a one-line :class:`DatasetError` names the
     file and the sample key otherwise.
     """
-    limits = load_robot(DEFAULT_ROBOT).limits if limits is None else np.asarray(limits, float)
+    limits = load_robot(bundled_config(*DEFAULT_ROBOT)).limits if limits is None else np.asarray(limits, float)
     d = Path(src)
     if not d.is_dir():
         raise DatasetError(f"{d}: source folder not found (expected the folder with {MEASUREMENTS_FILE} and "
@@ -182,25 +182,22 @@ def blocked_validation(sweep: np.ndarray) -> np.ndarray:
 
 
 def import_ical_positioner(src: str | Path, out_dir: str | Path, force: bool = False,
-                           robot_path: str | Path = DEFAULT_ROBOT) -> Path:
+                           robot_path: str | Path | None = None) -> Path:
     """Write the source folder as a measurement dataset (dataset.yaml + samples.csv, SI units, atomic).
 
-    ``robot:`` in dataset.yaml is ``robot_path`` relative to ``out_dir``; the joint count is checked against it.
+    ``robot:`` in dataset.yaml is ``robot_path`` relative to ``out_dir`` (without it: the bundled positioner file,
+    written inline, so the dataset does not point into an installed package); the joint count is checked against it.
     Refuses an existing ``out_dir`` without ``force``, and anything but an fgcal dataset folder even with it.
     Returns ``out_dir``.
     """
     out = check_output_folder(out_dir, force, "dataset", DatasetError)
-    robot_path = Path(robot_path)
-    if not robot_path.is_file():
-        raise DatasetError(f"{robot_path}: robot file not found")
-    robot = load_robot(robot_path)
+    robot, robot_ref = dataset_robot(robot_path, DEFAULT_ROBOT, out)
     s = load_ical_positioner(src, robot.limits)
     m = len(s)
     sweep = sweeps(s.Q)
     split = np.where(blocked_validation(sweep), "validation", "calibration")
     samples = Samples(image=np.array([""] * m), pose_id=pose_ids(s.Q, REPEAT_TOLERANCE_RAD), split=split,
                       joints=s.Q, measured=s.T_cam_target, line=np.arange(m) + 2)
-    rel = os.path.relpath(robot_path.resolve(), out.absolute().resolve())
     meta = {
         "name": "ical-positioner-2axis",
         "source": (f"ros-industrial/industrial_calibration (Apache-2.0), examples/data/kinematic_calibration "
@@ -211,12 +208,12 @@ def import_ical_positioner(src: str | Path, out_dir: str | Path, force: bool = F
                    f"{VALIDATION_EVERY}th joint-1 sweep from sweep {VALIDATION_OFFSET} held out "
                    f"({int((split == 'validation').sum())} of {m} samples, {sweep.max() + 1} sweeps); sigmas: "
                    "assumed ChArUco PnP noise (docs/positioner.md)"),
-        "robot": rel,
+        "robot": robot_ref,
         "measurement": {"type": "pose", "frame": "camera", "sigma_xyz": CAMERA_SIGMA_XYZ_M,
                         "sigma_rot": CAMERA_SIGMA_ROT_RAD},
         "initial": {"T_tracker_base": pose_to_yaml(s.T_tracker_base_init, exact=True),
                     "T_tool_probe": pose_to_yaml(s.T_tool_probe_init, exact=True)},
     }
-    with writing_folder(out, DatasetError) as tmp:   # a sibling of out: the relative robot path holds
+    with writing_folder(out, DatasetError, replace=force) as tmp:   # a sibling of out: the relative robot path holds
         write_dataset_files(tmp, meta, samples)
     return out

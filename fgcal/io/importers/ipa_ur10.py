@@ -15,7 +15,6 @@ measurement-only dataset folder (``measurement: {type: pose, frame: tracker}``, 
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,10 +23,8 @@ import numpy as np
 from fgcal import validate
 from fgcal.errors import DatasetError
 from fgcal.io.atomic import check_output_folder, writing_folder
-from fgcal.io.bundled import bundled_config
 from fgcal.io.dataset import Samples, write_dataset_files
-from fgcal.io.importers.common import pose_ids
-from fgcal.io.robot_file import load_robot, robot_to_mapping
+from fgcal.io.importers.common import dataset_robot, pose_ids
 from fgcal.io.yamlio import pose_to_yaml
 from fgcal.kinematics.lie import check_transform
 
@@ -208,13 +205,7 @@ def import_ipa_series(series_dir: str | Path, out_dir: str | Path, force: bool =
     series). Returns ``out_dir``.
     """
     out = check_output_folder(out_dir, force, "dataset", DatasetError)
-    if robot_path is None:
-        robot_ref = robot_to_mapping(load_robot(bundled_config(*DEFAULT_ROBOT)))
-    else:
-        robot_path = Path(robot_path)
-        if not robot_path.is_file():
-            raise DatasetError(f"{robot_path}: robot file not found")
-        robot_ref = os.path.relpath(robot_path.resolve(), out.absolute().resolve())
+    _, robot_ref = dataset_robot(robot_path, DEFAULT_ROBOT, out)
     s = load_ipa_series(series_dir, max_rows=max_rows, seed=seed)
     m = len(s)
     samples = Samples(image=np.array([""] * m), pose_id=s.pose_id, split=np.array([""] * m), joints=s.Q,
