@@ -123,8 +123,8 @@ def test_missing_and_extra_joints(tmp_path):
 
 
 @pytest.mark.parametrize(("override", "error", "match"), [
-    ({"distortion_model": "equidistant", "d": np.zeros(4)}, CameraFileError,
-     r"/camera/camera_info: distortion_model: 'equidistant' is not supported"),
+    ({"distortion_model": "kannala-brandt-9", "d": np.zeros(9)}, CameraFileError,
+     r"/camera/camera_info: distortion_model: expected one of .* got 'kannala-brandt-9'"),
     ({"k": np.zeros(9)}, DatasetError, r"camera_info has no calibration \(K is all zero\)"),
     ({"binning_x": 2, "binning_y": 2}, DatasetError, r"binning 2x2 .* record full-resolution images"),
     ({"width": 640}, DatasetError, r"image at .* s: 64x48 px, but the camera is 640x48 px"),
@@ -132,6 +132,14 @@ def test_missing_and_extra_joints(tmp_path):
 def test_bad_camera_info(tmp_path, override, error, match):
     with pytest.raises(error, match=match):
         _import(_bag(tmp_path, camera_info=override), tmp_path)
+
+
+def test_an_equidistant_camera_info_is_read_as_a_fisheye(tmp_path):
+    """ROS's equidistant model is the fisheye camera model (fgcal.vision.camera), not refused."""
+    import fgcal
+
+    r = _import(_bag(tmp_path, camera_info={"distortion_model": "equidistant", "d": np.zeros(4)}), tmp_path)
+    assert fgcal.load_dataset(r.out).camera.model == "fisheye"
 
 
 def test_not_a_bag(tmp_path):

@@ -48,8 +48,7 @@ def prediction_residuals(result: CalibrationResult, problem: VisionProblem, imag
     are not scored. Returns image index -> (k, 2) predicted minus measured [px] (images without a usable corner
     are absent). All images in one vectorised batch.
     """
-    from fgcal.solvers.outliers import DROPPED_SIGMA_PX
-    from fgcal.vision.observations import ImageCorners
+    from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners
 
     if result.marker_map is None or result.robot is None or not len(images):
         return {}

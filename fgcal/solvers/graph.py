@@ -625,7 +625,7 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
 def _predict_from_readings(values: gtsam.Values, L: _Layout, problem: VisionProblem, configs: set[int]
                            ) -> dict[int, np.ndarray]:
     """image index -> residuals [px] of the layout's images at ``configs`` predicted from the joint readings."""
-    from fgcal.solvers.outliers import DROPPED_SIGMA_PX
+    from fgcal.vision.observations import DROPPED_SIGMA_PX
 
     pos = [p for p, i in enumerate(L.images) if int(problem.config_of_image[L.images[p]]) in configs]
     if not pos:

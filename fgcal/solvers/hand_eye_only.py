@@ -667,10 +667,35 @@ HAND_EYE_CV_RULE = ("grouped 5-fold cross-validation over the calibration images
                     "baseline first, within one paired standard error of the best mean per-image RMS")
 
 
+def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float] | None = None) -> list:
+    """The trust checks of a hand-eye-only result (:mod:`fgcal.solvers.trust`): held-out images through their
+    reported tool poses against the calibration images (their cross-validated scores when the solve ran a CV,
+    ``cv_ms``: image name -> mean squared residual [px²]; else the calibration images through their reported
+    poses), the noise, and the lens model of fgcal-calibrated intrinsics."""
+    from fgcal.solvers.trust import SKIP, Check, held_out, lens_model, noise_inflation
+
+    def ms(images) -> dict[str, float]:  # noqa: ANN001
+        images = [i for i in images if len(p.marker_ids[i])]
+        return {p.image_names[i]: float(v) ** 2 for i, v in zip(images, image_scores(p, result, images),
+                                                                 strict=True) if np.isfinite(v)}
+
+    val = list(p.indices(calibration=False))
+    checks = []
+    if val:
+        ref, what = (cv_ms, "cross-validation on the calibration images") if cv_ms else \
+            (ms(p.indices(calibration=True)), "the calibration images through their reported poses")
+        checks.append(held_out(ms(val), ref, what, "px"))
+    else:
+        checks.append(Check("held_out", SKIP, "no validation images"))
+    checks.append(noise_inflation(result.metrics.get("noise_estimation") if result.metrics else None))
+    if p.camera_sigma is not None:
+        checks.append(lens_model(p.camera_warning))
+    return checks
+
+
 def _with_verdict(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float], extra: list | None = None
                   ) -> CalibrationResult:
-    """The result with its verdict, with the hand-eye trust checks (:func:`fgcal.solvers.trust.hand_eye_checks`)."""
-    from fgcal.solvers.trust import hand_eye_checks
+    """The result with its verdict, with the hand-eye trust checks (:func:`hand_eye_checks`)."""
     from fgcal.solvers.verdict import verdict_for
 
     checks = hand_eye_checks(result, p, cv_ms) if result.converged else []

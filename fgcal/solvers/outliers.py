@@ -29,12 +29,10 @@ import numpy as np
 from fgcal.errors import InputError
 from fgcal.solvers import rounds
 from fgcal.solvers.problem import VisionProblem
-from fgcal.vision.observations import ImageCorners
+from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners  # noqa: F401 - DROPPED_SIGMA_PX re-exported
 
 log = logging.getLogger(__name__)
 
-#: the sigma [px] a rejected corner gets: zero weight, the corner stays in the tables
-DROPPED_SIGMA_PX = 1e9
 #: MAD -> standard deviation of a normal distribution
 _MAD = 1.4826
 

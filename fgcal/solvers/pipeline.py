@@ -152,6 +152,7 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
     from fgcal.solvers.evaluate import evaluate
     from fgcal.solvers.graph import solve_graph
     from fgcal.solvers.staged import solve_staged
+    from fgcal.solvers.trust import camera_checks
     from fgcal.solvers.verdict import verdict_for
 
     if method not in METHODS:
@@ -173,7 +174,7 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
                 choice = camera_refutation(problem, options, staged)
                 staged.metrics["choices"] = [choice.to_dict()]
                 extra = [camera_refuted(choice.to_dict(), "staged")]
-            staged.verdict = verdict_for(staged, problem, extra_checks=extra)
+            staged.verdict = verdict_for(staged, problem, camera_checks(staged, problem), extra)
         if method == "staged":
             staged.options = {**staged.options, "init": options.init}
             return staged
@@ -195,7 +196,7 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
     if options.init == "staged":
         result.metrics["staged_initialisation_s"] = staged.timings.get("total", float("nan"))
     evaluate(result, problem)
-    result.verdict = verdict_for(result, problem, cv_reference)
+    result.verdict = verdict_for(result, problem, camera_checks(result, problem, cv_reference))
     result.options = {**result.options, "init": options.init}
     log.info("graph: %s after %d iterations", result.status, max(len(result.history) - 1, 0))
     return result

@@ -26,12 +26,12 @@ module constants below (docs/trust.md: what they are, why, and the evidence on r
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-PASS, WARN, FAIL, SKIP = "pass", "warn", "fail", "skip"
+from fgcal.solvers.verdict import FAIL, PASS, SKIP, WARN, Check, diagnose  # noqa: F401 - re-exported
 
 #: one-sided confidence of every "worse than expected" bound (a clean set trips a check with at most this
 #: probability, given the check's own tolerance factor on top)
@@ -49,45 +49,6 @@ INTRINSICS_RMS_FACTOR, INTRINSICS_RMS_MIN_PX = 3.0, 0.5
 PLAUSIBLE_POSITION_MM, PLAUSIBLE_REACH_FRACTION, PLAUSIBLE_SCALE = 5.0, 0.01, 0.005
 #: at least this many samples on each side before a ratio bound is computed
 MIN_SAMPLES = 3
-
-
-@dataclass(frozen=True)
-class Check:
-    """One check of a result against its data.
-
-    Attributes:
-        name: ``held_out``, ``kinematic_fit``, ``plausibility``, ``scale``, ``noise``, ``intrinsics``, ...
-        status: ``pass``, ``warn`` (CALIBRATED with a warning), ``fail`` (NOT TRUSTED) or ``skip`` (no data).
-        summary: one line with the measured and the expected numbers.
-        reason, advice: for ``warn`` / ``fail``: what the data show in the user's terms, and what to do.
-        values: the numbers behind it (plain floats, lists, names).
-    """
-
-    name: str
-    status: str
-    summary: str
-    reason: str = ""
-    advice: str = ""
-    values: dict = field(default_factory=dict)
-
-    def to_dict(self) -> dict:
-        return {"name": self.name, "status": self.status, "summary": self.summary, "reason": self.reason,
-                "advice": self.advice, "values": _plain(self.values)}
-
-    @staticmethod
-    def from_dict(d: Mapping) -> Check:
-        return Check(str(d.get("name", "")), str(d.get("status", SKIP)), str(d.get("summary", "")),
-                     str(d.get("reason", "")), str(d.get("advice", "")), dict(d.get("values") or {}))
-
-
-def _plain(x: Any) -> Any:
-    if isinstance(x, Mapping):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple | np.ndarray):
-        return [_plain(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    return x
 
 
 @dataclass(frozen=True)
@@ -414,7 +375,7 @@ def _mean_squares(res: Mapping[int, np.ndarray], names: Sequence[str]) -> dict[s
 def pose_floor_ms(result: Any, problem: Any, images: Sequence[int]) -> dict[str, float]:
     """image name -> mean squared residual [px²] of each image under its own best pose (PnP, weighted by the
     corner sigmas) with the result's marker map and camera: what no kinematic model can beat."""
-    from fgcal.solvers.outliers import DROPPED_SIGMA_PX
+    from fgcal.vision.observations import DROPPED_SIGMA_PX
     from fgcal.vision.pnp import pnp_marker_map
 
     cam = result.camera if result.camera is not None else problem.camera
@@ -435,8 +396,10 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
 
     ``cv_ms``: image name -> mean squared residual [px²] of the calibration images predicted by the
     cross-validation folds that left them out (the held-out reference when the solve ran a CV; else the
-    calibration images' in-sample prediction is).
+    calibration images' in-sample prediction is). [] for a result that did not converge or has no robot.
     """
+    if not result.converged or result.robot is None or result.marker_map is None:
+        return []
     from fgcal.solvers.evaluate import prediction_residuals
 
     cal, val = problem.images_of(calibration=True), problem.images_of(calibration=False)
@@ -469,55 +432,6 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
 
 
 # ---------------------------------------------------------------------------------------------------------
-# hand-eye-only datasets (robot-reported tool poses)
-
-def hand_eye_checks(result: Any, p: Any, cv_ms: Mapping[str, float] | None = None) -> list[Check]:
-    """The checks of a hand-eye-only result: held-out images through their reported tool poses against the
-    calibration images (their cross-validated scores when the solve ran a CV, ``cv_ms``: image name -> mean
-    squared residual [px²]; else the calibration images through their reported poses), and the noise."""
-    from fgcal.solvers.hand_eye_only import image_scores
-
-    def ms(images: Sequence[int]) -> dict[str, float]:
-        images = [i for i in images if len(p.marker_ids[i])]
-        return {p.image_names[i]: float(v) ** 2 for i, v in zip(images, image_scores(p, result, images),
-                                                                 strict=True) if np.isfinite(v)}
-
-    val = list(p.indices(calibration=False))
-    checks = []
-    if val:
-        ref, what = (cv_ms, "cross-validation on the calibration images") if cv_ms else \
-            (ms(p.indices(calibration=True)), "the calibration images through their reported poses")
-        checks.append(held_out(ms(val), ref, what, "px"))
-    else:
-        checks.append(Check("held_out", SKIP, "no validation images"))
-    ne = result.metrics.get("noise_estimation") if result.metrics else None
-    checks.append(noise_inflation(ne))
-    if getattr(p, "camera_sigma", None) is not None:
-        checks.append(lens_model(getattr(p, "camera_warning", "")))
-    return checks
-
-
-def camera_refuted(choice: Mapping, method: str) -> Check:
-    """A declared camera against cross-validation (``choice``: the ``intrinsics`` :class:`fgcal.solvers.choices.
-    Choice` as a dict): when refining the intrinsics predicts left-out calibration images better by more than one
-    paired standard error, the declared camera is refuted — a failure for a method that keeps it (staged)."""
-    rows = {r["candidate"]: r for r in choice.get("rows", [])}
-    if choice.get("chosen") != "refined intrinsics" or len(rows) < 2:
-        return Check("intrinsics", PASS if rows else SKIP, "the declared camera: " + (
-            "refining its intrinsics does not predict left-out calibration images better" if rows else
-            choice.get("note", "not cross-validated")), values={"rows": list(rows.values())})
-    d, r = rows.get("declared camera", {}), rows["refined intrinsics"]
-    summary = (f"left-out calibration images: {d.get('mean_px', float('nan')):.3f} px with the declared camera, "
-               f"{r['mean_px']:.3f} px with refined intrinsics (paired SE {d.get('se_px', float('nan')):.3f} px)")
-    return Check("intrinsics", FAIL, summary,
-                 f"the images refute the declared camera: with refined intrinsics the left-out calibration images "
-                 f"are predicted at {r['mean_px']:.3f} px instead of {d.get('mean_px', float('nan')):.3f} px "
-                 f"({method} keeps the camera of dataset.yaml)",
-                 "recalibrate the camera, or let the graph refine it: fgcal solve --method graph (the default "
-                 "refines a refuted camera) or --estimate-intrinsics", {"rows": list(rows.values())})
-
-
-# ---------------------------------------------------------------------------------------------------------
 # laser-tracker (measurement) datasets
 
 def tracker_checks(result: Any, Q_cal: np.ndarray, calibration_mm: Mapping[str, float],
@@ -538,44 +452,6 @@ def tracker_checks(result: Any, Q_cal: np.ndarray, calibration_mm: Mapping[str, 
         checks.append(kinematic_scale(result.robot_nominal, result.robot, Q_cal, tol, "the tracker's length unit"))
     checks.append(noise_inflation(result.metrics.get("noise_estimation") if result.metrics else None))
     return checks
-
-
-#: which failed check names the cause first: data that the robot model and readings cannot explain, then
-#: new data that refute the fit, the camera, the metric scale, the robot against its nominal model
-_PRIORITY = ("kinematic_fit", "held_out", "lens_model", "intrinsics", "scale", "plausibility", "noise")
-#: a failed scale explains a failed plausibility when the change left after removing the scale is within this
-#: many times the position tolerance (the kinematic prior keeps a calibration from scaling the robot exactly)
-_SCALE_EXPLAINS = 2.0
-
-
-def diagnose(checks: Sequence[Check]) -> list[Check]:
-    """The checks ordered by what most likely caused the failures (:data:`_PRIORITY`), the scale check's reason
-    qualified when something else explains it better: the joint readings do not explain the images either (the
-    scale is then a symptom), or the robot's change from nominal is far more than a uniform scale (a robot file of
-    another robot: the plausibility failure comes first)."""
-    by = {c.name: c for c in checks}
-    kin, plaus = by.get("kinematic_fit"), by.get("plausibility")
-    scale_first = True
-    out = []
-    for c in checks:
-        if c.name == "scale" and c.status == FAIL:
-            if kin is not None and kin.status in (WARN, FAIL):
-                c = _qualified(c, f"but the joint readings do not explain the images either "
-                                  f"(x{kin.values.get('ratio', float('nan')):.1f} a free pose per image): check the "
-                                  "joint columns and the robot file before the marker length")
-            elif plaus is not None and plaus.status == FAIL and plaus.values.get("scaled_mean_mm", 0.0) > \
-                    _SCALE_EXPLAINS * plaus.values.get("position_tolerance_mm", float("inf")):
-                scale_first = False
-                c = _qualified(c, "or the robot file is another robot's: a uniform scale explains only part of the "
-                                  f"change from the nominal model ({plaus.values['scaled_mean_mm']:.1f} mm are left)")
-        out.append(c)
-    order = _PRIORITY if scale_first else tuple(n for n in _PRIORITY if n != "scale") + ("scale",)
-    rank = {n: k for k, n in enumerate(order)}
-    return sorted(out, key=lambda c: (c.status != FAIL, rank.get(c.name, len(rank))))
-
-
-def _qualified(c: Check, note: str) -> Check:
-    return Check(c.name, c.status, c.summary, f"{c.reason}; {note}", c.advice, c.values)
 
 
 def failed(checks: Sequence[Check]) -> list[Check]:

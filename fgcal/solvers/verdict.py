@@ -21,6 +21,7 @@ after :mod:`fgcal.solvers.bootstrap`, its run-to-run spread.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,6 +56,87 @@ MIN_POSITION_REGRESSION_MM = 0.5
 _SHARE = 0.15
 
 _AXES = "xyz"
+
+
+#: the outcomes of one check of a result against its data (:mod:`fgcal.solvers.trust`)
+PASS, WARN, FAIL, SKIP = "pass", "warn", "fail", "skip"
+
+
+@dataclass(frozen=True)
+class Check:
+    """One check of a result against its data.
+
+    Attributes:
+        name: ``held_out``, ``kinematic_fit``, ``plausibility``, ``scale``, ``noise``, ``intrinsics``, ...
+        status: ``pass``, ``warn`` (CALIBRATED with a warning), ``fail`` (NOT TRUSTED) or ``skip`` (no data).
+        summary: one line with the measured and the expected numbers.
+        reason, advice: for ``warn`` / ``fail``: what the data show in the user's terms, and what to do.
+        values: the numbers behind it (plain floats, lists, names).
+    """
+
+    name: str
+    status: str
+    summary: str
+    reason: str = ""
+    advice: str = ""
+    values: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "status": self.status, "summary": self.summary, "reason": self.reason,
+                "advice": self.advice, "values": _plain(self.values)}
+
+    @staticmethod
+    def from_dict(d: Mapping) -> Check:
+        return Check(str(d.get("name", "")), str(d.get("status", SKIP)), str(d.get("summary", "")),
+                     str(d.get("reason", "")), str(d.get("advice", "")), dict(d.get("values") or {}))
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple | np.ndarray):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+#: which failed check names the cause first: data that the robot model and readings cannot explain, then
+#: new data that refute the fit, the camera, the metric scale, the robot against its nominal model
+_PRIORITY = ("kinematic_fit", "held_out", "lens_model", "intrinsics", "scale", "plausibility", "noise")
+#: a failed scale explains a failed plausibility when the change left after removing the scale is within this
+#: many times the position tolerance (the kinematic prior keeps a calibration from scaling the robot exactly)
+_SCALE_EXPLAINS = 2.0
+
+
+def diagnose(checks: Sequence[Check]) -> list[Check]:
+    """The checks ordered by what most likely caused the failures (:data:`_PRIORITY`), the scale check's reason
+    qualified when something else explains it better: the joint readings do not explain the images either (the
+    scale is then a symptom), or the robot's change from nominal is far more than a uniform scale (a robot file of
+    another robot: the plausibility failure comes first)."""
+    by = {c.name: c for c in checks}
+    kin, plaus = by.get("kinematic_fit"), by.get("plausibility")
+    scale_first = True
+    out = []
+    for c in checks:
+        if c.name == "scale" and c.status == FAIL:
+            if kin is not None and kin.status in (WARN, FAIL):
+                c = _qualified(c, f"but the joint readings do not explain the images either "
+                                  f"(x{kin.values.get('ratio', float('nan')):.1f} a free pose per image): check the "
+                                  "joint columns and the robot file before the marker length")
+            elif plaus is not None and plaus.status == FAIL and plaus.values.get("scaled_mean_mm", 0.0) > \
+                    _SCALE_EXPLAINS * plaus.values.get("position_tolerance_mm", float("inf")):
+                scale_first = False
+                c = _qualified(c, "or the robot file is another robot's: a uniform scale explains only part of the "
+                                  f"change from the nominal model ({plaus.values['scaled_mean_mm']:.1f} mm are left)")
+        out.append(c)
+    order = _PRIORITY if scale_first else tuple(n for n in _PRIORITY if n != "scale") + ("scale",)
+    rank = {n: k for k, n in enumerate(order)}
+    return sorted(out, key=lambda c: (c.status != FAIL, rank.get(c.name, len(rank))))
+
+
+def _qualified(c: Check, note: str) -> Check:
+    return Check(c.name, c.status, c.summary, f"{c.reason}; {note}", c.advice, c.values)
 
 
 @dataclass(frozen=True)
@@ -136,8 +218,6 @@ class Verdict:
         def num(key: str) -> float | None:
             v = d.get(key)
             return None if v is None else float(v)
-
-        from fgcal.solvers.trust import Check
 
         return Verdict(str(d.get("status", NOT_CONVERGED)), [str(x) for x in d.get("reasons") or []],
                        [str(x) for x in d.get("advice") or []], num("predicted_position_error_mm"),
@@ -262,13 +342,13 @@ def position_regression(result: Any) -> list[tuple[str, str]]:
              "use images that show more markers (PnP of one small marker can flip), or the graph method")]
 
 
-def verdict_for(result: Any, problem: Any = None, cv_reference: dict[str, float] | None = None,
-                checks: list | None = None, extra_checks: list | None = None) -> Verdict:
-    """The verdict of a :class:`~fgcal.solvers.result.CalibrationResult` (``problem``: its VisionProblem,
-    for the joint ranges and camera rotations of the calibration configurations and the trust checks;
-    ``cv_reference``: the cross-validated mean squares of the calibration images, the held-out check's
-    reference, :func:`fgcal.solvers.trust.camera_checks`; ``checks``: trust checks computed by the caller, for
-    solvers without a VisionProblem; ``extra_checks``: checks added to the computed ones)."""
+def verdict_for(result: Any, problem: Any = None, checks: list | None = None,
+                extra_checks: list | None = None) -> Verdict:
+    """The verdict of a :class:`~fgcal.solvers.result.CalibrationResult` (``problem``: its VisionProblem, for the
+    joint ranges and camera rotations of the calibration configurations; ``checks``: the trust checks of
+    :mod:`fgcal.solvers.trust` the caller ran on it — :func:`~fgcal.solvers.trust.camera_checks`,
+    ``hand_eye_only.hand_eye_checks``, ``tracker_checks`` —, ``extra_checks`` more of them; without checks it rests on
+    convergence, identifiability and the motion alone)."""
     Q = np.zeros((0, 0))
     if problem is not None and getattr(problem, "joints", None) is not None:
         Q = problem.joints[np.nonzero(problem.is_calibration)[0]]
@@ -278,11 +358,7 @@ def verdict_for(result: Any, problem: Any = None, cv_reference: dict[str, float]
     ident = result.identifiability
     reasons, advice = [], []
     bad_fit = (fit_quality(result, problem) + position_regression(result)) if result.converged else []
-    if checks is None:
-        checks = _camera_checks(result, problem, cv_reference) if result.converged else []
-    from fgcal.solvers.trust import diagnose
-
-    checks = diagnose(list(checks) + list(extra_checks or []))
+    checks = diagnose(list(checks or []) + list(extra_checks or []))
     failed = [c for c in checks if c.status == "fail"]
     if not result.converged:
         status = NOT_CONVERGED
@@ -325,13 +401,3 @@ def verdict_for(result: Any, problem: Any = None, cv_reference: dict[str, float]
     pred = result.metrics.get("validation_predicted_position_sigma_mm") if result.metrics else None
     return Verdict(status, reasons, advice, None if not pred else float(pred["mean_mm"]),
                    None if not pred else float(pred["max_mm"]), checks=list(checks))
-
-
-def _camera_checks(result: Any, problem: Any, cv_reference: dict[str, float] | None) -> list:
-    """The trust checks of a joint-reading camera result ([] without its problem or a robot)."""
-    if problem is None or getattr(problem, "observations", None) is None or result.robot is None \
-            or result.marker_map is None:
-        return []
-    from fgcal.solvers.trust import camera_checks
-
-    return camera_checks(result, problem, cv_reference)

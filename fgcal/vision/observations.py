@@ -11,6 +11,8 @@ import numpy as np
 #: them (``edge``, ``subpix`` — also the fallback when an edge fit fails —, ``contour``, ...). Outlier gating
 #: judges each kind by its own scale.
 FEATURE_KINDS = ("declared", "saddle", "edge", "subpix")
+#: the sigma [px] of a corner an outlier stage left out: zero weight, the corner stays in the tables
+DROPPED_SIGMA_PX = 1e9
 
 
 @dataclass(frozen=True)
