@@ -20,8 +20,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "DatasetError", "DetectionError", "FgcalError", "IdentificationResult", "InputError", "Joint", "Robot",
-    "RobotFileError", "SolveError", "identify", "load_dataset", "load_result", "load_robot", "save_robot", "solve",
-    "solve_hand_eye", "__version__",
+    "RobotFileError", "SolveError", "check", "history", "identify", "load_dataset", "load_result", "load_robot",
+    "save_robot", "solve", "solve_hand_eye", "__version__",
 ]
 
 
@@ -53,3 +53,20 @@ def load_result(folder):  # noqa: ANN001, ANN201
     from fgcal.solvers.result import load_result as _load
 
     return _load(folder)
+
+
+def check(calibration, dataset, **options):  # noqa: ANN001, ANN201
+    """Check a short verification set against a calibration without re-calibrating: STILL GOOD / DRIFTED / NOT ENOUGH
+    DATA and which part moved (see :func:`fgcal.solvers.calibration_history.check`; ``calibration``: a robot id of
+    the history, a result folder or a CalibrationResult)."""
+    from fgcal.solvers.calibration_history import check as _check
+
+    return _check(calibration, dataset, **options)
+
+
+def __getattr__(name: str):  # noqa: ANN202 - lazy sub-namespaces
+    if name == "history":   # fgcal.history.open / add / query / checks / load (docs/history.md)
+        import fgcal.solvers.calibration_history as history
+
+        return history
+    raise AttributeError(f"module 'fgcal' has no attribute {name!r}")

@@ -25,6 +25,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also solve N bootstrap resamplings of the calibration configurations (pose_ids) and report "
                         "the run-to-run spread of the parameters and of the predicted tool position next to the "
                         "covariance's (costs N solves)")
+    p.add_argument("--history", metavar="ROBOT",
+                   help="on success (verdict CALIBRATED) add the result to this robot's history (CELL/ROBOT; "
+                        "docs/history.md)")
+    p.add_argument("--db", help="history file for --history (default: $FGCAL_HISTORY, else the XDG data dir)")
     add_solver_arguments(p)
     p.set_defaults(run=run)
 
@@ -122,6 +126,12 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.solvers.result import ResultError
 
     out = check_output_folder(args.out, args.force, "result", ResultError)   # before the solve, not after
+    if args.history:
+        from fgcal.io.history_db import parse_robot_id
+
+        parse_robot_id(args.history)          # a bad robot id is an error before the solve
+    elif args.db:
+        raise InputError("--db applies only with --history")
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     ds = fgcal.load_dataset(args.dataset)
@@ -137,6 +147,12 @@ def run(args: argparse.Namespace) -> int:
     if args.verbose:
         print(res.summary_markdown())
     verdict = res.get_verdict()          # not converged and not identifiable are equally loud: exit 2
+    if args.history and verdict.ok:
+        e = fgcal.history.add(out, args.history, args.db, dataset=args.dataset)
+        print(f"added to the history of {e.robot} as entry {e.id} ({e.date_utc})")
+    elif args.history:
+        print(f"fgcal solve: not added to the history of {args.history}: the verdict is {verdict.status}",
+              file=__import__("sys").stderr)
     if not verdict.ok:
         todo = next((a for a in verdict.advice if a), "")
         print(f"fgcal solve: {verdict.headline()}" + (f"; to do: {todo}" if todo else ""),

@@ -124,3 +124,8 @@ def render_html(comp: Comparison, figures: list, tables: list[Table], data_files
             f"<title>{html.escape(comp.title)}</title><style>{_CSS}</style></head><body>"
             f"<header><h1>{html.escape(comp.title)}</h1>{''.join(f'<p>{s}</p>' for s in sub)}</header>"
             f"<nav>{''.join(nav)}</nav><main>{notes}{''.join(sections)}</main></body></html>\n")
+
+
+#: the report pages' style sheet and figure block, for other reports of this layer (fgcal.report.history)
+CSS = _CSS
+figure_html = _figure

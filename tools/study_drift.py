@@ -1,0 +1,198 @@
+"""Acceptance study of the drift check (issue 23): does ``fgcal check`` name the part that moved?
+
+Per setup (the eye-to-hand paper cell with the RAM target; the eye-in-hand UR5 with a 5x4 ArUco grid board, the
+cells of tools/bench_plan.py) and seed: a corner-level calibration (``--n-cal`` random feasible poses, the default
+graph solve), ``--n-check`` check poses planned for it (:func:`fgcal.plan.check_poses.plan_check_poses`), and the
+check set simulated at those poses for each case:
+
+* ``none``: nothing changed (plus ``--repeats`` more noise draws of the check set, for the false-alarm rate);
+* ``camera``: the camera bumped by 1 mm and 0.2° (random directions, in the camera's own frame);
+* ``offset``: joint ``--joint``'s zero moved by +0.3 mrad (the encoder reads 0.3 mrad less);
+* ``intrinsics``: fx +0.5 %;
+* ``heating``: the whole arm 0.1 mm longer on its longest link (every length scaled by the same strain).
+
+Scored: the verdict, the hypothesis named (right: ``camera`` / ``offset:<joint>`` / ``intrinsics`` / family
+``kinematics``), its size against the truth (within 2σ), and for ``none`` STILL GOOD.
+
+    .venv/bin/python tools/study_drift.py --seeds 20 --out docs/study-drift.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from fgcal.kinematics.lie import exp_se3  # noqa: E402
+from fgcal.plan import sample_candidates  # noqa: E402
+from fgcal.plan.check_poses import CheckPlanOptions, plan_check_poses  # noqa: E402
+from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
+from fgcal.solvers.drift import CheckOptions, check_data  # noqa: E402
+from fgcal.solvers.drift_models import camera_check_data  # noqa: E402
+from fgcal.solvers.pipeline import solve_problem  # noqa: E402
+from tools.bench_plan import make_cell  # noqa: E402
+
+CASES = ("none", "camera", "offset", "intrinsics", "heating")
+
+
+def _random_unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def drifted(scene, case: str, rng: np.random.Generator, joint: int):  # noqa: ANN001, ANN201 - Scene
+    """(scene, readings offset (n,), truth) of one drift case."""
+    n = scene.robot_actual.n_joints
+    offset = np.zeros(n)
+    if case == "camera":
+        phi = np.concatenate([np.radians(0.2) * _random_unit(rng), 1e-3 * _random_unit(rng)])
+        # Scene.T_base_cam holds the camera's transform in both setups (eye-in-hand: T_tool_cam)
+        return replace(scene, T_base_cam=scene.T_base_cam @ exp_se3(phi)), offset, {
+            "translation_mm": 1.0, "rotation_deg": 0.2, "phi": phi.tolist()}
+    if case == "offset":
+        offset[joint - 1] = -3e-4          # readings = true - 0.3 mrad: the hypothesis adds +0.3 mrad to them
+        return scene, offset, {"offset_mrad": 0.3}
+    if case == "intrinsics":
+        cam = scene.camera
+        return replace(scene, camera=replace(cam, fx=cam.fx * 1.005)), offset, {"fx_px": 0.005 * cam.fx}
+    if case == "heating":
+        from fgcal.kinematics.links import link_segments
+
+        r = scene.robot_actual
+        strain = 1e-4 / max(s.length_m for s in link_segments(scene.robot_nominal))
+        tw = r.twists.copy()
+        tw[:, 3:] *= 1 + strain
+        home = r.T_home.copy()
+        home[:3, 3] *= 1 + strain
+        return replace(scene, robot_actual=r.with_twists(tw, home)), offset, {"strain_ppm": 1e6 * strain,
+                                                                               "longest_link_mm": 0.1}
+    return scene, offset, {}
+
+
+def right(case: str, best: str | None, family: str | None, joint: int) -> bool:
+    return {"none": best is None, "camera": best == "camera", "offset": best == f"offset:{joint}",
+            "intrinsics": best == "intrinsics", "heating": family == "kinematics"}[case]
+
+
+def within(case: str, fit, truth: dict) -> bool | None:  # noqa: ANN001 - HypothesisFit
+    """The named hypothesis' size within 2σ of the truth (None where it does not apply)."""
+    if fit is None or case == "none":
+        return None
+    keys = {"camera": ("translation_mm", "rotation_deg"), "offset": ("offset_mrad",), "intrinsics": ("fx_px",),
+            "heating": ("strain_ppm",) if fit.key == "thermal" else ()}[case]
+    if not keys:
+        return None
+    return all(abs(fit.size[k][0] - truth[k]) <= 2 * fit.size[k][1] for k in keys)
+
+
+def run_seed(kind: str, seed: int, args: argparse.Namespace) -> list[dict]:
+    scene, cell, rules, box = make_cell(kind, seed)
+    rng = np.random.default_rng(seed)
+    Q_cal = sample_candidates(cell, args.n_cal, rng, rules, box).Q
+    t0 = time.perf_counter()
+    prob = simulate_corner_problem(scene, Q_cal, np.ones(len(Q_cal), bool), rng, pixel_sigma_px=args.pixel_sigma,
+                                   joint_sigma_rad=args.joint_sigma)
+    res = solve_problem(prob, "graph")
+    t_cal = time.perf_counter() - t0
+    ne = res.metrics["noise_estimation"]["groups"]
+    scale = ne["corners"]["estimated"] / ne["corners"]["declared"]
+    jsig = ne.get("encoder", {}).get("estimated", args.joint_sigma)
+    t0 = time.perf_counter()
+    if args.random_poses:
+        Q_chk = sample_candidates(cell, args.n_check, np.random.default_rng(500 + seed), rules, box).Q
+    else:
+        Q_chk = plan_check_poses(res, args.n_check, CheckPlanOptions(n_candidates=args.candidates, rules=rules,
+                                                                     box=box, seed=seed, n_random=0)).Q
+    t_plan = time.perf_counter() - t0
+    opts = CheckOptions(false_alarm=args.false_alarm)
+    rows = []
+    draws = [(c, 0) for c in CASES] + [("none", k) for k in range(1, args.repeats + 1)]
+    for case, draw in draws:
+        crng = np.random.default_rng([seed, CASES.index(case), draw])
+        sc, offset, truth = drifted(scene, case, crng, args.joint)
+        chk = simulate_corner_problem(sc, Q_chk, np.ones(len(Q_chk), bool), crng, pixel_sigma_px=args.pixel_sigma,
+                                      joint_sigma_rad=args.joint_sigma)
+        chk = replace(chk, joints=chk.joints + offset[None])
+        t0 = time.perf_counter()
+        out = check_data(res, camera_check_data(res, chk, scale, jsig), opts)
+        fit = out.fit(out.best) if out.best else None
+        row = {"cell": kind, "seed": seed, "case": case, "draw": draw, "verdict": out.verdict, "best": out.best,
+               "family": None if fit is None else fit.family, "explained": out.explained,
+               "right": right(case, out.best, None if fit is None else fit.family, args.joint),
+               "size_within_2sigma": within(case, fit, truth), "truth": truth,
+               "size": None if fit is None else {k: list(v) for k, v in fit.size.items()},
+               "indistinguishable": out.indistinguishable, "chi2": out.chi2, "dof": out.dof,
+               "p_value": out.p_value, "measured_rms_px": out.measured_rms.get("px"),
+               "predicted_rms_px": out.predicted_rms.get("px"),
+               "camera_detectable": out.fit("camera").detectable, "check_s": time.perf_counter() - t0,
+               "calibration_s": t_cal, "plan_s": t_plan, "n_poses": out.n_poses}
+        if case == "heating":
+            th = out.fit("thermal")
+            row["thermal"] = {"size": {k: list(v) for k, v in th.size.items()}, "significant": th.significant}
+        rows.append(row)
+        if draw == 0:
+            print(json.dumps({k: row[k] for k in ("cell", "seed", "case", "verdict", "best", "right",
+                                                  "size_within_2sigma")} | {"size": row["size"]}), flush=True)
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    out = {}
+    for kind in dict.fromkeys(r["cell"] for r in rows):
+        for case in CASES:
+            sel = [r for r in rows if r["cell"] == kind and r["case"] == case and r["draw"] == 0]
+            if not sel:
+                continue
+            s = {"n": len(sel), "right": sum(r["right"] for r in sel),
+                 "verdicts": {v: sum(r["verdict"] == v for r in sel) for v in {r["verdict"] for r in sel}},
+                 "named": {b: sum(r["best"] == b for r in sel) for b in {str(r["best"]) for r in sel}}}
+            sized = [r["size_within_2sigma"] for r in sel if r["right"] and r["size_within_2sigma"] is not None]
+            s["size_within_2sigma"] = f"{sum(sized)} of {len(sized)}"
+            out[f"{kind} {case}"] = s
+        extra = [r for r in rows if r["cell"] == kind and r["case"] == "none"]
+        fa = sum(r["verdict"] == "DRIFTED" for r in extra)
+        out[f"{kind} false alarms (all no-drift draws)"] = f"{fa} of {len(extra)}"
+    return out
+
+
+def main() -> None:
+    from tools._machine import machine_line
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cells", nargs="+", default=["eye-to-hand", "eye-in-hand"])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--n-cal", type=int, default=50, help="calibration poses")
+    ap.add_argument("--n-check", type=int, default=8, help="check poses")
+    ap.add_argument("--candidates", type=int, default=2000, help="feasible candidates of the check plan")
+    ap.add_argument("--random-poses", action="store_true", help="random feasible check poses instead of planned")
+    ap.add_argument("--pixel-sigma", type=float, default=0.05, help="corner noise [px]")
+    ap.add_argument("--joint-sigma", type=float, default=2e-5, help="encoder noise [rad]")
+    ap.add_argument("--joint", type=int, default=2, help="1-based joint of the offset case")
+    ap.add_argument("--repeats", type=int, default=5, help="extra no-drift noise draws per seed (false alarms)")
+    ap.add_argument("--false-alarm", type=float, default=0.01)
+    ap.add_argument("--out", help="write rows + summary as JSON")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    rows = []
+    for kind in args.cells:
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            rows += run_seed(kind, seed, args)
+    summary = summarise(rows)
+    meta = {"machine": machine_line(), "wall_s": time.perf_counter() - t0, "args": vars(args)}
+    print(json.dumps(summary, indent=1))
+    print(json.dumps(meta))
+    if args.out:
+        Path(args.out).write_text(json.dumps({"meta": meta, "summary": summary, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
