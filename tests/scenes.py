@@ -27,3 +27,25 @@ def small_scene(rng: np.random.Generator, n: int = 30, dist=(0.05, -0.1, 0.0, 0.
     T_base_cam = look_at(T[:3, 3] + 1.1 * nominal.fk(Q_CENTER)[:3, 2] + [0, 0, 0.25], T[:3, 3])
     scene = Scene(nominal, actual, camera, mm, perturb_marker_map(mm, rng, 2e-3, 3e-4), T_base_cam, T_tool_target)
     return scene, scene.sample_configurations(n, rng, Q_CENTER, Q_SPREAD)
+
+
+def eye_in_hand_board_scene(rng: np.random.Generator, n: int = 30):
+    """The same UR5 with the camera on the flange looking at a 5x4 ArUco grid board (40 mm markers) fixed 0.6 m
+    in front of it at Q_CENTER (as tools/bench_plan.py's eye-in-hand cell)."""
+    from dataclasses import replace
+
+    from fgcal.kinematics.lie import exp_so3
+    from fgcal.vision.boards import GridBoardSpec
+    from fgcal.vision.target_map import board_as_marker_map
+
+    scene, _ = small_scene(rng, 1)
+    board = board_as_marker_map(GridBoardSpec(5, 4, 0.04, 0.01))
+    mid = np.mean([T[:3, 3] for T in board.T_target_marker.values()], axis=0)
+    T_tool_cam = make_transform(exp_so3([0.0, 0.0, np.pi / 2]), [0.0, 0.03, 0.06])
+    T_base_target = (scene.robot_nominal.fk(Q_CENTER) @ T_tool_cam @ make_transform(exp_so3([np.pi, 0, 0]),
+                     [0, 0, 0.6]) @ make_transform(np.eye(3), -mid))
+    scene = replace(scene, setup="eye-in-hand", T_base_cam=T_tool_cam, T_tool_target=T_base_target,
+                    marker_map_nominal=board, marker_map_true=board, max_view_angle_rad=float(np.radians(60.0)),
+                    min_marker_side_px=15.0)
+    spread = np.array([0.3, 0.25, 0.25, 0.35, 0.35, 0.8])
+    return scene, scene.sample_configurations(n, rng, Q_CENTER, spread, min_markers=4)

@@ -1,9 +1,9 @@
 """Acceptance study of the drift check (issue 23): does ``fgcal check`` name the part that moved?
 
-Per setup (the eye-to-hand paper cell with the RAM target; the eye-in-hand UR5 with a 5x4 ArUco grid board, the
-cells of tools/bench_plan.py) and seed: a corner-level calibration (``--n-cal`` random feasible poses, the default
-graph solve), ``--n-check`` check poses planned for it (:func:`fgcal.plan.check_poses.plan_check_poses`), and the
-check set simulated at those poses for each case:
+The drifts are :func:`fgcal.sim.drift.drifted`'s. Per setup (the eye-to-hand paper cell with the RAM target;
+the eye-in-hand UR5 with a 5x4 ArUco grid board, the cells of tools/bench_plan.py) and seed: a corner-level
+calibration (``--n-cal`` random feasible poses, the default graph solve), ``--n-check`` check poses planned for
+it (:func:`fgcal.plan.check_poses.plan_check_poses`), and the check set simulated at those poses for each case:
 
 * ``none``: nothing changed (plus ``--repeats`` more noise draws of the check set, for the false-alarm rate);
 * ``camera``: the camera bumped by 1 mm and 0.2° (random directions, in the camera's own frame);
@@ -31,50 +31,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fgcal.kinematics.lie import exp_se3  # noqa: E402
 from fgcal.plan import sample_candidates  # noqa: E402
 from fgcal.plan.check_poses import CheckPlanOptions, plan_check_poses  # noqa: E402
 from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
+from fgcal.sim.drift import CASES, DriftSizes, drifted  # noqa: E402
 from fgcal.solvers.drift import CheckOptions, check_data  # noqa: E402
 from fgcal.solvers.drift_models import camera_check_data  # noqa: E402
 from fgcal.solvers.pipeline import solve_problem  # noqa: E402
 from tools.bench_plan import make_cell  # noqa: E402
-
-CASES = ("none", "camera", "offset", "intrinsics", "heating")
-
-
-def _random_unit(rng: np.random.Generator) -> np.ndarray:
-    v = rng.normal(size=3)
-    return v / np.linalg.norm(v)
-
-
-def drifted(scene, case: str, rng: np.random.Generator, joint: int):  # noqa: ANN001, ANN201 - Scene
-    """(scene, readings offset (n,), truth) of one drift case."""
-    n = scene.robot_actual.n_joints
-    offset = np.zeros(n)
-    if case == "camera":
-        phi = np.concatenate([np.radians(0.2) * _random_unit(rng), 1e-3 * _random_unit(rng)])
-        # Scene.T_base_cam holds the camera's transform in both setups (eye-in-hand: T_tool_cam)
-        return replace(scene, T_base_cam=scene.T_base_cam @ exp_se3(phi)), offset, {
-            "translation_mm": 1.0, "rotation_deg": 0.2, "phi": phi.tolist()}
-    if case == "offset":
-        offset[joint - 1] = -3e-4          # readings = true - 0.3 mrad: the hypothesis adds +0.3 mrad to them
-        return scene, offset, {"offset_mrad": 0.3}
-    if case == "intrinsics":
-        cam = scene.camera
-        return replace(scene, camera=replace(cam, fx=cam.fx * 1.005)), offset, {"fx_px": 0.005 * cam.fx}
-    if case == "heating":
-        from fgcal.kinematics.links import link_segments
-
-        r = scene.robot_actual
-        strain = 1e-4 / max(s.length_m for s in link_segments(scene.robot_nominal))
-        tw = r.twists.copy()
-        tw[:, 3:] *= 1 + strain
-        home = r.T_home.copy()
-        home[:3, 3] *= 1 + strain
-        return replace(scene, robot_actual=r.with_twists(tw, home)), offset, {"strain_ppm": 1e6 * strain,
-                                                                               "longest_link_mm": 0.1}
-    return scene, offset, {}
 
 
 def right(case: str, best: str | None, family: str | None, joint: int) -> bool:
@@ -84,7 +48,7 @@ def right(case: str, best: str | None, family: str | None, joint: int) -> bool:
 
 def within(case: str, fit, truth: dict) -> bool | None:  # noqa: ANN001 - HypothesisFit
     """The named hypothesis' size within 2σ of the truth (None where it does not apply)."""
-    if fit is None or case == "none":
+    if fit is None or case == "none" or not right(case, fit.key, fit.family, truth.get("joint", 2)):
         return None
     keys = {"camera": ("translation_mm", "rotation_deg"), "offset": ("offset_mrad",), "intrinsics": ("fx_px",),
             "heating": ("strain_ppm",) if fit.key == "thermal" else ()}[case]
@@ -114,10 +78,10 @@ def run_seed(kind: str, seed: int, args: argparse.Namespace) -> list[dict]:
     t_plan = time.perf_counter() - t0
     opts = CheckOptions(false_alarm=args.false_alarm)
     rows = []
-    draws = [(c, 0) for c in CASES] + [("none", k) for k in range(1, args.repeats + 1)]
+    draws = [(c, 0) for c in args.cases] + [("none", k) for k in range(1, args.repeats + 1)]
     for case, draw in draws:
         crng = np.random.default_rng([seed, CASES.index(case), draw])
-        sc, offset, truth = drifted(scene, case, crng, args.joint)
+        sc, offset, truth = drifted(scene, case, crng, DriftSizes(joint=args.joint))
         chk = simulate_corner_problem(sc, Q_chk, np.ones(len(Q_chk), bool), crng, pixel_sigma_px=args.pixel_sigma,
                                       joint_sigma_rad=args.joint_sigma)
         chk = replace(chk, joints=chk.joints + offset[None])
@@ -132,15 +96,27 @@ def run_seed(kind: str, seed: int, args: argparse.Namespace) -> list[dict]:
                "indistinguishable": out.indistinguishable, "chi2": out.chi2, "dof": out.dof,
                "p_value": out.p_value, "measured_rms_px": out.measured_rms.get("px"),
                "predicted_rms_px": out.predicted_rms.get("px"),
-               "camera_detectable": out.fit("camera").detectable, "check_s": time.perf_counter() - t0,
-               "calibration_s": t_cal, "plan_s": t_plan, "n_poses": out.n_poses}
+               "camera_detectable": out.fit("camera").detectable,
+               "detectable": {k: out.fit(k).detectable for k in ("camera", "intrinsics", f"offset:{args.joint}",
+                                                                  "length:1", "thermal")},
+               "check_s": time.perf_counter() - t0,
+               "calibration_s": t_cal, "plan_s": t_plan, "n_poses": out.n_poses,
+               "ranking": [(h.key, round(h.criterion, 2), round(h.lr, 2), h.dof) for h in
+                           sorted((h for h in out.hypotheses if h.dof), key=lambda h: h.criterion)[:5]]}
+        if case == "camera" and row["right"]:       # the multivariate "within 2σ": a 6-D Mahalanobis distance
+            from scipy import stats
+
+            err = fit.estimate - np.array(truth["phi"])
+            d2 = float(err @ np.linalg.pinv(fit.covariance) @ err)
+            row["mahalanobis2_6d"] = d2
+            row["within_2sigma_6d"] = d2 <= float(stats.chi2.ppf(stats.chi2.cdf(4, 1), 6))
         if case == "heating":
             th = out.fit("thermal")
             row["thermal"] = {"size": {k: list(v) for k, v in th.size.items()}, "significant": th.significant}
         rows.append(row)
         if draw == 0:
             print(json.dumps({k: row[k] for k in ("cell", "seed", "case", "verdict", "best", "right",
-                                                  "size_within_2sigma")} | {"size": row["size"]}), flush=True)
+                                                  "size_within_2sigma", "ranking")}), flush=True)
     return rows
 
 
@@ -156,6 +132,9 @@ def summarise(rows: list[dict]) -> dict:
                  "named": {b: sum(r["best"] == b for r in sel) for b in {str(r["best"]) for r in sel}}}
             sized = [r["size_within_2sigma"] for r in sel if r["right"] and r["size_within_2sigma"] is not None]
             s["size_within_2sigma"] = f"{sum(sized)} of {len(sized)}"
+            six = [r["within_2sigma_6d"] for r in sel if "within_2sigma_6d" in r]
+            if six:
+                s["within_2sigma_6d"] = f"{sum(six)} of {len(six)}"
             out[f"{kind} {case}"] = s
         extra = [r for r in rows if r["cell"] == kind and r["case"] == "none"]
         fa = sum(r["verdict"] == "DRIFTED" for r in extra)
@@ -177,6 +156,7 @@ def main() -> None:
     ap.add_argument("--pixel-sigma", type=float, default=0.05, help="corner noise [px]")
     ap.add_argument("--joint-sigma", type=float, default=2e-5, help="encoder noise [rad]")
     ap.add_argument("--joint", type=int, default=2, help="1-based joint of the offset case")
+    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
     ap.add_argument("--repeats", type=int, default=5, help="extra no-drift noise draws per seed (false alarms)")
     ap.add_argument("--false-alarm", type=float, default=0.01)
     ap.add_argument("--out", help="write rows + summary as JSON")

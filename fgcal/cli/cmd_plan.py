@@ -21,8 +21,15 @@ def _floats(text: str, what: str) -> list[float]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("cell", help="dataset folder / dataset.yaml (camera:, target:, initial: T_base_cam + "
-                                "T_tool_target or T_base_target + T_tool_cam) or a simulation config (fgcal-sim/1)")
+    p.add_argument("cell", nargs="?", help="dataset folder / dataset.yaml (camera:, target:, initial: T_base_cam + "
+                                           "T_tool_target or T_base_target + T_tool_cam) or a simulation config "
+                                           "(fgcal-sim/1); not with --check")
+    p.add_argument("--check", metavar="ROBOT",
+                   help="plan verification poses for a drift check of this robot's calibration in force (history; "
+                        "docs/history.md) instead of calibration poses: the -n poses most sensitive to a bumped "
+                        "camera / target, the intrinsics, joint offsets and link lengths (writes OUT/poses.csv and "
+                        "OUT/check_plan.yaml)")
+    p.add_argument("--db", help="history file for --check (default: $FGCAL_HISTORY, else the XDG data dir)")
     how = p.add_mutually_exclusive_group(required=True)
     how.add_argument("-n", "--n-poses", type=int, help="number of poses to plan (with --existing: to add)")
     how.add_argument("--target-mm", type=float,
@@ -36,7 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                                    "fgcal solve's camera graph defaults to dh)")
     p.add_argument("--criterion", choices=("D", "A"), default="D",
                    help="D: log det of the information; A: predicted mean squared validation position error")
-    p.add_argument("--candidates", type=int, default=20000, help="feasible candidate configurations to sample")
+    p.add_argument("--candidates", type=int, help="feasible candidate configurations to sample (default: 20000; "
+                                                  "with --check 3000)")
     p.add_argument("--ik-candidates", type=int, default=0,
                    help="of the candidates, how many to make from target poses in the camera's view solved by IK")
     p.add_argument("--no-exchange", action="store_true", help="greedy selection only")
@@ -89,10 +97,62 @@ def _box(args: argparse.Namespace, cell, hints: dict):  # noqa: ANN001, ANN202
     return sampling_box(cell, centre, spread, limits)
 
 
+def run_check_plan(args: argparse.Namespace) -> int:
+    """``fgcal plan --check ROBOT -n N``: verification poses for a drift check (fgcal.plan.check_poses)."""
+    from pathlib import Path
+
+    import fgcal
+    from fgcal.errors import InputError
+    from fgcal.io.atomic import atomic_write_text
+    from fgcal.io.yamlio import dump_yaml
+    from fgcal.plan import Feasibility
+    from fgcal.plan.check_poses import CheckPlanOptions, check_cell, plan_check_poses
+
+    if args.n_poses is None or args.existing or args.target_mm is not None:
+        raise InputError("--check plans -n N verification poses (not with --target-mm or --existing)")
+    out = Path(args.out)
+    files = [out / "poses.csv", out / "check_plan.yaml"]
+    if any(f.exists() for f in files) and not args.force:
+        raise InputError(f"{out} already holds a check plan; pass --force to replace it")
+    entry, result = fgcal.history.calibration_for(args.check, args.db)
+    cell = check_cell(result)
+    angle = args.max_view_angle_deg if args.max_view_angle_deg is not None else 60.0
+    rules = Feasibility(args.min_markers, math.radians(angle), args.min_marker_px, target_margin_px=args.margin_px,
+                        min_distance_m=args.min_distance_m, min_singular_value=args.min_singular_value,
+                        whole_target=not args.partial_views)
+    plan = plan_check_poses(result, args.n_poses, CheckPlanOptions(
+        n_candidates=args.candidates or 3000, rules=rules, box=_box(args, cell, {}), seed=args.seed,
+        exchange=not args.no_exchange))
+    out.mkdir(parents=True, exist_ok=True)
+    plan.write_csv(files[0])
+    atomic_write_text(files[1], dump_yaml({"format": "fgcal-check-plan/1", "robot": args.check,
+                                           "calibration_entry": entry.id, **plan.summary()}))
+    det = plan.detectable
+    cam = det.get("camera", {})
+    print(f"planned {len(plan.Q)} check poses for {args.check} (entry {entry.id}) from {plan.n_candidates} feasible "
+          "candidates: they detect (90 % power, 1 % false alarms) a camera shift of "
+          f"{cam.get('translation_mm', 0):.3f} "
+          f"mm / {cam.get('rotation_deg', 0):.4f}°, fx {det.get('intrinsics', {}).get('fx_px', float('nan')):.3f} px, "
+          f"a joint offset of {min(v['offset_mrad'] for k, v in det.items() if k.startswith('offset:')):.3f}"
+          f"-{max(v['offset_mrad'] for k, v in det.items() if k.startswith('offset:')):.3f} mrad -> {out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     import numpy as np
+
+    if args.check:
+        if args.cell:
+            from fgcal.errors import InputError
+
+            raise InputError("give either a CELL or --check ROBOT, not both")
+        return run_check_plan(args)
+    if not args.cell:
+        from fgcal.errors import InputError
+
+        raise InputError("give a CELL (dataset folder or simulation config), or --check ROBOT")
 
     from fgcal.errors import InputError
     from fgcal.io.atomic import atomic_write_text
@@ -131,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
                         target_margin_px=args.margin_px, min_distance_m=args.min_distance_m,
                         min_singular_value=args.min_singular_value, workspace_box_m=box,
                         whole_target=not args.partial_views)
-    opts = PlanOptions(n_candidates=args.candidates, model=args.model, criterion=args.criterion,
+    opts = PlanOptions(n_candidates=args.candidates or 20000, model=args.model, criterion=args.criterion,
                        exchange=not args.no_exchange, rules=rules, box=_box(args, cell, hints), seed=args.seed,
                        ik_candidates=args.ik_candidates)
     Q_existing = None

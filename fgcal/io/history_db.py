@@ -239,8 +239,8 @@ class HistoryDB:
             raise HistoryError(f"{self.path}: not an fgcal history database (an SQLite file of another program: "
                                f"application_id {app:#x}); it was left untouched — pass another --db")
         if version > SCHEMA_VERSION:
-            raise HistoryError(f"{self.path}: written by a newer fgcal (history schema {version}, this fgcal reads up to "
-                               f"{SCHEMA_VERSION}); upgrade fgcal — the file was left untouched")
+            raise HistoryError(f"{self.path}: written by a newer fgcal (history schema {version}, this fgcal reads up "
+                               f"to {SCHEMA_VERSION}); upgrade fgcal — the file was left untouched")
 
     def _open_schema(self) -> None:
         app, version, objects = self._state()

@@ -27,7 +27,7 @@ import csv
 import io
 import logging
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -213,7 +213,7 @@ def _detectable_all(hyps: list[Hypothesis], info: np.ndarray, opts: CheckOptions
     """Per hypothesis (its own block of ``info``: the check fits each alone) its minimal detectable changes."""
     cols = np.cumsum([0] + [h.dim for h in hyps])
     ranks = []
-    for k, h in enumerate(hyps):
+    for k in range(len(hyps)):
         block = info[cols[k]: cols[k + 1], cols[k]: cols[k + 1]]
         ranks.append(int(np.sum(np.linalg.eigvalsh(block) > 1e-12 * max(np.abs(block).max(), 1e-300))))
     level = opts.false_alarm / (sum(r > 0 for r in ranks) + 1)

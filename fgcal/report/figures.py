@@ -46,8 +46,9 @@ def _label(m: str) -> str:
     return LABELS.get(m, m)
 
 
-def _new(ncols: int = 1, nrows: int = 1, width: float = 10.0, height: float = 4.0) -> tuple[Figure, np.ndarray]:
-    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+def _new(ncols: int = 1, nrows: int = 1, width: float = 10.0, height: float = 4.0,
+         layout: str | None = "constrained") -> tuple[Figure, np.ndarray]:
+    fig = Figure(figsize=(width, height), dpi=DPI, layout=layout)
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
     for ax in axes:
         ax.grid(True, alpha=0.3)

@@ -31,7 +31,7 @@ from fgcal.report.html import CSS, figure_html, html_table
 from fgcal.solvers.calibration_history import parameter_series
 
 #: kinematic parameters shown: those whose change from the first entry is largest in units of its 1σ
-N_KINEMATIC_PANELS = 9
+N_KINEMATIC_PANELS = 6
 
 
 class HistoryReportError(FgcalError):
@@ -62,34 +62,36 @@ def _series(entries: list[CalibrationEntry], name: str, unit: str, values: np.nd
                   _in_force(entries), {e.id for e in entries if e.kind != "calibration"})
 
 
-def _transform_series(entries: list[CalibrationEntry]) -> list:
-    """Per transform: x, y, z [mm] and the rotation from the first entry's [deg] (1σ: the entry's own)."""
-    names = [n for n in (entries[0].record.get("transforms") or {})]
+def _transform_series(entries: list[CalibrationEntry]) -> list[list]:
+    """Per transform two panels: x, y, z [mm] relative to the first entry, and the rotation from the first [deg]
+    (1σ: each entry's own)."""
     out = []
-    for name in names:
+    for name in (entries[0].record.get("transforms") or {}):
         recs = [(e.record.get("transforms") or {}).get(name) for e in entries]
         ref = next(r for r in recs if r is not None)
         R0 = np.array(ref["matrix"], float)[:3, :3]
+        xyz = []
         for k, ax in enumerate("xyz"):
             v = np.array([np.nan if r is None else 1e3 * (r["xyz_m"][k] - ref["xyz_m"][k]) for r in recs])
             s = np.array([np.nan if r is None or r["sigma"][3 + k] is None else 1e3 * r["sigma"][3 + k] for r in recs])
-            out.append(_series(entries, f"{name} {ax} − first", "mm", v, s))
+            xyz.append(_series(entries, f"{name} {ax}", "mm, from the first entry", v, s))
         rot = np.array([np.nan if r is None else np.degrees(np.linalg.norm(
             log_so3(np.array(r["matrix"], float)[:3, :3] @ R0.T))) for r in recs])
         rs = np.array([np.nan if r is None or any(x is None for x in r["sigma"][:3]) else
                        np.degrees(np.linalg.norm(r["sigma"][:3])) for r in recs])
-        out.append(_series(entries, f"{name} rotation from first", "deg", rot, rs))
+        out += [xyz, [_series(entries, f"{name} rotation from the first entry", "deg", rot, rs)]]
     return out
 
 
-def _intrinsics_series(entries: list[CalibrationEntry]) -> list:
-    out = []
+def _intrinsics_series(entries: list[CalibrationEntry]) -> list[list]:
+    """Two panels: fx, fy and cx, cy [px] (each with its 1σ)."""
+    series = []
     for k in ("fx", "fy", "cx", "cy"):
         v = np.array([np.nan if not e.record.get("intrinsics") else float(e.record["intrinsics"][k]) for e in entries])
         s = np.array([np.nan if not e.record.get("intrinsics") else
                       float((e.record["intrinsics"].get("sigma") or {}).get(k, np.nan) or np.nan) for e in entries])
-        out.append(_series(entries, k, "px", v, s))
-    return out
+        series.append(_series(entries, k, "px", v, s))
+    return [series[:2], series[2:]]
 
 
 def _kinematic_series(entries: list[CalibrationEntry]) -> list:
@@ -105,7 +107,14 @@ def _kinematic_series(entries: list[CalibrationEntry]) -> list:
         score = float(np.nanmax(d / np.where(np.isfinite(s) & (s > 0), s, np.inf))) if len(v) > 1 else 0.0
         scored.append((score, n, v, s))
     scored.sort(key=lambda x: -x[0])
-    return [_series(entries, n, "model unit", v, s) for _, n, v, s in scored[:N_KINEMATIC_PANELS]]
+    return [[_series(entries, n, "model unit", v, s)] for _, n, v, s in scored[:N_KINEMATIC_PANELS]]
+
+
+def check_ratio(summary: dict) -> float:
+    """Measured / predicted RMS residual of a check (in px, else mm: a tracker's position rows)."""
+    meas, pred = summary.get("measured_rms") or {}, summary.get("predicted_rms") or {}
+    unit = next((u for u in ("px", "mm") if u in meas), next(iter(meas), ""))
+    return meas[unit] / pred[unit] if meas.get(unit) is not None and pred.get(unit) else math.nan
 
 
 def _tables(entries: list[CalibrationEntry], checks: list[CheckEntry]) -> list[Table]:
@@ -118,11 +127,9 @@ def _tables(entries: list[CalibrationEntry], checks: list[CheckEntry]) -> list[T
     chk_rows = []
     for c in checks:
         s = c.summary
-        meas, pred = s.get("measured_rms") or {}, s.get("predicted_rms") or {}
-        unit = next(iter(meas), "")
-        ratio = meas.get(unit, math.nan) / pred[unit] if pred.get(unit) else math.nan
         chk_rows.append([c.id, c.date_utc, c.calibration_id, c.verdict, (s.get("reasons") or [""])[0],
-                         s.get("n_poses"), ratio, s.get("p_value"), c.refit_id or "", c.dataset_fingerprint or ""])
+                         s.get("n_poses"), check_ratio(s), s.get("p_value"), c.refit_id or "",
+                         c.dataset_fingerprint or ""])
     return [Table("calibrations", "Calibrations",
                   ["entry", "date (UTC)", "kind", "method", "error model", "verdict", "in force",
                    "held-out ΔP mean [mm]", "held-out reprojection RMS [px]", "predicted 1σ [mm]",
@@ -152,29 +159,26 @@ def _figures(entries: list[CalibrationEntry], checks: list[CheckEntry], folder: 
     pos = np.array([_heldout(e)[0] for e in entries])
     px = np.array([_heldout(e)[1] for e in entries])
     pred = np.array([_heldout(e)[2] for e in entries])
-    held = [_series(entries, "held-out ΔP mean (band: predicted 1σ)", "mm", pos, pred),
-            _series(entries, "held-out reprojection RMS", "px", px, np.full(len(px), np.nan))]
+    held = [[_series(entries, "held-out ΔP mean (band: predicted 1σ)", "mm", pos, pred)],
+            [_series(entries, "held-out reprojection RMS", "px", px, np.full(len(px), np.nan))]]
     specs = [("heldout", held, "Held-out errors over time", "Each calibration's error on its own held-out set; "
               "the band is the predicted 1σ of the target position from its covariance."),
-             ("transforms", _transform_series(entries), "Hand-eye over time", "Relative to the first entry, "
-              "with each entry's 1σ; a bumped camera or target shows as a step."),
+             ("transforms", _transform_series(entries), "Hand-eye (tracker frames) over time",
+              "Relative to the first entry, with each entry's 1σ; a bumped camera or target shows as a step."),
              ("intrinsics", _intrinsics_series(entries), "Intrinsics over time", "fx, fy, cx, cy with 1σ."),
              ("kinematics", _kinematic_series(entries), "Kinematic parameters that moved most",
               f"The {N_KINEMATIC_PANELS} error-model parameters whose change from the first entry is largest in units "
               "of their 1σ.")]
     for key, series, title, caption in specs:
         path = folder / f"{key}.png"
-        if plot_series_grid(series, path, title, ncols=2 if key == "heldout" else (4 if key == "transforms" else 3)):
+        if plot_series_grid(series, path, title, ncols=2 if key in ("heldout", "intrinsics", "transforms") else 3):
             out.append(FigureFile(key, path, title, caption))
     if checks:
-        ratio = []
-        for c in checks:
-            meas, pr = c.summary.get("measured_rms") or {}, c.summary.get("predicted_rms") or {}
-            u = next(iter(meas), "")
-            ratio.append(meas.get(u, math.nan) / pr[u] if pr.get(u) else math.nan)
+        ratio = [check_ratio(c.summary) for c in checks]
         path = folder / "checks.png"
         if plot_checks(_dates([c.date_utc for c in checks]), np.array(ratio), [c.verdict for c in checks],
-                       [f"check {c.id}" + (f": {c.hypothesis}" if c.hypothesis else "") for c in checks], path):
+                       [f"check {c.id}" + (f": {c.hypothesis}" if c.hypothesis else "") for c in checks], path,
+                       (_dates([e.date_utc for e in entries]), [e.id for e in entries])):
             out.append(FigureFile("checks", path, "Checks over time", "Measured / predicted RMS residual of each "
                                   "check set against the calibration it checked (1: as predicted)."))
     return out

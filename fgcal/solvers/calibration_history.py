@@ -196,7 +196,8 @@ def calibration_for(robot: str, db: HistoryDB | str | Path | None = None, entry:
         else:
             e = h.in_force(robot)
             if e is None:
-                raise HistoryError(f"{h.path}: robot {robot} has no calibration with verdict 'calibrated' in its history")
+                raise HistoryError(f"{h.path}: robot {robot} has no calibration with verdict 'calibrated' in its "
+                                   "history")
         return e, load(e, h)
 
 

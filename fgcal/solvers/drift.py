@@ -19,7 +19,7 @@ changed") and answers STILL GOOD / DRIFTED / NOT ENOUGH DATA, naming *which part
    probability ≤ α); else STILL GOOD — unless the check set is too small (fewer than ``min_poses`` poses) or too
    weak (it could not detect a camera / probe shift of ``tolerance_mm`` with 90 % power): NOT ENOUGH DATA.
 4. **Which part**: among the significant hypotheses, the one with the smallest information criterion
-   ``χ²_k + penalty · d_k`` (AIC: penalty 2); its size with 1σ (the refit's covariance); it *explains* the drift
+   ``χ²_k + ln(M) · d_k`` (BIC); its size with 1σ (the refit's covariance); it *explains* the drift
    when its residual χ² passes the test of step 1; hypotheses within :data:`TIE` of it are named as not separable.
    A rigid change of the hand-eye that explains the drift is answered by that refit (a new calibration entry).
 """
@@ -42,13 +42,15 @@ log = logging.getLogger(__name__)
 
 STILL_GOOD, DRIFTED, NOT_ENOUGH_DATA = "STILL GOOD", "DRIFTED", "NOT ENOUGH DATA"
 VERDICTS = (STILL_GOOD, DRIFTED, NOT_ENOUGH_DATA)
-#: hypotheses whose information criterion is within this of the best are "not separable" from it (evidence ratio
-#: e^(TIE/2) ≈ 20)
+#: hypotheses whose information criterion is within this of the best are "not separable" from it (a Bayes factor
+#: below e^(TIE/2) ≈ 20)
 TIE = 6.0
 #: relative eigenvalue below which a direction of a hypothesis' information is not determined by the check
 RANK_RCOND = 1e-9
 #: translation 1σ a hand-eye refit should reach: the advice says how many poses that takes [mm]
 HAND_EYE_TARGET_MM = 0.1
+#: a check refits the hand-eye only when its worst translation 1σ is below this fraction of ``tolerance_mm``
+REFIT_MAX_SIGMA = 0.25
 
 
 @dataclass(frozen=True)
@@ -61,7 +63,7 @@ class CheckOptions:
         tolerance_mm: the check must detect a camera (or probe) shift of this size in its weakest direction with
             ``power``; if it cannot, a check without drift says NOT ENOUGH DATA instead of STILL GOOD [mm].
         power: detection probability of the minimal detectable changes.
-        penalty_per_dof: the information criterion's price of a parameter (2: AIC).
+        penalty_per_dof: the information criterion's price of a parameter; None: ln(number of residuals) (BIC).
         iterations: Gauss–Newton steps of each hypothesis' refit.
         refit: answer a drift that a rigid hand-eye change explains by that refit (:attr:`CheckResult.refit`).
     """
@@ -70,7 +72,7 @@ class CheckOptions:
     min_poses: int = 4
     tolerance_mm: float = 1.0
     power: float = 0.9
-    penalty_per_dof: float = 2.0
+    penalty_per_dof: float | None = None
     iterations: int = 3
     refit: bool = True
 
@@ -81,8 +83,8 @@ class CheckOptions:
             raise InputError(f"power must be in (0, 1), got {self.power!r}")
         if int(self.min_poses) < 1 or int(self.iterations) < 1:
             raise InputError("min_poses and iterations must be >= 1")
-        if not self.tolerance_mm > 0 or self.penalty_per_dof < 0:
-            raise InputError("tolerance_mm must be > 0 and penalty_per_dof >= 0")
+        if not self.tolerance_mm > 0 or (self.penalty_per_dof is not None and self.penalty_per_dof < 0):
+            raise InputError("tolerance_mm must be > 0 and penalty_per_dof None or >= 0")
 
 
 @dataclass
@@ -190,8 +192,9 @@ class CheckResult:
                    f"{sum(h.dof > 0 for h in self.hypotheses) + 1} tests); predicted scatter: {self.covariance_source}")
         ranked = sorted((h for h in self.hypotheses if h.dof), key=lambda h: h.criterion)
         for h in ranked[:4]:
-            out.append(f"  {'*' if h.key == self.best else ' '} {h.key}: Λ {h.lr:.1f} on {h.dof} dof (p {h.p_value:.2g})"
-                       f", criterion {h.criterion:.1f} — {h.text}")
+            mark = "*" if h.key == self.best else " "
+            out.append(f"  {mark} {h.key}: Λ {h.lr:.1f} on {h.dof} dof (p {h.p_value:.2g}), criterion "
+                       f"{h.criterion:.1f} — {h.text}")
         return out
 
     def to_dict(self) -> dict:
@@ -321,7 +324,8 @@ def check_data(result: CalibrationResult, data: CheckData, options: CheckOptions
     h0 = _refit(data, noise, nuis, opts.iterations)
     n_nuis = _pinv(h0.info)[1] if nuis else 0
     dof0 = len(h0.residual) - n_nuis
-    fits = [_hypothesis_fit(data, noise, h, nuis, h0, n_nuis, opts) for h in hyps]
+    penalty = np.log(len(h0.residual)) if opts.penalty_per_dof is None else opts.penalty_per_dof
+    fits = [_hypothesis_fit(data, noise, h, nuis, h0, n_nuis, opts.iterations, penalty) for h in hyps]
     testable = [f for f in fits if f.dof > 0]
     level = opts.false_alarm / (len(testable) + 1)
     for f in testable:
@@ -337,7 +341,8 @@ def check_data(result: CalibrationResult, data: CheckData, options: CheckOptions
     ties = [f.key for f in testable if best is not None and f.key != best.key and f.criterion - best.criterion < TIE]
     raw = (h0.residual * data.sigma) ** 2
     out = CheckResult(verdict=STILL_GOOD, reasons=[], advice=[], n_poses=data.n_poses, n_residuals=len(h0.residual),
-                      dof=dof0, measured_rms=_rms(data, raw), predicted_rms=_rms(data, noise.diagonal() * data.sigma**2),
+                      dof=dof0, measured_rms=_rms(data, raw),
+                      predicted_rms=_rms(data, noise.diagonal() * data.sigma**2),
                       chi2=h0.chi2, p_value=p0, false_alarm=opts.false_alarm, level=level, hypotheses=fits,
                       best=None if best is None else best.key, explained=explained, indistinguishable=ties,
                       covariance_source=data.covariance_source, notes=list(data.notes))
@@ -351,8 +356,8 @@ def _marginal_info(f: HypothesisFit) -> np.ndarray:
 
 
 def _hypothesis_fit(data: CheckData, noise: _Noise, h: Hypothesis, nuis: list[Hypothesis], h0: _Fit, n_nuis: int,
-                    opts: CheckOptions) -> HypothesisFit:
-    fit = _refit(data, noise, [h, *nuis], opts.iterations)
+                    iterations: int, penalty: float) -> HypothesisFit:
+    fit = _refit(data, noise, [h, *nuis], iterations)
     cov_all, rank = _pinv(fit.info)
     dof = max(rank - n_nuis, 0)
     est, cov = fit.phi[: h.dim], cov_all[: h.dim, : h.dim]
@@ -361,7 +366,7 @@ def _hypothesis_fit(data: CheckData, noise: _Noise, h: Hypothesis, nuis: list[Hy
     size = size_summary(h, est, cov) if dof else {}
     text = describe(h, size, data.chain.intrinsics) if dof else f"{h.label}: not testable with this check set"
     return HypothesisFit(h.key, h.family, h.label, dof, est, cov, fit.chi2, lr, p, False,
-                         fit.chi2 + opts.penalty_per_dof * dof, size, {}, text)
+                         fit.chi2 + penalty * dof, size, {}, text)
 
 
 def _primary_rigid(out: CheckResult) -> HypothesisFit | None:
@@ -385,8 +390,8 @@ def _decide(out: CheckResult, result: CalibrationResult, data: CheckData, opts: 
         mdc = (rigid.detectable or {}).get("translation_mm", 0.0) if rigid else 0.0
         if mdc > opts.tolerance_mm:
             out.verdict = NOT_ENOUGH_DATA
-            out.reasons.append(f"no change detected, but this check set could not see a {rigid.label.split(' (')[0]} "
-                               f"of {mdc:.2f} mm (> {opts.tolerance_mm:g} mm) with {100 * opts.power:.0f} % power")
+            out.reasons.append(f"no change detected, but this check set could not see a {rigid.key} shift of "
+                               f"{mdc:.2f} mm (> {opts.tolerance_mm:g} mm) with {100 * opts.power:.0f} % power")
             out.advice.append("add check poses that move the target across the image and in depth: fgcal plan --check "
                               "ROBOT -n 8")
             return
@@ -394,7 +399,7 @@ def _decide(out: CheckResult, result: CalibrationResult, data: CheckData, opts: 
         out.reasons.append(f"no change detected at a {100 * opts.false_alarm:g} % false-alarm rate (measured "
                            f"{_fmt(out.measured_rms)} vs predicted {_fmt(out.predicted_rms)})")
         if rigid is not None:
-            out.reasons.append(f"the check would have seen a {rigid.label.split(' (')[0]} of "
+            out.reasons.append(f"the check would have seen a {rigid.key} shift of "
                                f"{rigid.detectable.get('translation_mm', float('nan')):.2f} mm / "
                                f"{rigid.detectable.get('rotation_deg', float('nan')):.3f}° ({100 * opts.power:.0f} % "
                                "power)")
@@ -403,8 +408,8 @@ def _decide(out: CheckResult, result: CalibrationResult, data: CheckData, opts: 
     if best is None:
         out.reasons.append(f"the measurements do not fit the calibration (χ² {out.chi2:.1f} on {out.dof} dof, p = "
                            f"{out.p_value:.2g}) and no single tested change explains it")
-        out.advice.append("the kinematics changed elsewhere or several parts moved: recalibrate (fgcal plan CELL -n 30, "
-                          "then fgcal solve --history ROBOT)")
+        out.advice.append("the kinematics changed elsewhere or several parts moved: recalibrate (fgcal plan CELL "
+                          "-n 30, then fgcal solve --history ROBOT)")
         return
     out.reasons.append(best.text + ("" if out.explained else " — but it does not explain all of the change"))
     if out.indistinguishable:
@@ -424,14 +429,17 @@ def _advice(out: CheckResult, result: CalibrationResult, data: CheckData, opts: 
             hyp: Hypothesis) -> None:
     if best.family == "rigid":
         n_he = hand_eye_poses(out.n_poses, best.size["translation_mm"][1])
-    if best.family == "rigid" and out.explained and opts.refit:
+    determined = best.family == "rigid" and float(np.sqrt(np.linalg.eigvalsh(best.covariance[3:, 3:]).max())) \
+        < REFIT_MAX_SIGMA * 1e-3 * opts.tolerance_mm
+    if best.family == "rigid" and out.explained and opts.refit and determined:
         out.refit = hand_eye_refit(result, data, hyp, best)
-        out.advice.append(f"answered by a hand-eye refit from these {out.n_poses} poses (recorded as the calibration in "
-                          f"force, translation 1σ {best.size['translation_mm'][1]:.3f} mm); to confirm it, check again "
-                          f"with {n_he} new poses (fgcal plan --check ROBOT -n {n_he})")
+        out.advice.append(f"answered by a hand-eye refit from these {out.n_poses} poses (recorded as the calibration "
+                          f"in force, translation 1σ {best.size['translation_mm'][1]:.3f} mm); to confirm it, check "
+                          f"again with {n_he} new poses (fgcal plan --check ROBOT -n {n_he})")
     elif best.family == "rigid":
+        why = "" if determined else " (these poses do not determine all of its translation: no refit)"
         out.advice.append(f"re-run the hand-eye only with {n_he} planned poses (fgcal plan --check ROBOT -n {n_he}), "
-                          "then check again")
+                          f"then check again{why}")
     elif best.family == "intrinsics":
         out.advice.append("recalibrate the intrinsics (calibration/ images), then check again; if it still drifts, "
                           "recalibrate (fgcal plan CELL -n 30)")
@@ -504,7 +512,8 @@ def check_dataset(result: CalibrationResult, ds, options: CheckOptions | None = 
     if result.robot is None or ds.samples.joints is None:
         raise InputError(f"{where}: a drift check needs joint readings (q1..qn) and a calibrated robot")
     if ds.robot is not None and ds.robot.n_joints != result.robot.n_joints:
-        raise InputError(f"{where}: the robot has {ds.robot.n_joints} joints, the calibration's {result.robot.n_joints}")
+        raise InputError(f"{where}: the robot has {ds.robot.n_joints} joints, the calibration's "
+                         f"{result.robot.n_joints}")
     noise = calibration_noise(result)
     if ds.measurement is not None:
         if result.setup != "tracker":

@@ -50,7 +50,8 @@ class CheckData:
         sigma: (M,) the whitening of each residual (raw units per whitened unit); unit: (M,) the raw unit of each
             residual (``px``; a tracker's ``mrad`` rotation and ``mm`` position rows).
         pose_of_row: (M,) the check pose (configuration) of each residual; n_poses: poses with measurements.
-        covariance_source: what went into ``covariance``; notes: what the check could not use.
+        covariance_source: what went into ``noise``; notes: what the check could not use.
+        parameter_columns: the analytic ∂residual/∂θ of each calibration parameter propagated (by name).
     """
 
     chain: Chain
@@ -63,6 +64,7 @@ class CheckData:
     n_poses: int
     covariance_source: str
     notes: list[str] = field(default_factory=list)
+    parameter_columns: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
 
 def chain_of(result: CalibrationResult) -> Chain:
@@ -234,7 +236,7 @@ def camera_check_data(result: CalibrationResult, problem, corner_scale: float, j
     return CheckData(chain, residual, np.hstack([enc, prop]), None, sigma, np.full(rows, "px"),
                      np.repeat(batch.config_slot, 2), len(configs),
                      f"corner noise x{corner_scale:.3g} + encoder {joint_sigma_rad:.2g} rad + {source}",
-                     sorted(set(notes)))
+                     sorted(set(notes)), columns)
 
 
 # ---- tracker checks ----------------------------------------------------------------------------------------
@@ -289,7 +291,8 @@ def tracker_check_data(result: CalibrationResult, Q: np.ndarray, measured: np.nd
     unit = np.tile(["mrad"] * 3 + ["mm"] * 3 if kind == "pose" else ["mm"] * 3, len(Q))
     return CheckData(chain, residual, prop, nuisance, sigma, unit,
                      np.repeat(np.arange(len(Q)), d), len(Q),
-                     f"tracker whitening {1e3 * sigma_xyz:.3g} mm / {1e3 * sigma_rot:.3g} mrad + {source}")
+                     f"tracker whitening {1e3 * sigma_xyz:.3g} mm / {1e3 * sigma_rot:.3g} mrad + {source}",
+                     parameter_columns=columns)
 
 
 __all__ = ["CheckData", "camera_check_data", "chain_of", "parameter_covariance", "tracker_check_data"]
