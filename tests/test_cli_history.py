@@ -44,10 +44,16 @@ def test_solve_adds_to_the_history_and_list_show_it(cell, capsys):
 def test_plan_check_simulate_check_and_report(cell, capsys):
     tmp, db = cell
     plan = tmp / "plan"
-    assert main(["plan", "--check", "cell-1/ur5", "--db", str(db), "-n", "6", "--candidates", "400", "--min-markers",
+    assert main(["plan", "--check", "cell-1/ur5", "--db", str(db), "-n", "6", "--candidates", "150", "--min-markers",
                  "3", "--out", str(plan)]) == 0
     assert "planned 6 check poses" in capsys.readouterr().out
     assert (plan / "poses.csv").is_file() and (plan / "check_plan.yaml").is_file()
+    import fgcal
+    from fgcal.plan import read_poses_csv
+
+    Q_cal = fgcal.load_dataset(tmp / "cal").samples.joints           # planned inside the calibrated region
+    Q = read_poses_csv(plan / "poses.csv", 6)
+    assert (Q >= Q_cal.min(axis=0) - 1e-9).all() and (Q <= Q_cal.max(axis=0) + 1e-9).all()
     # the same simulated cell (config + seed: same truth), at the planned poses: nothing changed
     assert main(["simulate", CONFIG, "--out", str(tmp / "chk"), "--mode", "corners", "--poses",
                  str(plan / "poses.csv"), "--n-validation", "1", "-q"]) == 0

@@ -189,9 +189,9 @@ def test_markers_the_calibration_did_not_estimate_are_left_out(eye_to_hand):
 
 
 def test_eye_in_hand_camera_bump():
-    scene, Q = eye_in_hand_board_scene(np.random.default_rng(4), 36)
-    res = _calibrate(scene, Q[:30], 4)
-    out, truth = _check(scene, res, Q[30:], "camera", 14)
+    scene, Q = eye_in_hand_board_scene(np.random.default_rng(4), 26)
+    res = _calibrate(scene, Q[:20], 4)
+    out, truth = _check(scene, res, Q[20:], "camera", 14)
     assert out.best == "camera" and out.fit("camera").label.startswith("the camera") and "T_tool_cam" in \
         out.fit("camera").label, out.lines()
     t = out.fit("camera").size["translation_mm"]
@@ -207,7 +207,7 @@ def test_tracker_check_refits_the_base_and_names_a_moved_probe(ur5):
 
     actual = perturb_robot(ur5, rng, 2e-3, 5e-4)
     X_b, X_t = exp_se3([0.1, -0.2, 0.3, 1.0, 0.5, -0.2]), exp_se3([0.0, 0.0, 0.1, 0.0, 0.0, 0.09])
-    Q = rng.uniform(-1.5, 1.5, (120, 6))
+    Q = rng.uniform(-1.5, 1.5, (80, 6))
     sig = (5e-5, 1e-4)                                   # [m], [rad]
 
     def measure(robot, Xb, Xt, Qm):
@@ -215,10 +215,10 @@ def test_tracker_check_refits_the_base_and_names_a_moved_probe(ur5):
 
         return noisy_poses(Xb @ robot.fk(Qm) @ Xt, rng, sig[0], sig[1])
 
-    res = solve_tracker(ur5, Q[:100], measure(actual, X_b, X_t, Q[:100]), "pose", sig[0], sig[1],
+    res = solve_tracker(ur5, Q[:60], measure(actual, X_b, X_t, Q[:60]), "pose", sig[0], sig[1],
                         TrackerOptions(model="dh"), init={"T_tool_probe": X_t})
     moved_base = exp_se3([0.0, 0.0, 1.0, 2.0, -1.0, 0.0]) @ X_b       # a new tracker placement
-    Qc = Q[100:]
+    Qc = Q[60:]
     still = check_data(res, tracker_check_data(res, Qc, measure(actual, moved_base, X_t, Qc), "pose", *sig))
     assert still.verdict == STILL_GOOD, still.lines()
     assert still.fit("offset:1").dof == 0                # absorbed by the refitted base

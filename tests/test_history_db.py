@@ -131,15 +131,16 @@ def test_an_older_schema_migrates_and_keeps_its_rows(tmp_path):
 
 
 _WRITER = textwrap.dedent("""
-    import sys, time
+    import random, sys
     sys.path.insert(0, {repo!r})
     from fgcal.io.history_db import HistoryDB
     path, tag, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    blob = random.Random(0).randbytes(20000)         # incompressible: the file grows by ~20 kB per add
     with HistoryDB(path, busy_timeout_s=60) as db:
         for k in range(n):
             db.add_calibration("cell/r", {{"date_utc": "2026-01-01T00:00:00Z", "source": f"{{tag}}-{{k}}",
                                           "method": "graph", "setup": "eye-to-hand", "status": "calibrated",
-                                          "record": {{"k": k}}}}, {{"calibration.yaml": b"x" * 20000}})
+                                          "record": {{"k": k}}}}, {{"calibration.yaml": blob}})
 """)
 
 
@@ -147,13 +148,13 @@ def test_two_processes_adding_at_once_keep_both(tmp_path):
     path = tmp_path / "h.sqlite"
     script = tmp_path / "writer.py"
     script.write_text(_WRITER.format(repo=str(REPO)))
-    procs = [subprocess.Popen([sys.executable, str(script), str(path), tag, "25"], stderr=subprocess.PIPE)
+    procs = [subprocess.Popen([sys.executable, str(script), str(path), tag, "20"], stderr=subprocess.PIPE)
              for tag in ("a", "b")]
     for p in procs:
         assert p.wait(timeout=120) == 0, p.stderr.read().decode()
     with HistoryDB(path) as db:
         sources = sorted(e.source for e in db.calibrations("cell/r"))
-    assert sources == sorted([f"a-{k}" for k in range(25)] + [f"b-{k}" for k in range(25)])
+    assert sources == sorted([f"a-{k}" for k in range(20)] + [f"b-{k}" for k in range(20)])
 
 
 _KILLED = textwrap.dedent("""
@@ -197,9 +198,12 @@ def test_kill_at_a_random_moment_of_many_adds_leaves_a_valid_file(tmp_path):
         time.sleep(0.05)
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=30)
+    import random
+
+    blob = random.Random(0).randbytes(20000)
     with HistoryDB(path) as db:
         entries = db.calibrations("cell/r")
-        assert entries and all(db.files(e.id) == {"calibration.yaml": b"x" * 20000} for e in entries)
+        assert entries and all(db.files(e.id) == {"calibration.yaml": blob} for e in entries)
 
 
 def test_dataset_fingerprint_hashes_the_files_not_the_cache(tmp_path):

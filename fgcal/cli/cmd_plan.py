@@ -27,8 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", metavar="ROBOT",
                    help="plan verification poses for a drift check of this robot's calibration in force (history; "
                         "docs/history.md) instead of calibration poses: the -n poses most sensitive to a bumped "
-                        "camera / target, the intrinsics, joint offsets and link lengths (writes OUT/poses.csv and "
-                        "OUT/check_plan.yaml)")
+                        "camera / target, the intrinsics, joint offsets and link lengths, inside the joint ranges of "
+                        "the calibration's dataset unless --limits-deg / --q-center-deg say otherwise (writes "
+                        "OUT/poses.csv and OUT/check_plan.yaml)")
     p.add_argument("--db", help="history file for --check (default: $FGCAL_HISTORY, else the XDG data dir)")
     how = p.add_mutually_exclusive_group(required=True)
     how.add_argument("-n", "--n-poses", type=int, help="number of poses to plan (with --existing: to add)")
@@ -114,14 +115,21 @@ def run_check_plan(args: argparse.Namespace) -> int:
     files = [out / "poses.csv", out / "check_plan.yaml"]
     if any(f.exists() for f in files) and not args.force:
         raise InputError(f"{out} already holds a check plan; pass --force to replace it")
+    import numpy as np
+
     entry, result = fgcal.history.calibration_for(args.check, args.db)
     cell = check_cell(result)
+    hints = {}
+    joint_range = entry.record.get("calibration_joint_range_rad")   # default: inside the calibrated region
+    if joint_range and not args.limits_deg:
+        lim = np.asarray(joint_range, float)
+        hints = {"q_center": lim.mean(axis=1), "q_spread": (lim[:, 1] - lim[:, 0]) / 2}
     angle = args.max_view_angle_deg if args.max_view_angle_deg is not None else 60.0
     rules = Feasibility(args.min_markers, math.radians(angle), args.min_marker_px, target_margin_px=args.margin_px,
                         min_distance_m=args.min_distance_m, min_singular_value=args.min_singular_value,
                         whole_target=not args.partial_views)
     plan = plan_check_poses(result, args.n_poses, CheckPlanOptions(
-        n_candidates=args.candidates or 3000, rules=rules, box=_box(args, cell, {}), seed=args.seed,
+        n_candidates=args.candidates or 3000, rules=rules, box=_box(args, cell, hints), seed=args.seed,
         exchange=not args.no_exchange))
     out.mkdir(parents=True, exist_ok=True)
     plan.write_csv(files[0])

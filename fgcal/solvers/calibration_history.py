@@ -129,13 +129,30 @@ def _fingerprint(dataset: str | Path | None) -> tuple[str | None, str | None]:
     return str(p.resolve()), dataset_fingerprint(p)
 
 
+def joint_range(dataset: str | Path | None) -> list[list[float]] | None:
+    """[[low, high] per joint] [rad / m] of a dataset's joint readings (its region of joint space: check poses
+    planned inside it are not an extrapolation of the calibration), or None (no dataset, no joints)."""
+    if not dataset or not Path(dataset).is_dir():
+        return None
+    from fgcal.errors import FgcalError
+    from fgcal.io.dataset import load_dataset
+
+    try:
+        Q = load_dataset(dataset).samples.joints
+    except FgcalError:
+        return None
+    return None if Q is None or not len(Q) else np.column_stack([Q.min(axis=0), Q.max(axis=0)]).tolist()
+
+
 def entry_of(result: CalibrationResult, source: str, date_utc: str, dataset: str | Path | None) -> dict:
-    """The calibration entry :meth:`HistoryDB.add_calibration` stores for a result."""
+    """The calibration entry :meth:`HistoryDB.add_calibration` stores for a result (its record with the dataset's
+    joint range, ``calibration_joint_range_rad``)."""
     ds = dataset if dataset is not None else (result.options or {}).get("dataset")
     path, fp = _fingerprint(ds)
+    record = {**record_of(result), "calibration_joint_range_rad": joint_range(path)}
     return {"date_utc": date_utc, "source": source, "dataset": path, "dataset_fingerprint": fp,
             "method": result.method, "setup": result.setup, "error_model": error_model_of(result),
-            "status": result.get_verdict().status, "record": record_of(result)}
+            "status": result.get_verdict().status, "record": record}
 
 
 def add(result: CalibrationResult | str | Path, robot: str, db: HistoryDB | str | Path | None = None, *,
@@ -263,5 +280,6 @@ def parameter_series(entries: list[CalibrationEntry], name: str) -> tuple[np.nda
     return np.array(vals), np.array(sigs)
 
 
-__all__ = ["RESULT_FILES", "add", "calibration_for", "check", "checks", "entry_of", "error_model_of", "load", "open",
+__all__ = ["RESULT_FILES", "add", "calibration_for", "check", "checks", "entry_of", "error_model_of", "joint_range",
+           "load", "open",
            "parameter_series", "parse_date", "query", "record_check", "record_of"]
