@@ -121,8 +121,12 @@ def _show(args: argparse.Namespace) -> int:
     import fgcal
 
     with fgcal.history.open(args.db, create=False) as db:
+        from fgcal.io.history_db import HistoryError, parse_robot_id
+
         db.calibrations(args.robot)                      # a clear error for an unknown robot
         e = db.calibration(args.entry) if args.entry is not None else db.in_force(args.robot)
+        if e is not None and e.robot != "/".join(parse_robot_id(args.robot)):
+            raise HistoryError(f"entry {e.id} belongs to {e.robot}, not to {args.robot}")
         if e is None:
             print(f"{args.robot}: no calibration in force (no entry with verdict 'calibrated')")
             return 2
