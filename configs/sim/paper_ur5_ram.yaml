@@ -42,5 +42,22 @@ render:                                  # fgcal.sim.render.RenderSettings
   blur_sigma_px: 0.7
   noise_sigma: 1.5
   illumination: true
+  # gamma: 2.2                           # camera response: files hold light^(1/gamma) (undeclared; 1: linear)
+  # jpeg_quality: 90                     # JPEG-compress each image at this quality (0: lossless)
 calibration_images: 20                   # rendered ChArUco views for the intrinsics (0: give the camera)
 calibration_board: {squares_x: 7, squares_y: 5, square_length: 0.04, marker_length: 0.03, dictionary: DICT_5X5_100}
+# unmodelled:                            # effects in the TRUTH only (truth.yaml records them); the dataset keeps
+#                                        # the nominal model. Each key optional, a zero setting is no effect
+#                                        # (docs/rendering.md "Unmodelled effects", fgcal.sim.effects)
+#   compliance: {rad_per_nm: [0, 1.2e-5, 1.5e-5, 0, 0, 0], payload: {mass_kg: 0.5, com_m: [0, 0, 0.05]}}
+#   joint_periodic: {amplitude_rad: [[1.0e-4, 3.0e-5], ...]}   # one row per joint, harmonics 1..K [rad];
+#                                        # q_true = q_read + sum_k a_jk sin(k q_j + phi_jk); phase_rad: same
+#                                        # shape, default drawn from the seed
+#   joint_backlash_rad: 2.0e-4           # (or one per joint) true = reading +- half of it, per configuration
+#   lens: {rational: [0.02, -0.05, 0.03], thin_prism: [8.0e-4, 0, -6.0e-4, 0]}   # k4 k5 k6, s1..s4; also
+#                                        # tangential: [p1, p2], centre_offset_px: [dx, dy] (a decentred lens:
+#                                        # distortion centre - principal point [px]), and declared: fit (dataset
+#                                        # camera = best 5-coefficient fit) | nominal (the camera: block above)
+#   print_scale: 1.005                   # the target printed 0.5 % too large (marker maps: each marker's side)
+#   flatness: {shape: bend_x, amplitude_m: 5.0e-4}   # boards only; bend_x | bend_y | bump, > 0 towards the viewer
+#   tool_pose_jitter: {sigma_m: 3.0e-4, sigma_rad: 3.0e-4}   # samples: tool_poses only; undeclared extra noise

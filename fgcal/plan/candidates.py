@@ -151,9 +151,10 @@ def observe(cell: PlanCell, Q: np.ndarray, rules: Feasibility) -> dict:
     front = np.all(corners_c[..., 2] > 0.05, axis=2)
     px = cell.camera.project(np.where(front[..., None, None], corners_c, np.nan))
     b, w, h = rules.border_px, cell.camera.width, cell.camera.height
+    unfolded = _unfolded(cell.camera, px, corners_c)                          # (m, k, P)
     with np.errstate(invalid="ignore"):
         inside = np.all((px[..., 0] >= b) & (px[..., 0] <= w - 1 - b) & (px[..., 1] >= b)
-                        & (px[..., 1] <= h - 1 - b), axis=2)
+                        & (px[..., 1] <= h - 1 - b) & unfolded, axis=2)
         if corners_c.shape[2] == 4:   # a marker: its shortest projected side
             side = np.linalg.norm(np.roll(px, -1, axis=2) - px, axis=3).min(axis=2)
         else:                         # point features (saddle corners): one feature spacing along its x axis
@@ -168,12 +169,32 @@ def observe(cell: PlanCell, Q: np.ndarray, rules: Feasibility) -> dict:
     mg = rules.target_margin_px
     with np.errstate(invalid="ignore"):
         in_view = all_front & np.all((px[..., 0] >= mg) & (px[..., 0] <= w - 1 - mg) & (px[..., 1] >= mg)
-                                     & (px[..., 1] <= h - 1 - mg), axis=(1, 2))
+                                     & (px[..., 1] <= h - 1 - mg) & unfolded, axis=(1, 2))
     if not rules.whole_target:
         in_view = np.ones(len(Q), bool)
     return {"ids": ids, "visible": visible, "corners_px": px, "side_px": side,
             "angle_rad": np.arccos(np.clip(cos_a, -1, 1)), "in_front": origin[:, 2] > 0, "in_view": in_view,
             "distance_m": np.linalg.norm(origin, axis=1)}
+
+
+def _unfolded(camera, px: np.ndarray, points_cam: np.ndarray) -> np.ndarray:  # noqa: ANN001 - a Camera
+    """(..., P) False where a pixel is folded into the image from beyond the field of view by the distortion
+    polynomial (the simulator's rule, :func:`fgcal.sim.render.unfolded`). Only rays wider than the image's widest
+    (its corners') can be folded, so only those take the Newton round trip."""
+    from fgcal.sim.render import unfolded
+
+    out = np.ones(px.shape[:-1], bool)
+    if camera.is_pinhole:
+        return out
+    corners = np.array([[0.0, 0.0], [camera.width - 1.0, 0.0], [0.0, camera.height - 1.0],
+                        [camera.width - 1.0, camera.height - 1.0]])
+    xy, _ = camera.normalized_from_pixels(corners)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.hypot(points_cam[..., 0], points_cam[..., 1]) / points_cam[..., 2]
+        wide = (r > np.hypot(xy[:, 0], xy[:, 1]).max()) & np.all(np.isfinite(px), axis=-1)
+    if wide.any():
+        out[wide] = unfolded(camera, px[wide], points_cam[wide])
+    return out
 
 
 def _min_singular_values(cell: PlanCell, Q: np.ndarray) -> np.ndarray:

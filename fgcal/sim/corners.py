@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fgcal.sim.effects import Unmodelled
 from fgcal.sim.scene import Scene
 from fgcal.solvers.problem import VisionProblem
 from fgcal.vision.observations import ImageCorners
@@ -11,16 +12,20 @@ from fgcal.vision.observations import ImageCorners
 
 def simulate_corner_problem(scene: Scene, Q_true: np.ndarray, is_calibration: np.ndarray, rng: np.random.Generator,
                             pixel_sigma_px: float = 0.3, joint_sigma_rad: float = 1e-4,
-                            repeats: int = 1) -> VisionProblem:
+                            repeats: int = 1, effects: Unmodelled | None = None) -> VisionProblem:
     """A :class:`VisionProblem` with noisy corners of every observed marker and noisy joint readings.
 
     Args:
         Q_true: (c, n) true configurations; is_calibration: (c,) split flags.
         pixel_sigma_px: white corner noise per axis [px]; joint_sigma_rad: encoder noise [rad].
         repeats: frames per configuration (independent pixel noise, same joint reading).
+        effects: unmodelled joint effects (:mod:`fgcal.sim.effects`): the readings are then of ``Q_true`` (the
+            encoders) and the robot is at the true angles (truth ``joints``); the scene carries the others.
     """
     Q_true = np.atleast_2d(Q_true)
     readings = Q_true + rng.normal(0, joint_sigma_rad, Q_true.shape)
+    if effects is not None and effects.changes_joints:
+        Q_true = effects.true_joints(Q_true)
     T_ct = scene.T_cam_target(Q_true)
     names, cfg, obs = [], [], []
     for j, T in enumerate(T_ct):

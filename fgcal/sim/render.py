@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import cv2
@@ -61,6 +63,10 @@ class RenderSettings:
             (bits + 2 cells, the black border included; 6 for DICT_4X4) are not reported visible [px].
         border_margin_px: markers with a corner closer than this to the image border are not
             reported visible [px].
+        gamma: camera response: the image holds 255·(light/255)^(1/gamma) (2.2: sRGB-like; 1: linear, the
+            default). Applied after the sensor noise, before rounding; dataset.yaml does not declare it
+            (``images: {gamma}`` would).
+        jpeg_quality: JPEG-compress every image at this quality (1..100) and decode it again (0: lossless).
     """
 
     supersample: int = 4
@@ -81,6 +87,8 @@ class RenderSettings:
     max_view_angle_rad: float = float(np.deg2rad(70.0))
     min_cell_px: float = 3.0
     border_margin_px: float = 3.0
+    gamma: float = 1.0
+    jpeg_quality: int = 0
 
     def __post_init__(self) -> None:
         if int(self.supersample) != self.supersample or not 1 <= int(self.supersample) <= 16:
@@ -89,6 +97,11 @@ class RenderSettings:
                      "shading", "min_cell_px", "border_margin_px"):
             if not float(getattr(self, name)) >= 0:
                 raise InputError(f"RenderSettings.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0.1 <= float(self.gamma) <= 10:
+            raise InputError(f"RenderSettings.gamma must be in 0.1..10, got {self.gamma!r}")
+        if int(self.jpeg_quality) != self.jpeg_quality or not 0 <= int(self.jpeg_quality) <= 100:
+            raise InputError(f"RenderSettings.jpeg_quality must be an integer in 0..100 (0: no JPEG), "
+                             f"got {self.jpeg_quality!r}")
         lo, hi = self.occlusion_radius_px
         if not 0 < lo <= hi:
             raise InputError(f"occlusion_radius_px must be 0 < min <= max [px], got {self.occlusion_radius_px}")
@@ -136,7 +149,7 @@ def _undistort_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, tuple[float
     distortion folds over) hold -1e6 — and the valid extent (u_min, u_max, v_min, v_max) [px].
     """
     key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy, camera.model,
-           *camera.dist.tolist())
+           *camera.dist.tolist(), *getattr(camera, "centre_offset_px", ()))   # (+ a true lens's decentring)
     if key in _MAPS:
         _MAPS.move_to_end(key)
         return _MAPS[key]
@@ -147,7 +160,7 @@ def _undistort_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, tuple[float
     else:
         xy, ok = camera.normalized_from_pixels(np.stack([ud, vd], axis=-1))   # the lens model's own inverse
         x, y = xy[..., 0], xy[..., 1]
-        res = camera.project(np.stack([x, y, np.ones_like(x)], axis=-1)) - np.stack([ud, vd], axis=-1)
+        res = camera.pixels_from_normalized(xy) - np.stack([ud, vd], axis=-1)
         valid = ok & (np.abs(res).max(axis=-1) < 1e-3)
         map_u = np.where(valid, camera.fx * x + camera.cx, -1e6).astype(np.float32)
         map_v = np.where(valid, camera.fy * y + camera.cy, -1e6).astype(np.float32)
@@ -160,6 +173,15 @@ def _undistort_maps(camera: Camera) -> tuple[np.ndarray, np.ndarray, tuple[float
     while len(_MAPS) > 4:
         _MAPS.popitem(last=False)
     return maps
+
+
+def unfolded(camera: Any, px: np.ndarray, points_cam: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    """(k,) True where pixels ``px`` (k, 2) of camera points (k, 3) come from the lens's principal branch (its
+    inverse, Newton from the distorted point, gives the point back within ``tol`` in normalised coordinates);
+    False for points folded into the image from beyond the field of view, which no camera sees there."""
+    xy, ok = camera.normalized_from_pixels(np.asarray(px, float))
+    p = np.asarray(points_cam, float)
+    return ok & (np.hypot(xy[:, 0] - p[:, 0] / p[:, 2], xy[:, 1] - p[:, 1] / p[:, 2]) < tol)
 
 
 _TEXTURES: dict[tuple[str, int], np.ndarray] = {}
@@ -385,8 +407,29 @@ def _finish(radiance: np.ndarray, rng: np.random.Generator, settings: RenderSett
         noise = _noise_buffer((H, W))
         cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))  # cv2.randn is ~5x faster than numpy here
         cv2.randn(noise, 0.0, float(settings.noise_sigma))
-        return cv2.add(img, noise, dtype=cv2.CV_8U)       # saturating, rounded conversion
-    return cv2.convertScaleAbs(np.maximum(img, 0))
+        if settings.gamma == 1:
+            out = cv2.add(img, noise, dtype=cv2.CV_8U)    # saturating, rounded conversion
+        else:
+            out = _camera_response(cv2.add(img, noise), settings.gamma)
+    elif settings.gamma == 1:
+        out = cv2.convertScaleAbs(np.maximum(img, 0))
+    else:
+        out = _camera_response(img, settings.gamma)
+    return _jpeg(out, settings.jpeg_quality) if settings.jpeg_quality else out
+
+
+def _camera_response(light: np.ndarray, gamma: float) -> np.ndarray:
+    """float32 light [0..255] -> uint8 255·(light/255)^(1/gamma), clipped and rounded."""
+    v = np.clip(light, 0, 255, out=light) / np.float32(255)
+    return cv2.convertScaleAbs(np.power(v, np.float32(1 / gamma)), alpha=255.0)
+
+
+def _jpeg(image: np.ndarray, quality: int) -> np.ndarray:
+    """The image after JPEG compression at ``quality`` and decoding (grey)."""
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise InputError("JPEG encoding of a rendered image failed")
+    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
 
 
 def _ray_occluded(samples_cam: np.ndarray, occluders: list[_Face]) -> bool:
@@ -560,7 +603,7 @@ def render_marker_map(camera: Camera, marker_map: MarkerMap, T_cam_target: np.nd
 
 def render_board(camera: Camera, board_spec: BoardSpec, T_cam_board: np.ndarray,
                  rng: np.random.Generator | int | None = None, settings: RenderSettings | None = None,
-                 return_info: bool = False) -> Any:
+                 return_info: bool = False, surface: Callable[[np.ndarray], np.ndarray] | None = None) -> Any:
     """Render a chessboard, ChArUco or ArUco-grid board (printed on a white sheet with a margin of one square /
     gap).
 
@@ -568,6 +611,10 @@ def render_board(camera: Camera, board_spec: BoardSpec, T_cam_board: np.ndarray,
     Returns ``(image, visible)`` with marker id -> (4, 2) true corner pixels [px] (none for a chessboard), or
     ``(image, visible, info)``; for chessboards and ChArUco boards ``info.board_corners_px`` holds the true
     pixel of every visible inner (saddle) corner (id = OpenCV's corner id, x fastest).
+
+    ``surface``: a sheet that is not flat — (N, 3) board-frame points of the flat sheet -> (N, 3) where they
+    are. Every square is then warped onto its own 4 displaced corners and every marker onto its own, so saddle
+    and marker corners are exactly the projections of their displaced points (:mod:`fgcal.sim.effects`).
     """
     settings = RenderSettings() if settings is None else settings
     rng = _as_rng(rng)
@@ -578,29 +625,10 @@ def render_board(camera: Camera, board_spec: BoardSpec, T_cam_board: np.ndarray,
         ids, marker_corners = np.zeros(0, int), np.zeros((0, 4, 3))
     else:
         ids, marker_corners = board_spec.marker_corners_board()
-    width, height = board_spec.size_m
-    if chessboard or isinstance(board_spec, CharucoBoardSpec):
-        margin = board_spec.square_length
-    else:
-        margin = board_spec.marker_separation
-    sheet = np.array([[-margin, -margin, 0], [-margin, height + margin, 0], [width + margin, height + margin, 0],
-                      [width + margin, -margin, 0]])  # counter-clockwise about the printed side's normal (-z)
-    layers = []
     has_squares = chessboard or isinstance(board_spec, CharucoBoardSpec)
-    if has_squares:
-        s = board_spec.square_length
-        r, c = np.mgrid[:board_spec.squares_y, :board_spec.squares_x]
-        if chessboard:   # black top-left square (fgcal.vision.boards.chessboard_image)
-            chess = np.where((r + c) % 2 == 0, 0, 255).astype(np.uint8)
-        else:            # ChArUco: black squares, markers in the white ones
-            chess = np.zeros((board_spec.squares_y, board_spec.squares_x), np.uint8)
-            centres = marker_corners.mean(axis=1)
-            chess[(centres[:, 1] // s).astype(int), (centres[:, 0] // s).astype(int)] = 255
-        rect = np.array([[0, 0, 0], [width, 0, 0], [width, height, 0], [0, height, 0]])
-        layers.append((chess, rect @ R.T + p))
-    for i, c in zip(ids, marker_corners, strict=True):
-        layers.append((_marker_texture(board_spec.dictionary, int(i)), c @ R.T + p))
-    face = _Face(sheet @ R.T + p, settings.white_level, layers)
+    chess = _square_colours(board_spec, chessboard, marker_corners) if has_squares else None
+    build = _flat_board_face if surface is None else partial(_bent_board_face, surface=surface)
+    face, marker_cam = build(board_spec, R, p, settings, chess, ids, marker_corners)
     image, info, drawn, blobs = _compose(camera, [face], rng, settings)
 
     visible: dict[int, np.ndarray] = {}
@@ -608,27 +636,102 @@ def render_board(camera: Camera, board_spec: BoardSpec, T_cam_board: np.ndarray,
     if not chessboard:
         n_cells = marker_bits(board_spec.dictionary) + 2
         for k, i in enumerate(ids):
-            corners = layers[k + (1 if has_squares else 0)][1]
-            if _marker_status(camera, corners, normal, [], settings, info, int(i), n_cells):
+            if _marker_status(camera, marker_cam[k], normal, [], settings, info, int(i), n_cells):
                 if settings.occlusion_blobs and _blob_hits(blobs, info.corners_px[int(i)]):
                     info.status[int(i)] = "occluded-by-blob"
                 else:
                     visible[int(i)] = info.corners_px[int(i)]
     if has_squares:
-        _saddle_corners(camera, board_spec, R, p, normal, settings, blobs, info)
+        pts = board_spec.corners_board()
+        pts_cam = (pts if surface is None else surface(pts)) @ R.T + p
+        _saddle_corners(camera, pts_cam, normal, settings, blobs, info)
     return (image, visible, info) if return_info else (image, visible)
 
 
-def _saddle_corners(camera: Camera, board_spec: Any, R: np.ndarray, p: np.ndarray, normal: np.ndarray,
-                    settings: RenderSettings, blobs: np.ndarray, info: RenderInfo) -> None:
-    """Fill ``info.board_corners_px`` with the true pixel of every visible inner corner of the board."""
-    pts_cam = board_spec.corners_board() @ R.T + p
+def _square_colours(board_spec: Any, chessboard: bool, marker_corners: np.ndarray) -> np.ndarray:
+    """(squares_y, squares_x) uint8 0/255 square colours of a chessboard or ChArUco board."""
+    s = board_spec.square_length
+    r, c = np.mgrid[:board_spec.squares_y, :board_spec.squares_x]
+    if chessboard:   # black top-left square (fgcal.vision.boards.chessboard_image)
+        return np.where((r + c) % 2 == 0, 0, 255).astype(np.uint8)
+    chess = np.zeros((board_spec.squares_y, board_spec.squares_x), np.uint8)   # ChArUco: markers in white squares
+    centres = marker_corners.mean(axis=1)
+    chess[(centres[:, 1] // s).astype(int), (centres[:, 0] // s).astype(int)] = 255
+    return chess
+
+
+def _sheet_margin(board_spec: Any, has_squares: bool) -> float:
+    return board_spec.square_length if has_squares else board_spec.marker_separation
+
+
+def _flat_board_face(board_spec: Any, R: np.ndarray, p: np.ndarray, settings: RenderSettings,
+                     chess: np.ndarray | None, ids: np.ndarray, marker_corners: np.ndarray
+                     ) -> tuple[_Face, list[np.ndarray]]:
+    """The flat sheet as one face (the squares as one texture layer, then one layer per marker) and the
+    markers' corners in the camera frame."""
+    width, height = board_spec.size_m
+    margin = _sheet_margin(board_spec, chess is not None)
+    sheet = np.array([[-margin, -margin, 0], [-margin, height + margin, 0], [width + margin, height + margin, 0],
+                      [width + margin, -margin, 0]])  # counter-clockwise about the printed side's normal (-z)
+    layers = []
+    if chess is not None:
+        rect = np.array([[0, 0, 0], [width, 0, 0], [width, height, 0], [0, height, 0]])
+        layers.append((chess, rect @ R.T + p))
+    marker_cam = []
+    for i, c in zip(ids, marker_corners, strict=True):
+        marker_cam.append(c @ R.T + p)
+        layers.append((_marker_texture(board_spec.dictionary, int(i)), marker_cam[-1]))
+    return _Face(sheet @ R.T + p, settings.white_level, layers), marker_cam
+
+
+_BLACK, _WHITE = np.zeros((1, 1), np.uint8), np.full((1, 1), 255, np.uint8)
+
+
+def _bent_board_face(board_spec: Any, R: np.ndarray, p: np.ndarray, settings: RenderSettings,
+                     chess: np.ndarray | None, ids: np.ndarray, marker_corners: np.ndarray,
+                     surface: Callable[[np.ndarray], np.ndarray]) -> tuple[_Face, list[np.ndarray]]:
+    """A sheet on a curved ``surface`` as one face: its outline through the displaced edge nodes, each square a
+    1x1 texture layer on its 4 displaced corners (point-sampled warps partition the squares exactly: no fill
+    overlaps a neighbour), then the markers on theirs. Returns the face and the markers' corners (camera)."""
+    width, height = board_spec.size_m
+    margin = _sheet_margin(board_spec, chess is not None)
+    if chess is not None:
+        sq = board_spec.square_length
+        xs = np.r_[-margin, np.arange(board_spec.squares_x + 1) * sq, width + margin]
+        ys = np.r_[-margin, np.arange(board_spec.squares_y + 1) * sq, height + margin]
+    else:
+        xs = np.unique(np.r_[-margin, marker_corners[:, :, 0].ravel(), width + margin])
+        ys = np.unique(np.r_[-margin, marker_corners[:, :, 1].ravel(), height + margin])
+    x0, x1, y0, y1 = xs[0], xs[-1], ys[0], ys[-1]
+    outline = np.concatenate([np.column_stack([np.full(len(ys), x0), ys]),            # counter-clockwise about
+                              np.column_stack([xs[1:], np.full(len(xs) - 1, y1)]),    # the printed side's normal
+                              np.column_stack([np.full(len(ys) - 1, x1), ys[::-1][1:]]),
+                              np.column_stack([xs[::-1][1:-1], np.full(len(xs) - 2, y0)])])
+    to_cam = lambda pts: surface(pts) @ R.T + p   # noqa: E731
+    layers = []
+    if chess is not None:
+        for r in range(board_spec.squares_y):
+            for c in range(board_spec.squares_x):
+                quad = np.array([[c, r, 0.0], [c + 1, r, 0.0], [c + 1, r + 1, 0.0], [c, r + 1, 0.0]]) * [sq, sq, 1]
+                layers.append((_BLACK if chess[r, c] == 0 else _WHITE, to_cam(quad)))      # TL TR BR BL
+    marker_cam = []
+    for i, c in zip(ids, marker_corners, strict=True):
+        marker_cam.append(to_cam(np.asarray(c, float)))
+        layers.append((_marker_texture(board_spec.dictionary, int(i)), marker_cam[-1]))
+    sheet = to_cam(np.column_stack([outline, np.zeros(len(outline))]))
+    return _Face(sheet, settings.white_level, layers), marker_cam
+
+
+def _saddle_corners(camera: Camera, pts_cam: np.ndarray, normal: np.ndarray, settings: RenderSettings,
+                    blobs: np.ndarray, info: RenderInfo) -> None:
+    """Fill ``info.board_corners_px`` with the true pixel of every visible inner corner (points in the camera)."""
     angle = np.arccos(np.clip(-(pts_cam @ normal) / np.linalg.norm(pts_cam, axis=1), -1, 1))
     if pts_cam[:, 2].min() > _NEAR_M and np.all(angle <= settings.max_view_angle_rad):
         px = camera.project(pts_cam)
         m = settings.border_margin_px
         inside = ((px[:, 0] >= m) & (px[:, 1] >= m) & (px[:, 0] <= camera.width - 1 - m)
                   & (px[:, 1] <= camera.height - 1 - m))
+        inside[inside] &= unfolded(camera, px[inside], pts_cam[inside])
         for j in np.flatnonzero(inside):
             ij = np.round(px[j]).astype(int)
             if settings.occlusion_blobs and blobs[ij[1], ij[0]]:

@@ -15,6 +15,7 @@ from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_se3, make_transform
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
+from fgcal.sim.render import unfolded
 from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MarkerMap, face_normals_target
 
@@ -47,6 +48,10 @@ class Scene:
         max_view_angle_rad: markers seen more obliquely are not observed; border_px: image margin [px].
         board: the printed board (chessboard / ChArUco / ArUco grid spec) when the target is one, else None;
             T_board_target: the solvers' target frame in the board's own (OpenCV) frame.
+        lens: the true lens when it has terms beyond ``camera``'s model (:class:`fgcal.sim.lens.TrueLens`),
+            else None: true pixels are ``lens.project``, ``camera`` is then its closest 5-coefficient camera.
+        points_true_target: feature id -> (P, 3) exact true points in the target frame when the target is not
+            what ``marker_map_true``'s rigid poses say (a bent or rescaled board, :mod:`fgcal.sim.effects`).
     """
 
     robot_nominal: Robot
@@ -62,6 +67,13 @@ class Scene:
     min_marker_side_px: float = 10.0
     board: Any = None
     T_board_target: np.ndarray | None = None
+    lens: Any = None
+    points_true_target: dict[int, np.ndarray] | None = None
+
+    @property
+    def true_camera(self) -> Any:
+        """What true pixels are projected with: the lens if set, else the camera (both have ``project``)."""
+        return self.camera if self.lens is None else self.lens
 
     @property
     def setup_type(self) -> Setup:
@@ -101,11 +113,16 @@ class Scene:
 
         A feature is observed when it faces the camera within ``max_view_angle_rad``, all its points are in
         the image (with ``border_px`` margin) and, for markers, its shortest side is at least
-        ``min_marker_side_px``. The targets are convex, so front-facing markers never hide each other.
+        ``min_marker_side_px``, and every point's pixel comes from the lens's principal branch (not folded in from
+        beyond the field of view, :func:`fgcal.sim.render.unfolded`). The targets are convex, so front-facing
+        markers never hide each other.
         """
         mm = self.marker_map_true
         ids = mm.ids
-        corners_t = mm.corners_target(ids)                                    # (k, P, 3)
+        if self.points_true_target is None:
+            corners_t = mm.corners_target(ids)                                # (k, P, 3)
+        else:
+            corners_t = np.stack([self.points_true_target[i] for i in ids])
         R, t = T_cam_target[:3, :3], T_cam_target[:3, 3]
         corners_c = corners_t @ R.T + t
         normals = self._normals_target(ids) @ R.T                            # (k, 3)
@@ -114,11 +131,14 @@ class Scene:
         cos_angle = np.sum(normals * view, axis=1)
         ok = (cos_angle > np.cos(self.max_view_angle_rad)) & np.all(corners_c[:, :, 2] > 0.05, axis=1)
         out = {}
+        cam = self.true_camera
         for k in np.nonzero(ok)[0]:
-            px = self.camera.project(corners_c[k])
+            px = cam.project(corners_c[k])
             b = self.border_px
             inside = np.all((px[:, 0] >= b) & (px[:, 0] <= self.camera.width - 1 - b)
                             & (px[:, 1] >= b) & (px[:, 1] <= self.camera.height - 1 - b))
+            # a point far outside the field of view can be folded into the image by the distortion polynomial
+            inside = inside and bool(np.all(unfolded(cam, px, corners_c[k])))
             side = np.linalg.norm(np.roll(px, -1, axis=0) - px, axis=1).min() if len(px) > 1 else np.inf
             if inside and side >= self.min_marker_side_px:
                 out[int(ids[k])] = px

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,14 @@ from fgcal.io.robot_file import load_robot, robot_to_mapping
 from fgcal.io.yamlio import as_float_array, pose_from_yaml, read_yaml
 from fgcal.kinematics.lie import exp_se3, make_transform
 from fgcal.kinematics.setup import Setup, get_setup
+from fgcal.sim.effects import (
+    EffectContext,
+    Unmodelled,
+    parse_unmodelled,
+    printed_board,
+    true_board_target,
+    true_marker_map,
+)
 from fgcal.sim.robots import noisy_poses, perturb_robot
 from fgcal.sim.scene import Scene, board_frame_offset, look_at, perturb_marker_map
 from fgcal.vision.camera import Camera
@@ -63,6 +71,8 @@ class SimConfig:
     samples: str = "joints"
     tool_pose_noise: tuple[float, float] = (2e-4, 2e-4)    # reported tool poses: (sigma_m, sigma_rad)
     calibration_coverage: str = "centre"    # where calibration board poses are drawn (CALIBRATION_COVERAGES)
+    effects: Unmodelled = field(default_factory=Unmodelled)   # unmodelled: effects in the truth only
+    camera_declared: Camera | None = None   # the dataset's camera (None: the scene's camera)
 
 
 def _get(d: dict, key: str, where: str, default: Any = ...) -> Any:
@@ -93,7 +103,7 @@ def _num(d: dict, key: str, where: str, default: Any = ..., positive: bool = Fal
 SIM_KEYS = ("format", "name", "seed", "robot", "actual_robot", "camera", "target", "configurations", "setup",
             "T_tool_target", "T_tool_cam", "camera_placement", "target_placement", "mode", "calibration_board",
             "calibration_images", "joint_noise_rad", "pixel_noise_px", "render", "samples", "tool_pose_noise",
-            "calibration_coverage")
+            "calibration_coverage", "unmodelled")
 #: the keys of its nested blocks
 SIM_BLOCK_KEYS = {"actual_robot": ("sigma_omega", "sigma_v_m"),
                   "configurations": ("q_center", "q_spread", "n_calibration", "n_validation", "repeats", "min_markers"),
@@ -133,7 +143,8 @@ def rendered_pixel_sigma(board) -> float:
 
 
 def load_sim_config(path: str | Path, overrides: dict | None = None) -> SimConfig:
-    """Read and validate a simulation config; ``overrides`` replace top-level / configurations keys."""
+    """Read and validate a simulation config; ``overrides`` replace top-level / configurations keys (an
+    ``unmodelled`` or ``render`` override is merged key by key into the config's block)."""
     path = Path(path)
     data = read_yaml(path, SimConfigError)
     where = str(path)
@@ -143,6 +154,8 @@ def load_sim_config(path: str | Path, overrides: dict | None = None) -> SimConfi
     for k, v in (overrides or {}).items():
         if k in ("n_calibration", "n_validation", "repeats", "min_markers"):
             data["configurations"] = {**data.get("configurations", {}), k: v}
+        elif k in ("unmodelled", "render") and isinstance(data.get(k), dict) and isinstance(v, dict):
+            data[k] = {**data[k], **v}
         else:
             data[k] = v
     _check_sim_keys(data, where)
@@ -161,6 +174,19 @@ def load_sim_config(path: str | Path, overrides: dict | None = None) -> SimConfi
     cw = f"{where}: camera"
     camera = Camera.from_dict(c, cw, SimConfigError)
     board, mm, mm_true, T_board_target = _parse_target(_get(data, "target", where), f"{where}: target", rng)
+    samples, tool_noise = _parse_samples(data, where)
+    effects = parse_unmodelled(data.get("unmodelled"), f"{where}: unmodelled", SimConfigError,
+                               EffectContext(robot, camera, board, samples, seed))
+    if effects.compliance is not None:
+        actual = effects.compliance.apply(actual)
+    points_true = None
+    if board is not None:
+        mm_true, points_true = true_board_target(board, T_board_target, effects, mm_true)
+    else:
+        mm_true = true_marker_map(mm_true, effects)
+    lens, camera_declared = None, None
+    if effects.lens is not None:
+        lens, camera, camera_declared = effects.lens.lens, effects.lens.fit.camera, effects.lens.declared_camera
     cfg = _get(data, "configurations", where)
     cwh = f"{where}: configurations"
     n = robot.n_joints
@@ -171,12 +197,12 @@ def load_sim_config(path: str | Path, overrides: dict | None = None) -> SimConfi
     cam_side, target_side = setup.split(X_base, X_tool)
     # Scene keeps (camera-side, target-side) in its T_base_cam / T_tool_target fields (see Scene)
     scene = Scene(robot, actual, camera, mm, mm_true, cam_side, target_side, setup=setup.name,
-                  max_view_angle_rad=float(np.radians(70.0)), board=board, T_board_target=T_board_target)
+                  max_view_angle_rad=float(np.radians(70.0)), board=board, T_board_target=T_board_target,
+                  lens=lens, points_true_target=points_true)
     mode = str(data.get("mode", "images"))
     if mode not in ("images", "corners"):
         raise SimConfigError(f"{where}: mode: expected 'images' or 'corners', got {mode!r}")
     board = data.get("calibration_board")
-    samples, tool_noise = _parse_samples(data, where)
     coverage = str(data.get("calibration_coverage", "centre"))
     if coverage not in CALIBRATION_COVERAGES:
         raise SimConfigError(f"{where}: calibration_coverage: expected one of {CALIBRATION_COVERAGES}, got "
@@ -190,7 +216,7 @@ def load_sim_config(path: str | Path, overrides: dict | None = None) -> SimConfi
                      _num(data, "pixel_noise_px", where, 0.3, nonnegative=True),
                      dict(validate.mapping(data.get("render", {}), f"{where}: render", SimConfigError)),
                      int(_num(data, "calibration_images", where, 0, integer=True)),
-                     board, robot_ref, samples, tool_noise, coverage)
+                     board, robot_ref, samples, tool_noise, coverage, effects, camera_declared)
 
 
 def _parse_samples(data: dict, where: str) -> tuple[str, tuple[float, float]]:
@@ -391,11 +417,16 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
     if poses is not None:
         Q_true = np.vstack([np.asarray(poses, float), Q_true.reshape(n_random, sc.robot_nominal.n_joints)])
     readings = Q_true + rng.normal(0, config.joint_noise_rad, Q_true.shape)
+    fx = config.effects
+    Q_read = Q_true     # the angles exact encoders read; Q_true: where the joints are (periodic errors, backlash)
+    if fx.changes_joints:
+        Q_true = fx.true_joints(Q_read)
     split_cfg = np.array(["calibration"] * n_cal + ["validation"] * config.n_validation)
     n_img = m * config.repeats
     cfg_of = np.repeat(np.arange(m), config.repeats)
     names = [f"img_{k:05d}.png" for k in range(n_img)]
     T_ct = sc.T_cam_target(Q_true)
+    cam = sc.true_camera
     with writing_folder(out, replace=force) as tmp:
         seeds = rng.integers(0, 2**31, n_img)
         total = n_img + (config.calibration_images if config.mode == "images" else 0)
@@ -412,13 +443,17 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
             settings = _render_settings(config.render)
             (tmp / "images").mkdir()
             mm_render = sc.marker_map_true
+            printed = printed_board(sc.board, sc.T_board_target, fx) if sc.board is not None else None
 
             def render_one(k: int) -> None:
                 if sc.board is not None:
                     T_cam_board = T_ct[cfg_of[k]] @ np.linalg.inv(sc.T_board_target)
-                    img, _ = render_board(sc.camera, sc.board, T_cam_board, int(seeds[k]), settings)
+                    if fx.print_scale != 1:
+                        T_cam_board = T_cam_board @ printed.T_board_F
+                    img, _ = render_board(cam, printed.spec, T_cam_board, int(seeds[k]), settings,
+                                          surface=printed.surface)
                 else:
-                    img, _ = render_marker_map(sc.camera, mm_render, T_ct[cfg_of[k]], int(seeds[k]), settings)
+                    img, _ = render_marker_map(cam, mm_render, T_ct[cfg_of[k]], int(seeds[k]), settings)
                 ok, buf = cv2.imencode(".png", img)
                 (tmp / "images" / names[k]).write_bytes(buf.tobytes())
                 tick()
@@ -446,16 +481,18 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
                                                f"{config.path}: calibration_board", SimConfigError)
             (tmp / "calibration").mkdir()
             settings = _render_settings(config.render)
-            for k, T in enumerate(_charuco_poses(sc.camera, board, rng, config.calibration_images,
+            for k, T in enumerate(_charuco_poses(cam, board, rng, config.calibration_images,
                                                  config.calibration_coverage)):
-                img, _ = render_board(sc.camera, board, T, int(rng.integers(2**31)), settings)
+                img, _ = render_board(cam, board, T, int(rng.integers(2**31)), settings)
                 ok, buf = cv2.imencode(".png", img)
                 (tmp / "calibration" / f"charuco_{k:03d}.png").write_bytes(buf.tobytes())
                 tick()
             board_d = {k: v for k, v in board.to_dict().items() if k != "type"}
             dataset["calibration_board"] = board_d
         else:
-            dataset["camera"] = sc.camera.to_dict()
+            dataset["camera"] = (config.camera_declared or sc.camera).to_dict()
+        if fx.compliance is not None and config.samples == "joints":   # the payload is known, the compliance not
+            dataset["payload"] = fx.compliance.payload_yaml()
         dataset["target"] = sc.board.to_dict() if sc.board is not None else marker_map_to_dict(sc.marker_map_nominal)
         dataset["initial"] = {}
         dataset["noise"] = {"joint_sigma": float(config.joint_noise_rad),
@@ -464,7 +501,10 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
         dataset["simulation"] = {"config": str(config.path), "seed": config.seed, "mode": config.mode}
         if config.samples == "tool_poses":   # hand-eye only: what the controller reports, no joints
             sm, sr = config.tool_pose_noise
-            T_report = noisy_poses(sc.robot_actual.fk(Q_true), np.random.default_rng(config.seed + 2), sm, sr)
+            # the controller reports its rigid kinematics at its encoder angles: none of the joint effects
+            rigid = sc.robot_actual if fx.compliance is None else replace(sc.robot_actual, compliance=None)
+            T_report = noisy_poses(rigid.fk(Q_read), np.random.default_rng(config.seed + 2), sm, sr)
+            T_report = fx.jitter_poses(T_report)
             dataset["noise"].update(tool_sigma_m=max(sm, 1e-6), tool_sigma_rad=max(sr, 1e-6))
             samples = Samples(np.array(names), cfg_of, split_cfg[cfg_of], None, T_report[cfg_of], None,
                               np.arange(n_img) + 2)
@@ -476,6 +516,8 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
             from fgcal.io.yamlio import pose_to_yaml
 
             extra["T_target_board"] = pose_to_yaml(np.linalg.inv(sc.T_board_target), exact=True)
+        if fx.active:
+            extra["unmodelled"] = fx.to_yaml()
         truth = truth_to_mapping(sc.robot_actual, sc.hand_eye, sc.marker_map_true.T_target_marker, sc.camera,
                                  Q_true[cfg_of], **extra)
         write_dataset_files(tmp, dataset, samples, truth)
