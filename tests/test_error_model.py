@@ -105,6 +105,16 @@ def test_names_units_and_values(ur10):
     assert model.prior_sigmas(ur10, 2.0).shape == (model.n_params,)
 
 
+@pytest.mark.parametrize("kind", ["dh", "poe"])
+def test_length_prior_caps_lengths_only(ur10, kind):
+    model = ErrorModel.from_name(kind, ur10)
+    free, capped = model.prior_sigmas(ur10, 2.0), model.prior_sigmas(ur10, 2.0, length_sigma_m=2e-3)
+    lengths = np.array([u == "m" for u in model.parameter_units(ur10)])
+    assert lengths.any() and (~lengths).any()
+    assert np.all(capped[lengths] == 2e-3) and np.all(free[lengths] > 2e-3)
+    assert np.array_equal(capped[~lengths], free[~lengths])      # angles keep the ridge scale
+
+
 @pytest.mark.parametrize(("text", "match"), [("dhx", "must start with one of"), ("dh+stiffness", "unknown term"),
                                              ("poe+gains", "already is a joint gain"),
                                              ("dh+compliance[7]", "within 1..6")])

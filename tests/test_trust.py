@@ -188,3 +188,18 @@ def test_a_refuted_lens_model_fails_and_an_unrefuted_one_passes():
     order = [x.name for x in trust.diagnose([trust.Check("scale", "fail", "s"), c,
                                              trust.Check("held_out", "pass", "h")])]
     assert order[:2] == ["lens_model", "scale"]
+
+
+def test_pose_floor_never_above_the_prediction():
+    """A PnP that fits an image worse than the prediction (a planar board's mirrored pose) cannot be the floor:
+    the kinematic-fit check must not fail a clean result on it."""
+    rng = np.random.default_rng(3)
+    pred = {f"{i}.png": float(v) for i, v in enumerate(0.25 * (1 + 0.1 * rng.random(12)))}
+    pnp = {k: 0.9 * v for k, v in pred.items()}
+    pnp["0.png"] = 140.0                                   # the mirrored pose
+    floor = trust._best_pose_floor(pnp, pred)
+    assert floor["0.png"] == pred["0.png"] and floor["1.png"] == pnp["1.png"]
+    assert trust.kinematic_fit(pred, floor).status == trust.PASS
+    assert trust.kinematic_fit(pred, pnp).status == trust.PASS    # one image: the paired bound holds anyway
+    bad = {k: 400 * v for k, v in pred.items()}            # predicted 20x worse than the free poses: still fails
+    assert trust.kinematic_fit(bad, trust._best_pose_floor(pnp, bad)).status == trust.FAIL

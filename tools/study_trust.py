@@ -93,6 +93,7 @@ def solve_row(ds_path: Path, method: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     ap.add_argument("--setups", default=",".join(SETUPS))
     ap.add_argument("--mistakes", default=",".join(MISTAKES))
     ap.add_argument("--methods", default="graph")
@@ -105,7 +106,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         for setup in args.setups.split(","):
-            for seed in range(args.seeds):
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
                 clean = make_camera_set(setup, seed, root, args.n_calibration, args.n_validation)
                 for mistake in args.mistakes.split(","):
                     path = (clean if mistake == "clean" else

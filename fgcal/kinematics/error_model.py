@@ -85,6 +85,8 @@ PRIOR_SIGMAS = {"axis": 0.01, "line_m": 0.01, "offset": 0.01, "twist_w": 0.02, "
                 "gravity_rad": 0.02}
 #: prior types the ridge scale does not touch (physical quantities whose nominal value is known to be wrong)
 _UNSCALED = ("compliance", "payload_kg", "gravity_rad")
+#: prior types that are lengths of the joint lines [m] (what ``prior_sigmas(length_sigma_m=...)`` caps)
+_LENGTH_KINDS = ("line_m", "twist_v_m")
 _COMPLIANCE_SHARE = 0.25
 
 
@@ -265,12 +267,18 @@ class ErrorModel:
     def parameter_units(self, robot: Robot) -> list[str]:
         return [u for _, u, _ in self._fields(robot)]
 
-    def prior_sigmas(self, robot: Robot, scale: float = 1.0) -> np.ndarray:
+    def prior_sigmas(self, robot: Robot, scale: float = 1.0, length_sigma_m: float | None = None) -> np.ndarray:
         """(p,) std of a Gaussian prior on δ: :data:`PRIOR_SIGMAS` times ``scale`` for the geometric deviations
         (the ridge that model selection learns); the compliance prior stays at its documented weak value (the
-        nominal c = 0 is known to be wrong, shrinking towards it would bias the physical estimate)."""
-        return np.array([PRIOR_SIGMAS[k] * (1.0 if k in _UNSCALED else float(scale))
-                         for _, _, k in self._fields(robot)])
+        nominal c = 0 is known to be wrong, shrinking towards it would bias the physical estimate).
+        ``length_sigma_m`` caps the joint-line lengths' sigmas [m] alone (the robot's nominal dimensions as a
+        metric reference, e.g. for the target-scale check) and leaves the angles as they are."""
+        sig = np.array([PRIOR_SIGMAS[k] * (1.0 if k in _UNSCALED else float(scale))
+                        for _, _, k in self._fields(robot)])
+        if length_sigma_m is not None:
+            lengths = np.array([k in _LENGTH_KINDS for _, _, k in self._fields(robot)])
+            sig[lengths] = np.minimum(sig[lengths], float(length_sigma_m))
+        return sig
 
     def zero(self) -> np.ndarray:
         return np.zeros(self.n_params)

@@ -148,8 +148,6 @@ __all__ = ["FOLDS", "MIN_CONFIGURATIONS", "Choice", "choose", "config_folds", "l
 #: how well a robot's nominal link dimensions are known [m] when they serve as the metric reference of the
 #: target-scale check (manufacturing tolerances of industrial arms are 0.1–1 mm; calibrations move lengths by a few)
 ROBOT_DIMENSION_SIGMA_M = 2e-3
-#: the error models' documented line-shift sigma at prior scale 1 [m] (fgcal.kinematics.error_model)
-_MODEL_LINE_SHIFT_SIGMA_M = 0.010
 
 
 def target_scale_evidence(result: CalibrationResult) -> dict | None:
@@ -169,8 +167,7 @@ def target_scale_evidence(result: CalibrationResult) -> dict | None:
     if model_name(opts, problem.robot) == "poe":
         o = replace(opts, estimate_target_scale=True, twist_prior_sigma_v_m=ROBOT_DIMENSION_SIGMA_M)
     else:
-        o = replace(opts, estimate_target_scale=True, model_prior_scale=min(
-            opts.model_prior_scale, ROBOT_DIMENSION_SIGMA_M / _MODEL_LINE_SHIFT_SIGMA_M))
+        o = replace(opts, estimate_target_scale=True, length_prior_sigma_m=ROBOT_DIMENSION_SIGMA_M)
     o = replace(o, model=model_name(opts, problem.robot), compute_covariance=True)
     try:
         r = solve_graph(problem, o, init, start=noise.kept_values(result))

@@ -111,6 +111,8 @@ class GraphOptions:
             metric reference: set ``twist_prior_sigma_v_m`` (e.g. 0.002 m, the robot's nominal dimensions).
             Off by default: with unbiased (edge) corners and a measured marker length, the marker length is
             the better reference (docs/joint-graph.md).
+        length_prior_sigma_m: caps the error model's joint-line length sigmas [m] (the robot's nominal
+            dimensions as the metric reference of a free target scale; angles keep ``model_prior_scale``).
         model, model_prior_scale: the kinematic error model (docs/error-models.md) and its prior strength;
             ``"default"``: ``dh`` for an all-revolute robot (the camera cross-validation evidence,
             docs/error-models.md), else ``poe`` (the free twists).
@@ -137,13 +139,14 @@ class GraphOptions:
     target_scale_prior_sigma: float = 0.02
     model: str = "default"
     model_prior_scale: float = 1.0
+    length_prior_sigma_m: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("twist_prior_sigma", "marker_prior_sigma_rad", "marker_prior_sigma_m", "loss_k",
                      "relative_tolerance", "gauge_sigma"):
             if not float(getattr(self, name)) > 0:
                 raise InputError(f"GraphOptions.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("pixel_sigma_px", "joint_sigma_rad", "twist_prior_sigma_v_m"):
+        for name in ("pixel_sigma_px", "joint_sigma_rad", "twist_prior_sigma_v_m", "length_prior_sigma_m"):
             v = getattr(self, name)
             if v is not None and not float(v) > 0:
                 raise InputError(f"GraphOptions.{name} must be > 0, got {v!r}")
@@ -444,7 +447,7 @@ def _add_kinematic_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.N
     elif L.model.n_params:   # δ starts at the nominal robot (a staged init's twists are not in the model's chart)
         values.insert(K.MODEL_PARAMS, np.asarray(init.get("delta", L.model.zero()), float))
         graph.add(gtsam.PriorFactorVector(K.MODEL_PARAMS, L.model.zero(), gtsam.noiseModel.Diagonal.Sigmas(
-            L.model.prior_sigmas(robot, opts.model_prior_scale))))
+            L.model.prior_sigmas(robot, opts.model_prior_scale, opts.length_prior_sigma_m))))
     if L.scale_key is not None:
         values.insert(L.scale_key, np.array([float(init.get("target_scale", 1.0))]))
         f = gtsam.PriorFactorVector(L.scale_key, np.array([1.0]),

@@ -25,6 +25,7 @@ module constants below (docs/trust.md: what they are, why, and the evidence on r
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -32,6 +33,8 @@ from typing import Any
 import numpy as np
 
 from fgcal.solvers.verdict import FAIL, PASS, SKIP, WARN, Check, diagnose  # noqa: F401 - re-exported
+
+log = logging.getLogger(__name__)
 
 #: one-sided confidence of every "worse than expected" bound (a clean set trips a check with at most this
 #: probability, given the check's own tolerance factor on top)
@@ -391,6 +394,18 @@ def pose_floor_ms(result: Any, problem: Any, images: Sequence[int]) -> dict[str,
     return out
 
 
+def _best_pose_floor(pnp_ms: Mapping[str, float], pred_ms: Mapping[str, float]) -> dict[str, float]:
+    """The per-image floor: a free pose cannot fit worse than the predicted one, so a PnP that did (a planar
+    board's mirrored pose, a local minimum) is replaced by the prediction's residual (logged)."""
+    out = {}
+    for k, v in pnp_ms.items():
+        out[k] = min(v, pred_ms.get(k, v))
+        if v > 1.5 * out[k]:
+            log.info("kinematic-fit floor of %s: its PnP pose (%.3g px RMS) is worse than the prediction's "
+                     "(%.3g px RMS); the prediction is kept", k, v ** 0.5, out[k] ** 0.5)
+    return out
+
+
 def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None = None) -> list[Check]:
     """Every check a joint-reading camera calibration (staged or graph) affords (see module doc).
 
@@ -413,7 +428,7 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
         checks.append(held_out(pred_val, ref, what, "px"))
     else:
         checks.append(Check("held_out", SKIP, "no validation images"))
-    checks.append(kinematic_fit(pred_cal, pose_floor_ms(result, problem, cal)))
+    checks.append(kinematic_fit(pred_cal, _best_pose_floor(pose_floor_ms(result, problem, cal), pred_cal)))
     Q = problem.joints[np.unique(problem.config_of_image[cal])] if len(cal) else problem.joints[:0]
     mm = problem.marker_map
     hint = (f"the marker length ({mm.marker_length:g} m)" if mm.points_per_feature == 4 else
@@ -429,6 +444,26 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
                                      "fgcal's calibration from the calibration images"))
         checks.append(lens_model(getattr(problem, "camera_warning", "")))
     return checks
+
+
+def camera_refuted(choice: Mapping, method: str) -> Check:
+    """A declared camera against cross-validation (``choice``: the ``intrinsics`` :class:`fgcal.solvers.choices.
+    Choice` as a dict): when refining the intrinsics predicts left-out calibration images better by more than one
+    paired standard error, the declared camera is refuted — a failure for a method that keeps it (staged)."""
+    rows = {r["candidate"]: r for r in choice.get("rows", [])}
+    if choice.get("chosen") != "refined intrinsics" or len(rows) < 2:
+        return Check("intrinsics", PASS if rows else SKIP, "the declared camera: " + (
+            "refining its intrinsics does not predict left-out calibration images better" if rows else
+            choice.get("note", "not cross-validated")), values={"rows": list(rows.values())})
+    d, r = rows.get("declared camera", {}), rows["refined intrinsics"]
+    summary = (f"left-out calibration images: {d.get('mean_px', float('nan')):.3f} px with the declared camera, "
+               f"{r['mean_px']:.3f} px with refined intrinsics (paired SE {d.get('se_px', float('nan')):.3f} px)")
+    return Check("intrinsics", FAIL, summary,
+                 f"the images refute the declared camera: with refined intrinsics the left-out calibration images "
+                 f"are predicted at {r['mean_px']:.3f} px instead of {d.get('mean_px', float('nan')):.3f} px "
+                 f"({method} keeps the camera of dataset.yaml)",
+                 "recalibrate the camera, or let the graph refine it: fgcal solve --method graph (the default "
+                 "refines a refuted camera) or --estimate-intrinsics", {"rows": list(rows.values())})
 
 
 # ---------------------------------------------------------------------------------------------------------
