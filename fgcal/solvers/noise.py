@@ -162,6 +162,14 @@ class NoiseEstimate:
         return {"groups": groups, "rounds": self.rounds, "converged": self.converged, "method": "iterated VCE"}
 
 
+def _round_tolerance(tolerance: float, redundancy: float) -> float:
+    """The change of a group's sigma that counts as converged: ``tolerance``, or half the estimate's own relative
+    standard error ``1 / sqrt(2 r)`` when that is larger (a group with redundancy r ~ 10, e.g. the encoders of
+    30 configurations, is known to ~20 %: iterating it to 2 % took all 8 rounds and changed nothing the data
+    can tell)."""
+    return max(float(tolerance), 0.5 / np.sqrt(2.0 * max(float(redundancy), 0.5)))
+
+
 def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: dict[str, float],
             max_rounds: int = 8, tolerance: float = 0.02, first: CalibrationResult | None = None
             ) -> tuple[CalibrationResult, NoiseEstimate]:
@@ -170,7 +178,8 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
     Args:
         solve: runs the solver with these sigmas (by group name) and returns its result with :func:`keep`.
         declared: the starting sigma of each group the solver has (groups without rows are left alone).
-        max_rounds: at most this many solves (≥ 1); tolerance: relative change that counts as converged.
+        max_rounds: at most this many solves (≥ 1); tolerance: relative change that counts as converged (or
+            half the group's own relative standard error, when larger: :func:`_round_tolerance`).
         first: the first round's result, when the caller already solved with the declared sigmas.
 
     Returns:
@@ -201,7 +210,8 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
         frozen |= unknown if k else set()
         new = {g: declared[g] if g in frozen else v * scales.get(g, 1.0) for g, v in sigmas.items()}
         est.identifiable = {g: g in stats and g not in unknown | frozen for g in declared}
-        if all(abs(new[g] / sigmas[g] - 1.0) <= tolerance for g in sigmas):
+        if all(abs(new[g] / sigmas[g] - 1.0) <= _round_tolerance(tolerance, est.redundancy.get(g, 0.0))
+               for g in sigmas):
             est.converged = True
             break
         if k + 1 < int(max_rounds):
