@@ -37,7 +37,7 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.factors import keys as K
-from fgcal.solvers import rounds
+from fgcal.solvers import redundancy, rounds
 from fgcal.solvers.result import CalibrationResult
 
 log = logging.getLogger(__name__)
@@ -115,20 +115,15 @@ class GroupStatistics:
 
 def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, tracker: str | None = None
                      ) -> dict[str, GroupStatistics]:
-    """Σ e² and the redundancy of every estimable group at ``values`` (dense whitened Jacobian of ``graph``)."""
-    ordering = gtsam.Ordering()
-    for key in values.keys():
-        ordering.push_back(key)
-    A, b = graph.linearize(values).jacobian(ordering)
+    """Σ e² and the redundancy of every estimable group at ``values`` (the hat matrix's diagonal from the sparse
+    whitened Jacobian of ``graph``, per-configuration variables eliminated first: :mod:`fgcal.solvers.redundancy`;
+    the same numbers as the dense H = A (AᵀA)⁺ Aᵀ to ~1e-9, memory linear in the configurations)."""
+    system = redundancy.whitened_system(graph, values)
     labels = np.array([lab or "" for k in range(graph.size()) for lab in label_rows(graph.at(k), tracker)],
                       dtype=object)
-    if len(labels) != A.shape[0]:
-        raise InputError(f"noise estimation: {len(labels)} labelled rows for a {A.shape[0]}-row Jacobian")
-    N = A.T @ A
-    w, V = np.linalg.eigh(N)
-    keep_ = w > w.max() * 1e-12
-    Ninv = (V[:, keep_] / w[keep_]) @ V[:, keep_].T
-    h = np.einsum("ij,ij->i", A @ Ninv, A)
+    if len(labels) != system.A.shape[0]:
+        raise InputError(f"noise estimation: {len(labels)} labelled rows for a {system.A.shape[0]}-row Jacobian")
+    h, b = redundancy.hat_diagonal(system), system.b
     out = {}
     for g in sorted(set(labels) - {""}):
         m = labels == g
