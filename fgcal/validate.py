@@ -372,7 +372,7 @@ def read_csv(path: Path, error: Error, *, what: str = "CSV file", delimiter: str
             except csv.Error as exc:
                 raise error(f"{path} line {reader.line_num}: not valid CSV ({exc}; fields are at most "
                             f"{MAX_CSV_FIELD} characters)") from None
-            if any(c.strip() for c in row):
+            if "".join(row).strip():            # some cell is not blank
                 rows.append((start, row))
     finally:
         csv.field_size_limit(old)

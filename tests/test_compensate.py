@@ -212,3 +212,41 @@ def test_cli_compensate_bad_inputs(tmp_path, result_dir, capsys):
     assert "pass --seed" in capsys.readouterr().err
     assert main(["compensate", str(result_dir), "--poses", str(bad), "--out", out]) == 1
     assert "pass --nominal" in capsys.readouterr().err
+
+
+def test_cli_compensate_streams_in_chunks_with_the_same_bytes(tmp_path, result_dir, ur10, rng, monkeypatch, capsys):
+    """Chunks of 3 rows (issue 22: bounded memory) give the same file as one chunk; errors name the file's row."""
+    from fgcal.cli import cmd_compensate
+    from fgcal.kinematics.lie import quat_wxyz_from_matrix
+
+    nominal = str(ROOT / "configs" / "robots" / "ur10.yaml")
+    Q = random_configurations(ur10, 11, rng)                 # some rows unreachable / at a limit / singular
+    T = ur10.fk(Q)
+    poses = np.column_stack([T[:, :3, 3], quat_wxyz_from_matrix(T[:, :3, :3])])
+    cases = {"joints": _write_csv(tmp_path / "j.csv", [f"q{i}" for i in range(1, 7)], Q),
+             "poses": _write_csv(tmp_path / "p.csv", ["x", "y", "z", "qw", "qx", "qy", "qz"], poses)}
+    seed = ["--seed", "0,-1.57,1.57,0,1.57,0"]
+    outputs = {}
+    for chunk in (None, 3):
+        if chunk:
+            monkeypatch.setattr(cmd_compensate, "CHUNK_ROWS", chunk)
+        for kind, src in cases.items():
+            out = tmp_path / f"{kind}-{chunk}.csv"
+            args = ["compensate", str(result_dir), f"--{kind}", str(src), "--nominal", nominal, "--out", str(out)]
+            assert main(args + (seed if kind == "poses" else []) + ["-q"]) == 0
+            outputs[kind, chunk] = out.read_bytes()
+    for kind in cases:
+        assert outputs[kind, 3] == outputs[kind, None]
+        assert outputs[kind, None].count(b"\n") == len(Q) + 1
+    bad = tmp_path / "bad.csv"
+    lines = (tmp_path / "j.csv").read_text().splitlines()
+    lines[8] = lines[8].replace(lines[8].split(",")[2], "x", 1)          # data row 8, in the third chunk
+    bad.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "o.csv"
+    capsys.readouterr()
+    assert main(["compensate", str(result_dir), "--joints", str(bad), "--nominal", nominal, "--out", str(out)]) == 1
+    assert "bad.csv row 8 column 'q3': 'x' is not a number" in capsys.readouterr().err
+    assert not out.exists() and not list(tmp_path.glob(".o.csv.*"))    # nothing half-written is left
+    bad.write_text("\n".join(lines[:7] + ["0,0,0"] + lines[9:]) + "\n")
+    with pytest.raises(InputError, match=r"bad\.csv row 7: expected 6 values \(header\), got 3"):
+        cmd_compensate.read_table(str(bad))

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import io
+import itertools
+import logging
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,8 @@ HELP = ("Corrected joint commands from a result folder: for desired tool poses (
         "nominal commands (pred_x ... pred_qz).")
 
 POSE_COLUMNS = ("x", "y", "z", "qw", "qx", "qy", "qz")
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -41,53 +45,97 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
-def read_table(path: str) -> tuple[list[str], list[list[str]]]:
-    """A CSV file -> (header, data rows as text); other columns (image names, split, ...) may be anything."""
+#: rows read, compensated and written at a time: memory stays bounded for any input length (~30 MB per chunk)
+CHUNK_ROWS = 20_000
+
+
+def _text_rows(path: str) -> Iterator[list[str]]:
+    """The non-blank CSV rows of a file (header first), read as they are needed."""
     from fgcal.errors import InputError
 
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with open(path, encoding="utf-8", newline="") as fh:
+            for r in csv.reader(fh):
+                if r and any(c.strip() for c in r):
+                    yield r
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
-    if len(rows) < 2:
+
+
+def iter_table(path: str, chunk_rows: int | None = None
+               ) -> tuple[list[str], Iterator[tuple[int, list[list[str]]]]]:
+    """A CSV file -> (header, chunks of ``(first row number, data rows as text)``), read chunk by chunk (of
+    ``chunk_rows``, default :data:`CHUNK_ROWS`); other columns (image names, split, ...) may be anything. Row
+    numbers count data rows from 1 (blank rows skipped)."""
+    from fgcal.errors import InputError
+
+    chunk_rows = chunk_rows or CHUNK_ROWS
+    rows = _text_rows(path)
+    header = next(rows, None)
+    first = list(itertools.islice(rows, chunk_rows))
+    if header is None or not first:
         raise InputError(f"{path}: expected a header row and at least one data row")
-    header = [h.strip() for h in rows[0]]
-    for i, r in enumerate(rows[1:]):
-        if len(r) != len(header):
-            raise InputError(f"{path} row {i + 1}: expected {len(header)} values (header), got {len(r)}")
-    return header, rows[1:]
+    header = [h.strip() for h in header]
+
+    def chunks() -> Iterator[tuple[int, list[list[str]]]]:
+        chunk, row0 = first, 1
+        while chunk:
+            for i, r in enumerate(chunk):
+                if len(r) != len(header):
+                    raise InputError(f"{path} row {row0 + i}: expected {len(header)} values (header), got {len(r)}")
+            yield row0, chunk
+            row0 += len(chunk)
+            chunk = list(itertools.islice(rows, chunk_rows))
+
+    return header, chunks()
 
 
-def columns(header: list[str], rows: list[list[str]], names: list[str], path: str, what: str) -> np.ndarray:
-    """The named columns as finite floats (m, len(names)); errors name the file, row and column."""
+def read_table(path: str) -> tuple[list[str], list[list[str]]]:
+    """A CSV file -> (header, all data rows as text) (:func:`iter_table` in one piece)."""
+    header, chunks = iter_table(path)
+    return header, [r for _, chunk in chunks for r in chunk]
+
+
+def columns(header: list[str], rows: list[list[str]], names: list[str], path: str, what: str,
+            first_row: int = 1) -> np.ndarray:
+    """The named columns as finite floats (m, len(names)); errors name the file, row (``first_row`` is the number
+    of ``rows[0]``) and column."""
     from fgcal.errors import InputError
 
     missing = [c for c in names if c not in header]
     if missing:
         raise InputError(f"{path}: missing column(s) {missing} ({what}); header is {header}")
     idx = [header.index(c) for c in names]
-    out = np.empty((len(rows), len(names)))
-    for i, r in enumerate(rows):
-        for j, k in enumerate(idx):
+    try:
+        out = np.column_stack([np.array([r[k] for r in rows], dtype=float) for k in idx]).reshape(len(rows), -1)
+    except ValueError:
+        out = None
+    for i, r in enumerate(rows) if out is None or not np.isfinite(out).all() else ():
+        for k in idx:
             try:
-                out[i, j] = float(r[k])
+                v = float(r[k])
             except ValueError:
-                raise InputError(f"{path} row {i + 1} column {header[k]!r}: {r[k]!r} is not a number") from None
-            if not np.isfinite(out[i, j]):
-                raise InputError(f"{path} row {i + 1} column {header[k]!r}: NaN or inf")
+                raise InputError(f"{path} row {first_row + i} column {header[k]!r}: {r[k]!r} is not a number"
+                                 ) from None
+            if not math.isfinite(v):
+                raise InputError(f"{path} row {first_row + i} column {header[k]!r}: NaN or inf")
     return out
 
 
-def _poses(xyzq: np.ndarray, path: str) -> np.ndarray:
+def _poses(xyzq: np.ndarray, path: str, first_row: int = 1) -> np.ndarray:
     from fgcal.errors import InputError
-    from fgcal.kinematics.lie import make_transform, matrix_from_quat_wxyz
+    from fgcal.kinematics.lie import matrix_from_quat_wxyz
 
     norms = np.linalg.norm(xyzq[:, 3:], axis=1)
     bad = np.flatnonzero(np.abs(norms - 1) > 1e-3)
     if len(bad):
-        raise InputError(f"{path} row {bad[0] + 1}: quaternion norm {norms[bad[0]]:.6g}, expected 1 (qw qx qy qz)")
-    return np.stack([make_transform(matrix_from_quat_wxyz(r[3:]), r[:3]) for r in xyzq])
+        raise InputError(f"{path} row {first_row + bad[0]}: quaternion norm {norms[bad[0]]:.6g}, expected 1 "
+                         "(qw qx qy qz)")
+    T = np.zeros((len(xyzq), 4, 4))
+    T[:, :3, :3] = matrix_from_quat_wxyz(xyzq[:, 3:])
+    T[:, :3, 3] = xyzq[:, :3]
+    T[:, 3, 3] = 1.0
+    return T
 
 
 def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrated)
@@ -107,9 +155,9 @@ def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrat
 
 
 def run(args: argparse.Namespace) -> int:
+    from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
-    from fgcal.io.atomic import atomic_write_text
-    from fgcal.kinematics.ik import compensate_joints, compensate_poses, predict_poses
+    from fgcal.io.atomic import atomic_writer
 
     out = Path(args.out)
     if out.exists() and not args.force:
@@ -120,33 +168,73 @@ def run(args: argparse.Namespace) -> int:
     opts = {"position_tol_m": args.position_tol_mm * 1e-3, "rotation_tol_rad": math.radians(args.rotation_tol_deg),
             "singular_threshold_m": args.singular_threshold_mm * 1e-3, "respect_limits": not args.no_limits}
     src = args.joints or args.poses
-    header, data = read_table(src)
-    extra: dict[str, np.ndarray] = {}
-    if args.joints:
-        Q_nom = columns(header, data, qcols, src, f"nominal joint commands [rad or m] of {n} joints")
-        res = compensate_joints(nominal, calibrated, Q_nom, **opts)
-        T_pred = predict_poses(calibrated, Q_nom)
-        T_des = nominal.fk(Q_nom)
-        extra = _pose_columns("pred_", T_pred)
-        extra["pred_error_mm"] = np.linalg.norm(T_pred[:, :3, 3] - T_des[:, :3, 3], axis=1) * 1e3
-    else:
-        T_des = _poses(columns(header, data, list(POSE_COLUMNS), src, "T_base_tool: x y z [m], qw qx qy qz"), src)
-        if all(c in header for c in qcols):
-            seed = columns(header, data, qcols, src, "seed joints")
-        elif args.seed:
-            seed = _parse_seed(args.seed, n)
-        else:
+    header, chunks = iter_table(src)
+    seed = None
+    if args.poses and not all(c in header for c in qcols):
+        if not args.seed:
             raise InputError(f"{src}: no seed joint columns {qcols[0]}..{qcols[-1]}; pass --seed q1,...,q{n} "
                              "(the configuration branch the controller uses)")
-        nom, res = compensate_poses(nominal, calibrated, T_des, seed, **opts)
-        extra = {f"nominal_{c}": np.where(nom.converged[:, None], nom.q, np.nan)[:, k] for k, c in enumerate(qcols)}
-        extra["nominal_status"] = nom.status
-    atomic_write_text(out, _table(res, qcols, extra))
-    counts = {k: v for k, v in res.counts().items() if v}
-    solved = res.converged
-    worst = res.position_error_m[solved].max() * 1e3 if solved.any() else float("nan")
-    print(f"{len(res.q)} rows: {counts}; solved {int(solved.sum())}, worst residual {worst:.3g} mm; wrote {out}")
+        seed = _parse_seed(args.seed, n)
+    progress = progress_for(args)
+    total = _count_rows(src) if progress.enabled else 0
+    counts: dict[str, int] = {}
+    rows = solved = 0
+    worst_m = float("nan")
+    with atomic_writer(out) as fh:              # the rows stream through; the file appears whole at the end
+        for row0, data in chunks:
+            res, extra = (_compensate_joints(nominal, calibrated, header, data, src, row0, qcols, opts) if args.joints
+                          else _compensate_poses(nominal, calibrated, header, data, src, row0, qcols, seed, opts))
+            fh.write(_table(res, qcols, extra, row0, header=row0 == 1).encode("utf-8"))
+            for k, v in res.counts().items():
+                counts[k] = counts.get(k, 0) + v
+            rows += len(res.q)
+            solved += int(res.converged.sum())
+            if res.converged.any():
+                worst_m = np.fmax(worst_m, res.position_error_m[res.converged].max())
+            progress("compensate", rows, max(total, rows))
+            log.info("compensate: %d rows done", rows)
+    progress.close()
+    counts = {k: v for k, v in counts.items() if v}
+    print(f"{rows} rows: {counts}; solved {solved}, worst residual {worst_m * 1e3:.3g} mm; wrote {out}")
     return 0
+
+
+def _compensate_joints(nominal, calibrated, header: list[str], data: list[list[str]], src: str, row0: int,  # noqa: ANN001
+                       qcols: list[str], opts: dict):  # noqa: ANN202 - (IKResult, extra columns)
+    """One chunk of ``--joints``: the corrected commands and the predicted real poses of the nominal ones."""
+    from fgcal.kinematics.ik import compensate_joints, predict_poses
+
+    Q_nom = columns(header, data, qcols, src, f"nominal joint commands [rad or m] of {len(qcols)} joints", row0)
+    res = compensate_joints(nominal, calibrated, Q_nom, **opts)
+    T_pred = predict_poses(calibrated, Q_nom)
+    T_des = nominal.fk(Q_nom)
+    extra = _pose_columns("pred_", T_pred)
+    extra["pred_error_mm"] = np.linalg.norm(T_pred[:, :3, 3] - T_des[:, :3, 3], axis=1) * 1e3
+    return res, extra
+
+
+def _compensate_poses(nominal, calibrated, header: list[str], data: list[list[str]], src: str, row0: int,  # noqa: ANN001
+                      qcols: list[str], seed: np.ndarray | None, opts: dict):  # noqa: ANN202
+    """One chunk of ``--poses``: the nominal IK from the seed, then the calibrated IK from it."""
+    from fgcal.kinematics.ik import compensate_poses
+
+    T_des = _poses(columns(header, data, list(POSE_COLUMNS), src, "T_base_tool: x y z [m], qw qx qy qz", row0), src,
+                   row0)
+    if seed is None:
+        seed = columns(header, data, qcols, src, "seed joints", row0)
+    nom, res = compensate_poses(nominal, calibrated, T_des, seed, **opts)
+    extra = {f"nominal_{c}": np.where(nom.converged[:, None], nom.q, np.nan)[:, k] for k, c in enumerate(qcols)}
+    extra["nominal_status"] = nom.status
+    return res, extra
+
+
+def _count_rows(path: str) -> int:
+    """About the number of data rows (lines − 1), for the progress bar only."""
+    lines = 0
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            lines += block.count(b"\n")
+    return max(lines - 1, 1)
 
 
 def _parse_seed(text: str, n: int) -> np.ndarray:
@@ -164,26 +252,34 @@ def _parse_seed(text: str, n: int) -> np.ndarray:
 def _pose_columns(prefix: str, T: np.ndarray) -> dict[str, np.ndarray]:
     from fgcal.kinematics.lie import quat_wxyz_from_matrix
 
-    quat = np.stack([quat_wxyz_from_matrix(R) for R in T[:, :3, :3]])
+    quat = quat_wxyz_from_matrix(T[:, :3, :3])
     cols = {f"{prefix}{c}": T[:, :3, 3][:, k] for k, c in enumerate("xyz")}
     cols.update({f"{prefix}{c}": quat[:, k] for k, c in enumerate(("qw", "qx", "qy", "qz"))})
     return cols
 
 
-def _table(res, qcols: list[str], extra: dict[str, np.ndarray]) -> str:  # noqa: ANN001 - IKResult
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["row", "status", "converged", "position_error_mm", "rotation_error_deg", "sigma_min_mm",
-                *qcols, *extra])
-    for i in range(len(res.q)):
-        q = [repr(float(x)) if res.converged[i] else "" for x in res.q[i]]
-        more = [_cell(v[i]) for v in extra.values()]
-        w.writerow([i + 1, res.status[i], int(res.converged[i]), f"{res.position_error_m[i] * 1e3:.6g}",
-                    f"{math.degrees(res.rotation_error_rad[i]):.6g}", f"{res.sigma_min_m[i] * 1e3:.6g}", *q, *more])
-    return buf.getvalue()
+def _table(res, qcols: list[str], extra: dict[str, np.ndarray], first_row: int = 1,  # noqa: ANN001 - IKResult
+           header: bool = True) -> str:
+    """The output rows (and the header line) as CSV text, column by column: ``repr`` of every joint value of a
+    converged row (empty otherwise), %.6g errors [mm, deg], extra columns (text as is, floats by ``repr``, NaN
+    empty). No cell holds a comma, quote or newline, so no cell needs CSV quoting."""
+    conv = res.converged.tolist()
+    cells = [[str(i) for i in range(first_row, first_row + len(conv))], [str(s) for s in res.status],
+             ["1" if c else "0" for c in conv], _g6(res.position_error_m * 1e3),
+             [f"{math.degrees(x):.6g}" for x in res.rotation_error_rad.tolist()], _g6(res.sigma_min_m * 1e3)]
+    cells += [[repr(x) if c else "" for x, c in zip(col, conv, strict=True)] for col in res.q.T.tolist()]
+    cells += [_cells(v) for v in extra.values()]
+    head = ",".join(["row", "status", "converged", "position_error_mm", "rotation_error_deg", "sigma_min_mm", *qcols,
+                     *extra]) + "\n" if header else ""
+    return head + "".join(",".join(r) + "\n" for r in zip(*cells, strict=True))
 
 
-def _cell(v: object) -> str:
-    if isinstance(v, str | np.str_):
-        return str(v)
-    return "" if not np.isfinite(v) else repr(float(v))
+def _g6(values: np.ndarray) -> list[str]:
+    return [f"{x:.6g}" for x in values.tolist()]
+
+
+def _cells(values: np.ndarray) -> list[str]:
+    """A column of text (as is) or of floats (``repr``; NaN / inf as empty cells)."""
+    if values.dtype.kind in "USO":
+        return [str(v) for v in values.tolist()]
+    return [repr(x) if math.isfinite(x) else "" for x in np.asarray(values, float).tolist()]

@@ -168,12 +168,22 @@ class Residuals:
                              f"{self.column_names} (use rms_by_column)")
 
     def to_csv(self) -> str:
-        out = io.StringIO()
-        w = csv.writer(out, lineterminator="\n")
-        w.writerow(["image", "marker_id", "corner", *self.column_names])
-        for row in zip(self.image, self.marker_id, self.corner, self.du, self.dv, strict=True):
-            w.writerow([row[0], int(row[1]), int(row[2]), f"{row[3]:.6g}", f"{row[4]:.6g}"])
-        return out.getvalue()
+        """residuals.csv: ``image, marker_id, corner`` and the two value columns (%.6g), column by column (each
+        image name is CSV-quoted once, as :mod:`csv` would quote it)."""
+        head = _csv_line(["image", "marker_id", "corner", *self.column_names])
+        names, inverse = np.unique(np.asarray(self.image, dtype=str), return_inverse=True)
+        quoted = [_csv_line([n, ""])[:-2] for n in names.tolist()]        # the field as csv.writer writes it
+        cells = ([quoted[i] for i in inverse.ravel().tolist()], np.asarray(self.marker_id, int).astype(str).tolist(),
+                 np.asarray(self.corner, int).astype(str).tolist(),
+                 [f"{x:.6g}" for x in np.asarray(self.du, float).tolist()],
+                 [f"{x:.6g}" for x in np.asarray(self.dv, float).tolist()])
+        return head + "".join(",".join(r) + "\n" for r in zip(*cells, strict=True))
+
+
+def _csv_line(fields: list[str]) -> str:
+    out = io.StringIO()
+    csv.writer(out, lineterminator="\n").writerow(fields)
+    return out.getvalue()
 
 
 @dataclass
@@ -452,11 +462,39 @@ def _identifiability(value: Any, where: str) -> Identifiability | None:
 
 
 def _load_residuals(rpath: Path) -> Residuals | None:
-    """residuals.csv (image, marker_id, corner, two value columns), every cell a checked number."""
+    """residuals.csv (image, marker_id, corner, two value columns), every cell a checked number (column by column;
+    a table with a bad cell is read again cell by cell for the one-line error that names it)."""
     if not rpath.is_file():
         return None
     rows = validate.read_csv(rpath, ResultError) or [(1, [])]
     unit = _residual_unit(rows[0][1][3:5], rpath)
+    body = [r for _, r in rows[1:]]
+    table = _residual_columns(body, unit)
+    return table if table is not None else _residuals_cell_by_cell(rpath, rows, unit)
+
+
+def _residual_columns(body: list[list[str]], unit: str) -> Residuals | None:
+    """The table's columns, converted at once; None when any cell would fail a check (then read cell by cell)."""
+    if any(len(r) != 5 for r in body):
+        return None
+    if not body:
+        return Residuals(np.array([]), np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0), unit)
+    image, mid, corner, a, b = (list(c) for c in zip(*body, strict=True))
+    if max(max(map(len, col)) for col in (mid, corner, a, b)) > 64:          # number_cell's length limit
+        return None
+    try:
+        ints = np.array([mid, corner], dtype=float)
+        values = np.array([a, b], dtype=float)
+    except ValueError:
+        return None
+    whole = np.isfinite(ints).all() and (ints == np.floor(ints)).all() and np.abs(ints).max() <= validate.MAX_INT
+    bad = np.argwhere(~np.isfinite(values))                                # only "nan" cells may be non-finite
+    if not whole or any((a, b)[j][i].strip().lower() != "nan" for j, i in bad.tolist()):
+        return None
+    return Residuals(np.array(image), ints[0].astype(int), ints[1].astype(int), values[0], values[1], unit)
+
+
+def _residuals_cell_by_cell(rpath: Path, rows: list[tuple[int, list[str]]], unit: str) -> Residuals:
     image, mid, corner, a, b = [], [], [], [], []
     for line, r in rows[1:]:
         where = f"{rpath} line {line}"
