@@ -22,7 +22,7 @@ def _commands() -> list[tuple[str, str, Callable[[argparse.ArgumentParser], None
 
     out = []
     for name in ("demo", "simulate", "target", "import", "detect", "solve", "compare", "report", "paper-sim",
-                 "robot", "select-model", "export", "compensate", "plan"):
+                 "robot", "select-model", "export", "compensate", "plan", "solve-many"):
         try:
             mod = importlib.import_module(f"fgcal.cli.cmd_{name.replace('-', '_')}")
         except ModuleNotFoundError as exc:  # a subcommand whose module is not there (yet)

@@ -37,7 +37,8 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 
 
 #: the file that marks each kind of folder fgcal writes (checked in this order)
-FOLDER_MARKERS = (("dataset", "dataset.yaml"), ("result", "calibration.yaml"), ("report", "summary.json"))
+FOLDER_MARKERS = (("dataset", "dataset.yaml"), ("result", "calibration.yaml"), ("report", "summary.json"),
+                  ("batch", "solve-many.json"))
 
 
 class OutputError(FgcalError):

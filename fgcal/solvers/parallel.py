@@ -1,0 +1,269 @@
+"""Many independent solves: on a ``dask.distributed`` cluster, or one after the other in this process.
+
+Everything in fgcal that is many independent solves of one kind — learning-curve points, bootstrap replicates,
+the model-selection grid, a batch of datasets — goes through :func:`run_tasks` (or :func:`map_tasks`)::
+
+    with parallel.cluster(workers=2) as client:        # a LocalCluster of 2 processes; workers=1: None (serial)
+        rows = parallel.run_tasks(point, sizes, [f"n={n}" for n in sizes], shared=(problem,), client=client,
+                                  stage="learning curve")
+
+What it guarantees:
+
+* **the serial answer**: results come back in input order; a task is a function of its input and the shared
+  arguments only (callers draw every seed before the tasks, in the serial order), and each worker runs one task at
+  a time with one BLAS thread (as the CLI does), so a parallel run gives the serial run's numbers.
+* **named failures**: a task that raises comes back as that exception with the task's name in front of its
+  message (``learning curve n=10: ...``); :func:`run_tasks` raises the first one (and cancels the rest),
+  :func:`map_tasks` returns every outcome. Exceptions are not retried (they are deterministic).
+* **dead workers**: a worker process that dies (killed, out of memory) has its task run again on another worker
+  by the scheduler (``distributed.scheduler.allowed-failures``, 3 by default; then the task fails, named).
+* **progress from the futures**: ``progress(stage, done, total)`` per finished task, an INFO log line per task
+  (``-v`` on the CLI) and a per-stage count in the current :class:`Execution` (the CLI prints it at the end),
+  also when stderr is not a terminal.
+
+Inside :func:`using` (the CLI's ``--workers`` / ``--scheduler``) library calls that were not given a ``client``
+use that one: the solves reached through callbacks (``CalibrationRun.solve`` → bootstrap) run on it too.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+import time
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass, field
+from typing import Any
+
+from fgcal.errors import FgcalError, InputError
+
+log = logging.getLogger(__name__)
+
+#: environment of LocalCluster workers: one BLAS / OpenMP thread per process (the CLI's own setting), unless the
+#: user set a thread count (then it is inherited)
+_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class TaskError(FgcalError):
+    """A task failed with an exception that cannot carry the task's name itself (or its worker died)."""
+
+
+class NotRun(TaskError):
+    """A task cancelled because an earlier one failed (:func:`run_tasks`)."""
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """One task: its name, its value or error, and its run time [s] (in the worker)."""
+
+    name: str
+    value: Any = None
+    error: BaseException | None = None
+    seconds: float = float("nan")
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+@dataclass
+class Execution:
+    """Where tasks run (``client`` None: in this process) and what ran: per stage, finished / failed counts."""
+
+    client: Any = None
+    counts: dict[str, list[int]] = field(default_factory=dict)   # stage -> [done, failed, total]
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def workers(self) -> int:
+        """Workers of the cluster (1 in this process)."""
+        if self.client is None:
+            return 1
+        return max(len(self.client.scheduler_info().get("workers", {})), 1)
+
+    def summary(self) -> list[str]:
+        """One line per stage: ``9 of 9 learning curve tasks done on 2 workers in 12.3 s``."""
+        where = f"on {self.workers} workers" if self.client is not None else "in this process"
+        return [f"{done} of {total} {stage} tasks done{f', {failed} failed' if failed else ''} {where} in "
+                f"{self.seconds.get(stage, 0.0):.1f} s" for stage, (done, failed, total) in self.counts.items()]
+
+
+_CURRENT: ContextVar[Execution | None] = ContextVar("fgcal_execution", default=None)
+
+
+@contextmanager
+def using(client: Any) -> Iterator[Execution]:
+    """Library calls inside that are given no ``client`` run their tasks on this one (None: in this process)."""
+    ex = Execution(client)
+    token = _CURRENT.set(ex)
+    try:
+        yield ex
+    finally:
+        _CURRENT.reset(token)
+
+
+def current_client() -> Any:
+    """The client of the enclosing :func:`using` (None: none, or serial)."""
+    ex = _CURRENT.get()
+    return None if ex is None else ex.client
+
+
+@contextmanager
+def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 20.0) -> Iterator[Any]:
+    """A ``distributed.Client``: of the scheduler at ``scheduler`` (``tcp://host:port``, an existing cluster), or of
+    a LocalCluster of ``workers`` processes (one thread each) when ``workers > 1``; None for ``workers == 1``
+    without a scheduler (tasks then run in this process). Closed (and the LocalCluster stopped) on exit."""
+    if int(workers) < 1:
+        raise InputError(f"workers must be >= 1, got {workers}")
+    if scheduler is None and int(workers) == 1:
+        yield None
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:   # pragma: no cover - a dependency of fgcal
+        raise InputError("parallel solves need dask.distributed: pip install 'dask[distributed]'") from None
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    env = {v: "1" for v in _THREAD_VARIABLES} if not any(os.environ.get(v) for v in _THREAD_VARIABLES) else {}
+    with tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch:
+        local = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None,
+                             silence_logs=logging.ERROR, local_directory=scratch, env=env)
+        try:
+            client = Client(local, set_as_default=False)
+            try:
+                yield client
+            finally:
+                client.close()
+        finally:
+            local.close()
+
+
+def _call(fn: Callable, item: Any, *shared: Any) -> tuple[bool, Any, float]:
+    """Run one task (in a worker or here): (ok, value or exception, seconds); exceptions are returned, not raised,
+    so that the scheduler does not retry them (it does retry a task whose worker died)."""
+    t0 = time.perf_counter()
+    try:
+        return True, fn(*shared, item), time.perf_counter() - t0
+    except Exception as exc:  # noqa: BLE001 - handed back to the caller, named
+        return False, _picklable(exc), time.perf_counter() - t0
+
+
+def _picklable(exc: BaseException) -> BaseException:
+    import pickle
+
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:  # noqa: BLE001 - any pickling failure: keep the message
+        return TaskError(f"{type(exc).__name__}: {exc}")
+
+
+def named(exc: BaseException, name: str) -> BaseException:
+    """``exc`` with the task's name: an fgcal error of the same class with ``name: `` before its message (the CLI's
+    exit code stays that of the class), anything else with a note naming the task."""
+    if isinstance(exc, FgcalError):
+        try:
+            out = type(exc)(f"{name}: {exc}")
+            out.__cause__ = exc
+            return out
+        except TypeError:
+            return TaskError(f"{name}: {exc}")
+    exc.add_note(f"(fgcal task {name})")
+    return exc
+
+
+def map_tasks(fn: Callable, inputs: Sequence[Any], names: Sequence[str], *, shared: Sequence[Any] = (),
+              client: Any = None, stage: str = "tasks", progress: Callable[[str, int, int], None] | None = None,
+              fail_fast: bool = False) -> list[TaskOutcome]:
+    """``fn(*shared, x)`` for every ``x`` of ``inputs``, on ``client`` (default: the enclosing :func:`using`'s; None:
+    here, in order); outcomes in input order (module docstring). ``names`` name each task in logs and errors;
+    ``shared`` are sent to the cluster once; ``fn`` must be picklable (a module-level function)."""
+    if len(names) != len(inputs):
+        raise InputError(f"map_tasks: {len(names)} names for {len(inputs)} inputs")
+    client = client if client is not None else current_client()
+    ex = _CURRENT.get()
+    t0 = time.perf_counter()
+    n = len(inputs)
+    outcomes: list[TaskOutcome | None] = [None] * n
+    done = failed = 0
+
+    def finished(i: int, ok: bool, value: Any, secs: float) -> bool:
+        nonlocal done, failed
+        outcomes[i] = TaskOutcome(names[i], value if ok else None, None if ok else named(value, names[i]), secs)
+        done += 1
+        failed += not ok
+        if ok:
+            log.info("%s: %s done in %.1f s (%d of %d)", stage, names[i], secs, done, n)
+        else:
+            log.info("%s: %s failed after %.1f s (%d of %d): %s", stage, names[i], secs, done, n, value)
+        if progress is not None:
+            progress(stage, done, n)
+        return fail_fast and not ok
+
+    try:
+        if client is None:
+            for i, x in enumerate(inputs):
+                if finished(i, *_call(fn, x, *shared)):
+                    break
+        else:
+            _run_on(client, fn, inputs, shared, stage, finished)
+    finally:
+        if ex is not None:
+            c = ex.counts.setdefault(stage, [0, 0, 0])
+            c[0], c[1], c[2] = c[0] + done - failed, c[1] + failed, c[2] + n
+            ex.seconds[stage] = ex.seconds.get(stage, 0.0) + time.perf_counter() - t0
+    return [o if o is not None else TaskOutcome(names[i], error=NotRun(f"{names[i]}: not run (an earlier task failed)"))
+            for i, o in enumerate(outcomes)]
+
+
+def _run_on(client: Any, fn: Callable, inputs: Sequence[Any], shared: Sequence[Any], stage: str,
+            finished: Callable[[int, bool, Any, float], bool]) -> None:
+    """Submit every task to ``client`` and report each as it finishes (cancel the rest when ``finished`` says so)."""
+    from distributed import as_completed
+
+    tag = uuid.uuid4().hex[:12]
+    shared_f = client.scatter(list(shared), broadcast=True, hash=False) if shared else []   # a list: one each
+    futures = [client.submit(_call, fn, x, *shared_f, key=f"fgcal-{stage.replace(' ', '_')}-{i}-{tag}", pure=False)
+               for i, x in enumerate(inputs)]
+    index = {f.key: i for i, f in enumerate(futures)}
+    try:
+        for f in as_completed(futures, loop=client.loop):
+            i = index[f.key]
+            try:
+                result = f.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the worker died too often running it
+                result = (False, TaskError(f"{type(exc).__name__}: {exc}"), float("nan"))
+            if finished(i, *result):
+                break
+    finally:
+        client.cancel(futures + shared_f)
+
+
+def run_tasks(fn: Callable, inputs: Sequence[Any], names: Sequence[str], **kwargs: Any) -> list[Any]:
+    """:func:`map_tasks`, values only: the first failure (in completion order) is raised, named, and the tasks not
+    yet finished are cancelled."""
+    outcomes = map_tasks(fn, inputs, names, fail_fast=True, **kwargs)
+    for o in outcomes:
+        if not o.ok and not isinstance(o.error, NotRun):
+            raise o.error
+    return [o.value for o in outcomes]
+
+
+def detach(result: Any) -> Any:
+    """A :class:`~fgcal.solvers.result.CalibrationResult` without what it keeps for later in-process work (the
+    solver's GTSAM graph for the noise estimate, a deferred covariance): what a task sends back is then picklable."""
+    for name in ("_noise_linearization", "_covariance_pending"):
+        if hasattr(result, name):
+            setattr(result, name, None)
+    return result
