@@ -16,7 +16,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", help="dataset folder (dataset.yaml, samples.csv, images/ or corners.csv)")
     p.add_argument("--out", required=True, metavar="DIR", help="report folder to write")
     p.add_argument("--force", action="store_true", help="replace an existing report folder")
-    p.add_argument("--workers", type=int, default=1, help="parallel marker-detection threads")
+    from fgcal.cli.cluster import WORKERS_HELP, add_scheduler_argument
+
+    p.add_argument("--workers", type=int, default=1, help=WORKERS_HELP)
+    add_scheduler_argument(p)
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the order in which calibration poses enter the learning-curve subsets")
     p.add_argument("--split-seed", type=int, default=None,
@@ -88,8 +91,11 @@ def run(args: argparse.Namespace) -> int:
         options, selection = choose_camera_model(problem, options)
     facts = {"dataset": str(ds.root), "split": "samples.csv" if args.split_seed is None else
              f"random, seed {args.split_seed}", **{k: v for k, v in info.items() if isinstance(v, int | float | str)}}
-    comp = compare(problem, learning_curve_sizes=None if args.no_learning_curve else sizes, seed=args.seed,
-                   progress=progress, title=f"fgcal compare: {ds.root.name}", info=facts, options=options)
+    from fgcal.cli.cluster import execution_for
+
+    with execution_for(args):     # the main solve and the learning-curve points: --workers processes
+        comp = compare(problem, learning_curve_sizes=None if args.no_learning_curve else sizes, seed=args.seed,
+                       progress=progress, title=f"fgcal compare: {ds.root.name}", info=facts, options=options)
     progress.close()
     if selection is not None and "graph" in comp.runs:
         comp.runs["graph"].result.metrics["model_selection"] = selection.to_dict()

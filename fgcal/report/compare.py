@@ -36,6 +36,7 @@ from fgcal.metrics import (
     position_errors_mm,
     position_repeatability_mm,
 )
+from fgcal.solvers import parallel
 from fgcal.solvers.evaluate import registration_to_truth
 from fgcal.solvers.pipeline import METHODS, SolveOptions, solve_methods
 from fgcal.solvers.problem import VisionProblem
@@ -293,7 +294,7 @@ def restrict_calibration(problem: VisionProblem, keep: Sequence[int]) -> VisionP
 
 def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_SIZES,
                    methods: Sequence[str] = METHODS, seed: int = 0, progress: Progress | None = None,
-                   options: SolveOptions | None = None) -> LearningCurve:
+                   options: SolveOptions | None = None, client: Any = None) -> LearningCurve:
     """Calibrate both methods on nested seeded subsets of the calibration configurations (Figs. 14–17).
 
     Args:
@@ -302,35 +303,69 @@ def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_S
         progress: ``f("learning curve", done, total)``.
         options: the solve options (covariances are skipped on the subsets); a subset too small for the
             staged identification starts the graph from the hand-eye on the nominal model.
+        client: a ``distributed.Client``: the sizes are solved as parallel tasks (default: the enclosing
+            :func:`fgcal.solvers.parallel.using`'s; None: here, one after the other; the same rows either way).
     """
+    plan = _compare_plan(problem, methods, sizes, seed, options)
+    rows = parallel.run_tasks(_compare_task, plan.sizes, [f"learning curve n={n}" for n in plan.sizes],
+                              shared=(problem, plan), client=client, stage="learning curve", progress=progress)
+    return LearningCurve(plan.reference, plan.sizes, [r for rs in rows for r in rs], plan.order)
+
+
+@dataclass(frozen=True)
+class _ComparePlan:
+    """What the tasks of a comparison need (sent to the workers once): the methods, the main solve's options,
+    the learning curve's sizes, the seeded order of calibration configurations, its accuracy reference and its
+    options (covariances off)."""
+
+    methods: tuple[str, ...]
+    options: SolveOptions
+    sizes: list[int]
+    order: list[int]
+    reference: str
+    curve_options: SolveOptions
+
+
+def _compare_plan(problem: VisionProblem, methods: Sequence[str], sizes: Sequence[int] | None, seed: int,
+                  options: SolveOptions | None) -> _ComparePlan:
     options = options or SolveOptions()
-    options = replace(options, graph=replace(options.graph, compute_covariance=False))
     cal = np.nonzero(problem.is_calibration)[0]
     order = np.random.default_rng(seed).permutation(cal)
-    ns = learning_curve_sizes(len(cal), sizes)
-    reference = "truth" if _has_truth(problem) else "camera"
+    return _ComparePlan(tuple(methods), options, learning_curve_sizes(len(cal), sizes), [int(c) for c in order],
+                        "truth" if _has_truth(problem) else "camera",
+                        replace(options, graph=replace(options.graph, compute_covariance=False)))
+
+
+def _compare_task(problem: VisionProblem, plan: _ComparePlan, n: int) -> Any:
+    """One task of :func:`compare`: ``n == 0`` solves every method on the whole problem -> {method:
+    MethodOutcome} (results detached: picklable); ``n > 0`` the learning-curve point of ``n`` configurations ->
+    its rows."""
+    if n == 0:
+        solved = solve_methods(problem, plan.methods, plan.options)
+        for o in solved.values():
+            if o.result is not None:
+                parallel.detach(o.result)
+        return solved
+    methods = plan.methods
+    sub = restrict_calibration(problem, np.sort(np.asarray(plan.order)[:n]))
+    solved = solve_methods(sub, methods, plan.curve_options, fallback=True)
     rows: list[dict] = []
-    for k, n in enumerate(ns):
-        sub = restrict_calibration(problem, np.sort(order[:n]))
-        solved = solve_methods(sub, methods, options, fallback=True)
-        for m in methods:
-            row: dict[str, Any] = {"method": m, "n_poses": int(n)}
-            outcome = solved.get(m)
-            if outcome is not None and outcome.result is not None:
-                res, secs = outcome.result, outcome.wall_s
-                row["init"] = res.options.get("init", "staged") if m == "graph" else ""
-                err = errors_vs_truth(res.robot, sub) if reference == "truth" else errors_vs_camera(res, sub)
-                row.update(status=res.status, converged=bool(res.converged), solve_s=float(secs))
-                row.update(err.summary() if err is not None else {})
-                row["validation_reprojection_rms_px"] = float(res.metrics.get("validation_reprojection_rms_px",
-                                                                              math.nan))
-            else:
-                row.update(status=f"failed: {outcome.error if outcome is not None else 'not run'}",
-                           converged=False, solve_s=math.nan)
-            rows.append(row)
-        if progress is not None:
-            progress("learning curve", k + 1, len(ns))
-    return LearningCurve(reference, ns, rows, [int(c) for c in order])
+    for m in methods:
+        row: dict[str, Any] = {"method": m, "n_poses": int(n)}
+        outcome = solved.get(m)
+        if outcome is not None and outcome.result is not None:
+            res, secs = outcome.result, outcome.wall_s
+            row["init"] = res.options.get("init", "staged") if m == "graph" else ""
+            err = errors_vs_truth(res.robot, sub) if plan.reference == "truth" else errors_vs_camera(res, sub)
+            row.update(status=res.status, converged=bool(res.converged), solve_s=float(secs))
+            row.update(err.summary() if err is not None else {})
+            row["validation_reprojection_rms_px"] = float(res.metrics.get("validation_reprojection_rms_px",
+                                                                          math.nan))
+        else:
+            row.update(status=f"failed: {outcome.error if outcome is not None else 'not run'}",
+                       converged=False, solve_s=math.nan)
+        rows.append(row)
+    return rows
 
 
 # ---- the comparison -------------------------------------------------------------------------------------
@@ -461,7 +496,7 @@ def method_run(result: CalibrationResult, problem: VisionProblem, wall_s: float 
 def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
             learning_curve_sizes: Sequence[int] | None = PAPER_SIZES, seed: int = 0,
             progress: Progress | None = None, title: str = "fgcal comparison", info: dict | None = None,
-            options: SolveOptions | None = None) -> Comparison:
+            options: SolveOptions | None = None, client: Any = None) -> Comparison:
     """Run each method on the same problem (same detections, same split) and derive the report's numbers.
 
     Args:
@@ -470,10 +505,12 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
         learning_curve_sizes: calibration-set sizes (default the paper's S, capped at the number of calibration
             configurations, plus the full set); None: no learning curve.
         seed: seed of the order in which calibration configurations enter the learning-curve subsets.
-        progress: ``f(stage, done, total)`` with stages ``"solve <method>"``, ``"analyse"``, ``"learning curve"``.
+        progress: ``f("compare", done, total)`` per finished task (the main solve, each learning-curve point).
         title, info: report title and extra dataset facts (e.g. the dataset path).
         options: the solve options of every method (refinement, loss, init, ...; default: the defaults), the
             same for the main solves and the learning curve.
+        client: a ``distributed.Client``: the main solve and the learning-curve points run as parallel tasks
+            (default: the enclosing :func:`fgcal.solvers.parallel.using`'s; None: here, in order; the same numbers).
     Raises:
         InputError: unknown method or no calibration configuration; SolveError: a main solve failed.
     """
@@ -485,7 +522,14 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
     n_val = int(problem.n_configs - n_cal)
     if n_cal == 0:
         raise InputError("the problem has no calibration configuration")
-    solved = solve_methods(problem, methods, options, progress=progress)   # one staged solve, shared
+    # the main solve (one staged solve, shared by the graph) and each learning-curve point: independent tasks
+    curve = learning_curve_sizes is not None and n_val > 0
+    plan = _compare_plan(problem, methods, learning_curve_sizes if curve else (), seed, options)
+    sizes = plan.sizes if curve else []
+    done = parallel.run_tasks(_compare_task, [0, *sizes], [f"solve {' + '.join(methods)}",
+                                                           *(f"learning curve n={n}" for n in sizes)],
+                              shared=(problem, plan), client=client, stage="compare", progress=progress)
+    solved = done[0]
     runs = {m: method_run(o.result, problem, o.wall_s) for m, o in solved.items()}
     counts = np.bincount(problem.config_of_image, minlength=problem.n_configs)
     facts = {"setup": problem.setup, "robot": problem.robot.name, "n_configurations": problem.n_configs,
@@ -508,8 +552,8 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
                      "predicted by the calibrated model from the joint readings. The validation RMS (predicted "
                      "from the readings for both) is the comparable number.")
     lc = None
-    if learning_curve_sizes is not None and n_val > 0:
-        lc = learning_curve(problem, learning_curve_sizes, methods, seed, progress, options)
+    if curve:
+        lc = LearningCurve(plan.reference, sizes, [r for rs in done[1:] for r in rs], plan.order)
     elif learning_curve_sizes is not None:
         notes.append("Learning curve skipped: it needs validation configurations.")
     return Comparison(title, methods, runs, lc, facts, notes)
