@@ -19,7 +19,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prior-scales", help="ridge strengths tried for the chosen model (x the documented prior "
                                           "sigmas; none = no prior, tracker only; default tracker "
                                           "none,1,0.1,0.03,0.01,0.003, camera 1,10,0.1,0.01)")
-    p.add_argument("--workers", type=int, default=1, help="camera datasets: parallel detector threads")
+    from fgcal.cli.cluster import WORKERS_HELP, add_scheduler_argument
+
+    p.add_argument("--workers", type=int, default=1, help=WORKERS_HELP + "; each (model, prior scale) row is a task")
+    add_scheduler_argument(p)
     p.add_argument("--folds", type=int, default=5, help="k of the grouped k-fold")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-fold assignment")
     p.add_argument("--blocked-share", type=float, default=0.2, help="share of a joint's range held out per block")
@@ -78,10 +81,9 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     import fgcal
+    from fgcal.cli.cluster import execution_for
     from fgcal.errors import InputError
     from fgcal.io.atomic import atomic_write_text
-    from fgcal.kinematics.error_model import split_model_list
-    from fgcal.solvers.model_selection import DEFAULT_CANDIDATES, select_model
 
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and not args.force:
@@ -91,7 +93,23 @@ def run(args: argparse.Namespace) -> int:
         joints = tuple(int(j) - 1 for j in args.blocked_joints.split(",") if j.strip())
     except ValueError:
         raise InputError(f"--blocked-joints: expected 1-based joint numbers, got {args.blocked_joints!r}") from None
-    progress = None if args.quiet else (lambda msg: print(f"  cross-validating {msg}", flush=True))
+    progress = None if args.quiet else (lambda msg: print(f"  cross-validated {msg}", flush=True))
+    with execution_for(args):       # the rows of the grid: --workers processes, or --scheduler's cluster
+        sel = _select(args, ds, joints, progress)
+    text = (sel.markdown() + f"\n\nchosen: {sel.chosen_model} (prior scale {sel.chosen_prior_scale})\n"
+            f"why: {sel.reason}\n")
+    print(text)
+    if out is not None:
+        body = json.dumps(sel.to_dict(), indent=2) if out.suffix == ".json" else text
+        atomic_write_text(out, body)
+        print(f"wrote {out}")
+    return 0
+
+
+def _select(args: argparse.Namespace, ds, joints: tuple[int, ...], progress):  # noqa: ANN001, ANN202
+    from fgcal.kinematics.error_model import split_model_list
+    from fgcal.solvers.model_selection import DEFAULT_CANDIDATES, select_model
+
     if ds.measurement is None:
         sel = _camera(args, ds, joints, progress)
     else:
@@ -104,11 +122,4 @@ def run(args: argparse.Namespace) -> int:
                            _scales(args.prior_scales or "none,1,0.1,0.03,0.01,0.003"), args.folds, args.seed,
                            joints, args.blocked_share, T_tool_probe0=ds.initial.get("T_tool_probe"),
                            progress=progress)
-    text = (sel.markdown() + f"\n\nchosen: {sel.chosen_model} (prior scale {sel.chosen_prior_scale})\n"
-            f"why: {sel.reason}\n")
-    print(text)
-    if out is not None:
-        body = json.dumps(sel.to_dict(), indent=2) if out.suffix == ".json" else text
-        atomic_write_text(out, body)
-        print(f"wrote {out}")
-    return 0
+    return sel

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 
 HELP = ("Calibrate a dataset folder and write a result folder (robot.yaml, calibration.yaml, residuals.csv, "
@@ -16,7 +17,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="joint factor graph or the paper's staged pipeline")
     p.add_argument("--out", required=True, help="result folder to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
-    p.add_argument("--workers", type=int, default=1, help="parallel detector threads")
+    from fgcal.cli.cluster import WORKERS_HELP, add_scheduler_argument
+
+    p.add_argument("--workers", type=int, default=1, help=WORKERS_HELP + "; --bootstrap runs are tasks")
+    add_scheduler_argument(p)
     p.add_argument("--refine", "--corner-refine", dest="refine", default="auto",
                    choices=("auto", "edge", "subpix", "contour", "apriltag", "none"),
                    help="marker corner refinement; auto: the measured default of the target type (docs/vision.md)")
@@ -127,9 +131,15 @@ def run(args: argparse.Namespace) -> int:
     ds = fgcal.load_dataset(args.dataset)
     options = solver_keywords(args)   # only what the user gave: an option that does not apply is an error
     bar = progress_for(args)
+    from fgcal.cli.cluster import execution_for
+
+    if args.scheduler and not options.get("bootstrap"):
+        raise InputError("--scheduler applies with --bootstrap N (its runs are what runs on a cluster)")
     try:
-        res = fgcal.solve(ds, args.method, workers=args.workers, progress=bar, refine=args.refine,
-                          split_seed=args.split_seed, init=args.init, **options)
+        # the bootstrap runs (if any) are tasks: --workers processes after the detection, or --scheduler's cluster
+        with execution_for(args) if options.get("bootstrap") else contextlib.nullcontext():
+            res = fgcal.solve(ds, args.method, workers=args.workers, progress=bar, refine=args.refine,
+                              split_seed=args.split_seed, init=args.init, **options)
     finally:
         bar.close()
     res.save(out, force=args.force)

@@ -76,11 +76,21 @@ def resample_configurations(problem: VisionProblem, rng: np.random.Generator) ->
     A configuration drawn k times becomes k configurations (copies of its joint reading and of all its images,
     named ``image#copy``), so the graph gives each its own joint values.
     """
+    return resampled(problem, draw_configurations(problem, rng))
+
+
+def draw_configurations(problem: VisionProblem, rng: np.random.Generator) -> np.ndarray:
+    """One bootstrap draw: as many calibration configurations as the problem has, with replacement."""
     cal = np.nonzero(problem.is_calibration)[0]
-    val = np.nonzero(~problem.is_calibration)[0]
     if len(cal) == 0:
         raise InputError("bootstrap: the problem has no calibration configuration")
-    drawn = rng.choice(cal, size=len(cal), replace=True)
+    return rng.choice(cal, size=len(cal), replace=True)
+
+
+def resampled(problem: VisionProblem, drawn: np.ndarray) -> VisionProblem:
+    """The problem with the calibration configurations ``drawn`` (:func:`draw_configurations`) and every
+    validation configuration."""
+    val = np.nonzero(~problem.is_calibration)[0]
     configs = np.concatenate([drawn, val])
     names, cfg_of, obs = [], [], []
     for new, old in enumerate(configs):
@@ -102,34 +112,46 @@ def predicted_tool_positions_m(result: Any, Q: np.ndarray) -> np.ndarray | None:
     return None if T is None else T[:, :3, 3]
 
 
+def _replicate(problem: VisionProblem, solve: Callable[[VisionProblem], Any], drawn: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray | None] | str:
+    """One bootstrap run (a task): (twists, predicted validation tool positions [m]) or, if it failed, why."""
+    try:
+        res = solve(resampled(problem, drawn))
+    except FgcalError as exc:
+        return str(exc)
+    val = np.nonzero(~problem.is_calibration)[0]
+    return res.robot.twists.ravel(), predicted_tool_positions_m(res, problem.joints[val])
+
+
 def bootstrap(problem: VisionProblem, result: Any, n_runs: int, solve: Callable[[VisionProblem], Any],
-              seed: int = 0, progress: Callable[[str, int, int], None] | None = None) -> BootstrapResult:
+              seed: int = 0, progress: Callable[[str, int, int], None] | None = None,
+              client: Any = None) -> BootstrapResult:
     """Bootstrap ``result`` (solved on ``problem``) over ``n_runs`` resamplings.
 
     ``solve``: the full solve's method and options as a function of a problem (e.g.
-    ``lambda p: solve_problem(p, "graph", options=...)``); ``progress``: ``f("bootstrap", done, n_runs)``.
+    ``lambda p: solve_problem(p, "graph", options=...)``; picklable for a cluster); ``progress``:
+    ``f("bootstrap", done, n_runs)``; ``client``: the runs are parallel tasks on it (default: the enclosing
+    :func:`fgcal.solvers.parallel.using`'s; None: here, in order). Every draw is made first, in order, from one
+    seeded generator, so the runs and their numbers do not depend on where they ran.
     """
+    from fgcal.solvers import parallel
+
     if int(n_runs) < 2:
         raise InputError(f"bootstrap needs at least 2 runs, got {n_runs}")
     rng = np.random.default_rng(seed)
-    val = np.nonzero(~problem.is_calibration)[0]
+    draws = [draw_configurations(problem, rng) for _ in range(int(n_runs))]
     names = [f"{j.name}.{c}" for j in result.robot.joints for c in ("wx", "wy", "wz", "vx", "vy", "vz")]
+    runs = parallel.run_tasks(_replicate, draws, [f"bootstrap run {k + 1}" for k in range(len(draws))],
+                              shared=(problem, solve), client=client, stage="bootstrap", progress=progress)
     twists, positions, failed = [], [], 0
-    for k in range(int(n_runs)):
-        try:
-            res = solve(resample_configurations(problem, rng))
-        except FgcalError as exc:
+    for k, run in enumerate(runs):
+        if isinstance(run, str):
             failed += 1
-            log.info("bootstrap run %d failed: %s", k, exc)
+            log.info("bootstrap run %d failed: %s", k, run)
             continue
-        twists.append(res.robot.twists.ravel())
-        p = predicted_tool_positions_m(res, problem.joints[val])
-        if p is not None:
-            positions.append(p)
-        if progress is not None:
-            progress("bootstrap", k + 1, int(n_runs))
-    if len(twists) < 2:
-        raise InputError(f"bootstrap: only {len(twists)} of {n_runs} runs succeeded; need at least 2")
+        twists.append(run[0])
+        if run[1] is not None:
+            positions.append(run[1])
     index = {n: i for i, n in enumerate(result.parameter_names)}
     sigma = np.array([result.parameter_sigmas[index[n]] if n in index and len(result.parameter_sigmas) else np.nan
                       for n in names], float)

@@ -25,12 +25,14 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.kinematics.error_model import ErrorModel
+from fgcal.solvers import parallel
 from fgcal.solvers.evaluate import tool_pose_errors, validation_reprojection
 from fgcal.solvers.graph import GraphOptions, solve_graph
 from fgcal.solvers.model_selection import (
@@ -112,11 +114,29 @@ def _score(name: str, scale: float, cal: VisionProblem, splits: list[Split], sta
     return per_kind
 
 
+@dataclass(frozen=True)
+class _CameraRowContext:
+    """What every row of a camera selection needs (sent to the workers once)."""
+
+    cal: VisionProblem
+    splits: tuple[Split, ...]
+    staged: CalibrationResult
+    graph: GraphOptions
+
+
+def _camera_row_task(c: _CameraRowContext, item: tuple[ErrorModel, float]) -> dict:
+    """One table row: rank / condition of the model and its k-fold and blocked scores (a graph solve per fold)."""
+    model, scale = item
+    free, rank, cond = _rank_cond(model, c.cal)
+    return {"model": model.name, "prior_scale": None if model.name == "poe" else scale, "free_parameters": free,
+            "rank": rank, "cond": cond, **_score(model.name, scale, c.cal, list(c.splits), c.staged, c.graph)}
+
+
 def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAMERA_CANDIDATES,
                         prior_scales: Sequence[float] = CAMERA_PRIOR_SCALES, k: int = 5, seed: int = 0,
                         blocked_joints: Sequence[int] = (0, 1, 2), blocked_share: float = 0.2,
                         graph: GraphOptions | None = None, staged: CalibrationResult | None = None,
-                        progress: Callable[[str], None] | None = None) -> SelectionResult:
+                        progress: Callable[[str], None] | None = None, client: Any = None) -> SelectionResult:
     """Cross-validate candidate error models on a camera problem's calibration configurations and pick one.
 
     Args:
@@ -125,6 +145,8 @@ def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAME
         k, seed, blocked_joints (0-based), blocked_share: the splits (module docstring).
         graph: the camera graph's other options (model and prior scale are set per row).
         staged: the staged solution of ``calibration_only(problem)``, if already computed (the folds' start).
+        progress: ``f("3 of 6 rows")`` as rows finish; client: each (model, prior scale) row is a task on it
+            (default: the enclosing :func:`fgcal.solvers.parallel.using`'s; None: here, in order).
 
     Returns:
         a :class:`SelectionResult` with ``unit == "px"`` (scores: held-out reprojection RMS).
@@ -149,14 +171,16 @@ def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAME
         staged = solve_staged(cal)
     t_start = time.perf_counter() - t0
 
-    def row(model: ErrorModel, scale: float) -> dict:
-        if progress is not None:
-            progress(f"{model.name} (prior scale {scale:g})")
-        free, rank, cond = _rank_cond(model, cal)
-        return {"model": model.name, "prior_scale": None if model.name == "poe" else scale, "free_parameters": free,
-                "rank": rank, "cond": cond, **_score(model.name, scale, cal, splits, staged, graph)}
+    ctx = _CameraRowContext(cal, tuple(splits), parallel.detach(staged), graph)
 
-    rows = [row(m, 1.0) for m in models]
+    def rows_of(items: list[tuple[ErrorModel, float]]) -> list[dict]:
+        """The table rows of (model, prior scale) pairs: one task each (parallel.run_tasks; in order)."""
+        return parallel.run_tasks(_camera_row_task, items, [f"{m.name} (prior scale {s:g})" for m, s in items],
+                                  shared=(ctx,), client=client, stage="select-model",
+                                  progress=None if progress is None else
+                                  lambda _stage, done, total: progress(f"{done} of {total} rows"))
+
+    rows = rows_of([(m, 1.0) for m in models])
     metric, se = "mean_px", "se_px"
     best, chosen = _pick(rows, key=lambda r: r["free_parameters"], metric=metric, se=se)
     reason = (f"{chosen['model']}: the fewest free parameters ({chosen['free_parameters']}) among the models whose "
@@ -167,7 +191,7 @@ def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAME
     cm = next(m for m in models if m.name == chosen["model"])
     scale = 1.0
     if cm.name != "poe" and cm.n_params:
-        ridge = [chosen] + [row(cm, s) for s in prior_scales if s != 1.0]
+        ridge = [chosen] + rows_of([(cm, s) for s in prior_scales if s != 1.0])
         rows += ridge[1:]
         rbest, rchosen = _pick(ridge, key=lambda r: r["prior_scale"], metric=metric, se=se)
         scale = rchosen["prior_scale"]

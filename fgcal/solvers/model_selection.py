@@ -25,6 +25,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,7 @@ from fgcal.factors.tracker import check_measurements, model_tracker_residual, wh
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
+from fgcal.solvers import parallel
 from fgcal.solvers.tracker import evaluate, fit_frames
 
 log = logging.getLogger(__name__)
@@ -252,16 +254,43 @@ def _pick(rows: list[dict], key: Callable[[dict], float], metric: str = "mean_mm
     return best, min(ok, key=lambda r: (key(r), r["blocked"][metric]))
 
 
+@dataclass(frozen=True)
+class _RowContext:
+    """What every row of a tracker selection needs (sent to the workers once)."""
+
+    robot: Robot
+    Q: np.ndarray
+    M: np.ndarray
+    kind: str
+    sig: tuple[float, float]
+    splits: tuple[Split, ...]
+    loss: str
+    loss_k: float
+    T_tool_probe0: np.ndarray | None
+
+
+def _row_task(c: _RowContext, item: tuple[ErrorModel, float | None]) -> dict:
+    """One table row: the fit on all rows (rank, condition) and the model's k-fold and blocked scores."""
+    model, scale = item
+    full = fit_tracker(model, c.robot, c.Q, c.M, c.kind, *c.sig, scale, c.loss, c.loss_k, c.T_tool_probe0)
+    free, rank, cond = jacobian_rank_cond(full, c.robot, c.Q, c.M, c.kind, *c.sig)
+    return {"model": model.name, "prior_scale": scale, "free_parameters": free, "rank": rank, "cond": cond,
+            **_score(model, c.robot, c.Q, c.M, c.kind, c.sig, scale, list(c.splits), c.loss, c.loss_k, full)}
+
+
 def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray, kind: str = "pose",
                  sigma_xyz: float = 2.5e-4, sigma_rot: float = 5e-4,
                  candidates: Sequence[str] = DEFAULT_CANDIDATES,
                  prior_scales: Sequence[float | None] = DEFAULT_PRIOR_SCALES, k: int = 5, seed: int = 0,
                  blocked_joints: Sequence[int] = (0, 1, 2), blocked_share: float = 0.2, loss: str = "huber",
                  loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None,
-                 progress: Callable[[str], None] | None = None) -> SelectionResult:
+                 progress: Callable[[str], None] | None = None, client: Any = None) -> SelectionResult:
     """Cross-validate candidate error models on tracker data and pick one (module docstring: the rule).
 
     Candidates needing a mass model (``+compliance``) are skipped, with a log message, when the robot has none.
+    Each (model, prior scale) row is a task (``client``: on it; default: the enclosing
+    :func:`fgcal.solvers.parallel.using`'s; None: here, in order; the same table either way); ``progress``:
+    ``f("3 of 9 rows")`` as rows finish.
     """
     t0 = time.perf_counter()
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
@@ -280,15 +309,16 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
     if not models:
         raise InputError("select_model: no candidate model applies to this robot")
 
-    def row(model: ErrorModel, scale: float | None) -> dict:
-        if progress is not None:
-            progress(f"{model.name} (prior scale {scale})")
-        full = fit_tracker(model, robot, Q, M, kind, *sig, scale, loss, loss_k, T_tool_probe0)
-        free, rank, cond = jacobian_rank_cond(full, robot, Q, M, kind, *sig)
-        return {"model": model.name, "prior_scale": scale, "free_parameters": free, "rank": rank, "cond": cond,
-                **_score(model, robot, Q, M, kind, sig, scale, splits, loss, loss_k, full)}
+    ctx = _RowContext(robot, Q, M, kind, sig, tuple(splits), loss, loss_k, T_tool_probe0)
 
-    rows = [row(m, 1.0) for m in models]
+    def rows_of(items: list[tuple[ErrorModel, float | None]]) -> list[dict]:
+        """The table rows of (model, prior scale) pairs: one task each (parallel.run_tasks; in order)."""
+        return parallel.run_tasks(_row_task, items, [f"{m.name} (prior scale {s})" for m, s in items],
+                                  shared=(ctx,), client=client, stage="select-model",
+                                  progress=None if progress is None else
+                                  lambda _stage, done, total: progress(f"{done} of {total} rows"))
+
+    rows = rows_of([(m, 1.0) for m in models])
     best, chosen = _pick(rows, key=lambda r: r["free_parameters"])
     reason = (f"{chosen['model']}: the fewest free parameters ({chosen['free_parameters']}) among the models whose "
               f"blocked-CV mean error is within one standard error of the best ("
@@ -297,7 +327,7 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
                  f"{best['model']}: {best['blocked']['mean_mm']:.3f} ± {best['blocked']['se_mm']:.3f} mm; "
                  f"{chosen['model']}: {chosen['blocked']['mean_mm']:.3f} mm)"))
     cm = next(m for m in models if m.name == chosen["model"])
-    ridge = [chosen] + [row(cm, s) for s in prior_scales if s != 1.0 and cm.n_params]
+    ridge = [chosen] + rows_of([(cm, s) for s in prior_scales if s != 1.0 and cm.n_params])
     rows += ridge[1:]
     rbest, rchosen = _pick(ridge, key=lambda r: np.inf if r["prior_scale"] is None else r["prior_scale"])
     reason += (f"; prior scale {rchosen['prior_scale']}: the strongest prior within one standard error of the best "
