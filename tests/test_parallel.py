@@ -1,0 +1,188 @@
+"""The execution layer (fgcal.solvers.parallel) and what runs on it: ordered results identical to the serial run,
+named failures, a dead worker's task run again, progress; the learning curve, bootstrap and select-model grid on a
+LocalCluster; fgcal solve-many on a `dask scheduler` + `dask worker` started on 127.0.0.1."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fgcal.errors import InputError, SolveError
+from fgcal.solvers import parallel
+
+
+def square(offset: int, x: int) -> int:
+    return x * x + offset
+
+
+def fail_on_three(x: int) -> int:
+    if x == 3:
+        raise SolveError("the graph did not converge")
+    if x == 4:
+        raise ValueError("a bug")
+    return x
+
+
+def die_once(marker: str, x: int) -> int:
+    """Kills its worker process the first time it runs (the marker file says whether it ran before)."""
+    if x == 1 and not Path(marker).exists():
+        Path(marker).write_text("died once")
+        os._exit(1)
+    return 10 * x
+
+
+@pytest.fixture(scope="module")
+def client():
+    with parallel.cluster(workers=2) as c:
+        yield c
+
+
+def test_serial_and_cluster_give_the_same_ordered_results(client):
+    seen = []
+    with parallel.using(None) as ex:
+        serial = parallel.run_tasks(square, list(range(7)), [f"x={i}" for i in range(7)], shared=(5,),
+                                    stage="squares", progress=lambda s, d, t: seen.append((s, d, t)))
+    assert serial == [i * i + 5 for i in range(7)]
+    assert seen == [("squares", k, 7) for k in range(1, 8)]
+    assert ex.summary() == ["7 of 7 squares tasks done in this process in " + ex.summary()[0].split(" in ")[-1]]
+    with parallel.using(client) as ex:                      # the enclosing client is used when none is given
+        assert parallel.run_tasks(square, list(range(7)), [f"x={i}" for i in range(7)], shared=(5,)) == serial
+    assert ex.counts["tasks"] == [7, 0, 7] and "on 2 workers" in ex.summary()[0]
+
+
+@pytest.mark.parametrize("where", ["serial", "cluster"])
+def test_a_failing_task_is_named_and_keeps_its_class(client, where: str):
+    c = client if where == "cluster" else None
+    outcomes = parallel.map_tasks(fail_on_three, [1, 2, 3, 4], ["fold 1", "fold 2", "fold 3", "fold 4"], client=c)
+    assert [o.ok for o in outcomes] == [True, True, False, False] and outcomes[1].value == 2
+    assert isinstance(outcomes[2].error, SolveError) and str(outcomes[2].error) == "fold 3: the graph did not converge"
+    assert isinstance(outcomes[3].error, ValueError) and "(fgcal task fold 4)" in outcomes[3].error.__notes__
+    with pytest.raises(SolveError, match="^fold 3: the graph did not converge$"):
+        parallel.run_tasks(fail_on_three, [1, 3, 2], ["fold 1", "fold 3", "fold 2"], client=c)
+    with pytest.raises(InputError, match="2 names for 3 inputs"):
+        parallel.map_tasks(square, [1, 2, 3], ["a", "b"], shared=(0,), client=c)
+
+
+def test_a_worker_that_dies_has_its_task_run_again(client, tmp_path: Path):
+    marker = tmp_path / "died"
+    assert parallel.run_tasks(die_once, [0, 1, 2], ["a", "b", "c"], shared=(str(marker),), client=client) == \
+        [0, 10, 20]
+    assert marker.read_text() == "died once"                 # it did die, and the nanny's new worker ran it
+
+
+def test_bootstrap_learning_curve_and_select_model_match_the_serial_run(client):
+    from fgcal.io.robot_file import load_robot
+    from fgcal.report.compare import learning_curve
+    from fgcal.sim.corners import simulate_corner_problem
+    from fgcal.solvers.bootstrap import bootstrap
+    from fgcal.solvers.model_selection import select_model
+    from fgcal.solvers.pipeline import SolveOptions, solve_problem
+    from tests.scenes import small_scene
+    from tests.test_tracker import UR10, _synthetic
+
+    rng = np.random.default_rng(2)
+    scene, Q = small_scene(rng, n=11)
+    problem = simulate_corner_problem(scene, Q, np.arange(11) < 8, rng, pixel_sigma_px=0.3)
+    opts = SolveOptions.from_keywords(estimate_noise=False, outliers=None, compute_covariance=False)
+    curves = [learning_curve(problem, (7,), seed=1, options=opts, client=c) for c in (None, client)]
+    rows = [[{k: v for k, v in r.items() if k != "solve_s"} for r in c.rows] for c in curves]   # (a time)
+    assert rows[0] == rows[1] and len(rows[0]) == 4 and curves[0].order == curves[1].order
+    graph = solve_problem(problem, "graph", options=opts)
+    boots = [bootstrap(problem, graph, 2, _graph_solve, seed=4, client=c) for c in (None, client)]
+    assert boots[0].summary() == boots[1].summary() and boots[0].n_runs == 2
+
+    robot = load_robot(UR10)
+    _, Qt, M, _, _ = _synthetic(robot, 40, 3, 1e-5, 5e-5)
+    sels = [select_model(robot, Qt, M, np.arange(40), "pose", 1e-5, 2e-5, ("frames", "dh"), (0.1,), k=3,
+                         blocked_joints=(1,), client=c) for c in (None, client)]
+    assert sels[0].rows == sels[1].rows and sels[0].chosen_model == sels[1].chosen_model
+
+
+def _graph_solve(p):
+    from fgcal.solvers.pipeline import SolveOptions, solve_problem
+
+    return solve_problem(p, "graph", options=SolveOptions.from_keywords(estimate_noise=False, outliers=None,
+                                                                         compute_covariance=False))
+
+
+# ---- fgcal solve-many on a cluster started by hand -------------------------------------------------------------
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def dask_scheduler(tmp_path: Path):
+    """`dask scheduler` and one `dask worker` on the loopback interface (killed at the end)."""
+    dask = Path(sys.executable).with_name("dask")
+    if not dask.is_file():
+        pytest.skip("the dask command line is not installed next to this Python")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    logs = [open(tmp_path / name, "w") for name in ("scheduler.log", "worker.log")]   # noqa: SIM115
+    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], stdout=logs[0], stderr=subprocess.STDOUT, cwd=tmp_path, env=env)]
+    try:
+        procs.append(subprocess.Popen([str(dask), "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                       "--no-dashboard", "--local-directory", str(tmp_path / "worker")],
+                                      stdout=logs[1], stderr=subprocess.STDOUT, cwd=tmp_path, env=env))
+        from distributed import Client
+
+        deadline = time.monotonic() + 120
+        with Client(address, timeout="120s", set_as_default=False) as c:
+            while not c.scheduler_info()["workers"]:
+                if time.monotonic() > deadline:
+                    pytest.fail("the dask worker did not connect: " + (tmp_path / "worker.log").read_text()[-800:])
+                time.sleep(0.2)
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for f in logs:
+            f.close()
+
+
+def test_solve_many_on_a_scheduler_gives_the_serial_results(tmp_path: Path, dask_scheduler: str):
+    import yaml
+
+    from fgcal.cli.main import main
+
+    config = str(Path(__file__).resolve().parents[1] / "configs" / "sim" / "paper_ur5_ram.yaml")
+    data = []
+    for seed in (1, 2, 3):
+        d = tmp_path / f"cell{seed}"
+        assert main(["simulate", config, "--out", str(d), "--mode", "corners", "--n-calibration", "8",
+                     "--n-validation", "3", "--seed", str(seed), "-q"]) == 0
+        data.append(str(d))
+    plain = ["--no-estimate-noise", "--no-outlier-rejection"]          # one graph solve each: a quick test
+    assert main(["solve-many", *data, "--out", str(tmp_path / "serial"), "-q", *plain]) == 0
+    assert main(["solve-many", *data, "--out", str(tmp_path / "cluster"), "--scheduler", dask_scheduler, "-v",
+                 *plain]) == 0
+    for seed in (1, 2, 3):
+        a, b = (yaml.safe_load((tmp_path / run / f"cell{seed}" / "calibration.yaml").read_text())
+                for run in ("serial", "cluster"))
+        for r in (a, b):
+            r.pop("timings_s")
+            r["metrics"] = {k: v for k, v in r["metrics"].items() if not k.endswith("_s")}
+        assert a == b
+    rows = (tmp_path / "cluster" / "summary.csv").read_text().splitlines()
+    assert rows[0].startswith("name,dataset,verdict") and [r.split(",")[0] for r in rows[1:]] == \
+        ["cell1", "cell2", "cell3"]
+    assert (tmp_path / "cluster" / "summary.md").read_text().startswith("# fgcal solve-many")
+    assert main(["solve-many", data[0], str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 1
