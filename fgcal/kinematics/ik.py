@@ -138,7 +138,8 @@ def solve_ik(robot: Robot, T_target: np.ndarray, q0: np.ndarray, *, position_tol
     sigma_start = _sigma_min(robot, Q, length_scale_m)
     iterations = np.zeros(m, dtype=int)
     lam2 = np.full(m, damping_m**2)
-    E = pose_error(T_target, robot.fk(Q), length_scale_m)
+    T = robot.fk(Q)                         # the pose at every row's current iterate (kept, not recomputed)
+    E = pose_error(T_target, T, length_scale_m)
     cost = np.einsum("ij,ij->i", E, E)
     active = np.arange(m)
     for _ in range(max_iterations):
@@ -149,18 +150,19 @@ def solve_ik(robot: Robot, T_target: np.ndarray, q0: np.ndarray, *, position_tol
         if len(active) == 0:
             break
         Qa = Q[active]
-        J = point_jacobian(robot, Qa, robot.fk(Qa), length_scale_m)
+        J = point_jacobian(robot, Qa, T[active], length_scale_m)
         A = J @ np.swapaxes(J, 1, 2) + lam2[active, None, None] * np.eye(6)
         dq = (np.swapaxes(J, 1, 2) @ np.linalg.solve(A, E[active, :, None]))[..., 0]
         scale = np.minimum(1.0, max_step / np.maximum(np.abs(dq).max(axis=1), 1e-300))
         Qn = Qa + dq * scale[:, None]
         if respect_limits:
             Qn = np.clip(Qn, lim[:, 0], lim[:, 1])
-        En = pose_error(T_target[active], robot.fk(Qn), length_scale_m)
+        Tn = robot.fk(Qn)
+        En = pose_error(T_target[active], Tn, length_scale_m)
         cn = np.einsum("ij,ij->i", En, En)
         better = cn < cost[active]          # Levenberg: keep a step only if it lowers the error
         acc, rej = active[better], active[~better]
-        Q[acc], E[acc], cost[acc] = Qn[better], En[better], cn[better]
+        Q[acc], T[acc], E[acc], cost[acc] = Qn[better], Tn[better], En[better], cn[better]
         lam2[acc] = np.maximum(lam2[acc] / 9.0, damping_m**2)
         lam2[rej] = np.maximum(lam2[rej], 1e-8) * 25.0
         iterations[active] += 1
