@@ -10,6 +10,9 @@ Each run is a separate process so that its peak memory (ru_maxrss) is its own.
 
     .venv/bin/python tools/bench_solve.py [--sizes 70 300 1000] [--methods gtsam scipy] [--out docs/bench-solve.json]
 
+``--methods redundancy redundancy-dense`` times the noise estimate's redundancies at one graph solve's solution:
+the block elimination of :mod:`fgcal.solvers.redundancy` and the dense hat matrix it replaced (peak RSS each).
+
 ``--demo`` times (wall and process CPU time) the default graph path on the bundled demo dataset
 (datasets/ur5-ram-sim, made by
 ``make demo``) instead: the staged start once, then ``--repeat`` times the default solve (outlier gate and
@@ -106,8 +109,38 @@ def run_scipy(n: int) -> dict:
             "nfev": int(sol.nfev), "status": sol.message}
 
 
+def run_redundancy(n: int, dense: bool) -> dict:
+    """The noise estimate's redundancies at the solution of one graph solve: the block elimination
+    (solvers.redundancy, as noise.group_statistics) or the dense hat matrix it replaced (``dense``)."""
+    import gtsam
+
+    from fgcal.solvers import noise, redundancy
+    from fgcal.solvers.graph import GraphOptions, solve_graph
+
+    res = solve_graph(make_problem(n), GraphOptions(compute_covariance=False, loss="none"))
+    graph, values, _ = noise._kept(res)   # noqa: SLF001 - the graph the noise estimate linearises
+    t0 = time.perf_counter()
+    if dense:
+        ordering = gtsam.Ordering()
+        for key in values.keys():
+            ordering.push_back(key)
+        A, _ = graph.linearize(values).jacobian(ordering)
+        w, V = np.linalg.eigh(A.T @ A)
+        keep = w > w.max() * 1e-12
+        h = np.einsum("ij,ij->i", A @ ((V[:, keep] / w[keep]) @ V[:, keep].T), A)
+        shape = A.shape
+    else:
+        system = redundancy.whitened_system(graph, values)
+        h, shape = redundancy.hat_diagonal(system), system.A.shape
+    return {"method": "redundancy-dense" if dense else "redundancy", "n": n, "seconds": time.perf_counter() - t0,
+            "jacobian_shape": list(shape), "trace_h": float(h.sum())}
+
+
 def one(method: str, n: int) -> None:
-    out = run_gtsam(n) if method == "gtsam" else run_scipy(n)
+    if method.startswith("redundancy"):
+        out = run_redundancy(n, dense=method == "redundancy-dense")
+    else:
+        out = run_gtsam(n) if method == "gtsam" else run_scipy(n)
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(out))
 
@@ -213,7 +246,8 @@ def demo_main(args: argparse.Namespace) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[70, 300, 1000])
-    ap.add_argument("--methods", nargs="+", choices=("gtsam", "scipy"), default=["gtsam", "scipy"])
+    ap.add_argument("--methods", nargs="+", choices=("gtsam", "scipy", "redundancy", "redundancy-dense"),
+                    default=["gtsam", "scipy"])
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-solve.json"))
     ap.add_argument("--demo", action="store_true", help="time the default graph path on the demo dataset")
     ap.add_argument("--repeat", type=int, default=3, help="--demo: solves of each variant")
@@ -236,7 +270,8 @@ def main() -> None:
                 continue
             row = json.loads(proc.stdout.strip().splitlines()[-1])
             rows.append(row)
-            print(f"{n:5d} configs  {method:5s}  {row['seconds']:8.2f} s  cost {row['final_cost']:.6g}  "
+            cost = row.get("final_cost", float("nan"))
+            print(f"{n:5d} configs  {method:5s}  {row['seconds']:8.2f} s  cost {cost:.6g}  "
                   f"peak {row['peak_rss_mb']:.0f} MB")
     Path(args.out).write_text(json.dumps({"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                                           "rows": rows}, indent=2))
