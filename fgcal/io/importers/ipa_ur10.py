@@ -116,17 +116,34 @@ def _read_table(path: Path, required: tuple[str, ...], optional: tuple[str, ...]
         raise DatasetError(f"{path}: no data rows after the header")
     wanted = [c for c in (*required, *optional) if c in header]
     idx = [header.index(c) for c in wanted]
-    out = np.empty((len(rows) - 1, len(wanted)))
-    lines = np.empty(len(rows) - 1, dtype=int)
-    for r, (lineno, line) in enumerate(rows[1:]):
-        cells = line.split(";")
-        if len(cells) != len(header):
+    lines = np.array([lineno for lineno, _ in rows[1:]], dtype=int)
+    cells = [line.split(";") for _, line in rows[1:]]
+    for lineno, c in zip(lines.tolist(), cells, strict=True):
+        if len(c) != len(header):
             raise DatasetError(f"{path} line {lineno}: expected {len(header)} ';'-separated fields like the "
-                               f"header, got {len(cells)}")
-        lines[r] = lineno
-        for j, (name, k) in enumerate(zip(wanted, idx, strict=True)):
-            out[r, j] = _number(cells[k], path, lineno, name)
+                               f"header, got {len(c)}")
+    out = _columns(cells, idx)
+    if out is None:                      # a bad cell: the first one (row by row) names its line and column
+        for lineno, c in zip(lines.tolist(), cells, strict=True):
+            for name, k in zip(wanted, idx, strict=True):
+                _number(c[k], path, lineno, name)
     return {c: out[:, j] for j, c in enumerate(wanted)}, lines
+
+
+def _columns(cells: list[list[str]], idx: list[int]) -> np.ndarray | None:
+    """The columns ``idx`` as floats, column by column (None if a cell is not what :func:`_number` accepts)."""
+    out = np.empty((len(cells), len(idx)))
+    for j, k in enumerate(idx):
+        texts = [c[k].strip().replace(",", ".") for c in cells]
+        if max(map(len, texts), default=0) > 64:
+            return None
+        try:
+            out[:, j] = np.array(texts, dtype=float)
+        except ValueError:
+            return None
+    if not np.isfinite(out).all() or np.abs(out).max(initial=0.0) > MAX_ABS_VALUE:
+        return None
+    return out
 
 
 def read_trafo_mm(path: Path) -> np.ndarray:
