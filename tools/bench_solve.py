@@ -109,6 +109,69 @@ def run_scipy(n: int) -> dict:
             "nfev": int(sol.nfev), "status": sol.message}
 
 
+def run_ceres(n: int) -> dict:
+    """Ceres (pyceres) on the identical residual: one residual block per GTSAM factor, parameter blocks = the
+    tangent deltas of its variables at the start (x ↦ Values.retract(x), as for scipy), the factor's whitened error
+    and its linearised Jacobian (the local one at the current point: the same approximation scipy gets), LM with
+    Ceres's sparse normal Cholesky. Needs pyceres (not an fgcal dependency: ``pip install pyceres``)."""
+    import gtsam
+    import pyceres
+
+    from fgcal.solvers.graph import GraphOptions, build_graph
+
+    problem = make_problem(n)
+    t0 = time.perf_counter()
+    graph, _, values0, _, _ = build_graph(problem, GraphOptions(loss="none"))
+    zero = values0.zeroVectors()
+    blocks = {k: np.zeros(zero.at(k).size) for k in values0.keys()}
+    pose_keys = {k for k in values0.keys() if zero.at(k).size == 6 and chr(gtsam.Symbol(k).chr()) in "btmcw"}
+
+    def values_at(keys) -> gtsam.Values:
+        v = gtsam.Values()
+        for k in keys:
+            if k in pose_keys:
+                v.insert(k, values0.atPose3(k).retract(blocks[k]))
+            else:
+                v.insert(k, values0.atVector(k) + blocks[k])
+        return v
+
+    class FactorCost(pyceres.CostFunction):
+        def __init__(self, factor) -> None:
+            pyceres.CostFunction.__init__(self)
+            self.factor, self.keys = factor, list(factor.keys())
+            self.dims = [blocks[k].size for k in self.keys]
+            self.set_num_residuals(factor.dim())
+            self.set_parameter_block_sizes(self.dims)
+
+        def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 - Ceres's name
+            for k, x in zip(self.keys, parameters, strict=True):
+                blocks[k][:] = x
+            lin = self.factor.linearize(values_at(self.keys))
+            A, b = lin.jacobian()
+            residuals[:] = -b
+            if jacobians is not None:
+                offsets = np.concatenate([[0], np.cumsum(self.dims)])
+                for j in range(len(self.keys)):
+                    if jacobians[j] is not None:
+                        jacobians[j][:] = A[:, offsets[j]: offsets[j + 1]].ravel()
+            return True
+
+    prob = pyceres.Problem()
+    costs = [FactorCost(graph.at(i)) for i in range(graph.size())]
+    params = {k: np.zeros(blocks[k].size) for k in blocks}
+    for c in costs:
+        prob.add_residual_block(c, None, [params[k] for k in c.keys])
+    opts = pyceres.SolverOptions()
+    opts.linear_solver_type = pyceres.LinearSolverType.SPARSE_NORMAL_CHOLESKY
+    opts.max_num_iterations = 200
+    opts.function_tolerance = 1e-8
+    summary = pyceres.SolverSummary()
+    pyceres.solve(opts, prob, summary)
+    return {"method": "ceres", "n": n, "seconds": time.perf_counter() - t0, "final_cost": float(summary.final_cost),
+            "iterations": int(summary.num_successful_steps + summary.num_unsuccessful_steps),
+            "status": str(summary.termination_type)}
+
+
 def run_redundancy(n: int, dense: bool) -> dict:
     """The noise estimate's redundancies at the solution of one graph solve: the block elimination
     (solvers.redundancy, as noise.group_statistics) or the dense hat matrix it replaced (``dense``)."""
@@ -139,6 +202,8 @@ def run_redundancy(n: int, dense: bool) -> dict:
 def one(method: str, n: int) -> None:
     if method.startswith("redundancy"):
         out = run_redundancy(n, dense=method == "redundancy-dense")
+    elif method == "ceres":
+        out = run_ceres(n)
     else:
         out = run_gtsam(n) if method == "gtsam" else run_scipy(n)
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -246,7 +311,7 @@ def demo_main(args: argparse.Namespace) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[70, 300, 1000])
-    ap.add_argument("--methods", nargs="+", choices=("gtsam", "scipy", "redundancy", "redundancy-dense"),
+    ap.add_argument("--methods", nargs="+", choices=("gtsam", "scipy", "ceres", "redundancy", "redundancy-dense"),
                     default=["gtsam", "scipy"])
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-solve.json"))
     ap.add_argument("--demo", action="store_true", help="time the default graph path on the demo dataset")

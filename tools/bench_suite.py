@@ -7,7 +7,9 @@ Parts (``--parts``, default all), each appended to the JSON file as soon as it i
   ``least_squares`` (trf, the analytic sparse Jacobian) on the identical residual, at ``--sizes`` configurations;
   each in its own process (peak RSS), via ``tools/bench_solve.py --one``;
 * ``redundancy``: the noise estimate's redundancies (block elimination vs the dense hat matrix it replaced);
-* ``pyceres``: whether pyceres imports here (the Ceres anchor);
+* ``ceres``: Ceres (pyceres, ``--ceres-python``: a venv with ``pip install pyceres``) on the identical residual,
+  up to ``--scipy-max`` configurations (``tools/bench_solve.py --one ceres``);
+* ``pyceres``: whether pyceres imports in this Python;
 * ``compensate``: ``fgcal compensate --joints`` on ``--compensate-rows`` rows under ``/usr/bin/time -v``;
 * ``select-model``: ``fgcal select-model`` on the IPA UR10 tracker Series B, ``--workers 1`` then ``2``;
 * ``compare``: ``fgcal compare`` on the demo dataset (``datasets/ur5-ram-sim``, the demo's sizes), ``--workers 1``
@@ -31,7 +33,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 FGCAL = [sys.executable, "-m", "fgcal.cli.main"]
 TRACKER_B = Path("/work/shared/datasets/ipa-ur10-lasertracker/Series_B")
-PARTS = ("solve", "redundancy", "pyceres", "compensate", "select-model", "compare")
+PARTS = ("solve", "ceres", "redundancy", "pyceres", "compensate", "select-model", "compare")
 
 
 def machine() -> dict:
@@ -69,6 +71,20 @@ def part_solve(args: argparse.Namespace) -> list[dict]:
             rows.append(row)
             print(f"solve {method} {n}: {row.get('seconds', float('nan')):.2f} s, "
                   f"{row.get('peak_rss_mb', float('nan')):.0f} MB", flush=True)
+    return rows
+
+
+def part_ceres(args: argparse.Namespace) -> list[dict]:
+    """Ceres (pyceres) on the identical residual, up to ``--scipy-max`` configurations, with ``--ceres-python``
+    (a Python that imports pyceres; fgcal and its dependencies come from this one's path)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), *[p for p in sys.path if "site-packages" in p]])}
+    rows = []
+    for n in [n for n in args.sizes if n <= args.scipy_max]:
+        proc = subprocess.run([args.ceres_python, str(REPO / "tools" / "bench_solve.py"), "--one", "ceres", str(n)],
+                              capture_output=True, text=True, env=env)
+        rows.append(json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else
+                    {"method": "ceres", "n": n, "error": proc.stderr[-400:]})
+        print(f"ceres {n}: {rows[-1].get('seconds', float('nan')):.2f} s", flush=True)
     return rows
 
 
@@ -173,6 +189,7 @@ def main() -> None:
     ap.add_argument("--redundancy-sizes", type=int, nargs="+", default=[70, 400, 1000])
     ap.add_argument("--compensate-rows", type=int, default=1_000_000)
     ap.add_argument("--pyceres-note", default="see docs/speed.md")
+    ap.add_argument("--ceres-python", default=sys.executable, help="a Python that imports pyceres (part ceres)")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-suite.json"))
     args = ap.parse_args()
     path = Path(args.out)
