@@ -227,38 +227,54 @@ def tracker_learning_curve(ds: Dataset, is_calibration: np.ndarray, sizes: Seque
         :class:`LearningCurve` with reference ``"tracker"``; ``n_poses`` counts configurations, rows also hold
         ``n_measurements``. The graph points skip the covariance.
     """
+    from fgcal.solvers import parallel
+
     s = ds.samples
     cal_ids = np.unique(s.pose_id[is_calibration])
     order = np.random.default_rng(seed).permutation(cal_ids)
     ns = learning_curve_sizes(len(cal_ids), TRACKER_SIZES if sizes is None else sizes)
-    rows: list[dict] = []
-    for k, n in enumerate(ns):
-        keep = ~is_calibration | (is_calibration & np.isin(s.pose_id, order[:n]))
-        sub = with_split(ds, is_calibration, keep)
-        frames = None
-        if sigmas is not None and not (full and n == len(cal_ids)):
-            try:
-                frames = _fit_nominal(sub, *sigmas)
-            except FgcalError:
-                frames = None          # each method then reports its own failure
-        for m in methods:
-            row: dict[str, Any] = {"method": m, "n_poses": int(n), "n_measurements": int((keep & is_calibration).sum())}
-            t0 = time.perf_counter()
-            try:
-                if full and m in full and n == len(cal_ids):
-                    res, t0 = full[m].result, t0 - full[m].wall_s
-                else:
-                    res = _solve(sub, m, {"compute_covariance": False}, frames)
-            except FgcalError as exc:
-                row.update(status=f"failed: {exc}", converged=False, solve_s=math.nan)
-            else:
-                err = _errors_on(sub, res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"])
-                row.update(status=res.status, converged=bool(res.converged), solve_s=time.perf_counter() - t0,
-                           **err.summary())
-            rows.append(row)
-        if progress is not None:
-            progress("learning curve", k + 1, len(ns))
+    todo = [n for n in ns if not (full and n == len(cal_ids))]            # the full set: from the main runs
+    points = dict(zip(todo, parallel.run_tasks(
+        _tracker_point, todo, [f"learning curve n={n}" for n in todo],
+        shared=(ds, is_calibration, order, tuple(methods), sigmas, None), stage="learning curve",
+        progress=progress), strict=True))
+    if len(todo) < len(ns):
+        reuse = {m: full[m] for m in methods if m in full}
+        points[len(cal_ids)] = _tracker_point(ds, is_calibration, order, tuple(methods), sigmas, reuse, len(cal_ids))
+    rows = [r for n in ns for r in points[n]]
     return LearningCurve(REFERENCE, ns, rows, [int(x) for x in order])
+
+
+def _tracker_point(ds: Dataset, is_calibration: np.ndarray, order: np.ndarray, methods: tuple[str, ...],
+                   sigmas: tuple[float, float] | None, reuse: dict[str, MethodRun] | None, n: int) -> list[dict]:
+    """One learning-curve point (a task): every method on the first ``n`` configurations of ``order``. ``reuse``
+    (the full set's point): the main runs' results to take instead of solving, and no shared nominal start."""
+    s = ds.samples
+    keep = ~is_calibration | (is_calibration & np.isin(s.pose_id, order[:n]))
+    sub = with_split(ds, is_calibration, keep)
+    frames = None
+    if sigmas is not None and reuse is None:
+        try:
+            frames = _fit_nominal(sub, *sigmas)
+        except FgcalError:
+            frames = None          # each method then reports its own failure
+    rows: list[dict] = []
+    for m in methods:
+        row: dict[str, Any] = {"method": m, "n_poses": int(n), "n_measurements": int((keep & is_calibration).sum())}
+        t0 = time.perf_counter()
+        try:
+            if reuse is not None and m in reuse:
+                res, t0 = reuse[m].result, t0 - reuse[m].wall_s
+            else:
+                res = _solve(sub, m, {"compute_covariance": False}, frames)
+        except FgcalError as exc:
+            row.update(status=f"failed: {exc}", converged=False, solve_s=math.nan)
+        else:
+            err = _errors_on(sub, res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"])
+            row.update(status=res.status, converged=bool(res.converged), solve_s=time.perf_counter() - t0,
+                       **err.summary())
+        rows.append(row)
+    return rows
 
 
 def compare_tracker(ds: Dataset, *, split_seed: int | None = None, calibration_fraction: float = 0.8,
