@@ -17,7 +17,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", default=str(REPO / "datasets" / "ur5-ram-sim"),
                    help="where the rendered demo dataset lives (made if missing)")
     p.add_argument("--out", default=str(REPO / "out" / "demo-report"), help="report folder (replaced)")
-    p.add_argument("--workers", type=int, default=2, help="render / detection threads")
+    p.add_argument("--workers", type=int, default=2,
+                   help="render / detection threads, then the comparison's solve processes (1: all in this process)")
     p.set_defaults(run=run)
 
 
