@@ -186,3 +186,12 @@ def test_solve_many_on_a_scheduler_gives_the_serial_results(tmp_path: Path, dask
         ["cell1", "cell2", "cell3"]
     assert (tmp_path / "cluster" / "summary.md").read_text().startswith("# fgcal solve-many")
     assert main(["solve-many", data[0], str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 1
+
+
+def test_bad_cluster_options_are_one_line_errors():
+    with pytest.raises(InputError, match=r"--scheduler tcp://127\.0\.0\.1:9: cannot connect"):
+        with parallel.cluster(scheduler="tcp://127.0.0.1:9", timeout_s=1):
+            pass
+    with pytest.raises(InputError, match="workers must be >= 1, got 0"):
+        with parallel.cluster(workers=0):
+            pass
