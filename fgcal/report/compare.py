@@ -307,9 +307,11 @@ def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_S
             :func:`fgcal.solvers.parallel.using`'s; None: here, one after the other; the same rows either way).
     """
     plan = _compare_plan(problem, methods, sizes, seed, options)
-    rows = parallel.run_tasks(_compare_task, plan.sizes, [f"learning curve n={n}" for n in plan.sizes],
+    big_first = sorted(plan.sizes, reverse=True)                     # the longest tasks first
+    rows = parallel.run_tasks(_compare_task, big_first, [f"learning curve n={n}" for n in big_first],
                               shared=(problem, plan), client=client, stage="learning curve", progress=progress)
-    return LearningCurve(plan.reference, plan.sizes, [r for rs in rows for r in rs], plan.order)
+    by_size = dict(zip(big_first, rows, strict=True))
+    return LearningCurve(plan.reference, plan.sizes, [r for n in plan.sizes for r in by_size[n]], plan.order)
 
 
 @dataclass(frozen=True)
@@ -525,11 +527,12 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
     # the main solve (one staged solve, shared by the graph) and each learning-curve point: independent tasks
     curve = learning_curve_sizes is not None and n_val > 0
     plan = _compare_plan(problem, methods, learning_curve_sizes if curve else (), seed, options)
-    sizes = plan.sizes if curve else []
-    done = parallel.run_tasks(_compare_task, [0, *sizes], [f"solve {' + '.join(methods)}",
-                                                           *(f"learning curve n={n}" for n in sizes)],
+    big_first = sorted(plan.sizes if curve else [], reverse=True)   # the longest first: no idle worker at the end
+    done = parallel.run_tasks(_compare_task, [0, *big_first], [f"solve {' + '.join(methods)}",
+                                                               *(f"learning curve n={n}" for n in big_first)],
                               shared=(problem, plan), client=client, stage="compare", progress=progress)
-    solved = done[0]
+    solved, by_size = done[0], dict(zip(big_first, done[1:], strict=True))
+    sizes = sorted(by_size)
     runs = {m: method_run(o.result, problem, o.wall_s) for m, o in solved.items()}
     counts = np.bincount(problem.config_of_image, minlength=problem.n_configs)
     facts = {"setup": problem.setup, "robot": problem.robot.name, "n_configurations": problem.n_configs,
@@ -553,7 +556,7 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
                      "from the readings for both) is the comparable number.")
     lc = None
     if curve:
-        lc = LearningCurve(plan.reference, sizes, [r for rs in done[1:] for r in rs], plan.order)
+        lc = LearningCurve(plan.reference, sizes, [r for n in sizes for r in by_size[n]], plan.order)
     elif learning_curve_sizes is not None:
         notes.append("Learning curve skipped: it needs validation configurations.")
     return Comparison(title, methods, runs, lc, facts, notes)
