@@ -128,7 +128,12 @@ def dask_scheduler(tmp_path: Path):
         pytest.skip("the dask command line is not installed next to this Python")
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    import fgcal
+
+    # the workers import the fgcal under test (a checkout's, not whichever one the venv has installed)
+    src = str(Path(fgcal.__file__).resolve().parents[1])
+    path = os.pathsep.join(p for p in (src, os.environ.get("PYTHONPATH", "")) if p)
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONPATH": path}
     logs = [open(tmp_path / name, "w") for name in ("scheduler.log", "worker.log")]   # noqa: SIM115
     procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                "--no-dashboard"], stdout=logs[0], stderr=subprocess.STDOUT, cwd=tmp_path, env=env)]
@@ -195,3 +200,18 @@ def test_bad_cluster_options_are_one_line_errors():
     with pytest.raises(InputError, match="workers must be >= 1, got 0"):
         with parallel.cluster(workers=0):
             pass
+
+
+def test_workers_default_is_detection_on_every_core_and_solves_here():
+    """One --workers: not given, detection gets the cores and the solves stay in this process (no LocalCluster);
+    an explicit N is both (the same flag for solve, compare, select-model, solve-many and detect)."""
+    from fgcal.cli.cluster import cpu_cores, solve_workers
+    from fgcal.cli.main import build_parser
+
+    parser = build_parser()
+    for argv in (["compare", "d", "--out", "o"], ["solve", "d", "--out", "o"], ["select-model", "d"],
+                 ["solve-many", "d", "--out", "o"], ["detect", "d"]):
+        args = parser.parse_args(argv)
+        assert args.workers == cpu_cores() and solve_workers(args) == 1, argv
+        args = parser.parse_args([*argv, "--workers", "3"])
+        assert args.workers == 3 and solve_workers(args) == 3, argv

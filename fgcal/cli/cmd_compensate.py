@@ -8,9 +8,14 @@ import itertools
 import logging
 import math
 from collections.abc import Iterator
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
+
+from fgcal.cli.guards import add_allow_argument
+from fgcal.cli.outputs import add_follow_symlinks, output_path, summary_stream
+from fgcal.io.atomic import STDIO
 
 HELP = ("Corrected joint commands from a result folder: for desired tool poses (--poses) or the nominal joint "
         "commands a controller would send (--joints), the commands that make the CALIBRATED model reach the "
@@ -29,14 +34,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--poses", metavar="CSV",
                      help="desired T_base_tool per row: columns x y z [m] qw qx qy qz; optional seed joints "
-                          "q1..qn [rad] (the branch to stay on; else --seed)")
-    src.add_argument("--joints", metavar="CSV", help="nominal joint commands per row: columns q1..qn [rad or m]")
+                          "q1..qn [rad] (the branch to stay on; else --seed); '-' = standard input")
+    src.add_argument("--joints", metavar="CSV", help="nominal joint commands per row: columns q1..qn [rad or m]; "
+                                                     "'-' = standard input")
     p.add_argument("--nominal", metavar="ROBOT_FILE",
                    help="the controller's nominal robot file (default: RESULT_DIR/robot_nominal.yaml)")
     p.add_argument("--seed", metavar="Q", help="--poses without q columns: one start configuration for every "
                                                "row, comma-separated [rad], e.g. 0,-1.57,1.57,0,1.57,0")
-    p.add_argument("--out", required=True, help="output CSV")
+    p.add_argument("--out", required=True, help="output CSV ('-' = standard output; the summary then goes to stderr)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    add_allow_argument(p)
+    add_follow_symlinks(p)
     p.add_argument("--position-tol-mm", type=float, default=1e-6, help="IK position tolerance [mm]")
     p.add_argument("--rotation-tol-deg", type=float, default=1e-7, help="IK rotation tolerance [deg]")
     p.add_argument("--singular-threshold-mm", type=float, default=1.0,
@@ -50,11 +58,13 @@ CHUNK_ROWS = 20_000
 
 
 def _text_rows(path: str) -> Iterator[list[str]]:
-    """The non-blank CSV rows of a file (header first), read as they are needed."""
+    """The non-blank CSV rows of a file (``-``: standard input; header first), read as they are needed."""
+    import sys
+
     from fgcal.errors import InputError
 
     try:
-        with open(path, encoding="utf-8", newline="") as fh:
+        with (nullcontext(sys.stdin) if path == STDIO else open(path, encoding="utf-8", newline="")) as fh:
             for r in csv.reader(fh):
                 if r and any(c.strip() for c in r):
                     yield r
@@ -91,7 +101,7 @@ def iter_table(path: str, chunk_rows: int | None = None
 
 
 def read_table(path: str) -> tuple[list[str], list[list[str]]]:
-    """A CSV file -> (header, all data rows as text) (:func:`iter_table` in one piece)."""
+    """A CSV file (``-``: standard input) -> (header, all data rows as text) (:func:`iter_table` in one piece)."""
     header, chunks = iter_table(path)
     return header, [r for _, chunk in chunks for r in chunk]
 
@@ -139,11 +149,13 @@ def _poses(xyzq: np.ndarray, path: str, first_row: int = 1) -> np.ndarray:
 
 
 def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrated)
+    from fgcal.cli.guards import require_calibrated
     from fgcal.errors import InputError
     from fgcal.io.robot_file import load_robot
     from fgcal.solvers.result import load_result
 
     res = load_result(args.result)
+    require_calibrated(res, args.result, args.allow_uncalibrated, "fgcal compensate")
     if res.robot is None:
         raise InputError(f"{args.result}: this result has no calibrated robot (a hand-eye-only solve)")
     nominal_path = Path(args.nominal) if args.nominal else Path(args.result) / "robot_nominal.yaml"
@@ -157,11 +169,9 @@ def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrat
 def run(args: argparse.Namespace) -> int:
     from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
-    from fgcal.io.atomic import atomic_writer
+    from fgcal.io.atomic import atomic_writer, check_output_file
 
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise InputError(f"{out} exists; pass --force to overwrite it")
+    out = check_output_file(output_path(args), args.force, InputError)
     nominal, calibrated = _load_models(args)
     n = calibrated.n_joints
     qcols = [f"q{i + 1}" for i in range(n)]
@@ -176,11 +186,11 @@ def run(args: argparse.Namespace) -> int:
                              "(the configuration branch the controller uses)")
         seed = _parse_seed(args.seed, n)
     progress = progress_for(args)
-    total = _count_rows(src) if progress.enabled else 0
+    total = _count_rows(src) if progress.enabled and src != STDIO else 0
     counts: dict[str, int] = {}
     rows = solved = 0
     worst_m = float("nan")
-    with atomic_writer(out) as fh:              # the rows stream through; the file appears whole at the end
+    with atomic_writer(out, replace=args.force, error=InputError) as fh:   # rows stream through; a file appears whole
         for row0, data in chunks:
             res, extra = (_compensate_joints(nominal, calibrated, header, data, src, row0, qcols, opts) if args.joints
                           else _compensate_poses(nominal, calibrated, header, data, src, row0, qcols, seed, opts))
@@ -195,7 +205,8 @@ def run(args: argparse.Namespace) -> int:
             log.info("compensate: %d rows done", rows)
     progress.close()
     counts = {k: v for k, v in counts.items() if v}
-    print(f"{rows} rows: {counts}; solved {solved}, worst residual {worst_m * 1e3:.3g} mm; wrote {out}")
+    print(f"{rows} rows: {counts}; solved {solved}, worst residual {worst_m * 1e3:.3g} mm; wrote {out}",
+          file=summary_stream(out))
     return 0
 
 

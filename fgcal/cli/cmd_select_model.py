@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from fgcal.cli.outputs import add_follow_symlinks
+
 HELP = ("Cross-validate kinematic error models (frames, offsets, dh, poe, +compliance, +gains) on a measurement "
         "(laser-tracker) dataset or a camera dataset with joint readings: grouped k-fold by configuration and "
         "blocked splits that hold out the extreme 20 %% of a joint's range, scored by the held-out position "
@@ -19,9 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prior-scales", help="ridge strengths tried for the chosen model (x the documented prior "
                                           "sigmas; none = no prior, tracker only; default tracker "
                                           "none,1,0.1,0.03,0.01,0.003, camera 1,10,0.1,0.01)")
-    from fgcal.cli.cluster import WORKERS_HELP, add_scheduler_argument
+    from fgcal.cli.cluster import add_scheduler_argument, add_workers_argument
 
-    p.add_argument("--workers", type=int, default=1, help=WORKERS_HELP + "; each (model, prior scale) row is a task")
+    add_workers_argument(p, "each (model, prior scale) row of the grid")
     add_scheduler_argument(p)
     p.add_argument("--folds", type=int, default=5, help="k of the grouped k-fold")
     p.add_argument("--seed", type=int, default=0, help="seed of the k-fold assignment")
@@ -31,6 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="use only the rows of split 'calibration' (default: all rows)")
     p.add_argument("--out", help="write the table + choice to this file (.md or .json)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    add_follow_symlinks(p)
     p.set_defaults(run=run)
 
 
@@ -82,12 +85,11 @@ def run(args: argparse.Namespace) -> int:
 
     import fgcal
     from fgcal.cli.cluster import execution_for
+    from fgcal.cli.outputs import output_path
     from fgcal.errors import InputError
-    from fgcal.io.atomic import atomic_write_text
+    from fgcal.io.atomic import atomic_write_text, check_output_file
 
-    out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not args.force:
-        raise InputError(f"{out} exists; pass --force to overwrite it")
+    out = Path(check_output_file(output_path(args), args.force, InputError, stdout=False)) if args.out else None
     ds = fgcal.load_dataset(args.dataset)
     try:
         joints = tuple(int(j) - 1 for j in args.blocked_joints.split(",") if j.strip())

@@ -8,7 +8,8 @@ import math
 
 HELP = ("Calibrate a dataset folder and write a result folder (robot.yaml, calibration.yaml, residuals.csv, "
         "report.md). Detection runs in parallel and is cached in DATASET/.fgcal-cache. Exit code 2 when the "
-        "solve did not converge or its parameters are not all identifiable.")
+        "verdict is not CALIBRATED: the solve did not converge, its parameters are not all identifiable, or the "
+        "data refute it (NOT TRUSTED: held-out images, the nominal robot, the marker scale; docs/trust.md).")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -17,20 +18,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="joint factor graph or the paper's staged pipeline")
     p.add_argument("--out", required=True, help="result folder to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
-    from fgcal.cli.cluster import WORKERS_HELP, add_scheduler_argument
+    from fgcal.cli.cluster import add_scheduler_argument, add_workers_argument
 
-    p.add_argument("--workers", type=int, default=1, help=WORKERS_HELP + "; --bootstrap runs are tasks")
+    add_workers_argument(p, "--bootstrap runs")
     add_scheduler_argument(p)
     p.add_argument("--refine", "--corner-refine", dest="refine", default="auto",
                    choices=("auto", "edge", "subpix", "contour", "apriltag", "none"),
                    help="marker corner refinement; auto: the measured default of the target type (docs/vision.md)")
     p.add_argument("--split-seed", type=int, help="re-split calibration/validation configurations with this seed")
+    add_camera_model_argument(p)
     p.add_argument("--bootstrap", type=int, metavar="N",
                    help="also solve N bootstrap resamplings of the calibration configurations (pose_ids) and report "
                         "the run-to-run spread of the parameters and of the predicted tool position next to the "
                         "covariance's (costs N solves)")
+    p.add_argument("--history", metavar="ROBOT",
+                   help="on success (verdict CALIBRATED) add the result to this robot's history (CELL/ROBOT; "
+                        "docs/history.md)")
+    p.add_argument("--db", help="history file for --history (default: $FGCAL_HISTORY, else the XDG data dir)")
     add_solver_arguments(p)
     p.set_defaults(run=run)
+
+
+def add_camera_model_argument(p: argparse.ArgumentParser) -> None:
+    """``--camera-model`` (fgcal solve, compare, detect): the lens model of intrinsics fgcal calibrates."""
+    p.add_argument("--camera-model", choices=("pinhole-radtan", "rational", "fisheye", "auto"), default=None,
+                   help="lens model of the intrinsics calibrated from calibration/ board images (docs/vision.md): "
+                        "pinhole-radtan (k1 k2 p1 p2 k3), rational (k1..k6, p1 p2), fisheye (equidistant k1..k4) or "
+                        "auto (the one with the lowest held-out reprojection, grouped CV over the board images); "
+                        "default: pinhole-radtan, or the camera given in dataset.yaml")
 
 
 def add_solver_arguments(p: argparse.ArgumentParser) -> None:
@@ -67,9 +82,10 @@ def add_solver_arguments(p: argparse.ArgumentParser) -> None:
     noise = p.add_mutually_exclusive_group()
     noise.add_argument("--estimate-noise", dest="estimate_noise", action="store_const", const=True,
                        help="graph: estimate the corner / encoder / tool-pose sigmas from the residuals (iterated "
-                            "variance components, docs/noise-estimation.md) and re-solve with them; neither flag "
-                            "(None): the solver's default, on for the camera graph, off for hand-eye-only and "
-                            "tracker solves")
+                            "variance components, docs/noise-estimation.md) and re-solve with them; neither flag: "
+                            "the solver's default — the camera graph estimates them and keeps the estimate only "
+                            "when cross-validation on the calibration configurations prefers it (docs/trust.md); "
+                            "hand-eye-only and tracker solves keep the declared sigmas")
     noise.add_argument("--no-estimate-noise", dest="estimate_noise", action="store_const", const=False,
                        help="graph: use the declared sigmas as they are")
     p.add_argument("--tool-pose-prior", choices=["auto", "declared", "cv"], default=None,
@@ -126,6 +142,12 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.solvers.result import ResultError
 
     out = check_output_folder(args.out, args.force, "result", ResultError)   # before the solve, not after
+    if args.history:
+        from fgcal.io.history_db import parse_robot_id
+
+        parse_robot_id(args.history)          # a bad robot id is an error before the solve
+    elif args.db:
+        raise InputError("--db applies only with --history")
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     ds = fgcal.load_dataset(args.dataset)
@@ -139,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
         # the bootstrap runs (if any) are tasks: --workers processes after the detection, or --scheduler's cluster
         with execution_for(args) if options.get("bootstrap") else contextlib.nullcontext():
             res = fgcal.solve(ds, args.method, workers=args.workers, progress=bar, refine=args.refine,
-                              split_seed=args.split_seed, init=args.init, **options)
+                              split_seed=args.split_seed, init=args.init, camera_model=args.camera_model, **options)
     finally:
         bar.close()
     res.save(out, force=args.force)
@@ -147,6 +169,12 @@ def run(args: argparse.Namespace) -> int:
     if args.verbose:
         print(res.summary_markdown())
     verdict = res.get_verdict()          # not converged and not identifiable are equally loud: exit 2
+    if args.history and verdict.ok:
+        e = fgcal.history.add(out, args.history, args.db, dataset=args.dataset)
+        print(f"added to the history of {e.robot} as entry {e.id} ({e.date_utc})")
+    elif args.history:
+        print(f"fgcal solve: not added to the history of {args.history}: the verdict is {verdict.status}",
+              file=__import__("sys").stderr)
     if not verdict.ok:
         todo = next((a for a in verdict.advice if a), "")
         print(f"fgcal solve: {verdict.headline()}" + (f"; to do: {todo}" if todo else ""),
@@ -172,6 +200,9 @@ def summary_line(res, out) -> str:  # noqa: ANN001
     verdict = res.get_verdict()
     if verdict.predicted_position_error_mm is not None:
         parts.append(f"predicted target position in the camera 1σ {verdict.predicted_position_error_mm:.3f} mm")
+    chosen = [f"{c['what']} {c['chosen']}" for c in m.get("choices", [])]
+    if chosen:
+        parts.append("chosen by cross-validation: " + ", ".join(chosen))
     if "bootstrap" in m:
         parts.append(f"run-to-run {m['bootstrap']['position_spread_mean_mm']:.3f} mm "
                      f"({m['bootstrap']['n_runs']} bootstrap runs)")

@@ -12,7 +12,7 @@ HELP = ("Calibrate several dataset folders, each on its own (the same method and
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from fgcal.cli.cluster import WORKERS_HELP, add_scheduler_argument
+    from fgcal.cli.cluster import add_scheduler_argument, add_workers_argument
     from fgcal.cli.cmd_solve import add_solver_arguments
 
     p.add_argument("datasets", nargs="+", metavar="DATASET", help="dataset folders (with dataset.yaml)")
@@ -20,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace --out if it is an fgcal batch folder")
     p.add_argument("--method", choices=("graph", "staged"), default="graph",
                    help="joint factor graph or the paper's staged pipeline")
-    p.add_argument("--workers", type=int, default=1, help=WORKERS_HELP)
+    add_workers_argument(p, "one per dataset")
     add_scheduler_argument(p)
     add_solver_arguments(p)
     p.set_defaults(run=run)

@@ -113,7 +113,7 @@ def write_batch(entries: Sequence[BatchEntry], out: str | Path, force: bool = Fa
     if out.exists() and not force:
         raise ResultError(f"{out} exists; pass force=True (CLI: --force) to replace it")
     rows = [e.row() for e in entries]
-    with writing_folder(out) as tmp:
+    with writing_folder(out, ResultError, replace=force) as tmp:   # without force: a folder made meanwhile stays
         for e in entries:
             if e.result is not None:
                 e.result.save(tmp / e.name)

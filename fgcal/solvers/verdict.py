@@ -1,7 +1,10 @@
-"""A verdict a person can trust: calibrated / not converged / not identifiable, with reasons in the robot's terms.
+"""A verdict a person can trust: calibrated / not converged / not identifiable / not trusted, with reasons in the
+robot's terms.
 
 Built from the solver's convergence, the identifiability of its parameters (rank of the data-only Jacobian,
-:mod:`fgcal.solvers.identifiability`) and what the data show of the robot's motion:
+:mod:`fgcal.solvers.identifiability`), the checks of :mod:`fgcal.solvers.trust` (held-out data, a free pose per
+image, the nominal robot, the noise: a converged, identifiable result the data refute is NOT TRUSTED) and what
+the data show of the robot's motion:
 
 * joint ranges over the calibration configurations: a joint that barely moves leaves its twist undetermined
   ("joint 6 (wrist_3) barely moves (0.0° range): rotate it over >= 90°");
@@ -18,6 +21,7 @@ after :mod:`fgcal.solvers.bootstrap`, its run-to-run spread.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -26,7 +30,9 @@ import numpy as np
 from fgcal.kinematics.lie import log_so3
 from fgcal.kinematics.setup import SETUPS
 
-CALIBRATED, NOT_CONVERGED, NOT_IDENTIFIABLE = "calibrated", "not converged", "not identifiable"
+CALIBRATED, NOT_CONVERGED, NOT_IDENTIFIABLE, NOT_TRUSTED = ("calibrated", "not converged", "not identifiable",
+                                                          "not trusted")
+STATUSES = (CALIBRATED, NOT_CONVERGED, NOT_IDENTIFIABLE, NOT_TRUSTED)
 
 #: a revolute joint moving less than this over the calibration configurations "barely moves" [deg]
 MIN_JOINT_RANGE_DEG = 10.0
@@ -52,14 +58,97 @@ _SHARE = 0.15
 _AXES = "xyz"
 
 
+#: the outcomes of one check of a result against its data (:mod:`fgcal.solvers.trust`)
+PASS, WARN, FAIL, SKIP = "pass", "warn", "fail", "skip"
+
+
+@dataclass(frozen=True)
+class Check:
+    """One check of a result against its data.
+
+    Attributes:
+        name: ``held_out``, ``kinematic_fit``, ``plausibility``, ``scale``, ``noise``, ``intrinsics``, ...
+        status: ``pass``, ``warn`` (CALIBRATED with a warning), ``fail`` (NOT TRUSTED) or ``skip`` (no data).
+        summary: one line with the measured and the expected numbers.
+        reason, advice: for ``warn`` / ``fail``: what the data show in the user's terms, and what to do.
+        values: the numbers behind it (plain floats, lists, names).
+    """
+
+    name: str
+    status: str
+    summary: str
+    reason: str = ""
+    advice: str = ""
+    values: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "status": self.status, "summary": self.summary, "reason": self.reason,
+                "advice": self.advice, "values": _plain(self.values)}
+
+    @staticmethod
+    def from_dict(d: Mapping) -> Check:
+        return Check(str(d.get("name", "")), str(d.get("status", SKIP)), str(d.get("summary", "")),
+                     str(d.get("reason", "")), str(d.get("advice", "")), dict(d.get("values") or {}))
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple | np.ndarray):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+#: which failed check names the cause first: data that the robot model and readings cannot explain, then
+#: new data that refute the fit, the camera, the metric scale, the robot against its nominal model
+_PRIORITY = ("kinematic_fit", "held_out", "lens_model", "intrinsics", "scale", "plausibility", "noise")
+#: a failed scale explains a failed plausibility when the change left after removing the scale is within this
+#: many times the position tolerance (the kinematic prior keeps a calibration from scaling the robot exactly)
+_SCALE_EXPLAINS = 2.0
+
+
+def diagnose(checks: Sequence[Check]) -> list[Check]:
+    """The checks ordered by what most likely caused the failures (:data:`_PRIORITY`), the scale check's reason
+    qualified when something else explains it better: the joint readings do not explain the images either (the
+    scale is then a symptom), or the robot's change from nominal is far more than a uniform scale (a robot file of
+    another robot: the plausibility failure comes first)."""
+    by = {c.name: c for c in checks}
+    kin, plaus = by.get("kinematic_fit"), by.get("plausibility")
+    scale_first = True
+    out = []
+    for c in checks:
+        if c.name == "scale" and c.status == FAIL:
+            if kin is not None and kin.status in (WARN, FAIL):
+                c = _qualified(c, f"but the joint readings do not explain the images either "
+                                  f"(x{kin.values.get('ratio', float('nan')):.1f} a free pose per image): check the "
+                                  "joint columns and the robot file before the marker length")
+            elif plaus is not None and plaus.status == FAIL and plaus.values.get("scaled_mean_mm", 0.0) > \
+                    _SCALE_EXPLAINS * plaus.values.get("position_tolerance_mm", float("inf")):
+                scale_first = False
+                c = _qualified(c, "or the robot file is another robot's: a uniform scale explains only part of the "
+                                  f"change from the nominal model ({plaus.values['scaled_mean_mm']:.1f} mm are left)")
+        out.append(c)
+    order = _PRIORITY if scale_first else tuple(n for n in _PRIORITY if n != "scale") + ("scale",)
+    rank = {n: k for k, n in enumerate(order)}
+    return sorted(out, key=lambda c: (c.status != FAIL, rank.get(c.name, len(rank))))
+
+
+def _qualified(c: Check, note: str) -> Check:
+    return Check(c.name, c.status, c.summary, f"{c.reason}; {note}", c.advice, c.values)
+
+
 @dataclass(frozen=True)
 class Verdict:
     """The plain answer to "is my calibration good?".
 
     Attributes:
-        status: ``"calibrated"``, ``"not converged"`` or ``"not identifiable"``.
+        status: ``"calibrated"``, ``"not converged"``, ``"not identifiable"`` or ``"not trusted"`` (converged and
+            identifiable, but the data refute it: a :mod:`fgcal.solvers.trust` check failed).
         reasons: why not (or warnings when calibrated), each in the robot's terms.
         advice: what to do, one sentence per reason.
+        checks: every :class:`fgcal.solvers.trust.Check` run on the result (passed ones too, with their numbers).
         predicted_position_error_mm: mean predicted 1σ tool-position error at the validation configurations
             (covariance), or None when the method has no covariance.
         predicted_position_error_max_mm: the largest of them (or None).
@@ -72,6 +161,7 @@ class Verdict:
     predicted_position_error_mm: float | None = None
     predicted_position_error_max_mm: float | None = None
     bootstrap: dict | None = None
+    checks: list = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -83,7 +173,8 @@ class Verdict:
         return 0 if self.ok else 2
 
     def headline(self) -> str:
-        """One line: ``CALIBRATED`` / ``NOT CONVERGED`` / ``NOT IDENTIFIABLE`` and the first reason."""
+        """One line: ``CALIBRATED`` / ``NOT CONVERGED`` / ``NOT IDENTIFIABLE`` / ``NOT TRUSTED`` and the first
+        reason."""
         head = self.status.upper()
         if not self.ok and self.reasons:
             head += f": {self.reasons[0]}"
@@ -104,6 +195,9 @@ class Verdict:
                        "after registration): "
                        f"{self.predicted_position_error_mm:.3f} mm mean, "
                        f"{self.predicted_position_error_max_mm:.3f} mm max (1σ, from the covariance)")
+        for c in self.checks:
+            if c.status in ("pass", "warn", "fail"):
+                out.append(f"- check {c.name} ({c.status}): {c.summary}")
         if self.bootstrap:
             b = self.bootstrap
             out.append(f"- run-to-run (bootstrap over {b['n_runs']} resamplings of the configurations): "
@@ -117,7 +211,7 @@ class Verdict:
         return {"status": self.status, "calibrated": self.ok, "reasons": list(self.reasons),
                 "advice": list(self.advice), "predicted_position_error_mm": self.predicted_position_error_mm,
                 "predicted_position_error_max_mm": self.predicted_position_error_max_mm,
-                "bootstrap": self.bootstrap}
+                "bootstrap": self.bootstrap, "checks": [c.to_dict() for c in self.checks]}
 
     @staticmethod
     def from_dict(d: dict) -> Verdict:
@@ -127,7 +221,8 @@ class Verdict:
 
         return Verdict(str(d.get("status", NOT_CONVERGED)), [str(x) for x in d.get("reasons") or []],
                        [str(x) for x in d.get("advice") or []], num("predicted_position_error_mm"),
-                       num("predicted_position_error_max_mm"), d.get("bootstrap"))
+                       num("predicted_position_error_max_mm"), d.get("bootstrap"),
+                       [Check.from_dict(c) for c in d.get("checks") or []])
 
 
 def joint_motion(robot: Any, Q: np.ndarray) -> list[tuple[str, str]]:
@@ -247,9 +342,13 @@ def position_regression(result: Any) -> list[tuple[str, str]]:
              "use images that show more markers (PnP of one small marker can flip), or the graph method")]
 
 
-def verdict_for(result: Any, problem: Any = None) -> Verdict:
-    """The verdict of a :class:`~fgcal.solvers.result.CalibrationResult` (``problem``: its VisionProblem,
-    for the joint ranges and camera rotations of the calibration configurations)."""
+def verdict_for(result: Any, problem: Any = None, checks: list | None = None,
+                extra_checks: list | None = None) -> Verdict:
+    """The verdict of a :class:`~fgcal.solvers.result.CalibrationResult` (``problem``: its VisionProblem, for the
+    joint ranges and camera rotations of the calibration configurations; ``checks``: the trust checks of
+    :mod:`fgcal.solvers.trust` the caller ran on it — :func:`~fgcal.solvers.trust.camera_checks`,
+    ``hand_eye_only.hand_eye_checks``, ``tracker_checks`` —, ``extra_checks`` more of them; without checks it rests on
+    convergence, identifiability and the motion alone)."""
     Q = np.zeros((0, 0))
     if problem is not None and getattr(problem, "joints", None) is not None:
         Q = problem.joints[np.nonzero(problem.is_calibration)[0]]
@@ -259,6 +358,8 @@ def verdict_for(result: Any, problem: Any = None) -> Verdict:
     ident = result.identifiability
     reasons, advice = [], []
     bad_fit = (fit_quality(result, problem) + position_regression(result)) if result.converged else []
+    checks = diagnose(list(checks or []) + list(extra_checks or []))
+    failed = [c for c in checks if c.status == "fail"]
     if not result.converged:
         status = NOT_CONVERGED
         reasons.append(f"solver not converged ({result.status}): {result.message}".rstrip(": "))
@@ -276,12 +377,16 @@ def verdict_for(result: Any, problem: Any = None) -> Verdict:
         # rank is nominally full (encoder / pixel noise makes the columns independent) but what the poses do
         # not excite is fitted to that noise
         status = NOT_IDENTIFIABLE
+    elif failed:
+        status = NOT_TRUSTED
     else:
         status = CALIBRATED
     causes = motion + rotation
     if status != CALIBRATED:                         # the cause in the robot's terms goes first
-        reasons = [r for r, _ in causes] + reasons
-        advice = [a for _, a in causes] + advice
+        trust = [(c.reason, c.advice) for c in failed]
+        first = trust + causes if status == NOT_TRUSTED else causes + trust
+        reasons = [r for r, _ in first] + reasons
+        advice = [a for _, a in first] + advice
         if (status == NOT_IDENTIFIABLE and ident is not None and ident.full_rank
                 and ident.condition_number > WEAK_CONDITION):
             reasons.append(f"the rank is nominally full, but the weakest parameter combination is "
@@ -290,6 +395,9 @@ def verdict_for(result: Any, problem: Any = None) -> Verdict:
     else:
         reasons += [r for r, _ in causes]
         advice += [a for _, a in causes]
+    warnings = [c for c in checks if c.status == "warn"]
+    reasons += [c.reason for c in warnings]
+    advice += [c.advice for c in warnings]
     pred = result.metrics.get("validation_predicted_position_sigma_mm") if result.metrics else None
     return Verdict(status, reasons, advice, None if not pred else float(pred["mean_mm"]),
-                   None if not pred else float(pred["max_mm"]))
+                   None if not pred else float(pred["max_mm"]), checks=list(checks))
