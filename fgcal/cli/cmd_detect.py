@@ -11,7 +11,8 @@ HELP = ("Detect the markers of every image of a dataset (cached in DATASET/.fgca
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", help="dataset folder")
-    from fgcal.cli.cmd_solve import add_camera_model_argument, add_workers_argument
+    from fgcal.cli.cluster import add_workers_argument
+    from fgcal.cli.cmd_solve import add_camera_model_argument
 
     add_workers_argument(p)
     p.add_argument("--refine", "--corner-refine", dest="refine", default="auto",

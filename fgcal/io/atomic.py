@@ -1,6 +1,6 @@
 """Safe outputs: the one file writer and the one folder writer every fgcal output goes through.
 
-Files (:func:`atomic_write_bytes`), by what the output path is:
+Files (:func:`atomic_writer`, in one piece :func:`atomic_write_bytes`), by what the output path is:
 
 - missing or a regular file: a temp file in the same folder (fsync, the umask's mode) renamed onto it, so
   readers see the old file or the whole new one; with ``replace=False`` the rename refuses an existing file
@@ -21,6 +21,8 @@ denied, ...) becomes one :class:`OutputError` line naming the path.
 
 from __future__ import annotations
 
+import codecs
+import contextlib
 import errno
 import os
 import re
@@ -32,6 +34,7 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import IO
 
 from fgcal.errors import FgcalError
 
@@ -40,7 +43,7 @@ STDIO = "-"
 
 #: the file that marks each kind of folder fgcal writes (checked in this order)
 FOLDER_MARKERS = (("dataset", "dataset.yaml"), ("result", "calibration.yaml"), ("report", "summary.json"),
-                  ("export", "export_report.yaml"))
+                  ("export", "export_report.yaml"), ("batch", "solve-many.json"))
 
 #: what the common output errors mean, for the one-line message
 _ERRNO_HINTS = {errno.ENOSPC: "disk full", errno.EDQUOT: "disk quota exceeded", errno.EROFS: "read-only file system",
@@ -155,53 +158,122 @@ def output_error(path: str | Path, exc: OSError, error: type[FgcalError] = Outpu
     return error(f"cannot write {path}: {why}" + (f" ({hint})" if hint and hint.lower() != why.lower() else ""))
 
 
-def atomic_write_bytes(path: str | Path, data: bytes, *, replace: bool = True,
-                       error: type[FgcalError] = OutputError) -> Path:
-    """Write ``data`` to ``path`` by the rules of this module (a regular file: readers see the old file or the whole
-    new one, mode 0666 & ~umask); ``replace=False`` refuses an existing file, atomically. Returns ``path``."""
+class Sink:
+    """What :func:`atomic_writer` yields: ``write(bytes)``; an ``OSError`` while writing (disk full, a closed
+    pipe, ...) becomes one ``error`` line naming the output, not the temp file."""
+
+    def __init__(self, fh: IO[bytes], path: str | Path, error: type[FgcalError]) -> None:
+        self._fh, self._path, self._error = fh, path, error
+
+    def write(self, data: bytes) -> int:
+        try:
+            return self._fh.write(data)
+        except OSError as exc:
+            raise output_error(self._path, exc, self._error) from None
+
+    def flush(self) -> None:
+        try:
+            self._fh.flush()
+        except OSError as exc:
+            raise output_error(self._path, exc, self._error) from None
+
+
+class _TextStdout:
+    """A text-only standard output (an embedding's StringIO) behind the binary interface."""
+
+    def __init__(self) -> None:
+        self._decode = codecs.getincrementaldecoder("utf-8")()
+
+    def write(self, data: bytes) -> int:
+        sys.stdout.write(self._decode.decode(data))
+        return len(data)
+
+    def flush(self) -> None:
+        sys.stdout.flush()
+
+
+@contextmanager
+def atomic_writer(path: str | Path, *, replace: bool = True,
+                  error: type[FgcalError] = OutputError) -> Iterator[Sink]:
+    """The one file writer: yields a :class:`Sink` for output written in pieces (a streamed table), by the rules
+    of this module. A regular file is a temp file in the same folder, put at ``path`` (``replace=False``: only if
+    ``path`` still does not exist, atomically) when the block ends without an error and removed otherwise, so
+    readers see the old file or the whole new one, never a part (mode 0666 & ~umask). ``-`` and a FIFO / device
+    are written through as the pieces come."""
     if str(path) == STDIO:
         sys.stdout.flush()
         binary = getattr(sys.stdout, "buffer", None)        # None: a text-only stdout (an embedding's StringIO)
-        if binary is None:
-            sys.stdout.write(data.decode("utf-8"))
-        else:
-            binary.write(data)
-            binary.flush()
-        return Path(STDIO)
+        sink = Sink(binary if binary is not None else _TextStdout(), STDIO, error)
+        yield sink
+        sink.flush()
+        return
     path = Path(path)
     kind = output_kind(path)
     if kind == "stream":
         try:
-            with open(path, "wb") as fh:                       # a FIFO / device: through it, never replaced
-                fh.write(data)
+            fh = open(path, "wb")                              # a FIFO / device: through it, never replaced
         except OSError as exc:
             raise output_error(path, exc, error) from None
-        return path
+        try:
+            yield Sink(fh, path, error)
+            _close(fh, path, error)
+        finally:
+            _discard(fh)
+        return
     if kind == "link":
         raise error(_link_refusal(path))
     if kind in ("folder", "other"):
         raise error(f"{path} is {'a folder' if kind == 'folder' else 'not a regular file'}; it was not replaced")
     if kind == "file" and not replace:
         raise error(f"{path} exists; pass --force to overwrite it")
-    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())   # mkstemp's 0600 would make the file private to its writer
-        if replace:
-            os.replace(tmp, path)
-        else:
-            _link_new(tmp, path, error)
     except OSError as exc:
         raise output_error(path, exc, error) from None
+    fh = os.fdopen(fd, "wb")
+    try:
+        yield Sink(fh, path, error)      # an OSError of the caller's own (reading its input) passes unchanged
+        _close(fh, path, error, sync=True)
+        try:
+            os.chmod(tmp, 0o666 & ~_umask())   # mkstemp's 0600 would make the file private to its writer
+            if replace:
+                os.replace(tmp, path)
+            else:
+                _link_new(tmp, path, error)
+        except OSError as exc:
+            raise output_error(path, exc, error) from None
     finally:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
-    return path
+        _discard(fh)
+        Path(tmp).unlink(missing_ok=True)
+
+
+def _close(fh: IO[bytes], path: Path, error: type[FgcalError], sync: bool = False) -> None:
+    """Flush (and fsync) and close ``fh``; an ``OSError`` (disk full on the last block) is one ``error`` line."""
+    try:
+        fh.flush()
+        if sync:
+            os.fsync(fh.fileno())
+        fh.close()
+    except OSError as exc:
+        raise output_error(path, exc, error) from None
+
+
+def _discard(fh: IO[bytes]) -> None:
+    """Close ``fh`` after an error (its buffered rest cannot be written either: that error is not the news)."""
+    if not fh.closed:
+        with contextlib.suppress(OSError):
+            fh.close()
+
+
+def atomic_write_bytes(path: str | Path, data: bytes, *, replace: bool = True,
+                       error: type[FgcalError] = OutputError) -> Path:
+    """Write ``data`` to ``path`` by the rules of this module (:func:`atomic_writer` in one piece: a regular file:
+    readers see the old file or the whole new one); ``replace=False`` refuses an existing file, atomically.
+    Returns ``path``."""
+    with atomic_writer(path, replace=replace, error=error) as fh:
+        fh.write(data)
+    return Path(STDIO) if str(path) == STDIO else Path(path)
 
 
 def _link_new(tmp: str, path: Path, error: type[FgcalError]) -> None:
@@ -226,7 +298,8 @@ def atomic_write_text(path: str | Path, text: str, *, replace: bool = True,
 
 
 def folder_kind(path: str | Path) -> str | None:
-    """``"dataset"``, ``"result"``, ``"report"`` or ``"export"`` for a folder fgcal wrote (by its marker file)."""
+    """``"dataset"``, ``"result"``, ``"report"``, ``"export"`` or ``"batch"`` (``fgcal solve-many``) for a folder
+    fgcal wrote (by its marker file)."""
     path = Path(path)
     for kind, marker in FOLDER_MARKERS:
         if (path / marker).is_file():
@@ -237,7 +310,7 @@ def folder_kind(path: str | Path) -> str | None:
 def check_output_folder(path: str | Path, force: bool, kind: str,
                         error: type[FgcalError] = OutputError) -> Path:
     """Check before any long work that ``path`` can become a ``kind`` folder (``"result"``, ``"report"``,
-    ``"dataset"``, ``"export"``); raise ``error`` with one line otherwise.
+    ``"dataset"``, ``"export"``, ``"batch"``); raise ``error`` with one line otherwise.
 
     Refused: an existing path without ``force``; a file; a symbolic link; a non-empty folder that is not a
     ``kind`` folder (with or without ``force``: a dataset, a result or the user's own files are never replaced
@@ -321,7 +394,7 @@ def writing_folder(path: str | Path, error: type[FgcalError] = OutputError, repl
     removed on any error or interrupt, so that ``path`` is always either the old folder or the complete new one.
 
     An existing ``path`` is replaced only with ``replace`` (the caller's ``--force``) and only if it is an empty
-    folder or a folder of the same kind as the new one (:func:`folder_kind`: dataset, result, report, export); a
+    folder or a folder of the same kind as the new one (:func:`folder_kind`: dataset, result, report, export, batch); a
     file, a link or any other folder raises ``error`` and is left as it was. Without ``replace`` the final rename
     refuses a folder that another process wrote meanwhile (two concurrent runs to one new ``--out``: the second
     fails, nothing is replaced). An ``OSError`` while writing (disk full, ...) becomes one ``error`` line.

@@ -1,0 +1,68 @@
+"""``--workers`` / ``--scheduler``: where the many independent solves of a command run (fgcal.solvers.parallel)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+
+def cpu_cores() -> int:
+    """The cores this process may run on (its CPU affinity)."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:           # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class DefaultWorkers(int):
+    """The default of ``--workers`` (an int: the cores of this machine, for detection). Solves then run in this
+    process: a LocalCluster costs seconds to start (4.3 s wall for 2 workers here), so it runs only when asked
+    for with an explicit ``--workers N``."""
+
+
+def add_workers_argument(p: argparse.ArgumentParser, tasks: str = "") -> None:
+    """``--workers``, the one meaning: worker processes for whatever the command runs in parallel — detection
+    first, then its solves (``tasks`` says which; a dask LocalCluster of N processes when N > 1)."""
+    cores = cpu_cores()
+    p.add_argument("--workers", type=int, default=DefaultWorkers(cores),
+                   help="parallel worker processes for whatever runs in parallel: detection, then the solves"
+                        + (f" ({tasks})" if tasks else "") + " on a dask LocalCluster when N > 1; 1: all in this "
+                        f"process; default: detection on the {cores} core(s) of this machine, the solves in this "
+                        "process. Results are the same for any number")
+
+
+def solve_workers(args: argparse.Namespace) -> int:
+    """The processes ``--workers`` gives the solves: 1 (this process) unless N was given."""
+    workers = getattr(args, "workers", 1)
+    return 1 if isinstance(workers, DefaultWorkers) else int(workers)
+
+
+def add_scheduler_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the solves on an existing dask cluster (e.g. tcp://10.0.0.5:8786, started with `dask "
+                        "scheduler` and `dask worker`) instead of --workers local processes")
+
+
+@contextmanager
+def execution_for(args: argparse.Namespace, stage: str = "") -> Iterator[object]:
+    """The command's execution layer: a LocalCluster of ``--workers`` processes, the ``--scheduler`` cluster, or
+    this process (``--workers 1`` or not given). Library calls inside use it; at the end one line per stage of
+    tasks goes to stderr (``9 of 9 learning curve tasks done on 2 workers in 12.3 s``), unless ``--quiet``."""
+    from fgcal.errors import InputError
+    from fgcal.solvers import parallel
+
+    workers = solve_workers(args)
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}")
+    scheduler = getattr(args, "scheduler", None)
+    with parallel.cluster(workers, scheduler) as client, parallel.using(client) as ex:
+        try:
+            yield ex
+        finally:
+            if not getattr(args, "quiet", False):
+                for line in ex.summary():
+                    print(f"fgcal {args.command}: {line}", file=sys.stderr)
