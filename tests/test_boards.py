@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 from fgcal.errors import DatasetError, InputError
+from fgcal.vision.board_detect import detect_board, orient_chessboard
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, GridBoardSpec, board_target, chessboard_image
-from fgcal.vision.detect import detect_board_corners, orient_chessboard
 
 CHESS = ChessboardSpec(9, 6, 0.03)
 CHARUCO = CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50")
@@ -74,8 +74,9 @@ def test_chessboard_corners_in_board_order_whatever_the_view(turn):
     still gives every corner its own id (a symmetric board could not tell 0° from 180°)."""
     quad = np.roll(np.array([[120, 90], [820, 130], [790, 610], [140, 580]], float), turn, axis=0)
     img, H = warped(CHESS, quad)
-    ids, corners, why = detect_board_corners(img, CHESS)
-    assert why is None and ids.tolist() == list(range(40)) and corners.shape == (40, 1, 2)
+    found = detect_board(img, CHESS)
+    ids, corners = found.ids, found.corners_px
+    assert found.reason is None and ids.tolist() == list(range(40)) and corners.shape == (40, 1, 2)
     truth = cv2.perspectiveTransform(board_px(CHESS, CHESS.corners_board()).reshape(-1, 1, 2), H).reshape(-1, 2)
     assert np.abs(corners[:, 0] - truth).max() < 0.5
 
@@ -92,13 +93,16 @@ def test_orientation_fix_handles_a_mirrored_order():
 
 def test_charuco_saddle_corners_detected_with_opencv_ids():
     img, H = warped(CHARUCO, np.array([[100, 80], [800, 120], [780, 640], [120, 600]], float))
-    ids, corners, why = detect_board_corners(img, CHARUCO)
-    assert why is None and len(ids) >= 20
+    found = detect_board(img, CHARUCO)
+    ids, corners = found.ids, found.corners_px
+    assert found.reason is None and found.method == "charuco" and len(ids) >= 20
     truth = cv2.perspectiveTransform(board_px(CHARUCO, board_target(CHARUCO).corners_target(list(ids))[:, 0])
                                      .reshape(-1, 1, 2), H).reshape(-1, 2)
     assert np.abs(corners[:, 0] - truth).max() < 0.5
-    assert detect_board_corners(np.full((200, 200), 255, np.uint8), CHARUCO)[2] == "no ChArUco corners"
-    assert "whole board" in detect_board_corners(np.full((200, 200), 255, np.uint8), CHESS)[2]
+    blank = detect_board(np.full((200, 200), 255, np.uint8), CHARUCO)
+    assert blank.reason == "no ChArUco corners" and blank.tried == ("charuco", "charuco-refine")
+    blank = detect_board(np.full((200, 200), 255, np.uint8), CHESS)
+    assert "whole board" in blank.reason and blank.tried == ("classic", "sb", "sb-exhaustive") and not blank.method
 
 
 def write_dataset(root, target: dict, extra: dict | None = None):

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fgcal.vision.board_detect import detect_board
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec
-from fgcal.vision.detect import detect_board_corners
 
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "independent_render.py"
 
@@ -37,8 +37,9 @@ def _errors(ir, cam, board, spec, poses, rng, look):
     errs = []
     for T in poses:
         img = ir.render_board(cam, board, tex, T, rng, look)
-        ids, cc, why = detect_board_corners(img, spec)
-        assert why is None, why
+        det = detect_board(img, spec)
+        ids, cc = det.ids, det.corners_px
+        assert det.reason is None, det.reason
         vis = ir.visible(cam, T, board.corners())
         assert set(ids.tolist()) <= set(np.nonzero(vis)[0].tolist())   # no corner outside the view
         visible += int(vis.sum())

@@ -23,9 +23,10 @@ if str(REPO) not in sys.path:
 
 from fgcal.kinematics.lie import exp_so3, make_transform  # noqa: E402
 from fgcal.sim.render import default_camera, render_board  # noqa: E402
+from fgcal.vision.board_detect import detect_board  # noqa: E402
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec  # noqa: E402
 from fgcal.vision.corners import EdgeRefineOptions, refine_corners_edge  # noqa: E402
-from fgcal.vision.detect import detect_board_corners, detect_markers, make_detector  # noqa: E402
+from fgcal.vision.detect import detect_markers, make_detector  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 
 DIST = np.array([-0.12, 0.05, 5e-4, -3e-4, 0.0])
@@ -44,8 +45,8 @@ def random_pose(rng: np.random.Generator, board, max_tilt_deg: float) -> np.ndar
 
 def _saddle_errors(img: np.ndarray, board, info, out: list) -> None:  # noqa: ANN001
     """Append detected - true (2,) of every saddle corner the renderer saw."""
-    ids, corners, _ = detect_board_corners(img, board)
-    for i, c in zip(ids, corners[:, 0], strict=True):
+    found = detect_board(img, board)
+    for i, c in zip(found.ids, found.corners_px[:, 0], strict=True):
         if int(i) in info.board_corners_px:
             out.append(c - info.board_corners_px[int(i)])
 

@@ -608,8 +608,8 @@ def _load(dataset: Path) -> tuple[dict, dict, np.lib.npyio.NpzFile]:
 
 def score_detection(dataset: Path) -> dict:
     """fgcal's detector (the function its solvers use) on every image against the true projections."""
+    from fgcal.vision.board_detect import detect_board
     from fgcal.vision.boards import board_spec_from_dict
-    from fgcal.vision.detect import detect_board_corners
 
     ds, truth, z = _load(dataset)
     spec = None if ds["target"]["type"] == "marker-map" else board_spec_from_dict(ds["target"])
@@ -636,7 +636,8 @@ def score_detection(dataset: Path) -> dict:
             true_px = true_px.reshape(-1, 4, 2)
         else:
             img = cv2.imread(str(dataset / "images" / str(name)), cv2.IMREAD_GRAYSCALE)
-            ids, cc, why = detect_board_corners(img, spec)
+            bd = detect_board(img, spec)
+            ids, cc, why = bd.ids, bd.corners_px, bd.reason
         vis_total += int(vis.sum())
         if why:
             missed_images += 1

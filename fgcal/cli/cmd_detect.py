@@ -16,7 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    choices=("auto", "edge", "subpix", "contour", "apriltag", "none"),
                    help="marker corner refinement; auto: the measured default of the target type (docs/vision.md; "
                         "edge: fgcal's unbiased line fit, a marker it cannot fit keeps its subpix corners and is "
-                        "counted). Saddle-corner boards use OpenCV's own refinement")
+                        "counted). Saddle-corner boards and circle grids have their own (docs/targets.md)")
     p.add_argument("--against-truth", action="store_true", help="compare with the true corners (needs truth.yaml)")
     p.add_argument("--no-cache", action="store_true", help="detect again even if cached")
     p.set_defaults(run=run)
@@ -42,9 +42,16 @@ def run(args: argparse.Namespace) -> int:
     ms = stats.get("detection_ms_per_image", float("nan"))
     speed = "taken from the cache" if ms != ms else f"{ms:.1f} ms per image (read + detect, {args.workers} worker(s))"
     what = stats.get("detected_features", "markers")
-    how = "OpenCV's saddle refinement" if what == "saddle corners" else f"refine {refine}"
+    centres = ds.detection.get("circle_centres", "conic")
+    how = {"saddle corners": "saddle fit of the detection cascade",
+           "circle centres": "perspective bias removed" if centres == "conic" else "blob centroids"}.get(
+        what, f"refine {refine}")
     print(f"{len(det)} images, {n_markers} {what} ({how}), {speed}, {stats.get('images_skipped_by_detector', 0)} "
           "image(s) without any")
+    methods = stats.get("board_detection_methods")
+    if methods is not None:
+        print("board found by: " + (", ".join(f"{m} {n} image(s)" for m, n in methods.items()) or "no method")
+              + f" (cascade {ds.detection.get('method', 'auto')}; docs/targets.md)")
     for reason, n in count_reasons([r for _, r in stage.skipped]).items():
         print(f"  {n:5d} image(s) skipped: {reason}")
     n_fb = stats.get("markers_refine_fallback", 0)
@@ -59,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         from fgcal.vision.quality import corner_errors_against_truth
 
         q = corner_errors_against_truth(ds, det)
-        unit, whose = ("corners", "board") if what == "saddle corners" else ("markers", "marker")
+        unit, whose = ("corners", "board") if what in ("saddle corners", "circle centres") else ("markers", "marker")
         print(f"corner error vs truth: RMS per axis {q['rms_px'][0]:.3f} / {q['rms_px'][1]:.3f} px, centre bias "
               f"{q['centre_bias_px']:.3f} px, {whose} scale bias {q['scale_bias_percent']:+.3f} % "
               f"(median {q['scale_bias_median_percent']:+.3f} %), {q['n_markers']} {unit}")

@@ -166,5 +166,7 @@ def summary_line(res, out) -> str:  # noqa: ANN001
         parts.append(f"run-to-run {m['bootstrap']['position_spread_mean_mm']:.3f} mm "
                      f"({m['bootstrap']['n_runs']} bootstrap runs)")
     if res.skipped:
-        parts.append(f"{len(res.skipped)} item(s) skipped")
+        n_img, n_feat = m.get("n_images_skipped"), m.get("n_images_with_features_dropped")
+        parts.append(f"{len(res.skipped)} item(s) skipped" if n_img is None else
+                     f"{n_img} image(s) skipped" + (f", {n_feat} image(s) with features dropped" if n_feat else ""))
     return "; ".join(parts) + f" -> {out}"

@@ -9,8 +9,8 @@ HELP = ("Write what is needed to build a target: each marker (or the board) as a
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("kind", choices=("rhombicuboctahedron", "cube", "charuco", "aruco-grid", "chessboard"),
-                   help="target type")
+    p.add_argument("kind", choices=("rhombicuboctahedron", "cube", "charuco", "aruco-grid", "chessboard",
+                                    "circle-grid"), help="target type")
     p.add_argument("--out", required=True, help="folder to write")
     p.add_argument("--force", action="store_true", help="overwrite existing files")
     p.add_argument("--marker-length", type=float, default=0.05, help="marker side [m]")
@@ -21,13 +21,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "markers along x and y")
     p.add_argument("--square-length", type=float, default=0.04, help="charuco square side [m]")
     p.add_argument("--separation", type=float, default=0.01, help="aruco-grid gap between markers [m]")
+    p.add_argument("--layout", choices=("symmetric", "asymmetric", "modified"), default="modified",
+                   help="circle-grid: OpenCV's symmetric / asymmetric grid or ROS-Industrial's modified grid (one "
+                        "larger origin dot; the only symmetric one usable as a hand-eye target)")
+    p.add_argument("--grid", type=int, nargs=2, default=(10, 10), metavar=("ROWS", "COLS"),
+                   help="circle-grid: rows and circles per row")
+    p.add_argument("--spacing", type=float, default=0.02,
+                   help="circle-grid: distance between neighbouring centres [m] (asymmetric: OpenCV's squareSize)")
+    p.add_argument("--diameter", type=float, help="circle-grid: circle diameter [m] (default: half the distance "
+                                                  "between neighbours in a row)")
     p.add_argument("--dpi", type=float, default=300.0, help="print resolution [dots per inch]")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from fgcal.io.printable import write_printable_target
-    from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, GridBoardSpec
+    from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, CircleGridSpec, GridBoardSpec
     from fgcal.vision.targets import cube_target, rhombicuboctahedron_target
 
     if args.kind == "rhombicuboctahedron":
@@ -39,6 +48,8 @@ def run(args: argparse.Namespace) -> int:
                                   args.dictionary)
     elif args.kind == "chessboard":
         target = ChessboardSpec(args.squares[0], args.squares[1], args.square_length)
+    elif args.kind == "circle-grid":
+        target = CircleGridSpec(args.layout, args.grid[0], args.grid[1], args.spacing, args.diameter)
     else:
         target = GridBoardSpec(args.squares[0], args.squares[1], args.marker_length, args.separation, args.dictionary)
     paths = write_printable_target(target, args.out, dpi=args.dpi, force=args.force)

@@ -40,9 +40,13 @@ HANDEYE_KEYS = {s.name: (s.camera_side, s.target_side) for s in _SETUP_TYPES.val
 #: the keys of dataset.yaml (any other is an error naming the closest, :func:`fgcal.validate.allowed_keys`);
 #: ``source`` / ``simulation`` / ``temperature_c`` are provenance written by the importers and ``fgcal simulate``
 DATASET_KEYS = ("format", "name", "setup", "robot", "camera", "target", "calibration_board", "initial", "noise",
-                "measurement", "tool_poses", "payload", "images", "source", "simulation", "temperature_c")
+                "measurement", "tool_poses", "payload", "images", "source", "simulation", "temperature_c",
+                "detection")
 #: the keys of ``images:`` (how the image files encode light; docs/corner-accuracy.md)
 IMAGES_KEYS = ("gamma",)
+#: the keys of ``detection:`` (board detection: a forced method of the target / calibration board cascade,
+#: circle-grid centres; docs/targets.md)
+DETECTION_KEYS = ("method", "calibration_method", "circle_centres")
 #: the keys of ``noise:`` [rad], [px], [m], [rad]
 NOISE_KEYS = ("joint_sigma", "pixel_sigma", "tool_sigma_m", "tool_sigma_rad")
 #: the tool-pose sigmas of hand-eye-only data: both 0 = the reported poses held exactly; absent = chosen by CV
@@ -138,6 +142,7 @@ class Dataset:
     truth: Truth | None = None
     missing_images: tuple[str, ...] = ()
     image_gamma: float | None = None       # images: {gamma}: pixel values are (light)^(1/gamma); None: linear
+    detection: dict[str, str] = field(default_factory=dict)   # detection: {method, calibration_method, circle_centres}
     raw: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -242,6 +247,7 @@ def load_dataset(path: str | Path) -> Dataset:
                                             known=INITIAL_KEYS).items()}
     noise = _parse_noise(data.get("noise", {}), f"{where}: noise")
     image_gamma = _parse_image_gamma(data.get("images"), f"{where}: images")
+    detection = _parse_detection(data.get("detection"), f"{where}: detection", target, board)
     from fgcal.io.pose_formats import parse_tool_pose_format
 
     tool_format = parse_tool_pose_format(data.get("tool_poses"), f"{where}: tool_poses")
@@ -257,7 +263,7 @@ def load_dataset(path: str | Path) -> Dataset:
     return Dataset(root=root, name=str(data.get("name", root.name)), setup=setup, samples=samples, robot=robot,
                    camera=camera, target=target, calibration_board=board, calibration_images=calib_images,
                    initial=initial, noise=noise, measurement=measurement, truth=truth, missing_images=missing,
-                   image_gamma=image_gamma, raw=data)
+                   image_gamma=image_gamma, detection=detection, raw=data)
 
 
 def _check_keys(data: dict, where: str) -> None:
@@ -265,7 +271,7 @@ def _check_keys(data: dict, where: str) -> None:
     tool_poses are checked by their own parsers); one message naming the file, the key and the closest."""
     validate.allowed_keys(data, DATASET_KEYS, where, DatasetError)
     for block, keys in (("noise", NOISE_KEYS), ("measurement", MEASUREMENT_KEYS), ("initial", INITIAL_KEYS),
-                        ("simulation", SIMULATION_KEYS), ("images", IMAGES_KEYS)):
+                        ("simulation", SIMULATION_KEYS), ("images", IMAGES_KEYS), ("detection", DETECTION_KEYS)):
         if data.get(block) is not None:
             validate.mapping(data[block], f"{where}: {block}", DatasetError, known=keys)
 
@@ -318,16 +324,19 @@ def _parse_camera(value: Any, where: str, root: Path | None = None) -> Camera:
 
 
 def calibration_board(value: Any, where: str) -> Any:
-    """``calibration_board:`` (intrinsics images): ``type: charuco`` (the default, for old files) or
-    ``type: chessboard`` (no marker keys); an ArUco grid cannot calibrate intrinsics here."""
-    from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec
+    """``calibration_board:`` (intrinsics images): ``type: charuco`` (the default, for old files),
+    ``type: chessboard`` (no marker keys) or ``type: circle-grid`` (any layout: intrinsics need no orientation);
+    an ArUco grid cannot calibrate intrinsics here."""
+    from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, CircleGridSpec
 
     value = _mapping(value, where)
     kind = value.get("type", "charuco")
     if kind == "chessboard":
         return ChessboardSpec.from_dict(value, where, DatasetError)
+    if kind == "circle-grid":
+        return CircleGridSpec.from_dict(value, where, DatasetError)
     if kind != "charuco":
-        raise DatasetError(f"{where}.type: expected 'charuco' or 'chessboard', got {kind!r}")
+        raise DatasetError(f"{where}.type: expected 'charuco', 'chessboard' or 'circle-grid', got {kind!r}")
     return CharucoBoardSpec.from_dict({"type": "charuco", **value}, where, DatasetError)
 
 
@@ -409,6 +418,33 @@ def _parse_image_gamma(value: Any, where: str) -> float | None:
     if not 0.2 <= g <= 5.0:
         raise DatasetError(f"{where}.gamma: expected 0.2 .. 5 (2.2 for sRGB-like images, 1 for linear), got {g}")
     return None if g == 1.0 else g
+
+
+def _parse_detection(value: Any, where: str, target: Any, board: Any) -> dict[str, str]:
+    """``detection: {method, calibration_method, circle_centres}``: force one method of the target's (the
+    calibration board's) detection cascade instead of ``auto``; circle grids: ``conic`` or ``blob`` centres."""
+    if value is None:
+        return {}
+    from fgcal.vision.board_detect import CIRCLE_CENTRES, check_board_method
+
+    d = validate.mapping(value, where, DatasetError, known=DETECTION_KEYS)
+    out: dict[str, str] = {}
+    for key, what, name in (("method", target, "target"), ("calibration_method", board, "calibration_board")):
+        if key in d:
+            if what is None:
+                raise DatasetError(f"{where}.{key}: the dataset has no {name}")
+            out[key] = check_board_method(what, validate.text(d[key], f"{where}.{key}", DatasetError, max_len=64),
+                                          f"{where}.{key}", DatasetError)
+    if "circle_centres" in d:
+        if getattr(target, "kind", "") != "circle-grid":
+            raise DatasetError(f"{where}.circle_centres: applies to a circle-grid target, not "
+                               f"{getattr(target, 'kind', 'marker-map')}")
+        cc = validate.text(d["circle_centres"], f"{where}.circle_centres", DatasetError, max_len=16)
+        if cc not in CIRCLE_CENTRES:
+            raise DatasetError(f"{where}.circle_centres: expected one of {list(CIRCLE_CENTRES)} (conic: the "
+                               f"perspective bias removed; blob: the dots' centroids), got {cc!r}")
+        out["circle_centres"] = cc
+    return out
 
 
 def _parse_noise(value: Any, where: str) -> dict[str, float]:

@@ -17,7 +17,7 @@ from PIL import Image
 from fgcal.errors import InputError
 from fgcal.io.atomic import atomic_write_bytes, atomic_write_text
 from fgcal.io.yamlio import dump_yaml
-from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, GridBoardSpec
+from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, CircleGridSpec, GridBoardSpec
 from fgcal.vision.printable import M_PER_INCH, marker_face_image
 from fgcal.vision.targets import MarkerMap
 
@@ -44,7 +44,8 @@ def write_printable_target(target: MarkerMap | CharucoBoardSpec | GridBoardSpec,
     """Write the print files of a marker map or board into ``out_dir``; returns the written paths.
 
     Marker map: ``marker_<id>.png`` per marker (its whole face, cut line included, marker centred);
-    board: ``board.png`` with a white margin of one square (ChArUco) or one marker gap (grid). Both get
+    board: ``board.png`` with a white margin of one square (ChArUco, chessboard), one marker gap (grid) or one
+    spacing (circle grid; its board frame has its origin at circle 0's centre, docs/targets.md). Both get
     ``target.yaml``: the ``target:`` mapping for dataset.yaml (nominal marker poses, faces) and a
     ``print:`` section (dpi, files, printed marker side [m]). Existing files are not overwritten unless
     ``force``. Print at 100 % scale.
@@ -62,8 +63,9 @@ def write_printable_target(target: MarkerMap | CharucoBoardSpec | GridBoardSpec,
         doc = {"format": "fgcal-target/1", "target": target.to_dict(include_faces=True),
                "print": {"dpi": float(dpi), "files": {int(i): f"marker_{i:03d}.png" for i in target.ids},
                          "printed_marker_length": side}}
-    elif isinstance(target, CharucoBoardSpec | GridBoardSpec | ChessboardSpec):
-        margin = target.marker_separation if isinstance(target, GridBoardSpec) else target.square_length
+    elif isinstance(target, CharucoBoardSpec | GridBoardSpec | ChessboardSpec | CircleGridSpec):
+        margin = target.marker_separation if isinstance(target, GridBoardSpec) else \
+            target.spacing if isinstance(target, CircleGridSpec) else target.square_length
         margin_px = int(round(margin * ppm))
         images["board.png"] = target.image(px_per_m=ppm, margin_px=margin_px)
         w_px = images["board.png"].shape[1] - 2 * margin_px
@@ -71,10 +73,13 @@ def write_printable_target(target: MarkerMap | CharucoBoardSpec | GridBoardSpec,
                "print": {"dpi": float(dpi), "files": {"board": "board.png"},
                          "printed_width": w_px / ppm, "width": target.size_m[0]}}
     else:
-        raise InputError(f"write_printable_target needs a MarkerMap, CharucoBoardSpec or GridBoardSpec, "
-                         f"got {type(target).__name__}")
+        raise InputError(f"write_printable_target needs a MarkerMap or a board spec (charuco, aruco-grid, "
+                         f"chessboard, circle-grid), got {type(target).__name__}")
     doc["print"]["note"] = ("print at 100 % scale (actual size, no fit-to-page); check the printed black "
                             "square with a caliper and correct marker_length if it differs")
+    if isinstance(target, CircleGridSpec):
+        doc["print"]["note"] = ("print at 100 % scale (actual size, no fit-to-page); measure the distance between "
+                                "the first and last circle of a row with a caliper and correct spacing if it differs")
     paths = [out / name for name in images] + [out / "target.yaml"]
     existing = [str(p) for p in paths if p.exists()]
     if existing and not force:

@@ -37,6 +37,7 @@ from fgcal.metrics import (
     position_repeatability_mm,
 )
 from fgcal.solvers.evaluate import registration_to_truth
+from fgcal.solvers.inputs import skip_counts
 from fgcal.solvers.pipeline import METHODS, SolveOptions, solve_methods
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult, plain
@@ -491,7 +492,7 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
     facts = {"setup": problem.setup, "robot": problem.robot.name, "n_configurations": problem.n_configs,
              "n_calibration_configurations": n_cal, "n_validation_configurations": n_val,
              "n_images": len(problem.observations), "max_frames_per_configuration": int(counts.max()),
-             "n_images_skipped": len(problem.skipped), "has_truth": _has_truth(problem),
+             **skip_counts(problem.image_names, problem.skipped), "has_truth": _has_truth(problem),
              "pixel_sigma_px": problem.pixel_sigma_px, "joint_sigma_rad": problem.joint_sigma_rad,
              "learning_curve_seed": seed, **(info or {})}
     notes = []

@@ -577,12 +577,16 @@ def render_board(camera: Camera, board_spec: BoardSpec, T_cam_board: np.ndarray,
     ``T_cam_board`` is the pose of OpenCV's board frame (fgcal.vision.boards: printed side towards -z).
     Returns ``(image, visible)`` with marker id -> (4, 2) true corner pixels [px] (none for a chessboard), or
     ``(image, visible, info)``; for chessboards and ChArUco boards ``info.board_corners_px`` holds the true
-    pixel of every visible inner (saddle) corner (id = OpenCV's corner id, x fastest).
+    pixel of every visible inner (saddle) corner (id = OpenCV's corner id, x fastest), for circle grids
+    (:class:`~fgcal.vision.boards.CircleGridSpec`, dark dots warped in as exact perspective images of circles)
+    the projection of every visible circle centre (not the centre of its ellipse: docs/targets.md).
     """
     settings = RenderSettings() if settings is None else settings
     rng = _as_rng(rng)
     T = _check_pose(T_cam_board, "T_cam_board")
     R, p = T[:3, :3], T[:3, 3]
+    if getattr(board_spec, "kind", "") == "circle-grid":
+        return _render_circle_grid(camera, board_spec, R, p, rng, settings, return_info)
     chessboard = getattr(board_spec, "kind", "") == "chessboard"
     if chessboard:
         ids, marker_corners = np.zeros(0, int), np.zeros((0, 4, 3))
@@ -629,9 +633,34 @@ def render_board(camera: Camera, board_spec: BoardSpec, T_cam_board: np.ndarray,
     return (image, visible, info) if return_info else (image, visible)
 
 
+#: most texels along a circle-grid texture's long side; texels per canvas pixel aimed at
+_MAX_TEXTURE_PX, _TEXELS_PER_CANVAS_PX = 4096, 2.0
+
+
+def _render_circle_grid(camera: Camera, spec: Any, R: np.ndarray, p: np.ndarray, rng: np.random.Generator,
+                        settings: RenderSettings, return_info: bool) -> Any:
+    """A circle grid on a white sheet (margin: one spacing): the dots as one texture, point-sampled at about
+    two texels per supersampled canvas pixel (at most 4096 texels per side), so each dot's outline is the
+    exact projected circle to ~1/8 px."""
+    x0, y0, x1, y1 = spec.extent_m()
+    m = spec.spacing
+    sheet = np.array([[x0 - m, y0 - m, 0], [x0 - m, y1 + m, 0], [x1 + m, y1 + m, 0], [x1 + m, y0 - m, 0]])
+    depth = max(float((sheet @ R.T + p)[:, 2].min()), _NEAR_M)
+    ppm = min(_TEXELS_PER_CANVAS_PX * settings.supersample * max(camera.fx, camera.fy) / depth,
+              _MAX_TEXTURE_PX / max(x1 - x0, y1 - y0))
+    texture, (tx0, ty0, tx1, ty1) = spec.texture(ppm)
+    rect = np.array([[tx0, ty0, 0], [tx1, ty0, 0], [tx1, ty1, 0], [tx0, ty1, 0]])
+    face = _Face(sheet @ R.T + p, settings.white_level, [(texture, rect @ R.T + p)])
+    image, info, _, blobs = _compose(camera, [face], rng, settings)
+    _saddle_corners(camera, spec, R, p, face.normal_cam, settings, blobs, info)
+    visible: dict[int, np.ndarray] = {}
+    return (image, visible, info) if return_info else (image, visible)
+
+
 def _saddle_corners(camera: Camera, board_spec: Any, R: np.ndarray, p: np.ndarray, normal: np.ndarray,
                     settings: RenderSettings, blobs: np.ndarray, info: RenderInfo) -> None:
-    """Fill ``info.board_corners_px`` with the true pixel of every visible inner corner of the board."""
+    """Fill ``info.board_corners_px`` with the true pixel of every visible inner corner (circle centre) of the
+    board."""
     pts_cam = board_spec.corners_board() @ R.T + p
     angle = np.arccos(np.clip(-(pts_cam @ normal) / np.linalg.norm(pts_cam, axis=1), -1, 1))
     if pts_cam[:, 2].min() > _NEAR_M and np.all(angle <= settings.max_view_angle_rad):

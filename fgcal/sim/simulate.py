@@ -120,9 +120,10 @@ def _check_sim_keys(data: dict, where: str) -> None:
 
 
 #: declared corner noise of rendered images [px]: saddle corners (chessboard, ChArUco ``features: corners``)
-#: measured 0.06-0.08 px RMS per axis against truth on these renders (docs/vision.md); ArUco marker corners
-#: keep 0.3 px (measured 0.09 px for ChArUco markers to 0.52 px for the small oblique RAM markers)
-RENDERED_PIXEL_SIGMA_PX = {"corners": 0.06, "markers": 0.3}
+#: measured 0.06-0.08 px RMS per axis against truth on these renders (docs/vision.md); circle centres (circle
+#: grids, perspective bias removed) 0.02-0.03 px (docs/targets.md); ArUco marker corners keep 0.3 px (measured
+#: 0.09 px for ChArUco markers to 0.52 px for the small oblique RAM markers)
+RENDERED_PIXEL_SIGMA_PX = {"corners": 0.06, "centres": 0.05, "markers": 0.3}
 
 
 def rendered_pixel_sigma(board) -> float:
@@ -201,7 +202,7 @@ def _parse_samples(data: dict, where: str) -> tuple[str, tuple[float, float]]:
 
 
 MARKER_TARGETS = ("rhombicuboctahedron", "cube")
-BOARD_TARGETS = ("charuco", "aruco-grid", "chessboard")
+BOARD_TARGETS = ("charuco", "aruco-grid", "chessboard", "circle-grid")
 
 
 def _parse_target(t: Any, tw: str, rng: np.random.Generator):

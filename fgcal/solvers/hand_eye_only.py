@@ -492,6 +492,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     is_cal_all = split_images(s.split, s.pose_id, split_seed)
     names, poses, ids_l, corners_l, is_cal, pose_ids = [], [], [], [], [], []
     skipped = list(det.skipped)
+    by_detector = {n for n, _ in det.skipped}
     for k, name in enumerate(s.image):
         name = str(name)
         if name in ds.missing_images:
@@ -504,7 +505,8 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
             skipped.append((name, f"id(s) {sorted(set(np.asarray(ids)[~keep].tolist()))} are not in the target "
                                   "(ignored)"))
         if not keep.any():
-            skipped.append((name, "no feature of the target detected"))
+            if name not in by_detector:      # listed once, with the detector's reason
+                skipped.append((name, "no feature of the target detected"))
             continue
         names.append(name)
         poses.append(s.T_base_tool[k])
@@ -679,7 +681,9 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
                                pixel_sigma_px=opts.get("pixel_sigma_px"))
     result = solve_hand_eye_problem(p, method, opts)
     result.metrics.update(info)
-    result.metrics["n_images_skipped"] = len(result.skipped)
+    from fgcal.solvers.inputs import skip_counts
+
+    result.metrics.update(skip_counts(p.image_names, p.skipped, len(ds.samples)))
     result.timings["wall_total"] = time.perf_counter() - t0
     result.options = {**result.options, "refine": info.get("refine", refine), "split_seed": split_seed,
                       "dataset": str(ds.root), **opts}

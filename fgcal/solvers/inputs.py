@@ -26,6 +26,10 @@ from fgcal.vision.targets import MarkerMap
 
 log = logging.getLogger(__name__)
 
+#: the problem builder's reason for an image without a feature of the target (dropped when the detector has
+#: listed the image already)
+NO_TARGET_FEATURE = "no marker of the target detected"
+
 
 def dataset_marker_map(ds: Dataset) -> MarkerMap:
     """The dataset's target as a marker map (boards converted, :func:`fgcal.vision.target_map.as_marker_map`)."""
@@ -42,6 +46,9 @@ class CameraStage:
         camera: the intrinsics; source: ``"dataset.yaml"`` or the calibration board's kind.
         rms_px: calibration RMS [px] (NaN when given); n_images_used: calibration images used;
         sigma: (9,) 1-sigma of [fx, fy, cx, cy [px], k1, k2, p1, p2, k3] of the calibration (None when given).
+        per_image: one row per calibration image (:meth:`fgcal.vision.intrinsics.IntrinsicsResult.per_image_table`:
+            image, status used / rejected / skipped, rms_px, corners, corners_rejected, reason).
+        rms_all_px: RMS of the first calibration on every detected image and corner [px] (before rejection).
     """
 
     camera: Camera
@@ -49,13 +56,21 @@ class CameraStage:
     rms_px: float = float("nan")
     n_images_used: int = 0
     sigma: np.ndarray | None = None
+    per_image: tuple[dict, ...] = ()
+    rms_all_px: float = float("nan")
 
     def metrics(self) -> dict:
-        """Plain numbers for ``CalibrationResult.metrics``."""
+        """Plain numbers for ``CalibrationResult.metrics`` (calibration.yaml): RMS, image counts and the per-image
+        table ``intrinsics_per_image`` (new optional key, issue 19)."""
         if self.sigma is None:
             return {"intrinsics": self.source}
+        rows = [dict(r) for r in self.per_image]
         return {"intrinsics": self.source, "intrinsics_rms_px": float(self.rms_px),
-                "intrinsics_images_used": int(self.n_images_used)}
+                "intrinsics_images_used": int(self.n_images_used),
+                "intrinsics_images_rejected": sum(r["status"] == "rejected" for r in rows),
+                "intrinsics_images_skipped": sum(r["status"] == "skipped" for r in rows),
+                "intrinsics_corners_rejected": sum(int(r.get("corners_rejected", 0)) for r in rows),
+                "intrinsics_rms_before_rejection_px": float(self.rms_all_px), "intrinsics_per_image": rows}
 
 
 def camera_stage(ds: Dataset) -> CameraStage:
@@ -66,10 +81,12 @@ def camera_stage(ds: Dataset) -> CameraStage:
     from fgcal.vision.intrinsics import calibrate_board
 
     b = ds.calibration_board
-    res = calibrate_board([str(p) for p in ds.calibration_images], b)
-    log.info("intrinsics from %d %s images: RMS %.3f px", res.n_images_used, b.kind, res.rms_px)
+    res = calibrate_board([str(p) for p in ds.calibration_images], b,
+                          method=ds.detection.get("calibration_method", "auto"))
+    log.info("intrinsics from %d %s images: RMS %.3f px (%d outlier images rejected)", res.n_images_used, b.kind,
+             res.rms_px, len(res.rejected))
     return CameraStage(res.camera, b.kind, float(res.rms_px), int(res.n_images_used),
-                       np.asarray(res.std_intrinsics, float)[:9])
+                       np.asarray(res.std_intrinsics, float)[:9], tuple(res.per_image_table()), float(res.rms_all_px))
 
 
 def _corners_csv(ds: Dataset) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -85,7 +102,8 @@ class DetectionStage:
     Attributes:
         detections: image name -> (feature ids (k,), corners (k, P, 2) [px]).
         stats: plain numbers for ``CalibrationResult.metrics`` (``detection_s``, ``detection_ms_per_image``,
-            ``images_skipped_by_detector``, ...; ``detection: corners.csv`` for corner-level datasets).
+            ``images_skipped_by_detector``, ``board_detection_methods`` (point boards: method -> images whose
+            board it found), ...; ``detection: corners.csv`` for corner-level datasets).
         skipped: (image name, reason) of images the detector skipped (unreadable, no features).
         fallback: image name -> (k,) True where the edge fit failed and subpix corners were kept (None
             without images).
@@ -102,27 +120,31 @@ def detection_stage(ds: Dataset, workers: int = 1, progress: Callable[[int, int]
                    ) -> DetectionStage:
     """Image name -> (feature ids (k,), corners (k, P, 2)) for every sample image, with detection stats.
 
-    ``camera`` (default: the dataset's) undistorts the edge points of ``refine="edge"``. Boards observed
-    through their saddle corners (chessboard, ChArUco ``features: corners``) are detected with OpenCV's board
-    detectors (P = 1); their ``refine`` must be auto / subpix (:func:`fgcal.vision.detect.resolve_refine`).
+    ``camera`` (default: the dataset's) undistorts the edge points of ``refine="edge"`` and removes the
+    perspective bias of circle centres. Point boards (chessboard, ChArUco ``features: corners``, circle grids) are
+    detected by their detection cascade (P = 1; dataset.yaml ``detection: {method, circle_centres}``); their
+    ``refine`` must be auto (saddle boards: or subpix; :func:`fgcal.vision.detect.resolve_refine`).
     Markers whose edge fit failed keep their subpix corners: their count and reasons are in the stats
     (``markers_refine_fallback``, ``refine_fallback_reasons``) and ``fallback`` maps image name -> (k,) bool.
     """
     camera = camera if camera is not None else ds.camera
     if (ds.root / "corners.csv").is_file() and not (ds.root / "images").is_dir():
         return DetectionStage(_corners_csv(ds), {"detection": "corners.csv"})
+    from fgcal.vision.boards import is_point_board
     from fgcal.vision.detect import DetectorSettings, detect_images, resolve_refine
 
     refine = resolve_refine(ds.target, refine)     # "auto": the measured default of the target type
     mm = dataset_marker_map(ds)
-    board = ds.target if getattr(ds.target, "features", "markers") == "corners" else None
-    settings = DetectorSettings(mm.dictionary, refine=refine, image_gamma=ds.image_gamma)
+    board = ds.target if is_point_board(ds.target) else None
+    settings = DetectorSettings(mm.dictionary, refine=refine, image_gamma=ds.image_gamma,
+                                board_method=ds.detection.get("method", "auto"),
+                                circle_centres=ds.detection.get("circle_centres", "conic"))
     cache_path = None
     if cache:
         cache_dir = ds.root / ".fgcal-cache"
         try:
             cache_dir.mkdir(exist_ok=True)
-            cache_path = cache_dir / (f"detections-{ds.target.kind}-corners.npz" if board is not None
+            cache_path = cache_dir / (f"detections-{ds.target.kind}-{ds.target.features}.npz" if board is not None
                                       else f"detections-{refine}.npz")
         except OSError:
             cache_path = None            # read-only dataset: detect without a cache
@@ -138,11 +160,31 @@ def detection_stage(ds: Dataset, workers: int = 1, progress: Callable[[int, int]
     secs = det.seconds[np.isfinite(det.seconds)]
     stats = {"detection_s": time.perf_counter() - t0, "detection_ms_per_image": float(1e3 * secs.mean())
              if len(secs) else float("nan"), "images_skipped_by_detector": len(det.skipped),
-             "features_detected": len(det.marker_id), "detected_features": "saddle corners" if board is not None
-             else "markers", "markers_refine_fallback": int(det.fallback.sum()),
+             "features_detected": len(det.marker_id), "detected_features": DETECTED_FEATURES.get(
+                 getattr(board, "features", ""), "markers"), "markers_refine_fallback": int(det.fallback.sum()),
              "refine_fallback_reasons": det.fallback_counts()}
+    if board is not None:
+        stats["board_detection_methods"] = det.board_method_counts()
     skipped = [(Path(det.image_paths[i]).name, r) for i, r in det.skipped.items()]
     return DetectionStage(out, stats, skipped, fallback)
+
+
+#: what a detection stage's ``features_detected`` counts, by the target's ``features``
+DETECTED_FEATURES = {"corners": "saddle corners", "centres": "circle centres"}
+
+
+def skip_counts(used_images: Any, skipped: Any, n_images: int | None = None) -> dict[str, int]:
+    """What ``skipped`` (image, reason) pairs count: images left out vs used images that lost some features.
+
+    ``n_images_skipped``: images not in the solve (``n_images - len(used_images)`` when the number of sample
+    images is given, else the listed images that are not used); ``n_images_with_features_dropped``: used images
+    listed (markers not in the target, beyond the view-angle limit, ...; their features are counted in
+    ``metrics.features_dropped``).
+    """
+    used = {str(n) for n in used_images}
+    listed = {str(a) for a, _ in skipped}
+    n_skipped = len(listed - used) if n_images is None else int(n_images) - len(used)
+    return {"n_images_skipped": n_skipped, "n_images_with_features_dropped": len(listed & used)}
 
 
 def marker_view_geometry(corners_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -218,7 +260,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
                 sig[fb] = corner_sigma_px(angle[fb], side[fb], "subpix")
             sigma = np.repeat(sig[:, None], 4, axis=1)
         if len(ids) == 0:
-            skipped.append((name, "no marker of the target detected"))
+            skipped.append((name, NO_TARGET_FEATURE))
             continue
         names.append(name)
         cfgs.append(int(cfg_of_image[k]))
@@ -259,7 +301,10 @@ def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int]
     from_images = det.stats.get("detection") != "corners.csv"
     problem = problem_from_dataset(ds, cam.camera, det.detections, split_seed,
                                    noise_model=refine if from_images else None, fallback=det.fallback)
-    problem.skipped = det.skipped + problem.skipped
+    # an image the detector skipped is listed once, with the detector's reason
+    by_detector = {name for name, _ in det.skipped}
+    problem.skipped = det.skipped + [(n, r) for n, r in problem.skipped
+                                     if not (n in by_detector and r == NO_TARGET_FEATURE)]
     problem.camera_sigma = cam.sigma
     log.info("%s: %d images of %d configurations (%d calibration), %d skipped", ds.root, len(problem.observations),
              problem.n_configs, int(problem.is_calibration.sum()), len(problem.skipped))

@@ -17,7 +17,7 @@ from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
 from fgcal.io.dataset import Dataset, calibration_rows
 from fgcal.kinematics.setup import get_setup
 from fgcal.solvers import noise
-from fgcal.solvers.inputs import prepare
+from fgcal.solvers.inputs import prepare, skip_counts
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult
 
@@ -302,7 +302,8 @@ class CalibrationRun:
 
     def _finish(self, result: CalibrationResult, wall_s: float) -> CalibrationResult:
         result.metrics.update(self.info)
-        result.metrics["n_images_skipped"] = len(result.skipped)
+        problem = self.problem
+        result.metrics.update(skip_counts(problem.image_names, problem.skipped, len(self.ds.samples)))
         result.timings["wall_total"] = wall_s
         i = self.inputs
         result.options = {**result.options, "refine": self.info.get("refine", i.refine), "split_seed": i.split_seed,

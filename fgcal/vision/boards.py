@@ -9,7 +9,8 @@ square of a chessboard and of a ChArUco board is black (OpenCV's ChArUco pattern
 image follows it).
 
 :func:`board_target` turns a spec into the rigid :class:`~fgcal.vision.targets.MarkerMap` the solvers use,
-in this board frame: saddle corners (chessboard, ChArUco ``features: corners``, P = 1 point each) or
+in this board frame: saddle corners (chessboard, ChArUco ``features: corners``) and circle centres (circle
+grids), P = 1 point each, or
 ArUco marker corners (grid, ChArUco ``features: markers``, P = 4).
 """
 
@@ -329,6 +330,165 @@ class ChessboardSpec:
         return _from_dict(cls, data, where, error, "chessboard", ("squares_x", "squares_y", "square_length"))
 
 
+#: circle-grid layouts: OpenCV's symmetric and asymmetric grids, ROS-Industrial's modified grid (origin dot)
+CIRCLE_LAYOUTS = ("symmetric", "asymmetric", "modified")
+
+
+@dataclass(frozen=True)
+class CircleGridSpec:
+    """A grid of dark circles on a light sheet, observed through the circle centres (``cv2.findCirclesGrid``).
+
+    Attributes:
+        layout: ``"symmetric"`` (rows x cols circles on a square grid), ``"asymmetric"`` (OpenCV's: row r
+            shifted by half a period when r is odd) or ``"modified"`` (ROS-Industrial's modified circle grid:
+            symmetric, one larger origin dot at the start of the last row).
+        rows, cols: circles per column and per row (OpenCV's ``patternSize`` is ``(cols, rows)``).
+        spacing: [m] symmetric / modified: distance between neighbouring centres; asymmetric: OpenCV's
+            ``squareSize``, the row pitch and half the distance between neighbours in a row (neighbours on
+            adjacent rows are √2 · spacing apart).
+        diameter: [m] of the circles (default: half the distance between neighbours in a row).
+        origin_diameter: [m] ``modified`` only: of the origin dot (default 2 · diameter).
+
+    Board frame (docs/targets.md): origin at the centre of circle 0, x along the first row, y down the
+    columns, z = x × y into the board (the printed side faces -z), as for every fgcal board. Circle id =
+    row · cols + column; centre of (r, c): (c · spacing, r · spacing, 0), asymmetric ((2c + r mod 2) · spacing,
+    r · spacing, 0). The modified grid is upright with its origin dot bottom-left: the dot is circle
+    (rows - 1) · cols, at (0, (rows - 1) · spacing, 0); ids are ROS-Industrial's point indices, and
+    ROS-Industrial's target frame (origin at the dot, y towards row 0) is this frame turned 180° about x.
+    """
+
+    layout: str
+    rows: int
+    cols: int
+    spacing: float
+    diameter: float | None = None
+    origin_diameter: float | None = None
+
+    kind = "circle-grid"
+    dictionary = ""
+    features = "centres"
+
+    def __post_init__(self) -> None:
+        if self.layout not in CIRCLE_LAYOUTS:
+            raise InputError(f"circle-grid layout must be one of {list(CIRCLE_LAYOUTS)}, got {self.layout!r}")
+        for name in ("rows", "cols"):
+            value = getattr(self, name)
+            if int(value) != value or int(value) < 3:
+                raise InputError(f"circle-grid {name} must be an integer >= 3, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if not float(self.spacing) > 0:
+            raise InputError(f"circle-grid spacing must be > 0 [m], got {self.spacing}")
+        object.__setattr__(self, "spacing", float(self.spacing))
+        pitch = (2.0 if self.layout == "asymmetric" else 1.0) * self.spacing
+        d = 0.5 * pitch if self.diameter is None else float(self.diameter)
+        gap = min(pitch, np.sqrt(2) * self.spacing) if self.layout == "asymmetric" else pitch
+        if not 0 < d < gap:
+            raise InputError(f"circle-grid diameter must be > 0 and below the distance between neighbouring "
+                             f"centres ({gap:.6g} m), got {d} m")
+        object.__setattr__(self, "diameter", d)
+        if self.layout != "modified":
+            if self.origin_diameter is not None:
+                raise InputError(f"circle-grid origin_diameter applies to layout modified only, not {self.layout}")
+            return
+        big = 2.0 * d if self.origin_diameter is None else float(self.origin_diameter)
+        if not d * 1.2 <= big < 2 * pitch - d:
+            raise InputError(f"circle-grid origin_diameter must be at least 1.2 x the diameter ({1.2 * d:.6g} m) "
+                             f"and leave a gap to its neighbours (< {2 * pitch - d:.6g} m), got {big} m")
+        object.__setattr__(self, "origin_diameter", big)
+
+    @property
+    def pattern_size(self) -> tuple[int, int]:
+        """(circles per row, rows): OpenCV's ``patternSize``."""
+        return self.cols, self.rows
+
+    @property
+    def origin_id(self) -> int | None:
+        """Id of the modified grid's origin dot (start of the last row); None for the other layouts."""
+        return (self.rows - 1) * self.cols if self.layout == "modified" else None
+
+    def ambiguity(self) -> str | None:
+        """Why this grid's id order cannot be told from an image (a turn maps it onto itself), or None."""
+        if self.layout == "symmetric":
+            return (f"a symmetric {self.rows} x {self.cols} circle grid looks the same after a 180° turn, so its "
+                    "orientation is ambiguous")
+        if self.layout == "asymmetric" and self.rows % 2 == 0:
+            return (f"an asymmetric circle grid with an even number of rows ({self.rows}) looks the same after a "
+                    "180° turn, so its orientation is ambiguous")
+        return None
+
+    def corners_board(self) -> np.ndarray:
+        """(N, 3) circle centres in the board frame [m], id order (the name every board's point features share)."""
+        r, c = np.mgrid[:self.rows, :self.cols]
+        x = 2 * c + r % 2 if self.layout == "asymmetric" else c
+        return np.column_stack([x.ravel() * self.spacing, r.ravel() * self.spacing, np.zeros(r.size)])
+
+    def radii(self) -> np.ndarray:
+        """(N,) circle radii [m], id order."""
+        out = np.full(self.rows * self.cols, self.diameter / 2)
+        if self.origin_id is not None:
+            out[self.origin_id] = self.origin_diameter / 2
+        return out
+
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1) [m] of the printed dots in the board frame (origin at circle 0's centre)."""
+        c, r = self.corners_board(), self.radii()
+        return (float((c[:, 0] - r).min()), float((c[:, 1] - r).min()), float((c[:, 0] + r).max()),
+                float((c[:, 1] + r).max()))
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """(width, height) of the printed dots [m]."""
+        x0, y0, x1, y1 = self.extent_m()
+        return x1 - x0, y1 - y0
+
+    def image(self, px_per_m: float | None = None, size: tuple[int, int] | None = None,
+              margin_px: int = 0) -> np.ndarray:
+        """uint8 image of the grid (black dots on white, anti-aliased) at ``px_per_m`` [px/m] or in ``size``."""
+        w, h, margin = _image_size(self.size_m, px_per_m, size, margin_px)
+        scale = min((w - 2 * margin) / self.size_m[0], (h - 2 * margin) / self.size_m[1])
+        x0, y0, _, _ = self.extent_m()
+        origin = np.array([(w - scale * self.size_m[0]) / 2 - scale * x0,
+                           (h - scale * self.size_m[1]) / 2 - scale * y0])
+        return self._draw(w, h, scale, origin)
+
+    def texture(self, px_per_m: float) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+        """uint8 image of the dots and the board-frame rectangle (x0, y0, x1, y1) [m] its pixel edges cover
+        exactly (the renderer warps it onto the board: fgcal.sim.render)."""
+        x0, y0, x1, y1 = self.extent_m()
+        pad = 1.0 / px_per_m
+        w, h = int(np.ceil((x1 - x0) * px_per_m)) + 2, int(np.ceil((y1 - y0) * px_per_m)) + 2
+        ox, oy = x0 - pad, y0 - pad
+        return self._draw(w, h, px_per_m, np.array([-ox, -oy]) * px_per_m), \
+            (ox, oy, ox + w / px_per_m, oy + h / px_per_m)
+
+    def _draw(self, w: int, h: int, px_per_m: float, origin_px: np.ndarray) -> np.ndarray:
+        """(h, w) white image with the dots at ``origin_px + px_per_m · centre`` (pixel centres at integers + 0.5
+        in this continuous frame, so pixel k covers [k, k + 1))."""
+        if not px_per_m * self.diameter >= 4:
+            raise InputError(f"circle-grid image of {w}x{h} px is too small: circles below 4 px")
+        img = np.full((h, w), 255, np.uint8)
+        shift = 4
+        centres = self.corners_board()[:, :2] * px_per_m + origin_px - 0.5
+        for centre, radius in zip(centres, self.radii() * px_per_m, strict=True):
+            cv2.circle(img, tuple(int(v) for v in np.round(centre * (1 << shift))), int(round(radius * (1 << shift))),
+                       0, -1, cv2.LINE_AA, shift)
+        return img
+
+    def to_dict(self) -> dict:
+        """``{type: circle-grid, layout, rows, cols, spacing, diameter}`` (+ ``origin_diameter``: modified)."""
+        out = {"type": "circle-grid", "layout": self.layout, "rows": self.rows, "cols": self.cols,
+               "spacing": self.spacing, "diameter": self.diameter}
+        if self.origin_diameter is not None:
+            out["origin_diameter"] = self.origin_diameter
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "board", error: type[Exception] = InputError) -> CircleGridSpec:
+        """Inverse of :meth:`to_dict` (``type``, ``diameter`` and ``origin_diameter`` optional)."""
+        return _from_dict(cls, data, where, error, "circle-grid", ("layout", "rows", "cols", "spacing"),
+                          ("diameter", "origin_diameter"))
+
+
 def _inner_corners(squares_x: int, squares_y: int, s: float) -> np.ndarray:
     gx, gy = np.meshgrid(np.arange(1, squares_x), np.arange(1, squares_y))
     return np.column_stack([gx.ravel() * s, gy.ravel() * s, np.zeros(gx.size)])
@@ -352,8 +512,15 @@ def chessboard_image(squares_x: int, squares_y: int, size_m: tuple[float, float]
     return np.where(black, 0, 255).astype(np.uint8)
 
 
-BoardSpec = CharucoBoardSpec | GridBoardSpec | ChessboardSpec
+BoardSpec = CharucoBoardSpec | GridBoardSpec | ChessboardSpec | CircleGridSpec
 FEATURES = ("corners", "markers")
+#: what a board with one point per feature observes: saddle corners, circle centres
+POINT_FEATURES = ("corners", "centres")
+
+
+def is_point_board(target: Any) -> bool:
+    """True for a board observed through single points (saddle corners, circle centres; P = 1 per feature)."""
+    return getattr(target, "features", "markers") in POINT_FEATURES and hasattr(target, "corners_board")
 
 
 def _from_dict(cls: type, data: Any, where: str, error: type[Exception], kind: str,
@@ -373,28 +540,37 @@ def _from_dict(cls: type, data: Any, where: str, error: type[Exception], kind: s
         raise error(f"{where}: {exc}") from None
 
 
-BOARD_TYPES = {"charuco": CharucoBoardSpec, "aruco-grid": GridBoardSpec, "chessboard": ChessboardSpec}
+BOARD_TYPES = {"charuco": CharucoBoardSpec, "aruco-grid": GridBoardSpec, "chessboard": ChessboardSpec,
+               "circle-grid": CircleGridSpec}
 
 
 def _read_board_value(key: str, value: Any, where: str, error: type[Exception]) -> Any:
     """One board key read by :mod:`fgcal.validate`: side counts, ids, lengths [m], the dictionary name."""
-    if key in ("squares_x", "squares_y", "markers_x", "markers_y"):
+    if key in ("squares_x", "squares_y", "markers_x", "markers_y", "rows", "cols"):
         return validate.count(value, where, error, high=MAX_BOARD_SIDE)
     if key == "first_id":
         return validate.integer(value, where, error, low=0, high=validate.MAX_COUNT)
-    if key == "dictionary":
+    if key in ("dictionary", "layout"):
         return validate.text(value, where, error, max_len=64)
-    if key in ("square_length", "marker_length", "marker_separation"):
+    if key in ("square_length", "marker_length", "marker_separation", "spacing", "diameter", "origin_diameter"):
         return validate.length(value, where, error)
     return value
 
 
 def board_spec_from_dict(data: dict, where: str = "target", error: type[Exception] = InputError) -> BoardSpec:
-    """A board spec from a mapping whose ``type`` is ``charuco``, ``aruco-grid`` or ``chessboard``."""
+    """A target board from a mapping whose ``type`` is ``charuco``, ``aruco-grid``, ``chessboard`` or
+    ``circle-grid``. A circle grid whose orientation an image cannot tell (symmetric; asymmetric with an even
+    number of rows) is refused: a pose turned by 180° would be solved silently. (Intrinsics do not need the
+    orientation: ``calibration_board`` takes any circle grid through :meth:`CircleGridSpec.from_dict`.)"""
     kind = data.get("type") if isinstance(data, dict) else None
     if kind not in BOARD_TYPES:
         raise error(f"{where}.type: expected one of {list(BOARD_TYPES)}, got {kind!r}")
-    return BOARD_TYPES[kind].from_dict(data, where, error)
+    spec = BOARD_TYPES[kind].from_dict(data, where, error)
+    why = spec.ambiguity() if isinstance(spec, CircleGridSpec) else None
+    if why:
+        raise error(f"{where}: {why}; as a target use layout modified (origin dot) or asymmetric with an odd "
+                    "number of rows (a symmetric grid can still calibrate intrinsics: calibration_board)")
+    return spec
 
 
 def _kabsch(points: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -407,23 +583,23 @@ def _kabsch(points: np.ndarray, local: np.ndarray) -> np.ndarray:
 def board_target(board: BoardSpec) -> Any:
     """The rigid :class:`~fgcal.vision.targets.MarkerMap` of a board, in OpenCV's board frame.
 
-    Saddle-corner boards (chessboard, ChArUco with ``features: corners``): one feature per inner corner, id
-    as the detector numbers them, P = 1 point (the corner itself). Marker boards (ArUco grid, ChArUco with
-    ``features: markers``): one feature per marker, its pose fitted to the board's 4 corners (marker frame
+    Point boards (chessboard, ChArUco with ``features: corners``, circle grids): one feature per inner corner or
+    circle centre, id as the detector numbers them, P = 1 point (the corner itself). Marker boards (ArUco grid,
+    ChArUco with ``features: markers``): one feature per marker, its pose fitted to the board's 4 corners (marker frame
     of docs/conventions.md: z out of the printed face, i.e. rotated 180° about x from the board frame).
-    ``marker_length`` of a corner target is the square side (a size scale only).
+    ``marker_length`` of a point target is the square side or circle spacing (a size scale only).
     """
     from fgcal.vision.targets import MarkerMap, marker_corners_local
 
-    if board.features == "corners":
+    if is_point_board(board):
         corners = board.corners_board()
         poses = {}
         for i, c in enumerate(corners):
             T = np.eye(4)
             T[:3, 3] = c
             poses[i] = T
-        return MarkerMap(board.dictionary, board.square_length, poses, 0, points_local=np.zeros((1, 3)),
-                         rigid=True)
+        scale = board.spacing if isinstance(board, CircleGridSpec) else board.square_length
+        return MarkerMap(board.dictionary, scale, poses, 0, points_local=np.zeros((1, 3)), rigid=True)
     ids, corners = board.marker_corners_board()
     local = marker_corners_local(board.marker_length)
     poses = {int(i): _kabsch(c, local) for i, c in zip(ids, corners, strict=True)}

@@ -30,7 +30,8 @@ import cv2
 import numpy as np
 
 from fgcal.errors import DetectionError, FgcalError, InputError
-from fgcal.vision.boards import aruco_dictionary
+from fgcal.vision.board_detect import BoardDetector, check_board_method
+from fgcal.vision.boards import aruco_dictionary, is_point_board
 from fgcal.vision.camera import Camera
 from fgcal.vision.corners import (
     REFINE_METHODS,
@@ -63,15 +64,22 @@ DEFAULT_REFINE = {"marker-map": "edge", "aruco-grid": "edge", "charuco": "edge"}
 def resolve_refine(target, refine: str | None = "auto") -> str:  # noqa: ANN001 - MarkerMap or a board spec
     """``refine`` itself, or for ``None`` / ``"auto"`` the measured default of the target's type.
 
-    A board observed through its saddle corners has one refinement, OpenCV's sub-pixel saddle fit (named
-    ``"subpix"``): ``auto`` and ``subpix`` give it, any other choice is an InputError instead of being ignored.
+    A board observed through its saddle corners has one refinement, the saddle fit of its detection cascade
+    (named ``"subpix"``): ``auto`` and ``subpix`` give it; a circle grid has its own centres (``"auto"``); any
+    other choice is an InputError instead of being ignored.
     """
+    if getattr(target, "features", "markers") == "centres":
+        if refine in (None, "auto"):
+            return "auto"
+        raise InputError(f"refine {refine!r} refines ArUco marker corners; a circle grid's centres are the dots' "
+                         "centroids with their perspective bias removed (dataset.yaml detection: {circle_centres}): "
+                         "use refine auto")
     if getattr(target, "features", "markers") == "corners":
         if refine in (None, "auto", "subpix"):
             return "subpix"
         raise InputError(f"refine {refine!r} refines ArUco marker corners; a {target.kind} observed through its "
-                         "saddle corners uses OpenCV's sub-pixel saddle fit: use refine auto (or subpix), or set "
-                         "the target's features: markers")
+                         "saddle corners uses the saddle fit of its detection cascade (docs/targets.md): use refine "
+                         "auto (or subpix), or set the target's features: markers")
     if refine not in (None, "auto"):
         return str(refine)
     return DEFAULT_REFINE.get(getattr(target, "kind", "marker-map"), "edge")
@@ -98,6 +106,9 @@ class DetectorSettings:
         board_key: the board (JSON of its spec) when saddle corners are detected instead of markers.
         image_gamma: ``"edge"``: the images hold light^(1/gamma) and the edge profiles are linearised with
             v^gamma (``EdgeRefineOptions(response="gamma")``, docs/corner-accuracy.md); None: linear images.
+        board_method: point boards: ``"auto"`` (the detection cascade) or one method
+            (:data:`fgcal.vision.board_detect.BOARD_METHODS`; dataset.yaml ``detection: {method}``).
+        circle_centres: circle grids: ``"conic"`` (perspective bias removed with the camera) or ``"blob"``.
     """
 
     dictionary: str
@@ -109,6 +120,8 @@ class DetectorSettings:
     camera_key: str = ""
     board_key: str = ""
     image_gamma: float | None = None
+    board_method: str = "auto"
+    circle_centres: str = "conic"
 
     def edge_options(self) -> EdgeRefineOptions:
         """The edge refinement of these settings: the dictionary's cells across a marker, the image response."""
@@ -164,71 +177,6 @@ def detect_markers(image: np.ndarray, detector: cv2.aruco.ArucoDetector) -> tupl
             np.asarray(corners, dtype=float).reshape(-1, 4, 2))
 
 
-#: findChessboardCornersSB flags: normalise, sub-pixel accuracy (its own saddle fit); EXHAUSTIVE doubled the time
-CHESSBOARD_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
-
-
-def _patch_mean(img: np.ndarray, xy: np.ndarray, half: int = 1) -> float:
-    x, y = int(round(xy[0])), int(round(xy[1]))
-    h, w = img.shape
-    patch = img[max(0, y - half): min(h, y + half + 1), max(0, x - half): min(w, x + half + 1)]
-    return float(patch.mean()) if patch.size else float("nan")
-
-
-def orient_chessboard(image: np.ndarray, grid_px: np.ndarray) -> tuple[np.ndarray | None, str]:
-    """Put findChessboardCornersSB's (rows, cols, 2) corners into the board's id order (docs/targets.md).
-
-    1. Handedness: board x (along a row) and y (down the columns) must appear clockwise in the image
-       (y down), as for a board seen from its printed side; otherwise the columns are reversed.
-    2. Colour: the square between corners (0, 0) and (1, 1) is black on the board (square (1, 1) of a board
-       whose top-left square is black); if it is the brighter of it and its right neighbour, the order is
-       turned by 180°. This is unambiguous only because the board has one odd and one even side.
-
-    Returns the re-ordered grid, or None and a reason when the colour test cannot decide.
-    """
-    g = np.asarray(grid_px, float)
-    a, b = g[0, 1] - g[0, 0], g[1, 0] - g[0, 0]
-    if a[0] * b[1] - a[1] * b[0] < 0:
-        g = g[:, ::-1]
-    if g.shape[1] < 3:
-        return None, "chessboard has fewer than 3 inner corners per row: orientation undecidable"
-
-    def centre(r: int, c: int) -> np.ndarray:
-        return g[r: r + 2, c: c + 2].reshape(-1, 2).mean(axis=0)
-
-    dark, light = _patch_mean(image, centre(0, 0)), _patch_mean(image, centre(0, 1))
-    if not abs(dark - light) > 0.1 * max(float(np.ptp(image)), 1.0):
-        return None, f"chessboard orientation undecided (square contrast {abs(dark - light):.0f} grey levels)"
-    if dark > light:
-        g = g[::-1, ::-1]
-    return g, ""
-
-
-def detect_board_corners(image: np.ndarray, board, detector=None  # noqa: ANN001
-                         ) -> tuple[np.ndarray, np.ndarray, str | None]:
-    """Saddle corners of a chessboard or ChArUco board in one grey image.
-
-    Returns ids (k,), corners (k, 1, 2) [px] and None, or empty arrays and the reason nothing was found.
-    Chessboards need the whole board in view (``cv2.findChessboardCornersSB``); ChArUco boards give any
-    subset (``cv2.aruco.CharucoDetector``, ids as OpenCV numbers them).
-    """
-    empty = (np.zeros(0, np.int32), np.zeros((0, 1, 2)))
-    if board.kind == "chessboard":
-        cols, rows = board.pattern_size
-        found, c = cv2.findChessboardCornersSB(image, (cols, rows), flags=CHESSBOARD_FLAGS)
-        if not found or c is None:
-            return *empty, "chessboard not found (the whole board must be in view)"
-        grid, why = orient_chessboard(image, np.asarray(c, float).reshape(rows, cols, 2))
-        if grid is None:
-            return *empty, why
-        return np.arange(rows * cols, dtype=np.int32), grid.reshape(-1, 1, 2), None
-    detector = detector or cv2.aruco.CharucoDetector(board.to_cv())
-    cc, ci, _, _ = detector.detectBoard(image)
-    if ci is None or len(ci) == 0:
-        return *empty, "no ChArUco corners"
-    return np.asarray(ci, np.int32).ravel(), np.asarray(cc, float).reshape(-1, 1, 2), None
-
-
 @dataclass
 class Detections:
     """Feature detections of a list of images, one row per detected marker (P = 4) or saddle corner (P = 1).
@@ -243,6 +191,8 @@ class Detections:
         settings_key: the detector settings these came from (JSON).
         fallback_reason: (N,) ``""`` where the requested refinement was applied, else why the marker kept
             its subpix corners instead (the edge fit's reason); never a silent drop.
+        board_method: point boards: image index -> the detection method that found the board
+            (:data:`fgcal.vision.board_detect.BOARD_METHODS`); images where none did are in ``skipped``.
     """
 
     image_paths: list[str]
@@ -254,6 +204,7 @@ class Detections:
     settings_key: str = ""
     file_keys: list[str] = field(default_factory=list)
     fallback_reason: np.ndarray | None = None
+    board_method: dict[int, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.image_index = np.asarray(self.image_index, np.int64).ravel()
@@ -276,6 +227,13 @@ class Detections:
     def fallback(self) -> np.ndarray:
         """(N,) True where the requested refinement failed and the subpix corners were kept."""
         return self.fallback_reason != ""
+
+    def board_method_counts(self) -> dict[str, int]:
+        """Detection method -> number of images whose board it found (point boards; empty otherwise)."""
+        out: dict[str, int] = {}
+        for m in self.board_method.values():
+            out[m] = out.get(m, 0) + 1
+        return dict(sorted(out.items()))
 
     def fallback_counts(self) -> dict[str, int]:
         """Reason (without numbers) -> number of markers that fell back to subpix."""
@@ -319,7 +277,9 @@ class Detections:
                 seconds=self.seconds, skipped_index=np.array(sorted(self.skipped), np.int64),
                 skipped_reason=np.array([self.skipped[k] for k in sorted(self.skipped)], dtype=str),
                 settings_key=np.array(self.settings_key), file_keys=np.array(self.file_keys, dtype=str),
-                fallback_reason=np.array(self.fallback_reason.tolist(), dtype=str).reshape(-1))
+                fallback_reason=np.array(self.fallback_reason.tolist(), dtype=str).reshape(-1),
+                board_method_index=np.array(sorted(self.board_method), np.int64),
+                board_method=np.array([self.board_method[k] for k in sorted(self.board_method)], dtype=str))
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -334,11 +294,13 @@ class Detections:
                 if str(z["format"]) != CACHE_FORMAT:
                     raise DetectionError(f"{path}: format {z['format']!s}, expected {CACHE_FORMAT}")
                 reasons = [str(r) for r in z["skipped_reason"]]
+                methods = dict(zip((int(i) for i in z["board_method_index"]), (str(m) for m in z["board_method"]),
+                                   strict=True)) if "board_method" in z else {}
                 return cls([str(p) for p in z["image_paths"]], z["image_index"], z["marker_id"],
                            z["corners_px"], z["seconds"],
                            dict(zip((int(i) for i in z["skipped_index"]), reasons, strict=True)),
                            str(z["settings_key"]), [str(k) for k in z["file_keys"]],
-                           np.array([str(r) for r in z["fallback_reason"]], dtype=object))
+                           np.array([str(r) for r in z["fallback_reason"]], dtype=object), methods)
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # a corrupt cache is rebuilt
             raise DetectionError(f"{path}: not a readable detections cache ({exc})") from exc
 
@@ -455,13 +417,15 @@ def detect_images(paths: Sequence[str | Path], dictionary: str, workers: int = 1
             the cache are taken from it instead of being detected again.
         settings: detector settings (default ``DetectorSettings(dictionary)``).
         camera: intrinsics for ``refine="edge"`` (a :class:`fgcal.vision.camera.Camera`; None: no undistortion).
-        board: a chessboard or ChArUco spec (:mod:`fgcal.vision.boards`) with ``features == "corners"``:
-            detect its saddle corners (:func:`detect_board_corners`, P = 1) instead of ArUco markers.
+        board: a point board (chessboard, ChArUco with ``features == "corners"``, circle grid;
+            :mod:`fgcal.vision.boards`): detect its saddle corners / circle centres (P = 1) with its detection
+            cascade (:class:`fgcal.vision.board_detect.BoardDetector`; ``settings.board_method``) instead of
+            ArUco markers; circle centres are corrected for their perspective bias with ``camera``.
 
     Returns:
         :class:`Detections`; unreadable images and images without markers are listed in ``skipped``
         with the reason (never raised). With ``refine="edge"`` a marker whose edge fit fails keeps its
-        subpix corners and its reason is in ``fallback_reason``.
+        subpix corners and its reason is in ``fallback_reason``; a board's method per image in ``board_method``.
     """
     settings, corners_board = _detection_settings(settings or DetectorSettings(dictionary), camera, board)
     paths = [str(p) for p in paths]
@@ -473,25 +437,25 @@ def detect_images(paths: Sequence[str | Path], dictionary: str, workers: int = 1
         raise DetectionError(f"none of the {len(paths)} images can be read ({paths[first]}: {bad_header[first]}); "
                              "is the images/ folder there?")
     todo = [i for i, (p, k) in enumerate(zip(paths, keys, strict=True)) if (p, k) not in cached]
-    # per image: ids, corners, skip reason, seconds, fallback reasons
+    # per image: ids, corners, skip reason, seconds, fallback reasons, board method
     results: dict[int, tuple] = {}
     for i, (p, k) in enumerate(zip(paths, keys, strict=True)):
         if (p, k) in cached:
-            ids, corners, skip, fb = cached[(p, k)]
-            results[i] = (ids, corners, skip, np.nan, fb)
+            ids, corners, skip, fb, method = cached[(p, k)]
+            results[i] = (ids, corners, skip, np.nan, fb, method)
     if progress is not None and results:
         progress(len(results), len(paths))
     local = threading.local()
 
     def run(i: int) -> tuple[int, tuple]:
         if not hasattr(local, "detector"):
-            local.detector = cv2.aruco.CharucoDetector(board.to_cv()) if corners_board and board.kind == "charuco" \
-                else None if corners_board else _detector_from_settings(settings)
+            local.detector = BoardDetector(board, settings.board_method, camera, settings.circle_centres or "blob") \
+                if corners_board else _detector_from_settings(settings)
         t0 = time.perf_counter()
         img = None if i in bad_header else cv2.imread(paths[i], cv2.IMREAD_GRAYSCALE)
-        ids, corners, skip, fallback = _detect_one(img, bad_header.get(i), local.detector, settings, camera,
-                                                   board if corners_board else None)
-        return i, (ids, corners, skip, time.perf_counter() - t0, fallback)
+        ids, corners, skip, fallback, method = _detect_one(img, bad_header.get(i), local.detector, settings,
+                                                           camera)
+        return i, (ids, corners, skip, time.perf_counter() - t0, fallback, method)
 
     if todo:
         _run_threads(run, todo, workers, results, progress, len(paths))
@@ -502,11 +466,17 @@ def detect_images(paths: Sequence[str | Path], dictionary: str, workers: int = 1
 
 
 def _detection_settings(settings: DetectorSettings, camera, board) -> tuple[DetectorSettings, bool]:  # noqa: ANN001
-    """The settings the cache is keyed on (a saddle-corner board's, the camera of an edge refinement) and
-    whether a board's saddle corners are detected; the dictionary and settings are checked before any work."""
-    corners_board = board is not None and board.features == "corners"
+    """The settings the cache is keyed on (a point board's with its method and, for conic circle centres, the
+    camera; the camera of an edge refinement) and whether a point board is detected; the dictionary, method
+    and settings are checked before any work."""
+    corners_board = board is not None and is_point_board(board)
     if corners_board:
-        settings = replace(settings, refine="subpix", camera_key="",
+        check_board_method(board, settings.board_method, "board_method")
+        circles = board.kind == "circle-grid"
+        conic = circles and camera is not None and settings.circle_centres == "conic"
+        settings = replace(settings, refine="auto" if circles else "subpix",
+                           camera_key=json.dumps(camera.to_dict(), sort_keys=True) if conic else "",
+                           circle_centres=settings.circle_centres if circles else "",
                            board_key=json.dumps(board.to_dict(), sort_keys=True))
     if settings.refine == "edge" and camera is not None and not settings.camera_key:
         settings = replace(settings, camera_key=json.dumps(camera.to_dict(), sort_keys=True))
@@ -516,7 +486,8 @@ def _detection_settings(settings: DetectorSettings, camera, board) -> tuple[Dete
 
 
 def _cached_detections(cache_path: str | Path | None, settings: DetectorSettings) -> dict[tuple[str, str], tuple]:
-    """(path, file key) -> (ids, corners, skip reason, fallback reasons) of a cache made with these settings."""
+    """(path, file key) -> (ids, corners, skip reason, fallback reasons, board method) of a cache made with these
+    settings."""
     cached: dict[tuple[str, str], tuple] = {}
     if cache_path is None or not Path(cache_path).exists():
         return cached
@@ -528,19 +499,21 @@ def _cached_detections(cache_path: str | Path | None, settings: DetectorSettings
         for i, (p, k) in enumerate(zip(old.image_paths, old.file_keys, strict=True)):
             if k != "missing":
                 ids, corners = old.for_image(i)
-                cached[(p, k)] = (ids, corners, old.skipped.get(i), old.fallback_reason[old.image_index == i])
+                cached[(p, k)] = (ids, corners, old.skipped.get(i), old.fallback_reason[old.image_index == i],
+                                  old.board_method.get(i, ""))
     return cached
 
 
 def _detect_one(img: np.ndarray | None, header_problem: str | None, detector, settings: DetectorSettings,  # noqa: ANN001
-                camera, board) -> tuple:  # noqa: ANN001
-    """One image: (ids, corners, skip reason or None, fallback reasons); ``board`` for saddle corners."""
+                camera) -> tuple:  # noqa: ANN001
+    """One image: (ids, corners, skip reason or None, fallback reasons, board method or ""); ``detector`` an
+    ArUco detector or a :class:`BoardDetector`."""
     if img is None:
         return np.zeros(0, np.int32), np.zeros((0, 4, 2)), header_problem or "unreadable: not an image", \
-            np.zeros(0, object)
-    if board is not None:
-        ids, corners, why = detect_board_corners(img, board, detector)
-        return ids, corners, why, np.full(len(ids), "", dtype=object)
+            np.zeros(0, object), ""
+    if isinstance(detector, BoardDetector):
+        found = detector.detect(img)
+        return found.ids, found.corners_px, found.reason, np.full(len(found.ids), "", dtype=object), found.method
     ids, corners = detect_markers(img, detector)
     fallback = np.full(len(ids), "", dtype=object)
     if settings.refine == "edge" and len(ids):
@@ -548,7 +521,7 @@ def _detect_one(img: np.ndarray | None, header_problem: str | None, detector, se
         # a marker the edge fit rejects keeps its subpix corners, flagged with the reason (never dropped)
         corners = np.where(ok[:, None, None], refined, corners)
         fallback[~ok] = [f"edge fit failed ({reasons[k]}): subpix corners kept" for k in np.nonzero(~ok)[0]]
-    return ids, corners, None if len(ids) else "no markers", fallback
+    return ids, corners, None if len(ids) else "no markers", fallback, ""
 
 
 def _run_threads(run: Callable[[int], tuple[int, tuple]], todo: list[int], workers: int, results: dict[int, tuple],
@@ -578,7 +551,8 @@ def _assemble(paths: list[str], keys: list[str], results: dict[int, tuple], sett
         np.array([results[i][3] for i in order]),
         {i: results[i][2] for i in order if results[i][2] is not None},
         settings.key(), keys,
-        np.concatenate([np.asarray(results[i][4], dtype=object) for i in order]) if paths else None)
+        np.concatenate([np.asarray(results[i][4], dtype=object) for i in order]) if paths else None,
+        {i: results[i][5] for i in order if results[i][5]})
 
 
 # ---- detection with a corner refinement -----------------------------------------------------------------

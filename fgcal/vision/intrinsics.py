@@ -9,6 +9,7 @@ fgcal's camera model (docs/vision.md "Camera model"): fx, fy, cx, cy, no skew, k
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,8 @@ from fgcal.errors import DetectionError, InputError
 from fgcal.vision.boards import aruco_dictionary
 from fgcal.vision.camera import Camera
 from fgcal.vision.detect import read_image_size
+
+log = logging.getLogger(__name__)
 
 
 def charuco_board(squares_x: int, squares_y: int, square_length: float, marker_length: float,
@@ -69,18 +72,46 @@ def detect_charuco(image: np.ndarray, board: cv2.aruco.CharucoBoard,
     return CharucoView(ids, corners, np.asarray(obj, float).reshape(-1, 3), n_markers)
 
 
+@dataclass(frozen=True)
+class OutlierRejection:
+    """How :func:`calibrate_board` drops outlier images and corners (robust statistics, no fixed px limit).
+
+    Attributes:
+        image_mad: an image is an outlier when its RMS exceeds the median image RMS by more than ``image_mad``
+            robust sigmas (1.4826 x the median absolute deviation of the image RMS) ...
+        image_ratio: ... and is more than ``image_ratio`` x the median image RMS (so that a tight set does not
+            lose good images over a few hundredths of a pixel).
+        corner_mad: a corner is an outlier when its residual length exceeds ``corner_mad`` robust sigmas of the
+            residual components (1.4826 x their median absolute value) over all kept corners.
+        max_rounds: calibrate -> reject rounds at most (each re-calibrates without the rejected data).
+        enabled: False: keep everything (OpenCV's calibrateCamera on all detections).
+    """
+
+    image_mad: float = 5.0
+    image_ratio: float = 2.0
+    corner_mad: float = 5.0
+    max_rounds: int = 5
+    enabled: bool = True
+
+
 @dataclass
 class IntrinsicsResult:
-    """Result of :func:`calibrate_charuco`.
+    """Result of :func:`calibrate_board` / :func:`calibrate_charuco`.
 
     Attributes:
         camera: the calibrated intrinsics (k1 k2 p1 p2 k3).
-        rms_px: overall RMS reprojection error [px] as returned by ``calibrateCamera``.
-        per_image_rms_px: (n_images_used,) RMS per used image [px].
-        n_images_used: images with at least ``min_corners`` corners.
+        rms_px: overall RMS reprojection error [px] of the final calibration (kept images and corners).
+        per_image_rms_px: (n_images_used,) RMS per used image [px], in ``used`` order.
+        n_images_used: images in the final calibration.
         used: indices (into the input list) of the used images.
-        skipped: input index -> reason.
+        skipped: input index -> why the image was not used: unreadable, no board, too few corners, or an
+            outlier image (``rejected`` has those too).
         std_intrinsics: (fx, fy, cx, cy, k1, k2, p1, p2, k3) 1-sigma [px or 1] from OpenCV.
+        rejected: input index -> reason, the images dropped as outliers (their RMS far above the others').
+        corners_rejected: input index -> number of corners dropped as outliers in that (used) image.
+        n_corners: input index -> corners of each used image in the final calibration.
+        rms_all_px: RMS [px] of the first calibration on every detected image and corner (before rejection).
+        labels: per input the label used in messages (the file name, or ``image <k>`` for arrays).
     """
 
     camera: Camera
@@ -90,41 +121,70 @@ class IntrinsicsResult:
     used: list[int]
     skipped: dict[int, str] = field(default_factory=dict)
     std_intrinsics: np.ndarray = field(default_factory=lambda: np.zeros(9))
+    rejected: dict[int, str] = field(default_factory=dict)
+    corners_rejected: dict[int, int] = field(default_factory=dict)
+    n_corners: dict[int, int] = field(default_factory=dict)
+    rms_all_px: float = float("nan")
+    labels: list[str] = field(default_factory=list)
+
+    def per_image_table(self) -> list[dict]:
+        """One row per input image: ``image`` (label), ``status`` (used / rejected / skipped), ``rms_px`` (used
+        images), ``corners`` (used: kept corners), ``corners_rejected``, ``reason`` (not used)."""
+        rms = dict(zip(self.used, (float(v) for v in self.per_image_rms_px), strict=True))
+        rows = []
+        for k, label in enumerate(self.labels):
+            if k in rms:
+                rows.append({"image": label, "status": "used", "rms_px": rms[k], "corners": self.n_corners.get(k, 0),
+                             "corners_rejected": self.corners_rejected.get(k, 0)})
+            else:
+                rows.append({"image": label, "status": "rejected" if k in self.rejected else "skipped",
+                             "reason": self.skipped.get(k, "")})
+        return rows
 
 
 def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_images: int = 4,  # noqa: ANN001
-                    min_corners: int = 6, flags: int = 0) -> IntrinsicsResult:
-    """Calibrate the intrinsics from images of a ChArUco or chessboard spec (:mod:`fgcal.vision.boards`).
+                    min_corners: int = 6, flags: int = 0, method: str = "auto",
+                    rejection: OutlierRejection | None = None) -> IntrinsicsResult:
+    """Calibrate the intrinsics from images of a ChArUco, chessboard or circle-grid spec (:mod:`fgcal.vision.boards`).
 
-    Chessboard images count only when the whole board is found (``findChessboardCornersSB``); every image
-    that is not used is in ``skipped`` with the reason.
+    The board is found by its detection cascade (:class:`fgcal.vision.board_detect.BoardDetector`; ``method``
+    forces one method). Chessboards and circle grids count only when the whole board is found. Outlier
+    images and corners are dropped by ``rejection`` (:class:`OutlierRejection`); every image that is not
+    used is in ``skipped`` with the reason. Circle-grid centres are corrected for their perspective bias
+    with each view's pose once the camera is known (two re-calibrations).
     """
-    if board.kind == "charuco":
-        return calibrate_charuco(images, board.squares_x, board.squares_y, board.square_length,
-                                 board.marker_length, board.dictionary, min_images=min_images,
-                                 min_corners=min_corners, flags=flags)
-    if board.kind != "chessboard":
-        raise InputError(f"intrinsics need a ChArUco or chessboard calibration board, got {board.kind!r}")
-    from fgcal.vision.detect import detect_board_corners
+    from fgcal.vision.board_detect import BoardDetector
 
+    if getattr(board, "kind", "") not in ("charuco", "chessboard", "circle-grid") or board.features == "markers":
+        raise InputError(f"intrinsics need a ChArUco (corners), chessboard or circle-grid calibration board, got "
+                         f"{getattr(board, 'kind', type(board).__name__)!r}")
     points = board.corners_board()
+    detector = BoardDetector(board, method, circle_centres="blob")
 
     def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
-        ids, corners, why = detect_board_corners(img, board)
-        return points[ids], corners.reshape(-1, 2), why
+        found = detector.detect(img)
+        return points[found.ids], found.corners_px.reshape(-1, 2), found.reason
 
-    return _calibrate(images, detect, "chessboard", min_images, max(6, min_corners), flags)
+    what = {"charuco": "ChArUco", "chessboard": "chessboard", "circle-grid": "circle-grid"}[board.kind]
+    circles = board if board.kind == "circle-grid" else None
+    return _calibrate(images, detect, what, min_images, max(6, min_corners), flags, rejection, circles)
+
+
+def _label(item: str | Path | np.ndarray, k: int) -> str:
+    return Path(item).name if isinstance(item, (str, Path)) else f"image {k}"
 
 
 def _calibrate(images: Sequence[str | Path | np.ndarray], detect, what: str, min_images: int,  # noqa: ANN001
-               min_corners: int, flags: int) -> IntrinsicsResult:
-    """calibrateCameraExtended on the images where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds
-    at least ``min_corners`` points."""
+               min_corners: int, flags: int, rejection: OutlierRejection | None = None,
+               circles=None) -> IntrinsicsResult:  # noqa: ANN001
+    """Calibration on the images where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds at least
+    ``min_corners`` points, with outlier rejection (:func:`calibrate_points`)."""
     obj_pts: list[np.ndarray] = []
     img_pts: list[np.ndarray] = []
     used: list[int] = []
     skipped: dict[int, str] = {}
     size: tuple[int, int] | None = None
+    labels = [_label(item, k) for k, item in enumerate(images)]
     for k, item in enumerate(images):
         if isinstance(item, (str, Path)):
             try:
@@ -138,6 +198,8 @@ def _calibrate(images: Sequence[str | Path | np.ndarray], detect, what: str, min
             continue
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        if img.dtype != np.uint8:
+            img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
         hw = (int(img.shape[1]), int(img.shape[0]))
         if size is not None and hw != size:
             skipped[k] = f"size {hw[0]}x{hw[1]} differs from {size[0]}x{size[1]}"
@@ -151,16 +213,115 @@ def _calibrate(images: Sequence[str | Path | np.ndarray], detect, what: str, min
         img_pts.append(np.asarray(px, np.float32))
         used.append(k)
     if len(used) < max(int(min_images), 1):
-        raise DetectionError(f"{what} calibration: only {len(used)} usable images, need at least "
-                             f"{min_images}; skipped: {skipped}")
+        listed = "; ".join(f"{labels[k]}: {r}" for k, r in sorted(skipped.items())[:8])
+        more = f" (and {len(skipped) - 8} more)" if len(skipped) > 8 else ""
+        raise DetectionError(f"{what} calibration: only {len(used)} usable images of {len(labels)}, need at least "
+                             f"{min_images}; skipped: {listed}{more}")
     assert size is not None
-    rms, K, dist, _, _, std_intr, _, per_view = cv2.calibrateCameraExtended(
+    res = calibrate_points(obj_pts, img_pts, size, flags=flags, rejection=rejection, min_images=min_images,
+                           min_corners=min_corners, circles=circles)
+    keep = [used[j] for j in res.used]
+    for j, why in res.rejected.items():
+        skipped[used[j]] = why
+    return IntrinsicsResult(res.camera, res.rms_px, res.per_image_rms_px, len(keep), keep, skipped,
+                            res.std_intrinsics, {used[j]: r for j, r in res.rejected.items()},
+                            {used[j]: n for j, n in res.corners_rejected.items()},
+                            {used[j]: n for j, n in res.n_corners.items()}, res.rms_all_px, labels)
+
+
+def _solve(obj_pts: list[np.ndarray], img_pts: list[np.ndarray], size: tuple[int, int], flags: int) -> tuple:
+    """OpenCV's calibrateCameraExtended: (rms, K, dist (5,), rvecs, tvecs, std (9,), per-view RMS)."""
+    rms, K, dist, rvecs, tvecs, std_intr, _, per_view = cv2.calibrateCameraExtended(
         obj_pts, img_pts, size, None, None, flags=int(flags))
-    d = np.asarray(dist, float).ravel()[:5]
-    camera = Camera(size[0], size[1], K[0, 0], K[1, 1], K[0, 2], K[1, 2], d)
     std = np.asarray(std_intr, float).ravel()
-    return IntrinsicsResult(camera, float(rms), np.asarray(per_view, float).ravel(), len(used), used,
-                            skipped, std[:9] if std.size >= 9 else std)
+    return (float(rms), K, np.asarray(dist, float).ravel()[:5], rvecs, tvecs, std[:9] if std.size >= 9 else std,
+            np.asarray(per_view, float).ravel())
+
+
+def _image_outliers(per_view: np.ndarray, rej: OutlierRejection) -> np.ndarray:
+    """Indices of views whose RMS is far above the others' (:class:`OutlierRejection`)."""
+    med = float(np.median(per_view))
+    sigma = 1.4826 * float(np.median(np.abs(per_view - med)))
+    return np.flatnonzero((per_view > med + rej.image_mad * sigma) & (per_view > rej.image_ratio * med))
+
+
+def calibrate_points(obj_pts: Sequence[np.ndarray], img_pts: Sequence[np.ndarray], size: tuple[int, int], *,
+                     flags: int = 0, rejection: OutlierRejection | None = None, min_images: int = 4,
+                     min_corners: int = 6, circles=None) -> IntrinsicsResult:  # noqa: ANN001
+    """Intrinsics from board points (M_i, 3) [m] and their pixels (M_i, 2) [px] per view, with outlier rejection.
+
+    Rounds of: calibrate (OpenCV ``calibrateCameraExtended``) -> drop the views whose RMS is far above the
+    others' (never below ``min_images``) -> else drop the corners whose residual is far above all others'
+    (a view keeps at least ``min_corners``) -> until nothing changes (``rejection.max_rounds``). ``circles``
+    (a circle-grid spec): the pixels are dot centres, corrected for their perspective bias at each view's
+    pose after the first calibration. Indices in the result refer to the views as given; ``skipped`` holds
+    the rejected views with their reasons.
+    """
+    rej = rejection or OutlierRejection()
+    obj = [np.asarray(o, np.float32).reshape(-1, 3) for o in obj_pts]
+    measured = [np.asarray(p, np.float32).reshape(-1, 2) for p in img_pts]
+    keep_corners = [np.ones(len(p), bool) for p in measured]
+    views = list(range(len(obj)))
+    rejected: dict[int, str] = {}
+    offsets = [np.zeros_like(p) for p in measured]
+    rms_all = float("nan")
+    for round_ in range(max(1, int(rej.max_rounds)) + (2 if circles is not None else 0)):
+        o = [obj[v][keep_corners[v]] for v in views]
+        p = [(measured[v] - offsets[v])[keep_corners[v]] for v in views]
+        rms, K, dist, rvecs, tvecs, std, per_view = _solve(o, p, size, flags)
+        rms_all = rms if round_ == 0 else rms_all
+        camera = Camera(size[0], size[1], K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)
+        changed = False
+        if circles is not None and round_ < 2:              # perspective bias of the dot centres at each pose
+            offsets = _circle_offsets(circles, obj, views, rvecs, tvecs, camera, offsets)
+            changed = True
+        if rej.enabled and not changed:
+            changed = _reject(rej, views, per_view, o, p, rvecs, tvecs, K, dist, keep_corners, rejected,
+                              min_images, min_corners)
+        if not changed:
+            break
+    n_corners = {v: int(keep_corners[v].sum()) for v in views}
+    corners_rejected = {v: int((~keep_corners[v]).sum()) for v in views if not keep_corners[v].all()}
+    return IntrinsicsResult(camera, rms, per_view, len(views), views, dict(rejected), std, dict(rejected),
+                            corners_rejected, n_corners, rms_all, [f"image {k}" for k in range(len(obj))])
+
+
+def _circle_offsets(board, obj: list[np.ndarray], views: list[int], rvecs, tvecs, camera: Camera,  # noqa: ANN001
+                    offsets: list[np.ndarray]) -> list[np.ndarray]:
+    """Per view the ellipse-centre offsets of every dot at the calibrated pose (:mod:`fgcal.vision.circle_centres`)."""
+    from fgcal.vision.circle_centres import centre_offsets_px
+    from fgcal.vision.pnp import transform_from_rvec_tvec
+
+    out = list(offsets)
+    for j, v in enumerate(views):          # a circle grid is found whole: obj[v] is every dot in id order
+        T = transform_from_rvec_tvec(rvecs[j], tvecs[j])
+        out[v] = centre_offsets_px(T, obj[v], board.radii(), camera).astype(np.float32)
+    return out
+
+
+def _reject(rej: OutlierRejection, views: list[int], per_view: np.ndarray, o, p, rvecs, tvecs, K,  # noqa: ANN001
+            dist, keep_corners: list[np.ndarray], rejected: dict[int, str], min_images: int,
+            min_corners: int) -> bool:
+    """One rejection step (views first, then corners), in place; True when something was dropped."""
+    bad = _image_outliers(per_view, rej)
+    if len(bad) and len(views) - len(bad) >= max(int(min_images), 1):
+        med = float(np.median(per_view))
+        for j in sorted(bad, reverse=True):
+            rejected[views[j]] = (f"outlier image: RMS {per_view[j]:.3f} px against a median of {med:.3f} px "
+                                  f"over the images")
+            log.info("intrinsics: %s", rejected[views[j]])
+            del views[j]
+        return True
+    res = [cv2.projectPoints(o[j], rvecs[j], tvecs[j], K, dist)[0].reshape(-1, 2) - p[j] for j in range(len(views))]
+    sigma = 1.4826 * float(np.median(np.abs(np.concatenate(res))))
+    changed = False
+    for j, v in enumerate(views):
+        far = np.linalg.norm(res[j], axis=1) > rej.corner_mad * sigma
+        if far.any() and len(far) - far.sum() >= min_corners:
+            idx = np.flatnonzero(keep_corners[v])
+            keep_corners[v][idx[far]] = False
+            changed = True
+    return changed
 
 
 def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int, squares_y: int,
@@ -176,7 +337,15 @@ def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int,
         min_images: DetectionError when fewer images have ``min_corners`` corners.
         min_corners: corners an image needs to be used (>= 6, non-collinear are checked by OpenCV).
         flags: extra ``cv2.CALIB_*`` flags.
+
+    The board is found by the ChArUco detection cascade and outliers are rejected as in
+    :func:`calibrate_board` (a legacy-pattern board: OpenCV's detector with its defaults only).
     """
+    if not legacy_pattern:
+        from fgcal.vision.boards import CharucoBoardSpec
+
+        spec = CharucoBoardSpec(squares_x, squares_y, square_length, marker_length, dictionary)
+        return calibrate_board(images, spec, min_images=min_images, min_corners=min_corners, flags=flags)
     board = charuco_board(squares_x, squares_y, square_length, marker_length, dictionary, legacy_pattern)
     detector = cv2.aruco.CharucoDetector(board)
 

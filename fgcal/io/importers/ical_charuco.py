@@ -49,27 +49,14 @@ def _source(cal: dict, where: str) -> tuple[dict, dict, list]:
     return tf, intr, entries
 
 
-def import_ical_charuco(src: str | Path, out: str | Path, force: bool = False) -> Path:
-    """Convert ``src`` (the folder with cal_data.yaml, images/, poses/) to an fgcal dataset at ``out``.
-
-    Every image's size is read from its header (all must agree, none may be corrupt) before anything is
-    written; ``out`` must be new, or with ``force`` an fgcal dataset folder.
-    """
+def read_image_pose_pairs(src: Path, entries: list, where: str) -> tuple[list[Path], list[np.ndarray], tuple[int, int]]:
+    """The images and robot-reported T_base_tool of cal_data.yaml's ``data`` entries, checked: every image exists,
+    decodes and has the first image's size, no file name repeats. Returns (images, poses, (width, height))."""
     import cv2
 
     from fgcal.vision.detect import read_image_size
 
-    src, out = Path(src), Path(out)
-    check_output_folder(out, force, "dataset", DatasetError)
-    where = str(src / "cal_data.yaml")
-    cal = validate.mapping(read_yaml(src / "cal_data.yaml", DatasetError), where, DatasetError)
-    tf, intr, entries = _source(cal, where)
-    dictionary = DICTIONARIES.get(validate.integer(tf.get("dictionary"), f"{where}: target_finder.dictionary",
-                                                   DatasetError))
-    if dictionary is None:
-        raise DatasetError(f"{where}: target_finder.dictionary: expected one of {sorted(DICTIONARIES)}, got "
-                           f"{tf.get('dictionary')!r}")
-    images, names, poses, size = [], [], [], None
+    images, poses, size = [], [], None
     for k, e in enumerate(entries):
         w = f"{where}: data[{k}]"
         img = validate.relative_path(e["image"], src, f"{w}.image", DatasetError)
@@ -82,12 +69,45 @@ def import_ical_charuco(src: str | Path, out: str | Path, force: bool = False) -
             raise DatasetError(f"{img}: image is {wh[0]}x{wh[1]} px, the first image {size[0]}x{size[1]} px")
         size = wh
         images.append(img)
-        names.append(img.name)
         poses.append(_pose(validate.relative_path(e["pose"], src, f"{w}.pose", DatasetError)))
+    names = [img.name for img in images]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise DatasetError(f"{where}: image file name(s) {dup} used more than once")
-    w, h = size
+    assert size is not None
+    return images, poses, size
+
+
+def write_tool_pose_dataset(out: Path, images: list[Path], poses: list[np.ndarray], dataset: dict) -> Path:
+    """An fgcal dataset folder at ``out`` (atomically): the images copied, samples.csv with the tool poses."""
+    with writing_folder(out, DatasetError) as tmp:
+        (tmp / "images").mkdir()
+        for img in images:
+            shutil.copy2(img, tmp / "images" / img.name)
+        m = len(images)
+        samples = Samples(np.array([img.name for img in images]), np.arange(m), np.array([""] * m), None,
+                          np.stack(poses), None, np.arange(m) + 2)
+        write_dataset_files(tmp, dataset, samples)
+    return out
+
+
+def import_ical_charuco(src: str | Path, out: str | Path, force: bool = False) -> Path:
+    """Convert ``src`` (the folder with cal_data.yaml, images/, poses/) to an fgcal dataset at ``out``.
+
+    Every image's size is read from its header (all must agree, none may be corrupt) before anything is
+    written; ``out`` must be new, or with ``force`` an fgcal dataset folder.
+    """
+    src, out = Path(src), Path(out)
+    check_output_folder(out, force, "dataset", DatasetError)
+    where = str(src / "cal_data.yaml")
+    cal = validate.mapping(read_yaml(src / "cal_data.yaml", DatasetError), where, DatasetError)
+    tf, intr, entries = _source(cal, where)
+    dictionary = DICTIONARIES.get(validate.integer(tf.get("dictionary"), f"{where}: target_finder.dictionary",
+                                                   DatasetError))
+    if dictionary is None:
+        raise DatasetError(f"{where}: target_finder.dictionary: expected one of {sorted(DICTIONARIES)}, got "
+                           f"{tf.get('dictionary')!r}")
+    images, poses, (w, h) = read_image_pose_pairs(src, entries, where)
     camera = Camera.from_dict({"width": w, "height": h, **{k: intr[k] for k in ("fx", "fy", "cx", "cy") if k in intr}},
                               f"{where}: intrinsics", DatasetError)
     # ROS-I "rows: 7, cols: 5" is OpenCV's CharucoBoard((squares_x=cols, squares_y=rows))
@@ -95,22 +115,14 @@ def import_ical_charuco(src: str | Path, out: str | Path, force: bool = False) -
                                   "square_length": tf.get("chessboard_dim"),
                                   "marker_length": tf.get("aruco_marker_dim"), "dictionary": dictionary},
                                  f"{where}: target_finder (rows, cols, chessboard_dim, aruco_marker_dim)", DatasetError)
-    with writing_folder(out, DatasetError) as tmp:
-        (tmp / "images").mkdir()
-        for img in images:
-            shutil.copy2(img, tmp / "images" / img.name)
-        dataset = {
-            "name": "ical-charuco-static", "setup": "eye-to-hand",
-            "source": f"imported from {src} (ROS-Industrial industrial_calibration examples, Apache-2.0)",
-            # the source gives pinhole intrinsics without distortion
-            "camera": camera.to_dict(),
-            "target": board.to_dict(),
-            # the source states no tool-pose accuracy: no tool_sigma_m / _rad, so the hand-eye graph chooses
-            # the tool-pose prior by cross-validation (docs/hand-eye.md)
-            "noise": {"pixel_sigma": 0.5},
-        }
-        m = len(names)
-        samples = Samples(np.array(names), np.arange(m), np.array([""] * m), None, np.stack(poses), None,
-                          np.arange(m) + 2)
-        write_dataset_files(tmp, dataset, samples)
-    return out
+    dataset = {
+        "name": "ical-charuco-static", "setup": "eye-to-hand",
+        "source": f"imported from {src} (ROS-Industrial industrial_calibration examples, Apache-2.0)",
+        # the source gives pinhole intrinsics without distortion
+        "camera": camera.to_dict(),
+        "target": board.to_dict(),
+        # the source states no tool-pose accuracy: no tool_sigma_m / _rad, so the hand-eye graph chooses
+        # the tool-pose prior by cross-validation (docs/hand-eye.md)
+        "noise": {"pixel_sigma": 0.5},
+    }
+    return write_tool_pose_dataset(out, images, poses, dataset)
