@@ -1,4 +1,5 @@
-"""End to end on simulated board corners: chessboard and ChArUco saddle corners (P = 1 point per feature)."""
+"""End to end on simulated board corners: chessboard and ChArUco saddle corners, circle-grid centres (P = 1 point
+per feature)."""
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ from fgcal.kinematics.lie import exp_so3, inv_se3, make_transform
 from fgcal.solvers.graph import GraphOptions, build_graph
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.solvers.problem import VisionProblem
-from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, board_target
+from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, CircleGridSpec, board_target
 from fgcal.vision.observations import ImageCorners
 from tests.reprojection_checks import check_reprojection_jacobians
 from tests.scenes import Q_CENTER, Q_SPREAD, small_scene
@@ -50,7 +51,8 @@ def board_problem(board, seed: int, n: int = 36, sigma_px: float = 0.2, whole_bo
 
 
 BOARDS = {"chessboard": (ChessboardSpec(9, 6, 0.03), True),
-          "charuco-corners": (CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50"), False)}
+          "charuco-corners": (CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50"), False),
+          "circle-grid": (CircleGridSpec("modified", 7, 8, 0.03), True)}
 
 
 @pytest.mark.parametrize("name", sorted(BOARDS))

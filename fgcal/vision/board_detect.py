@@ -43,7 +43,8 @@ _CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | c
 #: saddle refinement: Gaussian pre-smoothing [px], half window as a fraction of the corner spacing, its bounds
 _SADDLE_SMOOTH_PX = 1.0
 _SADDLE_WINDOW = (0.45, 2, 20)
-#: a found circle grid whose second differences exceed this fraction of the spacing is refused (wrong dots)
+#: a found grid (chessboard, circle grid) whose second differences exceed this fraction of the spacing is
+#: refused: points in the wrong places
 _MAX_IRREGULARITY = 0.3
 
 
@@ -144,8 +145,8 @@ class BoardDetector:
         if not found or c is None:
             return *_no_points(), "chessboard not found (the whole board must be in view)", False
         grid = refine_saddles(img, np.asarray(c, float).reshape(rows, cols, 2))
-        if grid is None:
-            return *_no_points(), f"chessboard corners of {method} did not refine", False
+        if grid is None or grid_irregularity(grid) > _MAX_IRREGULARITY:
+            return *_no_points(), f"chessboard corners of {method} are not a regular grid", False
         grid, why = orient_chessboard(img, grid)
         if grid is None:
             return *_no_points(), why, True
@@ -184,7 +185,7 @@ class BoardDetector:
         px, why = order_circle_grid(b, centres, diameters)
         if px is None:
             return *_no_points(), why, True
-        if grid_irregularity(b, px) > _MAX_IRREGULARITY:
+        if grid_irregularity(px.reshape(b.rows, b.cols, 2), 2 if b.layout == "asymmetric" else 1) > _MAX_IRREGULARITY:
             return *_no_points(), f"circle grid of {method} is not a regular grid (dots in the wrong places)", False
         px = refine_circle_centres(img, b, px)
         if self.camera is not None and self.circle_centres == "conic":
@@ -294,11 +295,11 @@ def _blob_detector(relaxed: bool) -> cv2.SimpleBlobDetector:
     if relaxed:
         p.minThreshold, p.maxThreshold, p.thresholdStep = 5, 250, 5
         p.minRepeatability = 2
-        p.minArea, p.maxArea = 9, 1e6
+        p.minArea, p.maxArea = 9, 40000
         p.filterByInertia, p.filterByConvexity = False, True
         p.minConvexity = 0.8
     else:
-        p.maxArea = 1e5
+        p.maxArea = 20000   # (1e5 makes findCirclesGrid fail on grids it finds with 20000, OpenCV 5.1)
     p.filterByColor, p.blobColor = True, 0
     return cv2.SimpleBlobDetector_create(p)
 
@@ -364,17 +365,18 @@ def refine_circle_centres(img: np.ndarray, board: Any, centres_px: np.ndarray, i
     return c
 
 
-def grid_irregularity(board: Any, centres_px: np.ndarray) -> float:
-    """Largest second difference of the centres along rows and columns / the local spacing (id order).
+def grid_irregularity(grid_px: np.ndarray, row_step: int = 1) -> float:
+    """Largest second difference of a (rows, cols, 2) grid of points along rows and columns / the local spacing.
 
     A regular grid seen in perspective (and through a lens) has small second differences (< 0.1 of the
-    spacing); a dot assigned to the wrong place gives about 1.
+    spacing); a point in the wrong place gives about 0.5-1. ``row_step``: the rows that line up (2 for an
+    asymmetric circle grid, whose odd rows are shifted).
     """
-    g = np.asarray(centres_px, float).reshape(board.rows, board.cols, 2)
-    step = 2 if board.layout == "asymmetric" else 1          # asymmetric: rows r and r + 2 line up
+    g = np.asarray(grid_px, float)
     out = 0.0
+    s = int(row_step)
     for second, first in ((g[:, 2:] - 2 * g[:, 1:-1] + g[:, :-2], g[:, 1:] - g[:, :-1]),
-                          (g[2 * step:] - 2 * g[step:-step] + g[:-2 * step], g[step:] - g[:-step])):
+                          (g[2 * s:] - 2 * g[s:-s] + g[:-2 * s], g[s:] - g[:-s])):
         if second.size:
             spacing = float(np.median(np.linalg.norm(first, axis=-1)))
             out = max(out, float(np.linalg.norm(second, axis=-1).max()) / max(spacing, 1e-9))

@@ -77,20 +77,25 @@ class OutlierRejection:
     """How :func:`calibrate_board` drops outlier images and corners (robust statistics, no fixed px limit).
 
     Attributes:
-        image_mad: an image is an outlier when its RMS exceeds the median image RMS by more than ``image_mad``
-            robust sigmas (1.4826 x the median absolute deviation of the image RMS) ...
-        image_ratio: ... and is more than ``image_ratio`` x the median image RMS (so that a tight set does not
-            lose good images over a few hundredths of a pixel).
-        corner_mad: a corner is an outlier when its residual length exceeds ``corner_mad`` robust sigmas of the
-            residual components (1.4826 x their median absolute value) over all kept corners.
+        image_mad: an image is an outlier when its typical corner residual (the median length in the image)
+            exceeds the median over the images by more than ``image_mad`` robust sigmas (1.4826 x the median
+            absolute deviation over the images) ...
+        image_ratio: ... and is more than ``image_ratio`` x that median (so that a tight set does not lose good
+            images over a few hundredths of a pixel). The median, not the RMS: one bad corner raises an image's
+            RMS but is a corner outlier, dropped alone (below); a mis-detected image has most corners off.
+        corner_factor: a corner is an outlier when its residual length exceeds ``corner_factor`` x the 90th
+            percentile of the residual lengths over all kept corners (8.6 sigmas for Gaussian noise; real and
+            rendered corners have heavier tails, up to ~3 x the 90th percentile) ...
+        corner_fraction: ... and at most this fraction of its image's corners are (else the image is judged).
         max_rounds: calibrate -> reject rounds at most (each re-calibrates without the rejected data).
         enabled: False: keep everything (OpenCV's calibrateCamera on all detections).
     """
 
     image_mad: float = 5.0
     image_ratio: float = 2.0
-    corner_mad: float = 5.0
-    max_rounds: int = 5
+    corner_factor: float = 4.0
+    corner_fraction: float = 0.2
+    max_rounds: int = 8
     enabled: bool = True
 
 
@@ -238,11 +243,11 @@ def _solve(obj_pts: list[np.ndarray], img_pts: list[np.ndarray], size: tuple[int
             np.asarray(per_view, float).ravel())
 
 
-def _image_outliers(per_view: np.ndarray, rej: OutlierRejection) -> np.ndarray:
-    """Indices of views whose RMS is far above the others' (:class:`OutlierRejection`)."""
-    med = float(np.median(per_view))
-    sigma = 1.4826 * float(np.median(np.abs(per_view - med)))
-    return np.flatnonzero((per_view > med + rej.image_mad * sigma) & (per_view > rej.image_ratio * med))
+def _image_outliers(typical: np.ndarray, rej: OutlierRejection) -> np.ndarray:
+    """Indices of views whose typical residual is far above the others' (:class:`OutlierRejection`)."""
+    med = float(np.median(typical))
+    sigma = 1.4826 * float(np.median(np.abs(typical - med)))
+    return np.flatnonzero((typical > med + rej.image_mad * sigma) & (typical > rej.image_ratio * med))
 
 
 def calibrate_points(obj_pts: Sequence[np.ndarray], img_pts: Sequence[np.ndarray], size: tuple[int, int], *,
@@ -250,12 +255,12 @@ def calibrate_points(obj_pts: Sequence[np.ndarray], img_pts: Sequence[np.ndarray
                      min_corners: int = 6, circles=None) -> IntrinsicsResult:  # noqa: ANN001
     """Intrinsics from board points (M_i, 3) [m] and their pixels (M_i, 2) [px] per view, with outlier rejection.
 
-    Rounds of: calibrate (OpenCV ``calibrateCameraExtended``) -> drop the views whose RMS is far above the
-    others' (never below ``min_images``) -> else drop the corners whose residual is far above all others'
-    (a view keeps at least ``min_corners``) -> until nothing changes (``rejection.max_rounds``). ``circles``
-    (a circle-grid spec): the pixels are dot centres, corrected for their perspective bias at each view's
-    pose after the first calibration. Indices in the result refer to the views as given; ``skipped`` holds
-    the rejected views with their reasons.
+    Rounds of: calibrate (OpenCV ``calibrateCameraExtended``) -> drop the few corners of a view whose residuals
+    are far above all others' (a view keeps at least ``min_corners``) -> else drop the views whose typical
+    residual is far above the others' (never below ``min_images``) -> until nothing changes
+    (``rejection.max_rounds``). ``circles`` (a circle-grid spec): the pixels are dot centres, corrected for
+    their perspective bias at each view's pose after the first calibration. Indices in the result refer to
+    the views as given; ``skipped`` holds the rejected views with their reasons.
     """
     rej = rejection or OutlierRejection()
     obj = [np.asarray(o, np.float32).reshape(-1, 3) for o in obj_pts]
@@ -299,29 +304,57 @@ def _circle_offsets(board, obj: list[np.ndarray], views: list[int], rvecs, tvecs
     return out
 
 
+def _corner_outliers(o: np.ndarray, p: np.ndarray, rvec, tvec, K, dist, limit_px: float,  # noqa: ANN001
+                     most: int) -> np.ndarray | None:
+    """(M,) True for the corners of one view that stay beyond ``limit_px`` when the view's pose is re-fitted
+    without them (worst first, at most ``most``); None when more would have to go (the view is off as a whole)."""
+    far = np.zeros(len(p), bool)
+    r_vec, t_vec = np.array(rvec, float), np.array(tvec, float)
+    while True:
+        res = np.linalg.norm(cv2.projectPoints(o, r_vec, t_vec, K, dist)[0].reshape(-1, 2) - p, axis=1)
+        res[far] = -1.0
+        worst = int(np.argmax(res))
+        if res[worst] <= limit_px:
+            return far
+        if far.sum() >= most:
+            return None
+        far[worst] = True
+        r_vec, t_vec = cv2.solvePnPRefineLM(o[~far], p[~far], K, dist, r_vec, t_vec)
+
+
 def _reject(rej: OutlierRejection, views: list[int], per_view: np.ndarray, o, p, rvecs, tvecs, K,  # noqa: ANN001
             dist, keep_corners: list[np.ndarray], rejected: dict[int, str], min_images: int,
             min_corners: int) -> bool:
-    """One rejection step (views first, then corners), in place; True when something was dropped."""
-    bad = _image_outliers(per_view, rej)
-    if len(bad) and len(views) - len(bad) >= max(int(min_images), 1):
-        med = float(np.median(per_view))
-        for j in sorted(bad, reverse=True):
-            rejected[views[j]] = (f"outlier image: RMS {per_view[j]:.3f} px against a median of {med:.3f} px "
-                                  f"over the images")
-            log.info("intrinsics: %s", rejected[views[j]])
-            del views[j]
-        return True
+    """One rejection step, in place; True when something was dropped.
+
+    Corners first: a corner far off (``rej.corner_factor``) pulls its view's pose and so every
+    residual of the view; removed one at a time (worst first, the view's pose re-fitted each time), at most
+    ``rej.corner_fraction`` of a view's corners go. Only when no corner went: the views whose typical residual
+    is far above the others' (a mis-detected view has more corners off than the fraction).
+    """
     res = [cv2.projectPoints(o[j], rvecs[j], tvecs[j], K, dist)[0].reshape(-1, 2) - p[j] for j in range(len(views))]
-    sigma = 1.4826 * float(np.median(np.abs(np.concatenate(res))))
+    limit = rej.corner_factor * float(np.percentile(np.linalg.norm(np.concatenate(res), axis=1), 90))
     changed = False
     for j, v in enumerate(views):
-        far = np.linalg.norm(res[j], axis=1) > rej.corner_mad * sigma
-        if far.any() and len(far) - far.sum() >= min_corners:
+        most = min(int(rej.corner_fraction * len(p[j])), len(p[j]) - int(min_corners))
+        far = _corner_outliers(o[j], p[j], rvecs[j], tvecs[j], K, dist, limit, max(most, 0))
+        if far is not None and far.any():
             idx = np.flatnonzero(keep_corners[v])
             keep_corners[v][idx[far]] = False
             changed = True
-    return changed
+    if changed:
+        return True
+    typical = np.array([np.median(np.linalg.norm(r, axis=1)) for r in res])
+    bad = _image_outliers(typical, rej)
+    if not len(bad) or len(views) - len(bad) < max(int(min_images), 1):
+        return False
+    med, med_rms = float(np.median(typical)), float(np.median(per_view))
+    for j in sorted(bad, reverse=True):
+        rejected[views[j]] = (f"outlier image: median corner residual {typical[j]:.3f} px against "
+                              f"{med:.3f} px over the images (RMS {per_view[j]:.3f} px, median {med_rms:.3f})")
+        log.info("intrinsics: %s", rejected[views[j]])
+        del views[j]
+    return True
 
 
 def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int, squares_y: int,

@@ -1,0 +1,142 @@
+"""Board intrinsics with outlier rejection, against OpenCV's calibrateCamera on the same corners (OpenCV run here):
+a rendered chessboard set with one corrupted image, the real ChArUco set, the per-image table."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from fgcal.kinematics.lie import exp_so3, make_transform
+from fgcal.sim.render import render_board
+from fgcal.vision.board_detect import BoardDetector
+from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, CircleGridSpec
+from fgcal.vision.camera import Camera
+from fgcal.vision.intrinsics import OutlierRejection, calibrate_board, calibrate_points
+
+CAM = Camera(640, 480, 560.0, 560.0, 322.0, 238.0, np.array([-0.15, 0.08, 4e-4, -3e-4, 0.0]))
+CHESS = ChessboardSpec(9, 6, 0.025)
+
+
+def views(board, n: int, seed: int) -> list[np.ndarray]:
+    """Rendered views of ``board`` filling much of the image from varied directions."""
+    rng = np.random.default_rng(seed)
+    x0, y0, x1, y1 = board.extent_m() if hasattr(board, "extent_m") else (0, 0, *board.size_m)
+    out = []
+    for k in range(n):
+        axis = np.r_[rng.normal(size=2), 0.0]
+        R = exp_so3(axis / np.linalg.norm(axis) * np.radians(15 + 30 * k / n)) @ exp_so3([0, 0, rng.uniform(-0.3, 0.3)])
+        t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(0.32, 0.42)])
+        out.append(render_board(CAM, board, make_transform(R, t - R @ [(x0 + x1) / 2, (y0 + y1) / 2, 0]),
+                                int(rng.integers(1 << 30)))[0])
+    return out
+
+
+def corrupted(img: np.ndarray) -> np.ndarray:
+    """The image with part of it pushed sideways by up to 12 px (a smooth bump): the board is still found, but
+    its corners are off by up to ~12 px, as a mis-detection or a moving board would give."""
+    h, w = img.shape
+    yy, xx = np.mgrid[:h, :w].astype(np.float32)
+    bump = 12.0 * np.exp(-((xx - 0.6 * w) ** 2 + (yy - 0.45 * h) ** 2) / (2 * 70.0**2))
+    return cv2.remap(img, xx - bump, yy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def corners_of(images, board):
+    det = BoardDetector(board, circle_centres="blob")
+    obj, px = [], []
+    for img in images:
+        d = det.detect(img)
+        assert d.found, d.reason
+        obj.append(board.corners_board()[d.ids].astype(np.float32))
+        px.append(d.corners_px.reshape(-1, 2).astype(np.float32))
+    return obj, px
+
+
+@pytest.fixture(scope="module")
+def chess_set():
+    images = views(CHESS, 9, seed=4)
+    images[3] = corrupted(images[3])
+    return images
+
+
+def test_a_corrupted_image_is_dropped_and_the_rest_matches_opencv(chess_set):
+    res = calibrate_board(chess_set, CHESS, flags=cv2.CALIB_FIX_K3)
+    assert list(res.rejected) == [3] and "outlier image: median corner residual" in res.rejected[3]
+    assert res.n_images_used == 8
+    assert "outlier image" in res.skipped[3] and 3 not in res.used
+    obj, px = corners_of(chess_set, CHESS)
+    keep = [k for k in range(9) if k != 3]
+    rms_clean = cv2.calibrateCamera([obj[k] for k in keep], [px[k] for k in keep], (640, 480), None, None,
+                                    flags=cv2.CALIB_FIX_K3)[0]
+    rms_all = cv2.calibrateCamera(obj, px, (640, 480), None, None, flags=cv2.CALIB_FIX_K3)[0]
+    assert res.rms_px <= 1.2 * rms_clean and rms_all > 3 * rms_clean
+    assert abs(res.rms_all_px - rms_all) < 1e-6 * rms_all     # the first round is OpenCV on everything
+    assert abs(res.camera.fx - CAM.fx) < 3 and abs(res.camera.cx - CAM.cx) < 3
+    table = res.per_image_table()
+    assert [r["status"] for r in table].count("rejected") == 1 and table[3]["image"] == "image 3"
+    assert all(r["rms_px"] < 0.2 for r in table if r["status"] == "used")
+
+
+def test_without_rejection_it_is_opencv(chess_set):
+    obj, px = corners_of(chess_set, CHESS)
+    res = calibrate_points(obj, px, (640, 480), flags=cv2.CALIB_FIX_K3, rejection=OutlierRejection(enabled=False))
+    rms, K, *_ = cv2.calibrateCamera(obj, px, (640, 480), None, None, flags=cv2.CALIB_FIX_K3)
+    assert res.rejected == {} and res.n_images_used == 9 and abs(res.rms_px - rms) < 1e-9
+    assert abs(res.camera.fx - K[0, 0]) < 1e-6
+
+
+def test_corner_outliers_are_dropped_images_kept():
+    rng = np.random.default_rng(2)
+    obj, px = corners_of(views(CHESS, 7, seed=8), CHESS)
+    px[2][5] += [6.0, -4.0]                          # one bad corner in each of two images
+    px[4][17] += [-5.0, 5.0]
+    res = calibrate_points(obj, px, (640, 480), flags=cv2.CALIB_FIX_K3)
+    assert res.rejected == {} and res.corners_rejected == {2: 1, 4: 1} and res.n_corners[2] == 39
+    clean = [p.copy() for p in px]
+    clean[2][5] -= [6.0, -4.0]
+    clean[4][17] -= [-5.0, 5.0]
+    rms = cv2.calibrateCamera(obj, clean, (640, 480), None, None, flags=cv2.CALIB_FIX_K3)[0]
+    assert res.rms_px <= 1.2 * rms
+    assert rng is not None
+
+
+def test_circle_grid_intrinsics_with_the_perspective_correction():
+    """Symmetric circle grid (any layout calibrates intrinsics): the dot centres are corrected at each view's pose
+    once the camera is known, which lowers the RMS against the uncorrected calibration."""
+    board = CircleGridSpec("symmetric", 6, 8, 0.02, diameter=0.014)
+    images = views(board, 8, seed=1)
+    res = calibrate_board(images, board, flags=cv2.CALIB_FIX_K3)
+    assert res.n_images_used == 8 and res.rms_px < 0.15
+    assert res.rms_px < res.rms_all_px                # the first round: blob centres, no correction
+    assert abs(res.camera.fx - CAM.fx) < 3 and abs(res.camera.cy - CAM.cy) < 3
+
+
+def test_real_charuco_set_within_opencv(shared_datasets):
+    """The real ROS-I ChArUco set: fgcal's board calibration against OpenCV's calibrateCamera on the same
+    ChArUco corners (issue 19: RMS within 1.2x)."""
+    images = sorted((shared_datasets / "ical-charuco-static" / "test_set_charuco" / "images").glob("*.png"))
+    board = CharucoBoardSpec(5, 7, 0.036195, 0.018256, "DICT_6X6_250")
+    res = calibrate_board(images, board)
+    det = BoardDetector(board)
+    obj, px = [], []
+    for p in images:
+        d = det.detect(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE))
+        if d.found and len(d.ids) >= 6:
+            obj.append(board.corners_board()[d.ids].astype(np.float32))
+            px.append(d.corners_px.reshape(-1, 2).astype(np.float32))
+    rms, K, *_ = cv2.calibrateCamera(obj, px, (1600, 1200), None, None)
+    assert res.n_images_used == len(obj) == 15 and res.rms_px <= 1.2 * rms
+    assert abs(res.camera.fx - K[0, 0]) < 0.01 * K[0, 0]
+    assert res.skipped == {images.index(next(p for p in images if p.name == "2.png")): "4 ChArUco corners (< 6)"}
+
+
+def test_too_few_images_names_the_files(tmp_path):
+    from fgcal.errors import DetectionError
+
+    paths = []
+    for name in ("a.png", "b.png"):
+        cv2.imwrite(str(tmp_path / name), np.full((480, 640), 255, np.uint8))
+        paths.append(tmp_path / name)
+    with pytest.raises(DetectionError, match=r"only 0 usable images of 2, need at least 4; skipped: a.png: no "
+                                             r"ChArUco corners; b.png: no ChArUco corners"):
+        calibrate_board(paths, CharucoBoardSpec(5, 7, 0.03, 0.02, "DICT_4X4_50"))
