@@ -232,3 +232,46 @@ def test_rendered_circle_grid_eye_in_hand_both_hand_eye_methods(tmp_path):
             da = np.degrees(np.linalg.norm(log_so3(T[:3, :3].T @ truth[:3, :3])))
             assert dp < 3.0 and da < 0.2, (method, name, dp, da)
         assert res.metrics["validation"]["reprojection_rms_px"] < 1.5
+
+
+def test_print_files_of_a_circle_grid(tmp_path):
+    from fgcal.cli.main import main
+
+    assert main(["target", "circle-grid", "--layout", "modified", "--grid", "6", "7", "--spacing", "0.025",
+                 "--out", str(tmp_path / "t"), "--dpi", "254", "-q"]) == 0
+    doc = yaml.safe_load((tmp_path / "t" / "target.yaml").read_text())
+    assert CircleGridSpec.from_dict(doc["target"]) == MODIFIED and "correct spacing" in doc["print"]["note"]
+    img = cv2.imread(str(tmp_path / "t" / "board.png"), cv2.IMREAD_GRAYSCALE)   # 10 px per mm, 25 mm margin
+    x0, y0, x1, y1 = MODIFIED.extent_m()
+    assert img.shape == (round((y1 - y0) * 1e4) + 500, round((x1 - x0) * 1e4) + 500)
+    c0 = (np.array([250, 250]) - np.array([x0, y0]) * 1e4).astype(int)            # circle 0's centre [px]
+    assert img[c0[1], c0[0]] == 0 and img[c0[1], c0[0] + 125] == 255             # dot, gap between dots
+    assert main(["target", "circle-grid", "--layout", "symmetric", "--diameter", "0.03", "--out",
+                 str(tmp_path / "u"), "-q"]) == 1                                 # dots would touch
+
+
+def test_import_real_circle_grid_set_and_solve(shared_datasets, tmp_path):
+    """The real ROS-I wrist-camera set (issue 19): imported as eye-in-hand hand-eye data, every grid found, and the
+    graph's held-out reprojection with the intrinsics estimated below the source's 1.5 px (its measure: the
+    vector RMS / 2; the nominal intrinsics and the other acceptance numbers: tools/ical_circlegrid_handeye.py,
+    docs/targets.md)."""
+    import fgcal
+    from fgcal.cli.main import main
+    from fgcal.errors import DatasetError
+    from fgcal.io.importers.ical_circlegrid import import_ical_circlegrid
+
+    src = shared_datasets / "ical-circlegrid-10x10"
+    ds = tmp_path / "cg"
+    assert main(["import", "ical-circlegrid", str(src), "--out", str(ds), "-q"]) == 0
+    d = fgcal.load_dataset(ds)
+    assert d.setup == "eye-in-hand" and d.target.layout == "modified" and d.target.spacing == 0.0254
+    assert set(d.initial) == {"T_tool_cam", "T_base_target"} and d.samples.T_base_tool.shape == (15, 4, 4)
+    refined = fgcal.solve(d, "graph", estimate_intrinsics=True)
+    assert refined.converged and refined.metrics["images_skipped_by_detector"] == 0
+    assert sum(refined.metrics["board_detection_methods"].values()) == 15
+    assert refined.metrics["validation"]["reprojection_rms_px"] / 2 < 1.5
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "cal_data.yaml").write_text((src / "cal_data.yaml").read_text().replace(
+        "ModifiedCircleGridTargetFinder", "CharucoGridTargetFinder"))
+    with pytest.raises(DatasetError, match="target_finder.type: expected 'ModifiedCircleGridTargetFinder'"):
+        import_ical_circlegrid(tmp_path / "bad", tmp_path / "bad_out")

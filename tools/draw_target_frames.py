@@ -1,9 +1,10 @@
 """Draw every board target with its frame (docs/img/target_frames.png for docs/targets.md).
 
 Each board is drawn from fgcal's own generator (fgcal.vision.boards: OpenCV's generateImage for ChArUco and
-grids, fgcal's for chessboards) and annotated from :func:`fgcal.vision.boards.board_target`: the board
-frame's origin and x / y axes (z = x × y points into the page), the first feature ids, and one marker's
-own frame (z out of the printed face).
+grids, fgcal's for chessboards and circle grids) and annotated from :func:`fgcal.vision.boards.board_target`:
+the board frame's origin and x / y axes (z = x × y points into the page), the first feature ids, one marker's
+own frame (z out of the printed face), and for the modified circle grid its origin dot and ROS-Industrial's
+target frame.
 
     .venv/bin/python tools/draw_target_frames.py [--out docs/img/target_frames.png]
 """
@@ -24,14 +25,23 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, GridBoardSpec, board_target  # noqa: E402
+from fgcal.vision.boards import (  # noqa: E402
+    CharucoBoardSpec,
+    ChessboardSpec,
+    CircleGridSpec,
+    GridBoardSpec,
+    board_target,
+)
 
 PX_PER_M = 2400.0
 MARGIN_PX = 60
+#: board frame origin in the drawn image [m] from the image's top-left margin corner (circle grids: circle 0's
+#: centre is not at the sheet's corner)
+_OFFSET_M = [0.0, 0.0]
 
 
 def _px(xy_m):
-    return xy_m[0] * PX_PER_M + MARGIN_PX, xy_m[1] * PX_PER_M + MARGIN_PX
+    return (xy_m[0] + _OFFSET_M[0]) * PX_PER_M + MARGIN_PX, (xy_m[1] + _OFFSET_M[1]) * PX_PER_M + MARGIN_PX
 
 
 def _axes(ax, origin_m, x_m, y_m, length_m, label, colour_x="red", colour_y="green", z_into=True,
@@ -51,15 +61,23 @@ def draw(ax, board, title: str) -> None:
     img = board.image(px_per_m=PX_PER_M, margin_px=MARGIN_PX)
     ax.imshow(img, cmap="gray", vmin=-60, vmax=255)
     mm = board_target(board)
-    _axes(ax, (0.0, 0.0), (1, 0), (0, 1), 0.05, "board origin\nz into the page (⊗)")
+    circles = isinstance(board, CircleGridSpec)
+    _OFFSET_M[:] = [-board.extent_m()[0], -board.extent_m()[1]] if circles else [0.0, 0.0]
+    _axes(ax, (0.0, 0.0), (1, 0), (0, 1), 0.05, "board origin (circle 0's centre)\nz into the page (⊗)" if circles
+          else "board origin\nz into the page (⊗)")
+    if circles and board.origin_id is not None:
+        o = mm.corners_target()[board.origin_id, 0]
+        _axes(ax, o[:2], (1, 0), (0, -1), 0.05, f"origin dot = circle {board.origin_id}: ROS-Industrial's target\n"
+              "frame (y up, z out of the page ⊙)", "magenta", "cyan", z_into=False, label_at=(60, 40), ha="left")
     pts = mm.corners_target()
     if mm.points_per_feature == 1:
         for i in range(min(3, len(pts))):
             u, v = _px(pts[i, 0])
-            ax.plot(u, v, "o", ms=7, color="orange")
+            ax.plot(u, v, "o", ms=4 if circles else 7, color="orange")
             ax.text(u + 4, v + 14, str(i), color="darkorange", fontsize=10, weight="bold")
-        ax.text(*_px(pts[0, 0]), "   corner ids 0, 1, 2 (x fastest)", color="darkorange", fontsize=8, va="bottom",
-                bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
+        at = pts[0, 0] + ([0.6 * board.spacing, 0.45 * board.spacing, 0] if circles else 0)
+        ax.text(*_px(at), f"   {'circle' if circles else 'corner'} ids 0, 1, 2 (x fastest)", color="darkorange",
+                fontsize=8, va="top" if circles else "bottom", bbox={"facecolor": "white", "alpha": 0.8, "lw": 0})
     else:
         i0 = mm.ids[0]
         c = pts[0]
@@ -82,13 +100,15 @@ def main(argv: list[str] | None = None) -> int:
     boards = [(ChessboardSpec(9, 6, 0.025), "chessboard 9 x 6 squares (40 saddle corners)"),
               (charuco, "charuco 5 x 7, features: corners (24 saddle corners)"),
               (replace(charuco, features="markers"), "charuco 5 x 7, features: markers (17 markers)"),
-              (GridBoardSpec(4, 3, 0.04, 0.01, "DICT_4X4_50"), "aruco-grid 4 x 3 (12 markers)")]
-    fig, axs = plt.subplots(2, 2, figsize=(13, 12))
+              (GridBoardSpec(4, 3, 0.04, 0.01, "DICT_4X4_50"), "aruco-grid 4 x 3 (12 markers)"),
+              (CircleGridSpec("modified", 7, 7, 0.025), "circle-grid, layout modified, 7 x 7 (origin dot: circle 42)"),
+              (CircleGridSpec("asymmetric", 7, 4, 0.02), "circle-grid, layout asymmetric, 7 rows x 4 (OpenCV's)")]
+    fig, axs = plt.subplots(3, 2, figsize=(13, 18))
     for ax, (board, title) in zip(axs.ravel(), boards, strict=True):
         draw(ax, board, title)
-    fig.suptitle("fgcal board frames = OpenCV's board frames: origin at the outer top-left corner, x right, "
-                 "y down the print, z = x × y into the board", fontsize=10)
-    fig.tight_layout()
+    fig.suptitle("fgcal board frames = OpenCV's board frames: origin at the outer top-left corner (circle grids: "
+                 "circle 0's centre), x right, y down the print, z = x × y into the board", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.98))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=80)
     print(f"wrote {args.out}")
