@@ -10,8 +10,10 @@ distortion) in five kinds of view — normal, steep (60-78°), partly outside th
 - ``before``: fgcal before the cascade, ``findChessboardCornersSB(NORMALIZE_IMAGE | ACCURACY)`` on every image.
 
 It prints, per kind: boards found by each, boards an anchor found and fgcal did not (must be 0), the median
-time per image where the board was found [ms] (detection on the decoded grey image; PNG decoding timed
-apart), which cascade step found the board, and the RMS corner error against the renderer's truth [px].
+time per image where the board was found [ms] (detection on the decoded grey image, OpenCV on one thread;
+PNG decoding timed apart), which cascade step found the board, and the RMS corner error against the renderer's
+truth [px]. Times are the process's CPU time (``time.process_time``): on a shared machine the wall time of a
+single-threaded call grows with the other jobs' load, its CPU time does not (the wall time is printed too).
 
     .venv/bin/python tools/bench_board_detect.py [--per-kind 20] [--seed 0]
 """
@@ -69,13 +71,20 @@ def hard_pose(rng: np.random.Generator, kind: str) -> np.ndarray:
 
 def _anchor(img: np.ndarray, flags: int) -> tuple[np.ndarray | None, float]:
     cols, rows = BOARD.pattern_size
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     found, c = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
-    dt = time.perf_counter() - t0
+    dt = time.process_time() - t0
     if not found:
         return None, dt
     grid, _ = orient_chessboard(img, np.asarray(c, float).reshape(rows, cols, 2))
     return (None if grid is None else grid.reshape(-1, 2)), dt
+
+
+def _load() -> str:
+    try:
+        return Path("/proc/loadavg").read_text().split()[0]
+    except OSError:
+        return "?"
 
 
 def _errors(px: np.ndarray | None, truth: dict[int, np.ndarray]) -> np.ndarray | None:
@@ -95,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     cam = default_camera(DIST)
     fgcal_det = BoardDetector(BOARD)
     rows: dict[str, dict[str, list]] = {}
-    decode_ms = []
+    decode_ms, wall_ms = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for kind, settings in KINDS.items():
             r = rows.setdefault(kind, {"truth": []} | {m: [] for m in ("fgcal", *ANCHORS)})
@@ -104,26 +113,29 @@ def main(argv: list[str] | None = None) -> int:
                                             return_info=True)
                 path = Path(tmp) / f"{kind}_{k}.png"
                 cv2.imwrite(str(path), img)
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-                decode_ms.append(1e3 * (time.perf_counter() - t0))
-                t0 = time.perf_counter()
+                decode_ms.append(1e3 * (time.process_time() - t0))
+                t0, w0 = time.process_time(), time.perf_counter()
                 found = fgcal_det.detect(img)
-                dt = time.perf_counter() - t0
+                dt = time.process_time() - t0
+                if found.found:
+                    wall_ms.append(1e3 * (time.perf_counter() - w0))
                 r["fgcal"].append((found.corners_px[:, 0] if found.found else None, dt, found.method))
                 for name, flags in ANCHORS.items():
                     r[name].append((*_anchor(img, flags), ""))
                 r["truth"].append(info.board_corners_px)
     print(f"# {args.per_kind} renders per kind, 1280x720, 9 x 6 squares of 30 mm at 0.4-1.1 m, seed {args.seed}; "
           f"{machine_line()}")
-    print(f"# PNG decoding (cv2.imread): median {np.median(decode_ms):.1f} ms per image, not in the times below")
+    print(f"# PNG decoding (cv2.imread): median {np.median(decode_ms):.1f} ms CPU per image, not in the times below; "
+          f"fgcal's median wall time when found {np.median(wall_ms):.1f} ms (load: {_load()})")
     _table(rows)
     return 0
 
 
 def _table(rows: dict[str, dict[str, list]]) -> None:
     methods = ("fgcal", *ANCHORS)
-    print("| view | " + " | ".join(f"{m} found" for m in methods) + " | missed by fgcal | median ms when found ("
+    print("| view | " + " | ".join(f"{m} found" for m in methods) + " | missed by fgcal | median CPU ms when found ("
           + ", ".join(methods) + ") | fgcal: found by | RMS vs truth [px] (fgcal / before) |")
     print("|---|" + "---|" * (len(methods) + 4))
     totals = {m: [] for m in methods}
@@ -147,7 +159,7 @@ def _table(rows: dict[str, dict[str, list]]) -> None:
               + ", ".join(f"{k} {v}" for k, v in sorted(steps.items())) + f" | {rms[0]:.3f} / {rms[1]:.3f} |")
     all_ms = [x[1] for r in rows.values() for x in r["fgcal"] if x[0] is not None]
     tot = [float(np.sqrt(np.mean(np.concatenate(totals[m]) ** 2))) for m in ("fgcal", "before")]
-    print(f"all views: fgcal median {1e3 * np.median(all_ms):.1f} ms per image when found; corner RMS vs truth "
+    print(f"all views: fgcal median {1e3 * np.median(all_ms):.1f} ms CPU per image when found; corner RMS vs truth "
           f"{tot[0]:.3f} px (before: {tot[1]:.3f} px) over the images both found with a full truth")
 
 

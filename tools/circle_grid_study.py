@@ -79,9 +79,9 @@ def main(argv: list[str] | None = None) -> int:
             img, _, info = render_board(cam, spec, T, rng, return_info=True)
             r = rows[b]
             r["n"] += 1
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             dc = conic.detect(img)
-            t_detect.append(time.perf_counter() - t0)
+            t_detect.append(time.process_time() - t0)
             db = blob.detect(img)
             n = spec.rows * spec.cols
             if not (dc.found and db.found) or len(info.board_corners_px) != n:
@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{rms[0]:.3f} / {rms[1]:.3f} | {pose[0]:.2f} / {pose[2]:.2f} | {pose[1]:.3f} / {pose[3]:.3f} | "
                   f"{it[0]:.4f} / {it[1]:.4f} / {it[2]:.4f} | "
                   + ", ".join(f"{m} {c}" for m, c in sorted(r["methods"].items())) + " |", flush=True)
-        print(f"# {name}: detection with the conic correction, median {1e3 * np.median(t_detect):.0f} ms per image")
+        print(f"# {name}: detection with the conic correction, median {1e3 * np.median(t_detect):.0f} ms CPU per image")
     return 0
 
 

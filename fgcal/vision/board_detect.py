@@ -75,7 +75,7 @@ class BoardDetection:
 
     Attributes:
         ids: (k,) feature ids (saddle corner or circle id); corners_px: (k, 1, 2) their pixels [px].
-        reason: None when found, else why not (the last method's reason).
+        reason: None when found, else why not (every method's reason when they differ).
         method: the method that found the board ("" when none did); tried: the methods run, in order.
     """
 
@@ -124,15 +124,18 @@ class BoardDetector:
             raise InputError(f"board detection needs a non-empty uint8 grey image, got {img.dtype} {img.shape}")
         find = {"chessboard": self._chessboard, "charuco": self._charuco, "circle-grid": self._circle_grid}
         tried: list[str] = []
-        reason = "not found"
+        reasons: dict[str, str] = {}
         for method in self.methods:
             tried.append(method)
             ids, px, why, final = find[self.board.kind](img, method)
             if why is None:
                 return BoardDetection(ids, px.reshape(-1, 1, 2), None, method, tuple(tried))
-            reason = why
+            reasons[method] = why
             if final:       # the board was found but cannot be used (e.g. orientation undecided): stop
                 return _empty(why, method, tuple(tried))
+        # one reason when every method failed alike, else each method's
+        texts = set(reasons.values())
+        reason = texts.pop() if len(texts) == 1 else "; ".join(f"{m}: {w}" for m, w in reasons.items())
         return _empty(reason, "", tuple(tried))
 
     # ---- chessboards -------------------------------------------------------------------------------------
@@ -180,9 +183,8 @@ class BoardDetector:
                 break
         if centres is None:
             return *_no_points(), "circle grid not found (the whole grid must be in view)", False
-        diameters = _blob_diameters(img, blobs, centres.reshape(-1, 2)).reshape(centres.shape[:2]) \
-            if b.layout == "modified" else None
-        px, why = order_circle_grid(b, centres, diameters)
+        sizes = _corner_dot_sizes(img, centres) if b.layout == "modified" else None
+        px, why = order_circle_grid(b, centres, sizes)
         if px is None:
             return *_no_points(), why, True
         if grid_irregularity(px.reshape(b.rows, b.cols, 2), 2 if b.layout == "asymmetric" else 1) > _MAX_IRREGULARITY:
@@ -304,16 +306,38 @@ def _blob_detector(relaxed: bool) -> cv2.SimpleBlobDetector:
     return cv2.SimpleBlobDetector_create(p)
 
 
-def _blob_diameters(img: np.ndarray, blobs: cv2.SimpleBlobDetector, centres_px: np.ndarray) -> np.ndarray:
-    """(n,) diameter [px] of the blob at each centre (the detector's keypoint size; NaN if none within 2 px)."""
-    kps = blobs.detect(img)
-    if not kps:
-        return np.full(len(centres_px), np.nan)
-    pts = np.array([k.pt for k in kps])
-    size = np.array([k.size for k in kps])
-    d = np.linalg.norm(centres_px[:, None, :] - pts[None], axis=-1)
-    j = d.argmin(axis=1)
-    return np.where(d[np.arange(len(j)), j] < 2.0, size[j], np.nan)
+def _corner_dot_sizes(img: np.ndarray, grid_px: np.ndarray) -> np.ndarray:
+    """(rows, cols) sqrt of the dark area [px] of the dots at the grid's four corners and their row / column
+    neighbours (NaN elsewhere): Otsu's threshold in a round window reaching 0.9 of the way to the nearest other
+    dot, the connected dark region under the centre. Enough to find the modified grid's origin dot."""
+    g = np.asarray(grid_px, float)
+    rows, cols = g.shape[:2]
+    out = np.full((rows, cols), np.nan)
+    flat = g.reshape(-1, 2)
+    wanted = set()
+    for r, c in ((0, 0), (0, cols - 1), (rows - 1, 0), (rows - 1, cols - 1)):
+        for dr, dc in ((0, 0), (0, 1 if c == 0 else -1), (1 if r == 0 else -1, 0)):
+            wanted.add((r + dr, c + dc))
+    h, w = img.shape
+    for r, c in wanted:
+        p = g[r, c]
+        d = np.linalg.norm(flat - p, axis=1)
+        d[r * cols + c] = np.inf
+        rad = 0.9 * float(d.min())
+        x0, x1 = int(max(p[0] - rad, 0)), int(min(p[0] + rad + 1, w))
+        y0, y1 = int(max(p[1] - rad, 0)), int(min(p[1] + rad + 1, h))
+        if x1 - x0 < 3 or y1 - y0 < 3:
+            continue
+        patch = img[y0:y1, x0:x1]
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        inside = ((xx - p[0]) ** 2 + (yy - p[1]) ** 2 <= rad * rad).astype(np.uint8)
+        thr, _ = cv2.threshold(patch[inside > 0].reshape(-1, 1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        dark = ((patch <= thr) & (inside > 0)).astype(np.uint8)
+        _, labels = cv2.connectedComponents(dark, connectivity=8)
+        label = labels[int(np.clip(round(p[1]) - y0, 0, y1 - y0 - 1)), int(np.clip(round(p[0]) - x0, 0, x1 - x0 - 1))]
+        if label:
+            out[r, c] = np.sqrt(float((labels == label).sum()))
+    return out
 
 
 #: samples across the window of a dot (an n x n grid over the disc's bounding square) in refine_circle_centres
@@ -394,14 +418,14 @@ def _grid_orders(rows: int, cols: int, shape: tuple[int, int]) -> list[np.ndarra
     return [b[::sr, ::sc] for b in bases for sr in (1, -1) for sc in (1, -1)]
 
 
-def order_circle_grid(board: Any, centres_px: np.ndarray, diameters_px: np.ndarray | None = None
+def order_circle_grid(board: Any, centres_px: np.ndarray, sizes_px: np.ndarray | None = None
                       ) -> tuple[np.ndarray | None, str]:
     """(N, 2) centres in the board's id order from findCirclesGrid's (r, c, 2) grid, or None and a reason.
 
     Every way of reading the found grid as (rows, cols) (flips, a transpose) is scored by the residual of a
     homography from the board's centres; among those seen from the printed side (board x to y clockwise in
     the image) the best-fitting ones are kept. A symmetric grid leaves a 180° turn (square: 90°) open: the
-    modified grid's origin dot decides (``diameters_px``: the blob diameters at the found centres); a
+    modified grid's origin dot decides (``sizes_px``: the dot sizes at the found grid's corners); a
     symmetric grid takes the reading whose x axis points most to the right in the image (its orientation is
     only used for intrinsics, where it does not matter).
     """
@@ -425,7 +449,7 @@ def order_circle_grid(board: Any, centres_px: np.ndarray, diameters_px: np.ndarr
     spacing_px = float(np.median(np.linalg.norm(np.diff(g, axis=1), axis=-1)))
     cands = [c for c in cands if c[0] <= best + 0.05 * spacing_px]
     if board.layout == "modified":
-        return _by_origin_dot(board, flat, cands, diameters_px)
+        return _by_origin_dot(board, flat, cands, sizes_px)
     _, order, _ = max(cands, key=lambda c: c[2][0] / (np.linalg.norm(c[2]) + 1e-12))
     return flat[order.ravel()], ""
 
@@ -439,12 +463,12 @@ def _board_axes_px(H: np.ndarray, board: Any) -> tuple[np.ndarray, np.ndarray]:
     return p[1] - p[0], p[2] - p[0]
 
 
-def _by_origin_dot(board: Any, flat: np.ndarray, cands: list, diameters_px: np.ndarray | None
+def _by_origin_dot(board: Any, flat: np.ndarray, cands: list, sizes_px: np.ndarray | None
                    ) -> tuple[np.ndarray | None, str]:
-    """The reading whose origin-dot position holds the largest blob (relative to its two neighbours)."""
-    if diameters_px is None:
-        return None, "modified circle grid: no blob sizes to find the origin dot"
-    dia = np.asarray(diameters_px, float).ravel()
+    """The reading whose origin-dot position holds the largest dot (relative to its two neighbours)."""
+    if sizes_px is None:
+        return None, "modified circle grid: no dot sizes to find the origin dot"
+    dia = np.asarray(sizes_px, float).ravel()
     o, cols = board.origin_id, board.cols
     best, second, pick = -np.inf, -np.inf, None
     for _, order, _ in cands:
