@@ -27,6 +27,7 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.vision.camera import Camera
+from fgcal.vision.circle_centres import correct_circle_centres
 
 #: the detection cascade of each board kind, in the order tried by ``method="auto"``
 BOARD_METHODS = {
@@ -169,33 +170,34 @@ class BoardDetector:
         b = self.board
         if method not in self._cv:
             self._cv[method] = _blob_detector(relaxed=method == "blobs-relaxed")
-        blobs = self._cv[method]
-        flags = cv2.CALIB_CB_ASYMMETRIC_GRID if b.layout == "asymmetric" else cv2.CALIB_CB_SYMMETRIC_GRID
-        if method != "grid":
-            flags |= cv2.CALIB_CB_CLUSTERING
-        sizes = [(b.cols, b.rows)] if b.layout == "asymmetric" or b.rows == b.cols else \
-            [(b.cols, b.rows), (b.rows, b.cols)]
-        centres = None
-        for size in sizes:
-            found, c = cv2.findCirclesGrid(img, size, flags=flags, blobDetector=blobs)
-            if found and c is not None and len(c) == b.rows * b.cols:
-                centres = np.asarray(c, float).reshape(size[1], size[0], 2)
-                break
+        centres = _find_circle_grid(img, b, self._cv[method], clustering=method != "grid")
         if centres is None:
             return *_no_points(), "circle grid not found (the whole grid must be in view)", False
-        sizes = _corner_dot_sizes(img, centres) if b.layout == "modified" else None
-        px, why = order_circle_grid(b, centres, sizes)
+        px, why = order_circle_grid(b, centres, _corner_dot_sizes(img, centres) if b.layout == "modified" else None)
         if px is None:
             return *_no_points(), why, True
         if grid_irregularity(px.reshape(b.rows, b.cols, 2), 2 if b.layout == "asymmetric" else 1) > _MAX_IRREGULARITY:
             return *_no_points(), f"circle grid of {method} is not a regular grid (dots in the wrong places)", False
         px = refine_circle_centres(img, b, px)
         if self.camera is not None and self.circle_centres == "conic":
-            from fgcal.vision.circle_centres import correct_circle_centres
-
-            corr = correct_circle_centres(px, b.corners_board(), b.radii(), self.camera)
-            px = corr.centres_px
+            px = correct_circle_centres(px, b.corners_board(), b.radii(), self.camera).centres_px
         return np.arange(len(px), dtype=np.int32), px, None, False
+
+
+def _find_circle_grid(img: np.ndarray, board: Any, blobs: cv2.SimpleBlobDetector, clustering: bool
+                      ) -> np.ndarray | None:
+    """findCirclesGrid's (r, c, 2) centres (OpenCV's order; a symmetric grid also tried transposed), or None."""
+    flags = cv2.CALIB_CB_ASYMMETRIC_GRID if board.layout == "asymmetric" else cv2.CALIB_CB_SYMMETRIC_GRID
+    if clustering:
+        flags |= cv2.CALIB_CB_CLUSTERING
+    patterns = [(board.cols, board.rows)]
+    if board.layout != "asymmetric" and board.rows != board.cols:
+        patterns.append((board.rows, board.cols))
+    for size in patterns:
+        found, c = cv2.findCirclesGrid(img, size, flags=flags, blobDetector=blobs)
+        if found and c is not None and len(c) == board.rows * board.cols:
+            return np.asarray(c, float).reshape(size[1], size[0], 2)
+    return None
 
 
 def detect_board(image: np.ndarray, board: Any, method: str = "auto", camera: Camera | None = None
