@@ -217,7 +217,8 @@ def refine_saddles(img: np.ndarray, grid_px: np.ndarray) -> np.ndarray | None:
     a point-symmetric blur, the noise of the gradients drops) and the half window is 0.45 of the smallest
     corner spacing (2..20 px), smaller for a corner near the image border (the window stays inside; a corner
     within 4 px of the border keeps the finder's position). Measured on renders (docs/targets.md). None when
-    a corner moves by more than a third of the spacing (not a saddle under the start: a wrong grid).
+    a corner moves by more than half the spacing (not a saddle under the start: a wrong grid; SB's corners of
+    a board seen at ~70° were 4.6 px off on a render, a third of their 14 px spacing, and refined to 0.04 px).
     """
     g = np.asarray(grid_px, float)
     spacing = min(float(np.linalg.norm(np.diff(g, axis=1), axis=-1).min()) if g.shape[1] > 1 else np.inf,
@@ -237,7 +238,7 @@ def refine_saddles(img: np.ndarray, grid_px: np.ndarray) -> np.ndarray | None:
         start = flat[sel].reshape(-1, 1, 2).astype(np.float32)
         out[sel] = cv2.cornerSubPix(smooth, start, (int(size), int(size)), (-1, -1), criteria).reshape(-1, 2)
     out = out.reshape(g.shape)
-    if not np.all(np.isfinite(out)) or np.linalg.norm(out - g, axis=-1).max() > spacing / 3:
+    if not np.all(np.isfinite(out)) or np.linalg.norm(out - g, axis=-1).max() > spacing / 2:
         return None
     return out
 
