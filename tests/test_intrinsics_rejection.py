@@ -140,3 +140,27 @@ def test_too_few_images_names_the_files(tmp_path):
     with pytest.raises(DetectionError, match=r"only 0 usable images of 2, need at least 4; skipped: a.png: no "
                                              r"ChArUco corners; b.png: no ChArUco corners"):
         calibrate_board(paths, CharucoBoardSpec(5, 7, 0.03, 0.02, "DICT_4X4_50"))
+
+
+def test_camera_stage_keeps_the_per_image_table(chess_set, tmp_path):
+    """A dataset's calibration/ images: the table and the counts go into the result's metrics (calibration.yaml)."""
+    import yaml
+
+    from fgcal.io.dataset import load_dataset
+    from fgcal.io.yamlio import dump_yaml
+    from fgcal.solvers.inputs import camera_stage
+
+    root = tmp_path / "ds"
+    (root / "calibration").mkdir(parents=True)
+    for k, img in enumerate(chess_set):
+        cv2.imwrite(str(root / "calibration" / f"c{k}.png"), img)
+    data = {"format": "fgcal-dataset/1", "setup": "eye-in-hand", "target": CHESS.to_dict(),
+            "calibration_board": CHESS.to_dict(), "detection": {"calibration_method": "sb"}}
+    (root / "dataset.yaml").write_text(yaml.safe_dump(data))
+    (root / "samples.csv").write_text("image,x,y,z,qw,qx,qy,qz\na.png,0,0,0,1,0,0,0\n")
+    m = camera_stage(load_dataset(root)).metrics()
+    assert m["intrinsics_images_used"] == 8 and m["intrinsics_images_rejected"] == 1
+    rows = {r["image"]: r for r in m["intrinsics_per_image"]}
+    assert rows["c3.png"]["status"] == "rejected" and "outlier image" in rows["c3.png"]["reason"]
+    assert rows["c0.png"]["status"] == "used" and rows["c0.png"]["corners"] == 40
+    assert yaml.safe_load(dump_yaml({"metrics": m}))["metrics"]["intrinsics_per_image"][3]["status"] == "rejected"
