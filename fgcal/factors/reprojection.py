@@ -83,8 +83,13 @@ class ChainState:
     T_cam_side: np.ndarray      # (4, 4)
     T_target_side: np.ndarray   # (4, 4)
     T_target_marker: np.ndarray  # (M, 4, 4)
-    intrinsics: np.ndarray      # (9,)
+    intrinsics: np.ndarray      # (4 + n,) [fx, fy, cx, cy, *coefficients] of camera_model
     target_scale: float = 1.0   # printed marker size / nominal (a printer's scaling)
+    #: True: the scale acts on the whole target about its origin (a rigid board printed at the wrong scale:
+    #: every feature position and corner scales); False: on each marker's corners about its centre (a marker map
+    #: whose marker poses are estimated)
+    scale_whole_target: bool = False
+    camera_model: str = "pinhole-radtan"   # the lens model of ``intrinsics`` (fgcal.vision.camera)
 
 
 def _point_D_pose(R: np.ndarray, p_local: np.ndarray) -> np.ndarray:
@@ -107,8 +112,10 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: str | Setup, jaco
     """Camera-frame corner points (K, 3) and, if asked, their Jacobians (K, 3, d) w.r.t. every block."""
     camera_on_tool = get_setup(setup).camera_on_tool
     Tm = state.T_target_marker[batch.marker_index]                                     # (K, 4, 4)
-    c = batch.corner_local * state.target_scale
-    p_target = (Tm[:, :3, :3] @ c[:, :, None])[..., 0] + Tm[:, :3, 3]
+    whole = state.scale_whole_target
+    c = batch.corner_local if whole else batch.corner_local * state.target_scale
+    p_nominal = (Tm[:, :3, :3] @ c[:, :, None])[..., 0] + Tm[:, :3, 3]
+    p_target = p_nominal * state.target_scale if whole else p_nominal
     P = prefix_products(state.twists, state.Q)                                 # (B, n + 1, 4, 4)
     T_fk = P[:, -1] @ state.T_home
     R_fk, t_fk = T_fk[batch.config_slot, :3, :3], T_fk[batch.config_slot, :3, 3]         # (K, 3, 3), (K, 3)
@@ -141,9 +148,10 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: str | Setup, jaco
         pc_D_ptarget = pc_D_pbase @ R_t
         pc_D_target_side = pc_D_pbase @ _point_D_pose(R_t, p_target)
     M_ = pc_D_chain @ A                                                          # (K, 3, 6)
+    pt_D_marker = (Tm[:, :3, :3] @ _space_point_D(c)) * (state.target_scale if whole else 1.0)
+    pt_D_scale = p_nominal[:, :, None] if whole else Tm[:, :3, :3] @ batch.corner_local[:, :, None]   # (K, 3, 1)
     jac = {"twists": M_ @ J_tw, "q": M_ @ J_q, "cam_side": pc_D_cam_side, "target_side": pc_D_target_side,
-           "markers": (pc_D_ptarget @ Tm[:, :3, :3]) @ _space_point_D(c),
-           "scale": pc_D_ptarget @ (Tm[:, :3, :3] @ batch.corner_local[:, :, None])}   # (K, 3, 1)
+           "markers": pc_D_ptarget @ pt_D_marker, "scale": pc_D_ptarget @ pt_D_scale}
     return p_cam, jac
 
 
@@ -152,12 +160,13 @@ def reprojection_residual(state: ChainState, batch: CornerBatch, setup: str | Se
     """Whitened, robustified corner residuals (2K,) of a batch; with Jacobians if asked.
 
     Jacobians (2K rows): ``twists`` (2K, 6n), ``q`` (B, 2K, n) (one block per image), ``cam_side`` (2K, 6),
-    ``target_side`` (2K, 6), ``markers`` (M, 2K, 6) (one block per marker), ``intrinsics`` (2K, 9),
+    ``target_side`` (2K, 6), ``markers`` (M, 2K, 6) (one block per marker), ``intrinsics`` (2K, 4 + n),
     ``scale`` (2K, 1) (the target-scale factor of the marker corners).
     A corner behind the camera gets a large constant residual with zero gradient.
     """
     p_cam, jac = chain_points(state, batch, setup, jacobians)
-    e, D, Di = whitened_reprojection(p_cam, batch.uv, state.intrinsics, batch.sigma, loss, loss_k, jacobians)
+    e, D, Di = whitened_reprojection(p_cam, batch.uv, state.intrinsics, batch.sigma, loss, loss_k, jacobians,
+                                     state.camera_model)
     if not jacobians:
         return e, None
     K = len(p_cam)
@@ -174,5 +183,5 @@ def reprojection_residual(state: ChainState, batch: CornerBatch, setup: str | Se
     out = {"twists": rows(jac["twists"]), "q": per_group(jac["q"], batch.config_slot, batch.n_images),
            "cam_side": rows(jac["cam_side"]), "target_side": rows(jac["target_side"]),
            "markers": per_group(jac["markers"], batch.marker_index, len(batch.marker_ids)),
-           "intrinsics": Di.reshape(2 * K, 9), "scale": rows(jac["scale"])}
+           "intrinsics": Di.reshape(2 * K, -1), "scale": rows(jac["scale"])}
     return e, out

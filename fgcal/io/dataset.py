@@ -41,7 +41,11 @@ HANDEYE_KEYS = {s.name: (s.camera_side, s.target_side) for s in _SETUP_TYPES.val
 #: ``source`` / ``simulation`` / ``temperature_c`` are provenance written by the importers and ``fgcal simulate``
 DATASET_KEYS = ("format", "name", "setup", "robot", "camera", "target", "calibration_board", "initial", "noise",
                 "measurement", "tool_poses", "payload", "images", "source", "simulation", "temperature_c",
-                "detection")
+                "detection", "recording")
+#: the keys of ``recording:`` (provenance written by ``fgcal import rosbag``; docs/conventions.md)
+RECORDING_KEYS = ("importer", "bag", "storage", "mode", "topics", "stamps", "joint_names", "messages",
+                  "messages_of_other_joints", "reported_velocity", "tf_topics", "frames", "poses",
+                  "stamps_without_all_edges", "still", "stops", "images", "max_skew_s", "samples")
 #: the keys of ``images:`` (how the image files encode light; docs/corner-accuracy.md)
 IMAGES_KEYS = ("gamma",)
 #: the keys of ``detection:`` (board detection: a forced method of the target / calibration board cascade,
@@ -49,6 +53,10 @@ IMAGES_KEYS = ("gamma",)
 DETECTION_KEYS = ("method", "calibration_method", "circle_centres")
 #: the keys of ``noise:`` [rad], [px], [m], [rad]
 NOISE_KEYS = ("joint_sigma", "pixel_sigma", "tool_sigma_m", "tool_sigma_rad")
+#: the noise of a dataset that does not declare it: encoder [rad] and corner [px] sigma — the one place these
+#: fallbacks live (the loader fills ``Dataset.noise`` with them; planner, simulator and solvers read it). Tool-pose
+#: sigmas have no fallback: absent means "not declared" (the hand-eye graph then chooses them by CV).
+NOISE_DEFAULTS = {"joint_sigma": 1e-4, "pixel_sigma": 0.5}
 #: the tool-pose sigmas of hand-eye-only data: both 0 = the reported poses held exactly; absent = chosen by CV
 TOOL_SIGMA_KEYS = ("tool_sigma_m", "tool_sigma_rad")
 #: the keys of ``measurement:``
@@ -245,7 +253,7 @@ def load_dataset(path: str | Path) -> Dataset:
     initial = {k: pose_from_yaml(v, f"{where}: initial.{k}", DatasetError)
                for k, v in validate.mapping(data.get("initial", {}), f"{where}: initial", DatasetError,
                                             known=INITIAL_KEYS).items()}
-    noise = _parse_noise(data.get("noise", {}), f"{where}: noise")
+    noise = {**NOISE_DEFAULTS, **_parse_noise(data.get("noise", {}), f"{where}: noise")}
     image_gamma = _parse_image_gamma(data.get("images"), f"{where}: images")
     detection = _parse_detection(data.get("detection"), f"{where}: detection", target, board)
     from fgcal.io.pose_formats import parse_tool_pose_format
@@ -271,7 +279,8 @@ def _check_keys(data: dict, where: str) -> None:
     tool_poses are checked by their own parsers); one message naming the file, the key and the closest."""
     validate.allowed_keys(data, DATASET_KEYS, where, DatasetError)
     for block, keys in (("noise", NOISE_KEYS), ("measurement", MEASUREMENT_KEYS), ("initial", INITIAL_KEYS),
-                        ("simulation", SIMULATION_KEYS), ("images", IMAGES_KEYS), ("detection", DETECTION_KEYS)):
+                        ("simulation", SIMULATION_KEYS), ("images", IMAGES_KEYS), ("detection", DETECTION_KEYS),
+                        ("recording", RECORDING_KEYS)):
         if data.get(block) is not None:
             validate.mapping(data[block], f"{where}: {block}", DatasetError, known=keys)
 
@@ -338,6 +347,11 @@ def calibration_board(value: Any, where: str) -> Any:
     if kind != "charuco":
         raise DatasetError(f"{where}.type: expected 'charuco', 'chessboard' or 'circle-grid', got {kind!r}")
     return CharucoBoardSpec.from_dict({"type": "charuco", **value}, where, DatasetError)
+
+
+def parse_target(value: Any, where: str) -> Any:
+    """``target:`` of dataset.yaml -> a MarkerMap or board spec (DatasetError naming ``where`` otherwise)."""
+    return _parse_target(value, where)
 
 
 def _parse_target(value: Any, where: str) -> Any:

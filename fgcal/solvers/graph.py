@@ -30,8 +30,8 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
 
 import gtsam
 import numpy as np
@@ -39,7 +39,7 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_directions, gauge_factor, model_gauge_basis
-from fgcal.factors.projection import INTRINSICS_NAMES, camera_from_intrinsics, intrinsics_vector
+from fgcal.factors.projection import camera_from_intrinsics, intrinsics_names, intrinsics_vector
 from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
 from fgcal.factors.robust import LOSSES
 from fgcal.kinematics.error_model import ErrorModel, parse_model
@@ -50,6 +50,7 @@ from fgcal.solvers import noise, rounds
 from fgcal.solvers.lm import levenberg_marquardt
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult, Residuals
+from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera
 from fgcal.vision.observations import ImageCorners
 
 log = logging.getLogger(__name__)
@@ -59,6 +60,24 @@ LAMBDA_INITIAL = 1e-7
 
 #: intrinsics prior std when nothing better is known: [fx, fy, cx, cy] [px], k1, k2, p1, p2, k3
 GENERIC_INTRINSICS_SIGMAS = (20.0, 20.0, 20.0, 20.0, 0.1, 0.1, 0.01, 0.01, 0.1)
+#: the same per lens model (``Camera.intrinsics`` order): rational adds k4 k5 k6, fisheye has k1..k4
+_GENERIC_SIGMAS_BY_MODEL = {RADTAN: GENERIC_INTRINSICS_SIGMAS, RATIONAL: (*GENERIC_INTRINSICS_SIGMAS, 0.1, 0.1, 0.1),
+                            FISHEYE: (20.0, 20.0, 20.0, 20.0, 0.1, 0.1, 0.1, 0.1)}
+
+
+def generic_intrinsics_sigmas(model: str = RADTAN) -> np.ndarray:
+    """The generic intrinsics prior std of a lens model (:data:`GENERIC_INTRINSICS_SIGMAS` for pinhole-radtan)."""
+    return np.array(_GENERIC_SIGMAS_BY_MODEL[model], float)
+
+
+def intrinsics_prior_sigmas_checked(sigmas, camera: Camera) -> np.ndarray:  # noqa: ANN001
+    """User-given intrinsics prior sigmas as an array of the camera's ``4 + n`` values, or an InputError."""
+    s = np.asarray(sigmas, float).ravel()
+    names = camera.lens.intrinsics_names
+    if len(s) != len(names):
+        raise InputError(f"intrinsics_prior_sigmas: a {camera.model} camera needs {len(names)} values "
+                         f"({', '.join(names)}), got {len(s)}")
+    return s
 
 @dataclass(frozen=True)
 class GraphOptions:
@@ -73,7 +92,8 @@ class GraphOptions:
         pixel_sigma_px, joint_sigma_rad: measurement noise (None: the problem's / dataset's values).
         twist_prior_sigma: prior std of every twist component around nominal [-] for ω, [m] for v.
         marker_prior_sigma_rad, marker_prior_sigma_m: prior std of each marker pose around its nominal pose.
-        intrinsics_prior_sigmas: prior std of [fx, fy, cx, cy [px], k1, k2, p1, p2, k3]; None: 3x the
+        intrinsics_prior_sigmas: prior std of [fx, fy, cx, cy [px], *coefficients] (``Camera.intrinsics`` order:
+            k1, k2, p1, p2, k3 for pinhole-radtan; checked against the camera when the graph is built); None: 3x the
             ChArUco calibration's own std (OpenCV's std assumes white corner noise and is optimistic: the
             focal length of rendered calibrations is off by ~2.3 of its sigmas), or
             :data:`GENERIC_INTRINSICS_SIGMAS` when the intrinsics came from dataset.yaml.
@@ -127,10 +147,10 @@ class GraphOptions:
             v = getattr(self, name)
             if v is not None and not float(v) > 0:
                 raise InputError(f"GraphOptions.{name} must be > 0, got {v!r}")
-        if self.intrinsics_prior_sigmas is not None and (len(self.intrinsics_prior_sigmas) != 9
+        if self.intrinsics_prior_sigmas is not None and (len(self.intrinsics_prior_sigmas) not in (8, 9, 12)
                                                          or min(self.intrinsics_prior_sigmas) <= 0):
-            raise InputError("GraphOptions.intrinsics_prior_sigmas needs 9 values > 0 "
-                             "(fx, fy, cx, cy [px], k1, k2, p1, p2, k3)")
+            raise InputError("GraphOptions.intrinsics_prior_sigmas needs 9 values > 0 (fx, fy, cx, cy [px], k1, k2, "
+                             "p1, p2, k3; rational: 12 with k4 k5 k6, fisheye: 8 with k1..k4)")
         if self.loss not in LOSSES:
             raise InputError(f"GraphOptions.loss must be one of {LOSSES}, got {self.loss!r}")
         if int(self.configs_per_factor) < 1:
@@ -165,7 +185,10 @@ class _Layout:
     left_out: set[int] = field(default_factory=set)   # markers seen in one calibration image: not in the result
     model: ErrorModel | None = None             # an error model with one δ variable instead of the twists
     robot: object = None                        # its chart centre (the nominal robot)
+    camera_model: str = RADTAN                  # the lens model of the intrinsics (fgcal.vision.camera)
     memo: dict = field(default_factory=dict, repr=False)   # name -> (δ bytes, value): see _of_delta
+    factor_configs: list[tuple[int, ...]] = field(default_factory=list)   # graph factor -> its configurations
+    scale_whole_target: bool = False            # a rigid board: the target scale acts on the whole board
 
     @property
     def kin_keys(self) -> list[int]:
@@ -195,7 +218,7 @@ def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.
     Xb, Xt = values.atPose3(L.base_key).matrix(), values.atPose3(L.tool_key).matrix()
     cam, tgt = L.setup.split(Xb, Xt)
     scale = float(values.atVector(L.scale_key)[0]) if L.scale_key is not None else 1.0
-    return ChainState(twists, L.T_home, Q, cam, tgt, Tm, intr, scale)
+    return ChainState(twists, L.T_home, Q, cam, tgt, Tm, intr, scale, L.scale_whole_target, L.camera_model)
 
 
 def _delta(values: gtsam.Values, L: _Layout) -> np.ndarray:
@@ -267,14 +290,23 @@ def _chain_model(L: _Layout, values: gtsam.Values, configs: list[int], J: dict) 
     return out
 
 
-def _batches(L: _Layout, problem: VisionProblem, size: int, corners_local: np.ndarray):
-    """Group the layout's images into batches of about ``size`` configurations: (configs, CornerBatch)."""
+def _batches(L: _Layout, problem: VisionProblem, size: int, corners_local: np.ndarray,
+             groups: dict[int, int] | None = None):
+    """Group the layout's images into batches of about ``size`` configurations: (configs, CornerBatch).
+
+    ``groups`` (configuration -> group, e.g. a cross-validation fold): no batch mixes two groups."""
     by_config: dict[int, list[int]] = {}
     for pos, i in enumerate(L.images):
         by_config.setdefault(int(problem.config_of_image[i]), []).append(pos)
-    cfgs = sorted(by_config)
-    for start in range(0, len(cfgs), size):
-        chunk = cfgs[start: start + size]
+    group_of = groups or {}
+    cfgs = sorted(by_config, key=lambda c: (group_of.get(c, -1), c))
+    chunks: list[list[int]] = []
+    for c in cfgs:
+        if chunks and len(chunks[-1]) < size and group_of.get(chunks[-1][0], -1) == group_of.get(c, -1):
+            chunks[-1].append(c)
+        else:
+            chunks.append([c])
+    for chunk in chunks:
         images, slots = [], []
         for slot, c in enumerate(chunk):
             for pos in by_config[c]:
@@ -332,7 +364,7 @@ def _drop_single_view_markers(images: list, ref: int, names: list[str], skipped:
             skipped.append((names[i], f"marker {int(m)} left out: seen in only 1 calibration image, its pose "
                                       "would rest on that image alone"))
         if not drop.all():
-            out.append((i, ImageCorners(o.marker_ids[~drop], o.corners_px[~drop], o.sigma_px[~drop])))
+            out.append((i, o.select(~drop)))
     return out, single
 
 
@@ -351,7 +383,7 @@ def _calibration_images(problem: VisionProblem, opts: GraphOptions, skipped: lis
             skipped.append((problem.image_names[i], "no known marker"))
             continue
         sigma = obs.sigma_px * (pix / problem.pixel_sigma_px)
-        images.append((i, ImageCorners(obs.marker_ids[known], obs.corners_px[known], sigma[known])))
+        images.append((i, obs.with_sigma(sigma).select(known)))
     if not images:
         raise SolveError("no calibration image shows a marker of the target")
     if not _estimates_marker_map(opts, problem):
@@ -374,9 +406,6 @@ def _layout(problem: VisionProblem, opts: GraphOptions, images: list, left_out: 
     seen = sorted({int(m) for _, o in images for m in o.marker_ids})
     if mm.reference_marker not in seen and estimate_map:
         raise SolveError(f"the reference marker {mm.reference_marker} is never seen: the target frame is undefined")
-    if opts.estimate_target_scale and mm.rigid:
-        raise InputError("estimate_target_scale scales the markers about their centres, which is not a model of "
-                         "a rigid board printed at the wrong scale; it is not supported for board targets")
     return _Layout(
         n=robot.n_joints, twist_keys=[K.twist(i) for i in range(robot.n_joints)],
         base_key=K.TRANSFORMS[setup.base_side], tool_key=K.TRANSFORMS[setup.tool_side],
@@ -388,7 +417,7 @@ def _layout(problem: VisionProblem, opts: GraphOptions, images: list, left_out: 
         joints_const=problem.joints, T_home=robot.T_home, setup=setup,
         images=[i for i, _ in images], obs=[o for _, o in images], left_out=left_out,
         model=None if model_name(opts, robot) == "poe" else ErrorModel.from_name(model_name(opts, robot), robot),
-        robot=robot)
+        robot=robot, scale_whole_target=bool(mm.rigid), camera_model=problem.camera.model)
 
 
 def model_name(opts: GraphOptions, robot: Robot) -> str:
@@ -443,11 +472,11 @@ def _add_scene_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.Nonli
     if L.intr_key is not None:
         values.insert(L.intr_key, L.intr_const)
         if opts.intrinsics_prior_sigmas is not None:
-            sig_k = np.array(opts.intrinsics_prior_sigmas, float)
+            sig_k = intrinsics_prior_sigmas_checked(opts.intrinsics_prior_sigmas, problem.camera)
         elif problem.camera_sigma is not None:
             sig_k = np.maximum(3.0 * np.asarray(problem.camera_sigma, float), 1e-6)
         else:
-            sig_k = np.array(GENERIC_INTRINSICS_SIGMAS)
+            sig_k = generic_intrinsics_sigmas(problem.camera.model)
         graph.add(gtsam.PriorFactorVector(L.intr_key, intrinsics_vector(problem.camera),
                                           gtsam.noiseModel.Diagonal.Sigmas(sig_k)))
     jsig = opts.joint_sigma_rad or problem.joint_sigma_rad
@@ -458,12 +487,16 @@ def _add_scene_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.Nonli
         data_graph.add(f)
 
 
-def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = None):
+def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = None,
+                batch_groups: dict[int, int] | None = None):
     """The factor graph, initial values and layout for the calibration images of ``problem``.
 
     ``init`` may hold ``twists`` (n, 6), ``markers`` (id -> 4x4), ``intrinsics`` (9,) and the two hand-eye
-    poses by name; missing entries start from the nominal model / ``problem.initial``.
-    Returns (graph, data graph (measurements + gauge only, for the identifiability), values, layout, skipped).
+    poses by name; missing entries start from the nominal model / ``problem.initial``. ``batch_groups``
+    (configuration -> group): no reprojection factor mixes configurations of two groups (for
+    :func:`leave_out_residuals`). Returns (graph, data graph (measurements + gauge only, for the
+    identifiability), values, layout, skipped); ``layout.factor_configs[k]`` are the configurations graph factor
+    k belongs to (empty for the shared priors and the gauge).
     """
     init = dict(init or {})
     b_name, t_name = problem.setup_type.hand_eye_names
@@ -482,14 +515,19 @@ def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = 
     _add_kinematic_priors(graph, data_graph, values, L, opts, init)
     _add_scene_priors(graph, data_graph, values, L, problem, opts, (Xb0, Xt0), markers0)
     corners_local = problem.marker_map.feature_points_local()
-    for configs_b, batch in _batches(L, problem, opts.configs_per_factor, corners_local):
+    joint_config = {k: c for c, k in L.joint_keys.items()}
+    L.factor_configs = [tuple(joint_config[k] for k in graph.at(i).keys() if k in joint_config)
+                        for i in range(graph.size())]
+    for configs_b, batch in _batches(L, problem, opts.configs_per_factor, corners_local, batch_groups):
         f = _reprojection_factor(L, configs_b, batch, opts.loss, opts.loss_k)
         graph.add(f)
         data_graph.add(f)
+        L.factor_configs.append(tuple(configs_b))
     g = _gauge_factor(L, values, opts.gauge_sigma)
     if g is not None:
         graph.add(g)
         data_graph.add(g)
+        L.factor_configs.append(())
     return graph, data_graph, values, L, skipped
 
 
@@ -514,6 +552,7 @@ def solve_graph(problem: VisionProblem, options: GraphOptions | None = None, ini
     t_solve = time.perf_counter() - t0 - t_build
     out = _assemble(problem, opts, L, result, history, status, message, skipped)
     noise.keep(out, graph, result)   # for the variance-component estimate (solvers/noise.py)
+    out._graph_inputs = (problem, opts, init)   # noqa: SLF001 - unsaved: leave_out_residuals rebuilds the graph
     out.timings = {"build": t_build, "solve": t_solve, "covariance": 0.0, "total": time.perf_counter() - t0}
     out.metrics["n_residuals"] = int(n_dof)
     out.metrics["n_variables"] = int(n_var)
@@ -552,6 +591,62 @@ def _covariance(out: CalibrationResult, graph: gtsam.NonlinearFactorGraph, data_
                                                                 strict=False) if nm.endswith(".compliance")}
 
 
+def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]]) -> dict[int, np.ndarray]:
+    """Cross-validation of a solved graph by one Gauss–Newton step per fold (no re-solve).
+
+    For each fold (calibration configurations), the graph of ``result`` without the factors of those
+    configurations (their images' corners and encoder priors) is linearised at ``result``'s solution and solved
+    once: at the full solution the gradient of the remaining factors is minus that of the left-out ones, so this
+    one step moves the parameters to (to first order) the solution without the fold. The fold's images are then
+    predicted from their joint readings (no joint correction) with those parameters.
+
+    Returns image index -> (k, 2) predicted minus measured corners [px] (corners an outlier stage left out are
+    not scored). Measured against full re-solves of each fold in tests/test_graph_cv.py.
+    """
+    problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
+    if problem is None:
+        raise InputError("leave_out_residuals: the result does not keep its graph (a result from solve_graph)")
+    values = noise.kept_values(result)
+    group = {int(c): k for k, fold in enumerate(folds) for c in fold}
+    graph, _, _, L, _ = build_graph(problem, opts, init, batch_groups=group)
+    lin = graph.linearize(values)
+    fold_of_factor = [group.get(cs[0], -1) if cs else -1 for cs in L.factor_configs]
+    out: dict[int, np.ndarray] = {}
+    for k, fold in enumerate(folds):
+        g = gtsam.GaussianFactorGraph()
+        for i in range(lin.size()):
+            if fold_of_factor[i] != k:
+                g.push_back(lin.at(i))
+        moved = values.retract(g.optimize())     # the left-out joint variables keep their values (unused)
+        out.update(_predict_from_readings(moved, L, problem, {int(c) for c in fold}))
+    return out
+
+
+def _predict_from_readings(values: gtsam.Values, L: _Layout, problem: VisionProblem, configs: set[int]
+                           ) -> dict[int, np.ndarray]:
+    """image index -> residuals [px] of the layout's images at ``configs`` predicted from the joint readings."""
+    from fgcal.vision.observations import DROPPED_SIGMA_PX
+
+    pos = [p for p, i in enumerate(L.images) if int(problem.config_of_image[L.images[p]]) in configs]
+    if not pos:
+        return {}
+    readings = replace(L, joint_keys={})          # joints at their readings: no joint variable is used
+    cfgs = sorted({int(problem.config_of_image[L.images[p]]) for p in pos})
+    slot = {c: s for s, c in enumerate(cfgs)}
+    units = [ImageCorners(L.obs[p].marker_ids, L.obs[p].corners_px, np.ones_like(L.obs[p].sigma_px)) for p in pos]
+    batch = CornerBatch.from_images(units, problem.marker_map.feature_points_local(),
+                                    [slot[int(problem.config_of_image[L.images[p]])] for p in pos])
+    r, _ = reprojection_residual(_state(values, readings, cfgs, batch.marker_ids), batch, L.setup, "none")
+    r = r.reshape(-1, 2)
+    ends = np.cumsum([L.obs[p].sigma_px.size for p in pos])
+    usable = np.concatenate([L.obs[p].sigma_px.reshape(-1) < DROPPED_SIGMA_PX for p in pos])
+    out = {}
+    for p, rp, up in zip(pos, np.split(r, ends[:-1]), np.split(usable, ends[:-1]), strict=True):
+        if up.any():
+            out[L.images[p]] = rp[up]
+    return out
+
+
 def solution(result: CalibrationResult) -> gtsam.Values:
     """The solved values a :func:`solve_graph` result keeps (a warm start for a solve of the same variables)."""
     return noise.kept_values(result)
@@ -578,7 +673,6 @@ def _pose_params(T: np.ndarray) -> list[float]:
 
 def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gtsam.Values, history: list,
               status: str, message: str, skipped: list) -> CalibrationResult:
-    from dataclasses import replace
 
     if L.model is None:
         twists = np.stack([values.atVector(k) for k in L.twist_keys])
@@ -594,13 +688,15 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     for m, key in L.marker_keys.items():
         markers[m] = values.atPose3(key).matrix()
     scale = float(values.atVector(L.scale_key)[0]) if L.scale_key is not None else 1.0
+    if L.scale_whole_target and scale != 1.0:       # a rigid board printed at another scale: every feature moves
+        markers = {m: np.vstack([np.c_[T[:3, :3], scale * T[:3, 3]], [0, 0, 0, 1]]) for m, T in markers.items()}
     # an estimated target scale is reported as the printed marker length
     faces = tuple(f if f.marker_id not in L.left_out else replace(f, marker_id=None)
                   for f in problem.marker_map.faces)        # a left-out marker's face stays, unmarked
     marker_map = replace(problem.marker_map, T_target_marker=markers,
                          marker_length=problem.marker_map.marker_length * scale, faces=faces)
     intr = values.atVector(L.intr_key) if L.intr_key is not None else L.intr_const
-    camera = camera_from_intrinsics(intr, problem.camera.width, problem.camera.height)
+    camera = camera_from_intrinsics(intr, problem.camera.width, problem.camera.height, problem.camera.model)
     names: list[str] = []
     vals: list[float] = []
     comps = ("wx", "wy", "wz", "vx", "vy", "vz")
@@ -619,7 +715,7 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
         names += [f"marker{m}.{c}" for c in pose_comps]
         vals += _pose_params(markers[m])
     if L.intr_key is not None:
-        names += list(INTRINSICS_NAMES)
+        names += list(intrinsics_names(problem.camera.model))
         vals += intr.tolist()
     if L.scale_key is not None:
         names.append("target_scale")

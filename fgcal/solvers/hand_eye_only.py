@@ -30,6 +30,7 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_vector
 from fgcal.factors.tool_pose import tool_pose_residual
+from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.solvers import noise
@@ -60,7 +61,8 @@ class HandEyeProblem:
         is_calibration: (m,) True for calibration images, False for held-out validation images.
         pixel_sigma_px: corner noise; tool_sigma_m / tool_sigma_rad: noise of the reported tool poses [m], [rad]
             (both 0: the poses held at the report; None: not declared, the graph chooses them by CV).
-        camera_sigma: (9,) std of the intrinsics when fgcal calibrated them (else None).
+        camera_sigma: (4 + n,) std of the intrinsics (``Camera.intrinsics`` order) when fgcal calibrated them
+            (else None).
         pose_id: (m,) the robot pose of each image (images at one pose stay together in every CV fold); None:
             each image its own pose.
         tool_pose_alternatives: per common column mistake (what, fix, image name -> T_base_tool [m]): the frame
@@ -75,13 +77,14 @@ class HandEyeProblem:
     marker_ids: list[np.ndarray]
     corners_px: list[np.ndarray]
     is_calibration: np.ndarray | None = None
-    pixel_sigma_px: float = 0.5
+    pixel_sigma_px: float = NOISE_DEFAULTS["pixel_sigma"]
     tool_sigma_m: float | None = 1e-3
     tool_sigma_rad: float | None = 1e-3
     skipped: list[tuple[str, str]] = field(default_factory=list)
     camera_sigma: np.ndarray | None = None
     pose_id: np.ndarray | None = None
     tool_pose_alternatives: tuple = ()
+    camera_warning: str = ""        # the intrinsics stage's lens-model misfit warning (CameraStage.model_warning)
 
     def __post_init__(self) -> None:
         self.setup = get_setup(self.setup)
@@ -111,7 +114,7 @@ def reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.nda
             continue                    # every feature of this image rejected (outlier stage): nothing to score
         pts = mm.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
         r, _ = tool_pose_residual(T_base_side, p.T_base_tool[i], T_tool_side, pts, p.corners_px[i].reshape(-1, 2),
-                                  intr, 1.0, setup=p.setup)
+                                  intr, 1.0, setup=p.setup, camera_model=camera.model)
         per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
     return Residuals.from_markers(per_image)
 
@@ -220,15 +223,15 @@ def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames:
 
 def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas) -> np.ndarray | None:
     """Prior std of the intrinsics, or None to keep them fixed (the rule of GraphOptions.estimate_intrinsics)."""
-    from fgcal.solvers.graph import GENERIC_INTRINSICS_SIGMAS
+    from fgcal.solvers.graph import generic_intrinsics_sigmas, intrinsics_prior_sigmas_checked
 
     if estimate is False or (estimate is None and p.camera_sigma is None):
         return None
     if sigmas is not None:
-        return np.asarray(sigmas, float)
+        return intrinsics_prior_sigmas_checked(sigmas, p.camera)
     if p.camera_sigma is not None:
-        return 3.0 * np.maximum(np.asarray(p.camera_sigma, float)[:9], 1e-9)
-    return np.array(GENERIC_INTRINSICS_SIGMAS)
+        return 3.0 * np.maximum(np.asarray(p.camera_sigma, float), 1e-9)
+    return generic_intrinsics_sigmas(p.camera.model)
 
 
 def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 100,
@@ -285,7 +288,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     res = CalibrationResult(
         method="graph", setup=s.name, robot=None, robot_nominal=None, converged=status == "converged",
         status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
-        camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height), parameter_names=names,
+        camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height, p.camera.model), parameter_names=names,
         parameter_values=np.array(vals), parameter_sigmas=_hand_eye_sigmas(g, result), history=history,
         residuals=residuals, skipped=staged.skipped,
         metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(used),
@@ -311,7 +314,7 @@ def _residuals_and_corrections(g: _HandEyeGraph, values: gtsam.Values, used, X_b
     for i in used:
         pts, uv = g.points[i]
         E_i = g.tool_pose(values, i)
-        r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=p.setup)
+        r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=p.setup, camera_model=p.camera.model)
         per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
         d = inv_se3(p.T_base_tool[i]) @ E_i
         moved_mm.append(1e3 * np.linalg.norm(E_i[:3, 3] - p.T_base_tool[i][:3, 3]))
@@ -394,7 +397,8 @@ class _HandEyeGraph:
         def error(this, v, H):
             intr = v.atVector(self.K) if with_k else self.intrinsics
             e, J = tool_pose_residual(v.atPose3(self.B).matrix(), self.tool_pose(v, i), v.atPose3(self.T).matrix(),
-                                      pts, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup)
+                                      pts, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup,
+                                      p.camera.model)
             if H is not None:
                 blocks = [J["base_side"], J["tool_side"]] + ([] if self.held else [J["tool"]])
                 for n, b in enumerate(blocks + ([J["intrinsics"]] if with_k else [])):
@@ -450,7 +454,7 @@ def refine_reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side:
                       intrinsics_sigmas, loss, loss_k)
     result, _, status, _ = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
     camera = p.camera if intrinsics_sigmas is None else camera_from_intrinsics(
-        result.atVector(g.K), p.camera.width, p.camera.height)
+        result.atVector(g.K), p.camera.width, p.camera.height, p.camera.model)
     return result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix(), {"status": status, "camera": camera}
 
 
@@ -473,7 +477,8 @@ def split_images(split: np.ndarray, pose_id: np.ndarray, split_seed: int | None 
 
 
 def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto", split_seed: int | None = None,
-                     pixel_sigma_px: float | None = None) -> tuple[HandEyeProblem, dict]:
+                     pixel_sigma_px: float | None = None, camera_model: str | None = None
+                     ) -> tuple[HandEyeProblem, dict]:
     """Intrinsics, detection (cached) and split of a hand-eye-only dataset: (problem, stage metrics)."""
     from fgcal.errors import DatasetError
     from fgcal.solvers.inputs import camera_stage, dataset_marker_map, detection_stage
@@ -484,7 +489,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     from fgcal.vision.detect import resolve_refine
 
     refine = resolve_refine(ds.target, refine)      # "auto": the measured default of the target type
-    cam = camera_stage(ds)
+    cam = camera_stage(ds, camera_model)
     det = detection_stage(ds, workers, None if progress is None else (lambda d, t: progress("detect", d, t)),
                           refine, camera=cam.camera)
     mm = dataset_marker_map(ds)
@@ -517,10 +522,10 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     if sum(is_cal) < 3:
         raise SolveError(f"{ds.root}: only {sum(is_cal)} calibration images show the target; hand-eye needs at "
                          "least 3")
-    pix = float(pixel_sigma_px or ds.noise.get("pixel_sigma", 0.5))
+    pix = float(pixel_sigma_px or ds.noise["pixel_sigma"])
     p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
                        ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma,
-                       np.asarray(pose_ids), _alternatives_by_image(s))
+                       np.asarray(pose_ids), _alternatives_by_image(s), cam.model_warning)
     return p, {**cam.metrics(), **det.stats, "refine": refine,
                "features_dropped": {"id not in the target": n_unknown} if n_unknown else {},
                "split": "samples.csv" if split_seed is None and np.any(s.split != "") else
@@ -574,28 +579,130 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         if given:
             raise InputError(f"option(s) {', '.join(f'{k}={opts[k]!r}' for k in given)} apply to the hand-eye graph "
                              "only, not to method 'staged' (PnP + AX = ZB)")
-        return solve_hand_eye_staged(p, he_method, check).result
+        res = solve_hand_eye_staged(p, he_method, check).result
+        extra = []
+        if p.camera_sigma is None and res.converged:    # staged keeps the declared camera: do the images refute it?
+            from fgcal.solvers.trust import camera_refuted
+
+            held = (p.tool_sigma_m, p.tool_sigma_rad) if p.tool_sigma_m is not None else (0.0, 0.0)
+            c, _ = intrinsics_cv(p, GraphSettings(handeye_method=he_method), *held)
+            res.metrics["choices"] = [c.to_dict()]
+            extra = [camera_refuted(c.to_dict(), "staged")]
+        return _with_verdict(res, p, {}, extra)
     if method != "graph":
         raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
     settings = GraphSettings(opts.get("loss", "huber"), opts.get("loss_k", 3.0), opts.get("max_iterations", 100),
                              opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
     chosen: dict = {}        # the CV's choice, made once: the outlier stages' later solves reuse it
 
-    def graph(q: HandEyeProblem) -> CalibrationResult:
-        if chosen:
-            r = settings.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
-            r.metrics["tool_pose_prior_cv"] = chosen["table"]
-            r.options = {**r.options, "tool_pose_prior": "cv"}
+    def graph_with(st: GraphSettings) -> Callable[[HandEyeProblem], CalibrationResult]:
+        def graph(q: HandEyeProblem) -> CalibrationResult:
+            if chosen:
+                r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
+                r.metrics["tool_pose_prior_cv"] = chosen["table"]
+                r.options = {**r.options, "tool_pose_prior": "cv"}
+                return r
+            r = st.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+            if "tool_pose_prior_cv" in r.metrics:
+                chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
             return r
-        r = settings.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
-        if "tool_pose_prior_cv" in r.metrics:
-            chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
-        return r
+        return graph
     outliers = opts.get("outliers", OutlierOptions())
-    if not outliers:
-        return graph(p)
-    return solve_hand_eye_robust(p, graph, lambda q: solve_hand_eye_staged(q, he_method, None).result,
-                                 consistency, outliers, image_drop_confirmation(settings))
+
+    def solve_with(st: GraphSettings) -> CalibrationResult:
+        if not outliers:
+            return graph_with(st)(p)
+        return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None).result,
+                                     consistency, outliers, image_drop_confirmation(st))
+    result = solve_with(settings)
+    cv_ms: dict[str, float] = {}
+    if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # a declared camera: refine it?
+        result, cv_ms = _choose_intrinsics(p, settings, result, solve_with)
+    return _with_verdict(result, p, cv_ms)
+
+
+def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: CalibrationResult, solve_with: Callable
+                       ) -> tuple[CalibrationResult, dict[str, float]]:
+    """Keep the declared camera or refine its intrinsics (:func:`intrinsics_cv` at the result's tool-pose sigma).
+    Returns the chosen result (``solve_with`` the refined settings if they win) and its per-image left-out mean
+    squares [px²] by image name."""
+    c, ms = intrinsics_cv(p, settings, declared.options.get("tool_sigma_m"), declared.options.get("tool_sigma_rad"),
+                          declared.converged)
+    result = declared if c.chosen == c.baseline else solve_with(replace(settings, estimate_intrinsics=True))
+    result.metrics["choices"] = [*result.metrics.get("choices", []), c.to_dict()]
+    return result, ms
+
+
+def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | None, sigma_rad: float | None,
+                  can: bool = True):  # noqa: ANN201 - (Choice, dict)
+    """The declared camera against refined intrinsics: grouped k-fold CV on the calibration images (each fold
+    solved both ways at the given tool-pose sigmas, left-out images scored through their reported poses), the
+    paired one-standard-error rule with the declared camera first (:mod:`fgcal.solvers.choices`). Returns the
+    :class:`~fgcal.solvers.choices.Choice` and the chosen candidate's per-image left-out mean squares [px²]."""
+    from fgcal.solvers.choices import Choice
+
+    cal = [i for i in p.indices(calibration=True) if len(p.marker_ids[i])]
+    splits = cv_folds(p.pose_id[cal]) if can else None
+    what, names = "intrinsics", ("declared camera", "refined intrinsics")
+    if splits is None:
+        return Choice(what, names[0], names[0], note="too few calibration images (or no converged solve) to "
+                                                     "cross-validate: the declared camera was kept"), {}
+    variants = (replace(settings, estimate_intrinsics=False), replace(settings, estimate_intrinsics=True))
+    scores = np.full((2, len(cal)), np.nan)
+    for sp in splits:
+        mask = np.zeros(len(p.image_names), bool)
+        mask[np.asarray(cal)[sp.calibration]] = True
+        for row, st in enumerate(variants):
+            r = st.solve(replace(p, is_calibration=mask, tool_sigma_m=sigma_m, tool_sigma_rad=sigma_rad))
+            scores[row, sp.validation] = image_scores(p, r, np.asarray(cal)[sp.validation])
+    best, pick, mean, se = one_standard_error(scores)
+    c = Choice(what, names[0], names[pick], [{"candidate": n, "mean_px": float(mean[k]), "se_px": float(se[k]),
+                                              "n_images": len(cal), "chosen": k == pick} for k, n in enumerate(names)],
+               rule=HAND_EYE_CV_RULE)
+    log.info("hand-eye: %s", c.line())
+    return c, {p.image_names[i]: float(v) ** 2 for i, v in zip(cal, scores[pick], strict=True)}
+
+
+#: how the hand-eye graph's choices are made (:func:`_choose_intrinsics`)
+HAND_EYE_CV_RULE = ("grouped 5-fold cross-validation over the calibration images (grouped by pose_id; each fold "
+                    "solved again, left-out images scored through their reported tool poses); the first candidate, "
+                    "baseline first, within one paired standard error of the best mean per-image RMS")
+
+
+def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float] | None = None) -> list:
+    """The trust checks of a hand-eye-only result (:mod:`fgcal.solvers.trust`): held-out images through their
+    reported tool poses against the calibration images (their cross-validated scores when the solve ran a CV,
+    ``cv_ms``: image name -> mean squared residual [px²]; else the calibration images through their reported
+    poses), the noise, and the lens model of fgcal-calibrated intrinsics."""
+    from fgcal.solvers.trust import SKIP, Check, held_out, lens_model, noise_inflation
+
+    def ms(images) -> dict[str, float]:  # noqa: ANN001
+        images = [i for i in images if len(p.marker_ids[i])]
+        return {p.image_names[i]: float(v) ** 2 for i, v in zip(images, image_scores(p, result, images),
+                                                                 strict=True) if np.isfinite(v)}
+
+    val = list(p.indices(calibration=False))
+    checks = []
+    if val:
+        ref, what = (cv_ms, "cross-validation on the calibration images") if cv_ms else \
+            (ms(p.indices(calibration=True)), "the calibration images through their reported poses")
+        checks.append(held_out(ms(val), ref, what, "px"))
+    else:
+        checks.append(Check("held_out", SKIP, "no validation images"))
+    checks.append(noise_inflation(result.metrics.get("noise_estimation") if result.metrics else None))
+    if p.camera_sigma is not None:
+        checks.append(lens_model(p.camera_warning))
+    return checks
+
+
+def _with_verdict(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float], extra: list | None = None
+                  ) -> CalibrationResult:
+    """The result with its verdict, with the hand-eye trust checks (:func:`hand_eye_checks`)."""
+    from fgcal.solvers.verdict import verdict_for
+
+    checks = hand_eye_checks(result, p, cv_ms) if result.converged else []
+    result.verdict = verdict_for(result, None, checks=checks + list(extra or []))
+    return result
 
 
 @dataclass(frozen=True)
@@ -659,7 +766,8 @@ def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
 
 
 def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progress=None, refine: str = "auto",
-                           split_seed: int | None = None, **options) -> CalibrationResult:
+                           split_seed: int | None = None, camera_model: str | None = None,
+                           **options) -> CalibrationResult:
     """Hand-eye only (robot-reported tool poses, no joints), either setup, scored on held-out images.
 
     Args:
@@ -678,7 +786,7 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
     opts = check_hand_eye_options(options)
     t0 = time.perf_counter()
     p, info = hand_eye_problem(ds, workers=workers, progress=progress, refine=refine, split_seed=split_seed,
-                               pixel_sigma_px=opts.get("pixel_sigma_px"))
+                               pixel_sigma_px=opts.get("pixel_sigma_px"), camera_model=camera_model)
     result = solve_hand_eye_problem(p, method, opts)
     result.metrics.update(info)
     from fgcal.solvers.inputs import skip_counts

@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from fgcal.errors import DatasetError, SolveError
+from fgcal.errors import DatasetError, InputError, SolveError
 from fgcal.io.corners_file import read_corners_csv
 from fgcal.io.dataset import Dataset, calibration_rows
 from fgcal.solvers.problem import VisionProblem
-from fgcal.vision.camera import Camera
+from fgcal.vision.camera import CAMERA_MODELS, RADTAN, Camera
 from fgcal.vision.observations import ImageCorners
 from fgcal.vision.target_map import as_marker_map
 from fgcal.vision.targets import MarkerMap
@@ -45,10 +45,14 @@ class CameraStage:
     Attributes:
         camera: the intrinsics; source: ``"dataset.yaml"`` or the calibration board's kind.
         rms_px: calibration RMS [px] (NaN when given); n_images_used: calibration images used;
-        sigma: (9,) 1-sigma of [fx, fy, cx, cy [px], k1, k2, p1, p2, k3] of the calibration (None when given).
+        sigma: (4 + n,) 1-sigma of the intrinsics [fx, fy, cx, cy [px], *coefficients] (``Camera.intrinsics``
+            order) of the calibration (None when given).
         per_image: one row per calibration image (:meth:`fgcal.vision.intrinsics.IntrinsicsResult.per_image_table`:
             image, status used / rejected / skipped, rms_px, corners, corners_rejected, reason).
         rms_all_px: RMS of the first calibration on every detected image and corner [px] (before rejection).
+        model_selection: the lens-model cross-validation table (:meth:`~fgcal.solvers.lens_model_selection.
+            LensSelection.to_dict`; None when it did not run); model_warning: why the kept lens model misfits
+            the images ("" when it fits).
     """
 
     camera: Camera
@@ -58,35 +62,80 @@ class CameraStage:
     sigma: np.ndarray | None = None
     per_image: tuple[dict, ...] = ()
     rms_all_px: float = float("nan")
+    model_selection: dict | None = None
+    model_warning: str = ""
 
     def metrics(self) -> dict:
-        """Plain numbers for ``CalibrationResult.metrics`` (calibration.yaml): RMS, image counts and the per-image
-        table ``intrinsics_per_image`` (new optional key, issue 19)."""
-        if self.sigma is None:
-            return {"intrinsics": self.source}
-        rows = [dict(r) for r in self.per_image]
-        return {"intrinsics": self.source, "intrinsics_rms_px": float(self.rms_px),
-                "intrinsics_images_used": int(self.n_images_used),
-                "intrinsics_images_rejected": sum(r["status"] == "rejected" for r in rows),
-                "intrinsics_images_skipped": sum(r["status"] == "skipped" for r in rows),
-                "intrinsics_corners_rejected": sum(int(r.get("corners_rejected", 0)) for r in rows),
-                "intrinsics_rms_before_rejection_px": float(self.rms_all_px), "intrinsics_per_image": rows}
+        """Plain numbers for ``CalibrationResult.metrics`` (calibration.yaml): the lens model, RMS, image counts,
+        the per-image table ``intrinsics_per_image`` (issue 19) and the lens-model CV table."""
+        out: dict[str, Any] = {"intrinsics": self.source, "camera_model": self.camera.model}
+        if self.sigma is not None:
+            rows = [dict(r) for r in self.per_image]
+            out.update(intrinsics_rms_px=float(self.rms_px), intrinsics_images_used=int(self.n_images_used),
+                       intrinsics_images_rejected=sum(r["status"] == "rejected" for r in rows),
+                       intrinsics_images_skipped=sum(r["status"] == "skipped" for r in rows),
+                       intrinsics_corners_rejected=sum(int(r.get("corners_rejected", 0)) for r in rows),
+                       intrinsics_rms_before_rejection_px=float(self.rms_all_px), intrinsics_per_image=rows)
+        if self.model_selection is not None:
+            out["camera_model_selection"] = self.model_selection
+        if self.model_warning:
+            out["camera_model_warning"] = self.model_warning
+        return out
 
 
-def camera_stage(ds: Dataset) -> CameraStage:
-    """The dataset's camera, or intrinsics calibrated from its calibration/ ChArUco or chessboard images
-    (paper stage 1)."""
+#: values of the ``camera_model`` input option: a lens model, ``auto`` (chosen by CV), None (the dataset's /
+#: pinhole-radtan)
+CAMERA_MODEL_CHOICES = (*CAMERA_MODELS, "auto")
+
+
+def camera_stage(ds: Dataset, camera_model: str | None = None) -> CameraStage:
+    """The dataset's camera, or intrinsics calibrated from its calibration/ ChArUco, chessboard or circle-grid images
+    (paper stage 1) with the lens model ``camera_model`` (:data:`CAMERA_MODEL_CHOICES`; None: pinhole-radtan;
+    ``"auto"``: :func:`fgcal.solvers.lens_model_selection.select_lens_model`). A camera given in dataset.yaml
+    keeps its own model: another ``camera_model`` is an InputError.
+
+    Calibrated intrinsics are checked against the other lens models by the same cross-validation (when the
+    images allow it, :func:`fgcal.solvers.lens_model_selection.can_select`; the table is in the metrics): when
+    the default pinhole-radtan misfits the images (:meth:`~fgcal.solvers.lens_model_selection.LensSelection.misfit`,
+    e.g. a fisheye lens) the stage refuses with a SolveError naming the better model; a model the user chose
+    is kept, with the misfit in ``model_warning``.
+    """
+    if camera_model is not None and camera_model not in CAMERA_MODEL_CHOICES:
+        raise InputError(f"camera model must be one of {CAMERA_MODEL_CHOICES}, got {camera_model!r}")
     if ds.camera is not None:
+        if camera_model not in (None, ds.camera.model):
+            raise InputError(f"{ds.root / 'dataset.yaml'}: the camera is given ({ds.camera.model}); --camera-model "
+                             f"{camera_model} applies when fgcal calibrates the intrinsics from calibration/ images "
+                             "(set camera.model in dataset.yaml to change a given camera's model)")
         return CameraStage(ds.camera, "dataset.yaml")
-    from fgcal.vision.intrinsics import calibrate_board
+    from fgcal.solvers.lens_model_selection import can_select, select_lens_model
+    from fgcal.vision.intrinsics import calibrate_observed, observe_board
 
     b = ds.calibration_board
-    res = calibrate_board([str(p) for p in ds.calibration_images], b,
-                          method=ds.detection.get("calibration_method", "auto"))
-    log.info("intrinsics from %d %s images: RMS %.3f px (%d outlier images rejected)", res.n_images_used, b.kind,
-             res.rms_px, len(res.rejected))
+    obs = observe_board([str(p) for p in ds.calibration_images], b,
+                        method=ds.detection.get("calibration_method", "auto"))
+    # one path: outlier images / corners rejected under the model calibrated -> the lens-model CV on what that
+    # calibration kept -> another model (auto's choice) calibrated with its own rejection
+    model, sel, warning = RADTAN if camera_model in (None, "auto") else camera_model, None, ""
+    res = calibrate_observed(obs, model)
+    if camera_model == "auto" or can_select(res.n_images_used):
+        sel = select_lens_model(obs.kept(res))
+        log.info("camera model cross-validation: %s", sel.reason)
+    if camera_model == "auto":
+        if sel.chosen != model:
+            model = sel.chosen
+            res = calibrate_observed(obs, model)
+    elif sel is not None and (why := sel.misfit(model)):
+        if camera_model is None:
+            raise SolveError(f"{ds.root / 'calibration'}: intrinsics: {why}; calibrate with --camera-model "
+                             f"{sel.best} (or auto), or force --camera-model {model}")
+        warning = why
+        log.warning("intrinsics: %s (kept: --camera-model %s)", why, model)
+    log.info("%s intrinsics from %d %s images: RMS %.3f px (%d outlier images, %d outlier corners rejected)",
+             model, res.n_images_used, b.kind, res.rms_px, len(res.rejected), sum(res.corners_rejected.values()))
     return CameraStage(res.camera, b.kind, float(res.rms_px), int(res.n_images_used),
-                       np.asarray(res.std_intrinsics, float)[:9], tuple(res.per_image_table()), float(res.rms_all_px))
+                       np.asarray(res.std_intrinsics, float), tuple(res.per_image_table()), float(res.rms_all_px),
+                       None if sel is None else sel.to_dict(), warning)
 
 
 def _corners_csv(ds: Dataset) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -226,7 +275,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
     joints = s.joints[first]
     is_cal = calibration_rows(s.split, s.pose_id, split_seed, validation_fraction=validation_fraction,
                               where=str(ds.root / "samples.csv"))[first]
-    pix = ds.noise.get("pixel_sigma", 0.5)
+    pix = ds.noise["pixel_sigma"]
     names, cfgs, obs, skipped = [], [], [], []
     known = set(mm.ids)
     n_pts = mm.points_per_feature
@@ -244,6 +293,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
             dropped["id not in the target"] = dropped.get("id not in the target", 0) + int((~keep).sum())
         ids, corners, fb = ids[keep], corners[keep], fb[keep]
         sigma = np.full((len(ids), n_pts), pix)
+        kind = np.full(len(ids), "saddle" if n_pts == 1 else "declared", dtype=object)
         if noise_model is not None and len(ids) and n_pts == 4:
             from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
 
@@ -259,12 +309,13 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
             if fb.any():
                 sig[fb] = corner_sigma_px(angle[fb], side[fb], "subpix")
             sigma = np.repeat(sig[:, None], 4, axis=1)
+            kind = np.where(fb, "subpix", noise_model).astype(object)
         if len(ids) == 0:
             skipped.append((name, NO_TARGET_FEATURE))
             continue
         names.append(name)
         cfgs.append(int(cfg_of_image[k]))
-        obs.append(ImageCorners(ids, corners, sigma))
+        obs.append(ImageCorners(ids, corners, sigma, kind))
     if not obs:
         raise SolveError(f"{ds.root}: no image shows a marker of the target ({len(skipped)} skipped)")
     truth: dict[str, Any] = {}
@@ -280,14 +331,16 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
         if t.camera is not None:
             truth["camera"] = t.camera
     return VisionProblem(ds.setup, ds.robot, camera, mm, names, np.array(cfgs, int), joints, is_cal, obs,
-                         joint_sigma_rad=ds.noise.get("joint_sigma", 1e-4), pixel_sigma_px=pix,
+                         joint_sigma_rad=ds.noise["joint_sigma"], pixel_sigma_px=pix,
                          initial=dict(ds.initial), truth=truth, skipped=skipped, dropped=dropped)
 
 
 def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int], None] | None = None,
-            refine: str = "auto", split_seed: int | None = None) -> tuple[VisionProblem, dict]:
+            refine: str = "auto", split_seed: int | None = None, camera_model: str | None = None
+            ) -> tuple[VisionProblem, dict]:
     """Intrinsics + detection (cached) + problem of a dataset: everything before a solve.
 
+    ``camera_model``: the lens model of calibrated intrinsics (:func:`camera_stage`).
     Returns the problem and a dict of stage metrics (intrinsics RMS, detection time, ...).
     """
     def stage(name):
@@ -296,7 +349,7 @@ def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int]
     from fgcal.vision.detect import resolve_refine
 
     refine = resolve_refine(ds.target, refine)
-    cam = camera_stage(ds)
+    cam = camera_stage(ds, camera_model)
     det = detection_stage(ds, workers, stage("detect"), refine, camera=cam.camera)
     from_images = det.stats.get("detection") != "corners.csv"
     problem = problem_from_dataset(ds, cam.camera, det.detections, split_seed,
@@ -306,6 +359,8 @@ def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int]
     problem.skipped = det.skipped + [(n, r) for n, r in problem.skipped
                                      if not (n in by_detector and r == NO_TARGET_FEATURE)]
     problem.camera_sigma = cam.sigma
+    problem.camera_rms_px = None if cam.sigma is None else float(cam.rms_px)
+    problem.camera_warning = cam.model_warning
     log.info("%s: %d images of %d configurations (%d calibration), %d skipped", ds.root, len(problem.observations),
              problem.n_configs, int(problem.is_calibration.sum()), len(problem.skipped))
     return problem, {**cam.metrics(), **det.stats, "refine": refine, "features_dropped": dict(problem.dropped)}

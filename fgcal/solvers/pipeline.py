@@ -17,7 +17,7 @@ from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
 from fgcal.io.dataset import Dataset, calibration_rows
 from fgcal.kinematics.setup import get_setup
 from fgcal.solvers import noise
-from fgcal.solvers.inputs import prepare, skip_counts
+from fgcal.solvers.inputs import CAMERA_MODEL_CHOICES, prepare, skip_counts
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult
 
@@ -59,8 +59,13 @@ class SolveOptions:
             around the graph), or None for the graph alone.
         bootstrap: number of bootstrap resamplings of the calibration configurations after the solve
             (:mod:`fgcal.solvers.bootstrap`; 0: none), by :meth:`CalibrationRun.solve`.
-        estimate_noise: estimate the corner and encoder sigmas of the graph from its residuals (iterated
-            variance components, :mod:`fgcal.solvers.noise`) and re-solve with them; False: the declared ones.
+        estimate_noise: ``"auto"`` (the default): estimate the corner and encoder sigmas of the graph from its
+            residuals (iterated variance components, :mod:`fgcal.solvers.noise`) and keep the estimate only when
+            cross-validation on the calibration configurations says it predicts left-out images better than the
+            declared sigmas (:mod:`fgcal.solvers.choices`); True: use the estimate; False: the declared ones.
+        check_camera: with method staged and a camera from dataset.yaml, cross-validate it against refined
+            intrinsics (two graph solves; :func:`fgcal.solvers.choices.camera_refutation`): a refuted camera makes
+            the result NOT TRUSTED. False skips it (learning curves, studies).
     """
 
     staged: Any = field(default_factory=_staged_options)
@@ -68,9 +73,12 @@ class SolveOptions:
     init: str = "staged"
     outliers: Any = field(default_factory=_outlier_options)
     bootstrap: int = 0
-    estimate_noise: bool = noise.DEFAULTS["graph"]
+    estimate_noise: bool | str = noise.DEFAULTS["graph"]
+    check_camera: bool = True
 
     def __post_init__(self) -> None:
+        if self.estimate_noise not in (True, False, "auto"):
+            raise InputError(f"estimate_noise must be True, False or 'auto', got {self.estimate_noise!r}")
         if self.init not in INITS:
             raise InputError(f"init must be one of {INITS}, got {self.init!r}")
         if self.bootstrap != 0 and not 2 <= int(self.bootstrap) <= 10000:
@@ -87,8 +95,10 @@ class SolveOptions:
         outliers = options.pop("outliers", _outlier_options())   # OutlierOptions, or None / False: off
         n_boot = int(options.pop("bootstrap", 0) or 0)
         given_noise = "estimate_noise" in options
-        est_noise = bool(options.pop("estimate_noise", noise.DEFAULTS["graph"]))
-        if method == "staged" and given_noise and est_noise:
+        est_noise = options.pop("estimate_noise", noise.DEFAULTS["graph"])
+        est_noise = est_noise if est_noise == "auto" or est_noise is None else bool(est_noise)
+        est_noise = noise.DEFAULTS["graph"] if est_noise is None else est_noise
+        if method == "staged" and given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the graph only, not to method 'staged'")
         g_names = {f.name for f in fields(GraphOptions)}
         s_names = {f.name for f in fields(StagedOptions)}
@@ -138,9 +148,11 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
             ``init="staged"`` instead of solving it again).
         progress: ``f("solve", iteration, max_iterations)`` of the graph.
     """
+    from fgcal.solvers.choices import solve_graph_with_choices
     from fgcal.solvers.evaluate import evaluate
     from fgcal.solvers.graph import solve_graph
     from fgcal.solvers.staged import solve_staged
+    from fgcal.solvers.trust import camera_checks
     from fgcal.solvers.verdict import verdict_for
 
     if method not in METHODS:
@@ -152,7 +164,17 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
         if staged is None:
             staged = solve_staged(problem, options.staged)
             evaluate(staged, problem)
-            staged.verdict = verdict_for(staged, problem)     # calibrated / not converged / not identifiable
+            extra = []
+            if method == "staged" and options.check_camera and staged.converged and problem.camera_sigma is None \
+                    and options.graph.estimate_intrinsics is not False:
+                # the staged pipeline keeps a declared camera: do the images refute it?
+                from fgcal.solvers.choices import camera_refutation
+                from fgcal.solvers.trust import camera_refuted
+
+                choice = camera_refutation(problem, options, staged)
+                staged.metrics["choices"] = [choice.to_dict()]
+                extra = [camera_refuted(choice.to_dict(), "staged")]
+            staged.verdict = verdict_for(staged, problem, camera_checks(staged, problem), extra)
         if method == "staged":
             staged.options = {**staged.options, "init": options.init}
             return staged
@@ -170,12 +192,11 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
 
             return solve_graph_robust(problem, g_opts, init_values, staged, options.outliers, cb)[0]
         return solve_graph(problem, g_opts, init_values, progress=cb)
-    result = (noise.solve_joint_graph(problem, options.graph, graph_solve) if options.estimate_noise
-              else graph_solve(options.graph))
+    result, cv_reference = solve_graph_with_choices(problem, options, graph_solve)
     if options.init == "staged":
         result.metrics["staged_initialisation_s"] = staged.timings.get("total", float("nan"))
     evaluate(result, problem)
-    result.verdict = verdict_for(result, problem)
+    result.verdict = verdict_for(result, problem, camera_checks(result, problem, cv_reference))
     result.options = {**result.options, "init": options.init}
     log.info("graph: %s after %d iterations", result.status, max(len(result.history) - 1, 0))
     return result
@@ -254,16 +275,22 @@ class InputOptions:
         workers: parallel detector threads; refine: corner refinement of the detector (``"auto"``: the
             measured default of the target type, :data:`fgcal.vision.detect.DEFAULT_REFINE`);
         split_seed: re-split calibration / validation configurations at random with this seed (None: the
-            ``split`` column of samples.csv).
+            ``split`` column of samples.csv);
+        camera_model: lens model of intrinsics calibrated from calibration/ images (``pinhole-radtan``,
+            ``rational``, ``fisheye``, ``auto``: chosen by held-out reprojection; None: pinhole-radtan, or the
+            dataset's camera), :func:`fgcal.solvers.inputs.camera_stage`.
     """
 
     workers: int = 1
     refine: str = "auto"
     split_seed: int | None = None
+    camera_model: str | None = None
 
     def __post_init__(self) -> None:
         if int(self.workers) < 1:
             raise InputError(f"workers must be >= 1, got {self.workers}")
+        if self.camera_model is not None and self.camera_model not in CAMERA_MODEL_CHOICES:
+            raise InputError(f"camera_model must be one of {CAMERA_MODEL_CHOICES}, got {self.camera_model!r}")
 
 
 class CalibrationRun:
@@ -287,7 +314,7 @@ class CalibrationRun:
         if self._prepared is None:
             i = self.inputs
             self._prepared = prepare(self.ds, workers=i.workers, progress=self.progress, refine=i.refine,
-                                     split_seed=i.split_seed)
+                                     split_seed=i.split_seed, camera_model=i.camera_model)
         return self._prepared
 
     @property
@@ -335,7 +362,7 @@ class CalibrationRun:
 
 def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Callable[[str, int, int], None] | None
           = None, refine: str = "auto", split_seed: int | None = None, init: str = "staged",
-          **options: Any) -> CalibrationResult:
+          camera_model: str | None = None, **options: Any) -> CalibrationResult:
     """Calibrate a dataset with the paper's staged pipeline or the joint factor graph.
 
     Joint-reading vision datasets go through one :class:`CalibrationRun`; laser-tracker datasets to
@@ -349,6 +376,7 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
         split_seed: re-split calibration / validation configurations at random with this seed (default:
             the ``split`` column of samples.csv).
         init: graph initialisation, one of :data:`INITS`.
+        camera_model: lens model of calibrated intrinsics (:class:`InputOptions`).
         **options: fields of :class:`fgcal.solvers.graph.GraphOptions` or
             :class:`fgcal.solvers.staged.StagedOptions` (see :meth:`SolveOptions.from_keywords`).
     """
@@ -359,7 +387,7 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
             raise InputError(f"init={init!r} does not apply to a hand-eye-only dataset (its graph starts from "
                              "the staged solve)")
         return solve_hand_eye(ds, method, workers=workers, progress=progress, refine=refine,
-                              split_seed=split_seed, **options)
+                              split_seed=split_seed, camera_model=camera_model, **options)
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
     auto = options.get("model") == "auto"      # error model + ridge by camera CV on the calibration configs
@@ -368,7 +396,7 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
             raise InputError("model 'auto' applies to the graph method only (the staged pipeline is free POE)")
         options = {k: v for k, v in options.items() if k != "model"}
     opts = SolveOptions.from_keywords(init, method, **options)
-    run = CalibrationRun(ds, InputOptions(workers, refine, split_seed), progress)
+    run = CalibrationRun(ds, InputOptions(workers, refine, split_seed, camera_model), progress)
     if not auto:
         return run.solve(method, opts)
     opts, selection = choose_camera_model(run.problem, opts)
@@ -391,13 +419,13 @@ def choose_camera_model(problem: VisionProblem, options: SolveOptions, **selecti
 
 def solve_hand_eye(ds: Dataset, method: str = "graph", *, workers: int = 1,
                    progress: Callable[[str, int, int], None] | None = None, refine: str = "auto",
-                   split_seed: int | None = None, **options: Any) -> CalibrationResult:
+                   split_seed: int | None = None, camera_model: str | None = None, **options: Any) -> CalibrationResult:
     """Hand-eye only (robot-reported tool poses, no joints), either setup, scored on the held-out images
     (see :func:`fgcal.solvers.hand_eye_only.solve_hand_eye_dataset`)."""
     from fgcal.solvers.hand_eye_only import solve_hand_eye_dataset
 
     return solve_hand_eye_dataset(ds, method, workers=workers, progress=progress, refine=refine,
-                                  split_seed=split_seed, **options)
+                                  split_seed=split_seed, camera_model=camera_model, **options)
 
 
 def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | None = None,
@@ -459,11 +487,23 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
                                    else None, tracker) if est_noise else tracker(sig_xyz, sig_rot, None))
         if selection is not None:
             res.metrics["model_selection"] = selection.to_dict()
+    ev = None
     if val.any():
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[val],
                       s.measured[val], meas.type)
         res.metrics["validation"] = {k: v for k, v in ev.items() if not k.endswith(("_errors_mm", "_errors_deg"))}
     res.metrics["n_calibration"], res.metrics["n_validation"] = int(cal.sum()), int(val.sum())
+    if res.converged and res.robot is not None:
+        from fgcal.solvers.trust import tracker_checks
+        from fgcal.solvers.verdict import verdict_for
+
+        fit = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[cal],
+                       s.measured[cal], meas.type)
+        lines = s.line if len(s.line) == len(s.image) else np.arange(len(s.image)) + 2
+        label = np.array([f"samples.csv line {n}" for n in lines])
+        res.verdict = verdict_for(res, None, checks=tracker_checks(
+            res, s.joints[cal], dict(zip(label[cal], fit["position_errors_mm"], strict=True)),
+            None if ev is None else dict(zip(label[val], ev["position_errors_mm"], strict=True))))
     res.timings["wall_total"] = time.perf_counter() - t0
     res.options = {**res.options, "split_seed": split_seed, "dataset": str(ds.root)}
     return res

@@ -1,10 +1,14 @@
-"""Intrinsic calibration from ChArUco or chessboard images (OpenCV 5.1: CharucoDetector /
-findChessboardCornersSB + calibrateCamera).
+"""Intrinsic calibration from ChArUco, chessboard or circle-grid images (OpenCV 5.1: the board detection
+cascade of :mod:`fgcal.vision.board_detect` + calibrateCamera / fisheye.calibrate, with outlier rejection).
 
+One path (:func:`calibrate_board`): :func:`observe_board` (the board's features in every image) ->
+:func:`calibrate_observed` (rounds of :func:`fit_intrinsics` and outlier rejection, :func:`calibrate_points`).
+The lens-model cross-validation (:mod:`fgcal.solvers.lens_model_selection`) works on the same observations.
 :func:`calibrate_board` takes a board spec (:mod:`fgcal.vision.boards`); :func:`calibrate_charuco` takes a
 ChArUco board by plain values: ``squares_x`` columns and ``squares_y`` rows of chessboard squares (OpenCV's
 ``CharucoBoard((squares_x, squares_y), ...)``), square and marker side [m], dictionary name. The model is
-fgcal's camera model (docs/vision.md "Camera model"): fx, fy, cx, cy, no skew, k1 k2 p1 p2 k3.
+one of fgcal's camera models (docs/vision.md "Camera model"): fx, fy, cx, cy, no skew and the lens model's
+coefficients (``pinhole-radtan`` k1 k2 p1 p2 k3 by default, ``rational`` k1..k6 p1 p2, ``fisheye`` k1..k4).
 """
 
 from __future__ import annotations
@@ -17,10 +21,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fgcal.errors import DetectionError, InputError
+from fgcal.errors import DetectionError, InputError, SolveError
+from fgcal.kinematics.lie import skew
 from fgcal.vision.boards import aruco_dictionary
-from fgcal.vision.camera import Camera
+from fgcal.vision.camera import FISHEYE, LENS_MODELS, RADTAN, RATIONAL, Camera, project_points
 from fgcal.vision.detect import read_image_size
+from fgcal.vision.pnp import reprojection_residuals, solve_pnp, transform_from_rvec_tvec
 
 log = logging.getLogger(__name__)
 
@@ -104,19 +110,21 @@ class IntrinsicsResult:
     """Result of :func:`calibrate_board` / :func:`calibrate_charuco`.
 
     Attributes:
-        camera: the calibrated intrinsics (k1 k2 p1 p2 k3).
+        camera: the calibrated intrinsics (its ``model``: the lens model asked for).
         rms_px: overall RMS reprojection error [px] of the final calibration (kept images and corners).
         per_image_rms_px: (n_images_used,) RMS per used image [px], in ``used`` order.
         n_images_used: images in the final calibration.
         used: indices (into the input list) of the used images.
         skipped: input index -> why the image was not used: unreadable, no board, too few corners, or an
             outlier image (``rejected`` has those too).
-        std_intrinsics: (fx, fy, cx, cy, k1, k2, p1, p2, k3) 1-sigma [px or 1] from OpenCV.
+        std_intrinsics: (4 + n,) 1-sigma of ``camera.intrinsics`` (fx, fy, cx, cy [px], the model's coefficients);
+            OpenCV's for pinhole-radtan / rational, from the fit's Jacobian for a fisheye (:func:`fit_intrinsics`).
         rejected: input index -> reason, the images dropped as outliers (their RMS far above the others').
         corners_rejected: input index -> number of corners dropped as outliers in that (used) image.
         n_corners: input index -> corners of each used image in the final calibration.
         rms_all_px: RMS [px] of the first calibration on every detected image and corner (before rejection).
         labels: per input the label used in messages (the file name, or ``image <k>`` for arrays).
+        corner_masks: input index -> (M,) True for the features of that (used) image kept in the calibration.
     """
 
     camera: Camera
@@ -131,6 +139,7 @@ class IntrinsicsResult:
     n_corners: dict[int, int] = field(default_factory=dict)
     rms_all_px: float = float("nan")
     labels: list[str] = field(default_factory=list)
+    corner_masks: dict[int, np.ndarray] = field(default_factory=dict)
 
     def per_image_table(self) -> list[dict]:
         """One row per input image: ``image`` (label), ``status`` (used / rejected / skipped), ``rms_px`` (used
@@ -147,16 +156,128 @@ class IntrinsicsResult:
         return rows
 
 
-def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_images: int = 4,  # noqa: ANN001
-                    min_corners: int = 6, flags: int = 0, method: str = "auto",
-                    rejection: OutlierRejection | None = None) -> IntrinsicsResult:
-    """Calibrate the intrinsics from images of a ChArUco, chessboard or circle-grid spec (:mod:`fgcal.vision.boards`).
+@dataclass
+class BoardObservations:
+    """Board corners found in a list of calibration images (what a calibration fits).
+
+    Attributes:
+        points_board: per used image (M_i, 3) corners in the board frame [m]; points_px: per used image
+            (M_i, 2) [px]; used: input indices of those images; skipped: input index -> reason;
+        size: (width, height) of the images [px] (None when no image was used); what: the board's kind
+        ("ChArUco", "chessboard", "circle-grid") for messages; labels: per input image its label in messages
+        and the per-image table (the file name, or ``image <k>`` for arrays); circles: the circle-grid spec when
+        the points are dot centres (their perspective bias is corrected in the calibration), else None.
+    """
+
+    points_board: list[np.ndarray]
+    points_px: list[np.ndarray]
+    used: list[int]
+    skipped: dict[int, str]
+    size: tuple[int, int] | None
+    what: str = "board"
+    labels: list[str] = field(default_factory=list)
+    circles: object | None = None
+
+    def kept(self, result: IntrinsicsResult) -> BoardObservations:
+        """The images and features a calibration of these observations kept (:attr:`IntrinsicsResult.used`,
+        :attr:`IntrinsicsResult.corner_masks`); ``skipped`` gains its rejected images."""
+        pos = {k: j for j, k in enumerate(self.used)}
+        masks = [result.corner_masks.get(k, np.ones(len(self.points_px[pos[k]]), bool)) for k in result.used]
+        return BoardObservations([self.points_board[pos[k]][m] for k, m in zip(result.used, masks, strict=True)],
+                                 [self.points_px[pos[k]][m] for k, m in zip(result.used, masks, strict=True)],
+                                 list(result.used), {**self.skipped, **result.rejected}, self.size, self.what,
+                                 self.labels, self.circles)
+
+
+@dataclass
+class IntrinsicsFit:
+    """One fit of the intrinsics to board corners (:func:`fit_intrinsics`).
+
+    Attributes:
+        camera: the fitted camera; rms_px: RMS over all corners [px]; per_image_rms_px: (n,) [px];
+        std_intrinsics: (4 + n_coefficients,) 1-sigma of ``camera.intrinsics``; T_cam_board: (n, 4, 4) board poses [m].
+    """
+
+    camera: Camera
+    rms_px: float
+    per_image_rms_px: np.ndarray
+    std_intrinsics: np.ndarray
+    T_cam_board: np.ndarray
+
+
+#: OpenCV flags of each lens model's calibration (cv2.calibrateCamera / cv2.fisheye.calibrate)
+MODEL_FLAGS = {RADTAN: 0, RATIONAL: cv2.CALIB_RATIONAL_MODEL,
+               FISHEYE: cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW}
+_FISHEYE_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+
+
+def fit_intrinsics(points_board: Sequence[np.ndarray], points_px: Sequence[np.ndarray], size: tuple[int, int],
+                   model: str = RADTAN, flags: int = 0) -> IntrinsicsFit:
+    """Calibrate a ``model`` camera (:mod:`fgcal.vision.camera`) from per-image board corners [m] and pixels [px].
+
+    ``pinhole-radtan`` / ``rational``: ``cv2.calibrateCameraExtended`` (``rational`` adds CALIB_RATIONAL_MODEL);
+    ``fisheye``: ``cv2.fisheye.calibrate`` (RECOMPUTE_EXTRINSIC | FIX_SKEW), whose per-image RMS and intrinsics
+    sigmas fgcal computes itself (:func:`intrinsics_sigmas`). ``flags``: extra OpenCV flags of that function.
+    Raises SolveError naming the model when OpenCV fails (e.g. an ill-conditioned fisheye view).
+    """
+    lens = LENS_MODELS[model]
+    obj = [np.asarray(o, np.float64).reshape(-1, 3) for o in points_board]
+    img = [np.asarray(q, np.float64).reshape(-1, 2) for q in points_px]
+    try:
+        if model == FISHEYE:
+            _, K, D, rvecs, tvecs = cv2.fisheye.calibrate([o[None] for o in obj], [q[None] for q in img], size,
+                                                          None, None, flags=MODEL_FLAGS[model] | int(flags),
+                                                          criteria=_FISHEYE_CRITERIA)
+        else:
+            rms, K, D, rvecs, tvecs, std, _, per_view = cv2.calibrateCameraExtended(
+                [o.astype(np.float32) for o in obj], [q.astype(np.float32) for q in img], size, None, None,
+                flags=MODEL_FLAGS[model] | int(flags))
+    except cv2.error as exc:
+        raise SolveError(f"{model} intrinsics calibration: OpenCV failed on {len(obj)} images "
+                         f"({str(exc).strip().splitlines()[-1][:200]})") from None
+    camera = Camera(size[0], size[1], K[0, 0], K[1, 1], K[0, 2], K[1, 2],
+                    np.asarray(D, float).ravel()[: lens.n_coefficients], model)
+    T = np.stack([transform_from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)])
+    if model == FISHEYE:
+        res = [camera.project(o @ Ti[:3, :3].T + Ti[:3, 3]) - q for o, q, Ti in zip(obj, img, T, strict=True)]
+        per = np.array([np.sqrt(np.mean(np.sum(r * r, axis=1))) for r in res])
+        allr = np.concatenate(res)
+        return IntrinsicsFit(camera, float(np.sqrt(np.mean(np.sum(allr * allr, axis=1)))), per,
+                             intrinsics_sigmas(obj, img, camera, T), T)
+    std = np.asarray(std, float).ravel()
+    return IntrinsicsFit(camera, float(rms), np.asarray(per_view, float).ravel(), std[: 4 + lens.n_coefficients], T)
+
+
+def intrinsics_sigmas(points_board: Sequence[np.ndarray], points_px: Sequence[np.ndarray], camera: Camera,
+                      T_cam_board: np.ndarray) -> np.ndarray:
+    """1-sigma of ``camera.intrinsics`` of a converged board calibration, as OpenCV computes it: the inverse of
+    the Gauss-Newton information of intrinsics and board poses (poses eliminated, Schur complement), scaled by
+    the residual variance ``sum r² / (2N - parameters)``; Jacobians from :meth:`Camera.project` (analytic)."""
+    n_k = len(camera.intrinsics)
+    info = np.zeros((n_k, n_k))
+    rss, n_obs = 0.0, 0
+    for o, q, T in zip(points_board, points_px, T_cam_board, strict=True):
+        p_cam = o @ T[:3, :3].T + T[:3, 3]
+        uv, J_p, J_k = project_points(p_cam, camera.intrinsics, camera.model, jacobians=True)
+        r = (uv - q).reshape(-1)
+        J_pose = np.concatenate([J_p @ -skew(p_cam), J_p], axis=-1).reshape(-1, 6)
+        J_k = J_k.reshape(-1, n_k)
+        A, B, C = J_k.T @ J_k, J_k.T @ J_pose, J_pose.T @ J_pose
+        info += A - B @ np.linalg.solve(C, B.T)
+        rss += float(r @ r)
+        n_obs += len(r)
+    dof = max(n_obs - n_k - 6 * len(points_board), 1)
+    return np.sqrt(np.maximum(np.diag(np.linalg.pinv(info)), 0.0) * rss / dof)
+
+
+def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners: int = 6,  # noqa: ANN001
+                  method: str = "auto") -> BoardObservations:
+    """The features of a ChArUco (corners), chessboard or circle-grid spec in every image that shows at least
+    ``min_corners`` of them (what :func:`calibrate_observed` fits; the lens-model selection cross-validates on it).
 
     The board is found by its detection cascade (:class:`fgcal.vision.board_detect.BoardDetector`; ``method``
-    forces one method). Chessboards and circle grids count only when the whole board is found. Outlier
-    images and corners are dropped by ``rejection`` (:class:`OutlierRejection`); every image that is not
-    used is in ``skipped`` with the reason. Circle-grid centres are corrected for their perspective bias
-    with each view's pose once the camera is known (two re-calibrations).
+    forces one method). Chessboards and circle grids count only when the whole board is found; every image that
+    is not used is in ``skipped`` with the reason. Circle grids: the blob centres (corrected in the calibration).
     """
     from fgcal.vision.board_detect import BoardDetector
 
@@ -171,19 +292,60 @@ def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_ima
         return points[found.ids], found.corners_px.reshape(-1, 2), found.reason
 
     what = {"charuco": "ChArUco", "chessboard": "chessboard", "circle-grid": "circle-grid"}[board.kind]
-    circles = board if board.kind == "circle-grid" else None
-    return _calibrate(images, detect, what, min_images, max(6, min_corners), flags, rejection, circles)
+    obs = _observe(images, detect, what, max(6, min_corners))
+    obs.circles = board if board.kind == "circle-grid" else None
+    return obs
+
+
+def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_images: int = 4,  # noqa: ANN001
+                    min_corners: int = 6, flags: int = 0, method: str = "auto",
+                    rejection: OutlierRejection | None = None, model: str = RADTAN) -> IntrinsicsResult:
+    """Calibrate a ``model`` camera (:data:`fgcal.vision.camera.CAMERA_MODELS`) from images of a ChArUco,
+    chessboard or circle-grid spec (:mod:`fgcal.vision.boards`): :func:`observe_board` then
+    :func:`calibrate_observed`.
+
+    Outlier images and corners are dropped by ``rejection`` (:class:`OutlierRejection`); every image that is not
+    used is in ``skipped`` with the reason. Circle-grid centres are corrected for their perspective bias with
+    each view's pose once the camera is known (two re-calibrations).
+    """
+    obs = observe_board(images, board, min_corners, method)
+    return calibrate_observed(obs, model, min_images=min_images, flags=flags, rejection=rejection,
+                              min_corners=max(6, min_corners))
+
+
+def calibrate_observed(obs: BoardObservations, model: str = RADTAN, *, min_images: int = 4, flags: int = 0,
+                       rejection: OutlierRejection | None = None, min_corners: int = 6) -> IntrinsicsResult:
+    """A ``model`` camera from board features already found (:func:`observe_board`), with outlier rejection
+    (:func:`calibrate_points`); indices in the result refer to the input images. DetectionError when fewer
+    than ``min_images`` images show the board."""
+    labels = obs.labels or [f"image {k}" for k in range(max([*obs.used, *obs.skipped, -1]) + 1)]
+    if len(obs.used) < max(int(min_images), 1):
+        listed = "; ".join(f"{labels[k]}: {r}" for k, r in sorted(obs.skipped.items())[:8])
+        more = f" (and {len(obs.skipped) - 8} more)" if len(obs.skipped) > 8 else ""
+        raise DetectionError(f"{obs.what} calibration: only {len(obs.used)} usable images of {len(labels)}, need "
+                             f"at least {min_images}; skipped: {listed}{more}")
+    assert obs.size is not None
+    res = calibrate_points(obs.points_board, obs.points_px, obs.size, model=model, flags=flags, rejection=rejection,
+                           min_images=min_images, min_corners=min_corners, circles=obs.circles)
+    used = obs.used
+    skipped = dict(obs.skipped)
+    for j, why in res.rejected.items():
+        skipped[used[j]] = why
+    return IntrinsicsResult(res.camera, res.rms_px, res.per_image_rms_px, len(res.used), [used[j] for j in res.used],
+                            skipped, res.std_intrinsics, {used[j]: r for j, r in res.rejected.items()},
+                            {used[j]: n for j, n in res.corners_rejected.items()},
+                            {used[j]: n for j, n in res.n_corners.items()}, res.rms_all_px, list(labels),
+                            {used[j]: m for j, m in res.corner_masks.items()})
 
 
 def _label(item: str | Path | np.ndarray, k: int) -> str:
     return Path(item).name if isinstance(item, (str, Path)) else f"image {k}"
 
 
-def _calibrate(images: Sequence[str | Path | np.ndarray], detect, what: str, min_images: int,  # noqa: ANN001
-               min_corners: int, flags: int, rejection: OutlierRejection | None = None,
-               circles=None) -> IntrinsicsResult:  # noqa: ANN001
-    """Calibration on the images where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds at least
-    ``min_corners`` points, with outlier rejection (:func:`calibrate_points`)."""
+def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # noqa: ANN001
+             min_corners: int) -> BoardObservations:
+    """The board features of every image where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds at least
+    ``min_corners`` of them."""
     obj_pts: list[np.ndarray] = []
     img_pts: list[np.ndarray] = []
     used: list[int] = []
@@ -214,33 +376,10 @@ def _calibrate(images: Sequence[str | Path | np.ndarray], detect, what: str, min
             skipped[k] = why or f"{len(px)} {what} corners (< {min_corners})"
             continue
         size = hw
-        obj_pts.append(np.asarray(obj, np.float32))
-        img_pts.append(np.asarray(px, np.float32))
+        obj_pts.append(np.asarray(obj, np.float64).reshape(-1, 3))
+        img_pts.append(np.asarray(px, np.float64).reshape(-1, 2))
         used.append(k)
-    if len(used) < max(int(min_images), 1):
-        listed = "; ".join(f"{labels[k]}: {r}" for k, r in sorted(skipped.items())[:8])
-        more = f" (and {len(skipped) - 8} more)" if len(skipped) > 8 else ""
-        raise DetectionError(f"{what} calibration: only {len(used)} usable images of {len(labels)}, need at least "
-                             f"{min_images}; skipped: {listed}{more}")
-    assert size is not None
-    res = calibrate_points(obj_pts, img_pts, size, flags=flags, rejection=rejection, min_images=min_images,
-                           min_corners=min_corners, circles=circles)
-    keep = [used[j] for j in res.used]
-    for j, why in res.rejected.items():
-        skipped[used[j]] = why
-    return IntrinsicsResult(res.camera, res.rms_px, res.per_image_rms_px, len(keep), keep, skipped,
-                            res.std_intrinsics, {used[j]: r for j, r in res.rejected.items()},
-                            {used[j]: n for j, n in res.corners_rejected.items()},
-                            {used[j]: n for j, n in res.n_corners.items()}, res.rms_all_px, labels)
-
-
-def _solve(obj_pts: list[np.ndarray], img_pts: list[np.ndarray], size: tuple[int, int], flags: int) -> tuple:
-    """OpenCV's calibrateCameraExtended: (rms, K, dist (5,), rvecs, tvecs, std (9,), per-view RMS)."""
-    rms, K, dist, rvecs, tvecs, std_intr, _, per_view = cv2.calibrateCameraExtended(
-        obj_pts, img_pts, size, None, None, flags=int(flags))
-    std = np.asarray(std_intr, float).ravel()
-    return (float(rms), K, np.asarray(dist, float).ravel()[:5], rvecs, tvecs, std[:9] if std.size >= 9 else std,
-            np.asarray(per_view, float).ravel())
+    return BoardObservations(obj_pts, img_pts, used, skipped, size, what, labels)
 
 
 def _image_outliers(typical: np.ndarray, rej: OutlierRejection) -> np.ndarray:
@@ -251,20 +390,21 @@ def _image_outliers(typical: np.ndarray, rej: OutlierRejection) -> np.ndarray:
 
 
 def calibrate_points(obj_pts: Sequence[np.ndarray], img_pts: Sequence[np.ndarray], size: tuple[int, int], *,
-                     flags: int = 0, rejection: OutlierRejection | None = None, min_images: int = 4,
-                     min_corners: int = 6, circles=None) -> IntrinsicsResult:  # noqa: ANN001
-    """Intrinsics from board points (M_i, 3) [m] and their pixels (M_i, 2) [px] per view, with outlier rejection.
+                     model: str = RADTAN, flags: int = 0, rejection: OutlierRejection | None = None,
+                     min_images: int = 4, min_corners: int = 6, circles=None) -> IntrinsicsResult:  # noqa: ANN001
+    """A ``model`` camera from board points (M_i, 3) [m] and their pixels (M_i, 2) [px] per view, with outlier
+    rejection.
 
-    Rounds of: calibrate (OpenCV ``calibrateCameraExtended``) -> drop the few corners of a view whose residuals
-    are far above all others' (a view keeps at least ``min_corners``) -> else drop the views whose typical
-    residual is far above the others' (never below ``min_images``) -> until nothing changes
-    (``rejection.max_rounds``). ``circles`` (a circle-grid spec): the pixels are dot centres, corrected for
-    their perspective bias at each view's pose after the first calibration. Indices in the result refer to
-    the views as given; ``skipped`` holds the rejected views with their reasons.
+    Rounds of: calibrate (:func:`fit_intrinsics`) -> drop the few corners of a view whose residuals are far above
+    all others' (a view keeps at least ``min_corners``) -> else drop the views whose typical residual is far above
+    the others' (never below ``min_images``) -> until nothing changes (``rejection.max_rounds``). ``circles`` (a
+    circle-grid spec): the pixels are dot centres, corrected for their perspective bias at each view's pose after
+    the first calibration. Indices in the result refer to the views as given; ``skipped`` holds the rejected
+    views with their reasons.
     """
     rej = rejection or OutlierRejection()
-    obj = [np.asarray(o, np.float32).reshape(-1, 3) for o in obj_pts]
-    measured = [np.asarray(p, np.float32).reshape(-1, 2) for p in img_pts]
+    obj = [np.asarray(o, np.float64).reshape(-1, 3) for o in obj_pts]
+    measured = [np.asarray(p, np.float64).reshape(-1, 2) for p in img_pts]
     keep_corners = [np.ones(len(p), bool) for p in measured]
     views = list(range(len(obj)))
     rejected: dict[int, str] = {}
@@ -273,58 +413,54 @@ def calibrate_points(obj_pts: Sequence[np.ndarray], img_pts: Sequence[np.ndarray
     for round_ in range(max(1, int(rej.max_rounds)) + (2 if circles is not None else 0)):
         o = [obj[v][keep_corners[v]] for v in views]
         p = [(measured[v] - offsets[v])[keep_corners[v]] for v in views]
-        rms, K, dist, rvecs, tvecs, std, per_view = _solve(o, p, size, flags)
-        rms_all = rms if round_ == 0 else rms_all
-        camera = Camera(size[0], size[1], K[0, 0], K[1, 1], K[0, 2], K[1, 2], dist)
+        fit = fit_intrinsics(o, p, size, model, flags)
+        rms_all = fit.rms_px if round_ == 0 else rms_all
         changed = False
         if circles is not None and round_ < 2:              # perspective bias of the dot centres at each pose
-            offsets = _circle_offsets(circles, obj, views, rvecs, tvecs, camera, offsets)
+            offsets = _circle_offsets(circles, obj, views, fit, offsets)
             changed = True
         if rej.enabled and not changed:
-            changed = _reject(rej, views, per_view, o, p, rvecs, tvecs, K, dist, keep_corners, rejected,
-                              min_images, min_corners)
+            changed = _reject(rej, views, fit, o, p, keep_corners, rejected, min_images, min_corners)
         if not changed:
             break
     n_corners = {v: int(keep_corners[v].sum()) for v in views}
     corners_rejected = {v: int((~keep_corners[v]).sum()) for v in views if not keep_corners[v].all()}
-    return IntrinsicsResult(camera, rms, per_view, len(views), views, dict(rejected), std, dict(rejected),
-                            corners_rejected, n_corners, rms_all, [f"image {k}" for k in range(len(obj))])
+    return IntrinsicsResult(fit.camera, fit.rms_px, fit.per_image_rms_px, len(views), views, dict(rejected),
+                            fit.std_intrinsics, dict(rejected), corners_rejected, n_corners, rms_all,
+                            [f"image {k}" for k in range(len(obj))], {v: keep_corners[v].copy() for v in views})
 
 
-def _circle_offsets(board, obj: list[np.ndarray], views: list[int], rvecs, tvecs, camera: Camera,  # noqa: ANN001
+def _circle_offsets(board, obj: list[np.ndarray], views: list[int], fit: IntrinsicsFit,  # noqa: ANN001
                     offsets: list[np.ndarray]) -> list[np.ndarray]:
     """Per view the ellipse-centre offsets of every dot at the calibrated pose (:mod:`fgcal.vision.circle_centres`)."""
     from fgcal.vision.circle_centres import centre_offsets_px
-    from fgcal.vision.pnp import transform_from_rvec_tvec
 
     out = list(offsets)
     for j, v in enumerate(views):          # a circle grid is found whole: obj[v] is every dot in id order
-        T = transform_from_rvec_tvec(rvecs[j], tvecs[j])
-        out[v] = centre_offsets_px(T, obj[v], board.radii(), camera).astype(np.float32)
+        out[v] = centre_offsets_px(fit.T_cam_board[j], obj[v], board.radii(), fit.camera)
     return out
 
 
-def _corner_outliers(o: np.ndarray, p: np.ndarray, rvec, tvec, K, dist, limit_px: float,  # noqa: ANN001
+def _corner_outliers(o: np.ndarray, p: np.ndarray, T: np.ndarray, camera: Camera, limit_px: float,
                      most: int) -> np.ndarray | None:
     """(M,) True for the corners of one view that stay beyond ``limit_px`` when the view's pose is re-fitted
     without them (worst first, at most ``most``); None when more would have to go (the view is off as a whole)."""
     far = np.zeros(len(p), bool)
-    r_vec, t_vec = np.array(rvec, float), np.array(tvec, float)
     while True:
-        res = np.linalg.norm(cv2.projectPoints(o, r_vec, t_vec, K, dist)[0].reshape(-1, 2) - p, axis=1)
-        res[far] = -1.0
+        res = np.linalg.norm(reprojection_residuals(T, o, p, camera), axis=1)
+        res[far | ~np.isfinite(res)] = -1.0
         worst = int(np.argmax(res))
         if res[worst] <= limit_px:
             return far
         if far.sum() >= most:
             return None
         far[worst] = True
-        r_vec, t_vec = cv2.solvePnPRefineLM(o[~far], p[~far], K, dist, r_vec, t_vec)
+        refit = solve_pnp(o[~far], p[~far], camera, T)
+        T = refit.T_cam_target if refit.ok else T
 
 
-def _reject(rej: OutlierRejection, views: list[int], per_view: np.ndarray, o, p, rvecs, tvecs, K,  # noqa: ANN001
-            dist, keep_corners: list[np.ndarray], rejected: dict[int, str], min_images: int,
-            min_corners: int) -> bool:
+def _reject(rej: OutlierRejection, views: list[int], fit: IntrinsicsFit, o: list[np.ndarray], p: list[np.ndarray],
+            keep_corners: list[np.ndarray], rejected: dict[int, str], min_images: int, min_corners: int) -> bool:
     """One rejection step, in place; True when something was dropped.
 
     Corners first: a corner far off (``rej.corner_factor``) pulls its view's pose and so every
@@ -332,12 +468,13 @@ def _reject(rej: OutlierRejection, views: list[int], per_view: np.ndarray, o, p,
     ``rej.corner_fraction`` of a view's corners go. Only when no corner went: the views whose typical residual
     is far above the others' (a mis-detected view has more corners off than the fraction).
     """
-    res = [cv2.projectPoints(o[j], rvecs[j], tvecs[j], K, dist)[0].reshape(-1, 2) - p[j] for j in range(len(views))]
+    camera, per_view = fit.camera, fit.per_image_rms_px
+    res = [reprojection_residuals(fit.T_cam_board[j], o[j], p[j], camera) for j in range(len(views))]
     limit = rej.corner_factor * float(np.percentile(np.linalg.norm(np.concatenate(res), axis=1), 90))
     changed = False
     for j, v in enumerate(views):
         most = min(int(rej.corner_fraction * len(p[j])), len(p[j]) - int(min_corners))
-        far = _corner_outliers(o[j], p[j], rvecs[j], tvecs[j], K, dist, limit, max(most, 0))
+        far = _corner_outliers(o[j], p[j], fit.T_cam_board[j], camera, limit, max(most, 0))
         if far is not None and far.any():
             idx = np.flatnonzero(keep_corners[v])
             keep_corners[v][idx[far]] = False
@@ -360,8 +497,8 @@ def _reject(rej: OutlierRejection, views: list[int], per_view: np.ndarray, o, p,
 def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int, squares_y: int,
                       square_length: float, marker_length: float, dictionary: str, *,
                       min_images: int = 4, min_corners: int = 6, legacy_pattern: bool = False,
-                      flags: int = 0) -> IntrinsicsResult:
-    """Calibrate pinhole + k1 k2 p1 p2 k3 intrinsics from ChArUco images.
+                      flags: int = 0, model: str = RADTAN) -> IntrinsicsResult:
+    """Calibrate a ``model`` camera (default pinhole + k1 k2 p1 p2 k3) from ChArUco images.
 
     Args:
         images: image file paths or grey/BGR arrays (all the same size).
@@ -369,7 +506,8 @@ def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int,
         dictionary: OpenCV dictionary name, e.g. ``"DICT_6X6_250"``.
         min_images: DetectionError when fewer images have ``min_corners`` corners.
         min_corners: corners an image needs to be used (>= 6, non-collinear are checked by OpenCV).
-        flags: extra ``cv2.CALIB_*`` flags.
+        flags: extra ``cv2.CALIB_*`` flags (``cv2.fisheye.CALIB_*`` for a fisheye).
+        model: the lens model (:data:`fgcal.vision.camera.CAMERA_MODELS`).
 
     The board is found by the ChArUco detection cascade and outliers are rejected as in
     :func:`calibrate_board` (a legacy-pattern board: OpenCV's detector with its defaults only).
@@ -378,7 +516,8 @@ def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int,
         from fgcal.vision.boards import CharucoBoardSpec
 
         spec = CharucoBoardSpec(squares_x, squares_y, square_length, marker_length, dictionary)
-        return calibrate_board(images, spec, min_images=min_images, min_corners=min_corners, flags=flags)
+        return calibrate_board(images, spec, min_images=min_images, min_corners=min_corners, flags=flags,
+                               model=model)
     board = charuco_board(squares_x, squares_y, square_length, marker_length, dictionary, legacy_pattern)
     detector = cv2.aruco.CharucoDetector(board)
 
@@ -386,4 +525,5 @@ def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int,
         view = detect_charuco(img, board, detector)
         return view.points_board, view.corners_px, None
 
-    return _calibrate(images, detect, "ChArUco", min_images, max(6, min_corners), flags)
+    obs = _observe(images, detect, "ChArUco", max(6, min_corners))
+    return calibrate_observed(obs, model, min_images=min_images, flags=flags, min_corners=max(6, min_corners))

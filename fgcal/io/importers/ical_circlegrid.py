@@ -11,9 +11,10 @@ import numpy as np
 from fgcal import validate
 from fgcal.errors import DatasetError
 from fgcal.io.atomic import check_output_folder
+from fgcal.io.importers.common import ical_pose
 from fgcal.io.importers.ical_charuco import _source, read_image_pose_pairs, write_tool_pose_dataset
 from fgcal.io.yamlio import pose_to_yaml, read_yaml
-from fgcal.kinematics.lie import make_transform, matrix_from_quat_wxyz
+from fgcal.kinematics.lie import make_transform
 from fgcal.vision.boards import CircleGridSpec, board_spec_from_dict
 from fgcal.vision.camera import Camera
 
@@ -32,13 +33,7 @@ def _guess(cal: dict, key: str, where: str) -> np.ndarray | None:
     """A ``{x, y, z, qx, qy, qz, qw}`` guess of cal_data.yaml as a 4x4 transform (None when absent)."""
     if key not in cal:
         return None
-    d = validate.mapping(cal[key], f"{where}: {key}", DatasetError)
-    missing = [k for k in ("x", "y", "z", "qw", "qx", "qy", "qz") if k not in d]
-    if missing:
-        raise DatasetError(f"{where}: {key}: missing key(s) {missing}")
-    q = validate.unit_quaternion([d[k] for k in ("qw", "qx", "qy", "qz")], f"{where}: {key}", DatasetError)
-    xyz = [validate.number(d[k], f"{where}: {key}.{k}", DatasetError, unit="m") for k in ("x", "y", "z")]
-    return make_transform(matrix_from_quat_wxyz(q), xyz)
+    return ical_pose(cal[key], f"{where}: {key}")
 
 
 def import_ical_circlegrid(src: str | Path, out: str | Path, force: bool = False) -> Path:
@@ -84,4 +79,4 @@ def import_ical_circlegrid(src: str | Path, out: str | Path, force: bool = False
         "noise": {"pixel_sigma": 0.5},
         **({"initial": initial} if initial else {}),
     }
-    return write_tool_pose_dataset(out, images, poses, dataset)
+    return write_tool_pose_dataset(out, images, poses, dataset, force)
