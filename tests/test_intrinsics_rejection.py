@@ -100,6 +100,24 @@ def test_corner_outliers_are_dropped_images_kept():
     assert rng is not None
 
 
+@pytest.mark.parametrize("model", ["rational", "fisheye"])
+def test_corner_outliers_are_dropped_for_every_lens_model(model):
+    """The rejection runs on the lens model calibrated (its projection and PnP), and ``kept`` gives the lens-model
+    CV the images and corners the calibration kept."""
+    from fgcal.vision.intrinsics import BoardObservations, calibrate_observed
+
+    obj, px = corners_of(views(CHESS, 7, seed=8), CHESS)
+    px[2][5] += [6.0, -4.0]
+    obs = BoardObservations([o.astype(float) for o in obj], [p.astype(float) for p in px], list(range(7)), {},
+                            (640, 480), "chessboard")
+    res = calibrate_observed(obs, model)
+    assert res.camera.model == model and res.corners_rejected == {2: 1} and res.rejected == {}
+    assert len(res.std_intrinsics) == len(res.camera.intrinsics) and res.rms_px < 0.5 * res.rms_all_px
+    kept = obs.kept(res)
+    assert kept.used == list(range(7)) and len(kept.points_px[2]) == len(px[2]) - 1
+    assert not np.any(np.all(np.isclose(kept.points_px[2], px[2][5]), axis=1))
+
+
 def test_circle_grid_intrinsics_with_the_perspective_correction():
     """Symmetric circle grid (any layout calibrates intrinsics): the dot centres are corrected at each view's pose
     once the camera is known, which lowers the RMS against the uncorrected calibration."""
