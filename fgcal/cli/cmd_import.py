@@ -7,7 +7,8 @@ import argparse
 HELP = ("Import external data into an fgcal dataset folder: 'rosbag' (a ROS 1 .bag or ROS 2 bag folder, sqlite3 or "
         "mcap: images, camera_info and joint_states or tf, one sample where the robot stood still; "
         "docs/real-robot.md), 'ical-charuco' (ROS-Industrial test_set_charuco: real ChArUco images with "
-        "robot-reported tool poses), 'ipa-ur10' (a UR10 laser-tracker series, mm/deg converted to m/rad) or "
+        "robot-reported tool poses), 'ical-circlegrid' (ROS-Industrial test_set_10x10: a wrist camera and a "
+        "modified circle grid, eye-in-hand), 'ipa-ur10' (a UR10 laser-tracker series, mm/deg converted to m/rad) or "
         "'ical-positioner' (ROS-Industrial's 2-axis positioner seen by a fixed camera: camera -> target poses as "
         "measurements, blocked validation split by joint-1 sweep).")
 
@@ -21,9 +22,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from fgcal.io.importers.rosbag.stops import StillSettings
 
     d = StillSettings()
-    p.add_argument("kind", choices=("rosbag", "ical-charuco", "ipa-ur10", "ical-positioner"), help="source format")
+    p.add_argument("kind", choices=("rosbag", "ical-charuco", "ical-circlegrid", "ipa-ur10", "ical-positioner"),
+                   help="source format")
     p.add_argument("source", help="rosbag: the .bag file or ROS 2 bag folder; ical-charuco: test_set_charuco/; "
-                                  "ipa-ur10: a Series_* folder; ical-positioner: kinematic_calibration/")
+                                  "ical-circlegrid: test_set_10x10/; ipa-ur10: a Series_* folder; "
+                                  "ical-positioner: kinematic_calibration/")
     p.add_argument("--out", required=True, help="dataset folder to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     g = p.add_argument_group("rosbag", "fgcal import rosbag BAG --out DS --setup S --target T (--robot R | "
@@ -109,6 +112,10 @@ def run(args: argparse.Namespace) -> int:
         from fgcal.io.importers.ical_charuco import import_ical_charuco
 
         out = import_ical_charuco(args.source, args.out, force=args.force)
+    elif args.kind == "ical-circlegrid":
+        from fgcal.io.importers.ical_circlegrid import import_ical_circlegrid
+
+        out = import_ical_circlegrid(args.source, args.out, force=args.force)
     elif args.kind == "ical-positioner":
         from fgcal.io.importers.ical_positioner import import_ical_positioner
 
