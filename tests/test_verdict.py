@@ -48,7 +48,11 @@ def test_the_result_folder_and_robot_file_carry_the_status(frozen_wrist, tmp_pat
     _, res = frozen_wrist
     res.save(tmp_path / "r")
     report = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
-    assert report.splitlines()[2] == f"**{res.verdict.status.upper()}**"
+    assert report.splitlines()[2] == f"## Verdict: **{res.verdict.status.upper()}**"
+    # not usable: what to fix (the verdict's advice, cause first) and the re-solve, no export / compensate
+    nxt = report.split("## Next", 1)[1].split("\n## ", 1)[0]
+    assert "1. rotate joint 6 over >= 90°" in nxt and "fgcal solve " in nxt and "--force" in nxt
+    assert "fgcal export" not in nxt.replace("fgcal export / fgcal compensate refuse", "")
     back = load_result(tmp_path / "r")
     assert back.verdict.status == res.verdict.status and back.verdict.reasons == res.verdict.reasons
     with caplog.at_level(logging.WARNING, logger="fgcal.io.robot_file"):

@@ -32,7 +32,8 @@ def run(args: argparse.Namespace) -> int:
     if len(set(methods)) != len(methods):
         raise ReportError(f"two result folders of the same method ({', '.join(methods)}); give one per method")
     comp = comparison_from_results(results, title=f"fgcal report: {', '.join(Path(r).name for r in args.results)}",
-                                   info={"results": ", ".join(str(Path(r)) for r in args.results)})
+                                   info={"results": ", ".join(str(Path(r)) for r in args.results)},
+                                   folders={res.method: str(r) for res, r in zip(results, args.results, strict=True)})
     folder = write_report(comp, out, force=args.force, save_results=False)
     print(f"report: {folder / 'report.html'}")
     return 0

@@ -35,13 +35,13 @@ from fgcal.plan.information import design_space, information_factors, parameter_
 from fgcal.plan.predict import (
     a_weight,
     graph_covariance,
-    mean_error_mm,
     model_covariance,
     observability_indices,
     unobservable,
     validation_error_maps,
 )
 from fgcal.plan.tour import joint_space_tour, tour_length
+from fgcal.solvers.prediction import mean_error_mm
 from fgcal.solvers.result import plain
 
 log = logging.getLogger(__name__)

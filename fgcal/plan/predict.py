@@ -1,13 +1,9 @@
 """What a chosen set of poses predicts: validation tool-position error, observability indices, and which
 parameters no pose in the cell can determine.
 
-Predicted validation error (what :func:`fgcal.solvers.evaluate.tool_pose_errors` measures on simulated data):
-the tool pose predicted from the calibrated model at validation readings is compared with the truth after a
-rigid base / tool registration fitted on the calibration configurations. To first order the error at
-validation configuration v is ``E_v δθ + P_v J_s(q_v) δq`` with ``E_v = P_v (J_v − R_v K J_cal)`` — J the
-model Jacobian, R = [I, Ad(T(q))] the registration's base / tool directions, K its least-squares fit on the
-calibration configurations, P_v the tool-origin position rows — so with δθ ~ N(0, Σ) and encoder noise σ_q its
-mean norm is computed exactly per configuration (a fixed set of normal samples, no randomness between calls).
+Predicted validation error: :mod:`fgcal.solvers.prediction` (what :func:`fgcal.solvers.evaluate.tool_pose_errors`
+measures on simulated data, the same quantity ``fgcal solve`` predicts from its own covariance), here from the
+covariance of the planned poses.
 """
 
 from __future__ import annotations
@@ -16,47 +12,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fgcal.kinematics.lie import adjoint, skew
 from fgcal.plan.cell import PlanCell
 from fgcal.plan.information import DesignSpace, ParameterModel
+from fgcal.solvers import prediction
 from fgcal.solvers.graph import GraphOptions
 from fgcal.solvers.identifiability import Identifiability
 from fgcal.vision.observations import ImageCorners
-
-_Z = np.random.default_rng(12345).normal(size=(3, 512))   # fixed normal samples for the mean norm
-
-
-def _pose_rows(T: np.ndarray) -> np.ndarray:
-    """(m, 6, 6) maps a space-frame pose error y to [rotation; tool-origin position] errors."""
-    out = np.zeros((len(T), 6, 6))
-    out[:, :3, :3] = np.eye(3)
-    out[:, 3:, :3] = -skew(T[:, :3, 3])
-    out[:, 3:, 3:] = np.eye(3)
-    return out
 
 
 def validation_error_maps(cell: PlanCell, model: ParameterModel, Q_cal: np.ndarray, Q_val: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray]:
     """(E (V, 3, p), N (V, 3, n)): validation tool-position error per model parameter (registration removed)
-    and per validation joint-reading error."""
-    T_c, T_v = cell.robot.fk(Q_cal), cell.robot.fk(Q_val)
-    Pc, Pv = _pose_rows(T_c), _pose_rows(T_v)
-    Rc = Pc @ np.concatenate([np.broadcast_to(np.eye(6), (len(T_c), 6, 6)), adjoint(T_c)], axis=2)
-    Rv = np.concatenate([np.broadcast_to(np.eye(6), (len(T_v), 6, 6)), adjoint(T_v)], axis=2)
-    Jc = Pc @ model.jacobian(Q_cal)
-    K = np.linalg.pinv(Rc.reshape(-1, 12), rcond=1e-10) @ Jc.reshape(6 * len(Jc), Jc.shape[2])   # (12, p)
-    E6 = model.jacobian(Q_val) - Rv @ K
-    E = (Pv @ E6)[:, 3:]
-    Nq = (Pv @ cell.robot.space_jacobian(Q_val))[:, 3:]
-    return E, Nq
-
-
-def mean_error_mm(E: np.ndarray, Nq: np.ndarray, cov_model: np.ndarray, joint_sigma_rad: float) -> float:
-    """Mean validation tool-position error [mm] for model covariance ``cov_model`` (p, p)."""
-    S = E @ cov_model @ np.swapaxes(E, 1, 2) + joint_sigma_rad ** 2 * (Nq @ np.swapaxes(Nq, 1, 2))
-    w, V = np.linalg.eigh((S + np.swapaxes(S, 1, 2)) / 2)
-    L = V * np.sqrt(np.clip(w, 0, None))[:, None, :]
-    return float(1e3 * np.linalg.norm(L @ _Z, axis=1).mean())
+    and per validation joint-reading error (:func:`fgcal.solvers.prediction.validation_error_maps`)."""
+    return prediction.validation_error_maps(cell.robot, model.jacobian, Q_cal, Q_val)
 
 
 def model_covariance(space: DesignSpace, info_z: np.ndarray) -> np.ndarray:

@@ -129,6 +129,10 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
     from fgcal.report.tracker import TRACKER_SECTIONS, tracker_figure_data, tracker_tables
 
     tracker = isinstance(comparison, TrackerComparison)
+    if save_results and not comparison.folders:       # the next commands name the saved result folders
+        from dataclasses import replace
+
+        comparison = replace(comparison, folders={m: str(Path(out_dir) / "results" / m) for m in comparison.runs})
 
     out = Path(out_dir)
     if out.exists() and not force:

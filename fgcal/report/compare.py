@@ -36,6 +36,16 @@ from fgcal.metrics import (
     position_errors_mm,
     position_repeatability_mm,
 )
+from fgcal.solvers.digest import (
+    CHECKS_COLUMNS,
+    CHOICES_COLUMNS,
+    VERDICT_COLUMNS,
+    NextSteps,
+    checks_rows,
+    choices_rows,
+    next_steps,
+    verdict_summary_rows,
+)
 from fgcal.solvers.evaluate import registration_to_truth
 from fgcal.solvers.pipeline import METHODS, SolveOptions, solve_methods
 from fgcal.solvers.problem import VisionProblem
@@ -363,6 +373,7 @@ class Comparison:
     Attributes:
         title: report title; methods: methods in order; runs: method -> :class:`MethodRun`.
         learning_curve: or None; info: dataset facts (counts, setup, seeds, ...); notes: sentences for the reader.
+        folders: method -> its saved result folder (the next commands name it; default ``results/<method>``).
     """
 
     title: str
@@ -371,6 +382,22 @@ class Comparison:
     learning_curve: LearningCurve | None = None
     info: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    folders: dict[str, str] = field(default_factory=dict)
+
+    def next_steps(self) -> dict[str, NextSteps]:
+        """Method -> what to do with its result (:func:`fgcal.solvers.digest.next_steps`)."""
+        ds = self.info.get("dataset")
+        return {m: next_steps(r.result, self.folders.get(m, f"results/{m}"), str(ds) if ds else None)
+                for m, r in self.runs.items()}
+
+    def next_markdown(self) -> list[str]:
+        """Markdown lines of the next steps, one block per method (no method heading for a single one)."""
+        out: list[str] = []
+        for m, steps in self.next_steps().items():
+            if len(self.runs) > 1:
+                out += [f"**{_method_name(m)}** ({'usable' if steps.usable else 'not usable'}):", ""]
+            out += steps.markdown()
+        return out
 
     @property
     def converged(self) -> bool:
@@ -516,8 +543,9 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
 
 
 def comparison_from_results(results: Sequence[CalibrationResult], title: str = "fgcal result",
-                            info: dict | None = None) -> Comparison:
-    """A comparison of saved results (no problem: accuracy from their stored metrics, no per-pose data)."""
+                            info: dict | None = None, folders: dict[str, str] | None = None) -> Comparison:
+    """A comparison of saved results (no problem: accuracy from their stored metrics, no per-pose data);
+    ``folders``: method -> the result folder it was loaded from (named by the next commands)."""
     runs = {}
     for res in results:
         run = MethodRun(res.method, res, float(res.timings.get("wall_total", math.nan)))
@@ -534,7 +562,7 @@ def comparison_from_results(results: Sequence[CalibrationResult], title: str = "
         runs[res.method] = run
     notes = ["Rendered from a saved result folder: per-pose errors, repeatability and learning curves need the "
              "dataset (run `fgcal compare`)."]
-    return Comparison(title, list(runs), runs, None, dict(info or {}), notes)
+    return Comparison(title, list(runs), runs, None, dict(info or {}), notes, dict(folders or {}))
 
 
 # ---- tables ---------------------------------------------------------------------------------------------
@@ -568,6 +596,26 @@ _METHOD_NAME = {"staged": "staged (paper)", "graph": "joint graph", "nominal": "
 
 def _method_name(m: str) -> str:
     return _METHOD_NAME.get(m, m)
+
+
+def verdict_tables(comp: Comparison) -> list[Table]:
+    """The verdict of each method, its checks and the defaults' cross-validated choices (what to read first)."""
+    runs = [(_method_name(m), r.result) for m, r in comp.runs.items()]
+    tables = [Table("verdict", "Verdict", VERDICT_COLUMNS, verdict_summary_rows(runs),
+                    "CALIBRATED / NOT TRUSTED / NOT CONVERGED / NOT IDENTIFIABLE (docs/trust.md); predicted: the "
+                    "mean validation ΔP after the base / tool registration, from the covariance (what fgcal plan "
+                    "predicts).")]
+    checks = [[name, *row] for name, res in runs for row in checks_rows(res.get_verdict())]
+    if checks:
+        tables.append(Table("checks", "Checks", ["method", *CHECKS_COLUMNS], checks,
+                            "The checks of the result against its data, failed ones first (docs/trust.md)."))
+    choices = [[name, *row] for name, res in runs for row in choices_rows(res.metrics)]
+    if choices:
+        tables.append(Table("choices", "Choices", ["method", *CHOICES_COLUMNS], choices,
+                            "Defaults decided on this dataset by grouped cross-validation over the calibration "
+                            "configurations (baseline first; another candidate only when better by more than one "
+                            "paired SE)."))
+    return tables
 
 
 def _status_table(comp: Comparison) -> list[Table]:
@@ -817,7 +865,7 @@ def report_tables(comp: Comparison) -> list[Table]:
     """The report's tables in order (shared by the Markdown and HTML writers and the CSV files)."""
     tables = [Table("overview", "Dataset and setup", ["item", "value"],
                     [[k.replace("_", " "), v] for k, v in comp.info.items()])]
-    for part in (_status_table, _accuracy_tables, _reprojection_table, _parameter_table, model_tables,
+    for part in (verdict_tables, _status_table, _accuracy_tables, _reprojection_table, _parameter_table, model_tables,
                  _identifiability_table, _timings_table, _learning_curve_table, _repeatability_tables):
         tables += part(comp)
     return tables
@@ -827,23 +875,10 @@ def _finite(x: Any) -> bool:
     return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def format_cell(v: Any) -> str:
-    """A table cell as text: 4 significant digits, '—' for missing / non-finite values."""
-    if v is None:
-        return "—"
-    if isinstance(v, bool | np.bool_):
-        return "yes" if v else "no"
-    if isinstance(v, int | np.integer):
-        return str(int(v))
-    if isinstance(v, float | np.floating):
-        return f"{float(v):.4g}" if math.isfinite(v) else "—"
-    text = str(v)
-    return text if text else "—"
-
-
 #: The report's sections: (title, items); an item is ``"figure:<key>"``, ``"table:<key>"`` or
 #: ``"tables:<prefix>"`` (every table whose key starts with the prefix). Missing items are left out.
 SECTIONS: list[tuple[str, list[str]]] = [
+    ("Verdict", ["table:verdict", "table:checks", "table:choices"]),
     ("Summary", ["table:status", "table:accuracy", "figure:accuracy"]),
     ("Learning curve", ["figure:learning_curve", "figure:learning_curve_axes", "table:learning_curve"]),
     ("Per-axis errors", ["table:per_axis", "figure:per_axis"]),

@@ -7,7 +7,8 @@ import html
 import math
 from pathlib import Path
 
-from fgcal.report.compare import SECTIONS, Comparison, Table, format_cell, section_items
+from fgcal.io.markdown import format_cell
+from fgcal.report.compare import SECTIONS, Comparison, Table, section_items
 
 _CSS = """
 body { font-family: -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; margin: 0; color: #222;
@@ -82,6 +83,20 @@ def _kpis(comp: Comparison) -> str:
     return f'<div class="kpi">{"".join(cards)}</div>' if cards else ""
 
 
+def _next_html(comp: Comparison) -> str:
+    """The next steps of each method: what to fix (numbered), then the commands (a code block)."""
+    parts = ["<h3>Next</h3>"]
+    for m, steps in comp.next_steps().items():
+        if len(comp.runs) > 1:
+            parts.append(f"<p><b>{html.escape(m)}</b> ({'usable' if steps.usable else 'not usable'}):</p>")
+        if steps.fixes:
+            parts.append("<p>Fix first (the verdict's checks, most likely cause first):</p><ol>"
+                         + "".join(f"<li>{html.escape(f)}</li>" for f in steps.fixes) + "</ol><p>then solve again:</p>")
+        if steps.commands:
+            parts.append("<pre><code>" + html.escape("\n".join(steps.commands)) + "</code></pre>")
+    return "".join(parts)
+
+
 def render_html(comp: Comparison, figures: list, tables: list[Table], data_files: list[str],
                 sections: list[tuple[str, list[str]]] | None = None) -> str:
     """The whole report.html (no external resources); ``sections``: the layout (default
@@ -110,6 +125,8 @@ def render_html(comp: Comparison, figures: list, tables: list[Table], data_files
                          "Table 2) is not available.</p>")
         for kind, obj in resolved:
             parts.append(html_table(obj) if kind == "table" else _figure(obj))
+            if title == "Verdict" and kind == "table" and obj.key == "verdict":
+                parts.append(_next_html(comp))
         sections.append("".join(parts) + "</section>")
         nav.append(f'<a href="#s{k}">{html.escape(title)}</a>')
     notes = ""

@@ -2,21 +2,13 @@
 
 from __future__ import annotations
 
-from fgcal.report.compare import SECTIONS, Comparison, Table, format_cell, section_items
-
-
-def _escape(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
+from fgcal.io.markdown import markdown_table as _markdown_table
+from fgcal.report.compare import SECTIONS, Comparison, Table, section_items
 
 
 def markdown_table(table: Table) -> str:
     """One table as GitHub-flavoured Markdown (title, header, rows, note)."""
-    lines = [f"**{table.title}**", "", "| " + " | ".join(_escape(c) for c in table.columns) + " |",
-             "|" + "|".join("---" if k == 0 else "---:" for k in range(len(table.columns))) + "|"]
-    lines += ["| " + " | ".join(_escape(format_cell(v)) for v in row) + " |" for row in table.rows]
-    if table.note:
-        lines += ["", f"*{table.note}*"]
-    return "\n".join(lines)
+    return _markdown_table(table.columns, table.rows, table.title, table.note)
 
 
 def render_markdown(comp: Comparison, figures: list, tables: list[Table], data_files: list[str],
@@ -45,6 +37,8 @@ def render_markdown(comp: Comparison, figures: list, tables: list[Table], data_f
                 out += [markdown_table(obj), ""]
             else:
                 out += [f"![{obj.title}](figures/{obj.path.name})", "", f"*{obj.caption}*", ""]
+            if title == "Verdict" and kind == "table" and obj.key == "verdict":
+                out += ["### Next", "", *comp.next_markdown()]
     out += ["## Files", "", "The numbers behind every table and figure:", ""]
     out += [f"- `{name}`" for name in data_files] + [""]
     return "\n".join(out)

@@ -405,7 +405,7 @@ def tracker_tables(comp: TrackerComparison) -> list[Table]:
     :func:`fgcal.report.compare.report_tables`, plus the tracker's accuracy, error, frame, learning-curve and
     repeatability tables)."""
     generic = {t.key: t for t in report_tables(replace(comp, learning_curve=None))}
-    tables = [replace(generic["overview"]),
+    tables = [replace(generic["overview"]), *[generic[k] for k in ("verdict", "checks", "choices") if k in generic],
               replace(generic["status"], note="Final cost: staged = RMS position error² of the POE identification "
                                               "[mm²]; graph = ½Σ‖r/σ‖² over all whitened tracker residuals [-].")]
     sets = error_sets(comp)
@@ -475,6 +475,7 @@ def tracker_tables(comp: TrackerComparison) -> list[Table]:
 
 #: The tracker report's sections (same item syntax as :data:`fgcal.report.compare.SECTIONS`).
 TRACKER_SECTIONS: list[tuple[str, list[str]]] = [
+    ("Verdict", ["table:verdict", "table:checks", "table:choices"]),
     ("Summary", ["table:status", "table:accuracy", "figure:accuracy"]),
     ("Learning curve", ["figure:learning_curve", "figure:learning_curve_axes", "table:learning_curve"]),
     ("Per-axis errors", ["table:per_axis", "figure:per_axis"]),

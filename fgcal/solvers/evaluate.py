@@ -27,7 +27,7 @@ from fgcal.factors.projection import intrinsics_vector
 from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import get_setup
-from fgcal.metrics import per_axis_position_errors_mm, summarize_errors
+from fgcal.metrics import per_axis_orientation_errors_deg, per_axis_position_errors_mm, summarize_errors
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult
 
@@ -118,7 +118,8 @@ def registration_to_truth(robot, problem: VisionProblem) -> tuple[np.ndarray, np
 def _score(T_true: np.ndarray, T_pred: np.ndarray) -> dict:
     s = summarize_errors(T_true, T_pred)
     axis = np.abs(per_axis_position_errors_mm(T_true, T_pred)).mean(axis=0)
-    return {**s.to_dict(), "position_mean_abs_xyz_mm": axis.tolist()}
+    about = np.abs(per_axis_orientation_errors_deg(T_true, T_pred)).mean(axis=0)
+    return {**s.to_dict(), "position_mean_abs_xyz_mm": axis.tolist(), "orientation_mean_abs_xyz_deg": about.tolist()}
 
 
 def tool_pose_errors(result: CalibrationResult, problem: VisionProblem, robot=None,
@@ -188,12 +189,49 @@ def predicted_tool_position_sigma_mm(result: CalibrationResult, problem: VisionP
     return {"mean_mm": float(sig.mean()), "max_mm": float(sig.max()), "per_pose_mm": sig.tolist()}
 
 
+def predicted_validation_error_mm(result: CalibrationResult, problem: VisionProblem) -> dict | None:
+    """The registered validation ΔP the solve's covariance predicts (:mod:`fgcal.solvers.prediction`, the quantity
+    ``fgcal plan`` predicts): ``{mean_mm, max_mm, per_pose_mm}`` at the validation readings, the registration
+    fitted on the calibration readings; None without a covariance of the kinematic parameters or validation data.
+    ``mean_mm`` is comparable with ``validation_vs_truth.position_mean_mm``."""
+    from fgcal.kinematics.chain import identification_jacobian, prefix_products
+    from fgcal.solvers.prediction import QUANTITY, predicted_validation_error
+
+    val, cal = np.nonzero(~problem.is_calibration)[0], np.nonzero(problem.is_calibration)[0]
+    if result.covariance is None or result.robot is None or len(val) == 0 or len(cal) == 0:
+        return None
+    model = _error_model(result, problem)
+    robot = result.robot
+    if model is None:
+        names = [f"{j}.{c}" for j in robot.joint_names for c in ("wx", "wy", "wz", "vx", "vy", "vz")]
+
+        def jacobian(Q: np.ndarray) -> np.ndarray:
+            Qe = robot.effective_joints(Q)
+            return identification_jacobian(robot.twists, None, Qe, prefix_products(robot.twists, Qe))
+    else:
+        names = model.parameter_names(problem.robot)
+        d = np.asarray(result.parameter_values[: model.n_params], float)
+
+        def jacobian(Q: np.ndarray) -> np.ndarray:
+            return model.jacobian(problem.robot, d, Q)
+    p = len(names)
+    if list(result.parameter_names[:p]) != names or result.covariance.shape[0] < p:
+        return None
+    C = result.covariance[:p, :p]
+    out = predicted_validation_error(robot, jacobian, (C + C.T) / 2, problem.joints[cal], problem.joints[val],
+                                     problem.joint_sigma_rad)
+    return {**out, "quantity": QUANTITY}
+
+
 def evaluate(result: CalibrationResult, problem: VisionProblem) -> CalibrationResult:
     """Add validation metrics to ``result.metrics`` (in place) and return it."""
     result.metrics.update(validation_reprojection(result, problem))
     pred = predicted_tool_position_sigma_mm(result, problem)
     if pred is not None:
         result.metrics["validation_predicted_position_sigma_mm"] = pred
+    pve = predicted_validation_error_mm(result, problem)
+    if pve is not None:
+        result.metrics["validation_predicted_error_mm"] = pve
     tp = tool_pose_errors(result, problem)
     if tp is not None:
         result.metrics["validation_vs_truth"] = tp

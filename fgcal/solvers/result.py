@@ -307,32 +307,17 @@ class CalibrationResult:
             (tmp / "calibration.yaml").write_text(dump_yaml(self.to_mapping()), encoding="utf-8")
             if self.residuals is not None:
                 (tmp / "residuals.csv").write_text(self.residuals.to_csv(), encoding="utf-8")
-            (tmp / "report.md").write_text(self.summary_markdown(), encoding="utf-8")
+            (tmp / "report.md").write_text(self.summary_markdown(folder, self.options.get("dataset")),
+                                           encoding="utf-8")
         return folder
 
-    def summary_markdown(self) -> str:
-        """A short Markdown summary (the result folder's report.md)."""
-        lines = [f"# fgcal result: {self.method} ({self.setup})", "", *self.get_verdict().lines(), "",
-                 f"- status: **{self.status}** (converged: {self.converged}) {self.message}"]
-        if self.identifiability is not None:
-            i = self.identifiability
-            lines.append(f"- identifiability: rank {i.rank} / {i.n_parameters}, condition number "
-                         f"{i.condition_number:.3g}")
-            for d in i.describe_directions():
-                lines.append(f"  - not determined: {d}")
-        if self.residuals is not None:
-            rms = ", ".join(f"{k} {v:.4g}" for k, v in self.residuals.rms_by_column().items())
-            lines.append(f"- residual RMS per column: {rms} over {len(self.residuals.du)} residuals")
-        for key, value in _flatten(self.metrics):
-            lines.append(f"- {key}: {value:.6g}" if isinstance(value, float) else f"- {key}: {value}")
-        if self.skipped:
-            lines.append(f"- skipped: {len(self.skipped)} item(s)")
-            lines += [f"  - {a}: {b}" for a, b in self.skipped[:20]]
-        for name, T in self.transforms.items():
-            lines.append(f"- {name}: xyz [m] {np.round(T[:3, 3], 6).tolist()}")
-        if self.timings:
-            lines.append("- timings [s]: " + ", ".join(f"{k} {v:.3f}" for k, v in self.timings.items()))
-        return "\n".join(lines) + "\n"
+    def summary_markdown(self, folder: str | Path = ".", dataset: str | None = None) -> str:
+        """The result folder's report.md (:func:`fgcal.solvers.digest.result_markdown`): verdict, next commands
+        (``folder``: the result folder they name; ``dataset``: the dataset of a re-solve), checks, choices and
+        the numbers as tables."""
+        from fgcal.solvers.digest import result_markdown
+
+        return result_markdown(self, str(folder), dataset)
 
 
 #: the keys of calibration.yaml (:meth:`CalibrationResult.to_mapping`); any other is an error
@@ -555,14 +540,3 @@ def plain(obj: Any, nan_as_none: bool = False) -> Any:
     if isinstance(obj, np.bool_):
         return bool(obj)
     return obj
-
-
-def _flatten(d: dict, prefix: str = "") -> list[tuple[str, Any]]:
-    out = []
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out += _flatten(v, key + ".")
-        elif isinstance(v, int | float | str | bool | np.floating):
-            out.append((key, float(v) if isinstance(v, np.floating) else v))
-    return out

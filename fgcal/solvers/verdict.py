@@ -13,10 +13,10 @@ the data show of the robot's motion:
 * the unidentifiable parameter directions, named by what they belong to (a joint, the camera placement, the
   target mounting, a marker, the intrinsics).
 
-It also carries the predicted 1σ [mm] of the target (tool) position in the camera frame at the validation
-configurations, from the covariance — gauge-free, and including the hand-eye and depth uncertainty, so it is not
-the registered validation error the reports score (on the demo: 0.72 mm predicted vs 0.12 mm measured) and,
-after :mod:`fgcal.solvers.bootstrap`, its run-to-run spread.
+It also carries the predicted validation tool-position error [mm] from the solve's covariance: the mean ΔP at the
+validation configurations after the base / tool registration, the quantity the validation metric measures and
+``fgcal plan`` predicts (:mod:`fgcal.solvers.prediction`) and, after :mod:`fgcal.solvers.bootstrap`, the
+run-to-run spread.
 """
 
 from __future__ import annotations
@@ -149,9 +149,10 @@ class Verdict:
         reasons: why not (or warnings when calibrated), each in the robot's terms.
         advice: what to do, one sentence per reason.
         checks: every :class:`fgcal.solvers.trust.Check` run on the result (passed ones too, with their numbers).
-        predicted_position_error_mm: mean predicted 1σ tool-position error at the validation configurations
-            (covariance), or None when the method has no covariance.
-        predicted_position_error_max_mm: the largest of them (or None).
+        predicted_position_error_mm: predicted validation tool-position error [mm] (expected mean ΔP at the
+            validation configurations after the base / tool registration, from the covariance;
+            :mod:`fgcal.solvers.prediction`), or None when the method has no covariance.
+        predicted_position_error_max_mm: the largest expected ΔP of one validation configuration (or None).
         bootstrap: run-to-run repeatability from :func:`fgcal.solvers.bootstrap.bootstrap` (or None).
     """
 
@@ -179,9 +180,18 @@ class Verdict:
         if not self.ok and self.reasons:
             head += f": {self.reasons[0]}"
         if self.predicted_position_error_mm is not None and np.isfinite(self.predicted_position_error_mm):
-            head += (f" (predicted 1σ of the target position in the camera frame "
-                     f"{self.predicted_position_error_mm:.3f} mm)")
+            head += f" (predicted validation ΔP {self.predicted_position_error_mm:.3f} mm)"
         return head
+
+    def prediction_text(self) -> str:
+        """One sentence on the predicted validation error ('' without one)."""
+        if self.predicted_position_error_mm is None or not np.isfinite(self.predicted_position_error_mm):
+            return ""
+        mx = self.predicted_position_error_max_mm
+        return (f"predicted validation tool-position error (mean ΔP at the validation configurations after the "
+                f"base / tool registration, from the covariance; what fgcal plan predicts): "
+                f"{self.predicted_position_error_mm:.3f} mm"
+                + (f" (worst configuration {mx:.3f} mm)" if mx is not None and np.isfinite(mx) else ""))
 
     def lines(self) -> list[str]:
         """Markdown bullet lines: the headline, reasons with their advice, predicted error, bootstrap."""
@@ -190,11 +200,7 @@ class Verdict:
             todo = f" — {self.advice[k]}" if k < len(self.advice) and self.advice[k] else ""
             out.append(f"- {'warning: ' if self.ok else ''}{r}{todo}")
         if self.predicted_position_error_mm is not None:
-            out.append(f"- predicted 1σ of the target position in the camera frame at the validation configurations "
-                       "(includes the hand-eye and the depth uncertainty, so it is larger than a validation error "
-                       "after registration): "
-                       f"{self.predicted_position_error_mm:.3f} mm mean, "
-                       f"{self.predicted_position_error_max_mm:.3f} mm max (1σ, from the covariance)")
+            out.append(f"- {self.prediction_text()}")
         for c in self.checks:
             if c.status in ("pass", "warn", "fail"):
                 out.append(f"- check {c.name} ({c.status}): {c.summary}")
@@ -398,6 +404,6 @@ def verdict_for(result: Any, problem: Any = None, checks: list | None = None,
     warnings = [c for c in checks if c.status == "warn"]
     reasons += [c.reason for c in warnings]
     advice += [c.advice for c in warnings]
-    pred = result.metrics.get("validation_predicted_position_sigma_mm") if result.metrics else None
+    pred = result.metrics.get("validation_predicted_error_mm") if result.metrics else None
     return Verdict(status, reasons, advice, None if not pred else float(pred["mean_mm"]),
                    None if not pred else float(pred["max_mm"]), checks=list(checks))
