@@ -39,9 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="replace files in --out")
     p.add_argument("--existing", help="dataset whose calibration configurations are already recorded: plan the "
                                       "next best poses to add and report the predicted gain")
-    p.add_argument("--model", default="poe", help="error model to calibrate (docs/error-models.md: frames, offsets, "
-                                                   "dh, poe, +compliance...; default: poe, the most general — "
-                                                   "fgcal solve's camera graph defaults to dh)")
+    p.add_argument("--model", default="default",
+                   help="error model to calibrate (docs/error-models.md: frames, offsets, dh, poe, +compliance...; "
+                        "default: fgcal solve's default for the robot — dh for all-revolute robots, else poe)")
     p.add_argument("--criterion", choices=("D", "A"), default="D",
                    help="D: log det of the information; A: predicted mean squared validation position error")
     p.add_argument("--candidates", type=int, help="feasible candidate configurations to sample (default: 20000; "
@@ -51,7 +51,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-exchange", action="store_true", help="greedy selection only")
     p.add_argument("--seed", type=int, default=0, help="sampling seed")
     p.add_argument("--max-poses", type=int, default=100, help="--target-mm: largest plan to consider")
-    p.add_argument("--min-markers", type=int, default=2, help="markers that must be seen in every pose")
+    p.add_argument("--min-markers", type=int, default=None,
+                   help="markers (saddle boards: corners) that must be seen in every pose (default: the simulation "
+                        "config's configurations.min_markers, else 2)")
     p.add_argument("--max-view-angle-deg", type=float, default=None,
                    help="marker normal vs line of sight [deg] (default 45 for markers with edge corners, whose "
                         "scale error grows fast beyond it, docs/planning.md; 60 otherwise)")
@@ -156,7 +158,8 @@ def run_check_plan(args: argparse.Namespace) -> int:
         lim = np.asarray(joint_range, float)
         hints = {"q_center": lim.mean(axis=1), "q_spread": (lim[:, 1] - lim[:, 0]) / 2}
     angle = args.max_view_angle_deg if args.max_view_angle_deg is not None else 60.0
-    rules = Feasibility(args.min_markers, math.radians(angle), args.min_marker_px, target_margin_px=args.margin_px,
+    rules = Feasibility(2 if args.min_markers is None else args.min_markers, math.radians(angle), args.min_marker_px,
+                        target_margin_px=args.margin_px,
                         min_distance_m=args.min_distance_m, min_singular_value=args.min_singular_value,
                         whole_target=not args.partial_views)
     plan = plan_check_poses(result, args.n_poses, CheckPlanOptions(
@@ -234,7 +237,8 @@ def run(args: argparse.Namespace) -> int:
     angle_deg = args.max_view_angle_deg
     if angle_deg is None:
         angle_deg = 45.0 if cell.models_marker_scale else 60.0
-    rules = Feasibility(args.min_markers, math.radians(angle_deg), args.min_marker_px,
+    min_markers = args.min_markers if args.min_markers is not None else int(hints.get("min_markers", 2))
+    rules = Feasibility(min_markers, math.radians(angle_deg), args.min_marker_px,
                         target_margin_px=args.margin_px, min_distance_m=args.min_distance_m,
                         min_singular_value=args.min_singular_value, workspace_box_m=box,
                         whole_target=not args.partial_views)
@@ -266,7 +270,8 @@ def run(args: argparse.Namespace) -> int:
               f"them): {'; '.join(plan.unobservable[:4])}", file=__import__("sys").stderr)
     # the final summary is printed even with --quiet
     msg = (f"planned {len(plan.Q)} poses ({plan.criterion}-optimal, model {plan.model}, {plan.n_candidates} "
-           f"feasible candidates of {plan.n_sampled} sampled): predicted mean validation error "
+           f"feasible candidates of {plan.n_sampled} sampled, >= {min_markers} markers per pose): predicted "
+           "validation ΔP (mean, registered) "
            f"{plan.predicted_error_mm:.3f} mm; O1 {plan.observability['O1']:.3g}, O3 "
            f"{plan.observability['O3']:.3g}; tour {plan.tour_length_rad:.1f} rad")
     if plan.existing:

@@ -13,7 +13,7 @@ import csv
 import io
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -52,20 +52,21 @@ class PlanOptions:
     """How to plan (units in the names).
 
     Attributes:
-        n_candidates: feasible candidates to sample. model: error model to calibrate (``poe``, ``offsets``, ...).
+        n_candidates: feasible candidates to sample. model: error model to calibrate (``poe``, ``offsets``, ...;
+            ``"default"``: the one ``fgcal solve``'s camera graph uses, :func:`fgcal.solvers.graph.model_name`).
         criterion: ``"D"`` (log det of the information of model + hand-eye) or ``"A"`` (predicted mean squared
             validation tool-position error). exchange: refine the greedy choice by exchanges.
         rules: the feasibility rules. box: (n, 2) joint box to sample (default: the robot's limits).
         n_validation: configurations (from the same feasible pool) the validation error is predicted on.
         exact_prediction: also compute the predicted error from the joint graph's Cramér–Rao covariance with the
-            marker map estimated (``poe`` only; slower, seconds).
+            marker map estimated (every model; slower, seconds).
         seed: random seed of the sampling.
         ik_candidates: how many of the candidates to make from target poses in the view frustum solved by IK
             (:func:`fgcal.plan.candidates.frustum_candidates`) instead of joint-space samples.
     """
 
     n_candidates: int = 20_000
-    model: str = "poe"
+    model: str = "default"
     criterion: str = "D"
     exchange: bool = True
     rules: Feasibility = field(default_factory=Feasibility)
@@ -182,6 +183,14 @@ class _Prepared:
     t_info: float
 
 
+def resolve_model(cell: PlanCell, name: str) -> str:
+    """The error model a plan is made for: ``name``, or for ``"default"`` the camera graph's default for the cell's
+    robot (``dh`` for all-revolute robots, else ``poe``) — so the plan predicts the solve's model by default."""
+    from fgcal.solvers.graph import GraphOptions, model_name
+
+    return model_name(GraphOptions(), cell.robot) if name == "default" else name
+
+
 def _prepare(cell: PlanCell, n_needed: int, opts: PlanOptions) -> _Prepared:
     model = parameter_model(cell, opts.model)
     rng = np.random.default_rng(opts.seed)
@@ -219,6 +228,7 @@ def plan_poses(cell: PlanCell, n_poses: int, options: PlanOptions | None = None,
                Q_existing: np.ndarray | None = None) -> PlanResult:
     """Plan ``n_poses`` calibration poses for ``cell`` (or the next ``n_poses`` to add to ``Q_existing``)."""
     opts = options or PlanOptions()
+    opts = replace(opts, model=resolve_model(cell, opts.model))
     if int(n_poses) < 1:
         raise InputError(f"the number of poses must be >= 1, got {n_poses}")
     t0 = time.perf_counter()
@@ -229,7 +239,7 @@ def plan_poses(cell: PlanCell, n_poses: int, options: PlanOptions | None = None,
 def _graph_error(cell: PlanCell, prep: _Prepared, Q_cal: np.ndarray) -> float:
     """Predicted mean validation error [mm] from the joint graph's Cramér–Rao covariance (marker map estimated)."""
     ob = observe(cell, Q_cal, prep.rules)
-    gp = graph_covariance(cell, Q_cal, ob["visible"], ob["corners_px"])
+    gp = graph_covariance(cell, Q_cal, ob["visible"], ob["corners_px"], model=prep.model.name)
     E, Nq = validation_error_maps(cell, prep.model, Q_cal, prep.cands.Q[prep.val_idx])
     return mean_error_mm(E, Nq, gp.cov_model, cell.joint_sigma_rad)
 
@@ -268,7 +278,7 @@ def _finish(cell: PlanCell, prep: _Prepared, opts: PlanOptions, n_poses: int, Q_
     Q_all = np.vstack([Q_e, cands.Q[chosen]])
     pred_planning = curve[-1]
     pred, t_exact = pred_planning, 0.0
-    if opts.exact_prediction and opts.model == "poe":
+    if opts.exact_prediction:
         te = time.perf_counter()
         pred = _graph_error(cell, prep, Q_all)
         t_exact = time.perf_counter() - te
@@ -301,17 +311,20 @@ def _finish(cell: PlanCell, prep: _Prepared, opts: PlanOptions, n_poses: int, Q_
 
 
 def predict_validation_error(cell: PlanCell, Q_calibration: np.ndarray, Q_validation: np.ndarray,
-                             model: str = "poe", rules: Feasibility | None = None, exact: bool = True) -> float:
+                             model: str = "default", rules: Feasibility | None = None, exact: bool = True) -> float:
     """Predicted mean validation tool-position error [mm] of calibrating with poses ``Q_calibration`` and
-    validating at ``Q_validation``: the joint graph's Cramér–Rao covariance with the marker map (``exact``,
-    ``poe`` only) or the planning information (marker map at nominal)."""
+    validating at ``Q_validation`` (the registered ΔP mean, :mod:`fgcal.solvers.prediction`, what ``fgcal solve``
+    predicts from its covariance): the joint graph's Cramér–Rao covariance with the marker map (``exact``) or the
+    planning information (marker map at nominal). ``model``: ``"default"`` = the solve's default
+    (:func:`resolve_model`)."""
     rules = rules or Feasibility()
     Qc = np.atleast_2d(np.asarray(Q_calibration, float))
+    model = resolve_model(cell, model)
     pm = parameter_model(cell, model)
     ob = observe(cell, Qc, rules)
     E, Nq = validation_error_maps(cell, pm, Qc, np.atleast_2d(np.asarray(Q_validation, float)))
-    if exact and model == "poe":
-        cov = graph_covariance(cell, Qc, ob["visible"], ob["corners_px"]).cov_model
+    if exact:
+        cov = graph_covariance(cell, Qc, ob["visible"], ob["corners_px"], model=model).cov_model
     else:
         space = design_space(cell, pm)
         B = space.reduce(information_factors(cell, pm, Qc, ob["visible"]))
@@ -328,6 +341,7 @@ def poses_needed(cell: PlanCell, target_mm: float, options: PlanOptions | None =
     prediction). Raises :class:`InputError` when even ``max_poses`` poses do not reach it.
     """
     opts = options or PlanOptions()
+    opts = replace(opts, model=resolve_model(cell, opts.model))
     if not target_mm > 0:
         raise InputError(f"the target error must be > 0 mm, got {target_mm}")
     t0 = time.perf_counter()

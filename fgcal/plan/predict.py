@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fgcal.kinematics.error_model import ErrorModel
 from fgcal.plan.cell import PlanCell
 from fgcal.plan.information import DesignSpace, ParameterModel
 from fgcal.solvers import prediction
@@ -86,14 +87,15 @@ def unobservable(space: DesignSpace, total_info_z: np.ndarray, rcond: float = 1e
 class GraphPrediction:
     """The joint graph's Cramér–Rao covariance of a pose set at the nominal cell (marker map estimated)."""
 
-    cov_model: np.ndarray   # (6n, 6n) twists
+    cov_model: np.ndarray   # (p, p) of the error model's parameters (poe: the 6n twists)
     n_parameters: int
 
 
 def graph_covariance(cell: PlanCell, Q: np.ndarray, visible: np.ndarray, corners_px: np.ndarray,
-                     estimate_marker_map: bool = True) -> GraphPrediction:
-    """Twist covariance of the joint graph (:func:`fgcal.solvers.crb.crb_covariance`) for poses Q observed as
-    predicted (noise-free corners at the nominal cell), marker map included: the planner's exact check."""
+                     estimate_marker_map: bool = True, model: str = "poe") -> GraphPrediction:
+    """Covariance of the error model's parameters in the joint graph (:func:`fgcal.solvers.crb.crb_covariance`;
+    ``poe``: the twists) for poses Q observed as predicted (noise-free corners at the nominal cell), marker map
+    included: the planner's exact check."""
     from fgcal.solvers.crb import crb_covariance
     from fgcal.solvers.problem import VisionProblem
 
@@ -108,6 +110,7 @@ def graph_covariance(cell: PlanCell, Q: np.ndarray, visible: np.ndarray, corners
                             np.arange(m), np.asarray(Q, float), np.ones(m, bool), obs,
                             joint_sigma_rad=cell.joint_sigma_rad, pixel_sigma_px=cell.pixel_sigma_px,
                             initial=dict(cell.hand_eye), truth=truth)
-    cov, _ = crb_covariance(problem, GraphOptions(estimate_intrinsics=False, estimate_marker_map=estimate_marker_map))
-    n6 = 6 * cell.robot.n_joints
-    return GraphPrediction(cov[:n6, :n6], len(cov))
+    cov, _ = crb_covariance(problem, GraphOptions(estimate_intrinsics=False, estimate_marker_map=estimate_marker_map,
+                                                  model=model))
+    p = 6 * cell.robot.n_joints if model == "poe" else ErrorModel.from_name(model, cell.robot).n_params
+    return GraphPrediction(cov[:p, :p], len(cov))
