@@ -253,6 +253,10 @@ def test_cli_plan_target_and_existing(tmp_path):
     assert Q.shape == (6, 6) and (out / "plan.png").stat().st_size > 10_000
     header = (out / "poses.csv").read_text().splitlines()[0]
     assert header.endswith("markers_in_view,corners_in_view,min_marker_side_px,max_view_angle_deg,contribution_mm")
+    import csv
+
+    with open(out / "poses.csv", encoding="utf-8") as f:   # the config's min_markers (4) is honoured
+        assert all(int(r["markers_in_view"]) >= 4 for r in csv.DictReader(f))
     assert main(["plan", str(SIM_CONFIG), "-n", "6", "--out", str(out)]) == 1            # no --force
     assert main(["plan", str(SIM_CONFIG), "--target-mm", "2.0", "--candidates", "200", "--out", str(out),
                  "--force"]) == 0

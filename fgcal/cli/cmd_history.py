@@ -143,7 +143,8 @@ def _show(args: argparse.Namespace) -> int:
             sig = intr.get("sigma") or {}
             print("  intrinsics: " + ", ".join(f"{k} {intr[k]:.2f}" + (f" ± {sig[k]:.2g}" if sig.get(k) else "")
                                                for k in ("fx", "fy", "cx", "cy")) + " px")
-        print(f"  held-out: {heldout_text(rec)}; predicted 1σ {_num(rec.get('predicted_position_error_mm'))} mm")
+        print(f"  held-out: {heldout_text(rec)}; predicted validation ΔP "
+              f"{_num(rec.get('predicted_position_error_mm'))} mm")
         noise = rec.get("noise") or {}
         if noise:
             print("  estimated noise: " + ", ".join(f"{g} {_num(d.get('estimated'), '.3g')} {d.get('unit') or ''}"

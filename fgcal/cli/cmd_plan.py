@@ -235,9 +235,15 @@ def run(args: argparse.Namespace) -> int:
 
         cell = replace(cell, scale_noise=False)
     angle_deg = args.max_view_angle_deg
+    min_markers = args.min_markers if args.min_markers is not None else int(hints.get("min_markers", 2))
+    if angle_deg is None and args.min_markers is None and "min_markers" in hints:
+        # the config's min_markers counts markers with the simulator's view-angle rule: plan with the same rule
+        angle_deg = hints["max_view_angle_deg"]
+        print(f"fgcal plan: the config's min_markers {min_markers} with its view-angle rule "
+              f"({angle_deg:.0f} deg; --min-markers / --max-view-angle-deg override them)",
+              file=__import__("sys").stderr)
     if angle_deg is None:
         angle_deg = 45.0 if cell.models_marker_scale else 60.0
-    min_markers = args.min_markers if args.min_markers is not None else int(hints.get("min_markers", 2))
     rules = Feasibility(min_markers, math.radians(angle_deg), args.min_marker_px,
                         target_margin_px=args.margin_px, min_distance_m=args.min_distance_m,
                         min_singular_value=args.min_singular_value, workspace_box_m=box,

@@ -206,7 +206,7 @@ def summary_line(res, out) -> str:  # noqa: ANN001
         parts.append(f"validation vs truth ΔP {v.position_mean_mm:.3f} mm, ΔR {v.orientation_mean_deg:.4f} deg")
     verdict = res.get_verdict()
     if verdict.predicted_position_error_mm is not None:
-        parts.append(f"predicted target position in the camera 1σ {verdict.predicted_position_error_mm:.3f} mm")
+        parts.append(f"predicted validation ΔP {verdict.predicted_position_error_mm:.3f} mm")
     chosen = [f"{c['what']} {c['chosen']}" for c in m.get("choices", [])]
     if chosen:
         parts.append("chosen by cross-validation: " + ", ".join(chosen))

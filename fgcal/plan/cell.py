@@ -147,8 +147,9 @@ def cell_from_scene(scene) -> PlanCell:  # noqa: ANN001 - fgcal.sim.scene.Scene
 def load_cell(path: str | Path) -> tuple[PlanCell, dict]:
     """A cell from a dataset folder / its dataset.yaml, or from a simulation config.
 
-    Returns the cell and hints for sampling (``q_center``, ``q_spread`` and ``min_markers`` — markers / features
-    every pose must show — of a simulation config, else empty).
+    Returns the cell and hints for sampling (``q_center``, ``q_spread``, ``min_markers`` — markers / features
+    every pose must show — and ``max_view_angle_deg``, the simulator's view-angle rule that count is made with, of a
+    simulation config, else empty).
     """
     from fgcal.io.yamlio import read_yaml
 
@@ -165,6 +166,7 @@ def load_cell(path: str | Path) -> tuple[PlanCell, dict]:
         cell = cell_from_scene(cfg.scene)
         cell = PlanCell(cell.robot, cell.setup, cell.camera, cell.marker_map, cell.X_base_side, cell.X_tool_side,
                         cfg.pixel_noise_px, cfg.joint_noise_rad, "edge" if cfg.mode == "images" else None)
-        return cell, {"q_center": cfg.q_center, "q_spread": cfg.q_spread, "min_markers": cfg.min_markers}
+        return cell, {"q_center": cfg.q_center, "q_spread": cfg.q_spread, "min_markers": cfg.min_markers,
+                      "max_view_angle_deg": float(np.degrees(cfg.scene.max_view_angle_rad))}
     raise InputError(f"{p}: expected a dataset folder, its dataset.yaml, or a simulation config "
                      "(format: fgcal-sim/1)")

@@ -132,7 +132,7 @@ def _tables(entries: list[CalibrationEntry], checks: list[CheckEntry]) -> list[T
                          c.dataset_fingerprint or ""])
     return [Table("calibrations", "Calibrations",
                   ["entry", "date (UTC)", "kind", "method", "error model", "verdict", "in force",
-                   "held-out ΔP mean [mm]", "held-out reprojection RMS [px]", "predicted 1σ [mm]",
+                   "held-out ΔP mean [mm]", "held-out reprojection RMS [px]", "predicted ΔP [mm]",
                    "dataset fingerprint", "source"], cal_rows,
                   "Held-out: the calibration's own validation set (measured tool poses, or the simulated truth)."),
             Table("checks", "Checks", ["check", "date (UTC)", "of entry", "verdict", "what the check found",
@@ -159,10 +159,11 @@ def _figures(entries: list[CalibrationEntry], checks: list[CheckEntry], folder: 
     pos = np.array([_heldout(e)[0] for e in entries])
     px = np.array([_heldout(e)[1] for e in entries])
     pred = np.array([_heldout(e)[2] for e in entries])
-    held = [[_series(entries, "held-out ΔP mean (band: predicted 1σ)", "mm", pos, pred)],
+    held = [[_series(entries, "held-out ΔP mean (band: predicted ΔP)", "mm", pos, pred)],
             [_series(entries, "held-out reprojection RMS", "px", px, np.full(len(px), np.nan))]]
     specs = [("heldout", held, "Held-out errors over time", "Each calibration's error on its own held-out set; "
-              "the band is the predicted 1σ of the target position from its covariance."),
+              "the band is the validation ΔP its covariance predicts (entries solved before 2026-12-24: the "
+              "camera-frame 1σ of the target position)."),
              ("transforms", _transform_series(entries), "Hand-eye (tracker frames) over time",
               "Relative to the first entry, with each entry's 1σ; a bumped camera or target shows as a step."),
              ("intrinsics", _intrinsics_series(entries), "Intrinsics over time", "fx, fy, cx, cy with 1σ."),
