@@ -25,6 +25,7 @@ module constants below (docs/trust.md: what they are, why, and the evidence on r
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -32,6 +33,8 @@ from typing import Any
 import numpy as np
 
 from fgcal.solvers.verdict import FAIL, PASS, SKIP, WARN, Check, diagnose  # noqa: F401 - re-exported
+
+log = logging.getLogger(__name__)
 
 #: one-sided confidence of every "worse than expected" bound (a clean set trips a check with at most this
 #: probability, given the check's own tolerance factor on top)
@@ -391,6 +394,18 @@ def pose_floor_ms(result: Any, problem: Any, images: Sequence[int]) -> dict[str,
     return out
 
 
+def _best_pose_floor(pnp_ms: Mapping[str, float], pred_ms: Mapping[str, float]) -> dict[str, float]:
+    """The per-image floor: a free pose cannot fit worse than the predicted one, so a PnP that did (a planar
+    board's mirrored pose, a local minimum) is replaced by the prediction's residual (logged)."""
+    out = {}
+    for k, v in pnp_ms.items():
+        out[k] = min(v, pred_ms.get(k, v))
+        if v > 1.5 * out[k]:
+            log.info("kinematic-fit floor of %s: its PnP pose (%.3g px RMS) is worse than the prediction's "
+                     "(%.3g px RMS); the prediction is kept", k, v ** 0.5, out[k] ** 0.5)
+    return out
+
+
 def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None = None) -> list[Check]:
     """Every check a joint-reading camera calibration (staged or graph) affords (see module doc).
 
@@ -413,7 +428,7 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
         checks.append(held_out(pred_val, ref, what, "px"))
     else:
         checks.append(Check("held_out", SKIP, "no validation images"))
-    checks.append(kinematic_fit(pred_cal, pose_floor_ms(result, problem, cal)))
+    checks.append(kinematic_fit(pred_cal, _best_pose_floor(pose_floor_ms(result, problem, cal), pred_cal)))
     Q = problem.joints[np.unique(problem.config_of_image[cal])] if len(cal) else problem.joints[:0]
     mm = problem.marker_map
     hint = (f"the marker length ({mm.marker_length:g} m)" if mm.points_per_feature == 4 else
