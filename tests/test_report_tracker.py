@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 from pathlib import Path
 
@@ -14,16 +13,12 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from fgcal.cli.main import main  # noqa: E402
-from fgcal.factors.tracker import predict  # noqa: E402
-from fgcal.io.dataset import Samples, load_dataset, write_dataset_files  # noqa: E402
-from fgcal.io.robot_file import load_robot  # noqa: E402
-from fgcal.io.yamlio import pose_to_yaml  # noqa: E402
-from fgcal.kinematics.lie import exp_se3  # noqa: E402
+from fgcal.io.dataset import load_dataset  # noqa: E402
 from fgcal.report import TrackerComparison, write_report  # noqa: E402
 from fgcal.report.figures import TRACKER_FIGURES  # noqa: E402
 from fgcal.report.tracker import compare_tracker, tracker_split  # noqa: E402
-from fgcal.sim.robots import perturb_robot, random_configurations  # noqa: E402
 from fgcal.solvers.pipeline import solve_measurements  # noqa: E402
+from tests.tracker_sets import tracker_set  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 UR10 = ROOT / "configs" / "robots" / "ur10.yaml"
@@ -32,26 +27,7 @@ SERIES_B = ROOT.parent / "shared" / "datasets" / "ipa-ur10-lasertracker" / "Seri
 
 def make_tracker_dataset(folder: Path, m: int = 160, seed: int = 4, repeats: int = 10) -> Path:
     """A perturbed UR10 measured by a tracker (0.01 mm / 0.003° noise); ``repeats`` configurations twice."""
-    robot = load_robot(UR10)
-    rng = np.random.default_rng(seed)
-    actual = perturb_robot(robot, rng, sigma_omega=2e-3, sigma_v_m=1e-3)
-    Q = random_configurations(robot, m, rng, limits=np.tile([-3.0, 3.0], (6, 1)))
-    pose_id = np.arange(m)
-    Q = np.concatenate([Q, Q[:repeats]])
-    pose_id = np.concatenate([pose_id, pose_id[:repeats]])
-    Xb = exp_se3(np.array([0.1, -0.2, 1.5, 2.0, -3.0, 0.2]))
-    Xt = exp_se3(np.array([0.01, 0.02, -1.57, 0.0, 0.001, 0.093]))
-    T = predict(actual.twists, actual.T_home, Q, Xb, Xt)
-    T = T @ exp_se3(np.concatenate([rng.normal(0, 5e-5, (len(Q), 3)), rng.normal(0, 1e-5, (len(Q), 3))], axis=1))
-    n = len(Q)
-    samples = Samples(image=np.array([""] * n), pose_id=pose_id, split=np.array([""] * n), joints=Q, measured=T,
-                      line=np.arange(2, n + 2))
-    Xt0 = Xt @ exp_se3(np.array([0.0, 0.0, 0.01, 0.0, 0.0, -0.016]))          # file-like initial probe
-    meta = {"name": "synthetic-tracker", "robot": os.path.relpath(UR10, folder.resolve()),
-            "measurement": {"type": "pose", "frame": "tracker", "sigma_xyz": 1e-5, "sigma_rot": 5e-5},
-            "initial": {"T_tool_probe": pose_to_yaml(Xt0, exact=True)}}
-    folder.mkdir(parents=True, exist_ok=True)
-    return write_dataset_files(folder, meta, samples)
+    return tracker_set(folder, m, seed, repeats).path
 
 
 @pytest.fixture(scope="module")

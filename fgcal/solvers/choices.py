@@ -43,7 +43,8 @@ class Choice:
     Attributes:
         what: what was chosen (``noise``, ``intrinsics``, ...); baseline: the "as declared" candidate;
         chosen: the candidate used. rows: per candidate ``{candidate, mean_px, se_px, n_images, chosen, note}``
-        (mean left-out per-image RMS [px], the standard error of its paired difference to the best).
+        (mean left-out per-image RMS [px], the standard error of its paired difference to the best; with
+        ``unit`` "mm" (the tracker): ``mean_mm``, ``se_mm`` of the mean left-out position error).
         rule: how; note: why the baseline was kept without a CV (too few configurations), if so.
     """
 
@@ -53,23 +54,26 @@ class Choice:
     rows: list[dict] = field(default_factory=list)
     rule: str = RULE
     note: str = ""
+    unit: str = "px"
 
     def to_dict(self) -> dict:
         return {"what": self.what, "baseline": self.baseline, "chosen": self.chosen, "rows": self.rows,
-                "rule": self.rule, "note": self.note}
+                "rule": self.rule, "note": self.note, "unit": self.unit}
 
     @staticmethod
     def from_dict(d: dict) -> Choice:
         return Choice(str(d["what"]), str(d["baseline"]), str(d["chosen"]), list(d.get("rows") or []),
-                      str(d.get("rule", RULE)), str(d.get("note", "")))
+                      str(d.get("rule", RULE)), str(d.get("note", "")), str(d.get("unit", "px")))
 
     def line(self) -> str:
         """One line for summaries: ``noise: declared (CV 0.452 px; estimated 0.455 ± 0.003 px)``."""
         if not self.rows:
             return f"{self.what}: {self.chosen} ({self.note or 'no cross-validation'})"
-        parts = [f"{r['candidate']} {r['mean_px']:.3f}" + (f" ± {r['se_px']:.3f}" if r['se_px'] else "")
+        u = self.unit
+        parts = [f"{r['candidate']} {r[f'mean_{u}']:.3f}" + (f" ± {r[f'se_{u}']:.3f}" if r[f'se_{u}'] else "")
                  for r in self.rows]
-        return f"{self.what}: {self.chosen} (left-out RMS px: {'; '.join(parts)})"
+        what = "left-out RMS px" if u == "px" else f"left-out mean {u}"
+        return f"{self.what}: {self.chosen} ({what}: {'; '.join(parts)})"
 
 
 def config_folds(problem, k: int = FOLDS, seed: int = 0) -> list[np.ndarray] | None:  # noqa: ANN001 - VisionProblem

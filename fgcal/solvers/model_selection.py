@@ -95,9 +95,21 @@ def blocked_splits(Q: np.ndarray, pose_id: np.ndarray, joints: Sequence[int] = (
     return out
 
 
+@dataclass(frozen=True)
+class Linearisation:
+    """The tracker cost linearised at a fit: whitened, robustified residuals ``e`` (m d,) and their Jacobian
+    ``A`` (m d, p + 12) w.r.t. δ and right perturbations of ``T_tracker_base``, ``T_tool_probe`` (measurement-major,
+    ``d`` rows per measurement; the prior is not included)."""
+
+    e: np.ndarray
+    A: np.ndarray
+    d: int
+
+
 @dataclass
 class TrackerFit:
-    """Result of :func:`fit_tracker`: model parameters, the two frames [m], iterations, final cost, status."""
+    """Result of :func:`fit_tracker`: model parameters, the two frames [m], iterations, final cost, status, and
+    the cost linearised at the solution (``linearisation``: None when the fit stopped on its iteration limit)."""
 
     model: ErrorModel
     delta: np.ndarray
@@ -107,6 +119,25 @@ class TrackerFit:
     cost: float
     converged: bool
     robot: Robot = field(repr=False, default=None)
+    linearisation: Linearisation | None = field(repr=False, default=None)
+
+
+def linearise(model: ErrorModel, robot: Robot, delta: np.ndarray, T_tracker_base: np.ndarray,
+              T_tool_probe: np.ndarray, Q: np.ndarray, measured: np.ndarray, kind: str, weights: np.ndarray,
+              loss: str, loss_k: float) -> Linearisation:
+    """:class:`Linearisation` of the tracker cost at (δ, the two frames) (:func:`model_tracker_residual`)."""
+    e, J = model_tracker_residual(model, robot, delta, Q, T_tracker_base, T_tool_probe, measured, kind, weights,
+                                  loss, loss_k, jacobians=True, joint_jacobian=False)
+    return Linearisation(e, np.concatenate([J["delta"], J["base"], J["probe"]], axis=1), len(weights))
+
+
+def retract(fit: TrackerFit, robot: Robot, dx: np.ndarray) -> TrackerFit:
+    """``fit`` moved by a step ``dx`` = (δ step, base twist, probe twist) (right perturbations of the frames)."""
+    p = fit.model.n_params
+    delta = fit.delta + dx[:p]
+    return TrackerFit(fit.model, delta, fit.T_tracker_base @ exp_se3(dx[p: p + 6]),
+                      fit.T_tool_probe @ exp_se3(dx[p + 6:]), fit.iterations, float("nan"), fit.converged,
+                      fit.model.apply(robot, delta))
 
 
 def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
@@ -117,7 +148,8 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
     the damping and the minimum-norm step: it changes no prediction).
 
     Starts from ``start`` (a fit of the same model, e.g. on all data: a warm start for the folds) or from a
-    nominal-model :func:`fit_frames`.
+    nominal-model :func:`fit_frames`. Stops when a step, or the Gauss–Newton model's predicted decrease, is
+    below ``relative_tolerance`` of the cost; the linearisation at the solution is kept in the result.
     """
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
     w = whitening(kind, sigma_xyz, sigma_rot)
@@ -133,20 +165,21 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
         e, _ = model_tracker_residual(model, robot, d, Q, b, t, M, kind, w, loss, loss_k)
         return float(e @ e + np.sum((prior_w * d) ** 2))
 
-    cost, lam, converged, iterations = cost_of(delta, Xb, Xt), 1e-4, False, 0
+    cost, lam, converged, iterations, lin = cost_of(delta, Xb, Xt), 1e-4, False, 0, None
     for _ in range(int(max_iterations)):
         iterations += 1
-        e, J = model_tracker_residual(model, robot, delta, Q, Xb, Xt, M, kind, w, loss, loss_k, jacobians=True,
-                                      joint_jacobian=False)
-        A = np.concatenate([J["delta"], J["base"], J["probe"]], axis=1)
-        r = e
-        if p:
-            A = np.concatenate([A, np.concatenate([np.diag(prior_w), np.zeros((p, 12))], axis=1)])
-            r = np.concatenate([e, prior_w * delta])
-        H, g = A.T @ A, A.T @ r
+        lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
+        H, g = normal_equations(lin, prior_w, delta)
         dscale = np.sqrt(np.maximum(np.diag(H), 1e-12 * max(np.diag(H).max(), 1e-300)))
+        gn = -np.linalg.lstsq(H, g, rcond=1e-14)[0]
+        if -(g @ gn) <= relative_tolerance * cost:     # the quadratic model can gain no more: at the minimum
+            converged = True
+            break
         while True:
             dx = -np.linalg.lstsq(H + lam * np.diag(dscale**2), g, rcond=1e-14)[0]
+            if -(2 * g @ dx + dx @ H @ dx) <= relative_tolerance * cost:
+                c = np.inf     # a step this damped cannot gain anything (Huber's reweighting is not exact)
+                break
             d_n = delta + dx[:p]
             b_n, t_n = Xb @ exp_se3(dx[p: p + 6]), Xt @ exp_se3(dx[p + 6:])
             c = cost_of(d_n, b_n, t_n)
@@ -161,10 +194,22 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
             break
         rel = (cost - c) / max(cost, 1e-300)
         delta, Xb, Xt, cost = d_n, b_n, t_n, c
+        lin = None
         if rel < relative_tolerance:
             converged = True
             break
-    return TrackerFit(model, delta, Xb, Xt, iterations, cost, converged, model.apply(robot, delta))
+    return TrackerFit(model, delta, Xb, Xt, iterations, cost, converged, model.apply(robot, delta), lin)
+
+
+def normal_equations(lin: Linearisation, prior_w: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H, g) of the linearised cost with the prior ``prior_w`` (p,) on δ: H = AᵀA + diag(prior_w², 0), g = Aᵀe +
+    (prior_w² δ, 0) — half the cost's Hessian and gradient."""
+    H, g = lin.A.T @ lin.A, lin.A.T @ lin.e
+    p = len(delta)
+    if p:
+        H[:p, :p] += np.diag(prior_w**2)
+        g[:p] += prior_w**2 * delta
+    return H, g
 
 
 def jacobian_rank_cond(fit: TrackerFit, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
@@ -175,11 +220,15 @@ def jacobian_rank_cond(fit: TrackerFit, robot: Robot, Q: np.ndarray, measured: n
     _, J = model_tracker_residual(fit.model, robot, fit.delta, Q, fit.T_tracker_base, fit.T_tool_probe, measured,
                                   kind, w, jacobians=True, joint_jacobian=False)
     A = np.concatenate([J["delta"], J["base"], J["probe"]], axis=1)
+    return (fit.model.n_params + 12 - fit.model.gauge(robot, fit.delta).count, *rank_cond(A, rcond))
+
+
+def rank_cond(A: np.ndarray, rcond: float = 1e-10) -> tuple[int, float]:
+    """(numerical rank, condition number on that rank) of the column-normalised matrix ``A``."""
     norms = np.linalg.norm(A, axis=0)
     s = np.linalg.svd(A / np.where(norms > 0, norms, 1.0), compute_uv=False)
     rank = int(np.sum(s > rcond * s[0]))
-    free = fit.model.n_params + 12 - fit.model.gauge(robot, fit.delta).count
-    return free, rank, float(s[0] / s[rank - 1])
+    return rank, float(s[0] / s[rank - 1])
 
 
 @dataclass
@@ -247,13 +296,46 @@ def _score(model: ErrorModel, robot: Robot, Q, M, kind, sig, prior_scale, splits
     return per_kind
 
 
+def pick(rows: list[dict], key: Callable[[dict], float], metric: str = "mean_mm", se: str = "se_mm",
+         paired: bool = True) -> tuple[dict, dict]:
+    """(best row by blocked ``metric``, the row chosen by the one-standard-error rule with ``key`` as 'smallest').
+
+    ``paired``: a row is within reach of the best when its blocked mean exceeds the best's by at most the standard
+    error of their per-fold difference (``folds_mm``: the same blocked folds for every row); else by at most the
+    best row's own standard error over the folds (the rule before issue 18, still the camera selection's).
+    """
+    best = min(rows, key=lambda r: r["blocked"][metric])
+    if paired:
+        ref = np.asarray(best["blocked"]["folds_mm"], float)
+
+        def reach(r: dict) -> float:
+            d = np.asarray(r["blocked"]["folds_mm"], float) - ref
+            return float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    else:
+        def reach(r: dict) -> float:
+            return best["blocked"][se]
+    ok = [r for r in rows if r["blocked"][metric] - best["blocked"][metric] <= reach(r)]
+    if paired:   # ties in ``key`` go to the earlier row (the candidates' order: the simpler first)
+        return best, min(ok, key=key)
+    return best, min(ok, key=lambda r: (key(r), r["blocked"][metric]))
+
+
 def _pick(rows: list[dict], key: Callable[[dict], float], metric: str = "mean_mm", se: str = "se_mm"
           ) -> tuple[dict, dict]:
-    """(best row by blocked ``metric``, the row chosen by the one-standard-error rule with ``key`` as 'smallest')."""
-    best = min(rows, key=lambda r: r["blocked"][metric])
-    limit = best["blocked"][metric] + best["blocked"][se]
-    ok = [r for r in rows if r["blocked"][metric] <= limit]
-    return best, min(ok, key=lambda r: (key(r), r["blocked"][metric]))
+    """:func:`pick` with the unpaired reach (the camera model selection's rule)."""
+    return pick(rows, key, metric, se, paired=False)
+
+
+def selection_reason(best: dict, chosen: dict, rbest: dict, rchosen: dict) -> str:
+    """Why the rule chose ``chosen`` (model) and ``rchosen`` (its prior scale), in one sentence."""
+    b, c = best["blocked"], chosen["blocked"]
+    return (f"{chosen['model']}: the fewest free parameters ({chosen['free_parameters']}) among the models whose "
+            "blocked-CV mean error is within one paired standard error of the best ("
+            + (f"it is the best: {b['mean_mm']:.3f} mm)" if best is chosen else
+               f"{best['model']}: {b['mean_mm']:.3f} mm; {chosen['model']}: {c['mean_mm']:.3f} mm)")
+            + f"; prior scale {rchosen['prior_scale']}: the strongest prior within one paired standard error of the "
+              f"best scale ({rbest['prior_scale']}: {rbest['blocked']['mean_mm']:.3f} mm; "
+              f"{rchosen['prior_scale']}: {rchosen['blocked']['mean_mm']:.3f} mm)")
 
 
 def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray, kind: str = "pose",
@@ -293,24 +375,17 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
                 **_score(model, robot, Q, M, kind, sig, scale, splits, loss, loss_k, full)}
 
     rows = [row(m, 1.0) for m in models]
-    best, chosen = _pick(rows, key=lambda r: r["free_parameters"])
-    reason = (f"{chosen['model']}: the fewest free parameters ({chosen['free_parameters']}) among the models whose "
-              f"blocked-CV mean error is within one standard error of the best ("
-              + (f"it is the best: {best['blocked']['mean_mm']:.3f} ± {best['blocked']['se_mm']:.3f} mm)"
-                 if best is chosen else
-                 f"{best['model']}: {best['blocked']['mean_mm']:.3f} ± {best['blocked']['se_mm']:.3f} mm; "
-                 f"{chosen['model']}: {chosen['blocked']['mean_mm']:.3f} mm)"))
+    best, chosen = pick(rows, key=lambda r: r["free_parameters"])
     cm = next(m for m in models if m.name == chosen["model"])
     ridge = [chosen] + [row(cm, s) for s in prior_scales if s != 1.0 and cm.n_params]
     rows += ridge[1:]
-    rbest, rchosen = _pick(ridge, key=lambda r: np.inf if r["prior_scale"] is None else r["prior_scale"])
-    reason += (f"; prior scale {rchosen['prior_scale']}: the strongest prior within one standard error of the best "
-               f"scale ({rbest['prior_scale']}: {rbest['blocked']['mean_mm']:.3f} mm; "
-               f"{rchosen['prior_scale']}: {rchosen['blocked']['mean_mm']:.3f} mm)")
+    rbest, rchosen = pick(ridge, key=lambda r: np.inf if r["prior_scale"] is None else r["prior_scale"])
+    reason = selection_reason(best, chosen, rbest, rchosen)
     return SelectionResult(rows, chosen["model"], rchosen["prior_scale"], reason,
                            {s.kind: [x.name for x in splits if x.kind == s.kind] for s in splits},
                            {"total_s": time.perf_counter() - t0, "folds": len(splits)})
 
 
-__all__ = ["DEFAULT_CANDIDATES", "DEFAULT_PRIOR_SCALES", "SelectionResult", "Split", "TrackerFit", "blocked_splits",
-           "fit_tracker", "grouped_kfold", "jacobian_rank_cond", "select_model", "selection_markdown"]
+__all__ = ["DEFAULT_CANDIDATES", "DEFAULT_PRIOR_SCALES", "Linearisation", "SelectionResult", "Split", "TrackerFit",
+           "blocked_splits", "fit_tracker", "grouped_kfold", "jacobian_rank_cond", "linearise", "normal_equations",
+           "pick", "rank_cond", "retract", "select_model", "selection_markdown", "selection_reason"]

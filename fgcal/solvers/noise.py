@@ -124,6 +124,13 @@ def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, tr
                       dtype=object)
     if len(labels) != A.shape[0]:
         raise InputError(f"noise estimation: {len(labels)} labelled rows for a {A.shape[0]}-row Jacobian")
+    return statistics_of(A, b, labels)
+
+
+def statistics_of(A: np.ndarray, b: np.ndarray, labels: np.ndarray) -> dict[str, GroupStatistics]:
+    """Σ e² and the redundancy of every group of a whitened linear system: Jacobian ``A`` (n, k), residuals ``b``
+    (n,), ``labels`` (n,) the group of each row (``""``: a fixed pseudo-observation, not estimated)."""
+    labels = np.asarray(labels, dtype=object)
     N = A.T @ A
     w, V = np.linalg.eigh(N)
     keep_ = w > w.max() * 1e-12
@@ -223,8 +230,9 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
 #: when cross-validation on the calibration configurations confirms it, fgcal.solvers.choices; docs/trust.md);
 #: the hand-eye-only graph no (on the real ChArUco set the estimate finds the
 #: tool poses 2-3x noisier than declared because the camera model misfits, and held-out reprojection through the
-#: reported poses gets worse); the tracker graph no (its declared model-error-level whitening is what it estimates)
-DEFAULTS = {"graph": "auto", "hand_eye": False, "tracker": False}
+#: reported poses gets worse); the tracker graph "auto" (the whitening estimated on the dense system and kept when the
+#: same cross-validation as its error model confirms it, fgcal.solvers.tracker_choices; docs/tracker.md)
+DEFAULTS = {"graph": "auto", "hand_eye": False, "tracker": "auto"}
 
 
 def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult:

@@ -423,7 +423,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
                        calibration_fraction: float = 0.8, **options: Any) -> CalibrationResult:
     """Measurement-only datasets (laser tracker: pose or point of a probe on the tool), see
     :mod:`fgcal.solvers.tracker`; scored on the validation rows (split column, or a seeded split by pose_id)."""
-    from fgcal.solvers.tracker import TrackerOptions, evaluate, solve_staged_tracker, solve_tracker, split_by_pose
+    from fgcal.solvers.tracker import evaluate, solve_staged_tracker, split_by_pose
 
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
@@ -440,44 +440,19 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     sig_xyz = float(options.pop("sigma_xyz", max(meas.sigma_xyz, 2.5e-4)))
     sig_rot = float(options.pop("sigma_rot", max(meas.sigma_rot, 5e-4)))
     given_noise = "estimate_noise" in options
-    est_noise = bool(options.pop("estimate_noise", noise.DEFAULTS["tracker"]))
+    est_noise = options.pop("estimate_noise", noise.DEFAULTS["tracker"])
+    est_noise = est_noise if est_noise in ("auto", None) else bool(est_noise)
+    est_noise = noise.DEFAULTS["tracker"] if est_noise is None else est_noise
     outliers = options.pop("outliers", _outlier_options())   # the graph's refit stage; None / False: off
     if method == "staged":
-        if given_noise and est_noise:
+        if given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the tracker graph only, not to method 'staged'")
         if meas.type != "pose":
             raise SolveError("the staged tracker baseline needs pose measurements (the paper's LSQ uses 6-D poses)")
         res = solve_staged_tracker(ds.robot, s.joints[cal], s.measured[cal], sig_xyz, sig_rot, init)
+        cv_mm = None
     else:
-        names = {f.name for f in fields(TrackerOptions)}
-        unknown = sorted(set(options) - names)
-        if unknown:
-            raise InputError(f"option(s) {unknown} do not apply to a tracker dataset; known: {sorted(names)}")
-        selection = None
-        if options.get("model") == "auto":   # error model + ridge by CV on the calibration rows only
-            from fgcal.solvers.model_selection import select_model
-
-            selection = select_model(ds.robot, s.joints[cal], s.measured[cal], s.pose_id[cal], meas.type, sig_xyz,
-                                     sig_rot, T_tool_probe0=init.get("T_tool_probe"))
-            options = {**options, "model": selection.chosen_model, "prior_scale": selection.chosen_prior_scale}
-        t_opts = TrackerOptions(**options)
-
-        def tracker(sx: float, sr: float, sj: float | None) -> CalibrationResult:
-            o = t_opts if sj is None else replace(t_opts, joint_sigma_rad=sj)
-            if not outliers:
-                return solve_tracker(ds.robot, s.joints[cal], s.measured[cal], meas.type, sx, sr, o, init,
-                                     s.pose_id[cal])
-            from fgcal.solvers.outliers import solve_tracker_robust
-
-            Qc, Mc, Pc = s.joints[cal], s.measured[cal], s.pose_id[cal]
-            lines = s.line if len(s.line) == len(s.image) else np.arange(len(s.image)) + 2
-            rows = [f"{ds.root / 'samples.csv'} line {n}" for n in lines[cal]]
-            return solve_tracker_robust(lambda k: solve_tracker(ds.robot, Qc[k], Mc[k], meas.type, sx, sr, o, init,
-                                                                Pc[k]), Qc, Mc, meas.type, rows, outliers)
-        res = (noise.solve_tracker(meas.type, sig_xyz, sig_rot, t_opts.joint_sigma_rad if t_opts.estimate_joints
-                                   else None, tracker) if est_noise else tracker(sig_xyz, sig_rot, None))
-        if selection is not None:
-            res.metrics["model_selection"] = selection.to_dict()
+        res, cv_mm = _solve_tracker_graph(ds, cal, options, init, sig_xyz, sig_rot, est_noise, outliers)
     ev = None
     if val.any():
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[val],
@@ -494,7 +469,66 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
         label = np.array([f"samples.csv line {n}" for n in lines])
         res.verdict = verdict_for(res, None, checks=tracker_checks(
             res, s.joints[cal], dict(zip(label[cal], fit["position_errors_mm"], strict=True)),
-            None if ev is None else dict(zip(label[val], ev["position_errors_mm"], strict=True))))
+            None if ev is None else dict(zip(label[val], ev["position_errors_mm"], strict=True)),
+            None if not cv_mm else {label[cal][i]: e for i, e in cv_mm.items()}))
     res.timings["wall_total"] = time.perf_counter() - t0
     res.options = {**res.options, "split_seed": split_seed, "dataset": str(ds.root)}
     return res
+
+
+def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict, sig_xyz: float, sig_rot: float,
+                         est_noise: bool | str, outliers: Any) -> tuple[CalibrationResult, dict[int, float] | None]:
+    """The tracker graph on the calibration rows ``cal`` with every option the user did not fix (error model,
+    prior scale, whitening with ``est_noise="auto"``) decided by cross-validation on those rows
+    (:func:`fgcal.solvers.tracker_choices.decide`). Returns the result and the calibration rows' left-out errors
+    [mm] by row index within ``cal`` (the held-out check's reference; None without a CV)."""
+    from fgcal.solvers.tracker import TrackerOptions, solve_tracker
+    from fgcal.solvers.tracker_choices import decide
+
+    s, meas = ds.samples, ds.measurement
+    names = {f.name for f in fields(TrackerOptions)}
+    unknown = sorted(set(options) - names)
+    if unknown:
+        raise InputError(f"option(s) {unknown} do not apply to a tracker dataset; known: {sorted(names)}")
+    Qc, Mc, Pc = s.joints[cal], s.measured[cal], s.pose_id[cal]
+    selection = None
+    if options.get("model") == "auto":   # the thorough table: error model + ridge by re-fitted folds
+        from fgcal.solvers.model_selection import select_model
+
+        selection = select_model(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot,
+                                 blocked_joints=tuple(range(min(3, ds.robot.n_joints))),
+                                 T_tool_probe0=init.get("T_tool_probe"))
+        options = {**options, "model": selection.chosen_model, "prior_scale": selection.chosen_prior_scale}
+    t_opts = TrackerOptions(**options)
+    chosen = decide(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot, model=options.get("model"),
+                    prior_scale=options["prior_scale"] if "prior_scale" in options else "auto",
+                    noise=est_noise == "auto", loss=t_opts.loss, loss_k=t_opts.loss_k, init=init,
+                    blocked_joints=tuple(range(min(3, ds.robot.n_joints))))
+    t_opts = replace(t_opts, model=chosen.model, prior_scale=chosen.prior_scale)
+    start = {**init, **chosen.start}
+
+    def tracker(sx: float, sr: float, sj: float | None) -> CalibrationResult:
+        o = t_opts if sj is None else replace(t_opts, joint_sigma_rad=sj)
+        if not outliers:
+            return solve_tracker(ds.robot, Qc, Mc, meas.type, sx, sr, o, start, Pc)
+        from fgcal.solvers.outliers import solve_tracker_robust
+
+        lines = s.line if len(s.line) == len(s.image) else np.arange(len(s.image)) + 2
+        rows = [f"{ds.root / 'samples.csv'} line {n}" for n in lines[cal]]
+        return solve_tracker_robust(lambda k: solve_tracker(ds.robot, Qc[k], Mc[k], meas.type, sx, sr, o, start,
+                                                            Pc[k]), Qc, Mc, meas.type, rows, outliers)
+    if est_noise is True:   # asked for: the graph's iterated variance components, used as estimated
+        res = noise.solve_tracker(meas.type, sig_xyz, sig_rot, t_opts.joint_sigma_rad if t_opts.estimate_joints
+                                  else None, tracker)
+    else:
+        res = tracker(chosen.sigma_xyz, chosen.sigma_rot, None)
+        if chosen.noise_estimation is not None:
+            res.metrics["noise_estimation"] = chosen.noise_estimation
+    if selection is not None:
+        res.metrics["model_selection"] = selection.to_dict()
+    elif chosen.selection is not None:
+        res.metrics["model_selection"] = chosen.selection.to_dict()
+    if chosen.choices:
+        res.metrics["choices"] = [c.to_dict() for c in chosen.choices]
+    res.timings["choices"] = chosen.time_s
+    return res, chosen.left_out_mm or None

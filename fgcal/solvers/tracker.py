@@ -20,6 +20,7 @@ poses to base-frame tool poses ``X_b⁻¹ M X_t⁻¹`` and run the paper's :func
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -58,9 +59,15 @@ from fgcal.solvers.identifiability import DEFAULT_RCOND, analyse
 from fgcal.solvers.lm import levenberg_marquardt
 from fgcal.solvers.result import CalibrationResult, Iteration, Residuals
 
+log = logging.getLogger(__name__)
+
 FRAME_NAMES = ("T_tracker_base", "T_tool_probe")
 #: LM's initial damping of the tracker graph
 LAMBDA_INITIAL = 1e-5
+#: a warm start within this relative cost of its minimum is accepted as converged when LM cannot decrease the cost
+#: (the dense fits of the cross-validation stop here: 1e-6 of a cost of thousands of whitened squares is a small
+#: fraction of a sigma on any parameter)
+WARM_START_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -112,6 +119,19 @@ class TrackerOptions:
             parse_model(self.model)
 
 
+def at_minimum(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+               relative_tolerance: float = WARM_START_TOLERANCE) -> bool:
+    """Whether a Gauss–Newton step from ``values`` would decrease the cost of ``graph`` by less than
+    ``relative_tolerance`` of it: LM that cannot decrease the cost from there started at the minimum."""
+    cost = float(graph.error(values))
+    lin = graph.linearize(values)
+    try:
+        step = lin.optimize()
+    except RuntimeError:      # an indeterminate linear system: not a minimum to accept
+        return False
+    return cost - float(lin.error(step)) <= relative_tolerance * max(cost, 1e-300)
+
+
 def default_model(robot: Robot) -> str:
     """The tracker's default error model for ``robot``: ``dh+compliance`` with a mass model, else ``dh``."""
     return "dh+compliance" if robot.mass_model is not None else "dh"
@@ -153,11 +173,12 @@ class FrameFit:
 def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str, sigma_xyz: float, sigma_rot: float,
                T_tracker_base: np.ndarray | None = None, T_tool_probe: np.ndarray | None = None,
                estimate_base: bool = True, estimate_probe: bool = True, loss: str = "huber", loss_k: float = 3.0,
-               max_iterations: int = 50) -> FrameFit:
+               max_iterations: int = 50, relative_tolerance: float = 1e-12) -> FrameFit:
     """Fit ``T_tracker_base`` and/or ``T_tool_probe`` with the kinematics of ``robot`` held fixed.
 
     Robust Gauss-Newton with step halving on the whitened tracker residuals (12 or 6 unknowns); a missing
-    ``T_tracker_base`` starts from :func:`initial_tracker_base`, a missing ``T_tool_probe`` from identity.
+    ``T_tracker_base`` starts from :func:`initial_tracker_base`, a missing ``T_tool_probe`` from identity; stops
+    when a step decreases the cost by less than ``relative_tolerance``.
     """
     Q, measured = check_measurements(Q, measured, kind, robot.n_joints)
     w = whitening(kind, sigma_xyz, sigma_rot)
@@ -197,7 +218,7 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str, sig
             break
         rel = (cost - c) / max(cost, 1e-300)
         Xb, Xt, cost = Xb_n, Xt_n, c
-        if rel < 1e-12 or np.linalg.norm(d) < 1e-12:
+        if rel < relative_tolerance or np.linalg.norm(d) < 1e-12:
             converged = True
             break
     return FrameFit(Xb, Xt, it, cost, converged)
@@ -377,6 +398,13 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, measurement
 
     result, history, status, message = levenberg_marquardt(graph, values, opts.max_iterations,
                                                            opts.relative_tolerance, LAMBDA_INITIAL, progress)
+    if "delta" in init and status != "converged":      # a warm start (e.g. the cross-validated dense solution)
+        if status == "no_decrease" and at_minimum(graph, values):
+            status, message = "converged", "the warm start is at the minimum (no Gauss-Newton decrease left)"
+        else:
+            log.info("tracker graph: the warm-started solve ended %s; solving again from the nominal model", status)
+            return solve_tracker(robot, Q, measured, measurement_type, sigma_xyz, sigma_rot, options,
+                                 {k: v for k, v in init.items() if k != "delta"}, pose_id, progress)
     t_solve = time.perf_counter() - t0 - t_build
     delta = result.atVector(K.MODEL_PARAMS) if p else np.zeros(0)
     Xb, Xt = result.atPose3(K.T_TRACKER_BASE).matrix(), result.atPose3(K.T_TOOL_PROBE).matrix()

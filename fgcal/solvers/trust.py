@@ -509,22 +509,24 @@ def camera_refuted(choice: Mapping, method: str) -> Check:
 # laser-tracker (measurement) datasets
 
 def tracker_checks(result: Any, Q_cal: np.ndarray, calibration_mm: Mapping[str, float],
-                   validation_mm: Mapping[str, float] | None) -> list[Check]:
+                   validation_mm: Mapping[str, float] | None, cv_mm: Mapping[str, float] | None = None) -> list[Check]:
     """The checks of a tracker result: held-out rows (row label -> position error [mm] of the validation rows
-    predicted from their readings) against the calibration rows', the calibrated robot against its nominal model,
-    the noise."""
+    predicted from their readings) against the calibration rows' (their cross-validated errors ``cv_mm`` when the
+    solve ran a CV, else their in-sample errors), the calibrated robot against its nominal model, the noise."""
     checks = []
     if validation_mm:
         val = {k: float(v) ** 2 for k, v in validation_mm.items()}
-        cal = {k: float(v) ** 2 for k, v in calibration_mm.items()}
-        checks.append(held_out(val, cal, "the calibration rows", "mm", "rows"))
+        ref, what = ((cv_mm, "cross-validation on the calibration rows") if cv_mm else
+                     (calibration_mm, "the calibration rows"))
+        checks.append(held_out(val, {k: float(v) ** 2 for k, v in ref.items()}, what, "mm", "rows"))
     else:
         checks.append(Check("held_out", SKIP, "no validation rows"))
     if result.robot_nominal is not None:
         tol = (getattr(result.robot_nominal, "extra", None) or {}).get("calibration_tolerance")
         checks += plausibility(result.robot_nominal, result.robot, Q_cal, tol)
         checks.append(kinematic_scale(result.robot_nominal, result.robot, Q_cal, tol, "the tracker's length unit"))
-    checks.append(noise_inflation(result.metrics.get("noise_estimation") if result.metrics else None))
+    ne = result.metrics.get("noise_estimation") if result.metrics else None
+    checks.append(noise_inflation(ne, None if not ne else ne.get("used")))
     return checks
 
 
