@@ -48,11 +48,11 @@ def prediction_residuals(result: CalibrationResult, problem: VisionProblem, imag
     are not scored. Returns image index -> (k, 2) predicted minus measured [px] (images without a usable corner
     are absent). All images in one vectorised batch.
     """
-    from fgcal.solvers.outliers import DROPPED_SIGMA_PX
-    from fgcal.vision.observations import ImageCorners
+    from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners
 
     if result.marker_map is None or result.robot is None or not len(images):
         return {}
+    camera = result.camera if result.camera is not None else problem.camera
     local = result.marker_map.feature_points_local()   # the estimated printed size, if any
     units, kept, usable = [], [], []
     for i in images:
@@ -71,7 +71,7 @@ def prediction_residuals(result: CalibrationResult, problem: VisionProblem, imag
     Q = problem.joints[[problem.config_of_image[i] for i in kept]]
     st = ChainState(result.robot.twists, result.robot.T_home, result.robot.effective_joints(Q), cam_side,
                     target_side, np.stack([result.marker_map.T_target_marker[m] for m in batch.marker_ids]),
-                    intrinsics_vector(result.camera if result.camera is not None else problem.camera))
+                    intrinsics_vector(camera), camera_model=camera.model)
     r, _ = reprojection_residual(st, batch, problem.setup, "none")
     r = r.reshape(-1, 2)
     usable = np.concatenate(usable)
