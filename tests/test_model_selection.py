@@ -91,7 +91,7 @@ def test_selection_picks_compliance_on_compliant_truth(scene):
     row = {(r["model"], r["prior_scale"]): r for r in sel.rows}
     assert row[("dh+compliance[2,3]", 1.0)]["blocked"]["mean_mm"] < 0.5 * row[("poe", 1.0)]["blocked"]["mean_mm"]
     assert row[("dh", 1.0)]["free_parameters"] == 30 and row[("poe", 1.0)]["free_parameters"] == 42
-    assert "within one standard error" in sel.reason and "| dh+compliance[2,3] |" in sel.markdown()
+    assert "within one paired standard error" in sel.reason and "| dh+compliance[2,3] |" in sel.markdown()
     assert len(sel.rows) == 4 and sel.chosen_prior_scale in (None, 1.0)
 
 

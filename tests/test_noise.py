@@ -119,7 +119,7 @@ def test_defaults_follow_the_study():
     from fgcal.solvers.pipeline import SolveOptions
 
     # the camera graph estimates its noise and keeps the estimate only when CV confirms it (docs/trust.md)
-    assert noise.DEFAULTS == {"graph": "auto", "hand_eye": False, "tracker": False}
+    assert noise.DEFAULTS == {"graph": "auto", "hand_eye": False, "tracker": "auto"}
     assert SolveOptions().estimate_noise == "auto"
     assert SolveOptions.from_keywords(estimate_noise=False).estimate_noise is False
     assert SolveOptions.from_keywords(estimate_noise=True).estimate_noise is True

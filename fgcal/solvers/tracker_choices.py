@@ -198,14 +198,13 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
         raise InputError("select_model_fast: no candidate model applies to this robot")
     fitted: list[TrackerFit] = []
     table: dict[tuple[str, float | None], Candidate] = {}
-    systems: dict[str, tuple[FoldSystem, Linearisation]] = {}
+    systems: dict[str, tuple[FoldSystem, tuple[int, float]]] = {}   # per model: folds, (rank, cond) of its Jacobian
 
     def add(fit: TrackerFit, scale: float | None, center: TrackerFit) -> dict:
         """Score ``fit`` (at prior ``scale``): the folds are steps from ``center``, where the system was taken."""
-        system, lin = systems[fit.model.name]
+        system, (rank, cond) = systems[fit.model.name]
         per_kind, errs = _scores(center, system, _prior_weights(fit.model, robot, scale), robot, Q, M, kind, splits)
         gauge = fit.model.gauge(robot, fit.delta).count
-        rank, cond = rank_cond(lin.A)
         row = {"model": fit.model.name, "prior_scale": scale, "free_parameters": fit.model.n_params + 12 - gauge,
                "rank": rank, "cond": cond, **per_kind}
         table[(fit.model.name, scale)] = Candidate(fit, scale, row, errs)
@@ -217,7 +216,7 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
                               relative_tolerance=FIT_TOLERANCE, start=_warm_start(model, robot, fitted, frames))
             lin = fit.linearisation or linearise(model, robot, fit.delta, fit.T_tracker_base, fit.T_tool_probe, Q,
                                                  M, kind, w, loss, loss_k)
-            systems[model.name] = (FoldSystem.of(lin, splits), lin)
+            systems[model.name] = (FoldSystem.of(lin, splits), rank_cond(lin.A))
             add(fit, 1.0, fit)
         except FgcalError as exc:   # e.g. a fold's payload mass below zero: the data do not support the model
             log.info("fast model selection: %s left out (%s)", model.name, exc)

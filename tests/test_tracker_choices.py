@@ -1,0 +1,114 @@
+"""The tracker graph's defaults decided by fast grouped cross-validation (fgcal.solvers.tracker_choices, issue 18)."""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fgcal.io.dataset import load_dataset, write_dataset_files
+from fgcal.io.robot_file import load_robot
+from fgcal.solvers.choices import Choice
+from fgcal.solvers.model_selection import select_model
+from fgcal.solvers.pipeline import solve_measurements
+from fgcal.solvers.tracker_choices import MIN_CONFIGURATIONS, decide, select_model_fast
+from tests.tracker_sets import T_TOOL_PROBE, UR10, tracker_set
+
+ROOT = Path(__file__).resolve().parents[1]
+UR5 = ROOT / "configs" / "robots" / "ur5.yaml"
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory) -> Path:
+    """60 configurations (+ 5 repeats) of a perturbed UR10 (tests/tracker_sets.py)."""
+    return tracker_set(tmp_path_factory.mktemp("trk") / "s", m=60, seed=0, repeats=5).path
+
+
+@pytest.fixture(scope="module")
+def small_default(small):
+    return solve_measurements(load_dataset(small))
+
+
+def test_default_solve_records_every_choice_with_its_cv_evidence(small_default):
+    res = small_default
+    choices = [Choice.from_dict(c) for c in res.metrics["choices"]]
+    assert [c.what for c in choices] == ["model", "prior scale", "noise"]
+    model, prior = choices[0], choices[1]
+    assert model.unit == "mm" and model.baseline == "frames" and len(model.rows) >= 5
+    assert sum(r["chosen"] for r in model.rows) == 1
+    assert all({"candidate", "mean_mm", "se_mm", "kfold_mean_mm", "n_folds"} <= set(r) for r in model.rows)
+    # the solve uses what the CV chose; the table is the model-selection table of --model auto, one-step method
+    assert res.options["model"] == model.chosen
+    assert prior.chosen == ("none" if res.options["prior_scale"] is None else f"{res.options['prior_scale']:g}")
+    assert res.metrics["model_selection"]["timings"]["method"] == "one-step"
+    assert "left-out mean mm" in model.line()
+    # a perturbed-geometry truth: a geometric model (not the frames alone) is chosen; the fit reaches the noise
+    assert model.chosen.startswith(("dh", "poe"))
+    assert res.metrics["validation"]["position_mean_mm"] < 0.05
+    assert res.verdict.status == "calibrated", res.verdict.headline()
+    held = next(c for c in res.verdict.checks if c.name == "held_out")
+    assert held.values["reference"] == "cross-validation on the calibration rows"
+    assert res.timings["choices"] > 0
+
+
+def test_options_given_are_not_cross_validated(small):
+    res = solve_measurements(load_dataset(small), model="dh", prior_scale=1.0, estimate_noise=False)
+    assert "choices" not in res.metrics and res.options["model"] == "dh"
+    assert res.verdict.status == "calibrated"
+    held = next(c for c in res.verdict.checks if c.name == "held_out")
+    assert held.values["reference"] == "the calibration rows"
+
+
+def test_too_few_configurations_keep_the_declared_defaults():
+    robot = load_robot(UR10)
+    n = MIN_CONFIGURATIONS - 1
+    Q = np.zeros((n, 6)) + np.linspace(0, 1, n)[:, None]
+    out = decide(robot, Q, np.tile(np.eye(4), (n, 1, 1)), np.arange(n), "pose", 2.5e-4, 5e-4)
+    assert out.model == "dh+compliance" or out.model.startswith("dh")
+    assert [c.what for c in out.choices] == ["model", "prior scale", "noise"]
+    assert all(c.chosen == "declared" and "too few" in c.note for c in out.choices)
+    assert not out.start and not out.left_out_mm
+
+
+def test_one_step_folds_agree_with_refitted_folds(tmp_path):
+    s = tracker_set(tmp_path / "c", m=60, seed=3, repeats=0, truth="compliant")
+    ds = load_dataset(s.path)
+    Q, M, pid = ds.samples.joints, ds.samples.measured, ds.samples.pose_id
+    args = (ds.robot, Q, M, pid, "pose", 2.5e-4, 5e-4, ("dh", "dh+compliance", "poe"), (1.0,))
+    kw = {"k": 3, "blocked_joints": (1,), "T_tool_probe0": T_TOOL_PROBE}
+    fast = select_model_fast(*args, **kw).selection
+    slow = select_model(*args, **kw)
+    assert fast.chosen_model == slow.chosen_model == "dh+compliance[2,3]"
+    for a, b in zip(fast.rows, slow.rows, strict=True):
+        assert a["model"] == b["model"]
+        for kind in ("kfold", "blocked"):
+            assert a[kind]["mean_mm"] == pytest.approx(b[kind]["mean_mm"], rel=0.15), (a["model"], kind)
+
+
+def _with_robot(src: Path, dst: Path, robot: Path) -> Path:
+    shutil.copytree(src, dst)
+    meta = yaml.safe_load((dst / "dataset.yaml").read_text())
+    meta["robot"] = str(robot)
+    (dst / "dataset.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+    return dst
+
+
+def test_a_wrong_robot_file_is_not_trusted(small, tmp_path):
+    res = solve_measurements(load_dataset(_with_robot(small, tmp_path / "ur5", UR5)))
+    assert res.verdict.status == "not trusted", res.verdict.headline()
+    assert {"plausibility", "scale"} & {c.name for c in res.verdict.checks if c.status == "fail"}
+
+
+def test_swapped_joint_columns_are_not_trusted(small, tmp_path):
+    ds = load_dataset(small)
+    J = ds.samples.joints.copy()
+    J[:, [1, 2]] = J[:, [2, 1]]
+    meta = yaml.safe_load((small / "dataset.yaml").read_text())
+    meta["robot"] = str(UR10)
+    path = write_dataset_files(tmp_path / "swap", meta, replace(ds.samples, joints=J))
+    res = solve_measurements(load_dataset(path))
+    assert res.verdict.status == "not trusted", res.verdict.headline()
