@@ -13,6 +13,7 @@ import yaml
 from fgcal.io.dataset import load_dataset, write_dataset_files
 from fgcal.io.robot_file import load_robot
 from fgcal.solvers.choices import Choice
+from fgcal.solvers.digest import choices_rows
 from fgcal.solvers.model_selection import select_model
 from fgcal.solvers.pipeline import solve_measurements
 from fgcal.solvers.tracker_choices import MIN_CONFIGURATIONS, decide, select_model_fast
@@ -53,6 +54,9 @@ def test_default_solve_records_every_choice_with_its_cv_evidence(small_default):
     held = next(c for c in res.verdict.checks if c.name == "held_out")
     assert held.values["reference"] == "cross-validation on the calibration rows"
     assert res.timings["choices"] > 0
+    # the report's Choices table lists every candidate with its left-out mean [mm]
+    rows = {r[0]: r for r in choices_rows(res.metrics)}
+    assert rows["model"][1] == model.chosen and "frames" in rows["model"][3] and " mm" in rows["model"][3]
 
 
 def test_options_given_are_not_cross_validated(small):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 
 HELP = ("Calibrate a dataset folder and write a result folder (robot.yaml, calibration.yaml, residuals.csv, "
@@ -17,7 +18,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="joint factor graph or the paper's staged pipeline")
     p.add_argument("--out", required=True, help="result folder to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
-    add_workers_argument(p)
+    from fgcal.cli.cluster import add_scheduler_argument, add_workers_argument
+
+    add_workers_argument(p, "--bootstrap runs")
+    add_scheduler_argument(p)
     p.add_argument("--refine", "--corner-refine", dest="refine", default="auto",
                    choices=("auto", "edge", "subpix", "contour", "apriltag", "none"),
                    help="marker corner refinement; auto: the measured default of the target type (docs/vision.md)")
@@ -33,23 +37,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--db", help="history file for --history (default: $FGCAL_HISTORY, else the XDG data dir)")
     add_solver_arguments(p)
     p.set_defaults(run=run)
-
-
-def cpu_cores() -> int:
-    """The cores this process may run on (its CPU affinity)."""
-    import os
-
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:           # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
-def add_workers_argument(p: argparse.ArgumentParser) -> None:
-    """``--workers`` (fgcal solve, compare, detect): detection worker processes, default one per core."""
-    p.add_argument("--workers", type=int, default=cpu_cores(),
-                   help="detection worker processes (default: %(default)s, the cores of this machine; 1: detect in "
-                        "this process); results are the same for any number")
 
 
 def add_camera_model_argument(p: argparse.ArgumentParser) -> None:
@@ -166,9 +153,15 @@ def run(args: argparse.Namespace) -> int:
     ds = fgcal.load_dataset(args.dataset)
     options = solver_keywords(args)   # only what the user gave: an option that does not apply is an error
     bar = progress_for(args)
+    from fgcal.cli.cluster import execution_for
+
+    if args.scheduler and not options.get("bootstrap"):
+        raise InputError("--scheduler applies with --bootstrap N (its runs are what runs on a cluster)")
     try:
-        res = fgcal.solve(ds, args.method, workers=args.workers, progress=bar, refine=args.refine,
-                          split_seed=args.split_seed, init=args.init, camera_model=args.camera_model, **options)
+        # the bootstrap runs (if any) are tasks: --workers processes after the detection, or --scheduler's cluster
+        with execution_for(args) if options.get("bootstrap") else contextlib.nullcontext():
+            res = fgcal.solve(ds, args.method, workers=args.workers, progress=bar, refine=args.refine,
+                              split_seed=args.split_seed, init=args.init, camera_model=args.camera_model, **options)
     finally:
         bar.close()
     res.save(out, force=args.force)
@@ -206,7 +199,7 @@ def summary_line(res, out) -> str:  # noqa: ANN001
         parts.append(f"validation vs truth ΔP {v.position_mean_mm:.3f} mm, ΔR {v.orientation_mean_deg:.4f} deg")
     verdict = res.get_verdict()
     if verdict.predicted_position_error_mm is not None:
-        parts.append(f"predicted target position in the camera 1σ {verdict.predicted_position_error_mm:.3f} mm")
+        parts.append(f"predicted validation ΔP {verdict.predicted_position_error_mm:.3f} mm")
     chosen = [f"{c['what']} {c['chosen']}" for c in m.get("choices", [])]
     if chosen:
         parts.append("chosen by cross-validation: " + ", ".join(chosen))
@@ -214,5 +207,7 @@ def summary_line(res, out) -> str:  # noqa: ANN001
         parts.append(f"run-to-run {m['bootstrap']['position_spread_mean_mm']:.3f} mm "
                      f"({m['bootstrap']['n_runs']} bootstrap runs)")
     if res.skipped:
-        parts.append(f"{len(res.skipped)} item(s) skipped")
+        n_img, n_feat = m.get("n_images_skipped"), m.get("n_images_with_features_dropped")
+        parts.append(f"{len(res.skipped)} item(s) skipped" if n_img is None else
+                     f"{n_img} image(s) skipped" + (f", {n_feat} image(s) with features dropped" if n_feat else ""))
     return "; ".join(parts) + f" -> {out}"

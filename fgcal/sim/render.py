@@ -610,16 +610,24 @@ def render_board(camera: Camera, board_spec: BoardSpec, T_cam_board: np.ndarray,
     ``T_cam_board`` is the pose of OpenCV's board frame (fgcal.vision.boards: printed side towards -z).
     Returns ``(image, visible)`` with marker id -> (4, 2) true corner pixels [px] (none for a chessboard), or
     ``(image, visible, info)``; for chessboards and ChArUco boards ``info.board_corners_px`` holds the true
-    pixel of every visible inner (saddle) corner (id = OpenCV's corner id, x fastest).
+    pixel of every visible inner (saddle) corner (id = OpenCV's corner id, x fastest), for circle grids
+    (:class:`~fgcal.vision.boards.CircleGridSpec`, dark dots warped in as exact perspective images of circles)
+    the projection of every visible circle centre (not the centre of its ellipse: docs/targets.md).
 
     ``surface``: a sheet that is not flat — (N, 3) board-frame points of the flat sheet -> (N, 3) where they
     are. Every square is then warped onto its own 4 displaced corners and every marker onto its own, so saddle
-    and marker corners are exactly the projections of their displaced points (:mod:`fgcal.sim.effects`).
+    and marker corners are exactly the projections of their displaced points (:mod:`fgcal.sim.effects`; not
+    for circle grids).
     """
     settings = RenderSettings() if settings is None else settings
     rng = _as_rng(rng)
     T = _check_pose(T_cam_board, "T_cam_board")
     R, p = T[:3, :3], T[:3, 3]
+    if getattr(board_spec, "kind", "") == "circle-grid":
+        if surface is not None:
+            raise InputError("render_board: a circle grid is rendered flat (no surface: board non-flatness is not "
+                             "simulated for circle grids)")
+        return _render_circle_grid(camera, board_spec, R, p, rng, settings, return_info)
     chessboard = getattr(board_spec, "kind", "") == "chessboard"
     if chessboard:
         ids, marker_corners = np.zeros(0, int), np.zeros((0, 4, 3))
@@ -645,6 +653,30 @@ def render_board(camera: Camera, board_spec: BoardSpec, T_cam_board: np.ndarray,
         pts = board_spec.corners_board()
         pts_cam = (pts if surface is None else surface(pts)) @ R.T + p
         _saddle_corners(camera, pts_cam, normal, settings, blobs, info)
+    return (image, visible, info) if return_info else (image, visible)
+
+
+#: most texels along a circle-grid texture's long side; texels per canvas pixel aimed at
+_MAX_TEXTURE_PX, _TEXELS_PER_CANVAS_PX = 4096, 2.0
+
+
+def _render_circle_grid(camera: Camera, spec: Any, R: np.ndarray, p: np.ndarray, rng: np.random.Generator,
+                        settings: RenderSettings, return_info: bool) -> Any:
+    """A circle grid on a white sheet (margin: one spacing): the dots as one texture, point-sampled at about
+    two texels per supersampled canvas pixel (at most 4096 texels per side), so each dot's outline is the
+    exact projected circle to ~1/8 px."""
+    x0, y0, x1, y1 = spec.extent_m()
+    m = spec.spacing
+    sheet = np.array([[x0 - m, y0 - m, 0], [x0 - m, y1 + m, 0], [x1 + m, y1 + m, 0], [x1 + m, y0 - m, 0]])
+    depth = max(float((sheet @ R.T + p)[:, 2].min()), _NEAR_M)
+    ppm = min(_TEXELS_PER_CANVAS_PX * settings.supersample * max(camera.fx, camera.fy) / depth,
+              _MAX_TEXTURE_PX / max(x1 - x0, y1 - y0))
+    texture, (tx0, ty0, tx1, ty1) = spec.texture(ppm)
+    rect = np.array([[tx0, ty0, 0], [tx1, ty0, 0], [tx1, ty1, 0], [tx0, ty1, 0]])
+    face = _Face(sheet @ R.T + p, settings.white_level, [(texture, rect @ R.T + p)])
+    image, info, _, blobs = _compose(camera, [face], rng, settings)
+    _saddle_corners(camera, spec.corners_board() @ R.T + p, face.normal_cam, settings, blobs, info)
+    visible: dict[int, np.ndarray] = {}
     return (image, visible, info) if return_info else (image, visible)
 
 

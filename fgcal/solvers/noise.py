@@ -37,7 +37,7 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.factors import keys as K
-from fgcal.solvers import rounds
+from fgcal.solvers import redundancy, rounds
 from fgcal.solvers.result import CalibrationResult
 
 log = logging.getLogger(__name__)
@@ -115,27 +115,30 @@ class GroupStatistics:
 
 def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, tracker: str | None = None
                      ) -> dict[str, GroupStatistics]:
-    """Σ e² and the redundancy of every estimable group at ``values`` (dense whitened Jacobian of ``graph``)."""
-    ordering = gtsam.Ordering()
-    for key in values.keys():
-        ordering.push_back(key)
-    A, b = graph.linearize(values).jacobian(ordering)
+    """Σ e² and the redundancy of every estimable group at ``values`` (the hat matrix's diagonal from the sparse
+    whitened Jacobian of ``graph``, per-configuration variables eliminated first: :mod:`fgcal.solvers.redundancy`;
+    the same numbers as the dense H = A (AᵀA)⁺ Aᵀ to ~1e-9, memory linear in the configurations)."""
+    system = redundancy.whitened_system(graph, values)
     labels = np.array([lab or "" for k in range(graph.size()) for lab in label_rows(graph.at(k), tracker)],
                       dtype=object)
-    if len(labels) != A.shape[0]:
-        raise InputError(f"noise estimation: {len(labels)} labelled rows for a {A.shape[0]}-row Jacobian")
-    return statistics_of(A, b, labels)
+    if len(labels) != system.A.shape[0]:
+        raise InputError(f"noise estimation: {len(labels)} labelled rows for a {system.A.shape[0]}-row Jacobian")
+    return _by_group(labels, system.b, redundancy.hat_diagonal(system))
 
 
 def statistics_of(A: np.ndarray, b: np.ndarray, labels: np.ndarray) -> dict[str, GroupStatistics]:
-    """Σ e² and the redundancy of every group of a whitened linear system: Jacobian ``A`` (n, k), residuals ``b``
-    (n,), ``labels`` (n,) the group of each row (``""``: a fixed pseudo-observation, not estimated)."""
-    labels = np.asarray(labels, dtype=object)
+    """Σ e² and the redundancy of every group of a small dense whitened linear system (the tracker's dense fit,
+    fgcal.solvers.tracker_choices): Jacobian ``A`` (n, k), residuals ``b`` (n,), ``labels`` (n,) the group of each
+    row (``""``: a fixed pseudo-observation, not estimated)."""
     N = A.T @ A
     w, V = np.linalg.eigh(N)
     keep_ = w > w.max() * 1e-12
     Ninv = (V[:, keep_] / w[keep_]) @ V[:, keep_].T
-    h = np.einsum("ij,ij->i", A @ Ninv, A)
+    return _by_group(np.asarray(labels, dtype=object), b, np.einsum("ij,ij->i", A @ Ninv, A))
+
+
+def _by_group(labels: np.ndarray, b: np.ndarray, h: np.ndarray) -> dict[str, GroupStatistics]:
+    """Per labelled group: rows, Σ b², redundancy (rows minus the sum of the hat matrix's diagonal ``h``)."""
     out = {}
     for g in sorted(set(labels) - {""}):
         m = labels == g
@@ -169,6 +172,14 @@ class NoiseEstimate:
         return {"groups": groups, "rounds": self.rounds, "converged": self.converged, "method": "iterated VCE"}
 
 
+def _round_tolerance(tolerance: float, redundancy: float) -> float:
+    """The change of a group's sigma that counts as converged: ``tolerance``, or half the estimate's own relative
+    standard error ``1 / sqrt(2 r)`` when that is larger (a group with redundancy r ~ 10, e.g. the encoders of
+    30 configurations, is known to ~20 %: iterating it to 2 % took all 8 rounds and changed nothing the data
+    can tell)."""
+    return max(float(tolerance), 0.5 / np.sqrt(2.0 * max(float(redundancy), 0.5)))
+
+
 def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: dict[str, float],
             max_rounds: int = 8, tolerance: float = 0.02, first: CalibrationResult | None = None
             ) -> tuple[CalibrationResult, NoiseEstimate]:
@@ -177,7 +188,8 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
     Args:
         solve: runs the solver with these sigmas (by group name) and returns its result with :func:`keep`.
         declared: the starting sigma of each group the solver has (groups without rows are left alone).
-        max_rounds: at most this many solves (≥ 1); tolerance: relative change that counts as converged.
+        max_rounds: at most this many solves (≥ 1); tolerance: relative change that counts as converged (or
+            half the group's own relative standard error, when larger: :func:`_round_tolerance`).
         first: the first round's result, when the caller already solved with the declared sigmas.
 
     Returns:
@@ -208,7 +220,8 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
         frozen |= unknown if k else set()
         new = {g: declared[g] if g in frozen else v * scales.get(g, 1.0) for g, v in sigmas.items()}
         est.identifiable = {g: g in stats and g not in unknown | frozen for g in declared}
-        if all(abs(new[g] / sigmas[g] - 1.0) <= tolerance for g in sigmas):
+        if all(abs(new[g] / sigmas[g] - 1.0) <= _round_tolerance(tolerance, est.redundancy.get(g, 0.0))
+               for g in sigmas):
             est.converged = True
             break
         if k + 1 < int(max_rounds):

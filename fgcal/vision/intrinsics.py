@@ -1,6 +1,9 @@
-"""Intrinsic calibration from ChArUco or chessboard images (OpenCV 5.1: CharucoDetector /
-findChessboardCornersSB + calibrateCamera).
+"""Intrinsic calibration from ChArUco, chessboard or circle-grid images (OpenCV 5.1: the board detection
+cascade of :mod:`fgcal.vision.board_detect` + calibrateCamera / fisheye.calibrate, with outlier rejection).
 
+One path (:func:`calibrate_board`): :func:`observe_board` (the board's features in every image) ->
+:func:`calibrate_observed` (rounds of :func:`fit_intrinsics` and outlier rejection, :func:`calibrate_points`).
+The lens-model cross-validation (:mod:`fgcal.solvers.lens_model_selection`) works on the same observations.
 :func:`calibrate_board` takes a board spec (:mod:`fgcal.vision.boards`); :func:`calibrate_charuco` takes a
 ChArUco board by plain values: ``squares_x`` columns and ``squares_y`` rows of chessboard squares (OpenCV's
 ``CharucoBoard((squares_x, squares_y), ...)``), square and marker side [m], dictionary name. The model is
@@ -10,6 +13,7 @@ coefficients (``pinhole-radtan`` k1 k2 p1 p2 k3 by default, ``rational`` k1..k6 
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +26,9 @@ from fgcal.kinematics.lie import skew
 from fgcal.vision.boards import aruco_dictionary
 from fgcal.vision.camera import FISHEYE, LENS_MODELS, RADTAN, RATIONAL, Camera, project_points
 from fgcal.vision.detect import read_image_size
-from fgcal.vision.pnp import transform_from_rvec_tvec
+from fgcal.vision.pnp import reprojection_residuals, solve_pnp, transform_from_rvec_tvec
+
+log = logging.getLogger(__name__)
 
 
 def charuco_board(squares_x: int, squares_y: int, square_length: float, marker_length: float,
@@ -72,19 +78,53 @@ def detect_charuco(image: np.ndarray, board: cv2.aruco.CharucoBoard,
     return CharucoView(ids, corners, np.asarray(obj, float).reshape(-1, 3), n_markers)
 
 
+@dataclass(frozen=True)
+class OutlierRejection:
+    """How :func:`calibrate_board` drops outlier images and corners (robust statistics, no fixed px limit).
+
+    Attributes:
+        image_mad: an image is an outlier when its typical corner residual (the median length in the image)
+            exceeds the median over the images by more than ``image_mad`` robust sigmas (1.4826 x the median
+            absolute deviation over the images) ...
+        image_ratio: ... and is more than ``image_ratio`` x that median (so that a tight set does not lose good
+            images over a few hundredths of a pixel). The median, not the RMS: one bad corner raises an image's
+            RMS but is a corner outlier, dropped alone (below); a mis-detected image has most corners off.
+        corner_factor: a corner is an outlier when its residual length exceeds ``corner_factor`` x the 90th
+            percentile of the residual lengths over all kept corners (8.6 sigmas for Gaussian noise; real and
+            rendered corners have heavier tails, up to ~3 x the 90th percentile) ...
+        corner_fraction: ... and at most this fraction of its image's corners are (else the image is judged).
+        max_rounds: calibrate -> reject rounds at most (each re-calibrates without the rejected data).
+        enabled: False: keep everything (OpenCV's calibrateCamera on all detections).
+    """
+
+    image_mad: float = 5.0
+    image_ratio: float = 2.0
+    corner_factor: float = 4.0
+    corner_fraction: float = 0.2
+    max_rounds: int = 8
+    enabled: bool = True
+
+
 @dataclass
 class IntrinsicsResult:
-    """Result of :func:`calibrate_charuco`.
+    """Result of :func:`calibrate_board` / :func:`calibrate_charuco`.
 
     Attributes:
         camera: the calibrated intrinsics (its ``model``: the lens model asked for).
-        rms_px: overall RMS reprojection error [px] as returned by ``calibrateCamera``.
-        per_image_rms_px: (n_images_used,) RMS per used image [px].
-        n_images_used: images with at least ``min_corners`` corners.
+        rms_px: overall RMS reprojection error [px] of the final calibration (kept images and corners).
+        per_image_rms_px: (n_images_used,) RMS per used image [px], in ``used`` order.
+        n_images_used: images in the final calibration.
         used: indices (into the input list) of the used images.
-        skipped: input index -> reason.
+        skipped: input index -> why the image was not used: unreadable, no board, too few corners, or an
+            outlier image (``rejected`` has those too).
         std_intrinsics: (4 + n,) 1-sigma of ``camera.intrinsics`` (fx, fy, cx, cy [px], the model's coefficients);
             OpenCV's for pinhole-radtan / rational, from the fit's Jacobian for a fisheye (:func:`fit_intrinsics`).
+        rejected: input index -> reason, the images dropped as outliers (their RMS far above the others').
+        corners_rejected: input index -> number of corners dropped as outliers in that (used) image.
+        n_corners: input index -> corners of each used image in the final calibration.
+        rms_all_px: RMS [px] of the first calibration on every detected image and corner (before rejection).
+        labels: per input the label used in messages (the file name, or ``image <k>`` for arrays).
+        corner_masks: input index -> (M,) True for the features of that (used) image kept in the calibration.
     """
 
     camera: Camera
@@ -94,6 +134,26 @@ class IntrinsicsResult:
     used: list[int]
     skipped: dict[int, str] = field(default_factory=dict)
     std_intrinsics: np.ndarray = field(default_factory=lambda: np.zeros(9))
+    rejected: dict[int, str] = field(default_factory=dict)
+    corners_rejected: dict[int, int] = field(default_factory=dict)
+    n_corners: dict[int, int] = field(default_factory=dict)
+    rms_all_px: float = float("nan")
+    labels: list[str] = field(default_factory=list)
+    corner_masks: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def per_image_table(self) -> list[dict]:
+        """One row per input image: ``image`` (label), ``status`` (used / rejected / skipped), ``rms_px`` (used
+        images), ``corners`` (used: kept corners), ``corners_rejected``, ``reason`` (not used)."""
+        rms = dict(zip(self.used, (float(v) for v in self.per_image_rms_px), strict=True))
+        rows = []
+        for k, label in enumerate(self.labels):
+            if k in rms:
+                rows.append({"image": label, "status": "used", "rms_px": rms[k], "corners": self.n_corners.get(k, 0),
+                             "corners_rejected": self.corners_rejected.get(k, 0)})
+            else:
+                rows.append({"image": label, "status": "rejected" if k in self.rejected else "skipped",
+                             "reason": self.skipped.get(k, "")})
+        return rows
 
 
 @dataclass
@@ -104,7 +164,9 @@ class BoardObservations:
         points_board: per used image (M_i, 3) corners in the board frame [m]; points_px: per used image
             (M_i, 2) [px]; used: input indices of those images; skipped: input index -> reason;
         size: (width, height) of the images [px] (None when no image was used); what: the board's kind
-        ("ChArUco", "chessboard") for messages.
+        ("ChArUco", "chessboard", "circle-grid") for messages; labels: per input image its label in messages
+        and the per-image table (the file name, or ``image <k>`` for arrays); circles: the circle-grid spec when
+        the points are dot centres (their perspective bias is corrected in the calibration), else None.
     """
 
     points_board: list[np.ndarray]
@@ -113,6 +175,18 @@ class BoardObservations:
     skipped: dict[int, str]
     size: tuple[int, int] | None
     what: str = "board"
+    labels: list[str] = field(default_factory=list)
+    circles: object | None = None
+
+    def kept(self, result: IntrinsicsResult) -> BoardObservations:
+        """The images and features a calibration of these observations kept (:attr:`IntrinsicsResult.used`,
+        :attr:`IntrinsicsResult.corner_masks`); ``skipped`` gains its rejected images."""
+        pos = {k: j for j, k in enumerate(self.used)}
+        masks = [result.corner_masks.get(k, np.ones(len(self.points_px[pos[k]]), bool)) for k in result.used]
+        return BoardObservations([self.points_board[pos[k]][m] for k, m in zip(result.used, masks, strict=True)],
+                                 [self.points_px[pos[k]][m] for k, m in zip(result.used, masks, strict=True)],
+                                 list(result.used), {**self.skipped, **result.rejected}, self.size, self.what,
+                                 self.labels, self.circles)
 
 
 @dataclass
@@ -196,34 +270,88 @@ def intrinsics_sigmas(points_board: Sequence[np.ndarray], points_px: Sequence[np
     return np.sqrt(np.maximum(np.diag(np.linalg.pinv(info)), 0.0) * rss / dof)
 
 
-def _calibrate(images: Sequence[str | Path | np.ndarray], detect, what: str, min_images: int,  # noqa: ANN001
-               min_corners: int, flags: int, model: str = RADTAN) -> IntrinsicsResult:
-    """:func:`fit_intrinsics` on the images where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds at least
-    ``min_corners`` points."""
-    return calibrate_observed(_observe(images, detect, what, min_corners), model, min_images=min_images, flags=flags)
+def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners: int = 6,  # noqa: ANN001
+                  method: str = "auto") -> BoardObservations:
+    """The features of a ChArUco (corners), chessboard or circle-grid spec in every image that shows at least
+    ``min_corners`` of them (what :func:`calibrate_observed` fits; the lens-model selection cross-validates on it).
+
+    The board is found by its detection cascade (:class:`fgcal.vision.board_detect.BoardDetector`; ``method``
+    forces one method). Chessboards and circle grids count only when the whole board is found; every image that
+    is not used is in ``skipped`` with the reason. Circle grids: the blob centres (corrected in the calibration).
+    """
+    from fgcal.vision.board_detect import BoardDetector
+
+    if getattr(board, "kind", "") not in ("charuco", "chessboard", "circle-grid") or board.features == "markers":
+        raise InputError(f"intrinsics need a ChArUco (corners), chessboard or circle-grid calibration board, got "
+                         f"{getattr(board, 'kind', type(board).__name__)!r}")
+    points = board.corners_board()
+    detector = BoardDetector(board, method, circle_centres="blob")
+
+    def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
+        found = detector.detect(img)
+        return points[found.ids], found.corners_px.reshape(-1, 2), found.reason
+
+    what = {"charuco": "ChArUco", "chessboard": "chessboard", "circle-grid": "circle-grid"}[board.kind]
+    obs = _observe(images, detect, what, max(6, min_corners))
+    obs.circles = board if board.kind == "circle-grid" else None
+    return obs
 
 
-def calibrate_observed(obs: BoardObservations, model: str = RADTAN, *, min_images: int = 4,
-                       flags: int = 0) -> IntrinsicsResult:
-    """:func:`fit_intrinsics` of a ``model`` camera on board corners already found (:func:`observe_board`);
-    DetectionError when fewer than ``min_images`` images show the board."""
+def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_images: int = 4,  # noqa: ANN001
+                    min_corners: int = 6, flags: int = 0, method: str = "auto",
+                    rejection: OutlierRejection | None = None, model: str = RADTAN) -> IntrinsicsResult:
+    """Calibrate a ``model`` camera (:data:`fgcal.vision.camera.CAMERA_MODELS`) from images of a ChArUco,
+    chessboard or circle-grid spec (:mod:`fgcal.vision.boards`): :func:`observe_board` then
+    :func:`calibrate_observed`.
+
+    Outlier images and corners are dropped by ``rejection`` (:class:`OutlierRejection`); every image that is not
+    used is in ``skipped`` with the reason. Circle-grid centres are corrected for their perspective bias with
+    each view's pose once the camera is known (two re-calibrations).
+    """
+    obs = observe_board(images, board, min_corners, method)
+    return calibrate_observed(obs, model, min_images=min_images, flags=flags, rejection=rejection,
+                              min_corners=max(6, min_corners))
+
+
+def calibrate_observed(obs: BoardObservations, model: str = RADTAN, *, min_images: int = 4, flags: int = 0,
+                       rejection: OutlierRejection | None = None, min_corners: int = 6) -> IntrinsicsResult:
+    """A ``model`` camera from board features already found (:func:`observe_board`), with outlier rejection
+    (:func:`calibrate_points`); indices in the result refer to the input images. DetectionError when fewer
+    than ``min_images`` images show the board."""
+    labels = obs.labels or [f"image {k}" for k in range(max([*obs.used, *obs.skipped, -1]) + 1)]
     if len(obs.used) < max(int(min_images), 1):
-        raise DetectionError(f"{obs.what} calibration: only {len(obs.used)} usable images, need at least "
-                             f"{min_images}; skipped: {obs.skipped}")
+        listed = "; ".join(f"{labels[k]}: {r}" for k, r in sorted(obs.skipped.items())[:8])
+        more = f" (and {len(obs.skipped) - 8} more)" if len(obs.skipped) > 8 else ""
+        raise DetectionError(f"{obs.what} calibration: only {len(obs.used)} usable images of {len(labels)}, need "
+                             f"at least {min_images}; skipped: {listed}{more}")
     assert obs.size is not None
-    fit = fit_intrinsics(obs.points_board, obs.points_px, obs.size, model, flags)
-    return IntrinsicsResult(fit.camera, fit.rms_px, fit.per_image_rms_px, len(obs.used), obs.used, obs.skipped,
-                            fit.std_intrinsics)
+    res = calibrate_points(obs.points_board, obs.points_px, obs.size, model=model, flags=flags, rejection=rejection,
+                           min_images=min_images, min_corners=min_corners, circles=obs.circles)
+    used = obs.used
+    skipped = dict(obs.skipped)
+    for j, why in res.rejected.items():
+        skipped[used[j]] = why
+    return IntrinsicsResult(res.camera, res.rms_px, res.per_image_rms_px, len(res.used), [used[j] for j in res.used],
+                            skipped, res.std_intrinsics, {used[j]: r for j, r in res.rejected.items()},
+                            {used[j]: n for j, n in res.corners_rejected.items()},
+                            {used[j]: n for j, n in res.n_corners.items()}, res.rms_all_px, list(labels),
+                            {used[j]: m for j, m in res.corner_masks.items()})
+
+
+def _label(item: str | Path | np.ndarray, k: int) -> str:
+    return Path(item).name if isinstance(item, (str, Path)) else f"image {k}"
 
 
 def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # noqa: ANN001
              min_corners: int) -> BoardObservations:
-    """The board corners of every image where ``detect`` finds at least ``min_corners`` of them."""
+    """The board features of every image where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds at least
+    ``min_corners`` of them."""
     obj_pts: list[np.ndarray] = []
     img_pts: list[np.ndarray] = []
     used: list[int] = []
     skipped: dict[int, str] = {}
     size: tuple[int, int] | None = None
+    labels = [_label(item, k) for k, item in enumerate(images)]
     for k, item in enumerate(images):
         if isinstance(item, (str, Path)):
             try:
@@ -237,6 +365,8 @@ def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # no
             continue
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        if img.dtype != np.uint8:
+            img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
         hw = (int(img.shape[1]), int(img.shape[0]))
         if size is not None and hw != size:
             skipped[k] = f"size {hw[0]}x{hw[1]} differs from {size[0]}x{size[1]}"
@@ -246,58 +376,122 @@ def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # no
             skipped[k] = why or f"{len(px)} {what} corners (< {min_corners})"
             continue
         size = hw
-        obj_pts.append(np.asarray(obj, np.float64))
-        img_pts.append(np.asarray(px, np.float64))
+        obj_pts.append(np.asarray(obj, np.float64).reshape(-1, 3))
+        img_pts.append(np.asarray(px, np.float64).reshape(-1, 2))
         used.append(k)
-    return BoardObservations(obj_pts, img_pts, used, skipped, size, what)
+    return BoardObservations(obj_pts, img_pts, used, skipped, size, what, labels)
 
 
-def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_images: int = 4,  # noqa: ANN001
-                    min_corners: int = 6, flags: int = 0, model: str = RADTAN) -> IntrinsicsResult:
-    """Calibrate a ``model`` camera (:data:`fgcal.vision.camera.CAMERA_MODELS`) from images of a ChArUco or
-    chessboard spec (:mod:`fgcal.vision.boards`).
+def _image_outliers(typical: np.ndarray, rej: OutlierRejection) -> np.ndarray:
+    """Indices of views whose typical residual is far above the others' (:class:`OutlierRejection`)."""
+    med = float(np.median(typical))
+    sigma = 1.4826 * float(np.median(np.abs(typical - med)))
+    return np.flatnonzero((typical > med + rej.image_mad * sigma) & (typical > rej.image_ratio * med))
 
-    Chessboard images count only when the whole board is found (``findChessboardCornersSB``); every image
-    that is not used is in ``skipped`` with the reason.
+
+def calibrate_points(obj_pts: Sequence[np.ndarray], img_pts: Sequence[np.ndarray], size: tuple[int, int], *,
+                     model: str = RADTAN, flags: int = 0, rejection: OutlierRejection | None = None,
+                     min_images: int = 4, min_corners: int = 6, circles=None) -> IntrinsicsResult:  # noqa: ANN001
+    """A ``model`` camera from board points (M_i, 3) [m] and their pixels (M_i, 2) [px] per view, with outlier
+    rejection.
+
+    Rounds of: calibrate (:func:`fit_intrinsics`) -> drop the few corners of a view whose residuals are far above
+    all others' (a view keeps at least ``min_corners``) -> else drop the views whose typical residual is far above
+    the others' (never below ``min_images``) -> until nothing changes (``rejection.max_rounds``). ``circles`` (a
+    circle-grid spec): the pixels are dot centres, corrected for their perspective bias at each view's pose after
+    the first calibration. Indices in the result refer to the views as given; ``skipped`` holds the rejected
+    views with their reasons.
     """
-    detect, what = _board_detector(board)
-    return _calibrate(images, detect, what, min_images, max(6, min_corners), flags, model)
+    rej = rejection or OutlierRejection()
+    obj = [np.asarray(o, np.float64).reshape(-1, 3) for o in obj_pts]
+    measured = [np.asarray(p, np.float64).reshape(-1, 2) for p in img_pts]
+    keep_corners = [np.ones(len(p), bool) for p in measured]
+    views = list(range(len(obj)))
+    rejected: dict[int, str] = {}
+    offsets = [np.zeros_like(p) for p in measured]
+    rms_all = float("nan")
+    for round_ in range(max(1, int(rej.max_rounds)) + (2 if circles is not None else 0)):
+        o = [obj[v][keep_corners[v]] for v in views]
+        p = [(measured[v] - offsets[v])[keep_corners[v]] for v in views]
+        fit = fit_intrinsics(o, p, size, model, flags)
+        rms_all = fit.rms_px if round_ == 0 else rms_all
+        changed = False
+        if circles is not None and round_ < 2:              # perspective bias of the dot centres at each pose
+            offsets = _circle_offsets(circles, obj, views, fit, offsets)
+            changed = True
+        if rej.enabled and not changed:
+            changed = _reject(rej, views, fit, o, p, keep_corners, rejected, min_images, min_corners)
+        if not changed:
+            break
+    n_corners = {v: int(keep_corners[v].sum()) for v in views}
+    corners_rejected = {v: int((~keep_corners[v]).sum()) for v in views if not keep_corners[v].all()}
+    return IntrinsicsResult(fit.camera, fit.rms_px, fit.per_image_rms_px, len(views), views, dict(rejected),
+                            fit.std_intrinsics, dict(rejected), corners_rejected, n_corners, rms_all,
+                            [f"image {k}" for k in range(len(obj))], {v: keep_corners[v].copy() for v in views})
 
 
-def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners: int = 6  # noqa: ANN001
-                  ) -> BoardObservations:
-    """The corners of a ChArUco or chessboard spec in every image that shows at least ``min_corners`` of them
-    (what :func:`calibrate_board` fits; the lens-model selection cross-validates on it)."""
-    detect, what = _board_detector(board)
-    return _observe(images, detect, what, max(6, min_corners))
+def _circle_offsets(board, obj: list[np.ndarray], views: list[int], fit: IntrinsicsFit,  # noqa: ANN001
+                    offsets: list[np.ndarray]) -> list[np.ndarray]:
+    """Per view the ellipse-centre offsets of every dot at the calibrated pose (:mod:`fgcal.vision.circle_centres`)."""
+    from fgcal.vision.circle_centres import centre_offsets_px
+
+    out = list(offsets)
+    for j, v in enumerate(views):          # a circle grid is found whole: obj[v] is every dot in id order
+        out[v] = centre_offsets_px(fit.T_cam_board[j], obj[v], board.radii(), fit.camera)
+    return out
 
 
-def _board_detector(board):  # noqa: ANN001, ANN202
-    """``(detect(grey) -> (obj (M, 3), px (M, 2), why), what)`` of a ChArUco or chessboard spec."""
-    if board.kind == "charuco":
-        return _charuco_detect(charuco_board(board.squares_x, board.squares_y, board.square_length,
-                                             board.marker_length, board.dictionary)), "ChArUco"
-    if board.kind != "chessboard":
-        raise InputError(f"intrinsics need a ChArUco or chessboard calibration board, got {board.kind!r}")
-    from fgcal.vision.detect import detect_board_corners
+def _corner_outliers(o: np.ndarray, p: np.ndarray, T: np.ndarray, camera: Camera, limit_px: float,
+                     most: int) -> np.ndarray | None:
+    """(M,) True for the corners of one view that stay beyond ``limit_px`` when the view's pose is re-fitted
+    without them (worst first, at most ``most``); None when more would have to go (the view is off as a whole)."""
+    far = np.zeros(len(p), bool)
+    while True:
+        res = np.linalg.norm(reprojection_residuals(T, o, p, camera), axis=1)
+        res[far | ~np.isfinite(res)] = -1.0
+        worst = int(np.argmax(res))
+        if res[worst] <= limit_px:
+            return far
+        if far.sum() >= most:
+            return None
+        far[worst] = True
+        refit = solve_pnp(o[~far], p[~far], camera, T)
+        T = refit.T_cam_target if refit.ok else T
 
-    points = board.corners_board()
 
-    def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
-        ids, corners, why = detect_board_corners(img, board)
-        return points[ids], corners.reshape(-1, 2), why
+def _reject(rej: OutlierRejection, views: list[int], fit: IntrinsicsFit, o: list[np.ndarray], p: list[np.ndarray],
+            keep_corners: list[np.ndarray], rejected: dict[int, str], min_images: int, min_corners: int) -> bool:
+    """One rejection step, in place; True when something was dropped.
 
-    return detect, "chessboard"
-
-
-def _charuco_detect(board: cv2.aruco.CharucoBoard):  # noqa: ANN202
-    detector = cv2.aruco.CharucoDetector(board)
-
-    def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
-        view = detect_charuco(img, board, detector)
-        return view.points_board, view.corners_px, None
-
-    return detect
+    Corners first: a corner far off (``rej.corner_factor``) pulls its view's pose and so every
+    residual of the view; removed one at a time (worst first, the view's pose re-fitted each time), at most
+    ``rej.corner_fraction`` of a view's corners go. Only when no corner went: the views whose typical residual
+    is far above the others' (a mis-detected view has more corners off than the fraction).
+    """
+    camera, per_view = fit.camera, fit.per_image_rms_px
+    res = [reprojection_residuals(fit.T_cam_board[j], o[j], p[j], camera) for j in range(len(views))]
+    limit = rej.corner_factor * float(np.percentile(np.linalg.norm(np.concatenate(res), axis=1), 90))
+    changed = False
+    for j, v in enumerate(views):
+        most = min(int(rej.corner_fraction * len(p[j])), len(p[j]) - int(min_corners))
+        far = _corner_outliers(o[j], p[j], fit.T_cam_board[j], camera, limit, max(most, 0))
+        if far is not None and far.any():
+            idx = np.flatnonzero(keep_corners[v])
+            keep_corners[v][idx[far]] = False
+            changed = True
+    if changed:
+        return True
+    typical = np.array([np.median(np.linalg.norm(r, axis=1)) for r in res])
+    bad = _image_outliers(typical, rej)
+    if not len(bad) or len(views) - len(bad) < max(int(min_images), 1):
+        return False
+    med, med_rms = float(np.median(typical)), float(np.median(per_view))
+    for j in sorted(bad, reverse=True):
+        rejected[views[j]] = (f"outlier image: median corner residual {typical[j]:.3f} px against "
+                              f"{med:.3f} px over the images (RMS {per_view[j]:.3f} px, median {med_rms:.3f})")
+        log.info("intrinsics: %s", rejected[views[j]])
+        del views[j]
+    return True
 
 
 def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int, squares_y: int,
@@ -314,6 +508,22 @@ def calibrate_charuco(images: Sequence[str | Path | np.ndarray], squares_x: int,
         min_corners: corners an image needs to be used (>= 6, non-collinear are checked by OpenCV).
         flags: extra ``cv2.CALIB_*`` flags (``cv2.fisheye.CALIB_*`` for a fisheye).
         model: the lens model (:data:`fgcal.vision.camera.CAMERA_MODELS`).
+
+    The board is found by the ChArUco detection cascade and outliers are rejected as in
+    :func:`calibrate_board` (a legacy-pattern board: OpenCV's detector with its defaults only).
     """
+    if not legacy_pattern:
+        from fgcal.vision.boards import CharucoBoardSpec
+
+        spec = CharucoBoardSpec(squares_x, squares_y, square_length, marker_length, dictionary)
+        return calibrate_board(images, spec, min_images=min_images, min_corners=min_corners, flags=flags,
+                               model=model)
     board = charuco_board(squares_x, squares_y, square_length, marker_length, dictionary, legacy_pattern)
-    return _calibrate(images, _charuco_detect(board), "ChArUco", min_images, max(6, min_corners), flags, model)
+    detector = cv2.aruco.CharucoDetector(board)
+
+    def detect(img: np.ndarray) -> tuple[np.ndarray, np.ndarray, str | None]:
+        view = detect_charuco(img, board, detector)
+        return view.points_board, view.corners_px, None
+
+    obs = _observe(images, detect, "ChArUco", max(6, min_corners))
+    return calibrate_observed(obs, model, min_images=min_images, flags=flags, min_corners=max(6, min_corners))
