@@ -16,6 +16,7 @@ from fgcal.solvers.choices import Choice
 from fgcal.solvers.digest import choices_rows
 from fgcal.solvers.model_selection import select_model
 from fgcal.solvers.pipeline import solve_measurements
+from fgcal.solvers.tracker import default_model
 from fgcal.solvers.tracker_choices import MIN_CONFIGURATIONS, decide, select_model_fast
 from tests.tracker_sets import T_TOOL_PROBE, UR10, tracker_set
 
@@ -72,7 +73,7 @@ def test_too_few_configurations_keep_the_declared_defaults():
     n = MIN_CONFIGURATIONS - 1
     Q = np.zeros((n, 6)) + np.linspace(0, 1, n)[:, None]
     out = decide(robot, Q, np.tile(np.eye(4), (n, 1, 1)), np.arange(n), "pose", 2.5e-4, 5e-4)
-    assert out.model == "dh+compliance" or out.model.startswith("dh")
+    assert out.model == default_model(robot) and out.prior_scale == 1.0 and out.sigma_xyz == 2.5e-4
     assert [c.what for c in out.choices] == ["model", "prior scale", "noise"]
     assert all(c.chosen == "declared" and "too few" in c.note for c in out.choices)
     assert not out.start and not out.left_out_mm
