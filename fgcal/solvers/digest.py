@@ -89,7 +89,8 @@ def checks_rows(verdict: Any) -> list[list[Any]]:
 
 
 CHECKS_COLUMNS = ["check", "result", "measured", "reason / what to do"]
-CHOICES_COLUMNS = ["choice", "chosen", "baseline", "left-out RMS per candidate [px] (± paired SE)", "note"]
+CHOICES_COLUMNS = ["choice", "chosen", "baseline", "left-out RMS per candidate [px] (± paired SE; tracker: mean mm)",
+                   "note"]
 
 
 def choices_rows(metrics: Mapping) -> list[list[Any]]:
@@ -99,11 +100,14 @@ def choices_rows(metrics: Mapping) -> list[list[Any]]:
         if not isinstance(c, Mapping):
             continue
         cands = []
+        u = str(c.get("unit") or "px")   # the tracker's choices are in mm (left-out mean position error)
         for r in c.get("rows") or []:
             try:
-                text = f"{r['candidate']} {float(r['mean_px']):.3f}"
-                if r.get("se_px"):
-                    text += f" ± {float(r['se_px']):.3f}"
+                text = f"{r['candidate']} {float(r[f'mean_{u}']):.3f}"
+                if r.get(f"se_{u}"):
+                    text += f" ± {float(r[f'se_{u}']):.3f}"
+                if u != "px":
+                    text += f" {u}"
             except (KeyError, TypeError, ValueError):
                 continue
             cands.append(text + (" (chosen)" if r.get("chosen") else ""))
