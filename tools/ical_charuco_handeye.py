@@ -132,9 +132,13 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
             out.append({"split_seed": seed, "n_calibration": comp.info["n_calibration"],
                         "n_validation": comp.info["n_validation"],
                         "graph_px": rows["fgcal graph"].validation_reprojection_px,
+                        # the default: the row the CV chose (declared camera or intrinsics refined)
+                        "default_px": cv.metrics["validation"]["reprojection_rms_px"],
+                        "default_intrinsics": next((c["chosen"] for c in cv.metrics.get("choices", [])
+                                                    if c["what"] == "intrinsics"), "declared camera"),
                         # fgcal solve's default (outlier stages): its own row only when they left something out
-                        "solve_px": rows.get("fgcal graph, outlier stages", rows["fgcal graph"]
-                                             ).validation_reprojection_px,
+                        "solve_px": rows["fgcal graph, outlier stages"].validation_reprojection_px
+                        if "fgcal graph, outlier stages" in rows else cv.metrics["validation"]["reprojection_rms_px"],
                         "cv_sigma": cv_table.get("chosen_sigma", float("nan")),
                         "cv_mean_px": cv_table.get("mean_px", []),
                         "guess_px": guess.metrics["validation"]["reprojection_rms_px"],
@@ -187,10 +191,17 @@ def main(argv: list[str] | None = None) -> int:
         for r in rows:
             print(f"split {r['split_seed']}: {r['verdict']}; CV mean px per σ: "
                   f"{', '.join(f'{v:.3f}' for v in r['cv_mean_px'])}")
-        for key, name in (("graph_px", "fgcal graph (default)"), ("guess_px", "fgcal graph, 1 mm / 1 mrad prior")):
+        for r in rows:
+            print(f"split {r['split_seed']}: default ({r['default_intrinsics']}) {r['default_px']:.3f} px")
+        for key, name in (("default_px", "fgcal graph (default, intrinsics by CV)"),
+                          ("graph_px", "fgcal graph (declared camera)"),
+                          ("guess_px", "fgcal graph, 1 mm / 1 mrad prior")):
             wins = sum(r[key] <= r["best_refined_px"] * (1 + TIE) for r in rows)
             print(f"{name} <= best OpenCV closed form + refinement (ties within {TIE:.1%}) on {wins} of "
                   f"{len(rows)} splits")
+        wins = sum(r["default_px"] <= r["best_refined_intrinsics_px"] * (1 + TIE) for r in rows)
+        print(f"fgcal graph (default) <= best OpenCV closed form + refinement with intrinsics refined on {wins} of "
+              f"{len(rows)} splits")
         return 0
     out = run(args.dataset, args.method, args.self_calibrate)
     print(f"{out['n_images']} images, ChArUco corners per image: {out['corners_per_image']}")
