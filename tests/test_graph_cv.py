@@ -97,15 +97,12 @@ def test_warm_start_extends_to_a_new_variable():
 def test_default_solve_records_its_choices_and_estimate(solved):
     p = solved[0]
     res = solve_problem(p, "graph")
-    what = {c["what"]: c for c in res.metrics["choices"]}
-    assert list(what) == ["noise", "intrinsics", "error model"]      # the UR5 file has a mass model
-    model = what["error model"]
-    assert model["baseline"] == "dh" and {r["candidate"] for r in model["rows"]} == {"dh", "dh+compliance"}
-    assert model["chosen"] == "dh"          # exact-model data: the compliance term does not predict better
+    what = [c["what"] for c in res.metrics["choices"]]
+    assert what == ["noise", "intrinsics"]
     assert "used" in res.metrics["noise_estimation"]
     assert res.metrics["target_scale_evidence"]["sigma"] > 0
     declared = solve_problem(p, "graph", options=SolveOptions.from_keywords(estimate_noise=False,
                                                                            estimate_intrinsics=False))
     assert "choices" in declared.metrics and declared.metrics["choices"] == []
-    asked = solve_problem(p, "graph", options=SolveOptions.from_keywords(model="dh", estimate_intrinsics=False))
-    assert [c["what"] for c in asked.metrics["choices"]] == ["noise"]     # a model asked for is not re-decided
+    asked = solve_problem(p, "graph", options=SolveOptions.from_keywords(estimate_intrinsics=False))
+    assert [c["what"] for c in asked.metrics["choices"]] == ["noise"]     # intrinsics asked for: not re-decided

@@ -47,7 +47,9 @@ def _count_lm(monkeypatch) -> list[int]:
 
 def test_warm_started_default_solve_matches_the_cold_one_in_fewer_iterations(cell, monkeypatch):
     problem, staged = cell
-    opts = SolveOptions(graph=G.GraphOptions(model="poe", pixel_sigma_px=0.6))   # 2x the true 0.3 px: rounds
+    # 2x the true 0.3 px: noise rounds (estimated and used, not the CV choice among candidates)
+    opts = SolveOptions(graph=G.GraphOptions(model="poe", pixel_sigma_px=0.6, estimate_intrinsics=False),
+                        estimate_noise=True)
     counts = _count_lm(monkeypatch)
     warm = solve_problem(problem, "graph", options=opts, staged=staged)
     n_warm = sum(counts)

@@ -31,14 +31,21 @@ from fgcal.sim.simulate import load_sim_config, simulate  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 SETUPS = {"e2h-markers": "paper_ur5_ram.yaml", "eih-chessboard": "eye_in_hand_chessboard.yaml",
-          "eih-charuco": "eye_in_hand_charuco.yaml", "e2h-charuco": "eye_to_hand_charuco.yaml"}
+          "eih-charuco": "eye_in_hand_charuco.yaml", "e2h-charuco": "eye_to_hand_charuco.yaml",
+          "he-charuco": "eye_in_hand_charuco.yaml"}
+#: setups simulated with robot-reported tool poses instead of joint readings (hand-eye-only data)
+TOOL_POSE_SETUPS = ("he-charuco",)
+#: mistakes that need joint readings and a robot file (not applicable to hand-eye-only data)
+JOINT_MISTAKES = ("swap23", "ur10file")
 MISTAKES = ("clean", "swap23", "length2", "focal5", "ur10file")
 CONFIGS = REPO / "configs" / "sim"
 
 
 def make_camera_set(setup: str, seed: int, root: Path, n_cal: int, n_val: int) -> Path:
-    cfg = load_sim_config(CONFIGS / SETUPS[setup], {"seed": seed, "mode": "corners", "n_calibration": n_cal,
-                                                    "n_validation": n_val})
+    over = {"seed": seed, "mode": "corners", "n_calibration": n_cal, "n_validation": n_val}
+    if setup in TOOL_POSE_SETUPS:
+        over["samples"] = "tool_poses"
+    cfg = load_sim_config(CONFIGS / SETUPS[setup], over)
     return simulate(cfg, root / f"{setup}-{seed}")
 
 
@@ -74,6 +81,18 @@ def with_mistake(src: Path, mistake: str, dst: Path) -> Path:
     return dst
 
 
+def _hand_eye_truth(res, ds_path: Path) -> dict | None:  # noqa: ANN001
+    """Hand-eye-only data: T_tool_cam / T_tool_target against the dataset's truth [mm]."""
+    ds = fgcal.load_dataset(ds_path)
+    if res.robot is not None or ds.truth is None:
+        return None
+    for name in ("T_tool_cam", "T_tool_target"):
+        if name in res.transforms and name in ds.truth.transforms:
+            d = res.transforms[name][:3, 3] - ds.truth.transforms[name][:3, 3]
+            return {"position_mean_mm": float(np.linalg.norm(d) * 1e3)}
+    return None
+
+
 def solve_row(ds_path: Path, method: str) -> dict:
     t0 = time.perf_counter()
     try:
@@ -81,7 +100,7 @@ def solve_row(ds_path: Path, method: str) -> dict:
     except Exception as exc:   # noqa: BLE001 - a study row, not a crash
         return {"error": f"{type(exc).__name__}: {str(exc).splitlines()[0]}", "trace": traceback.format_exc(limit=3)}
     v = res.get_verdict()
-    truth = res.metrics.get("validation_vs_truth") or {}
+    truth = res.metrics.get("validation_vs_truth") or _hand_eye_truth(res, ds_path) or {}
     return {"status": v.status, "reason": v.reasons[0] if v.reasons and not v.ok else "",
             "failed": [c.name for c in v.checks if c.status == "fail"],
             "warned": [c.name for c in v.checks if c.status == "warn"],
@@ -109,6 +128,8 @@ def main() -> None:
             for seed in range(args.first_seed, args.first_seed + args.seeds):
                 clean = make_camera_set(setup, seed, root, args.n_calibration, args.n_validation)
                 for mistake in args.mistakes.split(","):
+                    if setup in TOOL_POSE_SETUPS and mistake in JOINT_MISTAKES:
+                        continue
                     path = (clean if mistake == "clean" else
                             with_mistake(clean, mistake, root / f"{clean.name}-{mistake}"))
                     for method in args.methods.split(","):

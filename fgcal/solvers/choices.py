@@ -203,8 +203,8 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
         and the chosen candidate's left-out mean squares by image name [px²] ({} when no CV ran).
 
     Choices: the noise (``declared`` / ``estimated`` / one group estimated, when the estimate moved more than one
-    group), then, for a declared camera, ``declared camera`` / ``refined intrinsics``, then (``estimate_noise``
-    ``"auto"``, the default model, a robot with a mass model) the error model ``dh`` / ``dh+compliance``.
+    group), then, for a declared camera, ``declared camera`` / ``refined intrinsics``. The error model is not
+    chosen here (docs/trust.md: a compliance term chosen on 12 configurations made the exports lossy for nothing).
     """
     from dataclasses import replace
 
@@ -213,7 +213,6 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
     g = options.graph
     mode = options.estimate_noise
     intr_auto = g.estimate_intrinsics is None and problem.camera_sigma is None and problem.camera is not None
-    compliance = _compliance_candidate(problem.robot, g) if mode == "auto" else None
     folds = config_folds(problem) if (mode == "auto" or intr_auto) else None
     names = problem.image_names
     cache: dict[int, dict[int, float]] = {}
@@ -241,12 +240,6 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
             ref_ms = ms or ref_ms
             if c.chosen != "declared camera":
                 chosen_opts = replace(chosen_opts, estimate_intrinsics=True)
-        if compliance is not None and folds is not None:
-            with rounds.starting_from(None):        # δ has more parameters: no warm start
-                comp = graph_solve(replace(chosen_opts, model=compliance))
-            c, chosen, ms = choose("error model", [("dh", chosen), (compliance, comp)], folds, names, cache=cache)
-            choices.append(c)
-            ref_ms = ms or ref_ms
     rounds.finish_covariance(chosen)
     evidence = target_scale_evidence(chosen)
     if evidence is not None:
@@ -256,17 +249,6 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
         chosen.metrics["noise_estimation"] = {**estimate.to_dict(), "used": used}
     chosen.metrics["choices"] = [c.to_dict() for c in choices]
     return chosen, ref_ms
-
-
-def _compliance_candidate(robot, g) -> str | None:  # noqa: ANN001
-    """The error model the default ``dh`` is cross-validated against: ``dh+compliance`` (gravity compliance of the
-    joints the robot's mass model loads), for the default model of an all-revolute robot with a mass model;
-    None otherwise (a model asked for is kept as declared)."""
-    from fgcal.solvers.graph import model_name
-
-    if g.model != "default" or robot is None or robot.mass_model is None or model_name(g, robot) != "dh":
-        return None
-    return "dh+compliance"
 
 
 def _noise_candidates(problem, g, declared: CalibrationResult, estimated: CalibrationResult, estimate,  # noqa: ANN001

@@ -65,9 +65,19 @@ _GENERIC_SIGMAS_BY_MODEL = {RADTAN: GENERIC_INTRINSICS_SIGMAS, RATIONAL: (*GENER
                             FISHEYE: (20.0, 20.0, 20.0, 20.0, 0.1, 0.1, 0.1, 0.1)}
 
 
-def generic_intrinsics_sigmas(model: str = RADTAN) -> np.ndarray:
-    """The generic intrinsics prior std of a lens model (:data:`GENERIC_INTRINSICS_SIGMAS` for pinhole-radtan)."""
-    return np.array(_GENERIC_SIGMAS_BY_MODEL[model], float)
+#: the generic prior std of fx, fy, cx, cy as a fraction of the focal length (a declared camera from a datasheet,
+#: another focus or another lens setting is off by a few %; 20 px, 2 % of a 950 px webcam, pulled a 5 % wrong fx
+#: back by 2.3 px on a rendered hand-eye set: 1.5 mm on T_tool_cam, 4x the clean error)
+GENERIC_PIXEL_SIGMA_OF_FOCAL = 0.1
+
+
+def generic_intrinsics_sigmas(model: str = RADTAN, camera: Camera | None = None) -> np.ndarray:
+    """The generic intrinsics prior std of a lens model (:data:`GENERIC_INTRINSICS_SIGMAS` for pinhole-radtan);
+    with ``camera``, fx, fy, cx, cy get max(20 px, :data:`GENERIC_PIXEL_SIGMA_OF_FOCAL` x its focal length)."""
+    s = np.array(_GENERIC_SIGMAS_BY_MODEL[model], float)
+    if camera is not None:
+        s[:4] = np.maximum(s[:4], GENERIC_PIXEL_SIGMA_OF_FOCAL * max(float(camera.fx), float(camera.fy)))
+    return s
 
 
 def intrinsics_prior_sigmas_checked(sigmas, camera: Camera) -> np.ndarray:  # noqa: ANN001
@@ -479,7 +489,7 @@ def _add_scene_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.Nonli
         elif problem.camera_sigma is not None:
             sig_k = np.maximum(3.0 * np.asarray(problem.camera_sigma, float), 1e-6)
         else:
-            sig_k = generic_intrinsics_sigmas(problem.camera.model)
+            sig_k = generic_intrinsics_sigmas(problem.camera.model, problem.camera)
         graph.add(gtsam.PriorFactorVector(L.intr_key, intrinsics_vector(problem.camera),
                                           gtsam.noiseModel.Diagonal.Sigmas(sig_k)))
     jsig = opts.joint_sigma_rad or problem.joint_sigma_rad

@@ -231,7 +231,7 @@ def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas)
         return intrinsics_prior_sigmas_checked(sigmas, p.camera)
     if p.camera_sigma is not None:
         return 3.0 * np.maximum(np.asarray(p.camera_sigma, float), 1e-9)
-    return generic_intrinsics_sigmas(p.camera.model)
+    return generic_intrinsics_sigmas(p.camera.model, p.camera)
 
 
 def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 100,

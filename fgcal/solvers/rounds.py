@@ -93,10 +93,11 @@ def warm_start(values0: gtsam.Values, start: gtsam.Values | None = None) -> gtsa
 
 
 def _extended(values0: gtsam.Values, start: gtsam.Values) -> gtsam.Values | None:
-    """``values0`` with the values of ``start`` where ``start``'s keys are a subset of its own with the same
-    dimensions (None otherwise)."""
+    """``values0`` with the values of ``start`` where ``start``'s keys are a non-empty subset of its own with the
+    same dimensions (None otherwise)."""
     dims0, dims = values0.dims(), start.dims()
-    if not set(dims) <= set(dims0) or len(dims) == len(dims0) or any(dims[k] != dims0[k] for k in dims):
+    if not len(dims) or not set(dims) <= set(dims0) or len(dims) == len(dims0) or \
+            any(dims[k] != dims0[k] for k in dims):
         return None
     out = gtsam.Values(values0)
     for k in dims:
