@@ -431,6 +431,26 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
     return checks
 
 
+def camera_refuted(choice: Mapping, method: str) -> Check:
+    """A declared camera against cross-validation (``choice``: the ``intrinsics`` :class:`fgcal.solvers.choices.
+    Choice` as a dict): when refining the intrinsics predicts left-out calibration images better by more than one
+    paired standard error, the declared camera is refuted — a failure for a method that keeps it (staged)."""
+    rows = {r["candidate"]: r for r in choice.get("rows", [])}
+    if choice.get("chosen") != "refined intrinsics" or len(rows) < 2:
+        return Check("intrinsics", PASS if rows else SKIP, "the declared camera: " + (
+            "refining its intrinsics does not predict left-out calibration images better" if rows else
+            choice.get("note", "not cross-validated")), values={"rows": list(rows.values())})
+    d, r = rows.get("declared camera", {}), rows["refined intrinsics"]
+    summary = (f"left-out calibration images: {d.get('mean_px', float('nan')):.3f} px with the declared camera, "
+               f"{r['mean_px']:.3f} px with refined intrinsics (paired SE {d.get('se_px', float('nan')):.3f} px)")
+    return Check("intrinsics", FAIL, summary,
+                 f"the images refute the declared camera: with refined intrinsics the left-out calibration images "
+                 f"are predicted at {r['mean_px']:.3f} px instead of {d.get('mean_px', float('nan')):.3f} px "
+                 f"({method} keeps the camera of dataset.yaml)",
+                 "recalibrate the camera, or let the graph refine it: fgcal solve --method graph (the default "
+                 "refines a refuted camera) or --estimate-intrinsics", {"rows": list(rows.values())})
+
+
 # ---------------------------------------------------------------------------------------------------------
 # laser-tracker (measurement) datasets
 
