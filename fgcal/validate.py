@@ -51,6 +51,9 @@ MAX_TEXT_BYTES = 256 * 1024 * 1024
 MAX_CSV_FIELD = 4096
 #: how much of a bad value an error message shows [characters]
 SHOW_CHARS = 80
+#: deepest element nesting of an XML file (URDF) fgcal reads; real URDFs nest 5-8 levels (robot / link / visual /
+#: geometry / mesh), and ElementTree's writer recurses once per level (100,000 levels: a RecursionError)
+MAX_XML_DEPTH = 64
 
 Error = type[FgcalError]
 
@@ -178,6 +181,20 @@ def choice(value: Any, choices: Sequence[Any], where: str, error: Error) -> Any:
     raise error(f"{where}: expected one of {list(choices)}, got {show(value)}")
 
 
+def kind(value: Any, kinds: Sequence[str], where: str, error: Error) -> str:
+    """A type tag (``target.type``, ``calibration_board.type``, ...): text that is one of ``kinds``.
+
+    A list, mapping or number in its place (``type: [charuco]``) is ``error`` naming ``where``, never a raw
+    ``TypeError`` from a lookup in a table of types."""
+    if not isinstance(value, str):
+        raise error(f"{where}: expected one of {list(kinds)} (text), got {_type_name(value)} {show(value)}")
+    if value not in kinds:
+        close = difflib.get_close_matches(value, list(kinds), n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise error(f"{where}: expected one of {list(kinds)}, got {show(value)}{hint}")
+    return value
+
+
 def mapping(value: Any, where: str, error: Error, *, known: Iterable[str] | None = None) -> dict:
     """A mapping; with ``known``, keys outside it are an error (:func:`allowed_keys`)."""
     if not isinstance(value, dict):
@@ -298,6 +315,44 @@ def unit_quaternion(q: Any, where: str, error: Error, tol: float = QUATERNION_TO
     if not abs(n - 1) <= tol:
         raise error(f"{where}: quaternion norm is {n:.6g}, expected 1 (w, x, y, z order)")
     return q / n
+
+
+# ---------------------------------------------------------------------------------------------------------
+# structure
+
+def xml_depth(root: Any, where: str, error: Error, *, max_depth: int = MAX_XML_DEPTH) -> int:
+    """The element nesting depth of a parsed XML tree (``xml.etree`` element), walked without recursion;
+    deeper than ``max_depth`` is ``error`` naming ``where`` and the first too-deep element's path."""
+    stack = [(root, 1, root.tag)]
+    deepest = 0
+    while stack:
+        el, depth, trail = stack.pop()
+        deepest = max(deepest, depth)
+        if depth > max_depth:
+            raise error(f"{where}: elements nested {depth} levels deep (at {show(trail, 120)}); fgcal reads at most "
+                        f"{max_depth}")
+        stack.extend((child, depth + 1, f"{trail}/{child.tag}" if depth < 4 else trail.removesuffix("/...") + "/...")
+                     for child in el)
+    return deepest
+
+
+def tree_cycle(parent_of: dict[str, str]) -> list[str] | None:
+    """A cycle of a child -> parent map (URDF links, frames), or None: the nodes on it, in walking order.
+
+    Iterative and linear in the number of nodes, so a long chain is no RecursionError and a cycle no hang."""
+    state: dict[str, int] = {}             # 1: on the current walk, 2: reaches a root
+    for start in parent_of:
+        walk: list[str] = []
+        node: str | None = start
+        while node is not None and state.get(node) is None:
+            state[node] = 1
+            walk.append(node)
+            node = parent_of.get(node)
+        if node is not None and state[node] == 1:
+            return walk[walk.index(node):]
+        for n in walk:
+            state[n] = 2
+    return None
 
 
 # ---------------------------------------------------------------------------------------------------------

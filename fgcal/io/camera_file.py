@@ -76,21 +76,40 @@ def _parse_xml(text: str, path: Path) -> dict:
                               f"({str(cause).strip().splitlines()[-1][:200]})") from None
     if not ok:
         raise CameraFileError(f"{path}: not a readable OpenCV FileStorage XML file")
-    data: dict[str, Any] = {}
-    for key in fs.root().keys():
-        node = fs.getNode(key)
-        if node.isInt():
-            data[key] = int(node.real())
-        elif node.isReal():
-            data[key] = float(node.real())
-        elif node.isString():
-            data[key] = node.string()
-        elif node.isMap() and node.mat() is not None:
-            m = np.asarray(node.mat(), float)
-            data[key] = {"rows": int(m.shape[0]), "cols": int(m.shape[1]) if m.ndim > 1 else 1,
-                         "data": m.ravel().tolist()}
-    fs.release()
+    try:
+        data = {key: _node_value(fs.getNode(key), f"{path}: {key}", 0) for key in fs.root().keys()}
+    finally:
+        fs.release()
     return data
+
+
+#: most numbers one FileStorage node may hold (a 64 x 64 matrix); nesting depth of maps / sequences read
+_XML_MAX_ITEMS = 64 * 64
+_XML_MAX_DEPTH = 4
+
+
+def _node_value(node: Any, where: str, depth: int) -> Any:
+    """A ``cv2.FileNode`` -> plain Python (int, float, str, list, dict), bounded in size and depth.
+
+    Matrices (``type_id="opencv-matrix"``) come out as their ``{rows, cols, dt, data}`` mapping, so
+    :func:`_matrix` checks the count of ``data`` against rows x cols before anything is reshaped:
+    ``FileNode.mat()`` asserts (a raw ``cv2.error``) when they differ."""
+    if node.isInt():
+        return int(node.real())
+    if node.isReal():
+        return float(node.real())
+    if node.isString():
+        return node.string()
+    if node.isMap() or node.isSeq():
+        if depth >= _XML_MAX_DEPTH:
+            raise CameraFileError(f"{where}: nested deeper than {_XML_MAX_DEPTH} levels")
+        if node.size() > _XML_MAX_ITEMS:
+            raise CameraFileError(f"{where}: {node.size()} items, more than the {_XML_MAX_ITEMS} a camera file "
+                                  "holds")
+        if node.isMap():
+            return {k: _node_value(node.getNode(k), f"{where}.{k}", depth + 1) for k in node.keys()}
+        return [_node_value(node.at(i), where, depth + 1) for i in range(node.size())]
+    return None
 
 
 def _parse(path: Path) -> dict:

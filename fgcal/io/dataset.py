@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -202,6 +203,30 @@ def calibration_rows(split: np.ndarray, pose_id: np.ndarray, split_seed: int | N
     return draw(seed) if draw is not None else random_split_by_pose(pose_id, validation_fraction, seed)
 
 
+def require_calibration_data(root: Path, split: np.ndarray, is_cal_rows: np.ndarray, n_usable: int,
+                             skipped: Sequence[tuple[str, str]] = (), what: str = "images") -> None:
+    """A solve needs calibration data: :class:`DatasetError` in one line naming the dataset, which split is
+    empty (no calibration rows in ``samples.csv``, or calibration rows none of whose ``what`` is usable) and what
+    to do. ``split``: the samples' split column; ``is_cal_rows``: (m,) the rows the split rule made calibration
+    rows; ``n_usable``: calibration images (or rows) the problem kept; ``skipped``: (name, reason) of dropped ones.
+    """
+    where = Path(root) / "samples.csv"
+    m, n_cal = len(is_cal_rows), int(np.count_nonzero(is_cal_rows))
+    if n_cal == 0:
+        split = np.asarray(split).astype(str)
+        if m and np.all(split != ""):
+            raise DatasetError(f"{where}: no calibration rows: the split column marks all {m} rows 'validation'; "
+                               "mark some rows 'calibration' (or leave the column empty for a random split by "
+                               "pose_id)")
+        raise DatasetError(f"{where}: no calibration rows ({m} rows, {len(np.unique(split))} split value(s)): the "
+                           "random split left none for calibration; record more configurations or label the split "
+                           "column")
+    if n_usable == 0:
+        first = f"; first skipped: {skipped[0][0]}: {skipped[0][1]}" if skipped else ""
+        raise DatasetError(f"{where}: none of the {n_cal} calibration rows gave usable {what} ({len(skipped)} "
+                           f"skipped{first}); check the images / corners of the calibration rows")
+
+
 # ---------------------------------------------------------------------------------------------------------
 # loading
 
@@ -332,11 +357,9 @@ def calibration_board(value: Any, where: str) -> Any:
     from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec
 
     value = _mapping(value, where)
-    kind = value.get("type", "charuco")
+    kind = validate.kind(value.get("type", "charuco"), ("charuco", "chessboard"), f"{where}.type", DatasetError)
     if kind == "chessboard":
         return ChessboardSpec.from_dict(value, where, DatasetError)
-    if kind != "charuco":
-        raise DatasetError(f"{where}.type: expected 'charuco' or 'chessboard', got {kind!r}")
     return CharucoBoardSpec.from_dict({"type": "charuco", **value}, where, DatasetError)
 
 
@@ -346,8 +369,11 @@ def parse_target(value: Any, where: str) -> Any:
 
 
 def _parse_target(value: Any, where: str) -> Any:
+    from fgcal.vision.boards import BOARD_TYPES
+
     value = _mapping(value, where)
-    kind = value.get("type", "marker-map")
+    kind = validate.kind(value.get("type", "marker-map"), ("marker-map", *BOARD_TYPES), f"{where}.type",
+                         DatasetError)
     if kind == "marker-map":
         from fgcal.vision.boards import aruco_dictionary
         from fgcal.vision.targets import marker_map_from_dict
@@ -361,11 +387,9 @@ def _parse_target(value: Any, where: str) -> Any:
             for i in mm.ids:
                 validate.marker_id(i, f"{where}.markers", DatasetError, n_ids, mm.dictionary)
         return mm
-    from fgcal.vision.boards import BOARD_TYPES, board_spec_from_dict
+    from fgcal.vision.boards import board_spec_from_dict
 
-    if kind in BOARD_TYPES:
-        return board_spec_from_dict(value, where, DatasetError)
-    raise DatasetError(f"{where}.type: expected one of {['marker-map', *BOARD_TYPES]}, got {kind!r}")
+    return board_spec_from_dict(value, where, DatasetError)
 
 
 #: the keys of ``payload:`` (the tool + probe / target of this recording; COM in the tool frame)
@@ -398,9 +422,7 @@ def _parse_measurement(value: Any, where: str) -> Measurement | None:
     if value is None:
         return None
     value = validate.mapping(value, f"{where}: measurement", DatasetError, known=MEASUREMENT_KEYS)
-    kind = value.get("type")
-    if kind not in ("pose", "point"):
-        raise DatasetError(f"{where}: measurement.type: expected 'pose' or 'point', got {kind!r}")
+    kind = validate.kind(value.get("type"), ("pose", "point"), f"{where}: measurement.type", DatasetError)
     sig = {}
     for key, default in (("sigma_xyz", 1e-5), ("sigma_rot", 1e-4)):
         s = float(as_float_array(value.get(key, default), (), f"{where}: measurement.{key}", DatasetError))

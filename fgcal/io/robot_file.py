@@ -255,10 +255,7 @@ def _joint_rates(row: dict, where: str) -> tuple[float | None, float | None]:
 
 
 def _parse_type(row: dict, where: str) -> str:
-    jtype = row.get("type", "revolute")
-    if jtype not in JOINT_TYPES:
-        raise RobotFileError(f"{where}.type: expected one of {list(JOINT_TYPES)}, got {jtype!r}")
-    return jtype
+    return validate.kind(row.get("type", "revolute"), tuple(JOINT_TYPES), f"{where}.type", RobotFileError)
 
 
 def _parse_joints(value: Any, where: str) -> tuple[Joint, ...]:

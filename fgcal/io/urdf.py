@@ -91,6 +91,7 @@ def parse_urdf(path: str | Path) -> UrdfModel:
         raise RobotFileError(f"{where}: cannot read URDF ({exc.strerror})") from None
     if root.tag != "robot":
         raise RobotFileError(f"{where}: a URDF's root element must be <robot>, got <{root.tag}>")
+    validate.xml_depth(root, where, RobotFileError)     # ElementTree's writer (fgcal export) recurses per level
 
     links: set[str] = set()
     for i, el in enumerate(root.findall("link")):
@@ -113,6 +114,11 @@ def parse_urdf(path: str | Path) -> UrdfModel:
                                  f"joint {other!r}; a URDF must be a tree")
         names.add(joint.name)
         joint_by_child[joint.child] = joint
+    cycle = validate.tree_cycle({child: j.parent for child, j in joint_by_child.items()})
+    if cycle:
+        joints = [joint_by_child[link].name for link in cycle]
+        raise RobotFileError(f"{where}: joints {', '.join(map(repr, joints))} form a cycle (links "
+                             f"{' <- '.join(cycle)} <- {cycle[0]}); a URDF must be a tree")
     return UrdfModel(path=where, name=root.get("name", ""), links=frozenset(links),
                      joint_by_child=joint_by_child)
 

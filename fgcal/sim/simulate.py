@@ -240,7 +240,7 @@ def _parse_target(t: Any, tw: str, rng: np.random.Generator):
     """(board or None, nominal map, true map, T_board_target or None) of the ``target:`` mapping."""
     if not isinstance(t, dict):
         raise SimConfigError(f"{tw}: expected a mapping, got {t!r}")
-    kind = _get(t, "type", tw)
+    kind = validate.kind(_get(t, "type", tw), MARKER_TARGETS + BOARD_TARGETS, f"{tw}.type", SimConfigError)
     if kind in BOARD_TARGETS:
         from fgcal.vision.boards import board_spec_from_dict
         from fgcal.vision.target_map import as_marker_map
@@ -250,8 +250,6 @@ def _parse_target(t: Any, tw: str, rng: np.random.Generator):
         board = board_spec_from_dict(dict(t), tw, SimConfigError)
         mm = as_marker_map(board, tw)
         return board, mm, mm, board_frame_offset(board, mm)
-    if kind not in MARKER_TARGETS:
-        raise SimConfigError(f"{tw}.type: expected one of {list(MARKER_TARGETS + BOARD_TARGETS)}, got {kind!r}")
     validate.allowed_keys(t, SIM_MARKER_TARGET_KEYS, f"{tw} ({kind} target)", SimConfigError)
     if "build_error" in t:
         validate.mapping(t["build_error"], f"{tw}.build_error", SimConfigError, known=SIM_BUILD_ERROR_KEYS)

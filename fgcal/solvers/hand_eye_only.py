@@ -30,7 +30,7 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_vector
 from fgcal.factors.tool_pose import tool_pose_residual
-from fgcal.io.dataset import NOISE_DEFAULTS
+from fgcal.io.dataset import NOISE_DEFAULTS, require_calibration_data
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.solvers import noise
@@ -517,6 +517,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
         corners_l.append(np.asarray(corners)[keep])
         is_cal.append(bool(is_cal_all[k]))
         pose_ids.append(s.pose_id[k])
+    require_calibration_data(ds.root, s.split, is_cal_all, sum(is_cal), skipped)
     if sum(is_cal) < 3:
         raise SolveError(f"{ds.root}: only {sum(is_cal)} calibration images show the target; hand-eye needs at "
                          "least 3")

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
-from fgcal.io.dataset import Dataset, calibration_rows
+from fgcal.io.dataset import Dataset, calibration_rows, require_calibration_data
 from fgcal.kinematics.setup import get_setup
 from fgcal.solvers import noise
 from fgcal.solvers.inputs import CAMERA_MODEL_CHOICES, prepare
@@ -315,6 +315,12 @@ class CalibrationRun:
             i = self.inputs
             self._prepared = prepare(self.ds, workers=i.workers, progress=self.progress, refine=i.refine,
                                      split_seed=i.split_seed, camera_model=i.camera_model)
+            p = self._prepared[0]
+            if not len(p.images_of(calibration=True)):     # nothing to calibrate on: say which split is empty
+                from fgcal.io.dataset import require_calibration_data
+
+                require_calibration_data(self.ds.root, self.ds.samples.split,
+                                         self.ds.split_mask("calibration", i.split_seed), 0, p.skipped)
         return self._prepared
 
     @property
@@ -440,6 +446,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
         raise DatasetError(f"{ds.root}: a measurement dataset needs a robot and joint columns q1..qn")
     cal = calibration_rows(s.split, s.pose_id, split_seed, where=str(ds.root / "samples.csv"),
                            draw=lambda seed: split_by_pose(s.pose_id, calibration_fraction, seed)[0])
+    require_calibration_data(ds.root, s.split, cal, int(cal.sum()), what="measurements")
     val = ~cal
     t0 = time.perf_counter()
     init = {k: v for k, v in ds.initial.items() if k in ("T_tracker_base", "T_tool_probe")}

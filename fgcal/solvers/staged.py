@@ -80,6 +80,9 @@ def solve_staged(problem: VisionProblem, options: StagedOptions | None = None) -
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     cal_images = problem.images_of(calibration=True)
+    if not len(cal_images):
+        raise SolveError("staged: the problem has no calibration images (every image is a validation image or was "
+                         "skipped); mark some samples.csv rows 'calibration'")
     skipped: list[tuple[str, str]] = list(problem.skipped)
     cam = problem.camera
     mm = problem.marker_map

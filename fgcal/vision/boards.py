@@ -391,9 +391,8 @@ def _read_board_value(key: str, value: Any, where: str, error: type[Exception]) 
 
 def board_spec_from_dict(data: dict, where: str = "target", error: type[Exception] = InputError) -> BoardSpec:
     """A board spec from a mapping whose ``type`` is ``charuco``, ``aruco-grid`` or ``chessboard``."""
-    kind = data.get("type") if isinstance(data, dict) else None
-    if kind not in BOARD_TYPES:
-        raise error(f"{where}.type: expected one of {list(BOARD_TYPES)}, got {kind!r}")
+    kind = validate.kind(data.get("type") if isinstance(data, dict) else None, tuple(BOARD_TYPES), f"{where}.type",
+                         error)
     return BOARD_TYPES[kind].from_dict(data, where, error)
 
 
