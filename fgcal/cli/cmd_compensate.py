@@ -22,6 +22,15 @@ HELP = ("Corrected joint commands from a result folder: for desired tool poses (
         "nominal commands (pred_x ... pred_qz).")
 
 POSE_COLUMNS = ("x", "y", "z", "qw", "qx", "qy", "qz")
+#: most data rows one call reads (IK runs ~1000-3000 rows/s on one core: 100,000 rows are about a minute)
+MAX_ROWS = 100_000
+#: largest |joint value| a command may hold [rad or m] (16 turns; beyond it fk overflows into NaN long before)
+MAX_JOINT_VALUE = 100.0
+#: largest |x|, |y|, |z| of a desired tool position [m]
+MAX_POSITION_M = 1000.0
+#: documented bounds of the numeric options: dest -> (low, high, integer) [unit of the option]
+BOUNDS = {"position_tol_mm": (1e-12, 1e3, False), "rotation_tol_deg": (1e-12, 180.0, False),
+          "singular_threshold_mm": (0.0, 1e6, False)}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,28 +49,39 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     add_allow_argument(p)
     add_follow_symlinks(p)
-    p.add_argument("--position-tol-mm", type=float, default=1e-6, help="IK position tolerance [mm]")
-    p.add_argument("--rotation-tol-deg", type=float, default=1e-7, help="IK rotation tolerance [deg]")
+    p.add_argument("--position-tol-mm", type=float, default=1e-6, help="IK position tolerance [mm] (at most 1000)")
+    p.add_argument("--rotation-tol-deg", type=float, default=1e-7, help="IK rotation tolerance [deg] (at most 180)")
     p.add_argument("--singular-threshold-mm", type=float, default=1.0,
-                   help="flag rows whose smallest Jacobian singular value is below this [mm/rad]")
+                   help="flag rows whose smallest Jacobian singular value is below this [mm/rad] (0 .. 1e6)")
     p.add_argument("--no-limits", action="store_true", help="ignore the joint limits of the robot file")
     p.set_defaults(run=run)
 
 
-def read_table(path: str) -> tuple[list[str], list[list[str]]]:
+def read_table(path: str, max_rows: int = MAX_ROWS) -> tuple[list[str], list[list[str]]]:
     """A CSV file (``-``: standard input) -> (header, data rows as text); other columns (image names, split, ...)
-    may be anything."""
+    may be anything. At most ``max_rows`` data rows and :data:`fgcal.validate.MAX_TEXT_BYTES` bytes; fields of at
+    most :data:`fgcal.validate.MAX_CSV_FIELD` characters (errors name the file and line)."""
     import sys
+    import tempfile
 
+    from fgcal import validate
     from fgcal.errors import InputError
 
-    try:
-        text = sys.stdin.read() if path == STDIO else Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
+    if path == STDIO:
+        data = sys.stdin.buffer.read(validate.MAX_TEXT_BYTES + 1) if hasattr(sys.stdin, "buffer") else \
+            sys.stdin.read(validate.MAX_TEXT_BYTES + 1).encode("utf-8")
+        if len(data) > validate.MAX_TEXT_BYTES:
+            raise InputError(f"{path}: standard input of more than {validate.MAX_TEXT_BYTES} bytes")
+        with tempfile.TemporaryDirectory(prefix="fgcal-stdin-") as tmp:   # one reader for files and stdin
+            (Path(tmp) / "stdin.csv").write_bytes(data)
+            found = validate.read_csv(Path(tmp) / "stdin.csv", InputError, what="CSV table")
+    else:
+        found = validate.read_csv(Path(path), InputError, what="CSV table")
+    rows = [r for _, r in found]
     if len(rows) < 2:
         raise InputError(f"{path}: expected a header row and at least one data row")
+    if len(rows) - 1 > max_rows:
+        raise InputError(f"{path}: {len(rows) - 1} data rows, more than the {max_rows} one call reads; split the file")
     header = [h.strip() for h in rows[0]]
     for i, r in enumerate(rows[1:]):
         if len(r) != len(header):
@@ -69,8 +89,10 @@ def read_table(path: str) -> tuple[list[str], list[list[str]]]:
     return header, rows[1:]
 
 
-def columns(header: list[str], rows: list[list[str]], names: list[str], path: str, what: str) -> np.ndarray:
-    """The named columns as finite floats (m, len(names)); errors name the file, row and column."""
+def columns(header: list[str], rows: list[list[str]], names: list[str], path: str, what: str,
+            bound: float = MAX_JOINT_VALUE, unit: str = "rad or m") -> np.ndarray:
+    """The named columns as finite floats (m, len(names)) of magnitude at most ``bound`` [``unit``]; errors name
+    the file, row and column."""
     from fgcal.errors import InputError
 
     missing = [c for c in names if c not in header]
@@ -86,6 +108,9 @@ def columns(header: list[str], rows: list[list[str]], names: list[str], path: st
                 raise InputError(f"{path} row {i + 1} column {header[k]!r}: {r[k]!r} is not a number") from None
             if not np.isfinite(out[i, j]):
                 raise InputError(f"{path} row {i + 1} column {header[k]!r}: NaN or inf")
+            if abs(out[i, j]) > bound:
+                raise InputError(f"{path} row {i + 1} column {header[k]!r}: {r[k].strip()[:40]} is outside "
+                                 f"-{bound:g} .. {bound:g} [{unit}]")
     return out
 
 
@@ -119,10 +144,12 @@ def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrat
 
 
 def run(args: argparse.Namespace) -> int:
+    from fgcal.cli.guards import check_bounds
     from fgcal.errors import InputError
     from fgcal.io.atomic import atomic_write_text, check_output_file
     from fgcal.kinematics.ik import compensate_joints, compensate_poses, predict_poses
 
+    check_bounds(args, BOUNDS)
     out = check_output_file(output_path(args), args.force, InputError)
     nominal, calibrated = _load_models(args)
     n = calibrated.n_joints
@@ -140,7 +167,11 @@ def run(args: argparse.Namespace) -> int:
         extra = _pose_columns("pred_", T_pred)
         extra["pred_error_mm"] = np.linalg.norm(T_pred[:, :3, 3] - T_des[:, :3, 3], axis=1) * 1e3
     else:
-        T_des = _poses(columns(header, data, list(POSE_COLUMNS), src, "T_base_tool: x y z [m], qw qx qy qz"), src)
+        what = "T_base_tool: x y z [m], qw qx qy qz"
+        columns(header, data, list(POSE_COLUMNS), src, what, np.inf)       # every pose column present
+        xyzq = np.hstack([columns(header, data, list(POSE_COLUMNS[:3]), src, what, MAX_POSITION_M, "m"),
+                          columns(header, data, list(POSE_COLUMNS[3:]), src, what, 2.0, "a unit quaternion")])
+        T_des = _poses(xyzq, src)
         if all(c in header for c in qcols):
             seed = columns(header, data, qcols, src, "seed joints")
         elif args.seed:
@@ -169,6 +200,9 @@ def _parse_seed(text: str, n: int) -> np.ndarray:
         raise InputError(f"--seed {text!r}: expected {n} comma-separated numbers [rad]") from None
     if q.shape != (n,) or not np.all(np.isfinite(q)):
         raise InputError(f"--seed {text!r}: expected {n} finite comma-separated numbers [rad], got {q.size}")
+    if np.abs(q).max() > MAX_JOINT_VALUE:
+        raise InputError(f"--seed {text!r}: joint values must be within -{MAX_JOINT_VALUE:g} .. {MAX_JOINT_VALUE:g} "
+                         "[rad or m]")
     return q
 
 

@@ -11,13 +11,33 @@ HELP = ("Plan calibration poses for a cell (a dataset folder with camera: and in
         "hand-eye, in a short joint-space tour. Writes OUT/poses.csv, OUT/plan.yaml and OUT/plan.png.")
 
 
+#: most candidates one plan samples (10x the default): each costs ~6 kB and ~4 ms (measured 2026-12-24 on AMD EPYC,
+#: 2 loaded cores: 20,000 candidates 345 MB peak, 80 s), so 200,000 are ~1.4 GB and ~15 min
+MAX_CANDIDATES = 200_000
+#: most poses one plan chooses (-n, --max-poses)
+MAX_POSES = 1000
+#: documented bounds of the numeric options: dest -> (low, high, integer); checked before any work
+BOUNDS: dict[str, tuple[float | None, float | None, bool]] = {
+    "n_poses": (1, MAX_POSES, True), "target_mm": (1e-6, 1e4, False), "candidates": (1, MAX_CANDIDATES, True),
+    "ik_candidates": (0, MAX_CANDIDATES, True), "seed": (0, 2**32 - 1, True), "max_poses": (1, MAX_POSES, True),
+    "min_markers": (1, 10_000, True), "max_view_angle_deg": (1e-3, 90.0, False), "min_marker_px": (0.0, 1e4, False),
+    "margin_px": (-1e4, 1e4, False), "min_distance_m": (0.0, 1e3, False), "min_singular_value": (0.0, 1e3, False),
+    "pixel_sigma": (1e-6, 1e3, False), "dwell": (0.0, 3600.0, False), "joint_speed_deg_s": (1e-3, 3600.0, False),
+}
+
+
 def _floats(text: str, what: str) -> list[float]:
+    from fgcal import validate
     from fgcal.errors import InputError
 
+    parts = text.replace(",", " ").split()
+    if len(parts) > 1000:
+        raise InputError(f"{what}: {len(parts)} numbers, expected a few (one or two per joint)")
     try:
-        return [float(x) for x in text.replace(",", " ").split()]
+        values = [float(x) for x in parts]
     except ValueError:
-        raise InputError(f"{what}: expected numbers separated by commas or spaces, got {text!r}") from None
+        raise InputError(f"{what}: expected numbers separated by commas or spaces, got {validate.show(text)}") from None
+    return [validate.number(v, what, InputError, low=-1e6, high=1e6) for v in values]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -45,7 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--criterion", choices=("D", "A"), default="D",
                    help="D: log det of the information; A: predicted mean squared validation position error")
     p.add_argument("--candidates", type=int, help="feasible candidate configurations to sample (default: 20000; "
-                                                  "with --check 3000)")
+                                                  f"with --check 3000; at most {MAX_CANDIDATES}: ~6 kB each)")
     p.add_argument("--ik-candidates", type=int, default=0,
                    help="of the candidates, how many to make from target poses in the camera's view solved by IK")
     p.add_argument("--no-exchange", action="store_true", help="greedy selection only")
@@ -182,6 +202,9 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from fgcal.cli.guards import check_bounds
+
+    check_bounds(args, BOUNDS)
     if args.check:
         if args.cell:
             from fgcal.errors import InputError

@@ -81,7 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     _configure_logging(args)
     try:
-        with _blas_threads():
+        with _blas_threads(), _warnings_logged():
             return int(args.run(args))
     except SolveError as exc:
         print(f"fgcal {args.command}: solve failed: {exc}", file=sys.stderr)
@@ -124,6 +124,25 @@ def _blas_threads() -> contextlib.AbstractContextManager:
     if not n and any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES):
         return contextlib.nullcontext()
     return threadpool_limits(limits=int(n or 1), user_api="blas")
+
+
+@contextlib.contextmanager
+def _warnings_logged():  # noqa: ANN202 - Iterator[None]
+    """Python / numpy warnings raised while a command runs (``RuntimeWarning: overflow encountered in multiply``
+    and its source line) become one debug line of the ``fgcal.warnings`` logger (shown with ``-v``) instead of
+    two raw lines on stderr before fgcal's own message. Where fgcal expects an overflow it checks the result
+    under ``np.errstate`` and raises its own one-line error; this is the safety net for the rest."""
+    import warnings
+
+    log = logging.getLogger("fgcal.warnings")
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+        log.debug("%s at %s:%s: %s", category.__name__, os.path.basename(str(filename)), lineno,
+                  " ".join(str(message).split()))
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
 
 
 class _CliLogHandler(logging.StreamHandler):

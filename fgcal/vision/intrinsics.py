@@ -104,7 +104,8 @@ class BoardObservations:
         points_board: per used image (M_i, 3) corners in the board frame [m]; points_px: per used image
             (M_i, 2) [px]; used: input indices of those images; skipped: input index -> reason;
         size: (width, height) of the images [px] (None when no image was used); what: the board's kind
-        ("ChArUco", "chessboard") for messages.
+        ("ChArUco", "chessboard") for messages; names: per input index, the image file (or ``image k`` for an
+        array) that messages name.
     """
 
     points_board: list[np.ndarray]
@@ -113,6 +114,19 @@ class BoardObservations:
     skipped: dict[int, str]
     size: tuple[int, int] | None
     what: str = "board"
+    names: list[str] = field(default_factory=list)
+
+    def skipped_text(self, limit: int = 4) -> str:
+        """The skipped images by file name with their reasons, the first ``limit`` of them (for one-line messages):
+        ``calibration/: img_000.png (unreadable), img_001.png (3 ChArUco corners (< 6)) and 7 more``."""
+        def name(k: int) -> str:
+            return Path(self.names[k]).name if k < len(self.names) else f"image {k}"
+
+        folders = {str(Path(self.names[k]).parent) for k in self.skipped if k < len(self.names)} - {"."}
+        head = f"in {folders.pop()}/: " if len(folders) == 1 else ""
+        items = [f"{name(k)} ({why})" for k, why in list(self.skipped.items())[:limit]]
+        more = f" and {len(self.skipped) - limit} more" if len(self.skipped) > limit else ""
+        return head + ", ".join(items) + more if items else "none"
 
 
 @dataclass
@@ -208,8 +222,8 @@ def calibrate_observed(obs: BoardObservations, model: str = RADTAN, *, min_image
     """:func:`fit_intrinsics` of a ``model`` camera on board corners already found (:func:`observe_board`);
     DetectionError when fewer than ``min_images`` images show the board."""
     if len(obs.used) < max(int(min_images), 1):
-        raise DetectionError(f"{obs.what} calibration: only {len(obs.used)} usable images, need at least "
-                             f"{min_images}; skipped: {obs.skipped}")
+        raise DetectionError(f"{obs.what} calibration: only {len(obs.used)} usable images of {len(obs.names)}, need "
+                             f"at least {min_images}; skipped {obs.skipped_text()}")
     assert obs.size is not None
     fit = fit_intrinsics(obs.points_board, obs.points_px, obs.size, model, flags)
     return IntrinsicsResult(fit.camera, fit.rms_px, fit.per_image_rms_px, len(obs.used), obs.used, obs.skipped,
@@ -224,6 +238,7 @@ def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # no
     used: list[int] = []
     skipped: dict[int, str] = {}
     size: tuple[int, int] | None = None
+    names = [str(item) if isinstance(item, (str, Path)) else f"image {k}" for k, item in enumerate(images)]
     for k, item in enumerate(images):
         if isinstance(item, (str, Path)):
             try:
@@ -249,7 +264,7 @@ def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # no
         obj_pts.append(np.asarray(obj, np.float64))
         img_pts.append(np.asarray(px, np.float64))
         used.append(k)
-    return BoardObservations(obj_pts, img_pts, used, skipped, size, what)
+    return BoardObservations(obj_pts, img_pts, used, skipped, size, what, names)
 
 
 def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_images: int = 4,  # noqa: ANN001
