@@ -57,9 +57,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
-def read_table(path: str, max_rows: int = MAX_ROWS) -> tuple[list[str], list[list[str]]]:
+def read_table(path: str, max_rows: int | None = None) -> tuple[list[str], list[list[str]]]:
     """A CSV file (``-``: standard input) -> (header, data rows as text); other columns (image names, split, ...)
-    may be anything. At most ``max_rows`` data rows and :data:`fgcal.validate.MAX_TEXT_BYTES` bytes; fields of at
+    may be anything. At most ``max_rows`` (default :data:`MAX_ROWS`) data rows and :data:`fgcal.validate.MAX_TEXT_BYTES` bytes; fields of at
     most :data:`fgcal.validate.MAX_CSV_FIELD` characters (errors name the file and line)."""
     import sys
     import tempfile
@@ -78,6 +78,7 @@ def read_table(path: str, max_rows: int = MAX_ROWS) -> tuple[list[str], list[lis
     else:
         found = validate.read_csv(Path(path), InputError, what="CSV table")
     rows = [r for _, r in found]
+    max_rows = MAX_ROWS if max_rows is None else max_rows
     if len(rows) < 2:
         raise InputError(f"{path}: expected a header row and at least one data row")
     if len(rows) - 1 > max_rows:
