@@ -85,11 +85,13 @@ def _folder_files(root: Path, skip: tuple[str, ...] = ()) -> dict[str, bytes]:
 
 
 def _load_dataset_and_prepare(folder: Path) -> Any:
+    """load_dataset + the problem of a calibration run (what every solve starts from: intrinsics, detection,
+    the split; a run with no calibration data is refused here)."""
     import fgcal
-    from fgcal.solvers.inputs import prepare
+    from fgcal.solvers.pipeline import CalibrationRun
 
     ds = fgcal.load_dataset(folder)
-    return prepare(ds)
+    return CalibrationRun(ds).problem
 
 
 def _load_robot_file(folder: Path) -> Any:
@@ -193,6 +195,126 @@ def camera_file_seeds() -> list[Seed]:
             for fmt in ("opencv", "ros")]
 
 
+def camera_xml_text(cam: Any) -> str:
+    """An OpenCV FileStorage XML camera file (what OpenCV's calibration sample writes) of ``cam``."""
+    def mat(name: str, rows: int, cols: int, values: np.ndarray) -> str:
+        data = " ".join(repr(float(x)) for x in np.ravel(values))
+        return (f'<{name} type_id="opencv-matrix">\n  <rows>{rows}</rows>\n  <cols>{cols}</cols>\n  <dt>d</dt>\n'
+                f"  <data>{data}</data></{name}>\n")
+    return ('<?xml version="1.0"?>\n<opencv_storage>\n'
+            f"<image_width>{int(cam.width)}</image_width>\n<image_height>{int(cam.height)}</image_height>\n"
+            + mat("camera_matrix", 3, 3, cam.K) + mat("distortion_coefficients", 1, len(cam.dist), cam.dist)
+            + "</opencv_storage>\n")
+
+
+def camera_xml_seed() -> Seed:
+    """The OpenCV FileStorage XML form of the camera of :func:`camera_file_seeds`."""
+    from fgcal.vision.camera import Camera
+
+    cam = Camera(1280, 720, 950.0, 948.0, 641.5, 359.0, np.array([0.05, -0.18, 0.0005, -0.0003, -0.0026]))
+    return Seed("camera-opencv-xml", {"camera.xml": camera_xml_text(cam).encode()},
+                lambda folder: _load_camera_xml(folder))
+
+
+def _load_camera_xml(folder: Path) -> Any:
+    from fgcal.io.camera_file import load_camera_file
+
+    return load_camera_file(folder / "camera.xml")
+
+
+def run_command(argv: list[str]) -> Any:
+    """An ``fgcal`` command as the CLI runs it, minus the printing: argparse (usage errors as fgcal errors),
+    then the command; FgcalErrors propagate (the CLI would print them as its one line)."""
+    import contextlib
+
+    args = _parser().parse_args(argv)
+    with contextlib.redirect_stdout(io.StringIO()):       # the command's summary is not the point
+        return args.run(args)
+
+
+_PARSER: list[Any] = []
+
+
+def _parser() -> Any:
+    """The CLI's parser, built once per process (building it costs ~0.1 s)."""
+    if not _PARSER:
+        from fgcal.cli.main import build_parser
+
+        _PARSER.append(build_parser())
+    return _PARSER[0]
+
+
+def _argv(folder: Path) -> list[str]:
+    """``argv.yaml`` of a command seed: a list of arguments, ``{dir}`` = the case folder, ``{result}`` = the
+    fixed result folder; whatever the mutation left there becomes text, as a shell would pass it."""
+    from fgcal.errors import InputError
+    from fgcal.io.yamlio import read_yaml
+
+    items = read_yaml(folder / "argv.yaml", InputError)
+    if not isinstance(items, list):
+        raise InputError(f"{folder / 'argv.yaml'}: the fuzz seed's argument list is not a list")
+    return [("" if a is None else str(a)).replace("{dir}", str(folder)) for a in items]
+
+
+def command_seeds(workdir: Path, result: Path) -> list[Seed]:
+    """The command surfaces of issue 24 over a fixed result folder: ``fgcal export --format urdf --source-urdf``
+    (the source URDF mutated, as XML), ``fgcal compensate --joints / --poses`` (CSV tables and the arguments
+    mutated) and ``fgcal plan``'s arguments and cell (checked and loaded; the plan itself is left out: seconds
+    per case)."""
+    src = workdir / "seed-source.urdf"
+    args = _parser().parse_args(["export", str(result), "--format", "urdf", "--out", str(src), "--approximate",
+                                      "--force", "-q"])
+    import contextlib
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        args.run(args)
+    sample = "q1,q2,q3,q4,q5,q6\n0,-1.5,1.5,0,1.5,0\n0.3,-1.2,1.1,0.2,1.4,0.1\n0.5,-1.7,1.9,-0.4,1.2,0.7\n"
+    r = str(result)
+
+    def export(folder: Path) -> Any:
+        return run_command(["export", r, "--format", "urdf", "--source-urdf", str(folder / "source.urdf"),
+                            "--robot-base-link", "base", "--sample", str(folder / "sample.csv"), "--approximate",
+                            "--out", str(folder / "out.urdf"), "-q"])
+
+    def command(folder: Path) -> Any:
+        return run_command([a.replace("{result}", r) for a in _argv(folder)])
+
+    def plan_arguments(folder: Path) -> Any:
+        from fgcal.cli import cmd_plan
+        from fgcal.cli.guards import check_bounds
+        from fgcal.plan import load_cell
+
+        args = _parser().parse_args(_argv(folder))
+        check_bounds(args, cmd_plan.BOUNDS)
+        cell, hints = load_cell(args.cell)
+        cmd_plan._program_options(args)
+        return cmd_plan._box(args, cell, hints)
+
+    def dump(argv: list[str]) -> bytes:
+        return yaml.safe_dump(argv, sort_keys=False).encode()
+
+    joints = sample
+    poses = "x,y,z,qw,qx,qy,qz,q1,q2,q3,q4,q5,q6\n-0.4,-0.2,0.5,0,0.7071068,0.7071068,0,0,-1.5,1.5,0,1.5,0\n"
+    sim = (REPO / "configs/sim/paper_ur5_ram.yaml").read_text().replace("../robots/", "")
+    return [
+        Seed("export-source-urdf", {"source.urdf": src.read_bytes(), "sample.csv": sample.encode()}, export),
+        Seed("compensate-joints", {"argv.yaml": dump(["compensate", "{result}", "--joints", "{dir}/joints.csv",
+                                                      "--out", "{dir}/out.csv", "--position-tol-mm", "1e-6",
+                                                      "--singular-threshold-mm", "1", "-q"]),
+                                   "joints.csv": joints.encode()}, command),
+        Seed("compensate-poses", {"argv.yaml": dump(["compensate", "{result}", "--poses", "{dir}/poses.csv",
+                                                     "--out", "{dir}/out.csv", "--rotation-tol-deg", "1e-7", "-q"]),
+                                  "poses.csv": poses.encode()}, command),
+        Seed("plan-arguments", {"argv.yaml": dump(["plan", "{dir}/sim.yaml", "-n", "8", "--candidates", "2000",
+                                                   "--seed", "3", "--max-view-angle-deg", "50", "--min-markers", "2",
+                                                   "--limits-deg=-90,90,-150,-30,30,150,-180,0,60,120,-90,90",
+                                                   "--margin-px", "10", "--pixel-sigma", "0.3", "--out",
+                                                   "{dir}/plan"]),
+                                "sim.yaml": sim.encode(),
+                                "ur5.yaml": (REPO / "configs/robots/ur5.yaml").read_bytes()}, plan_arguments),
+    ]
+
+
 def _load_sim_config(folder: Path) -> Any:
     from fgcal.sim.simulate import load_sim_config
 
@@ -268,10 +390,12 @@ HOSTILE_VALUES: list[Any] = [
     40000, [], {}, [1], [1, 2, 3, 4, 5], [[1, 2], [3]], {"a": 1}, "../dataset.yaml", "/etc/passwd",
     "a\x00b", "line1\nline2", "DICT_4X4_50", "DICT_NOPE", "1e300", "nan", "\u2028", "é" * 3, 12345678901234567890,
     [[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]], [0.5, 0.5, 0.5, 0.5], [1, 0, 0],
+    ["charuco"], ["marker-map"], "validation", 100000000, 1e8, -1, "1e8", "-1", "nan", "inf", "--help-not", "-",
 ]
 HOSTILE_CELLS = ["", "abc", "nan", "inf", "-inf", "1e300", "-3", "60", "1280.7", "0", "1e-320", "../dataset.yaml",
                  "/etc/passwd", "a\x00b", "x" * 100_000, '"unterminated', "1,5", " 1 ", "0x10", "1_000",
-                 "images/../../dataset.yaml", "9" * 5000, "\u2028", "é"]
+                 "images/../../dataset.yaml", "9" * 5000, "\u2028", "é", "validation", "calibration", "101",
+                 "-1e300"]
 RAW_INSERTS = [b"\x00", b"\n", b"\xff\xfe", b"\xc3", b"&a ", b"*a", b"[", b"{", b": ", b"- ", b"!!python/object ",
                b"\t", b"'", b'"', b"%YAML 1.1\n", b"---\n", b"<", b"<!ENTITY x 'y'>", b";", b",", b"\r"]
 _SENTINEL = "__FUZZ_RAW_{}__"
@@ -361,8 +485,13 @@ def _mutate_csv(data: bytes, rng: np.random.Generator, delimiter: str = ",") -> 
         return _mutate_bytes(data, rng)
     if not rows:
         return _mutate_bytes(data, rng)
-    op = rng.integers(6)
+    op = rng.integers(7)
     r = int(rng.integers(len(rows)))
+    if op == 6 and rows[0]:                      # one column the same in every data row
+        c = int(rng.integers(len(rows[0])))
+        cell = ["validation", "calibration", "", "0", "1e300"][rng.integers(5)]
+        rows = [rows[0]] + [row[:c] + [cell] + row[c + 1:] for row in rows[1:]]
+        return _csv_bytes(rows, delimiter), f"column {c + 1} all {cell!r}"
     if op <= 2 and rows[r]:                      # one hostile cell (most common)
         c = int(rng.integers(len(rows[r])))
         cell = HOSTILE_CELLS[rng.integers(len(HOSTILE_CELLS))]
@@ -380,9 +509,13 @@ def _mutate_csv(data: bytes, rng: np.random.Generator, delimiter: str = ",") -> 
         if rows[0]:
             rows[0][c] = ["q7", "q1", "image", "pose_id", "", "split", "x", "meas_x"][rng.integers(8)]
         what = f"header {c + 1} renamed"
+    return _csv_bytes(rows, delimiter), what
+
+
+def _csv_bytes(rows: list[list[str]], delimiter: str) -> bytes:
     out = io.StringIO()
     csv.writer(out, delimiter=delimiter, lineterminator="\n").writerows(rows)
-    return out.getvalue().encode("utf-8"), what
+    return out.getvalue().encode("utf-8")
 
 
 def _mutate_bytes(data: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
@@ -408,6 +541,47 @@ def _mutate_bytes(data: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
         return bytes(rng.integers(0, 256, int(rng.integers(1, 4096)), dtype=np.uint8)), "binary junk"
     k = int(rng.integers(len(b) + 1))
     return bytes(b[:k] + b[k:k + 400] * 3 + b[k:]), "duplicated slice"
+
+
+HOSTILE_XML_TEXT = ["", "abc", "nan", "inf", "1e300", "-3", "0", "0 0 0", " ".join(["1"] * 5000), "1.5", "&x;",
+                    "]]>", "\x00", "9" * 400, "-1e-320", "1 2 3 4 5 6 7 8", "1 2 3 4 5 6 7 8 9 10"]
+
+
+def _mutate_xml(data: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
+    """An XML element's text or attribute value hostile, an element deleted / repeated / nested deeply, or a
+    cycle / duplicate added to a URDF's joints."""
+    import re
+
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        return _mutate_bytes(data, rng)
+    op = int(rng.integers(6))
+    if op <= 1:                                   # an element's text or an attribute value
+        spans = [m.span(1) for m in re.finditer(r">([^<]*)<", text)] if op == 0 else \
+            [m.span(1) for m in re.finditer(r'="([^"]*)"', text)]
+        if spans:
+            a, b = spans[int(rng.integers(len(spans)))]
+            v = HOSTILE_XML_TEXT[int(rng.integers(len(HOSTILE_XML_TEXT)))]
+            v = v if op == 0 else v.replace('"', "")
+            return (text[:a] + v + text[b:]).encode(), f"{'text' if op == 0 else 'attribute'} -> {v[:30]!r}"
+    elements = list(re.finditer(r"<(\w+)[^<>]*/>|<(\w+)[^<>]*>[^<]*</\2>", text))
+    if elements and op in (2, 3):                 # delete or repeat an element
+        m = elements[int(rng.integers(len(elements)))]
+        rep = "" if op == 2 else m.group(0) * int(rng.integers(2, 5))
+        what = "deleted" if op == 2 else "repeated"
+        return (text[:m.start()] + rep + text[m.end():]).encode(), f"element {m.group(0)[:30]!r} {what}"
+    if op == 4:                                   # deep nesting
+        depth = int(rng.choice([70, 1000, 100_000]))
+        k = text.rfind("</")
+        return (text[:k] + "<a>" * depth + "</a>" * depth + text[k:]).encode(), f"nested {depth} deep"
+    names = re.findall(r'<link name="([^"]+)"', text)    # a URDF cycle through two existing links
+    if len(names) >= 2 and "</robot>" in text:
+        a, b = (names[int(i)] for i in rng.choice(len(names), 2, replace=False))
+        extra = (f'<joint name="fz1" type="fixed"><parent link="{a}"/><child link="{b}"/></joint>'
+                 f'<joint name="fz2" type="fixed"><parent link="{b}"/><child link="{a}"/></joint>')
+        return text.replace("</robot>", extra + "</robot>").encode(), f"cycle {a} <-> {b}"
+    return _mutate_bytes(data, rng)
 
 
 def _png_header(width: int, height: int) -> bytes:
@@ -448,6 +622,8 @@ def mutate(seed: Seed, rng: np.random.Generator) -> tuple[dict[str, bytes | None
         return files, f"{name}: {what}"
     if op <= 4:
         files[name], what = _mutate_bytes(data, rng)
+    elif name.endswith((".xml", ".urdf")):
+        files[name], what = _mutate_xml(data, rng)
     elif name.endswith((".yaml", ".yml")):
         files[name], what = _mutate_yaml(data, rng)
     elif name.endswith((".csv", ".txt")):
@@ -479,6 +655,19 @@ def write_case(files: dict[str, bytes | None], folder: Path) -> None:
             p.write_bytes(data)
 
 
+def _given_arguments(files: dict[str, bytes | None]) -> list[str]:
+    """A command seed's arguments (options and the values given, ``--out``, ``argument COMMAND``, ...): what an
+    error about the command line names instead of a file."""
+    if not files.get("argv.yaml"):
+        return []
+    try:
+        items = yaml.safe_load(files["argv.yaml"])
+    except Exception:  # noqa: BLE001 - a mutated list: only the option names then
+        items = []
+    given = [str(a) for a in items if a is not None and len(str(a)) >= 2] if isinstance(items, list) else []
+    return [*given, "argument", "--"]
+
+
 def run_case(seed: Seed, files: dict[str, bytes | None], what: str, workdir: Path,
              time_limit_s: float = 5.0) -> Outcome:
     """Write the case into a fresh folder under ``workdir``, run the seed's loader, classify the outcome."""
@@ -497,7 +686,8 @@ def run_case(seed: Seed, files: dict[str, bytes | None], what: str, workdir: Pat
     except FgcalError as exc:
         msg = str(exc)
         kind = "multiline" if len(msg.splitlines()) > 1 else "fgcal"
-        named = str(folder) in msg or any(Path(n).name in msg for n in files) or "line" in msg
+        named = (str(folder) in msg or any(Path(n).name in msg for n in files) or "line" in msg
+                 or any(a in msg for a in _given_arguments(files)))
         outcome = Outcome(kind, seed.name, what, 0.0, msg, named)
     except Exception as exc:  # noqa: BLE001 - the point: anything else is a finding
         tb = traceback.extract_tb(exc.__traceback__)
@@ -531,7 +721,9 @@ def make_seeds(workdir: Path, images: bool = True) -> list[Seed]:
     """All seeds: the corner-level dataset, (optionally) a tiny image dataset, robots, URDFs, importers."""
     os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
     corners = corner_dataset_seed(workdir)
-    seeds = [corners, result_seed(workdir, workdir / "seed-corners"), *board_dataset_seeds(workdir)]
+    result = result_seed(workdir, workdir / "seed-corners")
+    seeds = [corners, result, *board_dataset_seeds(workdir)]
     if images:
         seeds.append(image_dataset_seed(workdir))
-    return seeds + robot_seeds() + importer_seeds() + camera_file_seeds() + sim_config_seeds()
+    return (seeds + robot_seeds() + importer_seeds() + camera_file_seeds() + [camera_xml_seed()] + sim_config_seeds()
+            + command_seeds(workdir, workdir / "seed-result"))

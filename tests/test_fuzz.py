@@ -3,6 +3,8 @@ simulation configs and importer sources must load cleanly or raise an fgcal erro
 naming the file: never another exception, never a hang.
 
 The number of fuzzed cases is ``FGCAL_FUZZ_CASES`` (default 400, about 8 s on 2 shared cores; CI: 2,000);
+the command surfaces of issue 24 (``fgcal export --source-urdf``, ``fgcal compensate``, ``fgcal plan``'s
+arguments: ~0.1 s a case) get ``FGCAL_FUZZ_COMMAND_CASES`` (default 48) of their own.
 ``tools/fuzz_loaders.py`` runs 20,000+ and writes the counts into docs/reliability.md. Below the fuzz test,
 one regression test per failure the issue names.
 """
@@ -20,6 +22,8 @@ from fgcal.errors import DatasetError, FgcalError, RobotFileError
 from tests.fuzzing import (
     board_dataset_seeds,
     camera_file_seeds,
+    camera_xml_seed,
+    command_seeds,
     corner_dataset_seed,
     fuzz,
     importer_seeds,
@@ -29,15 +33,26 @@ from tests.fuzzing import (
 )
 
 N_CASES = int(os.environ.get("FGCAL_FUZZ_CASES", "400"))
+N_COMMAND_CASES = int(os.environ.get("FGCAL_FUZZ_COMMAND_CASES", "48"))
 TIME_LIMIT_S = 5.0
 
 
 @pytest.fixture(scope="module")
-def seeds(tmp_path_factory):
-    work = tmp_path_factory.mktemp("fuzz-seeds")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("fuzz-seeds")
+
+
+@pytest.fixture(scope="module")
+def seeds(work):
     corners = corner_dataset_seed(work, n_calibration=8, n_validation=3)
     return ([corners, result_seed(work, work / "seed-corners"), *board_dataset_seeds(work)] + robot_seeds()
-            + importer_seeds() + camera_file_seeds() + sim_config_seeds())
+            + importer_seeds() + camera_file_seeds() + [camera_xml_seed()] + sim_config_seeds())
+
+
+@pytest.fixture(scope="module")
+def commands(seeds, work):
+    """Seeds of the command surfaces over the result folder of ``seeds`` (written by its fixture)."""
+    return command_seeds(work, work / "seed-result")
 
 
 def test_every_seed_loads_unmutated(seeds, tmp_path):
@@ -56,6 +71,25 @@ def test_fuzzed_loaders_raise_only_fgcal_errors(seeds, tmp_path):
     assert tally.counts.get("fgcal", 0) > N_CASES // 4      # the mutations do hit the checks
     assert tally.counts.get("ok", 0) > 0                    # ... and not everything is refused
     assert tally.unnamed == 0
+
+
+def test_every_command_seed_runs_unmutated(commands, tmp_path):
+    from tests.fuzzing import run_case
+
+    outcomes = {s.name: run_case(s, dict(s.files), "none", tmp_path) for s in commands}
+    assert {k: o.kind for k, o in outcomes.items()} == {k: "ok" for k in outcomes}, \
+        {k: o.detail for k, o in outcomes.items() if o.kind != "ok"}
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_fuzzed_commands_raise_only_fgcal_errors(commands, seeds, tmp_path):
+    """export's source URDF (text, attributes, deleted / repeated elements, deep nesting, cycles), compensate's
+    tables and arguments, plan's arguments and cell: one-line fgcal errors naming the file or argument."""
+    xml = next(s for s in seeds if s.name == "camera-opencv-xml")
+    tally = fuzz([*commands, xml], N_COMMAND_CASES, seed=24, workdir=tmp_path, time_limit_s=TIME_LIMIT_S)
+    bad = [f"{o.kind} [{o.seed}] {o.mutation}: {o.detail[:200]}" for o in tally.failures]
+    assert not bad, f"{len(bad)} of {N_COMMAND_CASES} cases failed:\n" + "\n".join(bad[:20])
+    assert tally.counts.get("fgcal", 0) > N_COMMAND_CASES // 4 and tally.unnamed == 0
 
 
 def test_a_crash_is_reported_as_one(tmp_path):
