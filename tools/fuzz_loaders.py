@@ -1,4 +1,5 @@
-"""Fuzz benchmark of fgcal's loaders (issue 12): 20,000+ seeded mutations, counts into docs/reliability.md.
+"""Fuzz benchmark of fgcal's loaders and command surfaces (issues 12, 24): 20,000+ seeded mutations, counts into
+docs/reliability.md.
 
 Usage: .venv/bin/python tools/fuzz_loaders.py [--cases 20000] [--workers 2] [--seed 0] [--time-limit 10]
                                               [--memory-gib 4] [--no-images] [--no-write]
@@ -7,8 +8,10 @@ Seeds (tests/fuzzing.py): a simulated corner-level dataset (configs/sim/paper_ur
 configurations), ChArUco and chessboard eye-in-hand corner-level datasets, a tiny rendered image dataset
 (3 + 1 images, detection path), the staged result folder of the corner dataset, every robot file in
 configs/robots/, the two test URDFs behind a robot file, small copies of the shared IPA UR10 series and
-ROS-I ChArUco set (the importers; skipped when /work/shared is absent), an OpenCV / ROS camera file and
-every simulation config in configs/sim/. Each case mutates one file of one seed (bytes, YAML values incl. alias bombs,
+ROS-I ChArUco set (the importers; skipped when /work/shared is absent), an OpenCV (YAML and XML) / ROS camera
+file, every simulation config in configs/sim/, and the command surfaces of issue 24 over the staged result:
+``fgcal export --format urdf --source-urdf`` (the URDF mutated as XML), ``fgcal compensate --joints / --poses``
+(tables and argument lists) and ``fgcal plan``'s arguments and cell. Each case mutates one file of one seed (bytes, YAML values incl. alias bombs,
 deep nesting and 5000-digit integers, CSV cells, deleted files, folders in place of files, decompression-bomb
 and wrong-size PNG headers) and runs the seed's loader (datasets: ``load_dataset`` + ``prepare``, i.e. the
 problem is built) with a per-case time limit, in worker processes whose address space is capped (an
