@@ -220,7 +220,9 @@ def compensate_joints(nominal: Robot, calibrated: Robot, Q_nominal: np.ndarray, 
     """
     _same_joints(nominal, calibrated)
     Q = np.atleast_2d(np.asarray(Q_nominal, dtype=float))
-    return solve_ik(calibrated, nominal.fk(Q), Q, **ik_options)
+    with np.errstate(over="ignore", invalid="ignore"):   # huge commands: non-finite targets, refused by solve_ik
+        T = nominal.fk(Q)
+    return solve_ik(calibrated, T, Q, **ik_options)
 
 
 def compensate_poses(nominal: Robot, calibrated: Robot, T_desired: np.ndarray, Q_seed: np.ndarray,
