@@ -52,6 +52,7 @@ class Outcome:
     seconds: float
     detail: str = ""               # error message, or the crash signature
     named: bool = True             # the fgcal message names the file / folder
+    warnings: list[str] = field(default_factory=list)   # Python / numpy warnings the case raised (file:line text)
 
 
 @dataclass
@@ -62,9 +63,15 @@ class Tally:
     unnamed: int = 0
     unnamed_examples: list[str] = field(default_factory=list)
     slowest_s: float = 0.0
+    warned: int = 0                                       # cases that raised a warning (the CLI logs it at debug)
+    warning_examples: dict[str, str] = field(default_factory=dict)   # warning -> first "[seed] mutation"
 
     def add(self, o: Outcome) -> None:
         self.counts[o.kind] = self.counts.get(o.kind, 0) + 1
+        if o.warnings:
+            self.warned += 1
+            for w in o.warnings:
+                self.warning_examples.setdefault(w, f"[{o.seed}] {o.mutation}")
         self.slowest_s = max(self.slowest_s, o.seconds)
         if o.kind == "fgcal" and not o.named:
             self.unnamed += 1
@@ -678,6 +685,10 @@ def run_case(seed: Seed, files: dict[str, bytes | None], what: str, workdir: Pat
     old = signal.signal(signal.SIGALRM, _on_alarm)
     signal.setitimer(signal.ITIMER_REAL, time_limit_s)
     t0 = time.perf_counter()
+    import warnings
+
+    caught = warnings.catch_warnings(record=True)   # the filters stay: the suite's error::RuntimeWarning is a crash
+    raised = caught.__enter__()
     try:
         seed.load(folder)
         outcome = Outcome("ok", seed.name, what, 0.0)
@@ -697,6 +708,9 @@ def run_case(seed: Seed, files: dict[str, bytes | None], what: str, workdir: Pat
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
+        caught.__exit__(None, None, None)
+    outcome.warnings = sorted({f"{Path(w.filename).name}:{w.lineno} {w.category.__name__}: {w.message}"
+                               for w in raised})
     outcome.seconds = time.perf_counter() - t0
     shutil.rmtree(folder, ignore_errors=True)
     return outcome

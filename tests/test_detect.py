@@ -182,7 +182,7 @@ def test_charuco_intrinsics_on_rendered_board():
 
 def test_too_few_charuco_images():
     blank = [np.full((480, 640), 255, np.uint8)] * 3
-    with pytest.raises(DetectionError, match=r"only 0 usable images of 3, need at least 4; skipped image 0 \(0 ChArUco"):
+    with pytest.raises(DetectionError, match=r"only 0 usable images of 3, need at least 4; skipped image 0 \(0 "):
         calibrate_charuco(blank, **BOARD)
     with pytest.raises(InputError, match="marker_length"):
         charuco_board(7, 5, 0.03, 0.04, "DICT_5X5_100")

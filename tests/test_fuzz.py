@@ -107,6 +107,25 @@ def test_a_crash_is_reported_as_one(tmp_path):
     assert run_case(Seed("hang", {}, hang), {}, "-", tmp_path, time_limit_s=0.2).kind == "hang"
 
 
+def test_a_numeric_warning_is_recorded_or_a_crash(tmp_path):
+    """The benchmark records warnings a case raises (tools/fuzz_loaders.py counts them); under the suite's
+    ``error::RuntimeWarning`` filter the same case is a crash."""
+    import warnings
+
+    from tests.fuzzing import Seed, run_case
+
+    def overflow(folder: Path) -> None:
+        np.ones(2) * 1e308 * 10
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        o = run_case(Seed("warn", {}, overflow), {}, "-", tmp_path)
+    assert o.kind == "ok" and len(o.warnings) == 1 and "RuntimeWarning: overflow" in o.warnings[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        assert run_case(Seed("warn", {}, overflow), {}, "-", tmp_path).kind == "crash"
+
+
 # ---------------------------------------------------------------------------------------------------------
 # the failures listed in the issue, one by one
 

@@ -11,7 +11,8 @@ configs/robots/, the two test URDFs behind a robot file, small copies of the sha
 ROS-I ChArUco set (the importers; skipped when /work/shared is absent), an OpenCV (YAML and XML) / ROS camera
 file, every simulation config in configs/sim/, and the command surfaces of issue 24 over the staged result:
 ``fgcal export --format urdf --source-urdf`` (the URDF mutated as XML), ``fgcal compensate --joints / --poses``
-(tables and argument lists) and ``fgcal plan``'s arguments and cell. Each case mutates one file of one seed (bytes, YAML values incl. alias bombs,
+(tables and argument lists) and ``fgcal plan``'s arguments and cell.
+Each case mutates one file of one seed (bytes, YAML values incl. alias bombs,
 deep nesting and 5000-digit integers, CSV cells, deleted files, folders in place of files, decompression-bomb
 and wrong-size PNG headers) and runs the seed's loader (datasets: ``load_dataset`` + ``prepare``, i.e. the
 problem is built) with a per-case time limit, in worker processes whose address space is capped (an
@@ -64,13 +65,14 @@ def _worker(args: tuple[int, int, int, float, float, bool]) -> dict:
         tally = fuzz(seeds, n_cases, seed + 7919 * index, work, time_limit_s, on_case=count)
         return {"counts": tally.counts, "signatures": tally.signatures, "per_seed": per_seed,
                 "unnamed": tally.unnamed, "unnamed_examples": tally.unnamed_examples,
+                "warned": tally.warned, "warnings": tally.warning_examples,
                 "slowest_s": tally.slowest_s, "seconds": time.perf_counter() - t0,
                 "failures": [f"{o.kind} [{o.seed}] {o.mutation}: {o.detail[:200]}" for o in tally.failures[:50]]}
 
 
 def _merge(parts: list[dict]) -> dict:
     out: dict = {"counts": {}, "signatures": {}, "per_seed": {}, "unnamed": 0, "unnamed_examples": [],
-                 "slowest_s": 0.0, "failures": []}
+                 "slowest_s": 0.0, "failures": [], "warned": 0, "warnings": {}}
     for p in parts:
         for k, v in p["counts"].items():
             out["counts"][k] = out["counts"].get(k, 0) + v
@@ -81,6 +83,9 @@ def _merge(parts: list[dict]) -> dict:
                 out["per_seed"].setdefault(s, {}).setdefault(k, 0)
                 out["per_seed"][s][k] += v
         out["unnamed"] += p["unnamed"]
+        out["warned"] += p.get("warned", 0)
+        for k, v in p.get("warnings", {}).items():
+            out["warnings"].setdefault(k, v)
         out["unnamed_examples"] += p["unnamed_examples"]
         out["slowest_s"] = max(out["slowest_s"], p["slowest_s"])
         out["failures"] += p["failures"]
@@ -104,12 +109,16 @@ def _markdown(r: dict, args: argparse.Namespace, wall_s: float) -> str:
              f"| over the {args.time_limit:g} s time limit (hang) | {c.get('hang', 0)} |",
              f"| **total** | **{total}** |", "",
              f"fgcal errors whose message names no file, folder or line: {r['unnamed']}. Slowest case: "
-             f"{r['slowest_s']:.2f} s. Failures (last three rows): {bad}.", "",
+             f"{r['slowest_s']:.2f} s. Failures (last three rows): {bad}. Cases that raised a Python / numpy "
+             f"warning (the CLI logs it as one debug line, never prints it): {r.get('warned', 0)}.", "",
              "Per seed (loaded / fgcal error / failures):", "",
              "| seed | loaded | fgcal error | failures |", "|---|---:|---:|---:|"]
     for s, k in sorted(r["per_seed"].items()):
         lines.append(f"| {s} | {k.get('ok', 0)} | {k.get('fgcal', 0)} | "
                      f"{k.get('crash', 0) + k.get('hang', 0) + k.get('multiline', 0)} |")
+    if r.get("warnings"):
+        lines += ["", "Warnings raised (first case of each):", ""]
+        lines += [f"- `{k}`: {v}" for k, v in sorted(r["warnings"].items())[:20]]
     if r["signatures"]:
         lines += ["", "Failure signatures:", ""]
         lines += [f"- {v} x `{k}`" for k, v in sorted(r["signatures"].items(), key=lambda kv: -kv[1])[:30]]

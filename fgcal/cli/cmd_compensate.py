@@ -59,8 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def read_table(path: str, max_rows: int | None = None) -> tuple[list[str], list[list[str]]]:
     """A CSV file (``-``: standard input) -> (header, data rows as text); other columns (image names, split, ...)
-    may be anything. At most ``max_rows`` (default :data:`MAX_ROWS`) data rows and :data:`fgcal.validate.MAX_TEXT_BYTES` bytes; fields of at
-    most :data:`fgcal.validate.MAX_CSV_FIELD` characters (errors name the file and line)."""
+    may be anything. At most ``max_rows`` (default :data:`MAX_ROWS`) data rows and
+    :data:`fgcal.validate.MAX_TEXT_BYTES` bytes; fields of at most :data:`fgcal.validate.MAX_CSV_FIELD`
+    characters (errors name the file and line)."""
     import sys
     import tempfile
 
