@@ -289,10 +289,13 @@ def command_seeds(workdir: Path, result: Path) -> list[Seed]:
     def plan_arguments(folder: Path) -> Any:
         from fgcal.cli import cmd_plan
         from fgcal.cli.guards import check_bounds
+        from fgcal.errors import InputError
         from fgcal.plan import load_cell
 
         args = _parser().parse_args(_argv(folder))
         check_bounds(args, cmd_plan.BOUNDS)
+        if not args.cell:                         # what cmd_plan.run says first
+            raise InputError("give a CELL (dataset folder or simulation config), or --check ROBOT")
         cell, hints = load_cell(args.cell)
         cmd_plan._program_options(args)
         return cmd_plan._box(args, cell, hints)

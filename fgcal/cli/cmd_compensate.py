@@ -158,7 +158,10 @@ def run(args: argparse.Namespace) -> int:
     qcols = [f"q{i + 1}" for i in range(n)]
     opts = {"position_tol_m": args.position_tol_mm * 1e-3, "rotation_tol_rad": math.radians(args.rotation_tol_deg),
             "singular_threshold_m": args.singular_threshold_mm * 1e-3, "respect_limits": not args.no_limits}
-    src = args.joints or args.poses
+    src = args.joints if args.joints is not None else args.poses
+    if not src.strip():
+        raise InputError(f"--{'joints' if args.joints is not None else 'poses'}: empty file name (a CSV file, or "
+                         "'-' for standard input)")
     header, data = read_table(src)
     extra: dict[str, np.ndarray] = {}
     if args.joints:

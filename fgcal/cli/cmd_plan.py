@@ -127,7 +127,14 @@ def _box(args: argparse.Namespace, cell, hints: dict):  # noqa: ANN001, ANN202
             raise InputError("give --q-center-deg and --q-spread-deg together")
         centre = np.radians(_floats(args.q_center_deg, "--q-center-deg"))
         spread = np.radians(_floats(args.q_spread_deg, "--q-spread-deg"))
-    return sampling_box(cell, centre, spread, limits)
+    try:
+        return sampling_box(cell, centre, spread, limits)
+    except InputError as exc:       # name where the ranges came from
+        given = [f for f, v in (("--limits-deg", args.limits_deg), ("--q-center-deg / --q-spread-deg",
+                                                                     args.q_center_deg)) if v]
+        if hints.get("q_center") is not None and not args.q_center_deg:
+            given.append(f"{args.cell or args.check}: the cell's q_center / q_spread")
+        raise InputError(f"{' and '.join(given) or 'the joint ranges'}: {exc}") from None
 
 
 def _program_options(args: argparse.Namespace):  # noqa: ANN202

@@ -96,7 +96,7 @@ def _num(d: dict, key: str, where: str, default: Any = ..., positive: bool = Fal
         if x != int(x) or x < 0 or x > validate.MAX_COUNT:
             raise SimConfigError(f"{where}.{key}: must be an integer in 0..{validate.MAX_COUNT}, got {v!r}")
         return int(x)
-    return x
+    return x + 0.0          # -0.0 -> 0.0 (numpy's random draws refuse a negative-zero scale)
 
 
 #: the top-level keys of a simulation config (any other is an error, :func:`fgcal.validate.allowed_keys`)

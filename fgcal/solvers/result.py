@@ -523,6 +523,8 @@ def _verdict(value: Any, where: str) -> Verdict | None:
         cw = f"{where}.checks[{k}]"
         validate.mapping(c, cw, ResultError, known=("name", "status", "summary", "reason", "advice", "values"))
         validate.choice(c.get("status"), ("pass", "warn", "fail", "skip"), f"{cw}.status", ResultError)
+        if c.get("values") is not None:
+            validate.mapping(c["values"], f"{cw}.values", ResultError)
         checks.append({**c, **{f: _text(c.get(f, ""), f"{cw}.{f}", True) for f in ("name", "summary", "reason",
                                                                                "advice")}})
     return Verdict.from_dict({**d, "status": status, **lists, **nums, "bootstrap": boot, "checks": checks})
