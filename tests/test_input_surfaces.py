@@ -289,3 +289,37 @@ def test_an_unconverged_result_is_refused_also_with_quiet(capsys, tmp_path, unco
     _one_line(capsys, "res-not-converged", "NOT CONVERGED", "the solver stopped at 100 iterations",
               "--allow-uncalibrated")
     assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# what the 24,000-case benchmark found (tools/fuzz_loaders.py, 2026-12-24): one regression test each
+
+def test_compensate_with_an_empty_file_name(capsys, tmp_path, result):
+    assert main(["compensate", str(result), "--joints", "", "--out", str(tmp_path / "c.csv"), "-q"]) == 1
+    _one_line(capsys, "--joints: empty file name")
+
+
+def test_result_check_values_must_be_a_mapping(tmp_path, result):
+    from fgcal.errors import FgcalError
+    from fgcal.solvers.result import load_result
+
+    out = tmp_path / "res"
+    shutil.copytree(result, out)
+    data = yaml.safe_load((out / "calibration.yaml").read_text())
+    data["verdict"]["checks"][0]["values"] = 1e8
+    (out / "calibration.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    with pytest.raises(FgcalError, match=r"calibration.yaml: verdict.checks\[0\].values: expected a mapping"):
+        load_result(out)
+
+
+def test_a_negative_zero_sigma_is_zero(tmp_path):
+    from fgcal.sim.simulate import load_sim_config
+
+    cfg = load_sim_config(REPO / "configs/sim/paper_ur5_ram.yaml", {"actual_robot": {"sigma_omega": -0.0}})
+    assert cfg is not None
+
+
+def test_an_empty_joint_range_names_where_it_came_from(capsys, tmp_path):
+    assert main(["plan", str(REPO / "configs/sim/paper_ur5_ram.yaml"), "-n", "5", "--out", str(tmp_path / "p"),
+                 "--q-center-deg", "0,0,0,0,0,1000", "--q-spread-deg", "1,1,1,1,1,1", "-q"]) == 1
+    _one_line(capsys, "--q-center-deg / --q-spread-deg: joint(s) [6]: the requested range lies outside")
