@@ -323,3 +323,16 @@ def test_an_empty_joint_range_names_where_it_came_from(capsys, tmp_path):
     assert main(["plan", str(REPO / "configs/sim/paper_ur5_ram.yaml"), "-n", "5", "--out", str(tmp_path / "p"),
                  "--q-center-deg", "0,0,0,0,0,1000", "--q-spread-deg", "1,1,1,1,1,1", "-q"]) == 1
     _one_line(capsys, "--q-center-deg / --q-spread-deg: joint(s) [6]: the requested range lies outside")
+
+
+def test_sim_config_numbers_that_overflow_fk_are_refused():
+    from fgcal.errors import FgcalError
+    from fgcal.sim.simulate import load_sim_config
+
+    path = REPO / "configs/sim/eye_in_hand_charuco.yaml"
+    cfg = yaml.safe_load(path.read_text())["configurations"]
+    cfg["q_center"][2] = -1e300
+    with pytest.raises(FgcalError, match=r"configurations.q_center: joint values must be within -100 .. 100"):
+        load_sim_config(path, {"configurations": cfg})
+    with pytest.raises(FgcalError, match=r"camera_placement.up_m: must be within -1000 .. 1000"):
+        load_sim_config(REPO / "configs/sim/paper_ur5_ram.yaml", {"camera_placement": {"up_m": -1e300}})

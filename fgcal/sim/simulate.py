@@ -85,9 +85,11 @@ def _get(d: dict, key: str, where: str, default: Any = ...) -> Any:
 
 
 def _num(d: dict, key: str, where: str, default: Any = ..., positive: bool = False, integer: bool = False,
-         nonnegative: bool = False) -> float:
+         nonnegative: bool = False, limit: float | None = None) -> float:
     v = _get(d, key, where, default)
     x = float(as_float_array(v, (), f"{where}.{key}", SimConfigError))
+    if limit is not None and abs(x) > limit:
+        raise SimConfigError(f"{where}.{key}: must be within -{limit:g} .. {limit:g}, got {v!r}")
     if positive and not x > 0:
         raise SimConfigError(f"{where}.{key}: must be > 0, got {v!r}")
     if nonnegative and not x >= 0:
@@ -192,6 +194,10 @@ def load_sim_config(path: str | Path, overrides: dict | None = None) -> SimConfi
     n = robot.n_joints
     q_center = as_float_array(_get(cfg, "q_center", cwh), (n,), f"{cwh}.q_center", SimConfigError)
     q_spread = as_float_array(_get(cfg, "q_spread", cwh), (n,), f"{cwh}.q_spread", SimConfigError)
+    for key, q in (("q_center", q_center), ("q_spread", q_spread)):    # fk of 1e300 overflows
+        if np.abs(q).max() > 100:
+            raise SimConfigError(f"{cwh}.{key}: joint values must be within -100 .. 100 [rad or m], got "
+                                 f"{validate.show(q.tolist())}")
     setup = _parse_setup(data, where)
     X_base, X_tool = _place(data, where, setup, robot.fk(q_center), board, T_board_target)
     cam_side, target_side = setup.split(X_base, X_tool)
@@ -309,12 +315,12 @@ def _place(data: dict, where: str, setup: Setup, T_base_tool_center: np.ndarray,
             X_tool = X_tool @ T_board_target
         T_t = T_base_tool_center @ X_tool
         c, n = T_t[:3, :3] @ centre + T_t[:3, 3], T_t[:3, :3] @ normal
-        eye = c + _num(place, "distance_m", pw, 1.0) * n + [0, 0, _num(place, "up_m", pw, 0.25)]
+        eye = c + _num(place, "distance_m", pw, 1.0, limit=1e3) * n + [0, 0, _num(place, "up_m", pw, 0.25, limit=1e3)]
         try:
             return look_at(eye, c), X_tool
         except InputError as exc:   # e.g. a robot whose q_center pose puts the target at the camera
             raise SimConfigError(f"{pw}: cannot place the camera ({exc})") from None
-    d = _num(place, "distance_m", pw, 0.6, positive=True)
+    d = _num(place, "distance_m", pw, 0.6, positive=True, limit=1e3)
     # target frame in the camera: observed side towards the camera (normal along -z_cam), centred at depth d
     z = -normal
     x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)
