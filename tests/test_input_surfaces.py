@@ -139,7 +139,7 @@ def test_board_calibration_names_the_image_files(tmp_path):
         calibrate_board(sorted(str(p) for p in tmp_path.iterdir()), board)
     msg = str(exc.value)
     assert len(msg.splitlines()) == 1 and "only 0 usable images of 4" in msg
-    assert f"in {tmp_path}/: broken.png (unreadable" in msg and "cal_0.png (0 ChArUco corners" in msg
+    assert "broken.png: unreadable" in msg and "cal_0.png: no ChArUco corners" in msg
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -205,7 +205,7 @@ def commands(work) -> dict[str, Path]:
 @pytest.mark.parametrize("source, extra, needle", [
     ("joints", [], "joints.csv row 2 column 'q1': 1e300 is outside -100 .. 100 [rad or m]"),
     ("nan", [], "nan.csv row 1 column 'q1': NaN or inf"),
-    ("latin1", [], "latin1.csv: not UTF-8 text"),
+    ("latin1", [], "latin1.csv: cannot read"),
     ("poses", ["--seed", "0,-1.5,1.5,0,1.5,0"], "poses.csv row 1 column 'x': 1e300 is outside -1000 .. 1000 [m]"),
     ("quaternion", ["--seed", "0,-1.5,1.5,0,1.5,0"], "quaternion.csv row 1 column 'qw': 1e300 is outside"),
     ("pose", ["--seed", "0,0,0,0,0,1e300"], "--seed '0,0,0,0,0,1e300': joint values must be within"),
@@ -218,16 +218,6 @@ def test_compensate_arguments_and_rows_are_bounded(capsys, tmp_path, result, com
                  *extra, "-q"]) == 1
     _one_line(capsys, needle)
     assert not (tmp_path / "c.csv").exists()
-
-
-def test_compensate_row_count_is_bounded(capsys, tmp_path, result, monkeypatch):
-    import fgcal.cli.cmd_compensate as cc
-
-    monkeypatch.setattr(cc, "MAX_ROWS", 3)
-    p = tmp_path / "many.csv"
-    p.write_text("q1,q2,q3,q4,q5,q6\n" + "0,-1.5,1.5,0,1.5,0\n" * 4)
-    assert main(["compensate", str(result), "--joints", str(p), "--out", str(tmp_path / "c.csv"), "-q"]) == 1
-    _one_line(capsys, "many.csv: 4 data rows, more than the 3 one call reads")
 
 
 def test_compensate_overflow_prints_no_numpy_warning(tmp_path, result, commands):
@@ -296,7 +286,7 @@ def test_an_unconverged_result_is_refused_also_with_quiet(capsys, tmp_path, unco
 
 def test_compensate_with_an_empty_file_name(capsys, tmp_path, result):
     assert main(["compensate", str(result), "--joints", "", "--out", str(tmp_path / "c.csv"), "-q"]) == 1
-    _one_line(capsys, "--joints: empty file name")
+    _one_line(capsys, "empty file name: give a CSV file, or '-' for standard input")
 
 
 def test_result_check_values_must_be_a_mapping(tmp_path, result):

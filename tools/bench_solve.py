@@ -10,6 +10,9 @@ Each run is a separate process so that its peak memory (ru_maxrss) is its own.
 
     .venv/bin/python tools/bench_solve.py [--sizes 70 300 1000] [--methods gtsam scipy] [--out docs/bench-solve.json]
 
+``--methods redundancy redundancy-dense`` times the noise estimate's redundancies at one graph solve's solution:
+the block elimination of :mod:`fgcal.solvers.redundancy` and the dense hat matrix it replaced (peak RSS each).
+
 ``--demo`` times (wall and process CPU time) the default graph path on the bundled demo dataset
 (datasets/ur5-ram-sim, made by
 ``make demo``) instead: the staged start once, then ``--repeat`` times the default solve (outlier gate and
@@ -106,8 +109,103 @@ def run_scipy(n: int) -> dict:
             "nfev": int(sol.nfev), "status": sol.message}
 
 
+def run_ceres(n: int) -> dict:
+    """Ceres (pyceres) on the identical residual: one residual block per GTSAM factor, parameter blocks = the
+    tangent deltas of its variables at the start (x ↦ Values.retract(x), as for scipy), the factor's whitened error
+    and its linearised Jacobian (the local one at the current point: the same approximation scipy gets), LM with
+    Ceres's sparse normal Cholesky. Needs pyceres (not an fgcal dependency: ``pip install pyceres``)."""
+    import gtsam
+    import pyceres
+
+    from fgcal.solvers.graph import GraphOptions, build_graph
+
+    problem = make_problem(n)
+    t0 = time.perf_counter()
+    graph, _, values0, _, _ = build_graph(problem, GraphOptions(loss="none"))
+    zero = values0.zeroVectors()
+    blocks = {k: np.zeros(zero.at(k).size) for k in values0.keys()}
+    pose_keys = {k for k in values0.keys() if zero.at(k).size == 6 and chr(gtsam.Symbol(k).chr()) in "btmcw"}
+
+    def values_at(keys) -> gtsam.Values:
+        v = gtsam.Values()
+        for k in keys:
+            if k in pose_keys:
+                v.insert(k, values0.atPose3(k).retract(blocks[k]))
+            else:
+                v.insert(k, values0.atVector(k) + blocks[k])
+        return v
+
+    class FactorCost(pyceres.CostFunction):
+        def __init__(self, factor) -> None:
+            pyceres.CostFunction.__init__(self)
+            self.factor, self.keys = factor, list(factor.keys())
+            self.dims = [blocks[k].size for k in self.keys]
+            self.set_num_residuals(factor.dim())
+            self.set_parameter_block_sizes(self.dims)
+
+        def Evaluate(self, parameters, residuals, jacobians) -> bool:  # noqa: N802 - Ceres's name
+            for k, x in zip(self.keys, parameters, strict=True):
+                blocks[k][:] = x
+            lin = self.factor.linearize(values_at(self.keys))
+            A, b = lin.jacobian()
+            residuals[:] = -b
+            if jacobians is not None:
+                offsets = np.concatenate([[0], np.cumsum(self.dims)])
+                for j in range(len(self.keys)):
+                    if jacobians[j] is not None:
+                        jacobians[j][:] = A[:, offsets[j]: offsets[j + 1]].ravel()
+            return True
+
+    prob = pyceres.Problem()
+    costs = [FactorCost(graph.at(i)) for i in range(graph.size())]
+    params = {k: np.zeros(blocks[k].size) for k in blocks}
+    for c in costs:
+        prob.add_residual_block(c, None, [params[k] for k in c.keys])
+    opts = pyceres.SolverOptions()
+    opts.linear_solver_type = pyceres.LinearSolverType.SPARSE_NORMAL_CHOLESKY
+    opts.max_num_iterations = 200
+    opts.function_tolerance = 1e-8
+    summary = pyceres.SolverSummary()
+    pyceres.solve(opts, prob, summary)
+    return {"method": "ceres", "n": n, "seconds": time.perf_counter() - t0, "final_cost": float(summary.final_cost),
+            "iterations": int(summary.num_successful_steps + summary.num_unsuccessful_steps),
+            "status": str(summary.termination_type)}
+
+
+def run_redundancy(n: int, dense: bool) -> dict:
+    """The noise estimate's redundancies at the solution of one graph solve: the block elimination
+    (solvers.redundancy, as noise.group_statistics) or the dense hat matrix it replaced (``dense``)."""
+    import gtsam
+
+    from fgcal.solvers import noise, redundancy
+    from fgcal.solvers.graph import GraphOptions, solve_graph
+
+    res = solve_graph(make_problem(n), GraphOptions(compute_covariance=False, loss="none"))
+    graph, values, _ = noise._kept(res)   # noqa: SLF001 - the graph the noise estimate linearises
+    t0 = time.perf_counter()
+    if dense:
+        ordering = gtsam.Ordering()
+        for key in values.keys():
+            ordering.push_back(key)
+        A, _ = graph.linearize(values).jacobian(ordering)
+        w, V = np.linalg.eigh(A.T @ A)
+        keep = w > w.max() * 1e-12
+        h = np.einsum("ij,ij->i", A @ ((V[:, keep] / w[keep]) @ V[:, keep].T), A)
+        shape = A.shape
+    else:
+        system = redundancy.whitened_system(graph, values)
+        h, shape = redundancy.hat_diagonal(system), system.A.shape
+    return {"method": "redundancy-dense" if dense else "redundancy", "n": n, "seconds": time.perf_counter() - t0,
+            "jacobian_shape": list(shape), "trace_h": float(h.sum())}
+
+
 def one(method: str, n: int) -> None:
-    out = run_gtsam(n) if method == "gtsam" else run_scipy(n)
+    if method.startswith("redundancy"):
+        out = run_redundancy(n, dense=method == "redundancy-dense")
+    elif method == "ceres":
+        out = run_ceres(n)
+    else:
+        out = run_gtsam(n) if method == "gtsam" else run_scipy(n)
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps(out))
 
@@ -213,7 +311,8 @@ def demo_main(args: argparse.Namespace) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[70, 300, 1000])
-    ap.add_argument("--methods", nargs="+", choices=("gtsam", "scipy"), default=["gtsam", "scipy"])
+    ap.add_argument("--methods", nargs="+", choices=("gtsam", "scipy", "ceres", "redundancy", "redundancy-dense"),
+                    default=["gtsam", "scipy"])
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-solve.json"))
     ap.add_argument("--demo", action="store_true", help="time the default graph path on the demo dataset")
     ap.add_argument("--repeat", type=int, default=3, help="--demo: solves of each variant")
@@ -236,7 +335,8 @@ def main() -> None:
                 continue
             row = json.loads(proc.stdout.strip().splitlines()[-1])
             rows.append(row)
-            print(f"{n:5d} configs  {method:5s}  {row['seconds']:8.2f} s  cost {row['final_cost']:.6g}  "
+            cost = row.get("final_cost", float("nan"))
+            print(f"{n:5d} configs  {method:5s}  {row['seconds']:8.2f} s  cost {cost:.6g}  "
                   f"peak {row['peak_rss_mb']:.0f} MB")
     Path(args.out).write_text(json.dumps({"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                                           "rows": rows}, indent=2))

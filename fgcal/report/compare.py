@@ -36,7 +36,19 @@ from fgcal.metrics import (
     position_errors_mm,
     position_repeatability_mm,
 )
+from fgcal.solvers import parallel
+from fgcal.solvers.digest import (
+    CHECKS_COLUMNS,
+    CHOICES_COLUMNS,
+    VERDICT_COLUMNS,
+    NextSteps,
+    checks_rows,
+    choices_rows,
+    next_steps,
+    verdict_summary_rows,
+)
 from fgcal.solvers.evaluate import registration_to_truth
+from fgcal.solvers.inputs import skip_counts
 from fgcal.solvers.pipeline import METHODS, SolveOptions, solve_methods
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult, plain
@@ -293,7 +305,7 @@ def restrict_calibration(problem: VisionProblem, keep: Sequence[int]) -> VisionP
 
 def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_SIZES,
                    methods: Sequence[str] = METHODS, seed: int = 0, progress: Progress | None = None,
-                   options: SolveOptions | None = None) -> LearningCurve:
+                   options: SolveOptions | None = None, client: Any = None) -> LearningCurve:
     """Calibrate both methods on nested seeded subsets of the calibration configurations (Figs. 14–17).
 
     Args:
@@ -302,35 +314,71 @@ def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_S
         progress: ``f("learning curve", done, total)``.
         options: the solve options (covariances are skipped on the subsets); a subset too small for the
             staged identification starts the graph from the hand-eye on the nominal model.
+        client: a ``distributed.Client``: the sizes are solved as parallel tasks (default: the enclosing
+            :func:`fgcal.solvers.parallel.using`'s; None: here, one after the other; the same rows either way).
     """
+    plan = _compare_plan(problem, methods, sizes, seed, options)
+    big_first = sorted(plan.sizes, reverse=True)                     # the longest tasks first
+    rows = parallel.run_tasks(_compare_task, big_first, [f"learning curve n={n}" for n in big_first],
+                              shared=(problem, plan), client=client, stage="learning curve", progress=progress)
+    by_size = dict(zip(big_first, rows, strict=True))
+    return LearningCurve(plan.reference, plan.sizes, [r for n in plan.sizes for r in by_size[n]], plan.order)
+
+
+@dataclass(frozen=True)
+class _ComparePlan:
+    """What the tasks of a comparison need (sent to the workers once): the methods, the main solve's options,
+    the learning curve's sizes, the seeded order of calibration configurations, its accuracy reference and its
+    options (covariances and the camera check off)."""
+
+    methods: tuple[str, ...]
+    options: SolveOptions
+    sizes: list[int]
+    order: list[int]
+    reference: str
+    curve_options: SolveOptions
+
+
+def _compare_plan(problem: VisionProblem, methods: Sequence[str], sizes: Sequence[int] | None, seed: int,
+                  options: SolveOptions | None) -> _ComparePlan:
     options = options or SolveOptions()
-    options = replace(options, graph=replace(options.graph, compute_covariance=False), check_camera=False)
     cal = np.nonzero(problem.is_calibration)[0]
     order = np.random.default_rng(seed).permutation(cal)
-    ns = learning_curve_sizes(len(cal), sizes)
-    reference = "truth" if _has_truth(problem) else "camera"
+    return _ComparePlan(tuple(methods), options, learning_curve_sizes(len(cal), sizes), [int(c) for c in order],
+                        "truth" if _has_truth(problem) else "camera",
+                        replace(options, graph=replace(options.graph, compute_covariance=False), check_camera=False))
+
+
+def _compare_task(problem: VisionProblem, plan: _ComparePlan, n: int) -> Any:
+    """One task of :func:`compare`: ``n == 0`` solves every method on the whole problem -> {method:
+    MethodOutcome} (results detached: picklable); ``n > 0`` the learning-curve point of ``n`` configurations ->
+    its rows."""
+    if n == 0:
+        solved = solve_methods(problem, plan.methods, plan.options)
+        for o in solved.values():
+            if o.result is not None:
+                parallel.detach(o.result)
+        return solved
+    methods = plan.methods
+    sub = restrict_calibration(problem, np.sort(np.asarray(plan.order)[:n]))
+    solved = solve_methods(sub, methods, plan.curve_options, fallback=True)
     rows: list[dict] = []
-    for k, n in enumerate(ns):
-        sub = restrict_calibration(problem, np.sort(order[:n]))
-        solved = solve_methods(sub, methods, options, fallback=True)
-        for m in methods:
-            row: dict[str, Any] = {"method": m, "n_poses": int(n)}
-            outcome = solved.get(m)
-            if outcome is not None and outcome.result is not None:
-                res, secs = outcome.result, outcome.wall_s
-                row["init"] = res.options.get("init", "staged") if m == "graph" else ""
-                err = errors_vs_truth(res.robot, sub) if reference == "truth" else errors_vs_camera(res, sub)
-                row.update(status=res.status, converged=bool(res.converged), solve_s=float(secs))
-                row.update(err.summary() if err is not None else {})
-                row["validation_reprojection_rms_px"] = float(res.metrics.get("validation_reprojection_rms_px",
-                                                                              math.nan))
-            else:
-                row.update(status=f"failed: {outcome.error if outcome is not None else 'not run'}",
-                           converged=False, solve_s=math.nan)
-            rows.append(row)
-        if progress is not None:
-            progress("learning curve", k + 1, len(ns))
-    return LearningCurve(reference, ns, rows, [int(c) for c in order])
+    for m in methods:
+        row: dict[str, Any] = {"method": m, "n_poses": int(n)}
+        outcome = solved.get(m)
+        if outcome is not None and outcome.result is not None:
+            res, secs = outcome.result, outcome.wall_s
+            row["init"] = res.options.get("init", "staged") if m == "graph" else ""
+            err = errors_vs_truth(res.robot, sub) if plan.reference == "truth" else errors_vs_camera(res, sub)
+            row.update(status=res.status, converged=bool(res.converged), solve_s=float(secs))
+            row.update(err.summary() if err is not None else {})
+            row["validation_reprojection_rms_px"] = float(res.metrics.get("validation_reprojection_rms_px",
+                                                                          math.nan))
+        else:
+            row.update(status=f"failed: {outcome.error if outcome is not None else 'not run'}",
+                       converged=False, solve_s=math.nan)
+        rows.append(row)
+    return rows
 
 
 # ---- the comparison -------------------------------------------------------------------------------------
@@ -363,6 +411,7 @@ class Comparison:
     Attributes:
         title: report title; methods: methods in order; runs: method -> :class:`MethodRun`.
         learning_curve: or None; info: dataset facts (counts, setup, seeds, ...); notes: sentences for the reader.
+        folders: method -> its saved result folder (the next commands name it; default ``results/<method>``).
     """
 
     title: str
@@ -371,6 +420,22 @@ class Comparison:
     learning_curve: LearningCurve | None = None
     info: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    folders: dict[str, str] = field(default_factory=dict)
+
+    def next_steps(self) -> dict[str, NextSteps]:
+        """Method -> what to do with its result (:func:`fgcal.solvers.digest.next_steps`)."""
+        ds = self.info.get("dataset")
+        return {m: next_steps(r.result, self.folders.get(m, f"results/{m}"), str(ds) if ds else None)
+                for m, r in self.runs.items()}
+
+    def next_markdown(self) -> list[str]:
+        """Markdown lines of the next steps, one block per method (no method heading for a single one)."""
+        out: list[str] = []
+        for m, steps in self.next_steps().items():
+            if len(self.runs) > 1:
+                out += [f"**{_method_name(m)}** ({'usable' if steps.usable else 'not usable'}):", ""]
+            out += steps.markdown()
+        return out
 
     @property
     def converged(self) -> bool:
@@ -461,7 +526,7 @@ def method_run(result: CalibrationResult, problem: VisionProblem, wall_s: float 
 def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
             learning_curve_sizes: Sequence[int] | None = PAPER_SIZES, seed: int = 0,
             progress: Progress | None = None, title: str = "fgcal comparison", info: dict | None = None,
-            options: SolveOptions | None = None) -> Comparison:
+            options: SolveOptions | None = None, client: Any = None) -> Comparison:
     """Run each method on the same problem (same detections, same split) and derive the report's numbers.
 
     Args:
@@ -470,10 +535,12 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
         learning_curve_sizes: calibration-set sizes (default the paper's S, capped at the number of calibration
             configurations, plus the full set); None: no learning curve.
         seed: seed of the order in which calibration configurations enter the learning-curve subsets.
-        progress: ``f(stage, done, total)`` with stages ``"solve <method>"``, ``"analyse"``, ``"learning curve"``.
+        progress: ``f("compare", done, total)`` per finished task (the main solve, each learning-curve point).
         title, info: report title and extra dataset facts (e.g. the dataset path).
         options: the solve options of every method (refinement, loss, init, ...; default: the defaults), the
             same for the main solves and the learning curve.
+        client: a ``distributed.Client``: the main solve and the learning-curve points run as parallel tasks
+            (default: the enclosing :func:`fgcal.solvers.parallel.using`'s; None: here, in order; the same numbers).
     Raises:
         InputError: unknown method or no calibration configuration; SolveError: a main solve failed.
     """
@@ -485,13 +552,21 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
     n_val = int(problem.n_configs - n_cal)
     if n_cal == 0:
         raise InputError("the problem has no calibration configuration")
-    solved = solve_methods(problem, methods, options, progress=progress)   # one staged solve, shared
+    # the main solve (one staged solve, shared by the graph) and each learning-curve point: independent tasks
+    curve = learning_curve_sizes is not None and n_val > 0
+    plan = _compare_plan(problem, methods, learning_curve_sizes if curve else (), seed, options)
+    big_first = sorted(plan.sizes if curve else [], reverse=True)   # the longest first: no idle worker at the end
+    done = parallel.run_tasks(_compare_task, [0, *big_first], [f"solve {' + '.join(methods)}",
+                                                               *(f"learning curve n={n}" for n in big_first)],
+                              shared=(problem, plan), client=client, stage="compare", progress=progress)
+    solved, by_size = done[0], dict(zip(big_first, done[1:], strict=True))
+    sizes = sorted(by_size)
     runs = {m: method_run(o.result, problem, o.wall_s) for m, o in solved.items()}
     counts = np.bincount(problem.config_of_image, minlength=problem.n_configs)
     facts = {"setup": problem.setup, "robot": problem.robot.name, "n_configurations": problem.n_configs,
              "n_calibration_configurations": n_cal, "n_validation_configurations": n_val,
              "n_images": len(problem.observations), "max_frames_per_configuration": int(counts.max()),
-             "n_images_skipped": len(problem.skipped), "has_truth": _has_truth(problem),
+             **skip_counts(problem.image_names, problem.skipped), "has_truth": _has_truth(problem),
              "pixel_sigma_px": problem.pixel_sigma_px, "joint_sigma_rad": problem.joint_sigma_rad,
              "learning_curve_seed": seed, **(info or {})}
     notes = []
@@ -508,16 +583,17 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
                      "predicted by the calibrated model from the joint readings. The validation RMS (predicted "
                      "from the readings for both) is the comparable number.")
     lc = None
-    if learning_curve_sizes is not None and n_val > 0:
-        lc = learning_curve(problem, learning_curve_sizes, methods, seed, progress, options)
+    if curve:
+        lc = LearningCurve(plan.reference, sizes, [r for n in sizes for r in by_size[n]], plan.order)
     elif learning_curve_sizes is not None:
         notes.append("Learning curve skipped: it needs validation configurations.")
     return Comparison(title, methods, runs, lc, facts, notes)
 
 
 def comparison_from_results(results: Sequence[CalibrationResult], title: str = "fgcal result",
-                            info: dict | None = None) -> Comparison:
-    """A comparison of saved results (no problem: accuracy from their stored metrics, no per-pose data)."""
+                            info: dict | None = None, folders: dict[str, str] | None = None) -> Comparison:
+    """A comparison of saved results (no problem: accuracy from their stored metrics, no per-pose data);
+    ``folders``: method -> the result folder it was loaded from (named by the next commands)."""
     runs = {}
     for res in results:
         run = MethodRun(res.method, res, float(res.timings.get("wall_total", math.nan)))
@@ -534,7 +610,7 @@ def comparison_from_results(results: Sequence[CalibrationResult], title: str = "
         runs[res.method] = run
     notes = ["Rendered from a saved result folder: per-pose errors, repeatability and learning curves need the "
              "dataset (run `fgcal compare`)."]
-    return Comparison(title, list(runs), runs, None, dict(info or {}), notes)
+    return Comparison(title, list(runs), runs, None, dict(info or {}), notes, dict(folders or {}))
 
 
 # ---- tables ---------------------------------------------------------------------------------------------
@@ -568,6 +644,26 @@ _METHOD_NAME = {"staged": "staged (paper)", "graph": "joint graph", "nominal": "
 
 def _method_name(m: str) -> str:
     return _METHOD_NAME.get(m, m)
+
+
+def verdict_tables(comp: Comparison) -> list[Table]:
+    """The verdict of each method, its checks and the defaults' cross-validated choices (what to read first)."""
+    runs = [(_method_name(m), r.result) for m, r in comp.runs.items()]
+    tables = [Table("verdict", "Verdict", VERDICT_COLUMNS, verdict_summary_rows(runs),
+                    "CALIBRATED / NOT TRUSTED / NOT CONVERGED / NOT IDENTIFIABLE (docs/trust.md); predicted: the "
+                    "mean validation ΔP after the base / tool registration, from the covariance (what fgcal plan "
+                    "predicts).")]
+    checks = [[name, *row] for name, res in runs for row in checks_rows(res.get_verdict())]
+    if checks:
+        tables.append(Table("checks", "Checks", ["method", *CHECKS_COLUMNS], checks,
+                            "The checks of the result against its data, failed ones first (docs/trust.md)."))
+    choices = [[name, *row] for name, res in runs for row in choices_rows(res.metrics)]
+    if choices:
+        tables.append(Table("choices", "Choices", ["method", *CHOICES_COLUMNS], choices,
+                            "Defaults decided on this dataset by grouped cross-validation over the calibration "
+                            "configurations (baseline first; another candidate only when better by more than one "
+                            "paired SE)."))
+    return tables
 
 
 def _status_table(comp: Comparison) -> list[Table]:
@@ -817,7 +913,7 @@ def report_tables(comp: Comparison) -> list[Table]:
     """The report's tables in order (shared by the Markdown and HTML writers and the CSV files)."""
     tables = [Table("overview", "Dataset and setup", ["item", "value"],
                     [[k.replace("_", " "), v] for k, v in comp.info.items()])]
-    for part in (_status_table, _accuracy_tables, _reprojection_table, _parameter_table, model_tables,
+    for part in (verdict_tables, _status_table, _accuracy_tables, _reprojection_table, _parameter_table, model_tables,
                  _identifiability_table, _timings_table, _learning_curve_table, _repeatability_tables):
         tables += part(comp)
     return tables
@@ -827,23 +923,10 @@ def _finite(x: Any) -> bool:
     return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def format_cell(v: Any) -> str:
-    """A table cell as text: 4 significant digits, '—' for missing / non-finite values."""
-    if v is None:
-        return "—"
-    if isinstance(v, bool | np.bool_):
-        return "yes" if v else "no"
-    if isinstance(v, int | np.integer):
-        return str(int(v))
-    if isinstance(v, float | np.floating):
-        return f"{float(v):.4g}" if math.isfinite(v) else "—"
-    text = str(v)
-    return text if text else "—"
-
-
 #: The report's sections: (title, items); an item is ``"figure:<key>"``, ``"table:<key>"`` or
 #: ``"tables:<prefix>"`` (every table whose key starts with the prefix). Missing items are left out.
 SECTIONS: list[tuple[str, list[str]]] = [
+    ("Verdict", ["table:verdict", "table:checks", "table:choices"]),
     ("Summary", ["table:status", "table:accuracy", "figure:accuracy"]),
     ("Learning curve", ["figure:learning_curve", "figure:learning_curve_axes", "table:learning_curve"]),
     ("Per-axis errors", ["table:per_axis", "figure:per_axis"]),

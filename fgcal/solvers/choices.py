@@ -43,7 +43,8 @@ class Choice:
     Attributes:
         what: what was chosen (``noise``, ``intrinsics``, ...); baseline: the "as declared" candidate;
         chosen: the candidate used. rows: per candidate ``{candidate, mean_px, se_px, n_images, chosen, note}``
-        (mean left-out per-image RMS [px], the standard error of its paired difference to the best).
+        (mean left-out per-image RMS [px], the standard error of its paired difference to the best; with
+        ``unit`` "mm" (the tracker): ``mean_mm``, ``se_mm`` of the mean left-out position error).
         rule: how; note: why the baseline was kept without a CV (too few configurations), if so.
     """
 
@@ -53,23 +54,26 @@ class Choice:
     rows: list[dict] = field(default_factory=list)
     rule: str = RULE
     note: str = ""
+    unit: str = "px"
 
     def to_dict(self) -> dict:
         return {"what": self.what, "baseline": self.baseline, "chosen": self.chosen, "rows": self.rows,
-                "rule": self.rule, "note": self.note}
+                "rule": self.rule, "note": self.note, "unit": self.unit}
 
     @staticmethod
     def from_dict(d: dict) -> Choice:
         return Choice(str(d["what"]), str(d["baseline"]), str(d["chosen"]), list(d.get("rows") or []),
-                      str(d.get("rule", RULE)), str(d.get("note", "")))
+                      str(d.get("rule", RULE)), str(d.get("note", "")), str(d.get("unit", "px")))
 
     def line(self) -> str:
         """One line for summaries: ``noise: declared (CV 0.452 px; estimated 0.455 ± 0.003 px)``."""
         if not self.rows:
             return f"{self.what}: {self.chosen} ({self.note or 'no cross-validation'})"
-        parts = [f"{r['candidate']} {r['mean_px']:.3f}" + (f" ± {r['se_px']:.3f}" if r['se_px'] else "")
+        u = self.unit
+        parts = [f"{r['candidate']} {r[f'mean_{u}']:.3f}" + (f" ± {r[f'se_{u}']:.3f}" if r[f'se_{u}'] else "")
                  for r in self.rows]
-        return f"{self.what}: {self.chosen} (left-out RMS px: {'; '.join(parts)})"
+        what = "left-out RMS px" if u == "px" else f"left-out mean {u}"
+        return f"{self.what}: {self.chosen} ({what}: {'; '.join(parts)})"
 
 
 def config_folds(problem, k: int = FOLDS, seed: int = 0) -> list[np.ndarray] | None:  # noqa: ANN001 - VisionProblem
@@ -148,8 +152,6 @@ __all__ = ["FOLDS", "MIN_CONFIGURATIONS", "Choice", "choose", "config_folds", "l
 #: how well a robot's nominal link dimensions are known [m] when they serve as the metric reference of the
 #: target-scale check (manufacturing tolerances of industrial arms are 0.1–1 mm; calibrations move lengths by a few)
 ROBOT_DIMENSION_SIGMA_M = 2e-3
-#: the error models' documented line-shift sigma at prior scale 1 [m] (fgcal.kinematics.error_model)
-_MODEL_LINE_SHIFT_SIGMA_M = 0.010
 
 
 def target_scale_evidence(result: CalibrationResult) -> dict | None:
@@ -169,8 +171,7 @@ def target_scale_evidence(result: CalibrationResult) -> dict | None:
     if model_name(opts, problem.robot) == "poe":
         o = replace(opts, estimate_target_scale=True, twist_prior_sigma_v_m=ROBOT_DIMENSION_SIGMA_M)
     else:
-        o = replace(opts, estimate_target_scale=True, model_prior_scale=min(
-            opts.model_prior_scale, ROBOT_DIMENSION_SIGMA_M / _MODEL_LINE_SHIFT_SIGMA_M))
+        o = replace(opts, estimate_target_scale=True, length_prior_sigma_m=ROBOT_DIMENSION_SIGMA_M)
     o = replace(o, model=model_name(opts, problem.robot), compute_covariance=True)
     try:
         r = solve_graph(problem, o, init, start=noise.kept_values(result))
@@ -202,7 +203,8 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
         and the chosen candidate's left-out mean squares by image name [px²] ({} when no CV ran).
 
     Choices: the noise (``declared`` / ``estimated`` / one group estimated, when the estimate moved more than one
-    group), then, for a declared camera, ``declared camera`` / ``refined intrinsics``.
+    group), then, for a declared camera, ``declared camera`` / ``refined intrinsics``, then (``estimate_noise``
+    ``"auto"``, the default model, a robot with a mass model) the error model ``dh`` / ``dh+compliance``.
     """
     from dataclasses import replace
 
@@ -211,6 +213,7 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
     g = options.graph
     mode = options.estimate_noise
     intr_auto = g.estimate_intrinsics is None and problem.camera_sigma is None and problem.camera is not None
+    compliance = _compliance_candidate(problem.robot, g) if mode == "auto" else None
     folds = config_folds(problem) if (mode == "auto" or intr_auto) else None
     names = problem.image_names
     cache: dict[int, dict[int, float]] = {}
@@ -236,6 +239,14 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
                                    names, cache=cache)
             choices.append(c)
             ref_ms = ms or ref_ms
+            if c.chosen != "declared camera":
+                chosen_opts = replace(chosen_opts, estimate_intrinsics=True)
+        if compliance is not None and folds is not None:
+            with rounds.starting_from(None):        # δ has more parameters: no warm start
+                comp = graph_solve(replace(chosen_opts, model=compliance))
+            c, chosen, ms = choose("error model", [("dh", chosen), (compliance, comp)], folds, names, cache=cache)
+            choices.append(c)
+            ref_ms = ms or ref_ms
     rounds.finish_covariance(chosen)
     evidence = target_scale_evidence(chosen)
     if evidence is not None:
@@ -245,6 +256,17 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
         chosen.metrics["noise_estimation"] = {**estimate.to_dict(), "used": used}
     chosen.metrics["choices"] = [c.to_dict() for c in choices]
     return chosen, ref_ms
+
+
+def _compliance_candidate(robot, g) -> str | None:  # noqa: ANN001
+    """The error model the default ``dh`` is cross-validated against: ``dh+compliance`` (gravity compliance of the
+    joints the robot's mass model loads), for the default model of an all-revolute robot with a mass model;
+    None otherwise (a model asked for is kept as declared)."""
+    from fgcal.solvers.graph import model_name
+
+    if g.model != "default" or robot is None or robot.mass_model is None or model_name(g, robot) != "dh":
+        return None
+    return "dh+compliance"
 
 
 def _noise_candidates(problem, g, declared: CalibrationResult, estimated: CalibrationResult, estimate,  # noqa: ANN001
