@@ -25,6 +25,15 @@ HELP = ("Corrected joint commands from a result folder: for desired tool poses (
         "nominal commands (pred_x ... pred_qz).")
 
 POSE_COLUMNS = ("x", "y", "z", "qw", "qx", "qy", "qz")
+#: largest |joint value| a command may hold [rad or m] (16 turns; far beyond it fk overflows into NaN)
+MAX_JOINT_VALUE = 100.0
+#: largest |x|, |y|, |z| of a desired tool position [m]
+MAX_POSITION_M = 1000.0
+#: largest |component| of a quaternion before its unit-norm check (larger ones overflow the norm)
+MAX_QUATERNION_COMPONENT = 2.0
+#: documented bounds of the numeric options: dest -> (low, high, integer) [unit of the option]
+BOUNDS = {"position_tol_mm": (1e-12, 1e3, False), "rotation_tol_deg": (1e-12, 180.0, False),
+          "singular_threshold_mm": (0.0, 1e6, False)}
 
 log = logging.getLogger(__name__)
 
@@ -45,10 +54,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     add_allow_argument(p)
     add_follow_symlinks(p)
-    p.add_argument("--position-tol-mm", type=float, default=1e-6, help="IK position tolerance [mm]")
-    p.add_argument("--rotation-tol-deg", type=float, default=1e-7, help="IK rotation tolerance [deg]")
+    p.add_argument("--position-tol-mm", type=float, default=1e-6, help="IK position tolerance [mm] (at most 1000)")
+    p.add_argument("--rotation-tol-deg", type=float, default=1e-7, help="IK rotation tolerance [deg] (at most 180)")
     p.add_argument("--singular-threshold-mm", type=float, default=1.0,
-                   help="flag rows whose smallest Jacobian singular value is below this [mm/rad]")
+                   help="flag rows whose smallest Jacobian singular value is below this [mm/rad] (0 .. 1e6)")
     p.add_argument("--no-limits", action="store_true", help="ignore the joint limits of the robot file")
     p.set_defaults(run=run)
 
@@ -63,11 +72,17 @@ def _text_rows(path: str) -> Iterator[list[str]]:
 
     from fgcal.errors import InputError
 
+    if not str(path).strip():
+        raise InputError("empty file name: give a CSV file, or '-' for standard input")
     try:
         with (nullcontext(sys.stdin) if path == STDIO else open(path, encoding="utf-8", newline="")) as fh:
-            for r in csv.reader(fh):
-                if r and any(c.strip() for c in r):
-                    yield r
+            reader = csv.reader(fh)
+            try:
+                for r in reader:
+                    if r and any(c.strip() for c in r):
+                        yield r
+            except csv.Error as exc:          # a NUL byte, a field over csv's limit, bad quoting
+                raise InputError(f"{path} line {reader.line_num}: not valid CSV ({exc})") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
 
@@ -107,9 +122,9 @@ def read_table(path: str) -> tuple[list[str], list[list[str]]]:
 
 
 def columns(header: list[str], rows: list[list[str]], names: list[str], path: str, what: str,
-            first_row: int = 1) -> np.ndarray:
-    """The named columns as finite floats (m, len(names)); errors name the file, row (``first_row`` is the number
-    of ``rows[0]``) and column."""
+            first_row: int = 1, bound: float = MAX_JOINT_VALUE, unit: str = "rad or m") -> np.ndarray:
+    """The named columns as finite floats (m, len(names)) of magnitude at most ``bound`` [``unit``]; errors name the
+    file, row (``first_row`` is the number of ``rows[0]``) and column."""
     from fgcal.errors import InputError
 
     missing = [c for c in names if c not in header]
@@ -129,6 +144,11 @@ def columns(header: list[str], rows: list[list[str]], names: list[str], path: st
                                  ) from None
             if not math.isfinite(v):
                 raise InputError(f"{path} row {first_row + i} column {header[k]!r}: NaN or inf")
+    big = np.argwhere(np.abs(out) > bound)
+    if len(big):
+        i, j = (int(x) for x in big[0])
+        raise InputError(f"{path} row {first_row + i} column {names[j]!r}: {rows[i][idx[j]].strip()[:40]} is "
+                         f"outside -{bound:g} .. {bound:g} [{unit}]")
     return out
 
 
@@ -167,17 +187,19 @@ def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrat
 
 
 def run(args: argparse.Namespace) -> int:
+    from fgcal.cli.guards import check_bounds
     from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
     from fgcal.io.atomic import atomic_writer, check_output_file
 
+    check_bounds(args, BOUNDS)
     out = check_output_file(output_path(args), args.force, InputError)
     nominal, calibrated = _load_models(args)
     n = calibrated.n_joints
     qcols = [f"q{i + 1}" for i in range(n)]
     opts = {"position_tol_m": args.position_tol_mm * 1e-3, "rotation_tol_rad": math.radians(args.rotation_tol_deg),
             "singular_threshold_m": args.singular_threshold_mm * 1e-3, "respect_limits": not args.no_limits}
-    src = args.joints or args.poses
+    src = args.joints if args.joints is not None else args.poses
     header, chunks = iter_table(src)
     seed = None
     if args.poses and not all(c in header for c in qcols):
@@ -229,8 +251,12 @@ def _compensate_poses(nominal, calibrated, header: list[str], data: list[list[st
     """One chunk of ``--poses``: the nominal IK from the seed, then the calibrated IK from it."""
     from fgcal.kinematics.ik import compensate_poses
 
-    T_des = _poses(columns(header, data, list(POSE_COLUMNS), src, "T_base_tool: x y z [m], qw qx qy qz", row0), src,
-                   row0)
+    what = "T_base_tool: x y z [m], qw qx qy qz"
+    columns(header, data, list(POSE_COLUMNS), src, what, row0, np.inf)      # every pose column present
+    xyzq = np.hstack([columns(header, data, list(POSE_COLUMNS[:3]), src, what, row0, MAX_POSITION_M, "m"),
+                      columns(header, data, list(POSE_COLUMNS[3:]), src, what, row0, MAX_QUATERNION_COMPONENT,
+                              "a unit quaternion")])
+    T_des = _poses(xyzq, src, row0)
     if seed is None:
         seed = columns(header, data, qcols, src, "seed joints", row0)
     nom, res = compensate_poses(nominal, calibrated, T_des, seed, **opts)
@@ -257,6 +283,9 @@ def _parse_seed(text: str, n: int) -> np.ndarray:
         raise InputError(f"--seed {text!r}: expected {n} comma-separated numbers [rad]") from None
     if q.shape != (n,) or not np.all(np.isfinite(q)):
         raise InputError(f"--seed {text!r}: expected {n} finite comma-separated numbers [rad], got {q.size}")
+    if np.abs(q).max() > MAX_JOINT_VALUE:
+        raise InputError(f"--seed {text!r}: joint values must be within -{MAX_JOINT_VALUE:g} .. {MAX_JOINT_VALUE:g} "
+                         "[rad or m]")
     return q
 
 

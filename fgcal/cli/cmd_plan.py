@@ -11,13 +11,33 @@ HELP = ("Plan calibration poses for a cell (a dataset folder with camera: and in
         "hand-eye, in a short joint-space tour. Writes OUT/poses.csv, OUT/plan.yaml and OUT/plan.png.")
 
 
+#: most candidates one plan samples (10x the default): each costs ~6 kB and ~4 ms (measured 2026-12-24 on AMD EPYC,
+#: 2 loaded cores: 20,000 candidates 345 MB peak, 80 s), so 200,000 are ~1.4 GB and ~15 min
+MAX_CANDIDATES = 200_000
+#: most poses one plan chooses (-n, --max-poses)
+MAX_POSES = 1000
+#: documented bounds of the numeric options: dest -> (low, high, integer); checked before any work
+BOUNDS: dict[str, tuple[float | None, float | None, bool]] = {
+    "n_poses": (1, MAX_POSES, True), "target_mm": (1e-6, 1e4, False), "candidates": (1, MAX_CANDIDATES, True),
+    "ik_candidates": (0, MAX_CANDIDATES, True), "seed": (0, 2**32 - 1, True), "max_poses": (1, MAX_POSES, True),
+    "min_markers": (1, 10_000, True), "max_view_angle_deg": (1e-3, 90.0, False), "min_marker_px": (0.0, 1e4, False),
+    "margin_px": (-1e4, 1e4, False), "min_distance_m": (0.0, 1e3, False), "min_singular_value": (0.0, 1e3, False),
+    "pixel_sigma": (1e-6, 1e3, False), "dwell": (0.0, 3600.0, False), "joint_speed_deg_s": (1e-3, 3600.0, False),
+}
+
+
 def _floats(text: str, what: str) -> list[float]:
+    from fgcal import validate
     from fgcal.errors import InputError
 
+    parts = text.replace(",", " ").split()
+    if len(parts) > 1000:
+        raise InputError(f"{what}: {len(parts)} numbers, expected a few (one or two per joint)")
     try:
-        return [float(x) for x in text.replace(",", " ").split()]
+        values = [float(x) for x in parts]
     except ValueError:
-        raise InputError(f"{what}: expected numbers separated by commas or spaces, got {text!r}") from None
+        raise InputError(f"{what}: expected numbers separated by commas or spaces, got {validate.show(text)}") from None
+    return [validate.number(v, what, InputError, low=-1e6, high=1e6) for v in values]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -45,7 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--criterion", choices=("D", "A"), default="D",
                    help="D: log det of the information; A: predicted mean squared validation position error")
     p.add_argument("--candidates", type=int, help="feasible candidate configurations to sample (default: 20000; "
-                                                  "with --check 3000)")
+                                                  f"with --check 3000; at most {MAX_CANDIDATES}: ~6 kB each)")
     p.add_argument("--ik-candidates", type=int, default=0,
                    help="of the candidates, how many to make from target poses in the camera's view solved by IK")
     p.add_argument("--no-exchange", action="store_true", help="greedy selection only")
@@ -109,7 +129,14 @@ def _box(args: argparse.Namespace, cell, hints: dict):  # noqa: ANN001, ANN202
             raise InputError("give --q-center-deg and --q-spread-deg together")
         centre = np.radians(_floats(args.q_center_deg, "--q-center-deg"))
         spread = np.radians(_floats(args.q_spread_deg, "--q-spread-deg"))
-    return sampling_box(cell, centre, spread, limits)
+    try:
+        return sampling_box(cell, centre, spread, limits)
+    except InputError as exc:       # name where the ranges came from
+        given = [f for f, v in (("--limits-deg", args.limits_deg), ("--q-center-deg / --q-spread-deg",
+                                                                     args.q_center_deg)) if v]
+        if hints.get("q_center") is not None and not args.q_center_deg:
+            given.append(f"{args.cell or args.check}: the cell's q_center / q_spread")
+        raise InputError(f"{' and '.join(given) or 'the joint ranges'}: {exc}") from None
 
 
 def _program_options(args: argparse.Namespace):  # noqa: ANN202
@@ -185,6 +212,9 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from fgcal.cli.guards import check_bounds
+
+    check_bounds(args, BOUNDS)
     if args.check:
         if args.cell:
             from fgcal.errors import InputError
@@ -239,9 +269,10 @@ def run(args: argparse.Namespace) -> int:
     if angle_deg is None and args.min_markers is None and "min_markers" in hints:
         # the config's min_markers counts markers with the simulator's view-angle rule: plan with the same rule
         angle_deg = hints["max_view_angle_deg"]
-        print(f"fgcal plan: the config's min_markers {min_markers} with its view-angle rule "
-              f"({angle_deg:.0f} deg; --min-markers / --max-view-angle-deg override them)",
-              file=__import__("sys").stderr)
+        if not args.quiet:          # -q: errors and the final summary only
+            print(f"fgcal plan: the config's min_markers {min_markers} with its view-angle rule "
+                  f"({angle_deg:.0f} deg; --min-markers / --max-view-angle-deg override them)",
+                  file=__import__("sys").stderr)
     if angle_deg is None:
         angle_deg = 45.0 if cell.models_marker_scale else 60.0
     rules = Feasibility(min_markers, math.radians(angle_deg), args.min_marker_px,

@@ -562,9 +562,8 @@ def board_spec_from_dict(data: dict, where: str = "target", error: type[Exceptio
     ``circle-grid``. A circle grid whose orientation an image cannot tell (symmetric; asymmetric with an even
     number of rows) is refused: a pose turned by 180° would be solved silently. (Intrinsics do not need the
     orientation: ``calibration_board`` takes any circle grid through :meth:`CircleGridSpec.from_dict`.)"""
-    kind = data.get("type") if isinstance(data, dict) else None
-    if kind not in BOARD_TYPES:
-        raise error(f"{where}.type: expected one of {list(BOARD_TYPES)}, got {kind!r}")
+    kind = validate.kind(data.get("type") if isinstance(data, dict) else None, tuple(BOARD_TYPES), f"{where}.type",
+                         error)
     spec = BOARD_TYPES[kind].from_dict(data, where, error)
     why = spec.ambiguity() if isinstance(spec, CircleGridSpec) else None
     if why:
