@@ -15,7 +15,7 @@ import pytest
 from fgcal.io.robot_file import load_robot
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers import trust
-from fgcal.solvers.pipeline import solve_problem
+from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.solvers.verdict import CALIBRATED, NOT_TRUSTED
 from tests.conftest import REPO
 from tests.scenes import small_scene
@@ -71,7 +71,10 @@ def test_swapped_joint_columns_are_not_calibrated(cell, clean):
 def test_joints_shifted_by_one_row_are_not_calibrated(cell):
     J = cell.joints.copy()
     J[:-1] = J[1:].copy()
-    res = solve_problem(replace(cell, joints=J), "graph")
+    # declared noise and camera: the verdict's checks are the same, the CV candidates on garbage readings cost 45 s
+    # (tools/study_trust.py runs the default on such mistakes)
+    opts = SolveOptions.from_keywords(estimate_noise=False, estimate_intrinsics=False)
+    res = solve_problem(replace(cell, joints=J), "graph", options=opts)
     assert res.get_verdict().status != CALIBRATED
 
 
