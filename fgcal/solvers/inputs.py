@@ -179,7 +179,10 @@ def detection_stage(ds: Dataset, workers: int = 1, progress: Callable[[int, int]
     camera = camera if camera is not None else ds.camera
     if (ds.root / "corners.csv").is_file() and not (ds.root / "images").is_dir():
         return DetectionStage(_corners_csv(ds), {"detection": "corners.csv"})
-    from fgcal.vision.boards import is_point_board
+    from fgcal.vision.boards import has_both_features, is_point_board
+
+    if has_both_features(ds.target):
+        return _both_detection_stage(ds, workers, progress, refine, cache, camera)
     from fgcal.vision.detect import DetectorSettings, detect_images, resolve_refine
 
     refine = resolve_refine(ds.target, refine)     # "auto": the measured default of the target type
@@ -219,7 +222,49 @@ def detection_stage(ds: Dataset, workers: int = 1, progress: Callable[[int, int]
 
 
 #: what a detection stage's ``features_detected`` counts, by the target's ``features``
-DETECTED_FEATURES = {"corners": "saddle corners", "centres": "circle centres"}
+DETECTED_FEATURES = {"corners": "saddle corners", "centres": "circle centres",
+                     "both": "saddle corners and marker corners"}
+
+
+def _both_detection_stage(ds: Dataset, workers: int, progress: Callable[[int, int], None] | None, refine: str,
+                          cache: bool, camera: Camera | None) -> DetectionStage:
+    """A ``features: both`` ChArUco board: its saddle corners (the board cascade) and its ArUco marker corners
+    (``refine``, default edge), each detected as for ``features: corners`` / ``markers`` (with their own caches),
+    merged per image into single-point features (ids :func:`fgcal.vision.boards.marker_corner_ids` for the marker
+    corners, 4 consecutive per marker). ``fallback`` is per feature: True for the 4 corners of a marker whose edge
+    fit failed; an image is skipped only when neither kind was found."""
+    from dataclasses import replace
+
+    from fgcal.vision.boards import marker_corner_ids
+
+    saddle = detection_stage(replace(ds, target=replace(ds.target, features="corners")), workers, progress,
+                             "auto", cache, camera)
+    markers = detection_stage(replace(ds, target=replace(ds.target, features="markers")), workers, progress,
+                              refine, cache, camera)
+    out, fallback = {}, {}
+    for name in ds.samples.image:
+        name = str(name)
+        s_ids, s_c = saddle.detections.get(name, (np.zeros(0, int), np.zeros((0, 1, 2))))
+        m_ids, m_c = markers.detections.get(name, (np.zeros(0, int), np.zeros((0, 4, 2))))
+        m_fb = (markers.fallback or {}).get(name, np.zeros(len(m_ids), bool))
+        ids = np.concatenate([np.asarray(s_ids, int), marker_corner_ids(m_ids).ravel()])
+        corners = np.concatenate([np.asarray(s_c, float).reshape(-1, 1, 2), np.asarray(m_c, float).reshape(-1, 1, 2)])
+        out[name] = (ids, corners)
+        fallback[name] = np.concatenate([np.zeros(len(s_ids), bool), np.repeat(np.asarray(m_fb, bool), 4)])
+    found = {n for n, (i, _) in out.items() if len(i)}
+    skipped = [(n, r) for n, r in saddle.skipped + markers.skipped if n not in found]
+    skipped = list(dict.fromkeys(skipped))
+    ms = markers.stats
+    stats = {"detection_s": saddle.stats["detection_s"] + ms["detection_s"],
+             "detection_ms_per_image": saddle.stats["detection_ms_per_image"] + ms["detection_ms_per_image"],
+             "images_skipped_by_detector": len({n for n, _ in skipped}),
+             "features_detected": sum(len(i) for i, _ in out.values()),
+             "saddle_corners_detected": saddle.stats["features_detected"],
+             "markers_detected": ms["features_detected"], "detected_features": DETECTED_FEATURES["both"],
+             "markers_refine_fallback": ms["markers_refine_fallback"],
+             "refine_fallback_reasons": ms["refine_fallback_reasons"],
+             "board_detection_methods": saddle.stats.get("board_detection_methods", {})}
+    return DetectionStage(out, stats, skipped, fallback)
 
 
 def skip_counts(used_images: Any, skipped: Any, n_images: int | None = None) -> dict[str, int]:
@@ -247,6 +292,46 @@ def marker_view_geometry(corners_px: np.ndarray) -> tuple[np.ndarray, np.ndarray
     area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
     cos_t = np.clip(area / np.maximum(sides.max(axis=1) ** 2, 1e-9), 0.0, 1.0)
     return sides.mean(axis=1), np.arccos(cos_t)
+
+
+def _both_kinds(name: str, ids: np.ndarray, corners: np.ndarray, fb: np.ndarray, sigma: np.ndarray,
+                kind: np.ndarray, noise_model: str | None, max_view_angle_rad: float | None,
+                skipped: list, dropped: dict[str, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A ``features: both`` image: saddle corners keep ``noise.pixel_sigma`` and kind ``saddle``; marker corners
+    (4 consecutive features per marker) get kind ``edge`` / ``subpix`` (``fb``: the edge fit failed) — or the
+    refinement ``noise_model`` names — and, with a ``noise_model``, the sigma of that refinement from the marker's
+    size and obliqueness (markers beyond the view-angle limit dropped, as for ``features: markers``)."""
+    from fgcal.vision.boards import is_marker_corner_id
+
+    is_m = is_marker_corner_id(ids)
+    if not is_m.any():
+        return ids, corners, sigma, kind
+    m_pos = np.flatnonzero(is_m)
+    if len(m_pos) % 4 or np.any(np.diff(ids[m_pos].reshape(-1, 4), axis=1) != 1):
+        raise InputError(f"{name}: features: both expects the 4 corners of each marker as consecutive features")
+    quads = corners[m_pos].reshape(-1, 4, 2)
+    m_fb = np.asarray(fb, bool)[m_pos].reshape(-1, 4).any(axis=1)
+    keep = np.ones(len(ids), bool)
+    m_kind = np.where(m_fb, "subpix", noise_model or "edge")
+    if noise_model is not None:
+        from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
+
+        side, angle = marker_view_geometry(quads)
+        limit = DEFAULT_MAX_VIEW_ANGLE_RAD if max_view_angle_rad is None else max_view_angle_rad
+        ok = angle <= limit
+        if not ok.all():
+            skipped.append((name, f"{int((~ok).sum())} marker(s) beyond {np.degrees(limit):.0f}° dropped"))
+            why = f"seen more obliquely than {np.degrees(limit):.0f}°"
+            dropped[why] = dropped.get(why, 0) + 4 * int((~ok).sum())
+        sig = corner_sigma_px(angle, side, noise_model)
+        if m_fb.any():
+            sig[m_fb] = corner_sigma_px(angle[m_fb], side[m_fb], "subpix")
+        sigma = sigma.copy()
+        sigma[m_pos, 0] = np.repeat(sig, 4)
+        keep[m_pos] = np.repeat(ok, 4)
+    kind = kind.copy()
+    kind[m_pos] = np.repeat(m_kind, 4)
+    return ids[keep], corners[keep], sigma[keep], kind[keep]
 
 
 def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tuple[np.ndarray, np.ndarray]],
@@ -280,6 +365,9 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
     known = set(mm.ids)
     n_pts = mm.points_per_feature
     dropped: dict[str, int] = {}
+    from fgcal.vision.boards import has_both_features
+
+    both = has_both_features(ds.target)
     for k, name in enumerate(s.image):
         name = str(name)
         if name in ds.missing_images:
@@ -294,6 +382,9 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
         ids, corners, fb = ids[keep], corners[keep], fb[keep]
         sigma = np.full((len(ids), n_pts), pix)
         kind = np.full(len(ids), "saddle" if n_pts == 1 else "declared", dtype=object)
+        if both and len(ids):
+            ids, corners, sigma, kind = _both_kinds(name, ids, corners, fb, sigma, kind, noise_model,
+                                                    max_view_angle_rad, skipped, dropped)
         if noise_model is not None and len(ids) and n_pts == 4:
             from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
 

@@ -11,7 +11,9 @@ image follows it).
 :func:`board_target` turns a spec into the rigid :class:`~fgcal.vision.targets.MarkerMap` the solvers use,
 in this board frame: saddle corners (chessboard, ChArUco ``features: corners``) and circle centres (circle
 grids), P = 1 point each, or
-ArUco marker corners (grid, ChArUco ``features: markers``, P = 4).
+ArUco marker corners (grid, ChArUco ``features: markers``, P = 4), or, for ChArUco ``features: both``, saddle
+corners and marker corners as single points of one map (P = 1; marker corner ids from
+:data:`MARKER_CORNER_ID_BASE`).
 """
 
 from __future__ import annotations
@@ -109,8 +111,9 @@ class CharucoBoardSpec:
         square_length: side of a chessboard square [m]; marker_length: side of a marker [m].
         dictionary: OpenCV predefined dictionary name.
         features: what a solve observes: ``"corners"`` (default: the chessboard saddle corners found by
-            ``cv2.aruco.CharucoDetector``, id = row * (squares_x - 1) + column) or ``"markers"`` (the ArUco
-            marker corners).
+            ``cv2.aruco.CharucoDetector``, id = row * (squares_x - 1) + column), ``"markers"`` (the ArUco
+            marker corners) or ``"both"`` (one rigid map of single points: the saddle corners with their ids and
+            every marker corner as its own point, id :func:`marker_corner_ids`; docs/targets.md).
     """
 
     squares_x: int
@@ -129,8 +132,8 @@ class CharucoBoardSpec:
                 raise InputError(f"charuco {name} must be an integer >= 2, got {value!r}")
             object.__setattr__(self, name, int(value))
         if self.features not in FEATURES:
-            raise InputError(f"charuco features must be one of {list(FEATURES)} (saddle corners or the ArUco "
-                             f"marker corners), got {self.features!r}")
+            raise InputError(f"charuco features must be one of {list(FEATURES)} (saddle corners, the ArUco "
+                             f"marker corners, or both), got {self.features!r}")
         if not 0 < float(self.marker_length) < float(self.square_length):
             raise InputError(f"charuco marker_length must be > 0 and smaller than square_length "
                              f"({self.square_length} m), got {self.marker_length} m")
@@ -513,7 +516,10 @@ def chessboard_image(squares_x: int, squares_y: int, size_m: tuple[float, float]
 
 
 BoardSpec = CharucoBoardSpec | GridBoardSpec | ChessboardSpec | CircleGridSpec
-FEATURES = ("corners", "markers")
+FEATURES = ("corners", "markers", "both")
+#: ``features: both``: the id of marker m's corner c (0..3, OpenCV order) is MARKER_CORNER_ID_BASE + 4 m + c;
+#: saddle corners keep their ids 0 .. (squares_x - 1) (squares_y - 1) - 1, always below it (MAX_BOARD_SIDE²)
+MARKER_CORNER_ID_BASE = 1_000_000
 #: what a board with one point per feature observes: saddle corners, circle centres
 POINT_FEATURES = ("corners", "centres")
 
@@ -521,6 +527,26 @@ POINT_FEATURES = ("corners", "centres")
 def is_point_board(target: Any) -> bool:
     """True for a board observed through single points (saddle corners, circle centres; P = 1 per feature)."""
     return getattr(target, "features", "markers") in POINT_FEATURES and hasattr(target, "corners_board")
+
+
+def marker_corner_ids(marker_ids: np.ndarray) -> np.ndarray:
+    """(M, 4) feature ids of the 4 corners of ArUco markers ``marker_ids`` (M,) in a ``features: both`` map."""
+    return MARKER_CORNER_ID_BASE + 4 * np.asarray(marker_ids, int)[:, None] + np.arange(4)[None, :]
+
+
+def is_marker_corner_id(ids: np.ndarray) -> np.ndarray:
+    """(k,) True where a ``features: both`` feature id is a marker corner (False: a saddle corner)."""
+    return np.asarray(ids, int) >= MARKER_CORNER_ID_BASE
+
+
+def marker_of_corner_id(ids: np.ndarray) -> np.ndarray:
+    """(k,) the ArUco marker id of ``features: both`` marker-corner ids."""
+    return (np.asarray(ids, int) - MARKER_CORNER_ID_BASE) // 4
+
+
+def has_both_features(target: Any) -> bool:
+    """True for a ChArUco board observed through saddle corners and marker corners together (``features: both``)."""
+    return getattr(target, "kind", "") == "charuco" and getattr(target, "features", "") == "both"
 
 
 def _from_dict(cls: type, data: Any, where: str, error: type[Exception], kind: str,
@@ -591,6 +617,16 @@ def board_target(board: BoardSpec) -> Any:
     """
     from fgcal.vision.targets import MarkerMap, marker_corners_local
 
+    if has_both_features(board):
+        poses = {}
+        m_ids, m_corners = board.marker_corners_board()
+        points = [*enumerate(board.corners_board()),
+                  *zip(marker_corner_ids(m_ids).ravel().tolist(), m_corners.reshape(-1, 3))]
+        for i, c in points:
+            T = np.eye(4)
+            T[:3, 3] = c
+            poses[int(i)] = T
+        return MarkerMap(board.dictionary, board.square_length, poses, 0, points_local=np.zeros((1, 3)), rigid=True)
     if is_point_board(board):
         corners = board.corners_board()
         poses = {}
