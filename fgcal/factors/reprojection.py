@@ -33,7 +33,8 @@ class CornerBatch:
         marker_ids: (M,) the markers seen in the batch; config_slot: (K,) configuration slot 0..B-1 of each
         corner (its row of ``ChainState.Q``); marker_index: (K,) index into ``marker_ids`` (and into
         ``ChainState.T_target_marker``); corner_local: (K, 3) corner in its marker frame [m];
-        uv: (K, 2) measured pixels; sigma: (K,) noise [px].
+        uv: (K, 2) measured pixels; sigma: (K,) noise [px]; kind: (K,) each corner's feature kind
+        (:data:`fgcal.vision.observations.FEATURE_KINDS`).
     """
 
     n_images: int
@@ -43,6 +44,7 @@ class CornerBatch:
     corner_local: np.ndarray
     uv: np.ndarray
     sigma: np.ndarray
+    kind: np.ndarray | None = None
 
     @staticmethod
     def from_images(images: Sequence[ImageCorners], corners_local: np.ndarray,
@@ -56,17 +58,19 @@ class CornerBatch:
         ids = np.unique(np.concatenate([np.asarray(o.marker_ids, int) for o in images]))
         slots = list(range(len(images))) if config_slot is None else [int(c) for c in config_slot]
         P = len(corners_local)
-        img, slot, uv, sig = [], [], [], []
+        img, slot, uv, sig, kind = [], [], [], [], []
         for b, o in zip(slots, images, strict=True):
             k = len(o.marker_ids)
             img.append(np.full(P * k, b))
             slot.append(np.repeat(np.searchsorted(ids, o.marker_ids), P))
             uv.append(np.asarray(o.corners_px, float).reshape(-1, 2))
             sig.append(np.asarray(o.sigma_px, float).reshape(-1))
+            kind.append(np.repeat(o.kinds(), P))
         slot_a = np.concatenate(slot).astype(int)
         n_corners = len(slot_a)
         return CornerBatch(max(slots) + 1, ids, np.concatenate(img).astype(int), slot_a,
-                           np.tile(corners_local, (n_corners // P, 1)), np.concatenate(uv), np.concatenate(sig))
+                           np.tile(corners_local, (n_corners // P, 1)), np.concatenate(uv), np.concatenate(sig),
+                           np.concatenate(kind).astype(object))
 
 
 @dataclass

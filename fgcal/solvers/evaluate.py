@@ -98,6 +98,69 @@ def validation_reprojection(result: CalibrationResult, problem: VisionProblem) -
             "validation_per_image_rms_px": {problem.image_names[i]: v for i, v in rms.items()}}
 
 
+def _scored_rows(result: CalibrationResult, problem: VisionProblem, i: int) -> np.ndarray:
+    """(n,) indices into image i's features of the rows :func:`prediction_residuals` scores (P = 1 targets)."""
+    from fgcal.vision.observations import DROPPED_SIGMA_PX
+
+    obs = problem.observations[i]
+    usable = np.isin(obs.marker_ids, result.marker_map.ids) & (obs.sigma_px.max(axis=1) < DROPPED_SIGMA_PX)
+    return np.flatnonzero(usable)
+
+
+def reprojection_by_kind(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]
+                         ) -> dict[str, float]:
+    """Predicted-from-readings reprojection RMS [px] of ``images`` per feature kind (``saddle``, ``edge``,
+    ``subpix``) of a target with single-point features of several kinds (ChArUco ``features: both``); {} else."""
+    if result.marker_map is None or result.marker_map.points_per_feature != 1:
+        return {}
+    kinds = {str(k) for i in images for k in problem.observations[i].kinds()}
+    if len(kinds) < 2:
+        return {}
+    sq: dict[str, list[np.ndarray]] = {}
+    for i, r in prediction_residuals(result, problem, images).items():
+        rows = _scored_rows(result, problem, i)
+        if len(rows) != len(r):
+            continue
+        for kind in set(problem.observations[i].kinds()[rows]):
+            sq.setdefault(str(kind), []).append(np.sum(r[problem.observations[i].kinds()[rows] == kind] ** 2, axis=1))
+    return {k: float(np.sqrt(np.mean(np.concatenate(v)))) for k, v in sorted(sq.items())}
+
+
+def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]) -> dict | None:
+    """The response bias of marker corners (ChArUco ``features: both``): the scale of each measured marker quad
+    about its predicted centre against the predicted quad, pooled by least squares over every marker of ``images``
+    whose 4 corners are scored. With the board's pose carried by the saddle corners, a value below 1 is marker
+    corners that come out too close to the marker centre (the shrink of edge-refined corners under a non-linear
+    camera response, docs/targets.md). None without marker corners. Returns ``{scale, scale_percent, n_markers}``
+    (scale [-]: measured / predicted size)."""
+    from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
+
+    if result.marker_map is None or result.marker_map.points_per_feature != 1:
+        return None
+    num = den = 0.0
+    n = 0
+    for i, r in prediction_residuals(result, problem, images).items():
+        rows = _scored_rows(result, problem, i)
+        obs = problem.observations[i]
+        if len(rows) != len(r):
+            continue
+        ids = obs.marker_ids[rows]
+        meas = obs.corners_px[rows, 0, :]
+        is_m = is_marker_corner_id(ids)
+        markers, counts = np.unique(marker_of_corner_id(ids[is_m]), return_counts=True)
+        for m in markers[counts == 4]:
+            sel = is_m & (marker_of_corner_id(ids) == m)
+            pred = meas[sel] + r[sel]
+            c = pred.mean(axis=0)
+            num += float(np.sum((meas[sel] - c) * (pred - c)))
+            den += float(np.sum((pred - c) ** 2))
+            n += 1
+    if n == 0 or den <= 0:
+        return None
+    scale = num / den
+    return {"scale": scale, "scale_percent": 100.0 * (scale - 1.0), "n_markers": n}
+
+
 def _registration_from_handeye(result: CalibrationResult, problem: VisionProblem) -> tuple[np.ndarray, np.ndarray]:
     truth, s = problem.truth, get_setup(problem.setup)
     base_est, tool_est = result.transforms[s.base_side], result.transforms[s.tool_side]
@@ -226,6 +289,12 @@ def predicted_validation_error_mm(result: CalibrationResult, problem: VisionProb
 def evaluate(result: CalibrationResult, problem: VisionProblem) -> CalibrationResult:
     """Add validation metrics to ``result.metrics`` (in place) and return it."""
     result.metrics.update(validation_reprojection(result, problem))
+    by_kind = reprojection_by_kind(result, problem, problem.images_of(calibration=False))
+    if by_kind:
+        result.metrics["validation_reprojection_rms_px_by_kind"] = by_kind
+    scale = marker_corner_scale(result, problem, problem.images_of(calibration=True))
+    if scale is not None:
+        result.metrics["marker_corner_scale"] = scale
     pred = predicted_tool_position_sigma_mm(result, problem)
     if pred is not None:
         result.metrics["validation_predicted_position_sigma_mm"] = pred

@@ -51,7 +51,7 @@ from fgcal.solvers.lm import levenberg_marquardt
 from fgcal.solvers.problem import VisionProblem
 from fgcal.solvers.result import CalibrationResult, Residuals
 from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera
-from fgcal.vision.observations import ImageCorners
+from fgcal.vision.observations import FEATURE_KINDS, ImageCorners
 
 log = logging.getLogger(__name__)
 
@@ -116,6 +116,10 @@ class GraphOptions:
         model, model_prior_scale: the kinematic error model (docs/error-models.md) and its prior strength;
             ``"default"``: ``dh`` for an all-revolute robot (the camera cross-validation evidence,
             docs/error-models.md), else ``poe`` (the free twists).
+        kind_pixel_sigma_px: feature kind -> the sigma [px] that takes the place of ``pixel_sigma_px`` for the
+            corners of that kind (``edge``, ``subpix``: the marker corners of a ChArUco board with ``features:
+            both``, their own noise groups, fgcal.solvers.noise.corner_groups); each corner's own sigma is scaled
+            by it over the problem's pixel sigma. Empty: every kind uses ``pixel_sigma_px``.
     """
 
     estimate_intrinsics: bool | None = None
@@ -140,6 +144,7 @@ class GraphOptions:
     model: str = "default"
     model_prior_scale: float = 1.0
     length_prior_sigma_m: float | None = None
+    kind_pixel_sigma_px: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("twist_prior_sigma", "marker_prior_sigma_rad", "marker_prior_sigma_m", "loss_k",
@@ -164,6 +169,12 @@ class GraphOptions:
             parse_model(self.model)
         if not (np.isfinite(self.model_prior_scale) and self.model_prior_scale > 0):
             raise InputError(f"GraphOptions.model_prior_scale must be > 0, got {self.model_prior_scale!r}")
+        object.__setattr__(self, "kind_pixel_sigma_px", tuple((str(k), float(v)) for k, v in
+                                                              dict(self.kind_pixel_sigma_px).items()))
+        for k, v in self.kind_pixel_sigma_px:
+            if k not in FEATURE_KINDS or not (np.isfinite(v) and v > 0):
+                raise InputError(f"GraphOptions.kind_pixel_sigma_px: expected feature kind ({FEATURE_KINDS}) -> "
+                                 f"sigma > 0 [px], got {k!r}: {v!r}")
 
 
 @dataclass
@@ -192,6 +203,7 @@ class _Layout:
     memo: dict = field(default_factory=dict, repr=False)   # name -> (δ bytes, value): see _of_delta
     factor_configs: list[tuple[int, ...]] = field(default_factory=list)   # graph factor -> its configurations
     scale_whole_target: bool = False            # a rigid board: the target scale acts on the whole board
+    row_groups: dict[int, list[str]] = field(default_factory=dict)   # graph factor -> noise group per row
 
     @property
     def kin_keys(self) -> list[int]:
@@ -385,7 +397,10 @@ def _calibration_images(problem: VisionProblem, opts: GraphOptions, skipped: lis
         if known.sum() == 0:
             skipped.append((problem.image_names[i], "no known marker"))
             continue
-        sigma = obs.sigma_px * (pix / problem.pixel_sigma_px)
+        scale = np.full(len(obs.marker_ids), pix / problem.pixel_sigma_px)
+        for kind, s_k in opts.kind_pixel_sigma_px:
+            scale[obs.kinds() == kind] = s_k / problem.pixel_sigma_px
+        sigma = obs.sigma_px * scale[:, None]
         images.append((i, obs.with_sigma(sigma).select(known)))
     if not images:
         raise SolveError("no calibration image shows a marker of the target")
@@ -521,8 +536,11 @@ def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = 
     joint_config = {k: c for c, k in L.joint_keys.items()}
     L.factor_configs = [tuple(joint_config[k] for k in graph.at(i).keys() if k in joint_config)
                         for i in range(graph.size())]
+    group_of = noise.corner_groups({str(k) for o in L.obs for k in o.kinds()})
     for configs_b, batch in _batches(L, problem, opts.configs_per_factor, corners_local, batch_groups):
         f = _reprojection_factor(L, configs_b, batch, opts.loss, opts.loss_k)
+        if len(set(group_of.values())) > 1:
+            L.row_groups[graph.size()] = np.repeat([group_of[str(k)] for k in batch.kind], 2).tolist()
         graph.add(f)
         data_graph.add(f)
         L.factor_configs.append(tuple(configs_b))
@@ -554,7 +572,7 @@ def solve_graph(problem: VisionProblem, options: GraphOptions | None = None, ini
     rounds.record(result if status == "converged" else None)
     t_solve = time.perf_counter() - t0 - t_build
     out = _assemble(problem, opts, L, result, history, status, message, skipped)
-    noise.keep(out, graph, result)   # for the variance-component estimate (solvers/noise.py)
+    noise.keep(out, graph, result, row_groups=L.row_groups)   # for the variance-component estimate (solvers/noise.py)
     out._graph_inputs = (problem, opts, init)   # noqa: SLF001 - unsaved: leave_out_residuals rebuilds the graph
     out.timings = {"build": t_build, "solve": t_solve, "covariance": 0.0, "total": time.perf_counter() - t0}
     out.metrics["n_residuals"] = int(n_dof)

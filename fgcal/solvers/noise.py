@@ -18,7 +18,10 @@ the result says so.
 Groups (factor → group by its type and keys, :func:`label_rows`): reprojection factors (a CustomFactor with a
 unit noise model, whitened inside) → ``corners``; encoder priors (on the joint keys) → ``encoder``; the
 hand-eye graph's tool-pose priors (on the tool-pose keys) → ``tool_rotation`` (rows 0-2) and ``tool_position``
-(rows 3-5). Every other factor (twist / marker / intrinsics priors, gauge) is a fixed pseudo-observation: it
+(rows 3-5). A ChArUco board with ``features: both`` splits the corners by feature kind (:func:`corner_groups`):
+saddle corners ``corners``, marker corners ``corners_edge`` / ``corners_subpix`` (the solver names the group of
+each row, :func:`keep`). Every other factor (twist / marker / intrinsics priors, gauge) is a fixed
+pseudo-observation: it
 takes part in the hat matrix but its sigma is not estimated. With a robust loss the residuals and Jacobian rows
 carry the IRLS weights of the solution (the estimate then describes the inliers).
 
@@ -52,11 +55,26 @@ _TOOL_CHR = gtsam.Symbol(K.tool_pose(0)).chr()
 _TRACKER_KEY = K.T_TRACKER_BASE
 
 
+#: the feature kinds that are marker corners (their own noise group when a problem also has saddle corners)
+MARKER_CORNER_KINDS = ("edge", "subpix")
+
+
+def corner_groups(kinds: set[str] | np.ndarray) -> dict[str, str]:
+    """Feature kind -> noise group of the corners of a problem with these kinds: ``corners`` for all, except
+    in a problem with saddle corners *and* marker corners (a ChArUco board with ``features: both``), whose marker
+    corners form one group per refinement outcome, ``corners_edge`` / ``corners_subpix`` (the saddle corners stay
+    ``corners``)."""
+    kinds = {str(k) for k in kinds}
+    split = "saddle" in kinds and bool(kinds & set(MARKER_CORNER_KINDS))
+    return {k: f"corners_{k}" if split and k in MARKER_CORNER_KINDS else "corners" for k in kinds}
+
+
 def keep(result: CalibrationResult, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-         tracker: str | None = None) -> None:
+         tracker: str | None = None, row_groups: dict[int, list[str]] | None = None) -> None:
     """Keep a solver's graph and solution on its result (not saved) for :func:`group_statistics`
-    (``tracker``: the measurement type ``"pose"`` / ``"point"`` of a tracker graph)."""
-    result._noise_linearization = (graph, values, tracker)   # noqa: SLF001 - a private, unsaved attachment
+    (``tracker``: the measurement type ``"pose"`` / ``"point"`` of a tracker graph; ``row_groups``: graph factor
+    index -> the noise group of each of its rows, for reprojection factors whose corners are in several groups)."""
+    result._noise_linearization = (graph, values, tracker, row_groups)   # noqa: SLF001 - private, unsaved
 
 
 def kept_values(result: CalibrationResult) -> gtsam.Values:
@@ -64,7 +82,7 @@ def kept_values(result: CalibrationResult) -> gtsam.Values:
     return _kept(result)[1]
 
 
-def _kept(result: CalibrationResult) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, str | None]:
+def _kept(result: CalibrationResult) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, str | None, dict | None]:
     kept = getattr(result, "_noise_linearization", None)
     if kept is None:
         raise InputError(f"noise estimation: the {result.method} solver did not keep its graph (solvers.noise.keep)")
@@ -113,14 +131,15 @@ class GroupStatistics:
         return float(np.sqrt(self.sum_sq / self.redundancy)) if self.identifiable else 1.0
 
 
-def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, tracker: str | None = None
-                     ) -> dict[str, GroupStatistics]:
+def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, tracker: str | None = None,
+                     row_groups: dict[int, list[str]] | None = None) -> dict[str, GroupStatistics]:
     """Σ e² and the redundancy of every estimable group at ``values`` (the hat matrix's diagonal from the sparse
     whitened Jacobian of ``graph``, per-configuration variables eliminated first: :mod:`fgcal.solvers.redundancy`;
     the same numbers as the dense H = A (AᵀA)⁺ Aᵀ to ~1e-9, memory linear in the configurations)."""
     system = redundancy.whitened_system(graph, values)
-    labels = np.array([lab or "" for k in range(graph.size()) for lab in label_rows(graph.at(k), tracker)],
-                      dtype=object)
+    groups = row_groups or {}
+    labels = np.array([lab or "" for k in range(graph.size())
+                       for lab in (groups[k] if k in groups else label_rows(graph.at(k), tracker))], dtype=object)
     if len(labels) != system.A.shape[0]:
         raise InputError(f"noise estimation: {len(labels)} labelled rows for a {system.A.shape[0]}-row Jacobian")
     return _by_group(labels, system.b, redundancy.hat_diagonal(system))
@@ -265,6 +284,11 @@ def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult
 def joint_graph_sigmas(problem, graph_options) -> dict[str, float]:  # noqa: ANN001
     """The declared sigma of each noise group of the joint kinematic graph (corners [px], encoder [rad])."""
     declared = {"corners": graph_options.pixel_sigma_px or problem.pixel_sigma_px}
+    kinds = {str(k) for i in problem.images_of(calibration=True) for k in problem.observations[i].kinds()}
+    given = dict(graph_options.kind_pixel_sigma_px)
+    for kind, group in sorted(corner_groups(kinds).items()):
+        if group != "corners":
+            declared[group] = given.get(kind, problem.pixel_sigma_px)
     if graph_options.estimate_joints:
         declared["encoder"] = graph_options.joint_sigma_rad or problem.joint_sigma_rad
     return declared
@@ -274,8 +298,10 @@ def with_sigmas(graph_options, sigmas: dict[str, float]):  # noqa: ANN001, ANN20
     """``graph_options`` with the joint graph's group sigmas ``sigmas`` (see :func:`joint_graph_sigmas`)."""
     from dataclasses import replace
 
+    kind = tuple((g.removeprefix("corners_"), float(v)) for g, v in sorted(sigmas.items()) if g.startswith("corners_"))
     return replace(graph_options, pixel_sigma_px=sigmas["corners"],
-                   joint_sigma_rad=sigmas.get("encoder", graph_options.joint_sigma_rad))
+                   joint_sigma_rad=sigmas.get("encoder", graph_options.joint_sigma_rad),
+                   kind_pixel_sigma_px=kind or graph_options.kind_pixel_sigma_px)
 
 
 def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int = 8,

@@ -621,7 +621,7 @@ def board_target(board: BoardSpec) -> Any:
         poses = {}
         m_ids, m_corners = board.marker_corners_board()
         points = [*enumerate(board.corners_board()),
-                  *zip(marker_corner_ids(m_ids).ravel().tolist(), m_corners.reshape(-1, 3))]
+                  *zip(marker_corner_ids(m_ids).ravel().tolist(), m_corners.reshape(-1, 3), strict=True)]
         for i, c in points:
             T = np.eye(4)
             T[:3, 3] = c

@@ -1,0 +1,63 @@
+"""ChArUco feature kinds on datasets with truth: saddle corners, marker corners, or both, solved by the default graph.
+
+    .venv/bin/python tools/charuco_features_study.py DATASET_DIR [DATASET_DIR ...] [--features corners markers both]
+
+For every dataset (``fgcal simulate`` output of configs/sim/*_charuco.yaml) and every ``features`` value it prints
+one row: the validation tool-pose error against the renderer's truth (position mean [mm]), the held-out reprojection
+of the saddle corners [px] (the one score every row shares), the estimated noise groups and, for ``both``, the
+marker-corner scale (fgcal.solvers.evaluate.marker_corner_scale). docs/targets.md has the measured tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import fgcal  # noqa: E402
+from fgcal.solvers.pipeline import solve  # noqa: E402
+
+
+def run(dataset: Path, features: list[str]) -> list[dict]:
+    """One dict of numbers per features value (units in the keys)."""
+    ds0 = fgcal.load_dataset(dataset)
+    rows = []
+    for feat in features:
+        ds = replace(ds0, target=replace(ds0.target, features=feat))
+        t0 = time.perf_counter()
+        r = solve(ds, "graph")
+        m = r.metrics
+        by_kind = m.get("validation_reprojection_rms_px_by_kind", {})
+        saddle = by_kind.get("saddle", m.get("validation_reprojection_rms_px") if feat == "corners" else None)
+        groups = (m.get("noise_estimation") or {}).get("groups", {})
+        rows.append({"dataset": dataset.name, "features": feat, "status": r.status,
+                     "dP_mean_mm": (m.get("validation_vs_truth") or {}).get("position_mean_mm"),
+                     "val_rms_px": m.get("validation_reprojection_rms_px"), "val_saddle_rms_px": saddle,
+                     "val_by_kind_px": by_kind,
+                     "noise_px": {g: round(d["estimated"], 4) for g, d in groups.items() if g.startswith("corners")},
+                     "marker_scale_percent": (m.get("marker_corner_scale") or {}).get("scale_percent"),
+                     "choices": [(c.get("what"), c.get("chosen")) for c in m.get("choices", [])],
+                     "seconds": time.perf_counter() - t0})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("datasets", nargs="+", type=Path)
+    ap.add_argument("--features", nargs="+", default=["corners", "markers", "both"])
+    args = ap.parse_args(argv)
+    for d in args.datasets:
+        for row in run(d, args.features):
+            print(json.dumps(row, default=float), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
