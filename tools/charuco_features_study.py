@@ -48,11 +48,52 @@ def run(dataset: Path, features: list[str]) -> list[dict]:
     return rows
 
 
+def hand_eye_splits(dataset: Path, features: list[str], n_splits: int) -> list[dict]:
+    """A hand-eye-only ChArUco dataset (e.g. the imported real ``test_set_charuco``): per split seed and features
+    value, the default hand-eye graph (``fgcal solve``'s) and every solution scored on the same held-out saddle
+    corners (the ``features: corners`` problem's validation images, predicted through the reported tool poses)."""
+    import numpy as np
+
+    from fgcal.kinematics.setup import get_setup
+    from fgcal.solvers.hand_eye_only import (
+        check_hand_eye_options,
+        hand_eye_problem,
+        reprojection,
+        solve_hand_eye_problem,
+    )
+
+    ds0 = fgcal.load_dataset(dataset)
+    rows = []
+    for seed in range(n_splits):
+        ref, _ = hand_eye_problem(replace(ds0, target=replace(ds0.target, features="corners")), split_seed=seed)
+        val = ref.indices(False)
+        for feat in features:
+            t0 = time.perf_counter()
+            p, _ = hand_eye_problem(replace(ds0, target=replace(ds0.target, features=feat)), split_seed=seed)
+            res = solve_hand_eye_problem(p, "graph", check_hand_eye_options({}))
+            s = get_setup(p.setup)
+            r = reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side], val,
+                             camera=res.camera or p.camera)
+            own = (res.metrics.get("validation") or {}).get("reprojection_rms_px")
+            rows.append({"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,
+                         "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))), "val_own_rms_px": own,
+                         "choices": [(c.get("what"), c.get("chosen")) for c in res.metrics.get("choices", [])],
+                         "seconds": time.perf_counter() - t0})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("datasets", nargs="+", type=Path)
     ap.add_argument("--features", nargs="+", default=["corners", "markers", "both"])
+    ap.add_argument("--hand-eye-splits", type=int, default=0, metavar="N",
+                    help="hand-eye-only datasets (no joints): N random held-out splits (split seeds 0..N-1)")
     args = ap.parse_args(argv)
+    if args.hand_eye_splits:
+        for d in args.datasets:
+            for row in hand_eye_splits(d, args.features, args.hand_eye_splits):
+                print(json.dumps(row, default=float), flush=True)
+        return 0
     for d in args.datasets:
         for row in run(d, args.features):
             print(json.dumps(row, default=float), flush=True)

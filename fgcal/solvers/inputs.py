@@ -301,14 +301,15 @@ def _both_kinds(name: str, ids: np.ndarray, corners: np.ndarray, fb: np.ndarray,
     (4 consecutive features per marker) get kind ``edge`` / ``subpix`` (``fb``: the edge fit failed) — or the
     refinement ``noise_model`` names — and, with a ``noise_model``, the sigma of that refinement from the marker's
     size and obliqueness (markers beyond the view-angle limit dropped, as for ``features: markers``)."""
-    from fgcal.vision.boards import is_marker_corner_id
+    from fgcal.vision.boards import MARKER_CORNER_ID_BASE, is_marker_corner_id
 
     is_m = is_marker_corner_id(ids)
     if not is_m.any():
         return ids, corners, sigma, kind
     m_pos = np.flatnonzero(is_m)
     if len(m_pos) % 4 or np.any(np.diff(ids[m_pos].reshape(-1, 4), axis=1) != 1):
-        raise InputError(f"{name}: features: both expects the 4 corners of each marker as consecutive features")
+        raise InputError(f"image {name}: features: both needs the 4 corners of each marker, ids {MARKER_CORNER_ID_BASE} "
+                         f"+ 4 x marker id + corner 0..3 in a row; got marker-corner ids {ids[m_pos].tolist()[:12]}")
     quads = corners[m_pos].reshape(-1, 4, 2)
     m_fb = np.asarray(fb, bool)[m_pos].reshape(-1, 4).any(axis=1)
     keep = np.ones(len(ids), bool)
