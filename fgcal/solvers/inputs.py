@@ -308,8 +308,9 @@ def _both_kinds(name: str, ids: np.ndarray, corners: np.ndarray, fb: np.ndarray,
         return ids, corners, sigma, kind
     m_pos = np.flatnonzero(is_m)
     if len(m_pos) % 4 or np.any(np.diff(ids[m_pos].reshape(-1, 4), axis=1) != 1):
-        raise InputError(f"image {name}: features: both needs the 4 corners of each marker, ids {MARKER_CORNER_ID_BASE} "
-                         f"+ 4 x marker id + corner 0..3 in a row; got marker-corner ids {ids[m_pos].tolist()[:12]}")
+        raise InputError(f"image {name}: features: both needs the 4 corners of each marker, ids "
+                         f"{MARKER_CORNER_ID_BASE} + 4 x marker id + corner 0..3 in a row; got marker-corner ids "
+                         f"{ids[m_pos].tolist()[:12]}")
     quads = corners[m_pos].reshape(-1, 4, 2)
     m_fb = np.asarray(fb, bool)[m_pos].reshape(-1, 4).any(axis=1)
     keep = np.ones(len(ids), bool)
