@@ -15,6 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from fgcal.errors import FgcalError, InputError, SolveError
+from fgcal.solvers.parallel import BLAS_THREAD_VARIABLES   # a user's thread count is left alone
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: the exit codes as ``fgcal --help`` and the README state them
@@ -104,8 +105,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 OUTPUT_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM)
 
 
-#: environment variables by which a user sets the BLAS / OpenMP thread count (then fgcal leaves it alone)
-BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _blas_threads() -> contextlib.AbstractContextManager:

@@ -42,9 +42,9 @@ from fgcal.errors import FgcalError, InputError
 
 log = logging.getLogger(__name__)
 
-#: environment of LocalCluster workers: one BLAS / OpenMP thread per process (the CLI's own setting), unless the
-#: user set a thread count (then it is inherited)
-_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: environment variables by which a user sets the BLAS / OpenMP thread count: LocalCluster workers get one thread
+#: per process (the CLI's own setting) unless the user set one (then it is inherited); the CLI reads them too
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class TaskError(FgcalError):
@@ -135,7 +135,7 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
         finally:
             client.close()
         return
-    env = {v: "1" for v in _THREAD_VARIABLES} if not any(os.environ.get(v) for v in _THREAD_VARIABLES) else {}
+    env = {v: "1" for v in BLAS_THREAD_VARIABLES} if not any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES) else {}
     with tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch:
         local = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None,
                              silence_logs=logging.ERROR, local_directory=scratch, env=env)
