@@ -41,3 +41,17 @@ def ur5():
     from fgcal import load_robot
 
     return load_robot(REPO / "configs" / "robots" / "ur5.yaml")
+
+
+#: what may appear in the checkout while the suite runs (the wheel build of tests/test_install.py, caches)
+_BUILD_ARTIFACTS = {"build", "dist", "fgcal.egg-info", ".pytest_cache", ".ruff_cache", ".venv", ".fgcal-cache"}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _nothing_written_into_the_checkout():
+    """Tests write only under their tmp folders: a file that appears in the checkout's root during the session
+    (e.g. a command whose mutated ``--out`` is a relative path) fails the session."""
+    before = set(os.listdir(REPO))
+    yield
+    new = sorted(set(os.listdir(REPO)) - before - _BUILD_ARTIFACTS)
+    assert not new, f"the suite wrote into the checkout {REPO}: {new[:10]}"

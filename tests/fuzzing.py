@@ -229,13 +229,15 @@ def _load_camera_xml(folder: Path) -> Any:
     return load_camera_file(folder / "camera.xml")
 
 
-def run_command(argv: list[str]) -> Any:
+def run_command(argv: list[str], cwd: Path) -> Any:
     """An ``fgcal`` command as the CLI runs it, minus the printing: argparse (usage errors as fgcal errors),
-    then the command; FgcalErrors propagate (the CLI would print them as its one line)."""
+    then the command, in the folder ``cwd`` (the case's own: a mutated ``--out`` such as ``nan`` is a relative
+    path and must land there, not in the checkout); FgcalErrors propagate (the CLI would print them as its one
+    line)."""
     import contextlib
 
     args = _parser().parse_args(argv)
-    with contextlib.redirect_stdout(io.StringIO()):       # the command's summary is not the point
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.chdir(cwd):   # the summary is not the point
         return args.run(args)
 
 
@@ -281,10 +283,10 @@ def command_seeds(workdir: Path, result: Path) -> list[Seed]:
     def export(folder: Path) -> Any:
         return run_command(["export", r, "--format", "urdf", "--source-urdf", str(folder / "source.urdf"),
                             "--robot-base-link", "base", "--sample", str(folder / "sample.csv"), "--approximate",
-                            "--out", str(folder / "out.urdf"), "-q"])
+                            "--out", str(folder / "out.urdf"), "-q"], folder)
 
     def command(folder: Path) -> Any:
-        return run_command([a.replace("{result}", r) for a in _argv(folder)])
+        return run_command([a.replace("{result}", r) for a in _argv(folder)], folder)
 
     def plan_arguments(folder: Path) -> Any:
         from fgcal.cli import cmd_plan
