@@ -38,7 +38,7 @@ def test_both_map_holds_saddle_and_marker_corners_as_points():
         CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", features="all")
 
 
-def _write_dataset(tmp, problem, shrink: float, drop_one_corner: bool = False):
+def _write_dataset(tmp, problem, shrink: float, drop_one_corner: bool = False, target=BOTH):
     """A corner-level dataset of ``problem`` (a features: both board) with every marker quad scaled by ``shrink``
     about its centre (the response bias of edge-refined corners)."""
     rows = ["image,marker_id,corner,u,v"]
@@ -69,7 +69,7 @@ def _write_dataset(tmp, problem, shrink: float, drop_one_corner: bool = False):
     (tmp / "samples.csv").write_text("\n".join(lines) + "\n")
     (tmp / "dataset.yaml").write_text(yaml.safe_dump({
         "format": "fgcal-dataset/1", "setup": "eye-to-hand", "robot": str(REPO / "configs" / "robots" / "ur5.yaml"),
-        "camera": problem.camera.to_dict(), "target": BOTH.to_dict(), "noise": {"pixel_sigma": 0.2}}))
+        "camera": problem.camera.to_dict(), "target": target.to_dict(), "noise": {"pixel_sigma": 0.2}}))
 
 
 def test_features_both_dataset_reads_and_solves_with_a_noise_group_per_kind(tmp_path):
@@ -93,3 +93,27 @@ def test_features_both_with_a_marker_missing_a_corner_is_refused(tmp_path):
     _write_dataset(tmp_path, problem, shrink=1.0, drop_one_corner=True)
     with pytest.raises(InputError, match="needs the 4 corners of each marker"):
         fgcal.solve(fgcal.load_dataset(tmp_path), "staged")
+
+
+AUTO = CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", features="auto")
+
+
+def test_features_auto_picks_saddle_corners_when_the_marker_corners_are_biased(tmp_path):
+    problem = board_problem(AUTO, seed=5, n=16, sigma_px=0.1)
+    _write_dataset(tmp_path, problem, shrink=0.9, target=AUTO)      # a 10 % response bias of the marker quads
+    ds = fgcal.load_dataset(tmp_path)
+    assert ds.target.features == "auto"
+    res = fgcal.solve(ds, "graph", compute_covariance=False, outliers=None, model="dh", estimate_noise=False)
+    assert res.converged
+    c = next(c for c in res.metrics["choices"] if c["what"] == "features")
+    assert [r["candidate"] for r in c["rows"]] == ["corners", "markers", "both"]
+    assert c["chosen"] == "corners" and c["baseline"] == "corners"
+    means = {r["candidate"]: r["mean_px"] for r in c["rows"]}
+    assert means["markers"] > 1.5 * means["corners"], means     # scored on the same left-out saddle corners
+    assert "validation_reprojection_rms_px_by_kind" not in res.metrics   # solved on the saddle corners alone
+
+
+def test_a_bad_features_value_is_one_line(tmp_path):
+    with pytest.raises(InputError, match=r"features must be one of \['corners', 'markers', 'both', 'auto'\]") as e:
+        board_spec_from_dict({**AUTO.to_dict(), "features": "saddle"})
+    assert "\n" not in str(e.value)

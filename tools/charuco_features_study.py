@@ -1,11 +1,12 @@
 """ChArUco feature kinds on datasets with truth: saddle corners, marker corners, or both, solved by the default graph.
 
-    .venv/bin/python tools/charuco_features_study.py DATASET_DIR [DATASET_DIR ...] [--features corners markers both]
+    .venv/bin/python tools/charuco_features_study.py DATASET_DIR [DATASET_DIR ...] [--features ...]
 
 For every dataset (``fgcal simulate`` output of configs/sim/*_charuco.yaml) and every ``features`` value it prints
 one row: the validation tool-pose error against the renderer's truth (position mean [mm]), the held-out reprojection
 of the saddle corners [px] (the one score every row shares), the estimated noise groups and, for ``both``, the
-marker-corner scale (fgcal.solvers.evaluate.marker_corner_scale). docs/targets.md has the measured tables.
+marker-corner scale (fgcal.solvers.evaluate.marker_corner_scale); for ``auto`` the kinds the CV chose and its table
+(``features_cv_px``: mean left-out saddle-corner RMS per candidate). docs/targets.md has the measured tables.
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ def run(dataset: Path, features: list[str]) -> list[dict]:
         r = solve(ds, "graph")
         m = r.metrics
         by_kind = m.get("validation_reprojection_rms_px_by_kind", {})
-        saddle = by_kind.get("saddle", m.get("validation_reprojection_rms_px") if feat == "corners" else None)
+        choice = next((c for c in m.get("choices", []) if c.get("what") == "features"), None)
+        kind = choice["chosen"] if choice else feat          # features: auto solves on the kinds it chose
+        saddle = by_kind.get("saddle", m.get("validation_reprojection_rms_px") if kind == "corners" else None)
         groups = (m.get("noise_estimation") or {}).get("groups", {})
         rows.append({"dataset": dataset.name, "features": feat, "status": r.status,
                      "dP_mean_mm": (m.get("validation_vs_truth") or {}).get("position_mean_mm"),
@@ -44,6 +47,7 @@ def run(dataset: Path, features: list[str]) -> list[dict]:
                      "noise_px": {g: round(d["estimated"], 4) for g, d in groups.items() if g.startswith("corners")},
                      "marker_scale_percent": (m.get("marker_corner_scale") or {}).get("scale_percent"),
                      "choices": [(c.get("what"), c.get("chosen")) for c in m.get("choices", [])],
+                     "features_cv_px": {r["candidate"]: r["mean_px"] for r in choice["rows"]} if choice else None,
                      "seconds": time.perf_counter() - t0})
     return rows
 

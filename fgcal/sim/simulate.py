@@ -137,7 +137,8 @@ def _check_sim_keys(data: dict, where: str) -> None:
 #: measured 0.06-0.08 px RMS per axis against truth on these renders (docs/vision.md); circle centres (circle
 #: grids, perspective bias removed) 0.02-0.03 px (docs/targets.md); ArUco marker corners keep 0.3 px (measured
 #: 0.09 px for ChArUco markers to 0.52 px for the small oblique RAM markers)
-RENDERED_PIXEL_SIGMA_PX = {"corners": 0.06, "centres": 0.05, "markers": 0.3}
+#: (both / auto: the saddle corners' sigma; their marker corners are weighted by the refinement's noise model)
+RENDERED_PIXEL_SIGMA_PX = {"corners": 0.06, "centres": 0.05, "markers": 0.3, "both": 0.06, "auto": 0.06}
 
 
 def rendered_pixel_sigma(board) -> float:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -86,22 +87,27 @@ def config_folds(problem, k: int = FOLDS, seed: int = 0) -> list[np.ndarray] | N
     return [np.sort(f) for f in np.array_split(perm, k)]
 
 
-def left_out_rms(result: CalibrationResult, folds: Sequence[np.ndarray]) -> dict[int, float]:
-    """image index -> RMS [px] of that calibration image predicted by the fold that left it out."""
+def left_out_rms(result: CalibrationResult, folds: Sequence[np.ndarray], score=None) -> dict[int, float]:  # noqa: ANN001
+    """image index -> RMS [px] of that calibration image predicted by the fold that left it out. ``score``: a
+    VisionProblem whose images are predicted instead of the result's own (indices then into it; e.g. the saddle
+    corners only, :func:`choose_features`)."""
     from fgcal.solvers.graph import leave_out_residuals
 
-    return {i: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for i, r in leave_out_residuals(result, folds).items()}
+    return {i: float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+            for i, r in leave_out_residuals(result, folds, score).items()}
 
 
 def choose(what: str, candidates: Sequence[tuple[str, CalibrationResult | None]], folds: Sequence[np.ndarray] | None,
-           names: Sequence[str], note: str = "", cache: dict[int, dict[int, float]] | None = None
-           ) -> tuple[Choice, CalibrationResult, dict[str, float]]:
+           names: Sequence[str], note: str = "", cache: dict[int, dict[int, float]] | None = None,
+           score=None) -> tuple[Choice, CalibrationResult, dict[str, float]]:  # noqa: ANN001 - VisionProblem
     """Pick one of ``candidates`` (name, result), baseline first, by the rule of the module doc.
 
     A candidate whose solve failed or did not converge (None, or ``converged`` False) is listed and never chosen.
     Returns the choice, the chosen result and the chosen candidate's left-out mean squares by image name
     [px²] (the held-out check's reference, :func:`fgcal.solvers.trust.held_out`). ``cache`` (id of a result ->
-    its scores) lets a result that takes part in several choices be scored once.
+    its scores) lets a result that takes part in several choices be scored once (not shared between different
+    ``score`` problems). ``score``: every candidate predicts this problem's left-out images (:func:`left_out_rms`;
+    ``names`` are then its image names), so candidates that observe different features share one score.
     """
     cache = {} if cache is None else cache
     base_name, base = candidates[0]
@@ -115,7 +121,7 @@ def choose(what: str, candidates: Sequence[tuple[str, CalibrationResult | None]]
     for n, r in usable:
         if id(r) not in cache:
             try:
-                cache[id(r)] = left_out_rms(r, folds)
+                cache[id(r)] = left_out_rms(r, folds, score)
             except RuntimeError as exc:   # gtsam: a fold's linear system is indeterminate (e.g. a marker left bare)
                 log.info("choice of %s: candidate %s cannot be cross-validated (%s)", what, n,
                          str(exc).splitlines()[0])
@@ -143,7 +149,8 @@ def choose(what: str, candidates: Sequence[tuple[str, CalibrationResult | None]]
     return Choice(what, base_name, chosen_name, rows, note=note), chosen, ms
 
 
-__all__ = ["FOLDS", "MIN_CONFIGURATIONS", "Choice", "choose", "config_folds", "left_out_rms"]
+__all__ = ["FOLDS", "MIN_CONFIGURATIONS", "Choice", "choose", "choose_features", "config_folds", "feature_subproblem",
+           "left_out_rms"]
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -191,20 +198,24 @@ def target_scale_evidence(result: CalibrationResult) -> dict | None:
 SAME_SIGMA = 0.05
 
 
-def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[CalibrationResult, dict[str, float]]:  # noqa: ANN001
+def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: ANN001
+                             ) -> tuple[CalibrationResult, dict[str, float], object]:
     """The joint graph with its data-dependent defaults decided by cross-validation (module doc).
 
     Args:
         problem: the VisionProblem; options: its SolveOptions (``estimate_noise`` True / False / ``"auto"``,
             ``graph.estimate_intrinsics`` None = decide for a camera given in dataset.yaml).
-        graph_solve: ``graph_solve(GraphOptions) -> CalibrationResult`` (one graph solve with the outlier stages).
+        graph_solve: ``graph_solve(GraphOptions) -> CalibrationResult`` (one graph solve with the outlier stages);
+            for a ``features: auto`` problem ``graph_solve(GraphOptions, problem)`` (the candidates' problems).
     Returns:
-        the chosen result (its covariance computed, ``metrics["choices"]`` with every choice and its table)
-        and the chosen candidate's left-out mean squares by image name [px²] ({} when no CV ran).
+        the chosen result (its covariance computed, ``metrics["choices"]`` with every choice and its table),
+        the chosen candidate's left-out mean squares by image name [px²] ({} when no CV ran) and the problem it
+        was solved on (``problem``, or for ``features: auto`` the chosen feature kinds' :func:`feature_subproblem`).
 
-    Choices: the noise (``declared`` / ``estimated`` / one group estimated, when the estimate moved more than one
-    group), then, for a declared camera, ``declared camera`` / ``refined intrinsics``. The error model is not
-    chosen here (docs/trust.md: a compliance term chosen on 12 configurations made the exports lossy for nothing).
+    Choices: for a ChArUco board with ``features: auto``, the feature kinds (:func:`choose_features`); the noise
+    (``declared`` / ``estimated`` / one group estimated, when the estimate moved more than one group), then, for a
+    declared camera, ``declared camera`` / ``refined intrinsics``. The error model is not chosen here
+    (docs/trust.md: a compliance term chosen on 12 configurations made the exports lossy for nothing).
     """
     from dataclasses import replace
 
@@ -212,14 +223,20 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
 
     g = options.graph
     mode = options.estimate_noise
+    auto_features = getattr(problem, "features", "") == "auto"
     intr_auto = g.estimate_intrinsics is None and problem.camera_sigma is None and problem.camera is not None
-    folds = config_folds(problem) if (mode == "auto" or intr_auto) else None
-    names = problem.image_names
+    folds = config_folds(problem) if (mode == "auto" or intr_auto or auto_features) else None
     cache: dict[int, dict[int, float]] = {}
     choices: list[Choice] = []
     ref_ms: dict[str, float] = {}
     with rounds.deferred_covariance():
-        chosen = graph_solve(g)
+        if auto_features:
+            c, problem, chosen = choose_features(problem, g, graph_solve, folds)
+            choices.append(c)
+            graph_solve = partial(graph_solve, problem=problem)
+        else:
+            chosen = graph_solve(g)
+        names = problem.image_names
         chosen_opts, estimate = g, None
         if mode is not False:
             est_res, estimate = noise.solve_joint_graph(problem, g, graph_solve, first=chosen)
@@ -248,7 +265,64 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable) -> tuple[C
         used = any(c.what == "noise" and c.chosen != "declared" for c in choices)
         chosen.metrics["noise_estimation"] = {**estimate.to_dict(), "used": used}
     chosen.metrics["choices"] = [c.to_dict() for c in choices]
-    return chosen, ref_ms
+    return chosen, ref_ms, problem
+
+
+def feature_subproblem(problem, features: str):  # noqa: ANN001, ANN201 - VisionProblem
+    """The ``features: auto`` problem (saddle and marker corners, a ChArUco board's ``both`` map) observing only
+    ``features`` (:data:`fgcal.vision.boards.AUTO_FEATURES`): ``corners`` keeps the saddle corners, ``markers`` the
+    marker corners (as single points of the same map), ``both`` all. Images left without a feature are skipped
+    (listed in ``skipped``); configurations, map and noise are kept, so candidates share their configurations."""
+    from dataclasses import replace
+
+    from fgcal.errors import InputError
+    from fgcal.vision.boards import AUTO_FEATURES, is_marker_corner_id
+
+    if features not in AUTO_FEATURES:
+        raise InputError(f"features must be one of {list(AUTO_FEATURES)}, got {features!r}")
+    if features == "both":
+        return replace(problem, features="")
+    markers = features == "markers"
+    names, cfgs, obs, skipped = [], [], [], list(problem.skipped)
+    for name, c, o in zip(problem.image_names, problem.config_of_image, problem.observations, strict=True):
+        sel = o.select(is_marker_corner_id(o.marker_ids) == markers)
+        if not len(sel.marker_ids):
+            skipped.append((name, f"no {'marker' if markers else 'saddle'} corner (features: {features})"))
+            continue
+        names.append(name)
+        cfgs.append(int(c))
+        obs.append(sel)
+    if not obs:
+        raise InputError(f"features: {features}: no image shows a {'marker' if markers else 'saddle'} corner")
+    return replace(problem, image_names=names, config_of_image=np.array(cfgs, int), observations=obs,
+                   skipped=skipped, features="")
+
+
+def choose_features(problem, g, graph_solve: Callable, folds: Sequence[np.ndarray] | None  # noqa: ANN001
+                    ) -> tuple[Choice, object, CalibrationResult]:
+    """``features: auto``: the joint graph (declared noise, the outlier stages) solved on the saddle corners
+    (``corners``, the baseline), the marker corners (``markers``) and both, each cross-validated on the SAME
+    left-out saddle corners (the baseline's, after its outlier stages), chosen by the rule of the module doc.
+
+    ``graph_solve(GraphOptions, problem)``. Returns the choice, the chosen :func:`feature_subproblem` and its
+    result. A candidate whose solve fails is listed and not chosen; the baseline's failure is raised.
+    """
+    from fgcal.errors import FgcalError
+    from fgcal.vision.boards import AUTO_FEATURES
+
+    subs = {f: feature_subproblem(problem, f) for f in AUTO_FEATURES}
+    cands: list[tuple[str, CalibrationResult | None]] = [(AUTO_FEATURES[0], graph_solve(g, problem=subs["corners"]))]
+    for f in AUTO_FEATURES[1:]:
+        try:
+            cands.append((f, graph_solve(g, problem=subs[f])))
+        except (FgcalError, RuntimeError) as exc:
+            log.info("features: auto: the %s candidate failed (%s)", f, str(exc).splitlines()[0])
+            cands.append((f, None))
+    base = cands[0][1]
+    score = getattr(base, "_graph_inputs", (subs["corners"],))[0]   # the saddle corners the baseline kept
+    c, chosen, _ = choose("features", cands, folds, score.image_names, cache={}, score=score,
+                          note="" if folds is None else "every candidate scored on the same left-out saddle corners")
+    return c, subs[c.chosen], chosen
 
 
 def _noise_candidates(problem, g, declared: CalibrationResult, estimated: CalibrationResult, estimate,  # noqa: ANN001

@@ -622,7 +622,8 @@ def _covariance(out: CalibrationResult, graph: gtsam.NonlinearFactorGraph, data_
                                                                 strict=False) if nm.endswith(".compliance")}
 
 
-def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]]) -> dict[int, np.ndarray]:
+def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]],
+                        score: VisionProblem | None = None) -> dict[int, np.ndarray]:
     """Cross-validation of a solved graph by one Gauss–Newton step per fold (no re-solve).
 
     For each fold (calibration configurations), the graph of ``result`` without the factors of those
@@ -631,12 +632,23 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
     one step moves the parameters to (to first order) the solution without the fold. The fold's images are then
     predicted from their joint readings (no joint correction) with those parameters.
 
+    ``score``: predict the fold's calibration images of this problem instead of the result's own observations (the
+    same configurations and target map, other features: e.g. only the saddle corners of a ChArUco board, so that
+    candidates observing other feature kinds are scored on the same corners; :func:`fgcal.solvers.choices.
+    choose_features`); its image indices then key the result.
+
     Returns image index -> (k, 2) predicted minus measured corners [px] (corners an outlier stage left out are
     not scored). Measured against full re-solves of each fold in tests/test_graph_cv.py.
     """
     problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
     if problem is None:
         raise InputError("leave_out_residuals: the result does not keep its graph (a result from solve_graph)")
+    if score is not None:
+        unknown = {int(m) for o in score.observations for m in o.marker_ids} - set(problem.marker_map.ids)
+        if unknown or len(score.joints) != len(problem.joints):
+            raise InputError("leave_out_residuals: the scored problem has other configurations or features "
+                             f"({len(score.joints)} vs {len(problem.joints)} configurations, "
+                             f"{len(unknown)} feature id(s) not in the result's target)")
     values = noise.kept_values(result)
     group = {int(c): k for k, fold in enumerate(folds) for c in fold}
     graph, _, _, L, _ = build_graph(problem, opts, init, batch_groups=group)
@@ -649,32 +661,40 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
             if fold_of_factor[i] != k:
                 g.push_back(lin.at(i))
         moved = values.retract(g.optimize())     # the left-out joint variables keep their values (unused)
-        out.update(_predict_from_readings(moved, L, problem, {int(c) for c in fold}))
+        if score is None:
+            items = [(L.images[p], L.obs[p]) for p in range(len(L.images))]
+            cfg_of = problem.config_of_image
+        else:
+            items = [(int(i), score.observations[i]) for i in score.images_of(calibration=True)]
+            cfg_of = score.config_of_image
+        configs = {int(c) for c in fold}
+        items = [(i, o) for i, o in items if int(cfg_of[i]) in configs and len(o.marker_ids)]
+        out.update(_predict_from_readings(moved, L, problem, items, cfg_of))
     return out
 
 
-def _predict_from_readings(values: gtsam.Values, L: _Layout, problem: VisionProblem, configs: set[int]
-                           ) -> dict[int, np.ndarray]:
-    """image index -> residuals [px] of the layout's images at ``configs`` predicted from the joint readings."""
+def _predict_from_readings(values: gtsam.Values, L: _Layout, problem: VisionProblem,
+                           items: list[tuple[int, ImageCorners]], cfg_of: np.ndarray) -> dict[int, np.ndarray]:
+    """image index -> residuals [px] of the images ``items`` (index, corners; configuration ``cfg_of[index]``)
+    predicted from the joint readings with the layout ``L``'s parameters ``values``."""
     from fgcal.vision.observations import DROPPED_SIGMA_PX
 
-    pos = [p for p, i in enumerate(L.images) if int(problem.config_of_image[L.images[p]]) in configs]
-    if not pos:
+    if not items:
         return {}
     readings = replace(L, joint_keys={})          # joints at their readings: no joint variable is used
-    cfgs = sorted({int(problem.config_of_image[L.images[p]]) for p in pos})
+    cfgs = sorted({int(cfg_of[i]) for i, _ in items})
     slot = {c: s for s, c in enumerate(cfgs)}
-    units = [ImageCorners(L.obs[p].marker_ids, L.obs[p].corners_px, np.ones_like(L.obs[p].sigma_px)) for p in pos]
+    units = [ImageCorners(o.marker_ids, o.corners_px, np.ones_like(o.sigma_px)) for _, o in items]
     batch = CornerBatch.from_images(units, problem.marker_map.feature_points_local(),
-                                    [slot[int(problem.config_of_image[L.images[p]])] for p in pos])
+                                    [slot[int(cfg_of[i])] for i, _ in items])
     r, _ = reprojection_residual(_state(values, readings, cfgs, batch.marker_ids), batch, L.setup, "none")
     r = r.reshape(-1, 2)
-    ends = np.cumsum([L.obs[p].sigma_px.size for p in pos])
-    usable = np.concatenate([L.obs[p].sigma_px.reshape(-1) < DROPPED_SIGMA_PX for p in pos])
+    ends = np.cumsum([o.sigma_px.size for _, o in items])
+    usable = np.concatenate([o.sigma_px.reshape(-1) < DROPPED_SIGMA_PX for _, o in items])
     out = {}
-    for p, rp, up in zip(pos, np.split(r, ends[:-1]), np.split(usable, ends[:-1]), strict=True):
+    for (i, _), rp, up in zip(items, np.split(r, ends[:-1]), np.split(usable, ends[:-1]), strict=True):
         if up.any():
-            out[L.images[p]] = rp[up]
+            out[i] = rp[up]
     return out
 
 

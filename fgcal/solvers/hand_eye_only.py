@@ -479,10 +479,17 @@ def split_images(split: np.ndarray, pose_id: np.ndarray, split_seed: int | None 
 def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto", split_seed: int | None = None,
                      pixel_sigma_px: float | None = None, camera_model: str | None = None
                      ) -> tuple[HandEyeProblem, dict]:
-    """Intrinsics, detection (cached) and split of a hand-eye-only dataset: (problem, stage metrics)."""
+    """Intrinsics, detection (cached) and split of a hand-eye-only dataset: (problem, stage metrics).
+
+    A ChArUco ``features: auto`` board is observed through its saddle corners (the baseline; the choice by
+    cross-validation is the joint camera graph's, :func:`fgcal.solvers.choices.choose_features`)."""
+    from dataclasses import replace
+
     from fgcal.errors import DatasetError
     from fgcal.solvers.inputs import camera_stage, dataset_marker_map, detection_stage
 
+    if getattr(ds.target, "kind", "") == "charuco" and ds.target.features == "auto":
+        ds = replace(ds, target=replace(ds.target, features="corners"))
     s = ds.samples
     if s.T_base_tool is None:
         raise DatasetError(f"{ds.root / 'samples.csv'}: neither joint columns q1..qn nor tool-pose columns")
@@ -790,6 +797,12 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
                                pixel_sigma_px=opts.get("pixel_sigma_px"), camera_model=camera_model)
     result = solve_hand_eye_problem(p, method, opts)
     result.metrics.update(info)
+    if getattr(ds.target, "kind", "") == "charuco" and ds.target.features == "auto":
+        from fgcal.solvers.choices import Choice
+
+        note = "the hand-eye-only graph keeps the saddle corners (features: auto is chosen by the joint camera graph)"
+        result.metrics["choices"] = [*result.metrics.get("choices", []), Choice("features", "corners", "corners",
+                                                                                 note=note).to_dict()]
     from fgcal.solvers.inputs import skip_counts
 
     result.metrics.update(skip_counts(p.image_names, p.skipped, len(ds.samples)))

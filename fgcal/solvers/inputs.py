@@ -223,7 +223,7 @@ def detection_stage(ds: Dataset, workers: int = 1, progress: Callable[[int, int]
 
 #: what a detection stage's ``features_detected`` counts, by the target's ``features``
 DETECTED_FEATURES = {"corners": "saddle corners", "centres": "circle centres",
-                     "both": "saddle corners and marker corners"}
+                     "both": "saddle corners and marker corners", "auto": "saddle corners and marker corners"}
 
 
 def _both_detection_stage(ds: Dataset, workers: int, progress: Callable[[int, int], None] | None, refine: str,
@@ -425,7 +425,8 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
             truth["camera"] = t.camera
     return VisionProblem(ds.setup, ds.robot, camera, mm, names, np.array(cfgs, int), joints, is_cal, obs,
                          joint_sigma_rad=ds.noise["joint_sigma"], pixel_sigma_px=pix,
-                         initial=dict(ds.initial), truth=truth, skipped=skipped, dropped=dropped)
+                         initial=dict(ds.initial), truth=truth, skipped=skipped, dropped=dropped,
+                         features="auto" if both and ds.target.features == "auto" else "")
 
 
 def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int], None] | None = None,

@@ -186,13 +186,13 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
         problem = replace(problem, initial={**problem.initial, **handeye_initial(problem)})
     max_it = options.graph.max_iterations
     cb = None if progress is None else (lambda it, cost: progress("solve", it, max_it))
-    def graph_solve(g_opts: Any) -> CalibrationResult:
+    def graph_solve(g_opts: Any, problem: VisionProblem = problem) -> CalibrationResult:
         if options.outliers is not None:     # gating by the staged solution, refit, marker rejection
             from fgcal.solvers.outliers import solve_graph_robust
 
             return solve_graph_robust(problem, g_opts, init_values, staged, options.outliers, cb)[0]
         return solve_graph(problem, g_opts, init_values, progress=cb)
-    result, cv_reference = solve_graph_with_choices(problem, options, graph_solve)
+    result, cv_reference, problem = solve_graph_with_choices(problem, options, graph_solve)
     if options.init == "staged":
         result.metrics["staged_initialisation_s"] = staged.timings.get("total", float("nan"))
     evaluate(result, problem)

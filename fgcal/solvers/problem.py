@@ -38,6 +38,9 @@ class VisionProblem:
             coefficients) from the board calibration (or None).
         camera_rms_px: that calibration's RMS reprojection [px] (None: the camera was given).
         camera_warning: that calibration's lens-model warning (the user kept a model its images refute), or "".
+        features: ``"auto"`` for a ChArUco board whose feature kinds (saddle corners, marker corners, both) the
+            joint graph chooses (:func:`fgcal.solvers.choices.choose_features`; the observations hold both kinds),
+            else "".
     """
 
     setup: str
@@ -58,6 +61,7 @@ class VisionProblem:
     dropped: dict[str, int] = field(default_factory=dict)   # features left out while building it, by reason
     camera_rms_px: float | None = None
     camera_warning: str = ""        # the intrinsics stage's lens-model misfit warning (CameraStage.model_warning)
+    features: str = ""              # "auto": the joint graph chooses the ChArUco feature kinds
 
     def __post_init__(self) -> None:
         m = len(self.observations)

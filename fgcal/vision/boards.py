@@ -112,8 +112,10 @@ class CharucoBoardSpec:
         dictionary: OpenCV predefined dictionary name.
         features: what a solve observes: ``"corners"`` (default: the chessboard saddle corners found by
             ``cv2.aruco.CharucoDetector``, id = row * (squares_x - 1) + column), ``"markers"`` (the ArUco
-            marker corners) or ``"both"`` (one rigid map of single points: the saddle corners with their ids and
-            every marker corner as its own point, id :func:`marker_corner_ids`; docs/targets.md).
+            marker corners), ``"both"`` (one rigid map of single points: the saddle corners with their ids and
+            every marker corner as its own point, id :func:`marker_corner_ids`; docs/targets.md) or ``"auto"``
+            (detected and mapped as ``both``; the joint graph chooses corners / markers / both by cross-validation
+            on the calibration configurations, :func:`fgcal.solvers.choices.choose_features`).
     """
 
     squares_x: int
@@ -133,7 +135,7 @@ class CharucoBoardSpec:
             object.__setattr__(self, name, int(value))
         if self.features not in FEATURES:
             raise InputError(f"charuco features must be one of {list(FEATURES)} (saddle corners, the ArUco "
-                             f"marker corners, or both), got {self.features!r}")
+                             f"marker corners, both, or auto: chosen by the data), got {self.features!r}")
         if not 0 < float(self.marker_length) < float(self.square_length):
             raise InputError(f"charuco marker_length must be > 0 and smaller than square_length "
                              f"({self.square_length} m), got {self.marker_length} m")
@@ -516,7 +518,9 @@ def chessboard_image(squares_x: int, squares_y: int, size_m: tuple[float, float]
 
 
 BoardSpec = CharucoBoardSpec | GridBoardSpec | ChessboardSpec | CircleGridSpec
-FEATURES = ("corners", "markers", "both")
+FEATURES = ("corners", "markers", "both", "auto")
+#: the candidates of ``features: auto``, baseline first (the joint graph chooses by cross-validation)
+AUTO_FEATURES = ("corners", "markers", "both")
 #: ``features: both``: the id of marker m's corner c (0..3, OpenCV order) is MARKER_CORNER_ID_BASE + 4 m + c;
 #: saddle corners keep their ids 0 .. (squares_x - 1) (squares_y - 1) - 1, always below it (MAX_BOARD_SIDE²)
 MARKER_CORNER_ID_BASE = 1_000_000
@@ -545,8 +549,9 @@ def marker_of_corner_id(ids: np.ndarray) -> np.ndarray:
 
 
 def has_both_features(target: Any) -> bool:
-    """True for a ChArUco board observed through saddle corners and marker corners together (``features: both``)."""
-    return getattr(target, "kind", "") == "charuco" and getattr(target, "features", "") == "both"
+    """True for a ChArUco board observed through saddle corners and marker corners together (``features: both``,
+    and ``features: auto``, whose detections and map are those of ``both``)."""
+    return getattr(target, "kind", "") == "charuco" and getattr(target, "features", "") in ("both", "auto")
 
 
 def _from_dict(cls: type, data: Any, where: str, error: type[Exception], kind: str,
