@@ -28,12 +28,14 @@ def dense_hat_diagonal(A: np.ndarray, rcond: float = 1e-12) -> np.ndarray:
     return np.einsum("ij,ij->i", A @ ((V[:, keep] / w[keep]) @ V[:, keep].T), A)
 
 
-def dense_group_statistics(graph, values, tracker=None) -> dict[str, noise.GroupStatistics]:
+def dense_group_statistics(graph, values, tracker=None, row_groups=None) -> dict[str, noise.GroupStatistics]:
     ordering = gtsam.Ordering()
     for key in values.keys():
         ordering.push_back(key)
     A, b = graph.linearize(values).jacobian(ordering)
-    labels = np.array([lab or "" for k in range(graph.size()) for lab in noise.label_rows(graph.at(k), tracker)],
+    groups = row_groups or {}
+    labels = np.array([lab or "" for k in range(graph.size())
+                       for lab in (groups[k] if k in groups else noise.label_rows(graph.at(k), tracker))],
                       dtype=object)
     h = dense_hat_diagonal(A)
     return {g: noise.GroupStatistics(int((labels == g).sum()), float(b[labels == g] @ b[labels == g]),
@@ -41,9 +43,9 @@ def dense_group_statistics(graph, values, tracker=None) -> dict[str, noise.Group
             for g in sorted(set(labels) - {""})}
 
 
-def assert_same(graph, values, tracker=None) -> dict[str, noise.GroupStatistics]:
-    new = noise.group_statistics(graph, values, tracker)
-    old = dense_group_statistics(graph, values, tracker)
+def assert_same(graph, values, tracker=None, row_groups=None) -> dict[str, noise.GroupStatistics]:
+    new = noise.group_statistics(graph, values, tracker, row_groups)
+    old = dense_group_statistics(graph, values, tracker, row_groups)
     assert set(new) == set(old) and new
     for g in old:
         assert new[g].n == old[g].n
@@ -64,13 +66,13 @@ def _corner_graph(estimate_joints: bool, n: int = 14):
 
 @pytest.mark.parametrize("estimate_joints", [True, False])
 def test_camera_graph_matches_the_dense_hat_matrix(estimate_joints: bool):
-    graph, values, tracker = _corner_graph(estimate_joints)
+    graph, values, tracker, row_groups = _corner_graph(estimate_joints)
     system = redundancy.whitened_system(graph, values)
     local = redundancy.local_variables(system.A, system.columns)
     chars = {chr(gtsam.Symbol(k).chr()) for k in local}
     # per-configuration joint values are eliminated; without them, the markers (no row sees two markers)
     assert ("q" if estimate_joints else "m") in chars
-    stats = assert_same(graph, values, tracker)
+    stats = assert_same(graph, values, tracker, row_groups)
     assert set(stats) == ({"corners", "encoder"} if estimate_joints else {"corners"})
 
 
