@@ -57,13 +57,15 @@ def run_gtsam(n: int) -> dict:
     from fgcal.solvers.graph import GraphOptions, solve_graph
 
     problem = make_problem(n)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = solve_graph(problem, GraphOptions(compute_covariance=False, loss="none"))
-    t_solve = time.perf_counter() - t0
+    t_solve, c_solve = time.perf_counter() - t0, time.process_time() - c0
+    rss_solve = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024   # before the covariance solve
     t1 = time.perf_counter()
     solve_graph(problem, GraphOptions(compute_covariance=True, loss="none"))
     t_cov = time.perf_counter() - t1 - t_solve
-    return {"method": "gtsam", "n": n, "seconds": t_solve, "covariance_seconds": max(t_cov, 0.0),
+    return {"method": "gtsam", "n": n, "seconds": t_solve, "cpu_seconds": c_solve, "peak_rss_solve_mb": rss_solve,
+            "covariance_seconds": max(t_cov, 0.0),
             "final_cost": res.history[-1].cost, "iterations": len(res.history) - 1, "status": res.status,
             "n_corners": int(sum(4 * len(o.marker_ids) for o in problem.observations))}
 

@@ -5,13 +5,18 @@ Parts (``--parts``, default all), each appended to the JSON file as soon as it i
 
 * ``solve``: one graph solve (GTSAM LM, no robust loss) and, up to ``--scipy-max`` configurations, scipy
   ``least_squares`` (trf, the analytic sparse Jacobian) on the identical residual, at ``--sizes`` configurations;
-  each in its own process (peak RSS), via ``tools/bench_solve.py --one``;
+  each in its own process (wall and CPU time of the solve, peak RSS after the solve and after the covariance
+  solve that follows it), via ``tools/bench_solve.py --one``;
 * ``redundancy``: the noise estimate's redundancies (block elimination vs the dense hat matrix it replaced);
 * ``ceres``: Ceres (pyceres, ``--ceres-python``: a venv with ``pip install pyceres``) on the identical residual,
   up to ``--scipy-max`` configurations (``tools/bench_solve.py --one ceres``);
 * ``pyceres``: whether pyceres imports in this Python;
 * ``compensate``: ``fgcal compensate --joints`` on ``--compensate-rows`` rows under ``/usr/bin/time -v``;
 * ``select-model``: ``fgcal select-model`` on the IPA UR10 tracker Series B, ``--workers 1`` then ``2``;
+* ``default-solve``: the default ``fgcal solve`` vs one plain graph solve (``--no-estimate-noise
+  --no-outlier-rejection``) of the same corner-level set (``fgcal simulate --mode corners``, the paper's UR5 / RAM
+  config, ``--default-solve-size`` calibration + validation configurations, 400 + 100: no detection), each in its
+  own process under ``/usr/bin/time -v`` (CPU time, peak RSS), ``--repeat`` times each, alternating;
 * ``compare``: ``fgcal compare`` on the demo dataset (``datasets/ur5-ram-sim``, the demo's sizes), ``--workers 1``
   then ``2``; the two reports must agree (summary.json without times).
 
@@ -33,7 +38,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 FGCAL = [sys.executable, "-m", "fgcal.cli.main"]
 TRACKER_B = Path("/work/shared/datasets/ipa-ur10-lasertracker/Series_B")
-PARTS = ("solve", "ceres", "redundancy", "pyceres", "compensate", "select-model", "compare")
+PARTS = ("solve", "ceres", "redundancy", "pyceres", "compensate", "default-solve", "select-model", "compare")
+PAPER_SIM = REPO / "configs" / "sim" / "paper_ur5_ram.yaml"
 
 
 def machine() -> dict:
@@ -69,8 +75,10 @@ def part_solve(args: argparse.Namespace) -> list[dict]:
             row = json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else \
                 {"method": method, "n": n, "error": proc.stderr[-400:]}
             rows.append(row)
-            print(f"solve {method} {n}: {row.get('seconds', float('nan')):.2f} s, "
-                  f"{row.get('peak_rss_mb', float('nan')):.0f} MB", flush=True)
+            print(f"solve {method} {n}: {row.get('seconds', float('nan')):.2f} s wall, "
+                  f"{row.get('cpu_seconds', float('nan')):.2f} s CPU, "
+                  f"{row.get('peak_rss_solve_mb', float('nan')):.0f} MB after the solve, "
+                  f"{row.get('peak_rss_mb', float('nan')):.0f} MB peak", flush=True)
     return rows
 
 
@@ -135,6 +143,30 @@ def part_compensate(args: argparse.Namespace) -> list[dict]:
     return [row]
 
 
+def part_default_solve(args: argparse.Namespace) -> list[dict]:
+    n_cal, n_val = args.default_solve_size
+    variants = {"default": [], "plain": ["--no-estimate-noise", "--no-outlier-rejection"]}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        ds = Path(tmp) / "ds"
+        subprocess.run([*FGCAL, "simulate", str(PAPER_SIM), "--mode", "corners", "--n-calibration", str(n_cal),
+                        "--n-validation", str(n_val), "--out", str(ds), "-q"], check=True)
+        for i in range(args.repeat):
+            for name, flags in variants.items():
+                row = timed([*FGCAL, "solve", str(ds), "--out", str(Path(tmp) / f"{name}{i}"), "--force", "-q",
+                             *flags])
+                row.update(variant=name, repeat=i, n_calibration=n_cal, n_validation=n_val, flags=flags)
+                rows.append(row)
+                print(f"solve {name} ({n_cal} + {n_val}) #{i}: {row['wall_s']:.1f} s wall, {row['cpu_s']:.1f} s "
+                      f"CPU, {row['peak_rss_mb']:.0f} MB, rc {row['returncode']}", flush=True)
+    cpu = {name: min(r["cpu_s"] for r in rows if r["variant"] == name) for name in variants}
+    rows.append({"summary": True, "min_cpu_s": cpu, "cpu_ratio_default_over_plain": cpu["default"] / cpu["plain"],
+                 "max_peak_rss_mb": {name: max(r["peak_rss_mb"] for r in rows if r.get("variant") == name)
+                                     for name in variants}})
+    print(f"default / plain CPU: {rows[-1]['cpu_ratio_default_over_plain']:.2f}", flush=True)
+    return rows
+
+
 def _without_times(d):  # noqa: ANN001, ANN202
     if isinstance(d, dict):
         return {k: _without_times(v) for k, v in d.items()
@@ -188,6 +220,9 @@ def main() -> None:
     ap.add_argument("--scipy-max", type=int, default=1000, help="largest size scipy least_squares is run at")
     ap.add_argument("--redundancy-sizes", type=int, nargs="+", default=[70, 400, 1000])
     ap.add_argument("--compensate-rows", type=int, default=1_000_000)
+    ap.add_argument("--default-solve-size", type=int, nargs=2, default=[400, 100], metavar=("N_CAL", "N_VAL"),
+                    help="part default-solve: calibration and validation configurations")
+    ap.add_argument("--repeat", type=int, default=2, help="part default-solve: runs of each variant")
     ap.add_argument("--pyceres-note", default="see docs/speed.md")
     ap.add_argument("--ceres-python", default=sys.executable, help="a Python that imports pyceres (part ceres)")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-suite.json"))
