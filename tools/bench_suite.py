@@ -1,7 +1,8 @@
 """The speed benchmark suite (issue 22): fgcal and its anchors back to back in one run, numbers into docs.
 
 Parts (``--parts``, default all), each appended to the JSON file as soon as it is measured, with the date and the
-1-minute load before and after (the machine is shared: compare runs only at similar load):
+1-minute load before and after (the machine is shared: compare runs only at similar load); a part measured again
+replaces its entry under ``parts`` and the replaced run is kept under ``previous``:
 
 * ``solve``: one graph solve (GTSAM LM, no robust loss) and, up to ``--scipy-max`` configurations, scipy
   ``least_squares`` (trf, the analytic sparse Jacobian) on the identical residual, at ``--sizes`` configurations;
@@ -232,6 +233,8 @@ def main() -> None:
     for name in args.parts:
         load0, t0 = os.getloadavg()[0], time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         rows = globals()[f"part_{name.replace('-', '_')}"](args)
+        if name in data["parts"]:   # a re-run keeps the run it replaces (other sizes, other load)
+            data.setdefault("previous", {}).setdefault(name, []).append(data["parts"][name])
         data["parts"][name] = {"date": t0, "load_1min_before": load0, "load_1min_after": os.getloadavg()[0],
                                "rows": rows}
         data["machine"] = machine()
