@@ -57,6 +57,18 @@ def test_serial_and_cluster_give_the_same_ordered_results(client):
     assert ex.counts["tasks"] == [7, 0, 7] and "on 2 workers" in ex.summary()[0]
 
 
+def worker_environment(names: tuple[str, ...], _x: int) -> dict:
+    return {n: os.environ.get(n) for n in names}
+
+
+def test_workers_get_one_blas_thread_and_no_malloc_trim_threshold(client):
+    names = ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS")
+    with parallel.using(client):
+        env = parallel.run_tasks(worker_environment, [0], ["env"], shared=(names,))[0]
+    assert env["MALLOC_TRIM_THRESHOLD_"] is None          # dask's 65536 made large arrays cost system time
+    assert env["OPENBLAS_NUM_THREADS"] == "1" or os.environ.get("OPENBLAS_NUM_THREADS")
+
+
 @pytest.mark.parametrize("where", ["serial", "cluster"])
 def test_a_failing_task_is_named_and_keeps_its_class(client, where: str):
     c = client if where == "cluster" else None

@@ -135,8 +135,17 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
         finally:
             client.close()
         return
+    import dask
+
     env = {v: "1" for v in BLAS_THREAD_VARIABLES} if not any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES) else {}
-    with tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch:
+    # dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536, which also turns off glibc's dynamic mmap
+    # threshold: every large numpy array is then mapped and unmapped anew (select-model on the UR10 tracker set, 2
+    # workers: 50.6 s system time, 120 s wall; without it 13.1 s, 75 s; 1 worker 64 s; AMD EPYC 2 cores, load 6-8,
+    # 2026-12-24, docs/speed.md). The workers get the rest of dask's pre-spawn environment.
+    pre = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
+           if k != "MALLOC_TRIM_THRESHOLD_"}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}), \
+            tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch:
         local = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None,
                              silence_logs=logging.ERROR, local_directory=scratch, env=env)
         try:
