@@ -206,3 +206,16 @@ def test_pose_floor_never_above_the_prediction():
     assert trust.kinematic_fit(pred, pnp).status == trust.PASS    # one image: the paired bound holds anyway
     bad = {k: 400 * v for k, v in pred.items()}            # predicted 20x worse than the free poses: still fails
     assert trust.kinematic_fit(bad, trust._best_pose_floor(pnp, bad)).status == trust.FAIL
+
+
+def test_tool_pose_check_trips_on_poses_moved_far_beyond_their_accuracy():
+    """Hand-eye-only data: a 2 % wrong board length moved the reported poses by ~1.04 mm / 0.038° against a declared
+    0.2 mm / 0.2 mrad (a rendered set); clean sets move them by ~0.23 mm / 0.009°."""
+    clean = trust.tool_pose_consistency(0.23, 0.0087, 2e-4, 2e-4, "declared")
+    wrong = trust.tool_pose_consistency(1.04, 0.038, 2e-4, 2e-4, "declared")
+    assert clean.status == trust.PASS and clean.values["ratio_position"] < 1
+    assert wrong.status == trust.FAIL and "marker / square length" in wrong.advice
+    assert trust.tool_pose_consistency(0.55, 0.001, 2e-4, 2e-4, "declared").status == trust.WARN   # x1.5-2
+    # a CV-chosen or held prior is no declared accuracy: nothing to test against
+    assert trust.tool_pose_consistency(1.04, 0.038, 1e-3, 1e-3, "cv").status == trust.SKIP
+    assert trust.tool_pose_consistency(0.0, 0.0, 0.0, 0.0, "declared").status == trust.SKIP

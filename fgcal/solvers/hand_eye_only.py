@@ -681,8 +681,9 @@ def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[st
     """The trust checks of a hand-eye-only result (:mod:`fgcal.solvers.trust`): held-out images through their
     reported tool poses against the calibration images (their cross-validated scores when the solve ran a CV,
     ``cv_ms``: image name -> mean squared residual [px²]; else the calibration images through their reported
-    poses), the noise, and the lens model of fgcal-calibrated intrinsics."""
-    from fgcal.solvers.trust import SKIP, Check, held_out, lens_model, noise_inflation
+    poses), the noise, the tool-pose corrections against their declared accuracy, and the lens model of
+    fgcal-calibrated intrinsics."""
+    from fgcal.solvers.trust import SKIP, Check, held_out, lens_model, noise_inflation, tool_pose_consistency
 
     def ms(images) -> dict[str, float]:  # noqa: ANN001
         images = [i for i in images if len(p.marker_ids[i])]
@@ -698,6 +699,11 @@ def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[st
     else:
         checks.append(Check("held_out", SKIP, "no validation images"))
     checks.append(noise_inflation(result.metrics.get("noise_estimation") if result.metrics else None))
+    m, o = result.metrics or {}, result.options or {}
+    if "tool_pose_correction_mean_mm" in m:
+        checks.append(tool_pose_consistency(float(m["tool_pose_correction_mean_mm"]),
+                                            float(m["tool_pose_correction_mean_deg"]), o.get("tool_sigma_m"),
+                                            o.get("tool_sigma_rad"), str(o.get("tool_pose_prior", ""))))
     if p.camera_sigma is not None:
         checks.append(lens_model(p.camera_warning))
     return checks

@@ -50,6 +50,9 @@ INTRINSICS_RMS_FACTOR, INTRINSICS_RMS_MIN_PX = 3.0, 0.5
 #: the calibrated robot may move from its nominal model by this much over the calibration configurations, after
 #: the base / tool registration: max(position_mm, reach_fraction x reach); scale: |s - 1| (see plausibility)
 PLAUSIBLE_POSITION_MM, PLAUSIBLE_REACH_FRACTION, PLAUSIBLE_SCALE = 5.0, 0.01, 0.005
+#: hand-eye: the reported tool poses' mean correction over what their declared sigma allows (the mean norm of a
+#: 3-D Gaussian, sqrt(8 / pi) sigma): fail / warn above (clean rendered sets 0.5-0.8; a 2 % wrong board length 3.3)
+TOOL_POSE_FAIL, TOOL_POSE_WARN = 2.0, 1.5
 #: at least this many samples on each side before a ratio bound is computed
 MIN_SAMPLES = 3
 
@@ -177,6 +180,34 @@ def kinematic_fit(pred_ms: Mapping[str, float], floor_ms: Mapping[str, float], u
                   f"pose per image allows ({p:.3g} vs {f:.3g} {unit}): the kinematic model leaves something out")
         advice = "fgcal select-model compares error models on this data (e.g. gravity compliance)"
     return Check("kinematic_fit", status, summary, reason, advice, values)
+
+
+def tool_pose_consistency(correction_mm: float, correction_deg: float, sigma_m: float | None,
+                          sigma_rad: float | None, how: str) -> Check:
+    """Hand-eye-only data: how far the solve had to move the reported tool poses (mean correction [mm], [deg])
+    against their declared accuracy (``sigma_m`` [m], ``sigma_rad`` [rad] per axis). ``how``: the tool-pose prior
+    (``declared``, ``cv``, ...) — only a declared accuracy is a reference (a CV-chosen one follows the data)."""
+    if how != "declared" or not sigma_m or not sigma_rad or not np.isfinite(correction_mm):
+        return Check("tool_poses", SKIP, "no declared tool-pose accuracy to test the corrections against"
+                     + (f" (the tool-pose prior: {how})" if how else ""))
+    mean_norm = float(np.sqrt(8.0 / np.pi))
+    r_pos = correction_mm / (mean_norm * sigma_m * 1e3)
+    r_rot = np.radians(correction_deg) / (mean_norm * sigma_rad)
+    ratio = float(max(r_pos, r_rot))
+    values = {"correction_mm": correction_mm, "correction_deg": correction_deg, "sigma_m": sigma_m,
+              "sigma_rad": sigma_rad, "ratio_position": float(r_pos), "ratio_rotation": float(r_rot),
+              "fail_above": TOOL_POSE_FAIL, "warn_above": TOOL_POSE_WARN}
+    summary = (f"reported tool poses corrected by {correction_mm:.3g} mm / {correction_deg:.3g}° on average "
+               f"against a declared {sigma_m * 1e3:.3g} mm / {np.degrees(sigma_rad):.3g}° (x{ratio:.2f} of what "
+               "that accuracy allows)")
+    if ratio <= TOOL_POSE_WARN:
+        return Check("tool_poses", PASS, summary, values=values)
+    reason = (f"the images and the reported tool poses disagree: the solve had to move the poses by "
+              f"{correction_mm:.3g} mm / {correction_deg:.3g}° on average, {ratio:.1f}x what their declared "
+              "accuracy allows")
+    advice = ("check the marker / square length of the target, the camera intrinsics, the tool-pose units and "
+              "order, and the declared noise.tool_sigma_m / tool_sigma_rad")
+    return Check("tool_poses", FAIL if ratio > TOOL_POSE_FAIL else WARN, summary, reason, advice, values)
 
 
 def noise_inflation(noise_estimation: Mapping | None, used: bool | None = None) -> Check:

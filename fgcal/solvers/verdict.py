@@ -103,7 +103,7 @@ def _plain(x: Any) -> Any:
 
 #: which failed check names the cause first: data that the robot model and readings cannot explain, then
 #: new data that refute the fit, the camera, the metric scale, the robot against its nominal model
-_PRIORITY = ("kinematic_fit", "held_out", "lens_model", "intrinsics", "scale", "plausibility", "noise")
+_PRIORITY = ("kinematic_fit", "held_out", "lens_model", "intrinsics", "tool_poses", "scale", "plausibility", "noise")
 #: a failed scale explains a failed plausibility when the change left after removing the scale is within this
 #: many times the position tolerance (the kinematic prior keeps a calibration from scaling the robot exactly)
 _SCALE_EXPLAINS = 2.0
