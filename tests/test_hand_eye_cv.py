@@ -121,13 +121,15 @@ def test_cli_option_reaches_the_result_file(tmp_path):
     from tests.test_handeye_only import make_dataset
 
     root, _ = make_dataset(tmp_path / "he", m=9, seed=2, declare_tool_sigma=False)
-    assert main(["solve", str(root), "--out", str(tmp_path / "r"), "-q"]) == 0      # undeclared: auto -> cv
+    # the tool-pose prior is the point: the intrinsics are kept (no intrinsics CV, half the time)
+    assert main(["solve", str(root), "--out", str(tmp_path / "r"), "--fixed-intrinsics", "-q"]) == 0   # auto -> cv
     data = yaml.safe_load((tmp_path / "r" / "calibration.yaml").read_text())
     cv = data["metrics"]["tool_pose_prior_cv"]
     assert cv["chosen_sigma"] in cv["sigmas"] and len(cv["mean_px"]) == 8 and cv["sigmas"][0] == 0.0
     assert data["options"]["tool_pose_prior"] == "cv"
     declared, _ = make_dataset(tmp_path / "he2", m=9, seed=2)
-    assert main(["solve", str(declared), "--out", str(tmp_path / "r2"), "--tool-pose-prior", "cv", "-q"]) == 0
+    assert main(["solve", str(declared), "--out", str(tmp_path / "r2"), "--tool-pose-prior", "cv", "--fixed-intrinsics",
+                 "-q"]) == 0
     assert yaml.safe_load((tmp_path / "r2" / "calibration.yaml").read_text())["options"]["tool_pose_prior"] == "cv"
 
 
