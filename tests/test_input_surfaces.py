@@ -19,6 +19,7 @@ import yaml
 
 from fgcal.cli.main import main
 from tests.fuzzing import REPO
+from tests.test_cli_bad_input import _one_error_line as _one_line
 
 
 @pytest.fixture(scope="module")
@@ -50,13 +51,6 @@ def _copy_ds(src: Path, dst: Path, edit=None) -> Path:  # noqa: ANN001
     return dst
 
 
-def _one_line(capsys, *must: str) -> str:  # noqa: ANN001
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    for text in must:
-        assert text in lines[0], lines[0]
-    return lines[0]
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from fgcal.errors import InputError, SolveError
 from fgcal.solvers import parallel
@@ -89,9 +90,10 @@ def test_a_worker_that_dies_has_its_task_run_again(client, tmp_path: Path):
     assert marker.read_text() == "died once"                 # it did die, and the nanny's new worker ran it
 
 
+# one BLAS thread in this process as in the workers (and the CLI): a 7-pose staged solve is ill-conditioned enough
+# that a multi-threaded reduction's last bits change its answer
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def test_bootstrap_learning_curve_and_select_model_match_the_serial_run(client):
-    from threadpoolctl import threadpool_limits
-
     from fgcal.io.robot_file import load_robot
     from fgcal.report.compare import learning_curve
     from fgcal.sim.corners import simulate_corner_problem
@@ -105,22 +107,17 @@ def test_bootstrap_learning_curve_and_select_model_match_the_serial_run(client):
     scene, Q = small_scene(rng, n=11)
     problem = simulate_corner_problem(scene, Q, np.arange(11) < 8, rng, pixel_sigma_px=0.3)
     opts = SolveOptions.from_keywords(estimate_noise=False, outliers=None, compute_covariance=False)
-    # one BLAS thread in this process as in the workers (and the CLI): a 7-pose staged solve is ill-conditioned
-    # enough that a multi-threaded reduction's last bits change its answer
-    with threadpool_limits(limits=1, user_api="blas"):
-        curves = [learning_curve(problem, (7,), seed=1, options=opts, client=c) for c in (None, client)]
+    curves = [learning_curve(problem, (7,), seed=1, options=opts, client=c) for c in (None, client)]
     rows = [[{k: v for k, v in r.items() if k != "solve_s"} for r in c.rows] for c in curves]   # (a time)
     assert rows[0] == rows[1] and len(rows[0]) == 4 and curves[0].order == curves[1].order
-    with threadpool_limits(limits=1, user_api="blas"):
-        graph = solve_problem(problem, "graph", options=opts)
-        boots = [bootstrap(problem, graph, 2, _graph_solve, seed=4, client=c) for c in (None, client)]
+    graph = solve_problem(problem, "graph", options=opts)
+    boots = [bootstrap(problem, graph, 2, _graph_solve, seed=4, client=c) for c in (None, client)]
     assert boots[0].summary() == boots[1].summary() and boots[0].n_runs == 2
 
     robot = load_robot(UR10)
     _, Qt, M, _, _ = _synthetic(robot, 40, 3, 1e-5, 5e-5)
-    with threadpool_limits(limits=1, user_api="blas"):
-        sels = [select_model(robot, Qt, M, np.arange(40), "pose", 1e-5, 2e-5, ("frames", "dh"), (0.1,), k=3,
-                             blocked_joints=(1,), client=c) for c in (None, client)]
+    sels = [select_model(robot, Qt, M, np.arange(40), "pose", 1e-5, 2e-5, ("frames", "dh"), (0.1,), k=3,
+                         blocked_joints=(1,), client=c) for c in (None, client)]
     assert sels[0].rows == sels[1].rows and sels[0].chosen_model == sels[1].chosen_model
 
 

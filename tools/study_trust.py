@@ -81,9 +81,8 @@ def with_mistake(src: Path, mistake: str, dst: Path) -> Path:
     return dst
 
 
-def _hand_eye_truth(res, ds_path: Path) -> dict | None:  # noqa: ANN001
+def _hand_eye_truth(res, ds) -> dict | None:  # noqa: ANN001
     """Hand-eye-only data: T_tool_cam / T_tool_target against the dataset's truth [mm]."""
-    ds = fgcal.load_dataset(ds_path)
     if res.robot is not None or ds.truth is None:
         return None
     for name in ("T_tool_cam", "T_tool_target"):
@@ -96,11 +95,12 @@ def _hand_eye_truth(res, ds_path: Path) -> dict | None:  # noqa: ANN001
 def solve_row(ds_path: Path, method: str) -> dict:
     t0 = time.perf_counter()
     try:
-        res = fgcal.solve(fgcal.load_dataset(ds_path), method)
+        ds = fgcal.load_dataset(ds_path)
+        res = fgcal.solve(ds, method)
     except Exception as exc:   # noqa: BLE001 - a study row, not a crash
         return {"error": f"{type(exc).__name__}: {str(exc).splitlines()[0]}", "trace": traceback.format_exc(limit=3)}
     v = res.get_verdict()
-    truth = res.metrics.get("validation_vs_truth") or _hand_eye_truth(res, ds_path) or {}
+    truth = res.metrics.get("validation_vs_truth") or _hand_eye_truth(res, ds) or {}
     return {"status": v.status, "reason": v.reasons[0] if v.reasons and not v.ok else "",
             "failed": [c.name for c in v.checks if c.status == "fail"],
             "warned": [c.name for c in v.checks if c.status == "warn"],

@@ -255,8 +255,6 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
                                    names, cache=cache)
             choices.append(c)
             ref_ms = ms or ref_ms
-            if c.chosen != "declared camera":
-                chosen_opts = replace(chosen_opts, estimate_intrinsics=True)
     rounds.finish_covariance(chosen)
     evidence = target_scale_evidence(chosen)
     if evidence is not None:

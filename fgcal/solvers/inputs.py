@@ -294,6 +294,27 @@ def marker_view_geometry(corners_px: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return sides.mean(axis=1), np.arccos(cos_t)
 
 
+def _marker_sigmas(name: str, quads: np.ndarray, fb: np.ndarray, noise_model: str, max_view_angle_rad: float | None,
+                   skipped: list, dropped: dict[str, int], features_per_marker: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per marker of one image (``quads``: (m, 4, 2) corners [px]; ``fb``: (m,) the edge fit failed): whether it
+    is within the view-angle limit (the others are dropped, named in ``skipped`` and counted in ``dropped`` as
+    ``features_per_marker`` features each) and the corner sigma [px] of the ``noise_model`` refinement from its
+    size and obliqueness (the subpix fallback's where ``fb``)."""
+    from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
+
+    side, angle = marker_view_geometry(quads)
+    limit = DEFAULT_MAX_VIEW_ANGLE_RAD if max_view_angle_rad is None else max_view_angle_rad
+    ok = angle <= limit
+    if not ok.all():
+        skipped.append((name, f"{int((~ok).sum())} marker(s) beyond {np.degrees(limit):.0f}° dropped"))
+        why = f"seen more obliquely than {np.degrees(limit):.0f}°"
+        dropped[why] = dropped.get(why, 0) + features_per_marker * int((~ok).sum())
+    sig = corner_sigma_px(angle, side, noise_model)
+    if fb.any():
+        sig[fb] = corner_sigma_px(angle[fb], side[fb], "subpix")
+    return ok, sig
+
+
 def _both_kinds(name: str, ids: np.ndarray, corners: np.ndarray, fb: np.ndarray, sigma: np.ndarray,
                 kind: np.ndarray, noise_model: str | None, max_view_angle_rad: float | None,
                 skipped: list, dropped: dict[str, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -316,18 +337,7 @@ def _both_kinds(name: str, ids: np.ndarray, corners: np.ndarray, fb: np.ndarray,
     keep = np.ones(len(ids), bool)
     m_kind = np.where(m_fb, "subpix", noise_model or "edge")
     if noise_model is not None:
-        from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
-
-        side, angle = marker_view_geometry(quads)
-        limit = DEFAULT_MAX_VIEW_ANGLE_RAD if max_view_angle_rad is None else max_view_angle_rad
-        ok = angle <= limit
-        if not ok.all():
-            skipped.append((name, f"{int((~ok).sum())} marker(s) beyond {np.degrees(limit):.0f}° dropped"))
-            why = f"seen more obliquely than {np.degrees(limit):.0f}°"
-            dropped[why] = dropped.get(why, 0) + 4 * int((~ok).sum())
-        sig = corner_sigma_px(angle, side, noise_model)
-        if m_fb.any():
-            sig[m_fb] = corner_sigma_px(angle[m_fb], side[m_fb], "subpix")
+        ok, sig = _marker_sigmas(name, quads, m_fb, noise_model, max_view_angle_rad, skipped, dropped, 4)
         sigma = sigma.copy()
         sigma[m_pos, 0] = np.repeat(sig, 4)
         keep[m_pos] = np.repeat(ok, 4)
@@ -388,19 +398,8 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
             ids, corners, sigma, kind = _both_kinds(name, ids, corners, fb, sigma, kind, noise_model,
                                                     max_view_angle_rad, skipped, dropped)
         if noise_model is not None and len(ids) and n_pts == 4:
-            from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
-
-            side, angle = marker_view_geometry(corners)
-            limit = DEFAULT_MAX_VIEW_ANGLE_RAD if max_view_angle_rad is None else max_view_angle_rad
-            ok = angle <= limit
-            if not ok.all():
-                skipped.append((name, f"{int((~ok).sum())} marker(s) beyond {np.degrees(limit):.0f}° dropped"))
-                why = f"seen more obliquely than {np.degrees(limit):.0f}°"
-                dropped[why] = dropped.get(why, 0) + int((~ok).sum())
-            ids, corners, side, angle, fb = ids[ok], corners[ok], side[ok], angle[ok], fb[ok]
-            sig = corner_sigma_px(angle, side, noise_model)
-            if fb.any():
-                sig[fb] = corner_sigma_px(angle[fb], side[fb], "subpix")
+            ok, sig = _marker_sigmas(name, corners, fb, noise_model, max_view_angle_rad, skipped, dropped, 1)
+            ids, corners, fb, sig = ids[ok], corners[ok], fb[ok], sig[ok]
             sigma = np.repeat(sig[:, None], 4, axis=1)
             kind = np.where(fb, "subpix", noise_model).astype(object)
         if len(ids) == 0:
