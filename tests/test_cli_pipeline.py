@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
 from fgcal.cli.main import main
 from tests.conftest import REPO
@@ -110,7 +111,13 @@ def test_import_and_solve_real_charuco_set(shared_datasets, tmp_path, capsys):
     # the source's intrinsics have no distortion: cross-validation on the calibration images chose to refine
     # them, and the held-out images agree (the declared camera is much worse on them)
     assert {c["what"]: c["chosen"] for c in g.metrics["choices"]}["intrinsics"] == "refined intrinsics"
-    assert main(["solve", str(ds), "--out", str(tmp_path / "gk"), "--refine", "subpix", "--fixed-intrinsics"]) == 0
+    # the declared camera at the tool-pose prior the CV chose above (declared now: no second CV)
+    meta = yaml.safe_load((ds / "dataset.yaml").read_text())
+    sigma = float(g.options["tool_sigma_m"])
+    meta["noise"] = {**meta.get("noise", {}), "tool_sigma_m": sigma, "tool_sigma_rad": sigma}
+    (ds / "dataset.yaml").write_text(yaml.safe_dump(meta))
+    assert main(["solve", str(ds), "--out", str(tmp_path / "gk"), "--refine", "subpix", "--fixed-intrinsics",
+                 "--tool-pose-prior", "declared"]) == 0
     gk = fgcal.load_result(tmp_path / "gk")
     assert gk.metrics["reprojection_rms_px"] > g.metrics["reprojection_rms_px"]
     assert (g.metrics["validation"]["reprojection_rms_px"]

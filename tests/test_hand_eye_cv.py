@@ -196,3 +196,23 @@ def test_noise_estimation_without_declared_tool_sigmas_starts_from_a_millimetre(
     assert "tool_pose_prior_cv" not in res.metrics
     assert est["groups"]["tool_position"]["declared"] == 1e-3       # the documented start
     assert res.options["tool_sigma_m"] == est["groups"]["tool_position"]["estimated"]
+
+
+def test_fold_solves_from_the_shared_start_reach_their_own_minimum():
+    """The CV's fold solves start from one held-pose refinement of all calibration images (fold_settings): each
+    fold still converges to its own minimum — its cost no higher than from the fold's own staged start — and
+    a given start is refused where the result would be reported (frames to check)."""
+    from fgcal.solvers.hand_eye_only import GraphSettings, fold_settings
+
+    p = problem(7, 2e-4, m=16, n_val=3)
+    settings = GraphSettings(loss="none")
+    fold = fold_settings(p, settings)
+    assert fold.start is not None and fold_settings(p, fold) is fold
+    mask = p.is_calibration & (np.arange(len(p.image_names)) >= 4)         # a fold: the first 4 images left out
+    q = replace(p, is_calibration=mask)
+    own, shared = settings.solve(q), fold.solve(q)
+    assert own.converged and shared.converged and len(shared.history) <= len(own.history)
+    assert shared.history[-1].cost <= own.history[-1].cost * (1 + 1e-6)
+    assert "staged_reprojection_rms_px" not in shared.metrics and "staged_reprojection_rms_px" in own.metrics
+    with pytest.raises(InputError, match="start is for internal solves only"):
+        solve_hand_eye_graph(q, start=fold.start, check_frames=True)

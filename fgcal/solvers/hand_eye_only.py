@@ -237,7 +237,8 @@ def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas)
 def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 100,
                          estimate_intrinsics: bool | None = None, intrinsics_prior_sigmas=None,
                          method: str = "shah", check_frames: bool | None = True, estimate_noise: bool | None = None,
-                         tool_pose_prior: str | None = None) -> CalibrationResult:
+                         tool_pose_prior: str | None = None,
+                         start: tuple[np.ndarray, np.ndarray] | None = None) -> CalibrationResult:
     """The joint hand-eye graph from the raw corners of the calibration images (see module docstring).
 
     ``tool_pose_prior``: ``"declared"`` (the problem's ``tool_sigma_m`` / ``tool_sigma_rad``; both 0 hold the
@@ -255,29 +256,42 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
     (``intrinsics_prior_sigmas``, default 3x fgcal's ChArUco calibration std, or the generic sigmas of
     :data:`fgcal.solvers.graph.GENERIC_INTRINSICS_SIGMAS` for intrinsics from dataset.yaml); None estimates
     them only when fgcal calibrated them.
+
+    ``start``: (base side, tool side) to start LM from instead of the staged solution — for internal solves
+    (``check_frames`` None) only: the result then has no staged metrics (:func:`fold_settings`).
     """
-    settings = GraphSettings(loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, method)
+    if start is not None and check_frames is not None:
+        raise InputError("hand-eye graph: a given start is for internal solves only (check_frames=None)")
+    settings = GraphSettings(loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, method,
+                             start)
     estimate_noise = noise.DEFAULTS["hand_eye"] if estimate_noise is None else estimate_noise
     prior = resolve_tool_pose_prior(p, tool_pose_prior, bool(estimate_noise))
     if prior == "cv":
-        return _solve_with_cv_prior(p, settings.solve, check_frames)
+        return _solve_with_cv_prior(p, settings, check_frames)
     if estimate_noise:
         if p.tool_sigma_m is None:
             p = replace(p, tool_sigma_m=NOISE_START_TOOL_SIGMA, tool_sigma_rad=NOISE_START_TOOL_SIGMA)
         return noise.solve_hand_eye(p, lambda q: settings.solve(q, check_frames))
     return _solve_graph_once(p, loss, loss_k, max_iterations,
                              hand_eye_intrinsics_sigmas(p, estimate_intrinsics, intrinsics_prior_sigmas), method,
-                             check_frames)
+                             check_frames, start)
 
 
 def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iterations: int, sig_k: np.ndarray | None,
-                      method: str, check_frames: bool | None) -> CalibrationResult:
-    """One LM solve of the hand-eye graph at the problem's sigmas, started from the staged solution."""
+                      method: str, check_frames: bool | None, start: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> CalibrationResult:
+    """One LM solve of the hand-eye graph at the problem's sigmas, started from the staged solution (or from
+    ``start``: an internal solve on every calibration image with corners, no staged metrics)."""
     t0 = time.perf_counter()
-    st = solve_hand_eye_staged(p, method, check_frames)
-    staged, used = st.result, st.used
     s = p.setup
-    g = _HandEyeGraph(p, used, staged.transforms[s.base_side], staged.transforms[s.tool_side], sig_k, loss, loss_k)
+    if start is None:
+        st = solve_hand_eye_staged(p, method, check_frames)
+        staged, used = st.result, st.used
+        X_b0, X_t0 = staged.transforms[s.base_side], staged.transforms[s.tool_side]
+    else:
+        staged, used = None, np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
+        X_b0, X_t0 = start
+    g = _HandEyeGraph(p, used, X_b0, X_t0, sig_k, loss, loss_k)
     result, history, status, message = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
     X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
@@ -290,19 +304,21 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
         camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height, p.camera.model), parameter_names=names,
         parameter_values=np.array(vals), parameter_sigmas=_hand_eye_sigmas(g, result), history=history,
-        residuals=residuals, skipped=staged.skipped,
+        residuals=residuals, skipped=list(p.skipped) if staged is None else staged.skipped,
         metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(used),
-                 "staged_reprojection_rms_px": staged.metrics["reprojection_rms_px"],
                  "tool_pose_correction_mean_mm": float(np.mean(moved_mm)),
                  "tool_pose_correction_mean_deg": float(np.mean(moved_deg)),
-                 "tool_poses_held": g.held,
-                 "staged_hand_eye_consistency_mean_mm": staged.metrics["hand_eye_consistency_mean_mm"],
-                 "intrinsics_estimated": sig_k is not None},
+                 "tool_poses_held": g.held, "intrinsics_estimated": sig_k is not None,
+                 **({} if staged is None else {
+                     "staged_reprojection_rms_px": staged.metrics["reprojection_rms_px"],
+                     "staged_hand_eye_consistency_mean_mm": staged.metrics["hand_eye_consistency_mean_mm"]})},
         timings={"total": time.perf_counter() - t0},
         options={"loss": loss, "loss_k": loss_k, "max_iterations": max_iterations, "handeye_method": method,
                  "estimate_intrinsics": sig_k is not None, "tool_pose_prior": "declared",
                  "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad})
     noise.keep(res, g.graph, result)
+    if staged is None:
+        return _finish(res, p, [], None)
     return _finish(res, p, list(staged.metrics["warnings"]), staged.metrics.get("frame_check"))
 
 
@@ -415,13 +431,19 @@ def image_scores(p: HandEyeProblem, result: CalibrationResult, images) -> np.nda
                                   result.camera).rms() for i in images])
 
 
-def _solve_with_cv_prior(p: HandEyeProblem, solve, check_frames: bool) -> CalibrationResult:
-    """``solve(problem, check_frames)`` with the tool-pose sigma chosen by CV on the calibration images."""
+def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frames: bool | None
+                         ) -> CalibrationResult:
+    """``settings.solve(problem, check_frames)`` with the tool-pose sigma chosen by CV on the calibration images
+    (the folds' solves share one start, :func:`fold_settings`)."""
+    solve = settings.solve
+    folds: list[GraphSettings] = []
+
     def fit_and_score(train: np.ndarray, test: np.ndarray, sigma: float) -> np.ndarray:
         mask = np.zeros(len(p.image_names), bool)
         mask[train] = True
-        return image_scores(p, solve(replace(p, is_calibration=mask, tool_sigma_m=sigma, tool_sigma_rad=sigma),
-                                     None), test)
+        folds[:] = folds or [fold_settings(p, settings)]
+        return image_scores(p, folds[0].solve(replace(p, is_calibration=mask, tool_sigma_m=sigma,
+                                                      tool_sigma_rad=sigma)), test)
 
     cal = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
     if not can_cross_validate(p.pose_id[cal]):
@@ -655,7 +677,8 @@ def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | N
     if splits is None:
         return Choice(what, names[0], names[0], note="too few calibration images (or no converged solve) to "
                                                      "cross-validate: the declared camera was kept"), {}
-    variants = (replace(settings, estimate_intrinsics=False), replace(settings, estimate_intrinsics=True))
+    fold = fold_settings(p, settings)
+    variants = (replace(fold, estimate_intrinsics=False), replace(fold, estimate_intrinsics=True))
     scores = np.full((2, len(cal)), np.nan)
     for sp in splits:
         mask = np.zeros(len(p.image_names), bool)
@@ -729,6 +752,8 @@ class GraphSettings:
     estimate_intrinsics: bool | None = None
     intrinsics_prior_sigmas: np.ndarray | None = None
     handeye_method: str = "shah"
+    #: (base side, tool side) the graph starts from; None: its own staged solve (see :func:`fold_settings`)
+    start: tuple[np.ndarray, np.ndarray] | None = None
 
     def solve(self, q: HandEyeProblem, check_frames: bool | None = None, estimate_noise: bool | None = False,
               tool_pose_prior: str | None = "declared") -> CalibrationResult:
@@ -736,7 +761,23 @@ class GraphSettings:
         internal solve)."""
         return solve_hand_eye_graph(q, self.loss, self.loss_k, self.max_iterations, self.estimate_intrinsics,
                                     self.intrinsics_prior_sigmas, self.handeye_method, check_frames, estimate_noise,
-                                    tool_pose_prior)
+                                    tool_pose_prior, self.start)
+
+
+def fold_settings(p: HandEyeProblem, settings: GraphSettings) -> GraphSettings:
+    """``settings`` for the many internal solves of a CV on ``p`` (folds, candidates): every solve starts from one
+    solve of all of ``p``'s calibration images instead of its own staged one: PnP + AX = ZB refined on the
+    corners with the reported poses held (:func:`refine_reprojection`). The start only seeds LM — each fold
+    still converges to its own minimum — and saves one PnP + hand-eye solve and most LM iterations per fold and
+    candidate. Settings that already carry a start are returned as they are."""
+    if settings.start is not None:
+        return settings
+    st = solve_hand_eye_staged(p, settings.handeye_method, None).result
+    X_b, X_t, info = refine_reprojection(p, st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side],
+                                         settings.loss, settings.loss_k, settings.max_iterations)
+    if info["status"] != "converged":
+        X_b, X_t = st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side]
+    return replace(settings, start=(X_b, X_t))
 
 
 def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
@@ -763,11 +804,12 @@ def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
             return False, {"too_few_images": len(cal)}
         names = np.array(q_drop.image_names)
         scores = np.full((2, len(cal)), np.nan)
+        fold = fold_settings(q_keep, settings)
         for sp in splits:
             held = set(names[np.asarray(cal)[sp.validation]])
             for row, q in enumerate((q_keep, q_drop)):
                 mask = q.is_calibration & ~np.isin(q.image_names, list(held))
-                r = settings.solve(replace(q, is_calibration=mask, tool_sigma_m=sig_m, tool_sigma_rad=sig_r))
+                r = fold.solve(replace(q, is_calibration=mask, tool_sigma_m=sig_m, tool_sigma_rad=sig_r))
                 left_out = np.asarray(cal)[sp.validation]
                 at = [list(q.image_names).index(names[j]) for j in left_out]
                 scores[row, [cal.index(j) for j in left_out]] = image_scores(q, r, at)
