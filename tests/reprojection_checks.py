@@ -49,3 +49,7 @@ def check_reprojection_jacobians(st: ChainState, batch: CornerBatch, setup: str,
         assert_jacobian_close(J["scale"], numerical_jacobian(lambda x: with_(target_scale=float(x[0])),
                                                              np.array([st.target_scale])), atol=1e-4,
                               what="target scale")
+    if batch.scale_offset is not None:
+        assert_jacobian_close(J["marker_corner_scale"], numerical_jacobian(
+            lambda x: with_(marker_corner_scale=float(x[0])), np.array([st.marker_corner_scale])), atol=1e-4,
+                              what="marker-corner scale")

@@ -77,15 +77,20 @@ def test_features_both_dataset_reads_and_solves_with_a_noise_group_per_kind(tmp_
     _write_dataset(tmp_path, problem, shrink=0.99)
     ds = fgcal.load_dataset(tmp_path)
     assert ds.target.features == "both"
-    res = fgcal.solve(ds, "graph", compute_covariance=False, outliers=None, model="dh")
+    res = fgcal.solve(ds, "graph", outliers=None, model="dh")
     assert res.converged
     groups = res.metrics["noise_estimation"]["groups"]
     assert {"corners", "corners_edge"} <= set(groups)        # saddle corners and marker corners apart
     by_kind = res.metrics["validation_reprojection_rms_px_by_kind"]
     assert set(by_kind) == {"saddle", "edge"} and by_kind["saddle"] < 1.0
-    # the 1 % shrink of the marker quads comes back as the marker-corner scale (the saddle corners hold the pose)
+    # the 1 % shrink of the marker quads is estimated as the marker-corner scale (the saddle corners carry the
+    # board's scale), with its sigma; the measured quads then fit the predicted ones
     scale = res.metrics["marker_corner_scale"]
-    assert scale["n_markers"] > 50 and abs(scale["scale_percent"] + 1.0) < 0.2, scale
+    assert scale["estimated"] and scale["n_markers"] > 50, scale
+    assert abs(scale["scale_percent"] + 1.0) < 0.1 and 0 < scale["sigma_percent"] < 0.1, scale
+    assert abs(scale["residual_scale_percent"]) < 0.05, scale
+    assert res.parameter_names[-1] == "marker_corner_scale"
+    assert "marker-corner scale" in res.summary_markdown()
 
 
 def test_features_both_with_a_marker_missing_a_corner_is_refused(tmp_path):
@@ -98,19 +103,73 @@ def test_features_both_with_a_marker_missing_a_corner_is_refused(tmp_path):
 AUTO = CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", features="auto")
 
 
-def test_features_auto_picks_saddle_corners_when_the_marker_corners_are_biased(tmp_path):
+def test_features_auto_scores_biased_marker_corners_on_the_saddle_corners(tmp_path):
+    """A 10 % response bias of the marker quads: alone (``markers``, the scale held at 1: no saddle corners carry
+    the board's scale) they predict the left-out saddle corners badly; with the saddle corners (``both``) the
+    marker-corner scale takes the bias up and the marker corners help."""
     problem = board_problem(AUTO, seed=5, n=16, sigma_px=0.1)
-    _write_dataset(tmp_path, problem, shrink=0.9, target=AUTO)      # a 10 % response bias of the marker quads
+    _write_dataset(tmp_path, problem, shrink=0.9, target=AUTO)
     ds = fgcal.load_dataset(tmp_path)
     assert ds.target.features == "auto"
     res = fgcal.solve(ds, "graph", compute_covariance=False, outliers=None, model="dh", estimate_noise=False)
     assert res.converged
     c = next(c for c in res.metrics["choices"] if c["what"] == "features")
-    assert [r["candidate"] for r in c["rows"]] == ["corners", "markers", "both"]
-    assert c["chosen"] == "corners" and c["baseline"] == "corners"
+    assert [r["candidate"] for r in c["rows"]] == ["corners", "markers", "both"] and c["baseline"] == "corners"
     means = {r["candidate"]: r["mean_px"] for r in c["rows"]}
-    assert means["markers"] > 1.5 * means["corners"], means     # scored on the same left-out saddle corners
-    assert "validation_reprojection_rms_px_by_kind" not in res.metrics   # solved on the saddle corners alone
+    assert means["markers"] > 1.5 * means["corners"] > 1.5 * means["both"], means   # the same left-out corners
+    assert c["chosen"] == "both"
+    assert abs(res.metrics["marker_corner_scale"]["scale"] - 0.9) < 0.002
+
+
+def test_marker_corners_alone_keep_the_scale_at_one(tmp_path):
+    """Without saddle corners the marker-corner scale is not a variable: held at 1, measured after the solve and
+    said so."""
+    from dataclasses import replace
+
+    from fgcal.solvers.choices import feature_subproblem
+    from fgcal.solvers.evaluate import evaluate
+    from fgcal.solvers.graph import GraphOptions, solve_graph
+    from fgcal.solvers.pipeline import CalibrationRun
+
+    problem = board_problem(BOTH, seed=6, n=12, sigma_px=0.1)
+    _write_dataset(tmp_path, problem, shrink=0.98)
+    p = CalibrationRun(fgcal.load_dataset(tmp_path)).problem
+    p = replace(p, initial={k: problem.truth[k] for k in ("T_base_cam", "T_tool_target")})
+    markers = feature_subproblem(p, "markers")
+    res = evaluate(solve_graph(markers, GraphOptions(compute_covariance=False, model="dh")), markers)
+    scale = res.metrics["marker_corner_scale"]
+    assert "marker_corner_scale" not in res.parameter_names and not scale["estimated"]
+    assert "without saddle corners" in scale["note"]
+    with pytest.raises(InputError, match="show no marker corners"):
+        solve_graph(feature_subproblem(p, "corners"), GraphOptions(estimate_marker_corner_scale=True))
+
+
+def test_hand_eye_graph_estimates_the_marker_corner_scale():
+    """The hand-eye-only graph (robot-reported tool poses) with a 1.5 % shrink of the marker quads."""
+    from fgcal.kinematics.setup import get_setup
+    from fgcal.solvers.hand_eye_only import HandEyeProblem, solve_hand_eye_graph
+
+    problem = board_problem(BOTH, seed=7, n=14, sigma_px=0.1)
+    all_ids = np.array(problem.marker_map.ids)
+    ids, corners = [], []
+    for o in problem.observations:
+        i, uv = all_ids[o.marker_ids], o.corners_px[:, 0].copy()
+        keep = ~is_marker_corner_id(i)
+        for m in np.unique(marker_of_corner_id(i[~keep])):
+            sel = is_marker_corner_id(i) & (marker_of_corner_id(i) == m)
+            if sel.sum() == 4:
+                uv[sel] = uv[sel].mean(axis=0) + 0.985 * (uv[sel] - uv[sel].mean(axis=0))
+                keep |= sel
+        ids.append(i[keep])
+        corners.append(uv[keep][:, None])
+    t = problem.truth
+    T_bt = t["robot"].fk(t["joints"])
+    p = HandEyeProblem(get_setup("eye-to-hand"), problem.camera, problem.marker_map, problem.image_names, T_bt, ids,
+                       corners, problem.is_calibration, 0.1, 1e-4, 1e-4)
+    res = solve_hand_eye_graph(p, loss="none", estimate_noise=False, check_frames=None)
+    k = res.parameter_names.index("marker_corner_scale")
+    assert abs(res.parameter_values[k] - 0.985) < 0.001 and 0 < res.parameter_sigmas[k] < 0.001
+    assert res.metrics["validation"]["reprojection_rms_px"] < 0.3      # validation predicts the scaled corners
 
 
 def test_a_bad_features_value_is_one_line(tmp_path):

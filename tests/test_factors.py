@@ -90,6 +90,25 @@ def test_whole_target_scale_jacobians_against_central_differences(rng, ur5, setu
     assert np.abs(p_whole - p_one).max() > 1e-3            # the scale moves the features, not only the corners
 
 
+@pytest.mark.parametrize("setup", ["eye-to-hand", "eye-in-hand"])
+def test_marker_corner_scale_jacobians_against_central_differences(rng, ur5, setup):
+    """ChArUco features: both: the marker-corner scale s moves each corner along its offset from its marker centre
+    (zero offset: a saddle corner stays), away from 1, with a whole-target scale and every other block."""
+    from dataclasses import replace
+
+    st, batch = _chain_fixture(rng, ur5, setup)
+    off = rng.normal(size=(len(batch.uv), 3)) * 0.01
+    off[::3] = 0.0                                          # saddle corners: not moved by s
+    batch = replace(batch, scale_offset=off)
+    st.marker_corner_scale, st.scale_whole_target, st.target_scale = 0.97, True, 1.01
+    check_reprojection_jacobians(st, batch, setup)
+    p_s, _ = chain_points(st, batch, setup, False)
+    st.marker_corner_scale = 1.0
+    p_one, _ = chain_points(st, batch, setup, False)
+    moved = np.linalg.norm(p_s - p_one, axis=1)
+    np.testing.assert_allclose(moved, 0.03 * 1.01 * np.linalg.norm(off, axis=1), rtol=1e-9, atol=1e-15)
+
+
 def test_robust_reprojection_jacobian_is_the_reweighted_one(rng, ur5):
     st, batch = _chain_fixture(rng, ur5, "eye-to-hand")
     e0, J0 = reprojection_residual(st, batch, "eye-to-hand", "none", jacobians=True)

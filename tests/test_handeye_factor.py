@@ -38,3 +38,11 @@ def test_tool_pose_jacobians(setup_name):
     Ji = numerical_jacobian(lambda k: tool_pose_residual(T_b, T_e, T_s, pts, uv, k, 0.7, "none", 2.0, False,
                                                          setup)[0], intr, eps=1e-6)
     assert_jacobian_close(J["intrinsics"], Ji, atol=1e-4, rtol=1e-4, what="intrinsics")
+    # the marker-corner scale s: every point moves by s · offset (ChArUco features: both), zero offsets stay
+    off = rng.normal(0, 0.01, (6, 3))
+    off[0] = 0.0
+    _, J = tool_pose_residual(T_b, T_e, T_s, pts, uv, intr, 0.7, "none", 2.0, True, setup, point_offsets=off)
+    Js = numerical_jacobian(lambda s: tool_pose_residual(T_b, T_e, T_s, pts + s[0] * off, uv, intr, 0.7, "none", 2.0,
+                                                         False, setup)[0], np.zeros(1))
+    assert_jacobian_close(J["point_offset"], Js, atol=1e-5, what="point offset")
+    assert np.all(J["point_offset"][:2] == 0)

@@ -26,6 +26,64 @@ import fgcal  # noqa: E402
 from fgcal.solvers.pipeline import solve  # noqa: E402
 
 
+def rendered_bias(dataset: Path) -> dict:
+    """The marker-corner scale the renders really show (the reference of the estimated scale): the pipeline's
+    ``features: both`` detections (edge-refined marker corners, subpix fallback) of every calibration image
+    against the true projection of the board (truth.yaml: the actual robot at the true joint values, the true
+    hand-eye and camera), each marker quad scaled about its true centre and pooled by least squares
+    (fgcal.solvers.evaluate.quad_scale, the estimator of metrics.marker_corner_scale). Also the per-image scales'
+    mean / spread and the saddle corners' RMS against truth (the check that the true projection is right)."""
+    import numpy as np
+
+    from fgcal.factors.projection import intrinsics_vector
+    from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
+    from fgcal.kinematics.setup import get_setup
+    from fgcal.solvers.evaluate import quad_scale
+    from fgcal.solvers.pipeline import CalibrationRun
+    from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
+    from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners
+
+    ds0 = fgcal.load_dataset(dataset)
+    p = CalibrationRun(replace(ds0, target=replace(ds0.target, features="both"))).problem
+    t, s = p.truth, get_setup(p.setup)
+    cam = t.get("camera") or p.camera
+    images = [int(i) for i in p.images_of(calibration=True)]
+    units = [ImageCorners(p.observations[i].marker_ids, p.observations[i].corners_px,
+                          np.ones(p.observations[i].sigma_px.shape)) for i in images]
+    batch = CornerBatch.from_images(units, p.marker_map.feature_points_local())
+    Q = np.asarray(t["joints"])[[p.config_of_image[i] for i in images]]
+    st = ChainState(t["robot"].twists, t["robot"].T_home, t["robot"].effective_joints(Q), t[s.camera_side],
+                    t[s.target_side], np.stack([p.marker_map.T_target_marker[m] for m in batch.marker_ids]),
+                    intrinsics_vector(cam), camera_model=cam.model)
+    r = reprojection_residual(st, batch, p.setup, "none")[0].reshape(-1, 2)       # true minus detected [px]
+    num = den = wnum = wden = 0.0
+    per_image, saddle = [], []
+    for b, i in enumerate(images):
+        o = p.observations[i]
+        rows = batch.config_slot == b
+        ri, ids, meas = r[rows], o.marker_ids, o.corners_px[:, 0]
+        ok = o.sigma_px.max(axis=1) < DROPPED_SIGMA_PX
+        is_m = is_marker_corner_id(ids)
+        saddle.append(ri[~is_m & ok])
+        a_i = b_i = 0.0
+        markers, counts = np.unique(marker_of_corner_id(ids[is_m & ok]), return_counts=True)
+        for m in markers[counts == 4]:
+            sel = is_m & ok & (marker_of_corner_id(ids) == m)
+            a, d = quad_scale(meas[sel][None], (meas[sel] + ri[sel])[None])
+            a_i, b_i = a_i + a, b_i + d
+            w = 1.0 / float(np.mean(o.sigma_px[sel] ** 2))       # the solve's weight of this marker's corners
+            wnum, wden = wnum + w * a, wden + w * d
+        if b_i > 0:
+            per_image.append(a_i / b_i)
+            num, den = num + a_i, den + b_i
+    sad = np.concatenate(saddle)
+    per = 100.0 * (np.array(per_image) - 1.0)
+    return {"dataset": dataset.name, "rendered_scale_percent": 100.0 * (num / den - 1.0),
+            "rendered_scale_sigma_weighted_percent": 100.0 * (wnum / wden - 1.0),
+            "per_image_mean_percent": float(per.mean()), "per_image_sd_percent": float(per.std(ddof=1)),
+            "n_images": len(per_image), "saddle_vs_truth_rms_px": float(np.sqrt(np.mean(np.sum(sad ** 2, axis=1))))}
+
+
 def run(dataset: Path, features: list[str]) -> list[dict]:
     """One dict of numbers per features value (units in the keys)."""
     ds0 = fgcal.load_dataset(dataset)
@@ -46,6 +104,8 @@ def run(dataset: Path, features: list[str]) -> list[dict]:
                      "val_by_kind_px": by_kind,
                      "noise_px": {g: round(d["estimated"], 4) for g, d in groups.items() if g.startswith("corners")},
                      "marker_scale_percent": (m.get("marker_corner_scale") or {}).get("scale_percent"),
+                     "marker_scale_sigma_percent": (m.get("marker_corner_scale") or {}).get("sigma_percent"),
+                     "marker_scale_estimated": (m.get("marker_corner_scale") or {}).get("estimated"),
                      "choices": [(c.get("what"), c.get("chosen")) for c in m.get("choices", [])],
                      "features_cv_px": {r["candidate"]: r["mean_px"] for r in choice["rows"]} if choice else None,
                      "seconds": time.perf_counter() - t0})
@@ -90,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("datasets", nargs="+", type=Path)
     ap.add_argument("--features", nargs="+", default=["corners", "markers", "both"])
+    ap.add_argument("--rendered-bias", action="store_true",
+                    help="first a row per dataset with the marker-corner scale the renders show (against truth)")
     ap.add_argument("--hand-eye-splits", type=int, default=0, metavar="N",
                     help="hand-eye-only datasets (no joints): N random held-out splits (split seeds 0..N-1)")
     args = ap.parse_args(argv)
@@ -99,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(row, default=float), flush=True)
         return 0
     for d in args.datasets:
+        if args.rendered_bias:
+            print(json.dumps(rendered_bias(d), default=float), flush=True)
         for row in run(d, args.features):
             print(json.dumps(row, default=float), flush=True)
     return 0

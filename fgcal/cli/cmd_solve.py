@@ -200,6 +200,10 @@ def summary_line(res, out) -> str:  # noqa: ANN001
     verdict = res.get_verdict()
     if verdict.predicted_position_error_mm is not None:
         parts.append(f"predicted validation ΔP {verdict.predicted_position_error_mm:.3f} mm")
+    from fgcal.solvers.digest import marker_corner_scale_text
+
+    if marker_corner_scale_text(m):
+        parts.append(f"marker-corner scale {marker_corner_scale_text(m)}")
     chosen = [f"{c['what']} {c['chosen']}" for c in m.get("choices", [])]
     if chosen:
         parts.append("chosen by cross-validation: " + ", ".join(chosen))

@@ -34,6 +34,9 @@ T_TOOL_PROBE = gtsam.symbol("p", 0)      # external tracker: probe on the tool
 MODEL_PARAMS = gtsam.symbol("d", 0)      # error-model parameter vector δ (fgcal.kinematics.error_model)
 INTRINSICS = gtsam.symbol("k", 0)        # [fx, fy, cx, cy, k1, k2, p1, p2, k3] (Vector9)
 TARGET_SCALE = gtsam.symbol("s", 0)     # printed marker size / nominal (Vector1)
+MARKER_CORNER_SCALE = gtsam.symbol("s", 1)   # ChArUco features: both: marker corners about their centres (Vector1)
+#: the marker-corner scale's parameter name in results (joint graph and hand-eye-only graph)
+MARKER_CORNER_SCALE_NAME = "marker_corner_scale"
 
 #: the fixed transforms by their names in results (a Setup's base_side / tool_side, the tracker's frames)
 TRANSFORMS = {"T_base_cam": T_BASE_CAM, "T_tool_target": T_TOOL_TARGET, "T_tool_cam": T_TOOL_CAM,

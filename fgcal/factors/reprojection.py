@@ -34,7 +34,10 @@ class CornerBatch:
         corner (its row of ``ChainState.Q``); marker_index: (K,) index into ``marker_ids`` (and into
         ``ChainState.T_target_marker``); corner_local: (K, 3) corner in its marker frame [m];
         uv: (K, 2) measured pixels; sigma: (K,) noise [px]; kind: (K,) each corner's feature kind
-        (:data:`fgcal.vision.observations.FEATURE_KINDS`).
+        (:data:`fgcal.vision.observations.FEATURE_KINDS`); scale_offset: (K, 3) each corner's offset from its
+        ArUco marker's centre in the target frame [m] (ChArUco ``features: both`` marker corners,
+        :func:`fgcal.vision.boards.marker_corner_offsets`; 0 for saddle corners), what
+        ``ChainState.marker_corner_scale`` moves; None: no marker-corner scale.
     """
 
     n_images: int
@@ -45,6 +48,7 @@ class CornerBatch:
     uv: np.ndarray
     sigma: np.ndarray
     kind: np.ndarray | None = None
+    scale_offset: np.ndarray | None = None
 
     @staticmethod
     def from_images(images: Sequence[ImageCorners], corners_local: np.ndarray,
@@ -94,6 +98,9 @@ class ChainState:
     #: whose marker poses are estimated)
     scale_whole_target: bool = False
     camera_model: str = "pinhole-radtan"   # the lens model of ``intrinsics`` (fgcal.vision.camera)
+    #: s of the marker corners about their marker centres (``CornerBatch.scale_offset``): the response bias of
+    #: edge-refined marker corners (ChArUco ``features: both``); 1: none
+    marker_corner_scale: float = 1.0
 
 
 def _point_D_pose(R: np.ndarray, p_local: np.ndarray) -> np.ndarray:
@@ -119,6 +126,9 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: str | Setup, jaco
     whole = state.scale_whole_target
     c = batch.corner_local if whole else batch.corner_local * state.target_scale
     p_nominal = (Tm[:, :3, :3] @ c[:, :, None])[..., 0] + Tm[:, :3, 3]
+    off = batch.scale_offset
+    if off is not None:                     # marker corners at centre + s (corner - centre)
+        p_nominal = p_nominal + (state.marker_corner_scale - 1.0) * off
     p_target = p_nominal * state.target_scale if whole else p_nominal
     P = prefix_products(state.twists, state.Q)                                 # (B, n + 1, 4, 4)
     T_fk = P[:, -1] @ state.T_home
@@ -156,6 +166,8 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: str | Setup, jaco
     pt_D_scale = p_nominal[:, :, None] if whole else Tm[:, :3, :3] @ batch.corner_local[:, :, None]   # (K, 3, 1)
     jac = {"twists": M_ @ J_tw, "q": M_ @ J_q, "cam_side": pc_D_cam_side, "target_side": pc_D_target_side,
            "markers": pc_D_ptarget @ pt_D_marker, "scale": pc_D_ptarget @ pt_D_scale}
+    if off is not None:
+        jac["marker_corner_scale"] = pc_D_ptarget @ (off * (state.target_scale if whole else 1.0))[:, :, None]
     return p_cam, jac
 
 
@@ -165,7 +177,8 @@ def reprojection_residual(state: ChainState, batch: CornerBatch, setup: str | Se
 
     Jacobians (2K rows): ``twists`` (2K, 6n), ``q`` (B, 2K, n) (one block per image), ``cam_side`` (2K, 6),
     ``target_side`` (2K, 6), ``markers`` (M, 2K, 6) (one block per marker), ``intrinsics`` (2K, 4 + n),
-    ``scale`` (2K, 1) (the target-scale factor of the marker corners).
+    ``scale`` (2K, 1) (the target-scale factor of the marker corners), and with ``batch.scale_offset``
+    ``marker_corner_scale`` (2K, 1).
     A corner behind the camera gets a large constant residual with zero gradient.
     """
     p_cam, jac = chain_points(state, batch, setup, jacobians)
@@ -188,4 +201,6 @@ def reprojection_residual(state: ChainState, batch: CornerBatch, setup: str | Se
            "cam_side": rows(jac["cam_side"]), "target_side": rows(jac["target_side"]),
            "markers": per_group(jac["markers"], batch.marker_index, len(batch.marker_ids)),
            "intrinsics": Di.reshape(2 * K, -1), "scale": rows(jac["scale"])}
+    if "marker_corner_scale" in jac:
+        out["marker_corner_scale"] = rows(jac["marker_corner_scale"])
     return e, out

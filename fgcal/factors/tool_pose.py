@@ -66,11 +66,14 @@ def tool_pose_points(T_base_side: np.ndarray, T_base_tool: np.ndarray, T_tool_si
 def tool_pose_residual(T_base_side: np.ndarray, T_base_tool: np.ndarray, T_tool_side: np.ndarray,
                        points_target: np.ndarray, uv: np.ndarray, intrinsics: np.ndarray, sigma_px: float,
                        loss: str = "none", loss_k: float = 3.0, jacobians: bool = False,
-                       setup: Setup = EYE_TO_HAND, camera_model: str = "pinhole-radtan"):
+                       setup: Setup = EYE_TO_HAND, camera_model: str = "pinhole-radtan",
+                       point_offsets: np.ndarray | None = None):
     """Whitened residuals (2K,) of K target points [m] seen at ``uv`` (K, 2) [px] by a ``camera_model`` camera.
 
     With ``jacobians``: (2K, 6) blocks ``base_side``, ``tool`` and ``tool_side`` (right perturbations) and
-    ``intrinsics`` (2K, 4 + n); else None.
+    ``intrinsics`` (2K, 4 + n), and with ``point_offsets`` (K, 3) [m] ``point_offset`` (2K, 1): the residuals'
+    derivative when every point moves by ``s · point_offsets`` (the marker-corner scale s of a ChArUco
+    ``features: both`` board: the caller passes the points at the current s); else None.
     """
     p_cam, dp = tool_pose_points(T_base_side, T_base_tool, T_tool_side, points_target, setup, jacobians)
     e, D, Di = whitened_reprojection(p_cam, uv, intrinsics, sigma_px, loss, loss_k, jacobians, camera_model)
@@ -79,4 +82,8 @@ def tool_pose_residual(T_base_side: np.ndarray, T_base_tool: np.ndarray, T_tool_
     K = len(uv)
     jac = {k: (D @ v).reshape(2 * K, 6) for k, v in dp.items()}
     jac["intrinsics"] = Di.reshape(2 * K, -1)
+    if point_offsets is not None:
+        R_b, R_e, R_s = T_base_side[:3, :3], T_base_tool[:3, :3], T_tool_side[:3, :3]
+        R = R_s.T @ R_e.T @ R_b if setup.camera_on_tool else R_b.T @ R_e @ R_s       # d p_cam / d p_target
+        jac["point_offset"] = (D @ (point_offsets @ R.T)[:, :, None]).reshape(2 * K, 1)
     return e, jac

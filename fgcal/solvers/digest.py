@@ -223,7 +223,24 @@ def _solve_rows(result: Any) -> list[list[Any]]:
     scale = m.get("target_scale_evidence")
     if isinstance(scale, Mapping) and scale.get("scale") is not None:
         rows.append(["target scale", f"{_num(scale, 'scale'):.5f} ± {_num(scale, 'sigma'):.5f}"])
+    mcs = marker_corner_scale_text(m)
+    if mcs:
+        rows.append(["marker-corner scale", mcs])
     return rows
+
+
+def marker_corner_scale_text(metrics: Mapping) -> str:
+    """``metrics.marker_corner_scale`` (ChArUco ``features: both``) in words: the estimated scale of the marker
+    corners about their marker centres with its 1σ [%], or the measured one and why it was not estimated; ""
+    without marker corners."""
+    mcs = metrics.get("marker_corner_scale")
+    if not isinstance(mcs, Mapping) or mcs.get("scale_percent") is None:
+        return ""
+    if mcs.get("estimated"):
+        sig = _num(mcs, "sigma_percent")
+        return (f"{_num(mcs, 'scale_percent'):+.3f} %" + (f" ± {sig:.3f} %" if math.isfinite(sig) else "")
+                + f" (estimated, {mcs.get('n_markers', '?')} calibration markers)")
+    return f"{_num(mcs, 'scale_percent'):+.3f} % ({mcs.get('note', 'measured after the solve')})"
 
 
 def _transform_rows(result: Any) -> list[list[Any]]:

@@ -23,6 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from fgcal.factors.keys import MARKER_CORNER_SCALE_NAME
 from fgcal.factors.projection import intrinsics_vector
 from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
 from fgcal.kinematics.lie import inv_se3, log_so3
@@ -38,6 +39,37 @@ def _sides(result: CalibrationResult, setup: str) -> tuple[np.ndarray, np.ndarra
     return result.transforms[s.camera_side], result.transforms[s.target_side]
 
 
+def estimated_marker_corner_scale(result: CalibrationResult) -> tuple[float, float] | None:
+    """(s, its 1σ) of a solve that estimated the marker-corner scale (ChArUco ``features: both``: the parameter
+    ``marker_corner_scale``; σ NaN before the covariance), else None."""
+    names = list(getattr(result, "parameter_names", []) or [])
+    if MARKER_CORNER_SCALE_NAME not in names:
+        return None
+    k = names.index(MARKER_CORNER_SCALE_NAME)
+    sig = result.parameter_sigmas[k] if len(result.parameter_sigmas) > k else float("nan")
+    return float(result.parameter_values[k]), float(sig)
+
+
+def estimated_scale_metrics(result: CalibrationResult, **extra: object) -> dict | None:
+    """``metrics.marker_corner_scale`` of a solve that estimated it: ``{scale, scale_percent, sigma, sigma_percent,
+    estimated: True, **extra}`` (None if it did not)."""
+    est = estimated_marker_corner_scale(result)
+    if est is None:
+        return None
+    s, sig = est
+    return {"scale": s, "scale_percent": 100.0 * (s - 1.0), "sigma": sig, "sigma_percent": 100.0 * sig,
+            "estimated": True, **extra}
+
+
+def predicting_marker_map(result: CalibrationResult):  # noqa: ANN201 - MarkerMap
+    """The target map a result predicts with: its marker map, with the estimated marker-corner scale applied to
+    the marker corners (:func:`fgcal.vision.boards.scaled_marker_map`)."""
+    from fgcal.vision.boards import scaled_marker_map
+
+    est = estimated_marker_corner_scale(result)
+    return result.marker_map if est is None else scaled_marker_map(result.marker_map, est[0])
+
+
 def prediction_residuals(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]
                          ) -> dict[int, np.ndarray]:
     """Residuals [px] of images predicted from their joint readings alone by a calibrated model.
@@ -45,8 +77,9 @@ def prediction_residuals(result: CalibrationResult, problem: VisionProblem, imag
     No per-image pose and no joint correction is fitted: the corners are predicted by the result's robot (FK of
     the readings, with its compliance), hand-eye, marker map (with its estimated printed size) and camera.
     Corners of markers the result's map does not hold, and corners an outlier stage left out (zero weight),
-    are not scored. Returns image index -> (k, 2) predicted minus measured [px] (images without a usable corner
-    are absent). All images in one vectorised batch.
+    are not scored. An estimated marker-corner scale moves the marker corners (:func:`predicting_marker_map`).
+    Returns image index -> (k, 2) predicted minus measured [px] (images without a usable corner are absent). All
+    images in one vectorised batch.
     """
     from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners
 
@@ -54,6 +87,7 @@ def prediction_residuals(result: CalibrationResult, problem: VisionProblem, imag
         return {}
     camera = result.camera if result.camera is not None else problem.camera
     local = result.marker_map.feature_points_local()   # the estimated printed size, if any
+    mm = predicting_marker_map(result)
     units, kept, usable = [], [], []
     for i in images:
         obs = problem.observations[i]
@@ -70,7 +104,7 @@ def prediction_residuals(result: CalibrationResult, problem: VisionProblem, imag
     cam_side, target_side = _sides(result, problem.setup)
     Q = problem.joints[[problem.config_of_image[i] for i in kept]]
     st = ChainState(result.robot.twists, result.robot.T_home, result.robot.effective_joints(Q), cam_side,
-                    target_side, np.stack([result.marker_map.T_target_marker[m] for m in batch.marker_ids]),
+                    target_side, np.stack([mm.T_target_marker[m] for m in batch.marker_ids]),
                     intrinsics_vector(camera), camera_model=camera.model)
     r, _ = reprojection_residual(st, batch, problem.setup, "none")
     r = r.reshape(-1, 2)
@@ -126,13 +160,25 @@ def reprojection_by_kind(result: CalibrationResult, problem: VisionProblem, imag
     return {k: float(np.sqrt(np.mean(np.concatenate(v)))) for k, v in sorted(sq.items())}
 
 
+def quad_scale(measured: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
+    """Least-squares scale terms of measured marker quads about the reference quads' centres: (Σ (m − c)·(r − c),
+    Σ |r − c|²) over the quads (k, 4, 2); their ratio is the pooled scale (measured / reference size)."""
+    c = reference.mean(axis=1, keepdims=True)
+    return float(np.sum((measured - c) * (reference - c))), float(np.sum((reference - c) ** 2))
+
+
 def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]) -> dict | None:
     """The response bias of marker corners (ChArUco ``features: both``): the scale of each measured marker quad
-    about its predicted centre against the predicted quad, pooled by least squares over every marker of ``images``
-    whose 4 corners are scored. With the board's pose carried by the saddle corners, a value below 1 is marker
-    corners that come out too close to the marker centre (the shrink of edge-refined corners under a non-linear
-    camera response, docs/targets.md). None without marker corners. Returns ``{scale, scale_percent, n_markers}``
-    (scale [-]: measured / predicted size)."""
+    about its predicted centre against the predicted quad (:func:`quad_scale`), pooled by least squares over every
+    marker of ``images`` whose 4 corners are scored. With the board's pose carried by the saddle corners, a value
+    below 1 is marker corners that come out too close to the marker centre (the shrink of edge-refined corners
+    under a non-linear camera response, docs/targets.md). None without marker corners.
+
+    Returns ``{scale, scale_percent, n_markers, estimated}``: with the scale a variable of the solve
+    (:func:`estimated_marker_corner_scale`) ``scale`` is the estimate, with ``sigma`` / ``sigma_percent`` its 1σ,
+    and ``residual_scale_percent`` what the measured quads still differ by after it (about 0); else ``scale`` is
+    the measured quads' scale against the predicted ones (scale [-]: measured / predicted size) and ``note`` says
+    why it was not estimated."""
     from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
 
     if result.marker_map is None or result.marker_map.points_per_feature != 1:
@@ -150,15 +196,20 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
         markers, counts = np.unique(marker_of_corner_id(ids[is_m]), return_counts=True)
         for m in markers[counts == 4]:
             sel = is_m & (marker_of_corner_id(ids) == m)
-            pred = meas[sel] + r[sel]
-            c = pred.mean(axis=0)
-            num += float(np.sum((meas[sel] - c) * (pred - c)))
-            den += float(np.sum((pred - c) ** 2))
-            n += 1
+            a, b = quad_scale(meas[sel][None], (meas[sel] + r[sel])[None])
+            num, den, n = num + a, den + b, n + 1
     if n == 0 or den <= 0:
         return None
-    scale = num / den
-    return {"scale": scale, "scale_percent": 100.0 * (scale - 1.0), "n_markers": n}
+    measured = num / den
+    est = estimated_scale_metrics(result, n_markers=n, residual_scale_percent=100.0 * (measured - 1.0))
+    if est is None:
+        saddle = any(np.any(~is_marker_corner_id(problem.observations[i].marker_ids)) for i in images)
+        why = ("measured after the solve, not estimated (estimate_marker_corner_scale=False)" if saddle else
+               "measured after the solve; not estimated: without saddle corners the marker corners alone do not "
+               "determine it (held at 1)")
+        return {"scale": measured, "scale_percent": 100.0 * (measured - 1.0), "n_markers": n, "estimated": False,
+                "note": why}
+    return est
 
 
 def _registration_from_handeye(result: CalibrationResult, problem: VisionProblem) -> tuple[np.ndarray, np.ndarray]:

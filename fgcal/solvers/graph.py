@@ -55,6 +55,10 @@ from fgcal.vision.observations import FEATURE_KINDS, ImageCorners
 
 log = logging.getLogger(__name__)
 
+#: prior std of the marker-corner scale around 1 [-] (ChArUco features: both; response biases of edge-refined
+#: corners are ~1-2.5 %, docs/targets.md): wide, the saddle corners determine it
+MARKER_CORNER_SCALE_PRIOR_SIGMA = 0.05
+
 #: LM's initial damping of the joint graph
 LAMBDA_INITIAL = 1e-7
 
@@ -130,6 +134,11 @@ class GraphOptions:
             corners of that kind (``edge``, ``subpix``: the marker corners of a ChArUco board with ``features:
             both``, their own noise groups, fgcal.solvers.noise.corner_groups); each corner's own sigma is scaled
             by it over the problem's pixel sigma. Empty: every kind uses ``pixel_sigma_px``.
+        estimate_marker_corner_scale, marker_corner_scale_prior_sigma: the marker-corner scale s of a ChArUco
+            ``features: both`` board (marker corner at ``centre + s (corner - centre)``: edge-refined corners shrink
+            or grow under a non-linear camera response), one Vector1 variable with prior 1 ± sigma [-]; None
+            (default): estimated when the calibration images hold saddle corners (which carry the board's scale)
+            and marker corners; without saddle corners it stays 1 (fgcal.solvers.graph._marker_corner_offsets).
     """
 
     estimate_intrinsics: bool | None = None
@@ -155,10 +164,12 @@ class GraphOptions:
     model_prior_scale: float = 1.0
     length_prior_sigma_m: float | None = None
     kind_pixel_sigma_px: tuple[tuple[str, float], ...] = ()
+    estimate_marker_corner_scale: bool | None = None
+    marker_corner_scale_prior_sigma: float = MARKER_CORNER_SCALE_PRIOR_SIGMA
 
     def __post_init__(self) -> None:
         for name in ("twist_prior_sigma", "marker_prior_sigma_rad", "marker_prior_sigma_m", "loss_k",
-                     "relative_tolerance", "gauge_sigma"):
+                     "relative_tolerance", "gauge_sigma", "marker_corner_scale_prior_sigma"):
             if not float(getattr(self, name)) > 0:
                 raise InputError(f"GraphOptions.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("pixel_sigma_px", "joint_sigma_rad", "twist_prior_sigma_v_m", "length_prior_sigma_m"):
@@ -214,6 +225,8 @@ class _Layout:
     factor_configs: list[tuple[int, ...]] = field(default_factory=list)   # graph factor -> its configurations
     scale_whole_target: bool = False            # a rigid board: the target scale acts on the whole board
     row_groups: dict[int, list[str]] = field(default_factory=dict)   # graph factor -> noise group per row
+    mc_scale_key: int | None = None             # the marker-corner scale (ChArUco features: both)
+    mc_offsets: dict[int, np.ndarray] = field(default_factory=dict)   # feature id -> offset from its marker centre
 
     @property
     def kin_keys(self) -> list[int]:
@@ -225,7 +238,8 @@ class _Layout:
     def param_keys(self) -> list[int]:
         out = [*self.kin_keys, self.base_key, self.tool_key, *self.marker_keys.values()]
         out += [self.intr_key] if self.intr_key is not None else []
-        return out + ([self.scale_key] if self.scale_key is not None else [])
+        out += [self.scale_key] if self.scale_key is not None else []
+        return out + ([self.mc_scale_key] if self.mc_scale_key is not None else [])
 
 
 def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.ndarray) -> ChainState:
@@ -243,7 +257,37 @@ def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.
     Xb, Xt = values.atPose3(L.base_key).matrix(), values.atPose3(L.tool_key).matrix()
     cam, tgt = L.setup.split(Xb, Xt)
     scale = float(values.atVector(L.scale_key)[0]) if L.scale_key is not None else 1.0
-    return ChainState(twists, L.T_home, Q, cam, tgt, Tm, intr, scale, L.scale_whole_target, L.camera_model)
+    mcs = float(values.atVector(L.mc_scale_key)[0]) if L.mc_scale_key is not None else 1.0
+    return ChainState(twists, L.T_home, Q, cam, tgt, Tm, intr, scale, L.scale_whole_target, L.camera_model, mcs)
+
+
+def _with_offsets(L: _Layout, batch: CornerBatch) -> CornerBatch:
+    """``batch`` with each corner's offset from its marker centre when the layout estimates the marker-corner
+    scale (the one place batches get them: the factors, the CV predictions, the residuals)."""
+    if L.mc_scale_key is None:
+        return batch
+    off = np.stack([L.mc_offsets.get(int(m), np.zeros(3)) for m in batch.marker_ids])
+    return replace(batch, scale_offset=off[batch.marker_index])
+
+
+def _marker_corner_offsets(problem: VisionProblem, opts: GraphOptions, images: list) -> dict[int, np.ndarray]:
+    """feature id -> offset from its marker centre [m] of the marker corners, when the marker-corner scale is a
+    variable: asked for, or (``estimate_marker_corner_scale=None``) a ChArUco ``features: both`` map whose
+    calibration images hold saddle corners and marker corners (the saddle corners carry the board's scale; with
+    marker corners alone s would rest on the marker pitch only, and it stays 1). {} otherwise."""
+    from fgcal.vision.boards import determines_marker_corner_scale, is_marker_corner_id, marker_corner_offsets
+
+    mm, asked = problem.marker_map, opts.estimate_marker_corner_scale
+    if asked is False:
+        return {}
+    seen = any(is_marker_corner_id(o.marker_ids).any() for _, o in images) and mm.points_per_feature == 1
+    if asked and not seen:
+        raise InputError("estimate_marker_corner_scale: the calibration images show no marker corners (it needs a "
+                         "ChArUco board with features: both)")
+    if asked is None and not determines_marker_corner_scale(o.marker_ids for _, o in images):
+        return {}
+    off = marker_corner_offsets(mm, mm.ids)
+    return {int(f): d for f, d in zip(mm.ids, off, strict=True) if np.any(d != 0)}
 
 
 def _delta(values: gtsam.Values, L: _Layout) -> np.ndarray:
@@ -282,6 +326,8 @@ def _batch_blocks(L: _Layout, configs: list[int], marker_ids: np.ndarray
         out.append((L.intr_key, lambda J: J["intrinsics"]))
     if L.scale_key is not None:
         out.append((L.scale_key, lambda J: J["scale"]))
+    if L.mc_scale_key is not None:
+        out.append((L.mc_scale_key, lambda J: J["marker_corner_scale"]))
     return out
 
 
@@ -337,7 +383,7 @@ def _batches(L: _Layout, problem: VisionProblem, size: int, corners_local: np.nd
             for pos in by_config[c]:
                 images.append(L.obs[pos])
                 slots.append(slot)
-        yield chunk, CornerBatch.from_images(images, corners_local, slots)
+        yield chunk, _with_offsets(L, CornerBatch.from_images(images, corners_local, slots))
 
 
 def _gauge_factor(L: _Layout, values0: gtsam.Values, sigma: float) -> gtsam.CustomFactor | None:
@@ -434,6 +480,7 @@ def _layout(problem: VisionProblem, opts: GraphOptions, images: list, left_out: 
     seen = sorted({int(m) for _, o in images for m in o.marker_ids})
     if mm.reference_marker not in seen and estimate_map:
         raise SolveError(f"the reference marker {mm.reference_marker} is never seen: the target frame is undefined")
+    mc_offsets = _marker_corner_offsets(problem, opts, images)
     return _Layout(
         n=robot.n_joints, twist_keys=[K.twist(i) for i in range(robot.n_joints)],
         base_key=K.TRANSFORMS[setup.base_side], tool_key=K.TRANSFORMS[setup.tool_side],
@@ -445,7 +492,8 @@ def _layout(problem: VisionProblem, opts: GraphOptions, images: list, left_out: 
         joints_const=problem.joints, T_home=robot.T_home, setup=setup,
         images=[i for i, _ in images], obs=[o for _, o in images], left_out=left_out,
         model=None if model_name(opts, robot) == "poe" else ErrorModel.from_name(model_name(opts, robot), robot),
-        robot=robot, scale_whole_target=bool(mm.rigid), camera_model=problem.camera.model)
+        robot=robot, scale_whole_target=bool(mm.rigid), camera_model=problem.camera.model,
+        mc_offsets=mc_offsets, mc_scale_key=K.MARKER_CORNER_SCALE if mc_offsets else None)
 
 
 def model_name(opts: GraphOptions, robot: Robot) -> str:
@@ -482,6 +530,10 @@ def _add_kinematic_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.N
         # it (without it, a free target scale always leaves the uniform scale of the scene undetermined);
         # how well the data + the robot-dimension prior actually fix the scale is target_scale_sigma
         data_graph.add(f)
+    if L.mc_scale_key is not None:   # its prior only in the graph: the saddle corners must determine it
+        values.insert(L.mc_scale_key, np.array([float(init.get("marker_corner_scale", 1.0))]))
+        graph.add(gtsam.PriorFactorVector(L.mc_scale_key, np.array([1.0]), gtsam.noiseModel.Isotropic.Sigma(
+            1, opts.marker_corner_scale_prior_sigma)))
 
 
 def _add_scene_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.NonlinearFactorGraph,
@@ -685,8 +737,8 @@ def _predict_from_readings(values: gtsam.Values, L: _Layout, problem: VisionProb
     cfgs = sorted({int(cfg_of[i]) for i, _ in items})
     slot = {c: s for s, c in enumerate(cfgs)}
     units = [ImageCorners(o.marker_ids, o.corners_px, np.ones_like(o.sigma_px)) for _, o in items]
-    batch = CornerBatch.from_images(units, problem.marker_map.feature_points_local(),
-                                    [slot[int(cfg_of[i])] for i, _ in items])
+    batch = _with_offsets(L, CornerBatch.from_images(units, problem.marker_map.feature_points_local(),
+                                                     [slot[int(cfg_of[i])] for i, _ in items]))
     r, _ = reprojection_residual(_state(values, readings, cfgs, batch.marker_ids), batch, L.setup, "none")
     r = r.reshape(-1, 2)
     ends = np.cumsum([o.sigma_px.size for _, o in items])
@@ -710,8 +762,8 @@ def _residuals_per_image(problem: VisionProblem, L: _Layout, values: gtsam.Value
     configs = sorted({int(problem.config_of_image[i]) for i in L.images})
     slot = {c: s for s, c in enumerate(configs)}
     units = [ImageCorners(o.marker_ids, o.corners_px, np.ones_like(o.sigma_px)) for o in L.obs]
-    batch = CornerBatch.from_images(units, problem.marker_map.feature_points_local(),   # _state applies the scale
-                                    [slot[int(problem.config_of_image[i])] for i in L.images])
+    batch = _with_offsets(L, CornerBatch.from_images(units, problem.marker_map.feature_points_local(),
+                                                     [slot[int(problem.config_of_image[i])] for i in L.images]))
     r, _ = reprojection_residual(_state(values, L, configs, batch.marker_ids), batch, L.setup, "none")
     ends = np.cumsum([o.corners_px.shape[0] * o.corners_px.shape[1] for o in L.obs])
     return [(problem.image_names[i], o.marker_ids, ri) for i, o, ri in
@@ -771,6 +823,9 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     if L.scale_key is not None:
         names.append("target_scale")
         vals.append(float(values.atVector(L.scale_key)[0]))
+    if L.mc_scale_key is not None:
+        names.append(K.MARKER_CORNER_SCALE_NAME)
+        vals.append(float(values.atVector(L.mc_scale_key)[0]))
     per_image = _residuals_per_image(problem, L, values)
     per_image_rms = {name: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for name, _, r in per_image}
     residuals = Residuals.from_markers(per_image)

@@ -81,7 +81,8 @@ def covariance_and_identifiability(result, graph: gtsam.NonlinearFactorGraph,
                                    rcond: float = DEFAULT_RCOND) -> None:
     """Fill ``result.parameter_sigmas``, ``correlation``, ``identifiability`` and uncertainty metrics in place."""
     pkeys = L.param_keys()
-    vector_keys = {*L.twist_keys, *getattr(L, "kin_keys", []), L.intr_key, L.scale_key}   # kin_keys: error-model δ
+    vector_keys = {*L.twist_keys, *getattr(L, "kin_keys", []), L.intr_key, L.scale_key,   # kin_keys: error-model δ
+                   getattr(L, "mc_scale_key", None)}
     dims = [values.atVector(k).size if k in vector_keys else 6 for k in pkeys]
     offsets = np.concatenate([[0], np.cumsum(dims)])
     nuisance = list(L.joint_keys.values())

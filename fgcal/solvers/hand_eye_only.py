@@ -28,12 +28,14 @@ import gtsam
 import numpy as np
 
 from fgcal.errors import InputError, SolveError
+from fgcal.factors import keys as K
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_vector
 from fgcal.factors.tool_pose import tool_pose_residual
 from fgcal.io.dataset import NOISE_DEFAULTS, require_calibration_data
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.solvers import noise
+from fgcal.solvers.evaluate import estimated_scale_metrics, predicting_marker_map
 from fgcal.solvers.hand_eye_cv import (
     can_cross_validate,
     check_tool_pose_prior,
@@ -46,6 +48,7 @@ from fgcal.solvers.handeye import handeye_for_setup
 from fgcal.solvers.lm import levenberg_marquardt
 from fgcal.solvers.result import CalibrationResult, Residuals
 from fgcal.solvers.staged import pnp_per_image
+from fgcal.vision.boards import MARKER_CORNER_ID_BASE
 from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MarkerMap
 
@@ -150,7 +153,7 @@ def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: 
 
 def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: dict | None) -> CalibrationResult:
     X_b, X_t = res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]
-    v = validation_metrics(p, X_b, X_t, res.camera, res.marker_map)
+    v = validation_metrics(p, X_b, X_t, res.camera, predicting_marker_map(res))
     if v:
         res.metrics["validation"] = v
         res.metrics["validation_reprojection_rms_px"] = v["reprojection_rms_px"]
@@ -299,6 +302,9 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     names = [f"{n}.{c}" for n in (s.base_side, s.tool_side)
              for c in ("rx_rad", "ry_rad", "rz_rad", "x_m", "y_m", "z_m")]
     vals = [*log_so3(X_b[:3, :3]), *X_b[:3, 3], *log_so3(X_t[:3, :3]), *X_t[:3, 3]]
+    if g.S is not None:
+        names.append(K.MARKER_CORNER_SCALE_NAME)
+        vals.append(g.scale(result))
     res = CalibrationResult(
         method="graph", setup=s.name, robot=None, robot_nominal=None, converged=status == "converged",
         status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
@@ -316,6 +322,10 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         options={"loss": loss, "loss_k": loss_k, "max_iterations": max_iterations, "handeye_method": method,
                  "estimate_intrinsics": sig_k is not None, "tool_pose_prior": "declared",
                  "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad})
+    scale = estimated_scale_metrics(res, n_markers=len({int(m) for i in used for m in p.marker_ids[i]
+                                                        if m >= MARKER_CORNER_ID_BASE}) // 4)
+    if scale is not None:
+        res.metrics["marker_corner_scale"] = scale
     noise.keep(res, g.graph, result)
     if staged is None:
         return _finish(res, p, [], None)
@@ -328,7 +338,7 @@ def _residuals_and_corrections(g: _HandEyeGraph, values: gtsam.Values, used, X_b
     p = g.p
     per_image, moved_mm, moved_deg = [], [], []
     for i in used:
-        pts, uv = g.points[i]
+        pts, uv = g.target_points(values, i)
         E_i = g.tool_pose(values, i)
         r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=p.setup, camera_model=p.camera.model)
         per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
@@ -339,13 +349,15 @@ def _residuals_and_corrections(g: _HandEyeGraph, values: gtsam.Values, used, X_b
 
 
 def _hand_eye_sigmas(g: _HandEyeGraph, values: gtsam.Values) -> np.ndarray:
-    """Marginal std of both hand-eye transforms ([rx ry rz x y z] each), NaN when ill-conditioned."""
+    """Marginal std of both hand-eye transforms ([rx ry rz x y z] each) and of the marker-corner scale if it is a
+    variable, NaN when ill-conditioned."""
+    keys = [g.B, g.T] + ([g.S] if g.S is not None else [])
     try:
         m = gtsam.Marginals(g.graph, values)
-        return np.sqrt(np.concatenate([np.diag(m.marginalCovariance(g.B)), np.diag(m.marginalCovariance(g.T))]))
+        return np.sqrt(np.concatenate([np.diag(m.marginalCovariance(k)) for k in keys]))
     except RuntimeError:
         log.info("hand-eye graph: marginals unavailable (ill-conditioned); sigmas left NaN")
-        return np.full(12, np.nan)
+        return np.full(12 + (g.S is not None), np.nan)
 
 
 #: the hand-eye graph's tool-pose prior when none is asked for (docs/hand-eye.md: chosen by the evidence)
@@ -376,12 +388,20 @@ class _HandEyeGraph:
     """The hand-eye factor graph: both hand-eye transforms (keys ``B``, ``T``), optionally the intrinsics (``K``),
     and one reprojection factor per image of ``used``. The image's T_base_tool is a variable tied to the
     robot's report by a prior of ``p.tool_sigma_rad`` / ``p.tool_sigma_m``, or (both 0: ``held``) the report
-    itself, fixed — the "closed form + reprojection refinement" of hand-eye tools."""
+    itself, fixed — the "closed form + reprojection refinement" of hand-eye tools. A ChArUco ``features: both``
+    board whose used images hold saddle and marker corners adds the marker-corner scale (``S``, Vector1, prior
+    1 ± :data:`fgcal.solvers.graph.MARKER_CORNER_SCALE_PRIOR_SIGMA`, as in the joint graph)."""
 
     def __init__(self, p: HandEyeProblem, used, X_b0: np.ndarray, X_t0: np.ndarray, sig_k: np.ndarray | None,
                  loss: str, loss_k: float) -> None:
+        from fgcal.solvers.graph import MARKER_CORNER_SCALE_PRIOR_SIGMA
+        from fgcal.vision.boards import determines_marker_corner_scale, marker_corner_offsets
+
         self.B, self.T, self.K = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
         self.p, self.intrinsics, self.points = p, intrinsics_vector(p.camera), {}
+        self.S = (K.MARKER_CORNER_SCALE if p.marker_map.points_per_feature == 1
+                  and determines_marker_corner_scale(p.marker_ids[i] for i in used) else None)
+        self.offsets: dict[int, np.ndarray] = {}
         self.held = p.tool_sigma_m == 0 and p.tool_sigma_rad == 0
         self.values, self.graph = gtsam.Values(), gtsam.NonlinearFactorGraph()
         self.values.insert(self.B, gtsam.Pose3(X_b0))
@@ -389,14 +409,22 @@ class _HandEyeGraph:
         if sig_k is not None:
             self.values.insert(self.K, self.intrinsics)
             self.graph.add(gtsam.PriorFactorVector(self.K, self.intrinsics, gtsam.noiseModel.Diagonal.Sigmas(sig_k)))
+        if self.S is not None:
+            self.values.insert(self.S, np.ones(1))
+            self.graph.add(gtsam.PriorFactorVector(self.S, np.ones(1), gtsam.noiseModel.Isotropic.Sigma(
+                1, MARKER_CORNER_SCALE_PRIOR_SIGMA)))
         if not self.held:
             tool_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([p.tool_sigma_rad] * 3 + [p.tool_sigma_m] * 3))
         for i in used:
             pts = p.marker_map.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
             uv = p.corners_px[i].reshape(-1, 2)
             self.points[i] = (pts, uv)
+            if self.S is not None:
+                self.offsets[i] = np.repeat(marker_corner_offsets(p.marker_map, p.marker_ids[i]),
+                                            p.marker_map.points_per_feature, axis=0)
             keys = [self.B, self.T] + ([] if self.held else [gtsam.symbol("e", i)]) + ([self.K] if sig_k is not None
                                                                                          else [])
+            keys += [self.S] if self.S is not None else []
             if not self.held:
                 self.values.insert(keys[2], gtsam.Pose3(p.T_base_tool[i]))
                 self.graph.add(gtsam.PriorFactorPose3(keys[2], gtsam.Pose3(p.T_base_tool[i]), tool_noise))
@@ -407,17 +435,28 @@ class _HandEyeGraph:
         """Image ``i``'s T_base_tool in ``values`` (the report when held)."""
         return self.p.T_base_tool[i] if self.held else values.atPose3(gtsam.symbol("e", i)).matrix()
 
+    def scale(self, values: gtsam.Values) -> float:
+        """The marker-corner scale in ``values`` (1 when it is not a variable)."""
+        return float(values.atVector(self.S)[0]) if self.S is not None else 1.0
+
+    def target_points(self, values: gtsam.Values, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Image ``i``'s (target points at the marker-corner scale of ``values``, measured pixels)."""
+        pts, uv = self.points[i]
+        return (pts if self.S is None else pts + (self.scale(values) - 1.0) * self.offsets[i]), uv
+
     def _error(self, i: int, pts: np.ndarray, uv: np.ndarray, with_k: bool, loss: str, loss_k: float):
         p = self.p
 
         def error(this, v, H):
             intr = v.atVector(self.K) if with_k else self.intrinsics
+            pts_s, _ = self.target_points(v, i)
             e, J = tool_pose_residual(v.atPose3(self.B).matrix(), self.tool_pose(v, i), v.atPose3(self.T).matrix(),
-                                      pts, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup,
-                                      p.camera.model)
+                                      pts_s, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup,
+                                      p.camera.model, self.offsets.get(i))
             if H is not None:
                 blocks = [J["base_side"], J["tool_side"]] + ([] if self.held else [J["tool"]])
-                for n, b in enumerate(blocks + ([J["intrinsics"]] if with_k else [])):
+                blocks += [J["intrinsics"]] if with_k else []
+                for n, b in enumerate(blocks + ([J["point_offset"]] if self.S is not None else [])):
                     H[n] = b
             return e
         return error
@@ -427,8 +466,9 @@ def image_scores(p: HandEyeProblem, result: CalibrationResult, images) -> np.nda
     """Per image of ``images`` (indices into ``p``): its reprojection RMS [px] through its *reported* tool pose
     and ``result``'s hand-eye and camera (what the CVs score a left-out image by)."""
     s = p.setup
+    mm = predicting_marker_map(result)
     return np.array([reprojection(p, result.transforms[s.base_side], result.transforms[s.tool_side], [i],
-                                  result.camera).rms() for i in images])
+                                  result.camera, mm).rms() for i in images])
 
 
 def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frames: bool | None

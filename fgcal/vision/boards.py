@@ -548,6 +548,56 @@ def marker_of_corner_id(ids: np.ndarray) -> np.ndarray:
     return (np.asarray(ids, int) - MARKER_CORNER_ID_BASE) // 4
 
 
+def marker_corner_offsets(marker_map: Any, ids: Any = None) -> np.ndarray:
+    """(k, 3) offset [m] of each feature ``ids`` (default: every feature of the map, sorted) of a ``features: both``
+    map from the centre of its ArUco marker (the mean of the marker's 4 corner features) in the target frame; zeros
+    for saddle corners (and for a marker corner whose marker lacks a corner in the map). What the marker-corner
+    scale s moves: marker corner c of marker m lies at ``centre_m + s * (corner - centre_m)``."""
+    ids = np.asarray(marker_map.ids if ids is None else ids, int)
+    out = np.zeros((len(ids), 3))
+    is_m = is_marker_corner_id(ids)
+    if not is_m.any():
+        return out
+    known = set(marker_map.T_target_marker)
+    pos = {}
+    for m in np.unique(marker_of_corner_id(ids[is_m])):
+        quad = marker_corner_ids(np.array([m]))[0]
+        if all(int(f) in known for f in quad):
+            pts = marker_map.corners_target([int(f) for f in quad])[:, 0]
+            pos.update({int(f): p - pts.mean(axis=0) for f, p in zip(quad, pts, strict=True)})
+    for k in np.flatnonzero(is_m):
+        out[k] = pos.get(int(ids[k]), 0.0)
+    return out
+
+
+def determines_marker_corner_scale(feature_ids: Any) -> bool:
+    """True when features (an iterable of per-image id arrays of a ``features: both`` map) hold saddle corners and
+    marker corners: the saddle corners carry the board's scale, so the marker-corner scale is determined (with
+    marker corners alone it would rest on the marker pitch only, and solvers hold it at 1)."""
+    ids = [np.asarray(i, int).ravel() for i in feature_ids]
+    ids_a = np.concatenate(ids) if ids else np.zeros(0, int)
+    is_m = is_marker_corner_id(ids_a)
+    return bool(is_m.any() and (~is_m).any())
+
+
+def scaled_marker_map(marker_map: Any, scale: float) -> Any:
+    """``marker_map`` (a ``features: both`` map) with every marker corner moved to ``centre + scale * (corner -
+    centre)`` (:func:`marker_corner_offsets`); the map itself for ``scale == 1`` or a map without marker corners.
+    Predictions of a solve that estimated the marker-corner scale use it."""
+    from dataclasses import replace
+
+    if float(scale) == 1.0 or not is_marker_corner_id(np.asarray(marker_map.ids, int)).any():
+        return marker_map
+    ids = marker_map.ids
+    off = marker_corner_offsets(marker_map, ids)
+    poses = {}
+    for i, d in zip(ids, off, strict=True):
+        T = np.array(marker_map.T_target_marker[i], float)
+        T[:3, 3] += (float(scale) - 1.0) * d
+        poses[i] = T
+    return replace(marker_map, T_target_marker=poses)
+
+
 def has_both_features(target: Any) -> bool:
     """True for a ChArUco board observed through saddle corners and marker corners together (``features: both``,
     and ``features: auto``, whose detections and map are those of ``both``)."""
