@@ -114,7 +114,7 @@ def test_features_auto_scores_biased_marker_corners_on_the_saddle_corners(tmp_pa
     res = fgcal.solve(ds, "graph", compute_covariance=False, outliers=None, model="dh", estimate_noise=False)
     assert res.converged
     c = next(c for c in res.metrics["choices"] if c["what"] == "features")
-    assert [r["candidate"] for r in c["rows"]] == ["corners", "markers", "both"] and c["baseline"] == "corners"
+    assert [r["candidate"] for r in c["rows"]] == ["both", "corners", "markers"] and c["baseline"] == "both"
     means = {r["candidate"]: r["mean_px"] for r in c["rows"]}
     assert means["markers"] > 1.5 * means["corners"] > 1.5 * means["both"], means   # the same left-out corners
     assert c["chosen"] == "both"

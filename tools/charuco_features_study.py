@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -57,7 +58,7 @@ def rendered_bias(dataset: Path) -> dict:
                     intrinsics_vector(cam), camera_model=cam.model)
     r = reprojection_residual(st, batch, p.setup, "none")[0].reshape(-1, 2)       # true minus detected [px]
     num = den = wnum = wden = 0.0
-    per_image, saddle = [], []
+    per_image, saddle, quads = [], [], []          # quads: (true side [px], scale - 1, radial shift [px])
     for b, i in enumerate(images):
         o = p.observations[i]
         rows = batch.config_slot == b
@@ -73,15 +74,26 @@ def rendered_bias(dataset: Path) -> dict:
             a_i, b_i = a_i + a, b_i + d
             w = 1.0 / float(np.mean(o.sigma_px[sel] ** 2))       # the solve's weight of this marker's corners
             wnum, wden = wnum + w * a, wden + w * d
+            true = meas[sel] + ri[sel]
+            rad_t = np.linalg.norm(true - true.mean(axis=0), axis=1)
+            rad_m = np.linalg.norm(meas[sel] - true.mean(axis=0), axis=1)
+            quads.append((float(np.mean(np.linalg.norm(true - np.roll(true, 1, axis=0), axis=1))), a / d - 1.0,
+                          float(np.mean(rad_m - rad_t))))
         if b_i > 0:
             per_image.append(a_i / b_i)
             num, den = num + a_i, den + b_i
     sad = np.concatenate(saddle)
     per = 100.0 * (np.array(per_image) - 1.0)
+    side, rel, shift = np.array(quads).T
+    small = side < np.median(side)
     return {"dataset": dataset.name, "rendered_scale_percent": 100.0 * (num / den - 1.0),
             "rendered_scale_sigma_weighted_percent": 100.0 * (wnum / wden - 1.0),
             "per_image_mean_percent": float(per.mean()), "per_image_sd_percent": float(per.std(ddof=1)),
-            "n_images": len(per_image), "saddle_vs_truth_rms_px": float(np.sqrt(np.mean(np.sum(sad ** 2, axis=1))))}
+            "n_images": len(per_image), "saddle_vs_truth_rms_px": float(np.sqrt(np.mean(np.sum(sad ** 2, axis=1)))),
+            # how the bias depends on the marker's size in the image: a relative scale, or a shift in pixels?
+            "n_quads": len(side), "median_side_px": float(np.median(side)),
+            "scale_percent_small_large": [float(100 * rel[small].mean()), float(100 * rel[~small].mean())],
+            "shift_px_small_large": [float(shift[small].mean()), float(shift[~small].mean())]}
 
 
 def run(dataset: Path, features: list[str]) -> list[dict]:
@@ -112,10 +124,11 @@ def run(dataset: Path, features: list[str]) -> list[dict]:
     return rows
 
 
-def hand_eye_splits(dataset: Path, features: list[str], n_splits: int) -> list[dict]:
+def hand_eye_splits(dataset: Path, features: list[str], n_splits: int, first: int = 0) -> Iterator[dict]:
     """A hand-eye-only ChArUco dataset (e.g. the imported real ``test_set_charuco``): per split seed and features
     value, the default hand-eye graph (``fgcal solve``'s) and every solution scored on the same held-out saddle
-    corners (the ``features: corners`` problem's validation images, predicted through the reported tool poses)."""
+    corners (the ``features: corners`` problem's validation images, predicted through the reported tool poses): one
+    row per solve, as it ends. The estimated marker-corner scale of ``both``: ``marker_scale_percent`` (± its 1σ)."""
     import numpy as np
 
     from fgcal.kinematics.setup import get_setup
@@ -127,8 +140,7 @@ def hand_eye_splits(dataset: Path, features: list[str], n_splits: int) -> list[d
     )
 
     ds0 = fgcal.load_dataset(dataset)
-    rows = []
-    for seed in range(n_splits):
+    for seed in range(first, n_splits):
         ref, _ = hand_eye_problem(replace(ds0, target=replace(ds0.target, features="corners")), split_seed=seed)
         val = ref.indices(False)
         for feat in features:
@@ -139,17 +151,20 @@ def hand_eye_splits(dataset: Path, features: list[str], n_splits: int) -> list[d
             r = reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side], val,
                              camera=res.camera or p.camera)
             own = (res.metrics.get("validation") or {}).get("reprojection_rms_px")
-            rows.append({"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,
-                         "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))), "val_own_rms_px": own,
-                         "choices": [(c.get("what"), c.get("chosen")) for c in res.metrics.get("choices", [])],
-                         "seconds": time.perf_counter() - t0})
-    return rows
+            scale = res.metrics.get("marker_corner_scale") or {}
+            yield {"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,
+                   "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))), "val_own_rms_px": own,
+                   "marker_scale_percent": scale.get("scale_percent"),
+                   "marker_scale_sigma_percent": scale.get("sigma_percent"),
+                   "choices": [(c.get("what"), c.get("chosen")) for c in res.metrics.get("choices", [])],
+                   "seconds": time.perf_counter() - t0}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("datasets", nargs="+", type=Path)
     ap.add_argument("--features", nargs="+", default=["corners", "markers", "both"])
+    ap.add_argument("--first-split", type=int, default=0, metavar="K", help="with --hand-eye-splits: start at seed K")
     ap.add_argument("--rendered-bias", action="store_true",
                     help="first a row per dataset with the marker-corner scale the renders show (against truth)")
     ap.add_argument("--hand-eye-splits", type=int, default=0, metavar="N",
@@ -157,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.hand_eye_splits:
         for d in args.datasets:
-            for row in hand_eye_splits(d, args.features, args.hand_eye_splits):
+            for row in hand_eye_splits(d, args.features, args.hand_eye_splits, args.first_split):
                 print(json.dumps(row, default=float), flush=True)
         return 0
     for d in args.datasets:

@@ -298,9 +298,10 @@ def feature_subproblem(problem, features: str):  # noqa: ANN001, ANN201 - Vision
 
 def choose_features(problem, g, graph_solve: Callable, folds: Sequence[np.ndarray] | None  # noqa: ANN001
                     ) -> tuple[Choice, object, CalibrationResult]:
-    """``features: auto``: the joint graph (declared noise, the outlier stages) solved on the saddle corners
-    (``corners``, the baseline), the marker corners (``markers``) and both, each cross-validated on the SAME
-    left-out saddle corners (the baseline's, after its outlier stages), chosen by the rule of the module doc.
+    """``features: auto``: the joint graph (declared noise, the outlier stages) solved on both kinds (``both``, with
+    the marker-corner scale: the baseline), the saddle corners (``corners``) and the marker corners (``markers``),
+    each cross-validated on the SAME left-out saddle corners (the ``corners`` candidate's, after its outlier
+    stages), chosen by the rule of the module doc (:data:`fgcal.vision.boards.AUTO_FEATURES`, baseline first).
 
     ``graph_solve(GraphOptions, problem)``. Returns the choice, the chosen :func:`feature_subproblem` and its
     result. A candidate whose solve fails is listed and not chosen; the baseline's failure is raised.
@@ -309,15 +310,16 @@ def choose_features(problem, g, graph_solve: Callable, folds: Sequence[np.ndarra
     from fgcal.vision.boards import AUTO_FEATURES
 
     subs = {f: feature_subproblem(problem, f) for f in AUTO_FEATURES}
-    cands: list[tuple[str, CalibrationResult | None]] = [(AUTO_FEATURES[0], graph_solve(g, problem=subs["corners"]))]
+    cands: list[tuple[str, CalibrationResult | None]] = [(AUTO_FEATURES[0], graph_solve(g, problem=subs[
+        AUTO_FEATURES[0]]))]
     for f in AUTO_FEATURES[1:]:
         try:
             cands.append((f, graph_solve(g, problem=subs[f])))
         except (FgcalError, RuntimeError) as exc:
             log.info("features: auto: the %s candidate failed (%s)", f, str(exc).splitlines()[0])
             cands.append((f, None))
-    base = cands[0][1]
-    score = getattr(base, "_graph_inputs", (subs["corners"],))[0]   # the saddle corners the baseline kept
+    saddle = dict(cands).get("corners")
+    score = getattr(saddle, "_graph_inputs", (subs["corners"],))[0]   # the saddle corners that candidate kept
     c, chosen, _ = choose("features", cands, folds, score.image_names, cache={}, score=score,
                           note="" if folds is None else "every candidate scored on the same left-out saddle corners")
     return c, subs[c.chosen], chosen

@@ -204,7 +204,8 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
     est = estimated_scale_metrics(result, n_markers=n, residual_scale_percent=100.0 * (measured - 1.0))
     if est is None:
         saddle = any(np.any(~is_marker_corner_id(problem.observations[i].marker_ids)) for i in images)
-        why = ("measured after the solve, not estimated (estimate_marker_corner_scale=False)" if saddle else
+        why = ("measured after the solve, not a variable of it (the staged PnP, or estimate_marker_corner_scale="
+               "False)" if saddle else
                "measured after the solve; not estimated: without saddle corners the marker corners alone do not "
                "determine it (held at 1)")
         return {"scale": measured, "scale_percent": 100.0 * (measured - 1.0), "n_markers": n, "estimated": False,

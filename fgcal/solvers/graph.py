@@ -7,6 +7,8 @@ Variables (keys in :mod:`fgcal.factors.keys`):
   * the pose T_target_marker of every marker but the reference one, which fixes the target frame (optional);
   * the intrinsics ``[fx, fy, cx, cy, k1, k2, p1, p2, k3]`` (Vector9, optional);
   * the true joint values of every calibration configuration (Vector n, optional).
+  * the marker-corner scale s of a ChArUco ``features: both`` board (Vector1: marker corners at
+    ``centre + s (corner - centre)``; when saddle corners and marker corners are seen).
 Factors: the reprojection of every detected corner (one factor per image, per-corner sigma and robust loss),
 encoder priors tying joint values to readings, priors on the twists (around nominal), on the marker map
 (around its nominal geometry) and on the intrinsics, and the gauge factor (:mod:`fgcal.factors.gauge`).
@@ -571,9 +573,9 @@ def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = 
                 batch_groups: dict[int, int] | None = None):
     """The factor graph, initial values and layout for the calibration images of ``problem``.
 
-    ``init`` may hold ``twists`` (n, 6), ``markers`` (id -> 4x4), ``intrinsics`` (9,) and the two hand-eye
-    poses by name; missing entries start from the nominal model / ``problem.initial``. ``batch_groups``
-    (configuration -> group): no reprojection factor mixes configurations of two groups (for
+    ``init`` may hold ``twists`` (n, 6), ``markers`` (id -> 4x4), ``intrinsics`` (9,), ``marker_corner_scale`` and
+    the two hand-eye poses by name; missing entries start from the nominal model / ``problem.initial``.
+    ``batch_groups`` (configuration -> group): no reprojection factor mixes configurations of two groups (for
     :func:`leave_out_residuals`). Returns (graph, data graph (measurements + gauge only, for the
     identifiability), values, layout, skipped); ``layout.factor_configs[k]`` are the configurations graph factor
     k belongs to (empty for the shared priors and the gauge).

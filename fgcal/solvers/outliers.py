@@ -230,6 +230,8 @@ def initial_values(result) -> dict:  # noqa: ANN001 - CalibrationResult
         values = kept_values(result)
     except InputError:          # a result without its solved values (e.g. loaded from disk)
         values = None
+    if values is not None and values.exists(K.MARKER_CORNER_SCALE):
+        init["marker_corner_scale"] = float(values.atVector(K.MARKER_CORNER_SCALE)[0])
     if values is not None and values.exists(K.MODEL_PARAMS):
         # the error model's δ with the hand-eye it was solved with: the refit graph's gauge factor pins the gauge
         # at these initial values, so δ at the nominal robot beside the solved hand-eye would be an inconsistent

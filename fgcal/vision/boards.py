@@ -519,8 +519,9 @@ def chessboard_image(squares_x: int, squares_y: int, size_m: tuple[float, float]
 
 BoardSpec = CharucoBoardSpec | GridBoardSpec | ChessboardSpec | CircleGridSpec
 FEATURES = ("corners", "markers", "both", "auto")
-#: the candidates of ``features: auto``, baseline first (the joint graph chooses by cross-validation)
-AUTO_FEATURES = ("corners", "markers", "both")
+#: the candidates of ``features: auto``, baseline first (the joint graph chooses by cross-validation): ``both``
+#: with the marker-corner scale, within 1.02x of the better single kind on every render (docs/targets.md)
+AUTO_FEATURES = ("both", "corners", "markers")
 #: ``features: both``: the id of marker m's corner c (0..3, OpenCV order) is MARKER_CORNER_ID_BASE + 4 m + c;
 #: saddle corners keep their ids 0 .. (squares_x - 1) (squares_y - 1) - 1, always below it (MAX_BOARD_SIDE²)
 MARKER_CORNER_ID_BASE = 1_000_000
