@@ -15,7 +15,7 @@ from fgcal.vision.board_detect import detect_board, orient_chessboard
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, GridBoardSpec, board_target, chessboard_image
 
 CHESS = ChessboardSpec(9, 6, 0.03)
-CHARUCO = CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50")
+CHARUCO = CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", "corners")
 PX_PER_M = 2500.0
 MARGIN = 30
 

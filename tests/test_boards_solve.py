@@ -50,7 +50,7 @@ def board_problem(board, seed: int, n: int = 36, sigma_px: float = 0.2, whole_bo
 
 
 BOARDS = {"chessboard": (ChessboardSpec(9, 6, 0.03), True),
-          "charuco-corners": (CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50"), False),
+          "charuco-corners": (CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", "corners"), False),
           "circle-grid": (CircleGridSpec("modified", 7, 8, 0.03), True)}
 
 

@@ -109,7 +109,7 @@ def test_rendered_datasets_declare_the_measured_corner_noise_of_their_target():
     from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, GridBoardSpec
 
     assert rendered_pixel_sigma(ChessboardSpec(9, 6, 0.04)) == 0.06          # saddle corners
-    assert rendered_pixel_sigma(CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50")) == 0.06
+    assert rendered_pixel_sigma(CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", "corners")) == 0.06
     assert rendered_pixel_sigma(CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", "markers")) == 0.3
     assert rendered_pixel_sigma(GridBoardSpec(4, 3, 0.05, 0.01)) == 0.3
     assert rendered_pixel_sigma(None) == 0.3                                  # marker map

@@ -172,12 +172,24 @@ def board_frame_offset(board: Any, marker_map: MarkerMap) -> np.ndarray:
     """T_board_target: the frame of ``marker_map`` (the board as the solvers see it) in the board's own frame.
 
     Fitted to the features' points (saddle corners: ``board.corners_board()`` by id; markers: the marker
-    corners), so it holds whichever frame convention the board-to-map conversion uses.
+    corners; a ChArUco ``features: both`` / ``auto`` map: both by their ids), so it holds whichever frame
+    convention the board-to-map conversion uses.
     """
+    from fgcal.vision.boards import is_marker_corner_id, marker_corner_ids
+
     ids = marker_map.ids
     pts_t = marker_map.corners_target(ids)                    # (k, P, 3)
-    if pts_t.shape[1] == 1:
-        pts_b = np.asarray(board.corners_board(), float)[ids][:, None, :]
+    if pts_t.shape[1] == 1:      # saddle corners by id (and a ChArUco both map's marker corners by their ids)
+        ids_a = np.asarray(ids, int)
+        is_m = is_marker_corner_id(ids_a)
+        pts = np.zeros((len(ids_a), 3))
+        pts[~is_m] = np.asarray(board.corners_board(), float)[ids_a[~is_m]]
+        if is_m.any():
+            bid, bc = board.marker_corners_board()
+            lookup = dict(zip(marker_corner_ids(bid).ravel().tolist(), np.asarray(bc, float).reshape(-1, 3),
+                              strict=True))
+            pts[is_m] = np.stack([lookup[int(i)] for i in ids_a[is_m]])
+        pts_b = pts[:, None, :]
     else:
         bid, bc = board.marker_corners_board()
         lookup = {int(i): c for i, c in zip(bid, bc, strict=True)}

@@ -102,6 +102,11 @@ def _image_from_cv(board: Any, size_m: tuple[float, float], px_per_m: float | No
     return board.generateImage((w, h), marginSize=margin, borderBits=1)
 
 
+#: a ChArUco board's ``features`` when none is given (dataset.yaml, ``fgcal target``, simulation configs): decided
+#: on rendered and real evidence (docs/targets.md, "The default")
+DEFAULT_CHARUCO_FEATURES = "auto"
+
+
 @dataclass(frozen=True)
 class CharucoBoardSpec:
     """A ChArUco board (OpenCV's ``cv2.aruco.CharucoBoard``).
@@ -110,12 +115,13 @@ class CharucoBoardSpec:
         squares_x, squares_y: number of chessboard squares along x and y.
         square_length: side of a chessboard square [m]; marker_length: side of a marker [m].
         dictionary: OpenCV predefined dictionary name.
-        features: what a solve observes: ``"corners"`` (default: the chessboard saddle corners found by
+        features: what a solve observes: ``"corners"`` (the chessboard saddle corners found by
             ``cv2.aruco.CharucoDetector``, id = row * (squares_x - 1) + column), ``"markers"`` (the ArUco
             marker corners), ``"both"`` (one rigid map of single points: the saddle corners with their ids and
-            every marker corner as its own point, id :func:`marker_corner_ids`; docs/targets.md) or ``"auto"``
-            (detected and mapped as ``both``; the joint graph chooses corners / markers / both by cross-validation
-            on the calibration configurations, :func:`fgcal.solvers.choices.choose_features`).
+            every marker corner as its own point, id :func:`marker_corner_ids`, with the marker-corner scale;
+            docs/targets.md) or ``"auto"`` (:data:`DEFAULT_CHARUCO_FEATURES`: detected and mapped as ``both``; the
+            joint graph chooses both / corners / markers by cross-validation on the calibration configurations,
+            :func:`fgcal.solvers.choices.choose_features`; the hand-eye-only graph observes the saddle corners).
     """
 
     squares_x: int
@@ -123,7 +129,7 @@ class CharucoBoardSpec:
     square_length: float
     marker_length: float
     dictionary: str = "DICT_5X5_100"
-    features: str = "corners"
+    features: str = DEFAULT_CHARUCO_FEATURES
 
     kind = "charuco"
 
