@@ -91,6 +91,10 @@ def test_features_both_dataset_reads_and_solves_with_a_noise_group_per_kind(tmp_
     assert abs(scale["residual_scale_percent"]) < 0.05, scale
     assert res.parameter_names[-1] == "marker_corner_scale"
     assert "marker-corner scale" in res.summary_markdown()
+    # the result folder loads again: its map holds the marker-corner ids (1_000_000 + 4 m + c)
+    back = fgcal.load_result(res.save(tmp_path / "out"))
+    assert set(back.marker_map.T_target_marker) == set(res.marker_map.T_target_marker)
+    assert max(back.marker_map.T_target_marker) >= 1_000_000
 
 
 def test_features_both_with_a_marker_missing_a_corner_is_refused(tmp_path):
@@ -176,3 +180,29 @@ def test_a_bad_features_value_is_one_line(tmp_path):
     with pytest.raises(InputError, match=r"features must be one of \['corners', 'markers', 'both', 'auto'\]") as e:
         board_spec_from_dict({**AUTO.to_dict(), "features": "saddle"})
     assert "\n" not in str(e.value)
+
+
+def test_the_simulator_observes_a_markers_corners_together_or_not_at_all():
+    """A corner-level simulation of a both-kinds board drops a marker whose quad is partly outside the image (as
+    a detector does), so the dataset it writes reads: no marker with 1-3 corners."""
+    from fgcal.sim.scene import _whole_marker_quads
+    from fgcal.vision.boards import marker_corner_ids
+
+    quad = marker_corner_ids(np.array([5, 6]))
+    seen = {0: np.zeros((1, 2)), **{int(f): np.zeros((1, 2)) for f in quad[0]},
+            **{int(f): np.zeros((1, 2)) for f in quad[1][:3]}}
+    assert sorted(_whole_marker_quads(seen)) == [0, *quad[0].tolist()]
+    saddle_only = {0: np.zeros((1, 2)), 1: np.zeros((1, 2))}
+    assert _whole_marker_quads(saddle_only) is saddle_only
+
+
+def test_printed_board_effects_know_both_feature_kinds():
+    """The simulator's print effects (scale, flatness) move every feature of a both-kinds map: one P = 1 point per
+    saddle corner and per marker corner, the ids of board_target."""
+    from fgcal.sim.effects import board_feature_points
+    from fgcal.vision.boards import board_target
+
+    pts = board_feature_points(BOTH)
+    mm = board_target(BOTH)
+    assert set(pts) == set(mm.T_target_marker) and all(p.shape == (1, 3) for p in pts.values())
+    assert np.allclose(np.stack([pts[i][0] for i in mm.ids]), mm.corners_target(mm.ids)[:, 0])

@@ -26,6 +26,7 @@ from fgcal.kinematics.lie import make_transform, matrix_from_quat_wxyz, quat_wxy
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import SETUPS as _SETUP_TYPES
 from fgcal.vision.camera import Camera
+from fgcal.vision.targets import MAX_FEATURE_IDS
 
 FORMAT = "fgcal-dataset/1"
 SETUPS = tuple(_SETUP_TYPES)   # the setup names of fgcal.kinematics.setup
@@ -666,11 +667,6 @@ def _poses_from_rows(vals: np.ndarray, path: Path, lines: np.ndarray, qname: str
     return np.stack([make_transform(matrix_from_quat_wxyz(qi), p) for qi, p in zip(q, vals[:, :3], strict=True)])
 
 
-#: feature ids truth.yaml's ``markers`` may hold: marker maps and boards, and a ChArUco ``features: both`` map's
-#: marker corners (fgcal.vision.boards.MARKER_CORNER_ID_BASE + 4 x marker id + corner)
-TRUTH_FEATURE_IDS = 5 * validate.MAX_COUNT
-
-
 def _load_truth(path: Path, root: Path, m: int) -> Truth:
     data = _mapping(read_yaml(path, DatasetError), str(path))
     where = str(path)
@@ -682,7 +678,7 @@ def _load_truth(path: Path, root: Path, m: int) -> Truth:
     markers = {}
     if "markers" in data:
         for k, v in _mapping(data["markers"], f"{where}: markers").items():
-            i = validate.marker_id(k, f"{where}: markers", DatasetError, TRUTH_FEATURE_IDS, "a marker map")
+            i = validate.marker_id(k, f"{where}: markers", DatasetError, MAX_FEATURE_IDS, "a marker map")
             if i in markers:
                 raise DatasetError(f"{where}: markers: marker id {i} given twice")
             markers[i] = pose_from_yaml(v, f"{where}: markers.{i}", DatasetError)

@@ -365,10 +365,18 @@ def printed_board(board: Any, T_board_target: np.ndarray, effects: Unmodelled) -
 
 def board_feature_points(board: Any) -> dict[int, np.ndarray]:
     """Feature id -> (P, 3) declared board-frame points, as :func:`fgcal.vision.boards.board_target` numbers
-    them (saddle corners: P = 1; markers: their 4 corners)."""
+    them (saddle corners: P = 1; markers: their 4 corners; both kinds, ``features: both`` / ``auto``: saddle
+    corners and each marker corner as its own P = 1 feature, :func:`fgcal.vision.boards.marker_corner_ids`)."""
+    from fgcal.vision.boards import has_both_features, marker_corner_ids
+
+    saddle = {i: c[None] for i, c in enumerate(np.asarray(board.corners_board(), float))} \
+        if board.features != "markers" else {}
     if board.features == "corners":
-        return {i: c[None] for i, c in enumerate(np.asarray(board.corners_board(), float))}
+        return saddle
     ids, corners = board.marker_corners_board()
+    if has_both_features(board):
+        flat = zip(marker_corner_ids(ids).ravel().tolist(), np.asarray(corners, float).reshape(-1, 3), strict=True)
+        return {**saddle, **{int(i): c[None] for i, c in flat}}
     return {int(i): c for i, c in zip(ids, corners, strict=True)}
 
 

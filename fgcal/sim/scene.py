@@ -115,7 +115,9 @@ class Scene:
         the image (with ``border_px`` margin) and, for markers, its shortest side is at least
         ``min_marker_side_px``, and every point's pixel comes from the lens's principal branch (not folded in from
         beyond the field of view, :func:`fgcal.sim.render.unfolded`). The targets are convex, so front-facing
-        markers never hide each other.
+        markers never hide each other. In a map of both ChArUco feature kinds (``features: both`` / ``auto``,
+        every marker corner its own feature) a marker's corners are observed together or not at all, as a
+        detector finds a marker.
         """
         mm = self.marker_map_true
         ids = mm.ids
@@ -142,7 +144,7 @@ class Scene:
             side = np.linalg.norm(np.roll(px, -1, axis=0) - px, axis=1).min() if len(px) > 1 else np.inf
             if inside and side >= self.min_marker_side_px:
                 out[int(ids[k])] = px
-        return out
+        return _whole_marker_quads(out)
 
     def sample_configurations(self, m: int, rng: np.random.Generator, q_center: np.ndarray,
                               q_spread: np.ndarray, min_markers: int = 4, max_tries: int = 200) -> np.ndarray:
@@ -215,3 +217,17 @@ def perturb_marker_map(mm: MarkerMap, rng: np.random.Generator, sigma_rad: float
             d = np.concatenate([rng.normal(0, sigma_rad, 3), rng.normal(0, sigma_m, 3)])
             poses[i] = T @ exp_se3(d)
     return replace(mm, T_target_marker=poses)
+
+
+def _whole_marker_quads(seen: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
+    """``seen`` without the marker corners (``features: both`` ids) whose marker is not seen with all 4 corners."""
+    from fgcal.vision.boards import is_marker_corner_id, marker_corner_ids, marker_of_corner_id
+
+    ids = np.array(sorted(seen), int)
+    corner = is_marker_corner_id(ids)
+    if not corner.any():
+        return seen
+    whole = {int(m) for m in np.unique(marker_of_corner_id(ids[corner]))
+             if all(int(f) in seen for f in marker_corner_ids(np.array([m]))[0])}
+    return {i: px for i, px in seen.items()
+            if not is_marker_corner_id(np.array([i]))[0] or int(marker_of_corner_id(np.array([i]))[0]) in whole}

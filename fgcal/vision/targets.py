@@ -412,6 +412,9 @@ def marker_map_to_dict(marker_map: MarkerMap, include_faces: bool = False) -> di
 
 
 #: the keys of a ``type: marker-map`` target (any other is an error, :func:`fgcal.validate.allowed_keys`)
+#: feature ids a marker map may hold: markers and board features, and a ChArUco ``features: both`` map's marker
+#: corners (fgcal.vision.boards.MARKER_CORNER_ID_BASE + 4 x marker id + corner)
+MAX_FEATURE_IDS = 5 * validate.MAX_COUNT
 MARKER_MAP_KEYS = ("type", "dictionary", "marker_length", "markers", "reference_marker", "rigid", "faces",
                    "points_local")
 
@@ -436,7 +439,7 @@ def marker_map_from_dict(data: dict, where: str = "target", error: type[Exceptio
         raise error(f"{where}.markers: expected a mapping id -> {{xyz, quat_wxyz}}, got {data['markers']!r}")
     poses: dict[int, np.ndarray] = {}
     for key, pose in data["markers"].items():
-        i = validate.marker_id(key, f"{where}.markers", error, validate.MAX_COUNT, "a marker map")
+        i = validate.marker_id(key, f"{where}.markers", error, MAX_FEATURE_IDS, "a marker map")
         if i in poses:
             raise error(f"{where}.markers: duplicate marker id {i} (keys {key!r} and {i!r} are the same id)")
         w = f"{where}.markers.{key}"
