@@ -38,9 +38,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-import fgcal
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))   # this checkout's fgcal (as the ``python -m fgcal`` subprocesses, run in ROOT)
+
+import fgcal  # noqa: E402
+
 #: the shared real data beside the checkout (a worktree may sit one folder deeper)
 SHARED = next((p / "shared" for p in ROOT.parents if (p / "shared" / "datasets").is_dir()), ROOT.parent / "shared")
 SERIES_B = SHARED / "datasets" / "ipa-ur10-lasertracker" / "Series_B"
@@ -123,7 +125,9 @@ def cell(name: str, dataset: Path, tmp: Path, compare_args: list[str]) -> dict:
     return rec
 
 
-def fingerprint(tmp: Path) -> dict:
+def fingerprint(tmp: Path, series_b: Path = SERIES_B) -> dict:
+    if Path(fgcal.__file__).resolve().parents[1] != ROOT:
+        raise SystemExit(f"imported {fgcal.__file__}, not this checkout's fgcal ({ROOT})")
     out: dict[str, Any] = {}
     demo = tmp / "demo"
     _fgcal("simulate", str(_sim_config(tmp, "demo")), "--out", str(demo), "--force")
@@ -131,12 +135,12 @@ def fingerprint(tmp: Path) -> dict:
     he = tmp / "hand_eye"
     _fgcal("simulate", str(_sim_config(tmp, "hand_eye", samples="tool_poses")), "--out", str(he), "--force")
     out["hand_eye"] = cell("hand_eye", he, tmp, [])
-    if SERIES_B.is_dir():
+    if series_b.is_dir():
         from fgcal.io.importers.ipa_ur10 import import_ipa_series  # the importer's row limit (no CLI flag)
 
         tr = tmp / "tracker"
 
-        import_ipa_series(SERIES_B, tr, max_rows=200)
+        import_ipa_series(series_b, tr, max_rows=200)
         out["tracker"] = cell("tracker", tr, tmp, ["--sizes", "40,80"])
     else:
         out["tracker"] = "skipped: ../shared/datasets/ipa-ur10-lasertracker/Series_B not present"
@@ -169,10 +173,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, help="write the fingerprint JSON here")
     p.add_argument("--check", type=Path, help="compare with this recorded fingerprint (exit 1 on a difference)")
+    p.add_argument("--series-b", type=Path, default=SERIES_B,
+                   help="the IPA UR10 Series_B folder (default: ../shared/datasets/ipa-ur10-lasertracker/Series_B)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     with tempfile.TemporaryDirectory(prefix="fgcal-fingerprint-") as tmp:
-        fp = fingerprint(Path(tmp))
+        fp = fingerprint(Path(tmp), args.series_b)
         text = json.dumps(fp, indent=1, sort_keys=True).replace(tmp, "<tmp>") + "\n"   # no run-specific paths
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
