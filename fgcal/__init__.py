@@ -49,8 +49,8 @@ def solve_hand_eye(ds, method: str = "graph", **options):  # noqa: ANN001, ANN20
 
 
 def load_result(folder):  # noqa: ANN001, ANN201
-    """Load a result folder written by ``CalibrationResult.save`` (see :func:`fgcal.solvers.result.load_result`)."""
-    from fgcal.solvers.result import load_result as _load
+    """Load a result folder written by ``CalibrationResult.save`` (see :func:`fgcal.records.result.load_result`)."""
+    from fgcal.records.result import load_result as _load
 
     return _load(folder)
 

@@ -169,7 +169,7 @@ def image_dataset_seed(workdir: Path) -> Seed:
 
 
 def _load_result(folder: Path) -> Any:
-    from fgcal.solvers.result import load_result
+    from fgcal.records.result import load_result
 
     return load_result(folder)
 

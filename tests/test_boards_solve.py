@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from fgcal.kinematics.lie import exp_so3, inv_se3, make_transform
+from fgcal.records.problem import VisionProblem
 from fgcal.solvers.graph import GraphOptions, solve_graph
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.problem import VisionProblem
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, CircleGridSpec, board_target
 from fgcal.vision.observations import ImageCorners
 from tests.reprojection_checks import check_reprojection_jacobians
@@ -75,7 +75,7 @@ def test_board_corners_solved_by_both_methods(name, tmp_path):
     assert np.linalg.norm(T[:3, 3] - problem.truth["T_tool_target"][:3, 3]) < 5e-3
     assert graph.residuals.corner.max() == 0          # one point per feature
     if name == "chessboard":                          # the result folder keeps the rigid point-feature map
-        from fgcal.solvers.result import load_result
+        from fgcal.records.result import load_result
 
         back = load_result(graph.save(tmp_path / "res"))
         assert back.marker_map.rigid and back.marker_map.points_per_feature == 1 and back.marker_map.dictionary == ""

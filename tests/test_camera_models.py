@@ -258,8 +258,8 @@ def test_fisheye_cell_solves_at_the_corner_noise(tmp_path):
     intrinsics estimated (8 of them), converges and predicts the held-out corners at the simulated noise; the
     result folder keeps the model."""
     import fgcal
+    from fgcal.records.result import load_result
     from fgcal.sim.simulate import load_sim_config, simulate
-    from fgcal.solvers.result import load_result
     from tests.conftest import REPO
 
     cam = {"width": 1280, "height": 720, "fx": 560.0, "fy": 560.0, "cx": 640.0, "cy": 360.0, "model": "fisheye",

@@ -126,7 +126,7 @@ def test_ik_bad_inputs(ur10):
 
 @pytest.fixture(scope="module")
 def result_dir(tmp_path_factory, truth):
-    from fgcal.solvers.result import CalibrationResult
+    from fgcal.records.result import CalibrationResult
 
     folder = tmp_path_factory.mktemp("cmp") / "result"
     CalibrationResult(method="staged", setup="eye-to-hand", robot=truth, robot_nominal=None, converged=True,
@@ -183,7 +183,7 @@ def test_cli_compensate_joints_and_poses(tmp_path, result_dir, ur10, truth, rng,
 
 
 def test_cli_compensate_uses_the_saved_nominal_robot(tmp_path, ur10, truth, rng):
-    from fgcal.solvers.result import CalibrationResult
+    from fgcal.records.result import CalibrationResult
 
     folder = tmp_path / "result"
     CalibrationResult(method="staged", setup="eye-to-hand", robot=truth, robot_nominal=ur10, converged=True,

@@ -81,7 +81,7 @@ def solved(request, tmp_path_factory):
                  str(root / "ds"), "--mode", "corners", "--n-calibration", "12", "--n-validation", "3", "-q"]) == 0
     assert main(["solve", str(root / "ds"), "--out", str(root / "res"), "-q"]) == 0
     assert main(["export", str(root / "res"), "--format", "all", "--out", str(root / "deploy")]) == 0
-    from fgcal.solvers.result import load_result
+    from fgcal.records.result import load_result
 
     return request.param, load_result(root / "res"), root / "deploy"
 
@@ -239,7 +239,7 @@ def test_launch_file_round_trip_and_as_ros_would_run_it(tmp_path, monkeypatch, r
 
 
 def test_cli_ur_format_writes_the_pair_beside_the_file(tmp_path, capsys):
-    from fgcal.solvers.result import CalibrationResult
+    from fgcal.records.result import CalibrationResult
     from tests.test_export import _perturbed
 
     robot = _perturbed(load_robot(ROBOTS / "ur10.yaml"))              # unit twists; tool0 off the last axis

@@ -367,7 +367,7 @@ def test_json_round_trip_and_bad_files(tmp_path, rng):
 
 @pytest.fixture(scope="module")
 def result_dir(tmp_path_factory):
-    from fgcal.solvers.result import CalibrationResult
+    from fgcal.records.result import CalibrationResult
     from fgcal.vision.camera import Camera
 
     folder = tmp_path_factory.mktemp("exp") / "result"

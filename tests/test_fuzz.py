@@ -431,7 +431,7 @@ def _edit_result(tree: dict, path: tuple, value) -> None:
 def test_result_loader_names_file_and_key(seeds, tmp_path, path, value, message):
     import yaml
 
-    from fgcal.solvers.result import ResultError, load_result
+    from fgcal.records.result import ResultError, load_result
     from tests.fuzzing import write_case
 
     seed = next(s for s in seeds if s.name == "result")
@@ -443,7 +443,7 @@ def test_result_loader_names_file_and_key(seeds, tmp_path, path, value, message)
 
 
 def test_result_loader_reads_residual_cells(seeds, tmp_path):
-    from fgcal.solvers.result import ResultError, load_result
+    from fgcal.records.result import ResultError, load_result
     from tests.fuzzing import write_case
 
     seed = next(s for s in seeds if s.name == "result")

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from fgcal import InputError, SolveError, identify
+from fgcal.records.identifiability import analyse, solve_identifiable
 from fgcal.sim.paper_experiment import TABLE1_ACTUAL, run_paper_experiment
 from fgcal.sim.robots import noisy_poses, perturb_robot, random_configurations
-from fgcal.solvers.identifiability import analyse, solve_identifiable
 
 
 def test_paper_experiment_noise_free_recovers_table1_exactly():

@@ -82,9 +82,9 @@ def test_ill_conditioned_set_converges_to_the_plain_fixed_point():
 def test_staged_history_carries_the_least_squares_cost(tmp_path):
     """result.history of the staged method: IterationRecord's Σ‖y‖² with its name and unit (it used to store
     the mean position error in mm as 'cost'); the position error stays as an extra number."""
+    from fgcal.records.result import load_result
     from fgcal.sim.corners import simulate_corner_problem
     from fgcal.solvers.pipeline import solve_problem
-    from fgcal.solvers.result import load_result
     from tests.scenes import small_scene
 
     rng = np.random.default_rng(3)

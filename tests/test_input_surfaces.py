@@ -285,7 +285,7 @@ def test_compensate_with_an_empty_file_name(capsys, tmp_path, result):
 
 def test_result_check_values_must_be_a_mapping(tmp_path, result):
     from fgcal.errors import FgcalError
-    from fgcal.solvers.result import load_result
+    from fgcal.records.result import load_result
 
     out = tmp_path / "res"
     shutil.copytree(result, out)

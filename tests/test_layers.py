@@ -10,10 +10,10 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "fgcal"
 
-#: errors < kinematics < metrics < vision < factors < io < solvers < sim < plan < report < cli
+#: errors < kinematics < metrics < vision < factors < io < records < solvers < sim < plan < report < cli
 #: (``validate``, the typed readers of user input, sits with errors so vision's and io's parsers can share it)
-LAYERS = ["errors", "validate", "kinematics", "metrics", "vision", "factors", "io", "solvers", "sim", "plan",
-          "report", "cli"]
+LAYERS = ["errors", "validate", "kinematics", "metrics", "vision", "factors", "io", "records", "solvers", "sim",
+          "plan", "report", "cli"]
 RANK = {name: i for i, name in enumerate(LAYERS)}
 #: Outside the order: ``fgcal/__init__.py``, the package's public face (imports any layer; only ``cli`` may
 #: import it back), and ``fgcal/testing.py``, the Jacobian-check helpers of the tests (import nothing of fgcal).

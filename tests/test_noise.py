@@ -9,11 +9,11 @@ import pytest
 
 import fgcal
 from fgcal.errors import InputError
+from fgcal.records.result import CalibrationResult
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers import noise
 from fgcal.solvers.graph import GraphOptions
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.result import CalibrationResult
 from tests.scenes import small_scene
 from tests.test_handeye_only import make_dataset
 

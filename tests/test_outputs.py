@@ -35,8 +35,8 @@ def _one_line(text: str, *needles: str) -> None:
 def result_dir(tmp_path_factory):
     """A saved UR10 result (a perturbed robot), enough for compensate and export."""
     from fgcal.io.robot_file import load_robot
+    from fgcal.records.result import CalibrationResult
     from fgcal.sim.robots import perturb_robot
-    from fgcal.solvers.result import CalibrationResult
 
     nominal = load_robot(UR10)
     robot = perturb_robot(nominal, np.random.default_rng(1), sigma_home_rad=1e-3, sigma_home_m=1e-3)
@@ -276,7 +276,7 @@ def test_full_disk_is_one_line_naming_the_path(small_tmpfs, result_dir, joints_c
     _one_line(capsys.readouterr().err, f"cannot write {csv_out}", "No space left on device")
     assert main(["export", str(result_dir), "--format", "urdf", "--out", str(small_tmpfs / "r.urdf")]) == 1
     _one_line(capsys.readouterr().err, "r.urdf", "No space left on device")
-    from fgcal.solvers.result import load_result
+    from fgcal.records.result import load_result
 
     with pytest.raises(OutputError, match=f"cannot write {small_tmpfs / 'r'}/robot.yaml: No space left on device"):
         load_result(result_dir).save(small_tmpfs / "r")               # what fgcal solve --out does at the end

@@ -52,7 +52,7 @@ def test_a_failed_staged_solve_falls_back_to_the_hand_eye_start(problem) -> None
 
 
 def test_residual_tables_and_histories_say_their_units() -> None:
-    from fgcal.solvers.result import Iteration, Residuals
+    from fgcal.records.result import Iteration, Residuals
 
     r = Residuals(np.array(["0", "1"]), np.full(2, -1), np.full(2, -1), np.array([3.0, 4.0]), np.array([0.1, 0.2]),
                   "mm_deg")

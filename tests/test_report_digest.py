@@ -10,8 +10,8 @@ pytest.importorskip("matplotlib")
 
 import fgcal  # noqa: E402
 from fgcal.cli.main import main  # noqa: E402
+from fgcal.records.digest import next_steps  # noqa: E402
 from fgcal.sim.simulate import load_sim_config, simulate  # noqa: E402
-from fgcal.solvers.digest import next_steps  # noqa: E402
 from fgcal.solvers.inputs import prepare  # noqa: E402
 from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
 

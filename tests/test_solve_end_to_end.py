@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from fgcal.errors import SolveError
+from fgcal.records.result import ResultError, load_result
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.graph import GraphOptions, solve_graph
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.result import ResultError, load_result
 from fgcal.vision.observations import ImageCorners
 from tests.scenes import small_scene
 

@@ -12,8 +12,8 @@ import yaml
 
 from fgcal.io.dataset import load_dataset, write_dataset_files
 from fgcal.io.robot_file import load_robot
+from fgcal.records.digest import choices_rows
 from fgcal.solvers.choices import Choice
-from fgcal.solvers.digest import choices_rows
 from fgcal.solvers.model_selection import select_model
 from fgcal.solvers.pipeline import solve_measurements
 from fgcal.solvers.tracker import default_model

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from fgcal.io.robot_file import load_robot
+from fgcal.records.verdict import CALIBRATED, NOT_TRUSTED
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers import trust
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.verdict import CALIBRATED, NOT_TRUSTED
 from tests.conftest import REPO
 from tests.scenes import small_scene
 

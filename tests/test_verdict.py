@@ -8,12 +8,8 @@ import pytest
 from fgcal.errors import RobotFileError
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.lie import exp_so3
-from fgcal.report.compare import comparison_from_results
-from fgcal.report.markdown import render_markdown
-from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.result import load_result
-from fgcal.solvers.verdict import (
+from fgcal.records.result import load_result
+from fgcal.records.verdict import (
     CALIBRATED,
     NOT_CONVERGED,
     NOT_IDENTIFIABLE,
@@ -21,6 +17,10 @@ from fgcal.solvers.verdict import (
     camera_rotation,
     joint_motion,
 )
+from fgcal.report.compare import comparison_from_results
+from fgcal.report.markdown import render_markdown
+from fgcal.sim.corners import simulate_corner_problem
+from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from tests.conftest import REPO
 from tests.scenes import small_scene
 
@@ -126,9 +126,9 @@ def test_verdict_dict_round_trip():
 
 
 def test_undetermined_directions_are_named_in_the_robots_terms():
-    from fgcal.solvers.identifiability import Identifiability
-    from fgcal.solvers.result import CalibrationResult
-    from fgcal.solvers.verdict import undetermined, verdict_for
+    from fgcal.records.identifiability import Identifiability
+    from fgcal.records.result import CalibrationResult
+    from fgcal.records.verdict import undetermined, verdict_for
 
     robot = load_robot(REPO / "configs" / "robots" / "ur5.yaml")
     names = robot.parameter_names()[:36] + [f"T_tool_target.{c}" for c in ("rx_rad", "ry_rad", "rz_rad")]
@@ -146,7 +146,7 @@ def test_a_converged_solve_whose_corners_are_far_off_is_not_calibrated(frozen_wr
     """A 'converged' solve in a wrong minimum (residuals ≫ corner noise) must not read as calibrated."""
     from dataclasses import replace
 
-    from fgcal.solvers.verdict import fit_quality, verdict_for
+    from fgcal.records.verdict import fit_quality, verdict_for
 
     problem, res = frozen_wrist
     assert res.converged and fit_quality(res, problem) == []          # the real fit is fine
@@ -161,8 +161,8 @@ def test_a_staged_fit_that_gives_up_position_accuracy_is_not_calibrated(frozen_w
     """Seen on one-marker rendered sets: the damped staged fit 'converged' to 110-360 mm from a 1-3 mm start."""
     from dataclasses import replace
 
-    from fgcal.solvers.result import Iteration
-    from fgcal.solvers.verdict import position_regression, verdict_for
+    from fgcal.records.result import Iteration
+    from fgcal.records.verdict import position_regression, verdict_for
 
     problem, res = frozen_wrist
     def hist(start_mm, end_mm):

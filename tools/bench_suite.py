@@ -123,8 +123,8 @@ def part_compensate(args: argparse.Namespace) -> list[dict]:
 
     sys.path.insert(0, str(REPO))
     from fgcal import load_robot
+    from fgcal.records.result import CalibrationResult
     from fgcal.sim.robots import perturb_robot, random_configurations
-    from fgcal.solvers.result import CalibrationResult
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -45,12 +45,12 @@ from _machine import machine_line  # noqa: E402
 
 from fgcal.io.robot_file import load_robot  # noqa: E402
 from fgcal.kinematics.lie import make_transform  # noqa: E402
+from fgcal.records.problem import VisionProblem  # noqa: E402
 from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
 from fgcal.sim.robots import compliant_robot  # noqa: E402
 from fgcal.sim.scene import Scene, look_at, perturb_marker_map  # noqa: E402
 from fgcal.solvers.graph import GraphOptions  # noqa: E402
 from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
-from fgcal.solvers.problem import VisionProblem  # noqa: E402
 from fgcal.vision.camera import Camera  # noqa: E402
 from fgcal.vision.targets import rhombicuboctahedron_target  # noqa: E402
 

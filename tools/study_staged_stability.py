@@ -45,8 +45,8 @@ from _machine import cpu_model  # noqa: E402
 from fgcal.io.robot_file import load_robot  # noqa: E402
 from fgcal.kinematics.lie import exp_se3  # noqa: E402
 from fgcal.kinematics.robot import pose_error_space  # noqa: E402
+from fgcal.records.identifiability import solve_identifiable  # noqa: E402
 from fgcal.sim.robots import noisy_poses, perturb_robot  # noqa: E402
-from fgcal.solvers.identifiability import solve_identifiable  # noqa: E402
 from fgcal.solvers.identify import identify  # noqa: E402
 
 Q_CENTER = np.array([0.0, -1.2, 1.8, -0.6, 1.57, 0.0])

@@ -172,7 +172,7 @@ def _load_models(args: argparse.Namespace):  # noqa: ANN202 - (nominal, calibrat
     from fgcal.cli.guards import require_calibrated
     from fgcal.errors import InputError
     from fgcal.io.robot_file import load_robot
-    from fgcal.solvers.result import load_result
+    from fgcal.records.result import load_result
 
     res = load_result(args.result)
     require_calibrated(res, args.result, args.allow_uncalibrated, "fgcal compensate")

@@ -118,7 +118,7 @@ def export_one(fmt: str, res, out: Path, args: argparse.Namespace) -> list:  # n
     from fgcal.io.export.ros_tf import launch_path, read_static_transform, write_launch_file, write_static_transform
     from fgcal.io.export.ur_kinematics import write_ur_pair
     from fgcal.io.export.urdf_writer import write_urdf
-    from fgcal.solvers.result import plain
+    from fgcal.records.result import plain
 
     robot = res.robot
     if fmt in ("urdf", "dh", "mdh", "ur") and robot is None:
@@ -221,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.cli.guards import require_calibrated
     from fgcal.errors import InputError
     from fgcal.io.atomic import STDIO, check_output_file, check_output_folder
-    from fgcal.solvers.result import load_result
+    from fgcal.records.result import load_result
 
     out = output_path(args)
     if args.format == "all":

@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
     from fgcal.io.atomic import check_output_folder
-    from fgcal.solvers.result import ResultError
+    from fgcal.records.result import ResultError
 
     out = check_output_folder(args.out, args.force, "result", ResultError)   # before the solve, not after
     if args.history:

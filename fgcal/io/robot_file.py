@@ -63,7 +63,7 @@ def robot_from_mapping(data: Any, where: str, base_dir: Path) -> Robot:
     return _attach_tolerance(robot, data, where)
 
 
-#: values of ``calibration.status`` (written by fgcal solve, see :mod:`fgcal.solvers.verdict`)
+#: values of ``calibration.status`` (written by fgcal solve, see :mod:`fgcal.records.verdict`)
 CALIBRATION_STATUSES = ("calibrated", "not converged", "not identifiable", "not trusted")
 #: the keys of the ``calibration:`` block
 CALIBRATION_KEYS = ("status", "method", "reasons", "predicted_position_error_mm", "solver_status")

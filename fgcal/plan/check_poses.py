@@ -39,11 +39,11 @@ from fgcal.plan.candidates import Candidates, Feasibility, check_candidates, sam
 from fgcal.plan.cell import PlanCell
 from fgcal.plan.design import select
 from fgcal.plan.tour import joint_space_tour, tour_length
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult, plain
 from fgcal.solvers.drift import CheckOptions, calibration_noise, detectable, residual_jacobian
 from fgcal.solvers.drift_hypotheses import Hypothesis, hypotheses
 from fgcal.solvers.drift_models import calibrated_markers, camera_check_data
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.result import CalibrationResult, plain
 from fgcal.vision.corner_quality import NOISE_MODEL
 from fgcal.vision.observations import ImageCorners
 

@@ -41,8 +41,8 @@ from fgcal.plan.predict import (
     validation_error_maps,
 )
 from fgcal.plan.tour import joint_space_tour, tour_length
+from fgcal.records.result import plain
 from fgcal.solvers.prediction import mean_error_mm
-from fgcal.solvers.result import plain
 
 log = logging.getLogger(__name__)
 

@@ -15,9 +15,9 @@ import numpy as np
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.plan.cell import PlanCell
 from fgcal.plan.information import DesignSpace, ParameterModel
+from fgcal.records.identifiability import Identifiability
 from fgcal.solvers import prediction
 from fgcal.solvers.graph import GraphOptions
-from fgcal.solvers.identifiability import Identifiability
 from fgcal.vision.observations import ImageCorners
 
 
@@ -96,8 +96,8 @@ def graph_covariance(cell: PlanCell, Q: np.ndarray, visible: np.ndarray, corners
     """Covariance of the error model's parameters in the joint graph (:func:`fgcal.solvers.crb.crb_covariance`;
     ``poe``: the twists) for poses Q observed as predicted (noise-free corners at the nominal cell), marker map
     included: the planner's exact check."""
+    from fgcal.records.problem import VisionProblem
     from fgcal.solvers.crb import crb_covariance
-    from fgcal.solvers.problem import VisionProblem
 
     ids = np.array(cell.marker_map.ids)
     obs = [ImageCorners(ids[v], c[v], np.repeat(cell.corner_sigmas(c[v])[:, None], c.shape[1], axis=1))

@@ -36,8 +36,7 @@ from fgcal.metrics import (
     position_errors_mm,
     position_repeatability_mm,
 )
-from fgcal.solvers import parallel
-from fgcal.solvers.digest import (
+from fgcal.records.digest import (
     CHECKS_COLUMNS,
     CHOICES_COLUMNS,
     VERDICT_COLUMNS,
@@ -47,11 +46,12 @@ from fgcal.solvers.digest import (
     next_steps,
     verdict_summary_rows,
 )
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult, plain
+from fgcal.solvers import parallel
 from fgcal.solvers.evaluate import registration_to_truth
 from fgcal.solvers.inputs import skip_counts
 from fgcal.solvers.pipeline import METHODS, SolveOptions, solve_methods
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.result import CalibrationResult, plain
 
 #: The paper's calibration-set sizes S (Sec. 4.2.2, Figs. 14–17).
 PAPER_SIZES: tuple[int, ...] = (6, 10, 12, 15, 17, 20, 22, 25, 27, 30, 32, 35, 37, 40, 42, 45, 47, 50, 52, 55, 57,
@@ -423,7 +423,7 @@ class Comparison:
     folders: dict[str, str] = field(default_factory=dict)
 
     def next_steps(self) -> dict[str, NextSteps]:
-        """Method -> what to do with its result (:func:`fgcal.solvers.digest.next_steps`)."""
+        """Method -> what to do with its result (:func:`fgcal.records.digest.next_steps`)."""
         ds = self.info.get("dataset")
         return {m: next_steps(r.result, self.folders.get(m, f"results/{m}"), str(ds) if ds else None)
                 for m, r in self.runs.items()}
@@ -444,7 +444,7 @@ class Comparison:
 
     @property
     def calibrated(self) -> bool:
-        """True when every method's verdict is "calibrated" (converged and identifiable, fgcal.solvers.verdict)."""
+        """True when every method's verdict is "calibrated" (converged and identifiable, fgcal.records.verdict)."""
         return all(r.result.get_verdict().ok for r in self.runs.values())
 
     def verdict_lines(self) -> list[str]:

@@ -34,6 +34,7 @@ import numpy as np
 
 from fgcal.errors import FgcalError, SolveError
 from fgcal.io.atomic import writing_folder
+from fgcal.records.result import CalibrationResult, plain
 from fgcal.report.compare import Table
 from fgcal.solvers.hand_eye_frames import consistency
 from fgcal.solvers.hand_eye_only import (
@@ -50,7 +51,6 @@ from fgcal.solvers.hand_eye_only import (
     validation_metrics,
 )
 from fgcal.solvers.handeye import OPENCV_METHODS, opencv_hand_eye
-from fgcal.solvers.result import CalibrationResult, plain
 
 #: held-out reprojection RMS this close (relative) are reported as a tie
 TIE_RELATIVE = 1e-3

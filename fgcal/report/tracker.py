@@ -39,6 +39,7 @@ from fgcal.errors import FgcalError, InputError
 from fgcal.io.dataset import Dataset
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.metrics import orientation_repeatability_deg, position_repeatability_mm
+from fgcal.records.result import CalibrationResult
 from fgcal.report.compare import (
     Comparison,
     LearningCurve,
@@ -51,7 +52,6 @@ from fgcal.report.compare import (
     learning_curve_sizes,
     report_tables,
 )
-from fgcal.solvers.result import CalibrationResult
 
 #: Default learning-curve sizes [calibration configurations], capped at the dataset (plus the full set).
 TRACKER_SIZES: tuple[int, ...] = (10, 20, 50, 100, 200, 500)

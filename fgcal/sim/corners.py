@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from fgcal.records.problem import VisionProblem
 from fgcal.sim.effects import Unmodelled
 from fgcal.sim.scene import Scene
-from fgcal.solvers.problem import VisionProblem
 from fgcal.vision.observations import ImageCorners
 
 

@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from fgcal.errors import FgcalError, InputError, SolveError
+from fgcal.records.result import CalibrationResult
 from fgcal.solvers import parallel
-from fgcal.solvers.result import CalibrationResult
 
 #: the summary table's columns (units in the names)
 SUMMARY_COLUMNS = ("name", "dataset", "verdict", "status", "converged", "iterations", "reprojection_rms_px",
@@ -107,7 +107,7 @@ def write_batch(entries: Sequence[BatchEntry], out: str | Path, force: bool = Fa
     import json
 
     from fgcal.io.atomic import writing_folder
-    from fgcal.solvers.result import ResultError, plain
+    from fgcal.records.result import ResultError, plain
 
     out = Path(out)
     if out.exists() and not force:

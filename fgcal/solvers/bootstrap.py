@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from fgcal.errors import FgcalError, InputError
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.verdict import camera_target_poses
+from fgcal.records.problem import VisionProblem
+from fgcal.records.verdict import camera_target_poses
 
 log = logging.getLogger(__name__)
 

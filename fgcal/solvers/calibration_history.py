@@ -36,7 +36,7 @@ from fgcal.io.history_db import (
     parse_robot_id,
 )
 from fgcal.kinematics.lie import log_so3
-from fgcal.solvers.result import CalibrationResult, load_result, plain
+from fgcal.records.result import CalibrationResult, load_result, plain
 
 #: the files of a result folder a history entry keeps (residuals.csv is left out: large, and not needed)
 RESULT_FILES = ("calibration.yaml", "robot.yaml", "robot_nominal.yaml", "report.md")

@@ -32,6 +32,8 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.kinematics.error_model import ErrorModel
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult
 from fgcal.solvers import parallel
 from fgcal.solvers.evaluate import tool_pose_errors, validation_reprojection
 from fgcal.solvers.graph import GraphOptions, solve_graph
@@ -45,8 +47,6 @@ from fgcal.solvers.model_selection import (
     grouped_kfold,
     jacobian_rank_cond,
 )
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.result import CalibrationResult
 
 log = logging.getLogger(__name__)
 

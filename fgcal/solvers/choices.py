@@ -23,8 +23,8 @@ from functools import partial
 
 import numpy as np
 
+from fgcal.records.result import CalibrationResult
 from fgcal.solvers.hand_eye_cv import one_standard_error
-from fgcal.solvers.result import CalibrationResult
 
 log = logging.getLogger(__name__)
 

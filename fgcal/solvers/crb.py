@@ -16,10 +16,10 @@ import numpy as np
 
 from fgcal.factors.gauge import gauge_directions
 from fgcal.kinematics.lie import log_se3
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult
 from fgcal.solvers.graph import GraphOptions, build_graph
 from fgcal.solvers.graph_covariance import inverse_on_identifiable_subspace, schur_information
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.result import CalibrationResult
 
 
 def _true_init(problem: VisionProblem) -> tuple[VisionProblem, dict]:

@@ -34,9 +34,9 @@ from scipy import optimize, stats
 
 from fgcal.errors import InputError
 from fgcal.kinematics.lie import pose_parameters
+from fgcal.records.result import CalibrationResult, plain
 from fgcal.solvers.drift_hypotheses import Chain, Hypothesis, describe, hypotheses, size_summary
 from fgcal.solvers.drift_models import CheckData
-from fgcal.solvers.result import CalibrationResult, plain
 
 log = logging.getLogger(__name__)
 

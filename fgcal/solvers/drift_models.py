@@ -30,8 +30,8 @@ from fgcal.kinematics.chain import prefix_products
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.setup import get_setup
+from fgcal.records.result import CalibrationResult
 from fgcal.solvers.drift_hypotheses import Chain, Hypothesis
-from fgcal.solvers.result import CalibrationResult
 from fgcal.vision.observations import ImageCorners
 
 log = logging.getLogger(__name__)
@@ -164,7 +164,7 @@ def calibrated_markers(result: CalibrationResult) -> np.ndarray:
 
 def camera_check_data(result: CalibrationResult, problem, corner_scale: float, joint_sigma_rad: float,
                       with_noise: bool = True) -> CheckData:
-    """The check set of a :class:`~fgcal.solvers.problem.VisionProblem` (every configuration, both splits) against a
+    """The check set of a :class:`~fgcal.records.problem.VisionProblem` (every configuration, both splits) against a
     camera calibration. ``corner_scale``: the calibration's estimated / declared corner sigma (multiplies each
     corner's sigma); ``joint_sigma_rad``: its encoder noise; ``with_noise=False``: leave ``noise`` empty (the
     planner of check poses needs only the residual function)."""

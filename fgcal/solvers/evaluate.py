@@ -28,8 +28,8 @@ from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_res
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import get_setup
 from fgcal.metrics import per_axis_orientation_errors_deg, per_axis_position_errors_mm, summarize_errors
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.result import CalibrationResult
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult
 
 
 def _sides(result: CalibrationResult, setup: str) -> tuple[np.ndarray, np.ndarray]:

@@ -46,10 +46,10 @@ from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.lie import pose_parameters
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult, Residuals
 from fgcal.solvers import noise, rounds
 from fgcal.solvers.lm import levenberg_marquardt
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.result import CalibrationResult, Residuals
 from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera
 from fgcal.vision.observations import FEATURE_KINDS, ImageCorners
 

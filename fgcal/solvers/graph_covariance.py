@@ -14,7 +14,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from fgcal.solvers.identifiability import DEFAULT_RCOND, Identifiability
+from fgcal.records.identifiability import DEFAULT_RCOND, Identifiability
 
 
 def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, param_keys: list[int],
@@ -47,7 +47,7 @@ def gram_rcond(rcond: float, n: int) -> float:
 def identifiability_from_information(info: np.ndarray, names: list[str], rcond: float) -> Identifiability:
     """Identifiability from an information matrix Λ = AᵀA: singular values of A are sqrt(eig(Λ)).
 
-    Column equilibration as in :mod:`fgcal.solvers.identifiability` (D = diag(Λ)^-1/2); the threshold is
+    Column equilibration as in :mod:`fgcal.records.identifiability` (D = diag(Λ)^-1/2); the threshold is
     ``gram_rcond(rcond, n)`` (the Gram matrix's rounding floor), which the result records as its rcond.
     """
     d = np.sqrt(np.clip(np.diag(info), 0, None))

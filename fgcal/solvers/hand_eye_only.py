@@ -33,6 +33,7 @@ from fgcal.factors.tool_pose import tool_pose_residual
 from fgcal.io.dataset import NOISE_DEFAULTS, require_calibration_data
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
+from fgcal.records.result import CalibrationResult, Residuals
 from fgcal.solvers import noise
 from fgcal.solvers.hand_eye_cv import (
     can_cross_validate,
@@ -44,7 +45,6 @@ from fgcal.solvers.hand_eye_cv import (
 from fgcal.solvers.hand_eye_frames import check_frames_or_raise, consistency
 from fgcal.solvers.handeye import handeye_for_setup
 from fgcal.solvers.lm import levenberg_marquardt
-from fgcal.solvers.result import CalibrationResult, Residuals
 from fgcal.solvers.staged import pnp_per_image
 from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MarkerMap
@@ -735,7 +735,7 @@ def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[st
 def _with_verdict(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float], extra: list | None = None
                   ) -> CalibrationResult:
     """The result with its verdict, with the hand-eye trust checks (:func:`hand_eye_checks`)."""
-    from fgcal.solvers.verdict import verdict_for
+    from fgcal.records.verdict import verdict_for
 
     checks = hand_eye_checks(result, p, cv_ms) if result.converged else []
     result.verdict = verdict_for(result, None, checks=checks + list(extra or []))

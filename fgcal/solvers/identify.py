@@ -4,7 +4,7 @@ From m measured tool poses ``T_a`` (``T_base_tool``, (m, 4, 4), metres) and join
 
 1. ``y_j = log(T_a,j T_n,j⁻¹)^∨`` for every pose (eq. 10) and the identification Jacobian ``J_j`` (eq. 27);
 2. stack them (eqs. 30–31) and solve ``ỹ = J̃ x`` by least squares (eq. 32) — on the identifiable subspace
-   found by SVD (:mod:`fgcal.solvers.identifiability`), so a rank-deficient problem is reported, not inverted;
+   found by SVD (:mod:`fgcal.records.identifiability`), so a rank-deficient problem is reported, not inverted;
 3. update the parameters ``P_i = P_{i-1} + x`` (eq. 45) and repeat until the update is negligible or the
    iteration limit is hit.
 """
@@ -18,8 +18,8 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.kinematics.robot import Robot, pose_cost_rounding, pose_error_space
 from fgcal.metrics import ErrorSummary, summarize_errors
-from fgcal.solvers.identifiability import DEFAULT_RCOND, Identifiability, SubspaceSolve, analyse, solve_identifiable
-from fgcal.solvers.identifiability import _svd as identifiability_svd
+from fgcal.records.identifiability import DEFAULT_RCOND, Identifiability, SubspaceSolve, analyse, solve_identifiable
+from fgcal.records.identifiability import _svd as identifiability_svd
 
 
 @dataclass(frozen=True)
@@ -108,7 +108,7 @@ def _lower(new: float, old: float, T_a: np.ndarray) -> bool:
 def _damped_step(J: np.ndarray, y: np.ndarray, lam: float, rcond: float, names: list[str]) -> SubspaceSolve:
     """Levenberg–Marquardt step ``min ‖J x − y‖² + lam · s_max² ‖D⁻¹ x‖²`` on the identifiable subspace.
 
-    ``D`` is the column equilibration of :mod:`fgcal.solvers.identifiability`; ``lam = 0`` is the paper's
+    ``D`` is the column equilibration of :mod:`fgcal.records.identifiability`; ``lam = 0`` is the paper's
     step (eq. 32), larger ``lam`` shortens the step towards the scaled gradient direction.
     """
     ident, U, s, Vt, D, keep = identifiability_svd(J, rcond, names)

@@ -16,7 +16,7 @@ from fgcal.errors import InputError, SolveError
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot, pose_cost_rounding, pose_error_space
 from fgcal.metrics import summarize_errors
-from fgcal.solvers.identifiability import DEFAULT_RCOND, analyse, solve_identifiable
+from fgcal.records.identifiability import DEFAULT_RCOND, analyse, solve_identifiable
 
 
 def identify_with_model(robot: Robot, Q: np.ndarray, T_a: np.ndarray, model: str, result_types: tuple, *,

@@ -1,4 +1,4 @@
-"""From a dataset folder to a :class:`~fgcal.solvers.problem.VisionProblem`: the dataset's target and camera
+"""From a dataset folder to a :class:`~fgcal.records.problem.VisionProblem`: the dataset's target and camera
 (intrinsics calibrated from calibration/ images when not given), the detections (cached), the problem.
 
 Everything before a solve; :mod:`fgcal.solvers.pipeline` runs the solves on what this builds.
@@ -18,7 +18,7 @@ import numpy as np
 from fgcal.errors import DatasetError, InputError, SolveError
 from fgcal.io.corners_file import read_corners_csv
 from fgcal.io.dataset import Dataset, calibration_rows
-from fgcal.solvers.problem import VisionProblem
+from fgcal.records.problem import VisionProblem
 from fgcal.vision.camera import CAMERA_MODELS, RADTAN, Camera
 from fgcal.vision.observations import ImageCorners
 from fgcal.vision.target_map import as_marker_map

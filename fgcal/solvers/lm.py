@@ -15,7 +15,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from fgcal.solvers.result import Iteration
+from fgcal.records.result import Iteration
 
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int,

@@ -40,8 +40,8 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.factors import keys as K
+from fgcal.records.result import CalibrationResult
 from fgcal.solvers import redundancy, rounds
-from fgcal.solvers.result import CalibrationResult
 
 log = logging.getLogger(__name__)
 
@@ -312,7 +312,7 @@ def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int =
     result's covariance is computed (:mod:`fgcal.solvers.rounds`; docs/joint-graph.md "Speed").
 
     Args:
-        problem: the :class:`fgcal.solvers.problem.VisionProblem`; graph_options: its GraphOptions.
+        problem: the :class:`fgcal.records.problem.VisionProblem`; graph_options: its GraphOptions.
         solve: ``solve(graph_options) -> result`` (one graph solve, e.g. with the outlier gate around it).
         first: the solve with the declared sigmas, if the caller has it (the first round; its solution is the
             warm start of the second).

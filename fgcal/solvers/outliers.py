@@ -27,8 +27,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.records.problem import VisionProblem
 from fgcal.solvers import rounds
-from fgcal.solvers.problem import VisionProblem
 from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners  # noqa: F401 - DROPPED_SIGMA_PX re-exported
 
 log = logging.getLogger(__name__)
@@ -195,7 +195,7 @@ def solve_graph_robust(problem: VisionProblem, graph_opts, init: dict, staged,  
     """The graph with the outlier stages of :class:`OutlierOptions` around it (see module doc).
 
     ``staged`` is the staged result of ``problem`` (its PnP residuals gate stage 1; None: no gating). Returns
-    the final :class:`~fgcal.solvers.result.CalibrationResult` and the problem it was solved on (with the
+    the final :class:`~fgcal.records.result.CalibrationResult` and the problem it was solved on (with the
     rejected corners at zero weight).
     """
     from fgcal.solvers.graph import solution, solve_graph
@@ -419,7 +419,7 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
 
 def _as_markers(result, p, rej: Rejections, opts: OutlierOptions):  # noqa: ANN001, ANN202
     """The result in the original target's terms (marker map, residuals by marker and corner)."""
-    from fgcal.solvers.result import Residuals
+    from fgcal.records.result import Residuals
 
     r = result.residuals
     if r is not None and p.marker_map.points_per_feature == 4 and len(r.du):

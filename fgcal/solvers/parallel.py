@@ -270,7 +270,7 @@ def run_tasks(fn: Callable, inputs: Sequence[Any], names: Sequence[str], **kwarg
 
 
 def detach(result: Any) -> Any:
-    """A :class:`~fgcal.solvers.result.CalibrationResult` without what it keeps for later in-process work (the
+    """A :class:`~fgcal.records.result.CalibrationResult` without what it keeps for later in-process work (the
     solver's GTSAM graph for the noise estimate, a deferred covariance): what a task sends back is then picklable."""
     for name in ("_noise_linearization", "_covariance_pending"):
         if hasattr(result, name):

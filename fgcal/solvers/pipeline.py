@@ -16,10 +16,10 @@ import numpy as np
 from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
 from fgcal.io.dataset import Dataset, calibration_rows, require_calibration_data
 from fgcal.kinematics.setup import get_setup
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult
 from fgcal.solvers import noise
 from fgcal.solvers.inputs import CAMERA_MODEL_CHOICES, prepare, skip_counts
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.result import CalibrationResult
 
 log = logging.getLogger(__name__)
 
@@ -148,12 +148,12 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
             ``init="staged"`` instead of solving it again).
         progress: ``f("solve", iteration, max_iterations)`` of the graph.
     """
+    from fgcal.records.verdict import verdict_for
     from fgcal.solvers.choices import solve_graph_with_choices
     from fgcal.solvers.evaluate import evaluate
     from fgcal.solvers.graph import solve_graph
     from fgcal.solvers.staged import solve_staged
     from fgcal.solvers.trust import camera_checks
-    from fgcal.solvers.verdict import verdict_for
 
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
@@ -476,8 +476,8 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
         res.metrics["validation"] = {k: v for k, v in ev.items() if not k.endswith(("_errors_mm", "_errors_deg"))}
     res.metrics["n_calibration"], res.metrics["n_validation"] = int(cal.sum()), int(val.sum())
     if res.converged and res.robot is not None:
+        from fgcal.records.verdict import verdict_for
         from fgcal.solvers.trust import tracker_checks
-        from fgcal.solvers.verdict import verdict_for
 
         fit = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[cal],
                        s.measured[cal], meas.type)

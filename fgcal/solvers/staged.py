@@ -19,11 +19,11 @@ import numpy as np
 from fgcal.errors import SolveError
 from fgcal.kinematics.lie import average_pose
 from fgcal.kinematics.setup import get_setup
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult, Iteration, Residuals
 from fgcal.solvers.handeye import handeye_for_setup
 from fgcal.solvers.identify import identify
 from fgcal.solvers.marker_map import estimate_marker_map
-from fgcal.solvers.problem import VisionProblem
-from fgcal.solvers.result import CalibrationResult, Iteration, Residuals
 from fgcal.vision.detect import Detections
 from fgcal.vision.pnp import pnp_marker_map
 

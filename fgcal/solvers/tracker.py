@@ -49,15 +49,15 @@ from fgcal.metrics import (
     per_axis_position_errors_mm,
     position_errors_mm,
 )
+from fgcal.records.identifiability import DEFAULT_RCOND, analyse
+from fgcal.records.result import CalibrationResult, Iteration, Residuals
 from fgcal.solvers import noise
 from fgcal.solvers.graph_covariance import (
     identifiability_from_information,
     inverse_on_identifiable_subspace,
     schur_information,
 )
-from fgcal.solvers.identifiability import DEFAULT_RCOND, analyse
 from fgcal.solvers.lm import levenberg_marquardt
-from fgcal.solvers.result import CalibrationResult, Iteration, Residuals
 
 log = logging.getLogger(__name__)
 

@@ -19,7 +19,7 @@ more than chance allows (a one-sided confidence bound, so a clean set with few i
 * **intrinsics**: an intrinsics calibration whose RMS is far above its corners' noise.
 
 Each check returns a :class:`Check` (``pass`` / ``warn`` / ``fail`` / ``skip``) with the numbers, a reason in the
-user's terms and what to do; :mod:`fgcal.solvers.verdict` turns failures into NOT TRUSTED. The tolerances are the
+user's terms and what to do; :mod:`fgcal.records.verdict` turns failures into NOT TRUSTED. The tolerances are the
 module constants below (docs/trust.md: what they are, why, and the evidence on real and simulated sets).
 """
 
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from fgcal.solvers.verdict import FAIL, PASS, SKIP, WARN, Check, diagnose  # noqa: F401 - re-exported
+from fgcal.records.verdict import FAIL, PASS, SKIP, WARN, Check, diagnose  # noqa: F401 - re-exported
 
 log = logging.getLogger(__name__)
 

@@ -3,7 +3,7 @@
 Layout: ``{"format": "fgcal-export/1", "robot": <robot mapping (POE, home as an exact matrix) or null>,
 "calibration": <the calibration.yaml mapping: transforms, camera, parameters with sigmas, metrics, ...>}``.
 Numbers are written with Python's shortest round-trip repr, so the POE model reads back bit-exactly; NaN / inf
-are not JSON, so the caller passes them as null (``solvers.result.plain(..., nan_as_none=True)``).
+are not JSON, so the caller passes them as null (``records.result.plain(..., nan_as_none=True)``).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 robot's terms.
 
 Built from the solver's convergence, the identifiability of its parameters (rank of the data-only Jacobian,
-:mod:`fgcal.solvers.identifiability`), the checks of :mod:`fgcal.solvers.trust` (held-out data, a free pose per
+:mod:`fgcal.records.identifiability`), the checks of :mod:`fgcal.solvers.trust` (held-out data, a free pose per
 image, the nominal robot, the noise: a converged, identifiable result the data refute is NOT TRUSTED) and what
 the data show of the robot's motion:
 
@@ -350,7 +350,7 @@ def position_regression(result: Any) -> list[tuple[str, str]]:
 
 def verdict_for(result: Any, problem: Any = None, checks: list | None = None,
                 extra_checks: list | None = None) -> Verdict:
-    """The verdict of a :class:`~fgcal.solvers.result.CalibrationResult` (``problem``: its VisionProblem, for the
+    """The verdict of a :class:`~fgcal.records.result.CalibrationResult` (``problem``: its VisionProblem, for the
     joint ranges and camera rotations of the calibration configurations; ``checks``: the trust checks of
     :mod:`fgcal.solvers.trust` the caller ran on it — :func:`~fgcal.solvers.trust.camera_checks`,
     ``hand_eye_only.hand_eye_checks``, ``tracker_checks`` —, ``extra_checks`` more of them; without checks it rests on

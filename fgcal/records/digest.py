@@ -1,9 +1,9 @@
 """What a person reads first about a result: the verdict, its checks, the defaults' choices, the numbers that
 matter as tables, and the next commands — or, when the result is not usable, what to fix.
 
-Used by the result folder's ``report.md`` (:meth:`fgcal.solvers.result.CalibrationResult.save`) and by the report
+Used by the result folder's ``report.md`` (:meth:`fgcal.records.result.CalibrationResult.save`) and by the report
 layer (``fgcal report`` / ``fgcal compare``: their Verdict section). The raw keys stay in ``calibration.yaml``.
-Duck-typed on :class:`~fgcal.solvers.result.CalibrationResult` (this module imports nothing of result.py, which
+Duck-typed on :class:`~fgcal.records.result.CalibrationResult` (this module imports nothing of result.py, which
 imports it).
 """
 

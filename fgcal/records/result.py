@@ -26,8 +26,8 @@ from fgcal.io.robot_file import load_robot, save_robot
 from fgcal.io.yamlio import dump_yaml, pose_from_yaml, pose_to_yaml, read_yaml
 from fgcal.kinematics.robot import Robot
 from fgcal.metrics import ErrorSummary
-from fgcal.solvers.identifiability import Identifiability
-from fgcal.solvers.verdict import Verdict, verdict_for
+from fgcal.records.identifiability import Identifiability
+from fgcal.records.verdict import Verdict, verdict_for
 
 RESULT_FORMAT = "fgcal-result/1"
 
@@ -322,10 +322,10 @@ class CalibrationResult:
         return folder
 
     def summary_markdown(self, folder: str | Path = ".", dataset: str | None = None) -> str:
-        """The result folder's report.md (:func:`fgcal.solvers.digest.result_markdown`): verdict, next commands
+        """The result folder's report.md (:func:`fgcal.records.digest.result_markdown`): verdict, next commands
         (``folder``: the result folder they name; ``dataset``: the dataset of a re-solve), checks, choices and
         the numbers as tables."""
-        from fgcal.solvers.digest import result_markdown
+        from fgcal.records.digest import result_markdown
 
         return result_markdown(self, str(folder), dataset)
 
