@@ -66,7 +66,7 @@ def test_compare_cli_on_hand_eye_only_data(tmp_path, capsys):
 
 
 def test_verdict_calls_a_tie_within_a_tenth_of_a_percent():
-    from fgcal.report.hand_eye import HandEyeComparison, HandEyeRow
+    from fgcal.records.comparison import HandEyeComparison, HandEyeRow
 
     def row(name, family, px):
         return HandEyeRow(name, family, {}, {}, {"reprojection_rms_px": px}, 0.0, "ok")
@@ -123,7 +123,7 @@ def test_image_rejection_stands_only_when_it_helps_the_other_images(tmp_path):
 
 
 def test_compare_shows_the_outlier_stage_row_when_it_leaves_something_out(tmp_path):
-    from fgcal.report.hand_eye import compare_hand_eye
+    from fgcal.experiments.hand_eye import compare_hand_eye
 
     ds, _, _ = _with_wrong_pose(tmp_path)
     comp = compare_hand_eye(ds, options={"loss": "none"})

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from fgcal import InputError, SolveError, identify
+from fgcal.experiments.paper import TABLE1_ACTUAL, run_paper_experiment
 from fgcal.records.identifiability import analyse, solve_identifiable
-from fgcal.sim.paper_experiment import TABLE1_ACTUAL, run_paper_experiment
 from fgcal.sim.robots import noisy_poses, perturb_robot, random_configurations
 
 

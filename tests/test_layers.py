@@ -10,11 +10,14 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "fgcal"
 
-#: errors < kinematics < metrics < vision < factors < io < records < solvers < sim < plan < report < cli
+#: errors < kinematics < metrics < vision < factors < io < records < sim < solvers < experiments < plan < report < cli
 #: (``validate``, the typed readers of user input, sits with errors so vision's and io's parsers can share it)
-LAYERS = ["errors", "validate", "kinematics", "metrics", "vision", "factors", "io", "records", "solvers", "sim",
-          "plan", "report", "cli"]
+LAYERS = ["errors", "validate", "kinematics", "metrics", "vision", "factors", "io", "records", "sim", "solvers",
+          "experiments", "plan", "report", "cli"]
 RANK = {name: i for i, name in enumerate(LAYERS)}
+#: Earlier layers a layer must not import all the same: the report renders typed records (``fgcal.records``) and runs
+#: no solve, so it imports neither the solvers nor the experiments that run them (issue 21).
+SKIPPED = {"report": {"solvers", "experiments"}}
 #: Outside the order: ``fgcal/__init__.py``, the package's public face (imports any layer; only ``cli`` may
 #: import it back), and ``fgcal/testing.py``, the Jacobian-check helpers of the tests (import nothing of fgcal).
 OUTSIDE = {"__init__", "testing"}
@@ -96,6 +99,8 @@ def test_imports_follow_the_layer_order() -> None:
             bad.append(f"{file}:{line}: {src} imports fgcal.{dst} (outside the layers)")
         elif RANK[dst] > RANK[src]:
             bad.append(f"{file}:{line}: {src} imports {dst} (a later layer)")
+        elif dst in SKIPPED.get(src, ()):
+            bad.append(f"{file}:{line}: {src} imports {dst} (the report renders records; it runs no solve)")
     assert not bad, "imports against the layer order:\n" + "\n".join(bad)
 
 

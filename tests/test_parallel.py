@@ -94,8 +94,8 @@ def test_a_worker_that_dies_has_its_task_run_again(client, tmp_path: Path):
 # that a multi-threaded reduction's last bits change its answer
 @threadpool_limits.wrap(limits=1, user_api="blas")
 def test_bootstrap_learning_curve_and_select_model_match_the_serial_run(client):
+    from fgcal.experiments.compare import learning_curve
     from fgcal.io.robot_file import load_robot
-    from fgcal.report.compare import learning_curve
     from fgcal.sim.corners import simulate_corner_problem
     from fgcal.solvers.bootstrap import bootstrap
     from fgcal.solvers.model_selection import select_model

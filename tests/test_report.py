@@ -16,9 +16,10 @@ pytest.importorskip("matplotlib")
 
 import fgcal  # noqa: E402
 from fgcal.cli.main import main  # noqa: E402
-from fgcal.report import ReportError, compare, write_report  # noqa: E402
-from fgcal.report.compare import learning_curve_sizes, report_tables, restrict_calibration  # noqa: E402
+from fgcal.experiments.compare import compare, learning_curve_sizes, restrict_calibration  # noqa: E402
+from fgcal.report import ReportError, write_report  # noqa: E402
 from fgcal.report.figures import FIGURES  # noqa: E402
+from fgcal.report.tables import report_tables  # noqa: E402
 from fgcal.sim.simulate import load_sim_config, simulate  # noqa: E402
 from fgcal.solvers.inputs import prepare  # noqa: E402
 

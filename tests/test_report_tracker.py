@@ -13,10 +13,11 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from fgcal.cli.main import main  # noqa: E402
+from fgcal.experiments.tracker import compare_tracker, tracker_split  # noqa: E402
 from fgcal.io.dataset import load_dataset  # noqa: E402
-from fgcal.report import TrackerComparison, write_report  # noqa: E402
+from fgcal.records.comparison import TrackerComparison  # noqa: E402
+from fgcal.report import write_report  # noqa: E402
 from fgcal.report.figures import TRACKER_FIGURES  # noqa: E402
-from fgcal.report.tracker import compare_tracker, tracker_split  # noqa: E402
 from fgcal.solvers.pipeline import solve_measurements  # noqa: E402
 from tests.tracker_sets import tracker_set  # noqa: E402
 

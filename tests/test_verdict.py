@@ -8,6 +8,7 @@ import pytest
 from fgcal.errors import RobotFileError
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.lie import exp_so3
+from fgcal.records.comparison import comparison_from_results
 from fgcal.records.result import load_result
 from fgcal.records.verdict import (
     CALIBRATED,
@@ -17,7 +18,6 @@ from fgcal.records.verdict import (
     camera_rotation,
     joint_motion,
 )
-from fgcal.report.compare import comparison_from_results
 from fgcal.report.markdown import render_markdown
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.pipeline import SolveOptions, solve_problem

@@ -15,7 +15,8 @@ import tempfile
 from pathlib import Path
 
 import fgcal
-from fgcal.report import compare, write_report
+from fgcal.experiments import compare
+from fgcal.report import write_report
 from fgcal.sim.simulate import load_sim_config, simulate
 from fgcal.solvers.pipeline import CalibrationRun, SolveOptions
 

@@ -107,8 +107,8 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
     from dataclasses import replace
 
     import fgcal
+    from fgcal.experiments import compare_hand_eye
     from fgcal.io.importers.ical_charuco import import_ical_charuco
-    from fgcal.report.hand_eye import compare_hand_eye
     from fgcal.solvers.hand_eye_only import hand_eye_problem, solve_hand_eye_graph
 
     out = []

@@ -50,8 +50,8 @@ def _rounds(res) -> int:
 
 
 def ical(emit, n_splits: int = 5) -> None:
+    from fgcal.experiments import compare_hand_eye
     from fgcal.io.importers.ical_charuco import import_ical_charuco
-    from fgcal.report.hand_eye import compare_hand_eye
     from fgcal.solvers.hand_eye_only import hand_eye_problem, solve_hand_eye_graph
 
     with tempfile.TemporaryDirectory() as tmp:

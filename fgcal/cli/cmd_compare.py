@@ -61,9 +61,9 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.cli.cmd_solve import solver_keywords
     from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
+    from fgcal.experiments.compare import PAPER_SIZES, compare
     from fgcal.io.atomic import check_output_folder
-    from fgcal.report import ReportError, compare, write_report
-    from fgcal.report.compare import PAPER_SIZES
+    from fgcal.report import ReportError, write_report
     from fgcal.solvers.pipeline import CalibrationRun, InputOptions, SolveOptions
 
     out = check_output_folder(args.out, args.force, "report", ReportError)   # before the solves, not after
@@ -121,8 +121,8 @@ def run(args: argparse.Namespace) -> int:
 
 def run_tracker(args: argparse.Namespace, ds, out, progress) -> int:  # noqa: ANN001 - Dataset, Path, StageProgress
     """The tracker branch of ``fgcal compare``: nominal / staged / graph, report, one line per model."""
+    from fgcal.experiments.tracker import TRACKER_SIZES, compare_tracker
     from fgcal.report import write_report
-    from fgcal.report.tracker import TRACKER_SIZES, compare_tracker
 
     sizes = parse_sizes(args.sizes) or TRACKER_SIZES
     from fgcal.cli.cmd_solve import solver_keywords

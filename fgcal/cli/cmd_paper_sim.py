@@ -25,8 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fgcal.errors import InputError
+    from fgcal.experiments.paper import format_experiment, run_paper_experiment
     from fgcal.io.atomic import atomic_write_text, check_output_file
-    from fgcal.sim.paper_experiment import format_experiment, run_paper_experiment
 
     if args.json:                                   # before the work: a link, a folder or '-' is refused
         check_output_file(args.json, True, InputError, stdout=False)

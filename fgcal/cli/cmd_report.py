@@ -21,9 +21,9 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fgcal.io.atomic import check_output_folder
+    from fgcal.records.comparison import comparison_from_results
     from fgcal.records.result import load_result
     from fgcal.report import ReportError, write_report
-    from fgcal.report.compare import comparison_from_results
 
     out = check_output_folder(Path(args.out) if args.out else Path(args.results[0]) / "report", args.force,
                               "report", ReportError)

@@ -31,8 +31,8 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.cli.cmd_solve import solver_keywords
     from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
+    from fgcal.experiments.batch import exit_code, solve_many, write_batch
     from fgcal.io.atomic import check_output_folder
-    from fgcal.solvers.batch import exit_code, solve_many, write_batch
 
     out = check_output_folder(args.out, args.force, "batch", InputError)      # before the solves, not after
     options = solver_keywords(args)

@@ -12,7 +12,8 @@ from typing import Any
 def run_hand_eye(args: argparse.Namespace, ds: Any, out: Path, progress: Any) -> int:
     """Compare, write the report folder, print one line per method; exit 2 when an fgcal method did not converge."""
     from fgcal.errors import InputError
-    from fgcal.report.hand_eye import compare_hand_eye, write_hand_eye_report
+    from fgcal.experiments.hand_eye import compare_hand_eye
+    from fgcal.report.hand_eye import write_hand_eye_report
     from fgcal.solvers.hand_eye_only import check_hand_eye_options
 
     if args.sizes is not None or args.seed != 0:

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from fgcal.errors import FgcalError
 
 #: ``PRAGMA application_id`` of an fgcal history file ("FGCH")
@@ -463,5 +465,16 @@ def _now() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
+def parameter_series(entries: list[CalibrationEntry], name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(values, 1σ) of one parameter over entries (NaN where an entry does not have it)."""
+    vals, sigs = [], []
+    for e in entries:
+        p = {q["name"]: q for q in e.record.get("parameters", [])}.get(name)
+        vals.append(np.nan if p is None or p.get("value") is None else float(p["value"]))
+        sigs.append(np.nan if p is None or p.get("sigma") is None else float(p["sigma"]))
+    return np.array(vals), np.array(sigs)
+
+
 __all__ = ["APPLICATION_ID", "CalibrationEntry", "CheckEntry", "ENV_VAR", "HistoryDB", "HistoryError", "KINDS",
-           "MIGRATIONS", "SCHEMA_VERSION", "dataset_fingerprint", "default_path", "parse_robot_id"]
+           "MIGRATIONS", "SCHEMA_VERSION", "dataset_fingerprint", "default_path", "parameter_series",
+           "parse_robot_id"]

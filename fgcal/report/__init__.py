@@ -1,8 +1,10 @@
-"""Comparison reports: staged baseline vs. joint graph on one dataset.
+"""Comparison reports: a typed comparison (:mod:`fgcal.records.comparison`, computed by :mod:`fgcal.experiments`)
+rendered into a report folder; the report layer runs no solve.
 
 ::
 
-    from fgcal.report import compare, write_report
+    from fgcal.experiments import compare
+    from fgcal.report import write_report
     problem, info = fgcal.solvers.inputs.prepare(fgcal.load_dataset("datasets/ur5-ram-sim"))
     comp = compare(problem)                      # both methods, learning curve, repeatability
     write_report(comp, "out/report")             # report.md, report.html, figures/, data/, summary.json
@@ -28,22 +30,10 @@ import numpy as np
 
 from fgcal.errors import FgcalError
 from fgcal.io.atomic import writing_folder
-from fgcal.report.compare import (
-    PAPER_SIZES,
-    Comparison,
-    LearningCurve,
-    MethodRun,
-    PoseErrors,
-    Table,
-    compare,
-    comparison_from_results,
-    report_tables,
-)
-from fgcal.report.tracker import TrackerComparison, compare_tracker
+from fgcal.records.comparison import Comparison, TrackerComparison
+from fgcal.report.tables import report_tables
 
-__all__ = ["PAPER_SIZES", "Comparison", "LearningCurve", "MethodRun", "PoseErrors", "ReportError", "Table",
-           "TrackerComparison", "compare", "compare_tracker", "comparison_from_results", "report_tables",
-           "write_report"]
+__all__ = ["ReportError", "report_tables", "write_report"]
 
 
 class ReportError(FgcalError):
@@ -121,7 +111,7 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
     """Write the report folder atomically (temp folder + rename); an existing folder is replaced only with ``force``.
 
     Returns the report folder. ``save_results`` also writes each method's result folder under ``results/``.
-    A :class:`~fgcal.report.tracker.TrackerComparison` gets the tracker report's figures, tables and sections.
+    A :class:`~fgcal.records.comparison.TrackerComparison` gets the tracker report's figures, tables and sections.
     """
     from fgcal.report.figures import TRACKER_FIGURES, make_figures
     from fgcal.report.html import render_html

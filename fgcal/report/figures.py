@@ -1,6 +1,6 @@
 """The report's figures (matplotlib, no display needed: ``matplotlib.figure.Figure`` + the Agg canvas).
 
-Each ``plot_*`` function draws one figure of a :class:`~fgcal.report.compare.Comparison` into a PNG and
+Each ``plot_*`` function draws one figure of a :class:`~fgcal.records.comparison.Comparison` into a PNG and
 returns False when the comparison has nothing to show for it. Colours are fixed per method so every figure
 reads the same way: staged (orange), graph (teal), nominal model (grey), truth (black).
 """
@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from fgcal.report.compare import Comparison
+from fgcal.records.comparison import Comparison
 
 COLORS = {"staged": "#d95f02", "graph": "#1b9e77", "nominal": "#8c8c8c", "truth": "#000000"}
 LABELS = {"staged": "staged (paper)", "graph": "joint graph", "nominal": "nominal model", "truth": "truth"}

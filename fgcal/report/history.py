@@ -23,12 +23,11 @@ import numpy as np
 
 from fgcal.errors import FgcalError
 from fgcal.io.atomic import writing_folder
-from fgcal.io.history_db import CalibrationEntry, CheckEntry, HistoryDB
+from fgcal.io.history_db import CalibrationEntry, CheckEntry, HistoryDB, parameter_series
 from fgcal.kinematics.lie import log_so3
-from fgcal.report.compare import Table
+from fgcal.records.comparison import Table
 from fgcal.report.figures import FigureFile
 from fgcal.report.html import CSS, figure_html, html_table
-from fgcal.solvers.calibration_history import parameter_series
 
 #: kinematic parameters shown: those whose change from the first entry is largest in units of its 1σ
 N_KINEMATIC_PANELS = 6

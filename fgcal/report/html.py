@@ -8,7 +8,8 @@ import math
 from pathlib import Path
 
 from fgcal.io.markdown import format_cell
-from fgcal.report.compare import SECTIONS, Comparison, Table, section_items
+from fgcal.records.comparison import Comparison, Table
+from fgcal.report.tables import SECTIONS, section_items
 
 _CSS = """
 body { font-family: -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; margin: 0; color: #222;
@@ -100,7 +101,7 @@ def _next_html(comp: Comparison) -> str:
 def render_html(comp: Comparison, figures: list, tables: list[Table], data_files: list[str],
                 sections: list[tuple[str, list[str]]] | None = None) -> str:
     """The whole report.html (no external resources); ``sections``: the layout (default
-    :data:`~fgcal.report.compare.SECTIONS`)."""
+    :data:`~fgcal.report.tables.SECTIONS`)."""
     figs = {f.key: f for f in figures}
     tabs = {t.key: t for t in tables}
     ok = '<span class="badge ok">all converged</span>' if comp.converged else \

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from fgcal.io.markdown import markdown_table as _markdown_table
-from fgcal.report.compare import SECTIONS, Comparison, Table, section_items
+from fgcal.records.comparison import Comparison, Table
+from fgcal.report.tables import SECTIONS, section_items
 
 
 def markdown_table(table: Table) -> str:
@@ -14,7 +15,7 @@ def markdown_table(table: Table) -> str:
 def render_markdown(comp: Comparison, figures: list, tables: list[Table], data_files: list[str],
                     sections: list[tuple[str, list[str]]] | None = None) -> str:
     """The whole report.md; ``figures`` are :class:`~fgcal.report.figures.FigureFile` (paths under figures/);
-    ``sections`` default to :data:`~fgcal.report.compare.SECTIONS`."""
+    ``sections`` default to :data:`~fgcal.report.tables.SECTIONS`."""
     figs = {f.key: f for f in figures}
     tabs = {t.key: t for t in tables}
     out = [f"# {comp.title}", ""]

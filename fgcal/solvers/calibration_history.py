@@ -33,6 +33,7 @@ from fgcal.io.history_db import (
     HistoryError,
     dataset_fingerprint,
     default_path,
+    parameter_series,
     parse_robot_id,
 )
 from fgcal.kinematics.lie import log_so3
@@ -268,16 +269,6 @@ def record_check(robot: str, checked: CalibrationEntry, out: Any, dataset: Path,
                   "dataset": checked.dataset, "dataset_fingerprint": checked.dataset_fingerprint}, files)
     with _using(db, create=False) as h:
         return h.add_check(robot, checked.id, check, refit)
-
-
-def parameter_series(entries: list[CalibrationEntry], name: str) -> tuple[np.ndarray, np.ndarray]:
-    """(values, 1σ) of one parameter over entries (NaN where an entry does not have it)."""
-    vals, sigs = [], []
-    for e in entries:
-        p = {q["name"]: q for q in e.record.get("parameters", [])}.get(name)
-        vals.append(np.nan if p is None or p.get("value") is None else float(p["value"]))
-        sigs.append(np.nan if p is None or p.get("sigma") is None else float(p["sigma"]))
-    return np.array(vals), np.array(sigs)
 
 
 __all__ = ["RESULT_FILES", "add", "calibration_for", "check", "checks", "entry_of", "error_model_of", "joint_range",
