@@ -18,11 +18,11 @@ demo: $(STAMP)
 	$(BIN)/fgcal demo
 
 test: $(STAMP)
-	$(BIN)/ruff check fgcal tests tools
+	$(BIN)/ruff check fgcal tests tools examples benchmarks studies
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 lint: $(STAMP)
-	$(BIN)/ruff check fgcal tests tools
+	$(BIN)/ruff check fgcal tests tools examples benchmarks studies
 
 clean:
 	rm -rf $(VENV) build *.egg-info

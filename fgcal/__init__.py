@@ -18,10 +18,44 @@ from fgcal.solvers.identify import IdentificationResult, identify
 
 __version__ = "0.1.0"
 
+#: Names imported on first use (module, attribute): the typed options, records and steps a study or a user script
+#: needs without reaching into the layers (docs/conventions.md, "Library entry points").
+_LAZY: dict[str, tuple[str, str]] = {
+    # data and setups
+    "Camera": ("fgcal.vision.camera", "Camera"),
+    "Dataset": ("fgcal.io.dataset", "Dataset"),
+    "Setup": ("fgcal.kinematics.setup", "Setup"),
+    "get_setup": ("fgcal.kinematics.setup", "get_setup"),
+    # simulation
+    "SimConfig": ("fgcal.sim.simulate", "SimConfig"),
+    "load_sim_config": ("fgcal.sim.simulate", "load_sim_config"),
+    "simulate": ("fgcal.sim.simulate", "simulate"),
+    # solving: options, the prepared problem, the result
+    "CalibrationResult": ("fgcal.records.result", "CalibrationResult"),
+    "CalibrationRun": ("fgcal.solvers.pipeline", "CalibrationRun"),
+    "GraphOptions": ("fgcal.solvers.graph", "GraphOptions"),
+    "InputOptions": ("fgcal.solvers.pipeline", "InputOptions"),
+    "SolveOptions": ("fgcal.solvers.pipeline", "SolveOptions"),
+    "StagedOptions": ("fgcal.solvers.staged", "StagedOptions"),
+    "TrackerOptions": ("fgcal.solvers.tracker", "TrackerOptions"),
+    "VisionProblem": ("fgcal.records.problem", "VisionProblem"),
+    "prepare": ("fgcal.solvers.inputs", "prepare"),
+    # experiments (many solves) and their records
+    "Comparison": ("fgcal.records.comparison", "Comparison"),
+    "compare": ("fgcal.experiments.compare", "compare"),
+    "compare_hand_eye": ("fgcal.experiments.hand_eye", "compare_hand_eye"),
+    "compare_tracker": ("fgcal.experiments.tracker", "compare_tracker"),
+    "write_report": ("fgcal.report", "write_report"),
+    # planning
+    "PlanOptions": ("fgcal.plan.planner", "PlanOptions"),
+    "load_cell": ("fgcal.plan.cell", "load_cell"),
+    "plan_poses": ("fgcal.plan.planner", "plan_poses"),
+}
+
 __all__ = [
     "DatasetError", "DetectionError", "FgcalError", "IdentificationResult", "InputError", "Joint", "Robot",
     "RobotFileError", "SolveError", "check", "history", "identify", "load_dataset", "load_result", "load_robot",
-    "save_robot", "solve", "solve_hand_eye", "__version__",
+    "save_robot", "solve", "solve_hand_eye", "__version__", *sorted(_LAZY),
 ]
 
 
@@ -64,9 +98,20 @@ def check(calibration, dataset, **options):  # noqa: ANN001, ANN201
     return _check(calibration, dataset, **options)
 
 
-def __getattr__(name: str):  # noqa: ANN202 - lazy sub-namespaces
+def __getattr__(name: str):  # noqa: ANN202 - lazy sub-namespaces and names
     if name == "history":   # fgcal.history.open / add / query / checks / load (docs/history.md)
         import fgcal.solvers.calibration_history as history
 
         return history
+    if name in _LAZY:
+        from importlib import import_module
+
+        module, attr = _LAZY[name]
+        value = getattr(import_module(module), attr)
+        globals()[name] = value          # the next lookup is a plain attribute
+        return value
     raise AttributeError(f"module 'fgcal' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,4 +1,4 @@
-"""Seeded mutation fuzzing of fgcal's loaders (shared by tests/test_fuzz.py and tools/fuzz_loaders.py).
+"""Seeded mutation fuzzing of fgcal's loaders (shared by tests/test_fuzz.py and benchmarks/fuzz_loaders.py).
 
 A *seed* is a small valid input (a dataset folder, a robot file, a URDF + robot file, an importer's source
 folder) held as ``{relative path: bytes}`` together with the loader that reads it. :func:`mutate` derives a

@@ -31,7 +31,7 @@ def small_scene(rng: np.random.Generator, n: int = 30, dist=(0.05, -0.1, 0.0, 0.
 
 def eye_in_hand_board_scene(rng: np.random.Generator, n: int = 30):
     """The same UR5 with the camera on the flange looking at a 5x4 ArUco grid board (40 mm markers) fixed 0.6 m
-    in front of it at Q_CENTER (as tools/bench_plan.py's eye-in-hand cell)."""
+    in front of it at Q_CENTER (as benchmarks/bench_plan.py's eye-in-hand cell)."""
     from dataclasses import replace
 
     from fgcal.kinematics.lie import exp_so3

@@ -253,7 +253,7 @@ def test_print_files_of_a_circle_grid(tmp_path):
 def test_import_real_circle_grid_set_and_solve(shared_datasets, tmp_path):
     """The real ROS-I wrist-camera set (issue 19): imported as eye-in-hand hand-eye data, every grid found, and the
     graph's held-out reprojection with the intrinsics estimated below the source's 1.5 px (its measure: the
-    vector RMS / 2; the nominal intrinsics and the other acceptance numbers: tools/ical_circlegrid_handeye.py,
+    vector RMS / 2; the nominal intrinsics and the other acceptance numbers: studies/ical_circlegrid_handeye.py,
     docs/targets.md)."""
     import fgcal
     from fgcal.cli.main import main

@@ -1,7 +1,7 @@
 """The drift check (fgcal/solvers/drift*.py): link segments, hypotheses, the calibration covariance's Jacobians, and
 end-to-end on corner-level cells — no drift is STILL GOOD, each simulated drift is named with its size, a hand-eye
 drift is answered by a refit, too few poses is NOT ENOUGH DATA; tracker checks refit the base. The 20-seed study
-is tools/study_drift.py (docs/history.md)."""
+is studies/study_drift.py (docs/history.md)."""
 
 from __future__ import annotations
 

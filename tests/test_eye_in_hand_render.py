@@ -1,6 +1,6 @@
 """Eye-in-hand rendered end to end: fgcal simulate (camera on the flange, a board fixed in the cell) -> images ->
 detection -> staged and graph, both scored against truth.yaml. A few images only (the study with 70 + 30
-images is tools/study_setups.py, numbers in docs/hand-eye.md)."""
+images is studies/study_setups.py, numbers in docs/hand-eye.md)."""
 
 from __future__ import annotations
 
@@ -83,7 +83,7 @@ def test_setup_keys_are_checked(tmp_path):
 
 def test_rendered_hand_eye_only_both_methods(tmp_path):
     # samples: tool_poses -> the controller's (noisy) T_base_tool, no joints: the hand-eye-only path (eye-to-hand
-    # and the chessboard: tests/test_handeye_only.py at corner level, tools/study_setups.py rendered)
+    # and the chessboard: tests/test_handeye_only.py at corner level, studies/study_setups.py rendered)
     config = "eye_in_hand_charuco"
     cfg = load_sim_config(CONFIGS / f"{config}.yaml", {"n_calibration": 8, "n_validation": 3, "samples": "tool_poses"})
     ds = fgcal.load_dataset(simulate(cfg, tmp_path / "ds"))

@@ -5,7 +5,7 @@ naming the file: never another exception, never a hang.
 The number of fuzzed cases is ``FGCAL_FUZZ_CASES`` (default 400, about 8 s on 2 shared cores; CI: 2,000);
 the command surfaces of issue 24 (``fgcal export --source-urdf``, ``fgcal compensate``, ``fgcal plan``'s
 arguments: ~0.1 s a case) get ``FGCAL_FUZZ_COMMAND_CASES`` (default 48) of their own.
-``tools/fuzz_loaders.py`` runs 20,000+ and writes the counts into docs/reliability.md. Below the fuzz test,
+``benchmarks/fuzz_loaders.py`` runs 20,000+ and writes the counts into docs/reliability.md. Below the fuzz test,
 one regression test per failure the issue names.
 """
 
@@ -108,7 +108,7 @@ def test_a_crash_is_reported_as_one(tmp_path):
 
 
 def test_a_numeric_warning_is_recorded_or_a_crash(tmp_path):
-    """The benchmark records warnings a case raises (tools/fuzz_loaders.py counts them); under the suite's
+    """The benchmark records warnings a case raises (benchmarks/fuzz_loaders.py counts them); under the suite's
     ``error::RuntimeWarning`` filter the same case is a crash."""
     import warnings
 

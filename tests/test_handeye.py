@@ -116,7 +116,7 @@ def test_real_charuco_handeye():
     dataset = _real_dataset()
     if dataset is None:
         pytest.skip("shared ical-charuco-static dataset not present")
-    spec = importlib.util.spec_from_file_location("ical_charuco_handeye", REPO / "tools" / "ical_charuco_handeye.py")
+    spec = importlib.util.spec_from_file_location("ical_charuco_handeye", REPO / "studies" / "ical_charuco_handeye.py")
     tool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tool)
     out = tool.run(dataset, self_calibrate=True)

@@ -1,4 +1,4 @@
-"""fgcal's board detection on images drawn by a renderer that is not fgcal's (tools/independent_render.py:
+"""fgcal's board detection on images drawn by a renderer that is not fgcal's (tests/independent_render.py:
 OpenCV's generateImage / a numpy chessboard, warpPerspective, undistortPoints + remap, blur, gamma, noise).
 
 A convention shared by fgcal's renderer and its detector (half-pixel origin, board frame, corner order,
@@ -18,7 +18,7 @@ import pytest
 from fgcal.vision.board_detect import detect_board
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec
 
-TOOL = Path(__file__).resolve().parents[1] / "tools" / "independent_render.py"
+TOOL = Path(__file__).resolve().parent / "independent_render.py"   # test support: a renderer not fgcal's
 
 
 @pytest.fixture(scope="module")

@@ -276,7 +276,7 @@ def test_an_unconverged_result_is_refused_also_with_quiet(capsys, tmp_path, unco
 
 
 # ---------------------------------------------------------------------------------------------------------
-# what the 24,000-case benchmark found (tools/fuzz_loaders.py, 2026-12-24): one regression test each
+# what the 24,000-case benchmark found (benchmarks/fuzz_loaders.py, 2026-12-24): one regression test each
 
 def test_compensate_with_an_empty_file_name(capsys, tmp_path, result):
     assert main(["compensate", str(result), "--joints", "", "--out", str(tmp_path / "c.csv"), "-q"]) == 1

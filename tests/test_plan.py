@@ -180,7 +180,7 @@ def test_planned_poses_beat_random_ones_and_the_prediction_holds():
         errors[name] = res.metrics["validation_vs_truth"]["position_mean_mm"]
         predicted[name] = predict_validation_error(cell, Qc, Q_val, rules=RULES)
     assert predicted["planned"] < 0.6 * predicted["random"] and errors["planned"] < errors["random"]
-    assert 1 / 1.5 < predicted["planned"] / errors["planned"] < 1.5   # one noise draw; the study: tools/bench_plan.py
+    assert 1 / 1.5 < predicted["planned"] / errors["planned"] < 1.5   # one noise draw (study: benchmarks/bench_plan.py)
     assert plan.Q.shape == (12, 6) and np.all(plan.markers_in_view >= 2)
     assert np.all(plan.max_view_angle_deg <= 60.0 + 1e-9) and np.all(plan.min_marker_side_px >= 15.0)
     assert plan.tour_length_rad <= plan.tour_length_unordered_rad + 1e-12

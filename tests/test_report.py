@@ -178,7 +178,7 @@ def test_cli_bad_input_is_one_line_exit_1(argv, tmp_path, capsys):
 
 
 def test_tutorial_script_runs(tmp_path, capsys):
-    mod = runpy.run_path(str(REPO / "tools" / "example_compare.py"))
+    mod = runpy.run_path(str(REPO / "examples" / "compare.py"))
     folder = mod["main"](tmp_path)
     assert (folder / "report.html").is_file() and (tmp_path / "graph-convergence.png").is_file()
     assert "report:" in capsys.readouterr().out

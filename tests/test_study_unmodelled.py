@@ -1,4 +1,4 @@
-"""tools/study_unmodelled.py: a failing solve is a row with its error, the table and JSON are written."""
+"""studies/study_unmodelled.py: a failing solve is a row with its error, the table and JSON are written."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-TOOL = Path(__file__).resolve().parents[1] / "tools" / "study_unmodelled.py"
+TOOL = Path(__file__).resolve().parents[1] / "studies" / "study_unmodelled.py"
 
 
 def _tool():

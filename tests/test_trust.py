@@ -72,7 +72,7 @@ def test_joints_shifted_by_one_row_are_not_calibrated(cell):
     J = cell.joints.copy()
     J[:-1] = J[1:].copy()
     # declared noise and camera: the verdict's checks are the same, the CV candidates on garbage readings cost 45 s
-    # (tools/study_trust.py runs the default on such mistakes)
+    # (studies/study_trust.py runs the default on such mistakes)
     opts = SolveOptions.from_keywords(estimate_noise=False, estimate_intrinsics=False)
     res = solve_problem(replace(cell, joints=J), "graph", options=opts)
     assert res.get_verdict().status != CALIBRATED

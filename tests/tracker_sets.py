@@ -1,4 +1,4 @@
-"""Simulated laser-tracker datasets with their truth (tests and tools/study_tracker_defaults.py).
+"""Simulated laser-tracker datasets with their truth (tests and studies/study_tracker_defaults.py).
 
 A UR10 whose kinematics differ from the robot file (``perturbed``: the paper's eq. 46 errors, unit gains and zero
 pitch; ``compliant``: line errors plus gravity compliance 12 / 15 µrad/Nm on shoulder and elbow), measured by a

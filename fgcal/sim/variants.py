@@ -33,7 +33,7 @@ log = logging.getLogger(__name__)
 RENDER_EFFECT_KEYS = ("gamma", "jpeg_quality")
 EFFECT_KEYS = UNMODELLED_KEYS + RENDER_EFFECT_KEYS
 
-#: the realistic sizes of :func:`realistic_effects`, with why (docs/study-unmodelled.md)
+#: the realistic sizes of :func:`realistic_effects`, with why (docs/studies/study-unmodelled.md)
 REALISTIC = {
     "compliance_rad_per_nm": {1: 12e-6, 2: 15e-6},   # shoulder, elbow: fgcal's real UR10 + tracker estimates
     "payload": {"mass_kg": 0.5, "com_m": [0.0, 0.0, 0.05]},   # target / camera + bracket on the flange

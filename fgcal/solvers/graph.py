@@ -97,7 +97,7 @@ class GraphOptions:
         estimate_intrinsics, estimate_marker_map, estimate_joints: switch variable blocks on / off;
             ``estimate_intrinsics=None`` (default) estimates them when they come from fgcal's ChArUco
             calibration (the problem carries their sigma): the graph then refines them with that prior, which
-            on rendered data cut the validation error by 15–25 % (docs/study.md); intrinsics given in
+            on rendered data cut the validation error by 15–25 % (docs/studies/study.md); intrinsics given in
             dataset.yaml are kept fixed.
         pixel_sigma_px, joint_sigma_rad: measurement noise (None: the problem's / dataset's values).
         twist_prior_sigma: prior std of every twist component around nominal [-] for ω, [m] for v.

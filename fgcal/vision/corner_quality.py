@@ -351,7 +351,7 @@ def measure_charuco(images: Sequence[np.ndarray], spec: CharucoBoardSpec, camera
 # ---------------------------------------------------------------------------------------------------------
 
 #: sigma = a * (side / 60 px) ** -p / cos(angle) ** q [px] per method: (a [px], p, q), fitted by
-#: :func:`fit_noise_model` to the per-corner RMS (bias included) of tools/corner_quality.py's default
+#: :func:`fit_noise_model` to the per-corner RMS (bias included) of studies/corner_quality.py's default
 #: renders (100 images, seed 0), accepted markers facing < 70°, sides 20-90 px (docs/corner-accuracy.md).
 #: Outside that size range the formula is an extrapolation.
 NOISE_MODEL: dict[str, tuple[float, float, float]] = {

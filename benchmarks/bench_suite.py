@@ -1,0 +1,245 @@
+"""The speed benchmark suite (issue 22): fgcal and its anchors back to back in one run, numbers into docs.
+
+Parts (``--parts``, default all), each appended to the JSON file as soon as it is measured, with the date and the
+1-minute load before and after (the machine is shared: compare runs only at similar load); a part measured again
+replaces its entry under ``parts`` and the replaced run is kept under ``previous``:
+
+* ``solve``: one graph solve (GTSAM LM, no robust loss) and, up to ``--scipy-max`` configurations, scipy
+  ``least_squares`` (trf, the analytic sparse Jacobian) on the identical residual, at ``--sizes`` configurations;
+  each in its own process (wall and CPU time of the solve, peak RSS after the solve and after the covariance
+  solve that follows it), via ``benchmarks/bench_solve.py --one``;
+* ``redundancy``: the noise estimate's redundancies (block elimination vs the dense hat matrix it replaced);
+* ``ceres``: Ceres (pyceres, ``--ceres-python``: a venv with ``pip install pyceres``) on the identical residual,
+  up to ``--scipy-max`` configurations (``benchmarks/bench_solve.py --one ceres``);
+* ``pyceres``: whether pyceres imports in this Python;
+* ``compensate``: ``fgcal compensate --joints`` on ``--compensate-rows`` rows under ``/usr/bin/time -v``;
+* ``select-model``: ``fgcal select-model`` on the IPA UR10 tracker Series B, ``--workers 1`` then ``2``;
+* ``default-solve``: the default ``fgcal solve`` vs one plain graph solve (``--no-estimate-noise
+  --no-outlier-rejection``) of the same corner-level set (``fgcal simulate --mode corners``, the paper's UR5 / RAM
+  config, ``--default-solve-size`` calibration + validation configurations, 400 + 100: no detection), each in its
+  own process under ``/usr/bin/time -v`` (CPU time, peak RSS), ``--repeat`` times each, alternating;
+* ``compare``: ``fgcal compare`` on the demo dataset (``datasets/ur5-ram-sim``, the demo's sizes), ``--workers 1``
+  then ``2``; the two reports must agree (summary.json without times).
+
+    .venv/bin/python benchmarks/bench_suite.py [--parts solve compare] [--out docs/benchmarks/bench-suite.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BENCH_SOLVE = REPO / "benchmarks" / "bench_solve.py"
+FGCAL = [sys.executable, "-m", "fgcal.cli.main"]
+TRACKER_B = Path("/work/shared/datasets/ipa-ur10-lasertracker/Series_B")
+PARTS = ("solve", "ceres", "redundancy", "pyceres", "compensate", "default-solve", "select-model", "compare")
+PAPER_SIM = REPO / "configs" / "sim" / "paper_ur5_ram.yaml"
+
+
+def machine() -> dict:
+    model = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+    name = next((ln.split(":", 1)[1].strip() for ln in model.splitlines() if ln.startswith("Model name")), "unknown")
+    return {"cpu": name, "cores": os.cpu_count()}
+
+
+def timed(cmd: list[str], cwd: Path | None = None) -> dict:
+    """Run ``cmd`` under /usr/bin/time -v: wall [s], user + system CPU [s], peak RSS [MB], return code."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(["/usr/bin/time", "-v", *cmd], capture_output=True, text=True, cwd=cwd, env=env)
+    err = proc.stderr
+
+    def field(name: str) -> str:
+        m = re.search(rf"{re.escape(name)}: (.+)", err)
+        return m.group(1).strip() if m else "nan"
+
+    wall = field("Elapsed (wall clock) time (h:mm:ss or m:ss)")
+    parts = [float(x) for x in wall.split(":")] if wall != "nan" else [float("nan")]
+    seconds = sum(p * 60 ** i for i, p in enumerate(reversed(parts)))
+    return {"wall_s": seconds, "cpu_s": float(field("User time (seconds)")) + float(field("System time (seconds)")),
+            "peak_rss_mb": float(field("Maximum resident set size (kbytes)")) / 1024, "returncode": proc.returncode,
+            "stdout_tail": proc.stdout[-600:], "stderr_tail": err[-300:] if proc.returncode else ""}
+
+
+def part_solve(args: argparse.Namespace) -> list[dict]:
+    rows = []
+    for n in args.sizes:
+        for method in ("gtsam", "scipy") if n <= args.scipy_max else ("gtsam",):
+            proc = subprocess.run([sys.executable, str(BENCH_SOLVE), "--one", method, str(n)],
+                                  capture_output=True, text=True)
+            row = json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else \
+                {"method": method, "n": n, "error": proc.stderr[-400:]}
+            rows.append(row)
+            print(f"solve {method} {n}: {row.get('seconds', float('nan')):.2f} s wall, "
+                  f"{row.get('cpu_seconds', float('nan')):.2f} s CPU, "
+                  f"{row.get('peak_rss_solve_mb', float('nan')):.0f} MB after the solve, "
+                  f"{row.get('peak_rss_mb', float('nan')):.0f} MB peak", flush=True)
+    return rows
+
+
+def part_ceres(args: argparse.Namespace) -> list[dict]:
+    """Ceres (pyceres) on the identical residual, up to ``--scipy-max`` configurations, with ``--ceres-python``
+    (a Python that imports pyceres; fgcal and its dependencies come from this one's path)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), *[p for p in sys.path if "site-packages" in p]])}
+    rows = []
+    for n in [n for n in args.sizes if n <= args.scipy_max]:
+        proc = subprocess.run([args.ceres_python, str(BENCH_SOLVE), "--one", "ceres", str(n)],
+                              capture_output=True, text=True, env=env)
+        rows.append(json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else
+                    {"method": "ceres", "n": n, "error": proc.stderr[-400:]})
+        print(f"ceres {n}: {rows[-1].get('seconds', float('nan')):.2f} s", flush=True)
+    return rows
+
+
+def part_redundancy(args: argparse.Namespace) -> list[dict]:
+    rows = []
+    for n in args.redundancy_sizes:
+        for method in ("redundancy", "redundancy-dense"):
+            proc = subprocess.run([sys.executable, str(BENCH_SOLVE), "--one", method, str(n)],
+                                  capture_output=True, text=True)
+            rows.append(json.loads(proc.stdout.strip().splitlines()[-1]) if proc.returncode == 0 else
+                        {"method": method, "n": n, "error": proc.stderr[-400:]})
+            print(f"{method} {n}: {rows[-1].get('seconds', float('nan')):.2f} s", flush=True)
+    return rows
+
+
+def part_pyceres(args: argparse.Namespace) -> list[dict]:
+    try:
+        import pyceres  # noqa: F401
+        return [{"pyceres": "imports"}]
+    except ImportError as exc:
+        return [{"pyceres": f"not available: {exc}; `pip install pyceres` in a fresh venv on this machine: "
+                            f"{args.pyceres_note}"}]
+
+
+def part_compensate(args: argparse.Namespace) -> list[dict]:
+    import numpy as np
+
+    sys.path.insert(0, str(REPO))
+    from fgcal import CalibrationResult, load_robot
+    from fgcal.sim.robots import perturb_robot, random_configurations
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ur10 = load_robot(REPO / "configs" / "robots" / "ur10.yaml")
+        truth = perturb_robot(ur10, np.random.default_rng(1), sigma_home_rad=1e-3, sigma_home_m=1e-3)
+        CalibrationResult("staged", "eye-to-hand", truth, ur10, True, "converged").save(tmp / "result")
+        Q = random_configurations(ur10, args.compensate_rows, np.random.default_rng(0))
+        with open(tmp / "joints.csv", "w") as fh:
+            fh.write(",".join(f"q{i}" for i in range(1, 7)) + "\n")
+            fh.writelines(",".join(map(repr, r)) + "\n" for r in Q.tolist())
+        row = timed([*FGCAL, "compensate", str(tmp / "result"), "--joints", str(tmp / "joints.csv"), "--out",
+                     str(tmp / "out.csv")])
+    row.update(rows=args.compensate_rows, poses_per_s_wall=args.compensate_rows / row["wall_s"],
+               poses_per_s_cpu=args.compensate_rows / row["cpu_s"])
+    print(f"compensate {args.compensate_rows}: {row['wall_s']:.1f} s wall, {row['cpu_s']:.1f} s CPU, "
+          f"{row['peak_rss_mb']:.0f} MB", flush=True)
+    return [row]
+
+
+def part_default_solve(args: argparse.Namespace) -> list[dict]:
+    n_cal, n_val = args.default_solve_size
+    variants = {"default": [], "plain": ["--no-estimate-noise", "--no-outlier-rejection"]}
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        ds = Path(tmp) / "ds"
+        subprocess.run([*FGCAL, "simulate", str(PAPER_SIM), "--mode", "corners", "--n-calibration", str(n_cal),
+                        "--n-validation", str(n_val), "--out", str(ds), "-q"], check=True)
+        for i in range(args.repeat):
+            for name, flags in variants.items():
+                row = timed([*FGCAL, "solve", str(ds), "--out", str(Path(tmp) / f"{name}{i}"), "--force", "-q",
+                             *flags])
+                row.update(variant=name, repeat=i, n_calibration=n_cal, n_validation=n_val, flags=flags)
+                rows.append(row)
+                print(f"solve {name} ({n_cal} + {n_val}) #{i}: {row['wall_s']:.1f} s wall, {row['cpu_s']:.1f} s "
+                      f"CPU, {row['peak_rss_mb']:.0f} MB, rc {row['returncode']}", flush=True)
+    cpu = {name: min(r["cpu_s"] for r in rows if r["variant"] == name) for name in variants}
+    rows.append({"summary": True, "min_cpu_s": cpu, "cpu_ratio_default_over_plain": cpu["default"] / cpu["plain"],
+                 "max_peak_rss_mb": {name: max(r["peak_rss_mb"] for r in rows if r.get("variant") == name)
+                                     for name in variants}})
+    print(f"default / plain CPU: {rows[-1]['cpu_ratio_default_over_plain']:.2f}", flush=True)
+    return rows
+
+
+def _without_times(d):  # noqa: ANN001, ANN202
+    if isinstance(d, dict):
+        return {k: _without_times(v) for k, v in d.items()
+                if not (k.endswith("_s") or k in ("timings", "timings_s", "wall_total", "total", "total_s"))}
+    if isinstance(d, list):
+        return [_without_times(x) for x in d]
+    return d
+
+
+def part_select_model(args: argparse.Namespace) -> list[dict]:
+    rows, tables = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        subprocess.run([*FGCAL, "import", "ipa-ur10", str(TRACKER_B), "--out", str(tmp / "B"), "-q"], check=True)
+        for w in (1, 2):
+            row = timed([*FGCAL, "select-model", str(tmp / "B"), "--workers", str(w), "--out", str(tmp / f"{w}.json"),
+                         "-q"])
+            row["workers"] = w
+            rows.append(row)
+            tables.append(_without_times(json.loads((tmp / f"{w}.json").read_text())))
+            print(f"select-model workers {w}: {row['wall_s']:.1f} s", flush=True)
+    rows[-1]["identical_to_workers_1"] = tables[0] == tables[1]
+    return rows
+
+
+def part_compare(args: argparse.Namespace) -> list[dict]:
+    from fgcal.cli.cmd_demo import DEMO_SIZES
+
+    demo = REPO / "datasets" / "ur5-ram-sim"
+    if not (demo / "dataset.yaml").is_file():
+        return [{"error": f"{demo} missing: run `make demo` once"}]
+    rows, reports = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([*FGCAL, "detect", str(demo), "-q"], check=False)   # the detection cache: not timed
+        for w in (1, 2):
+            out = Path(tmp) / f"r{w}"
+            row = timed([*FGCAL, "compare", str(demo), "--out", str(out), "--sizes", DEMO_SIZES, "--workers", str(w)])
+            row["workers"] = w
+            rows.append(row)
+            reports.append(_without_times(json.loads((out / "summary.json").read_text())))
+            print(f"compare workers {w}: {row['wall_s']:.1f} s", flush=True)
+    rows[-1]["identical_to_workers_1"] = reports[0] == reports[1]
+    rows[-1]["speedup"] = rows[0]["wall_s"] / rows[1]["wall_s"]
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS))
+    ap.add_argument("--sizes", type=int, nargs="+", default=[70, 300, 1000, 3000, 10000])
+    ap.add_argument("--scipy-max", type=int, default=1000, help="largest size scipy least_squares is run at")
+    ap.add_argument("--redundancy-sizes", type=int, nargs="+", default=[70, 400, 1000])
+    ap.add_argument("--compensate-rows", type=int, default=1_000_000)
+    ap.add_argument("--default-solve-size", type=int, nargs=2, default=[400, 100], metavar=("N_CAL", "N_VAL"),
+                    help="part default-solve: calibration and validation configurations")
+    ap.add_argument("--repeat", type=int, default=2, help="part default-solve: runs of each variant")
+    ap.add_argument("--pyceres-note", default="see docs/speed.md")
+    ap.add_argument("--ceres-python", default=sys.executable, help="a Python that imports pyceres (part ceres)")
+    ap.add_argument("--out", default=str(REPO / "docs" / "bench-suite.json"))
+    args = ap.parse_args()
+    path = Path(args.out)
+    data = json.loads(path.read_text()) if path.is_file() else {"machine": machine(), "parts": {}}
+    for name in args.parts:
+        load0, t0 = os.getloadavg()[0], time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+        rows = globals()[f"part_{name.replace('-', '_')}"](args)
+        if name in data["parts"]:   # a re-run keeps the run it replaces (other sizes, other load)
+            data.setdefault("previous", {}).setdefault(name, []).append(data["parts"][name])
+        data["parts"][name] = {"date": t0, "load_1min_before": load0, "load_1min_after": os.getloadavg()[0],
+                               "rows": rows}
+        data["machine"] = machine()
+        path.write_text(json.dumps(data, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
