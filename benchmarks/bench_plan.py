@@ -154,7 +154,7 @@ def rendered_diagnostics(run, res) -> dict:  # noqa: ANN001 - CalibrationRun, Ca
     images against the rendered truth (edge-fitted markers only): RMS, mean marker scale error, and the marker
     view angles / sides; whether the solve used the true intrinsics.
     """
-    from fgcal.solvers.evaluate import tool_pose_errors
+    from fgcal.solvers.camera.evaluate import tool_pose_errors
     from fgcal.vision.quality import corner_errors_against_truth
 
     p, ds = run.problem, run.ds

@@ -12,7 +12,7 @@ Each run is a separate process so that its peak memory (ru_maxrss) is its own.
         [--out docs/benchmarks/bench-solve.json]
 
 ``--methods redundancy redundancy-dense`` times the noise estimate's redundancies at one graph solve's solution:
-the block elimination of :mod:`fgcal.solvers.redundancy` and the dense hat matrix it replaced (peak RSS each).
+the block elimination of :mod:`fgcal.solvers.core.redundancy` and the dense hat matrix it replaced (peak RSS each).
 
 ``--demo`` times (wall and process CPU time) the default graph path on the bundled demo dataset
 (datasets/ur5-ram-sim, made by
@@ -55,7 +55,7 @@ def make_problem(n: int, seed: int = 0):
 
 
 def run_gtsam(n: int) -> dict:
-    from fgcal.solvers.graph import GraphOptions, solve_graph
+    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
 
     problem = make_problem(n)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -76,7 +76,7 @@ def run_scipy(n: int) -> dict:
     import scipy.sparse as sp
     from scipy.optimize import least_squares
 
-    from fgcal.solvers.graph import GraphOptions, build_graph
+    from fgcal.solvers.camera.graph import GraphOptions, build_graph
 
     problem = make_problem(n)
     t0 = time.perf_counter()
@@ -120,7 +120,7 @@ def run_ceres(n: int) -> dict:
     import gtsam
     import pyceres
 
-    from fgcal.solvers.graph import GraphOptions, build_graph
+    from fgcal.solvers.camera.graph import GraphOptions, build_graph
 
     problem = make_problem(n)
     t0 = time.perf_counter()
@@ -180,8 +180,8 @@ def run_redundancy(n: int, dense: bool) -> dict:
     (solvers.redundancy, as noise.group_statistics) or the dense hat matrix it replaced (``dense``)."""
     import gtsam
 
-    from fgcal.solvers import noise, redundancy
-    from fgcal.solvers.graph import GraphOptions, solve_graph
+    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
+    from fgcal.solvers.core import noise, redundancy
 
     res = solve_graph(make_problem(n), GraphOptions(compute_covariance=False, loss="none"))
     graph, values, _ = noise._kept(res)   # noqa: SLF001 - the graph the noise estimate linearises

@@ -14,7 +14,7 @@ from __future__ import annotations
 from fgcal.errors import DatasetError, DetectionError, FgcalError, InputError, RobotFileError, SolveError
 from fgcal.io.robot_file import load_robot, save_robot
 from fgcal.kinematics.robot import Joint, Robot
-from fgcal.solvers.identify import IdentificationResult, identify
+from fgcal.solvers.core.identify import IdentificationResult, identify
 
 __version__ = "0.1.0"
 
@@ -33,13 +33,13 @@ _LAZY: dict[str, tuple[str, str]] = {
     # solving: options, the prepared problem, the result
     "CalibrationResult": ("fgcal.records.result", "CalibrationResult"),
     "CalibrationRun": ("fgcal.solvers.pipeline", "CalibrationRun"),
-    "GraphOptions": ("fgcal.solvers.graph", "GraphOptions"),
+    "GraphOptions": ("fgcal.solvers.camera.graph", "GraphOptions"),
     "InputOptions": ("fgcal.solvers.pipeline", "InputOptions"),
     "SolveOptions": ("fgcal.solvers.pipeline", "SolveOptions"),
-    "StagedOptions": ("fgcal.solvers.staged", "StagedOptions"),
-    "TrackerOptions": ("fgcal.solvers.tracker", "TrackerOptions"),
+    "StagedOptions": ("fgcal.solvers.camera.staged", "StagedOptions"),
+    "TrackerOptions": ("fgcal.solvers.tracker.tracker", "TrackerOptions"),
     "VisionProblem": ("fgcal.records.problem", "VisionProblem"),
-    "prepare": ("fgcal.solvers.inputs", "prepare"),
+    "prepare": ("fgcal.solvers.core.inputs", "prepare"),
     # experiments (many solves) and their records
     "Comparison": ("fgcal.records.comparison", "Comparison"),
     "compare": ("fgcal.experiments.compare", "compare"),
@@ -75,7 +75,7 @@ def solve(ds, method: str = "graph", **options):  # noqa: ANN001, ANN201
 
 def solve_hand_eye(ds, method: str = "graph", **options):  # noqa: ANN001, ANN201
     """Hand-eye calibration of a hand-eye-only dataset (robot-reported tool poses, no joints), either setup,
-    scored on held-out images (see :func:`fgcal.solvers.hand_eye_only.solve_hand_eye_dataset`).
+    scored on held-out images (see :func:`fgcal.solvers.hand_eye.hand_eye_only.solve_hand_eye_dataset`).
     ``fgcal.solve`` dispatches such datasets here too."""
     from fgcal.solvers.pipeline import solve_hand_eye as _solve
 
@@ -91,16 +91,16 @@ def load_result(folder):  # noqa: ANN001, ANN201
 
 def check(calibration, dataset, **options):  # noqa: ANN001, ANN201
     """Check a short verification set against a calibration without re-calibrating: STILL GOOD / DRIFTED / NOT ENOUGH
-    DATA and which part moved (see :func:`fgcal.solvers.calibration_history.check`; ``calibration``: a robot id of
+    DATA and which part moved (see :func:`fgcal.solvers.drift.calibration_history.check`; ``calibration``: a robot id of
     the history, a result folder or a CalibrationResult)."""
-    from fgcal.solvers.calibration_history import check as _check
+    from fgcal.solvers.drift.calibration_history import check as _check
 
     return _check(calibration, dataset, **options)
 
 
 def __getattr__(name: str):  # noqa: ANN202 - lazy sub-namespaces and names
     if name == "history":   # fgcal.history.open / add / query / checks / load (docs/history.md)
-        import fgcal.solvers.calibration_history as history
+        import fgcal.solvers.drift.calibration_history as history
 
         return history
     if name in _LAZY:

@@ -5,7 +5,8 @@
 For every dataset (``fgcal simulate`` output of configs/sim/*_charuco.yaml) and every ``features`` value it prints
 one row: the validation tool-pose error against the renderer's truth (position mean [mm]), the held-out reprojection
 of the saddle corners [px] (the one score every row shares), the estimated noise groups and, for ``both``, the
-marker-corner scale (fgcal.solvers.evaluate.marker_corner_scale); for ``auto`` the kinds the CV chose and its table
+marker-corner scale (fgcal.solvers.camera.evaluate.marker_corner_scale); for ``auto`` the kinds the CV chose and its
+table
 (``features_cv_px``: mean left-out saddle-corner RMS per candidate). docs/targets.md has the measured tables.
 """
 
@@ -59,7 +60,7 @@ def hand_eye_splits(dataset: Path, features: list[str], n_splits: int) -> list[d
     import numpy as np
 
     from fgcal import get_setup
-    from fgcal.solvers.hand_eye_only import (
+    from fgcal.solvers.hand_eye.hand_eye_only import (
         check_hand_eye_options,
         hand_eye_problem,
         reprojection,

@@ -30,8 +30,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import fgcal  # noqa: E402
-from fgcal.solvers.drift import CheckOptions, calibration_noise, check_data  # noqa: E402
-from fgcal.solvers.drift_models import tracker_check_data  # noqa: E402
+from fgcal.solvers.drift.drift import CheckOptions, calibration_noise, check_data  # noqa: E402
+from fgcal.solvers.drift.drift_models import tracker_check_data  # noqa: E402
 
 DATA = REPO.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"
 DATES = {"A": "2020-07-15", "B": "2020-11-15", "D": "2021-03-15"}
@@ -60,7 +60,7 @@ def rows_check(res, ds, rows: np.ndarray, opts: CheckOptions):  # noqa: ANN001, 
 def main() -> None:
     from fgcal.io.dataset import calibration_rows
     from fgcal.io.importers.ipa_ur10 import import_ipa_series
-    from fgcal.solvers.tracker import split_by_pose
+    from fgcal.solvers.tracker.tracker import split_by_pose
     from tools._machine import machine_line
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -32,7 +32,7 @@ if str(REPO) not in sys.path:
 
 from fgcal import Camera  # noqa: E402
 from fgcal.kinematics.lie import make_transform, matrix_from_quat_wxyz  # noqa: E402
-from fgcal.solvers.handeye import handeye_eye_to_hand  # noqa: E402
+from fgcal.solvers.core.handeye import handeye_eye_to_hand  # noqa: E402
 from fgcal.vision.intrinsics import calibrate_charuco, charuco_board, detect_charuco  # noqa: E402
 from fgcal.vision.pnp import solve_pnp  # noqa: E402
 
@@ -109,7 +109,7 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
     import fgcal
     from fgcal.experiments import compare_hand_eye
     from fgcal.io.importers.ical_charuco import import_ical_charuco
-    from fgcal.solvers.hand_eye_only import hand_eye_problem, solve_hand_eye_graph
+    from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem, solve_hand_eye_graph
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:

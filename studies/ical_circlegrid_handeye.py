@@ -33,13 +33,13 @@ if str(REPO) not in sys.path:
 from fgcal import load_dataset  # noqa: E402
 from fgcal.io.importers.ical_circlegrid import import_ical_circlegrid, rosi_from_board  # noqa: E402
 from fgcal.kinematics.lie import log_so3  # noqa: E402
-from fgcal.solvers.hand_eye_only import (  # noqa: E402
+from fgcal.solvers.camera.staged import pnp_per_image  # noqa: E402
+from fgcal.solvers.hand_eye.hand_eye_only import (  # noqa: E402
     check_hand_eye_options,
     hand_eye_problem,
     reprojection,
     solve_hand_eye_problem,
 )
-from fgcal.solvers.staged import pnp_per_image  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 VARIANTS = {"staged": ("staged", {}), "graph": ("graph", {}),

@@ -38,8 +38,8 @@ sys.path.insert(0, str(ROOT))
 import fgcal  # noqa: E402
 from fgcal.cli.main import main  # noqa: E402
 from fgcal.io.importers.ical_positioner import sweeps  # noqa: E402
-from fgcal.solvers.model_selection import select_model  # noqa: E402
-from fgcal.solvers.tracker import evaluate, fit_frames  # noqa: E402
+from fgcal.solvers.core.model_selection import select_model  # noqa: E402
+from fgcal.solvers.tracker.tracker import evaluate, fit_frames  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 DEFAULT_SRC = ROOT.parent / "shared" / "datasets" / "ical-charuco-static" / "kinematic_calibration"

@@ -14,7 +14,7 @@ Two truths, each on two simulators:
 configurations beyond it (extrapolation). ``rendered``: configs/sim/eye_in_hand_chessboard.yaml rendered to
 images (40 calibration + 15 validation, same joint box), detected and prepared as ``fgcal solve`` does.
 
-For each: :func:`fgcal.solvers.camera_model_selection.select_camera_model` on the calibration configurations
+For each: :func:`fgcal.solvers.camera.camera_model_selection.select_camera_model` on the calibration configurations
 only, then every candidate solved by the camera graph on all calibration configurations and scored on the
 validation configurations (held-out reprojection RMS [px], tool-position error against the truth [mm]).
 
@@ -42,8 +42,8 @@ sys.path.insert(0, str(ROOT))
 
 from fgcal import GraphOptions  # noqa: E402
 from fgcal.sim.robots import compliant_robot  # noqa: E402
-from fgcal.solvers.camera_model_selection import CAMERA_CANDIDATES, select_camera_model  # noqa: E402
-from fgcal.solvers.model_selection import selection_markdown  # noqa: E402
+from fgcal.solvers.camera.camera_model_selection import CAMERA_CANDIDATES, select_camera_model  # noqa: E402
+from fgcal.solvers.core.model_selection import selection_markdown  # noqa: E402
 from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 

@@ -36,8 +36,8 @@ from fgcal.plan import sample_candidates  # noqa: E402
 from fgcal.plan.check_poses import CheckPlanOptions, plan_check_poses  # noqa: E402
 from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
 from fgcal.sim.drift import CASES, DriftSizes, drifted  # noqa: E402
-from fgcal.solvers.drift import CheckOptions, check_data  # noqa: E402
-from fgcal.solvers.drift_models import camera_check_data  # noqa: E402
+from fgcal.solvers.drift.drift import CheckOptions, check_data  # noqa: E402
+from fgcal.solvers.drift.drift_models import camera_check_data  # noqa: E402
 from fgcal.solvers.pipeline import solve_problem  # noqa: E402
 
 

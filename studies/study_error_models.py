@@ -2,7 +2,7 @@
 
 Usage: ``python studies/study_error_models.py [--data DIR] [--out docs/studies/study-error-models.md] [--quick]``.
 
-1. Real data (skipped when the IPA folder is missing): :func:`fgcal.solvers.model_selection.select_model` on the
+1. Real data (skipped when the IPA folder is missing): :func:`fgcal.solvers.core.model_selection.select_model` on the
    80 % calibration part of Series B (the split by configuration of docs/tracker.md, seed 0; grouped 5-fold +
    blocked joint-range splits, one-standard-error rule, ridge scales) — nothing is chosen with the held-out
    20 % or another series. Then every candidate is calibrated on the 80 % (validated on the 20 %) and on all
@@ -41,13 +41,13 @@ from fgcal import load_robot  # noqa: E402
 from fgcal.io.importers.ipa_ur10 import load_ipa_series  # noqa: E402
 from fgcal.kinematics.error_model import ErrorModel  # noqa: E402
 from fgcal.kinematics.lie import exp_se3  # noqa: E402
-from fgcal.solvers.model_selection import (  # noqa: E402
+from fgcal.solvers.core.model_selection import (  # noqa: E402
     DEFAULT_CANDIDATES,
     DEFAULT_PRIOR_SCALES,
     fit_tracker,
     select_model,
 )
-from fgcal.solvers.tracker import TrackerOptions, evaluate, fit_frames, solve_tracker, split_by_pose  # noqa: E402
+from fgcal.solvers.tracker.tracker import TrackerOptions, evaluate, fit_frames, solve_tracker, split_by_pose  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 DEFAULT_DATA = ROOT.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"

@@ -3,9 +3,9 @@ ChArUco views over the whole 1280x720 field (``calibration_coverage: field``), t
 then every model fitted and cross-validated (docs/vision.md "Camera models").
 
 Per true lens: the detected corners' RMS against the renderer's truth (the render's noise level), each model's
-fit RMS, its mean held-out RMS of the grouped 5-fold CV (:func:`fgcal.solvers.lens_model_selection.
+fit RMS, its mean held-out RMS of the grouped 5-fold CV (:func:`fgcal.solvers.camera.lens_model_selection.
 select_lens_model`), the model ``--camera-model auto`` chooses and whether the default pinhole-radtan would be
-refused (:meth:`~fgcal.solvers.lens_model_selection.LensSelection.misfit`).
+refused (:meth:`~fgcal.solvers.camera.lens_model_selection.LensSelection.misfit`).
 
     .venv/bin/python studies/study_lens_models.py [--images 20]
 """
@@ -25,7 +25,7 @@ sys.path.insert(0, str(REPO))
 
 from fgcal.sim.render import RenderSettings, render_board  # noqa: E402
 from fgcal.sim.simulate import _charuco_poses  # noqa: E402
-from fgcal.solvers.lens_model_selection import select_lens_model  # noqa: E402
+from fgcal.solvers.camera.lens_model_selection import select_lens_model  # noqa: E402
 from fgcal.vision.boards import CharucoBoardSpec  # noqa: E402
 from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera  # noqa: E402
 from fgcal.vision.intrinsics import fit_intrinsics, observe_board  # noqa: E402

@@ -1,4 +1,4 @@
-"""Noise-estimation study: declared vs estimated sigmas (fgcal.solvers.noise) on held-out data.
+"""Noise-estimation study: declared vs estimated sigmas (fgcal.solvers.core.noise) on held-out data.
 
 Usage: ``python studies/study_noise.py PART [...]`` with PART one of
 
@@ -52,7 +52,7 @@ def _rounds(res) -> int:
 def ical(emit, n_splits: int = 5) -> None:
     from fgcal.experiments import compare_hand_eye
     from fgcal.io.importers.ical_charuco import import_ical_charuco
-    from fgcal.solvers.hand_eye_only import hand_eye_problem, solve_hand_eye_graph
+    from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem, solve_hand_eye_graph
 
     with tempfile.TemporaryDirectory() as tmp:
         ds = fgcal.load_dataset(import_ical_charuco(ICAL, Path(tmp) / "ical"))
@@ -136,8 +136,8 @@ def rendered(emit, configs, seeds, n_cal: int, n_val: int, declared_px: float | 
 def tracker(emit) -> None:
     from fgcal import load_robot
     from fgcal.io.importers.ipa_ur10 import load_ipa_series
-    from fgcal.solvers import noise
-    from fgcal.solvers.tracker import TrackerOptions, evaluate, fit_frames, solve_tracker, split_by_pose
+    from fgcal.solvers.core import noise
+    from fgcal.solvers.tracker.tracker import TrackerOptions, evaluate, fit_frames, solve_tracker, split_by_pose
 
     sig = (2.5e-4, 5e-4)    # the declared whitening (model-error level, docs/tracker.md)
     robot = load_robot(ROOT / "configs" / "robots" / "ur10.yaml")

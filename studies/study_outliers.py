@@ -3,8 +3,8 @@
 Corner-level sets of the paper's setup (configs/sim/paper_ur5_ram.yaml: UR5, RAM target, 1280x720 camera,
 70 calibration + 30 validation configurations, 0.3 px corner noise); a fraction of the calibration corners is
 displaced by 20–50 px in a random direction. Each variant is scored by the validation ΔP against truth (mean
-[mm], fitted registration, :mod:`fgcal.solvers.evaluate`); one staged solve per set is shared as the graph's
-start and as the gate of :func:`fgcal.solvers.outliers.gate_by_initial`.
+[mm], fitted registration, :mod:`fgcal.solvers.camera.evaluate`); one staged solve per set is shared as the graph's
+start and as the gate of :func:`fgcal.solvers.core.outliers.gate_by_initial`.
 
     .venv/bin/python studies/study_outliers.py --seeds 0 1 2 --fractions 0 0.05 0.1 0.2 \
         --out docs/studies/study-outliers.json
@@ -29,10 +29,10 @@ sys.path.insert(0, str(REPO))
 
 from fgcal import load_sim_config  # noqa: E402
 from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
-from fgcal.solvers.evaluate import evaluate  # noqa: E402
-from fgcal.solvers.graph import GraphOptions, solve_graph  # noqa: E402
-from fgcal.solvers.outliers import OutlierOptions, solve_graph_robust  # noqa: E402
-from fgcal.solvers.staged import solve_staged  # noqa: E402
+from fgcal.solvers.camera.evaluate import evaluate  # noqa: E402
+from fgcal.solvers.camera.graph import GraphOptions, solve_graph  # noqa: E402
+from fgcal.solvers.camera.staged import solve_staged  # noqa: E402
+from fgcal.solvers.core.outliers import OutlierOptions, solve_graph_robust  # noqa: E402
 from fgcal.vision.observations import ImageCorners  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 

@@ -4,7 +4,7 @@ For simulated tool-pose sets (UR5 of configs/robots/ur5.yaml with paper-size kin
 with white pose noise, optionally a fraction of grossly wrong poses as a one-marker PnP flip gives them) this
 script
 
-1. solves with :func:`fgcal.solvers.identify.identify` (damped: shortened / LM step whenever the paper's step
+1. solves with :func:`fgcal.solvers.core.identify.identify` (damped: shortened / LM step whenever the paper's step
    raises the cost) and with the plain iteration (``damping=False``);
 2. at the damped solution P*, differentiates the plain iteration map ``G(P) = P + J(P)⁺ y(P)`` by central
    differences and reports its spectral radius ρ (ρ > 1: the fixed point repels the plain iteration, which
@@ -179,7 +179,7 @@ def rendered_case(seed: int, case, work: Path, refine: str = "subpix") -> dict:
     from unittest import mock
 
     import fgcal
-    import fgcal.solvers.staged as staged_mod
+    import fgcal.solvers.camera.staged as staged_mod
     from fgcal import load_sim_config, prepare, simulate
     from fgcal.solvers.pipeline import solve_problem
 

@@ -4,7 +4,7 @@ For each seed a dataset of the paper's setup (configs/sim/paper_ur5_ram.yaml: UR
 camera, default render noise, 70 calibration + 30 validation configurations) is simulated — rendered images
 (`--mode images`, detection included) or projected corners with white noise (`--mode corners`) — and solved by
 both methods with each corner refinement. Reported per method: validation ΔP / ΔR (eqs. 37–38, fitted
-registration on the calibration configurations, see fgcal.solvers.evaluate), gauge-free twist errors; and for
+registration on the calibration configurations, see fgcal.solvers.camera.evaluate), gauge-free twist errors; and for
 the graph the normalised errors against the bound (z RMS, 1 = efficient) and the ratio of its validation ΔP
 to the ΔP expected at the bound.
 
@@ -35,7 +35,7 @@ from fgcal import (  # noqa: E402
     prepare,  # noqa: E402
     simulate,
 )
-from fgcal.solvers.crb import crb_covariance, crb_ratio, crb_validation_error  # noqa: E402
+from fgcal.solvers.camera.crb import crb_covariance, crb_ratio, crb_validation_error  # noqa: E402
 from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 

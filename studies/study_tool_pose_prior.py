@@ -7,7 +7,7 @@ Corner-level simulated eye-to-hand problems (the grid target, views and truth of
 * ``guess``: a 1 mm / 1 mrad prior whatever the truth (what the ROS-Industrial importer declared before);
 * ``true``: the prior at the true pose noise (a user who measured it);
 * ``cv``: the default for undeclared sigmas, chosen by grouped k-fold CV on the calibration images
-  (fgcal.solvers.hand_eye_cv, grid 0, 1e-5 .. 1e-2).
+  (fgcal.solvers.hand_eye.hand_eye_cv, grid 0, 1e-5 .. 1e-2).
 
 Scenarios: i.i.d. pose noise of 1e-5 .. 3e-3 (m and rad per axis) with the right camera, and a misspecified
 camera (true k1 = -0.15, solved as distortion-free) with 1e-4 pose noise — systematic misfit, as on real data.
@@ -39,7 +39,7 @@ from fgcal import (  # noqa: E402
     get_setup,  # noqa: E402
 )
 from fgcal.kinematics.lie import exp_se3  # noqa: E402
-from fgcal.solvers.hand_eye_only import HandEyeProblem, solve_hand_eye_graph, validation_metrics  # noqa: E402
+from fgcal.solvers.hand_eye.hand_eye_only import HandEyeProblem, solve_hand_eye_graph, validation_metrics  # noqa: E402
 from tests.test_handeye_only import CAMERA, TRUTH, grid_target, target_views  # noqa: E402
 
 SCENARIOS = {"iid 1e-5": (1e-5, 0.0), "iid 3e-4": (3e-4, 0.0), "iid 1e-3": (1e-3, 0.0), "iid 3e-3": (3e-3, 0.0),

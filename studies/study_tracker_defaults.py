@@ -5,9 +5,9 @@ Usage: ``python studies/study_tracker_defaults.py [--data DIR] [--out docs/studi
 [--repeats 2] [--quick]``.
 
 1. Series B, the dataset's own 80/20 split by configuration (seed 0; what ``fgcal solve`` does): the default solve
-   (error model, prior scale and whitening chosen by :func:`fgcal.solvers.tracker_choices.decide` on the 80 %),
+   (error model, prior scale and whitening chosen by :func:`fgcal.solvers.tracker.tracker_choices.decide` on the 80 %),
    the same pipeline with the chosen options given (no cross-validation: "one graph solve"), today's
-   ``--model auto`` (re-fitted folds, :func:`fgcal.solvers.model_selection.select_model`) and the fixed
+   ``--model auto`` (re-fitted folds, :func:`fgcal.solvers.core.model_selection.select_model`) and the fixed
    ``dh+compliance`` scale 1 of before. Held-out = the 20 %; times interleaved ``--repeats`` times (medians).
 2. Transfers: the default and ``--model auto`` calibrated on all of B (split column: every row calibration), then
    only ``T_tracker_base`` re-fitted on D and on a 1500-row subsample of A (seed 0), as docs/error-models.md.
@@ -41,7 +41,7 @@ from fgcal import load_dataset  # noqa: E402
 from fgcal.io.atomic import atomic_write_text  # noqa: E402
 from fgcal.io.importers.ipa_ur10 import import_ipa_series, load_ipa_series  # noqa: E402
 from fgcal.solvers.pipeline import solve_measurements  # noqa: E402
-from fgcal.solvers.tracker import evaluate, fit_frames  # noqa: E402
+from fgcal.solvers.tracker.tracker import evaluate, fit_frames  # noqa: E402
 from tests.tracker_sets import tracker_set  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 

@@ -6,7 +6,7 @@ import pytest
 
 from fgcal.kinematics.lie import exp_so3, inv_se3, make_transform
 from fgcal.records.problem import VisionProblem
-from fgcal.solvers.graph import GraphOptions, solve_graph
+from fgcal.solvers.camera.graph import GraphOptions, solve_graph
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec, CircleGridSpec, board_target
 from fgcal.vision.observations import ImageCorners
@@ -172,7 +172,7 @@ def test_marker_seen_in_one_calibration_image_is_left_out_with_a_reason():
     """A marker-map marker seen once would add a pose the data cannot fix: the graph leaves its corners out,
     says so in ``skipped``, and the result's map does not carry a guessed pose for it."""
     from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.graph import solve_graph
+    from fgcal.solvers.camera.graph import solve_graph
 
     rng = np.random.default_rng(3)
     scene, Q = small_scene(rng, n=12)

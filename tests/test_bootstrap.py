@@ -5,9 +5,9 @@ import pytest
 
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers.bootstrap import bootstrap, predicted_tool_positions_m, resample_configurations
+from fgcal.solvers.camera.staged import StagedOptions
+from fgcal.solvers.core.bootstrap import bootstrap, predicted_tool_positions_m, resample_configurations
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.staged import StagedOptions
 from tests.scenes import small_scene
 
 #: the nominal marker map (no bundle adjustment): keeps each run well under a second

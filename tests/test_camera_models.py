@@ -161,7 +161,7 @@ def test_each_model_calibrates_to_the_corner_noise(model):
 
 
 def test_lens_cv_chooses_the_fisheye_and_flags_radtan_on_it():
-    from fgcal.solvers.lens_model_selection import select_lens_model
+    from fgcal.solvers.camera.lens_model_selection import select_lens_model
 
     sel = select_lens_model(board_observations(CAMS[FISHEYE]))
     assert sel.chosen == FISHEYE and sel.misfit(FISHEYE) is None
@@ -178,7 +178,7 @@ def test_lens_cv_chooses_the_fisheye_and_flags_radtan_on_it():
 
 
 def test_lens_cv_needs_enough_images():
-    from fgcal.solvers.lens_model_selection import select_lens_model
+    from fgcal.solvers.camera.lens_model_selection import select_lens_model
 
     obs = board_observations(CAMS[RADTAN], n=4)
     with pytest.raises(Exception, match="4 usable calibration images are too few"):
@@ -225,7 +225,7 @@ def test_fisheye_render_calibrates_at_its_noise_and_radtan_is_refused(tmp_path):
     default, is refused with the better model named; forced, it is kept with the misfit in the metrics."""
     from fgcal.errors import SolveError
     from fgcal.io.dataset import load_dataset
-    from fgcal.solvers.inputs import camera_stage
+    from fgcal.solvers.core.inputs import camera_stage
 
     root, noise_px = rendered_calibration_dataset(tmp_path / "fisheye", SMALL[FISHEYE])
     ds = load_dataset(root)
@@ -242,7 +242,7 @@ def test_fisheye_render_calibrates_at_its_noise_and_radtan_is_refused(tmp_path):
 
 def test_rational_render_calibrates_at_its_noise(tmp_path):
     from fgcal.io.dataset import load_dataset
-    from fgcal.solvers.inputs import camera_stage
+    from fgcal.solvers.core.inputs import camera_stage
 
     cam = SMALL[RATIONAL]
     root, noise_px = rendered_calibration_dataset(tmp_path / "rational", cam)
@@ -285,7 +285,7 @@ def test_camera_model_option_with_a_given_camera(tmp_path):
 
     from fgcal.errors import InputError
     from fgcal.io.dataset import load_dataset
-    from fgcal.solvers.inputs import camera_stage
+    from fgcal.solvers.core.inputs import camera_stage
     from fgcal.solvers.pipeline import InputOptions
 
     (tmp_path / "dataset.yaml").write_text(yaml.safe_dump({

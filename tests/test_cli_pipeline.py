@@ -62,7 +62,8 @@ def test_verbose_shows_the_library_diagnostics(tmp_path, capsys):
     assert "fgcal: INFO" not in capsys.readouterr().err
     assert main(["solve", str(ds), "--method", "staged", "--out", str(tmp_path / "b"), "-v"]) in (0, 2)
     err = capsys.readouterr().err
-    assert "fgcal: INFO fgcal.solvers.inputs:" in err and "fgcal: INFO fgcal.solvers.pipeline: solving staged" in err
+    assert "fgcal: INFO fgcal.solvers.core.inputs:" in err
+    assert "fgcal: INFO fgcal.solvers.pipeline: solving staged" in err
 
 
 def test_an_option_that_does_not_apply_is_an_error_not_ignored(rendered, tmp_path, capsys):
@@ -176,7 +177,7 @@ def test_declared_image_gamma_reaches_the_detector(rendered, monkeypatch):
 
     import fgcal
     import fgcal.vision.detect as detect
-    from fgcal.solvers.inputs import detection_stage
+    from fgcal.solvers.core.inputs import detection_stage
 
     class Seen(Exception):
         pass

@@ -8,8 +8,8 @@ import numpy as np
 
 import fgcal
 from fgcal.sim.simulate import load_sim_config, simulate
-from fgcal.solvers.hand_eye_only import hand_eye_problem
-from fgcal.solvers.inputs import skip_counts
+from fgcal.solvers.core.inputs import skip_counts
+from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem
 from tests.conftest import REPO
 
 

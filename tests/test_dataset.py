@@ -157,3 +157,18 @@ def test_tool_pose_rows_are_validated(tmp_path):
     (root / "samples.csv").write_text("image,x,y,z,qw,qx,qy,qz\na.png,0,0,0,1,0,0,0\n")
     ds = fgcal.load_dataset(root)
     assert ds.missing_images == ("a.png",) and ds.samples.joints is None
+
+
+def test_the_loader_sets_the_kind(tmp_path):
+    """Dataset.kind is decided once, by the loader, from what the folder holds (issue 21)."""
+    from types import SimpleNamespace
+
+    from fgcal.io.dataset import Kind, dataset_kind
+    from tests.test_handeye_only import make_dataset
+
+    root, _ = make_dataset(tmp_path / "he", m=6)
+    assert fgcal.load_dataset(root).kind is Kind.HAND_EYE
+    joints = SimpleNamespace(joints=np.zeros((3, 6)))
+    assert dataset_kind(joints, None) is Kind.CAMERA
+    assert dataset_kind(joints, object()) is Kind.TRACKER
+    assert dataset_kind(SimpleNamespace(joints=None), None) is Kind.HAND_EYE

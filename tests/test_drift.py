@@ -14,9 +14,9 @@ from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.links import link_segments, stretched
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.sim.drift import DriftSizes, drifted
-from fgcal.solvers.drift import NOT_ENOUGH_DATA, STILL_GOOD, CheckOptions, check_data
-from fgcal.solvers.drift_hypotheses import hypotheses
-from fgcal.solvers.drift_models import calibrated_markers, camera_check_data
+from fgcal.solvers.drift.drift import NOT_ENOUGH_DATA, STILL_GOOD, CheckOptions, check_data
+from fgcal.solvers.drift.drift_hypotheses import hypotheses
+from fgcal.solvers.drift.drift_models import calibrated_markers, camera_check_data
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from tests.scenes import eye_in_hand_board_scene, small_scene
 
@@ -55,7 +55,7 @@ def test_stretching_a_segment_lengthens_exactly_that_segment(ur5, rng):
 
 def test_thermal_growth_scales_every_translation(ur5, rng):
     h = next(h for h in hypotheses(ur5, "eye-to-hand", True) if h.key == "thermal")
-    from fgcal.solvers.drift_hypotheses import Chain
+    from fgcal.solvers.drift.drift_hypotheses import Chain
 
     c = h.apply(Chain(ur5.twists, ur5.T_home, np.zeros(6), np.eye(4), np.eye(4)), np.array([1e-3]))
     Q = rng.uniform(-2, 2, (5, 6))
@@ -199,8 +199,8 @@ def test_eye_in_hand_camera_bump():
 
 
 def test_tracker_check_refits_the_base_and_names_a_moved_probe(ur5):
-    from fgcal.solvers.drift_models import tracker_check_data
-    from fgcal.solvers.tracker import TrackerOptions, solve_tracker
+    from fgcal.solvers.drift.drift_models import tracker_check_data
+    from fgcal.solvers.tracker.tracker import TrackerOptions, solve_tracker
 
     rng = np.random.default_rng(5)
     from fgcal.sim.robots import perturb_robot

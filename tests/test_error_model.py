@@ -133,7 +133,7 @@ def test_parse_and_missing_mass_model(ur10):
 
 
 def test_staged_identify_with_a_model_recovers_compliance(ur10, rng):
-    from fgcal.solvers.identify import identify
+    from fgcal.solvers.core.identify import identify
 
     robot = replace(ur10, compliance=None)
     truth_model = ErrorModel.from_name("dh+compliance", robot)
@@ -171,7 +171,7 @@ def _dims(values, keys):
 def test_camera_graph_model_factors_match_central_differences(name):
     import gtsam
 
-    from fgcal.solvers.graph import GraphOptions, build_graph
+    from fgcal.solvers.camera.graph import GraphOptions, build_graph
 
     _, problem = _camera_problem()
     graph, _, values, _, _ = build_graph(problem, GraphOptions(model=name, loss="none", configs_per_factor=3,
@@ -203,7 +203,7 @@ def test_camera_graph_model_gauge_is_annihilated(name):
     import gtsam
 
     from fgcal.kinematics.lie import adjoint, inv_se3
-    from fgcal.solvers.graph import GraphOptions, build_graph
+    from fgcal.solvers.camera.graph import GraphOptions, build_graph
 
     _, problem = _camera_problem(n=8)
     opts = GraphOptions(model=name, loss="none", estimate_marker_map=False)
@@ -222,7 +222,7 @@ def test_camera_graph_model_gauge_is_annihilated(name):
 
 
 def test_camera_graph_dh_solve():
-    from fgcal.solvers.graph import GraphOptions, solve_graph
+    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
 
     scene, problem = _camera_problem(seed=3, n=25)
     res = solve_graph(problem, GraphOptions(model="dh", compute_covariance=False))
@@ -241,7 +241,7 @@ def test_negative_payload_estimate_is_refused(ur10):
 
 
 def test_camera_graph_reports_compliance_sigmas():
-    from fgcal.solvers.graph import GraphOptions, solve_graph
+    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
 
     _, problem = _camera_problem(seed=3, n=12)
     res = solve_graph(problem, GraphOptions(model="dh+compliance", max_iterations=5))
@@ -252,8 +252,8 @@ def test_camera_graph_reports_compliance_sigmas():
 def test_camera_validation_prediction_with_a_model():
     """Predicted tool sigma and validation numbers go through the model (not a twist-layout covariance)."""
     from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.evaluate import evaluate
-    from fgcal.solvers.graph import GraphOptions, solve_graph
+    from fgcal.solvers.camera.evaluate import evaluate
+    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
     from tests.scenes import small_scene
 
     rng = np.random.default_rng(6)

@@ -17,8 +17,8 @@ from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3, inv_se3, log_se3, quat_wxyz_from_matrix
 from fgcal.sim.robots import compliant_robot
-from fgcal.solvers.camera_model_selection import calibration_only, select_camera_model
-from fgcal.solvers.model_selection import blocked_splits, fit_tracker, grouped_kfold
+from fgcal.solvers.camera.camera_model_selection import calibration_only, select_camera_model
+from fgcal.solvers.core.model_selection import blocked_splits, fit_tracker, grouped_kfold
 from fgcal.testing import assert_jacobian_close, numerical_jacobian
 from tests.conftest import REPO
 
@@ -79,7 +79,7 @@ def camera_dataset(tmp_path_factory):
 def test_cli_camera_select_model_solve_auto_and_report(camera_dataset, tmp_path, monkeypatch, capsys):
     import functools
 
-    import fgcal.solvers.camera_model_selection as cms
+    import fgcal.solvers.camera.camera_model_selection as cms
 
     out = tmp_path / "cv.json"
     assert main(["select-model", str(camera_dataset), "--models", "dh,poe", "--prior-scales", "1", "--folds", "2",

@@ -130,7 +130,7 @@ def test_gauge_directions_leave_every_corner_unchanged(rng, ur5):
 def test_gtsam_factor_wrapper_jacobians(rng, ur5):
     """The CustomFactor blocks GTSAM receives equal central differences through Values.retract."""
     from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.graph import GraphOptions, build_graph
+    from fgcal.solvers.camera.graph import GraphOptions, build_graph
     from tests.scenes import small_scene
 
     scene, Q = small_scene(rng, n=6)

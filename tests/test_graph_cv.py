@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers import choices, rounds
-from fgcal.solvers.evaluate import prediction_residuals
-from fgcal.solvers.graph import GraphOptions, leave_out_residuals, solve_graph
+from fgcal.solvers.camera.evaluate import prediction_residuals
+from fgcal.solvers.camera.graph import GraphOptions, leave_out_residuals, solve_graph
+from fgcal.solvers.camera.staged import solve_staged
+from fgcal.solvers.core import choices, rounds
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.staged import solve_staged
 from tests.scenes import small_scene
 
 
@@ -73,7 +73,7 @@ def test_the_baseline_is_kept_unless_a_candidate_is_clearly_better(solved):
 
 
 def solution_of(res):
-    from fgcal.solvers.noise import kept_values
+    from fgcal.solvers.core.noise import kept_values
 
     return kept_values(res)
 

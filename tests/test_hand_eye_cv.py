@@ -16,8 +16,8 @@ import pytest
 from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.setup import get_setup
-from fgcal.solvers.hand_eye_cv import one_standard_error, select_tool_prior
-from fgcal.solvers.hand_eye_only import HandEyeProblem, refine_reprojection, solve_hand_eye_graph
+from fgcal.solvers.hand_eye.hand_eye_cv import one_standard_error, select_tool_prior
+from fgcal.solvers.hand_eye.hand_eye_only import HandEyeProblem, refine_reprojection, solve_hand_eye_graph
 from tests.test_handeye_only import CAMERA, TRUTH, grid_target, observe, target_views
 
 
@@ -145,7 +145,7 @@ def test_cv_folds_keep_the_images_of_one_pose_together():
 
 
 def test_the_cv_runs_once_per_solve_and_the_outlier_stages_reuse_its_choice(monkeypatch):
-    import fgcal.solvers.hand_eye_only as he
+    import fgcal.solvers.hand_eye.hand_eye_only as he
 
     calls = []
     real = he.select_tool_prior
@@ -161,8 +161,8 @@ def test_the_cv_runs_once_per_solve_and_the_outlier_stages_reuse_its_choice(monk
 
 
 def test_options_a_method_cannot_honour_are_named():
-    from fgcal.solvers.hand_eye_only import check_hand_eye_options, solve_hand_eye_problem
-    from fgcal.solvers.outliers import OutlierOptions
+    from fgcal.solvers.core.outliers import OutlierOptions
+    from fgcal.solvers.hand_eye.hand_eye_only import check_hand_eye_options, solve_hand_eye_problem
 
     p = problem(7, 1e-4, m=8, n_val=2)
     with pytest.raises(InputError, match=r"option\(s\) loss='cauchy', max_iterations=5 apply to the hand-eye graph "
@@ -174,7 +174,7 @@ def test_options_a_method_cannot_honour_are_named():
 
 
 def test_images_put_back_keep_their_original_order():
-    from fgcal.solvers.outliers import Rejections, _drop_images, _restore_images
+    from fgcal.solvers.core.outliers import Rejections, _drop_images, _restore_images
 
     p = problem(8, 1e-4, m=8, n_val=2)
     rej = Rejections({}, 0, [])
@@ -202,7 +202,7 @@ def test_fold_solves_from_the_shared_start_reach_their_own_minimum():
     """The CV's fold solves start from one held-pose refinement of all calibration images (fold_settings): each
     fold still converges to its own minimum — its cost no higher than from the fold's own staged start — and
     a given start is refused where the result would be reported (frames to check)."""
-    from fgcal.solvers.hand_eye_only import GraphSettings, fold_settings
+    from fgcal.solvers.hand_eye.hand_eye_only import GraphSettings, fold_settings
 
     p = problem(7, 2e-4, m=16, n_val=3)
     settings = GraphSettings(loss="none")

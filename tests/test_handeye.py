@@ -10,7 +10,7 @@ import pytest
 
 from fgcal.errors import InputError, SolveError
 from fgcal.kinematics.lie import exp_se3, exp_so3, inv_se3, log_so3, make_transform
-from fgcal.solvers.handeye import handeye_eye_in_hand, handeye_eye_to_hand, tool_poses_from_camera
+from fgcal.solvers.core.handeye import handeye_eye_in_hand, handeye_eye_to_hand, tool_poses_from_camera
 
 REPO = Path(__file__).resolve().parents[1]
 T_BASE_CAM = exp_se3(np.array([0.4, -2.6, 0.3, 1.1, 0.3, 1.4]))
@@ -136,7 +136,7 @@ def test_an_opencv_failure_is_a_one_line_solve_error(monkeypatch):
     import cv2
 
     from fgcal.errors import SolveError
-    from fgcal.solvers import handeye
+    from fgcal.solvers.core import handeye
 
     def broken(*a, **k):
         raise cv2.error("OpenCV(5.1) calibration.cpp:42: error: (-7:Iterations do not converge) Rotation "

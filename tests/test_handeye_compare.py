@@ -11,7 +11,7 @@ from fgcal.cli.main import main
 from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_se3, inv_se3
 from fgcal.kinematics.setup import SETUPS
-from fgcal.solvers.handeye import OPENCV_METHODS, opencv_hand_eye
+from fgcal.solvers.core.handeye import OPENCV_METHODS, opencv_hand_eye
 from tests.test_handeye import random_tool_poses
 from tests.test_handeye_only import make_dataset
 
@@ -86,7 +86,7 @@ def _with_wrong_pose(tmp_path, image: int = 2):
     """A hand-eye-only dataset whose calibration image ``image`` has its reported pose 40 mm off (a gross
     pairing-type error), and the problem built from it."""
     import fgcal
-    from fgcal.solvers.hand_eye_only import hand_eye_problem
+    from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem
 
     root, truth = make_dataset(tmp_path / "ds", "eye-in-hand", m=18, seed=3)
     lines = (root / "samples.csv").read_text().splitlines()
@@ -103,7 +103,7 @@ def _with_wrong_pose(tmp_path, image: int = 2):
 def test_image_rejection_stands_only_when_it_helps_the_other_images(tmp_path):
     from dataclasses import replace
 
-    from fgcal.solvers.hand_eye_only import GraphSettings, image_drop_confirmation, solve_hand_eye_graph
+    from fgcal.solvers.hand_eye.hand_eye_only import GraphSettings, image_drop_confirmation, solve_hand_eye_graph
 
     _, p, _ = _with_wrong_pose(tmp_path)
     confirm = image_drop_confirmation(GraphSettings(loss="none", estimate_intrinsics=False))

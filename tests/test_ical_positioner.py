@@ -21,7 +21,7 @@ from fgcal.io.importers.ical_positioner import (
     sweeps,
 )
 from fgcal.kinematics.lie import inv_se3
-from fgcal.solvers.tracker import evaluate, fit_frames
+from fgcal.solvers.tracker.tracker import evaluate, fit_frames
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOT = REPO / "configs" / "robots" / "ical_positioner_2axis.yaml"

@@ -7,7 +7,7 @@ from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import pose_error_space
 from fgcal.sim.robots import noisy_poses, perturb_robot
-from fgcal.solvers.identify import identify
+from fgcal.solvers.core.identify import identify
 from tests.conftest import REPO
 
 Q_CENTER = np.array([0.0, -1.2, 1.8, -0.6, 1.57, 0.0])
@@ -103,7 +103,7 @@ def test_where_the_plain_iteration_converges_after_an_excursion_its_end_point_is
     """Without the watchdog the damped iteration refuses the plain step that overshoots (cost x26) and no
     damped step of the first-order Jacobian lowers the cost: alone it would stop at the start. The plain
     iteration recovers and converges there, to a cost 15x lower: identify returns that end point."""
-    import fgcal.solvers.identify as ident_mod
+    import fgcal.solvers.core.identify as ident_mod
 
     nominal, Q, T = pose_set(2, 0.02, 0.0, 0.0)
     plain = identify(nominal, Q, T, max_iterations=20, damping=False)
@@ -120,7 +120,7 @@ def test_last_bit_noise_in_the_cost_changes_nothing(monkeypatch):
     the paper's plain steps and ends at the same parameters: a step counts as lowering the cost only beyond
     rounding (pose_cost_rounding). With exact comparisons it took a damped step (damping 1e4) in 2 of 5 runs,
     as on AMD EPYC."""
-    import fgcal.solvers.identify as ident_mod
+    import fgcal.solvers.core.identify as ident_mod
 
     nominal, Q, T = pose_set(0, 1.0, 0.0, 0.0)
     clean = identify(nominal, Q, T)

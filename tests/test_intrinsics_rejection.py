@@ -166,7 +166,7 @@ def test_camera_stage_keeps_the_per_image_table(chess_set, tmp_path):
 
     from fgcal.io.dataset import load_dataset
     from fgcal.io.yamlio import dump_yaml
-    from fgcal.solvers.inputs import camera_stage
+    from fgcal.solvers.core.inputs import camera_stage
 
     root = tmp_path / "ds"
     (root / "calibration").mkdir(parents=True)

@@ -12,8 +12,8 @@ from fgcal.errors import InputError
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3, quat_wxyz_from_matrix
-from fgcal.solvers.model_selection import blocked_splits, fit_tracker, grouped_kfold, select_model
-from fgcal.solvers.tracker import TrackerOptions, evaluate, solve_tracker
+from fgcal.solvers.core.model_selection import blocked_splits, fit_tracker, grouped_kfold, select_model
+from fgcal.solvers.tracker.tracker import TrackerOptions, evaluate, solve_tracker
 
 UR10 = Path(__file__).resolve().parents[1] / "configs" / "robots" / "ur10.yaml"
 
@@ -125,7 +125,7 @@ def test_cli_solve_with_model_auto(scene, tmp_path, monkeypatch):
 
     import yaml
 
-    import fgcal.solvers.model_selection as ms
+    import fgcal.solvers.core.model_selection as ms
 
     # the wiring is under test here, not the candidate list: two candidates keep it fast
     monkeypatch.setattr(ms, "select_model", functools.partial(ms.select_model, candidates=("dh", "dh+compliance"),

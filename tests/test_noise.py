@@ -1,4 +1,4 @@
-"""Variance-component estimation (fgcal.solvers.noise): the sigmas of the noise groups from the residuals."""
+"""Variance-component estimation (fgcal.solvers.core.noise): the sigmas of the noise groups from the residuals."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import fgcal
 from fgcal.errors import InputError
 from fgcal.records.result import CalibrationResult
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers import noise
-from fgcal.solvers.graph import GraphOptions
+from fgcal.solvers.camera.graph import GraphOptions
+from fgcal.solvers.core import noise
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from tests.scenes import small_scene
 from tests.test_handeye_only import make_dataset
@@ -84,7 +84,7 @@ def test_bad_input_is_named():
 def test_tracker_position_and_rotation_sigmas_are_recovered():
     from fgcal.io.robot_file import load_robot
     from fgcal.kinematics.lie import exp_se3
-    from fgcal.solvers.tracker import TrackerOptions, solve_tracker
+    from fgcal.solvers.tracker.tracker import TrackerOptions, solve_tracker
     from tests.test_tracker import UR10, _synthetic
 
     robot = load_robot(UR10)

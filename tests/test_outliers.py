@@ -7,7 +7,7 @@ import pytest
 
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers.outliers import DROPPED_SIGMA_PX, OutlierOptions, Rejections, reject_image, robust_sigma
+from fgcal.solvers.core.outliers import DROPPED_SIGMA_PX, OutlierOptions, Rejections, reject_image, robust_sigma
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.vision.observations import ImageCorners
 from tests.scenes import small_scene
@@ -112,9 +112,9 @@ def test_hand_eye_graph_at_20_percent_outliers_within_1_5x_of_clean(tmp_path, wh
     """Mean over 3 seeds of the hand-eye position error vs truth: the default outlier stages at 20 % gross
     outliers stay within 1.5x of the clean solve; the graph without them does not."""
     import fgcal
-    from fgcal.solvers.hand_eye_frames import consistency
-    from fgcal.solvers.hand_eye_only import hand_eye_problem, solve_hand_eye_graph, solve_hand_eye_staged
-    from fgcal.solvers.outliers import OutlierOptions, solve_hand_eye_robust
+    from fgcal.solvers.core.outliers import OutlierOptions, solve_hand_eye_robust
+    from fgcal.solvers.hand_eye.hand_eye_frames import consistency
+    from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem, solve_hand_eye_graph, solve_hand_eye_staged
     from tests.test_handeye_only import make_dataset
 
     errs = {"clean": [], "robust": [], "huber": []}
@@ -145,8 +145,8 @@ def test_tracker_graph_at_20_percent_outliers_within_1_5x_of_clean():
     from fgcal.io.robot_file import load_robot
     from fgcal.kinematics.lie import exp_se3
     from fgcal.sim.robots import random_configurations
-    from fgcal.solvers.outliers import solve_tracker_robust
-    from fgcal.solvers.tracker import TrackerOptions, evaluate, predict, solve_tracker
+    from fgcal.solvers.core.outliers import solve_tracker_robust
+    from fgcal.solvers.tracker.tracker import TrackerOptions, evaluate, predict, solve_tracker
     from tests.conftest import REPO
     from tests.test_tracker import _synthetic
 

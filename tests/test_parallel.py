@@ -1,4 +1,4 @@
-"""The execution layer (fgcal.solvers.parallel) and what runs on it: ordered results identical to the serial run,
+"""The execution layer (fgcal.solvers.core.parallel) and what runs on it: ordered results identical to the serial run,
 named failures, a dead worker's task run again, progress; the learning curve, bootstrap and select-model grid on a
 LocalCluster; fgcal solve-many on a `dask scheduler` + `dask worker` started on 127.0.0.1."""
 
@@ -16,7 +16,7 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from fgcal.errors import InputError, SolveError
-from fgcal.solvers import parallel
+from fgcal.solvers.core import parallel
 
 
 def square(offset: int, x: int) -> int:
@@ -97,8 +97,8 @@ def test_bootstrap_learning_curve_and_select_model_match_the_serial_run(client):
     from fgcal.experiments.compare import learning_curve
     from fgcal.io.robot_file import load_robot
     from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.bootstrap import bootstrap
-    from fgcal.solvers.model_selection import select_model
+    from fgcal.solvers.core.bootstrap import bootstrap
+    from fgcal.solvers.core.model_selection import select_model
     from fgcal.solvers.pipeline import SolveOptions, solve_problem
     from tests.scenes import small_scene
     from tests.test_tracker import UR10, _synthetic

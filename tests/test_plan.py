@@ -162,7 +162,7 @@ def test_planned_poses_beat_random_ones_and_the_prediction_holds():
     """End to end on corner-level data: planned 12 poses vs 12 random feasible ones, solved by the graph."""
     from fgcal.plan.planner import predict_validation_error
     from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.graph import GraphOptions
+    from fgcal.solvers.camera.graph import GraphOptions
     from fgcal.solvers.pipeline import SolveOptions, solve_problem
 
     scene, spread = _eye_to_hand(seed=4)

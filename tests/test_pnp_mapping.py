@@ -8,7 +8,7 @@ from scipy.optimize._numdiff import approx_derivative
 
 from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_se3, exp_so3, inv_se3, log_so3, make_transform
-from fgcal.solvers.marker_map import estimate_marker_map
+from fgcal.solvers.camera.marker_map import estimate_marker_map
 from fgcal.vision.camera import Camera
 from fgcal.vision.detect import Detections
 from fgcal.vision.mapping import marker_map_error, single_marker_poses

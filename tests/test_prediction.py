@@ -1,5 +1,5 @@
 """fgcal plan and fgcal solve predict the same quantity: the registered validation ΔP mean
-(:mod:`fgcal.solvers.prediction`), with the same default error model."""
+(:mod:`fgcal.solvers.core.prediction`), with the same default error model."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import fgcal
 from fgcal.plan import load_cell
 from fgcal.plan.planner import PlanOptions, predict_validation_error, resolve_model
 from fgcal.sim.simulate import load_sim_config, simulate
-from fgcal.solvers.graph import GraphOptions, model_name
-from fgcal.solvers.inputs import prepare
+from fgcal.solvers.camera.graph import GraphOptions, model_name
+from fgcal.solvers.core.inputs import prepare
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 
 SIM = Path(__file__).resolve().parents[1] / "configs/sim/paper_ur5_ram.yaml"

@@ -29,14 +29,16 @@ KNOWN_INTERNAL: dict[str, set[str]] = {
     },
     "benchmarks/bench_detect.py": {"fgcal.sim.render", "fgcal.vision.corners", "fgcal.vision.detect"},
     "benchmarks/bench_plan.py": {
-        "fgcal.kinematics.lie", "fgcal.plan", "fgcal.plan.planner", "fgcal.sim.corners", "fgcal.solvers.evaluate",
-        "fgcal.solvers.pipeline", "fgcal.vision.boards", "fgcal.vision.quality", "fgcal.vision.target_map",
+        "fgcal.kinematics.lie", "fgcal.plan", "fgcal.plan.planner", "fgcal.sim.corners",
+        "fgcal.solvers.camera.evaluate", "fgcal.solvers.pipeline", "fgcal.vision.boards", "fgcal.vision.quality",
+        "fgcal.vision.target_map",
     },
     "benchmarks/bench_render.py": {
         "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.boards", "fgcal.vision.targets",
     },
     "benchmarks/bench_solve.py": {
-        "fgcal.kinematics.lie", "fgcal.sim.corners", "fgcal.solvers", "fgcal.solvers.graph", "fgcal.solvers.pipeline",
+        "fgcal.kinematics.lie", "fgcal.sim.corners", "fgcal.solvers.camera.graph", "fgcal.solvers.core",
+        "fgcal.solvers.pipeline",
     },
     "benchmarks/bench_suite.py": {"fgcal.cli.cmd_demo", "fgcal.sim.robots"},
     "benchmarks/refactor_fingerprint.py": {"fgcal.io.importers.ipa_ur10"},
@@ -44,7 +46,7 @@ KNOWN_INTERNAL: dict[str, set[str]] = {
         "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.board_detect", "fgcal.vision.boards",
         "fgcal.vision.corners", "fgcal.vision.detect",
     },
-    "studies/charuco_features_study.py": {"fgcal.solvers.hand_eye_only", "fgcal.solvers.pipeline"},
+    "studies/charuco_features_study.py": {"fgcal.solvers.hand_eye.hand_eye_only", "fgcal.solvers.pipeline"},
     "studies/circle_grid_study.py": {
         "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.board_detect", "fgcal.vision.boards",
         "fgcal.vision.circle_centres", "fgcal.vision.pnp",
@@ -55,61 +57,61 @@ KNOWN_INTERNAL: dict[str, set[str]] = {
     },
     "studies/history_ur10.py": {
         "fgcal.io.dataset", "fgcal.io.history_db", "fgcal.io.importers.ipa_ur10", "fgcal.report.history",
-        "fgcal.solvers.drift", "fgcal.solvers.drift_models", "fgcal.solvers.tracker",
+        "fgcal.solvers.drift.drift", "fgcal.solvers.drift.drift_models", "fgcal.solvers.tracker.tracker",
     },
     "studies/ical_charuco_handeye.py": {
-        "fgcal.io.importers.ical_charuco", "fgcal.kinematics.lie", "fgcal.solvers.hand_eye_only",
-        "fgcal.solvers.handeye", "fgcal.vision.intrinsics", "fgcal.vision.pnp",
+        "fgcal.io.importers.ical_charuco", "fgcal.kinematics.lie", "fgcal.solvers.core.handeye",
+        "fgcal.solvers.hand_eye.hand_eye_only", "fgcal.vision.intrinsics", "fgcal.vision.pnp",
     },
     "studies/ical_circlegrid_handeye.py": {
-        "fgcal.io.importers.ical_circlegrid", "fgcal.kinematics.lie", "fgcal.solvers.hand_eye_only",
-        "fgcal.solvers.staged",
+        "fgcal.io.importers.ical_circlegrid", "fgcal.kinematics.lie", "fgcal.solvers.camera.staged",
+        "fgcal.solvers.hand_eye.hand_eye_only",
     },
     "studies/positioner_study.py": {
         "fgcal.cli.main", "fgcal.io.importers.ical_positioner", "fgcal.kinematics.lie",
-        "fgcal.solvers.model_selection", "fgcal.solvers.tracker", "fgcal.testing",
+        "fgcal.solvers.core.model_selection", "fgcal.solvers.tracker.tracker", "fgcal.testing",
     },
     "studies/study_camera_compliance.py": {
-        "fgcal.kinematics.gravity", "fgcal.kinematics.lie", "fgcal.sim.corners", "fgcal.sim.robots",
-        "fgcal.sim.scene", "fgcal.solvers.pipeline", "fgcal.vision.targets",
+        "fgcal.kinematics.gravity", "fgcal.kinematics.lie", "fgcal.sim.corners", "fgcal.sim.robots", "fgcal.sim.scene",
+        "fgcal.solvers.pipeline", "fgcal.vision.targets",
     },
     "studies/study_camera_models.py": {
-        "fgcal.sim.corners", "fgcal.sim.robots", "fgcal.solvers.camera_model_selection",
-        "fgcal.solvers.model_selection", "fgcal.solvers.pipeline",
+        "fgcal.sim.corners", "fgcal.sim.robots", "fgcal.solvers.camera.camera_model_selection",
+        "fgcal.solvers.core.model_selection", "fgcal.solvers.pipeline",
     },
     "studies/study_drift.py": {
-        "fgcal.plan", "fgcal.plan.check_poses", "fgcal.sim.corners", "fgcal.sim.drift", "fgcal.solvers.drift",
-        "fgcal.solvers.drift_models", "fgcal.solvers.pipeline",
+        "fgcal.plan", "fgcal.plan.check_poses", "fgcal.sim.corners", "fgcal.sim.drift", "fgcal.solvers.drift.drift",
+        "fgcal.solvers.drift.drift_models", "fgcal.solvers.pipeline",
     },
     "studies/study_error_models.py": {
         "fgcal.io.importers.ipa_ur10", "fgcal.kinematics.error_model", "fgcal.kinematics.lie", "fgcal.sim.corners",
-        "fgcal.solvers.model_selection", "fgcal.solvers.pipeline", "fgcal.solvers.tracker",
+        "fgcal.solvers.core.model_selection", "fgcal.solvers.pipeline", "fgcal.solvers.tracker.tracker",
     },
     "studies/study_lens_models.py": {
-        "fgcal.sim.render", "fgcal.sim.simulate", "fgcal.solvers.lens_model_selection", "fgcal.vision.boards",
+        "fgcal.sim.render", "fgcal.sim.simulate", "fgcal.solvers.camera.lens_model_selection", "fgcal.vision.boards",
         "fgcal.vision.camera", "fgcal.vision.intrinsics",
     },
     "studies/study_noise.py": {
-        "fgcal.io.importers.ical_charuco", "fgcal.io.importers.ipa_ur10", "fgcal.solvers",
-        "fgcal.solvers.hand_eye_only", "fgcal.solvers.tracker",
+        "fgcal.io.importers.ical_charuco", "fgcal.io.importers.ipa_ur10", "fgcal.solvers.core",
+        "fgcal.solvers.hand_eye.hand_eye_only", "fgcal.solvers.tracker.tracker",
     },
     "studies/study_outliers.py": {
-        "fgcal.sim.corners", "fgcal.solvers.evaluate", "fgcal.solvers.graph", "fgcal.solvers.outliers",
-        "fgcal.solvers.staged", "fgcal.vision.observations",
+        "fgcal.sim.corners", "fgcal.solvers.camera.evaluate", "fgcal.solvers.camera.graph",
+        "fgcal.solvers.camera.staged", "fgcal.solvers.core.outliers", "fgcal.vision.observations",
     },
-    "studies/study_setups.py": {"fgcal.solvers.crb"},
+    "studies/study_setups.py": {"fgcal.solvers.camera.crb"},
     "studies/study_staged_stability.py": {
         "fgcal.kinematics.lie", "fgcal.kinematics.robot", "fgcal.records.identifiability", "fgcal.sim.robots",
-        "fgcal.solvers.pipeline", "fgcal.solvers.staged",
+        "fgcal.solvers.camera.staged", "fgcal.solvers.pipeline",
     },
-    "studies/study_staged_vs_graph.py": {"fgcal.solvers.crb", "fgcal.solvers.pipeline"},
-    "studies/study_tool_pose_prior.py": {"fgcal.kinematics.lie", "fgcal.solvers.hand_eye_only"},
+    "studies/study_staged_vs_graph.py": {"fgcal.solvers.camera.crb", "fgcal.solvers.pipeline"},
+    "studies/study_tool_pose_prior.py": {"fgcal.kinematics.lie", "fgcal.solvers.hand_eye.hand_eye_only"},
     "studies/study_tracker_defaults.py": {
         "fgcal.io.atomic", "fgcal.io.dataset", "fgcal.io.importers.ipa_ur10", "fgcal.solvers.pipeline",
-        "fgcal.solvers.tracker",
+        "fgcal.solvers.tracker.tracker",
     },
     "studies/study_unmodelled.py": {"fgcal.io.atomic", "fgcal.kinematics.lie", "fgcal.sim.variants"},
-    "studies/ur10_tracker_study.py": {"fgcal.io.importers.ipa_ur10", "fgcal.solvers.tracker"},
+    "studies/ur10_tracker_study.py": {"fgcal.io.importers.ipa_ur10", "fgcal.solvers.tracker.tracker"},
 }
 
 
@@ -159,8 +161,9 @@ def test_examples_have_no_debt() -> None:
 def test_the_rule_sees_internal_imports(tmp_path: Path) -> None:
     script = tmp_path / "s.py"
     script.write_text("import fgcal\nfrom fgcal import compare, not_public\nfrom fgcal.experiments.compare import x\n"
-                      "def f():\n    from fgcal.solvers.graph import GraphOptions\n    import fgcal.vision.camera\n")
-    assert internal_imports(script) == {"fgcal.not_public", "fgcal.solvers.graph", "fgcal.vision.camera"}
+                      "def f():\n    from fgcal.solvers.camera.graph import GraphOptions\n"
+                      "    import fgcal.vision.camera\n")
+    assert internal_imports(script) == {"fgcal.not_public", "fgcal.solvers.camera.graph", "fgcal.vision.camera"}
 
 
 def test_public_names_resolve() -> None:

@@ -1,4 +1,4 @@
-"""The hat matrix's diagonal by block elimination (fgcal.solvers.redundancy) against the dense formula."""
+"""The hat matrix's diagonal by block elimination (fgcal.solvers.core.redundancy) against the dense formula."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import scipy.sparse as sp
 import fgcal
 from fgcal.kinematics.lie import exp_se3
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers import noise, redundancy
-from fgcal.solvers.graph import GraphOptions, solve_graph
+from fgcal.solvers.camera.graph import GraphOptions, solve_graph
+from fgcal.solvers.core import noise, redundancy
 from tests.scenes import small_scene
 
 #: |Δ redundancy| between the two computations, relative to the group's row count (measured: <= 3e-12)
@@ -78,7 +78,7 @@ def test_camera_graph_matches_the_dense_hat_matrix(estimate_joints: bool):
 
 def test_hand_eye_and_tracker_graphs_match_the_dense_hat_matrix(tmp_path: Path):
     from fgcal.io.robot_file import load_robot
-    from fgcal.solvers.tracker import TrackerOptions, solve_tracker
+    from fgcal.solvers.tracker.tracker import TrackerOptions, solve_tracker
     from tests.test_handeye_only import make_dataset
     from tests.test_tracker import UR10, _synthetic
 

@@ -21,7 +21,7 @@ from fgcal.report import ReportError, write_report  # noqa: E402
 from fgcal.report.figures import FIGURES  # noqa: E402
 from fgcal.report.tables import report_tables  # noqa: E402
 from fgcal.sim.simulate import load_sim_config, simulate  # noqa: E402
-from fgcal.solvers.inputs import prepare  # noqa: E402
+from fgcal.solvers.core.inputs import prepare  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SIM = REPO / "configs/sim/paper_ur5_ram.yaml"

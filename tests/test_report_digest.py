@@ -12,7 +12,7 @@ import fgcal  # noqa: E402
 from fgcal.cli.main import main  # noqa: E402
 from fgcal.records.digest import next_steps  # noqa: E402
 from fgcal.sim.simulate import load_sim_config, simulate  # noqa: E402
-from fgcal.solvers.inputs import prepare  # noqa: E402
+from fgcal.solvers.core.inputs import prepare  # noqa: E402
 from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
 
 SIM = Path(__file__).resolve().parents[1] / "configs/sim/paper_ur5_ram.yaml"

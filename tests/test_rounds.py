@@ -1,4 +1,4 @@
-"""Repeated graph solves (fgcal.solvers.rounds): warm starts across noise rounds / the outlier refit, and the
+"""Repeated graph solves (fgcal.solvers.core.rounds): warm starts across noise rounds / the outlier refit, and the
 covariance of the returned solve only, compared with cold solves on the same problem."""
 
 from dataclasses import replace
@@ -8,8 +8,8 @@ import pytest
 
 from fgcal.kinematics.lie import exp_se3
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers import graph as G
-from fgcal.solvers import rounds
+from fgcal.solvers.camera import graph as G
+from fgcal.solvers.core import rounds
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.vision.observations import ImageCorners
 from tests.scenes import small_scene

@@ -6,7 +6,7 @@ import pytest
 from fgcal.errors import SolveError
 from fgcal.records.result import ResultError, load_result
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers.graph import GraphOptions, solve_graph
+from fgcal.solvers.camera.graph import GraphOptions, solve_graph
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.vision.observations import ImageCorners
 from tests.scenes import small_scene
@@ -56,7 +56,7 @@ def test_graph_recovers_the_marker_map_within_its_uncertainty(cell, solved):
 
 def test_gauge_is_the_only_null_space(cell):
     """Without the gauge factor the data leave exactly 6 directions (the base frame) undetermined."""
-    from fgcal.solvers import graph as G
+    from fgcal.solvers.camera import graph as G
 
     _, problem = cell
     problem = problem.__class__(**{**problem.__dict__, "initial": {"T_base_cam": cell[0].T_base_cam,
@@ -142,7 +142,7 @@ def test_predicted_tool_uncertainty_matches_the_errors(solved):
 
 
 def test_marginals_fallback_gives_the_same_sigmas(cell, solved, monkeypatch):
-    import fgcal.solvers.graph_covariance as gc
+    import fgcal.solvers.camera.graph_covariance as gc
 
     def refuse(*args, **kwargs):
         raise RuntimeError("Indeterminant linear system (simulated)")
@@ -207,7 +207,7 @@ def test_eye_in_hand_cell_is_calibrated_by_both_methods():
     assert staged.converged and graph.converged and set(graph.transforms) == {"T_base_target", "T_tool_cam"}
     # a camera on the tool sees the fixed target only over small joint ranges: the problem is poorly
     # conditioned, so the test asks for what the data allow — errors at the Cramér–Rao bound, better than staged
-    from fgcal.solvers.crb import crb_ratio
+    from fgcal.solvers.camera.crb import crb_ratio
 
     assert graph.metrics["validation_vs_truth"]["position_mean_mm"] < staged.metrics["validation_vs_truth"][
         "position_mean_mm"]
@@ -219,7 +219,7 @@ def test_eye_in_hand_cell_is_calibrated_by_both_methods():
 def test_gram_threshold_sits_above_the_rounding_of_the_normal_equations():
     """Singular values taken as sqrt(eig(AᵀA)) are exact only to ~sqrt(n eps) s_max: the threshold is raised to
     10 sqrt(n eps), so a null direction that rounding puts at 1e-8 (seen on AMD EPYC) does not count as rank."""
-    from fgcal.solvers.graph_covariance import gram_rcond, identifiability_from_information
+    from fgcal.solvers.camera.graph_covariance import gram_rcond, identifiability_from_information
 
     rng = np.random.default_rng(0)
     A = rng.normal(size=(400, 60))

@@ -9,8 +9,8 @@ import pytest
 
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
+from fgcal.solvers.camera.staged import StagedOptions, solve_staged
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.staged import StagedOptions, solve_staged
 from fgcal.vision.observations import ImageCorners
 from fgcal.vision.pnp import pnp_marker_map, solve_pnp
 from tests.scenes import small_scene

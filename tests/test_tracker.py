@@ -27,7 +27,7 @@ from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import adjoint, exp_se3, inv_se3
 from fgcal.sim.robots import perturb_robot, random_configurations
-from fgcal.solvers.tracker import (
+from fgcal.solvers.tracker.tracker import (
     TrackerOptions,
     evaluate,
     fit_frames,

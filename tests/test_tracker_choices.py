@@ -1,4 +1,5 @@
-"""The tracker graph's defaults decided by fast grouped cross-validation (fgcal.solvers.tracker_choices, issue 18)."""
+"""The tracker graph's defaults decided by fast grouped cross-validation (fgcal.solvers.tracker.tracker_choices,
+issue 18)."""
 
 from __future__ import annotations
 
@@ -13,11 +14,11 @@ import yaml
 from fgcal.io.dataset import load_dataset, write_dataset_files
 from fgcal.io.robot_file import load_robot
 from fgcal.records.digest import choices_rows
-from fgcal.solvers.choices import Choice
-from fgcal.solvers.model_selection import select_model
+from fgcal.solvers.core.choices import Choice
+from fgcal.solvers.core.model_selection import select_model
 from fgcal.solvers.pipeline import solve_measurements
-from fgcal.solvers.tracker import default_model
-from fgcal.solvers.tracker_choices import MIN_CONFIGURATIONS, decide, select_model_fast
+from fgcal.solvers.tracker.tracker import default_model
+from fgcal.solvers.tracker.tracker_choices import MIN_CONFIGURATIONS, decide, select_model_fast
 from tests.tracker_sets import T_TOOL_PROBE, UR10, tracker_set
 
 ROOT = Path(__file__).resolve().parents[1]

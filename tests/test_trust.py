@@ -1,4 +1,4 @@
-"""NOT TRUSTED: what the data refute (fgcal.solvers.trust, issue 18's table), and no false alarm on clean data.
+"""NOT TRUSTED: what the data refute (fgcal.solvers.core.trust, issue 18's table), and no false alarm on clean data.
 
 Corner-level cells (tests/scenes.py: UR5, RAM target, 30 calibration + 10 validation configurations) with one
 mistake each; every case must end not CALIBRATED with a reason that names the cause, or be corrected to within 2x
@@ -15,7 +15,7 @@ import pytest
 from fgcal.io.robot_file import load_robot
 from fgcal.records.verdict import CALIBRATED, NOT_TRUSTED
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers import trust
+from fgcal.solvers.core import trust
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from tests.conftest import REPO
 from tests.scenes import small_scene

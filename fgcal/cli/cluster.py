@@ -1,4 +1,4 @@
-"""``--workers`` / ``--scheduler``: where the many independent solves of a command run (fgcal.solvers.parallel)."""
+"""``--workers`` / ``--scheduler``: where the many independent solves of a command run (fgcal.solvers.core.parallel)."""
 
 from __future__ import annotations
 
@@ -53,7 +53,7 @@ def execution_for(args: argparse.Namespace, stage: str = "") -> Iterator[object]
     this process (``--workers 1`` or not given). Library calls inside use it; at the end one line per stage of
     tasks goes to stderr (``9 of 9 learning curve tasks done on 2 workers in 12.3 s``), unless ``--quiet``."""
     from fgcal.errors import InputError
-    from fgcal.solvers import parallel
+    from fgcal.solvers.core import parallel
 
     workers = solve_workers(args)
     if workers < 1:

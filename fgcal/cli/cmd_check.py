@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     import fgcal
     from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
-    from fgcal.solvers.drift import CheckOptions
+    from fgcal.solvers.drift.drift import CheckOptions
 
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")

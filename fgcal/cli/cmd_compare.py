@@ -71,9 +71,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     progress = progress_for(args)
     ds = fgcal.load_dataset(args.dataset)
-    if ds.measurement is not None:
+    from fgcal.io.dataset import Kind
+
+    if ds.kind is Kind.TRACKER:
         return run_tracker(args, ds, out, progress)
-    if ds.samples.joints is None:      # hand-eye only (tool poses): OpenCV's closed forms next to fgcal's
+    if ds.kind is Kind.HAND_EYE:      # hand-eye only (tool poses): OpenCV's closed forms next to fgcal's
         from fgcal.cli.hand_eye_compare import run_hand_eye
 
         return run_hand_eye(args, ds, out, progress)

@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     import fgcal
     from fgcal.cli.progress import progress_for
     from fgcal.errors import DatasetError, InputError
-    from fgcal.solvers.inputs import camera_stage, detection_stage
+    from fgcal.solvers.core.inputs import camera_stage, detection_stage
     from fgcal.vision.detect import count_reasons, resolve_refine
 
     if args.workers < 1:

@@ -287,7 +287,9 @@ def run(args: argparse.Namespace) -> int:
         import fgcal
 
         ds = fgcal.load_dataset(args.existing)
-        if ds.samples.joints is None:
+        from fgcal.io.dataset import Kind
+
+        if ds.kind is Kind.HAND_EYE:
             raise InputError(f"{ds.root}: --existing needs a dataset with joint columns q1..qn")
         Q_existing = np.unique(ds.samples.joints[ds.split_mask("calibration")], axis=0)
     if args.target_mm is not None:

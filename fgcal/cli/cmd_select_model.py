@@ -58,11 +58,12 @@ def _scales(text: str) -> tuple[float | None, ...]:
 def _camera(args: argparse.Namespace, ds, joints: tuple[int, ...], progress):  # noqa: ANN001, ANN202
     """The camera branch: prepare the problem once (detection, split), then camera CV on its calibration configs."""
     from fgcal.errors import InputError
+    from fgcal.io.dataset import Kind
     from fgcal.kinematics.error_model import split_model_list
-    from fgcal.solvers.camera_model_selection import CAMERA_CANDIDATES, CAMERA_PRIOR_SCALES, select_camera_model
+    from fgcal.solvers.camera.camera_model_selection import CAMERA_CANDIDATES, CAMERA_PRIOR_SCALES, select_camera_model
     from fgcal.solvers.pipeline import CalibrationRun, InputOptions
 
-    if ds.samples.joints is None or ds.robot is None:
+    if ds.kind is Kind.HAND_EYE or ds.robot is None:
         raise InputError(f"{ds.root}: select-model needs joint readings and a robot (this is a hand-eye-only "
                          "dataset: there is no kinematic model to select)")
     if args.workers < 1:
@@ -109,10 +110,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _select(args: argparse.Namespace, ds, joints: tuple[int, ...], progress):  # noqa: ANN001, ANN202
+    from fgcal.io.dataset import Kind
     from fgcal.kinematics.error_model import split_model_list
-    from fgcal.solvers.model_selection import DEFAULT_CANDIDATES, select_model
+    from fgcal.solvers.core.model_selection import DEFAULT_CANDIDATES, select_model
 
-    if ds.measurement is None:
+    if ds.kind is not Kind.TRACKER:
         sel = _camera(args, ds, joints, progress)
     else:
         s = ds.samples

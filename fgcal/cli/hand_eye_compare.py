@@ -14,7 +14,7 @@ def run_hand_eye(args: argparse.Namespace, ds: Any, out: Path, progress: Any) ->
     from fgcal.errors import InputError
     from fgcal.experiments.hand_eye import compare_hand_eye
     from fgcal.report.hand_eye import write_hand_eye_report
-    from fgcal.solvers.hand_eye_only import check_hand_eye_options
+    from fgcal.solvers.hand_eye.hand_eye_only import check_hand_eye_options
 
     if args.sizes is not None or args.seed != 0:
         raise InputError("--sizes and --seed (the learning curve) do not apply to a hand-eye-only dataset")

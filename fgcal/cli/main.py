@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from fgcal.errors import FgcalError, InputError, SolveError
-from fgcal.solvers.parallel import BLAS_THREAD_VARIABLES  # a user's thread count is left alone
+from fgcal.solvers.core.parallel import BLAS_THREAD_VARIABLES  # a user's thread count is left alone
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: the exit codes as ``fgcal --help`` and the README state them

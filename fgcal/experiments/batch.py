@@ -1,5 +1,5 @@
 """A batch of datasets, each calibrated on its own (``fgcal solve-many``): one task per dataset on the execution
-layer (:mod:`fgcal.solvers.parallel`), one result per dataset and a summary table."""
+layer (:mod:`fgcal.solvers.core.parallel`), one result per dataset and a summary table."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import Any
 
 from fgcal.errors import FgcalError, InputError, SolveError
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers import parallel
+from fgcal.solvers.core import parallel
 
 #: the summary table's columns (units in the names)
 SUMMARY_COLUMNS = ("name", "dataset", "verdict", "status", "converged", "iterations", "reprojection_rms_px",

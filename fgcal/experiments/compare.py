@@ -8,7 +8,7 @@ Accuracy references (validation configurations only):
 
 * ``truth`` (simulated data): the tool pose the calibrated model predicts from the joint readings against
   the true tool pose, after the rigid base / tool registration fitted on the *calibration* configurations
-  (the same registration as :mod:`fgcal.solvers.evaluate`: base and tool frames are a gauge no camera fixes).
+  (the same registration as :mod:`fgcal.solvers.camera.evaluate`: base and tool frames are a gauge no camera fixes).
 * ``camera`` (always available, the paper's real-world metric, Sec. 4.2.2): the predicted tool pose against
   the tool pose the camera measures in each validation image (marker-map PnP through the method's own
   hand-eye, eq. 36).
@@ -42,9 +42,9 @@ from fgcal.records.comparison import (
 )
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers import parallel
-from fgcal.solvers.evaluate import registration_to_truth
-from fgcal.solvers.inputs import skip_counts
+from fgcal.solvers.camera.evaluate import registration_to_truth
+from fgcal.solvers.core import parallel
+from fgcal.solvers.core.inputs import skip_counts
 from fgcal.solvers.pipeline import METHODS, SolveOptions, solve_methods
 
 #: The paper's calibration-set sizes S (Sec. 4.2.2, Figs. 14–17).
@@ -214,7 +214,7 @@ def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_S
         options: the solve options (covariances are skipped on the subsets); a subset too small for the
             staged identification starts the graph from the hand-eye on the nominal model.
         client: a ``distributed.Client``: the sizes are solved as parallel tasks (default: the enclosing
-            :func:`fgcal.solvers.parallel.using`'s; None: here, one after the other; the same rows either way).
+            :func:`fgcal.solvers.core.parallel.using`'s; None: here, one after the other; the same rows either way).
     """
     plan = _compare_plan(problem, methods, sizes, seed, options)
     big_first = sorted(plan.sizes, reverse=True)                     # the longest tasks first
@@ -309,7 +309,7 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
     """Run each method on the same problem (same detections, same split) and derive the report's numbers.
 
     Args:
-        problem: from :func:`fgcal.solvers.inputs.prepare` (or the corner simulator).
+        problem: from :func:`fgcal.solvers.core.inputs.prepare` (or the corner simulator).
         methods: any of ``"staged"``, ``"graph"``.
         learning_curve_sizes: calibration-set sizes (default the paper's S, capped at the number of calibration
             configurations, plus the full set); None: no learning curve.
@@ -319,7 +319,8 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
         options: the solve options of every method (refinement, loss, init, ...; default: the defaults), the
             same for the main solves and the learning curve.
         client: a ``distributed.Client``: the main solve and the learning-curve points run as parallel tasks
-            (default: the enclosing :func:`fgcal.solvers.parallel.using`'s; None: here, in order; the same numbers).
+            (default: the enclosing :func:`fgcal.solvers.core.parallel.using`'s; None: here, in order; the same
+            numbers).
     Raises:
         InputError: unknown method or no calibration configuration; SolveError: a main solve failed.
     """

@@ -5,7 +5,7 @@ On one split (the dataset's ``split`` column or a seeded random one) and the sam
 * OpenCV's closed forms: ``calibrateHandEye`` (TSAI, PARK, HORAUD, ANDREFF, DANIILIDIS) and
   ``calibrateRobotWorldHandEye`` (SHAH, LI), each alone and followed by a reprojection refinement of both
   hand-eye transforms with the tool poses fixed at the robot's report
-  (:func:`fgcal.solvers.hand_eye_only.refine_reprojection`);
+  (:func:`fgcal.solvers.hand_eye.hand_eye_only.refine_reprojection`);
 * fgcal's staged (PnP + AX = ZB, refined on pose consistency) and graph (corners + tool-pose variables) with the
   dataset's intrinsics, and the graph with the intrinsics refined next to the OpenCV closed forms + a refinement
   of the hand-eye and the intrinsics (a family of its own). The verdict compares like with like; within 0.1 % is
@@ -30,8 +30,9 @@ import numpy as np
 from fgcal.errors import SolveError
 from fgcal.records.comparison import HandEyeComparison, HandEyeRow
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers.hand_eye_frames import consistency
-from fgcal.solvers.hand_eye_only import (
+from fgcal.solvers.core.handeye import OPENCV_METHODS, opencv_hand_eye
+from fgcal.solvers.hand_eye.hand_eye_frames import consistency
+from fgcal.solvers.hand_eye.hand_eye_only import (
     GraphSettings,
     HandEyeProblem,
     check_hand_eye_options,
@@ -44,7 +45,6 @@ from fgcal.solvers.hand_eye_only import (
     solve_hand_eye_staged,
     validation_metrics,
 )
-from fgcal.solvers.handeye import OPENCV_METHODS, opencv_hand_eye
 
 
 def _score(p: HandEyeProblem, T_ct_cal: np.ndarray, used: np.ndarray, X_b: np.ndarray, X_t: np.ndarray,
@@ -93,8 +93,9 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
                      title: str | None = None, camera_model: str | None = None) -> HandEyeComparison:
     """All hand-eye methods on one split of a hand-eye-only dataset (see module docstring).
 
-    ``options``: the hand-eye solve options (:data:`fgcal.solvers.hand_eye_only.HAND_EYE_OPTIONS`; any other is an
-    InputError). The fgcal rows are :func:`~fgcal.solvers.hand_eye_only.solve_hand_eye_problem` on the same
+    ``options``: the hand-eye solve options (:data:`fgcal.solvers.hand_eye.hand_eye_only.HAND_EYE_OPTIONS`; any other
+    is an
+    InputError). The fgcal rows are :func:`~fgcal.solvers.hand_eye.hand_eye_only.solve_hand_eye_problem` on the same
     images as the OpenCV rows (no outlier stages); when the default outlier stages of ``fgcal solve`` leave
     something out, their result is an extra row ("fgcal graph, outlier stages") outside the verdict. The frame
     check runs first: a dataset whose tool poses look inverted or in millimetres raises

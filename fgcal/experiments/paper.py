@@ -15,7 +15,7 @@ from fgcal.io.bundled import bundled_config
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.robot import Robot
 from fgcal.sim.robots import noisy_poses, random_configurations
-from fgcal.solvers.identify import IdentificationResult, identify
+from fgcal.solvers.core.identify import IdentificationResult, identify
 
 #: Table 1, "Actual values" column: the twists ξ_1..ξ_6 as [ω, v] of the simulated actual UR5.
 TABLE1_ACTUAL = np.array([

@@ -8,14 +8,14 @@
     write_report(comp, "out/tracker-report")
 
 All three models see the same calibration rows and are scored on the same validation rows (the ``split``
-column of samples.csv, or :func:`fgcal.solvers.tracker.split_by_pose` with a seed; repeated measurements of
+column of samples.csv, or :func:`fgcal.solvers.tracker.tracker.split_by_pose` with a seed; repeated measurements of
 one configuration stay on one side):
 
 * ``nominal``: the nominal kinematics with only ``T_tracker_base`` and ``T_tool_probe`` fitted
-  (:func:`fgcal.solvers.tracker.fit_frames`) — what the robot does without calibration.
-* ``staged``: :func:`fgcal.solvers.tracker.solve_staged_tracker` (frames from the nominal fit, then the paper's
+  (:func:`fgcal.solvers.tracker.tracker.fit_frames`) — what the robot does without calibration.
+* ``staged``: :func:`fgcal.solvers.tracker.tracker.solve_staged_tracker` (frames from the nominal fit, then the paper's
   POE identification on base-frame tool poses).
-* ``graph``: :func:`fgcal.solvers.tracker.solve_tracker` (twists and both frames jointly).
+* ``graph``: :func:`fgcal.solvers.tracker.tracker.solve_tracker` (twists and both frames jointly).
 
 Validation error (reference ``"tracker"``): the probe pose each model predicts from the joint readings
 through its own fitted frames against the tracker measurement, eqs. 37–38 (the numbers equal
@@ -37,7 +37,7 @@ import numpy as np
 
 from fgcal.errors import FgcalError, InputError
 from fgcal.experiments.compare import Progress, learning_curve_sizes
-from fgcal.io.dataset import Dataset
+from fgcal.io.dataset import Dataset, Kind
 from fgcal.kinematics.lie import inv_se3
 from fgcal.metrics import orientation_repeatability_deg, position_repeatability_mm
 from fgcal.records.comparison import (
@@ -67,7 +67,7 @@ def tracker_split(ds: Dataset, split_seed: int | None = None, calibration_fracti
     """(m,) True for calibration rows: the split column, or a seeded split by configuration (seed 0 if the
     column is empty), exactly as :func:`fgcal.solvers.pipeline.solve_measurements` splits."""
     from fgcal.io.dataset import calibration_rows
-    from fgcal.solvers.tracker import split_by_pose
+    from fgcal.solvers.tracker.tracker import split_by_pose
 
     s = ds.samples
     return calibration_rows(s.split, s.pose_id, split_seed, where=str(ds.root / "samples.csv"),
@@ -85,7 +85,7 @@ def with_split(ds: Dataset, is_calibration: np.ndarray, rows: np.ndarray | None 
 def validation_errors(robot: Any, T_tracker_base: np.ndarray, T_tool_probe: np.ndarray, Q: np.ndarray,
                       measured: np.ndarray, labels: Sequence[str], kind: str = "pose") -> PoseErrors:
     """Errors of the predicted probe poses against the tracker measurements, expressed in the base frame
-    (:func:`fgcal.solvers.tracker.prediction_errors`, the one tracker evaluation), as report rows.
+    (:func:`fgcal.solvers.tracker.tracker.prediction_errors`, the one tracker evaluation), as report rows.
 
     Args:
         robot: the model; T_tracker_base, T_tool_probe: its fitted frames (4, 4) [m].
@@ -94,7 +94,7 @@ def validation_errors(robot: Any, T_tracker_base: np.ndarray, T_tool_probe: np.n
         :class:`PoseErrors` (reference ``"tracker"``): norms [mm] / [deg] (frame-independent) and signed errors
         along / about the base x, y, z axes; orientation NaN for point measurements.
     """
-    from fgcal.solvers.tracker import prediction_errors
+    from fgcal.solvers.tracker.tracker import prediction_errors
 
     e = prediction_errors(robot, T_tracker_base, T_tool_probe, Q, measured, kind)
     return PoseErrors(REFERENCE, [str(x) for x in labels], e.position_mm, e.orientation_deg, e.position_xyz_mm,
@@ -118,7 +118,7 @@ def tracker_repeatability(ds: Dataset, T_tracker_base: np.ndarray) -> list[Repea
     about the base axes); no kinematic model is involved.
     """
     s = ds.samples
-    if ds.measurement is None or ds.measurement.type != "pose":
+    if ds.kind is not Kind.TRACKER or ds.measurement.type != "pose":
         return []
     rows = []
     ids, counts = np.unique(s.pose_id, return_counts=True)
@@ -146,7 +146,7 @@ def _solve(ds: Dataset, method: str, graph_options: dict, frames: tuple[np.ndarr
 
 def _fit_nominal(ds: Dataset, sigma_xyz: float, sigma_rot: float) -> tuple[np.ndarray, np.ndarray]:
     """Frames of the nominal model fitted on the calibration rows of ``ds`` (split column set) [m]."""
-    from fgcal.solvers.tracker import TrackerOptions, fit_frames
+    from fgcal.solvers.tracker.tracker import TrackerOptions, fit_frames
 
     cal = ds.samples.split == "calibration"
     opts = TrackerOptions()
@@ -185,7 +185,7 @@ def tracker_learning_curve(ds: Dataset, is_calibration: np.ndarray, sizes: Seque
         :class:`LearningCurve` with reference ``"tracker"``; ``n_poses`` counts configurations, rows also hold
         ``n_measurements``. The graph points skip the covariance.
     """
-    from fgcal.solvers import parallel
+    from fgcal.solvers.core import parallel
 
     s = ds.samples
     cal_ids = np.unique(s.pose_id[is_calibration])
@@ -248,11 +248,11 @@ def compare_tracker(ds: Dataset, *, split_seed: int | None = None, calibration_f
         learning_curve_sizes: calibration-set sizes in configurations (None: no learning curve).
         seed: order in which configurations enter the learning-curve subsets.
         progress: ``f(stage, done, total)``; title, info: report title and extra facts.
-        **graph_options: fields of :class:`fgcal.solvers.tracker.TrackerOptions` for the graph.
+        **graph_options: fields of :class:`fgcal.solvers.tracker.tracker.TrackerOptions` for the graph.
     Raises:
         InputError: not a measurement dataset, or no calibration rows; SolveError: a main solve failed.
     """
-    if ds.measurement is None:
+    if ds.kind is not Kind.TRACKER:
         raise InputError(f"{ds.root}: not a measurement (tracker) dataset; use fgcal.experiments.compare")
     is_cal = tracker_split(ds, split_seed, calibration_fraction)
     if not is_cal.any():

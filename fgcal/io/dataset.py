@@ -12,6 +12,7 @@ import csv
 import io
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -132,9 +133,28 @@ class Truth:
     extra: dict = field(default_factory=dict)
 
 
+class Kind(StrEnum):
+    """What a dataset measures, decided once by the loader (:func:`dataset_kind`); the solvers and experiments
+    dispatch on it (each kind has its folder in ``fgcal/solvers/``) and never look at the columns again."""
+
+    CAMERA = "camera"        # joint readings + images / corners of a camera: kinematic calibration
+    HAND_EYE = "hand_eye"    # robot-reported tool poses + images / corners, no joints: hand-eye only
+    TRACKER = "tracker"      # joint readings + laser-tracker measurements, no images
+
+
+def dataset_kind(samples: Samples, measurement: Measurement | None) -> Kind:
+    """The kind of a dataset from what samples.csv and dataset.yaml hold (the one place that looks)."""
+    if measurement is not None:
+        return Kind.TRACKER
+    return Kind.HAND_EYE if samples.joints is None else Kind.CAMERA
+
+
 @dataclass(frozen=True)
 class Dataset:
-    """A validated dataset folder. Paths are absolute; arrays follow samples.csv's row order."""
+    """A validated dataset folder. Paths are absolute; arrays follow samples.csv's row order.
+
+    ``kind``: what it measures (:class:`Kind`), set by the loader; a Dataset built by hand gets it from its
+    samples and measurement."""
 
     root: Path
     name: str
@@ -153,6 +173,11 @@ class Dataset:
     image_gamma: float | None = None       # images: {gamma}: pixel values are (light)^(1/gamma); None: linear
     detection: dict[str, str] = field(default_factory=dict)   # detection: {method, calibration_method, circle_centres}
     raw: dict = field(default_factory=dict, repr=False)
+    kind: Kind | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind is None:
+            object.__setattr__(self, "kind", dataset_kind(self.samples, self.measurement))
 
     @property
     def image_paths(self) -> list[Path]:
@@ -160,7 +185,7 @@ class Dataset:
 
     @property
     def has_images(self) -> bool:
-        return self.measurement is None and bool(len(self.samples)) and bool(self.samples.image[0])
+        return self.kind is not Kind.TRACKER and bool(len(self.samples)) and bool(self.samples.image[0])
 
     def split_mask(self, split: str, split_seed: int | None = None, validation_fraction: float = 0.3
                    ) -> np.ndarray:
@@ -296,7 +321,7 @@ def load_dataset(path: str | Path) -> Dataset:
     return Dataset(root=root, name=str(data.get("name", root.name)), setup=setup, samples=samples, robot=robot,
                    camera=camera, target=target, calibration_board=board, calibration_images=calib_images,
                    initial=initial, noise=noise, measurement=measurement, truth=truth, missing_images=missing,
-                   image_gamma=image_gamma, detection=detection, raw=data)
+                   image_gamma=image_gamma, detection=detection, raw=data, kind=dataset_kind(samples, measurement))
 
 
 def _check_keys(data: dict, where: str) -> None:

@@ -80,7 +80,7 @@ MAX_TWIST = 1e6
 
 #: the keys of the optional ``calibration_tolerance:`` block: how far a calibration of this robot may move its tool
 #: from the nominal model [mm] and the uniform scale it may find [-] before fgcal calls it NOT TRUSTED
-#: (fgcal.solvers.trust.plausibility / target_scale; defaults there)
+#: (fgcal.solvers.core.trust.plausibility / target_scale; defaults there)
 TOLERANCE_KEYS = ("position_mm", "scale")
 
 

@@ -1,5 +1,5 @@
 """Verification poses for a drift check (``fgcal plan --check ROBOT -n 8``): the few poses most sensitive to the
-changes the check tests (:mod:`fgcal.solvers.drift_hypotheses`).
+changes the check tests (:mod:`fgcal.solvers.drift.drift_hypotheses`).
 
 Candidates are sampled as for a calibration plan (:mod:`fgcal.plan.candidates`) in the calibrated cell (its robot,
 hand-eye, intrinsics and the markers whose pose it estimated). Each candidate's corners are predicted by the
@@ -41,9 +41,9 @@ from fgcal.plan.design import select
 from fgcal.plan.tour import joint_space_tour, tour_length
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult, plain
-from fgcal.solvers.drift import CheckOptions, calibration_noise, detectable, residual_jacobian
-from fgcal.solvers.drift_hypotheses import Hypothesis, hypotheses
-from fgcal.solvers.drift_models import calibrated_markers, camera_check_data
+from fgcal.solvers.drift.drift import CheckOptions, calibration_noise, detectable, residual_jacobian
+from fgcal.solvers.drift.drift_hypotheses import Hypothesis, hypotheses
+from fgcal.solvers.drift.drift_models import calibrated_markers, camera_check_data
 from fgcal.vision.corner_quality import NOISE_MODEL
 from fgcal.vision.observations import ImageCorners
 

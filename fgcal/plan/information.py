@@ -35,7 +35,7 @@ from fgcal.kinematics.error_model import MODEL_KINDS, ErrorModel
 from fgcal.kinematics.lie import adjoint, inv_se3, skew
 from fgcal.kinematics.setup import get_setup
 from fgcal.plan.cell import PlanCell
-from fgcal.solvers.graph import GraphOptions
+from fgcal.solvers.camera.graph import GraphOptions
 
 #: prior std of the hand-eye poses in the planning information [rad, m] (rough placement, weak)
 HAND_EYE_PRIOR_SIGMA = (0.5, 0.5)

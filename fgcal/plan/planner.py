@@ -42,7 +42,7 @@ from fgcal.plan.predict import (
 )
 from fgcal.plan.tour import joint_space_tour, tour_length
 from fgcal.records.result import plain
-from fgcal.solvers.prediction import mean_error_mm
+from fgcal.solvers.core.prediction import mean_error_mm
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +53,7 @@ class PlanOptions:
 
     Attributes:
         n_candidates: feasible candidates to sample. model: error model to calibrate (``poe``, ``offsets``, ...;
-            ``"default"``: the one ``fgcal solve``'s camera graph uses, :func:`fgcal.solvers.graph.model_name`).
+            ``"default"``: the one ``fgcal solve``'s camera graph uses, :func:`fgcal.solvers.camera.graph.model_name`).
         criterion: ``"D"`` (log det of the information of model + hand-eye) or ``"A"`` (predicted mean squared
             validation tool-position error). exchange: refine the greedy choice by exchanges.
         rules: the feasibility rules. box: (n, 2) joint box to sample (default: the robot's limits).
@@ -186,7 +186,7 @@ class _Prepared:
 def resolve_model(cell: PlanCell, name: str) -> str:
     """The error model a plan is made for: ``name``, or for ``"default"`` the camera graph's default for the cell's
     robot (``dh`` for all-revolute robots, else ``poe``) — so the plan predicts the solve's model by default."""
-    from fgcal.solvers.graph import GraphOptions, model_name
+    from fgcal.solvers.camera.graph import GraphOptions, model_name
 
     return model_name(GraphOptions(), cell.robot) if name == "default" else name
 
@@ -313,7 +313,7 @@ def _finish(cell: PlanCell, prep: _Prepared, opts: PlanOptions, n_poses: int, Q_
 def predict_validation_error(cell: PlanCell, Q_calibration: np.ndarray, Q_validation: np.ndarray,
                              model: str = "default", rules: Feasibility | None = None, exact: bool = True) -> float:
     """Predicted mean validation tool-position error [mm] of calibrating with poses ``Q_calibration`` and
-    validating at ``Q_validation`` (the registered ΔP mean, :mod:`fgcal.solvers.prediction`, what ``fgcal solve``
+    validating at ``Q_validation`` (the registered ΔP mean, :mod:`fgcal.solvers.core.prediction`, what ``fgcal solve``
     predicts from its covariance): the joint graph's Cramér–Rao covariance with the marker map (``exact``) or the
     planning information (marker map at nominal). ``model``: ``"default"`` = the solve's default
     (:func:`resolve_model`)."""

@@ -1,7 +1,8 @@
 """What a chosen set of poses predicts: validation tool-position error, observability indices, and which
 parameters no pose in the cell can determine.
 
-Predicted validation error: :mod:`fgcal.solvers.prediction` (what :func:`fgcal.solvers.evaluate.tool_pose_errors`
+Predicted validation error: :mod:`fgcal.solvers.core.prediction` (what
+:func:`fgcal.solvers.camera.evaluate.tool_pose_errors`
 measures on simulated data, the same quantity ``fgcal solve`` predicts from its own covariance), here from the
 covariance of the planned poses.
 """
@@ -16,15 +17,15 @@ from fgcal.kinematics.error_model import ErrorModel
 from fgcal.plan.cell import PlanCell
 from fgcal.plan.information import DesignSpace, ParameterModel
 from fgcal.records.identifiability import Identifiability
-from fgcal.solvers import prediction
-from fgcal.solvers.graph import GraphOptions
+from fgcal.solvers.camera.graph import GraphOptions
+from fgcal.solvers.core import prediction
 from fgcal.vision.observations import ImageCorners
 
 
 def validation_error_maps(cell: PlanCell, model: ParameterModel, Q_cal: np.ndarray, Q_val: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray]:
     """(E (V, 3, p), N (V, 3, n)): validation tool-position error per model parameter (registration removed)
-    and per validation joint-reading error (:func:`fgcal.solvers.prediction.validation_error_maps`)."""
+    and per validation joint-reading error (:func:`fgcal.solvers.core.prediction.validation_error_maps`)."""
     return prediction.validation_error_maps(cell.robot, model.jacobian, Q_cal, Q_val)
 
 
@@ -93,11 +94,11 @@ class GraphPrediction:
 
 def graph_covariance(cell: PlanCell, Q: np.ndarray, visible: np.ndarray, corners_px: np.ndarray,
                      estimate_marker_map: bool = True, model: str = "poe") -> GraphPrediction:
-    """Covariance of the error model's parameters in the joint graph (:func:`fgcal.solvers.crb.crb_covariance`;
+    """Covariance of the error model's parameters in the joint graph (:func:`fgcal.solvers.camera.crb.crb_covariance`;
     ``poe``: the twists) for poses Q observed as predicted (noise-free corners at the nominal cell), marker map
     included: the planner's exact check."""
     from fgcal.records.problem import VisionProblem
-    from fgcal.solvers.crb import crb_covariance
+    from fgcal.solvers.camera.crb import crb_covariance
 
     ids = np.array(cell.marker_map.ids)
     obs = [ImageCorners(ids[v], c[v], np.repeat(cell.corner_sigmas(c[v])[:, None], c.shape[1], axis=1))

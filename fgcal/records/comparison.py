@@ -365,7 +365,7 @@ class HandEyeRow:
             ``"OpenCV + refinement"`` or ``"fgcal"``.
         transforms: the hand-eye pair by the setup's names [m].
         calibration: {reprojection_rms_px, position_mean_mm, orientation_mean_deg} on the calibration images.
-        validation: :func:`fgcal.solvers.hand_eye_only.validation_metrics` on the held-out images.
+        validation: :func:`fgcal.solvers.hand_eye.hand_eye_only.validation_metrics` on the held-out images.
         seconds: solve time [s]; status: ``ok`` or why the method failed.
     """
 

@@ -1,6 +1,6 @@
 """The input both vision methods solve: detected corners per image, joint readings, nominal models.
 
-Built from a dataset + detections (:func:`fgcal.solvers.inputs.problem_from_dataset`) or directly by the
+Built from a dataset + detections (:func:`fgcal.solvers.core.inputs.problem_from_dataset`) or directly by the
 corner-level simulator (:mod:`fgcal.sim.corners`).
 """
 
@@ -39,7 +39,7 @@ class VisionProblem:
         camera_rms_px: that calibration's RMS reprojection [px] (None: the camera was given).
         camera_warning: that calibration's lens-model warning (the user kept a model its images refute), or "".
         features: ``"auto"`` for a ChArUco board whose feature kinds (saddle corners, marker corners, both) the
-            joint graph chooses (:func:`fgcal.solvers.choices.choose_features`; the observations hold both kinds),
+            joint graph chooses (:func:`fgcal.solvers.core.choices.choose_features`; the observations hold both kinds),
             else "".
     """
 

@@ -2,7 +2,7 @@
 robot's terms.
 
 Built from the solver's convergence, the identifiability of its parameters (rank of the data-only Jacobian,
-:mod:`fgcal.records.identifiability`), the checks of :mod:`fgcal.solvers.trust` (held-out data, a free pose per
+:mod:`fgcal.records.identifiability`), the checks of :mod:`fgcal.solvers.core.trust` (held-out data, a free pose per
 image, the nominal robot, the noise: a converged, identifiable result the data refute is NOT TRUSTED) and what
 the data show of the robot's motion:
 
@@ -15,7 +15,7 @@ the data show of the robot's motion:
 
 It also carries the predicted validation tool-position error [mm] from the solve's covariance: the mean ΔP at the
 validation configurations after the base / tool registration, the quantity the validation metric measures and
-``fgcal plan`` predicts (:mod:`fgcal.solvers.prediction`) and, after :mod:`fgcal.solvers.bootstrap`, the
+``fgcal plan`` predicts (:mod:`fgcal.solvers.core.prediction`) and, after :mod:`fgcal.solvers.core.bootstrap`, the
 run-to-run spread.
 """
 
@@ -58,7 +58,7 @@ _SHARE = 0.15
 _AXES = "xyz"
 
 
-#: the outcomes of one check of a result against its data (:mod:`fgcal.solvers.trust`)
+#: the outcomes of one check of a result against its data (:mod:`fgcal.solvers.core.trust`)
 PASS, WARN, FAIL, SKIP = "pass", "warn", "fail", "skip"
 
 
@@ -145,15 +145,15 @@ class Verdict:
 
     Attributes:
         status: ``"calibrated"``, ``"not converged"``, ``"not identifiable"`` or ``"not trusted"`` (converged and
-            identifiable, but the data refute it: a :mod:`fgcal.solvers.trust` check failed).
+            identifiable, but the data refute it: a :mod:`fgcal.solvers.core.trust` check failed).
         reasons: why not (or warnings when calibrated), each in the robot's terms.
         advice: what to do, one sentence per reason.
-        checks: every :class:`fgcal.solvers.trust.Check` run on the result (passed ones too, with their numbers).
+        checks: every :class:`fgcal.solvers.core.trust.Check` run on the result (passed ones too, with their numbers).
         predicted_position_error_mm: predicted validation tool-position error [mm] (expected mean ΔP at the
             validation configurations after the base / tool registration, from the covariance;
-            :mod:`fgcal.solvers.prediction`), or None when the method has no covariance.
+            :mod:`fgcal.solvers.core.prediction`), or None when the method has no covariance.
         predicted_position_error_max_mm: the largest expected ΔP of one validation configuration (or None).
-        bootstrap: run-to-run repeatability from :func:`fgcal.solvers.bootstrap.bootstrap` (or None).
+        bootstrap: run-to-run repeatability from :func:`fgcal.solvers.core.bootstrap.bootstrap` (or None).
     """
 
     status: str
@@ -352,7 +352,7 @@ def verdict_for(result: Any, problem: Any = None, checks: list | None = None,
                 extra_checks: list | None = None) -> Verdict:
     """The verdict of a :class:`~fgcal.records.result.CalibrationResult` (``problem``: its VisionProblem, for the
     joint ranges and camera rotations of the calibration configurations; ``checks``: the trust checks of
-    :mod:`fgcal.solvers.trust` the caller ran on it — :func:`~fgcal.solvers.trust.camera_checks`,
+    :mod:`fgcal.solvers.core.trust` the caller ran on it — :func:`~fgcal.solvers.core.trust.camera_checks`,
     ``hand_eye_only.hand_eye_checks``, ``tracker_checks`` —, ``extra_checks`` more of them; without checks it rests on
     convergence, identifiability and the motion alone)."""
     Q = np.zeros((0, 0))

@@ -5,7 +5,7 @@ rendered into a report folder; the report layer runs no solve.
 
     from fgcal.experiments import compare
     from fgcal.report import write_report
-    problem, info = fgcal.solvers.inputs.prepare(fgcal.load_dataset("datasets/ur5-ram-sim"))
+    problem, info = fgcal.solvers.core.inputs.prepare(fgcal.load_dataset("datasets/ur5-ram-sim"))
     comp = compare(problem)                      # both methods, learning curve, repeatability
     write_report(comp, "out/report")             # report.md, report.html, figures/, data/, summary.json
 

@@ -14,12 +14,12 @@ from typing import Any
 import numpy as np
 
 from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
-from fgcal.io.dataset import Dataset, calibration_rows, require_calibration_data
+from fgcal.io.dataset import Dataset, Kind, calibration_rows, require_calibration_data
 from fgcal.kinematics.setup import get_setup
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers import noise
-from fgcal.solvers.inputs import CAMERA_MODEL_CHOICES, prepare, skip_counts
+from fgcal.solvers.core import noise
+from fgcal.solvers.core.inputs import CAMERA_MODEL_CHOICES, prepare, skip_counts
 
 log = logging.getLogger(__name__)
 
@@ -30,19 +30,19 @@ INITS = ("staged", "nominal", "hand-eye")
 
 
 def _staged_options(**kw: Any) -> Any:
-    from fgcal.solvers.staged import StagedOptions
+    from fgcal.solvers.camera.staged import StagedOptions
 
     return StagedOptions(**kw)
 
 
 def _outlier_options(**kw: Any) -> Any:
-    from fgcal.solvers.outliers import OutlierOptions
+    from fgcal.solvers.core.outliers import OutlierOptions
 
     return OutlierOptions(**kw)
 
 
 def _graph_options(**kw: Any) -> Any:
-    from fgcal.solvers.graph import GraphOptions
+    from fgcal.solvers.camera.graph import GraphOptions
 
     return GraphOptions(**kw)
 
@@ -52,19 +52,19 @@ class SolveOptions:
     """Every option of a vision solve, typed, from the caller to the solvers.
 
     Attributes:
-        staged: :class:`fgcal.solvers.staged.StagedOptions` (the staged method, and the graph's staged start).
-        graph: :class:`fgcal.solvers.graph.GraphOptions`.
+        staged: :class:`fgcal.solvers.camera.staged.StagedOptions` (the staged method, and the graph's staged start).
+        graph: :class:`fgcal.solvers.camera.graph.GraphOptions`.
         init: how the graph starts, one of :data:`INITS`.
-        outliers: :class:`fgcal.solvers.outliers.OutlierOptions` (corner gating / refit / marker rejection
+        outliers: :class:`fgcal.solvers.core.outliers.OutlierOptions` (corner gating / refit / marker rejection
             around the graph), or None for the graph alone.
         bootstrap: number of bootstrap resamplings of the calibration configurations after the solve
-            (:mod:`fgcal.solvers.bootstrap`; 0: none), by :meth:`CalibrationRun.solve`.
+            (:mod:`fgcal.solvers.core.bootstrap`; 0: none), by :meth:`CalibrationRun.solve`.
         estimate_noise: ``"auto"`` (the default): estimate the corner and encoder sigmas of the graph from its
-            residuals (iterated variance components, :mod:`fgcal.solvers.noise`) and keep the estimate only when
+            residuals (iterated variance components, :mod:`fgcal.solvers.core.noise`) and keep the estimate only when
             cross-validation on the calibration configurations says it predicts left-out images better than the
-            declared sigmas (:mod:`fgcal.solvers.choices`); True: use the estimate; False: the declared ones.
+            declared sigmas (:mod:`fgcal.solvers.core.choices`); True: use the estimate; False: the declared ones.
         check_camera: with method staged and a camera from dataset.yaml, cross-validate it against refined
-            intrinsics (two graph solves; :func:`fgcal.solvers.choices.camera_refutation`): a refuted camera makes
+            intrinsics (two graph solves; :func:`fgcal.solvers.core.choices.camera_refutation`): a refuted camera makes
             the result NOT TRUSTED. False skips it (learning curves, studies).
     """
 
@@ -89,8 +89,8 @@ class SolveOptions:
         """From keyword options (``fgcal.solve(ds, **options)``): fields of StagedOptions or GraphOptions; a
         key both know (``estimate_marker_map``, ``max_iterations``) goes to both. With ``method="staged"`` a
         key only the graph knows is an error (it would be ignored)."""
-        from fgcal.solvers.graph import GraphOptions
-        from fgcal.solvers.staged import StagedOptions
+        from fgcal.solvers.camera.graph import GraphOptions
+        from fgcal.solvers.camera.staged import StagedOptions
 
         outliers = options.pop("outliers", _outlier_options())   # OutlierOptions, or None / False: off
         n_boot = int(options.pop("bootstrap", 0) or 0)
@@ -116,7 +116,7 @@ class SolveOptions:
 def handeye_initial(problem: VisionProblem) -> dict[str, np.ndarray]:
     """Hand-eye transforms from PnP on the nominal marker map and the nominal FK (the staged steps 3-4),
     by name (``{}`` with fewer than 3 usable calibration images)."""
-    from fgcal.solvers.handeye import handeye_eye_in_hand, handeye_eye_to_hand
+    from fgcal.solvers.core.handeye import handeye_eye_in_hand, handeye_eye_to_hand
     from fgcal.vision.pnp import pnp_marker_map
 
     poses, configs = [], []
@@ -149,11 +149,11 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
         progress: ``f("solve", iteration, max_iterations)`` of the graph.
     """
     from fgcal.records.verdict import verdict_for
-    from fgcal.solvers.choices import solve_graph_with_choices
-    from fgcal.solvers.evaluate import evaluate
-    from fgcal.solvers.graph import solve_graph
-    from fgcal.solvers.staged import solve_staged
-    from fgcal.solvers.trust import camera_checks
+    from fgcal.solvers.camera.evaluate import evaluate
+    from fgcal.solvers.camera.graph import solve_graph
+    from fgcal.solvers.camera.staged import solve_staged
+    from fgcal.solvers.core.choices import solve_graph_with_choices
+    from fgcal.solvers.core.trust import camera_checks
 
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
@@ -168,8 +168,8 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
             if method == "staged" and options.check_camera and staged.converged and problem.camera_sigma is None \
                     and options.graph.estimate_intrinsics is not False:
                 # the staged pipeline keeps a declared camera: do the images refute it?
-                from fgcal.solvers.choices import camera_refutation
-                from fgcal.solvers.trust import camera_refuted
+                from fgcal.solvers.core.choices import camera_refutation
+                from fgcal.solvers.core.trust import camera_refuted
 
                 choice = camera_refutation(problem, options, staged)
                 staged.metrics["choices"] = [choice.to_dict()]
@@ -188,7 +188,7 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
     cb = None if progress is None else (lambda it, cost: progress("solve", it, max_it))
     def graph_solve(g_opts: Any, problem: VisionProblem = problem) -> CalibrationResult:
         if options.outliers is not None:     # gating by the staged solution, refit, marker rejection
-            from fgcal.solvers.outliers import solve_graph_robust
+            from fgcal.solvers.core.outliers import solve_graph_robust
 
             return solve_graph_robust(problem, g_opts, init_values, staged, options.outliers, cb)[0]
         return solve_graph(problem, g_opts, init_values, progress=cb)
@@ -278,7 +278,7 @@ class InputOptions:
             ``split`` column of samples.csv);
         camera_model: lens model of intrinsics calibrated from calibration/ images (``pinhole-radtan``,
             ``rational``, ``fisheye``, ``auto``: chosen by held-out reprojection; None: pinhole-radtan, or the
-            dataset's camera), :func:`fgcal.solvers.inputs.camera_stage`.
+            dataset's camera), :func:`fgcal.solvers.core.inputs.camera_stage`.
     """
 
     workers: int = 1
@@ -349,7 +349,7 @@ class CalibrationRun:
         options = options or SolveOptions()
         result = solve_problem(self.problem, method, options=options, progress=self.progress)
         if options.bootstrap:       # run-to-run repeatability next to the covariance's spread
-            from fgcal.solvers.bootstrap import attach
+            from fgcal.solvers.core.bootstrap import attach
 
             once = replace(options, bootstrap=0)
             attach(result, self.problem, options.bootstrap,
@@ -383,12 +383,12 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
             the ``split`` column of samples.csv).
         init: graph initialisation, one of :data:`INITS`.
         camera_model: lens model of calibrated intrinsics (:class:`InputOptions`).
-        **options: fields of :class:`fgcal.solvers.graph.GraphOptions` or
-            :class:`fgcal.solvers.staged.StagedOptions` (see :meth:`SolveOptions.from_keywords`).
+        **options: fields of :class:`fgcal.solvers.camera.graph.GraphOptions` or
+            :class:`fgcal.solvers.camera.staged.StagedOptions` (see :meth:`SolveOptions.from_keywords`).
     """
-    if ds.measurement is not None:
+    if ds.kind is Kind.TRACKER:
         return solve_measurements(ds, method, split_seed=split_seed, **options)
-    if ds.samples.joints is None:
+    if ds.kind is Kind.HAND_EYE:
         if init != "staged":
             raise InputError(f"init={init!r} does not apply to a hand-eye-only dataset (its graph starts from "
                              "the staged solve)")
@@ -412,10 +412,10 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
 
 
 def choose_camera_model(problem: VisionProblem, options: SolveOptions, **selection: Any) -> tuple[SolveOptions, Any]:
-    """``--model auto`` on a camera problem: :func:`fgcal.solvers.camera_model_selection.select_camera_model`
+    """``--model auto`` on a camera problem: :func:`fgcal.solvers.camera.camera_model_selection.select_camera_model`
     on its calibration configurations (``**selection``: its keywords), and ``options`` with the chosen model and
     prior scale. Returns (options, SelectionResult)."""
-    from fgcal.solvers.camera_model_selection import select_camera_model
+    from fgcal.solvers.camera.camera_model_selection import select_camera_model
 
     sel = select_camera_model(problem, graph=options.graph, **selection)
     log.info("model selection: %s", sel.reason)
@@ -427,8 +427,8 @@ def solve_hand_eye(ds: Dataset, method: str = "graph", *, workers: int = 1,
                    progress: Callable[[str, int, int], None] | None = None, refine: str = "auto",
                    split_seed: int | None = None, camera_model: str | None = None, **options: Any) -> CalibrationResult:
     """Hand-eye only (robot-reported tool poses, no joints), either setup, scored on the held-out images
-    (see :func:`fgcal.solvers.hand_eye_only.solve_hand_eye_dataset`)."""
-    from fgcal.solvers.hand_eye_only import solve_hand_eye_dataset
+    (see :func:`fgcal.solvers.hand_eye.hand_eye_only.solve_hand_eye_dataset`)."""
+    from fgcal.solvers.hand_eye.hand_eye_only import solve_hand_eye_dataset
 
     return solve_hand_eye_dataset(ds, method, workers=workers, progress=progress, refine=refine,
                                   split_seed=split_seed, camera_model=camera_model, **options)
@@ -437,8 +437,8 @@ def solve_hand_eye(ds: Dataset, method: str = "graph", *, workers: int = 1,
 def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | None = None,
                        calibration_fraction: float = 0.8, **options: Any) -> CalibrationResult:
     """Measurement-only datasets (laser tracker: pose or point of a probe on the tool), see
-    :mod:`fgcal.solvers.tracker`; scored on the validation rows (split column, or a seeded split by pose_id)."""
-    from fgcal.solvers.tracker import evaluate, solve_staged_tracker, split_by_pose
+    :mod:`fgcal.solvers.tracker.tracker`; scored on the validation rows (split column, or a seeded split by pose_id)."""
+    from fgcal.solvers.tracker.tracker import evaluate, solve_staged_tracker, split_by_pose
 
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
@@ -477,7 +477,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     res.metrics["n_calibration"], res.metrics["n_validation"] = int(cal.sum()), int(val.sum())
     if res.converged and res.robot is not None:
         from fgcal.records.verdict import verdict_for
-        from fgcal.solvers.trust import tracker_checks
+        from fgcal.solvers.core.trust import tracker_checks
 
         fit = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[cal],
                        s.measured[cal], meas.type)
@@ -496,10 +496,10 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
                          est_noise: bool | str, outliers: Any) -> tuple[CalibrationResult, dict[int, float] | None]:
     """The tracker graph on the calibration rows ``cal`` with every option the user did not fix (error model,
     prior scale, whitening with ``est_noise="auto"``) decided by cross-validation on those rows
-    (:func:`fgcal.solvers.tracker_choices.decide`). Returns the result and the calibration rows' left-out errors
+    (:func:`fgcal.solvers.tracker.tracker_choices.decide`). Returns the result and the calibration rows' left-out errors
     [mm] by row index within ``cal`` (the held-out check's reference; None without a CV)."""
-    from fgcal.solvers.tracker import TrackerOptions, solve_tracker
-    from fgcal.solvers.tracker_choices import decide
+    from fgcal.solvers.tracker.tracker import TrackerOptions, solve_tracker
+    from fgcal.solvers.tracker.tracker_choices import decide
 
     s, meas = ds.samples, ds.measurement
     names = {f.name for f in fields(TrackerOptions)}
@@ -509,7 +509,7 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
     Qc, Mc, Pc = s.joints[cal], s.measured[cal], s.pose_id[cal]
     selection = None
     if options.get("model") == "auto":   # the thorough table: error model + ridge by re-fitted folds
-        from fgcal.solvers.model_selection import select_model
+        from fgcal.solvers.core.model_selection import select_model
 
         selection = select_model(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot,
                                  blocked_joints=tuple(range(min(3, ds.robot.n_joints))),
@@ -527,7 +527,7 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
         o = t_opts if sj is None else replace(t_opts, joint_sigma_rad=sj)
         if not outliers:
             return solve_tracker(ds.robot, Qc, Mc, meas.type, sx, sr, o, start, Pc)
-        from fgcal.solvers.outliers import solve_tracker_robust
+        from fgcal.solvers.core.outliers import solve_tracker_robust
 
         lines = s.line if len(s.line) == len(s.image) else np.arange(len(s.image)) + 2
         rows = [f"{ds.root / 'samples.csv'} line {n}" for n in lines[cal]]

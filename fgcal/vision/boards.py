@@ -115,7 +115,7 @@ class CharucoBoardSpec:
             marker corners), ``"both"`` (one rigid map of single points: the saddle corners with their ids and
             every marker corner as its own point, id :func:`marker_corner_ids`; docs/targets.md) or ``"auto"``
             (detected and mapped as ``both``; the joint graph chooses corners / markers / both by cross-validation
-            on the calibration configurations, :func:`fgcal.solvers.choices.choose_features`).
+            on the calibration configurations, :func:`fgcal.solvers.core.choices.choose_features`).
     """
 
     squares_x: int

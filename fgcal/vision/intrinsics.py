@@ -3,7 +3,7 @@ cascade of :mod:`fgcal.vision.board_detect` + calibrateCamera / fisheye.calibrat
 
 One path (:func:`calibrate_board`): :func:`observe_board` (the board's features in every image) ->
 :func:`calibrate_observed` (rounds of :func:`fit_intrinsics` and outlier rejection, :func:`calibrate_points`).
-The lens-model cross-validation (:mod:`fgcal.solvers.lens_model_selection`) works on the same observations.
+The lens-model cross-validation (:mod:`fgcal.solvers.camera.lens_model_selection`) works on the same observations.
 :func:`calibrate_board` takes a board spec (:mod:`fgcal.vision.boards`); :func:`calibrate_charuco` takes a
 ChArUco board by plain values: ``squares_x`` columns and ``squares_y`` rows of chessboard squares (OpenCV's
 ``CharucoBoard((squares_x, squares_y), ...)``), square and marker side [m], dictionary name. The model is

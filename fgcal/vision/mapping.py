@@ -1,4 +1,4 @@
-"""Building blocks of marker-map estimation (the estimation itself: :mod:`fgcal.solvers.marker_map`).
+"""Building blocks of marker-map estimation (the estimation itself: :mod:`fgcal.solvers.camera.marker_map`).
 
 Single-marker poses by IPPE (the lower-error solution of the two) and the error of an estimated map against a
 true one.

@@ -8,7 +8,7 @@ options, and records
 * the twist parameters (their std over the runs, next to the covariance's 1σ of the full solve), and
 * the predicted position of the tool (the target origin, in the camera frame: gauge-free) at every validation
   configuration: its spread over the runs is the run-to-run repeatability of the prediction, shown next to
-  the covariance's predicted 1σ (:func:`fgcal.solvers.evaluate.predicted_tool_position_sigma_mm`).
+  the covariance's predicted 1σ (:func:`fgcal.solvers.camera.evaluate.predicted_tool_position_sigma_mm`).
 
 Runs that fail (too few distinct configurations for the staged identification, a solver error) are counted,
 not hidden.
@@ -131,10 +131,10 @@ def bootstrap(problem: VisionProblem, result: Any, n_runs: int, solve: Callable[
     ``solve``: the full solve's method and options as a function of a problem (e.g.
     ``lambda p: solve_problem(p, "graph", options=...)``; picklable for a cluster); ``progress``:
     ``f("bootstrap", done, n_runs)``; ``client``: the runs are parallel tasks on it (default: the enclosing
-    :func:`fgcal.solvers.parallel.using`'s; None: here, in order). Every draw is made first, in order, from one
+    :func:`fgcal.solvers.core.parallel.using`'s; None: here, in order). Every draw is made first, in order, from one
     seeded generator, so the runs and their numbers do not depend on where they ran.
     """
-    from fgcal.solvers import parallel
+    from fgcal.solvers.core import parallel
 
     if int(n_runs) < 2:
         raise InputError(f"bootstrap needs at least 2 runs, got {n_runs}")

@@ -41,7 +41,7 @@ import numpy as np
 from fgcal.errors import InputError
 from fgcal.factors import keys as K
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers import redundancy, rounds
+from fgcal.solvers.core import redundancy, rounds
 
 log = logging.getLogger(__name__)
 
@@ -134,7 +134,7 @@ class GroupStatistics:
 def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, tracker: str | None = None,
                      row_groups: dict[int, list[str]] | None = None) -> dict[str, GroupStatistics]:
     """Σ e² and the redundancy of every estimable group at ``values`` (the hat matrix's diagonal from the sparse
-    whitened Jacobian of ``graph``, per-configuration variables eliminated first: :mod:`fgcal.solvers.redundancy`;
+    whitened Jacobian of ``graph``, per-configuration variables eliminated first: :mod:`fgcal.solvers.core.redundancy`;
     the same numbers as the dense H = A (AᵀA)⁺ Aᵀ to ~1e-9, memory linear in the configurations)."""
     system = redundancy.whitened_system(graph, values)
     groups = row_groups or {}
@@ -147,7 +147,8 @@ def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, tr
 
 def statistics_of(A: np.ndarray, b: np.ndarray, labels: np.ndarray) -> dict[str, GroupStatistics]:
     """Σ e² and the redundancy of every group of a small dense whitened linear system (the tracker's dense fit,
-    fgcal.solvers.tracker_choices): Jacobian ``A`` (n, k), residuals ``b`` (n,), ``labels`` (n,) the group of each
+    fgcal.solvers.tracker.tracker_choices): Jacobian ``A`` (n, k), residuals ``b`` (n,), ``labels`` (n,) the group of
+    each
     row (``""``: a fixed pseudo-observation, not estimated)."""
     N = A.T @ A
     w, V = np.linalg.eigh(N)
@@ -259,11 +260,11 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
 
 
 #: whether each graph estimates its noise by default: the joint kinematic camera graph "auto" (estimated, and kept
-#: when cross-validation on the calibration configurations confirms it, fgcal.solvers.choices; docs/trust.md);
+#: when cross-validation on the calibration configurations confirms it, fgcal.solvers.core.choices; docs/trust.md);
 #: the hand-eye-only graph no (on the real ChArUco set the estimate finds the
 #: tool poses 2-3x noisier than declared because the camera model misfits, and held-out reprojection through the
 #: reported poses gets worse); the tracker graph "auto" (the whitening estimated on the dense system and kept when the
-#: same cross-validation as its error model confirms it, fgcal.solvers.tracker_choices; docs/tracker.md)
+#: same cross-validation as its error model confirms it, fgcal.solvers.tracker.tracker_choices; docs/tracker.md)
 DEFAULTS = {"graph": "auto", "hand_eye": False, "tracker": "auto"}
 
 
@@ -271,7 +272,7 @@ def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult
     """The hand-eye-only graph with corner, tool-position and tool-rotation sigmas estimated.
 
     Args:
-        p: a :class:`fgcal.solvers.hand_eye_only.HandEyeProblem` (its sigmas are the declared ones).
+        p: a :class:`fgcal.solvers.hand_eye.hand_eye_only.HandEyeProblem` (its sigmas are the declared ones).
         solve: ``solve(problem) -> result`` (the graph with the caller's options).
     """
     from dataclasses import replace
@@ -309,7 +310,7 @@ def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int =
     """The joint kinematic graph with corner and encoder sigmas estimated.
 
     The graph solves of a round start LM from the previous round's final solution, and only the returned
-    result's covariance is computed (:mod:`fgcal.solvers.rounds`; docs/joint-graph.md "Speed").
+    result's covariance is computed (:mod:`fgcal.solvers.core.rounds`; docs/joint-graph.md "Speed").
 
     Args:
         problem: the :class:`fgcal.records.problem.VisionProblem`; graph_options: its GraphOptions.

@@ -50,7 +50,7 @@ class CameraStage:
         per_image: one row per calibration image (:meth:`fgcal.vision.intrinsics.IntrinsicsResult.per_image_table`:
             image, status used / rejected / skipped, rms_px, corners, corners_rejected, reason).
         rms_all_px: RMS of the first calibration on every detected image and corner [px] (before rejection).
-        model_selection: the lens-model cross-validation table (:meth:`~fgcal.solvers.lens_model_selection.
+        model_selection: the lens-model cross-validation table (:meth:`~fgcal.solvers.camera.lens_model_selection.
             LensSelection.to_dict`; None when it did not run); model_warning: why the kept lens model misfits
             the images ("" when it fits).
     """
@@ -91,12 +91,13 @@ CAMERA_MODEL_CHOICES = (*CAMERA_MODELS, "auto")
 def camera_stage(ds: Dataset, camera_model: str | None = None) -> CameraStage:
     """The dataset's camera, or intrinsics calibrated from its calibration/ ChArUco, chessboard or circle-grid images
     (paper stage 1) with the lens model ``camera_model`` (:data:`CAMERA_MODEL_CHOICES`; None: pinhole-radtan;
-    ``"auto"``: :func:`fgcal.solvers.lens_model_selection.select_lens_model`). A camera given in dataset.yaml
+    ``"auto"``: :func:`fgcal.solvers.camera.lens_model_selection.select_lens_model`). A camera given in dataset.yaml
     keeps its own model: another ``camera_model`` is an InputError.
 
     Calibrated intrinsics are checked against the other lens models by the same cross-validation (when the
-    images allow it, :func:`fgcal.solvers.lens_model_selection.can_select`; the table is in the metrics): when
-    the default pinhole-radtan misfits the images (:meth:`~fgcal.solvers.lens_model_selection.LensSelection.misfit`,
+    images allow it, :func:`fgcal.solvers.camera.lens_model_selection.can_select`; the table is in the metrics): when
+    the default pinhole-radtan misfits the images
+    (:meth:`~fgcal.solvers.camera.lens_model_selection.LensSelection.misfit`,
     e.g. a fisheye lens) the stage refuses with a SolveError naming the better model; a model the user chose
     is kept, with the misfit in ``model_warning``.
     """
@@ -108,7 +109,7 @@ def camera_stage(ds: Dataset, camera_model: str | None = None) -> CameraStage:
                              f"{camera_model} applies when fgcal calibrates the intrinsics from calibration/ images "
                              "(set camera.model in dataset.yaml to change a given camera's model)")
         return CameraStage(ds.camera, "dataset.yaml")
-    from fgcal.solvers.lens_model_selection import can_select, select_lens_model
+    from fgcal.solvers.camera.lens_model_selection import can_select, select_lens_model
     from fgcal.vision.intrinsics import calibrate_observed, observe_board
 
     b = ds.calibration_board

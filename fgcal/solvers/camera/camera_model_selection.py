@@ -1,9 +1,9 @@
 """Kinematic error-model selection on camera datasets (corners seen at joint readings) by held-out validation.
 
-The same splits and rule as the tracker selection (:mod:`fgcal.solvers.model_selection`): grouped k-fold over
+The same splits and rule as the tracker selection (:mod:`fgcal.solvers.core.model_selection`): grouped k-fold over
 the calibration configurations (a configuration — all its images — is never on both sides) and *blocked*
 splits that hold out the lowest / highest ``share`` of joints 1–3. Each fold is a camera-graph solve
-(:func:`fgcal.solvers.graph.solve_graph`) of the candidate model on the fold's calibration configurations,
+(:func:`fgcal.solvers.camera.graph.solve_graph`) of the candidate model on the fold's calibration configurations,
 scored by the held-out reprojection RMS [px] of the fold's validation configurations (corners predicted from
 the joint readings with the calibrated kinematics, hand-eye, marker map and intrinsics) and, when the problem
 carries the truth, by the held-out tool-position error against the truth [mm].
@@ -34,10 +34,10 @@ from fgcal.errors import InputError
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers import parallel
-from fgcal.solvers.evaluate import tool_pose_errors, validation_reprojection
-from fgcal.solvers.graph import GraphOptions, solve_graph
-from fgcal.solvers.model_selection import (
+from fgcal.solvers.camera.evaluate import tool_pose_errors, validation_reprojection
+from fgcal.solvers.camera.graph import GraphOptions, solve_graph
+from fgcal.solvers.core import parallel
+from fgcal.solvers.core.model_selection import (
     SPLIT_KINDS,
     SelectionResult,
     Split,
@@ -146,12 +146,12 @@ def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAME
         graph: the camera graph's other options (model and prior scale are set per row).
         staged: the staged solution of ``calibration_only(problem)``, if already computed (the folds' start).
         progress: ``f("3 of 6 rows")`` as rows finish; client: each (model, prior scale) row is a task on it
-            (default: the enclosing :func:`fgcal.solvers.parallel.using`'s; None: here, in order).
+            (default: the enclosing :func:`fgcal.solvers.core.parallel.using`'s; None: here, in order).
 
     Returns:
         a :class:`SelectionResult` with ``unit == "px"`` (scores: held-out reprojection RMS).
     """
-    from fgcal.solvers.staged import solve_staged
+    from fgcal.solvers.camera.staged import solve_staged
 
     t0 = time.perf_counter()
     cal = calibration_only(problem)

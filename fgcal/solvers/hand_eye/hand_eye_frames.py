@@ -17,7 +17,7 @@ import numpy as np
 from fgcal.errors import SolveError
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import SETUPS, Setup
-from fgcal.solvers.handeye import handeye_for_setup
+from fgcal.solvers.core.handeye import handeye_for_setup
 
 log = logging.getLogger(__name__)
 

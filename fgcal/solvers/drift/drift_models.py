@@ -3,7 +3,7 @@
 A :class:`CheckData` holds, for one check set scored against one calibration (:class:`CalibrationResult`):
 
 * ``residual(chain)``: the whitened residuals (M,) of the check measurements predicted by a (possibly changed)
-  :class:`~fgcal.solvers.drift_hypotheses.Chain` — corner reprojections [px / σ] of a camera check
+  :class:`~fgcal.solvers.drift.drift_hypotheses.Chain` — corner reprojections [px / σ] of a camera check
   (:func:`fgcal.factors.reprojection.reprojection_residual`), probe pose errors of a tracker check
   (:func:`fgcal.factors.tracker.tracker_residual`);
 * ``noise`` U (M, r): what those residuals scatter by when nothing changed, ``C = I + U Uᵀ`` — the measurement
@@ -31,7 +31,7 @@ from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.setup import get_setup
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers.drift_hypotheses import Chain, Hypothesis
+from fgcal.solvers.drift.drift_hypotheses import Chain, Hypothesis
 from fgcal.vision.observations import ImageCorners
 
 log = logging.getLogger(__name__)
@@ -253,7 +253,7 @@ def tracker_check_data(result: CalibrationResult, Q: np.ndarray, measured: np.nd
     """Tracker rows (joint readings (m, n), probe poses (m, 4, 4) or points (m, 3) in the tracker frame [m])
     against a tracker calibration; the tracker base is refitted first (a new placement) and stays a nuisance of
     every hypothesis. ``sigma_xyz`` [m], ``sigma_rot`` [rad]: the calibration's whitening."""
-    from fgcal.solvers.tracker import initial_tracker_base
+    from fgcal.solvers.tracker.tracker import initial_tracker_base
 
     chain = chain_of(result)
     Q = np.asarray(Q, float)

@@ -3,7 +3,8 @@
 Both setups (:class:`fgcal.kinematics.setup.Setup`): eye-to-hand solves T_base_cam and T_tool_target,
 eye-in-hand T_base_target and T_tool_cam (the *base side* and the *tool side*).
 
-* ``staged``: PnP of the target per calibration image, then AX = ZB (:func:`fgcal.solvers.handeye.handeye_for_setup`).
+* ``staged``: PnP of the target per calibration image, then AX = ZB
+(:func:`fgcal.solvers.core.handeye.handeye_for_setup`).
 * ``graph``: one GTSAM graph over the two hand-eye transforms and every calibration image's T_base_tool (a
   Pose3 tied to the robot's report by a prior), with every detected corner as a reprojection factor — the raw
   corners, not the PnP poses, drive the estimate. Initialised from the staged solution.
@@ -12,7 +13,7 @@ Both are scored on the validation images (the dataset's ``split`` column, or a s
 not enter the solve: held-out reprojection with the *reported* tool poses [px], and the consistency of the
 camera-implied tool pose (eq. 36) with the reported one [mm, deg].
 
-Before a result is returned the frames are checked (:mod:`fgcal.solvers.hand_eye_frames`): when the hand-eye
+Before a result is returned the frames are checked (:mod:`fgcal.solvers.hand_eye.hand_eye_frames`): when the hand-eye
 consistency is poor and the inverted tool poses (T_tool_base), the other setup or millimetres fit clearly
 better, a :class:`~fgcal.errors.SolveError` says which one fits instead of returning a silently wrong hand-eye.
 """
@@ -34,18 +35,18 @@ from fgcal.io.dataset import NOISE_DEFAULTS, require_calibration_data
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.records.result import CalibrationResult, Residuals
-from fgcal.solvers import noise
-from fgcal.solvers.hand_eye_cv import (
+from fgcal.solvers.camera.staged import pnp_per_image
+from fgcal.solvers.core import noise
+from fgcal.solvers.core.handeye import handeye_for_setup
+from fgcal.solvers.core.lm import levenberg_marquardt
+from fgcal.solvers.hand_eye.hand_eye_cv import (
     can_cross_validate,
     check_tool_pose_prior,
     cv_folds,
     one_standard_error,
     select_tool_prior,
 )
-from fgcal.solvers.hand_eye_frames import check_frames_or_raise, consistency
-from fgcal.solvers.handeye import handeye_for_setup
-from fgcal.solvers.lm import levenberg_marquardt
-from fgcal.solvers.staged import pnp_per_image
+from fgcal.solvers.hand_eye.hand_eye_frames import check_frames_or_raise, consistency
 from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MarkerMap
 
@@ -223,7 +224,7 @@ def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames:
 
 def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas) -> np.ndarray | None:
     """Prior std of the intrinsics, or None to keep them fixed (the rule of GraphOptions.estimate_intrinsics)."""
-    from fgcal.solvers.graph import generic_intrinsics_sigmas, intrinsics_prior_sigmas_checked
+    from fgcal.solvers.camera.graph import generic_intrinsics_sigmas, intrinsics_prior_sigmas_checked
 
     if estimate is False or (estimate is None and p.camera_sigma is None):
         return None
@@ -243,18 +244,18 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
 
     ``tool_pose_prior``: ``"declared"`` (the problem's ``tool_sigma_m`` / ``tool_sigma_rad``; both 0 hold the
     reported poses exactly), ``"cv"`` (one sigma for both, 0 included, chosen by grouped k-fold CV on the
-    calibration images, :mod:`fgcal.solvers.hand_eye_cv`) or ``"auto"`` (None, the default): ``"declared"``
+    calibration images, :mod:`fgcal.solvers.hand_eye.hand_eye_cv`) or ``"auto"`` (None, the default): ``"declared"``
     when the problem declares the sigmas, ``"cv"`` when they are None (dataset.yaml gives none).
 
-    ``estimate_noise`` (None: ``fgcal.solvers.noise.DEFAULTS["hand_eye"]``) estimates the corner, tool-position and
-    tool-rotation sigmas from the residuals and re-solves with them (:func:`fgcal.solvers.noise.solve_hand_eye`),
+    ``estimate_noise`` (None: ``fgcal.solvers.core.noise.DEFAULTS["hand_eye"]``) estimates the corner, tool-position and
+    tool-rotation sigmas from the residuals and re-solves with them (:func:`fgcal.solvers.core.noise.solve_hand_eye`),
     starting from the declared sigmas (1e-3 m / 1e-3 rad when none are declared).
 
     ``check_frames``: as :func:`solve_hand_eye_staged` (True: refuse wrong-looking frames; False: warn; None: skip).
 
     ``estimate_intrinsics`` adds [fx, fy, cx, cy, k1, k2, p1, p2, k3] as a variable with a prior
     (``intrinsics_prior_sigmas``, default 3x fgcal's ChArUco calibration std, or the generic sigmas of
-    :data:`fgcal.solvers.graph.GENERIC_INTRINSICS_SIGMAS` for intrinsics from dataset.yaml); None estimates
+    :data:`fgcal.solvers.camera.graph.GENERIC_INTRINSICS_SIGMAS` for intrinsics from dataset.yaml); None estimates
     them only when fgcal calibrated them.
 
     ``start``: (base side, tool side) to start LM from instead of the staged solution — for internal solves
@@ -504,11 +505,11 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     """Intrinsics, detection (cached) and split of a hand-eye-only dataset: (problem, stage metrics).
 
     A ChArUco ``features: auto`` board is observed through its saddle corners (the baseline; the choice by
-    cross-validation is the joint camera graph's, :func:`fgcal.solvers.choices.choose_features`)."""
+    cross-validation is the joint camera graph's, :func:`fgcal.solvers.core.choices.choose_features`)."""
     from dataclasses import replace
 
     from fgcal.errors import DatasetError
-    from fgcal.solvers.inputs import camera_stage, dataset_marker_map, detection_stage
+    from fgcal.solvers.core.inputs import camera_stage, dataset_marker_map, detection_stage
 
     if getattr(ds.target, "kind", "") == "charuco" and ds.target.features == "auto":
         ds = replace(ds, target=replace(ds.target, features="corners"))
@@ -572,7 +573,7 @@ def check_hand_eye_options(options: dict) -> dict:
     """The options a hand-eye-only solve honours; any other option given is an :class:`~fgcal.errors.InputError`
     (never silently ignored; callers pass only the options the user gave). ``estimate_marker_map=False``
     (``--fixed-marker-map``) is accepted: a fixed marker map is what the hand-eye solve does anyway."""
-    from fgcal.solvers.outliers import OutlierOptions
+    from fgcal.solvers.core.outliers import OutlierOptions
 
     ignorable = {k for k, v in options.items() if k == "estimate_marker_map" and v is False}
     unknown = sorted(set(options) - set(HAND_EYE_OPTIONS) - ignorable)
@@ -600,7 +601,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
     ``fgcal solve`` returns and what every fgcal row of ``fgcal compare`` is. The graph runs inside the outlier
     stages (``opts["outliers"]``, default on; None / False: none), whose image rejections stand only when
     leaving the images out predicts the other calibration images better (:func:`image_drop_confirmation`)."""
-    from fgcal.solvers.outliers import OutlierOptions, solve_hand_eye_robust
+    from fgcal.solvers.core.outliers import OutlierOptions, solve_hand_eye_robust
 
     he_method = str(opts.get("handeye_method", "shah"))
     check = bool(opts.get("check_frames", True))
@@ -612,7 +613,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         res = solve_hand_eye_staged(p, he_method, check).result
         extra = []
         if p.camera_sigma is None and res.converged:    # staged keeps the declared camera: do the images refute it?
-            from fgcal.solvers.trust import camera_refuted
+            from fgcal.solvers.core.trust import camera_refuted
 
             held = (p.tool_sigma_m, p.tool_sigma_rad) if p.tool_sigma_m is not None else (0.0, 0.0)
             c, _ = intrinsics_cv(p, GraphSettings(handeye_method=he_method), *held)
@@ -667,9 +668,9 @@ def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | N
                   can: bool = True):  # noqa: ANN201 - (Choice, dict)
     """The declared camera against refined intrinsics: grouped k-fold CV on the calibration images (each fold
     solved both ways at the given tool-pose sigmas, left-out images scored through their reported poses), the
-    paired one-standard-error rule with the declared camera first (:mod:`fgcal.solvers.choices`). Returns the
-    :class:`~fgcal.solvers.choices.Choice` and the chosen candidate's per-image left-out mean squares [px²]."""
-    from fgcal.solvers.choices import Choice
+    paired one-standard-error rule with the declared camera first (:mod:`fgcal.solvers.core.choices`). Returns the
+    :class:`~fgcal.solvers.core.choices.Choice` and the chosen candidate's per-image left-out mean squares [px²]."""
+    from fgcal.solvers.core.choices import Choice
 
     cal = [i for i in p.indices(calibration=True) if len(p.marker_ids[i])]
     splits = cv_folds(p.pose_id[cal]) if can else None
@@ -701,12 +702,12 @@ HAND_EYE_CV_RULE = ("grouped 5-fold cross-validation over the calibration images
 
 
 def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float] | None = None) -> list:
-    """The trust checks of a hand-eye-only result (:mod:`fgcal.solvers.trust`): held-out images through their
+    """The trust checks of a hand-eye-only result (:mod:`fgcal.solvers.core.trust`): held-out images through their
     reported tool poses against the calibration images (their cross-validated scores when the solve ran a CV,
     ``cv_ms``: image name -> mean squared residual [px²]; else the calibration images through their reported
     poses), the noise, the tool-pose corrections against their declared accuracy, and the lens model of
     fgcal-calibrated intrinsics."""
-    from fgcal.solvers.trust import SKIP, Check, held_out, lens_model, noise_inflation, tool_pose_consistency
+    from fgcal.solvers.core.trust import SKIP, Check, held_out, lens_model, noise_inflation, tool_pose_consistency
 
     def ms(images) -> dict[str, float]:  # noqa: ANN001
         images = [i for i in images if len(p.marker_ids[i])]
@@ -782,7 +783,7 @@ def fold_settings(p: HandEyeProblem, settings: GraphSettings) -> GraphSettings:
 
 def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
     """``confirm(q_keep, q_drop, result) -> (bool, cv numbers)`` for
-    :func:`fgcal.solvers.outliers.solve_hand_eye_robust`: True when leaving the rejected images out predicts the
+    :func:`fgcal.solvers.core.outliers.solve_hand_eye_robust`: True when leaving the rejected images out predicts the
     *other* calibration images better.
 
     Grouped k-fold CV over the calibration images of ``q_drop`` (grouped by pose_id): every fold is solved
@@ -790,7 +791,8 @@ def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
     sigma), and each
     left-out image is scored by its reprojection RMS through its reported tool pose. The rejection stands only
     when the mean score without the images is lower by more than one paired standard error (the rule of
-    :func:`fgcal.solvers.hand_eye_cv.one_standard_error`, "keep" being the default). A wrong reported pose bends
+    :func:`fgcal.solvers.hand_eye.hand_eye_cv.one_standard_error`, "keep" being the default). A wrong reported pose
+    bends
     the hand-eye for every image; an image that only shows where the camera model is poor does not. Too few
     images to cross-validate: the images are kept (the rule's default).
     """
@@ -846,12 +848,12 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
     result = solve_hand_eye_problem(p, method, opts)
     result.metrics.update(info)
     if getattr(ds.target, "kind", "") == "charuco" and ds.target.features == "auto":
-        from fgcal.solvers.choices import Choice
+        from fgcal.solvers.core.choices import Choice
 
         note = "the hand-eye-only graph keeps the saddle corners (features: auto is chosen by the joint camera graph)"
         result.metrics["choices"] = [*result.metrics.get("choices", []), Choice("features", "corners", "corners",
                                                                                  note=note).to_dict()]
-    from fgcal.solvers.inputs import skip_counts
+    from fgcal.solvers.core.inputs import skip_counts
 
     result.metrics.update(skip_counts(p.image_names, p.skipped, len(ds.samples)))
     result.timings["wall_total"] = time.perf_counter() - t0

@@ -8,7 +8,8 @@
     fgcal.history.query("cell-3/ur10-a", db=db)                 # CalibrationEntry list, oldest first
     res = fgcal.check("cell-3/ur10-a", "check-set/", db=db)     # CheckResult (recorded; a hand-eye refit too)
 
-Storage is :mod:`fgcal.io.history_db`; the check is :mod:`fgcal.solvers.drift`. Each calibration entry holds a JSON
+Storage is :mod:`fgcal.io.history_db`; the check is :mod:`fgcal.solvers.drift.drift`. Each calibration entry holds a
+JSON
 record (:func:`record_of`: what a person asks about later) and the result folder's files, so that checks and
 reports work after the folder is gone.
 """
@@ -240,11 +241,12 @@ def check(calibration: str | Path | CalibrationResult, dataset: Any, *, db: Hist
         calibration: a robot id of the history (its calibration in force, or ``entry``), a result folder or a
             :class:`CalibrationResult`.
         dataset: a dataset folder or a loaded :class:`~fgcal.io.dataset.Dataset` (5-10 poses).
-        options: :class:`fgcal.solvers.drift.CheckOptions`. record: with a robot id, store the check (and a hand-eye
+        options: :class:`fgcal.solvers.drift.drift.CheckOptions`. record: with a robot id, store the check (and a
+        hand-eye
             refit that answers it) in the history. date: the check's date (ISO 8601; default now).
     """
     from fgcal.io.dataset import Dataset, load_dataset
-    from fgcal.solvers.drift import check_dataset
+    from fgcal.solvers.drift.drift import check_dataset
 
     result, e, robot = _resolve(calibration, db, entry)
     ds = dataset if isinstance(dataset, Dataset) else load_dataset(dataset)

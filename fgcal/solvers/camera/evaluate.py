@@ -169,7 +169,7 @@ def _registration_from_handeye(result: CalibrationResult, problem: VisionProblem
 
 def registration_to_truth(robot, problem: VisionProblem) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
     """G, H with FK_true(q_true) ≈ G · FK_pred(q_read) · H on the calibration configurations (AX = ZB)."""
-    from fgcal.solvers.handeye import handeye_eye_to_hand
+    from fgcal.solvers.core.handeye import handeye_eye_to_hand
 
     cal = np.nonzero(problem.is_calibration)[0]
     A = robot.fk(problem.joints[cal])
@@ -253,12 +253,12 @@ def predicted_tool_position_sigma_mm(result: CalibrationResult, problem: VisionP
 
 
 def predicted_validation_error_mm(result: CalibrationResult, problem: VisionProblem) -> dict | None:
-    """The registered validation ΔP the solve's covariance predicts (:mod:`fgcal.solvers.prediction`, the quantity
+    """The registered validation ΔP the solve's covariance predicts (:mod:`fgcal.solvers.core.prediction`, the quantity
     ``fgcal plan`` predicts): ``{mean_mm, max_mm, per_pose_mm}`` at the validation readings, the registration
     fitted on the calibration readings; None without a covariance of the kinematic parameters or validation data.
     ``mean_mm`` is comparable with ``validation_vs_truth.position_mean_mm``."""
     from fgcal.kinematics.chain import identification_jacobian, prefix_products
-    from fgcal.solvers.prediction import QUANTITY, predicted_validation_error
+    from fgcal.solvers.core.prediction import QUANTITY, predicted_validation_error
 
     val, cal = np.nonzero(~problem.is_calibration)[0], np.nonzero(problem.is_calibration)[0]
     if result.covariance is None or result.robot is None or len(val) == 0 or len(cal) == 0:

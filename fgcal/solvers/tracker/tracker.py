@@ -12,7 +12,7 @@ Gauge: the home pose T_st(0) is held at nominal (``X_t`` absorbs any home error:
 product). The model's gauge directions (:meth:`ErrorModel.gauge`: the base redefinition for ``dh`` / ``poe``,
 the first / last joint offsets for ``offsets``) with their compensating frame moves are pinned by one linear
 factor (:func:`model_gauge_factor`). LM with diagonal damping is iterated one step at a time (history, status as
-in :mod:`fgcal.solvers.graph`).
+in :mod:`fgcal.solvers.camera.graph`).
 
 Staged baseline: fit ``X_b``, ``X_t`` with the nominal model (small robust Gauss-Newton), convert the tracker
 poses to base-frame tool poses ``X_b⁻¹ M X_t⁻¹`` and run the paper's :func:`fgcal.identify`.
@@ -51,13 +51,13 @@ from fgcal.metrics import (
 )
 from fgcal.records.identifiability import DEFAULT_RCOND, analyse
 from fgcal.records.result import CalibrationResult, Iteration, Residuals
-from fgcal.solvers import noise
-from fgcal.solvers.graph_covariance import (
+from fgcal.solvers.camera.graph_covariance import (
     identifiability_from_information,
     inverse_on_identifiable_subspace,
     schur_information,
 )
-from fgcal.solvers.lm import levenberg_marquardt
+from fgcal.solvers.core import noise
+from fgcal.solvers.core.lm import levenberg_marquardt
 
 log = logging.getLogger(__name__)
 
@@ -413,7 +413,7 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, measurement
     Q_used = np.stack([result.atVector(joint_keys[int(q)]) for q in pose_id]) if joint_keys else Q
     res = _result("graph", robot, calibrated, Xb, Xt, Q_used, M, measurement_type, status, message, history,
                   asdict(opts) | {"sigma_xyz": sigma_xyz, "sigma_rot": sigma_rot}, model, delta)
-    noise.keep(res, graph, result, tracker=measurement_type)   # variance components (solvers/noise.py)
+    noise.keep(res, graph, result, tracker=measurement_type)   # variance components (solvers/core/noise.py)
     t2 = time.perf_counter()
     if opts.compute_covariance:
         _tracker_covariance(res, graph, data_graph, result, p, list(joint_keys.values()))
@@ -460,7 +460,7 @@ def solve_staged_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, sigm
     Pose measurements only ((m, 4, 4) [m]). The returned robot has a new home pose (identify estimates ξ_st);
     the two frames stay those of the nominal fit (any error in them is absorbed by the identified model).
     """
-    from fgcal.solvers.identify import identify
+    from fgcal.solvers.core.identify import identify
 
     t0 = time.perf_counter()
     Q, M, _ = _check_common(robot, Q, measured, "pose", sigma_xyz, sigma_rot)

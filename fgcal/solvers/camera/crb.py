@@ -18,8 +18,8 @@ from fgcal.factors.gauge import gauge_directions
 from fgcal.kinematics.lie import log_se3
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers.graph import GraphOptions, build_graph
-from fgcal.solvers.graph_covariance import inverse_on_identifiable_subspace, schur_information
+from fgcal.solvers.camera.graph import GraphOptions, build_graph
+from fgcal.solvers.camera.graph_covariance import inverse_on_identifiable_subspace, schur_information
 
 
 def _true_init(problem: VisionProblem) -> tuple[VisionProblem, dict]:
@@ -75,8 +75,8 @@ def crb_ratio(result: CalibrationResult, problem: VisionProblem, options: GraphO
 
 def crb_validation_error(problem: VisionProblem, cov: np.ndarray, n_samples: int = 32, seed: int = 0) -> dict:
     """Validation ΔP / ΔR expected at the bound: twists drawn from N(truth, Σ_CRB), scored like a solve
-    (readings of the validation configurations, fitted registration; :mod:`fgcal.solvers.evaluate`)."""
-    from fgcal.solvers.evaluate import tool_pose_errors
+    (readings of the validation configurations, fitted registration; :mod:`fgcal.solvers.camera.evaluate`)."""
+    from fgcal.solvers.camera.evaluate import tool_pose_errors
 
     rng = np.random.default_rng(seed)
     t = problem.truth

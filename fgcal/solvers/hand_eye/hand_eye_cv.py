@@ -4,7 +4,7 @@ The hand-eye-only graph lets every reported tool pose move under a prior (``tool
 Too loose a prior lets the poses absorb camera-model misfit and overfit the calibration images; too tight a
 prior cannot absorb real pose noise. Here the prior sigma (position [m] and rotation [rad] given the same
 number) is chosen on the calibration images only: k folds of images (each image its own group,
-:func:`fgcal.solvers.model_selection.grouped_kfold`), each fold calibrated on the other images and scored by the
+:func:`fgcal.solvers.core.model_selection.grouped_kfold`), each fold calibrated on the other images and scored by the
 reprojection RMS of its left-out images predicted through their *reported* tool poses (what the validation
 metric does on held-out images). Every calibration image is left out once, so each candidate has one score per
 image. Rule: the strongest prior (smallest sigma) whose mean score is within one standard error of the best
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgcal.errors import InputError
-from fgcal.solvers.model_selection import grouped_kfold
+from fgcal.solvers.core.model_selection import grouped_kfold
 
 log = logging.getLogger(__name__)
 

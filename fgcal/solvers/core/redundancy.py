@@ -1,6 +1,6 @@
 """The diagonal of the hat matrix H = A (AᵀA)⁺ Aᵀ of a whitened sparse Jacobian, without forming AᵀA densely.
 
-The variance-component estimate (:mod:`fgcal.solvers.noise`) needs each measurement group's redundancy
+The variance-component estimate (:mod:`fgcal.solvers.core.noise`) needs each measurement group's redundancy
 r_g = n_g − Σ_{i∈g} h_ii, i.e. only the diagonal of H. A camera graph's columns are mostly the per-configuration
 joint variables (2,400 of 2,517 on a 500-image set), and a row of the Jacobian touches at most one of them, so
 they are eliminated first, block by block:

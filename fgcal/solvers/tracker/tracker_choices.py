@@ -1,21 +1,21 @@
 """The tracker graph's data-dependent defaults, decided on the calibration rows by fast grouped cross-validation.
 
-The same table as :func:`fgcal.solvers.model_selection.select_model` (grouped k-fold and blocked joint-range
+The same table as :func:`fgcal.solvers.core.model_selection.select_model` (grouped k-fold and blocked joint-range
 splits of the calibration rows, one row per error model and prior scale, the same rule), but no fold is
 re-fitted: every candidate is fitted once on all calibration rows (dense LM, :func:`fit_tracker`, warm-started
 from the nested candidate fitted before it), its cost is linearised at that solution, and each fold's
 parameters are one Gauss–Newton step of that linear system without the fold's rows. At the full solution the
 gradient of the remaining rows is minus that of the left-out ones, so this step lands, to first order, on the
-fold's own solution (as :func:`fgcal.solvers.graph.leave_out_residuals` does for the camera graph). Other prior
+fold's own solution (as :func:`fgcal.solvers.camera.graph.leave_out_residuals` does for the camera graph). Other prior
 scales of the chosen model are one step from its scale-1 solution with the new prior (the data part of the
 linear system is shared). The validation rows of the dataset take no part.
 
-Rule (:func:`fgcal.solvers.model_selection.pick`): candidates ordered from the robot file as declared
+Rule (:func:`fgcal.solvers.core.model_selection.pick`): candidates ordered from the robot file as declared
 (``frames``: no kinematic change) to the most free parameters; the first whose blocked-CV mean is within one
 paired standard error (over the blocked folds) of the best is chosen; then, for that model, the strongest prior
 within one paired standard error of the best scale (a stronger prior stays closer to the declared robot).
 Optionally the whitening sigmas: declared (baseline) against their variance-component estimate, by the same
-folds. Every choice is recorded as a :class:`fgcal.solvers.choices.Choice` (unit mm).
+folds. Every choice is recorded as a :class:`fgcal.solvers.core.choices.Choice` (unit mm).
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ from fgcal.errors import FgcalError, InputError
 from fgcal.factors.tracker import check_measurements, whitening
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
-from fgcal.solvers.choices import Choice
-from fgcal.solvers.model_selection import (
+from fgcal.solvers.core.choices import Choice
+from fgcal.solvers.core.model_selection import (
     DEFAULT_CANDIDATES,
     DEFAULT_PRIOR_SCALES,
     SPLIT_KINDS,
@@ -49,8 +49,8 @@ from fgcal.solvers.model_selection import (
     retract,
     selection_reason,
 )
-from fgcal.solvers.noise import NoiseEstimate, statistics_of
-from fgcal.solvers.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
+from fgcal.solvers.core.noise import NoiseEstimate, statistics_of
+from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
 
 log = logging.getLogger(__name__)
 
@@ -172,7 +172,7 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
                       blocked_joints: Sequence[int] = (0, 1, 2), blocked_share: float = 0.2, loss: str = "huber",
                       loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None,
                       T_tracker_base0: np.ndarray | None = None, choose_prior: bool = True) -> TrackerSelection:
-    """The model-selection table of :func:`fgcal.solvers.model_selection.select_model` by one Gauss–Newton step
+    """The model-selection table of :func:`fgcal.solvers.core.model_selection.select_model` by one Gauss–Newton step
     per fold (module doc), and the choice by the same rule.
 
     Candidates needing a mass model are skipped without one; a candidate whose fit fails is left out of the table
@@ -265,7 +265,7 @@ def _groups(kind: str, m: int, p: int) -> np.ndarray:
 def estimate_whitening(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sigma_xyz: float,
                        sigma_rot: float, prior_scale: float | None, loss: str, loss_k: float, max_rounds: int = 4,
                        tolerance: float = 0.02) -> tuple[TrackerFit, NoiseEstimate, tuple[float, float]]:
-    """The tracker's position / rotation sigmas by iterated variance components (:func:`fgcal.solvers.noise.
+    """The tracker's position / rotation sigmas by iterated variance components (:func:`fgcal.solvers.core.noise.
     statistics_of` on the dense linear system, the prior rows fixed), each round re-fitted from the last.
     Returns the last fit, the estimate and the estimated (sigma_xyz [m], sigma_rot [rad])."""
     declared = {"tracker_position": sigma_xyz} | ({"tracker_rotation": sigma_rot} if kind == "pose" else {})
@@ -360,7 +360,7 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
         noise: also decide the whitening (declared against its variance-component estimate).
         init: ``T_tool_probe`` / ``T_tracker_base`` starting guesses.
     """
-    from fgcal.solvers.tracker import default_model
+    from fgcal.solvers.tracker.tracker import default_model
 
     t0 = time.perf_counter()
     init = dict(init or {})

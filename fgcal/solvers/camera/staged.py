@@ -2,11 +2,11 @@
 
 1. intrinsics: given (calibrated beforehand from ChArUco images, see :mod:`fgcal.vision.intrinsics`);
 2. marker map from the calibration images (co-visible markers -> pose graph -> bundle adjustment,
-   :func:`fgcal.solvers.marker_map.estimate_marker_map`), in the reference marker's frame;
+   :func:`fgcal.solvers.camera.marker_map.estimate_marker_map`), in the reference marker's frame;
 3. PnP of the whole map per image -> T_cam_target;
-4. hand-eye AX = ZB with the *nominal* kinematics (Shah's method + refinement, :mod:`fgcal.solvers.handeye`);
+4. hand-eye AX = ZB with the *nominal* kinematics (Shah's method + refinement, :mod:`fgcal.solvers.core.handeye`);
 5. tool poses in the base frame (eq. 36), averaged over repeated frames of one configuration;
-6. the iterative least squares on He et al.'s POE error model (:func:`fgcal.solvers.identify.identify`).
+6. the iterative least squares on He et al.'s POE error model (:func:`fgcal.solvers.core.identify.identify`).
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from fgcal.kinematics.lie import average_pose
 from fgcal.kinematics.setup import get_setup
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult, Iteration, Residuals
-from fgcal.solvers.handeye import handeye_for_setup
-from fgcal.solvers.identify import identify
-from fgcal.solvers.marker_map import estimate_marker_map
+from fgcal.solvers.camera.marker_map import estimate_marker_map
+from fgcal.solvers.core.handeye import handeye_for_setup
+from fgcal.solvers.core.identify import identify
 from fgcal.vision.detect import Detections
 from fgcal.vision.pnp import pnp_marker_map
 

@@ -220,7 +220,7 @@ def identify(robot: Robot, Q: np.ndarray, T_base_tool_measured: np.ndarray, *,
         validation: optional ``(Q_val, T_val)`` evaluated at every iteration (not used for fitting).
         callback: optional ``f(record: IterationRecord)`` called after each iteration (progress).
         model: optional error-model name (``"dh"``, ``"dh+compliance"``, ... see
-            :mod:`fgcal.kinematics.error_model`; home pose estimated): :func:`fgcal.solvers.identify_model.
+            :mod:`fgcal.kinematics.error_model`; home pose estimated): :func:`fgcal.solvers.core.identify_model.
             identify_with_model` instead of the paper's free POE (the default, None).
         damping: False gives the paper's undamped iteration (for studies; it can diverge): the best
             iterate is still returned, with status ``"diverged"`` when the last one was worse.
@@ -234,7 +234,7 @@ def identify(robot: Robot, Q: np.ndarray, T_base_tool_measured: np.ndarray, *,
     if validation is not None:
         validation = _check_inputs(robot, *validation, "identify(validation)")
     if model is not None:   # an error model of fgcal.kinematics.error_model instead of the paper's free POE
-        from fgcal.solvers.identify_model import identify_with_model
+        from fgcal.solvers.core.identify_model import identify_with_model
 
         return identify_with_model(robot, Q, T_a, model, (IdentificationResult, IterationRecord),
                                    max_iterations=max_iterations, tol=tol, rcond=rcond, validation=validation,

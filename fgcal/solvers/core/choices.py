@@ -4,10 +4,10 @@ A default chosen on simulations (noise re-estimation, refining a declared camera
 user's data; here each such choice is made on the user's calibration configurations instead: every candidate
 is solved on all of them, then k folds of configurations (a configuration with all its images on one side) are
 left out in turn and predicted from their joint readings by the candidate calibrated on the others
-(:func:`fgcal.solvers.graph.leave_out_residuals`: one Gauss–Newton step per fold from the candidate's solution).
+(:func:`fgcal.solvers.camera.graph.leave_out_residuals`: one Gauss–Newton step per fold from the candidate's solution).
 The validation configurations of the dataset take no part.
 
-Rule (the paired one-standard-error rule of :func:`fgcal.solvers.hand_eye_cv.one_standard_error`): the
+Rule (the paired one-standard-error rule of :func:`fgcal.solvers.hand_eye.hand_eye_cv.one_standard_error`): the
 candidates are ordered baseline first — "leave it as declared" — and the first one whose mean left-out RMS
 [px] is within one paired standard error of the best is chosen. A candidate other than the baseline is taken
 only when it predicts left-out images better by more than the image-to-image noise of that difference.
@@ -24,7 +24,7 @@ from functools import partial
 import numpy as np
 
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers.hand_eye_cv import one_standard_error
+from fgcal.solvers.hand_eye.hand_eye_cv import one_standard_error
 
 log = logging.getLogger(__name__)
 
@@ -91,7 +91,7 @@ def left_out_rms(result: CalibrationResult, folds: Sequence[np.ndarray], score=N
     """image index -> RMS [px] of that calibration image predicted by the fold that left it out. ``score``: a
     VisionProblem whose images are predicted instead of the result's own (indices then into it; e.g. the saddle
     corners only, :func:`choose_features`)."""
-    from fgcal.solvers.graph import leave_out_residuals
+    from fgcal.solvers.camera.graph import leave_out_residuals
 
     return {i: float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
             for i, r in leave_out_residuals(result, folds, score).items()}
@@ -104,7 +104,7 @@ def choose(what: str, candidates: Sequence[tuple[str, CalibrationResult | None]]
 
     A candidate whose solve failed or did not converge (None, or ``converged`` False) is listed and never chosen.
     Returns the choice, the chosen result and the chosen candidate's left-out mean squares by image name
-    [px²] (the held-out check's reference, :func:`fgcal.solvers.trust.held_out`). ``cache`` (id of a result ->
+    [px²] (the held-out check's reference, :func:`fgcal.solvers.core.trust.held_out`). ``cache`` (id of a result ->
     its scores) lets a result that takes part in several choices be scored once (not shared between different
     ``score`` problems). ``score``: every candidate predicts this problem's left-out images (:func:`left_out_rms`;
     ``names`` are then its image names), so candidates that observe different features share one score.
@@ -169,8 +169,8 @@ def target_scale_evidence(result: CalibrationResult) -> dict | None:
     from dataclasses import replace
 
     from fgcal.errors import FgcalError
-    from fgcal.solvers import noise
-    from fgcal.solvers.graph import model_name, solve_graph
+    from fgcal.solvers.camera.graph import model_name, solve_graph
+    from fgcal.solvers.core import noise
 
     problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
     if problem is None or not result.converged:
@@ -219,7 +219,7 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
     """
     from dataclasses import replace
 
-    from fgcal.solvers import noise, rounds
+    from fgcal.solvers.core import noise, rounds
 
     g = options.graph
     mode = options.estimate_noise
@@ -326,7 +326,7 @@ def choose_features(problem, g, graph_solve: Callable, folds: Sequence[np.ndarra
 def _noise_candidates(problem, g, declared: CalibrationResult, estimated: CalibrationResult, estimate,  # noqa: ANN001
                       graph_solve: Callable) -> list[tuple[str, CalibrationResult, object]]:
     """(name, result, GraphOptions) of the noise candidates: declared, estimated, and each changed group alone."""
-    from fgcal.solvers import noise, rounds
+    from fgcal.solvers.core import noise, rounds
 
     base = noise.joint_graph_sigmas(problem, g)
     changed = [k for k, v in estimate.estimated.items() if abs(v / base[k] - 1.0) > SAME_SIGMA]
@@ -350,9 +350,9 @@ def camera_refutation(problem, options, staged: CalibrationResult) -> Choice:  #
     noise, the outlier stages, started from ``staged``) and cross-validated as in :func:`choose`."""
     from dataclasses import replace
 
-    from fgcal.solvers import rounds
-    from fgcal.solvers.graph import solve_graph
-    from fgcal.solvers.outliers import solve_graph_robust
+    from fgcal.solvers.camera.graph import solve_graph
+    from fgcal.solvers.core import rounds
+    from fgcal.solvers.core.outliers import solve_graph_robust
 
     folds = config_folds(problem)
     names = ("declared camera", "refined intrinsics")

@@ -48,8 +48,8 @@ from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult, Residuals
-from fgcal.solvers import noise, rounds
-from fgcal.solvers.lm import levenberg_marquardt
+from fgcal.solvers.core import noise, rounds
+from fgcal.solvers.core.lm import levenberg_marquardt
 from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera
 from fgcal.vision.observations import FEATURE_KINDS, ImageCorners
 
@@ -128,7 +128,7 @@ class GraphOptions:
             docs/error-models.md), else ``poe`` (the free twists).
         kind_pixel_sigma_px: feature kind -> the sigma [px] that takes the place of ``pixel_sigma_px`` for the
             corners of that kind (``edge``, ``subpix``: the marker corners of a ChArUco board with ``features:
-            both``, their own noise groups, fgcal.solvers.noise.corner_groups); each corner's own sigma is scaled
+            both``, their own noise groups, fgcal.solvers.core.noise.corner_groups); each corner's own sigma is scaled
             by it over the problem's pixel sigma. Empty: every kind uses ``pixel_sigma_px``.
     """
 
@@ -568,9 +568,9 @@ def solve_graph(problem: VisionProblem, options: GraphOptions | None = None, ini
     """Calibrate from the calibration images of ``problem`` with the joint factor graph (see module doc).
 
     The graph (priors, gauge factor) is built at ``init``; ``start`` (e.g. :func:`solution` of an earlier solve
-    of the same variables) is only where LM starts. Inside :func:`fgcal.solvers.rounds.rounds` the previous
-    round's solution takes its place; inside :func:`~fgcal.solvers.rounds.deferred_covariance` the covariance
-    waits for :func:`~fgcal.solvers.rounds.finish_covariance`.
+    of the same variables) is only where LM starts. Inside :func:`fgcal.solvers.core.rounds.rounds` the previous
+    round's solution takes its place; inside :func:`~fgcal.solvers.core.rounds.deferred_covariance` the covariance
+    waits for :func:`~fgcal.solvers.core.rounds.finish_covariance`.
     """
     opts = options or GraphOptions()
     t0 = time.perf_counter()
@@ -582,7 +582,7 @@ def solve_graph(problem: VisionProblem, options: GraphOptions | None = None, ini
     rounds.record(result if status == "converged" else None)
     t_solve = time.perf_counter() - t0 - t_build
     out = _assemble(problem, opts, L, result, history, status, message, skipped)
-    noise.keep(out, graph, result, row_groups=L.row_groups)   # for the variance-component estimate (solvers/noise.py)
+    noise.keep(out, graph, result, row_groups=L.row_groups)   # for the variance-component estimate (core/noise.py)
     out._graph_inputs = (problem, opts, init)   # noqa: SLF001 - unsaved: leave_out_residuals rebuilds the graph
     out.timings = {"build": t_build, "solve": t_solve, "covariance": 0.0, "total": time.perf_counter() - t0}
     out.metrics["n_residuals"] = int(n_dof)
@@ -596,7 +596,7 @@ def _minimise(graph: gtsam.NonlinearFactorGraph, values0: gtsam.Values, warm: gt
               opts: GraphOptions, progress: Callable[[int, float], None] | None) -> tuple:
     """LM from ``warm`` (if given) or ``values0``: (values, history, status, message).
 
-    A warm start is a converged solution of the same variables (see :mod:`fgcal.solvers.rounds`). A warm-started
+    A warm start is a converged solution of the same variables (see :mod:`fgcal.solvers.core.rounds`). A warm-started
     LM that does not converge — including ``no_decrease``: with the reweighted robust Jacobian LM can stall at
     its start, which would leave the previous round's solution unchanged — is repeated from ``values0``, so that
     the result is what the cold solve computes whenever the warm one is in doubt."""
@@ -613,7 +613,7 @@ def _minimise(graph: gtsam.NonlinearFactorGraph, values0: gtsam.Values, warm: gt
 def _covariance(out: CalibrationResult, graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.NonlinearFactorGraph,
                 values: gtsam.Values, L: _Layout) -> None:
     """Marginal covariances and the identifiability report of a solved graph, into ``out``."""
-    from fgcal.solvers.graph_covariance import covariance_and_identifiability
+    from fgcal.solvers.camera.graph_covariance import covariance_and_identifiability
 
     covariance_and_identifiability(out, graph, data_graph, values, L)
     if L.model is not None and L.model.compliance:   # compliance sigmas in the model's units
@@ -634,7 +634,7 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
 
     ``score``: predict the fold's calibration images of this problem instead of the result's own observations (the
     same configurations and target map, other features: e.g. only the saddle corners of a ChArUco board, so that
-    candidates observing other feature kinds are scored on the same corners; :func:`fgcal.solvers.choices.
+    candidates observing other feature kinds are scored on the same corners; :func:`fgcal.solvers.core.choices.
     choose_features`); its image indices then key the result.
 
     Returns image index -> (k, 2) predicted minus measured corners [px] (corners an outlier stage left out are

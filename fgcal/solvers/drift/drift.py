@@ -1,14 +1,14 @@
 """Is a calibration still good? A quick check of a few new poses against it, without re-calibrating.
 
 ``check_data(result, data)`` scores a short verification set (5–10 poses: images + joints, or tracker rows) against
-a calibration (:mod:`fgcal.solvers.drift_models` predicts the measurements and their covariance under "nothing
+a calibration (:mod:`fgcal.solvers.drift.drift_models` predicts the measurements and their covariance under "nothing
 changed") and answers STILL GOOD / DRIFTED / NOT ENOUGH DATA, naming *which part* moved:
 
 1. **Test of no change.** With ``r`` the whitened residuals of the check set and ``C = I + U Uᵀ`` their covariance
    when nothing changed (the calibration's noise, the check's encoder noise and the calibration's own parameter
    covariance), ``χ²₀ = rᵀC⁻¹r`` is χ²-distributed with M − n_nuisance degrees of freedom (after refitting the
    nuisance: a tracker's base).
-2. **Hypotheses** (:mod:`fgcal.solvers.drift_hypotheses`): the camera / target / probe bumped (6), the intrinsics
+2. **Hypotheses** (:mod:`fgcal.solvers.drift.drift_hypotheses`): the camera / target / probe bumped (6), the intrinsics
    (4), one joint offset (1 each), one link length (1 each), thermal growth (1). Each is a small constrained refit
    of only its parameters from the calibration's values (Gauss–Newton on the same χ²): ``χ²_k``, and the
    likelihood-ratio statistic ``Λ_k = χ²₀ − χ²_k``, χ²(d_k)-distributed under no change (d_k: the parameters the
@@ -33,10 +33,11 @@ import numpy as np
 from scipy import optimize, stats
 
 from fgcal.errors import InputError
+from fgcal.io.dataset import Kind
 from fgcal.kinematics.lie import pose_parameters
 from fgcal.records.result import CalibrationResult, plain
-from fgcal.solvers.drift_hypotheses import Chain, Hypothesis, describe, hypotheses, size_summary
-from fgcal.solvers.drift_models import CheckData
+from fgcal.solvers.drift.drift_hypotheses import Chain, Hypothesis, describe, hypotheses, size_summary
+from fgcal.solvers.drift.drift_models import CheckData
 
 log = logging.getLogger(__name__)
 
@@ -92,12 +93,12 @@ class HypothesisFit:
     """One hypothesis refitted to the check set.
 
     Attributes:
-        key, family, label: the hypothesis (:class:`~fgcal.solvers.drift_hypotheses.Hypothesis`).
+        key, family, label: the hypothesis (:class:`~fgcal.solvers.drift.drift_hypotheses.Hypothesis`).
         dof: parameters the check determines (0: not testable, e.g. absorbed by the nuisance).
         estimate, covariance: the change and its covariance (parameter units of the hypothesis).
         chi2: residual χ² after the refit; lr: χ²₀ − χ² (likelihood-ratio statistic); p_value: P(χ²(dof) > lr).
         significant: lr above the per-test critical value; criterion: chi2 + penalty · dof.
-        size: readable size with 1σ (:func:`~fgcal.solvers.drift_hypotheses.size_summary`).
+        size: readable size with 1σ (:func:`~fgcal.solvers.drift.drift_hypotheses.size_summary`).
         detectable: minimal detectable change with the check's power (``translation_mm``, ``rotation_deg``,
             ``offset_mrad``, ... as in ``size``).
     """
@@ -506,16 +507,16 @@ def check_dataset(result: CalibrationResult, ds, options: CheckOptions | None = 
                   refine: str = "auto", progress=None) -> CheckResult:  # noqa: ANN001 - Dataset, progress callback
     """A dataset folder as a check set: every configuration (both splits) of a camera dataset with joint readings
     (detections as ``fgcal solve`` makes them) or every row of a tracker dataset, scored by :func:`check_data`."""
-    from fgcal.solvers.drift_models import camera_check_data, tracker_check_data
+    from fgcal.solvers.drift.drift_models import camera_check_data, tracker_check_data
 
     where = ds.root / "dataset.yaml"
-    if result.robot is None or ds.samples.joints is None:
+    if result.robot is None or ds.kind is Kind.HAND_EYE:
         raise InputError(f"{where}: a drift check needs joint readings (q1..qn) and a calibrated robot")
     if ds.robot is not None and ds.robot.n_joints != result.robot.n_joints:
         raise InputError(f"{where}: the robot has {ds.robot.n_joints} joints, the calibration's "
                          f"{result.robot.n_joints}")
     noise = calibration_noise(result)
-    if ds.measurement is not None:
+    if ds.kind is Kind.TRACKER:
         if result.setup != "tracker":
             raise InputError(f"{where}: a tracker dataset cannot check a {result.setup} calibration")
         sx = noise["sigma_xyz"] or max(ds.measurement.sigma_xyz, 2.5e-4)
@@ -524,7 +525,7 @@ def check_dataset(result: CalibrationResult, ds, options: CheckOptions | None = 
         return check_data(result, data, options)
     if result.setup != ds.setup:
         raise InputError(f"{where}: setup {ds.setup!r}, but the calibration is {result.setup!r}")
-    from fgcal.solvers.inputs import prepare
+    from fgcal.solvers.core.inputs import prepare
 
     problem, _ = prepare(ds, workers=workers, progress=progress, refine=refine)
     joint_sigma = noise["joint_sigma_rad"] or problem.joint_sigma_rad

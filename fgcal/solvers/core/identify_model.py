@@ -1,6 +1,6 @@
 """The staged least squares with a chosen error model (an option of :func:`fgcal.identify`).
 
-The paper's :func:`fgcal.solvers.identify.identify` fits He et al.'s free POE (6n + 6 numbers) and stays the
+The paper's :func:`fgcal.solvers.core.identify.identify` fits He et al.'s free POE (6n + 6 numbers) and stays the
 default. ``identify(..., model="dh+compliance")`` comes here: the same cost ``Σ‖log(T_a T_n⁻¹)‖²`` (eq. 10,
 mixed rad / m as in the paper) over the parameters δ of a :class:`fgcal.kinematics.error_model.ErrorModel`
 with the home pose estimated (``estimate_home=True``: the staged poses are base-frame tool poses, there is no
@@ -24,9 +24,9 @@ def identify_with_model(robot: Robot, Q: np.ndarray, T_a: np.ndarray, model: str
                         validation: tuple[np.ndarray, np.ndarray] | None = None, callback=None):
     """Identify the parameters of error model ``model`` (a name, e.g. ``"dh+compliance"``) from tool poses.
 
-    Arguments and result as :func:`fgcal.solvers.identify.identify` (``parameters`` are the model's δ; the
+    Arguments and result as :func:`fgcal.solvers.core.identify.identify` (``parameters`` are the model's δ; the
     returned robot is ``model.apply(robot, δ)``, with its compliance when the model has one);
-    ``result_types`` = (IdentificationResult, IterationRecord) of :mod:`fgcal.solvers.identify`, passed in so
+    ``result_types`` = (IdentificationResult, IterationRecord) of :mod:`fgcal.solvers.core.identify`, passed in so
     that this module does not import it back (identify dispatches here).
     """
     IdentificationResult, IterationRecord = result_types  # noqa: N806 - classes

@@ -34,8 +34,8 @@ from fgcal.factors.tracker import check_measurements, model_tracker_residual, wh
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
-from fgcal.solvers import parallel
-from fgcal.solvers.tracker import evaluate, fit_frames
+from fgcal.solvers.core import parallel
+from fgcal.solvers.tracker.tracker import evaluate, fit_frames
 
 log = logging.getLogger(__name__)
 
@@ -375,7 +375,7 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
 
     Candidates needing a mass model (``+compliance``) are skipped, with a log message, when the robot has none.
     Each (model, prior scale) row is a task (``client``: on it; default: the enclosing
-    :func:`fgcal.solvers.parallel.using`'s; None: here, in order; the same table either way); ``progress``:
+    :func:`fgcal.solvers.core.parallel.using`'s; None: here, in order; the same table either way); ``progress``:
     ``f("3 of 9 rows")`` as rows finish.
     """
     t0 = time.perf_counter()

@@ -28,7 +28,7 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.records.problem import VisionProblem
-from fgcal.solvers import rounds
+from fgcal.solvers.core import rounds
 from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners  # noqa: F401 - DROPPED_SIGMA_PX re-exported
 
 log = logging.getLogger(__name__)
@@ -198,7 +198,7 @@ def solve_graph_robust(problem: VisionProblem, graph_opts, init: dict, staged,  
     the final :class:`~fgcal.records.result.CalibrationResult` and the problem it was solved on (with the
     rejected corners at zero weight).
     """
-    from fgcal.solvers.graph import solution, solve_graph
+    from fgcal.solvers.camera.graph import solution, solve_graph
 
     rej = Rejections({}, 0, [])
     problem = gate_by_initial(problem, staged, opts, rej)
@@ -221,10 +221,10 @@ def solve_graph_robust(problem: VisionProblem, graph_opts, init: dict, staged,  
 
 
 def initial_values(result) -> dict:  # noqa: ANN001 - CalibrationResult
-    """Init values for :func:`fgcal.solvers.graph.solve_graph` from a graph result (warm start)."""
+    """Init values for :func:`fgcal.solvers.camera.graph.solve_graph` from a graph result (warm start)."""
     init = {"twists": result.robot.twists, "markers": dict(result.marker_map.T_target_marker), **result.transforms}
     from fgcal.factors import keys as K
-    from fgcal.solvers.noise import kept_values
+    from fgcal.solvers.core.noise import kept_values
 
     try:
         values = kept_values(result)
@@ -308,7 +308,7 @@ def _gate_tool_poses(p, X_b: np.ndarray, X_t: np.ndarray, consistency, k: float,
                      rej: Rejections):  # noqa: ANN202
     """Leave out the calibration images whose reported tool pose disagrees with the camera (PnP + hand-eye)
     by more than ``k`` robust sigmas in position or in rotation."""
-    from fgcal.solvers.staged import pnp_per_image
+    from fgcal.solvers.camera.staged import pnp_per_image
 
     cal = p.indices(calibration=True)
     T_ct, used, _ = pnp_per_image([p.image_names[i] for i in cal], [p.marker_ids[i] for i in cal],
@@ -367,7 +367,7 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
     """The hand-eye-only graph ``solve(problem) -> CalibrationResult`` with outlier stages around it.
 
     ``staged(problem)``: the staged (PnP + AX = ZB) result without the frame check; ``consistency``:
-    :func:`fgcal.solvers.hand_eye_only.consistency` (passed in: hand_eye_only calls this module).
+    :func:`fgcal.solvers.hand_eye.hand_eye_only.consistency` (passed in: hand_eye_only calls this module).
 
     1. gate by the initial (staged) solution: corners beyond ``max(gate_min_px, gate_k · robust σ)`` of their
        per-image PnP, then images whose reported tool pose disagrees with the camera (PnP + hand-eye
@@ -440,7 +440,7 @@ def solve_tracker_robust(solve_rows, robot_Q: np.ndarray, measured: np.ndarray, 
     refit stage: measurements whose position (or, for poses, orientation) error under the robust solve exceeds
     ``refit_k`` robust sigmas of all errors are left out and the graph solved again (up to ``rounds`` times;
     a row may come back when the new solution explains it). ``labels`` name the rows in ``result.skipped``."""
-    from fgcal.solvers.tracker import prediction_errors
+    from fgcal.solvers.tracker.tracker import prediction_errors
 
     keep = np.ones(len(robot_Q), bool)
     result = solve_rows(keep)

@@ -1,4 +1,4 @@
-"""The predicted validation error: what :func:`fgcal.solvers.evaluate.tool_pose_errors` will measure, from a
+"""The predicted validation error: what :func:`fgcal.solvers.camera.evaluate.tool_pose_errors` will measure, from a
 parameter covariance — one definition for ``fgcal plan`` (before the data: the Cramér–Rao bound of the planned
 poses) and ``fgcal solve`` (after: the solve's own covariance).
 

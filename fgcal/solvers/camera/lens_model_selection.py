@@ -1,17 +1,17 @@
 """The camera's lens model (``pinhole-radtan``, ``fisheye``, ``rational``) chosen by held-out reprojection on the
 calibration board images (``--camera-model auto``).
 
-Not to be confused with :mod:`fgcal.solvers.camera_model_selection`, which chooses the *kinematic error model*
+Not to be confused with :mod:`fgcal.solvers.camera.camera_model_selection`, which chooses the *kinematic error model*
 on camera datasets. Here the candidates are the lens models of :mod:`fgcal.vision.camera`, and the data are the
 board corners of the intrinsics calibration (:func:`fgcal.vision.intrinsics.observe_board`):
 
-* folds: grouped k-fold over the calibration images (:func:`fgcal.solvers.model_selection.grouped_kfold`, each
+* folds: grouped k-fold over the calibration images (:func:`fgcal.solvers.core.model_selection.grouped_kfold`, each
   image its own group, every image left out once; each fold keeps at least :data:`MIN_TRAIN_IMAGES` images);
 * per fold and candidate: the intrinsics fitted on the fold's other images (:func:`fgcal.vision.intrinsics.
   fit_intrinsics`); each left-out image scored by the RMS [px] of its corners after a PnP with those intrinsics
   (6 pose parameters per image for every candidate: the intrinsics themselves are never fitted to it);
 * rule: the paired one-standard-error rule of the hand-eye prior CV
-  (:func:`fgcal.solvers.hand_eye_cv.one_standard_error`): the first candidate, in the order
+  (:func:`fgcal.solvers.hand_eye.hand_eye_cv.one_standard_error`): the first candidate, in the order
   ``pinhole-radtan`` (the default), ``fisheye`` (4 coefficients), ``rational`` (8 coefficients), whose mean
   held-out RMS is within one standard error of the paired per-image difference to the best. A candidate whose
   fit fails in a fold (OpenCV refuses it) scores infinity on that fold's images and is never chosen.
@@ -30,8 +30,8 @@ from math import comb
 import numpy as np
 
 from fgcal.errors import FgcalError, InputError
-from fgcal.solvers.hand_eye_cv import one_standard_error
-from fgcal.solvers.model_selection import grouped_kfold
+from fgcal.solvers.core.model_selection import grouped_kfold
+from fgcal.solvers.hand_eye.hand_eye_cv import one_standard_error
 from fgcal.vision.camera import CAMERA_MODELS, FISHEYE, RADTAN, RATIONAL
 from fgcal.vision.intrinsics import BoardObservations, fit_intrinsics
 from fgcal.vision.pnp import solve_pnp

@@ -1,8 +1,8 @@
 """One problem solved several times over (noise re-estimation rounds, the outlier refit): warm starts and the
 covariance of the last solve only.
 
-The noise estimate (:mod:`fgcal.solvers.noise`) re-solves the joint graph with new sigmas, a few times; each of
-its rounds is the outlier stages' Huber solve and refit (:mod:`fgcal.solvers.outliers`). Two things in those
+The noise estimate (:mod:`fgcal.solvers.core.noise`) re-solves the joint graph with new sigmas, a few times; each of
+its rounds is the outlier stages' Huber solve and refit (:mod:`fgcal.solvers.core.outliers`). Two things in those
 repeated solves are wasted work, and this module lets the graph skip them without changing what it computes:
 
 * **where LM starts**: inside :func:`rounds`, every graph solve of a round (the Huber solve and the refit)

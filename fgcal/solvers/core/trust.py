@@ -213,7 +213,7 @@ def tool_pose_consistency(correction_mm: float, correction_deg: float, sigma_m: 
 def noise_inflation(noise_estimation: Mapping | None, used: bool | None = None) -> Check:
     """A noise group estimated several times above its declared sigma: misfit taken for noise (a warning).
 
-    ``noise_estimation``: ``result.metrics["noise_estimation"]`` (:class:`fgcal.solvers.noise.NoiseEstimate`);
+    ``noise_estimation``: ``result.metrics["noise_estimation"]`` (:class:`fgcal.solvers.core.noise.NoiseEstimate`);
     ``used``: whether the solve kept the estimated sigmas (the cross-validated choice), None if not decided.
     """
     if not noise_estimation or not noise_estimation.get("groups"):
@@ -291,7 +291,7 @@ def kinematic_change(nominal: Any, calibrated: Any, Q: np.ndarray) -> KinematicC
     what is left is the kinematic change the calibration made. A similarity on the registered tool positions
     gives its uniform scale. None with fewer than 4 configurations.
     """
-    from fgcal.solvers.handeye import handeye_eye_to_hand
+    from fgcal.solvers.core.handeye import handeye_eye_to_hand
 
     if len(Q) < 4:
         return None
@@ -360,7 +360,7 @@ def kinematic_scale(nominal: Any, calibrated: Any, Q: np.ndarray, tolerance: Map
 
 
 def target_scale(evidence: Mapping | None, tolerance: Mapping | None, hint: str) -> Check:
-    """The printed target's scale as the robot's nominal dimensions see it (:func:`fgcal.solvers.choices.
+    """The printed target's scale as the robot's nominal dimensions see it (:func:`fgcal.solvers.core.choices.
     target_scale_evidence`: ``scale`` ± ``sigma``) against 1: fails when it is off by more than the tolerance
     (PLAUSIBLE_SCALE, or the robot file's ``calibration_tolerance.scale``) and by more than chance allows."""
     if not evidence:
@@ -385,7 +385,7 @@ def target_scale(evidence: Mapping | None, tolerance: Mapping | None, hint: str)
 
 
 def camera_refuted(choice: Mapping, method: str) -> Check:
-    """A declared camera against cross-validation (``choice``: the ``intrinsics`` :class:`fgcal.solvers.choices.
+    """A declared camera against cross-validation (``choice``: the ``intrinsics`` :class:`fgcal.solvers.core.choices.
     Choice` as a dict): when refining the intrinsics predicts left-out calibration images better by more than one
     paired standard error, the declared camera is refuted — a failure for a method that keeps it (staged)."""
     rows = {r["candidate"]: r for r in choice.get("rows", [])}
@@ -405,7 +405,7 @@ def camera_refuted(choice: Mapping, method: str) -> Check:
 
 
 def lens_model(warning: str) -> Check:
-    """The intrinsics stage's lens-model cross-validation (fgcal.solvers.lens_model_selection): a lens model kept
+    """The intrinsics stage's lens-model cross-validation (fgcal.solvers.camera.lens_model_selection): a lens model kept
     although the calibration images prefer another one by far is a failure (the verdict's, not only a warning)."""
     if not warning:
         return Check("lens_model", PASS, "the lens model is not refuted by the intrinsics images")
@@ -466,7 +466,7 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
     """
     if not result.converged or result.robot is None or result.marker_map is None:
         return []
-    from fgcal.solvers.evaluate import prediction_residuals
+    from fgcal.solvers.camera.evaluate import prediction_residuals
 
     cal, val = problem.images_of(calibration=True), problem.images_of(calibration=False)
     names = problem.image_names

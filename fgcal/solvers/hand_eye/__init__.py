@@ -1,0 +1,1 @@
+"""Hand-eye-only datasets (robot-reported tool poses): staged + graph solves, the tool-pose prior CV, frame checks."""

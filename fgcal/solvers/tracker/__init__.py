@@ -1,0 +1,1 @@
+"""Laser-tracker (measurement) datasets: the tracker graph and staged baseline, their CV defaults."""
