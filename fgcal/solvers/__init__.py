@@ -1,1 +1,3 @@
-"""Solvers: the paper's POE least squares, hand-eye, the staged pipeline and the joint factor graph."""
+"""Solvers, one folder per measurement kind (``camera/``, ``hand_eye/``, ``tracker/``) on what they share
+(``core/``: LM, the paper's identification, noise, outliers, CV, bootstrap), the drift check (``drift/``) and the
+dispatcher on ``Dataset.kind`` (:mod:`.pipeline`)."""
