@@ -130,9 +130,9 @@ def test_marker_corners_alone_keep_the_scale_at_one(tmp_path):
     said so."""
     from dataclasses import replace
 
-    from fgcal.solvers.choices import feature_subproblem
-    from fgcal.solvers.evaluate import evaluate
-    from fgcal.solvers.graph import GraphOptions, solve_graph
+    from fgcal.solvers.camera.evaluate import evaluate
+    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
+    from fgcal.solvers.core.choices import feature_subproblem
     from fgcal.solvers.pipeline import CalibrationRun
 
     problem = board_problem(BOTH, seed=6, n=12, sigma_px=0.1)
@@ -151,7 +151,7 @@ def test_marker_corners_alone_keep_the_scale_at_one(tmp_path):
 def test_hand_eye_graph_estimates_the_marker_corner_scale():
     """The hand-eye-only graph (robot-reported tool poses) with a 1.5 % shrink of the marker quads."""
     from fgcal.kinematics.setup import get_setup
-    from fgcal.solvers.hand_eye_only import HandEyeProblem, solve_hand_eye_graph
+    from fgcal.solvers.hand_eye.hand_eye_only import HandEyeProblem, solve_hand_eye_graph
 
     problem = board_problem(BOTH, seed=7, n=14, sigma_px=0.1)
     all_ids = np.array(problem.marker_map.ids)

@@ -16,11 +16,12 @@ pytest.importorskip("matplotlib")
 
 import fgcal  # noqa: E402
 from fgcal.cli.main import main  # noqa: E402
-from fgcal.report import ReportError, compare, write_report  # noqa: E402
-from fgcal.report.compare import learning_curve_sizes, report_tables, restrict_calibration  # noqa: E402
+from fgcal.experiments.compare import compare, learning_curve_sizes, restrict_calibration  # noqa: E402
+from fgcal.report import ReportError, write_report  # noqa: E402
 from fgcal.report.figures import FIGURES  # noqa: E402
+from fgcal.report.tables import report_tables  # noqa: E402
 from fgcal.sim.simulate import load_sim_config, simulate  # noqa: E402
-from fgcal.solvers.inputs import prepare  # noqa: E402
+from fgcal.solvers.core.inputs import prepare  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SIM = REPO / "configs/sim/paper_ur5_ram.yaml"
@@ -177,7 +178,7 @@ def test_cli_bad_input_is_one_line_exit_1(argv, tmp_path, capsys):
 
 
 def test_tutorial_script_runs(tmp_path, capsys):
-    mod = runpy.run_path(str(REPO / "tools" / "example_compare.py"))
+    mod = runpy.run_path(str(REPO / "examples" / "compare.py"))
     folder = mod["main"](tmp_path)
     assert (folder / "report.html").is_file() and (tmp_path / "graph-convergence.png").is_file()
     assert "report:" in capsys.readouterr().out

@@ -1,4 +1,4 @@
-"""NOT TRUSTED: what the data refute (fgcal.solvers.trust, issue 18's table), and no false alarm on clean data.
+"""NOT TRUSTED: what the data refute (fgcal.solvers.core.trust, issue 18's table), and no false alarm on clean data.
 
 Corner-level cells (tests/scenes.py: UR5, RAM target, 30 calibration + 10 validation configurations) with one
 mistake each; every case must end not CALIBRATED with a reason that names the cause, or be corrected to within 2x
@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from fgcal.io.robot_file import load_robot
+from fgcal.records.verdict import CALIBRATED, NOT_TRUSTED
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers import trust
+from fgcal.solvers.core import trust
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
-from fgcal.solvers.verdict import CALIBRATED, NOT_TRUSTED
 from tests.conftest import REPO
 from tests.scenes import small_scene
 
@@ -72,7 +72,7 @@ def test_joints_shifted_by_one_row_are_not_calibrated(cell):
     J = cell.joints.copy()
     J[:-1] = J[1:].copy()
     # declared noise and camera: the verdict's checks are the same, the CV candidates on garbage readings cost 45 s
-    # (tools/study_trust.py runs the default on such mistakes)
+    # (studies/study_trust.py runs the default on such mistakes)
     opts = SolveOptions.from_keywords(estimate_noise=False, estimate_intrinsics=False)
     res = solve_problem(replace(cell, joints=J), "graph", options=opts)
     assert res.get_verdict().status != CALIBRATED

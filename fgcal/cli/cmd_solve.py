@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
     from fgcal.io.atomic import check_output_folder
-    from fgcal.solvers.result import ResultError
+    from fgcal.records.result import ResultError
 
     out = check_output_folder(args.out, args.force, "result", ResultError)   # before the solve, not after
     if args.history:
@@ -200,7 +200,7 @@ def summary_line(res, out) -> str:  # noqa: ANN001
     verdict = res.get_verdict()
     if verdict.predicted_position_error_mm is not None:
         parts.append(f"predicted validation ΔP {verdict.predicted_position_error_mm:.3f} mm")
-    from fgcal.solvers.digest import marker_corner_scale_text
+    from fgcal.records.digest import marker_corner_scale_text
 
     if marker_corner_scale_text(m):
         parts.append(f"marker-corner scale {marker_corner_scale_text(m)}")

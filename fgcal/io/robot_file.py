@@ -63,7 +63,7 @@ def robot_from_mapping(data: Any, where: str, base_dir: Path) -> Robot:
     return _attach_tolerance(robot, data, where)
 
 
-#: values of ``calibration.status`` (written by fgcal solve, see :mod:`fgcal.solvers.verdict`)
+#: values of ``calibration.status`` (written by fgcal solve, see :mod:`fgcal.records.verdict`)
 CALIBRATION_STATUSES = ("calibrated", "not converged", "not identifiable", "not trusted")
 #: the keys of the ``calibration:`` block
 CALIBRATION_KEYS = ("status", "method", "reasons", "predicted_position_error_mm", "solver_status")
@@ -80,7 +80,7 @@ MAX_TWIST = 1e6
 
 #: the keys of the optional ``calibration_tolerance:`` block: how far a calibration of this robot may move its tool
 #: from the nominal model [mm] and the uniform scale it may find [-] before fgcal calls it NOT TRUSTED
-#: (fgcal.solvers.trust.plausibility / target_scale; defaults there)
+#: (fgcal.solvers.core.trust.plausibility / target_scale; defaults there)
 TOLERANCE_KEYS = ("position_mm", "scale")
 
 

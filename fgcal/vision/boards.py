@@ -121,7 +121,7 @@ class CharucoBoardSpec:
             marker corners), ``"both"`` (one rigid map of single points: the saddle corners with their ids and
             every marker corner as its own point, id :func:`marker_corner_ids`, with the marker-corner scale;
             docs/targets.md) or ``"auto"`` (detected and mapped as ``both``; the joint graph chooses both / corners /
-            markers by cross-validation on the calibration configurations, :func:`fgcal.solvers.choices.
+            markers by cross-validation on the calibration configurations, :func:`fgcal.solvers.core.choices.
             choose_features`; the hand-eye-only graph observes the saddle corners). Default:
             :data:`DEFAULT_CHARUCO_FEATURES`.
     """

@@ -1,0 +1,366 @@
+"""Scoring a calibration on its validation configurations (same code for every method).
+
+* Without truth: the reprojection error of the validation images predicted by the calibrated model from
+  the joint readings alone (no per-image pose is fitted) — measurable on real data.
+* With truth (simulated data): the paper's ΔP / ΔR (eqs. 37–38), RMS, max and per-axis errors of the tool
+  pose predicted from the readings against the true tool pose. The base and tool frames are conventions
+  that no camera measurement fixes (the gauge), so predictions and truth are compared after a rigid
+  base / tool registration ``T_true ≈ G · T_pred · H``. Two registrations are reported:
+
+  - ``validation_vs_truth`` (the kinematic accuracy): G and H are fitted on the *calibration*
+    configurations only (true vs. predicted poses, AX = ZB) and applied unchanged to the validation
+    configurations — no validation data enter the registration;
+  - ``validation_vs_truth_cell``: G and H come from the method's own hand-eye estimate
+    (``G = T_base_cam_true · T_base_cam_est⁻¹``, ``H = T_tool_target_est · T_tool_target_true⁻¹``), i.e.
+    what the calibrated cell predicts about where the target goes (hand-eye errors included).
+
+  The nominal model is scored with the same registrations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from fgcal.factors.keys import MARKER_CORNER_SCALE_NAME
+from fgcal.factors.projection import intrinsics_vector
+from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
+from fgcal.kinematics.lie import inv_se3, log_so3
+from fgcal.kinematics.setup import get_setup
+from fgcal.metrics import per_axis_orientation_errors_deg, per_axis_position_errors_mm, summarize_errors
+from fgcal.records.problem import VisionProblem
+from fgcal.records.result import CalibrationResult
+
+
+def _sides(result: CalibrationResult, setup: str) -> tuple[np.ndarray, np.ndarray]:
+    """(camera side, target side) transforms of a result."""
+    s = get_setup(setup)
+    return result.transforms[s.camera_side], result.transforms[s.target_side]
+
+
+def estimated_marker_corner_scale(result: CalibrationResult) -> tuple[float, float] | None:
+    """(s, its 1σ) of a solve that estimated the marker-corner scale (ChArUco ``features: both``: the parameter
+    ``marker_corner_scale``; σ NaN before the covariance), else None."""
+    names = list(getattr(result, "parameter_names", []) or [])
+    if MARKER_CORNER_SCALE_NAME not in names:
+        return None
+    k = names.index(MARKER_CORNER_SCALE_NAME)
+    sig = result.parameter_sigmas[k] if len(result.parameter_sigmas) > k else float("nan")
+    return float(result.parameter_values[k]), float(sig)
+
+
+def estimated_scale_metrics(result: CalibrationResult, **extra: object) -> dict | None:
+    """``metrics.marker_corner_scale`` of a solve that estimated it: ``{scale, scale_percent, sigma, sigma_percent,
+    estimated: True, **extra}`` (None if it did not)."""
+    est = estimated_marker_corner_scale(result)
+    if est is None:
+        return None
+    s, sig = est
+    return {"scale": s, "scale_percent": 100.0 * (s - 1.0), "sigma": sig, "sigma_percent": 100.0 * sig,
+            "estimated": True, **extra}
+
+
+def predicting_marker_map(result: CalibrationResult):  # noqa: ANN201 - MarkerMap
+    """The target map a result predicts with: its marker map, with the estimated marker-corner scale applied to
+    the marker corners (:func:`fgcal.vision.boards.scaled_marker_map`)."""
+    from fgcal.vision.boards import scaled_marker_map
+
+    est = estimated_marker_corner_scale(result)
+    return result.marker_map if est is None else scaled_marker_map(result.marker_map, est[0])
+
+
+def prediction_residuals(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]
+                         ) -> dict[int, np.ndarray]:
+    """Residuals [px] of images predicted from their joint readings alone by a calibrated model.
+
+    No per-image pose and no joint correction is fitted: the corners are predicted by the result's robot (FK of
+    the readings, with its compliance), hand-eye, marker map (with its estimated printed size) and camera.
+    Corners of markers the result's map does not hold, and corners an outlier stage left out (zero weight),
+    are not scored. An estimated marker-corner scale moves the marker corners (:func:`predicting_marker_map`).
+    Returns image index -> (k, 2) predicted minus measured [px] (images without a usable corner are absent). All
+    images in one vectorised batch.
+    """
+    from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners
+
+    if result.marker_map is None or result.robot is None or not len(images):
+        return {}
+    camera = result.camera if result.camera is not None else problem.camera
+    local = result.marker_map.feature_points_local()   # the estimated printed size, if any
+    mm = predicting_marker_map(result)
+    units, kept, usable = [], [], []
+    for i in images:
+        obs = problem.observations[i]
+        known = np.isin(obs.marker_ids, result.marker_map.ids)
+        if not known.any():
+            continue
+        # unit sigmas: the residual comes back in pixels (reprojection_residual whitens by the batch's sigma)
+        units.append(ImageCorners(obs.marker_ids[known], obs.corners_px[known], np.ones(obs.sigma_px[known].shape)))
+        usable.append(obs.sigma_px[known].reshape(-1) < DROPPED_SIGMA_PX)
+        kept.append(int(i))
+    if not units:
+        return {}
+    batch = CornerBatch.from_images(units, local)
+    cam_side, target_side = _sides(result, problem.setup)
+    Q = problem.joints[[problem.config_of_image[i] for i in kept]]
+    st = ChainState(result.robot.twists, result.robot.T_home, result.robot.effective_joints(Q), cam_side,
+                    target_side, np.stack([mm.T_target_marker[m] for m in batch.marker_ids]),
+                    intrinsics_vector(camera), camera_model=camera.model)
+    r, _ = reprojection_residual(st, batch, problem.setup, "none")
+    r = r.reshape(-1, 2)
+    usable = np.concatenate(usable)
+    mine = [(batch.config_slot == b) & usable for b in range(len(kept))]      # one slot per image
+    return {i: r[m] for i, m in zip(kept, mine, strict=True) if m.any()}
+
+
+def per_image_rms_px(residuals: dict[int, np.ndarray]) -> dict[int, float]:
+    """RMS [px] of each image's residual vectors' lengths."""
+    return {i: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for i, r in residuals.items()}
+
+
+def validation_reprojection(result: CalibrationResult, problem: VisionProblem) -> dict:
+    """Reprojection [px] of the validation images predicted from their readings with the calibrated model:
+    overall RMS, median per-image RMS, and the per-image RMS by image name."""
+    res = prediction_residuals(result, problem, problem.images_of(calibration=False))
+    if not res:
+        return {}
+    cat = np.concatenate(list(res.values()))
+    rms = per_image_rms_px(res)
+    return {"validation_reprojection_rms_px": float(np.sqrt(np.mean(np.sum(cat * cat, axis=1)))),
+            "validation_reprojection_median_image_rms_px": float(np.median(list(rms.values()))),
+            "n_validation_images": len(rms),
+            "validation_per_image_rms_px": {problem.image_names[i]: v for i, v in rms.items()}}
+
+
+def _scored_rows(result: CalibrationResult, problem: VisionProblem, i: int) -> np.ndarray:
+    """(n,) indices into image i's features of the rows :func:`prediction_residuals` scores (P = 1 targets)."""
+    from fgcal.vision.observations import DROPPED_SIGMA_PX
+
+    obs = problem.observations[i]
+    usable = np.isin(obs.marker_ids, result.marker_map.ids) & (obs.sigma_px.max(axis=1) < DROPPED_SIGMA_PX)
+    return np.flatnonzero(usable)
+
+
+def reprojection_by_kind(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]
+                         ) -> dict[str, float]:
+    """Predicted-from-readings reprojection RMS [px] of ``images`` per feature kind (``saddle``, ``edge``,
+    ``subpix``) of a target with single-point features of several kinds (ChArUco ``features: both``); {} else."""
+    if result.marker_map is None or result.marker_map.points_per_feature != 1:
+        return {}
+    kinds = {str(k) for i in images for k in problem.observations[i].kinds()}
+    if len(kinds) < 2:
+        return {}
+    sq: dict[str, list[np.ndarray]] = {}
+    for i, r in prediction_residuals(result, problem, images).items():
+        rows = _scored_rows(result, problem, i)
+        if len(rows) != len(r):
+            continue
+        for kind in set(problem.observations[i].kinds()[rows]):
+            sq.setdefault(str(kind), []).append(np.sum(r[problem.observations[i].kinds()[rows] == kind] ** 2, axis=1))
+    return {k: float(np.sqrt(np.mean(np.concatenate(v)))) for k, v in sorted(sq.items())}
+
+
+def quad_scale(measured: np.ndarray, reference: np.ndarray) -> tuple[float, float]:
+    """Least-squares scale terms of measured marker quads about the reference quads' centres: (Σ (m − c)·(r − c),
+    Σ |r − c|²) over the quads (k, 4, 2); their ratio is the pooled scale (measured / reference size)."""
+    c = reference.mean(axis=1, keepdims=True)
+    return float(np.sum((measured - c) * (reference - c))), float(np.sum((reference - c) ** 2))
+
+
+def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]) -> dict | None:
+    """The response bias of marker corners (ChArUco ``features: both``): the scale of each measured marker quad
+    about its predicted centre against the predicted quad (:func:`quad_scale`), pooled by least squares over every
+    marker of ``images`` whose 4 corners are scored. With the board's pose carried by the saddle corners, a value
+    below 1 is marker corners that come out too close to the marker centre (the shrink of edge-refined corners
+    under a non-linear camera response, docs/targets.md). None without marker corners.
+
+    Returns ``{scale, scale_percent, n_markers, estimated}``: with the scale a variable of the solve
+    (:func:`estimated_marker_corner_scale`) ``scale`` is the estimate, with ``sigma`` / ``sigma_percent`` its 1σ,
+    and ``residual_scale_percent`` what the measured quads still differ by after it (about 0); else ``scale`` is
+    the measured quads' scale against the predicted ones (scale [-]: measured / predicted size) and ``note`` says
+    why it was not estimated."""
+    from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
+
+    if result.marker_map is None or result.marker_map.points_per_feature != 1:
+        return None
+    num = den = 0.0
+    n = 0
+    for i, r in prediction_residuals(result, problem, images).items():
+        rows = _scored_rows(result, problem, i)
+        obs = problem.observations[i]
+        if len(rows) != len(r):
+            continue
+        ids = obs.marker_ids[rows]
+        meas = obs.corners_px[rows, 0, :]
+        is_m = is_marker_corner_id(ids)
+        markers, counts = np.unique(marker_of_corner_id(ids[is_m]), return_counts=True)
+        for m in markers[counts == 4]:
+            sel = is_m & (marker_of_corner_id(ids) == m)
+            a, b = quad_scale(meas[sel][None], (meas[sel] + r[sel])[None])
+            num, den, n = num + a, den + b, n + 1
+    if n == 0 or den <= 0:
+        return None
+    measured = num / den
+    est = estimated_scale_metrics(result, n_markers=n, residual_scale_percent=100.0 * (measured - 1.0))
+    if est is None:
+        saddle = any(np.any(~is_marker_corner_id(problem.observations[i].marker_ids)) for i in images)
+        why = ("measured after the solve, not a variable of it (the staged PnP, or estimate_marker_corner_scale="
+               "False)" if saddle else
+               "measured after the solve; not estimated: without saddle corners the marker corners alone do not "
+               "determine it (held at 1)")
+        return {"scale": measured, "scale_percent": 100.0 * (measured - 1.0), "n_markers": n, "estimated": False,
+                "note": why}
+    return est
+
+
+def _registration_from_handeye(result: CalibrationResult, problem: VisionProblem) -> tuple[np.ndarray, np.ndarray]:
+    truth, s = problem.truth, get_setup(problem.setup)
+    base_est, tool_est = result.transforms[s.base_side], result.transforms[s.tool_side]
+    return truth[s.base_side] @ inv_se3(base_est), tool_est @ inv_se3(truth[s.tool_side])
+
+
+def registration_to_truth(robot, problem: VisionProblem) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    """G, H with FK_true(q_true) ≈ G · FK_pred(q_read) · H on the calibration configurations (AX = ZB)."""
+    from fgcal.solvers.core.handeye import handeye_eye_to_hand
+
+    cal = np.nonzero(problem.is_calibration)[0]
+    A = robot.fk(problem.joints[cal])
+    B = problem.truth["robot"].fk(problem.truth["joints"][cal])
+    G, H_inv, _ = handeye_eye_to_hand(B, A, refine=True, sigma_position_m=1e-4, sigma_rotation_rad=1e-4)
+    return G, inv_se3(H_inv)
+
+
+def _score(T_true: np.ndarray, T_pred: np.ndarray) -> dict:
+    s = summarize_errors(T_true, T_pred)
+    axis = np.abs(per_axis_position_errors_mm(T_true, T_pred)).mean(axis=0)
+    about = np.abs(per_axis_orientation_errors_deg(T_true, T_pred)).mean(axis=0)
+    return {**s.to_dict(), "position_mean_abs_xyz_mm": axis.tolist(), "orientation_mean_abs_xyz_deg": about.tolist()}
+
+
+def tool_pose_errors(result: CalibrationResult, problem: VisionProblem, robot=None,
+                     registration: str = "fitted") -> dict | None:
+    """Validation ΔP / ΔR against truth (see module docstring); None without truth or validation configs.
+
+    ``registration``: ``"fitted"`` (on the calibration configurations) or ``"handeye"`` (the method's own).
+    """
+    truth = problem.truth
+    if not truth or "robot" not in truth or "joints" not in truth:
+        return None
+    val = np.nonzero(~problem.is_calibration)[0]
+    if len(val) == 0:
+        return None
+    robot = result.robot if robot is None else robot
+    if registration == "fitted":
+        G, H = registration_to_truth(robot, problem)
+    else:
+        G, H = _registration_from_handeye(result, problem)
+    T_pred = G @ robot.fk(problem.joints[val]) @ H
+    out = _score(truth["robot"].fk(truth["joints"][val]), T_pred)
+    if registration == "handeye":
+        out["hand_eye_error_position_mm"] = float(1e3 * np.linalg.norm(G[:3, 3]))
+        out["hand_eye_error_rotation_deg"] = float(np.degrees(np.linalg.norm(log_so3(G[:3, :3]))))
+    return out
+
+
+def _error_model(result: CalibrationResult, problem: VisionProblem):
+    """The result's error model when it is not the twists (``poe``), else None."""
+    from fgcal.kinematics.error_model import ErrorModel
+
+    name = (result.metrics.get("model") or {}).get("model", "poe")
+    return None if name == "poe" else ErrorModel.from_name(name, problem.robot)
+
+
+def predicted_tool_position_sigma_mm(result: CalibrationResult, problem: VisionProblem) -> dict | None:
+    """Predicted 1-sigma [mm] of where the tool (the target origin) is seen in the camera frame at each
+    validation reading, from the covariance of twists and hand-eye: the gauge-free prediction of the cell.
+
+    ``σ = sqrt(tr(J Σ Jᵀ))`` with J the Jacobian of the target origin in the camera frame w.r.t. the twists
+    and the two hand-eye poses (the chain of :mod:`fgcal.factors.reprojection`).
+    """
+    from fgcal.factors.reprojection import chain_points
+
+    val = np.nonzero(~problem.is_calibration)[0]
+    if result.covariance is None or result.robot is None or len(val) == 0:
+        return None
+    model = _error_model(result, problem)
+    n6 = 6 * result.robot.n_joints if model is None else model.n_params
+    C = result.covariance[: n6 + 12, : n6 + 12]
+    cam_side, target_side = _sides(result, problem.setup)
+    ref = problem.marker_map.reference_marker
+    batch = CornerBatch(len(val), np.array([ref]), np.arange(len(val)), np.zeros(len(val), int),
+                        np.zeros((len(val), 3)), np.zeros((len(val), 2)), np.ones(len(val)))
+    st = ChainState(result.robot.twists, result.robot.T_home, result.robot.effective_joints(problem.joints[val]),
+                    cam_side, target_side, np.eye(4)[None], np.zeros(9))
+    _, jac = chain_points(st, batch, problem.setup, jacobians=True)
+    if model is not None:   # an error model's δ instead of the twists: chain its Jacobian (docs/error-models.md)
+        d = np.asarray(result.parameter_values[: model.n_params], float)
+        jac["twists"] = jac["twists"] @ model.twist_jacobian(problem.robot, d) + np.einsum(
+            "kin,knp->kip", jac["q"], model.joint_parameter_jacobian(problem.robot, d, problem.joints[val]))
+    # parameter order of the graph: twists, base-side pose, tool-side pose
+    base_side, tool_side = ("target_side", "cam_side") if get_setup(problem.setup).camera_on_tool else \
+        ("cam_side", "target_side")
+    J = np.concatenate([jac["twists"], jac[base_side], jac[tool_side]], axis=2)   # (m, 3, 6n + 12)
+    sig = 1e3 * np.sqrt(np.clip(np.einsum("mij,jk,mik->m", J, C, J), 0, None))
+    return {"mean_mm": float(sig.mean()), "max_mm": float(sig.max()), "per_pose_mm": sig.tolist()}
+
+
+def predicted_validation_error_mm(result: CalibrationResult, problem: VisionProblem) -> dict | None:
+    """The registered validation ΔP the solve's covariance predicts (:mod:`fgcal.solvers.core.prediction`, the quantity
+    ``fgcal plan`` predicts): ``{mean_mm, max_mm, per_pose_mm}`` at the validation readings, the registration
+    fitted on the calibration readings; None without a covariance of the kinematic parameters or validation data.
+    ``mean_mm`` is comparable with ``validation_vs_truth.position_mean_mm``."""
+    from fgcal.kinematics.chain import identification_jacobian, prefix_products
+    from fgcal.solvers.core.prediction import QUANTITY, predicted_validation_error
+
+    val, cal = np.nonzero(~problem.is_calibration)[0], np.nonzero(problem.is_calibration)[0]
+    if result.covariance is None or result.robot is None or len(val) == 0 or len(cal) == 0:
+        return None
+    model = _error_model(result, problem)
+    robot = result.robot
+    if model is None:
+        names = [f"{j}.{c}" for j in robot.joint_names for c in ("wx", "wy", "wz", "vx", "vy", "vz")]
+
+        def jacobian(Q: np.ndarray) -> np.ndarray:
+            Qe = robot.effective_joints(Q)
+            return identification_jacobian(robot.twists, None, Qe, prefix_products(robot.twists, Qe))
+    else:
+        names = model.parameter_names(problem.robot)
+        d = np.asarray(result.parameter_values[: model.n_params], float)
+
+        def jacobian(Q: np.ndarray) -> np.ndarray:
+            return model.jacobian(problem.robot, d, Q)
+    p = len(names)
+    if list(result.parameter_names[:p]) != names or result.covariance.shape[0] < p:
+        return None
+    C = result.covariance[:p, :p]
+    out = predicted_validation_error(robot, jacobian, (C + C.T) / 2, problem.joints[cal], problem.joints[val],
+                                     problem.joint_sigma_rad)
+    return {**out, "quantity": QUANTITY}
+
+
+def evaluate(result: CalibrationResult, problem: VisionProblem) -> CalibrationResult:
+    """Add validation metrics to ``result.metrics`` (in place) and return it."""
+    result.metrics.update(validation_reprojection(result, problem))
+    by_kind = reprojection_by_kind(result, problem, problem.images_of(calibration=False))
+    if by_kind:
+        result.metrics["validation_reprojection_rms_px_by_kind"] = by_kind
+    scale = marker_corner_scale(result, problem, problem.images_of(calibration=True))
+    if scale is not None:
+        result.metrics["marker_corner_scale"] = scale
+    pred = predicted_tool_position_sigma_mm(result, problem)
+    if pred is not None:
+        result.metrics["validation_predicted_position_sigma_mm"] = pred
+    pve = predicted_validation_error_mm(result, problem)
+    if pve is not None:
+        result.metrics["validation_predicted_error_mm"] = pve
+    tp = tool_pose_errors(result, problem)
+    if tp is not None:
+        result.metrics["validation_vs_truth"] = tp
+        result.metrics["validation_vs_truth_nominal_model"] = tool_pose_errors(result, problem, problem.robot)
+        result.metrics["validation_vs_truth_cell"] = tool_pose_errors(result, problem, registration="handeye")
+    if problem.truth.get("markers") and result.marker_map is not None:
+        errs = [np.linalg.norm(result.marker_map.T_target_marker[m][:3, 3] - T[:3, 3])
+                for m, T in problem.truth["markers"].items() if m in result.marker_map.T_target_marker]
+        if errs:
+            result.metrics["marker_map_position_error_rms_mm"] = float(1e3 * np.sqrt(np.mean(np.square(errs))))
+    return result

@@ -1,0 +1,378 @@
+"""Data-dependent defaults of a solve, decided on the dataset at hand by grouped cross-validation.
+
+A default chosen on simulations (noise re-estimation, refining a declared camera, ...) is a guess about the
+user's data; here each such choice is made on the user's calibration configurations instead: every candidate
+is solved on all of them, then k folds of configurations (a configuration with all its images on one side) are
+left out in turn and predicted from their joint readings by the candidate calibrated on the others
+(:func:`fgcal.solvers.camera.graph.leave_out_residuals`: one Gauss–Newton step per fold from the candidate's solution).
+The validation configurations of the dataset take no part.
+
+Rule (the paired one-standard-error rule of :func:`fgcal.solvers.hand_eye.hand_eye_cv.one_standard_error`): the
+candidates are ordered baseline first — "leave it as declared" — and the first one whose mean left-out RMS
+[px] is within one paired standard error of the best is chosen. A candidate other than the baseline is taken
+only when it predicts left-out images better by more than the image-to-image noise of that difference.
+Every choice is recorded with its table (:class:`Choice`, ``result.metrics["choices"]``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import partial
+
+import numpy as np
+
+from fgcal.records.result import CalibrationResult
+from fgcal.solvers.hand_eye.hand_eye_cv import one_standard_error
+
+log = logging.getLogger(__name__)
+
+#: number of cross-validation folds (configurations) of the camera graph's choices
+FOLDS = 5
+#: fewest calibration configurations for a choice by cross-validation (else the baseline is kept, and said so)
+MIN_CONFIGURATIONS = 8
+RULE = ("grouped 5-fold cross-validation over the calibration configurations (one Gauss–Newton step per fold from "
+        "each candidate's solution; left-out images predicted from their joint readings); the first candidate, "
+        "baseline first, within one paired standard error of the best mean per-image RMS")
+
+
+@dataclass
+class Choice:
+    """One data-dependent choice of a solve and its evidence.
+
+    Attributes:
+        what: what was chosen (``noise``, ``intrinsics``, ...); baseline: the "as declared" candidate;
+        chosen: the candidate used. rows: per candidate ``{candidate, mean_px, se_px, n_images, chosen, note}``
+        (mean left-out per-image RMS [px], the standard error of its paired difference to the best; with
+        ``unit`` "mm" (the tracker): ``mean_mm``, ``se_mm`` of the mean left-out position error).
+        rule: how; note: why the baseline was kept without a CV (too few configurations), if so.
+    """
+
+    what: str
+    baseline: str
+    chosen: str
+    rows: list[dict] = field(default_factory=list)
+    rule: str = RULE
+    note: str = ""
+    unit: str = "px"
+
+    def to_dict(self) -> dict:
+        return {"what": self.what, "baseline": self.baseline, "chosen": self.chosen, "rows": self.rows,
+                "rule": self.rule, "note": self.note, "unit": self.unit}
+
+    @staticmethod
+    def from_dict(d: dict) -> Choice:
+        return Choice(str(d["what"]), str(d["baseline"]), str(d["chosen"]), list(d.get("rows") or []),
+                      str(d.get("rule", RULE)), str(d.get("note", "")), str(d.get("unit", "px")))
+
+    def line(self) -> str:
+        """One line for summaries: ``noise: declared (CV 0.452 px; estimated 0.455 ± 0.003 px)``."""
+        if not self.rows:
+            return f"{self.what}: {self.chosen} ({self.note or 'no cross-validation'})"
+        u = self.unit
+        parts = [f"{r['candidate']} {r[f'mean_{u}']:.3f}" + (f" ± {r[f'se_{u}']:.3f}" if r[f'se_{u}'] else "")
+                 for r in self.rows]
+        what = "left-out RMS px" if u == "px" else f"left-out mean {u}"
+        return f"{self.what}: {self.chosen} ({what}: {'; '.join(parts)})"
+
+
+def config_folds(problem, k: int = FOLDS, seed: int = 0) -> list[np.ndarray] | None:  # noqa: ANN001 - VisionProblem
+    """k random folds of the calibration configurations that have images (None: fewer than MIN_CONFIGURATIONS)."""
+    cal = problem.images_of(calibration=True)
+    configs = np.unique(problem.config_of_image[cal])
+    if len(configs) < max(MIN_CONFIGURATIONS, k):
+        return None
+    perm = np.random.default_rng(seed).permutation(configs)
+    return [np.sort(f) for f in np.array_split(perm, k)]
+
+
+def left_out_rms(result: CalibrationResult, folds: Sequence[np.ndarray], score=None) -> dict[int, float]:  # noqa: ANN001
+    """image index -> RMS [px] of that calibration image predicted by the fold that left it out. ``score``: a
+    VisionProblem whose images are predicted instead of the result's own (indices then into it; e.g. the saddle
+    corners only, :func:`choose_features`)."""
+    from fgcal.solvers.camera.graph import leave_out_residuals
+
+    return {i: float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+            for i, r in leave_out_residuals(result, folds, score).items()}
+
+
+def choose(what: str, candidates: Sequence[tuple[str, CalibrationResult | None]], folds: Sequence[np.ndarray] | None,
+           names: Sequence[str], note: str = "", cache: dict[int, dict[int, float]] | None = None,
+           score=None) -> tuple[Choice, CalibrationResult, dict[str, float]]:  # noqa: ANN001 - VisionProblem
+    """Pick one of ``candidates`` (name, result), baseline first, by the rule of the module doc.
+
+    A candidate whose solve failed or did not converge (None, or ``converged`` False) is listed and never chosen.
+    Returns the choice, the chosen result and the chosen candidate's left-out mean squares by image name
+    [px²] (the held-out check's reference, :func:`fgcal.solvers.core.trust.held_out`). ``cache`` (id of a result ->
+    its scores) lets a result that takes part in several choices be scored once (not shared between different
+    ``score`` problems). ``score``: every candidate predicts this problem's left-out images (:func:`left_out_rms`;
+    ``names`` are then its image names), so candidates that observe different features share one score.
+    """
+    cache = {} if cache is None else cache
+    base_name, base = candidates[0]
+    if folds is None:
+        return Choice(what, base_name, base_name, note=note or "too few calibration configurations to "
+                                                                "cross-validate: kept as declared"), base, {}
+    usable = [(n, r) for n, r in candidates if r is not None and r.converged]
+    if not any(n == base_name for n, _ in usable):
+        usable.insert(0, (base_name, base))
+    scores = {}
+    for n, r in usable:
+        if id(r) not in cache:
+            try:
+                cache[id(r)] = left_out_rms(r, folds, score)
+            except RuntimeError as exc:   # gtsam: a fold's linear system is indeterminate (e.g. a marker left bare)
+                log.info("choice of %s: candidate %s cannot be cross-validated (%s)", what, n,
+                         str(exc).splitlines()[0])
+                cache[id(r)] = {}
+        if cache[id(r)]:
+            scores[n] = cache[id(r)]
+    if base_name not in scores:
+        return Choice(what, base_name, base_name, note=note or "the baseline could not be cross-validated (a fold's "
+                                                                "linear system was indeterminate): kept as declared"
+                      ), base, {}
+    usable = [(n, r) for n, r in usable if n in scores]
+    common = sorted(set.intersection(*(set(s) for s in scores.values())))
+    if len(common) < 2:
+        return Choice(what, base_name, base_name, note="no calibration image could be scored"), base, {}
+    S = np.array([[scores[n][i] for i in common] for n, _ in usable])
+    best, pick, mean, se = one_standard_error(S)
+    rows = [{"candidate": n, "mean_px": float(mean[k]), "se_px": float(se[k]), "n_images": len(common),
+             "chosen": k == pick} for k, (n, _) in enumerate(usable)]
+    rows += [{"candidate": n, "mean_px": float("nan"), "se_px": float("nan"), "n_images": 0, "chosen": False,
+              "note": "solve failed or did not converge"} for n, r in candidates if all(n != u for u, _ in usable)]
+    chosen_name, chosen = usable[pick]
+    log.info("choice of %s by cross-validation: %s (%s)", what, chosen_name,
+             ", ".join(f"{r['candidate']} {r['mean_px']:.4f} px" for r in rows))
+    ms = {names[i]: scores[chosen_name][i] ** 2 for i in scores[chosen_name]}
+    return Choice(what, base_name, chosen_name, rows, note=note), chosen, ms
+
+
+__all__ = ["FOLDS", "MIN_CONFIGURATIONS", "Choice", "choose", "choose_features", "config_folds", "feature_subproblem",
+           "left_out_rms"]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the metric scale against the robot's nominal dimensions
+
+#: how well a robot's nominal link dimensions are known [m] when they serve as the metric reference of the
+#: target-scale check (manufacturing tolerances of industrial arms are 0.1–1 mm; calibrations move lengths by a few)
+ROBOT_DIMENSION_SIGMA_M = 2e-3
+
+
+def target_scale_evidence(result: CalibrationResult) -> dict | None:
+    """The printed target's scale as the robot's nominal dimensions see it: ``result``'s graph solved again (from
+    its solution) with a free target scale and the kinematic prior tightened to ROBOT_DIMENSION_SIGMA_M on the
+    lengths. Returns ``{"scale", "sigma", "status"}`` (None when the result keeps no graph or the solve fails):
+    a scale far from 1 means the declared marker length / square size (or the focal lengths) is off."""
+    from dataclasses import replace
+
+    from fgcal.errors import FgcalError
+    from fgcal.solvers.camera.graph import model_name, solve_graph
+    from fgcal.solvers.core import noise
+
+    problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
+    if problem is None or not result.converged:
+        return None
+    if model_name(opts, problem.robot) == "poe":
+        o = replace(opts, estimate_target_scale=True, twist_prior_sigma_v_m=ROBOT_DIMENSION_SIGMA_M)
+    else:
+        o = replace(opts, estimate_target_scale=True, length_prior_sigma_m=ROBOT_DIMENSION_SIGMA_M)
+    o = replace(o, model=model_name(opts, problem.robot), compute_covariance=True)
+    try:
+        r = solve_graph(problem, o, init, start=noise.kept_values(result))
+    except (FgcalError, RuntimeError) as exc:       # gtsam's indeterminate system: no evidence
+        log.info("target-scale check: the solve failed (%s)", str(exc).splitlines()[0])
+        return None
+    if "target_scale" not in r.metrics:
+        return None
+    return {"scale": float(r.metrics["target_scale"]), "sigma": float(r.metrics["target_scale_sigma"]),
+            "status": r.status, "robot_dimension_sigma_m": ROBOT_DIMENSION_SIGMA_M}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the joint camera graph's defaults
+
+#: an estimated group sigma within this relative change of its declaration counts as unchanged (no candidate)
+SAME_SIGMA = 0.05
+
+
+def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: ANN001
+                             ) -> tuple[CalibrationResult, dict[str, float], object]:
+    """The joint graph with its data-dependent defaults decided by cross-validation (module doc).
+
+    Args:
+        problem: the VisionProblem; options: its SolveOptions (``estimate_noise`` True / False / ``"auto"``,
+            ``graph.estimate_intrinsics`` None = decide for a camera given in dataset.yaml).
+        graph_solve: ``graph_solve(GraphOptions) -> CalibrationResult`` (one graph solve with the outlier stages);
+            for a ``features: auto`` problem ``graph_solve(GraphOptions, problem)`` (the candidates' problems).
+    Returns:
+        the chosen result (its covariance computed, ``metrics["choices"]`` with every choice and its table),
+        the chosen candidate's left-out mean squares by image name [px²] ({} when no CV ran) and the problem it
+        was solved on (``problem``, or for ``features: auto`` the chosen feature kinds' :func:`feature_subproblem`).
+
+    Choices: for a ChArUco board with ``features: auto``, the feature kinds (:func:`choose_features`); the noise
+    (``declared`` / ``estimated`` / one group estimated, when the estimate moved more than one group), then, for a
+    declared camera, ``declared camera`` / ``refined intrinsics``. The error model is not chosen here
+    (docs/trust.md: a compliance term chosen on 12 configurations made the exports lossy for nothing).
+    """
+    from dataclasses import replace
+
+    from fgcal.solvers.core import noise, rounds
+
+    g = options.graph
+    mode = options.estimate_noise
+    auto_features = getattr(problem, "features", "") == "auto"
+    intr_auto = g.estimate_intrinsics is None and problem.camera_sigma is None and problem.camera is not None
+    folds = config_folds(problem) if (mode == "auto" or intr_auto or auto_features) else None
+    cache: dict[int, dict[int, float]] = {}
+    choices: list[Choice] = []
+    ref_ms: dict[str, float] = {}
+    with rounds.deferred_covariance():
+        if auto_features:
+            c, problem, chosen = choose_features(problem, g, graph_solve, folds)
+            choices.append(c)
+            graph_solve = partial(graph_solve, problem=problem)
+        else:
+            chosen = graph_solve(g)
+        names = problem.image_names
+        chosen_opts, estimate = g, None
+        if mode is not False:
+            est_res, estimate = noise.solve_joint_graph(problem, g, graph_solve, first=chosen)
+            cands = _noise_candidates(problem, g, chosen, est_res, estimate, graph_solve)
+            if mode is True:
+                choices.append(Choice("noise", "declared", "estimated", note="asked for (estimate_noise=True)"))
+                chosen, chosen_opts = est_res, cands[-1][2] if len(cands) > 1 else g
+            else:
+                c, chosen, ref_ms = choose("noise", [(n, r) for n, r, _ in cands], folds, names, cache=cache)
+                choices.append(c)
+                chosen_opts = next(o for n, r, o in cands if n == c.chosen)
+        if intr_auto:
+            with rounds.starting_from(None):
+                refined = graph_solve(replace(chosen_opts, estimate_intrinsics=True))
+            c, chosen, ms = choose("intrinsics", [("declared camera", chosen), ("refined intrinsics", refined)], folds,
+                                   names, cache=cache)
+            choices.append(c)
+            ref_ms = ms or ref_ms
+    rounds.finish_covariance(chosen)
+    evidence = target_scale_evidence(chosen)
+    if evidence is not None:
+        chosen.metrics["target_scale_evidence"] = evidence
+    if estimate is not None:
+        used = any(c.what == "noise" and c.chosen != "declared" for c in choices)
+        chosen.metrics["noise_estimation"] = {**estimate.to_dict(), "used": used}
+    chosen.metrics["choices"] = [c.to_dict() for c in choices]
+    return chosen, ref_ms, problem
+
+
+def feature_subproblem(problem, features: str):  # noqa: ANN001, ANN201 - VisionProblem
+    """The ``features: auto`` problem (saddle and marker corners, a ChArUco board's ``both`` map) observing only
+    ``features`` (:data:`fgcal.vision.boards.AUTO_FEATURES`): ``corners`` keeps the saddle corners, ``markers`` the
+    marker corners (as single points of the same map), ``both`` all. Images left without a feature are skipped
+    (listed in ``skipped``); configurations, map and noise are kept, so candidates share their configurations."""
+    from dataclasses import replace
+
+    from fgcal.errors import InputError
+    from fgcal.vision.boards import AUTO_FEATURES, is_marker_corner_id
+
+    if features not in AUTO_FEATURES:
+        raise InputError(f"features must be one of {list(AUTO_FEATURES)}, got {features!r}")
+    if features == "both":
+        return replace(problem, features="")
+    markers = features == "markers"
+    names, cfgs, obs, skipped = [], [], [], list(problem.skipped)
+    for name, c, o in zip(problem.image_names, problem.config_of_image, problem.observations, strict=True):
+        sel = o.select(is_marker_corner_id(o.marker_ids) == markers)
+        if not len(sel.marker_ids):
+            skipped.append((name, f"no {'marker' if markers else 'saddle'} corner (features: {features})"))
+            continue
+        names.append(name)
+        cfgs.append(int(c))
+        obs.append(sel)
+    if not obs:
+        raise InputError(f"features: {features}: no image shows a {'marker' if markers else 'saddle'} corner")
+    return replace(problem, image_names=names, config_of_image=np.array(cfgs, int), observations=obs,
+                   skipped=skipped, features="")
+
+
+def choose_features(problem, g, graph_solve: Callable, folds: Sequence[np.ndarray] | None  # noqa: ANN001
+                    ) -> tuple[Choice, object, CalibrationResult]:
+    """``features: auto``: the joint graph (declared noise, the outlier stages) solved on both kinds (``both``, with
+    the marker-corner scale: the baseline), the saddle corners (``corners``) and the marker corners (``markers``),
+    each cross-validated on the SAME left-out saddle corners (the ``corners`` candidate's, after its outlier
+    stages), chosen by the rule of the module doc (:data:`fgcal.vision.boards.AUTO_FEATURES`, baseline first).
+
+    ``graph_solve(GraphOptions, problem)``. Returns the choice, the chosen :func:`feature_subproblem` and its
+    result. A candidate whose solve fails is listed and not chosen; the baseline's failure is raised.
+    """
+    from fgcal.errors import FgcalError
+    from fgcal.vision.boards import AUTO_FEATURES
+
+    subs = {f: feature_subproblem(problem, f) for f in AUTO_FEATURES}
+    cands: list[tuple[str, CalibrationResult | None]] = [(AUTO_FEATURES[0], graph_solve(g, problem=subs[
+        AUTO_FEATURES[0]]))]
+    for f in AUTO_FEATURES[1:]:
+        try:
+            cands.append((f, graph_solve(g, problem=subs[f])))
+        except (FgcalError, RuntimeError) as exc:
+            log.info("features: auto: the %s candidate failed (%s)", f, str(exc).splitlines()[0])
+            cands.append((f, None))
+    saddle = dict(cands).get("corners")
+    score = getattr(saddle, "_graph_inputs", (subs["corners"],))[0]   # the saddle corners that candidate kept
+    c, chosen, _ = choose("features", cands, folds, score.image_names, cache={}, score=score,
+                          note="" if folds is None else "every candidate scored on the same left-out saddle corners")
+    return c, subs[c.chosen], chosen
+
+
+def _noise_candidates(problem, g, declared: CalibrationResult, estimated: CalibrationResult, estimate,  # noqa: ANN001
+                      graph_solve: Callable) -> list[tuple[str, CalibrationResult, object]]:
+    """(name, result, GraphOptions) of the noise candidates: declared, estimated, and each changed group alone."""
+    from fgcal.solvers.core import noise, rounds
+
+    base = noise.joint_graph_sigmas(problem, g)
+    changed = [k for k, v in estimate.estimated.items() if abs(v / base[k] - 1.0) > SAME_SIGMA]
+    out = [("declared", declared, g)]
+    if not changed:
+        return out
+    out.append(("estimated", estimated, noise.with_sigmas(g, estimate.estimated)))
+    if len(changed) > 1:
+        start = noise.kept_values(estimated) if estimated.status == "converged" else None
+        for k in changed:
+            sig = {**base, k: estimate.estimated[k]}
+            opts = noise.with_sigmas(g, sig)
+            with rounds.starting_from(start):
+                out.append((f"{k} estimated", graph_solve(opts), opts))
+    return out
+
+
+def camera_refutation(problem, options, staged: CalibrationResult) -> Choice:  # noqa: ANN001
+    """For a method that keeps a declared camera (staged): whether refining the intrinsics predicts left-out
+    calibration images better — the joint graph solved with the declared and with refined intrinsics (declared
+    noise, the outlier stages, started from ``staged``) and cross-validated as in :func:`choose`."""
+    from dataclasses import replace
+
+    from fgcal.solvers.camera.graph import solve_graph
+    from fgcal.solvers.core import rounds
+    from fgcal.solvers.core.outliers import solve_graph_robust
+
+    folds = config_folds(problem)
+    names = ("declared camera", "refined intrinsics")
+    if folds is None:
+        return Choice("intrinsics", names[0], names[0], note="too few calibration configurations to cross-validate")
+    p = replace(problem, initial={**problem.initial, **staged.transforms})
+    init = {"markers": staged.marker_map.T_target_marker}
+    g = replace(options.graph, compute_covariance=False)
+
+    def solve(opts):  # noqa: ANN001, ANN202
+        if options.outliers is not None:
+            return solve_graph_robust(p, opts, init, staged, options.outliers)[0]
+        return solve_graph(p, opts, init)
+    with rounds.deferred_covariance():
+        cands = [(names[0], solve(replace(g, estimate_intrinsics=False))),
+                 (names[1], solve(replace(g, estimate_intrinsics=True)))]
+        choice = choose("intrinsics", cands, folds, p.image_names)[0]
+    evidence = target_scale_evidence(cands[0][1])
+    if evidence is not None:
+        staged.metrics["target_scale_evidence"] = evidence
+    return choice

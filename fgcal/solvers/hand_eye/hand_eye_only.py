@@ -1,0 +1,902 @@
+"""Hand-eye calibration when the robot reports tool poses instead of joints (no kinematic calibration).
+
+Both setups (:class:`fgcal.kinematics.setup.Setup`): eye-to-hand solves T_base_cam and T_tool_target,
+eye-in-hand T_base_target and T_tool_cam (the *base side* and the *tool side*).
+
+* ``staged``: PnP of the target per calibration image, then AX = ZB
+(:func:`fgcal.solvers.core.handeye.handeye_for_setup`).
+* ``graph``: one GTSAM graph over the two hand-eye transforms and every calibration image's T_base_tool (a
+  Pose3 tied to the robot's report by a prior), with every detected corner as a reprojection factor — the raw
+  corners, not the PnP poses, drive the estimate. Initialised from the staged solution.
+
+Both are scored on the validation images (the dataset's ``split`` column, or a seeded random split), which do
+not enter the solve: held-out reprojection with the *reported* tool poses [px], and the consistency of the
+camera-implied tool pose (eq. 36) with the reported one [mm, deg].
+
+Before a result is returned the frames are checked (:mod:`fgcal.solvers.hand_eye.hand_eye_frames`): when the hand-eye
+consistency is poor and the inverted tool poses (T_tool_base), the other setup or millimetres fit clearly
+better, a :class:`~fgcal.errors.SolveError` says which one fits instead of returning a silently wrong hand-eye.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import gtsam
+import numpy as np
+
+from fgcal.errors import InputError, SolveError
+from fgcal.factors import keys as K
+from fgcal.factors.projection import camera_from_intrinsics, intrinsics_vector
+from fgcal.factors.tool_pose import tool_pose_residual
+from fgcal.io.dataset import NOISE_DEFAULTS, require_calibration_data
+from fgcal.kinematics.lie import inv_se3, log_so3
+from fgcal.kinematics.setup import Setup, get_setup
+from fgcal.records.result import CalibrationResult, Residuals
+from fgcal.solvers.camera.evaluate import estimated_scale_metrics, predicting_marker_map
+from fgcal.solvers.camera.staged import pnp_per_image
+from fgcal.solvers.core import noise
+from fgcal.solvers.core.handeye import handeye_for_setup
+from fgcal.solvers.core.lm import levenberg_marquardt
+from fgcal.solvers.hand_eye.hand_eye_cv import (
+    can_cross_validate,
+    check_tool_pose_prior,
+    cv_folds,
+    one_standard_error,
+    select_tool_prior,
+)
+from fgcal.solvers.hand_eye.hand_eye_frames import check_frames_or_raise, consistency
+from fgcal.vision.boards import MARKER_CORNER_ID_BASE
+from fgcal.vision.camera import Camera
+from fgcal.vision.targets import MarkerMap
+
+log = logging.getLogger(__name__)
+
+@dataclass
+class HandEyeProblem:
+    """Images of a target with robot-reported tool poses, for either setup.
+
+    Attributes:
+        setup: the camera setup; camera: intrinsics; marker_map: the target.
+        image_names, T_base_tool (m, 4, 4) [m], marker_ids (per image (k,)), corners_px (per image (k, 4, 2)).
+        is_calibration: (m,) True for calibration images, False for held-out validation images.
+        pixel_sigma_px: corner noise; tool_sigma_m / tool_sigma_rad: noise of the reported tool poses [m], [rad]
+            (both 0: the poses held at the report; None: not declared, the graph chooses them by CV).
+        camera_sigma: (4 + n,) std of the intrinsics (``Camera.intrinsics`` order) when fgcal calibrated them
+            (else None).
+        pose_id: (m,) the robot pose of each image (images at one pose stay together in every CV fold); None:
+            each image its own pose.
+        tool_pose_alternatives: per common column mistake (what, fix, image name -> T_base_tool [m]): the frame
+            check tries them too (:func:`fgcal.io.pose_formats.alternative_readings`).
+    """
+
+    setup: Setup
+    camera: Camera
+    marker_map: MarkerMap
+    image_names: list[str]
+    T_base_tool: np.ndarray
+    marker_ids: list[np.ndarray]
+    corners_px: list[np.ndarray]
+    is_calibration: np.ndarray | None = None
+    pixel_sigma_px: float = NOISE_DEFAULTS["pixel_sigma"]
+    tool_sigma_m: float | None = 1e-3
+    tool_sigma_rad: float | None = 1e-3
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    camera_sigma: np.ndarray | None = None
+    pose_id: np.ndarray | None = None
+    tool_pose_alternatives: tuple = ()
+    camera_warning: str = ""        # the intrinsics stage's lens-model misfit warning (CameraStage.model_warning)
+
+    def __post_init__(self) -> None:
+        self.setup = get_setup(self.setup)
+        if self.is_calibration is None:
+            self.is_calibration = np.ones(len(self.image_names), bool)
+        self.is_calibration = np.asarray(self.is_calibration, bool)
+        if self.pose_id is None:
+            self.pose_id = np.arange(len(self.image_names))
+        self.pose_id = np.asarray(self.pose_id)
+
+    def indices(self, calibration: bool) -> np.ndarray:
+        return np.flatnonzero(self.is_calibration == calibration)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# validation
+
+def reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray, images: np.ndarray,
+                 camera: Camera | None = None, marker_map: MarkerMap | None = None) -> Residuals:
+    """Corner residuals [px] of the given images predicted through the *reported* tool poses and the hand-eye."""
+    camera = camera or p.camera
+    mm = marker_map or p.marker_map
+    intr = intrinsics_vector(camera)
+    per_image = []
+    for i in images:
+        if not len(p.marker_ids[i]):
+            continue                    # every feature of this image rejected (outlier stage): nothing to score
+        pts = mm.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
+        r, _ = tool_pose_residual(T_base_side, p.T_base_tool[i], T_tool_side, pts, p.corners_px[i].reshape(-1, 2),
+                                  intr, 1.0, setup=p.setup, camera_model=camera.model)
+        per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
+    return Residuals.from_markers(per_image)
+
+
+def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray,
+                       camera: Camera | None = None, marker_map: MarkerMap | None = None,
+                       images: np.ndarray | None = None) -> dict:
+    """Scores on the validation images (not used in the solve; ``images`` to score others), with the
+    robot-reported tool poses.
+
+    Keys: ``n_images``, ``images``; ``reprojection_rms_px`` (corners predicted through the reported tool pose
+    and the hand-eye); ``position_*_mm`` / ``orientation_*_deg`` (mean, rms, max) between the reported tool
+    pose and the one the camera implies (PnP + eq. 36). Empty dict without validation images.
+    """
+    camera = camera or p.camera
+    mm = marker_map or p.marker_map
+    val = p.indices(calibration=False) if images is None else np.asarray(images, int)
+    if not len(val):
+        return {}
+    res = reprojection(p, T_base_side, T_tool_side, val, camera, mm)
+    out = {"n_images": len(val), "images": [p.image_names[i] for i in val], "reprojection_rms_px": res.rms()}
+    skipped: list[tuple[str, str]] = []
+    T_ct, used, _ = pnp_per_image([p.image_names[i] for i in val], [p.marker_ids[i] for i in val],
+                                  [p.corners_px[i] for i in val], mm, camera, skipped)
+    if len(used):
+        dp, dr = consistency(p.setup, p.T_base_tool[val[used]], T_ct, T_base_side, T_tool_side)
+        out.update(position_mean_mm=float(dp.mean()), position_rms_mm=float(np.sqrt(np.mean(dp**2))),
+                   position_max_mm=float(dp.max()), orientation_mean_deg=float(dr.mean()),
+                   orientation_rms_deg=float(np.sqrt(np.mean(dr**2))), orientation_max_deg=float(dr.max()),
+                   n_pnp=len(used))
+    return out
+
+
+def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: dict | None) -> CalibrationResult:
+    X_b, X_t = res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]
+    v = validation_metrics(p, X_b, X_t, res.camera, predicting_marker_map(res))
+    if v:
+        res.metrics["validation"] = v
+        res.metrics["validation_reprojection_rms_px"] = v["reprojection_rms_px"]
+    res.metrics["n_calibration"] = int(p.is_calibration.sum())
+    res.metrics["n_validation"] = int((~p.is_calibration).sum())
+    res.metrics["warnings"] = warnings
+    if fc is not None:
+        res.metrics["frame_check"] = fc
+    return res
+
+
+# ---------------------------------------------------------------------------------------------------------
+# solvers
+
+def _staged_core(p: HandEyeProblem, method: str, check_frames: bool | None, warnings: list[str]):
+    skipped = list(p.skipped)
+    cal = p.indices(calibration=True)
+    T_ct, used, residuals = pnp_per_image([p.image_names[i] for i in cal], [p.marker_ids[i] for i in cal],
+                                          [p.corners_px[i] for i in cal], p.marker_map, p.camera, skipped)
+    used = cal[used]
+    if len(used) < 3:
+        raise SolveError(f"hand-eye: only {len(used)} calibration images gave a target pose; need at least 3")
+    T_bt = p.T_base_tool[used]
+    fc = None
+    if check_frames is not None:    # None: an internal solve on part of images whose frames the caller checks
+        names = [p.image_names[i] for i in used]
+        alternatives = {what: (np.stack([poses[n] for n in names]), fix)
+                        for what, fix, poses in p.tool_pose_alternatives}
+        fc = check_frames_or_raise(p.setup, T_bt, T_ct, method, check_frames, warnings, alternatives)
+    X_b, X_t, stats = handeye_for_setup(p.setup, T_bt, T_ct, method)
+    return X_b, X_t, stats, T_ct, used, residuals, skipped, fc
+
+
+@dataclass(frozen=True)
+class StagedHandEye:
+    """What :func:`solve_hand_eye_staged` returns.
+
+    Attributes:
+        result: the calibration result (method ``"staged"``).
+        T_cam_target: (u, 4, 4) the PnP target poses in the camera of the images used [m].
+        used: (u,) indices (into the problem's images) of the calibration images that gave a PnP pose.
+    """
+
+    result: CalibrationResult
+    T_cam_target: np.ndarray
+    used: np.ndarray
+
+
+def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames: bool | None = True
+                          ) -> StagedHandEye:
+    """PnP + AX = ZB on the calibration images (result, PnP poses and the images used: :class:`StagedHandEye`).
+    Raises :class:`SolveError` when the frame check finds a better-fitting frame convention; ``check_frames=False``
+    lists the diagnosis in the warnings instead, None skips the check (the internal solves of the CVs and the
+    outlier gate, on images whose frames the returned solve checks)."""
+    t0 = time.perf_counter()
+    warnings: list[str] = []
+    X_b, X_t, stats, T_ct, used, residuals, skipped, fc = _staged_core(p, method, check_frames, warnings)
+    dp, dr = consistency(p.setup, p.T_base_tool[used], T_ct, X_b, X_t)
+    res = CalibrationResult(
+        method="staged", setup=p.setup.name, robot=None, robot_nominal=None, converged=True, status="converged",
+        message=f"PnP + hand-eye ({stats.method}) on {len(used)} calibration images",
+        transforms=p.setup.named(X_b, X_t), marker_map=p.marker_map, camera=p.camera,
+        residuals=residuals, skipped=skipped,
+        metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(used),
+                 "hand_eye_consistency_mean_mm": float(dp.mean()), "hand_eye_consistency_max_mm": float(dp.max()),
+                 "hand_eye_consistency_mean_deg": float(dr.mean()), "hand_eye_consistency_max_deg": float(dr.max())},
+        timings={"total": time.perf_counter() - t0}, options={"handeye_method": method})
+    return StagedHandEye(_finish(res, p, warnings, fc), T_ct, used)
+
+
+def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas) -> np.ndarray | None:
+    """Prior std of the intrinsics, or None to keep them fixed (the rule of GraphOptions.estimate_intrinsics)."""
+    from fgcal.solvers.camera.graph import generic_intrinsics_sigmas, intrinsics_prior_sigmas_checked
+
+    if estimate is False or (estimate is None and p.camera_sigma is None):
+        return None
+    if sigmas is not None:
+        return intrinsics_prior_sigmas_checked(sigmas, p.camera)
+    if p.camera_sigma is not None:
+        return 3.0 * np.maximum(np.asarray(p.camera_sigma, float), 1e-9)
+    return generic_intrinsics_sigmas(p.camera.model, p.camera)
+
+
+def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 100,
+                         estimate_intrinsics: bool | None = None, intrinsics_prior_sigmas=None,
+                         method: str = "shah", check_frames: bool | None = True, estimate_noise: bool | None = None,
+                         tool_pose_prior: str | None = None,
+                         start: tuple[np.ndarray, np.ndarray] | None = None) -> CalibrationResult:
+    """The joint hand-eye graph from the raw corners of the calibration images (see module docstring).
+
+    ``tool_pose_prior``: ``"declared"`` (the problem's ``tool_sigma_m`` / ``tool_sigma_rad``; both 0 hold the
+    reported poses exactly), ``"cv"`` (one sigma for both, 0 included, chosen by grouped k-fold CV on the
+    calibration images, :mod:`fgcal.solvers.hand_eye.hand_eye_cv`) or ``"auto"`` (None, the default): ``"declared"``
+    when the problem declares the sigmas, ``"cv"`` when they are None (dataset.yaml gives none).
+
+    ``estimate_noise`` (None: ``fgcal.solvers.core.noise.DEFAULTS["hand_eye"]``) estimates the corner, tool-position and
+    tool-rotation sigmas from the residuals and re-solves with them (:func:`fgcal.solvers.core.noise.solve_hand_eye`),
+    starting from the declared sigmas (1e-3 m / 1e-3 rad when none are declared).
+
+    ``check_frames``: as :func:`solve_hand_eye_staged` (True: refuse wrong-looking frames; False: warn; None: skip).
+
+    ``estimate_intrinsics`` adds [fx, fy, cx, cy, k1, k2, p1, p2, k3] as a variable with a prior
+    (``intrinsics_prior_sigmas``, default 3x fgcal's ChArUco calibration std, or the generic sigmas of
+    :data:`fgcal.solvers.camera.graph.GENERIC_INTRINSICS_SIGMAS` for intrinsics from dataset.yaml); None estimates
+    them only when fgcal calibrated them.
+
+    ``start``: (base side, tool side) to start LM from instead of the staged solution — for internal solves
+    (``check_frames`` None) only: the result then has no staged metrics (:func:`fold_settings`).
+    """
+    if start is not None and check_frames is not None:
+        raise InputError("hand-eye graph: a given start is for internal solves only (check_frames=None)")
+    settings = GraphSettings(loss, loss_k, max_iterations, estimate_intrinsics, intrinsics_prior_sigmas, method,
+                             start)
+    estimate_noise = noise.DEFAULTS["hand_eye"] if estimate_noise is None else estimate_noise
+    prior = resolve_tool_pose_prior(p, tool_pose_prior, bool(estimate_noise))
+    if prior == "cv":
+        return _solve_with_cv_prior(p, settings, check_frames)
+    if estimate_noise:
+        if p.tool_sigma_m is None:
+            p = replace(p, tool_sigma_m=NOISE_START_TOOL_SIGMA, tool_sigma_rad=NOISE_START_TOOL_SIGMA)
+        return noise.solve_hand_eye(p, lambda q: settings.solve(q, check_frames))
+    return _solve_graph_once(p, loss, loss_k, max_iterations,
+                             hand_eye_intrinsics_sigmas(p, estimate_intrinsics, intrinsics_prior_sigmas), method,
+                             check_frames, start)
+
+
+def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iterations: int, sig_k: np.ndarray | None,
+                      method: str, check_frames: bool | None, start: tuple[np.ndarray, np.ndarray] | None = None
+                      ) -> CalibrationResult:
+    """One LM solve of the hand-eye graph at the problem's sigmas, started from the staged solution (or from
+    ``start``: an internal solve on every calibration image with corners, no staged metrics)."""
+    t0 = time.perf_counter()
+    s = p.setup
+    if start is None:
+        st = solve_hand_eye_staged(p, method, check_frames)
+        staged, used = st.result, st.used
+        X_b0, X_t0 = staged.transforms[s.base_side], staged.transforms[s.tool_side]
+    else:
+        staged, used = None, np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
+        X_b0, X_t0 = start
+    g = _HandEyeGraph(p, used, X_b0, X_t0, sig_k, loss, loss_k)
+    result, history, status, message = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
+    intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
+    residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
+    names = [f"{n}.{c}" for n in (s.base_side, s.tool_side)
+             for c in ("rx_rad", "ry_rad", "rz_rad", "x_m", "y_m", "z_m")]
+    vals = [*log_so3(X_b[:3, :3]), *X_b[:3, 3], *log_so3(X_t[:3, :3]), *X_t[:3, 3]]
+    if g.S is not None:
+        names.append(K.MARKER_CORNER_SCALE_NAME)
+        vals.append(g.scale(result))
+    res = CalibrationResult(
+        method="graph", setup=s.name, robot=None, robot_nominal=None, converged=status == "converged",
+        status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
+        camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height, p.camera.model), parameter_names=names,
+        parameter_values=np.array(vals), parameter_sigmas=_hand_eye_sigmas(g, result), history=history,
+        residuals=residuals, skipped=list(p.skipped) if staged is None else staged.skipped,
+        metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(used),
+                 "tool_pose_correction_mean_mm": float(np.mean(moved_mm)),
+                 "tool_pose_correction_mean_deg": float(np.mean(moved_deg)),
+                 "tool_poses_held": g.held, "intrinsics_estimated": sig_k is not None,
+                 **({} if staged is None else {
+                     "staged_reprojection_rms_px": staged.metrics["reprojection_rms_px"],
+                     "staged_hand_eye_consistency_mean_mm": staged.metrics["hand_eye_consistency_mean_mm"]})},
+        timings={"total": time.perf_counter() - t0},
+        options={"loss": loss, "loss_k": loss_k, "max_iterations": max_iterations, "handeye_method": method,
+                 "estimate_intrinsics": sig_k is not None, "tool_pose_prior": "declared",
+                 "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad})
+    scale = estimated_scale_metrics(res, n_markers=len({int(m) for i in used for m in p.marker_ids[i]
+                                                        if m >= MARKER_CORNER_ID_BASE}) // 4)
+    if scale is not None:
+        res.metrics["marker_corner_scale"] = scale
+    noise.keep(res, g.graph, result)
+    if staged is None:
+        return _finish(res, p, [], None)
+    return _finish(res, p, list(staged.metrics["warnings"]), staged.metrics.get("frame_check"))
+
+
+def _residuals_and_corrections(g: _HandEyeGraph, values: gtsam.Values, used, X_b: np.ndarray, X_t: np.ndarray,
+                               intr: np.ndarray) -> tuple[Residuals, list[float], list[float]]:
+    """Corner residuals [px] at the solution, and how far each tool pose moved from the report [mm], [deg]."""
+    p = g.p
+    per_image, moved_mm, moved_deg = [], [], []
+    for i in used:
+        pts, uv = g.target_points(values, i)
+        E_i = g.tool_pose(values, i)
+        r, _ = tool_pose_residual(X_b, E_i, X_t, pts, uv, intr, 1.0, setup=p.setup, camera_model=p.camera.model)
+        per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
+        d = inv_se3(p.T_base_tool[i]) @ E_i
+        moved_mm.append(1e3 * np.linalg.norm(E_i[:3, 3] - p.T_base_tool[i][:3, 3]))
+        moved_deg.append(np.degrees(np.linalg.norm(log_so3(d[:3, :3]))))
+    return Residuals.from_markers(per_image), moved_mm, moved_deg
+
+
+def _hand_eye_sigmas(g: _HandEyeGraph, values: gtsam.Values) -> np.ndarray:
+    """Marginal std of both hand-eye transforms ([rx ry rz x y z] each) and of the marker-corner scale if it is a
+    variable, NaN when ill-conditioned."""
+    keys = [g.B, g.T] + ([g.S] if g.S is not None else [])
+    try:
+        m = gtsam.Marginals(g.graph, values)
+        return np.sqrt(np.concatenate([np.diag(m.marginalCovariance(k)) for k in keys]))
+    except RuntimeError:
+        log.info("hand-eye graph: marginals unavailable (ill-conditioned); sigmas left NaN")
+        return np.full(12 + (g.S is not None), np.nan)
+
+
+#: the hand-eye graph's tool-pose prior when none is asked for (docs/hand-eye.md: chosen by the evidence)
+TOOL_POSE_PRIOR_DEFAULT = "auto"
+#: where the noise estimate starts when dataset.yaml declares no tool-pose sigmas [m], [rad]
+NOISE_START_TOOL_SIGMA = 1e-3
+
+
+def resolve_tool_pose_prior(p: HandEyeProblem, tool_pose_prior: str | None, estimate_noise: bool) -> str:
+    """``"declared"`` or ``"cv"``: the ``tool_pose_prior`` option for this problem (None: the default, "auto");
+    an option the problem cannot honour is an :class:`~fgcal.errors.InputError`."""
+    asked = check_tool_pose_prior(tool_pose_prior or TOOL_POSE_PRIOR_DEFAULT)
+    declared = p.tool_sigma_m is not None and p.tool_sigma_rad is not None
+    if asked == "declared" and not declared and not estimate_noise:
+        raise InputError("tool_pose_prior='declared', but the dataset declares no tool-pose sigmas (dataset.yaml "
+                         "noise.tool_sigma_m / noise.tool_sigma_rad; 0 holds the poses): declare them or use 'cv'")
+    if asked == "cv" and estimate_noise:
+        raise InputError("tool_pose_prior='cv' and estimate_noise=True both set the tool-pose sigmas; choose one")
+    if estimate_noise and declared and p.tool_sigma_m == 0:
+        raise InputError("estimate_noise: the tool poses are held exactly (tool sigmas 0), so their sigma cannot be "
+                         "estimated; declare sigmas > 0 or solve without estimate_noise")
+    if asked == "auto":
+        return "declared" if declared or estimate_noise else "cv"
+    return asked
+
+
+class _HandEyeGraph:
+    """The hand-eye factor graph: both hand-eye transforms (keys ``B``, ``T``), optionally the intrinsics (``K``),
+    and one reprojection factor per image of ``used``. The image's T_base_tool is a variable tied to the
+    robot's report by a prior of ``p.tool_sigma_rad`` / ``p.tool_sigma_m``, or (both 0: ``held``) the report
+    itself, fixed — the "closed form + reprojection refinement" of hand-eye tools. A ChArUco ``features: both``
+    board whose used images hold saddle and marker corners adds the marker-corner scale (``S``, Vector1, prior
+    1 ± :data:`fgcal.solvers.camera.graph.MARKER_CORNER_SCALE_PRIOR_SIGMA`, as in the joint graph)."""
+
+    def __init__(self, p: HandEyeProblem, used, X_b0: np.ndarray, X_t0: np.ndarray, sig_k: np.ndarray | None,
+                 loss: str, loss_k: float) -> None:
+        from fgcal.solvers.camera.graph import MARKER_CORNER_SCALE_PRIOR_SIGMA
+        from fgcal.vision.boards import determines_marker_corner_scale, marker_corner_offsets
+
+        self.B, self.T, self.K = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
+        self.p, self.intrinsics, self.points = p, intrinsics_vector(p.camera), {}
+        self.S = (K.MARKER_CORNER_SCALE if p.marker_map.points_per_feature == 1
+                  and determines_marker_corner_scale(p.marker_ids[i] for i in used) else None)
+        self.offsets: dict[int, np.ndarray] = {}
+        self.held = p.tool_sigma_m == 0 and p.tool_sigma_rad == 0
+        self.values, self.graph = gtsam.Values(), gtsam.NonlinearFactorGraph()
+        self.values.insert(self.B, gtsam.Pose3(X_b0))
+        self.values.insert(self.T, gtsam.Pose3(X_t0))
+        if sig_k is not None:
+            self.values.insert(self.K, self.intrinsics)
+            self.graph.add(gtsam.PriorFactorVector(self.K, self.intrinsics, gtsam.noiseModel.Diagonal.Sigmas(sig_k)))
+        if self.S is not None:
+            self.values.insert(self.S, np.ones(1))
+            self.graph.add(gtsam.PriorFactorVector(self.S, np.ones(1), gtsam.noiseModel.Isotropic.Sigma(
+                1, MARKER_CORNER_SCALE_PRIOR_SIGMA)))
+        if not self.held:
+            tool_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([p.tool_sigma_rad] * 3 + [p.tool_sigma_m] * 3))
+        for i in used:
+            pts = p.marker_map.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
+            uv = p.corners_px[i].reshape(-1, 2)
+            self.points[i] = (pts, uv)
+            if self.S is not None:
+                self.offsets[i] = np.repeat(marker_corner_offsets(p.marker_map, p.marker_ids[i]),
+                                            p.marker_map.points_per_feature, axis=0)
+            keys = [self.B, self.T] + ([] if self.held else [gtsam.symbol("e", i)]) + ([self.K] if sig_k is not None
+                                                                                         else [])
+            keys += [self.S] if self.S is not None else []
+            if not self.held:
+                self.values.insert(keys[2], gtsam.Pose3(p.T_base_tool[i]))
+                self.graph.add(gtsam.PriorFactorPose3(keys[2], gtsam.Pose3(p.T_base_tool[i]), tool_noise))
+            self.graph.add(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(uv)), keys,
+                                              self._error(i, pts, uv, sig_k is not None, loss, loss_k)))
+
+    def tool_pose(self, values: gtsam.Values, i: int) -> np.ndarray:
+        """Image ``i``'s T_base_tool in ``values`` (the report when held)."""
+        return self.p.T_base_tool[i] if self.held else values.atPose3(gtsam.symbol("e", i)).matrix()
+
+    def scale(self, values: gtsam.Values) -> float:
+        """The marker-corner scale in ``values`` (1 when it is not a variable)."""
+        return float(values.atVector(self.S)[0]) if self.S is not None else 1.0
+
+    def target_points(self, values: gtsam.Values, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Image ``i``'s (target points at the marker-corner scale of ``values``, measured pixels)."""
+        pts, uv = self.points[i]
+        return (pts if self.S is None else pts + (self.scale(values) - 1.0) * self.offsets[i]), uv
+
+    def _error(self, i: int, pts: np.ndarray, uv: np.ndarray, with_k: bool, loss: str, loss_k: float):
+        p = self.p
+
+        def error(this, v, H):
+            intr = v.atVector(self.K) if with_k else self.intrinsics
+            pts_s, _ = self.target_points(v, i)
+            e, J = tool_pose_residual(v.atPose3(self.B).matrix(), self.tool_pose(v, i), v.atPose3(self.T).matrix(),
+                                      pts_s, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup,
+                                      p.camera.model, self.offsets.get(i))
+            if H is not None:
+                blocks = [J["base_side"], J["tool_side"]] + ([] if self.held else [J["tool"]])
+                blocks += [J["intrinsics"]] if with_k else []
+                for n, b in enumerate(blocks + ([J["point_offset"]] if self.S is not None else [])):
+                    H[n] = b
+            return e
+        return error
+
+
+def image_scores(p: HandEyeProblem, result: CalibrationResult, images) -> np.ndarray:
+    """Per image of ``images`` (indices into ``p``): its reprojection RMS [px] through its *reported* tool pose
+    and ``result``'s hand-eye and camera (what the CVs score a left-out image by)."""
+    s = p.setup
+    mm = predicting_marker_map(result)
+    return np.array([reprojection(p, result.transforms[s.base_side], result.transforms[s.tool_side], [i],
+                                  result.camera, mm).rms() for i in images])
+
+
+def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frames: bool | None
+                         ) -> CalibrationResult:
+    """``settings.solve(problem, check_frames)`` with the tool-pose sigma chosen by CV on the calibration images
+    (the folds' solves share one start, :func:`fold_settings`)."""
+    solve = settings.solve
+    folds: list[GraphSettings] = []
+
+    def fit_and_score(train: np.ndarray, test: np.ndarray, sigma: float) -> np.ndarray:
+        mask = np.zeros(len(p.image_names), bool)
+        mask[train] = True
+        folds[:] = folds or [fold_settings(p, settings)]
+        return image_scores(p, folds[0].solve(replace(p, is_calibration=mask, tool_sigma_m=sigma,
+                                                      tool_sigma_rad=sigma)), test)
+
+    cal = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
+    if not can_cross_validate(p.pose_id[cal]):
+        res = solve(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), check_frames)
+        res.metrics.setdefault("warnings", []).append(
+            f"tool-pose prior: {len(cal)} calibration images at {len(np.unique(p.pose_id[cal]))} poses are too few "
+            "to choose it by cross-validation; the reported poses were held (sigma 0). Declare "
+            "noise.tool_sigma_m / noise.tool_sigma_rad in dataset.yaml to use your own")
+        res.options = {**res.options, "tool_pose_prior": "held (too few images for cv)"}
+        return res
+    sel = select_tool_prior(cal, fit_and_score, groups=p.pose_id[cal])
+    res = solve(replace(p, tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen), check_frames)
+    res.metrics["tool_pose_prior_cv"] = sel.to_dict()
+    res.options = {**res.options, "tool_pose_prior": "cv", "tool_sigma_m": sel.chosen, "tool_sigma_rad": sel.chosen}
+    return res
+
+
+def refine_reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray,
+                        loss: str = "huber", loss_k: float = 3.0, max_iterations: int = 50,
+                        intrinsics_sigmas: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Both hand-eye transforms refined on the corner reprojection of the calibration images, tool poses fixed
+    at the robot's report (the usual "closed form + reprojection refinement" of hand-eye tools): the hand-eye
+    graph with the poses held, and the intrinsics fixed unless ``intrinsics_sigmas`` (prior std of [fx, fy, cx,
+    cy, k1, k2, p1, p2, k3] around the problem's camera) are given.
+
+    Returns (base side, tool side, info with ``status`` and ``camera``).
+    """
+    used = [i for i in p.indices(calibration=True) if len(p.marker_ids[i])]
+    g = _HandEyeGraph(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), used, T_base_side, T_tool_side,
+                      intrinsics_sigmas, loss, loss_k)
+    result, _, status, _ = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    camera = p.camera if intrinsics_sigmas is None else camera_from_intrinsics(
+        result.atVector(g.K), p.camera.width, p.camera.height, p.camera.model)
+    return result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix(), {"status": status, "camera": camera}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# datasets
+
+#: options of fgcal.solve that a hand-eye-only solve honours (others are an error unless left at default)
+HAND_EYE_OPTIONS = ("loss", "loss_k", "max_iterations", "pixel_sigma_px", "estimate_intrinsics",
+                    "intrinsics_prior_sigmas", "handeye_method", "check_frames", "estimate_noise", "outliers",
+                    "tool_pose_prior")
+
+
+def split_images(split: np.ndarray, pose_id: np.ndarray, split_seed: int | None = None,
+                 validation_fraction: float = 0.3) -> np.ndarray:
+    """(m,) True for calibration rows: the ``split`` column, or (no column / ``split_seed``) a seeded random
+    split by pose id, ``validation_fraction`` of the poses held out (the joint pipeline's rule)."""
+    from fgcal.io.dataset import calibration_rows
+
+    return calibration_rows(split, pose_id, split_seed, validation_fraction=validation_fraction)
+
+
+def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto", split_seed: int | None = None,
+                     pixel_sigma_px: float | None = None, camera_model: str | None = None
+                     ) -> tuple[HandEyeProblem, dict]:
+    """Intrinsics, detection (cached) and split of a hand-eye-only dataset: (problem, stage metrics).
+
+    A ChArUco ``features: auto`` board is observed through its saddle corners (the baseline; the choice by
+    cross-validation is the joint camera graph's, :func:`fgcal.solvers.core.choices.choose_features`)."""
+    from dataclasses import replace
+
+    from fgcal.errors import DatasetError
+    from fgcal.solvers.core.inputs import camera_stage, dataset_marker_map, detection_stage
+
+    if getattr(ds.target, "kind", "") == "charuco" and ds.target.features == "auto":
+        ds = replace(ds, target=replace(ds.target, features="corners"))
+    s = ds.samples
+    if s.T_base_tool is None:
+        raise DatasetError(f"{ds.root / 'samples.csv'}: neither joint columns q1..qn nor tool-pose columns")
+    from fgcal.vision.detect import resolve_refine
+
+    refine = resolve_refine(ds.target, refine)      # "auto": the measured default of the target type
+    cam = camera_stage(ds, camera_model)
+    det = detection_stage(ds, workers, None if progress is None else (lambda d, t: progress("detect", d, t)),
+                          refine, camera=cam.camera)
+    mm = dataset_marker_map(ds)
+    n_unknown = 0
+    is_cal_all = split_images(s.split, s.pose_id, split_seed)
+    names, poses, ids_l, corners_l, is_cal, pose_ids = [], [], [], [], [], []
+    skipped = list(det.skipped)
+    by_detector = {n for n, _ in det.skipped}
+    for k, name in enumerate(s.image):
+        name = str(name)
+        if name in ds.missing_images:
+            skipped.append((name, "image file missing"))
+            continue
+        ids, corners = det.detections.get(name, (np.zeros(0, int), np.zeros((0, 4, 2))))
+        keep = np.isin(ids, mm.ids)
+        n_unknown += int((~keep).sum())
+        if not keep.all():
+            skipped.append((name, f"id(s) {sorted(set(np.asarray(ids)[~keep].tolist()))} are not in the target "
+                                  "(ignored)"))
+        if not keep.any():
+            if name not in by_detector:      # listed once, with the detector's reason
+                skipped.append((name, "no feature of the target detected"))
+            continue
+        names.append(name)
+        poses.append(s.T_base_tool[k])
+        ids_l.append(np.asarray(ids)[keep])
+        corners_l.append(np.asarray(corners)[keep])
+        is_cal.append(bool(is_cal_all[k]))
+        pose_ids.append(s.pose_id[k])
+    require_calibration_data(ds.root, s.split, is_cal_all, sum(is_cal), skipped)
+    if sum(is_cal) < 3:
+        raise SolveError(f"{ds.root}: only {sum(is_cal)} calibration images show the target; hand-eye needs at "
+                         "least 3")
+    pix = float(pixel_sigma_px or ds.noise["pixel_sigma"])
+    p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
+                       ds.noise.get("tool_sigma_m"), ds.noise.get("tool_sigma_rad"), skipped, cam.sigma,
+                       np.asarray(pose_ids), _alternatives_by_image(s), cam.model_warning)
+    return p, {**cam.metrics(), **det.stats, "refine": refine,
+               "features_dropped": {"id not in the target": n_unknown} if n_unknown else {},
+               "split": "samples.csv" if split_seed is None and np.any(s.split != "") else
+               f"random, seed {0 if split_seed is None else split_seed}"}
+
+
+def _alternatives_by_image(samples) -> tuple:  # noqa: ANN001 - fgcal.io.dataset.Samples
+    """The samples' tool poses under column mistakes as (what, fix, image name -> T_base_tool) (frame check)."""
+    return tuple((a.what, a.fix, dict(zip(map(str, samples.image), a.T_base_tool, strict=True)))
+                 for a in samples.tool_pose_alternatives)
+
+
+def check_hand_eye_options(options: dict) -> dict:
+    """The options a hand-eye-only solve honours; any other option given is an :class:`~fgcal.errors.InputError`
+    (never silently ignored; callers pass only the options the user gave). ``estimate_marker_map=False``
+    (``--fixed-marker-map``) is accepted: a fixed marker map is what the hand-eye solve does anyway."""
+    from fgcal.solvers.core.outliers import OutlierOptions
+
+    ignorable = {k for k, v in options.items() if k == "estimate_marker_map" and v is False}
+    unknown = sorted(set(options) - set(HAND_EYE_OPTIONS) - ignorable)
+    if unknown:
+        raise InputError(f"option(s) {', '.join(f'{k}={options[k]!r}' for k in unknown)} do not apply to a "
+                         f"hand-eye-only dataset (tool poses, no joints); it takes {', '.join(HAND_EYE_OPTIONS)}")
+    out = {k: v for k, v in options.items() if k in HAND_EYE_OPTIONS}
+    if "outliers" in out:
+        o = out["outliers"]
+        if o is True:
+            out["outliers"] = OutlierOptions()
+        elif not (o is None or o is False or isinstance(o, OutlierOptions)):
+            raise InputError(f"outliers must be an OutlierOptions, True (the defaults) or None / False (no outlier "
+                             f"stages), got {o!r}")
+    return out
+
+
+#: options only the hand-eye graph uses: given to method "staged" (not at their default) they are an error
+GRAPH_ONLY_OPTIONS = ("loss", "loss_k", "max_iterations", "pixel_sigma_px", "estimate_intrinsics",
+                      "intrinsics_prior_sigmas", "estimate_noise", "outliers", "tool_pose_prior")
+
+
+def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> CalibrationResult:
+    """One hand-eye-only method on a built problem with checked options (:func:`check_hand_eye_options`): what
+    ``fgcal solve`` returns and what every fgcal row of ``fgcal compare`` is. The graph runs inside the outlier
+    stages (``opts["outliers"]``, default on; None / False: none), whose image rejections stand only when
+    leaving the images out predicts the other calibration images better (:func:`image_drop_confirmation`)."""
+    from fgcal.solvers.core.outliers import OutlierOptions, solve_hand_eye_robust
+
+    he_method = str(opts.get("handeye_method", "shah"))
+    check = bool(opts.get("check_frames", True))
+    if method == "staged":
+        given = [k for k in GRAPH_ONLY_OPTIONS if k in opts and opts[k] not in (None, False)]
+        if given:
+            raise InputError(f"option(s) {', '.join(f'{k}={opts[k]!r}' for k in given)} apply to the hand-eye graph "
+                             "only, not to method 'staged' (PnP + AX = ZB)")
+        res = solve_hand_eye_staged(p, he_method, check).result
+        extra = []
+        if p.camera_sigma is None and res.converged:    # staged keeps the declared camera: do the images refute it?
+            from fgcal.solvers.core.trust import camera_refuted
+
+            held = (p.tool_sigma_m, p.tool_sigma_rad) if p.tool_sigma_m is not None else (0.0, 0.0)
+            c, _ = intrinsics_cv(p, GraphSettings(handeye_method=he_method), *held)
+            res.metrics["choices"] = [c.to_dict()]
+            extra = [camera_refuted(c.to_dict(), "staged")]
+        return _with_verdict(res, p, {}, extra)
+    if method != "graph":
+        raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
+    settings = GraphSettings(opts.get("loss", "huber"), opts.get("loss_k", 3.0), opts.get("max_iterations", 100),
+                             opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
+    chosen: dict = {}        # the CV's choice, made once: the outlier stages' later solves reuse it
+
+    def graph_with(st: GraphSettings) -> Callable[[HandEyeProblem], CalibrationResult]:
+        def graph(q: HandEyeProblem) -> CalibrationResult:
+            if chosen:
+                r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
+                r.metrics["tool_pose_prior_cv"] = chosen["table"]
+                r.options = {**r.options, "tool_pose_prior": "cv"}
+                return r
+            r = st.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+            if "tool_pose_prior_cv" in r.metrics:
+                chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
+            return r
+        return graph
+    outliers = opts.get("outliers", OutlierOptions())
+
+    def solve_with(st: GraphSettings) -> CalibrationResult:
+        if not outliers:
+            return graph_with(st)(p)
+        return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None).result,
+                                     consistency, outliers, image_drop_confirmation(st))
+    result = solve_with(settings)
+    cv_ms: dict[str, float] = {}
+    if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # a declared camera: refine it?
+        result, cv_ms = _choose_intrinsics(p, settings, result, solve_with)
+    return _with_verdict(result, p, cv_ms)
+
+
+def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: CalibrationResult, solve_with: Callable
+                       ) -> tuple[CalibrationResult, dict[str, float]]:
+    """Keep the declared camera or refine its intrinsics (:func:`intrinsics_cv` at the result's tool-pose sigma).
+    Returns the chosen result (``solve_with`` the refined settings if they win) and its per-image left-out mean
+    squares [px²] by image name."""
+    c, ms = intrinsics_cv(p, settings, declared.options.get("tool_sigma_m"), declared.options.get("tool_sigma_rad"),
+                          declared.converged)
+    result = declared if c.chosen == c.baseline else solve_with(replace(settings, estimate_intrinsics=True))
+    result.metrics["choices"] = [*result.metrics.get("choices", []), c.to_dict()]
+    return result, ms
+
+
+def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | None, sigma_rad: float | None,
+                  can: bool = True):  # noqa: ANN201 - (Choice, dict)
+    """The declared camera against refined intrinsics: grouped k-fold CV on the calibration images (each fold
+    solved both ways at the given tool-pose sigmas, left-out images scored through their reported poses), the
+    paired one-standard-error rule with the declared camera first (:mod:`fgcal.solvers.core.choices`). Returns the
+    :class:`~fgcal.solvers.core.choices.Choice` and the chosen candidate's per-image left-out mean squares [px²]."""
+    from fgcal.solvers.core.choices import Choice
+
+    cal = [i for i in p.indices(calibration=True) if len(p.marker_ids[i])]
+    splits = cv_folds(p.pose_id[cal]) if can else None
+    what, names = "intrinsics", ("declared camera", "refined intrinsics")
+    if splits is None:
+        return Choice(what, names[0], names[0], note="too few calibration images (or no converged solve) to "
+                                                     "cross-validate: the declared camera was kept"), {}
+    fold = fold_settings(p, settings)
+    variants = (replace(fold, estimate_intrinsics=False), replace(fold, estimate_intrinsics=True))
+    scores = np.full((2, len(cal)), np.nan)
+    for sp in splits:
+        mask = np.zeros(len(p.image_names), bool)
+        mask[np.asarray(cal)[sp.calibration]] = True
+        for row, st in enumerate(variants):
+            r = st.solve(replace(p, is_calibration=mask, tool_sigma_m=sigma_m, tool_sigma_rad=sigma_rad))
+            scores[row, sp.validation] = image_scores(p, r, np.asarray(cal)[sp.validation])
+    best, pick, mean, se = one_standard_error(scores)
+    c = Choice(what, names[0], names[pick], [{"candidate": n, "mean_px": float(mean[k]), "se_px": float(se[k]),
+                                              "n_images": len(cal), "chosen": k == pick} for k, n in enumerate(names)],
+               rule=HAND_EYE_CV_RULE)
+    log.info("hand-eye: %s", c.line())
+    return c, {p.image_names[i]: float(v) ** 2 for i, v in zip(cal, scores[pick], strict=True)}
+
+
+#: how the hand-eye graph's choices are made (:func:`_choose_intrinsics`)
+HAND_EYE_CV_RULE = ("grouped 5-fold cross-validation over the calibration images (grouped by pose_id; each fold "
+                    "solved again, left-out images scored through their reported tool poses); the first candidate, "
+                    "baseline first, within one paired standard error of the best mean per-image RMS")
+
+
+def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float] | None = None) -> list:
+    """The trust checks of a hand-eye-only result (:mod:`fgcal.solvers.core.trust`): held-out images through their
+    reported tool poses against the calibration images (their cross-validated scores when the solve ran a CV,
+    ``cv_ms``: image name -> mean squared residual [px²]; else the calibration images through their reported
+    poses), the noise, the tool-pose corrections against their declared accuracy, and the lens model of
+    fgcal-calibrated intrinsics."""
+    from fgcal.solvers.core.trust import SKIP, Check, held_out, lens_model, noise_inflation, tool_pose_consistency
+
+    def ms(images) -> dict[str, float]:  # noqa: ANN001
+        images = [i for i in images if len(p.marker_ids[i])]
+        return {p.image_names[i]: float(v) ** 2 for i, v in zip(images, image_scores(p, result, images),
+                                                                 strict=True) if np.isfinite(v)}
+
+    val = list(p.indices(calibration=False))
+    checks = []
+    if val:
+        ref, what = (cv_ms, "cross-validation on the calibration images") if cv_ms else \
+            (ms(p.indices(calibration=True)), "the calibration images through their reported poses")
+        checks.append(held_out(ms(val), ref, what, "px"))
+    else:
+        checks.append(Check("held_out", SKIP, "no validation images"))
+    checks.append(noise_inflation(result.metrics.get("noise_estimation") if result.metrics else None))
+    m, o = result.metrics or {}, result.options or {}
+    if "tool_pose_correction_mean_mm" in m:
+        checks.append(tool_pose_consistency(float(m["tool_pose_correction_mean_mm"]),
+                                            float(m["tool_pose_correction_mean_deg"]), o.get("tool_sigma_m"),
+                                            o.get("tool_sigma_rad"), str(o.get("tool_pose_prior", ""))))
+    if p.camera_sigma is not None:
+        checks.append(lens_model(p.camera_warning))
+    return checks
+
+
+def _with_verdict(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str, float], extra: list | None = None
+                  ) -> CalibrationResult:
+    """The result with its verdict, with the hand-eye trust checks (:func:`hand_eye_checks`)."""
+    from fgcal.records.verdict import verdict_for
+
+    checks = hand_eye_checks(result, p, cv_ms) if result.converged else []
+    result.verdict = verdict_for(result, None, checks=checks + list(extra or []))
+    return result
+
+
+@dataclass(frozen=True)
+class GraphSettings:
+    """The hand-eye graph's solve settings (the options of :func:`solve_hand_eye_graph` besides the problem)."""
+
+    loss: str = "huber"
+    loss_k: float = 3.0
+    max_iterations: int = 100
+    estimate_intrinsics: bool | None = None
+    intrinsics_prior_sigmas: np.ndarray | None = None
+    handeye_method: str = "shah"
+    #: (base side, tool side) the graph starts from; None: its own staged solve (see :func:`fold_settings`)
+    start: tuple[np.ndarray, np.ndarray] | None = None
+
+    def solve(self, q: HandEyeProblem, check_frames: bool | None = None, estimate_noise: bool | None = False,
+              tool_pose_prior: str | None = "declared") -> CalibrationResult:
+        """:func:`solve_hand_eye_graph` with these settings (default: the problem's sigmas, no frame check: an
+        internal solve)."""
+        return solve_hand_eye_graph(q, self.loss, self.loss_k, self.max_iterations, self.estimate_intrinsics,
+                                    self.intrinsics_prior_sigmas, self.handeye_method, check_frames, estimate_noise,
+                                    tool_pose_prior, self.start)
+
+
+def fold_settings(p: HandEyeProblem, settings: GraphSettings) -> GraphSettings:
+    """``settings`` for the many internal solves of a CV on ``p`` (folds, candidates): every solve starts from one
+    solve of all of ``p``'s calibration images instead of its own staged one: PnP + AX = ZB refined on the
+    corners with the reported poses held (:func:`refine_reprojection`). The start only seeds LM — each fold
+    still converges to its own minimum — and saves one PnP + hand-eye solve and most LM iterations per fold and
+    candidate. Settings that already carry a start are returned as they are."""
+    if settings.start is not None:
+        return settings
+    st = solve_hand_eye_staged(p, settings.handeye_method, None).result
+    X_b, X_t, info = refine_reprojection(p, st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side],
+                                         settings.loss, settings.loss_k, settings.max_iterations)
+    if info["status"] != "converged":
+        X_b, X_t = st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side]
+    return replace(settings, start=(X_b, X_t))
+
+
+def image_drop_confirmation(settings: GraphSettings, k: int = 5) -> Callable:
+    """``confirm(q_keep, q_drop, result) -> (bool, cv numbers)`` for
+    :func:`fgcal.solvers.core.outliers.solve_hand_eye_robust`: True when leaving the rejected images out predicts the
+    *other* calibration images better.
+
+    Grouped k-fold CV over the calibration images of ``q_drop`` (grouped by pose_id): every fold is solved
+    on the other images with and without the rejected ones (the graph with ``settings`` at the result's tool-pose
+    sigma), and each
+    left-out image is scored by its reprojection RMS through its reported tool pose. The rejection stands only
+    when the mean score without the images is lower by more than one paired standard error (the rule of
+    :func:`fgcal.solvers.hand_eye.hand_eye_cv.one_standard_error`, "keep" being the default). A wrong reported pose
+    bends
+    the hand-eye for every image; an image that only shows where the camera model is poor does not. Too few
+    images to cross-validate: the images are kept (the rule's default).
+    """
+    def confirm(q_keep: HandEyeProblem, q_drop: HandEyeProblem, result: CalibrationResult) -> tuple[bool, dict]:
+        sig_m, sig_r = result.options.get("tool_sigma_m"), result.options.get("tool_sigma_rad")
+        cal = [i for i in q_drop.indices(calibration=True) if len(q_drop.marker_ids[i])]
+        splits = cv_folds(q_drop.pose_id[cal], k)
+        if splits is None:
+            log.info("hand-eye outliers: %d calibration images are too few to cross-validate the image "
+                     "rejections; the images are kept", len(cal))
+            return False, {"too_few_images": len(cal)}
+        names = np.array(q_drop.image_names)
+        scores = np.full((2, len(cal)), np.nan)
+        fold = fold_settings(q_keep, settings)
+        for sp in splits:
+            held = set(names[np.asarray(cal)[sp.validation]])
+            for row, q in enumerate((q_keep, q_drop)):
+                mask = q.is_calibration & ~np.isin(q.image_names, list(held))
+                r = fold.solve(replace(q, is_calibration=mask, tool_sigma_m=sig_m, tool_sigma_rad=sig_r))
+                left_out = np.asarray(cal)[sp.validation]
+                at = [list(q.image_names).index(names[j]) for j in left_out]
+                scores[row, [cal.index(j) for j in left_out]] = image_scores(q, r, at)
+        best, chosen, mean, se = one_standard_error(scores)
+        log.info("hand-eye outliers: CV of the image rejections: with them %.3f px, without %.3f px (paired SE "
+                 "%.3f) -> %s", mean[0], mean[1], se[1 - best], "left out" if chosen == 1 else "kept")
+        return chosen == 1, {"cv_px_with_images": float(mean[0]), "cv_px_without_images": float(mean[1]),
+                             "paired_se_px": float(se[1 - best])}
+    return confirm
+
+
+def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progress=None, refine: str = "auto",
+                           split_seed: int | None = None, camera_model: str | None = None,
+                           **options) -> CalibrationResult:
+    """Hand-eye only (robot-reported tool poses, no joints), either setup, scored on held-out images.
+
+    Args:
+        ds: a dataset whose samples.csv has tool-pose columns (x, y, z, qw, qx, qy, qz or a declared
+            ``tool_poses:`` format) and no joints.
+        method: ``"staged"`` (PnP + AX = ZB) or ``"graph"`` (the joint graph on the corners).
+        split_seed: re-split calibration / validation images at random (default: the ``split`` column; none:
+            30 % held out with seed 0).
+        **options: :data:`HAND_EYE_OPTIONS` (``check_frames=False`` returns a result even when the frame check
+            finds a better-fitting convention; it is then listed in ``metrics["warnings"]``).
+    """
+    from fgcal.errors import InputError
+
+    if method not in ("staged", "graph"):
+        raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
+    opts = check_hand_eye_options(options)
+    t0 = time.perf_counter()
+    p, info = hand_eye_problem(ds, workers=workers, progress=progress, refine=refine, split_seed=split_seed,
+                               pixel_sigma_px=opts.get("pixel_sigma_px"), camera_model=camera_model)
+    result = solve_hand_eye_problem(p, method, opts)
+    result.metrics.update(info)
+    if getattr(ds.target, "kind", "") == "charuco" and ds.target.features == "auto":
+        from fgcal.solvers.core.choices import Choice
+
+        note = "the hand-eye-only graph keeps the saddle corners (features: auto is chosen by the joint camera graph)"
+        result.metrics["choices"] = [*result.metrics.get("choices", []), Choice("features", "corners", "corners",
+                                                                                 note=note).to_dict()]
+    from fgcal.solvers.core.inputs import skip_counts
+
+    result.metrics.update(skip_counts(p.image_names, p.skipped, len(ds.samples)))
+    result.timings["wall_total"] = time.perf_counter() - t0
+    result.options = {**result.options, "refine": info.get("refine", refine), "split_seed": split_seed,
+                      "dataset": str(ds.root), **opts}
+    return result

@@ -1,0 +1,188 @@
+"""ChArUco feature kinds on datasets with truth: saddle corners, marker corners, or both, solved by the default graph.
+
+    .venv/bin/python studies/charuco_features_study.py DATASET_DIR [DATASET_DIR ...] [--features ...]
+
+For every dataset (``fgcal simulate`` output of configs/sim/*_charuco.yaml) and every ``features`` value it prints
+one row: the validation tool-pose error against the renderer's truth (position mean [mm]), the held-out reprojection
+of the saddle corners [px] (the one score every row shares), the estimated noise groups and, for ``both``, the
+marker-corner scale (fgcal.solvers.camera.evaluate.marker_corner_scale); for ``auto`` the kinds the CV chose and its
+table
+(``features_cv_px``: mean left-out saddle-corner RMS per candidate). docs/targets.md has the measured tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import fgcal  # noqa: E402
+from fgcal.solvers.pipeline import solve  # noqa: E402
+
+
+def rendered_bias(dataset: Path) -> dict:
+    """The marker-corner scale the renders really show (the reference of the estimated scale): the pipeline's
+    ``features: both`` detections (edge-refined marker corners, subpix fallback) of every calibration image
+    against the true projection of the board (truth.yaml: the actual robot at the true joint values, the true
+    hand-eye and camera), each marker quad scaled about its true centre and pooled by least squares
+    (fgcal.solvers.camera.evaluate.quad_scale, the estimator of metrics.marker_corner_scale). Also the per-image scales'
+    mean / spread and the saddle corners' RMS against truth (the check that the true projection is right)."""
+    import numpy as np
+
+    from fgcal.factors.projection import intrinsics_vector
+    from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
+    from fgcal.kinematics.setup import get_setup
+    from fgcal.solvers.camera.evaluate import quad_scale
+    from fgcal.solvers.pipeline import CalibrationRun
+    from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
+    from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners
+
+    ds0 = fgcal.load_dataset(dataset)
+    p = CalibrationRun(replace(ds0, target=replace(ds0.target, features="both"))).problem
+    t, s = p.truth, get_setup(p.setup)
+    cam = t.get("camera") or p.camera
+    images = [int(i) for i in p.images_of(calibration=True)]
+    units = [ImageCorners(p.observations[i].marker_ids, p.observations[i].corners_px,
+                          np.ones(p.observations[i].sigma_px.shape)) for i in images]
+    batch = CornerBatch.from_images(units, p.marker_map.feature_points_local())
+    Q = np.asarray(t["joints"])[[p.config_of_image[i] for i in images]]
+    st = ChainState(t["robot"].twists, t["robot"].T_home, t["robot"].effective_joints(Q), t[s.camera_side],
+                    t[s.target_side], np.stack([p.marker_map.T_target_marker[m] for m in batch.marker_ids]),
+                    intrinsics_vector(cam), camera_model=cam.model)
+    r = reprojection_residual(st, batch, p.setup, "none")[0].reshape(-1, 2)       # true minus detected [px]
+    num = den = wnum = wden = 0.0
+    per_image, saddle, quads = [], [], []          # quads: (true side [px], scale - 1, radial shift [px])
+    for b, i in enumerate(images):
+        o = p.observations[i]
+        rows = batch.config_slot == b
+        ri, ids, meas = r[rows], o.marker_ids, o.corners_px[:, 0]
+        ok = o.sigma_px.max(axis=1) < DROPPED_SIGMA_PX
+        is_m = is_marker_corner_id(ids)
+        saddle.append(ri[~is_m & ok])
+        a_i = b_i = 0.0
+        markers, counts = np.unique(marker_of_corner_id(ids[is_m & ok]), return_counts=True)
+        for m in markers[counts == 4]:
+            sel = is_m & ok & (marker_of_corner_id(ids) == m)
+            a, d = quad_scale(meas[sel][None], (meas[sel] + ri[sel])[None])
+            a_i, b_i = a_i + a, b_i + d
+            w = 1.0 / float(np.mean(o.sigma_px[sel] ** 2))       # the solve's weight of this marker's corners
+            wnum, wden = wnum + w * a, wden + w * d
+            true = meas[sel] + ri[sel]
+            rad_t = np.linalg.norm(true - true.mean(axis=0), axis=1)
+            rad_m = np.linalg.norm(meas[sel] - true.mean(axis=0), axis=1)
+            quads.append((float(np.mean(np.linalg.norm(true - np.roll(true, 1, axis=0), axis=1))), a / d - 1.0,
+                          float(np.mean(rad_m - rad_t))))
+        if b_i > 0:
+            per_image.append(a_i / b_i)
+            num, den = num + a_i, den + b_i
+    sad = np.concatenate(saddle)
+    per = 100.0 * (np.array(per_image) - 1.0)
+    side, rel, shift = np.array(quads).T
+    small = side < np.median(side)
+    return {"dataset": dataset.name, "rendered_scale_percent": 100.0 * (num / den - 1.0),
+            "rendered_scale_sigma_weighted_percent": 100.0 * (wnum / wden - 1.0),
+            "per_image_mean_percent": float(per.mean()), "per_image_sd_percent": float(per.std(ddof=1)),
+            "n_images": len(per_image), "saddle_vs_truth_rms_px": float(np.sqrt(np.mean(np.sum(sad ** 2, axis=1)))),
+            # how the bias depends on the marker's size in the image: a relative scale, or a shift in pixels?
+            "n_quads": len(side), "median_side_px": float(np.median(side)),
+            "scale_percent_small_large": [float(100 * rel[small].mean()), float(100 * rel[~small].mean())],
+            "shift_px_small_large": [float(shift[small].mean()), float(shift[~small].mean())]}
+
+
+def run(dataset: Path, features: list[str]) -> list[dict]:
+    """One dict of numbers per features value (units in the keys)."""
+    ds0 = fgcal.load_dataset(dataset)
+    rows = []
+    for feat in features:
+        ds = replace(ds0, target=replace(ds0.target, features=feat))
+        t0 = time.perf_counter()
+        r = solve(ds, "graph")
+        m = r.metrics
+        by_kind = m.get("validation_reprojection_rms_px_by_kind", {})
+        choice = next((c for c in m.get("choices", []) if c.get("what") == "features"), None)
+        kind = choice["chosen"] if choice else feat          # features: auto solves on the kinds it chose
+        saddle = by_kind.get("saddle", m.get("validation_reprojection_rms_px") if kind == "corners" else None)
+        groups = (m.get("noise_estimation") or {}).get("groups", {})
+        rows.append({"dataset": dataset.name, "features": feat, "status": r.status,
+                     "dP_mean_mm": (m.get("validation_vs_truth") or {}).get("position_mean_mm"),
+                     "val_rms_px": m.get("validation_reprojection_rms_px"), "val_saddle_rms_px": saddle,
+                     "val_by_kind_px": by_kind,
+                     "noise_px": {g: round(d["estimated"], 4) for g, d in groups.items() if g.startswith("corners")},
+                     "marker_scale_percent": (m.get("marker_corner_scale") or {}).get("scale_percent"),
+                     "marker_scale_sigma_percent": (m.get("marker_corner_scale") or {}).get("sigma_percent"),
+                     "marker_scale_estimated": (m.get("marker_corner_scale") or {}).get("estimated"),
+                     "choices": [(c.get("what"), c.get("chosen")) for c in m.get("choices", [])],
+                     "features_cv_px": {r["candidate"]: r["mean_px"] for r in choice["rows"]} if choice else None,
+                     "seconds": time.perf_counter() - t0})
+    return rows
+
+
+def hand_eye_splits(dataset: Path, features: list[str], n_splits: int, first: int = 0) -> Iterator[dict]:
+    """A hand-eye-only ChArUco dataset (e.g. the imported real ``test_set_charuco``): per split seed and features
+    value, the default hand-eye graph (``fgcal solve``'s) and every solution scored on the same held-out saddle
+    corners (the ``features: corners`` problem's validation images, predicted through the reported tool poses): one
+    row per solve, as it ends. The estimated marker-corner scale of ``both``: ``marker_scale_percent`` (± its 1σ)."""
+    import numpy as np
+
+    from fgcal import get_setup
+    from fgcal.solvers.hand_eye.hand_eye_only import (
+        check_hand_eye_options,
+        hand_eye_problem,
+        reprojection,
+        solve_hand_eye_problem,
+    )
+
+    ds0 = fgcal.load_dataset(dataset)
+    for seed in range(first, n_splits):
+        ref, _ = hand_eye_problem(replace(ds0, target=replace(ds0.target, features="corners")), split_seed=seed)
+        val = ref.indices(False)
+        for feat in features:
+            t0 = time.perf_counter()
+            p, _ = hand_eye_problem(replace(ds0, target=replace(ds0.target, features=feat)), split_seed=seed)
+            res = solve_hand_eye_problem(p, "graph", check_hand_eye_options({}))
+            s = get_setup(p.setup)
+            r = reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side], val,
+                             camera=res.camera or p.camera)
+            own = (res.metrics.get("validation") or {}).get("reprojection_rms_px")
+            scale = res.metrics.get("marker_corner_scale") or {}
+            yield {"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,
+                   "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))), "val_own_rms_px": own,
+                   "marker_scale_percent": scale.get("scale_percent"),
+                   "marker_scale_sigma_percent": scale.get("sigma_percent"),
+                   "choices": [(c.get("what"), c.get("chosen")) for c in res.metrics.get("choices", [])],
+                   "seconds": time.perf_counter() - t0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("datasets", nargs="+", type=Path)
+    ap.add_argument("--features", nargs="+", default=["corners", "markers", "both"])
+    ap.add_argument("--first-split", type=int, default=0, metavar="K", help="with --hand-eye-splits: start at seed K")
+    ap.add_argument("--rendered-bias", action="store_true",
+                    help="first a row per dataset with the marker-corner scale the renders show (against truth)")
+    ap.add_argument("--hand-eye-splits", type=int, default=0, metavar="N",
+                    help="hand-eye-only datasets (no joints): N random held-out splits (split seeds 0..N-1)")
+    args = ap.parse_args(argv)
+    if args.hand_eye_splits:
+        for d in args.datasets:
+            for row in hand_eye_splits(d, args.features, args.hand_eye_splits, args.first_split):
+                print(json.dumps(row, default=float), flush=True)
+        return 0
+    for d in args.datasets:
+        if args.rendered_bias:
+            print(json.dumps(rendered_bias(d), default=float), flush=True)
+        for row in run(d, args.features):
+            print(json.dumps(row, default=float), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
