@@ -699,8 +699,21 @@ def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: Cal
     c, ms = intrinsics_cv(p, settings, declared.options.get("tool_sigma_m"), declared.options.get("tool_sigma_rad"),
                           declared.converged)
     result = declared if c.chosen == c.baseline else solve_with(replace(settings, estimate_intrinsics=True))
+    if c.rows:      # what each candidate's hand-eye is worth: its translation 1σ (trust.declared_camera)
+        c.rows[0]["hand_eye_sigma_mm"] = hand_eye_translation_sigma_mm(declared, p.setup)
+        if result is not declared:
+            c.rows[1]["hand_eye_sigma_mm"] = hand_eye_translation_sigma_mm(result, p.setup)
     result.metrics["choices"] = [*result.metrics.get("choices", []), c.to_dict()]
     return result, ms
+
+
+def hand_eye_translation_sigma_mm(result: CalibrationResult, setup: Setup) -> dict[str, float]:
+    """Transform name -> the norm of its translation 1σ [mm] (both hand-eye transforms; {} without sigmas)."""
+    s = np.asarray(result.parameter_sigmas, float)
+    if s.shape != (12,) or not np.all(np.isfinite(s)):
+        return {}
+    return {name: float(1e3 * np.linalg.norm(s[6 * k + 3:6 * k + 6]))
+            for k, name in enumerate((setup.base_side, setup.tool_side))}
 
 
 def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | None, sigma_rad: float | None,
@@ -727,11 +740,26 @@ def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | N
             r = st.solve(replace(p, is_calibration=mask, tool_sigma_m=sigma_m, tool_sigma_rad=sigma_rad))
             scores[row, sp.validation] = image_scores(p, r, np.asarray(cal)[sp.validation])
     best, pick, mean, se = one_standard_error(scores)
-    c = Choice(what, names[0], names[pick], [{"candidate": n, "mean_px": float(mean[k]), "se_px": float(se[k]),
-                                              "n_images": len(cal), "chosen": k == pick} for k, n in enumerate(names)],
-               rule=HAND_EYE_CV_RULE)
+    rows = [{"candidate": n, "mean_px": float(mean[k]), "se_px": float(se[k]), "n_images": len(cal),
+             "chosen": k == pick} for k, n in enumerate(names)]
+    rows[1].update(declared_margin(scores))
+    c = Choice(what, names[0], names[pick], rows, rule=HAND_EYE_CV_RULE)
     log.info("hand-eye: %s", c.line())
     return c, {p.image_names[i]: float(v) ** 2 for i, v in zip(cal, scores[pick], strict=True)}
+
+
+def declared_margin(scores: np.ndarray) -> dict[str, float]:
+    """How many times worse the declared camera predicts the left-out images than refined intrinsics (``scores``:
+    (2, n) left-out RMS [px] per image, declared first): the paired per-image RMS ratio as a geometric mean and
+    its one-sided lower confidence bound (:func:`fgcal.solvers.trust.rms_ratio_bound`: Student's t on the
+    logarithms, robust to the few images far off-centre that carry most of a focal-length error) — what
+    :func:`fgcal.solvers.trust.declared_camera` judges. {} with too few images."""
+    from fgcal.solvers.trust import rms_ratio_bound
+
+    ok = np.all(np.isfinite(scores) & (scores > 0), axis=0)
+    b = rms_ratio_bound(scores[0, ok] ** 2 / scores[1, ok] ** 2)
+    return {} if b is None else {"declared_over_refined": b.ratio, "declared_over_refined_lower": b.lower,
+                                 "n_pairs": b.n}
 
 
 #: how the hand-eye graph's choices are made (:func:`_choose_intrinsics`)
@@ -744,9 +772,18 @@ def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[st
     """The trust checks of a hand-eye-only result (:mod:`fgcal.solvers.trust`): held-out images through their
     reported tool poses against the calibration images (their cross-validated scores when the solve ran a CV,
     ``cv_ms``: image name -> mean squared residual [px²]; else the calibration images through their reported
-    poses), the noise, the tool-pose corrections against their declared accuracy, and the lens model of
-    fgcal-calibrated intrinsics."""
-    from fgcal.solvers.trust import SKIP, Check, held_out, lens_model, noise_inflation, tool_pose_consistency
+    poses), the noise, the tool-pose corrections against their declared accuracy, the lens model of
+    fgcal-calibrated intrinsics, and (graph) a declared camera the intrinsics CV refuted
+    (:func:`fgcal.solvers.trust.declared_camera`)."""
+    from fgcal.solvers.trust import (
+        SKIP,
+        Check,
+        declared_camera,
+        held_out,
+        lens_model,
+        noise_inflation,
+        tool_pose_consistency,
+    )
 
     def ms(images) -> dict[str, float]:  # noqa: ANN001
         images = [i for i in images if len(p.marker_ids[i])]
@@ -769,6 +806,10 @@ def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[st
                                             o.get("tool_sigma_rad"), str(o.get("tool_pose_prior", ""))))
     if p.camera_sigma is not None:
         checks.append(lens_model(p.camera_warning))
+    elif result.method == "graph":      # a declared camera the graph's CV refined (staged: trust.camera_refuted)
+        c = next((c for c in m.get("choices", []) if c.get("what") == "intrinsics"), None)
+        if c is not None:
+            checks.append(declared_camera(c))
     return checks
 
 

@@ -53,6 +53,9 @@ PLAUSIBLE_POSITION_MM, PLAUSIBLE_REACH_FRACTION, PLAUSIBLE_SCALE = 5.0, 0.01, 0.
 #: hand-eye: the reported tool poses' mean correction over what their declared sigma allows (the mean norm of a
 #: 3-D Gaussian, sqrt(8 / pi) sigma): fail / warn above (clean rendered sets 0.5-0.8; a 2 % wrong board length 3.3)
 TOOL_POSE_FAIL, TOOL_POSE_WARN = 2.0, 1.5
+#: hand-eye-only graph: a declared camera whose mean left-out RMS is this many times that of refined intrinsics
+#: (and beyond chance) is wrong, not slightly off (clean rendered sets <= 1.02; fx, fy 5 % off 2.0-3.1; docs/trust.md)
+DECLARED_CAMERA_FAIL = 1.25
 #: at least this many samples on each side before a ratio bound is computed
 MIN_SAMPLES = 3
 
@@ -402,6 +405,51 @@ def camera_refuted(choice: Mapping, method: str) -> Check:
                  f"({method} keeps the camera of dataset.yaml)",
                  "recalibrate the camera, or let the graph refine it: fgcal solve --method graph (the default "
                  "refines a refuted camera) or --estimate-intrinsics", {"rows": list(rows.values())})
+
+
+def declared_camera(choice: Mapping, camera_file: str = "dataset.yaml") -> Check:
+    """Hand-eye-only graph: a declared camera that the calibration images refute by a wide margin.
+
+    ``choice``: the ``intrinsics`` Choice as a dict (:func:`fgcal.solvers.hand_eye_only.intrinsics_cv`), whose
+    refined row carries the paired per-image ratio declared / refined of the left-out RMS (geometric mean) and its
+    lower confidence bound (``declared_over_refined[_lower]``, ``n_pairs``) and, when solved, each candidate's
+    hand-eye 1σ
+    (``hand_eye_sigma_mm``). The graph then uses refined intrinsics, but without joint readings the images of a
+    hand-eye set fix the focal lengths only as well as the hand-eye translation along the optical axis (the two
+    trade against each other): refined from the hand-eye images the result is several times less accurate than
+    with a right camera (docs/trust.md: 4x on a rendered set, the same when refined from the true camera). So a
+    camera the images refute by more than DECLARED_CAMERA_FAIL in the ratio *and* beyond chance (the ratio's
+    one-sided CONFIDENCE lower bound above 1, as the scale check's "off by > 0.5 % and by > 3.1 σ") is a wrong
+    camera file, not a small misfit: a failure. A refutation the CV acted on that is smaller is a warning."""
+    rows = {r["candidate"]: r for r in choice.get("rows", [])}
+    ref, dec = rows.get("refined intrinsics", {}), rows.get("declared camera", {})
+    if choice.get("chosen") != "refined intrinsics" or "declared_over_refined_lower" not in ref:
+        return Check("intrinsics", PASS if rows else SKIP, "the declared camera: " + (
+            "refining its intrinsics does not predict left-out calibration images better" if rows else
+            choice.get("note", "not cross-validated")), values={"rows": list(rows.values())})
+    ratio, lower, n = (float(ref["declared_over_refined"]), float(ref["declared_over_refined_lower"]),
+                       int(ref["n_pairs"]))
+    sig_d, sig_r = dec.get("hand_eye_sigma_mm") or {}, ref.get("hand_eye_sigma_mm") or {}
+    precision = "".join(f"; {k} 1σ {sig_r[k]:.2g} mm with refined intrinsics vs {sig_d[k]:.2g} mm with the declared "
+                        "camera" for k in sig_r if k in sig_d)
+    values = {"rows": list(rows.values()), "ratio": ratio, "ratio_lower_bound": lower, "n_pairs": n,
+              "confidence": CONFIDENCE, "fail_above": DECLARED_CAMERA_FAIL}
+    summary = (f"left-out calibration images: {dec.get('mean_px', float('nan')):.3f} px with the camera of "
+               f"{camera_file}, {ref['mean_px']:.3f} px with intrinsics refined from the hand-eye images "
+               f"(x{ratio:.2f} per image, at least x{lower:.2f} at {100 * CONFIDENCE:.1f} %){precision}")
+    advice = (f"check fx, fy, cx, cy and the distortion in {camera_file} (camera:) against this camera, or let "
+              "fgcal calibrate it from board images: leave camera: out of dataset.yaml, declare calibration_board: "
+              "and put 10–20 images of it in calibration/, then solve again")
+    if not (ratio > DECLARED_CAMERA_FAIL and lower > 1.0):
+        return Check("intrinsics", WARN, summary, "the calibration images prefer intrinsics refined from them to the "
+                     f"camera of {camera_file} (x{ratio:.2f}); the result uses the refined intrinsics, which the "
+                     "hand-eye images alone determine less well than a calibrated camera", advice, values)
+    return Check("intrinsics", FAIL, summary,
+                 f"the images refute the camera of {camera_file}: with intrinsics refined from them the left-out "
+                 f"calibration images are predicted at {ref['mean_px']:.3f} px instead of "
+                 f"{dec.get('mean_px', float('nan')):.3f} px (x{ratio:.1f}); refined from hand-eye images alone "
+                 "the focal lengths trade against the hand-eye translation, so the result is not accurate", advice,
+                 values)
 
 
 def lens_model(warning: str) -> Check:
