@@ -98,11 +98,11 @@ def test_default_solve_records_its_choices_and_estimate(solved):
     p = solved[0]
     res = solve_problem(p, "graph")
     what = [c["what"] for c in res.metrics["choices"]]
-    assert what == ["noise", "intrinsics"]
+    assert what == ["noise", "intrinsics", "outlier refit"]
     assert "used" in res.metrics["noise_estimation"]
     assert res.metrics["target_scale_evidence"]["sigma"] > 0
     declared = solve_problem(p, "graph", options=SolveOptions.from_keywords(estimate_noise=False,
                                                                            estimate_intrinsics=False))
-    assert "choices" in declared.metrics and declared.metrics["choices"] == []
+    assert [c["what"] for c in declared.metrics["choices"]] == ["outlier refit"]
     asked = solve_problem(p, "graph", options=SolveOptions.from_keywords(estimate_intrinsics=False))
-    assert [c["what"] for c in asked.metrics["choices"]] == ["noise"]     # intrinsics asked for: not re-decided
+    assert [c["what"] for c in asked.metrics["choices"]] == ["noise", "outlier refit"]   # intrinsics asked for

@@ -149,8 +149,8 @@ def choose(what: str, candidates: Sequence[tuple[str, CalibrationResult | None]]
     return Choice(what, base_name, chosen_name, rows, note=note), chosen, ms
 
 
-__all__ = ["FOLDS", "MIN_CONFIGURATIONS", "Choice", "choose", "choose_features", "config_folds", "feature_subproblem",
-           "left_out_rms"]
+__all__ = ["FOLDS", "MIN_CONFIGURATIONS", "REFIT_LOOSE", "Choice", "choose", "choose_features", "choose_refit",
+           "config_folds", "feature_subproblem", "left_out_rms"]
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -214,7 +214,8 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
 
     Choices: for a ChArUco board with ``features: auto``, the feature kinds (:func:`choose_features`); the noise
     (``declared`` / ``estimated`` / one group estimated, when the estimate moved more than one group), then, for a
-    declared camera, ``declared camera`` / ``refined intrinsics``. The error model is not chosen here
+    declared camera, ``declared camera`` / ``refined intrinsics``, then the outlier refit threshold
+    (:func:`choose_refit`, with the outlier stages). The error model is not chosen here
     (docs/trust.md: a compliance term chosen on 12 configurations made the exports lossy for nothing).
     """
     from dataclasses import replace
@@ -225,7 +226,9 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
     mode = options.estimate_noise
     auto_features = getattr(problem, "features", "") == "auto"
     intr_auto = g.estimate_intrinsics is None and problem.camera_sigma is None and problem.camera is not None
-    folds = config_folds(problem) if (mode == "auto" or intr_auto or auto_features) else None
+    out = options.outliers
+    refit_auto = out is not None and out.refit_k is not None and out.refit_cv
+    folds = config_folds(problem) if (mode == "auto" or intr_auto or auto_features or refit_auto) else None
     cache: dict[int, dict[int, float]] = {}
     choices: list[Choice] = []
     ref_ms: dict[str, float] = {}
@@ -253,6 +256,10 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
                 refined = graph_solve(replace(chosen_opts, estimate_intrinsics=True))
             c, chosen, ms = choose("intrinsics", [("declared camera", chosen), ("refined intrinsics", refined)], folds,
                                    names, cache=cache)
+            choices.append(c)
+            ref_ms = ms or ref_ms
+        if refit_auto:
+            c, chosen, ms = choose_refit(chosen, folds)
             choices.append(c)
             ref_ms = ms or ref_ms
     rounds.finish_covariance(chosen)
@@ -376,3 +383,52 @@ def camera_refutation(problem, options, staged: CalibrationResult) -> Choice:  #
     if evidence is not None:
         staged.metrics["target_scale_evidence"] = evidence
     return choice
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the outlier refit threshold
+
+#: the looser refit candidate: this many times the declared threshold (4 -> 8 robust sigmas, the gate's)
+REFIT_LOOSE = 2.0
+
+
+def choose_refit(result: CalibrationResult, folds: Sequence[np.ndarray] | None
+                 ) -> tuple[Choice, CalibrationResult, dict[str, float]]:
+    """The outlier refit threshold by the rule of the module doc: the declared ``refit_k`` (the baseline), no refit
+    (the robust Huber solve as it is) and REFIT_LOOSE x ``refit_k`` — each from the same robust solve
+    (:func:`fgcal.solvers.outliers.refit`: one solve per threshold that leaves out other corners).
+
+    Every candidate is scored on the same left-out corners — those the declared threshold keeps (``score=`` of
+    :func:`choose`): a candidate that keeps a corner the baseline leaves out is judged by how well it predicts the
+    other corners, not by that corner. Candidates that leave out the same corners are one candidate; when all do
+    (a clean set: no corner beyond any threshold) no cross-validation runs. ``result``: a solve of
+    :func:`fgcal.solvers.outliers.solve_graph_robust` at the declared threshold. Returns as :func:`choose`."""
+    from fgcal.solvers.outliers import refit, refit_rejections
+
+    start = getattr(result, "_refit_start", None)
+    k0 = None if start is None else start.opts.refit_k
+    base_name = "declared" if k0 is None else f"{k0:g} robust σ (declared)"
+    if start is None or k0 is None:
+        return Choice("outlier refit", base_name, base_name, note="no refit stage to choose"), result, {}
+    names = {k0: base_name, None: "no refit", REFIT_LOOSE * k0: f"{REFIT_LOOSE * k0:g} robust σ"}
+    dropped = {k: refit_rejections(start, k) for k in (None, REFIT_LOOSE * k0)}
+    n0 = result.metrics.get("outliers", {}).get("corners_dropped", {}).get("refit", 0)
+    cands: list[tuple[str, CalibrationResult]] = [(base_name, result)]
+    seen, same = {n0: base_name}, []
+    for k, (p, rej) in dropped.items():
+        n = rej.corners.get("refit", 0)
+        if n in seen:       # a looser threshold leaves out a subset: the same count is the same corners
+            same.append(f"{names[k]} leaves out the same corners as {seen[n]}")
+            continue
+        seen[n] = names[k]
+        cands.append((names[k], refit(start, k, (p, rej))[0]))
+    if len(cands) == 1:
+        return Choice("outlier refit", base_name, base_name, note=f"no refit and {names[REFIT_LOOSE * k0]} leave out "
+                      "the same corners: nothing to cross-validate"), result, {}
+    note = "; ".join(same)
+    score = result._graph_inputs[0]     # noqa: SLF001 - the corners the declared threshold keeps
+    c, chosen, ms = choose("outlier refit", cands, folds, score.image_names, note=note, cache={}, score=score)
+    if chosen is not result:
+        k = next(k for k, n in names.items() if n == c.chosen)
+        chosen.options = {**chosen.options, "outliers": {**chosen.options.get("outliers", {}), "refit_k": k}}
+    return c, chosen, ms

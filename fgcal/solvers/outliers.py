@@ -50,6 +50,9 @@ class OutlierOptions:
             Huber solution, for what the refit threshold let through).
         marker_min_corners: a marker keeping fewer corners than this is dropped whole (0: never, the
             default: with independent corner outliers it threw good corners away, docs/reliability-solvers.md).
+        refit_cv: the camera graph chooses the refit threshold by grouped cross-validation on the calibration
+            configurations (``refit_k`` the baseline, no refit, a looser one; :func:`fgcal.solvers.choices.
+            choose_refit`); False: ``refit_k`` as given.
     """
 
     gate_k: float | None = 8.0
@@ -57,6 +60,7 @@ class OutlierOptions:
     refit_k: float | None = 4.0
     final_loss: str = "huber"
     marker_min_corners: int = 0
+    refit_cv: bool = True
 
     def __post_init__(self) -> None:
         for name in ("gate_k", "refit_k"):
@@ -196,27 +200,65 @@ def solve_graph_robust(problem: VisionProblem, graph_opts, init: dict, staged,  
 
     ``staged`` is the staged result of ``problem`` (its PnP residuals gate stage 1; None: no gating). Returns
     the final :class:`~fgcal.solvers.result.CalibrationResult` and the problem it was solved on (with the
-    rejected corners at zero weight).
+    rejected corners at zero weight). The result keeps what its refit acted on (:class:`RefitStart`, private), so
+    that another refit threshold costs one solve (:func:`refit`, the threshold's cross-validation
+    :func:`fgcal.solvers.choices.choose_refit`).
     """
-    from fgcal.solvers.graph import solution, solve_graph
+    from fgcal.solvers.graph import solve_graph
 
     rej = Rejections({}, 0, [])
     problem = gate_by_initial(problem, staged, opts, rej)
     with rounds.deferred_covariance():      # the covariance of the final solve only
-        result = solve_graph(problem, graph_opts, init, progress=progress)
-        if opts.refit_k is not None and result.residuals is not None and len(result.residuals.du):
-            n_before = sum(rej.corners.values()) + rej.markers
-            problem = reject(problem, residual_lookup(result.residuals), opts.refit_k, 0.0, "refit",
-                             opts.marker_min_corners, rej)
-            if sum(rej.corners.values()) + rej.markers > n_before or opts.final_loss != graph_opts.loss:
-                final = replace(graph_opts, loss=opts.final_loss)
-                # built at the robust solve's values as before; LM starts at its full solution (incl. δ, joints)
-                start = solution(result) if result.status == "converged" else None
-                result = solve_graph(problem, final, initial_values(result), progress=progress, start=start)
+        robust = solve_graph(problem, graph_opts, init, progress=progress)
+        result, problem = refit(RefitStart(problem, rej, robust, graph_opts, opts, progress), opts.refit_k)
     rounds.finish_covariance(result)
-    result.skipped = list(result.skipped) + rej.skipped
-    result.metrics["outliers"] = rej.to_dict()
-    result.options = {**result.options, "outliers": {k: getattr(opts, k) for k in opts.__dataclass_fields__}}
+    return result, problem
+
+
+@dataclass(frozen=True)
+class RefitStart:
+    """What the refit stage of :func:`solve_graph_robust` acts on: the gated problem, the rejections so far, the
+    robust (Huber) solve on it, its graph and outlier options and the progress callback."""
+
+    problem: VisionProblem
+    rejections: Rejections
+    robust: object              # CalibrationResult
+    graph_opts: object          # GraphOptions
+    opts: OutlierOptions
+    progress: object = None
+
+
+def refit_rejections(start: RefitStart, k: float | None) -> tuple[VisionProblem, Rejections]:
+    """The problem with the refit stage's rejections at ``k`` robust sigmas (None: none) and all rejections so far
+    (a copy: ``start`` is not changed)."""
+    rej = Rejections(dict(start.rejections.corners), start.rejections.markers, list(start.rejections.skipped))
+    res = start.robust.residuals
+    if k is None or res is None or not len(res.du):
+        return start.problem, rej
+    return reject(start.problem, residual_lookup(res), k, 0.0, "refit", start.opts.marker_min_corners, rej), rej
+
+
+def refit(start: RefitStart, k: float | None, rejected: tuple[VisionProblem, Rejections] | None = None):  # noqa: ANN201
+    """Stage 2 of :func:`solve_graph_robust` at ``k`` robust sigmas (None: no refit): corners beyond it left out
+    and the graph solved again from the robust solution — unless nothing more was left out and the refit loss is
+    the robust one (then the robust solve is the result). ``rejected``: :func:`refit_rejections` of the same ``k``,
+    if already made. Returns (result, problem); the result's ``skipped``, ``metrics["outliers"]`` and
+    ``options["outliers"]`` (with this ``k``) tell its rejections."""
+    from fgcal.solvers.graph import solution, solve_graph
+
+    problem, rej = rejected or refit_rejections(start, k)
+    result, graph_opts, opts = start.robust, start.graph_opts, start.opts
+    if k is not None and (rej.total() > start.rejections.total() or opts.final_loss != graph_opts.loss):
+        final = replace(graph_opts, loss=opts.final_loss)
+        # built at the robust solve's values as before; LM starts at its full solution (incl. δ, joints)
+        begin = solution(result) if result.status == "converged" else None
+        result = solve_graph(problem, final, initial_values(result), progress=start.progress, start=begin)
+    if result is not start.robust or not hasattr(result, "_refit_start"):   # the robust solve: finished once
+        result.skipped = list(result.skipped) + rej.skipped
+        result.metrics["outliers"] = rej.to_dict()
+    result.options = {**result.options, "outliers": {**{f: getattr(opts, f) for f in opts.__dataclass_fields__},
+                                                     "refit_k": k}}
+    result._refit_start = start     # noqa: SLF001 - unsaved: another threshold from the same robust solve
     return result, problem
 
 
