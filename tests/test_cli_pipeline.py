@@ -92,12 +92,14 @@ def test_import_and_solve_real_charuco_set(shared_datasets, tmp_path, capsys):
     ds = tmp_path / "ical"
     assert main(["import", "ical-charuco", str(src), "--out", str(ds)]) == 0
     # the set's own intrinsics (pinhole, no distortion) are refuted by its images: the staged pipeline, which
-    # keeps them, is NOT TRUSTED (exit 2, the reason on stderr); the graph refines them (its default) and is fine
+    # keeps them, is NOT TRUSTED (exit 2, the reason on stderr); the graph refines them (its default), but
+    # refined from hand-eye images alone they leave the hand-eye less accurate: NOT TRUSTED too, naming the camera
     assert main(["solve", str(ds), "--method", "staged", "--out", str(tmp_path / "staged"), "--refine",
                  "subpix"]) == 2
     assert "refute the declared camera" in capsys.readouterr().err
     assert main(["solve", str(ds), "--method", "graph", "--out", str(tmp_path / "graph"), "--refine",
-                 "subpix"]) == 0
+                 "subpix"]) == 2
+    assert "refute the camera of dataset.yaml" in capsys.readouterr().err
     import fgcal
 
     g = fgcal.load_result(tmp_path / "graph")
