@@ -134,8 +134,8 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
                         "graph_px": rows["fgcal graph"].validation_reprojection_px,
                         # the default: the row the CV chose (declared camera or intrinsics refined)
                         "default_px": cv.metrics["validation"]["reprojection_rms_px"],
-                        "default_intrinsics": next((c["chosen"] for c in cv.metrics.get("choices", [])
-                                                    if c["what"] == "intrinsics"), "declared camera"),
+                        "default_intrinsics": "refined intrinsics" if cv.options.get("estimate_intrinsics")
+                        else "declared camera",
                         # fgcal solve's default (outlier stages): its own row only when they left something out
                         "solve_px": rows["fgcal graph, outlier stages"].validation_reprojection_px
                         if "fgcal graph, outlier stages" in rows else cv.metrics["validation"]["reprojection_rms_px"],
