@@ -1,10 +1,18 @@
 """Levenberg–Marquardt iterated one step at a time, with the convergence checks every fgcal graph needs.
 
-GTSAM's optimizer is driven with ``iterate()`` so that every iteration's cost is recorded (and shown as
-progress), and its silent failure modes (docs/pitfalls.md: Cholesky refusing a poorly conditioned system
-and LM then returning the initial values) become explicit statuses: ``converged`` (relative decrease below
-the tolerance), ``max_iterations``, ``no_decrease``, ``diverged`` or ``linear_solve_failed`` (Cholesky is
-retried with multifrontal QR first).
+The iteration is GTSAM's ``LevenbergMarquardtOptimizer`` (4.3, the classic path: diagonal damping, a fixed lambda
+factor of 10, COLAMD ordering of the graph computed once, multifrontal Cholesky or QR) driven from Python
+(:class:`DampedLM`), so that every iteration's cost is recorded (and shown as progress) and — the reason it is not
+GTSAM's own optimizer object — the graph is only ever linearised and evaluated at Python-owned ``Values``: GTSAM's
+optimizer hands its internal copy to every ``CustomFactor`` callback, which pybind11 copies whole for each call
+(~0.1 µs per variable per call, i.e. quadratic in the configurations when each has a joint variable: 27 of the
+50 s of a 10,000-configuration solve, docs/speed.md), while a Python-owned ``Values`` reaches the callback as the
+same object. Tested against GTSAM's optimizer (same iterates) in tests/test_lm.py.
+
+Silent failure modes (docs/pitfalls.md: Cholesky refusing a poorly conditioned system and LM then returning the
+initial values) become explicit statuses: ``converged`` (relative decrease below the tolerance),
+``max_iterations``, ``no_decrease``, ``diverged`` or ``linear_solve_failed`` (Cholesky is retried with
+multifrontal QR first).
 """
 
 from __future__ import annotations
@@ -16,6 +24,111 @@ import gtsam
 import numpy as np
 
 from fgcal.solvers.result import Iteration
+
+#: GTSAM's LevenbergMarquardtParams defaults (4.3) that fgcal keeps: lambda factor, upper / lower bound, the
+#: minimal model fidelity of an accepted step and the clamp of the Hessian diagonal used for damping
+LAMBDA_FACTOR = 10.0
+LAMBDA_UPPER_BOUND = 1e5
+LAMBDA_LOWER_BOUND = 0.0
+MIN_MODEL_FIDELITY = 1e-3
+MIN_DIAGONAL, MAX_DIAGONAL = 1e-6, 1e32
+
+
+def _is_indeterminate(exc: RuntimeError) -> bool:
+    return "ndetermina" in str(exc)    # GTSAM's Indeterminate(Linear)SystemException, as pybind11 passes it on
+
+
+class DampedLM:
+    """GTSAM's Levenberg–Marquardt with diagonal damping, one :meth:`iterate` at a time, on Python-owned values.
+
+    ``solver``: ``MULTIFRONTAL_CHOLESKY`` (GTSAM's EliminatePreferCholesky) or ``MULTIFRONTAL_QR``. Attributes
+    after each :meth:`iterate`: ``values``, ``error`` (½ Σ ‖whitened residual‖²), ``lam`` (the damping) and
+    ``trials`` (damped solves so far). ``error``: the graph's error at ``values`` if known (saves one evaluation).
+    """
+
+    def __init__(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, lambda_initial: float,
+                 relative_tolerance: float, solver: str = "MULTIFRONTAL_CHOLESKY", error: float | None = None) -> None:
+        if solver not in ("MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR"):
+            raise ValueError(f"DampedLM: unknown solver {solver!r}")
+        self.graph, self.values = graph, values
+        self.error = float(graph.error(values)) if error is None else float(error)
+        self.trials = 0
+        self.lam = float(lambda_initial)
+        self.relative_tolerance = float(relative_tolerance)
+        self.qr = solver == "MULTIFRONTAL_QR"
+        self.ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+        zero = values.zeroVectors()
+        self._dims = {int(k): int(zero.at(k).size) for k in values.keys()}
+        self._columns: list[np.ndarray] | None = None   # per linear factor: its columns in the flat diagonal
+        self._slices: dict[int, slice] = {}
+
+    def _sqrt_hessian_diagonal(self, linear: gtsam.GaussianFactorGraph) -> dict[int, np.ndarray]:
+        """√ of the clamped diagonal of the linearised system's Hessian per variable of its factors (GTSAM's
+        ``hessianDiagonal``; the linearised factors are whitened)."""
+        if self._columns is None or len(self._columns) != linear.size():
+            start = dict(zip(self._dims, np.cumsum([0, *self._dims.values()])[:-1].tolist(), strict=True))
+            factor_keys = [[int(k) for k in linear.at(i).keys()] for i in range(linear.size())]
+            self._columns = [np.concatenate([np.arange(start[k], start[k] + self._dims[k]) for k in keys])
+                             if keys else np.zeros(0, int) for keys in factor_keys]
+            seen = {k for keys in factor_keys for k in keys}
+            self._slices = {k: slice(start[k], start[k] + self._dims[k]) for k in self._dims if k in seen}
+        diag = np.zeros(sum(self._dims.values()))
+        for i, cols in enumerate(self._columns):
+            A = linear.at(i).jacobian()[0]
+            diag[cols] += np.einsum("ij,ij->j", A, A)
+        diag = np.sqrt(np.clip(diag, MIN_DIAGONAL, MAX_DIAGONAL))
+        return {k: diag[s] for k, s in self._slices.items()}
+
+    def _damped(self, linear: gtsam.GaussianFactorGraph, sqrt_diag: dict[int, np.ndarray]
+                ) -> gtsam.GaussianFactorGraph:
+        damped = gtsam.GaussianFactorGraph()
+        damped.push_back(linear)
+        models: dict[int, Any] = {}
+        for k, d in sqrt_diag.items():
+            model = models.get(d.size)
+            if model is None:
+                model = models[d.size] = gtsam.noiseModel.Isotropic.Sigma(d.size, 1.0 / np.sqrt(self.lam))
+            damped.push_back(gtsam.JacobianFactor(k, np.diag(d), np.zeros(d.size), model))
+        return damped
+
+    def iterate(self) -> None:
+        """One outer iteration: linearise, then raise lambda until a step is accepted (or give up at the bound)."""
+        linear = self.graph.linearize(self.values)
+        sqrt_diag = self._sqrt_hessian_diagonal(linear)
+        old_lin = float(linear.error(self.values.zeroVectors()))   # ½‖b‖²: the linearised cost at δ = 0
+        while not self._try_lambda(linear, sqrt_diag, old_lin):
+            pass
+
+    def _try_lambda(self, linear: gtsam.GaussianFactorGraph, sqrt_diag: dict[int, np.ndarray], old_lin: float
+                    ) -> bool:
+        self.trials += 1
+        damped = self._damped(linear, sqrt_diag)
+        try:
+            delta = damped.optimize(self.ordering, gtsam.EliminateQR) if self.qr else damped.optimize(self.ordering)
+            solved = True
+        except RuntimeError as exc:
+            if not _is_indeterminate(exc):
+                raise
+            solved = False
+        success = stop = False
+        if solved:
+            lin_change = old_lin - float(linear.error(delta))
+            if lin_change >= 0:
+                new_values = self.values.retract(delta)
+                new_error = float(self.graph.error(new_values))
+                change = self.error - new_error
+                if lin_change > np.finfo(float).eps * old_lin:
+                    success = change / lin_change > MIN_MODEL_FIDELITY
+                if abs(change) < self.relative_tolerance * self.error:
+                    stop = True
+        if success:
+            self.values, self.error = new_values, new_error
+            self.lam = max(LAMBDA_LOWER_BOUND, self.lam / LAMBDA_FACTOR)
+            return True
+        if stop:
+            return True
+        self.lam *= LAMBDA_FACTOR
+        return self.lam >= LAMBDA_UPPER_BOUND
 
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int,
@@ -32,21 +145,14 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     history = [record(0, float(graph.error(values)))]
     cost0 = history[0].cost
     for solver in ("MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR"):
-        params = gtsam.LevenbergMarquardtParams()
-        params.setDiagonalDamping(True)
-        params.setlambdaInitial(lambda_initial)
-        params.setLinearSolverType(solver)
-        params.setRelativeErrorTol(relative_tolerance)
-        params.setAbsoluteErrorTol(0.0)
-        params.setMaxIterations(int(max_iterations))
-        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        opt = DampedLM(graph, values, lambda_initial, relative_tolerance, solver, error=cost0)
         status, message = "max_iterations", f"hit the iteration limit ({max_iterations})"
         try:
             prev = cost0
             for it in range(1, int(max_iterations) + 1):
                 opt.iterate()
-                cost = float(opt.error())
-                history.append(record(it, cost, **{"lambda": float(opt.lambda_()), "solver": solver}))
+                cost = opt.error
+                history.append(record(it, cost, **{"lambda": opt.lam, "solver": solver}))
                 if progress is not None:
                     progress(it, cost)
                 if not np.isfinite(cost):
@@ -61,8 +167,8 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                 history.append(record(len(history), float("nan"), event=f"{solver} failed: {exc}"))
                 continue
             return values, history, "linear_solve_failed", f"the linear solve failed: {str(exc).splitlines()[0]}"
-        result = opt.values()
-        final = float(graph.error(result))
+        result = opt.values
+        final = opt.error
         if status == "converged" and len(history) <= 2 and final >= cost0 * (1 - 1e-12) and cost0 > 1e-18:
             # LM could not decrease the cost at all: either already optimal (gradient ~ 0) or stuck
             status, message = "no_decrease", "LM could not decrease the cost from the initial values"
