@@ -70,6 +70,19 @@ def test_workers_get_one_blas_thread_and_no_malloc_trim_threshold(client):
     assert env["OPENBLAS_NUM_THREADS"] == "1" or os.environ.get("OPENBLAS_NUM_THREADS")
 
 
+def worker_settings(keys: tuple[str, ...], _x: int) -> dict:
+    import dask
+
+    return {k: dask.config.get(k) for k in keys}
+
+
+def test_workers_run_without_dask_s_profiler_thread(client):
+    keys = tuple(parallel.QUIET_WORKERS)
+    with parallel.using(client):
+        seen = parallel.run_tasks(worker_settings, [0], ["settings"], shared=(keys,))[0]
+    assert seen == parallel.QUIET_WORKERS and seen["distributed.worker.profile.enabled"] is False
+
+
 @pytest.mark.parametrize("where", ["serial", "cluster"])
 def test_a_failing_task_is_named_and_keeps_its_class(client, where: str):
     c = client if where == "cluster" else None

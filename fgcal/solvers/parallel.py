@@ -47,6 +47,17 @@ log = logging.getLogger(__name__)
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+#: dask settings of fgcal's LocalCluster workers: no statistical profiler (a thread sampling the task's stack every
+#: 10 ms, for the dashboard fgcal does not start) and the system monitor / event-loop tick 10x / 25x less often.
+#: A worker thread that wants the GIL every few ms makes the solving thread wait for it whenever the OS has not
+#: scheduled that thread (a loaded machine): measured with 6 graph solves of 100 configurations in one task on a
+#: 2-worker cluster (AMD EPYC 2 cores, load 7-12, 2026-12-24): the task's wall time 13.5 / 12.7 s with dask's
+#: defaults, 8.0 / 8.7 s with these, 7.2 / 8.5 s in this process; the worker's other threads used 0.42-0.46 s CPU
+#: per ~3.5 s task with the defaults, 0.05-0.07 s with these (docs/speed.md).
+QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.interval": "5s",
+                 "distributed.admin.system-monitor.disk": False, "distributed.admin.tick.interval": "500ms"}
+
+
 class TaskError(FgcalError):
     """A task failed with an exception that cannot carry the task's name itself (or its worker died)."""
 
@@ -144,7 +155,7 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
     # 2026-12-24, docs/speed.md). The workers get the rest of dask's pre-spawn environment.
     pre = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
            if k != "MALLOC_TRIM_THRESHOLD_"}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre}), \
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre, **QUIET_WORKERS}), \
             tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch:
         local = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None,
                              silence_logs=logging.ERROR, local_directory=scratch, env=env)
