@@ -329,7 +329,7 @@ def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_S
 class _ComparePlan:
     """What the tasks of a comparison need (sent to the workers once): the methods, the main solve's options,
     the learning curve's sizes, the seeded order of calibration configurations, its accuracy reference and its
-    options (covariances and the camera check off)."""
+    options (covariances, the camera check and the trust checks off: a point reports accuracy only)."""
 
     methods: tuple[str, ...]
     options: SolveOptions
@@ -346,7 +346,8 @@ def _compare_plan(problem: VisionProblem, methods: Sequence[str], sizes: Sequenc
     order = np.random.default_rng(seed).permutation(cal)
     return _ComparePlan(tuple(methods), options, learning_curve_sizes(len(cal), sizes), [int(c) for c in order],
                         "truth" if _has_truth(problem) else "camera",
-                        replace(options, graph=replace(options.graph, compute_covariance=False), check_camera=False))
+                        replace(options, graph=replace(options.graph, compute_covariance=False), check_camera=False,
+                                trust_checks=False))
 
 
 def _compare_task(problem: VisionProblem, plan: _ComparePlan, n: int) -> Any:

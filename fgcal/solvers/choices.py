@@ -256,7 +256,7 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
             choices.append(c)
             ref_ms = ms or ref_ms
     rounds.finish_covariance(chosen)
-    evidence = target_scale_evidence(chosen)
+    evidence = target_scale_evidence(chosen) if options.trust_checks else None
     if evidence is not None:
         chosen.metrics["target_scale_evidence"] = evidence
     if estimate is not None:

@@ -66,6 +66,9 @@ class SolveOptions:
         check_camera: with method staged and a camera from dataset.yaml, cross-validate it against refined
             intrinsics (two graph solves; :func:`fgcal.solvers.choices.camera_refutation`): a refuted camera makes
             the result NOT TRUSTED. False skips it (learning curves, studies).
+        trust_checks: run the verdict's trust checks (:func:`fgcal.solvers.trust.camera_checks`: held-out, kinematic
+            fit, plausibility, ...) and the graph's target-scale evidence (one more graph solve); False: the verdict
+            rests on convergence and identifiability alone (learning-curve points, which report accuracy only).
     """
 
     staged: Any = field(default_factory=_staged_options)
@@ -75,6 +78,7 @@ class SolveOptions:
     bootstrap: int = 0
     estimate_noise: bool | str = noise.DEFAULTS["graph"]
     check_camera: bool = True
+    trust_checks: bool = True
 
     def __post_init__(self) -> None:
         if self.estimate_noise not in (True, False, "auto"):
@@ -174,7 +178,8 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
                 choice = camera_refutation(problem, options, staged)
                 staged.metrics["choices"] = [choice.to_dict()]
                 extra = [camera_refuted(choice.to_dict(), "staged")]
-            staged.verdict = verdict_for(staged, problem, camera_checks(staged, problem), extra)
+            checks = camera_checks(staged, problem) if options.trust_checks else []
+            staged.verdict = verdict_for(staged, problem, checks, extra)
         if method == "staged":
             staged.options = {**staged.options, "init": options.init}
             return staged
@@ -196,7 +201,8 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
     if options.init == "staged":
         result.metrics["staged_initialisation_s"] = staged.timings.get("total", float("nan"))
     evaluate(result, problem)
-    result.verdict = verdict_for(result, problem, camera_checks(result, problem, cv_reference))
+    checks = camera_checks(result, problem, cv_reference) if options.trust_checks else []
+    result.verdict = verdict_for(result, problem, checks)
     result.options = {**result.options, "init": options.init}
     log.info("graph: %s after %d iterations", result.status, max(len(result.history) - 1, 0))
     return result
