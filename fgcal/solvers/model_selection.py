@@ -150,9 +150,8 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
     the damping and the minimum-norm step: it changes no prediction).
 
     Starts from ``start`` (a fit of the same model, e.g. on all data: a warm start for the folds) or from a
-    nominal-model :func:`fit_frames`. Stops when a step, the Gauss–Newton model's predicted decrease, or the rise of
-    a rejected step is below ``relative_tolerance`` of the cost (the last: no more damping is tried, as GTSAM's LM;
-    it saved ~8 cost evaluations per warm-started fold); the linearisation at the solution is kept in the result.
+    nominal-model :func:`fit_frames`. Stops when a step, or the Gauss–Newton model's predicted decrease, is
+    below ``relative_tolerance`` of the cost; the linearisation at the solution is kept in the result.
     """
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
     w = whitening(kind, sigma_xyz, sigma_rot)
@@ -188,9 +187,6 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
             c = cost_of(d_n, b_n, t_n)
             if c <= cost:
                 lam = max(lam / 10, 1e-12)
-                break
-            if c - cost <= relative_tolerance * cost:
-                c = np.inf     # the cost does not move beyond the tolerance: at the minimum (GTSAM's LM rule)
                 break
             lam *= 10
             if lam > 1e8:
