@@ -5,9 +5,9 @@ factor of 10, COLAMD ordering of the graph computed once, multifrontal Cholesky 
 (:class:`DampedLM`), so that every iteration's cost is recorded (and shown as progress) and — the reason it is not
 GTSAM's own optimizer object — the graph is only ever linearised and evaluated at Python-owned ``Values``: GTSAM's
 optimizer hands its internal copy to every ``CustomFactor`` callback, which pybind11 copies whole for each call
-(~0.1 µs per variable per call, i.e. quadratic in the configurations when each has a joint variable: 27 of the
-50 s of a 10,000-configuration solve, docs/speed.md), while a Python-owned ``Values`` reaches the callback as the
-same object. Tested against GTSAM's optimizer (same iterates) in tests/test_lm.py.
+(~0.5 µs per variable per call, i.e. quadratic in the configurations when each has a joint variable: a
+10,000-configuration solve took 50.2 s CPU with it, 26.7 s without, docs/speed.md section 6), while a Python-owned
+``Values`` reaches the callback as the same object. Tested against GTSAM's optimizer (same iterates) in tests/test_lm.py.
 
 Silent failure modes (docs/pitfalls.md: Cholesky refusing a poorly conditioned system and LM then returning the
 initial values) become explicit statuses: ``converged`` (relative decrease below the tolerance),
