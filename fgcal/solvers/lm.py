@@ -7,7 +7,8 @@ GTSAM's own optimizer object — the graph is only ever linearised and evaluated
 optimizer hands its internal copy to every ``CustomFactor`` callback, which pybind11 copies whole for each call
 (~0.5 µs per variable per call, i.e. quadratic in the configurations when each has a joint variable: a
 10,000-configuration solve took 50.2 s CPU with it, 26.7 s without, docs/speed.md section 6), while a Python-owned
-``Values`` reaches the callback as the same object. Tested against GTSAM's optimizer (same iterates) in tests/test_lm.py.
+``Values`` reaches the callback as the same object. Tested against GTSAM's optimizer (same iterates) in
+tests/test_lm.py.
 
 Silent failure modes (docs/pitfalls.md: Cholesky refusing a poorly conditioned system and LM then returning the
 initial values) become explicit statuses: ``converged`` (relative decrease below the tolerance),
