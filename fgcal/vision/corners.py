@@ -340,10 +340,9 @@ class _Rejections:
 
 @dataclass
 class _Profiles:
-    """Sampling profiles across the four edges of k markers: P profiles of ns samples per edge [px]."""
+    """Sampling profiles across the four edges of k markers: P profiles of ns samples per edge [px]; sample j of a
+    profile lies at ``(cx, cy) + s[j] * (nx, ny)``."""
 
-    px: np.ndarray      # (k, 4, P, ns) sample positions in the image
-    py: np.ndarray
     cx: np.ndarray      # (k, 4, P) profile centres in the image
     cy: np.ndarray
     nx: np.ndarray      # (k, 4, P) outward unit normals in the image
@@ -353,6 +352,15 @@ class _Profiles:
     ucx: np.ndarray     # (k, 4, P) profile centres in the undistorted image
     ucy: np.ndarray
     jac: tuple | None   # d(image)/d(undistorted) at the centres, (a, b, c, d) each (k, 4, P); None: no distortion
+
+    @property
+    def px(self) -> np.ndarray:
+        """(k, 4, P, ns) sample positions in the image (x) [px]."""
+        return self.cx[..., None] + self.s * self.nx[..., None]
+
+    @property
+    def py(self) -> np.ndarray:
+        return self.cy[..., None] + self.s * self.ny[..., None]
 
 
 def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, np.ndarray], first: bool,
@@ -395,8 +403,7 @@ def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, n
                     -1.0, 1.0)
     nx, ny = nx * flip, ny * flip
     s = half[..., None, None] * s_unit                                 # (k, 4, 1, ns), - inside, + outside
-    return _Profiles(cx[..., None] + s * nx[..., None], cy[..., None] + s * ny[..., None], cx, cy, nx, ny, s, half,
-                     cxu, cyu, jac)
+    return _Profiles(cx, cy, nx, ny, s, half, cxu, cyu, jac)
 
 
 @lru_cache(maxsize=8)
@@ -482,25 +489,67 @@ def estimate_response_gamma(img: np.ndarray, cx: np.ndarray, cy: np.ndarray, nx:
     return float(np.exp(0.5 * (a + b)))
 
 
+class _FloatCrop:
+    """A float32 copy of the part of a grey image the profiles sample (cv2.remap interpolates float32 images with
+    float weights, uint8 ones with rounded results), kept across the passes while it covers them [px]."""
+
+    _MARGIN = 4                  # extra pixels around the first passes' samples (later passes move < 1 px)
+
+    def __init__(self, img: np.ndarray) -> None:
+        self.img = img
+        self.box: tuple[int, int, int, int] | None = None     # x0, y0, x1, y1 (exclusive)
+        self.data: np.ndarray | None = None
+
+    def covering(self, xmin: float, ymin: float, xmax: float, ymax: float) -> tuple[np.ndarray, int, int]:
+        """The crop (with its origin x0, y0) holding every bilinear neighbour of samples in the given box."""
+        h, w = self.img.shape
+        need = (max(int(np.floor(xmin)), 0), max(int(np.floor(ymin)), 0),
+                min(int(np.floor(xmax)) + 2, w), min(int(np.floor(ymax)) + 2, h))
+        b = self.box
+        if b is None or need[0] < b[0] or need[1] < b[1] or need[2] > b[2] or need[3] > b[3]:
+            m = self._MARGIN
+            b = self.box = (max(need[0] - m, 0), max(need[1] - m, 0), min(need[2] + m, w), min(need[3] + m, h))
+            self.data = self.img[b[1]:b[3], b[0]:b[2]].astype(np.float32)
+        return self.data, b[0], b[1]
+
+
+def _sample_linear(crop: _FloatCrop, p: _Profiles, box: tuple[float, float, float, float]) -> np.ndarray:
+    """Bilinear samples (ns, n) float32 of all n = k * 4 * P profiles, sample-major, by one ``cv2.remap`` of a float32
+    crop covering ``box`` (x and y limits of the samples [px]); float weights: equal to :func:`_interpolate` of
+    :func:`_bilinear_taps` to float32 rounding; outside the image the border pixels repeat, as the clamping there
+    does."""
+    ns = p.s.shape[-1]
+    data, x0, y0 = crop.covering(*box)
+    s = np.broadcast_to(p.s, (*p.cx.shape, ns)).reshape(-1, ns).T.astype(np.float32)   # (ns, n)
+    mx = s * p.nx.reshape(-1).astype(np.float32)
+    mx += (p.cx.reshape(-1) - x0).astype(np.float32)
+    my = s * p.ny.reshape(-1).astype(np.float32)
+    my += (p.cy.reshape(-1) - y0).astype(np.float32)
+    return cv2.remap(data, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
 def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera: Camera | None,
-                 reject: _Rejections, clip_level: float, gamma: float | None, inside: bool = False
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+                 reject: _Rejections, clip_level: float, gamma: float | None, crop: _FloatCrop,
+                 box: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """The 50 % black-to-white crossing of every clean profile: undistorted edge points (ex, ey) (k, 4, P),
     which profiles are usable (``good``) and the response exponent used. The crossing is taken on the
     profiles linearised with ``(v / max) ** gamma``; ``gamma`` None (``response="auto"``, first pass):
-    :func:`estimate_response_gamma` from the clean profiles whose samples stay below ``clip_level``."""
-    k, n_prof = p.cx.shape[0], p.cx.shape[2]
-    ns = p.px.shape[-1]
+    :func:`estimate_response_gamma` from the clean profiles whose samples stay below ``clip_level``.
+    Samples are held sample-major, (ns, n) for n = k * 4 * P profiles."""
+    shape = p.cx.shape
+    k, n_prof = shape[0], shape[2]
+    ns = p.s.shape[-1]
     m = max(2, ns // 5)                                               # level samples at each end
     taps = None
     if gamma is None or gamma == 1.0:                                  # linear (or not known yet)
-        vals = _bilinear(img, p.px, p.py, inside)                      # (k, 4, P, ns) float32
+        vals = _sample_linear(crop, p, box)                               # (ns, n) float32
     else:                                                              # the taps are linearised below
         taps, fx, fy = _bilinear_taps(img, p.px, p.py)                 # (4, k, 4, P, ns)
-        vals = _interpolate(taps, fx, fy)                              # (k, 4, P, ns)
-    black = vals[..., :m].sum(-1, dtype=float) / m
-    white = vals[..., -m:].sum(-1, dtype=float) / m
-    contrast = white - black
+        vals = _interpolate(taps, fx, fy).reshape(-1, ns).T            # (ns, n)
+    black = vals[:m].sum(0, dtype=float) / m
+    white = vals[-m:].sum(0, dtype=float) / m
+    contrast = (white - black).reshape(shape)
+    black, white = black.reshape(shape), white.reshape(shape)
     med = np.partition(contrast.reshape(k, -1), 2 * n_prof, axis=1)[:, 2 * n_prof]   # median contrast per marker
     dim = med < opts.min_contrast
     if dim.any():
@@ -515,30 +564,47 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
             & (np.abs(black - edge_black) <= tol) & (np.abs(white - edge_white) <= tol))
     # a clean edge profile rises monotonically from black to white; a dip (of the profile normalised between its
     # levels, by more than level_tolerance) means a blob edge or a stain
-    dip = np.maximum.accumulate(vals, axis=-1)
-    dip -= vals
-    good &= dip.max(axis=-1) <= opts.level_tolerance * np.maximum(contrast, 1e-9)
-    s = np.broadcast_to(p.s, vals.shape)
+    good &= (_running_max(vals) - vals).max(axis=0).reshape(shape) <= opts.level_tolerance * np.maximum(contrast,
+                                                                                                          1e-9)
     if gamma is None:
-        use = good & reject.ok[:, None, None] & (vals.max(axis=-1) < clip_level)
+        use = good & reject.ok[:, None, None] & (vals.max(axis=0).reshape(shape) < clip_level)
         gamma = 1.0
         if use.sum() < opts.min_response_profiles:
             logger.warning("edge refinement, response='auto': only %d clean unclipped profiles (< %d): "
                            "treating the image as linear", int(use.sum()), opts.min_response_profiles)
         else:
+            s = np.broadcast_to(p.s, (*shape, ns))
             pick = np.flatnonzero(use.ravel())[::max(1, int(use.sum()) // _MAX_RESPONSE_PROFILES)]
             sel = np.unravel_index(pick, use.shape)
             gamma = estimate_response_gamma(img, p.cx[sel], p.cy[sel], p.nx[sel], p.ny[sel], s[sel], m,
                                             opts.response_bounds)
         logger.debug("edge refinement: response gamma %.3f from %d profiles", gamma, int(use.sum()))
+    s_lo, s_hi = p.s[..., m - 1], p.s[..., ns - m]                     # (k, 4, 1)
     if gamma != 1.0:
         if taps is None:
             taps, fx, fy = _bilinear_taps(img, p.px, p.py)
-        vals = _interpolate(_linearised(taps, max(float(img.max()), 1e-12), gamma), fx, fy)
-    x0, _, _ = _area_crossing(vals, s, m)                              # 50 % crossing [px along n]
-    good &= (x0 > s[..., m - 1]) & (x0 < s[..., ns - m])
+        vals = _interpolate(_linearised(taps, max(float(img.max()), 1e-12), gamma), fx, fy).reshape(-1, ns).T
+        black = (vals[:m].sum(0, dtype=float) / m).reshape(shape)
+        contrast = (vals[-m:].sum(0, dtype=float) / m).reshape(shape) - black
+    # 50 % crossing [px along n] from the area under the normalised profile (_area_crossing, sample-major)
+    inner = vals[m - 1:ns - m + 1]
+    raw = (inner.sum(0, dtype=float) - 0.5 * (inner[0] + inner[-1])).reshape(shape)
+    step = p.s[..., 1] - p.s[..., 0]
+    x0 = s_hi - step * (raw - (ns - 2 * m + 1) * black) / np.where(contrast > 0, contrast, 1.0)
+    good &= (x0 > s_lo) & (x0 < s_hi)
     ex, ey = _undistort_near(p.cx + x0 * p.nx, p.cy + x0 * p.ny, p, camera)   # (k, 4, P) undistorted edge points
     return ex, ey, good, gamma
+
+
+def _running_max(vals: np.ndarray) -> np.ndarray:
+    """Running maximum along axis 0 (``np.maximum.accumulate``) by doubling: log2(ns) whole-array maxima."""
+    out = vals
+    shift = 1
+    while shift < len(vals):
+        nxt = out.copy()
+        np.maximum(out[shift:], out[:-shift], out=nxt[shift:])
+        out, shift = nxt, 2 * shift
+    return out
 
 
 def _corners_from_edges(ex: np.ndarray, ey: np.ndarray, good: np.ndarray, ux: np.ndarray, uy: np.ndarray,
@@ -602,13 +668,16 @@ def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camer
     centroid = init[..., 0].mean(1), init[..., 1].mean(1)
     gamma = {"linear": 1.0, "gamma": float(opts.response_gamma)}.get(opts.response)   # None: estimate
     lo, hi = opts.border_margin_px, np.array([W - 1 - opts.border_margin_px, H - 1 - opts.border_margin_px])
+    crop = _FloatCrop(img)
     for it in range(int(opts.iterations)):
         p = _edge_profiles(ux, uy, centroid, it == 0, opts, camera, reject)
-        inside = (p.px.min(axis=(1, 2, 3)) >= lo) & (p.px.max(axis=(1, 2, 3)) <= hi[0]) & (
-            p.py.min(axis=(1, 2, 3)) >= lo) & (p.py.max(axis=(1, 2, 3)) <= hi[1])
-        reject(~inside, "touches the image border")
-        ex, ey, good, gamma = _edge_points(img, p, opts, camera, reject, clip_level, gamma,   # estimated once
-                                           bool(inside.all()))
+        # the samples' extremes are the profile ends, centre -+ half * normal (the same floats as the samples')
+        ext_x, ext_y = np.abs(p.half[..., None] * p.nx), np.abs(p.half[..., None] * p.ny)
+        xmin, xmax = (p.cx - ext_x).min(axis=(1, 2)), (p.cx + ext_x).max(axis=(1, 2))
+        ymin, ymax = (p.cy - ext_y).min(axis=(1, 2)), (p.cy + ext_y).max(axis=(1, 2))
+        reject(~((xmin >= lo) & (xmax <= hi[0]) & (ymin >= lo) & (ymax <= hi[1])), "touches the image border")
+        box = (float(xmin.min()), float(ymin.min()), float(xmax.max()), float(ymax.max()))
+        ex, ey, good, gamma = _edge_points(img, p, opts, camera, reject, clip_level, gamma, crop, box)  # gamma: once
         ux, uy = _corners_from_edges(ex, ey, good, ux, uy, opts, reject)
 
     rx, ry = _distort_xy(ux, uy, camera)
