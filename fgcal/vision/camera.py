@@ -243,12 +243,13 @@ def undistort_normalized(xd: np.ndarray, yd: np.ndarray, dist: np.ndarray, model
         fx, fy = px - xd, py - yd
         a, b, c, d = J[..., 0, 0], J[..., 0, 1], J[..., 1, 0], J[..., 1, 1]
         det = a * d - b * c
+        active = (np.abs(fx) >= tol) | (np.abs(fy) >= tol)   # per point: a point's result never depends on others'
+        if not active.any():
+            break
         safe = np.where(np.abs(det) > 1e-12, det, 1e-12)
         dx = np.clip((d * fx - b * fy) / safe, -0.5, 0.5)
         dy = np.clip((a * fy - c * fx) / safe, -0.5, 0.5)
-        x, y = x - dx, y - dy
-        if max(np.abs(fx).max(initial=0.0), np.abs(fy).max(initial=0.0)) < tol:
-            break
+        x, y = np.where(active, x - dx, x), np.where(active, y - dy, y)
     px, py, _, _ = distortion(x, y, dist, model, jacobians=False)
     ok = (np.abs(px - xd) < max(tol, 1e-9)) & (np.abs(py - yd) < max(tol, 1e-9)) & (det > 0)
     return x, y, ok
@@ -268,9 +269,11 @@ def _undistort_fisheye(xd: np.ndarray, yd: np.ndarray, d: np.ndarray, guess: tup
         t2 = th * th
         f = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - rd
         slope = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
-        th = np.clip(th - np.clip(f / np.where(np.abs(slope) > 1e-12, slope, 1e-12), -0.2, 0.2), 0.0, np.pi / 2)
-        if np.abs(f).max(initial=0.0) < tol:
+        active = np.abs(f) >= tol                              # per point, as in undistort_normalized
+        if not active.any():
             break
+        th = np.where(active, np.clip(th - np.clip(f / np.where(np.abs(slope) > 1e-12, slope, 1e-12), -0.2, 0.2),
+                                      0.0, np.pi / 2), th)
     t2 = th * th
     res = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - rd
     ok = (np.abs(res) < max(tol, 1e-9)) & (slope > 0) & (th < np.pi / 2 - 1e-6)

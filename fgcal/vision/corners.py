@@ -40,6 +40,7 @@ Pixel convention: OpenCV's, integer coordinates at pixel centres.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from functools import lru_cache
 from typing import Any
@@ -133,12 +134,18 @@ def _undistort_near(qx: np.ndarray, qy: np.ndarray, p: _Profiles, camera: Camera
     ex, ey = qx - p.cx, qy - p.cy
     ux = p.ucx + (d * ex - b * ey) / det
     uy = p.ucy + (a * ey - c * ex) / det
+    active = None
     for _ in range(max_steps):
         rx, ry = camera.pixels_from_pinhole_xy(ux, uy)
         ex, ey = rx - qx, ry - qy
         sx, sy = (d * ex - b * ey) / det, (a * ey - c * ex) / det
-        ux, uy = ux - sx, uy - sy
-        if max(np.abs(sx).max(initial=0.0), np.abs(sy).max(initial=0.0)) < tol_px:
+        if active is None:                                 # the first step moves every point
+            ux, uy = ux - sx, uy - sy
+            active = (np.abs(sx) >= tol_px) | (np.abs(sy) >= tol_px)
+        else:                                              # per point: its result never depends on the others'
+            ux, uy = np.where(active, ux - sx, ux), np.where(active, uy - sy, uy)
+            active &= (np.abs(sx) >= tol_px) | (np.abs(sy) >= tol_px)
+        if not active.any():
             break
     return ux, uy
 
@@ -513,36 +520,43 @@ class _FloatCrop:
         return self.data, b[0], b[1]
 
 
-def _sample_linear(crop: _FloatCrop, p: _Profiles, box: tuple[float, float, float, float]) -> np.ndarray:
-    """Bilinear samples (ns, n) float32 of all n = k * 4 * P profiles, sample-major, by one ``cv2.remap`` of a float32
-    crop covering ``box`` (x and y limits of the samples [px]); float weights: equal to :func:`_interpolate` of
-    :func:`_bilinear_taps` to float32 rounding; outside the image the border pixels repeat, as the clamping there
-    does."""
+def _sample_linear(crop: _FloatCrop, p: _Profiles, a: int, b: int, box: tuple[float, float, float, float]
+                   ) -> np.ndarray:
+    """Bilinear samples (ns, n) float32 of the n = (b - a) * 4 * P profiles of markers ``a:b`` (one image),
+    sample-major,
+    by one ``cv2.remap`` of a float32 crop covering ``box`` (x and y limits of the samples [px]); float weights:
+    equal to :func:`_interpolate` of :func:`_bilinear_taps` to float32 rounding; outside the image the border
+    pixels repeat, as the clamping there does."""
     ns = p.s.shape[-1]
     data, x0, y0 = crop.covering(*box)
-    s = np.broadcast_to(p.s, (*p.cx.shape, ns)).reshape(-1, ns).T.astype(np.float32)   # (ns, n)
-    mx = s * p.nx.reshape(-1).astype(np.float32)
-    mx += (p.cx.reshape(-1) - x0).astype(np.float32)
-    my = s * p.ny.reshape(-1).astype(np.float32)
-    my += (p.cy.reshape(-1) - y0).astype(np.float32)
+    s = np.broadcast_to(p.s[a:b], (*p.cx[a:b].shape, ns)).reshape(-1, ns).T.astype(np.float32)   # (ns, n)
+    mx = s * p.nx[a:b].reshape(-1).astype(np.float32)
+    mx += (p.cx[a:b].reshape(-1) - x0).astype(np.float32)
+    my = s * p.ny[a:b].reshape(-1).astype(np.float32)
+    my += (p.cy[a:b].reshape(-1) - y0).astype(np.float32)
     return cv2.remap(data, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
 def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera: Camera | None,
-                 reject: _Rejections, clip_level: float, gamma: float | None, crop: _FloatCrop,
-                 box: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+                 reject: _Rejections, clip_level: float, gamma: float | None,
+                 sampling: list[tuple[_FloatCrop, int, int, tuple[float, float, float, float]]]
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """The 50 % black-to-white crossing of every clean profile: undistorted edge points (ex, ey) (k, 4, P),
     which profiles are usable (``good``) and the response exponent used. The crossing is taken on the
     profiles linearised with ``(v / max) ** gamma``; ``gamma`` None (``response="auto"``, first pass):
     :func:`estimate_response_gamma` from the clean profiles whose samples stay below ``clip_level``.
-    Samples are held sample-major, (ns, n) for n = k * 4 * P profiles."""
+    Samples are held sample-major, (ns, n) for n = k * 4 * P profiles; ``sampling``: per image its crop, its markers
+    ``a:b`` and the box of their samples; ``img``: the one image of a non-linear response."""
     shape = p.cx.shape
     k, n_prof = shape[0], shape[2]
     ns = p.s.shape[-1]
     m = max(2, ns // 5)                                               # level samples at each end
     taps = None
     if gamma is None or gamma == 1.0:                                  # linear (or not known yet)
-        vals = _sample_linear(crop, p, box)                               # (ns, n) float32
+        vals = np.empty((ns, p.cx.size), np.float32)
+        per_marker = 4 * n_prof
+        for crop, a, b, box in sampling:
+            vals[:, a * per_marker:b * per_marker] = _sample_linear(crop, p, a, b, box)
     else:                                                              # the taps are linearised below
         taps, fx, fy = _bilinear_taps(img, p.px, p.py)                 # (4, k, 4, P, ns)
         vals = _interpolate(taps, fx, fy).reshape(-1, ns).T            # (ns, n)
@@ -655,29 +669,64 @@ def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camer
     Raises:
         InputError: bad image dtype/shape, corners not (k, 4, 2) or not finite, bad option values.
     """
-    img = as_grey_image(image)
-    init = as_corners(corners_px)
-    k = len(init)
-    if k == 0:
-        return np.zeros((0, 4, 2)), np.zeros(0, bool), []
+    return refine_corners_edge_many([image], [corners_px], camera, options)[0]
+
+
+def refine_corners_edge_many(images: Sequence[np.ndarray], corners_px: Sequence[np.ndarray],
+                             camera: Camera | None = None, options: EdgeRefineOptions | None = None
+                             ) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
+    """:func:`refine_corners_edge` of several images (one camera) in one set of array operations over all their
+    markers: the same result for each image as alone, bit for bit (every step is per marker; only the sampling
+    is per image), at a fraction of the per-call cost (docs/vision.md "Detection speed"). With
+    ``response="gamma"`` or ``"auto"`` the images are refined one by one (their samples are linearised per image).
+
+    Returns:
+        per image, ``(corners_px, ok, reasons)`` as :func:`refine_corners_edge` returns them.
+
+    Raises:
+        InputError: as :func:`refine_corners_edge`; also when ``images`` and ``corners_px`` differ in length.
+    """
+    if len(images) != len(corners_px):
+        raise InputError(f"refine_corners_edge_many: {len(images)} images but {len(corners_px)} corner arrays")
+    imgs = [as_grey_image(im) for im in images]
+    inits = [as_corners(c) for c in corners_px]
     opts = options or EdgeRefineOptions()
-    H, W = img.shape
+    if opts.response != "linear" and len(imgs) > 1:
+        return [_refine_batch([im], [c], camera, opts)[0] for im, c in zip(imgs, inits, strict=True)]
+    return _refine_batch(imgs, inits, camera, opts)
+
+
+def _refine_batch(imgs: list[np.ndarray], inits: list[np.ndarray], camera: Camera | None, opts: EdgeRefineOptions
+                  ) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
+    """The passes of :func:`refine_corners_edge` over the markers of all ``imgs`` (one image if the response is not
+    linear)."""
+    counts = [len(c) for c in inits]
+    bounds = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+    k = int(bounds[-1])
+    if k == 0:
+        return [(np.zeros((0, 4, 2)), np.zeros(0, bool), []) for _ in imgs]
+    init = np.concatenate(inits)
+    sizes = np.array([im.shape for im in imgs], float)[np.repeat(np.arange(len(imgs)), counts)]   # (k, 2) H, W
     reject = _Rejections(k)
+    img = imgs[0]                                                        # the image of a non-linear response
     clip_level = float(np.iinfo(img.dtype).max) - 1.0 if img.dtype.kind == "u" else np.inf
     ux, uy = _undistort_xy(init[..., 0], init[..., 1], camera)          # (k, 4) undistorted corners
     centroid = init[..., 0].mean(1), init[..., 1].mean(1)
     gamma = {"linear": 1.0, "gamma": float(opts.response_gamma)}.get(opts.response)   # None: estimate
-    lo, hi = opts.border_margin_px, np.array([W - 1 - opts.border_margin_px, H - 1 - opts.border_margin_px])
-    crop = _FloatCrop(img)
+    lo = opts.border_margin_px
+    hi_x, hi_y = sizes[:, 1] - 1 - opts.border_margin_px, sizes[:, 0] - 1 - opts.border_margin_px
+    images = [(_FloatCrop(im), int(a), int(b)) for im, a, b in zip(imgs, bounds[:-1], bounds[1:], strict=True)
+              if b > a]
     for it in range(int(opts.iterations)):
         p = _edge_profiles(ux, uy, centroid, it == 0, opts, camera, reject)
         # the samples' extremes are the profile ends, centre -+ half * normal (the same floats as the samples')
         ext_x, ext_y = np.abs(p.half[..., None] * p.nx), np.abs(p.half[..., None] * p.ny)
         xmin, xmax = (p.cx - ext_x).min(axis=(1, 2)), (p.cx + ext_x).max(axis=(1, 2))
         ymin, ymax = (p.cy - ext_y).min(axis=(1, 2)), (p.cy + ext_y).max(axis=(1, 2))
-        reject(~((xmin >= lo) & (xmax <= hi[0]) & (ymin >= lo) & (ymax <= hi[1])), "touches the image border")
-        box = (float(xmin.min()), float(ymin.min()), float(xmax.max()), float(ymax.max()))
-        ex, ey, good, gamma = _edge_points(img, p, opts, camera, reject, clip_level, gamma, crop, box)  # gamma: once
+        reject(~((xmin >= lo) & (xmax <= hi_x) & (ymin >= lo) & (ymax <= hi_y)), "touches the image border")
+        sampling = [(crop, a, b, (float(xmin[a:b].min()), float(ymin[a:b].min()), float(xmax[a:b].max()),
+                                  float(ymax[a:b].max()))) for crop, a, b in images]
+        ex, ey, good, gamma = _edge_points(img, p, opts, camera, reject, clip_level, gamma, sampling)  # gamma: once
         ux, uy = _corners_from_edges(ex, ey, good, ux, uy, opts, reject)
 
     rx, ry = _distort_xy(ux, uy, camera)
@@ -688,7 +737,8 @@ def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camer
     moved = ~np.isfinite(shift) | (shift > limit)
     reject(moved, {i: f"corner moved {shift[i]:.2f} px from its initial estimate (> {limit[i]:.2f} px)"
                    for i in np.flatnonzero(moved)})
-    return np.where(reject.ok[:, None, None], refined, init), reject.ok, reject.reasons
+    out = np.where(reject.ok[:, None, None], refined, init)
+    return [(out[a:b], reject.ok[a:b], reject.reasons[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
 
 
 def n_cells_of(dictionary: str | None, default: int = 6) -> int:
