@@ -5,21 +5,27 @@ Per image, one thread, decoded from the PNG file each time:
 
 * anchor: ``cv2.imread`` + ``ArucoDetector.detectMarkers`` (no corner refinement) + ``cv2.cornerSubPix`` of all
   corners (fgcal's window and criteria), what an OpenCV user writes;
-* fgcal: what a detection worker runs per image (``fgcal.vision.detect._DetectJob``): ``cv2.imread`` + detection
-  with OpenCV's subpix + the edge refinement (``refine="edge"``, the default for marker targets).
+* fgcal: what a detection worker runs (``fgcal.vision.detect._DetectJob`` on a batch of
+  ``detect.BATCH_IMAGES`` files): ``cv2.imread`` + detection with OpenCV's subpix per image + the edge refinement
+  of the batch's markers as one (``refine="edge"``, the default for marker targets).
 
-Both are timed interleaved image by image, the minimum of ``--repeats`` runs each (other jobs on a shared
-machine only ever add time); the components (decode, detector, cornerSubPix, edge refinement) likewise. Then
-``detect_images`` on all files with 1 and with 2 worker processes, wall time including the pool's start (the
-minimum of ``--repeats`` runs), and whether the two give the same detections bit for bit.
+Wall time: both timed interleaved batch by batch (the anchor on the same files one by one), the minimum of
+``--repeats`` runs each (other jobs on a shared machine only ever add time); the components (decode, detector,
+cornerSubPix, edge refinement) likewise. Then ``detect_images`` on all files with 1 and with 2 worker processes,
+wall time including the pool's start (the minimum of ``--repeats`` runs), and whether the two give the same
+detections bit for bit. ``--instructions``: also instructions per image (``valgrind --tool=callgrind``, a run with
+N images minus a run with none, so start-up cancels; not affected by the machine's load).
 
-    .venv/bin/python benchmarks/bench_detect.py [--images 50] [--repeats 5]
+    .venv/bin/python benchmarks/bench_detect.py [--images 48] [--repeats 5] [--instructions] [--out docs/bench-detect.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -31,10 +37,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fgcal import load_sim_config  # noqa: E402
+from fgcal.io.atomic import atomic_write_text  # noqa: E402
 from fgcal.sim.render import render_marker_map  # noqa: E402
-from fgcal.vision.corners import refine_corners_edge  # noqa: E402
+from fgcal import load_sim_config  # noqa: E402
+from fgcal.vision.corners import refine_corners_edge_many  # noqa: E402
 from fgcal.vision.detect import (  # noqa: E402
+    BATCH_IMAGES,
     DetectorSettings,
     _detection_settings,
     _DetectJob,
@@ -43,6 +51,8 @@ from fgcal.vision.detect import (  # noqa: E402
     make_detector,
 )
 from tools._machine import machine_line  # noqa: E402
+
+WIN, CRIT = (5, 5), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)   # DetectorSettings' cornerSubPix
 
 
 def render_files(n: int, folder: Path):  # noqa: ANN201 - (paths, camera, dictionary)
@@ -57,24 +67,80 @@ def render_files(n: int, folder: Path):  # noqa: ANN201 - (paths, camera, dictio
     return paths, sc.camera, sc.marker_map_true.dictionary
 
 
-def per_image_ms(fns: dict, n_images: int, repeats: int) -> dict[str, float]:
-    """Mean over the images of the minimum over ``repeats`` of each ``fn(k)`` [ms], interleaved per image."""
-    best = {name: np.full(n_images, np.inf) for name in fns}
-    for k in range(n_images):
+def anchor_image(path: str, detector: cv2.aruco.ArucoDetector) -> None:
+    """What an OpenCV user writes: decode, detect, cornerSubPix of all corners."""
+    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    corners, ids, _ = detector.detectMarkers(img)
+    if ids is not None and len(ids):
+        cv2.cornerSubPix(img, np.concatenate(corners).reshape(-1, 1, 2), WIN, (-1, -1), CRIT)
+
+
+def per_image_ms(fns: dict, batches: list[list[int]], repeats: int) -> dict[str, float]:
+    """Per image [ms]: the sum over the batches of the minimum over ``repeats`` of each ``fn(batch)``, interleaved
+    batch by batch, divided by the images."""
+    best = {name: np.full(len(batches), np.inf) for name in fns}
+    for b, batch in enumerate(batches):
         for _ in range(repeats):
             for name, fn in fns.items():
                 t0 = time.perf_counter()
-                fn(k)
-                best[name][k] = min(best[name][k], time.perf_counter() - t0)
-    return {name: 1e3 * float(v.mean()) for name, v in best.items()}
+                fn(batch)
+                best[name][b] = min(best[name][b], time.perf_counter() - t0)
+    n = sum(len(b) for b in batches)
+    return {name: 1e3 * float(v.sum()) / n for name, v in best.items()}
+
+
+def instructions(folder: str, n_images: int) -> dict[str, float]:
+    """Instructions per image [M] of the anchor and of fgcal (callgrind: N images minus none)."""
+    out = {}
+    for mode in ("anchor", "fgcal"):
+        counts = []
+        for n in (0, n_images):
+            run = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable,
+                                  __file__, "--run-only", mode, "--folder", folder, "--images", str(n)],
+                                 capture_output=True, text=True, check=True)
+            counts.append(int(next(line for line in run.stderr.splitlines() if "Collected" in line).split()[-1]))
+        out[mode] = (counts[1] - counts[0]) / n_images / 1e6
+    return out
+
+
+def run_only(mode: str, folder: str, n: int) -> None:
+    """One pipeline over the first ``n`` files of ``folder`` (for :func:`instructions`)."""
+    cv2.setNumThreads(1)
+    paths = sorted(str(p) for p in Path(folder).glob("img*.png"))[:max(n, 1)]
+    camera, dictionary = _scene()
+    settings, _ = _detection_settings(DetectorSettings(dictionary, refine="edge"), camera, None)
+    job, raw = _DetectJob(settings, camera), make_detector(dictionary, "none")
+    warm = paths[:1]
+    anchor_image(warm[0], raw) if mode == "anchor" else job([(0, warm[0], None)])
+    if n == 0:
+        return
+    if mode == "anchor":
+        for p in paths:
+            anchor_image(p, raw)
+    else:
+        for j in range(0, len(paths), BATCH_IMAGES):
+            job([(i, p, None) for i, p in enumerate(paths[j:j + BATCH_IMAGES], start=j)])
+
+
+def _scene():  # noqa: ANN202 - (camera, dictionary)
+    sc = load_sim_config(REPO / "configs" / "sim" / "paper_ur5_ram.yaml").scene
+    return sc.camera, sc.marker_map_true.dictionary
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--images", type=int, default=50)
+    ap.add_argument("--images", type=int, default=48)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--instructions", action="store_true", help="also count instructions (valgrind)")
+    ap.add_argument("--out", help="write the numbers as JSON (e.g. docs/bench-detect.json)")
+    ap.add_argument("--run-only", choices=("anchor", "fgcal"), help=argparse.SUPPRESS)
+    ap.add_argument("--folder", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    print(machine_line(), f"load average {os.getloadavg()[0]:.2f} (start)")
+    if args.run_only:
+        run_only(args.run_only, args.folder, args.images)
+        return
+    info = {"machine": machine_line(), "load_start": os.getloadavg()[0]}
+    print(info["machine"], f"load average {info['load_start']:.2f} (start)")
     with tempfile.TemporaryDirectory() as tmp:
         paths, camera, dictionary = render_files(args.images, Path(tmp))
         cv2.setNumThreads(1)
@@ -82,52 +148,68 @@ def main() -> None:
         job = _DetectJob(settings, camera)
         raw = make_detector(dictionary, "none")
         sub = make_detector(dictionary, "subpix")
-        win, crit = (5, 5), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)   # DetectorSettings'
         imgs = [cv2.imread(p, cv2.IMREAD_GRAYSCALE) for p in paths]
         found = [detect_markers(img, sub) for img in imgs]
         raw_found = [detect_markers(img, raw) for img in imgs]
+        batches = [list(range(j, min(j + BATCH_IMAGES, len(paths)))) for j in range(0, len(paths), BATCH_IMAGES)]
 
-        def anchor(k: int) -> None:
-            img = cv2.imread(paths[k], cv2.IMREAD_GRAYSCALE)
-            corners, ids, _ = raw.detectMarkers(img)
-            if ids is not None and len(ids):
-                cv2.cornerSubPix(img, np.concatenate(corners).reshape(-1, 1, 2), win, (-1, -1), crit)
+        def subpix(batch: list[int]) -> None:
+            for k in batch:
+                c = raw_found[k][1]
+                if len(c):
+                    cv2.cornerSubPix(imgs[k], c.reshape(-1, 1, 2).astype(np.float32), WIN, (-1, -1), CRIT)
 
-        def subpix(k: int) -> None:
-            c = raw_found[k][1]
-            if len(c):
-                cv2.cornerSubPix(imgs[k], c.reshape(-1, 1, 2).astype(np.float32), win, (-1, -1), crit)
-
-        t = per_image_ms({"anchor": anchor, "fgcal": lambda k: job((k, paths[k], None)),
-                          "decode": lambda k: cv2.imread(paths[k], cv2.IMREAD_GRAYSCALE),
-                          "detector (no refinement)": lambda k: raw.detectMarkers(imgs[k]),
-                          "detector (subpix)": lambda k: sub.detectMarkers(imgs[k]),
-                          "cornerSubPix": subpix,
-                          "edge refinement": lambda k: refine_corners_edge(imgs[k], found[k][1], camera,
-                                                                           settings.edge_options())},
-                         len(paths), args.repeats)
-        markers = np.mean([len(ids) for ids, _ in found])
-        print(f"{len(paths)} images 1280x720 PNG, {markers:.1f} markers per image, one thread, min of {args.repeats}:")
+        t = per_image_ms({
+            "anchor": lambda b: [anchor_image(paths[k], raw) for k in b],
+            "fgcal": lambda b: job([(k, paths[k], None) for k in b]),
+            "decode": lambda b: [cv2.imread(paths[k], cv2.IMREAD_GRAYSCALE) for k in b],
+            "detector (no refinement)": lambda b: [raw.detectMarkers(imgs[k]) for k in b],
+            "detector (subpix)": lambda b: [sub.detectMarkers(imgs[k]) for k in b],
+            "cornerSubPix": subpix,
+            "edge refinement": lambda b: refine_corners_edge_many([imgs[k] for k in b], [found[k][1] for k in b],
+                                                                  camera, settings.edge_options()),
+        }, batches, args.repeats)
+        markers = float(np.mean([len(ids) for ids, _ in found]))
+        print(f"{len(paths)} images 1280x720 PNG, {markers:.1f} markers per image, one thread, batches of "
+              f"{BATCH_IMAGES}, min of {args.repeats}:")
         for name, ms in t.items():
             print(f"  {name:26s} {ms:7.3f} ms per image")
         print(f"  fgcal / anchor:            {t['fgcal'] / t['anchor']:.3f}  (edge refinement "
               f"{t['edge refinement'] / markers:.3f} ms per marker)")
-        walls = {}
-        dets = {}
+        walls, cpus, dets = {}, {}, {}
         for workers in (1, 2):
-            best = np.inf
+            best, best_cpu = np.inf, np.inf
             for _ in range(args.repeats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), _cpu_seconds()
                 dets[workers] = detect_images(paths, dictionary, workers=workers, settings=settings, camera=camera)
                 best = min(best, time.perf_counter() - t0)
-            walls[workers] = best
+                best_cpu = min(best_cpu, _cpu_seconds() - c0)
+            walls[workers], cpus[workers] = best, best_cpu
         same = all(np.array_equal(getattr(dets[1], f), getattr(dets[2], f))
                    for f in ("image_index", "marker_id", "corners_px")) and \
             dets[1].fallback_reason.tolist() == dets[2].fallback_reason.tolist()
         print(f"detect_images, {len(paths)} files, wall (pool start included), min of {args.repeats}: 1 worker "
-              f"{walls[1]:.3f} s, 2 workers {walls[2]:.3f} s: speed-up {walls[1] / walls[2]:.2f}x; "
-              f"identical detections: {same}")
-    print(f"load average {os.getloadavg()[0]:.2f} (end)")
+              f"{walls[1]:.3f} s, 2 workers {walls[2]:.3f} s: speed-up {walls[1] / walls[2]:.2f}x; CPU time "
+              f"(this process and its workers) {cpus[1]:.3f} s vs {cpus[2]:.3f} s; identical detections: {same}")
+        ins = instructions(tmp, len(paths)) if args.instructions and shutil.which("valgrind") else {}
+        if ins:
+            print(f"instructions per image (callgrind): anchor {ins['anchor']:.1f} M, fgcal {ins['fgcal']:.1f} M: "
+                  f"{ins['fgcal'] / ins['anchor']:.3f}x")
+    info["load_end"] = os.getloadavg()[0]
+    print(f"load average {info['load_end']:.2f} (end)")
+    if args.out:
+        out = {**info, "images": len(paths), "markers_per_image": markers, "batch_images": BATCH_IMAGES,
+               "repeats": args.repeats, "ms_per_image": t, "fgcal_over_anchor": t["fgcal"] / t["anchor"],
+               "detect_images_wall_s": walls, "detect_images_cpu_s": cpus, "speed_up_2_workers": walls[1] / walls[2],
+               "identical_1_vs_2_workers": same, "instructions_M_per_image": ins,
+               "instructions_fgcal_over_anchor": ins["fgcal"] / ins["anchor"] if ins else None}
+        atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and its finished children [s]."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 if __name__ == "__main__":

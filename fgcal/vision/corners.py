@@ -123,10 +123,13 @@ def _undistort_xy(u: np.ndarray, v: np.ndarray, camera: Camera | None) -> tuple[
 
 
 def _undistort_near(qx: np.ndarray, qy: np.ndarray, p: _Profiles, camera: Camera | None,
-                    tol_px: float = 1e-7, max_steps: int = 6) -> tuple[np.ndarray, np.ndarray]:
+                    tol_px: float = 1e-7, max_steps: int = 6, used: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """Undistorted pixels of image points (qx, qy) near the profile centres: the centres' inverse Jacobian applied
     to the offset, then Newton corrections with that same Jacobian until they move less than ``tol_px`` (one for
-    a typical lens at sub-pixel offsets, a few for a strong fisheye at 6 px; tests/test_corner_refine.py)."""
+    a typical lens at sub-pixel offsets, a few for a strong fisheye at 6 px; tests/test_corner_refine.py). Each
+    point stops on its own (its result never depends on the others'); points outside ``used`` get the first step
+    only (their profiles are not used in the line fits)."""
     if p.jac is None:
         return qx, qy
     a, b, c, d = p.jac
@@ -142,6 +145,8 @@ def _undistort_near(qx: np.ndarray, qy: np.ndarray, p: _Profiles, camera: Camera
         if active is None:                                 # the first step moves every point
             ux, uy = ux - sx, uy - sy
             active = (np.abs(sx) >= tol_px) | (np.abs(sy) >= tol_px)
+            if used is not None:
+                active &= used
         else:                                              # per point: its result never depends on the others'
             ux, uy = np.where(active, ux - sx, ux), np.where(active, uy - sy, uy)
             active &= (np.abs(sx) >= tol_px) | (np.abs(sy) >= tol_px)
@@ -527,12 +532,12 @@ def _sample_linear(crop: _FloatCrop, p: _Profiles, a: int, b: int, box: tuple[fl
     by one ``cv2.remap`` of a float32 crop covering ``box`` (x and y limits of the samples [px]); float weights:
     equal to :func:`_interpolate` of :func:`_bilinear_taps` to float32 rounding; outside the image the border
     pixels repeat, as the clamping there does."""
-    ns = p.s.shape[-1]
     data, x0, y0 = crop.covering(*box)
-    s = np.broadcast_to(p.s[a:b], (*p.cx[a:b].shape, ns)).reshape(-1, ns).T.astype(np.float32)   # (ns, n)
-    mx = s * p.nx[a:b].reshape(-1).astype(np.float32)
+    s_unit = _unit_grids(p.cx.shape[-1], p.s.shape[-1])[1].astype(np.float32)
+    half = p.half[a:b, :, None]
+    mx = np.multiply.outer(s_unit, (half * p.nx[a:b]).reshape(-1).astype(np.float32))   # (ns, n)
     mx += (p.cx[a:b].reshape(-1) - x0).astype(np.float32)
-    my = s * p.ny[a:b].reshape(-1).astype(np.float32)
+    my = np.multiply.outer(s_unit, (half * p.ny[a:b]).reshape(-1).astype(np.float32))
     my += (p.cy[a:b].reshape(-1) - y0).astype(np.float32)
     return cv2.remap(data, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
@@ -606,18 +611,19 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
     step = p.s[..., 1] - p.s[..., 0]
     x0 = s_hi - step * (raw - (ns - 2 * m + 1) * black) / np.where(contrast > 0, contrast, 1.0)
     good &= (x0 > s_lo) & (x0 < s_hi)
-    ex, ey = _undistort_near(p.cx + x0 * p.nx, p.cy + x0 * p.ny, p, camera)   # (k, 4, P) undistorted edge points
+    # (k, 4, P) undistorted edge points (those not used in the line fits: one Newton step)
+    ex, ey = _undistort_near(p.cx + x0 * p.nx, p.cy + x0 * p.ny, p, camera, used=good)
     return ex, ey, good, gamma
 
 
 def _running_max(vals: np.ndarray) -> np.ndarray:
     """Running maximum along axis 0 (``np.maximum.accumulate``) by doubling: log2(ns) whole-array maxima."""
-    out = vals
+    out, spare = vals.copy(), np.empty_like(vals)
     shift = 1
     while shift < len(vals):
-        nxt = out.copy()
-        np.maximum(out[shift:], out[:-shift], out=nxt[shift:])
-        out, shift = nxt, 2 * shift
+        spare[:shift] = out[:shift]
+        np.maximum(out[shift:], out[:-shift], out=spare[shift:])
+        out, spare, shift = spare, out, 2 * shift
     return out
 
 

@@ -44,6 +44,7 @@ from fgcal.vision.corners import (
     as_grey_image,
     n_cells_of,
     refine_corners_edge,
+    refine_corners_edge_many,
 )
 
 CACHE_FORMAT = "fgcal-detections/2"
@@ -497,24 +498,34 @@ def _cached_detections(cache_path: str | Path | None, settings: DetectorSettings
     return cached
 
 
-def _detect_one(img: np.ndarray | None, header_problem: str | None, detector, settings: DetectorSettings,  # noqa: ANN001
-                camera) -> tuple:  # noqa: ANN001
-    """One image: (ids, corners, skip reason or None, fallback reasons, board method or ""); ``detector`` an
-    ArUco detector or a :class:`BoardDetector`."""
-    if img is None:
-        return np.zeros(0, np.int32), np.zeros((0, 4, 2)), header_problem or "unreadable: not an image", \
-            np.zeros(0, object), ""
-    if isinstance(detector, BoardDetector):
-        found = detector.detect(img)
-        return found.ids, found.corners_px, found.reason, np.full(len(found.ids), "", dtype=object), found.method
-    ids, corners = detect_markers(img, detector)
-    fallback = np.full(len(ids), "", dtype=object)
-    if settings.refine == "edge" and len(ids):
-        refined, ok, reasons = refine_corners_edge(img, corners, camera, settings.edge_options())
-        # a marker the edge fit rejects keeps its subpix corners, flagged with the reason (never dropped)
-        corners = np.where(ok[:, None, None], refined, corners)
-        fallback[~ok] = [f"edge fit failed ({reasons[k]}): subpix corners kept" for k in np.nonzero(~ok)[0]]
-    return ids, corners, None if len(ids) else "no markers", fallback, ""
+def _detect_many(images: Sequence[tuple[np.ndarray | None, str | None]], detector, settings: DetectorSettings,  # noqa: ANN001
+                 camera) -> list[tuple]:  # noqa: ANN001
+    """Per image (decoded, or None with the header's problem): (ids, corners, skip reason or None, fallback reasons,
+    board method or ""); ``detector`` an ArUco detector or a :class:`BoardDetector`. The images' edge refinements run
+    as one (:func:`fgcal.vision.corners.refine_corners_edge_many`: per image the result alone, bit for bit)."""
+    out: list = []
+    for img, header_problem in images:
+        if img is None:
+            out.append((np.zeros(0, np.int32), np.zeros((0, 4, 2)), header_problem or "unreadable: not an image",
+                        np.zeros(0, object), ""))
+        elif isinstance(detector, BoardDetector):
+            found = detector.detect(img)
+            out.append((found.ids, found.corners_px, found.reason, np.full(len(found.ids), "", dtype=object),
+                        found.method))
+        else:
+            ids, corners = detect_markers(img, detector)
+            out.append((ids, corners, None if len(ids) else "no markers", np.full(len(ids), "", dtype=object), ""))
+    markers = settings.refine == "edge" and not isinstance(detector, BoardDetector)
+    todo = [j for j, r in enumerate(out) if markers and len(r[0])]
+    if todo:
+        refined = refine_corners_edge_many([images[j][0] for j in todo], [out[j][1] for j in todo], camera,
+                                           settings.edge_options())
+        for j, (new, ok, reasons) in zip(todo, refined, strict=True):
+            ids, corners, skip, fallback, method = out[j]
+            # a marker the edge fit rejects keeps its subpix corners, flagged with the reason (never dropped)
+            fallback[~ok] = [f"edge fit failed ({reasons[k]}): subpix corners kept" for k in np.nonzero(~ok)[0]]
+            out[j] = (ids, np.where(ok[:, None, None], new, corners), skip, fallback, method)
+    return out
 
 
 #: per thread: settings / board key -> detector (a worker process builds its own once)
@@ -523,9 +534,9 @@ _DETECTORS = threading.local()
 
 @dataclass(frozen=True)
 class _DetectJob:
-    """Detection of one image file, picklable for worker processes: ``job((index, path, header problem))`` ->
-    ``(index, (ids, corners, skip reason, seconds, fallback reasons, board method))``; seconds: decode + detect
-    [s]; board method: the cascade's method that found a board ("" for markers)."""
+    """Detection of a batch of image files, picklable for worker processes: ``job([(index, path, header problem),
+    ...])`` -> ``[(index, (ids, corners, skip reason, seconds, fallback reasons, board method)), ...]``; seconds:
+    decode + detect [s]; board method: the cascade's method that found a board ("" for markers)."""
 
     settings: DetectorSettings
     camera: Camera | None
@@ -542,27 +553,48 @@ class _DetectJob:
                                            self.settings.circle_centres or "blob")
         return cache[key]
 
-    def __call__(self, item: tuple[int, str, str | None]) -> tuple[int, tuple]:
-        i, path, header_problem = item
-        t0 = time.perf_counter()
-        img = None if header_problem is not None else cv2.imread(path, cv2.IMREAD_GRAYSCALE)
-        ids, corners, skip, fallback, method = _detect_one(img, header_problem, self.detector(), self.settings,
-                                                           self.camera)
-        return i, (ids, corners, skip, time.perf_counter() - t0, fallback, method)
+    def __call__(self, items: list[tuple[int, str, str | None]]) -> list[tuple[int, tuple]]:
+        """A batch of images (their edge refinements as one); seconds per image: its decode and detection plus its
+        share (by markers) of the batch's refinement."""
+        images, seconds = [], []
+        for _, path, header_problem in items:
+            t1 = time.perf_counter()
+            images.append((None if header_problem is not None else cv2.imread(path, cv2.IMREAD_GRAYSCALE),
+                           header_problem))
+            seconds.append(time.perf_counter() - t1)
+        t1 = time.perf_counter()
+        found = _detect_many(images, self.detector(), self.settings, self.camera)
+        rest = time.perf_counter() - t1
+        markers = np.array([max(len(f[0]), 1) for f in found], float)
+        seconds = np.array(seconds) + rest * markers / markers.sum()
+        return [(i, (ids, corners, skip, float(sec), fallback, method))
+                for (i, _, _), (ids, corners, skip, fallback, method), sec in zip(items, found, seconds, strict=True)]
 
 
 #: fewest images per worker for which worker processes are started (fewer: detected in this process)
 MIN_IMAGES_PER_WORKER = 4
 
 
+#: most images per batch of a worker (their edge refinements run as one: fewer, larger array operations)
+BATCH_IMAGES = 8
+
+
+def _batches(items: list, workers: int) -> list[list]:
+    """Consecutive batches of at most :data:`BATCH_IMAGES` items, at least two per worker when there are enough
+    (results do not depend on the batching)."""
+    size = max(1, min(BATCH_IMAGES, -(-len(items) // (2 * max(workers, 1)))))
+    return [items[j:j + size] for j in range(0, len(items), size)]
+
+
 def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], workers: int,
                  results: dict[int, tuple], progress: Callable[[int, int], None] | None, total: int) -> None:
-    """``job`` over ``items``: in this process (``workers`` 1, or too few images), else on worker processes."""
+    """``job`` over batches of ``items``: in this process (``workers`` 1, or too few images), else on worker
+    processes."""
     workers = min(int(workers), len(items) // MIN_IMAGES_PER_WORKER)
     if workers <= 1:
-        for item in items:
-            i, res = job(item)
-            results[i] = res
+        for batch in _batches(items, 1):
+            for i, res in job(batch):
+                results[i] = res
             if progress is not None:
                 progress(len(results), total)
         return
@@ -573,9 +605,9 @@ def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], work
         forked = ctx.get_start_method() == "fork"
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                  initializer=None if forked else _init_worker) as pool:
-            for fut in as_completed([pool.submit(job, item) for item in items]):
-                i, res = fut.result()
-                results[i] = res
+            for fut in as_completed([pool.submit(job, batch) for batch in _batches(items, workers)]):
+                for i, res in fut.result():
+                    results[i] = res
                 if progress is not None:
                     progress(len(results), total)
     except BrokenProcessPool as exc:
