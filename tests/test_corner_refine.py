@@ -208,26 +208,30 @@ def test_edge_refinement_gives_the_corners_of_before_the_speed_up() -> None:
 
 
 def test_fast_sampling_and_undistortion_match_the_exact_ones() -> None:
-    """The profiles' float32 bilinear sampler against the float64 one, and the edge points' undistortion from
-    their profile centre against the camera's full Newton inversion."""
+    """The profiles' sampler (one cv2.remap of a float32 crop) against the float64 bilinear taps, also where the
+    profiles leave the image (clamped there), and the edge points' undistortion from their profile centre against
+    the camera's full Newton inversion."""
     from fgcal.vision.camera import Camera
     from fgcal.vision.corners import (
         EdgeRefineOptions,
-        _bilinear,
         _bilinear_taps,
         _edge_profiles,
+        _FloatCrop,
         _interpolate,
         _Rejections,
+        _sample_linear,
         _undistort_near,
     )
 
     rng = np.random.default_rng(3)
     img = rng.integers(0, 256, (60, 80)).astype(np.uint8)
-    x, y = rng.uniform(0, 78.9, 500), rng.uniform(0, 58.9, 500)
-    exact = _interpolate(*_bilinear_taps(img, x, y))
-    assert np.abs(_bilinear(img, x, y, inside=True) - exact).max() < 1e-3     # grey levels (float32)
-    assert np.abs(_bilinear(img, x + 100, y, inside=False) - _interpolate(*_bilinear_taps(img, x + 100, y))).max() \
-        < 1e-3
+    for ux, uy in ((np.array([[20.0, 50.3, 52.0, 21.0]]), np.array([[15.0, 16.2, 45.0, 44.1]])),
+                   (np.array([[-2.0, 30.0, 31.0, -1.0]]), np.array([[40.0, 41.0, 70.0, 69.0]]))):   # half outside
+        p = _edge_profiles(ux, uy, (ux.mean(1), uy.mean(1)), True, EdgeRefineOptions(), None, _Rejections(1))
+        exact = _interpolate(*_bilinear_taps(img, p.px, p.py)).reshape(-1, p.s.shape[-1]).T
+        box = (float(p.px.min()), float(p.py.min()), float(p.px.max()), float(p.py.max()))
+        fast = _sample_linear(_FloatCrop(img), p, 0, 1, box)
+        assert fast.shape == exact.shape and np.abs(fast - exact).max() < 1e-3    # grey levels (float32)
     for cam in (CAM, Camera(1280, 720, 420.0, 421.0, 640.5, 359.5, np.array([0.05, -0.02, 0.004, -0.001]),
                             "fisheye")):
         ux = np.array([[300.0, 400.0, 410.0, 310.0]])
@@ -238,3 +242,25 @@ def test_fast_sampling_and_undistortion_match_the_exact_ones() -> None:
         ex, ey = _undistort_near(qx, qy, p, cam)
         full = cam.pinhole_from_pixels(np.stack([qx, qy], axis=-1))
         assert np.abs(np.stack([ex, ey], axis=-1) - full).max() < 1e-6, cam.model   # [px], at up to 6 px
+
+
+def test_many_images_refined_as_one_equal_each_alone() -> None:
+    """refine_corners_edge_many (the detection workers' batches) gives every image the result it gets alone, bit for
+    bit: every step is per marker (the undistortion's Newton steps stop per point), only the sampling is per image.
+    Also with a strong lens model (not the renders': Newton then needs different step counts per image; with one
+    stopping rule for all points the images differed by up to 3e-11 px)."""
+    from fgcal.vision.camera import Camera
+    from fgcal.vision.corners import refine_corners_edge_many
+
+    images = [s[0] for s in _facing_samples(3, 5)] + [np.full((720, 1280), 128, np.uint8)]
+    corners = [detect_refined(im, "DICT_4X4_50", "none")[1] for im in images]
+    assert len(corners[-1]) == 0
+    strong = Camera(1280, 720, 900.0, 901.0, 640.5, 359.5, np.array([-0.35, 0.15, 0.001, -0.001, -0.03]))
+    for cam in (CAM, strong):
+        alone = [refine_corners_edge(im, c, cam) for im, c in zip(images, corners, strict=True)]
+        together = refine_corners_edge_many(images, corners, cam)
+        assert sum(int(ok.sum()) for _, ok, _ in alone) >= 15
+        for (a, ok_a, why_a), (b, ok_b, why_b) in zip(alone, together, strict=True):
+            assert np.array_equal(a, b) and np.array_equal(ok_a, ok_b) and why_a == why_b
+    with pytest.raises(InputError, match="2 images but 1 corner arrays"):
+        refine_corners_edge_many(images[:2], corners[:1], CAM)

@@ -176,31 +176,6 @@ def _interpolate(taps: np.ndarray, fx: np.ndarray, fy: np.ndarray) -> np.ndarray
     return top + fy * (bot - top)
 
 
-def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray, inside: bool) -> np.ndarray:
-    """Bilinear samples (float32) of a grey image at float coordinates [px] (clamped unless ``inside``: every
-    coordinate already within [0, size - 1)); the profiles' hot path: one gather per neighbour, float32 weights,
-    in-place arithmetic. Equal to :func:`_interpolate` of :func:`_bilinear_taps` to float32 rounding."""
-    h, w = img.shape
-    if not inside:
-        x, y = np.clip(x, 0.0, w - 1.000001), np.clip(y, 0.0, h - 1.000001)
-    x0, y0 = x.astype(np.intp), y.astype(np.intp)
-    fx, fy = np.subtract(x, x0, dtype=np.float32), np.subtract(y, y0, dtype=np.float32)
-    i00 = y0 * w
-    i00 += x0
-    flat = img.reshape(-1)
-    t00, t01, t10, t11 = flat[i00], flat[i00 + 1], flat[i00 + w], flat[i00 + (w + 1)]
-    top = np.subtract(t01, t00, dtype=np.float32)
-    top *= fx
-    top += t00
-    bot = np.subtract(t11, t10, dtype=np.float32)
-    bot *= fx
-    bot += t10
-    bot -= top
-    bot *= fy
-    bot += top
-    return bot
-
-
 def _fit_lines(x: np.ndarray, y: np.ndarray, valid: np.ndarray, outlier_k: float, min_outlier_px: float,
                rounds: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Robust total-least-squares lines through the points (x, y) of shape (..., N).
