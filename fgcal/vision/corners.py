@@ -14,7 +14,7 @@ Algorithm of :func:`refine_corners_edge`, vectorised over all markers of an imag
    image; map them (and the edge tangent) back into the image with the camera model. Each profile runs
    perpendicular to the local edge, from inside the black border to the white quiet zone, over a
    half-length of ``profile_fraction`` of a cell (clipped to ``[min_half_px, max_half_px]``), and is
-   sampled with bilinear interpolation (one numpy gather for all profiles of all markers).
+   sampled with bilinear interpolation (one ``cv2.remap`` of a float32 crop per image for all its profiles).
 3. Per profile: black level = mean of the innermost samples, white level = mean of the outermost; the
    edge position is where the profile crosses 50 % between them, computed from the *area* under the
    normalised profile (``x0 = s_b - integral_{s_a}^{s_b} q(s) ds``). For a symmetrically blurred step
@@ -28,6 +28,9 @@ Algorithm of :func:`refine_corners_edge`, vectorised over all markers of an imag
    rejection (``outlier_k`` robust sigmas, MAD-based, at least ``min_outlier_px``).
 5. Adjacent lines are intersected; the intersections are re-distorted. Steps 2-5 run ``iterations``
    times, the later runs centre the profiles on the fitted lines.
+
+:func:`refine_corners_edge_many` runs these steps once over the markers of several images (the detection workers'
+batches): each image gets the result it gets alone, bit for bit, at a fraction of the per-call cost.
 
 Rejected markers (``ok = False``) keep their input corners; the reason is returned. Reasons: too small,
 touching the image border, low contrast, an edge with too few inliers (occluded / not straight), a poor

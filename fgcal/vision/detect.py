@@ -7,7 +7,9 @@ arrays of (1, 4, 2) or (4, 2) — both are reshaped here to ``(N, 4, 2)``. Corne
 
 Parallelism: ``detect_images(workers=k)`` runs k worker processes (``concurrent.futures.ProcessPoolExecutor``),
 each decoding its own images and holding its own detector, OpenCV single-threaded in each (``cv2.setNumThreads(1)``)
-so k workers use k cores; ``workers=1`` detects in this process. Threads did not scale: the edge refinement is
+so k workers use k cores; ``workers=1`` detects in this process. Work goes out in batches of up to
+:data:`BATCH_IMAGES` files whose edge refinements run as one (``refine_corners_edge_many``: the result of an image
+does not depend on its batch). Threads did not scale: the edge refinement is
 numpy code that holds the GIL (1.28x on 2 cores). Workers are forked (tens of ms to start) when this process
 runs no other Python thread, else started by a fork server (a clean process, ~0.5 s once); either way the
 results are those of ``workers=1``, bit for bit (docs/vision.md "Detection speed").
