@@ -493,14 +493,26 @@ class _FloatCrop:
     def covering(self, xmin: float, ymin: float, xmax: float, ymax: float) -> tuple[np.ndarray, int, int]:
         """The crop (with its origin x0, y0) holding every bilinear neighbour of samples in the given box."""
         h, w = self.img.shape
-        need = (max(int(np.floor(xmin)), 0), max(int(np.floor(ymin)), 0),
-                min(int(np.floor(xmax)) + 2, w), min(int(np.floor(ymax)) + 2, h))
+        big = max(h, w) + 1.0                       # NaN (a lost marker): the whole image, as for unknown limits
+        lim = [np.nan_to_num(np.clip(v, -1.0, big), nan=d) for v, d in ((xmin, -1.0), (ymin, -1.0), (xmax, big),
+                                                                           (ymax, big))]
+        need = (max(int(np.floor(lim[0])), 0), max(int(np.floor(lim[1])), 0),
+                min(int(np.floor(lim[2])) + 2, w), min(int(np.floor(lim[3])) + 2, h))
         b = self.box
         if b is None or need[0] < b[0] or need[1] < b[1] or need[2] > b[2] or need[3] > b[3]:
             m = self._MARGIN
             b = self.box = (max(need[0] - m, 0), max(need[1] - m, 0), min(need[2] + m, w), min(need[3] + m, h))
             self.data = self.img[b[1]:b[3], b[0]:b[2]].astype(np.float32)
         return self.data, b[0], b[1]
+
+
+def _sample_box(xmin: np.ndarray, ymin: np.ndarray, xmax: np.ndarray, ymax: np.ndarray, finite: np.ndarray
+                ) -> tuple[float, float, float, float]:
+    """The box of one image's samples from its markers' limits [px]; a marker with non-finite limits (lost: it
+    is rejected as touching the border) makes it the whole image."""
+    if finite.all():
+        return float(xmin.min()), float(ymin.min()), float(xmax.max()), float(ymax.max())
+    return -np.inf, -np.inf, np.inf, np.inf
 
 
 def _sample_linear(crop: _FloatCrop, p: _Profiles, a: int, b: int, box: tuple[float, float, float, float]
@@ -708,8 +720,9 @@ def _refine_batch(imgs: list[np.ndarray], inits: list[np.ndarray], camera: Camer
         xmin, xmax = (p.cx - ext_x).min(axis=(1, 2)), (p.cx + ext_x).max(axis=(1, 2))
         ymin, ymax = (p.cy - ext_y).min(axis=(1, 2)), (p.cy + ext_y).max(axis=(1, 2))
         reject(~((xmin >= lo) & (xmax <= hi_x) & (ymin >= lo) & (ymax <= hi_y)), "touches the image border")
-        sampling = [(crop, a, b, (float(xmin[a:b].min()), float(ymin[a:b].min()), float(xmax[a:b].max()),
-                                  float(ymax[a:b].max()))) for crop, a, b in images]
+        finite = np.isfinite(xmin) & np.isfinite(xmax) & np.isfinite(ymin) & np.isfinite(ymax)
+        sampling = [(crop, a, b, _sample_box(xmin[a:b], ymin[a:b], xmax[a:b], ymax[a:b], finite[a:b]))
+                    for crop, a, b in images]
         ex, ey, good, gamma = _edge_points(img, p, opts, camera, reject, clip_level, gamma, sampling)  # gamma: once
         ux, uy = _corners_from_edges(ex, ey, good, ux, uy, opts, reject)
 
