@@ -405,17 +405,16 @@ def _unit_grids(n_prof: int, ns: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _area_crossing(vals: np.ndarray, s: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Edge position of profiles ``vals`` (..., ns) sampled at uniform offsets ``s`` (..., ns) (broadcastable):
-    the 50 % crossing from the area under the profile normalised between its end levels (module docstring,
-    step 3) [px along the normal]; also the black level and the contrast."""
-    ns = vals.shape[-1]
-    black = vals[..., :m].sum(-1, dtype=float) / m
-    contrast = vals[..., -m:].sum(-1, dtype=float) / m - black
-    inner = vals[..., m - 1:ns - m + 1]
-    step = s[..., 1] - s[..., 0]
-    raw = inner.sum(-1, dtype=float) - 0.5 * (inner[..., 0] + inner[..., -1])   # trapezoid sum of the samples
-    area = step * (raw - (ns - 2 * m + 1) * black) / np.where(contrast > 0, contrast, 1.0)
-    return s[..., ns - m] - area, black, contrast
+    """Edge position of profiles ``vals`` (ns, ...) (sample-major) sampled at uniform offsets ``s`` (ns, ...)
+    (broadcastable): the 50 % crossing from the area under the profile normalised between its end levels (module
+    docstring, step 3) [px along the normal]; also the black level and the contrast."""
+    ns = len(vals)
+    black = vals[:m].sum(0, dtype=float) / m
+    contrast = vals[-m:].sum(0, dtype=float) / m - black
+    inner = vals[m - 1:ns - m + 1]
+    raw = inner.sum(0, dtype=float) - 0.5 * (inner[0] + inner[-1])   # trapezoid sum of the samples
+    area = (s[1] - s[0]) * (raw - (ns - 2 * m + 1) * black) / np.where(contrast > 0, contrast, 1.0)
+    return s[ns - m] - area, black, contrast
 
 
 def _linearised(taps: np.ndarray, scale: float, gamma: float) -> np.ndarray:
@@ -435,7 +434,7 @@ def _asymmetry(img: np.ndarray, cx: np.ndarray, cy: np.ndarray, nx: np.ndarray, 
         return _interpolate(_linearised(taps, scale, gamma), fx, fy)
     x0 = np.zeros(len(cx))
     for _ in range(_RECENTRE_STEPS):
-        x0 = np.clip(x0 + _area_crossing(sample(x0), s, m)[0], s[:, m - 1], s[:, -m])
+        x0 = np.clip(x0 + _area_crossing(sample(x0).T, s.T, m)[0], s[:, m - 1], s[:, -m])
     vals = sample(x0)
     black, contrast = vals[:, :m].mean(-1), vals[:, -m:].mean(-1) - vals[:, :m].mean(-1)
     q = (vals - black[:, None]) / np.where(contrast > 0, contrast, 1.0)[:, None]
@@ -555,10 +554,9 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
     else:                                                              # the taps are linearised below
         taps, fx, fy = _bilinear_taps(img, p.px, p.py)                 # (4, k, 4, P, ns)
         vals = _interpolate(taps, fx, fy).reshape(-1, ns).T            # (ns, n)
-    black = vals[:m].sum(0, dtype=float) / m
-    white = vals[-m:].sum(0, dtype=float) / m
-    contrast = (white - black).reshape(shape)
-    black, white = black.reshape(shape), white.reshape(shape)
+    s = np.moveaxis(p.s, -1, 0)                                       # (ns, k, 4, 1)
+    x0, black, contrast = _area_crossing(vals.reshape(ns, *shape), s, m)   # 50 % crossing [px along n]
+    white = black + contrast
     med = np.partition(contrast.reshape(k, -1), 2 * n_prof, axis=1)[:, 2 * n_prof]   # median contrast per marker
     dim = med < opts.min_contrast
     if dim.any():
@@ -582,24 +580,18 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
             logger.warning("edge refinement, response='auto': only %d clean unclipped profiles (< %d): "
                            "treating the image as linear", int(use.sum()), opts.min_response_profiles)
         else:
-            s = np.broadcast_to(p.s, (*shape, ns))
+            s_prof = np.broadcast_to(p.s, (*shape, ns))                # (k, 4, P, ns)
             pick = np.flatnonzero(use.ravel())[::max(1, int(use.sum()) // _MAX_RESPONSE_PROFILES)]
             sel = np.unravel_index(pick, use.shape)
-            gamma = estimate_response_gamma(img, p.cx[sel], p.cy[sel], p.nx[sel], p.ny[sel], s[sel], m,
+            gamma = estimate_response_gamma(img, p.cx[sel], p.cy[sel], p.nx[sel], p.ny[sel], s_prof[sel], m,
                                             opts.response_bounds)
         logger.debug("edge refinement: response gamma %.3f from %d profiles", gamma, int(use.sum()))
-    s_lo, s_hi = p.s[..., m - 1], p.s[..., ns - m]                     # (k, 4, 1)
     if gamma != 1.0:
         if taps is None:
             taps, fx, fy = _bilinear_taps(img, p.px, p.py)
         vals = _interpolate(_linearised(taps, max(float(img.max()), 1e-12), gamma), fx, fy).reshape(-1, ns).T
-        black = (vals[:m].sum(0, dtype=float) / m).reshape(shape)
-        contrast = (vals[-m:].sum(0, dtype=float) / m).reshape(shape) - black
-    # 50 % crossing [px along n] from the area under the normalised profile (_area_crossing, sample-major)
-    inner = vals[m - 1:ns - m + 1]
-    raw = (inner.sum(0, dtype=float) - 0.5 * (inner[0] + inner[-1])).reshape(shape)
-    step = p.s[..., 1] - p.s[..., 0]
-    x0 = s_hi - step * (raw - (ns - 2 * m + 1) * black) / np.where(contrast > 0, contrast, 1.0)
+        x0 = _area_crossing(vals.reshape(ns, *shape), s, m)[0]
+    s_lo, s_hi = p.s[..., m - 1], p.s[..., ns - m]                     # (k, 4, 1)
     good &= (x0 > s_lo) & (x0 < s_hi)
     # (k, 4, P) undistorted edge points (those not used in the line fits: one Newton step)
     ex, ey = _undistort_near(p.cx + x0 * p.nx, p.cy + x0 * p.ny, p, camera, used=good)
