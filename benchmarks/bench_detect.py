@@ -16,7 +16,8 @@ wall time including the pool's start (the minimum of ``--repeats`` runs), and wh
 detections bit for bit. ``--instructions``: also instructions per image (``valgrind --tool=callgrind``, a run with
 N images minus a run with none, so start-up cancels; not affected by the machine's load).
 
-    .venv/bin/python benchmarks/bench_detect.py [--images 48] [--repeats 5] [--instructions] [--out docs/bench-detect.json]
+    .venv/bin/python benchmarks/bench_detect.py [--images 48] [--repeats 5] [--instructions]
+        [--out docs/bench-detect.json]
 """
 
 from __future__ import annotations
@@ -37,9 +38,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from fgcal import load_sim_config  # noqa: E402
 from fgcal.io.atomic import atomic_write_text  # noqa: E402
 from fgcal.sim.render import render_marker_map  # noqa: E402
-from fgcal import load_sim_config  # noqa: E402
 from fgcal.vision.corners import refine_corners_edge_many  # noqa: E402
 from fgcal.vision.detect import (  # noqa: E402
     BATCH_IMAGES,
