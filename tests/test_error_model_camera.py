@@ -91,12 +91,13 @@ def test_cli_camera_select_model_solve_auto_and_report(camera_dataset, tmp_path,
     # the wiring is under test here, not the candidate list: two candidates, few folds keep it fast
     monkeypatch.setattr(cms, "select_camera_model", functools.partial(
         cms.select_camera_model, candidates=("frames", "dh"), prior_scales=(1.0,), k=2, blocked_joints=(1,)))
-    assert main(["solve", str(camera_dataset), "--model", "auto", "--out", str(tmp_path / "res"), "-q"]) in (0, 2)
+    assert main(["solve", str(camera_dataset), "--model", "auto", "--out", str(tmp_path / "res"), "-q",
+                 "--no-estimate-noise"]) in (0, 2)
     cal = yaml.safe_load((tmp_path / "res" / "calibration.yaml").read_text())
     assert cal["metrics"]["model_selection"]["unit"] == "px"
     assert cal["metrics"]["model_selection"]["chosen_model"] == cal["metrics"]["model"]["model"]
-    assert main(["compare", str(camera_dataset), "--model", "auto", "--no-learning-curve", "--out",
-                 str(tmp_path / "rep"), "-q"]) in (0, 2)
+    assert main(["compare", str(camera_dataset), "--model", "auto", "--no-learning-curve", "--no-estimate-noise",
+                 "--out", str(tmp_path / "rep"), "-q"]) in (0, 2)
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "## Kinematic error model" in md and "Model selection by cross-validation (joint graph)" in md
     assert "axis_a1" in md and "held-out reprojection RMS [px]" in md

@@ -103,8 +103,8 @@ def _image_from_cv(board: Any, size_m: tuple[float, float], px_per_m: float | No
 
 
 #: a ChArUco board's ``features`` when none is given (dataset.yaml, ``fgcal target``, simulation configs). The
-#: evidence of issue 25 decides ``"auto"`` (docs/targets.md, "The default"); the switch waits for the covariance of
-#: a both solve to be shown honest (a rendered rosbag round trip is 1.84 sigma off with auto)
+#: evidence of issue 25 decides ``"auto"`` (docs/targets.md, "The default"); the switch waits for evidence on
+#: lossy / biased images (a JPEG rosbag round trip moves a both solve by 1.84 sigma; docs/targets.md)
 DEFAULT_CHARUCO_FEATURES = "corners"
 
 
