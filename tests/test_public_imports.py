@@ -27,7 +27,9 @@ KNOWN_INTERNAL: dict[str, set[str]] = {
         "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.corners", "fgcal.vision.detect",
         "fgcal.vision.targets",
     },
-    "benchmarks/bench_detect.py": {"fgcal.io.atomic", "fgcal.sim.render", "fgcal.vision.corners", "fgcal.vision.detect"},
+    "benchmarks/bench_detect.py": {
+        "fgcal.io.atomic", "fgcal.sim.render", "fgcal.vision.corners", "fgcal.vision.detect",
+    },
     "benchmarks/bench_plan.py": {
         "fgcal.kinematics.lie", "fgcal.plan", "fgcal.plan.planner", "fgcal.sim.corners",
         "fgcal.solvers.camera.evaluate", "fgcal.solvers.pipeline", "fgcal.vision.boards", "fgcal.vision.quality",
