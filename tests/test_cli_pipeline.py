@@ -144,8 +144,8 @@ def test_demo_on_a_prepared_dataset(tmp_path, capsys):
     ds = tmp_path / "demo-ds"
     assert main(["simulate", CONFIG, "--out", str(ds), "--mode", "corners", "--n-calibration", "12",
                  "--n-validation", "4", "-q"]) == 0
-    # one process: the cluster path of --workers is test_parallel's (here it only added a cluster's start-up)
-    rc = main(["demo", "--dataset", str(ds), "--out", str(tmp_path / "rep"), "-q", "--workers", "1"])
+    # the default --workers (2): the comparison's solves run on a LocalCluster, as in `make demo`
+    rc = main(["demo", "--dataset", str(ds), "--out", str(tmp_path / "rep"), "-q"])
     assert rc == 0
     out = capsys.readouterr().out
     assert "Table 1" in out and "report:" in out and (tmp_path / "rep" / "report.html").is_file()

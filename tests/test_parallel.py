@@ -244,3 +244,30 @@ def test_workers_default_is_detection_on_every_core_and_solves_here():
         assert args.workers == cpu_cores() and solve_workers(args) == 1, argv
         args = parser.parse_args([*argv, "--workers", "3"])
         assert args.workers == 3 and solve_workers(args) == 3, argv
+
+
+def test_a_default_solve_detached_pickles():
+    """What a task sends back must pickle: a default graph solve (noise rounds, outlier refit, CV choices) keeps
+    GTSAM objects for later in-process work, and detach drops every one of them (the refit's robust start once
+    slipped through and `make demo` failed on 2 workers)."""
+    import pickle
+    from dataclasses import replace
+
+    from fgcal.sim.corners import simulate_corner_problem
+    from fgcal.solvers.pipeline import solve_problem
+    from fgcal.vision.observations import ImageCorners
+    from tests.scenes import small_scene
+
+    rng = np.random.default_rng(5)
+    scene, Q = small_scene(rng, n=12)
+    problem = simulate_corner_problem(scene, Q, np.arange(12) < 9, rng, pixel_sigma_px=0.3)
+    obs = list(problem.observations)
+    for i in problem.images_of(calibration=True):      # 10 % of the corners 2.5 px off: below the gate, refit
+        o = obs[i]
+        bad = rng.random(o.corners_px.shape[:2]) < 0.1
+        obs[i] = ImageCorners(o.marker_ids, o.corners_px + 2.5 * bad[..., None], o.sigma_px)
+    res = solve_problem(replace(problem, observations=obs), "graph")
+    start = getattr(res, "_refit_start", None)
+    assert start is not None and start.robust is not res, "no refit solve: the test no longer covers the case"
+    back = pickle.loads(pickle.dumps(parallel.detach(res)))
+    assert back.converged == res.converged and np.array_equal(back.parameter_values, res.parameter_values)
