@@ -221,13 +221,11 @@ def perturb_marker_map(mm: MarkerMap, rng: np.random.Generator, sigma_rad: float
 
 def _whole_marker_quads(seen: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
     """``seen`` without the marker corners (``features: both`` ids) whose marker is not seen with all 4 corners."""
-    from fgcal.vision.boards import is_marker_corner_id, marker_corner_ids, marker_of_corner_id
+    from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
 
     ids = np.array(sorted(seen), int)
-    corner = is_marker_corner_id(ids)
-    if not corner.any():
-        return seen
-    whole = {int(m) for m in np.unique(marker_of_corner_id(ids[corner]))
-             if all(int(f) in seen for f in marker_corner_ids(np.array([m]))[0])}
-    return {i: px for i, px in seen.items()
-            if not is_marker_corner_id(np.array([i]))[0] or int(marker_of_corner_id(np.array([i]))[0]) in whole}
+    corner_ids = ids[is_marker_corner_id(ids)]
+    markers = marker_of_corner_id(corner_ids)
+    m, n = np.unique(markers, return_counts=True)      # a marker's corner ids are distinct: 4 means all seen
+    drop = set(corner_ids[np.isin(markers, m[n < 4])].tolist())
+    return {i: px for i, px in seen.items() if i not in drop} if drop else seen

@@ -477,14 +477,12 @@ def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frame
     """``settings.solve(problem, check_frames)`` with the tool-pose sigma chosen by CV on the calibration images
     (the folds' solves share one start, :func:`fold_settings`)."""
     solve = settings.solve
-    folds: list[GraphSettings] = []
 
     def fit_and_score(train: np.ndarray, test: np.ndarray, sigma: float) -> np.ndarray:
         mask = np.zeros(len(p.image_names), bool)
         mask[train] = True
-        folds[:] = folds or [fold_settings(p, settings)]
-        return image_scores(p, folds[0].solve(replace(p, is_calibration=mask, tool_sigma_m=sigma,
-                                                      tool_sigma_rad=sigma)), test)
+        return image_scores(p, fold.solve(replace(p, is_calibration=mask, tool_sigma_m=sigma, tool_sigma_rad=sigma)),
+                            test)
 
     cal = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
     if not can_cross_validate(p.pose_id[cal]):
@@ -495,6 +493,7 @@ def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frame
             "noise.tool_sigma_m / noise.tool_sigma_rad in dataset.yaml to use your own")
         res.options = {**res.options, "tool_pose_prior": "held (too few images for cv)"}
         return res
+    fold = fold_settings(p, settings)
     sel = select_tool_prior(cal, fit_and_score, groups=p.pose_id[cal])
     res = solve(replace(p, tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen), check_frames)
     res.metrics["tool_pose_prior_cv"] = sel.to_dict()
