@@ -144,7 +144,8 @@ def check_cell(result: CalibrationResult) -> PlanCell:
     refine = result.metrics.get("refine")
     model = refine if refine in NOISE_MODEL and result.metrics.get("detection") != "corners.csv" else None
     groups = (result.metrics.get("noise_estimation") or {}).get("groups") or {}
-    sigma = float((groups.get("corners") or {}).get("estimated") or result.options.get("pixel_sigma_px") or 0.3)
+    sigma = float((groups.get("corners") or {}).get("estimated") or result.options.get("pixel_sigma_px")
+                  or NOISE_DEFAULTS.pixel_sigma_px)
     return PlanCell(result.robot, result.setup, result.camera, result.marker_map, result.transforms[s.base_side],
                     result.transforms[s.tool_side], sigma if model is None else 0.3,
                     float(noise["joint_sigma_rad"] or NOISE_DEFAULTS.joint_sigma_rad), model, scale_noise=False,
