@@ -33,10 +33,16 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal.kinematics.lie import exp_so3, make_transform  # noqa: E402
-from fgcal.sim.render import RenderSettings, default_camera, render_board  # noqa: E402
-from fgcal.vision.board_detect import BoardDetector, orient_chessboard  # noqa: E402
-from fgcal.vision.boards import ChessboardSpec  # noqa: E402
+from fgcal import (  # noqa: E402
+    BoardDetector,
+    ChessboardSpec,
+    RenderSettings,
+    default_camera,
+    exp_so3,
+    make_transform,
+    orient_chessboard,
+    render_board,
+)
 from tools._machine import machine_line  # noqa: E402
 
 DIST = np.array([-0.12, 0.05, 5e-4, -3e-4, 0.0])

@@ -46,8 +46,7 @@ def stats(e: np.ndarray) -> dict:
 def run(robot_path: str, n_targets: int, n_calibration: int, seed: int, sigma_position_m: float,
         sigma_rotation_rad: float) -> dict:
     import fgcal
-    from fgcal.kinematics.ik import compensate_joints
-    from fgcal.sim.robots import noisy_poses, perturb_robot, random_configurations
+    from fgcal import compensate_joints, noisy_poses, perturb_robot, random_configurations
 
     rng = np.random.default_rng(seed)
     nominal = fgcal.load_robot(robot_path)

@@ -23,15 +23,18 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal.kinematics.lie import exp_so3, make_transform  # noqa: E402
-from fgcal.sim.render import default_camera, render_marker_map  # noqa: E402
-from fgcal.vision.corners import REFINE_METHODS, refine_corners_edge  # noqa: E402
-from fgcal.vision.detect import (  # noqa: E402
+from fgcal import (  # noqa: E402
+    REFINE_METHODS,
+    MarkerMap,
+    default_camera,
     detect_markers,
-    detect_refined,  # noqa: E402
+    detect_refined,
+    exp_so3,
     make_detector,
+    make_transform,
+    refine_corners_edge,
+    render_marker_map,
 )
-from fgcal.vision.targets import MarkerMap  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 
 

@@ -37,16 +37,17 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fgcal.kinematics.lie import exp_so3, make_transform  # noqa: E402
-from fgcal.plan import (  # noqa: E402
+from fgcal import (  # noqa: E402
     Feasibility,
     PlanOptions,
     cell_from_scene,
+    exp_so3,
+    make_transform,
     plan_poses,
+    predict_validation_error,
     sample_candidates,
     sampling_box,
 )
-from fgcal.plan.planner import predict_validation_error  # noqa: E402
 
 SIM_CONFIG = REPO / "configs" / "sim" / "paper_ur5_ram.yaml"
 EIH_SPREAD = np.array([0.3, 0.25, 0.25, 0.35, 0.35, 0.8])
@@ -62,8 +63,7 @@ def make_cell(kind: str, seed: int):
         rules = Feasibility(min_markers=3)
         centre, spread = cfg.q_center, cfg.q_spread
     else:
-        from fgcal.vision.boards import GridBoardSpec
-        from fgcal.vision.target_map import board_as_marker_map
+        from fgcal import GridBoardSpec, board_as_marker_map
 
         rules = Feasibility(min_markers=4)
         board = board_as_marker_map(GridBoardSpec(5, 4, 0.04, 0.01))
@@ -81,9 +81,7 @@ def make_cell(kind: str, seed: int):
 
 
 def solve_set(scene, Q_cal: np.ndarray, Q_val: np.ndarray, seed: int, method: str = "graph") -> dict:
-    from fgcal import FgcalError
-    from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.pipeline import solve_problem
+    from fgcal import FgcalError, simulate_corner_problem, solve_problem
 
     Q = np.vstack([Q_cal, Q_val])
     problem = simulate_corner_problem(scene, Q, np.arange(len(Q)) < len(Q_cal), np.random.default_rng(seed),
@@ -154,8 +152,7 @@ def rendered_diagnostics(run, res) -> dict:  # noqa: ANN001 - CalibrationRun, Ca
     images against the rendered truth (edge-fitted markers only): RMS, mean marker scale error, and the marker
     view angles / sides; whether the solve used the true intrinsics.
     """
-    from fgcal.solvers.camera.evaluate import tool_pose_errors
-    from fgcal.vision.quality import corner_errors_against_truth
+    from fgcal import corner_errors_against_truth, tool_pose_errors
 
     p, ds = run.problem, run.ds
     out = {"error_true_joints_mm": tool_pose_errors(res, replace(p, joints=p.truth["joints"]))["position_mean_mm"],

@@ -21,10 +21,18 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # the checkout (fgcal, tools._machine)
 
-from fgcal.kinematics.lie import exp_so3, make_transform
-from fgcal.sim.render import RenderSettings, default_camera, render_board, render_marker_map
-from fgcal.vision.boards import CharucoBoardSpec, aruco_dictionary
-from fgcal.vision.targets import cube_target, rhombicuboctahedron_target
+from fgcal import (
+    CharucoBoardSpec,
+    RenderSettings,
+    aruco_dictionary,
+    cube_target,
+    default_camera,
+    exp_so3,
+    make_transform,
+    render_board,
+    render_marker_map,
+    rhombicuboctahedron_target,
+)
 from tools._machine import cpu_model  # noqa: E402
 
 

@@ -42,8 +42,7 @@ sys.path.insert(0, str(REPO))
 
 
 def make_problem(n: int, seed: int = 0):
-    from fgcal.kinematics.lie import exp_se3
-    from fgcal.sim.corners import simulate_corner_problem
+    from fgcal import exp_se3, simulate_corner_problem
     from tests.scenes import small_scene
 
     rng = np.random.default_rng(seed)
@@ -55,7 +54,7 @@ def make_problem(n: int, seed: int = 0):
 
 
 def run_gtsam(n: int) -> dict:
-    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
+    from fgcal import GraphOptions, solve_graph
 
     problem = make_problem(n)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -76,7 +75,8 @@ def run_scipy(n: int) -> dict:
     import scipy.sparse as sp
     from scipy.optimize import least_squares
 
-    from fgcal.solvers.camera.graph import GraphOptions, build_graph
+    from fgcal import GraphOptions
+    from fgcal.solvers.camera.graph import build_graph
 
     problem = make_problem(n)
     t0 = time.perf_counter()
@@ -120,7 +120,8 @@ def run_ceres(n: int) -> dict:
     import gtsam
     import pyceres
 
-    from fgcal.solvers.camera.graph import GraphOptions, build_graph
+    from fgcal import GraphOptions
+    from fgcal.solvers.camera.graph import build_graph
 
     problem = make_problem(n)
     t0 = time.perf_counter()
@@ -180,7 +181,7 @@ def run_redundancy(n: int, dense: bool) -> dict:
     (solvers.redundancy, as noise.group_statistics) or the dense hat matrix it replaced (``dense``)."""
     import gtsam
 
-    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
+    from fgcal import GraphOptions, solve_graph
     from fgcal.solvers.core import noise, redundancy
 
     res = solve_graph(make_problem(n), GraphOptions(compute_covariance=False, loss="none"))
@@ -271,7 +272,7 @@ def run_demo(repeat: int) -> tuple[dict, dict]:
     import os
 
     import fgcal
-    from fgcal.solvers.pipeline import CalibrationRun, SolveOptions, solve_problem
+    from fgcal import CalibrationRun, SolveOptions, solve_problem
 
     root = REPO / "datasets" / "ur5-ram-sim"
     if not (root / "dataset.yaml").is_file():

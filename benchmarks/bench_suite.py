@@ -123,8 +123,7 @@ def part_compensate(args: argparse.Namespace) -> list[dict]:
     import numpy as np
 
     sys.path.insert(0, str(REPO))
-    from fgcal import CalibrationResult, load_robot
-    from fgcal.sim.robots import perturb_robot, random_configurations
+    from fgcal import CalibrationResult, load_robot, perturb_robot, random_configurations
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

@@ -21,12 +21,19 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal.kinematics.lie import exp_so3, make_transform  # noqa: E402
-from fgcal.sim.render import default_camera, render_board  # noqa: E402
-from fgcal.vision.board_detect import detect_board  # noqa: E402
-from fgcal.vision.boards import CharucoBoardSpec, ChessboardSpec  # noqa: E402
-from fgcal.vision.corners import EdgeRefineOptions, refine_corners_edge  # noqa: E402
-from fgcal.vision.detect import detect_markers, make_detector  # noqa: E402
+from fgcal import (  # noqa: E402
+    CharucoBoardSpec,
+    ChessboardSpec,
+    EdgeRefineOptions,
+    default_camera,
+    detect_board,
+    detect_markers,
+    exp_so3,
+    make_detector,
+    make_transform,
+    refine_corners_edge,
+    render_board,
+)
 from tools._machine import cpu_model  # noqa: E402
 
 DIST = np.array([-0.12, 0.05, 5e-4, -3e-4, 0.0])

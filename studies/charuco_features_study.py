@@ -27,7 +27,6 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 import fgcal  # noqa: E402
-from fgcal.solvers.pipeline import solve  # noqa: E402
 
 
 def rendered_bias(dataset: Path) -> dict:
@@ -39,13 +38,12 @@ def rendered_bias(dataset: Path) -> dict:
     mean / spread and the saddle corners' RMS against truth (the check that the true projection is right)."""
     import numpy as np
 
+    from fgcal import CalibrationRun, ImageCorners, get_setup
     from fgcal.factors.projection import intrinsics_vector
     from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
-    from fgcal.kinematics.setup import get_setup
     from fgcal.solvers.camera.evaluate import quad_scale
-    from fgcal.solvers.pipeline import CalibrationRun
     from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
-    from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners
+    from fgcal.vision.observations import DROPPED_SIGMA_PX
 
     ds0 = fgcal.load_dataset(dataset)
     p = CalibrationRun(replace(ds0, target=replace(ds0.target, features="both"))).problem
@@ -122,7 +120,7 @@ def run(dataset: Path, features: list[str]) -> list[dict]:
     for feat in features:
         ds = replace(ds0, target=replace(ds0.target, features=feat))
         t0 = time.perf_counter()
-        r = solve(ds, "graph")
+        r = fgcal.solve(ds, "graph")
         m = r.metrics
         by_kind = m.get("validation_reprojection_rms_px_by_kind", {})
         choice = next((c for c in m.get("choices", []) if c.get("what") == "features"), None)
@@ -152,13 +150,7 @@ def hand_eye_splits(dataset: Path, features: list[str], n_splits: int, first: in
     row per solve, as it ends. The estimated marker-corner scale of ``both``: ``marker_scale_percent`` (± its 1σ)."""
     import numpy as np
 
-    from fgcal import get_setup
-    from fgcal.solvers.hand_eye.hand_eye_only import (
-        check_hand_eye_options,
-        hand_eye_problem,
-        reprojection,
-        solve_hand_eye_problem,
-    )
+    from fgcal import check_hand_eye_options, get_setup, hand_eye_problem, hand_eye_reprojection, solve_hand_eye_problem
 
     ds0 = fgcal.load_dataset(dataset)
     for seed in range(first, n_splits):
@@ -169,8 +161,8 @@ def hand_eye_splits(dataset: Path, features: list[str], n_splits: int, first: in
             p, _ = hand_eye_problem(replace(ds0, target=replace(ds0.target, features=feat)), split_seed=seed)
             res = solve_hand_eye_problem(p, "graph", check_hand_eye_options({}))
             s = get_setup(p.setup)
-            r = reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side], val,
-                             camera=res.camera or p.camera)
+            r = hand_eye_reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side], val,
+                                      camera=res.camera or p.camera)
             own = (res.metrics.get("validation") or {}).get("reprojection_rms_px")
             scale = res.metrics.get("marker_corner_scale") or {}
             yield {"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,

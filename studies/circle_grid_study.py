@@ -25,12 +25,18 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal.kinematics.lie import exp_so3, log_so3, make_transform  # noqa: E402
-from fgcal.sim.render import default_camera, render_board  # noqa: E402
-from fgcal.vision.board_detect import BoardDetector  # noqa: E402
-from fgcal.vision.boards import CircleGridSpec  # noqa: E402
-from fgcal.vision.circle_centres import centre_offsets_px, correct_circle_centres  # noqa: E402
-from fgcal.vision.pnp import solve_pnp  # noqa: E402
+from fgcal import (  # noqa: E402
+    BoardDetector,
+    CircleGridSpec,
+    centre_offsets_px,
+    correct_circle_centres,
+    default_camera,
+    exp_so3,
+    log_so3,
+    make_transform,
+    render_board,
+    solve_pnp,
+)
 from tools._machine import machine_line  # noqa: E402
 
 DIST = np.array([-0.12, 0.05, 5e-4, -3e-4, 0.0])

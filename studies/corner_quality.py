@@ -31,21 +31,19 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal import Camera  # noqa: E402
-from fgcal.kinematics.lie import exp_so3, make_transform  # noqa: E402
-from fgcal.sim.render import RenderSettings, default_camera, render_marker_map  # noqa: E402
-from fgcal.vision.boards import CharucoBoardSpec  # noqa: E402
-from fgcal.vision.corner_quality import (  # noqa: E402
-    DEFAULT_MAX_VIEW_ANGLE_RAD,
-    CornerErrors,
-    fit_noise_model,
-    format_table,
-    measure_charuco,
-    measure_renders,
-    summarize,
+from fgcal import (  # noqa: E402
+    REFINE_METHODS,
+    Camera,
+    CharucoBoardSpec,
+    RenderSettings,
+    cube_target,
+    default_camera,
+    exp_so3,
+    make_transform,
+    render_marker_map,
+    rhombicuboctahedron_target,
 )
-from fgcal.vision.corners import REFINE_METHODS  # noqa: E402
-from fgcal.vision.targets import cube_target, rhombicuboctahedron_target  # noqa: E402
+from fgcal.experiments import corner_quality  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 
 CHARUCO_DIR = Path("/work/shared/datasets/ical-charuco-static/test_set_charuco")
@@ -71,8 +69,8 @@ def default_scenes(n_images: int = 100, seed: int = 0) -> dict[str, tuple[str, l
     return out
 
 
-def merge(parts: list[CornerErrors]) -> CornerErrors:
-    """Concatenate the rows of several CornerErrors of one method (image indices offset per part)."""
+def merge(parts: list[corner_quality.CornerErrors]) -> corner_quality.CornerErrors:
+    """Concatenate the rows of several corner_quality.CornerErrors of one method (image indices offset per part)."""
     off, cat = 0, {}
     fields = ["image_index", "marker_id", "view_angle_rad", "side_px", "detected", "ok", "errors_px", "scale",
               "centre_shift_px", "residual_px"]
@@ -82,16 +80,16 @@ def merge(parts: list[CornerErrors]) -> CornerErrors:
         for f in fields:
             cat[f].append(getattr(p, f) + off if f == "image_index" else getattr(p, f))
         off += int(p.image_index.max()) + 1 if len(p.image_index) else 0
-    return CornerErrors(parts[0].method, *(np.concatenate(cat[f]) for f in fields),
+    return corner_quality.CornerErrors(parts[0].method, *(np.concatenate(cat[f]) for f in fields),
                         reasons=[r for p in parts for r in p.reasons], seconds=sum(p.seconds for p in parts),
                         n_detections=sum(p.n_detections for p in parts))
 
 
-def report_renders(n_images: int, seed: int, methods: list[str]) -> dict[str, CornerErrors]:
+def report_renders(n_images: int, seed: int, methods: list[str]) -> dict[str, corner_quality.CornerErrors]:
     scenes = default_scenes(n_images, seed)
-    per_method: dict[str, list[CornerErrors]] = {m: [] for m in methods}
+    per_method: dict[str, list[corner_quality.CornerErrors]] = {m: [] for m in methods}
     for name, (dictionary, samples, camera) in scenes.items():
-        res = measure_renders(samples, dictionary, methods, camera)
+        res = corner_quality.measure_renders(samples, dictionary, methods, camera)
         for m in methods:
             per_method[m].append(res[m])
         print(f"{name}: {len(samples)} images, {len(res[methods[0]].marker_id)} visible markers (facing < 90°)")
@@ -100,22 +98,23 @@ def report_renders(n_images: int, seed: int, methods: list[str]) -> dict[str, Co
     print("\n### Rendered, overall (markers facing < 70°; error statistics over accepted markers)\n")
     rows = []
     for m, e in merged.items():
-        r = summarize(e.select(e.view_angle_rad < facing))[0]
+        r = corner_quality.summarize(e.select(e.view_angle_rad < facing))[0]
         r["bin"] = m
         r["ms_per_marker"] = 1e3 * e.seconds / max(e.n_detections, 1)
         rows.append(r)
-    print(format_table(rows, COLUMNS + ["ms_per_marker"], first="bin"))
+    print(corner_quality.format_table(rows, COLUMNS + ["ms_per_marker"], first="bin"))
     for by in ("angle", "size"):
         print(f"\n### Rendered, per {'view angle' if by == 'angle' else 'marker side (facing < 70°)'}\n")
         for m, e in merged.items():
             sub = e if by == "angle" else e.select(e.view_angle_rad < facing)
             print(f"**{m}**\n")
-            print(format_table(summarize(sub, by), COLUMNS))
+            print(corner_quality.format_table(corner_quality.summarize(sub, by), COLUMNS))
             print()
     print("### Noise model fits (a [px], p, q) of sigma = a (side/60)^-p / cos(angle)^q, facing < 70°\n")
     for m, e in merged.items():
         try:
-            print(f"- {m}: {tuple(round(v, 3) for v in fit_noise_model(e, DEFAULT_MAX_VIEW_ANGLE_RAD))}")
+            fit = corner_quality.fit_noise_model(e, corner_quality.DEFAULT_MAX_VIEW_ANGLE_RAD)
+            print(f"- {m}: {tuple(round(v, 3) for v in fit)}")
         except Exception as exc:  # noqa: BLE001 - report and go on
             print(f"- {m}: not fitted ({exc})")
     skipped: dict[str, int] = {}
@@ -147,22 +146,22 @@ def report_charuco(folder: Path, methods: list[str]) -> None:
         return
     images, spec, camera = load_charuco(folder)
     for reference in ("pnp", "local"):
-        res = measure_charuco(images, spec, camera, methods, reference=reference)
+        res = corner_quality.measure_charuco(images, spec, camera, methods, reference=reference)
         label = {"pnp": "board pose from the saddle corners (PnP, given intrinsics, no distortion)",
                  "local": "homography of the saddle corners within 1.6 squares of each marker"}[reference]
         print(f"\n### Real ChArUco ({len(images)} images), reference: {label}\n")
         rows = []
         common = np.logical_and.reduce([e.ok for e in res.values()])
         for m, e in res.items():
-            r = summarize(e)[0]
+            r = corner_quality.summarize(e)[0]
             r["bin"] = m
             r["scale_common_pct"] = 100.0 * float(e.scale[common].mean()) if common.any() else np.nan
             r["mean_side_px"] = float(np.mean(e.side_px)) if len(e.side_px) else np.nan
             r["mean_angle_deg"] = float(np.degrees(np.mean(e.view_angle_rad))) if len(e.side_px) else np.nan
             r["ms_per_marker"] = 1e3 * e.seconds / max(e.n_detections, 1)
             rows.append(r)
-        print(format_table(rows, COLUMNS + ["scale_common_pct", "mean_side_px", "mean_angle_deg", "ms_per_marker"],
-                           first="bin"))
+        print(corner_quality.format_table(
+            rows, COLUMNS + ["scale_common_pct", "mean_side_px", "mean_angle_deg", "ms_per_marker"], first="bin"))
         print(f"\nscale_common_pct: mean scale over the {int(common.sum())} markers every method accepted")
 
 

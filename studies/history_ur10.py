@@ -30,8 +30,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import fgcal  # noqa: E402
-from fgcal.solvers.drift.drift import CheckOptions, calibration_noise, check_data  # noqa: E402
-from fgcal.solvers.drift.drift_models import tracker_check_data  # noqa: E402
+from fgcal import (  # noqa: E402
+    CheckOptions,
+    calibration_noise,
+    check_data,
+    tracker_check_data,
+)
 
 DATA = REPO.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"
 DATES = {"A": "2020-07-15", "B": "2020-11-15", "D": "2021-03-15"}
@@ -58,9 +62,7 @@ def rows_check(res, ds, rows: np.ndarray, opts: CheckOptions):  # noqa: ANN001, 
 
 
 def main() -> None:
-    from fgcal.io.dataset import calibration_rows
-    from fgcal.io.importers.ipa_ur10 import import_ipa_series
-    from fgcal.solvers.tracker.tracker import split_by_pose
+    from fgcal import calibration_rows, import_ipa_series, split_by_pose
     from tools._machine import machine_line
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -108,8 +110,7 @@ def main() -> None:
             print(name, quick[name], flush=True)
         out["quick_checks"] = {"rows": args.rows, "subsets": args.subsets, **quick}
         if args.report:
-            from fgcal.io.history_db import HistoryDB
-            from fgcal.report.history import write_history_report
+            from fgcal import HistoryDB, write_history_report
 
             with HistoryDB(db) as h:
                 write_history_report(h, "ipa/ur10", args.report, force=True)

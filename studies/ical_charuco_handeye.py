@@ -30,11 +30,16 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal import Camera  # noqa: E402
-from fgcal.kinematics.lie import make_transform, matrix_from_quat_wxyz  # noqa: E402
-from fgcal.solvers.core.handeye import handeye_eye_to_hand  # noqa: E402
-from fgcal.vision.intrinsics import calibrate_charuco, charuco_board, detect_charuco  # noqa: E402
-from fgcal.vision.pnp import solve_pnp  # noqa: E402
+from fgcal import (  # noqa: E402
+    Camera,
+    calibrate_charuco,
+    charuco_board,
+    detect_charuco,
+    handeye_eye_to_hand,
+    make_transform,
+    matrix_from_quat_wxyz,
+    solve_pnp,
+)
 
 DEFAULT_DIR = Path("/work/shared/datasets/ical-charuco-static/test_set_charuco")
 DICTIONARY_BY_ID = {10: "DICT_6X6_250"}
@@ -107,9 +112,8 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
     from dataclasses import replace
 
     import fgcal
+    from fgcal import hand_eye_problem, import_ical_charuco, solve_hand_eye_graph
     from fgcal.experiments import compare_hand_eye
-    from fgcal.io.importers.ical_charuco import import_ical_charuco
-    from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem, solve_hand_eye_graph
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -30,14 +30,15 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal import load_dataset  # noqa: E402
-from fgcal.io.importers.ical_circlegrid import import_ical_circlegrid, rosi_from_board  # noqa: E402
-from fgcal.kinematics.lie import log_so3  # noqa: E402
-from fgcal.solvers.camera.staged import pnp_per_image  # noqa: E402
-from fgcal.solvers.hand_eye.hand_eye_only import (  # noqa: E402
+from fgcal import (  # noqa: E402
     check_hand_eye_options,
     hand_eye_problem,
-    reprojection,
+    hand_eye_reprojection,  # noqa: E402
+    import_ical_circlegrid,
+    load_dataset,
+    log_so3,
+    pnp_per_image,
+    rosi_from_board,
     solve_hand_eye_problem,
 )
 from tools._machine import machine_line  # noqa: E402
@@ -69,7 +70,7 @@ def scores(p, res, T_rosi_board: np.ndarray) -> dict:  # noqa: ANN001
     X_b, X_t = res.transforms["T_base_target"], res.transforms["T_tool_cam"]
     out = {}
     for split, images in (("held out", p.indices(calibration=False)), ("in-sample", p.indices(calibration=True))):
-        r = reprojection(p, X_b, X_t, images, res.camera, res.marker_map)
+        r = hand_eye_reprojection(p, X_b, X_t, images, res.camera, res.marker_map)
         comp = np.concatenate([r.du, r.dv])
         dp, dr = camera_target_errors(p, res, images, T_rosi_board)
         out[split] = {"rms_px": float(np.sqrt(np.mean(r.du**2 + r.dv**2))),

@@ -36,10 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import fgcal  # noqa: E402
-from fgcal.cli.main import main  # noqa: E402
-from fgcal.io.importers.ical_positioner import sweeps  # noqa: E402
-from fgcal.solvers.core.model_selection import select_model  # noqa: E402
-from fgcal.solvers.tracker.tracker import evaluate, fit_frames  # noqa: E402
+from fgcal import evaluate_tracker, fit_frames, positioner_sweeps, run_cli  # noqa: E402
+from fgcal.experiments import select_model  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 DEFAULT_SRC = ROOT.parent / "shared" / "datasets" / "ical-charuco-static" / "kinematic_calibration"
@@ -50,8 +48,7 @@ def pnp_crb(distances_m=(0.55, 1.0, 1.4), tilts_deg=(0, 30, 45), sigma_px: float
     """Cramér-Rao σ of a single-frame PnP pose: the sibling test_set_charuco's board (7x5 ChArUco, 36.195 mm
     squares: 4x6 inner corners) and camera (fx 1352, fy 1356 px) facing the camera at ``distances_m``, tilted
     about x by ``tilts_deg``; σ of the board centre along the camera axes [mm] and about the board axes [deg]."""
-    from fgcal.kinematics.lie import exp_se3, make_transform
-    from fgcal.testing import numerical_jacobian
+    from fgcal import exp_se3, make_transform, numerical_jacobian
 
     sq, f = 0.036195, np.array([1352.03, 1356.14])
     P = np.array([[(i + 1) * sq, (j + 1) * sq, 0.0] for i in range(4) for j in range(6)])
@@ -79,7 +76,7 @@ def residual_structure(ds) -> dict:
     """The nominal model with both frames fitted on all samples: residual RMS along the camera axes [mm] and
     about the target axes [deg], correlations of the position residuals at lag 1 (the next joint-2 step) and
     lag 16 (the same joint-2 angle one sweep on), and the variance share one harmonic of q2 explains."""
-    from fgcal.kinematics.lie import inv_se3, log_so3
+    from fgcal import inv_se3, log_so3
 
     s = ds.samples
     ff = fit_frames(ds.robot, s.joints, s.measured, "pose", ds.measurement.sigma_xyz, ds.measurement.sigma_rot,
@@ -111,7 +108,7 @@ def _nominal(ds) -> dict:
     t0 = time.perf_counter()
     ff = fit_frames(ds.robot, s.joints[cal], s.measured[cal], "pose", ds.measurement.sigma_xyz,
                     ds.measurement.sigma_rot, ds.initial["T_tracker_base"], ds.initial["T_tool_probe"])
-    ev = evaluate(ds.robot, ff.T_tracker_base, ff.T_tool_probe, s.joints[~cal], s.measured[~cal])
+    ev = evaluate_tracker(ds.robot, ff.T_tracker_base, ff.T_tool_probe, s.joints[~cal], s.measured[~cal])
     return _row("nominal (frames fitted)", ev, time.perf_counter() - t0)
 
 
@@ -126,7 +123,7 @@ def _cli(args: list[str]) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            rc = main(args)
+            rc = run_cli(args)
         except Exception:   # a traceback is what a user would see: record where it came from
             tb = traceback.extract_tb(sys.exc_info()[2])[-1]
             where = os.path.relpath(tb.filename, ROOT)
@@ -171,7 +168,7 @@ def run(src: Path, work: Path) -> dict:
     m = ds.measurement
     rows += [_solve(f"graph, sigmas x {f:g}", ds, method="graph", sigma_xyz=f * m.sigma_xyz, sigma_rot=f * m.sigma_rot)
              for f in (0.5, 2.0, 4.0)]
-    sweep = sweeps(ds.samples.joints)
+    sweep = positioner_sweeps(ds.samples.joints)
     outer = _with_split(ds, (sweep == 0) | (sweep == sweep.max()))
     extra = [_nominal(outer), _solve("graph, default", outer, method="graph"),
              _solve("staged", outer, method="staged"), _solve("graph, model frames", outer, method="graph",
@@ -192,7 +189,7 @@ def _table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main_(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--src", type=Path, default=DEFAULT_SRC)
     p.add_argument("--json", type=Path, help="write the numbers here")
@@ -217,4 +214,4 @@ def main_(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main_())
+    raise SystemExit(main())

@@ -42,17 +42,20 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fgcal import (  # noqa: E402
-    Camera,  # noqa: E402
-    GraphOptions,  # noqa: E402
-    VisionProblem,  # noqa: E402
-    load_robot,  # noqa: E402
+    Camera,
+    GraphOptions,
+    Scene,
+    SolveOptions,
+    VisionProblem,
+    compliant_robot,
+    load_robot,
+    look_at,
+    make_transform,
+    perturb_marker_map,
+    rhombicuboctahedron_target,
+    simulate_corner_problem,
+    solve_problem,
 )
-from fgcal.kinematics.lie import make_transform  # noqa: E402
-from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
-from fgcal.sim.robots import compliant_robot  # noqa: E402
-from fgcal.sim.scene import Scene, look_at, perturb_marker_map  # noqa: E402
-from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
-from fgcal.vision.targets import rhombicuboctahedron_target  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 TRUE_C_URAD = (12.0, 15.0)
@@ -107,7 +110,7 @@ def ur10_cell(cell: Cell, seed: int) -> VisionProblem:
 
 def torque_range_nm(problem: VisionProblem) -> list[float]:
     """Spread (max - min) of the shoulder / elbow gravity torque over the calibration configurations [Nm]."""
-    from fgcal.kinematics.gravity import gravity_torque
+    from fgcal import gravity_torque
 
     tau = gravity_torque(problem.robot.mass_model, problem.joints[problem.is_calibration])
     return [float(np.ptp(tau[:, j])) for j in (1, 2)]

@@ -40,11 +40,17 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fgcal import GraphOptions  # noqa: E402
-from fgcal.sim.robots import compliant_robot  # noqa: E402
-from fgcal.solvers.camera.camera_model_selection import CAMERA_CANDIDATES, select_camera_model  # noqa: E402
-from fgcal.solvers.core.model_selection import selection_markdown  # noqa: E402
-from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
+from fgcal import (  # noqa: E402
+    GraphOptions,
+    SolveOptions,
+    compliant_robot,
+    solve_problem,
+)
+from fgcal.experiments import (  # noqa: E402
+    CAMERA_CANDIDATES,
+    select_camera_model,
+    selection_markdown,
+)
 from tools._machine import machine_line  # noqa: E402
 
 
@@ -83,7 +89,7 @@ def _case(label: str, problem, log) -> dict:  # noqa: ANN001
 
 
 def corners(log) -> list[dict]:  # noqa: ANN001
-    from fgcal.sim.corners import simulate_corner_problem
+    from fgcal import simulate_corner_problem
     from tests.scenes import Q_CENTER, Q_SPREAD, small_scene
 
     out = []

@@ -32,13 +32,21 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from benchmarks.bench_plan import make_cell  # noqa: E402
-from fgcal.plan import sample_candidates  # noqa: E402
-from fgcal.plan.check_poses import CheckPlanOptions, plan_check_poses  # noqa: E402
-from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
-from fgcal.sim.drift import CASES, DriftSizes, drifted  # noqa: E402
-from fgcal.solvers.drift.drift import CheckOptions, check_data  # noqa: E402
-from fgcal.solvers.drift.drift_models import camera_check_data  # noqa: E402
-from fgcal.solvers.pipeline import solve_problem  # noqa: E402
+from fgcal import (  # noqa: E402
+    CheckOptions,
+    CheckPlanOptions,
+    camera_check_data,
+    check_data,
+    plan_check_poses,
+    sample_candidates,
+    simulate_corner_problem,
+    solve_problem,
+)
+from fgcal.experiments import (  # noqa: E402
+    DRIFT_CASES,  # noqa: E402
+    DriftSizes,
+    drifted,
+)
 
 
 def right(case: str, best: str | None, family: str | None, joint: int) -> bool:
@@ -80,7 +88,7 @@ def run_seed(kind: str, seed: int, args: argparse.Namespace) -> list[dict]:
     rows = []
     draws = [(c, 0) for c in args.cases] + [("none", k) for k in range(1, args.repeats + 1)]
     for case, draw in draws:
-        crng = np.random.default_rng([seed, CASES.index(case), draw])
+        crng = np.random.default_rng([seed, DRIFT_CASES.index(case), draw])
         sc, offset, truth = drifted(scene, case, crng, DriftSizes(joint=args.joint))
         chk = simulate_corner_problem(sc, Q_chk, np.ones(len(Q_chk), bool), crng, pixel_sigma_px=args.pixel_sigma,
                                       joint_sigma_rad=args.joint_sigma)
@@ -123,7 +131,7 @@ def run_seed(kind: str, seed: int, args: argparse.Namespace) -> list[dict]:
 def summarise(rows: list[dict]) -> dict:
     out = {}
     for kind in dict.fromkeys(r["cell"] for r in rows):
-        for case in CASES:
+        for case in DRIFT_CASES:
             sel = [r for r in rows if r["cell"] == kind and r["case"] == case and r["draw"] == 0]
             if not sel:
                 continue
@@ -156,7 +164,7 @@ def main() -> None:
     ap.add_argument("--pixel-sigma", type=float, default=0.05, help="corner noise [px]")
     ap.add_argument("--joint-sigma", type=float, default=2e-5, help="encoder noise [rad]")
     ap.add_argument("--joint", type=int, default=2, help="1-based joint of the offset case")
-    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
+    ap.add_argument("--cases", nargs="+", default=list(DRIFT_CASES), choices=DRIFT_CASES)
     ap.add_argument("--repeats", type=int, default=5, help="extra no-drift noise draws per seed (false alarms)")
     ap.add_argument("--false-alarm", type=float, default=0.01)
     ap.add_argument("--out", help="write rows + summary as JSON")

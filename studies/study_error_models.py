@@ -37,17 +37,18 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fgcal import load_robot  # noqa: E402
-from fgcal.io.importers.ipa_ur10 import load_ipa_series  # noqa: E402
-from fgcal.kinematics.error_model import ErrorModel  # noqa: E402
-from fgcal.kinematics.lie import exp_se3  # noqa: E402
-from fgcal.solvers.core.model_selection import (  # noqa: E402
-    DEFAULT_CANDIDATES,
-    DEFAULT_PRIOR_SCALES,
-    fit_tracker,
-    select_model,
+from fgcal import (  # noqa: E402
+    ErrorModel,
+    TrackerOptions,
+    evaluate_tracker,  # noqa: E402
+    exp_se3,
+    fit_frames,
+    load_ipa_series,
+    load_robot,
+    solve_tracker,
+    split_by_pose,
 )
-from fgcal.solvers.tracker.tracker import TrackerOptions, evaluate, fit_frames, solve_tracker, split_by_pose  # noqa: E402
+from fgcal.experiments import DEFAULT_CANDIDATES, DEFAULT_PRIOR_SCALES, fit_tracker, select_model  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 DEFAULT_DATA = ROOT.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"
@@ -57,7 +58,7 @@ SIG = (2.5e-4, 5e-4)   # whitening at the model-error level, as docs/tracker.md
 
 def _transfer(robot_cal, fit_probe, S) -> dict:
     ff = fit_frames(robot_cal, S.Q, S.T_tracker_probe, "pose", *SIG, None, fit_probe, estimate_probe=False)
-    ev = evaluate(robot_cal, ff.T_tracker_base, ff.T_tool_probe, S.Q, S.T_tracker_probe)
+    ev = evaluate_tracker(robot_cal, ff.T_tracker_base, ff.T_tool_probe, S.Q, S.T_tracker_probe)
     return {k: ev[k] for k in ("position_mean_mm", "position_rms_mm", "position_max_mm", "orientation_mean_deg")}
 
 
@@ -76,10 +77,10 @@ def real_data(data: Path, candidates, scales, log) -> dict:
         f = fit_tracker(model, robot, B.Q, B.T_tracker_probe, "pose", *SIG, r["prior_scale"],
                         T_tool_probe0=B.T_tool_probe_init)
         f80 = fit_tracker(model, robot, B.Q[cal], B.T_tracker_probe[cal], "pose", *SIG, r["prior_scale"], start=f)
-        ev80 = evaluate(f80.robot, f80.T_tracker_base, f80.T_tool_probe, B.Q[val], B.T_tracker_probe[val])
+        ev80 = evaluate_tracker(f80.robot, f80.T_tracker_base, f80.T_tool_probe, B.Q[val], B.T_tracker_probe[val])
         key = f"{r['model']}|{r['prior_scale']}"
         held[key] = {
-            "B_cal_mean_mm": evaluate(f.robot, f.T_tracker_base, f.T_tool_probe, B.Q, B.T_tracker_probe)[
+            "B_cal_mean_mm": evaluate_tracker(f.robot, f.T_tracker_base, f.T_tool_probe, B.Q, B.T_tracker_probe)[
                 "position_mean_mm"],
             "B_80_20_mean_mm": ev80["position_mean_mm"], "B_to_D": _transfer(f.robot, f.T_tool_probe, D),
             "B_to_A": _transfer(f.robot, f.T_tool_probe, A),
@@ -94,8 +95,9 @@ def real_data(data: Path, candidates, scales, log) -> dict:
     graph = {"model": sel.chosen_model, "prior_scale": sel.chosen_prior_scale, "status": g.status,
              "iterations": g.metrics["iterations"], "time_s": time.perf_counter() - t,
              "B_cal_mean_mm": g.metrics["calibration"]["position_mean_mm"],
-             "B_80_20_mean_mm": evaluate(g80.robot, g80.transforms["T_tracker_base"], g80.transforms["T_tool_probe"],
-                                         B.Q[val], B.T_tracker_probe[val])["position_mean_mm"],
+             "B_80_20_mean_mm": evaluate_tracker(g80.robot, g80.transforms["T_tracker_base"],
+                                                 g80.transforms["T_tool_probe"], B.Q[val],
+                                                 B.T_tracker_probe[val])["position_mean_mm"],
              "B_to_D": _transfer(g.robot, g.transforms["T_tool_probe"], D),
              "B_to_A": _transfer(g.robot, g.transforms["T_tool_probe"], A),
              "compliance_urad_per_nm": g.metrics["model"]["compliance_urad_per_nm"],
@@ -129,7 +131,7 @@ def simulation(log) -> list[dict]:
                             init={"T_tool_probe": Xt})
         ff = fit_frames(res.robot, Qv, Mv, "pose", 1e-5, 2e-5, None, res.transforms["T_tool_probe"],
                         estimate_probe=False)
-        ev = evaluate(res.robot, ff.T_tracker_base, ff.T_tool_probe, Qv, Mv)
+        ev = evaluate_tracker(res.robot, ff.T_tracker_base, ff.T_tool_probe, Qv, Mv)
         c = res.metrics["model"]["compliance_urad_per_nm"]
         out.append({"model": res.metrics["model"]["model"], "status": res.status,
                     "cal_mean_mm": res.metrics["calibration"]["position_mean_mm"],
@@ -143,9 +145,7 @@ def simulation(log) -> list[dict]:
 def camera_simulation(log) -> list[dict]:
     from dataclasses import replace
 
-    from fgcal import GraphOptions
-    from fgcal.sim.corners import simulate_corner_problem
-    from fgcal.solvers.pipeline import SolveOptions, solve_problem
+    from fgcal import GraphOptions, SolveOptions, simulate_corner_problem, solve_problem
     from tests.scenes import Q_CENTER, Q_SPREAD, small_scene
 
     rng = np.random.default_rng(21)

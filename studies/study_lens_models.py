@@ -23,12 +23,19 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fgcal.sim.render import RenderSettings, render_board  # noqa: E402
-from fgcal.sim.simulate import _charuco_poses  # noqa: E402
-from fgcal.solvers.camera.lens_model_selection import select_lens_model  # noqa: E402
-from fgcal.vision.boards import CharucoBoardSpec  # noqa: E402
-from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera  # noqa: E402
-from fgcal.vision.intrinsics import fit_intrinsics, observe_board  # noqa: E402
+from fgcal import (  # noqa: E402
+    FISHEYE,
+    RADTAN,
+    RATIONAL,
+    Camera,
+    CharucoBoardSpec,
+    RenderSettings,
+    charuco_poses,
+    fit_intrinsics,
+    observe_board,
+    render_board,
+)
+from fgcal.experiments import select_lens_model  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 CAMERAS = {
@@ -44,7 +51,7 @@ BOARD = CharucoBoardSpec.from_dict({"type": "charuco", "squares_x": 7, "squares_
 def study(name: str, cam: Camera, n: int) -> list[str]:
     t0 = time.perf_counter()
     images, truth = [], []
-    for k, T in enumerate(_charuco_poses(cam, BOARD, np.random.default_rng(0), n, "field")):
+    for k, T in enumerate(charuco_poses(cam, BOARD, np.random.default_rng(0), n, "field")):
         img, _, info = render_board(cam, BOARD, T, k, RenderSettings(), return_info=True)
         images.append(img)
         truth.append(info.board_corners_px)

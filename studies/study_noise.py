@@ -50,9 +50,8 @@ def _rounds(res) -> int:
 
 
 def ical(emit, n_splits: int = 5) -> None:
+    from fgcal import hand_eye_problem, import_ical_charuco, solve_hand_eye_graph
     from fgcal.experiments import compare_hand_eye
-    from fgcal.io.importers.ical_charuco import import_ical_charuco
-    from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem, solve_hand_eye_graph
 
     with tempfile.TemporaryDirectory() as tmp:
         ds = fgcal.load_dataset(import_ical_charuco(ICAL, Path(tmp) / "ical"))
@@ -134,10 +133,16 @@ def rendered(emit, configs, seeds, n_cal: int, n_val: int, declared_px: float | 
 
 
 def tracker(emit) -> None:
-    from fgcal import load_robot
-    from fgcal.io.importers.ipa_ur10 import load_ipa_series
-    from fgcal.solvers.core import noise
-    from fgcal.solvers.tracker.tracker import TrackerOptions, evaluate, fit_frames, solve_tracker, split_by_pose
+    from fgcal import (
+        TrackerOptions,
+        estimate_tracker_noise,
+        evaluate_tracker,
+        fit_frames,
+        load_ipa_series,
+        load_robot,
+        solve_tracker,
+        split_by_pose,
+    )
 
     sig = (2.5e-4, 5e-4)    # the declared whitening (model-error level, docs/tracker.md)
     robot = load_robot(ROOT / "configs" / "robots" / "ur10.yaml")
@@ -151,11 +156,11 @@ def tracker(emit) -> None:
 
     for est in (False, True):
         t0 = time.perf_counter()
-        res = noise.solve_tracker("pose", *sig, None, run) if est else run(*sig)
+        res = estimate_tracker_noise("pose", *sig, None, run) if est else run(*sig)
         Xb, Xt = res.transforms["T_tracker_base"], res.transforms["T_tool_probe"]
-        ev = evaluate(res.robot, Xb, Xt, B.Q[val], B.T_tracker_probe[val])
+        ev = evaluate_tracker(res.robot, Xb, Xt, B.Q[val], B.T_tracker_probe[val])
         ff = fit_frames(res.robot, D.Q, D.T_tracker_probe, "pose", *sig, None, Xt, estimate_probe=False)
-        evd = evaluate(res.robot, ff.T_tracker_base, ff.T_tool_probe, D.Q, D.T_tracker_probe)
+        evd = evaluate_tracker(res.robot, ff.T_tracker_base, ff.T_tool_probe, D.Q, D.T_tracker_probe)
         out = {"part": "tracker", "noise_estimated": est, "model": res.metrics.get("model", {}).get("name"),
                "B_20_mean_mm": ev["position_mean_mm"], "B_20_orientation_mean_deg": ev["orientation_mean_deg"],
                "B_to_D_mean_mm": evd["position_mean_mm"], "seconds": round(time.perf_counter() - t0, 1)}

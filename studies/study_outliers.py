@@ -27,13 +27,17 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fgcal import load_sim_config  # noqa: E402
-from fgcal.sim.corners import simulate_corner_problem  # noqa: E402
-from fgcal.solvers.camera.evaluate import evaluate  # noqa: E402
-from fgcal.solvers.camera.graph import GraphOptions, solve_graph  # noqa: E402
-from fgcal.solvers.camera.staged import solve_staged  # noqa: E402
-from fgcal.solvers.core.outliers import OutlierOptions, solve_graph_robust  # noqa: E402
-from fgcal.vision.observations import ImageCorners  # noqa: E402
+from fgcal import (  # noqa: E402
+    GraphOptions,
+    ImageCorners,
+    OutlierOptions,
+    evaluate_camera,  # noqa: E402
+    load_sim_config,
+    simulate_corner_problem,
+    solve_graph,
+    solve_graph_robust,
+    solve_staged,
+)
 from tools._machine import cpu_model  # noqa: E402
 
 CONFIG = REPO / "configs" / "sim" / "paper_ur5_ram.yaml"
@@ -82,7 +86,7 @@ def solve_variant(problem, staged, loss: str, opts: OutlierOptions | None):
         res = solve_graph(p, gopts, init)
     else:
         res, _ = solve_graph_robust(p, gopts, init, staged, opts)
-    evaluate(res, problem)
+    evaluate_camera(res, problem)
     return res
 
 

@@ -41,14 +41,21 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import fgcal.solvers.tracker.tracker_choices as tracker_choices  # noqa: E402
-from fgcal import load_dataset  # noqa: E402
-from fgcal.io.atomic import atomic_write_text  # noqa: E402
-from fgcal.io.importers.ipa_ur10 import import_ipa_series, load_ipa_series  # noqa: E402
-from fgcal.sim.effects import JointPeriodic  # noqa: E402
-from fgcal.sim.variants import REALISTIC  # noqa: E402
-from fgcal.solvers.core.model_selection import DEFAULT_CANDIDATES, PERIODIC_CANDIDATES  # noqa: E402
-from fgcal.solvers.pipeline import calibration_rows, solve_measurements  # noqa: E402
-from fgcal.solvers.tracker.tracker import split_by_pose  # noqa: E402
+from fgcal import (  # noqa: E402
+    atomic_write_text,
+    calibration_rows,
+    import_ipa_series,
+    load_dataset,
+    load_ipa_series,
+    solve_measurements,
+    split_by_pose,
+)
+from fgcal.experiments import (  # noqa: E402
+    DEFAULT_CANDIDATES,
+    PERIODIC_CANDIDATES,
+    REALISTIC,
+    JointPeriodic,
+)
 from studies.study_tracker_defaults import _transfer  # noqa: E402 - B -> A / D with T_tracker_base re-fitted
 from tests.tracker_sets import tracker_set, truth_error_mm  # noqa: E402
 from tools._machine import machine_line  # noqa: E402

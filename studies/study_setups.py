@@ -31,11 +31,11 @@ sys.path.insert(0, str(REPO))
 
 import fgcal  # noqa: E402
 from fgcal import (  # noqa: E402
-    GraphOptions,  # noqa: E402
+    GraphOptions,
     load_sim_config,
     simulate,
 )
-from fgcal.solvers.camera.crb import crb_covariance, crb_ratio, crb_validation_error  # noqa: E402
+from fgcal.experiments import crb_covariance, crb_ratio, crb_validation_error  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 
 CONFIGS = ("eye_in_hand_chessboard", "eye_in_hand_charuco", "eye_to_hand_charuco")

@@ -41,13 +41,14 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from fgcal import (  # noqa: E402
-    identify,  # noqa: E402
-    load_robot,  # noqa: E402
+    exp_se3,
+    identify,
+    load_robot,
+    noisy_poses,
+    perturb_robot,
+    pose_error_space,
+    solve_identifiable,
 )
-from fgcal.kinematics.lie import exp_se3  # noqa: E402
-from fgcal.kinematics.robot import pose_error_space  # noqa: E402
-from fgcal.records.identifiability import solve_identifiable  # noqa: E402
-from fgcal.sim.robots import noisy_poses, perturb_robot  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 
 Q_CENTER = np.array([0.0, -1.2, 1.8, -0.6, 1.57, 0.0])
@@ -180,8 +181,7 @@ def rendered_case(seed: int, case, work: Path, refine: str = "subpix") -> dict:
 
     import fgcal
     import fgcal.solvers.camera.staged as staged_mod
-    from fgcal import load_sim_config, prepare, simulate
-    from fgcal.solvers.pipeline import solve_problem
+    from fgcal import load_sim_config, prepare, simulate, solve_problem
 
     name, target, n_cal, more = case
     path = REPO / "configs" / "sim" / "paper_ur5_ram.yaml"

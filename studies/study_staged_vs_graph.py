@@ -29,14 +29,15 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from fgcal import (  # noqa: E402
-    GraphOptions,  # noqa: E402
-    load_dataset,  # noqa: E402
+    GraphOptions,
+    SolveOptions,
+    load_dataset,
     load_sim_config,
-    prepare,  # noqa: E402
+    prepare,
     simulate,
+    solve_problem,
 )
-from fgcal.solvers.camera.crb import crb_covariance, crb_ratio, crb_validation_error  # noqa: E402
-from fgcal.solvers.pipeline import SolveOptions, solve_problem  # noqa: E402
+from fgcal.experiments import crb_covariance, crb_ratio, crb_validation_error  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 
 CONFIG = REPO / "configs" / "sim" / "paper_ur5_ram.yaml"

@@ -35,11 +35,13 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from fgcal import (  # noqa: E402
-    Camera,  # noqa: E402
-    get_setup,  # noqa: E402
+    Camera,
+    HandEyeProblem,
+    exp_se3,
+    get_setup,
+    hand_eye_validation,  # noqa: E402
+    solve_hand_eye_graph,
 )
-from fgcal.kinematics.lie import exp_se3  # noqa: E402
-from fgcal.solvers.hand_eye.hand_eye_only import HandEyeProblem, solve_hand_eye_graph, validation_metrics  # noqa: E402
 from tests.test_handeye_only import CAMERA, TRUTH, grid_target, target_views  # noqa: E402
 
 SCENARIOS = {"iid 1e-5": (1e-5, 0.0), "iid 3e-4": (3e-4, 0.0), "iid 1e-3": (1e-3, 0.0), "iid 3e-3": (3e-3, 0.0),
@@ -94,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
                 r = solve(p, k, sigma)
                 X_b = r.transforms["T_base_cam"]
                 err[k].append(1e3 * np.linalg.norm(X_b[:3, 3] - TRUTH["eye-to-hand"][0][:3, 3]))
-                px[k].append(validation_metrics(p, X_b, r.transforms["T_tool_target"])["reprojection_rms_px"])
+                px[k].append(hand_eye_validation(p, X_b, r.transforms["T_tool_target"])["reprojection_rms_px"])
                 if k == "cv":
                     chosen.append(f"{r.options['tool_sigma_m']:.0e}")
         cells = [f"{np.mean(err[k]):.3f} / {np.mean(px[k]):.3f}" for k in PRIORS]

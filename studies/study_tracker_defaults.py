@@ -37,11 +37,15 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fgcal import load_dataset  # noqa: E402
-from fgcal.io.atomic import atomic_write_text  # noqa: E402
-from fgcal.io.importers.ipa_ur10 import import_ipa_series, load_ipa_series  # noqa: E402
-from fgcal.solvers.pipeline import solve_measurements  # noqa: E402
-from fgcal.solvers.tracker.tracker import evaluate, fit_frames  # noqa: E402
+from fgcal import (  # noqa: E402
+    atomic_write_text,
+    evaluate_tracker,  # noqa: E402
+    fit_frames,
+    import_ipa_series,
+    load_dataset,
+    load_ipa_series,
+    solve_measurements,
+)
 from tests.tracker_sets import tracker_set  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
@@ -69,7 +73,7 @@ def _timed(ds, **kw) -> tuple[object, float]:  # noqa: ANN001
 def _transfer(res, S) -> float:  # noqa: ANN001
     ff = fit_frames(res.robot, S.Q, S.T_tracker_probe, "pose", *SIG, None, res.transforms["T_tool_probe"],
                     estimate_probe=False)
-    return evaluate(res.robot, ff.T_tracker_base, ff.T_tool_probe, S.Q, S.T_tracker_probe)["position_mean_mm"]
+    return evaluate_tracker(res.robot, ff.T_tracker_base, ff.T_tool_probe, S.Q, S.T_tracker_probe)["position_mean_mm"]
 
 
 def series(data: Path, work: Path, repeats: int, log) -> dict:  # noqa: ANN001
@@ -111,7 +115,7 @@ def _swap_q2_q3(src: Path, dst: Path) -> Path:
     J[:, [1, 2]] = J[:, [2, 1]]
     import yaml
 
-    from fgcal.io.dataset import write_dataset_files
+    from fgcal import write_dataset_files
 
     meta = yaml.safe_load((src / "dataset.yaml").read_text())
     meta["robot"] = str((src / meta["robot"]).resolve()) if isinstance(meta["robot"], str) else meta["robot"]

@@ -41,10 +41,8 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tools"))
 
 import fgcal  # noqa: E402
-from fgcal import load_sim_config  # noqa: E402
-from fgcal.io.atomic import atomic_write_text  # noqa: E402
-from fgcal.kinematics.lie import log_so3  # noqa: E402
-from fgcal.sim.variants import REALISTIC, make_variants, realistic_effects  # noqa: E402
+from fgcal import atomic_write_text, load_sim_config, log_so3  # noqa: E402
+from fgcal.experiments import REALISTIC, make_variants, realistic_effects  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 #: setup name -> (config in configs/sim, overrides)

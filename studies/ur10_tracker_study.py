@@ -18,9 +18,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fgcal import load_robot  # noqa: E402
-from fgcal.io.importers.ipa_ur10 import load_ipa_series  # noqa: E402
-from fgcal.solvers.tracker.tracker import TrackerOptions, evaluate_across_series, evaluate_within_series  # noqa: E402
+from fgcal import TrackerOptions, load_ipa_series, load_robot  # noqa: E402
+from fgcal.experiments import evaluate_across_series, evaluate_within_series  # noqa: E402
 from tools._machine import cpu_model  # noqa: E402
 
 DEFAULT_DATA = ROOT.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"

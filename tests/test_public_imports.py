@@ -17,112 +17,28 @@ REPO = Path(__file__).resolve().parents[1]
 FOLDERS = ("examples", "benchmarks", "studies")
 ALLOWED_PACKAGES = ("fgcal.experiments",)
 
-#: script -> internal fgcal modules it still imports (each a debt: move what it needs behind a public name)
+#: script -> internal fgcal modules it still imports (each a debt: move what it needs behind a public name).
+#: 31 scripts / 142 imports on 2026-12-24; 7 / 15 on 2026-12-25 (docs/python-api.md). What is left measures or patches
+#: an internal on purpose, or belongs to another owner:
 KNOWN_INTERNAL: dict[str, set[str]] = {
-    "benchmarks/bench_board_detect.py": {
-        "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.board_detect", "fgcal.vision.boards",
-    },
-    "benchmarks/bench_compensate.py": {"fgcal.kinematics.ik", "fgcal.sim.robots"},
-    "benchmarks/bench_corners.py": {
-        "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.corners", "fgcal.vision.detect",
-        "fgcal.vision.targets",
-    },
+    # now public as fgcal.atomic_write_text / render_marker_map / refine_corners_edge / detect_markers /
+    # make_detector; still internal: refine_corners_edge_many and the detection job internals it times
     "benchmarks/bench_detect.py": {
         "fgcal.io.atomic", "fgcal.sim.render", "fgcal.vision.corners", "fgcal.vision.detect",
     },
-    "benchmarks/bench_plan.py": {
-        "fgcal.kinematics.lie", "fgcal.plan", "fgcal.plan.planner", "fgcal.sim.corners",
-        "fgcal.solvers.camera.evaluate", "fgcal.solvers.pipeline", "fgcal.vision.boards", "fgcal.vision.quality",
-        "fgcal.vision.target_map",
-    },
-    "benchmarks/bench_render.py": {
-        "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.boards", "fgcal.vision.targets",
-    },
-    "benchmarks/bench_solve.py": {
-        "fgcal.kinematics.lie", "fgcal.sim.corners", "fgcal.solvers.camera.graph", "fgcal.solvers.core",
-        "fgcal.solvers.pipeline",
-    },
-    "benchmarks/bench_suite.py": {"fgcal.cli.cmd_demo", "fgcal.sim.robots"},
-    "benchmarks/refactor_fingerprint.py": {"fgcal.io.importers.ipa_ur10"},
-    "studies/board_corner_accuracy.py": {
-        "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.board_detect", "fgcal.vision.boards",
-        "fgcal.vision.corners", "fgcal.vision.detect",
-    },
+    # times the graph's build (build_graph), the redundancy numbers and noise._kept against their dense forms
+    "benchmarks/bench_solve.py": {"fgcal.solvers.camera.graph", "fgcal.solvers.core"},
+    "benchmarks/bench_suite.py": {"fgcal.cli.cmd_demo"},   # fgcal demo's learning-curve sizes (DEMO_SIZES)
+    "benchmarks/refactor_fingerprint.py": {"fgcal.io.importers.ipa_ur10"},   # now public: fgcal.import_ipa_series
+    # evaluates the reprojection factor itself, per corner kind (ChainState, CornerBatch, quad_scale)
     "studies/charuco_features_study.py": {
-        "fgcal.factors.projection", "fgcal.factors.reprojection", "fgcal.kinematics.setup",
-        "fgcal.solvers.camera.evaluate", "fgcal.solvers.hand_eye.hand_eye_only", "fgcal.solvers.pipeline",
+        "fgcal.factors.projection", "fgcal.factors.reprojection", "fgcal.solvers.camera.evaluate",
         "fgcal.vision.boards", "fgcal.vision.observations",
     },
-    "studies/circle_grid_study.py": {
-        "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.board_detect", "fgcal.vision.boards",
-        "fgcal.vision.circle_centres", "fgcal.vision.pnp",
-    },
-    "studies/corner_quality.py": {
-        "fgcal.kinematics.lie", "fgcal.sim.render", "fgcal.vision.boards", "fgcal.vision.corner_quality",
-        "fgcal.vision.corners", "fgcal.vision.targets",
-    },
-    "studies/history_ur10.py": {
-        "fgcal.io.dataset", "fgcal.io.history_db", "fgcal.io.importers.ipa_ur10", "fgcal.report.history",
-        "fgcal.solvers.drift.drift", "fgcal.solvers.drift.drift_models", "fgcal.solvers.tracker.tracker",
-    },
-    "studies/ical_charuco_handeye.py": {
-        "fgcal.io.importers.ical_charuco", "fgcal.kinematics.lie", "fgcal.solvers.core.handeye",
-        "fgcal.solvers.hand_eye.hand_eye_only", "fgcal.vision.intrinsics", "fgcal.vision.pnp",
-    },
-    "studies/ical_circlegrid_handeye.py": {
-        "fgcal.io.importers.ical_circlegrid", "fgcal.kinematics.lie", "fgcal.solvers.camera.staged",
-        "fgcal.solvers.hand_eye.hand_eye_only",
-    },
-    "studies/positioner_study.py": {
-        "fgcal.cli.main", "fgcal.io.importers.ical_positioner", "fgcal.kinematics.lie",
-        "fgcal.solvers.core.model_selection", "fgcal.solvers.tracker.tracker", "fgcal.testing",
-    },
-    "studies/study_camera_compliance.py": {
-        "fgcal.kinematics.gravity", "fgcal.kinematics.lie", "fgcal.sim.corners", "fgcal.sim.robots", "fgcal.sim.scene",
-        "fgcal.solvers.pipeline", "fgcal.vision.targets",
-    },
-    "studies/study_camera_models.py": {
-        "fgcal.sim.corners", "fgcal.sim.robots", "fgcal.solvers.camera.camera_model_selection",
-        "fgcal.solvers.core.model_selection", "fgcal.solvers.pipeline",
-    },
-    "studies/study_drift.py": {
-        "fgcal.plan", "fgcal.plan.check_poses", "fgcal.sim.corners", "fgcal.sim.drift", "fgcal.solvers.drift.drift",
-        "fgcal.solvers.drift.drift_models", "fgcal.solvers.pipeline",
-    },
-    "studies/study_error_models.py": {
-        "fgcal.io.importers.ipa_ur10", "fgcal.kinematics.error_model", "fgcal.kinematics.lie", "fgcal.sim.corners",
-        "fgcal.solvers.core.model_selection", "fgcal.solvers.pipeline", "fgcal.solvers.tracker.tracker",
-    },
-    "studies/study_lens_models.py": {
-        "fgcal.sim.render", "fgcal.sim.simulate", "fgcal.solvers.camera.lens_model_selection", "fgcal.vision.boards",
-        "fgcal.vision.camera", "fgcal.vision.intrinsics",
-    },
-    "studies/study_noise.py": {
-        "fgcal.io.importers.ical_charuco", "fgcal.io.importers.ipa_ur10", "fgcal.solvers.core",
-        "fgcal.solvers.hand_eye.hand_eye_only", "fgcal.solvers.tracker.tracker",
-    },
-    "studies/study_outliers.py": {
-        "fgcal.sim.corners", "fgcal.solvers.camera.evaluate", "fgcal.solvers.camera.graph",
-        "fgcal.solvers.camera.staged", "fgcal.solvers.core.outliers", "fgcal.vision.observations",
-    },
-    "studies/study_setups.py": {"fgcal.solvers.camera.crb"},
-    "studies/study_staged_stability.py": {
-        "fgcal.kinematics.lie", "fgcal.kinematics.robot", "fgcal.records.identifiability", "fgcal.sim.robots",
-        "fgcal.solvers.camera.staged", "fgcal.solvers.pipeline",
-    },
-    "studies/study_staged_vs_graph.py": {"fgcal.solvers.camera.crb", "fgcal.solvers.pipeline"},
-    "studies/study_tool_pose_prior.py": {"fgcal.kinematics.lie", "fgcal.solvers.hand_eye.hand_eye_only"},
-    "studies/study_periodic.py": {   # swaps the tracker CV's candidate list (before / now) and renders the effect
-        "fgcal.io.atomic", "fgcal.io.importers.ipa_ur10", "fgcal.sim.effects", "fgcal.sim.variants",
-        "fgcal.solvers.core.model_selection", "fgcal.solvers.pipeline", "fgcal.solvers.tracker.tracker",
-        "fgcal.solvers.tracker.tracker_choices",
-    },
-    "studies/study_tracker_defaults.py": {
-        "fgcal.io.atomic", "fgcal.io.dataset", "fgcal.io.importers.ipa_ur10", "fgcal.solvers.pipeline",
-        "fgcal.solvers.tracker.tracker",
-    },
-    "studies/study_unmodelled.py": {"fgcal.io.atomic", "fgcal.kinematics.lie", "fgcal.sim.variants"},
-    "studies/ur10_tracker_study.py": {"fgcal.io.importers.ipa_ur10", "fgcal.solvers.tracker.tracker"},
+    # swaps the tracker CV's candidate list (before / now) and renders the effect
+    "studies/study_periodic.py": {"fgcal.solvers.tracker.tracker_choices"},
+    # patches the staged pipeline's POE iteration (plain vs damped) with unittest.mock
+    "studies/study_staged_stability.py": {"fgcal.solvers.camera.staged"},
 }
 
 

@@ -7,6 +7,11 @@
 * :mod:`.paper` — the paper's simulation experiment (Table 1, :func:`run_paper_experiment`);
 * :mod:`.batch` — ``fgcal solve-many``: one solve per dataset (:func:`solve_many`).
 
+Re-exported for studies (public names of code that lives in the layers below, docs/python-api.md): error-model,
+camera-model and lens-model selection by held-out validation, the Cramér–Rao predictions of the joint solve, the
+tracker's within / across-series evaluation, the simulated study families (unmodelled-effect variants, periodic
+joint errors, drift cases) and the corner-accuracy measurements (:mod:`fgcal.vision.corner_quality`, as a module).
+
 Above solvers, below plan and report (docs/architecture.md).
 """
 
@@ -17,6 +22,29 @@ from fgcal.experiments.compare import PAPER_SIZES, compare, learning_curve, lear
 from fgcal.experiments.hand_eye import compare_hand_eye
 from fgcal.experiments.paper import run_paper_experiment
 from fgcal.experiments.tracker import TRACKER_SIZES, compare_tracker
+from fgcal.sim.drift import CASES as DRIFT_CASES
+from fgcal.sim.drift import DriftSizes, drifted
+from fgcal.sim.effects import JointPeriodic
+from fgcal.sim.variants import REALISTIC, make_variants, realistic_effects
+from fgcal.solvers.camera.camera_model_selection import CAMERA_CANDIDATES, select_camera_model
+from fgcal.solvers.camera.crb import crb_covariance, crb_ratio, crb_validation_error
+from fgcal.solvers.camera.lens_model_selection import select_lens_model
+from fgcal.solvers.core.model_selection import (
+    DEFAULT_CANDIDATES,
+    DEFAULT_PRIOR_SCALES,
+    PERIODIC_CANDIDATES,
+    fit_tracker,
+    select_model,
+    selection_markdown,
+)
+from fgcal.solvers.tracker.tracker import evaluate_across_series, evaluate_within_series
+from fgcal.vision import corner_quality
 
 __all__ = ["PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_hand_eye", "compare_tracker", "learning_curve",
-           "learning_curve_sizes", "restrict_calibration", "run_paper_experiment", "solve_many"]
+           "learning_curve_sizes", "restrict_calibration", "run_paper_experiment", "solve_many",
+           # re-exported for studies
+           "CAMERA_CANDIDATES", "DEFAULT_CANDIDATES", "DEFAULT_PRIOR_SCALES", "DRIFT_CASES", "DriftSizes",
+           "JointPeriodic", "PERIODIC_CANDIDATES", "REALISTIC", "corner_quality", "crb_covariance", "crb_ratio",
+           "crb_validation_error", "drifted", "evaluate_across_series", "evaluate_within_series", "fit_tracker",
+           "make_variants", "realistic_effects", "select_camera_model", "select_lens_model", "select_model",
+           "selection_markdown"]
