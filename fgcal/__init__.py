@@ -1,6 +1,6 @@
 """fgcal: robot kinematic calibration with one camera and ArUco markers.
 
-Public entry points (see docs/conventions.md, "Library entry points")::
+Public entry points (see docs/conventions.md, "Library entry points"; every public name: docs/python-api.md)::
 
     robot = fgcal.load_robot("configs/robots/ur5.yaml")
     T = robot.fk(q)
