@@ -5,6 +5,7 @@ Public API (stable; other modules build on it)::
     from fgcal.kinematics.error_model import ErrorModel, parse_model, MODEL_KINDS
     model = ErrorModel.from_name("dh+compliance", robot)     # or ErrorModel("dh", compliance=(1, 2), ...)
     model.name                      # "dh+compliance[2,3]" (canonical, recorded in results)
+    model.free_twists               # True for plain "poe": the parameters are the twists themselves
     model.n_params                  # p; delta = np.zeros(p) is the reference robot
     model.parameter_names(robot)    # ["elbow.axis_a1", ..., "elbow.compliance"]; units: parameter_units()
     model.twists(robot, delta)      # (n, 6) twists of the chart point
@@ -312,6 +313,13 @@ class ErrorModel:
 
     def __repr__(self) -> str:
         return f"ErrorModel({self.name!r}, {self.n_params} parameters)"
+
+    @property
+    def free_twists(self) -> bool:
+        """Plain ``poe`` (no term, no home pose): δ is exactly the twists' deviation ``ξ_i − ξ_i,0``, so a solver
+        may take the n twists themselves as its variables (the camera joint graph does; every other model, and
+        ``poe`` with a term, is one δ variable)."""
+        return self.kind == "poe" and self.n_params == 6 * self.n_joints
 
     def check_robot(self, robot: Robot) -> None:
         """Raise InputError when the model cannot act on ``robot`` (joint count, prismatic joints, mass model)."""

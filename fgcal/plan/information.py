@@ -60,8 +60,9 @@ class ParameterModel:
     gauge: np.ndarray | None
 
 
-def _poe_model(cell: PlanCell) -> ParameterModel:
-    """The joint graph's model: free twists (home fixed), the graph's twist prior and gauge directions."""
+def _poe_model(cell: PlanCell, em: ErrorModel) -> ParameterModel:
+    """The joint graph's model of a free-twist ``em`` (``poe``): the twists (home fixed), the graph's twist prior and
+    gauge directions."""
     r = cell.robot
     tw = r.twists
     g = GraphOptions()
@@ -73,13 +74,13 @@ def _poe_model(cell: PlanCell) -> ParameterModel:
         Qe = r.effective_joints(Q)
         return identification_jacobian(tw, None, Qe, prefix_products(tw, Qe))
 
-    return ParameterModel("poe", names, sig, jac, N)
+    return ParameterModel(em.name, names, sig, jac, N)
 
 
-def _error_model(cell: PlanCell, name: str) -> ParameterModel:
-    """A model of :mod:`fgcal.kinematics.error_model` (``frames``, ``offsets``, ``dh``, ``+compliance``, ...)."""
+def _error_model(cell: PlanCell, em: ErrorModel) -> ParameterModel:
+    """A model of :mod:`fgcal.kinematics.error_model` with one δ (``frames``, ``offsets``, ``dh``, ``+compliance``,
+    ...)."""
     r = cell.robot
-    em = ErrorModel.from_name(name, r)
     zero = em.zero()
     G = em.gauge(r, zero, base_free=True, tool_free=True)
     N = None
@@ -93,10 +94,9 @@ def _error_model(cell: PlanCell, name: str) -> ParameterModel:
 def parameter_model(cell: PlanCell, name: str) -> ParameterModel:
     """The :class:`ParameterModel` called ``name`` for the cell's robot (``poe``: the joint graph's; other names:
     :class:`fgcal.kinematics.error_model.ErrorModel`, e.g. ``dh``, ``offsets``, ``dh+compliance``)."""
-    if name == "poe":
-        return _poe_model(cell)
     try:
-        return _error_model(cell, name)
+        em = ErrorModel.from_name(name, cell.robot)
+        return _poe_model(cell, em) if em.free_twists else _error_model(cell, em)
     except InputError as exc:
         raise InputError(f"model {name!r}: {exc} (known: poe, {', '.join(MODEL_KINDS)}, with +compliance / +gains)"
                          ) from None

@@ -113,5 +113,5 @@ def graph_covariance(cell: PlanCell, Q: np.ndarray, visible: np.ndarray, corners
                             initial=dict(cell.hand_eye), truth=truth)
     cov, _ = crb_covariance(problem, GraphOptions(estimate_intrinsics=False, estimate_marker_map=estimate_marker_map,
                                                   model=model))
-    p = 6 * cell.robot.n_joints if model == "poe" else ErrorModel.from_name(model, cell.robot).n_params
+    p = ErrorModel.from_name(model, cell.robot).n_params   # poe: the 6n twists
     return GraphPrediction(cov[:p, :p], len(cov))

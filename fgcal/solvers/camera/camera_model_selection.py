@@ -32,7 +32,7 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.io.dataset import NOISE_DEFAULTS
-from fgcal.kinematics.error_model import ErrorModel
+from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.camera.evaluate import tool_pose_errors, validation_reprojection
@@ -130,7 +130,7 @@ def _camera_row_task(c: _CameraRowContext, item: tuple[ErrorModel, float]) -> di
     """One table row: rank / condition of the model and its k-fold and blocked scores (a graph solve per fold)."""
     model, scale = item
     free, rank, cond = _rank_cond(model, c.cal)
-    return {"model": model.name, "prior_scale": None if model.name == "poe" else scale, "free_parameters": free,
+    return {"model": model.name, "prior_scale": None if model.free_twists else scale, "free_parameters": free,
             "rank": rank, "cond": cond, **_score(model.name, scale, c.cal, list(c.splits), c.staged, c.graph)}
 
 
@@ -163,7 +163,7 @@ def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAME
     graph = graph or GraphOptions()
     models = []
     for name in candidates:
-        if "compliance" in name and cal.robot.mass_model is None:
+        if parse_model(name).compliance is not False and cal.robot.mass_model is None:
             log.info("select_camera_model: skipping %s (robot %s has no mass model)", name, cal.robot.name)
             continue
         models.append(ErrorModel.from_name(name, cal.robot))
@@ -192,7 +192,7 @@ def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAME
                       f"{chosen['model']}: {chosen['blocked'][metric]:.3f} px)"))
     cm = next(m for m in models if m.name == chosen["model"])
     scale = 1.0
-    if cm.name != "poe" and cm.n_params:
+    if not cm.free_twists and cm.n_params:
         ridge = [chosen] + rows_of([(cm, s) for s in prior_scales if s != 1.0])
         rows += ridge[1:]
         rbest, rchosen = _pick(ridge, key=lambda r: r["prior_scale"], metric=metric, se=se)

@@ -222,7 +222,7 @@ class _Layout:
     images: list[int] = field(default_factory=list)
     obs: list[ImageCorners] = field(default_factory=list)
     left_out: set[int] = field(default_factory=set)   # markers seen in one calibration image: not in the result
-    model: ErrorModel | None = None             # an error model with one δ variable instead of the twists
+    model: ErrorModel | None = None             # set by _layout; free_twists (poe): the twists, else one δ
     robot: object = None                        # its chart centre (the nominal robot)
     camera_model: str = RADTAN                  # the lens model of the intrinsics (fgcal.vision.camera)
     memo: dict = field(default_factory=dict, repr=False)   # name -> (δ bytes, value): see _of_delta
@@ -235,7 +235,7 @@ class _Layout:
     @property
     def kin_keys(self) -> list[int]:
         """Keys of the kinematic variables: the twists, or the error model's δ (none for ``frames``)."""
-        if self.model is None:
+        if self.model.free_twists:
             return list(self.twist_keys)
         return [K.MODEL_PARAMS] if self.model.n_params else []
 
@@ -250,7 +250,7 @@ def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.
     """The chain state of a batch (cam / target sides already arranged for the setup; with an error model the
     twists of δ and the effective joint angles)."""
     Q = np.stack([values.atVector(L.joint_keys[c]) if c in L.joint_keys else L.joints_const[c] for c in configs])
-    if L.model is None:
+    if L.model.free_twists:
         twists = np.stack([values.atVector(k) for k in L.twist_keys])
     else:
         d = _delta(values, L)
@@ -317,7 +317,7 @@ def _batch_blocks(L: _Layout, configs: list[int], marker_ids: np.ndarray
     block from :func:`reprojection_residual`'s (or :func:`_chain_model`'s) output: the one place that ties the
     factor's keys to its Jacobian slots."""
     out: list[tuple[int, Callable[[dict], np.ndarray]]] = []
-    if L.model is None:
+    if L.model.free_twists:
         out += [(k, lambda J, i=i: J["twists"][:, 6 * i: 6 * i + 6]) for i, k in enumerate(L.twist_keys)]
     elif L.model.n_params:
         out.append((K.MODEL_PARAMS, lambda J: J["delta"]))
@@ -344,7 +344,7 @@ def _reprojection_factor(L: _Layout, configs: list[int], batch: CornerBatch, los
         st = _state(values, L, configs, batch.marker_ids)
         e, J = reprojection_residual(st, batch, L.setup, loss, loss_k, jacobians=H is not None)
         if H is not None:
-            if L.model is not None:
+            if not L.model.free_twists:
                 J = _chain_model(L, values, configs, J)
             for k, (_, block) in enumerate(blocks):
                 H[k] = block(J)
@@ -394,7 +394,7 @@ def _gauge_factor(L: _Layout, values0: gtsam.Values, sigma: float) -> gtsam.Cust
     """The gauge factor (:func:`fgcal.factors.gauge.gauge_factor`) at ``values0``: the 6 base-gauge directions
     of the twists, or an error model's gauge directions with their hand-eye compensations (None if it has none)."""
     Xb0, Xt0 = values0.atPose3(L.base_key).matrix(), values0.atPose3(L.tool_key).matrix()
-    if L.model is None:
+    if L.model.free_twists:
         twists0 = np.stack([values0.atVector(k) for k in L.twist_keys])
         N = gauge_directions(twists0, L.T_home, Xb0, Xt0)   # (6n + 12, 6)
     else:
@@ -495,7 +495,7 @@ def _layout(problem: VisionProblem, opts: GraphOptions, images: list, left_out: 
         joint_keys={c: K.joints(c) for c in configs} if opts.estimate_joints else {},
         joints_const=problem.joints, T_home=robot.T_home, setup=setup,
         images=[i for i, _ in images], obs=[o for _, o in images], left_out=left_out,
-        model=None if model_name(opts, robot) == "poe" else ErrorModel.from_name(model_name(opts, robot), robot),
+        model=ErrorModel.from_name(model_name(opts, robot), robot),
         robot=robot, scale_whole_target=bool(mm.rigid), camera_model=problem.camera.model,
         mc_offsets=mc_offsets, mc_scale_key=K.MARKER_CORNER_SCALE if mc_offsets else None)
 
@@ -514,7 +514,7 @@ def _add_kinematic_priors(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.N
     twists0 = np.asarray(init.get("twists", robot.twists), float)
     sig_v = opts.twist_prior_sigma if opts.twist_prior_sigma_v_m is None else opts.twist_prior_sigma_v_m
     twist_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([opts.twist_prior_sigma] * 3 + [sig_v] * 3))
-    if L.model is None:
+    if L.model.free_twists:
         for i, key in enumerate(L.twist_keys):
             values.insert(key, twists0[i])
             graph.add(gtsam.PriorFactorVector(key, robot.twists[i], twist_noise))
@@ -669,7 +669,7 @@ def _covariance(out: CalibrationResult, graph: gtsam.NonlinearFactorGraph, data_
     from fgcal.solvers.camera.graph_covariance import covariance_and_identifiability
 
     covariance_and_identifiability(out, graph, data_graph, values, L)
-    if L.model is not None and L.model.compliance:   # compliance sigmas in the model's units
+    if L.model.compliance:   # compliance sigmas in the model's units
         out.metrics["model"]["compliance_sigma_urad_per_nm"] = {
             nm.split(".")[0]: float(sg * 1e6) for nm, sg in zip(out.parameter_names, out.parameter_sigmas,
                                                                 strict=False) if nm.endswith(".compliance")}
@@ -778,7 +778,7 @@ def _pose_params(T: np.ndarray) -> list[float]:
 def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gtsam.Values, history: list,
               status: str, message: str, skipped: list) -> CalibrationResult:
 
-    if L.model is None:
+    if L.model.free_twists:
         twists = np.stack([values.atVector(k) for k in L.twist_keys])
         robot = problem.robot.with_twists(twists)
     else:
@@ -804,7 +804,7 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     names: list[str] = []
     vals: list[float] = []
     comps = ("wx", "wy", "wz", "vx", "vy", "vz")
-    if L.model is None:
+    if L.model.free_twists:
         for j, tw in zip(problem.robot.joints, twists, strict=True):
             names += [f"{j.name}.{c}" for c in comps]
             vals += tw.tolist()
@@ -844,10 +844,10 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     res.metrics["per_image_rms_px"] = per_image_rms
     if L.left_out:
         res.metrics["markers_left_out_single_view"] = sorted(int(m) for m in L.left_out)
-    if L.model is not None:
-        res.metrics["model"] = L.model.values(problem.robot, _delta(values, L)) | {"n_parameters": L.model.n_params}
+    if L.model.free_twists:   # the twists are in the parameter table
+        res.metrics["model"] = {"model": L.model.name, "n_parameters": L.model.n_params}
     else:
-        res.metrics["model"] = {"model": "poe", "n_parameters": 6 * L.n}
+        res.metrics["model"] = L.model.values(problem.robot, _delta(values, L)) | {"n_parameters": L.model.n_params}
     if L.joint_keys:
         res.metrics["joint_correction_rms_rad"] = float(np.sqrt(np.mean(
             [(values.atVector(k) - problem.joints[c]) ** 2 for c, k in L.joint_keys.items()])))
