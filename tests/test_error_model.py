@@ -229,6 +229,7 @@ def test_camera_graph_dh_solve():
     res = solve_graph(problem, GraphOptions(model="dh", compute_covariance=False))
     assert res.converged, res.message
     assert res.metrics["model"]["model"] == "dh" and res.metrics["model"]["n_parameters"] == 24
+    assert res.error_model.name == "dh" and not res.error_model.free_twists    # the typed record of the same
     np.testing.assert_allclose(np.linalg.norm(res.robot.twists[:, :3], axis=1), 1.0, atol=1e-12)
     assert res.metrics["reprojection_rms_px"] < 1.5
 

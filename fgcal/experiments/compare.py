@@ -133,13 +133,10 @@ def parameter_table(result: CalibrationResult, problem: VisionProblem) -> Parame
 def _model_twist_sigmas(result: CalibrationResult, nominal: Any, G: np.ndarray) -> np.ndarray:
     """Twist 1σ of an error-model result (``dh``, ``offsets``, ...: δ instead of twists), chained from its δ
     covariance: Σ_ξ = A D Σ_δ Dᵀ Aᵀ (D = ∂ξ/∂δ, A = Ad(G) per joint for the registration); NaN without one."""
-    from fgcal.kinematics.error_model import ErrorModel
-
-    name = (result.metrics.get("model") or {}).get("model", "poe")
+    model = result.error_model
     n6 = 6 * nominal.n_joints
-    if name == "poe" or result.covariance is None:
+    if model is None or model.free_twists or result.covariance is None:
         return np.full(n6, np.nan)
-    model = ErrorModel.from_name(name, nominal)
     p = model.n_params
     if p == 0 or result.covariance.shape[0] < p or len(result.parameter_values) < p:
         return np.full(n6, np.nan)

@@ -198,9 +198,8 @@ def _solve_rows(result: Any) -> list[list[Any]]:
         h = result.history[-1]
         rows.append(["iterations / final cost", f"{len(result.history) - 1} / {h.cost:.6g} ({h.cost_name}"
                                                 + (f" [{h.cost_unit}])" if h.cost_unit not in ("", "-") else ")")])
-    model = m.get("model")
-    if isinstance(model, Mapping) and model.get("model"):
-        rows.append(["error model", f"{model['model']} ({model.get('n_parameters', '?')} parameters)"])
+    if result.error_model is not None:
+        rows.append(["error model", f"{result.error_model.name} ({result.error_model.n_params} parameters)"])
     for key, label in (("n_configurations", "calibration configurations"), ("n_images", "calibration images"),
                        ("n_validation_images", "validation images"), ("n_images_skipped", "images skipped"),
                        ("camera_model", "camera model"), ("intrinsics", "intrinsics from"), ("refine",

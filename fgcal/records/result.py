@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -25,6 +26,7 @@ from fgcal.io.atomic import writing_folder
 from fgcal.io.dataset import Kind
 from fgcal.io.robot_file import load_robot, save_robot
 from fgcal.io.yamlio import dump_yaml, pose_from_yaml, pose_to_yaml, read_yaml
+from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.metrics import ErrorSummary
@@ -32,6 +34,7 @@ from fgcal.records.identifiability import Identifiability
 from fgcal.records.verdict import Verdict, verdict_for
 
 RESULT_FORMAT = "fgcal-result/1"
+log = logging.getLogger(__name__)
 
 
 class ResultError(FgcalError):
@@ -221,6 +224,9 @@ class CalibrationResult:
         timings: seconds per stage; options: the settings used.
         kind: the kind of data solved (:class:`~fgcal.io.dataset.Kind`), set by the solver; a result built
             without it gets tracker for no setup, hand-eye for no robot, else camera.
+        error_model: the kinematic error model the solver fitted (:class:`~fgcal.kinematics.error_model.ErrorModel`
+            of ``robot_nominal``; ``free_twists`` for the twists themselves: the staged method, a graph with
+            ``poe``), None without a robot; ``metrics["model"]`` holds its physical values.
     """
 
     method: str
@@ -250,6 +256,7 @@ class CalibrationResult:
     #: (:class:`fgcal.solvers.core.choices.ChosenSettings` of a default graph solve; None otherwise; not saved)
     replay: Any = field(default=None, repr=False, compare=False)
     kind: Kind | None = None
+    error_model: ErrorModel | None = None
 
     def __post_init__(self) -> None:
         if self.setup is not None:
@@ -348,6 +355,7 @@ class CalibrationResult:
             "timings_s": {k: float(v) for k, v in self.timings.items()},
             "options": plain(self.options),
             "verdict": plain(self.get_verdict().to_dict()),
+            "error_model": None if self.error_model is None else self.error_model.name,
         }
 
     def save(self, folder: str | Path, force: bool = False) -> Path:
@@ -379,7 +387,7 @@ class CalibrationResult:
 #: the keys of calibration.yaml (:meth:`CalibrationResult.to_mapping`); any other is an error
 RESULT_KEYS = ("format", "method", "setup", "converged", "status", "message", "transforms", "marker_map", "camera",
                "parameters", "correlation", "identifiability", "history", "metrics", "skipped", "timings_s",
-               "options", "verdict")
+               "options", "verdict", "error_model")
 #: largest parameter count a result file may declare (a POE robot has 6 per joint plus poses and intrinsics)
 MAX_PARAMETERS = 100_000
 
@@ -414,6 +422,7 @@ def load_result(folder: str | Path) -> CalibrationResult:
         raise ResultError(f"{w} converged: expected true or false, got {validate.show(data['converged'])}")
     names, values, sigmas = _parameters(data.get("parameters"), f"{w} parameters")
     mm, cam = data.get("marker_map"), data.get("camera")
+    metrics = _optional_mapping(data, "metrics", w)
     return CalibrationResult(
         method=method, setup=setup, kind=kind, robot=robot, robot_nominal=robot_nominal, converged=data["converged"],
         status=_text(data["status"], f"{w} status"),
@@ -428,12 +437,37 @@ def load_result(folder: str | Path) -> CalibrationResult:
         identifiability=_identifiability(data.get("identifiability"), f"{w} identifiability"),
         residuals=_load_residuals(folder / "residuals.csv"),
         history=_history(data.get("history"), method_cost(method, kind), f"{w} history"),
-        metrics=_optional_mapping(data, "metrics", w), options=_optional_mapping(data, "options", w),
+        metrics=metrics, options=_optional_mapping(data, "options", w),
+        error_model=_error_model(data, metrics, method, robot_nominal or robot, w),
         skipped=_skipped(data.get("skipped"), f"{w} skipped"),
         timings={validate.text(k, f"{w} timings_s key", ResultError, max_len=128):
                  validate.number(v, f"{w} timings_s.{k}", ResultError, nonnegative=True, unit="s")
                  for k, v in _optional_mapping(data, "timings_s", w).items()},
         verdict=_verdict(data.get("verdict"), f"{w} verdict"))
+
+
+def _error_model(data: dict, metrics: dict, method: str, robot: Robot | None, w: str) -> ErrorModel | None:
+    """The result's error model: ``error_model:`` (a model name, or null); in files written before that key, the
+    name in ``metrics.model.model``, and for the staged method the free twists (``poe``: its only model)."""
+    if robot is None:
+        return None
+    if "error_model" in data:
+        if data["error_model"] is None:
+            return None
+        name = validate.text(data["error_model"], f"{w} error_model", ResultError, max_len=256)
+        try:
+            return ErrorModel.from_name(name, robot)
+        except InputError as exc:
+            raise ResultError(f"{w} error_model: {exc}") from None
+    recorded = metrics.get("model")
+    name = recorded.get("model") if isinstance(recorded, dict) else None
+    if not isinstance(name, str) or not name:
+        return ErrorModel("poe", robot.n_joints) if method == "staged" else None
+    try:
+        return ErrorModel.from_name(name, robot)
+    except InputError as exc:   # an older file's model this version cannot rebuild: the file still loads
+        log.info("%s metrics.model.model %r is not an error model of this version (%s)", w, name, exc)
+        return None
 
 
 def _text(value: Any, where: str, allow_empty: bool = False) -> str:

@@ -173,7 +173,8 @@ def model_tables(comp: Comparison) -> list[Table]:
         comp_txt = "; ".join(f"{j} {v:.2f} ± {sig[j]:.2f}" if j in sig else f"{j} {v:.2f}"
                              for j, v in mod.get("compliance_urad_per_nm", {}).items())
         gains = mod.get("joint_gain_ppm") or []
-        rows.append([_method_name(m), mod.get("model", "poe"), mod.get("n_parameters", math.nan), comp_txt or "—",
+        name = r.result.error_model.name if r.result.error_model is not None else mod.get("model", "—")
+        rows.append([_method_name(m), name, mod.get("n_parameters", math.nan), comp_txt or "—",
                      float(np.max(np.abs(gains))) if len(gains) else math.nan, mod.get("payload_kg", math.nan),
                      mod.get("gravity_tilt_mrad", math.nan)])
         res = r.result

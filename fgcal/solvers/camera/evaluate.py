@@ -262,11 +262,9 @@ def tool_pose_errors(result: CalibrationResult, problem: VisionProblem, robot=No
 
 
 def _error_model(result: CalibrationResult, problem: VisionProblem):
-    """The result's error model when it is not the twists (``poe``), else None."""
-    from fgcal.kinematics.error_model import ErrorModel
-
-    name = (result.metrics.get("model") or {}).get("model", "poe")
-    return None if name == "poe" else ErrorModel.from_name(name, problem.robot)
+    """The result's error model when its parameters are not the twists themselves (``free_twists``), else None."""
+    model = result.error_model
+    return None if model is None or model.free_twists else model
 
 
 def predicted_tool_position_sigma_mm(result: CalibrationResult, problem: VisionProblem) -> dict | None:

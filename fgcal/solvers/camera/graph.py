@@ -840,7 +840,7 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
                  "n_configurations": len({int(problem.config_of_image[i]) for i in L.images}),
                  "final_cost": history[-1].cost if history else float("nan"),
                  "iterations": len(history) - 1},
-        skipped=list(problem.skipped) + skipped, options=asdict(opts))
+        skipped=list(problem.skipped) + skipped, options=asdict(opts), error_model=L.model)
     res.metrics["per_image_rms_px"] = per_image_rms
     if L.left_out:
         res.metrics["markers_left_out_single_view"] = sorted(int(m) for m in L.left_out)

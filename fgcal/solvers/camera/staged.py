@@ -18,6 +18,7 @@ import numpy as np
 
 from fgcal.errors import SolveError
 from fgcal.io.dataset import Kind
+from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import average_pose
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult, Iteration, Residuals
@@ -151,4 +152,4 @@ def solve_staged(problem: VisionProblem, options: StagedOptions | None = None) -
                  "n_images": len(used), "n_configurations": len(uniq),
                  "corner_weights": "noise model" if opts.weight_corners else "uniform",
                  "identification_residual_mean_mm": ident.history[-1].calibration.position_mean_mm},
-        skipped=skipped, timings=timings, options=asdict(opts))
+        skipped=skipped, timings=timings, options=asdict(opts), error_model=ErrorModel("poe", robot.n_joints))

@@ -214,7 +214,7 @@ def target_scale_evidence(result: CalibrationResult) -> dict | None:
     problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
     if problem is None or not result.converged:
         return None
-    if model_name(opts, problem.robot) == "poe":
+    if result.error_model.free_twists:   # the twists themselves: the prior on their line lengths
         o = replace(opts, estimate_target_scale=True, twist_prior_sigma_v_m=ROBOT_DIMENSION_SIGMA_M)
     else:
         o = replace(opts, estimate_target_scale=True, length_prior_sigma_m=ROBOT_DIMENSION_SIGMA_M)

@@ -99,9 +99,9 @@ def record_of(result: CalibrationResult) -> dict:
 
 
 def error_model_of(result: CalibrationResult) -> str:
-    """The kinematic error model of a result (``metrics.model.model``; the staged method: free POE)."""
-    model = (result.metrics.get("model") or {}).get("model")
-    return str(model) if model else ("poe" if result.method == "staged" else "unknown")
+    """The name of a result's kinematic error model (:attr:`CalibrationResult.error_model`; the staged method: free
+    POE, ``poe``), ``unknown`` without one (a hand-eye-only result)."""
+    return result.error_model.name if result.error_model is not None else "unknown"
 
 
 def _iso(t: datetime) -> str:

@@ -28,7 +28,6 @@ from fgcal.factors.reprojection import ChainState, CornerBatch, chain_points, re
 from fgcal.factors.tracker import tracker_residual, whitening
 from fgcal.io.dataset import Kind
 from fgcal.kinematics.chain import prefix_products
-from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.drift.drift_hypotheses import Chain, Hypothesis
@@ -97,19 +96,15 @@ def _kinematic_block(result: CalibrationResult, Q_readings: np.ndarray
     """(kinematic parameter names, ∂ξ/∂θ (6n, p), ∂q_eff/∂θ (B, n, p) at the readings or None) of the result's error
     model (poe: the twists themselves); None when the chart cannot be rebuilt (no nominal robot, unknown model, or
     it does not reproduce the calibrated robot)."""
-    nominal, model_name = result.robot_nominal, (result.metrics.get("model") or {}).get("model")
-    if nominal is None or not model_name:
+    nominal, model = result.robot_nominal, result.error_model
+    if nominal is None or model is None:
         return None
     Q = np.atleast_2d(Q_readings)
-    if model_name == "poe":
+    if model.free_twists:
         names = [f"{j}.{c}" for j in nominal.joint_names for c in ("wx", "wy", "wz", "vx", "vy", "vz")]
         if not set(names) <= set(result.parameter_names):
             return None
         return names, np.eye(6 * nominal.n_joints), None
-    try:
-        model = ErrorModel.from_name(model_name, nominal)
-    except InputError:
-        return None
     names = model.parameter_names(nominal)
     if not set(names) <= set(result.parameter_names):
         return None
@@ -119,7 +114,7 @@ def _kinematic_block(result: CalibrationResult, Q_readings: np.ndarray
         @ nominal.T_home
     if np.abs(fk_chart - result.robot.fk(Q)).max() > 1e-8:
         log.info("drift check: the %s chart does not reproduce the calibrated robot; its covariance is not used",
-                 model_name)
+                 model.name)
         return None
     return names, model.twist_jacobian(nominal, delta), model.joint_parameter_jacobian(nominal, delta, Q)
 

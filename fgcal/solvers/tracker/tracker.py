@@ -452,7 +452,8 @@ def _result(method: str, nominal: Robot, calibrated: Robot, Xb: np.ndarray, Xt: 
                              converged=status == "converged", status=status, message=message,
                              transforms={"T_tracker_base": Xb, "T_tool_probe": Xt}, parameter_names=names,
                              parameter_values=vals, parameter_sigmas=np.full(len(vals), np.nan), history=history,
-                             residuals=resid, metrics=metrics, options=options)
+                             residuals=resid, metrics=metrics, options=options,
+                             error_model=model if model is not None else ErrorModel("poe", nominal.n_joints))
 
 
 def solve_staged_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, sigma_xyz: float = 1e-5,
