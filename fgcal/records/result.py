@@ -438,7 +438,7 @@ def load_result(folder: str | Path) -> CalibrationResult:
         residuals=_load_residuals(folder / "residuals.csv"),
         history=_history(data.get("history"), method_cost(method, kind), f"{w} history"),
         metrics=metrics, options=_optional_mapping(data, "options", w),
-        error_model=_error_model(data, metrics, method, robot_nominal or robot, w),
+        error_model=_error_model(data, metrics, method, robot if robot_nominal is None else robot_nominal, w),
         skipped=_skipped(data.get("skipped"), f"{w} skipped"),
         timings={validate.text(k, f"{w} timings_s key", ResultError, max_len=128):
                  validate.number(v, f"{w} timings_s.{k}", ResultError, nonnegative=True, unit="s")
