@@ -18,7 +18,9 @@ and the cost history; for each comparison the report's ``summary.json`` (every n
     python benchmarks/refactor_fingerprint.py --out docs/refactor-fingerprints/HEAD.json
     python benchmarks/refactor_fingerprint.py --check docs/refactor-fingerprints/main.json
 
-``--check`` exits 1 and names the first differing key when the numbers are not bit-identical.
+``--check`` exits 1 and names the first differing key when the numbers are not bit-identical. ``--models
+poe,poe+compliance`` adds the demo cell solved by the graph with those error models (key ``demo_models``; the
+default cells use the default model, ``dh``, and never take the graph's free-twist path).
 """
 
 from __future__ import annotations
@@ -125,13 +127,17 @@ def cell(name: str, dataset: Path, tmp: Path, compare_args: list[str]) -> dict:
     return rec
 
 
-def fingerprint(tmp: Path, series_b: Path = SERIES_B) -> dict:
+def fingerprint(tmp: Path, series_b: Path = SERIES_B, models: list[str] | None = None) -> dict:
     if Path(fgcal.__file__).resolve().parents[1] != ROOT:
         raise SystemExit(f"imported {fgcal.__file__}, not this checkout's fgcal ({ROOT})")
     out: dict[str, Any] = {}
     demo = tmp / "demo"
     _fgcal("simulate", str(_sim_config(tmp, "demo")), "--out", str(demo), "--force")
     out["demo"] = cell("demo", demo, tmp, ["--sizes", "10,20"])
+    if models:
+        ds = fgcal.load_dataset(demo)
+        with contextlib.redirect_stdout(io.StringIO()):
+            out["demo_models"] = {m: result_record(fgcal.solve(ds, "graph", model=m)) for m in models}
     he = tmp / "hand_eye"
     _fgcal("simulate", str(_sim_config(tmp, "hand_eye", samples="tool_poses")), "--out", str(he), "--force")
     out["hand_eye"] = cell("hand_eye", he, tmp, [])
@@ -175,10 +181,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--check", type=Path, help="compare with this recorded fingerprint (exit 1 on a difference)")
     p.add_argument("--series-b", type=Path, default=SERIES_B,
                    help="the IPA UR10 Series_B folder (default: ../shared/datasets/ipa-ur10-lasertracker/Series_B)")
+    p.add_argument("--models", help="also solve the demo cell by the graph with these error models (comma list)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     with tempfile.TemporaryDirectory(prefix="fgcal-fingerprint-") as tmp:
-        fp = fingerprint(Path(tmp), args.series_b)
+        fp = fingerprint(Path(tmp), args.series_b, args.models.split(",") if args.models else None)
         text = json.dumps(fp, indent=1, sort_keys=True).replace(tmp, "<tmp>") + "\n"   # no run-specific paths
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
