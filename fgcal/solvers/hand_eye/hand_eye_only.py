@@ -49,6 +49,7 @@ from fgcal.solvers.hand_eye.hand_eye_cv import (
     select_tool_prior,
 )
 from fgcal.solvers.hand_eye.hand_eye_frames import check_frames_or_raise, consistency
+from fgcal.solvers.hand_eye.hand_eye_memo import SolveMemo, digest
 from fgcal.vision.boards import MARKER_CORNER_ID_BASE
 from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MarkerMap
@@ -71,6 +72,8 @@ class HandEyeProblem:
             each image its own pose.
         tool_pose_alternatives: per common column mistake (what, fix, image name -> T_base_tool [m]): the frame
             check tries them too (:func:`fgcal.io.pose_formats.alternative_readings`).
+        memo: what the solves of this problem and its variants share (:mod:`fgcal.solvers.hand_eye.hand_eye_memo`;
+            set by :func:`solve_hand_eye_problem` for one default solve; None: nothing is kept).
     """
 
     setup: Setup
@@ -89,6 +92,7 @@ class HandEyeProblem:
     pose_id: np.ndarray | None = None
     tool_pose_alternatives: tuple = ()
     camera_warning: str = ""        # the intrinsics stage's lens-model misfit warning (CameraStage.model_warning)
+    memo: SolveMemo | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         self.setup = get_setup(self.setup)
@@ -141,8 +145,7 @@ def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: 
     res = reprojection(p, T_base_side, T_tool_side, val, camera, mm)
     out = {"n_images": len(val), "images": [p.image_names[i] for i in val], "reprojection_rms_px": res.rms()}
     skipped: list[tuple[str, str]] = []
-    T_ct, used, _ = pnp_per_image([p.image_names[i] for i in val], [p.marker_ids[i] for i in val],
-                                  [p.corners_px[i] for i in val], mm, camera, skipped)
+    T_ct, used, _ = _pnp(p, val, mm, camera, skipped)
     if len(used):
         dp, dr = consistency(p.setup, p.T_base_tool[val[used]], T_ct, T_base_side, T_tool_side)
         out.update(position_mean_mm=float(dp.mean()), position_rms_mm=float(np.sqrt(np.mean(dp**2))),
@@ -169,11 +172,74 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: 
 # ---------------------------------------------------------------------------------------------------------
 # solvers
 
+def _camera_key(camera: Camera) -> tuple:
+    return camera.model, camera.width, camera.height, intrinsics_vector(camera)
+
+
+def _image_key(p: HandEyeProblem, i: int, mm: MarkerMap | None = None) -> tuple:
+    """What a solve reads of image ``i``: name, ids, corners, reported pose and the target points of its ids."""
+    ids = np.asarray(p.marker_ids[i])
+    pts = (mm or p.marker_map).corners_target(list(ids)) if len(ids) else None
+    return p.image_names[i], ids, np.asarray(p.corners_px[i], float), p.T_base_tool[i], pts
+
+
+def _pnp(p: HandEyeProblem, images: np.ndarray, mm: MarkerMap, camera: Camera, skipped: list[tuple[str, str]]
+         ) -> tuple[np.ndarray, np.ndarray, Residuals]:
+    """:func:`~fgcal.solvers.camera.staged.pnp_per_image` of the images ``images`` (indices into ``p``), each image
+    solved once per content and camera (``p.memo``). Returns (T_cam_target, positions in ``images`` used,
+    residuals)."""
+    images = np.asarray(images, int)
+    if p.memo is None:
+        return pnp_per_image([p.image_names[i] for i in images], [p.marker_ids[i] for i in images],
+                             [p.corners_px[i] for i in images], mm, camera, skipped)
+    poses, used, parts = [], [], []
+    cam = _camera_key(camera)
+    for j, i in enumerate(images):
+        name, ids, corners, _, pts = _image_key(p, i, mm)
+        key = digest("pnp", name, ids, corners, pts, *cam)
+        hit = p.memo.get("pnp", key)
+        if hit is None:
+            sk: list[tuple[str, str]] = []
+            T, u, r = pnp_per_image([p.image_names[i]], [p.marker_ids[i]], [p.corners_px[i]], mm, camera, sk)
+            hit = p.memo.pnp[key] = (T[0] if len(u) else None, r, tuple(sk))
+        T_i, r, sk = hit
+        skipped.extend(sk)
+        if T_i is not None:
+            poses.append(T_i)
+            used.append(j)
+            parts.append(r)
+    if not parts:
+        return np.zeros((0, 4, 4)), np.zeros(0, int), Residuals.from_markers([])
+    res = Residuals(*(np.concatenate([getattr(r, f) for r in parts]) for f in ("image", "marker_id", "corner", "du",
+                                                                                "dv")), parts[0].unit)
+    return np.stack(poses), np.array(used, int), res
+
+
 def _staged_core(p: HandEyeProblem, method: str, check_frames: bool | None, warnings: list[str]):
-    skipped = list(p.skipped)
+    """PnP + AX = ZB (+ the frame check) of ``p``'s calibration images, once per content (``p.memo``)."""
     cal = p.indices(calibration=True)
-    T_ct, used, residuals = pnp_per_image([p.image_names[i] for i in cal], [p.marker_ids[i] for i in cal],
-                                          [p.corners_px[i] for i in cal], p.marker_map, p.camera, skipped)
+    key = None
+    if p.memo is not None:
+        key = digest("staged", p.setup.name, method, check_frames, *_camera_key(p.camera), tuple(p.skipped),
+                     id(p.tool_pose_alternatives) if check_frames is not None else None,
+                     *(x for i in cal for x in _image_key(p, i)))
+        hit = p.memo.get("staged", key)
+        if hit is not None:
+            *out, added = hit
+            warnings.extend(added)
+            X_b, X_t, stats, T_ct, used, residuals, skipped, fc = out
+            return X_b, X_t, stats, T_ct, used, residuals, list(skipped), None if fc is None else dict(fc)
+    n_warnings = len(warnings)
+    out = _staged_solve(p, cal, method, check_frames, warnings)
+    if key is not None:
+        p.memo.staged[key] = (*out, tuple(warnings[n_warnings:]))
+        out = (*out[:6], list(out[6]), None if out[7] is None else dict(out[7]))
+    return out
+
+
+def _staged_solve(p: HandEyeProblem, cal: np.ndarray, method: str, check_frames: bool | None, warnings: list[str]):
+    skipped = list(p.skipped)
+    T_ct, used, residuals = _pnp(p, cal, p.marker_map, p.camera, skipped)
     used = cal[used]
     if len(used) < 3:
         raise SolveError(f"hand-eye: only {len(used)} calibration images gave a target pose; need at least 3")
@@ -297,7 +363,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         staged, used = None, np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
         X_b0, X_t0 = start
     g = _HandEyeGraph(p, used, X_b0, X_t0, sig_k, loss, loss_k)
-    result, history, status, message = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    result, history, status, message = _solve_lm(g, used, sig_k, loss, loss_k, max_iterations)
     X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
     residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
@@ -333,6 +399,75 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     if staged is None:
         return _finish(res, p, [], None)
     return _finish(res, p, list(staged.metrics["warnings"]), staged.metrics.get("frame_check"))
+
+
+def _graph_key(p: HandEyeProblem, used, sig_k: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
+               ) -> bytes:
+    """What the LM solution of the hand-eye graph of ``p``'s images ``used`` depends on besides its start: the
+    corners and their target points (as point lists rounded to 1e-12 m: a marker map and its per-corner point map,
+    whose points differ in the last bit, give one key), the reported poses, the camera, the sigmas and the solve
+    options."""
+    parts: list = [p.setup.name, *_camera_key(p.camera), p.pixel_sigma_px, p.tool_sigma_m, p.tool_sigma_rad, sig_k,
+                   loss, loss_k, max_iterations, _has_corner_scale(p, used)]
+    for i in used:
+        name, _, corners, T, pts = _image_key(p, i)
+        parts += [name, corners.reshape(-1, 2), T, None if pts is None else np.round(pts.reshape(-1, 3), 12)]
+    return digest("graph", *parts)
+
+
+def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
+              ) -> tuple[gtsam.Values, list, str, str]:
+    """:func:`~fgcal.solvers.core.lm.levenberg_marquardt` of ``g`` from its values — or, with ``p.memo``, the solution
+    of a graph with the same content solved before (exact), else from the last solution of the same structure
+    (:func:`_warm_values`). A warm start LM cannot improve on is the minimum (``no_decrease`` -> converged)."""
+    p = g.p
+    if p.memo is None:
+        return levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    key = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
+    hit = p.memo.get("lm", key)
+    if hit is not None:
+        return hit
+    structure = (g.held, sig_k is not None, g.S is not None)
+    warm = p.memo.warm.get((*structure, p.tool_sigma_m, p.tool_sigma_rad)) or p.memo.warm.get(structure)
+    values, history, status, message = levenberg_marquardt(g.graph, _warm_values(g, warm), max_iterations, 1e-8,
+                                                           1e-7, None)
+    if warm and status == "no_decrease":
+        status, message = "converged", "started at the minimum (the solution of a solve of the same structure)"
+    if status == "converged":
+        p.memo.lm[key] = (values, history, status, message)
+        p.memo.warm[structure] = p.memo.warm[(*structure, p.tool_sigma_m, p.tool_sigma_rad)] = _warm_entry(g, values)
+    return values, history, status, message
+
+
+def _warm_entry(g: _HandEyeGraph, values: gtsam.Values) -> dict:
+    """A solution of ``g`` by variable and image name (the start of a later solve, :func:`_warm_values`)."""
+    out = {k: values.atPose3(k).matrix() for k in (g.B, g.T)}
+    out.update({k: values.atVector(k) for k in (g.K, g.S) if k is not None and values.exists(k)})
+    if not g.held:
+        out["tool"] = {g.p.image_names[i]: values.atPose3(gtsam.symbol("e", i)).matrix() for i in g.points}
+    return out
+
+
+def _warm_values(g: _HandEyeGraph, warm: dict | None) -> gtsam.Values:
+    """``g``'s initial values with every variable a previous solve of the same structure solved (``warm``, from
+    :func:`_warm_entry`: hand-eye, intrinsics, marker-corner scale, tool poses by image name) set to its solution:
+    the next solve (a refit without a few corners, another tool-pose sigma, the outlier stages again with refined
+    intrinsics) starts near the minimum it converges to (:mod:`fgcal.solvers.hand_eye.hand_eye_memo`)."""
+    if not warm:
+        return g.values
+    v = gtsam.Values()
+    for k in (g.B, g.T):
+        v.insert(k, gtsam.Pose3(warm[k]))
+    for k in (g.K, g.S):
+        if k is not None and g.values.exists(k):
+            v.insert(k, warm[k] if k in warm else g.values.atVector(k))
+    tools = warm.get("tool", {})
+    for i in g.points:
+        e = gtsam.symbol("e", i)
+        if g.values.exists(e):
+            name = g.p.image_names[i]
+            v.insert(e, gtsam.Pose3(tools[name]) if name in tools else g.values.atPose3(e))
+    return v
 
 
 def _residuals_and_corrections(g: _HandEyeGraph, values: gtsam.Values, used, X_b: np.ndarray, X_t: np.ndarray,
@@ -387,6 +522,13 @@ def resolve_tool_pose_prior(p: HandEyeProblem, tool_pose_prior: str | None, esti
     return asked
 
 
+def _has_corner_scale(p: HandEyeProblem, used) -> bool:
+    """Whether the hand-eye graph of ``p``'s images ``used`` has the marker-corner scale (:class:`_HandEyeGraph`)."""
+    from fgcal.vision.boards import determines_marker_corner_scale
+
+    return p.marker_map.points_per_feature == 1 and determines_marker_corner_scale(p.marker_ids[i] for i in used)
+
+
 class _HandEyeGraph:
     """The hand-eye factor graph: both hand-eye transforms (keys ``B``, ``T``), optionally the intrinsics (``K``),
     and one reprojection factor per image of ``used``. The image's T_base_tool is a variable tied to the
@@ -398,12 +540,11 @@ class _HandEyeGraph:
     def __init__(self, p: HandEyeProblem, used, X_b0: np.ndarray, X_t0: np.ndarray, sig_k: np.ndarray | None,
                  loss: str, loss_k: float) -> None:
         from fgcal.solvers.camera.graph import MARKER_CORNER_SCALE_PRIOR_SIGMA
-        from fgcal.vision.boards import determines_marker_corner_scale, marker_corner_offsets
+        from fgcal.vision.boards import marker_corner_offsets
 
         self.B, self.T, self.K = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
         self.p, self.intrinsics, self.points = p, intrinsics_vector(p.camera), {}
-        self.S = (K.MARKER_CORNER_SCALE if p.marker_map.points_per_feature == 1
-                  and determines_marker_corner_scale(p.marker_ids[i] for i in used) else None)
+        self.S = K.MARKER_CORNER_SCALE if _has_corner_scale(p, used) else None
         self.offsets: dict[int, np.ndarray] = {}
         self.image_factors: dict[int, str] = {}     # graph factor index -> the image of that reprojection factor
         self.held = p.tool_sigma_m == 0 and p.tool_sigma_rad == 0
@@ -721,6 +862,8 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
 
     he_method = str(opts.get("handeye_method", "shah"))
     check = bool(opts.get("check_frames", True))
+    if p.memo is None:      # what this solve's many internal solves share (hand_eye_memo); the caller's p keeps none
+        p = replace(p, memo=SolveMemo())
     if method == "staged":
         given = [k for k in GRAPH_ONLY_OPTIONS if k in opts and opts[k] not in (None, False)]
         if given:
@@ -768,6 +911,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
     cv_ms: dict[str, float] = {}
     if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # a declared camera: refine it?
         result, cv_ms = _choose_intrinsics(p, settings, result, solve_with)
+    log.debug("hand-eye graph: shared computations %s", dict(p.memo.counts))
     return _with_verdict(result, p, cv_ms or dict(refit_ms))
 
 
@@ -931,11 +1075,21 @@ def fold_settings(p: HandEyeProblem, settings: GraphSettings) -> GraphSettings:
     candidate. Settings that already carry a start are returned as they are."""
     if settings.start is not None:
         return settings
+    key = None
+    if p.memo is not None:
+        key = digest("start", settings.handeye_method, settings.loss, settings.loss_k, settings.max_iterations,
+                     _graph_key(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), p.indices(calibration=True), None,
+                                settings.loss, settings.loss_k, 0))     # the start holds the poses at any sigma
+        hit = p.memo.get("starts", key)
+        if hit is not None:
+            return replace(settings, start=hit)
     st = solve_hand_eye_staged(p, settings.handeye_method, None).result
     X_b, X_t, info = refine_reprojection(p, st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side],
                                          settings.loss, settings.loss_k, settings.max_iterations)
     if info["status"] != "converged":
         X_b, X_t = st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side]
+    if key is not None:
+        p.memo.starts[key] = (X_b, X_t)
     return replace(settings, start=(X_b, X_t))
 
 

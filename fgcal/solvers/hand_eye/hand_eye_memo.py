@@ -1,0 +1,64 @@
+"""What one default hand-eye-only solve computes many times, computed once (issue 18's budget).
+
+The default graph solve (outlier gates and refit, the tool-pose prior CV, the declared camera against refined
+intrinsics, the image-rejection CV) builds many variants of one :class:`~fgcal.solvers.hand_eye.hand_eye_only.
+HandEyeProblem` — the same images with a few corners left out, other tool-pose sigmas, the intrinsics refined —
+and each variant used to run its own PnP per image, AX = ZB closed form, frame check and LM solve from the staged
+start. A :class:`SolveMemo` travels with the problem (``HandEyeProblem.memo``; ``dataclasses.replace`` passes it to
+every variant) and keeps, keyed by the *content* they depend on (:func:`digest` of the corners, ids, target points,
+reported poses, camera and settings, never object identity):
+
+* ``pnp``: each image's PnP pose and residuals (an image whose corners the gate did not touch is not solved again;
+  the validation images are solved once per camera);
+* ``staged``: PnP + AX = ZB (+ the frame check) of a set of calibration images;
+* ``lm``: the converged LM solution of a hand-eye graph (the same graph is not solved again, whatever its start);
+* ``starts``: the shared start of the CVs' internal solves (:func:`fgcal.solvers.hand_eye.hand_eye_only.
+  fold_settings`);
+* ``warm``: the last solution per graph structure (tool poses held or free, intrinsics fixed or refined), the
+  start of the next solve of that structure (:func:`fgcal.solvers.hand_eye.hand_eye_only._solve_graph_once`) — the
+  only entry that changes what LM is given: it starts nearer the minimum it converges to anyway.
+
+The first three are exact (the same inputs give the same outputs); the warm start moves a solution only within LM's
+convergence tolerance (docs/hand-eye.md, "Where the hand-eye default's time goes").
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def digest(*parts: object) -> bytes:
+    """A 16-byte digest of ``parts`` by content (arrays by dtype, shape and bytes; anything else by ``repr``)."""
+    h = hashlib.blake2b(digest_size=16)
+    for x in parts:
+        if isinstance(x, np.ndarray):
+            h.update(f"{x.dtype}{x.shape}".encode())
+            h.update(np.ascontiguousarray(x).tobytes())
+        else:
+            h.update(repr(x).encode())
+        h.update(b"\x1f")
+    return h.digest()
+
+
+@dataclass
+class SolveMemo:
+    """The caches of one default hand-eye solve (see the module docstring); ``counts``: hits and misses per cache."""
+
+    pnp: dict[bytes, tuple] = field(default_factory=dict)
+    staged: dict[bytes, tuple] = field(default_factory=dict)
+    lm: dict[bytes, tuple] = field(default_factory=dict)
+    starts: dict[bytes, tuple] = field(default_factory=dict)
+    warm: dict[tuple, object] = field(default_factory=dict)      # structure -> gtsam.Values
+    counts: Counter = field(default_factory=Counter)
+
+    def get(self, cache: str, key: bytes) -> tuple | None:
+        hit = getattr(self, cache).get(key)
+        self.counts[f"{cache} {'hit' if hit is not None else 'miss'}"] += 1
+        return hit
+
+
+__all__ = ["SolveMemo", "digest"]
