@@ -329,7 +329,8 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
     them only when fgcal calibrated them.
 
     ``start``: (base side, tool side) to start LM from instead of the staged solution — for internal solves
-    (``check_frames`` None) only: the result then has no staged metrics (:func:`fold_settings`).
+    (``check_frames`` None) only: the result then has no staged metrics, no parameter sigmas (NaN) and no
+    validation metrics — it is scored by its one-step folds (:func:`fold_settings`, :func:`leave_out_image_rms`).
     """
     if start is not None and check_frames is not None:
         raise InputError("hand-eye graph: a given start is for internal solves only (check_frames=None)")
@@ -367,6 +368,10 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
     residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
+    # one linearisation at the solution for the marginals and the one-step folds (leave_out_image_rms); an internal
+    # solve (a given start: CV candidates, fold solves) is scored by its folds only: no sigmas, no validation
+    lin = g.graph.linearize(result)
+    sigmas = _hand_eye_sigmas(g, result, lin) if staged is not None else np.full(12 + (g.S is not None), np.nan)
     names = [f"{n}.{c}" for n in (s.base_side, s.tool_side)
              for c in ("rx_rad", "ry_rad", "rz_rad", "x_m", "y_m", "z_m")]
     vals = [*log_so3(X_b[:3, :3]), *X_b[:3, 3], *log_so3(X_t[:3, :3]), *X_t[:3, 3]]
@@ -377,7 +382,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         method="graph", setup=s, kind=Kind.HAND_EYE, robot=None, robot_nominal=None, converged=status == "converged",
         status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
         camera=camera_from_intrinsics(intr, p.camera.width, p.camera.height, p.camera.model), parameter_names=names,
-        parameter_values=np.array(vals), parameter_sigmas=_hand_eye_sigmas(g, result), history=history,
+        parameter_values=np.array(vals), parameter_sigmas=sigmas, history=history,
         residuals=residuals, skipped=list(p.skipped) if staged is None else staged.skipped,
         metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(used),
                  "tool_pose_correction_mean_mm": float(np.mean(moved_mm)),
@@ -396,8 +401,11 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         res.metrics["marker_corner_scale"] = scale
     noise.keep(res, g.graph, result)
     res._image_factors = g.image_factors    # noqa: SLF001 - unsaved: the one-step folds (leave_out_image_rms)
+    res._linear = lin                       # noqa: SLF001 - unsaved: the graph linearised at the solution
     if staged is None:
-        return _finish(res, p, [], None)
+        res.metrics.update(n_calibration=int(p.is_calibration.sum()), n_validation=int((~p.is_calibration).sum()),
+                           warnings=[])
+        return res
     return _finish(res, p, list(staged.metrics["warnings"]), staged.metrics.get("frame_check"))
 
 
@@ -486,12 +494,12 @@ def _residuals_and_corrections(g: _HandEyeGraph, values: gtsam.Values, used, X_b
     return Residuals.from_markers(per_image), moved_mm, moved_deg
 
 
-def _hand_eye_sigmas(g: _HandEyeGraph, values: gtsam.Values) -> np.ndarray:
+def _hand_eye_sigmas(g: _HandEyeGraph, values: gtsam.Values, linear: gtsam.GaussianFactorGraph) -> np.ndarray:
     """Marginal std of both hand-eye transforms ([rx ry rz x y z] each) and of the marker-corner scale if it is a
-    variable, NaN when ill-conditioned."""
+    variable, NaN when ill-conditioned (``linear``: the graph linearised at ``values``)."""
     keys = [g.B, g.T] + ([g.S] if g.S is not None else [])
     try:
-        m = gtsam.Marginals(g.graph, values)
+        m = gtsam.Marginals(linear, values)
         return np.sqrt(np.concatenate([np.diag(m.marginalCovariance(k)) for k in keys]))
     except RuntimeError:
         log.info("hand-eye graph: marginals unavailable (ill-conditioned); sigmas left NaN")
@@ -634,7 +642,8 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
     if of_factor is None:
         raise InputError("leave_out_image_rms: the result does not keep its hand-eye graph")
     B, T, Kk = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
-    lin = graph.linearize(values)
+    lin = getattr(result, "_linear", None)
+    lin = graph.linearize(values) if lin is None else lin
     pos = {n: i for i, n in enumerate(score.image_names)}
     out: dict[int, float] = {}
     for fold in folds:
