@@ -79,12 +79,12 @@ def time_pair(p, repeats: int) -> dict:  # noqa: ANN001 - HandEyeProblem
             "ratio": md / mp, "fingerprint": fingerprint(res)}
 
 
-def real_problems(splits: list[int], tmp: Path):  # noqa: ANN201
+def real_problems(splits: list[int], tmp: Path, real: Path = REAL):  # noqa: ANN201
     import fgcal
     from fgcal.io.importers.ical_charuco import import_ical_charuco
     from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem
 
-    ds = fgcal.load_dataset(import_ical_charuco(REAL, tmp / "ical"))
+    ds = fgcal.load_dataset(import_ical_charuco(real, tmp / "ical"))
     for seed in splits:
         yield f"real split {seed}", hand_eye_problem(ds, refine="subpix", split_seed=seed)[0]
 
@@ -104,6 +104,7 @@ def rendered_problems(tmp: Path):  # noqa: ANN201
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--splits", type=int, nargs="*", default=[0, 1, 2, 3, 4], help="real set split seeds")
+    ap.add_argument("--real", type=Path, default=REAL, help="the ROS-I test_set_charuco folder")
     ap.add_argument("--render", action=argparse.BooleanOptionalAction, default=True, help="the rendered sets too")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", type=Path, help="write the numbers as JSON")
@@ -114,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     load0 = os.getloadavg()
     rows: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        sets = list(real_problems(args.splits, Path(tmp))) if args.splits and REAL.is_dir() else []
+        sets = list(real_problems(args.splits, Path(tmp), args.real)) if args.splits and args.real.is_dir() else []
         if args.render:
             sets += list(rendered_problems(Path(tmp)))
         for name, p in sets:

@@ -245,3 +245,57 @@ def test_one_step_folds_agree_with_re_solved_folds(case):
     assert sorted(one) == sorted(full) == list(score.indices(calibration=True))
     rel = np.array([one[i] / full[i] - 1 for i in one])
     assert np.max(np.abs(rel)) < 0.02, rel
+
+
+def test_a_borderline_declared_camera_margin_is_scored_on_re_solved_folds(monkeypatch):
+    """The intrinsics trust check's ratio and bound: from the one-step folds, but re-scored on re-solved folds
+    (resolved_image_rms) when the bound is close enough to 1 that the one-step folds' bias (1-6 % low on the real
+    ChArUco set) could decide the verdict; the choice itself is not touched."""
+    import fgcal.solvers.hand_eye.hand_eye_only as H
+
+    assert H._margin_is_borderline({"declared_over_refined": 1.9, "declared_over_refined_lower": 0.995})
+    assert not H._margin_is_borderline({"declared_over_refined": 1.9, "declared_over_refined_lower": 1.2})
+    assert not H._margin_is_borderline({"declared_over_refined": 1.2, "declared_over_refined_lower": 1.0})
+    wrong = replace(CAMERA, fx=1.05 * CAMERA.fx, fy=1.05 * CAMERA.fy)
+    p = replace(problem(3, 1e-5, m=10, n_val=2), camera=wrong)
+    scores: list[dict] = []
+    resolved = H.resolved_image_rms
+    monkeypatch.setattr(H, "_margin_is_borderline", lambda margin: True)
+    monkeypatch.setattr(H, "resolved_image_rms", lambda *a: scores.append(resolved(*a)) or scores[-1])
+    c, _ = H.intrinsics_cv(p, H.GraphSettings(), 0.0, 0.0)
+    row = c.rows[1]
+    assert c.chosen == "refined intrinsics" and row["declared_margin_folds"] == "re-solved" and len(scores) == 2
+    common = sorted(set(scores[0]) & set(scores[1]))
+    ref = H.declared_margin(np.array([[s[i] for i in common] for s in scores]))
+    assert row["declared_over_refined"] == pytest.approx(ref["declared_over_refined"], rel=1e-9)
+    assert row["declared_over_refined_lower_one_step"] != row["declared_over_refined_lower"]
+
+
+def test_the_shared_computations_of_one_solve_change_no_result():
+    """hand_eye_memo: a default solve shares PnP per image, the staged solves and converged LM solutions between
+    its variants; warm starts move a solution only within LM's tolerance. The same solve without sharing (each
+    internal solve from its own start, as before) gives the same choices and hand-eye."""
+    import fgcal.solvers.hand_eye.hand_eye_only as H
+    from fgcal.solvers.hand_eye.hand_eye_memo import SolveMemo
+
+    class _Sink(dict):
+        def __setitem__(self, key: object, value: object) -> None:
+            pass
+
+    class Forgetful(SolveMemo):     # keeps nothing: every lookup misses, nothing warm-starts
+        def get(self, cache: str, key: bytes) -> None:
+            return None
+
+        def __setattr__(self, name: str, value: object) -> None:
+            super().__setattr__(name, _Sink() if name in ("pnp", "staged", "lm", "starts", "warm") else value)
+
+    p = problem(5, 2e-4, m=10, n_val=2)
+    memo = SolveMemo()
+    shared = H.solve_hand_eye_problem(replace(p, memo=memo), "graph", {"outliers": None})
+    assert memo.counts["pnp hit"] > 0 and memo.counts["lm hit"] > 0
+    alone = H.solve_hand_eye_problem(replace(p, memo=Forgetful()), "graph", {"outliers": None})
+    assert [c["chosen"] for c in shared.metrics["choices"]] == [c["chosen"] for c in alone.metrics["choices"]]
+    for name in shared.transforms:
+        assert np.allclose(shared.transforms[name], alone.transforms[name], atol=1e-6), name
+    assert shared.metrics["validation_reprojection_rms_px"] == pytest.approx(
+        alone.metrics["validation_reprojection_rms_px"], abs=1e-4)

@@ -973,9 +973,49 @@ def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | N
     scored = [cache.get(id(r)) or {} for _, r in cands]
     common = sorted(set(scored[0]) & set(scored[1]))
     if len(c.rows) == 2 and common:
-        c.rows[1].update(declared_margin(np.array([[sc[i] for i in common] for sc in scored])))
+        margin = declared_margin(np.array([[sc[i] for i in common] for sc in scored]))
+        c.rows[1].update(margin, declared_margin_folds="one-step")
+        if c.chosen == names[1] and _margin_is_borderline(margin):
+            # the trust check's verdict turns on this bound: score it on re-solved folds, the one-step folds'
+            # reference (their ratios ran 1-6 % lower on the real ChArUco set, docs/hand-eye.md)
+            scored = [resolved_image_rms(q, replace(fold, estimate_intrinsics=e).solve, folds) for e in (False, True)]
+            common = sorted(set(scored[0]) & set(scored[1]))
+            if common:
+                c.rows[1].update(declared_margin(np.array([[sc[i] for i in common] for sc in scored])),
+                                 declared_margin_folds="re-solved",
+                                 declared_over_refined_lower_one_step=margin.get("declared_over_refined_lower"))
     log.info("hand-eye: %s", c.line())
     return c, ms
+
+
+#: a one-step lower bound of the declared / refined ratio within this factor of 1 is re-scored on re-solved folds
+#: (the one-step and re-solved bounds differed by up to 6 % on the real ChArUco set; docs/hand-eye.md)
+BORDERLINE_LOWER = 1.10
+
+
+def _margin_is_borderline(margin: dict[str, float]) -> bool:
+    """Whether :func:`fgcal.solvers.core.trust.declared_camera` could judge ``margin`` otherwise on re-solved folds:
+    the ratio beyond its failure level and the lower bound within :data:`BORDERLINE_LOWER` of 1."""
+    from fgcal.solvers.core.trust import DECLARED_CAMERA_FAIL
+
+    lower = margin.get("declared_over_refined_lower")
+    return (lower is not None and margin["declared_over_refined"] > DECLARED_CAMERA_FAIL
+            and 1.0 / BORDERLINE_LOWER <= lower <= BORDERLINE_LOWER)
+
+
+def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], CalibrationResult],
+                       folds: Sequence[Collection[str]]) -> dict[int, float]:
+    """Cross-validation by re-solving: for each fold (image names) ``solve`` on ``p`` without the fold's images
+    (they become validation images), each left-out calibration image scored through its reported tool pose
+    (:func:`image_scores`). Image index -> RMS [px]; a fold whose solve does not converge scores nothing. The
+    reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py)."""
+    out: dict[int, float] = {}
+    for fold in folds:
+        r = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold))))
+        idx = [i for i, n in enumerate(p.image_names) if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
+        if r.converged:
+            out.update(zip(idx, image_scores(p, r, idx), strict=True))
+    return out
 
 
 def declared_margin(scores: np.ndarray) -> dict[str, float]:
