@@ -412,14 +412,14 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
 def _graph_key(p: HandEyeProblem, used, sig_k: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
                ) -> bytes:
     """What the LM solution of the hand-eye graph of ``p``'s images ``used`` depends on besides its start: the
-    corners and their target points (as point lists rounded to 1e-12 m: a marker map and its per-corner point map,
-    whose points differ in the last bit, give one key), the reported poses, the camera, the sigmas and the solve
-    options."""
+    corners and their target points (as point lists rounded to 1e-12 m, -0 as 0: a marker map and its per-corner
+    point map, whose points differ in the last bit, give one key), the reported poses, the camera, the sigmas and
+    the solve options."""
     parts: list = [p.setup.name, *_camera_key(p.camera), p.pixel_sigma_px, p.tool_sigma_m, p.tool_sigma_rad, sig_k,
                    loss, loss_k, max_iterations, _has_corner_scale(p, used)]
     for i in used:
         name, _, corners, T, pts = _image_key(p, i)
-        parts += [name, corners.reshape(-1, 2), T, None if pts is None else np.round(pts.reshape(-1, 3), 12)]
+        parts += [name, corners.reshape(-1, 2), T, None if pts is None else np.round(pts.reshape(-1, 3), 12) + 0.0]
     return digest("graph", *parts)
 
 
@@ -1139,6 +1139,9 @@ def fold_settings(p: HandEyeProblem, settings: GraphSettings) -> GraphSettings:
         X_b, X_t = st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side]
     if key is not None:
         p.memo.starts[key] = (X_b, X_t)
+        if info["status"] == "converged":   # the minimum of the held graph: where its next solve starts
+            held = (True, False, _has_corner_scale(p, p.indices(calibration=True)))
+            p.memo.warm.setdefault(held, {gtsam.symbol("b", 0): X_b, gtsam.symbol("t", 0): X_t})
     return replace(settings, start=(X_b, X_t))
 
 
