@@ -62,7 +62,7 @@ def time_pair(p, repeats: int) -> dict:  # noqa: ANN001 - HandEyeProblem
     """Plain and default back to back ``repeats`` times: CPU seconds each, medians, ratio, the last default."""
     from dataclasses import replace
 
-    from fgcal.solvers.hand_eye.hand_eye_only import solve_hand_eye_problem
+    from fgcal import solve_hand_eye_problem
 
     held = replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0)
     plain, default, res = [], [], None
@@ -81,24 +81,21 @@ def time_pair(p, repeats: int) -> dict:  # noqa: ANN001 - HandEyeProblem
 
 def real_problems(splits: list[int], tmp: Path, real: Path = REAL):  # noqa: ANN201
     import fgcal
-    from fgcal.io.importers.ical_charuco import import_ical_charuco
-    from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem
 
-    ds = fgcal.load_dataset(import_ical_charuco(real, tmp / "ical"))
+    ds = fgcal.load_dataset(fgcal.import_ical_charuco(real, tmp / "ical"))
     for seed in splits:
-        yield f"real split {seed}", hand_eye_problem(ds, refine="subpix", split_seed=seed)[0]
+        yield f"real split {seed}", fgcal.hand_eye_problem(ds, refine="subpix", split_seed=seed)[0]
 
 
 def rendered_problems(tmp: Path):  # noqa: ANN201
     import fgcal
-    from fgcal.solvers.hand_eye.hand_eye_only import hand_eye_problem
     from tests.test_handeye_only import CAMERA, make_dataset
 
     root, _ = make_dataset(tmp / "clean", m=24, seed=0, declare_tool_sigma=False)
-    yield "rendered clean", hand_eye_problem(fgcal.load_dataset(root))[0]
+    yield "rendered clean", fgcal.hand_eye_problem(fgcal.load_dataset(root))[0]
     wrong = {**CAMERA.to_dict(), "fx": 1.05 * CAMERA.fx, "fy": 1.05 * CAMERA.fy}
     root, _ = make_dataset(tmp / "fx5", m=24, seed=0, declare_tool_sigma=False, yaml_extra={"camera": wrong})
-    yield "rendered fx fy +5 %", hand_eye_problem(fgcal.load_dataset(root))[0]
+    yield "rendered fx fy +5 %", fgcal.hand_eye_problem(fgcal.load_dataset(root))[0]
 
 
 def main(argv: list[str] | None = None) -> int:
