@@ -79,8 +79,9 @@ def rendered_bias(dataset: Path) -> dict:
             true = meas[sel] + ri[sel]
             rad_t = np.linalg.norm(true - true.mean(axis=0), axis=1)
             rad_m = np.linalg.norm(meas[sel] - true.mean(axis=0), axis=1)
+            edge = bool(np.all(o.kinds()[sel] == "edge"))          # else one corner or more is a subpix fallback
             quads.append((float(np.mean(np.linalg.norm(true - np.roll(true, 1, axis=0), axis=1))), a / d - 1.0,
-                          float(np.mean(rad_m - rad_t))))
+                          float(np.mean(rad_m - rad_t)), a, d, float(edge)))
             c = true.mean(axis=0)
             errs.append(meas[sel] - (c + (a / d) * (true - c)))
         if b_i > 0:
@@ -88,8 +89,10 @@ def rendered_bias(dataset: Path) -> dict:
             num, den = num + a_i, den + b_i
     sad = np.concatenate(saddle)
     per = 100.0 * (np.array(per_image) - 1.0)
-    side, rel, shift = np.array(quads).T
+    side, rel, shift, qa, qd, edge = np.array(quads).T
     small = side < np.median(side)
+    by_outcome = {k: bias_model(side[m], qa[m], qd[m]) for k, m in (("edge", edge == 1), ("subpix", edge == 0))
+                  if m.sum() >= 3}
     return {"dataset": dataset.name, "rendered_scale_percent": 100.0 * (num / den - 1.0),
             "rendered_scale_sigma_weighted_percent": 100.0 * (wnum / wden - 1.0),
             "per_image_mean_percent": float(per.mean()), "per_image_sd_percent": float(per.std(ddof=1)),
@@ -98,7 +101,28 @@ def rendered_bias(dataset: Path) -> dict:
             "n_quads": len(side), "median_side_px": float(np.median(side)),
             "scale_percent_small_large": [float(100 * rel[small].mean()), float(100 * rel[~small].mean())],
             "shift_px_small_large": [float(shift[small].mean()), float(shift[~small].mean())],
+            # the same per refinement outcome (quads with 4 edge-refined corners / with a subpix fallback)
+            "by_outcome": by_outcome,
             **within_marker(np.array(errs))}
+
+
+def bias_model(side: np.ndarray, a: np.ndarray, d: np.ndarray) -> dict:
+    """The rendered bias of a set of marker quads as one scale and as one edge shift. Per quad: its true mean side
+    [px] and the :func:`fgcal.solvers.camera.evaluate.quad_scale` terms (a, d): scale a / d. ``scale_percent``:
+    pooled by least squares (weights d, the quad scale's); ``shift_px``: b of the model scale = 1 + b / side (a shift
+    of every edge by b / 2 px, whatever the marker's size: a response bias of constant width in the image), fitted
+    with the same weights; the weighted RMS of the per-quad scales about each model [%] (the smaller fits better);
+    ``tercile_shift_px``: scale − 1 times side in the thirds of the quads by size (constant for a pure shift)."""
+    rel = a / d - 1.0
+    x = 1.0 / side
+    b = float(np.sum(d * x * rel) / np.sum(d * x * x))
+    pooled = float(np.sum(d * rel) / np.sum(d))
+    q = np.quantile(side, [1 / 3, 2 / 3])
+    bins = [side < q[0], (side >= q[0]) & (side < q[1]), side >= q[1]]
+    return {"n_quads": int(len(side)), "median_side_px": float(np.median(side)), "scale_percent": 100.0 * pooled,
+            "shift_px": b, "rms_about_scale_percent": float(100 * np.sqrt(np.sum(d * (rel - pooled) ** 2) / d.sum())),
+            "rms_about_shift_percent": float(100 * np.sqrt(np.sum(d * (rel - b * x) ** 2) / d.sum())),
+            "tercile_shift_px": [float(np.sum(d[k] * rel[k] * side[k]) / np.sum(d[k])) for k in bins if k.any()]}
 
 
 def within_marker(errs: np.ndarray) -> dict:

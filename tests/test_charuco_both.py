@@ -229,3 +229,21 @@ def test_printed_board_effects_know_both_feature_kinds():
     mm = board_target(BOTH)
     assert set(pts) == set(mm.T_target_marker) and all(p.shape == (1, 3) for p in pts.values())
     assert np.allclose(np.stack([pts[i][0] for i in mm.ids]), mm.corners_target(mm.ids)[:, 0])
+
+
+def test_edge_shift_recovers_a_constant_shift_of_marker_quads_of_different_sizes():
+    """Quads of 20, 30 and 45 px each shrunk by the same 0.6 px (scale 1 − 0.6 / side: the response bias of an
+    edge-refined corner, docs/targets.md): pooled into one scale, edge_shift_px gives the 0.6 px back."""
+    from fgcal.solvers.camera.evaluate import edge_shift_px, quad_scale
+
+    unit = np.array([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]])
+    sides, dens, num, den = [], [], 0.0, 0.0
+    for L, c in ((20.0, (100.0, 50.0)), (30.0, (300.0, 80.0)), (45.0, (40.0, 400.0))):
+        true = np.asarray(c) + L * unit
+        meas = np.asarray(c) + (1.0 - 0.6 / L) * L * unit
+        a, d = quad_scale(meas[None], true[None])
+        sides.append(L)
+        dens.append(d)
+        num, den = num + a, den + d
+    assert num / den < 1.0 - 0.6 / 45.0                   # the pooled scale is no single quad's
+    assert edge_shift_px(num / den, np.array(sides), np.array(dens)) == pytest.approx(-0.6, abs=1e-9)

@@ -177,13 +177,17 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
     (:func:`estimated_marker_corner_scale`) ``scale`` is the estimate, with ``sigma`` / ``sigma_percent`` its 1σ,
     and ``residual_scale_percent`` what the measured quads still differ by after it (about 0); else ``scale`` is
     the measured quads' scale against the predicted ones (scale [-]: measured / predicted size) and ``note`` says
-    why it was not estimated."""
+    why it was not estimated. Also ``edge_shift_px`` (:func:`edge_shift_px`: the scale as one shift b of every
+    marker's size in pixels, scale = 1 + b / side), ``median_side_px`` (the predicted quads' mean side) and
+    ``residual_scale_percent_by_outcome`` (``edge``: quads of 4 edge-refined corners, ``subpix``: with a subpix
+    fallback; what each still differs by, docs/targets.md: the fallback corners shrink more)."""
     from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
 
     if result.marker_map is None or result.marker_map.points_per_feature != 1:
         return None
     num = den = 0.0
     n = 0
+    sides, dens, outcome, nums = [], [], [], []
     for i, r in prediction_residuals(result, problem, images).items():
         rows = _scored_rows(result, problem, i)
         obs = problem.observations[i]
@@ -193,14 +197,24 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
         meas = obs.corners_px[rows, 0, :]
         is_m = is_marker_corner_id(ids)
         markers, counts = np.unique(marker_of_corner_id(ids[is_m]), return_counts=True)
+        kinds = obs.kinds()[rows]
         for m in markers[counts == 4]:
             sel = is_m & (marker_of_corner_id(ids) == m)
-            a, b = quad_scale(meas[sel][None], (meas[sel] + r[sel])[None])
+            pred = meas[sel] + r[sel]
+            a, b = quad_scale(meas[sel][None], pred[None])
             num, den, n = num + a, den + b, n + 1
+            sides.append(float(np.mean(np.linalg.norm(pred - np.roll(pred, 1, axis=0), axis=1))))
+            nums.append(a)
+            dens.append(b)
+            outcome.append("edge" if np.all(kinds[sel] == "edge") else "subpix")
     if n == 0 or den <= 0:
         return None
     measured = num / den
-    est = estimated_scale_metrics(result, n_markers=n, residual_scale_percent=100.0 * (measured - 1.0))
+    side, d, a_q, kind = np.array(sides), np.array(dens), np.array(nums), np.array(outcome)
+    by_outcome = {k: 100.0 * (float(a_q[kind == k].sum() / d[kind == k].sum()) - 1.0)
+                  for k in ("edge", "subpix") if np.any(kind == k) and d[kind == k].sum() > 0}
+    extra = {"median_side_px": float(np.median(side)), "residual_scale_percent_by_outcome": by_outcome}
+    est = estimated_scale_metrics(result, n_markers=n, residual_scale_percent=100.0 * (measured - 1.0), **extra)
     if est is None:
         saddle = any(np.any(~is_marker_corner_id(problem.observations[i].marker_ids)) for i in images)
         why = ("measured after the solve, not a variable of it (the staged PnP, or estimate_marker_corner_scale="
@@ -208,8 +222,19 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
                "measured after the solve; not estimated: without saddle corners the marker corners alone do not "
                "determine it (held at 1)")
         return {"scale": measured, "scale_percent": 100.0 * (measured - 1.0), "n_markers": n, "estimated": False,
-                "note": why}
+                "edge_shift_px": edge_shift_px(measured, side, d), **extra, "note": why}
+    est["edge_shift_px"] = edge_shift_px(est["scale"], side, d)
     return est
+
+
+def edge_shift_px(scale: float, side_px: np.ndarray, weight: np.ndarray) -> float:
+    """A marker-corner scale as one shift b [px] of every marker's size (scale = 1 + b / side: each edge moved by
+    b / 2 px whatever the marker's size in the image — a response bias of constant width, as the renders show it,
+    docs/targets.md): b = (scale − 1) / the weighted mean of 1 / side over the quads (side_px: each quad's mean side
+    [px]; weight: its weight in the pooled scale, :func:`quad_scale`'s second term). A marker of side L then shrinks
+    by about b / L."""
+    inv = float(np.sum(weight / side_px) / np.sum(weight))
+    return float((scale - 1.0) / inv)
 
 
 def _registration_from_handeye(result: CalibrationResult, problem: VisionProblem) -> tuple[np.ndarray, np.ndarray]:
