@@ -180,21 +180,36 @@ def hand_eye_splits(dataset: Path, features: list[str], n_splits: int, first: in
     for seed in range(first, n_splits):
         ref, _ = hand_eye_problem(replace(ds0, target=replace(ds0.target, features="corners")), split_seed=seed)
         val = ref.indices(False)
+        auto_chose, last = None, {}
         for feat in features:
             t0 = time.perf_counter()
-            p, _ = hand_eye_problem(replace(ds0, target=replace(ds0.target, features=feat)), split_seed=seed)
-            res = solve_hand_eye_problem(p, "graph", check_hand_eye_options({}))
+            ds = replace(ds0, target=replace(ds0.target, features=feat))
+            if feat == auto_chose:      # features: auto solved this candidate as it is solved alone: its row
+                yield {**last, "features": feat, "same_solve_as": "auto", "seconds": 0.0}
+                continue
+            if feat == "auto":          # fgcal solve's hand-eye features choice (saddle corners or both, by CV)
+                res, p = fgcal.solve_hand_eye(ds, "graph", split_seed=seed), ref
+                c = next(c for c in res.metrics["choices"] if c.get("what") == "features")
+                auto_chose = c["chosen"]
+            else:
+                p, _ = hand_eye_problem(ds, split_seed=seed)
+                res = solve_hand_eye_problem(p, "graph", check_hand_eye_options({}))
             s = get_setup(p.setup)
             r = hand_eye_reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side], val,
                                       camera=res.camera or p.camera)
             own = (res.metrics.get("validation") or {}).get("reprojection_rms_px")
             scale = res.metrics.get("marker_corner_scale") or {}
-            yield {"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,
+            fc = next((c for c in res.metrics.get("choices", []) if c.get("what") == "features"), None)
+            last = {"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,
                    "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))), "val_own_rms_px": own,
                    "marker_scale_percent": scale.get("scale_percent"),
                    "marker_scale_sigma_percent": scale.get("sigma_percent"),
+                   "edge_shift_px": scale.get("edge_shift_px"),
                    "choices": [(c.get("what"), c.get("chosen")) for c in res.metrics.get("choices", [])],
+                   "features_cv_px": {r["candidate"]: r.get("mean_px") for r in fc["rows"]} if fc else None,
+                   "features_cv_se_px": {r["candidate"]: r.get("se_px") for r in fc["rows"]} if fc else None,
                    "seconds": time.perf_counter() - t0}
+            yield last
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -178,7 +178,8 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
     and ``residual_scale_percent`` what the measured quads still differ by after it (about 0); else ``scale`` is
     the measured quads' scale against the predicted ones (scale [-]: measured / predicted size) and ``note`` says
     why it was not estimated. Also ``edge_shift_px`` (:func:`edge_shift_px`: the scale as one shift b of every
-    marker's size in pixels, scale = 1 + b / side), ``median_side_px`` (the predicted quads' mean side) and
+    marker's size in pixels, scale = 1 + b / side, over the quads weighted as the solve weighs them: size² / σ²),
+    ``median_side_px`` (the predicted quads' mean side) and
     ``residual_scale_percent_by_outcome`` (``edge``: quads of 4 edge-refined corners, ``subpix``: with a subpix
     fallback; what each still differs by, docs/targets.md: the fallback corners shrink more)."""
     from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
@@ -187,7 +188,7 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
         return None
     num = den = 0.0
     n = 0
-    sides, dens, outcome, nums = [], [], [], []
+    sides, dens, outcome, nums, wts = [], [], [], [], []
     for i, r in prediction_residuals(result, problem, images).items():
         rows = _scored_rows(result, problem, i)
         obs = problem.observations[i]
@@ -206,11 +207,12 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
             sides.append(float(np.mean(np.linalg.norm(pred - np.roll(pred, 1, axis=0), axis=1))))
             nums.append(a)
             dens.append(b)
+            wts.append(b / float(np.mean(obs.sigma_px[rows][sel] ** 2)))     # the solve's weight of the quad
             outcome.append("edge" if np.all(kinds[sel] == "edge") else "subpix")
     if n == 0 or den <= 0:
         return None
     measured = num / den
-    side, d, a_q, kind = np.array(sides), np.array(dens), np.array(nums), np.array(outcome)
+    side, d, a_q, kind, w = np.array(sides), np.array(dens), np.array(nums), np.array(outcome), np.array(wts)
     by_outcome = {k: 100.0 * (float(a_q[kind == k].sum() / d[kind == k].sum()) - 1.0)
                   for k in ("edge", "subpix") if np.any(kind == k) and d[kind == k].sum() > 0}
     extra = {"median_side_px": float(np.median(side)), "residual_scale_percent_by_outcome": by_outcome}
@@ -222,8 +224,8 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
                "measured after the solve; not estimated: without saddle corners the marker corners alone do not "
                "determine it (held at 1)")
         return {"scale": measured, "scale_percent": 100.0 * (measured - 1.0), "n_markers": n, "estimated": False,
-                "edge_shift_px": edge_shift_px(measured, side, d), **extra, "note": why}
-    est["edge_shift_px"] = edge_shift_px(est["scale"], side, d)
+                "edge_shift_px": edge_shift_px(measured, side, w), **extra, "note": why}
+    est["edge_shift_px"] = edge_shift_px(est["scale"], side, w)
     return est
 
 

@@ -1206,16 +1206,16 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
         raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
     opts = check_hand_eye_options(options)
     t0 = time.perf_counter()
-    p, info = hand_eye_problem(ds, workers=workers, progress=progress, refine=refine, split_seed=split_seed,
-                               pixel_sigma_px=opts.get("pixel_sigma_px"), camera_model=camera_model)
-    result = solve_hand_eye_problem(p, method, opts)
-    result.metrics.update(info)
+    kw = {"workers": workers, "progress": progress, "refine": refine, "split_seed": split_seed,
+          "pixel_sigma_px": opts.get("pixel_sigma_px"), "camera_model": camera_model}
     if getattr(ds.target, "kind", "") == "charuco" and ds.target.features == "auto":
-        from fgcal.solvers.core.choices import Choice
+        from fgcal.solvers.hand_eye.hand_eye_features import solve_hand_eye_features
 
-        note = "the hand-eye-only graph keeps the saddle corners (features: auto is chosen by the joint camera graph)"
-        result.metrics["choices"] = [*result.metrics.get("choices", []), Choice("features", "corners", "corners",
-                                                                                 note=note).to_dict()]
+        result, info, p = solve_hand_eye_features(ds, method, opts, **kw)     # the kinds chosen by CV
+    else:
+        p, info = hand_eye_problem(ds, **kw)
+        result = solve_hand_eye_problem(p, method, opts)
+    result.metrics.update(info)
     from fgcal.solvers.core.inputs import skip_counts
 
     result.metrics.update(skip_counts(p.image_names, p.skipped, len(ds.samples)))
