@@ -247,3 +247,44 @@ def test_edge_shift_recovers_a_constant_shift_of_marker_quads_of_different_sizes
         num, den = num + a, den + d
     assert num / den < 1.0 - 0.6 / 45.0                   # the pooled scale is no single quad's
     assert edge_shift_px(num / den, np.array(sides), np.array(dens)) == pytest.approx(-0.6, abs=1e-9)
+
+
+def _write_hand_eye_dataset(tmp, problem, target, marker_noise_px: float, seed: int = 0):
+    """A hand-eye-only corner-level dataset (tool poses, no joints; eye-to-hand) of a features: both / auto board
+    ``problem``, the marker corners with extra Gaussian noise ``marker_noise_px`` (the saddle corners as rendered)."""
+    from fgcal.kinematics.lie import quat_wxyz_from_matrix
+
+    rng = np.random.default_rng(seed)
+    all_ids = np.array(problem.marker_map.ids)
+    rows, lines = ["image,marker_id,corner,u,v"], ["image,pose_id,x,y,z,qw,qx,qy,qz"]
+    T = problem.truth["robot"].fk(problem.truth["joints"])
+    for j, (name, o) in enumerate(zip(problem.image_names, problem.observations, strict=True)):
+        ids, uv = all_ids[o.marker_ids], o.corners_px[:, 0].copy()
+        is_m = is_marker_corner_id(ids)
+        uv[is_m] += rng.normal(0.0, marker_noise_px, (int(is_m.sum()), 2))
+        whole = ~is_m
+        for m in np.unique(marker_of_corner_id(ids[is_m])):
+            sel = is_m & (marker_of_corner_id(ids) == m)
+            whole |= sel if sel.sum() == 4 else False
+        rows += [f"{name}.png,{i},0,{u!r},{v!r}" for i, (u, v) in zip(ids[whole], uv[whole].tolist(), strict=True)]
+        q = quat_wxyz_from_matrix(T[j][:3, :3])
+        lines.append(f"{name}.png,{j}," + ",".join(repr(float(x)) for x in (*T[j][:3, 3], *q)))
+    (tmp / "corners.csv").write_text("\n".join(rows) + "\n")
+    (tmp / "samples.csv").write_text("\n".join(lines) + "\n")
+    (tmp / "dataset.yaml").write_text(yaml.safe_dump({
+        "format": "fgcal-dataset/1", "setup": "eye-to-hand", "camera": problem.camera.to_dict(),
+        "target": target.to_dict(), "noise": {"pixel_sigma": 0.1}}))
+
+
+def test_hand_eye_features_auto_scores_both_candidates_on_the_saddle_corners(tmp_path):
+    """features: auto in the hand-eye-only graph (fgcal.solvers.hand_eye.hand_eye_features): marker corners 2 px
+    noisy, declared like the 0.1 px saddle corners (the hand-eye graph has one pixel_sigma): both candidates are
+    cross-validated on the same left-out saddle corners and the saddle corners alone are kept."""
+    problem = board_problem(AUTO, seed=11, n=10, sigma_px=0.1)
+    _write_hand_eye_dataset(tmp_path, problem, AUTO, marker_noise_px=2.0)
+    res = fgcal.solve(fgcal.load_dataset(tmp_path), "graph", split_seed=0, outliers=None, estimate_intrinsics=False)
+    c = next(c for c in res.metrics["choices"] if c["what"] == "features")
+    means = {r["candidate"]: r["mean_px"] for r in c["rows"]}
+    assert list(means) == ["corners", "both"] and c["baseline"] == "corners", c
+    assert means["both"] > 1.2 * means["corners"], means
+    assert c["chosen"] == "corners" and "marker_corner_scale" not in res.parameter_names
