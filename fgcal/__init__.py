@@ -187,7 +187,7 @@ def solve(ds, method: str = "graph", **options):  # noqa: ANN001, ANN201
 
 def solve_hand_eye(ds, method: str = "graph", **options):  # noqa: ANN001, ANN201
     """Hand-eye calibration of a hand-eye-only dataset (robot-reported tool poses, no joints), either setup,
-    scored on held-out images (see :func:`fgcal.solvers.hand_eye.hand_eye_only.solve_hand_eye_dataset`).
+    scored on held-out images (see :func:`fgcal.solvers.hand_eye.hand_eye_dataset.solve_hand_eye_dataset`).
     ``fgcal.solve`` dispatches such datasets here too."""
     from fgcal.solvers.pipeline import solve_hand_eye as _solve
 

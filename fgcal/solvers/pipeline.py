@@ -435,8 +435,8 @@ def solve_hand_eye(ds: Dataset, method: str = "graph", *, workers: int = 1,
                    progress: Callable[[str, int, int], None] | None = None, refine: str = "auto",
                    split_seed: int | None = None, camera_model: str | None = None, **options: Any) -> CalibrationResult:
     """Hand-eye only (robot-reported tool poses, no joints), either setup, scored on the held-out images
-    (see :func:`fgcal.solvers.hand_eye.hand_eye_only.solve_hand_eye_dataset`)."""
-    from fgcal.solvers.hand_eye.hand_eye_only import solve_hand_eye_dataset
+    (see :func:`fgcal.solvers.hand_eye.hand_eye_dataset.solve_hand_eye_dataset`)."""
+    from fgcal.solvers.hand_eye.hand_eye_dataset import solve_hand_eye_dataset
 
     return solve_hand_eye_dataset(ds, method, workers=workers, progress=progress, refine=refine,
                                   split_seed=split_seed, camera_model=camera_model, **options)

@@ -22,6 +22,13 @@ from dataclasses import replace
 from functools import partial
 
 from fgcal.records.result import CalibrationResult
+from fgcal.solvers.hand_eye.hand_eye_only import (
+    HAND_EYE_CV_RULE,
+    hand_eye_problem,
+    image_folds,
+    leave_out_image_rms,
+    solve_hand_eye_problem,
+)
 
 log = logging.getLogger(__name__)
 
@@ -39,13 +46,6 @@ def solve_hand_eye_features(ds, method: str, opts: dict, **problem_kw  # noqa: A
     ...)."""
     from fgcal.errors import FgcalError
     from fgcal.solvers.core.choices import Choice, choose
-    from fgcal.solvers.hand_eye.hand_eye_only import (
-        HAND_EYE_CV_RULE,
-        hand_eye_problem,
-        image_folds,
-        leave_out_image_rms,
-        solve_hand_eye_problem,
-    )
 
     def problem(features: str):  # noqa: ANN202
         return hand_eye_problem(replace(ds, target=replace(ds.target, features=features)), **problem_kw)
