@@ -282,3 +282,30 @@ def test_a_rejected_marker_changes_no_other_marker() -> None:
     out, ok2, why = refine_corners_edge(image, np.concatenate([corners, blank]), CAM)
     assert np.abs(out[:k] - alone).max() < 1e-4 and np.array_equal(ok2[:k], ok)
     assert not ok2[k] and why[k].startswith("low contrast") and np.array_equal(out[k], blank[0])
+
+
+def test_a_crop_around_the_markers_gives_the_corners_of_the_whole_image() -> None:
+    """The detection workers keep only a crop around each image's markers (crop_around): the edge refinement of the
+    crop is that of the whole image bit for bit; a pass that samples outside the crop reads the whole image again
+    (same corners), or without a way to do so is an InputError; a non-linear response takes the whole image."""
+    from fgcal.vision.corners import EdgeRefineOptions, ImageCrop, crop_around, refine_corners_edge_many
+
+    images = [_facing_samples(1, 4)[0][0]]
+    corners = [detect_refined(im, "DICT_4X4_50", "none")[1] for im in images]
+    whole = refine_corners_edge_many(images, corners, CAM)
+    crops = [crop_around(im, c) for im, c in zip(images, corners, strict=True)]
+    assert all(cr.pixels.size < 0.5 * im.size and not np.shares_memory(cr.pixels, im)
+               for cr, im in zip(crops, images, strict=True))
+    for (a, ok_a, why_a), (b, ok_b, why_b) in zip(whole, refine_corners_edge_many(crops, corners, CAM), strict=True):
+        assert ok_a.sum() >= 4 and np.array_equal(a, b) and np.array_equal(ok_a, ok_b) and why_a == why_b
+    reads = []
+    small = ImageCrop(images[0][:10, :10].copy(), 0, 0, images[0].shape, lambda: reads.append(1) or images[0])
+    assert np.array_equal(refine_corners_edge_many([small], corners[:1], CAM)[0][0], whole[0][0]) and reads
+    with pytest.raises(InputError, match="outside the image crop"):
+        refine_corners_edge_many([ImageCrop(small.pixels, 0, 0, small.shape)], corners[:1], CAM)
+    gamma = EdgeRefineOptions(response="gamma", response_gamma=2.2)
+    with pytest.raises(InputError, match="non-linear response needs the whole image"):
+        refine_corners_edge_many([crops[0]], corners[:1], CAM, gamma)
+    again = crop_around(images[0], corners[0], full=lambda: images[0])
+    assert np.array_equal(refine_corners_edge_many([again], corners[:1], CAM, gamma)[0][0],
+                          refine_corners_edge(images[0], corners[0], CAM, gamma)[0])

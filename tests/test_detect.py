@@ -106,6 +106,37 @@ def test_parallel_equals_serial(image_folder, monkeypatch):
     assert a.fallback_reason.tolist() == b.fallback_reason.tolist()
 
 
+def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch):
+    """Two workers are this process and a helper: an exception of the helper's job is raised here (the same type),
+    and a helper that dies is a DetectionError naming its exit code, never a silently shorter result. (This
+    process is held on its first batch so that the helper takes one.)"""
+    import time
+
+    parent = os.getpid()
+    call = detect_mod._DetectJob.__call__
+    paths = image_folder[:4] * 3                   # 12 readable images, 6 batches on two workers
+
+    def failing(exit_helper: bool):
+        def job(self, items):
+            if os.getpid() == parent:
+                time.sleep(0.3)
+            elif exit_helper:
+                os._exit(3)
+            else:
+                raise InputError("helper job failed")
+            return call(self, items)
+        return job
+
+    if detect_mod._process_context().get_start_method() != "fork":
+        pytest.skip("the patched job reaches the helper only when it is forked")
+    monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(False))
+    with pytest.raises(InputError, match="helper job failed"):
+        detect_images(paths, DICT, workers=2)
+    monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(True))
+    with pytest.raises(DetectionError, match="worker process died \\(exit code 3\\)"):
+        detect_images(paths, DICT, workers=2)
+
+
 def test_worker_batches_shrink_towards_the_end():
     """On several workers the batches cover every item once, in order, at most BATCH_IMAGES each, and get smaller
     towards the end (the last ones of 2: the workers finish together); one worker takes full batches."""

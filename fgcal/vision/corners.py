@@ -43,7 +43,7 @@ Pixel convention: OpenCV's, integer coordinates at pixel centres.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from typing import Any
@@ -530,6 +530,68 @@ def estimate_response_gamma(img: np.ndarray, cx: np.ndarray, cy: np.ndarray, nx:
     return float(np.exp(0.5 * (a + b)))
 
 
+@dataclass(frozen=True)
+class ImageCrop:
+    """The part of a grey image around its markers, for :func:`refine_corners_edge_many` (which samples it as it
+    would the whole image, bit for bit): ``pixels`` = image[y0:y0 + h, x0:x0 + w] of an image of ``shape`` (H, W).
+    The detection workers keep one per image instead of the decoded image (freed at once: the next decode reuses its
+    memory). ``full``: the whole image again (e.g. decoded from its file) if a pass samples outside the crop (a
+    marker whose corners moved far, logged); None: an InputError then."""
+
+    pixels: np.ndarray
+    x0: int
+    y0: int
+    shape: tuple[int, int]
+    full: Callable[[], np.ndarray] | None = None
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self.pixels.dtype
+
+    def region(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """image[y0:y1, x0:x1] (inside the image)."""
+        h, w = self.pixels.shape
+        if self.x0 <= x0 and self.y0 <= y0 and x1 <= self.x0 + w and y1 <= self.y0 + h:
+            return self.pixels[y0 - self.y0:y1 - self.y0, x0 - self.x0:x1 - self.x0]
+        if self.full is None:
+            raise InputError(f"edge refinement: samples at x {x0}..{x1}, y {y0}..{y1} px are outside the image crop "
+                             f"(x {self.x0}..{self.x0 + w}, y {self.y0}..{self.y0 + h}) and there is no whole image")
+        logger.debug("edge refinement: samples at x %d..%d, y %d..%d px outside the crop: whole image read again",
+                     x0, x1, y0, y1)
+        return self.whole()[y0:y1, x0:x1]
+
+    def whole(self) -> np.ndarray:
+        """The whole image (``full()``), checked against the crop's shape."""
+        if self.full is None:
+            raise InputError("edge refinement: a non-linear response needs the whole image, not a crop")
+        img = as_grey_image(self.full())
+        if img.shape != tuple(self.shape):
+            raise InputError(f"edge refinement: the whole image is {img.shape[1]}x{img.shape[0]} px, its crop was "
+                             f"taken from {self.shape[1]}x{self.shape[0]} px")
+        return img
+
+
+def crop_around(image: np.ndarray, corners_px: np.ndarray, options: EdgeRefineOptions | None = None,
+                full: Callable[[], np.ndarray] | None = None) -> ImageCrop:
+    """The part of ``image`` (grey) that :func:`refine_corners_edge_many` samples for markers ``corners_px``
+    (k, 4, 2): their corners' box grown by the longest profile half-length, the sampler's margin and a tenth of the
+    largest marker side (lens curvature, corners that move), clipped to the image; ``full``: see
+    :class:`ImageCrop`. The crop is a copy: the image may be freed or overwritten."""
+    img = as_grey_image(image)
+    c = as_corners(corners_px)
+    h, w = img.shape
+    if not len(c):
+        return ImageCrop(img[:0, :0], 0, 0, (h, w), full)
+    opts = options or EdgeRefineOptions()
+    side = float(np.hypot(*(c[:, _NEXT] - c).reshape(-1, 2).T).max())
+    pad = opts.max_half_px + _Sampler._MARGIN + 3.0 + 0.1 * side
+    lo = np.floor(c.reshape(-1, 2).min(0) - pad)
+    hi = np.ceil(c.reshape(-1, 2).max(0) + pad) + 1
+    x0, y0 = (int(v) for v in np.clip(lo, 0, (w, h)))
+    x1, y1 = (int(v) for v in np.clip(hi, 0, (w, h)))
+    return ImageCrop(img[y0:y1, x0:x1].copy(), x0, y0, (h, w), full)
+
+
 class _Sampler:
     """Bilinear samples of the profiles of markers in several images: per image one float32 copy of the part of it
     the profiles sample (cv2.remap interpolates float32 images with float weights, uint8 ones with rounded results),
@@ -537,7 +599,7 @@ class _Sampler:
 
     _MARGIN = 4                  # extra pixels around the first passes' samples (later passes move < 1 px)
 
-    def __init__(self, imgs: Sequence[np.ndarray]) -> None:
+    def __init__(self, imgs: Sequence[np.ndarray | ImageCrop]) -> None:
         self.imgs = imgs
         self.hw = np.array([im.shape for im in imgs], np.int64).reshape(-1, 2)
         self.box = np.zeros((len(imgs), 4), np.int64)     # per image x0, y0, x1, y1 (exclusive) of its crop
@@ -562,7 +624,9 @@ class _Sampler:
             x0, y0 = max(need[j, 0] - m, 0), max(need[j, 1] - m, 0)
             x1, y1 = max(min(need[j, 2] + m, w[j]), x0 + 1), max(min(need[j, 3] + m, h[j]), y0 + 1)
             self.box[i] = x0, y0, x1, y1
-            self.crops[i] = self.imgs[i][y0:y1, x0:x1].astype(np.float32)
+            src = self.imgs[i]
+            region = src.region(x0, y0, x1, y1) if isinstance(src, ImageCrop) else src[y0:y1, x0:x1]
+            self.crops[i] = region.astype(np.float32)
 
     def sample(self, p: _Profiles, image_of: np.ndarray, lims: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
                ) -> np.ndarray:
@@ -715,13 +779,14 @@ def refine_corners_edge(image: np.ndarray, corners_px: np.ndarray, camera: Camer
     return refine_corners_edge_many([image], [corners_px], camera, options)[0]
 
 
-def refine_corners_edge_many(images: Sequence[np.ndarray], corners_px: Sequence[np.ndarray],
+def refine_corners_edge_many(images: Sequence[np.ndarray | ImageCrop], corners_px: Sequence[np.ndarray],
                              camera: Camera | None = None, options: EdgeRefineOptions | None = None
                              ) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
     """:func:`refine_corners_edge` of several images (one camera) in one set of array operations over all their
     markers: the same result for each image as alone, bit for bit (every step is per marker; only the sampling
     is per image), at a fraction of the per-call cost (docs/vision.md "Detection speed"). With
     ``response="gamma"`` or ``"auto"`` the images are refined one by one (their samples are linearised per image).
+    An image may be given as an :class:`ImageCrop` around its markers (:func:`crop_around`): the same result.
 
     Returns:
         per image, ``(corners_px, ok, reasons)`` as :func:`refine_corners_edge` returns them.
@@ -731,16 +796,18 @@ def refine_corners_edge_many(images: Sequence[np.ndarray], corners_px: Sequence[
     """
     if len(images) != len(corners_px):
         raise InputError(f"refine_corners_edge_many: {len(images)} images but {len(corners_px)} corner arrays")
-    imgs = [as_grey_image(im) for im in images]
+    imgs = [im if isinstance(im, ImageCrop) else as_grey_image(im) for im in images]
     inits = [as_corners(c) for c in corners_px]
     opts = options or EdgeRefineOptions()
+    if opts.response != "linear":                      # the linearisation samples the whole image
+        imgs = [im.whole() if isinstance(im, ImageCrop) else im for im in imgs]
     if opts.response != "linear" and len(imgs) > 1:
         return [_refine_batch([im], [c], camera, opts)[0] for im, c in zip(imgs, inits, strict=True)]
     return _refine_batch(imgs, inits, camera, opts)
 
 
-def _refine_batch(imgs: list[np.ndarray], inits: list[np.ndarray], camera: Camera | None, opts: EdgeRefineOptions
-                  ) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
+def _refine_batch(imgs: list[np.ndarray | ImageCrop], inits: list[np.ndarray], camera: Camera | None,
+                  opts: EdgeRefineOptions) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
     """The passes of :func:`refine_corners_edge` over the markers of all ``imgs`` (one image if the response is not
     linear)."""
     counts = [len(c) for c in inits]

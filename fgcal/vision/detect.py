@@ -5,15 +5,16 @@ arrays of (1, 4, 2) or (4, 2) — both are reshaped here to ``(N, 4, 2)``. Corne
 (top-left, top-right, bottom-right, bottom-left seen from the front), the order of
 :func:`fgcal.vision.targets.marker_corners_local`.
 
-Parallelism: ``detect_images(workers=k)`` runs k worker processes (``concurrent.futures.ProcessPoolExecutor``),
-each decoding its own images and holding its own detector, OpenCV single-threaded in each (``cv2.setNumThreads(1)``)
-so k workers use k cores; ``workers=1`` detects in this process. Work goes out in batches of up to
-:data:`BATCH_IMAGES` files, smaller towards the end so that the workers finish together; each image is decoded and
-detected in turn, then the batch's edge refinements run as one (``refine_corners_edge_many``: the result of an
-image does not depend on its batch). Threads did not scale: the edge refinement is
-numpy code that holds the GIL (1.28x on 2 cores). Workers are forked (tens of ms to start) when this process
-runs no other Python thread, else started by a fork server (a clean process, ~0.5 s once); either way the
-results are those of ``workers=1``, bit for bit (docs/vision.md "Detection speed").
+Parallelism: ``detect_images(workers=k)`` detects in this process and k - 1 helper processes, each decoding its own
+images and holding its own detector, OpenCV single-threaded in each (``cv2.setNumThreads(1)``) so k workers use k
+cores; ``workers=1`` detects in this process alone. Work is cut into batches of up to :data:`BATCH_IMAGES` files,
+smaller towards the end so that the workers finish together, which every worker takes in turn from a shared
+counter (this process starts on the first batch while the helpers start); each image is decoded and detected in
+turn, then the batch's edge refinements run as one (``refine_corners_edge_many``: the result of an image does not
+depend on its batch). Threads did not scale: the edge refinement is numpy code that holds the GIL (1.28x on 2
+cores). Helpers are forked (a few ms to start) when this process runs no other Python thread, else started by a
+fork server (a clean process, ~0.5 s once, from a thread while this process detects); either way the results are
+those of ``workers=1``, bit for bit (docs/vision.md "Detection speed").
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing
+import multiprocessing.connection
 import os
 import tempfile
 import threading
@@ -28,9 +30,8 @@ import time
 import warnings
 import zipfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -43,8 +44,10 @@ from fgcal.vision.camera import Camera
 from fgcal.vision.corners import (
     REFINE_METHODS,
     EdgeRefineOptions,
+    ImageCrop,
     as_corners,
     as_grey_image,
+    crop_around,
     n_cells_of,
     refine_corners_edge,
     refine_corners_edge_many,
@@ -501,17 +504,20 @@ def _cached_detections(cache_path: str | Path | None, settings: DetectorSettings
     return cached
 
 
-def _detect_many(images: Iterable[tuple[np.ndarray | None, str | None]], detector, settings: DetectorSettings,  # noqa: ANN001
-                 camera) -> list[tuple]:  # noqa: ANN001
-    """Per image (decoded, or None with the header's problem): (ids, corners, skip reason or None, fallback reasons,
-    board method or ""); ``detector`` an ArUco detector or a :class:`BoardDetector`. Each image is detected as it
-    comes (``images`` may decode lazily: an image is detected while it is still in the cache); the images' edge
-    refinements then run as one (:func:`fgcal.vision.corners.refine_corners_edge_many`: per image the result alone,
-    bit for bit)."""
+def _detect_many(images: Iterable[tuple[np.ndarray | None, str | None, Callable[[], np.ndarray] | None]],
+                 detector, settings: DetectorSettings, camera) -> list[tuple]:  # noqa: ANN001
+    """Per image (decoded, or None with the header's problem; and how to decode it again, or None): (ids, corners,
+    skip reason or None, fallback reasons, board method or ""); ``detector`` an ArUco detector or a
+    :class:`BoardDetector`. Each image is detected as it comes (``images`` may decode lazily: an image is detected
+    while it is still in the cache); then only what its edge refinement samples is kept
+    (:func:`fgcal.vision.corners.crop_around`, the image itself freed: the next decode reuses its memory), and the
+    images' edge refinements run as one (:func:`fgcal.vision.corners.refine_corners_edge_many`: per image the result
+    alone, bit for bit)."""
     out: list = []
-    decoded: list[np.ndarray | None] = []
-    for img, header_problem in images:
-        decoded.append(img)
+    markers = settings.refine == "edge" and not isinstance(detector, BoardDetector)
+    options = settings.edge_options() if markers else None
+    keep: dict[int, np.ndarray | ImageCrop] = {}         # what the edge refinement of image j samples
+    for j, (img, header_problem, again) in enumerate(images):
         if img is None:
             out.append((np.zeros(0, np.int32), np.zeros((0, 4, 2)), header_problem or "unreadable: not an image",
                         np.zeros(0, object), ""))
@@ -522,11 +528,13 @@ def _detect_many(images: Iterable[tuple[np.ndarray | None, str | None]], detecto
         else:
             ids, corners = detect_markers(img, detector)
             out.append((ids, corners, None if len(ids) else "no markers", np.full(len(ids), "", dtype=object), ""))
-    markers = settings.refine == "edge" and not isinstance(detector, BoardDetector)
-    todo = [j for j, r in enumerate(out) if markers and len(r[0])]
-    if todo:
-        refined = refine_corners_edge_many([decoded[j] for j in todo], [out[j][1] for j in todo], camera,
-                                           settings.edge_options())
+            if markers and len(ids):
+                # a linear response samples only around the markers; a non-linear one linearises the whole image
+                keep[j] = crop_around(img, corners, options, again) if options.response == "linear" else img
+        del img
+    if keep:
+        todo = sorted(keep)
+        refined = refine_corners_edge_many([keep.pop(j) for j in todo], [out[j][1] for j in todo], camera, options)
         for j, (new, ok, reasons) in zip(todo, refined, strict=True):
             ids, corners, skip, fallback, method = out[j]
             # a marker the edge fit rejects keeps its subpix corners, flagged with the reason (never dropped)
@@ -565,12 +573,13 @@ class _DetectJob:
         share (by markers) of the batch's refinement."""
         seconds: list[float] = []
 
-        def decode() -> Iterator[tuple[np.ndarray | None, str | None]]:
+        def decode() -> Iterator[tuple[np.ndarray | None, str | None, Callable[[], np.ndarray] | None]]:
             for _, path, header_problem in items:
                 t1 = time.perf_counter()
                 img = None if header_problem is not None else cv2.imread(path, cv2.IMREAD_GRAYSCALE)
                 seconds.append(time.perf_counter() - t1)
-                yield img, header_problem
+                yield img, header_problem, partial(_read_again, path)
+                del img
 
         t1 = time.perf_counter()
         found = _detect_many(decode(), self.detector(), self.settings, self.camera)
@@ -579,6 +588,14 @@ class _DetectJob:
         seconds = np.array(seconds) + rest * markers / markers.sum()
         return [(i, (ids, corners, skip, float(sec), fallback, method))
                 for (i, _, _), (ids, corners, skip, fallback, method), sec in zip(items, found, seconds, strict=True)]
+
+
+def _read_again(path: str) -> np.ndarray:
+    """An image file decoded again (an edge refinement that samples outside the crop kept of it)."""
+    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise DetectionError(f"{path}: unreadable when decoded again for its edge refinement (changed meanwhile?)")
+    return img
 
 
 #: fewest images per worker for which worker processes are started (fewer: detected in this process)
@@ -605,33 +622,150 @@ def _batches(items: list, workers: int) -> list[list]:
 
 def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], workers: int,
                  results: dict[int, tuple], progress: Callable[[int, int], None] | None, total: int) -> None:
-    """``job`` over batches of ``items``: in this process (``workers`` 1, or too few images), else on worker
-    processes."""
+    """``job`` over batches of ``items``: in this process (``workers`` 1, or too few images), else on this process and
+    ``workers - 1`` helper processes that take the batches in turn from a shared counter (this process starts on
+    the first batch while the helpers start)."""
     workers = min(int(workers), len(items) // MIN_IMAGES_PER_WORKER)
+    batches = _batches(items, workers)
+
+    def collect(found: list[tuple[int, tuple]]) -> None:
+        for i, res in found:
+            results[i] = res
+        if progress is not None:
+            progress(len(results), total)
+
     if workers <= 1:
-        for batch in _batches(items, 1):
-            for i, res in job(batch):
-                results[i] = res
-            if progress is not None:
-                progress(len(results), total)
+        for batch in batches:
+            collect(job(batch))
         return
     old_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)      # before forking: no OpenCV pool thread waits on a condition a child would inherit
+    helpers = _Helpers(job, batches, workers - 1)
     try:
+        while (b := helpers.claim()) is not None:
+            collect(job(batches[b]))
+            for found in helpers.finished(block=False):
+                collect(found)
+        while helpers.pending():
+            for found in helpers.finished(block=True):
+                collect(found)
+    finally:
+        helpers.close()
+        cv2.setNumThreads(old_threads)
+
+
+class _Helpers:
+    """Helper processes of :func:`_run_workers`: each takes the next batch (``claim``, a counter shared with this
+    process), detects it and sends its results back through its own pipe; ``finished`` yields the results sent so far
+    (``block``: waits for at least one message), ``pending`` says whether a batch a helper took is still out.
+    Forked when safe (:func:`_process_context`: tens of ms, started here), else started by a fork server (a clean
+    process, ~0.5 s the first time: started from a thread, so this process detects meanwhile)."""
+
+    def __init__(self, job: _DetectJob, batches: list[list], n: int) -> None:
         ctx = _process_context()
         forked = ctx.get_start_method() == "fork"
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                 initializer=None if forked else _init_worker) as pool:
-            for fut in as_completed([pool.submit(job, batch) for batch in _batches(items, workers)]):
-                for i, res in fut.result():
-                    results[i] = res
-                if progress is not None:
-                    progress(len(results), total)
-    except BrokenProcessPool as exc:
-        raise DetectionError(f"a detection worker process died ({exc}); detect in this process with --workers 1"
-                             ) from None
+        self.n_batches = len(batches)
+        self.next = ctx.Value("i", 0)                  # the next batch to take (with its lock)
+        self.done = 0                                  # batches whose results arrived (this process's included)
+        self.mine = 0
+        self.procs: list = []
+        self.conns: list = []
+        self.open: list = []                           # the pipes of helpers that have not said they are done
+        for _ in range(n):
+            recv, send = ctx.Pipe(duplex=False)
+            self.conns.append(recv)
+            self.open.append(recv)
+            proc = ctx.Process(target=_helper_main, args=(job, batches, self.next, send, not forked), daemon=True,
+                               name="fgcal-detect")
+            self.procs.append((proc, send))
+        self._starter = None
+        if forked:
+            self._start()
+        else:
+            self._starter = threading.Thread(target=self._start, name="fgcal-detect-start", daemon=True)
+            self._starter.start()
+
+    def _start(self) -> None:
+        for proc, send in self.procs:
+            proc.start()
+            send.close()
+
+    def claim(self) -> int | None:
+        b = _claim(self.next, self.n_batches)
+        if b is not None:
+            self.mine += 1
+            self.done += 1
+        return b
+
+    def pending(self) -> bool:
+        return self.done < self.n_batches
+
+    def finished(self, block: bool) -> Iterator[list[tuple[int, tuple]]]:
+        if not self.open:
+            if block:
+                raise DetectionError("detection workers: batches missing but no worker left (internal error)")
+            return
+        ready = multiprocessing.connection.wait(self.open, timeout=None if block else 0)
+        for conn in ready:
+            try:
+                kind, payload = conn.recv()
+            except EOFError:
+                proc = self.procs[self.conns.index(conn)][0]
+                proc.join(timeout=1.0)                 # its pipe closed: it has exited or is exiting
+                code = proc.exitcode
+                raise DetectionError(f"a detection worker process died (exit code {code}); detect in this process "
+                                     "with --workers 1") from None
+            if kind == "batch":
+                self.done += 1
+                yield payload
+            elif kind == "done":
+                self.open.remove(conn)
+            else:                                      # "error": the exception the job raised there
+                raise payload
+
+    def close(self) -> None:
+        """Stop helpers (they take no more batches), reap them; a helper still starting is terminated."""
+        with self.next.get_lock():
+            self.next.value = self.n_batches
+        if self._starter is not None:
+            self._starter.join()
+        for (proc, _), conn in zip(self.procs, self.conns, strict=True):
+            if proc.pid is not None:
+                proc.join(timeout=0 if conn in self.open else 5.0)
+                if proc.exitcode is None:
+                    proc.terminate()
+                    proc.join()
+            conn.close()
+
+
+def _claim(counter, n: int) -> int | None:  # noqa: ANN001 - a multiprocessing Value("i")
+    """The next batch index of ``counter`` (incremented under its lock), or None when all ``n`` are taken."""
+    with counter.get_lock():
+        b = counter.value
+        if b >= n:
+            return None
+        counter.value = b + 1
+    return b
+
+
+def _helper_main(job: _DetectJob, batches: list[list], counter, conn, clean: bool) -> None:  # noqa: ANN001
+    """A helper process: batches from ``counter`` until none is left, each batch's results sent on ``conn`` as
+    ``("batch", results)``, then ``("done", None)``; an exception of the job is sent as ``("error", exc)``.
+    ``clean``: started clean (fork server, spawn), so OpenCV is made single-threaded here (a forked helper inherits
+    that and must not reconfigure OpenCV's pool, see :func:`_process_context`)."""
+    if clean:
+        cv2.setNumThreads(1)
+    try:
+        while (b := _claim(counter, len(batches))) is not None:
+            conn.send(("batch", job(batches[b])))
+        conn.send(("done", None))
+    except Exception as exc:  # noqa: BLE001 - handed to the parent, which raises it
+        try:
+            conn.send(("error", exc))
+        except Exception:  # noqa: BLE001 - an exception that does not pickle: its text
+            conn.send(("error", DetectionError(f"detection worker: {type(exc).__name__}: {exc}")))
     finally:
-        cv2.setNumThreads(old_threads)
+        conn.close()
 
 
 def _process_context() -> multiprocessing.context.BaseContext:
@@ -646,11 +780,6 @@ def _process_context() -> multiprocessing.context.BaseContext:
     if ctx.get_start_method() == "forkserver":
         ctx.set_forkserver_preload(["fgcal.vision.detect"])
     return ctx
-
-
-def _init_worker() -> None:
-    """A worker process started clean (fork server, spawn): OpenCV single-threaded (k workers use k cores)."""
-    cv2.setNumThreads(1)
 
 
 def _assemble(paths: list[str], keys: list[str], results: dict[int, tuple], settings: DetectorSettings
