@@ -18,14 +18,16 @@ Units: positions in mm, angles in deg, reprojection in px, times in s.
 
 from __future__ import annotations
 
+import logging
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from fgcal.errors import InputError
+from fgcal.errors import FgcalError, InputError
 from fgcal.kinematics.lie import adjoint
 from fgcal.metrics import (
     orientation_repeatability_deg,
@@ -45,12 +47,13 @@ from fgcal.solvers.camera.evaluate import registration_to_truth
 from fgcal.solvers.core import parallel
 from fgcal.solvers.core.choices import replay_options
 from fgcal.solvers.core.inputs import skip_counts
-from fgcal.solvers.pipeline import METHODS, MethodOutcome, SolveOptions, solve_methods
+from fgcal.solvers.pipeline import METHODS, MethodOutcome, SolveOptions, solve_problem, staged_start, staged_verdict
 
 #: The paper's calibration-set sizes S (Sec. 4.2.2, Figs. 14–17).
 PAPER_SIZES: tuple[int, ...] = (6, 10, 12, 15, 17, 20, 22, 25, 27, 30, 32, 35, 37, 40, 42, 45, 47, 50, 52, 55, 57,
                                 60, 62, 64, 66, 68, 70)
 Progress = Callable[[str, int, int], None]
+log = logging.getLogger(__name__)
 
 
 # ---- per-pose errors ----------------------------------------------------------------------------------------
@@ -226,30 +229,163 @@ def _run_curve(problem: VisionProblem, plan: _ComparePlan, with_main: bool, clie
     every smaller set with those choices replayed (:func:`fgcal.solvers.core.choices.replay_options`: a point
     measures what fewer poses do to the method as it is configured on this dataset, not what the CV would pick on
     6 poses), the largest first. Returns the main solve's outcomes (None without ``with_main``) and the rows by
-    size."""
+    size.
+
+    One graph of tasks (:func:`fgcal.solvers.core.parallel.run_graph`): the full set's staged start, then its
+    graph (the longest chain; first in priority); next to them every smaller point's staged part (it needs no
+    choices) and the main staged verdict; each smaller point's graph part when its staged part and the full set's
+    choices are there. Serially the same tasks in list order: the same numbers."""
     full, rest = max(plan.sizes), sorted(plan.sizes, reverse=True)[1:]
     head = 0 if with_main else full
-    first = parallel.run_tasks(_compare_task, [head], [_task_name(plan, head)], shared=(problem, plan),
-                               client=client, stage=stage, progress=_ticks(progress, 0, 1 + len(rest)))[0]
-    main = first if with_main else None
-    rows, replay = _curve_rows(problem, plan, full, first) if with_main else first
+    tasks, at = _main_tasks(plan, head)
+    replay = None
+    if rest and "graph" in plan.methods:
+        replay = len(tasks)
+        tasks.append(parallel.Task("choices of the full set", _replay_task, (parallel.After(at["graph"]),), MAIN))
+    points = {}
+    for k, n in enumerate(rest):      # the largest (longest) first among the ready ones
+        if _needs_staged(plan, n):
+            tasks.append(parallel.Task(f"learning curve n={n} staged", _staged_point_task, (n,), len(rest) - k))
+        staged = parallel.After(len(tasks) - 1) if _needs_staged(plan, n) else None
+        points[n] = len(tasks)
+        tasks.append(parallel.Task(f"learning curve n={n}", _point_task,
+                                   (n, staged, None if replay is None else parallel.After(replay)),
+                                   MAIN // 2 + len(rest) - k))
+    values = _run(tasks, problem, plan, client, stage, progress)
+    if with_main:
+        main = _main_outcomes(plan, values, at)
+        rows = _curve_rows(problem, plan, full, main)[0]
+    else:
+        main, rows = None, values[at["graph"]][0] if "graph" in at else values[at["point"]][0]
     by_size = {full: rows}
-    if rest:
-        if replay is not None:
-            plan = replace(plan, curve_options=replay_options(plan.curve_options, replay), replayed=True)
-        more = parallel.run_tasks(_compare_task, rest, [_task_name(plan, n) for n in rest], shared=(problem, plan),
-                                  client=client, stage=stage, progress=_ticks(progress, 1, 1 + len(rest)))
-        by_size.update((n, r) for n, (r, _) in zip(rest, more, strict=True))
+    by_size.update((n, values[i][0]) for n, i in points.items())
     return main, by_size
 
 
-def _ticks(progress: Progress | None, before: int, total: int) -> Progress | None:
-    """``progress`` of one batch of tasks counted within the whole run (``before`` tasks done before it)."""
-    return None if progress is None else (lambda stage, k, n: progress(stage, before + k, total))
+#: the priority of the chain the learning curve waits for (the full set's staged start -> graph -> its choices); the
+#: curve points' graph parts come next (largest first), then the main staged verdict, then the points' staged parts
+MAIN = 1000
 
 
-def _task_name(plan: _ComparePlan, n: int) -> str:
-    return f"solve {' + '.join(plan.methods)}" if n == 0 else f"learning curve n={n}"
+def _run(tasks: list[parallel.Task], problem: VisionProblem, plan: _ComparePlan, client: Any, stage: str,
+         progress: Progress | None) -> list[Any]:
+    """The tasks on ``client`` with ``(problem, plan)`` sent once (the order of the list is a serial order: every
+    task after those it needs)."""
+    return parallel.run_graph(tasks, shared=(problem, plan), client=client, stage=stage, progress=progress)
+
+
+def _needs_staged(plan: _ComparePlan, n: int) -> bool:
+    options = plan.options if n == 0 else plan.curve_options
+    return "staged" in plan.methods or options.init == "staged"
+
+
+def _main_tasks(plan: _ComparePlan, n: int) -> tuple[list[parallel.Task], dict[str, int]]:
+    """The tasks of the solve of the whole calibration set: ``n == 0`` the main solve (its staged start, its graph,
+    the staged verdict next to the graph), ``n > 0`` the full set's learning-curve point with the curve options
+    (its staged part, its graph part with the cross-validated choices). Returns the tasks and their indices by
+    part (``staged``, ``graph``, ``verdict``; ``graph`` is the part whose value carries the choices)."""
+    tasks: list[parallel.Task] = []
+    at: dict[str, int] = {}
+    if n > 0:
+        if _needs_staged(plan, n):
+            at["staged"] = len(tasks)
+            tasks.append(parallel.Task(f"learning curve n={n} staged", _staged_point_task, (n,), MAIN))
+        at["graph" if "graph" in plan.methods else "point"] = len(tasks)
+        staged = parallel.After(at["staged"]) if "staged" in at else None
+        tasks.append(parallel.Task(f"learning curve n={n}", _point_task, (n, staged, None), MAIN))
+        return tasks, at
+    if _needs_staged(plan, 0):
+        at["staged"] = len(tasks)
+        tasks.append(parallel.Task("solve staged", _main_staged_task, (0,), MAIN))
+    staged = parallel.After(at["staged"]) if "staged" in at else None
+    if "graph" in plan.methods:
+        at["graph"] = len(tasks)
+        start = staged if plan.options.init == "staged" else None
+        tasks.append(parallel.Task("solve graph", _main_graph_task, (start,), MAIN))
+    if "staged" in plan.methods:
+        at["verdict"] = len(tasks)
+        tasks.append(parallel.Task("staged verdict", _main_verdict_task, (staged,), MAIN // 4))
+    return tasks, at
+
+
+def _main_outcomes(plan: _ComparePlan, values: list[Any], at: dict[str, int]) -> dict[str, MethodOutcome]:
+    """{method: MethodOutcome} of the main solve from its tasks' values (as :func:`solve_methods` returns them)."""
+    out = {"staged": values[at["verdict"]] if "verdict" in at else None,
+           "graph": values[at["graph"]] if "graph" in at else None}
+    return {m: out[m] for m in plan.methods if out[m] is not None}
+
+
+def _main_staged_task(problem: VisionProblem, plan: _ComparePlan, _: int) -> tuple[CalibrationResult, float]:
+    """The main solve's staged start (:func:`fgcal.solvers.pipeline.staged_start`) and its wall time [s]."""
+    t0 = time.perf_counter()
+    staged = staged_start(problem, plan.options)
+    return staged, time.perf_counter() - t0
+
+
+def _main_verdict_task(problem: VisionProblem, plan: _ComparePlan, staged: tuple[CalibrationResult, float]
+                       ) -> MethodOutcome:
+    """The main staged result with its verdict (:func:`fgcal.solvers.pipeline.staged_verdict`), as the staged
+    method's outcome (its wall time: start + verdict)."""
+    result, secs = staged
+    t0 = time.perf_counter()
+    staged_verdict(problem, plan.options, result)
+    result.options = {**result.options, "init": plan.options.init}
+    return MethodOutcome(parallel.detach(result), secs + time.perf_counter() - t0)
+
+
+def _main_graph_task(problem: VisionProblem, plan: _ComparePlan, staged: tuple[CalibrationResult, float] | None
+                     ) -> MethodOutcome:
+    """The main graph solve from the staged start (or as ``plan.options.init`` says), result detached."""
+    start, secs = staged if staged is not None else (None, 0.0)
+    t0 = time.perf_counter()
+    graph = solve_problem(problem, "graph", options=plan.options, staged=start)
+    return MethodOutcome(parallel.detach(graph), secs + time.perf_counter() - t0)
+
+
+def _replay_task(problem: VisionProblem, plan: _ComparePlan, solved: Any) -> Any:
+    """The full set's cross-validated choices (:class:`~fgcal.solvers.core.choices.ChosenSettings` or None) from
+    its graph task's value (the main graph's MethodOutcome or a point's (rows, choices))."""
+    if isinstance(solved, MethodOutcome):
+        return solved.result.replay if solved.result is not None else None
+    return solved[1]
+
+
+def _staged_point_task(problem: VisionProblem, plan: _ComparePlan, n: int) -> MethodOutcome:
+    """The staged part of the learning-curve point of ``n`` configurations: as :func:`solve_methods` with
+    ``fallback`` (a failure recorded: the graph part then starts from the hand-eye)."""
+    sub = restrict_calibration(problem, np.sort(np.asarray(plan.order)[:n]))
+    t0 = time.perf_counter()
+    try:
+        staged = solve_problem(sub, "staged", options=plan.curve_options)
+    except FgcalError as exc:
+        log.info("staged solve failed (%s); the graph starts from the hand-eye on the nominal model", exc)
+        return MethodOutcome(None, error=str(exc))
+    return MethodOutcome(parallel.detach(staged), time.perf_counter() - t0)
+
+
+def _point_task(problem: VisionProblem, plan: _ComparePlan, n: int, staged: MethodOutcome | None, replay: Any
+                ) -> tuple[list[dict], Any]:
+    """The learning-curve point of ``n`` configurations from its staged part: the graph part (with the full set's
+    choices ``replay``, when given) -> (its rows, the graph's ChosenSettings or None)."""
+    sub = restrict_calibration(problem, np.sort(np.asarray(plan.order)[:n]))
+    if replay is not None:
+        plan = replace(plan, curve_options=replay_options(plan.curve_options, replay), replayed=True)
+    options = plan.curve_options
+    solved: dict[str, MethodOutcome] = {}
+    if staged is not None:
+        solved["staged"] = staged
+        if staged.result is None:
+            options = replace(options, init="hand-eye")
+    if "graph" in plan.methods:
+        start = staged.result if staged is not None and options.init == "staged" else None
+        t0 = time.perf_counter()
+        try:
+            graph = solve_problem(sub, "graph", options=options, staged=start)
+            wall = (staged.wall_s if start is not None else 0.0) + time.perf_counter() - t0
+            solved["graph"] = MethodOutcome(graph, wall)
+        except FgcalError as exc:
+            solved["graph"] = MethodOutcome(None, error=str(exc))
+    return _curve_rows(sub, plan, n, {m: solved[m] for m in plan.methods if m in solved})
 
 
 @dataclass(frozen=True)
@@ -277,20 +413,6 @@ def _compare_plan(problem: VisionProblem, methods: Sequence[str], sizes: Sequenc
                         "truth" if _has_truth(problem) else "camera",
                         replace(options, graph=replace(options.graph, compute_covariance=False), check_camera=False,
                                 trust_checks=False))
-
-
-def _compare_task(problem: VisionProblem, plan: _ComparePlan, n: int) -> Any:
-    """One task of :func:`compare`: ``n == 0`` solves every method on the whole problem -> {method:
-    MethodOutcome} (results detached: picklable); ``n > 0`` the learning-curve point of ``n`` configurations ->
-    (its rows, the graph's :class:`~fgcal.solvers.core.choices.ChosenSettings` or None)."""
-    if n == 0:
-        solved = solve_methods(problem, plan.methods, plan.options)
-        for o in solved.values():
-            if o.result is not None:
-                parallel.detach(o.result)
-        return solved
-    sub = restrict_calibration(problem, np.sort(np.asarray(plan.order)[:n]))
-    return _curve_rows(sub, plan, n, solve_methods(sub, plan.methods, plan.curve_options, fallback=True))
 
 
 def _curve_rows(sub: VisionProblem, plan: _ComparePlan, n: int, solved: dict[str, MethodOutcome]
@@ -376,8 +498,8 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
     if curve:
         solved, by_size = _run_curve(problem, plan, True, client, "compare", progress)
     else:
-        solved = parallel.run_tasks(_compare_task, [0], [_task_name(plan, 0)], shared=(problem, plan),
-                                    client=client, stage="compare", progress=progress)[0]
+        tasks, at = _main_tasks(plan, 0)
+        solved = _main_outcomes(plan, _run(tasks, problem, plan, client, "compare", progress), at)
         by_size = {}
     sizes = sorted(by_size)
     runs = {m: method_run(o.result, problem, o.wall_s) for m, o in solved.items()}

@@ -141,6 +141,42 @@ def handeye_initial(problem: VisionProblem) -> dict[str, np.ndarray]:
     return {setup.camera_side: camera_side, setup.target_side: target_side}
 
 
+def staged_start(problem: VisionProblem, options: SolveOptions | None = None) -> CalibrationResult:
+    """The staged pipeline on a prepared problem, scored on its validation configurations, without its verdict:
+    what the graph starts from (``init="staged"``). :func:`solve_problem` is this + :func:`staged_verdict`; the two
+    are separate calls so that a comparison can run the verdict next to the graph solve."""
+    from fgcal.solvers.camera.evaluate import evaluate
+    from fgcal.solvers.camera.staged import solve_staged
+
+    options = options or SolveOptions()
+    staged = solve_staged(problem, options.staged)
+    evaluate(staged, problem)
+    return staged
+
+
+def staged_verdict(problem: VisionProblem, options: SolveOptions | None, staged: CalibrationResult
+                   ) -> CalibrationResult:
+    """The verdict of a :func:`staged_start` result, in place (returned): the declared camera's refutation (with a
+    camera from dataset.yaml and ``check_camera``: two graph solves) and the trust checks (``trust_checks``)."""
+    from fgcal.records.verdict import verdict_for
+    from fgcal.solvers.core.trust import camera_checks
+
+    options = options or SolveOptions()
+    extra = []
+    if options.check_camera and staged.converged and problem.camera_sigma is None \
+            and options.graph.estimate_intrinsics is not False:
+        # the staged pipeline keeps a declared camera: do the images refute it?
+        from fgcal.solvers.core.choices import camera_refutation
+        from fgcal.solvers.core.trust import camera_refuted
+
+        choice = camera_refutation(problem, options, staged)
+        staged.metrics["choices"] = [choice.to_dict()]
+        extra = [camera_refuted(choice.to_dict(), "staged")]
+    checks = camera_checks(staged, problem) if options.trust_checks else []
+    staged.verdict = verdict_for(staged, problem, checks, extra)
+    return staged
+
+
 def solve_problem(problem: VisionProblem, method: str = "graph", *, options: SolveOptions | None = None,
                   staged: CalibrationResult | None = None, progress: Callable[[str, int, int], None] | None = None
                   ) -> CalibrationResult:
@@ -157,7 +193,6 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
     from fgcal.records.verdict import verdict_for
     from fgcal.solvers.camera.evaluate import evaluate
     from fgcal.solvers.camera.graph import solve_graph
-    from fgcal.solvers.camera.staged import solve_staged
     from fgcal.solvers.core.choices import solve_graph_with_choices
     from fgcal.solvers.core.trust import camera_checks
 
@@ -167,21 +202,10 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
     log.info("solving %s (init %s) on %d images, %d calibration configurations", method, options.init,
              len(problem.observations), int(problem.is_calibration.sum()))
     if method == "staged" or options.init == "staged":
-        if staged is None:
-            staged = solve_staged(problem, options.staged)
-            evaluate(staged, problem)
-            extra = []
-            if method == "staged" and options.check_camera and staged.converged and problem.camera_sigma is None \
-                    and options.graph.estimate_intrinsics is not False:
-                # the staged pipeline keeps a declared camera: do the images refute it?
-                from fgcal.solvers.core.choices import camera_refutation
-                from fgcal.solvers.core.trust import camera_refuted
-
-                choice = camera_refutation(problem, options, staged)
-                staged.metrics["choices"] = [choice.to_dict()]
-                extra = [camera_refuted(choice.to_dict(), "staged")]
-            checks = camera_checks(staged, problem) if options.trust_checks else []
-            staged.verdict = verdict_for(staged, problem, checks, extra)
+        if staged is None:      # the graph's start needs no verdict (it reads the staged solution only)
+            staged = staged_start(problem, options)
+            if method == "staged":
+                staged_verdict(problem, options, staged)
         if method == "staged":
             staged.options = {**staged.options, "init": options.init}
             return staged

@@ -169,12 +169,46 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
             local.close()
 
 
-def _call(fn: Callable, item: Any, *shared: Any) -> tuple[bool, Any, float]:
+@dataclass(frozen=True)
+class After:
+    """An argument of a :class:`Task` that is the value of the task at this index of the same :func:`map_graph` (an
+    earlier one): the task runs when that one has finished, with its value (on a cluster: where the scheduler puts
+    it, the value sent there)."""
+
+    index: int
+
+
+@dataclass(frozen=True)
+class Task:
+    """One task of :func:`map_graph`: ``fn(*shared, *args)`` (arguments that are :class:`After` replaced by those
+    tasks' values). ``priority``: among the tasks that are ready, a cluster runs the higher first (ties: the earlier
+    in the list); the serial run ignores it (list order)."""
+
+    name: str
+    fn: Callable
+    args: tuple = ()
+    priority: int = 0
+
+    @property
+    def after(self) -> list[int]:
+        return [a.index for a in self.args if isinstance(a, After)]
+
+
+def _call(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any) -> tuple[bool, Any, float]:
     """Run one task (in a worker or here): (ok, value or exception, seconds); exceptions are returned, not raised,
-    so that the scheduler does not retry them (it does retry a task whose worker died)."""
+    so that the scheduler does not retry them (it does retry a task whose worker died). ``deps``: the positions of
+    ``args`` (after the ``n_shared`` shared ones) that are earlier tasks' (ok, value, seconds): their values are
+    passed; a failed one makes this task :class:`NotRun`."""
     t0 = time.perf_counter()
+    if deps:
+        args = list(args)
+        for k in deps:
+            ok, value, _ = args[n_shared + k]
+            if not ok:
+                return False, NotRun(f"not run (a task it needs failed: {value})"), 0.0
+            args[n_shared + k] = value
     try:
-        return True, fn(*shared, item), time.perf_counter() - t0
+        return True, fn(*args), time.perf_counter() - t0
     except Exception as exc:  # noqa: BLE001 - handed back to the caller, named
         return False, _picklable(exc), time.perf_counter() - t0
 
@@ -211,51 +245,75 @@ def map_tasks(fn: Callable, inputs: Sequence[Any], names: Sequence[str], *, shar
     ``shared`` are sent to the cluster once; ``fn`` must be picklable (a module-level function)."""
     if len(names) != len(inputs):
         raise InputError(f"map_tasks: {len(names)} names for {len(inputs)} inputs")
+    return map_graph([Task(names[i], fn, (x,)) for i, x in enumerate(inputs)], shared=shared, client=client,
+                     stage=stage, progress=progress, fail_fast=fail_fast)
+
+
+def map_graph(tasks: Sequence[Task], *, shared: Sequence[Any] = (), client: Any = None, stage: str = "tasks",
+              progress: Callable[[str, int, int], None] | None = None, fail_fast: bool = False
+              ) -> list[TaskOutcome]:
+    """Tasks that may need earlier tasks' values (:class:`After`): each runs as soon as those have finished — on a
+    cluster, while independent tasks run on the other workers — so a chain of dependent solves overlaps with the
+    rest. Outcomes in list order; serial (``client`` None and no enclosing :func:`using`): in list order, which
+    must put every task after those it needs. Otherwise as :func:`map_tasks` (whose tasks are independent)."""
+    for i, t in enumerate(tasks):
+        if any(not 0 <= j < i for j in t.after):
+            raise InputError(f"map_graph: task {t.name} needs a task that is not before it in the list")
     client = client if client is not None else current_client()
     ex = _CURRENT.get()
     t0 = time.perf_counter()
-    n = len(inputs)
+    n = len(tasks)
     outcomes: list[TaskOutcome | None] = [None] * n
     done = failed = 0
 
     def finished(i: int, ok: bool, value: Any, secs: float) -> bool:
         nonlocal done, failed
-        outcomes[i] = TaskOutcome(names[i], value if ok else None, None if ok else named(value, names[i]), secs)
+        name = tasks[i].name
+        outcomes[i] = TaskOutcome(name, value if ok else None, None if ok else named(value, name), secs)
         done += 1
         failed += not ok
         if ok:
-            log.info("%s: %s done in %.1f s (%d of %d)", stage, names[i], secs, done, n)
+            log.info("%s: %s done in %.1f s (%d of %d)", stage, name, secs, done, n)
         else:
-            log.info("%s: %s failed after %.1f s (%d of %d): %s", stage, names[i], secs, done, n, value)
+            log.info("%s: %s failed after %.1f s (%d of %d): %s", stage, name, secs, done, n, value)
         if progress is not None:
             progress(stage, done, n)
         return fail_fast and not ok
 
     try:
         if client is None:
-            for i, x in enumerate(inputs):
-                if finished(i, *_call(fn, x, *shared)):
+            values: list[tuple[bool, Any, float]] = []
+            for i, t in enumerate(tasks):
+                deps = tuple(k for k, a in enumerate(t.args) if isinstance(a, After))
+                args = [values[a.index] if isinstance(a, After) else a for a in t.args]
+                values.append(_call(t.fn, len(shared), deps, *shared, *args))
+                if finished(i, *values[-1]):
                     break
         else:
-            _run_on(client, fn, inputs, shared, stage, finished)
+            _run_on(client, tasks, shared, stage, finished)
     finally:
         if ex is not None:
             c = ex.counts.setdefault(stage, [0, 0, 0])
             c[0], c[1], c[2] = c[0] + done - failed, c[1] + failed, c[2] + n
             ex.seconds[stage] = ex.seconds.get(stage, 0.0) + time.perf_counter() - t0
-    return [o if o is not None else TaskOutcome(names[i], error=NotRun(f"{names[i]}: not run (an earlier task failed)"))
-            for i, o in enumerate(outcomes)]
+    return [o if o is not None else TaskOutcome(t.name, error=NotRun(f"{t.name}: not run (an earlier task failed)"))
+            for o, t in zip(outcomes, tasks, strict=True)]
 
 
-def _run_on(client: Any, fn: Callable, inputs: Sequence[Any], shared: Sequence[Any], stage: str,
+def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: str,
             finished: Callable[[int, bool, Any, float], bool]) -> None:
-    """Submit every task to ``client`` and report each as it finishes (cancel the rest when ``finished`` says so)."""
+    """Submit every task to ``client`` (a task needing others gets their futures: the scheduler runs it after them)
+    and report each as it finishes (cancel the rest when ``finished`` says so)."""
     from distributed import as_completed
 
     tag = uuid.uuid4().hex[:12]
     shared_f = client.scatter(list(shared), broadcast=True, hash=False) if shared else []   # a list: one each
-    futures = [client.submit(_call, fn, x, *shared_f, key=f"fgcal-{stage.replace(' ', '_')}-{i}-{tag}", pure=False)
-               for i, x in enumerate(inputs)]
+    futures: list[Any] = []
+    for i, t in enumerate(tasks):
+        deps = tuple(k for k, a in enumerate(t.args) if isinstance(a, After))
+        args = [futures[a.index] if isinstance(a, After) else a for a in t.args]
+        futures.append(client.submit(_call, t.fn, len(shared_f), deps, *shared_f, *args, priority=t.priority,
+                                     key=f"fgcal-{stage.replace(' ', '_')}-{i}-{tag}", pure=False))
     index = {f.key: i for i, f in enumerate(futures)}
     try:
         for f in as_completed(futures, loop=client.loop):
@@ -273,9 +331,20 @@ def _run_on(client: Any, fn: Callable, inputs: Sequence[Any], shared: Sequence[A
 def run_tasks(fn: Callable, inputs: Sequence[Any], names: Sequence[str], **kwargs: Any) -> list[Any]:
     """:func:`map_tasks`, values only: the first failure (in completion order) is raised, named, and the tasks not
     yet finished are cancelled."""
-    outcomes = map_tasks(fn, inputs, names, fail_fast=True, **kwargs)
+    return _values(map_tasks(fn, inputs, names, fail_fast=True, **kwargs))
+
+
+def run_graph(tasks: Sequence[Task], **kwargs: Any) -> list[Any]:
+    """:func:`map_graph`, values only, failures as in :func:`run_tasks`."""
+    return _values(map_graph(tasks, fail_fast=True, **kwargs))
+
+
+def _values(outcomes: Sequence[TaskOutcome]) -> list[Any]:
     for o in outcomes:
         if not o.ok and not isinstance(o.error, NotRun):
+            raise o.error
+    for o in outcomes:      # only tasks not run: the first (a cancelled task of a failed run)
+        if not o.ok:
             raise o.error
     return [o.value for o in outcomes]
 
