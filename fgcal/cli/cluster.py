@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 
 
@@ -48,10 +48,11 @@ def add_scheduler_argument(p: argparse.ArgumentParser) -> None:
 
 
 @contextmanager
-def execution_for(args: argparse.Namespace, stage: str = "") -> Iterator[object]:
+def execution_for(args: argparse.Namespace, stage: str = "", preload: Sequence[str] = ()) -> Iterator[object]:
     """The command's execution layer: a LocalCluster of ``--workers`` processes, the ``--scheduler`` cluster, or
     this process (``--workers 1`` or not given). Library calls inside use it; at the end one line per stage of
-    tasks goes to stderr (``9 of 9 learning curve tasks done on 2 workers in 12.3 s``), unless ``--quiet``."""
+    tasks goes to stderr (``9 of 9 learning curve tasks done on 2 workers in 12.3 s``), unless ``--quiet``.
+    ``preload``: modules the LocalCluster's workers import as they start (``parallel.cluster``)."""
     from fgcal.errors import InputError
     from fgcal.solvers.core import parallel
 
@@ -59,7 +60,7 @@ def execution_for(args: argparse.Namespace, stage: str = "") -> Iterator[object]
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
     scheduler = getattr(args, "scheduler", None)
-    with parallel.cluster(workers, scheduler) as client, parallel.using(client) as ex:
+    with parallel.cluster(workers, scheduler, preload=preload) as client, parallel.using(client) as ex:
         try:
             yield ex
         finally:

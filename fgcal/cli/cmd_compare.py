@@ -87,17 +87,20 @@ def run(args: argparse.Namespace) -> int:
     auto = wants_auto(keywords)     # the model chosen once by camera CV, used by every graph solve
     options = SolveOptions.from_keywords(args.init, **{k: v for k, v in keywords.items()
                                                        if not (auto and k == "model")})
-    problem, info = run_.problem, run_.info
-    selection = None
-    if auto:
-        from fgcal.solvers.pipeline import choose_camera_model
-
-        options, selection = choose_camera_model(problem, options)
-    facts = {"dataset": str(ds.root), "split": "samples.csv" if args.split_seed is None else
-             f"random, seed {args.split_seed}", **{k: v for k, v in info.items() if isinstance(v, int | float | str)}}
     from fgcal.cli.cluster import execution_for
 
-    with execution_for(args):     # the main solve and the learning-curve points: --workers processes
+    # the main solve and the learning-curve points: --workers processes, started (and importing what the tasks
+    # need) while this process prepares the problem
+    with execution_for(args, preload=("fgcal.experiments.compare",)):
+        problem, info = run_.problem, run_.info
+        selection = None
+        if auto:
+            from fgcal.solvers.pipeline import choose_camera_model
+
+            options, selection = choose_camera_model(problem, options)
+        facts = {"dataset": str(ds.root), "split": "samples.csv" if args.split_seed is None else
+                 f"random, seed {args.split_seed}", **{k: v for k, v in info.items()
+                                                        if isinstance(v, int | float | str)}}
         comp = compare(problem, learning_curve_sizes=None if args.no_learning_curve else sizes, seed=args.seed,
                        progress=progress, title=f"fgcal compare: {ds.root.name}", info=facts, options=options)
     progress.close()

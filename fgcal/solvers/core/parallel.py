@@ -123,10 +123,16 @@ def current_client() -> Any:
 
 
 @contextmanager
-def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 20.0) -> Iterator[Any]:
+def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 20.0, preload: Sequence[str] = ()
+            ) -> Iterator[Any]:
     """A ``distributed.Client``: of the scheduler at ``scheduler`` (``tcp://host:port``, an existing cluster), or of
     a LocalCluster of ``workers`` processes (one thread each) when ``workers > 1``; None for ``workers == 1``
-    without a scheduler (tasks then run in this process). Closed (and the LocalCluster stopped) on exit."""
+    without a scheduler (tasks then run in this process). Closed (and the LocalCluster stopped) on exit.
+
+    The LocalCluster's workers start in the background: the client is returned once the scheduler runs (tasks
+    wait for the workers), so the caller prepares its problem while they start. ``preload``: modules each worker
+    imports as it starts (what the tasks will need: their import then overlaps with the caller's work instead of
+    delaying the first task)."""
     if int(workers) < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
     if scheduler is None and int(workers) == 1:
@@ -157,10 +163,13 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
            if k != "MALLOC_TRIM_THRESHOLD_"}
     with dask.config.set({"distributed.nanny.pre-spawn-environ": pre, **QUIET_WORKERS}), \
             tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch:
-        local = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None,
-                             silence_logs=logging.ERROR, local_directory=scratch, env=env)
+        local = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
+                             silence_logs=logging.ERROR, local_directory=scratch, env=env,
+                             **({"preload": list(preload)} if preload else {}))
         try:
-            client = Client(local, set_as_default=False)
+            local.scale(int(workers))       # started in the background (LocalCluster(n_workers=N) waits for them)
+            # by address: a Client of the cluster object would wait for the workers
+            client = Client(local.scheduler_address, set_as_default=False)
             try:
                 yield client
             finally:
