@@ -62,6 +62,42 @@ def worker_environment(names: tuple[str, ...], _x: int) -> dict:
     return {n: os.environ.get(n) for n in names}
 
 
+def add(offset: int, *xs: int) -> int:
+    return offset + sum(xs)
+
+
+def pid_after(_: int, seconds: float, *__: object) -> tuple[int, float]:
+    """This process's id and the time it finished, after ``seconds`` of sleep."""
+    time.sleep(seconds)
+    return os.getpid(), time.time()
+
+
+def test_a_task_graph_gives_the_serial_values_and_runs_a_chain_next_to_independent_tasks(client):
+    A, T = parallel.After, parallel.Task
+    tasks = [T("a", add, (1,)), T("b", add, (2, A(0))), T("c", add, (A(0), A(1)), priority=5), T("d", add, (7,))]
+    serial = parallel.run_graph(tasks, shared=(100,), client=None)
+    assert serial == [101, 203, 404, 107]           # b = 100 + 2 + a, c = 100 + a + b
+    assert parallel.run_graph(tasks, shared=(100,), client=client) == serial
+    # a chain (0 -> 1) on one worker while the independent task 2 runs on the other: 1 does not wait for 2
+    client.wait_for_workers(2, timeout=60)     # (they start in the background)
+    chain = [T("head", pid_after, (0.2,), 10), T("tail", pid_after, (0.2, A(0)), 10), T("side", pid_after, (2.0,))]
+    (p0, _), (p1, t1), (p2, t2) = parallel.run_graph(chain, shared=(0,), client=client)
+    assert p0 == p1 != p2 and t1 < t2
+
+
+def test_a_task_graph_names_its_failures_and_skips_what_needs_them(client):
+    A, T = parallel.After, parallel.Task
+    tasks = [T("fold 3", fail_on_three, (3,)), T("after fold 3", add, (A(0),)), T("fold 1", fail_on_three, (1,))]
+    for c in (None, client):
+        outcomes = parallel.map_graph(tasks, client=c)
+        assert "fold 3: the graph did not converge" in str(outcomes[0].error)
+        assert isinstance(outcomes[1].error, parallel.NotRun) and outcomes[2].value == 1
+        with pytest.raises(SolveError, match="fold 3"):
+            parallel.run_graph(tasks, client=c)
+    with pytest.raises(InputError, match="task b needs a task that is not before it"):
+        parallel.run_graph([T("a", add, (1,)), T("b", add, (A(2),)), T("c", add, (3,))])
+
+
 def test_workers_get_one_blas_thread_and_no_malloc_trim_threshold(client):
     names = ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS")
     with parallel.using(client):
@@ -107,7 +143,7 @@ def test_a_worker_that_dies_has_its_task_run_again(client, tmp_path: Path):
 # that a multi-threaded reduction's last bits change its answer
 @threadpool_limits.wrap(limits=1, user_api="blas")
 def test_bootstrap_learning_curve_and_select_model_match_the_serial_run(client):
-    from fgcal.experiments.compare import learning_curve
+    from fgcal.experiments.compare import compare, learning_curve
     from fgcal.io.robot_file import load_robot
     from fgcal.sim.corners import simulate_corner_problem
     from fgcal.solvers.core.bootstrap import bootstrap
@@ -123,6 +159,13 @@ def test_bootstrap_learning_curve_and_select_model_match_the_serial_run(client):
     curves = [learning_curve(problem, (7,), seed=1, options=opts, client=c) for c in (None, client)]
     rows = [[{k: v for k, v in r.items() if k != "solve_s"} for r in c.rows] for c in curves]   # (a time)
     assert rows[0] == rows[1] and len(rows[0]) == 4 and curves[0].order == curves[1].order
+    comps = [compare(problem, learning_curve_sizes=(7,), seed=1, options=opts, client=c) for c in (None, client)]
+    crows = [[{k: v for k, v in r.items() if k != "solve_s"} for r in c.learning_curve.rows] for c in comps]
+    assert crows[0] == crows[1] and len(crows[0]) == 4
+    assert comps[0].runs.keys() == comps[1].runs.keys() == {"staged", "graph"}
+    for m in ("staged", "graph"):      # the main solve (staged start, graph, staged verdict: separate tasks)
+        assert comps[0].runs[m].accuracy == comps[1].runs[m].accuracy
+        assert comps[0].runs[m].result.get_verdict().to_dict() == comps[1].runs[m].result.get_verdict().to_dict()
     graph = solve_problem(problem, "graph", options=opts)
     boots = [bootstrap(problem, graph, 2, _graph_solve, seed=4, client=c) for c in (None, client)]
     assert boots[0].summary() == boots[1].summary() and boots[0].n_runs == 2
