@@ -68,12 +68,14 @@ class NotRun(TaskError):
 
 @dataclass(frozen=True)
 class TaskOutcome:
-    """One task: its name, its value or error, and its run time [s] (in the worker)."""
+    """One task: its name, its value or error, its run time [s] and the CPU time of its thread [s] (in the
+    worker)."""
 
     name: str
     value: Any = None
     error: BaseException | None = None
     seconds: float = float("nan")
+    cpu_s: float = float("nan")
 
     @property
     def ok(self) -> bool:
@@ -203,23 +205,23 @@ class Task:
         return [a.index for a in self.args if isinstance(a, After)]
 
 
-def _call(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any) -> tuple[bool, Any, float]:
-    """Run one task (in a worker or here): (ok, value or exception, seconds); exceptions are returned, not raised,
-    so that the scheduler does not retry them (it does retry a task whose worker died). ``deps``: the positions of
-    ``args`` (after the ``n_shared`` shared ones) that are earlier tasks' (ok, value, seconds): their values are
-    passed; a failed one makes this task :class:`NotRun`."""
-    t0 = time.perf_counter()
+def _call(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any) -> tuple[bool, Any, float, float]:
+    """Run one task (in a worker or here): (ok, value or exception, seconds, thread CPU seconds); exceptions are
+    returned, not raised, so that the scheduler does not retry them (it does retry a task whose worker died).
+    ``deps``: the positions of ``args`` (after the ``n_shared`` shared ones) that are earlier tasks' results (as
+    returned here): their values are passed; a failed one makes this task :class:`NotRun`."""
+    t0, c0 = time.perf_counter(), time.thread_time()
     if deps:
         args = list(args)
         for k in deps:
-            ok, value, _ = args[n_shared + k]
+            ok, value = args[n_shared + k][:2]
             if not ok:
-                return False, NotRun(f"not run (a task it needs failed: {value})"), 0.0
+                return False, NotRun(f"not run (a task it needs failed: {value})"), 0.0, 0.0
             args[n_shared + k] = value
     try:
-        return True, fn(*args), time.perf_counter() - t0
+        return True, fn(*args), time.perf_counter() - t0, time.thread_time() - c0
     except Exception as exc:  # noqa: BLE001 - handed back to the caller, named
-        return False, _picklable(exc), time.perf_counter() - t0
+        return False, _picklable(exc), time.perf_counter() - t0, time.thread_time() - c0
 
 
 def _picklable(exc: BaseException) -> BaseException:
@@ -275,14 +277,14 @@ def map_graph(tasks: Sequence[Task], *, shared: Sequence[Any] = (), client: Any 
     outcomes: list[TaskOutcome | None] = [None] * n
     done = failed = 0
 
-    def finished(i: int, ok: bool, value: Any, secs: float) -> bool:
+    def finished(i: int, ok: bool, value: Any, secs: float, cpu: float) -> bool:
         nonlocal done, failed
         name = tasks[i].name
-        outcomes[i] = TaskOutcome(name, value if ok else None, None if ok else named(value, name), secs)
+        outcomes[i] = TaskOutcome(name, value if ok else None, None if ok else named(value, name), secs, cpu)
         done += 1
         failed += not ok
         if ok:
-            log.info("%s: %s done in %.1f s (%d of %d)", stage, name, secs, done, n)
+            log.info("%s: %s done in %.1f s (%.2f s CPU; %d of %d)", stage, name, secs, cpu, done, n)
         else:
             log.info("%s: %s failed after %.1f s (%d of %d): %s", stage, name, secs, done, n, value)
         if progress is not None:
@@ -291,7 +293,7 @@ def map_graph(tasks: Sequence[Task], *, shared: Sequence[Any] = (), client: Any 
 
     try:
         if client is None:
-            values: list[tuple[bool, Any, float]] = []
+            values: list[tuple[bool, Any, float, float]] = []
             for i, t in enumerate(tasks):
                 deps = tuple(k for k, a in enumerate(t.args) if isinstance(a, After))
                 args = [values[a.index] if isinstance(a, After) else a for a in t.args]
@@ -310,7 +312,7 @@ def map_graph(tasks: Sequence[Task], *, shared: Sequence[Any] = (), client: Any 
 
 
 def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: str,
-            finished: Callable[[int, bool, Any, float], bool]) -> None:
+            finished: Callable[[int, bool, Any, float, float], bool]) -> None:
     """Submit every task to ``client`` (a task needing others gets their futures: the scheduler runs it after them)
     and report each as it finishes (cancel the rest when ``finished`` says so)."""
     from distributed import as_completed
@@ -330,7 +332,7 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
             try:
                 result = f.result()
             except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the worker died too often running it
-                result = (False, TaskError(f"{type(exc).__name__}: {exc}"), float("nan"))
+                result = (False, TaskError(f"{type(exc).__name__}: {exc}"), float("nan"), float("nan"))
             if finished(i, *result):
                 break
     finally:
