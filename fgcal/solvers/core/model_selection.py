@@ -223,7 +223,9 @@ def retract(fit: TrackerFit, robot: Robot, dx: np.ndarray) -> TrackerFit:
 def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
                 sigma_xyz: float, sigma_rot: float, prior_scale: float | None = 1.0, loss: str = "huber",
                 loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None, max_iterations: int = 30,
-                relative_tolerance: float = 1e-8, start: TrackerFit | None = None) -> TrackerFit:
+                relative_tolerance: float = 1e-8, start: TrackerFit | None = None,
+                first: Linearisation | None = None, gain_tolerance: float | None = None,
+                max_rejections: int | None = None) -> TrackerFit:
     """Dense LM on the tracker graph's cost (same residuals, robust loss, prior on δ; the gauge is left to
     the damping and the minimum-norm step: it changes no prediction).
 
@@ -245,16 +247,23 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
         e, _ = model_tracker_residual(model, robot, d, Q, b, t, M, kind, w, loss, loss_k)
         return float(e @ e + np.sum((prior_w * d) ** 2))
 
-    cost, lam, converged, iterations, lin = cost_of(delta, Xb, Xt), 1e-4, False, 0, None
+    gain_tol = relative_tolerance if gain_tolerance is None else gain_tolerance
+    if first is not None:
+        cost, lin = float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
+    else:
+        cost, lin = cost_of(delta, Xb, Xt), None
+    lam, converged, iterations = 1e-4, False, 0
     for _ in range(int(max_iterations)):
         iterations += 1
-        lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
+        if lin is None:
+            lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
         H, g = normal_equations(lin, prior_w, delta)
         dscale = np.sqrt(np.maximum(np.diag(H), 1e-12 * max(np.diag(H).max(), 1e-300)))
         gn = -np.linalg.lstsq(H, g, rcond=1e-14)[0]
-        if -(g @ gn) <= relative_tolerance * cost:     # the quadratic model can gain no more: at the minimum
+        if -(g @ gn) <= gain_tol * cost:     # the quadratic model can gain no more: at the minimum
             converged = True
             break
+        rejections = 0
         while True:
             dx = -np.linalg.lstsq(H + lam * np.diag(dscale**2), g, rcond=1e-14)[0]
             if -(2 * g @ dx + dx @ H @ dx) <= relative_tolerance * cost:
@@ -267,7 +276,8 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
                 lam = max(lam / 10, 1e-12)
                 break
             lam *= 10
-            if lam > 1e8:
+            rejections += 1
+            if lam > 1e8 or (max_rejections is not None and rejections > max_rejections):
                 break
         if c > cost:   # no step decreases the cost: at the minimum
             converged = True
@@ -354,14 +364,46 @@ def selection_markdown(sel: dict) -> str:
     return "\n".join(lines)
 
 
+#: how a fold of :func:`select_model` is re-fitted from the fit on all rows (module :data:`FOLD_FIT`)
+@dataclass(frozen=True)
+class FoldFit:
+    """Stopping rule of the warm-started fold fits: ``gain_tolerance`` — stop when the Gauss–Newton model's
+    predicted decrease is below this fraction of the cost; ``max_rejections`` — stop after this many rejected
+    (λ-raised) trials of one step; ``reuse_start`` — the first step from the full fit's linearisation restricted
+    to the fold's rows (the same numbers as linearising the fold there, without the work)."""
+
+    gain_tolerance: float | None = None
+    max_rejections: int | None = None
+    reuse_start: bool = True
+
+
+FOLD_FIT = FoldFit()
+
+
+def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sig: tuple[float, float],
+             prior_scale: float | None, loss: str, loss_k: float, start: TrackerFit, rows: np.ndarray,
+             rule: FoldFit | None = None) -> TrackerFit:
+    """The fit of ``model`` on the calibration ``rows`` (boolean mask) of a fold, warm-started from ``start`` (the
+    fit on all rows, with its :class:`Linearisation`), stopped by ``rule`` (default :data:`FOLD_FIT`)."""
+    rule = FOLD_FIT if rule is None else rule
+    first = None
+    if rule.reuse_start and start.linearisation is not None:
+        sel = np.repeat(rows, start.linearisation.d)
+        first = Linearisation(start.linearisation.e[sel], start.linearisation.A[sel], start.linearisation.d)
+    return fit_tracker(model, robot, Q[rows], M[rows], kind, *sig, prior_scale, loss, loss_k, start=start,
+                       first=first, gain_tolerance=rule.gain_tolerance, max_rejections=rule.max_rejections)
+
+
 def _score(model: ErrorModel, robot: Robot, Q, M, kind, sig, prior_scale, splits: list[Split], loss, loss_k,
            start: TrackerFit) -> dict:
+    if start.linearisation is None and FOLD_FIT.reuse_start:   # the fit stopped after a step: linearise there once
+        start.linearisation = linearise(model, robot, start.delta, start.T_tracker_base, start.T_tool_probe, Q, M,
+                                        kind, whitening(kind, *sig), loss, loss_k)
     per_kind: dict[str, dict] = {}
     for sk in SPLIT_KINDS:
         means, errs = [], []
         for sp in (s for s in splits if s.kind == sk):
-            fit = fit_tracker(model, robot, Q[sp.calibration], M[sp.calibration], kind, *sig, prior_scale, loss,
-                              loss_k, start=start)
+            fit = fold_fit(model, robot, Q, M, kind, sig, prior_scale, loss, loss_k, start, sp.calibration)
             ev = evaluate(fit.robot, fit.T_tracker_base, fit.T_tool_probe, Q[sp.validation], M[sp.validation],
                           kind)
             means.append(ev["position_mean_mm"])
@@ -431,12 +473,16 @@ class _RowContext:
     loss: str
     loss_k: float
     T_tool_probe0: np.ndarray | None
+    #: the nominal-model fit of both frames on all rows (:func:`fit_frames`), every row's start: the same for all
+    frames: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _row_task(c: _RowContext, item: tuple[ErrorModel, float | None]) -> dict:
     """One table row: the fit on all rows (rank, condition) and the model's k-fold and blocked scores."""
     model, scale = item
-    full = fit_tracker(model, c.robot, c.Q, c.M, c.kind, *c.sig, scale, c.loss, c.loss_k, c.T_tool_probe0)
+    start = None if c.frames is None else TrackerFit(model, model.zero(), *c.frames, 0, float("nan"), False)
+    full = fit_tracker(model, c.robot, c.Q, c.M, c.kind, *c.sig, scale, c.loss, c.loss_k, c.T_tool_probe0,
+                       start=start)
     free, rank, cond = jacobian_rank_cond(full, c.robot, c.Q, c.M, c.kind, *c.sig)
     return {"model": model.name, "prior_scale": scale, "free_parameters": free, "rank": rank, "cond": cond,
             **_score(model, c.robot, c.Q, c.M, c.kind, c.sig, scale, list(c.splits), c.loss, c.loss_k, full)}
@@ -465,16 +511,16 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
     splits = grouped_kfold(pose_id, k, seed) + blocked_splits(Q, pose_id, blocked_joints, blocked_share,
                                                              robot.joint_names)
     sig = (sigma_xyz, sigma_rot)
-    frames = None
-    if any(parse_model(c).periodic is None for c in candidates):    # the frames the periodic joints are judged at
-        ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, None, T_tool_probe0, loss=loss, loss_k=loss_k)
-        frames = (ff.T_tracker_base, ff.T_tool_probe)
+    # the nominal-model frames: every row's start (fit_tracker's own cold start, computed once) and where the
+    # periodic joints are judged
+    ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, None, T_tool_probe0, loss=loss, loss_k=loss_k)
+    frames = (ff.T_tracker_base, ff.T_tool_probe)
     models = candidate_models(candidates, robot, Q, "select_model", M, kind, whitening(kind, sigma_xyz, sigma_rot),
                               frames, loss, loss_k)
     if not models:
         raise InputError("select_model: no candidate model applies to this robot")
 
-    ctx = _RowContext(robot, Q, M, kind, sig, tuple(splits), loss, loss_k, T_tool_probe0)
+    ctx = _RowContext(robot, Q, M, kind, sig, tuple(splits), loss, loss_k, T_tool_probe0, frames)
 
     def rows_of(items: list[tuple[ErrorModel, float | None]]) -> list[dict]:
         """The table rows of (model, prior scale) pairs: one task each (parallel.run_tasks; in order)."""
