@@ -37,7 +37,7 @@ from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
 from fgcal.records.identifiability import block_independence
 from fgcal.solvers.core import parallel
-from fgcal.solvers.tracker.tracker import evaluate, fit_frames
+from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
 
 log = logging.getLogger(__name__)
 
@@ -364,27 +364,33 @@ def selection_markdown(sel: dict) -> str:
     return "\n".join(lines)
 
 
-#: how a fold of :func:`select_model` is re-fitted from the fit on all rows (module :data:`FOLD_FIT`)
 @dataclass(frozen=True)
 class FoldFit:
-    """Stopping rule of the warm-started fold fits: ``gain_tolerance`` — stop when the Gauss–Newton model's
-    predicted decrease is below this fraction of the cost; ``max_rejections`` — stop after this many rejected
-    (λ-raised) trials of one step; ``reuse_start`` — the first step from the full fit's linearisation restricted
-    to the fold's rows (the same numbers as linearising the fold there, without the work)."""
+    """How :func:`select_model` re-fits a fold from the fit on all rows (warm start). ``gain_tolerance``: stop when
+    the Gauss–Newton model's predicted decrease is below this fraction of the cost (None: ``fit_tracker``'s
+    ``relative_tolerance``); ``max_rejections``: stop after this many rejected (λ-raised) trials of one step (None:
+    until λ exceeds its bound); ``reuse_start``: the first step from the full fit's linearisation restricted to the
+    fold's rows (the same numbers as linearising the fold there, without the work)."""
 
     gain_tolerance: float | None = None
     max_rejections: int | None = None
     reuse_start: bool = True
 
 
-FOLD_FIT = FoldFit()
+#: the folds' rule: near the full fit the reweighted (Huber) Gauss–Newton model predicts decreases the cost does
+#: not show, so the 1e-8 gain test was reached only after λ had been raised several times (2-7 linearisations and
+#: 6-15 cost evaluations per fold); the folds stop at the warm-start tolerance instead (``WARM_START_TOLERANCE``,
+#: 1e-6 of the cost, as the tracker graph's warm start and the fast CV). Tracker B: every fold score within
+#: 8e-4 mm of the 1e-8 rule's, the blocked means within 4e-4 mm, the same choices (docs/speed.md)
+FOLD_FIT = FoldFit(gain_tolerance=WARM_START_TOLERANCE)
 
 
 def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sig: tuple[float, float],
              prior_scale: float | None, loss: str, loss_k: float, start: TrackerFit, rows: np.ndarray,
              rule: FoldFit | None = None) -> TrackerFit:
-    """The fit of ``model`` on the calibration ``rows`` (boolean mask) of a fold, warm-started from ``start`` (the
-    fit on all rows, with its :class:`Linearisation`), stopped by ``rule`` (default :data:`FOLD_FIT`)."""
+    """The fit of ``model`` on the calibration ``rows`` (boolean mask over Q, M) of a fold, warm-started from
+    ``start`` (the fit on all rows; its :class:`Linearisation` is used when it has one), stopped by ``rule``
+    (default :data:`FOLD_FIT`)."""
     rule = FOLD_FIT if rule is None else rule
     first = None
     if rule.reuse_start and start.linearisation is not None:
@@ -394,28 +400,13 @@ def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
                        first=first, gain_tolerance=rule.gain_tolerance, max_rejections=rule.max_rejections)
 
 
-def _score(model: ErrorModel, robot: Robot, Q, M, kind, sig, prior_scale, splits: list[Split], loss, loss_k,
-           start: TrackerFit) -> dict:
-    if start.linearisation is None and FOLD_FIT.reuse_start:   # the fit stopped after a step: linearise there once
-        start.linearisation = linearise(model, robot, start.delta, start.T_tracker_base, start.T_tool_probe, Q, M,
-                                        kind, whitening(kind, *sig), loss, loss_k)
-    per_kind: dict[str, dict] = {}
-    for sk in SPLIT_KINDS:
-        means, errs = [], []
-        for sp in (s for s in splits if s.kind == sk):
-            fit = fold_fit(model, robot, Q, M, kind, sig, prior_scale, loss, loss_k, start, sp.calibration)
-            ev = evaluate(fit.robot, fit.T_tracker_base, fit.T_tool_probe, Q[sp.validation], M[sp.validation],
-                          kind)
-            means.append(ev["position_mean_mm"])
-            errs.append(ev["position_errors_mm"])
-        if not means:
-            continue
-        e = np.concatenate(errs)
-        per_kind[sk] = {"mean_mm": float(np.mean(means)),
-                        "se_mm": float(np.std(means, ddof=1) / np.sqrt(len(means))) if len(means) > 1 else 0.0,
-                        "rms_mm": float(np.sqrt(np.mean(e**2))), "max_mm": float(e.max()),
-                        "folds_mm": [float(x) for x in means]}
-    return per_kind
+def _kind_scores(fits_errors: list[tuple[float, np.ndarray]]) -> dict:
+    """``{mean_mm, se_mm, rms_mm, max_mm, folds_mm}`` of one split kind from each fold's (mean, errors) [mm]."""
+    means = [m for m, _ in fits_errors]
+    e = np.concatenate([x for _, x in fits_errors])
+    return {"mean_mm": float(np.mean(means)),
+            "se_mm": float(np.std(means, ddof=1) / np.sqrt(len(means))) if len(means) > 1 else 0.0,
+            "rms_mm": float(np.sqrt(np.mean(e**2))), "max_mm": float(e.max()), "folds_mm": [float(x) for x in means]}
 
 
 def pick(rows: list[dict], key: Callable[[dict], float], metric: str = "mean_mm", se: str = "se_mm",
@@ -477,15 +468,31 @@ class _RowContext:
     frames: tuple[np.ndarray, np.ndarray] | None = None
 
 
-def _row_task(c: _RowContext, item: tuple[ErrorModel, float | None]) -> dict:
-    """One table row: the fit on all rows (rank, condition) and the model's k-fold and blocked scores."""
+def _full_task(c: _RowContext, item: tuple[ErrorModel, float | None]) -> tuple[dict, TrackerFit]:
+    """A row's fit on all rows (from the nominal-model frames), linearised at its solution, and the row's head: free
+    parameters, rank and condition number of the data Jacobian."""
     model, scale = item
     start = None if c.frames is None else TrackerFit(model, model.zero(), *c.frames, 0, float("nan"), False)
     full = fit_tracker(model, c.robot, c.Q, c.M, c.kind, *c.sig, scale, c.loss, c.loss_k, c.T_tool_probe0,
                        start=start)
     free, rank, cond = jacobian_rank_cond(full, c.robot, c.Q, c.M, c.kind, *c.sig)
-    return {"model": model.name, "prior_scale": scale, "free_parameters": free, "rank": rank, "cond": cond,
-            **_score(model, c.robot, c.Q, c.M, c.kind, c.sig, scale, list(c.splits), c.loss, c.loss_k, full)}
+    if full.linearisation is None and FOLD_FIT.reuse_start:   # it stopped after a step: linearise there once
+        full.linearisation = linearise(model, c.robot, full.delta, full.T_tracker_base, full.T_tool_probe, c.Q, c.M,
+                                       c.kind, whitening(c.kind, *c.sig), c.loss, c.loss_k)
+    return {"model": model.name, "prior_scale": scale, "free_parameters": free, "rank": rank, "cond": cond}, full
+
+
+def _folds_task(c: _RowContext, item: tuple[TrackerFit, float | None, str]) -> dict:
+    """The scores of one split kind (``kfold`` / ``blocked``) of a row: every fold of that kind re-fitted from the
+    row's full fit (:func:`fold_fit`) and validated on its held-out rows."""
+    full, scale, kind = item
+    out = []
+    for sp in (s for s in c.splits if s.kind == kind):
+        fit = fold_fit(full.model, c.robot, c.Q, c.M, c.kind, c.sig, scale, c.loss, c.loss_k, full, sp.calibration)
+        ev = evaluate(fit.robot, fit.T_tracker_base, fit.T_tool_probe, c.Q[sp.validation], c.M[sp.validation],
+                      c.kind)
+        out.append((ev["position_mean_mm"], ev["position_errors_mm"]))
+    return _kind_scores(out)
 
 
 def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray, kind: str = "pose",
@@ -522,12 +529,23 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
 
     ctx = _RowContext(robot, Q, M, kind, sig, tuple(splits), loss, loss_k, T_tool_probe0, frames)
 
+    kinds = [k for k in SPLIT_KINDS if any(sp.kind == k for sp in splits)]
+
     def rows_of(items: list[tuple[ErrorModel, float | None]]) -> list[dict]:
-        """The table rows of (model, prior scale) pairs: one task each (parallel.run_tasks; in order)."""
-        return parallel.run_tasks(_row_task, items, [f"{m.name} (prior scale {s})" for m, s in items],
-                                  shared=(ctx,), client=client, stage="select-model",
-                                  progress=None if progress is None else
-                                  lambda _stage, done, total: progress(f"{done} of {total} rows"))
+        """The table rows of (model, prior scale) pairs (in order): the full fits, one task each, then one task per
+        row and split kind (its folds), so that every worker has work while the rows differ in cost
+        (parallel.run_tasks; the same numbers serial or on a cluster)."""
+        names = [f"{m.name} (prior scale {s})" for m, s in items]
+        say = None if progress is None else (lambda what: lambda _stage, done, total: progress(
+            f"{done} of {total} {what}"))
+        heads = parallel.run_tasks(_full_task, items, names, shared=(ctx,), client=client, stage="select-model fits",
+                                   progress=None if say is None else say("full fits"))
+        jobs = [(full, s, k) for (_, full), (_, s) in zip(heads, items, strict=True) for k in kinds]
+        scores = parallel.run_tasks(_folds_task, jobs, [f"{n}: {k} folds" for n in names for k in kinds],
+                                    shared=(ctx,), client=client, stage="select-model folds",
+                                    progress=None if say is None else say("rows x split kinds"))
+        return [{**head, **dict(zip(kinds, scores[i * len(kinds):(i + 1) * len(kinds)], strict=True))}
+                for i, (head, _) in enumerate(heads)]
 
     rows = rows_of([(m, 1.0) for m in models])
     best, chosen = pick(rows, key=lambda r: r["free_parameters"])
