@@ -137,3 +137,44 @@ def test_cli_solve_with_model_auto(scene, tmp_path, monkeypatch):
     assert cal["metrics"]["model_selection"]["chosen_model"] == cal["metrics"]["model"]["model"]
     assert main(["solve", str(ds), "--model", "dh+gains", "--out", str(tmp_path / "r2"), "-q"]) in (0, 2)
     assert main(["solve", str(ds), "--model", "dhx", "--out", str(tmp_path / "r3"), "-q"]) == 1
+
+
+def test_fold_fit_from_the_full_fits_linearisation_equals_linearising_the_fold(scene):
+    """select_model's folds start from the full fit's linearisation restricted to the fold's rows (no linearisation
+    of their own there) and stop at the warm-start tolerance: the same fit as linearising the fold at the start,
+    and held-out errors within 1e-3 mm of the 1e-8 rule (docs/speed.md "select-model (2026-12-25)")."""
+    from fgcal.solvers.core import model_selection as ms
+
+    robot, Q, M, pose_id, Xt = scene
+    Q, M = Q[:60], M[:60]          # a cheap fit: 60 rows (robust loss on, as select_model)
+    model = ErrorModel.from_name("dh", robot)
+    full = fit_tracker(model, robot, Q, M, "pose", 1e-5, 2e-5, 1.0, "huber", T_tool_probe0=Xt)
+    if full.linearisation is None:
+        full.linearisation = ms.linearise(model, robot, full.delta, full.T_tracker_base, full.T_tool_probe, Q, M,
+                                          "pose", ms.whitening("pose", 1e-5, 2e-5), "huber", 3.0)
+    rows = np.arange(60) % 4 != 0
+    args = (model, robot, Q, M, "pose", (1e-5, 2e-5), 1.0, "huber", 3.0, full, rows)
+    calls = []
+    real = ms.linearise
+
+    def counting(*a, **k):  # noqa: ANN002, ANN003, ANN202
+        calls.append(1)
+        return real(*a, **k)
+
+    ms.linearise = counting
+    try:
+        reused = ms.fold_fit(*args, rule=ms.FoldFit(1e-8, reuse_start=True))
+        n_reused = len(calls)
+        own = ms.fold_fit(*args, rule=ms.FoldFit(1e-8, reuse_start=False))
+    finally:
+        ms.linearise = real
+    assert n_reused < len(calls) - n_reused              # the start's linearisation saved
+    np.testing.assert_allclose(reused.delta, own.delta, rtol=1e-7, atol=1e-10)
+    default = ms.fold_fit(*args)
+    assert ms.FOLD_FIT.relative_tolerance == 1e-6 and default.iterations <= own.iterations
+    val = ~rows
+
+    def held_out(f):  # noqa: ANN001, ANN202
+        return evaluate(f.robot, f.T_tracker_base, f.T_tool_probe, Q[val], M[val])["position_errors_mm"]
+
+    np.testing.assert_allclose(held_out(default), held_out(own), atol=1e-3)

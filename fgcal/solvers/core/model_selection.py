@@ -224,8 +224,7 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
                 sigma_xyz: float, sigma_rot: float, prior_scale: float | None = 1.0, loss: str = "huber",
                 loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None, max_iterations: int = 30,
                 relative_tolerance: float = 1e-8, start: TrackerFit | None = None,
-                first: Linearisation | None = None, gain_tolerance: float | None = None,
-                max_rejections: int | None = None) -> TrackerFit:
+                first: Linearisation | None = None) -> TrackerFit:
     """Dense LM on the tracker graph's cost (same residuals, robust loss, prior on δ; the gauge is left to
     the damping and the minimum-norm step: it changes no prediction).
 
@@ -247,7 +246,6 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
         e, _ = model_tracker_residual(model, robot, d, Q, b, t, M, kind, w, loss, loss_k)
         return float(e @ e + np.sum((prior_w * d) ** 2))
 
-    gain_tol = relative_tolerance if gain_tolerance is None else gain_tolerance
     if first is not None:
         cost, lin = float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
     else:
@@ -260,10 +258,9 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
         H, g = normal_equations(lin, prior_w, delta)
         dscale = np.sqrt(np.maximum(np.diag(H), 1e-12 * max(np.diag(H).max(), 1e-300)))
         gn = -np.linalg.lstsq(H, g, rcond=1e-14)[0]
-        if -(g @ gn) <= gain_tol * cost:     # the quadratic model can gain no more: at the minimum
+        if -(g @ gn) <= relative_tolerance * cost:     # the quadratic model can gain no more: at the minimum
             converged = True
             break
-        rejections = 0
         while True:
             dx = -np.linalg.lstsq(H + lam * np.diag(dscale**2), g, rcond=1e-14)[0]
             if -(2 * g @ dx + dx @ H @ dx) <= relative_tolerance * cost:
@@ -276,8 +273,7 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
                 lam = max(lam / 10, 1e-12)
                 break
             lam *= 10
-            rejections += 1
-            if lam > 1e8 or (max_rejections is not None and rejections > max_rejections):
+            if lam > 1e8:
                 break
         if c > cost:   # no step decreases the cost: at the minimum
             converged = True
@@ -366,14 +362,13 @@ def selection_markdown(sel: dict) -> str:
 
 @dataclass(frozen=True)
 class FoldFit:
-    """How :func:`select_model` re-fits a fold from the fit on all rows (warm start). ``gain_tolerance``: stop when
-    the Gauss–Newton model's predicted decrease is below this fraction of the cost (None: ``fit_tracker``'s
-    ``relative_tolerance``); ``max_rejections``: stop after this many rejected (λ-raised) trials of one step (None:
-    until λ exceeds its bound); ``reuse_start``: the first step from the full fit's linearisation restricted to the
-    fold's rows (the same numbers as linearising the fold there, without the work)."""
+    """How :func:`select_model` re-fits a fold from the fit on all rows (warm start): ``relative_tolerance`` of
+    :func:`fit_tracker` (its three stopping tests: the Gauss–Newton model's predicted decrease, a damped step's
+    predicted decrease, an accepted step's decrease, each against this fraction of the cost); ``reuse_start``: the
+    first step from the full fit's linearisation restricted to the fold's rows (the same numbers as linearising the
+    fold there, without the work)."""
 
-    gain_tolerance: float | None = None
-    max_rejections: int | None = None
+    relative_tolerance: float = 1e-8
     reuse_start: bool = True
 
 
@@ -382,7 +377,7 @@ class FoldFit:
 #: 6-15 cost evaluations per fold); the folds stop at the warm-start tolerance instead (``WARM_START_TOLERANCE``,
 #: 1e-6 of the cost, as the tracker graph's warm start and the fast CV). Tracker B: every fold score within
 #: 8e-4 mm of the 1e-8 rule's, the blocked means within 4e-4 mm, the same choices (docs/speed.md)
-FOLD_FIT = FoldFit(gain_tolerance=WARM_START_TOLERANCE)
+FOLD_FIT = FoldFit(relative_tolerance=WARM_START_TOLERANCE)
 
 
 def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sig: tuple[float, float],
@@ -397,7 +392,7 @@ def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
         sel = np.repeat(rows, start.linearisation.d)
         first = Linearisation(start.linearisation.e[sel], start.linearisation.A[sel], start.linearisation.d)
     return fit_tracker(model, robot, Q[rows], M[rows], kind, *sig, prior_scale, loss, loss_k, start=start,
-                       first=first, gain_tolerance=rule.gain_tolerance, max_rejections=rule.max_rejections)
+                       relative_tolerance=rule.relative_tolerance, first=first)
 
 
 def _kind_scores(fits_errors: list[tuple[float, np.ndarray]]) -> dict:
@@ -469,8 +464,9 @@ class _RowContext:
 
 
 def _full_task(c: _RowContext, item: tuple[ErrorModel, float | None]) -> tuple[dict, TrackerFit]:
-    """A row's fit on all rows (from the nominal-model frames), linearised at its solution, and the row's head: free
-    parameters, rank and condition number of the data Jacobian."""
+    """A row's fit on all rows (from the nominal-model frames, as every row: a start from another row's fit would
+    change where the reweighted LM stops), linearised at its solution, and the row's head: free parameters, rank and
+    condition number of the data Jacobian."""
     model, scale = item
     start = None if c.frames is None else TrackerFit(model, model.zero(), *c.frames, 0, float("nan"), False)
     full = fit_tracker(model, c.robot, c.Q, c.M, c.kind, *c.sig, scale, c.loss, c.loss_k, c.T_tool_probe0,
