@@ -37,7 +37,7 @@ from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
 from fgcal.records.identifiability import block_independence
 from fgcal.solvers.core import parallel
-from fgcal.solvers.tracker.tracker import evaluate, fit_frames
+from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
 
 log = logging.getLogger(__name__)
 
@@ -223,7 +223,8 @@ def retract(fit: TrackerFit, robot: Robot, dx: np.ndarray) -> TrackerFit:
 def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
                 sigma_xyz: float, sigma_rot: float, prior_scale: float | None = 1.0, loss: str = "huber",
                 loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None, max_iterations: int = 30,
-                relative_tolerance: float = 1e-8, start: TrackerFit | None = None) -> TrackerFit:
+                relative_tolerance: float = 1e-8, start: TrackerFit | None = None,
+                first: Linearisation | None = None) -> TrackerFit:
     """Dense LM on the tracker graph's cost (same residuals, robust loss, prior on δ; the gauge is left to
     the damping and the minimum-norm step: it changes no prediction).
 
@@ -245,10 +246,15 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
         e, _ = model_tracker_residual(model, robot, d, Q, b, t, M, kind, w, loss, loss_k)
         return float(e @ e + np.sum((prior_w * d) ** 2))
 
-    cost, lam, converged, iterations, lin = cost_of(delta, Xb, Xt), 1e-4, False, 0, None
+    if first is not None:
+        cost, lin = float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
+    else:
+        cost, lin = cost_of(delta, Xb, Xt), None
+    lam, converged, iterations = 1e-4, False, 0
     for _ in range(int(max_iterations)):
         iterations += 1
-        lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
+        if lin is None:
+            lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
         H, g = normal_equations(lin, prior_w, delta)
         dscale = np.sqrt(np.maximum(np.diag(H), 1e-12 * max(np.diag(H).max(), 1e-300)))
         gn = -np.linalg.lstsq(H, g, rcond=1e-14)[0]
@@ -354,26 +360,48 @@ def selection_markdown(sel: dict) -> str:
     return "\n".join(lines)
 
 
-def _score(model: ErrorModel, robot: Robot, Q, M, kind, sig, prior_scale, splits: list[Split], loss, loss_k,
-           start: TrackerFit) -> dict:
-    per_kind: dict[str, dict] = {}
-    for sk in SPLIT_KINDS:
-        means, errs = [], []
-        for sp in (s for s in splits if s.kind == sk):
-            fit = fit_tracker(model, robot, Q[sp.calibration], M[sp.calibration], kind, *sig, prior_scale, loss,
-                              loss_k, start=start)
-            ev = evaluate(fit.robot, fit.T_tracker_base, fit.T_tool_probe, Q[sp.validation], M[sp.validation],
-                          kind)
-            means.append(ev["position_mean_mm"])
-            errs.append(ev["position_errors_mm"])
-        if not means:
-            continue
-        e = np.concatenate(errs)
-        per_kind[sk] = {"mean_mm": float(np.mean(means)),
-                        "se_mm": float(np.std(means, ddof=1) / np.sqrt(len(means))) if len(means) > 1 else 0.0,
-                        "rms_mm": float(np.sqrt(np.mean(e**2))), "max_mm": float(e.max()),
-                        "folds_mm": [float(x) for x in means]}
-    return per_kind
+@dataclass(frozen=True)
+class FoldFit:
+    """How :func:`select_model` re-fits a fold from the fit on all rows (warm start): ``relative_tolerance`` of
+    :func:`fit_tracker` (its three stopping tests: the Gauss–Newton model's predicted decrease, a damped step's
+    predicted decrease, an accepted step's decrease, each against this fraction of the cost); ``reuse_start``: the
+    first step from the full fit's linearisation restricted to the fold's rows (the same numbers as linearising the
+    fold there, without the work)."""
+
+    relative_tolerance: float = 1e-8
+    reuse_start: bool = True
+
+
+#: the folds' rule: near the full fit the reweighted (Huber) Gauss–Newton model predicts decreases the cost does
+#: not show, so the 1e-8 gain test was reached only after λ had been raised several times (2-7 linearisations and
+#: 6-15 cost evaluations per fold); the folds stop at the warm-start tolerance instead (``WARM_START_TOLERANCE``,
+#: 1e-6 of the cost, as the tracker graph's warm start and the fast CV). Tracker B: every fold score within
+#: 8e-4 mm of the 1e-8 rule's, the blocked means within 4e-4 mm, the same choices (docs/speed.md)
+FOLD_FIT = FoldFit(relative_tolerance=WARM_START_TOLERANCE)
+
+
+def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sig: tuple[float, float],
+             prior_scale: float | None, loss: str, loss_k: float, start: TrackerFit, rows: np.ndarray,
+             rule: FoldFit | None = None) -> TrackerFit:
+    """The fit of ``model`` on the calibration ``rows`` (boolean mask over Q, M) of a fold, warm-started from
+    ``start`` (the fit on all rows; its :class:`Linearisation` is used when it has one), stopped by ``rule``
+    (default :data:`FOLD_FIT`)."""
+    rule = FOLD_FIT if rule is None else rule
+    first = None
+    if rule.reuse_start and start.linearisation is not None:
+        sel = np.repeat(rows, start.linearisation.d)
+        first = Linearisation(start.linearisation.e[sel], start.linearisation.A[sel], start.linearisation.d)
+    return fit_tracker(model, robot, Q[rows], M[rows], kind, *sig, prior_scale, loss, loss_k, start=start,
+                       relative_tolerance=rule.relative_tolerance, first=first)
+
+
+def _kind_scores(fits_errors: list[tuple[float, np.ndarray]]) -> dict:
+    """``{mean_mm, se_mm, rms_mm, max_mm, folds_mm}`` of one split kind from each fold's (mean, errors) [mm]."""
+    means = [m for m, _ in fits_errors]
+    e = np.concatenate([x for _, x in fits_errors])
+    return {"mean_mm": float(np.mean(means)),
+            "se_mm": float(np.std(means, ddof=1) / np.sqrt(len(means))) if len(means) > 1 else 0.0,
+            "rms_mm": float(np.sqrt(np.mean(e**2))), "max_mm": float(e.max()), "folds_mm": [float(x) for x in means]}
 
 
 def pick(rows: list[dict], key: Callable[[dict], float], metric: str = "mean_mm", se: str = "se_mm",
@@ -431,15 +459,36 @@ class _RowContext:
     loss: str
     loss_k: float
     T_tool_probe0: np.ndarray | None
+    #: the nominal-model fit of both frames on all rows (:func:`fit_frames`), every row's start: the same for all
+    frames: tuple[np.ndarray, np.ndarray] | None = None
 
 
-def _row_task(c: _RowContext, item: tuple[ErrorModel, float | None]) -> dict:
-    """One table row: the fit on all rows (rank, condition) and the model's k-fold and blocked scores."""
+def _full_task(c: _RowContext, item: tuple[ErrorModel, float | None]) -> tuple[dict, TrackerFit]:
+    """A row's fit on all rows (from the nominal-model frames, as every row: a start from another row's fit would
+    change where the reweighted LM stops), linearised at its solution, and the row's head: free parameters, rank and
+    condition number of the data Jacobian."""
     model, scale = item
-    full = fit_tracker(model, c.robot, c.Q, c.M, c.kind, *c.sig, scale, c.loss, c.loss_k, c.T_tool_probe0)
+    start = None if c.frames is None else TrackerFit(model, model.zero(), *c.frames, 0, float("nan"), False)
+    full = fit_tracker(model, c.robot, c.Q, c.M, c.kind, *c.sig, scale, c.loss, c.loss_k, c.T_tool_probe0,
+                       start=start)
     free, rank, cond = jacobian_rank_cond(full, c.robot, c.Q, c.M, c.kind, *c.sig)
-    return {"model": model.name, "prior_scale": scale, "free_parameters": free, "rank": rank, "cond": cond,
-            **_score(model, c.robot, c.Q, c.M, c.kind, c.sig, scale, list(c.splits), c.loss, c.loss_k, full)}
+    if full.linearisation is None and FOLD_FIT.reuse_start:   # it stopped after a step: linearise there once
+        full.linearisation = linearise(model, c.robot, full.delta, full.T_tracker_base, full.T_tool_probe, c.Q, c.M,
+                                       c.kind, whitening(c.kind, *c.sig), c.loss, c.loss_k)
+    return {"model": model.name, "prior_scale": scale, "free_parameters": free, "rank": rank, "cond": cond}, full
+
+
+def _folds_task(c: _RowContext, item: tuple[TrackerFit, float | None, str]) -> dict:
+    """The scores of one split kind (``kfold`` / ``blocked``) of a row: every fold of that kind re-fitted from the
+    row's full fit (:func:`fold_fit`) and validated on its held-out rows."""
+    full, scale, kind = item
+    out = []
+    for sp in (s for s in c.splits if s.kind == kind):
+        fit = fold_fit(full.model, c.robot, c.Q, c.M, c.kind, c.sig, scale, c.loss, c.loss_k, full, sp.calibration)
+        ev = evaluate(fit.robot, fit.T_tracker_base, fit.T_tool_probe, c.Q[sp.validation], c.M[sp.validation],
+                      c.kind)
+        out.append((ev["position_mean_mm"], ev["position_errors_mm"]))
+    return _kind_scores(out)
 
 
 def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray, kind: str = "pose",
@@ -465,23 +514,34 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
     splits = grouped_kfold(pose_id, k, seed) + blocked_splits(Q, pose_id, blocked_joints, blocked_share,
                                                              robot.joint_names)
     sig = (sigma_xyz, sigma_rot)
-    frames = None
-    if any(parse_model(c).periodic is None for c in candidates):    # the frames the periodic joints are judged at
-        ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, None, T_tool_probe0, loss=loss, loss_k=loss_k)
-        frames = (ff.T_tracker_base, ff.T_tool_probe)
+    # the nominal-model frames: every row's start (fit_tracker's own cold start, computed once) and where the
+    # periodic joints are judged
+    ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, None, T_tool_probe0, loss=loss, loss_k=loss_k)
+    frames = (ff.T_tracker_base, ff.T_tool_probe)
     models = candidate_models(candidates, robot, Q, "select_model", M, kind, whitening(kind, sigma_xyz, sigma_rot),
                               frames, loss, loss_k)
     if not models:
         raise InputError("select_model: no candidate model applies to this robot")
 
-    ctx = _RowContext(robot, Q, M, kind, sig, tuple(splits), loss, loss_k, T_tool_probe0)
+    ctx = _RowContext(robot, Q, M, kind, sig, tuple(splits), loss, loss_k, T_tool_probe0, frames)
+
+    kinds = [k for k in SPLIT_KINDS if any(sp.kind == k for sp in splits)]
 
     def rows_of(items: list[tuple[ErrorModel, float | None]]) -> list[dict]:
-        """The table rows of (model, prior scale) pairs: one task each (parallel.run_tasks; in order)."""
-        return parallel.run_tasks(_row_task, items, [f"{m.name} (prior scale {s})" for m, s in items],
-                                  shared=(ctx,), client=client, stage="select-model",
-                                  progress=None if progress is None else
-                                  lambda _stage, done, total: progress(f"{done} of {total} rows"))
+        """The table rows of (model, prior scale) pairs (in order): the full fits, one task each, then one task per
+        row and split kind (its folds), so that every worker has work while the rows differ in cost
+        (parallel.run_tasks; the same numbers serial or on a cluster)."""
+        names = [f"{m.name} (prior scale {s})" for m, s in items]
+        say = None if progress is None else (lambda what: lambda _stage, done, total: progress(
+            f"{done} of {total} {what}"))
+        heads = parallel.run_tasks(_full_task, items, names, shared=(ctx,), client=client, stage="select-model fits",
+                                   progress=None if say is None else say("full fits"))
+        jobs = [(full, s, k) for (_, full), (_, s) in zip(heads, items, strict=True) for k in kinds]
+        scores = parallel.run_tasks(_folds_task, jobs, [f"{n}: {k} folds" for n in names for k in kinds],
+                                    shared=(ctx,), client=client, stage="select-model folds",
+                                    progress=None if say is None else say("rows x split kinds"))
+        return [{**head, **dict(zip(kinds, scores[i * len(kinds):(i + 1) * len(kinds)], strict=True))}
+                for i, (head, _) in enumerate(heads)]
 
     rows = rows_of([(m, 1.0) for m in models])
     best, chosen = pick(rows, key=lambda r: r["free_parameters"])
