@@ -76,6 +76,26 @@ class CornerBatch:
                            np.tile(corners_local, (n_corners // P, 1)), np.concatenate(uv), np.concatenate(sig),
                            np.concatenate(kind).astype(object))
 
+    @staticmethod
+    def concatenate(batches: Sequence[CornerBatch]) -> CornerBatch:
+        """One batch of the corners of ``batches`` in order (their configuration slots one after another, their
+        markers merged), e.g. to evaluate several factors' batches at once."""
+        ids = np.unique(np.concatenate([b.marker_ids for b in batches]))
+        starts = np.cumsum([0] + [b.n_images for b in batches])
+        slot = np.concatenate([b.config_slot + s for b, s in zip(batches, starts[:-1], strict=True)])
+        marker = np.concatenate([np.searchsorted(ids, b.marker_ids)[b.marker_index] for b in batches])
+
+        def joined(name: str) -> np.ndarray | None:
+            parts = [getattr(b, name) for b in batches]
+            if all(p is None for p in parts):
+                return None
+            if any(p is None for p in parts):
+                raise ValueError(f"CornerBatch.concatenate: {name} is set in some batches only")
+            return np.concatenate(parts)
+
+        return CornerBatch(int(starts[-1]), ids, slot, marker, joined("corner_local"), joined("uv"), joined("sigma"),
+                           joined("kind"), joined("scale_offset"))
+
 
 @dataclass
 class ChainState:
@@ -171,6 +191,44 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: Setup, jacobians:
     return p_cam, jac
 
 
+def reprojection_rows(state: ChainState, batch: CornerBatch, setup: Setup = EYE_TO_HAND, loss: str = "none",
+                      loss_k: float = 1.345, jacobians: bool = False) -> tuple[np.ndarray, dict | None]:
+    """Whitened, robustified corner residuals (2K,) of a batch and, if asked, their Jacobians per corner.
+
+    The Jacobians are (K, 2, d) blocks, each corner's two rows w.r.t. ``twists`` (6n), ``q`` (n: its own
+    configuration's joints), ``cam_side`` and ``target_side`` (6), ``markers`` (6: its own marker), ``intrinsics``
+    (4 + n), ``scale`` (1) and with ``batch.scale_offset`` ``marker_corner_scale`` (1): the compact form that
+    :func:`blocks_of_rows` spreads over the batch's configurations and markers (:func:`reprojection_residual`).
+    """
+    p_cam, jac = chain_points(state, batch, setup, jacobians)
+    e, D, Di = whitened_reprojection(p_cam, batch.uv, state.intrinsics, batch.sigma, loss, loss_k, jacobians,
+                                     state.camera_model)
+    if not jacobians:
+        return e, None
+    rows = {name: D @ block for name, block in jac.items()}
+    rows["intrinsics"] = Di
+    return e, rows
+
+
+def _per_group(block: np.ndarray, group: np.ndarray, n_groups: int) -> np.ndarray:
+    """(K, 2, d) rows of corners -> (n_groups, 2K, d): group g's block holds the rows of its corners, 0 elsewhere."""
+    K = len(block)
+    out = np.zeros((n_groups, K, 2, block.shape[-1]))
+    out[group, np.arange(K)] = block
+    return out.reshape(n_groups, 2 * K, -1)
+
+
+def blocks_of_rows(rows: dict, batch: CornerBatch) -> dict:
+    """The per-corner Jacobians of :func:`reprojection_rows` (and any other (K, 2, d) entry) as residual Jacobians
+    (2K rows): ``q`` (B, 2K, n) one block per configuration slot, ``markers`` (M, 2K, 6) one per marker, every
+    other entry (2K, d)."""
+    K = len(batch.config_slot)
+    out = {name: block.reshape(2 * K, -1) for name, block in rows.items() if name not in ("q", "markers")}
+    out["q"] = _per_group(rows["q"], batch.config_slot, batch.n_images)
+    out["markers"] = _per_group(rows["markers"], batch.marker_index, len(batch.marker_ids))
+    return out
+
+
 def reprojection_residual(state: ChainState, batch: CornerBatch, setup: Setup = EYE_TO_HAND,
                           loss: str = "none", loss_k: float = 1.345, jacobians: bool = False):
     """Whitened, robustified corner residuals (2K,) of a batch; with Jacobians if asked.
@@ -181,26 +239,48 @@ def reprojection_residual(state: ChainState, batch: CornerBatch, setup: Setup = 
     ``marker_corner_scale`` (2K, 1).
     A corner behind the camera gets a large constant residual with zero gradient.
     """
-    p_cam, jac = chain_points(state, batch, setup, jacobians)
-    e, D, Di = whitened_reprojection(p_cam, batch.uv, state.intrinsics, batch.sigma, loss, loss_k, jacobians,
-                                     state.camera_model)
-    if not jacobians:
-        return e, None
-    K = len(p_cam)
+    e, rows = reprojection_rows(state, batch, setup, loss, loss_k, jacobians)
+    return e, (None if rows is None else blocks_of_rows(rows, batch))
 
-    def rows(block: np.ndarray) -> np.ndarray:  # (K, 3, d) point Jacobian -> (2K, d) residual Jacobian
-        return (D @ block).reshape(2 * K, -1)
 
-    def per_group(block: np.ndarray, group: np.ndarray, n_groups: int) -> np.ndarray:
-        full = (D @ block)                                    # (K, 2, d)
-        out = np.zeros((n_groups, K, 2, full.shape[-1]))
-        out[group, np.arange(K)] = full
-        return out.reshape(n_groups, 2 * K, -1)
+class SharedEvaluation:
+    """The error functions of many factors computed together, a chunk of factors at a time.
 
-    out = {"twists": rows(jac["twists"]), "q": per_group(jac["q"], batch.config_slot, batch.n_images),
-           "cam_side": rows(jac["cam_side"]), "target_side": rows(jac["target_side"]),
-           "markers": per_group(jac["markers"], batch.marker_index, len(batch.marker_ids)),
-           "intrinsics": Di.reshape(2 * K, -1), "scale": rows(jac["scale"])}
-    if "marker_corner_scale" in jac:
-        out["marker_corner_scale"] = rows(jac["marker_corner_scale"])
-    return e, out
+    GTSAM calls a graph's factors one after another with the same ``Values`` (``graph.linearize(v)``,
+    ``graph.error(v)``: a Python-owned ``v`` reaches every callback as the same object). The first factor of a
+    chunk computes the whole chunk at once (``compute(values, members, jacobians)``: vectorised over all their
+    corners, returning ``get`` with ``get(j)`` = member j's result) and the chunk's other factors take their part
+    when they are called with that same ``values`` object; the chunk is released after its last factor.
+    Everything else — a factor called on its own, with another ``Values`` (GTSAM's own optimizers pass copies) or
+    with Jacobians the chunk did not compute — is computed for that factor alone by the same ``compute``. The
+    first factor of a chunk always recomputes, so a ``Values`` changed in place between two passes is never served
+    from an old chunk; one changed in place *within* a pass (between two factors' callbacks) would be.
+    """
+
+    def __init__(self, chunks: Sequence[Sequence[int]], compute) -> None:  # noqa: ANN001 - Callable
+        self._chunks = [list(c) for c in chunks]
+        self._where = {i: (c, j) for c, members in enumerate(self._chunks) for j, i in enumerate(members)}
+        self._compute = compute
+        self._cache: tuple | None = None        # (chunk, values, jacobians, get)
+        self.chunk_computations = 0             # counters (tests, diagnostics)
+        self.single_computations = 0
+
+    def evaluate(self, i: int, values: object, jacobians: bool):  # noqa: ANN201 - what compute's get returns
+        """Factor ``i``'s result at ``values``."""
+        c, j = self._where[i]
+        members = self._chunks[c]
+        cache = self._cache
+        if j == 0 and len(members) > 1:
+            self._cache = cache = None
+            try:
+                cache = (c, values, jacobians, self._compute(values, members, jacobians))
+                self.chunk_computations += 1
+            except RuntimeError:     # e.g. a Values with this factor's variables only: computed alone below
+                cache = None
+            self._cache = cache
+        if cache is None or cache[0] != c or cache[1] is not values or (jacobians and not cache[2]):
+            self.single_computations += 1
+            return self._compute(values, [i], jacobians)(0)
+        if j == len(members) - 1:
+            self._cache = None
+        return cache[3](j)

@@ -42,7 +42,14 @@ from fgcal.errors import InputError, SolveError
 from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_directions, gauge_factor, model_gauge_basis
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_names, intrinsics_vector
-from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
+from fgcal.factors.reprojection import (
+    ChainState,
+    CornerBatch,
+    SharedEvaluation,
+    blocks_of_rows,
+    reprojection_residual,
+    reprojection_rows,
+)
 from fgcal.factors.robust import LOSSES
 from fgcal.io.dataset import Kind
 from fgcal.kinematics.error_model import ErrorModel, parse_model
@@ -246,10 +253,16 @@ class _Layout:
         return out + ([self.mc_scale_key] if self.mc_scale_key is not None else [])
 
 
-def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.ndarray) -> ChainState:
+def _joint_values(values: gtsam.Values, L: _Layout, configs: list[int]) -> np.ndarray:
+    """(B, n) joint values of ``configs``: their variables, or the readings where joints are not variables."""
+    return np.stack([values.atVector(L.joint_keys[c]) if c in L.joint_keys else L.joints_const[c] for c in configs])
+
+
+def _state(values: gtsam.Values, L: _Layout, configs: list[int], marker_ids: np.ndarray,
+           Q: np.ndarray | None = None) -> ChainState:
     """The chain state of a batch (cam / target sides already arranged for the setup; with an error model the
-    twists of δ and the effective joint angles)."""
-    Q = np.stack([values.atVector(L.joint_keys[c]) if c in L.joint_keys else L.joints_const[c] for c in configs])
+    twists of δ and the effective joint angles); ``Q``: the configurations' joint values if already read."""
+    Q = _joint_values(values, L, configs) if Q is None else Q
     if L.model.free_twists:
         twists = np.stack([values.atVector(k) for k in L.twist_keys])
     else:
@@ -314,8 +327,8 @@ def _of_delta(L: _Layout, name: str, d: np.ndarray) -> np.ndarray:
 def _batch_blocks(L: _Layout, configs: list[int], marker_ids: np.ndarray
                   ) -> list[tuple[int, Callable[[dict], np.ndarray]]]:
     """The variables of a batch's reprojection factor, in order, each with the function that picks its Jacobian
-    block from :func:`reprojection_residual`'s (or :func:`_chain_model`'s) output: the one place that ties the
-    factor's keys to its Jacobian slots."""
+    block from :func:`blocks_of_rows` of the batch's rows (:func:`reprojection_rows`, :func:`_chain_model`): the one
+    place that ties the factor's keys to its Jacobian slots."""
     out: list[tuple[int, Callable[[dict], np.ndarray]]] = []
     if L.model.free_twists:
         out += [(k, lambda J, i=i: J["twists"][:, 6 * i: 6 * i + 6]) for i, k in enumerate(L.twist_keys)]
@@ -335,33 +348,81 @@ def _batch_blocks(L: _Layout, configs: list[int], marker_ids: np.ndarray
     return out
 
 
-def _reprojection_factor(L: _Layout, configs: list[int], batch: CornerBatch, loss: str,
-                         loss_k: float) -> gtsam.CustomFactor:
-    """One factor over the corners of a batch of images taken at ``configs`` (one slot each)."""
-    blocks = _batch_blocks(L, configs, batch.marker_ids)
+#: corners whose reprojection factors are computed together (:class:`SharedEvaluation`): a bound on the memory of
+#: one vectorised evaluation (~3 KB of Jacobians and temporaries per corner), not a tuning of the speed
+CHUNK_CORNERS = 16384
+
+
+def _reprojection_factors(L: _Layout, batches: list[tuple[list[int], CornerBatch]], loss: str,
+                          loss_k: float) -> list[gtsam.CustomFactor]:
+    """One factor per batch (the corners of the images taken at its ``configs``, one slot each), their error
+    functions computed a chunk of about :data:`CHUNK_CORNERS` corners at a time (:class:`SharedEvaluation`):
+    the same factors, keys and residuals as one factor computed at a time, with one vectorised call per chunk."""
+    chunks: list[list[int]] = []
+    corners = 0
+    for i, (_, batch) in enumerate(batches):
+        size = len(batch.uv)
+        if chunks and corners + size <= CHUNK_CORNERS:
+            chunks[-1].append(i)
+            corners += size
+        else:
+            chunks.append([i])
+            corners = size
+    merged: dict[tuple[int, ...], tuple[list[int], CornerBatch, np.ndarray]] = {}
+    for members in chunks:
+        if len(members) > 1:
+            parts = [batches[i] for i in members]
+            ends = np.cumsum([0] + [len(bt.uv) for _, bt in parts])
+            merged[tuple(members)] = ([c for cs, _ in parts for c in cs],
+                                      CornerBatch.concatenate([bt for _, bt in parts]), ends)
+
+    def compute(values: gtsam.Values, members: list[int], jacobians: bool):  # noqa: ANN202 - the getter
+        if len(members) == 1:
+            configs, batch = batches[members[0]]
+            ends = np.array([0, len(batch.uv)])
+        else:
+            configs, batch, ends = merged[tuple(members)]
+        Q = _joint_values(values, L, configs)
+        e, R = reprojection_rows(_state(values, L, configs, batch.marker_ids, Q), batch, L.setup, loss, loss_k,
+                                 jacobians)
+        if R is not None and not L.model.free_twists:
+            R = _chain_model(L, values, Q, batch.config_slot, R)
+
+        def get(j: int) -> tuple[np.ndarray, dict | None]:
+            a, b = int(ends[j]), int(ends[j + 1])
+            if R is None:
+                return e[2 * a: 2 * b], None
+            return e[2 * a: 2 * b], blocks_of_rows({k: v[a:b] for k, v in R.items()}, batches[members[j]][1])
+
+        return get
+
+    shared = SharedEvaluation(chunks, compute)
+    return [_reprojection_factor(shared, i, _batch_blocks(L, configs, batch.marker_ids), len(batch.uv))
+            for i, (configs, batch) in enumerate(batches)]
+
+
+def _reprojection_factor(shared: SharedEvaluation, index: int, blocks: list[tuple[int, Callable[[dict], np.ndarray]]],
+                         n_corners: int) -> gtsam.CustomFactor:
+    """The CustomFactor of batch ``index`` of ``shared`` over the variables ``blocks`` (:func:`_batch_blocks`)."""
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
-        st = _state(values, L, configs, batch.marker_ids)
-        e, J = reprojection_residual(st, batch, L.setup, loss, loss_k, jacobians=H is not None)
+        e, J = shared.evaluate(index, values, H is not None)
         if H is not None:
-            if not L.model.free_twists:
-                J = _chain_model(L, values, configs, J)
             for k, (_, block) in enumerate(blocks):
                 H[k] = block(J)
         return e
 
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(batch.uv)), [k for k, _ in blocks], error)
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * n_corners), [k for k, _ in blocks], error)
 
 
-def _chain_model(L: _Layout, values: gtsam.Values, configs: list[int], J: dict) -> dict:
-    """Twist / joint Jacobians of a batch -> ``delta`` (rows, p) and joint blocks through ∂q_eff/∂q."""
+def _chain_model(L: _Layout, values: gtsam.Values, Q: np.ndarray, slot: np.ndarray, R: dict) -> dict:
+    """Per-corner twist / joint Jacobians (:func:`reprojection_rows`) of corners at the configurations ``slot`` (rows of
+    the joint readings / variables ``Q``) -> ``delta`` (K, 2, p) and the joint rows through ∂q_eff/∂q."""
     d = _delta(values, L)
-    Q = np.stack([values.atVector(L.joint_keys[c]) if c in L.joint_keys else L.joints_const[c] for c in configs])
-    Jq = J["q"][: len(configs)]                                             # (B, rows, n)
-    out = dict(J)
-    out["delta"] = J["twists"] @ _of_delta(L, "twist_jacobian", d) + np.einsum(
-        "brn,bnp->rp", Jq, L.model.joint_parameter_jacobian(L.robot, d, Q))
-    out["q"] = Jq @ L.model.joint_jacobian(L.robot, d, Q)
+    out = dict(R)
+    out["delta"] = R["twists"] @ _of_delta(L, "twist_jacobian", d) + \
+        R["q"] @ L.model.joint_parameter_jacobian(L.robot, d, Q)[slot]
+    out["q"] = R["q"] @ L.model.joint_jacobian(L.robot, d, Q)[slot]
     return out
 
 
@@ -600,8 +661,8 @@ def build_graph(problem: VisionProblem, opts: GraphOptions, init: dict | None = 
     L.factor_configs = [tuple(joint_config[k] for k in graph.at(i).keys() if k in joint_config)
                         for i in range(graph.size())]
     group_of = noise.corner_groups({str(k) for o in L.obs for k in o.kinds()})
-    for configs_b, batch in _batches(L, problem, opts.configs_per_factor, corners_local, batch_groups):
-        f = _reprojection_factor(L, configs_b, batch, opts.loss, opts.loss_k)
+    batches = list(_batches(L, problem, opts.configs_per_factor, corners_local, batch_groups))
+    for (configs_b, batch), f in zip(batches, _reprojection_factors(L, batches, opts.loss, opts.loss_k), strict=True):
         if len(set(group_of.values())) > 1:
             L.row_groups[graph.size()] = np.repeat([group_of[str(k)] for k in batch.kind], 2).tolist()
         graph.add(f)
