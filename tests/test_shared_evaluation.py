@@ -97,3 +97,25 @@ def test_chunked_solve_gives_the_per_factor_solution(monkeypatch):
     np.testing.assert_allclose(chunked.parameter_values, alone.parameter_values, rtol=1e-9,
                                atol=1e-9 * np.abs(alone.parameter_values).max())
     np.testing.assert_allclose(chunked.history[-1].cost, alone.history[-1].cost, rtol=1e-10)
+
+
+@pytest.mark.parametrize(("model", "intrinsics", "method"), [("dh", True, "marginals"), ("poe", False, "marginals"),
+                                                         ("dh+compliance", True, "schur-pinv")])
+def test_covariance_from_one_linearisation_equals_the_two_linearisations(monkeypatch, model, intrinsics, method):
+    from fgcal.solvers.camera import graph_covariance
+
+    if method == "schur-pinv":   # Marginals refusing (an ill-conditioned graph): the pseudo-inverse fallback
+        def refuse(*a):
+            raise RuntimeError("Indeterminant linear system")
+        monkeypatch.setattr(graph_covariance.gtsam, "Marginals", refuse)
+    problem = _problem(n=14)
+    opts = GraphOptions(model=model, loss="huber", configs_per_factor=2, estimate_intrinsics=intrinsics)
+    shared = solve_graph(problem, opts)
+    monkeypatch.setattr(graph_covariance, "shared_schur", lambda *a: None)   # the graph and the data graph apart
+    apart = solve_graph(problem, opts)
+    assert shared.metrics["covariance_method"] == apart.metrics["covariance_method"] == method
+    np.testing.assert_allclose(shared.parameter_sigmas, apart.parameter_sigmas, rtol=1e-6)
+    np.testing.assert_allclose(shared.correlation, apart.correlation, atol=1e-6)
+    a, b = shared.identifiability, apart.identifiability
+    assert a.rank == b.rank
+    np.testing.assert_allclose(a.singular_values, b.singular_values, rtol=1e-6, atol=1e-9 * b.singular_values[0])

@@ -7,6 +7,12 @@
 * Identifiability: the same Schur complement of the *data-only* graph (corner and encoder factors plus the
   gauge factor; no regularising priors), i.e. the whitened measurement Jacobian's Gram matrix on the
   parameters; its singular values, rank and unidentifiable directions go into the result.
+
+Both come from one linearisation and one partial elimination (:func:`shared_schur`): the factors of the graph that
+are not in the data graph (the priors) touch parameters only, so the graph's Schur complement on the parameters is
+the data graph's plus those priors, and ``gtsam.Marginals`` of that reduced graph is the joint marginal of the
+parameters (the same Cholesky on the parameters' Schur complement as Marginals of the whole graph, which eliminates
+the joint values first). A graph whose extra factors touch a joint value falls back to two linearisations.
 """
 
 from __future__ import annotations
@@ -27,6 +33,37 @@ def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, p
         remaining = lin
     info, _ = remaining.hessian(gtsam.Ordering(param_keys))
     return np.asarray(info)
+
+
+def shared_schur(graph: gtsam.NonlinearFactorGraph, data_graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                 nuisance_keys: list[int]) -> tuple[gtsam.GaussianFactorGraph, gtsam.GaussianFactorGraph] | None:
+    """(the graph, the data graph) linearised at ``values`` with ``nuisance_keys`` eliminated, from one
+    linearisation of ``graph`` and one partial elimination of its data factors (``data_graph``'s factors are
+    factors of ``graph``); None when that does not hold or a factor outside the data graph touches a nuisance key
+    (then its Schur complement is not the data graph's plus that factor)."""
+    wrappers = [graph.at(i) for i in range(graph.size())]      # alive: pybind11 returns these same objects below
+    position = {id(f): i for i, f in enumerate(wrappers)}
+    in_data = [position.get(id(data_graph.at(j))) for j in range(data_graph.size())]
+    if None in in_data or len(set(in_data)) != len(in_data):
+        return None
+    lin = graph.linearize(values)
+    if lin.size() != graph.size():
+        return None
+    data, priors = gtsam.GaussianFactorGraph(), gtsam.GaussianFactorGraph()
+    data_set, nuisance = set(in_data), set(nuisance_keys)
+    for i in range(lin.size()):
+        f = lin.at(i)
+        if i in data_set:
+            data.push_back(f)
+        elif nuisance.intersection(f.keys()):
+            return None
+        else:
+            priors.push_back(f)
+    remaining = data.eliminatePartialMultifrontal(gtsam.Ordering(nuisance_keys))[1] if nuisance_keys else data
+    full = gtsam.GaussianFactorGraph()
+    full.push_back(remaining)
+    full.push_back(priors)
+    return full, remaining
 
 
 #: margin over the rounding floor of singular values taken as sqrt(eig(AᵀA)) (see gram_rcond)
@@ -86,10 +123,12 @@ def covariance_and_identifiability(result, graph: gtsam.NonlinearFactorGraph,
     dims = [values.atVector(k).size if k in vector_keys else 6 for k in pkeys]
     offsets = np.concatenate([[0], np.cumsum(dims)])
     nuisance = list(L.joint_keys.values())
+    shared = shared_schur(graph, data_graph, values, nuisance)
     cov = None
     method = "marginals"
     try:
-        jm = gtsam.Marginals(graph, values).jointMarginalCovariance(pkeys)
+        marginals = gtsam.Marginals(graph, values) if shared is None else gtsam.Marginals(shared[0], values)
+        jm = marginals.jointMarginalCovariance(pkeys)
         cov = np.zeros((offsets[-1], offsets[-1]))
         for a, ka in enumerate(pkeys):
             for b, kb in enumerate(pkeys):
@@ -97,7 +136,8 @@ def covariance_and_identifiability(result, graph: gtsam.NonlinearFactorGraph,
     except RuntimeError:
         method = "schur-pinv"
     if cov is None:
-        info = schur_information(graph, values, pkeys, nuisance)
+        info = schur_information(graph, values, pkeys, nuisance) if shared is None else \
+            np.asarray(shared[0].hessian(gtsam.Ordering(pkeys))[0])
         cov, rank = inverse_on_identifiable_subspace(info)
         result.metrics["covariance_rank"] = rank
     sig = np.sqrt(np.clip(np.diag(cov), 0, None))
@@ -114,5 +154,6 @@ def covariance_and_identifiability(result, graph: gtsam.NonlinearFactorGraph,
         result.metrics["target_scale_sigma"] = float(sig[k])
         prior = float(result.options.get("target_scale_prior_sigma", 0.02))
         result.metrics["scale_determined"] = bool(sig[k] < 0.5 * prior)   # the data halve the prior at least
-    data_info = schur_information(data_graph, values, pkeys, nuisance)
+    data_info = schur_information(data_graph, values, pkeys, nuisance) if shared is None else \
+        np.asarray(shared[1].hessian(gtsam.Ordering(pkeys))[0])
     result.identifiability = identifiability_from_information(data_info, result.parameter_names, rcond)
