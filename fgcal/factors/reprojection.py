@@ -21,7 +21,7 @@ from fgcal.factors.robust import whitened_reprojection
 from fgcal.kinematics.chain import identification_jacobian, prefix_products, space_jacobian
 from fgcal.kinematics.lie import skew
 from fgcal.kinematics.setup import EYE_TO_HAND, Setup
-from fgcal.vision.observations import ImageCorners
+from fgcal.vision.observations import FEATURE_KINDS, ImageCorners
 
 
 @dataclass(frozen=True)
@@ -59,22 +59,25 @@ class CornerBatch:
         ``config_slot[b]`` is the row of ``ChainState.Q`` image b was taken at (default: b); repeated
         frames of one configuration share a slot.
         """
-        ids = np.unique(np.concatenate([np.asarray(o.marker_ids, int) for o in images]))
-        slots = list(range(len(images))) if config_slot is None else [int(c) for c in config_slot]
+        marker_ids = [np.asarray(o.marker_ids, int) for o in images]
+        all_ids = np.concatenate(marker_ids)
+        ids = np.unique(all_ids)
+        slots = np.arange(len(images)) if config_slot is None else np.array([int(c) for c in config_slot], int)
+        if len(slots) != len(images):
+            raise ValueError(f"CornerBatch.from_images: {len(images)} images but {len(slots)} configuration slots")
         P = len(corners_local)
-        img, slot, uv, sig, kind = [], [], [], [], []
-        for b, o in zip(slots, images, strict=True):
-            k = len(o.marker_ids)
-            img.append(np.full(P * k, b))
-            slot.append(np.repeat(np.searchsorted(ids, o.marker_ids), P))
-            uv.append(np.asarray(o.corners_px, float).reshape(-1, 2))
-            sig.append(np.asarray(o.sigma_px, float).reshape(-1))
-            kind.append(np.repeat(o.kinds(), P))
-        slot_a = np.concatenate(slot).astype(int)
-        n_corners = len(slot_a)
-        return CornerBatch(max(slots) + 1, ids, np.concatenate(img).astype(int), slot_a,
-                           np.tile(corners_local, (n_corners // P, 1)), np.concatenate(uv), np.concatenate(sig),
-                           np.concatenate(kind).astype(object))
+        counts = np.array([len(m) for m in marker_ids], int)
+        if all(o.kind is None for o in images):
+            kind = np.full(len(all_ids), FEATURE_KINDS[0], dtype=object)
+        else:
+            kind = np.concatenate([o.kinds().astype(object) for o in images])
+        n_corners = P * len(all_ids)
+        return CornerBatch(int(slots.max()) + 1, ids, np.repeat(slots, P * counts),
+                           np.repeat(np.searchsorted(ids, all_ids), P),
+                           np.tile(corners_local, (n_corners // P, 1)),
+                           np.concatenate([np.asarray(o.corners_px, float).reshape(-1, 2) for o in images]),
+                           np.concatenate([np.asarray(o.sigma_px, float).reshape(-1) for o in images]),
+                           np.repeat(kind, P))
 
     @staticmethod
     def concatenate(batches: Sequence[CornerBatch]) -> CornerBatch:
