@@ -59,7 +59,9 @@ def test_serial_and_cluster_give_the_same_ordered_results(client):
 
 
 def worker_environment(names: tuple[str, ...], _x: int) -> dict:
-    return {n: os.environ.get(n) for n in names}
+    from threadpoolctl import threadpool_info
+
+    return {**{n: os.environ.get(n) for n in names}, "blas_threads": [i["num_threads"] for i in threadpool_info()]}
 
 
 def add(offset: int, *xs: int) -> int:
@@ -104,6 +106,8 @@ def test_workers_get_one_blas_thread_and_no_malloc_trim_threshold(client):
         env = parallel.run_tasks(worker_environment, [0], ["env"], shared=(names,))[0]
     assert env["MALLOC_TRIM_THRESHOLD_"] is None          # dask's 65536 made large arrays cost system time
     assert env["OPENBLAS_NUM_THREADS"] == "1" or os.environ.get("OPENBLAS_NUM_THREADS")
+    # the thread pools themselves (numpy is imported by the fork server the workers are forked from)
+    assert set(env["blas_threads"]) == {1} or os.environ.get("OPENBLAS_NUM_THREADS")
 
 
 def worker_settings(keys: tuple[str, ...], _x: int) -> dict:

@@ -99,7 +99,12 @@ def run(args: argparse.Namespace) -> int:
     except ValueError:
         raise InputError(f"--blocked-joints: expected 1-based joint numbers, got {args.blocked_joints!r}") from None
     progress = None if args.quiet else (lambda msg: print(f"  cross-validated {msg}", flush=True))
-    with execution_for(args):       # the rows of the grid: --workers processes, or --scheduler's cluster
+    from fgcal.io.dataset import Kind
+
+    # the rows of the grid: --workers processes (importing the selection's module as they start, while this process
+    # fits the nominal frames), or --scheduler's cluster
+    preload = ("fgcal.solvers.core.model_selection",) if ds.kind is Kind.TRACKER else ()
+    with execution_for(args, preload=preload):
         sel = _select(args, ds, joints, progress)
     text = (sel.markdown() + f"\n\nchosen: {sel.chosen_model} (prior scale {sel.chosen_prior_scale})\n"
             f"why: {sel.reason}\n")

@@ -478,10 +478,10 @@ def _full_task(c: _RowContext, item: tuple[ErrorModel, float | None]) -> tuple[d
     return {"model": model.name, "prior_scale": scale, "free_parameters": free, "rank": rank, "cond": cond}, full
 
 
-def _folds_task(c: _RowContext, item: tuple[TrackerFit, float | None, str]) -> dict:
+def _folds_task(c: _RowContext, head: tuple[dict, TrackerFit], scale: float | None, kind: str) -> dict:
     """The scores of one split kind (``kfold`` / ``blocked``) of a row: every fold of that kind re-fitted from the
-    row's full fit (:func:`fold_fit`) and validated on its held-out rows."""
-    full, scale, kind = item
+    row's full fit (``head``: :func:`_full_task`'s value; :func:`fold_fit`) and validated on its held-out rows."""
+    full = head[1]
     out = []
     for sp in (s for s in c.splits if s.kind == kind):
         fit = fold_fit(full.model, c.robot, c.Q, c.M, c.kind, c.sig, scale, c.loss, c.loss_k, full, sp.calibration)
@@ -502,9 +502,9 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
     """Cross-validate candidate error models on tracker data and pick one (module docstring: the rule).
 
     Candidates needing a mass model (``+compliance``) are skipped, with a log message, when the robot has none.
-    Each (model, prior scale) row is a task (``client``: on it; default: the enclosing
-    :func:`fgcal.solvers.core.parallel.using`'s; None: here, in order; the same table either way); ``progress``:
-    ``f("3 of 9 rows")`` as rows finish.
+    Each (model, prior scale) row's fit on all rows and its folds of each split kind are tasks (``client``: on it;
+    default: the enclosing :func:`fgcal.solvers.core.parallel.using`'s; None: here, in order; the same table either
+    way); ``progress``: ``f("3 of 27 fits / folds")`` as tasks finish.
     """
     t0 = time.perf_counter()
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
@@ -528,20 +528,24 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
     kinds = [k for k in SPLIT_KINDS if any(sp.kind == k for sp in splits)]
 
     def rows_of(items: list[tuple[ErrorModel, float | None]]) -> list[dict]:
-        """The table rows of (model, prior scale) pairs (in order): the full fits, one task each, then one task per
-        row and split kind (its folds), so that every worker has work while the rows differ in cost
-        (parallel.run_tasks; the same numbers serial or on a cluster)."""
+        """The table rows of (model, prior scale) pairs (in order): one graph of tasks
+        (:func:`fgcal.solvers.core.parallel.run_graph`) — each row's fit on all rows, and after it one task per split
+        kind (its folds, warm-started from that fit), so a row's folds start as soon as its fit is there while other
+        rows' fits run on the other workers, and no worker waits for the slowest fit of a stage; the blocked folds
+        (about twice the k folds' work) before the k folds, the fits before both (the same numbers serial or on a
+        cluster)."""
         names = [f"{m.name} (prior scale {s})" for m, s in items]
-        say = None if progress is None else (lambda what: lambda _stage, done, total: progress(
-            f"{done} of {total} {what}"))
-        heads = parallel.run_tasks(_full_task, items, names, shared=(ctx,), client=client, stage="select-model fits",
-                                   progress=None if say is None else say("full fits"))
-        jobs = [(full, s, k) for (_, full), (_, s) in zip(heads, items, strict=True) for k in kinds]
-        scores = parallel.run_tasks(_folds_task, jobs, [f"{n}: {k} folds" for n in names for k in kinds],
-                                    shared=(ctx,), client=client, stage="select-model folds",
-                                    progress=None if say is None else say("rows x split kinds"))
-        return [{**head, **dict(zip(kinds, scores[i * len(kinds):(i + 1) * len(kinds)], strict=True))}
-                for i, (head, _) in enumerate(heads)]
+        tasks: list[parallel.Task] = []
+        for (m, s), name in zip(items, names, strict=True):
+            tasks.append(parallel.Task(name, _full_task, ((m, s),), 3))
+            full = parallel.After(len(tasks) - 1)
+            tasks += [parallel.Task(f"{name}: {k} folds", _folds_task, (full, s, k), 1 + (k == "blocked"))
+                      for k in kinds]
+        say = None if progress is None else (lambda _stage, done, total: progress(f"{done} of {total} fits / folds"))
+        values = parallel.run_graph(tasks, shared=(ctx,), client=client, stage="select-model", progress=say)
+        step = 1 + len(kinds)
+        return [{**values[i * step][0], **dict(zip(kinds, values[i * step + 1:(i + 1) * step], strict=True))}
+                for i in range(len(items))]
 
     rows = rows_of([(m, 1.0) for m in models])
     best, chosen = pick(rows, key=lambda r: r["free_parameters"])

@@ -58,6 +58,13 @@ QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin
                  "distributed.admin.system-monitor.disk": False, "distributed.admin.tick.interval": "500ms"}
 
 
+#: dask settings of fgcal's LocalCluster scheduler: a worker is sent one task at a time (dask's default 1.1 sends a
+#: second one ahead to a worker with one thread; the worker then starts that one when it finishes the first, even
+#: when a task of higher priority, e.g. the next step of compare's main chain, has become ready meanwhile: measured
+#: 3 s of wall time lost that way at load 8 on the demo, docs/speed.md section 8)
+NO_TASK_AHEAD = {"distributed.scheduler.worker-saturation": 1.0}
+
+
 class TaskError(FgcalError):
     """A task failed with an exception that cannot carry the task's name itself (or its worker died)."""
 
@@ -161,10 +168,14 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
     # threshold: every large numpy array is then mapped and unmapped anew (select-model on the UR10 tracker set, 2
     # workers: 50.6 s system time, 120 s wall; without it 13.1 s, 75 s; 1 worker 64 s; AMD EPYC 2 cores, load 6-8,
     # 2026-12-24, docs/speed.md). The workers get the rest of dask's pre-spawn environment.
+    # The BLAS thread count goes into that environment too: it must be set where numpy is imported, which is the
+    # fork server for forked workers (it is set in this process while the cluster runs, as dask does, and restored).
     pre = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
            if k != "MALLOC_TRIM_THRESHOLD_"}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre, **QUIET_WORKERS}), \
-            tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch:
+    saved = {v: os.environ.get(v) for v in env}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": {**pre, **env}, **QUIET_WORKERS, **NO_TASK_AHEAD,
+                          "distributed.worker.multiprocessing-method": _start_method(preload)}), \
+            tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch, _restored(saved):
         local = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
                              silence_logs=logging.ERROR, local_directory=scratch, env=env,
                              **({"preload": list(preload)} if preload else {}))
@@ -178,6 +189,38 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
                 client.close()
         finally:
             local.close()
+
+
+def _start_method(preload: Sequence[str]) -> str:
+    """How the LocalCluster's nannies start worker processes: ``forkserver`` where the platform has it (a server
+    process started with the first worker imports dask and ``preload`` once; every worker is a fork of it, so the
+    imports are not paid again per worker, 1.35 s CPU each for fgcal's solvers), else ``spawn`` (dask's default).
+    The server's modules are those of the first cluster of this process (``preload`` of later ones is imported by
+    their workers as they start)."""
+    import multiprocessing
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():    # pragma: no cover - Windows
+        return "spawn"
+    import distributed.utils
+
+    if not getattr(distributed.utils, "_forkserver_preload_set", False):
+        # dask sets its own list on first use (and imports its optional packages here for it): set ours instead
+        multiprocessing.get_context("forkserver").set_forkserver_preload(["distributed", *preload])
+        distributed.utils._forkserver_preload_set = True
+    return "forkserver"
+
+
+@contextmanager
+def _restored(saved: dict[str, str | None]) -> Iterator[None]:
+    """Environment variables ``saved`` (name -> value or None: unset) as they were, on exit."""
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 @dataclass(frozen=True)
