@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 
 
@@ -67,3 +67,25 @@ def execution_for(args: argparse.Namespace, stage: str = "", preload: Sequence[s
             if not getattr(args, "quiet", False):
                 for line in ex.summary():
                     print(f"fgcal {args.command}: {line}", file=sys.stderr)
+
+
+def figure_renderer() -> Callable | None:
+    """``write_report``'s ``render`` for the enclosing :func:`execution_for`'s cluster (None in this process): the
+    report's figures as tasks on its workers, started in a thread of this process so that it writes the tables and
+    results meanwhile (``fgcal.report.figures.start_figures``)."""
+    import contextvars
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fgcal.solvers.core import parallel
+
+    client = parallel.current_client()
+    if client is None:
+        return None
+
+    def render(fn: Callable, keys: list[str], shared: tuple) -> Callable[[], list]:
+        pool = ThreadPoolExecutor(1, thread_name_prefix="fgcal-figures")
+        future = pool.submit(contextvars.copy_context().run, parallel.run_tasks, fn, keys,
+                             [f"figure {k}" for k in keys], shared=shared, client=client, stage="report figures")
+        pool.shutdown(wait=False)
+        return future.result
+    return render

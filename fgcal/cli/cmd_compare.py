@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     auto = wants_auto(keywords)     # the model chosen once by camera CV, used by every graph solve
     options = SolveOptions.from_keywords(args.init, **{k: v for k, v in keywords.items()
                                                        if not (auto and k == "model")})
-    from fgcal.cli.cluster import execution_for
+    from fgcal.cli.cluster import execution_for, figure_renderer
 
     # the main solve and the learning-curve points: --workers processes, started (and importing what the tasks
     # need) while this process prepares the problem
@@ -103,10 +103,11 @@ def run(args: argparse.Namespace) -> int:
                                                         if isinstance(v, int | float | str)}}
         comp = compare(problem, learning_curve_sizes=None if args.no_learning_curve else sizes, seed=args.seed,
                        progress=progress, title=f"fgcal compare: {ds.root.name}", info=facts, options=options)
-    progress.close()
-    if selection is not None and "graph" in comp.runs:
-        comp.runs["graph"].result.metrics["model_selection"] = selection.to_dict()
-    folder = write_report(comp, out, force=args.force)
+        progress.close()
+        if selection is not None and "graph" in comp.runs:
+            comp.runs["graph"].result.metrics["model_selection"] = selection.to_dict()
+        # the figures drawn on the workers (while this process writes the tables and results)
+        folder = write_report(comp, out, force=args.force, render=figure_renderer())
     if not args.quiet:
         ref = comp.accuracy_reference
         for m, r in comp.runs.items():

@@ -24,12 +24,15 @@ import io
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fgcal.errors import FgcalError
 from fgcal.io.atomic import writing_folder
+
+if TYPE_CHECKING:
+    from fgcal.report.figures import Renderer
 from fgcal.records.comparison import Comparison, TrackerComparison
 from fgcal.report.tables import report_tables
 
@@ -106,14 +109,16 @@ def _figure_data(comp: Comparison) -> dict[str, tuple[list[str], list[list[Any]]
     return data
 
 
-def write_report(comparison: Comparison, out_dir: str | Path, force: bool = False, save_results: bool = True
-                 ) -> Path:
+def write_report(comparison: Comparison, out_dir: str | Path, force: bool = False, save_results: bool = True,
+                 render: Renderer | None = None) -> Path:
     """Write the report folder atomically (temp folder + rename); an existing folder is replaced only with ``force``.
 
     Returns the report folder. ``save_results`` also writes each method's result folder under ``results/``.
     A :class:`~fgcal.records.comparison.TrackerComparison` gets the tracker report's figures, tables and sections.
+    ``render``: the figures are drawn by the tasks it runs (e.g. on a cluster's workers; :func:`make_figures`) while
+    this process writes the tables and results; the same files.
     """
-    from fgcal.report.figures import TRACKER_FIGURES, make_figures
+    from fgcal.report.figures import TRACKER_FIGURES, make_figures, start_figures
     from fgcal.report.html import render_html
     from fgcal.report.markdown import render_markdown
     from fgcal.report.tracker import TRACKER_SECTIONS, tracker_figure_data, tracker_tables
@@ -132,7 +137,11 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
     except OSError as exc:
         raise ReportError(f"{out}: cannot create the report folder ({exc.strerror})") from None
     with writing_folder(out, replace=force) as tmp:
-        figures = make_figures(comparison, tmp / "figures", TRACKER_FIGURES if tracker else None)
+        spec = TRACKER_FIGURES if tracker else None
+        if render is None:
+            figures = make_figures(comparison, tmp / "figures", spec)
+        else:
+            finish_figures = start_figures(comparison, tmp / "figures", spec, render)
         tables = tracker_tables(comparison) if tracker else report_tables(comparison)
         (tmp / "data").mkdir()
         files = []
@@ -150,6 +159,8 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
             for m, r in comparison.runs.items():
                 r.result.save(tmp / "results" / m)
                 files.append(f"results/{m}/")
+        if render is not None:
+            figures = finish_figures()
         files += [f"figures/{f.path.name}" for f in figures]
         sections = TRACKER_SECTIONS if tracker else None
         (tmp / "report.md").write_text(render_markdown(comparison, figures, tables, files, sections),

@@ -422,18 +422,59 @@ FIGURES: dict[str, tuple[Callable[[Comparison, Path], bool], str, str]] = {
 }
 
 
+#: ``render(fn, keys, shared)``: starts ``fn(*shared, key)`` for every key elsewhere (e.g. on the workers of a
+#: cluster) and returns a function that waits for the values, in key order
+Renderer = Callable[[Callable[..., "bytes | None"], list[str], tuple], Callable[[], list["bytes | None"]]]
+
+
 def make_figures(comp: Comparison, folder: str | Path,
-                 spec: dict[str, tuple[Callable[[Comparison, Path], bool], str, str]] | None = None
-                 ) -> list[FigureFile]:
-    """Write every figure of ``spec`` (default :data:`FIGURES`) the comparison has data for as ``<key>.png``."""
+                 spec: dict[str, tuple[Callable[[Comparison, Path], bool], str, str]] | None = None,
+                 render: Renderer | None = None) -> list[FigureFile]:
+    """Write every figure of ``spec`` (default :data:`FIGURES`) the comparison has data for as ``<key>.png``.
+
+    ``render``: the figures are drawn by :func:`figure_png` tasks it runs (their PNG bytes written here, the same
+    files); :func:`start_figures` lets the caller do other work meanwhile."""
+    return start_figures(comp, folder, spec, render)()
+
+
+def start_figures(comp: Comparison, folder: str | Path,
+                  spec: dict[str, tuple[Callable[[Comparison, Path], bool], str, str]] | None = None,
+                  render: Renderer | None = None) -> Callable[[], list[FigureFile]]:
+    """:func:`make_figures` in two steps: this one starts the drawing when there is a ``render`` (else it does
+    nothing yet); the function it returns writes the figures and returns them."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    out = []
-    for key, (fn, title, caption) in (FIGURES if spec is None else spec).items():
-        path = folder / f"{key}.png"
-        if fn(comp, path):
-            out.append(FigureFile(key, path, title, caption))
-    return out
+    items = list((FIGURES if spec is None else spec).items())
+    tracker = spec is TRACKER_FIGURES
+    if render is None or (spec is not None and not tracker):
+        def draw_here() -> list[FigureFile]:
+            out = []
+            for key, (fn, title, caption) in items:
+                path = folder / f"{key}.png"
+                if fn(comp, path):
+                    out.append(FigureFile(key, path, title, caption))
+            return out
+        return draw_here
+    wait = render(figure_png, [key for key, _ in items], (comp, tracker))
+
+    def written() -> list[FigureFile]:
+        out = []
+        for (key, (_, title, caption)), png in zip(items, wait(), strict=True):
+            if png is not None:
+                path = folder / f"{key}.png"
+                path.write_bytes(png)
+                out.append(FigureFile(key, path, title, caption))
+        return out
+    return written
+
+
+def figure_png(comp: Comparison, tracker: bool, key: str) -> bytes | None:
+    """The figure ``key`` of :data:`FIGURES` (``tracker``: :data:`TRACKER_FIGURES`) as PNG bytes (None: the
+    comparison has nothing to show for it): what :func:`make_figures` writes to ``<key>.png``."""
+    import io
+
+    buf = io.BytesIO()
+    return buf.getvalue() if (TRACKER_FIGURES if tracker else FIGURES)[key][0](comp, buf) else None
 
 
 # ---- laser-tracker reports (fgcal.report.tracker) -------------------------------------------------------

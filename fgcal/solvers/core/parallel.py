@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import tempfile
 import time
 import uuid
@@ -172,9 +173,12 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
     # fork server for forked workers (it is set in this process while the cluster runs, as dask does, and restored).
     pre = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
            if k != "MALLOC_TRIM_THRESHOLD_"}
+    method = _start_method(preload)
+    if method == "forkserver":    # the fork server imports with this process's path (3.11's ignores sys.path)
+        env = {**env, "PYTHONPATH": os.pathsep.join(p or os.getcwd() for p in sys.path), "PYTHONSAFEPATH": "1"}
     saved = {v: os.environ.get(v) for v in env}
     with dask.config.set({"distributed.nanny.pre-spawn-environ": {**pre, **env}, **QUIET_WORKERS, **NO_TASK_AHEAD,
-                          "distributed.worker.multiprocessing-method": _start_method(preload)}), \
+                          "distributed.worker.multiprocessing-method": method}), \
             tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch, _restored(saved):
         local = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
                              silence_logs=logging.ERROR, local_directory=scratch, env=env,
