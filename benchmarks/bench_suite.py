@@ -33,6 +33,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -50,11 +51,46 @@ def machine() -> dict:
     return {"cpu": name, "cores": os.cpu_count()}
 
 
+def _tree_cpu(pid: int, seen: dict[int, float]) -> None:
+    """Add to ``seen`` (pid -> user + system CPU [s]) every process below ``pid`` as it is now (/proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    stats = {}
+    for d in (d for d in os.listdir("/proc") if d.isdigit()):
+        try:
+            with open(f"/proc/{d}/stat") as fh:
+                r = fh.read().rsplit(")", 1)[1].split()
+            stats[int(d)] = (int(r[1]), (int(r[11]) + int(r[12])) / tick)
+        except (OSError, IndexError, ValueError):
+            continue
+    tree, grew = {pid} | set(seen), True
+    while grew:
+        new = {q for q, (ppid, _) in stats.items() if ppid in tree and q not in tree}
+        tree |= new
+        grew = bool(new)
+    seen.update((q, stats[q][1]) for q in tree if q in stats)
+
+
 def timed(cmd: list[str], cwd: Path | None = None) -> dict:
-    """Run ``cmd`` under /usr/bin/time -v: wall [s], user + system CPU [s], peak RSS [MB], return code."""
+    """Run ``cmd`` under /usr/bin/time -v: wall [s], user + system CPU [s], peak RSS [MB], return code.
+
+    ``cpu_s``: the CPU of every process of the run, polled from /proc every 50 ms (fgcal's dask workers are forked
+    from a fork server: not waited children, so time(1) does not count them; ``cpu_waited_s`` is time(1)'s)."""
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(["/usr/bin/time", "-v", *cmd], capture_output=True, text=True, cwd=cwd, env=env)
-    err = proc.stderr
+    proc = subprocess.Popen(["/usr/bin/time", "-v", *cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=cwd, env=env)
+    seen: dict[int, float] = {}
+    reader: dict[str, str] = {}
+    threads = [threading.Thread(target=lambda k, f: reader.__setitem__(k, f.read()), args=(k, f), daemon=True)
+               for k, f in (("out", proc.stdout), ("err", proc.stderr))]
+    for t in threads:
+        t.start()
+    while proc.poll() is None:
+        if os.path.isdir("/proc"):
+            _tree_cpu(proc.pid, seen)
+        time.sleep(0.05)
+    for t in threads:
+        t.join()
+    out, err = reader.get("out", ""), reader.get("err", "")
 
     def field(name: str) -> str:
         m = re.search(rf"{re.escape(name)}: (.+)", err)
@@ -63,9 +99,10 @@ def timed(cmd: list[str], cwd: Path | None = None) -> dict:
     wall = field("Elapsed (wall clock) time (h:mm:ss or m:ss)")
     parts = [float(x) for x in wall.split(":")] if wall != "nan" else [float("nan")]
     seconds = sum(p * 60 ** i for i, p in enumerate(reversed(parts)))
-    return {"wall_s": seconds, "cpu_s": float(field("User time (seconds)")) + float(field("System time (seconds)")),
+    waited = float(field("User time (seconds)")) + float(field("System time (seconds)"))
+    return {"wall_s": seconds, "cpu_s": max(waited, sum(seen.values())), "cpu_waited_s": waited,
             "peak_rss_mb": float(field("Maximum resident set size (kbytes)")) / 1024, "returncode": proc.returncode,
-            "stdout_tail": proc.stdout[-600:], "stderr_tail": err[-300:] if proc.returncode else ""}
+            "stdout_tail": out[-600:], "stderr_tail": err[-300:] if proc.returncode else ""}
 
 
 def part_solve(args: argparse.Namespace) -> list[dict]:
