@@ -12,7 +12,12 @@ HELP = ("Calibrate a dataset with the paper's staged pipeline and the joint fact
         "and the tracker graph on one split, errors vs. the tracker.")
 
 
+#: what the tasks of ``--workers N`` import (the workers import it as they start: cli.main starts their fork server)
+WORKER_PRELOAD = ("fgcal.experiments.compare",)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.set_defaults(worker_preload=WORKER_PRELOAD)
     p.add_argument("dataset", help="dataset folder (dataset.yaml, samples.csv, images/ or corners.csv)")
     p.add_argument("--out", required=True, metavar="DIR", help="report folder to write")
     p.add_argument("--force", action="store_true", help="replace an existing report folder")
@@ -91,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 
     # the main solve and the learning-curve points: --workers processes, started (and importing what the tasks
     # need) while this process prepares the problem
-    with execution_for(args, preload=("fgcal.experiments.compare",)):
+    with execution_for(args, preload=WORKER_PRELOAD):
         problem, info = run_.problem, run_.info
         selection = None
         if auto:

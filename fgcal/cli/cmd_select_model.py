@@ -13,7 +13,12 @@ HELP = ("Cross-validate kinematic error models (frames, offsets, dh, poe, +compl
         "smallest within one standard error of the best blocked-CV score) and its prior strength.")
 
 
+#: what the tasks of ``--workers N`` import on a tracker dataset (cli.main starts their fork server with it)
+WORKER_PRELOAD = ("fgcal.solvers.core.model_selection",)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.set_defaults(worker_preload=WORKER_PRELOAD)
     p.add_argument("dataset", help="dataset folder: a 'measurement' (tracker) dataset, or images + joint readings")
     p.add_argument("--models", help="comma-separated candidates (default tracker: frames, offsets, offsets+compliance, "
                                     "dh, dh+compliance, dh+gains, dh+compliance+gains, poe, poe+compliance; "
@@ -103,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
 
     # the rows of the grid: --workers processes (importing the selection's module as they start, while this process
     # fits the nominal frames), or --scheduler's cluster
-    preload = ("fgcal.solvers.core.model_selection",) if ds.kind is Kind.TRACKER else ()
+    preload = WORKER_PRELOAD if ds.kind is Kind.TRACKER else ()
     with execution_for(args, preload=preload):
         sel = _select(args, ds, joints, progress)
     text = (sel.markdown() + f"\n\nchosen: {sel.chosen_model} (prior scale {sel.chosen_prior_scale})\n"

@@ -82,6 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     _configure_logging(args)
     try:
+        _start_workers_early(args)
         with _blas_threads(), _warnings_logged():
             return int(args.run(args))
     except SolveError as exc:
@@ -105,6 +106,20 @@ def main(argv: Sequence[str] | None = None) -> int:
 OUTPUT_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM)
 
 
+
+
+def _start_workers_early(args: argparse.Namespace) -> None:
+    """A command whose solves run on ``--workers N`` local processes (``worker_preload``: what its tasks import)
+    starts the fork server they are forked from now, so that its imports run next to the command's own."""
+    preload = getattr(args, "worker_preload", None)
+    if preload is None or getattr(args, "scheduler", None):
+        return
+    from fgcal.cli.cluster import solve_workers
+
+    if solve_workers(args) > 1:
+        from fgcal.solvers.core import parallel
+
+        parallel.start_fork_server(preload)
 
 
 def _blas_threads() -> contextlib.AbstractContextManager:

@@ -164,7 +164,7 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
         return
     import dask
 
-    env = {v: "1" for v in BLAS_THREAD_VARIABLES} if not any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES) else {}
+    env = _blas_environment()
     # dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536, which also turns off glibc's dynamic mmap
     # threshold: every large numpy array is then mapped and unmapped anew (select-model on the UR10 tracker set, 2
     # workers: 50.6 s system time, 120 s wall; without it 13.1 s, 75 s; 1 worker 64 s; AMD EPYC 2 cores, load 6-8,
@@ -174,8 +174,8 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
     pre = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
            if k != "MALLOC_TRIM_THRESHOLD_"}
     method = _start_method(preload)
-    if method == "forkserver":    # the fork server imports with this process's path (3.11's ignores sys.path)
-        env = {**env, "PYTHONPATH": os.pathsep.join(p or os.getcwd() for p in sys.path), "PYTHONSAFEPATH": "1"}
+    if method == "forkserver":
+        env = {**env, **_path_environment()}
     saved = {v: os.environ.get(v) for v in env}
     with dask.config.set({"distributed.nanny.pre-spawn-environ": {**pre, **env}, **QUIET_WORKERS, **NO_TASK_AHEAD,
                           "distributed.worker.multiprocessing-method": method}), \
@@ -212,6 +212,40 @@ def _start_method(preload: Sequence[str]) -> str:
         multiprocessing.get_context("forkserver").set_forkserver_preload(["distributed", *preload])
         distributed.utils._forkserver_preload_set = True
     return "forkserver"
+
+
+def _blas_environment() -> dict[str, str]:
+    """One BLAS thread per worker process, unless the user set a count (then it is inherited)."""
+    return {v: "1" for v in BLAS_THREAD_VARIABLES} if not any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES) else {}
+
+
+def _path_environment() -> dict[str, str]:
+    """The fork server imports with this process's ``sys.path`` (Python 3.11's fork server ignores it: a worker
+    would unpickle functions from another checkout)."""
+    return {"PYTHONPATH": os.pathsep.join(p or os.getcwd() for p in sys.path), "PYTHONSAFEPATH": "1"}
+
+
+def start_fork_server(preload: Sequence[str] = ()) -> bool:
+    """Start now the fork server that :func:`cluster`'s workers will be forked from (it imports dask and
+    ``preload`` while this process does its own imports and reads its input, instead of after them); the same
+    environment as the server :func:`cluster` would start (dask's pre-spawn environment without
+    ``MALLOC_TRIM_THRESHOLD_``, dask's hash seed, one BLAS thread, this process's path; a server that runs already
+    is kept). False where workers are spawned (no fork server)."""
+    if _start_method(preload) != "forkserver":
+        return False
+    from multiprocessing import forkserver
+
+    import dask
+
+    pre = {k: str(v) for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
+           if k != "MALLOC_TRIM_THRESHOLD_" and v is not None}
+    env = {**{k: os.environ.get(k, v) for k, v in pre.items()}, **_blas_environment(), **_path_environment()}
+    if env.get("PYTHONHASHSEED") in (None, "0"):    # as dask's nanny does
+        env["PYTHONHASHSEED"] = "6640"
+    with _restored({k: os.environ.get(k) for k in env}):
+        os.environ.update(env)
+        forkserver.ensure_running()
+    return True
 
 
 @contextmanager
