@@ -447,6 +447,34 @@ def residual_diagnostics(data: Path, log) -> dict:  # noqa: ANN001
     return out
 
 
+def rules_rendered(seeds: int, work: Path, log) -> dict:  # noqa: ANN001
+    """The one rule that keeps B as today (the periodic candidates in the list, blocked folds on all six joints)
+    against today's default on the renders of section 2 / 3: the default solve end to end (graph, verdict)."""
+    amp = np.tile(REALISTIC["periodic_amplitude_rad"], (6, 1))
+    rows = []
+    for seed in range(seeds):
+        phase = np.random.default_rng([seed, 101]).uniform(0, 2 * np.pi, amp.shape)
+        for truth, s in (("periodic", tracker_set(work / f"rp{seed}", seed=seed, truth="compliant",
+                                                  periodic=JointPeriodic(amp, phase))),
+                         ("exact", tracker_set(work / f"re{seed}", seed=seed))):
+            ds = load_dataset(s.path)
+            val = np.flatnonzero(_validation_rows(ds))
+            for name, cands, scheme in (("today", BEFORE, "blocked q1-3, 20 % (today)"),
+                                        ("periodic + blocked q1-6", WITH_PERIODIC, "blocked q1-6, 20 %")):
+                saved = tracker_choices.blocked_splits
+                tracker_choices.blocked_splits = FOLD_SCHEMES[scheme]
+                try:
+                    r, cpu = _solve(ds, cands)
+                finally:
+                    tracker_choices.blocked_splits = saved
+                rows.append({"seed": seed, "truth": truth, "rule": name, **_summary(r, cpu),
+                             "truth_error_mm": truth_error_mm(r, s, val)})
+                x = rows[-1]
+                log(f"  rendered seed {seed} {truth} {name}: {x['verdict']} {x['model']} {x['prior_scale']} "
+                    f"truth error {x['truth_error_mm']:.4f} mm")
+    return {"rows": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "datasets" / "ipa-ur10-lasertracker")
@@ -455,7 +483,8 @@ def main() -> None:
     ap.add_argument("--skip-series", action="store_true")
     ap.add_argument("--skip-tried", action="store_true")
     ap.add_argument("--rules", action="store_true", help="only section 4 (the rules and the residual diagnostics; "
-                    "with --skip-series the diagnostics only), written to --rules-out")
+                    "with --skip-series the diagnostics only; with --seeds N also the renders of the rule that keeps "
+                    "B), written to --rules-out")
     ap.add_argument("--rules-out", type=Path, default=ROOT / "docs" / "studies" / "study-periodic-rules.json")
     args = ap.parse_args()
     t0 = time.perf_counter()
@@ -472,6 +501,9 @@ def main() -> None:
         out["residual_diagnostics"] = residual_diagnostics(args.data, log)
         if not args.skip_series:
             out["rules"] = rules(args.data, log)
+        if args.seeds > 0:
+            with tempfile.TemporaryDirectory() as tmp:
+                out["rules_rendered"] = rules_rendered(args.seeds, Path(tmp), log)
         out["total_s"] = time.perf_counter() - t0
         atomic_write_text(args.rules_out, json.dumps(out, indent=1, default=str) + "\n")
         log(f"wrote {args.rules_out}")
