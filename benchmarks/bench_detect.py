@@ -40,19 +40,19 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fgcal import load_sim_config  # noqa: E402
-from fgcal.io.atomic import atomic_write_text  # noqa: E402
-from fgcal.sim.render import render_marker_map  # noqa: E402
-from fgcal.vision.corners import refine_corners_edge_many  # noqa: E402
-from fgcal.vision.detect import (  # noqa: E402
-    BATCH_IMAGES,
+from fgcal import DETECTION_BATCH_IMAGES as BATCH_IMAGES  # noqa: E402
+from fgcal import DetectionJob as _DetectJob  # noqa: E402
+from fgcal import (  # noqa: E402
     DetectorSettings,
-    _detection_settings,
-    _DetectJob,
+    atomic_write_text,
     detect_images,
     detect_markers,
+    load_sim_config,
     make_detector,
+    refine_corners_edge_many,
+    render_marker_map,
 )
+from fgcal import detection_settings as _detection_settings  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 WIN, CRIT = (5, 5), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)   # DetectorSettings' cornerSubPix

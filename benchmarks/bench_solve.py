@@ -75,8 +75,7 @@ def run_scipy(n: int) -> dict:
     import scipy.sparse as sp
     from scipy.optimize import least_squares
 
-    from fgcal import GraphOptions
-    from fgcal.solvers.camera.graph import build_graph
+    from fgcal import GraphOptions, build_graph
 
     problem = make_problem(n)
     t0 = time.perf_counter()
@@ -120,8 +119,7 @@ def run_ceres(n: int) -> dict:
     import gtsam
     import pyceres
 
-    from fgcal import GraphOptions
-    from fgcal.solvers.camera.graph import build_graph
+    from fgcal import GraphOptions, build_graph
 
     problem = make_problem(n)
     t0 = time.perf_counter()
@@ -181,11 +179,11 @@ def run_redundancy(n: int, dense: bool) -> dict:
     (solvers.redundancy, as noise.group_statistics) or the dense hat matrix it replaced (``dense``)."""
     import gtsam
 
-    from fgcal import GraphOptions, solve_graph
-    from fgcal.solvers.core import noise, redundancy
+    from fgcal import GraphOptions, solution_graph, solve_graph
+    from fgcal.experiments import hat_diagonal, whitened_system
 
     res = solve_graph(make_problem(n), GraphOptions(compute_covariance=False, loss="none"))
-    graph, values, _ = noise._kept(res)   # noqa: SLF001 - the graph the noise estimate linearises
+    graph, values = solution_graph(res)   # the graph the noise estimate linearises
     t0 = time.perf_counter()
     if dense:
         ordering = gtsam.Ordering()
@@ -197,8 +195,8 @@ def run_redundancy(n: int, dense: bool) -> dict:
         h = np.einsum("ij,ij->i", A @ ((V[:, keep] / w[keep]) @ V[:, keep].T), A)
         shape = A.shape
     else:
-        system = redundancy.whitened_system(graph, values)
-        h, shape = redundancy.hat_diagonal(system), system.A.shape
+        system = whitened_system(graph, values)
+        h, shape = hat_diagonal(system), system.A.shape
     return {"method": "redundancy-dense" if dense else "redundancy", "n": n, "seconds": time.perf_counter() - t0,
             "jacobian_shape": list(shape), "trace_h": float(h.sum())}
 

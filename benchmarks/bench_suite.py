@@ -193,7 +193,9 @@ def part_select_model(args: argparse.Namespace) -> list[dict]:
 
 
 def part_compare(args: argparse.Namespace) -> list[dict]:
-    from fgcal.cli.cmd_demo import DEMO_SIZES
+    from fgcal.experiments import DEMO_SIZES as SIZES
+
+    DEMO_SIZES = ",".join(map(str, SIZES))   # fgcal demo's learning curve, as fgcal compare --sizes takes it
 
     demo = REPO / "datasets" / "ur5-ram-sim"
     if not (demo / "dataset.yaml").is_file():

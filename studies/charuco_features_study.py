@@ -5,7 +5,7 @@
 For every dataset (``fgcal simulate`` output of configs/sim/*_charuco.yaml) and every ``features`` value it prints
 one row: the validation tool-pose error against the renderer's truth (position mean [mm]), the held-out reprojection
 of the saddle corners [px] (the one score every row shares), the estimated noise groups and, for ``both``, the
-marker-corner scale (fgcal.solvers.camera.evaluate.marker_corner_scale); for ``auto`` the kinds the CV chose and its
+marker-corner scale (``metrics.marker_corner_scale``); for ``auto`` the kinds the CV chose and its
 table
 (``features_cv_px``: mean left-out saddle-corner RMS per candidate). docs/targets.md has the measured tables.
 """
@@ -34,38 +34,26 @@ def rendered_bias(dataset: Path) -> dict:
     ``features: both`` detections (edge-refined marker corners, subpix fallback) of every calibration image
     against the true projection of the board (truth.yaml: the actual robot at the true joint values, the true
     hand-eye and camera), each marker quad scaled about its true centre and pooled by least squares
-    (fgcal.solvers.camera.evaluate.quad_scale, the estimator of metrics.marker_corner_scale). Also the per-image scales'
+    (fgcal.experiments.quad_scale, the estimator of metrics.marker_corner_scale). Also the per-image scales'
     mean / spread and the saddle corners' RMS against truth (the check that the true projection is right)."""
     import numpy as np
 
-    from fgcal import CalibrationRun, ImageCorners, get_setup
-    from fgcal.factors.projection import intrinsics_vector
-    from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_residual
-    from fgcal.solvers.camera.evaluate import quad_scale
-    from fgcal.vision.boards import is_marker_corner_id, marker_of_corner_id
-    from fgcal.vision.observations import DROPPED_SIGMA_PX
+    from fgcal import CalibrationRun, corner_residuals, is_marker_corner_id, marker_of_corner_id
+    from fgcal.experiments import quad_scale
 
     ds0 = fgcal.load_dataset(dataset)
     p = CalibrationRun(replace(ds0, target=replace(ds0.target, features="both"))).problem
-    t, s = p.truth, get_setup(p.setup)
-    cam = t.get("camera") or p.camera
+    t = p.truth
     images = [int(i) for i in p.images_of(calibration=True)]
-    units = [ImageCorners(p.observations[i].marker_ids, p.observations[i].corners_px,
-                          np.ones(p.observations[i].sigma_px.shape)) for i in images]
-    batch = CornerBatch.from_images(units, p.marker_map.feature_points_local())
-    Q = np.asarray(t["joints"])[[p.config_of_image[i] for i in images]]
-    st = ChainState(t["robot"].twists, t["robot"].T_home, t["robot"].effective_joints(Q), t[s.camera_side],
-                    t[s.target_side], np.stack([p.marker_map.T_target_marker[m] for m in batch.marker_ids]),
-                    intrinsics_vector(cam), camera_model=cam.model)
-    r = reprojection_residual(st, batch, p.setup, "none")[0].reshape(-1, 2)       # true minus detected [px]
+    # true minus detected [px] (every feature is one point: ChArUco saddle corners and single marker corners)
+    r = corner_residuals(p, images, t["robot"], t, camera=t.get("camera"), joints=np.asarray(t["joints"]))
     num = den = wnum = wden = 0.0
     per_image, saddle, quads = [], [], []          # quads: (true side [px], scale - 1, radial shift [px])
     errs = []                                      # per quad: (4, 2) detected minus true [px], its scale removed
-    for b, i in enumerate(images):
+    for i in images:
         o = p.observations[i]
-        rows = batch.config_slot == b
-        ri, ids, meas = r[rows], o.marker_ids, o.corners_px[:, 0]
-        ok = o.sigma_px.max(axis=1) < DROPPED_SIGMA_PX
+        ri, ids, meas = r[i][:, 0], o.marker_ids, o.corners_px[:, 0]
+        ok = o.kept().all(axis=1)
         is_m = is_marker_corner_id(ids)
         saddle.append(ri[~is_m & ok])
         a_i = b_i = 0.0
@@ -108,7 +96,7 @@ def rendered_bias(dataset: Path) -> dict:
 
 def bias_model(side: np.ndarray, a: np.ndarray, d: np.ndarray) -> dict:
     """The rendered bias of a set of marker quads as one scale and as one edge shift. Per quad: its true mean side
-    [px] and the :func:`fgcal.solvers.camera.evaluate.quad_scale` terms (a, d): scale a / d. ``scale_percent``:
+    [px] and the :func:`fgcal.experiments.quad_scale` terms (a, d): scale a / d. ``scale_percent``:
     pooled by least squares (weights d, the quad scale's); ``shift_px``: b of the model scale = 1 + b / side (a shift
     of every edge by b / 2 px, whatever the marker's size: a response bias of constant width in the image), fitted
     with the same weights; the weighted RMS of the per-quad scales about each model [%] (the smaller fits better);

@@ -30,7 +30,7 @@ from fgcal import (  # noqa: E402
     Camera,
     CharucoBoardSpec,
     RenderSettings,
-    charuco_poses,
+    calibration_board_poses,
     fit_intrinsics,
     observe_board,
     render_board,
@@ -51,7 +51,7 @@ BOARD = CharucoBoardSpec.from_dict({"type": "charuco", "squares_x": 7, "squares_
 def study(name: str, cam: Camera, n: int) -> list[str]:
     t0 = time.perf_counter()
     images, truth = [], []
-    for k, T in enumerate(charuco_poses(cam, BOARD, np.random.default_rng(0), n, "field")):
+    for k, T in enumerate(calibration_board_poses(cam, BOARD, np.random.default_rng(0), n, "field")):
         img, _, info = render_board(cam, BOARD, T, k, RenderSettings(), return_info=True)
         images.append(img)
         truth.append(info.board_corners_px)

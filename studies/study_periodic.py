@@ -50,7 +50,6 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import fgcal.solvers.tracker.tracker_choices as tracker_choices  # noqa: E402
 from fgcal import (  # noqa: E402
     ErrorModel,
     atomic_write_text,
@@ -85,12 +84,8 @@ TRIED = (("dh+compliance[2,3]+periodic[1,3-5]x1", 1.0), ("dh+compliance[2,3]+per
 
 
 def _solve(ds, candidates: tuple[str, ...], **kw) -> tuple[object, float]:  # noqa: ANN001
-    tracker_choices.DEFAULT_CANDIDATES = candidates
     t = time.process_time()
-    try:
-        res = solve_measurements(ds, **kw)
-    finally:
-        tracker_choices.DEFAULT_CANDIDATES = DEFAULT_CANDIDATES
+    res = solve_measurements(ds, candidates=candidates, **kw)
     return res, time.process_time() - t
 
 

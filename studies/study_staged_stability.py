@@ -177,11 +177,8 @@ RENDERED = [
 def rendered_case(seed: int, case, work: Path, refine: str = "subpix") -> dict:
     """Render the paper's cell with a cube target (1–3 markers per image), detect with ``refine``, and run the
     staged pipeline with the plain (old) and the damped (new) POE iteration on the same detections."""
-    from unittest import mock
-
     import fgcal
-    import fgcal.solvers.camera.staged as staged_mod
-    from fgcal import load_sim_config, prepare, simulate, solve_problem
+    from fgcal import SolveOptions, StagedOptions, load_sim_config, prepare, simulate, solve_problem
 
     name, target, n_cal, more = case
     path = REPO / "configs" / "sim" / "paper_ur5_ram.yaml"
@@ -203,11 +200,8 @@ def rendered_case(seed: int, case, work: Path, refine: str = "subpix") -> dict:
     row = {"part": "rendered", "case": name, "seed": seed, "refine": refine, "n_images": len(markers),
            "markers_per_image_mean": float(np.mean(markers)), "markers_per_image_max": int(np.max(markers))}
     for label, damping in (("old", False), ("new", True)):
-        def ident(*a, damping=damping, **k):
-            return identify(*a, damping=damping, **k)
         try:
-            with mock.patch.object(staged_mod, "identify", ident):
-                res = solve_problem(problem, "staged")
+            res = solve_problem(problem, "staged", options=SolveOptions(staged=StagedOptions(damping=damping)))
         except fgcal.FgcalError as exc:
             row[f"{label}_status"], row[f"{label}_error"] = "error", str(exc)[:200]
             continue

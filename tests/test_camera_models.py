@@ -128,7 +128,7 @@ def test_opencv_written_fisheye_and_rational_files(tmp_path):
 
 def board_observations(cam: Camera, n: int = 14, noise_px: float = 0.1, seed: int = 0):
     """Corner-level board views over the whole field of view of ``cam`` (as ``calibration_coverage: field``)."""
-    from fgcal.sim.simulate import _charuco_poses
+    from fgcal.sim.simulate import calibration_board_poses
     from fgcal.vision.boards import CharucoBoardSpec
     from fgcal.vision.intrinsics import BoardObservations
 
@@ -137,7 +137,7 @@ def board_observations(cam: Camera, n: int = 14, noise_px: float = 0.1, seed: in
     rng = np.random.default_rng(seed)
     pts = board.corners_board()
     obj, img = [], []
-    for T in _charuco_poses(cam, board, rng, n, "field"):
+    for T in calibration_board_poses(cam, board, rng, n, "field"):
         obj.append(pts)
         img.append(cam.project(pts @ T[:3, :3].T + T[:3, 3]) + rng.normal(0, noise_px, (len(pts), 2)))
     return BoardObservations(obj, img, list(range(n)), {}, (cam.width, cam.height), "ChArUco")
@@ -198,7 +198,7 @@ def rendered_calibration_dataset(root, cam: Camera, n: int = 12):
     import yaml
 
     from fgcal.sim.render import RenderSettings, render_board
-    from fgcal.sim.simulate import _charuco_poses
+    from fgcal.sim.simulate import calibration_board_poses
     from fgcal.vision.boards import CharucoBoardSpec
     from fgcal.vision.intrinsics import observe_board
 
@@ -206,7 +206,7 @@ def rendered_calibration_dataset(root, cam: Camera, n: int = 12):
                                         "marker_length": 0.06, "dictionary": "DICT_4X4_50"})
     (root / "calibration").mkdir(parents=True)
     truth = []
-    for k, T in enumerate(_charuco_poses(cam, board, np.random.default_rng(0), n, "field")):
+    for k, T in enumerate(calibration_board_poses(cam, board, np.random.default_rng(0), n, "field")):
         img, _, info = render_board(cam, board, T, k, RenderSettings(), return_info=True)
         cv2.imwrite(str(root / "calibration" / f"cal{k:02d}.png"), img)
         truth.append(info.board_corners_px)

@@ -18,27 +18,10 @@ FOLDERS = ("examples", "benchmarks", "studies")
 ALLOWED_PACKAGES = ("fgcal.experiments",)
 
 #: script -> internal fgcal modules it still imports (each a debt: move what it needs behind a public name).
-#: 31 scripts / 142 imports on 2026-12-24; 7 / 15 on 2026-12-25 (docs/python-api.md). What is left measures or patches
-#: an internal on purpose, or belongs to another owner:
+#: 31 scripts / 142 imports on 2026-12-24; 7 / 15 and then 1 / 1 on 2026-12-25 (docs/python-api.md).
 KNOWN_INTERNAL: dict[str, set[str]] = {
-    # now public as fgcal.atomic_write_text / render_marker_map / refine_corners_edge / detect_markers /
-    # make_detector; still internal: refine_corners_edge_many and the detection job internals it times
-    "benchmarks/bench_detect.py": {
-        "fgcal.io.atomic", "fgcal.sim.render", "fgcal.vision.corners", "fgcal.vision.detect",
-    },
-    # times the graph's build (build_graph), the redundancy numbers and noise._kept against their dense forms
-    "benchmarks/bench_solve.py": {"fgcal.solvers.camera.graph", "fgcal.solvers.core"},
-    "benchmarks/bench_suite.py": {"fgcal.cli.cmd_demo"},   # fgcal demo's learning-curve sizes (DEMO_SIZES)
-    "benchmarks/refactor_fingerprint.py": {"fgcal.io.importers.ipa_ur10"},   # now public: fgcal.import_ipa_series
-    # evaluates the reprojection factor itself, per corner kind (ChainState, CornerBatch, quad_scale)
-    "studies/charuco_features_study.py": {
-        "fgcal.factors.projection", "fgcal.factors.reprojection", "fgcal.solvers.camera.evaluate",
-        "fgcal.vision.boards", "fgcal.vision.observations",
-    },
-    # swaps the tracker CV's candidate list (before / now) and renders the effect
-    "studies/study_periodic.py": {"fgcal.solvers.tracker.tracker_choices"},
-    # patches the staged pipeline's POE iteration (plain vs damped) with unittest.mock
-    "studies/study_staged_stability.py": {"fgcal.solvers.camera.staged"},
+    # another helper's file on 2026-12-25 (helper "result"): the importer is public as fgcal.import_ipa_series
+    "benchmarks/refactor_fingerprint.py": {"fgcal.io.importers.ipa_ur10"},
 }
 
 

@@ -10,7 +10,6 @@ HELP = ("Run the bundled default: the paper's simulation experiment (Table 1), t
         "dataset datasets/ur5-ram-sim (first run only, deterministic, from the bundled config sim/paper_ur5_ram.yaml), "
         "calibrate it with the staged pipeline and the joint graph, and write the comparison report (default "
         "out/demo-report). Both default paths are relative to the current folder.")
-DEMO_SIZES = "6,10,15,20,30,40,50,60,70"
 #: the demo dataset's recipe: a bundled simulation config (fgcal.io.bundled)
 DEMO_CONFIG = ("sim", "paper_ur5_ram.yaml")
 
@@ -29,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
 
     from fgcal.cli import cmd_compare, cmd_paper_sim
     from fgcal.cli.main import build_parser
+    from fgcal.experiments.compare import DEMO_SIZES
     from fgcal.io.bundled import bundled_config
     from fgcal.sim.simulate import load_sim_config, simulate
 
@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
                  workers=args.workers)
     print("\n== 2. Staged pipeline vs joint graph on rendered images of the paper's setup ==", flush=True)
     cargs = parser.parse_args(["compare", str(dataset), "--out", args.out, "--force", "--workers",
-                               str(args.workers), "--sizes", DEMO_SIZES] + (["-q"] if args.quiet else []))
+                               str(args.workers), "--sizes", ",".join(map(str, DEMO_SIZES))]
+                              + (["-q"] if args.quiet else []))
     rc2 = cmd_compare.run(cargs)
     print("open the report in a browser (self-contained HTML); the numbers are in summary.json", file=sys.stderr)
     return max(rc, rc2)

@@ -10,7 +10,9 @@
 Re-exported for studies (public names of code that lives in the layers below, docs/python-api.md): error-model,
 camera-model and lens-model selection by held-out validation, the Cramér–Rao predictions of the joint solve, the
 tracker's within / across-series evaluation, the simulated study families (unmodelled-effect variants, periodic
-joint errors, drift cases) and the corner-accuracy measurements (:mod:`fgcal.vision.corner_quality`, as a module).
+joint errors, drift cases), the corner-accuracy measurements (:mod:`fgcal.vision.corner_quality`, as a module), the
+marker-quad scale terms of the marker-corner scale and the redundancy numbers of the noise estimate (the diagonal of
+the hat matrix of a whitened graph, :mod:`fgcal.solvers.core.redundancy`).
 
 Above solvers, below plan and report (docs/architecture.md).
 """
@@ -18,7 +20,14 @@ Above solvers, below plan and report (docs/architecture.md).
 from __future__ import annotations
 
 from fgcal.experiments.batch import solve_many
-from fgcal.experiments.compare import PAPER_SIZES, compare, learning_curve, learning_curve_sizes, restrict_calibration
+from fgcal.experiments.compare import (
+    DEMO_SIZES,
+    PAPER_SIZES,
+    compare,
+    learning_curve,
+    learning_curve_sizes,
+    restrict_calibration,
+)
 from fgcal.experiments.hand_eye import compare_hand_eye
 from fgcal.experiments.paper import run_paper_experiment
 from fgcal.experiments.tracker import TRACKER_SIZES, compare_tracker
@@ -28,6 +37,7 @@ from fgcal.sim.effects import JointPeriodic
 from fgcal.sim.variants import REALISTIC, make_variants, realistic_effects
 from fgcal.solvers.camera.camera_model_selection import CAMERA_CANDIDATES, select_camera_model
 from fgcal.solvers.camera.crb import crb_covariance, crb_ratio, crb_validation_error
+from fgcal.solvers.camera.evaluate import quad_scale
 from fgcal.solvers.camera.lens_model_selection import select_lens_model
 from fgcal.solvers.core.model_selection import (
     DEFAULT_CANDIDATES,
@@ -37,14 +47,15 @@ from fgcal.solvers.core.model_selection import (
     select_model,
     selection_markdown,
 )
+from fgcal.solvers.core.redundancy import hat_diagonal, whitened_system
 from fgcal.solvers.tracker.tracker import evaluate_across_series, evaluate_within_series
 from fgcal.vision import corner_quality
 
-__all__ = ["PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_hand_eye", "compare_tracker", "learning_curve",
-           "learning_curve_sizes", "restrict_calibration", "run_paper_experiment", "solve_many",
+__all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_hand_eye", "compare_tracker",
+           "learning_curve", "learning_curve_sizes", "restrict_calibration", "run_paper_experiment", "solve_many",
            # re-exported for studies
            "CAMERA_CANDIDATES", "DEFAULT_CANDIDATES", "DEFAULT_PRIOR_SCALES", "DRIFT_CASES", "DriftSizes",
            "JointPeriodic", "PERIODIC_CANDIDATES", "REALISTIC", "corner_quality", "crb_covariance", "crb_ratio",
            "crb_validation_error", "drifted", "evaluate_across_series", "evaluate_within_series", "fit_tracker",
-           "make_variants", "realistic_effects", "select_camera_model", "select_lens_model", "select_model",
-           "selection_markdown"]
+           "hat_diagonal", "make_variants", "quad_scale", "realistic_effects", "select_camera_model",
+           "select_lens_model", "select_model", "selection_markdown", "whitened_system"]

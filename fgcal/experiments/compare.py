@@ -52,6 +52,8 @@ from fgcal.solvers.pipeline import METHODS, MethodOutcome, SolveOptions, solve_p
 #: The paper's calibration-set sizes S (Sec. 4.2.2, Figs. 14–17).
 PAPER_SIZES: tuple[int, ...] = (6, 10, 12, 15, 17, 20, 22, 25, 27, 30, 32, 35, 37, 40, 42, 45, 47, 50, 52, 55, 57,
                                 60, 62, 64, 66, 68, 70)
+#: The learning-curve sizes of ``fgcal demo`` (its dataset has 70 calibration configurations; ``--sizes``).
+DEMO_SIZES: tuple[int, ...] = (6, 10, 15, 20, 30, 40, 50, 60, 70)
 Progress = Callable[[str, int, int], None]
 log = logging.getLogger(__name__)
 

@@ -350,12 +350,16 @@ CALIBRATION_COVERAGES = ("centre", "field")
 _MAX_BOARD_ANGLE_RAD = np.radians(78.0)
 
 
-def _charuco_poses(camera: Camera, board, rng: np.random.Generator, n: int, coverage: str = "centre"
-                   ) -> list[np.ndarray]:
+def calibration_board_poses(camera: Camera, board, rng: np.random.Generator, n: int, coverage: str = "centre"
+                            ) -> list[np.ndarray]:
     """Varied board poses filling the view at 0.35–0.7 m, tilted up to ~40° (good intrinsics coverage).
 
-    ``coverage="field"``: the board centre on the ray of a random pixel of the whole image (the lens model's
-    inverse), facing the camera, so that a wide-angle lens is calibrated out to its image border.
+    The ``n`` poses ``T_cam_board`` (4, 4) of the calibration images ``fgcal simulate`` renders (``calibration_images``,
+    ``calibration_coverage``), drawn from ``rng``, each with the whole ``board`` (a board spec with ``size_m``,
+    e.g. :class:`fgcal.vision.boards.CharucoBoardSpec`) at least 5 px inside the image of ``camera``.
+    ``coverage="centre"`` (:data:`CALIBRATION_COVERAGES`): the board centre within ±0.25 / ±0.15 of the optical axis
+    per metre of distance. ``coverage="field"``: the board centre on the ray of a random pixel of the whole image (the
+    lens model's inverse), facing the camera, so that a wide-angle lens is calibrated out to its image border.
     """
     w, h = board.size_m
     poses = []
@@ -484,8 +488,8 @@ def simulate(config: SimConfig, out_dir: str | Path, force: bool = False, worker
                                                f"{config.path}: calibration_board", SimConfigError)
             (tmp / "calibration").mkdir()
             settings = _render_settings(config.render)
-            for k, T in enumerate(_charuco_poses(cam, board, rng, config.calibration_images,
-                                                 config.calibration_coverage)):
+            for k, T in enumerate(calibration_board_poses(cam, board, rng, config.calibration_images,
+                                                          config.calibration_coverage)):
                 img, _ = render_board(cam, board, T, int(rng.integers(2**31)), settings)
                 ok, buf = cv2.imencode(".png", img)
                 (tmp / "calibration" / f"charuco_{k:03d}.png").write_bytes(buf.tobytes())

@@ -469,7 +469,13 @@ def solve_hand_eye(ds: Dataset, method: str = "graph", *, workers: int = 1,
 def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | None = None,
                        calibration_fraction: float = 0.8, **options: Any) -> CalibrationResult:
     """Measurement-only datasets (laser tracker: pose or point of a probe on the tool), see
-    :mod:`fgcal.solvers.tracker.tracker`; scored on the validation rows (split column, or a seeded split by pose_id)."""
+    :mod:`fgcal.solvers.tracker.tracker`; scored on the validation rows (split column, or a seeded split by pose_id).
+
+    ``options``: fields of :class:`fgcal.solvers.tracker.tracker.TrackerOptions`, ``sigma_xyz`` / ``sigma_rot``
+    (the whitening), ``estimate_noise``, ``outliers``, and ``candidates``: the error models the graph's
+    cross-validation chooses from when no ``model`` is given (default
+    :data:`fgcal.solvers.core.model_selection.DEFAULT_CANDIDATES`; e.g. ``DEFAULT_CANDIDATES + PERIODIC_CANDIDATES``
+    to let it pick the opt-in periodic terms; also the table of ``model="auto"``)."""
     from fgcal.solvers.tracker.tracker import evaluate, solve_staged_tracker, split_by_pose
 
     if method not in METHODS:
@@ -493,15 +499,18 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     est_noise = est_noise if est_noise in ("auto", None) else bool(est_noise)
     est_noise = noise.DEFAULTS["tracker"] if est_noise is None else est_noise
     outliers = options.pop("outliers", _outlier_options())   # the graph's refit stage; None / False: off
+    candidates = options.pop("candidates", None)
     if method == "staged":
         if given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the tracker graph only, not to method 'staged'")
+        if candidates is not None:
+            raise InputError("candidates applies to the tracker graph's model choice only, not to method 'staged'")
         if meas.type != "pose":
             raise SolveError("the staged tracker baseline needs pose measurements (the paper's LSQ uses 6-D poses)")
         res = solve_staged_tracker(ds.robot, s.joints[cal], s.measured[cal], sig_xyz, sig_rot, init)
         cv_mm = None
     else:
-        res, cv_mm = _solve_tracker_graph(ds, cal, options, init, sig_xyz, sig_rot, est_noise, outliers)
+        res, cv_mm = _solve_tracker_graph(ds, cal, options, init, sig_xyz, sig_rot, est_noise, outliers, candidates)
     ev = None
     if val.any():
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[val],
@@ -526,11 +535,13 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
 
 
 def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict, sig_xyz: float, sig_rot: float,
-                         est_noise: bool | str, outliers: Any) -> tuple[CalibrationResult, dict[int, float] | None]:
-    """The tracker graph on the calibration rows ``cal`` with every option the user did not fix (error model,
-    prior scale, whitening with ``est_noise="auto"``) decided by cross-validation on those rows
-    (:func:`fgcal.solvers.tracker.tracker_choices.decide`). Returns the result and the calibration rows' left-out errors
-    [mm] by row index within ``cal`` (the held-out check's reference; None without a CV)."""
+                         est_noise: bool | str, outliers: Any, candidates: Sequence[str] | None = None
+                         ) -> tuple[CalibrationResult, dict[int, float] | None]:
+    """The tracker graph on the calibration rows ``cal`` with every option the user did not fix (error model among
+    ``candidates`` (None: the default list), prior scale, whitening with ``est_noise="auto"``) decided by
+    cross-validation on those rows (:func:`fgcal.solvers.tracker.tracker_choices.decide`). Returns the result and the
+    calibration rows' left-out errors [mm] by row index within ``cal`` (the held-out check's reference; None without
+    a CV)."""
     from fgcal.solvers.tracker.tracker import TrackerOptions, solve_tracker
     from fgcal.solvers.tracker.tracker_choices import decide
 
@@ -544,15 +555,16 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
     if wants_auto(options):   # the thorough table: error model + ridge by re-fitted folds
         from fgcal.solvers.core.model_selection import select_model
 
+        more = {} if candidates is None else {"candidates": tuple(candidates)}
         selection = select_model(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot,
                                  blocked_joints=tuple(range(min(3, ds.robot.n_joints))),
-                                 T_tool_probe0=init.get("T_tool_probe"))
+                                 T_tool_probe0=init.get("T_tool_probe"), **more)
         options = {**options, "model": selection.chosen_model, "prior_scale": selection.chosen_prior_scale}
     t_opts = TrackerOptions(**options)
     chosen = decide(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot, model=options.get("model"),
                     prior_scale=options["prior_scale"] if "prior_scale" in options else "auto",
                     noise=est_noise == "auto", loss=t_opts.loss, loss_k=t_opts.loss_k, init=init,
-                    blocked_joints=tuple(range(min(3, ds.robot.n_joints))))
+                    blocked_joints=tuple(range(min(3, ds.robot.n_joints))), candidates=candidates)
     t_opts = replace(t_opts, model=chosen.model, prior_scale=chosen.prior_scale)
     start = {**init, **chosen.start}
     refit_mm: dict[int, float] = {}     # the refit CV's left-out errors of the solve returned last

@@ -869,3 +869,18 @@ def refine(image: np.ndarray, corners_px: np.ndarray, method: str = "edge", came
         if dist.min() < 0.5 * np.linalg.norm(corners[j, 0] - corners[j, 2]):
             out[j], ok[j], reasons[j] = new_corners[best], True, "ok"
     return out, ok, reasons
+
+
+# ---- the detection worker's steps, public (fgcal.DetectionJob, fgcal.detection_settings) ------------------------
+#: what one worker of :func:`detect_images` runs on a batch of files (no cache, no header check), for a process pool
+#: or a timing of one's own; ``settings`` as :func:`detection_settings` completes them
+DetectionJob = _DetectJob
+
+
+def detection_settings(settings: DetectorSettings, camera: Camera | None = None, board=None  # noqa: ANN001
+                       ) -> tuple[DetectorSettings, bool]:
+    """The settings :func:`detect_images` detects and keys its cache with: ``settings`` completed with the camera
+    of an edge refinement, or for a point board (``board``) with its method, board and (conic circle centres) the
+    camera; and whether ``board`` is a point board (its features are detected instead of ArUco markers). The
+    dictionary, method and settings are checked (InputError) before any work."""
+    return _detection_settings(settings, camera, board)

@@ -37,6 +37,10 @@ class ImageCorners:
             return np.full(len(self.marker_ids), FEATURE_KINDS[0])
         return np.asarray(self.kind)
 
+    def kept(self) -> np.ndarray:
+        """(k, P) True for a measured corner, False for one an outlier stage left out (:data:`DROPPED_SIGMA_PX`)."""
+        return np.asarray(self.sigma_px) < DROPPED_SIGMA_PX
+
     def select(self, keep: np.ndarray) -> ImageCorners:
         """The markers ``keep`` (bool mask or indices) of this image, every field alike."""
         return ImageCorners(self.marker_ids[keep], self.corners_px[keep], self.sigma_px[keep],

@@ -99,17 +99,61 @@ def prediction_residuals(result: CalibrationResult, problem: VisionProblem, imag
         kept.append(int(i))
     if not units:
         return {}
-    batch = CornerBatch.from_images(units, local)
-    cam_side, target_side = _sides(result, problem.setup)
     Q = problem.joints[[problem.config_of_image[i] for i in kept]]
-    st = ChainState(result.robot.twists, result.robot.T_home, result.robot.effective_joints(Q), cam_side,
-                    target_side, np.stack([mm.T_target_marker[m] for m in batch.marker_ids]),
-                    intrinsics_vector(camera), camera_model=camera.model)
-    r, _ = reprojection_residual(st, batch, problem.setup, "none")
-    r = r.reshape(-1, 2)
+    r, batch = _chain_residuals(units, local, mm, result.robot, Q, _sides(result, problem.setup), camera,
+                                problem.setup)
     usable = np.concatenate(usable)
     mine = [(batch.config_slot == b) & usable for b in range(len(kept))]      # one slot per image
     return {i: r[m] for i, m in zip(kept, mine, strict=True) if m.any()}
+
+
+def _chain_residuals(units: list, local: np.ndarray, marker_map, robot, Q: np.ndarray,  # noqa: ANN001
+                     sides: tuple[np.ndarray, np.ndarray], camera, setup: Setup) -> tuple[np.ndarray, CornerBatch]:
+    """(K, 2) predicted minus measured [px] of the corners of ``units`` (ImageCorners with unit sigmas, one
+    configuration slot each, joints ``Q`` (B, n)) through the whole chain, and their batch."""
+    batch = CornerBatch.from_images(units, local)
+    st = ChainState(robot.twists, robot.T_home, robot.effective_joints(Q), sides[0], sides[1],
+                    np.stack([marker_map.T_target_marker[m] for m in batch.marker_ids]),
+                    intrinsics_vector(camera), camera_model=camera.model)
+    r, _ = reprojection_residual(st, batch, setup, "none")
+    return r.reshape(-1, 2), batch
+
+
+def corner_residuals(problem: VisionProblem, images: Sequence[int], robot, transforms: dict,  # noqa: ANN001
+                     *, camera=None, marker_map=None, joints: np.ndarray | None = None  # noqa: ANN001
+                     ) -> dict[int, np.ndarray]:
+    """Residuals [px] of every corner of ``images`` for a model given outright, e.g. the truth of a simulation.
+
+    The corners are predicted through the whole chain: ``robot`` (its compliance included) at ``joints`` ((number
+    of configurations, n) per configuration; default the problem's readings), the two hand-eye poses of
+    ``transforms`` by name (``problem.setup.hand_eye_names``, e.g. ``problem.truth``), ``marker_map`` and ``camera``
+    (default the problem's). No pose is fitted. Unlike :func:`prediction_residuals` nothing is left out: image i ->
+    (k, P, 2) predicted minus measured in the order of ``problem.observations[i].corners_px`` (corners an outlier
+    stage left out included, see :meth:`fgcal.vision.observations.ImageCorners.kept`).
+
+    Raises:
+        InputError: an image holds a marker that ``marker_map`` does not.
+    """
+    from fgcal.errors import InputError
+    from fgcal.vision.observations import ImageCorners
+
+    camera = problem.camera if camera is None else camera
+    marker_map = problem.marker_map if marker_map is None else marker_map
+    images = [int(i) for i in images]
+    if not images:
+        return {}
+    obs = [problem.observations[i] for i in images]
+    for i, o in zip(images, obs, strict=True):
+        unknown = sorted(set(np.asarray(o.marker_ids).tolist()) - set(np.asarray(marker_map.ids).tolist()))
+        if unknown:
+            raise InputError(f"corner_residuals: image {i} holds markers {unknown[:5]} that the marker map does not")
+    units = [ImageCorners(o.marker_ids, o.corners_px, np.ones(o.sigma_px.shape)) for o in obs]
+    Q = np.asarray(problem.joints if joints is None else joints, float)[[problem.config_of_image[i] for i in images]]
+    sides = (transforms[problem.setup.camera_side], transforms[problem.setup.target_side])
+    r, batch = _chain_residuals(units, marker_map.feature_points_local(), marker_map, robot, Q, sides, camera,
+                                problem.setup)
+    return {i: r[batch.config_slot == b].reshape(np.shape(o.corners_px))            # one slot per image
+            for b, (i, o) in enumerate(zip(images, obs, strict=True))}
 
 
 def per_image_rms_px(residuals: dict[int, np.ndarray]) -> dict[int, float]:

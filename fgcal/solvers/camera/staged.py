@@ -41,6 +41,9 @@ class StagedOptions:
         weight_corners: weight every corner by its noise (``ImageCorners.sigma_px``, the problem's noise
             model) in the marker-map bundle adjustment and the PnP (True), or all corners alike (False, the
             paper; only right when all corners come from one refinement, see docs/corner-accuracy.md).
+        damping: the POE least squares shortens or damps a step that raises the cost (True); False: the paper's
+            plain iteration, which can run away (for studies, :func:`fgcal.solvers.core.identify.identify`'s
+            ``damping``; docs/reliability-solvers.md).
     """
 
     estimate_marker_map: bool = True
@@ -48,6 +51,7 @@ class StagedOptions:
     max_iterations: int = 20
     min_markers: int = 1
     weight_corners: bool = True
+    damping: bool = True
 
 
 def pnp_per_image(names: list[str], marker_ids: list[np.ndarray], corners_px: list[np.ndarray], marker_map,
@@ -129,7 +133,7 @@ def solve_staged(problem: VisionProblem, options: StagedOptions | None = None) -
     Q_cfg = problem.joints[uniq]
     # 6. the paper's identification
     t3 = time.perf_counter()
-    ident = identify(problem.robot, Q_cfg, T_cfg, max_iterations=opts.max_iterations)
+    ident = identify(problem.robot, Q_cfg, T_cfg, max_iterations=opts.max_iterations, damping=opts.damping)
     timings["identification"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
     robot = replace(ident.robot, source=f"calibrated by fgcal (staged) from {problem.robot.name}")

@@ -83,7 +83,9 @@ def kept_values(result: CalibrationResult) -> gtsam.Values:
 
 
 def kept_graph(result: CalibrationResult) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
-    """The graph and the solution a solver kept with :func:`keep` (e.g. for one-step fold refits)."""
+    """The factor graph and the solution a solve kept on its result (:func:`keep`: what its noise estimate
+    linearises), e.g. for one-step fold refits, redundancy numbers or an optimiser of one's own; InputError if the
+    solver kept none."""
     return _kept(result)[:2]
 
 

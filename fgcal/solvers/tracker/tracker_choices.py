@@ -354,12 +354,13 @@ def _choice(what: str, rows: Sequence[dict], names: Sequence[str], chosen: dict,
 def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind: str, sigma_xyz: float,
            sigma_rot: float, *, model: str | None = None, prior_scale: float | None | str = "auto",
            noise: bool = True, loss: str = "huber", loss_k: float = 3.0, init: dict | None = None,
-           blocked_joints: Sequence[int] = (0, 1, 2)) -> TrackerDefaults:
+           blocked_joints: Sequence[int] = (0, 1, 2), candidates: Sequence[str] | None = None) -> TrackerDefaults:
     """The tracker graph's error model, prior scale and whitening, each decided on the calibration rows by the
     fast cross-validation of the module doc unless given.
 
     Args:
-        Q, M, pose_id: the calibration rows only. model: None = choose; prior_scale: ``"auto"`` = choose.
+        Q, M, pose_id: the calibration rows only. model: None = choose among ``candidates`` (None:
+            :data:`DEFAULT_CANDIDATES`); prior_scale: ``"auto"`` = choose.
         noise: also decide the whitening (declared against its variance-component estimate).
         init: ``T_tool_probe`` / ``T_tracker_base`` starting guesses.
     """
@@ -380,7 +381,8 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
         out.choices = [Choice(w, "declared", "declared", note=note, unit="mm") for w in wanted]
         return out
     sel = select_model_fast(robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot,
-                            DEFAULT_CANDIDATES if model is None else (model,),
+                            (DEFAULT_CANDIDATES if candidates is None else tuple(candidates)) if model is None
+                            else (model,),
                             DEFAULT_PRIOR_SCALES if prior_scale == "auto" else (fixed_prior,), loss=loss,
                             loss_k=loss_k, T_tool_probe0=init.get("T_tool_probe"),
                             T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale == "auto",
