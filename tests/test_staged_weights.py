@@ -85,3 +85,15 @@ def test_pnp_sigma_bad_input():
     with pytest.raises(InputError, match="sigma_px needs 4 finite values"):
         solve_pnp(np.random.default_rng(0).normal(size=(4, 3)), np.zeros((4, 2)),
                   small_scene(np.random.default_rng(0), n=1)[0].camera, sigma_px=np.array([1.0, 0.0, 1.0, 1.0]))
+
+
+def test_staged_damping_option_reaches_the_poe_iteration(problems):
+    from unittest import mock
+
+    import fgcal.solvers.camera.staged as staged
+
+    clean, _ = problems
+    for damping in (False, True):
+        with mock.patch.object(staged, "identify", wraps=staged.identify) as ident:
+            res = solve_staged(clean, StagedOptions(damping=damping))
+        assert ident.call_args.kwargs["damping"] is damping and res.options["damping"] is damping

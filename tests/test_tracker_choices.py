@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
+from fgcal.errors import InputError
 from fgcal.io.dataset import load_dataset, write_dataset_files
 from fgcal.io.robot_file import load_robot
 from fgcal.records.digest import choices_rows
@@ -68,6 +69,16 @@ def test_options_given_are_not_cross_validated(small):
     assert res.verdict.status == "calibrated"
     held = next(c for c in res.verdict.checks if c.name == "held_out")
     assert held.values["reference"] == "the calibration rows"
+
+
+def test_candidates_are_the_models_the_cv_chooses_from(small):
+    ds = load_dataset(small)
+    res = solve_measurements(ds, candidates=("frames", "dh"), prior_scale=1.0, estimate_noise=False)
+    model = Choice.from_dict(res.metrics["choices"][0])
+    assert model.what == "model" and [r["candidate"] for r in model.rows] == ["frames", "dh"]
+    assert res.options["model"] == model.chosen
+    with pytest.raises(InputError, match="candidates applies to the tracker graph"):
+        solve_measurements(ds, "staged", candidates=("dh",))
 
 
 def test_too_few_configurations_keep_the_declared_defaults():

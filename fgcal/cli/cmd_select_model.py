@@ -1,4 +1,10 @@
-"""``fgcal select-model``: choose the kinematic error model of a tracker dataset by held-out validation."""
+"""``fgcal select-model``: choose the kinematic error model of a dataset with joint readings by held-out validation.
+
+A laser-tracker (measurement) dataset: :func:`fgcal.solvers.core.model_selection.select_model` on its rows, scored by
+the held-out position error [mm]. A camera dataset with joint readings: the problem is prepared once (detection,
+split), then :func:`fgcal.solvers.camera.camera_model_selection.select_camera_model` on its calibration
+configurations, scored by the held-out reprojection RMS [px]. A hand-eye-only dataset (no joints) has no kinematic
+model to select: an InputError."""
 
 from __future__ import annotations
 
