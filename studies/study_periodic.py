@@ -50,6 +50,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import fgcal.solvers.tracker.tracker_choices as tracker_choices  # noqa: E402
 from fgcal import (  # noqa: E402
     ErrorModel,
     atomic_write_text,
