@@ -85,12 +85,8 @@ TRIED = (("dh+compliance[2,3]+periodic[1,3-5]x1", 1.0), ("dh+compliance[2,3]+per
 
 
 def _solve(ds, candidates: tuple[str, ...], **kw) -> tuple[object, float]:  # noqa: ANN001
-    tracker_choices.DEFAULT_CANDIDATES = candidates
     t = time.process_time()
-    try:
-        res = solve_measurements(ds, **kw)
-    finally:
-        tracker_choices.DEFAULT_CANDIDATES = DEFAULT_CANDIDATES
+    res = solve_measurements(ds, candidates=candidates, **kw)
     return res, time.process_time() - t
 
 
