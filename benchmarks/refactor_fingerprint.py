@@ -13,7 +13,9 @@ move in a refactor):
   ``fgcal.solve`` staged and graph, then ``fgcal compare --sizes 40,80``.
 
 For each solve: the parameters (the robot's twists, the named transforms, intrinsics), their sigmas, the verdict
-and the cost history; for each comparison the report's ``summary.json`` (every number in it).
+and the cost history, the result folder it saves (calibration.yaml and report.md as text, timing values masked;
+residuals.csv's SHA-256) and the result loaded back from it; for each comparison the report's ``summary.json``
+(every number in it).
 
     python benchmarks/refactor_fingerprint.py --out docs/refactor-fingerprints/HEAD.json
     python benchmarks/refactor_fingerprint.py --check docs/refactor-fingerprints/main.json
@@ -27,9 +29,12 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
+import hashlib
 import io
 import json
 import logging
+import re
 import subprocess
 import sys
 import tempfile
@@ -89,6 +94,21 @@ def result_record(res: Any) -> dict:
     return rec
 
 
+#: a timing line of calibration.yaml (``total_s: 1.25``, ``staged_initialisation_s: ...``): its value masked
+_TIMING_LINE = re.compile(r"^(\s*-?\s*[\w]+(?:_s|_ms_per_image)): .*$", re.MULTILINE)
+
+
+def saved_record(res: Any, folder: Path) -> dict:
+    """The result folder as saved (calibration.yaml and report.md as text, timing values masked: the result saved
+    without its timings table; residuals.csv's SHA-256) and the record of the result loaded back from it."""
+    dataclasses.replace(res, timings={}).save(folder, force=True)
+    text = {name: _TIMING_LINE.sub(r"\1: <time>", (folder / name).read_text()) for name in
+            ("calibration.yaml", "report.md")}
+    residuals = folder / "residuals.csv"
+    text["residuals.csv sha256"] = hashlib.sha256(residuals.read_bytes()).hexdigest() if residuals.is_file() else None
+    return {"files": text, "loaded": result_record(fgcal.load_result(folder))}
+
+
 def _fgcal(*args: str) -> None:
     """One ``fgcal`` command in a subprocess (quiet); its failure ends the run with its stderr."""
     cmd = [sys.executable, "-m", "fgcal", *args, "-q"]
@@ -118,7 +138,9 @@ def cell(name: str, dataset: Path, tmp: Path, compare_args: list[str]) -> dict:
     rec: dict[str, Any] = {}
     with contextlib.redirect_stdout(io.StringIO()):
         for method in ("staged", "graph"):
-            rec[method] = result_record(fgcal.solve(ds, method))
+            res = fgcal.solve(ds, method)
+            rec[method] = result_record(res)
+            rec[f"{method}_saved"] = saved_record(res, tmp / f"{name}-{method}-result")
     out = tmp / f"{name}-report"
     _fgcal("compare", str(dataset), "--out", str(out), "--force", "--workers", "1", *compare_args)
     summary = out / "summary.json"
