@@ -1,4 +1,4 @@
-"""residuals.csv written and read column by column (fgcal.records.result.Residuals): the same bytes and the same
+"""residuals.csv written and read column by column (fgcal.io.result_file.Residuals): the same bytes and the same
 one-line errors as the row-by-row code it replaced."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fgcal.records.result import Residuals, ResultError, _load_residuals
+from fgcal.io.result_file import Residuals, ResultError, _load_residuals
 
 NAMES = np.array(["img_001.png", "a,b.png", 'say "cheese".png', " lead space.png", "", "two\nlines.png", "ü.png"])
 
