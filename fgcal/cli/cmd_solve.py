@@ -204,7 +204,7 @@ def summary_line(res, out) -> str:  # noqa: ANN001
 
     if marker_corner_scale_text(m):
         parts.append(f"marker-corner scale {marker_corner_scale_text(m)}")
-    chosen = [f"{c['what']} {c['chosen']}" for c in m.get("choices", [])]
+    chosen = [f"{c.what} {c.chosen}" for c in res.choices]
     if chosen:
         parts.append("chosen by cross-validation: " + ", ".join(chosen))
     if "bootstrap" in m:

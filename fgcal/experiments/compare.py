@@ -331,7 +331,7 @@ def _main_verdict_task(problem: VisionProblem, plan: _ComparePlan, staged: tuple
     result, secs = staged
     t0 = time.perf_counter()
     staged_verdict(problem, plan.options, result)
-    result.options = {**result.options, "init": plan.options.init}
+    result.note_options(init=plan.options.init)
     return MethodOutcome(parallel.detach(result), secs + time.perf_counter() - t0)
 
 

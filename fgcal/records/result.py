@@ -35,6 +35,7 @@ from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.metrics import ErrorSummary
+from fgcal.records.choices import Choice
 from fgcal.records.identifiability import Identifiability
 from fgcal.records.verdict import Verdict, verdict_for
 
@@ -184,6 +185,24 @@ class CalibrationResult:
         block = {"status": v.status, "method": self.method, "reasons": list(v.reasons),
                  "predicted_position_error_mm": v.predicted_position_error_mm, "solver_status": self.status}
         return replace(self.robot, extra={**self.robot.extra, "calibration": block})
+
+    # ---- typed parts, and what builds them ---------------------------------------------------------
+    @property
+    def choices(self) -> list[Choice]:
+        """The data-dependent choices of the solve with their cross-validation tables (``metrics["choices"]``)."""
+        return [Choice.from_dict(c) for c in self.metrics.get("choices") or []]
+
+    def add_choices(self, choices: Sequence[Choice], first: bool = False, replace: bool = False) -> None:
+        """Record ``choices`` in ``metrics["choices"]`` (after the recorded ones, before them with ``first``,
+        instead of them with ``replace``), as a new list: a result copied from this one keeps its own."""
+        new = [c.to_dict() for c in choices]
+        old = [] if replace else list(self.metrics.get("choices", []))
+        self.metrics["choices"] = [*new, *old] if first else [*old, *new]
+
+    def note_options(self, **settings: Any) -> None:
+        """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps
+        its own; a setting already recorded keeps its place)."""
+        self.options = {**self.options, **settings}
 
     # ---- typed views of the metrics --------------------------------------------------------------
     #: metrics key of each accuracy reference: "truth" (simulated truth, after a base/tool registration),

@@ -170,7 +170,7 @@ def staged_verdict(problem: VisionProblem, options: SolveOptions | None, staged:
         from fgcal.solvers.core.trust import camera_refuted
 
         choice = camera_refutation(problem, options, staged)
-        staged.metrics["choices"] = [choice.to_dict()]
+        staged.add_choices([choice], replace=True)
         extra = [camera_refuted(choice.to_dict(), "staged")]
     checks = camera_checks(staged, problem) if options.trust_checks else []
     staged.verdict = verdict_for(staged, problem, checks, extra)
@@ -207,7 +207,7 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
             if method == "staged":
                 staged_verdict(problem, options, staged)
         if method == "staged":
-            staged.options = {**staged.options, "init": options.init}
+            staged.note_options(init=options.init)
             return staged
     init_values = {}
     if options.init == "staged":
@@ -229,7 +229,7 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
     evaluate(result, problem)
     checks = camera_checks(result, problem, cv_reference) if options.trust_checks else []
     result.verdict = verdict_for(result, problem, checks)
-    result.options = {**result.options, "init": options.init}
+    result.note_options(init=options.init)
     log.info("graph: %s after %d iterations", result.status, max(len(result.history) - 1, 0))
     return result
 
@@ -371,8 +371,8 @@ class CalibrationRun:
         result.metrics.update(skip_counts(problem.image_names, problem.skipped, len(self.ds.samples)))
         result.timings["wall_total"] = wall_s
         i = self.inputs
-        result.options = {**result.options, "refine": self.info.get("refine", i.refine), "split_seed": i.split_seed,
-                          "dataset": str(self.ds.root)}
+        result.note_options(refine=self.info.get("refine", i.refine), split_seed=i.split_seed,
+                            dataset=str(self.ds.root))
         return result
 
     def solve(self, method: str = "graph", options: SolveOptions | None = None) -> CalibrationResult:
@@ -530,7 +530,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
             None if ev is None else dict(zip(label[val], ev["position_errors_mm"], strict=True)),
             None if not cv_mm else {label[cal][i]: e for i, e in cv_mm.items()}))
     res.timings["wall_total"] = time.perf_counter() - t0
-    res.options = {**res.options, "split_seed": split_seed, "dataset": str(ds.root)}
+    res.note_options(split_seed=split_seed, dataset=str(ds.root))
     return res
 
 
@@ -595,6 +595,6 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
     elif chosen.selection is not None:
         res.metrics["model_selection"] = chosen.selection.to_dict()
     if chosen.choices:      # the defaults decided before the solve, then its outlier refit's
-        res.metrics["choices"] = [*(c.to_dict() for c in chosen.choices), *res.metrics.get("choices", [])]
+        res.add_choices(chosen.choices, first=True)
     res.timings["choices"] = chosen.time_s
     return res, chosen.left_out_mm or dict(refit_mm) or None

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Hashable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
 import numpy as np
 
 from fgcal.errors import FgcalError, InputError
+from fgcal.records.choices import RULE, Choice
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.core.model_selection import one_standard_error
 
@@ -34,51 +35,6 @@ log = logging.getLogger(__name__)
 FOLDS = 5
 #: fewest calibration configurations for a choice by cross-validation (else the baseline is kept, and said so)
 MIN_CONFIGURATIONS = 8
-RULE = ("grouped 5-fold cross-validation over the calibration configurations (one Gauss–Newton step per fold from "
-        "each candidate's solution; left-out images predicted from their joint readings); the first candidate, "
-        "baseline first, within one paired standard error of the best mean per-image RMS")
-
-
-@dataclass
-class Choice:
-    """One data-dependent choice of a solve and its evidence.
-
-    Attributes:
-        what: what was chosen (``noise``, ``intrinsics``, ...); baseline: the "as declared" candidate;
-        chosen: the candidate used. rows: per candidate ``{candidate, mean_px, se_px, n_images, chosen, note}``
-        (mean left-out per-image RMS [px], the standard error of its paired difference to the best; with
-        ``unit`` "mm" (the tracker): ``mean_mm``, ``se_mm`` of the mean left-out position error).
-        rule: how; note: why the baseline was kept without a CV (too few configurations), if so.
-    """
-
-    what: str
-    baseline: str
-    chosen: str
-    rows: list[dict] = field(default_factory=list)
-    rule: str = RULE
-    note: str = ""
-    unit: str = "px"
-
-    def to_dict(self) -> dict:
-        return {"what": self.what, "baseline": self.baseline, "chosen": self.chosen, "rows": self.rows,
-                "rule": self.rule, "note": self.note, "unit": self.unit}
-
-    @staticmethod
-    def from_dict(d: dict) -> Choice:
-        return Choice(str(d["what"]), str(d["baseline"]), str(d["chosen"]), list(d.get("rows") or []),
-                      str(d.get("rule", RULE)), str(d.get("note", "")), str(d.get("unit", "px")))
-
-    def line(self) -> str:
-        """One line for summaries: ``noise: declared (CV 0.452 px; estimated 0.455 ± 0.003 px)``."""
-        if not self.rows:
-            return f"{self.what}: {self.chosen} ({self.note or 'no cross-validation'})"
-        u = self.unit
-        parts = [f"{r['candidate']} {r[f'mean_{u}']:.3f}" + (f" ± {r[f'se_{u}']:.3f}" if r[f'se_{u}'] else "")
-                 for r in self.rows]
-        what = "left-out RMS px" if u == "px" else f"left-out mean {u}"
-        return f"{self.what}: {self.chosen} ({what}: {'; '.join(parts)})"
-
-
 @dataclass(frozen=True)
 class ChosenSettings:
     """What reproduces a default graph solve without its cross-validations (:func:`replay_options`).
@@ -308,7 +264,7 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
     if estimate is not None:
         used = any(c.what == "noise" and c.chosen != "declared" for c in choices)
         chosen.metrics["noise_estimation"] = {**estimate.to_dict(), "used": used}
-    chosen.metrics["choices"] = [c.to_dict() for c in choices]
+    chosen.add_choices(choices, replace=True)
     return chosen, ref_ms, problem
 
 
@@ -538,7 +494,7 @@ def choose_refit_threshold(k0: float, declared: CalibrationResult, declared_key:
     note = "; ".join([*same, f"every candidate scored on {what} the declared threshold keeps"])
     c, chosen, ms = choose("outlier refit", cands, folds, names, note=note, cache={}, **how)
     k = by_name[c.chosen]
-    chosen.options = {**chosen.options, "outliers": {**chosen.options.get("outliers", {}), "refit_k": k}}
+    chosen.note_options(outliers={**chosen.options.get("outliers", {}), "refit_k": k})
     return c, chosen, ms, k
 
 

@@ -257,8 +257,7 @@ def refit(start: RefitStart, k: float | None, rejected: tuple[VisionProblem, Rej
     if result is not start.robust or not hasattr(result, "_refit_start"):   # the robust solve: finished once
         result.skipped = list(result.skipped) + rej.skipped
         result.metrics["outliers"] = rej.to_dict()
-    result.options = {**result.options, "outliers": {**{f: getattr(opts, f) for f in opts.__dataclass_fields__},
-                                                     "refit_k": k}}
+    result.note_options(outliers={**{f: getattr(opts, f) for f in opts.__dataclass_fields__}, "refit_k": k})
     result._refit_start = start     # noqa: SLF001 - unsaved: another threshold from the same robust solve
     return result, problem
 
@@ -462,7 +461,7 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
     q, result = _confirm_image_drops(q, result, solve, confirm, rej, list(original.image_names))
     result = _as_markers(result, original, rej, replace(opts, refit_k=k))
     if choice is not None:
-        result.metrics["choices"] = [*result.metrics.get("choices", []), choice.to_dict()]
+        result.add_choices([choice])
     return result
 
 
@@ -520,7 +519,7 @@ def _as_markers(result, p, rej: Rejections, opts: OutlierOptions):  # noqa: ANN0
     result.marker_map = p.marker_map
     result.skipped = list(result.skipped) + rej.skipped
     result.metrics["outliers"] = rej.to_dict()
-    result.options = {**result.options, "outliers": {k: getattr(opts, k) for k in opts.__dataclass_fields__}}
+    result.note_options(outliers={k: getattr(opts, k) for k in opts.__dataclass_fields__})
     return result
 
 
@@ -552,10 +551,9 @@ def solve_tracker_robust(solve_rows, robot_Q: np.ndarray, measured: np.ndarray, 
     result.skipped = list(result.skipped) + [(labels[i], f"measurement beyond {lim} (refit) left out")
                                              for i in np.flatnonzero(~keep)]
     result.metrics["outliers"] = {"measurements_dropped": n}
-    result.options = {**result.options, "outliers": {**{f: getattr(opts, f) for f in opts.__dataclass_fields__},
-                                                     "refit_k": k}}
+    result.note_options(outliers={**{f: getattr(opts, f) for f in opts.__dataclass_fields__}, "refit_k": k})
     if choice is not None:
-        result.metrics["choices"] = [*result.metrics.get("choices", []), choice.to_dict()]
+        result.add_choices([choice])
     return result
 
 

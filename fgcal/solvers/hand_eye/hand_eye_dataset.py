@@ -41,6 +41,6 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
     result.metrics.update(info)
     result.metrics.update(skip_counts(p.image_names, p.skipped, len(ds.samples)))
     result.timings["wall_total"] = time.perf_counter() - t0
-    result.options = {**result.options, "refine": info.get("refine", refine), "split_seed": split_seed,
-                      "dataset": str(ds.root), **opts}
+    result.note_options(**{"refine": info.get("refine", refine), "split_seed": split_seed, "dataset": str(ds.root),
+                           **opts})
     return result

@@ -45,7 +45,8 @@ def solve_hand_eye_features(ds, method: str, opts: dict, **problem_kw  # noqa: A
     ``problem_kw``: :func:`fgcal.solvers.hand_eye.hand_eye_only.hand_eye_problem`'s keywords (workers, split_seed,
     ...)."""
     from fgcal.errors import FgcalError
-    from fgcal.solvers.core.choices import Choice, choose
+    from fgcal.records.choices import Choice
+    from fgcal.solvers.core.choices import choose
 
     def problem(features: str):  # noqa: ANN202
         return hand_eye_problem(replace(ds, target=replace(ds.target, features=features)), **problem_kw)
@@ -56,8 +57,7 @@ def solve_hand_eye_features(ds, method: str, opts: dict, **problem_kw  # noqa: A
     if folds is None:
         why = ("the staged hand-eye keeps the saddle corners" if method != "graph" else
                "too few calibration images to cross-validate the feature kinds; the saddle corners are kept")
-        r_c.metrics["choices"] = [*r_c.metrics.get("choices", []),
-                                  Choice("features", "corners", "corners", note=why).to_dict()]
+        r_c.add_choices([Choice("features", "corners", "corners", note=why)])
         return r_c, info_c, p_c
     p_b, info_b = problem("both")
     try:
@@ -70,5 +70,5 @@ def solve_hand_eye_features(ds, method: str, opts: dict, **problem_kw  # noqa: A
                           note="both candidates scored on the same left-out saddle corners")
     log.info("features: auto (hand-eye): %s", ", ".join(f"{r['candidate']} {r['mean_px']:.3f} px"
                                                         for r in c.rows if r.get("mean_px") is not None))
-    chosen.metrics["choices"] = [*chosen.metrics.get("choices", []), c.to_dict()]
+    chosen.add_choices([c])
     return (chosen, info_b, p_b) if c.chosen == "both" else (chosen, info_c, p_c)

@@ -716,7 +716,7 @@ def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frame
             f"tool-pose prior: {len(cal)} calibration images at {len(np.unique(p.pose_id[cal]))} poses are too few "
             "to choose it by cross-validation; the reported poses were held (sigma 0). Declare "
             "noise.tool_sigma_m / noise.tool_sigma_rad in dataset.yaml to use your own")
-        res.options = {**res.options, "tool_pose_prior": "held (too few images for cv)"}
+        res.note_options(tool_pose_prior="held (too few images for cv)")
         return res
     fold = fold_settings(p, settings)
     folds = image_folds(p)
@@ -724,7 +724,7 @@ def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frame
                             partial(leave_out_image_rms, score=p, folds=folds or []), p.image_names, folds)
     res = solve(replace(p, tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen), check_frames)
     res.metrics["tool_pose_prior_cv"] = sel.to_dict()
-    res.options = {**res.options, "tool_pose_prior": "cv", "tool_sigma_m": sel.chosen, "tool_sigma_rad": sel.chosen}
+    res.note_options(tool_pose_prior="cv", tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen)
     return res
 
 
@@ -885,7 +885,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
 
             held = (p.tool_sigma_m, p.tool_sigma_rad) if p.tool_sigma_m is not None else (0.0, 0.0)
             c, _ = intrinsics_cv(p, GraphSettings(handeye_method=he_method), *held)
-            res.metrics["choices"] = [c.to_dict()]
+            res.add_choices([c], replace=True)
             extra = [camera_refuted(c.to_dict(), "staged")]
         return _with_verdict(res, p, {}, extra)
     if method != "graph":
@@ -899,7 +899,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
             if chosen:
                 r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
                 r.metrics["tool_pose_prior_cv"] = chosen["table"]
-                r.options = {**r.options, "tool_pose_prior": "cv"}
+                r.note_options(tool_pose_prior="cv")
                 return r
             r = st.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
             if "tool_pose_prior_cv" in r.metrics:
@@ -936,7 +936,7 @@ def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: Cal
         c.rows[0]["hand_eye_sigma_mm"] = hand_eye_translation_sigma_mm(declared, p.setup)
         if result is not declared:
             c.rows[1]["hand_eye_sigma_mm"] = hand_eye_translation_sigma_mm(result, p.setup)
-    result.metrics["choices"] = [*result.metrics.get("choices", []), c.to_dict()]
+    result.add_choices([c])
     return result, ms
 
 
@@ -957,7 +957,8 @@ def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | N
     the paired one-standard-error rule with the declared camera first (:func:`fgcal.solvers.core.choices.choose`).
     Returns the :class:`~fgcal.solvers.core.choices.Choice` and the chosen candidate's per-image left-out mean
     squares [px²]."""
-    from fgcal.solvers.core.choices import Choice, choose
+    from fgcal.records.choices import Choice
+    from fgcal.solvers.core.choices import choose
 
     q = replace(p, tool_sigma_m=sigma_m, tool_sigma_rad=sigma_rad)
     folds = image_folds(q) if can else None

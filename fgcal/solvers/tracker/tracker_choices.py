@@ -15,7 +15,7 @@ Rule (:func:`fgcal.solvers.core.model_selection.pick`): candidates ordered from 
 paired standard error (over the blocked folds) of the best is chosen; then, for that model, the strongest prior
 within one paired standard error of the best scale (a stronger prior stays closer to the declared robot).
 Optionally the whitening sigmas: declared (baseline) against their variance-component estimate, by the same
-folds. Every choice is recorded as a :class:`fgcal.solvers.core.choices.Choice` (unit mm).
+folds. Every choice is recorded as a :class:`fgcal.records.choices.Choice` (unit mm).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from fgcal.factors.tracker import check_measurements, whitening
 from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
-from fgcal.solvers.core.choices import Choice
+from fgcal.records.choices import Choice
 from fgcal.solvers.core.model_selection import (
     DEFAULT_CANDIDATES,
     DEFAULT_PRIOR_SCALES,

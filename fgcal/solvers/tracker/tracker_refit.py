@@ -23,8 +23,9 @@ import numpy as np
 from fgcal.factors.tracker import whitening
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
+from fgcal.records.choices import Choice
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers.core.choices import FOLDS, Choice, choose_refit_threshold
+from fgcal.solvers.core.choices import FOLDS, choose_refit_threshold
 from fgcal.solvers.core.model_selection import Split, TrackerFit, grouped_kfold, linearise
 from fgcal.solvers.tracker.tracker import default_model, prediction_errors
 from fgcal.solvers.tracker.tracker_choices import MIN_CONFIGURATIONS, FoldSystem, _prior_weights
