@@ -20,6 +20,10 @@ residuals.csv's SHA-256) and the result loaded back from it; for each comparison
     python benchmarks/refactor_fingerprint.py --out docs/refactor-fingerprints/HEAD.json
     python benchmarks/refactor_fingerprint.py --check docs/refactor-fingerprints/main.json
 
+The recorder runs with ``PYTHONHASHSEED=0`` (it starts itself again with it when the variable is not 0): with
+a random string-hash seed the hand-eye graph's held-out ratio (its saved verdict) differed in the last digit
+between runs of the same code (3 of 11 runs; 0 of 14 with a fixed seed, AMD EPYC, 2026-12-25).
+
 ``--check`` exits 1 and names the first differing key when the numbers are not bit-identical. ``--models
 poe,poe+compliance`` adds the demo cell solved by the graph with those error models (key ``demo_models``; the
 default cells use the default model, ``dh``, and never take the graph's free-twist path).
@@ -34,6 +38,7 @@ import hashlib
 import io
 import json
 import logging
+import os
 import re
 import subprocess
 import sys
@@ -205,6 +210,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="the IPA UR10 Series_B folder (default: ../shared/datasets/ipa-ur10-lasertracker/Series_B)")
     p.add_argument("--models", help="also solve the demo cell by the graph with these error models (comma list)")
     args = p.parse_args(argv)
+    if argv is None and os.environ.get("PYTHONHASHSEED") != "0":
+        # one string-hash seed (set iteration order) for this process and the fgcal subprocesses: with a random
+        # seed the hand-eye graph's held-out ratio differed in its last digit between runs of the same code
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, "PYTHONHASHSEED": "0"})
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     with tempfile.TemporaryDirectory(prefix="fgcal-fingerprint-") as tmp:
         fp = fingerprint(Path(tmp), args.series_b, args.models.split(",") if args.models else None)
