@@ -22,7 +22,7 @@ residuals.csv's SHA-256) and the result loaded back from it; for each comparison
 
 The recorder runs with ``PYTHONHASHSEED=0`` (it starts itself again with it when the variable is not 0): with
 a random string-hash seed the hand-eye graph's held-out ratio (its saved verdict) differed in the last digit
-between runs of the same code (3 of 11 runs; 0 of 14 with a fixed seed, AMD EPYC, 2026-12-25).
+between runs of the same code (4 of 17 runs; 0 of 32 with a fixed seed, AMD EPYC, 2026-12-25).
 
 ``--check`` exits 1 and names the first differing key when the numbers are not bit-identical. ``--models
 poe,poe+compliance`` adds the demo cell solved by the graph with those error models (key ``demo_models``; the

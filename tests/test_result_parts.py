@@ -5,8 +5,10 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import pytest
 import yaml
 
+from fgcal.errors import InputError
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.result import CalibrationResult, load_result
 from fgcal.solvers.core import choices as solver_choices
@@ -65,3 +67,11 @@ def test_saved_choices_load_typed(tmp_path):
     folder = res.save(tmp_path / "r")
     assert yaml.safe_load((folder / "calibration.yaml").read_text())["metrics"]["choices"][1]["unit"] == "mm"
     assert load_result(folder).choices == [NOISE, REFIT]
+
+
+def test_a_malformed_choice_is_a_one_line_error_naming_it():
+    res = _result()
+    res.add_choices([NOISE])
+    res.metrics["choices"].append({"what": "intrinsics", "chosen": "declared camera"})
+    with pytest.raises(InputError, match=r"metrics.choices\[1\]: expected a mapping with what, baseline and chosen"):
+        _ = res.choices

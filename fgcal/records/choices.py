@@ -8,7 +8,11 @@ read typed by :attr:`fgcal.records.result.CalibrationResult.choices`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+
+from fgcal.errors import InputError
+from fgcal.validate import show
 
 #: the camera graph's rule (the default of :attr:`Choice.rule`)
 RULE = ("grouped 5-fold cross-validation over the calibration configurations (one Gauss–Newton step per fold from "
@@ -41,7 +45,11 @@ class Choice:
                 "rule": self.rule, "note": self.note, "unit": self.unit}
 
     @staticmethod
-    def from_dict(d: dict) -> Choice:
+    def from_dict(d: Mapping, where: str = "choice") -> Choice:
+        """From :meth:`to_dict` output; a record without ``what``, ``baseline`` or ``chosen`` (e.g. a hand-edited
+        result file) is an :class:`~fgcal.errors.InputError` naming ``where``."""
+        if not isinstance(d, Mapping) or any(k not in d for k in ("what", "baseline", "chosen")):
+            raise InputError(f"{where}: expected a mapping with what, baseline and chosen, got {show(d)}")
         return Choice(str(d["what"]), str(d["baseline"]), str(d["chosen"]), list(d.get("rows") or []),
                       str(d.get("rule", RULE)), str(d.get("note", "")), str(d.get("unit", "px")))
 

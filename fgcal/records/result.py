@@ -190,7 +190,7 @@ class CalibrationResult:
     @property
     def choices(self) -> list[Choice]:
         """The data-dependent choices of the solve with their cross-validation tables (``metrics["choices"]``)."""
-        return [Choice.from_dict(c) for c in self.metrics.get("choices") or []]
+        return [Choice.from_dict(c, f"metrics.choices[{k}]") for k, c in enumerate(self.metrics.get("choices") or [])]
 
     def add_choices(self, choices: Sequence[Choice], first: bool = False, replace: bool = False) -> None:
         """Record ``choices`` in ``metrics["choices"]`` (after the recorded ones, before them with ``first``,
