@@ -1,5 +1,6 @@
-"""The result's typed parts and their builders (issue 21 step 5): ``Choice`` records with to_dict / from_dict,
-``CalibrationResult.add_choices`` / ``choices`` and ``note_options``, which give a copied result its own lists."""
+"""The result's typed parts and their builders (issue 21 step 5): the ``Choice`` and ``NoiseEstimate`` records
+with to_dict / from_dict, ``CalibrationResult.add_choices`` / ``choices``, ``set_noise_estimation`` /
+``noise_estimation`` and ``note_options``, which give a copied result its own lists."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import yaml
 
 from fgcal.errors import InputError
 from fgcal.records.choices import RULE, Choice
+from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.result import CalibrationResult, load_result
 from fgcal.solvers.core import choices as solver_choices
 
@@ -75,3 +77,18 @@ def test_a_malformed_choice_is_a_one_line_error_naming_it():
     res.metrics["choices"].append({"what": "intrinsics", "chosen": "declared camera"})
     with pytest.raises(InputError, match=r"metrics.choices\[1\]: expected a mapping with what, baseline and chosen"):
         _ = res.choices
+
+
+def test_a_noise_estimate_round_trips_and_records_whether_it_was_used(tmp_path):
+    est = NoiseEstimate({"corners": 0.3, "encoder": 1e-4}, {"corners": 0.31, "encoder": 9e-5}, {"corners": 1288,
+                        "encoder": 180}, {"corners": 1171.4, "encoder": 15.8}, {"corners": True, "encoder": True},
+                        [{"round": 1, "scales": {"corners": 1.03, "encoder": 0.9}}], True)
+    assert "used" not in est.to_dict() and NoiseEstimate.from_dict(est.to_dict()) == est
+    res = _result()
+    res.set_noise_estimation(replace(est, used=False))
+    assert res.metrics["noise_estimation"]["used"] is False
+    assert res.metrics["noise_estimation"]["groups"]["corners"]["unit"] == "px"
+    assert load_result(res.save(tmp_path / "r")).noise_estimation == replace(est, used=False)
+    with pytest.raises(InputError, match=r"metrics.noise_estimation: expected groups with declared and estimated"):
+        res.metrics["noise_estimation"] = {"groups": {"corners": {"declared": 0.3}}}
+        _ = res.noise_estimation

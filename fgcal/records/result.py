@@ -37,6 +37,7 @@ from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.metrics import ErrorSummary
 from fgcal.records.choices import Choice
 from fgcal.records.identifiability import Identifiability
+from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.verdict import Verdict, verdict_for
 
 
@@ -198,6 +199,16 @@ class CalibrationResult:
         new = [c.to_dict() for c in choices]
         old = [] if replace else list(self.metrics.get("choices", []))
         self.metrics["choices"] = [*new, *old] if first else [*old, *new]
+
+    @property
+    def noise_estimation(self) -> NoiseEstimate | None:
+        """The noise estimation of the solve (``metrics["noise_estimation"]``), or None."""
+        d = self.metrics.get("noise_estimation")
+        return None if d is None else NoiseEstimate.from_dict(d, "metrics.noise_estimation")
+
+    def set_noise_estimation(self, estimate: NoiseEstimate) -> None:
+        """Record ``estimate`` in ``metrics["noise_estimation"]`` (in place of one recorded before)."""
+        self.metrics["noise_estimation"] = estimate.to_dict()
 
     def note_options(self, **settings: Any) -> None:
         """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps

@@ -589,7 +589,7 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
     else:
         res = tracker(chosen.sigma_xyz, chosen.sigma_rot, None)
         if chosen.noise_estimation is not None:
-            res.metrics["noise_estimation"] = chosen.noise_estimation
+            res.set_noise_estimation(chosen.noise_estimation)
     if selection is not None:
         res.metrics["model_selection"] = selection.to_dict()
     elif chosen.selection is not None:

@@ -263,7 +263,7 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
         chosen.metrics["target_scale_evidence"] = evidence
     if estimate is not None:
         used = any(c.what == "noise" and c.chosen != "declared" for c in choices)
-        chosen.metrics["noise_estimation"] = {**estimate.to_dict(), "used": used}
+        chosen.set_noise_estimation(replace(estimate, used=used))
     chosen.add_choices(choices, replace=True)
     return chosen, ref_ms, problem
 

@@ -33,13 +33,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.factors import keys as K
+from fgcal.records.noise_estimate import UNITS, NoiseEstimate
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.core import redundancy, rounds
 
@@ -48,8 +49,6 @@ log = logging.getLogger(__name__)
 #: a group with fewer redundant observations than this keeps its declared sigma
 MIN_REDUNDANCY = 3.0
 #: units of each group's sigma (SI)
-UNITS = {"corners": "px", "encoder": "rad", "tool_position": "m", "tool_rotation": "rad",
-         "tracker_position": "m", "tracker_rotation": "rad"}
 _JOINT_CHR = gtsam.Symbol(K.joints(0)).chr()
 _TOOL_CHR = gtsam.Symbol(K.tool_pose(0)).chr()
 _TRACKER_KEY = K.T_TRACKER_BASE
@@ -178,32 +177,6 @@ def _by_group(labels: np.ndarray, b: np.ndarray, h: np.ndarray) -> dict[str, Gro
     return out
 
 
-@dataclass
-class NoiseEstimate:
-    """Estimated sigmas of the noise groups (SI units, see :data:`UNITS`) and the rounds that led to them.
-
-    Attributes:
-        declared: sigma of each group before the estimation; estimated: after (= declared if not identifiable).
-        n, redundancy: rows and redundancy of each group at the final solution.
-        identifiable: whether the data determine the group's sigma; rounds: per round the sigmas used and scales.
-        converged: every scale within the tolerance of 1 before the round cap.
-    """
-
-    declared: dict[str, float]
-    estimated: dict[str, float] = field(default_factory=dict)
-    n: dict[str, int] = field(default_factory=dict)
-    redundancy: dict[str, float] = field(default_factory=dict)
-    identifiable: dict[str, bool] = field(default_factory=dict)
-    rounds: list[dict] = field(default_factory=list)
-    converged: bool = False
-
-    def to_dict(self) -> dict:
-        groups = {g: {"unit": UNITS.get(g, ""), "declared": self.declared[g], "estimated": self.estimated[g],
-                      "n": self.n.get(g, 0), "redundancy": self.redundancy.get(g, 0.0),
-                      "identifiable": self.identifiable.get(g, False)} for g in self.declared}
-        return {"groups": groups, "rounds": self.rounds, "converged": self.converged, "method": "iterated VCE"}
-
-
 def _round_tolerance(tolerance: float, redundancy: float) -> float:
     """The change of a group's sigma that counts as converged: ``tolerance``, or half the estimate's own relative
     standard error ``1 / sqrt(2 r)`` when that is larger (a group with redundancy r ~ 10, e.g. the encoders of
@@ -267,7 +240,7 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
     if not est.converged:
         log.warning("noise estimation: not converged after %d rounds (last scales %s)", max_rounds,
                     est.rounds[-1]["scales"])
-    result.metrics["noise_estimation"] = est.to_dict()
+    result.set_noise_estimation(est)
     return result, est
 
 

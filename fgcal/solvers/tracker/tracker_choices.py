@@ -23,7 +23,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -33,6 +33,7 @@ from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
 from fgcal.records.choices import Choice
+from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.solvers.core.model_selection import (
     DEFAULT_CANDIDATES,
     DEFAULT_PRIOR_SCALES,
@@ -51,7 +52,7 @@ from fgcal.solvers.core.model_selection import (
     retract,
     selection_reason,
 )
-from fgcal.solvers.core.noise import NoiseEstimate, statistics_of
+from fgcal.solvers.core.noise import statistics_of
 from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
 
 log = logging.getLogger(__name__)
@@ -317,7 +318,7 @@ class TrackerDefaults:
         left_out_mm: calibration row index -> its position error [mm] predicted by the k-fold fold that left it out
             (the chosen candidate): the held-out check's reference.
         selection: the model-selection table (None: not cross-validated); noise_estimation: the whitening's
-            estimate as a :meth:`NoiseEstimate.to_dict` with ``used`` (None: not estimated).
+            estimate (:class:`~fgcal.records.noise_estimate.NoiseEstimate`, with ``used``; None: not estimated).
         time_s: wall time of the decision.
     """
 
@@ -329,7 +330,7 @@ class TrackerDefaults:
     start: dict = field(default_factory=dict)
     left_out_mm: dict[int, float] = field(default_factory=dict)
     selection: SelectionResult | None = None
-    noise_estimation: dict | None = None
+    noise_estimation: NoiseEstimate | None = None
     time_s: float = 0.0
 
 
@@ -424,7 +425,7 @@ def _decide_noise(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: 
     if not changed:
         out.choices.append(Choice("noise", "declared", "declared", unit="mm", note=(
             "the estimated whitening is within 5 % of the declared one")))
-        out.noise_estimation = {**est.to_dict(), "used": False}
+        out.noise_estimation = replace(est, used=False)
         return c
     w = whitening(kind, sx, sr)
     lin = fit.linearisation or linearise(fit.model, robot, fit.delta, fit.T_tracker_base, fit.T_tool_probe, Q, M,
@@ -436,7 +437,7 @@ def _decide_noise(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: 
     _, chosen = pick(rows, key=lambda r: 0 if r is c.row else 1)
     out.choices.append(_choice("noise", rows, ["declared", "estimated"], chosen))
     used = chosen is cand.row
-    out.noise_estimation = {**est.to_dict(), "used": used}
+    out.noise_estimation = replace(est, used=used)
     if used:
         out.sigma_xyz, out.sigma_rot = sx, sr
         return cand
