@@ -1,6 +1,7 @@
-"""The result's typed parts and their builders (issue 21 step 5): the ``Choice`` and ``NoiseEstimate`` records
-with to_dict / from_dict, ``CalibrationResult.add_choices`` / ``choices``, ``set_noise_estimation`` /
-``noise_estimation`` and ``note_options``, which give a copied result its own lists."""
+"""The result's typed parts and their builders (issue 21 step 5): the ``Choice``, ``NoiseEstimate`` and
+``OutlierSummary`` records with to_dict / from_dict, ``CalibrationResult.add_choices`` / ``choices``,
+``set_noise_estimation`` / ``noise_estimation``, ``set_outliers`` / ``outliers`` and ``note_options``, which give a
+copied result its own lists."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import yaml
 from fgcal.errors import InputError
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.noise_estimate import NoiseEstimate
+from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
 from fgcal.solvers.core import choices as solver_choices
 
@@ -92,3 +94,22 @@ def test_a_noise_estimate_round_trips_and_records_whether_it_was_used(tmp_path):
     with pytest.raises(InputError, match=r"metrics.noise_estimation: expected groups with declared and estimated"):
         res.metrics["noise_estimation"] = {"groups": {"corners": {"declared": 0.3}}}
         _ = res.noise_estimation
+
+
+def test_the_outlier_summary_writes_only_its_kinds_counts(tmp_path):
+    camera = OutlierSummary({"gate": 3, "refit": 5}, 1)
+    hand_eye = OutlierSummary({"refit": 2}, 0, images_kept_after_cv=1, image_rejection_cv={"kept_px": 0.5},
+                              images_dropped=2)
+    tracker = OutlierSummary(measurements_dropped=4)
+    assert list(camera.to_dict()) == ["corners_dropped", "markers_dropped"]
+    assert list(hand_eye.to_dict()) == ["corners_dropped", "markers_dropped", "images_kept_after_cv",
+                                        "image_rejection_cv", "images_dropped"]
+    assert tracker.to_dict() == {"measurements_dropped": 4}
+    for s in (camera, hand_eye, tracker):
+        assert OutlierSummary.from_dict(s.to_dict()) == s
+    res = _result()
+    res.set_outliers(hand_eye)
+    assert load_result(res.save(tmp_path / "r")).outliers == hand_eye
+    res.metrics["outliers"] = {"corners_dropped": {}, "pixels_dropped": 3}
+    with pytest.raises(InputError, match=r"metrics.outliers: expected a mapping of \['corners_dropped'"):
+        _ = res.outliers

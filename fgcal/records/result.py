@@ -38,6 +38,7 @@ from fgcal.metrics import ErrorSummary
 from fgcal.records.choices import Choice
 from fgcal.records.identifiability import Identifiability
 from fgcal.records.noise_estimate import NoiseEstimate
+from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.verdict import Verdict, verdict_for
 
 
@@ -209,6 +210,16 @@ class CalibrationResult:
     def set_noise_estimation(self, estimate: NoiseEstimate) -> None:
         """Record ``estimate`` in ``metrics["noise_estimation"]`` (in place of one recorded before)."""
         self.metrics["noise_estimation"] = estimate.to_dict()
+
+    @property
+    def outliers(self) -> OutlierSummary | None:
+        """What the outlier stages left out (``metrics["outliers"]``), or None."""
+        d = self.metrics.get("outliers")
+        return None if d is None else OutlierSummary.from_dict(d, "metrics.outliers")
+
+    def set_outliers(self, summary: OutlierSummary) -> None:
+        """Record ``summary`` in ``metrics["outliers"]`` (in place of one recorded before)."""
+        self.metrics["outliers"] = summary.to_dict()
 
     def note_options(self, **settings: Any) -> None:
         """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.problem import VisionProblem
 from fgcal.solvers.core import rounds
 from fgcal.vision.observations import DROPPED_SIGMA_PX, ImageCorners  # noqa: F401 - DROPPED_SIGMA_PX re-exported
@@ -89,13 +90,13 @@ class Rejections:
     images_kept: int = 0     # image rejections undone: leaving them out did not predict the others better (CV)
     image_cv: dict = field(default_factory=dict)     # the numbers of that check [px]
 
+    def summary(self) -> OutlierSummary:
+        """The counts as the result records them (``metrics["outliers"]``)."""
+        return OutlierSummary(dict(self.corners), int(self.markers), int(self.images_kept), dict(self.image_cv),
+                              int(self.images))
+
     def to_dict(self) -> dict:
-        out = {"corners_dropped": dict(self.corners), "markers_dropped": int(self.markers)}
-        if self.images_kept:
-            out["images_kept_after_cv"] = int(self.images_kept)
-        if self.image_cv:
-            out["image_rejection_cv"] = dict(self.image_cv)
-        return {**out, "images_dropped": int(self.images)} if self.images else out
+        return self.summary().to_dict()
 
     def total(self) -> int:
         return sum(self.corners.values()) + self.markers + self.images
@@ -256,7 +257,7 @@ def refit(start: RefitStart, k: float | None, rejected: tuple[VisionProblem, Rej
         result = solve_graph(problem, final, initial_values(result), progress=start.progress, start=begin)
     if result is not start.robust or not hasattr(result, "_refit_start"):   # the robust solve: finished once
         result.skipped = list(result.skipped) + rej.skipped
-        result.metrics["outliers"] = rej.to_dict()
+        result.set_outliers(rej.summary())
     result.note_options(outliers={**{f: getattr(opts, f) for f in opts.__dataclass_fields__}, "refit_k": k})
     result._refit_start = start     # noqa: SLF001 - unsaved: another threshold from the same robust solve
     return result, problem
@@ -518,7 +519,7 @@ def _as_markers(result, p, rej: Rejections, opts: OutlierOptions):  # noqa: ANN0
         result.residuals = Residuals(r.image, r.marker_id // 4, r.marker_id % 4, r.du, r.dv, r.unit)
     result.marker_map = p.marker_map
     result.skipped = list(result.skipped) + rej.skipped
-    result.metrics["outliers"] = rej.to_dict()
+    result.set_outliers(rej.summary())
     result.note_options(outliers={k: getattr(opts, k) for k in opts.__dataclass_fields__})
     return result
 
@@ -550,7 +551,7 @@ def solve_tracker_robust(solve_rows, robot_Q: np.ndarray, measured: np.ndarray, 
     lim = chosen.limit
     result.skipped = list(result.skipped) + [(labels[i], f"measurement beyond {lim} (refit) left out")
                                              for i in np.flatnonzero(~keep)]
-    result.metrics["outliers"] = {"measurements_dropped": n}
+    result.set_outliers(OutlierSummary(measurements_dropped=n))
     result.note_options(outliers={**{f: getattr(opts, f) for f in opts.__dataclass_fields__}, "refit_k": k})
     if choice is not None:
         result.add_choices([choice])
