@@ -201,11 +201,15 @@ class CalibrationResult:
         old = [] if replace else list(self.metrics.get("choices", []))
         self.metrics["choices"] = [*new, *old] if first else [*old, *new]
 
+    def _part(self, key: str, record: Any) -> Any:
+        """``metrics[key]`` read as ``record`` (its ``from_dict``), or None when not recorded."""
+        d = self.metrics.get(key)
+        return None if d is None else record.from_dict(d, f"metrics.{key}")
+
     @property
     def noise_estimation(self) -> NoiseEstimate | None:
         """The noise estimation of the solve (``metrics["noise_estimation"]``), or None."""
-        d = self.metrics.get("noise_estimation")
-        return None if d is None else NoiseEstimate.from_dict(d, "metrics.noise_estimation")
+        return self._part("noise_estimation", NoiseEstimate)
 
     def set_noise_estimation(self, estimate: NoiseEstimate) -> None:
         """Record ``estimate`` in ``metrics["noise_estimation"]`` (in place of one recorded before)."""
@@ -214,8 +218,7 @@ class CalibrationResult:
     @property
     def outliers(self) -> OutlierSummary | None:
         """What the outlier stages left out (``metrics["outliers"]``), or None."""
-        d = self.metrics.get("outliers")
-        return None if d is None else OutlierSummary.from_dict(d, "metrics.outliers")
+        return self._part("outliers", OutlierSummary)
 
     def set_outliers(self, summary: OutlierSummary) -> None:
         """Record ``summary`` in ``metrics["outliers"]`` (in place of one recorded before)."""
