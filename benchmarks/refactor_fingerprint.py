@@ -13,10 +13,16 @@ move in a refactor):
   ``fgcal.solve`` staged and graph, then ``fgcal compare --sizes 40,80``.
 
 For each solve: the parameters (the robot's twists, the named transforms, intrinsics), their sigmas, the verdict
-and the cost history; for each comparison the report's ``summary.json`` (every number in it).
+and the cost history, the result folder it saves (calibration.yaml and report.md as text, timing values masked;
+residuals.csv's SHA-256) and the result loaded back from it; for each comparison the report's ``summary.json``
+(every number in it).
 
     python benchmarks/refactor_fingerprint.py --out docs/refactor-fingerprints/HEAD.json
     python benchmarks/refactor_fingerprint.py --check docs/refactor-fingerprints/main.json
+
+The recorder runs with ``PYTHONHASHSEED=0`` (it starts itself again with it when the variable is not 0): with
+a random string-hash seed the hand-eye graph's held-out ratio (its saved verdict) differed in the last digit
+between runs of the same code (4 of 17 runs; 0 of 32 with a fixed seed, AMD EPYC, 2026-12-25).
 
 ``--check`` exits 1 and names the first differing key when the numbers are not bit-identical. ``--models
 poe,poe+compliance`` adds the demo cell solved by the graph with those error models (key ``demo_models``; the
@@ -27,9 +33,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
+import hashlib
 import io
 import json
 import logging
+import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -89,6 +99,21 @@ def result_record(res: Any) -> dict:
     return rec
 
 
+#: a timing line of calibration.yaml (``total_s: 1.25``, ``staged_initialisation_s: ...``): its value masked
+_TIMING_LINE = re.compile(r"^(\s*-?\s*[\w]+(?:_s|_ms_per_image)): .*$", re.MULTILINE)
+
+
+def saved_record(res: Any, folder: Path) -> dict:
+    """The result folder as saved (calibration.yaml and report.md as text, timing values masked: the result saved
+    without its timings table; residuals.csv's SHA-256) and the record of the result loaded back from it."""
+    dataclasses.replace(res, timings={}).save(folder, force=True)
+    text = {name: _TIMING_LINE.sub(r"\1: <time>", (folder / name).read_text()) for name in
+            ("calibration.yaml", "report.md")}
+    residuals = folder / "residuals.csv"
+    text["residuals.csv sha256"] = hashlib.sha256(residuals.read_bytes()).hexdigest() if residuals.is_file() else None
+    return {"files": text, "loaded": result_record(fgcal.load_result(folder))}
+
+
 def _fgcal(*args: str) -> None:
     """One ``fgcal`` command in a subprocess (quiet); its failure ends the run with its stderr."""
     cmd = [sys.executable, "-m", "fgcal", *args, "-q"]
@@ -118,7 +143,9 @@ def cell(name: str, dataset: Path, tmp: Path, compare_args: list[str]) -> dict:
     rec: dict[str, Any] = {}
     with contextlib.redirect_stdout(io.StringIO()):
         for method in ("staged", "graph"):
-            rec[method] = result_record(fgcal.solve(ds, method))
+            res = fgcal.solve(ds, method)
+            rec[method] = result_record(res)
+            rec[f"{method}_saved"] = saved_record(res, tmp / f"{name}-{method}-result")
     out = tmp / f"{name}-report"
     _fgcal("compare", str(dataset), "--out", str(out), "--force", "--workers", "1", *compare_args)
     summary = out / "summary.json"
@@ -183,6 +210,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="the IPA UR10 Series_B folder (default: ../shared/datasets/ipa-ur10-lasertracker/Series_B)")
     p.add_argument("--models", help="also solve the demo cell by the graph with these error models (comma list)")
     args = p.parse_args(argv)
+    if argv is None and os.environ.get("PYTHONHASHSEED") != "0":
+        # one string-hash seed (set iteration order) for this process and the fgcal subprocesses: with a random
+        # seed the hand-eye graph's held-out ratio differed in its last digit between runs of the same code
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, "PYTHONHASHSEED": "0"})
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     with tempfile.TemporaryDirectory(prefix="fgcal-fingerprint-") as tmp:
         fp = fingerprint(Path(tmp), args.series_b, args.models.split(",") if args.models else None)

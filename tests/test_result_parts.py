@@ -1,0 +1,115 @@
+"""The result's typed parts and their builders (issue 21 step 5): the ``Choice``, ``NoiseEstimate`` and
+``OutlierSummary`` records with to_dict / from_dict, ``CalibrationResult.add_choices`` / ``choices``,
+``set_noise_estimation`` / ``noise_estimation``, ``set_outliers`` / ``outliers`` and ``note_options``, which give a
+copied result its own lists."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import yaml
+
+from fgcal.errors import InputError
+from fgcal.records.choices import RULE, Choice
+from fgcal.records.noise_estimate import NoiseEstimate
+from fgcal.records.outlier_summary import OutlierSummary
+from fgcal.records.result import CalibrationResult, load_result
+from fgcal.solvers.core import choices as solver_choices
+
+NOISE = Choice("noise", "declared", "estimated",
+               [{"candidate": "declared", "mean_px": 0.48, "se_px": 0.002, "n_images": 30, "chosen": False},
+                {"candidate": "estimated", "mean_px": 0.47, "se_px": 0.0, "n_images": 30, "chosen": True}])
+REFIT = Choice("outlier refit", "4 robust σ (declared)", "4 robust σ (declared)", note="nothing to cross-validate",
+               unit="mm", rule="blocked folds")
+
+
+def _result() -> CalibrationResult:
+    return CalibrationResult(method="graph", setup="eye-to-hand", robot=None, robot_nominal=None, converged=True,
+                             status="converged", metrics={"reprojection_rms_px": 0.4}, options={"loss": "huber"})
+
+
+def test_a_choice_round_trips_through_its_dict():
+    for c in (NOISE, REFIT, Choice("intrinsics", "declared camera", "declared camera")):
+        assert Choice.from_dict(c.to_dict()) == c
+    assert Choice("x", "a", "a").rule == RULE
+    assert solver_choices.Choice is Choice          # the solvers' name for it is the record
+
+
+def test_add_choices_appends_prepends_and_replaces():
+    res = _result()
+    res.add_choices([NOISE])
+    res.add_choices([REFIT])
+    assert [c.what for c in res.choices] == ["noise", "outlier refit"]
+    res.add_choices([Choice("features", "corners", "corners")], first=True)
+    assert [c.what for c in res.choices] == ["features", "noise", "outlier refit"]
+    res.add_choices([REFIT], replace=True)
+    assert res.choices == [REFIT]
+    assert list(res.metrics) == ["reprojection_rms_px", "choices"]     # where the file writes it
+
+
+def test_a_copied_result_keeps_its_own_choices_and_options():
+    res = _result()
+    res.add_choices([NOISE])
+    copy = replace(res, metrics=dict(res.metrics))
+    copy.add_choices([REFIT])
+    copy.note_options(init="staged")
+    assert [c.what for c in res.choices] == ["noise"] and res.options == {"loss": "huber"}
+    assert [c.what for c in copy.choices] == ["noise", "outlier refit"]
+
+
+def test_note_options_keeps_a_recorded_setting_in_its_place():
+    res = _result()
+    res.note_options(init="staged", split_seed=3)
+    res.note_options(loss="cauchy")
+    assert list(res.options.items()) == [("loss", "cauchy"), ("init", "staged"), ("split_seed", 3)]
+
+
+def test_saved_choices_load_typed(tmp_path):
+    res = _result()
+    res.add_choices([NOISE, REFIT])
+    folder = res.save(tmp_path / "r")
+    assert yaml.safe_load((folder / "calibration.yaml").read_text())["metrics"]["choices"][1]["unit"] == "mm"
+    assert load_result(folder).choices == [NOISE, REFIT]
+
+
+def test_a_malformed_choice_is_a_one_line_error_naming_it():
+    res = _result()
+    res.add_choices([NOISE])
+    res.metrics["choices"].append({"what": "intrinsics", "chosen": "declared camera"})
+    with pytest.raises(InputError, match=r"metrics.choices\[1\]: expected a mapping with what, baseline and chosen"):
+        _ = res.choices
+
+
+def test_a_noise_estimate_round_trips_and_records_whether_it_was_used(tmp_path):
+    est = NoiseEstimate({"corners": 0.3, "encoder": 1e-4}, {"corners": 0.31, "encoder": 9e-5}, {"corners": 1288,
+                        "encoder": 180}, {"corners": 1171.4, "encoder": 15.8}, {"corners": True, "encoder": True},
+                        [{"round": 1, "scales": {"corners": 1.03, "encoder": 0.9}}], True)
+    assert "used" not in est.to_dict() and NoiseEstimate.from_dict(est.to_dict()) == est
+    res = _result()
+    res.set_noise_estimation(replace(est, used=False))
+    assert res.metrics["noise_estimation"]["used"] is False
+    assert res.metrics["noise_estimation"]["groups"]["corners"]["unit"] == "px"
+    assert load_result(res.save(tmp_path / "r")).noise_estimation == replace(est, used=False)
+    with pytest.raises(InputError, match=r"metrics.noise_estimation: expected groups with declared and estimated"):
+        res.metrics["noise_estimation"] = {"groups": {"corners": {"declared": 0.3}}}
+        _ = res.noise_estimation
+
+
+def test_the_outlier_summary_writes_only_its_kinds_counts(tmp_path):
+    camera = OutlierSummary({"gate": 3, "refit": 5}, 1)
+    hand_eye = OutlierSummary({"refit": 2}, 0, images_kept_after_cv=1, image_rejection_cv={"kept_px": 0.5},
+                              images_dropped=2)
+    tracker = OutlierSummary(measurements_dropped=4)
+    assert list(camera.to_dict()) == ["corners_dropped", "markers_dropped"]
+    assert list(hand_eye.to_dict()) == ["corners_dropped", "markers_dropped", "images_kept_after_cv",
+                                        "image_rejection_cv", "images_dropped"]
+    assert tracker.to_dict() == {"measurements_dropped": 4}
+    for s in (camera, hand_eye, tracker):
+        assert OutlierSummary.from_dict(s.to_dict()) == s
+    res = _result()
+    res.set_outliers(hand_eye)
+    assert load_result(res.save(tmp_path / "r")).outliers == hand_eye
+    res.metrics["outliers"] = {"corners_dropped": {}, "pixels_dropped": 3}
+    with pytest.raises(InputError, match=r"metrics.outliers: expected a mapping of \['corners_dropped'"):
+        _ = res.outliers
