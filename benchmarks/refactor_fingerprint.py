@@ -169,11 +169,8 @@ def fingerprint(tmp: Path, series_b: Path = SERIES_B, models: list[str] | None =
     _fgcal("simulate", str(_sim_config(tmp, "hand_eye", samples="tool_poses")), "--out", str(he), "--force")
     out["hand_eye"] = cell("hand_eye", he, tmp, [])
     if series_b.is_dir():
-        from fgcal.io.importers.ipa_ur10 import import_ipa_series  # the importer's row limit (no CLI flag)
-
         tr = tmp / "tracker"
-
-        import_ipa_series(series_b, tr, max_rows=200)
+        fgcal.import_ipa_series(series_b, tr, max_rows=200)   # the importer's row limit (no CLI flag)
         out["tracker"] = cell("tracker", tr, tmp, ["--sizes", "40,80"])
     else:
         out["tracker"] = "skipped: ../shared/datasets/ipa-ur10-lasertracker/Series_B not present"

@@ -20,8 +20,6 @@ ALLOWED_PACKAGES = ("fgcal.experiments",)
 #: script -> internal fgcal modules it still imports (each a debt: move what it needs behind a public name).
 #: 31 scripts / 142 imports on 2026-12-24; 7 / 15 and then 1 / 1 on 2026-12-25 (docs/python-api.md).
 KNOWN_INTERNAL: dict[str, set[str]] = {
-    # another helper's file on 2026-12-25 (helper "result"): the importer is public as fgcal.import_ipa_series
-    "benchmarks/refactor_fingerprint.py": {"fgcal.io.importers.ipa_ur10"},
     # section 4 (--rules): the fast CV's own fold builder patched per fold scheme, its fit / whitening / candidate
     # helpers; an experiment on the CV itself, not a use of the library
     "studies/study_periodic.py": {"fgcal.solvers.tracker.tracker_choices"},

@@ -657,7 +657,7 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
         mm = result.marker_map if not moved.exists(K.MARKER_CORNER_SCALE) else scaled_marker_map(
             result.marker_map, float(moved.atVector(K.MARKER_CORNER_SCALE)[0]))
         X_b, X_t = moved.atPose3(B).matrix(), moved.atPose3(T).matrix()
-        for name in fold:
+        for name in sorted(fold, key=lambda n: pos.get(n, -1)):   # image order, not the set's (hash-seed) order
             i = pos.get(name)
             if i is not None and score.is_calibration[i] and len(score.marker_ids[i]):
                 out[i] = reprojection(score, X_b, X_t, [i], camera, mm).rms()
