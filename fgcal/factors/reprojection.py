@@ -12,7 +12,7 @@ perturbation ``T ⊕ δ = T · Exp(δ)``, ``δ = [ω, v]``; twist and joint bloc
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -144,6 +144,26 @@ def _space_point_D(p: np.ndarray) -> np.ndarray:
 
 def chain_points(state: ChainState, batch: CornerBatch, setup: Setup, jacobians: bool):
     """Camera-frame corner points (K, 3) and, if asked, their Jacobians (K, 3, d) w.r.t. every block."""
+    p_cam, jac = _chain_points(state, batch, setup, jacobians)
+    if jac is None:
+        return p_cam, None
+    chain, per_config = jac.pop("chain"), jac.pop("chain_configs")
+    for name, G in per_config.items():
+        jac[name] = chain @ G[batch.config_slot]
+    return p_cam, jac
+
+
+#: ``chain_map(J_twists (B, 6, 6n), J_q (B, 6, n))`` -> {name: (B, 6, d)}: what the space-twist perturbation of
+#: the chain at each configuration means for other variables (e.g. an error model's δ and joint variables)
+ChainJacobianMap = Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]]
+
+
+def _chain_points(state: ChainState, batch: CornerBatch, setup: Setup, jacobians: bool,
+                  chain_map: ChainJacobianMap | None = None):
+    """:func:`chain_points` with the chain's Jacobians factored: ``jac["chain"]`` (K, 3, 6) moves a corner by a
+    space twist of the chain at its configuration, ``jac["chain_configs"]`` {name: (B, 6, d)} that twist's
+    Jacobian per configuration (``twists``, ``q``, or ``chain_map`` of those two), so that a row block is
+    ``chain @ G[config_slot]`` and per-corner work stays at 6 columns until the last product."""
     camera_on_tool = setup.camera_on_tool
     Tm = state.T_target_marker[batch.marker_index]                                     # (K, 4, 4)
     whole = state.scale_whole_target
@@ -168,8 +188,8 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: Setup, jacobians:
         p_cam = (p_tool - t_c) @ R_c
     if not jacobians:
         return p_cam, None
-    J_tw = identification_jacobian(state.twists, None, state.Q, P)[batch.config_slot]   # (K, 6, 6n)
-    J_q = space_jacobian(state.twists, P)[batch.config_slot]                            # (K, 6, n)
+    J_tw = identification_jacobian(state.twists, None, state.Q, P)                      # (B, 6, 6n)
+    J_q = space_jacobian(state.twists, P)                                               # (B, 6, n)
     A = _space_point_D(p_base)
     pc_D_cam_side = np.empty((len(p_cam), 3, 6))                               # d(X·Exp(δ))⁻¹p / dδ
     pc_D_cam_side[:, :, :3] = skew(p_cam)
@@ -187,7 +207,8 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: Setup, jacobians:
     M_ = pc_D_chain @ A                                                          # (K, 3, 6)
     pt_D_marker = (Tm[:, :3, :3] @ _space_point_D(c)) * (state.target_scale if whole else 1.0)
     pt_D_scale = p_nominal[:, :, None] if whole else Tm[:, :3, :3] @ batch.corner_local[:, :, None]   # (K, 3, 1)
-    jac = {"twists": M_ @ J_tw, "q": M_ @ J_q, "cam_side": pc_D_cam_side, "target_side": pc_D_target_side,
+    per_config = {"twists": J_tw, "q": J_q} if chain_map is None else chain_map(J_tw, J_q)
+    jac = {"chain": M_, "chain_configs": per_config, "cam_side": pc_D_cam_side, "target_side": pc_D_target_side,
            "markers": pc_D_ptarget @ pt_D_marker, "scale": pc_D_ptarget @ pt_D_scale}
     if off is not None:
         jac["marker_corner_scale"] = pc_D_ptarget @ (off * (state.target_scale if whole else 1.0))[:, :, None]
@@ -195,20 +216,26 @@ def chain_points(state: ChainState, batch: CornerBatch, setup: Setup, jacobians:
 
 
 def reprojection_rows(state: ChainState, batch: CornerBatch, setup: Setup = EYE_TO_HAND, loss: str = "none",
-                      loss_k: float = 1.345, jacobians: bool = False) -> tuple[np.ndarray, dict | None]:
+                      loss_k: float = 1.345, jacobians: bool = False, chain_map: ChainJacobianMap | None = None
+                      ) -> tuple[np.ndarray, dict | None]:
     """Whitened, robustified corner residuals (2K,) of a batch and, if asked, their Jacobians per corner.
 
     The Jacobians are (K, 2, d) blocks, each corner's two rows w.r.t. ``twists`` (6n), ``q`` (n: its own
     configuration's joints), ``cam_side`` and ``target_side`` (6), ``markers`` (6: its own marker), ``intrinsics``
     (4 + n), ``scale`` (1) and with ``batch.scale_offset`` ``marker_corner_scale`` (1): the compact form that
     :func:`blocks_of_rows` spreads over the batch's configurations and markers (:func:`reprojection_residual`).
+    ``chain_map`` (:data:`ChainJacobianMap`): the rows of what it returns per configuration instead of
+    ``twists`` / ``q`` (the chain rule applied to those rows afterwards, at a fraction of the per-corner work).
     """
-    p_cam, jac = chain_points(state, batch, setup, jacobians)
+    p_cam, jac = _chain_points(state, batch, setup, jacobians, chain_map)
     e, D, Di = whitened_reprojection(p_cam, batch.uv, state.intrinsics, batch.sigma, loss, loss_k, jacobians,
                                      state.camera_model)
     if not jacobians:
         return e, None
+    chain, per_config = D @ jac.pop("chain"), jac.pop("chain_configs")     # (K, 2, 6)
     rows = {name: D @ block for name, block in jac.items()}
+    for name, G in per_config.items():
+        rows[name] = chain @ G[batch.config_slot]
     rows["intrinsics"] = Di
     return e, rows
 

@@ -43,6 +43,7 @@ from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_directions, gauge_factor, model_gauge_basis
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_names, intrinsics_vector
 from fgcal.factors.reprojection import (
+    ChainJacobianMap,
     ChainState,
     CornerBatch,
     SharedEvaluation,
@@ -383,10 +384,9 @@ def _reprojection_factors(L: _Layout, batches: list[tuple[list[int], CornerBatch
         else:
             configs, batch, ends = merged[tuple(members)]
         Q = _joint_values(values, L, configs)
+        chain_map = None if L.model.free_twists else _chain_model(L, values, Q)
         e, R = reprojection_rows(_state(values, L, configs, batch.marker_ids, Q), batch, L.setup, loss, loss_k,
-                                 jacobians)
-        if R is not None and not L.model.free_twists:
-            R = _chain_model(L, values, Q, batch.config_slot, R)
+                                 jacobians, chain_map)
 
         def get(j: int) -> tuple[np.ndarray, dict | None]:
             a, b = int(ends[j]), int(ends[j + 1])
@@ -415,15 +415,18 @@ def _reprojection_factor(shared: SharedEvaluation, index: int, blocks: list[tupl
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * n_corners), [k for k, _ in blocks], error)
 
 
-def _chain_model(L: _Layout, values: gtsam.Values, Q: np.ndarray, slot: np.ndarray, R: dict) -> dict:
-    """Per-corner twist / joint Jacobians (:func:`reprojection_rows`) of corners at the configurations ``slot`` (rows of
-    the joint readings / variables ``Q``) -> ``delta`` (K, 2, p) and the joint rows through ∂q_eff/∂q."""
+def _chain_model(L: _Layout, values: gtsam.Values, Q: np.ndarray) -> ChainJacobianMap:
+    """The error model's chain rule at the configurations of the joint readings / variables ``Q`` (B, n), for
+    :func:`reprojection_rows`: the chain's space-twist Jacobian per configuration -> ``delta`` (B, 6, p: through
+    the twists and the effective joint angles) and ``q`` (B, 6, n: through ∂q_eff/∂q)."""
     d = _delta(values, L)
-    out = dict(R)
-    out["delta"] = R["twists"] @ _of_delta(L, "twist_jacobian", d) + \
-        R["q"] @ L.model.joint_parameter_jacobian(L.robot, d, Q)[slot]
-    out["q"] = R["q"] @ L.model.joint_jacobian(L.robot, d, Q)[slot]
-    return out
+
+    def chain_map(J_twists: np.ndarray, J_q: np.ndarray) -> dict[str, np.ndarray]:
+        return {"delta": J_twists @ _of_delta(L, "twist_jacobian", d)
+                + J_q @ L.model.joint_parameter_jacobian(L.robot, d, Q),
+                "q": J_q @ L.model.joint_jacobian(L.robot, d, Q)}
+
+    return chain_map
 
 
 def _batches(L: _Layout, problem: VisionProblem, size: int, corners_local: np.ndarray,
