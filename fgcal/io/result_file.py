@@ -93,11 +93,13 @@ class Residuals:
         (P = 4 points per marker, 1 per saddle corner; P is taken from the shapes)."""
         if not per_image:
             return Residuals(np.zeros(0, str), np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0), unit)
-        P = [np.asarray(r).size // (2 * len(ids)) if len(ids) else 4 for _, ids, r in per_image]
-        rows = list(zip(per_image, P, strict=True))
-        names = np.concatenate([np.repeat(np.array([n]), p * len(ids)) for (n, ids, _), p in rows])
-        ids = np.concatenate([np.repeat(np.asarray(ids, int), p) for (_, ids, _), p in rows])
-        corner = np.concatenate([np.tile(np.arange(p), len(ids_)) for (_, ids_, _), p in rows])
+        n_markers = np.array([len(ids) for _, ids, _ in per_image], int)
+        n_points = np.array([np.asarray(r).size // 2 for _, _, r in per_image], int)
+        P = np.where(n_markers > 0, n_points // np.maximum(n_markers, 1), 4)      # points per marker, per image
+        per_marker = np.repeat(P, n_markers)
+        names = np.repeat(np.array([n for n, _, _ in per_image]), P * n_markers)
+        ids = np.repeat(np.concatenate([np.asarray(ids, int).reshape(-1) for _, ids, _ in per_image]), per_marker)
+        corner = np.arange(len(ids)) - np.repeat(np.cumsum(per_marker) - per_marker, per_marker)
         r = np.concatenate([np.asarray(r, float).reshape(-1, 2) for _, _, r in per_image])
         return Residuals(names, ids, corner, r[:, 0], r[:, 1], unit)
 

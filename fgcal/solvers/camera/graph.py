@@ -513,12 +513,13 @@ def _calibration_images(problem: VisionProblem, opts: GraphOptions, skipped: lis
     mm = problem.marker_map
     pix = opts.pixel_sigma_px or problem.pixel_sigma_px
     images = []
+    target = {int(m) for m in mm.ids}
     for i in problem.images_of(calibration=True):
         obs = problem.observations[i]
-        known = np.isin(obs.marker_ids, mm.ids)
+        known = np.fromiter((int(m) in target for m in obs.marker_ids), bool, len(obs.marker_ids))
         if not known.all():
             skipped.append((problem.image_names[i], f"{int((~known).sum())} marker(s) not in the target ignored"))
-        if known.sum() == 0:
+        if not known.any():
             skipped.append((problem.image_names[i], "no known marker"))
             continue
         scale = np.full(len(obs.marker_ids), pix / problem.pixel_sigma_px)
@@ -835,6 +836,20 @@ def _residuals_per_image(problem: VisionProblem, L: _Layout, values: gtsam.Value
             zip(L.images, L.obs, np.split(r.reshape(-1, 2), ends[:-1]), strict=True)]
 
 
+def _rms_per_image(per_image: list[tuple[str, np.ndarray, np.ndarray]]) -> dict[str, float]:
+    """image name -> RMS [px] of its corners' residual norms (the rows of :func:`_residuals_per_image`), in one
+    vectorised pass over all images (an image without corners: nan, as ``np.mean`` of nothing)."""
+    counts = np.array([len(r) for _, _, r in per_image], int)
+    if not len(counts):
+        return {}
+    r = np.concatenate([np.asarray(r, float).reshape(-1, 2) for _, _, r in per_image])
+    sums = np.bincount(np.repeat(np.arange(len(counts)), counts), weights=np.sum(r * r, axis=1),
+                       minlength=len(counts))
+    with np.errstate(invalid="ignore"):
+        rms = np.sqrt(sums / counts)
+    return {name: float(x) for (name, _, _), x in zip(per_image, rms, strict=True)}
+
+
 def _pose_params(T: np.ndarray) -> list[float]:
     return pose_parameters(T)   # the one definition: fgcal.kinematics.lie.pose_parameters
 
@@ -892,7 +907,7 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
         names.append(K.MARKER_CORNER_SCALE_NAME)
         vals.append(float(values.atVector(L.mc_scale_key)[0]))
     per_image = _residuals_per_image(problem, L, values)
-    per_image_rms = {name: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for name, _, r in per_image}
+    per_image_rms = _rms_per_image(per_image)
     residuals = Residuals.from_markers(per_image)
     converged = status == "converged"
     res = CalibrationResult(
