@@ -61,11 +61,11 @@ def run_gtsam(n: int) -> dict:
     res = solve_graph(problem, GraphOptions(compute_covariance=False, loss="none"))
     t_solve, c_solve = time.perf_counter() - t0, time.process_time() - c0
     rss_solve = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024   # before the covariance solve
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     solve_graph(problem, GraphOptions(compute_covariance=True, loss="none"))
-    t_cov = time.perf_counter() - t1 - t_solve
+    t_cov, c_cov = time.perf_counter() - t1 - t_solve, time.process_time() - c1 - c_solve
     return {"method": "gtsam", "n": n, "seconds": t_solve, "cpu_seconds": c_solve, "peak_rss_solve_mb": rss_solve,
-            "covariance_seconds": max(t_cov, 0.0),
+            "covariance_seconds": max(t_cov, 0.0), "covariance_cpu_seconds": max(c_cov, 0.0),
             "final_cost": res.history[-1].cost, "iterations": len(res.history) - 1, "status": res.status,
             "n_corners": int(sum(4 * len(o.marker_ids) for o in problem.observations))}
 
