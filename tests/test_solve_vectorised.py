@@ -72,3 +72,20 @@ def test_rms_per_image_equals_each_image_on_its_own():
         if len(r):
             assert abs(rms[name] - np.sqrt(np.mean(np.sum(r * r, axis=1)))) < 1e-14 * rms[name]
     assert _rms_per_image([]) == {}
+
+
+def test_the_solution_does_not_depend_on_the_configurations_per_factor():
+    from fgcal.solvers.camera.graph import GraphOptions, solve_graph
+    from tests.test_shared_evaluation import _problem
+
+    problem = _problem(n=16)
+    res = {cpf: solve_graph(problem, GraphOptions(model="dh", loss="huber", configs_per_factor=cpf,
+                                                  compute_covariance=False)) for cpf in (1, 2, 8)}
+    assert GraphOptions().configs_per_factor == 2
+    ref = res[8]
+    for cpf in (1, 2):
+        assert res[cpf].status == ref.status == "converged"
+        assert len(res[cpf].history) == len(ref.history)
+        np.testing.assert_allclose(res[cpf].parameter_values, ref.parameter_values, rtol=1e-9,
+                                   atol=1e-9 * np.abs(ref.parameter_values).max())
+        np.testing.assert_allclose(res[cpf].history[-1].cost, ref.history[-1].cost, rtol=1e-10)
