@@ -81,7 +81,6 @@ def test_the_solution_does_not_depend_on_the_configurations_per_factor():
     problem = _problem(n=16)
     res = {cpf: solve_graph(problem, GraphOptions(model="dh", loss="huber", configs_per_factor=cpf,
                                                   compute_covariance=False)) for cpf in (1, 2, 8)}
-    assert GraphOptions().configs_per_factor == 2
     ref = res[8]
     for cpf in (1, 2):
         assert res[cpf].status == ref.status == "converged"

@@ -168,7 +168,7 @@ class GraphOptions:
     relative_tolerance: float = 1e-8
     gauge_sigma: float = 1e-6
     compute_covariance: bool = True
-    configs_per_factor: int = 2
+    configs_per_factor: int = 8
     twist_prior_sigma_v_m: float | None = None
     estimate_target_scale: bool = False
     target_scale_prior_sigma: float = 0.02
