@@ -88,3 +88,36 @@ def test_the_solution_does_not_depend_on_the_configurations_per_factor():
         np.testing.assert_allclose(res[cpf].parameter_values, ref.parameter_values, rtol=1e-9,
                                    atol=1e-9 * np.abs(ref.parameter_values).max())
         np.testing.assert_allclose(res[cpf].history[-1].cost, ref.history[-1].cost, rtol=1e-10)
+
+
+def test_a_fold_step_cholesky_refuses_is_solved_by_qr_and_a_non_finite_one_raises(monkeypatch):
+    import gtsam
+    import pytest
+
+    from fgcal.solvers.camera.graph import _fold_step
+
+    class Refusing:       # GTSAM's Cholesky refusing, QR answering (``values``)
+        def __init__(self, values: np.ndarray) -> None:
+            self.values, self.calls = values, []
+
+        def optimize(self, *args):
+            self.calls.append(args)
+            if not args:
+                raise RuntimeError("\nIndeterminate linear system detected while working near variable t0")
+            vv = gtsam.VectorValues()
+            vv.insert(0, self.values)
+            return vv
+
+        def size(self) -> int:
+            return 0
+
+    g = Refusing(np.array([1.0, 2.0]))
+    real = gtsam.GaussianFactorGraph()
+    real.push_back(gtsam.JacobianFactor(0, np.eye(2), np.array([1.0, 2.0]), gtsam.noiseModel.Unit.Create(2)))
+    ordering = gtsam.Ordering.ColamdGaussianFactorGraph
+    monkeypatch.setattr(gtsam.Ordering, "ColamdGaussianFactorGraph", lambda graph: ordering(real))
+    np.testing.assert_array_equal(_fold_step(g).at(0), [1.0, 2.0])
+    assert len(g.calls) == 2 and g.calls[1][1] is gtsam.EliminateQR
+    with pytest.raises(RuntimeError, match="Indeterminate"):
+        _fold_step(Refusing(np.array([np.nan, 0.0])))
+    np.testing.assert_allclose(_fold_step(real).at(0), [1.0, 2.0])     # Cholesky when it answers

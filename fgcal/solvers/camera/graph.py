@@ -60,7 +60,7 @@ from fgcal.kinematics.setup import Setup
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult, Residuals
 from fgcal.solvers.core import noise, rounds
-from fgcal.solvers.core.lm import levenberg_marquardt
+from fgcal.solvers.core.lm import is_indeterminate, levenberg_marquardt
 from fgcal.solvers.core.model_choice import DEFAULT_MODEL, resolve_model_name
 from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera
 from fgcal.vision.observations import FEATURE_KINDS, ImageCorners
@@ -168,7 +168,7 @@ class GraphOptions:
     relative_tolerance: float = 1e-8
     gauge_sigma: float = 1e-6
     compute_covariance: bool = True
-    configs_per_factor: int = 8
+    configs_per_factor: int = 2
     twist_prior_sigma_v_m: float | None = None
     estimate_target_scale: bool = False
     target_scale_prior_sigma: float = 0.02
@@ -778,7 +778,7 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
         for i in range(lin.size()):
             if fold_of_factor[i] != k:
                 g.push_back(lin.at(i))
-        moved = values.retract(g.optimize())     # the left-out joint variables keep their values (unused)
+        moved = values.retract(_fold_step(g))    # the left-out joint variables keep their values (unused)
         if score is None:
             items = [(L.images[p], L.obs[p]) for p in range(len(L.images))]
             cfg_of = problem.config_of_image
@@ -789,6 +789,22 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
         items = [(i, o) for i, o in items if int(cfg_of[i]) in configs and len(o.marker_ids)]
         out.update(_predict_from_readings(moved, L, problem, items, cfg_of))
     return out
+
+
+def _fold_step(g: gtsam.GaussianFactorGraph) -> gtsam.VectorValues:
+    """The Gauss–Newton step of a fold's linearised graph: multifrontal Cholesky, or where GTSAM's Cholesky refuses
+    the system as indeterminate multifrontal QR (as the LM does: Cholesky also refuses some positive definite
+    systems that the stiff gauge factor makes poorly conditioned, depending on the elimination order); a step that
+    is not finite raises as an indeterminate system."""
+    try:
+        return g.optimize()
+    except RuntimeError as exc:
+        if not is_indeterminate(exc):
+            raise
+    step = g.optimize(gtsam.Ordering.ColamdGaussianFactorGraph(g), gtsam.EliminateQR)
+    if not np.all(np.isfinite(step.vector())):
+        raise RuntimeError("Indeterminate linear system: the fold's QR step is not finite")
+    return step
 
 
 def _predict_from_readings(values: gtsam.Values, L: _Layout, problem: VisionProblem,

@@ -35,7 +35,8 @@ MIN_MODEL_FIDELITY = 1e-3
 MIN_DIAGONAL, MAX_DIAGONAL = 1e-6, 1e32
 
 
-def _is_indeterminate(exc: RuntimeError) -> bool:
+def is_indeterminate(exc: RuntimeError) -> bool:
+    """Whether ``exc`` is GTSAM's refusal of an indeterminate (or nearly so) linear system."""
     return "ndetermina" in str(exc)    # GTSAM's Indeterminate(Linear)SystemException, as pybind11 passes it on
 
 
@@ -108,7 +109,7 @@ class DampedLM:
             delta = damped.optimize(self.ordering, gtsam.EliminateQR) if self.qr else damped.optimize(self.ordering)
             solved = True
         except RuntimeError as exc:
-            if not _is_indeterminate(exc):
+            if not is_indeterminate(exc):
                 raise
             solved = False
         success = stop = False
