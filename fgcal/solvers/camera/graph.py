@@ -43,6 +43,7 @@ from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_directions, gauge_factor, model_gauge_basis
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_names, intrinsics_vector
 from fgcal.factors.reprojection import (
+    ChainJacobianMap,
     ChainState,
     CornerBatch,
     SharedEvaluation,
@@ -59,7 +60,7 @@ from fgcal.kinematics.setup import Setup
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult, Residuals
 from fgcal.solvers.core import noise, rounds
-from fgcal.solvers.core.lm import levenberg_marquardt
+from fgcal.solvers.core.lm import is_indeterminate, levenberg_marquardt
 from fgcal.solvers.core.model_choice import DEFAULT_MODEL, resolve_model_name
 from fgcal.vision.camera import FISHEYE, RADTAN, RATIONAL, Camera
 from fgcal.vision.observations import FEATURE_KINDS, ImageCorners
@@ -167,7 +168,7 @@ class GraphOptions:
     relative_tolerance: float = 1e-8
     gauge_sigma: float = 1e-6
     compute_covariance: bool = True
-    configs_per_factor: int = 8
+    configs_per_factor: int = 2
     twist_prior_sigma_v_m: float | None = None
     estimate_target_scale: bool = False
     target_scale_prior_sigma: float = 0.02
@@ -383,10 +384,9 @@ def _reprojection_factors(L: _Layout, batches: list[tuple[list[int], CornerBatch
         else:
             configs, batch, ends = merged[tuple(members)]
         Q = _joint_values(values, L, configs)
+        chain_map = None if L.model.free_twists else _chain_model(L, values, Q)
         e, R = reprojection_rows(_state(values, L, configs, batch.marker_ids, Q), batch, L.setup, loss, loss_k,
-                                 jacobians)
-        if R is not None and not L.model.free_twists:
-            R = _chain_model(L, values, Q, batch.config_slot, R)
+                                 jacobians, chain_map)
 
         def get(j: int) -> tuple[np.ndarray, dict | None]:
             a, b = int(ends[j]), int(ends[j + 1])
@@ -415,15 +415,18 @@ def _reprojection_factor(shared: SharedEvaluation, index: int, blocks: list[tupl
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * n_corners), [k for k, _ in blocks], error)
 
 
-def _chain_model(L: _Layout, values: gtsam.Values, Q: np.ndarray, slot: np.ndarray, R: dict) -> dict:
-    """Per-corner twist / joint Jacobians (:func:`reprojection_rows`) of corners at the configurations ``slot`` (rows of
-    the joint readings / variables ``Q``) -> ``delta`` (K, 2, p) and the joint rows through ∂q_eff/∂q."""
+def _chain_model(L: _Layout, values: gtsam.Values, Q: np.ndarray) -> ChainJacobianMap:
+    """The error model's chain rule at the configurations of the joint readings / variables ``Q`` (B, n), for
+    :func:`reprojection_rows`: the chain's space-twist Jacobian per configuration -> ``delta`` (B, 6, p: through
+    the twists and the effective joint angles) and ``q`` (B, 6, n: through ∂q_eff/∂q)."""
     d = _delta(values, L)
-    out = dict(R)
-    out["delta"] = R["twists"] @ _of_delta(L, "twist_jacobian", d) + \
-        R["q"] @ L.model.joint_parameter_jacobian(L.robot, d, Q)[slot]
-    out["q"] = R["q"] @ L.model.joint_jacobian(L.robot, d, Q)[slot]
-    return out
+
+    def chain_map(J_twists: np.ndarray, J_q: np.ndarray) -> dict[str, np.ndarray]:
+        return {"delta": J_twists @ _of_delta(L, "twist_jacobian", d)
+                + J_q @ L.model.joint_parameter_jacobian(L.robot, d, Q),
+                "q": J_q @ L.model.joint_jacobian(L.robot, d, Q)}
+
+    return chain_map
 
 
 def _batches(L: _Layout, problem: VisionProblem, size: int, corners_local: np.ndarray,
@@ -510,12 +513,13 @@ def _calibration_images(problem: VisionProblem, opts: GraphOptions, skipped: lis
     mm = problem.marker_map
     pix = opts.pixel_sigma_px or problem.pixel_sigma_px
     images = []
+    target = {int(m) for m in mm.ids}
     for i in problem.images_of(calibration=True):
         obs = problem.observations[i]
-        known = np.isin(obs.marker_ids, mm.ids)
+        known = np.fromiter((int(m) in target for m in obs.marker_ids), bool, len(obs.marker_ids))
         if not known.all():
             skipped.append((problem.image_names[i], f"{int((~known).sum())} marker(s) not in the target ignored"))
-        if known.sum() == 0:
+        if not known.any():
             skipped.append((problem.image_names[i], "no known marker"))
             continue
         scale = np.full(len(obs.marker_ids), pix / problem.pixel_sigma_px)
@@ -774,7 +778,7 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
         for i in range(lin.size()):
             if fold_of_factor[i] != k:
                 g.push_back(lin.at(i))
-        moved = values.retract(g.optimize())     # the left-out joint variables keep their values (unused)
+        moved = values.retract(_fold_step(g))    # the left-out joint variables keep their values (unused)
         if score is None:
             items = [(L.images[p], L.obs[p]) for p in range(len(L.images))]
             cfg_of = problem.config_of_image
@@ -785,6 +789,22 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
         items = [(i, o) for i, o in items if int(cfg_of[i]) in configs and len(o.marker_ids)]
         out.update(_predict_from_readings(moved, L, problem, items, cfg_of))
     return out
+
+
+def _fold_step(g: gtsam.GaussianFactorGraph) -> gtsam.VectorValues:
+    """The Gauss–Newton step of a fold's linearised graph: multifrontal Cholesky, or where GTSAM's Cholesky refuses
+    the system as indeterminate multifrontal QR (as the LM does: Cholesky also refuses some positive definite
+    systems that the stiff gauge factor makes poorly conditioned, depending on the elimination order); a step that
+    is not finite raises as an indeterminate system."""
+    try:
+        return g.optimize()
+    except RuntimeError as exc:
+        if not is_indeterminate(exc):
+            raise
+    step = g.optimize(gtsam.Ordering.ColamdGaussianFactorGraph(g), gtsam.EliminateQR)
+    if not np.all(np.isfinite(step.vector())):
+        raise RuntimeError("Indeterminate linear system: the fold's QR step is not finite")
+    return step
 
 
 def _predict_from_readings(values: gtsam.Values, L: _Layout, problem: VisionProblem,
@@ -830,6 +850,20 @@ def _residuals_per_image(problem: VisionProblem, L: _Layout, values: gtsam.Value
     ends = np.cumsum([o.corners_px.shape[0] * o.corners_px.shape[1] for o in L.obs])
     return [(problem.image_names[i], o.marker_ids, ri) for i, o, ri in
             zip(L.images, L.obs, np.split(r.reshape(-1, 2), ends[:-1]), strict=True)]
+
+
+def _rms_per_image(per_image: list[tuple[str, np.ndarray, np.ndarray]]) -> dict[str, float]:
+    """image name -> RMS [px] of its corners' residual norms (the rows of :func:`_residuals_per_image`), in one
+    vectorised pass over all images (an image without corners: nan, as ``np.mean`` of nothing)."""
+    counts = np.array([len(r) for _, _, r in per_image], int)
+    if not len(counts):
+        return {}
+    r = np.concatenate([np.asarray(r, float).reshape(-1, 2) for _, _, r in per_image])
+    sums = np.bincount(np.repeat(np.arange(len(counts)), counts), weights=np.sum(r * r, axis=1),
+                       minlength=len(counts))
+    with np.errstate(invalid="ignore"):
+        rms = np.sqrt(sums / counts)
+    return {name: float(x) for (name, _, _), x in zip(per_image, rms, strict=True)}
 
 
 def _pose_params(T: np.ndarray) -> list[float]:
@@ -889,7 +923,7 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
         names.append(K.MARKER_CORNER_SCALE_NAME)
         vals.append(float(values.atVector(L.mc_scale_key)[0]))
     per_image = _residuals_per_image(problem, L, values)
-    per_image_rms = {name: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for name, _, r in per_image}
+    per_image_rms = _rms_per_image(per_image)
     residuals = Residuals.from_markers(per_image)
     converged = status == "converged"
     res = CalibrationResult(
