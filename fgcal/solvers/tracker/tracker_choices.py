@@ -15,7 +15,7 @@ Rule (:func:`fgcal.solvers.core.model_selection.pick`): candidates ordered from 
 paired standard error (over the blocked folds) of the best is chosen; then, for that model, the strongest prior
 within one paired standard error of the best scale (a stronger prior stays closer to the declared robot).
 Optionally the whitening sigmas: declared (baseline) against their variance-component estimate, by the same
-folds. Every choice is recorded as a :class:`fgcal.solvers.core.choices.Choice` (unit mm).
+folds. Every choice is recorded as a :class:`fgcal.records.choices.Choice` (unit mm).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -32,7 +32,8 @@ from fgcal.factors.tracker import check_measurements, whitening
 from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
-from fgcal.solvers.core.choices import Choice
+from fgcal.records.choices import Choice
+from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.solvers.core.model_selection import (
     DEFAULT_CANDIDATES,
     DEFAULT_PRIOR_SCALES,
@@ -51,7 +52,7 @@ from fgcal.solvers.core.model_selection import (
     retract,
     selection_reason,
 )
-from fgcal.solvers.core.noise import NoiseEstimate, statistics_of
+from fgcal.solvers.core.noise import statistics_of
 from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
 
 log = logging.getLogger(__name__)
@@ -317,7 +318,7 @@ class TrackerDefaults:
         left_out_mm: calibration row index -> its position error [mm] predicted by the k-fold fold that left it out
             (the chosen candidate): the held-out check's reference.
         selection: the model-selection table (None: not cross-validated); noise_estimation: the whitening's
-            estimate as a :meth:`NoiseEstimate.to_dict` with ``used`` (None: not estimated).
+            estimate (:class:`~fgcal.records.noise_estimate.NoiseEstimate`, with ``used``; None: not estimated).
         time_s: wall time of the decision.
     """
 
@@ -329,7 +330,7 @@ class TrackerDefaults:
     start: dict = field(default_factory=dict)
     left_out_mm: dict[int, float] = field(default_factory=dict)
     selection: SelectionResult | None = None
-    noise_estimation: dict | None = None
+    noise_estimation: NoiseEstimate | None = None
     time_s: float = 0.0
 
 
@@ -354,12 +355,13 @@ def _choice(what: str, rows: Sequence[dict], names: Sequence[str], chosen: dict,
 def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind: str, sigma_xyz: float,
            sigma_rot: float, *, model: str | None = None, prior_scale: float | None | str = "auto",
            noise: bool = True, loss: str = "huber", loss_k: float = 3.0, init: dict | None = None,
-           blocked_joints: Sequence[int] = (0, 1, 2)) -> TrackerDefaults:
+           blocked_joints: Sequence[int] = (0, 1, 2), candidates: Sequence[str] | None = None) -> TrackerDefaults:
     """The tracker graph's error model, prior scale and whitening, each decided on the calibration rows by the
     fast cross-validation of the module doc unless given.
 
     Args:
-        Q, M, pose_id: the calibration rows only. model: None = choose; prior_scale: ``"auto"`` = choose.
+        Q, M, pose_id: the calibration rows only. model: None = choose among ``candidates`` (None:
+            :data:`DEFAULT_CANDIDATES`); prior_scale: ``"auto"`` = choose.
         noise: also decide the whitening (declared against its variance-component estimate).
         init: ``T_tool_probe`` / ``T_tracker_base`` starting guesses.
     """
@@ -380,7 +382,8 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
         out.choices = [Choice(w, "declared", "declared", note=note, unit="mm") for w in wanted]
         return out
     sel = select_model_fast(robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot,
-                            DEFAULT_CANDIDATES if model is None else (model,),
+                            (DEFAULT_CANDIDATES if candidates is None else tuple(candidates)) if model is None
+                            else (model,),
                             DEFAULT_PRIOR_SCALES if prior_scale == "auto" else (fixed_prior,), loss=loss,
                             loss_k=loss_k, T_tool_probe0=init.get("T_tool_probe"),
                             T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale == "auto",
@@ -422,7 +425,7 @@ def _decide_noise(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: 
     if not changed:
         out.choices.append(Choice("noise", "declared", "declared", unit="mm", note=(
             "the estimated whitening is within 5 % of the declared one")))
-        out.noise_estimation = {**est.to_dict(), "used": False}
+        out.noise_estimation = replace(est, used=False)
         return c
     w = whitening(kind, sx, sr)
     lin = fit.linearisation or linearise(fit.model, robot, fit.delta, fit.T_tracker_base, fit.T_tool_probe, Q, M,
@@ -434,7 +437,7 @@ def _decide_noise(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: 
     _, chosen = pick(rows, key=lambda r: 0 if r is c.row else 1)
     out.choices.append(_choice("noise", rows, ["declared", "estimated"], chosen))
     used = chosen is cand.row
-    out.noise_estimation = {**est.to_dict(), "used": used}
+    out.noise_estimation = replace(est, used=used)
     if used:
         out.sigma_xyz, out.sigma_rot = sx, sr
         return cand
