@@ -137,16 +137,22 @@ def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch
         detect_images(paths, DICT, workers=2)
 
 
-def test_worker_batches_shrink_towards_the_end():
-    """On several workers the batches cover every item once, in order, at most BATCH_IMAGES each, and get smaller
-    towards the end (the last ones of 2: the workers finish together); one worker takes full batches."""
-    items = list(range(48))
-    for workers in (2, 3):
-        batches = detect_mod._batches(items, workers)
-        sizes = [len(b) for b in batches]
-        assert sum(batches, []) == items and max(sizes) == detect_mod.BATCH_IMAGES
-        assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 2
-    assert [len(b) for b in detect_mod._batches(items[:20], 1)] == [8, 8, 4]
+def test_workers_take_images_one_at_a_time_in_batches():
+    """Workers share one counter: each batch takes an image only when it asks for the next one (after detecting the
+    previous), at most BATCH_IMAGES per batch; interleaved batches take every image once, in order, and a batch
+    started when none is left is empty."""
+    import multiprocessing
+
+    items = list(range(20))
+    counter = multiprocessing.get_context("fork" if os.name == "posix" else "spawn").Value("i", 0)
+    a, b = detect_mod._claims(counter, items), detect_mod._claims(counter, items)
+    taken = [next(a), next(b), next(b), next(a)]
+    assert taken == [0, 1, 2, 3] and counter.value == 4          # nothing taken before it is asked for
+    rest_a = list(a)
+    assert len(taken[::3] + rest_a) == detect_mod.BATCH_IMAGES    # a's batch: full, the images not yet taken
+    rest = list(b) + [i for batch in iter(lambda: list(detect_mod._claims(counter, items)), []) for i in batch]
+    assert sorted(taken + rest_a + rest) == items
+    assert list(detect_mod._claims(counter, items)) == []
 
 
 def test_cache_round_trip_and_hit(image_folder, tmp_path, monkeypatch):

@@ -568,13 +568,17 @@ class _DetectJob:
                                            self.settings.circle_centres or "blob")
         return cache[key]
 
-    def __call__(self, items: list[tuple[int, str, str | None]]) -> list[tuple[int, tuple]]:
-        """A batch of images (their edge refinements as one); seconds per image: its decode and detection plus its
-        share (by markers) of the batch's refinement."""
+    def __call__(self, items: Iterable[tuple[int, str, str | None]]) -> list[tuple[int, tuple]]:
+        """A batch of images (their edge refinements as one; ``items`` may be taken lazily, one image as the previous
+        is detected: :func:`_claims`); seconds per image: its decode and detection plus its share (by markers) of the
+        batch's refinement."""
         seconds: list[float] = []
+        taken: list[tuple[int, str, str | None]] = []
 
         def decode() -> Iterator[tuple[np.ndarray | None, str | None, Callable[[], np.ndarray] | None]]:
-            for _, path, header_problem in items:
+            for item in items:
+                taken.append(item)
+                _, path, header_problem = item
                 t1 = time.perf_counter()
                 img = None if header_problem is not None else cv2.imread(path, cv2.IMREAD_GRAYSCALE)
                 seconds.append(time.perf_counter() - t1)
@@ -583,11 +587,13 @@ class _DetectJob:
 
         t1 = time.perf_counter()
         found = _detect_many(decode(), self.detector(), self.settings, self.camera)
+        if not found:
+            return []
         rest = time.perf_counter() - t1 - sum(seconds)
         markers = np.array([max(len(f[0]), 1) for f in found], float)
         seconds = np.array(seconds) + rest * markers / markers.sum()
         return [(i, (ids, corners, skip, float(sec), fallback, method))
-                for (i, _, _), (ids, corners, skip, fallback, method), sec in zip(items, found, seconds, strict=True)]
+                for (i, _, _), (ids, corners, skip, fallback, method), sec in zip(taken, found, seconds, strict=True)]
 
 
 def _read_again(path: str) -> np.ndarray:
@@ -603,30 +609,17 @@ MIN_IMAGES_PER_WORKER = 4
 
 
 #: most images per batch of a worker (their edge refinements run as one: fewer, larger array operations)
-BATCH_IMAGES = 8
-
-
-def _batches(items: list, workers: int) -> list[list]:
-    """Consecutive batches of at most :data:`BATCH_IMAGES` items. On several workers they get smaller towards the
-    end (each at most 1/(2 workers) of the items left, at least 2), so that the workers finish together: the last
-    batch is short and no worker waits long for another (results do not depend on the batching)."""
-    if workers <= 1:
-        return [items[j:j + BATCH_IMAGES] for j in range(0, len(items), BATCH_IMAGES)]
-    out, j = [], 0
-    while j < len(items):
-        size = min(BATCH_IMAGES, max(2, -(-(len(items) - j) // (2 * workers))))
-        out.append(items[j:j + size])
-        j += size
-    return out
+BATCH_IMAGES = 16
 
 
 def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], workers: int,
                  results: dict[int, tuple], progress: Callable[[int, int], None] | None, total: int) -> None:
-    """``job`` over batches of ``items``: in this process (``workers`` 1, or too few images), else on this process and
-    ``workers - 1`` helper processes that take the batches in turn from a shared counter (this process starts on
-    the first batch while the helpers start)."""
+    """``job`` over batches of ``items``: in this process (``workers`` 1, or too few images: consecutive batches of
+    :data:`BATCH_IMAGES`), else on this process and ``workers - 1`` helper processes that take the images one at a
+    time from a shared counter, each just before decoding it, and refine what they took as one batch of up to
+    :data:`BATCH_IMAGES` (this process starts on its first batch while the helpers start). So the workers finish
+    within about one image of each other and every batch but each worker's last is a full one."""
     workers = min(int(workers), len(items) // MIN_IMAGES_PER_WORKER)
-    batches = _batches(items, workers)
 
     def collect(found: list[tuple[int, tuple]]) -> None:
         for i, res in found:
@@ -635,39 +628,42 @@ def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], work
             progress(len(results), total)
 
     if workers <= 1:
-        for batch in batches:
-            collect(job(batch))
+        for j in range(0, len(items), BATCH_IMAGES):
+            collect(job(items[j:j + BATCH_IMAGES]))
         return
     old_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)      # before forking: no OpenCV pool thread waits on a condition a child would inherit
-    helpers = _Helpers(job, batches, workers - 1)
+    helpers = _Helpers(job, items, workers - 1)
     try:
-        while (b := helpers.claim()) is not None:
-            collect(job(batches[b]))
+        while found := job(helpers.claims()):
+            helpers.mine(len(found))
+            collect(found)
             for found in helpers.finished(block=False):
                 collect(found)
         while helpers.pending():
             for found in helpers.finished(block=True):
                 collect(found)
+        for found in helpers.finished(block=False):    # a helper that died after all was done is still an error
+            collect(found)
     finally:
         helpers.close()
         cv2.setNumThreads(old_threads)
 
 
 class _Helpers:
-    """Helper processes of :func:`_run_workers`: each takes the next batch (``claim``, a counter shared with this
-    process), detects it and sends its results back through its own pipe; ``finished`` yields the results sent so far
-    (``block``: waits for at least one message), ``pending`` says whether a batch a helper took is still out.
-    Forked when safe (:func:`_process_context`: tens of ms, started here), else started by a fork server (a clean
-    process, ~0.5 s the first time: started from a thread, so this process detects meanwhile)."""
+    """Helper processes of :func:`_run_workers`: each takes the next image (``claims``: a counter shared with this
+    process, one image at a time, up to :data:`BATCH_IMAGES` per batch), detects its batch and sends the results
+    back through its own pipe; ``finished`` yields the results sent so far (``block``: waits for at least one
+    message), ``pending`` says whether an image a helper took is still out. Forked when safe
+    (:func:`_process_context`: tens of ms, started here), else started by a fork server (a clean process, ~0.5 s
+    the first time: started from a thread, so this process detects meanwhile)."""
 
-    def __init__(self, job: _DetectJob, batches: list[list], n: int) -> None:
+    def __init__(self, job: _DetectJob, items: list, n: int) -> None:
         ctx = _process_context()
         forked = ctx.get_start_method() == "fork"
-        self.n_batches = len(batches)
-        self.next = ctx.Value("i", 0)                  # the next batch to take (with its lock)
-        self.done = 0                                  # batches whose results arrived (this process's included)
-        self.mine = 0
+        self.items = items
+        self.next = ctx.Value("i", 0)                  # the next image to take (with its lock)
+        self.done = 0                                  # images whose results arrived (this process's included)
         self.procs: list = []
         self.conns: list = []
         self.open: list = []                           # the pipes of helpers that have not said they are done
@@ -675,7 +671,7 @@ class _Helpers:
             recv, send = ctx.Pipe(duplex=False)
             self.conns.append(recv)
             self.open.append(recv)
-            proc = ctx.Process(target=_helper_main, args=(job, batches, self.next, send, not forked), daemon=True,
+            proc = ctx.Process(target=_helper_main, args=(job, items, self.next, send, not forked), daemon=True,
                                name="fgcal-detect")
             self.procs.append((proc, send))
         self._starter = None
@@ -690,20 +686,21 @@ class _Helpers:
             proc.start()
             send.close()
 
-    def claim(self) -> int | None:
-        b = _claim(self.next, self.n_batches)
-        if b is not None:
-            self.mine += 1
-            self.done += 1
-        return b
+    def claims(self) -> Iterator[tuple[int, str, str | None]]:
+        """This process's next batch, taken one image at a time (see :func:`_claims`)."""
+        return _claims(self.next, self.items)
+
+    def mine(self, n: int) -> None:
+        """``n`` images this process detected."""
+        self.done += n
 
     def pending(self) -> bool:
-        return self.done < self.n_batches
+        return self.done < len(self.items)
 
     def finished(self, block: bool) -> Iterator[list[tuple[int, tuple]]]:
         if not self.open:
             if block:
-                raise DetectionError("detection workers: batches missing but no worker left (internal error)")
+                raise DetectionError("detection workers: images missing but no worker left (internal error)")
             return
         ready = multiprocessing.connection.wait(self.open, timeout=None if block else 0)
         for conn in ready:
@@ -716,7 +713,7 @@ class _Helpers:
                 raise DetectionError(f"a detection worker process died (exit code {code}); detect in this process "
                                      "with --workers 1") from None
             if kind == "batch":
-                self.done += 1
+                self.done += len(payload)
                 yield payload
             elif kind == "done":
                 self.open.remove(conn)
@@ -724,9 +721,9 @@ class _Helpers:
                 raise payload
 
     def close(self) -> None:
-        """Stop helpers (they take no more batches), reap them; a helper still starting is terminated."""
+        """Stop helpers (they take no more images), reap them; a helper still starting is terminated."""
         with self.next.get_lock():
-            self.next.value = self.n_batches
+            self.next.value = len(self.items)
         if self._starter is not None:
             self._starter.join()
         for (proc, _), conn in zip(self.procs, self.conns, strict=True):
@@ -738,26 +735,29 @@ class _Helpers:
             conn.close()
 
 
-def _claim(counter, n: int) -> int | None:  # noqa: ANN001 - a multiprocessing Value("i")
-    """The next batch index of ``counter`` (incremented under its lock), or None when all ``n`` are taken."""
-    with counter.get_lock():
-        b = counter.value
-        if b >= n:
-            return None
-        counter.value = b + 1
-    return b
+def _claims(counter, items: list, most: int | None = None) -> Iterator:  # noqa: ANN001 - a multiprocessing Value
+    """The items of one batch: up to ``most`` (default :data:`BATCH_IMAGES`), each taken from ``counter`` (the index
+    of the next item, incremented under its lock) only when the batch asks for it, i.e. after the previous one is
+    detected; none once all are taken."""
+    for _ in range(BATCH_IMAGES if most is None else most):
+        with counter.get_lock():
+            i = counter.value
+            if i >= len(items):
+                return
+            counter.value = i + 1
+        yield items[i]
 
 
-def _helper_main(job: _DetectJob, batches: list[list], counter, conn, clean: bool) -> None:  # noqa: ANN001
-    """A helper process: batches from ``counter`` until none is left, each batch's results sent on ``conn`` as
-    ``("batch", results)``, then ``("done", None)``; an exception of the job is sent as ``("error", exc)``.
-    ``clean``: started clean (fork server, spawn), so OpenCV is made single-threaded here (a forked helper inherits
-    that and must not reconfigure OpenCV's pool, see :func:`_process_context`)."""
+def _helper_main(job: _DetectJob, items: list, counter, conn, clean: bool) -> None:  # noqa: ANN001
+    """A helper process: batches of images taken from ``counter`` (:func:`_claims`) until none is left, each
+    batch's results sent on ``conn`` as ``("batch", results)``, then ``("done", None)``; an exception of the job is
+    sent as ``("error", exc)``. ``clean``: started clean (fork server, spawn), so OpenCV is made single-threaded
+    here (a forked helper inherits that and must not reconfigure OpenCV's pool, see :func:`_process_context`)."""
     if clean:
         cv2.setNumThreads(1)
     try:
-        while (b := _claim(counter, len(batches))) is not None:
-            conn.send(("batch", job(batches[b])))
+        while found := job(_claims(counter, items)):
+            conn.send(("batch", found))
         conn.send(("done", None))
     except Exception as exc:  # noqa: BLE001 - handed to the parent, which raises it
         try:
