@@ -105,18 +105,29 @@ def distort_normalized(x: np.ndarray, y: np.ndarray, dist: np.ndarray, model: st
 
 
 def distortion(x: np.ndarray, y: np.ndarray, dist: np.ndarray, model: str = RADTAN, jacobians: bool = True,
-               coefficients: bool = True):
+               coefficients: bool = True, split: bool = False):
     """Distorted normalised coordinates (xd, yd) of ``model`` and, with ``jacobians``, ``d(xd, yd)/d(x, y)``
-    (..., 2, 2) and (if ``coefficients``, else None) ``d(xd, yd)/d coefficients`` (..., 2, n); else None, None."""
+    (..., 2, 2) and (if ``coefficients``, else None) ``d(xd, yd)/d coefficients`` (..., 2, n); else None, None.
+    ``split``: the point Jacobian as its four entries (d xd/dx, d xd/dy, d yd/dx, d yd/dy), each a contiguous
+    array of x's shape (the same values)."""
     if model == FISHEYE:
-        return _fisheye(x, y, np.asarray(dist, float), jacobians, coefficients)
+        return _fisheye(x, y, np.asarray(dist, float), jacobians, coefficients, split)
     if model in (RADTAN, RATIONAL):
-        return _radtan_rational(x, y, np.asarray(dist, float), model == RATIONAL, jacobians, coefficients)
+        return _radtan_rational(x, y, np.asarray(dist, float), model == RATIONAL, jacobians, coefficients, split)
     raise InputError(f"camera model must be one of {CAMERA_MODELS}, got {model!r}")
 
 
+def _point_jacobian(j00: np.ndarray, j01: np.ndarray, j10: np.ndarray, j11: np.ndarray, split: bool):
+    """The (..., 2, 2) Jacobian of its entries, or (``split``) the entries themselves."""
+    if split:
+        return j00, j01, j10, j11
+    J = np.empty((*np.shape(j00), 2, 2))
+    J[..., 0, 0], J[..., 0, 1], J[..., 1, 0], J[..., 1, 1] = j00, j01, j10, j11
+    return J
+
+
 def _radtan_rational(x: np.ndarray, y: np.ndarray, d: np.ndarray, rational: bool, jacobians: bool,
-                     coefficients: bool):
+                     coefficients: bool, split: bool = False):
     k1, k2, p1, p2, k3 = d[:5]
     r2 = x * x + y * y
     num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
@@ -136,10 +147,9 @@ def _radtan_rational(x: np.ndarray, y: np.ndarray, d: np.ndarray, rational: bool
         d_radial = (d_num * den - num * d_den) / (den * den)
     else:
         d_radial = d_num
-    J = np.empty((*np.shape(x), 2, 2))
-    J[..., 0, 0] = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
-    J[..., 0, 1] = J[..., 1, 0] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
-    J[..., 1, 1] = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x
+    j01 = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
+    J = _point_jacobian(radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x, j01, j01,
+                        radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x, split)
     if not coefficients:
         return xd, yd, J, None
     C = np.empty((*np.shape(x), 2, 8 if rational else 5))
@@ -156,7 +166,7 @@ def _radtan_rational(x: np.ndarray, y: np.ndarray, d: np.ndarray, rational: bool
     return xd, yd, J, C
 
 
-def _fisheye(x: np.ndarray, y: np.ndarray, d: np.ndarray, jacobians: bool, coefficients: bool):
+def _fisheye(x: np.ndarray, y: np.ndarray, d: np.ndarray, jacobians: bool, coefficients: bool, split: bool = False):
     k1, k2, k3, k4 = d[:4]
     r = np.hypot(x, y)
     small = r < _FISHEYE_SERIES_R
@@ -175,10 +185,8 @@ def _fisheye(x: np.ndarray, y: np.ndarray, d: np.ndarray, jacobians: bool, coeff
     # g = (d scale / d r) / r
     exact = (d_thd / (1 + r * r) * r - th * poly) / (r_safe ** 3)
     g = np.where(small, 2 * (k1 - 1.0 / 3.0) + 4 * (0.2 - k1 + k2) * r * r, exact)
-    J = np.empty((*np.shape(x), 2, 2))
-    J[..., 0, 0] = scale + g * x * x
-    J[..., 0, 1] = J[..., 1, 0] = g * x * y
-    J[..., 1, 1] = scale + g * y * y
+    j01 = g * x * y
+    J = _point_jacobian(scale + g * x * x, j01, j01, scale + g * y * y, split)
     if not coefficients:
         return xd, yd, J, None
     C = np.empty((*np.shape(x), 2, 4))
@@ -414,12 +422,13 @@ class Camera:
         path); with ``jacobian`` also the 2x2 pixel Jacobian ``d(image)/d(pinhole)`` as four arrays (a, b, c, d) =
         (du/du', du/dv', dv/du', dv/dv')."""
         x, y = (u - self.cx) / self.fx, (v - self.cy) / self.fy
-        xd, yd, J, _ = distortion(x, y, self.dist, self.model, jacobians=jacobian, coefficients=False)
+        xd, yd, J, _ = distortion(x, y, self.dist, self.model, jacobians=jacobian, coefficients=False, split=True)
         ud, vd = self.fx * xd + self.cx, self.fy * yd + self.cy
         if not jacobian:
             return ud, vd
         r = self.fx / self.fy
-        return ud, vd, (J[..., 0, 0], J[..., 0, 1] * r, J[..., 1, 0] / r, J[..., 1, 1])
+        j00, j01, j10, j11 = J
+        return ud, vd, (j00, j01 * r, j10 / r, j11)
 
     def _normalize(self, px: np.ndarray) -> np.ndarray:
         return np.stack([(px[..., 0] - self.cx) / self.fx, (px[..., 1] - self.cy) / self.fy], axis=-1)

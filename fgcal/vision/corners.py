@@ -43,6 +43,7 @@ Pixel convention: OpenCV's, integer coordinates at pixel centres.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
@@ -436,7 +437,6 @@ def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, n
         tx, ty = np.broadcast_to(dx3, cx.shape), np.broadcast_to(dy3, cx.shape)   # local edge tangent
     else:
         cx, cy, jac = camera.pixels_from_pinhole_xy(cxu, cyu, jacobian=True)    # profile centres in the image
-        jac = tuple(np.ascontiguousarray(v) for v in jac)             # (views of one array: strided)
         a, b, c, d = jac
         tx, ty = a * dx3 + b * dy3, c * dx3 + d * dy3                 # the edge direction in the image
     tn = np.maximum(np.hypot(tx, ty), 1e-12)
@@ -583,12 +583,11 @@ def crop_around(image: np.ndarray, corners_px: np.ndarray, options: EdgeRefineOp
     if not len(c):
         return ImageCrop(img[:0, :0], 0, 0, (h, w), full)
     opts = options or EdgeRefineOptions()
-    side = float(np.hypot(*(c[:, _NEXT] - c).reshape(-1, 2).T).max())
+    side = math.sqrt(float(np.square(c[:, _NEXT] - c).sum(-1).max()))
     pad = opts.max_half_px + _Sampler._MARGIN + 3.0 + 0.1 * side
-    lo = np.floor(c.reshape(-1, 2).min(0) - pad)
-    hi = np.ceil(c.reshape(-1, 2).max(0) + pad) + 1
-    x0, y0 = (int(v) for v in np.clip(lo, 0, (w, h)))
-    x1, y1 = (int(v) for v in np.clip(hi, 0, (w, h)))
+    (xmin, ymin), (xmax, ymax) = c.reshape(-1, 2).min(0).tolist(), c.reshape(-1, 2).max(0).tolist()
+    x0, y0 = min(max(math.floor(xmin - pad), 0), w), min(max(math.floor(ymin - pad), 0), h)
+    x1, y1 = min(max(math.ceil(xmax + pad) + 1, 0), w), min(max(math.ceil(ymax + pad) + 1, 0), h)
     return ImageCrop(img[y0:y1, x0:x1].copy(), x0, y0, (h, w), full)
 
 
@@ -837,9 +836,10 @@ def _refine_batch(imgs: list[np.ndarray | ImageCrop], inits: list[np.ndarray], c
         sub = reject.subset(idx)
         p = _edge_profiles(ux[idx], uy[idx], (centroid[0][idx], centroid[1][idx]), it == 0, opts, camera)
         # the samples' extremes are the profile ends, centre -+ half * normal (the same floats as the samples')
-        ext_x, ext_y = (np.abs(v) for v in p.ends)
-        xmin, xmax = (p.cx - ext_x).min(axis=(1, 2)), (p.cx + ext_x).max(axis=(1, 2))
-        ymin, ymax = (p.cy - ext_y).min(axis=(1, 2)), (p.cy + ext_y).max(axis=(1, 2))
+        ext_x, ext_y = (np.abs(v).reshape(len(idx), -1) for v in p.ends)
+        cx, cy = p.cx.reshape(len(idx), -1), p.cy.reshape(len(idx), -1)
+        xmin, xmax = (cx - ext_x).min(axis=1), (cx + ext_x).max(axis=1)
+        ymin, ymax = (cy - ext_y).min(axis=1), (cy + ext_y).max(axis=1)
         sub(~((xmin >= lo) & (xmax <= hi_x[idx]) & (ymin >= lo) & (ymax <= hi_y[idx])), "touches the image border")
         vals = sampler.sample(p, image_of[idx], (xmin, ymin, xmax, ymax)) if gamma in (None, 1.0) else None
         ex, ey, good, gamma = _edge_points(img, p, opts, camera, sub, clip_level, gamma, vals)  # gamma: once
