@@ -689,8 +689,7 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
             & (np.abs(black - edge_black) <= tol) & (np.abs(white - edge_white) <= tol))
     # a clean edge profile rises monotonically from black to white; a dip (of the profile normalised between its
     # levels, by more than level_tolerance) means a blob edge or a stain
-    good &= (_running_max(vals) - vals).max(axis=0).reshape(shape) <= opts.level_tolerance * np.maximum(contrast,
-                                                                                                          1e-9)
+    good &= _largest_dip(vals).reshape(shape) <= opts.level_tolerance * np.maximum(contrast, 1e-9)
     if gamma is None:
         use = good & reject.ok[:, None, None] & (vals.max(axis=0).reshape(shape) < clip_level)
         gamma = 1.0
@@ -716,15 +715,17 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
     return ex, ey, good, gamma
 
 
-def _running_max(vals: np.ndarray) -> np.ndarray:
-    """Running maximum along axis 0 (``np.maximum.accumulate``) by doubling: log2(ns) whole-array maxima."""
-    out, spare = vals.copy(), np.empty_like(vals)
-    shift = 1
-    while shift < len(vals):
-        spare[:shift] = out[:shift]
-        np.maximum(out[shift:], out[:-shift], out=spare[shift:])
-        out, spare, shift = spare, out, 2 * shift
-    return out
+def _largest_dip(vals: np.ndarray) -> np.ndarray:
+    """Per profile of ``vals`` (ns, n), the largest fall below its running maximum, ``max_j (max_{i <= j} v_i - v_j)``
+    (0 for a monotonic rise): one row at a time, in place (half the time of whole-array running maxima)."""
+    top = vals[0].copy()
+    dip = np.zeros_like(top)
+    fall = np.empty_like(top)
+    for row in vals[1:]:
+        np.maximum(top, row, out=top)
+        np.subtract(top, row, out=fall)
+        np.maximum(dip, fall, out=dip)
+    return dip
 
 
 def _corners_from_edges(ex: np.ndarray, ey: np.ndarray, good: np.ndarray, ux: np.ndarray, uy: np.ndarray,

@@ -7,9 +7,9 @@ arrays of (1, 4, 2) or (4, 2) — both are reshaped here to ``(N, 4, 2)``. Corne
 
 Parallelism: ``detect_images(workers=k)`` detects in this process and k - 1 helper processes, each decoding its own
 images and holding its own detector, OpenCV single-threaded in each (``cv2.setNumThreads(1)``) so k workers use k
-cores; ``workers=1`` detects in this process alone. Work is cut into batches of up to :data:`BATCH_IMAGES` files,
-smaller towards the end so that the workers finish together, which every worker takes in turn from a shared
-counter (this process starts on the first batch while the helpers start); each image is decoded and detected in
+cores; ``workers=1`` detects in this process alone. Every worker takes the images one at a time from a shared
+counter, each just before decoding it (this process starts while the helpers start), up to :data:`BATCH_IMAGES`
+per batch, so that the workers finish within about one image of each other; each image is decoded and detected in
 turn, then the batch's edge refinements run as one (``refine_corners_edge_many``: the result of an image does not
 depend on its batch). Threads did not scale: the edge refinement is numpy code that holds the GIL (1.28x on 2
 cores). Helpers are forked (a few ms to start) when this process runs no other Python thread, else started by a
@@ -633,6 +633,7 @@ def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], work
         return
     old_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)      # before forking: no OpenCV pool thread waits on a condition a child would inherit
+    job.detector()            # built once here: a forked helper inherits it
     helpers = _Helpers(job, items, workers - 1)
     try:
         while found := job(helpers.claims()):
