@@ -116,13 +116,16 @@ def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch
     call = detect_mod._DetectJob.__call__
     paths = image_folder[:4] * 3                   # 12 readable images, 6 batches on two workers
 
-    def failing(exit_helper: bool):
+    def failing(exit_helper: bool, after_taking: int = 0):
         def job(self, items):
             if os.getpid() == parent:
                 time.sleep(0.3)
-            elif exit_helper:
-                os._exit(3)
             else:
+                items = iter(items)
+                for _ in range(after_taking):          # images this helper took (they never come back)
+                    next(items)
+                if exit_helper:
+                    os._exit(3)
                 raise InputError("helper job failed")
             return call(self, items)
         return job
@@ -132,9 +135,10 @@ def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch
     monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(False))
     with pytest.raises(InputError, match="helper job failed"):
         detect_images(paths, DICT, workers=2)
-    monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(True))
-    with pytest.raises(DetectionError, match="worker process died \\(exit code 3\\)"):
-        detect_images(paths, DICT, workers=2)
+    for taken in (0, 2):                           # dead before taking an image, or with two taken
+        monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(True, taken))
+        with pytest.raises(DetectionError, match="worker process died \\(exit code 3\\)"):
+            detect_images(paths, DICT, workers=2)
 
 
 def test_workers_take_images_one_at_a_time_in_batches():
