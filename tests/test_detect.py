@@ -311,3 +311,30 @@ def test_dataset_detection_refines_edges_with_the_dictionarys_cells_and_the_decl
     o = DetectorSettings("DICT_5X5_100", image_gamma=2.2).edge_options()
     assert (o.n_cells, o.response, o.response_gamma) == (7, "gamma", 2.2)
     assert DetectorSettings("DICT_5X5_100", image_gamma=2.2).key() != DetectorSettings("DICT_5X5_100").key()
+
+
+def test_images_decoded_into_one_buffer_are_those_decoded_alone(tmp_path):
+    """A batch decodes into the previous image's buffer when the sizes match; another size, a file that is not an
+    image (OpenCV would hand back the buffer unchanged) and a truncated one decode as cv2.imread alone does."""
+    a, _ = marker_canvas([1], [(40, 40)])
+    b, _ = marker_canvas([2], [(200, 100)])
+    small, _ = marker_canvas([3], [(20, 20)], size=(200, 240))
+    paths = {}
+    for name, img in (("a", a), ("b", b), ("small", small)):
+        paths[name] = str(tmp_path / f"{name}.png")
+        cv2.imwrite(paths[name], img)
+    (tmp_path / "text.png").write_text("not an image")
+    buffer = detect_mod._decode(paths["a"], None)
+    assert np.array_equal(buffer, a)
+    into = detect_mod._decode(paths["b"], buffer)
+    assert np.shares_memory(into, buffer) and np.array_equal(into, b)
+    assert np.array_equal(detect_mod._decode(paths["small"], buffer), small)
+    assert detect_mod._decode(str(tmp_path / "text.png"), buffer) is None
+    data = (tmp_path / "b.png").read_bytes()
+    for n in (60, 300, len(data) // 2):                # cut in the header, in the first chunk, in the pixels
+        (tmp_path / "cut.png").write_bytes(data[:n])
+        assert detect_mod._decode(str(tmp_path / "cut.png"), buffer) is None
+    marked = a.copy()
+    marked[-1] = detect_mod._row_mark(a.shape[1])       # an image with the mark itself: decoded again, the same
+    cv2.imwrite(paths["a"], marked)
+    assert np.array_equal(detect_mod._decode(paths["a"], buffer), marked)

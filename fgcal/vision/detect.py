@@ -31,7 +31,7 @@ import warnings
 import zipfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
-from functools import partial
+from functools import lru_cache, partial
 from pathlib import Path
 
 import cv2
@@ -574,13 +574,18 @@ class _DetectJob:
         batch's refinement."""
         seconds: list[float] = []
         taken: list[tuple[int, str, str | None]] = []
+        # markers keep only copies of what they need of an image (its crop), so the batch decodes into one buffer
+        reuse = self.board is None and not (self.settings.refine == "edge" and self.settings.image_gamma is not None)
 
         def decode() -> Iterator[tuple[np.ndarray | None, str | None, Callable[[], np.ndarray] | None]]:
+            buffer = None
             for item in items:
                 taken.append(item)
                 _, path, header_problem = item
                 t1 = time.perf_counter()
-                img = None if header_problem is not None else cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+                img = None if header_problem is not None else _decode(path, buffer)
+                if reuse and img is not None:
+                    buffer = img
                 seconds.append(time.perf_counter() - t1)
                 yield img, header_problem, partial(_read_again, path)
                 del img
@@ -594,6 +599,36 @@ class _DetectJob:
         seconds = np.array(seconds) + rest * markers / markers.sum()
         return [(i, (ids, corners, skip, float(sec), fallback, method))
                 for (i, _, _), (ids, corners, skip, fallback, method), sec in zip(taken, found, seconds, strict=True)]
+
+
+def _decode(path: str, buffer: np.ndarray | None) -> np.ndarray | None:
+    """A grey image decoded from ``path`` (None: not decodable), into ``buffer`` when it has the image's size: the
+    previous image's memory instead of fresh pages (a 1280 x 720 image is 225 pages that the system maps and zeroes
+    anew each time it is freed and allocated again: 250 -> 55 page faults and ~1 ms CPU per image on the loaded
+    machine; docs/vision.md "Detection speed"). OpenCV decodes into a given buffer only when the file is an image
+    of its size: another size raises, and a file it cannot decode may leave the buffer as it was and return it. So
+    the buffer's last row is marked first (a pattern no decoded row is expected to have), and if the call raises,
+    fails or leaves the mark, the file is decoded again as ``cv2.imread`` alone does (the only answer used)."""
+    if buffer is None or buffer.ndim != 2 or buffer.dtype != np.uint8 or not buffer.flags.c_contiguous:
+        return cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    mark = _row_mark(buffer.shape[1])
+    buffer[-1] = mark
+    try:
+        img = cv2.imread(path, buffer, cv2.IMREAD_GRAYSCALE)
+    except cv2.error:                                   # another size than the buffer's
+        img = None
+    if img is None or img.shape != buffer.shape or np.array_equal(img[-1], mark):
+        return cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    return img
+
+
+@lru_cache(maxsize=4)
+def _row_mark(width: int) -> np.ndarray:
+    """The mark :func:`_decode` writes into a buffer's last row: 0, 255, 1, 254, ... (read-only)."""
+    j = np.arange(width)
+    mark = np.where(j % 2 == 0, j // 2 % 128, 255 - j // 2 % 128).astype(np.uint8)
+    mark.flags.writeable = False
+    return mark
 
 
 def _read_again(path: str) -> np.ndarray:
