@@ -334,6 +334,15 @@ def test_images_decoded_into_one_buffer_are_those_decoded_alone(tmp_path):
     for n in (60, 300, len(data) // 2):                # cut in the header, in the first chunk, in the pixels
         (tmp_path / "cut.png").write_bytes(data[:n])
         assert detect_mod._decode(str(tmp_path / "cut.png"), buffer) is None
+    from PIL import Image
+
+    for orientation in (3, 6):                         # EXIF-rotated JPEGs: 180 deg (the same size), 90 deg (not)
+        jpg = Image.fromarray(b)
+        exif = jpg.getexif()
+        exif[0x0112] = orientation
+        jpg.save(tmp_path / "rotated.jpg", exif=exif.tobytes(), quality=95)
+        alone = cv2.imread(str(tmp_path / "rotated.jpg"), cv2.IMREAD_GRAYSCALE)
+        assert np.array_equal(detect_mod._decode(str(tmp_path / "rotated.jpg"), buffer.copy()), alone)
     marked = a.copy()
     marked[-1] = detect_mod._row_mark(a.shape[1])       # an image with the mark itself: decoded again, the same
     cv2.imwrite(paths["a"], marked)
