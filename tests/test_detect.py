@@ -104,6 +104,14 @@ def test_parallel_equals_serial(image_folder, monkeypatch):
     assert np.array_equal(a.image_index, b.image_index) and np.array_equal(a.marker_id, b.marker_id)
     assert np.array_equal(a.corners_px, b.corners_px) and a.skipped == b.skipped
     assert a.fallback_reason.tolist() == b.fallback_reason.tolist()
+    # the helper, not waited for once it said it is done, exits on its own (reaped by multiprocessing)
+    import multiprocessing
+    import time
+
+    deadline = time.monotonic() + 10.0
+    while any(p.name == "fgcal-detect" for p in multiprocessing.active_children()) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not [p for p in multiprocessing.active_children() if p.name == "fgcal-detect"]
 
 
 def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch):

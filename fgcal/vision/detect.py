@@ -670,6 +670,7 @@ def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], work
     cv2.setNumThreads(1)      # before forking: no OpenCV pool thread waits on a condition a child would inherit
     job.detector()            # built once here: a forked helper inherits it
     helpers = _Helpers(job, items, workers - 1)
+    finished = False
     try:
         while found := job(helpers.claims()):
             helpers.mine(len(found))
@@ -681,9 +682,12 @@ def _run_workers(job: _DetectJob, items: list[tuple[int, str, str | None]], work
                 collect(found)
         for found in helpers.finished(block=False):    # a helper that died after all was done is still an error
             collect(found)
+        finished = True
     finally:
-        helpers.close()
-        cv2.setNumThreads(old_threads)
+        try:
+            helpers.close(finished)
+        finally:
+            cv2.setNumThreads(old_threads)
 
 
 class _Helpers:
@@ -733,12 +737,12 @@ class _Helpers:
     def pending(self) -> bool:
         return self.done < len(self.items)
 
-    def finished(self, block: bool) -> Iterator[list[tuple[int, tuple]]]:
+    def finished(self, block: bool, timeout: float | None = None) -> Iterator[list[tuple[int, tuple]]]:
         if not self.open:
             if block:
                 raise DetectionError("detection workers: images missing but no worker left (internal error)")
             return
-        ready = multiprocessing.connection.wait(self.open, timeout=None if block else 0)
+        ready = multiprocessing.connection.wait(self.open, timeout=timeout if block else 0)
         for conn in ready:
             try:
                 kind, payload = conn.recv()
@@ -756,19 +760,36 @@ class _Helpers:
             else:                                      # "error": the exception the job raised there
                 raise payload
 
-    def close(self) -> None:
-        """Stop helpers (they take no more images), reap them; a helper still starting is terminated."""
+    def close(self, finished: bool = False) -> None:
+        """Stop helpers (they take no more images). ``finished`` (every image's result is in): a helper yet to say it
+        is done is given a second to say so, and a helper that said so exits on its own, not waited for here
+        (multiprocessing reaps it later; waiting for its exit took 0.1-44 ms at the end of each run, load 8).
+        Otherwise (an error), and for a helper that does not say so: reaped, terminated if it still runs; a
+        helper still starting is terminated."""
         with self.next.get_lock():
             self.next.value = len(self.items)
         if self._starter is not None:
             self._starter.join()
-        for (proc, _), conn in zip(self.procs, self.conns, strict=True):
-            if proc.pid is not None:
-                proc.join(timeout=0 if conn in self.open else 5.0)
-                if proc.exitcode is None:
-                    proc.terminate()
-                    proc.join()
-            conn.close()
+        try:
+            if finished:
+                self._await_done(timeout=1.0)
+        finally:
+            for (proc, _), conn in zip(self.procs, self.conns, strict=True):
+                if proc.pid is not None and (conn in self.open or not finished):
+                    proc.join(timeout=0 if conn in self.open else 5.0)
+                    if proc.exitcode is None:
+                        proc.terminate()
+                        proc.join()
+                conn.close()
+
+    def _await_done(self, timeout: float) -> None:
+        """Up to ``timeout`` [s] for the helpers that have not said they are done (they have no image left); one
+        whose pipe closes before it says so died: a DetectionError, as in :meth:`finished`."""
+        deadline = time.monotonic() + timeout
+        while self.open and (left := deadline - time.monotonic()) > 0:
+            for found in self.finished(block=True, timeout=left):
+                raise DetectionError(f"detection workers: {len(found)} results after all images were in "
+                                     "(internal error)")
 
 
 def _claims(counter, items: list, most: int | None = None) -> Iterator:  # noqa: ANN001 - a multiprocessing Value
