@@ -43,6 +43,7 @@ Pixel convention: OpenCV's, integer coordinates at pixel centres.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
@@ -436,7 +437,6 @@ def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, n
         tx, ty = np.broadcast_to(dx3, cx.shape), np.broadcast_to(dy3, cx.shape)   # local edge tangent
     else:
         cx, cy, jac = camera.pixels_from_pinhole_xy(cxu, cyu, jacobian=True)    # profile centres in the image
-        jac = tuple(np.ascontiguousarray(v) for v in jac)             # (views of one array: strided)
         a, b, c, d = jac
         tx, ty = a * dx3 + b * dy3, c * dx3 + d * dy3                 # the edge direction in the image
     tn = np.maximum(np.hypot(tx, ty), 1e-12)
@@ -583,12 +583,11 @@ def crop_around(image: np.ndarray, corners_px: np.ndarray, options: EdgeRefineOp
     if not len(c):
         return ImageCrop(img[:0, :0], 0, 0, (h, w), full)
     opts = options or EdgeRefineOptions()
-    side = float(np.hypot(*(c[:, _NEXT] - c).reshape(-1, 2).T).max())
+    side = math.sqrt(float(np.square(c[:, _NEXT] - c).sum(-1).max()))
     pad = opts.max_half_px + _Sampler._MARGIN + 3.0 + 0.1 * side
-    lo = np.floor(c.reshape(-1, 2).min(0) - pad)
-    hi = np.ceil(c.reshape(-1, 2).max(0) + pad) + 1
-    x0, y0 = (int(v) for v in np.clip(lo, 0, (w, h)))
-    x1, y1 = (int(v) for v in np.clip(hi, 0, (w, h)))
+    (xmin, ymin), (xmax, ymax) = c.reshape(-1, 2).min(0).tolist(), c.reshape(-1, 2).max(0).tolist()
+    x0, y0 = min(max(math.floor(xmin - pad), 0), w), min(max(math.floor(ymin - pad), 0), h)
+    x1, y1 = min(max(math.ceil(xmax + pad) + 1, 0), w), min(max(math.ceil(ymax + pad) + 1, 0), h)
     return ImageCrop(img[y0:y1, x0:x1].copy(), x0, y0, (h, w), full)
 
 
@@ -690,8 +689,7 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
             & (np.abs(black - edge_black) <= tol) & (np.abs(white - edge_white) <= tol))
     # a clean edge profile rises monotonically from black to white; a dip (of the profile normalised between its
     # levels, by more than level_tolerance) means a blob edge or a stain
-    good &= (_running_max(vals) - vals).max(axis=0).reshape(shape) <= opts.level_tolerance * np.maximum(contrast,
-                                                                                                          1e-9)
+    good &= _largest_dip(vals).reshape(shape) <= opts.level_tolerance * np.maximum(contrast, 1e-9)
     if gamma is None:
         use = good & reject.ok[:, None, None] & (vals.max(axis=0).reshape(shape) < clip_level)
         gamma = 1.0
@@ -717,15 +715,17 @@ def _edge_points(img: np.ndarray, p: _Profiles, opts: EdgeRefineOptions, camera:
     return ex, ey, good, gamma
 
 
-def _running_max(vals: np.ndarray) -> np.ndarray:
-    """Running maximum along axis 0 (``np.maximum.accumulate``) by doubling: log2(ns) whole-array maxima."""
-    out, spare = vals.copy(), np.empty_like(vals)
-    shift = 1
-    while shift < len(vals):
-        spare[:shift] = out[:shift]
-        np.maximum(out[shift:], out[:-shift], out=spare[shift:])
-        out, spare, shift = spare, out, 2 * shift
-    return out
+def _largest_dip(vals: np.ndarray) -> np.ndarray:
+    """Per profile of ``vals`` (ns, n), the largest fall below its running maximum, ``max_j (max_{i <= j} v_i - v_j)``
+    (0 for a monotonic rise): one row at a time, in place (half the time of whole-array running maxima)."""
+    top = vals[0].copy()
+    dip = np.zeros_like(top)
+    fall = np.empty_like(top)
+    for row in vals[1:]:
+        np.maximum(top, row, out=top)
+        np.subtract(top, row, out=fall)
+        np.maximum(dip, fall, out=dip)
+    return dip
 
 
 def _corners_from_edges(ex: np.ndarray, ey: np.ndarray, good: np.ndarray, ux: np.ndarray, uy: np.ndarray,
@@ -837,9 +837,10 @@ def _refine_batch(imgs: list[np.ndarray | ImageCrop], inits: list[np.ndarray], c
         sub = reject.subset(idx)
         p = _edge_profiles(ux[idx], uy[idx], (centroid[0][idx], centroid[1][idx]), it == 0, opts, camera)
         # the samples' extremes are the profile ends, centre -+ half * normal (the same floats as the samples')
-        ext_x, ext_y = (np.abs(v) for v in p.ends)
-        xmin, xmax = (p.cx - ext_x).min(axis=(1, 2)), (p.cx + ext_x).max(axis=(1, 2))
-        ymin, ymax = (p.cy - ext_y).min(axis=(1, 2)), (p.cy + ext_y).max(axis=(1, 2))
+        ext_x, ext_y = (np.abs(v).reshape(len(idx), -1) for v in p.ends)
+        cx, cy = p.cx.reshape(len(idx), -1), p.cy.reshape(len(idx), -1)
+        xmin, xmax = (cx - ext_x).min(axis=1), (cx + ext_x).max(axis=1)
+        ymin, ymax = (cy - ext_y).min(axis=1), (cy + ext_y).max(axis=1)
         sub(~((xmin >= lo) & (xmax <= hi_x[idx]) & (ymin >= lo) & (ymax <= hi_y[idx])), "touches the image border")
         vals = sampler.sample(p, image_of[idx], (xmin, ymin, xmax, ymax)) if gamma in (None, 1.0) else None
         ex, ey, good, gamma = _edge_points(img, p, opts, camera, sub, clip_level, gamma, vals)  # gamma: once
