@@ -42,15 +42,9 @@ sys.path.insert(0, str(REPO))
 
 
 def make_problem(n: int, seed: int = 0):
-    from fgcal import exp_se3, simulate_corner_problem
-    from tests.scenes import small_scene
+    from tests.scenes import small_corner_problem
 
-    rng = np.random.default_rng(seed)
-    scene, Q = small_scene(rng, n=n)
-    problem = simulate_corner_problem(scene, Q, np.ones(n, bool), rng, pixel_sigma_px=0.3)
-    d = np.r_[np.radians([0.3, -0.2, 0.2]), 0.005, -0.003, 0.004]
-    problem.initial = {"T_base_cam": scene.T_base_cam @ exp_se3(d), "T_tool_target": scene.T_tool_target @ exp_se3(-d)}
-    return problem
+    return small_corner_problem(n, seed)
 
 
 def run_gtsam(n: int) -> dict:

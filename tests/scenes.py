@@ -29,6 +29,20 @@ def small_scene(rng: np.random.Generator, n: int = 30, dist=(0.05, -0.1, 0.0, 0.
     return scene, scene.sample_configurations(n, rng, Q_CENTER, Q_SPREAD)
 
 
+def small_corner_problem(n: int, seed: int = 0):
+    """A corner-level VisionProblem of :func:`small_scene` (0.3 px noise) whose hand-eye start is off by 0.3 deg /
+    5 mm (the joint graph's benchmark problem; the start a solve has to move from)."""
+    from fgcal.kinematics.lie import exp_se3
+    from fgcal.sim.corners import simulate_corner_problem
+
+    rng = np.random.default_rng(seed)
+    scene, Q = small_scene(rng, n=n)
+    problem = simulate_corner_problem(scene, Q, np.ones(n, bool), rng, pixel_sigma_px=0.3)
+    d = np.r_[np.radians([0.3, -0.2, 0.2]), 0.005, -0.003, 0.004]
+    problem.initial = {"T_base_cam": scene.T_base_cam @ exp_se3(d), "T_tool_target": scene.T_tool_target @ exp_se3(-d)}
+    return problem
+
+
 def eye_in_hand_board_scene(rng: np.random.Generator, n: int = 30):
     """The same UR5 with the camera on the flange looking at a 5x4 ArUco grid board (40 mm markers) fixed 0.6 m
     in front of it at Q_CENTER (as benchmarks/bench_plan.py's eye-in-hand cell)."""

@@ -12,16 +12,9 @@ from fgcal.solvers.camera.graph import GraphOptions, build_graph, solve_graph
 
 
 def _problem(n: int = 12, seed: int = 3):
-    from fgcal.kinematics.lie import exp_se3
-    from fgcal.sim.corners import simulate_corner_problem
-    from tests.scenes import small_scene
+    from tests.scenes import small_corner_problem
 
-    rng = np.random.default_rng(seed)
-    scene, Q = small_scene(rng, n=n)
-    problem = simulate_corner_problem(scene, Q, np.ones(n, bool), rng, pixel_sigma_px=0.3)
-    d = np.r_[np.radians([0.3, -0.2, 0.2]), 0.005, -0.003, 0.004]
-    problem.initial = {"T_base_cam": scene.T_base_cam @ exp_se3(d), "T_tool_target": scene.T_tool_target @ exp_se3(-d)}
-    return problem
+    return small_corner_problem(n, seed)
 
 
 def _moved(values: gtsam.Values, seed: int = 5) -> gtsam.Values:
