@@ -104,6 +104,14 @@ def test_parallel_equals_serial(image_folder, monkeypatch):
     assert np.array_equal(a.image_index, b.image_index) and np.array_equal(a.marker_id, b.marker_id)
     assert np.array_equal(a.corners_px, b.corners_px) and a.skipped == b.skipped
     assert a.fallback_reason.tolist() == b.fallback_reason.tolist()
+    # the helper, not waited for once it said it is done, exits on its own (reaped by multiprocessing)
+    import multiprocessing
+    import time
+
+    deadline = time.monotonic() + 10.0
+    while any(p.name == "fgcal-detect" for p in multiprocessing.active_children()) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not [p for p in multiprocessing.active_children() if p.name == "fgcal-detect"]
 
 
 def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch):
@@ -116,13 +124,16 @@ def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch
     call = detect_mod._DetectJob.__call__
     paths = image_folder[:4] * 3                   # 12 readable images, 6 batches on two workers
 
-    def failing(exit_helper: bool):
+    def failing(exit_helper: bool, after_taking: int = 0):
         def job(self, items):
             if os.getpid() == parent:
                 time.sleep(0.3)
-            elif exit_helper:
-                os._exit(3)
             else:
+                items = iter(items)
+                for _ in range(after_taking):          # images this helper took (they never come back)
+                    next(items)
+                if exit_helper:
+                    os._exit(3)
                 raise InputError("helper job failed")
             return call(self, items)
         return job
@@ -132,21 +143,28 @@ def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch
     monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(False))
     with pytest.raises(InputError, match="helper job failed"):
         detect_images(paths, DICT, workers=2)
-    monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(True))
-    with pytest.raises(DetectionError, match="worker process died \\(exit code 3\\)"):
-        detect_images(paths, DICT, workers=2)
+    for taken in (0, 2):                           # dead before taking an image, or with two taken
+        monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(True, taken))
+        with pytest.raises(DetectionError, match="worker process died \\(exit code 3\\)"):
+            detect_images(paths, DICT, workers=2)
 
 
-def test_worker_batches_shrink_towards_the_end():
-    """On several workers the batches cover every item once, in order, at most BATCH_IMAGES each, and get smaller
-    towards the end (the last ones of 2: the workers finish together); one worker takes full batches."""
-    items = list(range(48))
-    for workers in (2, 3):
-        batches = detect_mod._batches(items, workers)
-        sizes = [len(b) for b in batches]
-        assert sum(batches, []) == items and max(sizes) == detect_mod.BATCH_IMAGES
-        assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 2
-    assert [len(b) for b in detect_mod._batches(items[:20], 1)] == [8, 8, 4]
+def test_workers_take_images_one_at_a_time_in_batches():
+    """Workers share one counter: each batch takes an image only when it asks for the next one (after detecting the
+    previous), at most BATCH_IMAGES per batch; interleaved batches take every image once, in order, and a batch
+    started when none is left is empty."""
+    import multiprocessing
+
+    items = list(range(20))
+    counter = multiprocessing.get_context("fork" if os.name == "posix" else "spawn").Value("i", 0)
+    a, b = detect_mod._claims(counter, items), detect_mod._claims(counter, items)
+    taken = [next(a), next(b), next(b), next(a)]
+    assert taken == [0, 1, 2, 3] and counter.value == 4          # nothing taken before it is asked for
+    rest_a = list(a)
+    assert len(taken[::3] + rest_a) == detect_mod.BATCH_IMAGES    # a's batch: full, the images not yet taken
+    rest = list(b) + [i for batch in iter(lambda: list(detect_mod._claims(counter, items)), []) for i in batch]
+    assert sorted(taken + rest_a + rest) == items
+    assert list(detect_mod._claims(counter, items)) == []
 
 
 def test_cache_round_trip_and_hit(image_folder, tmp_path, monkeypatch):
@@ -301,3 +319,39 @@ def test_dataset_detection_refines_edges_with_the_dictionarys_cells_and_the_decl
     o = DetectorSettings("DICT_5X5_100", image_gamma=2.2).edge_options()
     assert (o.n_cells, o.response, o.response_gamma) == (7, "gamma", 2.2)
     assert DetectorSettings("DICT_5X5_100", image_gamma=2.2).key() != DetectorSettings("DICT_5X5_100").key()
+
+
+def test_images_decoded_into_one_buffer_are_those_decoded_alone(tmp_path):
+    """A batch decodes into the previous image's buffer when the sizes match; another size, a file that is not an
+    image (OpenCV would hand back the buffer unchanged) and a truncated one decode as cv2.imread alone does."""
+    a, _ = marker_canvas([1], [(40, 40)])
+    b, _ = marker_canvas([2], [(200, 100)])
+    small, _ = marker_canvas([3], [(20, 20)], size=(200, 240))
+    paths = {}
+    for name, img in (("a", a), ("b", b), ("small", small)):
+        paths[name] = str(tmp_path / f"{name}.png")
+        cv2.imwrite(paths[name], img)
+    (tmp_path / "text.png").write_text("not an image")
+    buffer = detect_mod._decode(paths["a"], None)
+    assert np.array_equal(buffer, a)
+    into = detect_mod._decode(paths["b"], buffer)
+    assert np.shares_memory(into, buffer) and np.array_equal(into, b)
+    assert np.array_equal(detect_mod._decode(paths["small"], buffer), small)
+    assert detect_mod._decode(str(tmp_path / "text.png"), buffer) is None
+    data = (tmp_path / "b.png").read_bytes()
+    for n in (60, 300, len(data) // 2):                # cut in the header, in the first chunk, in the pixels
+        (tmp_path / "cut.png").write_bytes(data[:n])
+        assert detect_mod._decode(str(tmp_path / "cut.png"), buffer) is None
+    from PIL import Image
+
+    for orientation in (3, 6):                         # EXIF-rotated JPEGs: 180 deg (the same size), 90 deg (not)
+        jpg = Image.fromarray(b)
+        exif = jpg.getexif()
+        exif[0x0112] = orientation
+        jpg.save(tmp_path / "rotated.jpg", exif=exif.tobytes(), quality=95)
+        alone = cv2.imread(str(tmp_path / "rotated.jpg"), cv2.IMREAD_GRAYSCALE)
+        assert np.array_equal(detect_mod._decode(str(tmp_path / "rotated.jpg"), buffer.copy()), alone)
+    marked = a.copy()
+    marked[-1] = detect_mod._row_mark(a.shape[1])       # an image with the mark itself: decoded again, the same
+    cv2.imwrite(paths["a"], marked)
+    assert np.array_equal(detect_mod._decode(paths["a"], buffer), marked)
