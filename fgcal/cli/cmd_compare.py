@@ -12,7 +12,12 @@ HELP = ("Calibrate a dataset with the paper's staged pipeline and the joint fact
         "and the tracker graph on one split, errors vs. the tracker.")
 
 
+#: what the tasks of ``--workers N`` import (the workers import it as they start: cli.main starts their fork server)
+WORKER_PRELOAD = ("fgcal.experiments.compare",)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.set_defaults(worker_preload=WORKER_PRELOAD)
     p.add_argument("dataset", help="dataset folder (dataset.yaml, samples.csv, images/ or corners.csv)")
     p.add_argument("--out", required=True, metavar="DIR", help="report folder to write")
     p.add_argument("--force", action="store_true", help="replace an existing report folder")
@@ -87,11 +92,11 @@ def run(args: argparse.Namespace) -> int:
     auto = wants_auto(keywords)     # the model chosen once by camera CV, used by every graph solve
     options = SolveOptions.from_keywords(args.init, **{k: v for k, v in keywords.items()
                                                        if not (auto and k == "model")})
-    from fgcal.cli.cluster import execution_for
+    from fgcal.cli.cluster import execution_for, figure_renderer
 
     # the main solve and the learning-curve points: --workers processes, started (and importing what the tasks
     # need) while this process prepares the problem
-    with execution_for(args, preload=("fgcal.experiments.compare",)):
+    with execution_for(args, preload=WORKER_PRELOAD):
         problem, info = run_.problem, run_.info
         selection = None
         if auto:
@@ -103,10 +108,11 @@ def run(args: argparse.Namespace) -> int:
                                                         if isinstance(v, int | float | str)}}
         comp = compare(problem, learning_curve_sizes=None if args.no_learning_curve else sizes, seed=args.seed,
                        progress=progress, title=f"fgcal compare: {ds.root.name}", info=facts, options=options)
-    progress.close()
-    if selection is not None and "graph" in comp.runs:
-        comp.runs["graph"].result.metrics["model_selection"] = selection.to_dict()
-    folder = write_report(comp, out, force=args.force)
+        progress.close()
+        if selection is not None and "graph" in comp.runs:
+            comp.runs["graph"].result.metrics["model_selection"] = selection.to_dict()
+        # the figures drawn on the workers (while this process writes the tables and results)
+        folder = write_report(comp, out, force=args.force, render=figure_renderer())
     if not args.quiet:
         ref = comp.accuracy_reference
         for m, r in comp.runs.items():

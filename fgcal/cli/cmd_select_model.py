@@ -19,7 +19,12 @@ HELP = ("Cross-validate kinematic error models (frames, offsets, dh, poe, +compl
         "smallest within one standard error of the best blocked-CV score) and its prior strength.")
 
 
+#: what the tasks of ``--workers N`` import on a tracker dataset (cli.main starts their fork server with it)
+WORKER_PRELOAD = ("fgcal.solvers.core.model_selection",)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.set_defaults(worker_preload=WORKER_PRELOAD)
     p.add_argument("dataset", help="dataset folder: a 'measurement' (tracker) dataset, or images + joint readings")
     p.add_argument("--models", help="comma-separated candidates (default tracker: frames, offsets, offsets+compliance, "
                                     "dh, dh+compliance, dh+gains, dh+compliance+gains, poe, poe+compliance; "
@@ -105,7 +110,12 @@ def run(args: argparse.Namespace) -> int:
     except ValueError:
         raise InputError(f"--blocked-joints: expected 1-based joint numbers, got {args.blocked_joints!r}") from None
     progress = None if args.quiet else (lambda msg: print(f"  cross-validated {msg}", flush=True))
-    with execution_for(args):       # the rows of the grid: --workers processes, or --scheduler's cluster
+    from fgcal.io.dataset import Kind
+
+    # the rows of the grid: --workers processes (importing the selection's module as they start, while this process
+    # fits the nominal frames), or --scheduler's cluster
+    preload = WORKER_PRELOAD if ds.kind is Kind.TRACKER else ()
+    with execution_for(args, preload=preload):
         sel = _select(args, ds, joints, progress)
     text = (sel.markdown() + f"\n\nchosen: {sel.chosen_model} (prior scale {sel.chosen_prior_scale})\n"
             f"why: {sel.reason}\n")

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import tempfile
 import time
 import uuid
@@ -56,6 +57,13 @@ BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THR
 #: per ~3.5 s task with the defaults, 0.05-0.07 s with these (docs/speed.md).
 QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.interval": "5s",
                  "distributed.admin.system-monitor.disk": False, "distributed.admin.tick.interval": "500ms"}
+
+
+#: dask settings of fgcal's LocalCluster scheduler: a worker is sent one task at a time (dask's default 1.1 sends a
+#: second one ahead to a worker with one thread; the worker then starts that one when it finishes the first, even
+#: when a task of higher priority, e.g. the next step of compare's main chain, has become ready meanwhile: measured
+#: 3 s of wall time lost that way at load 8 on the demo, docs/speed.md section 8)
+NO_TASK_AHEAD = {"distributed.scheduler.worker-saturation": 1.0}
 
 
 class TaskError(FgcalError):
@@ -156,15 +164,22 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
         return
     import dask
 
-    env = {v: "1" for v in BLAS_THREAD_VARIABLES} if not any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES) else {}
+    env = _blas_environment()
     # dask's nannies start workers with MALLOC_TRIM_THRESHOLD_=65536, which also turns off glibc's dynamic mmap
     # threshold: every large numpy array is then mapped and unmapped anew (select-model on the UR10 tracker set, 2
     # workers: 50.6 s system time, 120 s wall; without it 13.1 s, 75 s; 1 worker 64 s; AMD EPYC 2 cores, load 6-8,
     # 2026-12-24, docs/speed.md). The workers get the rest of dask's pre-spawn environment.
+    # The BLAS thread count goes into that environment too: it must be set where numpy is imported, which is the
+    # fork server for forked workers (it is set in this process while the cluster runs, as dask does, and restored).
     pre = {k: v for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
            if k != "MALLOC_TRIM_THRESHOLD_"}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": pre, **QUIET_WORKERS}), \
-            tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch:
+    method = _start_method(preload)
+    if method == "forkserver":
+        env = {**env, **_path_environment()}
+    saved = {v: os.environ.get(v) for v in env}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": {**pre, **env}, **QUIET_WORKERS, **NO_TASK_AHEAD,
+                          "distributed.worker.multiprocessing-method": method}), \
+            tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch, _restored(saved):
         local = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
                              silence_logs=logging.ERROR, local_directory=scratch, env=env,
                              **({"preload": list(preload)} if preload else {}))
@@ -178,6 +193,72 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
                 client.close()
         finally:
             local.close()
+
+
+def _start_method(preload: Sequence[str]) -> str:
+    """How the LocalCluster's nannies start worker processes: ``forkserver`` where the platform has it (a server
+    process started with the first worker imports dask and ``preload`` once; every worker is a fork of it, so the
+    imports are not paid again per worker, 1.35 s CPU each for fgcal's solvers), else ``spawn`` (dask's default).
+    The server's modules are those of the first cluster of this process (``preload`` of later ones is imported by
+    their workers as they start)."""
+    import multiprocessing
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():    # pragma: no cover - Windows
+        return "spawn"
+    import distributed.utils
+
+    if not getattr(distributed.utils, "_forkserver_preload_set", False):
+        # dask sets its own list on first use (and imports its optional packages here for it): set ours instead
+        multiprocessing.get_context("forkserver").set_forkserver_preload(["distributed", *preload])
+        distributed.utils._forkserver_preload_set = True
+    return "forkserver"
+
+
+def _blas_environment() -> dict[str, str]:
+    """One BLAS thread per worker process, unless the user set a count (then it is inherited)."""
+    return {v: "1" for v in BLAS_THREAD_VARIABLES} if not any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES) else {}
+
+
+def _path_environment() -> dict[str, str]:
+    """The fork server imports with this process's ``sys.path`` (Python 3.11's fork server ignores it: a worker
+    would unpickle functions from another checkout)."""
+    return {"PYTHONPATH": os.pathsep.join(p or os.getcwd() for p in sys.path), "PYTHONSAFEPATH": "1"}
+
+
+def start_fork_server(preload: Sequence[str] = ()) -> bool:
+    """Start now the fork server that :func:`cluster`'s workers will be forked from (it imports dask and
+    ``preload`` while this process does its own imports and reads its input, instead of after them); the same
+    environment as the server :func:`cluster` would start (dask's pre-spawn environment without
+    ``MALLOC_TRIM_THRESHOLD_``, dask's hash seed, one BLAS thread, this process's path; a server that runs already
+    is kept). False where workers are spawned (no fork server)."""
+    if _start_method(preload) != "forkserver":
+        return False
+    from multiprocessing import forkserver
+
+    import dask
+
+    pre = {k: str(v) for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
+           if k != "MALLOC_TRIM_THRESHOLD_" and v is not None}
+    env = {**{k: os.environ.get(k, v) for k, v in pre.items()}, **_blas_environment(), **_path_environment()}
+    if env.get("PYTHONHASHSEED") in (None, "0"):    # as dask's nanny does
+        env["PYTHONHASHSEED"] = "6640"
+    with _restored({k: os.environ.get(k) for k in env}):
+        os.environ.update(env)
+        forkserver.ensure_running()
+    return True
+
+
+@contextmanager
+def _restored(saved: dict[str, str | None]) -> Iterator[None]:
+    """Environment variables ``saved`` (name -> value or None: unset) as they were, on exit."""
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 @dataclass(frozen=True)
