@@ -82,9 +82,11 @@ def test_a_task_graph_gives_the_serial_values_and_runs_a_chain_next_to_independe
     assert parallel.run_graph(tasks, shared=(100,), client=client) == serial
     # a chain (0 -> 1) on one worker while the independent task 2 runs on the other: 1 does not wait for 2
     client.wait_for_workers(2, timeout=60)     # (they start in the background)
-    chain = [T("head", pid_after, (0.2,), 10), T("tail", pid_after, (0.2, A(0)), 10), T("side", pid_after, (2.0,))]
-    (p0, _), (p1, t1), (p2, t2) = parallel.run_graph(chain, shared=(0,), client=client)
-    assert p0 == p1 != p2 and t1 < t2
+    # (which worker takes the tail is the scheduler's choice; that it does not queue behind the side task is ours;
+    # the side task's 3 s leave the chain's 0.4 s room for a loaded machine's scheduling delays)
+    chain = [T("head", pid_after, (0.2,), 10), T("tail", pid_after, (0.2, A(0)), 10), T("side", pid_after, (3.0,))]
+    (_, _), (p1, t1), (p2, t2) = parallel.run_graph(chain, shared=(0,), client=client)
+    assert p1 != p2 and t1 < t2
 
 
 def test_a_task_graph_names_its_failures_and_skips_what_needs_them(client):
