@@ -230,10 +230,19 @@ class HistoryDB:
 
     # ---- opening, schema -------------------------------------------------------------------------
     def _state(self) -> tuple[int, int, int]:
-        """(application_id, user_version, number of schema objects)."""
-        app = int(self._con.execute("PRAGMA application_id").fetchone()[0])
-        version = int(self._con.execute("PRAGMA user_version").fetchone()[0])
-        objects = int(self._con.execute("SELECT count(*) FROM sqlite_master").fetchone()[0])
+        """(application_id, user_version, number of schema objects), read in one transaction: three separate reads
+        could straddle another process's creation of the schema (application_id 0 read before its commit, its tables
+        after) and take a new fgcal file for another program's."""
+        own = not self._con.in_transaction
+        if own:
+            self._con.execute("BEGIN")
+        try:
+            app = int(self._con.execute("PRAGMA application_id").fetchone()[0])
+            version = int(self._con.execute("PRAGMA user_version").fetchone()[0])
+            objects = int(self._con.execute("SELECT count(*) FROM sqlite_master").fetchone()[0])
+        finally:
+            if own:
+                self._con.execute("COMMIT")
         return app, version, objects
 
     def _refuse_foreign(self, app: int, version: int, objects: int) -> None:
