@@ -128,6 +128,8 @@ def test_report_folder_structure(report):
     assert summary["methods"] == ["staged", "graph"] and summary["learning_curve"]["sizes"] == [6, 20]
     loaded = fgcal.load_result(folder / "results" / "graph")
     assert loaded.method == "graph" and loaded.converged
+    saved_md = (folder / "results" / "graph" / "report.md").read_text(encoding="utf-8")
+    assert str(folder / "results" / "graph") in saved_md and ".tmp-" not in saved_md   # commands name the final folder
 
 
 def test_write_report_refuses_to_overwrite_and_is_atomic(report, tmp_path, monkeypatch):

@@ -303,9 +303,11 @@ class CalibrationResult:
         """calibration.yaml's mapping (:meth:`fgcal.io.result_file.ResultFile.to_mapping`)."""
         return self.to_file().to_mapping()
 
-    def save(self, folder: str | Path, force: bool = False) -> Path:
-        """Write the result folder atomically (temp folder + rename); refuses to replace one without ``force``."""
-        report = self.summary_markdown(Path(folder), self.options.get("dataset"))
+    def save(self, folder: str | Path, force: bool = False, named: str | Path | None = None) -> Path:
+        """Write the result folder atomically (temp folder + rename); refuses to replace one without ``force``.
+        ``named``: the folder report.md's next commands name (default ``folder``; a result written inside a
+        temporary folder that is renamed afterwards, as a report's ``results/``, names where it will be)."""
+        report = self.summary_markdown(Path(folder if named is None else named), self.options.get("dataset"))
         return write_result_folder(folder, self.to_file(), report, force)
 
     def summary_markdown(self, folder: str | Path = ".", dataset: str | None = None) -> str:

@@ -157,7 +157,7 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
         files.append("summary.json")
         if save_results:
             for m, r in comparison.runs.items():
-                r.result.save(tmp / "results" / m)
+                r.result.save(tmp / "results" / m, named=out / "results" / m)
                 files.append(f"results/{m}/")
         if render is not None:
             figures = finish_figures()

@@ -78,7 +78,7 @@ def write_hand_eye_report(comp: HandEyeComparison, out_dir: str | Path, force: b
         (tmp / "data" / "hand_eye_methods.csv").write_text(buf.getvalue(), encoding="utf-8")
         (tmp / "summary.json").write_text(json.dumps(comp.to_dict(), indent=1, allow_nan=False), encoding="utf-8")
         for m, r in comp.results.items():
-            r.save(tmp / "results" / m)
+            r.save(tmp / "results" / m, named=out / "results" / m)
         (tmp / "report.md").write_text(_markdown(comp, table), encoding="utf-8")
         (tmp / "report.html").write_text(_html(comp, table), encoding="utf-8")
     return out
