@@ -2,9 +2,10 @@
 
 For every setup (eye-to-hand marker map, eye-in-hand chessboard, eye-in-hand ChArUco, eye-to-hand ChArUco,
 hand-eye-only, tracker) and seed: a clean corner-level simulation solved with the defaults must be CALIBRATED;
-the same data with one mistake (joint columns 2/3 swapped, marker / square length 2 % off, fx and fy 5 % off, the
-robot file of another robot) must not be CALIBRATED — or be corrected to within 2x the clean error. Writes a JSON
-and a Markdown table (docs/study-trust.json / .md by default) with the machine, date and load.
+the same data with one mistake (joint columns 2/3 swapped, marker / square length 2 % off, fx and fy 5 % off —
+``focalN``: N % off, e.g. ``focal1,focal2`` — the robot file of another robot) must not be CALIBRATED — or be
+corrected to within 2x the clean error. Writes a JSON and a Markdown table (docs/study-trust.json / .md by
+default) with the machine, date and load.
 
     python studies/study_trust.py [--seeds 20] [--setups e2h-markers,e2i-chessboard] [--mistakes clean,swap23]
 """
@@ -72,9 +73,10 @@ def with_mistake(src: Path, mistake: str, dst: Path) -> Path:
                 t[k] = float(t[k]) * 1.02
         if t.get("type") in (None, "marker_map") and "markers" in t:   # a marker map: every pose scales too
             raise SystemExit("length2 on an inline marker map is not supported by this study")
-    elif mistake == "focal5":
-        meta["camera"]["fx"] = float(meta["camera"]["fx"]) * 1.05
-        meta["camera"]["fy"] = float(meta["camera"]["fy"]) * 1.05
+    elif mistake.startswith("focal") and mistake[5:].isdigit():     # focal5: fx, fy 5 % off; focal1, focal2, ...
+        factor = 1 + int(mistake[5:]) / 100
+        meta["camera"]["fx"] = float(meta["camera"]["fx"]) * factor
+        meta["camera"]["fy"] = float(meta["camera"]["fy"]) * factor
     elif mistake == "ur10file":
         meta["robot"] = os.path.relpath(REPO / "configs" / "robots" / "ur10.yaml", dst.resolve())
     (dst / "dataset.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
