@@ -283,7 +283,13 @@ class Task:
 
     @property
     def after(self) -> list[int]:
+        """The indices of the tasks this one needs."""
         return [a.index for a in self.args if isinstance(a, After)]
+
+    @property
+    def after_positions(self) -> tuple[int, ...]:
+        """The positions in :attr:`args` that are :class:`After` (what :func:`_call` replaces by values)."""
+        return tuple(k for k, a in enumerate(self.args) if isinstance(a, After))
 
 
 def _call(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any) -> tuple[bool, Any, float, float]:
@@ -376,9 +382,8 @@ def map_graph(tasks: Sequence[Task], *, shared: Sequence[Any] = (), client: Any 
         if client is None:
             values: list[tuple[bool, Any, float, float]] = []
             for i, t in enumerate(tasks):
-                deps = tuple(k for k, a in enumerate(t.args) if isinstance(a, After))
                 args = [values[a.index] if isinstance(a, After) else a for a in t.args]
-                values.append(_call(t.fn, len(shared), deps, *shared, *args))
+                values.append(_call(t.fn, len(shared), t.after_positions, *shared, *args))
                 if finished(i, *values[-1]):
                     break
         else:
@@ -402,9 +407,9 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
     shared_f = client.scatter(list(shared), broadcast=True, hash=False) if shared else []   # a list: one each
     futures: list[Any] = []
     for i, t in enumerate(tasks):
-        deps = tuple(k for k, a in enumerate(t.args) if isinstance(a, After))
         args = [futures[a.index] if isinstance(a, After) else a for a in t.args]
-        futures.append(client.submit(_call, t.fn, len(shared_f), deps, *shared_f, *args, priority=t.priority,
+        futures.append(client.submit(_call, t.fn, len(shared_f), t.after_positions, *shared_f, *args,
+                                     priority=t.priority,
                                      key=f"fgcal-{stage.replace(' ', '_')}-{i}-{tag}", pure=False))
     index = {f.key: i for i, f in enumerate(futures)}
     try:
