@@ -197,27 +197,36 @@ def test_marker_seen_in_one_calibration_image_is_left_out_with_a_reason():
     assert len(res.marker_map.faces) == len(scene.marker_map_nominal.faces)
 
 
-def test_hand_eye_only_board_dataset_counts_unknown_ids(tmp_path):
-    """Tool poses + saddle corners (corners.csv): solved, and a detected id the board lacks is counted."""
+def write_tool_pose_dataset(folder, problem: VisionProblem, corner_rows: list[str], target: dict,
+                            pixel_sigma: float) -> None:
+    """A hand-eye-only corner-level dataset in ``folder`` (eye-to-hand): ``corner_rows`` as corners.csv's rows
+    (``image,marker_id,corner,u,v`` without the header), the tool poses of ``problem``'s truth as samples.csv."""
     import yaml
 
-    import fgcal
     from fgcal.kinematics.lie import quat_wxyz_from_matrix
 
-    problem = board_problem(ChessboardSpec(9, 6, 0.03), seed=9, n=12, whole_board=True)
-    rows = ["image,marker_id,corner,u,v", "c0.png,99,0,10.0,10.0"]
     lines = ["image,pose_id,x,y,z,qw,qx,qy,qz"]
     T = problem.truth["robot"].fk(problem.truth["joints"])
-    for j, (name, o) in enumerate(zip(problem.image_names, problem.observations, strict=True)):
-        rows += [f"{name}.png,{i},0,{float(u)!r},{float(v)!r}" for i, (u, v) in zip(o.marker_ids, o.corners_px[:, 0],
-                                                                                     strict=True)]
+    for j, name in enumerate(problem.image_names):
         q = quat_wxyz_from_matrix(T[j][:3, :3])
         lines.append(f"{name}.png,{j}," + ",".join(repr(float(x)) for x in (*T[j][:3, 3], *q)))
-    (tmp_path / "corners.csv").write_text("\n".join(rows) + "\n")
-    (tmp_path / "samples.csv").write_text("\n".join(lines) + "\n")
-    (tmp_path / "dataset.yaml").write_text(yaml.safe_dump({
-        "format": "fgcal-dataset/1", "setup": "eye-to-hand", "camera": problem.camera.to_dict(),
-        "target": ChessboardSpec(9, 6, 0.03).to_dict(), "noise": {"pixel_sigma": 0.2}}))
+    (folder / "corners.csv").write_text("\n".join(["image,marker_id,corner,u,v", *corner_rows]) + "\n")
+    (folder / "samples.csv").write_text("\n".join(lines) + "\n")
+    (folder / "dataset.yaml").write_text(yaml.safe_dump({
+        "format": "fgcal-dataset/1", "setup": "eye-to-hand", "camera": problem.camera.to_dict(), "target": target,
+        "noise": {"pixel_sigma": pixel_sigma}}))
+
+
+def test_hand_eye_only_board_dataset_counts_unknown_ids(tmp_path):
+    """Tool poses + saddle corners (corners.csv): solved, and a detected id the board lacks is counted."""
+    import fgcal
+
+    problem = board_problem(ChessboardSpec(9, 6, 0.03), seed=9, n=12, whole_board=True)
+    rows = ["c0.png,99,0,10.0,10.0"]
+    for name, o in zip(problem.image_names, problem.observations, strict=True):
+        rows += [f"{name}.png,{i},0,{float(u)!r},{float(v)!r}" for i, (u, v) in zip(o.marker_ids, o.corners_px[:, 0],
+                                                                                     strict=True)]
+    write_tool_pose_dataset(tmp_path, problem, rows, ChessboardSpec(9, 6, 0.03).to_dict(), 0.2)
     res = fgcal.solve(fgcal.load_dataset(tmp_path), "staged", split_seed=0)
     assert res.metrics["features_dropped"] == {"id not in the target": 1}
     assert ("c0.png", "id(s) [99] are not in the target (ignored)") in res.skipped

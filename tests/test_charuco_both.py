@@ -17,7 +17,7 @@ from fgcal.vision.boards import (
     marker_of_corner_id,
 )
 from tests.conftest import REPO
-from tests.test_boards_solve import board_problem
+from tests.test_boards_solve import board_problem, write_tool_pose_dataset
 
 BOTH = CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", features="both")
 
@@ -252,13 +252,10 @@ def test_edge_shift_recovers_a_constant_shift_of_marker_quads_of_different_sizes
 def _write_hand_eye_dataset(tmp, problem, target, marker_noise_px: float, seed: int = 0):
     """A hand-eye-only corner-level dataset (tool poses, no joints; eye-to-hand) of a features: both / auto board
     ``problem``, the marker corners with extra Gaussian noise ``marker_noise_px`` (the saddle corners as rendered)."""
-    from fgcal.kinematics.lie import quat_wxyz_from_matrix
-
     rng = np.random.default_rng(seed)
     all_ids = np.array(problem.marker_map.ids)
-    rows, lines = ["image,marker_id,corner,u,v"], ["image,pose_id,x,y,z,qw,qx,qy,qz"]
-    T = problem.truth["robot"].fk(problem.truth["joints"])
-    for j, (name, o) in enumerate(zip(problem.image_names, problem.observations, strict=True)):
+    rows = []
+    for name, o in zip(problem.image_names, problem.observations, strict=True):
         ids, uv = all_ids[o.marker_ids], o.corners_px[:, 0].copy()
         is_m = is_marker_corner_id(ids)
         uv[is_m] += rng.normal(0.0, marker_noise_px, (int(is_m.sum()), 2))
@@ -267,13 +264,7 @@ def _write_hand_eye_dataset(tmp, problem, target, marker_noise_px: float, seed: 
             sel = is_m & (marker_of_corner_id(ids) == m)
             whole |= sel if sel.sum() == 4 else False
         rows += [f"{name}.png,{i},0,{u!r},{v!r}" for i, (u, v) in zip(ids[whole], uv[whole].tolist(), strict=True)]
-        q = quat_wxyz_from_matrix(T[j][:3, :3])
-        lines.append(f"{name}.png,{j}," + ",".join(repr(float(x)) for x in (*T[j][:3, 3], *q)))
-    (tmp / "corners.csv").write_text("\n".join(rows) + "\n")
-    (tmp / "samples.csv").write_text("\n".join(lines) + "\n")
-    (tmp / "dataset.yaml").write_text(yaml.safe_dump({
-        "format": "fgcal-dataset/1", "setup": "eye-to-hand", "camera": problem.camera.to_dict(),
-        "target": target.to_dict(), "noise": {"pixel_sigma": 0.1}}))
+    write_tool_pose_dataset(tmp, problem, rows, target.to_dict(), 0.1)
 
 
 def test_hand_eye_features_auto_scores_both_candidates_on_the_saddle_corners(tmp_path):
