@@ -299,3 +299,27 @@ def test_the_shared_computations_of_one_solve_change_no_result():
         assert np.allclose(shared.transforms[name], alone.transforms[name], atol=1e-6), name
     assert shared.metrics["validation_reprojection_rms_px"] == pytest.approx(
         alone.metrics["validation_reprojection_rms_px"], abs=1e-4)
+
+
+@pytest.mark.parametrize("case", ["noisy poses", "camera misfit"])
+def test_free_pose_candidates_by_one_gauss_newton_step_agree_with_converged_ones(monkeypatch, case):
+    """The tool-pose prior CV's sigma > 0 candidates are one Gauss–Newton step each from the held-pose solution
+    (one linearisation for all, hand_eye_sigma_steps): their CV table within 2 % of converged candidates' (each an
+    LM solve), the same choice, and the final solve at the chosen sigma the same converged LM."""
+    import fgcal.solvers.hand_eye.hand_eye_only as H
+
+    p = replace(problem(10, 3e-3, m=9, n_val=1), tool_sigma_m=None, tool_sigma_rad=None)
+    if case == "camera misfit":     # the declared fx, fy 5 % off: the free poses absorb it, far from their reports
+        p = replace(problem(3, 1e-5, m=9, n_val=1), tool_sigma_m=None, tool_sigma_rad=None,
+                    camera=replace(CAMERA, fx=1.05 * CAMERA.fx, fy=1.05 * CAMERA.fy))
+    steps = solve_hand_eye_graph(p, tool_pose_prior="cv", check_frames=None)
+    monkeypatch.setattr(H, "SIGMA_STEPS", False)
+    lm = solve_hand_eye_graph(p, tool_pose_prior="cv", check_frames=None)
+    a, b = steps.metrics["tool_pose_prior_cv"], lm.metrics["tool_pose_prior_cv"]
+    assert a["sigmas"] == b["sigmas"] and a["chosen_sigma"] == b["chosen_sigma"]
+    assert a["mean_px"][0] == b["mean_px"][0]                      # sigma 0: the converged held solve in both
+    np.testing.assert_allclose(a["mean_px"], b["mean_px"], rtol=0.02)
+    assert np.max(np.abs(np.array(a["mean_px"]) / b["mean_px"] - 1)) > 1e-6    # the steps ran (not LM again)
+    assert steps.converged
+    for name in steps.transforms:
+        np.testing.assert_allclose(steps.transforms[name], lm.transforms[name], atol=1e-6)

@@ -635,32 +635,43 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
     The fold's calibration images of ``score`` (a problem with the same images, e.g. the corners another
     candidate keeps) are then predicted through their *reported* tool poses (:func:`reprojection`). Returns image
     index into ``score`` -> left-out RMS [px]. ``result``: a hand-eye graph solve (it keeps its graph)."""
-    from fgcal.vision.boards import scaled_marker_map
-
     graph, values = noise.kept_graph(result)
     of_factor = getattr(result, "_image_factors", None)
     if of_factor is None:
         raise InputError("leave_out_image_rms: the result does not keep its hand-eye graph")
-    B, T, Kk = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
     lin = getattr(result, "_linear", None)
     lin = graph.linearize(values) if lin is None else lin
-    pos = {n: i for i, n in enumerate(score.image_names)}
     out: dict[int, float] = {}
     for fold in folds:
         g = gtsam.GaussianFactorGraph()
         for f in range(lin.size()):
             if of_factor.get(f) not in fold:
                 g.push_back(lin.at(f))
-        moved = values.retract(g.optimize())
-        camera = result.camera if not moved.exists(Kk) else camera_from_intrinsics(
-            moved.atVector(Kk), score.camera.width, score.camera.height, score.camera.model)
-        mm = result.marker_map if not moved.exists(K.MARKER_CORNER_SCALE) else scaled_marker_map(
-            result.marker_map, float(moved.atVector(K.MARKER_CORNER_SCALE)[0]))
-        X_b, X_t = moved.atPose3(B).matrix(), moved.atPose3(T).matrix()
-        for name in sorted(fold, key=lambda n: pos.get(n, -1)):   # image order, not the set's (hash-seed) order
-            i = pos.get(name)
-            if i is not None and score.is_calibration[i] and len(score.marker_ids[i]):
-                out[i] = reprojection(score, X_b, X_t, [i], camera, mm).rms()
+        out.update(fold_image_rms(score, result.camera, result.marker_map, values.retract(g.optimize()), fold))
+    return out
+
+
+def fold_image_rms(score: HandEyeProblem, camera: Camera, marker_map: MarkerMap, moved: gtsam.Values,
+                   fold: Collection[str]) -> dict[int, float]:
+    """The fold's calibration images of ``score`` (image names ``fold``) predicted through their *reported* tool
+    poses by the hand-eye (and intrinsics, marker-corner scale when variables) of ``moved``, a fold's one-step
+    solution; ``camera`` / ``marker_map``: the solve's, where ``moved`` has no intrinsics / scale. Image index
+    -> RMS [px] (:func:`leave_out_image_rms`)."""
+    from fgcal.vision.boards import scaled_marker_map
+
+    Kk = gtsam.symbol("k", 0)
+    pos = {n: i for i, n in enumerate(score.image_names)}
+    if moved.exists(Kk):
+        camera = camera_from_intrinsics(moved.atVector(Kk), score.camera.width, score.camera.height,
+                                        score.camera.model)
+    mm = marker_map if not moved.exists(K.MARKER_CORNER_SCALE) else scaled_marker_map(
+        marker_map, float(moved.atVector(K.MARKER_CORNER_SCALE)[0]))
+    X_b, X_t = moved.atPose3(gtsam.symbol("b", 0)).matrix(), moved.atPose3(gtsam.symbol("t", 0)).matrix()
+    out: dict[int, float] = {}
+    for name in sorted(fold, key=lambda n: pos.get(n, -1)):   # image order, not the set's (hash-seed) order
+        i = pos.get(name)
+        if i is not None and score.is_calibration[i] and len(score.marker_ids[i]):
+            out[i] = reprojection(score, X_b, X_t, [i], camera, mm).rms()
     return out
 
 
@@ -720,12 +731,66 @@ def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frame
         return res
     fold = fold_settings(p, settings)
     folds = image_folds(p)
-    sel = select_tool_prior(lambda sigma: fold.solve(replace(p, tool_sigma_m=sigma, tool_sigma_rad=sigma)),
-                            partial(leave_out_image_rms, score=p, folds=folds or []), p.image_names, folds)
+    candidate, scorer, warm = _sigma_candidates(p, fold, folds)
+    sel = select_tool_prior(candidate, scorer, p.image_names, folds)
+    warm(sel.chosen)
     res = solve(replace(p, tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen), check_frames)
     res.metrics["tool_pose_prior_cv"] = sel.to_dict()
     res.note_options(tool_pose_prior="cv", tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen)
     return res
+
+
+#: the tool-pose prior CV's free-pose candidates (sigma > 0) by one Gauss–Newton step each from the held-pose
+#: solution (:mod:`fgcal.solvers.hand_eye.hand_eye_sigma_steps`); False: each a converged LM solve (the reference)
+SIGMA_STEPS = True
+
+
+def _sigma_candidates(p: HandEyeProblem, fold: GraphSettings, folds: list[set[str]] | None
+                      ) -> tuple[Callable, Callable, Callable[[float], None]]:
+    """(candidate(sigma), scorer(candidate), warm(chosen sigma)) of the tool-pose prior CV on ``p`` (``fold``: the
+    CV's settings with their shared start, :func:`fold_settings`): sigma 0 is the converged held-pose solve and
+    its one-step folds (:func:`leave_out_image_rms`); every sigma > 0 one Gauss–Newton step from it and one-step
+    folds from there (:class:`~fgcal.solvers.hand_eye.hand_eye_sigma_steps.SigmaSteps`, one linearisation of the
+    free-pose graph for all of them) — or, with :data:`SIGMA_STEPS` off or the held solve failed, each a
+    converged LM solve. ``warm(sigma)`` puts the chosen candidate's step where the final free-pose solve starts
+    (``p.memo``; it still converges to its own minimum)."""
+    from fgcal.solvers.hand_eye.hand_eye_sigma_steps import REFERENCE_SIGMA, SigmaStep, SigmaSteps
+
+    def lm(sigma: float) -> CalibrationResult:
+        return fold.solve(replace(p, tool_sigma_m=sigma, tool_sigma_rad=sigma))
+    left_out = partial(leave_out_image_rms, score=p, folds=folds or [])
+    held = lm(0.0) if SIGMA_STEPS and folds is not None else None
+    if held is None or held.status not in ("converged", "no_decrease"):   # no_decrease: started at its minimum
+        return lm, left_out, lambda sigma: None
+    _, hv = noise.kept_graph(held)
+    sig_k = hand_eye_intrinsics_sigmas(p, fold.estimate_intrinsics, fold.intrinsics_prior_sigmas)
+    used = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
+    g = _HandEyeGraph(replace(p, tool_sigma_m=REFERENCE_SIGMA, tool_sigma_rad=REFERENCE_SIGMA), used,
+                      hv.atPose3(gtsam.symbol("b", 0)).matrix(), hv.atPose3(gtsam.symbol("t", 0)).matrix(), sig_k,
+                      fold.loss, fold.loss_k)
+    values = gtsam.Values(g.values)
+    for k in (g.K, g.S):
+        if k is not None and values.exists(k) and hv.exists(k):
+            values.update(k, hv.atVector(k))
+    steps = SigmaSteps(g.graph, values, g.image_factors)
+    made: dict[float, SigmaStep] = {}
+
+    def candidate(sigma: float) -> CalibrationResult | SigmaStep:
+        if sigma == 0:
+            return held
+        made[sigma] = steps.candidate(sigma)
+        return made[sigma]
+
+    def scorer(r: CalibrationResult | SigmaStep) -> dict[int, float]:
+        if isinstance(r, SigmaStep):
+            return steps.left_out(r, folds, partial(fold_image_rms, p, held.camera, held.marker_map))
+        return left_out(r)
+
+    def warm(sigma: float) -> None:
+        if sigma in made and p.memo is not None:
+            p.memo.warm.setdefault((False, sig_k is not None, g.S is not None, sigma, sigma),
+                                   _warm_entry(g, made[sigma].values))
+    return candidate, scorer, warm
 
 
 def refine_reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray,
