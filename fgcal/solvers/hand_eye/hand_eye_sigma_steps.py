@@ -25,7 +25,6 @@ from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 
 import gtsam
-import numpy as np
 
 #: the tool-pose sigma the free-pose graph handed to :class:`SigmaSteps` is built with (its priors' rows are
 #: rescaled from this one to each candidate's)
