@@ -350,14 +350,19 @@ def _gate_points(p, residuals, threshold_px: float, stage: str, rej: Rejections)
 
 
 def _gate_tool_poses(p, X_b: np.ndarray, X_t: np.ndarray, consistency, k: float, stage: str,  # noqa: ANN001
-                     rej: Rejections):  # noqa: ANN202
+                     rej: Rejections, pnp=None):  # noqa: ANN001, ANN202
     """Leave out the calibration images whose reported tool pose disagrees with the camera (PnP + hand-eye)
-    by more than ``k`` robust sigmas in position or in rotation."""
+    by more than ``k`` robust sigmas in position or in rotation. ``pnp(p) -> (T_cam_target, positions in the
+    calibration images used)`` (None: :func:`~fgcal.solvers.camera.staged.pnp_per_image` of the calibration
+    images; the hand-eye path passes its memoised one)."""
     from fgcal.solvers.camera.staged import pnp_per_image
 
     cal = p.indices(calibration=True)
-    T_ct, used, _ = pnp_per_image([p.image_names[i] for i in cal], [p.marker_ids[i] for i in cal],
-                                  [p.corners_px[i] for i in cal], p.marker_map, p.camera, [])
+    if pnp is not None:
+        T_ct, used = pnp(p)
+    else:
+        T_ct, used, _ = pnp_per_image([p.image_names[i] for i in cal], [p.marker_ids[i] for i in cal],
+                                      [p.corners_px[i] for i in cal], p.marker_map, p.camera, [])
     used = cal[used]
     if len(used) < 4:
         return p
@@ -410,7 +415,7 @@ def _confirm_image_drops(q, result, solve, confirm, rej: Rejections, order: list
 
 
 def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  # noqa: ANN001, ANN201
-                          confirm=None, choose=None):  # noqa: ANN001
+                          confirm=None, choose=None, pnp=None):  # noqa: ANN001
     """The hand-eye-only graph ``solve(problem) -> CalibrationResult`` with outlier stages around it.
 
     ``staged(problem)``: the staged (PnP + AX = ZB) result without the frame check; ``consistency``:
@@ -432,7 +437,8 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
        with them is returned).
 
     Corners are left out one by one (each marker corner becomes a point feature); everything left out is in
-    ``result.skipped`` with its reason and counted in ``result.metrics["outliers"]``.
+    ``result.skipped`` with its reason and counted in ``result.metrics["outliers"]``. ``pnp``: the tool-pose
+    gates' per-image PnP (:func:`_gate_tool_poses`; None: their own).
     """
     original = p
     rej = Rejections({}, 0, [])
@@ -450,11 +456,11 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
         st = staged(q)
         s = q.setup
         q = _gate_tool_poses(q, st.transforms[s.base_side], st.transforms[s.tool_side], consistency, opts.gate_k,
-                             "initial gate", rej)
+                             "initial gate", rej, pnp)
     result = solve(q)
     k, choice = opts.refit_k, None
     if k is not None:
-        refit_at = _hand_eye_refits(q, result, solve, consistency, rej)
+        refit_at = _hand_eye_refits(q, result, solve, consistency, rej, pnp)
         if choose is not None and opts.refit_cv:
             choice, k = choose(k, refit_at)
         chosen = refit_at(k)
@@ -484,7 +490,7 @@ class HandEyeRefit:
         return self._result
 
 
-def _hand_eye_refits(q, robust, solve, consistency, rej: Rejections):  # noqa: ANN001, ANN202
+def _hand_eye_refits(q, robust, solve, consistency, rej: Rejections, pnp=None):  # noqa: ANN001, ANN202
     """``refit_at(k) -> HandEyeRefit`` of the hand-eye refit stage at ``k`` robust sigmas (None: no refit), all from
     the robust solve ``robust`` of ``q`` (memoised per threshold)."""
     done: dict = {}
@@ -499,7 +505,7 @@ def _hand_eye_refits(q, robust, solve, consistency, rej: Rejections):  # noqa: A
             # tool poses first: a wrong pose held by a stiff prior shows as large residuals on all of its image's
             # corners, which the corner gate would otherwise take out one by one
             qk = _gate_tool_poses(q, robust.transforms[s.base_side], robust.transforms[s.tool_side], consistency, k,
-                                  "refit", rk)
+                                  "refit", rk, pnp)
             r = robust.residuals
             still = np.isin(r.image, [qk.image_names[i] for i in qk.indices(calibration=True)])
             qk = _gate_points(qk, r, k * robust_sigma(r.norm[still]), "refit", rk)

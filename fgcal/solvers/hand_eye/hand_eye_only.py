@@ -980,13 +980,19 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         refit_ms.clear()
         return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None).result,
                                      consistency, outliers, image_drop_confirmation(),
-                                     partial(refit_choice, left_out=refit_ms))
+                                     partial(refit_choice, left_out=refit_ms), _gate_pnp)
     result = solve_with(settings)
     cv_ms: dict[str, float] = {}
     if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # a declared camera: refine it?
         result, cv_ms = _choose_intrinsics(p, settings, result, solve_with)
     log.debug("hand-eye graph: shared computations %s", dict(p.memo.counts))
     return _with_verdict(result, p, cv_ms or dict(refit_ms))
+
+
+def _gate_pnp(q: HandEyeProblem) -> tuple[np.ndarray, np.ndarray]:
+    """The outlier tool-pose gates' PnP of ``q``'s calibration images (:func:`_pnp`: through ``q.memo``, each image
+    solved once per content and camera). Returns (T_cam_target, positions in the calibration images used)."""
+    return _pnp(q, q.indices(calibration=True), q.marker_map, q.camera, [])[:2]
 
 
 def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: CalibrationResult, solve_with: Callable
