@@ -10,7 +10,8 @@ reported poses, camera and settings, never object identity):
 
 * ``pnp``: each image's PnP pose and residuals (an image whose corners the gate did not touch is not solved again;
   the validation images are solved once per camera);
-* ``staged``: PnP + AX = ZB (+ the frame check) of a set of calibration images;
+* ``staged``: PnP + AX = ZB (+ the frame check) of a set of calibration images, and the AX = ZB of a set of poses
+  (the staged solve with and without the frame check share it);
 * ``lm``: the converged LM solution of a hand-eye graph (the same graph is not solved again, whatever its start);
 * ``starts``: the shared start of the CVs' internal solves (:func:`fgcal.solvers.hand_eye.hand_eye_only.
   fold_settings`);

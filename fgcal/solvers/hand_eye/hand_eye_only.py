@@ -250,8 +250,20 @@ def _staged_solve(p: HandEyeProblem, cal: np.ndarray, method: str, check_frames:
         alternatives = {what: (np.stack([poses[n] for n in names]), fix)
                         for what, fix, poses in p.tool_pose_alternatives}
         fc = check_frames_or_raise(p.setup, T_bt, T_ct, method, check_frames, warnings, alternatives)
-    X_b, X_t, stats = handeye_for_setup(p.setup, T_bt, T_ct, method)
+    X_b, X_t, stats = _handeye(p, T_bt, T_ct, method)
     return X_b, X_t, stats, T_ct, used, residuals, skipped, fc
+
+
+def _handeye(p: HandEyeProblem, T_bt: np.ndarray, T_ct: np.ndarray, method: str):  # noqa: ANN202
+    """:func:`~fgcal.solvers.core.handeye.handeye_for_setup` of these poses, once per content (``p.memo``): the
+    staged solve with and without the frame check (the outlier gate's and the reported solve's) share it."""
+    if p.memo is None:
+        return handeye_for_setup(p.setup, T_bt, T_ct, method)
+    key = digest("handeye", p.setup.name, method, T_bt, T_ct)
+    hit = p.memo.get("staged", key)
+    if hit is None:
+        hit = p.memo.staged[key] = handeye_for_setup(p.setup, T_bt, T_ct, method)
+    return hit
 
 
 @dataclass(frozen=True)
