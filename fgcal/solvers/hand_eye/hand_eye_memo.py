@@ -37,7 +37,7 @@ def digest(*parts: object) -> bytes:
     h = hashlib.blake2b(digest_size=16)
     for x in parts:
         if isinstance(x, np.ndarray):
-            h.update(f"{x.dtype}{x.shape}".encode())
+            h.update(f"{x.dtype.str}{x.shape}".encode())    # dtype.str: str(dtype) was half of the hashing time
             h.update(np.ascontiguousarray(x).tobytes())
         else:
             h.update(repr(x).encode())

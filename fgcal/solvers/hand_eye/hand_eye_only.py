@@ -155,9 +155,10 @@ def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: 
     return out
 
 
-def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: dict | None) -> CalibrationResult:
+def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: dict | None, validate: bool = True
+            ) -> CalibrationResult:
     X_b, X_t = res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]
-    v = validation_metrics(p, X_b, X_t, res.camera, predicting_marker_map(res))
+    v = validation_metrics(p, X_b, X_t, res.camera, predicting_marker_map(res)) if validate else {}
     if v:
         res.metrics["validation"] = v
         res.metrics["validation_reprojection_rms_px"] = v["reprojection_rms_px"]
@@ -281,12 +282,13 @@ class StagedHandEye:
     used: np.ndarray
 
 
-def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames: bool | None = True
-                          ) -> StagedHandEye:
+def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames: bool | None = True,
+                          validate: bool = True) -> StagedHandEye:
     """PnP + AX = ZB on the calibration images (result, PnP poses and the images used: :class:`StagedHandEye`).
     Raises :class:`SolveError` when the frame check finds a better-fitting frame convention; ``check_frames=False``
     lists the diagnosis in the warnings instead, None skips the check (the internal solves of the CVs and the
-    outlier gate, on images whose frames the returned solve checks)."""
+    outlier gate, on images whose frames the returned solve checks). ``validate`` False: no validation metrics
+    (a staged start or gate nobody scores: the graph's start, the outlier gates, the CVs' shared start)."""
     t0 = time.perf_counter()
     warnings: list[str] = []
     X_b, X_t, stats, T_ct, used, residuals, skipped, fc = _staged_core(p, method, check_frames, warnings)
@@ -301,7 +303,7 @@ def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames:
                  "hand_eye_consistency_mean_mm": float(dp.mean()), "hand_eye_consistency_max_mm": float(dp.max()),
                  "hand_eye_consistency_mean_deg": float(dr.mean()), "hand_eye_consistency_max_deg": float(dr.max())},
         timings={"total": time.perf_counter() - t0}, options={"handeye_method": method})
-    return StagedHandEye(_finish(res, p, warnings, fc), T_ct, used)
+    return StagedHandEye(_finish(res, p, warnings, fc, validate), T_ct, used)
 
 
 def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas) -> np.ndarray | None:
@@ -369,7 +371,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     t0 = time.perf_counter()
     s = p.setup
     if start is None:
-        st = solve_hand_eye_staged(p, method, check_frames)
+        st = solve_hand_eye_staged(p, method, check_frames, validate=False)
         staged, used = st.result, st.used
         X_b0, X_t0 = staged.transforms[s.base_side], staged.transforms[s.tool_side]
     else:
@@ -990,7 +992,8 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         if not outliers:
             return graph_with(st)(p)
         refit_ms.clear()
-        return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None).result,
+        return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None,
+                                                                                        False).result,
                                      consistency, outliers, image_drop_confirmation(),
                                      partial(refit_choice, left_out=refit_ms), _gate_pnp)
     result = solve_with(settings)
@@ -1216,7 +1219,7 @@ def fold_settings(p: HandEyeProblem, settings: GraphSettings) -> GraphSettings:
         hit = p.memo.get("starts", key)
         if hit is not None:
             return replace(settings, start=hit)
-    st = solve_hand_eye_staged(p, settings.handeye_method, None).result
+    st = solve_hand_eye_staged(p, settings.handeye_method, None, validate=False).result
     X_b, X_t, info = refine_reprojection(p, st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side],
                                          settings.loss, settings.loss_k, settings.max_iterations)
     if info["status"] != "converged":
