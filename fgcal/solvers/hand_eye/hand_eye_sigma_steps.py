@@ -14,7 +14,7 @@ the free-pose graph there serves every sigma, the reprojection rows as they are 
   :func:`fgcal.solvers.hand_eye.hand_eye_only.leave_out_image_rms`, from the approximate solution.
 
 An approximation of the converged candidates: tests/test_hand_eye_cv.py checks it against them, docs/hand-eye.md
-("The free-pose sigma candidates by one Gauss–Newton step") gives the CV tables of both on the bench sets. The
+("The free-pose σ candidates by one Gauss–Newton step") gives the CV tables of both on the bench sets. The
 final solve at the chosen sigma stays a converged LM (the caller's). This module gets the graph, its solution and
 the scorer from the caller; it does not import the hand-eye solver.
 """
