@@ -323,3 +323,21 @@ def test_free_pose_candidates_by_one_gauss_newton_step_agree_with_converged_ones
     assert steps.converged
     for name in steps.transforms:
         np.testing.assert_allclose(steps.transforms[name], lm.transforms[name], atol=1e-6)
+
+
+def test_a_sigma_step_that_cannot_be_solved_is_a_failed_candidate():
+    """hand_eye_sigma_steps: an indeterminate step (gtsam refuses the linear system) is a candidate that did not
+    converge (choose lists it, never picks it), not an exception; sigma 0 is the held solve, not a step."""
+    from fgcal.solvers.hand_eye.hand_eye_sigma_steps import SigmaSteps
+
+    class Indeterminate:
+        def optimize(self) -> None:
+            raise RuntimeError("Indeterminant linear system detected while working near variable 1")
+
+    steps = SigmaSteps.__new__(SigmaSteps)      # only the step's linear system matters here
+    steps.values0, steps.linear0 = None, None
+    steps._at = lambda linear, sigma: Indeterminate()
+    step = steps.candidate(1e-3)
+    assert not step.converged and step.sigma == 1e-3
+    with pytest.raises(ValueError, match="needs sigma > 0, got 0"):
+        steps.candidate(0.0)

@@ -21,10 +21,13 @@ the scorer from the caller; it does not import the hand-eye solver.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Collection, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import gtsam
+
+log = logging.getLogger(__name__)
 
 #: the tool-pose sigma the free-pose graph handed to :class:`SigmaSteps` is built with (its priors' rows are
 #: rescaled from this one to each candidate's)
@@ -45,14 +48,13 @@ def tool_prior_factors(graph: gtsam.NonlinearFactorGraph) -> list[int]:
 class SigmaStep:
     """One free-pose candidate: ``values`` its approximate solution (one Gauss–Newton step from the held-pose
     solution), ``linear`` its graph linearised there (reprojection rows and its tool priors at ``sigma``).
-    ``converged`` is True: :func:`fgcal.solvers.core.choices.choose` lists it as a candidate like a converged
-    solve."""
+    ``converged``: True, so that :func:`fgcal.solvers.core.choices.choose` takes it as it takes a converged solve;
+    False when the step's linear system could not be solved (listed, never chosen)."""
 
     sigma: float
     values: gtsam.Values
     linear: gtsam.GaussianFactorGraph
     converged: bool = True
-    scores: dict[int, float] = field(default_factory=dict)
 
 
 def _scaled(factor: gtsam.JacobianFactor, s: float) -> gtsam.JacobianFactor:
@@ -93,7 +95,12 @@ class SigmaSteps:
         linear = self._at(self.linear0, sigma)
         if not relinearize:
             return SigmaStep(float(sigma), self.values0, linear)
-        values = self.values0.retract(linear.optimize())
+        try:
+            delta = linear.optimize()
+        except RuntimeError as exc:     # gtsam: an indeterminate system; listed as a failed candidate, never chosen
+            log.info("tool-pose prior CV: the sigma %g step failed (%s)", sigma, str(exc).splitlines()[0])
+            return SigmaStep(float(sigma), self.values0, linear, converged=False)
+        values = self.values0.retract(delta)
         return SigmaStep(float(sigma), values, self._at(self.graph.linearize(values), sigma))
 
     def left_out(self, step: SigmaStep, folds: Sequence[Collection[str]],
