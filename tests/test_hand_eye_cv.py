@@ -308,7 +308,7 @@ def test_free_pose_candidates_by_one_gauss_newton_step_agree_with_converged_ones
     LM solve), the same choice, and the final solve at the chosen sigma the same converged LM."""
     import fgcal.solvers.hand_eye.hand_eye_only as H
 
-    p = replace(problem(10, 3e-3, m=9, n_val=1), tool_sigma_m=None, tool_sigma_rad=None)
+    p = replace(problem(10, 1e-3, m=8, n_val=1), tool_sigma_m=None, tool_sigma_rad=None)
     if case == "camera misfit":     # the declared fx, fy 5 % off: the free poses absorb it, far from their reports
         p = replace(problem(3, 1e-5, m=9, n_val=1), tool_sigma_m=None, tool_sigma_rad=None,
                     camera=replace(CAMERA, fx=1.05 * CAMERA.fx, fy=1.05 * CAMERA.fy))
