@@ -12,7 +12,8 @@ camera-model and lens-model selection by held-out validation, the Cramér–Rao 
 tracker's within / across-series evaluation, the simulated study families (unmodelled-effect variants, periodic
 joint errors, drift cases), the corner-accuracy measurements (:mod:`fgcal.vision.corner_quality`, as a module), the
 marker-quad scale terms of the marker-corner scale and the redundancy numbers of the noise estimate (the diagonal of
-the hat matrix of a whitened graph, :mod:`fgcal.solvers.core.redundancy`).
+the hat matrix of a whitened graph, :mod:`fgcal.solvers.core.redundancy`), a ChArUco board's intrinsics with its
+marker corners (``features: both`` / ``auto``).
 
 Above solvers, below plan and report (docs/architecture.md).
 """
@@ -38,6 +39,7 @@ from fgcal.sim.variants import REALISTIC, make_variants, realistic_effects
 from fgcal.solvers.camera.camera_model_selection import CAMERA_CANDIDATES, select_camera_model
 from fgcal.solvers.camera.crb import crb_covariance, crb_ratio, crb_validation_error
 from fgcal.solvers.camera.evaluate import quad_scale
+from fgcal.solvers.camera.intrinsics_features import calibrate_board_features
 from fgcal.solvers.camera.lens_model_selection import select_lens_model
 from fgcal.solvers.core.model_selection import (
     DEFAULT_CANDIDATES,
@@ -55,7 +57,8 @@ __all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_han
            "learning_curve", "learning_curve_sizes", "restrict_calibration", "run_paper_experiment", "solve_many",
            # re-exported for studies
            "CAMERA_CANDIDATES", "DEFAULT_CANDIDATES", "DEFAULT_PRIOR_SCALES", "DRIFT_CASES", "DriftSizes",
-           "JointPeriodic", "PERIODIC_CANDIDATES", "REALISTIC", "corner_quality", "crb_covariance", "crb_ratio",
+           "JointPeriodic", "PERIODIC_CANDIDATES", "REALISTIC", "calibrate_board_features", "corner_quality",
+           "crb_covariance", "crb_ratio",
            "crb_validation_error", "drifted", "evaluate_across_series", "evaluate_within_series", "fit_tracker",
            "hat_diagonal", "make_variants", "quad_scale", "realistic_effects", "select_camera_model",
            "select_lens_model", "select_model", "selection_markdown", "whitened_system"]

@@ -543,6 +543,17 @@ def _detect_many(images: Iterable[tuple[np.ndarray | None, str | None, Callable[
     return out
 
 
+def detect_refined_markers(images: Sequence[np.ndarray], settings: DetectorSettings,
+                           camera: Camera | None = None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """ArUco markers of grey ``images`` (in memory) refined as ``settings.refine`` says (``"edge"``: with
+    ``camera``'s distortion), as :func:`detect_images` detects files: per image (ids (N,), corners (N, 4, 2) [px],
+    fallback (N,) True where the edge fit failed and the subpix corners were kept)."""
+    found = _detect_many(((img, None, partial(np.asarray, img)) for img in images),
+                         _detector_from_settings(settings), settings, camera)
+    return [(np.asarray(ids, int), np.asarray(c, float).reshape(-1, 4, 2),
+             np.array([bool(f) for f in fb], bool)) for ids, c, _, fb, _ in found]
+
+
 #: per thread: settings / board key -> detector (a worker process builds its own once)
 _DETECTORS = threading.local()
 

@@ -125,6 +125,10 @@ class IntrinsicsResult:
         rms_all_px: RMS [px] of the first calibration on every detected image and corner (before rejection).
         labels: per input the label used in messages (the file name, or ``image <k>`` for arrays).
         corner_masks: input index -> (M,) True for the features of that (used) image kept in the calibration.
+        features: ChArUco boards of ``features: both`` / ``auto`` after
+            :func:`fgcal.solvers.camera.intrinsics_features.calibrate_board_features`: which features were used,
+            the joint fit's marker-corner scale, noise groups and their RMS (``rms_px`` / ``per_image_rms_px``
+            are then the saddle corners' under the joint fit), ``auto``'s CV; empty otherwise.
     """
 
     camera: Camera
@@ -140,6 +144,7 @@ class IntrinsicsResult:
     rms_all_px: float = float("nan")
     labels: list[str] = field(default_factory=list)
     corner_masks: dict[int, np.ndarray] = field(default_factory=dict)
+    features: dict = field(default_factory=dict)
 
     def per_image_table(self) -> list[dict]:
         """One row per input image: ``image`` (label), ``status`` (used / rejected / skipped), ``rms_px`` (used
@@ -276,8 +281,10 @@ def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners:
     ``min_corners`` of them (what :func:`calibrate_observed` fits; the lens-model selection cross-validates on it).
 
     The board is found by its detection cascade (:class:`fgcal.vision.board_detect.BoardDetector`; ``method``
-    forces one method). Chessboards and circle grids count only when the whole board is found; every image that
-    is not used is in ``skipped`` with the reason. Circle grids: the blob centres (corrected in the calibration).
+    forces one method); a ChArUco board of any ``features`` but ``markers``: its saddle corners (the marker
+    corners of ``both`` / ``auto`` are observed once a camera is known, :mod:`fgcal.vision.intrinsics_markers`).
+    Chessboards and circle grids count only when the whole board is found; every image that is not used is in
+    ``skipped`` with the reason. Circle grids: the blob centres (corrected in the calibration).
     """
     from fgcal.vision.board_detect import BoardDetector
 
@@ -306,7 +313,9 @@ def calibrate_board(images: Sequence[str | Path | np.ndarray], board, *, min_ima
 
     Outlier images and corners are dropped by ``rejection`` (:class:`OutlierRejection`); every image that is not
     used is in ``skipped`` with the reason. Circle-grid centres are corrected for their perspective bias with
-    each view's pose once the camera is known (two re-calibrations).
+    each view's pose once the camera is known (two re-calibrations). ChArUco boards: the saddle corners, whatever
+    their ``features``; the marker corners of ``both`` / ``auto`` are added by
+    :func:`fgcal.solvers.camera.intrinsics_features.calibrate_board_features` (the camera stage of a solve).
     """
     obs = observe_board(images, board, min_corners, method)
     return calibrate_observed(obs, model, min_images=min_images, flags=flags, rejection=rejection,

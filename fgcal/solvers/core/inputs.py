@@ -53,6 +53,9 @@ class CameraStage:
         model_selection: the lens-model cross-validation table (:meth:`~fgcal.solvers.camera.lens_model_selection.
             LensSelection.to_dict`; None when it did not run); model_warning: why the kept lens model misfits
             the images ("" when it fits).
+        features: a ChArUco calibration board with ``features: both`` / ``auto``: which features the intrinsics
+            used and the joint fit's scale and noise groups, ``auto``'s CV table under ``cv``
+            (:func:`fgcal.solvers.camera.intrinsics_features.calibrate_board_features`); None otherwise.
     """
 
     camera: Camera
@@ -64,10 +67,12 @@ class CameraStage:
     rms_all_px: float = float("nan")
     model_selection: dict | None = None
     model_warning: str = ""
+    features: dict | None = None
 
     def metrics(self) -> dict:
         """Plain numbers for ``CalibrationResult.metrics`` (calibration.yaml): the lens model, RMS, image counts,
-        the per-image table ``intrinsics_per_image`` (issue 19) and the lens-model CV table."""
+        the per-image table ``intrinsics_per_image`` (issue 19), the lens-model CV table and, for a ChArUco board
+        of ``features: both`` / ``auto``, ``intrinsics_features`` (the features used, the joint fit, auto's CV)."""
         out: dict[str, Any] = {"intrinsics": self.source, "camera_model": self.camera.model}
         if self.sigma is not None:
             rows = [dict(r) for r in self.per_image]
@@ -80,6 +85,8 @@ class CameraStage:
             out["camera_model_selection"] = self.model_selection
         if self.model_warning:
             out["camera_model_warning"] = self.model_warning
+        if self.features is not None:
+            out["intrinsics_features"] = self.features
         return out
 
 
@@ -127,7 +134,7 @@ def camera_stage(ds: Dataset, camera_model: str | None = None, cache: bool = Tru
 
 
 #: what a cached camera stage holds; bump when CameraStage or the intrinsics calibration changes its numbers
-CAMERA_CACHE_FORMAT = 1
+CAMERA_CACHE_FORMAT = 2
 
 
 def _camera_cache_path(ds: Dataset, camera_model: str | None) -> Path:
@@ -174,7 +181,7 @@ def _read_camera_cache(path: Path) -> CameraStage | None:
                      float(c["cy"]), np.asarray(c["dist"], float), str(c["model"]))
         return CameraStage(cam, str(d["source"]), float(d["rms_px"]), int(d["n_images_used"]),
                            np.asarray(d["sigma"], float), tuple(d["per_image"]), float(d["rms_all_px"]),
-                           d["model_selection"], str(d["model_warning"]))
+                           d["model_selection"], str(d["model_warning"]), d.get("features"))
     except FileNotFoundError:
         return None
     except (OSError, ValueError, KeyError, TypeError, FgcalError) as exc:
@@ -193,7 +200,7 @@ def _write_camera_cache(path: Path, stage: CameraStage) -> None:
                                                    "cx": c.cx, "cy": c.cy, "dist": c.dist, "model": c.model},
          "source": stage.source, "rms_px": stage.rms_px, "n_images_used": stage.n_images_used, "sigma": stage.sigma,
          "per_image": stage.per_image, "rms_all_px": stage.rms_all_px, "model_selection": stage.model_selection,
-         "model_warning": stage.model_warning}
+         "model_warning": stage.model_warning, "features": stage.features}
     try:
         path.parent.mkdir(exist_ok=True)
         atomic_write_text(path, json.dumps(_plain(d)))
@@ -203,6 +210,7 @@ def _write_camera_cache(path: Path, stage: CameraStage) -> None:
 
 def _calibrate_camera(ds: Dataset, camera_model: str | None) -> CameraStage:
     """Intrinsics from the calibration/ images (:func:`camera_stage` without its cache)."""
+    from fgcal.solvers.camera.intrinsics_features import calibrate_board_features
     from fgcal.solvers.camera.lens_model_selection import can_select, select_lens_model
     from fgcal.vision.intrinsics import calibrate_observed, observe_board
 
@@ -226,11 +234,12 @@ def _calibrate_camera(ds: Dataset, camera_model: str | None) -> CameraStage:
                              f"{sel.best} (or auto), or force --camera-model {model}")
         warning = why
         log.warning("intrinsics: %s (kept: --camera-model %s)", why, model)
+    res = calibrate_board_features([str(p) for p in ds.calibration_images], b, obs, res, ds.image_gamma)
     log.info("%s intrinsics from %d %s images: RMS %.3f px (%d outlier images, %d outlier corners rejected)",
              model, res.n_images_used, b.kind, res.rms_px, len(res.rejected), sum(res.corners_rejected.values()))
     return CameraStage(res.camera, b.kind, float(res.rms_px), int(res.n_images_used),
                        np.asarray(res.std_intrinsics, float), tuple(res.per_image_table()), float(res.rms_all_px),
-                       None if sel is None else sel.to_dict(), warning)
+                       None if sel is None else sel.to_dict(), warning, res.features or None)
 
 
 def _corners_csv(ds: Dataset) -> dict[str, tuple[np.ndarray, np.ndarray]]:

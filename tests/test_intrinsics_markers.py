@@ -1,0 +1,72 @@
+"""Board intrinsics from a ChArUco board's saddle corners and marker corners together (issue 25): each kind its own
+noise group, the marker-corner scale, ``auto``'s held-out choice; against OpenCV on the saddle corners alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fgcal.kinematics.lie import exp_so3, make_transform
+from fgcal.sim.render import RenderSettings, render_board
+from fgcal.solvers.camera.intrinsics_features import calibrate_board_features
+from fgcal.vision.boards import CharucoBoardSpec
+from fgcal.vision.camera import Camera
+from fgcal.vision.intrinsics import calibrate_board, calibrate_observed, observe_board
+
+CAM = Camera(640, 480, 560.0, 560.0, 322.0, 238.0, np.array([-0.15, 0.08, 4e-4, -3e-4, 0.0]))
+BOARD = CharucoBoardSpec(7, 5, 0.03, 0.022, "DICT_5X5_100", features="both")
+
+
+def views(n: int, seed: int, gamma: float = 1.0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    w, h = BOARD.size_m
+    out = []
+    for k in range(n):
+        axis = np.r_[rng.normal(size=2), 0.0]
+        R = exp_so3(axis / np.linalg.norm(axis) * np.radians(15 + 30 * k / n)) @ exp_so3([0, 0, rng.uniform(-.3, .3)])
+        t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(0.30, 0.40)])
+        out.append(render_board(CAM, BOARD, make_transform(R, t - R @ [w / 2, h / 2, 0]), int(rng.integers(1 << 30)),
+                                RenderSettings(gamma=gamma))[0])
+    return out
+
+
+def calibrate(images, board=BOARD):
+    """The camera stage's path: the saddle calibration, then the board's features (both / auto)."""
+    obs = observe_board(images, board)
+    return calibrate_board_features(images, board, obs, calibrate_observed(obs, "pinhole-radtan"))
+
+
+@pytest.fixture(scope="module")
+def linear():
+    return views(8, seed=3)
+
+
+def test_both_kinds_calibrate_with_their_own_noise_groups(linear):
+    saddle = calibrate_board(linear, CharucoBoardSpec(7, 5, 0.03, 0.022, "DICT_5X5_100", features="corners"))
+    res = calibrate(linear)
+    f = res.features
+    assert f["features"] == "both" and f["n"]["corners"] == sum(saddle.n_corners.values())
+    assert f["n"]["corners_edge"] > 2 * f["n"]["corners"]          # 4 corners per marker, most edge-refined
+    # the saddle corners' sigma [px] and the marker groups' factors on their modelled sigmas: estimated apart
+    assert 0.02 < f["sigma"]["corners"] < 0.2 and f["sigma"]["corners_edge"] != pytest.approx(1.0, abs=0.05)
+    assert abs(f["scale_percent"]) < 0.5 and f["scale_sigma"] < 0.001      # linear response: no shrink
+    assert res.rms_px <= 1.2 * saddle.rms_px                                # issue 19: within 1.2x of OpenCV's
+    assert np.all(res.std_intrinsics[:4] < 0.7 * saddle.std_intrinsics[:4])   # the marker corners inform
+    assert np.all(np.abs(res.camera.intrinsics[:4] - CAM.intrinsics[:4]) < 1.5)
+
+
+def test_a_gamma_response_is_taken_up_by_the_marker_corner_scale():
+    res = calibrate(views(6, seed=5, gamma=2.2))
+    assert -2.5 < res.features["scale_percent"] < -0.7                       # the edges move inwards (~0.5 px)
+
+
+def test_auto_chooses_by_the_left_out_saddle_corners(linear):
+    board = CharucoBoardSpec(7, 5, 0.03, 0.022, "DICT_5X5_100", features="auto")
+    obs = observe_board(linear, board)
+    res = calibrate_observed(obs, "pinhole-radtan")
+    assert calibrate_board(linear, board).features == {}                  # the vision layer: saddle corners
+    out = calibrate_board_features(linear, board, obs, res, k=3)
+    cv = out.features["cv"]
+    assert cv["candidates"] == ["corners", "both"] and cv["chosen"] in cv["candidates"]
+    assert np.shape(cv["images_px"]) == (2, 8) and np.isfinite(cv["images_px"]).all()
+    assert out.features["features"] == cv["chosen"] and out.features["asked"] == "auto"
