@@ -97,6 +97,31 @@ def test_features_both_dataset_reads_and_solves_with_a_noise_group_per_kind(tmp_
     assert max(back.marker_map.T_target_marker) >= 1_000_000
 
 
+def test_staged_pnp_places_the_marker_corners_at_the_estimated_scale(tmp_path):
+    """The staged PnP of a both map: s estimated between PnP passes and applied to the marker corners' board
+    coordinates (the result's map unscaled, s its parameter); held at 1 the shrink stays in the residuals."""
+    problem = board_problem(BOTH, seed=3, n=10, sigma_px=0.1)
+    _write_dataset(tmp_path, problem, shrink=0.97)
+    from fgcal.solvers.camera.staged import StagedOptions, pnp_per_image, staged_marker_corner_scale
+    from fgcal.solvers.pipeline import CalibrationRun, InputOptions, staged_start
+    from fgcal.vision.boards import scaled_marker_map
+
+    problem = CalibrationRun(fgcal.load_dataset(tmp_path), InputOptions()).problem
+    res = staged_start(problem)                       # the staged solve without its verdict (two graph solves)
+    scale = res.metrics["marker_corner_scale"]
+    assert scale["estimated"] and res.parameter_names[-1] == "marker_corner_scale", scale
+    assert abs(scale["scale_percent"] + 3.0) < 0.05 and abs(scale["residual_scale_percent"]) < 0.05, scale
+    np.testing.assert_allclose(res.marker_map.corners_target(), problem.marker_map.corners_target())
+    cal = problem.images_of(calibration=True)
+    off = StagedOptions(estimate_marker_corner_scale=False)
+    assert staged_marker_corner_scale(problem, cal, problem.marker_map, off, None) is None
+    obs = [problem.observations[i] for i in cal]
+    rms = [pnp_per_image([problem.image_names[i] for i in cal], [o.marker_ids for o in obs],
+                         [o.corners_px for o in obs], mm, problem.camera, [])[2].rms()
+           for mm in (problem.marker_map, scaled_marker_map(problem.marker_map, scale["scale"]))]
+    assert rms[1] < 0.5 * rms[0] and res.metrics["reprojection_rms_px"] == pytest.approx(rms[1], rel=0.05)
+
+
 def test_features_both_with_a_marker_missing_a_corner_is_refused(tmp_path):
     problem = board_problem(BOTH, seed=4, n=12, sigma_px=0.1)
     _write_dataset(tmp_path, problem, shrink=1.0, drop_one_corner=True)

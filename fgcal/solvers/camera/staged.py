@@ -7,6 +7,10 @@
 4. hand-eye AX = ZB with the *nominal* kinematics (Shah's method + refinement, :mod:`fgcal.solvers.core.handeye`);
 5. tool poses in the base frame (eq. 36), averaged over repeated frames of one configuration;
 6. the iterative least squares on He et al.'s POE error model (:func:`fgcal.solvers.core.identify.identify`).
+
+A ChArUco ``features: both`` map: step 3 places the marker corners at the marker-corner scale s (the joint graph's
+variable, docs/targets.md), estimated between PnP passes; the result's map stays unscaled (the graph starts from
+it) and s is its parameter ``marker_corner_scale`` (predictions apply it).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from fgcal.errors import SolveError
+from fgcal.factors.keys import MARKER_CORNER_SCALE_NAME
 from fgcal.io.dataset import Kind
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import average_pose
@@ -25,6 +30,13 @@ from fgcal.records.result import CalibrationResult, Iteration, Residuals
 from fgcal.solvers.camera.marker_map import estimate_marker_map
 from fgcal.solvers.core.handeye import handeye_for_setup
 from fgcal.solvers.core.identify import identify
+from fgcal.vision.boards import (
+    determines_marker_corner_scale,
+    is_marker_corner_id,
+    marker_corner_offsets,
+    scaled_marker_map,
+)
+from fgcal.vision.camera import project_points
 from fgcal.vision.detect import Detections
 from fgcal.vision.pnp import pnp_marker_map
 
@@ -44,6 +56,10 @@ class StagedOptions:
         damping: the POE least squares shortens or damps a step that raises the cost (True); False: the paper's
             plain iteration, which can run away (for studies, :func:`fgcal.solvers.core.identify.identify`'s
             ``damping``; docs/reliability-solvers.md).
+        estimate_marker_corner_scale: a ChArUco ``features: both`` map: the marker corners' board coordinates
+            scaled about their marker centres by s (the graph's marker-corner scale), s estimated between PnP
+            passes (:func:`staged_marker_corner_scale`); None (default): when the calibration images hold saddle
+            corners and marker corners (the saddle corners carry the board's scale); False: s = 1.
     """
 
     estimate_marker_map: bool = True
@@ -52,6 +68,7 @@ class StagedOptions:
     min_markers: int = 1
     weight_corners: bool = True
     damping: bool = True
+    estimate_marker_corner_scale: bool | None = None
 
 
 def pnp_per_image(names: list[str], marker_ids: list[np.ndarray], corners_px: list[np.ndarray], marker_map,
@@ -77,6 +94,70 @@ def pnp_per_image(names: list[str], marker_ids: list[np.ndarray], corners_px: li
         per_image.append((name, pnp.marker_ids, pnp.residuals_px))
     T = np.stack(poses) if poses else np.zeros((0, 4, 4))
     return T, np.array(used, int), Residuals.from_markers(per_image)
+
+
+#: PnP passes of the staged marker-corner scale at most (s re-estimated between them); stop when s moves less
+STAGED_SCALE_PASSES = 4
+STAGED_SCALE_TOLERANCE = 1e-5
+
+
+def marker_corner_scale_step(observations: list, T_cam_target: np.ndarray, marker_map, camera,  # noqa: ANN001
+                             scale: float, weighted: bool = True) -> tuple[float, int]:
+    """The Gauss-Newton step of the marker-corner scale s at fixed per-image poses: (ds, marker corners used).
+
+    Marker corner c of marker m sits at ``centre_m + s (corner - centre_m)`` (:func:`fgcal.vision.boards.
+    marker_corner_offsets`); the step minimises the (``weighted``: 1/σ²) squared reprojection residuals of the
+    marker corners of ``observations`` (one per pose of ``T_cam_target``) over s alone. Corners beyond 5x their
+    image's median residual (a PnP outlier) are left out."""
+    num = den = 0.0
+    n = 0
+    known = set(marker_map.T_target_marker)
+    for o, T in zip(observations, T_cam_target, strict=True):
+        ids = np.asarray(o.marker_ids, int)
+        sel = is_marker_corner_id(ids) & np.isin(ids, list(known))
+        if not sel.any():
+            continue
+        ids_m = ids[sel]
+        d = marker_corner_offsets(marker_map, ids_m)
+        pts = marker_map.corners_target(ids_m.tolist())[:, 0] + (scale - 1.0) * d
+        p_cam = pts @ T[:3, :3].T + T[:3, 3]
+        front = p_cam[:, 2] > 0
+        uv, J_p, _ = project_points(p_cam[front], camera.intrinsics, camera.model, jacobians=True)
+        r = uv - o.corners_px[sel][front, 0]
+        J_s = (J_p @ (d[front] @ T[:3, :3].T)[:, :, None])[:, :, 0]
+        length = np.linalg.norm(r, axis=1)
+        ok = length <= 5.0 * max(float(np.median(length)), 1e-9)
+        w = 1.0 / np.asarray(o.sigma_px[sel][front, 0], float) ** 2 if weighted else np.ones(len(r))
+        w = w[ok]
+        num += float(np.sum(w[:, None] * J_s[ok] * r[ok]))
+        den += float(np.sum(w[:, None] * J_s[ok] ** 2))
+        n += int(ok.sum())
+    return (-num / den if den > 0 else 0.0), n
+
+
+def staged_marker_corner_scale(problem: VisionProblem, cal_images: np.ndarray, marker_map, opts: StagedOptions,  # noqa: ANN001
+                               sigmas: list | None) -> float | None:
+    """The staged pipeline's marker-corner scale s (a ChArUco ``features: both`` map): whole-map PnP per image
+    with the marker corners at s, s re-estimated at those poses (:func:`marker_corner_scale_step`), until it moves
+    by less than :data:`STAGED_SCALE_TOLERANCE` (:data:`STAGED_SCALE_PASSES` PnP passes at most). None when s is
+    not estimated (``opts.estimate_marker_corner_scale`` False, or None and the calibration images do not hold
+    both kinds: :func:`fgcal.vision.boards.determines_marker_corner_scale`)."""
+    obs = [problem.observations[i] for i in cal_images]
+    asked = opts.estimate_marker_corner_scale
+    if asked is False or marker_map.points_per_feature != 1 or not determines_marker_corner_scale(
+            o.marker_ids for o in obs):
+        return None
+    scale = 1.0
+    names = [problem.image_names[i] for i in cal_images]
+    for _ in range(STAGED_SCALE_PASSES):
+        T, used, _ = pnp_per_image(names, [o.marker_ids for o in obs], [o.corners_px for o in obs],
+                                   scaled_marker_map(marker_map, scale), problem.camera, [], opts.min_markers, sigmas)
+        ds, _ = marker_corner_scale_step([obs[j] for j in used], T, marker_map, problem.camera, scale,
+                                         opts.weight_corners)
+        scale += ds
+        if abs(ds) < STAGED_SCALE_TOLERANCE:
+            break
+    return float(scale)
 
 
 def solve_staged(problem: VisionProblem, options: StagedOptions | None = None) -> CalibrationResult:
@@ -106,11 +187,13 @@ def solve_staged(problem: VisionProblem, options: StagedOptions | None = None) -
     else:
         marker_map, map_rms = mm, float("nan")
     timings["marker_map"] = time.perf_counter() - t0
-    # 3. PnP per image
+    # 3. PnP per image (a ChArUco both map: the marker corners at the estimated marker-corner scale)
     t1 = time.perf_counter()
+    mc_scale = staged_marker_corner_scale(problem, cal_images, marker_map, opts, sigmas)
     T_cam_target, used, residuals = pnp_per_image(
         [problem.image_names[i] for i in cal_images], [problem.observations[i].marker_ids for i in cal_images],
-        [problem.observations[i].corners_px for i in cal_images], marker_map, cam, skipped, opts.min_markers,
+        [problem.observations[i].corners_px for i in cal_images],
+        marker_map if mc_scale is None else scaled_marker_map(marker_map, mc_scale), cam, skipped, opts.min_markers,
         sigmas)
     used = cal_images[used]
     if len(used) < 3:
@@ -138,6 +221,9 @@ def solve_staged(problem: VisionProblem, options: StagedOptions | None = None) -
     timings["total"] = time.perf_counter() - t0
     robot = replace(ident.robot, source=f"calibrated by fgcal (staged) from {problem.robot.name}")
     names = robot.parameter_names()
+    values, sig = ident.parameters, np.full(len(names), np.nan)
+    if mc_scale is not None:     # the map stays unscaled (the graph's start); predictions apply s by this name
+        names, values, sig = [*names, MARKER_CORNER_SCALE_NAME], np.r_[values, mc_scale], np.r_[sig, np.nan]
     history = [Iteration(h.iteration, h.cost, "pose residual sum of squares", "rad^2 + m^2",
                          {"position_mean_mm": h.calibration.position_mean_mm,
                           "orientation_mean_deg": h.calibration.orientation_mean_deg, "update_norm": h.update_norm,
@@ -148,7 +234,7 @@ def solve_staged(problem: VisionProblem, options: StagedOptions | None = None) -
         converged=ident.converged, status=ident.status,
         message=f"POE least squares: {ident.status} after {ident.iterations} iterations",
         transforms=transforms, marker_map=marker_map, camera=cam, parameter_names=names,
-        parameter_values=ident.parameters, parameter_sigmas=np.full(len(names), np.nan),
+        parameter_values=values, parameter_sigmas=sig,
         identifiability=ident.identifiability, history=history, residuals=residuals,
         metrics={"reprojection_rms_px": residuals.rms(), "marker_map_rms_px": map_rms,
                  "hand_eye_consistency_mean_mm": float(he.mean_position_mm),
