@@ -224,6 +224,36 @@ def test_hand_eye_graph_estimates_the_marker_corner_scale():
     assert res.metrics["validation"]["reprojection_rms_px"] < 0.3      # validation predicts the scaled corners
 
 
+def test_hand_eye_graph_estimates_a_noise_group_per_corner_kind():
+    """The hand-eye-only graph of a both board: saddle corners (0.1 px) and marker corners (0.1 px rendered + 0.5 px
+    more) in their own noise groups, each sigma estimated from its residuals (as the joint graph's)."""
+    from fgcal.kinematics.setup import get_setup
+    from fgcal.solvers.hand_eye.hand_eye_only import HandEyeProblem, solve_hand_eye_graph
+
+    problem = board_problem(BOTH, seed=7, n=10, sigma_px=0.1)
+    rng = np.random.default_rng(3)
+    all_ids = np.array(problem.marker_map.ids)
+    ids, corners, kinds = [], [], {}
+    for name, o in zip(problem.image_names, problem.observations, strict=True):
+        i, uv = all_ids[o.marker_ids], o.corners_px[:, 0].copy()
+        is_m = is_marker_corner_id(i)
+        uv[is_m] += rng.normal(0.0, 0.5, (int(is_m.sum()), 2))
+        ids.append(i)
+        corners.append(uv[:, None])
+        kinds[name] = {int(f): "edge" if m else "saddle" for f, m in zip(i, is_m, strict=True)}
+    t = problem.truth
+    p = HandEyeProblem(get_setup("eye-to-hand"), problem.camera, problem.marker_map, problem.image_names,
+                       t["robot"].fk(t["joints"]), ids, corners, problem.is_calibration, 0.1, 1e-4, 1e-4,
+                       corner_kinds=kinds)
+    assert p.corner_groups() == {"saddle": "corners", "edge": "corners_edge"}
+    res = solve_hand_eye_graph(p, loss="none", estimate_noise=True, check_frames=None)
+    groups = res.metrics["noise_estimation"]["groups"]
+    assert set(groups) == {"corners", "corners_edge", "tool_position", "tool_rotation"}, groups
+    est = {g: v["estimated"] for g, v in groups.items()}
+    assert 0.07 < est["corners"] < 0.14 and 0.4 < est["corners_edge"] < 0.6, est
+    assert groups["corners_edge"]["unit"] == "px" and groups["corners_edge"]["n"] > 4 * groups["corners"]["n"] / 3
+
+
 def test_a_bad_features_value_is_one_line(tmp_path):
     with pytest.raises(InputError, match=r"features must be one of \['corners', 'markers', 'both', 'auto'\]") as e:
         board_spec_from_dict({**AUTO.to_dict(), "features": "saddle"})

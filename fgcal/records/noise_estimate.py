@@ -15,8 +15,8 @@ from fgcal.errors import InputError
 from fgcal.validate import show
 
 #: the unit of each noise group's sigma (SI)
-UNITS = {"corners": "px", "encoder": "rad", "tool_position": "m", "tool_rotation": "rad",
-         "tracker_position": "m", "tracker_rotation": "rad"}
+UNITS = {"corners": "px", "corners_edge": "px", "corners_subpix": "px", "encoder": "rad", "tool_position": "m",
+         "tool_rotation": "rad", "tracker_position": "m", "tracker_rotation": "rad"}
 METHOD = "iterated VCE"
 
 

@@ -254,7 +254,9 @@ DEFAULTS = {"graph": "auto", "hand_eye": False, "tracker": "auto"}
 
 
 def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult:
-    """The hand-eye-only graph with corner, tool-position and tool-rotation sigmas estimated.
+    """The hand-eye-only graph with corner, tool-position and tool-rotation sigmas estimated (a ChArUco ``features:
+    both`` board: one corner group per kind, :meth:`~fgcal.solvers.hand_eye.hand_eye_only.HandEyeProblem.
+    corner_groups`).
 
     Args:
         p: a :class:`fgcal.solvers.hand_eye.hand_eye_only.HandEyeProblem` (its sigmas are the declared ones).
@@ -263,8 +265,14 @@ def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult
     from dataclasses import replace
 
     declared = {"corners": p.pixel_sigma_px, "tool_position": p.tool_sigma_m, "tool_rotation": p.tool_sigma_rad}
+    # a ChArUco features: both board: the marker corners' groups (corners_edge, corners_subpix) apart, as in the
+    # joint graph (corner_groups); their declared sigma is the problem's (the saddle corners' unless given)
+    kinds = {g: p.kind_pixel_sigma_px.get(g, p.pixel_sigma_px) for g in set(p.corner_groups().values())
+             if g != "corners"}
+    declared.update(kinds)
     return iterate(lambda s: solve(replace(p, pixel_sigma_px=s["corners"], tool_sigma_m=s["tool_position"],
-                                           tool_sigma_rad=s["tool_rotation"])), declared, max_rounds)[0]
+                                           tool_sigma_rad=s["tool_rotation"],
+                                           kind_pixel_sigma_px={g: s[g] for g in kinds})), declared, max_rounds)[0]
 
 
 def joint_graph_sigmas(problem, graph_options) -> dict[str, float]:  # noqa: ANN001

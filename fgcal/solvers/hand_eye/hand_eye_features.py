@@ -9,10 +9,11 @@ scale). Each is cross-validated by the hand-eye graph's grouped 5-fold CV (one G
 corners** (those of the ``corners`` problem), so a kind is not rewarded for predicting its own corners; the paired
 one-standard-error rule keeps the baseline unless ``both`` predicts them better by more than one paired SE.
 
-Why ``corners`` is the baseline here (``both`` in the camera graph): the hand-eye graph weighs every corner with one
-``pixel_sigma`` — it has no per-kind noise groups and no balance of the kinds (:func:`fgcal.solvers.core.choices.
-balance_kinds`), so ``both`` there is the marker corners at the saddle corners' weight and has to show that it
-predicts better.
+Why ``corners`` is the baseline here (``both`` in the camera graph): the hand-eye graph's default solve weighs every
+corner with one ``pixel_sigma`` — its per-kind noise groups (:meth:`fgcal.solvers.hand_eye.hand_eye_only.HandEyeProblem.
+corner_groups`) are estimated only with ``estimate_noise`` (off by default there) and there is no balance of the kinds
+(:func:`fgcal.solvers.core.choices.balance_kinds`), so ``both`` there is the marker corners at the saddle corners'
+weight and has to show that it predicts better.
 """
 
 from __future__ import annotations

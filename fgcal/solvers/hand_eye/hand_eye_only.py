@@ -74,6 +74,12 @@ class HandEyeProblem:
             check tries them too (:func:`fgcal.io.pose_formats.alternative_readings`).
         memo: what the solves of this problem and its variants share (:mod:`fgcal.solvers.hand_eye.hand_eye_memo`;
             set by :func:`solve_hand_eye_problem` for one default solve; None: nothing is kept).
+        corner_kinds: a ChArUco ``features: both`` board: image name -> feature id -> its kind (``saddle``, or
+            ``edge`` / ``subpix`` for marker corners: the edge fit's outcome); keyed by name and id, so that any
+            subset of the images and corners keeps it. None: every corner one kind.
+        kind_pixel_sigma_px: the corner noise [px] of the marker-corner groups (``corners_edge``,
+            ``corners_subpix``: :func:`fgcal.solvers.core.noise.corner_groups`) when the problem holds saddle and
+            marker corners; a group not given has ``pixel_sigma_px`` (the saddle corners' ``corners`` group).
     """
 
     setup: Setup
@@ -93,6 +99,8 @@ class HandEyeProblem:
     tool_pose_alternatives: tuple = ()
     camera_warning: str = ""        # the intrinsics stage's lens-model misfit warning (CameraStage.model_warning)
     memo: SolveMemo | None = field(default=None, compare=False, repr=False)
+    corner_kinds: dict[str, dict[int, str]] | None = None
+    kind_pixel_sigma_px: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.setup = get_setup(self.setup)
@@ -105,6 +113,32 @@ class HandEyeProblem:
 
     def indices(self, calibration: bool) -> np.ndarray:
         return np.flatnonzero(self.is_calibration == calibration)
+
+    def corner_groups(self, images: Sequence[int] | None = None) -> dict[str, str]:
+        """Corner kind -> noise group over ``images`` (default: the calibration images;
+        :func:`fgcal.solvers.core.noise.corner_groups`: saddle and marker corners apart when both are there)."""
+        if self.corner_kinds is None:
+            return {"saddle": "corners"}
+        idx = self.indices(calibration=True) if images is None else images
+        kinds = {self.kind_of(i)[j] for i in idx for j in range(len(self.marker_ids[i]))}
+        return noise.corner_groups(kinds)
+
+    def kind_of(self, i: int) -> list[str]:
+        """The kind of each feature of image ``i`` (``saddle`` where none is recorded)."""
+        kinds = (self.corner_kinds or {}).get(self.image_names[i], {})
+        return [kinds.get(int(f), "saddle") for f in self.marker_ids[i]]
+
+    def corner_sigmas(self, i: int, groups: dict[str, str]) -> tuple[np.ndarray | float, list[str]]:
+        """Image ``i``'s corner sigmas [px] (per corner, or the one ``pixel_sigma_px``) and each corner's group
+        under ``groups`` (:meth:`corner_groups`)."""
+        per = self.marker_map.points_per_feature
+        names = [groups.get(k, "corners") for k in self.kind_of(i)] if self.corner_kinds is not None else \
+            ["corners"] * len(self.marker_ids[i])
+        names = [g for g in names for _ in range(per)]
+        if all(g == "corners" for g in names):
+            return self.pixel_sigma_px, names
+        return np.array([self.pixel_sigma_px if g == "corners" else self.kind_pixel_sigma_px.get(
+            g, self.pixel_sigma_px) for g in names]), names
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -413,7 +447,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
                                                         if m >= MARKER_CORNER_ID_BASE}) // 4)
     if scale is not None:
         res.metrics["marker_corner_scale"] = scale
-    noise.keep(res, g.graph, result)
+    noise.keep(res, g.graph, result, row_groups=g.row_groups or None)
     res._image_factors = g.image_factors    # noqa: SLF001 - unsaved: the one-step folds (leave_out_image_rms)
     res._linear = lin                       # noqa: SLF001 - unsaved: the graph linearised at the solution
     if staged is None:
@@ -431,9 +465,14 @@ def _graph_key(p: HandEyeProblem, used, sig_k: np.ndarray | None, loss: str, los
     the solve options."""
     parts: list = [p.setup.name, *_camera_key(p.camera), p.pixel_sigma_px, p.tool_sigma_m, p.tool_sigma_rad, sig_k,
                    loss, loss_k, max_iterations, _has_corner_scale(p, used)]
+    groups = p.corner_groups()
+    if set(groups.values()) != {"corners"}:       # kinds apart: their sigmas and each corner's group
+        parts += [sorted(p.kind_pixel_sigma_px.items())]
     for i in used:
         name, _, corners, T, pts = _image_key(p, i)
         parts += [name, corners.reshape(-1, 2), T, None if pts is None else np.round(pts.reshape(-1, 3), 12) + 0.0]
+        if set(groups.values()) != {"corners"}:
+            parts += [p.corner_sigmas(i, groups)[1]]
     return digest("graph", *parts)
 
 
@@ -569,6 +608,8 @@ class _HandEyeGraph:
         self.S = K.MARKER_CORNER_SCALE if _has_corner_scale(p, used) else None
         self.offsets: dict[int, np.ndarray] = {}
         self.image_factors: dict[int, str] = {}     # graph factor index -> the image of that reprojection factor
+        self.row_groups: dict[int, list[str]] = {}  # graph factor index -> each row's noise group (kinds apart)
+        groups = p.corner_groups()
         self.held = p.tool_sigma_m == 0 and p.tool_sigma_rad == 0
         self.values, self.graph = gtsam.Values(), gtsam.NonlinearFactorGraph()
         self.values.insert(self.B, gtsam.Pose3(X_b0))
@@ -595,9 +636,12 @@ class _HandEyeGraph:
             if not self.held:
                 self.values.insert(keys[2], gtsam.Pose3(p.T_base_tool[i]))
                 self.graph.add(gtsam.PriorFactorPose3(keys[2], gtsam.Pose3(p.T_base_tool[i]), tool_noise))
+            sig, names = p.corner_sigmas(i, groups)
+            if len(set(names)) > 1 or names[:1] != ["corners"]:
+                self.row_groups[self.graph.size()] = [g for g in names for _ in range(2)]
             self.image_factors[self.graph.size()] = p.image_names[i]
             self.graph.add(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(uv)), keys,
-                                              self._error(i, pts, uv, sig_k is not None, loss, loss_k)))
+                                              self._error(i, pts, uv, sig, sig_k is not None, loss, loss_k)))
 
     def tool_pose(self, values: gtsam.Values, i: int) -> np.ndarray:
         """Image ``i``'s T_base_tool in ``values`` (the report when held)."""
@@ -612,14 +656,15 @@ class _HandEyeGraph:
         pts, uv = self.points[i]
         return (pts if self.S is None else pts + (self.scale(values) - 1.0) * self.offsets[i]), uv
 
-    def _error(self, i: int, pts: np.ndarray, uv: np.ndarray, with_k: bool, loss: str, loss_k: float):
+    def _error(self, i: int, pts: np.ndarray, uv: np.ndarray, sigma_px: np.ndarray | float, with_k: bool, loss: str,
+               loss_k: float):
         p = self.p
 
         def error(this, v, H):
             intr = v.atVector(self.K) if with_k else self.intrinsics
             pts_s, _ = self.target_points(v, i)
             e, J = tool_pose_residual(v.atPose3(self.B).matrix(), self.tool_pose(v, i), v.atPose3(self.T).matrix(),
-                                      pts_s, uv, intr, p.pixel_sigma_px, loss, loss_k, H is not None, p.setup,
+                                      pts_s, uv, intr, sigma_px, loss, loss_k, H is not None, p.setup,
                                       p.camera.model, self.offsets.get(i))
             if H is not None:
                 blocks = [J["base_side"], J["tool_side"]] + ([] if self.held else [J["tool"]])
@@ -899,13 +944,31 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
         raise SolveError(f"{ds.root}: only {sum(is_cal)} calibration images show the target; hand-eye needs at "
                          "least 3")
     pix = float(pixel_sigma_px or ds.noise.pixel_sigma_px)
+    kinds = _corner_kinds(ds, det, names, ids_l)
     p = HandEyeProblem(ds.setup, cam.camera, mm, names, np.stack(poses), ids_l, corners_l, np.array(is_cal), pix,
                        ds.noise.tool_sigma_m, ds.noise.tool_sigma_rad, skipped, cam.sigma,
-                       np.asarray(pose_ids), _alternatives_by_image(s), cam.model_warning)
+                       np.asarray(pose_ids), _alternatives_by_image(s), cam.model_warning, corner_kinds=kinds)
     return p, {**cam.metrics(), **det.stats, "refine": refine,
                "features_dropped": {"id not in the target": n_unknown} if n_unknown else {},
                "split": "samples.csv" if split_seed is None and np.any(s.split != "") else
                f"random, seed {0 if split_seed is None else split_seed}"}
+
+
+def _corner_kinds(ds, det, names: list[str], ids: list[np.ndarray]) -> dict[str, dict[int, str]] | None:  # noqa: ANN001
+    """A ChArUco ``features: both`` board's corner kinds (:attr:`HandEyeProblem.corner_kinds`): saddle corners
+    ``saddle``, marker corners ``edge`` or, where the detection's edge fit failed, ``subpix``; None otherwise."""
+    from fgcal.vision.boards import has_both_features, is_marker_corner_id
+
+    if not has_both_features(ds.target):
+        return None
+    out = {}
+    for name, kept in zip(names, ids, strict=True):
+        all_ids, _ = det.detections.get(name, (np.zeros(0, int), None))
+        fb = (det.fallback or {}).get(name, np.zeros(len(all_ids), bool))
+        by_id = {int(f): ("subpix" if b else "edge") if is_marker_corner_id(np.array([f]))[0] else "saddle"
+                 for f, b in zip(np.asarray(all_ids, int), np.asarray(fb, bool), strict=True)}
+        out[name] = {int(f): by_id.get(int(f), "saddle") for f in kept}
+    return out
 
 
 def _alternatives_by_image(samples) -> tuple:  # noqa: ANN001 - fgcal.io.dataset.Samples
