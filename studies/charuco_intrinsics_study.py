@@ -4,7 +4,7 @@
     .venv/bin/python studies/charuco_intrinsics_study.py --real ../shared/datasets/ical-charuco-static
 
 Renders: ``--n-images`` views of a 7 x 5 ChArUco board (30 / 22 mm, DICT_5X5_100) by a 640 x 480 camera with
-distortion (tests/test_intrinsics_markers.py's), with a linear or gamma camera response (not declared to the
+distortion (tests/scenes.py's ``board_views``), with a linear or gamma camera response (not declared to the
 detector, as on a real camera); per render one row: the intrinsics' error against the rendered camera (fx, cx [px]),
 the saddle-corner RMS of each fit against OpenCV's calibrateCamera on the same saddle corners, the marker-corner
 scale, the noise groups, and ``auto``'s CV (left-out saddle-corner RMS of ``corners`` / ``both``, the choice).
@@ -26,23 +26,15 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from fgcal import Camera, CharucoBoardSpec, RenderSettings, exp_so3, make_transform, render_board  # noqa: E402
+from fgcal import Camera, CharucoBoardSpec  # noqa: E402
 from fgcal.experiments import calibrate_board_features  # noqa: E402
+from tests.scenes import BOARD_VIEW_CAMERA, board_views  # noqa: E402
 
-CAM = Camera(640, 480, 560.0, 560.0, 322.0, 238.0, np.array([-0.15, 0.08, 4e-4, -3e-4, 0.0]))
+CAM = BOARD_VIEW_CAMERA
 
 
 def views(board: CharucoBoardSpec, n: int, seed: int, gamma: float) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    w, h = board.size_m
-    out = []
-    for k in range(n):
-        axis = np.r_[rng.normal(size=2), 0.0]
-        R = exp_so3(axis / np.linalg.norm(axis) * np.radians(15 + 30 * k / n)) @ exp_so3([0, 0, rng.uniform(-.3, .3)])
-        t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(0.30, 0.40)])
-        out.append(render_board(CAM, board, make_transform(R, t - R @ [w / 2, h / 2, 0]), int(rng.integers(1 << 30)),
-                                RenderSettings(gamma=gamma))[0])
-    return out
+    return board_views(board, n, seed, gamma)
 
 
 def row(images: list, board_args: tuple, truth: Camera | None) -> dict:

@@ -63,3 +63,26 @@ def eye_in_hand_board_scene(rng: np.random.Generator, n: int = 30):
                     min_marker_side_px=15.0)
     spread = np.array([0.3, 0.25, 0.25, 0.35, 0.35, 0.8])
     return scene, scene.sample_configurations(n, rng, Q_CENTER, spread, min_markers=4)
+
+
+#: a 640 x 480 camera with distortion for rendered board views (tests/test_intrinsics_markers.py)
+BOARD_VIEW_CAMERA = Camera(640, 480, 560.0, 560.0, 322.0, 238.0, np.array([-0.15, 0.08, 4e-4, -3e-4, 0.0]))
+
+
+def board_views(board, n: int, seed: int, gamma: float = 1.0, camera: Camera = BOARD_VIEW_CAMERA,  # noqa: ANN001
+                distance=(0.30, 0.40)) -> list[np.ndarray]:
+    """``n`` rendered views of ``board`` (a board spec) by ``camera``, tilted 15–45° in varied directions at
+    ``distance`` [m], with a ``gamma`` camera response (:class:`fgcal.sim.render.RenderSettings`)."""
+    from fgcal.kinematics.lie import exp_so3
+    from fgcal.sim.render import RenderSettings, render_board
+
+    rng = np.random.default_rng(seed)
+    w, h = board.size_m
+    out = []
+    for k in range(n):
+        axis = np.r_[rng.normal(size=2), 0.0]
+        R = exp_so3(axis / np.linalg.norm(axis) * np.radians(15 + 30 * k / n)) @ exp_so3([0, 0, rng.uniform(-.3, .3)])
+        t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(*distance)])
+        out.append(render_board(camera, board, make_transform(R, t - R @ [w / 2, h / 2, 0]), int(rng.integers(1 << 30)),
+                                RenderSettings(gamma=gamma))[0])
+    return out

@@ -6,28 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fgcal.kinematics.lie import exp_so3, make_transform
-from fgcal.sim.render import RenderSettings, render_board
 from fgcal.solvers.camera.intrinsics_features import calibrate_board_features
 from fgcal.vision.boards import CharucoBoardSpec
-from fgcal.vision.camera import Camera
 from fgcal.vision.intrinsics import calibrate_board, calibrate_observed, observe_board
+from tests.scenes import BOARD_VIEW_CAMERA, board_views
 
-CAM = Camera(640, 480, 560.0, 560.0, 322.0, 238.0, np.array([-0.15, 0.08, 4e-4, -3e-4, 0.0]))
+CAM = BOARD_VIEW_CAMERA
 BOARD = CharucoBoardSpec(7, 5, 0.03, 0.022, "DICT_5X5_100", features="both")
 
 
 def views(n: int, seed: int, gamma: float = 1.0) -> list[np.ndarray]:
-    rng = np.random.default_rng(seed)
-    w, h = BOARD.size_m
-    out = []
-    for k in range(n):
-        axis = np.r_[rng.normal(size=2), 0.0]
-        R = exp_so3(axis / np.linalg.norm(axis) * np.radians(15 + 30 * k / n)) @ exp_so3([0, 0, rng.uniform(-.3, .3)])
-        t = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(0.30, 0.40)])
-        out.append(render_board(CAM, BOARD, make_transform(R, t - R @ [w / 2, h / 2, 0]), int(rng.integers(1 << 30)),
-                                RenderSettings(gamma=gamma))[0])
-    return out
+    return board_views(BOARD, n, seed, gamma)
 
 
 def calibrate(images, board=BOARD):
