@@ -139,8 +139,9 @@ CAMERA_CACHE_FORMAT = 2
 
 def _camera_cache_path(ds: Dataset, camera_model: str | None) -> Path:
     """``<dataset>/.fgcal-cache/intrinsics-<key>.json``: the key is a SHA-256 over the cache format, the fgcal version,
-    the calibration board, its detection method, the lens model asked for and every calibration image's path, size
-    and mtime (:func:`fgcal.vision.detect.file_key`) — any change of these calibrates again."""
+    the calibration board, its detection method, the lens model asked for, the images' gamma (the edge refinement of
+    a ChArUco board's marker corners linearises with it) and every calibration image's path, size and mtime
+    (:func:`fgcal.vision.detect.file_key`) — any change of these calibrates again."""
     import hashlib
     from importlib.metadata import PackageNotFoundError, version
 
@@ -151,7 +152,7 @@ def _camera_cache_path(ds: Dataset, camera_model: str | None) -> Path:
     except PackageNotFoundError:      # a checkout on sys.path, not installed
         fgcal_version = "unknown"
     h = hashlib.sha256(repr((CAMERA_CACHE_FORMAT, fgcal_version, ds.calibration_board,
-                             ds.detection.get("calibration_method", "auto"), camera_model)).encode())
+                             ds.detection.get("calibration_method", "auto"), camera_model, ds.image_gamma)).encode())
     for p in ds.calibration_images:
         h.update(f"\n{p}:{file_key(p)}".encode())
     return ds.root / ".fgcal-cache" / f"intrinsics-{h.hexdigest()[:24]}.json"
