@@ -543,13 +543,15 @@ def _detect_many(images: Iterable[tuple[np.ndarray | None, str | None, Callable[
     return out
 
 
-def detect_refined_markers(images: Sequence[np.ndarray], settings: DetectorSettings,
+def detect_refined_markers(loaders: Iterable[Callable[[], np.ndarray]], settings: DetectorSettings,
                            camera: Camera | None = None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """ArUco markers of grey ``images`` (in memory) refined as ``settings.refine`` says (``"edge"``: with
-    ``camera``'s distortion), as :func:`detect_images` detects files: per image (ids (N,), corners (N, 4, 2) [px],
-    fallback (N,) True where the edge fit failed and the subpix corners were kept)."""
-    found = _detect_many(((img, None, partial(np.asarray, img)) for img in images),
-                         _detector_from_settings(settings), settings, camera)
+    """ArUco markers of the grey images ``loaders`` return (each called once to detect, and again only if the edge
+    refinement samples outside the part it kept of the image: one image in memory at a time), refined as
+    ``settings.refine`` says (``"edge"``: with ``camera``'s distortion), as :func:`detect_images` detects files: per
+    image (ids (N,), corners (N, 4, 2) [px], fallback (N,) True where the edge fit failed and the subpix corners
+    were kept)."""
+    found = _detect_many(((load(), None, load) for load in loaders), _detector_from_settings(settings), settings,
+                         camera)
     return [(np.asarray(ids, int), np.asarray(c, float).reshape(-1, 4, 2),
              np.array([bool(f) for f in fb], bool)) for ids, c, _, fb, _ in found]
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -88,7 +89,7 @@ def observe_marker_corners(images: Sequence[str | Path | np.ndarray], board, use
     ids_b, quads_b = board.marker_corners_board()
     where = {int(m): j for j, m in enumerate(ids_b)}
     settings = DetectorSettings(board.dictionary, refine="edge", image_gamma=image_gamma)
-    found = detect_refined_markers([_grey(images[k]) for k in used], settings, camera)
+    found = detect_refined_markers([partial(_grey, images[k]) for k in used], settings, camera)
     limit = DEFAULT_MAX_VIEW_ANGLE_RAD if max_view_angle_rad is None else max_view_angle_rad
     out = MarkerCornerObservations([], [], [], [], [])
     for ids, quads, fb in found:
