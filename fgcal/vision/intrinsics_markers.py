@@ -147,29 +147,29 @@ class JointIntrinsicsFit:
 
 
 def _residuals(k: np.ndarray, s: float, T: np.ndarray, model: str, obj: list[np.ndarray], px: list[np.ndarray],
-               mk: MarkerCornerObservations, masks: list[np.ndarray], jac: bool):
-    """Per image: saddle (r (M, 2), J_k, J_pose) and marker (r, J_k, J_s, J_pose) blocks."""
-    out = []
+               mk: MarkerCornerObservations, masks: list[np.ndarray], jac: bool) -> list[list[tuple]]:
+    """Per image: saddle (r (M, 2), J_k, J_s, J_pose) and marker (r, J_k, J_s, J_pose) blocks (``jac`` False:
+    (r,) alone); every point of every image projected in one call."""
+    sets, p_cam, d_cam = [], [], []
     for i, Ti in enumerate(T):
         R, t = Ti[:3, :3], Ti[:3, 3]
-        blocks = []
-        pts = [(obj[i], px[i], None)]
         m = masks[i]
-        pts.append((mk.centres[i][m] + s * mk.offsets[i][m], mk.points_px[i][m], mk.offsets[i][m]))
-        for o, q, d in pts:
-            p_cam = o @ R.T + t
-            if not jac:
-                blocks.append((project_points(p_cam, k, model) - q if len(o) else np.zeros((0, 2)),))
-                continue
-            if not len(o):
-                blocks.append((np.zeros((0, 2)), np.zeros((0, 2, len(k))), np.zeros((0, 2, 1)), np.zeros((0, 2, 6))))
-                continue
-            uv, J_p, J_k = project_points(p_cam, k, model, jacobians=True)
-            J_pose = np.concatenate([J_p @ -skew(p_cam), J_p], axis=-1)
-            J_s = (J_p @ (d @ R.T)[:, :, None]) if d is not None else np.zeros((len(o), 2, 1))
-            blocks.append((uv - q, J_k, J_s, J_pose))
-        out.append(blocks)
-    return out
+        for o, q, d in ((obj[i], px[i], None), (mk.centres[i][m] + s * mk.offsets[i][m], mk.points_px[i][m],
+                                                mk.offsets[i][m])):
+            sets.append(q)
+            p_cam.append(o @ R.T + t)
+            d_cam.append(np.zeros((len(o), 3)) if d is None else d @ R.T)
+    n = np.cumsum([0, *[len(q) for q in sets]])
+    P = np.concatenate(p_cam)
+    if not jac:
+        uv = project_points(P, k, model)
+        r = [uv[a:b] - q for a, b, q in zip(n[:-1], n[1:], sets, strict=True)]
+        return [[(r[2 * i],), (r[2 * i + 1],)] for i in range(len(T))]
+    uv, J_p, J_k = project_points(P, k, model, jacobians=True)
+    J_pose = np.concatenate([J_p @ -skew(P), J_p], axis=-1)
+    J_s = J_p @ np.concatenate(d_cam)[:, :, None]
+    blocks = [(uv[a:b] - q, J_k[a:b], J_s[a:b], J_pose[a:b]) for a, b, q in zip(n[:-1], n[1:], sets, strict=True)]
+    return [[blocks[2 * i], blocks[2 * i + 1]] for i in range(len(T))]
 
 
 def _weights(mk: MarkerCornerObservations, masks: list[np.ndarray], level: dict[str, float]) -> list[np.ndarray]:
@@ -256,7 +256,7 @@ def fit_intrinsics_joint(obj: Sequence[np.ndarray], px: Sequence[np.ndarray], ma
             blocks_n = _system(k_n, s_n, T_n, model, obj, px, markers, masks, level, estimate_scale)
             H_n, g_n, cost_n = _normal(blocks_n, n_par)
             if cost_n < cost:
-                small = cost - cost_n < 1e-9 * cost
+                small = cost - cost_n < 1e-7 * cost
                 k, s, T, blocks, H, g, cost = k_n, s_n, T_n, blocks_n, H_n, g_n, cost_n
                 lam = max(lam / 10.0, 1e-12)
                 if small:

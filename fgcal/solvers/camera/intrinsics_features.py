@@ -47,8 +47,11 @@ INTRINSICS_FEATURE_CANDIDATES = ("corners", "both")
 MIN_TRAIN_IMAGES = 4
 
 
-#: noise rounds of a fold's joint fit (it starts at the levels of the fit on every image)
+#: noise rounds and Levenberg-Marquardt iterations per round of a fold's joint fit (it starts at the levels of the
+#: fit on every image; the rational lens model's correlated coefficients take ~30 small steps to the last 0.5 % of
+#: the cost, which changes no left-out score by more than its SE)
 FOLD_NOISE_ROUNDS = 2
+FOLD_ITERATIONS = 10
 
 
 def _scores(kept: BoardObservations, markers: MarkerCornerObservations, model: str, train: np.ndarray,
@@ -58,7 +61,7 @@ def _scores(kept: BoardObservations, markers: MarkerCornerObservations, model: s
     fit = fit_intrinsics([kept.points_board[i] for i in train], [kept.points_px[i] for i in train], kept.size, model)
     joint = fit_intrinsics_joint([kept.points_board[i] for i in train], [kept.points_px[i] for i in train],
                                  markers.subset(train), fit.camera, fit.T_cam_board, levels=levels,
-                                 max_rounds=FOLD_NOISE_ROUNDS if levels else 8)
+                                 max_rounds=FOLD_NOISE_ROUNDS if levels else 8, max_iterations=FOLD_ITERATIONS)
     out = np.full((2, len(test)), np.inf)
     for c, cam in enumerate((fit.camera, joint.camera)):
         for j, i in enumerate(test):
@@ -134,5 +137,5 @@ def calibrate_board_features(images: Sequence[str | Path | np.ndarray], board,  
     return result
 
 
-__all__ = ["FOLD_NOISE_ROUNDS", "INTRINSICS_FEATURE_CANDIDATES", "MIN_TRAIN_IMAGES", "calibrate_board_features",
-           "choose_intrinsics_features"]
+__all__ = ["FOLD_ITERATIONS", "FOLD_NOISE_ROUNDS", "INTRINSICS_FEATURE_CANDIDATES", "MIN_TRAIN_IMAGES",
+           "calibrate_board_features", "choose_intrinsics_features"]
