@@ -97,6 +97,31 @@ def test_features_both_dataset_reads_and_solves_with_a_noise_group_per_kind(tmp_
     assert max(back.marker_map.T_target_marker) >= 1_000_000
 
 
+def test_staged_pnp_places_the_marker_corners_at_the_estimated_scale(tmp_path):
+    """The staged PnP of a both map: s estimated between PnP passes and applied to the marker corners' board
+    coordinates (the result's map unscaled, s its parameter); held at 1 the shrink stays in the residuals."""
+    problem = board_problem(BOTH, seed=3, n=10, sigma_px=0.1)
+    _write_dataset(tmp_path, problem, shrink=0.97)
+    from fgcal.solvers.camera.staged import StagedOptions, pnp_per_image, staged_marker_corner_scale
+    from fgcal.solvers.pipeline import CalibrationRun, InputOptions, staged_start
+    from fgcal.vision.boards import scaled_marker_map
+
+    problem = CalibrationRun(fgcal.load_dataset(tmp_path), InputOptions()).problem
+    res = staged_start(problem)                       # the staged solve without its verdict (two graph solves)
+    scale = res.metrics["marker_corner_scale"]
+    assert scale["estimated"] and res.parameter_names[-1] == "marker_corner_scale", scale
+    assert abs(scale["scale_percent"] + 3.0) < 0.05 and abs(scale["residual_scale_percent"]) < 0.05, scale
+    np.testing.assert_allclose(res.marker_map.corners_target(), problem.marker_map.corners_target())
+    cal = problem.images_of(calibration=True)
+    off = StagedOptions(estimate_marker_corner_scale=False)
+    assert staged_marker_corner_scale(problem, cal, problem.marker_map, off, None) is None
+    obs = [problem.observations[i] for i in cal]
+    rms = [pnp_per_image([problem.image_names[i] for i in cal], [o.marker_ids for o in obs],
+                         [o.corners_px for o in obs], mm, problem.camera, [])[2].rms()
+           for mm in (problem.marker_map, scaled_marker_map(problem.marker_map, scale["scale"]))]
+    assert rms[1] < 0.5 * rms[0] and res.metrics["reprojection_rms_px"] == pytest.approx(rms[1], rel=0.05)
+
+
 def test_features_both_with_a_marker_missing_a_corner_is_refused(tmp_path):
     problem = board_problem(BOTH, seed=4, n=12, sigma_px=0.1)
     _write_dataset(tmp_path, problem, shrink=1.0, drop_one_corner=True)
@@ -197,6 +222,36 @@ def test_hand_eye_graph_estimates_the_marker_corner_scale():
     k = res.parameter_names.index("marker_corner_scale")
     assert abs(res.parameter_values[k] - 0.985) < 0.001 and 0 < res.parameter_sigmas[k] < 0.001
     assert res.metrics["validation"]["reprojection_rms_px"] < 0.3      # validation predicts the scaled corners
+
+
+def test_hand_eye_graph_estimates_a_noise_group_per_corner_kind():
+    """The hand-eye-only graph of a both board: saddle corners (0.1 px) and marker corners (0.1 px rendered + 0.5 px
+    more) in their own noise groups, each sigma estimated from its residuals (as the joint graph's)."""
+    from fgcal.kinematics.setup import get_setup
+    from fgcal.solvers.hand_eye.hand_eye_only import HandEyeProblem, solve_hand_eye_graph
+
+    problem = board_problem(BOTH, seed=7, n=10, sigma_px=0.1)
+    rng = np.random.default_rng(3)
+    all_ids = np.array(problem.marker_map.ids)
+    ids, corners, kinds = [], [], {}
+    for name, o in zip(problem.image_names, problem.observations, strict=True):
+        i, uv = all_ids[o.marker_ids], o.corners_px[:, 0].copy()
+        is_m = is_marker_corner_id(i)
+        uv[is_m] += rng.normal(0.0, 0.5, (int(is_m.sum()), 2))
+        ids.append(i)
+        corners.append(uv[:, None])
+        kinds[name] = {int(f): "edge" if m else "saddle" for f, m in zip(i, is_m, strict=True)}
+    t = problem.truth
+    p = HandEyeProblem(get_setup("eye-to-hand"), problem.camera, problem.marker_map, problem.image_names,
+                       t["robot"].fk(t["joints"]), ids, corners, problem.is_calibration, 0.1, 1e-4, 1e-4,
+                       corner_kinds=kinds)
+    assert p.corner_groups() == {"saddle": "corners", "edge": "corners_edge"}
+    res = solve_hand_eye_graph(p, loss="none", estimate_noise=True, check_frames=None)
+    groups = res.metrics["noise_estimation"]["groups"]
+    assert set(groups) == {"corners", "corners_edge", "tool_position", "tool_rotation"}, groups
+    est = {g: v["estimated"] for g, v in groups.items()}
+    assert 0.07 < est["corners"] < 0.14 and 0.4 < est["corners_edge"] < 0.6, est
+    assert groups["corners_edge"]["unit"] == "px" and groups["corners_edge"]["n"] > 4 * groups["corners"]["n"] / 3
 
 
 def test_a_bad_features_value_is_one_line(tmp_path):
