@@ -12,7 +12,7 @@ import pytest
 
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.links import link_segments, stretched
-from fgcal.kinematics.setup import EYE_TO_HAND
+from fgcal.kinematics.setup import EYE_TO_HAND, MeasurementType
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.sim.drift import DriftSizes, drifted
 from fgcal.solvers.drift.drift import NOT_ENOUGH_DATA, STILL_GOOD, CheckOptions, check_data
@@ -20,6 +20,8 @@ from fgcal.solvers.drift.drift_hypotheses import hypotheses
 from fgcal.solvers.drift.drift_models import calibrated_markers, camera_check_data
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from tests.scenes import eye_in_hand_board_scene, small_scene
+
+POSE = MeasurementType.POSE
 
 PX, JS = 0.05, 2e-5          # edge-refined corners [px], an encoder of a few µrad [rad] (docs/history.md)
 
@@ -216,15 +218,15 @@ def test_tracker_check_refits_the_base_and_names_a_moved_probe(ur5):
 
         return noisy_poses(Xb @ robot.fk(Qm) @ Xt, rng, sig[0], sig[1])
 
-    res = solve_tracker(ur5, Q[:60], measure(actual, X_b, X_t, Q[:60]), "pose", sig[0], sig[1],
+    res = solve_tracker(ur5, Q[:60], measure(actual, X_b, X_t, Q[:60]), POSE, sig[0], sig[1],
                         TrackerOptions(model="dh"), init={"T_tool_probe": X_t})
     moved_base = exp_se3([0.0, 0.0, 1.0, 2.0, -1.0, 0.0]) @ X_b       # a new tracker placement
     Qc = Q[60:]
-    still = check_data(res, tracker_check_data(res, Qc, measure(actual, moved_base, X_t, Qc), "pose", *sig))
+    still = check_data(res, tracker_check_data(res, Qc, measure(actual, moved_base, X_t, Qc), POSE, *sig))
     assert still.verdict == STILL_GOOD, still.lines()
     assert still.fit("offset:1").dof == 0                # absorbed by the refitted base
     probe = X_t @ exp_se3([0.0, 0.0, 0.0, 0.0, 0.0, 5e-4])            # the probe 0.5 mm further out
-    out = check_data(res, tracker_check_data(res, Qc, measure(actual, moved_base, probe, Qc), "pose", *sig))
+    out = check_data(res, tracker_check_data(res, Qc, measure(actual, moved_base, probe, Qc), POSE, *sig))
     assert out.best == "probe" and out.refit is not None, out.lines()
     t = out.fit("probe").size["translation_mm"]
     assert abs(t[0] - 0.5) < 3 * t[1]

@@ -16,11 +16,14 @@ from fgcal.errors import DatasetError, InputError
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3, inv_se3, log_se3, quat_wxyz_from_matrix
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.sim.robots import compliant_robot
 from fgcal.solvers.camera.camera_model_selection import calibration_only, select_camera_model
 from fgcal.solvers.core.model_selection import blocked_splits, fit_tracker, grouped_kfold
 from fgcal.testing import assert_jacobian_close, numerical_jacobian
 from tests.conftest import REPO
+
+POSE = MeasurementType.POSE
 
 UR10 = REPO / "configs" / "robots" / "ur10.yaml"
 
@@ -172,7 +175,7 @@ def test_gravity_direction_is_recovered_through_the_compliance():
     Xt = exp_se3(np.array([0.01, 0.02, -1.57, 0.0, 0.001, 0.093]))
     noise = np.concatenate([rng.normal(0, 1e-5, (150, 3)), rng.normal(0, 2e-5, (150, 3))], axis=1)
     M = exp_se3(np.array([0.1, -0.2, 1.5, 2.0, -3.0, 0.2])) @ truth.fk(Q) @ Xt @ exp_se3(noise)
-    fit = fit_tracker(m, robot, Q, M, "pose", 1e-5, 2e-5, 1.0, "none", T_tool_probe0=Xt, max_iterations=60)
+    fit = fit_tracker(m, robot, Q, M, POSE, 1e-5, 2e-5, 1.0, "none", T_tool_probe0=Xt, max_iterations=60)
     got = fit.delta[-2:]
     assert fit.converged and np.abs(got - tilt).max() < 0.15 * np.abs(tilt).max(), got
     assert abs(m.values(robot, fit.delta)["gravity_tilt_mrad"] - 1e3 * np.linalg.norm(tilt)) < 8

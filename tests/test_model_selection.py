@@ -12,8 +12,12 @@ from fgcal.errors import InputError
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3, quat_wxyz_from_matrix
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.solvers.core.model_selection import blocked_splits, fit_tracker, grouped_kfold, select_model
 from fgcal.solvers.tracker.tracker import TrackerOptions, evaluate, solve_tracker
+
+POSE = MeasurementType.POSE
+
 
 UR10 = Path(__file__).resolve().parents[1] / "configs" / "robots" / "ur10.yaml"
 
@@ -73,9 +77,9 @@ def test_blocked_splits_skip_joints_a_small_robot_does_not_have(scene):
 def test_dense_fit_reaches_the_graph_minimum(scene):
     robot, Q, M, _, Xt = scene
     model = ErrorModel.from_name("dh+compliance", robot)
-    fit = fit_tracker(model, robot, Q, M, "pose", 1e-5, 2e-5, 1.0, "none", T_tool_probe0=Xt)
+    fit = fit_tracker(model, robot, Q, M, POSE, 1e-5, 2e-5, 1.0, "none", T_tool_probe0=Xt)
     opts = TrackerOptions(model="dh+compliance", loss="none", compute_covariance=False)
-    res = solve_tracker(robot, Q, M, "pose", 1e-5, 2e-5, opts, init={"T_tool_probe": Xt})
+    res = solve_tracker(robot, Q, M, POSE, 1e-5, 2e-5, opts, init={"T_tool_probe": Xt})
     assert fit.converged and res.converged
     a = evaluate(fit.robot, fit.T_tracker_base, fit.T_tool_probe, Q, M)["position_errors_mm"]
     Xb, Xt = res.transforms["T_tracker_base"], res.transforms["T_tool_probe"]
@@ -85,7 +89,7 @@ def test_dense_fit_reaches_the_graph_minimum(scene):
 
 def test_selection_picks_compliance_on_compliant_truth(scene):
     robot, Q, M, pose_id, Xt = scene
-    sel = select_model(robot, Q, M, pose_id, "pose", 1e-5, 2e-5, ("dh", "dh+compliance", "poe"), (None,), k=3,
+    sel = select_model(robot, Q, M, pose_id, POSE, 1e-5, 2e-5, ("dh", "dh+compliance", "poe"), (None,), k=3,
                        blocked_joints=(1,), loss="none", T_tool_probe0=Xt)
     assert sel.chosen_model == "dh+compliance[2,3]", sel.markdown()
     row = {(r["model"], r["prior_scale"]): r for r in sel.rows}
@@ -148,12 +152,12 @@ def test_fold_fit_from_the_full_fits_linearisation_equals_linearising_the_fold(s
     robot, Q, M, pose_id, Xt = scene
     Q, M = Q[:60], M[:60]          # a cheap fit: 60 rows (robust loss on, as select_model)
     model = ErrorModel.from_name("dh", robot)
-    full = fit_tracker(model, robot, Q, M, "pose", 1e-5, 2e-5, 1.0, "huber", T_tool_probe0=Xt)
+    full = fit_tracker(model, robot, Q, M, POSE, 1e-5, 2e-5, 1.0, "huber", T_tool_probe0=Xt)
     if full.linearisation is None:
         full.linearisation = ms.linearise(model, robot, full.delta, full.T_tracker_base, full.T_tool_probe, Q, M,
-                                          "pose", ms.whitening("pose", 1e-5, 2e-5), "huber", 3.0)
+                                          POSE, ms.whitening(POSE, 1e-5, 2e-5), "huber", 3.0)
     rows = np.arange(60) % 4 != 0
-    args = (model, robot, Q, M, "pose", (1e-5, 2e-5), 1.0, "huber", 3.0, full, rows)
+    args = (model, robot, Q, M, POSE, (1e-5, 2e-5), 1.0, "huber", 3.0, full, rows)
     calls = []
     real = ms.linearise
 

@@ -9,6 +9,7 @@ import pytest
 
 import fgcal
 from fgcal.errors import InputError
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.result import CalibrationResult
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.camera.graph import GraphOptions
@@ -16,6 +17,8 @@ from fgcal.solvers.core import noise
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from tests.scenes import small_scene
 from tests.test_handeye_only import make_dataset
+
+POSE = MeasurementType.POSE
 
 
 @pytest.fixture(scope="module")
@@ -94,8 +97,8 @@ def test_tracker_position_and_rotation_sigmas_are_recovered():
     _, Q, M, _, Xt = _synthetic(robot, 100, 4, 1e-5, 5e-5)
     init = {"T_tool_probe": Xt @ exp_se3(np.array([0, 0, 0.01, 0, 0, -0.016]))}
     opts = TrackerOptions(model="poe", compute_covariance=False)
-    res = noise.solve_tracker("pose", 1e-4, 5e-4, None, lambda sx, sr, _sj: solve_tracker(
-        robot, Q, M, "pose", sx, sr, opts, init))                       # declared 10x the truth
+    res = noise.solve_tracker(POSE, 1e-4, 5e-4, None, lambda sx, sr, _sj: solve_tracker(
+        robot, Q, M, POSE, sx, sr, opts, init))                       # declared 10x the truth
     g = res.metrics["noise_estimation"]["groups"]
     assert abs(g["tracker_position"]["estimated"] / 1e-5 - 1) < 0.15
     assert abs(g["tracker_rotation"]["estimated"] / 5e-5 - 1) < 0.15

@@ -6,11 +6,14 @@ import numpy as np
 import pytest
 
 from fgcal.errors import InputError
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.core.outliers import DROPPED_SIGMA_PX, OutlierOptions, Rejections, reject_image, robust_sigma
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from fgcal.vision.observations import ImageCorners
 from tests.scenes import small_scene
+
+POSE = MeasurementType.POSE
 
 
 def contaminate(problem, fraction, rng):
@@ -165,7 +168,7 @@ def test_tracker_graph_at_20_percent_outliers_within_1_5x_of_clean():
     opts = TrackerOptions(model="dh", compute_covariance=False)
 
     def solve(Mx, keep=slice(None)):
-        return solve_tracker(robot, Q[keep], Mx[keep], "pose", 2.5e-4, 5e-4, opts, init)
+        return solve_tracker(robot, Q[keep], Mx[keep], POSE, 2.5e-4, 5e-4, opts, init)
 
     def err(res) -> float:
         return evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], Qv,
@@ -173,10 +176,10 @@ def test_tracker_graph_at_20_percent_outliers_within_1_5x_of_clean():
 
     rows = [f"samples.csv line {i + 2}" for i in range(len(Q))]
     clean, huber = err(solve(M)), err(solve(D))
-    robust = solve_tracker_robust(lambda k: solve(D, k), Q, D, "pose", rows, OutlierOptions())
+    robust = solve_tracker_robust(lambda k: solve(D, k), Q, D, POSE, rows, OutlierOptions())
     assert err(robust) < 1.5 * clean < huber, (clean, err(robust), huber)
     left_out = {item for item, why in robust.skipped if "measurement beyond" in why}
     assert left_out == {rows[i] for i in np.flatnonzero(bad)}
     assert robust.metrics["outliers"] == {"measurements_dropped": int(bad.sum())}
-    again = solve_tracker_robust(lambda k: solve(M, k), Q, M, "pose", rows, OutlierOptions())
+    again = solve_tracker_robust(lambda k: solve(M, k), Q, M, POSE, rows, OutlierOptions())
     assert again.metrics["outliers"] == {"measurements_dropped": 0} and err(again) == pytest.approx(clean)

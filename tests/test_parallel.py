@@ -16,7 +16,11 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from fgcal.errors import InputError, SolveError
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.solvers.core import parallel
+
+POSE = MeasurementType.POSE
+
 
 
 def square(offset: int, x: int) -> int:
@@ -178,7 +182,7 @@ def test_bootstrap_learning_curve_and_select_model_match_the_serial_run(client):
 
     robot = load_robot(UR10)
     _, Qt, M, _, _ = _synthetic(robot, 40, 3, 1e-5, 5e-5)
-    sels = [select_model(robot, Qt, M, np.arange(40), "pose", 1e-5, 2e-5, ("frames", "dh"), (0.1,), k=3,
+    sels = [select_model(robot, Qt, M, np.arange(40), POSE, 1e-5, 2e-5, ("frames", "dh"), (0.1,), k=3,
                          blocked_joints=(1,), client=c) for c in (None, client)]
     assert sels[0].rows == sels[1].rows and sels[0].chosen_model == sels[1].chosen_model
 

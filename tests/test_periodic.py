@@ -14,12 +14,15 @@ from fgcal.factors.tracker import whitening
 from fgcal.io.robot_file import load_robot, save_robot
 from fgcal.kinematics.error_model import PRIOR_SIGMAS, ErrorModel, parse_model
 from fgcal.kinematics.periodic import periodic_error, periodic_rate
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.identifiability import block_independence
 from fgcal.sim.effects import JointPeriodic
 from fgcal.solvers.core.model_selection import MIN_PERIODIC_INDEPENDENCE, fit_tracker, periodic_joints
 from fgcal.solvers.tracker.tracker_choices import select_model_fast
 from fgcal.testing import assert_jacobian_close, numerical_jacobian
 from tests.tracker_sets import tracker_set
+
+POSE = MeasurementType.POSE
 
 REPO = Path(__file__).resolve().parents[1]
 UR10 = REPO / "configs" / "robots" / "ur10.yaml"
@@ -113,7 +116,7 @@ def test_periodic_joints_drops_a_joint_that_barely_moves(tmp_path):
     Q = Q.copy()
     Q[:, 5] = 0.3 + np.random.default_rng(0).uniform(-0.1, 0.1, len(Q))
     model = ErrorModel.from_name("dh+periodic x2", ds.robot)
-    joints, ind = periodic_joints(model, ds.robot, Q, M, "pose", whitening("pose", 1e-5, 5e-5),
+    joints, ind = periodic_joints(model, ds.robot, Q, M, POSE, whitening(POSE, 1e-5, 5e-5),
                                   (s.T_tracker_base, s.T_tool_probe))
     assert joints == (0, 1, 2, 3, 4)
     assert ind["wrist_3"] < MIN_PERIODIC_INDEPENDENCE < min(ind[n] for n in ds.robot.joint_names[:5])
@@ -136,11 +139,11 @@ def _rows(s):
 def test_recovers_an_injected_periodic_error(periodic_set):
     ds, Q, M, _ = _rows(periodic_set)
     model = ErrorModel.from_name("dh+periodic x2", ds.robot)
-    fit = fit_tracker(model, ds.robot, Q, M, "pose", 1e-5, 5e-5, None, "huber", 3.0)
+    fit = fit_tracker(model, ds.robot, Q, M, POSE, 1e-5, 5e-5, None, "huber", 3.0)
     est = fit.robot.joint_periodic
     true = periodic_set.truth.joint_periodic
     assert np.abs(est - true).max() < 1.5e-5           # rad, against amplitudes of 60-200 µrad
-    rigid = fit_tracker(ErrorModel.from_name("dh", ds.robot), ds.robot, Q, M, "pose", 1e-5, 5e-5, None, "huber", 3.0)
+    rigid = fit_tracker(ErrorModel.from_name("dh", ds.robot), ds.robot, Q, M, POSE, 1e-5, 5e-5, None, "huber", 3.0)
     assert fit.cost < 0.1 * rigid.cost
 
 
@@ -154,7 +157,7 @@ def test_its_physical_prior_barely_biases_amplitudes_of_its_size(periodic_set, m
     err = {}
     for sig in (PRIOR_SIGMAS["periodic_rad"], 1e-5):
         monkeypatch.setitem(PRIOR_SIGMAS, "periodic_rad", sig)
-        fit = fit_tracker(model, ds.robot, Q, M, "pose", 1e-5, 5e-5, 0.01, "huber", 3.0)
+        fit = fit_tracker(model, ds.robot, Q, M, POSE, 1e-5, 5e-5, 0.01, "huber", 3.0)
         err[sig] = np.abs(fit.robot.joint_periodic - true).max()
     assert err[2e-4] < 2e-5
     assert err[1e-5] > 3 * err[2e-4]
@@ -165,11 +168,11 @@ CANDIDATES = ("dh", "dh+periodic x1", "dh+periodic x2")
 
 def test_cross_validation_picks_it_when_the_truth_has_it(periodic_set):
     ds, Q, M, pid = _rows(periodic_set)
-    sel = select_model_fast(ds.robot, Q, M, pid, "pose", 1e-5, 5e-5, CANDIDATES, (1.0,), choose_prior=False)
+    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, CANDIDATES, (1.0,), choose_prior=False)
     assert sel.selection.chosen_model == "dh+periodic[1-6]x2"
 
 
 def test_cross_validation_does_not_pick_it_on_an_exact_model(tmp_path):
     ds, Q, M, pid = _rows(tracker_set(tmp_path / "clean", m=120, seed=3, repeats=0))
-    sel = select_model_fast(ds.robot, Q, M, pid, "pose", 1e-5, 5e-5, CANDIDATES, (1.0,), choose_prior=False)
+    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, CANDIDATES, (1.0,), choose_prior=False)
     assert sel.selection.chosen_model == "dh"

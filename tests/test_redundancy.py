@@ -11,10 +11,13 @@ import scipy.sparse as sp
 
 import fgcal
 from fgcal.kinematics.lie import exp_se3
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.camera.graph import GraphOptions, solve_graph
 from fgcal.solvers.core import noise, redundancy
 from tests.scenes import small_scene
+
+POSE = MeasurementType.POSE
 
 #: |Δ redundancy| between the two computations, relative to the group's row count (measured: <= 3e-12)
 TOLERANCE = 1e-6
@@ -89,7 +92,7 @@ def test_hand_eye_and_tracker_graphs_match_the_dense_hat_matrix(tmp_path: Path):
     robot = load_robot(UR10)
     _, Q, M, _, Xt = _synthetic(robot, 30, 4, 1e-5, 5e-5)
     init = {"T_tool_probe": Xt @ exp_se3(np.array([0, 0, 0.01, 0, 0, -0.016]))}
-    res = solve_tracker(robot, Q, M, "pose", 1e-4, 5e-4, TrackerOptions(model="dh", compute_covariance=False), init)
+    res = solve_tracker(robot, Q, M, POSE, 1e-4, 5e-4, TrackerOptions(model="dh", compute_covariance=False), init)
     assert set(assert_same(*noise._kept(res))) == {"tracker_position", "tracker_rotation"}   # noqa: SLF001
 
 

@@ -12,7 +12,11 @@ import yaml
 
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.error_model import ErrorModel
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.result import CalibrationResult, ResultError, load_result
+
+POSE = MeasurementType.POSE
+
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -96,5 +100,5 @@ def test_the_solvers_set_the_typed_model(ur10):
     M = ur10.fk(Q)
     staged = solve_staged_tracker(ur10, Q, M, max_iterations=2)
     assert staged.error_model.free_twists and staged.error_model.n_joints == 6
-    graph = solve_tracker(ur10, Q, M, "pose", 1e-5, 1e-4, TrackerOptions(model="offsets", compute_covariance=False))
+    graph = solve_tracker(ur10, Q, M, POSE, 1e-5, 1e-4, TrackerOptions(model="offsets", compute_covariance=False))
     assert graph.error_model.name == graph.metrics["model"]["model"] == "offsets"

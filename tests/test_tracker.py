@@ -26,6 +26,7 @@ from fgcal.io.importers.ipa_ur10 import euler_xyz_intrinsic, import_ipa_series, 
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import adjoint, exp_se3, inv_se3
+from fgcal.kinematics.setup import MEASUREMENT_TYPES, MeasurementType, get_measurement_type
 from fgcal.sim.robots import perturb_robot, random_configurations
 from fgcal.solvers.tracker.tracker import (
     TrackerOptions,
@@ -37,6 +38,7 @@ from fgcal.solvers.tracker.tracker import (
 )
 from fgcal.testing import assert_jacobian_close, numerical_jacobian
 
+POINT, POSE = MeasurementType.POINT, MeasurementType.POSE
 ROOT = Path(__file__).resolve().parents[1]
 UR10 = ROOT / "configs" / "robots" / "ur10.yaml"
 DATA = ROOT.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"
@@ -59,10 +61,10 @@ def _scene(robot, m=6, seed=1, noise=2e-2):
 # ---------------------------------------------------------------------------------------------------------
 # factor Jacobians
 
-@pytest.mark.parametrize("kind", ["pose", "point"])
+@pytest.mark.parametrize("kind", [POSE, POINT])
 def test_residual_jacobians_match_central_differences(robot, kind):
     tw, Q, Xb, Xt, T = _scene(robot)
-    M = T if kind == "pose" else T[:, :3, 3]
+    M = T if kind is POSE else T[:, :3, 3]
     w = whitening(kind, 1e-3, 1e-2)
     Th = robot.T_home
     _, J = tracker_residual(tw, Th, Q, Xb, Xt, M, kind, w, jacobians=True)
@@ -87,9 +89,9 @@ def test_residual_jacobians_match_central_differences(robot, kind):
 
 def test_huber_is_applied_per_measurement(robot):
     tw, Q, Xb, Xt, T = _scene(robot)
-    w = whitening("pose", 1e-3, 1e-2)
-    e0, J0 = tracker_residual(tw, robot.T_home, Q, Xb, Xt, T, "pose", w, jacobians=True)
-    e1, J1 = tracker_residual(tw, robot.T_home, Q, Xb, Xt, T, "pose", w, "huber", 3.0, jacobians=True)
+    w = whitening(POSE, 1e-3, 1e-2)
+    e0, J0 = tracker_residual(tw, robot.T_home, Q, Xb, Xt, T, POSE, w, jacobians=True)
+    e1, J1 = tracker_residual(tw, robot.T_home, Q, Xb, Xt, T, POSE, w, "huber", 3.0, jacobians=True)
     a = np.linalg.norm(e0.reshape(-1, 6), axis=1)
     rho = np.where(a > 3, 3 * a - 4.5, 0.5 * a * a)
     assert np.allclose(0.5 * np.sum(e1.reshape(-1, 6) ** 2, axis=1), rho)     # exact robust cost
@@ -120,10 +122,10 @@ def _central_check(factor: gtsam.NonlinearFactor, values: gtsam.Values, eps: flo
     assert np.allclose(-b, factor.whitenedError(values))
 
 
-@pytest.mark.parametrize("kind", ["pose", "point"])
+@pytest.mark.parametrize("kind", [POSE, POINT])
 def test_custom_factor_linearisation(robot, kind):
     tw, Q, Xb, Xt, T = _scene(robot, m=4)
-    M = T if kind == "pose" else T[:, :3, 3]
+    M = T if kind is POSE else T[:, :3, 3]
     tk = TrackerKeys([K.twist(i) for i in range(6)], K.T_TRACKER_BASE, K.T_TOOL_PROBE)
     jkeys = [K.joints(0), K.joints(1), K.joints(0), K.joints(2)]         # a repeated configuration
     Q[2] = Q[0]
@@ -140,18 +142,18 @@ def test_custom_factor_linearisation(robot, kind):
 
 def test_gauge_directions_leave_predictions_unchanged(robot):
     tw, Q, Xb, Xt, T = _scene(robot)
-    w = whitening("pose", 1e-3, 1e-2)
-    _, J = tracker_residual(tw, robot.T_home, Q, Xb, Xt, T, "pose", w, jacobians=True)
+    w = whitening(POSE, 1e-3, 1e-2)
+    _, J = tracker_residual(tw, robot.T_home, Q, Xb, Xt, T, POSE, w, jacobians=True)
     N = tracker_gauge_directions(tw, robot.T_home, Xt)
     A = np.concatenate([J["twists"], J["base"], J["probe"]], axis=1)
     assert np.abs(A @ N).max() < 1e-6 * np.abs(A).max()
 
 
-@pytest.mark.parametrize(("name", "kind"), [("dh+compliance", "pose"), ("offsets+compliance+gains", "point"),
-                                          ("poe", "pose")])
+@pytest.mark.parametrize(("name", "kind"), [("dh+compliance", POSE), ("offsets+compliance+gains", POINT),
+                                          ("poe", POSE)])
 def test_model_factor_linearisation(robot, name, kind):
     tw, Q, Xb, Xt, T = _scene(robot, m=4)
-    M = T if kind == "pose" else T[:, :3, 3]
+    M = T if kind is POSE else T[:, :3, 3]
     model = ErrorModel.from_name(name, robot)
     Q[2] = Q[0]
     jkeys = [K.joints(0), K.joints(1), K.joints(0), K.joints(2)]
@@ -171,7 +173,7 @@ def test_model_gauge_is_annihilated_by_the_measurement_jacobian(robot, name):
     tw, Q, Xb, Xt, T = _scene(robot, m=10)
     model = ErrorModel.from_name(name, robot)
     delta = 1e-3 * np.random.default_rng(3).standard_normal(model.n_params)
-    _, J = model_tracker_residual(model, robot, delta, Q, Xb, Xt, T, "pose", whitening("pose", 1e-3, 1e-2),
+    _, J = model_tracker_residual(model, robot, delta, Q, Xb, Xt, T, POSE, whitening(POSE, 1e-3, 1e-2),
                                   jacobians=True)
     g = model.gauge(robot, delta)
     N = np.concatenate([g.delta, -g.base, -adjoint(inv_se3(Xt)) @ g.tool])
@@ -203,9 +205,9 @@ def test_dh_compliance_recovers_compliance_and_extrapolates(robot):
     Mv = Xb @ truth.fk(Qv) @ Xt
     out = {}
     for name in ("dh+compliance", "poe"):
-        res = solve_tracker(robot, Q, M, "pose", 1e-5, 2e-5, TrackerOptions(model=name, loss="none"))
+        res = solve_tracker(robot, Q, M, POSE, 1e-5, 2e-5, TrackerOptions(model=name, loss="none"))
         assert res.converged, res.message
-        ff = fit_frames(res.robot, Qv, Mv, "pose", 1e-5, 2e-5, None, res.transforms["T_tool_probe"],
+        ff = fit_frames(res.robot, Qv, Mv, POSE, 1e-5, 2e-5, None, res.transforms["T_tool_probe"],
                         estimate_probe=False)
         out[name] = evaluate(res.robot, ff.T_tracker_base, ff.T_tool_probe, Qv, Mv)["position_mean_mm"]
         if name == "dh+compliance":
@@ -220,7 +222,7 @@ def test_dh_compliance_recovers_compliance_and_extrapolates(robot):
 # ---------------------------------------------------------------------------------------------------------
 # synthetic recovery
 
-def _synthetic(robot, m, seed, sx=0.0, sr=0.0, kind="pose"):
+def _synthetic(robot, m, seed, sx=0.0, sr=0.0, kind=POSE):
     rng = np.random.default_rng(seed)
     actual = perturb_robot(robot, rng, sigma_omega=2e-3, sigma_v_m=1e-3)
     Q = random_configurations(robot, m, rng, limits=np.tile([-3.0, 3.0], (6, 1)))
@@ -228,10 +230,10 @@ def _synthetic(robot, m, seed, sx=0.0, sr=0.0, kind="pose"):
     Xt = exp_se3(np.array([0.01, 0.02, -1.57, 0.0, 0.001, 0.093]))
     T = predict(actual.twists, actual.T_home, Q, Xb, Xt)
     T = T @ exp_se3(np.concatenate([rng.normal(0, sr, (m, 3)), rng.normal(0, sx, (m, 3))], axis=1))
-    return actual, Q, (T if kind == "pose" else T[:, :3, 3]), Xb, Xt
+    return actual, Q, (T if kind is POSE else T[:, :3, 3]), Xb, Xt
 
 
-@pytest.mark.parametrize("kind", ["pose", "point"])
+@pytest.mark.parametrize("kind", [POSE, POINT])
 def test_graph_recovers_perturbed_ur10_noise_free(robot, kind):
     actual, Q, M, Xb, Xt = _synthetic(robot, 60, 3, kind=kind)
     Xt0 = Xt @ exp_se3(np.array([0.0, 0.0, 0.02, 0.002, -0.003, -0.015]))     # file-like initial probe
@@ -242,7 +244,7 @@ def test_graph_recovers_perturbed_ur10_noise_free(robot, kind):
     Qv = random_configurations(robot, 40, np.random.default_rng(9), limits=np.tile([-3.0, 3.0], (6, 1)))
     Tv = predict(actual.twists, actual.T_home, Qv, Xb, Xt)
     ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], Qv,
-                  Tv if kind == "pose" else Tv[:, :3, 3], kind)
+                  Tv if kind is POSE else Tv[:, :3, 3], kind)
     assert ev["position_max_mm"] < 1e-3                       # ~1e-6 m
     assert res.identifiability is not None and res.residuals is not None
     assert np.all(np.isfinite(res.parameter_sigmas))
@@ -254,16 +256,16 @@ def test_graph_and_staged_with_noise_reach_noise_level(robot, tmp_path):
     Qv = random_configurations(robot, 50, np.random.default_rng(8), limits=np.tile([-3.0, 3.0], (6, 1)))
     Tv = predict(actual.twists, actual.T_home, Qv, Xb, Xt)
     init = {"T_tool_probe": Xt @ exp_se3(np.array([0, 0, 0.01, 0, 0, -0.016]))}
-    g = solve_tracker(robot, Q, M, "pose", sx, sr, TrackerOptions(model="poe"), init=init)
+    g = solve_tracker(robot, Q, M, POSE, sx, sr, TrackerOptions(model="poe"), init=init)
     s = solve_staged_tracker(robot, Q, M, sx, sr, init=init)
     for res in (g, s):
         assert res.converged, (res.method, res.message)
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], Qv, Tv)
         assert ev["position_mean_mm"] < 0.03, res.method          # noise 0.01 mm per axis
         assert ev["orientation_mean_deg"] < 0.005, res.method
-    d = solve_tracker(robot, Q, M, "pose", sx, sr, init=init, options=TrackerOptions(compute_covariance=False))
+    d = solve_tracker(robot, Q, M, POSE, sx, sr, init=init, options=TrackerOptions(compute_covariance=False))
     assert d.metrics["model"]["model"] == "dh+compliance[2,3]"     # the default with a mass model (UR10 file)
-    nomass = solve_tracker(replace(robot, mass_model=None), Q, M, "pose", sx, sr, init=init,
+    nomass = solve_tracker(replace(robot, mass_model=None), Q, M, POSE, sx, sr, init=init,
                            options=TrackerOptions(compute_covariance=False))
     assert nomass.metrics["model"]["model"] == "dh"
     assert abs(np.linalg.norm(d.robot.twists[:, :3], axis=1) - 1).max() < 1e-12  # unit twists
@@ -338,12 +340,14 @@ def test_solver_bad_input(robot):
         solve_tracker(robot, Q, M[:, :3, 3], "pose", 1e-5, 1e-4)
     with pytest.raises(InputError, match="measurement type must be one of"):
         solve_tracker(robot, Q, M, "sphere", 1e-5, 1e-4)
+    with pytest.raises(InputError, match=r"measurement type must be a MeasurementType \['pose', 'point'\], got 'pose'"):
+        whitening("pose", 1e-5, 1e-4)     # below the public entries a spelling is not parsed again
     with pytest.raises(InputError, match="prior_scale must be > 0"):
         TrackerOptions(prior_scale=0.0)
     with pytest.raises(InputError, match="error model 'dx'"):
         TrackerOptions(model="dx")
     with pytest.raises(InputError, match="no mass model"):
-        solve_tracker(replace(robot, mass_model=None), Q, M, "pose", 1e-5, 1e-4, TrackerOptions(model="dh+compliance"))
+        solve_tracker(replace(robot, mass_model=None), Q, M, POSE, 1e-5, 1e-4, TrackerOptions(model="dh+compliance"))
 
 
 @pytest.mark.skipif(not (DATA / "Series_B").is_dir(), reason="shared IPA UR10 data not present")
@@ -354,7 +358,7 @@ def test_real_series_b(robot, tmp_path):
     assert 1.0 < np.linalg.norm(p, axis=1).mean() < 10.0                   # metres, not millimetres
     assert np.all(s.std_xyz_m < 1e-3)
     sub = s.select(np.arange(0, len(s), 5))
-    ff = fit_frames(robot, sub.Q, sub.T_tracker_probe, "pose", 2.5e-4, 5e-4, None, sub.T_tool_probe_init)
+    ff = fit_frames(robot, sub.Q, sub.T_tracker_probe, POSE, 2.5e-4, 5e-4, None, sub.T_tool_probe_init)
     ev = evaluate(robot, ff.T_tracker_base, ff.T_tool_probe, sub.Q, sub.T_tracker_probe)
     assert ev["position_mean_mm"] < 2.0                                    # ~1.0 mm (PROVENANCE), << 90 mm
     assert 0.085 < np.linalg.norm(ff.T_tool_probe[:3, 3]) < 0.100          # probe ~93 mm from the flange
@@ -364,10 +368,10 @@ def test_real_series_b(robot, tmp_path):
     Rw = np.swapaxes(euler_xyz_intrinsic(-_angles(sub)), 1, 2)   # Rz(c) Ry(b) Rx(a)
     Mw = sub.T_tracker_probe.copy()
     Mw[:, :3, :3] = Rw
-    fw = fit_frames(robot, sub.Q, Mw, "pose", 2.5e-4, 5e-4, None, sub.T_tool_probe_init)
+    fw = fit_frames(robot, sub.Q, Mw, POSE, 2.5e-4, 5e-4, None, sub.T_tool_probe_init)
     assert evaluate(robot, fw.T_tracker_base, fw.T_tool_probe, sub.Q, Mw)["position_mean_mm"] > 10.0
     ds = load_dataset(import_ipa_series(DATA / "Series_B", tmp_path / "b", max_rows=200))
-    assert ds.measurement.type == "pose" and ds.samples.measured.shape == (200, 4, 4)
+    assert ds.measurement.type is POSE and ds.samples.measured.shape == (200, 4, 4)
     assert np.allclose(ds.initial["T_tool_probe"], s.T_tool_probe_init)
 
 
@@ -395,3 +399,11 @@ def test_probe_transform_file_rigid_check(tmp_path):
     (tmp_path / "bad.txt").write_text("\n".join(" ".join(f"{v:.8f}" for v in row) for row in T))
     with pytest.raises(DatasetError, match=r"bad.txt: not a rigid transform"):
         read_trafo_mm(tmp_path / "bad.txt")
+
+
+def test_measurement_type_parsed_once():
+    assert get_measurement_type("point") is POINT and get_measurement_type(POSE) is POSE
+    assert (POSE.residual_dim, POINT.residual_dim) == (6, 3)
+    assert MEASUREMENT_TYPES == ("pose", "point")    # the spellings on disk
+    with pytest.raises(DatasetError, match=r"here must be one of \['pose', 'point'\], got 'Pose'"):
+        get_measurement_type("Pose", "here", DatasetError)

@@ -14,6 +14,7 @@ import yaml
 from fgcal.errors import InputError
 from fgcal.io.dataset import load_dataset, write_dataset_files
 from fgcal.io.robot_file import load_robot
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.digest import choices_rows
 from fgcal.solvers.core.choices import Choice
 from fgcal.solvers.core.model_selection import select_model
@@ -21,6 +22,8 @@ from fgcal.solvers.pipeline import solve_measurements
 from fgcal.solvers.tracker.tracker import default_model
 from fgcal.solvers.tracker.tracker_choices import MIN_CONFIGURATIONS, decide, select_model_fast
 from tests.tracker_sets import T_TOOL_PROBE, UR10, tracker_set
+
+POSE = MeasurementType.POSE
 
 ROOT = Path(__file__).resolve().parents[1]
 UR5 = ROOT / "configs" / "robots" / "ur5.yaml"
@@ -85,7 +88,7 @@ def test_too_few_configurations_keep_the_declared_defaults():
     robot = load_robot(UR10)
     n = MIN_CONFIGURATIONS - 1
     Q = np.zeros((n, 6)) + np.linspace(0, 1, n)[:, None]
-    out = decide(robot, Q, np.tile(np.eye(4), (n, 1, 1)), np.arange(n), "pose", 2.5e-4, 5e-4)
+    out = decide(robot, Q, np.tile(np.eye(4), (n, 1, 1)), np.arange(n), POSE, 2.5e-4, 5e-4)
     assert out.model == default_model(robot) and out.prior_scale == 1.0 and out.sigma_xyz == 2.5e-4
     assert [c.what for c in out.choices] == ["model", "prior scale", "noise"]
     assert all(c.chosen == "declared" and "too few" in c.note for c in out.choices)
@@ -96,7 +99,7 @@ def test_one_step_folds_agree_with_refitted_folds(tmp_path):
     s = tracker_set(tmp_path / "c", m=60, seed=3, repeats=0, truth="compliant")
     ds = load_dataset(s.path)
     Q, M, pid = ds.samples.joints, ds.samples.measured, ds.samples.pose_id
-    args = (ds.robot, Q, M, pid, "pose", 2.5e-4, 5e-4, ("dh", "dh+compliance", "poe"), (1.0,))
+    args = (ds.robot, Q, M, pid, POSE, 2.5e-4, 5e-4, ("dh", "dh+compliance", "poe"), (1.0,))
     kw = {"k": 3, "blocked_joints": (1,), "T_tool_probe0": T_TOOL_PROBE}
     fast = select_model_fast(*args, **kw).selection
     slow = select_model(*args, **kw)

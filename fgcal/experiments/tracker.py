@@ -39,6 +39,7 @@ from fgcal.errors import FgcalError, InputError
 from fgcal.experiments.compare import Progress, learning_curve_sizes
 from fgcal.io.dataset import Dataset, Kind
 from fgcal.kinematics.lie import inv_se3
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.metrics import orientation_repeatability_deg, position_repeatability_mm
 from fgcal.records.comparison import (
     FRAMES,
@@ -83,7 +84,8 @@ def with_split(ds: Dataset, is_calibration: np.ndarray, rows: np.ndarray | None 
 
 
 def validation_errors(robot: Any, T_tracker_base: np.ndarray, T_tool_probe: np.ndarray, Q: np.ndarray,
-                      measured: np.ndarray, labels: Sequence[str], kind: str = "pose") -> PoseErrors:
+                      measured: np.ndarray, labels: Sequence[str], kind: MeasurementType = MeasurementType.POSE
+                      ) -> PoseErrors:
     """Errors of the predicted probe poses against the tracker measurements, expressed in the base frame
     (:func:`fgcal.solvers.tracker.tracker.prediction_errors`, the one tracker evaluation), as report rows.
 
@@ -118,7 +120,7 @@ def tracker_repeatability(ds: Dataset, T_tracker_base: np.ndarray) -> list[Repea
     about the base axes); no kinematic model is involved.
     """
     s = ds.samples
-    if ds.kind is not Kind.TRACKER or ds.measurement.type != "pose":
+    if ds.kind is not Kind.TRACKER or ds.measurement.type is not MeasurementType.POSE:
         return []
     rows = []
     ids, counts = np.unique(s.pose_id, return_counts=True)
@@ -259,7 +261,7 @@ def compare_tracker(ds: Dataset, *, split_seed: int | None = None, calibration_f
         raise InputError(f"{ds.root}: no calibration rows")
     split_ds = with_split(ds, is_cal)
     kind = ds.measurement.type
-    methods = [m for m in TRACKER_METHODS if m == "graph" or kind == "pose"]
+    methods = [m for m in TRACKER_METHODS if m == "graph" or kind is MeasurementType.POSE]
     notes: list[str] = []
     if "staged" not in methods:
         notes.append("Point measurements: the staged baseline needs 6-D poses (the paper's LSQ) and is skipped; "
@@ -295,7 +297,7 @@ def compare_tracker(ds: Dataset, *, split_seed: int | None = None, calibration_f
             run.accuracy = {k: v.summary() for k, v in run.errors.items()}
     s = ds.samples
     n_cfg = len(np.unique(s.pose_id))
-    facts = {"setup": "tracker", "robot": ds.robot.name, "measurement": f"{kind} ({ds.measurement.frame})",
+    facts = {"setup": "tracker", "robot": ds.robot.name, "measurement": f"{kind.value} ({ds.measurement.frame})",
              "n_measurements": len(s), "n_configurations": n_cfg,
              "n_calibration_measurements": int(is_cal.sum()), "n_validation_measurements": int((~is_cal).sum()),
              "n_calibration_configurations": len(np.unique(s.pose_id[is_cal])),

@@ -34,27 +34,29 @@ from fgcal.kinematics.chain import identification_jacobian, prefix_products, spa
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import adjoint, inv_se3, left_jacobian_se3, log_se3, skew
 from fgcal.kinematics.robot import Robot
+from fgcal.kinematics.setup import MEASUREMENT_TYPES, MeasurementType
 
-KINDS = ("pose", "point")
-
-
-def residual_dim(kind: str) -> int:
-    """6 for ``pose``, 3 for ``point``."""
-    if kind not in KINDS:
-        raise InputError(f"measurement type must be one of {KINDS}, got {kind!r}")
-    return 6 if kind == "pose" else 3
+POSE = MeasurementType.POSE
 
 
-def check_measurements(Q: np.ndarray, measured: np.ndarray, kind: str, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
+def residual_dim(kind: MeasurementType) -> int:
+    """6 for a pose, 3 for a point; anything but a :class:`MeasurementType` (its spelling too) is an error."""
+    if not isinstance(kind, MeasurementType):
+        raise InputError(f"measurement type must be a MeasurementType {list(MEASUREMENT_TYPES)}, got {kind!r}")
+    return kind.residual_dim
+
+
+def check_measurements(Q: np.ndarray, measured: np.ndarray, kind: MeasurementType, n_joints: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """Validate (m, n) joint readings and (m, 4, 4) poses / (m, 3) points [m]; returns float arrays."""
     residual_dim(kind)
     Q = np.asarray(Q, dtype=float)
     M = np.asarray(measured, dtype=float)
     if Q.ndim != 2 or Q.shape[1] != n_joints:
         raise InputError(f"joint readings must have shape (m, {n_joints}), got {Q.shape}")
-    want = (len(Q), 4, 4) if kind == "pose" else (len(Q), 3)
+    want = (len(Q), 4, 4) if kind is POSE else (len(Q), 3)
     if M.shape != want:
-        raise InputError(f"{kind} measurements must have shape {want} (one per joint reading), got {M.shape}")
+        raise InputError(f"{kind.value} measurements must have shape {want} (one per joint reading), got {M.shape}")
     for arr, what in ((Q, "joint readings"), (M, "measurements")):
         if not np.all(np.isfinite(arr)):
             row = int(np.argwhere(~np.isfinite(arr.reshape(len(arr), -1)))[0, 0])
@@ -62,13 +64,25 @@ def check_measurements(Q: np.ndarray, measured: np.ndarray, kind: str, n_joints:
     return Q, M
 
 
-def whitening(kind: str, sigma_xyz: float, sigma_rot: float) -> np.ndarray:
+def whitening(kind: MeasurementType, sigma_xyz: float, sigma_rot: float) -> np.ndarray:
     """(d,) inverse sigmas: ``[1/σ_rot]*3 + [1/σ_xyz]*3`` (pose) or ``[1/σ_xyz]*3`` (point)."""
+    residual_dim(kind)
     for name, s in (("sigma_xyz", sigma_xyz), ("sigma_rot", sigma_rot)):
         if not (np.isfinite(s) and s > 0):
             raise InputError(f"{name} must be a finite number > 0, got {s!r}")
     w_xyz = np.full(3, 1.0 / sigma_xyz)
-    return np.concatenate([np.full(3, 1.0 / sigma_rot), w_xyz]) if kind == "pose" else w_xyz
+    return np.concatenate([np.full(3, 1.0 / sigma_rot), w_xyz]) if kind is POSE else w_xyz
+
+
+def noise_groups(kind: MeasurementType) -> list[str]:
+    """The noise group of each residual row of one measurement (the sigmas a noise estimate gives):
+    ``[tracker_rotation]*3 + [tracker_position]*3`` (pose: [ω, v]) or ``[tracker_position]*3`` (point)."""
+    return ["tracker_rotation"] * 3 + ["tracker_position"] * 3 if kind is POSE else ["tracker_position"] * 3
+
+
+def declared_sigmas(kind: MeasurementType, sigma_xyz: float, sigma_rot: float) -> dict[str, float]:
+    """The declared sigma of each noise group of :func:`noise_groups`: position [m], and for a pose rotation [rad]."""
+    return {"tracker_position": sigma_xyz} | ({"tracker_rotation": sigma_rot} if kind is POSE else {})
 
 
 def predict(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b: np.ndarray, X_t: np.ndarray) -> np.ndarray:
@@ -76,22 +90,22 @@ def predict(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b: np.ndarr
     return X_b @ prefix_products(twists, Q)[:, -1] @ T_home @ X_t
 
 
-def raw_errors(T_pred: np.ndarray, measured: np.ndarray, kind: str) -> np.ndarray:
+def raw_errors(T_pred: np.ndarray, measured: np.ndarray, kind: MeasurementType) -> np.ndarray:
     """Unwhitened residuals: (m, 6) ``Log(M⁻¹ T_pred)`` or (m, 3) position differences [m]."""
-    if kind == "pose":
+    if kind is POSE:
         return log_se3(inv_se3(measured) @ T_pred)
     return T_pred[:, :3, 3] - measured
 
 
 def tracker_residual(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b: np.ndarray, X_t: np.ndarray,
-                     measured: np.ndarray, kind: str, weights: np.ndarray, loss: str = "none", loss_k: float = 3.0,
-                     jacobians: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
+                     measured: np.ndarray, kind: MeasurementType, weights: np.ndarray, loss: str = "none",
+                     loss_k: float = 3.0, jacobians: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
     """Whitened, robustified residuals of m measurements and (optionally) their Jacobians.
 
     Args:
         twists: (n, 6) joint twists; T_home: (4, 4) fixed home pose; Q: (m, n) joint values [rad].
         X_b, X_t: (4, 4) ``T_tracker_base`` and ``T_tool_probe`` [m].
-        measured: (m, 4, 4) poses or (m, 3) points in the tracker frame [m]; kind: ``"pose"`` / ``"point"``.
+        measured: (m, 4, 4) poses or (m, 3) points in the tracker frame [m]; kind: pose / point.
         weights: (d,) inverse sigmas from :func:`whitening`; loss, loss_k: robust loss and threshold [sigmas].
 
     Returns:
@@ -117,7 +131,7 @@ def tracker_residual(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b:
     Jid = identification_jacobian(twists, None, Q, P)       # (m, 6, 6n): base-frame perturbation per δξ
     Js = space_jacobian(twists, P)                          # (m, 6, n)
     scale = (s[:, None] * weights[None, :])[:, :, None]     # (m, d, 1) row scaling
-    if kind == "pose":
+    if kind is POSE:
         Jr_inv = np.linalg.inv(left_jacobian_se3(-r))       # right-Jacobian inverse J_r⁻¹(r) = J_l(−r)⁻¹
         G = Jr_inv @ adjoint(inv_se3(FXt))                  # (m, 6, 6): base-frame η -> probe-frame error
         J_probe = Jr_inv
@@ -170,8 +184,8 @@ def _joint_blocks(Jq: np.ndarray, slot: np.ndarray, count: int) -> list[np.ndarr
     return out
 
 
-def tracker_factor(keys: TrackerKeys, T_home: np.ndarray, Q: np.ndarray, measured: np.ndarray, kind: str,
-                   sigma_xyz: float, sigma_rot: float, loss: str = "huber", loss_k: float = 3.0,
+def tracker_factor(keys: TrackerKeys, T_home: np.ndarray, Q: np.ndarray, measured: np.ndarray,
+                   kind: MeasurementType, sigma_xyz: float, sigma_rot: float, loss: str = "huber", loss_k: float = 3.0,
                    joint_keys: Sequence[int] | None = None) -> gtsam.CustomFactor:
     """One CustomFactor over a batch of m measurements (residual m · d, unit noise: whitened inside).
 
@@ -206,8 +220,8 @@ def tracker_factor(keys: TrackerKeys, T_home: np.ndarray, Q: np.ndarray, measure
 
 
 def model_tracker_residual(model: ErrorModel, robot: Robot, delta: np.ndarray, Q: np.ndarray, X_b: np.ndarray,
-                           X_t: np.ndarray, measured: np.ndarray, kind: str, weights: np.ndarray, loss: str = "none",
-                           loss_k: float = 3.0, jacobians: bool = False, joint_jacobian: bool = True
+                           X_t: np.ndarray, measured: np.ndarray, kind: MeasurementType, weights: np.ndarray,
+                           loss: str = "none", loss_k: float = 3.0, jacobians: bool = False, joint_jacobian: bool = True
                            ) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
     """:func:`tracker_residual` with the kinematics of ``model`` at ``delta`` around ``robot``.
 
@@ -232,8 +246,8 @@ def model_tracker_residual(model: ErrorModel, robot: Robot, delta: np.ndarray, Q
 
 
 def model_tracker_factor(model: ErrorModel, robot: Robot, delta_key: int, base_key: int, probe_key: int,
-                         Q: np.ndarray, measured: np.ndarray, kind: str, sigma_xyz: float, sigma_rot: float,
-                         loss: str = "huber", loss_k: float = 3.0,
+                         Q: np.ndarray, measured: np.ndarray, kind: MeasurementType, sigma_xyz: float,
+                         sigma_rot: float, loss: str = "huber", loss_k: float = 3.0,
                          joint_keys: Sequence[int] | None = None) -> gtsam.CustomFactor:
     """One CustomFactor over a batch of m measurements with the error model's parameter vector (Vector p) as
     the kinematic variable; ``joint_keys`` as in :func:`tracker_factor`."""

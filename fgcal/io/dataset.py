@@ -25,8 +25,8 @@ from fgcal.io.robot_file import load_robot, robot_to_mapping
 from fgcal.io.yamlio import as_float_array, dump_yaml, pose_from_yaml, pose_to_yaml, read_yaml
 from fgcal.kinematics.lie import make_transform, matrix_from_quat_wxyz, quat_wxyz_from_matrix
 from fgcal.kinematics.robot import Robot
+from fgcal.kinematics.setup import MEASUREMENT_TYPES, MeasurementType, Setup, get_measurement_type, get_setup
 from fgcal.kinematics.setup import SETUPS as _SETUP_TYPES
-from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MAX_FEATURE_IDS
 
@@ -119,15 +119,18 @@ class Measurement:
     """An external measuring device (``measurement:`` in dataset.yaml), e.g. a laser tracker.
 
     Attributes:
-        type: ``"pose"`` (6-D) or ``"point"`` (3-D) measurements of the tool probe.
+        type: pose (6-D) or point (3-D) measurements of the tool probe (``pose`` / ``point`` on disk).
         frame: name of the device frame (e.g. ``"tracker"``).
         sigma_xyz: position std [m]; sigma_rot: rotation std [rad] (pose only).
     """
 
-    type: str
+    type: MeasurementType
     frame: str = "tracker"
     sigma_xyz: float = NOISE_DEFAULTS.tracker_sigma_xyz_m
     sigma_rot: float = NOISE_DEFAULTS.tracker_sigma_rot_rad
+
+    def __post_init__(self) -> None:   # a Measurement built by hand: its type's spelling parsed here
+        object.__setattr__(self, "type", get_measurement_type(self.type, "measurement.type", DatasetError))
 
     def whitening_sigmas(self) -> tuple[float, float]:
         """(position [m], rotation [rad]) sigmas a tracker solve whitens with: the device's, but at least the
@@ -508,7 +511,7 @@ def _parse_measurement(value: Any, where: str) -> Measurement | None:
     if value is None:
         return None
     value = validate.mapping(value, f"{where}: measurement", DatasetError, known=MEASUREMENT_KEYS)
-    kind = validate.kind(value.get("type"), ("pose", "point"), f"{where}: measurement.type", DatasetError)
+    kind = validate.kind(value.get("type"), MEASUREMENT_TYPES, f"{where}: measurement.type", DatasetError)
     sig = {}
     for key, default in (("sigma_xyz", NOISE_DEFAULTS.tracker_sigma_xyz_m),
                          ("sigma_rot", NOISE_DEFAULTS.tracker_sigma_rot_rad)):
@@ -693,12 +696,13 @@ def _tool_poses(t: _SampleTable, tool_format: Any) -> tuple[np.ndarray | None, t
 
 def _measurements(t: _SampleTable, measurement: Measurement) -> np.ndarray:
     """Tracker measurements: (m, 4, 4) poses or (m, 3) points [m]."""
-    cols = MEAS_POSE_COLUMNS if measurement.type == "pose" else MEAS_POINT_COLUMNS
+    pose = measurement.type is MeasurementType.POSE
+    cols = MEAS_POSE_COLUMNS if pose else MEAS_POINT_COLUMNS
     missing = [c for c in cols if c not in t.col]
     if missing:
-        raise DatasetError(f"{t.path}: measurement type {measurement.type!r} needs column(s) {missing}")
+        raise DatasetError(f"{t.path}: measurement type {measurement.type.value!r} needs column(s) {missing}")
     vals = t.numeric(list(cols), "measurement [m]")
-    return vals if measurement.type == "point" else _poses_from_rows(vals, t.path, t.lines, "meas_q*")
+    return _poses_from_rows(vals, t.path, t.lines, "meas_q*") if pose else vals
 
 
 def _pose_ids_and_split(t: _SampleTable) -> tuple[np.ndarray, np.ndarray]:

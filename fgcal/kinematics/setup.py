@@ -14,7 +14,8 @@ The setup is parsed once, where it is read (dataset.yaml, a simulation config, a
 :func:`get_setup`), and travels as a :class:`Setup` in every type below (``Dataset``, ``VisionProblem``,
 ``Scene``, ``CalibrationResult``, ``PlanCell``); every solver, the simulator and the reports ask it for its
 transform names and its chain instead of comparing setup strings. Tracker data has no camera setup: its kind
-(``fgcal.io.dataset.Kind.TRACKER``) says so, and its result's ``setup`` is None.
+(``fgcal.io.dataset.Kind.TRACKER``) says so, and its result's ``setup`` is None; what the tracker measures of the
+probe, a pose or a point, is a :class:`MeasurementType`, parsed once the same way (:func:`get_measurement_type`).
 
 The two unknown fixed transforms are called the *base side* (fixed in the robot base frame: ``T_base_cam`` or
 ``T_base_target``) and the *tool side* (fixed on the flange: ``T_tool_target`` or ``T_tool_cam``).
@@ -23,6 +24,7 @@ The two unknown fixed transforms are called the *base side* (fixed in the robot 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
@@ -105,3 +107,32 @@ def get_setup(setup: str | Setup, where: str = "setup", error: type[FgcalError] 
         return SETUPS[setup]
     except (KeyError, TypeError):
         raise error(f"{where}: expected one of {list(SETUPS)}, got {setup!r}") from None
+
+
+class MeasurementType(StrEnum):
+    """What a tracker measures of the tool probe (dataset.yaml's ``measurement.type``, the spelling on disk).
+
+    The factors, solvers and checks branch on the member (``kind is MeasurementType.POSE``), never on the text."""
+
+    POSE = "pose"     # 6-D: the probe frame's orientation and position
+    POINT = "point"   # 3-D: the probe point's position only
+
+    @property
+    def residual_dim(self) -> int:
+        """Rows of one measurement's residual: 6 (pose: rotation [rad], position [m]) or 3 (point [m])."""
+        return 6 if self is MeasurementType.POSE else 3
+
+
+#: the spellings of the measurement types (dataset.yaml, the result and comparison files)
+MEASUREMENT_TYPES = tuple(t.value for t in MeasurementType)
+
+
+def get_measurement_type(kind: str | MeasurementType, where: str = "measurement type",
+                         error: type[FgcalError] = InputError) -> MeasurementType:
+    """The :class:`MeasurementType` of a spelling (a member is returned as it is); anything else raises ``error``
+    naming ``where`` and the known types."""
+    if isinstance(kind, MeasurementType):
+        return kind
+    if isinstance(kind, str) and kind in MEASUREMENT_TYPES:
+        return MeasurementType(kind)
+    raise error(f"{where} must be one of {list(MEASUREMENT_TYPES)}, got {kind!r}")

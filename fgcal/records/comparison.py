@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from fgcal.kinematics.setup import Setup, get_setup
+from fgcal.kinematics.setup import MeasurementType, Setup, get_setup
 from fgcal.metrics import (
     orientation_errors_deg,
     per_axis_orientation_errors_deg,
@@ -318,7 +318,7 @@ class TrackerComparison(Comparison):
     """A :class:`Comparison` of a tracker dataset (accuracy reference ``"tracker"``).
 
     Attributes (besides those of :class:`Comparison`):
-        measurement_type: ``"pose"`` or ``"point"``.
+        measurement_type: pose or point (``"pose"`` / ``"point"`` in summary.json).
         frames: model (``nominal``, ``staged``, ``graph``) -> {``T_tracker_base``, ``T_tool_probe``} (4, 4) [m].
         nominal_wall_s: time of the nominal frame fit [s].
         repeatability: per configuration measured more than once: spread of the tracker-measured probe pose in
@@ -326,7 +326,7 @@ class TrackerComparison(Comparison):
         cost_labels: method -> what the ``cost`` of its history is (for the convergence plot).
     """
 
-    measurement_type: str = "pose"
+    measurement_type: MeasurementType = MeasurementType.POSE
     frames: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     nominal_wall_s: float = math.nan
     repeatability: list[RepeatabilityRow] = field(default_factory=list)
@@ -344,7 +344,7 @@ class TrackerComparison(Comparison):
         for run in out["runs"].values():
             run.pop("reprojection", None)
         nominal = next((r.accuracy["nominal"] for r in self.runs.values() if "nominal" in r.accuracy), None)
-        out.update(kind="tracker", measurement_type=self.measurement_type, nominal={
+        out.update(kind="tracker", measurement_type=self.measurement_type.value, nominal={
             "accuracy": nominal, "wall_s": self.nominal_wall_s},
             frames={m: {k: np.asarray(T).tolist() for k, T in f.items()} for m, f in self.frames.items()},
             repeatability=[{"config": x.config, "label": x.label, "n_frames": x.n_frames, "PR_mm": x.position_mm,

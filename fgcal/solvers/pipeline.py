@@ -16,6 +16,7 @@ import numpy as np
 
 from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
 from fgcal.io.dataset import Dataset, Kind, calibration_rows, require_calibration_data
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.core import noise
@@ -505,7 +506,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
             raise InputError("estimate_noise applies to the tracker graph only, not to method 'staged'")
         if candidates is not None:
             raise InputError("candidates applies to the tracker graph's model choice only, not to method 'staged'")
-        if meas.type != "pose":
+        if meas.type is not MeasurementType.POSE:
             raise SolveError("the staged tracker baseline needs pose measurements (the paper's LSQ uses 6-D poses)")
         res = solve_staged_tracker(ds.robot, s.joints[cal], s.measured[cal], sig_xyz, sig_rot, init)
         cv_mm = None

@@ -33,6 +33,7 @@ import numpy as np
 from fgcal.errors import InputError
 from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel, parse_model
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.camera.evaluate import tool_pose_errors, validation_reprojection
@@ -79,8 +80,8 @@ def _rank_cond(model: ErrorModel, problem: VisionProblem) -> tuple[int, int, flo
     r = problem.robot
     Q = problem.joints
     fit = TrackerFit(model, model.zero(), np.eye(4), np.eye(4), 0, 0.0, True, r)
-    return jacobian_rank_cond(fit, r, Q, model.fk(r, model.zero(), Q), "pose", NOISE_DEFAULTS.tracker_whitening_xyz_m,
-                              NOISE_DEFAULTS.tracker_whitening_rot_rad)
+    return jacobian_rank_cond(fit, r, Q, model.fk(r, model.zero(), Q), MeasurementType.POSE,
+                              NOISE_DEFAULTS.tracker_whitening_xyz_m, NOISE_DEFAULTS.tracker_whitening_rot_rad)
 
 
 def _fold_score(res: CalibrationResult, prob: VisionProblem) -> tuple[float, float | None]:

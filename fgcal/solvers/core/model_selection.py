@@ -35,6 +35,7 @@ from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
+from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.records.identifiability import block_independence
 from fgcal.solvers.core import parallel
 from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
@@ -109,7 +110,7 @@ def blocked_splits(Q: np.ndarray, pose_id: np.ndarray, joints: Sequence[int] = (
 MIN_PERIODIC_INDEPENDENCE = 0.1
 
 
-def periodic_joints(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
+def periodic_joints(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,
                     weights: np.ndarray, frames: tuple[np.ndarray, np.ndarray], loss: str = "huber",
                     loss_k: float = 3.0, threshold: float = MIN_PERIODIC_INDEPENDENCE
                     ) -> tuple[tuple[int, ...], dict[str, float]]:
@@ -140,9 +141,9 @@ def periodic_joints(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np
 
 
 def candidate_models(candidates: Sequence[str], robot: Robot, Q: np.ndarray, what: str,
-                     measured: np.ndarray | None = None, kind: str = "pose", weights: np.ndarray | None = None,
-                     frames: tuple[np.ndarray, np.ndarray] | None = None, loss: str = "huber",
-                     loss_k: float = 3.0) -> list[ErrorModel]:
+                     measured: np.ndarray | None = None, kind: MeasurementType = MeasurementType.POSE,
+                     weights: np.ndarray | None = None, frames: tuple[np.ndarray, np.ndarray] | None = None,
+                     loss: str = "huber", loss_k: float = 3.0) -> list[ErrorModel]:
     """The candidate error models that apply to ``robot`` and the calibration rows (Q (m, n), ``measured``), each
     once.
 
@@ -203,8 +204,8 @@ class TrackerFit:
 
 
 def linearise(model: ErrorModel, robot: Robot, delta: np.ndarray, T_tracker_base: np.ndarray,
-              T_tool_probe: np.ndarray, Q: np.ndarray, measured: np.ndarray, kind: str, weights: np.ndarray,
-              loss: str, loss_k: float) -> Linearisation:
+              T_tool_probe: np.ndarray, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,
+              weights: np.ndarray, loss: str, loss_k: float) -> Linearisation:
     """:class:`Linearisation` of the tracker cost at (δ, the two frames) (:func:`model_tracker_residual`)."""
     e, J = model_tracker_residual(model, robot, delta, Q, T_tracker_base, T_tool_probe, measured, kind, weights,
                                   loss, loss_k, jacobians=True, joint_jacobian=False)
@@ -220,7 +221,7 @@ def retract(fit: TrackerFit, robot: Robot, dx: np.ndarray) -> TrackerFit:
                       fit.model.apply(robot, delta))
 
 
-def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
+def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType | str,
                 sigma_xyz: float, sigma_rot: float, prior_scale: float | None = 1.0, loss: str = "huber",
                 loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None, max_iterations: int = 30,
                 relative_tolerance: float = 1e-8, start: TrackerFit | None = None,
@@ -230,8 +231,10 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
 
     Starts from ``start`` (a fit of the same model, e.g. on all data: a warm start for the folds) or from a
     nominal-model :func:`fit_frames`. Stops when a step, or the Gauss–Newton model's predicted decrease, is
-    below ``relative_tolerance`` of the cost; the linearisation at the solution is kept in the result.
+    below ``relative_tolerance`` of the cost; the linearisation at the solution is kept in the result. ``kind``: a
+    :class:`MeasurementType` or its spelling.
     """
+    kind = get_measurement_type(kind)
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
     w = whitening(kind, sigma_xyz, sigma_rot)
     p = model.n_params
@@ -298,7 +301,7 @@ def normal_equations(lin: Linearisation, prior_w: np.ndarray, delta: np.ndarray)
     return H, g
 
 
-def jacobian_rank_cond(fit: TrackerFit, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
+def jacobian_rank_cond(fit: TrackerFit, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,
                        sigma_xyz: float, sigma_rot: float, rcond: float = 1e-10) -> tuple[int, int, float]:
     """(free parameters p + 12 − gauge, numerical rank, condition number) of the column-normalised data
     Jacobian at ``fit`` (no prior)."""
@@ -380,9 +383,9 @@ class FoldFit:
 FOLD_FIT = FoldFit(relative_tolerance=WARM_START_TOLERANCE)
 
 
-def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sig: tuple[float, float],
-             prior_scale: float | None, loss: str, loss_k: float, start: TrackerFit, rows: np.ndarray,
-             rule: FoldFit | None = None) -> TrackerFit:
+def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType,
+             sig: tuple[float, float], prior_scale: float | None, loss: str, loss_k: float, start: TrackerFit,
+             rows: np.ndarray, rule: FoldFit | None = None) -> TrackerFit:
     """The fit of ``model`` on the calibration ``rows`` (boolean mask over Q, M) of a fold, warm-started from
     ``start`` (the fit on all rows; its :class:`Linearisation` is used when it has one), stopped by ``rule``
     (default :data:`FOLD_FIT`)."""
@@ -453,7 +456,7 @@ class _RowContext:
     robot: Robot
     Q: np.ndarray
     M: np.ndarray
-    kind: str
+    kind: MeasurementType
     sig: tuple[float, float]
     splits: tuple[Split, ...]
     loss: str
@@ -491,7 +494,8 @@ def _folds_task(c: _RowContext, head: tuple[dict, TrackerFit], scale: float | No
     return _kind_scores(out)
 
 
-def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray, kind: str = "pose",
+def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray,
+                 kind: MeasurementType | str = MeasurementType.POSE,
                  sigma_xyz: float = NOISE_DEFAULTS.tracker_whitening_xyz_m,
                  sigma_rot: float = NOISE_DEFAULTS.tracker_whitening_rot_rad,
                  candidates: Sequence[str] = DEFAULT_CANDIDATES,
@@ -504,9 +508,11 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
     Candidates needing a mass model (``+compliance``) are skipped, with a log message, when the robot has none.
     Each (model, prior scale) row's fit on all rows and its folds of each split kind are tasks (``client``: on it;
     default: the enclosing :func:`fgcal.solvers.core.parallel.using`'s; None: here, in order; the same table either
-    way); ``progress``: ``f("3 of 27 fits / folds")`` as tasks finish.
+    way); ``progress``: ``f("3 of 27 fits / folds")`` as tasks finish. ``kind``: a :class:`MeasurementType` or its
+    spelling.
     """
     t0 = time.perf_counter()
+    kind = get_measurement_type(kind)
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
     pose_id = np.asarray(pose_id)
     if pose_id.shape != (len(Q),):

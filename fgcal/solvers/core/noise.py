@@ -40,6 +40,8 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.factors import keys as K
+from fgcal.factors.tracker import declared_sigmas, noise_groups
+from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.records.noise_estimate import UNITS, NoiseEstimate
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.core import redundancy, rounds
@@ -69,9 +71,9 @@ def corner_groups(kinds: set[str] | np.ndarray) -> dict[str, str]:
 
 
 def keep(result: CalibrationResult, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-         tracker: str | None = None, row_groups: dict[int, list[str]] | None = None) -> None:
+         tracker: MeasurementType | None = None, row_groups: dict[int, list[str]] | None = None) -> None:
     """Keep a solver's graph and solution on its result (not saved) for :func:`group_statistics`
-    (``tracker``: the measurement type ``"pose"`` / ``"point"`` of a tracker graph; ``row_groups``: graph factor
+    (``tracker``: the measurement type of a tracker graph; ``row_groups``: graph factor
     index -> the noise group of each of its rows, for reprojection factors whose corners are in several groups)."""
     result._noise_linearization = (graph, values, tracker, row_groups)   # noqa: SLF001 - private, unsaved
 
@@ -88,7 +90,8 @@ def kept_graph(result: CalibrationResult) -> tuple[gtsam.NonlinearFactorGraph, g
     return _kept(result)[:2]
 
 
-def _kept(result: CalibrationResult) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, str | None, dict | None]:
+def _kept(result: CalibrationResult
+          ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, MeasurementType | None, dict | None]:
     kept = getattr(result, "_noise_linearization", None)
     if kept is None:
         raise InputError(f"noise estimation: the {result.method} solver did not keep its graph (solvers.noise.keep)")
@@ -100,10 +103,10 @@ def result_statistics(result: CalibrationResult) -> dict[str, GroupStatistics]:
     return group_statistics(*_kept(result))
 
 
-def label_rows(factor: gtsam.NonlinearFactor, tracker: str | None = None) -> list[str | None]:
+def label_rows(factor: gtsam.NonlinearFactor, tracker: MeasurementType | None = None) -> list[str | None]:
     """The noise group of each row of a factor (None: a fixed prior / gauge, not estimated).
 
-    ``tracker`` (``"pose"`` / ``"point"``): the graph is a tracker graph, whose measurement factors (unit noise,
+    ``tracker`` (a :class:`MeasurementType`): the graph is a tracker graph, whose measurement factors (unit noise,
     on ``T_tracker_base``) hold per measurement ``[rotation 3, position 3]`` or ``[position 3]`` rows.
     """
     d = factor.dim()
@@ -114,7 +117,7 @@ def label_rows(factor: gtsam.NonlinearFactor, tracker: str | None = None) -> lis
             return ["corners"] * d
         if _TRACKER_KEY not in factor.keys():
             return [None] * d
-        per = ["tracker_rotation"] * 3 + ["tracker_position"] * 3 if tracker == "pose" else ["tracker_position"] * 3
+        per = noise_groups(tracker)
         return per * (d // len(per))
     chars = {gtsam.Symbol(k).chr() for k in factor.keys()}
     if isinstance(factor, gtsam.PriorFactorVector) and chars == {_JOINT_CHR}:
@@ -142,8 +145,9 @@ class GroupStatistics:
         return float(np.sqrt(self.sum_sq / self.redundancy)) if self.identifiable else 1.0
 
 
-def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, tracker: str | None = None,
-                     row_groups: dict[int, list[str]] | None = None) -> dict[str, GroupStatistics]:
+def group_statistics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                     tracker: MeasurementType | None = None, row_groups: dict[int, list[str]] | None = None
+                     ) -> dict[str, GroupStatistics]:
     """Σ e² and the redundancy of every estimable group at ``values`` (the hat matrix's diagonal from the sparse
     whitened Jacobian of ``graph``, per-configuration variables eliminated first: :mod:`fgcal.solvers.core.redundancy`;
     the same numbers as the dense H = A (AᵀA)⁺ Aᵀ to ~1e-9, memory linear in the configurations)."""
@@ -328,18 +332,17 @@ def solve_joint_graph(problem, graph_options, solve: Callable, max_rounds: int =
     return result, est
 
 
-def solve_tracker(measurement_type: str, sigma_xyz: float, sigma_rot: float, joint_sigma_rad: float | None,
-                  solve: Callable, max_rounds: int = 8) -> CalibrationResult:
+def solve_tracker(measurement_type: MeasurementType | str, sigma_xyz: float, sigma_rot: float,
+                  joint_sigma_rad: float | None, solve: Callable, max_rounds: int = 8) -> CalibrationResult:
     """The tracker graph with its position / rotation (and, with joint variables, encoder) sigmas estimated.
 
     Args:
-        measurement_type: ``"pose"`` or ``"point"``; sigma_xyz [m], sigma_rot [rad]: the declared whitening.
+        measurement_type: pose or point (a :class:`MeasurementType` or its spelling); sigma_xyz [m], sigma_rot
+            [rad]: the declared whitening.
         joint_sigma_rad: the encoder prior's sigma when the graph has joint variables (else None).
         solve: ``solve(sigma_xyz, sigma_rot, joint_sigma_rad) -> result`` (one tracker graph solve).
     """
-    declared = {"tracker_position": sigma_xyz}
-    if measurement_type == "pose":
-        declared["tracker_rotation"] = sigma_rot
+    declared = declared_sigmas(get_measurement_type(measurement_type), sigma_xyz, sigma_rot)
     if joint_sigma_rad is not None:
         declared["encoder"] = joint_sigma_rad
     return iterate(lambda s: solve(s["tracker_position"], s.get("tracker_rotation", sigma_rot),

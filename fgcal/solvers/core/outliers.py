@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.problem import VisionProblem
 from fgcal.solvers.core import rounds
@@ -533,7 +534,7 @@ def _as_markers(result, p, rej: Rejections, opts: OutlierOptions):  # noqa: ANN0
 # ---------------------------------------------------------------------------------------------------------
 # the tracker graph: measurements
 
-def solve_tracker_robust(solve_rows, robot_Q: np.ndarray, measured: np.ndarray, kind: str,  # noqa: ANN001, ANN201
+def solve_tracker_robust(solve_rows, robot_Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,  # noqa: ANN001, ANN201
                          labels: list[str], opts: OutlierOptions, rounds: int = 2, choose=None):  # noqa: ANN001
     """The tracker graph ``solve_rows(keep) -> CalibrationResult`` (solved on the rows ``keep``, bool (m,)) with a
     refit stage: measurements whose position (or, for poses, orientation) error under the robust solve exceeds
@@ -584,7 +585,7 @@ class TrackerRefit:
         return self._result
 
 
-def _tracker_refits(robust, solve_rows, robot_Q: np.ndarray, measured: np.ndarray, kind: str,  # noqa: ANN001, ANN202
+def _tracker_refits(robust, solve_rows, robot_Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,  # noqa: ANN001, ANN202
                     rounds: int):
     """``refit_at(k) -> TrackerRefit`` of the tracker refit stage at ``k`` robust sigmas (None: no refit), from the
     robust solve ``robust`` of every row (memoised per threshold)."""
@@ -598,7 +599,7 @@ def _tracker_refits(robust, solve_rows, robot_Q: np.ndarray, measured: np.ndarra
         tp = k * robust_sigma(e.position_mm[keep])
         bad = e.position_mm > tp
         lim = f"{tp:.3f} mm"
-        if kind == "pose":
+        if kind is MeasurementType.POSE:
             tr = k * robust_sigma(e.orientation_deg[keep])
             bad |= e.orientation_deg > tr
             lim += f" / {tr:.4f} deg"

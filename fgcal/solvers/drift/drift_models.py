@@ -29,6 +29,7 @@ from fgcal.factors.tracker import tracker_residual, whitening
 from fgcal.io.dataset import Kind
 from fgcal.kinematics.chain import prefix_products
 from fgcal.kinematics.lie import exp_se3
+from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.drift.drift_hypotheses import Chain, Hypothesis
 from fgcal.vision.observations import ImageCorners
@@ -240,13 +241,15 @@ def _base_nuisance() -> Hypothesis:
                       tuple(f"T_tracker_base.{p}" for p in _POSE), ("rad",) * 3 + ("m",) * 3, apply)
 
 
-def tracker_check_data(result: CalibrationResult, Q: np.ndarray, measured: np.ndarray, kind: str,
+def tracker_check_data(result: CalibrationResult, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType | str,
                        sigma_xyz: float, sigma_rot: float) -> CheckData:
     """Tracker rows (joint readings (m, n), probe poses (m, 4, 4) or points (m, 3) in the tracker frame [m])
     against a tracker calibration; the tracker base is refitted first (a new placement) and stays a nuisance of
-    every hypothesis. ``sigma_xyz`` [m], ``sigma_rot`` [rad]: the calibration's whitening."""
+    every hypothesis. ``kind``: a :class:`MeasurementType` or its spelling; ``sigma_xyz`` [m], ``sigma_rot`` [rad]:
+    the calibration's whitening."""
     from fgcal.solvers.tracker.tracker import initial_tracker_base
 
+    kind = get_measurement_type(kind)
     chain = chain_of(result)
     Q = np.asarray(Q, float)
     Q_eff = result.robot.effective_joints(Q)
@@ -280,7 +283,7 @@ def tracker_check_data(result: CalibrationResult, Q: np.ndarray, measured: np.nd
         columns.update(dict(zip(names, block.T, strict=True)))
     prop, source = _propagated(result, columns, rows, ignore=("T_tracker_base.",))
     sigma = np.tile(1e3 / w, len(Q))                                     # [mrad] rotation rows, [mm] position rows
-    unit = np.tile(["mrad"] * 3 + ["mm"] * 3 if kind == "pose" else ["mm"] * 3, len(Q))
+    unit = np.tile(["mrad"] * 3 + ["mm"] * 3 if kind is MeasurementType.POSE else ["mm"] * 3, len(Q))
     return CheckData(chain, residual, prop, nuisance, sigma, unit,
                      np.repeat(np.arange(len(Q)), d), len(Q),
                      f"tracker whitening {1e3 * sigma_xyz:.3g} mm / {1e3 * sigma_rot:.3g} mrad + {source}",

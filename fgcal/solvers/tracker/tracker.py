@@ -44,6 +44,7 @@ from fgcal.io.dataset import Kind
 from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.lie import exp_se3, inv_se3, pose_parameters
 from fgcal.kinematics.robot import Robot
+from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.metrics import (
     orientation_errors_deg,
     per_axis_orientation_errors_deg,
@@ -61,6 +62,7 @@ from fgcal.solvers.core import noise
 from fgcal.solvers.core.lm import levenberg_marquardt
 from fgcal.solvers.core.model_choice import DEFAULT_MODEL, resolve_model_name
 
+POSE = MeasurementType.POSE
 log = logging.getLogger(__name__)
 
 FRAME_NAMES = ("T_tracker_base", "T_tool_probe")
@@ -173,16 +175,18 @@ class FrameFit:
     converged: bool
 
 
-def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str, sigma_xyz: float, sigma_rot: float,
-               T_tracker_base: np.ndarray | None = None, T_tool_probe: np.ndarray | None = None,
+def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType | str, sigma_xyz: float,
+               sigma_rot: float, T_tracker_base: np.ndarray | None = None, T_tool_probe: np.ndarray | None = None,
                estimate_base: bool = True, estimate_probe: bool = True, loss: str = "huber", loss_k: float = 3.0,
                max_iterations: int = 50, relative_tolerance: float = 1e-12) -> FrameFit:
     """Fit ``T_tracker_base`` and/or ``T_tool_probe`` with the kinematics of ``robot`` held fixed.
 
     Robust Gauss-Newton with step halving on the whitened tracker residuals (12 or 6 unknowns); a missing
     ``T_tracker_base`` starts from :func:`initial_tracker_base`, a missing ``T_tool_probe`` from identity; stops
-    when a step decreases the cost by less than ``relative_tolerance``.
+    when a step decreases the cost by less than ``relative_tolerance``; ``kind``: a :class:`MeasurementType` or
+    its spelling (``"pose"`` / ``"point"``).
     """
+    kind = get_measurement_type(kind)
     Q, measured = check_measurements(Q, measured, kind, robot.n_joints)
     w = whitening(kind, sigma_xyz, sigma_rot)
     Xt = np.eye(4) if T_tool_probe is None else np.asarray(T_tool_probe, float)
@@ -269,16 +273,17 @@ def model_gauge_factor(model: ErrorModel, robot: Robot, values0: gtsam.Values, s
     return gauge_factor(N, [K.MODEL_PARAMS] if p else [], [K.T_TRACKER_BASE, K.T_TOOL_PROBE], values0, sigma)
 
 
-def _check_enough(model: ErrorModel, robot: Robot, delta0: np.ndarray, m: int, d: int, kind: str) -> None:
+def _check_enough(model: ErrorModel, robot: Robot, delta0: np.ndarray, m: int, d: int, kind: MeasurementType
+                  ) -> None:
     """A SolveError when m measurements (d equations each) cannot determine the model and the two frames."""
     n_free = model.n_params + 12 - model.gauge(robot, delta0).count
     if d * m < n_free + 6:
-        raise SolveError(f"solve_tracker: {m} {kind} measurements give {d * m} equations for "
+        raise SolveError(f"solve_tracker: {m} {kind.value} measurements give {d * m} equations for "
                          f"about {n_free} unknowns; need at least {int(np.ceil((n_free + 6) / d))} measurements")
 
 
-def _initial_frames(start: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sigma_xyz: float, sigma_rot: float,
-                    init: dict, opts: TrackerOptions) -> tuple[np.ndarray, np.ndarray]:
+def _initial_frames(start: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType, sigma_xyz: float,
+                    sigma_rot: float, init: dict, opts: TrackerOptions) -> tuple[np.ndarray, np.ndarray]:
     """(T_tracker_base, T_tool_probe) to start from: both given in ``init``, or a :func:`fit_frames` with the
     starting model ``start``."""
     if "T_tracker_base" in init and "T_tool_probe" in init:
@@ -288,7 +293,7 @@ def _initial_frames(start: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sigma
     return ff.T_tracker_base, ff.T_tool_probe
 
 
-def _tracker_graph(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, measurement_type: str,
+def _tracker_graph(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType,
                    sigma_xyz: float, sigma_rot: float, opts: TrackerOptions, delta0: np.ndarray,
                    frames0: tuple[np.ndarray, np.ndarray], pose_id: np.ndarray):
     """(graph, data graph (measurements + gauge), initial values, joint keys by pose id) of a tracker solve."""
@@ -304,7 +309,7 @@ def _tracker_graph(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray
                 model.prior_sigmas(robot, opts.prior_scale))))
     values.insert(K.T_TRACKER_BASE, gtsam.Pose3(Xb0))
     values.insert(K.T_TOOL_PROBE, gtsam.Pose3(Xt0))
-    if measurement_type == "point":   # the probe's orientation is not observed by points: pin it
+    if kind is MeasurementType.POINT:   # the probe's orientation is not observed by points: pin it
         graph.add(gtsam.PriorFactorPose3(K.T_TOOL_PROBE, gtsam.Pose3(Xt0),
                                          gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-6] * 3 + [10.0] * 3))))
     joint_keys: dict[int, int] = {}
@@ -322,7 +327,7 @@ def _tracker_graph(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray
         sl = slice(start, start + B)
         jk = [joint_keys[int(q)] for q in pose_id[sl]] if joint_keys else None
         f = model_tracker_factor(model, robot, K.MODEL_PARAMS, K.T_TRACKER_BASE, K.T_TOOL_PROBE, Q[sl], M[sl],
-                                 measurement_type, sigma_xyz, sigma_rot, opts.loss, opts.loss_k, jk)
+                                 kind, sigma_xyz, sigma_rot, opts.loss, opts.loss_k, jk)
         graph.add(f)
         data_graph.add(f)
     g = model_gauge_factor(model, robot, values, opts.gauge_sigma)
@@ -361,7 +366,8 @@ def _tracker_covariance(res: CalibrationResult, graph: gtsam.NonlinearFactorGrap
         if nm.endswith(".compliance")}
 
 
-def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, measurement_type: str = "pose",
+def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray,
+                  measurement_type: MeasurementType | str = POSE,
                   sigma_xyz: float = 1e-5, sigma_rot: float = 5e-5, options: TrackerOptions | None = None,
                   init: dict[str, np.ndarray] | None = None, pose_id: np.ndarray | None = None,
                   progress: Callable[[int, float], None] | None = None) -> CalibrationResult:
@@ -371,8 +377,9 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, measurement
         robot: nominal model, the chart centre of the error model (its home pose is held fixed; with a
             ``+compliance`` model it needs a mass model). Q: (m, n) joint readings [rad].
         measured: (m, 4, 4) probe poses or (m, 3) probe points in the tracker frame [m].
-        measurement_type: ``"pose"`` or ``"point"``; sigma_xyz [m], sigma_rot [rad]: measurement std used for
-            whitening (use the model-error level on real data, the Huber threshold is in these units).
+        measurement_type: pose or point (a :class:`MeasurementType` or its spelling ``"pose"`` / ``"point"``);
+            sigma_xyz [m], sigma_rot [rad]: measurement std used for whitening (use the model-error level on real
+            data, the Huber threshold is in these units).
         init: optional ``T_tracker_base``, ``T_tool_probe`` (4x4) and ``delta`` (model parameters) starting
             values; the frames default to a nominal-model :func:`fit_frames` from a Kabsch start.
         pose_id: (m,) configuration ids (repeats share joint variables with ``estimate_joints``).
@@ -384,18 +391,19 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, measurement
     """
     opts = options or TrackerOptions()
     t0 = time.perf_counter()
-    Q, M, d = _check_common(robot, Q, measured, measurement_type, sigma_xyz, sigma_rot)
+    kind = get_measurement_type(measurement_type)
+    Q, M, d = _check_common(robot, Q, measured, kind, sigma_xyz, sigma_rot)
     model = ErrorModel.from_name(opts.model or default_model(robot), robot)
     p = model.n_params
     init = dict(init or {})
     delta0 = np.asarray(init.get("delta", model.zero()), float)
-    _check_enough(model, robot, delta0, len(Q), d, measurement_type)
-    Xb0, Xt0 = _initial_frames(model.apply(robot, delta0), Q, M, measurement_type, sigma_xyz, sigma_rot, init, opts)
+    _check_enough(model, robot, delta0, len(Q), d, kind)
+    Xb0, Xt0 = _initial_frames(model.apply(robot, delta0), Q, M, kind, sigma_xyz, sigma_rot, init, opts)
     pose_id = np.arange(len(Q)) if pose_id is None else np.asarray(pose_id, int)
     if pose_id.shape != (len(Q),):
         raise InputError(f"pose_id must have shape ({len(Q)},), got {pose_id.shape}")
 
-    graph, data_graph, values, joint_keys = _tracker_graph(model, robot, Q, M, measurement_type, sigma_xyz,
+    graph, data_graph, values, joint_keys = _tracker_graph(model, robot, Q, M, kind, sigma_xyz,
                                                            sigma_rot, opts, delta0, (Xb0, Xt0), pose_id)
     t_build = time.perf_counter() - t0
 
@@ -406,7 +414,7 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, measurement
             status, message = "converged", "the warm start is at the minimum (no Gauss-Newton decrease left)"
         else:
             log.info("tracker graph: the warm-started solve ended %s; solving again from the nominal model", status)
-            return solve_tracker(robot, Q, measured, measurement_type, sigma_xyz, sigma_rot, options,
+            return solve_tracker(robot, Q, measured, kind, sigma_xyz, sigma_rot, options,
                                  {k: v for k, v in init.items() if k != "delta"}, pose_id, progress)
     t_solve = time.perf_counter() - t0 - t_build
     delta = result.atVector(K.MODEL_PARAMS) if p else np.zeros(0)
@@ -414,9 +422,9 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, measurement
     calibrated = replace(model.apply(robot, delta),
                          source=f"calibrated by fgcal (tracker graph, model {model.name}) from {robot.name}")
     Q_used = np.stack([result.atVector(joint_keys[int(q)]) for q in pose_id]) if joint_keys else Q
-    res = _result("graph", robot, calibrated, Xb, Xt, Q_used, M, measurement_type, status, message, history,
+    res = _result("graph", robot, calibrated, Xb, Xt, Q_used, M, kind, status, message, history,
                   asdict(opts) | {"sigma_xyz": sigma_xyz, "sigma_rot": sigma_rot}, model, delta)
-    noise.keep(res, graph, result, tracker=measurement_type)   # variance components (solvers/core/noise.py)
+    noise.keep(res, graph, result, tracker=kind)   # variance components (solvers/core/noise.py)
     t2 = time.perf_counter()
     if opts.compute_covariance:
         _tracker_covariance(res, graph, data_graph, result, p, list(joint_keys.values()))
@@ -428,7 +436,7 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, measurement
 
 
 def _result(method: str, nominal: Robot, calibrated: Robot, Xb: np.ndarray, Xt: np.ndarray, Q: np.ndarray,
-            M: np.ndarray, kind: str, status: str, message: str, history: list, options: dict,
+            M: np.ndarray, kind: MeasurementType, status: str, message: str, history: list, options: dict,
             model: ErrorModel | None = None, delta: np.ndarray | None = None) -> CalibrationResult:
     ev = evaluate(calibrated, Xb, Xt, Q, M, kind)
     pos, rot = ev.pop("position_errors_mm"), ev.pop("orientation_errors_deg")
@@ -467,11 +475,11 @@ def solve_staged_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, sigm
     from fgcal.solvers.core.identify import identify
 
     t0 = time.perf_counter()
-    Q, M, _ = _check_common(robot, Q, measured, "pose", sigma_xyz, sigma_rot)
+    Q, M, _ = _check_common(robot, Q, measured, POSE, sigma_xyz, sigma_rot)
     if len(Q) < robot.n_joints + 2:
         raise SolveError(f"solve_staged_tracker: {len(Q)} poses are too few (need >= {robot.n_joints + 2})")
     init = dict(init or {})
-    ff = fit_frames(robot, Q, M, "pose", sigma_xyz, sigma_rot, init.get("T_tracker_base"),
+    ff = fit_frames(robot, Q, M, POSE, sigma_xyz, sigma_rot, init.get("T_tracker_base"),
                     init.get("T_tool_probe"), loss=loss, loss_k=loss_k)
     t_frames = time.perf_counter() - t0
     T_base_tool = inv_se3(ff.T_tracker_base) @ M @ inv_se3(ff.T_tool_probe)
@@ -483,7 +491,7 @@ def solve_staged_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, sigm
                for r in ident.history]
     status = ident.status
     msg = f"frames: {ff.iterations} GN iterations; identify: {ident.iterations} iterations ({status})"
-    res = _result("staged", robot, calibrated, ff.T_tracker_base, ff.T_tool_probe, Q, M, "pose", status, msg,
+    res = _result("staged", robot, calibrated, ff.T_tracker_base, ff.T_tool_probe, Q, M, POSE, status, msg,
                   history, {"sigma_xyz": sigma_xyz, "sigma_rot": sigma_rot, "loss": loss, "loss_k": loss_k,
                             "max_iterations": max_iterations})
     res.identifiability = ident.identifiability
@@ -512,7 +520,7 @@ class TrackerErrors:
 
 
 def prediction_errors(robot: Robot, T_tracker_base: np.ndarray, T_tool_probe: np.ndarray, Q: np.ndarray,
-                      measured: np.ndarray, kind: str = "pose") -> TrackerErrors:
+                      measured: np.ndarray, kind: MeasurementType = POSE) -> TrackerErrors:
     """The one evaluation of a tracker calibration: predicted probe poses (the robot's compliance applied)
     against the measurements, expressed in the robot base frame.
 
@@ -523,7 +531,7 @@ def prediction_errors(robot: Robot, T_tracker_base: np.ndarray, T_tool_probe: np
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
     T = predict(robot.twists, robot.T_home, robot.effective_joints(Q), T_tracker_base, T_tool_probe)
     B = inv_se3(T_tracker_base)
-    if kind == "pose":
+    if kind is POSE:
         T_ref, T_pred = B @ M, B @ T
         return TrackerErrors(position_errors_mm(T_ref, T_pred), orientation_errors_deg(T_ref, T_pred),
                              per_axis_position_errors_mm(T_ref, T_pred), per_axis_orientation_errors_deg(T_ref, T_pred))
@@ -532,13 +540,15 @@ def prediction_errors(robot: Robot, T_tracker_base: np.ndarray, T_tool_probe: np
 
 
 def evaluate(robot: Robot, T_tracker_base: np.ndarray, T_tool_probe: np.ndarray, Q: np.ndarray,
-             measured: np.ndarray, kind: str = "pose") -> dict:
+             measured: np.ndarray, kind: MeasurementType | str = POSE) -> dict:
     """Summary of :func:`prediction_errors`: mean / RMS / max position [mm], mean / max orientation [deg].
 
-    Also returns the per-measurement arrays ``position_errors_mm`` and ``orientation_errors_deg`` (None for points).
+    Also returns the per-measurement arrays ``position_errors_mm`` and ``orientation_errors_deg`` (None for points);
+    ``kind``: a :class:`MeasurementType` or its spelling.
     """
+    kind = get_measurement_type(kind)
     e = prediction_errors(robot, T_tracker_base, T_tool_probe, Q, measured, kind)
-    pos, rot = e.position_mm, (e.orientation_deg if kind == "pose" else None)
+    pos, rot = e.position_mm, (e.orientation_deg if kind is POSE else None)
     out = {"n": int(len(pos)), "position_mean_mm": float(pos.mean()),
            "position_rms_mm": float(np.sqrt(np.mean(pos**2))),
            "position_max_mm": float(pos.max()),
@@ -566,13 +576,13 @@ def _calibrate(method: str, robot: Robot, Q, M, sigma_xyz, sigma_rot, options: T
     """(robot, T_tracker_base, T_tool_probe, result or None) for one method on calibration data."""
     opts = options or TrackerOptions()
     if method == "nominal":
-        ff = fit_frames(robot, Q, M, "pose", sigma_xyz, sigma_rot, None, X_t0, loss=opts.loss, loss_k=opts.loss_k)
+        ff = fit_frames(robot, Q, M, POSE, sigma_xyz, sigma_rot, None, X_t0, loss=opts.loss, loss_k=opts.loss_k)
         return robot, ff.T_tracker_base, ff.T_tool_probe, None
     if method == "staged":
         res = solve_staged_tracker(robot, Q, M, sigma_xyz, sigma_rot, init={"T_tool_probe": X_t0},
                                    loss=opts.loss, loss_k=opts.loss_k)
     elif method == "graph":
-        res = solve_tracker(robot, Q, M, "pose", sigma_xyz, sigma_rot, opts, init={"T_tool_probe": X_t0})
+        res = solve_tracker(robot, Q, M, POSE, sigma_xyz, sigma_rot, opts, init={"T_tool_probe": X_t0})
     else:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
     return res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], res
@@ -615,7 +625,7 @@ def evaluate_across_series(robot: Robot, Q_cal: np.ndarray, M_cal: np.ndarray, Q
     for method in methods:
         t = time.perf_counter()
         rob, Xb, Xt, res = _calibrate(method, robot, Q_cal, M_cal, sigma_xyz, sigma_rot, options, T_tool_probe0)
-        ff = fit_frames(rob, Q_val, M_val, "pose", sigma_xyz, sigma_rot, None, Xt, estimate_probe=refit_probe,
+        ff = fit_frames(rob, Q_val, M_val, POSE, sigma_xyz, sigma_rot, None, Xt, estimate_probe=refit_probe,
                         loss=opts.loss, loss_k=opts.loss_k)
         status = ("ok" if res is None else res.status) + ("" if ff.converged else ", frame refit not converged")
         out[method] = {"calibration": _strip(evaluate(rob, Xb, Xt, Q_cal, M_cal)),

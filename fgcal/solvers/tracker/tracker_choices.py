@@ -28,10 +28,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fgcal.errors import FgcalError, InputError
-from fgcal.factors.tracker import check_measurements, whitening
+from fgcal.factors.tracker import check_measurements, declared_sigmas, noise_groups, whitening
 from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.choices import Choice
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.solvers.core.model_selection import (
@@ -130,7 +131,7 @@ def _prior_weights(model: ErrorModel, robot: Robot, scale: float | None) -> np.n
 
 
 def _scores(fit: TrackerFit, system: FoldSystem, prior_w: np.ndarray, robot: Robot, Q: np.ndarray, M: np.ndarray,
-            kind: str, splits: Sequence[Split]) -> tuple[dict, list[np.ndarray]]:
+            kind: MeasurementType, splits: Sequence[Split]) -> tuple[dict, list[np.ndarray]]:
     """Per split kind ``{mean_mm, se_mm, rms_mm, max_mm, folds_mm}`` (as select_model's rows) and the left-out
     position errors [mm] of each split's validation rows."""
     errs = []
@@ -168,7 +169,8 @@ def _warm_start(model: ErrorModel, robot: Robot, fitted: Sequence[TrackerFit], f
     return TrackerFit(model, delta, best.T_tracker_base, best.T_tool_probe, 0, float("nan"), False)
 
 
-def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray, kind: str = "pose",
+def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray,
+                      kind: MeasurementType = MeasurementType.POSE,
                       sigma_xyz: float = NOISE_DEFAULTS.tracker_whitening_xyz_m,
                       sigma_rot: float = NOISE_DEFAULTS.tracker_whitening_rot_rad,
                       candidates: Sequence[str] = DEFAULT_CANDIDATES,
@@ -260,19 +262,19 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
 SAME_SIGMA = 0.05
 
 
-def _groups(kind: str, m: int, p: int) -> np.ndarray:
+def _groups(kind: MeasurementType, m: int, p: int) -> np.ndarray:
     """The noise group of every row of the linear system (measurements, then the p prior rows: fixed)."""
-    per = ["tracker_rotation"] * 3 + ["tracker_position"] * 3 if kind == "pose" else ["tracker_position"] * 3
-    return np.array(per * m + [""] * p, dtype=object)
+    return np.array(noise_groups(kind) * m + [""] * p, dtype=object)
 
 
-def estimate_whitening(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sigma_xyz: float,
-                       sigma_rot: float, prior_scale: float | None, loss: str, loss_k: float, max_rounds: int = 4,
-                       tolerance: float = 0.02) -> tuple[TrackerFit, NoiseEstimate, tuple[float, float]]:
+def estimate_whitening(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType,
+                       sigma_xyz: float, sigma_rot: float, prior_scale: float | None, loss: str, loss_k: float,
+                       max_rounds: int = 4, tolerance: float = 0.02
+                       ) -> tuple[TrackerFit, NoiseEstimate, tuple[float, float]]:
     """The tracker's position / rotation sigmas by iterated variance components (:func:`fgcal.solvers.core.noise.
     statistics_of` on the dense linear system, the prior rows fixed), each round re-fitted from the last.
     Returns the last fit, the estimate and the estimated (sigma_xyz [m], sigma_rot [rad])."""
-    declared = {"tracker_position": sigma_xyz} | ({"tracker_rotation": sigma_rot} if kind == "pose" else {})
+    declared = declared_sigmas(kind, sigma_xyz, sigma_rot)
     est = NoiseEstimate(dict(declared))
     sig = dict(declared)
     p = fit.model.n_params
@@ -352,7 +354,7 @@ def _choice(what: str, rows: Sequence[dict], names: Sequence[str], chosen: dict,
     return Choice(what, names[0], names[[r is chosen for r in rows].index(True)], out, rule, unit="mm")
 
 
-def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind: str, sigma_xyz: float,
+def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind: MeasurementType, sigma_xyz: float,
            sigma_rot: float, *, model: str | None = None, prior_scale: float | None | str = "auto",
            noise: bool = True, loss: str = "huber", loss_k: float = 3.0, init: dict | None = None,
            blocked_joints: Sequence[int] = (0, 1, 2), candidates: Sequence[str] | None = None) -> TrackerDefaults:
@@ -415,7 +417,7 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
 
 
 def _decide_noise(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: np.ndarray, M: np.ndarray,
-                  kind: str, loss: str, loss_k: float) -> Candidate:
+                  kind: MeasurementType, loss: str, loss_k: float) -> Candidate:
     """Declared whitening (the chosen candidate) against the estimated one, by the same folds; updates ``out``
     (sigmas, the noise choice, ``noise_estimation``) and returns the candidate used."""
     c = sel.chosen

@@ -23,6 +23,7 @@ import numpy as np
 from fgcal.factors.tracker import whitening
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.choices import Choice
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.core.choices import FOLDS, choose_refit_threshold
@@ -39,8 +40,8 @@ RULE = ("grouped 5-fold cross-validation over the calibration rows (configuratio
         "standard error of the best mean position error")
 
 
-def left_out_position_mm(result: CalibrationResult, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str,
-                         splits: Sequence[Split], scored: np.ndarray) -> dict[int, float]:
+def left_out_position_mm(result: CalibrationResult, robot: Robot, Q: np.ndarray, M: np.ndarray,
+                         kind: MeasurementType, splits: Sequence[Split], scored: np.ndarray) -> dict[int, float]:
     """Row index -> position error [mm] of that calibration row predicted by the fold that left it out, for the
     rows ``scored`` (bool (m,)). ``result``: a tracker graph solve on the rows it keeps (``_rows_kept``, all rows
     without); each fold is one Gauss–Newton step from its solution without the fold's rows (the model, prior scale,
@@ -67,7 +68,7 @@ def left_out_position_mm(result: CalibrationResult, robot: Robot, Q: np.ndarray,
     return out
 
 
-def refit_choice(k0: float, refit_at: Callable, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str,
+def refit_choice(k0: float, refit_at: Callable, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType,
                  pose_id: np.ndarray, left_out: dict[int, float] | None = None) -> tuple[Choice, float | None]:
     """The tracker graph's outlier refit threshold by cross-validation (``choose`` of
     :func:`fgcal.solvers.core.outliers.solve_tracker_robust`; module doc). ``Q``, ``M``, ``pose_id``: the calibration
