@@ -1,8 +1,12 @@
 """The setup type: names and chain composition for eye-to-hand and eye-in-hand (seeded properties)."""
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+import fgcal
 from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_se3, inv_se3
 from fgcal.kinematics.setup import EYE_IN_HAND, EYE_TO_HAND, get_setup
@@ -61,3 +65,19 @@ def test_a_setup_travels_as_itself_and_is_written_by_name(tmp_path, ur5):
         assert (back.setup, back.kind) == (res.setup, res.kind)
     with pytest.raises(InputError, match="setup: expected one of"):
         CalibrationResult("graph", "tracker", robot, robot, True, "converged")   # tracker is a kind, not a setup
+
+
+#: a setup, dataset-kind or tracker measurement-type spelling compared as text (``x == "pose"``, ``"tracker" != y``)
+_SPELLING_COMPARED = re.compile(r"""[=!]=\s*["'](pose|point|eye-to-hand|eye-in-hand|tracker|hand_eye)["']"""
+                                r"""|["'](pose|point|eye-to-hand|eye-in-hand|tracker|hand_eye)["']\s*[=!]=""")
+
+
+def test_no_spelling_compared_below_the_loaders():
+    """Parsed once (io's loaders, the cli's arguments, :mod:`fgcal.kinematics.setup`): below them the code
+    compares the types (``kind is MeasurementType.POSE``, ``setup.camera_on_tool``, ``ds.kind is Kind.TRACKER``)."""
+    package = Path(fgcal.__file__).parent
+    hits = [f"{p.relative_to(package)}:{n}: {line.strip()}" for p in sorted(package.rglob("*.py"))
+            if p.parts[len(package.parts)] not in ("io", "cli") and p.name != "setup.py"
+            for n, line in enumerate(p.read_text().splitlines(), 1) if _SPELLING_COMPARED.search(line)]
+    assert not hits, hits
+    assert _SPELLING_COMPARED.search('if kind == "pose":') and _SPELLING_COMPARED.search("'tracker' != s")
