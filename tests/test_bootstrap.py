@@ -1,12 +1,14 @@
 """Bootstrap over configurations (issue 12): resampling grouped by pose_id, spreads next to the covariance's."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.camera.staged import StagedOptions
-from fgcal.solvers.core.bootstrap import bootstrap, predicted_tool_positions_m, resample_configurations
+from fgcal.solvers.core.bootstrap import attach, bootstrap, predicted_tool_positions_m, resample_configurations
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
 from tests.scenes import small_scene
 
@@ -40,8 +42,12 @@ def test_staged_bootstrap_spreads(cell):
     assert b.parameter_std.shape == (36,) and np.all(np.isfinite(b.parameter_std)) and b.parameter_std.max() > 0
     assert b.position_spread_mm.shape == (5,) and np.all(b.position_spread_mm > 0)
     s = b.summary()
-    assert s["covariance_position_sigma_mean_mm"] is None          # the staged method has no covariance
-    assert s["position_spread_mean_mm"] == pytest.approx(float(b.position_spread_mm.mean()))
+    assert s.covariance_position_sigma_mean_mm is None          # the staged method has no covariance
+    assert s.position_spread_mean_mm == pytest.approx(float(b.position_spread_mm.mean()))
+    res = replace(staged, metrics=dict(staged.metrics))
+    attach(res, problem, 2, lambda p: staged)       # what a solve records (every run: the same result)
+    assert res.bootstrap.n_runs + res.bootstrap.n_failed == 2 and "bootstrap" not in staged.metrics
+    assert res.verdict is None or res.verdict.bootstrap == res.bootstrap
 
 
 def test_predicted_positions_are_the_target_origin_in_the_camera(cell):

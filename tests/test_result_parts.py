@@ -1,7 +1,7 @@
-"""The result's typed parts and their builders (issue 21 step 5): the ``Choice``, ``NoiseEstimate`` and
-``OutlierSummary`` records with to_dict / from_dict, ``CalibrationResult.add_choices`` / ``choices``,
-``set_noise_estimation`` / ``noise_estimation``, ``set_outliers`` / ``outliers`` and ``note_options``, which give a
-copied result its own lists."""
+"""The result's typed parts and their builders (issue 21 step 5): the ``Choice``, ``NoiseEstimate``,
+``OutlierSummary`` and ``BootstrapSummary`` records with to_dict / from_dict, ``CalibrationResult.add_choices`` /
+``choices``, ``set_noise_estimation`` / ``noise_estimation``, ``set_outliers`` / ``outliers``, ``set_bootstrap`` /
+``bootstrap`` and ``note_options``, which give a copied result its own lists."""
 
 from __future__ import annotations
 
@@ -11,10 +11,12 @@ import pytest
 import yaml
 
 from fgcal.errors import InputError
+from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
+from fgcal.records.verdict import Verdict
 from fgcal.solvers.core import choices as solver_choices
 
 NOISE = Choice("noise", "declared", "estimated",
@@ -113,3 +115,23 @@ def test_the_outlier_summary_writes_only_its_kinds_counts(tmp_path):
     res.metrics["outliers"] = {"corners_dropped": {}, "pixels_dropped": 3}
     with pytest.raises(InputError, match=r"metrics.outliers: expected a mapping of \['corners_dropped'"):
         _ = res.outliers
+
+
+def test_a_bootstrap_summary_round_trips_through_the_result_and_its_verdict(tmp_path):
+    boot = BootstrapSummary(20, 1, 0.12, 0.31, 0.1, 1.4, {"shoulder_pan.wx": 2e-5, "shoulder_pan.vx": 3e-6})
+    assert BootstrapSummary.from_dict(boot.to_dict()) == boot
+    res = _result()
+    res.verdict = Verdict("calibrated")
+    res.set_bootstrap(boot)
+    saved = yaml.safe_load((res.save(tmp_path / "r") / "calibration.yaml").read_text())
+    assert list(saved["metrics"]["bootstrap"]) == ["n_runs", "n_failed", "position_spread_mean_mm",
+                                                   "position_spread_max_mm", "covariance_position_sigma_mean_mm",
+                                                   "parameter_std_over_sigma_median", "parameter_std"]
+    back = load_result(tmp_path / "r")
+    assert back.bootstrap == boot and back.get_verdict().bootstrap == boot
+    assert back.get_verdict().lines()[-1] == ("- run-to-run (bootstrap over 20 resamplings of the configurations): "
+                                              "predicted tool position varies by 0.120 mm (1σ, mean over the "
+                                              "validation configurations) vs 0.100 mm from the covariance")
+    res.metrics["bootstrap"] = {"n_runs": 3}
+    with pytest.raises(InputError, match=r"metrics.bootstrap: expected a mapping with n_runs and n_failed"):
+        _ = res.bootstrap

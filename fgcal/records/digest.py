@@ -270,11 +270,8 @@ def result_markdown(result: Any, folder: str = ".", dataset: str | None = None) 
         out.append(f"- {'warning: ' if v.ok else ''}{r}{todo}")
     if v.prediction_text():
         out.append(f"- {v.prediction_text()}")
-    if v.bootstrap:
-        b = v.bootstrap
-        out.append(f"- run-to-run (bootstrap over {b['n_runs']} resamplings of the configurations): predicted tool "
-                   f"position varies by {b['position_spread_mean_mm']:.3f} mm (1σ, mean over the validation "
-                   "configurations)")
+    if v.bootstrap is not None:
+        out.append(f"- {v.bootstrap.text(covariance=False)}")
     out += ["", "## Next", "", *next_steps(result, folder, dataset).markdown()]
     if v.checks:
         out += ["## Checks", "", markdown_table(CHECKS_COLUMNS, checks_rows(v),

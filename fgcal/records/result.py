@@ -35,6 +35,7 @@ from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.metrics import ErrorSummary
+from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import Choice
 from fgcal.records.identifiability import Identifiability
 from fgcal.records.noise_estimate import NoiseEstimate
@@ -223,6 +224,19 @@ class CalibrationResult:
     def set_outliers(self, summary: OutlierSummary) -> None:
         """Record ``summary`` in ``metrics["outliers"]`` (in place of one recorded before)."""
         self.metrics["outliers"] = summary.to_dict()
+
+    @property
+    def bootstrap(self) -> BootstrapSummary | None:
+        """The run-to-run spread of a bootstrap over the configurations (``metrics["bootstrap"]``), or None."""
+        return self._part("bootstrap", BootstrapSummary)
+
+    def set_bootstrap(self, summary: BootstrapSummary) -> None:
+        """Record ``summary`` in ``metrics["bootstrap"]`` and in the verdict when there is one."""
+        self.metrics["bootstrap"] = summary.to_dict()
+        if self.verdict is not None:
+            from dataclasses import replace
+
+            self.verdict = replace(self.verdict, bootstrap=summary)
 
     def note_options(self, **settings: Any) -> None:
         """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps

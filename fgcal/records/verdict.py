@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from fgcal.kinematics.lie import log_so3
+from fgcal.records.bootstrap_summary import BootstrapSummary
 
 CALIBRATED, NOT_CONVERGED, NOT_IDENTIFIABLE, NOT_TRUSTED = ("calibrated", "not converged", "not identifiable",
                                                           "not trusted")
@@ -152,7 +153,8 @@ class Verdict:
             validation configurations after the base / tool registration, from the covariance;
             :mod:`fgcal.solvers.core.prediction`), or None when the method has no covariance.
         predicted_position_error_max_mm: the largest expected ΔP of one validation configuration (or None).
-        bootstrap: run-to-run repeatability from :func:`fgcal.solvers.core.bootstrap.bootstrap` (or None).
+        bootstrap: run-to-run repeatability (:class:`BootstrapSummary` of
+            :func:`fgcal.solvers.core.bootstrap.bootstrap`, or None).
     """
 
     status: str
@@ -160,7 +162,7 @@ class Verdict:
     advice: list[str] = field(default_factory=list)
     predicted_position_error_mm: float | None = None
     predicted_position_error_max_mm: float | None = None
-    bootstrap: dict | None = None
+    bootstrap: BootstrapSummary | None = None
     checks: list = field(default_factory=list)
 
     @property
@@ -203,20 +205,16 @@ class Verdict:
         for c in self.checks:
             if c.status in ("pass", "warn", "fail"):
                 out.append(f"- check {c.name} ({c.status}): {c.summary}")
-        if self.bootstrap:
-            b = self.bootstrap
-            out.append(f"- run-to-run (bootstrap over {b['n_runs']} resamplings of the configurations): "
-                       f"predicted tool position varies by {b['position_spread_mean_mm']:.3f} mm (1σ, mean over "
-                       "the validation configurations)"
-                       + (f" vs {b['covariance_position_sigma_mean_mm']:.3f} mm from the covariance"
-                          if b.get("covariance_position_sigma_mean_mm") is not None else ""))
+        if self.bootstrap is not None:
+            out.append(f"- {self.bootstrap.text()}")
         return out
 
     def to_dict(self) -> dict:
         return {"status": self.status, "calibrated": self.ok, "reasons": list(self.reasons),
                 "advice": list(self.advice), "predicted_position_error_mm": self.predicted_position_error_mm,
                 "predicted_position_error_max_mm": self.predicted_position_error_max_mm,
-                "bootstrap": self.bootstrap, "checks": [c.to_dict() for c in self.checks]}
+                "bootstrap": None if self.bootstrap is None else self.bootstrap.to_dict(),
+                "checks": [c.to_dict() for c in self.checks]}
 
     @staticmethod
     def from_dict(d: dict) -> Verdict:
@@ -224,9 +222,11 @@ class Verdict:
             v = d.get(key)
             return None if v is None else float(v)
 
+        boot = d.get("bootstrap")
         return Verdict(str(d.get("status", NOT_CONVERGED)), [str(x) for x in d.get("reasons") or []],
                        [str(x) for x in d.get("advice") or []], num("predicted_position_error_mm"),
-                       num("predicted_position_error_max_mm"), d.get("bootstrap"),
+                       num("predicted_position_error_max_mm"),
+                       BootstrapSummary.from_dict(boot, "verdict.bootstrap") if boot else None,
                        [Check.from_dict(c) for c in d.get("checks") or []])
 
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from fgcal.errors import FgcalError, InputError
+from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.problem import VisionProblem
 from fgcal.records.verdict import camera_target_poses
 
@@ -52,18 +53,17 @@ class BootstrapResult:
     position_spread_mm: np.ndarray
     covariance_position_sigma_mm: np.ndarray | None
 
-    def summary(self) -> dict:
-        """Plain numbers for the verdict and calibration.yaml."""
+    def summary(self) -> BootstrapSummary:
+        """The record for the verdict and calibration.yaml."""
         ratio = self.parameter_std / np.where(self.parameter_sigma > 0, self.parameter_sigma, np.nan)
         ok = np.isfinite(ratio)
         cov = self.covariance_position_sigma_mm
-        return {"n_runs": int(self.n_runs), "n_failed": int(self.n_failed),
-                "position_spread_mean_mm": _mean(self.position_spread_mm),
-                "position_spread_max_mm": float(np.max(self.position_spread_mm)) if len(self.position_spread_mm)
-                else float("nan"),
-                "covariance_position_sigma_mean_mm": None if cov is None else _mean(cov),
-                "parameter_std_over_sigma_median": float(np.median(ratio[ok])) if ok.any() else None,
-                "parameter_std": {n: float(s) for n, s in zip(self.parameter_names, self.parameter_std, strict=True)}}
+        spread = self.position_spread_mm
+        return BootstrapSummary(int(self.n_runs), int(self.n_failed), _mean(spread),
+                                float(np.max(spread)) if len(spread) else float("nan"),
+                                None if cov is None else _mean(cov),
+                                float(np.median(ratio[ok])) if ok.any() else None,
+                                {n: float(s) for n, s in zip(self.parameter_names, self.parameter_std, strict=True)})
 
 
 def _mean(x: np.ndarray) -> float:
@@ -166,9 +166,6 @@ def bootstrap(problem: VisionProblem, result: Any, n_runs: int, solve: Callable[
 
 def attach(result: Any, problem: VisionProblem, n_runs: int, solve: Callable[[VisionProblem], Any],
            progress: Callable[[str, int, int], None] | None = None) -> Any:
-    """Run :func:`bootstrap` and put its summary into ``result.metrics["bootstrap"]`` and the verdict."""
-    b = bootstrap(problem, result, n_runs, solve, progress=progress)
-    result.metrics["bootstrap"] = b.summary()
-    if result.verdict is not None:
-        result.verdict = replace(result.verdict, bootstrap=b.summary())
+    """Run :func:`bootstrap` and record its summary on ``result`` (``metrics["bootstrap"]`` and the verdict)."""
+    result.set_bootstrap(bootstrap(problem, result, n_runs, solve, progress=progress).summary())
     return result
