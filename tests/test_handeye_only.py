@@ -203,8 +203,8 @@ def test_sanity_check_can_be_disabled(tmp_path):
 def test_good_data_passes_the_check(tmp_path):
     root, _ = make_dataset(tmp_path / "ds", "eye-to-hand")
     res = fgcal.solve(fgcal.load_dataset(root), "staged")
-    fc = res.metrics["frame_check"]
-    assert fc["best"] == "as given" and fc["as given"]["position_mean_mm"] < 2.0
+    fc = res.frame_check
+    assert fc.best == "as given" and fc.hypotheses["as given"]["position_mean_mm"] < 2.0 and not fc.poor
 
 
 def test_setup_type_roundtrip():

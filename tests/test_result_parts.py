@@ -13,6 +13,7 @@ import yaml
 from fgcal.errors import InputError
 from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import RULE, Choice
+from fgcal.records.frame_check import FrameCheck
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
@@ -135,3 +136,22 @@ def test_a_bootstrap_summary_round_trips_through_the_result_and_its_verdict(tmp_
     res.metrics["bootstrap"] = {"n_runs": 3}
     with pytest.raises(InputError, match=r"metrics.bootstrap: expected a mapping with n_runs and n_failed"):
         _ = res.bootstrap
+
+
+def test_a_frame_check_round_trips_through_the_result(tmp_path):
+    inf = float("inf")
+    fc = FrameCheck({"as given": {"position_mean_mm": 0.4, "rotation_mean_deg": 0.02},
+                     "inverted": {"position_mean_mm": 210.0, "rotation_mean_deg": 31.0},
+                     "millimetres": {"position_mean_mm": inf, "rotation_mean_deg": inf, "error": "degenerate"}},
+                    "as given", False)
+    assert FrameCheck.from_dict(fc.to_dict()) == fc
+    assert fc.scores["as given"] == pytest.approx(0.4 / 5.0 + 0.02 / 0.5)
+    res = _result()
+    res.set_frame_check(fc)
+    saved = yaml.safe_load((res.save(tmp_path / "r") / "calibration.yaml").read_text())
+    assert list(saved["metrics"]["frame_check"]) == ["as given", "inverted", "millimetres", "best", "poor"]
+    assert load_result(tmp_path / "r").frame_check == fc
+    res.metrics["frame_check"] = {"inverted": {"position_mean_mm": 1.0, "rotation_mean_deg": 0.1}, "best": "inverted",
+                                  "poor": True}
+    with pytest.raises(InputError, match=r"metrics.frame_check: expected the hypotheses \('as given', ...\)"):
+        _ = res.frame_check

@@ -37,6 +37,7 @@ from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.metrics import ErrorSummary
 from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import Choice
+from fgcal.records.frame_check import FrameCheck
 from fgcal.records.identifiability import Identifiability
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
@@ -237,6 +238,15 @@ class CalibrationResult:
             from dataclasses import replace
 
             self.verdict = replace(self.verdict, bootstrap=summary)
+
+    @property
+    def frame_check(self) -> FrameCheck | None:
+        """The hand-eye frame check of a hand-eye-only solve (``metrics["frame_check"]``), or None."""
+        return self._part("frame_check", FrameCheck)
+
+    def set_frame_check(self, check: FrameCheck) -> None:
+        """Record ``check`` in ``metrics["frame_check"]`` (in place of one recorded before)."""
+        self.metrics["frame_check"] = check.to_dict()
 
     def note_options(self, **settings: Any) -> None:
         """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps

@@ -10,20 +10,17 @@ returning a silently wrong hand-eye (docs/hand-eye.md).
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 
 import numpy as np
 
 from fgcal.errors import SolveError
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import SETUPS, Setup
+from fgcal.records.frame_check import POOR_POSITION_MM, POOR_ROTATION_DEG, FrameCheck, frame_scores
 from fgcal.solvers.core.handeye import handeye_for_setup
 
 log = logging.getLogger(__name__)
 
-#: a hand-eye consistency this poor (mean over the poses) means the frames are wrong, not the data noisy
-POOR_POSITION_MM = 5.0
-POOR_ROTATION_DEG = 0.5
 #: hopeless even without a better alternative: refuse to return a result (override: check_frames=False)
 HOPELESS_POSITION_MM = 50.0
 HOPELESS_ROTATION_DEG = 5.0
@@ -51,31 +48,10 @@ def _hypotheses(setup: Setup, T: np.ndarray) -> dict[str, tuple[Setup, np.ndarra
             "millimetres": (setup, mm), "inverted millimetres": (setup, inv_se3(mm))}
 
 
-@dataclass(frozen=True)
-class FrameCheck:
-    """Hand-eye consistency of the tool poses as given and of the usual frame mistakes (:func:`frame_check`).
-
-    Attributes:
-        hypotheses: per hypothesis ``{"position_mean_mm", "rotation_mean_deg"}`` (and ``"error"`` when its
-            hand-eye could not be solved: then both are inf).
-        best: the best-fitting hypothesis; poor: the poses as given fit worse than the poor thresholds.
-        scores: per hypothesis ``position / POOR_POSITION_MM + rotation / POOR_ROTATION_DEG`` [-] (what
-            "best" and "clearly better" compare).
-    """
-
-    hypotheses: dict[str, dict]
-    best: str
-    poor: bool
-    scores: dict[str, float]
-
-    def to_dict(self) -> dict:
-        """As results store it (``metrics["frame_check"]``): the hypotheses by name, ``best`` and ``poor``."""
-        return {**self.hypotheses, "best": self.best, "poor": self.poor}
-
-
 def frame_check(setup: Setup, T_base_tool: np.ndarray, T_cam_target: np.ndarray, method: str = "shah",
                 alternatives: dict[str, np.ndarray] | None = None) -> FrameCheck:
-    """Hand-eye consistency of the poses as given and of the usual frame mistakes.
+    """Hand-eye consistency of the poses as given and of the usual frame mistakes (the record:
+    :class:`fgcal.records.frame_check.FrameCheck`).
 
     Tries: as given; inverted (T_tool_base); the other setup; translations in millimetres; inverted and in
     millimetres; and ``alternatives`` (name -> T_base_tool of the same images, e.g. the columns under a format
@@ -94,12 +70,10 @@ def frame_check(setup: Setup, T_base_tool: np.ndarray, T_cam_target: np.ndarray,
         except (SolveError, np.linalg.LinAlgError) as exc:
             out[name] = {"position_mean_mm": float("inf"), "rotation_mean_deg": float("inf"), "error": str(exc)}
 
-    scores = {h: v["position_mean_mm"] / POOR_POSITION_MM + v["rotation_mean_deg"] / POOR_ROTATION_DEG
-              for h, v in out.items()}
+    scores = frame_scores(out)
     g = out["as given"]
     return FrameCheck(out, min(scores, key=scores.__getitem__),
-                      bool(g["position_mean_mm"] > POOR_POSITION_MM or g["rotation_mean_deg"] > POOR_ROTATION_DEG),
-                      scores)
+                      bool(g["position_mean_mm"] > POOR_POSITION_MM or g["rotation_mean_deg"] > POOR_ROTATION_DEG))
 
 
 def _frame_message(setup: Setup, fc: FrameCheck, fixes: dict[str, str] | None = None) -> str | None:
@@ -111,7 +85,8 @@ def _frame_message(setup: Setup, fc: FrameCheck, fixes: dict[str, str] | None = 
     b = fc.hypotheses[best]
     fits = f"{b['position_mean_mm']:.2f} mm / {b['rotation_mean_deg']:.3f} deg"
     other = _other(setup).name
-    clearly = best != "as given" and fc.scores[best] * 3 < fc.scores["as given"]
+    scores = fc.scores
+    clearly = best != "as given" and scores[best] * 3 < scores["as given"]
     if clearly and best in (fixes or {}):
         return (f"hand-eye consistency {got} with the tool poses as given; with {best} they fit ({fits}): "
                 f"{fixes[best]}")
@@ -135,10 +110,10 @@ def _frame_message(setup: Setup, fc: FrameCheck, fixes: dict[str, str] | None = 
 
 def check_frames_or_raise(setup: Setup, T_bt: np.ndarray, T_ct: np.ndarray, method: str, enforce: bool,
                           warnings: list[str], alternatives: dict[str, tuple[np.ndarray, str]] | None = None
-                          ) -> dict:
+                          ) -> FrameCheck:
     """The frame check of the calibration poses ``T_bt`` (T_base_tool) and their PnP ``T_ct`` (T_cam_target):
     raises :class:`~fgcal.errors.SolveError` when ``enforce`` and the frames look wrong, else appends the
-    diagnosis to ``warnings``; returns its dict for results (``metrics["frame_check"]``). ``alternatives``: more
+    diagnosis to ``warnings``; returns the check (results record it: ``set_frame_check``). ``alternatives``: more
     hypotheses, what -> (T_base_tool of the same images under a column mistake, the fix to name)."""
     alternatives = alternatives or {}
     fc = frame_check(setup, T_bt, T_ct, method, {w: T for w, (T, _) in alternatives.items()})
@@ -152,4 +127,4 @@ def check_frames_or_raise(setup: Setup, T_bt: np.ndarray, T_ct: np.ndarray, meth
         g = fc.hypotheses["as given"]
         warnings.append(f"hand-eye consistency is poor ({g['position_mean_mm']:.1f} mm / "
                         f"{g['rotation_mean_deg']:.2f} deg) but no frame fix fits better")
-    return fc.to_dict()
+    return fc

@@ -48,7 +48,7 @@ from fgcal.solvers.hand_eye.hand_eye_cv import (
     cv_folds,
     select_tool_prior,
 )
-from fgcal.solvers.hand_eye.hand_eye_frames import check_frames_or_raise, consistency
+from fgcal.solvers.hand_eye.hand_eye_frames import FrameCheck, check_frames_or_raise, consistency
 from fgcal.solvers.hand_eye.hand_eye_memo import SolveMemo, digest
 from fgcal.vision.boards import MARKER_CORNER_ID_BASE
 from fgcal.vision.camera import Camera
@@ -189,7 +189,8 @@ def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: 
     return out
 
 
-def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: dict | None, validate: bool = True
+def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: FrameCheck | None,
+            validate: bool = True
             ) -> CalibrationResult:
     X_b, X_t = res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]
     v = validation_metrics(p, X_b, X_t, res.camera, predicting_marker_map(res)) if validate else {}
@@ -200,7 +201,7 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: 
     res.metrics["n_validation"] = int((~p.is_calibration).sum())
     res.metrics["warnings"] = warnings
     if fc is not None:
-        res.metrics["frame_check"] = fc
+        res.set_frame_check(fc)
     return res
 
 
@@ -263,12 +264,12 @@ def _staged_core(p: HandEyeProblem, method: str, check_frames: bool | None, warn
             *out, added = hit
             warnings.extend(added)
             X_b, X_t, stats, T_ct, used, residuals, skipped, fc = out
-            return X_b, X_t, stats, T_ct, used, residuals, list(skipped), None if fc is None else dict(fc)
+            return X_b, X_t, stats, T_ct, used, residuals, list(skipped), fc       # fc: a frozen record
     n_warnings = len(warnings)
     out = _staged_solve(p, cal, method, check_frames, warnings)
     if key is not None:
         p.memo.staged[key] = (*out, tuple(warnings[n_warnings:]))
-        out = (*out[:6], list(out[6]), None if out[7] is None else dict(out[7]))
+        out = (*out[:6], list(out[6]), out[7])
     return out
 
 
@@ -454,7 +455,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         res.metrics.update(n_calibration=int(p.is_calibration.sum()), n_validation=int((~p.is_calibration).sum()),
                            warnings=[])
         return res
-    return _finish(res, p, list(staged.metrics["warnings"]), staged.metrics.get("frame_check"))
+    return _finish(res, p, list(staged.metrics["warnings"]), staged.frame_check)
 
 
 def _graph_key(p: HandEyeProblem, used, sig_k: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
