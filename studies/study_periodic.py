@@ -101,7 +101,7 @@ def _summary(res, cpu: float) -> dict:  # noqa: ANN001 - CalibrationResult
 
 
 def _table(res) -> list[dict]:  # noqa: ANN001
-    rows = (res.metrics.get("model_selection") or {}).get("rows") or []
+    rows = res.model_selection.rows if res.model_selection is not None else []
     return [{"model": r["model"], "prior_scale": r["prior_scale"], "free_parameters": r["free_parameters"],
              "blocked_mean_mm": r["blocked"]["mean_mm"], "kfold_mean_mm": r["kfold"]["mean_mm"]} for r in rows]
 

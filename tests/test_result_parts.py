@@ -14,6 +14,7 @@ from fgcal.errors import InputError
 from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.frame_check import FrameCheck
+from fgcal.records.model_selection import SelectionResult
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
@@ -155,3 +156,22 @@ def test_a_frame_check_round_trips_through_the_result(tmp_path):
                                   "poor": True}
     with pytest.raises(InputError, match=r"metrics.frame_check: expected the hypotheses \('as given', ...\)"):
         _ = res.frame_check
+
+
+def test_a_model_selection_round_trips_through_the_result(tmp_path):
+    scores = {"mean_mm": 0.38, "se_mm": 0.01, "rms_mm": 0.45, "max_mm": 1.2, "folds_mm": [0.37, 0.39]}
+    rows = [{"model": m, "prior_scale": s, "free_parameters": p, "rank": p, "cond": 12.5, "kfold": scores,
+             "blocked": scores} for m, s, p in (("dh", 1.0, 36), ("dh+compliance[2,3]", None, 38))]
+    sel = SelectionResult(rows, "dh+compliance[2,3]", None, "lowest blocked mean", {"kfold": ["k1", "k2"]},
+                          {"method": "one-step", "total_s": 1.5})
+    assert SelectionResult.from_dict(sel.to_dict()) == sel
+    res = _result()
+    res.set_model_selection(sel)
+    saved = yaml.safe_load((res.save(tmp_path / "r") / "calibration.yaml").read_text())
+    assert list(saved["metrics"]["model_selection"]) == ["rows", "chosen_model", "chosen_prior_scale", "reason",
+                                                         "splits", "timings", "unit"]
+    back = load_result(tmp_path / "r").model_selection
+    assert back == sel and "| dh+compliance[2,3] | none | 38 |" in back.markdown()
+    res.metrics["model_selection"] = {"rows": []}
+    with pytest.raises(InputError, match=r"metrics.model_selection: expected a mapping with rows, chosen_model and"):
+        _ = res.model_selection

@@ -51,7 +51,7 @@ def test_default_solve_records_every_choice_with_its_cv_evidence(small_default):
     # the solve uses what the CV chose; the table is the model-selection table of --model auto, one-step method
     assert res.options["model"] == model.chosen
     assert prior.chosen == ("none" if res.options["prior_scale"] is None else f"{res.options['prior_scale']:g}")
-    assert res.metrics["model_selection"]["timings"]["method"] == "one-step"
+    assert res.model_selection.timings["method"] == "one-step" and res.model_selection.chosen_model == model.chosen
     assert "left-out mean mm" in model.line()
     # a perturbed-geometry truth: a geometric model (not the frames alone) is chosen; the fit reaches the noise
     assert model.chosen.startswith(("dh", "poe"))

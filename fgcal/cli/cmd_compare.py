@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
                        progress=progress, title=f"fgcal compare: {ds.root.name}", info=facts, options=options)
         progress.close()
         if selection is not None and "graph" in comp.runs:
-            comp.runs["graph"].result.metrics["model_selection"] = selection.to_dict()
+            comp.runs["graph"].result.set_model_selection(selection)
         # the figures drawn on the workers (while this process writes the tables and results)
         folder = write_report(comp, out, force=args.force, render=figure_renderer())
     if not args.quiet:

@@ -39,6 +39,7 @@ from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import Choice
 from fgcal.records.frame_check import FrameCheck
 from fgcal.records.identifiability import Identifiability
+from fgcal.records.model_selection import SelectionResult
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.verdict import Verdict, verdict_for
@@ -95,6 +96,16 @@ def iteration_history(records: Sequence[dict], cost_name: str) -> list[Iteration
         d = dict(r)
         out.append(Iteration(int(d.pop("iteration")), float(d.pop("cost")), cost_name, "", d))
     return out
+
+
+def _typed_part(key: str, record: type, what: str) -> property:
+    """A read-only view of ``metrics[key]`` as ``record`` (its ``from_dict``; a malformed one is an InputError naming
+    ``metrics.<key>``), None when not recorded."""
+    def get(self: CalibrationResult) -> Any:
+        d = self.metrics.get(key)
+        return None if d is None else record.from_dict(d, f"metrics.{key}")
+
+    return property(get, doc=f"{what} (``metrics[\"{key}\"]``: :class:`{record.__name__}`), or None.")
 
 
 @dataclass
@@ -203,33 +214,22 @@ class CalibrationResult:
         old = [] if replace else list(self.metrics.get("choices", []))
         self.metrics["choices"] = [*new, *old] if first else [*old, *new]
 
-    def _part(self, key: str, record: Any) -> Any:
-        """``metrics[key]`` read as ``record`` (its ``from_dict``), or None when not recorded."""
-        d = self.metrics.get(key)
-        return None if d is None else record.from_dict(d, f"metrics.{key}")
-
-    @property
-    def noise_estimation(self) -> NoiseEstimate | None:
-        """The noise estimation of the solve (``metrics["noise_estimation"]``), or None."""
-        return self._part("noise_estimation", NoiseEstimate)
+    # each typed part: read from metrics[key] by its record's from_dict (None when not recorded), written by set_*
+    noise_estimation = _typed_part("noise_estimation", NoiseEstimate, "The noise estimation of the solve")
+    outliers = _typed_part("outliers", OutlierSummary, "What the outlier stages left out")
+    bootstrap = _typed_part("bootstrap", BootstrapSummary,
+                            "The run-to-run spread of a bootstrap over the configurations")
+    frame_check = _typed_part("frame_check", FrameCheck, "The hand-eye frame check of a hand-eye-only solve")
+    model_selection = _typed_part("model_selection", SelectionResult,
+                                  "The error-model selection by cross-validation that chose the model")
 
     def set_noise_estimation(self, estimate: NoiseEstimate) -> None:
         """Record ``estimate`` in ``metrics["noise_estimation"]`` (in place of one recorded before)."""
         self.metrics["noise_estimation"] = estimate.to_dict()
 
-    @property
-    def outliers(self) -> OutlierSummary | None:
-        """What the outlier stages left out (``metrics["outliers"]``), or None."""
-        return self._part("outliers", OutlierSummary)
-
     def set_outliers(self, summary: OutlierSummary) -> None:
         """Record ``summary`` in ``metrics["outliers"]`` (in place of one recorded before)."""
         self.metrics["outliers"] = summary.to_dict()
-
-    @property
-    def bootstrap(self) -> BootstrapSummary | None:
-        """The run-to-run spread of a bootstrap over the configurations (``metrics["bootstrap"]``), or None."""
-        return self._part("bootstrap", BootstrapSummary)
 
     def set_bootstrap(self, summary: BootstrapSummary) -> None:
         """Record ``summary`` in ``metrics["bootstrap"]`` and in the verdict when there is one."""
@@ -239,14 +239,13 @@ class CalibrationResult:
 
             self.verdict = replace(self.verdict, bootstrap=summary)
 
-    @property
-    def frame_check(self) -> FrameCheck | None:
-        """The hand-eye frame check of a hand-eye-only solve (``metrics["frame_check"]``), or None."""
-        return self._part("frame_check", FrameCheck)
-
     def set_frame_check(self, check: FrameCheck) -> None:
         """Record ``check`` in ``metrics["frame_check"]`` (in place of one recorded before)."""
         self.metrics["frame_check"] = check.to_dict()
+
+    def set_model_selection(self, selection: SelectionResult) -> None:
+        """Record ``selection`` in ``metrics["model_selection"]`` (in place of one recorded before)."""
+        self.metrics["model_selection"] = selection.to_dict()
 
     def note_options(self, **settings: Any) -> None:
         """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps

@@ -197,20 +197,20 @@ def model_tables(comp: Comparison) -> list[Table]:
                             "dh: axis tilts and line shifts per joint; offsets; compliance c [µrad/Nm]; 1σ from the "
                             "graph's marginal covariance (— without one)."))
     for m, r in comp.runs.items():
-        sel = r.result.metrics.get("model_selection")
-        if not sel:
+        sel = r.result.model_selection
+        if sel is None:
             continue
-        u = sel.get("unit", "mm")
-        truth = any("truth_position_mean_mm" in x.get("blocked", {}) for x in sel["rows"])
+        u = sel.unit
+        truth = any("truth_position_mean_mm" in x.get("blocked", {}) for x in sel.rows)
         cols = ["model", "prior scale", "free params", "rank", "cond", f"k-fold mean [{u}]", f"blocked mean [{u}]",
                 f"blocked SE [{u}]", f"blocked max [{u}]"] + (["blocked truth ΔP [mm]"] if truth else [])
         srows = [[x["model"], "none" if x["prior_scale"] is None else x["prior_scale"], x["free_parameters"],
                   x["rank"], x["cond"], x["kfold"][f"mean_{u}"], x["blocked"][f"mean_{u}"], x["blocked"][f"se_{u}"],
                   x["blocked"][f"max_{u}"]] + ([x["blocked"].get("truth_position_mean_mm", math.nan)] if truth else [])
-                 for x in sel["rows"]]
+                 for x in sel.rows]
         tables.append(Table(f"model_selection_{m}", f"Model selection by cross-validation ({_method_name(m)}): "
-                            f"chosen {sel['chosen_model']}, prior scale {sel['chosen_prior_scale']}", cols, srows,
-                            f"{sel['reason']}. Splits grouped by configuration: k-fold and blocked (held-out joint-"
+                            f"chosen {sel.chosen_model}, prior scale {sel.chosen_prior_scale}", cols, srows,
+                            f"{sel.reason}. Splits grouped by configuration: k-fold and blocked (held-out joint-"
                             "range extremes); " + ("held-out reprojection RMS [px]." if u == "px" else
                                                    "held-out position error [mm].")))
     return tables

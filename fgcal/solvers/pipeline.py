@@ -440,7 +440,7 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
         return run.solve(method, opts)
     opts, selection = choose_camera_model(run.problem, opts)
     res = run.solve(method, opts)
-    res.metrics["model_selection"] = selection.to_dict()
+    res.set_model_selection(selection)
     return res
 
 
@@ -591,10 +591,9 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
         res = tracker(chosen.sigma_xyz, chosen.sigma_rot, None)
         if chosen.noise_estimation is not None:
             res.set_noise_estimation(chosen.noise_estimation)
+    selection = selection if selection is not None else chosen.selection   # the thorough table, else the fast one
     if selection is not None:
-        res.metrics["model_selection"] = selection.to_dict()
-    elif chosen.selection is not None:
-        res.metrics["model_selection"] = chosen.selection.to_dict()
+        res.set_model_selection(selection)
     if chosen.choices:      # the defaults decided before the solve, then its outlier refit's
         res.add_choices(chosen.choices, first=True)
     res.timings["choices"] = chosen.time_s

@@ -37,6 +37,7 @@ from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.records.identifiability import block_independence
+from fgcal.records.model_selection import SelectionResult, selection_markdown  # noqa: F401 - re-exported
 from fgcal.solvers.core import parallel
 from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
 
@@ -318,49 +319,6 @@ def rank_cond(A: np.ndarray, rcond: float = 1e-10) -> tuple[int, float]:
     s = np.linalg.svd(A / np.where(norms > 0, norms, 1.0), compute_uv=False)
     rank = int(np.sum(s > rcond * s[0]))
     return rank, float(s[0] / s[rank - 1])
-
-
-@dataclass
-class SelectionResult:
-    """Outcome of :func:`select_model`: one table row per (model, prior scale), the choice and why."""
-
-    rows: list[dict]
-    chosen_model: str
-    chosen_prior_scale: float | None
-    reason: str
-    splits: dict[str, list[str]]
-    timings: dict = field(default_factory=dict)
-    #: unit of the validation scores: "mm" (tracker: position error) or "px" (camera: held-out reprojection)
-    unit: str = "mm"
-
-    def to_dict(self) -> dict:
-        return {"rows": self.rows, "chosen_model": self.chosen_model, "chosen_prior_scale": self.chosen_prior_scale,
-                "reason": self.reason, "splits": self.splits, "timings": self.timings, "unit": self.unit}
-
-    def markdown(self) -> str:
-        """The table as Markdown (errors in :attr:`unit`; camera rows with truth add the blocked-CV tool-position
-        error against the truth [mm])."""
-        return selection_markdown(self.to_dict())
-
-
-def selection_markdown(sel: dict) -> str:
-    """A :meth:`SelectionResult.to_dict` (as stored in a result's metrics) as a Markdown table."""
-    u = sel.get("unit", "mm")
-    truth = any("truth_position_mean_mm" in r.get("blocked", {}) for r in sel["rows"])
-    head = (f"| model | prior scale | free params | rank | cond | kfold mean [{u}] | kfold RMS | kfold max | "
-            f"blocked mean [{u}] | blocked SE | blocked RMS | blocked max |" + (" blocked truth ΔP [mm] |" if truth
-                                                                              else ""))
-    lines = [head, "|" + "---|" * (13 if truth else 12)]
-    for r in sel["rows"]:
-        k, b = r["kfold"], r["blocked"]
-        ps = "none" if r["prior_scale"] is None else f"{r['prior_scale']:g}"
-        line = (f"| {r['model']} | {ps} | {r['free_parameters']} | {r['rank']} | {r['cond']:.3g} | "
-                f"{k[f'mean_{u}']:.3f} | {k[f'rms_{u}']:.3f} | {k[f'max_{u}']:.3f} | {b[f'mean_{u}']:.3f} | "
-                f"{b[f'se_{u}']:.3f} | {b[f'rms_{u}']:.3f} | {b[f'max_{u}']:.3f} |")
-        if truth:
-            line += f" {b.get('truth_position_mean_mm', float('nan')):.3f} |"
-        lines.append(line)
-    return "\n".join(lines)
 
 
 @dataclass(frozen=True)
