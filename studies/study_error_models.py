@@ -100,8 +100,8 @@ def real_data(data: Path, candidates, scales, log) -> dict:
                                                  B.T_tracker_probe[val])["position_mean_mm"],
              "B_to_D": _transfer(g.robot, g.transforms["T_tool_probe"], D),
              "B_to_A": _transfer(g.robot, g.transforms["T_tool_probe"], A),
-             "compliance_urad_per_nm": g.metrics["model"]["compliance_urad_per_nm"],
-             "compliance_sigma_urad_per_nm": g.metrics["model"].get("compliance_sigma_urad_per_nm", {}),
+             "compliance_urad_per_nm": g.model_values.compliance_urad_per_nm,
+             "compliance_sigma_urad_per_nm": (g.model_values.compliance_sigma_urad_per_nm or {}),
              "probe_mm": float(1e3 * np.linalg.norm(g.transforms["T_tool_probe"][:3, 3]))}
     return {"selection": sel.to_dict(), "selection_markdown": sel.markdown(), "held_out": held, "graph": graph}
 
@@ -132,12 +132,12 @@ def simulation(log) -> list[dict]:
         ff = fit_frames(res.robot, Qv, Mv, "pose", 1e-5, 2e-5, None, res.transforms["T_tool_probe"],
                         estimate_probe=False)
         ev = evaluate_tracker(res.robot, ff.T_tracker_base, ff.T_tool_probe, Qv, Mv)
-        c = res.metrics["model"]["compliance_urad_per_nm"]
-        out.append({"model": res.metrics["model"]["model"], "status": res.status,
+        c = res.model_values.compliance_urad_per_nm
+        out.append({"model": res.model_values.model, "status": res.status,
                     "cal_mean_mm": res.metrics["calibration"]["position_mean_mm"],
                     "extrapolation_mean_mm": ev["position_mean_mm"], "extrapolation_max_mm": ev["position_max_mm"],
                     "compliance_urad_per_nm": c,
-                    "compliance_sigma_urad_per_nm": res.metrics["model"].get("compliance_sigma_urad_per_nm", {})})
+                    "compliance_sigma_urad_per_nm": (res.model_values.compliance_sigma_urad_per_nm or {})})
         log(f"  sim {name}: {out[-1]['extrapolation_mean_mm']:.4f} mm, c {c}")
     return out
 
@@ -162,11 +162,11 @@ def camera_simulation(log) -> list[dict]:
     for name in ("dh+compliance", "dh", "poe", "poe+compliance"):
         res = solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(model=name)))
         v = res.metrics["validation_vs_truth"]
-        out.append({"model": res.metrics["model"]["model"], "status": res.status,
+        out.append({"model": res.model_values.model, "status": res.status,
                     "val_position_mean_mm": v["position_mean_mm"],
                     "val_orientation_mean_deg": v["orientation_mean_deg"],
-                    "compliance_urad_per_nm": res.metrics["model"].get("compliance_urad_per_nm", {}),
-                    "compliance_sigma_urad_per_nm": res.metrics["model"].get("compliance_sigma_urad_per_nm", {})})
+                    "compliance_urad_per_nm": (res.model_values.compliance_urad_per_nm or {}),
+                    "compliance_sigma_urad_per_nm": (res.model_values.compliance_sigma_urad_per_nm or {})})
         log(f"  camera sim {name}: {v['position_mean_mm']:.4f} mm")
     return out
 

@@ -97,7 +97,7 @@ def _summary(res, cpu: float) -> dict:  # noqa: ANN001 - CalibrationResult
             "verdict": res.verdict.status if res.verdict else None, "held_out_mean_mm": val.get("position_mean_mm"),
             "cal_mean_mm": res.metrics["calibration"]["position_mean_mm"], "cpu_s": cpu,
             "choices_s": res.timings.get("choices"),
-            "periodic_amplitude_urad": res.metrics.get("model", {}).get("periodic_amplitude_urad")}
+            "periodic_amplitude_urad": res.model_values.periodic_amplitude_urad if res.model_values else None}
 
 
 def _table(res) -> list[dict]:  # noqa: ANN001

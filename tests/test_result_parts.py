@@ -6,15 +6,20 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from fgcal.errors import InputError
+from fgcal.io.robot_file import load_robot
+from fgcal.kinematics.error_model import ErrorModel
 from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.frame_check import FrameCheck
 from fgcal.records.model_selection import SelectionResult
+from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
@@ -175,3 +180,21 @@ def test_a_model_selection_round_trips_through_the_result(tmp_path):
     res.metrics["model_selection"] = {"rows": []}
     with pytest.raises(InputError, match=r"metrics.model_selection: expected a mapping with rows, chosen_model and"):
         _ = res.model_selection
+
+
+def test_the_model_values_round_trip_through_the_result_in_the_models_order(tmp_path):
+    robot = load_robot(Path(__file__).resolve().parents[1] / "configs" / "robots" / "ur10.yaml")
+    model = ErrorModel.from_name("dh+compliance[2,3]", robot)
+    values = ModelValues.of(model, robot, model.zero()).with_compliance_sigmas(
+        ["shoulder_lift.compliance", "elbow.compliance", "elbow.theta"], np.array([2e-7, 3e-7, 1e-4]))
+    assert values.compliance_sigma_urad_per_nm == pytest.approx({"shoulder_lift": 0.2, "elbow": 0.3})
+    assert ModelValues.from_dict(values.to_dict()) == values
+    assert list(values.to_dict()) == [*model.values(robot, model.zero()), "n_parameters",
+                                      "compliance_sigma_urad_per_nm"]          # the key order files had
+    assert ModelValues.of(ErrorModel("poe", 6)).to_dict() == {"model": "poe", "n_parameters": 36}
+    res = _result()
+    res.set_model_values(values)
+    assert load_result(res.save(tmp_path / "r")).model_values == values
+    res.metrics["model"] = {"model": "dh", "n_parameters": 24, "twist_ppm": [1.0]}
+    with pytest.raises(InputError, match=r"metrics.model: expected a mapping with model, n_parameters and values"):
+        _ = res.model_values

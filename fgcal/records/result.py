@@ -40,6 +40,7 @@ from fgcal.records.choices import Choice
 from fgcal.records.frame_check import FrameCheck
 from fgcal.records.identifiability import Identifiability
 from fgcal.records.model_selection import SelectionResult
+from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.verdict import Verdict, verdict_for
@@ -131,7 +132,7 @@ class CalibrationResult:
             without it gets tracker for no setup, hand-eye for no robot, else camera.
         error_model: the kinematic error model the solver fitted (:class:`~fgcal.kinematics.error_model.ErrorModel`
             of ``robot_nominal``; ``free_twists`` for the twists themselves: the staged method, a graph with
-            ``poe``), None without a robot; ``metrics["model"]`` holds its physical values.
+            ``poe``), None without a robot; :attr:`model_values` (``metrics["model"]``) holds its physical values.
     """
 
     method: str
@@ -222,6 +223,7 @@ class CalibrationResult:
     frame_check = _typed_part("frame_check", FrameCheck, "The hand-eye frame check of a hand-eye-only solve")
     model_selection = _typed_part("model_selection", SelectionResult,
                                   "The error-model selection by cross-validation that chose the model")
+    model_values = _typed_part("model", ModelValues, "The fitted error model's name and physical values")
 
     def set_noise_estimation(self, estimate: NoiseEstimate) -> None:
         """Record ``estimate`` in ``metrics["noise_estimation"]`` (in place of one recorded before)."""
@@ -246,6 +248,10 @@ class CalibrationResult:
     def set_model_selection(self, selection: SelectionResult) -> None:
         """Record ``selection`` in ``metrics["model_selection"]`` (in place of one recorded before)."""
         self.metrics["model_selection"] = selection.to_dict()
+
+    def set_model_values(self, values: ModelValues) -> None:
+        """Record ``values`` in ``metrics["model"]`` (in place of those recorded before)."""
+        self.metrics["model"] = values.to_dict()
 
     def note_options(self, **settings: Any) -> None:
         """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps

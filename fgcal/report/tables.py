@@ -166,17 +166,18 @@ def model_tables(comp: Comparison) -> list[Table]:
     tables: list[Table] = []
     rows, prows = [], []
     for m, r in comp.runs.items():
-        mod = r.result.metrics.get("model")
-        if not mod:
+        mod = r.result.model_values
+        if mod is None:
             continue
-        sig = mod.get("compliance_sigma_urad_per_nm", {})
+        sig = mod.compliance_sigma_urad_per_nm or {}
         comp_txt = "; ".join(f"{j} {v:.2f} ± {sig[j]:.2f}" if j in sig else f"{j} {v:.2f}"
-                             for j, v in mod.get("compliance_urad_per_nm", {}).items())
-        gains = mod.get("joint_gain_ppm") or []
-        name = r.result.error_model.name if r.result.error_model is not None else mod.get("model", "—")
-        rows.append([_method_name(m), name, mod.get("n_parameters", math.nan), comp_txt or "—",
-                     float(np.max(np.abs(gains))) if len(gains) else math.nan, mod.get("payload_kg", math.nan),
-                     mod.get("gravity_tilt_mrad", math.nan)])
+                             for j, v in (mod.compliance_urad_per_nm or {}).items())
+        gains = mod.joint_gain_ppm or []
+        name = r.result.error_model.name if r.result.error_model is not None else mod.model
+        rows.append([_method_name(m), name, mod.n_parameters, comp_txt or "—",
+                     float(np.max(np.abs(gains))) if len(gains) else math.nan,
+                     math.nan if mod.payload_kg is None else mod.payload_kg,
+                     math.nan if mod.gravity_tilt_mrad is None else mod.gravity_tilt_mrad])
         res = r.result
         for k, name in enumerate(res.parameter_names):
             unit = _model_unit(name)

@@ -57,6 +57,7 @@ from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.lie import pose_parameters
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup
+from fgcal.records.model_values import ModelValues
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult, Residuals
 from fgcal.solvers.core import noise, rounds
@@ -735,9 +736,7 @@ def _covariance(out: CalibrationResult, graph: gtsam.NonlinearFactorGraph, data_
 
     covariance_and_identifiability(out, graph, data_graph, values, L)
     if L.model.compliance:   # compliance sigmas in the model's units
-        out.metrics["model"]["compliance_sigma_urad_per_nm"] = {
-            nm.split(".")[0]: float(sg * 1e6) for nm, sg in zip(out.parameter_names, out.parameter_sigmas,
-                                                                strict=False) if nm.endswith(".compliance")}
+        out.set_model_values(out.model_values.with_compliance_sigmas(out.parameter_names, out.parameter_sigmas))
 
 
 def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]],
@@ -939,10 +938,8 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     res.metrics["per_image_rms_px"] = per_image_rms
     if L.left_out:
         res.metrics["markers_left_out_single_view"] = sorted(int(m) for m in L.left_out)
-    if L.model.free_twists:   # the twists are in the parameter table
-        res.metrics["model"] = {"model": L.model.name, "n_parameters": L.model.n_params}
-    else:
-        res.metrics["model"] = L.model.values(problem.robot, _delta(values, L)) | {"n_parameters": L.model.n_params}
+    res.set_model_values(ModelValues.of(L.model) if L.model.free_twists    # the twists are in the parameter table
+                         else ModelValues.of(L.model, problem.robot, _delta(values, L)))
     if L.joint_keys:
         res.metrics["joint_correction_rms_rad"] = float(np.sqrt(np.mean(
             [(values.atVector(k) - problem.joints[c]) ** 2 for c, k in L.joint_keys.items()])))

@@ -52,6 +52,7 @@ from fgcal.metrics import (
     position_errors_mm,
 )
 from fgcal.records.identifiability import DEFAULT_RCOND, analyse
+from fgcal.records.model_values import ModelValues
 from fgcal.records.result import CalibrationResult, Iteration, Residuals
 from fgcal.solvers.camera.graph_covariance import (
     identifiability_from_information,
@@ -361,9 +362,7 @@ def _tracker_covariance(res: CalibrationResult, graph: gtsam.NonlinearFactorGrap
     res.correlation = cov / safe[:, None] / safe[None, :]
     res.identifiability = identifiability_from_information(
         schur_information(data_graph, result, pkeys, nuisance), res.parameter_names, DEFAULT_RCOND)
-    res.metrics["model"]["compliance_sigma_urad_per_nm"] = {
-        nm.split(".")[0]: float(sg * 1e6) for nm, sg in zip(res.parameter_names, sig, strict=False)
-        if nm.endswith(".compliance")}
+    res.set_model_values(res.model_values.with_compliance_sigmas(res.parameter_names, sig))
 
 
 def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray,
@@ -454,14 +453,15 @@ def _result(method: str, nominal: Robot, calibrated: Robot, Xb: np.ndarray, Xt: 
     metrics = {"calibration": ev, "n_measurements": len(Q),
                "joint_gain_ppm": ((gains - 1) * 1e6).tolist(),
                "pitch_m": np.einsum("ij,ij->i", calibrated.twists[:, :3], calibrated.twists[:, 3:]).tolist()}
+    res = CalibrationResult(method=method, setup=None, kind=Kind.TRACKER, robot=calibrated, robot_nominal=nominal,
+                            converged=status == "converged", status=status, message=message,
+                            transforms={"T_tracker_base": Xb, "T_tool_probe": Xt}, parameter_names=names,
+                            parameter_values=vals, parameter_sigmas=np.full(len(vals), np.nan), history=history,
+                            residuals=resid, metrics=metrics, options=options,
+                            error_model=model if model is not None else ErrorModel("poe", nominal.n_joints))
     if model is not None:
-        metrics["model"] = model.values(nominal, delta) | {"n_parameters": model.n_params}
-    return CalibrationResult(method=method, setup=None, kind=Kind.TRACKER, robot=calibrated, robot_nominal=nominal,
-                             converged=status == "converged", status=status, message=message,
-                             transforms={"T_tracker_base": Xb, "T_tool_probe": Xt}, parameter_names=names,
-                             parameter_values=vals, parameter_sigmas=np.full(len(vals), np.nan), history=history,
-                             residuals=resid, metrics=metrics, options=options,
-                             error_model=model if model is not None else ErrorModel("poe", nominal.n_joints))
+        res.set_model_values(ModelValues.of(model, nominal, delta))
+    return res
 
 
 def solve_staged_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray, sigma_xyz: float = 1e-5,
