@@ -130,11 +130,11 @@ def test_public_entry_point(tmp_path):
 def test_split_gives_validation_metrics(tmp_path, method):
     root, _ = make_dataset(tmp_path / "ds", "eye-in-hand")
     res = fgcal.solve(fgcal.load_dataset(root), method)
-    v = res.metrics["validation"]
+    v = res.validation
     assert res.metrics["n_calibration"] == 16 and res.metrics["n_validation"] == 8
-    assert v["n_images"] == 8
-    assert 0.2 < v["reprojection_rms_px"] < 1.2          # corner noise 0.2 px plus the reported poses' noise
-    assert v["position_mean_mm"] < 2.0 and v["orientation_mean_deg"] < 0.2
+    assert v.n_images == len(v.images) == 8 and v.n is None
+    assert 0.2 < v.reprojection_rms_px < 1.2          # corner noise 0.2 px plus the reported poses' noise
+    assert v.position_mean_mm < 2.0 and v.orientation_mean_deg < 0.2
     # the validation images did not enter the solve: they are not in the residual table
     assert not set(res.residuals.image) & {f"img_{k:03d}.png" for k in range(16, 24)}
 

@@ -23,6 +23,7 @@ from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
+from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict
 from fgcal.solvers.core import choices as solver_choices
 
@@ -198,3 +199,22 @@ def test_the_model_values_round_trip_through_the_result_in_the_models_order(tmp_
     res.metrics["model"] = {"model": "dh", "n_parameters": 24, "twist_ppm": [1.0]}
     with pytest.raises(InputError, match=r"metrics.model: expected a mapping with model, n_parameters and values"):
         _ = res.model_values
+
+
+def test_the_validation_scores_round_trip_and_write_only_their_kinds_keys(tmp_path):
+    tracker = Validation(n=40, position_mean_mm=0.37, position_rms_mm=0.41, position_max_mm=1.1,
+                         orientation_mean_deg=float("nan"), orientation_max_deg=float("nan"))     # point rows
+    hand_eye = Validation(n_images=8, images=["img_016.png", "img_017.png"], reprojection_rms_px=0.45,
+                          position_mean_mm=0.9, position_rms_mm=1.0, position_max_mm=2.1, orientation_mean_deg=0.05,
+                          orientation_rms_deg=0.06, orientation_max_deg=0.1, n_pnp=8)
+    assert list(tracker.to_dict()) == ["n", "position_mean_mm", "position_rms_mm", "position_max_mm",
+                                       "orientation_mean_deg", "orientation_max_deg"]    # solvers' evaluate order
+    assert Validation.from_dict(hand_eye.to_dict()) == hand_eye
+    res = _result()
+    res.set_validation(tracker)
+    back = load_result(res.save(tmp_path / "r"))
+    assert back.validation.to_dict() == pytest.approx(tracker.to_dict(), nan_ok=True)
+    assert back.accuracy("measured").position_mean_mm == 0.37          # the same mapping, as an ErrorSummary
+    res.metrics["validation"] = {"n": 3, "position_median_mm": 0.2}
+    with pytest.raises(InputError, match=r"metrics.validation: expected a mapping of \['n', 'n_images'"):
+        _ = res.validation

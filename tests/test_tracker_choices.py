@@ -55,7 +55,7 @@ def test_default_solve_records_every_choice_with_its_cv_evidence(small_default):
     assert "left-out mean mm" in model.line()
     # a perturbed-geometry truth: a geometric model (not the frames alone) is chosen; the fit reaches the noise
     assert model.chosen.startswith(("dh", "poe"))
-    assert res.metrics["validation"]["position_mean_mm"] < 0.05
+    assert res.validation.position_mean_mm < 0.05 and res.validation.n > 0
     assert res.verdict.status == "calibrated", res.verdict.headline()
     held = next(c for c in res.verdict.checks if c.name == "held_out")
     assert held.values["reference"] == "cross-validation on the calibration rows"

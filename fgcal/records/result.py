@@ -43,6 +43,7 @@ from fgcal.records.model_selection import SelectionResult
 from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
+from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict, verdict_for
 
 
@@ -107,6 +108,16 @@ def _typed_part(key: str, record: type, what: str) -> property:
         return None if d is None else record.from_dict(d, f"metrics.{key}")
 
     return property(get, doc=f"{what} (``metrics[\"{key}\"]``: :class:`{record.__name__}`), or None.")
+
+
+def _part_setter(key: str, record: type) -> Any:
+    """``set_<part>(value)``: record a ``record`` in ``metrics[key]`` (its ``to_dict``; in place of one recorded
+    before)."""
+    def set_part(self: CalibrationResult, value: Any) -> None:
+        self.metrics[key] = value.to_dict()
+
+    set_part.__doc__ = f"Record a :class:`{record.__name__}` in ``metrics[\"{key}\"]`` (in place of one before)."
+    return set_part
 
 
 @dataclass
@@ -224,14 +235,14 @@ class CalibrationResult:
     model_selection = _typed_part("model_selection", SelectionResult,
                                   "The error-model selection by cross-validation that chose the model")
     model_values = _typed_part("model", ModelValues, "The fitted error model's name and physical values")
+    validation = _typed_part("validation", Validation, "The scores on the validation rows or images")
 
-    def set_noise_estimation(self, estimate: NoiseEstimate) -> None:
-        """Record ``estimate`` in ``metrics["noise_estimation"]`` (in place of one recorded before)."""
-        self.metrics["noise_estimation"] = estimate.to_dict()
-
-    def set_outliers(self, summary: OutlierSummary) -> None:
-        """Record ``summary`` in ``metrics["outliers"]`` (in place of one recorded before)."""
-        self.metrics["outliers"] = summary.to_dict()
+    set_noise_estimation = _part_setter("noise_estimation", NoiseEstimate)
+    set_outliers = _part_setter("outliers", OutlierSummary)
+    set_frame_check = _part_setter("frame_check", FrameCheck)
+    set_model_selection = _part_setter("model_selection", SelectionResult)
+    set_model_values = _part_setter("model", ModelValues)
+    set_validation = _part_setter("validation", Validation)
 
     def set_bootstrap(self, summary: BootstrapSummary) -> None:
         """Record ``summary`` in ``metrics["bootstrap"]`` and in the verdict when there is one."""
@@ -240,18 +251,6 @@ class CalibrationResult:
             from dataclasses import replace
 
             self.verdict = replace(self.verdict, bootstrap=summary)
-
-    def set_frame_check(self, check: FrameCheck) -> None:
-        """Record ``check`` in ``metrics["frame_check"]`` (in place of one recorded before)."""
-        self.metrics["frame_check"] = check.to_dict()
-
-    def set_model_selection(self, selection: SelectionResult) -> None:
-        """Record ``selection`` in ``metrics["model_selection"]`` (in place of one recorded before)."""
-        self.metrics["model_selection"] = selection.to_dict()
-
-    def set_model_values(self, values: ModelValues) -> None:
-        """Record ``values`` in ``metrics["model"]`` (in place of those recorded before)."""
-        self.metrics["model"] = values.to_dict()
 
     def note_options(self, **settings: Any) -> None:
         """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps

@@ -19,6 +19,7 @@ from fgcal.io.dataset import Dataset, Kind, calibration_rows, require_calibratio
 from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
+from fgcal.records.validation import Validation
 from fgcal.solvers.core import noise
 from fgcal.solvers.core.inputs import CAMERA_MODEL_CHOICES, prepare, skip_counts
 from fgcal.solvers.core.model_choice import wants_auto
@@ -516,7 +517,8 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     if val.any():
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[val],
                       s.measured[val], meas.type)
-        res.metrics["validation"] = {k: v for k, v in ev.items() if not k.endswith(("_errors_mm", "_errors_deg"))}
+        res.set_validation(Validation.from_dict({k: v for k, v in ev.items()
+                                                 if not k.endswith(("_errors_mm", "_errors_deg"))}))
     res.metrics["n_calibration"], res.metrics["n_validation"] = int(cal.sum()), int(val.sum())
     if res.converged and res.robot is not None:
         from fgcal.records.verdict import verdict_for

@@ -37,6 +37,7 @@ from fgcal.io.dataset import NOISE_DEFAULTS, Kind, require_calibration_data
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.records.result import CalibrationResult, Residuals
+from fgcal.records.validation import Validation
 from fgcal.solvers.camera.evaluate import estimated_scale_metrics, predicting_marker_map
 from fgcal.solvers.camera.staged import pnp_per_image
 from fgcal.solvers.core import noise
@@ -195,7 +196,7 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: 
     X_b, X_t = res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]
     v = validation_metrics(p, X_b, X_t, res.camera, predicting_marker_map(res)) if validate else {}
     if v:
-        res.metrics["validation"] = v
+        res.set_validation(Validation.from_dict(v))
         res.metrics["validation_reprojection_rms_px"] = v["reprojection_rms_px"]
     res.metrics["n_calibration"] = int(p.is_calibration.sum())
     res.metrics["n_validation"] = int((~p.is_calibration).sum())

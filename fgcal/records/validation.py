@@ -1,0 +1,57 @@
+"""The record of a solve's scores on its validation data (:class:`Validation`), which the solve did not use:
+tracker rows (position / orientation errors of the predicted probe) or hand-eye images (the reprojection through the
+reported tool poses, and those poses against the ones the camera implies).
+
+A result holds it in ``metrics["validation"]`` (:meth:`Validation.to_dict`: only the scores its kind has), written
+through :meth:`fgcal.records.result.CalibrationResult.set_validation` and read typed by
+:attr:`fgcal.records.result.CalibrationResult.validation` (its position / orientation errors also by
+``accuracy("measured")``). Camera solves score their validation images in ``validation_reprojection_*`` and
+against the truth in ``validation_vs_truth`` instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+
+from fgcal.errors import InputError
+from fgcal.validate import show
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Scores on the validation data (None: not a score of this kind of data).
+
+    Attributes:
+        n: tracker validation rows; n_images, images: hand-eye validation images (their names).
+        reprojection_rms_px: hand-eye: corners predicted through the reported tool pose and the hand-eye [px].
+        position_mean_mm, position_rms_mm, position_max_mm [mm], orientation_mean_deg, orientation_rms_deg,
+            orientation_max_deg [deg]: tracker: predicted probe against the measured one (orientation NaN for
+            points); hand-eye: reported tool pose against the one the camera implies.
+        n_pnp: hand-eye: validation images with a target pose (PnP).
+    """
+
+    n: int | None = None
+    n_images: int | None = None
+    images: list[str] | None = None
+    reprojection_rms_px: float | None = None
+    position_mean_mm: float | None = None
+    position_rms_mm: float | None = None
+    position_max_mm: float | None = None
+    orientation_mean_deg: float | None = None
+    orientation_rms_deg: float | None = None
+    orientation_max_deg: float | None = None
+    n_pnp: int | None = None
+
+    def to_dict(self) -> dict:
+        """The scores present, in the order of the fields (what ``metrics["validation"]`` holds)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+
+    @staticmethod
+    def from_dict(d: Mapping, where: str = "validation") -> Validation:
+        """From :meth:`to_dict` output; another key (or not a mapping) is an :class:`~fgcal.errors.InputError`
+        naming ``where``."""
+        known = [f.name for f in fields(Validation)]
+        if not isinstance(d, Mapping) or any(k not in known for k in d):
+            raise InputError(f"{where}: expected a mapping of {known}, got {show(d)}")
+        return Validation(**dict(d))
