@@ -1,20 +1,30 @@
-"""The result's typed parts and their builders (issue 21 step 5): the ``Choice``, ``NoiseEstimate`` and
-``OutlierSummary`` records with to_dict / from_dict, ``CalibrationResult.add_choices`` / ``choices``,
-``set_noise_estimation`` / ``noise_estimation``, ``set_outliers`` / ``outliers`` and ``note_options``, which give a
-copied result its own lists."""
+"""The result's typed parts and their builders (issue 21 step 5): the ``Choice``, ``NoiseEstimate``,
+``OutlierSummary`` and ``BootstrapSummary`` records with to_dict / from_dict, ``CalibrationResult.add_choices`` /
+``choices``, ``set_noise_estimation`` / ``noise_estimation``, ``set_outliers`` / ``outliers``, ``set_bootstrap`` /
+``bootstrap`` and ``note_options``, which give a copied result its own lists."""
 
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from fgcal.errors import InputError
+from fgcal.io.robot_file import load_robot
+from fgcal.kinematics.error_model import ErrorModel
+from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import RULE, Choice
+from fgcal.records.frame_check import FrameCheck
+from fgcal.records.model_selection import SelectionResult
+from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
+from fgcal.records.validation import Validation
+from fgcal.records.verdict import Verdict
 from fgcal.solvers.core import choices as solver_choices
 
 NOISE = Choice("noise", "declared", "estimated",
@@ -113,3 +123,98 @@ def test_the_outlier_summary_writes_only_its_kinds_counts(tmp_path):
     res.metrics["outliers"] = {"corners_dropped": {}, "pixels_dropped": 3}
     with pytest.raises(InputError, match=r"metrics.outliers: expected a mapping of \['corners_dropped'"):
         _ = res.outliers
+
+
+def test_a_bootstrap_summary_round_trips_through_the_result_and_its_verdict(tmp_path):
+    boot = BootstrapSummary(20, 1, 0.12, 0.31, 0.1, 1.4, {"shoulder_pan.wx": 2e-5, "shoulder_pan.vx": 3e-6})
+    assert BootstrapSummary.from_dict(boot.to_dict()) == boot
+    res = _result()
+    res.verdict = Verdict("calibrated")
+    res.set_bootstrap(boot)
+    saved = yaml.safe_load((res.save(tmp_path / "r") / "calibration.yaml").read_text())
+    assert list(saved["metrics"]["bootstrap"]) == ["n_runs", "n_failed", "position_spread_mean_mm",
+                                                   "position_spread_max_mm", "covariance_position_sigma_mean_mm",
+                                                   "parameter_std_over_sigma_median", "parameter_std"]
+    back = load_result(tmp_path / "r")
+    assert back.bootstrap == boot and back.get_verdict().bootstrap == boot
+    assert back.get_verdict().lines()[-1] == ("- run-to-run (bootstrap over 20 resamplings of the configurations): "
+                                              "predicted tool position varies by 0.120 mm (1σ, mean over the "
+                                              "validation configurations) vs 0.100 mm from the covariance")
+    res.metrics["bootstrap"] = {"n_runs": 3}
+    with pytest.raises(InputError, match=r"metrics.bootstrap: expected a mapping with n_runs and n_failed"):
+        _ = res.bootstrap
+
+
+def test_a_frame_check_round_trips_through_the_result(tmp_path):
+    inf = float("inf")
+    fc = FrameCheck({"as given": {"position_mean_mm": 0.4, "rotation_mean_deg": 0.02},
+                     "inverted": {"position_mean_mm": 210.0, "rotation_mean_deg": 31.0},
+                     "millimetres": {"position_mean_mm": inf, "rotation_mean_deg": inf, "error": "degenerate"}},
+                    "as given", False)
+    assert FrameCheck.from_dict(fc.to_dict()) == fc
+    assert fc.scores["as given"] == pytest.approx(0.4 / 5.0 + 0.02 / 0.5)
+    res = _result()
+    res.set_frame_check(fc)
+    saved = yaml.safe_load((res.save(tmp_path / "r") / "calibration.yaml").read_text())
+    assert list(saved["metrics"]["frame_check"]) == ["as given", "inverted", "millimetres", "best", "poor"]
+    assert load_result(tmp_path / "r").frame_check == fc
+    res.metrics["frame_check"] = {"inverted": {"position_mean_mm": 1.0, "rotation_mean_deg": 0.1}, "best": "inverted",
+                                  "poor": True}
+    with pytest.raises(InputError, match=r"metrics.frame_check: expected the hypotheses \('as given', ...\)"):
+        _ = res.frame_check
+
+
+def test_a_model_selection_round_trips_through_the_result(tmp_path):
+    scores = {"mean_mm": 0.38, "se_mm": 0.01, "rms_mm": 0.45, "max_mm": 1.2, "folds_mm": [0.37, 0.39]}
+    rows = [{"model": m, "prior_scale": s, "free_parameters": p, "rank": p, "cond": 12.5, "kfold": scores,
+             "blocked": scores} for m, s, p in (("dh", 1.0, 36), ("dh+compliance[2,3]", None, 38))]
+    sel = SelectionResult(rows, "dh+compliance[2,3]", None, "lowest blocked mean", {"kfold": ["k1", "k2"]},
+                          {"method": "one-step", "total_s": 1.5})
+    assert SelectionResult.from_dict(sel.to_dict()) == sel
+    res = _result()
+    res.set_model_selection(sel)
+    saved = yaml.safe_load((res.save(tmp_path / "r") / "calibration.yaml").read_text())
+    assert list(saved["metrics"]["model_selection"]) == ["rows", "chosen_model", "chosen_prior_scale", "reason",
+                                                         "splits", "timings", "unit"]
+    back = load_result(tmp_path / "r").model_selection
+    assert back == sel and "| dh+compliance[2,3] | none | 38 |" in back.markdown()
+    res.metrics["model_selection"] = {"rows": []}
+    with pytest.raises(InputError, match=r"metrics.model_selection: expected a mapping with rows, chosen_model and"):
+        _ = res.model_selection
+
+
+def test_the_model_values_round_trip_through_the_result_in_the_models_order(tmp_path):
+    robot = load_robot(Path(__file__).resolve().parents[1] / "configs" / "robots" / "ur10.yaml")
+    model = ErrorModel.from_name("dh+compliance[2,3]", robot)
+    values = ModelValues.of(model, robot, model.zero()).with_compliance_sigmas(
+        ["shoulder_lift.compliance", "elbow.compliance", "elbow.theta"], np.array([2e-7, 3e-7, 1e-4]))
+    assert values.compliance_sigma_urad_per_nm == pytest.approx({"shoulder_lift": 0.2, "elbow": 0.3})
+    assert ModelValues.from_dict(values.to_dict()) == values
+    assert list(values.to_dict()) == [*model.values(robot, model.zero()), "n_parameters",
+                                      "compliance_sigma_urad_per_nm"]          # the key order files had
+    assert ModelValues.of(ErrorModel("poe", 6)).to_dict() == {"model": "poe", "n_parameters": 36}
+    res = _result()
+    res.set_model_values(values)
+    assert load_result(res.save(tmp_path / "r")).model_values == values
+    res.metrics["model"] = {"model": "dh", "n_parameters": 24, "twist_ppm": [1.0]}
+    with pytest.raises(InputError, match=r"metrics.model: expected a mapping with model, n_parameters and values"):
+        _ = res.model_values
+
+
+def test_the_validation_scores_round_trip_and_write_only_their_kinds_keys(tmp_path):
+    tracker = Validation(n=40, position_mean_mm=0.37, position_rms_mm=0.41, position_max_mm=1.1,
+                         orientation_mean_deg=float("nan"), orientation_max_deg=float("nan"))     # point rows
+    hand_eye = Validation(n_images=8, images=["img_016.png", "img_017.png"], reprojection_rms_px=0.45,
+                          position_mean_mm=0.9, position_rms_mm=1.0, position_max_mm=2.1, orientation_mean_deg=0.05,
+                          orientation_rms_deg=0.06, orientation_max_deg=0.1, n_pnp=8)
+    assert list(tracker.to_dict()) == ["n", "position_mean_mm", "position_rms_mm", "position_max_mm",
+                                       "orientation_mean_deg", "orientation_max_deg"]    # solvers' evaluate order
+    assert Validation.from_dict(hand_eye.to_dict()) == hand_eye
+    res = _result()
+    res.set_validation(tracker)
+    back = load_result(res.save(tmp_path / "r"))
+    assert back.validation.to_dict() == pytest.approx(tracker.to_dict(), nan_ok=True)
+    assert back.accuracy("measured").position_mean_mm == 0.37          # the same mapping, as an ErrorSummary
+    res.metrics["validation"] = {"n": 3, "position_median_mm": 0.2}
+    with pytest.raises(InputError, match=r"metrics.validation: expected a mapping of \['n', 'n_images'"):
+        _ = res.validation

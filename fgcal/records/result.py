@@ -35,10 +35,15 @@ from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.metrics import ErrorSummary
+from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.choices import Choice
+from fgcal.records.frame_check import FrameCheck
 from fgcal.records.identifiability import Identifiability
+from fgcal.records.model_selection import SelectionResult
+from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
+from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict, verdict_for
 
 
@@ -95,6 +100,26 @@ def iteration_history(records: Sequence[dict], cost_name: str) -> list[Iteration
     return out
 
 
+def _typed_part(key: str, record: type, what: str) -> property:
+    """A read-only view of ``metrics[key]`` as ``record`` (its ``from_dict``; a malformed one is an InputError naming
+    ``metrics.<key>``), None when not recorded."""
+    def get(self: CalibrationResult) -> Any:
+        d = self.metrics.get(key)
+        return None if d is None else record.from_dict(d, f"metrics.{key}")
+
+    return property(get, doc=f"{what} (``metrics[\"{key}\"]``: :class:`{record.__name__}`), or None.")
+
+
+def _part_setter(key: str, record: type) -> Any:
+    """``set_<part>(value)``: record a ``record`` in ``metrics[key]`` (its ``to_dict``; in place of one recorded
+    before)."""
+    def set_part(self: CalibrationResult, value: Any) -> None:
+        self.metrics[key] = value.to_dict()
+
+    set_part.__doc__ = f"Record a :class:`{record.__name__}` in ``metrics[\"{key}\"]`` (in place of one before)."
+    return set_part
+
+
 @dataclass
 class CalibrationResult:
     """What a calibration produced, for either method.
@@ -118,7 +143,7 @@ class CalibrationResult:
             without it gets tracker for no setup, hand-eye for no robot, else camera.
         error_model: the kinematic error model the solver fitted (:class:`~fgcal.kinematics.error_model.ErrorModel`
             of ``robot_nominal``; ``free_twists`` for the twists themselves: the staged method, a graph with
-            ``poe``), None without a robot; ``metrics["model"]`` holds its physical values.
+            ``poe``), None without a robot; :attr:`model_values` (``metrics["model"]``) holds its physical values.
     """
 
     method: str
@@ -201,28 +226,31 @@ class CalibrationResult:
         old = [] if replace else list(self.metrics.get("choices", []))
         self.metrics["choices"] = [*new, *old] if first else [*old, *new]
 
-    def _part(self, key: str, record: Any) -> Any:
-        """``metrics[key]`` read as ``record`` (its ``from_dict``), or None when not recorded."""
-        d = self.metrics.get(key)
-        return None if d is None else record.from_dict(d, f"metrics.{key}")
+    # each typed part: read from metrics[key] by its record's from_dict (None when not recorded), written by set_*
+    noise_estimation = _typed_part("noise_estimation", NoiseEstimate, "The noise estimation of the solve")
+    outliers = _typed_part("outliers", OutlierSummary, "What the outlier stages left out")
+    bootstrap = _typed_part("bootstrap", BootstrapSummary,
+                            "The run-to-run spread of a bootstrap over the configurations")
+    frame_check = _typed_part("frame_check", FrameCheck, "The hand-eye frame check of a hand-eye-only solve")
+    model_selection = _typed_part("model_selection", SelectionResult,
+                                  "The error-model selection by cross-validation that chose the model")
+    model_values = _typed_part("model", ModelValues, "The fitted error model's name and physical values")
+    validation = _typed_part("validation", Validation, "The scores on the validation rows or images")
 
-    @property
-    def noise_estimation(self) -> NoiseEstimate | None:
-        """The noise estimation of the solve (``metrics["noise_estimation"]``), or None."""
-        return self._part("noise_estimation", NoiseEstimate)
+    set_noise_estimation = _part_setter("noise_estimation", NoiseEstimate)
+    set_outliers = _part_setter("outliers", OutlierSummary)
+    set_frame_check = _part_setter("frame_check", FrameCheck)
+    set_model_selection = _part_setter("model_selection", SelectionResult)
+    set_model_values = _part_setter("model", ModelValues)
+    set_validation = _part_setter("validation", Validation)
 
-    def set_noise_estimation(self, estimate: NoiseEstimate) -> None:
-        """Record ``estimate`` in ``metrics["noise_estimation"]`` (in place of one recorded before)."""
-        self.metrics["noise_estimation"] = estimate.to_dict()
+    def set_bootstrap(self, summary: BootstrapSummary) -> None:
+        """Record ``summary`` in ``metrics["bootstrap"]`` and in the verdict when there is one."""
+        self.metrics["bootstrap"] = summary.to_dict()
+        if self.verdict is not None:
+            from dataclasses import replace
 
-    @property
-    def outliers(self) -> OutlierSummary | None:
-        """What the outlier stages left out (``metrics["outliers"]``), or None."""
-        return self._part("outliers", OutlierSummary)
-
-    def set_outliers(self, summary: OutlierSummary) -> None:
-        """Record ``summary`` in ``metrics["outliers"]`` (in place of one recorded before)."""
-        self.metrics["outliers"] = summary.to_dict()
+            self.verdict = replace(self.verdict, bootstrap=summary)
 
     def note_options(self, **settings: Any) -> None:
         """Record settings the solve used in :attr:`options` (a new mapping: a result copied from this one keeps

@@ -16,8 +16,10 @@ import numpy as np
 
 from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
 from fgcal.io.dataset import Dataset, Kind, calibration_rows, require_calibration_data
+from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
+from fgcal.records.validation import Validation
 from fgcal.solvers.core import noise
 from fgcal.solvers.core.inputs import CAMERA_MODEL_CHOICES, prepare, skip_counts
 from fgcal.solvers.core.model_choice import wants_auto
@@ -439,7 +441,7 @@ def solve(ds: Dataset, method: str = "graph", *, workers: int = 1, progress: Cal
         return run.solve(method, opts)
     opts, selection = choose_camera_model(run.problem, opts)
     res = run.solve(method, opts)
-    res.metrics["model_selection"] = selection.to_dict()
+    res.set_model_selection(selection)
     return res
 
 
@@ -505,7 +507,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
             raise InputError("estimate_noise applies to the tracker graph only, not to method 'staged'")
         if candidates is not None:
             raise InputError("candidates applies to the tracker graph's model choice only, not to method 'staged'")
-        if meas.type != "pose":
+        if meas.type is not MeasurementType.POSE:
             raise SolveError("the staged tracker baseline needs pose measurements (the paper's LSQ uses 6-D poses)")
         res = solve_staged_tracker(ds.robot, s.joints[cal], s.measured[cal], sig_xyz, sig_rot, init)
         cv_mm = None
@@ -515,7 +517,8 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     if val.any():
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[val],
                       s.measured[val], meas.type)
-        res.metrics["validation"] = {k: v for k, v in ev.items() if not k.endswith(("_errors_mm", "_errors_deg"))}
+        res.set_validation(Validation.from_dict({k: v for k, v in ev.items()
+                                                 if not k.endswith(("_errors_mm", "_errors_deg"))}))
     res.metrics["n_calibration"], res.metrics["n_validation"] = int(cal.sum()), int(val.sum())
     if res.converged and res.robot is not None:
         from fgcal.records.verdict import verdict_for
@@ -590,10 +593,9 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
         res = tracker(chosen.sigma_xyz, chosen.sigma_rot, None)
         if chosen.noise_estimation is not None:
             res.set_noise_estimation(chosen.noise_estimation)
+    selection = selection if selection is not None else chosen.selection   # the thorough table, else the fast one
     if selection is not None:
-        res.metrics["model_selection"] = selection.to_dict()
-    elif chosen.selection is not None:
-        res.metrics["model_selection"] = chosen.selection.to_dict()
+        res.set_model_selection(selection)
     if chosen.choices:      # the defaults decided before the solve, then its outlier refit's
         res.add_choices(chosen.choices, first=True)
     res.timings["choices"] = chosen.time_s

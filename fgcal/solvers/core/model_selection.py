@@ -35,7 +35,9 @@ from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
+from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.records.identifiability import block_independence
+from fgcal.records.model_selection import SelectionResult, selection_markdown  # noqa: F401 - re-exported
 from fgcal.solvers.core import parallel
 from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
 
@@ -109,7 +111,7 @@ def blocked_splits(Q: np.ndarray, pose_id: np.ndarray, joints: Sequence[int] = (
 MIN_PERIODIC_INDEPENDENCE = 0.1
 
 
-def periodic_joints(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
+def periodic_joints(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,
                     weights: np.ndarray, frames: tuple[np.ndarray, np.ndarray], loss: str = "huber",
                     loss_k: float = 3.0, threshold: float = MIN_PERIODIC_INDEPENDENCE
                     ) -> tuple[tuple[int, ...], dict[str, float]]:
@@ -140,9 +142,9 @@ def periodic_joints(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np
 
 
 def candidate_models(candidates: Sequence[str], robot: Robot, Q: np.ndarray, what: str,
-                     measured: np.ndarray | None = None, kind: str = "pose", weights: np.ndarray | None = None,
-                     frames: tuple[np.ndarray, np.ndarray] | None = None, loss: str = "huber",
-                     loss_k: float = 3.0) -> list[ErrorModel]:
+                     measured: np.ndarray | None = None, kind: MeasurementType = MeasurementType.POSE,
+                     weights: np.ndarray | None = None, frames: tuple[np.ndarray, np.ndarray] | None = None,
+                     loss: str = "huber", loss_k: float = 3.0) -> list[ErrorModel]:
     """The candidate error models that apply to ``robot`` and the calibration rows (Q (m, n), ``measured``), each
     once.
 
@@ -203,8 +205,8 @@ class TrackerFit:
 
 
 def linearise(model: ErrorModel, robot: Robot, delta: np.ndarray, T_tracker_base: np.ndarray,
-              T_tool_probe: np.ndarray, Q: np.ndarray, measured: np.ndarray, kind: str, weights: np.ndarray,
-              loss: str, loss_k: float) -> Linearisation:
+              T_tool_probe: np.ndarray, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,
+              weights: np.ndarray, loss: str, loss_k: float) -> Linearisation:
     """:class:`Linearisation` of the tracker cost at (δ, the two frames) (:func:`model_tracker_residual`)."""
     e, J = model_tracker_residual(model, robot, delta, Q, T_tracker_base, T_tool_probe, measured, kind, weights,
                                   loss, loss_k, jacobians=True, joint_jacobian=False)
@@ -220,7 +222,7 @@ def retract(fit: TrackerFit, robot: Robot, dx: np.ndarray) -> TrackerFit:
                       fit.model.apply(robot, delta))
 
 
-def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
+def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType | str,
                 sigma_xyz: float, sigma_rot: float, prior_scale: float | None = 1.0, loss: str = "huber",
                 loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None, max_iterations: int = 30,
                 relative_tolerance: float = 1e-8, start: TrackerFit | None = None,
@@ -230,8 +232,10 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
 
     Starts from ``start`` (a fit of the same model, e.g. on all data: a warm start for the folds) or from a
     nominal-model :func:`fit_frames`. Stops when a step, or the Gauss–Newton model's predicted decrease, is
-    below ``relative_tolerance`` of the cost; the linearisation at the solution is kept in the result.
+    below ``relative_tolerance`` of the cost; the linearisation at the solution is kept in the result. ``kind``: a
+    :class:`MeasurementType` or its spelling.
     """
+    kind = get_measurement_type(kind)
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
     w = whitening(kind, sigma_xyz, sigma_rot)
     p = model.n_params
@@ -298,7 +302,7 @@ def normal_equations(lin: Linearisation, prior_w: np.ndarray, delta: np.ndarray)
     return H, g
 
 
-def jacobian_rank_cond(fit: TrackerFit, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: str,
+def jacobian_rank_cond(fit: TrackerFit, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,
                        sigma_xyz: float, sigma_rot: float, rcond: float = 1e-10) -> tuple[int, int, float]:
     """(free parameters p + 12 − gauge, numerical rank, condition number) of the column-normalised data
     Jacobian at ``fit`` (no prior)."""
@@ -315,49 +319,6 @@ def rank_cond(A: np.ndarray, rcond: float = 1e-10) -> tuple[int, float]:
     s = np.linalg.svd(A / np.where(norms > 0, norms, 1.0), compute_uv=False)
     rank = int(np.sum(s > rcond * s[0]))
     return rank, float(s[0] / s[rank - 1])
-
-
-@dataclass
-class SelectionResult:
-    """Outcome of :func:`select_model`: one table row per (model, prior scale), the choice and why."""
-
-    rows: list[dict]
-    chosen_model: str
-    chosen_prior_scale: float | None
-    reason: str
-    splits: dict[str, list[str]]
-    timings: dict = field(default_factory=dict)
-    #: unit of the validation scores: "mm" (tracker: position error) or "px" (camera: held-out reprojection)
-    unit: str = "mm"
-
-    def to_dict(self) -> dict:
-        return {"rows": self.rows, "chosen_model": self.chosen_model, "chosen_prior_scale": self.chosen_prior_scale,
-                "reason": self.reason, "splits": self.splits, "timings": self.timings, "unit": self.unit}
-
-    def markdown(self) -> str:
-        """The table as Markdown (errors in :attr:`unit`; camera rows with truth add the blocked-CV tool-position
-        error against the truth [mm])."""
-        return selection_markdown(self.to_dict())
-
-
-def selection_markdown(sel: dict) -> str:
-    """A :meth:`SelectionResult.to_dict` (as stored in a result's metrics) as a Markdown table."""
-    u = sel.get("unit", "mm")
-    truth = any("truth_position_mean_mm" in r.get("blocked", {}) for r in sel["rows"])
-    head = (f"| model | prior scale | free params | rank | cond | kfold mean [{u}] | kfold RMS | kfold max | "
-            f"blocked mean [{u}] | blocked SE | blocked RMS | blocked max |" + (" blocked truth ΔP [mm] |" if truth
-                                                                              else ""))
-    lines = [head, "|" + "---|" * (13 if truth else 12)]
-    for r in sel["rows"]:
-        k, b = r["kfold"], r["blocked"]
-        ps = "none" if r["prior_scale"] is None else f"{r['prior_scale']:g}"
-        line = (f"| {r['model']} | {ps} | {r['free_parameters']} | {r['rank']} | {r['cond']:.3g} | "
-                f"{k[f'mean_{u}']:.3f} | {k[f'rms_{u}']:.3f} | {k[f'max_{u}']:.3f} | {b[f'mean_{u}']:.3f} | "
-                f"{b[f'se_{u}']:.3f} | {b[f'rms_{u}']:.3f} | {b[f'max_{u}']:.3f} |")
-        if truth:
-            line += f" {b.get('truth_position_mean_mm', float('nan')):.3f} |"
-        lines.append(line)
-    return "\n".join(lines)
 
 
 @dataclass(frozen=True)
@@ -380,9 +341,9 @@ class FoldFit:
 FOLD_FIT = FoldFit(relative_tolerance=WARM_START_TOLERANCE)
 
 
-def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: str, sig: tuple[float, float],
-             prior_scale: float | None, loss: str, loss_k: float, start: TrackerFit, rows: np.ndarray,
-             rule: FoldFit | None = None) -> TrackerFit:
+def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType,
+             sig: tuple[float, float], prior_scale: float | None, loss: str, loss_k: float, start: TrackerFit,
+             rows: np.ndarray, rule: FoldFit | None = None) -> TrackerFit:
     """The fit of ``model`` on the calibration ``rows`` (boolean mask over Q, M) of a fold, warm-started from
     ``start`` (the fit on all rows; its :class:`Linearisation` is used when it has one), stopped by ``rule``
     (default :data:`FOLD_FIT`)."""
@@ -453,7 +414,7 @@ class _RowContext:
     robot: Robot
     Q: np.ndarray
     M: np.ndarray
-    kind: str
+    kind: MeasurementType
     sig: tuple[float, float]
     splits: tuple[Split, ...]
     loss: str
@@ -491,7 +452,8 @@ def _folds_task(c: _RowContext, head: tuple[dict, TrackerFit], scale: float | No
     return _kind_scores(out)
 
 
-def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray, kind: str = "pose",
+def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.ndarray,
+                 kind: MeasurementType | str = MeasurementType.POSE,
                  sigma_xyz: float = NOISE_DEFAULTS.tracker_whitening_xyz_m,
                  sigma_rot: float = NOISE_DEFAULTS.tracker_whitening_rot_rad,
                  candidates: Sequence[str] = DEFAULT_CANDIDATES,
@@ -504,9 +466,11 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
     Candidates needing a mass model (``+compliance``) are skipped, with a log message, when the robot has none.
     Each (model, prior scale) row's fit on all rows and its folds of each split kind are tasks (``client``: on it;
     default: the enclosing :func:`fgcal.solvers.core.parallel.using`'s; None: here, in order; the same table either
-    way); ``progress``: ``f("3 of 27 fits / folds")`` as tasks finish.
+    way); ``progress``: ``f("3 of 27 fits / folds")`` as tasks finish. ``kind``: a :class:`MeasurementType` or its
+    spelling.
     """
     t0 = time.perf_counter()
+    kind = get_measurement_type(kind)
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
     pose_id = np.asarray(pose_id)
     if pose_id.shape != (len(Q),):
