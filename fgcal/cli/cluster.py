@@ -71,8 +71,8 @@ def execution_for(args: argparse.Namespace, stage: str = "", preload: Sequence[s
 
 def figure_renderer() -> Callable | None:
     """``write_report``'s ``render`` for the enclosing :func:`execution_for`'s cluster (None in this process): the
-    report's figures as tasks on its workers, started in a thread of this process so that it writes the tables and
-    results meanwhile (``fgcal.report.figures.start_figures``)."""
+    report's figures and result folders as tasks on its workers, started in a thread of this process so that it
+    writes the tables meanwhile (``fgcal.report.figures.start_figures``, ``fgcal.report.result_files``)."""
     import contextvars
     from concurrent.futures import ThreadPoolExecutor
 
@@ -82,10 +82,11 @@ def figure_renderer() -> Callable | None:
     if client is None:
         return None
 
-    def render(fn: Callable, keys: list[str], shared: tuple) -> Callable[[], list]:
-        pool = ThreadPoolExecutor(1, thread_name_prefix="fgcal-figures")
+    def render(fn: Callable, keys: list[str], shared: tuple, stage: str = "report figures", label: str = "figure"
+               ) -> Callable[[], list]:
+        pool = ThreadPoolExecutor(1, thread_name_prefix="fgcal-report")
         future = pool.submit(contextvars.copy_context().run, parallel.run_tasks, fn, keys,
-                             [f"figure {k}" for k in keys], shared=shared, client=client, stage="report figures")
+                             [f"{label} {k}" for k in keys], shared=shared, client=client, stage=stage)
         pool.shutdown(wait=False)
         return future.result
     return render

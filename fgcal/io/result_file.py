@@ -30,7 +30,7 @@ from fgcal import validate
 from fgcal.errors import FgcalError, InputError
 from fgcal.io.atomic import writing_folder
 from fgcal.io.dataset import Kind
-from fgcal.io.robot_file import CALIBRATION_STATUSES, load_robot, save_robot
+from fgcal.io.robot_file import CALIBRATION_STATUSES, load_robot, robot_text
 from fgcal.io.yamlio import dump_yaml, pose_from_yaml, pose_to_yaml, read_yaml
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.robot import Robot
@@ -238,15 +238,28 @@ def write_result_folder(folder: str | Path, content: ResultFile, report_md: str,
     if folder.exists() and not force:
         raise ResultError(f"{folder} exists; pass force=True (CLI: --force) to replace it")
     with writing_folder(folder, replace=force) as tmp:
-        if content.robot is not None:
-            save_robot(content.robot, tmp / "robot.yaml")
-        if content.robot_nominal is not None:
-            save_robot(content.robot_nominal, tmp / "robot_nominal.yaml")
-        (tmp / "calibration.yaml").write_text(dump_yaml(content.to_mapping()), encoding="utf-8")
-        if content.residuals is not None:
-            (tmp / "residuals.csv").write_text(content.residuals.to_csv(), encoding="utf-8")
-        (tmp / "report.md").write_text(report_md, encoding="utf-8")
+        write_files(tmp, result_folder_files(content, report_md))
     return folder
+
+
+def result_folder_files(content: ResultFile, report_md: str) -> dict[str, str]:
+    """The files of a result folder (name -> text), as :func:`write_result_folder` writes them."""
+    files = {}
+    if content.robot is not None:
+        files["robot.yaml"] = robot_text(content.robot)
+    if content.robot_nominal is not None:
+        files["robot_nominal.yaml"] = robot_text(content.robot_nominal)
+    files["calibration.yaml"] = dump_yaml(content.to_mapping())
+    if content.residuals is not None:
+        files["residuals.csv"] = content.residuals.to_csv()
+    files["report.md"] = report_md
+    return files
+
+
+def write_files(folder: Path, files: dict[str, str]) -> None:
+    """Write ``files`` (name -> text, UTF-8) into the existing ``folder``."""
+    for name, text in files.items():
+        (folder / name).write_text(text, encoding="utf-8")
 
 
 def read_result_folder(folder: str | Path) -> ResultFile:

@@ -365,10 +365,15 @@ def joint_rates_mapping(joint: Joint) -> dict:
     return {k: float(getattr(joint, k)) for k in ("velocity", "effort") if getattr(joint, k) is not None}
 
 
+def robot_text(robot: Robot) -> str:
+    """The text of ``robot``'s robot file (what :func:`save_robot` writes)."""
+    header = "# fgcal robot file: POE twists [ω, v] in the base frame at q = 0; home = T_base_tool(q = 0)\n"
+    return header + dump_yaml(robot_to_mapping(robot))
+
+
 def save_robot(robot: Robot, path: str | Path) -> Path:
     """Write ``robot`` as a robot file at ``path`` (atomic); returns the path."""
-    header = "# fgcal robot file: POE twists [ω, v] in the base frame at q = 0; home = T_base_tool(q = 0)\n"
-    return atomic_write_text(path, header + dump_yaml(robot_to_mapping(robot)))
+    return atomic_write_text(path, robot_text(robot))
 
 
 register_robot_writer(save_robot)  # Robot.save(path) writes through this module

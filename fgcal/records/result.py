@@ -29,6 +29,7 @@ from fgcal.io.result_file import (  # noqa: F401 - the format's names, also read
     ResultFile,
     parse_result_setup,
     read_result_folder,
+    result_folder_files,
     write_result_folder,
 )
 from fgcal.kinematics.error_model import ErrorModel
@@ -335,8 +336,16 @@ class CalibrationResult:
         """Write the result folder atomically (temp folder + rename); refuses to replace one without ``force``.
         ``named``: the folder report.md's next commands name (default ``folder``; a result written inside a
         temporary folder that is renamed afterwards, as a report's ``results/``, names where it will be)."""
-        report = self.summary_markdown(Path(folder if named is None else named), self.options.get("dataset"))
-        return write_result_folder(folder, self.to_file(), report, force)
+        return write_result_folder(folder, self.to_file(), self._folder_report(folder if named is None else named),
+                                   force)
+
+    def folder_files(self, named: str | Path) -> dict[str, str]:
+        """The files :meth:`save` writes (name -> text) for a result folder that will be at ``named`` (e.g. drawn
+        up on a cluster's worker and written by the caller)."""
+        return result_folder_files(self.to_file(), self._folder_report(named))
+
+    def _folder_report(self, named: str | Path) -> str:
+        return self.summary_markdown(Path(named), self.options.get("dataset"))
 
     def summary_markdown(self, folder: str | Path = ".", dataset: str | None = None) -> str:
         """The result folder's report.md (:func:`fgcal.records.digest.result_markdown`): verdict, next commands

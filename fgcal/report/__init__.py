@@ -30,6 +30,7 @@ import numpy as np
 
 from fgcal.errors import FgcalError
 from fgcal.io.atomic import writing_folder
+from fgcal.io.result_file import write_files
 
 if TYPE_CHECKING:
     from fgcal.report.figures import Renderer
@@ -109,14 +110,20 @@ def _figure_data(comp: Comparison) -> dict[str, tuple[list[str], list[list[Any]]
     return data
 
 
+def result_files(comparison: Comparison, out_dir: str, method: str) -> dict[str, str]:
+    """The files of ``method``'s result folder under the report folder ``out_dir`` (``results/<method>``), as
+    :func:`write_report` writes them (a task of its ``render``)."""
+    return comparison.runs[method].result.folder_files(Path(out_dir) / "results" / method)
+
+
 def write_report(comparison: Comparison, out_dir: str | Path, force: bool = False, save_results: bool = True,
                  render: Renderer | None = None) -> Path:
     """Write the report folder atomically (temp folder + rename); an existing folder is replaced only with ``force``.
 
     Returns the report folder. ``save_results`` also writes each method's result folder under ``results/``.
     A :class:`~fgcal.records.comparison.TrackerComparison` gets the tracker report's figures, tables and sections.
-    ``render``: the figures are drawn by the tasks it runs (e.g. on a cluster's workers; :func:`make_figures`) while
-    this process writes the tables and results; the same files.
+    ``render``: the figures and the result folders' files are drawn up by the tasks it runs (e.g. on a cluster's
+    workers; :func:`make_figures`, :func:`result_files`) while this process writes the tables; the same files.
     """
     from fgcal.report.figures import TRACKER_FIGURES, make_figures, start_figures
     from fgcal.report.html import render_html
@@ -142,6 +149,9 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
             figures = make_figures(comparison, tmp / "figures", spec)
         else:
             finish_figures = start_figures(comparison, tmp / "figures", spec, render)
+            if save_results:
+                results = render(result_files, list(comparison.runs), (comparison, str(out)), "report results",
+                                 "result folder")
         tables = tracker_tables(comparison) if tracker else report_tables(comparison)
         (tmp / "data").mkdir()
         files = []
@@ -156,8 +166,13 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
                                           encoding="utf-8")
         files.append("summary.json")
         if save_results:
-            for m, r in comparison.runs.items():
-                r.result.save(tmp / "results" / m, named=out / "results" / m)
+            drawn_up = results() if render is not None else [None] * len(comparison.runs)
+            for (m, r), texts in zip(comparison.runs.items(), drawn_up, strict=True):
+                if texts is None:
+                    r.result.save(tmp / "results" / m, named=out / "results" / m)
+                else:
+                    (tmp / "results" / m).mkdir(parents=True)
+                    write_files(tmp / "results" / m, texts)
                 files.append(f"results/{m}/")
         if render is not None:
             figures = finish_figures()

@@ -422,9 +422,10 @@ FIGURES: dict[str, tuple[Callable[[Comparison, Path], bool], str, str]] = {
 }
 
 
-#: ``render(fn, keys, shared)``: starts ``fn(*shared, key)`` for every key elsewhere (e.g. on the workers of a
-#: cluster) and returns a function that waits for the values, in key order
-Renderer = Callable[[Callable[..., "bytes | None"], list[str], tuple], Callable[[], list["bytes | None"]]]
+#: ``render(fn, keys, shared[, stage, label])``: starts ``fn(*shared, key)`` for every key elsewhere (e.g. on the
+#: workers of a cluster; ``stage`` and ``label`` name them in progress and errors, default the figures') and
+#: returns a function that waits for the values, in key order
+Renderer = Callable[..., Callable[[], list]]
 
 
 def make_figures(comp: Comparison, folder: str | Path,

@@ -28,6 +28,7 @@ use that one: the solves reached through callbacks (``CalibrationRun.solve`` →
 from __future__ import annotations
 
 import logging
+import math
 import os
 import sys
 import tempfile
@@ -187,9 +188,11 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
             local.scale(int(workers))       # started in the background (LocalCluster(n_workers=N) waits for them)
             # by address: a Client of the cluster object would wait for the workers
             client = Client(local.scheduler_address, set_as_default=False)
+            _EXPECTED_THREADS[id(client)] = int(workers)
             try:
                 yield client
             finally:
+                _EXPECTED_THREADS.pop(id(client), None)
                 client.close()
         finally:
             local.close()
@@ -399,30 +402,120 @@ def map_graph(tasks: Sequence[Task], *, shared: Sequence[Any] = (), client: Any 
 
 def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: str,
             finished: Callable[[int, bool, Any, float, float], bool]) -> None:
-    """Submit every task to ``client`` (a task needing others gets their futures: the scheduler runs it after them)
-    and report each as it finishes (cancel the rest when ``finished`` says so)."""
+    """Run ``tasks`` on ``client`` and report each as it finishes (cancel the rest when ``finished`` says so).
+
+    This process decides what runs when (a list scheduler): it keeps one task per worker thread in flight and,
+    whenever one finishes, submits the ready task of highest priority (ties: the earlier in the list; ready: every
+    task it needs has finished) to the worker that has just become free (where that task's inputs usually are).
+    Left to dask, a task that becomes ready is given to a worker by the scheduler's estimates: compare's main graph
+    solve went to the busy worker (the one without its staged start) while the free one took a low-priority task
+    from the queue, and the chain every other task waits for started a task later (docs/speed.md section 12)."""
+    import heapq
+
     from distributed import as_completed
 
     tag = uuid.uuid4().hex[:12]
+    _wait_for_starting_workers(client)
     shared_f = client.scatter(list(shared), broadcast=True, hash=False) if shared else []   # a list: one each
-    futures: list[Any] = []
-    for i, t in enumerate(tasks):
-        args = [futures[a.index] if isinstance(a, After) else a for a in t.args]
-        futures.append(client.submit(_call, t.fn, len(shared_f), t.after_positions, *shared_f, *args,
-                                     priority=t.priority,
-                                     key=f"fgcal-{stage.replace(' ', '_')}-{i}-{tag}", pure=False))
-    index = {f.key: i for i, f in enumerate(futures)}
+    n = len(tasks)
+    needs = [set(t.after) for t in tasks]
+    needed_by: list[list[int]] = [[] for _ in tasks]
+    for i, needed in enumerate(needs):
+        for j in needed:
+            needed_by[j].append(i)
+    ready = [(-t.priority, i) for i, t in enumerate(tasks) if not needs[i]]
+    heapq.heapify(ready)
+    futures: list[Any] = [None] * n
+    index: dict[str, int] = {}
+    free: list[str] = []                 # workers whose task has finished and that have no other one
+    ran_on: dict[int, str] = {}
+    running = as_completed(loop=client.loop)
+
+    slots = _Slots(client)
+
+    def submit() -> None:
+        while ready and running.count() < slots():
+            i = heapq.heappop(ready)[1]
+            t = tasks[i]
+            args = [futures[a.index] if isinstance(a, After) else a for a in t.args]
+            where = {}
+            if free:        # the free worker that holds an input of it, else the one free longest
+                w = next((ran_on[j] for j in t.after if ran_on.get(j) in free), free[0])
+                free.remove(w)
+                where = {"workers": [w], "allow_other_workers": True}
+            futures[i] = client.submit(_call_on_worker, t.fn, len(shared_f), t.after_positions, *shared_f, *args,
+                                       priority=t.priority, key=f"fgcal-{stage.replace(' ', '_')}-{i}-{tag}",
+                                       pure=False, **where)
+            index[futures[i].key] = i
+            running.add(futures[i])
+
     try:
-        for f in as_completed(futures, loop=client.loop):
+        submit()
+        while running.count():
+            f = next(running)
             i = index[f.key]
             try:
-                result = f.result()
+                *result, worker = f.result()
             except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the worker died too often running it
-                result = (False, TaskError(f"{type(exc).__name__}: {exc}"), float("nan"), float("nan"))
+                result, worker = [False, TaskError(f"{type(exc).__name__}: {exc}"), float("nan"), float("nan")], None
             if finished(i, *result):
                 break
+            for k in needed_by[i]:
+                needs[k].discard(i)
+                if not needs[k]:
+                    heapq.heappush(ready, (-tasks[k].priority, k))
+            if worker is not None:
+                ran_on[i] = worker
+                free.append(worker)
+            submit()
     finally:
-        client.cancel(futures + shared_f)
+        client.cancel([f for f in futures if f is not None] + shared_f)
+
+
+def _call_on_worker(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any
+               ) -> tuple[bool, Any, float, float, str | None]:
+    """:func:`_call` on a worker, with the worker's address at the end (the dispatcher of :func:`_run_on` sends the
+    next task there)."""
+    try:
+        from distributed import get_worker
+
+        where = get_worker().address
+    except (ImportError, ValueError):     # pragma: no cover - not in a worker
+        where = None
+    return (*_call(fn, n_shared, deps, *args), where)
+
+
+#: worker threads a LocalCluster of :func:`cluster` will have (by client id) while its workers are still starting
+_EXPECTED_THREADS: dict[int, int] = {}
+
+
+def _wait_for_starting_workers(client: Any, timeout_s: float = 30.0) -> None:
+    """Wait until the workers of a LocalCluster of :func:`cluster` have started (they start in the background):
+    the first tasks are given to the workers there are, and one that came later would have none."""
+    expected = _EXPECTED_THREADS.get(id(client), 0)
+    if expected:
+        try:
+            client.wait_for_workers(expected, timeout=timeout_s)
+        except TimeoutError:  # pragma: no cover - a worker that does not start: run on those there are
+            log.warning("%d worker(s) did not start within %.0f s", expected, timeout_s)
+
+
+class _Slots:
+    """How many tasks to keep in flight on a client: its workers' threads (those of a LocalCluster of
+    :func:`cluster` counted while they start), at least 1; asked of the scheduler at most every ``every_s``."""
+
+    def __init__(self, client: Any, every_s: float = 2.0) -> None:
+        self.client, self.every_s, self.asked, self.threads = client, every_s, -math.inf, 1
+
+    def __call__(self) -> int:
+        if time.perf_counter() - self.asked >= self.every_s:
+            try:
+                threads = int(self.client.scheduler_info(n_workers=0).get("total_threads", 0))
+            except Exception:  # noqa: BLE001 - no scheduler information (e.g. closing): keep the last count
+                threads = self.threads
+            self.threads = max(threads, _EXPECTED_THREADS.get(id(self.client), 0), 1)
+            self.asked = time.perf_counter()
+        return self.threads
 
 
 def run_tasks(fn: Callable, inputs: Sequence[Any], names: Sequence[str], **kwargs: Any) -> list[Any]:
