@@ -220,18 +220,19 @@ def learning_curve(problem: VisionProblem, sizes: Sequence[int] | None = PAPER_S
             :func:`fgcal.solvers.core.parallel.using`'s; None: here, one after the other; the same rows either way).
     """
     plan = _compare_plan(problem, methods, sizes, seed, options)
-    by_size = _run_curve(problem, plan, False, client, "learning curve", progress)[1]
+    by_size = _run_curve(problem, plan, False, client, "learning curve", progress)[2]
     return LearningCurve(plan.reference, plan.sizes, [r for n in plan.sizes for r in by_size[n]], plan.order)
 
 
 def _run_curve(problem: VisionProblem, plan: _ComparePlan, with_main: bool, client: Any, stage: str,
-               progress: Progress | None) -> tuple[dict[str, MethodOutcome] | None, dict[int, list[dict]]]:
+               progress: Progress | None
+               ) -> tuple[dict[str, MethodOutcome] | None, dict[str, MethodRun] | None, dict[int, list[dict]]]:
     """The learning-curve points (and with ``with_main`` the main solve): the full calibration set first, with the
     defaults' cross-validated choices — with ``with_main`` its rows are the main solve's, not solved again — then
     every smaller set with those choices replayed (:func:`fgcal.solvers.core.choices.replay_options`: a point
     measures what fewer poses do to the method as it is configured on this dataset, not what the CV would pick on
-    6 poses), the largest first. Returns the main solve's outcomes (None without ``with_main``) and the rows by
-    size.
+    6 poses), the largest first. Returns the main solve's outcomes and runs (None without ``with_main``) and the
+    rows by size.
 
     One graph of tasks (:func:`fgcal.solvers.core.parallel.run_graph`): the full set's staged start, then its
     graph (the longest chain; first in priority); next to them every smaller point's staged part (it needs no
@@ -255,13 +256,13 @@ def _run_curve(problem: VisionProblem, plan: _ComparePlan, with_main: bool, clie
                                    MAIN // 2 + len(rest) - k))
     values = _run(tasks, problem, plan, client, stage, progress)
     if with_main:
-        main = _main_outcomes(plan, values, at)
+        main, runs = _main_outcomes(plan, values, at), _main_runs(values, at)
         rows = _curve_rows(problem, plan, full, main)[0]
     else:
-        main, rows = None, values[at["graph"]][0] if "graph" in at else values[at["point"]][0]
+        main, runs, rows = None, None, values[at["graph"]][0] if "graph" in at else values[at["point"]][0]
     by_size = {full: rows}
     by_size.update((n, values[i][0]) for n, i in points.items())
-    return main, by_size
+    return main, runs, by_size
 
 
 #: the priority of the chain the learning curve waits for (the full set's staged start -> graph -> its choices); the
@@ -283,9 +284,10 @@ def _needs_staged(plan: _ComparePlan, n: int) -> bool:
 
 def _main_tasks(plan: _ComparePlan, n: int) -> tuple[list[parallel.Task], dict[str, int]]:
     """The tasks of the solve of the whole calibration set: ``n == 0`` the main solve (its staged start, its graph,
-    the staged verdict next to the graph), ``n > 0`` the full set's learning-curve point with the curve options
-    (its staged part, its graph part with the cross-validated choices). Returns the tasks and their indices by
-    part (``staged``, ``graph``, ``verdict``; ``graph`` is the part whose value carries the choices)."""
+    the staged verdict next to the graph, then each method's report numbers, :func:`method_run`), ``n > 0`` the
+    full set's learning-curve point with the curve options (its staged part, its graph part with the
+    cross-validated choices). Returns the tasks and their indices by part (``staged``, ``graph``, ``verdict``,
+    ``run graph``, ``run staged``; ``graph`` is the part whose value carries the choices)."""
     tasks: list[parallel.Task] = []
     at: dict[str, int] = {}
     if n > 0:
@@ -307,6 +309,11 @@ def _main_tasks(plan: _ComparePlan, n: int) -> tuple[list[parallel.Task], dict[s
     if "staged" in plan.methods:
         at["verdict"] = len(tasks)
         tasks.append(parallel.Task("staged verdict", _main_verdict_task, (staged,), MAIN // 4))
+    for m, part in (("graph", "graph"), ("staged", "verdict")):     # in the worker that has the result
+        if part in at:
+            at[f"run {m}"] = len(tasks)
+            tasks.append(parallel.Task(f"report numbers {m}", _method_run_task, (parallel.After(at[part]),),
+                                       MAIN // 4))
     return tasks, at
 
 
@@ -315,6 +322,16 @@ def _main_outcomes(plan: _ComparePlan, values: list[Any], at: dict[str, int]) ->
     out = {"staged": values[at["verdict"]] if "verdict" in at else None,
            "graph": values[at["graph"]] if "graph" in at else None}
     return {m: out[m] for m in plan.methods if out[m] is not None}
+
+
+def _main_runs(values: list[Any], at: dict[str, int]) -> dict[str, MethodRun]:
+    """{method: MethodRun} of the main solve (in the order of the methods' outcomes) from its tasks' values."""
+    return {m: values[at[f"run {m}"]] for m in ("staged", "graph") if f"run {m}" in at}
+
+
+def _method_run_task(problem: VisionProblem, plan: _ComparePlan, outcome: MethodOutcome) -> MethodRun:
+    """The report's numbers of one main result (:func:`method_run`)."""
+    return method_run(outcome.result, problem, outcome.wall_s)
 
 
 def _main_staged_task(problem: VisionProblem, plan: _ComparePlan, _: int) -> tuple[CalibrationResult, float]:
@@ -498,13 +515,13 @@ def compare(problem: VisionProblem, methods: Sequence[str] = METHODS,
     curve = learning_curve_sizes is not None and n_val > 0
     plan = _compare_plan(problem, methods, learning_curve_sizes if curve else (), seed, options)
     if curve:
-        solved, by_size = _run_curve(problem, plan, True, client, "compare", progress)
+        solved, runs, by_size = _run_curve(problem, plan, True, client, "compare", progress)
     else:
         tasks, at = _main_tasks(plan, 0)
-        solved = _main_outcomes(plan, _run(tasks, problem, plan, client, "compare", progress), at)
-        by_size = {}
+        values = _run(tasks, problem, plan, client, "compare", progress)
+        solved, runs, by_size = _main_outcomes(plan, values, at), _main_runs(values, at), {}
+    runs = {m: runs[m] for m in solved}      # the order of the outcomes (the methods')
     sizes = sorted(by_size)
-    runs = {m: method_run(o.result, problem, o.wall_s) for m, o in solved.items()}
     counts = np.bincount(problem.config_of_image, minlength=problem.n_configs)
     facts = {"setup": problem.setup.name, "robot": problem.robot.name, "n_configurations": problem.n_configs,
              "n_calibration_configurations": n_cal, "n_validation_configurations": n_val,
