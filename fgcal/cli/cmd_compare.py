@@ -12,7 +12,9 @@ HELP = ("Calibrate a dataset with the paper's staged pipeline and the joint fact
         "and the tracker graph on one split, errors vs. the tracker.")
 
 
-#: what the tasks of ``--workers N`` import (the workers import it as they start: cli.main starts their fork server)
+#: what the tasks of ``--workers N`` import (the workers import it as they start: cli.main starts their fork server).
+#: Not matplotlib: 0.4 s CPU more in the fork server, whose imports (1.6 s CPU) already take about as long as the
+#: command's own before its first task (docs/speed.md section 12); each worker imports it at its first figure.
 WORKER_PRELOAD = ("fgcal.experiments.compare",)
 
 

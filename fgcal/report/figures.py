@@ -11,12 +11,14 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
 
 from fgcal.records.comparison import Comparison
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 COLORS = {"staged": "#d95f02", "graph": "#1b9e77", "nominal": "#8c8c8c", "truth": "#000000"}
 LABELS = {"staged": "staged (paper)", "graph": "joint graph", "nominal": "nominal model", "truth": "truth"}
@@ -48,7 +50,7 @@ def _label(m: str) -> str:
 
 def _new(ncols: int = 1, nrows: int = 1, width: float = 10.0, height: float = 4.0,
          layout: str | None = "constrained") -> tuple[Figure, np.ndarray]:
-    fig = Figure(figsize=(width, height), dpi=DPI, layout=layout)
+    fig = _figure(figsize=(width, height), dpi=DPI, layout=layout)
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
     for ax in axes:
         ax.grid(True, alpha=0.3)
@@ -56,6 +58,14 @@ def _new(ncols: int = 1, nrows: int = 1, width: float = 10.0, height: float = 4.
         for side in ("top", "right"):
             ax.spines[side].set_visible(False)
     return fig, axes
+
+
+def _figure(**kwargs: object) -> Figure:
+    """A matplotlib Figure; matplotlib is imported at the first (a process that only hands the figures to a
+    cluster's workers, ``fgcal compare --workers N``, does not import it: 0.3-0.5 s of the report's tail)."""
+    from matplotlib.figure import Figure
+
+    return Figure(**kwargs)
 
 
 def _save(fig: Figure, path: Path) -> None:
@@ -219,7 +229,7 @@ def plot_correlation(comp: Comparison, path: Path) -> bool:
         return False
     C = np.asarray(run.result.correlation, float)
     names = list(run.result.parameter_names)[: len(C)]
-    fig = Figure(figsize=(8.4, 7.4), dpi=DPI, layout="constrained")
+    fig = _figure(figsize=(8.4, 7.4), dpi=DPI, layout="constrained")
     ax = fig.subplots()
     im = ax.imshow(np.nan_to_num(C), cmap="RdBu_r", vmin=-1, vmax=1, interpolation="nearest")
     blocks = _blocks(names)
@@ -283,6 +293,8 @@ def plot_convergence(comp: Comparison, path: Path) -> bool:
         if np.all(cost[np.isfinite(cost)] > 0):
             ax.set_yscale("log")
         ax.set_xlabel("iteration")
+        from matplotlib.ticker import MaxNLocator
+
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel(labels.get(m, "cost"))
         ax.set_title(f"{_label(m)}: {comp.runs[m].result.status}")
