@@ -93,6 +93,26 @@ def test_a_task_graph_gives_the_serial_values_and_runs_a_chain_next_to_independe
     assert p1 != p2 and t1 < t2
 
 
+def pid_span(_: int, seconds: float, *__: object) -> tuple[int, float, float]:
+    """This process's id, when it started and when it finished ``seconds`` of sleep."""
+    t0 = time.time()
+    time.sleep(seconds)
+    return os.getpid(), t0, time.time()
+
+
+def test_the_dispatcher_gives_a_freed_worker_the_ready_task_of_highest_priority(client):
+    # head and side start on the two workers; when head finishes, its worker gets tail (ready now, priority 10)
+    # and not one of the low-priority fillers that were ready all along; tail runs where head's value is
+    A, T = parallel.After, parallel.Task
+    client.wait_for_workers(2, timeout=60)
+    tasks = [T("head", pid_span, (0.2,), 10), T("side", pid_span, (1.0,), 5),
+             *[T(f"filler {k}", pid_span, (0.05,)) for k in range(3)], T("tail", pid_span, (0.05, A(0)), 10)]
+    (p_head, _, _), (p_side, _, _), *fillers, (p_tail, t_tail, _) = parallel.run_graph(tasks, shared=(0,),
+                                                                                        client=client)
+    assert p_head != p_side and p_tail == p_head
+    assert t_tail < min(t for _, t, _ in fillers)
+
+
 def test_a_task_graph_names_its_failures_and_skips_what_needs_them(client):
     A, T = parallel.After, parallel.Task
     tasks = [T("fold 3", fail_on_three, (3,)), T("after fold 3", add, (A(0),)), T("fold 1", fail_on_three, (1,))]
