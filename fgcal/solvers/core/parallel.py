@@ -430,7 +430,6 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
     free: list[str] = []                 # workers whose task has finished and that have no other one
     ran_on: dict[int, str] = {}
     running = as_completed(loop=client.loop)
-
     slots = _Slots(client)
 
     def submit() -> None:
@@ -473,7 +472,7 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
 
 
 def _call_on_worker(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any
-               ) -> tuple[bool, Any, float, float, str | None]:
+                    ) -> tuple[bool, Any, float, float, str | None]:
     """:func:`_call` on a worker, with the worker's address at the end (the dispatcher of :func:`_run_on` sends the
     next task there)."""
     try:
