@@ -28,7 +28,7 @@ import numpy as np
 
 from fgcal import validate
 from fgcal.errors import FgcalError, InputError
-from fgcal.io.atomic import writing_folder
+from fgcal.io.atomic import output_error, writing_folder
 from fgcal.io.dataset import Kind
 from fgcal.io.robot_file import CALIBRATION_STATUSES, load_robot, robot_text
 from fgcal.io.yamlio import dump_yaml, pose_from_yaml, pose_to_yaml, read_yaml
@@ -257,9 +257,13 @@ def result_folder_files(content: ResultFile, report_md: str) -> dict[str, str]:
 
 
 def write_files(folder: Path, files: dict[str, str]) -> None:
-    """Write ``files`` (name -> text, UTF-8) into the existing ``folder``."""
+    """Write ``files`` (name -> text, UTF-8) into the existing ``folder``; an ``OSError`` (disk full, ...) is one
+    :class:`~fgcal.errors.OutputError` line naming the file."""
     for name, text in files.items():
-        (folder / name).write_text(text, encoding="utf-8")
+        try:
+            (folder / name).write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise output_error(folder / name, exc) from None
 
 
 def read_result_folder(folder: str | Path) -> ResultFile:
