@@ -12,13 +12,18 @@ Per image, one thread, decoded from the PNG file each time:
 Wall time: both timed interleaved batch by batch (the anchor on the same files one by one), the minimum of
 ``--repeats`` runs each (other jobs on a shared machine only ever add time); the components (decode, detector,
 cornerSubPix, edge refinement) likewise. Then ``detect_images`` on all files with 1 and with 2 worker processes,
-alternately, wall time including the pool's start (the minimum of ``--repeats`` runs), and whether the two give the
-same detections bit for bit. The last two lines are the two acceptance numbers of issue 19: fgcal / anchor per
-image (target <= 1.1x) and the 2-worker speed-up (target >= 1.8x); on an idle machine. ``--instructions``: also
-instructions per image (``valgrind --tool=callgrind``, a run with N images minus a run with none, so
-start-up cancels; not affected by the machine's load).
+wall time including the pool's start, and whether the two give the same detections bit for bit; next to them,
+in the same loop, the machine's own two-core speed-up for this work: the anchor on all files in this process vs
+the anchor on half of them in this process and on the other half in a forked process (an even static split,
+the best case an OpenCV user gets from two processes). The four are run in turn ``--worker-repeats`` times (a
+load change hits all four); printed: the minimum and the median of each, and the CPU time of the 2-worker run
+with its helper's (waited for after the wall time is taken). The last lines are the acceptance numbers of issue
+19: fgcal / anchor per image (target <= 1.1x) and the 2-worker speed-up of the minima and of the medians
+(target >= 1.8x), with the anchor's two-process speed-up beside it (what the machine allows); on an idle machine.
+``--instructions``: also instructions per image (``valgrind --tool=callgrind``, a run with N images minus a run
+with none, so start-up cancels; not affected by the machine's load).
 
-    .venv/bin/python benchmarks/bench_detect.py [--images 48] [--repeats 5] [--instructions]
+    .venv/bin/python benchmarks/bench_detect.py [--images 48] [--repeats 5] [--worker-repeats 11] [--instructions]
         [--out docs/bench-detect.json]
 """
 
@@ -26,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import shutil
 import subprocess
@@ -76,6 +82,27 @@ def anchor_image(path: str, detector: cv2.aruco.ArucoDetector) -> None:
     corners, ids, _ = detector.detectMarkers(img)
     if ids is not None and len(ids):
         cv2.cornerSubPix(img, np.concatenate(corners).reshape(-1, 1, 2), WIN, (-1, -1), CRIT)
+
+
+def anchor_processes(paths: list[str], detector: cv2.aruco.ArucoDetector, processes: int) -> float:
+    """Wall time [s] of the anchor over ``paths``: in this process (``processes`` 1), or half of them here and the
+    other half in a forked process (started first, waited for: its start and exit included)."""
+    t0 = time.perf_counter()
+    if processes == 1:
+        for p in paths:
+            anchor_image(p, detector)
+        return time.perf_counter() - t0
+    pid = os.fork()
+    if pid == 0:                                     # the child: the second half, then out without clean-up
+        try:
+            for p in paths[1::2]:
+                anchor_image(p, detector)
+        finally:
+            os._exit(0)
+    for p in paths[0::2]:
+        anchor_image(p, detector)
+    os.waitpid(pid, 0)
+    return time.perf_counter() - t0
 
 
 def per_image_ms(fns: dict, batches: list[list[int]], repeats: int) -> tuple[dict[str, float], dict[str, float]]:
@@ -140,6 +167,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=int, default=48)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--worker-repeats", type=int, default=11, help="runs of each of the 1 / 2 worker timings")
     ap.add_argument("--instructions", action="store_true", help="also count instructions (valgrind)")
     ap.add_argument("--out", help="write the numbers as JSON (e.g. docs/bench-detect.json)")
     ap.add_argument("--run-only", choices=("anchor", "fgcal"), help=argparse.SUPPRESS)
@@ -186,19 +214,33 @@ def main() -> None:
         print(f"  fgcal / anchor:            {t['fgcal'] / t['anchor']:.3f}  (edge refinement "
               f"{t['edge refinement'] / markers:.3f} ms per marker); CPU time of the thread: anchor "
               f"{t_cpu['anchor']:.3f}, fgcal {t_cpu['fgcal']:.3f} ms per image, {t_cpu['fgcal'] / t_cpu['anchor']:.3f}")
-        walls, cpus, dets = {1: np.inf, 2: np.inf}, {1: np.inf, 2: np.inf}, {}
-        for _ in range(args.repeats):               # 1 and 2 workers alternately (a load change hits both)
+        runs = {key: [] for key in ("fgcal 1", "fgcal 2", "anchor 1", "anchor 2")}
+        cpus, dets = {1: [], 2: []}, {}
+        for _ in range(args.worker_repeats):        # the four in turn (a load change hits all of them)
             for workers in (1, 2):
                 t0, c0 = time.perf_counter(), _cpu_seconds()
                 dets[workers] = detect_images(paths, dictionary, workers=workers, settings=settings, camera=camera)
-                walls[workers] = min(walls[workers], time.perf_counter() - t0)
-                cpus[workers] = min(cpus[workers], _cpu_seconds() - c0)
+                runs[f"fgcal {workers}"].append(time.perf_counter() - t0)
+                _reap_helpers()
+                cpus[workers].append(_cpu_seconds() - c0)
+                runs[f"anchor {workers}"].append(anchor_processes(paths, raw, workers))
         same = all(np.array_equal(getattr(dets[1], f), getattr(dets[2], f))
                    for f in ("image_index", "marker_id", "corners_px")) and \
             dets[1].fallback_reason.tolist() == dets[2].fallback_reason.tolist()
-        print(f"detect_images, {len(paths)} files, wall (pool start included), min of {args.repeats}: 1 worker "
-              f"{walls[1]:.3f} s, 2 workers {walls[2]:.3f} s: speed-up {walls[1] / walls[2]:.2f}x; CPU time "
-              f"(this process and its workers) {cpus[1]:.3f} s vs {cpus[2]:.3f} s; identical detections: {same}")
+        walls = {key: float(np.min(v)) for key, v in runs.items()}
+        medians = {key: float(np.median(v)) for key, v in runs.items()}
+        speed = {"min": walls["fgcal 1"] / walls["fgcal 2"], "median": medians["fgcal 1"] / medians["fgcal 2"],
+                 "anchor min": walls["anchor 1"] / walls["anchor 2"],
+                 "anchor median": medians["anchor 1"] / medians["anchor 2"]}
+        print(f"{len(paths)} files, wall, min / median of {args.worker_repeats}: detect_images 1 worker "
+              f"{walls['fgcal 1']:.3f} / {medians['fgcal 1']:.3f} s, 2 workers (pool start included) "
+              f"{walls['fgcal 2']:.3f} / {medians['fgcal 2']:.3f} s: speed-up {speed['min']:.2f} / "
+              f"{speed['median']:.2f}x; identical detections: {same}")
+        print(f"  CPU time of the run (this process and its helper), median: 1 worker {np.median(cpus[1]):.3f} s, "
+              f"2 workers {np.median(cpus[2]):.3f} s ({np.median(cpus[2]) / np.median(cpus[1]):.3f}x)")
+        print(f"  the anchor, 1 process {walls['anchor 1']:.3f} / {medians['anchor 1']:.3f} s, 2 processes (half "
+              f"each) {walls['anchor 2']:.3f} / {medians['anchor 2']:.3f} s: speed-up {speed['anchor min']:.2f} / "
+              f"{speed['anchor median']:.2f}x (what two processes get on this machine)")
         ins = instructions(tmp, len(paths)) if args.instructions and shutil.which("valgrind") else {}
         if ins:
             print(f"instructions per image (callgrind): anchor {ins['anchor']:.1f} M, fgcal {ins['fgcal']:.1f} M: "
@@ -207,15 +249,27 @@ def main() -> None:
     print(f"load average {info['load_end']:.2f} (end)")
     print("acceptance (issue 19):")
     print(f"  per image, fgcal / like-for-like OpenCV anchor: {t['fgcal'] / t['anchor']:.3f}x  (target <= 1.1x)")
-    print(f"  detect_images, 2 workers / 1 worker speed-up:   {walls[1] / walls[2]:.2f}x  (target >= 1.8x)")
+    print(f"  detect_images, 2 workers / 1 worker speed-up:   {speed['min']:.2f}x of the minima, "
+          f"{speed['median']:.2f}x of the medians  (target >= 1.8x; the anchor on 2 processes "
+          f"{speed['anchor min']:.2f}x / {speed['anchor median']:.2f}x)")
     if args.out:
         out = {**info, "images": len(paths), "markers_per_image": markers, "batch_images": BATCH_IMAGES,
                "repeats": args.repeats, "ms_per_image": t, "fgcal_over_anchor": t["fgcal"] / t["anchor"],
                "cpu_ms_per_image": t_cpu, "cpu_fgcal_over_anchor": t_cpu["fgcal"] / t_cpu["anchor"],
-               "detect_images_wall_s": walls, "detect_images_cpu_s": cpus, "speed_up_2_workers": walls[1] / walls[2],
+               "worker_repeats": args.worker_repeats, "wall_s": runs, "wall_s_min": walls, "wall_s_median": medians,
+               "cpu_s_with_helpers": cpus, "speed_up_2_workers": speed["min"],
+               "speed_up_2_workers_median": speed["median"], "speed_up_anchor_2_processes": speed["anchor min"],
+               "speed_up_anchor_2_processes_median": speed["anchor median"],
                "identical_1_vs_2_workers": same, "instructions_M_per_image": ins,
                "instructions_fgcal_over_anchor": ins["fgcal"] / ins["anchor"] if ins else None}
         atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
+
+
+def _reap_helpers() -> None:
+    """Wait for the helper processes of the last ``detect_images`` to exit (it does not wait for them) so that
+    their CPU time is in :func:`_cpu_seconds`."""
+    while multiprocessing.active_children():
+        time.sleep(0.001)
 
 
 def _cpu_seconds() -> float:

@@ -76,7 +76,8 @@ def test_auto_with_too_few_profiles_warns_and_stays_linear(lit: list, caplog: py
     with caplog.at_level(logging.WARNING, logger="fgcal.vision.corners"):
         auto, _, _ = refine(encoded, truth, "edge", CAM, response="auto", min_response_profiles=10_000)
     assert "treating the image as linear" in caplog.text
-    np.testing.assert_array_equal(auto, refine(encoded, truth, "edge", CAM)[0])
+    # (auto keeps all profiles in the first pass, whose profiles estimate the exponent: EdgeRefineOptions)
+    np.testing.assert_array_equal(auto, refine(encoded, truth, "edge", CAM, first_pass_profiles=None)[0])
 
 
 def test_bad_response_settings_raise() -> None:
