@@ -198,9 +198,8 @@ def test_edge_refinement_gives_the_corners_of_before_the_speed_up() -> None:
     """tests/data/edge_refine_golden.npz: a crop of a render, OpenCV's subpix corners and the corners the edge
     refinement gave before its speed-up (main at d1fdda0: float64 samples, cv2.undistortPoints). Now: float32
     bilinear samples, edge points undistorted from their profile centre; the same corners to 1e-4 px (measured
-    2e-5 px on 50 renders of the demo cell). With all profiles in the first pass as then (the default first pass has
-    half of them since 2026-12-25: corners within 1.2e-4 px here, accuracy against truth unchanged, docs/speed.md
-    section 13)."""
+    2e-5 px on 50 renders of the demo cell). With all profiles in every pass as then (the passes before the last have
+    half of them by default since 2026-12-25, accuracy against truth unchanged: docs/speed.md section 13)."""
     from pathlib import Path
 
     from fgcal.vision.camera import Camera
@@ -210,7 +209,7 @@ def test_edge_refinement_gives_the_corners_of_before_the_speed_up() -> None:
     fx, fy, cx, cy, *dist = z["camera"]
     cam = Camera(1280, 720, fx, fy, cx, cy, np.array(dist))
     out, ok, _ = refine_corners_edge(z["image"], z["corners_in"], cam, EdgeRefineOptions(n_cells=6,
-                                                                                         first_pass_profiles=None))
+                                                                                         early_pass_profiles=None))
     assert ok.tolist() == z["ok"].tolist() and ok.all()
     assert np.abs(out - z["corners_out"]).max() < 1e-4
 
@@ -319,28 +318,29 @@ def test_a_crop_around_the_markers_gives_the_corners_of_the_whole_image() -> Non
                           refine_corners_edge(images[0], corners[0], CAM, gamma)[0])
 
 
-def test_a_first_pass_with_fewer_profiles_gives_the_accuracy_of_all(facing_renders: list) -> None:
-    """The first pass only centres the later passes' profiles: with half the profiles (the default) the corners are
-    those of all profiles to a few hundredths of a pixel and as close to the renderer's truth; a first pass alone
-    shows the option is used."""
+def test_early_passes_with_fewer_profiles_give_the_accuracy_of_all(facing_renders: list) -> None:
+    """The passes before the last only centre the next pass's profiles: with half the profiles there (the default)
+    the corners are those of all profiles to a few hundredths of a pixel and as close to the renderer's truth; a
+    single pass (the last) is the same either way, two passes are not (the option is used)."""
     from fgcal.vision.corners import EdgeRefineOptions
     from fgcal.vision.detect import detect_markers, make_detector
 
-    assert EdgeRefineOptions().first_pass_profiles == 12
+    assert EdgeRefineOptions().early_pass_profiles == 12
     det = make_detector("DICT_4X4_50", "subpix")
     err = {12: [], None: []}
     for image, visible, _ in facing_renders[:3]:
         ids, corners = detect_markers(image, det)
         truth = np.array([visible[int(i)] for i in ids])
-        out = {n: refine_corners_edge(image, corners, CAM, EdgeRefineOptions(first_pass_profiles=n)) for n in err}
+        out = {n: refine_corners_edge(image, corners, CAM, EdgeRefineOptions(early_pass_profiles=n)) for n in err}
         assert out[12][1].all() and out[None][1].all()
         assert np.abs(out[12][0] - out[None][0]).max() < 0.03
         for n in err:
             err[n].append((out[n][0] - truth).ravel())
-        one = [refine_corners_edge(image, corners, CAM, EdgeRefineOptions(first_pass_profiles=n, iterations=1))[0]
-               for n in err]
-        assert np.abs(one[0] - one[1]).max() > 1e-3
+        for passes, differ in ((1, False), (2, True)):
+            a, b = (refine_corners_edge(image, corners, CAM, EdgeRefineOptions(early_pass_profiles=n,
+                                                                                iterations=passes))[0] for n in err)
+            assert (np.abs(a - b).max() > 1e-3) == differ
     rms = {n: float(np.sqrt(np.mean(np.concatenate(e) ** 2))) for n, e in err.items()}
     assert rms[12] <= 1.1 * rms[None] + 0.005, rms
-    with pytest.raises(InputError, match="first_pass_profiles >= 4"):
-        EdgeRefineOptions(first_pass_profiles=3)
+    with pytest.raises(InputError, match="early_pass_profiles >= 4"):
+        EdgeRefineOptions(early_pass_profiles=3)

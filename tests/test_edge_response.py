@@ -77,7 +77,7 @@ def test_auto_with_too_few_profiles_warns_and_stays_linear(lit: list, caplog: py
         auto, _, _ = refine(encoded, truth, "edge", CAM, response="auto", min_response_profiles=10_000)
     assert "treating the image as linear" in caplog.text
     # (auto keeps all profiles in the first pass, whose profiles estimate the exponent: EdgeRefineOptions)
-    np.testing.assert_array_equal(auto, refine(encoded, truth, "edge", CAM, first_pass_profiles=None)[0])
+    np.testing.assert_array_equal(auto, refine(encoded, truth, "edge", CAM, early_pass_profiles=None)[0])
 
 
 def test_bad_response_settings_raise() -> None:

@@ -10,8 +10,8 @@ Algorithm of :func:`refine_corners_edge`, vectorised over all markers of an imag
 1. Start from the given (OpenCV) corners; undistort them into pinhole pixels of the same K with the camera's
    own lens model (:meth:`fgcal.vision.camera.Camera.pinhole_from_pixels`) when a camera is given, so that edges
    are straight.
-2. On each edge place ``profiles_per_edge`` profile centres (``first_pass_profiles`` in the first pass, whose lines
-   only centre the later passes' profiles), away from the corners, in the undistorted
+2. On each edge place ``profiles_per_edge`` profile centres (``early_pass_profiles`` in the passes before the last,
+   whose lines only centre the next pass's profiles), away from the corners, in the undistorted
    image; map them (and the edge tangent) back into the image with the camera model. Each profile runs
    perpendicular to the local edge, from inside the black border to the white quiet zone, over a
    half-length of ``profile_fraction`` of a cell (clipped to ``[min_half_px, max_half_px]``), and is
@@ -242,10 +242,10 @@ class EdgeRefineOptions:
     Attributes:
         n_cells: cells across a marker, black border included (bits + 2: 6 for DICT_4X4, 8 for DICT_6X6).
         profiles_per_edge: profiles (edge points) per edge.
-        first_pass_profiles: profiles per edge in the first pass, whose lines only centre the later passes'
-            profiles (the corners are those of the last pass): 12 give the accuracy of 24 against the renderer's
-            truth at half the first pass's cost (docs/speed.md section 13); None: ``profiles_per_edge``. Not with
-            ``response="auto"``, whose exponent is estimated from the first pass's profiles.
+        early_pass_profiles: profiles per edge in the passes before the last, whose lines only centre the next
+            pass's profiles (the corners are the last pass's lines): 12 give the accuracy of 24 against the
+            renderer's truth at half those passes' cost (docs/speed.md section 13); None: ``profiles_per_edge``.
+            Not with ``response="auto"``, whose exponent is estimated from the first pass's profiles.
         samples_per_profile: samples per profile (odd).
         profile_fraction: profile half-length as a fraction of the local cell width (the marker's extent
             perpendicular to the edge / n_cells) in the first pass; must stay inside the black border (1 cell)
@@ -279,7 +279,7 @@ class EdgeRefineOptions:
 
     n_cells: int = 6
     profiles_per_edge: int = 24
-    first_pass_profiles: int | None = 12
+    early_pass_profiles: int | None = 12
     samples_per_profile: int = 15
     profile_fraction: float = 0.45
     refine_fraction: float = 0.3
@@ -302,10 +302,10 @@ class EdgeRefineOptions:
     min_response_profiles: int = 48
 
     def __post_init__(self) -> None:
-        first = self.profiles_per_edge if self.first_pass_profiles is None else self.first_pass_profiles
-        if (int(self.n_cells) < 3 or min(int(self.profiles_per_edge), int(first)) < 4
+        early = self.profiles_per_edge if self.early_pass_profiles is None else self.early_pass_profiles
+        if (int(self.n_cells) < 3 or min(int(self.profiles_per_edge), int(early)) < 4
                 or int(self.samples_per_profile) < 7 or int(self.iterations) < 1):
-            raise InputError("refine_corners_edge: need n_cells >= 3, profiles_per_edge and first_pass_profiles >= 4, "
+            raise InputError("refine_corners_edge: need n_cells >= 3, profiles_per_edge and early_pass_profiles >= 4, "
                              "samples_per_profile >= 7, iterations >= 1")
         if self.response not in _RESPONSES:
             raise InputError(f"refine_corners_edge: response must be one of {_RESPONSES}, got {self.response!r}")
@@ -319,10 +319,10 @@ class EdgeRefineOptions:
         if not 0 < self.profile_fraction < 1:
             raise InputError(f"profile_fraction must be in (0, 1) cells, got {self.profile_fraction}")
 
-    def profiles_in_pass(self, first: bool) -> int:
-        """Profiles per edge of a pass (``first``: the first pass)."""
-        if first and self.first_pass_profiles is not None and self.response != "auto":
-            return int(self.first_pass_profiles)
+    def profiles_in_pass(self, last: bool) -> int:
+        """Profiles per edge of a pass (``last``: the last pass, whose lines give the corners)."""
+        if not last and self.early_pass_profiles is not None and self.response != "auto":
+            return int(self.early_pass_profiles)
         return int(self.profiles_per_edge)
 
     @classmethod
@@ -429,10 +429,10 @@ def _reject_small(ux: np.ndarray, uy: np.ndarray, opts: EdgeRefineOptions, rejec
 
 
 def _edge_profiles(ux: np.ndarray, uy: np.ndarray, centroid: tuple[np.ndarray, np.ndarray], first: bool,
-                   opts: EdgeRefineOptions, camera: Camera | None) -> _Profiles:
+                   opts: EdgeRefineOptions, camera: Camera | None, last: bool = True) -> _Profiles:
     """Profiles across each edge of the undistorted corners (ux, uy) (k, 4), placed in the image (``first``: the
-    first pass's half-length and number of profiles)."""
-    n_prof = opts.profiles_in_pass(first)
+    first pass's half-length; ``last``: the last pass's number of profiles)."""
+    n_prof = opts.profiles_in_pass(last)
     ns = int(opts.samples_per_profile) | 1
     t_unit, s_unit = _unit_grids(n_prof, ns)
     ax, ay = ux, uy                                                  # edge i: corner i -> corner i+1
@@ -849,7 +849,8 @@ def _refine_batch(imgs: list[np.ndarray | ImageCrop], inits: list[np.ndarray], c
         if not idx.size:
             break
         sub = reject.subset(idx)
-        p = _edge_profiles(ux[idx], uy[idx], (centroid[0][idx], centroid[1][idx]), it == 0, opts, camera)
+        p = _edge_profiles(ux[idx], uy[idx], (centroid[0][idx], centroid[1][idx]), it == 0, opts, camera,
+                           last=it == int(opts.iterations) - 1)
         # the samples' extremes are the profile ends, centre -+ half * normal (the same floats as the samples')
         ext_x, ext_y = (np.abs(v).reshape(len(idx), -1) for v in p.ends)
         cx, cy = p.cx.reshape(len(idx), -1), p.cy.reshape(len(idx), -1)
