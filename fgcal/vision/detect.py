@@ -53,7 +53,7 @@ from fgcal.vision.corners import (
     refine_corners_edge_many,
 )
 
-CACHE_FORMAT = "fgcal-detections/3"  # 3: edge corners of the half-profile first pass (older caches re-detected)
+CACHE_FORMAT = "fgcal-detections/3"  # 3: edge corners with half the profiles before the last pass (2026-12-25)
 
 _REFINE = {
     "none": cv2.aruco.CORNER_REFINE_NONE,
