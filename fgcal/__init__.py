@@ -42,6 +42,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "RADTAN": ("fgcal.vision.camera", "RADTAN"),
     "RATIONAL": ("fgcal.vision.camera", "RATIONAL"),
     "Setup": ("fgcal.kinematics.setup", "Setup"),
+    "MeasurementType": ("fgcal.kinematics.setup", "MeasurementType"),
     "atomic_write_text": ("fgcal.io.atomic", "atomic_write_text"),
     "calibration_rows": ("fgcal.io.dataset", "calibration_rows"),
     "get_setup": ("fgcal.kinematics.setup", "get_setup"),

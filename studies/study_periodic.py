@@ -20,7 +20,7 @@ process (the machine is shared; wall times vary 2x with the load).
 3. Exact-model renders (``perturbed`` truth, no periodic error: the 20-seed table of docs/tracker.md): the CV must not
    pick the term, and the truth error must stay within 1.1x of ``before``.
 4. ``--rules`` (helper TRACKB, issue 18; written to ``--rules-out``): rules that could let the periodic term into the
-   default, each decided on the calibration part only (the fast CV of :func:`tracker_choices.select_model_fast`, the
+   default, each decided on the calibration part only (the fast CV of :func:`fgcal.experiments.select_model_fast`, the
    default's estimated whitening of B's 80 % held fixed, :data:`RULE_SIGMAS`): the fold schemes of
    :data:`FOLD_SCHEMES` (blocked joint ranges as now, on all six joints, leave-region-out by k-means of the joint
    angles); a plausibility rule on the fitted peak periodic error per joint (:data:`PLAUSIBLE_BOUNDS`, from the
@@ -50,9 +50,9 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import fgcal.solvers.tracker.tracker_choices as tracker_choices  # noqa: E402
 from fgcal import (  # noqa: E402
     ErrorModel,
+    MeasurementType,
     atomic_write_text,
     calibration_rows,
     evaluate_tracker,
@@ -66,10 +66,16 @@ from fgcal import (  # noqa: E402
 )
 from fgcal.experiments import (  # noqa: E402
     DEFAULT_CANDIDATES,
+    DEFAULT_PRIOR_SCALES,
     PERIODIC_CANDIDATES,
     REALISTIC,
     JointPeriodic,
+    Split,
+    blocked_splits,
+    candidate_models,
     fit_tracker,
+    select_model_fast,
+    tracker_whitening,
 )
 from studies.study_tracker_defaults import _transfer  # noqa: E402 - B -> A / D with T_tracker_base re-fitted
 from tests.tracker_sets import tracker_set, truth_error_mm  # noqa: E402
@@ -235,7 +241,7 @@ RULE_FIXED = (("dh+compliance[2,3]", 0.01), ("dh+compliance[2,3]+periodic[1]x1",
 
 
 def region_splits(Q: np.ndarray, pose_id: np.ndarray, joints: tuple[int, ...], n: int = 8, seed: int = 0
-                  ) -> list[tracker_choices.Split]:
+                  ) -> list[Split]:
     """Leave-region-out folds: the configurations clustered (k-means, 50 rounds) on (cos q_j, sin q_j) of ``joints``
     into ``n`` regions of joint space, each held out in turn (kind ``blocked``, so the rule scores them)."""
     ids, first = np.unique(pose_id, return_index=True)
@@ -248,11 +254,11 @@ def region_splits(Q: np.ndarray, pose_id: np.ndarray, joints: tuple[int, ...], n
     for c in range(n):
         val = np.isin(pose_id, ids[lab == c])
         if 0 < val.sum() < len(val):
-            out.append(tracker_choices.Split("blocked", f"region {c + 1}/{n}", ~val, val))
+            out.append(Split("blocked", f"region {c + 1}/{n}", ~val, val))
     return out
 
 
-_BLOCKED = tracker_choices.blocked_splits    # the CV's own blocked folds (patched per scheme below)
+_BLOCKED = blocked_splits    # the CV's own blocked folds (select_model_fast's default fold_splits)
 FOLD_SCHEMES = {
     "blocked q1-3, 20 % (today)": lambda Q, pid, _j, _s, names: _BLOCKED(Q, pid, (0, 1, 2), 0.2, names),
     "blocked q1-6, 20 %": lambda Q, pid, _j, _s, names: _BLOCKED(Q, pid, range(6), 0.2, names),
@@ -276,15 +282,10 @@ class _Rows:
 
     def select(self, which: str, candidates: tuple[str, ...], scheme: str, prior: bool = True):  # noqa: ANN201
         """The fast CV's choice on a part of B with ``scheme``'s blocked folds (the rule decides on those)."""
-        saved = tracker_choices.blocked_splits
-        tracker_choices.blocked_splits = FOLD_SCHEMES[scheme]
-        try:
-            return tracker_choices.select_model_fast(
-                self.robot, *self.part(which), "pose", *RULE_SIGMAS, candidates,
-                tracker_choices.DEFAULT_PRIOR_SCALES if prior else (1.0,), T_tool_probe0=self.B.T_tool_probe_init,
-                choose_prior=prior).selection
-        finally:
-            tracker_choices.blocked_splits = saved
+        return select_model_fast(
+            self.robot, *self.part(which), MeasurementType.POSE, *RULE_SIGMAS, candidates,
+            DEFAULT_PRIOR_SCALES if prior else (1.0,), T_tool_probe0=self.B.T_tool_probe_init,
+            choose_prior=prior, fold_splits=FOLD_SCHEMES[scheme]).selection
 
     def fit(self, which: str, name: str, scale: float | None):  # noqa: ANN201
         Q, M, _ = self.part(which)
@@ -313,8 +314,8 @@ def plausible_candidate(r: _Rows, which: str, name: str, bound: float, log) -> s
     with the largest peak error above ``bound`` dropped and the rest re-fitted until every joint is within it."""
     Q, M, _ = r.part(which)
     ff = fit_frames(r.robot, Q, M, "pose", *RULE_SIGMAS, None, r.B.T_tool_probe_init)
-    w = tracker_choices.whitening("pose", *RULE_SIGMAS)
-    [m] = tracker_choices.candidate_models((name,), r.robot, Q, "plausibility", M, "pose", w,
+    w = tracker_whitening(MeasurementType.POSE, *RULE_SIGMAS)
+    [m] = candidate_models((name,), r.robot, Q, "plausibility", M, MeasurementType.POSE, w,
                                            (ff.T_tracker_base, ff.T_tool_probe))
     while m.periodic:
         f = fit_tracker(m, r.robot, Q, M, "pose", *RULE_SIGMAS, 1.0, T_tool_probe0=r.B.T_tool_probe_init)
@@ -455,14 +456,9 @@ def rules_rendered(seeds: int, work: Path, log) -> dict:  # noqa: ANN001
                          ("exact", tracker_set(work / f"re{seed}", seed=seed))):
             ds = load_dataset(s.path)
             val = np.flatnonzero(_validation_rows(ds))
-            for name, cands, scheme in (("today", BEFORE, "blocked q1-3, 20 % (today)"),
-                                        ("periodic + blocked q1-6", WITH_PERIODIC, "blocked q1-6, 20 %")):
-                saved = tracker_choices.blocked_splits
-                tracker_choices.blocked_splits = FOLD_SCHEMES[scheme]
-                try:
-                    r, cpu = _solve(ds, cands)
-                finally:
-                    tracker_choices.blocked_splits = saved
+            for name, cands, blocked in (("today", BEFORE, None),                    # blocked q1-3, 20 %
+                                         ("periodic + blocked q1-6", WITH_PERIODIC, tuple(range(6)))):
+                r, cpu = _solve(ds, cands, cv_blocked_joints=blocked)
                 rows.append({"seed": seed, "truth": truth, "rule": name, **_summary(r, cpu),
                              "truth_error_mm": truth_error_mm(r, s, val)})
                 x = rows[-1]

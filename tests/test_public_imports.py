@@ -18,12 +18,8 @@ FOLDERS = ("examples", "benchmarks", "studies")
 ALLOWED_PACKAGES = ("fgcal.experiments",)
 
 #: script -> internal fgcal modules it still imports (each a debt: move what it needs behind a public name).
-#: 31 scripts / 142 imports on 2026-12-24; 7 / 15 and then 1 / 1 on 2026-12-25 (docs/python-api.md).
-KNOWN_INTERNAL: dict[str, set[str]] = {
-    # section 4 (--rules): the fast CV's own fold builder patched per fold scheme, its fit / whitening / candidate
-    # helpers; an experiment on the CV itself, not a use of the library
-    "studies/study_periodic.py": {"fgcal.solvers.tracker.tracker_choices"},
-}
+#: 31 scripts / 142 imports on 2026-12-24; 7 / 15, then 1 / 1 and then none on 2026-12-25 (docs/python-api.md).
+KNOWN_INTERNAL: dict[str, set[str]] = {}
 
 
 def _fgcal_imports(path: Path) -> list[tuple[str, list[str]]]:

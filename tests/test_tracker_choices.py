@@ -133,3 +133,16 @@ def test_swapped_joint_columns_are_not_trusted(small, tmp_path):
     path = write_dataset_files(tmp_path / "swap", meta, replace(ds.samples, joints=J))
     res = solve_measurements(load_dataset(path))
     assert res.verdict.status == "not trusted", res.verdict.headline()
+
+
+def test_cv_blocked_joints_sets_the_blocked_folds_the_rule_decides_on(small, small_default):
+    def n_folds(res) -> set[int]:
+        return {r["n_folds"] for r in Choice.from_dict(res.metrics["choices"][0]).rows}
+
+    six = solve_measurements(load_dataset(small), cv_blocked_joints=range(6))
+    assert max(n_folds(six)) > max(n_folds(small_default))     # low / high folds of joints 4-6 too
+    for bad in ((), (0, 0), (6,), "012", (1.0,)):
+        with pytest.raises(InputError, match=r"cv_blocked_joints must be distinct joint indices 0\.\.5"):
+            solve_measurements(load_dataset(small), cv_blocked_joints=bad)
+    with pytest.raises(InputError, match="cv_blocked_joints applies to the tracker graph's model choice only"):
+        solve_measurements(load_dataset(small), "staged", cv_blocked_joints=(0,))

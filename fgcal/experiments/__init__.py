@@ -13,7 +13,8 @@ tracker's within / across-series evaluation, the simulated study families (unmod
 joint errors, drift cases), the corner-accuracy measurements (:mod:`fgcal.vision.corner_quality`, as a module), the
 marker-quad scale terms of the marker-corner scale and the redundancy numbers of the noise estimate (the diagonal of
 the hat matrix of a whitened graph, :mod:`fgcal.solvers.core.redundancy`), a ChArUco board's intrinsics with its
-marker corners (``features: both`` / ``auto``).
+marker corners (``features: both`` / ``auto``), the tracker defaults' fast model-selection CV with its fold builders
+(:func:`select_model_fast` takes other blocked folds: ``fold_splits``).
 
 Above solvers, below plan and report (docs/architecture.md).
 """
@@ -32,6 +33,7 @@ from fgcal.experiments.compare import (
 from fgcal.experiments.hand_eye import compare_hand_eye
 from fgcal.experiments.paper import run_paper_experiment
 from fgcal.experiments.tracker import TRACKER_SIZES, compare_tracker
+from fgcal.factors.tracker import whitening as tracker_whitening
 from fgcal.sim.drift import CASES as DRIFT_CASES
 from fgcal.sim.drift import DriftSizes, drifted
 from fgcal.sim.effects import JointPeriodic
@@ -45,20 +47,26 @@ from fgcal.solvers.core.model_selection import (
     DEFAULT_CANDIDATES,
     DEFAULT_PRIOR_SCALES,
     PERIODIC_CANDIDATES,
+    Split,
+    blocked_splits,
+    candidate_models,
     fit_tracker,
     select_model,
     selection_markdown,
 )
 from fgcal.solvers.core.redundancy import hat_diagonal, whitened_system
 from fgcal.solvers.tracker.tracker import evaluate_across_series, evaluate_within_series
+from fgcal.solvers.tracker.tracker_choices import select_model_fast
 from fgcal.vision import corner_quality
 
 __all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_hand_eye", "compare_tracker",
            "learning_curve", "learning_curve_sizes", "restrict_calibration", "run_paper_experiment", "solve_many",
            # re-exported for studies
            "CAMERA_CANDIDATES", "DEFAULT_CANDIDATES", "DEFAULT_PRIOR_SCALES", "DRIFT_CASES", "DriftSizes",
-           "JointPeriodic", "PERIODIC_CANDIDATES", "REALISTIC", "calibrate_board_features", "corner_quality",
+           "JointPeriodic", "PERIODIC_CANDIDATES", "REALISTIC", "Split", "blocked_splits", "calibrate_board_features",
+           "candidate_models", "corner_quality",
            "crb_covariance", "crb_ratio",
            "crb_validation_error", "drifted", "evaluate_across_series", "evaluate_within_series", "fit_tracker",
            "hat_diagonal", "make_variants", "quad_scale", "realistic_effects", "select_camera_model",
-           "select_lens_model", "select_model", "selection_markdown", "whitened_system"]
+           "select_lens_model", "select_model", "select_model_fast", "selection_markdown", "tracker_whitening",
+           "whitened_system"]

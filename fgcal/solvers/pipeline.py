@@ -477,7 +477,9 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     (the whitening), ``estimate_noise``, ``outliers``, and ``candidates``: the error models the graph's
     cross-validation chooses from when no ``model`` is given (default
     :data:`fgcal.solvers.core.model_selection.DEFAULT_CANDIDATES`; e.g. ``DEFAULT_CANDIDATES + PERIODIC_CANDIDATES``
-    to let it pick the opt-in periodic terms; also the table of ``model="auto"``)."""
+    to let it pick the opt-in periodic terms; also the table of ``model="auto"``), and ``cv_blocked_joints``: the
+    joints (0-based) whose lowest / highest 20 % the cross-validation's blocked folds hold out (default the first
+    three; a study of other fold schemes, e.g. all six)."""
     from fgcal.solvers.tracker.tracker import evaluate, solve_staged_tracker, split_by_pose
 
     if method not in METHODS:
@@ -502,17 +504,20 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     est_noise = noise.DEFAULTS["tracker"] if est_noise is None else est_noise
     outliers = options.pop("outliers", _outlier_options())   # the graph's refit stage; None / False: off
     candidates = options.pop("candidates", None)
+    blocked = _blocked_joints(options.pop("cv_blocked_joints", None), ds.robot.n_joints)
     if method == "staged":
         if given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the tracker graph only, not to method 'staged'")
-        if candidates is not None:
-            raise InputError("candidates applies to the tracker graph's model choice only, not to method 'staged'")
+        for name, given in (("candidates", candidates), ("cv_blocked_joints", blocked)):
+            if given is not None:
+                raise InputError(f"{name} applies to the tracker graph's model choice only, not to method 'staged'")
         if meas.type is not MeasurementType.POSE:
             raise SolveError("the staged tracker baseline needs pose measurements (the paper's LSQ uses 6-D poses)")
         res = solve_staged_tracker(ds.robot, s.joints[cal], s.measured[cal], sig_xyz, sig_rot, init)
         cv_mm = None
     else:
-        res, cv_mm = _solve_tracker_graph(ds, cal, options, init, sig_xyz, sig_rot, est_noise, outliers, candidates)
+        res, cv_mm = _solve_tracker_graph(ds, cal, options, init, sig_xyz, sig_rot, est_noise, outliers, candidates,
+                                          blocked)
     ev = None
     if val.any():
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[val],
@@ -537,8 +542,21 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     return res
 
 
+def _blocked_joints(value: Any, n_joints: int) -> tuple[int, ...] | None:
+    """The ``cv_blocked_joints`` option: None, or distinct joint indices 0 .. n_joints - 1 (at least one)."""
+    if value is None:
+        return None
+    joints = tuple(value) if isinstance(value, Sequence | range) and not isinstance(value, str) else None
+    if not joints or any(not isinstance(j, int) or isinstance(j, bool) or not 0 <= j < n_joints for j in joints) \
+            or len(set(joints)) != len(joints):
+        raise InputError(f"cv_blocked_joints must be distinct joint indices 0..{n_joints - 1} (0-based), got "
+                         f"{value!r}")
+    return joints
+
+
 def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict, sig_xyz: float, sig_rot: float,
-                         est_noise: bool | str, outliers: Any, candidates: Sequence[str] | None = None
+                         est_noise: bool | str, outliers: Any, candidates: Sequence[str] | None = None,
+                         blocked_joints: tuple[int, ...] | None = None
                          ) -> tuple[CalibrationResult, dict[int, float] | None]:
     """The tracker graph on the calibration rows ``cal`` with every option the user did not fix (error model among
     ``candidates`` (None: the default list), prior scale, whitening with ``est_noise="auto"``) decided by
@@ -554,20 +572,21 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
     if unknown:
         raise InputError(f"option(s) {unknown} do not apply to a tracker dataset; known: {sorted(names)}")
     Qc, Mc, Pc = s.joints[cal], s.measured[cal], s.pose_id[cal]
+    blocked_joints = tuple(range(min(3, ds.robot.n_joints))) if blocked_joints is None else blocked_joints
     selection = None
     if wants_auto(options):   # the thorough table: error model + ridge by re-fitted folds
         from fgcal.solvers.core.model_selection import select_model
 
         more = {} if candidates is None else {"candidates": tuple(candidates)}
         selection = select_model(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot,
-                                 blocked_joints=tuple(range(min(3, ds.robot.n_joints))),
+                                 blocked_joints=blocked_joints,
                                  T_tool_probe0=init.get("T_tool_probe"), **more)
         options = {**options, "model": selection.chosen_model, "prior_scale": selection.chosen_prior_scale}
     t_opts = TrackerOptions(**options)
     chosen = decide(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot, model=options.get("model"),
                     prior_scale=options["prior_scale"] if "prior_scale" in options else "auto",
                     noise=est_noise == "auto", loss=t_opts.loss, loss_k=t_opts.loss_k, init=init,
-                    blocked_joints=tuple(range(min(3, ds.robot.n_joints))), candidates=candidates)
+                    blocked_joints=blocked_joints, candidates=candidates)
     t_opts = replace(t_opts, model=chosen.model, prior_scale=chosen.prior_scale)
     start = {**init, **chosen.start}
     refit_mm: dict[int, float] = {}     # the refit CV's left-out errors of the solve returned last

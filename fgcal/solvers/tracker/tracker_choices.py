@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -177,12 +177,16 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
                       prior_scales: Sequence[float | None] = DEFAULT_PRIOR_SCALES, k: int = 5, seed: int = 0,
                       blocked_joints: Sequence[int] = (0, 1, 2), blocked_share: float = 0.2, loss: str = "huber",
                       loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None,
-                      T_tracker_base0: np.ndarray | None = None, choose_prior: bool = True) -> TrackerSelection:
+                      T_tracker_base0: np.ndarray | None = None, choose_prior: bool = True,
+                      fold_splits: Callable[..., list[Split]] = blocked_splits) -> TrackerSelection:
     """The model-selection table of :func:`fgcal.solvers.core.model_selection.select_model` by one Gauss–Newton step
     per fold (module doc), and the choice by the same rule.
 
     Candidates needing a mass model are skipped without one; a candidate whose fit fails is left out of the table
     (logged). ``choose_prior`` False: the chosen model's prior scale is ``prior_scales[0]`` (no ridge rule).
+    ``fold_splits``: the blocked folds the rule decides on, ``(Q, pose_id, blocked_joints, blocked_share,
+    joint_names) -> [Split]`` (default :func:`~fgcal.solvers.core.model_selection.blocked_splits`; a study of other
+    fold schemes passes its own).
     """
     t0 = time.perf_counter()
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
@@ -191,8 +195,8 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
         raise InputError(f"pose_id must have shape ({len(Q)},), got {pose_id.shape}")
     if not choose_prior and len(prior_scales) != 1:
         raise InputError("select_model_fast: a fixed prior scale needs exactly one entry in prior_scales")
-    splits = grouped_kfold(pose_id, k, seed) + blocked_splits(Q, pose_id, blocked_joints, blocked_share,
-                                                             robot.joint_names)
+    splits = grouped_kfold(pose_id, k, seed) + fold_splits(Q, pose_id, blocked_joints, blocked_share,
+                                                          robot.joint_names)
     w = whitening(kind, sigma_xyz, sigma_rot)
     ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, T_tracker_base0, T_tool_probe0, loss=loss, loss_k=loss_k,
                     relative_tolerance=FIT_TOLERANCE)
