@@ -54,6 +54,9 @@ class SolveMemo:
     lm: dict[bytes, tuple] = field(default_factory=dict)
     starts: dict[bytes, tuple] = field(default_factory=dict)
     warm: dict[tuple, object] = field(default_factory=dict)      # structure -> gtsam.Values
+    #: LM's relative cost decrease to stop at (the solver's 1e-8; looser inside the re-solved folds of
+    #: :func:`fgcal.solvers.hand_eye.hand_eye_only.resolved_image_rms`, which only score left-out images)
+    relative_tolerance: float = 1e-8
     counts: Counter = field(default_factory=Counter)
 
     def get(self, cache: str, key: bytes) -> tuple | None:

@@ -486,13 +486,16 @@ def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_
     p = g.p
     if p.memo is None:
         return levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    tol = p.memo.relative_tolerance
     key = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
+    if tol != 1e-8:     # a looser stop is another solution (resolved_image_rms)
+        key = digest("lm tolerance", key, tol)
     hit = p.memo.get("lm", key)
     if hit is not None:
         return hit
     structure = (g.held, sig_k is not None, g.S is not None)
     warm = p.memo.warm.get((*structure, p.tool_sigma_m, p.tool_sigma_rad)) or p.memo.warm.get(structure)
-    values, history, status, message = levenberg_marquardt(g.graph, _warm_values(g, warm), max_iterations, 1e-8,
+    values, history, status, message = levenberg_marquardt(g.graph, _warm_values(g, warm), max_iterations, tol,
                                                            1e-7, None)
     if warm and status == "no_decrease":
         status, message = "converged", "started at the minimum (the solution of a solve of the same structure)"
@@ -1160,14 +1163,31 @@ def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], Cali
     """Cross-validation by re-solving: for each fold (image names) ``solve`` on ``p`` without the fold's images
     (they become validation images), each left-out calibration image scored through its reported tool pose
     (:func:`image_scores`). Image index -> RMS [px]; a fold whose solve does not converge scores nothing. The
-    reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py)."""
+    reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py). With the problem's
+    memo every fold starts from the memo's solutions at the call (the candidate's) and stops at
+    :data:`RESOLVED_FOLD_TOLERANCE`; the memo's starts and tolerance are restored afterwards."""
     out: dict[int, float] = {}
-    for fold in folds:
-        r = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold))))
-        idx = [i for i, n in enumerate(p.image_names) if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
-        if r.converged:
-            out.update(zip(idx, image_scores(p, r, idx), strict=True))
+    memo = p.memo
+    warm, tol = (dict(memo.warm), memo.relative_tolerance) if memo is not None else (None, None)
+    try:
+        for fold in folds:
+            if memo is not None:    # each fold from the candidate's solution (not the previous fold's), a looser stop
+                memo.warm, memo.relative_tolerance = dict(warm), RESOLVED_FOLD_TOLERANCE
+            r = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold))))
+            idx = [i for i, n in enumerate(p.image_names)
+                   if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
+            if r.converged:
+                out.update(zip(idx, image_scores(p, r, idx), strict=True))
+    finally:
+        if memo is not None:        # later solves start where they did before the folds
+            memo.warm, memo.relative_tolerance = warm, tol
     return out
+
+
+#: LM's relative cost decrease at which a fold of :func:`resolved_image_rms` stops (with a memo; the solver's
+#: 1e-8 otherwise): the fold solves only score their left-out images, whose RMS has stopped moving by then (the
+#: verdict's ratio and bound within 1e-4 relative of the 1e-8 stop, docs/hand-eye.md)
+RESOLVED_FOLD_TOLERANCE = 1e-5
 
 
 def declared_margin(scores: np.ndarray) -> dict[str, float]:
