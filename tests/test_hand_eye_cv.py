@@ -341,3 +341,33 @@ def test_a_sigma_step_that_cannot_be_solved_is_a_failed_candidate():
     assert not step.converged and step.sigma == 1e-3
     with pytest.raises(ValueError, match="needs sigma > 0, got 0"):
         steps.candidate(0.0)
+
+
+def test_re_solved_folds_stop_at_a_looser_tolerance_and_leave_the_memo_as_they_found_it(monkeypatch):
+    """resolved_image_rms with the problem's memo: each fold from the memo's solutions at the call, LM stopped at
+    RESOLVED_FOLD_TOLERANCE (the left-out images' RMS within 1 % of folds solved to the solver's 1e-8 from their
+    own start, without a memo); the memo's tolerance and warm starts are restored afterwards."""
+    import fgcal.solvers.hand_eye.hand_eye_only as H
+    from fgcal.solvers.hand_eye.hand_eye_memo import SolveMemo
+
+    wrong = replace(CAMERA, fx=1.03 * CAMERA.fx, fy=1.03 * CAMERA.fy)
+    p = replace(problem(3, 1e-5, m=10, n_val=2), camera=wrong, tool_sigma_m=0.0, tool_sigma_rad=0.0)
+    folds = H.image_folds(p)
+    settings = H.GraphSettings(estimate_intrinsics=True)
+    memo = SolveMemo()
+    q = replace(p, memo=memo)
+    fold = H.fold_settings(q, settings)
+    fold.solve(q)                   # the candidate: its solution is where every fold starts
+    warm = dict(memo.warm)
+    tols: list[float] = []
+    lm = H.levenberg_marquardt
+    monkeypatch.setattr(H, "levenberg_marquardt", lambda g, v, n, tol, *a: tols.append(tol) or lm(g, v, n, tol, *a))
+    loose = H.resolved_image_rms(q, fold.solve, folds)
+    assert tols and set(tols) == {H.RESOLVED_FOLD_TOLERANCE} and H.RESOLVED_FOLD_TOLERANCE > 1e-8
+    assert memo.relative_tolerance == 1e-8 and memo.warm.keys() == warm.keys()
+    assert all(memo.warm[k] is warm[k] for k in warm)
+    tols.clear()
+    tight = H.resolved_image_rms(p, settings.solve, folds)
+    assert set(tols) == {1e-8} and sorted(loose) == sorted(tight) and loose
+    rel = np.array([loose[i] / tight[i] - 1 for i in loose])
+    assert np.max(np.abs(rel)) < 0.01, rel
