@@ -419,8 +419,9 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
     residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
     # one linearisation at the solution for the marginals and the one-step folds (leave_out_image_rms); an internal
-    # solve (a given start: CV candidates, fold solves) is scored by its folds only: no sigmas, no validation
-    lin = g.graph.linearize(result)
+    # solve (a given start: CV candidates, fold solves) is scored by its folds only: no sigmas, no validation, and
+    # linearised only when one-step folds score it (a re-solved fold never is)
+    lin = g.graph.linearize(result) if staged is not None else None
     sigmas = _hand_eye_sigmas(g, result, lin) if staged is not None else np.full(12 + (g.S is not None), np.nan)
     names = [f"{n}.{c}" for n in (s.base_side, s.tool_side)
              for c in ("rx_rad", "ry_rad", "rz_rad", "x_m", "y_m", "z_m")]
@@ -704,7 +705,8 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
     if of_factor is None:
         raise InputError("leave_out_image_rms: the result does not keep its hand-eye graph")
     lin = getattr(result, "_linear", None)
-    lin = graph.linearize(values) if lin is None else lin
+    if lin is None:     # an internal solve: linearised here, once
+        lin = result._linear = graph.linearize(values)  # noqa: SLF001 - unsaved, as _solve_graph_once's
     out: dict[int, float] = {}
     for fold in folds:
         g = gtsam.GaussianFactorGraph()
