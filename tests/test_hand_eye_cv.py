@@ -343,10 +343,10 @@ def test_a_sigma_step_that_cannot_be_solved_is_a_failed_candidate():
         steps.candidate(0.0)
 
 
-def test_re_solved_folds_stop_at_a_looser_tolerance_and_leave_the_memo_as_they_found_it(monkeypatch):
-    """resolved_image_rms with the problem's memo: each fold from the memo's solutions at the call, LM stopped at
-    RESOLVED_FOLD_TOLERANCE (the left-out images' RMS within 1 % of folds solved to the solver's 1e-8 from their
-    own start, without a memo); the memo's tolerance and warm starts are restored afterwards."""
+def test_re_solved_folds_stop_at_a_looser_tolerance_and_restore_the_solvers_own(monkeypatch):
+    """resolved_image_rms with the problem's memo: each fold's LM stopped at RESOLVED_FOLD_TOLERANCE (the left-out
+    images' RMS within 1 % of folds solved to the solver's 1e-8 from their own start, without a memo); the memo's
+    tolerance restored afterwards, for the solves after the CV."""
     import fgcal.solvers.hand_eye.hand_eye_only as H
     from fgcal.solvers.hand_eye.hand_eye_memo import SolveMemo
 
@@ -354,18 +354,18 @@ def test_re_solved_folds_stop_at_a_looser_tolerance_and_leave_the_memo_as_they_f
     p = replace(problem(3, 1e-5, m=10, n_val=2), camera=wrong, tool_sigma_m=0.0, tool_sigma_rad=0.0)
     folds = H.image_folds(p)
     settings = H.GraphSettings(estimate_intrinsics=True)
-    memo = SolveMemo()
-    q = replace(p, memo=memo)
+    q = replace(p, memo=SolveMemo())
     fold = H.fold_settings(q, settings)
-    fold.solve(q)                   # the candidate: its solution is where every fold starts
-    warm = dict(memo.warm)
+    fold.solve(q)                   # the candidate: the first fold starts at its solution
     tols: list[float] = []
     lm = H.levenberg_marquardt
     monkeypatch.setattr(H, "levenberg_marquardt", lambda g, v, n, tol, *a: tols.append(tol) or lm(g, v, n, tol, *a))
     loose = H.resolved_image_rms(q, fold.solve, folds)
     assert tols and set(tols) == {H.RESOLVED_FOLD_TOLERANCE} and H.RESOLVED_FOLD_TOLERANCE > 1e-8
-    assert memo.relative_tolerance == 1e-8 and memo.warm.keys() == warm.keys()
-    assert all(memo.warm[k] is warm[k] for k in warm)
+    assert q.memo.relative_tolerance == 1e-8
+    tols.clear()
+    fold.solve(replace(q, tool_sigma_m=1e-4, tool_sigma_rad=1e-4))     # a solve after the CV: the solver's stop
+    assert set(tols) == {1e-8}
     tols.clear()
     tight = H.resolved_image_rms(p, settings.solve, folds)
     assert set(tols) == {1e-8} and sorted(loose) == sorted(tight) and loose

@@ -1166,23 +1166,23 @@ def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], Cali
     (they become validation images), each left-out calibration image scored through its reported tool pose
     (:func:`image_scores`). Image index -> RMS [px]; a fold whose solve does not converge scores nothing. The
     reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py). With the problem's
-    memo every fold starts from the memo's solutions at the call (the candidate's) and stops at
-    :data:`RESOLVED_FOLD_TOLERANCE`; the memo's starts and tolerance are restored afterwards."""
+    memo each fold (warm-started at the previous one's solution) stops at :data:`RESOLVED_FOLD_TOLERANCE`; the
+    memo's tolerance is restored afterwards."""
     out: dict[int, float] = {}
     memo = p.memo
-    warm, tol = (dict(memo.warm), memo.relative_tolerance) if memo is not None else (None, None)
+    tol = memo.relative_tolerance if memo is not None else None
     try:
+        if memo is not None:        # the fold solves only score their left-out images: a looser stop
+            memo.relative_tolerance = RESOLVED_FOLD_TOLERANCE
         for fold in folds:
-            if memo is not None:    # each fold from the candidate's solution (not the previous fold's), a looser stop
-                memo.warm, memo.relative_tolerance = dict(warm), RESOLVED_FOLD_TOLERANCE
             r = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold))))
             idx = [i for i, n in enumerate(p.image_names)
                    if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
             if r.converged:
                 out.update(zip(idx, image_scores(p, r, idx), strict=True))
     finally:
-        if memo is not None:        # later solves start where they did before the folds
-            memo.warm, memo.relative_tolerance = warm, tol
+        if memo is not None:
+            memo.relative_tolerance = tol
     return out
 
 
