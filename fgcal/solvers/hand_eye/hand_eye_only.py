@@ -419,8 +419,9 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
     residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
     # one linearisation at the solution for the marginals and the one-step folds (leave_out_image_rms); an internal
-    # solve (a given start: CV candidates, fold solves) is scored by its folds only: no sigmas, no validation
-    lin = g.graph.linearize(result)
+    # solve (a given start: CV candidates, fold solves) is scored by its folds only: no sigmas, no validation, and
+    # linearised only when one-step folds score it (a re-solved fold never is)
+    lin = g.graph.linearize(result) if staged is not None else None
     sigmas = _hand_eye_sigmas(g, result, lin) if staged is not None else np.full(12 + (g.S is not None), np.nan)
     names = [f"{n}.{c}" for n in (s.base_side, s.tool_side)
              for c in ("rx_rad", "ry_rad", "rz_rad", "x_m", "y_m", "z_m")]
@@ -486,13 +487,16 @@ def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_
     p = g.p
     if p.memo is None:
         return levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    tol = p.memo.relative_tolerance
     key = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
+    if tol != 1e-8:     # a looser stop is another solution (resolved_image_rms)
+        key = digest("lm tolerance", key, tol)
     hit = p.memo.get("lm", key)
     if hit is not None:
         return hit
     structure = (g.held, sig_k is not None, g.S is not None)
     warm = p.memo.warm.get((*structure, p.tool_sigma_m, p.tool_sigma_rad)) or p.memo.warm.get(structure)
-    values, history, status, message = levenberg_marquardt(g.graph, _warm_values(g, warm), max_iterations, 1e-8,
+    values, history, status, message = levenberg_marquardt(g.graph, _warm_values(g, warm), max_iterations, tol,
                                                            1e-7, None)
     if warm and status == "no_decrease":
         status, message = "converged", "started at the minimum (the solution of a solve of the same structure)"
@@ -701,7 +705,8 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
     if of_factor is None:
         raise InputError("leave_out_image_rms: the result does not keep its hand-eye graph")
     lin = getattr(result, "_linear", None)
-    lin = graph.linearize(values) if lin is None else lin
+    if lin is None:     # an internal solve: linearised here, once
+        lin = result._linear = graph.linearize(values)  # noqa: SLF001 - unsaved, as _solve_graph_once's
     out: dict[int, float] = {}
     for fold in folds:
         g = gtsam.GaussianFactorGraph()
@@ -1160,14 +1165,31 @@ def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], Cali
     """Cross-validation by re-solving: for each fold (image names) ``solve`` on ``p`` without the fold's images
     (they become validation images), each left-out calibration image scored through its reported tool pose
     (:func:`image_scores`). Image index -> RMS [px]; a fold whose solve does not converge scores nothing. The
-    reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py)."""
+    reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py). With the problem's
+    memo each fold (warm-started at the previous one's solution) stops at :data:`RESOLVED_FOLD_TOLERANCE`; the
+    memo's tolerance is restored afterwards."""
     out: dict[int, float] = {}
-    for fold in folds:
-        r = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold))))
-        idx = [i for i, n in enumerate(p.image_names) if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
-        if r.converged:
-            out.update(zip(idx, image_scores(p, r, idx), strict=True))
+    memo = p.memo
+    tol = memo.relative_tolerance if memo is not None else None
+    try:
+        if memo is not None:        # the fold solves only score their left-out images: a looser stop
+            memo.relative_tolerance = RESOLVED_FOLD_TOLERANCE
+        for fold in folds:
+            r = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold))))
+            idx = [i for i, n in enumerate(p.image_names)
+                   if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
+            if r.converged:
+                out.update(zip(idx, image_scores(p, r, idx), strict=True))
+    finally:
+        if memo is not None:
+            memo.relative_tolerance = tol
     return out
+
+
+#: LM's relative cost decrease at which a fold of :func:`resolved_image_rms` stops (with a memo; the solver's
+#: 1e-8 otherwise): the fold solves only score their left-out images, whose RMS has stopped moving by then (the
+#: verdict's ratio and bound within 1e-4 relative of the 1e-8 stop, docs/hand-eye.md)
+RESOLVED_FOLD_TOLERANCE = 1e-5
 
 
 def declared_margin(scores: np.ndarray) -> dict[str, float]:
