@@ -364,3 +364,30 @@ def test_any_new_in_process_attachment_is_left_behind_when_pickled():
     back = pickle.loads(pickle.dumps(res))
     assert back._some_new_state is None and back.message == "kept"   # noqa: SLF001
     assert res.in_process_attachments() == ["_some_new_state"]
+
+
+@pytest.mark.parametrize(("argv", "preload"), [
+    (["compare", "ds", "--out", "r", "--workers", "2"], "fgcal.experiments.compare"),
+    (["select-model", "ds", "--workers=3", "-q"], "fgcal.solvers.core.model_selection"),
+    (["compare", "ds", "--workers", "1"], None),
+    (["compare", "ds", "--workers", "2", "--scheduler", "tcp://h:1"], None),
+    (["compare", "ds", "--workers", "two"], None),
+    (["solve", "ds", "--workers", "2"], None),
+    ([], None),
+])
+def test_the_fork_server_starts_before_the_parser_only_for_local_workers(monkeypatch, capsys, argv, preload):
+    from fgcal.cli import main
+
+    started = []
+    monkeypatch.setattr(parallel, "start_fork_server", lambda p=(): started.append(tuple(p)) or True)
+    main._start_workers_from_argv(argv)
+    assert started == ([] if preload is None else [(preload,)])
+    assert capsys.readouterr().err == ""      # a bad --workers is the real parser's to report
+
+
+def test_the_fork_server_s_environment_is_dask_s_without_importing_distributed():
+    code = ("import sys; from fgcal.solvers.core import parallel as p; a = p._pre_spawn_environ(); "
+            "assert 'distributed' not in sys.modules; import distributed; print(a == p._pre_spawn_environ(), "
+            "a.get('OMP_NUM_THREADS'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["True", "1"]

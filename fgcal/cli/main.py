@@ -74,6 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (also used as the process status by the console script)."""
+    _start_workers_from_argv(sys.argv[1:] if argv is None else list(argv))
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -106,6 +107,30 @@ def main(argv: Sequence[str] | None = None) -> int:
 OUTPUT_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM)
 
 
+
+
+def _start_workers_from_argv(argv: list[str]) -> None:
+    """:func:`_start_workers_early` before the parser is built (0.1 s of the command's imports that the fork
+    server's own then overlap): from a look at ``argv`` alone — ``COMMAND ... --workers N`` (N > 1), no
+    ``--scheduler``, for the commands that declare ``WORKER_PRELOAD``. Anything it cannot read is left to
+    :func:`_start_workers_early` after parsing (which keeps a server that runs already)."""
+    if not argv or argv[0] not in ("compare", "select-model"):
+        return
+    peek = _Parser(add_help=False)
+    peek.add_argument("--workers", type=int, default=0)
+    peek.add_argument("--scheduler")
+    try:
+        known, _ = peek.parse_known_args(argv[1:])
+    except UsageError:   # e.g. a bad --workers: the real parser says so
+        return
+    if known.workers <= 1 or known.scheduler:
+        return
+    import importlib
+
+    from fgcal.solvers.core import parallel
+
+    module = importlib.import_module(f"fgcal.cli.cmd_{argv[0].replace('-', '_')}")
+    parallel.start_fork_server(module.WORKER_PRELOAD)
 
 
 def _start_workers_early(args: argparse.Namespace) -> None:

@@ -234,14 +234,19 @@ def start_fork_server(preload: Sequence[str] = ()) -> bool:
     environment as the server :func:`cluster` would start (dask's pre-spawn environment without
     ``MALLOC_TRIM_THRESHOLD_``, dask's hash seed, one BLAS thread, this process's path; a server that runs already
     is kept). False where workers are spawned (no fork server)."""
-    if _start_method(preload) != "forkserver":
+    import multiprocessing
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():    # pragma: no cover - Windows
         return False
     from multiprocessing import forkserver
 
-    import dask
-
-    pre = {k: str(v) for k, v in (dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
-           if k != "MALLOC_TRIM_THRESHOLD_" and v is not None}
+    # not _start_method: it imports distributed (0.2 s CPU) in this process before the server starts (the server
+    # imports it; the command's cluster later sets dask's flag, docs/speed.md section 12.5)
+    if "distributed" not in sys.modules:
+        multiprocessing.get_context("forkserver").set_forkserver_preload(["distributed", *preload])
+    else:
+        _start_method(preload)
+    pre = {k: str(v) for k, v in _pre_spawn_environ().items() if k != "MALLOC_TRIM_THRESHOLD_" and v is not None}
     env = {**{k: os.environ.get(k, v) for k, v in pre.items()}, **_blas_environment(), **_path_environment()}
     if env.get("PYTHONHASHSEED") in (None, "0"):    # as dask's nanny does
         env["PYTHONHASHSEED"] = "6640"
@@ -249,6 +254,27 @@ def start_fork_server(preload: Sequence[str] = ()) -> bool:
         os.environ.update(env)
         forkserver.ensure_running()
     return True
+
+
+def _pre_spawn_environ() -> dict:
+    """dask's ``distributed.nanny.pre-spawn-environ`` (the user's config over distributed's defaults) without
+    importing distributed (which adds its defaults to dask's config as it is imported)."""
+    import dask.config
+
+    key = "distributed.nanny.pre-spawn-environ"
+    if "distributed" in sys.modules:
+        return dict(dask.config.get(key, {}) or {})
+    import importlib.util
+
+    import yaml
+
+    spec = importlib.util.find_spec("distributed")
+    if spec is None or spec.origin is None:    # pragma: no cover - a dependency of fgcal
+        return dict(dask.config.get(key, {}) or {})
+    with open(os.path.join(os.path.dirname(spec.origin), "distributed.yaml"), encoding="utf-8") as f:
+        defaults = yaml.safe_load(f)
+    return dict(dask.config.merge(defaults["distributed"]["nanny"]["pre-spawn-environ"] or {},
+                                  dask.config.get(key, {}) or {}))
 
 
 @contextmanager
