@@ -114,7 +114,7 @@ def test_parallel_equals_serial(image_folder, monkeypatch):
     assert not [p for p in multiprocessing.active_children() if p.name == "fgcal-detect"]
 
 
-def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch):
+def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch, tmp_path):
     """Two workers are this process and a helper: an exception of the helper's job is raised here (the same type),
     and a helper that dies is a DetectionError naming its exit code, never a silently shorter result. (This
     process is held on its first batch so that the helper takes one.)"""
@@ -139,7 +139,10 @@ def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch
         return job
 
     if detect_mod._process_context().get_start_method() != "fork":
-        pytest.skip("the patched job reaches the helper only when it is forked")
+        # the patched job reaches the helper only when it is forked, and this process is not forked from while
+        # other threads run (an earlier test's dask IO loop stays): the test itself in a fresh interpreter
+        _run_in_a_fresh_interpreter("test_a_failing_or_dying_helper_process_is_an_error", tmp_path)
+        return
     monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(False))
     with pytest.raises(InputError, match="helper job failed"):
         detect_images(paths, DICT, workers=2)
@@ -147,6 +150,21 @@ def test_a_failing_or_dying_helper_process_is_an_error(image_folder, monkeypatch
         monkeypatch.setattr(detect_mod._DetectJob, "__call__", failing(True, taken))
         with pytest.raises(DetectionError, match="worker process died \\(exit code 3\\)"):
             detect_images(paths, DICT, workers=2)
+
+
+def _run_in_a_fresh_interpreter(test: str, tmp_path) -> None:  # noqa: ANN001 - pytest's tmp_path
+    """Run one test of this file in a new Python process (one thread: detection forks its helper there)."""
+    import subprocess
+    import sys
+
+    if os.environ.get("FGCAL_TEST_FRESH_INTERPRETER"):
+        pytest.fail(f"{test}: a fresh interpreter cannot fork the detection helper either")
+    env = {**os.environ, "FGCAL_TEST_FRESH_INTERPRETER": "1"}
+    run = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:xdist", "-p", "no:cacheprovider",
+                          "--basetemp", str(tmp_path / "fresh"), f"{__file__}::{test}"],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
+    assert "1 passed" in run.stdout, run.stdout[-2000:]
 
 
 def test_workers_take_images_one_at_a_time_in_batches():
