@@ -453,7 +453,8 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
     heapq.heapify(ready)
     futures: list[Any] = [None] * n
     index: dict[str, int] = {}
-    free: list[str] = []                 # workers whose task has finished and that have no other one
+    free = _worker_slots(client)         # workers with a free thread: all of them at first, then those whose
+    #                                      task has finished and that have no other one
     ran_on: dict[int, str] = {}
     running = as_completed(loop=client.loop)
     slots = _Slots(client)
@@ -495,6 +496,17 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
             submit()
     finally:
         client.cancel([f for f in futures if f is not None] + shared_f)
+
+
+def _worker_slots(client: Any) -> list[str]:
+    """One address per worker thread, the workers in turn: where the first tasks go (left to dask, two of them could
+    start on one worker while the other waits)."""
+    try:
+        workers = client.scheduler_info(n_workers=-1).get("workers", {})
+    except Exception:  # noqa: BLE001 - no scheduler information: dask places the first tasks
+        return []
+    threads = {addr: int(w.get("nthreads", 1) or 1) for addr, w in sorted(workers.items())}
+    return [addr for k in range(max(threads.values(), default=0)) for addr, n in threads.items() if k < n]
 
 
 def _call_on_worker(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any
