@@ -16,9 +16,9 @@ from fgcal.errors import InputError
 from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
-from fgcal.solvers.core.inputs import dataset_marker_map, marker_view_geometry
+from fgcal.solvers.core.inputs import dataset_marker_map
 from fgcal.vision.camera import Camera
-from fgcal.vision.corner_quality import NOISE_MODEL, corner_sigma_px
+from fgcal.vision.corner_quality import NOISE_MODEL, corner_sigma_px, marker_view_geometry
 from fgcal.vision.targets import MarkerMap
 
 #: RMS of a marker's scale error (all four corners off along the rays from its centre, one number per marker)

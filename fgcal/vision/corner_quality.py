@@ -88,6 +88,19 @@ def marker_size_px(corners_px: np.ndarray) -> np.ndarray:
     return np.linalg.norm(c - c.mean(axis=-2, keepdims=True), axis=-1).mean(axis=-1)
 
 
+def marker_view_geometry(corners_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(side [px], view angle [rad]) of each detected marker (k, 4, 2), from its image quad alone.
+
+    A square seen at angle θ is foreshortened along one axis: area ≈ side_max² · cos θ.
+    """
+    edges = np.roll(corners_px, -1, axis=1) - corners_px
+    sides = np.linalg.norm(edges, axis=2)
+    x, y = corners_px[..., 0], corners_px[..., 1]
+    area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
+    cos_t = np.clip(area / np.maximum(sides.max(axis=1) ** 2, 1e-9), 0.0, 1.0)
+    return sides.mean(axis=1), np.arccos(cos_t)
+
+
 def decompose_errors(detected_px: np.ndarray, true_px: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split (n, 4, 2) corner errors into scale [1], centre shift (n, 2) [px] and similarity residual [px].
 

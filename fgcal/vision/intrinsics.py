@@ -351,6 +351,15 @@ def _label(item: str | Path | np.ndarray, k: int) -> str:
     return Path(item).name if isinstance(item, (str, Path)) else f"image {k}"
 
 
+def grey_uint8(img: np.ndarray) -> np.ndarray:
+    """A grey uint8 image of a grey or BGR image of any depth (min-max normalised when it is not uint8)."""
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    return img
+
+
 def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # noqa: ANN001
              min_corners: int) -> BoardObservations:
     """The board features of every image where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds at least
@@ -372,10 +381,7 @@ def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # no
         if img is None:
             skipped[k] = "unreadable"
             continue
-        if img.ndim == 3:
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        if img.dtype != np.uint8:
-            img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+        img = grey_uint8(img)
         hw = (int(img.shape[1]), int(img.shape[0]))
         if size is not None and hw != size:
             skipped[k] = f"size {hw[0]}x{hw[1]} differs from {size[0]}x{size[1]}"

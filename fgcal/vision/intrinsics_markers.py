@@ -33,6 +33,7 @@ import numpy as np
 
 from fgcal.kinematics.lie import exp_so3, skew
 from fgcal.vision.camera import Camera, project_points
+from fgcal.vision.intrinsics import grey_uint8
 
 #: the noise groups of the joint fit (the joint graph's names, :func:`fgcal.solvers.core.noise.corner_groups`)
 GROUPS = ("corners", "corners_edge", "corners_subpix")
@@ -69,12 +70,8 @@ class MarkerCornerObservations:
 
 
 def _grey(item: str | Path | np.ndarray) -> np.ndarray:
-    img = cv2.imread(str(item), cv2.IMREAD_GRAYSCALE) if isinstance(item, (str, Path)) else np.asarray(item)
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    if img.dtype != np.uint8:
-        img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    return img
+    return grey_uint8(cv2.imread(str(item), cv2.IMREAD_GRAYSCALE) if isinstance(item, (str, Path))
+                      else np.asarray(item))
 
 
 def observe_marker_corners(images: Sequence[str | Path | np.ndarray], board, used: Sequence[int],  # noqa: ANN001
@@ -83,7 +80,7 @@ def observe_marker_corners(images: Sequence[str | Path | np.ndarray], board, use
     """The ArUco marker corners of ``board`` (a ChArUco spec) in ``images[k]`` for every ``k`` in ``used``,
     edge-refined with ``camera`` (``image_gamma``: the images hold light^(1/gamma), the edge profiles are
     linearised); markers beyond the view-angle limit dropped (module docstring)."""
-    from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
+    from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px, marker_view_geometry
     from fgcal.vision.detect import DetectorSettings, detect_refined_markers
 
     ids_b, quads_b = board.marker_corners_board()
@@ -95,12 +92,7 @@ def observe_marker_corners(images: Sequence[str | Path | np.ndarray], board, use
     for ids, quads, fb in found:
         keep = np.array([int(m) in where for m in ids], bool)
         if len(ids):
-            edges = np.roll(quads, -1, axis=1) - quads
-            sides = np.linalg.norm(edges, axis=2)
-            x, y = quads[..., 0], quads[..., 1]
-            area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
-            angle = np.arccos(np.clip(area / np.maximum(sides.max(axis=1) ** 2, 1e-9), 0.0, 1.0))
-            side = sides.mean(axis=1)
+            side, angle = marker_view_geometry(quads)
             keep &= angle <= limit
             sig = np.where(fb, corner_sigma_px(angle, side, "subpix"), corner_sigma_px(angle, side, "edge"))
         ids, quads, fb = ids[keep], quads[keep], fb[keep]

@@ -386,26 +386,13 @@ def skip_counts(used_images: Any, skipped: Any, n_images: int | None = None) -> 
     return {"n_images_skipped": n_skipped, "n_images_with_features_dropped": len(listed & used)}
 
 
-def marker_view_geometry(corners_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(side [px], view angle [rad]) of each detected marker (k, 4, 2), from its image quad alone.
-
-    A square seen at angle θ is foreshortened along one axis: area ≈ side_max² · cos θ.
-    """
-    edges = np.roll(corners_px, -1, axis=1) - corners_px
-    sides = np.linalg.norm(edges, axis=2)
-    x, y = corners_px[..., 0], corners_px[..., 1]
-    area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
-    cos_t = np.clip(area / np.maximum(sides.max(axis=1) ** 2, 1e-9), 0.0, 1.0)
-    return sides.mean(axis=1), np.arccos(cos_t)
-
-
 def _marker_sigmas(name: str, quads: np.ndarray, fb: np.ndarray, noise_model: str, max_view_angle_rad: float | None,
                    skipped: list, dropped: dict[str, int], features_per_marker: int) -> tuple[np.ndarray, np.ndarray]:
     """Per marker of one image (``quads``: (m, 4, 2) corners [px]; ``fb``: (m,) the edge fit failed): whether it
     is within the view-angle limit (the others are dropped, named in ``skipped`` and counted in ``dropped`` as
     ``features_per_marker`` features each) and the corner sigma [px] of the ``noise_model`` refinement from its
     size and obliqueness (the subpix fallback's where ``fb``)."""
-    from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px
+    from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px, marker_view_geometry
 
     side, angle = marker_view_geometry(quads)
     limit = DEFAULT_MAX_VIEW_ANGLE_RAD if max_view_angle_rad is None else max_view_angle_rad
