@@ -185,3 +185,27 @@ def test_tutorial_script_runs(tmp_path, capsys):
     folder = mod["main"](tmp_path)
     assert (folder / "report.html").is_file() and (tmp_path / "graph-convergence.png").is_file()
     assert "report:" in capsys.readouterr().out
+
+
+def test_a_renderer_gets_every_report_part_at_once_longest_first(report, tmp_path):
+    """``write_report(render=...)`` (the CLI's workers): the figures and the result folders as one list of tasks,
+    ordered by :data:`PART_SECONDS` (longest first); what they return is what the report folder gets."""
+    from fgcal.report import PART_SECONDS
+
+    comp, folder = report
+    calls = []
+
+    def render(fn, keys, shared, stage="", label=""):   # noqa: ANN001, ANN202 - a Renderer that runs here
+        calls.append(list(keys))
+        values = [fn(*shared, k) if k in ("figure:reprojection", "results:staged") else None for k in keys]
+        return lambda: values
+
+    out = write_report(comp, tmp_path / "rendered", render=render)
+    (order,) = calls
+    assert sorted(order) == sorted([f"figure:{k}" for k in FIGURES] + [f"results:{m}" for m in comp.runs])
+    seconds = [PART_SECONDS.get(p.removeprefix("figure:"), 0.3) for p in order]
+    assert seconds == sorted(seconds, reverse=True) and order[0] == "figure:learning_curve_axes"
+    assert [p.name for p in (out / "figures").iterdir()] == ["reprojection.png"]      # None: no figure
+    assert (out / "figures" / "reprojection.png").read_bytes() == (folder / "figures" / "reprojection.png").read_bytes()
+    assert (out / "results" / "staged" / "robot.yaml").read_text() == (folder / "results" / "staged" / "robot.yaml"
+                                                                        ).read_text()

@@ -12,10 +12,13 @@ HELP = ("Calibrate a dataset with the paper's staged pipeline and the joint fact
         "and the tracker graph on one split, errors vs. the tracker.")
 
 
-#: what the tasks of ``--workers N`` import (the workers import it as they start: cli.main starts their fork server).
-#: Not matplotlib: 0.4 s CPU more in the fork server, whose imports (1.6 s CPU) already take about as long as the
-#: command's own before its first task (docs/speed.md section 12); each worker imports it at its first figure.
-WORKER_PRELOAD = ("fgcal.experiments.compare",)
+#: what the tasks of ``--workers N`` import (the workers import it as they start: cli.main starts their fork server):
+#: compare's module and the solvers its tasks run (the command itself, which runs no solve on N > 1, does not import
+#: them; without them here each worker imported them, 0.4 s CPU, at its first task: docs/speed.md section 15).
+#: Not matplotlib: 0.4 s CPU more in the fork server, whose imports already take about as long as the command's own
+#: before its first task (docs/speed.md sections 12, 15); each worker imports it at its first figure.
+WORKER_PRELOAD = ("fgcal.experiments.compare", "fgcal.solvers.camera.staged", "fgcal.solvers.camera.graph",
+                  "fgcal.solvers.core.outliers")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

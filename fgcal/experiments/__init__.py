@@ -17,11 +17,15 @@ marker corners (``features: both`` / ``auto``), the tracker defaults' fast model
 (:func:`select_model_fast` takes other blocked folds: ``fold_splits``).
 
 Above solvers, below plan and report (docs/architecture.md).
+
+Only :mod:`.compare` is imported with the package (``fgcal compare`` and its workers need it, and its function
+``compare`` is the package's attribute of that name, not the module); every other name is imported on first use
+(:data:`_LAZY`, as ``fgcal/__init__``'s): the package's eager re-exports took 0.42 s of ``fgcal compare``'s start
+and of its workers' fork server (docs/speed.md section 15).
 """
 
 from __future__ import annotations
 
-from fgcal.experiments.batch import solve_many
 from fgcal.experiments.compare import (
     DEMO_SIZES,
     PAPER_SIZES,
@@ -30,34 +34,47 @@ from fgcal.experiments.compare import (
     learning_curve_sizes,
     restrict_calibration,
 )
-from fgcal.experiments.hand_eye import compare_hand_eye
-from fgcal.experiments.paper import run_paper_experiment
-from fgcal.experiments.tracker import TRACKER_SIZES, compare_tracker
-from fgcal.factors.tracker import whitening as tracker_whitening
-from fgcal.sim.drift import CASES as DRIFT_CASES
-from fgcal.sim.drift import DriftSizes, drifted
-from fgcal.sim.effects import JointPeriodic
-from fgcal.sim.variants import REALISTIC, make_variants, realistic_effects
-from fgcal.solvers.camera.camera_model_selection import CAMERA_CANDIDATES, select_camera_model
-from fgcal.solvers.camera.crb import crb_covariance, crb_ratio, crb_validation_error
-from fgcal.solvers.camera.evaluate import quad_scale
-from fgcal.solvers.camera.intrinsics_features import calibrate_board_features
-from fgcal.solvers.camera.lens_model_selection import select_lens_model
-from fgcal.solvers.core.model_selection import (
-    DEFAULT_CANDIDATES,
-    DEFAULT_PRIOR_SCALES,
-    PERIODIC_CANDIDATES,
-    Split,
-    blocked_splits,
-    candidate_models,
-    fit_tracker,
-    select_model,
-    selection_markdown,
-)
-from fgcal.solvers.core.redundancy import hat_diagonal, whitened_system
-from fgcal.solvers.tracker.tracker import evaluate_across_series, evaluate_within_series
-from fgcal.solvers.tracker.tracker_choices import select_model_fast
-from fgcal.vision import corner_quality
+
+#: Names imported on first use (module, attribute); tests/test_experiments_lazy.py keeps it and ``__all__`` in step.
+_LAZY: dict[str, tuple[str, str]] = {
+    "solve_many": ("fgcal.experiments.batch", "solve_many"),
+    "compare_hand_eye": ("fgcal.experiments.hand_eye", "compare_hand_eye"),
+    "run_paper_experiment": ("fgcal.experiments.paper", "run_paper_experiment"),
+    "TRACKER_SIZES": ("fgcal.experiments.tracker", "TRACKER_SIZES"),
+    "compare_tracker": ("fgcal.experiments.tracker", "compare_tracker"),
+    # re-exported for studies
+    "tracker_whitening": ("fgcal.factors.tracker", "whitening"),
+    "DRIFT_CASES": ("fgcal.sim.drift", "CASES"),
+    "DriftSizes": ("fgcal.sim.drift", "DriftSizes"),
+    "drifted": ("fgcal.sim.drift", "drifted"),
+    "JointPeriodic": ("fgcal.sim.effects", "JointPeriodic"),
+    "REALISTIC": ("fgcal.sim.variants", "REALISTIC"),
+    "make_variants": ("fgcal.sim.variants", "make_variants"),
+    "realistic_effects": ("fgcal.sim.variants", "realistic_effects"),
+    "CAMERA_CANDIDATES": ("fgcal.solvers.camera.camera_model_selection", "CAMERA_CANDIDATES"),
+    "select_camera_model": ("fgcal.solvers.camera.camera_model_selection", "select_camera_model"),
+    "crb_covariance": ("fgcal.solvers.camera.crb", "crb_covariance"),
+    "crb_ratio": ("fgcal.solvers.camera.crb", "crb_ratio"),
+    "crb_validation_error": ("fgcal.solvers.camera.crb", "crb_validation_error"),
+    "quad_scale": ("fgcal.solvers.camera.evaluate", "quad_scale"),
+    "calibrate_board_features": ("fgcal.solvers.camera.intrinsics_features", "calibrate_board_features"),
+    "select_lens_model": ("fgcal.solvers.camera.lens_model_selection", "select_lens_model"),
+    "DEFAULT_CANDIDATES": ("fgcal.solvers.core.model_selection", "DEFAULT_CANDIDATES"),
+    "DEFAULT_PRIOR_SCALES": ("fgcal.solvers.core.model_selection", "DEFAULT_PRIOR_SCALES"),
+    "PERIODIC_CANDIDATES": ("fgcal.solvers.core.model_selection", "PERIODIC_CANDIDATES"),
+    "Split": ("fgcal.solvers.core.model_selection", "Split"),
+    "blocked_splits": ("fgcal.solvers.core.model_selection", "blocked_splits"),
+    "candidate_models": ("fgcal.solvers.core.model_selection", "candidate_models"),
+    "fit_tracker": ("fgcal.solvers.core.model_selection", "fit_tracker"),
+    "select_model": ("fgcal.solvers.core.model_selection", "select_model"),
+    "selection_markdown": ("fgcal.solvers.core.model_selection", "selection_markdown"),
+    "hat_diagonal": ("fgcal.solvers.core.redundancy", "hat_diagonal"),
+    "whitened_system": ("fgcal.solvers.core.redundancy", "whitened_system"),
+    "evaluate_across_series": ("fgcal.solvers.tracker.tracker", "evaluate_across_series"),
+    "evaluate_within_series": ("fgcal.solvers.tracker.tracker", "evaluate_within_series"),
+    "select_model_fast": ("fgcal.solvers.tracker.tracker_choices", "select_model_fast"),
+    "corner_quality": ("fgcal.vision.corner_quality", ""),     # the module itself
+}
 
 __all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_hand_eye", "compare_tracker",
            "learning_curve", "learning_curve_sizes", "restrict_calibration", "run_paper_experiment", "solve_many",
@@ -70,3 +87,20 @@ __all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_han
            "hat_diagonal", "make_variants", "quad_scale", "realistic_effects", "select_camera_model",
            "select_lens_model", "select_model", "select_model_fast", "selection_markdown", "tracker_whitening",
            "whitened_system"]
+
+
+
+def __getattr__(name: str):  # noqa: ANN202 - names imported on first use
+    if name in _LAZY:
+        from importlib import import_module
+
+        module, attr = _LAZY[name]
+        value = import_module(module)
+        value = getattr(value, attr) if attr else value
+        globals()[name] = value          # the next lookup is a plain attribute
+        return value
+    raise AttributeError(f"module 'fgcal.experiments' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -116,6 +116,44 @@ def result_files(comparison: Comparison, out_dir: str, method: str) -> dict[str,
     return comparison.runs[method].result.folder_files(Path(out_dir) / "results" / method)
 
 
+#: CPU seconds of each task of :func:`write_report`'s ``render`` (a figure by its key, a result folder by
+#: ``results:<method>``) on the demo (AMD EPYC, 2026-12-25, docs/speed.md section 15); what orders them, longest
+#: first, so that a long one does not start last while the other worker has nothing left (unlisted: 0.3 s)
+PART_SECONDS = {"learning_curve_axes": 1.0, "parameters": 0.65, "convergence": 0.6, "learning_curve": 0.5,
+                "singular_values": 0.45, "correlation": 0.45, "per_axis": 0.45, "accuracy": 0.4,
+                "results:graph": 0.38, "timings": 0.25, "reprojection": 0.2, "results:staged": 0.05}
+
+
+def report_part(comparison: Comparison, tracker: bool, out_dir: str, part: str) -> bytes | dict[str, str] | None:
+    """One task of :func:`write_report`'s ``render``: ``figure:<key>`` -> the figure's PNG bytes
+    (:func:`~fgcal.report.figures.figure_png`), ``results:<method>`` -> the method's result folder files
+    (:func:`result_files`)."""
+    from fgcal.report.figures import figure_png
+
+    kind, key = part.split(":", 1)
+    return figure_png(comparison, tracker, key) if kind == "figure" else result_files(comparison, out_dir, key)
+
+
+def _render_parts(comparison: Comparison, tracker: bool, out_dir: str, save_results: bool, render: Renderer
+                  ) -> tuple[list[str], Any]:
+    """Start every figure and (``save_results``) result folder of the report as one list of tasks of ``render``,
+    longest first (:data:`PART_SECONDS`; one list, so that the comparison is sent to the workers once and two
+    workers get two tasks at a time, not four); returns the figure keys and a function that waits for
+    ``(figure PNGs in key order, result files in method order)``."""
+    from fgcal.report.figures import FIGURES, TRACKER_FIGURES
+
+    keys = list(TRACKER_FIGURES if tracker else FIGURES)
+    parts = [f"figure:{k}" for k in keys] + ([f"results:{m}" for m in comparison.runs] if save_results else [])
+    order = sorted(parts, key=lambda p: -PART_SECONDS.get(p.removeprefix("figure:"), 0.3))   # stable: ties in order
+    wait = render(report_part, order, (comparison, tracker, out_dir), "report", "report part")
+
+    def values() -> tuple[list, list]:
+        got = dict(zip(order, wait(), strict=True))
+        return ([got[f"figure:{k}"] for k in keys],
+                [got[f"results:{m}"] for m in comparison.runs] if save_results else [])
+    return keys, values
+
+
 def write_report(comparison: Comparison, out_dir: str | Path, force: bool = False, save_results: bool = True,
                  render: Renderer | None = None) -> Path:
     """Write the report folder atomically (temp folder + rename); an existing folder is replaced only with ``force``.
@@ -125,7 +163,7 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
     ``render``: the figures and the result folders' files are drawn up by the tasks it runs (e.g. on a cluster's
     workers; :func:`make_figures`, :func:`result_files`) while this process writes the tables; the same files.
     """
-    from fgcal.report.figures import TRACKER_FIGURES, make_figures, start_figures
+    from fgcal.report.figures import TRACKER_FIGURES, make_figures, write_figures
     from fgcal.report.html import render_html
     from fgcal.report.markdown import render_markdown
     from fgcal.report.tracker import TRACKER_SECTIONS, tracker_figure_data, tracker_tables
@@ -148,10 +186,7 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
         if render is None:
             figures = make_figures(comparison, tmp / "figures", spec)
         else:
-            finish_figures = start_figures(comparison, tmp / "figures", spec, render)
-            if save_results:
-                results = render(result_files, list(comparison.runs), (comparison, str(out)), "report results",
-                                 "result folder")
+            figure_keys, parts = _render_parts(comparison, tracker, str(out), save_results, render)
         tables = tracker_tables(comparison) if tracker else report_tables(comparison)
         (tmp / "data").mkdir()
         files = []
@@ -165,8 +200,10 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
         (tmp / "summary.json").write_text(json.dumps(comparison.to_dict(), indent=1, allow_nan=False),
                                           encoding="utf-8")
         files.append("summary.json")
+        if render is not None:
+            pngs, drawn_up = parts()
         if save_results:
-            drawn_up = results() if render is not None else [None] * len(comparison.runs)
+            drawn_up = drawn_up if render is not None else [None] * len(comparison.runs)
             for (m, r), texts in zip(comparison.runs.items(), drawn_up, strict=True):
                 if texts is None:
                     r.result.save(tmp / "results" / m, named=out / "results" / m)
@@ -175,7 +212,7 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
                     write_files(tmp / "results" / m, texts)
                 files.append(f"results/{m}/")
         if render is not None:
-            figures = finish_figures()
+            figures = write_figures(tmp / "figures", spec, dict(zip(figure_keys, pngs, strict=True)))
         files += [f"figures/{f.path.name}" for f in figures]
         sections = TRACKER_SECTIONS if tracker else None
         (tmp / "report.md").write_text(render_markdown(comparison, figures, tables, files, sections),

@@ -469,16 +469,24 @@ def start_figures(comp: Comparison, folder: str | Path,
             return out
         return draw_here
     wait = render(figure_png, [key for key, _ in items], (comp, tracker))
+    return lambda: write_figures(folder, spec, dict(zip([key for key, _ in items], wait(), strict=True)))
 
-    def written() -> list[FigureFile]:
-        out = []
-        for (key, (_, title, caption)), png in zip(items, wait(), strict=True):
-            if png is not None:
-                path = folder / f"{key}.png"
-                path.write_bytes(png)
-                out.append(FigureFile(key, path, title, caption))
-        return out
-    return written
+
+def write_figures(folder: str | Path,
+                  spec: dict[str, tuple[Callable[[Comparison, Path], bool], str, str]] | None,
+                  pngs: dict[str, bytes | None]) -> list[FigureFile]:
+    """The figures of ``spec`` (default :data:`FIGURES`) drawn elsewhere (``pngs``: key -> :func:`figure_png`'s
+    bytes, None: nothing to show) written as ``<key>.png`` in ``folder``, in the spec's order."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for key, (_, title, caption) in (FIGURES if spec is None else spec).items():
+        png = pngs.get(key)
+        if png is not None:
+            path = folder / f"{key}.png"
+            path.write_bytes(png)
+            out.append(FigureFile(key, path, title, caption))
+    return out
 
 
 def figure_png(comp: Comparison, tracker: bool, key: str) -> bytes | None:

@@ -27,7 +27,6 @@ import numpy as np
 from fgcal.errors import FgcalError, InputError
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.result import CalibrationResult
-from fgcal.solvers.core.model_selection import one_standard_error
 
 log = logging.getLogger(__name__)
 
@@ -133,6 +132,10 @@ def choose(what: str, candidates: Sequence[tuple[str, CalibrationResult | None]]
         return Choice(what, base_name, base_name, rule=rule, unit=unit, note="no calibration sample could be scored"
                       ), base, {}
     S = np.array([[scores[n][i] for i in common] for n, _ in usable])
+    # here, not at the top: model_selection imports the tracker solvers, which fgcal compare does not need (0.1 s
+    # of its start and of its workers' fork server; docs/speed.md section 15)
+    from fgcal.solvers.core.model_selection import one_standard_error
+
     best, pick, mean, se = one_standard_error(S)
     count = "n_images" if unit == "px" else "n_rows"
     rows = [{"candidate": n, f"mean_{unit}": float(mean[k]), f"se_{unit}": float(se[k]), count: len(common),

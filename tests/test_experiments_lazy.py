@@ -1,0 +1,45 @@
+"""``fgcal.experiments`` imports its re-exports on first use: ``fgcal compare`` (and its workers' fork server)
+import only the compare module (docs/speed.md section 15)."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import fgcal.experiments as experiments
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_importing_the_package_leaves_the_other_experiments_and_studies_tools_unimported():
+    lazy = sorted({module for module, _ in experiments._LAZY.values()})      # noqa: SLF001
+    code = ("import sys, json; import fgcal.experiments; "
+            f"print(json.dumps([m for m in {lazy!r} if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    compare_needs = {"fgcal.factors.tracker", "fgcal.solvers.camera.evaluate", "fgcal.solvers.core.redundancy"}
+    assert set(json.loads(out.stdout)) <= compare_needs     # not the model selection, the studies' tools, the rest
+    assert "fgcal.experiments.tracker" in lazy and "fgcal.experiments.hand_eye" in lazy
+
+
+def test_every_public_name_resolves_to_what_the_table_names():
+    tree = ast.parse((REPO / "fgcal" / "experiments" / "__init__.py").read_text())
+    eager = {a.asname or a.name for node in tree.body if isinstance(node, ast.ImportFrom)
+             and node.module != "__future__" for a in node.names}
+    assert sorted(eager | set(experiments._LAZY)) == sorted(experiments.__all__)     # noqa: SLF001
+    import importlib
+
+    for name, (module, attr) in experiments._LAZY.items():                           # noqa: SLF001
+        target = importlib.import_module(module)
+        assert getattr(experiments, name) is (getattr(target, attr) if attr else target), name
+    assert callable(experiments.compare) and experiments.corner_quality.__name__ == "fgcal.vision.corner_quality"
+    assert set(experiments.__all__) <= set(dir(experiments))
+
+
+def test_an_unknown_name_is_an_attribute_error():
+    import pytest
+
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        experiments.not_a_name  # noqa: B018
