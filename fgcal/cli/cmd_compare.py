@@ -71,10 +71,8 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.cli.cmd_solve import solver_keywords
     from fgcal.cli.progress import progress_for
     from fgcal.errors import InputError
-    from fgcal.experiments.compare import PAPER_SIZES, compare
     from fgcal.io.atomic import check_output_folder
-    from fgcal.report import ReportError, write_report
-    from fgcal.solvers.pipeline import CalibrationRun, InputOptions, SolveOptions
+    from fgcal.report import ReportError
 
     out = check_output_folder(args.out, args.force, "report", ReportError)   # before the solves, not after
     if args.workers < 1:
@@ -89,19 +87,25 @@ def run(args: argparse.Namespace) -> int:
         from fgcal.cli.hand_eye_compare import run_hand_eye
 
         return run_hand_eye(args, ds, out, progress)
-    sizes = parse_sizes(args.sizes) or PAPER_SIZES
-    run_ = CalibrationRun(ds, InputOptions(args.workers, args.refine, args.split_seed, args.camera_model), progress)
-    from fgcal.solvers.core.model_choice import wants_auto
-
+    given_sizes = parse_sizes(args.sizes)
     keywords = solver_keywords(args)
-    auto = wants_auto(keywords)     # the model chosen once by camera CV, used by every graph solve
-    options = SolveOptions.from_keywords(args.init, **{k: v for k, v in keywords.items()
-                                                       if not (auto and k == "model")})
     from fgcal.cli.cluster import execution_for, figure_renderer
 
-    # the main solve and the learning-curve points: --workers processes, started (and importing what the tasks
-    # need) while this process prepares the problem
+    # the main solve and the learning-curve points: --workers processes, started now (their fork server runs since
+    # the command's start, cli.main), so that they register while this process imports what it needs and prepares
+    # the problem (docs/speed.md section 15)
     with execution_for(args, preload=WORKER_PRELOAD):
+        from fgcal.experiments.compare import PAPER_SIZES, compare
+        from fgcal.report import write_report
+        from fgcal.solvers.core.model_choice import wants_auto
+        from fgcal.solvers.pipeline import CalibrationRun, InputOptions, SolveOptions
+
+        sizes = given_sizes or PAPER_SIZES
+        run_ = CalibrationRun(ds, InputOptions(args.workers, args.refine, args.split_seed, args.camera_model),
+                              progress)
+        auto = wants_auto(keywords)     # the model chosen once by camera CV, used by every graph solve
+        options = SolveOptions.from_keywords(args.init, **{k: v for k, v in keywords.items()
+                                                           if not (auto and k == "model")})
         problem, info = run_.problem, run_.info
         selection = None
         if auto:

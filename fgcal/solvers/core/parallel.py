@@ -272,7 +272,8 @@ def _pre_spawn_environ() -> dict:
     if spec is None or spec.origin is None:    # pragma: no cover - a dependency of fgcal
         return dict(dask.config.get(key, {}) or {})
     with open(os.path.join(os.path.dirname(spec.origin), "distributed.yaml"), encoding="utf-8") as f:
-        defaults = yaml.safe_load(f)
+        # libyaml's loader where PyYAML has it: the same dict, 2 ms instead of 20-40 ms before the server can start
+        defaults = yaml.load(f, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # noqa: S506 - a safe loader
     return dict(dask.config.merge(defaults["distributed"]["nanny"]["pre-spawn-environ"] or {},
                                   dask.config.get(key, {}) or {}))
 
