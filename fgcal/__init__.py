@@ -12,11 +12,20 @@ Heavy modules (OpenCV, GTSAM) are imported only when a function that needs them 
 from __future__ import annotations
 
 from fgcal.errors import DatasetError, DetectionError, FgcalError, InputError, RobotFileError, SolveError
-from fgcal.io.robot_file import load_robot, save_robot
-from fgcal.kinematics.robot import Joint, Robot
-from fgcal.solvers.core.identify import IdentificationResult, identify
 
 __version__ = "0.1.0"
+
+#: the entry points and robots of docs/python-api.md's first group, imported on first use too (not with ``import
+#: fgcal``): the CLI starts the workers' fork server of ``fgcal compare --workers N`` before numpy and the
+#: kinematics are imported (0.15 s earlier idle, 0.5 s at load 7: docs/speed.md section 15)
+_FIRST_USE: dict[str, tuple[str, str]] = {
+    "load_robot": ("fgcal.io.robot_file", "load_robot"),
+    "save_robot": ("fgcal.io.robot_file", "save_robot"),
+    "Joint": ("fgcal.kinematics.robot", "Joint"),
+    "Robot": ("fgcal.kinematics.robot", "Robot"),
+    "IdentificationResult": ("fgcal.solvers.core.identify", "IdentificationResult"),
+    "identify": ("fgcal.solvers.core.identify", "identify"),
+}
 
 #: Names imported on first use (module, attribute), in the groups of docs/python-api.md (one line per name there;
 #: tests/test_public_imports.py keeps the two in step). What a user script, an example, a benchmark or a study needs
@@ -228,10 +237,10 @@ def __getattr__(name: str):  # noqa: ANN202 - lazy sub-namespaces and names
         import fgcal.solvers.drift.calibration_history as history
 
         return history
-    if name in _LAZY:
+    if name in _LAZY or name in _FIRST_USE:
         from importlib import import_module
 
-        module, attr = _LAZY[name]
+        module, attr = _LAZY.get(name) or _FIRST_USE[name]
         value = getattr(import_module(module), attr)
         globals()[name] = value          # the next lookup is a plain attribute
         return value

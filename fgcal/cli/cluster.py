@@ -71,8 +71,8 @@ def execution_for(args: argparse.Namespace, stage: str = "", preload: Sequence[s
 
 def figure_renderer() -> Callable | None:
     """``write_report``'s ``render`` for the enclosing :func:`execution_for`'s cluster (None in this process): the
-    report's figures and result folders as tasks on its workers, started in a thread of this process so that it
-    writes the tables meanwhile (``fgcal.report.figures.start_figures``, ``fgcal.report.result_files``)."""
+    report's figures and result folders as one list of tasks on its workers, longest first, started in a thread of
+    this process so that it writes the tables meanwhile (``fgcal.report.report_part``)."""
     import contextvars
     from concurrent.futures import ThreadPoolExecutor
 
