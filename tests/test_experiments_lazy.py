@@ -43,3 +43,13 @@ def test_an_unknown_name_is_an_attribute_error():
 
     with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
         experiments.not_a_name  # noqa: B018
+
+
+def test_the_cli_entry_imports_no_numpy_before_it_can_start_the_fork_server():
+    """``fgcal compare --workers N`` starts its workers' fork server from ``argv`` first thing: ``import fgcal`` (and
+    ``fgcal.cli.main``) import neither numpy nor the kinematics; the entry points resolve on first use."""
+    code = ("import sys; import fgcal.cli.main; import fgcal; heavy = [m for m in ('numpy', 'yaml', "
+            "'fgcal.kinematics.robot', 'fgcal.io.robot_file') if m in sys.modules]; "
+            "print(heavy, fgcal.Robot.__module__, fgcal.load_robot.__module__, fgcal.identify.__module__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO).stdout
+    assert out.split() == ["[]", "fgcal.kinematics.robot", "fgcal.io.robot_file", "fgcal.solvers.core.identify"]

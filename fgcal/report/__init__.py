@@ -200,10 +200,8 @@ def write_report(comparison: Comparison, out_dir: str | Path, force: bool = Fals
         (tmp / "summary.json").write_text(json.dumps(comparison.to_dict(), indent=1, allow_nan=False),
                                           encoding="utf-8")
         files.append("summary.json")
-        if render is not None:
-            pngs, drawn_up = parts()
+        pngs, drawn_up = parts() if render is not None else ([], [None] * len(comparison.runs))
         if save_results:
-            drawn_up = drawn_up if render is not None else [None] * len(comparison.runs)
             for (m, r), texts in zip(comparison.runs.items(), drawn_up, strict=True):
                 if texts is None:
                     r.result.save(tmp / "results" / m, named=out / "results" / m)
