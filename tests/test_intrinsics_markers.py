@@ -8,6 +8,7 @@ import pytest
 
 from fgcal.solvers.camera.intrinsics_features import calibrate_board_features
 from fgcal.vision.boards import CharucoBoardSpec
+from fgcal.vision.camera import Camera
 from fgcal.vision.intrinsics import calibrate_board, calibrate_observed, observe_board
 from tests.scenes import BOARD_VIEW_CAMERA, board_views
 
@@ -59,3 +60,67 @@ def test_auto_chooses_by_the_left_out_saddle_corners(linear):
     assert cv["candidates"] == ["corners", "both"] and cv["chosen"] in cv["candidates"]
     assert np.shape(cv["images_px"]) == (2, 8) and np.isfinite(cv["images_px"]).all()
     assert out.features["features"] == cv["chosen"] and out.features["asked"] == "auto"
+
+
+@pytest.mark.parametrize("model", ["pinhole-radtan", "rational", "fisheye"])
+def test_the_joint_fit_factor_jacobians_match_central_differences(model):
+    from fgcal.kinematics.lie import exp_se3
+    from fgcal.solvers.camera.intrinsics_joint import board_residual
+    from fgcal.testing import assert_jacobian_close, numerical_jacobian
+
+    rng = np.random.default_rng(7)
+    n_c = {"pinhole-radtan": 5, "rational": 8, "fisheye": 4}[model]
+    intr = np.r_[560.0, 555.0, 322.0, 238.0, rng.normal(0, 0.02, n_c)]
+    T = exp_se3(np.r_[0.2, -0.1, 0.05, 0.02, -0.01, 0.5])
+    pts, off = rng.uniform(-0.08, 0.08, (7, 3)), rng.normal(0, 0.01, (7, 3))
+    pts[:, 2], off[:3] = 0.0, 0.0                        # three saddle corners: no offset
+    uv, sig, s = rng.uniform(200, 400, (7, 2)), rng.uniform(0.05, 0.3, 7), 0.98
+    e, J = board_residual(T, pts, off, s, uv, intr, sig, model, True)
+    assert e.shape == (14,) and np.all(np.abs(e) < 1e4)
+    f = {"pose": (lambda d: board_residual(T @ exp_se3(d), pts, off, s, uv, intr, sig, model)[0], np.zeros(6)),
+         "intrinsics": (lambda k: board_residual(T, pts, off, s, uv, k, sig, model)[0], intr),
+         "scale": (lambda v: board_residual(T, pts, off, v[0], uv, intr, sig, model)[0], np.array([s]))}
+    for name, (fn, x0) in f.items():
+        assert_jacobian_close(J[name], numerical_jacobian(fn, x0), atol=1e-4, rtol=1e-5, what=name)
+    assert np.all(J["scale"].reshape(7, 2)[:3] == 0.0)
+
+
+def test_the_joint_fit_recovers_camera_scale_and_noise_levels_of_synthetic_points():
+    """Point-level data (no rendering): saddle corners with 0.1 px noise, marker corners at 0.97 x their offsets
+    with 2 x their modelled sigma; the fit from a perturbed camera finds the camera within 4 of its sigmas, s and
+    the levels (the variance-component rounds)."""
+    from fgcal.kinematics.lie import exp_se3
+    from fgcal.solvers.camera.intrinsics_joint import fit_intrinsics_joint
+    from fgcal.vision.intrinsics_markers import MarkerCornerObservations
+
+    rng = np.random.default_rng(11)
+    cam = CAM
+    saddle = BOARD.corners_board()
+    _, quads = BOARD.marker_corners_board()
+    centre = np.repeat(quads.mean(axis=1, keepdims=True), 4, axis=1).reshape(-1, 3)
+    offset = (quads - quads.mean(axis=1, keepdims=True)).reshape(-1, 3)
+    obj, px, mk, T = [], [], MarkerCornerObservations([], [], [], [], []), []
+    for _ in range(8):
+        Ti = exp_se3(np.r_[rng.normal(0, 0.3, 3), rng.normal(0, 0.02, 2), 0.0])
+        Ti[:3, 3] = [-0.09 + rng.normal(0, 0.02), -0.06 + rng.normal(0, 0.02), 0.45 + rng.normal(0, 0.05)]
+        T.append(Ti)
+        obj.append(saddle)
+        px.append(cam.project(saddle @ Ti[:3, :3].T + Ti[:3, 3]) + rng.normal(0, 0.1, (len(saddle), 2)))
+        sig = rng.uniform(0.02, 0.06, len(centre))
+        sub = rng.uniform(size=len(centre)) < 0.2
+        true_sig = np.where(sub, 3.0, 2.0) * sig
+        p = centre + 0.97 * offset
+        mk.centres.append(centre)
+        mk.offsets.append(offset)
+        noise = true_sig[:, None] * rng.normal(size=(len(p), 2))
+        mk.points_px.append(cam.project(p @ Ti[:3, :3].T + Ti[:3, 3]) + noise)
+        mk.subpix.append(sub)
+        mk.sigma_px.append(sig)
+    start = Camera(cam.width, cam.height, cam.fx + 3, cam.fy - 2, cam.cx + 2, cam.cy - 1, cam.dist * 0.9, cam.model)
+    fit = fit_intrinsics_joint(obj, px, mk, start, np.array(T))
+    assert np.all(np.abs(fit.camera.intrinsics - cam.intrinsics) < 4 * fit.std_intrinsics)
+    assert abs(fit.scale - 0.97) < 4 * fit.scale_sigma < 0.002
+    assert fit.sigma_px["corners"] == pytest.approx(0.1, rel=0.1)
+    assert fit.sigma_px["corners_edge"] == pytest.approx(2.0, rel=0.1)
+    assert fit.sigma_px["corners_subpix"] == pytest.approx(3.0, rel=0.15)
+    assert fit.n["corners"] == 8 * len(saddle) and fit.status == "converged"

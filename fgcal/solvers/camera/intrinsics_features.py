@@ -1,8 +1,8 @@
 """Which features of a ChArUco calibration board the intrinsics calibration uses (``features: both`` / ``auto``).
 
 ``both``: the saddle corners and the marker corners, each kind its own noise group, with the marker-corner scale
-(:func:`fgcal.vision.intrinsics_markers.calibrate_with_marker_corners`). ``auto`` (the default of a ChArUco board):
-the held-out choice of the rest of fgcal (:func:`fgcal.solvers.core.choices.choose_features`, the hand-eye-only
+(:func:`fgcal.solvers.camera.intrinsics_joint.calibrate_with_marker_corners`). ``auto`` (the default of a ChArUco
+board): the held-out choice of the rest of fgcal (:func:`fgcal.solvers.core.choices.choose_features`, the hand-eye-only
 graph's): grouped k-fold CV over the calibration images; per fold the candidates ``corners`` (OpenCV on the saddle
 corners) and ``both`` (that calibration re-fitted jointly with the marker corners) are fitted on the other images,
 and every left-out image is scored by the RMS [px] of its **saddle corners** after a PnP with the fold's intrinsics
@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fgcal.errors import FgcalError
+from fgcal.solvers.camera.intrinsics_joint import calibrate_with_marker_corners, fit_intrinsics_joint
 from fgcal.solvers.core.model_selection import grouped_kfold, one_standard_error
 from fgcal.vision.camera import RADTAN
 from fgcal.vision.intrinsics import (
@@ -31,12 +32,7 @@ from fgcal.vision.intrinsics import (
     fit_intrinsics,
     observe_board,
 )
-from fgcal.vision.intrinsics_markers import (
-    MarkerCornerObservations,
-    calibrate_with_marker_corners,
-    fit_intrinsics_joint,
-    observe_marker_corners,
-)
+from fgcal.vision.intrinsics_markers import MarkerCornerObservations, observe_marker_corners
 from fgcal.vision.pnp import solve_pnp
 
 log = logging.getLogger(__name__)

@@ -190,8 +190,8 @@ def _round_tolerance(tolerance: float, redundancy: float) -> float:
 
 
 def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: dict[str, float],
-            max_rounds: int = 8, tolerance: float = 0.02, first: CalibrationResult | None = None
-            ) -> tuple[CalibrationResult, NoiseEstimate]:
+            max_rounds: int = 8, tolerance: float = 0.02, first: CalibrationResult | None = None,
+            warn: bool = True) -> tuple[CalibrationResult, NoiseEstimate]:
     """Solve → re-estimate the sigmas → re-solve, until the scales are within ``tolerance`` of 1.
 
     Args:
@@ -200,6 +200,8 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
         max_rounds: at most this many solves (≥ 1); tolerance: relative change that counts as converged (or
             half the group's own relative standard error, when larger: :func:`_round_tolerance`).
         first: the first round's result, when the caller already solved with the declared sigmas.
+        warn: log a warning when ``max_rounds`` end before convergence (False: an info line, for callers that cut
+            the rounds short on purpose, e.g. the cross-validation folds of the board intrinsics).
 
     Returns:
         the last result (solved with the final sigmas) with ``metrics["noise_estimation"]``, and the estimate.
@@ -242,8 +244,8 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
                  "rows); the declared %.4g %s is kept", g, est.redundancy[g], est.n[g], declared[g],
                  UNITS.get(g, ""))
     if not est.converged:
-        log.warning("noise estimation: not converged after %d rounds (last scales %s)", max_rounds,
-                    est.rounds[-1]["scales"])
+        (log.warning if warn else log.info)("noise estimation: not converged after %d rounds (last scales %s)",
+                                            max_rounds, est.rounds[-1]["scales"])
     result.set_noise_estimation(est)
     return result, est
 
