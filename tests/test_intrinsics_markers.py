@@ -124,3 +124,26 @@ def test_the_joint_fit_recovers_camera_scale_and_noise_levels_of_synthetic_point
     assert fit.sigma_px["corners_edge"] == pytest.approx(2.0, rel=0.1)
     assert fit.sigma_px["corners_subpix"] == pytest.approx(3.0, rel=0.15)
     assert fit.n["corners"] == 8 * len(saddle) and fit.status == "converged"
+
+
+def test_the_markers_found_with_the_board_are_the_ones_found_again(linear):
+    """observe_board finds a both board's markers in its one decode; their edge-refined corners are those of
+    detecting them again from the images (bit for bit), and a corners board keeps none."""
+    from fgcal.vision.intrinsics import fit_intrinsics
+    from fgcal.vision.intrinsics_markers import observe_marker_corners
+
+    obs = observe_board(linear, BOARD)
+    assert sorted(obs.markers) == obs.used and observe_board(linear, CharucoBoardSpec(
+        7, 5, 0.03, 0.022, "DICT_5X5_100", features="corners")).markers == {}
+    kept = obs.kept(calibrate_observed(obs, "pinhole-radtan"))
+    start = fit_intrinsics(kept.points_board, kept.points_px, kept.size, "pinhole-radtan")
+    once = observe_marker_corners(linear, BOARD, kept.used, start.camera, observed=obs)
+    again = observe_marker_corners(linear, BOARD, kept.used, start.camera)
+    assert once.n_corners > 8 * 40 and once.n_corners == again.n_corners
+    for a in ("points_px", "subpix", "sigma_px", "centres"):
+        assert all(np.array_equal(x, y) for x, y in zip(getattr(once, a), getattr(again, a), strict=True)), a
+    # found with another response (image_gamma): not used, the images are decoded again
+    other = observe_board(linear, BOARD, image_gamma=2.2)
+    assert other.marker_settings != obs.marker_settings
+    gam = observe_marker_corners(linear, BOARD, kept.used, start.camera, observed=other)
+    assert all(np.array_equal(x, y) for x, y in zip(gam.points_px, again.points_px, strict=True))

@@ -526,34 +526,69 @@ def _detect_many(images: Iterable[tuple[np.ndarray | None, str | None, Callable[
             out.append((found.ids, found.corners_px, found.reason, np.full(len(found.ids), "", dtype=object),
                         found.method))
         else:
-            ids, corners = detect_markers(img, detector)
+            ids, corners, kept = _find_markers(img, detector, options, again)
             out.append((ids, corners, None if len(ids) else "no markers", np.full(len(ids), "", dtype=object), ""))
-            if markers and len(ids):
-                # a linear response samples only around the markers; a non-linear one linearises the whole image
-                keep[j] = crop_around(img, corners, options, again) if options.response == "linear" else img
+            if kept is not None:
+                keep[j] = kept
         del img
-    if keep:
-        todo = sorted(keep)
-        refined = refine_corners_edge_many([keep.pop(j) for j in todo], [out[j][1] for j in todo], camera, options)
-        for j, (new, ok, reasons) in zip(todo, refined, strict=True):
-            ids, corners, skip, fallback, method = out[j]
-            # a marker the edge fit rejects keeps its subpix corners, flagged with the reason (never dropped)
-            fallback[~ok] = [f"edge fit failed ({reasons[k]}): subpix corners kept" for k in np.nonzero(~ok)[0]]
-            out[j] = (ids, np.where(ok[:, None, None], new, corners), skip, fallback, method)
+    _refine_kept(out, keep, camera, options)
     return out
 
 
-def detect_refined_markers(loaders: Iterable[Callable[[], np.ndarray]], settings: DetectorSettings,
-                           camera: Camera | None = None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """ArUco markers of the grey images ``loaders`` return (each called once to detect, and again only if the edge
-    refinement samples outside the part it kept of the image: one image in memory at a time), refined as
-    ``settings.refine`` says (``"edge"``: with ``camera``'s distortion), as :func:`detect_images` detects files: per
-    image (ids (N,), corners (N, 4, 2) [px], fallback (N,) True where the edge fit failed and the subpix corners
-    were kept)."""
-    found = _detect_many(((load(), None, load) for load in loaders), _detector_from_settings(settings), settings,
-                         camera)
-    return [(np.asarray(ids, int), np.asarray(c, float).reshape(-1, 4, 2),
-             np.array([bool(f) for f in fb], bool)) for ids, c, _, fb, _ in found]
+def _find_markers(img: np.ndarray, detector: cv2.aruco.ArucoDetector, options: EdgeRefineOptions | None,
+                  again: Callable[[], np.ndarray] | None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | ImageCrop | None]:
+    """One grey image's markers (ids, corners) and, with edge ``options``, what their edge refinement samples (None
+    without markers): a linear response only the part around them (:func:`crop_around`, ``again``: the whole image
+    when a pass samples outside it), a non-linear one the whole image (it is linearised)."""
+    ids, corners = detect_markers(img, detector)
+    if options is None or not len(ids):
+        return ids, corners, None
+    return ids, corners, crop_around(img, corners, options, again) if options.response == "linear" else img
+
+
+def _refine_kept(out: list[tuple], keep: dict[int, np.ndarray | ImageCrop], camera: Camera | None,
+                 options: EdgeRefineOptions | None) -> None:
+    """The edge refinement of the images ``keep`` holds (index into ``out``, :func:`_detect_many`'s rows), as one
+    (:func:`fgcal.vision.corners.refine_corners_edge_many`), written into ``out``; ``keep`` is emptied."""
+    if not keep:
+        return
+    todo = sorted(keep)
+    refined = refine_corners_edge_many([keep.pop(j) for j in todo], [out[j][1] for j in todo], camera, options)
+    for j, (new, ok, reasons) in zip(todo, refined, strict=True):
+        ids, corners, skip, fallback, method = out[j]
+        # a marker the edge fit rejects keeps its subpix corners, flagged with the reason (never dropped)
+        fallback[~ok] = [f"edge fit failed ({reasons[k]}): subpix corners kept" for k in np.nonzero(~ok)[0]]
+        out[j] = (ids, np.where(ok[:, None, None], new, corners), skip, fallback, method)
+
+
+class MarkerFinder:
+    """ArUco markers found in grey images now and edge-refined later, once a camera is known (what
+    :func:`detect_images` does with ``settings.refine == "edge"`` in one go): :meth:`find` one image — (ids,
+    corners, what the refinement samples: a crop around the markers, the whole image for a non-linear response) —,
+    :meth:`refine` those of many images with a camera. The same markers and corners, bit for bit, as detecting and
+    refining each image from its file (the board intrinsics find them in the first pass over the calibration images,
+    with the board, and refine them with its camera: one decode per image)."""
+
+    def __init__(self, settings: DetectorSettings) -> None:
+        if settings.refine != "edge":
+            raise InputError(f"MarkerFinder refines edges, got refine {settings.refine!r}")
+        self.settings, self.options = settings, settings.edge_options()
+        self._detector = _detector_from_settings(settings)
+
+    def find(self, img: np.ndarray, again: Callable[[], np.ndarray] | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | ImageCrop | None]:
+        """Grey uint8 ``img``'s markers and what their refinement samples (``again``: the whole image, if asked)."""
+        return _find_markers(img, self._detector, self.options, again)
+
+    def refine(self, found: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray | ImageCrop | None]],
+               camera: Camera | None) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """:meth:`find`'s results refined with ``camera``'s distortion: per image (ids (N,), corners (N, 4, 2) [px],
+        fallback (N,) True where the edge fit failed and the subpix corners were kept)."""
+        out = [(ids, corners, None, np.full(len(ids), "", dtype=object), "") for ids, corners, _ in found]
+        _refine_kept(out, {j: f[2] for j, f in enumerate(found) if f[2] is not None}, camera, self.options)
+        return [(np.asarray(ids, int), np.asarray(c, float).reshape(-1, 4, 2),
+                 np.array([bool(f) for f in fb], bool)) for ids, c, _, fb, _ in out]
 
 
 #: per thread: settings / board key -> detector (a worker process builds its own once)

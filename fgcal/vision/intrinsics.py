@@ -14,8 +14,9 @@ coefficients (``pinhole-radtan`` k1 k2 p1 p2 k3 by default, ``rational`` k1..k6 
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -105,6 +106,11 @@ class OutlierRejection:
     enabled: bool = True
 
 
+#: a ChArUco board of ``features: both`` / ``auto`` keeps its images' markers (their crops) from the first pass up to
+#: about this many bytes of pixels (:attr:`BoardObservations.markers`); the images past it are decoded again
+KEPT_MARKER_BYTES = 512 * 2**20
+
+
 @dataclass
 class IntrinsicsResult:
     """Result of :func:`calibrate_board` / :func:`calibrate_charuco`.
@@ -171,7 +177,12 @@ class BoardObservations:
         size: (width, height) of the images [px] (None when no image was used); what: the board's kind
         ("ChArUco", "chessboard", "circle-grid") for messages; labels: per input image its label in messages
         and the per-image table (the file name, or ``image <k>`` for arrays); circles: the circle-grid spec when
-        the points are dot centres (their perspective bias is corrected in the calibration), else None.
+        the points are dot centres (their perspective bias is corrected in the calibration), else None;
+        markers: a ChArUco board of ``features: both`` / ``auto``: input index -> its ArUco markers found in the
+        same decode (:meth:`fgcal.vision.detect.MarkerFinder.find`: ids, corners, what their edge refinement
+        samples), for :func:`fgcal.vision.intrinsics_markers.observe_marker_corners` (empty otherwise, or past
+        :data:`KEPT_MARKER_BYTES`); marker_settings: the :class:`~fgcal.vision.detect.DetectorSettings` key they
+        were found with.
     """
 
     points_board: list[np.ndarray]
@@ -182,6 +193,8 @@ class BoardObservations:
     what: str = "board"
     labels: list[str] = field(default_factory=list)
     circles: object | None = None
+    markers: dict[int, tuple] = field(default_factory=dict, repr=False)
+    marker_settings: str = ""
 
     def kept(self, result: IntrinsicsResult) -> BoardObservations:
         """The images and features a calibration of these observations kept (:attr:`IntrinsicsResult.used`,
@@ -191,7 +204,7 @@ class BoardObservations:
         return BoardObservations([self.points_board[pos[k]][m] for k, m in zip(result.used, masks, strict=True)],
                                  [self.points_px[pos[k]][m] for k, m in zip(result.used, masks, strict=True)],
                                  list(result.used), {**self.skipped, **result.rejected}, self.size, self.what,
-                                 self.labels, self.circles)
+                                 self.labels, self.circles, self.markers, self.marker_settings)
 
 
 @dataclass
@@ -276,17 +289,19 @@ def intrinsics_sigmas(points_board: Sequence[np.ndarray], points_px: Sequence[np
 
 
 def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners: int = 6,  # noqa: ANN001
-                  method: str = "auto") -> BoardObservations:
+                  method: str = "auto", image_gamma: float | None = None) -> BoardObservations:
     """The features of a ChArUco (corners), chessboard or circle-grid spec in every image that shows at least
     ``min_corners`` of them (what :func:`calibrate_observed` fits; the lens-model selection cross-validates on it).
 
     The board is found by its detection cascade (:class:`fgcal.vision.board_detect.BoardDetector`; ``method``
     forces one method); a ChArUco board of any ``features`` but ``markers``: its saddle corners (the marker
-    corners of ``both`` / ``auto`` are observed once a camera is known, :mod:`fgcal.vision.intrinsics_markers`).
-    Chessboards and circle grids count only when the whole board is found; every image that is not used is in
-    ``skipped`` with the reason. Circle grids: the blob centres (corrected in the calibration).
+    corners of ``both`` / ``auto`` are found in the same decode, ``markers``, and edge-refined once a camera is
+    known, :mod:`fgcal.vision.intrinsics_markers`; ``image_gamma``: the images' response, as the edge refinement
+    will take it). Chessboards and circle grids count only when the whole board is found; every image that is not
+    used is in ``skipped`` with the reason. Circle grids: the blob centres (corrected in the calibration).
     """
     from fgcal.vision.board_detect import BoardDetector
+    from fgcal.vision.detect import DetectorSettings, MarkerFinder
 
     if getattr(board, "kind", "") not in ("charuco", "chessboard", "circle-grid") or board.features == "markers":
         raise InputError(f"intrinsics need a ChArUco (corners), chessboard or circle-grid calibration board, got "
@@ -299,8 +314,23 @@ def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners:
         return points[found.ids], found.corners_px.reshape(-1, 2), found.reason
 
     what = {"charuco": "ChArUco", "chessboard": "chessboard", "circle-grid": "circle-grid"}[board.kind]
-    obs = _observe(images, detect, what, max(6, min_corners))
+    markers: dict[int, tuple] = {}
+    settings = DetectorSettings(board.dictionary, refine="edge", image_gamma=image_gamma) \
+        if board.kind == "charuco" and board.features in ("both", "auto") else None
+    finder = MarkerFinder(settings) if settings is not None else None
+    kept_bytes = 0
+
+    def keep_markers(k: int, img: np.ndarray, item: str | Path | np.ndarray) -> None:
+        nonlocal kept_bytes
+        if finder is None or kept_bytes > KEPT_MARKER_BYTES:
+            return
+        again = partial(read_grey, item)
+        markers[k] = found = finder.find(img, again)
+        kept_bytes += 0 if found[2] is None else int(np.asarray(getattr(found[2], "pixels", found[2])).nbytes)
+
+    obs = _observe(images, detect, what, max(6, min_corners), keep_markers)
     obs.circles = board if board.kind == "circle-grid" else None
+    obs.markers, obs.marker_settings = markers, "" if settings is None else settings.key()
     return obs
 
 
@@ -360,10 +390,17 @@ def grey_uint8(img: np.ndarray) -> np.ndarray:
     return img
 
 
+def read_grey(item: str | Path | np.ndarray) -> np.ndarray:
+    """:func:`grey_uint8` of an image file (decoded grey) or array."""
+    return grey_uint8(cv2.imread(str(item), cv2.IMREAD_GRAYSCALE) if isinstance(item, (str, Path))
+                      else np.asarray(item))
+
+
 def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # noqa: ANN001
-             min_corners: int) -> BoardObservations:
+             min_corners: int, also: Callable[[int, np.ndarray, str | Path | np.ndarray], None] | None = None
+             ) -> BoardObservations:
     """The board features of every image where ``detect(grey) -> (obj (M, 3), px (M, 2), why)`` finds at least
-    ``min_corners`` of them."""
+    ``min_corners`` of them (``also(k, grey, item)``: called for each such image while it is decoded)."""
     obj_pts: list[np.ndarray] = []
     img_pts: list[np.ndarray] = []
     used: list[int] = []
@@ -394,6 +431,8 @@ def _observe(images: Sequence[str | Path | np.ndarray], detect, what: str,  # no
         obj_pts.append(np.asarray(obj, np.float64).reshape(-1, 3))
         img_pts.append(np.asarray(px, np.float64).reshape(-1, 2))
         used.append(k)
+        if also is not None:
+            also(k, img, item)
     return BoardObservations(obj_pts, img_pts, used, skipped, size, what, labels)
 
 

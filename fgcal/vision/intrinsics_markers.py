@@ -18,11 +18,10 @@ from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from fgcal.vision.camera import Camera
-from fgcal.vision.intrinsics import grey_uint8
+from fgcal.vision.intrinsics import BoardObservations, read_grey
 
 
 @dataclass
@@ -51,24 +50,25 @@ class MarkerCornerObservations:
         return int(sum(len(p) for p in self.points_px))
 
 
-def _grey(item: str | Path | np.ndarray) -> np.ndarray:
-    return grey_uint8(cv2.imread(str(item), cv2.IMREAD_GRAYSCALE) if isinstance(item, (str, Path))
-                      else np.asarray(item))
-
-
 def observe_marker_corners(images: Sequence[str | Path | np.ndarray], board, used: Sequence[int],  # noqa: ANN001
                            camera: Camera, image_gamma: float | None = None,
-                           max_view_angle_rad: float | None = None) -> MarkerCornerObservations:
+                           max_view_angle_rad: float | None = None,
+                           observed: BoardObservations | None = None) -> MarkerCornerObservations:
     """The ArUco marker corners of ``board`` (a ChArUco spec) in ``images[k]`` for every ``k`` in ``used``,
     edge-refined with ``camera`` (``image_gamma``: the images hold light^(1/gamma), the edge profiles are
-    linearised); markers beyond the view-angle limit dropped (module docstring)."""
+    linearised); markers beyond the view-angle limit dropped (module docstring). ``observed``: the board's first
+    pass over ``images`` (:func:`fgcal.vision.intrinsics.observe_board`), whose markers (found in the same decode,
+    with the same settings) are refined here without decoding their images again; the others are decoded."""
     from fgcal.vision.corner_quality import DEFAULT_MAX_VIEW_ANGLE_RAD, corner_sigma_px, marker_view_geometry
-    from fgcal.vision.detect import DetectorSettings, detect_refined_markers
+    from fgcal.vision.detect import DetectorSettings, MarkerFinder
 
     ids_b, quads_b = board.marker_corners_board()
     where = {int(m): j for j, m in enumerate(ids_b)}
     settings = DetectorSettings(board.dictionary, refine="edge", image_gamma=image_gamma)
-    found = detect_refined_markers([partial(_grey, images[k]) for k in used], settings, camera)
+    finder = MarkerFinder(settings)
+    first = observed.markers if observed is not None and observed.marker_settings == settings.key() else {}
+    found = finder.refine([first[k] if k in first else finder.find(read_grey(images[k]), partial(read_grey, images[k]))
+                           for k in used], camera)
     limit = DEFAULT_MAX_VIEW_ANGLE_RAD if max_view_angle_rad is None else max_view_angle_rad
     out = MarkerCornerObservations([], [], [], [], [])
     for ids, quads, fb in found:

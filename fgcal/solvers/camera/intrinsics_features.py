@@ -9,8 +9,9 @@ and every left-out image is scored by the RMS [px] of its **saddle corners** aft
 (the same points for both candidates, so the marker corners are not rewarded for predicting themselves; 6 pose
 parameters per image, as :mod:`fgcal.solvers.camera.lens_model_selection`). The paired one-standard-error rule keeps
 ``corners`` (the baseline: what OpenCV's calibrateCamera fits, issue 19's reference) unless ``both`` predicts the
-left-out saddle corners better by more than one paired SE. The marker corners are detected once for all images
-(edge-refined with the full saddle calibration's camera, which only undistorts their edge points).
+left-out saddle corners better by more than one paired SE. The marker corners are found once for all images, in
+the saddle corners' pass over them (:attr:`fgcal.vision.intrinsics.BoardObservations.markers`: one decode per
+image), and edge-refined with the full saddle calibration's camera (which only undistorts their edge points).
 """
 
 from __future__ import annotations
@@ -111,7 +112,7 @@ def calibrate_board_features(images: Sequence[str | Path | np.ndarray], board,  
     both`` (re-fitted with the marker corners) or ``auto`` (the CV of the module docstring decides; its table in
     ``result.features["cv"]``); other boards and features: ``result`` itself."""
     if obs is None or result is None:
-        obs = observe_board(images, board)
+        obs = observe_board(images, board, image_gamma=image_gamma)
         result = calibrate_observed(obs, model)
     features = getattr(board, "features", "")
     if getattr(board, "kind", "") != "charuco" or features not in ("both", "auto"):
@@ -119,9 +120,10 @@ def calibrate_board_features(images: Sequence[str | Path | np.ndarray], board,  
     kept = obs.kept(result)
     assert kept.size is not None
     start = fit_intrinsics(kept.points_board, kept.points_px, kept.size, result.camera.model)
+    # the markers obs found with the board (one decode per image), refined with the start's camera
+    markers = observe_marker_corners(images, board, kept.used, start.camera, image_gamma, observed=obs)
     if features == "both":
-        return calibrate_with_marker_corners(images, board, kept, result, start, image_gamma)[0]
-    markers = observe_marker_corners(images, board, kept.used, start.camera, image_gamma)
+        return calibrate_with_marker_corners(images, board, kept, result, start, image_gamma, markers)[0]
     full = fit_intrinsics_joint(kept.points_board, kept.points_px, markers, start.camera, start.T_cam_board) \
         if markers.n_corners else None
     cv = choose_intrinsics_features(kept, markers, result.camera.model, k, levels=full and full.sigma_px)
