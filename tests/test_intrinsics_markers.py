@@ -22,7 +22,7 @@ def views(n: int, seed: int, gamma: float = 1.0) -> list[np.ndarray]:
 
 def calibrate(images, board=BOARD):
     """The camera stage's path: the saddle calibration, then the board's features (both / auto)."""
-    obs = observe_board(images, board)
+    obs = observe_board(images, board, find_markers=True)
     return calibrate_board_features(images, board, obs, calibrate_observed(obs, "pinhole-radtan"))
 
 
@@ -132,9 +132,10 @@ def test_the_markers_found_with_the_board_are_the_ones_found_again(linear):
     from fgcal.vision.intrinsics import fit_intrinsics
     from fgcal.vision.intrinsics_markers import observe_marker_corners
 
-    obs = observe_board(linear, BOARD)
-    assert sorted(obs.markers) == obs.used and observe_board(linear, CharucoBoardSpec(
-        7, 5, 0.03, 0.022, "DICT_5X5_100", features="corners")).markers == {}
+    obs = observe_board(linear, BOARD, find_markers=True)
+    assert sorted(obs.markers) == obs.used and observe_board(linear, BOARD).markers == {}
+    assert observe_board(linear, CharucoBoardSpec(7, 5, 0.03, 0.022, "DICT_5X5_100", features="corners"),
+                         find_markers=True).markers == {}
     kept = obs.kept(calibrate_observed(obs, "pinhole-radtan"))
     start = fit_intrinsics(kept.points_board, kept.points_px, kept.size, "pinhole-radtan")
     once = observe_marker_corners(linear, BOARD, kept.used, start.camera, observed=obs)
@@ -143,7 +144,7 @@ def test_the_markers_found_with_the_board_are_the_ones_found_again(linear):
     for a in ("points_px", "subpix", "sigma_px", "centres"):
         assert all(np.array_equal(x, y) for x, y in zip(getattr(once, a), getattr(again, a), strict=True)), a
     # found with another response (image_gamma): not used, the images are decoded again
-    other = observe_board(linear, BOARD, image_gamma=2.2)
+    other = observe_board(linear, BOARD, image_gamma=2.2, find_markers=True)
     assert other.marker_settings != obs.marker_settings
     gam = observe_marker_corners(linear, BOARD, kept.used, start.camera, observed=other)
     assert all(np.array_equal(x, y) for x, y in zip(gam.points_px, again.points_px, strict=True))

@@ -289,16 +289,18 @@ def intrinsics_sigmas(points_board: Sequence[np.ndarray], points_px: Sequence[np
 
 
 def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners: int = 6,  # noqa: ANN001
-                  method: str = "auto", image_gamma: float | None = None) -> BoardObservations:
+                  method: str = "auto", image_gamma: float | None = None, find_markers: bool = False
+                  ) -> BoardObservations:
     """The features of a ChArUco (corners), chessboard or circle-grid spec in every image that shows at least
     ``min_corners`` of them (what :func:`calibrate_observed` fits; the lens-model selection cross-validates on it).
 
     The board is found by its detection cascade (:class:`fgcal.vision.board_detect.BoardDetector`; ``method``
     forces one method); a ChArUco board of any ``features`` but ``markers``: its saddle corners (the marker
-    corners of ``both`` / ``auto`` are found in the same decode, ``markers``, and edge-refined once a camera is
-    known, :mod:`fgcal.vision.intrinsics_markers`; ``image_gamma``: the images' response, as the edge refinement
-    will take it). Chessboards and circle grids count only when the whole board is found; every image that is not
-    used is in ``skipped`` with the reason. Circle grids: the blob centres (corrected in the calibration).
+    corners of ``both`` / ``auto`` are edge-refined once a camera is known, :mod:`fgcal.vision.intrinsics_markers`;
+    ``find_markers``: their markers found in the same decode, ``markers``, with ``image_gamma``, the images'
+    response, as the edge refinement will take it). Chessboards and circle grids count only when the whole board is
+    found; every image that is not used is in ``skipped`` with the reason. Circle grids: the blob centres (corrected
+    in the calibration).
     """
     from fgcal.vision.board_detect import BoardDetector
     from fgcal.vision.detect import DetectorSettings, MarkerFinder
@@ -316,7 +318,7 @@ def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners:
     what = {"charuco": "ChArUco", "chessboard": "chessboard", "circle-grid": "circle-grid"}[board.kind]
     markers: dict[int, tuple] = {}
     settings = DetectorSettings(board.dictionary, refine="edge", image_gamma=image_gamma) \
-        if board.kind == "charuco" and board.features in ("both", "auto") else None
+        if find_markers and board.kind == "charuco" and board.features in ("both", "auto") else None
     finder = MarkerFinder(settings) if settings is not None else None
     kept_bytes = 0
 

@@ -112,7 +112,7 @@ def calibrate_board_features(images: Sequence[str | Path | np.ndarray], board,  
     both`` (re-fitted with the marker corners) or ``auto`` (the CV of the module docstring decides; its table in
     ``result.features["cv"]``); other boards and features: ``result`` itself."""
     if obs is None or result is None:
-        obs = observe_board(images, board, image_gamma=image_gamma)
+        obs = observe_board(images, board, image_gamma=image_gamma, find_markers=True)
         result = calibrate_observed(obs, model)
     features = getattr(board, "features", "")
     if getattr(board, "kind", "") != "charuco" or features not in ("both", "auto"):

@@ -217,7 +217,8 @@ def _calibrate_camera(ds: Dataset, camera_model: str | None) -> CameraStage:
 
     b = ds.calibration_board
     obs = observe_board([str(p) for p in ds.calibration_images], b,
-                        method=ds.detection.get("calibration_method", "auto"), image_gamma=ds.image_gamma)
+                        method=ds.detection.get("calibration_method", "auto"), image_gamma=ds.image_gamma,
+                        find_markers=True)
     # one path: outlier images / corners rejected under the model calibrated -> the lens-model CV on what that
     # calibration kept -> another model (auto's choice) calibrated with its own rejection
     model, sel, warning = RADTAN if camera_model in (None, "auto") else camera_model, None, ""
