@@ -71,17 +71,28 @@ def test_the_joint_fit_factor_jacobians_match_central_differences(model):
     rng = np.random.default_rng(7)
     n_c = {"pinhole-radtan": 5, "rational": 8, "fisheye": 4}[model]
     intr = np.r_[560.0, 555.0, 322.0, 238.0, rng.normal(0, 0.02, n_c)]
-    T = exp_se3(np.r_[0.2, -0.1, 0.05, 0.02, -0.01, 0.5])
+    T = np.stack([exp_se3(np.r_[0.2, -0.1, 0.05, 0.02, -0.01, 0.5]), exp_se3(np.r_[-0.1, 0.2, 0.1, 0.0, 0.03, 0.6])])
+    image = np.array([0, 1, 0, 1, 1, 0, 1])                 # a factor holds the points of a batch of images
     pts, off = rng.uniform(-0.08, 0.08, (7, 3)), rng.normal(0, 0.01, (7, 3))
     pts[:, 2], off[:3] = 0.0, 0.0                        # three saddle corners: no offset
     uv, sig, s = rng.uniform(200, 400, (7, 2)), rng.uniform(0.05, 0.3, 7), 0.98
-    e, J = board_residual(T, pts, off, s, uv, intr, sig, model, True)
-    assert e.shape == (14,) and np.all(np.abs(e) < 1e4)
-    f = {"pose": (lambda d: board_residual(T @ exp_se3(d), pts, off, s, uv, intr, sig, model)[0], np.zeros(6)),
-         "intrinsics": (lambda k: board_residual(T, pts, off, s, uv, k, sig, model)[0], intr),
-         "scale": (lambda v: board_residual(T, pts, off, v[0], uv, intr, sig, model)[0], np.array([s]))}
+    e, J = board_residual(T, image, pts, off, s, uv, intr, sig, model, True)
+    assert e.shape == (14,) and np.all(np.abs(e) < 1e4) and np.shape(J["pose"]) == (2, 14, 6)
+
+    def moved(b, d):
+        out = T.copy()
+        out[b] = T[b] @ exp_se3(d)
+        return out
+
+    f = {"intrinsics": (lambda k: board_residual(T, image, pts, off, s, uv, k, sig, model)[0], intr),
+         "scale": (lambda v: board_residual(T, image, pts, off, v[0], uv, intr, sig, model)[0], np.array([s]))}
     for name, (fn, x0) in f.items():
         assert_jacobian_close(J[name], numerical_jacobian(fn, x0), atol=1e-4, rtol=1e-5, what=name)
+    for b in range(2):
+        num = numerical_jacobian(
+            lambda d, b=b: board_residual(moved(b, d), image, pts, off, s, uv, intr, sig, model)[0], np.zeros(6))
+        assert_jacobian_close(J["pose"][b], num, atol=1e-4, rtol=1e-5, what=f"pose {b}")
+        assert np.all(J["pose"][b].reshape(7, 2, 6)[image != b] == 0.0)
     assert np.all(J["scale"].reshape(7, 2)[:3] == 0.0)
 
 

@@ -11,8 +11,8 @@ Levenberg-Marquardt (:func:`fgcal.solvers.core.lm.levenberg_marquardt`):
 * observations (:func:`fgcal.vision.intrinsics_markers.observe_marker_corners`): the marker corners of every image
   the saddle calibration used, edge-refined with that calibration's camera, the subpix corners kept where the edge
   fit fails; markers seen beyond :data:`fgcal.vision.corner_quality.DEFAULT_MAX_VIEW_ANGLE_RAD` dropped;
-* one factor per image (:func:`board_residual`: its saddle and marker corners, each whitened by its own sigma
-  inside the factor, exact Jacobians); noise groups as the joint graph's
+* one factor per :data:`IMAGES_PER_FACTOR` images (:func:`board_residual`: their saddle and marker corners, each
+  whitened by its own sigma inside the factor, exact Jacobians); noise groups as the joint graph's
   (:func:`fgcal.solvers.core.noise.corner_groups`): ``corners`` (saddle, one sigma [px]), ``corners_edge`` and
   ``corners_subpix`` (the refinement's modelled per-corner sigma,
   :func:`fgcal.vision.corner_quality.corner_sigma_px`, times one factor per group); the levels estimated by the
@@ -56,6 +56,9 @@ NOISE_TOLERANCE = 0.01
 #: LM: relative cost decrease that ends a round's solve, and the start of the damping (x the Hessian's diagonal)
 RELATIVE_TOLERANCE = 1e-7
 LAMBDA_INITIAL = 1e-4
+#: images per factor (one Python call evaluates them together, vectorised; a factor per image made the fit ~2x
+#: slower than a dense numpy LM on 15-20 images, docs/targets.md)
+IMAGES_PER_FACTOR = 8
 
 
 def pose_key(i: int) -> int:
@@ -63,21 +66,26 @@ def pose_key(i: int) -> int:
     return gtsam.symbol("i", int(i))
 
 
-def board_residual(T_cam_board: np.ndarray, points: np.ndarray, offsets: np.ndarray, scale: float, uv: np.ndarray,
-                   intrinsics: np.ndarray, sigma_px: np.ndarray | float, model: str, jacobians: bool = False):
+def board_residual(T_cam_board: np.ndarray, image: np.ndarray, points: np.ndarray, offsets: np.ndarray, scale: float,
+                   uv: np.ndarray, intrinsics: np.ndarray, sigma_px: np.ndarray | float, model: str,
+                   jacobians: bool = False):
     """Whitened residuals (2K,) of K board points ``points + scale * offsets`` (K, 3) [m] (saddle corners: offset
     0; marker corners: their marker's centre and corner - centre) seen at ``uv`` (K, 2) [px] by a ``model`` camera
-    with ``intrinsics`` at ``T_cam_board`` (GTSAM's right perturbation ``T · Exp(δ)``, δ = [ω, v]), each divided by
-    its ``sigma_px``. Jacobians: ``pose`` (2K, 6), ``intrinsics`` (2K, 4 + n), ``scale`` (2K, 1)."""
-    R, t = T_cam_board[:3, :3], T_cam_board[:3, 3]
+    with ``intrinsics``, point k in image ``image[k]`` of the batch, at ``T_cam_board[image[k]]`` ((B, 4, 4), GTSAM's
+    right perturbation ``T · Exp(δ)``, δ = [ω, v]), each divided by its ``sigma_px``. Jacobians: ``pose`` (B arrays
+    (2K, 6): image b's rows only), ``intrinsics`` (2K, 4 + n), ``scale`` (2K, 1)."""
+    R, t = T_cam_board[image, :3, :3], T_cam_board[image, :3, 3]
     p_b = points + scale * offsets
-    e, D, Di = whitened_reprojection(p_b @ R.T + t, uv, intrinsics, sigma_px, "none", 3.0, jacobians, model)
+    p_cam = (R @ p_b[:, :, None])[..., 0] + t
+    e, D, Di = whitened_reprojection(p_cam, uv, intrinsics, sigma_px, "none", 3.0, jacobians, model)
     if not jacobians:
         return e, None
     n = len(p_b)
-    A = np.concatenate([-R @ skew(p_b), np.broadcast_to(R, (n, 3, 3))], axis=-1)           # d p_cam / dδ
-    return e, {"pose": (D @ A).reshape(2 * n, 6), "intrinsics": Di.reshape(2 * n, -1),
-               "scale": (D @ (offsets @ R.T)[:, :, None]).reshape(2 * n, 1)}
+    J = (D @ np.concatenate([-R @ skew(p_b), R], axis=-1)).reshape(2 * n, 6)
+    rows = np.repeat(image, 2)
+    pose = [np.where((rows == b)[:, None], J, 0.0) for b in range(len(T_cam_board))]
+    return e, {"pose": pose, "intrinsics": Di.reshape(2 * n, -1),
+               "scale": (D @ (R @ offsets[:, :, None])).reshape(2 * n, 1)}
 
 
 @dataclass
@@ -143,28 +151,37 @@ class _JointGraph:
 
     def build(self, masks: list[np.ndarray], levels: dict[str, float]
               ) -> tuple[gtsam.NonlinearFactorGraph, dict[int, list[str]]]:
-        """The graph at these marker masks and levels, and each factor's rows' noise groups."""
+        """The graph at these marker masks and levels (one factor per :data:`IMAGES_PER_FACTOR` images), and each
+        factor's rows' noise groups."""
         graph, row_groups = gtsam.NonlinearFactorGraph(), {}
         if self.estimate_scale:
             graph.add(gtsam.PriorFactorVector(K.MARKER_CORNER_SCALE, np.ones(1), gtsam.noiseModel.Isotropic.Sigma(
                 1, MARKER_CORNER_SCALE_PRIOR_SIGMA)))
-        for i, mask in enumerate(masks):
-            pts, off, uv, grp = self.points(i, mask)
+        for b0 in range(0, len(masks), IMAGES_PER_FACTOR):
+            batch = list(range(b0, min(b0 + IMAGES_PER_FACTOR, len(masks))))
+            parts = [self.points(i, masks[i]) for i in batch]
+            pts, off, uv, grp = (np.concatenate([p[a] for p in parts]) for a in range(4))
+            image = np.repeat(np.arange(len(batch)), [len(p[0]) for p in parts])
+            sig = np.concatenate([self.sigmas(i, masks[i], levels) for i in batch])
             row_groups[graph.size()] = [GROUPS[g] for g in grp for _ in range(2)]
-            keys = [pose_key(i), K.INTRINSICS] + ([K.MARKER_CORNER_SCALE] if self.estimate_scale else [])
+            keys = [pose_key(i) for i in batch] + [K.INTRINSICS] + ([K.MARKER_CORNER_SCALE] if self.estimate_scale
+                                                                    else [])
             graph.add(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(uv)), keys,
-                                         self._error(i, pts, off, uv, self.sigmas(i, mask, levels))))
+                                         self._error(batch, image, pts, off, uv, sig)))
         return graph, row_groups
 
-    def _error(self, i: int, pts: np.ndarray, off: np.ndarray, uv: np.ndarray, sig: np.ndarray):  # noqa: ANN202
+    def _error(self, batch: list[int], image: np.ndarray, pts: np.ndarray, off: np.ndarray, uv: np.ndarray,
+               sig: np.ndarray):  # noqa: ANN202
         def error(this, v, H):  # noqa: ANN001, ANN202 - gtsam's CustomFactor callback
             s = float(v.atVector(K.MARKER_CORNER_SCALE)[0]) if self.estimate_scale else 1.0
-            e, J = board_residual(v.atPose3(pose_key(i)).matrix(), pts, off, s, uv, v.atVector(K.INTRINSICS), sig,
-                                  self.model, H is not None)
+            T = np.stack([v.atPose3(pose_key(i)).matrix() for i in batch])
+            e, J = board_residual(T, image, pts, off, s, uv, v.atVector(K.INTRINSICS), sig, self.model, H is not None)
             if H is not None:
-                H[0], H[1] = J["pose"], J["intrinsics"]
+                for b in range(len(batch)):
+                    H[b] = J["pose"][b]
+                H[len(batch)] = J["intrinsics"]
                 if self.estimate_scale:
-                    H[2] = J["scale"]
+                    H[len(batch) + 1] = J["scale"]
             return e
         return error
 
@@ -290,6 +307,6 @@ def calibrate_with_marker_corners(images: Sequence[str | Path | np.ndarray], boa
                    std_intrinsics=fit.std_intrinsics, features=summary), fit
 
 
-__all__ = ["GROUPS", "LAMBDA_INITIAL", "MARKER_OUTLIER_SIGMAS", "NOISE_TOLERANCE", "RELATIVE_TOLERANCE",
-           "JointIntrinsicsFit", "board_residual", "calibrate_with_marker_corners", "fit_intrinsics_joint",
-           "pose_key", "start_levels"]
+__all__ = ["GROUPS", "IMAGES_PER_FACTOR", "LAMBDA_INITIAL", "MARKER_OUTLIER_SIGMAS", "NOISE_TOLERANCE",
+           "RELATIVE_TOLERANCE", "JointIntrinsicsFit", "board_residual", "calibrate_with_marker_corners",
+           "fit_intrinsics_joint", "pose_key", "start_levels"]
