@@ -204,7 +204,7 @@ class _JointGraph:
         return out
 
 
-def start_levels(graph: _JointGraph, values: gtsam.Values) -> dict[str, float]:
+def _start_levels(graph: _JointGraph, values: gtsam.Values) -> dict[str, float]:
     """The groups' levels at the start: the saddle corners' RMS [px] (per coordinate), the marker groups' robust
     level against their modelled sigmas (median 2-D residual length / 1.1774, a 2-D Gaussian's median length)."""
     res = [graph.residuals(values, i, np.ones(len(p), bool)) for i, p in enumerate(graph.markers.points_px)]
@@ -226,7 +226,7 @@ def fit_intrinsics_joint(obj: Sequence[np.ndarray], px: Sequence[np.ndarray], ma
     """Intrinsics, poses and the marker-corner scale from saddle corners ``obj`` (M_i, 3) [m] / ``px`` (M_i, 2)
     [px] and ``markers`` of the same images, started from a saddle calibration's ``camera`` and ``T_cam_board``
     (n, 4, 4); noise groups and outliers as in the module docstring (``levels``: the groups' start levels, e.g. a
-    fit of more images of the same camera; default :func:`start_levels`; rounds cut short then log no warning); at
+    fit of more images of the same camera; default :func:`_start_levels`; rounds cut short then log no warning); at
     most ``max_rounds`` graph solves of at most ``max_iterations`` LM iterations each. SolveError when LM fails
     (linear solve, divergence)."""
     g = _JointGraph([np.asarray(o, float).reshape(-1, 3) for o in obj],
@@ -239,7 +239,7 @@ def fit_intrinsics_joint(obj: Sequence[np.ndarray], px: Sequence[np.ndarray], ma
     for i in range(n_img):
         values.insert(pose_key(i), gtsam.Pose3(np.asarray(T_cam_board[i], float)))
     present = {"corners"} | {GROUPS[2] if s else GROUPS[1] for f in markers.subpix for s in np.asarray(f, bool)}
-    declared = {k: v for k, v in {**start_levels(g, values), **(levels or {})}.items() if k in present}
+    declared = {k: v for k, v in {**_start_levels(g, values), **(levels or {})}.items() if k in present}
     state = {"values": values, "masks": [np.ones(len(p), bool) for p in markers.points_px], "solved": False}
 
     def solve(sigmas: dict[str, float]) -> CalibrationResult:
@@ -309,4 +309,4 @@ def calibrate_with_marker_corners(images: Sequence[str | Path | np.ndarray], boa
 
 __all__ = ["GROUPS", "IMAGES_PER_FACTOR", "LAMBDA_INITIAL", "MARKER_OUTLIER_SIGMAS", "NOISE_TOLERANCE",
            "RELATIVE_TOLERANCE", "JointIntrinsicsFit", "board_residual", "calibrate_with_marker_corners",
-           "fit_intrinsics_joint", "pose_key", "start_levels"]
+           "fit_intrinsics_joint", "pose_key"]
