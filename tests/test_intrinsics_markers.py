@@ -140,12 +140,14 @@ def test_the_joint_fit_recovers_camera_scale_and_noise_levels_of_synthetic_point
 def test_the_markers_found_with_the_board_are_the_ones_found_again(linear):
     """observe_board finds a both board's markers in its one decode; their edge-refined corners are those of
     detecting them again from the images (bit for bit), and a corners board keeps none."""
+    from dataclasses import replace
+
     from fgcal.vision.intrinsics import fit_intrinsics
     from fgcal.vision.intrinsics_markers import observe_marker_corners
 
     obs = observe_board(linear, BOARD, find_markers=True)
-    assert sorted(obs.markers) == obs.used and observe_board(linear, BOARD).markers == {}
-    assert observe_board(linear, CharucoBoardSpec(7, 5, 0.03, 0.022, "DICT_5X5_100", features="corners"),
+    assert sorted(obs.markers) == obs.used and observe_board(linear[:1], BOARD).markers == {}
+    assert observe_board(linear[:1], CharucoBoardSpec(7, 5, 0.03, 0.022, "DICT_5X5_100", features="corners"),
                          find_markers=True).markers == {}
     kept = obs.kept(calibrate_observed(obs, "pinhole-radtan"))
     start = fit_intrinsics(kept.points_board, kept.points_px, kept.size, "pinhole-radtan")
@@ -154,8 +156,9 @@ def test_the_markers_found_with_the_board_are_the_ones_found_again(linear):
     assert once.n_corners > 8 * 40 and once.n_corners == again.n_corners
     for a in ("points_px", "subpix", "sigma_px", "centres"):
         assert all(np.array_equal(x, y) for x, y in zip(getattr(once, a), getattr(again, a), strict=True)), a
-    # found with another response (image_gamma): not used, the images are decoded again
-    other = observe_board(linear, BOARD, image_gamma=2.2, find_markers=True)
-    assert other.marker_settings != obs.marker_settings
+    # found with other settings (another image_gamma): not used, the images are decoded again
+    assert observe_board(linear[:1], BOARD, image_gamma=2.2, find_markers=True).marker_settings != obs.marker_settings
+    other = replace(obs, markers={k: (m[0][:0], m[1][:0], None) for k, m in obs.markers.items()},
+                    marker_settings="other")
     gam = observe_marker_corners(linear, BOARD, kept.used, start.camera, observed=other)
     assert all(np.array_equal(x, y) for x, y in zip(gam.points_px, again.points_px, strict=True))
