@@ -198,13 +198,14 @@ class BoardObservations:
 
     def kept(self, result: IntrinsicsResult) -> BoardObservations:
         """The images and features a calibration of these observations kept (:attr:`IntrinsicsResult.used`,
-        :attr:`IntrinsicsResult.corner_masks`); ``skipped`` gains its rejected images."""
+        :attr:`IntrinsicsResult.corner_masks`); ``skipped`` gains its rejected images (``markers`` stay here: what
+        the kept observations go to, the lens-model and features CVs, holds no image crops)."""
         pos = {k: j for j, k in enumerate(self.used)}
         masks = [result.corner_masks.get(k, np.ones(len(self.points_px[pos[k]]), bool)) for k in result.used]
         return BoardObservations([self.points_board[pos[k]][m] for k, m in zip(result.used, masks, strict=True)],
                                  [self.points_px[pos[k]][m] for k, m in zip(result.used, masks, strict=True)],
                                  list(result.used), {**self.skipped, **result.rejected}, self.size, self.what,
-                                 self.labels, self.circles, self.markers, self.marker_settings)
+                                 self.labels, self.circles)
 
 
 @dataclass
