@@ -416,7 +416,7 @@ def _confirm_image_drops(q, result, solve, confirm, rej: Rejections, order: list
 
 
 def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  # noqa: ANN001, ANN201
-                          confirm=None, choose=None, pnp=None):  # noqa: ANN001
+                          confirm=None, choose=None, pnp=None, stop=None):  # noqa: ANN001
     """The hand-eye-only graph ``solve(problem) -> CalibrationResult`` with outlier stages around it.
 
     ``staged(problem)``: the staged (PnP + AX = ZB) result without the frame check; ``consistency``:
@@ -439,7 +439,9 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
 
     Corners are left out one by one (each marker corner becomes a point feature); everything left out is in
     ``result.skipped`` with its reason and counted in ``result.metrics["outliers"]``. ``pnp``: the tool-pose
-    gates' per-image PnP (:func:`_gate_tool_poses`; None: their own).
+    gates' per-image PnP (:func:`_gate_tool_poses`; None: their own). ``stop(robust result) -> bool`` (optional):
+    True returns the robust solve as it is, before the refit and image stages (a caller that will not use this
+    pipeline's result: the hand-eye path when its intrinsics CV, run there, refines the declared camera).
     """
     original = p
     rej = Rejections({}, 0, [])
@@ -459,6 +461,8 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
         q = _gate_tool_poses(q, st.transforms[s.base_side], st.transforms[s.tool_side], consistency, opts.gate_k,
                              "initial gate", rej, pnp)
     result = solve(q)
+    if stop is not None and stop(result):
+        return result
     k, choice = opts.refit_k, None
     if k is not None:
         refit_at = _hand_eye_refits(q, result, solve, consistency, rej, pnp)

@@ -870,9 +870,8 @@ def refine_reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side:
     Returns (base side, tool side, info with ``status`` and ``camera``).
     """
     used = [i for i in p.indices(calibration=True) if len(p.marker_ids[i])]
-    g = _HandEyeGraph(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), used, T_base_side, T_tool_side,
-                      intrinsics_sigmas, loss, loss_k)
-    result, _, status, _ = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    g, (result, _, status, _) = _held_solve(p, used, T_base_side, T_tool_side, intrinsics_sigmas, loss, loss_k,
+                                            max_iterations)
     camera = p.camera if intrinsics_sigmas is None else camera_from_intrinsics(
         result.atVector(g.K), p.camera.width, p.camera.height, p.camera.model)
     return result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix(), {"status": status, "camera": camera}
@@ -1058,18 +1057,22 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
     outliers = opts.get("outliers", OutlierOptions())
     refit_ms: dict[str, float] = {}     # the refit CV's left-out scores of the solve returned last
 
-    def solve_with(st: GraphSettings) -> CalibrationResult:
+    def solve_with(st: GraphSettings, stop: Callable[[CalibrationResult], bool] | None = None) -> CalibrationResult:
         if not outliers:
             return graph_with(st)(p)
         refit_ms.clear()
         return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None,
                                                                                         False).result,
                                      consistency, outliers, image_drop_confirmation(),
-                                     partial(refit_choice, left_out=refit_ms), _gate_pnp)
-    result = solve_with(settings)
+                                     partial(refit_choice, left_out=refit_ms), _gate_pnp, stop)
     cv_ms: dict[str, float] = {}
     if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # a declared camera: refine it?
-        result, cv_ms = _choose_intrinsics(p, settings, result, solve_with)
+        early: list = []
+        result = solve_with(settings, partial(_intrinsics_first, p, settings, early)
+                            if not opts.get("estimate_noise") else None)
+        result, cv_ms = _choose_intrinsics(p, settings, result, solve_with, *early)
+    else:
+        result = solve_with(settings)
     log.debug("hand-eye graph: shared computations %s", dict(p.memo.counts))
     return _with_verdict(result, p, cv_ms or dict(refit_ms))
 
@@ -1080,13 +1083,36 @@ def _gate_pnp(q: HandEyeProblem) -> tuple[np.ndarray, np.ndarray]:
     return _pnp(q, q.indices(calibration=True), q.marker_map, q.camera, [])[:2]
 
 
-def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: CalibrationResult, solve_with: Callable
-                       ) -> tuple[CalibrationResult, dict[str, float]]:
-    """Keep the declared camera or refine its intrinsics (:func:`intrinsics_cv` at the result's tool-pose sigma).
-    Returns the chosen result (``solve_with`` the refined settings if they win) and its per-image left-out mean
-    squares [px²] by image name."""
-    c, ms = intrinsics_cv(p, settings, declared.options.get("tool_sigma_m"), declared.options.get("tool_sigma_rad"),
-                          declared.converged)
+def _intrinsics_first(p: HandEyeProblem, settings: GraphSettings, early: list, robust: CalibrationResult) -> bool:
+    """The ``stop`` of the declared camera's outlier pipeline (:func:`~fgcal.solvers.core.outliers.
+    solve_hand_eye_robust`): the intrinsics CV (:func:`intrinsics_cv`) as soon as the robust solve has the tool-pose
+    sigma — it reads only that sigma, not the refit — appended to ``early``. True (refined intrinsics chosen: the
+    declared camera's refit and image stages would only make a result nobody uses) stops the pipeline there;
+    False lets it go on from where it was (the memo's warm starts as before the CV: the same solves as without it)."""
+    warm = dict(p.memo.warm) if p.memo is not None else None
+    c, ms = intrinsics_cv(p, settings, robust.options.get("tool_sigma_m"), robust.options.get("tool_sigma_rad"),
+                          robust.converged)
+    early.append((c, ms, robust.converged))
+    if c.chosen != c.baseline:
+        return True
+    if warm is not None:
+        p.memo.warm.clear()
+        p.memo.warm.update(warm)
+    return False
+
+
+def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: CalibrationResult, solve_with: Callable,
+                       early: tuple | None = None) -> tuple[CalibrationResult, dict[str, float]]:
+    """Keep the declared camera or refine its intrinsics (:func:`intrinsics_cv` at the result's tool-pose sigma;
+    ``early``: its (Choice, scores, whether the robust solve converged), made by :func:`_intrinsics_first` after
+    the declared camera's robust solve, which ``declared`` then is when the refined intrinsics won). Returns the
+    chosen result (``solve_with`` the refined settings if they win) and its per-image left-out mean squares [px²]
+    by image name."""
+    if early is not None and (early[0].chosen != early[0].baseline or early[2] == declared.converged):
+        c, ms, _ = early
+    else:       # no early CV, or it ran on a robust solve that converged where the pipeline's result did not
+        c, ms = intrinsics_cv(p, settings, declared.options.get("tool_sigma_m"),
+                              declared.options.get("tool_sigma_rad"), declared.converged)
     result = declared if c.chosen == c.baseline else solve_with(replace(settings, estimate_intrinsics=True))
     if c.rows:      # what each candidate's hand-eye is worth: its translation 1σ (trust.declared_camera)
         c.rows[0]["hand_eye_sigma_mm"] = hand_eye_translation_sigma_mm(declared, p.setup)
@@ -1307,16 +1333,35 @@ def fold_settings(p: HandEyeProblem, settings: GraphSettings) -> GraphSettings:
         if hit is not None:
             return replace(settings, start=hit)
     st = solve_hand_eye_staged(p, settings.handeye_method, None, validate=False).result
-    X_b, X_t, info = refine_reprojection(p, st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side],
-                                         settings.loss, settings.loss_k, settings.max_iterations)
-    if info["status"] != "converged":
-        X_b, X_t = st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side]
+    held_p = replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0)
+    used = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
+    g, solved = _held_solve(held_p, used, st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side],
+                            None, settings.loss, settings.loss_k, settings.max_iterations)
+    values, _, status, _ = solved
+    X_b, X_t = (values.atPose3(g.B).matrix(), values.atPose3(g.T).matrix()) if status == "converged" else \
+        (st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side])
     if key is not None:
         p.memo.starts[key] = (X_b, X_t)
-        if info["status"] == "converged":   # the minimum of the held graph: where its next solve starts
+        if status == "converged":   # the minimum of the held graph: where its next solve starts
             held = (True, False, _has_corner_scale(p, p.indices(calibration=True)))
             p.memo.warm.setdefault(held, {gtsam.symbol("b", 0): X_b, gtsam.symbol("t", 0): X_t})
+            if p.memo.relative_tolerance == 1e-8:
+                # this is the converged held-pose solve of these images at the declared camera (the tool-pose prior
+                # CV's sigma 0, the intrinsics CV's declared candidate, the final solve when they are chosen): kept
+                # as that graph's LM solution, so that none of them runs LM again from its own minimum
+                lm_key = _graph_key(held_p, used, None, settings.loss, settings.loss_k, settings.max_iterations)
+                p.memo.lm.setdefault(lm_key, solved)
     return replace(settings, start=(X_b, X_t))
+
+
+def _held_solve(p: HandEyeProblem, used, T_base_side: np.ndarray, T_tool_side: np.ndarray,
+                intrinsics_sigmas: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
+                ) -> tuple[_HandEyeGraph, tuple[gtsam.Values, list, str, str]]:
+    """LM of the hand-eye graph of ``p``'s images ``used`` with the poses held, from the given hand-eye (no memo):
+    (the graph, (values, history, status, message))."""
+    g = _HandEyeGraph(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), used, T_base_side, T_tool_side,
+                      intrinsics_sigmas, loss, loss_k)
+    return g, levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
 
 
 def image_drop_confirmation(k: int = 5) -> Callable:
