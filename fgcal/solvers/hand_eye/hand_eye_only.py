@@ -417,7 +417,10 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     result, history, status, message = _solve_lm(g, used, sig_k, loss, loss_k, max_iterations)
     X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
-    residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
+    if staged is None and p.memo is not None and p.memo.scores_only:     # a re-solved fold: scored elsewhere
+        residuals, moved_mm, moved_deg = Residuals.from_markers([]), [np.nan], [np.nan]
+    else:
+        residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
     # one linearisation at the solution for the marginals and the one-step folds (leave_out_image_rms); an internal
     # solve (a given start: CV candidates, fold solves) is scored by its folds only: no sigmas, no validation, and
     # linearised only when one-step folds score it (a re-solved fold never is)
@@ -708,12 +711,14 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
     if lin is None:     # an internal solve: linearised here, once
         lin = result._linear = graph.linearize(values)  # noqa: SLF001 - unsaved, as _solve_graph_once's
     out: dict[int, float] = {}
+    steps = result._fold_steps = {}     # noqa: SLF001 - unsaved: where resolved_image_rms starts each fold
     for fold in folds:
         g = gtsam.GaussianFactorGraph()
         for f in range(lin.size()):
             if of_factor.get(f) not in fold:
                 g.push_back(lin.at(f))
-        out.update(fold_image_rms(score, result.camera, result.marker_map, values.retract(g.optimize()), fold))
+        moved = steps[frozenset(fold)] = values.retract(g.optimize())
+        out.update(fold_image_rms(score, result.camera, result.marker_map, moved, fold))
     return out
 
 
@@ -1161,7 +1166,9 @@ def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | N
         if c.chosen == names[1] and _margin_is_borderline(margin):
             # the trust check's verdict turns on this bound: score it on re-solved folds, the one-step folds'
             # reference (their ratios ran 1-6 % lower on the real ChArUco set, docs/hand-eye.md)
-            scored = [resolved_image_rms(q, replace(fold, estimate_intrinsics=e).solve, folds) for e in (False, True)]
+            scored = [resolved_image_rms(q, replace(fold, estimate_intrinsics=e).solve, folds,
+                                         getattr(r, "_fold_steps", None)) for e, (_, r) in zip((False, True), cands,
+                                                                                                strict=True)]
             common = sorted(set(scored[0]) & set(scored[1]))
             if common:
                 c.rows[1].update(declared_margin(np.array([[sc[i] for i in common] for sc in scored])),
@@ -1187,29 +1194,50 @@ def _margin_is_borderline(margin: dict[str, float]) -> bool:
 
 
 def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], CalibrationResult],
-                       folds: Sequence[Collection[str]]) -> dict[int, float]:
+                       folds: Sequence[Collection[str]], starts: dict[frozenset, gtsam.Values] | None = None
+                       ) -> dict[int, float]:
     """Cross-validation by re-solving: for each fold (image names) ``solve`` on ``p`` without the fold's images
     (they become validation images), each left-out calibration image scored through its reported tool pose
     (:func:`image_scores`). Image index -> RMS [px]; a fold whose solve does not converge scores nothing. The
     reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py). With the problem's
-    memo each fold (warm-started at the previous one's solution) stops at :data:`RESOLVED_FOLD_TOLERANCE`; the
-    memo's tolerance is restored afterwards."""
+    memo each fold stops at :data:`RESOLVED_FOLD_TOLERANCE`, without the corner residuals nobody reads
+    (``SolveMemo.scores_only``; both restored afterwards), warm-started at its entry of ``starts`` (fold as a
+    frozenset of names -> values: the candidate's one-step solution of that fold, ``_fold_steps`` of
+    :func:`leave_out_image_rms`) or else at the previous fold's solution."""
     out: dict[int, float] = {}
     memo = p.memo
-    tol = memo.relative_tolerance if memo is not None else None
+    saved = (memo.relative_tolerance, memo.scores_only) if memo is not None else None
     try:
         if memo is not None:        # the fold solves only score their left-out images: a looser stop
-            memo.relative_tolerance = RESOLVED_FOLD_TOLERANCE
+            memo.relative_tolerance, memo.scores_only = RESOLVED_FOLD_TOLERANCE, True
         for fold in folds:
-            r = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold))))
+            q = replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold)))
+            start = (starts or {}).get(frozenset(fold))
+            if memo is not None and start is not None:
+                _warm_at(q, start)
+            r = solve(q)
             idx = [i for i, n in enumerate(p.image_names)
                    if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
             if r.converged:
                 out.update(zip(idx, image_scores(p, r, idx), strict=True))
     finally:
         if memo is not None:
-            memo.relative_tolerance = tol
+            memo.relative_tolerance, memo.scores_only = saved
     return out
+
+
+def _warm_at(q: HandEyeProblem, values: gtsam.Values) -> None:
+    """Make ``values`` (a hand-eye graph's variables: hand-eye, intrinsics, marker-corner scale, tool poses) the warm
+    start of ``q``'s next solve of that structure (``q.memo``, :func:`_solve_lm`; at ``q``'s tool-pose sigmas)."""
+    B, T, Kk = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
+    entry: dict = {k: values.atPose3(k).matrix() for k in (B, T)}
+    entry.update({k: values.atVector(k) for k in (Kk, K.MARKER_CORNER_SCALE) if values.exists(k)})
+    held = q.tool_sigma_m == 0 and q.tool_sigma_rad == 0
+    if not held:
+        entry["tool"] = {n: values.atPose3(gtsam.symbol("e", i)).matrix() for i, n in enumerate(q.image_names)
+                         if values.exists(gtsam.symbol("e", i))}
+    structure = (held, values.exists(Kk), values.exists(K.MARKER_CORNER_SCALE))
+    q.memo.warm[structure] = q.memo.warm[(*structure, q.tool_sigma_m, q.tool_sigma_rad)] = entry
 
 
 #: LM's relative cost decrease at which a fold of :func:`resolved_image_rms` stops (with a memo; the solver's
