@@ -416,7 +416,8 @@ def _confirm_image_drops(q, result, solve, confirm, rej: Rejections, order: list
 
 
 def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  # noqa: ANN001, ANN201
-                          confirm=None, choose=None, pnp=None, stop=None):  # noqa: ANN001
+                          confirm=None, choose=None, pnp=None, stop=None, candidate=None,  # noqa: ANN001
+                          finish=None):  # noqa: ANN001
     """The hand-eye-only graph ``solve(problem) -> CalibrationResult`` with outlier stages around it.
 
     ``staged(problem)``: the staged (PnP + AX = ZB) result without the frame check; ``consistency``:
@@ -442,6 +443,10 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
     gates' per-image PnP (:func:`_gate_tool_poses`; None: their own). ``stop(robust result) -> bool`` (optional):
     True returns the robust solve as it is, before the refit and image stages (a caller that will not use this
     pipeline's result: the hand-eye path when its intrinsics CV, run there, refines the declared camera).
+    ``candidate(problem)``: the solve of the refit candidates and of the problem with the rejected images put back
+    (default ``solve``; the hand-eye path: looser and without the frame check, as they are only scored), and
+    ``finish(problem, result) -> result`` the last step of the one returned (default: as it is; the hand-eye path
+    solves a candidate again as ``solve`` would, from where it stopped).
     """
     original = p
     rej = Rejections({}, 0, [])
@@ -464,13 +469,16 @@ def solve_hand_eye_robust(p, solve, staged, consistency, opts: OutlierOptions,  
     if stop is not None and stop(result):
         return result
     k, choice = opts.refit_k, None
+    candidate = candidate or solve
     if k is not None:
-        refit_at = _hand_eye_refits(q, result, solve, consistency, rej, pnp)
+        refit_at = _hand_eye_refits(q, result, candidate, consistency, rej, pnp)
         if choose is not None and opts.refit_cv:
             choice, k = choose(k, refit_at)
         chosen = refit_at(k)
         q, result, rej = chosen.problem, chosen.solve(), chosen.rejections
-    q, result = _confirm_image_drops(q, result, solve, confirm, rej, list(original.image_names))
+    q, result = _confirm_image_drops(q, result, candidate, confirm, rej, list(original.image_names))
+    if finish is not None:
+        result = finish(q, result)
     result = _as_markers(result, original, rej, replace(opts, refit_k=k))
     if choice is not None:
         result.add_choices([choice])

@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
 
@@ -486,19 +487,23 @@ def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_
               ) -> tuple[gtsam.Values, list, str, str]:
     """:func:`~fgcal.solvers.core.lm.levenberg_marquardt` of ``g`` from its values — or, with ``p.memo``, the solution
     of a graph with the same content solved before (exact), else from the last solution of the same structure
-    (:func:`_warm_values`). A warm start LM cannot improve on is the minimum (``no_decrease`` -> converged)."""
+    (:func:`_warm_values`). A warm start LM cannot improve on is the minimum (``no_decrease`` -> converged).
+
+    A looser stop (``p.memo.relative_tolerance`` above 1e-8: re-solved folds, refit candidates, only scored) is
+    another solution, kept under its own key; it takes the graph's converged solution where there is one, and a
+    later solve of the graph to 1e-8 starts where it stopped (``SolveMemo.loose``)."""
     p = g.p
     if p.memo is None:
         return levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
     tol = p.memo.relative_tolerance
-    key = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
-    if tol != 1e-8:     # a looser stop is another solution (resolved_image_rms)
-        key = digest("lm tolerance", key, tol)
-    hit = p.memo.get("lm", key)
+    full = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
+    key = full if tol == 1e-8 else digest("lm tolerance", full, tol)
+    hit = p.memo.get("lm", key) or (p.memo.get("lm", full) if key != full else None)
     if hit is not None:
         return hit
     structure = (g.held, sig_k is not None, g.S is not None)
-    warm = p.memo.warm.get((*structure, p.tool_sigma_m, p.tool_sigma_rad)) or p.memo.warm.get(structure)
+    warm = (p.memo.loose.get(full) if key == full else None) or \
+        p.memo.warm.get((*structure, p.tool_sigma_m, p.tool_sigma_rad)) or p.memo.warm.get(structure)
     values, history, status, message = levenberg_marquardt(g.graph, _warm_values(g, warm), max_iterations, tol,
                                                            1e-7, None)
     if warm and status == "no_decrease":
@@ -506,6 +511,8 @@ def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_
     if status == "converged":
         p.memo.lm[key] = (values, history, status, message)
         p.memo.warm[structure] = p.memo.warm[(*structure, p.tool_sigma_m, p.tool_sigma_rad)] = _warm_entry(g, values)
+        if key != full:
+            p.memo.loose[full] = p.memo.warm[structure]
     return values, history, status, message
 
 
@@ -1047,14 +1054,25 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
                              opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
     chosen: dict = {}        # the CV's choice, made once: the outlier stages' later solves reuse it
 
-    def graph_with(st: GraphSettings) -> Callable[[HandEyeProblem], CalibrationResult]:
+    def graph_with(st: GraphSettings, provisional: bool = False) -> Callable[[HandEyeProblem], CalibrationResult]:
+        """The outlier stages' graph solve with ``st``; ``provisional``: a refit candidate's or the images put
+        back, only scored unless it is returned (then ``finish`` solves it again): no frame check, LM stopped
+        at :data:`CANDIDATE_TOLERANCE` (``SolveMemo.loose``: the solve again starts where it stopped)."""
         def graph(q: HandEyeProblem) -> CalibrationResult:
+            if provisional and not opts.get("estimate_noise"):
+                with _memo_tolerance(q.memo, CANDIDATE_TOLERANCE):
+                    r = once(q, None)
+                r._provisional = True       # noqa: SLF001 - unsaved: finish() solves it again
+                return r
+            return once(q, check)
+
+        def once(q: HandEyeProblem, check_frames: bool | None) -> CalibrationResult:
             if chosen:
-                r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
+                r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check_frames)
                 r.metrics["tool_pose_prior_cv"] = chosen["table"]
                 r.note_options(tool_pose_prior="cv")
                 return r
-            r = st.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+            r = st.solve(q, check_frames, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
             if "tool_pose_prior_cv" in r.metrics:
                 chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
             return r
@@ -1066,10 +1084,14 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         if not outliers:
             return graph_with(st)(p)
         refit_ms.clear()
+
+        def finish(q: HandEyeProblem, r: CalibrationResult) -> CalibrationResult:
+            return graph_with(st)(q) if getattr(r, "_provisional", False) else r
         return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None,
                                                                                         False).result,
                                      consistency, outliers, image_drop_confirmation(),
-                                     partial(refit_choice, left_out=refit_ms), _gate_pnp, stop)
+                                     partial(refit_choice, left_out=refit_ms), _gate_pnp, stop,
+                                     graph_with(st, provisional=True), finish)
     cv_ms: dict[str, float] = {}
     if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # a declared camera: refine it?
         early: list = []
@@ -1205,25 +1227,33 @@ def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], Cali
     frozenset of names -> values: the candidate's one-step solution of that fold, ``_fold_steps`` of
     :func:`leave_out_image_rms`) or else at the previous fold's solution."""
     out: dict[int, float] = {}
-    memo = p.memo
-    saved = (memo.relative_tolerance, memo.scores_only) if memo is not None else None
-    try:
-        if memo is not None:        # the fold solves only score their left-out images: a looser stop
-            memo.relative_tolerance, memo.scores_only = RESOLVED_FOLD_TOLERANCE, True
+    with _memo_tolerance(p.memo, RESOLVED_FOLD_TOLERANCE, scores_only=True):    # they only score left-out images
         for fold in folds:
             q = replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold)))
             start = (starts or {}).get(frozenset(fold))
-            if memo is not None and start is not None:
+            if p.memo is not None and start is not None:
                 _warm_at(q, start)
             r = solve(q)
             idx = [i for i, n in enumerate(p.image_names)
                    if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
             if r.converged:
                 out.update(zip(idx, image_scores(p, r, idx), strict=True))
-    finally:
-        if memo is not None:
-            memo.relative_tolerance, memo.scores_only = saved
     return out
+
+
+@contextmanager
+def _memo_tolerance(memo: SolveMemo | None, tolerance: float, scores_only: bool = False) -> Iterator[None]:
+    """``memo``'s LM tolerance (and ``scores_only``) set for the solves inside, restored afterwards (no memo:
+    nothing changes, the solver's 1e-8)."""
+    if memo is None:
+        yield
+        return
+    saved = memo.relative_tolerance, memo.scores_only
+    memo.relative_tolerance, memo.scores_only = tolerance, scores_only
+    try:
+        yield
+    finally:
+        memo.relative_tolerance, memo.scores_only = saved
 
 
 def _warm_at(q: HandEyeProblem, values: gtsam.Values) -> None:
@@ -1240,10 +1270,16 @@ def _warm_at(q: HandEyeProblem, values: gtsam.Values) -> None:
     q.memo.warm[structure] = q.memo.warm[(*structure, q.tool_sigma_m, q.tool_sigma_rad)] = entry
 
 
+#: LM's relative cost decrease at which the outlier stages' refit candidates and the problem with the rejected images
+#: put back stop (with a memo): they are scored by one-step folds, which step from near the minimum to the fold's
+#: to first order; the one returned is solved again to 1e-8 from there (``finish`` of
+#: :func:`~fgcal.solvers.core.outliers.solve_hand_eye_robust`, with its frame check)
+CANDIDATE_TOLERANCE = 1e-5
+
 #: LM's relative cost decrease at which a fold of :func:`resolved_image_rms` stops (with a memo; the solver's
 #: 1e-8 otherwise): the fold solves only score their left-out images, whose RMS has stopped moving by then (the
 #: verdict's ratio and bound within 1e-4 relative of the 1e-8 stop, docs/hand-eye.md)
-RESOLVED_FOLD_TOLERANCE = 1e-5
+RESOLVED_FOLD_TOLERANCE = 1e-3
 
 
 def declared_margin(scores: np.ndarray) -> dict[str, float]:
