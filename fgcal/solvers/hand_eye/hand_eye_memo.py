@@ -56,6 +56,9 @@ class SolveMemo:
     warm: dict[tuple, object] = field(default_factory=dict)      # structure -> gtsam.Values
     #: a graph's LM key (at 1e-8) -> where its solve at a looser tolerance stopped: the start of its solve to 1e-8
     loose: dict[bytes, object] = field(default_factory=dict)
+    #: (id of a marker map, feature ids) -> (that map, its target points): the one entry keyed by identity, safe as
+    #: marker maps are immutable and the entry keeps its map alive (its id is not reused while the memo lives)
+    points: dict[tuple, tuple] = field(default_factory=dict)
     #: LM's relative cost decrease to stop at (the solver's 1e-8; looser inside the re-solved folds of
     #: :func:`fgcal.solvers.hand_eye.hand_eye_only.resolved_image_rms`, which only score left-out images)
     relative_tolerance: float = 1e-8

@@ -156,11 +156,40 @@ def reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.nda
     for i in images:
         if not len(p.marker_ids[i]):
             continue                    # every feature of this image rejected (outlier stage): nothing to score
-        pts = mm.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
+        pts = _target_points(p, i, mm).reshape(-1, 3)
         r, _ = tool_pose_residual(T_base_side, p.T_base_tool[i], T_tool_side, pts, p.corners_px[i].reshape(-1, 2),
                                   intr, 1.0, setup=p.setup, camera_model=camera.model)
         per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
     return Residuals.from_markers(per_image)
+
+
+def _image_rms(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray, i: int, camera: Camera,
+               marker_map: MarkerMap) -> float:
+    """``reprojection(p, T_base_side, T_tool_side, [i], camera, marker_map).rms()`` (the same arithmetic), without
+    building the residual table: the CVs score their left-out images one at a time."""
+    if not len(p.marker_ids[i]):
+        return float("nan")
+    r, _ = tool_pose_residual(T_base_side, p.T_base_tool[i], T_tool_side, _target_points(p, i, marker_map).reshape(
+        -1, 3), p.corners_px[i].reshape(-1, 2), intrinsics_vector(camera), 1.0, setup=p.setup,
+        camera_model=camera.model)
+    r = r.reshape(-1, 2)
+    return float(np.sqrt(np.mean(r[:, 0] ** 2 + r[:, 1] ** 2)))
+
+
+def _target_points(p: HandEyeProblem, i: int, mm: MarkerMap | None = None) -> np.ndarray:
+    """``mm.corners_target`` of image ``i``'s features (default: the problem's map), once per map and ids with
+    ``p.memo`` (read-only: shared by every graph, memo key and score of the solve)."""
+    mm = mm or p.marker_map
+    ids = p.marker_ids[i]
+    if p.memo is None:
+        return mm.corners_target(list(ids))
+    key = (id(mm), np.asarray(ids, np.int64).tobytes())
+    hit = p.memo.points.get(key)
+    if hit is None or hit[0] is not mm:
+        pts = mm.corners_target(list(ids))
+        pts.setflags(write=False)
+        hit = p.memo.points[key] = (mm, pts)
+    return hit[1]
 
 
 def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray,
@@ -217,7 +246,7 @@ def _camera_key(camera: Camera) -> tuple:
 def _image_key(p: HandEyeProblem, i: int, mm: MarkerMap | None = None) -> tuple:
     """What a solve reads of image ``i``: name, ids, corners, reported pose and the target points of its ids."""
     ids = np.asarray(p.marker_ids[i])
-    pts = (mm or p.marker_map).corners_target(list(ids)) if len(ids) else None
+    pts = _target_points(p, i, mm) if len(ids) else None
     return p.image_names[i], ids, np.asarray(p.corners_px[i], float), p.T_base_tool[i], pts
 
 
@@ -640,7 +669,7 @@ class _HandEyeGraph:
         if not self.held:
             tool_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([p.tool_sigma_rad] * 3 + [p.tool_sigma_m] * 3))
         for i in used:
-            pts = p.marker_map.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
+            pts = _target_points(p, i).reshape(-1, 3)
             uv = p.corners_px[i].reshape(-1, 2)
             self.points[i] = (pts, uv)
             if self.S is not None:
@@ -696,8 +725,8 @@ def image_scores(p: HandEyeProblem, result: CalibrationResult, images) -> np.nda
     and ``result``'s hand-eye and camera (what the CVs score a left-out image by)."""
     s = p.setup
     mm = predicting_marker_map(result)
-    return np.array([reprojection(p, result.transforms[s.base_side], result.transforms[s.tool_side], [i],
-                                  result.camera, mm).rms() for i in images])
+    return np.array([_image_rms(p, result.transforms[s.base_side], result.transforms[s.tool_side], i, result.camera,
+                                mm) for i in images])
 
 
 def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds: Sequence[Collection[str]]
@@ -749,7 +778,7 @@ def fold_image_rms(score: HandEyeProblem, camera: Camera, marker_map: MarkerMap,
     for name in sorted(fold, key=lambda n: pos.get(n, -1)):   # image order, not the set's (hash-seed) order
         i = pos.get(name)
         if i is not None and score.is_calibration[i] and len(score.marker_ids[i]):
-            out[i] = reprojection(score, X_b, X_t, [i], camera, mm).rms()
+            out[i] = _image_rms(score, X_b, X_t, i, camera, mm)
     return out
 
 
