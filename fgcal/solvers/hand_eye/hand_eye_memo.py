@@ -62,9 +62,6 @@ class SolveMemo:
     #: LM's relative cost decrease to stop at (the solver's 1e-8; looser inside the re-solved folds of
     #: :func:`fgcal.solvers.hand_eye.hand_eye_only.resolved_image_rms`, which only score left-out images)
     relative_tolerance: float = 1e-8
-    #: True inside those re-solved folds: an internal solve skips its corner residuals (only its left-out images
-    #: are scored, by the caller)
-    scores_only: bool = False
     counts: Counter = field(default_factory=Counter)
 
     def get(self, cache: str, key: bytes) -> tuple | None:

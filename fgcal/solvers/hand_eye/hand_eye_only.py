@@ -409,8 +409,10 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
     them only when fgcal calibrated them.
 
     ``start``: (base side, tool side) to start LM from instead of the staged solution — for internal solves
-    (``check_frames`` None) only: the result then has no staged metrics, no parameter sigmas (NaN) and no
-    validation metrics — it is scored by its one-step folds (:func:`fold_settings`, :func:`leave_out_image_rms`).
+    (``check_frames`` None) only: the result then has no staged metrics, no parameter sigmas (NaN), no corner
+    residuals (an empty table, the reprojection and tool-pose correction metrics NaN) and no validation metrics —
+    it is scored by its one-step folds (:func:`fold_settings`, :func:`leave_out_image_rms`) or its left-out images
+    (:func:`resolved_image_rms`).
     """
     if start is not None and check_frames is not None:
         raise InputError("hand-eye graph: a given start is for internal solves only (check_frames=None)")
@@ -447,7 +449,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     result, history, status, message = _solve_lm(g, used, sig_k, loss, loss_k, max_iterations)
     X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
-    if staged is None and p.memo is not None and p.memo.scores_only:     # a re-solved fold: scored elsewhere
+    if staged is None:      # an internal solve (CV candidates, fold solves): scored by its caller, not its residuals
         residuals, moved_mm, moved_deg = Residuals.from_markers([]), [np.nan], [np.nan]
     else:
         residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
@@ -1251,12 +1253,12 @@ def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], Cali
     (they become validation images), each left-out calibration image scored through its reported tool pose
     (:func:`image_scores`). Image index -> RMS [px]; a fold whose solve does not converge scores nothing. The
     reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py). With the problem's
-    memo each fold stops at :data:`RESOLVED_FOLD_TOLERANCE`, without the corner residuals nobody reads
-    (``SolveMemo.scores_only``; both restored afterwards), warm-started at its entry of ``starts`` (fold as a
+    memo each fold stops at :data:`RESOLVED_FOLD_TOLERANCE` (restored afterwards), warm-started at its entry of
+    ``starts`` (fold as a
     frozenset of names -> values: the candidate's one-step solution of that fold, ``_fold_steps`` of
     :func:`leave_out_image_rms`) or else at the previous fold's solution."""
     out: dict[int, float] = {}
-    with _memo_tolerance(p.memo, RESOLVED_FOLD_TOLERANCE, scores_only=True):    # they only score left-out images
+    with _memo_tolerance(p.memo, RESOLVED_FOLD_TOLERANCE):    # the fold solves only score their left-out images
         for fold in folds:
             q = replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold)))
             start = (starts or {}).get(frozenset(fold))
@@ -1271,18 +1273,18 @@ def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], Cali
 
 
 @contextmanager
-def _memo_tolerance(memo: SolveMemo | None, tolerance: float, scores_only: bool = False) -> Iterator[None]:
-    """``memo``'s LM tolerance (and ``scores_only``) set for the solves inside, restored afterwards (no memo:
-    nothing changes, the solver's 1e-8)."""
+def _memo_tolerance(memo: SolveMemo | None, tolerance: float) -> Iterator[None]:
+    """``memo``'s LM tolerance set for the solves inside, restored afterwards (no memo: nothing changes, the
+    solver's 1e-8)."""
     if memo is None:
         yield
         return
-    saved = memo.relative_tolerance, memo.scores_only
-    memo.relative_tolerance, memo.scores_only = tolerance, scores_only
+    saved = memo.relative_tolerance
+    memo.relative_tolerance = tolerance
     try:
         yield
     finally:
-        memo.relative_tolerance, memo.scores_only = saved
+        memo.relative_tolerance = saved
 
 
 def _warm_at(q: HandEyeProblem, values: gtsam.Values) -> None:
