@@ -17,10 +17,13 @@ reported poses, camera and settings, never object identity):
   fold_settings`);
 * ``warm``: the last solution per graph structure (tool poses held or free, intrinsics fixed or refined), the
   start of the next solve of that structure (:func:`fgcal.solvers.hand_eye.hand_eye_only._solve_graph_once`) — the
-  only entry that changes what LM is given: it starts nearer the minimum it converges to anyway.
+  only entry that changes what LM is given: it starts nearer the minimum it converges to anyway;
+* ``loose``: where a solve at a looser tolerance (a refit candidate, only scored) stopped, the start of the same
+  graph's solve to 1e-8 when that candidate is returned;
+* ``points``: each image's target points per marker map (the one entry keyed by identity, see the field).
 
-The first three are exact (the same inputs give the same outputs); the warm start moves a solution only within LM's
-convergence tolerance (docs/hand-eye.md, "Where the hand-eye default's time goes").
+The first three and ``points`` are exact (the same inputs give the same outputs); the warm starts move a solution
+only within LM's convergence tolerance (docs/hand-eye.md, "Where the hand-eye default's time goes").
 """
 
 from __future__ import annotations

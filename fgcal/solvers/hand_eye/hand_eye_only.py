@@ -1305,11 +1305,12 @@ def _warm_at(q: HandEyeProblem, values: gtsam.Values) -> None:
 #: put back stop (with a memo): they are scored by one-step folds, which step from near the minimum to the fold's
 #: to first order; the one returned is solved again to 1e-8 from there (``finish`` of
 #: :func:`~fgcal.solvers.core.outliers.solve_hand_eye_robust`, with its frame check)
-CANDIDATE_TOLERANCE = 1e-5
+CANDIDATE_TOLERANCE = 1e-4
 
 #: LM's relative cost decrease at which a fold of :func:`resolved_image_rms` stops (with a memo; the solver's
-#: 1e-8 otherwise): the fold solves only score their left-out images, whose RMS has stopped moving by then (the
-#: verdict's ratio and bound within 1e-4 relative of the 1e-8 stop, docs/hand-eye.md)
+#: 1e-8 otherwise): the fold solves only score their left-out images, and each starts at its one-step solution,
+#: so most stop after one iteration (the verdict's ratio and bound within 0.6 % of folds solved to 1e-5 from the
+#: previous fold's solution, inside the 0.1-1.4 % start dependence of the folds themselves; docs/hand-eye.md)
 RESOLVED_FOLD_TOLERANCE = 1e-3
 
 
