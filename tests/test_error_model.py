@@ -125,7 +125,7 @@ def test_bad_model_names(ur10, text, match):
 
 
 def test_parse_and_missing_mass_model(ur10):
-    assert parse_model("DH + Compliance[2,3]") == ("dh", (1, 2), False, False, False, False, 2)
+    assert parse_model("DH + Compliance[2,3]") == ("dh", (1, 2), False, False, False, False, 2, ())
     assert parse_model("dh+compliance+payload").payload
     with pytest.raises(InputError, match="needs \\+compliance"):
         parse_model("dh+payload")

@@ -176,3 +176,88 @@ def test_cross_validation_does_not_pick_it_on_an_exact_model(tmp_path):
     ds, Q, M, pid = _rows(tracker_set(tmp_path / "clean", m=120, seed=3, repeats=0))
     sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, CANDIDATES, (1.0,), choose_prior=False)
     assert sel.selection.chosen_model == "dh"
+
+
+# ---- harmonic numbers (``kN``): one error at N cycles per revolution (docs/tracker.md "Higher joint harmonics")
+
+def test_harmonic_numbers_names_layout_and_errors(ur10):
+    m = ErrorModel.from_name("dh+compliance[2,3]+periodic[1]k21", ur10)
+    assert (m.name, m.periodic, m.orders, m.harmonics) == ("dh+compliance[2,3]+periodic[1]k21", (0,), (21,), 1)
+    assert m.n_params == 24 + 2 + 2
+    assert m.parameter_names(ur10)[26:] == ["shoulder_pan.periodic_sin21", "shoulder_pan.periodic_cos21"]
+    m2 = ErrorModel.from_name("dh+periodic[1,4] k[21,19-20,3]", ur10)
+    assert m2.name == "dh+periodic[1,4]k[3,19-21]" and m2.orders == (3, 19, 20, 21)
+    assert ErrorModel.from_name(m2.name, ur10).name == m2.name
+    assert ErrorModel.from_name("dh+periodic[2]k[1-2]", ur10).name == "dh+periodic[2]x2"   # 1..K is xK
+    m3 = ErrorModel.from_name("dh+periodic[5k3, 1k17,3k17]", ur10)         # joint-harmonic pairs
+    assert (m3.name, m3.pairs, m3.n_params) == ("dh+periodic[1k17,3k17,5k3]", ((0, 17), (2, 17), (4, 3)), 24 + 6)
+    assert m3.parameter_names(ur10)[24:26] == ["shoulder_pan.periodic_sin17", "shoulder_pan.periodic_cos17"]
+    assert ErrorModel.from_name("dh+periodic[1k3,2k3]", ur10).name == "dh+periodic[1,2]k3"   # a product: kN
+    for text, match in (("dh+periodic[1]k0", "harmonic numbers must be 1..1000"), ("dh+periodic[1]k1001", "1..1000"),
+                        ("dh+periodic[1]k[]", "no joint listed"), ("dh+periodic[1]k2x", "cannot read"),
+                        ("dh+periodic[1k0]", "not a pair JkN"), ("dh+periodic[1k3,2]", "not a pair JkN"),
+                        ("dh+periodic[1k3]x2", "no xK / kN after it"), ("dh+periodic[7k3]", "within 1..6")):
+        with pytest.raises(InputError, match=match):
+            ErrorModel.from_name(text, ur10)
+
+
+def test_harmonic_numbers_jacobians_vs_central_differences_and_apply(ur10, rng, tmp_path):
+    """∂q_eff/∂q and ∂q_eff/∂δ of harmonics 3 and 21 on a reference robot that carries its own (K = 2) periodic
+    errors; apply() gives the same kinematics; the robot file keeps them (21 columns)."""
+    ref = replace(ur10, joint_periodic=1e-4 * rng.standard_normal((6, 2, 2)))
+    for name in ("dh+compliance[2,3]+periodic[1k17,4k3]", "dh+compliance[2,3]+periodic[2,4]k[3,21]"):
+        model = ErrorModel.from_name(name, ur10)
+        d0 = 1e-4 * rng.standard_normal(model.n_params)
+        q = rng.uniform(-np.pi, np.pi, 6)
+        assert_jacobian_close(model.joint_jacobian(ref, d0, q)[0],
+                              numerical_jacobian(lambda x: model.effective_joints(ref, d0, x)[0], q), atol=1e-8)
+        assert_jacobian_close(model.joint_parameter_jacobian(ref, d0, q)[0],
+                              numerical_jacobian(lambda d: model.effective_joints(ref, d, q)[0], d0), atol=1e-8)
+        Qj = rng.uniform(-np.pi, np.pi, (4, 6))
+        J = model.jacobian(ref, d0, Qj)   # space frame: T(δ + dδ) T(δ)⁻¹ ≈ Exp(J dδ), checked by central differences
+        from fgcal.kinematics.lie import log_se3
+        T0 = model.fk(ref, d0, Qj)
+        for i in (24, model.n_params - 1):
+            e = np.zeros(model.n_params)
+            e[i] = 1e-6
+            num = (log_se3(model.fk(ref, d0 + e, Qj) @ np.linalg.inv(T0))
+                   - log_se3(model.fk(ref, d0 - e, Qj) @ np.linalg.inv(T0))) / 2e-6
+            np.testing.assert_allclose(J[:, :, i], num, atol=1e-6)
+    assert_jacobian_close(model.joint_jacobian(ref, d0, q)[0],
+                          numerical_jacobian(lambda x: model.effective_joints(ref, d0, x)[0], q), atol=1e-8)
+    assert_jacobian_close(model.joint_parameter_jacobian(ref, d0, q)[0],
+                          numerical_jacobian(lambda d: model.effective_joints(ref, d, q)[0], d0), atol=1e-8)
+    Q = rng.uniform(-np.pi, np.pi, (5, 6))
+    robot = model.apply(ref, d0)
+    assert robot.joint_periodic.shape == (6, 21, 2)
+    np.testing.assert_allclose(robot.fk(Q), model.fk(ref, d0, Q), atol=1e-12)
+    back = load_robot(save_robot(robot, tmp_path / "k21.yaml"))
+    np.testing.assert_allclose(back.fk(Q), robot.fk(Q), atol=1e-15)
+    v = model.values(ref, d0)
+    assert v["periodic_harmonics"]["shoulder_lift"] == [3, 21] and len(v["periodic_amplitude_urad"]["shoulder_lift"]) == 2
+
+
+K21 = ("dh", "dh+periodic[1]k21")
+
+
+@pytest.fixture(scope="module")
+def k21_set(tmp_path_factory):
+    amp = np.zeros((6, 21))
+    amp[0, 20] = 2e-4                                   # 0.2 mrad at 21 cycles per revolution of joint 1
+    return tracker_set(tmp_path_factory.mktemp("k21"), m=120, seed=3, repeats=0,
+                       periodic=JointPeriodic(amp, np.full((6, 21), 0.7)))
+
+
+def test_recovers_an_injected_21st_harmonic_and_the_cv_picks_it(k21_set):
+    ds, Q, M, pid = _rows(k21_set)
+    model = ErrorModel.from_name("dh+periodic[1]k21", ds.robot)
+    fit = fit_tracker(model, ds.robot, Q, M, POSE, 1e-5, 5e-5, None, "huber", 3.0)
+    np.testing.assert_allclose(fit.robot.joint_periodic[0, 20], k21_set.truth.joint_periodic[0, 20], atol=1e-5)
+    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, K21, (1.0,), choose_prior=False)
+    assert sel.selection.chosen_model == "dh+periodic[1]k21"
+
+
+def test_cv_does_not_pick_a_21st_harmonic_on_an_exact_model(tmp_path):
+    ds, Q, M, pid = _rows(tracker_set(tmp_path / "clean21", m=120, seed=3, repeats=0))
+    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, K21, (1.0,), choose_prior=False)
+    assert sel.selection.chosen_model == "dh"

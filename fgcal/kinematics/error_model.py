@@ -21,6 +21,8 @@ Public API (stable; other modules build on it)::
     model.values(robot, delta)                  # dict of physical values (gains ppm, compliance µrad/Nm, ...)
     parse_model("dh+compliance[2,3]+payload")   # ModelSpec(kind, compliance, gains, payload, gravity, ...)
     parse_model("dh+periodic[1-6]x2")           # ModelSpec(..., periodic=(0, ..., 5), harmonics=2)
+    parse_model("dh+periodic[1]k21")            # ModelSpec(..., periodic=(0,), harmonics=(21,)): harmonic 21 only
+    parse_model("dh+periodic[1k17,5k3]")        # ModelSpec(..., pairs=((0, 17), (4, 3))): joint-harmonic pairs
 
 Models (``kind``), each a chart (a minimal parametrisation) around a reference robot ``R`` (δ = 0 is ``R``):
 
@@ -54,7 +56,11 @@ Optional terms (``+compliance``, ``+compliance[2,3]`` 1-based joints, ``+payload
 * ``periodic`` — joint-angle-periodic errors (gear run-out, an eccentric or elliptic encoder):
   ``q_eff,j += Σ_k a_jk sin(k q_j) + b_jk cos(k q_j)`` [rad], harmonics k = 1..K of the joint's own reading, on
   the listed joints (``periodic[2,3]x1``; without joints every revolute joint, without ``xK`` K = 2), 2K linear
-  parameters per joint (:mod:`fgcal.kinematics.periodic`; the robot carries them as ``joint_periodic``). Prior:
+  parameters per joint (:mod:`fgcal.kinematics.periodic`; the robot carries them as ``joint_periodic``).
+  ``kN`` / ``k[a-b,c]`` instead of ``xK`` lists the harmonic numbers themselves (``periodic[1]k21``: sin / cos(21 q_1)
+  only; ``periodic[1]k[19-21]``), and ``periodic[1k17,3k17,5k3]`` names joint-harmonic pairs, for an error at a
+  higher order than the low harmonics (a gear's or encoder's error at N cycles per revolution; docs/tracker.md
+  "Higher joint harmonics"). Prior:
   zero mean, 0.2 mrad per coefficient, the physical size of a gear's or encoder's once / twice per revolution
   error (:data:`PRIOR_SIGMAS`); the ridge scale does not shrink it. Identifiability: no exact gauge (a constant base /
   tool transform cannot produce a function of q_j), but over a joint range much shorter than a revolution the
@@ -135,7 +141,35 @@ class ModelSpec(NamedTuple):
     payload: bool
     gravity: bool = False
     periodic: tuple[int, ...] | None | bool = False
-    harmonics: int = DEFAULT_HARMONICS
+    harmonics: int | tuple[int, ...] = DEFAULT_HARMONICS
+    #: (0-based joint, harmonic number) pairs of ``+periodic[1k17,3k17,5k3]`` (empty: joints x harmonics)
+    pairs: tuple[tuple[int, int], ...] = ()
+
+
+#: the highest harmonic number a ``+periodic...kN`` term takes (cycles per joint revolution)
+MAX_HARMONIC = 1000
+
+
+def _harmonic_orders(harmonics: int | tuple[int, ...]) -> tuple[int, ...]:
+    """An int K -> (1, ..., K); a tuple of harmonic numbers -> sorted, deduplicated (each 1..MAX_HARMONIC)."""
+    if np.ndim(harmonics) == 0:
+        return tuple(range(1, int(harmonics) + 1))
+    out = tuple(sorted({int(k) for k in harmonics}))
+    if not out or out[0] < 1 or out[-1] > MAX_HARMONIC:
+        raise InputError(f"error model: periodic harmonic numbers must be 1..{MAX_HARMONIC}, got {list(harmonics)}")
+    return out
+
+
+def _pair_list(text: str, model: str) -> tuple[tuple[int, int], ...]:
+    """``"1k17,3k17,5k3"`` (1-based joint k harmonic number) -> ((0, 17), (2, 17), (4, 3)), sorted, or an InputError."""
+    out = set()
+    for item in (x.strip() for x in text.split(",")):
+        mr = re.fullmatch(r"([0-9]+)\s*k\s*([0-9]+)", item)
+        if not mr or int(mr.group(1)) < 1 or not 1 <= int(mr.group(2)) <= MAX_HARMONIC:
+            raise InputError(f"error model {model!r}: +periodic[{text}]: {item!r} is not a pair JkN of a 1-based joint "
+                             f"J and a harmonic number 1 <= N <= {MAX_HARMONIC} (e.g. [1k17,3k17,5k3])")
+        out.add((int(mr.group(1)) - 1, int(mr.group(2))))
+    return tuple(sorted(out))
 
 
 def _joint_list(text: str, model: str, term: str) -> tuple[int, ...]:
@@ -175,7 +209,8 @@ def parse_model(text: str) -> ModelSpec:
                          "(optionally +compliance, +compliance[2,3], +gains, +periodic[1-6]x2)")
     compliance: tuple[int, ...] | None | bool = False
     periodic: tuple[int, ...] | None | bool = False
-    harmonics = DEFAULT_HARMONICS
+    harmonics: int | tuple[int, ...] = DEFAULT_HARMONICS
+    spec_pairs: tuple[tuple[int, int], ...] = ()
     gains = payload = gravity = False
     seen: set[str] = set()
     for term in parts[1:]:
@@ -184,19 +219,36 @@ def parse_model(text: str) -> ModelSpec:
             raise InputError(f"error model {text!r}: term +{head} given twice")
         seen.add(head)
         mt = re.fullmatch(r"compliance(?:\[([^\]]*)\])?", term)
-        mp = re.fullmatch(r"periodic(?:\[([^\]]*)\])?(?:\s*x\s*([0-9]+))?", term)
+        mp = re.fullmatch(r"periodic(?:\[([^\]]*)\])?(?:\s*x\s*([0-9]+)|\s*k\s*(?:\[([^\]]*)\]|([0-9]+)))?", term)
         if mt:
             compliance = None if mt.group(1) is None else _joint_list(mt.group(1), text, "compliance")
         elif mp:
+            if mp.group(1) is not None and "k" in mp.group(1):
+                pairs = _pair_list(mp.group(1), text)
+                if mp.group(2) is not None or mp.group(3) is not None or mp.group(4) is not None:
+                    raise InputError(f"error model {text!r}: +periodic[{mp.group(1)}] lists joint-harmonic pairs; "
+                                     "no xK / kN after it")
+                periodic = tuple(sorted({j for j, _ in pairs}))
+                harmonics = tuple(sorted({k for _, k in pairs}))
+                spec_pairs = pairs
+                continue
             periodic = None if mp.group(1) is None else _joint_list(mp.group(1), text, "periodic")
             if mp.group(2) is not None:
                 harmonics = int(mp.group(2))
                 if not 1 <= harmonics <= 8:
                     raise InputError(f"error model {text!r}: +periodic...x{harmonics}: the harmonic count must be "
                                      "1..8 (harmonics k = 1..K of the joint angle)")
+            elif mp.group(3) is not None or mp.group(4) is not None:
+                ks = (int(mp.group(4)),) if mp.group(4) is not None else tuple(
+                    j + 1 for j in _joint_list(mp.group(3), text, "periodic...k"))
+                if not all(1 <= k <= MAX_HARMONIC for k in ks):
+                    raise InputError(f"error model {text!r}: +periodic...k: harmonic numbers must be "
+                                     f"1..{MAX_HARMONIC}, got {list(ks)}")
+                harmonics = ks
         elif term.startswith("periodic"):
-            raise InputError(f"error model {text!r}: cannot read {term!r}; write +periodic, +periodic[2,3] or "
-                             "+periodic[1-6]x2 (1-based joints, x the number of harmonics)")
+            raise InputError(f"error model {text!r}: cannot read {term!r}; write +periodic, +periodic[2,3], "
+                             "+periodic[1-6]x2 (1-based joints, x the number of harmonics) or +periodic[1]k21 "
+                             "(k the harmonic numbers: k21, k[19-21])")
         elif term == "gains":
             gains = True
         elif term == "payload":
@@ -211,7 +263,7 @@ def parse_model(text: str) -> ModelSpec:
         if flag and compliance is False:
             raise InputError(f"error model {text!r}: +{term} needs +compliance (the {term} acts through the "
                              "compliance)")
-    return ModelSpec(parts[0], compliance, gains, payload, gravity, periodic, harmonics)
+    return ModelSpec(parts[0], compliance, gains, payload, gravity, periodic, harmonics, spec_pairs)
 
 
 def split_model_list(text: str) -> list[str]:
@@ -249,7 +301,8 @@ class ErrorModel:
 
     def __init__(self, kind: str, n_joints: int, compliance: tuple[int, ...] = (), gains: bool = False,
                  estimate_home: bool = False, payload: bool = False, gravity: bool = False,
-                 periodic: tuple[int, ...] = (), harmonics: int = DEFAULT_HARMONICS) -> None:
+                 periodic: tuple[int, ...] = (), harmonics: int | tuple[int, ...] = DEFAULT_HARMONICS,
+                 pairs: tuple[tuple[int, int], ...] = ()) -> None:
         if kind not in MODEL_KINDS:
             raise InputError(f"error model kind must be one of {MODEL_KINDS}, got {kind!r}")
         if gains and kind == "poe":
@@ -267,32 +320,39 @@ class ErrorModel:
         if gravity and not comp:
             raise InputError("error model: the gravity term needs compliance joints (it acts through them)")
         self.gravity = bool(gravity)
+        if pairs:   # joint-harmonic pairs: the joints and harmonic numbers they name
+            pairs = tuple(sorted({(int(j), int(k)) for j, k in pairs}))
+            periodic, harmonics = tuple(sorted({j for j, _ in pairs})), tuple(sorted({k for _, k in pairs}))
         per_j = tuple(sorted({int(j) for j in periodic}))
         if any(j < 0 or j >= n_joints for j in per_j):
             raise InputError(f"error model: periodic joints must be within 1..{n_joints}, got "
                              f"{[j + 1 for j in per_j]}")
-        if per_j and not 1 <= int(harmonics) <= 8:
+        if per_j and np.ndim(harmonics) == 0 and not 1 <= int(harmonics) <= 8:
             raise InputError(f"error model: the periodic term needs 1..8 harmonics, got {harmonics}")
-        self.periodic, self.harmonics = per_j, int(harmonics) if per_j else 0
+        #: the harmonic numbers of the periodic term (1..K for ``xK``); ``harmonics`` is their count
+        self.orders = _harmonic_orders(harmonics) if per_j else ()
+        self.periodic, self.harmonics = per_j, len(self.orders)
+        #: (joint, harmonic number) of each sin / cos parameter pair, joint-major (joints x orders without ``pairs``)
+        self.pairs = pairs or tuple((j, k) for j in per_j for k in self.orders)
         per = {"frames": 0, "offsets": 1, "dh": 4, "poe": 6}[kind] + (1 if gains else 0)
         self._per_joint = per
         self._i_comp = per * self.n_joints
         self._i_pay = self._i_comp + len(comp)
         self._i_grav = self._i_pay + (1 if payload else 0)
         self._i_per = self._i_grav + (2 if gravity else 0)
-        self._i_home = self._i_per + 2 * self.harmonics * len(per_j)
+        self._i_home = self._i_per + 2 * len(self.pairs)
         self.n_params = self._i_home + (6 if estimate_home else 0)
 
     @classmethod
     def from_name(cls, name: str, robot: Robot, estimate_home: bool = False) -> ErrorModel:
         """Build from a name like ``"dh+compliance"``; ``+compliance`` without joints picks them from the mass model."""
-        kind, comp, gains, payload, gravity, per, harmonics = parse_model(name)
+        kind, comp, gains, payload, gravity, per, harmonics, pairs = parse_model(name)
         if comp is None:
             comp = default_compliance_joints(robot)
         if per is None:
             per = tuple(i for i, j in enumerate(robot.joints) if j.type == "revolute")
         model = cls(kind, robot.n_joints, () if comp is False else comp, gains, estimate_home, payload, gravity,
-                    () if per is False else per, harmonics)
+                    () if per is False else per, harmonics, pairs)
         model.check_robot(robot)
         return model
 
@@ -307,12 +367,22 @@ class ErrorModel:
             out += "+gravity"
         if self.gains:
             out += "+gains"
-        if self.periodic:
+        if self.periodic and not self.is_product:
+            out += "+periodic[" + ",".join(f"{j + 1}k{k}" for j, k in self.pairs) + "]"
+        elif self.periodic and self.orders == tuple(range(1, self.harmonics + 1)):
             out += f"+periodic[{_joint_text(self.periodic)}]x{self.harmonics}"
+        elif self.periodic:
+            ks = str(self.orders[0]) if len(self.orders) == 1 else f"[{_joint_text(tuple(k - 1 for k in self.orders))}]"
+            out += f"+periodic[{_joint_text(self.periodic)}]k{ks}"
         return out + ("+home" if self.estimate_home else "")
 
     def __repr__(self) -> str:
         return f"ErrorModel({self.name!r}, {self.n_params} parameters)"
+
+    @property
+    def is_product(self) -> bool:
+        """The periodic term is every listed joint times every harmonic number (``xK`` / ``kN`` names)."""
+        return len(self.pairs) == len(self.periodic) * len(self.orders)
 
     @property
     def free_twists(self) -> bool:
@@ -352,8 +422,8 @@ class ErrorModel:
         out += [("payload.mass", "kg", "payload_kg")] if self.payload else []
         out += [("gravity.tilt_a1", "rad", "gravity_rad"), ("gravity.tilt_a2", "rad", "gravity_rad")] \
             if self.gravity else []
-        out += [(f"{robot.joint_names[j]}.periodic_{f}{k}", "rad", "periodic_rad") for j in self.periodic
-                for k in range(1, self.harmonics + 1) for f in ("sin", "cos")]
+        out += [(f"{robot.joint_names[j]}.periodic_{f}{k}", "rad", "periodic_rad") for j, k in self.pairs
+                for f in ("sin", "cos")]
         if self.estimate_home:
             out += [(f"home.{c}", u, k) for c, u, k in (("rx", "rad", "home_rad"), ("ry", "rad", "home_rad"),
                                                           ("rz", "rad", "home_rad"), ("x", "m", "home_m"),
@@ -498,10 +568,10 @@ class ErrorModel:
         """(n, K', 2) periodic coefficients: the robot's own (``joint_periodic``) plus δ's (None: neither)."""
         if not self.periodic and robot.joint_periodic is None:
             return None
-        C = padded(robot.joint_periodic, self.n_joints, self.harmonics)
+        C = padded(robot.joint_periodic, self.n_joints, self.orders[-1] if self.orders else 1)
         if self.periodic:
-            d = delta[self._i_per: self._i_home].reshape(len(self.periodic), self.harmonics, 2)
-            C[list(self.periodic), : self.harmonics] += d
+            d = delta[self._i_per: self._i_home].reshape(len(self.pairs), 2)
+            C[[j for j, _ in self.pairs], [k - 1 for _, k in self.pairs]] += d
         return C
 
     def effective_joints(self, robot: Robot, delta: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -541,10 +611,8 @@ class ErrorModel:
             for k in range(2):
                 D[:, :, self._i_grav + k] = c[None] * gravity_torque(replace(mm, gravity_base=dg[:, k]), Q)
         if self.periodic:
-            B = periodic_basis(Q[:, list(self.periodic)], self.harmonics).reshape(len(Q), len(self.periodic), -1)
-            w = 2 * self.harmonics
-            for i, j in enumerate(self.periodic):
-                D[:, j, self._i_per + w * i: self._i_per + w * (i + 1)] = B[:, i]
+            for i, (j, k) in enumerate(self.pairs):
+                D[:, j, self._i_per + 2 * i: self._i_per + 2 * i + 2] = periodic_basis(Q[:, j], (k,))[:, 0]
         return D
 
     def joint_jacobian(self, robot: Robot, delta: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -615,13 +683,18 @@ class ErrorModel:
 
     def values(self, robot: Robot, delta: np.ndarray) -> dict:
         """Physical values at δ: ``joint_gain_ppm``, ``pitch_m``, ``offset_rad``, ``compliance_urad_per_nm`` (and
-        with ``+periodic`` ``periodic_amplitude_urad``: per joint, the amplitude √(a² + b²) of each harmonic)."""
+        with ``+periodic`` ``periodic_amplitude_urad``: per joint, the amplitude √(a² + b²) of each harmonic; with
+        ``kN`` harmonic numbers or ``JkN`` pairs, of those, listed per joint in ``periodic_harmonics``)."""
         delta = self._check_delta(delta)
         per = {}
         if self.periodic:
             C = self._periodic_values(robot, delta)
-            per = {"periodic_amplitude_urad": {robot.joint_names[j]: (1e6 * np.hypot(C[j, :, 0], C[j, :, 1])).tolist()
-                                               for j in self.periodic}}
+            plain = self.is_product and self.orders == tuple(range(1, self.harmonics + 1))
+            ks = {j: [k for jj, k in self.pairs if jj == j] for j in self.periodic}
+            per = {"periodic_amplitude_urad": {
+                robot.joint_names[j]: (1e6 * np.hypot(*C[j, [k - 1 for k in ks[j]]].T)).tolist() for j in self.periodic}}
+            if not plain:   # harmonic numbers other than 1..K: the amplitudes are of these, per joint
+                per["periodic_harmonics"] = {robot.joint_names[j]: ks[j] for j in self.periodic}
         tw = self.twists(robot, delta)
         gains = np.linalg.norm(tw[:, :3], axis=1)
         c = self._compliance_values(robot, delta)
@@ -679,5 +752,6 @@ class ErrorModel:
         return Gauge(*(np.stack(c, axis=1) for c in zip(*cols, strict=True)))
 
 
-__all__ = ["DEFAULT_HARMONICS", "ErrorModel", "Gauge", "MODEL_KINDS", "ModelSpec", "PRIOR_SIGMAS", "TERMS",
+__all__ = ["DEFAULT_HARMONICS", "ErrorModel", "Gauge", "MAX_HARMONIC", "MODEL_KINDS", "ModelSpec", "PRIOR_SIGMAS",
+           "TERMS",
            "default_compliance_joints", "parse_model", "split_model_list"]

@@ -16,9 +16,11 @@ import numpy as np
 from fgcal.errors import InputError
 
 
-def periodic_basis(q: np.ndarray, harmonics: int) -> np.ndarray:
-    """(..., K, 2) ``[sin(k q), cos(k q)]`` for k = 1..K of joint values ``q`` (...) [rad]."""
-    kq = np.asarray(q, float)[..., None] * np.arange(1, int(harmonics) + 1)
+def periodic_basis(q: np.ndarray, harmonics: int | tuple[int, ...]) -> np.ndarray:
+    """(..., K, 2) ``[sin(k q), cos(k q)]`` for k = 1..K (``harmonics`` an int K) or for the listed harmonic numbers
+    (a tuple, e.g. ``(21,)``) of joint values ``q`` (...) [rad]."""
+    ks = np.arange(1, int(harmonics) + 1) if np.ndim(harmonics) == 0 else np.asarray(harmonics, float)
+    kq = np.asarray(q, float)[..., None] * ks
     return np.stack([np.sin(kq), np.cos(kq)], axis=-1)
 
 

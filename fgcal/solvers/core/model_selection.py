@@ -128,7 +128,7 @@ def periodic_joints(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np
     w = 2 * model.harmonics
     while joints:
         m = ErrorModel(model.kind, model.n_joints, model.compliance, model.gains, model.estimate_home, model.payload,
-                       model.gravity, tuple(joints), model.harmonics)
+                       model.gravity, tuple(joints), model.orders)
         lin = linearise(m, robot, m.zero(), frames[0], frames[1], Q, measured, kind, weights, loss, loss_k)
         i0 = m.n_params - 2 * m.harmonics * len(joints)
         ind = block_independence(lin.A, [list(range(i0 + w * i, i0 + w * (i + 1))) for i in range(len(joints))])
@@ -171,7 +171,7 @@ def candidate_models(candidates: Sequence[str], robot: Robot, Q: np.ndarray, wha
             if not joints:
                 continue
             model = ErrorModel(model.kind, model.n_joints, model.compliance, model.gains, model.estimate_home,
-                               model.payload, model.gravity, joints, model.harmonics)
+                               model.payload, model.gravity, joints, model.orders)
         if all(m.name != model.name for m in out):
             out.append(model)
     return out
