@@ -49,14 +49,20 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fgcal import ErrorModel, atomic_write_text, load_ipa_series, load_robot, split_by_pose  # noqa: E402
-from fgcal.experiments import DEFAULT_PRIOR_SCALES, blocked_splits, fit_tracker  # noqa: E402
-from fgcal.factors.robust import robust_scale  # noqa: E402
-from fgcal.factors.tracker import model_tracker_residual, raw_errors, whitening  # noqa: E402
-from fgcal.kinematics.chain import prefix_products, space_jacobian  # noqa: E402
-from fgcal.kinematics.gravity import _subtree, gravity_torque  # noqa: E402
-from fgcal.kinematics.lie import exp_se3  # noqa: E402
-from fgcal.solvers.core.model_selection import grouped_kfold  # noqa: E402
+from fgcal import ErrorModel, atomic_write_text, exp_se3, gravity_torque, load_ipa_series, load_robot, split_by_pose  # noqa: E402
+from fgcal.experiments import (  # noqa: E402
+    DEFAULT_PRIOR_SCALES,
+    blocked_splits,
+    fit_tracker,
+    grouped_kfold,
+    model_tracker_residual,
+    prefix_products,
+    raw_errors,
+    robust_scale,
+    space_jacobian,
+    subtree_moments,
+)
+from fgcal.experiments import tracker_whitening as whitening  # noqa: E402
 from tools._machine import machine_line  # noqa: E402
 
 SIG = (2.344e-4, 4.867e-4)          # the default's estimated whitening on B's 80 % (study-periodic.json)
@@ -64,6 +70,9 @@ TRANSFER_SIG = (2.5e-4, 5e-4)       # the base re-fit on D / A (as studies/study
 BASE = "dh+compliance[2,3]"
 PRIORS = {"tilt": 20e-6, "bend": 10e-6, "sign": 3e-4, "knee": 3e-4, "harm": 2e-4}
 KNEE = {"sign": 0.05, "knee": 0.25}
+#: the forward harmonic selection scores the scan chosen inside each blocked fold (nested; else the pair chosen on
+#: all rows: optimistic, it keeps noise harmonics on clean renders)
+NESTED: bool | str = True
 
 
 def _peak_torque(robot) -> np.ndarray:  # noqa: ANN001
@@ -78,7 +87,7 @@ def term_columns(robot, Q: np.ndarray, term: str, joints: tuple[int, ...]) -> np
     g = mm.gravity_base
     P = prefix_products(mm.twists, Q)
     Js = np.swapaxes(space_jacobian(mm.twists, P), 1, 2)            # (m, n, 6)
-    _, S, Mass = _subtree(mm, Q)
+    _, S, Mass = subtree_moments(mm, Q)
     out = []
     for j in joints:
         w, v = Js[:, j, :3], Js[:, j, 3:]
@@ -269,21 +278,36 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "datasets" / "ipa-ur10-lasertracker")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "studies" / "study-load-terms.json")
     ap.add_argument("--only", default="", help="';' list of candidate labels to run (default all)")
+    ap.add_argument("--rendered", type=int, default=5, help="rendered seeds of the clean-render check (0: skip)")
+    ap.add_argument("--nested", choices=("blocked", "kfold", "no"), default="blocked",
+                    help="the forward rule's folds: the scan inside each blocked / random fold, or no nesting")
+    ap.add_argument("--graph", default="", help="'NAME80;NAMEB': only the graph check of these two models")
     ap.add_argument("--only-own", action="store_true", help="skip the harmonics section on B (own splits only)")
     args = ap.parse_args()
     t_start = time.time()
+    global NESTED
+    NESTED = {"blocked": True, "kfold": "kfold", "no": False}[args.nested]
     robot = load_robot(ROOT / "configs" / "robots" / "ur10.yaml")
     B, D = load_ipa_series(args.data / "Series_B"), load_ipa_series(args.data / "Series_D")
     A = load_ipa_series(args.data / "Series_A", max_rows=1500, seed=0)
     cal = split_by_pose(B.pose_id, 0.8, 0)[0]
     Qc, Mc, pid = B.Q[cal], B.T_tracker_probe[cal], B.pose_id[cal]
     splits = grouped_kfold(pid, 5, 0) + blocked_splits(Qc, pid, (0, 1, 2), 0.2, robot.joint_names)
-    out: dict = {"machine": machine_line(), "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    out: dict = {"nested": args.nested, "machine": machine_line(),
+                 "date_utc": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                  "sigmas": SIG, "base": BASE, "priors": PRIORS, "knee_share": KNEE, "candidates": []}
 
     def log(msg: str) -> None:
         print(f"[{time.time() - t_start:6.0f} s, load {os.getloadavg()[0]:.1f}] {msg}", flush=True)
 
+    if args.graph:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            out["graph"] = graph_section(args.data, dict(zip(("80", "B"), args.graph.split(";"), strict=True)),
+                                         Path(tmp), log)
+        atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
+        return
     # starts: the default's dense fit on the part and on all of B (fit_tracker, the CV's own)
     m0 = ErrorModel.from_name(BASE, robot)
     starts = {}
@@ -352,15 +376,24 @@ def main() -> None:
     if not args.only_own:
         out["harmonics"] = harmonics_section(robot, B, D, A, cal, log)
     out["own_split"] = own_split_section(robot, {"D": D, "A": A}, B.T_tool_probe_init, log)
+    if args.rendered:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            out["rendered"] = rendered_section(args.rendered, Path(tmp), log)
     out["wall_s"] = time.time() - t_start
     atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
     log(f"written {args.out}")
 
 
 def harmonic_scan(aug: Aug, x: dict, e: np.ndarray, J: np.ndarray, Q: np.ndarray, joints: tuple[int, ...],
-                  kmax: int, kmin: int = 1) -> list[tuple[float, int, int]]:
+                  kmax: int, kmin: int = 1, rows: np.ndarray | None = None) -> list[tuple[float, int, int]]:
     """Predicted cost decrease (one Gauss-Newton step, Schur complement) of adding sin / cos(k q_j) of joint j to
-    ``aug``'s model at its fit ``x`` (e, J its linearisation): [(decrease, j, k)], best first."""
+    ``aug``'s model at its fit ``x`` (e, J its linearisation): [(decrease, j, k)], best first. ``rows``: only these
+    measurements (a fold's calibration rows)."""
+    if rows is not None:
+        r6 = np.repeat(rows, 6)
+        e, J, Q = e[r6], J[r6], Q[rows]
     pw = aug.prior_w(1.0)
     q = len(pw)
     H = J.T @ J
@@ -387,8 +420,32 @@ def harmonic_scan(aug: Aug, x: dict, e: np.ndarray, J: np.ndarray, Q: np.ndarray
     return sorted(out, reverse=True)
 
 
+def nested_scores(aug: Aug, x: dict, e: np.ndarray, J: np.ndarray, Q, M, splits, joints, kmax: int, kmin: int,  # noqa: ANN001
+                  kind: str = "blocked") -> tuple[list[float], list[tuple[int, int]]]:
+    """Blocked-fold scores of "the current model + the harmonic the scan picks on the fold's own calibration rows"
+    (one GN step from ``x`` without the fold's rows, the new pair at zero): the CV of the scan itself, without the
+    selection bias of a harmonic chosen on all rows."""
+    p0 = aug.model.n_params + aug.k
+    m = len(Q)
+    Jb = J[:, p0:p0 + 6].reshape(m, 6, 6)
+    scores, picks = [], []
+    for sp in splits:
+        if sp.kind != kind:
+            continue
+        _, j, k = harmonic_scan(aug, x, e, J, Q, joints, kmax, kmin, rows=sp.calibration)[0]
+        trial = Aug(aug.robot, BASE, aug.terms + [(f"harm{k}", (j,))])
+        A = trial.columns(Q)[:, :, -2:]
+        Jn = (Jb @ A).reshape(m * 6, 2)
+        J2 = np.concatenate([J[:, :p0], Jn, J[:, p0:]], axis=1)
+        x2 = {**x, "theta": np.concatenate([x["theta"], np.zeros(2)])}
+        sc = trial.fold_scores(x2, e, J2, Q, M, [sp], 1.0)[kind][0]
+        scores.append(sc)
+        picks.append((j + 1, k))
+    return scores, picks
+
+
 def forward_harmonics(robot, Q, M, pid, start: dict, joints: tuple[int, ...], kmax: int, log, steps: int = 8,  # noqa: ANN001
-                      kmin: int = 1) -> tuple[list, list]:
+                      kmin: int = 1, nested: bool = False) -> tuple[list, list]:
     """Greedy: the harmonic (j, k) of the largest predicted decrease on these rows, kept while the CV's paired
     one-SE rule (blocked folds, one GN step each, prior scale 1) prefers the larger model."""
     splits = grouped_kfold(pid, 5, 0) + blocked_splits(Q, pid, (0, 1, 2), 0.2, robot.joint_names)
@@ -404,12 +461,18 @@ def forward_harmonics(robot, Q, M, pid, start: dict, joints: tuple[int, ...], km
         x2, e2, J2 = a2.fit(Q, M, 1.0, {**x, "theta": np.concatenate([x["theta"], np.zeros(2)])})
         sc = a2.fold_scores(x2, e2, J2, Q, M, splits, 1.0)
         beats, dm, dse = paired_beats(sc["blocked"], cur["blocked"])
+        picks = None
+        if nested:   # the rule scores the scan chosen inside each fold, not the pair chosen on all rows
+            kind = "kfold" if nested == "kfold" else "blocked"
+            ns, picks = nested_scores(aug, x, e, J, Q, M, splits, joints, kmax, kmin, kind)
+            beats, dm, dse = paired_beats(ns, cur[kind])
         history.append({"joint": j + 1, "k": k, "predicted_decrease": dec,
                         "blocked_mean_mm": float(np.mean(sc["blocked"])), "kfold_mean_mm": float(np.mean(sc["kfold"])),
-                        "paired_diff_mm": dm, "paired_se_mm": dse,
+                        "paired_diff_mm": dm, "paired_se_mm": dse, "fold_picks": picks,
                         "kept": beats})
         log(f"   forward: + joint {j + 1} k {k} (decrease {dec:.1f}): blocked {np.mean(sc['blocked']):.4f} "
-            f"(Δ {dm:+.4f} ± {dse:.4f}) kfold {np.mean(sc['kfold']):.4f} -> {'kept' if beats else 'stop'}")
+            f"(Δ {dm:+.4f} ± {dse:.4f}{', nested' if nested else ''}) kfold {np.mean(sc['kfold']):.4f} "
+            f"{picks or ''} -> {'kept' if beats else 'stop'}")
         if not beats:
             break
         terms, aug, x, e, J, cur = trial, a2, x2, e2, J2, sc
@@ -436,7 +499,7 @@ def harmonics_section(robot, B, D, A, cal: np.ndarray, log) -> dict:  # noqa: AN
             Q, M, pid = B.Q[sel], B.T_tracker_probe[sel], B.pose_id[sel]
             f = fit_tracker(m0, robot, Q, M, "pose", *SIG, 1.0, T_tool_probe0=B.T_tool_probe_init)
             st = {"delta": f.delta, "Xb": f.T_tracker_base, "Xt": f.T_tool_probe}
-            terms, hist = forward_harmonics(robot, Q, M, pid, st, tuple(range(6)), 400, log, kmin=kmin)
+            terms, hist = forward_harmonics(robot, Q, M, pid, st, tuple(range(6)), 400, log, kmin=kmin, nested=NESTED)
             aug = Aug(robot, BASE, terms)
             splits = grouped_kfold(pid, 5, 0) + blocked_splits(Q, pid, (0, 1, 2), 0.2, robot.joint_names)
             x, e, J = aug.fit(Q, M, 1.0, st)
@@ -482,7 +545,7 @@ def own_split_section(robot, series: dict, probe0: np.ndarray, log) -> dict:  # 
         for label, terms in (("default", []), ("harmonics", None)):
             hist = []
             if terms is None:
-                terms, hist = forward_harmonics(robot, Q, M, pid, st, tuple(range(6)), 400, log, kmin=3)
+                terms, hist = forward_harmonics(robot, Q, M, pid, st, tuple(range(6)), 400, log, kmin=3, nested=NESTED)
             aug = Aug(robot, BASE, terms)
             x, e, J = aug.fit(Q, M, 1.0, st)
             scale = _ridge(aug, x, e, J, Q, M, splits)
@@ -492,6 +555,62 @@ def own_split_section(robot, series: dict, probe0: np.ndarray, log) -> dict:  # 
             log(f" own split {name} {label}: {row[label]['chosen']} scale {scale}: held-out "
                 f"{row[label]['held_out_mean_mm']:.4f}")
         out[name] = row
+    return out
+
+
+def rendered_section(seeds: int, work: Path, log) -> dict:  # noqa: ANN001
+    """The procedure on rendered tracker sets (tests/tracker_sets.py, 160 + 10 configurations, the render's declared
+    whitening 1e-5 m / 5e-5 rad): exact-model truth (``perturbed``: nothing to find) and compliant truth (the
+    default model is exact for it): how often does the forward scan keep a harmonic where there is none?"""
+    global SIG
+    from fgcal import load_dataset
+    from tests.tracker_sets import tracker_set
+
+    keep, SIG = SIG, (1e-5, 5e-5)
+    rows = []
+    try:
+        for seed in range(seeds):
+            for truth in ("perturbed", "compliant"):
+                ds = load_dataset(tracker_set(work / f"{truth}{seed}", seed=seed, truth=truth).path)
+                Q, M, pid = ds.samples.joints, ds.samples.measured, ds.samples.pose_id
+                robot = ds.robot
+                f = fit_tracker(ErrorModel.from_name(BASE, robot), robot, Q, M, "pose", *SIG, 1.0)
+                st = {"delta": f.delta, "Xb": f.T_tracker_base, "Xt": f.T_tool_probe}
+                terms, hist = forward_harmonics(robot, Q, M, pid, st, tuple(range(6)), 400, log, kmin=3, nested=NESTED)
+                rows.append({"seed": seed, "truth": truth, "kept": [[j[0] + 1, int(t[4:])] for t, j in terms],
+                             "first_step": hist[0] if hist else None})
+                log(f"  rendered seed {seed} {truth}: kept {rows[-1]['kept']}")
+    finally:
+        SIG = keep
+    return {"rows": rows}
+
+
+def graph_section(data: Path, names: dict, work: Path, log) -> dict:  # noqa: ANN001
+    """The models the forward selection chose, given by name to the library's default solve path
+    (``solve_measurements``: GTSAM graph, the dataset's own split, whitening as the dense study, no CV): B's held-out
+    20 % (``names["80"]``), and calibrated on all of B (``names["B"]``) B -> D / B -> A (base re-fitted)."""
+    from dataclasses import replace as _replace
+
+    from fgcal import import_ipa_series, load_dataset, solve_measurements
+    from studies.study_tracker_defaults import _transfer
+
+    ds = load_dataset(import_ipa_series(data / "Series_B", work / "B"))
+    all_cal = _replace(ds, samples=_replace(ds.samples, split=np.full(len(ds.samples.split), "calibration")))
+    D, A = load_ipa_series(data / "Series_D"), load_ipa_series(data / "Series_A", max_rows=1500, seed=0)
+    kw = {"prior_scale": 0.01, "estimate_noise": False, "sigma_xyz": SIG[0], "sigma_rot": SIG[1]}
+    out: dict = {}
+    for label, name in (("default", BASE), ("harmonics", None)):
+        n80, nB = (name, name) if name else (names["80"], names["B"])
+        t = time.process_time()
+        r = solve_measurements(ds, model=n80, **kw)
+        cpu80 = time.process_time() - t
+        rb = solve_measurements(all_cal, model=nB, **kw)
+        out[label] = {"model_80": r.options.get("model"),
+                      "held_out_mean_mm": r.metrics["validation"]["position_mean_mm"],
+                      "verdict": r.verdict.status if r.verdict else None, "cpu_80_s": cpu80,
+                      "model_B": rb.options.get("model"), "B_to_D_mean_mm": _transfer(rb, D),
+                      "B_to_A_mean_mm": _transfer(rb, A)}
+        log(f" graph {label}: {out[label]}")
     return out
 
 

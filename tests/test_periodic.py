@@ -13,6 +13,7 @@ from fgcal.errors import InputError, RobotFileError
 from fgcal.factors.tracker import whitening
 from fgcal.io.robot_file import load_robot, save_robot
 from fgcal.kinematics.error_model import PRIOR_SIGMAS, ErrorModel, parse_model
+from fgcal.kinematics.lie import log_se3
 from fgcal.kinematics.periodic import periodic_error, periodic_rate
 from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.identifiability import block_independence
@@ -201,32 +202,33 @@ def test_harmonic_numbers_names_layout_and_errors(ur10):
             ErrorModel.from_name(text, ur10)
 
 
-def test_harmonic_numbers_jacobians_vs_central_differences_and_apply(ur10, rng, tmp_path):
-    """∂q_eff/∂q and ∂q_eff/∂δ of harmonics 3 and 21 on a reference robot that carries its own (K = 2) periodic
-    errors; apply() gives the same kinematics; the robot file keeps them (21 columns)."""
-    ref = replace(ur10, joint_periodic=1e-4 * rng.standard_normal((6, 2, 2)))
-    for name in ("dh+compliance[2,3]+periodic[1k17,4k3]", "dh+compliance[2,3]+periodic[2,4]k[3,21]"):
-        model = ErrorModel.from_name(name, ur10)
-        d0 = 1e-4 * rng.standard_normal(model.n_params)
-        q = rng.uniform(-np.pi, np.pi, 6)
-        assert_jacobian_close(model.joint_jacobian(ref, d0, q)[0],
-                              numerical_jacobian(lambda x: model.effective_joints(ref, d0, x)[0], q), atol=1e-8)
-        assert_jacobian_close(model.joint_parameter_jacobian(ref, d0, q)[0],
-                              numerical_jacobian(lambda d: model.effective_joints(ref, d, q)[0], d0), atol=1e-8)
-        Qj = rng.uniform(-np.pi, np.pi, (4, 6))
-        J = model.jacobian(ref, d0, Qj)   # space frame: T(δ + dδ) T(δ)⁻¹ ≈ Exp(J dδ), checked by central differences
-        from fgcal.kinematics.lie import log_se3
-        T0 = model.fk(ref, d0, Qj)
-        for i in (24, model.n_params - 1):
-            e = np.zeros(model.n_params)
-            e[i] = 1e-6
-            num = (log_se3(model.fk(ref, d0 + e, Qj) @ np.linalg.inv(T0))
-                   - log_se3(model.fk(ref, d0 - e, Qj) @ np.linalg.inv(T0))) / 2e-6
-            np.testing.assert_allclose(J[:, :, i], num, atol=1e-6)
+def _check_jacobians(model, ref, rng):
+    """∂q_eff/∂q, ∂q_eff/∂δ and the space-frame pose Jacobian of ``model`` on ``ref`` against central differences."""
+    d0 = 1e-4 * rng.standard_normal(model.n_params)
+    q = rng.uniform(-np.pi, np.pi, 6)
     assert_jacobian_close(model.joint_jacobian(ref, d0, q)[0],
                           numerical_jacobian(lambda x: model.effective_joints(ref, d0, x)[0], q), atol=1e-8)
     assert_jacobian_close(model.joint_parameter_jacobian(ref, d0, q)[0],
                           numerical_jacobian(lambda d: model.effective_joints(ref, d, q)[0], d0), atol=1e-8)
+    Q = rng.uniform(-np.pi, np.pi, (4, 6))
+    J = model.jacobian(ref, d0, Q)     # space frame: T(δ + dδ) T(δ)⁻¹ ≈ Exp(J dδ)
+    T0inv = np.linalg.inv(model.fk(ref, d0, Q))
+    for i in (24, model.n_params - 1):
+        e = np.zeros(model.n_params)
+        e[i] = 1e-6
+        num = (log_se3(model.fk(ref, d0 + e, Q) @ T0inv) - log_se3(model.fk(ref, d0 - e, Q) @ T0inv)) / 2e-6
+        np.testing.assert_allclose(J[:, :, i], num, atol=1e-6)
+    return d0
+
+
+def test_harmonic_numbers_jacobians_vs_central_differences_and_apply(ur10, rng, tmp_path):
+    """Harmonic numbers (3 and 21 on two joints) and joint-harmonic pairs on a reference robot that carries its own
+    (K = 2) periodic errors: Jacobians against central differences; apply() gives the same kinematics; the robot file
+    keeps them (21 columns)."""
+    ref = replace(ur10, joint_periodic=1e-4 * rng.standard_normal((6, 2, 2)))
+    _check_jacobians(ErrorModel.from_name("dh+compliance[2,3]+periodic[1k17,4k3]", ur10), ref, rng)
+    model = ErrorModel.from_name("dh+compliance[2,3]+periodic[2,4]k[3,21]", ur10)
+    d0 = _check_jacobians(model, ref, rng)
     Q = rng.uniform(-np.pi, np.pi, (5, 6))
     robot = model.apply(ref, d0)
     assert robot.joint_periodic.shape == (6, 21, 2)
@@ -234,7 +236,8 @@ def test_harmonic_numbers_jacobians_vs_central_differences_and_apply(ur10, rng, 
     back = load_robot(save_robot(robot, tmp_path / "k21.yaml"))
     np.testing.assert_allclose(back.fk(Q), robot.fk(Q), atol=1e-15)
     v = model.values(ref, d0)
-    assert v["periodic_harmonics"]["shoulder_lift"] == [3, 21] and len(v["periodic_amplitude_urad"]["shoulder_lift"]) == 2
+    assert v["periodic_harmonics"]["shoulder_lift"] == [3, 21]
+    assert len(v["periodic_amplitude_urad"]["shoulder_lift"]) == 2
 
 
 K21 = ("dh", "dh+periodic[1]k21")

@@ -33,7 +33,11 @@ from fgcal.experiments.compare import (
 from fgcal.experiments.hand_eye import compare_hand_eye
 from fgcal.experiments.paper import run_paper_experiment
 from fgcal.experiments.tracker import TRACKER_SIZES, compare_tracker
+from fgcal.factors.robust import robust_scale
+from fgcal.factors.tracker import model_tracker_residual, raw_errors
 from fgcal.factors.tracker import whitening as tracker_whitening
+from fgcal.kinematics.chain import prefix_products, space_jacobian
+from fgcal.kinematics.gravity import subtree_moments
 from fgcal.sim.drift import CASES as DRIFT_CASES
 from fgcal.sim.drift import DriftSizes, drifted
 from fgcal.sim.effects import JointPeriodic
@@ -51,6 +55,7 @@ from fgcal.solvers.core.model_selection import (
     blocked_splits,
     candidate_models,
     fit_tracker,
+    grouped_kfold,
     select_model,
     selection_markdown,
 )
@@ -69,4 +74,7 @@ __all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_han
            "crb_validation_error", "drifted", "evaluate_across_series", "evaluate_within_series", "fit_tracker",
            "hat_diagonal", "make_variants", "quad_scale", "realistic_effects", "select_camera_model",
            "select_lens_model", "select_model", "select_model_fast", "selection_markdown", "tracker_whitening",
-           "whitened_system"]
+           "whitened_system",
+           # the load-term / joint-harmonic study (studies/study_load_terms.py)
+           "grouped_kfold", "model_tracker_residual", "prefix_products", "raw_errors", "robust_scale",
+           "space_jacobian", "subtree_moments"]

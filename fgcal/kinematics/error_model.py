@@ -691,8 +691,8 @@ class ErrorModel:
             C = self._periodic_values(robot, delta)
             plain = self.is_product and self.orders == tuple(range(1, self.harmonics + 1))
             ks = {j: [k for jj, k in self.pairs if jj == j] for j in self.periodic}
-            per = {"periodic_amplitude_urad": {
-                robot.joint_names[j]: (1e6 * np.hypot(*C[j, [k - 1 for k in ks[j]]].T)).tolist() for j in self.periodic}}
+            per = {"periodic_amplitude_urad": {robot.joint_names[j]: (1e6 * np.hypot(*C[j, [k - 1 for k in ks[j]]].T)
+                                                                       ).tolist() for j in self.periodic}}
             if not plain:   # harmonic numbers other than 1..K: the amplitudes are of these, per joint
                 per["periodic_harmonics"] = {robot.joint_names[j]: ks[j] for j in self.periodic}
         tw = self.twists(robot, delta)
@@ -753,5 +753,4 @@ class ErrorModel:
 
 
 __all__ = ["DEFAULT_HARMONICS", "ErrorModel", "Gauge", "MAX_HARMONIC", "MODEL_KINDS", "ModelSpec", "PRIOR_SIGMAS",
-           "TERMS",
-           "default_compliance_joints", "parse_model", "split_model_list"]
+           "TERMS", "default_compliance_joints", "parse_model", "split_model_list"]

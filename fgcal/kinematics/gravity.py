@@ -85,8 +85,10 @@ class MassModel:
         return replace(self, payload_mass_kg=float(mass_kg), payload_com_tool_m=np.asarray(com_tool_m, float))
 
 
-def _subtree(mm: MassModel, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Space-Jacobian columns (m, n, 6), subtree first moments S (m, n, 3) [kg m] and masses M (n,) [kg]."""
+def subtree_moments(mm: MassModel, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Space-Jacobian columns (m, n, 6), subtree first moments S (m, n, 3) [kg m] and masses M (n,) [kg] of everything
+    beyond each joint (links + payload) at joint values Q (m, n): the gravity moment of the subtree about a point p is
+    ``(S_j − M_j p) × g``."""
     P = prefix_products(mm.twists, Q)                                    # (m, n + 1, 4, 4)
     Js = np.swapaxes(space_jacobian(mm.twists, P), 1, 2)                 # (m, n, 6)
     c = (P[:, 1:, :3, :3] @ mm.coms_home_m[None, :, :, None])[..., 0] + P[:, 1:, :3, 3]  # (m, n, 3)
@@ -115,7 +117,7 @@ def _check(mm: MassModel, Q: np.ndarray) -> tuple[np.ndarray, bool]:
 def gravity_torque(mm: MassModel, Q: np.ndarray) -> np.ndarray:
     """Gravity torque on each joint [Nm]: q (n,) -> (n,); Q (m, n) -> (m, n)."""
     Q, single = _check(mm, Q)
-    Js, S, M = _subtree(mm, Q)
+    Js, S, M = subtree_moments(mm, Q)
     g = mm.gravity_base
     tau = np.einsum("k,mjk->mj", g, np.cross(Js[..., :3], S)) + M[None] * (Js[..., 3:] @ g)
     return tau[0] if single else tau
@@ -124,7 +126,7 @@ def gravity_torque(mm: MassModel, Q: np.ndarray) -> np.ndarray:
 def gravity_torque_jacobian(mm: MassModel, Q: np.ndarray) -> np.ndarray:
     """∂τ/∂q [Nm/rad]: q (n,) -> (n, n); Q (m, n) -> (m, n, n) with ``[.., j, k] = ∂τ_j/∂q_k``."""
     Q, single = _check(mm, Q)
-    Js, S, M = _subtree(mm, Q)
+    Js, S, M = subtree_moments(mm, Q)
     g = mm.gravity_base
     m, n = Q.shape
     w, v = Js[..., :3], Js[..., 3:]
@@ -142,4 +144,4 @@ def gravity_torque_jacobian(mm: MassModel, Q: np.ndarray) -> np.ndarray:
     return D[0] if single else D
 
 
-__all__ = ["MassModel", "STANDARD_GRAVITY", "gravity_torque", "gravity_torque_jacobian"]
+__all__ = ["MassModel", "STANDARD_GRAVITY", "gravity_torque", "gravity_torque_jacobian", "subtree_moments"]
