@@ -235,9 +235,9 @@ def test_harmonic_numbers_jacobians_vs_central_differences_and_apply(ur10, rng, 
     np.testing.assert_allclose(robot.fk(Q), model.fk(ref, d0, Q), atol=1e-12)
     back = load_robot(save_robot(robot, tmp_path / "k21.yaml"))
     np.testing.assert_allclose(back.fk(Q), robot.fk(Q), atol=1e-15)
-    v = model.values(ref, d0)
-    assert v["periodic_harmonics"]["shoulder_lift"] == [3, 21]
-    assert len(v["periodic_amplitude_urad"]["shoulder_lift"]) == 2
+    amp = model.values(ref, d0)["periodic_amplitude_urad"]["shoulder_lift"]    # harmonics 3 and 21 (with ref's own)
+    C = robot.joint_periodic[1]
+    np.testing.assert_allclose(amp, 1e6 * np.hypot(C[[2, 20], 0], C[[2, 20], 1]))
 
 
 K21 = ("dh", "dh+periodic[1]k21")

@@ -683,18 +683,15 @@ class ErrorModel:
 
     def values(self, robot: Robot, delta: np.ndarray) -> dict:
         """Physical values at δ: ``joint_gain_ppm``, ``pitch_m``, ``offset_rad``, ``compliance_urad_per_nm`` (and
-        with ``+periodic`` ``periodic_amplitude_urad``: per joint, the amplitude √(a² + b²) of each harmonic; with
-        ``kN`` harmonic numbers or ``JkN`` pairs, of those, listed per joint in ``periodic_harmonics``)."""
+        with ``+periodic`` ``periodic_amplitude_urad``: per joint, the amplitude √(a² + b²) of each of the model's
+        harmonics of that joint, in the order of :attr:`pairs` (1..K for ``xK``; the name's ``kN`` / ``JkN`` else))."""
         delta = self._check_delta(delta)
         per = {}
         if self.periodic:
             C = self._periodic_values(robot, delta)
-            plain = self.is_product and self.orders == tuple(range(1, self.harmonics + 1))
-            ks = {j: [k for jj, k in self.pairs if jj == j] for j in self.periodic}
+            ks = {j: [k for jj, k in self.pairs if jj == j] for j in self.periodic}   # the model's own harmonics
             per = {"periodic_amplitude_urad": {robot.joint_names[j]: (1e6 * np.hypot(*C[j, [k - 1 for k in ks[j]]].T)
                                                                        ).tolist() for j in self.periodic}}
-            if not plain:   # harmonic numbers other than 1..K: the amplitudes are of these, per joint
-                per["periodic_harmonics"] = {robot.joint_names[j]: ks[j] for j in self.periodic}
         tw = self.twists(robot, delta)
         gains = np.linalg.norm(tw[:, :3], axis=1)
         c = self._compliance_values(robot, delta)
