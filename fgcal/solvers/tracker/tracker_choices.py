@@ -361,7 +361,8 @@ def _choice(what: str, rows: Sequence[dict], names: Sequence[str], chosen: dict,
 def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind: MeasurementType, sigma_xyz: float,
            sigma_rot: float, *, model: str | None = None, prior_scale: float | None | str = "auto",
            noise: bool = True, loss: str = "huber", loss_k: float = 3.0, init: dict | None = None,
-           blocked_joints: Sequence[int] = (0, 1, 2), candidates: Sequence[str] | None = None) -> TrackerDefaults:
+           blocked_joints: Sequence[int] = (0, 1, 2), candidates: Sequence[str] | None = None,
+           harmonics: bool = False) -> TrackerDefaults:
     """The tracker graph's error model, prior scale and whitening, each decided on the calibration rows by the
     fast cross-validation of the module doc unless given.
 
@@ -370,6 +371,9 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
             :data:`DEFAULT_CANDIDATES`); prior_scale: ``"auto"`` = choose.
         noise: also decide the whitening (declared against its variance-component estimate).
         init: ``T_tool_probe`` / ``T_tracker_base`` starting guesses.
+        harmonics: after the model choice, add the joint-harmonic pairs the calibration rows support
+            (:func:`fgcal.solvers.tracker.tracker_harmonics.forward_harmonics`, a ``harmonics`` choice), then choose
+            the prior scale of that model; opt-in (docs/tracker.md "Load-dependent terms and higher joint harmonics").
     """
     from fgcal.solvers.tracker.tracker import default_model
 
@@ -395,9 +399,12 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
                             T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale == "auto",
                             blocked_joints=blocked_joints)
     out.selection, out.model, out.prior_scale = sel.selection, sel.chosen.fit.model.name, sel.chosen.prior_scale
+    if harmonics and model is None:
+        sel = _with_harmonics(out, sel, robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot, prior_scale, fixed_prior,
+                              loss, loss_k, init, blocked_joints)
     rows = sel.selection.rows
     n_models = len({r["model"] for r in rows})
-    if model is None:
+    if model is None and not any(c.what == "harmonics" for c in out.choices):
         models = rows[:n_models]
         chosen = next(r for r in models if r["model"] == out.model)
         out.choices.append(_choice("model", models, [r["model"] for r in models], chosen))
@@ -418,6 +425,44 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
     out.time_s = time.perf_counter() - t0
     log.info("tracker defaults by cross-validation (%.1f s): %s", out.time_s, "; ".join(c.line() for c in out.choices))
     return out
+
+
+def _with_harmonics(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: np.ndarray, M: np.ndarray,
+                    pose_id: np.ndarray, kind: MeasurementType, sigma_xyz: float, sigma_rot: float,
+                    prior_scale: float | None | str, fixed_prior: float | None, loss: str, loss_k: float, init: dict,
+                    blocked_joints: Sequence[int]) -> TrackerSelection:
+    """The default-list choice (its model row recorded first), then the forward joint-harmonic step on its scale-1
+    fit and, when it kept a pair, the prior scale of the extended model by the same CV; updates ``out``."""
+    from fgcal.solvers.tracker.tracker_harmonics import forward_harmonics
+
+    rows = sel.selection.rows
+    models = rows[:len({r["model"] for r in rows})]
+    chosen = next(r for r in models if r["model"] == out.model)
+    out.choices.append(_choice("model", models, [r["model"] for r in models], chosen))
+    if any(j.type != "revolute" for j in robot.joints) or ErrorModel.from_name(out.model, robot).kind == "frames":
+        return sel
+    c1 = sel.candidates.get((out.model, 1.0))     # the scale-1 fit (a full LM fit; the other scales are steps)
+    start = c1.fit if c1 is not None else None
+    if start is None:
+        start = fit_tracker(ErrorModel.from_name(out.model, robot), robot, Q, M, kind, sigma_xyz, sigma_rot, 1.0,
+                            loss, loss_k, T_tool_probe0=init.get("T_tool_probe"))
+    h = forward_harmonics(start, robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot, loss, loss_k)
+    steps = [{"candidate": f"+periodic[{s['joint']}k{s['k']}]", "mean_mm": s["nested_mm"], "se_mm": s["paired_se_mm"],
+              "kfold_mean_mm": s["current_mm"], "n_folds": len(s["fold_picks"]), "chosen": s["kept"]}
+             for s in h.steps]
+    out.choices.append(Choice("harmonics", out.model, h.model, steps,
+                              "forward: the best joint-harmonic pair of a scan, kept while the k-fold CV of the scan "
+                              "(re-run in each fold) beats the model by more than one paired standard error",
+                              unit="mm"))
+    if h.model == out.model:
+        return sel
+    sel = select_model_fast(robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot, (h.model,),
+                            DEFAULT_PRIOR_SCALES if prior_scale == "auto" else (fixed_prior,), loss=loss,
+                            loss_k=loss_k, T_tool_probe0=init.get("T_tool_probe"),
+                            T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale == "auto",
+                            blocked_joints=blocked_joints)
+    out.selection, out.model, out.prior_scale = sel.selection, sel.chosen.fit.model.name, sel.chosen.prior_scale
+    return sel
 
 
 def _decide_noise(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: np.ndarray, M: np.ndarray,
