@@ -173,9 +173,10 @@ def test_cross_validation_picks_it_when_the_truth_has_it(periodic_set):
     assert sel.selection.chosen_model == "dh+periodic[1-6]x2"
 
 
-def test_cross_validation_does_not_pick_it_on_an_exact_model(tmp_path):
+@pytest.mark.parametrize("candidates", [CANDIDATES, ("dh", "dh+periodic[1]k21")])   # harmonics 1..2; harmonic 21
+def test_cross_validation_does_not_pick_it_on_an_exact_model(tmp_path, candidates):
     ds, Q, M, pid = _rows(tracker_set(tmp_path / "clean", m=120, seed=3, repeats=0))
-    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, CANDIDATES, (1.0,), choose_prior=False)
+    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, candidates, (1.0,), choose_prior=False)
     assert sel.selection.chosen_model == "dh"
 
 
@@ -258,9 +259,3 @@ def test_recovers_an_injected_21st_harmonic_and_the_cv_picks_it(k21_set):
     np.testing.assert_allclose(fit.robot.joint_periodic[0, 20], k21_set.truth.joint_periodic[0, 20], atol=1e-5)
     sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, K21, (1.0,), choose_prior=False)
     assert sel.selection.chosen_model == "dh+periodic[1]k21"
-
-
-def test_cv_does_not_pick_a_21st_harmonic_on_an_exact_model(tmp_path):
-    ds, Q, M, pid = _rows(tracker_set(tmp_path / "clean21", m=120, seed=3, repeats=0))
-    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, K21, (1.0,), choose_prior=False)
-    assert sel.selection.chosen_model == "dh"

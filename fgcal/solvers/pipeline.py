@@ -479,7 +479,9 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     :data:`fgcal.solvers.core.model_selection.DEFAULT_CANDIDATES`; e.g. ``DEFAULT_CANDIDATES + PERIODIC_CANDIDATES``
     to let it pick the opt-in periodic terms; also the table of ``model="auto"``), and ``cv_blocked_joints``: the
     joints (0-based) whose lowest / highest 20 % the cross-validation's blocked folds hold out (default the first
-    three; a study of other fold schemes, e.g. all six)."""
+    three; a study of other fold schemes, e.g. all six), and ``cv_harmonics``: after the error-model choice, add the
+    joint-harmonic pairs the calibration rows support (opt-in; docs/tracker.md "Load-dependent terms and higher joint
+    harmonics")."""
     from fgcal.solvers.tracker.tracker import evaluate, solve_staged_tracker, split_by_pose
 
     if method not in METHODS:
@@ -505,6 +507,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     outliers = options.pop("outliers", _outlier_options())   # the graph's refit stage; None / False: off
     candidates = options.pop("candidates", None)
     blocked = _blocked_joints(options.pop("cv_blocked_joints", None), ds.robot.n_joints)
+    harmonics = bool(options.pop("cv_harmonics", False))
     if method == "staged":
         if given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the tracker graph only, not to method 'staged'")
@@ -517,7 +520,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
         cv_mm = None
     else:
         res, cv_mm = _solve_tracker_graph(ds, cal, options, init, sig_xyz, sig_rot, est_noise, outliers, candidates,
-                                          blocked)
+                                          blocked, harmonics)
     ev = None
     if val.any():
         ev = evaluate(res.robot, res.transforms["T_tracker_base"], res.transforms["T_tool_probe"], s.joints[val],
@@ -556,7 +559,7 @@ def _blocked_joints(value: Any, n_joints: int) -> tuple[int, ...] | None:
 
 def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict, sig_xyz: float, sig_rot: float,
                          est_noise: bool | str, outliers: Any, candidates: Sequence[str] | None = None,
-                         blocked_joints: tuple[int, ...] | None = None
+                         blocked_joints: tuple[int, ...] | None = None, harmonics: bool = False
                          ) -> tuple[CalibrationResult, dict[int, float] | None]:
     """The tracker graph on the calibration rows ``cal`` with every option the user did not fix (error model among
     ``candidates`` (None: the default list), prior scale, whitening with ``est_noise="auto"``) decided by
@@ -586,7 +589,7 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
     chosen = decide(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot, model=options.get("model"),
                     prior_scale=options["prior_scale"] if "prior_scale" in options else "auto",
                     noise=est_noise == "auto", loss=t_opts.loss, loss_k=t_opts.loss_k, init=init,
-                    blocked_joints=blocked_joints, candidates=candidates)
+                    blocked_joints=blocked_joints, candidates=candidates, harmonics=harmonics)
     t_opts = replace(t_opts, model=chosen.model, prior_scale=chosen.prior_scale)
     start = {**init, **chosen.start}
     refit_mm: dict[int, float] = {}     # the refit CV's left-out errors of the solve returned last
