@@ -1,6 +1,12 @@
-"""Load-dependent error terms fgcal does not have, tried on the UR10 tracker Series B (issue 18, helper TRACKC).
+"""Load-dependent error terms and higher joint harmonics, tried on the UR10 tracker series (issue 18, helper TRACKC).
 
-Usage: ``python studies/study_load_terms.py [--data DIR] [--out docs/studies/study-load-terms.json]``.
+Usage: ``python studies/study_load_terms.py [--data DIR] [--out docs/studies/study-load-terms.json] [--nested
+blocked|kfold|no] [--rendered 5]``; ``--diagnostics`` / ``--graph 'NAME80;NAMEB'`` / ``--pipeline B|D|A``: only that
+section (:func:`pair_diagnostics`, :func:`graph_section`, :func:`pipeline_section`). Sections of a full run: the load
+terms below, :func:`harmonics_section` (higher joint harmonics by :func:`forward_harmonics`, the study's version of
+:func:`fgcal.solvers.tracker.tracker_harmonics.forward_harmonics`), :func:`own_split_section` (D and A as the dataset
+at hand), :func:`rendered_section` (clean renders). Numbers: docs/tracker.md "Load-dependent terms and higher joint
+harmonics".
 
 What the default (dh+compliance[2,3], prior 0.01) leaves on B is a function of the arm's configuration (the
 nearest-neighbour diagnostics of docs/tracker.md). Terms tried here, each physically motivated and with a physical
@@ -49,7 +55,16 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fgcal import ErrorModel, atomic_write_text, exp_se3, gravity_torque, load_ipa_series, load_robot, split_by_pose  # noqa: E402
+from fgcal import (  # noqa: E402
+    ErrorModel,
+    atomic_write_text,
+    exp_se3,
+    fit_frames,
+    gravity_torque,
+    load_ipa_series,
+    load_robot,
+    split_by_pose,
+)
 from fgcal.experiments import (  # noqa: E402
     DEFAULT_PRIOR_SCALES,
     blocked_splits,
@@ -281,6 +296,8 @@ def main() -> None:
     ap.add_argument("--rendered", type=int, default=5, help="rendered seeds of the clean-render check (0: skip)")
     ap.add_argument("--nested", choices=("blocked", "kfold", "no"), default="blocked",
                     help="the forward rule's folds: the scan inside each blocked / random fold, or no nesting")
+    ap.add_argument("--diagnostics", action="store_true", help="only the pair / joint-1 residual diagnostics")
+    ap.add_argument("--pipeline", default="", help="a series (B, D, A): only the default solve path with cv_harmonics")
     ap.add_argument("--graph", default="", help="'NAME80;NAMEB': only the graph check of these two models")
     ap.add_argument("--only-own", action="store_true", help="skip the harmonics section on B (own splits only)")
     args = ap.parse_args()
@@ -300,6 +317,17 @@ def main() -> None:
     def log(msg: str) -> None:
         print(f"[{time.time() - t_start:6.0f} s, load {os.getloadavg()[0]:.1f}] {msg}", flush=True)
 
+    if args.diagnostics:
+        out["pair_diagnostics"] = pair_diagnostics(robot, B, A, cal, log)
+        atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
+        return
+    if args.pipeline:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            out["pipeline"] = pipeline_section(args.data, args.pipeline, Path(tmp), log)
+        atomic_write_text(args.out, json.dumps(out, indent=1) + "\n")
+        return
     if args.graph:
         import tempfile
 
@@ -611,6 +639,90 @@ def graph_section(data: Path, names: dict, work: Path, log) -> dict:  # noqa: AN
                       "model_B": rb.options.get("model"), "B_to_D_mean_mm": _transfer(rb, D),
                       "B_to_A_mean_mm": _transfer(rb, A)}
         log(f" graph {label}: {out[label]}")
+    return out
+
+
+def pipeline_section(data: Path, which: str, work: Path, log) -> dict:  # noqa: ANN001
+    """``fgcal solve``'s default path with the harmonic step (``solve_measurements(ds, cv_harmonics=True)``: every
+    choice by the CV on the calibration rows, the graph, the verdict) on a series as the dataset at hand (its own
+    split); for B also calibrated on all of B, B -> D / B -> A with the base re-fitted."""
+    from dataclasses import replace as _replace
+
+    from fgcal import import_ipa_series, load_dataset, solve_measurements
+    from studies.study_tracker_defaults import _transfer
+
+    ds = load_dataset(import_ipa_series(data / f"Series_{which}", work / which))
+    t, w = time.process_time(), time.time()
+    r = solve_measurements(ds, cv_harmonics=True)
+    out = {"series": which, "model": r.options.get("model"), "prior_scale": r.options.get("prior_scale"),
+           "sigma_xyz": r.options.get("sigma_xyz"), "held_out_mean_mm": r.metrics["validation"]["position_mean_mm"],
+           "verdict": r.verdict.status if r.verdict else None, "cpu_s": time.process_time() - t,
+           "wall_s": time.time() - w, "load": os.getloadavg()[0]}
+    if which == "B":
+        all_cal = _replace(ds, samples=_replace(ds.samples, split=np.full(len(ds.samples.split), "calibration")))
+        rb = solve_measurements(all_cal, cv_harmonics=True)
+        D, A = load_ipa_series(data / "Series_D"), load_ipa_series(data / "Series_A", max_rows=1500, seed=0)
+        out.update({"model_all_of_B": rb.options.get("model"), "prior_scale_all_of_B": rb.options.get("prior_scale"),
+                    "B_to_D_mean_mm": _transfer(rb, D), "B_to_A_mean_mm": _transfer(rb, A)})
+    log(f" pipeline {which}: {out}")
+    return out
+
+
+def pair_diagnostics(robot, B, A, cal: np.ndarray, log) -> dict:  # noqa: ANN001
+    """What the default (dense, prior 0.01, on B's 80 %; diagnostics only, nothing is chosen by them) leaves: the
+    rows of B in pairs (the same goal pose in both elbow branches), the residual's common / differing part, its base-
+    frame components, the implied joint-1 angle error (tangential / radius) predicted from the nearest calibration rows
+    in q1, B's kernel-smoothed table of it against Series A's, and harmonic fits of it on B and on A."""
+    base = Aug(robot, BASE, [])
+    f = fit_tracker(base.model, robot, B.Q[cal], B.T_tracker_probe[cal], "pose", *SIG, 0.01,
+                    T_tool_probe0=B.T_tool_probe_init)
+
+    def implied(S, Xb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
+        F = base.model.fk(robot, f.delta, S.Q) @ f.T_tool_probe
+        E = 1e3 * ((Xb @ F)[:, :3, 3] - S.T_tracker_probe[:, :3, 3])
+        Eb, pb = E @ Xb[:3, :3], F[:, :3, 3]
+        rho = np.linalg.norm(pb[:, :2], axis=1)
+        th = np.c_[-pb[:, 1], pb[:, 0], np.zeros(len(pb))] / rho[:, None]
+        return E, Eb, np.einsum("mi,mi->m", Eb, th) / (1e3 * rho)
+
+    E, Eb, dq = implied(B, f.T_tracker_base)
+    Q, P = B.Q, B.T_tracker_probe[:, :3, 3]
+    pa = np.array([i for i in range(len(Q) - 1) if np.allclose(Q[i, [0, 4, 5]], Q[i + 1, [0, 4, 5]], atol=1e-3)
+                   and np.sign(Q[i, 2]) != np.sign(Q[i + 1, 2]) and np.linalg.norm(P[i] - P[i + 1]) < 5e-3])
+    c, d = (E[pa] + E[pa + 1]) / 2, (E[pa] - E[pa + 1]) / 2
+    pb = (base.model.fk(robot, f.delta, Q) @ f.T_tool_probe)[:, :3, 3]
+    rho = np.linalg.norm(pb[:, :2], axis=1)
+    rh = np.c_[pb[:, :2] / rho[:, None], np.zeros(len(pb))]
+    th = np.c_[-rh[:, 1], rh[:, 0], np.zeros(len(pb))]
+    vi, ci = np.flatnonzero(~cal), np.flatnonzero(cal)
+    nn = np.argsort(np.abs(Q[vi, 0][:, None] - Q[ci, 0][None]), axis=1, kind="stable")[:, :5]
+    left = Eb[vi] - (dq[ci][nn].mean(1) * 1e3 * rho[vi])[:, None] * th[vi]
+    out = {"pairs": len(pa), "common_rms_mm": float(np.sqrt((c**2).sum(1).mean())),
+           "differing_rms_mm": float(np.sqrt((d**2).sum(1).mean())),
+           "base_frame_rms_mm": {"radial": float(np.sqrt(np.mean(np.einsum("mi,mi->m", Eb, rh) ** 2))),
+                                 "tangential": float(np.sqrt(np.mean(np.einsum("mi,mi->m", Eb, th) ** 2))),
+                                 "vertical": float(np.sqrt(np.mean(Eb[:, 2] ** 2)))},
+           "held_out_mean_mm": float(np.linalg.norm(E[vi], axis=1).mean()),
+           "held_out_after_q1_knn5_mm": float(np.linalg.norm(left, axis=1).mean())}
+    ffA = fit_frames(f.robot, A.Q, A.T_tracker_probe, "pose", *TRANSFER_SIG, None, f.T_tool_probe, estimate_probe=False)
+    _, _, dqA = implied(A, ffA.T_tracker_base)
+    out["smoothed_table_vs_A"] = {}
+    for h_deg in (0.25, 0.5, 1.0, 2.0, 4.0, 8.0):
+        W = np.exp(-0.5 * ((A.Q[:, 0][:, None] - Q[:, 0][None]) / np.deg2rad(h_deg)) ** 2)
+        cov = W.sum(1) > 2.0
+        tab = (W @ dq) / np.maximum(W.sum(1), 1e-12)
+        out["smoothed_table_vs_A"][h_deg] = {"rows": int(cov.sum()),
+                                            "correlation": float(np.corrcoef(dqA[cov], tab[cov])[0, 1])}
+    harm = []
+    for k in range(1, 41):
+        cB = np.linalg.lstsq(np.c_[np.sin(k * Q[:, 0]), np.cos(k * Q[:, 0]), np.ones(len(Q))], dq, rcond=None)[0][:2]
+        qa = A.Q[:, 0]
+        cA = np.linalg.lstsq(np.c_[np.sin(k * qa), np.cos(k * qa), np.ones(len(qa))], dqA, rcond=None)[0][:2]
+        harm.append({"k": k, "amplitude_B_urad": float(1e6 * np.hypot(*cB)),
+                     "amplitude_A_urad": float(1e6 * np.hypot(*cA)),
+                     "cos_phase_difference": float(cB @ cA / np.linalg.norm(cB) / np.linalg.norm(cA))})
+    out["joint1_harmonics_B_vs_A"] = harm
+    log(f" pair diagnostics: { {k: v for k, v in out.items() if k != 'joint1_harmonics_B_vs_A'} }")
     return out
 
 
