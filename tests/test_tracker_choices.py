@@ -43,8 +43,9 @@ def small_default(small):
 def test_default_solve_records_every_choice_with_its_cv_evidence(small_default):
     res = small_default
     choices = [Choice.from_dict(c) for c in res.metrics["choices"]]
-    assert [c.what for c in choices] == ["model", "prior scale", "noise", "outlier refit"]
-    model, prior = choices[0], choices[1]
+    assert [c.what for c in choices] == ["model", "harmonics", "prior scale", "noise", "outlier refit"]
+    model, prior = choices[0], choices[2]
+    assert choices[1].chosen == model.chosen      # an exact-model render: no joint harmonic kept
     assert model.unit == "mm" and model.baseline == "frames" and len(model.rows) >= 5
     assert sum(r["chosen"] for r in model.rows) == 1
     assert all({"candidate", "mean_mm", "se_mm", "kfold_mean_mm", "n_folds"} <= set(r) for r in model.rows)

@@ -507,7 +507,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     outliers = options.pop("outliers", _outlier_options())   # the graph's refit stage; None / False: off
     candidates = options.pop("candidates", None)
     blocked = _blocked_joints(options.pop("cv_blocked_joints", None), ds.robot.n_joints)
-    harmonics = bool(options.pop("cv_harmonics", False))
+    harmonics = bool(options.pop("cv_harmonics", True))
     if method == "staged":
         if given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the tracker graph only, not to method 'staged'")
