@@ -13,6 +13,7 @@ from fgcal.errors import InputError, RobotFileError
 from fgcal.factors.tracker import whitening
 from fgcal.io.robot_file import load_robot, save_robot
 from fgcal.kinematics.error_model import PRIOR_SIGMAS, ErrorModel, parse_model
+from fgcal.kinematics.lie import log_se3
 from fgcal.kinematics.periodic import periodic_error, periodic_rate
 from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.identifiability import block_independence
@@ -172,7 +173,89 @@ def test_cross_validation_picks_it_when_the_truth_has_it(periodic_set):
     assert sel.selection.chosen_model == "dh+periodic[1-6]x2"
 
 
-def test_cross_validation_does_not_pick_it_on_an_exact_model(tmp_path):
+@pytest.mark.parametrize("candidates", [CANDIDATES, ("dh", "dh+periodic[1]k21")])   # harmonics 1..2; harmonic 21
+def test_cross_validation_does_not_pick_it_on_an_exact_model(tmp_path, candidates):
     ds, Q, M, pid = _rows(tracker_set(tmp_path / "clean", m=120, seed=3, repeats=0))
-    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, CANDIDATES, (1.0,), choose_prior=False)
+    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, candidates, (1.0,), choose_prior=False)
     assert sel.selection.chosen_model == "dh"
+
+
+# ---- harmonic numbers (``kN``): one error at N cycles per revolution (docs/tracker.md "Higher joint harmonics")
+
+def test_harmonic_numbers_names_layout_and_errors(ur10):
+    m = ErrorModel.from_name("dh+compliance[2,3]+periodic[1]k21", ur10)
+    assert (m.name, m.periodic, m.orders, m.harmonics) == ("dh+compliance[2,3]+periodic[1]k21", (0,), (21,), 1)
+    assert m.n_params == 24 + 2 + 2
+    assert m.parameter_names(ur10)[26:] == ["shoulder_pan.periodic_sin21", "shoulder_pan.periodic_cos21"]
+    m2 = ErrorModel.from_name("dh+periodic[1,4] k[21,19-20,3]", ur10)
+    assert m2.name == "dh+periodic[1,4]k[3,19-21]" and m2.orders == (3, 19, 20, 21)
+    assert ErrorModel.from_name(m2.name, ur10).name == m2.name
+    assert ErrorModel.from_name("dh+periodic[2]k[1-2]", ur10).name == "dh+periodic[2]x2"   # 1..K is xK
+    m3 = ErrorModel.from_name("dh+periodic[5k3, 1k17,3k17]", ur10)         # joint-harmonic pairs
+    assert (m3.name, m3.pairs, m3.n_params) == ("dh+periodic[1k17,3k17,5k3]", ((0, 17), (2, 17), (4, 3)), 24 + 6)
+    assert m3.parameter_names(ur10)[24:26] == ["shoulder_pan.periodic_sin17", "shoulder_pan.periodic_cos17"]
+    assert ErrorModel.from_name("dh+periodic[1k3,2k3]", ur10).name == "dh+periodic[1,2]k3"   # a product: kN
+    for text, match in (("dh+periodic[1]k0", "harmonic numbers must be 1..1000"), ("dh+periodic[1]k1001", "1..1000"),
+                        ("dh+periodic[1]k[]", "no joint listed"), ("dh+periodic[1]k2x", "cannot read"),
+                        ("dh+periodic[1k0]", "not a pair JkN"), ("dh+periodic[1k3,2]", "not a pair JkN"),
+                        ("dh+periodic[1k3]x2", "no xK / kN after it"), ("dh+periodic[7k3]", "within 1..6")):
+        with pytest.raises(InputError, match=match):
+            ErrorModel.from_name(text, ur10)
+
+
+def _check_jacobians(model, ref, rng):
+    """∂q_eff/∂q, ∂q_eff/∂δ and the space-frame pose Jacobian of ``model`` on ``ref`` against central differences."""
+    d0 = 1e-4 * rng.standard_normal(model.n_params)
+    q = rng.uniform(-np.pi, np.pi, 6)
+    assert_jacobian_close(model.joint_jacobian(ref, d0, q)[0],
+                          numerical_jacobian(lambda x: model.effective_joints(ref, d0, x)[0], q), atol=1e-8)
+    assert_jacobian_close(model.joint_parameter_jacobian(ref, d0, q)[0],
+                          numerical_jacobian(lambda d: model.effective_joints(ref, d, q)[0], d0), atol=1e-8)
+    Q = rng.uniform(-np.pi, np.pi, (4, 6))
+    J = model.jacobian(ref, d0, Q)     # space frame: T(δ + dδ) T(δ)⁻¹ ≈ Exp(J dδ)
+    T0inv = np.linalg.inv(model.fk(ref, d0, Q))
+    for i in (24, model.n_params - 1):
+        e = np.zeros(model.n_params)
+        e[i] = 1e-6
+        num = (log_se3(model.fk(ref, d0 + e, Q) @ T0inv) - log_se3(model.fk(ref, d0 - e, Q) @ T0inv)) / 2e-6
+        np.testing.assert_allclose(J[:, :, i], num, atol=1e-6)
+    return d0
+
+
+def test_harmonic_numbers_jacobians_vs_central_differences_and_apply(ur10, rng, tmp_path):
+    """Harmonic numbers (3 and 21 on two joints) and joint-harmonic pairs on a reference robot that carries its own
+    (K = 2) periodic errors: Jacobians against central differences; apply() gives the same kinematics; the robot file
+    keeps them (21 columns)."""
+    ref = replace(ur10, joint_periodic=1e-4 * rng.standard_normal((6, 2, 2)))
+    _check_jacobians(ErrorModel.from_name("dh+compliance[2,3]+periodic[1k17,4k3]", ur10), ref, rng)
+    model = ErrorModel.from_name("dh+compliance[2,3]+periodic[2,4]k[3,21]", ur10)
+    d0 = _check_jacobians(model, ref, rng)
+    Q = rng.uniform(-np.pi, np.pi, (5, 6))
+    robot = model.apply(ref, d0)
+    assert robot.joint_periodic.shape == (6, 21, 2)
+    np.testing.assert_allclose(robot.fk(Q), model.fk(ref, d0, Q), atol=1e-12)
+    back = load_robot(save_robot(robot, tmp_path / "k21.yaml"))
+    np.testing.assert_allclose(back.fk(Q), robot.fk(Q), atol=1e-15)
+    amp = model.values(ref, d0)["periodic_amplitude_urad"]["shoulder_lift"]    # harmonics 3 and 21 (with ref's own)
+    C = robot.joint_periodic[1]
+    np.testing.assert_allclose(amp, 1e6 * np.hypot(C[[2, 20], 0], C[[2, 20], 1]))
+
+
+K21 = ("dh", "dh+periodic[1]k21")
+
+
+@pytest.fixture(scope="module")
+def k21_set(tmp_path_factory):
+    amp = np.zeros((6, 21))
+    amp[0, 20] = 2e-4                                   # 0.2 mrad at 21 cycles per revolution of joint 1
+    return tracker_set(tmp_path_factory.mktemp("k21"), m=120, seed=3, repeats=0,
+                       periodic=JointPeriodic(amp, np.full((6, 21), 0.7)))
+
+
+def test_recovers_an_injected_21st_harmonic_and_the_cv_picks_it(k21_set):
+    ds, Q, M, pid = _rows(k21_set)
+    model = ErrorModel.from_name("dh+periodic[1]k21", ds.robot)
+    fit = fit_tracker(model, ds.robot, Q, M, POSE, 1e-5, 5e-5, None, "huber", 3.0)
+    np.testing.assert_allclose(fit.robot.joint_periodic[0, 20], k21_set.truth.joint_periodic[0, 20], atol=1e-5)
+    sel = select_model_fast(ds.robot, Q, M, pid, POSE, 1e-5, 5e-5, K21, (1.0,), choose_prior=False)
+    assert sel.selection.chosen_model == "dh+periodic[1]k21"
