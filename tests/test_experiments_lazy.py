@@ -19,7 +19,8 @@ def test_importing_the_package_leaves_the_other_experiments_and_studies_tools_un
     code = ("import sys, json; import fgcal.experiments; "
             f"print(json.dumps([m for m in {lazy!r} if m in sys.modules]))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
-    compare_needs = {"fgcal.factors.tracker", "fgcal.solvers.camera.evaluate", "fgcal.solvers.core.redundancy"}
+    compare_needs = {"fgcal.factors.robust", "fgcal.factors.tracker", "fgcal.kinematics.chain",
+                     "fgcal.kinematics.gravity", "fgcal.solvers.camera.evaluate", "fgcal.solvers.core.redundancy"}
     assert set(json.loads(out.stdout)) <= compare_needs     # not the model selection, the studies' tools, the rest
     assert "fgcal.experiments.tracker" in lazy and "fgcal.experiments.hand_eye" in lazy
 

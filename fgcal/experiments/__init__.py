@@ -74,6 +74,14 @@ _LAZY: dict[str, tuple[str, str]] = {
     "evaluate_within_series": ("fgcal.solvers.tracker.tracker", "evaluate_within_series"),
     "select_model_fast": ("fgcal.solvers.tracker.tracker_choices", "select_model_fast"),
     "corner_quality": ("fgcal.vision.corner_quality", ""),     # the module itself
+    # the load-term / joint-harmonic study (studies/study_load_terms.py)
+    "grouped_kfold": ("fgcal.solvers.core.model_selection", "grouped_kfold"),
+    "model_tracker_residual": ("fgcal.factors.tracker", "model_tracker_residual"),
+    "prefix_products": ("fgcal.kinematics.chain", "prefix_products"),
+    "raw_errors": ("fgcal.factors.tracker", "raw_errors"),
+    "robust_scale": ("fgcal.factors.robust", "robust_scale"),
+    "space_jacobian": ("fgcal.kinematics.chain", "space_jacobian"),
+    "subtree_moments": ("fgcal.kinematics.gravity", "subtree_moments"),
 }
 
 __all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_hand_eye", "compare_tracker",
@@ -86,7 +94,10 @@ __all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_han
            "crb_validation_error", "drifted", "evaluate_across_series", "evaluate_within_series", "fit_tracker",
            "hat_diagonal", "make_variants", "quad_scale", "realistic_effects", "select_camera_model",
            "select_lens_model", "select_model", "select_model_fast", "selection_markdown", "tracker_whitening",
-           "whitened_system"]
+           "whitened_system",
+           # the load-term / joint-harmonic study (studies/study_load_terms.py)
+           "grouped_kfold", "model_tracker_residual", "prefix_products", "raw_errors", "robust_scale",
+           "space_jacobian", "subtree_moments"]
 
 
 

@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
 
@@ -155,11 +156,40 @@ def reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.nda
     for i in images:
         if not len(p.marker_ids[i]):
             continue                    # every feature of this image rejected (outlier stage): nothing to score
-        pts = mm.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
+        pts = _target_points(p, i, mm).reshape(-1, 3)
         r, _ = tool_pose_residual(T_base_side, p.T_base_tool[i], T_tool_side, pts, p.corners_px[i].reshape(-1, 2),
                                   intr, 1.0, setup=p.setup, camera_model=camera.model)
         per_image.append((p.image_names[i], p.marker_ids[i], r.reshape(-1, 2)))
     return Residuals.from_markers(per_image)
+
+
+def _image_rms(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray, i: int, camera: Camera,
+               marker_map: MarkerMap) -> float:
+    """``reprojection(p, T_base_side, T_tool_side, [i], camera, marker_map).rms()`` (the same arithmetic), without
+    building the residual table: the CVs score their left-out images one at a time."""
+    if not len(p.marker_ids[i]):
+        return float("nan")
+    r, _ = tool_pose_residual(T_base_side, p.T_base_tool[i], T_tool_side, _target_points(p, i, marker_map).reshape(
+        -1, 3), p.corners_px[i].reshape(-1, 2), intrinsics_vector(camera), 1.0, setup=p.setup,
+        camera_model=camera.model)
+    r = r.reshape(-1, 2)
+    return float(np.sqrt(np.mean(r[:, 0] ** 2 + r[:, 1] ** 2)))
+
+
+def _target_points(p: HandEyeProblem, i: int, mm: MarkerMap | None = None) -> np.ndarray:
+    """``mm.corners_target`` of image ``i``'s features (default: the problem's map), once per map and ids with
+    ``p.memo`` (read-only: shared by every graph, memo key and score of the solve)."""
+    mm = mm or p.marker_map
+    ids = p.marker_ids[i]
+    if p.memo is None:
+        return mm.corners_target(list(ids))
+    key = (id(mm), np.asarray(ids, np.int64).tobytes())
+    hit = p.memo.points.get(key)
+    if hit is None or hit[0] is not mm:
+        pts = mm.corners_target(list(ids))
+        pts.setflags(write=False)
+        hit = p.memo.points[key] = (mm, pts)
+    return hit[1]
 
 
 def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: np.ndarray,
@@ -216,7 +246,7 @@ def _camera_key(camera: Camera) -> tuple:
 def _image_key(p: HandEyeProblem, i: int, mm: MarkerMap | None = None) -> tuple:
     """What a solve reads of image ``i``: name, ids, corners, reported pose and the target points of its ids."""
     ids = np.asarray(p.marker_ids[i])
-    pts = (mm or p.marker_map).corners_target(list(ids)) if len(ids) else None
+    pts = _target_points(p, i, mm) if len(ids) else None
     return p.image_names[i], ids, np.asarray(p.corners_px[i], float), p.T_base_tool[i], pts
 
 
@@ -379,8 +409,10 @@ def solve_hand_eye_graph(p: HandEyeProblem, loss: str = "huber", loss_k: float =
     them only when fgcal calibrated them.
 
     ``start``: (base side, tool side) to start LM from instead of the staged solution — for internal solves
-    (``check_frames`` None) only: the result then has no staged metrics, no parameter sigmas (NaN) and no
-    validation metrics — it is scored by its one-step folds (:func:`fold_settings`, :func:`leave_out_image_rms`).
+    (``check_frames`` None) only: the result then has no staged metrics, no parameter sigmas (NaN), no corner
+    residuals (an empty table, the reprojection and tool-pose correction metrics NaN) and no validation metrics —
+    it is scored by its one-step folds (:func:`fold_settings`, :func:`leave_out_image_rms`) or its left-out images
+    (:func:`resolved_image_rms`).
     """
     if start is not None and check_frames is not None:
         raise InputError("hand-eye graph: a given start is for internal solves only (check_frames=None)")
@@ -417,7 +449,10 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     result, history, status, message = _solve_lm(g, used, sig_k, loss, loss_k, max_iterations)
     X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
-    residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
+    if staged is None:      # an internal solve (CV candidates, fold solves): scored by its caller, not its residuals
+        residuals, moved_mm, moved_deg = Residuals.from_markers([]), [np.nan], [np.nan]
+    else:
+        residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
     # one linearisation at the solution for the marginals and the one-step folds (leave_out_image_rms); an internal
     # solve (a given start: CV candidates, fold solves) is scored by its folds only: no sigmas, no validation, and
     # linearised only when one-step folds score it (a re-solved fold never is)
@@ -483,19 +518,23 @@ def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_
               ) -> tuple[gtsam.Values, list, str, str]:
     """:func:`~fgcal.solvers.core.lm.levenberg_marquardt` of ``g`` from its values — or, with ``p.memo``, the solution
     of a graph with the same content solved before (exact), else from the last solution of the same structure
-    (:func:`_warm_values`). A warm start LM cannot improve on is the minimum (``no_decrease`` -> converged)."""
+    (:func:`_warm_values`). A warm start LM cannot improve on is the minimum (``no_decrease`` -> converged).
+
+    A looser stop (``p.memo.relative_tolerance`` above 1e-8: re-solved folds, refit candidates, only scored) is
+    another solution, kept under its own key; it takes the graph's converged solution where there is one, and a
+    later solve of the graph to 1e-8 starts where it stopped (``SolveMemo.loose``)."""
     p = g.p
     if p.memo is None:
         return levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
     tol = p.memo.relative_tolerance
-    key = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
-    if tol != 1e-8:     # a looser stop is another solution (resolved_image_rms)
-        key = digest("lm tolerance", key, tol)
-    hit = p.memo.get("lm", key)
+    full = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
+    key = full if tol == 1e-8 else digest("lm tolerance", full, tol)
+    hit = p.memo.get("lm", key) or (p.memo.get("lm", full) if key != full else None)
     if hit is not None:
         return hit
     structure = (g.held, sig_k is not None, g.S is not None)
-    warm = p.memo.warm.get((*structure, p.tool_sigma_m, p.tool_sigma_rad)) or p.memo.warm.get(structure)
+    warm = (p.memo.loose.get(full) if key == full else None) or \
+        p.memo.warm.get((*structure, p.tool_sigma_m, p.tool_sigma_rad)) or p.memo.warm.get(structure)
     values, history, status, message = levenberg_marquardt(g.graph, _warm_values(g, warm), max_iterations, tol,
                                                            1e-7, None)
     if warm and status == "no_decrease":
@@ -503,6 +542,8 @@ def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_
     if status == "converged":
         p.memo.lm[key] = (values, history, status, message)
         p.memo.warm[structure] = p.memo.warm[(*structure, p.tool_sigma_m, p.tool_sigma_rad)] = _warm_entry(g, values)
+        if key != full:
+            p.memo.loose[full] = p.memo.warm[structure]
     return values, history, status, message
 
 
@@ -630,7 +671,7 @@ class _HandEyeGraph:
         if not self.held:
             tool_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([p.tool_sigma_rad] * 3 + [p.tool_sigma_m] * 3))
         for i in used:
-            pts = p.marker_map.corners_target(list(p.marker_ids[i])).reshape(-1, 3)
+            pts = _target_points(p, i).reshape(-1, 3)
             uv = p.corners_px[i].reshape(-1, 2)
             self.points[i] = (pts, uv)
             if self.S is not None:
@@ -686,8 +727,8 @@ def image_scores(p: HandEyeProblem, result: CalibrationResult, images) -> np.nda
     and ``result``'s hand-eye and camera (what the CVs score a left-out image by)."""
     s = p.setup
     mm = predicting_marker_map(result)
-    return np.array([reprojection(p, result.transforms[s.base_side], result.transforms[s.tool_side], [i],
-                                  result.camera, mm).rms() for i in images])
+    return np.array([_image_rms(p, result.transforms[s.base_side], result.transforms[s.tool_side], i, result.camera,
+                                mm) for i in images])
 
 
 def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds: Sequence[Collection[str]]
@@ -708,12 +749,14 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
     if lin is None:     # an internal solve: linearised here, once
         lin = result._linear = graph.linearize(values)  # noqa: SLF001 - unsaved, as _solve_graph_once's
     out: dict[int, float] = {}
+    steps = result._fold_steps = {}     # noqa: SLF001 - unsaved: where resolved_image_rms starts each fold
     for fold in folds:
         g = gtsam.GaussianFactorGraph()
         for f in range(lin.size()):
             if of_factor.get(f) not in fold:
                 g.push_back(lin.at(f))
-        out.update(fold_image_rms(score, result.camera, result.marker_map, values.retract(g.optimize()), fold))
+        moved = steps[frozenset(fold)] = values.retract(g.optimize())
+        out.update(fold_image_rms(score, result.camera, result.marker_map, moved, fold))
     return out
 
 
@@ -737,7 +780,7 @@ def fold_image_rms(score: HandEyeProblem, camera: Camera, marker_map: MarkerMap,
     for name in sorted(fold, key=lambda n: pos.get(n, -1)):   # image order, not the set's (hash-seed) order
         i = pos.get(name)
         if i is not None and score.is_calibration[i] and len(score.marker_ids[i]):
-            out[i] = reprojection(score, X_b, X_t, [i], camera, mm).rms()
+            out[i] = _image_rms(score, X_b, X_t, i, camera, mm)
     return out
 
 
@@ -870,9 +913,8 @@ def refine_reprojection(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side:
     Returns (base side, tool side, info with ``status`` and ``camera``).
     """
     used = [i for i in p.indices(calibration=True) if len(p.marker_ids[i])]
-    g = _HandEyeGraph(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), used, T_base_side, T_tool_side,
-                      intrinsics_sigmas, loss, loss_k)
-    result, _, status, _ = levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
+    g, (result, _, status, _) = _held_solve(p, used, T_base_side, T_tool_side, intrinsics_sigmas, loss, loss_k,
+                                            max_iterations)
     camera = p.camera if intrinsics_sigmas is None else camera_from_intrinsics(
         result.atVector(g.K), p.camera.width, p.camera.height, p.camera.model)
     return result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix(), {"status": status, "camera": camera}
@@ -1043,14 +1085,25 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
                              opts.get("estimate_intrinsics"), opts.get("intrinsics_prior_sigmas"), he_method)
     chosen: dict = {}        # the CV's choice, made once: the outlier stages' later solves reuse it
 
-    def graph_with(st: GraphSettings) -> Callable[[HandEyeProblem], CalibrationResult]:
+    def graph_with(st: GraphSettings, provisional: bool = False) -> Callable[[HandEyeProblem], CalibrationResult]:
+        """The outlier stages' graph solve with ``st``; ``provisional``: a refit candidate's or the images put
+        back, only scored unless it is returned (then ``finish`` solves it again): no frame check, LM stopped
+        at :data:`CANDIDATE_TOLERANCE` (``SolveMemo.loose``: the solve again starts where it stopped)."""
         def graph(q: HandEyeProblem) -> CalibrationResult:
+            if provisional and not opts.get("estimate_noise"):
+                with _memo_tolerance(q.memo, CANDIDATE_TOLERANCE):
+                    r = once(q, None)
+                r._provisional = True       # noqa: SLF001 - unsaved: finish() solves it again
+                return r
+            return once(q, check)
+
+        def once(q: HandEyeProblem, check_frames: bool | None) -> CalibrationResult:
             if chosen:
-                r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check)
+                r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check_frames)
                 r.metrics["tool_pose_prior_cv"] = chosen["table"]
                 r.note_options(tool_pose_prior="cv")
                 return r
-            r = st.solve(q, check, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
+            r = st.solve(q, check_frames, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
             if "tool_pose_prior_cv" in r.metrics:
                 chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
             return r
@@ -1058,18 +1111,26 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
     outliers = opts.get("outliers", OutlierOptions())
     refit_ms: dict[str, float] = {}     # the refit CV's left-out scores of the solve returned last
 
-    def solve_with(st: GraphSettings) -> CalibrationResult:
+    def solve_with(st: GraphSettings, stop: Callable[[CalibrationResult], bool] | None = None) -> CalibrationResult:
         if not outliers:
             return graph_with(st)(p)
         refit_ms.clear()
+
+        def finish(q: HandEyeProblem, r: CalibrationResult) -> CalibrationResult:
+            return graph_with(st)(q) if getattr(r, "_provisional", False) else r
         return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None,
                                                                                         False).result,
                                      consistency, outliers, image_drop_confirmation(),
-                                     partial(refit_choice, left_out=refit_ms), _gate_pnp)
-    result = solve_with(settings)
+                                     partial(refit_choice, left_out=refit_ms), _gate_pnp, stop,
+                                     graph_with(st, provisional=True), finish)
     cv_ms: dict[str, float] = {}
     if opts.get("estimate_intrinsics") is None and p.camera_sigma is None:   # a declared camera: refine it?
-        result, cv_ms = _choose_intrinsics(p, settings, result, solve_with)
+        early: list = []
+        result = solve_with(settings, partial(_intrinsics_first, p, settings, early)
+                            if not opts.get("estimate_noise") else None)
+        result, cv_ms = _choose_intrinsics(p, settings, result, solve_with, *early)
+    else:
+        result = solve_with(settings)
     log.debug("hand-eye graph: shared computations %s", dict(p.memo.counts))
     return _with_verdict(result, p, cv_ms or dict(refit_ms))
 
@@ -1080,13 +1141,36 @@ def _gate_pnp(q: HandEyeProblem) -> tuple[np.ndarray, np.ndarray]:
     return _pnp(q, q.indices(calibration=True), q.marker_map, q.camera, [])[:2]
 
 
-def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: CalibrationResult, solve_with: Callable
-                       ) -> tuple[CalibrationResult, dict[str, float]]:
-    """Keep the declared camera or refine its intrinsics (:func:`intrinsics_cv` at the result's tool-pose sigma).
-    Returns the chosen result (``solve_with`` the refined settings if they win) and its per-image left-out mean
-    squares [px²] by image name."""
-    c, ms = intrinsics_cv(p, settings, declared.options.get("tool_sigma_m"), declared.options.get("tool_sigma_rad"),
-                          declared.converged)
+def _intrinsics_first(p: HandEyeProblem, settings: GraphSettings, early: list, robust: CalibrationResult) -> bool:
+    """The ``stop`` of the declared camera's outlier pipeline (:func:`~fgcal.solvers.core.outliers.
+    solve_hand_eye_robust`): the intrinsics CV (:func:`intrinsics_cv`) as soon as the robust solve has the tool-pose
+    sigma — it reads only that sigma, not the refit — appended to ``early``. True (refined intrinsics chosen: the
+    declared camera's refit and image stages would only make a result nobody uses) stops the pipeline there;
+    False lets it go on from where it was (the memo's warm starts as before the CV: the same solves as without it)."""
+    warm = dict(p.memo.warm) if p.memo is not None else None
+    c, ms = intrinsics_cv(p, settings, robust.options.get("tool_sigma_m"), robust.options.get("tool_sigma_rad"),
+                          robust.converged)
+    early.append((c, ms, robust.converged))
+    if c.chosen != c.baseline:
+        return True
+    if warm is not None:
+        p.memo.warm.clear()
+        p.memo.warm.update(warm)
+    return False
+
+
+def _choose_intrinsics(p: HandEyeProblem, settings: GraphSettings, declared: CalibrationResult, solve_with: Callable,
+                       early: tuple | None = None) -> tuple[CalibrationResult, dict[str, float]]:
+    """Keep the declared camera or refine its intrinsics (:func:`intrinsics_cv` at the result's tool-pose sigma;
+    ``early``: its (Choice, scores, whether the robust solve converged), made by :func:`_intrinsics_first` after
+    the declared camera's robust solve, which ``declared`` then is when the refined intrinsics won). Returns the
+    chosen result (``solve_with`` the refined settings if they win) and its per-image left-out mean squares [px²]
+    by image name."""
+    if early is not None and (early[0].chosen != early[0].baseline or early[2] == declared.converged):
+        c, ms, _ = early
+    else:       # no early CV, or it ran on a robust solve that converged where the pipeline's result did not
+        c, ms = intrinsics_cv(p, settings, declared.options.get("tool_sigma_m"),
+                              declared.options.get("tool_sigma_rad"), declared.converged)
     result = declared if c.chosen == c.baseline else solve_with(replace(settings, estimate_intrinsics=True))
     if c.rows:      # what each candidate's hand-eye is worth: its translation 1σ (trust.declared_camera)
         c.rows[0]["hand_eye_sigma_mm"] = hand_eye_translation_sigma_mm(declared, p.setup)
@@ -1135,7 +1219,9 @@ def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | N
         if c.chosen == names[1] and _margin_is_borderline(margin):
             # the trust check's verdict turns on this bound: score it on re-solved folds, the one-step folds'
             # reference (their ratios ran 1-6 % lower on the real ChArUco set, docs/hand-eye.md)
-            scored = [resolved_image_rms(q, replace(fold, estimate_intrinsics=e).solve, folds) for e in (False, True)]
+            scored = [resolved_image_rms(q, replace(fold, estimate_intrinsics=e).solve, folds,
+                                         getattr(r, "_fold_steps", None)) for e, (_, r) in zip((False, True), cands,
+                                                                                                strict=True)]
             common = sorted(set(scored[0]) & set(scored[1]))
             if common:
                 c.rows[1].update(declared_margin(np.array([[sc[i] for i in common] for sc in scored])),
@@ -1161,35 +1247,71 @@ def _margin_is_borderline(margin: dict[str, float]) -> bool:
 
 
 def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], CalibrationResult],
-                       folds: Sequence[Collection[str]]) -> dict[int, float]:
+                       folds: Sequence[Collection[str]], starts: dict[frozenset, gtsam.Values] | None = None
+                       ) -> dict[int, float]:
     """Cross-validation by re-solving: for each fold (image names) ``solve`` on ``p`` without the fold's images
     (they become validation images), each left-out calibration image scored through its reported tool pose
     (:func:`image_scores`). Image index -> RMS [px]; a fold whose solve does not converge scores nothing. The
     reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py). With the problem's
-    memo each fold (warm-started at the previous one's solution) stops at :data:`RESOLVED_FOLD_TOLERANCE`; the
-    memo's tolerance is restored afterwards."""
+    memo each fold stops at :data:`RESOLVED_FOLD_TOLERANCE` (restored afterwards), warm-started at its entry of
+    ``starts`` (fold as a
+    frozenset of names -> values: the candidate's one-step solution of that fold, ``_fold_steps`` of
+    :func:`leave_out_image_rms`) or else at the previous fold's solution."""
     out: dict[int, float] = {}
-    memo = p.memo
-    tol = memo.relative_tolerance if memo is not None else None
-    try:
-        if memo is not None:        # the fold solves only score their left-out images: a looser stop
-            memo.relative_tolerance = RESOLVED_FOLD_TOLERANCE
+    with _memo_tolerance(p.memo, RESOLVED_FOLD_TOLERANCE):    # the fold solves only score their left-out images
         for fold in folds:
-            r = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold))))
+            q = replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(fold)))
+            start = (starts or {}).get(frozenset(fold))
+            if p.memo is not None and start is not None:
+                _warm_at(q, start)
+            r = solve(q)
             idx = [i for i, n in enumerate(p.image_names)
                    if n in fold and p.is_calibration[i] and len(p.marker_ids[i])]
             if r.converged:
                 out.update(zip(idx, image_scores(p, r, idx), strict=True))
-    finally:
-        if memo is not None:
-            memo.relative_tolerance = tol
     return out
 
 
+@contextmanager
+def _memo_tolerance(memo: SolveMemo | None, tolerance: float) -> Iterator[None]:
+    """``memo``'s LM tolerance set for the solves inside, restored afterwards (no memo: nothing changes, the
+    solver's 1e-8)."""
+    if memo is None:
+        yield
+        return
+    saved = memo.relative_tolerance
+    memo.relative_tolerance = tolerance
+    try:
+        yield
+    finally:
+        memo.relative_tolerance = saved
+
+
+def _warm_at(q: HandEyeProblem, values: gtsam.Values) -> None:
+    """Make ``values`` (a hand-eye graph's variables: hand-eye, intrinsics, marker-corner scale, tool poses) the warm
+    start of ``q``'s next solve of that structure (``q.memo``, :func:`_solve_lm`; at ``q``'s tool-pose sigmas)."""
+    B, T, Kk = gtsam.symbol("b", 0), gtsam.symbol("t", 0), gtsam.symbol("k", 0)
+    entry: dict = {k: values.atPose3(k).matrix() for k in (B, T)}
+    entry.update({k: values.atVector(k) for k in (Kk, K.MARKER_CORNER_SCALE) if values.exists(k)})
+    held = q.tool_sigma_m == 0 and q.tool_sigma_rad == 0
+    if not held:
+        entry["tool"] = {n: values.atPose3(gtsam.symbol("e", i)).matrix() for i, n in enumerate(q.image_names)
+                         if values.exists(gtsam.symbol("e", i))}
+    structure = (held, values.exists(Kk), values.exists(K.MARKER_CORNER_SCALE))
+    q.memo.warm[structure] = q.memo.warm[(*structure, q.tool_sigma_m, q.tool_sigma_rad)] = entry
+
+
+#: LM's relative cost decrease at which the outlier stages' refit candidates and the problem with the rejected images
+#: put back stop (with a memo): they are scored by one-step folds, which step from near the minimum to the fold's
+#: to first order; the one returned is solved again to 1e-8 from there (``finish`` of
+#: :func:`~fgcal.solvers.core.outliers.solve_hand_eye_robust`, with its frame check)
+CANDIDATE_TOLERANCE = 1e-4
+
 #: LM's relative cost decrease at which a fold of :func:`resolved_image_rms` stops (with a memo; the solver's
-#: 1e-8 otherwise): the fold solves only score their left-out images, whose RMS has stopped moving by then (the
-#: verdict's ratio and bound within 1e-4 relative of the 1e-8 stop, docs/hand-eye.md)
-RESOLVED_FOLD_TOLERANCE = 1e-5
+#: 1e-8 otherwise): the fold solves only score their left-out images, and each starts at its one-step solution,
+#: so most stop after one iteration (the verdict's ratio and bound within 0.6 % of folds solved to 1e-5 from the
+#: previous fold's solution, inside the 0.1-1.4 % start dependence of the folds themselves; docs/hand-eye.md)
+RESOLVED_FOLD_TOLERANCE = 1e-3
 
 
 def declared_margin(scores: np.ndarray) -> dict[str, float]:
@@ -1307,16 +1429,35 @@ def fold_settings(p: HandEyeProblem, settings: GraphSettings) -> GraphSettings:
         if hit is not None:
             return replace(settings, start=hit)
     st = solve_hand_eye_staged(p, settings.handeye_method, None, validate=False).result
-    X_b, X_t, info = refine_reprojection(p, st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side],
-                                         settings.loss, settings.loss_k, settings.max_iterations)
-    if info["status"] != "converged":
-        X_b, X_t = st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side]
+    held_p = replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0)
+    used = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
+    g, solved = _held_solve(held_p, used, st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side],
+                            None, settings.loss, settings.loss_k, settings.max_iterations)
+    values, _, status, _ = solved
+    X_b, X_t = (values.atPose3(g.B).matrix(), values.atPose3(g.T).matrix()) if status == "converged" else \
+        (st.transforms[p.setup.base_side], st.transforms[p.setup.tool_side])
     if key is not None:
         p.memo.starts[key] = (X_b, X_t)
-        if info["status"] == "converged":   # the minimum of the held graph: where its next solve starts
+        if status == "converged":   # the minimum of the held graph: where its next solve starts
             held = (True, False, _has_corner_scale(p, p.indices(calibration=True)))
             p.memo.warm.setdefault(held, {gtsam.symbol("b", 0): X_b, gtsam.symbol("t", 0): X_t})
+            if p.memo.relative_tolerance == 1e-8:
+                # this is the converged held-pose solve of these images at the declared camera (the tool-pose prior
+                # CV's sigma 0, the intrinsics CV's declared candidate, the final solve when they are chosen): kept
+                # as that graph's LM solution, so that none of them runs LM again from its own minimum
+                lm_key = _graph_key(held_p, used, None, settings.loss, settings.loss_k, settings.max_iterations)
+                p.memo.lm.setdefault(lm_key, solved)
     return replace(settings, start=(X_b, X_t))
+
+
+def _held_solve(p: HandEyeProblem, used, T_base_side: np.ndarray, T_tool_side: np.ndarray,
+                intrinsics_sigmas: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
+                ) -> tuple[_HandEyeGraph, tuple[gtsam.Values, list, str, str]]:
+    """LM of the hand-eye graph of ``p``'s images ``used`` with the poses held, from the given hand-eye (no memo):
+    (the graph, (values, history, status, message))."""
+    g = _HandEyeGraph(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), used, T_base_side, T_tool_side,
+                      intrinsics_sigmas, loss, loss_k)
+    return g, levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
 
 
 def image_drop_confirmation(k: int = 5) -> Callable:
