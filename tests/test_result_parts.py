@@ -16,6 +16,7 @@ from fgcal.errors import InputError
 from fgcal.io.robot_file import load_robot
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.records.bootstrap_summary import BootstrapSummary
+from fgcal.records.camera_evaluation import SAVED_KEYS, CameraEvaluation, PredictedError, TruthErrors
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.frame_check import FrameCheck
 from fgcal.records.model_selection import SelectionResult
@@ -218,3 +219,62 @@ def test_the_validation_scores_round_trip_and_write_only_their_kinds_keys(tmp_pa
     res.metrics["validation"] = {"n": 3, "position_median_mm": 0.2}
     with pytest.raises(InputError, match=r"metrics.validation: expected a mapping of \['n', 'n_images'"):
         _ = res.validation
+
+
+def test_the_camera_evaluation_round_trips_in_its_flat_keys_and_their_order(tmp_path):
+    truth = TruthErrors(10, 0.12, 0.14, 0.3, 0.01, 0.012, 0.03, [0.05, 0.06, 0.07], [0.004, 0.005, 0.006])
+    cell = replace(truth, hand_eye_error_position_mm=0.2, hand_eye_error_rotation_deg=0.02)
+    ev = CameraEvaluation(0.46, 0.45, 2, {"img_030.png": 0.44, "img_031.png": 0.47}, {"saddle": 0.4},
+                          {"scale": 0.998, "scale_percent": -0.2, "n_markers": 12, "estimated": False},
+                          PredictedError(0.56, 0.66, [0.5, 0.66]), PredictedError(0.23, 0.29, [0.2, 0.29], "ΔP"),
+                          truth, truth, cell, 0.8)
+    assert CameraEvaluation.from_dict(ev.to_dict()) == ev
+    assert list(ev.to_dict()) == list(SAVED_KEYS.values())            # the order the files had
+    res = _result()
+    res.set_camera_evaluation(ev)
+    res.metrics["n_validation"] = 2
+    res.set_camera_evaluation(replace(ev, marker_map_position_error_rms_mm=None, reprojection_rms_px=0.5))
+    keys = list(res.metrics)
+    assert keys[:2] == ["reprojection_rms_px", "validation_reprojection_rms_px"] and keys[-1] == "n_validation"
+    assert "marker_map_position_error_rms_mm" not in keys                 # what the new record has not is gone
+    back = load_result(res.save(tmp_path / "r"))
+    assert back.camera_evaluation == res.camera_evaluation and back.validation_reprojection_rms_px == 0.5
+    assert back.accuracy("truth") == truth.summary and back.accuracy("truth").position_mean_mm == 0.12
+    assert back.camera_evaluation.vs_truth_cell.hand_eye_error_position_mm == 0.2
+    assert _result().camera_evaluation == CameraEvaluation() and _result().accuracy("truth") is None
+    res.metrics["validation_vs_truth"] = {"n": 3, "position_mean_mm": 0.2}
+    with pytest.raises(InputError, match=r"metrics.validation_vs_truth: expected a mapping of \['n', "):
+        _ = res.camera_evaluation
+    res.metrics["validation_vs_truth"] = truth.to_dict()
+    res.metrics["marker_corner_scale"] = {"scale_percent": 1.0}
+    with pytest.raises(InputError, match=r"metrics.marker_corner_scale: expected a mapping with scale"):
+        _ = res.camera_evaluation
+
+
+def test_an_old_result_files_truth_errors_load_without_their_later_keys():
+    folder = Path(__file__).resolve().parent / "data" / "result-2026-12-15-staged"
+    ev = load_result(folder).camera_evaluation
+    assert ev.n_images is not None and ev.per_image_rms_px is None        # written before the per-image RMS
+    assert ev.vs_truth.orientation_mean_abs_xyz_deg is None and len(ev.vs_truth.position_mean_abs_xyz_mm) == 3
+    assert ev.vs_truth_cell.hand_eye_error_position_mm is not None and ev.vs_truth.hand_eye_error_position_mm is None
+
+
+def test_warnings_and_the_tracker_calibration_scores_are_typed(tmp_path):
+    res = _result()
+    assert res.warnings == []
+    res.set_warnings(["frame check: inverted fits better"])
+    copy = replace(res, metrics=dict(res.metrics))
+    copy.add_warning("tool-pose prior held")
+    assert res.warnings == ["frame check: inverted fits better"]           # the copy has its own list
+    assert copy.warnings == ["frame check: inverted fits better", "tool-pose prior held"]
+    fit = Validation(n=160, position_mean_mm=0.33, position_rms_mm=0.37, position_max_mm=0.99,
+                     orientation_mean_deg=0.04, orientation_max_deg=0.1)
+    copy.set_calibration_scores(fit)
+    back = load_result(copy.save(tmp_path / "r"))
+    assert back.calibration_scores == fit and back.warnings == copy.warnings
+    back.metrics["warnings"] = "inverted"
+    with pytest.raises(InputError, match=r"metrics.warnings: expected a list of texts"):
+        _ = back.warnings
+    back.metrics["calibration"] = {"n": 3, "position_median_mm": 0.2}
+    with pytest.raises(InputError, match=r"metrics.calibration: expected a mapping of \['n', 'n_images'"):
+        _ = back.calibration_scores

@@ -202,8 +202,9 @@ def summary_line(res, out) -> str:  # noqa: ANN001
         parts.append(f"predicted validation ΔP {verdict.predicted_position_error_mm:.3f} mm")
     from fgcal.records.digest import marker_corner_scale_text
 
-    if marker_corner_scale_text(m):
-        parts.append(f"marker-corner scale {marker_corner_scale_text(m)}")
+    mcs = marker_corner_scale_text(res.camera_evaluation.marker_corner_scale)
+    if mcs:
+        parts.append(f"marker-corner scale {mcs}")
     chosen = [f"{c.what} {c.chosen}" for c in res.choices]
     if chosen:
         parts.append("chosen by cross-validation: " + ", ".join(chosen))

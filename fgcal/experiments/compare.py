@@ -449,8 +449,8 @@ def _curve_rows(sub: VisionProblem, plan: _ComparePlan, n: int, solved: dict[str
             err = errors_vs_truth(res.robot, sub) if plan.reference == "truth" else errors_vs_camera(res, sub)
             row.update(status=res.status, converged=bool(res.converged), solve_s=float(secs))
             row.update(err.summary() if err is not None else {})
-            row["validation_reprojection_rms_px"] = float(res.metrics.get("validation_reprojection_rms_px",
-                                                                          math.nan))
+            rms = res.validation_reprojection_rms_px
+            row["validation_reprojection_rms_px"] = math.nan if rms is None else rms
         else:
             row.update(status=f"failed: {outcome.error if outcome is not None else 'not run'}",
                        converged=False, solve_s=math.nan)

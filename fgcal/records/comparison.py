@@ -244,7 +244,8 @@ def reprojection_stats(result: CalibrationResult) -> dict:
     """RMS, median, 95th percentile and max of the per-corner residual length [px] (NaN without residuals)."""
     nan = math.nan
     out = {"n_corners": 0, "rms_px": nan, "median_px": nan, "p95_px": nan, "max_px": nan,
-           "validation_rms_px": float(result.metrics.get("validation_reprojection_rms_px", nan))}
+           "validation_rms_px": nan if result.validation_reprojection_rms_px is None
+           else result.validation_reprojection_rms_px}
     r = result.residuals
     if r is not None and r.unit == "px" and len(r.du):   # tracker residuals (mm, deg) are no reprojection
         n = r.norm
@@ -266,9 +267,10 @@ def comparison_from_results(results: Sequence[CalibrationResult], title: str = "
     runs = {}
     for res in results:
         run = MethodRun(res.method, res, float(res.timings.get("wall_total", math.nan)))
-        for key, ref in (("validation_vs_truth", "truth"), ("validation_vs_truth_nominal_model", "nominal")):
-            if isinstance(res.metrics.get(key), dict):
-                run.accuracy[ref] = dict(res.metrics[key])
+        ev = res.camera_evaluation
+        for errors, ref in ((ev.vs_truth, "truth"), (ev.vs_truth_nominal_model, "nominal")):
+            if errors is not None:
+                run.accuracy[ref] = errors.to_dict()
         if res.robot is not None:
             comps = ("wx", "wy", "wz", "vx", "vy", "vz")
             names = [f"{j}.{c}" for j in res.robot.joint_names for c in comps]

@@ -125,29 +125,31 @@ def _num(d: Any, key: str) -> float:
         return math.nan
 
 
-_ACCURACY = (("validation_vs_truth", "calibrated model vs true tool pose (registration on the calibration poses)"),
-             ("validation_vs_truth_nominal_model", "nominal model vs true tool pose"),
-             ("validation_vs_truth_cell", "calibrated cell vs true tool pose (its own hand-eye)"),
-             ("validation", "calibrated model vs validation measurements"))
-
-
 def accuracy_rows(result: Any) -> list[list[Any]]:
     """Rows ``[what, poses, ΔP mean, RMS, max [mm], ΔR mean, max [deg], |x| |y| |z| [mm]]``."""
-    m = result.metrics
     rows = []
     v = result.get_verdict()
     if v.predicted_position_error_mm is not None:
         rows.append(["predicted (covariance; what fgcal plan predicts)", None, v.predicted_position_error_mm,
                      None, v.predicted_position_error_max_mm, *[None] * 8])
-    for key, label in _ACCURACY:
-        d = m.get(key)
-        if not isinstance(d, Mapping) or "position_mean_mm" not in d:
+    ev = result.camera_evaluation
+    for errors, label in ((ev.vs_truth, "calibrated model vs true tool pose (registration on the calibration poses)"),
+                          (ev.vs_truth_nominal_model, "nominal model vs true tool pose"),
+                          (ev.vs_truth_cell, "calibrated cell vs true tool pose (its own hand-eye)"),
+                          (result.validation, "calibrated model vs validation measurements")):
+        if errors is None or errors.position_mean_mm is None:
             continue
-        axes = [_three(d.get("position_mean_abs_xyz_mm")), _three(d.get("orientation_mean_abs_xyz_deg"))]
-        rows.append([label, d.get("n"), _num(d, "position_mean_mm"), _num(d, "position_rms_mm"),
-                     _num(d, "position_max_mm"), _num(d, "orientation_mean_deg"), _num(d, "orientation_max_deg"),
-                     *axes[0], *axes[1]])
+        axes = [_three(getattr(errors, "position_mean_abs_xyz_mm", None)),
+                _three(getattr(errors, "orientation_mean_abs_xyz_deg", None))]
+        rows.append([label, errors.n, *(_float(getattr(errors, k)) for k in (
+            "position_mean_mm", "position_rms_mm", "position_max_mm", "orientation_mean_deg", "orientation_max_deg")),
+            *axes[0], *axes[1]])
     return rows
+
+
+def _float(v: Any) -> float:
+    """``v`` as a float, NaN for None."""
+    return math.nan if v is None else float(v)
 
 
 ACCURACY_COLUMNS = ["validation", "poses", "ΔP mean [mm]", "RMS [mm]", "max [mm]", "ΔR mean [deg]", "max [deg]",
@@ -170,18 +172,18 @@ def _worst_images(per_image: Any, n: int) -> list[tuple[str, float]]:
     return sorted(vals, key=lambda x: -x[1])[:n]
 
 
-def image_rows(metrics: Mapping) -> tuple[list[list[Any]], str]:
+def image_rows(result: Any) -> tuple[list[list[Any]], str]:
     """Rows ``[set, images, RMS, median, worst images]`` of the per-image RMS and a note on where the rest is."""
     rows = []
-    for key, label, total in (("per_image_rms_px", "calibration", "reprojection_rms_px"),
-                              ("validation_per_image_rms_px", "validation (predicted from the joint readings)",
-                               "validation_reprojection_rms_px")):
-        per = metrics.get(key)
+    ev = result.camera_evaluation
+    for per, label, total in ((result.metrics.get("per_image_rms_px"), "calibration", result.reprojection_rms_px),
+                              (ev.per_image_rms_px, "validation (predicted from the joint readings)",
+                               ev.reprojection_rms_px)):
         if not isinstance(per, Mapping) or not per:
             continue
         vals = np.array([float(v) for v in per.values() if isinstance(v, int | float)])
         worst = ", ".join(f"{k} {x:.3f}" for k, x in _worst_images(per, WORST_IMAGES))
-        rows.append([label, len(vals), _num(metrics, total), float(np.median(vals)) if len(vals) else math.nan,
+        rows.append([label, len(vals), _float(total), float(np.median(vals)) if len(vals) else math.nan,
                      worst])
     return rows, "Per-image RMS of every image: calibration.yaml (metrics: per_image_rms_px, " \
                  "validation_per_image_rms_px)."
@@ -200,13 +202,11 @@ def _solve_rows(result: Any) -> list[list[Any]]:
                                                 + (f" [{h.cost_unit}])" if h.cost_unit not in ("", "-") else ")")])
     if result.error_model is not None:
         rows.append(["error model", f"{result.error_model.name} ({result.error_model.n_params} parameters)"])
-    for key, label in (("n_configurations", "calibration configurations"), ("n_images", "calibration images"),
-                       ("n_validation_images", "validation images"), ("n_images_skipped", "images skipped"),
-                       ("camera_model", "camera model"), ("intrinsics", "intrinsics from"), ("refine",
-                                                                                            "corner refinement"),
-                       ("covariance_method", "covariance")):
-        if m.get(key) is not None:
-            rows.append([label, m[key]])
+    counts = (("calibration configurations", m.get("n_configurations")), ("calibration images", m.get("n_images")),
+              ("validation images", result.camera_evaluation.n_images), ("images skipped", m.get("n_images_skipped")),
+              ("camera model", m.get("camera_model")), ("intrinsics from", m.get("intrinsics")),
+              ("corner refinement", m.get("refine")), ("covariance", m.get("covariance_method")))
+    rows += [[label, value] for label, value in counts if value is not None]
     ident = result.identifiability
     if ident is not None:
         rows.append(["identifiability", f"rank {ident.rank} / {ident.n_parameters}, condition number "
@@ -222,17 +222,16 @@ def _solve_rows(result: Any) -> list[list[Any]]:
     scale = m.get("target_scale_evidence")
     if isinstance(scale, Mapping) and scale.get("scale") is not None:
         rows.append(["target scale", f"{_num(scale, 'scale'):.5f} ± {_num(scale, 'sigma'):.5f}"])
-    mcs = marker_corner_scale_text(m)
+    mcs = marker_corner_scale_text(result.camera_evaluation.marker_corner_scale)
     if mcs:
         rows.append(["marker-corner scale", mcs])
     return rows
 
 
-def marker_corner_scale_text(metrics: Mapping) -> str:
-    """``metrics.marker_corner_scale`` (ChArUco ``features: both``) in words: the estimated scale of the marker
-    corners about their marker centres with its 1σ [%], or the measured one and why it was not estimated; ""
-    without marker corners."""
-    mcs = metrics.get("marker_corner_scale")
+def marker_corner_scale_text(mcs: Mapping | None) -> str:
+    """A marker-corner scale (:attr:`~fgcal.records.camera_evaluation.CameraEvaluation.marker_corner_scale`,
+    ChArUco ``features: both``) in words: the estimated scale of the marker corners about their marker centres with
+    its 1σ [%], or the measured one and why it was not estimated; "" without marker corners (None)."""
     if not isinstance(mcs, Mapping) or mcs.get("scale_percent") is None:
         return ""
     if mcs.get("estimated"):
@@ -289,7 +288,7 @@ def result_markdown(result: Any, folder: str = ".", dataset: str | None = None) 
         out += ["## Accuracy", "", markdown_table(ACCURACY_COLUMNS, acc, note="Against the truth only on simulated "
                                                   "data; per axis: mean absolute error along / about the base "
                                                   "axes."), ""]
-    rows, note = image_rows(result.metrics)
+    rows, note = image_rows(result)
     if rows:
         out += ["## Images", "", markdown_table(IMAGE_COLUMNS, rows, note=note), ""]
     out += ["## Solve", "", markdown_table(["item", "value"], _solve_rows(result)), ""]

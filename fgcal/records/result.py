@@ -37,6 +37,7 @@ from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.metrics import ErrorSummary
 from fgcal.records.bootstrap_summary import BootstrapSummary
+from fgcal.records.camera_evaluation import SAVED_KEYS, CameraEvaluation
 from fgcal.records.choices import Choice
 from fgcal.records.frame_check import FrameCheck
 from fgcal.records.identifiability import Identifiability
@@ -46,6 +47,7 @@ from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict, verdict_for
+from fgcal.validate import show
 
 
 @dataclass(frozen=True)
@@ -237,6 +239,8 @@ class CalibrationResult:
                                   "The error-model selection by cross-validation that chose the model")
     model_values = _typed_part("model", ModelValues, "The fitted error model's name and physical values")
     validation = _typed_part("validation", Validation, "The scores on the validation rows or images")
+    calibration_scores = _typed_part("calibration", Validation,
+                                     "The scores on the calibration rows of a tracker solve (a Validation record)")
 
     set_noise_estimation = _part_setter("noise_estimation", NoiseEstimate)
     set_outliers = _part_setter("outliers", OutlierSummary)
@@ -244,6 +248,41 @@ class CalibrationResult:
     set_model_selection = _part_setter("model_selection", SelectionResult)
     set_model_values = _part_setter("model", ModelValues)
     set_validation = _part_setter("validation", Validation)
+    set_calibration_scores = _part_setter("calibration", Validation)
+
+    @property
+    def camera_evaluation(self) -> CameraEvaluation:
+        """The scores beside a camera fit (:class:`~fgcal.records.camera_evaluation.CameraEvaluation`, the flat
+        ``metrics`` keys of :data:`~fgcal.records.camera_evaluation.SAVED_KEYS`; every field None when not
+        scored); a malformed one is an InputError naming ``metrics``."""
+        return CameraEvaluation.from_metrics(self.metrics)
+
+    def set_camera_evaluation(self, scores: CameraEvaluation) -> None:
+        """Record ``scores`` in their ``metrics`` keys, in place of those recorded before (a key recorded again
+        keeps its place, one ``scores`` has not is removed)."""
+        new = scores.to_dict()
+        for key in SAVED_KEYS.values():
+            if key not in new:
+                self.metrics.pop(key, None)
+        for key, value in new.items():
+            self.metrics[key] = value
+
+    @property
+    def warnings(self) -> list[str]:
+        """What the solve warns of (``metrics["warnings"]``, a new list; empty when none was recorded); not a list
+        of texts is an InputError naming ``metrics.warnings``."""
+        texts = self.metrics.get("warnings", [])
+        if not isinstance(texts, list) or not all(isinstance(t, str) for t in texts):
+            raise InputError(f"metrics.warnings: expected a list of texts, got {show(texts)}")
+        return list(texts)
+
+    def set_warnings(self, texts: Sequence[str]) -> None:
+        """Record ``texts`` in ``metrics["warnings"]`` (in place of those before)."""
+        self.metrics["warnings"] = [str(t) for t in texts]
+
+    def add_warning(self, text: str) -> None:
+        """Record one more warning after those recorded (a new list: a result copied from this one keeps its own)."""
+        self.set_warnings([*self.warnings, text])
 
     def set_bootstrap(self, summary: BootstrapSummary) -> None:
         """Record ``summary`` in ``metrics["bootstrap"]`` and in the verdict when there is one."""
@@ -269,10 +308,13 @@ class CalibrationResult:
         """Validation tool-pose errors against ``reference`` (a key of :attr:`ACCURACY_KEYS`), or None."""
         if reference not in self.ACCURACY_KEYS:
             raise InputError(f"reference must be one of {sorted(self.ACCURACY_KEYS)}, got {reference!r}")
-        d = self.metrics.get(self.ACCURACY_KEYS[reference])
-        if not isinstance(d, dict) or "position_mean_mm" not in d:   # e.g. no validation pose could be measured
-            return None
-        return ErrorSummary.from_dict(d, f"metrics.{self.ACCURACY_KEYS[reference]}")
+        if reference == "measured":
+            v = self.validation
+            return None if v is None or v.position_mean_mm is None else ErrorSummary.from_dict(
+                v.to_dict(), "metrics.validation")     # e.g. no validation pose could be measured
+        ev = self.camera_evaluation
+        truth = ev.vs_truth if reference == "truth" else ev.vs_truth_nominal_model
+        return None if truth is None else truth.summary
 
     @property
     def reprojection_rms_px(self) -> float | None:
@@ -283,7 +325,7 @@ class CalibrationResult:
     @property
     def validation_reprojection_rms_px(self) -> float | None:
         """RMS corner residual [px] of the validation images predicted from the joint readings (or None)."""
-        v = self.metrics.get("validation_reprojection_rms_px")
+        v = self.camera_evaluation.reprojection_rms_px
         return None if v is None else float(v)
 
     def sigma(self, name: str) -> float:

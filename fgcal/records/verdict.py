@@ -403,6 +403,6 @@ def verdict_for(result: Any, problem: Any = None, checks: list | None = None,
     warnings = [c for c in checks if c.status == "warn"]
     reasons += [c.reason for c in warnings]
     advice += [c.advice for c in warnings]
-    pred = result.metrics.get("validation_predicted_error_mm") if result.metrics else None
-    return Verdict(status, reasons, advice, None if not pred else float(pred["mean_mm"]),
-                   None if not pred else float(pred["max_mm"]), checks=list(checks))
+    pred = result.camera_evaluation.predicted_error
+    return Verdict(status, reasons, advice, None if pred is None else float(pred.mean_mm),
+                   None if pred is None else float(pred.max_mm), checks=list(checks))

@@ -87,10 +87,10 @@ def _rank_cond(model: ErrorModel, problem: VisionProblem) -> tuple[int, int, flo
 def _fold_score(res: CalibrationResult, prob: VisionProblem) -> tuple[float, float | None]:
     """(validation reprojection RMS [px], truth tool-position mean error [mm] or None) of a fold."""
     v = validation_reprojection(res, prob)
-    if not v:
+    if v is None:
         raise InputError("camera model selection: a fold has no validation corners to score")
     tp = tool_pose_errors(res, prob)
-    return v["validation_reprojection_rms_px"], None if tp is None else tp["position_mean_mm"]
+    return v.reprojection_rms_px, None if tp is None else tp["position_mean_mm"]
 
 
 def _score(name: str, scale: float, cal: VisionProblem, splits: list[Split], staged: CalibrationResult,

@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -29,6 +30,7 @@ from fgcal.factors.reprojection import ChainState, CornerBatch, reprojection_res
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup
 from fgcal.metrics import per_axis_orientation_errors_deg, per_axis_position_errors_mm, summarize_errors
+from fgcal.records.camera_evaluation import CameraEvaluation, PredictedError, TruthErrors
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
 
@@ -161,18 +163,16 @@ def per_image_rms_px(residuals: dict[int, np.ndarray]) -> dict[int, float]:
     return {i: float(np.sqrt(np.mean(np.sum(r * r, axis=1)))) for i, r in residuals.items()}
 
 
-def validation_reprojection(result: CalibrationResult, problem: VisionProblem) -> dict:
+def validation_reprojection(result: CalibrationResult, problem: VisionProblem) -> CameraEvaluation | None:
     """Reprojection [px] of the validation images predicted from their readings with the calibrated model:
-    overall RMS, median per-image RMS, and the per-image RMS by image name."""
+    overall RMS, median per-image RMS, and the per-image RMS by image name (None without validation corners)."""
     res = prediction_residuals(result, problem, problem.images_of(calibration=False))
     if not res:
-        return {}
+        return None
     cat = np.concatenate(list(res.values()))
     rms = per_image_rms_px(res)
-    return {"validation_reprojection_rms_px": float(np.sqrt(np.mean(np.sum(cat * cat, axis=1)))),
-            "validation_reprojection_median_image_rms_px": float(np.median(list(rms.values()))),
-            "n_validation_images": len(rms),
-            "validation_per_image_rms_px": {problem.image_names[i]: v for i, v in rms.items()}}
+    return CameraEvaluation(float(np.sqrt(np.mean(np.sum(cat * cat, axis=1)))), float(np.median(list(rms.values()))),
+                            len(rms), {problem.image_names[i]: v for i, v in rms.items()})
 
 
 def _scored_rows(result: CalibrationResult, problem: VisionProblem, i: int) -> np.ndarray:
@@ -407,28 +407,35 @@ def predicted_validation_error_mm(result: CalibrationResult, problem: VisionProb
 
 
 def evaluate(result: CalibrationResult, problem: VisionProblem) -> CalibrationResult:
-    """Add validation metrics to ``result.metrics`` (in place) and return it."""
-    result.metrics.update(validation_reprojection(result, problem))
-    by_kind = reprojection_by_kind(result, problem, problem.images_of(calibration=False))
-    if by_kind:
-        result.metrics["validation_reprojection_rms_px_by_kind"] = by_kind
-    scale = marker_corner_scale(result, problem, problem.images_of(calibration=True))
-    if scale is not None:
-        result.metrics["marker_corner_scale"] = scale
-    pred = predicted_tool_position_sigma_mm(result, problem)
-    if pred is not None:
-        result.metrics["validation_predicted_position_sigma_mm"] = pred
-    pve = predicted_validation_error_mm(result, problem)
-    if pve is not None:
-        result.metrics["validation_predicted_error_mm"] = pve
-    tp = tool_pose_errors(result, problem)
-    if tp is not None:
-        result.metrics["validation_vs_truth"] = tp
-        result.metrics["validation_vs_truth_nominal_model"] = tool_pose_errors(result, problem, problem.robot)
-        result.metrics["validation_vs_truth_cell"] = tool_pose_errors(result, problem, registration="handeye")
-    if problem.truth.get("markers") and result.marker_map is not None:
-        errs = [np.linalg.norm(result.marker_map.T_target_marker[m][:3, 3] - T[:3, 3])
-                for m, T in problem.truth["markers"].items() if m in result.marker_map.T_target_marker]
-        if errs:
-            result.metrics["marker_map_position_error_rms_mm"] = float(1e3 * np.sqrt(np.mean(np.square(errs))))
+    """Record the scores of :func:`camera_evaluation` on ``result`` (in place) and return it."""
+    result.set_camera_evaluation(camera_evaluation(result, problem))
     return result
+
+
+def camera_evaluation(result: CalibrationResult, problem: VisionProblem) -> CameraEvaluation:
+    """The scores beside the fit: the validation images' reprojection (:func:`validation_reprojection`, by corner
+    kind), the calibration images' marker-corner scale, the predicted validation errors, the errors against the
+    truth and the marker map's error against it (those a problem without truth or validation data has not: None)."""
+    rep = validation_reprojection(result, problem) or CameraEvaluation()
+    sigma = predicted_tool_position_sigma_mm(result, problem)
+    pve = predicted_validation_error_mm(result, problem)
+    tp = tool_pose_errors(result, problem)
+    truth = {} if tp is None else {
+        "vs_truth": TruthErrors.from_dict(tp),
+        "vs_truth_nominal_model": TruthErrors.from_dict(tool_pose_errors(result, problem, problem.robot)),
+        "vs_truth_cell": TruthErrors.from_dict(tool_pose_errors(result, problem, registration="handeye"))}
+    return replace(rep, rms_px_by_kind=reprojection_by_kind(result, problem, problem.images_of(calibration=False))
+                   or None,
+                   marker_corner_scale=marker_corner_scale(result, problem, problem.images_of(calibration=True)),
+                   predicted_position_sigma=None if sigma is None else PredictedError.from_dict(sigma),
+                   predicted_error=None if pve is None else PredictedError.from_dict(pve),
+                   marker_map_position_error_rms_mm=marker_map_position_error_rms_mm(result, problem), **truth)
+
+
+def marker_map_position_error_rms_mm(result: CalibrationResult, problem: VisionProblem) -> float | None:
+    """RMS [mm] of the estimated marker positions against the truth's (None without both)."""
+    if not problem.truth.get("markers") or result.marker_map is None:
+        return None
+    errs = [np.linalg.norm(result.marker_map.T_target_marker[m][:3, 3] - T[:3, 3])
+            for m, T in problem.truth["markers"].items() if m in result.marker_map.T_target_marker]
+    return float(1e3 * np.sqrt(np.mean(np.square(errs)))) if errs else None

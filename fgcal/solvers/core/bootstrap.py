@@ -159,8 +159,8 @@ def bootstrap(problem: VisionProblem, result: Any, n_runs: int, solve: Callable[
     if len(positions) >= 2:
         P = np.stack(positions)                                       # (runs, v, 3)
         spread = 1e3 * np.sqrt(np.sum(P.var(axis=0, ddof=1), axis=1))
-    pred = result.metrics.get("validation_predicted_position_sigma_mm")
-    cov = None if not pred else np.asarray(pred["per_pose_mm"], float)
+    pred = result.camera_evaluation.predicted_position_sigma
+    cov = None if pred is None else np.asarray(pred.per_pose_mm, float)
     return BootstrapResult(len(twists), failed, names, np.std(np.stack(twists), axis=0, ddof=1), sigma, spread, cov)
 
 

@@ -77,11 +77,13 @@ def record_of(result: CalibrationResult) -> dict:
     intr = None
     if result.camera is not None:
         intr = {**result.camera.to_dict(), "sigma": {n: float(result.sigma(n)) for n in INTRINSICS_NAMES if n in names}}
-    heldout: dict[str, Any] = {k: result.metrics[k] for k in ("validation_reprojection_rms_px", "reprojection_rms_px")
-                               if result.metrics.get(k) is not None}
-    for ref, key in CalibrationResult.ACCURACY_KEYS.items():
-        summary = result.metrics.get(key)
-        if ref != "truth_nominal" and isinstance(summary, dict) and "position_mean_mm" in summary:
+    ev = result.camera_evaluation
+    heldout: dict[str, Any] = {k: v for k, v in (("validation_reprojection_rms_px", ev.reprojection_rms_px),
+                                                 ("reprojection_rms_px", result.reprojection_rms_px))
+                               if v is not None}
+    for key, scores in (("validation_vs_truth", ev.vs_truth), ("validation", result.validation)):
+        summary = {} if scores is None else scores.to_dict()
+        if "position_mean_mm" in summary:
             heldout[key] = {k: summary[k] for k in _HELDOUT_KEYS if k in summary}
     groups = (result.metrics.get("noise_estimation") or {}).get("groups") or {}
     return plain({

@@ -37,6 +37,7 @@ from fgcal.factors.tool_pose import tool_pose_residual
 from fgcal.io.dataset import NOISE_DEFAULTS, Kind, require_calibration_data
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
+from fgcal.records.camera_evaluation import CameraEvaluation
 from fgcal.records.result import CalibrationResult, Residuals
 from fgcal.records.validation import Validation
 from fgcal.solvers.camera.evaluate import estimated_scale_metrics, predicting_marker_map
@@ -226,11 +227,12 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: 
     X_b, X_t = res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]
     v = validation_metrics(p, X_b, X_t, res.camera, predicting_marker_map(res)) if validate else {}
     if v:
-        res.set_validation(Validation.from_dict(v))
-        res.metrics["validation_reprojection_rms_px"] = v["reprojection_rms_px"]
+        scores = Validation.from_dict(v)
+        res.set_validation(scores)
+        res.set_camera_evaluation(replace(res.camera_evaluation, reprojection_rms_px=scores.reprojection_rms_px))
     res.metrics["n_calibration"] = int(p.is_calibration.sum())
     res.metrics["n_validation"] = int((~p.is_calibration).sum())
-    res.metrics["warnings"] = warnings
+    res.set_warnings(warnings)
     if fc is not None:
         res.set_frame_check(fc)
     return res
@@ -484,15 +486,16 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     scale = estimated_scale_metrics(res, n_markers=len({int(m) for i in used for m in p.marker_ids[i]
                                                         if m >= MARKER_CORNER_ID_BASE}) // 4)
     if scale is not None:
-        res.metrics["marker_corner_scale"] = scale
+        res.set_camera_evaluation(CameraEvaluation(marker_corner_scale=scale))
     noise.keep(res, g.graph, result, row_groups=g.row_groups or None)
     res._image_factors = g.image_factors    # noqa: SLF001 - unsaved: the one-step folds (leave_out_image_rms)
     res._linear = lin                       # noqa: SLF001 - unsaved: the graph linearised at the solution
     if staged is None:
-        res.metrics.update(n_calibration=int(p.is_calibration.sum()), n_validation=int((~p.is_calibration).sum()),
-                           warnings=[])
+        res.metrics["n_calibration"] = int(p.is_calibration.sum())
+        res.metrics["n_validation"] = int((~p.is_calibration).sum())
+        res.set_warnings([])
         return res
-    return _finish(res, p, list(staged.metrics["warnings"]), staged.frame_check)
+    return _finish(res, p, staged.warnings, staged.frame_check)
 
 
 def _graph_key(p: HandEyeProblem, used, sig_k: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
@@ -832,7 +835,7 @@ def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frame
     cal = np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
     if not can_cross_validate(p.pose_id[cal]):
         res = solve(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), check_frames)
-        res.metrics.setdefault("warnings", []).append(
+        res.add_warning(
             f"tool-pose prior: {len(cal)} calibration images at {len(np.unique(p.pose_id[cal]))} poses are too few "
             "to choose it by cross-validation; the reported poses were held (sigma 0). Declare "
             "noise.tool_sigma_m / noise.tool_sigma_rad in dataset.yaml to use your own")

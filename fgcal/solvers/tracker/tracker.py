@@ -54,6 +54,7 @@ from fgcal.metrics import (
 from fgcal.records.identifiability import DEFAULT_RCOND, analyse
 from fgcal.records.model_values import ModelValues
 from fgcal.records.result import CalibrationResult, Iteration, Residuals
+from fgcal.records.validation import Validation
 from fgcal.solvers.camera.graph_covariance import (
     identifiability_from_information,
     inverse_on_identifiable_subspace,
@@ -450,7 +451,7 @@ def _result(method: str, nominal: Robot, calibrated: Robot, Xb: np.ndarray, Xt: 
         names = [*model.parameter_names(nominal), *frames]
         vals = np.array([*delta, *_pose_params(Xb), *_pose_params(Xt)])
     gains = np.linalg.norm(calibrated.twists[:, :3], axis=1)
-    metrics = {"calibration": ev, "n_measurements": len(Q),
+    metrics = {"calibration": Validation.from_dict(ev).to_dict(), "n_measurements": len(Q),
                "joint_gain_ppm": ((gains - 1) * 1e6).tolist(),
                "pitch_m": np.einsum("ij,ij->i", calibrated.twists[:, :3], calibrated.twists[:, 3:]).tolist()}
     res = CalibrationResult(method=method, setup=None, kind=Kind.TRACKER, robot=calibrated, robot_nominal=nominal,
