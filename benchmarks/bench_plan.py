@@ -90,10 +90,10 @@ def solve_set(scene, Q_cal: np.ndarray, Q_val: np.ndarray, seed: int, method: st
         res = solve_problem(problem, method)
     except FgcalError as exc:
         return {"converged": False, "error_mm": float("nan"), "failure": str(exc)}
-    v = res.metrics["validation_vs_truth"]
-    nominal = res.metrics["validation_vs_truth_nominal_model"]["position_mean_mm"]
+    v = res.camera_evaluation.vs_truth
+    nominal = res.camera_evaluation.vs_truth_nominal_model.position_mean_mm
     ident = res.identifiability.full_rank if res.identifiability is not None else True
-    return {"converged": bool(res.converged), "identifiable": bool(ident), "error_mm": v["position_mean_mm"],
+    return {"converged": bool(res.converged), "identifiable": bool(ident), "error_mm": v.position_mean_mm,
             "nominal_mm": nominal}
 
 
@@ -202,11 +202,11 @@ def rendered(seeds: list[int], n_poses: int, n_candidates: int, workdir: Path, c
             t0 = time.perf_counter()
             run = CalibrationRun(fgcal.load_dataset(out))
             res = run.solve("graph")
-            v = res.metrics["validation_vs_truth"]
+            v = res.camera_evaluation.vs_truth
             Q_val = np.unique(run.ds.truth.joints[run.ds.split_mask("validation")], axis=0)
             r = {"cell": f"{cfg.name} (rendered)", "seed": seed, "N": n_poses, "set": name,
                  "max_view_angle_deg": angle if name == "planned" else 60.0,
-                 "scale_noise": scale_noise, "converged": bool(res.converged), "error_mm": v["position_mean_mm"],
+                 "scale_noise": scale_noise, "converged": bool(res.converged), "error_mm": v.position_mean_mm,
                  "solve_s": time.perf_counter() - t0,
                  "predicted_mm": predict_validation_error(cell, Qc, Q_val, rules=rules),
                  "predicted_planning_mm": predict_validation_error(cell, Qc, Q_val, rules=rules, exact=False)}

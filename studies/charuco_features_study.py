@@ -186,7 +186,7 @@ def hand_eye_splits(dataset: Path, features: list[str], n_splits: int, first: in
             r = hand_eye_reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side], val,
                                       camera=res.camera or p.camera)
             own = (res.metrics.get("validation") or {}).get("reprojection_rms_px")
-            scale = res.metrics.get("marker_corner_scale") or {}
+            scale = res.camera_evaluation.marker_corner_scale or {}
             fc = next((c for c in res.metrics.get("choices", []) if c.get("what") == "features"), None)
             last = {"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,
                    "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))), "val_own_rms_px": own,

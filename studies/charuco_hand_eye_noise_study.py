@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
             r = hand_eye_reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side],
                                       ref.indices(False), camera=res.camera or p.camera)
             groups = (res.metrics.get("noise_estimation") or {}).get("groups", {})
-            scale = res.metrics.get("marker_corner_scale") or {}
+            scale = res.camera_evaluation.marker_corner_scale or {}
             print(json.dumps({"split_seed": seed, "solve": label, "status": res.status,
                               "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))),
                               "sigmas": {g: v["estimated"] for g, v in groups.items()},

@@ -94,7 +94,7 @@ def real_data(data: Path, candidates, scales, log) -> dict:
                         init={"T_tool_probe": B.T_tool_probe_init})
     graph = {"model": sel.chosen_model, "prior_scale": sel.chosen_prior_scale, "status": g.status,
              "iterations": g.metrics["iterations"], "time_s": time.perf_counter() - t,
-             "B_cal_mean_mm": g.metrics["calibration"]["position_mean_mm"],
+             "B_cal_mean_mm": g.calibration_scores.position_mean_mm,
              "B_80_20_mean_mm": evaluate_tracker(g80.robot, g80.transforms["T_tracker_base"],
                                                  g80.transforms["T_tool_probe"], B.Q[val],
                                                  B.T_tracker_probe[val])["position_mean_mm"],
@@ -134,7 +134,7 @@ def simulation(log) -> list[dict]:
         ev = evaluate_tracker(res.robot, ff.T_tracker_base, ff.T_tool_probe, Qv, Mv)
         c = res.model_values.compliance_urad_per_nm
         out.append({"model": res.model_values.model, "status": res.status,
-                    "cal_mean_mm": res.metrics["calibration"]["position_mean_mm"],
+                    "cal_mean_mm": res.calibration_scores.position_mean_mm,
                     "extrapolation_mean_mm": ev["position_mean_mm"], "extrapolation_max_mm": ev["position_max_mm"],
                     "compliance_urad_per_nm": c,
                     "compliance_sigma_urad_per_nm": (res.model_values.compliance_sigma_urad_per_nm or {})})
@@ -161,13 +161,13 @@ def camera_simulation(log) -> list[dict]:
     out = []
     for name in ("dh+compliance", "dh", "poe", "poe+compliance"):
         res = solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(model=name)))
-        v = res.metrics["validation_vs_truth"]
+        v = res.camera_evaluation.vs_truth
         out.append({"model": res.model_values.model, "status": res.status,
-                    "val_position_mean_mm": v["position_mean_mm"],
-                    "val_orientation_mean_deg": v["orientation_mean_deg"],
+                    "val_position_mean_mm": v.position_mean_mm,
+                    "val_orientation_mean_deg": v.orientation_mean_deg,
                     "compliance_urad_per_nm": (res.model_values.compliance_urad_per_nm or {}),
                     "compliance_sigma_urad_per_nm": (res.model_values.compliance_sigma_urad_per_nm or {})})
-        log(f"  camera sim {name}: {v['position_mean_mm']:.4f} mm")
+        log(f"  camera sim {name}: {v.position_mean_mm:.4f} mm")
     return out
 
 

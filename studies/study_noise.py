@@ -85,7 +85,7 @@ def _simulate(config: Path, folder: Path, seed: int, mode: str, n_cal: int, n_va
 
 
 def _truth_mm(res) -> float:
-    return float(res.metrics["validation_vs_truth"]["position_mean_mm"])
+    return float(res.camera_evaluation.vs_truth.position_mean_mm)
 
 
 def corner(emit, config: Path, seeds, n_cal: int, n_val: int, model: str | None = None) -> None:

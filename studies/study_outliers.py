@@ -111,9 +111,9 @@ def main(argv: list[str] | None = None) -> int:
             for name in args.variants:
                 t1 = time.time()
                 res = solve_variant(problem, staged, *VARIANTS[name])
-                v = res.metrics["validation_vs_truth"]
+                v = res.camera_evaluation.vs_truth
                 row = {"seed": seed, "fraction": frac, "variant": name, "n_outliers": n_bad,
-                       "position_mean_mm": v["position_mean_mm"], "orientation_mean_deg": v["orientation_mean_deg"],
+                       "position_mean_mm": v.position_mean_mm, "orientation_mean_deg": v.orientation_mean_deg,
                        "status": res.status, "outliers": res.metrics.get("outliers"), "seconds": time.time() - t1}
                 rows.append(row)
                 print(f"seed {seed} {100 * frac:4.0f} % ({n_bad:5d} corners) {name:<40} "

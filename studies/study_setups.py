@@ -50,8 +50,8 @@ def _prepare(ds):  # noqa: ANN001, ANN202 - the problem with truth, whichever mo
 
 
 def _scores(res, t0: float) -> dict:  # noqa: ANN001 - a CalibrationResult
-    v = res.metrics["validation_vs_truth"]
-    return {"dP_mm": v["position_mean_mm"], "dR_deg": v["orientation_mean_deg"], "converged": bool(res.converged),
+    v = res.camera_evaluation.vs_truth
+    return {"dP_mm": v.position_mean_mm, "dR_deg": v.orientation_mean_deg, "converged": bool(res.converged),
             "setup": res.setup.name, "seconds": time.perf_counter() - t0}
 
 

@@ -209,9 +209,9 @@ def rendered_case(seed: int, case, work: Path, refine: str = "subpix") -> dict:
         row[f"{label}_iterations"] = len(res.history) - 1
         row[f"{label}_position_mean_mm_by_iteration"] = [round(h.info["position_mean_mm"], 4) for h in res.history]
         row[f"{label}_cost_by_iteration"] = [float(h.cost) for h in res.history]
-        row[f"{label}_validation_vs_truth_mm"] = res.metrics["validation_vs_truth"]["position_mean_mm"]
+        row[f"{label}_validation_vs_truth_mm"] = res.camera_evaluation.vs_truth.position_mean_mm
         row[f"{label}_verdict"] = res.get_verdict().status
-        row["nominal_validation_vs_truth_mm"] = res.metrics["validation_vs_truth_nominal_model"]["position_mean_mm"]
+        row["nominal_validation_vs_truth_mm"] = res.camera_evaluation.vs_truth_nominal_model.position_mean_mm
     return row
 
 

@@ -59,10 +59,10 @@ def run_seed(seed: int, mode: str, refine: str, tmp: Path, n_cal: int, n_val: in
     for method in ("staged", "graph"):
         t0 = time.perf_counter()
         res = solve_problem(problem, method, options=SolveOptions(graph=GraphOptions(**graph_options)))
-        v = res.metrics["validation_vs_truth"]
-        row[method] = {"dP_mm": v["position_mean_mm"], "dR_deg": v["orientation_mean_deg"],
+        v = res.camera_evaluation.vs_truth
+        row[method] = {"dP_mm": v.position_mean_mm, "dR_deg": v.orientation_mean_deg,
                        "converged": res.converged, "seconds": time.perf_counter() - t0,
-                       "nominal_dP_mm": res.metrics["validation_vs_truth_nominal_model"]["position_mean_mm"]}
+                       "nominal_dP_mm": res.camera_evaluation.vs_truth_nominal_model.position_mean_mm}
         if method == "graph":
             opts = GraphOptions(**graph_options)
             z = crb_ratio(res, problem, opts)

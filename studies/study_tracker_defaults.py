@@ -59,7 +59,7 @@ def _summary(res) -> dict:  # noqa: ANN001 - CalibrationResult
             "sigma_xyz": res.options.get("sigma_xyz"), "sigma_rot": res.options.get("sigma_rot"),
             "verdict": res.verdict.status if res.verdict else None,
             "held_out_mean_mm": val.get("position_mean_mm"),
-            "cal_mean_mm": res.metrics["calibration"]["position_mean_mm"],
+            "cal_mean_mm": res.calibration_scores.position_mean_mm,
             "choices": [c["what"] + ": " + c["chosen"] for c in res.metrics.get("choices", [])],
             "time_s": res.timings.get("wall_total"), "choices_s": res.timings.get("choices")}
 

@@ -102,7 +102,8 @@ def solve_row(ds_path: Path, method: str) -> dict:
     except Exception as exc:   # noqa: BLE001 - a study row, not a crash
         return {"error": f"{type(exc).__name__}: {str(exc).splitlines()[0]}", "trace": traceback.format_exc(limit=3)}
     v = res.get_verdict()
-    truth = res.metrics.get("validation_vs_truth") or _hand_eye_truth(res, ds) or {}
+    vs_truth = res.camera_evaluation.vs_truth
+    truth = (None if vs_truth is None else vs_truth.to_dict()) or _hand_eye_truth(res, ds) or {}
     return {"status": v.status, "reason": v.reasons[0] if v.reasons and not v.ok else "",
             "failed": [c.name for c in v.checks if c.status == "fail"],
             "warned": [c.name for c in v.checks if c.status == "warn"],

@@ -64,13 +64,13 @@ def test_board_corners_solved_by_both_methods(name, tmp_path):
     assert staged.converged and graph.converged
     # a rigid board adds no feature-pose variables: its geometry is known
     assert not any(p.startswith("marker") for p in graph.parameter_names)
-    nominal = graph.metrics["validation_vs_truth_nominal_model"]["position_mean_mm"]
-    g = graph.metrics["validation_vs_truth"]["position_mean_mm"]
-    s = staged.metrics["validation_vs_truth"]["position_mean_mm"]
+    nominal = graph.camera_evaluation.vs_truth_nominal_model.position_mean_mm
+    g = graph.camera_evaluation.vs_truth.position_mean_mm
+    s = staged.camera_evaluation.vs_truth.position_mean_mm
     assert g < 0.6 * nominal and g < s
     # residuals match the injected noise: 0.2 px per axis -> 0.28 px per corner
     assert 0.22 < graph.metrics["reprojection_rms_px"] < 0.34
-    assert graph.metrics["validation_reprojection_rms_px"] < 1.0
+    assert graph.validation_reprojection_rms_px < 1.0
     # hand-eye recovered in the board frame
     T = graph.transforms["T_tool_target"]
     assert np.linalg.norm(T[:3, 3] - problem.truth["T_tool_target"][:3, 3]) < 5e-3
@@ -162,7 +162,7 @@ def test_corner_level_chessboard_dataset_through_fgcal_solve(tmp_path):
     ds = fgcal.load_dataset(tmp_path)
     graph = fgcal.solve(ds, "graph", compute_covariance=False)
     assert graph.converged and graph.metrics["features_dropped"] == {"id not in the target": 1}
-    assert graph.metrics["validation_reprojection_rms_px"] < 1.0 and graph.metrics["n_validation_images"] == 6
+    assert graph.validation_reprojection_rms_px < 1.0 and graph.camera_evaluation.n_images == 6
     assert not any(p.startswith("marker") for p in graph.parameter_names)
     with pytest.raises(fgcal.errors.DatasetError, match="corner must be 0..0"):
         (tmp_path / "corners.csv").write_text("image,marker_id,corner,u,v\nc0.png,1,2,1.0,1.0\n")

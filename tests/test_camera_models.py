@@ -273,7 +273,7 @@ def test_fisheye_cell_solves_at_the_corner_noise(tmp_path):
                       compute_covariance=False)
     assert res.converged and res.camera.model == FISHEYE
     assert [n for n in res.parameter_names if n in ("k1", "k4")] == ["k1", "k4"]
-    assert res.metrics["validation_reprojection_rms_px"] < 1.5 * 0.2 * np.sqrt(2)
+    assert res.validation_reprojection_rms_px < 1.5 * 0.2 * np.sqrt(2)
     res.save(tmp_path / "out")
     assert load_result(tmp_path / "out").camera.to_dict() == res.camera.to_dict()
 

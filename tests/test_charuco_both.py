@@ -81,11 +81,11 @@ def test_features_both_dataset_reads_and_solves_with_a_noise_group_per_kind(tmp_
     assert res.converged
     groups = res.metrics["noise_estimation"]["groups"]
     assert {"corners", "corners_edge"} <= set(groups)        # saddle corners and marker corners apart
-    by_kind = res.metrics["validation_reprojection_rms_px_by_kind"]
+    by_kind = res.camera_evaluation.rms_px_by_kind
     assert set(by_kind) == {"saddle", "edge"} and by_kind["saddle"] < 1.0
     # the 1 % shrink of the marker quads is estimated as the marker-corner scale (the saddle corners carry the
     # board's scale), with its sigma; the measured quads then fit the predicted ones
-    scale = res.metrics["marker_corner_scale"]
+    scale = res.camera_evaluation.marker_corner_scale
     assert scale["estimated"] and scale["n_markers"] > 50, scale
     assert abs(scale["scale_percent"] + 1.0) < 0.1 and 0 < scale["sigma_percent"] < 0.1, scale
     assert abs(scale["residual_scale_percent"]) < 0.05, scale
@@ -108,7 +108,7 @@ def test_staged_pnp_places_the_marker_corners_at_the_estimated_scale(tmp_path):
 
     problem = CalibrationRun(fgcal.load_dataset(tmp_path), InputOptions()).problem
     res = staged_start(problem)                       # the staged solve without its verdict (two graph solves)
-    scale = res.metrics["marker_corner_scale"]
+    scale = res.camera_evaluation.marker_corner_scale
     assert scale["estimated"] and res.parameter_names[-1] == "marker_corner_scale", scale
     assert abs(scale["scale_percent"] + 3.0) < 0.05 and abs(scale["residual_scale_percent"]) < 0.05, scale
     np.testing.assert_allclose(res.marker_map.corners_target(), problem.marker_map.corners_target())
@@ -147,7 +147,7 @@ def test_features_auto_scores_biased_marker_corners_on_the_saddle_corners(tmp_pa
     means = {r["candidate"]: r["mean_px"] for r in c["rows"]}
     assert means["markers"] > 1.5 * means["corners"] > 1.5 * means["both"], means   # the same left-out corners
     assert c["chosen"] == "both"
-    assert abs(res.metrics["marker_corner_scale"]["scale"] - 0.9) < 0.002
+    assert abs(res.camera_evaluation.marker_corner_scale["scale"] - 0.9) < 0.002
 
 
 def test_features_auto_weighs_the_kinds_by_their_residuals(tmp_path):
@@ -189,7 +189,7 @@ def test_marker_corners_alone_keep_the_scale_at_one(tmp_path):
     p = replace(p, initial={k: problem.truth[k] for k in ("T_base_cam", "T_tool_target")})
     markers = feature_subproblem(p, "markers")
     res = evaluate(solve_graph(markers, GraphOptions(compute_covariance=False, model="dh")), markers)
-    scale = res.metrics["marker_corner_scale"]
+    scale = res.camera_evaluation.marker_corner_scale
     assert "marker_corner_scale" not in res.parameter_names and not scale["estimated"]
     assert "without saddle corners" in scale["note"]
     with pytest.raises(InputError, match="show no marker corners"):

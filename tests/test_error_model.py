@@ -278,7 +278,7 @@ def test_camera_validation_prediction_with_a_model():
     sig = {}
     for m in ("poe", "dh+compliance"):
         res = evaluate(solve_graph(problem, GraphOptions(model=m, max_iterations=10)), problem)
-        sig[m] = res.metrics["validation_predicted_position_sigma_mm"]["mean_mm"]
+        sig[m] = res.camera_evaluation.predicted_position_sigma.mean_mm
         assert 0 < sig[m] < 10.0, (m, sig[m])
-        assert np.isfinite(res.metrics["validation_vs_truth"]["position_mean_mm"])
+        assert np.isfinite(res.camera_evaluation.vs_truth.position_mean_mm)
     assert 0.2 < sig["dh+compliance"] / sig["poe"] < 1.5     # fewer free numbers: a similar or smaller prediction

@@ -43,8 +43,8 @@ def test_both_methods_end_to_end(charuco_eih, method):
         # the hand-eye trades off against the free twists (base and tool gauge) and starts from nominal FK, so
         # only a sanity bound here (a wrong setup or frame is off by tens of degrees); accuracy is validated below
         assert dp < 30.0 and da < 1.5, (name, dp, da)
-    v = res.metrics["validation_vs_truth"]
-    assert v["position_mean_mm"] < 2.0 and v["orientation_mean_deg"] < 0.2
+    v = res.camera_evaluation.vs_truth
+    assert v.position_mean_mm < 2.0 and v.orientation_mean_deg < 0.2
 
 
 def test_rendered_chessboard_corners_are_where_truth_says(tmp_path):

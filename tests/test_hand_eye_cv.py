@@ -102,7 +102,7 @@ def test_bad_input_is_named():
     small = problem(2, 1e-4, m=5, n_val=2)                                   # 3: no CV possible
     res = solve_hand_eye_graph(small, tool_pose_prior="cv", loss="none")
     assert res.options["tool_sigma_m"] == 0 and "tool_pose_prior_cv" not in res.metrics
-    assert any("too few to choose it by cross-validation" in w for w in res.metrics["warnings"])
+    assert any("too few to choose it by cross-validation" in w for w in res.warnings)
     with pytest.raises(InputError, match="calibration images are too few"):
         select_tool_prior(lambda s: None, lambda r: {}, p.image_names, None)
     with pytest.raises(InputError, match="finite and >= 0"):
@@ -297,8 +297,8 @@ def test_the_shared_computations_of_one_solve_change_no_result():
     assert [c["chosen"] for c in shared.metrics["choices"]] == [c["chosen"] for c in alone.metrics["choices"]]
     for name in shared.transforms:
         assert np.allclose(shared.transforms[name], alone.transforms[name], atol=1e-6), name
-    assert shared.metrics["validation_reprojection_rms_px"] == pytest.approx(
-        alone.metrics["validation_reprojection_rms_px"], abs=1e-4)
+    assert shared.validation_reprojection_rms_px == pytest.approx(
+        alone.validation_reprojection_rms_px, abs=1e-4)
 
 
 @pytest.mark.parametrize("case", ["noisy poses", "camera misfit"])

@@ -197,7 +197,7 @@ def test_sanity_check_can_be_disabled(tmp_path):
     root, _ = make_dataset(tmp_path / "ds", "eye-in-hand", poses="T_tool_base")
     res = fgcal.solve(fgcal.load_dataset(root), "staged", check_frames=False)
     assert res.metrics["hand_eye_consistency_mean_mm"] > 20       # solved as told, and visibly poor
-    assert any("frame check" in w for w in res.metrics["warnings"])
+    assert any("frame check" in w for w in res.warnings)
 
 
 def test_good_data_passes_the_check(tmp_path):

@@ -45,7 +45,7 @@ def solved():
 
 def test_outlier_stages_bring_20_percent_back_near_clean(solved):
     ref, huber, robust, n_bad = solved
-    e = {k: r.metrics["validation_vs_truth"]["position_mean_mm"] for k, r in
+    e = {k: r.camera_evaluation.vs_truth.position_mean_mm for k, r in
          (("clean", ref), ("huber", huber), ("robust", robust))}
     assert e["robust"] < 1.3 * e["clean"] and e["robust"] < e["huber"]
     dropped = robust.metrics["outliers"]["corners_dropped"]

@@ -40,7 +40,7 @@ def test_one_staged_solve_starts_the_graph_and_options_reach_it(problem) -> None
     # the same graph as a solve that runs its own staged start (deterministic)
     alone = solve_problem(problem, "graph", options=opts)
     np.testing.assert_allclose(graph.robot.twists, alone.robot.twists, atol=1e-12)
-    assert staged.metrics["validation_vs_truth"]["position_mean_mm"] > 0
+    assert staged.camera_evaluation.vs_truth.position_mean_mm > 0
 
 
 def test_a_failed_staged_solve_falls_back_to_the_hand_eye_start(problem) -> None:

@@ -178,7 +178,7 @@ def test_planned_poses_beat_random_ones_and_the_prediction_holds():
         res = solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(model="poe")))  # as planned
         assert res.converged or name == "random"   # 12 random poses can leave the graph poorly conditioned
         assert res.error_model.free_twists and res.metrics["model"]["model"] == "poe"   # the twists as variables
-        errors[name] = res.metrics["validation_vs_truth"]["position_mean_mm"]
+        errors[name] = res.camera_evaluation.vs_truth.position_mean_mm
         predicted[name] = predict_validation_error(cell, Qc, Q_val, rules=RULES)
     assert predicted["planned"] < 0.6 * predicted["random"] and errors["planned"] < errors["random"]
     assert 1 / 1.5 < predicted["planned"] / errors["planned"] < 1.5   # one noise draw (study: benchmarks/bench_plan.py)

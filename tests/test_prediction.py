@@ -40,8 +40,8 @@ def test_plan_and_solve_default_to_the_same_model():
 def test_plan_and_solve_predict_the_same_quantity_on_the_same_poses(solved):
     problem, res = solved
     assert res.converged
-    pred = res.metrics["validation_predicted_error_mm"]
-    assert res.get_verdict().predicted_position_error_mm == pytest.approx(pred["mean_mm"])
+    pred = res.camera_evaluation.predicted_error
+    assert res.get_verdict().predicted_position_error_mm == pytest.approx(pred.mean_mm)
     assert res.metrics["model"]["model"] == "dh"
     cell, _ = load_cell(SIM)
     cell = replace(cell, noise_model=None)   # corner-level data: white corners of the config's sigma
@@ -49,15 +49,15 @@ def test_plan_and_solve_predict_the_same_quantity_on_the_same_poses(solved):
     planned = predict_validation_error(cell, problem.joints[cal], problem.joints[val])
     # the same registered quantity from the plan's Cramér–Rao bound at the nominal cell and from the solve's
     # covariance at its estimate: equal to first order (measured 0.9-1.1)
-    print(f"dh: solve {pred['mean_mm']:.4f} mm, plan {planned:.4f} mm, measured "
+    print(f"dh: solve {pred.mean_mm:.4f} mm, plan {planned:.4f} mm, measured "
           f"{res.metrics['validation_vs_truth']['position_mean_mm']:.4f} mm")
-    assert 0.77 < pred["mean_mm"] / planned < 1.3
-    assert len(pred["per_pose_mm"]) == val.sum() and pred["max_mm"] >= pred["mean_mm"]
+    assert 0.77 < pred.mean_mm / planned < 1.3
+    assert len(pred.per_pose_mm) == val.sum() and pred.max_mm >= pred.mean_mm
     # and it is the validation metric's scale (one noise draw of 6 poses: within 2x)
-    measured = res.metrics["validation_vs_truth"]["position_mean_mm"]
-    assert 0.5 < measured / pred["mean_mm"] < 2.0
+    measured = res.camera_evaluation.vs_truth.position_mean_mm
+    assert 0.5 < measured / pred.mean_mm < 2.0
     # the camera-frame 1σ is another, larger quantity (hand-eye and depth included)
-    assert res.metrics["validation_predicted_position_sigma_mm"]["mean_mm"] > pred["mean_mm"]
+    assert res.camera_evaluation.predicted_position_sigma.mean_mm > pred.mean_mm
 
 
 def test_poe_prediction_agrees_too(solved):
@@ -70,5 +70,5 @@ def test_poe_prediction_agrees_too(solved):
     planned = predict_validation_error(cell, problem.joints[cal], problem.joints[val], model="poe")
     # free twists on 14 poses are weakly determined: the covariance at the estimate and the bound at the nominal
     # cell differ more than for dh (measured 0.74 on this seed)
-    assert 0.6 < res.metrics["validation_predicted_error_mm"]["mean_mm"] / planned < 1.6
+    assert 0.6 < res.camera_evaluation.predicted_error.mean_mm / planned < 1.6
     assert np.isfinite(planned)

@@ -67,9 +67,9 @@ def test_comparison_numbers(report):
     assert comp.methods == ["staged", "graph"] and comp.converged
     for m, run in comp.runs.items():
         # the report's truth errors are the solver's own scoring (same registration)
-        mine, theirs = run.accuracy["truth"], run.result.metrics["validation_vs_truth"]
-        assert mine["position_mean_mm"] == pytest.approx(theirs["position_mean_mm"], rel=1e-6), m
-        assert mine["orientation_max_deg"] == pytest.approx(theirs["orientation_max_deg"], rel=1e-6), m
+        mine, theirs = run.accuracy["truth"], run.result.camera_evaluation.vs_truth
+        assert mine["position_mean_mm"] == pytest.approx(theirs.position_mean_mm, rel=1e-6), m
+        assert mine["orientation_max_deg"] == pytest.approx(theirs.orientation_max_deg, rel=1e-6), m
         assert len(mine["orientation_mean_abs_xyz_deg"]) == 3
         assert "camera" in run.accuracy
         assert len(run.repeatability) == comp.info["n_configurations"]      # 2 frames everywhere

@@ -67,8 +67,8 @@ def test_warm_started_default_solve_matches_the_cold_one_in_fewer_iterations(cel
         assert est["estimated"] == pytest.approx(cold.metrics["noise_estimation"]["groups"][g]["estimated"],
                                                  rel=1e-2)
     assert warm.metrics["outliers"] == cold.metrics["outliers"]
-    assert warm.metrics["validation_vs_truth"]["position_mean_mm"] == pytest.approx(
-        cold.metrics["validation_vs_truth"]["position_mean_mm"], rel=1e-2)
+    assert warm.camera_evaluation.vs_truth.position_mean_mm == pytest.approx(
+        cold.camera_evaluation.vs_truth.position_mean_mm, rel=1e-2)
 
 
 def test_deferred_covariance_is_the_immediate_one(cell):

@@ -29,11 +29,11 @@ def solved(cell):
 def test_both_methods_converge_and_the_graph_wins(solved):
     staged, graph = solved
     assert staged.converged and graph.converged and graph.status == "converged"
-    g, s = graph.metrics["validation_vs_truth"], staged.metrics["validation_vs_truth"]
-    nominal = graph.metrics["validation_vs_truth_nominal_model"]
-    assert g["position_mean_mm"] < 0.6 * nominal["position_mean_mm"]
-    assert g["position_mean_mm"] < s["position_mean_mm"]
-    assert g["orientation_mean_deg"] < s["orientation_mean_deg"]
+    g, s = graph.camera_evaluation.vs_truth, staged.camera_evaluation.vs_truth
+    nominal = graph.camera_evaluation.vs_truth_nominal_model
+    assert g.position_mean_mm < 0.6 * nominal.position_mean_mm
+    assert g.position_mean_mm < s.position_mean_mm
+    assert g.orientation_mean_deg < s.orientation_mean_deg
     # the residuals match the injected corner noise: 0.3 px per axis -> 0.42 px per corner
     assert 0.35 < graph.metrics["reprojection_rms_px"] < 0.5
     assert graph.identifiability.full_rank
@@ -79,13 +79,12 @@ def test_robust_loss_survives_corrupted_corners(cell, solved):
         bad_obs.append(ImageCorners(o.marker_ids, c, o.sigma_px))
     corrupted = problem.__class__(**{**problem.__dict__, "observations": bad_obs})
     robust = solve_problem(corrupted, "graph")
-    clean = solved[1].metrics["validation_vs_truth"]["position_mean_mm"]
+    clean = solved[1].camera_evaluation.vs_truth.position_mean_mm
     assert robust.converged
-    assert robust.metrics["validation_vs_truth"]["position_mean_mm"] < 1.5 * clean
+    assert robust.camera_evaluation.vs_truth.position_mean_mm < 1.5 * clean
     plain = solve_problem(corrupted, "graph",              # no loss and no outlier stages
                           options=SolveOptions(graph=GraphOptions(loss="none"), outliers=None))
-    assert plain.metrics["validation_vs_truth"]["position_mean_mm"] > robust.metrics["validation_vs_truth"][
-        "position_mean_mm"]
+    assert plain.camera_evaluation.vs_truth.position_mean_mm > robust.camera_evaluation.vs_truth.position_mean_mm
 
 
 def test_iteration_limit_is_not_reported_as_converged(cell):
@@ -136,9 +135,9 @@ def test_joint_variables_off_and_intrinsics_on(cell):
 
 def test_predicted_tool_uncertainty_matches_the_errors(solved):
     graph = solved[1]
-    pred = graph.metrics["validation_predicted_position_sigma_mm"]
-    cell = graph.metrics["validation_vs_truth_cell"]["position_rms_mm"]
-    assert len(pred["per_pose_mm"]) == 10 and 0.3 < cell / pred["mean_mm"] < 3.0
+    pred = graph.camera_evaluation.predicted_position_sigma
+    cell = graph.camera_evaluation.vs_truth_cell.position_rms_mm
+    assert len(pred.per_pose_mm) == 10 and 0.3 < cell / pred.mean_mm < 3.0
 
 
 def test_marginals_fallback_gives_the_same_sigmas(cell, solved, monkeypatch):
@@ -183,8 +182,7 @@ def test_target_scale_recovers_a_printer_scaling():
         graph=GraphOptions(estimate_target_scale=True, twist_prior_sigma_v_m=0.002)))
     s, sig = free.metrics["target_scale"], free.metrics["target_scale_sigma"]
     assert abs(s - 1.01) < max(3 * sig, 1e-3) and sig < 0.005 and free.metrics["scale_determined"]
-    assert free.metrics["validation_vs_truth"]["position_mean_mm"] < fixed.metrics["validation_vs_truth"][
-        "position_mean_mm"]
+    assert free.camera_evaluation.vs_truth.position_mean_mm < fixed.camera_evaluation.vs_truth.position_mean_mm
 
 
 def test_eye_in_hand_cell_is_calibrated_by_both_methods():
@@ -209,8 +207,7 @@ def test_eye_in_hand_cell_is_calibrated_by_both_methods():
     # conditioned, so the test asks for what the data allow — errors at the Cramér–Rao bound, better than staged
     from fgcal.solvers.camera.crb import crb_ratio
 
-    assert graph.metrics["validation_vs_truth"]["position_mean_mm"] < staged.metrics["validation_vs_truth"][
-        "position_mean_mm"]
+    assert graph.camera_evaluation.vs_truth.position_mean_mm < staged.camera_evaluation.vs_truth.position_mean_mm
     assert crb_ratio(graph, problem)["z_rms_all"] < 2.0
     assert graph.identifiability.full_rank
     assert graph.metrics["reprojection_rms_px"] < 0.5

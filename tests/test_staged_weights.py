@@ -45,7 +45,7 @@ def problems():
 
 
 def dP(result):
-    return result.metrics["validation_vs_truth"]["position_mean_mm"]
+    return result.camera_evaluation.vs_truth.position_mean_mm
 
 
 def test_staged_weighted_by_corner_noise_ignores_fallback_bias(problems):

@@ -40,7 +40,7 @@ def clean(cell):
 
 
 def dP(res) -> float:
-    return res.metrics["validation_vs_truth"]["position_mean_mm"]
+    return res.camera_evaluation.vs_truth.position_mean_mm
 
 
 def reasons(res) -> str:

@@ -24,6 +24,6 @@ def test_without_trust_checks_the_calibration_is_the_same():
     off = solve_problem(problem, "graph", options=replace(base, trust_checks=False))
     assert on.converged and off.converged
     np.testing.assert_array_equal(off.parameter_values, on.parameter_values)
-    assert off.metrics["validation_reprojection_rms_px"] == on.metrics["validation_reprojection_rms_px"]
+    assert off.validation_reprojection_rms_px == on.validation_reprojection_rms_px
     assert on.verdict.checks and "target_scale_evidence" in on.metrics
     assert not off.verdict.checks and "target_scale_evidence" not in off.metrics
