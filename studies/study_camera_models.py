@@ -79,8 +79,8 @@ def _case(label: str, problem, log) -> dict:  # noqa: ANN001
     log(f"  {label}: chosen {sel.chosen_model} ({sel.chosen_prior_scale}) in {t_sel:.1f} s")
     held = _held_out(problem, sel, log)
     best = min(held, key=lambda h: h["val_reprojection_rms_px"])
-    chosen_cv = next(r for r in sel.rows if r["model"] == sel.chosen_model and
-                     r["prior_scale"] == (None if sel.chosen_model == "poe" else sel.chosen_prior_scale))
+    chosen_cv = next(r for r in sel.rows if r.model == sel.chosen_model and
+                     r.prior_scale == (None if sel.chosen_model == "poe" else sel.chosen_prior_scale))
     return {"label": label, "selection": sel.to_dict(), "selection_s": t_sel, "held_out": held,
             "n_calibration": int(problem.is_calibration.sum()), "n_validation": int((~problem.is_calibration).sum()),
             "n_images": len(problem.observations),

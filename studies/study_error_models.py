@@ -73,12 +73,12 @@ def real_data(data: Path, candidates, scales, log) -> dict:
     log(f"selection {time.perf_counter() - t:.0f} s: {sel.chosen_model}, prior {sel.chosen_prior_scale}")
     held = {}
     for r in sel.rows:
-        model = ErrorModel.from_name(r["model"], robot)
-        f = fit_tracker(model, robot, B.Q, B.T_tracker_probe, "pose", *SIG, r["prior_scale"],
+        model = ErrorModel.from_name(r.model, robot)
+        f = fit_tracker(model, robot, B.Q, B.T_tracker_probe, "pose", *SIG, r.prior_scale,
                         T_tool_probe0=B.T_tool_probe_init)
-        f80 = fit_tracker(model, robot, B.Q[cal], B.T_tracker_probe[cal], "pose", *SIG, r["prior_scale"], start=f)
+        f80 = fit_tracker(model, robot, B.Q[cal], B.T_tracker_probe[cal], "pose", *SIG, r.prior_scale, start=f)
         ev80 = evaluate_tracker(f80.robot, f80.T_tracker_base, f80.T_tool_probe, B.Q[val], B.T_tracker_probe[val])
-        key = f"{r['model']}|{r['prior_scale']}"
+        key = f"{r.model}|{r.prior_scale}"
         held[key] = {
             "B_cal_mean_mm": evaluate_tracker(f.robot, f.T_tracker_base, f.T_tool_probe, B.Q, B.T_tracker_probe)[
                 "position_mean_mm"],

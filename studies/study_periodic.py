@@ -108,8 +108,8 @@ def _summary(res, cpu: float) -> dict:  # noqa: ANN001 - CalibrationResult
 
 def _table(res) -> list[dict]:  # noqa: ANN001
     rows = res.model_selection.rows if res.model_selection is not None else []
-    return [{"model": r["model"], "prior_scale": r["prior_scale"], "free_parameters": r["free_parameters"],
-             "blocked_mean_mm": r["blocked"]["mean_mm"], "kfold_mean_mm": r["kfold"]["mean_mm"]} for r in rows]
+    return [{"model": r.model, "prior_scale": r.prior_scale, "free_parameters": r.free_parameters,
+             "blocked_mean_mm": r.blocked.mean, "kfold_mean_mm": r.kfold.mean} for r in rows]
 
 
 def series(data: Path, work: Path, tried: bool, log) -> dict:  # noqa: ANN001
@@ -342,7 +342,7 @@ def forward_periodic(r: _Rows, which: str, scheme: str, base: str, pool: tuple[i
         if len(names) == 1:
             return names[0]
         sel = r.select(which, tuple(names), scheme, prior=False)
-        log(f"    {which}: step {chosen}: " + ", ".join(f"{x['model']} {x['blocked']['mean_mm']:.4f}"
+        log(f"    {which}: step {chosen}: " + ", ".join(f"{x.model} {x.blocked.mean:.4f}"
                                                       for x in sel.rows) + f" -> {sel.chosen_model}")
         if sel.chosen_model == names[0]:
             return names[0]
@@ -360,8 +360,8 @@ def rules(data: Path, log) -> dict:  # noqa: ANN001
                "held_out_mean_mm": r.held_out(s80.chosen_model, s80.chosen_prior_scale),
                "chosen_B": [sB.chosen_model, sB.chosen_prior_scale],
                **r.transfers(sB.chosen_model, sB.chosen_prior_scale),
-               "cv_80": [{"model": x["model"], "prior_scale": x["prior_scale"],
-                          "blocked_mean_mm": x["blocked"]["mean_mm"], "kfold_mean_mm": x["kfold"]["mean_mm"]}
+               "cv_80": [{"model": x.model, "prior_scale": x.prior_scale,
+                          "blocked_mean_mm": x.blocked.mean, "kfold_mean_mm": x.kfold.mean}
                          for x in s80.rows]}
         out["rules"].append(row)
         log(f"  {rule} / {scheme}: 80 % -> {row['chosen_80']}, held-out {row['held_out_mean_mm']:.4f}; all of B -> "

@@ -59,12 +59,12 @@ def test_camera_selection_folds_and_table(camera_problem):
     for sp in grouped_kfold(ids, 3) + blocked_splits(cal.joints, ids, (1,), 0.2):
         assert not (sp.calibration & sp.validation).any() and (sp.calibration | sp.validation).all()
     sel = select_camera_model(camera_problem, ("frames", "dh"), (1.0, 0.1), k=3, blocked_joints=(1,))
-    rows = {(r["model"], r["prior_scale"]): r for r in sel.rows}
+    rows = {(r.model, r.prior_scale): r for r in sel.rows}
     assert set(rows) == {("frames", 1.0), ("dh", 1.0), ("dh", 0.1)} and sel.unit == "px"
     # the nominal kinematics cannot predict held-out corners as well as a calibrated dh model
-    assert rows[("dh", 1.0)]["blocked"]["mean_px"] < 0.8 * rows[("frames", 1.0)]["blocked"]["mean_px"]
+    assert rows[("dh", 1.0)].blocked.mean < 0.8 * rows[("frames", 1.0)].blocked.mean
     assert sel.chosen_model == "dh" and "within one standard error" in sel.reason
-    assert rows[("dh", 1.0)]["free_parameters"] == 30 and "truth_position_mean_mm" in rows[("dh", 1.0)]["blocked"]
+    assert rows[("dh", 1.0)].free_parameters == 30 and rows[("dh", 1.0)].blocked.truth_position_mean_mm is not None
     md = sel.markdown()
     assert "blocked mean [px]" in md and "blocked truth ΔP [mm]" in md
     assert sel.timings["graph_solves"] == 3 * (3 + 2)

@@ -92,9 +92,9 @@ def test_selection_picks_compliance_on_compliant_truth(scene):
     sel = select_model(robot, Q, M, pose_id, POSE, 1e-5, 2e-5, ("dh", "dh+compliance", "poe"), (None,), k=3,
                        blocked_joints=(1,), loss="none", T_tool_probe0=Xt)
     assert sel.chosen_model == "dh+compliance[2,3]", sel.markdown()
-    row = {(r["model"], r["prior_scale"]): r for r in sel.rows}
-    assert row[("dh+compliance[2,3]", 1.0)]["blocked"]["mean_mm"] < 0.5 * row[("poe", 1.0)]["blocked"]["mean_mm"]
-    assert row[("dh", 1.0)]["free_parameters"] == 30 and row[("poe", 1.0)]["free_parameters"] == 42
+    row = {(r.model, r.prior_scale): r for r in sel.rows}
+    assert row[("dh+compliance[2,3]", 1.0)].blocked.mean < 0.5 * row[("poe", 1.0)].blocked.mean
+    assert row[("dh", 1.0)].free_parameters == 30 and row[("poe", 1.0)].free_parameters == 42
     assert "within one paired standard error" in sel.reason and "| dh+compliance[2,3] |" in sel.markdown()
     assert len(sel.rows) == 4 and sel.chosen_prior_scale in (None, 1.0)
 

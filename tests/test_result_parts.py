@@ -169,9 +169,11 @@ def test_a_model_selection_round_trips_through_the_result(tmp_path):
     scores = {"mean_mm": 0.38, "se_mm": 0.01, "rms_mm": 0.45, "max_mm": 1.2, "folds_mm": [0.37, 0.39]}
     rows = [{"model": m, "prior_scale": s, "free_parameters": p, "rank": p, "cond": 12.5, "kfold": scores,
              "blocked": scores} for m, s, p in (("dh", 1.0, 36), ("dh+compliance[2,3]", None, 38))]
-    sel = SelectionResult(rows, "dh+compliance[2,3]", None, "lowest blocked mean", {"kfold": ["k1", "k2"]},
-                          {"method": "one-step", "total_s": 1.5})
-    assert SelectionResult.from_dict(sel.to_dict()) == sel
+    sel = SelectionResult.of_rows(rows, "dh+compliance[2,3]", None, "lowest blocked mean", {"kfold": ["k1", "k2"]},
+                                  {"method": "one-step", "total_s": 1.5})
+    assert SelectionResult.from_dict(sel.to_dict()) == sel and sel.to_dict()["rows"] == rows    # keys and order kept
+    assert list(sel.to_dict()["rows"][0]["kfold"]) == list(scores)
+    assert sel.rows[1].blocked.mean == 0.38 and sel.rows[1].prior_scale is None and sel.rows[0].kfold.unit == "mm"
     res = _result()
     res.set_model_selection(sel)
     saved = yaml.safe_load((res.save(tmp_path / "r") / "calibration.yaml").read_text())
@@ -181,6 +183,9 @@ def test_a_model_selection_round_trips_through_the_result(tmp_path):
     assert back == sel and "| dh+compliance[2,3] | none | 38 |" in back.markdown()
     res.metrics["model_selection"] = {"rows": []}
     with pytest.raises(InputError, match=r"metrics.model_selection: expected a mapping with rows, chosen_model and"):
+        _ = res.model_selection
+    res.metrics["model_selection"] = {**sel.to_dict(), "rows": [{**rows[0], "kfold": {"mean_px": 0.4}}]}
+    with pytest.raises(InputError, match=r"metrics.model_selection.rows\[0\].kfold: expected a mapping of \['mean_mm'"):
         _ = res.model_selection
 
 

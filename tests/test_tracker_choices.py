@@ -106,9 +106,9 @@ def test_one_step_folds_agree_with_refitted_folds(tmp_path):
     slow = select_model(*args, **kw)
     assert fast.chosen_model == slow.chosen_model == "dh+compliance[2,3]"
     for a, b in zip(fast.rows, slow.rows, strict=True):
-        assert a["model"] == b["model"]
+        assert a.model == b.model
         for kind in ("kfold", "blocked"):
-            assert a[kind]["mean_mm"] == pytest.approx(b[kind]["mean_mm"], rel=0.15), (a["model"], kind)
+            assert a.scores(kind).mean == pytest.approx(b.scores(kind).mean, rel=0.15), (a.model, kind)
 
 
 def _with_robot(src: Path, dst: Path, robot: Path) -> Path:

@@ -202,12 +202,13 @@ def model_tables(comp: Comparison) -> list[Table]:
         if sel is None:
             continue
         u = sel.unit
-        truth = any("truth_position_mean_mm" in x.get("blocked", {}) for x in sel.rows)
+        truth = any(x.blocked is not None and x.blocked.truth_position_mean_mm is not None for x in sel.rows)
         cols = ["model", "prior scale", "free params", "rank", "cond", f"k-fold mean [{u}]", f"blocked mean [{u}]",
                 f"blocked SE [{u}]", f"blocked max [{u}]"] + (["blocked truth ΔP [mm]"] if truth else [])
-        srows = [[x["model"], "none" if x["prior_scale"] is None else x["prior_scale"], x["free_parameters"],
-                  x["rank"], x["cond"], x["kfold"][f"mean_{u}"], x["blocked"][f"mean_{u}"], x["blocked"][f"se_{u}"],
-                  x["blocked"][f"max_{u}"]] + ([x["blocked"].get("truth_position_mean_mm", math.nan)] if truth else [])
+        srows = [[x.model, "none" if x.prior_scale is None else x.prior_scale, x.free_parameters, x.rank, x.cond,
+                  x.kfold.mean, x.blocked.mean, x.blocked.se, x.blocked.max]
+                 + ([math.nan if x.blocked.truth_position_mean_mm is None else x.blocked.truth_position_mean_mm]
+                    if truth else [])
                  for x in sel.rows]
         tables.append(Table(f"model_selection_{m}", f"Model selection by cross-validation ({_method_name(m)}): "
                             f"chosen {sel.chosen_model}, prior scale {sel.chosen_prior_scale}", cols, srows,

@@ -202,7 +202,7 @@ def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAME
                    f"({rbest['prior_scale']:g}: {rbest['blocked'][metric]:.3f} px; {scale:g}: "
                    f"{rchosen['blocked'][metric]:.3f} px)")
     n_solves = sum(1 for r in rows for sk in SPLIT_KINDS if sk in r for _ in r[sk]["folds_px"])
-    return SelectionResult(rows, chosen["model"], scale, reason,
+    return SelectionResult.of_rows(rows, chosen["model"], scale, reason,
                            {s.kind: [x.name for x in splits if x.kind == s.kind] for s in splits},
                            {"total_s": time.perf_counter() - t0, "staged_start_s": t_start, "folds": len(splits),
                             "graph_solves": n_solves}, unit="px")

@@ -37,7 +37,7 @@ from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.records.identifiability import block_independence
-from fgcal.records.model_selection import SelectionResult, selection_markdown  # noqa: F401 - re-exported
+from fgcal.records.model_selection import SPLIT_KINDS, SelectionResult, selection_markdown  # noqa: F401 - re-exported
 from fgcal.solvers.core import parallel
 from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
 
@@ -52,7 +52,6 @@ PERIODIC_CANDIDATES = ("dh+compliance+periodic x1", "dh+compliance+periodic x2")
 #: ridge strengths (x the documented prior sigmas of the geometric deviations), a half-decade grid; 1 is the
 #: candidates' own row
 DEFAULT_PRIOR_SCALES: tuple[float | None, ...] = (None, 1.0, 0.1, 0.03, 0.01, 0.003)
-SPLIT_KINDS = ("kfold", "blocked")
 
 
 @dataclass(frozen=True)
@@ -518,7 +517,7 @@ def select_model(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id: np.
     rows += ridge[1:]
     rbest, rchosen = pick(ridge, key=lambda r: np.inf if r["prior_scale"] is None else r["prior_scale"])
     reason = selection_reason(best, chosen, rbest, rchosen)
-    return SelectionResult(rows, chosen["model"], rchosen["prior_scale"], reason,
+    return SelectionResult.of_rows(rows, chosen["model"], rchosen["prior_scale"], reason,
                            {s.kind: [x.name for x in splits if x.kind == s.kind] for s in splits},
                            {"total_s": time.perf_counter() - t0, "folds": len(splits)})
 

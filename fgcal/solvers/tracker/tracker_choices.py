@@ -253,9 +253,10 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
     else:
         rchosen = rbest = next((r for r in ridge if r["prior_scale"] == prior_scales[0]), ridge[0])
     rows = order + ridge[1:]
-    sel = SelectionResult(rows, chosen["model"], rchosen["prior_scale"], selection_reason(best, chosen, rbest, rchosen),
-                          {sk: [x.name for x in splits if x.kind == sk] for sk in SPLIT_KINDS},
-                          {"total_s": time.perf_counter() - t0, "folds": len(splits), "method": "one-step"})
+    sel = SelectionResult.of_rows(rows, chosen["model"], rchosen["prior_scale"],
+                                  selection_reason(best, chosen, rbest, rchosen),
+                                  {sk: [x.name for x in splits if x.kind == sk] for sk in SPLIT_KINDS},
+                                  {"total_s": time.perf_counter() - t0, "folds": len(splits), "method": "one-step"})
     return TrackerSelection(sel, table[(rchosen["model"], rchosen["prior_scale"])], table, splits)
 
 
@@ -402,7 +403,7 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
     if harmonics and model is None:
         sel = _with_harmonics(out, sel, robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot, prior_scale, fixed_prior,
                               loss, loss_k, init, blocked_joints)
-    rows = sel.selection.rows
+    rows = [r.to_dict() for r in sel.selection.rows]     # the working form of the choices' tables
     n_models = len({r["model"] for r in rows})
     if model is None and not any(c.what == "harmonics" for c in out.choices):
         models = rows[:n_models]
@@ -435,7 +436,7 @@ def _with_harmonics(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q
     fit and, when it kept a pair, the prior scale of the extended model by the same CV; updates ``out``."""
     from fgcal.solvers.tracker.tracker_harmonics import forward_harmonics
 
-    rows = sel.selection.rows
+    rows = [r.to_dict() for r in sel.selection.rows]     # the working form of the choices' tables
     models = rows[:len({r["model"] for r in rows})]
     chosen = next(r for r in models if r["model"] == out.model)
     out.choices.append(_choice("model", models, [r["model"] for r in models], chosen))
