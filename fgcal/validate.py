@@ -30,6 +30,7 @@ import difflib
 import io
 import math
 from collections.abc import Iterable, Sequence
+from enum import Enum
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,29 @@ SHOW_CHARS = 80
 MAX_XML_DEPTH = 64
 
 Error = type[FgcalError]
+
+
+class Auto(Enum):
+    """An option's value ``"auto"``: the data choose it (by cross-validation). The options' parse functions turn the
+    spelling into :data:`AUTO` once (:func:`parse_auto`); below them the code asks ``value is AUTO``, never compares
+    the text. Results record it by its spelling (``value``)."""
+
+    AUTO = "auto"
+
+    def __repr__(self) -> str:          # as its spelling: cache keys and messages read as before
+        return repr(self.value)
+
+    def __str__(self) -> str:
+        return self.value
+
+
+#: the parsed option value ``"auto"``
+AUTO = Auto.AUTO
+
+
+def parse_auto(value: Any) -> Any:
+    """:data:`AUTO` for the spelling ``"auto"`` (or AUTO itself), any other value unchanged."""
+    return AUTO if value is AUTO or (isinstance(value, str) and value == AUTO.value) else value
 
 
 def show(value: Any, limit: int = SHOW_CHARS) -> str:

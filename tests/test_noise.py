@@ -15,6 +15,7 @@ from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.camera.graph import GraphOptions
 from fgcal.solvers.core import noise
 from fgcal.solvers.pipeline import SolveOptions, solve_problem
+from fgcal.validate import AUTO
 from tests.scenes import small_scene
 from tests.test_handeye_only import make_dataset
 
@@ -125,8 +126,8 @@ def test_defaults_follow_the_study():
     from fgcal.solvers.pipeline import SolveOptions
 
     # the camera graph estimates its noise and keeps the estimate only when CV confirms it (docs/trust.md)
-    assert noise.DEFAULTS == {"graph": "auto", "hand_eye": False, "tracker": "auto"}
-    assert SolveOptions().estimate_noise == "auto"
+    assert noise.DEFAULTS == {"graph": AUTO, "hand_eye": False, "tracker": AUTO}
+    assert SolveOptions().estimate_noise is AUTO and SolveOptions(estimate_noise="auto").estimate_noise is AUTO
     assert SolveOptions.from_keywords(estimate_noise=False).estimate_noise is False
     assert SolveOptions.from_keywords(estimate_noise=True).estimate_noise is True
     with pytest.raises(InputError, match="estimate_noise"):

@@ -23,6 +23,7 @@ from fgcal.records.validation import Validation
 from fgcal.solvers.core import noise
 from fgcal.solvers.core.inputs import CAMERA_MODEL_CHOICES, prepare, skip_counts
 from fgcal.solvers.core.model_choice import wants_auto
+from fgcal.validate import AUTO, Auto, parse_auto
 
 log = logging.getLogger(__name__)
 
@@ -80,12 +81,13 @@ class SolveOptions:
     init: str = "staged"
     outliers: Any = field(default_factory=_outlier_options)
     bootstrap: int = 0
-    estimate_noise: bool | str = noise.DEFAULTS["graph"]
+    estimate_noise: bool | Auto = noise.DEFAULTS["graph"]
     check_camera: bool = True
     trust_checks: bool = True
 
     def __post_init__(self) -> None:
-        if self.estimate_noise not in (True, False, "auto"):
+        object.__setattr__(self, "estimate_noise", parse_auto(self.estimate_noise))
+        if self.estimate_noise not in (True, False, AUTO):
             raise InputError(f"estimate_noise must be True, False or 'auto', got {self.estimate_noise!r}")
         if self.init not in INITS:
             raise InputError(f"init must be one of {INITS}, got {self.init!r}")
@@ -104,7 +106,8 @@ class SolveOptions:
         n_boot = int(options.pop("bootstrap", 0) or 0)
         given_noise = "estimate_noise" in options
         est_noise = options.pop("estimate_noise", noise.DEFAULTS["graph"])
-        est_noise = est_noise if est_noise == "auto" or est_noise is None else bool(est_noise)
+        est_noise = parse_auto(est_noise)
+        est_noise = est_noise if est_noise is AUTO or est_noise is None else bool(est_noise)
         est_noise = noise.DEFAULTS["graph"] if est_noise is None else est_noise
         if method == "staged" and given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the graph only, not to method 'staged'")
@@ -502,7 +505,8 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     sig_rot = float(options.pop("sigma_rot", white_rot))
     given_noise = "estimate_noise" in options
     est_noise = options.pop("estimate_noise", noise.DEFAULTS["tracker"])
-    est_noise = est_noise if est_noise in ("auto", None) else bool(est_noise)
+    est_noise = parse_auto(est_noise)
+    est_noise = est_noise if est_noise is AUTO or est_noise is None else bool(est_noise)
     est_noise = noise.DEFAULTS["tracker"] if est_noise is None else est_noise
     outliers = options.pop("outliers", _outlier_options())   # the graph's refit stage; None / False: off
     candidates = options.pop("candidates", None)
@@ -558,7 +562,7 @@ def _blocked_joints(value: Any, n_joints: int) -> tuple[int, ...] | None:
 
 
 def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict, sig_xyz: float, sig_rot: float,
-                         est_noise: bool | str, outliers: Any, candidates: Sequence[str] | None = None,
+                         est_noise: bool | Auto, outliers: Any, candidates: Sequence[str] | None = None,
                          blocked_joints: tuple[int, ...] | None = None, harmonics: bool = False
                          ) -> tuple[CalibrationResult, dict[int, float] | None]:
     """The tracker graph on the calibration rows ``cal`` with every option the user did not fix (error model among
@@ -587,8 +591,8 @@ def _solve_tracker_graph(ds: Dataset, cal: np.ndarray, options: dict, init: dict
         options = {**options, "model": selection.chosen_model, "prior_scale": selection.chosen_prior_scale}
     t_opts = TrackerOptions(**options)
     chosen = decide(ds.robot, Qc, Mc, Pc, meas.type, sig_xyz, sig_rot, model=options.get("model"),
-                    prior_scale=options["prior_scale"] if "prior_scale" in options else "auto",
-                    noise=est_noise == "auto", loss=t_opts.loss, loss_k=t_opts.loss_k, init=init,
+                    prior_scale=options["prior_scale"] if "prior_scale" in options else AUTO,
+                    noise=est_noise is AUTO, loss=t_opts.loss, loss_k=t_opts.loss_k, init=init,
                     blocked_joints=blocked_joints, candidates=candidates, harmonics=harmonics)
     t_opts = replace(t_opts, model=chosen.model, prior_scale=chosen.prior_scale)
     start = {**init, **chosen.start}

@@ -28,6 +28,7 @@ from fgcal.errors import FgcalError, InputError
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.core.model_selection import one_standard_error
+from fgcal.validate import AUTO
 
 log = logging.getLogger(__name__)
 
@@ -221,7 +222,7 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
     intr_auto = g.estimate_intrinsics is None and problem.camera_sigma is None and problem.camera is not None
     out = options.outliers
     refit_auto = out is not None and out.refit_k is not None and out.refit_cv
-    folds = config_folds(problem) if (mode == "auto" or intr_auto or auto_features or refit_auto) else None
+    folds = config_folds(problem) if (mode is AUTO or intr_auto or auto_features or refit_auto) else None
     cache: dict[int, dict[int, float]] = {}
     choices: list[Choice] = []
     ref_ms: dict[str, float] = {}

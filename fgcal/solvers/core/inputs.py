@@ -19,6 +19,7 @@ from fgcal.errors import DatasetError, FgcalError, InputError, SolveError
 from fgcal.io.corners_file import read_corners_csv
 from fgcal.io.dataset import Dataset, calibration_rows
 from fgcal.records.problem import VisionProblem
+from fgcal.validate import AUTO, Auto, parse_auto
 from fgcal.vision.camera import CAMERA_MODELS, RADTAN, Camera
 from fgcal.vision.observations import ImageCorners
 from fgcal.vision.target_map import as_marker_map
@@ -113,7 +114,8 @@ def camera_stage(ds: Dataset, camera_model: str | None = None, cache: bool = Tru
     (:func:`_camera_cache_path`): ``fgcal detect`` then ``fgcal solve`` calibrate once (the lens-model CV alone is
     ~15 calibrations). A refusal (SolveError) is not cached.
     """
-    if camera_model is not None and camera_model not in CAMERA_MODEL_CHOICES:
+    camera_model = parse_auto(camera_model)
+    if camera_model not in (None, AUTO) and camera_model not in CAMERA_MODEL_CHOICES:
         raise InputError(f"camera model must be one of {CAMERA_MODEL_CHOICES}, got {camera_model!r}")
     if ds.camera is not None:
         if camera_model not in (None, ds.camera.model):
@@ -137,7 +139,7 @@ def camera_stage(ds: Dataset, camera_model: str | None = None, cache: bool = Tru
 CAMERA_CACHE_FORMAT = 2
 
 
-def _camera_cache_path(ds: Dataset, camera_model: str | None) -> Path:
+def _camera_cache_path(ds: Dataset, camera_model: str | Auto | None) -> Path:
     """``<dataset>/.fgcal-cache/intrinsics-<key>.json``: the key is a SHA-256 over the cache format, the fgcal version,
     the calibration board, its detection method, the lens model asked for, the images' gamma (the edge refinement of
     a ChArUco board's marker corners linearises with it) and every calibration image's path, size and mtime
@@ -209,7 +211,7 @@ def _write_camera_cache(path: Path, stage: CameraStage) -> None:
         log.info("intrinsics not cached (%s)", exc)
 
 
-def _calibrate_camera(ds: Dataset, camera_model: str | None) -> CameraStage:
+def _calibrate_camera(ds: Dataset, camera_model: str | Auto | None) -> CameraStage:
     """Intrinsics from the calibration/ images (:func:`camera_stage` without its cache)."""
     from fgcal.solvers.camera.intrinsics_features import calibrate_board_features
     from fgcal.solvers.camera.lens_model_selection import can_select, select_lens_model
@@ -221,12 +223,12 @@ def _calibrate_camera(ds: Dataset, camera_model: str | None) -> CameraStage:
                         find_markers=True)
     # one path: outlier images / corners rejected under the model calibrated -> the lens-model CV on what that
     # calibration kept -> another model (auto's choice) calibrated with its own rejection
-    model, sel, warning = RADTAN if camera_model in (None, "auto") else camera_model, None, ""
+    model, sel, warning = RADTAN if camera_model is None or camera_model is AUTO else camera_model, None, ""
     res = calibrate_observed(obs, model)
-    if camera_model == "auto" or can_select(res.n_images_used):
+    if camera_model is AUTO or can_select(res.n_images_used):
         sel = select_lens_model(obs.kept(res))
         log.info("camera model cross-validation: %s", sel.reason)
-    if camera_model == "auto":
+    if camera_model is AUTO:
         if sel.chosen != model:
             model = sel.chosen
             res = calibrate_observed(obs, model)

@@ -45,6 +45,7 @@ from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.records.noise_estimate import UNITS, NoiseEstimate
 from fgcal.records.result import CalibrationResult
 from fgcal.solvers.core import redundancy, rounds
+from fgcal.validate import AUTO
 
 log = logging.getLogger(__name__)
 
@@ -256,7 +257,7 @@ def iterate(solve: Callable[[dict[str, float]], CalibrationResult], declared: di
 #: tool poses 2-3x noisier than declared because the camera model misfits, and held-out reprojection through the
 #: reported poses gets worse); the tracker graph "auto" (the whitening estimated on the dense system and kept when the
 #: same cross-validation as its error model confirms it, fgcal.solvers.tracker.tracker_choices; docs/tracker.md)
-DEFAULTS = {"graph": "auto", "hand_eye": False, "tracker": "auto"}
+DEFAULTS = {"graph": AUTO, "hand_eye": False, "tracker": AUTO}
 
 
 def solve_hand_eye(p, solve: Callable, max_rounds: int = 8) -> CalibrationResult:

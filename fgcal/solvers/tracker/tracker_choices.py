@@ -55,6 +55,7 @@ from fgcal.solvers.core.model_selection import (
 )
 from fgcal.solvers.core.noise import statistics_of
 from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
+from fgcal.validate import AUTO, Auto
 
 log = logging.getLogger(__name__)
 
@@ -360,7 +361,7 @@ def _choice(what: str, rows: Sequence[dict], names: Sequence[str], chosen: dict,
 
 
 def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind: MeasurementType, sigma_xyz: float,
-           sigma_rot: float, *, model: str | None = None, prior_scale: float | None | str = "auto",
+           sigma_rot: float, *, model: str | None = None, prior_scale: float | None | Auto = AUTO,
            noise: bool = True, loss: str = "huber", loss_k: float = 3.0, init: dict | None = None,
            blocked_joints: Sequence[int] = (0, 1, 2), candidates: Sequence[str] | None = None,
            harmonics: bool = False) -> TrackerDefaults:
@@ -369,7 +370,7 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
 
     Args:
         Q, M, pose_id: the calibration rows only. model: None = choose among ``candidates`` (None:
-            :data:`DEFAULT_CANDIDATES`); prior_scale: ``"auto"`` = choose.
+            :data:`DEFAULT_CANDIDATES`); prior_scale: :data:`~fgcal.validate.AUTO` = choose.
         noise: also decide the whitening (declared against its variance-component estimate).
         init: ``T_tool_probe`` / ``T_tracker_base`` starting guesses.
         harmonics: after the model choice, add the joint-harmonic pairs the calibration rows support
@@ -381,9 +382,9 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
     t0 = time.perf_counter()
     init = dict(init or {})
     fixed_model = model if model is not None else default_model(robot)
-    fixed_prior = 1.0 if prior_scale == "auto" else prior_scale
+    fixed_prior = 1.0 if prior_scale is AUTO else prior_scale
     out = TrackerDefaults(fixed_model, fixed_prior, sigma_xyz, sigma_rot)
-    wanted = [w for w, on in (("model", model is None), ("prior scale", prior_scale == "auto"), ("noise", noise))
+    wanted = [w for w, on in (("model", model is None), ("prior scale", prior_scale is AUTO), ("noise", noise))
               if on]
     if not wanted:
         return out
@@ -395,9 +396,9 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
     sel = select_model_fast(robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot,
                             (DEFAULT_CANDIDATES if candidates is None else tuple(candidates)) if model is None
                             else (model,),
-                            DEFAULT_PRIOR_SCALES if prior_scale == "auto" else (fixed_prior,), loss=loss,
+                            DEFAULT_PRIOR_SCALES if prior_scale is AUTO else (fixed_prior,), loss=loss,
                             loss_k=loss_k, T_tool_probe0=init.get("T_tool_probe"),
-                            T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale == "auto",
+                            T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale is AUTO,
                             blocked_joints=blocked_joints)
     out.selection, out.model, out.prior_scale = sel.selection, sel.chosen.fit.model.name, sel.chosen.prior_scale
     if harmonics and model is None:
@@ -409,7 +410,7 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
         models = rows[:n_models]
         chosen = next(r for r in models if r["model"] == out.model)
         out.choices.append(_choice("model", models, [r["model"] for r in models], chosen))
-    if prior_scale == "auto":
+    if prior_scale is AUTO:
         ridge = [r for r in rows if r["model"] == out.model]
         ridge.sort(key=lambda r: np.inf if r["prior_scale"] is None else r["prior_scale"])   # strongest first
         chosen = next(r for r in ridge if r["prior_scale"] == out.prior_scale)
@@ -430,7 +431,7 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
 
 def _with_harmonics(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: np.ndarray, M: np.ndarray,
                     pose_id: np.ndarray, kind: MeasurementType, sigma_xyz: float, sigma_rot: float,
-                    prior_scale: float | None | str, fixed_prior: float | None, loss: str, loss_k: float, init: dict,
+                    prior_scale: float | None | Auto, fixed_prior: float | None, loss: str, loss_k: float, init: dict,
                     blocked_joints: Sequence[int]) -> TrackerSelection:
     """The default-list choice (its model row recorded first), then the forward joint-harmonic step on its scale-1
     fit and, when it kept a pair, the prior scale of the extended model by the same CV; updates ``out``."""
@@ -458,9 +459,9 @@ def _with_harmonics(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q
     if h.model == out.model:
         return sel
     sel = select_model_fast(robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot, (h.model,),
-                            DEFAULT_PRIOR_SCALES if prior_scale == "auto" else (fixed_prior,), loss=loss,
+                            DEFAULT_PRIOR_SCALES if prior_scale is AUTO else (fixed_prior,), loss=loss,
                             loss_k=loss_k, T_tool_probe0=init.get("T_tool_probe"),
-                            T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale == "auto",
+                            T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale is AUTO,
                             blocked_joints=blocked_joints)
     out.selection, out.model, out.prior_scale = sel.selection, sel.chosen.fit.model.name, sel.chosen.prior_scale
     return sel
