@@ -1,6 +1,8 @@
 """The setup type: names and chain composition for eye-to-hand and eye-in-hand (seeded properties)."""
 
+import ast
 import re
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -81,3 +83,69 @@ def test_no_spelling_compared_below_the_loaders():
             for n, line in enumerate(p.read_text().splitlines(), 1) if _SPELLING_COMPARED.search(line)]
     assert not hits, hits
     assert _SPELLING_COMPARED.search('if kind == "pose":') and _SPELLING_COMPARED.search("'tracker' != s")
+
+
+#: option values the options' parse functions turn into types (``"auto"``: :data:`fgcal.validate.AUTO`), and the
+#: names of error models, DH conventions, losses and inits, which are to be parsed the same way
+_OPTION_SPELLINGS = {"auto", "default", "dh", "mdh", "poe", "huber", "cauchy", "none", "hand-eye"}
+#: functions that parse an option (the boundary): they may compare its spelling
+_PARSE_FUNCTIONS = ("parse_", "resolve_", "check_", "from_keywords", "__post_init__", "from_name", "from_dict")
+#: compared as text below the boundary and not parsed yet (issue 21): (module, function) -> the spelling of each such
+#: comparison. Listed so that a new comparison fails; one that is gone must leave the list
+_NOT_PARSED_YET = {
+    ("factors/robust.py", "robust_scale"): ("none", "huber", "cauchy"),
+    ("factors/robust.py", "apply_robust"): ("none",),
+    ("factors/tracker.py", "tracker_residual"): ("none",),
+    ("kinematics/dh.py", "link_transform"): ("dh", "mdh"), ("kinematics/dh.py", "robot_from_dh"): ("mdh",),
+    ("kinematics/dh_fit.py", "_dh_params"): ("dh",), ("kinematics/dh_fit.py", "construct_dh"): ("mdh",),
+    ("kinematics/error_model.py", "__init__"): ("poe",), ("kinematics/error_model.py", "free_twists"): ("poe",),
+    ("kinematics/error_model.py", "_joint_twist"): ("poe", "dh"), ("kinematics/error_model.py", "gauge"): ("dh", "poe"),
+    ("report/tables.py", "_learning_curve_table"): ("hand-eye", "hand-eye"),
+    ("solvers/pipeline.py", "solve_problem"): ("hand-eye",),
+    ("sim/drift.py", "drifted"): ("none",), ("vision/detect.py", "refine"): ("none",),
+    # a ChArUco board's features ("auto" among corners / markers / both), the detection method, the edge response
+    ("solvers/camera/intrinsics_features.py", "calibrate_board_features"): ("auto",),
+    ("solvers/core/choices.py", "solve_graph_with_choices"): ("auto",),
+    ("solvers/core/inputs.py", "problem_from_dataset"): ("auto",),
+    ("solvers/hand_eye/hand_eye_dataset.py", "solve_hand_eye_dataset"): ("auto",),
+    ("solvers/hand_eye/hand_eye_only.py", "hand_eye_problem"): ("auto",),
+    ("vision/boards.py", "has_both_features"): ("auto",),
+    ("vision/board_detect.py", "__init__"): ("auto",), ("vision/corners.py", "profiles_in_pass"): ("auto",),
+}
+
+
+def _spellings_compared(tree: ast.AST) -> list[tuple[str, str]]:
+    """(function, spelling) of each comparison with an option spelling (``x == "auto"``, ``y in ("dh", "mdh")``)
+    outside the parse functions."""
+    hits = []
+
+    def visit(node: ast.AST, function: str) -> None:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            function = node.name
+        if isinstance(node, ast.Compare) and not function.startswith(_PARSE_FUNCTIONS):
+            for side in (node.left, *node.comparators):
+                items = side.elts if isinstance(side, ast.Tuple | ast.List | ast.Set) else [side]
+                hits.extend((function, c.value) for c in items if isinstance(c, ast.Constant) and c.value in
+                            _OPTION_SPELLINGS)
+        for child in ast.iter_child_nodes(node):
+            visit(child, function)
+
+    visit(tree, "")
+    return hits
+
+
+def test_no_option_spelling_compared_below_the_parse_functions():
+    """``"auto"`` is parsed once (:func:`fgcal.validate.parse_auto` in the options' classes and entries): below
+    them the code asks ``value is AUTO``. The names still compared as text are listed in :data:`_NOT_PARSED_YET`."""
+    package = Path(fgcal.__file__).parent
+    found: Counter = Counter()
+    for p in sorted(package.rglob("*.py")):
+        if p.parts[len(package.parts)] in ("io", "cli"):
+            continue
+        found.update((p.relative_to(package).as_posix(), *hit) for hit in _spellings_compared(ast.parse(p.read_text())))
+    listed = Counter((*k, spelling) for k, spellings in _NOT_PARSED_YET.items() for spelling in spellings)
+    assert not found - listed, sorted((found - listed).elements())
+    assert not listed - found, f"parsed now: remove from _NOT_PARSED_YET: {sorted((listed - found).elements())}"
+    assert _spellings_compared(ast.parse('def f(x):\n    return x == "auto" or x in ("dh", "mdh")')) == [
+        ("f", "auto"), ("f", "dh"), ("f", "mdh")]
+    assert not _spellings_compared(ast.parse('def parse_x(x):\n    return x == "auto"'))
