@@ -18,43 +18,22 @@ from dataclasses import dataclass, fields
 
 from fgcal.errors import InputError
 from fgcal.metrics import ErrorSummary
+from fgcal.records.validation import present_fields, strict_fields
 from fgcal.validate import show
 
 
-def _strict(record: type, d: object, required: tuple[str, ...], where: str) -> dict:
-    """``d`` as keyword arguments of ``record``: a mapping of its fields holding ``required``, else an
-    :class:`~fgcal.errors.InputError` naming ``where``."""
-    known = [f.name for f in fields(record)]
-    if not isinstance(d, Mapping) or any(k not in known for k in d) or any(k not in d for k in required):
-        raise InputError(f"{where}: expected a mapping of {known} (with {list(required)}), got {show(d)}")
-    return dict(d)
-
-
-def _present(record: object) -> dict:
-    """The fields of ``record`` that are not None, in their order."""
-    return {f.name: getattr(record, f.name) for f in fields(record) if getattr(record, f.name) is not None}
-
-
 @dataclass(frozen=True)
-class TruthErrors:
-    """Validation tool-pose errors against a simulated truth (:func:`fgcal.solvers.camera.evaluate.tool_pose_errors`).
+class TruthErrors(ErrorSummary):
+    """Validation tool-pose errors against a simulated truth (:func:`fgcal.solvers.camera.evaluate.tool_pose_errors`):
+    the mean / RMS / max of an :class:`~fgcal.metrics.ErrorSummary` and the per-axis and hand-eye errors.
 
     Attributes:
-        n: validation poses; position_mean_mm, position_rms_mm, position_max_mm [mm]; orientation_mean_deg,
-            orientation_rms_deg, orientation_max_deg [deg].
         position_mean_abs_xyz_mm: mean |error| per axis [mm]; orientation_mean_abs_xyz_deg: per axis [deg] (None in
             files written before them).
         hand_eye_error_position_mm, hand_eye_error_rotation_deg: with the method's own registration (its hand-eye
             against the truth's) only.
     """
 
-    n: int
-    position_mean_mm: float
-    position_rms_mm: float
-    position_max_mm: float
-    orientation_mean_deg: float
-    orientation_rms_deg: float
-    orientation_max_deg: float
     position_mean_abs_xyz_mm: list[float] | None = None
     orientation_mean_abs_xyz_deg: list[float] | None = None
     hand_eye_error_position_mm: float | None = None
@@ -67,13 +46,13 @@ class TruthErrors:
 
     def to_dict(self) -> dict:
         """The errors present, in the order of the fields (what ``metrics["validation_vs_truth"]`` holds)."""
-        return _present(self)
+        return present_fields(self)
 
     @staticmethod
     def from_dict(d: Mapping, where: str = "validation_vs_truth") -> TruthErrors:
         """From :meth:`to_dict` output; another key, a missing mean / RMS / max, or not a mapping is an
         :class:`~fgcal.errors.InputError` naming ``where``."""
-        return TruthErrors(**_strict(TruthErrors, d, tuple(f.name for f in fields(ErrorSummary)), where))
+        return TruthErrors(**strict_fields(TruthErrors, d, tuple(f.name for f in fields(ErrorSummary)), where))
 
 
 @dataclass(frozen=True)
@@ -91,12 +70,12 @@ class PredictedError:
     quantity: str | None = None
 
     def to_dict(self) -> dict:
-        return _present(self)
+        return present_fields(self)
 
     @staticmethod
     def from_dict(d: Mapping, where: str = "validation_predicted_error_mm") -> PredictedError:
         """From :meth:`to_dict` output; another key or a missing one is an :class:`~fgcal.errors.InputError`."""
-        return PredictedError(**_strict(PredictedError, d, ("mean_mm", "max_mm", "per_pose_mm"), where))
+        return PredictedError(**strict_fields(PredictedError, d, ("mean_mm", "max_mm", "per_pose_mm"), where))
 
 
 #: field of :class:`CameraEvaluation` -> its key in ``metrics`` (result files), in the order solves write them
@@ -149,7 +128,7 @@ class CameraEvaluation:
 
     def to_dict(self) -> dict:
         """The saved keys of the scores present (:data:`SAVED_KEYS`, in its order), the nested records as mappings."""
-        return {SAVED_KEYS[k]: v.to_dict() if k in _RECORDS else v for k, v in _present(self).items()}
+        return {SAVED_KEYS[k]: v.to_dict() if k in _RECORDS else v for k, v in present_fields(self).items()}
 
     @staticmethod
     def from_metrics(metrics: Mapping, where: str = "metrics") -> CameraEvaluation:

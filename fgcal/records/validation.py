@@ -18,6 +18,21 @@ from fgcal.errors import InputError
 from fgcal.validate import show
 
 
+def strict_fields(record: type, d: object, required: tuple[str, ...], where: str) -> dict:
+    """``d`` as keyword arguments of the dataclass ``record``: a mapping of its fields holding ``required``, else an
+    :class:`~fgcal.errors.InputError` naming ``where``."""
+    known = [f.name for f in fields(record)]
+    if not isinstance(d, Mapping) or any(k not in known for k in d) or any(k not in d for k in required):
+        raise InputError(f"{where}: expected a mapping of {known}" + (f" (with {list(required)})" if required else "")
+                         + f", got {show(d)}")
+    return dict(d)
+
+
+def present_fields(record: object) -> dict:
+    """The fields of the dataclass ``record`` that are not None, in their order."""
+    return {f.name: getattr(record, f.name) for f in fields(record) if getattr(record, f.name) is not None}
+
+
 @dataclass(frozen=True)
 class Validation:
     """Scores on the validation data (None: not a score of this kind of data).
@@ -45,13 +60,10 @@ class Validation:
 
     def to_dict(self) -> dict:
         """The scores present, in the order of the fields (what ``metrics["validation"]`` holds)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+        return present_fields(self)
 
     @staticmethod
     def from_dict(d: Mapping, where: str = "validation") -> Validation:
         """From :meth:`to_dict` output; another key (or not a mapping) is an :class:`~fgcal.errors.InputError`
         naming ``where``."""
-        known = [f.name for f in fields(Validation)]
-        if not isinstance(d, Mapping) or any(k not in known for k in d):
-            raise InputError(f"{where}: expected a mapping of {known}, got {show(d)}")
-        return Validation(**dict(d))
+        return Validation(**strict_fields(Validation, d, (), where))
