@@ -5,7 +5,7 @@ import pytest
 
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers.pipeline import SolveOptions, solve_methods, solve_problem
+from fgcal.solvers.pipeline import Init, SolveOptions, solve_methods, solve_problem
 from tests.scenes import small_scene
 
 
@@ -18,7 +18,7 @@ def problem():
 
 def test_keyword_options_become_typed_options() -> None:
     o = SolveOptions.from_keywords("nominal", loss="cauchy", max_iterations=7, estimate_marker_map=False)
-    assert o.init == "nominal" and o.graph.loss == "cauchy"
+    assert o.init is Init.NOMINAL and o.graph.loss == "cauchy"
     # a key both methods know goes to both
     assert o.graph.max_iterations == o.staged.max_iterations == 7
     assert o.graph.estimate_marker_map is False and o.staged.estimate_marker_map is False

@@ -101,7 +101,6 @@ _NOT_PARSED_YET = {
     ("kinematics/error_model.py", "__init__"): ("poe",), ("kinematics/error_model.py", "free_twists"): ("poe",),
     ("kinematics/error_model.py", "_joint_twist"): ("poe", "dh"), ("kinematics/error_model.py", "gauge"): ("dh", "poe"),
     ("report/tables.py", "_learning_curve_table"): ("hand-eye", "hand-eye"),
-    ("solvers/pipeline.py", "solve_problem"): ("hand-eye",),
     ("sim/drift.py", "drifted"): ("none",), ("vision/detect.py", "refine"): ("none",),
     # a ChArUco board's features ("auto" among corners / markers / both), the detection method, the edge response
     ("solvers/camera/intrinsics_features.py", "calibrate_board_features"): ("auto",),

@@ -47,7 +47,15 @@ from fgcal.solvers.camera.evaluate import registration_to_truth
 from fgcal.solvers.core import parallel
 from fgcal.solvers.core.choices import replay_options
 from fgcal.solvers.core.inputs import skip_counts
-from fgcal.solvers.pipeline import METHODS, MethodOutcome, SolveOptions, solve_problem, staged_start, staged_verdict
+from fgcal.solvers.pipeline import (
+    METHODS,
+    Init,
+    MethodOutcome,
+    SolveOptions,
+    solve_problem,
+    staged_start,
+    staged_verdict,
+)
 
 #: The paper's calibration-set sizes S (Sec. 4.2.2, Figs. 14–17).
 PAPER_SIZES: tuple[int, ...] = (6, 10, 12, 15, 17, 20, 22, 25, 27, 30, 32, 35, 37, 40, 42, 45, 47, 50, 52, 55, 57,
@@ -279,7 +287,7 @@ def _run(tasks: list[parallel.Task], problem: VisionProblem, plan: _ComparePlan,
 
 def _needs_staged(plan: _ComparePlan, n: int) -> bool:
     options = plan.options if n == 0 else plan.curve_options
-    return "staged" in plan.methods or options.init == "staged"
+    return "staged" in plan.methods or options.init is Init.STAGED
 
 
 def _main_tasks(plan: _ComparePlan, n: int) -> tuple[list[parallel.Task], dict[str, int]]:
@@ -304,7 +312,7 @@ def _main_tasks(plan: _ComparePlan, n: int) -> tuple[list[parallel.Task], dict[s
     staged = parallel.After(at["staged"]) if "staged" in at else None
     if "graph" in plan.methods:
         at["graph"] = len(tasks)
-        start = staged if plan.options.init == "staged" else None
+        start = staged if plan.options.init is Init.STAGED else None
         tasks.append(parallel.Task("solve graph", _main_graph_task, (start,), MAIN))
     if "staged" in plan.methods:
         at["verdict"] = len(tasks)
@@ -348,7 +356,7 @@ def _main_verdict_task(problem: VisionProblem, plan: _ComparePlan, staged: tuple
     result, secs = staged
     t0 = time.perf_counter()
     staged_verdict(problem, plan.options, result)
-    result.note_options(init=plan.options.init)
+    result.note_options(init=plan.options.init.value)
     return MethodOutcome(parallel.detach(result), secs + time.perf_counter() - t0)
 
 
@@ -394,9 +402,9 @@ def _point_task(problem: VisionProblem, plan: _ComparePlan, n: int, staged: Meth
     if staged is not None:
         solved["staged"] = staged
         if staged.result is None:
-            options = replace(options, init="hand-eye")
+            options = replace(options, init=Init.HAND_EYE)
     if "graph" in plan.methods:
-        start = staged.result if staged is not None and options.init == "staged" else None
+        start = staged.result if staged is not None and options.init is Init.STAGED else None
         t0 = time.perf_counter()
         try:
             graph = solve_problem(sub, "graph", options=options, staged=start)

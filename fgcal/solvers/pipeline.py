@@ -9,6 +9,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, replace
+from enum import Enum
 from functools import partial
 from typing import Any
 
@@ -28,9 +29,23 @@ from fgcal.validate import AUTO, Auto, parse_auto
 log = logging.getLogger(__name__)
 
 METHODS = ("staged", "graph")
-#: how the graph starts: the staged solution, the nominal model (+ dataset.yaml ``initial:``), or the nominal
-#: model with a hand-eye from PnP + AX = ZB on it (what a comparison falls back to when the staged solve fails)
-INITS = ("staged", "nominal", "hand-eye")
+
+
+class Init(Enum):
+    """How the graph starts: the staged solution, the nominal model (+ dataset.yaml ``initial:``), or the nominal
+    model with a hand-eye from PnP + AX = ZB on it (what a comparison falls back to when the staged solve fails).
+    :class:`SolveOptions` parses the spelling (its ``value``) once; results record the spelling."""
+
+    STAGED = "staged"
+    NOMINAL = "nominal"
+    HAND_EYE = "hand-eye"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+#: the spellings of :class:`Init`
+INITS = tuple(i.value for i in Init)
 
 
 def _staged_options(**kw: Any) -> Any:
@@ -58,7 +73,7 @@ class SolveOptions:
     Attributes:
         staged: :class:`fgcal.solvers.camera.staged.StagedOptions` (the staged method, and the graph's staged start).
         graph: :class:`fgcal.solvers.camera.graph.GraphOptions`.
-        init: how the graph starts, one of :data:`INITS`.
+        init: how the graph starts (:class:`Init`; its spelling, one of :data:`INITS`, is parsed on construction).
         outliers: :class:`fgcal.solvers.core.outliers.OutlierOptions` (corner gating / refit / marker rejection
             around the graph), or None for the graph alone.
         bootstrap: number of bootstrap resamplings of the calibration configurations after the solve
@@ -78,7 +93,7 @@ class SolveOptions:
 
     staged: Any = field(default_factory=_staged_options)
     graph: Any = field(default_factory=_graph_options)
-    init: str = "staged"
+    init: Init = Init.STAGED
     outliers: Any = field(default_factory=_outlier_options)
     bootstrap: int = 0
     estimate_noise: bool | Auto = noise.DEFAULTS["graph"]
@@ -89,8 +104,9 @@ class SolveOptions:
         object.__setattr__(self, "estimate_noise", parse_auto(self.estimate_noise))
         if self.estimate_noise not in (True, False, AUTO):
             raise InputError(f"estimate_noise must be True, False or 'auto', got {self.estimate_noise!r}")
-        if self.init not in INITS:
+        if self.init not in INITS and not isinstance(self.init, Init):
             raise InputError(f"init must be one of {INITS}, got {self.init!r}")
+        object.__setattr__(self, "init", Init(self.init))
         if self.bootstrap != 0 and not 2 <= int(self.bootstrap) <= 10000:
             raise InputError(f"bootstrap must be 0 (off) or 2..10000 runs, got {self.bootstrap!r}")
 
@@ -206,19 +222,19 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
     options = options or SolveOptions()
     log.info("solving %s (init %s) on %d images, %d calibration configurations", method, options.init,
              len(problem.observations), int(problem.is_calibration.sum()))
-    if method == "staged" or options.init == "staged":
+    if method == "staged" or options.init is Init.STAGED:
         if staged is None:      # the graph's start needs no verdict (it reads the staged solution only)
             staged = staged_start(problem, options)
             if method == "staged":
                 staged_verdict(problem, options, staged)
         if method == "staged":
-            staged.note_options(init=options.init)
+            staged.note_options(init=options.init.value)
             return staged
     init_values = {}
-    if options.init == "staged":
+    if options.init is Init.STAGED:
         problem = replace(problem, initial={**problem.initial, **staged.transforms})
         init_values = {"markers": staged.marker_map.T_target_marker}
-    elif options.init == "hand-eye":
+    elif options.init is Init.HAND_EYE:
         problem = replace(problem, initial={**problem.initial, **handeye_initial(problem)})
     max_it = options.graph.max_iterations
     cb = None if progress is None else (lambda it, cost: progress("solve", it, max_it))
@@ -229,12 +245,12 @@ def solve_problem(problem: VisionProblem, method: str = "graph", *, options: Sol
             return solve_graph_robust(problem, g_opts, init_values, staged, options.outliers, cb)[0]
         return solve_graph(problem, g_opts, init_values, progress=cb)
     result, cv_reference, problem = solve_graph_with_choices(problem, options, graph_solve)
-    if options.init == "staged":
+    if options.init is Init.STAGED:
         result.metrics["staged_initialisation_s"] = staged.timings.get("total", float("nan"))
     evaluate(result, problem)
     checks = camera_checks(result, problem, cv_reference) if options.trust_checks else []
     result.verdict = verdict_for(result, problem, checks)
-    result.note_options(init=options.init)
+    result.note_options(init=options.init.value)
     log.info("graph: %s after %d iterations", result.status, max(len(result.history) - 1, 0))
     return result
 
@@ -274,7 +290,7 @@ def solve_methods(problem: VisionProblem, methods: Sequence[str] = METHODS, opti
 
     out: dict[str, MethodOutcome] = {}
     staged, t_staged = None, 0.0
-    if "staged" in methods or options.init == "staged":
+    if "staged" in methods or options.init is Init.STAGED:
         tick("staged", 0)
         t0 = time.perf_counter()
         try:
@@ -284,7 +300,7 @@ def solve_methods(problem: VisionProblem, methods: Sequence[str] = METHODS, opti
                 raise
             log.info("staged solve failed (%s); the graph starts from the hand-eye on the nominal model", exc)
             out["staged"] = MethodOutcome(None, error=str(exc))
-            options = replace(options, init="hand-eye")
+            options = replace(options, init=Init.HAND_EYE)
         t_staged = time.perf_counter() - t0
         if staged is not None:
             out["staged"] = MethodOutcome(staged, t_staged)
@@ -294,7 +310,7 @@ def solve_methods(problem: VisionProblem, methods: Sequence[str] = METHODS, opti
         t1 = time.perf_counter()
         try:
             graph = solve_problem(problem, "graph", options=options, staged=staged)
-            wall = (t_staged if options.init == "staged" else 0.0) + time.perf_counter() - t1
+            wall = (t_staged if options.init is Init.STAGED else 0.0) + time.perf_counter() - t1
             out["graph"] = MethodOutcome(graph, wall)
         except FgcalError as exc:
             if not fallback:
