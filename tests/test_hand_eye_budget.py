@@ -97,7 +97,7 @@ def test_refined_intrinsics_chosen_first_skip_the_declared_cameras_refit(wrong_c
     assert c["rows"][1]["hand_eye_sigma_mm"] == c_full["rows"][1]["hand_eye_sigma_mm"]
     sd, sd_full = c["rows"][0]["hand_eye_sigma_mm"], c_full["rows"][0]["hand_eye_sigma_mm"]
     assert sd.keys() == sd_full.keys() and all(abs(sd[k] / sd_full[k] - 1) < 0.05 for k in sd)
-    assert res.metrics["validation_reprojection_rms_px"] == full.metrics["validation_reprojection_rms_px"]
+    assert res.validation_reprojection_rms_px == full.validation_reprojection_rms_px
     assert res.verdict.status == full.verdict.status
     for name, T in res.transforms.items():
         assert np.array_equal(T, full.transforms[name]), name

@@ -108,7 +108,7 @@ _NOT_PARSED_YET = {
     ("solvers/core/inputs.py", "problem_from_dataset"): ("auto",),
     ("solvers/hand_eye/hand_eye_dataset.py", "solve_hand_eye_dataset"): ("auto",),
     ("solvers/hand_eye/hand_eye_only.py", "hand_eye_problem"): ("auto",),
-    ("vision/boards.py", "has_both_features"): ("auto",),
+    ("vision/boards.py", "has_both_features"): ("auto",), ("vision/intrinsics.py", "observe_board"): ("auto",),
     ("vision/board_detect.py", "__init__"): ("auto",), ("vision/corners.py", "profiles_in_pass"): ("auto",),
 }
 
