@@ -62,10 +62,10 @@ def _held_out(problem, sel, log) -> list[dict]:  # noqa: ANN001
     for name, scale in runs:
         graph = GraphOptions(model=name, model_prior_scale=scale)
         res = solve_problem(problem, "graph", options=SolveOptions(graph=graph))
-        v = res.metrics.get("validation_vs_truth") or {}
+        v = res.camera_evaluation.vs_truth
         out.append({"model": res.metrics["model"]["model"], "prior_scale": scale,
-                    "status": res.status, "val_reprojection_rms_px": res.metrics.get("validation_reprojection_rms_px"),
-                    "val_position_mean_mm": v.get("position_mean_mm"),
+                    "status": res.status, "val_reprojection_rms_px": res.validation_reprojection_rms_px,
+                    "val_position_mean_mm": None if v is None else v.position_mean_mm,
                     "compliance_urad_per_nm": res.metrics["model"].get("compliance_urad_per_nm", {})})
         log(f"    held-out {out[-1]['model']}: {out[-1]['val_reprojection_rms_px']:.4f} px, "
             f"{out[-1]['val_position_mean_mm']:.4f} mm")
@@ -79,8 +79,8 @@ def _case(label: str, problem, log) -> dict:  # noqa: ANN001
     log(f"  {label}: chosen {sel.chosen_model} ({sel.chosen_prior_scale}) in {t_sel:.1f} s")
     held = _held_out(problem, sel, log)
     best = min(held, key=lambda h: h["val_reprojection_rms_px"])
-    chosen_cv = next(r for r in sel.rows if r["model"] == sel.chosen_model and
-                     r["prior_scale"] == (None if sel.chosen_model == "poe" else sel.chosen_prior_scale))
+    chosen_cv = next(r for r in sel.rows if r.model == sel.chosen_model and
+                     r.prior_scale == (None if sel.chosen_model == "poe" else sel.chosen_prior_scale))
     return {"label": label, "selection": sel.to_dict(), "selection_s": t_sel, "held_out": held,
             "n_calibration": int(problem.is_calibration.sum()), "n_validation": int((~problem.is_calibration).sum()),
             "n_images": len(problem.observations),

@@ -5,7 +5,7 @@ import pytest
 
 from fgcal.errors import InputError
 from fgcal.sim.corners import simulate_corner_problem
-from fgcal.solvers.pipeline import SolveOptions, solve_methods, solve_problem
+from fgcal.solvers.pipeline import Init, SolveOptions, solve_methods, solve_problem
 from tests.scenes import small_scene
 
 
@@ -18,7 +18,7 @@ def problem():
 
 def test_keyword_options_become_typed_options() -> None:
     o = SolveOptions.from_keywords("nominal", loss="cauchy", max_iterations=7, estimate_marker_map=False)
-    assert o.init == "nominal" and o.graph.loss == "cauchy"
+    assert o.init is Init.NOMINAL and o.graph.loss == "cauchy"
     # a key both methods know goes to both
     assert o.graph.max_iterations == o.staged.max_iterations == 7
     assert o.graph.estimate_marker_map is False and o.staged.estimate_marker_map is False
@@ -40,7 +40,7 @@ def test_one_staged_solve_starts_the_graph_and_options_reach_it(problem) -> None
     # the same graph as a solve that runs its own staged start (deterministic)
     alone = solve_problem(problem, "graph", options=opts)
     np.testing.assert_allclose(graph.robot.twists, alone.robot.twists, atol=1e-12)
-    assert staged.metrics["validation_vs_truth"]["position_mean_mm"] > 0
+    assert staged.camera_evaluation.vs_truth.position_mean_mm > 0
 
 
 def test_a_failed_staged_solve_falls_back_to_the_hand_eye_start(problem) -> None:

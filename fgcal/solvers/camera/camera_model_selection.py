@@ -87,10 +87,10 @@ def _rank_cond(model: ErrorModel, problem: VisionProblem) -> tuple[int, int, flo
 def _fold_score(res: CalibrationResult, prob: VisionProblem) -> tuple[float, float | None]:
     """(validation reprojection RMS [px], truth tool-position mean error [mm] or None) of a fold."""
     v = validation_reprojection(res, prob)
-    if not v:
+    if v is None:
         raise InputError("camera model selection: a fold has no validation corners to score")
     tp = tool_pose_errors(res, prob)
-    return v["validation_reprojection_rms_px"], None if tp is None else tp["position_mean_mm"]
+    return v.reprojection_rms_px, None if tp is None else tp["position_mean_mm"]
 
 
 def _score(name: str, scale: float, cal: VisionProblem, splits: list[Split], staged: CalibrationResult,
@@ -202,7 +202,7 @@ def select_camera_model(problem: VisionProblem, candidates: Sequence[str] = CAME
                    f"({rbest['prior_scale']:g}: {rbest['blocked'][metric]:.3f} px; {scale:g}: "
                    f"{rchosen['blocked'][metric]:.3f} px)")
     n_solves = sum(1 for r in rows for sk in SPLIT_KINDS if sk in r for _ in r[sk]["folds_px"])
-    return SelectionResult(rows, chosen["model"], scale, reason,
+    return SelectionResult.of_rows(rows, chosen["model"], scale, reason,
                            {s.kind: [x.name for x in splits if x.kind == s.kind] for s in splits},
                            {"total_s": time.perf_counter() - t0, "staged_start_s": t_start, "folds": len(splits),
                             "graph_solves": n_solves}, unit="px")
