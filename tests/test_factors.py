@@ -10,7 +10,7 @@ from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_directions, gauge_factor
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_vector, project
 from fgcal.factors.reprojection import ChainState, CornerBatch, chain_points, reprojection_residual
-from fgcal.factors.robust import apply_robust, robust_scale
+from fgcal.factors.robust import apply_robust, robust_scale, robust_weight
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.setup import EYE_IN_HAND, EYE_TO_HAND
 from fgcal.testing import assert_jacobian_close, numerical_jacobian
@@ -48,6 +48,28 @@ def test_robust_cost_and_exact_derivative(rng, loss):
         assert_jacobian_close(J[0], numeric, atol=1e-7, what=f"{loss} de/dr")
     s, ds = robust_scale(np.array([0.0, 1e-9, 1e-5]), loss, k)  # the small-residual branch is smooth
     assert np.all(np.abs(s - 1) < 1e-9) and np.all(np.abs(ds) < 1e-5)
+
+
+@pytest.mark.parametrize("loss", ["huber", "cauchy"])
+@pytest.mark.parametrize("d", [2, 3, 6])
+def test_robust_jacobian_gives_the_exact_gradient(rng, loss, d):
+    """Mᵀ e is the gradient of ρ(‖r‖) (central differences), inliers and outliers; MᵀM is positive definite with the
+    IRLS weight across r. The former Jacobian s(a) I fails this (its Mᵀ e = s² r: Huber outliers ~2x too much)."""
+    k = 1.5
+    u = rng.normal(size=(60, d))
+    r = u / np.linalg.norm(u, axis=1, keepdims=True) * rng.uniform(0, 6 * k, 60)[:, None]
+    e, M = apply_robust(r, loss, k)
+    a = np.linalg.norm(r, axis=1)
+    assert np.any(a > 3 * k) and np.any(a < k)
+    for i in range(len(r)):
+        grad = numerical_jacobian(lambda x: np.array([0.5 * np.sum(apply_robust(x[None], loss, k)[0] ** 2)]), r[i])[0]
+        np.testing.assert_allclose(M[i].T @ e[i], grad, rtol=1e-6, atol=1e-8)
+        H = M[i].T @ M[i]
+        assert np.linalg.eigvalsh(H).min() > 0
+        perp = np.linalg.svd(r[i][None])[2][1]                      # a unit vector across r
+        np.testing.assert_allclose(perp @ H @ perp, robust_weight(a[i:i + 1], loss, k)[0], rtol=1e-9)
+    inl = a < k if loss == "huber" else a < 1e-4 * k
+    np.testing.assert_allclose(M[inl], np.broadcast_to(np.eye(d), M[inl].shape), atol=1e-12)
 
 
 def _chain_fixture(rng, ur5, setup, n_images=3):
@@ -110,13 +132,14 @@ def test_marker_corner_scale_jacobians_against_central_differences(rng, ur5, set
     np.testing.assert_allclose(moved, 0.03 * 1.01 * np.linalg.norm(off, axis=1), rtol=1e-9, atol=1e-15)
 
 
-def test_robust_reprojection_jacobian_is_the_reweighted_one(rng, ur5):
+def test_robust_reprojection_jacobian_is_the_gradient_exact_one(rng, ur5):
     st, batch = _chain_fixture(rng, ur5, EYE_TO_HAND)
     e0, J0 = reprojection_residual(st, batch, EYE_TO_HAND, "none", jacobians=True)
     e, J = reprojection_residual(st, batch, EYE_TO_HAND, "huber", 1.0, jacobians=True)
     s, _ = robust_scale(np.linalg.norm(e0.reshape(-1, 2), axis=1), "huber", 1.0)
     np.testing.assert_allclose(e, (e0.reshape(-1, 2) * s[:, None]).ravel())
-    np.testing.assert_allclose(J["twists"], J0["twists"] * np.repeat(s, 2)[:, None])
+    _, M = apply_robust(e0.reshape(-1, 2), "huber", 1.0)
+    np.testing.assert_allclose(J["twists"], (M @ J0["twists"].reshape(len(M), 2, -1)).reshape(J0["twists"].shape))
     assert np.any(s < 1)
 
 

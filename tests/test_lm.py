@@ -5,10 +5,12 @@ import gtsam
 import numpy as np
 import pytest
 
+from fgcal.factors.robust import apply_robust, reweighted_jacobian
 from fgcal.kinematics.lie import exp_se3
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.camera.graph import LAMBDA_INITIAL, GraphOptions, build_graph
 from fgcal.solvers.core.lm import DampedLM, levenberg_marquardt
+from fgcal.testing import numerical_jacobian
 from tests.scenes import small_scene
 
 
@@ -33,18 +35,19 @@ def test_damped_lm_takes_gtsam_s_steps(cell_graph, solver):
     params.setLinearSolverType(solver)
     params.setRelativeErrorTol(1e-8)
     params.setAbsoluteErrorTol(0.0)
-    ref = gtsam.LevenbergMarquardtOptimizer(graph, values0, params)
-    ours = DampedLM(graph, values0, LAMBDA_INITIAL, 1e-8, solver)
-    prev = graph.error(values0)
-    for _ in range(8):
-        ref.iterate()
-        ours.iterate()
-        assert ours.error == pytest.approx(ref.error(), rel=1e-10)
-        assert np.abs(ref.values().localCoordinates(ours.values).vector()).max() < 1e-10
-        if prev - ref.error() < 1e-7 * prev:   # converged: how far λ is raised to prove it is a rounding-level tie
-            break
-        assert ours.lam == ref.lambda_()
-        prev = ref.error()
+    with reweighted_jacobian():    # the first phase of levenberg_marquardt (fast from this far start)
+        ref = gtsam.LevenbergMarquardtOptimizer(graph, values0, params)
+        ours = DampedLM(graph, values0, LAMBDA_INITIAL, 1e-8, solver)
+        prev = graph.error(values0)
+        for _ in range(8):
+            ref.iterate()
+            ours.iterate()
+            assert ours.error == pytest.approx(ref.error(), rel=1e-10)
+            assert np.abs(ref.values().localCoordinates(ours.values).vector()).max() < 1e-10
+            if prev - ref.error() < 1e-7 * prev:   # converged: how far λ is raised to prove it is a rounding-level tie
+                break
+            assert ours.lam == ref.lambda_()
+            prev = ref.error()
     assert ours.error < 0.5 * graph.error(values0)
     if solver == "MULTIFRONTAL_CHOLESKY":   # Cholesky refuses the system at λ = 1e-9: λ raised again, as GTSAM does
         assert ours.trials > 8
@@ -53,11 +56,12 @@ def test_damped_lm_takes_gtsam_s_steps(cell_graph, solver):
 def test_levenberg_marquardt_records_every_iteration(cell_graph):
     graph, values0 = cell_graph
     values, history, status, _ = levenberg_marquardt(graph, values0, 5, 1e-8, LAMBDA_INITIAL)
-    ours = DampedLM(graph, values0, LAMBDA_INITIAL, 1e-8)
-    costs = [graph.error(values0)]
-    for _ in range(5):
-        ours.iterate()
-        costs.append(ours.error)
+    with reweighted_jacobian():    # not converged in 5: all of them the first phase's
+        ours = DampedLM(graph, values0, LAMBDA_INITIAL, 1e-8)
+        costs = [graph.error(values0)]
+        for _ in range(5):
+            ours.iterate()
+            costs.append(ours.error)
     assert status == "max_iterations"        # 5 cm off: not converged in 5 iterations, and said so
     assert [h.cost for h in history] == pytest.approx(costs, rel=1e-12)
     assert history[-1].cost == pytest.approx(graph.error(values), rel=1e-12)
@@ -80,3 +84,45 @@ def test_a_python_owned_values_reaches_the_callback_as_the_same_object():
     graph.error(values)
     graph.linearize(values)
     assert len(seen) == 2 and all(v is values for v in seen)   # no copy: the cost stays linear in the variables
+
+
+def _robust_line_graph(rng, loss):
+    """A 2-D point fitted to 40 points, 8 of them outliers, per-point robust factors (whitened, k = 1)."""
+    y = rng.normal(size=(40, 2))
+    y[:8] += rng.normal(size=(8, 2)) * 30
+    graph = gtsam.NonlinearFactorGraph()
+    for yi in y:
+        def error(this, values, H, yi=yi):
+            e, M = apply_robust((values.atVector(1) - yi)[None], loss, 1.0)
+            if H is not None:
+                H[0] = M[0]
+            return e[0]
+        graph.add(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2), [1], error))
+    values = gtsam.Values()
+    values.insert(1, np.array([40.0, -40.0]))
+    return graph, values, y
+
+
+@pytest.mark.parametrize("loss", ["huber", "cauchy"])
+def test_levenberg_marquardt_ends_at_a_stationary_point_of_the_robust_cost(rng, loss):
+    """The cost LM reports has zero gradient (central differences) where LM converged; the reweighted Jacobian
+    alone (phase 1) stops where it does not (Huber: the outliers weighted 2ρ/a² instead of ρ'/a)."""
+    graph, values0, y = _robust_line_graph(rng, loss)
+
+    def gradient(values):
+        x = values.atVector(1)
+        def f(v):
+            vals = gtsam.Values()
+            vals.insert(1, v)
+            return np.array([graph.error(vals)])
+        return numerical_jacobian(f, x)[0]
+
+    values, history, status, _ = levenberg_marquardt(graph, values0, 100, 1e-12, LAMBDA_INITIAL)
+    assert status == "converged"
+    scale = np.abs(np.clip(y - values.atVector(1), -1, 1)).sum()     # the gradients' sizes, summed over the points
+    assert np.linalg.norm(gradient(values)) < 1e-5 * scale
+    with reweighted_jacobian():
+        old, _, status_old, _ = levenberg_marquardt(graph, values0, 100, 1e-12, LAMBDA_INITIAL)
+    assert status_old == "converged"
+    assert np.linalg.norm(gradient(old)) > 1e-3 * scale
+    assert graph.error(values) < graph.error(old)

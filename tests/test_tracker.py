@@ -95,8 +95,11 @@ def test_huber_is_applied_per_measurement(robot):
     a = np.linalg.norm(e0.reshape(-1, 6), axis=1)
     rho = np.where(a > 3, 3 * a - 4.5, 0.5 * a * a)
     assert np.allclose(0.5 * np.sum(e1.reshape(-1, 6) ** 2, axis=1), rho)     # exact robust cost
-    s = (np.linalg.norm(e1.reshape(-1, 6), axis=1) / a).repeat(6)[:, None]
-    assert np.allclose(J1["twists"], s * J0["twists"])                         # reweighted Jacobian
+    assert np.any(a > 3)
+    # the gradient of the robust cost is the exact one: J1ᵀ e1 = Σ (ρ'(a)/a) J0ᵀ e0 (not the old s² J0ᵀ e0)
+    wgt = np.where(a > 3, 3 / a, 1.0).repeat(6)
+    np.testing.assert_allclose(J1["twists"].T @ e1, J0["twists"].T @ (wgt * e0), rtol=1e-9,
+                               atol=1e-9 * np.abs(J0["twists"].T @ e0).max())
 
 
 def _central_check(factor: gtsam.NonlinearFactor, values: gtsam.Values, eps: float = 1e-6) -> None:

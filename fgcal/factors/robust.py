@@ -1,19 +1,60 @@
 """Per-corner robust losses applied inside a factor (so one bad corner does not down-weight its image).
 
-A whitened 2-D corner residual r (‖r‖ = a) is replaced by ``e = s(a) r`` with ``s(a) = sqrt(2 ρ(a)) / a``,
-so that ``½‖e‖² = ρ(a)``: the optimiser sees the exact robust cost. The Jacobian handed to the optimiser is
-the iteratively-reweighted one, ``de/dr ≈ s(a) I`` (what GTSAM's own robust noise models do): the exact
-derivative ``s I + (s'(a) / a) r rᵀ`` (``exact=True``) has negative curvature on outliers and made LM crawl
-(22 instead of 4 iterations on a 70-image solve); the reweighted form converges to the same minimum.
+A whitened residual r (a 2-D corner, or a d-vector: a tracker measurement; ‖r‖ = a) is replaced by
+``e = s(a) r`` with ``s(a) = sqrt(2 ρ(a)) / a``, so that ``½‖e‖² = ρ(a)``: the optimiser sees the exact robust
+cost. The Jacobian ``de/dr`` handed to the optimiser (:func:`apply_robust`) is
+
+    ``M = √w (I − r̂ r̂ᵀ) + c r̂ r̂ᵀ``,  ``w(a) = ρ'(a) / a`` (the IRLS weight),  ``c(a) = w / s``,
+
+so that ``Mᵀ e = w r``: ``J_eᵀ e = (ρ'(a)/a) Jᵀ r`` is the **exact gradient** of ρ, and LM's fixed point is
+a stationary point of the cost it reports. The Gauss–Newton curvature ``Mᵀ M`` is the IRLS weight ``w`` across
+r (the exact Hessian there) and ``c² ≤ w`` along it (Huber: ``c = k / sqrt(2 k a − k²)``, between the exact
+ρ'' = 0 and w; Cauchy likewise, positive where ρ'' < 0): positive definite, no negative-curvature crawl.
+Inliers (a ≤ k for Huber) get ``M = I``.
+
+From a far start, where most residuals are outliers, that curvature (``c² ≈ w/2`` along r) makes Gauss–Newton
+overshoot and LM crawl (a tracker solve 16 mm off: 183 iterations instead of 6). So the solvers converge in two
+phases: first with the former reweighted Jacobian ``s(a) I`` (:func:`reweighted_jacobian`: its step is the IRLS
+step, fast from anywhere, but its fixed point is not the minimum), then, from there, with ``M`` to the minimum
+of the same cost (:func:`fgcal.solvers.core.lm.levenberg_marquardt`, the tracker's ``fit_frames`` /
+``fit_tracker``). Every other linearisation (covariances, one-step folds, noise estimates) uses ``M``.
+
+History (docs/speed.md section 17): until 2026-12-25 the Jacobian was ``s(a) I``. Its model gradient
+``s² Jᵀ r = (2ρ/a²) Jᵀ r`` is not ρ's (Huber outliers: ~2x too much weight), so LM "converged" where the
+reported cost still had a gradient (real ChArUco hand-eye split 0: a Gauss–Newton step on the true gradient
+predicted a cost decrease of 10.7 of 1462.7) — the "slow Huber tail". The exact derivative
+``s I + (s'(a)/a) r rᵀ`` (``exact=True``) has negative curvature on outliers and made LM crawl (22 instead of 4
+iterations on a 70-image solve).
 """
 
 from __future__ import annotations
+
+import contextlib
+import contextvars
+from collections.abc import Iterator
 
 import numpy as np
 
 from fgcal.errors import InputError
 
 LOSSES = ("none", "huber", "cauchy")
+
+#: inside :func:`reweighted_jacobian`: a list that :func:`apply_robust` appends True to when a residual's two
+#: Jacobians differ (an outlier); None outside
+_REWEIGHTED: contextvars.ContextVar[list | None] = contextvars.ContextVar("fgcal_robust_reweighted", default=None)
+
+
+@contextlib.contextmanager
+def reweighted_jacobian() -> Iterator[list]:
+    """Within the block :func:`apply_robust` hands out the former reweighted Jacobian ``s(a) I`` (the first phase of
+    a solve, module docstring). Yields a list that is non-empty once some residual was an outlier (where the two
+    Jacobians differ: without one the second phase has nothing to do)."""
+    seen: list = []
+    token = _REWEIGHTED.set(seen)
+    try:
+        yield seen
+    finally:
+        _REWEIGHTED.reset(token)
 
 
 def robust_scale(a: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.ndarray]:
@@ -40,19 +81,43 @@ def robust_scale(a: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.nda
     raise InputError(f"robust loss must be one of {LOSSES}, got {loss!r}")
 
 
-def apply_robust(r: np.ndarray, loss: str, k: float, exact: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-    """(K, 2) whitened corner residuals -> robust residuals (K, 2) and their Jacobians de/dr (K, 2, 2).
+def robust_weight(a: np.ndarray, loss: str, k: float) -> np.ndarray:
+    """The IRLS weight ``w(a) = ρ'(a) / a`` for residual norms ``a`` (k,) and threshold ``k`` [whitened units]."""
+    a = np.asarray(a, dtype=float)
+    if loss == "none":
+        return np.ones_like(a)
+    if loss == "huber":
+        return np.where(a > k, k / np.where(a > k, a, 1.0), 1.0)
+    if loss == "cauchy":
+        return 1.0 / (1.0 + (a / k) ** 2)
+    raise InputError(f"robust loss must be one of {LOSSES}, got {loss!r}")
 
-    ``exact=False`` (default) returns the reweighted Jacobian ``s(a) I``; ``exact=True`` the true derivative.
+
+def apply_robust(r: np.ndarray, loss: str, k: float, exact: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    """(K, d) whitened residuals (a corner: d = 2) -> robust residuals (K, d) and their Jacobians (K, d, d).
+
+    ``exact=False`` (default) returns the gradient-exact Jacobian ``M`` of the module docstring
+    (``Mᵀ e = (ρ'(a)/a) r``), or ``s(a) I`` inside :func:`reweighted_jacobian`; ``exact=True`` the true
+    derivative ``de/dr``. ``loss="none"``: (r, None).
     """
     if loss == "none":
         return r, None
+    d = r.shape[1]
     a = np.linalg.norm(r, axis=1)
     s, ds = robust_scale(a, loss, k)
-    J = s[:, None, None] * np.eye(2)
+    safe = np.where(a > 0, a, 1.0)
+    rr = r[:, :, None] * r[:, None, :] / (safe * safe)[:, None, None]          # r̂ r̂ᵀ (0 at r = 0)
+    phase = _REWEIGHTED.get()
     if exact:
-        safe = np.where(a > 0, a, 1.0)
-        J = J + (ds / safe)[:, None, None] * (r[:, :, None] * r[:, None, :])
+        J = s[:, None, None] * np.eye(d) + (ds * safe)[:, None, None] * rr
+    elif phase is not None:
+        J = s[:, None, None] * np.eye(d)
+        if not phase and np.any(s < 1):
+            phase.append(True)
+    else:
+        w = robust_weight(a, loss, k)
+        sw = np.sqrt(w)
+        J = sw[:, None, None] * np.eye(d) + (w / s - sw)[:, None, None] * rr
     return r * s[:, None], J
 
 

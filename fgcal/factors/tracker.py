@@ -11,7 +11,7 @@ Analytic Jacobians: twists through He et al.'s identification Jacobian (``δF F�
 joint values through the space Jacobian, the two Pose3s for GTSAM's right perturbation ``X · Exp(δ)``. For a
 pose, ``Log(Exp(r) Exp(δ)) ≈ r + J_r⁻¹(r) δ`` and a base-frame perturbation η maps to the probe frame by
 ``Ad((F X_t)⁻¹)``. A per-measurement robust loss (``huber`` / ``cauchy`` on the whitened residual norm,
-iteratively reweighted Jacobian as in :mod:`fgcal.factors.robust`) is applied inside the factor, so one bad
+gradient-exact Jacobian as in :mod:`fgcal.factors.robust`) is applied inside the factor, so one bad
 measurement does not down-weight its batch.
 
 With an error model (:mod:`fgcal.kinematics.error_model`, :func:`model_tracker_residual` /
@@ -29,7 +29,7 @@ import gtsam
 import numpy as np
 
 from fgcal.errors import InputError
-from fgcal.factors.robust import LOSSES, robust_scale
+from fgcal.factors.robust import LOSSES, apply_robust
 from fgcal.kinematics.chain import identification_jacobian, prefix_products, space_jacobian
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import adjoint, inv_se3, left_jacobian_se3, log_se3, skew
@@ -120,17 +120,16 @@ def tracker_residual(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b:
     FXt = F @ X_t
     T_pred = X_b @ FXt
     r = raw_errors(T_pred, measured, kind)                  # (m, d)
-    e = r * weights
-    s = np.ones(m)
-    if loss != "none":
-        s, _ = robust_scale(np.linalg.norm(e, axis=1), loss, loss_k)
-        e = e * s[:, None]
+    e, M = apply_robust(r * weights, loss, loss_k)          # M: (m, d, d) de/d(whitened r), None without a loss
     if not jacobians:
         return e.ravel(), None
     d = e.shape[1]
     Jid = identification_jacobian(twists, None, Q, P)       # (m, 6, 6n): base-frame perturbation per δξ
     Js = space_jacobian(twists, P)                          # (m, 6, n)
-    scale = (s[:, None] * weights[None, :])[:, :, None]     # (m, d, 1) row scaling
+
+    def scale(X: np.ndarray) -> np.ndarray:                  # (m, d, p): whiten the rows, then the robust M
+        X = weights[None, :, None] * X
+        return X if M is None else M @ X
     if kind is POSE:
         Jr_inv = np.linalg.inv(left_jacobian_se3(-r))       # right-Jacobian inverse J_r⁻¹(r) = J_l(−r)⁻¹
         G = Jr_inv @ adjoint(inv_se3(FXt))                  # (m, 6, 6): base-frame η -> probe-frame error
@@ -142,10 +141,10 @@ def tracker_residual(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b:
         J_probe[:, :, 3:] = FXt[:, :3, :3]  # δt_p = R_t v  ->  X_b R_F R_t v
         J_probe = X_b[:3, :3] @ J_probe
     J = {
-        "twists": (scale * (G @ Jid)).reshape(m * d, 6 * n),
-        "q": scale * (G @ Js),
-        "base": (scale * G).reshape(m * d, 6),    # X_b Exp(δ) F X_t: δ is already a base-frame η
-        "probe": (scale * J_probe).reshape(m * d, 6),
+        "twists": scale(G @ Jid).reshape(m * d, 6 * n),
+        "q": scale(G @ Js),
+        "base": scale(G).reshape(m * d, 6),    # X_b Exp(δ) F X_t: δ is already a base-frame η
+        "probe": scale(J_probe).reshape(m * d, 6),
     }
     return e.ravel(), J
 

@@ -140,11 +140,46 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     """Minimise ``graph`` from ``values``; returns (values, history, status, message).
 
     The history's cost is GTSAM's ``graph.error``: ½ Σ ‖whitened (robust-weighted) residual‖² [-].
+
+    Two phases when the graph has robust factors (:mod:`fgcal.factors.robust`): LM with the reweighted Jacobian
+    (fast from far starts) to convergence, then, when some residual was an outlier, LM from there with the
+    gradient-exact one, to the minimum of the same cost (the iterations continue the history; ``max_iterations``
+    bounds both together). Phase 2 also runs when phase 1 ends ``no_decrease``: a warm start at the minimum,
+    where the reweighted model's step goes uphill.
     """
+    from fgcal.factors.robust import reweighted_jacobian
+
+    with reweighted_jacobian() as outliers:
+        result, history, status, message = _levenberg_marquardt(graph, values, max_iterations, relative_tolerance,
+                                                                lambda_initial, progress)
+    left = int(max_iterations) - (len(history) - 1)
+    if status not in ("converged", "no_decrease") or not outliers or left < 1:
+        return result, history, status, message
+    shift = len(history) - 1
+    if progress is not None:
+        def progress2(it: int, cost: float) -> None:
+            progress(it + shift, cost)
+    else:
+        progress2 = None
+    result2, history2, status2, message2 = _levenberg_marquardt(graph, result, left, relative_tolerance,
+                                                                lambda_initial, progress2, history[-1].cost)
+    if status2 == "linear_solve_failed":
+        return result, history, status, message
+    history += [Iteration(h.iteration + shift, h.cost, h.cost_name, h.cost_unit, h.info) for h in history2[1:]]
+    if status2 == "no_decrease":     # phase 1 ended at the minimum already (a warm start: where it began)
+        status2, message2 = status, message
+    return result2, history, status2, message2
+
+
+def _levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int,
+                         relative_tolerance: float, lambda_initial: float,
+                         progress: Callable[[int, float], None] | None, cost0: float | None = None
+                         ) -> tuple[gtsam.Values, list[Iteration], str, str]:
+    """One LM run of :func:`levenberg_marquardt` (``cost0``: the graph's error at ``values`` if known)."""
     def record(iteration: int, cost: float, **info: Any) -> Iteration:
         return Iteration(iteration, cost, "whitened cost", "-", info)
 
-    history = [record(0, float(graph.error(values)))]
+    history = [record(0, float(graph.error(values)) if cost0 is None else cost0)]
     cost0 = history[0].cost
     for solver in ("MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR"):
         opt = DampedLM(graph, values, lambda_initial, relative_tolerance, solver, error=cost0)

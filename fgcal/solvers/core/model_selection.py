@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.factors.robust import reweighted_jacobian
 from fgcal.factors.tracker import check_measurements, model_tracker_residual, whitening
 from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel, parse_model
@@ -254,40 +255,54 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
         cost, lin = float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
     else:
         cost, lin = cost_of(delta, Xb, Xt), None
-    lam, converged, iterations = 1e-4, False, 0
-    for _ in range(int(max_iterations)):
-        iterations += 1
-        if lin is None:
-            lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
-        H, g = normal_equations(lin, prior_w, delta)
-        dscale = np.sqrt(np.maximum(np.diag(H), 1e-12 * max(np.diag(H).max(), 1e-300)))
-        gn = -np.linalg.lstsq(H, g, rcond=1e-14)[0]
-        if -(g @ gn) <= relative_tolerance * cost:     # the quadratic model can gain no more: at the minimum
-            converged = True
-            break
-        while True:
-            dx = -np.linalg.lstsq(H + lam * np.diag(dscale**2), g, rcond=1e-14)[0]
-            if -(2 * g @ dx + dx @ H @ dx) <= relative_tolerance * cost:
-                c = np.inf     # a step this damped cannot gain anything (Huber's reweighting is not exact)
+
+    def damped_gn(delta, Xb, Xt, cost, lin, n):   # noqa: ANN001, ANN202 - the loop of one phase
+        lam, converged, iterations = 1e-4, False, 0
+        for _ in range(int(n)):
+            iterations += 1
+            if lin is None:
+                lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
+            H, g = normal_equations(lin, prior_w, delta)
+            dscale = np.sqrt(np.maximum(np.diag(H), 1e-12 * max(np.diag(H).max(), 1e-300)))
+            gn = -np.linalg.lstsq(H, g, rcond=1e-14)[0]
+            if -(g @ gn) <= relative_tolerance * cost:     # the quadratic model can gain no more: at the minimum
+                converged = True
                 break
-            d_n = delta + dx[:p]
-            b_n, t_n = Xb @ exp_se3(dx[p: p + 6]), Xt @ exp_se3(dx[p + 6:])
-            c = cost_of(d_n, b_n, t_n)
-            if c <= cost:
-                lam = max(lam / 10, 1e-12)
+            while True:
+                dx = -np.linalg.lstsq(H + lam * np.diag(dscale**2), g, rcond=1e-14)[0]
+                if -(2 * g @ dx + dx @ H @ dx) <= relative_tolerance * cost:
+                    c = np.inf     # a step this damped cannot gain anything (Huber's reweighting is not exact)
+                    break
+                d_n = delta + dx[:p]
+                b_n, t_n = Xb @ exp_se3(dx[p: p + 6]), Xt @ exp_se3(dx[p + 6:])
+                c = cost_of(d_n, b_n, t_n)
+                if c <= cost:
+                    lam = max(lam / 10, 1e-12)
+                    break
+                lam *= 10
+                if lam > 1e8:
+                    break
+            if c > cost:   # no step decreases the cost: at the minimum
+                converged = True
                 break
-            lam *= 10
-            if lam > 1e8:
+            rel = (cost - c) / max(cost, 1e-300)
+            delta, Xb, Xt, cost = d_n, b_n, t_n, c
+            lin = None
+            if rel < relative_tolerance:
+                converged = True
                 break
-        if c > cost:   # no step decreases the cost: at the minimum
-            converged = True
-            break
-        rel = (cost - c) / max(cost, 1e-300)
-        delta, Xb, Xt, cost = d_n, b_n, t_n, c
-        lin = None
-        if rel < relative_tolerance:
-            converged = True
-            break
+        return delta, Xb, Xt, cost, lin, converged, iterations
+
+    # two phases (fgcal.factors.robust): the reweighted Jacobian from a cold start, then the gradient-exact one
+    if start is None and lin is None:
+        with reweighted_jacobian() as outliers:
+            delta, Xb, Xt, cost, _, converged, iterations = damped_gn(delta, Xb, Xt, cost, None, max_iterations)
+        lin, phase2 = None, converged and bool(outliers)
+    else:   # a warm start (near the minimum): the gradient-exact phase only
+        iterations, phase2, converged = 0, True, False
+    if phase2 and iterations < max_iterations:
+        delta, Xb, Xt, cost, lin, converged, it2 = damped_gn(delta, Xb, Xt, cost, lin, max_iterations - iterations)
+        iterations += it2
     return TrackerFit(model, delta, Xb, Xt, iterations, cost, converged, model.apply(robot, delta), lin)
 
 

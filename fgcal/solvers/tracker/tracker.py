@@ -31,7 +31,7 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_factor, model_gauge_basis
-from fgcal.factors.robust import LOSSES
+from fgcal.factors.robust import LOSSES, reweighted_jacobian
 from fgcal.factors.tracker import (
     check_measurements,
     model_tracker_factor,
@@ -182,7 +182,8 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
                max_iterations: int = 50, relative_tolerance: float = 1e-12) -> FrameFit:
     """Fit ``T_tracker_base`` and/or ``T_tool_probe`` with the kinematics of ``robot`` held fixed.
 
-    Robust Gauss-Newton with step halving on the whitened tracker residuals (12 or 6 unknowns); a missing
+    Robust Gauss-Newton with step halving on the whitened tracker residuals (12 or 6 unknowns; two phases of
+    the robust Jacobian as :func:`fgcal.solvers.core.lm.levenberg_marquardt`); a missing
     ``T_tracker_base`` starts from :func:`initial_tracker_base`, a missing ``T_tool_probe`` from identity; stops
     when a step decreases the cost by less than ``relative_tolerance``; ``kind``: a :class:`MeasurementType` or
     its spelling (``"pose"`` / ``"point"``).
@@ -204,31 +205,38 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
         e, _ = tracker_residual(tw, Th, Q, Xb_, Xt_, measured, kind, w, loss, loss_k)
         return float(e @ e)
 
-    cost = cost_of(Xb, Xt)
-    converged = False
-    it = 0
-    for _ in range(max_iterations):
-        it += 1
-        e, J = tracker_residual(tw, Th, Q, Xb, Xt, measured, kind, w, loss, loss_k, jacobians=True)
-        A = np.concatenate([J[b] for b in blocks], axis=1)
-        dx = np.linalg.lstsq(A, -e, rcond=1e-12)[0]
-        step = 1.0
-        while step > 1e-6:
-            d = step * dx
-            Xb_n = Xb @ exp_se3(d[:6]) if estimate_base else Xb
-            Xt_n = Xt @ exp_se3(d[-6:]) if estimate_probe else Xt
-            c = cost_of(Xb_n, Xt_n)
-            if c <= cost:
+    def gauss_newton(Xb, Xt, cost, n):   # noqa: ANN001, ANN202 - the loop of one phase
+        converged, it = False, 0
+        for _ in range(n):
+            it += 1
+            e, J = tracker_residual(tw, Th, Q, Xb, Xt, measured, kind, w, loss, loss_k, jacobians=True)
+            A = np.concatenate([J[b] for b in blocks], axis=1)
+            dx = np.linalg.lstsq(A, -e, rcond=1e-12)[0]
+            step = 1.0
+            while step > 1e-6:
+                d = step * dx
+                Xb_n = Xb @ exp_se3(d[:6]) if estimate_base else Xb
+                Xt_n = Xt @ exp_se3(d[-6:]) if estimate_probe else Xt
+                c = cost_of(Xb_n, Xt_n)
+                if c <= cost:
+                    break
+                step *= 0.5
+            else:
+                converged = True   # no decrease possible: at the minimum
                 break
-            step *= 0.5
-        else:
-            converged = True   # no decrease possible: at the minimum
-            break
-        rel = (cost - c) / max(cost, 1e-300)
-        Xb, Xt, cost = Xb_n, Xt_n, c
-        if rel < relative_tolerance or np.linalg.norm(d) < 1e-12:
-            converged = True
-            break
+            rel = (cost - c) / max(cost, 1e-300)
+            Xb, Xt, cost = Xb_n, Xt_n, c
+            if rel < relative_tolerance or np.linalg.norm(d) < 1e-12:
+                converged = True
+                break
+        return Xb, Xt, cost, converged, it
+
+    # two phases (fgcal.factors.robust): the reweighted Jacobian from the start, then the gradient-exact one
+    with reweighted_jacobian() as outliers:
+        Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost_of(Xb, Xt), max_iterations)
+    if converged and outliers and it < max_iterations:
+        Xb, Xt, cost, converged, it2 = gauss_newton(Xb, Xt, cost, max_iterations - it)
+        it += it2
     return FrameFit(Xb, Xt, it, cost, converged)
 
 
