@@ -114,10 +114,13 @@ def main(argv: list[str] | None = None) -> int:
                 v = res.metrics["validation_vs_truth"]
                 row = {"seed": seed, "fraction": frac, "variant": name, "n_outliers": n_bad,
                        "position_mean_mm": v["position_mean_mm"], "orientation_mean_deg": v["orientation_mean_deg"],
-                       "status": res.status, "outliers": res.metrics.get("outliers"), "seconds": time.time() - t1}
+                       "status": res.status, "outliers": res.metrics.get("outliers"), "seconds": time.time() - t1,
+                       "iterations": len(res.history) - 1}
                 rows.append(row)
                 print(f"seed {seed} {100 * frac:4.0f} % ({n_bad:5d} corners) {name:<40} "
-                      f"ΔP {row['position_mean_mm']:.3f} mm  {res.status:<14} {row['outliers'] or ''} "
+                      f"ΔP {row['position_mean_mm']:.3f} mm {row['orientation_mean_deg']:.4f} deg "
+                      f"{row['iterations']:3d} it "
+                      f"{res.status:<14} {row['outliers'] or ''} "
                       f"{row['seconds']:.1f} s", flush=True)
     summary = {}
     for name in args.variants:

@@ -55,17 +55,22 @@ def test_damped_lm_takes_gtsam_s_steps(cell_graph, solver):
 
 def test_levenberg_marquardt_records_every_iteration(cell_graph):
     graph, values0 = cell_graph
-    values, history, status, _ = levenberg_marquardt(graph, values0, 5, 1e-8, LAMBDA_INITIAL)
-    with reweighted_jacobian():    # not converged in 5: all of them the first phase's
+    values, history, status, _ = levenberg_marquardt(graph, values0, 3, 1e-8, LAMBDA_INITIAL)
+    with reweighted_jacobian():    # not converged in 3: all of them the first phase's
         ours = DampedLM(graph, values0, LAMBDA_INITIAL, 1e-8)
         costs = [graph.error(values0)]
-        for _ in range(5):
+        for _ in range(3):
             ours.iterate()
             costs.append(ours.error)
-    assert status == "max_iterations"        # 5 cm off: not converged in 5 iterations, and said so
+    assert status == "max_iterations"        # 5 cm off: not converged in 3 iterations, and said so
     assert [h.cost for h in history] == pytest.approx(costs, rel=1e-12)
     assert history[-1].cost == pytest.approx(graph.error(values), rel=1e-12)
     assert all(h.info["solver"] == "MULTIFRONTAL_CHOLESKY" for h in history[1:])
+    # both phases: one history, numbered on, the cost never up
+    values, history, status, _ = levenberg_marquardt(graph, values0, 50, 1e-8, LAMBDA_INITIAL)
+    assert status == "converged" and [h.iteration for h in history] == list(range(len(history)))
+    assert all(b.cost <= a.cost for a, b in zip(history, history[1:], strict=False))
+    assert history[-1].cost == pytest.approx(graph.error(values), rel=1e-12)
 
 
 def test_a_python_owned_values_reaches_the_callback_as_the_same_object():

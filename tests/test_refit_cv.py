@@ -133,7 +133,9 @@ def test_hand_eye_refit_is_cross_validated_and_kept_where_it_helps(hand_eye, tmp
     assert res.options["outliers"]["refit_k"] == {"4 robust σ (declared)": 4.0, "8 robust σ": 8.0}[c["chosen"]]
     none = solve_hand_eye_problem(hand_eye[1], "graph", check_hand_eye_options(
         {**HAND_EYE, "outliers": OutlierOptions(refit_k=None)}))
-    assert hand_eye_error_mm(res) < 0.7 * hand_eye_error_mm(none)       # the refit is worth keeping here
+    # the refit is worth keeping here (0.069 against 0.092 mm; before the robust solve reached the Huber minimum,
+    # fgcal.factors.robust, its outliers weighted ~2x too much: 0.075 against 0.150 mm)
+    assert hand_eye_error_mm(res) < 0.85 * hand_eye_error_mm(none)
     # the choice is in the saved result and loads again
     loaded = load_result(res.save(tmp_path / "he"))
     assert refit_choice(loaded) == c

@@ -39,6 +39,10 @@ from fgcal.errors import InputError
 
 LOSSES = ("none", "huber", "cauchy")
 
+#: the first (reweighted-Jacobian) phase of a robust solve stops at this relative cost decrease: its fast part is
+#: over by then, and its slow tail leads to its own fixed point, not to the minimum (module docstring)
+REWEIGHTED_TOLERANCE = 1e-2
+
 #: inside :func:`reweighted_jacobian`: a list that :func:`apply_robust` appends True to when a residual's two
 #: Jacobians differ (an outlier); None outside
 _REWEIGHTED: contextvars.ContextVar[list | None] = contextvars.ContextVar("fgcal_robust_reweighted", default=None)

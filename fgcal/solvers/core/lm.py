@@ -147,14 +147,17 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     bounds both together). Phase 2 also runs when phase 1 ends ``no_decrease``: a warm start at the minimum,
     where the reweighted model's step goes uphill.
     """
-    from fgcal.factors.robust import reweighted_jacobian
+    from fgcal.factors.robust import REWEIGHTED_TOLERANCE, reweighted_jacobian
 
     with reweighted_jacobian() as outliers:
-        result, history, status, message = _levenberg_marquardt(graph, values, max_iterations, relative_tolerance,
+        result, history, status, message = _levenberg_marquardt(graph, values, max_iterations,
+                                                                max(relative_tolerance, REWEIGHTED_TOLERANCE),
                                                                 lambda_initial, progress)
     left = int(max_iterations) - (len(history) - 1)
-    if status not in ("converged", "no_decrease") or not outliers or left < 1:
+    if status not in ("converged", "no_decrease") or not outliers:
         return result, history, status, message
+    if left < 1:       # phase 1 stopped at its own, looser tolerance
+        return result, history, "max_iterations", f"hit the iteration limit ({max_iterations})"
     shift = len(history) - 1
     if progress is not None:
         def progress2(it: int, cost: float) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from fgcal.errors import InputError
-from fgcal.factors.robust import reweighted_jacobian
+from fgcal.factors.robust import REWEIGHTED_TOLERANCE, reweighted_jacobian
 from fgcal.factors.tracker import check_measurements, model_tracker_residual, whitening
 from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel, parse_model
@@ -256,7 +256,7 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
     else:
         cost, lin = cost_of(delta, Xb, Xt), None
 
-    def damped_gn(delta, Xb, Xt, cost, lin, n):   # noqa: ANN001, ANN202 - the loop of one phase
+    def damped_gn(delta, Xb, Xt, cost, lin, n, relative_tolerance=relative_tolerance):  # noqa: ANN001, ANN202
         lam, converged, iterations = 1e-4, False, 0
         for _ in range(int(n)):
             iterations += 1
@@ -296,7 +296,8 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
     # two phases (fgcal.factors.robust): the reweighted Jacobian from a cold start, then the gradient-exact one
     if start is None and lin is None:
         with reweighted_jacobian() as outliers:
-            delta, Xb, Xt, cost, _, converged, iterations = damped_gn(delta, Xb, Xt, cost, None, max_iterations)
+            delta, Xb, Xt, cost, _, converged, iterations = damped_gn(delta, Xb, Xt, cost, None, max_iterations,
+                                                                      max(relative_tolerance, REWEIGHTED_TOLERANCE))
         lin, phase2 = None, converged and bool(outliers)
     else:   # a warm start (near the minimum): the gradient-exact phase only
         iterations, phase2, converged = 0, True, False

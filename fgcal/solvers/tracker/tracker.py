@@ -31,7 +31,7 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_factor, model_gauge_basis
-from fgcal.factors.robust import LOSSES, reweighted_jacobian
+from fgcal.factors.robust import LOSSES, REWEIGHTED_TOLERANCE, reweighted_jacobian
 from fgcal.factors.tracker import (
     check_measurements,
     model_tracker_factor,
@@ -205,7 +205,7 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
         e, _ = tracker_residual(tw, Th, Q, Xb_, Xt_, measured, kind, w, loss, loss_k)
         return float(e @ e)
 
-    def gauss_newton(Xb, Xt, cost, n):   # noqa: ANN001, ANN202 - the loop of one phase
+    def gauss_newton(Xb, Xt, cost, n, relative_tolerance=relative_tolerance):  # noqa: ANN001, ANN202 - one phase
         converged, it = False, 0
         for _ in range(n):
             it += 1
@@ -233,7 +233,8 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
 
     # two phases (fgcal.factors.robust): the reweighted Jacobian from the start, then the gradient-exact one
     with reweighted_jacobian() as outliers:
-        Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost_of(Xb, Xt), max_iterations)
+        Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost_of(Xb, Xt), max_iterations,
+                                                   max(relative_tolerance, REWEIGHTED_TOLERANCE))
     if converged and outliers and it < max_iterations:
         Xb, Xt, cost, converged, it2 = gauss_newton(Xb, Xt, cost, max_iterations - it)
         it += it2
