@@ -13,11 +13,13 @@ r (the exact Hessian there) and ``c² ≤ w`` along it (Huber: ``c = k / sqrt(2 
 Inliers (a ≤ k for Huber) get ``M = I``.
 
 From a far start, where most residuals are outliers, that curvature (``c² ≈ w/2`` along r) makes Gauss–Newton
-overshoot and LM crawl (a tracker solve 16 mm off: 183 iterations instead of 6). So the solvers converge in two
-phases: first with the former reweighted Jacobian ``s(a) I`` (:func:`reweighted_jacobian`: its step is the IRLS
-step, fast from anywhere, but its fixed point is not the minimum), then, from there, with ``M`` to the minimum
-of the same cost (:func:`fgcal.solvers.core.lm.levenberg_marquardt`, the tracker's ``fit_frames`` /
-``fit_tracker``). Every other linearisation (covariances, one-step folds, noise estimates) uses ``M``.
+overshoot and LM crawl (a tracker solve 16 mm off: 183 iterations instead of 6). So from a far start the solvers
+converge in two phases: first with the former reweighted Jacobian ``s(a) I`` (:func:`reweighted_jacobian`: its
+step is the IRLS step, fast from anywhere, but its fixed point is not the minimum) to a loose tolerance
+(:data:`REWEIGHTED_TOLERANCE`), then, from there, with ``M`` to the minimum of the same cost
+(:func:`fgcal.solvers.core.lm.levenberg_marquardt`: when more than :data:`FAR_START_OUTLIER_SHARE` of the
+residuals are outliers at the start; the tracker's ``fit_frames`` / cold ``fit_tracker``: always). Every other
+linearisation (covariances, one-step folds, noise estimates) uses ``M``.
 
 History (docs/speed.md section 17): until 2026-12-25 the Jacobian was ``s(a) I``. Its model gradient
 ``s² Jᵀ r = (2ρ/a²) Jᵀ r`` is not ρ's (Huber outliers: ~2x too much weight), so LM "converged" where the
@@ -32,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -43,22 +46,45 @@ LOSSES = ("none", "huber", "cauchy")
 #: over by then, and its slow tail leads to its own fixed point, not to the minimum (module docstring)
 REWEIGHTED_TOLERANCE = 1e-2
 
-#: inside :func:`reweighted_jacobian`: a list that :func:`apply_robust` appends True to when a residual's two
-#: Jacobians differ (an outlier); None outside
-_REWEIGHTED: contextvars.ContextVar[list | None] = contextvars.ContextVar("fgcal_robust_reweighted", default=None)
+#: a robust solve starts with the reweighted phase only when more than this share of its robust residuals are
+#: outliers at the start (a far start); nearer (a staged or warm start) the gradient-exact Jacobian from the start
+#: converges faster (real ChArUco hand-eye splits 0 / 1: 12 / 12 LM iterations against 13 / 14 with both phases)
+FAR_START_OUTLIER_SHARE = 0.5
+
+
+@dataclass
+class RobustCensus:
+    """What :func:`apply_robust` saw within a :func:`robust_census` block: residuals with a robust loss, of them
+    outliers (a > k), and whether the reweighted and gradient-exact Jacobians differed anywhere."""
+
+    reweighted: bool = False
+    n: int = 0
+    n_outliers: int = 0
+    differs: bool = False
+
+    @property
+    def outlier_share(self) -> float:
+        return self.n_outliers / self.n if self.n else 0.0
+
+
+_CENSUS: contextvars.ContextVar[RobustCensus | None] = contextvars.ContextVar("fgcal_robust_census", default=None)
 
 
 @contextlib.contextmanager
-def reweighted_jacobian() -> Iterator[list]:
-    """Within the block :func:`apply_robust` hands out the former reweighted Jacobian ``s(a) I`` (the first phase of
-    a solve, module docstring). Yields a list that is non-empty once some residual was an outlier (where the two
-    Jacobians differ: without one the second phase has nothing to do)."""
-    seen: list = []
-    token = _REWEIGHTED.set(seen)
+def robust_census(reweighted: bool = False) -> Iterator[RobustCensus]:
+    """Count what :func:`apply_robust` sees within the block; with ``reweighted`` it hands out the former
+    reweighted Jacobian ``s(a) I`` there (the first phase of a solve from a far start, module docstring)."""
+    census = RobustCensus(reweighted)
+    token = _CENSUS.set(census)
     try:
-        yield seen
+        yield census
     finally:
-        _REWEIGHTED.reset(token)
+        _CENSUS.reset(token)
+
+
+def reweighted_jacobian() -> contextlib.AbstractContextManager[RobustCensus]:
+    """:func:`robust_census` with the reweighted Jacobian."""
+    return robust_census(reweighted=True)
 
 
 def robust_scale(a: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.ndarray]:
@@ -111,13 +137,15 @@ def apply_robust(r: np.ndarray, loss: str, k: float, exact: bool = False) -> tup
     s, ds = robust_scale(a, loss, k)
     safe = np.where(a > 0, a, 1.0)
     rr = r[:, :, None] * r[:, None, :] / (safe * safe)[:, None, None]          # r̂ r̂ᵀ (0 at r = 0)
-    phase = _REWEIGHTED.get()
+    census = _CENSUS.get()
+    if census is not None:
+        census.n += len(a)
+        census.n_outliers += int(np.count_nonzero(a > k))
+        census.differs = census.differs or bool(np.any(s < 1))
     if exact:
         J = s[:, None, None] * np.eye(d) + (ds * safe)[:, None, None] * rr
-    elif phase is not None:
+    elif census is not None and census.reweighted:
         J = s[:, None, None] * np.eye(d)
-        if not phase and np.any(s < 1):
-            phase.append(True)
     else:
         w = robust_weight(a, loss, k)
         sw = np.sqrt(w)

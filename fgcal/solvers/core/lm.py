@@ -141,20 +141,30 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
 
     The history's cost is GTSAM's ``graph.error``: ½ Σ ‖whitened (robust-weighted) residual‖² [-].
 
-    Two phases when the graph has robust factors (:mod:`fgcal.factors.robust`): LM with the reweighted Jacobian
-    (fast from far starts) to convergence, then, when some residual was an outlier, LM from there with the
-    gradient-exact one, to the minimum of the same cost (the iterations continue the history; ``max_iterations``
-    bounds both together). Phase 2 also runs when phase 1 ends ``no_decrease``: a warm start at the minimum,
-    where the reweighted model's step goes uphill.
+    Robust factors (:mod:`fgcal.factors.robust`) take the gradient-exact Jacobian, so LM ends at a stationary
+    point of the cost it reports. From a far start (more than ``FAR_START_OUTLIER_SHARE`` of the robust residuals
+    outliers at ``values``) LM first runs with the reweighted Jacobian (its IRLS steps are fast from there) to a
+    relative decrease of ``REWEIGHTED_TOLERANCE``, then from there with the gradient-exact one; the iterations
+    continue the history and ``max_iterations`` bounds both together. Phase 2 also runs when phase 1 ends
+    ``no_decrease``.
     """
-    from fgcal.factors.robust import REWEIGHTED_TOLERANCE, reweighted_jacobian
+    from fgcal.factors.robust import (
+        FAR_START_OUTLIER_SHARE,
+        REWEIGHTED_TOLERANCE,
+        reweighted_jacobian,
+        robust_census,
+    )
 
+    with robust_census() as census:
+        cost0 = float(graph.error(values))
+    if census.outlier_share <= FAR_START_OUTLIER_SHARE:
+        return _levenberg_marquardt(graph, values, max_iterations, relative_tolerance, lambda_initial, progress, cost0)
     with reweighted_jacobian() as outliers:
         result, history, status, message = _levenberg_marquardt(graph, values, max_iterations,
                                                                 max(relative_tolerance, REWEIGHTED_TOLERANCE),
-                                                                lambda_initial, progress)
+                                                                lambda_initial, progress, cost0)
     left = int(max_iterations) - (len(history) - 1)
-    if status not in ("converged", "no_decrease") or not outliers:
+    if status not in ("converged", "no_decrease") or not outliers.differs:
         return result, history, status, message
     if left < 1:       # phase 1 stopped at its own, looser tolerance
         return result, history, "max_iterations", f"hit the iteration limit ({max_iterations})"
@@ -169,7 +179,7 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     if status2 == "linear_solve_failed":
         return result, history, status, message
     history += [Iteration(h.iteration + shift, h.cost, h.cost_name, h.cost_unit, h.info) for h in history2[1:]]
-    if status2 == "no_decrease":     # phase 1 ended at the minimum already (a warm start: where it began)
+    if status2 == "no_decrease":     # phase 1 ended at the minimum already
         status2, message2 = status, message
     return result2, history, status2, message2
 

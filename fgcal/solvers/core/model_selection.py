@@ -298,7 +298,7 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
         with reweighted_jacobian() as outliers:
             delta, Xb, Xt, cost, _, converged, iterations = damped_gn(delta, Xb, Xt, cost, None, max_iterations,
                                                                       max(relative_tolerance, REWEIGHTED_TOLERANCE))
-        lin, phase2 = None, converged and bool(outliers)
+        lin, phase2 = None, converged and outliers.differs
     else:   # a warm start (near the minimum): the gradient-exact phase only
         iterations, phase2, converged = 0, True, False
     if phase2 and iterations < max_iterations:

@@ -235,7 +235,7 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
     with reweighted_jacobian() as outliers:
         Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost_of(Xb, Xt), max_iterations,
                                                    max(relative_tolerance, REWEIGHTED_TOLERANCE))
-    if converged and outliers and it < max_iterations:
+    if converged and outliers.differs and it < max_iterations:
         Xb, Xt, cost, converged, it2 = gauss_newton(Xb, Xt, cost, max_iterations - it)
         it += it2
     return FrameFit(Xb, Xt, it, cost, converged)
