@@ -59,9 +59,11 @@ def test_warm_started_default_solve_matches_the_cold_one_in_fewer_iterations(cel
     n_cold = sum(counts)
     assert warm.converged and cold.converged
     assert len(warm.metrics["noise_estimation"]["rounds"]) >= 2       # the rounds did warm-start something
-    assert n_warm < 0.8 * n_cold, (n_warm, n_cold)               # 29 vs 47 when written
+    # 29 vs 47 when written; 31 vs 36 since LM reaches the Huber minimum (fgcal.factors.robust): the cold solves
+    # lost their slow tail, and warm and cold now end at the same point (z 1e-4, was 0.03)
+    assert n_warm < n_cold, (n_warm, n_cold)
     z = np.abs(warm.parameter_values - cold.parameter_values) / cold.parameter_sigmas
-    assert z.max() < 0.1                                               # LM's stopping tolerance, not a new answer
+    assert z.max() < 0.01                                              # LM's stopping tolerance, not a new answer
     np.testing.assert_allclose(warm.parameter_sigmas, cold.parameter_sigmas, rtol=1e-2)
     for g, est in warm.metrics["noise_estimation"]["groups"].items():
         assert est["estimated"] == pytest.approx(cold.metrics["noise_estimation"]["groups"][g]["estimated"],

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from fgcal.errors import InputError
-from fgcal.factors.robust import REWEIGHTED_TOLERANCE, reweighted_jacobian
+from fgcal.factors.robust import FAR_START_OUTLIER_SHARE, REWEIGHTED_TOLERANCE, reweighted_jacobian, robust_census
 from fgcal.factors.tracker import check_measurements, model_tracker_residual, whitening
 from fgcal.io.dataset import NOISE_DEFAULTS
 from fgcal.kinematics.error_model import ErrorModel, parse_model
@@ -227,14 +227,16 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
                 sigma_xyz: float, sigma_rot: float, prior_scale: float | None = 1.0, loss: str = "huber",
                 loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None, max_iterations: int = 30,
                 relative_tolerance: float = 1e-8, start: TrackerFit | None = None,
-                first: Linearisation | None = None) -> TrackerFit:
+                first: Linearisation | None = None, near: bool = False) -> TrackerFit:
     """Dense LM on the tracker graph's cost (same residuals, robust loss, prior on δ; the gauge is left to
     the damping and the minimum-norm step: it changes no prediction).
 
     Starts from ``start`` (a fit of the same model, e.g. on all data: a warm start for the folds) or from a
     nominal-model :func:`fit_frames`. Stops when a step, or the Gauss–Newton model's predicted decrease, is
     below ``relative_tolerance`` of the cost; the linearisation at the solution is kept in the result. ``kind``: a
-    :class:`MeasurementType` or its spelling.
+    :class:`MeasurementType` or its spelling. Robust Jacobian (:mod:`fgcal.factors.robust`): the reweighted one
+    first when most residuals are outliers at the start, then the gradient-exact one; ``near`` (or ``first``): the
+    start is near the minimum (a fold from the full fit), the gradient-exact one only.
     """
     kind = get_measurement_type(kind)
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
@@ -251,10 +253,13 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
         e, _ = model_tracker_residual(model, robot, d, Q, b, t, M, kind, w, loss, loss_k)
         return float(e @ e + np.sum((prior_w * d) ** 2))
 
+    far = False         # a far start (fgcal.factors.robust): most residuals outliers
     if first is not None:
         cost, lin = float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
     else:
-        cost, lin = cost_of(delta, Xb, Xt), None
+        with robust_census() as census:
+            cost, lin = cost_of(delta, Xb, Xt), None
+        far = not near and census.outlier_share > FAR_START_OUTLIER_SHARE
 
     def damped_gn(delta, Xb, Xt, cost, lin, n, relative_tolerance=relative_tolerance):  # noqa: ANN001, ANN202
         lam, converged, iterations = 1e-4, False, 0
@@ -293,13 +298,13 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
                 break
         return delta, Xb, Xt, cost, lin, converged, iterations
 
-    # two phases (fgcal.factors.robust): the reweighted Jacobian from a cold start, then the gradient-exact one
-    if start is None and lin is None:
+    # from a far start two phases (fgcal.factors.robust): the reweighted Jacobian, then the gradient-exact one
+    if far:
         with reweighted_jacobian() as outliers:
             delta, Xb, Xt, cost, _, converged, iterations = damped_gn(delta, Xb, Xt, cost, None, max_iterations,
                                                                       max(relative_tolerance, REWEIGHTED_TOLERANCE))
         lin, phase2 = None, converged and outliers.differs
-    else:   # a warm start (near the minimum): the gradient-exact phase only
+    else:   # a near start: the gradient-exact Jacobian from there
         iterations, phase2, converged = 0, True, False
     if phase2 and iterations < max_iterations:
         delta, Xb, Xt, cost, lin, converged, it2 = damped_gn(delta, Xb, Xt, cost, lin, max_iterations - iterations)
@@ -369,7 +374,7 @@ def fold_fit(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
         sel = np.repeat(rows, start.linearisation.d)
         first = Linearisation(start.linearisation.e[sel], start.linearisation.A[sel], start.linearisation.d)
     return fit_tracker(model, robot, Q[rows], M[rows], kind, *sig, prior_scale, loss, loss_k, start=start,
-                       relative_tolerance=rule.relative_tolerance, first=first)
+                       relative_tolerance=rule.relative_tolerance, first=first, near=True)
 
 
 def _kind_scores(fits_errors: list[tuple[float, np.ndarray]]) -> dict:

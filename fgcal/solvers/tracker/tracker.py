@@ -31,7 +31,13 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_factor, model_gauge_basis
-from fgcal.factors.robust import LOSSES, REWEIGHTED_TOLERANCE, reweighted_jacobian
+from fgcal.factors.robust import (
+    FAR_START_OUTLIER_SHARE,
+    LOSSES,
+    REWEIGHTED_TOLERANCE,
+    reweighted_jacobian,
+    robust_census,
+)
 from fgcal.factors.tracker import (
     check_measurements,
     model_tracker_factor,
@@ -231,9 +237,14 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
                 break
         return Xb, Xt, cost, converged, it
 
-    # two phases (fgcal.factors.robust): the reweighted Jacobian from the start, then the gradient-exact one
+    # from a far start two phases (fgcal.factors.robust): the reweighted Jacobian, then the gradient-exact one
+    with robust_census() as census:
+        cost = cost_of(Xb, Xt)
+    if census.outlier_share <= FAR_START_OUTLIER_SHARE:
+        Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost, max_iterations)
+        return FrameFit(Xb, Xt, it, cost, converged)
     with reweighted_jacobian() as outliers:
-        Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost_of(Xb, Xt), max_iterations,
+        Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost, max_iterations,
                                                    max(relative_tolerance, REWEIGHTED_TOLERANCE))
     if converged and outliers.differs and it < max_iterations:
         Xb, Xt, cost, converged, it2 = gauss_newton(Xb, Xt, cost, max_iterations - it)
