@@ -17,14 +17,16 @@ overshoot and LM crawl (a tracker solve 16 mm off: 183 iterations instead of 6).
 converge in two phases: first with the former reweighted Jacobian ``s(a) I`` (:func:`reweighted_jacobian`: its
 step is the IRLS step, fast from anywhere, but its fixed point is not the minimum) to a loose tolerance
 (:data:`REWEIGHTED_TOLERANCE`), then, from there, with ``M`` to the minimum of the same cost
-(:func:`fgcal.solvers.core.lm.levenberg_marquardt`: when more than :data:`FAR_START_OUTLIER_SHARE` of the
-residuals are outliers at the start; the tracker's ``fit_frames`` / cold ``fit_tracker``: always). Every other
-linearisation (covariances, one-step folds, noise estimates) uses ``M``.
+(:func:`fgcal.solvers.core.lm.levenberg_marquardt`, the tracker's ``fit_frames`` and ``fit_tracker``: when
+more than :data:`FAR_START_OUTLIER_SHARE` of the robust residuals are outliers at the start, counted by
+:func:`robust_census`). Every other linearisation (covariances, one-step folds, noise estimates) uses ``M``. The
+Huber ρ is convex, so its minimum does not depend on the path; Cauchy's is not.
 
 History (docs/speed.md section 17): until 2026-12-25 the Jacobian was ``s(a) I``. Its model gradient
 ``s² Jᵀ r = (2ρ/a²) Jᵀ r`` is not ρ's (Huber outliers: ~2x too much weight), so LM "converged" where the
 reported cost still had a gradient (real ChArUco hand-eye split 0: a Gauss–Newton step on the true gradient
-predicted a cost decrease of 10.7 of 1462.7) — the "slow Huber tail". The exact derivative
+predicted a cost decrease of 10.7 of 1462.7; the cost's minimum is 1442.34, now reached in 13 LM iterations
+instead of the 16 to 1462.73) — the "slow Huber tail". The exact derivative
 ``s I + (s'(a)/a) r rᵀ`` (``exact=True``) has negative curvature on outliers and made LM crawl (22 instead of 4
 iterations on a 70-image solve).
 """
