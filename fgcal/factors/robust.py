@@ -1,19 +1,92 @@
 """Per-corner robust losses applied inside a factor (so one bad corner does not down-weight its image).
 
-A whitened 2-D corner residual r (‖r‖ = a) is replaced by ``e = s(a) r`` with ``s(a) = sqrt(2 ρ(a)) / a``,
-so that ``½‖e‖² = ρ(a)``: the optimiser sees the exact robust cost. The Jacobian handed to the optimiser is
-the iteratively-reweighted one, ``de/dr ≈ s(a) I`` (what GTSAM's own robust noise models do): the exact
-derivative ``s I + (s'(a) / a) r rᵀ`` (``exact=True``) has negative curvature on outliers and made LM crawl
-(22 instead of 4 iterations on a 70-image solve); the reweighted form converges to the same minimum.
+A whitened residual r (a 2-D corner, or a d-vector: a tracker measurement; ‖r‖ = a) is replaced by
+``e = s(a) r`` with ``s(a) = sqrt(2 ρ(a)) / a``, so that ``½‖e‖² = ρ(a)``: the optimiser sees the exact robust
+cost. The Jacobian ``de/dr`` handed to the optimiser (:func:`apply_robust`) is
+
+    ``M = √w (I − r̂ r̂ᵀ) + c r̂ r̂ᵀ``,  ``w(a) = ρ'(a) / a`` (the IRLS weight),  ``c(a) = w / s``,
+
+so that ``Mᵀ e = w r``: ``J_eᵀ e = (ρ'(a)/a) Jᵀ r`` is the **exact gradient** of ρ, and LM's fixed point is
+a stationary point of the cost it reports. The Gauss–Newton curvature ``Mᵀ M`` is the IRLS weight ``w`` across
+r (the exact Hessian there) and ``c² ≤ w`` along it (Huber: ``c = k / sqrt(2 k a − k²)``, between the exact
+ρ'' = 0 and w; Cauchy likewise, positive where ρ'' < 0): positive definite, no negative-curvature crawl.
+Inliers (a ≤ k for Huber) get ``M = I``.
+
+From a far start, where most residuals are outliers, that curvature (``c² ≈ w/2`` along r) makes Gauss–Newton
+overshoot and LM crawl (a tracker solve 16 mm off: 183 iterations instead of 6). So from a far start the solvers
+converge in two phases: first with the former reweighted Jacobian ``s(a) I`` (:func:`reweighted_jacobian`: its
+step is the IRLS step, fast from anywhere, but its fixed point is not the minimum) to a loose tolerance
+(:data:`REWEIGHTED_TOLERANCE`), then, from there, with ``M`` to the minimum of the same cost
+(:func:`fgcal.solvers.core.lm.levenberg_marquardt`, the tracker's ``fit_frames`` and ``fit_tracker``: when
+more than :data:`FAR_START_OUTLIER_SHARE` of the robust residuals are outliers at the start, counted by
+:func:`robust_census`). Every other linearisation (covariances, one-step folds, noise estimates) uses ``M``. The
+Huber ρ is convex, so its minimum does not depend on the path; Cauchy's is not.
+
+History (docs/speed.md section 17): until 2026-12-25 the Jacobian was ``s(a) I``. Its model gradient
+``s² Jᵀ r = (2ρ/a²) Jᵀ r`` is not ρ's (Huber outliers: ~2x too much weight), so LM "converged" where the
+reported cost still had a gradient (real ChArUco hand-eye split 0: a Gauss–Newton step on the true gradient
+predicted a cost decrease of 10.7 of 1462.7; the cost's minimum is 1442.34, now reached in 13 LM iterations
+instead of the 16 to 1462.73) — the "slow Huber tail". The exact derivative
+``s I + (s'(a)/a) r rᵀ`` (``exact=True``) has negative curvature on outliers and made LM crawl (22 instead of 4
+iterations on a 70-image solve).
 """
 
 from __future__ import annotations
+
+import contextlib
+import contextvars
+from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
 from fgcal.errors import InputError
 
 LOSSES = ("none", "huber", "cauchy")
+
+#: the first (reweighted-Jacobian) phase of a robust solve stops at this relative cost decrease: its fast part is
+#: over by then, and its slow tail leads to its own fixed point, not to the minimum (module docstring)
+REWEIGHTED_TOLERANCE = 1e-2
+
+#: a robust solve starts with the reweighted phase only when more than this share of its robust residuals are
+#: outliers at the start (a far start); nearer (a staged or warm start) the gradient-exact Jacobian from the start
+#: converges faster (real ChArUco hand-eye splits 0 / 1: 12 / 12 LM iterations against 13 / 14 with both phases)
+FAR_START_OUTLIER_SHARE = 0.5
+
+
+@dataclass
+class RobustCensus:
+    """What :func:`apply_robust` saw within a :func:`robust_census` block: residuals with a robust loss, of them
+    outliers (a > k), and whether the reweighted and gradient-exact Jacobians differed anywhere."""
+
+    reweighted: bool = False
+    n: int = 0
+    n_outliers: int = 0
+    differs: bool = False
+
+    @property
+    def outlier_share(self) -> float:
+        return self.n_outliers / self.n if self.n else 0.0
+
+
+_CENSUS: contextvars.ContextVar[RobustCensus | None] = contextvars.ContextVar("fgcal_robust_census", default=None)
+
+
+@contextlib.contextmanager
+def robust_census(reweighted: bool = False) -> Iterator[RobustCensus]:
+    """Count what :func:`apply_robust` sees within the block; with ``reweighted`` it hands out the former
+    reweighted Jacobian ``s(a) I`` there (the first phase of a solve from a far start, module docstring)."""
+    census = RobustCensus(reweighted)
+    token = _CENSUS.set(census)
+    try:
+        yield census
+    finally:
+        _CENSUS.reset(token)
+
+
+def reweighted_jacobian() -> contextlib.AbstractContextManager[RobustCensus]:
+    """:func:`robust_census` with the reweighted Jacobian."""
+    return robust_census(reweighted=True)
 
 
 def robust_scale(a: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.ndarray]:
@@ -40,19 +113,45 @@ def robust_scale(a: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.nda
     raise InputError(f"robust loss must be one of {LOSSES}, got {loss!r}")
 
 
-def apply_robust(r: np.ndarray, loss: str, k: float, exact: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-    """(K, 2) whitened corner residuals -> robust residuals (K, 2) and their Jacobians de/dr (K, 2, 2).
+def robust_weight(a: np.ndarray, loss: str, k: float) -> np.ndarray:
+    """The IRLS weight ``w(a) = ρ'(a) / a`` for residual norms ``a`` (k,) and threshold ``k`` [whitened units]."""
+    a = np.asarray(a, dtype=float)
+    if loss == "none":
+        return np.ones_like(a)
+    if loss == "huber":
+        return np.where(a > k, k / np.where(a > k, a, 1.0), 1.0)
+    if loss == "cauchy":
+        return 1.0 / (1.0 + (a / k) ** 2)
+    raise InputError(f"robust loss must be one of {LOSSES}, got {loss!r}")
 
-    ``exact=False`` (default) returns the reweighted Jacobian ``s(a) I``; ``exact=True`` the true derivative.
+
+def apply_robust(r: np.ndarray, loss: str, k: float, exact: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    """(K, d) whitened residuals (a corner: d = 2) -> robust residuals (K, d) and their Jacobians (K, d, d).
+
+    ``exact=False`` (default) returns the gradient-exact Jacobian ``M`` of the module docstring
+    (``Mᵀ e = (ρ'(a)/a) r``), or ``s(a) I`` inside :func:`reweighted_jacobian`; ``exact=True`` the true
+    derivative ``de/dr``. ``loss="none"``: (r, None).
     """
     if loss == "none":
         return r, None
+    d = r.shape[1]
     a = np.linalg.norm(r, axis=1)
     s, ds = robust_scale(a, loss, k)
-    J = s[:, None, None] * np.eye(2)
+    safe = np.where(a > 0, a, 1.0)
+    rr = r[:, :, None] * r[:, None, :] / (safe * safe)[:, None, None]          # r̂ r̂ᵀ (0 at r = 0)
+    census = _CENSUS.get()
+    if census is not None:
+        census.n += len(a)
+        census.n_outliers += int(np.count_nonzero(a > k))
+        census.differs = census.differs or bool(np.any(s < 1))
     if exact:
-        safe = np.where(a > 0, a, 1.0)
-        J = J + (ds / safe)[:, None, None] * (r[:, :, None] * r[:, None, :])
+        J = s[:, None, None] * np.eye(d) + (ds * safe)[:, None, None] * rr
+    elif census is not None and census.reweighted:
+        J = s[:, None, None] * np.eye(d)
+    else:
+        w = robust_weight(a, loss, k)
+        sw = np.sqrt(w)
+        J = sw[:, None, None] * np.eye(d) + (w / s - sw)[:, None, None] * rr
     return r * s[:, None], J
 
 
