@@ -147,3 +147,11 @@ def test_cv_blocked_joints_sets_the_blocked_folds_the_rule_decides_on(small, sma
             solve_measurements(load_dataset(small), cv_blocked_joints=bad)
     with pytest.raises(InputError, match="cv_blocked_joints applies to the tracker graph's model choice only"):
         solve_measurements(load_dataset(small), "staged", cv_blocked_joints=(0,))
+
+
+def test_cv_harmonics_is_a_bool_of_the_graph_only(small):
+    for bad in ("no", 0, None):
+        with pytest.raises(InputError, match="cv_harmonics must be True or False"):
+            solve_measurements(load_dataset(small), cv_harmonics=bad)
+    with pytest.raises(InputError, match="cv_harmonics applies to the tracker graph's model choice only"):
+        solve_measurements(load_dataset(small), "staged", cv_harmonics=False)

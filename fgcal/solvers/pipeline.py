@@ -498,9 +498,10 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     :data:`fgcal.solvers.core.model_selection.DEFAULT_CANDIDATES`; e.g. ``DEFAULT_CANDIDATES + PERIODIC_CANDIDATES``
     to let it pick the opt-in periodic terms; also the table of ``model="auto"``), and ``cv_blocked_joints``: the
     joints (0-based) whose lowest / highest 20 % the cross-validation's blocked folds hold out (default the first
-    three; a study of other fold schemes, e.g. all six), and ``cv_harmonics``: after the error-model choice, add the
-    joint-harmonic pairs the calibration rows support (opt-in; docs/tracker.md "Load-dependent terms and higher joint
-    harmonics")."""
+    three; a study of other fold schemes, e.g. all six), and ``cv_harmonics`` (default True; only when no ``model`` is
+    given): after the error-model choice, add the joint-harmonic pairs the calibration rows support by a nested grouped
+    k-fold CV (docs/tracker.md "Load-dependent terms and higher joint harmonics"); False keeps the default list's
+    choice."""
     from fgcal.solvers.tracker.tracker import evaluate, solve_staged_tracker, split_by_pose
 
     if method not in METHODS:
@@ -527,11 +528,15 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
     outliers = options.pop("outliers", _outlier_options())   # the graph's refit stage; None / False: off
     candidates = options.pop("candidates", None)
     blocked = _blocked_joints(options.pop("cv_blocked_joints", None), ds.robot.n_joints)
-    harmonics = bool(options.pop("cv_harmonics", True))
+    given_harmonics = "cv_harmonics" in options
+    harmonics = options.pop("cv_harmonics", True)
+    if not isinstance(harmonics, bool):
+        raise InputError(f"cv_harmonics must be True or False, got {harmonics!r}")
     if method == "staged":
         if given_noise and est_noise is True:
             raise InputError("estimate_noise applies to the tracker graph only, not to method 'staged'")
-        for name, given in (("candidates", candidates), ("cv_blocked_joints", blocked)):
+        for name, given in (("candidates", candidates), ("cv_blocked_joints", blocked),
+                            ("cv_harmonics", True if given_harmonics else None)):
             if given is not None:
                 raise InputError(f"{name} applies to the tracker graph's model choice only, not to method 'staged'")
         if meas.type is not MeasurementType.POSE:

@@ -375,7 +375,8 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
         init: ``T_tool_probe`` / ``T_tracker_base`` starting guesses.
         harmonics: after the model choice, add the joint-harmonic pairs the calibration rows support
             (:func:`fgcal.solvers.tracker.tracker_harmonics.forward_harmonics`, a ``harmonics`` choice), then choose
-            the prior scale of that model; opt-in (docs/tracker.md "Load-dependent terms and higher joint harmonics").
+            the prior scale of that model (``solve_measurements``' default; docs/tracker.md "Load-dependent terms
+            and higher joint harmonics").
     """
     from fgcal.solvers.tracker.tracker import default_model
 
