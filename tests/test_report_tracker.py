@@ -148,7 +148,8 @@ def test_real_series_b_report(tmp_path):
     from fgcal.io.importers.ipa_ur10 import import_ipa_series
 
     ds = load_dataset(import_ipa_series(SERIES_B, tmp_path / "b"))
-    comp = compare_tracker(ds, learning_curve_sizes=(20,), info={"dataset": str(ds.root)})
+    # the joint-harmonic step is tested in test_tracker_harmonics and measured on B in docs/tracker.md: off here
+    comp = compare_tracker(ds, learning_curve_sizes=(20,), info={"dataset": str(ds.root)}, cv_harmonics=False)
     out = write_report(comp, tmp_path / "report")
     _check_structure(out, comp)
     assert comp.converged
