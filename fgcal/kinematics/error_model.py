@@ -452,6 +452,15 @@ class ErrorModel:
     def zero(self) -> np.ndarray:
         return np.zeros(self.n_params)
 
+    def delta_from(self, other: ErrorModel, robot: Robot, delta: np.ndarray) -> np.ndarray:
+        """``delta`` of the nested model ``other`` in this model's layout, matched by parameter name (hence by
+        meaning); this model's other parameters zero. A warm start from a smaller fitted model."""
+        pos = {n: i for i, n in enumerate(self.parameter_names(robot))}
+        out = self.zero()
+        for n, v in zip(other.parameter_names(robot), delta, strict=True):
+            out[pos[n]] = v
+        return out
+
     def _check_delta(self, delta: np.ndarray) -> np.ndarray:
         delta = np.asarray(delta, dtype=float)
         if delta.shape != (self.n_params,):

@@ -162,11 +162,7 @@ def _warm_start(model: ErrorModel, robot: Robot, fitted: Sequence[TrackerFit], f
         other = f.model.parameter_names(robot)
         if f.model.n_params > best_n and set(other) <= set(names):
             best, best_n = f, f.model.n_params
-    delta = model.zero()
-    if best_n:
-        pos = {n: i for i, n in enumerate(names)}
-        for n, v in zip(best.model.parameter_names(robot), best.delta, strict=True):
-            delta[pos[n]] = v
+    delta = model.delta_from(best.model, robot, best.delta) if best_n else model.zero()
     return TrackerFit(model, delta, best.T_tracker_base, best.T_tool_probe, 0, float("nan"), False)
 
 

@@ -52,15 +52,6 @@ def with_pairs(model: ErrorModel, pairs: tuple[tuple[int, int], ...]) -> ErrorMo
                       model.gravity, pairs=tuple(pairs))
 
 
-def _mapped(src: ErrorModel, dst: ErrorModel, robot: Robot, delta: np.ndarray) -> np.ndarray:
-    """``delta`` of ``src`` in ``dst``'s layout (by parameter name; the new ones zero)."""
-    pos = {n: i for i, n in enumerate(dst.parameter_names(robot))}
-    out = dst.zero()
-    for n, v in zip(src.parameter_names(robot), delta, strict=True):
-        out[pos[n]] = v
-    return out
-
-
 class _System:
     """The cost of a fit linearised (A = [δ | base | probe], e), the joint columns ∂e/∂q_eff and the prior."""
 
@@ -183,8 +174,8 @@ def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarra
         if not kept:
             break
         model = with_pairs(fit.model, tuple(sorted(taken | {(best[1], best[2])})))
-        start = TrackerFit(model, _mapped(fit.model, model, robot, fit.delta), fit.T_tracker_base, fit.T_tool_probe, 0,
-                           float("nan"), False)
+        start = TrackerFit(model, model.delta_from(fit.model, robot, fit.delta), fit.T_tracker_base,
+                           fit.T_tool_probe, 0, float("nan"), False)
         fit = fit_tracker(model, robot, Q, M, kind, sigma_xyz, sigma_rot, 1.0, loss, loss_k, start=start)
         out.model, out.pairs, out.fit = model.name, tuple(model.pairs), fit
     return out
