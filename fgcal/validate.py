@@ -30,9 +30,9 @@ import difflib
 import io
 import math
 from collections.abc import Iterable, Sequence
-from enum import Enum
+from enum import Enum, StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -57,6 +57,7 @@ SHOW_CHARS = 80
 MAX_XML_DEPTH = 64
 
 Error = type[FgcalError]
+E = TypeVar("E", bound=Enum)
 
 
 class Auto(Enum):
@@ -80,6 +81,31 @@ AUTO = Auto.AUTO
 def parse_auto(value: Any) -> Any:
     """:data:`AUTO` for the spelling ``"auto"`` (or AUTO itself), any other value unchanged."""
     return AUTO if value is AUTO or (isinstance(value, str) and value == AUTO.value) else value
+
+
+def parse_member(value: Any, choices: type[E], where: str, error: Error) -> E:
+    """The member of the enum ``choices`` spelled ``value`` (its ``value``; a member is returned as it is): the one
+    parse of an option's spelling into its type. Anything else raises ``error``: ``"<where> must be one of
+    (<spellings>), got <value>"``."""
+    if isinstance(value, choices):
+        return value
+    if isinstance(value, str):
+        for member in choices:
+            if member.value == value:
+                return member
+    raise error(f"{where} must be one of {tuple(m.value for m in choices)}, got {show(value)}")
+
+
+class Spelling(StrEnum):
+    """An option whose values are names (a loss, a DH convention, a board's features): each member equals its
+    spelling (``value``, what files and results write) and reads as it (``repr``, ``str``), so digests, messages and
+    callers that pass the text see no difference; below the parse functions the code asks ``value is Member``."""
+
+    def __repr__(self) -> str:
+        return repr(self.value)
+
+    def __str__(self) -> str:
+        return self.value
 
 
 def show(value: Any, limit: int = SHOW_CHARS) -> str:

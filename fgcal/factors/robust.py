@@ -41,8 +41,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.validate import Spelling, parse_member
 
-LOSSES = ("none", "huber", "cauchy")
+
+class Loss(Spelling):
+    """A per-residual robust loss ρ (module docstring): none (least squares), Huber or Cauchy with threshold k."""
+
+    NONE = "none"
+    HUBER = "huber"
+    CAUCHY = "cauchy"
+
+
+#: the spellings of :class:`Loss` (the options' ``loss`` and ``final_loss``)
+LOSSES = tuple(m.value for m in Loss)
+
+
+def parse_loss(loss: str | Loss, where: str = "robust loss") -> Loss:
+    """The :class:`Loss` of a spelling (a Loss is returned as it is); anything else is an :class:`InputError`
+    naming ``where`` and :data:`LOSSES`."""
+    return loss if type(loss) is Loss else parse_member(loss, Loss, where, InputError)
 
 #: the first (reweighted-Jacobian) phase of a robust solve stops at this relative cost decrease: its fast part is
 #: over by then, and its slow tail leads to its own fixed point, not to the minimum (module docstring)
@@ -89,50 +106,51 @@ def reweighted_jacobian() -> contextlib.AbstractContextManager[RobustCensus]:
     return robust_census(reweighted=True)
 
 
-def robust_scale(a: np.ndarray, loss: str, k: float) -> tuple[np.ndarray, np.ndarray]:
+def robust_scale(a: np.ndarray, loss: str | Loss, k: float) -> tuple[np.ndarray, np.ndarray]:
     """(s(a), s'(a)) for residual norms ``a`` (k,) and threshold ``k`` [whitened units]."""
     a = np.asarray(a, dtype=float)
-    if loss == "none":
+    loss = parse_loss(loss)
+    if loss is Loss.NONE:
         return np.ones_like(a), np.zeros_like(a)
-    if loss == "huber":
+    if loss is Loss.HUBER:
         big = a > k
         ab = np.where(big, a, 2 * k)
         root = np.sqrt(2 * k * ab - k * k)
         s = np.where(big, root / ab, 1.0)
         ds = np.where(big, (k * k - k * ab) / (ab * ab * root), 0.0)
         return s, ds
-    if loss == "cauchy":
-        small = a < 1e-4 * k
-        ab = np.where(small, 1.0, a)
-        g = k * k * np.log1p(ab * ab / (k * k))
-        root = np.sqrt(g)
-        s = np.where(small, 1 - a * a / (4 * k * k), root / ab)
-        dg = 2 * ab / (1 + ab * ab / (k * k))
-        ds = np.where(small, -a / (2 * k * k), dg / (2 * root * ab) - root / (ab * ab))
-        return s, ds
-    raise InputError(f"robust loss must be one of {LOSSES}, got {loss!r}")
+    # Loss.CAUCHY
+    small = a < 1e-4 * k
+    ab = np.where(small, 1.0, a)
+    g = k * k * np.log1p(ab * ab / (k * k))
+    root = np.sqrt(g)
+    s = np.where(small, 1 - a * a / (4 * k * k), root / ab)
+    dg = 2 * ab / (1 + ab * ab / (k * k))
+    ds = np.where(small, -a / (2 * k * k), dg / (2 * root * ab) - root / (ab * ab))
+    return s, ds
 
 
-def robust_weight(a: np.ndarray, loss: str, k: float) -> np.ndarray:
+def robust_weight(a: np.ndarray, loss: str | Loss, k: float) -> np.ndarray:
     """The IRLS weight ``w(a) = ρ'(a) / a`` for residual norms ``a`` (k,) and threshold ``k`` [whitened units]."""
     a = np.asarray(a, dtype=float)
-    if loss == "none":
+    loss = parse_loss(loss)
+    if loss is Loss.NONE:
         return np.ones_like(a)
-    if loss == "huber":
+    if loss is Loss.HUBER:
         return np.where(a > k, k / np.where(a > k, a, 1.0), 1.0)
-    if loss == "cauchy":
-        return 1.0 / (1.0 + (a / k) ** 2)
-    raise InputError(f"robust loss must be one of {LOSSES}, got {loss!r}")
+    return 1.0 / (1.0 + (a / k) ** 2)     # Loss.CAUCHY
 
 
-def apply_robust(r: np.ndarray, loss: str, k: float, exact: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+def apply_robust(r: np.ndarray, loss: str | Loss, k: float,
+                 exact: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
     """(K, d) whitened residuals (a corner: d = 2) -> robust residuals (K, d) and their Jacobians (K, d, d).
 
     ``exact=False`` (default) returns the gradient-exact Jacobian ``M`` of the module docstring
     (``Mᵀ e = (ρ'(a)/a) r``), or ``s(a) I`` inside :func:`reweighted_jacobian`; ``exact=True`` the true
     derivative ``de/dr``. ``loss="none"``: (r, None).
     """
-    if loss == "none":
+    loss = parse_loss(loss)
+    if loss is Loss.NONE:
         return r, None
     d = r.shape[1]
     a = np.linalg.norm(r, axis=1)

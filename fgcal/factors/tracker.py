@@ -29,7 +29,7 @@ import gtsam
 import numpy as np
 
 from fgcal.errors import InputError
-from fgcal.factors.robust import LOSSES, apply_robust
+from fgcal.factors.robust import apply_robust, parse_loss
 from fgcal.kinematics.chain import identification_jacobian, prefix_products, space_jacobian
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import adjoint, inv_se3, left_jacobian_se3, log_se3, skew
@@ -112,8 +112,7 @@ def tracker_residual(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b:
         e: (m * d,) residual vector (measurement-major); J: None or a dict with ``twists`` (m d, 6n),
         ``q`` (m, d, n) (each measurement's own joints), ``base`` (m d, 6) and ``probe`` (m d, 6).
     """
-    if loss not in LOSSES:
-        raise InputError(f"robust loss must be one of {LOSSES}, got {loss!r}")
+    loss = parse_loss(loss)
     m, n = Q.shape
     P = prefix_products(twists, Q)
     F = P[:, -1] @ T_home                                   # (m, 4, 4) T_base_tool

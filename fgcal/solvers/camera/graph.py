@@ -51,7 +51,7 @@ from fgcal.factors.reprojection import (
     reprojection_residual,
     reprojection_rows,
 )
-from fgcal.factors.robust import LOSSES
+from fgcal.factors.robust import parse_loss
 from fgcal.io.dataset import Kind
 from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.lie import pose_parameters
@@ -193,8 +193,7 @@ class GraphOptions:
                                                          or min(self.intrinsics_prior_sigmas) <= 0):
             raise InputError("GraphOptions.intrinsics_prior_sigmas needs 9 values > 0 (fx, fy, cx, cy [px], k1, k2, "
                              "p1, p2, k3; rational: 12 with k4 k5 k6, fisheye: 8 with k1..k4)")
-        if self.loss not in LOSSES:
-            raise InputError(f"GraphOptions.loss must be one of {LOSSES}, got {self.loss!r}")
+        parse_loss(self.loss, "GraphOptions.loss")
         if int(self.configs_per_factor) < 1:
             raise InputError(f"GraphOptions.configs_per_factor must be >= 1, got {self.configs_per_factor}")
         if int(self.max_iterations) < 1:

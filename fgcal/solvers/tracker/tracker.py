@@ -33,8 +33,8 @@ from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_factor, model_gauge_basis
 from fgcal.factors.robust import (
     FAR_START_OUTLIER_SHARE,
-    LOSSES,
     REWEIGHTED_TOLERANCE,
+    parse_loss,
     reweighted_jacobian,
     robust_census,
 )
@@ -123,8 +123,7 @@ class TrackerOptions:
                 continue
             if not (np.isfinite(float(v)) and float(v) > 0):
                 raise InputError(f"TrackerOptions.{name} must be > 0, got {v!r}")
-        if self.loss not in LOSSES:
-            raise InputError(f"TrackerOptions.loss must be one of {LOSSES}, got {self.loss!r}")
+        parse_loss(self.loss, "TrackerOptions.loss")
         if int(self.max_iterations) < 1 or int(self.measurements_per_factor) < 1:
             raise InputError("TrackerOptions.max_iterations and measurements_per_factor must be >= 1")
         if self.model is not None:

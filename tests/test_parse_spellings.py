@@ -1,0 +1,29 @@
+"""Option spellings parsed once into their types (issue 21): each parse function accepts the spelling or the member
+and names the allowed spellings on a bad one."""
+
+import numpy as np
+import pytest
+
+from fgcal.errors import InputError
+from fgcal.factors.robust import LOSSES, Loss, apply_robust, parse_loss, robust_scale, robust_weight
+
+
+def test_parse_loss():
+    assert [parse_loss(s) for s in LOSSES] == [Loss.NONE, Loss.HUBER, Loss.CAUCHY]
+    assert parse_loss(Loss.HUBER) is Loss.HUBER and Loss.HUBER == "huber" and repr(Loss.HUBER) == "'huber'"
+    with pytest.raises(InputError, match=r"GraphOptions.loss must be one of \('none', 'huber', 'cauchy'\), got 'Huber'"):
+        parse_loss("Huber", "GraphOptions.loss")
+    with pytest.raises(InputError, match="robust loss must be one of"):
+        robust_weight(np.ones(2), "tukey", 3.0)
+
+
+def test_robust_functions_take_the_spelling_or_the_loss():
+    r = np.array([[0.5, 0.0], [4.0, 3.0]])
+    for loss in LOSSES:
+        e_text, J_text = apply_robust(r, loss, 3.0)
+        e_type, J_type = apply_robust(r, Loss(loss), 3.0)
+        assert np.array_equal(e_text, e_type) and (J_text is None) == (J_type is None)
+        assert np.array_equal(robust_scale(np.array([1.0, 5.0]), loss, 3.0)[0],
+                              robust_scale(np.array([1.0, 5.0]), Loss(loss), 3.0)[0])
+    assert apply_robust(r, Loss.NONE, 3.0)[1] is None
+    assert robust_weight(np.array([5.0]), Loss.HUBER, 3.0)[0] == pytest.approx(0.6)
