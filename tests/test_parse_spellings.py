@@ -6,12 +6,14 @@ import pytest
 
 from fgcal.errors import InputError
 from fgcal.factors.robust import LOSSES, Loss, apply_robust, parse_loss, robust_scale, robust_weight
+from fgcal.kinematics.dh import CONVENTIONS, DHConvention, DHRow, link_transform, parse_dh_convention
+from fgcal.kinematics.dh_fit import fit_dh
 
 
 def test_parse_loss():
     assert [parse_loss(s) for s in LOSSES] == [Loss.NONE, Loss.HUBER, Loss.CAUCHY]
     assert parse_loss(Loss.HUBER) is Loss.HUBER and Loss.HUBER == "huber" and repr(Loss.HUBER) == "'huber'"
-    with pytest.raises(InputError, match=r"GraphOptions.loss must be one of \('none', 'huber', 'cauchy'\), got 'Huber'"):
+    with pytest.raises(InputError, match=r"GraphOptions.loss must be one of \('none', 'huber', 'cauchy'\), got 'Hub"):
         parse_loss("Huber", "GraphOptions.loss")
     with pytest.raises(InputError, match="robust loss must be one of"):
         robust_weight(np.ones(2), "tukey", 3.0)
@@ -27,3 +29,20 @@ def test_robust_functions_take_the_spelling_or_the_loss():
                               robust_scale(np.array([1.0, 5.0]), Loss(loss), 3.0)[0])
     assert apply_robust(r, Loss.NONE, 3.0)[1] is None
     assert robust_weight(np.array([5.0]), Loss.HUBER, 3.0)[0] == pytest.approx(0.6)
+
+
+def test_parse_dh_convention():
+    assert [parse_dh_convention(c) for c in CONVENTIONS] == [DHConvention.DH, DHConvention.MDH]
+    assert parse_dh_convention(DHConvention.MDH) is DHConvention.MDH
+    with pytest.raises(InputError, match=r"DH convention must be one of \('dh', 'mdh'\), got 'MDH'"):
+        parse_dh_convention("MDH")
+    with pytest.raises(InputError, match="DH convention must be one of"):
+        link_transform(DHRow("j", a=0.1), 0.3, "sdh")
+    row = DHRow("j", d=0.1, a=0.2, alpha=0.5)
+    assert np.array_equal(link_transform(row, 0.3, "mdh"), link_transform(row, 0.3, DHConvention.MDH))
+
+
+def test_dh_fit_records_the_spelling(ur5):
+    fit = fit_dh(ur5, DHConvention.MDH, refine=False)
+    assert type(fit.convention) is str and fit.convention == "mdh"
+

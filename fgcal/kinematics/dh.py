@@ -21,8 +21,24 @@ import numpy as np
 
 from fgcal.errors import InputError
 from fgcal.kinematics.robot import Joint, Robot, prismatic_twist, revolute_twist
+from fgcal.validate import Spelling, parse_member
 
-CONVENTIONS = ("dh", "mdh")
+
+class DHConvention(Spelling):
+    """The two DH conventions of the module docstring (robot files' ``dh:`` / ``mdh:`` keys, the export's table)."""
+
+    DH = "dh"
+    MDH = "mdh"
+
+
+#: the spellings of :class:`DHConvention`
+CONVENTIONS = tuple(c.value for c in DHConvention)
+
+
+def parse_dh_convention(convention: str | DHConvention) -> DHConvention:
+    """The :class:`DHConvention` of a spelling (a member is returned as it is); anything else is an
+    :class:`InputError` naming :data:`CONVENTIONS`."""
+    return parse_member(convention, DHConvention, "DH convention", InputError)
 
 
 @dataclass(frozen=True)
@@ -54,41 +70,40 @@ def _trans(x: float = 0.0, z: float = 0.0) -> np.ndarray:
     return T
 
 
-def link_transform(row: DHRow, q: float, convention: str) -> np.ndarray:
+def link_transform(row: DHRow, q: float, convention: str | DHConvention) -> np.ndarray:
     """(4, 4) transform of one DH link at joint value q."""
+    convention = parse_dh_convention(convention)
     theta = row.theta + (q if row.type == "revolute" else 0.0)
     d = row.d + (q if row.type == "prismatic" else 0.0)
-    if convention == "dh":
+    if convention is DHConvention.DH:
         return _rot_z(theta) @ _trans(z=d) @ _trans(x=row.a) @ _rot_x(row.alpha)
-    if convention == "mdh":
-        return _rot_x(row.alpha) @ _trans(x=row.a) @ _rot_z(theta) @ _trans(z=d)
-    raise InputError(f"DH convention must be one of {CONVENTIONS}, got {convention!r}")
+    return _rot_x(row.alpha) @ _trans(x=row.a) @ _rot_z(theta) @ _trans(z=d)
 
 
-def dh_fk(rows: Sequence[DHRow], q: Sequence[float], convention: str,
+def dh_fk(rows: Sequence[DHRow], q: Sequence[float], convention: str | DHConvention,
           T_base_link0: np.ndarray | None = None, T_flange_tool: np.ndarray | None = None) -> np.ndarray:
     """Reference forward kinematics of a DH table (link by link): (n,) joint values -> (4, 4)."""
+    convention = parse_dh_convention(convention)
     T = np.eye(4) if T_base_link0 is None else np.asarray(T_base_link0, dtype=float).copy()
     for row, qi in zip(rows, q, strict=True):
         T = T @ link_transform(row, float(qi), convention)
     return T if T_flange_tool is None else T @ T_flange_tool
 
 
-def robot_from_dh(rows: Sequence[DHRow], convention: str, name: str = "robot", source: str = "",
+def robot_from_dh(rows: Sequence[DHRow], convention: str | DHConvention, name: str = "robot", source: str = "",
                   T_base_link0: np.ndarray | None = None, T_flange_tool: np.ndarray | None = None) -> Robot:
     """Convert a DH (``"dh"``) or modified DH (``"mdh"``) table to a POE :class:`Robot`.
 
     Each joint's axis is read off the q = 0 frames: for ``dh`` the z axis of frame i-1, for ``mdh`` the
     z axis of frame i (after its alpha / a part). Unit twists; the home pose is the table's FK at q = 0.
     """
-    if convention not in CONVENTIONS:
-        raise InputError(f"DH convention must be one of {CONVENTIONS}, got {convention!r}")
+    convention = parse_dh_convention(convention)
     if len(rows) == 0:
         raise InputError("a DH table needs at least one row")
     T = np.eye(4) if T_base_link0 is None else np.asarray(T_base_link0, dtype=float).copy()
     joints = []
     for row in rows:
-        if convention == "mdh":
+        if convention is DHConvention.MDH:
             T_axis = T @ _rot_x(row.alpha) @ _trans(x=row.a)
         else:
             T_axis = T

@@ -28,8 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from fgcal.errors import InputError
-from fgcal.kinematics.dh import CONVENTIONS, DHRow, robot_from_dh
+from fgcal.kinematics.dh import DHConvention, DHRow, parse_dh_convention, robot_from_dh
 from fgcal.kinematics.lie import exp_se3, inv_se3, log_so3, make_transform
 from fgcal.kinematics.robot import Robot
 
@@ -151,24 +150,23 @@ def normal_frames(robot: Robot, parallel_tol_rad: float = 0.0) -> tuple[np.ndarr
     return np.stack(M), np.stack(far), notes
 
 
-def _dh_params(T: np.ndarray, convention: str) -> tuple[float, float, float, float]:
+def _dh_params(T: np.ndarray, convention: DHConvention) -> tuple[float, float, float, float]:
     """(d, theta, a, alpha) of a link transform of DH (``Rz Tz Tx Rx``) or MDH (``Rx Tx Rz Tz``) form."""
     R, t = T[:3, :3], T[:3, 3]
-    if convention == "dh":
+    if convention is DHConvention.DH:
         theta, alpha = np.arctan2(R[1, 0], R[0, 0]), np.arctan2(R[2, 1], R[2, 2])
         return float(t[2]), float(theta), float(t[0] * np.cos(theta) + t[1] * np.sin(theta)), float(alpha)
     theta, alpha = np.arctan2(-R[0, 1], R[0, 0]), np.arctan2(-R[1, 2], R[2, 2])
     return float(-t[1] * np.sin(alpha) + t[2] * np.cos(alpha)), float(theta), float(t[0]), float(alpha)
 
 
-def construct_dh(robot: Robot, convention: str,
+def construct_dh(robot: Robot, convention: str | DHConvention,
                  parallel_tol_rad: float = 0.0) -> tuple[list[DHRow], np.ndarray, np.ndarray, list[str]]:
     """Rows, base pose, tool pose and notes of the geometric construction (see the module docstring)."""
-    if convention not in CONVENTIONS:
-        raise InputError(f"DH convention must be one of {CONVENTIONS}, got {convention!r}")
+    convention = parse_dh_convention(convention)
     M, far, notes = normal_frames(robot, parallel_tol_rad)
     n = robot.n_joints
-    if convention == "mdh":
+    if convention is DHConvention.MDH:
         frames = M
     else:  # D_0 = M_0; D_i (i < n): on axis i+1 at the far foot, z of axis i+1, x of M_i; D_n = M_n
         frames = [M[0]]
@@ -191,7 +189,7 @@ def _residual(robot_fit: Robot, T_ref: np.ndarray, Q: np.ndarray) -> tuple[float
     return float(dp.max()), float(np.sqrt(np.mean(dp**2))), float(dr.max()), float(np.sqrt(np.mean(dr**2)))
 
 
-def fit_dh(robot: Robot, convention: str = "dh", sample: np.ndarray | None = None, refine: bool = True,
+def fit_dh(robot: Robot, convention: str | DHConvention = "dh", sample: np.ndarray | None = None, refine: bool = True,
            max_offset_m: float | None = None, parallel_tol_rad: float = 0.0, seed: int = 0) -> DHFit:
     """The DH (``"dh"``) or modified DH (``"mdh"``) table closest to ``robot`` and its FK residual.
 
@@ -207,6 +205,7 @@ def fit_dh(robot: Robot, convention: str = "dh", sample: np.ndarray | None = Non
             of the arm but makes the table approximate (no refinement then: it would undo it); 0: exact.
         seed: seed of the default sample.
     """
+    convention = parse_dh_convention(convention)
     Q = (np.random.default_rng(seed).uniform(robot.limits[:, 0], robot.limits[:, 1], (500, robot.n_joints))
          if sample is None else np.asarray(sample, dtype=float))
     T_ref = robot.fk(Q)
@@ -226,11 +225,11 @@ def fit_dh(robot: Robot, convention: str = "dh", sample: np.ndarray | None = Non
         notes.append(f"near-parallel axes make the table ill-conditioned ({'; '.join(big)}; more than "
                      f"{max_offset_m:.3g} m, twice the arm's reach)")
     log.info("DH fit (%s) of %s: position residual max %.3g mm", convention, robot.name, res[0] * 1e3)
-    return DHFit(convention, tuple(rows), T_base, T_tool, *res, n_configurations=len(Q), refined=refined,
+    return DHFit(convention.value, tuple(rows), T_base, T_tool, *res, n_configurations=len(Q), refined=refined,
                  notes=tuple(notes), oversized=tuple(big), max_offset_m=max_offset_m)
 
 
-def _refine(rows: list[DHRow], T_base: np.ndarray, T_tool: np.ndarray, convention: str, T_ref: np.ndarray,
+def _refine(rows: list[DHRow], T_base: np.ndarray, T_tool: np.ndarray, convention: DHConvention, T_ref: np.ndarray,
             Q: np.ndarray) -> tuple[list[DHRow], np.ndarray, np.ndarray]:
     from scipy.optimize import least_squares
 
