@@ -46,3 +46,16 @@ def test_dh_fit_records_the_spelling(ur5):
     fit = fit_dh(ur5, DHConvention.MDH, refine=False)
     assert type(fit.convention) is str and fit.convention == "mdh"
 
+
+
+def test_error_model_kind_is_parsed_once():
+    from fgcal.kinematics.error_model import MODEL_KINDS, ErrorModel, ModelKind
+
+    m = ErrorModel("dh", 6, compliance=(1,))
+    assert m.kind is ModelKind.DH and type(m.name) is str and m.name == "dh+compliance[2]"
+    assert type(ErrorModel(ModelKind.POE, 6).name) is str and ErrorModel(ModelKind.POE, 6).free_twists
+    assert [ErrorModel(k, 2).n_params for k in MODEL_KINDS] == [0, 2, 8, 12]
+    with pytest.raises(InputError, match=r"error model kind must be one of \('frames', 'offsets', 'dh', 'poe'\)"):
+        ErrorModel("DH", 6)
+    with pytest.raises(InputError, match="poe's free"):
+        ErrorModel(ModelKind.POE, 6, gains=True)

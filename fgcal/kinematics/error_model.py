@@ -97,8 +97,20 @@ from fgcal.kinematics.gravity import gravity_torque, gravity_torque_jacobian
 from fgcal.kinematics.lie import ad, adjoint, exp_se3, inv_se3, left_jacobian_se3
 from fgcal.kinematics.periodic import padded, periodic_basis, periodic_error, periodic_rate
 from fgcal.kinematics.robot import Robot
+from fgcal.validate import Spelling, parse_member
 
-MODEL_KINDS = ("frames", "offsets", "dh", "poe")
+
+class ModelKind(Spelling):
+    """The kind of an error model (the first part of its name, module docstring): what each joint's block holds."""
+
+    FRAMES = "frames"     # nothing per joint: base and tool frames only
+    OFFSETS = "offsets"   # a joint-zero offset
+    DH = "dh"             # the joint line's direction and position (4 numbers)
+    POE = "poe"           # the twist (6 numbers)
+
+
+#: the spellings of :class:`ModelKind`
+MODEL_KINDS = tuple(k.value for k in ModelKind)
 TERMS = ("compliance", "payload", "gravity", "gains", "periodic")
 #: harmonics of ``+periodic`` without ``xK``
 DEFAULT_HARMONICS = 2
@@ -299,13 +311,12 @@ def _tangent_basis(u: np.ndarray) -> np.ndarray:
 class ErrorModel:
     """A kinematic error model (see the module docstring): a name, a parameter layout and its math."""
 
-    def __init__(self, kind: str, n_joints: int, compliance: tuple[int, ...] = (), gains: bool = False,
+    def __init__(self, kind: str | ModelKind, n_joints: int, compliance: tuple[int, ...] = (), gains: bool = False,
                  estimate_home: bool = False, payload: bool = False, gravity: bool = False,
                  periodic: tuple[int, ...] = (), harmonics: int | tuple[int, ...] = DEFAULT_HARMONICS,
                  pairs: tuple[tuple[int, int], ...] = ()) -> None:
-        if kind not in MODEL_KINDS:
-            raise InputError(f"error model kind must be one of {MODEL_KINDS}, got {kind!r}")
-        if gains and kind == "poe":
+        kind = parse_member(kind, ModelKind, "error model kind", InputError)
+        if gains and kind is ModelKind.POE:
             raise InputError("error model 'poe+gains': poe's free ‖ω‖ already is a joint gain; use 'poe' or "
                              "'dh+gains'")
         comp = tuple(sorted({int(j) for j in compliance}))
@@ -358,7 +369,7 @@ class ErrorModel:
 
     @property
     def name(self) -> str:
-        out = self.kind
+        out = self.kind.value
         if self.compliance:
             out += "+compliance[" + ",".join(str(j + 1) for j in self.compliance) + "]"
         if self.payload:
@@ -389,14 +400,14 @@ class ErrorModel:
         """Plain ``poe`` (no term, no home pose): δ is exactly the twists' deviation ``ξ_i − ξ_i,0``, so a solver
         may take the n twists themselves as its variables (the camera joint graph does; every other model, and
         ``poe`` with a term, is one δ variable)."""
-        return self.kind == "poe" and self.n_params == 6 * self.n_joints
+        return self.kind is ModelKind.POE and self.n_params == 6 * self.n_joints
 
     def check_robot(self, robot: Robot) -> None:
         """Raise InputError when the model cannot act on ``robot`` (joint count, prismatic joints, mass model)."""
         if robot.n_joints != self.n_joints:
             raise InputError(f"error model {self.name!r} is for {self.n_joints} joints, robot {robot.name!r} has "
                              f"{robot.n_joints}")
-        if self.kind == "dh" and any(j.type != "revolute" for j in robot.joints):
+        if self.kind is ModelKind.DH and any(j.type != "revolute" for j in robot.joints):
             raise InputError(f"error model 'dh' supports revolute joints only (robot {robot.name!r}); use 'poe'")
         if self.compliance and robot.mass_model is None:
             raise InputError(f"error model {self.name!r}: robot {robot.name!r} has no mass model (robot-file key "
@@ -475,9 +486,9 @@ class ErrorModel:
         """Twist of one joint and its (6, per) Jacobian w.r.t. that joint's block."""
         per = self._per_joint
         J = np.zeros((6, per))
-        if self.kind == "poe":
+        if self.kind is ModelKind.POE:
             return xi0 + d[:6], np.eye(6, per)
-        if self.kind != "dh":
+        if self.kind is not ModelKind.DH:
             xi = xi0.copy()
         else:
             w0 = xi0[:3]
@@ -529,7 +540,7 @@ class ErrorModel:
         return c
 
     def _offsets(self, delta: np.ndarray) -> np.ndarray:
-        if self.kind != "offsets":
+        if self.kind is not ModelKind.OFFSETS:
             return np.zeros(self.n_joints)
         return delta[: self._i_comp].reshape(self.n_joints, self._per_joint)[:, 0]
 
@@ -602,7 +613,7 @@ class ErrorModel:
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         m, n = Q.shape
         D = np.zeros((m, n, self.n_params))
-        if self.kind == "offsets":
+        if self.kind is ModelKind.OFFSETS:
             for i in range(n):
                 D[:, i, self._per_joint * i] = 1.0
         if self.compliance:
@@ -725,18 +736,18 @@ class ErrorModel:
         A_home = adjoint(inv_se3(self.home(robot, delta)))
         cols: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         D = self.twist_jacobian(robot, delta)
-        if base_free and tool_free and self.kind in ("dh", "poe"):
+        if base_free and tool_free and self.kind in (ModelKind.DH, ModelKind.POE):
             for eta in np.eye(6):
                 target = (ad(eta)[None] @ tw[:, :, None])[..., 0].ravel()
                 dd, *_ = np.linalg.lstsq(D, target, rcond=None)
                 if np.linalg.norm(D @ dd - target) < 1e-8 * max(1.0, np.linalg.norm(target)):
                     cols.append((dd, eta.copy(), -A_home @ eta))
-        if self.kind == "offsets" or self.estimate_home:
-            if self.kind == "offsets" and base_free:
+        if self.kind is ModelKind.OFFSETS or self.estimate_home:
+            if self.kind is ModelKind.OFFSETS and base_free:
                 dd = np.zeros(p)
                 dd[0] = 1.0
                 cols.append((dd, tw[0].copy(), np.zeros(6)))
-            if self.kind == "offsets" and (tool_free or self.estimate_home):
+            if self.kind is ModelKind.OFFSETS and (tool_free or self.estimate_home):
                 dd = np.zeros(p)
                 dd[self._per_joint * (n - 1)] = 1.0
                 b = A_home @ tw[-1]
@@ -758,5 +769,5 @@ class ErrorModel:
         return Gauge(*(np.stack(c, axis=1) for c in zip(*cols, strict=True)))
 
 
-__all__ = ["DEFAULT_HARMONICS", "ErrorModel", "Gauge", "MAX_HARMONIC", "MODEL_KINDS", "ModelSpec", "PRIOR_SIGMAS",
-           "TERMS", "default_compliance_joints", "parse_model", "split_model_list"]
+__all__ = ["DEFAULT_HARMONICS", "ErrorModel", "Gauge", "MAX_HARMONIC", "MODEL_KINDS", "ModelKind", "ModelSpec",
+           "PRIOR_SIGMAS", "TERMS", "default_compliance_joints", "parse_model", "split_model_list"]
