@@ -59,3 +59,22 @@ def test_error_model_kind_is_parsed_once():
         ErrorModel("DH", 6)
     with pytest.raises(InputError, match="poe's free"):
         ErrorModel(ModelKind.POE, 6, gains=True)
+
+
+
+def test_learning_curve_table_marks_the_hand_eye_init():
+    from types import SimpleNamespace
+
+    from fgcal.records.comparison import LearningCurve
+    from fgcal.report.tables import _learning_curve_table, parse_hand_eye_init
+
+    rows = [{"method": "graph", "n_poses": n, "status": "converged", "init": init, "position_mean_mm": 0.1,
+             "orientation_mean_deg": 0.01} for n, init in ((6, "hand-eye"), (10, "staged"))]
+    comp = SimpleNamespace(learning_curve=LearningCurve("truth", [6, 10], rows, list(range(10))), methods=["graph"])
+    (table,) = _learning_curve_table(comp)
+    assert [r[-1] for r in table.rows] == ["converged (hand-eye init)", "converged"]
+    assert "Hand-eye init: the graph started" in table.note
+    assert [parse_hand_eye_init(r) for r in rows] == [True, False] and not parse_hand_eye_init({})
+    rows[0]["init"] = "staged"
+    (table,) = _learning_curve_table(comp)
+    assert [r[-1] for r in table.rows] == ["converged", "converged"] and "Hand-eye init" not in table.note

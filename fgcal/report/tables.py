@@ -248,11 +248,18 @@ def _timings_table(comp: Comparison) -> list[Table]:
     return tables
 
 
+def parse_hand_eye_init(row: dict) -> bool:
+    """Whether a learning-curve row's graph started from a PnP hand-eye (its ``init`` spelling ``"hand-eye"``,
+    :class:`fgcal.solvers.pipeline.Init` ``HAND_EYE``; the report imports no solver): read once per row."""
+    return row.get("init") == "hand-eye"
+
+
 def _learning_curve_table(comp: Comparison) -> list[Table]:
     """The learning curve as a table (empty without one)."""
     tables: list[Table] = []
     lc = comp.learning_curve
     if lc is not None:
+        hand_eye = [parse_hand_eye_init(r) for r in lc.rows]
         cols = ["calibration poses"]
         for m in comp.methods:
             cols += [f"{_method_name(m)} ΔP [mm]", f"{_method_name(m)} ΔR [deg]", f"{_method_name(m)} status"]
@@ -261,20 +268,20 @@ def _learning_curve_table(comp: Comparison) -> list[Table]:
         for n in lc.sizes:
             row = [n]
             for m in comp.methods:
-                r = next((x for x in lc.rows if x["method"] == m and x["n_poses"] == n), {})
+                k = next((k for k, x in enumerate(lc.rows) if x["method"] == m and x["n_poses"] == n), None)
+                r = {} if k is None else lc.rows[k]
                 status = r.get("status", "—")
                 if status.startswith("failed"):
                     reasons.setdefault(_method_name(m), status.removeprefix("failed: "))
                     status = "failed"
-                status += " (hand-eye init)" if r.get("init") == "hand-eye" else ""
+                status += " (hand-eye init)" if k is not None and hand_eye[k] else ""
                 row += [_get(r, "position_mean_mm"), _get(r, "orientation_mean_deg"), status]
             rows.append(row)
         tables.append(Table("learning_curve", f"Learning curve (validation vs. {_REF_NAME[lc.reference]})", cols,
                             rows, "Nested subsets in a seeded random order; every point uses the same validation "
                             "poses." + "".join(f" {m} failed: {why}." for m, why in reasons.items())
                             + (" Hand-eye init: the graph started from nominal twists and a PnP hand-eye because the "
-                               "staged pipeline had too few poses." if any(r.get("init") == "hand-eye"
-                                                                             for r in lc.rows) else "")))
+                               "staged pipeline had too few poses." if any(hand_eye) else "")))
     return tables
 
 
