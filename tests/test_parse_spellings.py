@@ -78,3 +78,30 @@ def test_learning_curve_table_marks_the_hand_eye_init():
     rows[0]["init"] = "staged"
     (table,) = _learning_curve_table(comp)
     assert [r[-1] for r in table.rows] == ["converged", "converged"] and "Hand-eye init" not in table.note
+
+
+
+def test_parse_drift_case():
+    from fgcal.sim.drift import CASES, DriftCase, drifted, parse_drift_case
+
+    assert [parse_drift_case(c) for c in CASES] == list(DriftCase)
+    assert parse_drift_case(DriftCase.NONE) is DriftCase.NONE
+    with pytest.raises(InputError, match=r"drift case must be one of \('none', 'camera', .*\), got 'None'"):
+        parse_drift_case("None")
+    with pytest.raises(InputError, match="drift case must be one of"):
+        drifted(None, "bump", np.random.default_rng(0))
+
+
+
+def test_refine_method_is_parsed():
+    from fgcal.vision.corners import REFINE_METHODS, Refine
+    from fgcal.vision.detect import refine
+
+    assert REFINE_METHODS == ("edge", "subpix", "contour", "apriltag", "none")
+    corners = np.array([[[10.0, 10.0], [20.0, 10.0], [20.0, 20.0], [10.0, 20.0]]])
+    image = np.zeros((32, 32), np.uint8)
+    for method in ("none", Refine.NONE):
+        out, ok, reasons = refine(image, corners, method)
+        assert np.array_equal(out, corners) and ok.all() and reasons == ["ok"]
+    with pytest.raises(InputError, match=r"corner refinement must be one of \('edge', 'subpix', .*\), got 'harris'"):
+        refine(image, corners, "harris")

@@ -93,7 +93,6 @@ _PARSE_FUNCTIONS = ("parse_", "resolve_", "check_", "from_keywords", "__post_ini
 #: compared as text below the boundary and not parsed yet (issue 21): (module, function) -> the spelling of each such
 #: comparison. Listed so that a new comparison fails; one that is gone must leave the list
 _NOT_PARSED_YET = {
-    ("sim/drift.py", "drifted"): ("none",), ("vision/detect.py", "refine"): ("none",),
     # a ChArUco board's features ("auto" among corners / markers / both), the detection method, the edge response
     ("solvers/camera/intrinsics_features.py", "calibrate_board_features"): ("auto",),
     ("solvers/core/choices.py", "solve_graph_with_choices"): ("auto",),

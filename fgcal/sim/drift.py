@@ -21,8 +21,27 @@ from fgcal.errors import InputError
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.links import link_segments
 from fgcal.sim.scene import Scene
+from fgcal.validate import Spelling, parse_member
 
-CASES = ("none", "camera", "offset", "intrinsics", "heating")
+
+class DriftCase(Spelling):
+    """The simulated drifts of the module docstring."""
+
+    NONE = "none"
+    CAMERA = "camera"
+    OFFSET = "offset"
+    INTRINSICS = "intrinsics"
+    HEATING = "heating"
+
+
+#: the spellings of :class:`DriftCase`
+CASES = tuple(c.value for c in DriftCase)
+
+
+def parse_drift_case(case: str | DriftCase) -> DriftCase:
+    """The :class:`DriftCase` of a spelling (a member as it is); anything else is an :class:`InputError` naming
+    :data:`CASES`."""
+    return parse_member(case, DriftCase, "drift case", InputError)
 
 
 @dataclass(frozen=True)
@@ -42,35 +61,35 @@ def _unit(rng: np.random.Generator) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def drifted(scene: Scene, case: str, rng: np.random.Generator, sizes: DriftSizes | None = None
+def drifted(scene: Scene, case: str | DriftCase, rng: np.random.Generator, sizes: DriftSizes | None = None
             ) -> tuple[Scene, np.ndarray, dict]:
     """(changed scene, (n,) offset to add to the joint readings, the true change in the check's units)."""
+    case = parse_drift_case(case)
     s = sizes or DriftSizes()
     offset = np.zeros(scene.robot_actual.n_joints)
-    if case == "none":
+    if case is DriftCase.NONE:
         return scene, offset, {}
-    if case == "camera":
+    if case is DriftCase.CAMERA:
         phi = np.concatenate([np.radians(s.camera_deg) * _unit(rng), 1e-3 * s.camera_mm * _unit(rng)])
         # Scene.T_base_cam is the camera's transform in both setups (eye-in-hand: T_tool_cam)
         return replace(scene, T_base_cam=scene.T_base_cam @ exp_se3(phi)), offset, {
             "translation_mm": s.camera_mm, "rotation_deg": s.camera_deg, "phi": phi.tolist()}
-    if case == "offset":
+    if case is DriftCase.OFFSET:
         offset[s.joint - 1] = -s.offset_rad
         return scene, offset, {"offset_mrad": 1e3 * s.offset_rad, "joint": s.joint}
-    if case == "intrinsics":
+    if case is DriftCase.INTRINSICS:
         cam = scene.camera
         return replace(scene, camera=replace(cam, fx=cam.fx * (1 + s.fx_fraction))), offset, {
             "fx_px": s.fx_fraction * cam.fx}
-    if case == "heating":
-        strain = 1e-3 * s.heating_mm / max(seg.length_m for seg in link_segments(scene.robot_nominal))
-        r = scene.robot_actual
-        tw = r.twists.copy()
-        tw[:, 3:] *= 1 + strain
-        home = r.T_home.copy()
-        home[:3, 3] *= 1 + strain
-        return replace(scene, robot_actual=r.with_twists(tw, home)), offset, {"strain_ppm": 1e6 * strain,
-                                                                               "longest_link_mm": s.heating_mm}
-    raise InputError(f"drift case must be one of {CASES}, got {case!r}")
+    # DriftCase.HEATING
+    strain = 1e-3 * s.heating_mm / max(seg.length_m for seg in link_segments(scene.robot_nominal))
+    r = scene.robot_actual
+    tw = r.twists.copy()
+    tw[:, 3:] *= 1 + strain
+    home = r.T_home.copy()
+    home[:3, 3] *= 1 + strain
+    return replace(scene, robot_actual=r.with_twists(tw, home)), offset, {"strain_ppm": 1e6 * strain,
+                                                                           "longest_link_mm": s.heating_mm}
 
 
-__all__ = ["CASES", "DriftSizes", "drifted"]
+__all__ = ["CASES", "DriftCase", "DriftSizes", "drifted", "parse_drift_case"]

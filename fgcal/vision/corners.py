@@ -54,11 +54,24 @@ import cv2
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.validate import Spelling
 from fgcal.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
 
-REFINE_METHODS = ("edge", "subpix", "contour", "apriltag", "none")
+
+class Refine(Spelling):
+    """A marker-corner refinement (:func:`fgcal.vision.detect.refine`): fgcal's edge fit, OpenCV's, or none."""
+
+    EDGE = "edge"
+    SUBPIX = "subpix"
+    CONTOUR = "contour"
+    APRILTAG = "apriltag"
+    NONE = "none"
+
+
+#: the spellings of :class:`Refine`
+REFINE_METHODS = tuple(m.value for m in Refine)
 _IMAGE_DTYPES = (np.uint8, np.uint16, np.float32, np.float64)
 _EDGE_NAMES = ("top (TL-TR)", "right (TR-BR)", "bottom (BR-BL)", "left (BL-TL)")
 _RESPONSES = ("linear", "gamma", "auto")

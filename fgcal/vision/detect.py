@@ -38,6 +38,7 @@ import cv2
 import numpy as np
 
 from fgcal.errors import DetectionError, FgcalError, InputError
+from fgcal.validate import parse_member
 from fgcal.vision.board_detect import BoardDetector, check_board_method
 from fgcal.vision.boards import aruco_dictionary, is_point_board
 from fgcal.vision.camera import Camera
@@ -45,6 +46,7 @@ from fgcal.vision.corners import (
     REFINE_METHODS,
     EdgeRefineOptions,
     ImageCrop,
+    Refine,
     as_corners,
     as_grey_image,
     crop_around,
@@ -932,7 +934,7 @@ def detect_refined(image: np.ndarray, dictionary: str, method: str = "edge", cam
     return ids, refined, ok, reasons
 
 
-def refine(image: np.ndarray, corners_px: np.ndarray, method: str = "edge", camera: Camera | None = None, *,
+def refine(image: np.ndarray, corners_px: np.ndarray, method: str | Refine = "edge", camera: Camera | None = None, *,
            ids: np.ndarray | None = None, dictionary: str | None = None,
            **edge_options: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Refine given marker corners with one of ``edge | subpix | contour | apriltag | none``.
@@ -948,12 +950,11 @@ def refine(image: np.ndarray, corners_px: np.ndarray, method: str = "edge", came
     """
     corners = as_corners(corners_px)
     k = len(corners)
-    if method not in REFINE_METHODS:
-        raise InputError(f"corner refinement must be one of {', '.join(REFINE_METHODS)}, got {method!r}")
-    if method == "none":
+    method = parse_member(method, Refine, "corner refinement", InputError)
+    if method is Refine.NONE:
         as_grey_image(image)
         return corners.copy(), np.ones(k, bool), ["ok"] * k
-    if method == "edge":
+    if method is Refine.EDGE:
         edge_options.setdefault("n_cells", n_cells_of(dictionary))
         return refine_corners_edge(image, corners, camera, EdgeRefineOptions.from_keywords(**edge_options))
     if ids is None or dictionary is None:
@@ -961,7 +962,7 @@ def refine(image: np.ndarray, corners_px: np.ndarray, method: str = "edge", came
     ids = np.asarray(ids, int).ravel()
     if len(ids) != k:
         raise InputError(f"refine: {len(ids)} ids for {k} markers")
-    new_ids, new_corners, _, _ = detect_refined(image, dictionary, method)
+    new_ids, new_corners, _, _ = detect_refined(image, dictionary, method.value)
     out = corners.copy()
     ok = np.zeros(k, bool)
     reasons = [f"not re-detected by OpenCV with refine={method}"] * k
