@@ -47,7 +47,6 @@ def test_dh_fit_records_the_spelling(ur5):
     assert type(fit.convention) is str and fit.convention == "mdh"
 
 
-
 def test_error_model_kind_is_parsed_once():
     from fgcal.kinematics.error_model import MODEL_KINDS, ErrorModel, ModelKind
 
@@ -59,7 +58,6 @@ def test_error_model_kind_is_parsed_once():
         ErrorModel("DH", 6)
     with pytest.raises(InputError, match="poe's free"):
         ErrorModel(ModelKind.POE, 6, gains=True)
-
 
 
 def test_learning_curve_table_marks_the_hand_eye_init():
@@ -80,7 +78,6 @@ def test_learning_curve_table_marks_the_hand_eye_init():
     assert [r[-1] for r in table.rows] == ["converged", "converged"] and "Hand-eye init" not in table.note
 
 
-
 def test_parse_drift_case():
     from fgcal.sim.drift import CASES, DriftCase, drifted, parse_drift_case
 
@@ -90,7 +87,6 @@ def test_parse_drift_case():
         parse_drift_case("None")
     with pytest.raises(InputError, match="drift case must be one of"):
         drifted(None, "bump", np.random.default_rng(0))
-
 
 
 def test_refine_method_is_parsed():
@@ -105,3 +101,37 @@ def test_refine_method_is_parsed():
         assert np.array_equal(out, corners) and ok.all() and reasons == ["ok"]
     with pytest.raises(InputError, match=r"corner refinement must be one of \('edge', 'subpix', .*\), got 'harris'"):
         refine(image, corners, "harris")
+
+
+def test_board_features_are_parsed_by_the_board():
+    from dataclasses import replace
+
+    from fgcal.vision.boards import FEATURES, BoardFeatures, CharucoBoardSpec, has_both_features, parse_board_features
+
+    board = CharucoBoardSpec(7, 5, 0.04, 0.03, "DICT_4X4_50", features="auto")
+    assert board.features is BoardFeatures.AUTO and has_both_features(board)
+    assert board.to_dict()["features"] == "auto" and type(board.to_dict()["features"]) is str
+    assert CharucoBoardSpec.from_dict(board.to_dict()) == board and repr(board).endswith("features='auto')")
+    assert replace(board, features="corners").features is BoardFeatures.CORNERS
+    assert not has_both_features(replace(board, features=BoardFeatures.MARKERS))
+    assert [parse_board_features(f) for f in FEATURES] == list(BoardFeatures)
+    with pytest.raises(InputError, match=r"charuco features must be one of \['corners', 'markers', 'both', 'auto'\]"):
+        replace(board, features="Auto")
+
+
+def test_edge_response_and_board_method_are_parsed():
+    from fgcal.validate import AUTO, parse_auto
+    from fgcal.vision.board_detect import BoardDetector
+    from fgcal.vision.boards import ChessboardSpec
+    from fgcal.vision.corners import EdgeRefineOptions, EdgeResponse
+
+    assert EdgeRefineOptions().response is EdgeResponse.LINEAR
+    opts = EdgeRefineOptions(response="auto", early_pass_profiles=8)
+    assert opts.response is EdgeResponse.AUTO and opts.profiles_in_pass(False) == opts.profiles_per_edge
+    assert EdgeRefineOptions(response="gamma", early_pass_profiles=8).profiles_in_pass(False) == 8
+    with pytest.raises(InputError, match=r"response must be one of \('linear', 'gamma', 'auto'\), got 'srgb'"):
+        EdgeRefineOptions(response="srgb")
+    board = ChessboardSpec(9, 6, 0.03)
+    assert parse_auto("auto") is AUTO
+    assert len(BoardDetector(board, "auto").methods) > 1 and BoardDetector(board, AUTO).methods == \
+        BoardDetector(board).methods

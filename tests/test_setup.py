@@ -86,22 +86,10 @@ def test_no_spelling_compared_below_the_loaders():
 
 
 #: option values the options' parse functions turn into types (``"auto"``: :data:`fgcal.validate.AUTO`), and the
-#: names of error models, DH conventions, losses and inits, which are to be parsed the same way
+#: names of error models, DH conventions, losses, drift cases, refinements and inits, parsed the same way
 _OPTION_SPELLINGS = {"auto", "default", "dh", "mdh", "poe", "huber", "cauchy", "none", "hand-eye"}
 #: functions that parse an option (the boundary): they may compare its spelling
 _PARSE_FUNCTIONS = ("parse_", "resolve_", "check_", "from_keywords", "__post_init__", "from_name", "from_dict")
-#: compared as text below the boundary and not parsed yet (issue 21): (module, function) -> the spelling of each such
-#: comparison. Listed so that a new comparison fails; one that is gone must leave the list
-_NOT_PARSED_YET = {
-    # a ChArUco board's features ("auto" among corners / markers / both), the detection method, the edge response
-    ("solvers/camera/intrinsics_features.py", "calibrate_board_features"): ("auto",),
-    ("solvers/core/choices.py", "solve_graph_with_choices"): ("auto",),
-    ("solvers/core/inputs.py", "problem_from_dataset"): ("auto",),
-    ("solvers/hand_eye/hand_eye_dataset.py", "solve_hand_eye_dataset"): ("auto",),
-    ("solvers/hand_eye/hand_eye_only.py", "hand_eye_problem"): ("auto",),
-    ("vision/boards.py", "has_both_features"): ("auto",), ("vision/intrinsics.py", "observe_board"): ("auto",),
-    ("vision/board_detect.py", "__init__"): ("auto",), ("vision/corners.py", "profiles_in_pass"): ("auto",),
-}
 
 
 def _spellings_compared(tree: ast.AST) -> list[tuple[str, str]]:
@@ -126,16 +114,15 @@ def _spellings_compared(tree: ast.AST) -> list[tuple[str, str]]:
 
 def test_no_option_spelling_compared_below_the_parse_functions():
     """``"auto"`` is parsed once (:func:`fgcal.validate.parse_auto` in the options' classes and entries): below
-    them the code asks ``value is AUTO``. The names still compared as text are listed in :data:`_NOT_PARSED_YET`."""
+    them the code asks ``value is AUTO``; the names (losses, DH conventions, error-model kinds, board features, ...)
+    are :class:`fgcal.validate.Spelling` members parsed at their entry and compared with ``is``. Nothing is exempt."""
     package = Path(fgcal.__file__).parent
     found: Counter = Counter()
     for p in sorted(package.rglob("*.py")):
         if p.parts[len(package.parts)] in ("io", "cli"):
             continue
         found.update((p.relative_to(package).as_posix(), *hit) for hit in _spellings_compared(ast.parse(p.read_text())))
-    listed = Counter((*k, spelling) for k, spellings in _NOT_PARSED_YET.items() for spelling in spellings)
-    assert not found - listed, sorted((found - listed).elements())
-    assert not listed - found, f"parsed now: remove from _NOT_PARSED_YET: {sorted((listed - found).elements())}"
+    assert not found, sorted(found.elements())
     assert _spellings_compared(ast.parse('def f(x):\n    return x == "auto" or x in ("dh", "mdh")')) == [
         ("f", "auto"), ("f", "dh"), ("f", "mdh")]
     assert not _spellings_compared(ast.parse('def parse_x(x):\n    return x == "auto"'))

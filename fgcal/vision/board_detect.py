@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.validate import AUTO, parse_auto
 from fgcal.vision.camera import Camera
 from fgcal.vision.circle_centres import correct_circle_centres
 
@@ -60,8 +61,8 @@ def check_board_method(board: Any, method: Any, where: str = "detection.method",
                        error: type[Exception] = InputError) -> str:
     """``"auto"`` (the cascade) or one of the board's methods; ``error`` naming ``where`` otherwise."""
     names = board_methods(board)
-    if method == "auto":
-        return "auto"
+    if parse_auto(method) is AUTO:
+        return AUTO.value
     if not names:
         raise error(f"{where}: {method!r} applies to point boards (chessboard, charuco corners, circle-grid); "
                     f"a {getattr(board, 'kind', 'marker-map')} target has only 'auto'")
@@ -113,7 +114,8 @@ class BoardDetector:
         if circle_centres not in CIRCLE_CENTRES:
             raise InputError(f"circle_centres must be one of {list(CIRCLE_CENTRES)}, got {circle_centres!r}")
         self.board = board
-        self.methods = board_methods(board) if check_board_method(board, method) == "auto" else (method,)
+        auto = parse_auto(check_board_method(board, method)) is AUTO
+        self.methods = board_methods(board) if auto else (method,)
         self.camera = camera
         self.circle_centres = circle_centres
         self._cv: dict[str, Any] = {}

@@ -108,6 +108,28 @@ def _image_from_cv(board: Any, size_m: tuple[float, float], px_per_m: float | No
 DEFAULT_CHARUCO_FEATURES = "auto"
 
 
+class BoardFeatures(validate.Spelling):
+    """What a ChArUco board's solve observes (:class:`CharucoBoardSpec` ``features``): the saddle corners, the ArUco
+    marker corners, both, or ``auto`` (both detected and mapped; the data choose). Parsed once by the board spec."""
+
+    CORNERS = "corners"
+    MARKERS = "markers"
+    BOTH = "both"
+    AUTO = "auto"
+
+
+def parse_board_features(features: str | BoardFeatures, where: str = "charuco features") -> BoardFeatures:
+    """The :class:`BoardFeatures` of a spelling (a member as it is); anything else is an :class:`InputError` naming
+    ``where`` and :data:`FEATURES`."""
+    if isinstance(features, BoardFeatures):
+        return features
+    try:
+        return validate.parse_member(features, BoardFeatures, where, InputError)
+    except InputError:
+        raise InputError(f"{where} must be one of {list(FEATURES)} (saddle corners, the ArUco marker corners, both, "
+                         f"or auto: chosen by the data), got {features!r}") from None
+
+
 @dataclass(frozen=True)
 class CharucoBoardSpec:
     """A ChArUco board (OpenCV's ``cv2.aruco.CharucoBoard``).
@@ -131,7 +153,7 @@ class CharucoBoardSpec:
     square_length: float
     marker_length: float
     dictionary: str = "DICT_5X5_100"
-    features: str = DEFAULT_CHARUCO_FEATURES
+    features: BoardFeatures = DEFAULT_CHARUCO_FEATURES    # a spelling is parsed on construction
 
     kind = "charuco"
 
@@ -141,9 +163,7 @@ class CharucoBoardSpec:
             if int(value) != value or int(value) < 2:
                 raise InputError(f"charuco {name} must be an integer >= 2, got {value!r}")
             object.__setattr__(self, name, int(value))
-        if self.features not in FEATURES:
-            raise InputError(f"charuco features must be one of {list(FEATURES)} (saddle corners, the ArUco "
-                             f"marker corners, both, or auto: chosen by the data), got {self.features!r}")
+        object.__setattr__(self, "features", parse_board_features(self.features))
         if not 0 < float(self.marker_length) < float(self.square_length):
             raise InputError(f"charuco marker_length must be > 0 and smaller than square_length "
                              f"({self.square_length} m), got {self.marker_length} m")
@@ -184,7 +204,7 @@ class CharucoBoardSpec:
         """``{type: charuco, squares_x, squares_y, square_length, marker_length, dictionary, features}``."""
         return {"type": "charuco", "squares_x": self.squares_x, "squares_y": self.squares_y,
                 "square_length": self.square_length, "marker_length": self.marker_length,
-                "dictionary": self.dictionary, "features": self.features}
+                "dictionary": self.dictionary, "features": self.features.value}
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "board", error: type[Exception] = InputError
@@ -526,7 +546,8 @@ def chessboard_image(squares_x: int, squares_y: int, size_m: tuple[float, float]
 
 
 BoardSpec = CharucoBoardSpec | GridBoardSpec | ChessboardSpec | CircleGridSpec
-FEATURES = ("corners", "markers", "both", "auto")
+#: the spellings of :class:`BoardFeatures`
+FEATURES = tuple(f.value for f in BoardFeatures)
 #: the candidates of ``features: auto``, baseline first (the joint graph chooses by cross-validation): ``both``
 #: with the marker-corner scale, within 1.02x of the better single kind on every render (docs/targets.md)
 AUTO_FEATURES = ("both", "corners", "markers")
@@ -610,7 +631,8 @@ def scaled_marker_map(marker_map: Any, scale: float) -> Any:
 def has_both_features(target: Any) -> bool:
     """True for a ChArUco board observed through saddle corners and marker corners together (``features: both``,
     and ``features: auto``, whose detections and map are those of ``both``)."""
-    return getattr(target, "kind", "") == "charuco" and getattr(target, "features", "") in ("both", "auto")
+    return getattr(target, "kind", "") == "charuco" and getattr(target, "features", None) in (BoardFeatures.BOTH,
+                                                                                              BoardFeatures.AUTO)
 
 
 def _from_dict(cls: type, data: Any, where: str, error: type[Exception], kind: str,

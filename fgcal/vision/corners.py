@@ -54,7 +54,7 @@ import cv2
 import numpy as np
 
 from fgcal.errors import InputError
-from fgcal.validate import Spelling
+from fgcal.validate import Spelling, parse_member
 from fgcal.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
@@ -74,7 +74,18 @@ class Refine(Spelling):
 REFINE_METHODS = tuple(m.value for m in Refine)
 _IMAGE_DTYPES = (np.uint8, np.uint16, np.float32, np.float64)
 _EDGE_NAMES = ("top (TL-TR)", "right (TR-BR)", "bottom (BR-BL)", "left (BL-TL)")
-_RESPONSES = ("linear", "gamma", "auto")
+
+
+class EdgeResponse(Spelling):
+    """How grey values relate to light (:class:`EdgeRefineOptions` ``response``): linear, a declared gamma, or an
+    exponent estimated per image (``auto``)."""
+
+    LINEAR = "linear"
+    GAMMA = "gamma"
+    AUTO = "auto"
+
+
+_RESPONSES = tuple(r.value for r in EdgeResponse)
 _MAX_RESPONSE_PROFILES = 2048        # profiles per image used to estimate the response (evenly subsampled)
 _RECENTRE_STEPS = 4                  # re-centrings of a profile on its crossing before its asymmetry is measured
 
@@ -309,7 +320,7 @@ class EdgeRefineOptions:
     min_outlier_px: float = 0.1
     max_line_rms_px: float = 0.5
     max_shift_cells: float = 0.35
-    response: str = "linear"
+    response: EdgeResponse = EdgeResponse.LINEAR      # a spelling is parsed on construction
     response_gamma: float = 1.0
     response_bounds: tuple[float, float] = (0.3, 3.0)
     min_response_profiles: int = 48
@@ -320,8 +331,8 @@ class EdgeRefineOptions:
                 or int(self.samples_per_profile) < 7 or int(self.iterations) < 1):
             raise InputError("refine_corners_edge: need n_cells >= 3, profiles_per_edge and early_pass_profiles >= 4, "
                              "samples_per_profile >= 7, iterations >= 1")
-        if self.response not in _RESPONSES:
-            raise InputError(f"refine_corners_edge: response must be one of {_RESPONSES}, got {self.response!r}")
+        object.__setattr__(self, "response", parse_member(self.response, EdgeResponse, "refine_corners_edge: response",
+                                                          InputError))
         if not (np.isfinite(self.response_gamma) and self.response_gamma > 0):
             raise InputError(f"refine_corners_edge: response_gamma must be a positive exponent, "
                              f"got {self.response_gamma}")
@@ -334,7 +345,7 @@ class EdgeRefineOptions:
 
     def profiles_in_pass(self, last: bool) -> int:
         """Profiles per edge of a pass (``last``: the last pass, whose lines give the corners)."""
-        if not last and self.early_pass_profiles is not None and self.response != "auto":
+        if not last and self.early_pass_profiles is not None and self.response is not EdgeResponse.AUTO:
             return int(self.early_pass_profiles)
         return int(self.profiles_per_edge)
 
@@ -826,9 +837,9 @@ def refine_corners_edge_many(images: Sequence[np.ndarray | ImageCrop], corners_p
     imgs = [im if isinstance(im, ImageCrop) else as_grey_image(im) for im in images]
     inits = [as_corners(c) for c in corners_px]
     opts = options or EdgeRefineOptions()
-    if opts.response != "linear":                      # the linearisation samples the whole image
+    if opts.response is not EdgeResponse.LINEAR:       # the linearisation samples the whole image
         imgs = [im.whole() if isinstance(im, ImageCrop) else im for im in imgs]
-    if opts.response != "linear" and len(imgs) > 1:
+    if opts.response is not EdgeResponse.LINEAR and len(imgs) > 1:
         return [_refine_batch([im], [c], camera, opts)[0] for im, c in zip(imgs, inits, strict=True)]
     return _refine_batch(imgs, inits, camera, opts)
 
@@ -850,7 +861,8 @@ def _refine_batch(imgs: list[np.ndarray | ImageCrop], inits: list[np.ndarray], c
     ux, uy = _undistort_xy(init[..., 0], init[..., 1], camera)          # (k, 4) undistorted corners
     ux, uy = np.array(ux), np.array(uy)                                  # (updated per pass below)
     centroid = init[..., 0].mean(1), init[..., 1].mean(1)
-    gamma = {"linear": 1.0, "gamma": float(opts.response_gamma)}.get(opts.response)   # None: estimate
+    # None: estimate (EdgeResponse.AUTO)
+    gamma = {EdgeResponse.LINEAR: 1.0, EdgeResponse.GAMMA: float(opts.response_gamma)}.get(opts.response)
     lo = opts.border_margin_px
     hi_x, hi_y = sizes[:, 1] - 1 - opts.border_margin_px, sizes[:, 0] - 1 - opts.border_margin_px
     image_of = np.repeat(np.arange(len(imgs)), counts)

@@ -45,6 +45,7 @@ from fgcal.vision.camera import Camera
 from fgcal.vision.corners import (
     REFINE_METHODS,
     EdgeRefineOptions,
+    EdgeResponse,
     ImageCrop,
     Refine,
     as_corners,
@@ -546,7 +547,7 @@ def _find_markers(img: np.ndarray, detector: cv2.aruco.ArucoDetector, options: E
     ids, corners = detect_markers(img, detector)
     if options is None or not len(ids):
         return ids, corners, None
-    return ids, corners, crop_around(img, corners, options, again) if options.response == "linear" else img
+    return ids, corners, crop_around(img, corners, options, again) if options.response is EdgeResponse.LINEAR else img
 
 
 def _refine_kept(out: list[tuple], keep: dict[int, np.ndarray | ImageCrop], camera: Camera | None,

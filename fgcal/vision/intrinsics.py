@@ -24,7 +24,7 @@ import numpy as np
 
 from fgcal.errors import DetectionError, InputError, SolveError
 from fgcal.kinematics.lie import skew
-from fgcal.vision.boards import aruco_dictionary
+from fgcal.vision.boards import aruco_dictionary, has_both_features
 from fgcal.vision.camera import FISHEYE, LENS_MODELS, RADTAN, RATIONAL, Camera, project_points
 from fgcal.vision.detect import read_image_size
 from fgcal.vision.pnp import reprojection_residuals, solve_pnp, transform_from_rvec_tvec
@@ -319,7 +319,7 @@ def observe_board(images: Sequence[str | Path | np.ndarray], board, min_corners:
     what = {"charuco": "ChArUco", "chessboard": "chessboard", "circle-grid": "circle-grid"}[board.kind]
     markers: dict[int, tuple] = {}
     settings = DetectorSettings(board.dictionary, refine="edge", image_gamma=image_gamma) \
-        if find_markers and board.kind == "charuco" and board.features in ("both", "auto") else None
+        if find_markers and has_both_features(board) else None
     finder = MarkerFinder(settings) if settings is not None else None
     kept_bytes = 0
 

@@ -25,6 +25,7 @@ import numpy as np
 from fgcal.errors import FgcalError
 from fgcal.solvers.camera.intrinsics_joint import calibrate_with_marker_corners, fit_intrinsics_joint
 from fgcal.solvers.core.model_selection import grouped_kfold, one_standard_error
+from fgcal.vision.boards import BoardFeatures, has_both_features
 from fgcal.vision.camera import RADTAN
 from fgcal.vision.intrinsics import (
     BoardObservations,
@@ -114,15 +115,14 @@ def calibrate_board_features(images: Sequence[str | Path | np.ndarray], board,  
     if obs is None or result is None:
         obs = observe_board(images, board, image_gamma=image_gamma, find_markers=True)
         result = calibrate_observed(obs, model)
-    features = getattr(board, "features", "")
-    if getattr(board, "kind", "") != "charuco" or features not in ("both", "auto"):
+    if not has_both_features(board):
         return result
     kept = obs.kept(result)
     assert kept.size is not None
     start = fit_intrinsics(kept.points_board, kept.points_px, kept.size, result.camera.model)
     # the markers obs found with the board (one decode per image), refined with the start's camera
     markers = observe_marker_corners(images, board, kept.used, start.camera, image_gamma, observed=obs)
-    if features == "both":
+    if board.features is BoardFeatures.BOTH:
         return calibrate_with_marker_corners(images, board, kept, result, start, image_gamma, markers)[0]
     full = fit_intrinsics_joint(kept.points_board, kept.points_px, markers, start.camera, start.T_cam_board) \
         if markers.n_corners else None

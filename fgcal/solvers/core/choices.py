@@ -218,10 +218,11 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
     (docs/trust.md: a compliance term chosen on 12 configurations made the exports lossy for nothing).
     """
     from fgcal.solvers.core import noise, rounds
+    from fgcal.vision.boards import BoardFeatures
 
     g = options.graph
     mode = options.estimate_noise
-    auto_features = getattr(problem, "features", "") == "auto"
+    auto_features = getattr(problem, "features", None) is BoardFeatures.AUTO
     intr_auto = g.estimate_intrinsics is None and problem.camera_sigma is None and problem.camera is not None
     out = options.outliers
     refit_auto = out is not None and out.refit_k is not None and out.refit_cv
