@@ -90,9 +90,10 @@ def parse_member(value: Any, choices: type[E], where: str, error: Error) -> E:
     if isinstance(value, choices):
         return value
     if isinstance(value, str):
-        for member in choices:
-            if member.value == value:
-                return member
+        try:
+            return choices(value)          # the enum's own lookup by value (a dict)
+        except ValueError:
+            pass
     raise error(f"{where} must be one of {tuple(m.value for m in choices)}, got {show(value)}")
 
 

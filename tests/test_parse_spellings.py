@@ -17,6 +17,9 @@ def test_parse_loss():
         parse_loss("Huber", "GraphOptions.loss")
     with pytest.raises(InputError, match="robust loss must be one of"):
         robust_weight(np.ones(2), "tukey", 3.0)
+    for bad in (None, 1, ["huber"]):
+        with pytest.raises(InputError, match=r"robust loss must be one of \('none', 'huber', 'cauchy'\), got"):
+            parse_loss(bad)
 
 
 def test_robust_functions_take_the_spelling_or_the_loss():

@@ -54,12 +54,16 @@ class Loss(Spelling):
 
 #: the spellings of :class:`Loss` (the options' ``loss`` and ``final_loss``)
 LOSSES = tuple(m.value for m in Loss)
+_LOSS_OF = {m.value: m for m in Loss}
 
 
 def parse_loss(loss: str | Loss, where: str = "robust loss") -> Loss:
     """The :class:`Loss` of a spelling (a Loss is returned as it is); anything else is an :class:`InputError`
     naming ``where`` and :data:`LOSSES`."""
-    return loss if type(loss) is Loss else parse_member(loss, Loss, where, InputError)
+    if type(loss) is Loss:
+        return loss
+    member = _LOSS_OF.get(loss) if isinstance(loss, str) else None     # the hot path: one dict lookup
+    return member if member is not None else parse_member(loss, Loss, where, InputError)
 
 #: the first (reweighted-Jacobian) phase of a robust solve stops at this relative cost decrease: its fast part is
 #: over by then, and its slow tail leads to its own fixed point, not to the minimum (module docstring)
