@@ -131,18 +131,20 @@ class Scene:
         view = -centres / np.linalg.norm(centres, axis=1, keepdims=True)
         cos_angle = np.sum(normals * view, axis=1)
         ok = (cos_angle > np.cos(self.max_view_angle_rad)) & np.all(corners_c[:, :, 2] > 0.05, axis=1)
-        out = {}
-        cam = self.true_camera
-        for k in np.nonzero(ok)[0]:
-            px = cam.project(corners_c[k])
-            b = self.border_px
-            inside = np.all((px[:, 0] >= b) & (px[:, 0] <= self.camera.width - 1 - b)
-                            & (px[:, 1] >= b) & (px[:, 1] <= self.camera.height - 1 - b))
-            # a point far outside the field of view can be folded into the image by the distortion polynomial
-            inside = inside and bool(np.all(unfolded(cam, px, corners_c[k])))
-            side = np.linalg.norm(np.roll(px, -1, axis=0) - px, axis=1).min() if len(px) > 1 else np.inf
-            if inside and side >= self.min_marker_side_px:
-                out[int(ids[k])] = px
+        cam, b = self.true_camera, self.border_px
+        cand = np.nonzero(ok)[0]
+        px = cam.project(corners_c[cand])                                    # (c, P, 2), per point as one by one
+        inside = np.all((px[..., 0] >= b) & (px[..., 0] <= self.camera.width - 1 - b)
+                        & (px[..., 1] >= b) & (px[..., 1] <= self.camera.height - 1 - b), axis=1)
+        # a point far outside the field of view can be folded into the image by the distortion polynomial
+        if inside.any():
+            P = px.shape[1]
+            inside[inside] = np.all(unfolded(cam, px[inside].reshape(-1, 2), corners_c[cand[inside]].reshape(-1, 3))
+                                    .reshape(-1, P), axis=1)
+        side = (np.linalg.norm(np.roll(px, -1, axis=1) - px, axis=2).min(axis=1) if px.shape[1] > 1
+                else np.full(len(cand), np.inf))
+        keep = inside & (side >= self.min_marker_side_px)
+        out = {int(ids[k]): px[j] for j, k in enumerate(cand) if keep[j]}
         return _whole_marker_quads(out)
 
     def sample_configurations(self, m: int, rng: np.random.Generator, q_center: np.ndarray,
