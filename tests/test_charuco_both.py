@@ -86,9 +86,9 @@ def test_features_both_dataset_reads_and_solves_with_a_noise_group_per_kind(tmp_
     # the 1 % shrink of the marker quads is estimated as the marker-corner scale (the saddle corners carry the
     # board's scale), with its sigma; the measured quads then fit the predicted ones
     scale = res.camera_evaluation.marker_corner_scale
-    assert scale["estimated"] and scale["n_markers"] > 50, scale
-    assert abs(scale["scale_percent"] + 1.0) < 0.1 and 0 < scale["sigma_percent"] < 0.1, scale
-    assert abs(scale["residual_scale_percent"]) < 0.05, scale
+    assert scale.estimated and scale.n_markers > 50, scale
+    assert abs(scale.scale_percent + 1.0) < 0.1 and 0 < scale.sigma_percent < 0.1, scale
+    assert abs(scale.residual_scale_percent) < 0.05, scale
     assert res.parameter_names[-1] == "marker_corner_scale"
     assert "marker-corner scale" in res.summary_markdown()
     # the result folder loads again: its map holds the marker-corner ids (1_000_000 + 4 m + c)
@@ -109,8 +109,8 @@ def test_staged_pnp_places_the_marker_corners_at_the_estimated_scale(tmp_path):
     problem = CalibrationRun(fgcal.load_dataset(tmp_path), InputOptions()).problem
     res = staged_start(problem)                       # the staged solve without its verdict (two graph solves)
     scale = res.camera_evaluation.marker_corner_scale
-    assert scale["estimated"] and res.parameter_names[-1] == "marker_corner_scale", scale
-    assert abs(scale["scale_percent"] + 3.0) < 0.05 and abs(scale["residual_scale_percent"]) < 0.05, scale
+    assert scale.estimated and res.parameter_names[-1] == "marker_corner_scale", scale
+    assert abs(scale.scale_percent + 3.0) < 0.05 and abs(scale.residual_scale_percent) < 0.05, scale
     np.testing.assert_allclose(res.marker_map.corners_target(), problem.marker_map.corners_target())
     cal = problem.images_of(calibration=True)
     off = StagedOptions(estimate_marker_corner_scale=False)
@@ -118,7 +118,7 @@ def test_staged_pnp_places_the_marker_corners_at_the_estimated_scale(tmp_path):
     obs = [problem.observations[i] for i in cal]
     rms = [pnp_per_image([problem.image_names[i] for i in cal], [o.marker_ids for o in obs],
                          [o.corners_px for o in obs], mm, problem.camera, [])[2].rms()
-           for mm in (problem.marker_map, scaled_marker_map(problem.marker_map, scale["scale"]))]
+           for mm in (problem.marker_map, scaled_marker_map(problem.marker_map, scale.scale))]
     assert rms[1] < 0.5 * rms[0] and res.metrics["reprojection_rms_px"] == pytest.approx(rms[1], rel=0.05)
 
 
@@ -147,7 +147,7 @@ def test_features_auto_scores_biased_marker_corners_on_the_saddle_corners(tmp_pa
     means = {r["candidate"]: r["mean_px"] for r in c["rows"]}
     assert means["markers"] > 1.5 * means["corners"] > 1.5 * means["both"], means   # the same left-out corners
     assert c["chosen"] == "both"
-    assert abs(res.camera_evaluation.marker_corner_scale["scale"] - 0.9) < 0.002
+    assert abs(res.camera_evaluation.marker_corner_scale.scale - 0.9) < 0.002
 
 
 def test_features_auto_weighs_the_kinds_by_their_residuals(tmp_path):
@@ -190,8 +190,8 @@ def test_marker_corners_alone_keep_the_scale_at_one(tmp_path):
     markers = feature_subproblem(p, "markers")
     res = evaluate(solve_graph(markers, GraphOptions(compute_covariance=False, model="dh")), markers)
     scale = res.camera_evaluation.marker_corner_scale
-    assert "marker_corner_scale" not in res.parameter_names and not scale["estimated"]
-    assert "without saddle corners" in scale["note"]
+    assert "marker_corner_scale" not in res.parameter_names and not scale.estimated
+    assert "without saddle corners" in scale.note
     with pytest.raises(InputError, match="show no marker corners"):
         solve_graph(feature_subproblem(p, "corners"), GraphOptions(estimate_marker_corner_scale=True))
 
@@ -221,7 +221,7 @@ def test_hand_eye_graph_estimates_the_marker_corner_scale():
     res = solve_hand_eye_graph(p, loss="none", estimate_noise=False, check_frames=None)
     k = res.parameter_names.index("marker_corner_scale")
     assert abs(res.parameter_values[k] - 0.985) < 0.001 and 0 < res.parameter_sigmas[k] < 0.001
-    assert res.metrics["validation"]["reprojection_rms_px"] < 0.3      # validation predicts the scaled corners
+    assert res.validation.reprojection_rms_px < 0.3      # validation predicts the scaled corners
 
 
 def test_hand_eye_graph_estimates_a_noise_group_per_corner_kind():

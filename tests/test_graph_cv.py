@@ -103,7 +103,7 @@ def test_default_solve_records_its_choices_and_estimate(solved):
     what = [c["what"] for c in res.metrics["choices"]]
     assert what == ["noise", "intrinsics", "outlier refit"]
     assert "used" in res.metrics["noise_estimation"]
-    assert res.metrics["target_scale_evidence"]["sigma"] > 0
+    assert res.target_scale_evidence.sigma > 0
     quick = {"trust_checks": False}
     declared = solve_problem(p, "graph", staged=staged, options=replace(SolveOptions.from_keywords(
         estimate_noise=False, estimate_intrinsics=False), **quick))

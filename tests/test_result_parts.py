@@ -24,8 +24,10 @@ from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
+from fgcal.records.scales import MarkerCornerScale, TargetScaleEvidence
 from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict
+from fgcal.records.warnings import Warnings
 from fgcal.solvers.core import choices as solver_choices
 
 NOISE = Choice("noise", "declared", "estimated",
@@ -230,7 +232,7 @@ def test_the_camera_evaluation_round_trips_in_its_flat_keys_and_their_order(tmp_
     truth = TruthErrors(10, 0.12, 0.14, 0.3, 0.01, 0.012, 0.03, [0.05, 0.06, 0.07], [0.004, 0.005, 0.006])
     cell = replace(truth, hand_eye_error_position_mm=0.2, hand_eye_error_rotation_deg=0.02)
     ev = CameraEvaluation(0.46, 0.45, 2, {"img_030.png": 0.44, "img_031.png": 0.47}, {"saddle": 0.4},
-                          {"scale": 0.998, "scale_percent": -0.2, "n_markers": 12, "estimated": False},
+                          MarkerCornerScale(0.998, -0.2, False, n_markers=12),
                           PredictedError(0.56, 0.66, [0.5, 0.66]), PredictedError(0.23, 0.29, [0.2, 0.29], "ΔP"),
                           truth, truth, cell, 0.8)
     assert CameraEvaluation.from_dict(ev.to_dict()) == ev
@@ -266,12 +268,13 @@ def test_an_old_result_files_truth_errors_load_without_their_later_keys():
 
 def test_warnings_and_the_tracker_calibration_scores_are_typed(tmp_path):
     res = _result()
-    assert res.warnings == []
-    res.set_warnings(["frame check: inverted fits better"])
+    assert res.warnings == Warnings() and not res.warnings
+    res.set_warnings(Warnings(("frame check: inverted fits better",)))
     copy = replace(res, metrics=dict(res.metrics))
     copy.add_warning("tool-pose prior held")
-    assert res.warnings == ["frame check: inverted fits better"]           # the copy has its own list
-    assert copy.warnings == ["frame check: inverted fits better", "tool-pose prior held"]
+    assert list(res.warnings) == ["frame check: inverted fits better"]           # the copy has its own list
+    assert copy.warnings.texts == ("frame check: inverted fits better", "tool-pose prior held")
+    assert copy.metrics["warnings"] == ["frame check: inverted fits better", "tool-pose prior held"]   # the file's
     fit = Validation(n=160, position_mean_mm=0.33, position_rms_mm=0.37, position_max_mm=0.99,
                      orientation_mean_deg=0.04, orientation_max_deg=0.1)
     copy.set_calibration_scores(fit)
@@ -283,3 +286,32 @@ def test_warnings_and_the_tracker_calibration_scores_are_typed(tmp_path):
     back.metrics["calibration"] = {"n": 3, "position_median_mm": 0.2}
     with pytest.raises(InputError, match=r"metrics.calibration: expected a mapping of \['n', 'n_images'"):
         _ = back.calibration_scores
+
+
+def test_the_marker_corner_scale_keeps_the_key_order_of_each_kind_and_loads_older_spellings():
+    estimated = {"scale": 0.99, "scale_percent": -1.0, "sigma": 1e-4, "sigma_percent": 0.01, "estimated": True,
+                 "n_markers": 60, "residual_scale_percent": 0.001, "median_side_px": 40.0,
+                 "residual_scale_percent_by_outcome": {"edge": 0.0}, "edge_shift_px": -0.4}
+    measured = {"scale": 0.98, "scale_percent": -2.0, "n_markers": 12, "estimated": False, "edge_shift_px": -0.8,
+                "median_side_px": 40.0, "residual_scale_percent_by_outcome": {"edge": -2.0}, "note": "held at 1"}
+    for d in (estimated, measured, {k: estimated[k] for k in list(estimated)[:6]}):     # the last: hand-eye's
+        rec = MarkerCornerScale.from_dict(d)
+        assert list(rec.to_dict().items()) == list(d.items())         # the saved keys in the order written
+    first = MarkerCornerScale.from_dict({"scale": 1.01, "scale_percent": 1.0, "n_markers": 5})   # 2026-12-24's
+    assert not first.estimated and first.sigma is None
+    with pytest.raises(InputError, match=r"marker_corner_scale: expected a mapping of \['scale'"):
+        MarkerCornerScale.from_dict({"scale": 1.0, "scale_pct": 0.0})
+
+
+def test_the_target_scale_evidence_is_typed_and_saved_as_before(tmp_path):
+    res = _result()
+    assert res.target_scale_evidence is None
+    res.set_target_scale_evidence(TargetScaleEvidence(0.998, 0.001, "converged", 2e-3))
+    assert res.metrics["target_scale_evidence"] == {"scale": 0.998, "sigma": 0.001, "status": "converged",
+                                                    "robot_dimension_sigma_m": 2e-3}
+    back = load_result(res.save(tmp_path / "r"))
+    assert back.target_scale_evidence == res.target_scale_evidence
+    assert "target scale | 0.99800 ± 0.00100" in back.summary_markdown()
+    back.metrics["target_scale_evidence"] = {"scale": 0.998}
+    with pytest.raises(InputError, match=r"metrics.target_scale_evidence: expected .* \(with \['scale', 'sigma'\]"):
+        _ = back.target_scale_evidence

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from fgcal.io.robot_file import load_robot
+from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.verdict import CALIBRATED, NOT_TRUSTED
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.core import trust
@@ -167,10 +168,12 @@ def test_intrinsics_rms_far_above_the_corner_noise_fails():
 
 
 def test_target_scale_check_needs_size_and_significance():
-    assert trust.target_scale({"scale": 0.98, "sigma": 0.002}, None, "the marker length").status == "fail"
-    assert trust.target_scale({"scale": 0.996, "sigma": 0.001}, None, "x").status == "pass"    # within 0.5 %
-    assert trust.target_scale({"scale": 0.98, "sigma": 0.01}, None, "x").status == "pass"      # not significant
-    assert trust.target_scale({"scale": 0.98, "sigma": 0.002}, {"scale": 0.05}, "x").status == "pass"   # robot file
+    E = TargetScaleEvidence
+    assert trust.target_scale(E(0.98, 0.002), None, "the marker length").status == "fail"
+    assert trust.target_scale(E(0.996, 0.001), None, "x").status == "pass"    # within 0.5 %
+    assert trust.target_scale(E(0.98, 0.01), None, "x").status == "pass"      # not significant
+    assert trust.target_scale(E(0.98, 0.002), {"scale": 0.05}, "x").status == "pass"   # robot file
+    assert trust.target_scale(None, None, "x").status == "skip"
 
 
 def test_plausibility_passes_a_calibrated_robot_and_fails_another_robot(cell, clean):

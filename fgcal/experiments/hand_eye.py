@@ -131,7 +131,7 @@ def compare_hand_eye(ds: Any, *, workers: int = 1, progress: Callable[[str, int,
                                   graph.converged)
         refines = choice.chosen == "refined intrinsics"
     default, default_row = (refined, "fgcal graph, intrinsics refined") if refines else (graph, "fgcal graph")
-    notes = list(dict.fromkeys(staged.warnings + default.warnings))
+    notes = list(dict.fromkeys([*staged.warnings, *default.warnings]))
     notes.append(_tool_prior_note(default))
     results = {"staged": staged, "graph": default}
     solve_row = default_row

@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields
 
 from fgcal.errors import InputError
 from fgcal.metrics import ErrorSummary
+from fgcal.records.scales import MarkerCornerScale
 from fgcal.records.validation import present_fields, strict_fields
 from fgcal.validate import show
 
@@ -91,7 +92,8 @@ SAVED_KEYS = {"reprojection_rms_px": "validation_reprojection_rms_px",
               "vs_truth_nominal_model": "validation_vs_truth_nominal_model",
               "vs_truth_cell": "validation_vs_truth_cell",
               "marker_map_position_error_rms_mm": "marker_map_position_error_rms_mm"}
-_RECORDS = {"predicted_position_sigma": PredictedError, "predicted_error": PredictedError, "vs_truth": TruthErrors,
+_RECORDS = {"marker_corner_scale": MarkerCornerScale, "predicted_position_sigma": PredictedError,
+            "predicted_error": PredictedError, "vs_truth": TruthErrors,
             "vs_truth_nominal_model": TruthErrors, "vs_truth_cell": TruthErrors}
 
 
@@ -104,8 +106,8 @@ class CameraEvaluation:
             median_image_rms_px: their median per-image RMS [px]; n_images: validation images scored;
             per_image_rms_px: image name -> its RMS [px]; rms_px_by_kind: corner kind -> RMS [px].
         marker_corner_scale: the marker corners' scale on the calibration images
-            (:func:`fgcal.solvers.camera.evaluate.marker_corner_scale`: ``scale``, ``scale_percent``, ``n_markers``,
-            ``estimated``, ...).
+            (:class:`~fgcal.records.scales.MarkerCornerScale` of :func:`fgcal.solvers.camera.evaluate.
+            marker_corner_scale`).
         predicted_position_sigma: the tool position's predicted 1σ in the camera frame; predicted_error: the
             registered validation ΔP the covariance predicts (what ``fgcal plan`` predicts).
         vs_truth: calibrated model against the truth (registration on the calibration poses);
@@ -118,7 +120,7 @@ class CameraEvaluation:
     n_images: int | None = None
     per_image_rms_px: dict[str, float] | None = None
     rms_px_by_kind: dict[str, float] | None = None
-    marker_corner_scale: dict | None = None
+    marker_corner_scale: MarkerCornerScale | None = None
     predicted_position_sigma: PredictedError | None = None
     predicted_error: PredictedError | None = None
     vs_truth: TruthErrors | None = None
@@ -137,14 +139,11 @@ class CameraEvaluation:
 
     @staticmethod
     def from_dict(d: Mapping, where: str = "metrics") -> CameraEvaluation:
-        """From :meth:`to_dict` output; another key, a malformed nested record or a marker-corner scale without
-        ``scale`` is an :class:`~fgcal.errors.InputError` naming ``where`` and the key."""
+        """From :meth:`to_dict` output; another key or a malformed nested record (a marker-corner scale without
+        ``scale``, ...) is an :class:`~fgcal.errors.InputError` naming ``where`` and the key."""
         field_of = {v: k for k, v in SAVED_KEYS.items()}
         if not isinstance(d, Mapping) or any(k not in field_of for k in d):
             raise InputError(f"{where}: expected a mapping of {list(field_of)}, got {show(d)}")
-        mcs = d.get("marker_corner_scale")
-        if mcs is not None and (not isinstance(mcs, Mapping) or "scale" not in mcs):
-            raise InputError(f"{where}.marker_corner_scale: expected a mapping with scale, got {show(mcs)}")
         out = {field_of[k]: v for k, v in d.items()}
         for k, record in _RECORDS.items():
             if out.get(k) is not None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from fgcal.io.markdown import markdown_table
 from fgcal.kinematics.lie import log_so3
+from fgcal.records.scales import MarkerCornerScale
 
 #: per-image rows shown in report.md (worst first); the full list is in calibration.yaml
 WORST_IMAGES = 5
@@ -219,26 +220,27 @@ def _solve_rows(result: Any) -> list[list[Any]]:
         parts = [f"{g} {_num(d, 'estimated'):.4g} {d.get('unit', '')} (declared {_num(d, 'declared'):.4g})"
                  for g, d in noise["groups"].items() if isinstance(d, Mapping)]
         rows.append(["noise estimate" + (" (used)" if noise.get("used") else " (not used)"), "; ".join(parts)])
-    scale = m.get("target_scale_evidence")
-    if isinstance(scale, Mapping) and scale.get("scale") is not None:
-        rows.append(["target scale", f"{_num(scale, 'scale'):.5f} ± {_num(scale, 'sigma'):.5f}"])
+    scale = result.target_scale_evidence
+    if scale is not None:
+        rows.append(["target scale", f"{float(scale.scale):.5f} ± {float(scale.sigma):.5f}"])
     mcs = marker_corner_scale_text(result.camera_evaluation.marker_corner_scale)
     if mcs:
         rows.append(["marker-corner scale", mcs])
     return rows
 
 
-def marker_corner_scale_text(mcs: Mapping | None) -> str:
+def marker_corner_scale_text(mcs: MarkerCornerScale | None) -> str:
     """A marker-corner scale (:attr:`~fgcal.records.camera_evaluation.CameraEvaluation.marker_corner_scale`,
     ChArUco ``features: both``) in words: the estimated scale of the marker corners about their marker centres with
     its 1σ [%], or the measured one and why it was not estimated; "" without marker corners (None)."""
-    if not isinstance(mcs, Mapping) or mcs.get("scale_percent") is None:
+    if mcs is None:
         return ""
-    if mcs.get("estimated"):
-        sig = _num(mcs, "sigma_percent")
-        return (f"{_num(mcs, 'scale_percent'):+.3f} %" + (f" ± {sig:.3f} %" if math.isfinite(sig) else "")
-                + f" (estimated, {mcs.get('n_markers', '?')} calibration markers)")
-    return f"{_num(mcs, 'scale_percent'):+.3f} % ({mcs.get('note', 'measured after the solve')})"
+    pct = float(mcs.scale_percent)
+    if mcs.estimated:
+        sig = math.nan if mcs.sigma_percent is None else float(mcs.sigma_percent)
+        return (f"{pct:+.3f} %" + (f" ± {sig:.3f} %" if math.isfinite(sig) else "")
+                + f" (estimated, {'?' if mcs.n_markers is None else mcs.n_markers} calibration markers)")
+    return f"{pct:+.3f} % ({mcs.note or 'measured after the solve'})"
 
 
 def _transform_rows(result: Any) -> list[list[Any]]:

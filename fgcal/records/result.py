@@ -45,9 +45,10 @@ from fgcal.records.model_selection import SelectionResult
 from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
+from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict, verdict_for
-from fgcal.validate import show
+from fgcal.records.warnings import Warnings
 
 
 @dataclass(frozen=True)
@@ -241,6 +242,8 @@ class CalibrationResult:
     validation = _typed_part("validation", Validation, "The scores on the validation rows or images")
     calibration_scores = _typed_part("calibration", Validation,
                                      "The scores on the calibration rows of a tracker solve (a Validation record)")
+    target_scale_evidence = _typed_part("target_scale_evidence", TargetScaleEvidence,
+                                        "The printed target's scale against the robot's nominal dimensions")
 
     set_noise_estimation = _part_setter("noise_estimation", NoiseEstimate)
     set_outliers = _part_setter("outliers", OutlierSummary)
@@ -249,6 +252,7 @@ class CalibrationResult:
     set_model_values = _part_setter("model", ModelValues)
     set_validation = _part_setter("validation", Validation)
     set_calibration_scores = _part_setter("calibration", Validation)
+    set_target_scale_evidence = _part_setter("target_scale_evidence", TargetScaleEvidence)
 
     @property
     def camera_evaluation(self) -> CameraEvaluation:
@@ -268,21 +272,18 @@ class CalibrationResult:
             self.metrics[key] = value
 
     @property
-    def warnings(self) -> list[str]:
-        """What the solve warns of (``metrics["warnings"]``, a new list; empty when none was recorded); not a list
-        of texts is an InputError naming ``metrics.warnings``."""
-        texts = self.metrics.get("warnings", [])
-        if not isinstance(texts, list) or not all(isinstance(t, str) for t in texts):
-            raise InputError(f"metrics.warnings: expected a list of texts, got {show(texts)}")
-        return list(texts)
+    def warnings(self) -> Warnings:
+        """What the solve warns of (``metrics["warnings"]``: :class:`~fgcal.records.warnings.Warnings`, empty when
+        none was recorded); not a list of texts is an InputError naming ``metrics.warnings``."""
+        return Warnings.from_dict(self.metrics.get("warnings", []), "metrics.warnings")
 
-    def set_warnings(self, texts: Sequence[str]) -> None:
-        """Record ``texts`` in ``metrics["warnings"]`` (in place of those before)."""
-        self.metrics["warnings"] = [str(t) for t in texts]
+    def set_warnings(self, warnings: Warnings) -> None:
+        """Record ``warnings`` in ``metrics["warnings"]`` (in place of those before)."""
+        self.metrics["warnings"] = warnings.to_dict()
 
     def add_warning(self, text: str) -> None:
         """Record one more warning after those recorded (a new list: a result copied from this one keeps its own)."""
-        self.set_warnings([*self.warnings, text])
+        self.set_warnings(self.warnings.added(text))
 
     def set_bootstrap(self, summary: BootstrapSummary) -> None:
         """Record ``summary`` in ``metrics["bootstrap"]`` and in the verdict when there is one."""

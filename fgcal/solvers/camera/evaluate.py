@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,7 @@ from fgcal.metrics import per_axis_orientation_errors_deg, per_axis_position_err
 from fgcal.records.camera_evaluation import CameraEvaluation, PredictedError, TruthErrors
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
+from fgcal.records.scales import MarkerCornerScale
 
 
 def _sides(result: CalibrationResult, setup: Setup) -> tuple[np.ndarray, np.ndarray]:
@@ -51,15 +53,15 @@ def estimated_marker_corner_scale(result: CalibrationResult) -> tuple[float, flo
     return float(result.parameter_values[k]), float(sig)
 
 
-def estimated_scale_metrics(result: CalibrationResult, **extra: object) -> dict | None:
-    """``metrics.marker_corner_scale`` of a solve that estimated it: ``{scale, scale_percent, sigma, sigma_percent,
-    estimated: True, **extra}`` (None if it did not)."""
+def estimated_scale_metrics(result: CalibrationResult, **extra: Any) -> MarkerCornerScale | None:
+    """The marker-corner scale of a solve that estimated it (its estimate and 1σ; ``extra``: more fields of
+    :class:`~fgcal.records.scales.MarkerCornerScale`), None if it did not."""
     est = estimated_marker_corner_scale(result)
     if est is None:
         return None
     s, sig = est
-    return {"scale": s, "scale_percent": 100.0 * (s - 1.0), "sigma": sig, "sigma_percent": 100.0 * sig,
-            "estimated": True, **extra}
+    return MarkerCornerScale(scale=s, scale_percent=100.0 * (s - 1.0), sigma=sig, sigma_percent=100.0 * sig,
+                             estimated=True, **extra)
 
 
 def predicting_marker_map(result: CalibrationResult):  # noqa: ANN201 - MarkerMap
@@ -210,14 +212,16 @@ def quad_scale(measured: np.ndarray, reference: np.ndarray) -> tuple[float, floa
     return float(np.sum((measured - c) * (reference - c))), float(np.sum((reference - c) ** 2))
 
 
-def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]) -> dict | None:
+def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, images: Sequence[int]
+                        ) -> MarkerCornerScale | None:
     """The response bias of marker corners (ChArUco ``features: both``): the scale of each measured marker quad
     about its predicted centre against the predicted quad (:func:`quad_scale`), pooled by least squares over every
     marker of ``images`` whose 4 corners are scored. With the board's pose carried by the saddle corners, a value
     below 1 is marker corners that come out too close to the marker centre (the shrink of edge-refined corners
     under a non-linear camera response, docs/targets.md). None without marker corners.
 
-    Returns ``{scale, scale_percent, n_markers, estimated}``: with the scale a variable of the solve
+    Returns a :class:`~fgcal.records.scales.MarkerCornerScale` (``scale``, ``scale_percent``, ``n_markers``,
+    ``estimated``, ...): with the scale a variable of the solve
     (:func:`estimated_marker_corner_scale`) ``scale`` is the estimate, with ``sigma`` / ``sigma_percent`` its 1σ,
     and ``residual_scale_percent`` what the measured quads still differ by after it (about 0); else ``scale`` is
     the measured quads' scale against the predicted ones (scale [-]: measured / predicted size) and ``note`` says
@@ -267,10 +271,9 @@ def marker_corner_scale(result: CalibrationResult, problem: VisionProblem, image
                "False)" if saddle else
                "measured after the solve; not estimated: without saddle corners the marker corners alone do not "
                "determine it (held at 1)")
-        return {"scale": measured, "scale_percent": 100.0 * (measured - 1.0), "n_markers": n, "estimated": False,
-                "edge_shift_px": edge_shift_px(measured, side, w), **extra, "note": why}
-    est["edge_shift_px"] = edge_shift_px(est["scale"], side, w)
-    return est
+        return MarkerCornerScale(scale=measured, scale_percent=100.0 * (measured - 1.0), n_markers=n, estimated=False,
+                                 edge_shift_px=edge_shift_px(measured, side, w), **extra, note=why)
+    return replace(est, edge_shift_px=edge_shift_px(est.scale, side, w))
 
 
 def edge_shift_px(scale: float, side_px: np.ndarray, weight: np.ndarray) -> float:

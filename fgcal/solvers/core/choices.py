@@ -27,6 +27,7 @@ import numpy as np
 from fgcal.errors import FgcalError, InputError
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.result import CalibrationResult
+from fgcal.records.scales import TargetScaleEvidence
 from fgcal.validate import AUTO
 
 log = logging.getLogger(__name__)
@@ -163,10 +164,11 @@ __all__ = ["FOLDS", "MIN_CONFIGURATIONS", "REFIT_LOOSE", "Choice", "Scorer", "ba
 ROBOT_DIMENSION_SIGMA_M = 2e-3
 
 
-def target_scale_evidence(result: CalibrationResult) -> dict | None:
+def target_scale_evidence(result: CalibrationResult) -> TargetScaleEvidence | None:
     """The printed target's scale as the robot's nominal dimensions see it: ``result``'s graph solved again (from
     its solution) with a free target scale and the kinematic prior tightened to ROBOT_DIMENSION_SIGMA_M on the
-    lengths. Returns ``{"scale", "sigma", "status"}`` (None when the result keeps no graph or the solve fails):
+    lengths. Returns its :class:`~fgcal.records.scales.TargetScaleEvidence` (None when the result keeps no graph or
+    the solve fails):
     a scale far from 1 means the declared marker length / square size (or the focal lengths) is off."""
     from fgcal.solvers.camera.graph import model_name, solve_graph
     from fgcal.solvers.core import noise
@@ -186,8 +188,8 @@ def target_scale_evidence(result: CalibrationResult) -> dict | None:
         return None
     if "target_scale" not in r.metrics:
         return None
-    return {"scale": float(r.metrics["target_scale"]), "sigma": float(r.metrics["target_scale_sigma"]),
-            "status": r.status, "robot_dimension_sigma_m": ROBOT_DIMENSION_SIGMA_M}
+    return TargetScaleEvidence(float(r.metrics["target_scale"]), float(r.metrics["target_scale_sigma"]), r.status,
+                               ROBOT_DIMENSION_SIGMA_M)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -265,7 +267,7 @@ def solve_graph_with_choices(problem, options, graph_solve: Callable  # noqa: AN
     chosen.replay = ChosenSettings(chosen_opts, refit_k)
     evidence = target_scale_evidence(chosen) if options.trust_checks else None
     if evidence is not None:
-        chosen.metrics["target_scale_evidence"] = evidence
+        chosen.set_target_scale_evidence(evidence)
     if estimate is not None:
         used = any(c.what == "noise" and c.chosen != "declared" for c in choices)
         chosen.set_noise_estimation(replace(estimate, used=used))
@@ -447,7 +449,7 @@ def camera_refutation(problem, options, staged: CalibrationResult) -> Choice:  #
         choice = choose("intrinsics", cands, folds, p.image_names)[0]
     evidence = target_scale_evidence(cands[0][1])
     if evidence is not None:
-        staged.metrics["target_scale_evidence"] = evidence
+        staged.set_target_scale_evidence(evidence)
     return choice
 
 

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.verdict import FAIL, PASS, SKIP, WARN, Check, diagnose  # noqa: F401 - re-exported
 
 log = logging.getLogger(__name__)
@@ -362,18 +363,18 @@ def kinematic_scale(nominal: Any, calibrated: Any, Q: np.ndarray, tolerance: Map
                                                                                        "tolerance": tol})
 
 
-def target_scale(evidence: Mapping | None, tolerance: Mapping | None, hint: str) -> Check:
+def target_scale(evidence: TargetScaleEvidence | None, tolerance: Mapping | None, hint: str) -> Check:
     """The printed target's scale as the robot's nominal dimensions see it (:func:`fgcal.solvers.core.choices.
     target_scale_evidence`: ``scale`` ± ``sigma``) against 1: fails when it is off by more than the tolerance
     (PLAUSIBLE_SCALE, or the robot file's ``calibration_tolerance.scale``) and by more than chance allows."""
-    if not evidence:
+    if evidence is None:
         return Check("scale", SKIP, "no target-scale solve")
-    s, sig = float(evidence["scale"]), float(evidence["sigma"])
+    s, sig = float(evidence.scale), float(evidence.sigma)
     tol = float(dict(tolerance or {}).get("scale", PLAUSIBLE_SCALE))
     z = (s - 1.0) / sig if sig > 0 else float("inf")
     limit = float(_normal_quantile())
     values = {"scale": s, "sigma": sig, "z": z, "tolerance": tol, "z_limit": limit,
-              "robot_dimension_sigma_m": evidence.get("robot_dimension_sigma_m")}
+              "robot_dimension_sigma_m": evidence.robot_dimension_sigma_m}
     summary = (f"target scale against the robot's nominal dimensions: {s:.4f} ± {sig:.4f} (tolerance ±{tol:g}, "
                f"|z| {abs(z):.1f} of {limit:.1f})")
     if abs(s - 1.0) <= tol or abs(z) <= limit:
@@ -535,7 +536,7 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
     if result.robot is not None and result.robot_nominal is not None:
         tol = (getattr(result.robot_nominal, "extra", None) or {}).get("calibration_tolerance")
         checks += plausibility(result.robot_nominal, result.robot, Q, tol)
-        checks.append(target_scale(result.metrics.get("target_scale_evidence"), tol, hint))
+        checks.append(target_scale(result.target_scale_evidence, tol, hint))
     ne = result.metrics.get("noise_estimation") if result.metrics else None
     checks.append(noise_inflation(ne, None if not ne else ne.get("used")))
     if getattr(problem, "camera_sigma", None) is not None:

@@ -40,6 +40,7 @@ from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.records.camera_evaluation import CameraEvaluation
 from fgcal.records.result import CalibrationResult, Residuals
 from fgcal.records.validation import Validation
+from fgcal.records.warnings import Warnings
 from fgcal.solvers.camera.evaluate import estimated_scale_metrics, predicting_marker_map
 from fgcal.solvers.camera.staged import pnp_per_image
 from fgcal.solvers.core import noise
@@ -221,7 +222,7 @@ def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: 
     return out
 
 
-def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: FrameCheck | None,
+def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: Sequence[str], fc: FrameCheck | None,
             validate: bool = True
             ) -> CalibrationResult:
     X_b, X_t = res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]
@@ -232,7 +233,7 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: list[str], fc: 
         res.set_camera_evaluation(replace(res.camera_evaluation, reprojection_rms_px=scores.reprojection_rms_px))
     res.metrics["n_calibration"] = int(p.is_calibration.sum())
     res.metrics["n_validation"] = int((~p.is_calibration).sum())
-    res.set_warnings(warnings)
+    res.set_warnings(Warnings(tuple(warnings)))
     if fc is not None:
         res.set_frame_check(fc)
     return res
@@ -493,7 +494,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     if staged is None:
         res.metrics["n_calibration"] = int(p.is_calibration.sum())
         res.metrics["n_validation"] = int((~p.is_calibration).sum())
-        res.set_warnings([])
+        res.set_warnings(Warnings())
         return res
     return _finish(res, p, staged.warnings, staged.frame_check)
 
