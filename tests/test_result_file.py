@@ -76,3 +76,33 @@ def test_an_existing_folder_is_replaced_only_with_force(tmp_path):
     with pytest.raises(ResultError, match=r"exists; pass force=True"):
         load_result(OLD).save(folder)
     assert load_result(OLD).save(folder, force=True) == folder
+
+
+def test_the_typed_warnings_and_scales_load_from_main_s_spelling_and_save_it_again(tmp_path):
+    """The spelling main (59f07a7) writes for the warnings, the marker-corner scale, the target-scale evidence and
+    the per-image RMS, added to the 2026-12-15 folder: read as their records, written back key for key."""
+    import shutil
+
+    folder = shutil.copytree(OLD, tmp_path / "old")
+    raw = yaml.safe_load((folder / "calibration.yaml").read_text())
+    added = {"per_image_rms_px": {"img_000.png": 0.38, "img_001.png": 0.41},
+             "warnings": ["frame check (not enforced): the poses fit better inverted",
+                          "hand-eye consistency is poor (6.1 mm / 0.6 deg)"],
+             "marker_corner_scale": {"scale": 0.991, "scale_percent": -0.9, "n_markers": 48, "estimated": False,
+                                     "edge_shift_px": -0.31, "median_side_px": 35.2,
+                                     "residual_scale_percent_by_outcome": {"edge": -0.8, "subpix": -1.4},
+                                     "note": "measured after the solve, not a variable of it"},
+             "target_scale_evidence": {"scale": 1.0004, "sigma": 0.0011, "status": "converged",
+                                       "robot_dimension_sigma_m": 0.002}}
+    raw["metrics"].update(added)
+    (folder / "calibration.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    res = load_result(folder)
+    assert list(res.warnings) == added["warnings"]
+    scale = res.camera_evaluation.marker_corner_scale
+    assert (scale.estimated, scale.n_markers, scale.note) == (False, 48, added["marker_corner_scale"]["note"])
+    assert (res.target_scale_evidence.scale, res.target_scale_evidence.status) == (1.0004, "converged")
+    assert res.per_image_rms_px == added["per_image_rms_px"]
+    saved = yaml.safe_load((res.save(tmp_path / "again") / "calibration.yaml").read_text())["metrics"]
+    for key, value in added.items():
+        assert list(saved[key]) == list(value) and saved[key] == value, key     # the keys in the order written
+    assert "-0.900 % (measured after the solve" in (tmp_path / "again" / "report.md").read_text()

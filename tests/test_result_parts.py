@@ -315,3 +315,18 @@ def test_the_target_scale_evidence_is_typed_and_saved_as_before(tmp_path):
     back.metrics["target_scale_evidence"] = {"scale": 0.998}
     with pytest.raises(InputError, match=r"metrics.target_scale_evidence: expected .* \(with \['scale', 'sigma'\]"):
         _ = back.target_scale_evidence
+
+
+def test_every_typed_key_has_its_reader():
+    from fgcal.records.result import TYPED_KEYS
+
+    res = _result()
+    for attribute in TYPED_KEYS.values():
+        obj = res
+        for part in attribute.split("."):
+            obj = getattr(obj, part)            # each reader exists (None / empty: not recorded)
+    res.metrics["per_image_rms_px"] = {"img_000.png": 0.41}
+    assert res.per_image_rms_px == {"img_000.png": 0.41}
+    res.metrics["per_image_rms_px"] = [0.41]
+    with pytest.raises(InputError, match=r"metrics.per_image_rms_px: expected image name -> RMS"):
+        _ = res.per_image_rms_px

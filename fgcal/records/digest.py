@@ -177,7 +177,7 @@ def image_rows(result: Any) -> tuple[list[list[Any]], str]:
     """Rows ``[set, images, RMS, median, worst images]`` of the per-image RMS and a note on where the rest is."""
     rows = []
     ev = result.camera_evaluation
-    for per, label, total in ((result.metrics.get("per_image_rms_px"), "calibration", result.reprojection_rms_px),
+    for per, label, total in ((result.per_image_rms_px, "calibration", result.reprojection_rms_px),
                               (ev.per_image_rms_px, "validation (predicted from the joint readings)",
                                ev.reprojection_rms_px)):
         if not isinstance(per, Mapping) or not per:

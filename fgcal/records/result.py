@@ -49,6 +49,7 @@ from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict, verdict_for
 from fgcal.records.warnings import Warnings
+from fgcal.validate import show
 
 
 @dataclass(frozen=True)
@@ -324,6 +325,17 @@ class CalibrationResult:
         return None if v is None else float(v)
 
     @property
+    def per_image_rms_px(self) -> dict[str, float] | None:
+        """RMS corner residual [px] of each calibration image by name (None when not recorded: a staged solve, a
+        file written before it); not a mapping of numbers is an InputError naming ``metrics.per_image_rms_px``."""
+        d = self.metrics.get("per_image_rms_px")
+        if d is None:
+            return None
+        if not isinstance(d, dict) or not all(isinstance(v, int | float) for v in d.values()):
+            raise InputError(f"metrics.per_image_rms_px: expected image name -> RMS [px], got {show(d)}")
+        return {str(k): float(v) for k, v in d.items()}
+
+    @property
     def validation_reprojection_rms_px(self) -> float | None:
         """RMS corner residual [px] of the validation images predicted from the joint readings (or None)."""
         v = self.camera_evaluation.reprojection_rms_px
@@ -397,6 +409,16 @@ class CalibrationResult:
         from fgcal.records.digest import result_markdown
 
         return result_markdown(self, str(folder), dataset)
+
+
+#: each ``metrics`` key that has a typed record or view -> the :class:`CalibrationResult` attribute that reads it
+#: (what scripts read instead of the mapping: tests/test_public_imports.py)
+TYPED_KEYS: dict[str, str] = {
+    "choices": "choices", "noise_estimation": "noise_estimation", "outliers": "outliers", "bootstrap": "bootstrap",
+    "frame_check": "frame_check", "model_selection": "model_selection", "model": "model_values",
+    "validation": "validation", "calibration": "calibration_scores", "target_scale_evidence": "target_scale_evidence",
+    "warnings": "warnings", "reprojection_rms_px": "reprojection_rms_px", "per_image_rms_px": "per_image_rms_px",
+    **{key: f"camera_evaluation.{name}" for name, key in SAVED_KEYS.items()}}
 
 
 def load_result(folder: str | Path) -> CalibrationResult:

@@ -699,12 +699,11 @@ def solve_graph(problem: VisionProblem, options: GraphOptions | None = None, ini
     result, history, status, message = _minimise(graph, values0, rounds.warm_start(values0, start), opts, progress)
     rounds.record(result if status == "converged" else None)
     t_solve = time.perf_counter() - t0 - t_build
-    out = _assemble(problem, opts, L, result, history, status, message, skipped)
+    out = _assemble(problem, opts, L, result, history, status, message, skipped,
+                    {"n_residuals": int(n_dof), "n_variables": int(n_var)})
     noise.keep(out, graph, result, row_groups=L.row_groups)   # for the variance-component estimate (core/noise.py)
     out._graph_inputs = (problem, opts, init)   # noqa: SLF001 - unsaved: leave_out_residuals rebuilds the graph
     out.timings = {"build": t_build, "solve": t_solve, "covariance": 0.0, "total": time.perf_counter() - t0}
-    out.metrics["n_residuals"] = int(n_dof)
-    out.metrics["n_variables"] = int(n_var)
     if opts.compute_covariance:
         rounds.covariance(out, lambda: _covariance(out, graph, data_graph, result, L))
     return out
@@ -869,8 +868,8 @@ def _pose_params(T: np.ndarray) -> list[float]:
 
 
 def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gtsam.Values, history: list,
-              status: str, message: str, skipped: list) -> CalibrationResult:
-
+              status: str, message: str, skipped: list, sizes: dict[str, int]) -> CalibrationResult:
+    """The result of a solved graph; ``sizes``: the graph's ``n_residuals`` and ``n_variables`` (its metrics)."""
     if L.model.free_twists:
         twists = np.stack([values.atVector(k) for k in L.twist_keys])
         robot = problem.robot.with_twists(twists)
@@ -924,7 +923,12 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
     per_image_rms = _rms_per_image(per_image)
     residuals = Residuals.from_markers(per_image)
     converged = status == "converged"
-    res = CalibrationResult(
+    model = (ModelValues.of(L.model) if L.model.free_twists    # the twists are in the parameter table
+             else ModelValues.of(L.model, problem.robot, _delta(values, L)))
+    left_out = {"markers_left_out_single_view": sorted(int(m) for m in L.left_out)} if L.left_out else {}
+    joint_correction = {"joint_correction_rms_rad": float(np.sqrt(np.mean(
+        [(values.atVector(k) - problem.joints[c]) ** 2 for c, k in L.joint_keys.items()])))} if L.joint_keys else {}
+    return CalibrationResult(
         method="graph", setup=problem.setup, kind=Kind.CAMERA, robot=robot, robot_nominal=problem.robot,
         converged=converged, status=status, message=message, transforms={b_name: Xb, t_name: Xt}, marker_map=marker_map,
         camera=camera, parameter_names=names, parameter_values=np.array(vals),
@@ -932,17 +936,9 @@ def _assemble(problem: VisionProblem, opts: GraphOptions, L: _Layout, values: gt
         metrics={"reprojection_rms_px": residuals.rms(), "n_images": len(L.images),
                  "n_configurations": len({int(problem.config_of_image[i]) for i in L.images}),
                  "final_cost": history[-1].cost if history else float("nan"),
-                 "iterations": len(history) - 1},
+                 "iterations": len(history) - 1, "per_image_rms_px": per_image_rms, **left_out,
+                 "model": model.to_dict(), **joint_correction, **sizes},
         skipped=list(problem.skipped) + skipped, options=asdict(opts), error_model=L.model)
-    res.metrics["per_image_rms_px"] = per_image_rms
-    if L.left_out:
-        res.metrics["markers_left_out_single_view"] = sorted(int(m) for m in L.left_out)
-    res.set_model_values(ModelValues.of(L.model) if L.model.free_twists    # the twists are in the parameter table
-                         else ModelValues.of(L.model, problem.robot, _delta(values, L)))
-    if L.joint_keys:
-        res.metrics["joint_correction_rms_rad"] = float(np.sqrt(np.mean(
-            [(values.atVector(k) - problem.joints[c]) ** 2 for c, k in L.joint_keys.items()])))
-    return res
 
 
 __all__ = ["GENERIC_INTRINSICS_SIGMAS", "GraphOptions", "build_graph", "solution", "solve_graph"]
