@@ -46,16 +46,15 @@ def plain_options() -> dict:
 
 def fingerprint(result) -> dict:  # noqa: ANN001 - CalibrationResult
     """What a budget change must not move: the choices, the held-out reprojection, the verdict."""
-    m = result.metrics
-    choices = {c["what"]: c["chosen"] for c in m.get("choices", [])}
-    intr = next((c for c in m.get("choices", []) if c.get("what") == "intrinsics"), None)
+    choices = {c.what: c.chosen for c in result.choices}
+    intr = next((c for c in result.choices if c.what == "intrinsics"), None)
     ratio = {}
-    if intr and len(intr.get("rows", [])) == 2:
-        ratio = {k: intr["rows"][1].get(k) for k in ("declared_over_refined", "declared_over_refined_lower")}
+    if intr and len(intr.rows) == 2:
+        ratio = {k: intr.rows[1].get(k) for k in ("declared_over_refined", "declared_over_refined_lower")}
     return {"choices": choices, "tool_sigma": result.options.get("tool_sigma_m"),
-            "validation_px": m.get("validation_reprojection_rms_px"),
+            "validation_px": result.validation_reprojection_rms_px,
             "verdict": result.verdict.status if result.verdict is not None else None,
-            "intrinsics_ratio": ratio, "outliers": m.get("outliers", {})}
+            "intrinsics_ratio": ratio, "outliers": {} if result.outliers is None else result.outliers.to_dict()}
 
 
 def time_pair(p, repeats: int) -> dict:  # noqa: ANN001 - HandEyeProblem

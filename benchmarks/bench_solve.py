@@ -283,11 +283,11 @@ def run_demo(repeat: int) -> tuple[dict, dict]:
             times[name].append(time.perf_counter() - t0)
             cpu[name].append(time.process_time() - c0)
     res = results["default"]
-    rounds = res.metrics.get("noise_estimation", {}).get("rounds", [])
+    rounds = [] if res.noise_estimation is None else res.noise_estimation.rounds
     info = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load_1min": os.getloadavg()[0],
             "seconds": times, "cpu_seconds": cpu, "noise_rounds": len(rounds),
             "final_iterations": res.metrics.get("iterations"),
-            "outliers": res.metrics.get("outliers")}
+            "outliers": None if res.outliers is None else res.outliers.to_dict()}
     return info, demo_snapshot(res)
 
 

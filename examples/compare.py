@@ -30,7 +30,7 @@ def main(out: Path) -> Path:
     #    results are scored on the validation configurations
     ds = fgcal.load_dataset(out / "dataset")
     staged = fgcal.solve(ds, method="staged")
-    print(f"staged: {staged.status}, validation ΔP {staged.metrics['validation_vs_truth']['position_mean_mm']:.3f} mm")
+    print(f"staged: {staged.status}, validation ΔP {staged.accuracy('truth').position_mean_mm:.3f} mm")
 
     # 3. compare both on one prepared problem (same detections, same split). learning_curve_sizes=None skips
     #    the learning curve; the default is the paper's S = 6, 10, ..., 70 capped at the calibration poses

@@ -47,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
                 opts = {"estimate_intrinsics": True} if args.estimate_intrinsics and method == "graph" else {}
                 res = fgcal.solve(ds, method, refine=refine, split_seed=seed, workers=2, **opts)
                 m = res.metrics
-                vals.append(m.get("validation_reprojection_rms_px", float("nan")))
+                v = res.validation_reprojection_rms_px
+                vals.append(float("nan") if v is None else v)
                 n_feat = m.get("features_detected", 0)
                 n_fb = m.get("markers_refine_fallback", 0)
             cells = " ".join(f"{v:.2f}" for v in vals)

@@ -133,24 +133,26 @@ def run(dataset: Path, features: list[str]) -> list[dict]:
         ds = replace(ds0, target=replace(ds0.target, features=feat))
         t0 = time.perf_counter()
         r = fgcal.solve(ds, "graph")
-        m = r.metrics
-        by_kind = m.get("validation_reprojection_rms_px_by_kind", {})
-        choice = next((c for c in m.get("choices", []) if c.get("what") == "features"), None)
-        kind = choice["chosen"] if choice else feat          # features: auto solves on the kinds it chose
-        saddle = by_kind.get("saddle", m.get("validation_reprojection_rms_px") if kind == "corners" else None)
-        groups = (m.get("noise_estimation") or {}).get("groups", {})
+        ev = r.camera_evaluation
+        by_kind = ev.rms_px_by_kind or {}
+        choice = next((c for c in r.choices if c.what == "features"), None)
+        kind = choice.chosen if choice else feat          # features: auto solves on the kinds it chose
+        saddle = by_kind.get("saddle", ev.reprojection_rms_px if kind == "corners" else None)
+        ne = r.noise_estimation
+        scale = ev.marker_corner_scale
         rows.append({"dataset": dataset.name, "features": feat, "status": r.status,
-                     "dP_mean_mm": (m.get("validation_vs_truth") or {}).get("position_mean_mm"),
-                     "val_rms_px": m.get("validation_reprojection_rms_px"), "val_saddle_rms_px": saddle,
+                     "dP_mean_mm": None if ev.vs_truth is None else ev.vs_truth.position_mean_mm,
+                     "val_rms_px": ev.reprojection_rms_px, "val_saddle_rms_px": saddle,
                      "val_by_kind_px": by_kind,
-                     "noise_px": {g: round(d["estimated"], 4) for g, d in groups.items() if g.startswith("corners")},
-                     "marker_scale_percent": (m.get("marker_corner_scale") or {}).get("scale_percent"),
-                     "marker_scale_sigma_percent": (m.get("marker_corner_scale") or {}).get("sigma_percent"),
-                     "marker_scale_estimated": (m.get("marker_corner_scale") or {}).get("estimated"),
-                     "choices": [(c.get("what"), c.get("chosen")) for c in m.get("choices", [])],
-                     "features_cv_px": {r["candidate"]: r["mean_px"] for r in choice["rows"]} if choice else None,
-                     "features_cv_se_px": {r["candidate"]: r["se_px"] for r in choice["rows"]} if choice else None,
-                     "features_note": choice.get("note") if choice else None,
+                     "noise_px": {} if ne is None else {g: round(v, 4) for g, v in ne.estimated.items()
+                                                        if g.startswith("corners")},
+                     "marker_scale_percent": None if scale is None else scale.scale_percent,
+                     "marker_scale_sigma_percent": None if scale is None else scale.sigma_percent,
+                     "marker_scale_estimated": None if scale is None else scale.estimated,
+                     "choices": [(c.what, c.chosen) for c in r.choices],
+                     "features_cv_px": {r["candidate"]: r["mean_px"] for r in choice.rows} if choice else None,
+                     "features_cv_se_px": {r["candidate"]: r["se_px"] for r in choice.rows} if choice else None,
+                     "features_note": choice.note if choice else None,
                      "seconds": time.perf_counter() - t0})
     return rows
 
@@ -177,25 +179,24 @@ def hand_eye_splits(dataset: Path, features: list[str], n_splits: int, first: in
                 continue
             if feat == "auto":          # fgcal solve's hand-eye features choice (saddle corners or both, by CV)
                 res, p = fgcal.solve_hand_eye(ds, "graph", split_seed=seed), ref
-                c = next(c for c in res.metrics["choices"] if c.get("what") == "features")
-                auto_chose = c["chosen"]
+                auto_chose = next(c for c in res.choices if c.what == "features").chosen
             else:
                 p, _ = hand_eye_problem(ds, split_seed=seed)
                 res = solve_hand_eye_problem(p, "graph", check_hand_eye_options({}))
             s = get_setup(p.setup)
             r = hand_eye_reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side], val,
                                       camera=res.camera or p.camera)
-            own = (res.metrics.get("validation") or {}).get("reprojection_rms_px")
-            scale = res.camera_evaluation.marker_corner_scale or {}
-            fc = next((c for c in res.metrics.get("choices", []) if c.get("what") == "features"), None)
+            own = None if res.validation is None else res.validation.reprojection_rms_px
+            scale = res.camera_evaluation.marker_corner_scale
+            fc = next((c for c in res.choices if c.what == "features"), None)
             last = {"dataset": dataset.name, "split_seed": seed, "features": feat, "status": res.status,
                    "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))), "val_own_rms_px": own,
-                   "marker_scale_percent": scale.get("scale_percent"),
-                   "marker_scale_sigma_percent": scale.get("sigma_percent"),
-                   "edge_shift_px": scale.get("edge_shift_px"),
-                   "choices": [(c.get("what"), c.get("chosen")) for c in res.metrics.get("choices", [])],
-                   "features_cv_px": {r["candidate"]: r.get("mean_px") for r in fc["rows"]} if fc else None,
-                   "features_cv_se_px": {r["candidate"]: r.get("se_px") for r in fc["rows"]} if fc else None,
+                   "marker_scale_percent": None if scale is None else scale.scale_percent,
+                   "marker_scale_sigma_percent": None if scale is None else scale.sigma_percent,
+                   "edge_shift_px": None if scale is None else scale.edge_shift_px,
+                   "choices": [(c.what, c.chosen) for c in res.choices],
+                   "features_cv_px": {r["candidate"]: r.get("mean_px") for r in fc.rows} if fc else None,
+                   "features_cv_se_px": {r["candidate"]: r.get("se_px") for r in fc.rows} if fc else None,
                    "seconds": time.perf_counter() - t0}
             yield last
 

@@ -53,12 +53,12 @@ def main(argv: list[str] | None = None) -> int:
             s = get_setup(p.setup)
             r = hand_eye_reprojection(ref, res.transforms[s.base_side], res.transforms[s.tool_side],
                                       ref.indices(False), camera=res.camera or p.camera)
-            groups = (res.metrics.get("noise_estimation") or {}).get("groups", {})
-            scale = res.camera_evaluation.marker_corner_scale or {}
+            ne = res.noise_estimation
+            scale = res.camera_evaluation.marker_corner_scale
             print(json.dumps({"split_seed": seed, "solve": label, "status": res.status,
                               "val_saddle_rms_px": float(np.sqrt(np.mean(r.du ** 2 + r.dv ** 2))),
-                              "sigmas": {g: v["estimated"] for g, v in groups.items()},
-                              "marker_scale_percent": scale.get("scale_percent"),
+                              "sigmas": {} if ne is None else dict(ne.estimated),
+                              "marker_scale_percent": None if scale is None else scale.scale_percent,
                               "seconds": time.perf_counter() - t0}), flush=True)
     return 0
 

@@ -84,7 +84,7 @@ def main() -> None:
         res = fgcal.solve(ds["B"])
         res.save(tmp / "result-B")
         entry = fgcal.history.add(tmp / "result-B", "ipa/ur10", db, date=DATES["B"])
-        out["calibration"] = {"entry": entry.id, "model": entry.error_model, "validation": res.metrics["validation"]}
+        out["calibration"] = {"entry": entry.id, "model": entry.error_model, "validation": res.validation.to_dict()}
         s = ds["B"].samples
         held_out = ~calibration_rows(s.split, s.pose_id, None, where="B", draw=lambda seed: split_by_pose(
             s.pose_id, 0.8, seed)[0])

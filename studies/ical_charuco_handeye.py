@@ -137,15 +137,15 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
                         "n_validation": comp.info["n_validation"],
                         "graph_px": rows["fgcal graph"].validation_reprojection_px,
                         # the default: the row the CV chose (declared camera or intrinsics refined)
-                        "default_px": cv.metrics["validation"]["reprojection_rms_px"],
+                        "default_px": cv.validation.reprojection_rms_px,
                         "default_intrinsics": "refined intrinsics" if cv.options.get("estimate_intrinsics")
                         else "declared camera",
                         # fgcal solve's default (outlier stages): its own row only when they left something out
                         "solve_px": rows["fgcal graph, outlier stages"].validation_reprojection_px
-                        if "fgcal graph, outlier stages" in rows else cv.metrics["validation"]["reprojection_rms_px"],
+                        if "fgcal graph, outlier stages" in rows else cv.validation.reprojection_rms_px,
                         "cv_sigma": cv_table.get("chosen_sigma", float("nan")),
                         "cv_mean_px": cv_table.get("mean_px", []),
-                        "guess_px": guess.metrics["validation"]["reprojection_rms_px"],
+                        "guess_px": guess.validation.reprojection_rms_px,
                         "staged_px": rows["fgcal staged"].validation_reprojection_px,
                         "graph_intrinsics_px": rows["fgcal graph, intrinsics refined"].validation_reprojection_px
                         if "fgcal graph, intrinsics refined" in rows else float("nan"),
@@ -153,9 +153,9 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
                         "best_refined": best_ref.name, "best_refined_px": best_ref.validation_reprojection_px,
                         "best_refined_intrinsics_px": best_ref_k.validation_reprojection_px
                         if best_ref_k is not None else float("nan"),
-                        "graph_held_intrinsics_px": held.metrics["validation"]["reprojection_rms_px"],
+                        "graph_held_intrinsics_px": held.validation.reprojection_rms_px,
                         "graph_dP_mm": rows["fgcal graph"].validation.get("position_mean_mm", float("nan")),
-                        "guess_dP_mm": guess.metrics["validation"].get("position_mean_mm", float("nan")),
+                        "guess_dP_mm": _or_nan(guess.validation.position_mean_mm),
                         "best_refined_dP_mm": best_ref.validation.get("position_mean_mm", float("nan")),
                         "verdict": comp.verdict(), "seconds": time.perf_counter() - t0})
     return out
@@ -231,6 +231,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  per-pose position error [mm]: {np.round(s.position_error_mm, 2).tolist()}")
         print(f"  T_base_cam:\n{r['T_base_cam']}\n  T_tool_target:\n{r['T_tool_target']}")
     return 0
+
+
+
+def _or_nan(v: float | None) -> float:
+    return float("nan") if v is None else v
 
 
 if __name__ == "__main__":

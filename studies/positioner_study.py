@@ -95,12 +95,16 @@ def residual_structure(ds) -> dict:
 
 
 def _row(name: str, res_or_eval, seconds: float, status: str = "") -> dict:
-    v = res_or_eval.metrics["validation"] if hasattr(res_or_eval, "metrics") else res_or_eval
+    v = res_or_eval.validation.to_dict() if hasattr(res_or_eval, "metrics") else res_or_eval
     return {"case": name, "status": status or getattr(res_or_eval, "status", "ok"),
             "val_mean_mm": v["position_mean_mm"], "val_rms_mm": v["position_rms_mm"],
             "val_max_mm": v["position_max_mm"], "val_mean_deg": v["orientation_mean_deg"],
             "val_max_deg": v["orientation_max_deg"], "time_s": seconds,
-            "model": res_or_eval.metrics.get("model", {}).get("model") if hasattr(res_or_eval, "metrics") else None}
+            "model": _model_name(res_or_eval) if hasattr(res_or_eval, "metrics") else None}
+
+
+def _model_name(res) -> str | None:  # noqa: ANN001 - a CalibrationResult
+    return None if res.model_values is None else res.model_values.model
 
 
 def _nominal(ds) -> dict:

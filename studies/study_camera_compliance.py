@@ -124,13 +124,13 @@ def run(cell: Cell, seed: int, models: tuple[str, ...] = MODELS) -> dict:
         t0 = time.perf_counter()
         res = solve_problem(problem, "graph", options=SolveOptions(graph=GraphOptions(model=name)))
         v = res.camera_evaluation.vs_truth
-        m = res.metrics["model"]
+        m = res.model_values
         out["models"][name] = {
             "status": res.status, "seconds": time.perf_counter() - t0,
             "val_position_mean_mm": None if v is None else v.position_mean_mm,
             "val_reprojection_rms_px": res.validation_reprojection_rms_px,
-            "c_urad_per_nm": list(m.get("compliance_urad_per_nm", {}).values()),
-            "c_sigma_urad_per_nm": list(m.get("compliance_sigma_urad_per_nm", {}).values())}
+            "c_urad_per_nm": list((m.compliance_urad_per_nm or {}).values()),
+            "c_sigma_urad_per_nm": list((m.compliance_sigma_urad_per_nm or {}).values())}
     return out
 
 

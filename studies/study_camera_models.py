@@ -63,10 +63,11 @@ def _held_out(problem, sel, log) -> list[dict]:  # noqa: ANN001
         graph = GraphOptions(model=name, model_prior_scale=scale)
         res = solve_problem(problem, "graph", options=SolveOptions(graph=graph))
         v = res.camera_evaluation.vs_truth
-        out.append({"model": res.metrics["model"]["model"], "prior_scale": scale,
+        mv = res.model_values
+        out.append({"model": mv.model, "prior_scale": scale,
                     "status": res.status, "val_reprojection_rms_px": res.validation_reprojection_rms_px,
                     "val_position_mean_mm": None if v is None else v.position_mean_mm,
-                    "compliance_urad_per_nm": res.metrics["model"].get("compliance_urad_per_nm", {})})
+                    "compliance_urad_per_nm": mv.compliance_urad_per_nm or {}})
         log(f"    held-out {out[-1]['model']}: {out[-1]['val_reprojection_rms_px']:.4f} px, "
             f"{out[-1]['val_position_mean_mm']:.4f} mm")
     return out

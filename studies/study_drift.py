@@ -74,9 +74,9 @@ def run_seed(kind: str, seed: int, args: argparse.Namespace) -> list[dict]:
                                    joint_sigma_rad=args.joint_sigma)
     res = solve_problem(prob, "graph")
     t_cal = time.perf_counter() - t0
-    ne = res.metrics["noise_estimation"]["groups"]
-    scale = ne["corners"]["estimated"] / ne["corners"]["declared"]
-    jsig = ne.get("encoder", {}).get("estimated", args.joint_sigma)
+    ne = res.noise_estimation
+    scale = ne.estimated["corners"] / ne.declared["corners"]
+    jsig = ne.estimated.get("encoder", args.joint_sigma)
     t0 = time.perf_counter()
     if args.random_poses:
         Q_chk = sample_candidates(cell, args.n_check, np.random.default_rng(500 + seed), rules, box).Q

@@ -153,13 +153,13 @@ def _solve(ds, truth: Truth, grid: np.ndarray, **kw) -> dict:  # noqa: ANN001
     c0, w0 = time.process_time(), time.perf_counter()
     res = solve_measurements(ds, **kw)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    ch = {c["what"]: c for c in res.metrics.get("choices", [])}
-    h = ch.get("harmonics")
-    return {"model": res.options.get("model"), "prior_scale": (ch.get("prior scale") or {}).get("chosen"),
+    ch = {c.what: c for c in res.choices}
+    h, ps = ch.get("harmonics"), ch.get("prior scale")
+    return {"model": res.options.get("model"), "prior_scale": None if ps is None else ps.chosen,
             "sigma_xyz": res.options.get("sigma_xyz"), "verdict": res.verdict.status if res.verdict else None,
-            "held_out_mean_mm": res.metrics["validation"]["position_mean_mm"],
+            "held_out_mean_mm": res.validation.position_mean_mm,
             "truth_grid_mean_mm": truth_error_mm(res, truth, grid), "cpu_s": cpu, "wall_s": wall,
-            "harmonics_steps": [{k: r[k] for k in ("candidate", "mean_mm", "se_mm", "chosen")} for r in h["rows"]]
+            "harmonics_steps": [{k: r[k] for k in ("candidate", "mean_mm", "se_mm", "chosen")} for r in h.rows]
             if h else None}
 
 

@@ -634,7 +634,7 @@ def graph_section(data: Path, names: dict, work: Path, log) -> dict:  # noqa: AN
         cpu80 = time.process_time() - t
         rb = solve_measurements(all_cal, model=nB, **kw)
         out[label] = {"model_80": r.options.get("model"),
-                      "held_out_mean_mm": r.metrics["validation"]["position_mean_mm"],
+                      "held_out_mean_mm": r.validation.position_mean_mm,
                       "verdict": r.verdict.status if r.verdict else None, "cpu_80_s": cpu80,
                       "model_B": rb.options.get("model"), "B_to_D_mean_mm": _transfer(rb, D),
                       "B_to_A_mean_mm": _transfer(rb, A)}
@@ -655,7 +655,7 @@ def pipeline_section(data: Path, which: str, work: Path, log) -> dict:  # noqa: 
     t, w = time.process_time(), time.time()
     r = solve_measurements(ds, cv_harmonics=True)
     out = {"series": which, "model": r.options.get("model"), "prior_scale": r.options.get("prior_scale"),
-           "sigma_xyz": r.options.get("sigma_xyz"), "held_out_mean_mm": r.metrics["validation"]["position_mean_mm"],
+           "sigma_xyz": r.options.get("sigma_xyz"), "held_out_mean_mm": r.validation.position_mean_mm,
            "verdict": r.verdict.status if r.verdict else None, "cpu_s": time.process_time() - t,
            "wall_s": time.time() - w, "load": os.getloadavg()[0]}
     if which == "B":

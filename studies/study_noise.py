@@ -40,13 +40,15 @@ FGCAL = str(ROOT / ".venv" / "bin" / "fgcal")
 
 
 def _groups(res) -> dict:
-    g = res.metrics.get("noise_estimation", {}).get("groups", {})
-    return {k: {"estimated": v["estimated"], "n": v["n"], "redundancy": round(v["redundancy"], 1),
-                "identifiable": v["identifiable"]} for k, v in g.items()}
+    ne = res.noise_estimation
+    if ne is None:
+        return {}
+    return {k: {"estimated": ne.estimated[k], "n": ne.n.get(k, 0), "redundancy": round(ne.redundancy.get(k, 0.0), 1),
+                "identifiable": ne.identifiable.get(k, False)} for k in ne.declared}
 
 
 def _rounds(res) -> int:
-    return len(res.metrics.get("noise_estimation", {}).get("rounds", []))
+    return 0 if res.noise_estimation is None else len(res.noise_estimation.rounds)
 
 
 def ical(emit, n_splits: int = 5) -> None:
@@ -161,7 +163,8 @@ def tracker(emit) -> None:
         ev = evaluate_tracker(res.robot, Xb, Xt, B.Q[val], B.T_tracker_probe[val])
         ff = fit_frames(res.robot, D.Q, D.T_tracker_probe, "pose", *sig, None, Xt, estimate_probe=False)
         evd = evaluate_tracker(res.robot, ff.T_tracker_base, ff.T_tool_probe, D.Q, D.T_tracker_probe)
-        out = {"part": "tracker", "noise_estimated": est, "model": res.metrics.get("model", {}).get("name"),
+        mv = res.model_values
+        out = {"part": "tracker", "noise_estimated": est, "model": None if mv is None else mv.model,
                "B_20_mean_mm": ev["position_mean_mm"], "B_20_orientation_mean_deg": ev["orientation_mean_deg"],
                "B_to_D_mean_mm": evd["position_mean_mm"], "seconds": round(time.perf_counter() - t0, 1)}
         if est:

@@ -114,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
                 v = res.camera_evaluation.vs_truth
                 row = {"seed": seed, "fraction": frac, "variant": name, "n_outliers": n_bad,
                        "position_mean_mm": v.position_mean_mm, "orientation_mean_deg": v.orientation_mean_deg,
-                       "status": res.status, "outliers": res.metrics.get("outliers"), "seconds": time.time() - t1,
+                       "status": res.status, "seconds": time.time() - t1,
+                       "outliers": None if res.outliers is None else res.outliers.to_dict(),
                        "iterations": len(res.history) - 1}
                 rows.append(row)
                 print(f"seed {seed} {100 * frac:4.0f} % ({n_bad:5d} corners) {name:<40} "

@@ -97,10 +97,11 @@ def _solve(ds, candidates: tuple[str, ...], **kw) -> tuple[object, float]:  # no
 
 
 def _summary(res, cpu: float) -> dict:  # noqa: ANN001 - CalibrationResult
-    val = res.metrics.get("validation") or {}
+    val = res.validation
     return {"model": res.options.get("model"), "prior_scale": res.options.get("prior_scale"),
             "sigma_xyz": res.options.get("sigma_xyz"), "sigma_rot": res.options.get("sigma_rot"),
-            "verdict": res.verdict.status if res.verdict else None, "held_out_mean_mm": val.get("position_mean_mm"),
+            "verdict": res.verdict.status if res.verdict else None,
+            "held_out_mean_mm": None if val is None else val.position_mean_mm,
             "cal_mean_mm": res.calibration_scores.position_mean_mm, "cpu_s": cpu,
             "choices_s": res.timings.get("choices"),
             "periodic_amplitude_urad": res.model_values.periodic_amplitude_urad if res.model_values else None}

@@ -54,13 +54,13 @@ UR5 = ROOT / "configs" / "robots" / "ur5.yaml"
 
 
 def _summary(res) -> dict:  # noqa: ANN001 - CalibrationResult
-    val = res.metrics.get("validation") or {}
+    val = res.validation
     return {"model": res.options.get("model"), "prior_scale": res.options.get("prior_scale"),
             "sigma_xyz": res.options.get("sigma_xyz"), "sigma_rot": res.options.get("sigma_rot"),
             "verdict": res.verdict.status if res.verdict else None,
-            "held_out_mean_mm": val.get("position_mean_mm"),
+            "held_out_mean_mm": None if val is None else val.position_mean_mm,
             "cal_mean_mm": res.calibration_scores.position_mean_mm,
-            "choices": [c["what"] + ": " + c["chosen"] for c in res.metrics.get("choices", [])],
+            "choices": [c.what + ": " + c.chosen for c in res.choices],
             "time_s": res.timings.get("wall_total"), "choices_s": res.timings.get("choices")}
 
 
@@ -91,7 +91,7 @@ def series(data: Path, work: Path, repeats: int, log) -> dict:  # noqa: ANN001
         log(f"  B timing round {k + 1}: default {td:.1f} s, fixed {tf:.1f} s, --model auto {ta:.1f} s, "
             f"before {tb:.1f} s")
     out["B_80_20"] = {"default": _summary(d), "fixed": _summary(f), "model_auto": _summary(a), "before": _summary(b)}
-    out["B_80_20"]["default"]["choice_rows"] = d.metrics.get("choices")
+    out["B_80_20"]["default"]["choice_rows"] = [c.to_dict() for c in d.choices]
     med = {k: float(np.median(v)) for k, v in out["times_s"].items()}
     out["time_ratio_default_vs_fixed"] = med["default"] / med["fixed"]
     out["time_ratio_default_vs_before"] = med["default"] / med["before"]

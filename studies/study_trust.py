@@ -107,8 +107,7 @@ def solve_row(ds_path: Path, method: str) -> dict:
     return {"status": v.status, "reason": v.reasons[0] if v.reasons and not v.ok else "",
             "failed": [c.name for c in v.checks if c.status == "fail"],
             "warned": [c.name for c in v.checks if c.status == "warn"],
-            "dP_mm": truth.get("position_mean_mm"), "choices": {c["what"]: c["chosen"] for c in
-                                                                 res.metrics.get("choices", [])},
+            "dP_mm": truth.get("position_mean_mm"), "choices": {c.what: c.chosen for c in res.choices},
             "time_s": time.perf_counter() - t0}
 
 

@@ -92,18 +92,16 @@ def _jsonable(v: Any) -> Any:
 
 def scores(res, ds) -> dict:  # noqa: ANN001 - a CalibrationResult and its Dataset
     """The row of one solve: accuracy against the truth, reprojection, verdict, chosen options."""
-    m = res.metrics
     v = res.get_verdict()
+    ev = res.camera_evaluation
     row: dict[str, Any] = {"status": v.status, "reasons": list(v.reasons)[:4], "converged": bool(res.converged),
-                           "fit_px": m.get("reprojection_rms_px"),
-                           "heldout_px": m.get("validation_reprojection_rms_px")}
-    tv = m.get("validation_vs_truth")
+                           "fit_px": res.reprojection_rms_px, "heldout_px": ev.reprojection_rms_px}
+    tv = ev.vs_truth
     if tv:
-        row.update(dP_mm=tv["position_mean_mm"], dR_deg=tv["orientation_mean_deg"])
-        nom = m.get("validation_vs_truth_nominal_model") or {}
-        row["nominal_dP_mm"] = nom.get("position_mean_mm")
-        cell = m.get("validation_vs_truth_cell") or {}
-        row["cell_dP_mm"] = cell.get("position_mean_mm")
+        row.update(dP_mm=tv.position_mean_mm, dR_deg=tv.orientation_mean_deg)
+        nom, cell = ev.vs_truth_nominal_model, ev.vs_truth_cell
+        row["nominal_dP_mm"] = None if nom is None else nom.position_mean_mm
+        row["cell_dP_mm"] = None if cell is None else cell.position_mean_mm
     elif ds.truth is not None and res.robot is None:     # hand-eye only: the transforms against the truth
         for name, T in ds.truth.transforms.items():
             if name in res.transforms:
@@ -113,11 +111,10 @@ def scores(res, ds) -> dict:  # noqa: ANN001 - a CalibrationResult and its Datas
         if tool:
             row.update(dP_mm=row[f"{tool}_mm"], dR_deg=row[f"{tool}_deg"])
     chosen = {k: res.options[k] for k in CHOSEN if res.options.get(k) is not None}
-    for key in ("choices", "defaults", "cv_choices"):     # the CV-chosen defaults, once the solvers report them
-        if key in m:
-            chosen[key] = m[key]
-    if isinstance(m.get("model"), dict) and "model" in m["model"]:
-        chosen["model"] = m["model"]["model"]
+    if res.choices:                                       # the CV-chosen defaults
+        chosen["choices"] = [c.to_dict() for c in res.choices]
+    if res.model_values is not None:
+        chosen["model"] = res.model_values.model
     row["chosen"] = _jsonable(chosen)
     return row
 

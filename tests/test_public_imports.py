@@ -94,3 +94,55 @@ def test_every_public_name_has_a_line_in_the_api_page() -> None:
     twice = sorted({n for n in rows if rows.count(n) > 1 and public.count(n) < 2})
     assert not missing + extra + twice, (f"docs/python-api.md: missing {missing}, not public {extra}, twice {twice}; "
                                           "run python tools/python_api.py --write")
+
+
+#: script -> the typed metrics keys it still reads as plain mappings (a debt, as KNOWN_INTERNAL: it only shrinks)
+KNOWN_PLAIN_READS: dict[str, set[str]] = {}
+
+
+def plain_metric_reads(path: Path) -> set[str]:
+    """The keys of :data:`fgcal.records.result.TYPED_KEYS` a script reads out of a result's ``metrics`` mapping
+    (``res.metrics["model"]``, ``res.metrics.get("choices")``, or through a name bound to ``res.metrics``) instead of
+    its typed record (``res.model_values``, ``res.choices``, ...)."""
+    from fgcal.records.result import TYPED_KEYS
+
+    tree = ast.parse(path.read_text(), filename=str(path))
+    aliases = {t.id for node in ast.walk(tree) if isinstance(node, ast.Assign)
+               and isinstance(node.value, ast.Attribute) and node.value.attr == "metrics"
+               for t in node.targets if isinstance(t, ast.Name)}
+
+    def is_metrics(e: ast.expr) -> bool:
+        return (isinstance(e, ast.Attribute) and e.attr == "metrics") or (isinstance(e, ast.Name) and e.id in aliases)
+
+    found = set()
+    for node in ast.walk(tree):
+        key = None
+        if isinstance(node, ast.Subscript) and is_metrics(node.value):
+            key = node.slice
+        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "get"
+              and is_metrics(node.func.value) and node.args):
+            key = node.args[0]
+        if isinstance(key, ast.Constant) and key.value in TYPED_KEYS:
+            found.add(key.value)
+    return found
+
+
+def test_scripts_read_the_typed_records_not_the_metrics_mapping() -> None:
+    from fgcal.records.result import TYPED_KEYS
+
+    new, stale = [], []
+    for path in _scripts():
+        key = str(path.relative_to(REPO))
+        found, known = plain_metric_reads(path), KNOWN_PLAIN_READS.get(key, set())
+        new += [f"{key}: reads metrics[{k!r}] (use result.{TYPED_KEYS[k]})" for k in sorted(found - known)]
+        stale += [f"{key}: no longer reads metrics[{k!r}]; remove it from KNOWN_PLAIN_READS"
+                  for k in sorted(known - found)]
+    assert not new + stale, "\n".join(new + stale)
+
+
+def test_the_plain_read_rule_sees_them(tmp_path: Path) -> None:
+    script = tmp_path / "s.py"
+    script.write_text("def f(res):\n    a = res.metrics['model']['model']\n    m = res.metrics\n"
+                      "    b = m.get('choices', [])\n    c = m['validation_vs_truth']\n"
+                      "    d = res.metrics['iterations'], res.metrics.get('n_images')\n")
+    assert plain_metric_reads(script) == {"model", "choices", "validation_vs_truth"}
