@@ -132,7 +132,7 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
             cv = comp.results["graph"]
             best_cf, best_ref = comp.best("OpenCV closed form"), comp.best("OpenCV + refinement")
             best_ref_k = comp.best("OpenCV + refinement (intrinsics refined)")
-            cv_table = cv.metrics.get("tool_pose_prior_cv", {})
+            cv_table = cv.tool_pose_prior_cv
             out.append({"split_seed": seed, "n_calibration": comp.info["n_calibration"],
                         "n_validation": comp.info["n_validation"],
                         "graph_px": rows["fgcal graph"].validation_reprojection_px,
@@ -143,8 +143,8 @@ def splits_study(dataset_dir: Path, n_splits: int = 5, refine: str = "subpix") -
                         # fgcal solve's default (outlier stages): its own row only when they left something out
                         "solve_px": rows["fgcal graph, outlier stages"].validation_reprojection_px
                         if "fgcal graph, outlier stages" in rows else cv.validation.reprojection_rms_px,
-                        "cv_sigma": cv_table.get("chosen_sigma", float("nan")),
-                        "cv_mean_px": cv_table.get("mean_px", []),
+                        "cv_sigma": float("nan") if cv_table is None else cv_table.chosen,
+                        "cv_mean_px": [] if cv_table is None else cv_table.mean_px.tolist(),
                         "guess_px": guess.validation.reprojection_rms_px,
                         "staged_px": rows["fgcal staged"].validation_reprojection_px,
                         "graph_intrinsics_px": rows["fgcal graph, intrinsics refined"].validation_reprojection_px

@@ -40,22 +40,22 @@ def problem(seed: int, pose_sigma: float, m: int = 18, n_val: int = 4) -> HandEy
 
 def test_nearly_exact_poses_get_a_stiff_prior():
     res = solve_hand_eye_graph(problem(0, 1e-5), loss="none", tool_pose_prior="cv")
-    cv = res.metrics["tool_pose_prior_cv"]
-    assert cv["chosen_sigma"] <= 1e-4                   # true 1e-5; the declared 1e-3 is 100x too loose
-    assert res.options["tool_pose_prior"] == "cv" and res.options["tool_sigma_m"] == cv["chosen_sigma"]
-    assert cv["mean_px"][0] < cv["mean_px"][-1]           # the loosest prior overfits the poses
+    cv = res.tool_pose_prior_cv
+    assert cv.chosen <= 1e-4                   # true 1e-5; the declared 1e-3 is 100x too loose
+    assert res.options["tool_pose_prior"] == "cv" and res.options["tool_sigma_m"] == cv.chosen
+    assert cv.mean_px[0] < cv.mean_px[-1]           # the loosest prior overfits the poses
 
 
 def test_really_noisy_poses_do_not_get_the_stiffest_prior():
     res = solve_hand_eye_graph(problem(3, 3e-3), loss="none", tool_pose_prior="cv")
-    cv = res.metrics["tool_pose_prior_cv"]
-    assert cv["chosen_sigma"] >= 1e-3                   # true 3e-3
-    assert cv["mean_px"][-1] < cv["mean_px"][0] - cv["se_px"][0]
+    cv = res.tool_pose_prior_cv
+    assert cv.chosen >= 1e-3                   # true 3e-3
+    assert cv.mean_px[-1] < cv.mean_px[0] - cv.se_px[0]
 
 
 def test_declared_sigmas_are_used_by_default_and_add_no_cv():
     res = solve_hand_eye_graph(problem(4, 1e-4, m=8, n_val=2), loss="none")
-    assert "tool_pose_prior_cv" not in res.metrics and res.options["tool_sigma_m"] == 1e-3
+    assert res.tool_pose_prior_cv is None and res.options["tool_sigma_m"] == 1e-3
 
 
 def test_undeclared_sigmas_are_chosen_by_cv_by_default():

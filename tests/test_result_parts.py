@@ -330,3 +330,20 @@ def test_every_typed_key_has_its_reader():
     res.metrics["per_image_rms_px"] = [0.41]
     with pytest.raises(InputError, match=r"metrics.per_image_rms_px: expected image name -> RMS"):
         _ = res.per_image_rms_px
+
+
+def test_the_tool_pose_prior_cv_is_typed_and_saved_as_before(tmp_path):
+    from fgcal.records.tool_prior import ToolPriorSelection
+
+    sel = ToolPriorSelection(np.array([0.0, 1e-4]), np.array([0.52, 0.47]), np.array([0.02, 0.0]),
+                             np.array([[0.5, 0.54], [0.46, 0.48]]), 1e-4, 1e-4, 4)
+    res = _result()
+    assert res.tool_pose_prior_cv is None
+    res.metrics["tool_pose_prior_cv"] = sel.to_dict()           # as the hand-eye graph records it
+    back = load_result(res.save(tmp_path / "r"))
+    cv = back.tool_pose_prior_cv
+    assert (cv.k, cv.chosen, cv.best) == (4, 1e-4, 1e-4) and cv.images_px.shape == (2, 2)
+    assert back.metrics["tool_pose_prior_cv"] == sel.to_dict() and list(cv.to_dict()) == list(sel.to_dict())
+    back.metrics["tool_pose_prior_cv"] = {"k": 4, "chosen_sigma": 1e-4}
+    with pytest.raises(InputError, match=r"metrics.tool_pose_prior_cv: expected a mapping of \['rule', 'k'"):
+        _ = back.tool_pose_prior_cv

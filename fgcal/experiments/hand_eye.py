@@ -175,15 +175,15 @@ def _fgcal_row(p: HandEyeProblem, T_ct: np.ndarray, used: np.ndarray, name: str,
 
 def _tool_prior_note(graph: CalibrationResult) -> str:
     """Which tool-pose prior the fgcal graph used, in words."""
-    o, cv = graph.options, graph.metrics.get("tool_pose_prior_cv")
+    o, cv = graph.options, graph.tool_pose_prior_cv
     sig = o.get("tool_sigma_m")
-    if "noise_estimation" in graph.metrics:
+    if graph.noise_estimation is not None:
         return (f"fgcal graph: tool-pose sigmas estimated from the residuals (estimate_noise): {sig:g} m / "
                 f"{o.get('tool_sigma_rad'):g} rad")
     what = ("held at the robot's report (sigma 0)" if sig == 0 else
             f"prior sigma {sig:g} m / {o.get('tool_sigma_rad'):g} rad")
     if cv:
-        return (f"fgcal graph: tool poses {what}, chosen by {cv['k']}-fold cross-validation on the calibration "
-                f"images (best mean {min(cv['mean_px']):.3f} px at sigma {cv['best_sigma']:g}; rule: the strongest "
+        return (f"fgcal graph: tool poses {what}, chosen by {cv.k}-fold cross-validation on the calibration "
+                f"images (best mean {min(cv.mean_px):.3f} px at sigma {cv.best:g}; rule: the strongest "
                 "prior within one paired standard error)")
     return f"fgcal graph: tool poses {what}, as declared in dataset.yaml"

@@ -46,6 +46,7 @@ from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.scales import TargetScaleEvidence
+from fgcal.records.tool_prior import ToolPriorSelection
 from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict, verdict_for
 from fgcal.records.warnings import Warnings
@@ -243,6 +244,8 @@ class CalibrationResult:
     validation = _typed_part("validation", Validation, "The scores on the validation rows or images")
     calibration_scores = _typed_part("calibration", Validation,
                                      "The scores on the calibration rows of a tracker solve (a Validation record)")
+    tool_pose_prior_cv = _typed_part("tool_pose_prior_cv", ToolPriorSelection,
+                                     "The hand-eye graph's tool-pose prior chosen by cross-validation")
     target_scale_evidence = _typed_part("target_scale_evidence", TargetScaleEvidence,
                                         "The printed target's scale against the robot's nominal dimensions")
 
@@ -417,6 +420,7 @@ TYPED_KEYS: dict[str, str] = {
     "choices": "choices", "noise_estimation": "noise_estimation", "outliers": "outliers", "bootstrap": "bootstrap",
     "frame_check": "frame_check", "model_selection": "model_selection", "model": "model_values",
     "validation": "validation", "calibration": "calibration_scores", "target_scale_evidence": "target_scale_evidence",
+    "tool_pose_prior_cv": "tool_pose_prior_cv",
     "warnings": "warnings", "reprojection_rms_px": "reprojection_rms_px", "per_image_rms_px": "per_image_rms_px",
     **{key: f"camera_evaluation.{name}" for name, key in SAVED_KEYS.items()}}
 

@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.records.tool_prior import ToolPriorSelection
 from fgcal.solvers.core.model_selection import grouped_kfold, one_standard_error
 
 log = logging.getLogger(__name__)
@@ -42,33 +42,6 @@ MIN_TRAIN_IMAGES = 3
 #: accepted values of the ``tool_pose_prior`` option: "auto" = "declared" when dataset.yaml declares both
 #: tool-pose sigmas, else "cv"
 TOOL_POSE_PRIORS = ("auto", "declared", "cv")
-
-
-@dataclass
-class ToolPriorSelection:
-    """The cross-validation table and the chosen prior.
-
-    Attributes:
-        sigmas: candidate sigmas (m and rad); mean_px: mean over the calibration images of the left-out
-            image's reprojection RMS [px]; se_px: standard error of the paired per-image difference to the best
-            candidate [px] (0 for the best); images_px: (n_sigmas, n_images) per-image RMS [px].
-        chosen: the chosen sigma (m and rad); best: the sigma with the lowest mean; k: number of folds.
-    """
-
-    sigmas: np.ndarray
-    mean_px: np.ndarray
-    se_px: np.ndarray
-    images_px: np.ndarray
-    chosen: float
-    best: float
-    k: int
-
-    def to_dict(self) -> dict:
-        return {"rule": "strongest prior within one paired standard error of the best (grouped k-fold on "
-                        "the calibration images, per-image scores through the reported tool poses)",
-                "k": self.k, "chosen_sigma": self.chosen, "best_sigma": self.best,
-                "sigmas": self.sigmas.tolist(), "mean_px": self.mean_px.tolist(), "se_px": self.se_px.tolist(),
-                "images_px": self.images_px.tolist()}
 
 
 def select_tool_prior(solve: Callable[[float], object], scorer: Callable[[object], dict[int, float]],
