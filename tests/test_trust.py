@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from fgcal.io.robot_file import load_robot
+from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.verdict import CALIBRATED, NOT_TRUSTED
 from fgcal.sim.corners import simulate_corner_problem
@@ -154,8 +155,8 @@ def test_kinematic_fit_check_trips_when_readings_do_not_explain_the_images():
 
 def test_noise_inflation_warns_and_clean_noise_passes():
     def est(s):
-        return {"groups": {"corners": {"declared": 0.3, "estimated": 0.3, "identifiable": True},
-                           "encoder": {"declared": 1e-4, "estimated": s * 1e-4, "identifiable": True}}}
+        return NoiseEstimate({"corners": 0.3, "encoder": 1e-4}, {"corners": 0.3, "encoder": s * 1e-4},
+                             identifiable={"corners": True, "encoder": True})
     assert trust.noise_inflation(est(1.1)).status == "pass"
     c = trust.noise_inflation(est(13.0), used=False)
     assert c.status == "warn" and "encoder" in c.reason and "declared" in c.reason

@@ -143,8 +143,8 @@ def check_cell(result: CalibrationResult) -> PlanCell:
     noise = calibration_noise(result)
     refine = result.metrics.get("refine")
     model = refine if refine in NOISE_MODEL and result.metrics.get("detection") != "corners.csv" else None
-    groups = (result.metrics.get("noise_estimation") or {}).get("groups") or {}
-    sigma = float((groups.get("corners") or {}).get("estimated") or result.options.get("pixel_sigma_px")
+    ne = result.noise_estimation
+    sigma = float((None if ne is None else ne.estimated.get("corners")) or result.options.get("pixel_sigma_px")
                   or NOISE_DEFAULTS.pixel_sigma_px)
     return PlanCell(result.robot, result.setup, result.camera, result.marker_map, result.transforms[s.base_side],
                     result.transforms[s.tool_side], sigma if model is None else 0.3,

@@ -18,6 +18,7 @@ import numpy as np
 
 from fgcal.io.markdown import markdown_table
 from fgcal.kinematics.lie import log_so3
+from fgcal.records.noise_estimate import UNITS
 from fgcal.records.scales import MarkerCornerScale
 
 #: per-image rows shown in report.md (worst first); the full list is in calibration.yaml
@@ -215,11 +216,11 @@ def _solve_rows(result: Any) -> list[list[Any]]:
     if result.residuals is not None and len(result.residuals.du):
         rms = ", ".join(f"{k} {v:.4g}" for k, v in result.residuals.rms_by_column().items())
         rows.append(["residual RMS per column", f"{rms} ({len(result.residuals.du)} residuals)"])
-    noise = m.get("noise_estimation")
-    if isinstance(noise, Mapping) and isinstance(noise.get("groups"), Mapping):
-        parts = [f"{g} {_num(d, 'estimated'):.4g} {d.get('unit', '')} (declared {_num(d, 'declared'):.4g})"
-                 for g, d in noise["groups"].items() if isinstance(d, Mapping)]
-        rows.append(["noise estimate" + (" (used)" if noise.get("used") else " (not used)"), "; ".join(parts)])
+    noise = result.noise_estimation
+    if noise is not None:
+        parts = [f"{g} {float(noise.estimated[g]):.4g} {UNITS.get(g, '')} (declared {float(d):.4g})"
+                 for g, d in noise.declared.items()]
+        rows.append(["noise estimate" + (" (used)" if noise.used else " (not used)"), "; ".join(parts)])
     scale = result.target_scale_evidence
     if scale is not None:
         rows.append(["target scale", f"{float(scale.scale):.5f} ± {float(scale.sigma):.5f}"])

@@ -527,7 +527,8 @@ def choose_refit(result: CalibrationResult, folds: Sequence[np.ndarray] | None
     def at(k: float | None) -> tuple[int, Callable[[], CalibrationResult]]:
         p, rej = refit_rejections(start, k)
         return rej.corners.get("refit", 0), lambda: refit(start, k, (p, rej))[0]
-    n0 = result.metrics.get("outliers", {}).get("corners_dropped", {}).get("refit", 0)
+    out = result.outliers
+    n0 = (out.corners_dropped or {}).get("refit", 0) if out is not None else 0
     score = result._graph_inputs[0]     # noqa: SLF001 - the corners the declared threshold keeps
     c, chosen, ms, _ = choose_refit_threshold(k0, result, n0, at, folds, score.image_names, score=score)
     return c, chosen, ms

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.verdict import FAIL, PASS, SKIP, WARN, Check, diagnose  # noqa: F401 - re-exported
 
@@ -214,19 +215,18 @@ def tool_pose_consistency(correction_mm: float, correction_deg: float, sigma_m: 
     return Check("tool_poses", FAIL if ratio > TOOL_POSE_FAIL else WARN, summary, reason, advice, values)
 
 
-def noise_inflation(noise_estimation: Mapping | None, used: bool | None = None) -> Check:
+def noise_inflation(noise_estimation: NoiseEstimate | None, used: bool | None = None) -> Check:
     """A noise group estimated several times above its declared sigma: misfit taken for noise (a warning).
 
-    ``noise_estimation``: ``result.metrics["noise_estimation"]`` (:class:`fgcal.solvers.core.noise.NoiseEstimate`);
+    ``noise_estimation``: the result's (:attr:`~fgcal.records.result.CalibrationResult.noise_estimation`);
     ``used``: whether the solve kept the estimated sigmas (the cross-validated choice), None if not decided.
     """
-    if not noise_estimation or not noise_estimation.get("groups"):
+    ne = noise_estimation
+    if ne is None or not ne.declared:
         return Check("noise", SKIP, "the noise was not estimated")
-    inflated = {g: d["estimated"] / d["declared"] for g, d in noise_estimation["groups"].items()
-                if d.get("identifiable") and d["declared"] > 0
-                and d["estimated"] / d["declared"] > NOISE_INFLATION_WARN}
-    groups = ", ".join(f"{g} x{s:.2f}" for g, s in ((g, d["estimated"] / d["declared"])
-                                                   for g, d in noise_estimation["groups"].items()))
+    inflated = {g: ne.estimated[g] / d for g, d in ne.declared.items()
+                if ne.identifiable.get(g, False) and d > 0 and ne.estimated[g] / d > NOISE_INFLATION_WARN}
+    groups = ", ".join(f"{g} x{s:.2f}" for g, s in ((g, ne.estimated[g] / d) for g, d in ne.declared.items()))
     if not inflated:
         return Check("noise", PASS, f"estimated / declared sigma: {groups}", values={"scales": groups})
     what = ", ".join(f"the {g} sigma {s:.1f}x its declared value" for g, s in inflated.items())
@@ -537,8 +537,8 @@ def camera_checks(result: Any, problem: Any, cv_ms: Mapping[str, float] | None =
         tol = (getattr(result.robot_nominal, "extra", None) or {}).get("calibration_tolerance")
         checks += plausibility(result.robot_nominal, result.robot, Q, tol)
         checks.append(target_scale(result.target_scale_evidence, tol, hint))
-    ne = result.metrics.get("noise_estimation") if result.metrics else None
-    checks.append(noise_inflation(ne, None if not ne else ne.get("used")))
+    ne = result.noise_estimation
+    checks.append(noise_inflation(ne, None if ne is None else ne.used))
     if getattr(problem, "camera_sigma", None) is not None:
         checks.append(intrinsics_fit(getattr(problem, "camera_rms_px", None), problem.pixel_sigma_px,
                                      "fgcal's calibration from the calibration images"))
@@ -566,8 +566,8 @@ def tracker_checks(result: Any, Q_cal: np.ndarray, calibration_mm: Mapping[str, 
         tol = (getattr(result.robot_nominal, "extra", None) or {}).get("calibration_tolerance")
         checks += plausibility(result.robot_nominal, result.robot, Q_cal, tol)
         checks.append(kinematic_scale(result.robot_nominal, result.robot, Q_cal, tol, "the tracker's length unit"))
-    ne = result.metrics.get("noise_estimation") if result.metrics else None
-    checks.append(noise_inflation(ne, None if not ne else ne.get("used")))
+    ne = result.noise_estimation
+    checks.append(noise_inflation(ne, None if ne is None else ne.used))
     return checks
 
 

@@ -38,6 +38,7 @@ from fgcal.io.history_db import (
     parse_robot_id,
 )
 from fgcal.kinematics.lie import log_so3
+from fgcal.records.noise_estimate import UNITS
 from fgcal.records.result import CalibrationResult, load_result, plain
 
 #: the files of a result folder a history entry keeps (residuals.csv is left out: large, and not needed)
@@ -85,7 +86,7 @@ def record_of(result: CalibrationResult) -> dict:
         summary = {} if scores is None else scores.to_dict()
         if "position_mean_mm" in summary:
             heldout[key] = {k: summary[k] for k in _HELDOUT_KEYS if k in summary}
-    groups = (result.metrics.get("noise_estimation") or {}).get("groups") or {}
+    ne = result.noise_estimation
     return plain({
         "format": RECORD_FORMAT, "method": result.method, "setup": result.setup_name,
         "error_model": error_model_of(result), "verdict": v.status, "verdict_reasons": list(v.reasons),
@@ -94,7 +95,8 @@ def record_of(result: CalibrationResult) -> dict:
                        zip(names, result.parameter_values, result.parameter_sigmas, strict=True)],
         "transforms": {k: _pose_record(result, k) for k in result.transforms},
         "intrinsics": intr, "heldout": heldout,
-        "noise": {g: {"estimated": d.get("estimated"), "unit": d.get("unit")} for g, d in groups.items()},
+        "noise": {} if ne is None else {g: {"estimated": v, "unit": UNITS.get(g, "")}
+                                        for g, v in ne.estimated.items()},
         "predicted_position_error_mm": v.predicted_position_error_mm,
         "hand_eye_refit": result.metrics.get("hand_eye_refit"),
         "dataset": (result.options or {}).get("dataset")}, nan_as_none=True)

@@ -489,15 +489,14 @@ def calibration_noise(result: CalibrationResult) -> dict[str, float]:
     """The noise a calibration ended with (its estimated sigmas, else the ones it used): ``corner_scale``
     (estimated / declared corner sigma), ``joint_sigma_rad`` (None if unknown), ``sigma_xyz`` [m], ``sigma_rot``
     [rad] (tracker results)."""
-    groups = (result.metrics.get("noise_estimation") or {}).get("groups") or {}
+    ne = result.noise_estimation
+    est, declared = ({}, {}) if ne is None else (ne.estimated, ne.declared)
     opts = result.options or {}
 
     def estimated(group: str, fallback: float | None) -> float | None:
-        g = groups.get(group)
-        return float(g["estimated"]) if g and g.get("estimated") else fallback
+        return float(est[group]) if est.get(group) else fallback
 
-    c = groups.get("corners")
-    scale = float(c["estimated"]) / float(c["declared"]) if c and c.get("declared") else 1.0
+    scale = float(est["corners"]) / float(declared["corners"]) if declared.get("corners") else 1.0
     return {"corner_scale": scale, "joint_sigma_rad": estimated("encoder", opts.get("joint_sigma_rad")),
             "sigma_xyz": estimated("tracker_position", opts.get("sigma_xyz")),
             "sigma_rot": estimated("tracker_rotation", opts.get("sigma_rot"))}

@@ -1369,7 +1369,7 @@ def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[st
         checks.append(held_out(ms(val), ref, what, "px"))
     else:
         checks.append(Check("held_out", SKIP, "no validation images"))
-    checks.append(noise_inflation(result.metrics.get("noise_estimation") if result.metrics else None))
+    checks.append(noise_inflation(result.noise_estimation))
     m, o = result.metrics or {}, result.options or {}
     if "tool_pose_correction_mean_mm" in m:
         checks.append(tool_pose_consistency(float(m["tool_pose_correction_mean_mm"]),
