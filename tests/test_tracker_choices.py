@@ -62,7 +62,7 @@ def test_default_solve_records_every_choice_with_its_cv_evidence(small_default):
     assert held.values["reference"] == "cross-validation on the calibration rows"
     assert res.timings["choices"] > 0
     # the report's Choices table lists every candidate with its left-out mean [mm]
-    rows = {r[0]: r for r in choices_rows(res.metrics)}
+    rows = {r[0]: r for r in choices_rows(res.choices)}
     assert rows["model"][1] == model.chosen and "frames" in rows["model"][3] and " mm" in rows["model"][3]
 
 

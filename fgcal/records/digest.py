@@ -18,6 +18,7 @@ import numpy as np
 
 from fgcal.io.markdown import markdown_table
 from fgcal.kinematics.lie import log_so3
+from fgcal.records.choices import Choice
 from fgcal.records.noise_estimate import UNITS
 from fgcal.records.scales import MarkerCornerScale
 
@@ -95,15 +96,14 @@ CHOICES_COLUMNS = ["choice", "chosen", "baseline", "left-out RMS per candidate [
                    "note"]
 
 
-def choices_rows(metrics: Mapping) -> list[list[Any]]:
-    """Rows of ``metrics["choices"]``: each data-dependent default and its cross-validation evidence."""
+def choices_rows(choices: Sequence[Choice]) -> list[list[Any]]:
+    """Rows of a result's choices (:attr:`~fgcal.records.result.CalibrationResult.choices`): each data-dependent
+    default and its cross-validation evidence."""
     rows = []
-    for c in metrics.get("choices") or []:
-        if not isinstance(c, Mapping):
-            continue
+    for c in choices:
         cands = []
-        u = str(c.get("unit") or "px")   # the tracker's choices are in mm (left-out mean position error)
-        for r in c.get("rows") or []:
+        u = c.unit or "px"   # the tracker's choices are in mm (left-out mean position error)
+        for r in c.rows:
             try:
                 text = f"{r['candidate']} {float(r[f'mean_{u}']):.3f}"
                 if r.get(f"se_{u}"):
@@ -113,8 +113,7 @@ def choices_rows(metrics: Mapping) -> list[list[Any]]:
             except (KeyError, TypeError, ValueError):
                 continue
             cands.append(text + (" (chosen)" if r.get("chosen") else ""))
-        rows.append([str(c.get("what", "")), str(c.get("chosen", "")), str(c.get("baseline", "")),
-                     "; ".join(cands) or None, str(c.get("note") or "") or None])
+        rows.append([c.what, c.chosen, c.baseline, "; ".join(cands) or None, c.note or None])
     return rows
 
 
@@ -279,7 +278,7 @@ def result_markdown(result: Any, folder: str = ".", dataset: str | None = None) 
         out += ["## Checks", "", markdown_table(CHECKS_COLUMNS, checks_rows(v),
                                                 note="docs/trust.md: what each check measures and its thresholds."),
                 ""]
-    choices = choices_rows(result.metrics)
+    choices = choices_rows(result.choices)
     if choices:
         out += ["## Choices", "", markdown_table(CHOICES_COLUMNS, choices,
                                                  note="Defaults decided on this dataset by grouped cross-validation "

@@ -42,7 +42,7 @@ def verdict_tables(comp: Comparison) -> list[Table]:
     if checks:
         tables.append(Table("checks", "Checks", ["method", *CHECKS_COLUMNS], checks,
                             "The checks of the result against its data, failed ones first (docs/trust.md)."))
-    choices = [[name, *row] for name, res in runs for row in choices_rows(res.metrics)]
+    choices = [[name, *row] for name, res in runs for row in choices_rows(res.choices)]
     if choices:
         tables.append(Table("choices", "Choices", ["method", *CHOICES_COLUMNS], choices,
                             "Defaults decided on this dataset by grouped cross-validation over the calibration "
