@@ -65,11 +65,15 @@ def test_examples_have_no_debt() -> None:
     assert not [k for k in KNOWN_INTERNAL if k.startswith("examples/")]
 
 
+def _script(folder: Path, text: str) -> Path:
+    (folder / "s.py").write_text(text)
+    return folder / "s.py"
+
+
 def test_the_rule_sees_internal_imports(tmp_path: Path) -> None:
-    script = tmp_path / "s.py"
-    script.write_text("import fgcal\nfrom fgcal import compare, not_public\nfrom fgcal.experiments.compare import x\n"
-                      "def f():\n    from fgcal.solvers.camera.graph import GraphOptions\n"
-                      "    import fgcal.vision.camera\n")
+    script = _script(tmp_path, "import fgcal\nfrom fgcal import compare, not_public\n"
+                     "from fgcal.experiments.compare import x\ndef f():\n"
+                     "    from fgcal.solvers.camera.graph import GraphOptions\n    import fgcal.vision.camera\n")
     assert internal_imports(script) == {"fgcal.not_public", "fgcal.solvers.camera.graph", "fgcal.vision.camera"}
 
 
@@ -141,8 +145,7 @@ def test_scripts_read_the_typed_records_not_the_metrics_mapping() -> None:
 
 
 def test_the_plain_read_rule_sees_them(tmp_path: Path) -> None:
-    script = tmp_path / "s.py"
-    script.write_text("def f(res):\n    a = res.metrics['model']['model']\n    m = res.metrics\n"
-                      "    b = m.get('choices', [])\n    c = m['validation_vs_truth']\n"
-                      "    d = res.metrics['iterations'], res.metrics.get('n_images')\n")
+    script = _script(tmp_path, "def f(res):\n    a = res.metrics['model']['model']\n    m = res.metrics\n"
+                     "    b = m.get('choices', [])\n    c = m['validation_vs_truth']\n"
+                     "    d = res.metrics['iterations'], res.metrics.get('n_images')\n")
     assert plain_metric_reads(script) == {"model", "choices", "validation_vs_truth"}
