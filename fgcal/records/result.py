@@ -45,8 +45,11 @@ from fgcal.records.model_selection import SelectionResult
 from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
+from fgcal.records.scales import TargetScaleEvidence
+from fgcal.records.tool_prior import ToolPriorSelection
 from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict, verdict_for
+from fgcal.records.warnings import Warnings
 from fgcal.validate import show
 
 
@@ -241,6 +244,10 @@ class CalibrationResult:
     validation = _typed_part("validation", Validation, "The scores on the validation rows or images")
     calibration_scores = _typed_part("calibration", Validation,
                                      "The scores on the calibration rows of a tracker solve (a Validation record)")
+    tool_pose_prior_cv = _typed_part("tool_pose_prior_cv", ToolPriorSelection,
+                                     "The hand-eye graph's tool-pose prior chosen by cross-validation")
+    target_scale_evidence = _typed_part("target_scale_evidence", TargetScaleEvidence,
+                                        "The printed target's scale against the robot's nominal dimensions")
 
     set_noise_estimation = _part_setter("noise_estimation", NoiseEstimate)
     set_outliers = _part_setter("outliers", OutlierSummary)
@@ -249,6 +256,7 @@ class CalibrationResult:
     set_model_values = _part_setter("model", ModelValues)
     set_validation = _part_setter("validation", Validation)
     set_calibration_scores = _part_setter("calibration", Validation)
+    set_target_scale_evidence = _part_setter("target_scale_evidence", TargetScaleEvidence)
 
     @property
     def camera_evaluation(self) -> CameraEvaluation:
@@ -268,21 +276,18 @@ class CalibrationResult:
             self.metrics[key] = value
 
     @property
-    def warnings(self) -> list[str]:
-        """What the solve warns of (``metrics["warnings"]``, a new list; empty when none was recorded); not a list
-        of texts is an InputError naming ``metrics.warnings``."""
-        texts = self.metrics.get("warnings", [])
-        if not isinstance(texts, list) or not all(isinstance(t, str) for t in texts):
-            raise InputError(f"metrics.warnings: expected a list of texts, got {show(texts)}")
-        return list(texts)
+    def warnings(self) -> Warnings:
+        """What the solve warns of (``metrics["warnings"]``: :class:`~fgcal.records.warnings.Warnings`, empty when
+        none was recorded); not a list of texts is an InputError naming ``metrics.warnings``."""
+        return Warnings.from_dict(self.metrics.get("warnings", []), "metrics.warnings")
 
-    def set_warnings(self, texts: Sequence[str]) -> None:
-        """Record ``texts`` in ``metrics["warnings"]`` (in place of those before)."""
-        self.metrics["warnings"] = [str(t) for t in texts]
+    def set_warnings(self, warnings: Warnings) -> None:
+        """Record ``warnings`` in ``metrics["warnings"]`` (in place of those before)."""
+        self.metrics["warnings"] = warnings.to_dict()
 
     def add_warning(self, text: str) -> None:
         """Record one more warning after those recorded (a new list: a result copied from this one keeps its own)."""
-        self.set_warnings([*self.warnings, text])
+        self.set_warnings(self.warnings.added(text))
 
     def set_bootstrap(self, summary: BootstrapSummary) -> None:
         """Record ``summary`` in ``metrics["bootstrap"]`` and in the verdict when there is one."""
@@ -321,6 +326,17 @@ class CalibrationResult:
         """RMS corner residual [px] on the calibration images (None without images)."""
         v = self.metrics.get("reprojection_rms_px")
         return None if v is None else float(v)
+
+    @property
+    def per_image_rms_px(self) -> dict[str, float] | None:
+        """RMS corner residual [px] of each calibration image by name (None when not recorded: a staged solve, a
+        file written before it); not a mapping of numbers is an InputError naming ``metrics.per_image_rms_px``."""
+        d = self.metrics.get("per_image_rms_px")
+        if d is None:
+            return None
+        if not isinstance(d, dict) or not all(isinstance(v, int | float) for v in d.values()):
+            raise InputError(f"metrics.per_image_rms_px: expected image name -> RMS [px], got {show(d)}")
+        return {str(k): float(v) for k, v in d.items()}
 
     @property
     def validation_reprojection_rms_px(self) -> float | None:
@@ -396,6 +412,17 @@ class CalibrationResult:
         from fgcal.records.digest import result_markdown
 
         return result_markdown(self, str(folder), dataset)
+
+
+#: each ``metrics`` key that has a typed record or view -> the :class:`CalibrationResult` attribute that reads it
+#: (what scripts read instead of the mapping: tests/test_public_imports.py)
+TYPED_KEYS: dict[str, str] = {
+    "choices": "choices", "noise_estimation": "noise_estimation", "outliers": "outliers", "bootstrap": "bootstrap",
+    "frame_check": "frame_check", "model_selection": "model_selection", "model": "model_values",
+    "validation": "validation", "calibration": "calibration_scores", "target_scale_evidence": "target_scale_evidence",
+    "tool_pose_prior_cv": "tool_pose_prior_cv",
+    "warnings": "warnings", "reprojection_rms_px": "reprojection_rms_px", "per_image_rms_px": "per_image_rms_px",
+    **{key: f"camera_evaluation.{name}" for name, key in SAVED_KEYS.items()}}
 
 
 def load_result(folder: str | Path) -> CalibrationResult:
