@@ -16,6 +16,7 @@ import pytest
 
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.setup import get_setup
+from fgcal.records.choices import Choice
 from fgcal.records.verdict import CALIBRATED, NOT_TRUSTED
 from fgcal.solvers.core import trust
 from fgcal.solvers.hand_eye.hand_eye_only import HandEyeProblem, check_hand_eye_options, solve_hand_eye_problem
@@ -60,11 +61,11 @@ def test_a_declared_camera_the_images_refute_is_not_trusted_and_a_right_one_is_c
         rows["declared camera"]["hand_eye_sigma_mm"]["T_tool_cam"]
 
 
-def _choice(ratio: float, lower: float, chosen: str = "refined intrinsics") -> dict:
-    return {"what": "intrinsics", "chosen": chosen, "rows": [
+def _choice(ratio: float, lower: float, chosen: str = "refined intrinsics") -> Choice:
+    return Choice("intrinsics", "declared camera", chosen, [
         {"candidate": "declared camera", "mean_px": 0.7 * ratio, "se_px": 0.05},
         {"candidate": "refined intrinsics", "mean_px": 0.7, "se_px": 0.0, "declared_over_refined": ratio,
-         "declared_over_refined_lower": lower, "n_pairs": 20}]}
+         "declared_over_refined_lower": lower, "n_pairs": 20}])
 
 
 def test_only_a_wide_margin_beyond_chance_fails():
@@ -72,5 +73,5 @@ def test_only_a_wide_margin_beyond_chance_fails():
     assert trust.declared_camera(_choice(1.8, 0.97)).status == "warn"        # large but within chance
     assert trust.declared_camera(_choice(1.05, 1.01)).status == "warn"       # beyond chance but small: refined
     assert trust.declared_camera(_choice(1.0, 0.9, "declared camera")).status == "pass"
-    assert trust.declared_camera({"what": "intrinsics", "chosen": "declared camera", "note": "too few"}).status == \
-        "skip"
+    skipped = trust.declared_camera(Choice("intrinsics", "declared camera", "declared camera", note="too few"))
+    assert skipped.status == "skip" and "too few" in skipped.summary

@@ -192,7 +192,7 @@ def staged_verdict(problem: VisionProblem, options: SolveOptions | None, staged:
 
         choice = camera_refutation(problem, options, staged)
         staged.add_choices([choice], replace=True)
-        extra = [camera_refuted(choice.to_dict(), "staged")]
+        extra = [camera_refuted(choice, "staged")]
     checks = camera_checks(staged, problem) if options.trust_checks else []
     staged.verdict = verdict_for(staged, problem, checks, extra)
     return staged

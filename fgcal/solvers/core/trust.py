@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from fgcal.records.choices import Choice
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.verdict import FAIL, PASS, SKIP, WARN, Check, diagnose  # noqa: F401 - re-exported
@@ -388,15 +389,20 @@ def target_scale(evidence: TargetScaleEvidence | None, tolerance: Mapping | None
         "(fx, fy) can do the same: --estimate-intrinsics", values)
 
 
-def camera_refuted(choice: Mapping, method: str) -> Check:
-    """A declared camera against cross-validation (``choice``: the ``intrinsics`` :class:`fgcal.solvers.core.choices.
-    Choice` as a dict): when refining the intrinsics predicts left-out calibration images better by more than one
+def _camera_kept(choice: Choice, rows: dict) -> Check:
+    """The intrinsics check when the CV did not refute the declared camera (or did not run: why in ``choice.note``)."""
+    return Check("intrinsics", PASS if rows else SKIP, "the declared camera: " + (
+        "refining its intrinsics does not predict left-out calibration images better" if rows else
+        choice.note), values={"rows": list(rows.values())})
+
+
+def camera_refuted(choice: Choice, method: str) -> Check:
+    """A declared camera against cross-validation (``choice``: the ``intrinsics``
+    :class:`~fgcal.records.choices.Choice`): when refining the intrinsics predicts left-out calibration images better by more than one
     paired standard error, the declared camera is refuted — a failure for a method that keeps it (staged)."""
-    rows = {r["candidate"]: r for r in choice.get("rows", [])}
-    if choice.get("chosen") != "refined intrinsics" or len(rows) < 2:
-        return Check("intrinsics", PASS if rows else SKIP, "the declared camera: " + (
-            "refining its intrinsics does not predict left-out calibration images better" if rows else
-            choice.get("note", "not cross-validated")), values={"rows": list(rows.values())})
+    rows = {r["candidate"]: r for r in choice.rows}
+    if choice.chosen != "refined intrinsics" or len(rows) < 2:
+        return _camera_kept(choice, rows)
     d, r = rows.get("declared camera", {}), rows["refined intrinsics"]
     summary = (f"left-out calibration images: {d.get('mean_px', float('nan')):.3f} px with the declared camera, "
                f"{r['mean_px']:.3f} px with refined intrinsics (paired SE {d.get('se_px', float('nan')):.3f} px)")
@@ -408,10 +414,10 @@ def camera_refuted(choice: Mapping, method: str) -> Check:
                  "refines a refuted camera) or --estimate-intrinsics", {"rows": list(rows.values())})
 
 
-def declared_camera(choice: Mapping, camera_file: str = "dataset.yaml") -> Check:
+def declared_camera(choice: Choice, camera_file: str = "dataset.yaml") -> Check:
     """Hand-eye-only graph: a declared camera that the calibration images refute by a wide margin.
 
-    ``choice``: the ``intrinsics`` Choice as a dict (:func:`fgcal.solvers.hand_eye.hand_eye_only.intrinsics_cv`), whose
+    ``choice``: the ``intrinsics`` :class:`~fgcal.records.choices.Choice` (:func:`fgcal.solvers.hand_eye.hand_eye_only.intrinsics_cv`), whose
     refined row carries the paired per-image ratio declared / refined of the left-out RMS (geometric mean) and its
     lower confidence bound (``declared_over_refined[_lower]``, ``n_pairs``) and, when solved, each candidate's
     hand-eye 1σ
@@ -422,12 +428,10 @@ def declared_camera(choice: Mapping, camera_file: str = "dataset.yaml") -> Check
     camera the images refute by more than DECLARED_CAMERA_FAIL in the ratio *and* beyond chance (the ratio's
     one-sided CONFIDENCE lower bound above 1, as the scale check's "off by > 0.5 % and by > 3.1 σ") is a wrong
     camera file, not a small misfit: a failure. A refutation the CV acted on that is smaller is a warning."""
-    rows = {r["candidate"]: r for r in choice.get("rows", [])}
+    rows = {r["candidate"]: r for r in choice.rows}
     ref, dec = rows.get("refined intrinsics", {}), rows.get("declared camera", {})
-    if choice.get("chosen") != "refined intrinsics" or "declared_over_refined_lower" not in ref:
-        return Check("intrinsics", PASS if rows else SKIP, "the declared camera: " + (
-            "refining its intrinsics does not predict left-out calibration images better" if rows else
-            choice.get("note", "not cross-validated")), values={"rows": list(rows.values())})
+    if choice.chosen != "refined intrinsics" or "declared_over_refined_lower" not in ref:
+        return _camera_kept(choice, rows)
     ratio, lower, n = (float(ref["declared_over_refined"]), float(ref["declared_over_refined_lower"]),
                        int(ref["n_pairs"]))
     sig_d, sig_r = dec.get("hand_eye_sigma_mm") or {}, ref.get("hand_eye_sigma_mm") or {}

@@ -1081,7 +1081,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
             held = (p.tool_sigma_m, p.tool_sigma_rad) if p.tool_sigma_m is not None else (0.0, 0.0)
             c, _ = intrinsics_cv(p, GraphSettings(handeye_method=he_method), *held)
             res.add_choices([c], replace=True)
-            extra = [camera_refuted(c.to_dict(), "staged")]
+            extra = [camera_refuted(c, "staged")]
         return _with_verdict(res, p, {}, extra)
     if method != "graph":
         raise InputError(f"method must be one of ('staged', 'graph'), got {method!r}")
@@ -1378,7 +1378,7 @@ def hand_eye_checks(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[st
     if p.camera_sigma is not None:
         checks.append(lens_model(p.camera_warning))
     elif result.method == "graph":      # a declared camera the graph's CV refined (staged: trust.camera_refuted)
-        c = next((c for c in m.get("choices", []) if c.get("what") == "intrinsics"), None)
+        c = next((c for c in result.choices if c.what == "intrinsics"), None)
         if c is not None:
             checks.append(declared_camera(c))
     return checks
