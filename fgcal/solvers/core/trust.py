@@ -398,8 +398,9 @@ def _camera_kept(choice: Choice, rows: dict) -> Check:
 
 def camera_refuted(choice: Choice, method: str) -> Check:
     """A declared camera against cross-validation (``choice``: the ``intrinsics``
-    :class:`~fgcal.records.choices.Choice`): when refining the intrinsics predicts left-out calibration images better by more than one
-    paired standard error, the declared camera is refuted — a failure for a method that keeps it (staged)."""
+    :class:`~fgcal.records.choices.Choice`): when refining the intrinsics predicts left-out calibration images
+    better by more than one paired standard error, the declared camera is refuted — a failure for a method that
+    keeps it (staged)."""
     rows = {r["candidate"]: r for r in choice.rows}
     if choice.chosen != "refined intrinsics" or len(rows) < 2:
         return _camera_kept(choice, rows)
@@ -417,7 +418,8 @@ def camera_refuted(choice: Choice, method: str) -> Check:
 def declared_camera(choice: Choice, camera_file: str = "dataset.yaml") -> Check:
     """Hand-eye-only graph: a declared camera that the calibration images refute by a wide margin.
 
-    ``choice``: the ``intrinsics`` :class:`~fgcal.records.choices.Choice` (:func:`fgcal.solvers.hand_eye.hand_eye_only.intrinsics_cv`), whose
+    ``choice``: the ``intrinsics`` :class:`~fgcal.records.choices.Choice`
+    (:func:`fgcal.solvers.hand_eye.hand_eye_only.intrinsics_cv`), whose
     refined row carries the paired per-image ratio declared / refined of the left-out RMS (geometric mean) and its
     lower confidence bound (``declared_over_refined[_lower]``, ``n_pairs``) and, when solved, each candidate's
     hand-eye 1σ
