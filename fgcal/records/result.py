@@ -50,7 +50,7 @@ from fgcal.records.tool_prior import ToolPriorSelection
 from fgcal.records.validation import Validation
 from fgcal.records.verdict import Verdict, verdict_for
 from fgcal.records.warnings import Warnings
-from fgcal.validate import show
+from fgcal.validate import Spelling, show
 
 
 @dataclass(frozen=True)
@@ -440,6 +440,8 @@ def plain(obj: Any, nan_as_none: bool = False) -> Any:
         obj = obj.to_dict()
     if isinstance(obj, Setup):
         return obj.name
+    if isinstance(obj, Spelling):       # an option parsed to its member (a Loss): the file keeps the spelling
+        return obj.value
     if isinstance(obj, dict):
         return {str(k): plain(v, nan_as_none) for k, v in obj.items()}
     if isinstance(obj, list | tuple):

@@ -51,7 +51,7 @@ from fgcal.factors.reprojection import (
     reprojection_residual,
     reprojection_rows,
 )
-from fgcal.factors.robust import parse_loss
+from fgcal.factors.robust import Loss, parse_loss
 from fgcal.io.dataset import Kind
 from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.lie import pose_parameters
@@ -163,7 +163,7 @@ class GraphOptions:
     marker_prior_sigma_rad: float = 0.02
     marker_prior_sigma_m: float = 0.003
     intrinsics_prior_sigmas: tuple[float, ...] | None = None
-    loss: str = "huber"
+    loss: Loss = Loss.HUBER
     loss_k: float = 3.0
     max_iterations: int = 100
     relative_tolerance: float = 1e-8
@@ -193,7 +193,7 @@ class GraphOptions:
                                                          or min(self.intrinsics_prior_sigmas) <= 0):
             raise InputError("GraphOptions.intrinsics_prior_sigmas needs 9 values > 0 (fx, fy, cx, cy [px], k1, k2, "
                              "p1, p2, k3; rational: 12 with k4 k5 k6, fisheye: 8 with k1..k4)")
-        parse_loss(self.loss, "GraphOptions.loss")
+        object.__setattr__(self, "loss", parse_loss(self.loss, "GraphOptions.loss"))
         if int(self.configs_per_factor) < 1:
             raise InputError(f"GraphOptions.configs_per_factor must be >= 1, got {self.configs_per_factor}")
         if int(self.max_iterations) < 1:

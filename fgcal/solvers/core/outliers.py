@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fgcal.errors import InputError
+from fgcal.factors.robust import Loss, parse_loss
 from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.problem import VisionProblem
@@ -48,7 +49,7 @@ class OutlierOptions:
             ``max(gate_min_px, gate_k · robust σ)`` [px] are left out before the graph.
         refit_k: after the robust solve, corners beyond ``refit_k`` robust sigmas of the graph's
             residuals are left out and the graph solved again (None: no refit).
-        final_loss: loss of the refit solve (``"huber"`` or ``"cauchy"``; Cauchy: graduated from the
+        final_loss: loss of the refit solve (a :class:`~fgcal.factors.robust.Loss`; Cauchy: graduated from the
             Huber solution, for what the refit threshold let through).
         marker_min_corners: a marker keeping fewer corners than this is dropped whole (0: never, the
             default: with independent corner outliers it threw good corners away, docs/reliability-solvers.md).
@@ -61,7 +62,7 @@ class OutlierOptions:
     gate_k: float | None = 8.0
     gate_min_px: float = 3.0
     refit_k: float | None = 4.0
-    final_loss: str = "huber"
+    final_loss: Loss = Loss.HUBER
     marker_min_corners: int = 0
     refit_cv: bool = True
 
@@ -72,8 +73,7 @@ class OutlierOptions:
                 raise InputError(f"OutlierOptions.{name} must be > 0 or None, got {v!r}")
         if not float(self.gate_min_px) >= 0:
             raise InputError(f"OutlierOptions.gate_min_px must be >= 0, got {self.gate_min_px!r}")
-        if self.final_loss not in ("huber", "cauchy"):
-            raise InputError(f"OutlierOptions.final_loss must be 'huber' or 'cauchy', got {self.final_loss!r}")
+        object.__setattr__(self, "final_loss", parse_loss(self.final_loss, "OutlierOptions.final_loss"))
         if not 0 <= int(self.marker_min_corners) <= 4:
             raise InputError(f"OutlierOptions.marker_min_corners must be 0..4, got {self.marker_min_corners!r}")
 

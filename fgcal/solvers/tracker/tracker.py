@@ -34,6 +34,7 @@ from fgcal.factors.gauge import gauge_factor, model_gauge_basis
 from fgcal.factors.robust import (
     FAR_START_OUTLIER_SHARE,
     REWEIGHTED_TOLERANCE,
+    Loss,
     parse_loss,
     reweighted_jacobian,
     robust_census,
@@ -106,7 +107,7 @@ class TrackerOptions:
 
     model: str | None = None
     prior_scale: float | None = 1.0
-    loss: str = "huber"
+    loss: Loss = Loss.HUBER
     loss_k: float = 3.0
     estimate_joints: bool = False
     joint_sigma_rad: float = 1e-5
@@ -123,7 +124,7 @@ class TrackerOptions:
                 continue
             if not (np.isfinite(float(v)) and float(v) > 0):
                 raise InputError(f"TrackerOptions.{name} must be > 0, got {v!r}")
-        parse_loss(self.loss, "TrackerOptions.loss")
+        object.__setattr__(self, "loss", parse_loss(self.loss, "TrackerOptions.loss"))
         if int(self.max_iterations) < 1 or int(self.measurements_per_factor) < 1:
             raise InputError("TrackerOptions.max_iterations and measurements_per_factor must be >= 1")
         if self.model is not None:
