@@ -26,7 +26,9 @@ between runs of the same code (4 of 17 runs; 0 of 32 with a fixed seed, AMD EPYC
 
 ``--check`` exits 1 and names the first differing key when the numbers are not bit-identical. ``--models
 poe,poe+compliance`` adds the demo cell solved by the graph with those error models (key ``demo_models``; the
-default cells use the default model, ``dh``, and never take the graph's free-twist path).
+default cells use the default model, ``dh``, and never take the graph's free-twist path). ``--keys-unordered``
+(for a step that moves metrics keys, docs/refactor-fingerprints.md): ``--check`` compares each saved
+calibration.yaml by its values with its mappings' keys sorted; everything else as always.
 """
 
 from __future__ import annotations
@@ -177,6 +179,15 @@ def fingerprint(tmp: Path, series_b: Path = SERIES_B, models: list[str] | None =
     return out
 
 
+def unordered_yaml(fp: Any) -> Any:
+    """``fp`` with each saved calibration.yaml text written again with sorted keys (the same values, text for text:
+    the values' YAML spellings are kept, only the keys' order is dropped)."""
+    if isinstance(fp, dict):
+        return {k: yaml.safe_dump(yaml.safe_load(v), sort_keys=True) if k == "calibration.yaml" else unordered_yaml(v)
+                for k, v in fp.items()}
+    return [unordered_yaml(v) for v in fp] if isinstance(fp, list) else fp
+
+
 def first_difference(a: Any, b: Any, path: str = "") -> str | None:
     if type(a) is not type(b):
         return f"{path or '/'}: {type(a).__name__} vs {type(b).__name__}"
@@ -206,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--series-b", type=Path, default=SERIES_B,
                    help="the IPA UR10 Series_B folder (default: ../shared/datasets/ipa-ur10-lasertracker/Series_B)")
     p.add_argument("--models", help="also solve the demo cell by the graph with these error models (comma list)")
+    p.add_argument("--keys-unordered", action="store_true",
+                   help="--check compares calibration.yaml's mappings by key, not in order (a step that moves keys)")
     args = p.parse_args(argv)
     if argv is None and os.environ.get("PYTHONHASHSEED") != "0":
         # one string-hash seed (set iteration order) for this process and the fgcal subprocesses: with a random
@@ -221,7 +234,10 @@ def main(argv: list[str] | None = None) -> int:
         part.write_text(text)
         part.replace(args.out)
     if args.check:
-        diff = first_difference(json.loads(args.check.read_text()), json.loads(text))
+        record, run = json.loads(args.check.read_text()), json.loads(text)
+        if args.keys_unordered:
+            record, run = unordered_yaml(record), unordered_yaml(run)
+        diff = first_difference(record, run)
         if diff:
             print(f"NOT bit-identical to {args.check}: {diff}", file=sys.stderr)
             return 1

@@ -19,13 +19,14 @@ from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.camera_evaluation import SAVED_KEYS, CameraEvaluation, PredictedError, TruthErrors
 from fgcal.records.choices import RULE, Choice
 from fgcal.records.frame_check import FrameCheck
+from fgcal.records.identifiability import CovarianceSummary
 from fgcal.records.model_selection import SelectionResult
 from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
 from fgcal.records.scales import MarkerCornerScale, TargetScaleEvidence
-from fgcal.records.validation import Validation
+from fgcal.records.validation import Split, Validation
 from fgcal.records.verdict import Verdict
 from fgcal.records.warnings import Warnings
 from fgcal.solvers.core import choices as solver_choices
@@ -347,3 +348,21 @@ def test_the_tool_pose_prior_cv_is_typed_and_saved_as_before(tmp_path):
     back.metrics["tool_pose_prior_cv"] = {"k": 4, "chosen_sigma": 1e-4}
     with pytest.raises(InputError, match=r"metrics.tool_pose_prior_cv: expected a mapping of \['rule', 'k'"):
         _ = back.tool_pose_prior_cv
+
+
+def test_the_covariance_summary_and_the_split_are_set_once_and_saved_as_flat_keys(tmp_path):
+    res = _result()
+    assert res.covariance_summary is None and res.split is None
+    res.metrics["covariance_rank"] = 7                      # a stale key of a summary before
+    res.set_covariance_summary(CovarianceSummary("marginals", None, 1.002, 0.004, True))
+    res.set_split(Split(30, 10))
+    res.set_staged_initialisation_s(1.5)
+    assert "covariance_rank" not in res.metrics
+    keys = [k for k in res.metrics if k in CovarianceSummary.KEYS]
+    assert keys == ["covariance_method", "target_scale", "target_scale_sigma", "scale_determined"]
+    back = load_result(res.save(tmp_path / "r"))
+    assert back.covariance_summary == CovarianceSummary("marginals", None, 1.002, 0.004, True)
+    assert back.split == Split(30, 10) and back.metrics["staged_initialisation_s"] == 1.5
+    back.set_covariance_summary(CovarianceSummary("schur-pinv", 12))
+    assert back.covariance_summary == CovarianceSummary("schur-pinv", 12)
+    assert "target_scale" not in back.metrics and "scale_determined" not in back.metrics

@@ -64,6 +64,44 @@ class Identifiability:
 
 
 @dataclass(frozen=True)
+class CovarianceSummary:
+    """How a solve's parameter covariance was computed, in ``metrics`` (flat keys, set once by
+    :meth:`fgcal.records.result.CalibrationResult.set_covariance_summary`).
+
+    Attributes:
+        method: ``marginals`` (GTSAM's) or ``schur-pinv`` (the Schur complement's pseudo-inverse).
+        rank: the pseudo-inverse's rank (``covariance_rank``; None: not written, as by the tracker and marginals).
+        target_scale, target_scale_sigma, scale_determined: a solve with a ``target_scale`` parameter: its value,
+            1σ and whether the data halve its prior at least (None: no such parameter, not written).
+    """
+
+    method: str
+    rank: int | None = None
+    target_scale: float | None = None
+    target_scale_sigma: float | None = None
+    scale_determined: bool | None = None
+
+    #: the metrics keys, in the order :meth:`to_dict` writes them (the camera graph's order before the record)
+    KEYS = ("covariance_rank", "covariance_method", "target_scale", "target_scale_sigma", "scale_determined")
+
+    def to_dict(self) -> dict:
+        values = (self.rank, self.method, self.target_scale, self.target_scale_sigma, self.scale_determined)
+        return {k: v for k, v in zip(self.KEYS, values, strict=True) if v is not None}
+
+    @staticmethod
+    def from_metrics(metrics: dict) -> CovarianceSummary | None:
+        """From a result's metrics (None without ``covariance_method``)."""
+        if "covariance_method" not in metrics:
+            return None
+        opt = {k: metrics.get(k) for k in CovarianceSummary.KEYS}
+        return CovarianceSummary(str(opt["covariance_method"]),
+                                 None if opt["covariance_rank"] is None else int(opt["covariance_rank"]),
+                                 None if opt["target_scale"] is None else float(opt["target_scale"]),
+                                 None if opt["target_scale_sigma"] is None else float(opt["target_scale_sigma"]),
+                                 None if opt["scale_determined"] is None else bool(opt["scale_determined"]))
+
+
+@dataclass(frozen=True)
 class SubspaceSolve:
     """A least-squares step restricted to the identifiable subspace, with its diagnostics."""
 

@@ -40,14 +40,14 @@ from fgcal.records.bootstrap_summary import BootstrapSummary
 from fgcal.records.camera_evaluation import SAVED_KEYS, CameraEvaluation
 from fgcal.records.choices import Choice
 from fgcal.records.frame_check import FrameCheck
-from fgcal.records.identifiability import Identifiability
+from fgcal.records.identifiability import CovarianceSummary, Identifiability
 from fgcal.records.model_selection import SelectionResult
 from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.tool_prior import ToolPriorSelection
-from fgcal.records.validation import Validation
+from fgcal.records.validation import Split, Validation
 from fgcal.records.verdict import Verdict, verdict_for
 from fgcal.records.warnings import Warnings
 from fgcal.validate import Spelling, show
@@ -280,6 +280,34 @@ class CalibrationResult:
         """What the solve warns of (``metrics["warnings"]``: :class:`~fgcal.records.warnings.Warnings`, empty when
         none was recorded); not a list of texts is an InputError naming ``metrics.warnings``."""
         return Warnings.from_dict(self.metrics.get("warnings", []), "metrics.warnings")
+
+    @property
+    def split(self) -> Split | None:
+        """The calibration / validation counts (``metrics["n_calibration"]``, ``n_validation``), or None."""
+        return Split.from_metrics(self.metrics)
+
+    def set_split(self, split: Split) -> None:
+        """Record ``split``'s counts in ``metrics`` (in place of those before)."""
+        for key, value in split.to_dict().items():
+            self.metrics[key] = value
+
+    def set_staged_initialisation_s(self, seconds: float) -> None:
+        """Record the staged solve a graph started from took ``seconds`` (``metrics["staged_initialisation_s"]``)."""
+        self.metrics["staged_initialisation_s"] = float(seconds)
+
+    @property
+    def covariance_summary(self) -> CovarianceSummary | None:
+        """How the covariance was computed (``metrics["covariance_method"]``, ``covariance_rank``, ``target_scale*``,
+        ``scale_determined``); None when it was not."""
+        return CovarianceSummary.from_metrics(self.metrics)
+
+    def set_covariance_summary(self, summary: CovarianceSummary) -> None:
+        """Record ``summary``'s keys in ``metrics`` (once, when the covariance is computed)."""
+        new = summary.to_dict()
+        for key in set(CovarianceSummary.KEYS) - set(new):
+            self.metrics.pop(key, None)
+        for key, value in new.items():      # in place: a key written before keeps its position
+            self.metrics[key] = value
 
     def set_warnings(self, warnings: Warnings) -> None:
         """Record ``warnings`` in ``metrics["warnings"]`` (in place of those before)."""

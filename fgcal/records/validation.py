@@ -67,3 +67,22 @@ class Validation:
         """From :meth:`to_dict` output; another key (or not a mapping) is an :class:`~fgcal.errors.InputError`
         naming ``where``."""
         return Validation(**strict_fields(Validation, d, (), where))
+
+
+@dataclass(frozen=True)
+class Split:
+    """How many configurations (rows, images) calibrated and how many validated (``metrics["n_calibration"]``,
+    ``metrics["n_validation"]``: flat keys, set once by :meth:`fgcal.records.result.CalibrationResult.set_split`)."""
+
+    n_calibration: int
+    n_validation: int
+
+    def to_dict(self) -> dict:
+        return {"n_calibration": int(self.n_calibration), "n_validation": int(self.n_validation)}
+
+    @staticmethod
+    def from_metrics(metrics: Mapping) -> Split | None:
+        """From a result's metrics (None without ``n_calibration``)."""
+        if "n_calibration" not in metrics:
+            return None
+        return Split(int(metrics["n_calibration"]), int(metrics.get("n_validation", 0)))

@@ -20,7 +20,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from fgcal.records.identifiability import DEFAULT_RCOND, Identifiability
+from fgcal.records.identifiability import DEFAULT_RCOND, CovarianceSummary, Identifiability
 
 
 def schur_information(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, param_keys: list[int],
@@ -124,7 +124,7 @@ def covariance_and_identifiability(result, graph: gtsam.NonlinearFactorGraph,
     offsets = np.concatenate([[0], np.cumsum(dims)])
     nuisance = list(L.joint_keys.values())
     shared = shared_schur(graph, data_graph, values, nuisance)
-    cov = None
+    cov, rank = None, None
     method = "marginals"
     try:
         marginals = gtsam.Marginals(graph, values) if shared is None else gtsam.Marginals(shared[0], values)
@@ -139,21 +139,20 @@ def covariance_and_identifiability(result, graph: gtsam.NonlinearFactorGraph,
         info = schur_information(graph, values, pkeys, nuisance) if shared is None else \
             np.asarray(shared[0].hessian(gtsam.Ordering(pkeys))[0])
         cov, rank = inverse_on_identifiable_subspace(info)
-        result.metrics["covariance_rank"] = rank
     sig = np.sqrt(np.clip(np.diag(cov), 0, None))
     result.parameter_sigmas = sig
     safe = np.where(sig > 0, sig, 1.0)
     result.correlation = cov / safe[:, None] / safe[None, :]
-    result.metrics["covariance_method"] = method
     result.covariance = cov
+    summary = CovarianceSummary(method, rank)
     if "target_scale" in result.parameter_names:
         # metric scale: the printed-marker scale factor and how well the data (with the robot-dimension
         # prior as the metric reference) determine it
         k = result.parameter_names.index("target_scale")
-        result.metrics["target_scale"] = float(result.parameter_values[k])
-        result.metrics["target_scale_sigma"] = float(sig[k])
         prior = float(result.options.get("target_scale_prior_sigma", 0.02))
-        result.metrics["scale_determined"] = bool(sig[k] < 0.5 * prior)   # the data halve the prior at least
+        summary = CovarianceSummary(method, rank, float(result.parameter_values[k]), float(sig[k]),
+                                    bool(sig[k] < 0.5 * prior))   # determined: the data halve the prior at least
+    result.set_covariance_summary(summary)
     data_info = schur_information(data_graph, values, pkeys, nuisance) if shared is None else \
         np.asarray(shared[1].hessian(gtsam.Ordering(pkeys))[0])
     result.identifiability = identifiability_from_information(data_info, result.parameter_names, rcond)

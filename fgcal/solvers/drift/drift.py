@@ -463,7 +463,10 @@ def hand_eye_refit(result: CalibrationResult, data: CheckData, hyp: Hypothesis, 
     chain = hyp.apply(data.chain, fit.estimate)
     name = hyp.names[0].split(".")[0]
     T = chain.X_base if hyp.side == "base" else chain.X_tool
-    out = replace(result, transforms={**result.transforms, name: T}, metrics=dict(result.metrics),
+    refit = plain({"transform": name, "change": fit.size, "from_check_poses": data.n_poses,
+                   "note": "the refitted pose's correlations with the other parameters are set to 0"})
+    out = replace(result, transforms={**result.transforms, name: T},
+                  metrics={**result.metrics, "hand_eye_refit": refit},
                   parameter_values=np.array(result.parameter_values, float, copy=True),
                   parameter_sigmas=np.array(result.parameter_sigmas, float, copy=True),
                   correlation=None if result.correlation is None else np.array(result.correlation, copy=True),
@@ -479,9 +482,6 @@ def hand_eye_refit(result: CalibrationResult, data: CheckData, hyp: Hypothesis, 
             out.correlation[:, idx] = 0.0
             s = np.where(sig > 0, sig, 1.0)
             out.correlation[np.ix_(idx, idx)] = fit.covariance / s[:, None] / s[None, :]
-    out.metrics["hand_eye_refit"] = plain({"transform": name, "change": fit.size, "from_check_poses": data.n_poses,
-                                           "note": "the refitted pose's correlations with the other parameters are "
-                                                   "set to 0"})
     return out
 
 

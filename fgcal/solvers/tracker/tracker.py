@@ -58,7 +58,7 @@ from fgcal.metrics import (
     per_axis_position_errors_mm,
     position_errors_mm,
 )
-from fgcal.records.identifiability import DEFAULT_RCOND, analyse
+from fgcal.records.identifiability import DEFAULT_RCOND, CovarianceSummary, analyse
 from fgcal.records.model_values import ModelValues
 from fgcal.records.result import CalibrationResult, Iteration, Residuals
 from fgcal.records.validation import Validation
@@ -370,12 +370,12 @@ def _tracker_covariance(res: CalibrationResult, graph: gtsam.NonlinearFactorGrap
         if not nuisance:
             jm = gtsam.Marginals(graph, result).jointMarginalCovariance(pkeys)
             cov = np.block([[jm.at(a, b) for b in pkeys] for a in pkeys])
-            res.metrics["covariance_method"] = "marginals"
+            res.set_covariance_summary(CovarianceSummary("marginals"))
     except RuntimeError:
         cov = None
     if cov is None:
         cov, _ = inverse_on_identifiable_subspace(schur_information(graph, result, pkeys, nuisance))
-        res.metrics["covariance_method"] = "schur-pinv"
+        res.set_covariance_summary(CovarianceSummary("schur-pinv"))
     sig = np.sqrt(np.clip(np.diag(cov), 0, None))
     res.parameter_sigmas = sig
     safe = np.where(sig > 0, sig, 1.0)
@@ -443,21 +443,21 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray,
                          source=f"calibrated by fgcal (tracker graph, model {model.name}) from {robot.name}")
     Q_used = np.stack([result.atVector(joint_keys[int(q)]) for q in pose_id]) if joint_keys else Q
     res = _result("graph", robot, calibrated, Xb, Xt, Q_used, M, kind, status, message, history,
-                  asdict(opts) | {"sigma_xyz": sigma_xyz, "sigma_rot": sigma_rot}, model, delta)
+                  asdict(opts) | {"sigma_xyz": sigma_xyz, "sigma_rot": sigma_rot}, model, delta, solve_stats=True)
     noise.keep(res, graph, result, tracker=kind)   # variance components (solvers/core/noise.py)
     t2 = time.perf_counter()
     if opts.compute_covariance:
         _tracker_covariance(res, graph, data_graph, result, p, list(joint_keys.values()))
     res.timings = {"build": t_build, "solve": t_solve, "covariance": time.perf_counter() - t2,
                    "total": time.perf_counter() - t0}
-    res.metrics["iterations"] = len(history) - 1
-    res.metrics["final_cost"] = history[-1].cost
     return res
 
 
 def _result(method: str, nominal: Robot, calibrated: Robot, Xb: np.ndarray, Xt: np.ndarray, Q: np.ndarray,
             M: np.ndarray, kind: MeasurementType, status: str, message: str, history: list, options: dict,
-            model: ErrorModel | None = None, delta: np.ndarray | None = None) -> CalibrationResult:
+            model: ErrorModel | None = None, delta: np.ndarray | None = None, solve_stats: bool = False
+            ) -> CalibrationResult:
+    """The tracker result (``solve_stats``: with the graph's ``iterations`` and ``final_cost``)."""
     ev = evaluate(calibrated, Xb, Xt, Q, M, kind)
     pos, rot = ev.pop("position_errors_mm"), ev.pop("orientation_errors_deg")
     resid = Residuals(np.array([str(k) for k in range(len(Q))]), np.full(len(Q), -1), np.full(len(Q), -1),
@@ -473,7 +473,8 @@ def _result(method: str, nominal: Robot, calibrated: Robot, Xb: np.ndarray, Xt: 
     gains = np.linalg.norm(calibrated.twists[:, :3], axis=1)
     metrics = {"calibration": Validation.from_dict(ev).to_dict(), "n_measurements": len(Q),
                "joint_gain_ppm": ((gains - 1) * 1e6).tolist(),
-               "pitch_m": np.einsum("ij,ij->i", calibrated.twists[:, :3], calibrated.twists[:, 3:]).tolist()}
+               "pitch_m": np.einsum("ij,ij->i", calibrated.twists[:, :3], calibrated.twists[:, 3:]).tolist(),
+               **({"iterations": len(history) - 1, "final_cost": history[-1].cost} if solve_stats else {})}
     res = CalibrationResult(method=method, setup=None, kind=Kind.TRACKER, robot=calibrated, robot_nominal=nominal,
                             converged=status == "converged", status=status, message=message,
                             transforms={"T_tracker_base": Xb, "T_tool_probe": Xt}, parameter_names=names,
