@@ -257,6 +257,7 @@ class CalibrationResult:
     set_validation = _part_setter("validation", Validation)
     set_calibration_scores = _part_setter("calibration", Validation)
     set_target_scale_evidence = _part_setter("target_scale_evidence", TargetScaleEvidence)
+    set_tool_pose_prior_cv = _part_setter("tool_pose_prior_cv", ToolPriorSelection)
 
     @property
     def camera_evaluation(self) -> CameraEvaluation:

@@ -33,13 +33,14 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors import keys as K
 from fgcal.factors.projection import camera_from_intrinsics, intrinsics_vector
+from fgcal.factors.robust import Loss, parse_loss
 from fgcal.factors.tool_pose import tool_pose_residual
 from fgcal.io.dataset import NOISE_DEFAULTS, Kind, require_calibration_data
 from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.records.camera_evaluation import CameraEvaluation
 from fgcal.records.result import CalibrationResult, Residuals
-from fgcal.records.validation import Validation
+from fgcal.records.validation import Split, Validation
 from fgcal.records.warnings import Warnings
 from fgcal.solvers.camera.evaluate import estimated_scale_metrics, predicting_marker_map
 from fgcal.solvers.camera.staged import pnp_per_image
@@ -231,8 +232,7 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: Sequence[str], 
         scores = Validation.from_dict(v)
         res.set_validation(scores)
         res.set_camera_evaluation(replace(res.camera_evaluation, reprojection_rms_px=scores.reprojection_rms_px))
-    res.metrics["n_calibration"] = int(p.is_calibration.sum())
-    res.metrics["n_validation"] = int((~p.is_calibration).sum())
+    res.set_split(Split(int(p.is_calibration.sum()), int((~p.is_calibration).sum())))
     res.set_warnings(Warnings(tuple(warnings)))
     if fc is not None:
         res.set_frame_check(fc)
@@ -492,8 +492,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     res._image_factors = g.image_factors    # noqa: SLF001 - unsaved: the one-step folds (leave_out_image_rms)
     res._linear = lin                       # noqa: SLF001 - unsaved: the graph linearised at the solution
     if staged is None:
-        res.metrics["n_calibration"] = int(p.is_calibration.sum())
-        res.metrics["n_validation"] = int((~p.is_calibration).sum())
+        res.set_split(Split(int(p.is_calibration.sum()), int((~p.is_calibration).sum())))
         res.set_warnings(Warnings())
         return res
     return _finish(res, p, staged.warnings, staged.frame_check)
@@ -848,7 +847,7 @@ def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frame
     sel = select_tool_prior(candidate, scorer, p.image_names, folds)
     warm(sel.chosen)
     res = solve(replace(p, tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen), check_frames)
-    res.metrics["tool_pose_prior_cv"] = sel.to_dict()
+    res.set_tool_pose_prior_cv(sel)
     res.note_options(tool_pose_prior="cv", tool_sigma_m=sel.chosen, tool_sigma_rad=sel.chosen)
     return res
 
@@ -1104,12 +1103,12 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         def once(q: HandEyeProblem, check_frames: bool | None) -> CalibrationResult:
             if chosen:
                 r = st.solve(replace(q, tool_sigma_m=chosen["sigma"], tool_sigma_rad=chosen["sigma"]), check_frames)
-                r.metrics["tool_pose_prior_cv"] = chosen["table"]
+                r.set_tool_pose_prior_cv(chosen["table"])
                 r.note_options(tool_pose_prior="cv")
                 return r
             r = st.solve(q, check_frames, opts.get("estimate_noise"), opts.get("tool_pose_prior"))
             if "tool_pose_prior_cv" in r.metrics:
-                chosen.update(sigma=r.options["tool_sigma_m"], table=r.metrics["tool_pose_prior_cv"])
+                chosen.update(sigma=r.options["tool_sigma_m"], table=r.tool_pose_prior_cv)
             return r
         return graph
     outliers = opts.get("outliers", OutlierOptions())
@@ -1398,7 +1397,7 @@ def _with_verdict(result: CalibrationResult, p: HandEyeProblem, cv_ms: dict[str,
 class GraphSettings:
     """The hand-eye graph's solve settings (the options of :func:`solve_hand_eye_graph` besides the problem)."""
 
-    loss: str = "huber"
+    loss: Loss = Loss.HUBER
     loss_k: float = 3.0
     max_iterations: int = 100
     estimate_intrinsics: bool | None = None
@@ -1406,6 +1405,9 @@ class GraphSettings:
     handeye_method: str = "shah"
     #: (base side, tool side) the graph starts from; None: its own staged solve (see :func:`fold_settings`)
     start: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "loss", parse_loss(self.loss, "loss"))
 
     def solve(self, q: HandEyeProblem, check_frames: bool | None = None, estimate_noise: bool | None = False,
               tool_pose_prior: str | None = "declared") -> CalibrationResult:
