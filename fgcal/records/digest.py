@@ -203,10 +203,11 @@ def _solve_rows(result: Any) -> list[list[Any]]:
                                                 + (f" [{h.cost_unit}])" if h.cost_unit not in ("", "-") else ")")])
     if result.error_model is not None:
         rows.append(["error model", f"{result.error_model.name} ({result.error_model.n_params} parameters)"])
+    cov = result.covariance_summary
     counts = (("calibration configurations", m.get("n_configurations")), ("calibration images", m.get("n_images")),
               ("validation images", result.camera_evaluation.n_images), ("images skipped", m.get("n_images_skipped")),
               ("camera model", m.get("camera_model")), ("intrinsics from", m.get("intrinsics")),
-              ("corner refinement", m.get("refine")), ("covariance", m.get("covariance_method")))
+              ("corner refinement", m.get("refine")), ("covariance", cov.method if cov is not None else None))
     rows += [[label, value] for label, value in counts if value is not None]
     ident = result.identifiability
     if ident is not None:

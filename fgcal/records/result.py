@@ -449,7 +449,8 @@ TYPED_KEYS: dict[str, str] = {
     "choices": "choices", "noise_estimation": "noise_estimation", "outliers": "outliers", "bootstrap": "bootstrap",
     "frame_check": "frame_check", "model_selection": "model_selection", "model": "model_values",
     "validation": "validation", "calibration": "calibration_scores", "target_scale_evidence": "target_scale_evidence",
-    "tool_pose_prior_cv": "tool_pose_prior_cv",
+    "tool_pose_prior_cv": "tool_pose_prior_cv", "n_calibration": "split", "n_validation": "split",
+    **{key: "covariance_summary" for key in CovarianceSummary.KEYS},
     "warnings": "warnings", "reprojection_rms_px": "reprojection_rms_px", "per_image_rms_px": "per_image_rms_px",
     **{key: f"camera_evaluation.{name}" for name, key in SAVED_KEYS.items()}}
 
