@@ -20,10 +20,19 @@ reported poses, camera and settings, never object identity):
   only entry that changes what LM is given: it starts nearer the minimum it converges to anyway;
 * ``loose``: where a solve at a looser tolerance (a refit candidate, only scored) stopped, the start of the same
   graph's solve to 1e-8 when that candidate is returned;
-* ``points``: each image's target points per marker map (the one entry keyed by identity, see the field).
+* ``points``: each image's target points per marker map (the one entry keyed by identity, see the field);
+* ``results``: the result of an internal solve (a CV candidate or fold, started from the CVs' shared start) by the
+  content of its graph, its LM tolerance and what else the result records: an internal solve of a graph solved
+  before returns that result object (its linearisation and one-step fold scores included) instead of building it
+  again around the memo's LM solution (:func:`fgcal.solvers.hand_eye.hand_eye_only._solve_graph_once`);
+* ``linear``: a graph linearised at an LM solution, by the graph's content and marker map and kept with that
+  solution (the same ``gtsam.Values`` object): the marginals of a returned solve whose LM solution a CV candidate
+  linearised for its one-step folds, or the reverse, linearise once
+  (:func:`fgcal.solvers.hand_eye.hand_eye_only._linearized`).
 
-The first three and ``points`` are exact (the same inputs give the same outputs); the warm starts move a solution
-only within LM's convergence tolerance (docs/hand-eye.md, "Where the hand-eye default's time goes").
+The first three, ``points``, ``results`` and ``linear`` are exact (the same inputs give the same outputs, to the
+bit); the warm starts move a solution only within LM's convergence tolerance (docs/hand-eye.md, "Where the
+hand-eye default's time goes"; docs/speed.md section 20).
 """
 
 from __future__ import annotations
@@ -62,12 +71,16 @@ class SolveMemo:
     #: (id of a marker map, feature ids) -> (that map, its target points): the one entry keyed by identity, safe as
     #: marker maps are immutable and the entry keeps its map alive (its id is not reused while the memo lives)
     points: dict[tuple, tuple] = field(default_factory=dict)
+    #: an internal solve's result key -> (its marker map, the CalibrationResult): shared, read-only (scored only)
+    results: dict[bytes, tuple] = field(default_factory=dict)
+    #: (graph key, id of its marker map) -> (that map, the LM solution, the graph linearised there)
+    linear: dict[tuple, tuple] = field(default_factory=dict)
     #: LM's relative cost decrease to stop at (the solver's 1e-8; looser inside the re-solved folds of
     #: :func:`fgcal.solvers.hand_eye.hand_eye_only.resolved_image_rms`, which only score left-out images)
     relative_tolerance: float = 1e-8
     counts: Counter = field(default_factory=Counter)
 
-    def get(self, cache: str, key: bytes) -> tuple | None:
+    def get(self, cache: str, key: bytes | tuple) -> tuple | None:
         hit = getattr(self, cache).get(key)
         self.counts[f"{cache} {'hit' if hit is not None else 'miss'}"] += 1
         return hit

@@ -437,7 +437,9 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
                       method: str, check_frames: bool | None, start: tuple[np.ndarray, np.ndarray] | None = None
                       ) -> CalibrationResult:
     """One LM solve of the hand-eye graph at the problem's sigmas, started from the staged solution (or from
-    ``start``: an internal solve on every calibration image with corners, no staged metrics)."""
+    ``start``: an internal solve on every calibration image with corners, no staged metrics). With ``p.memo`` an
+    internal solve of a graph solved before returns that solve's result (``SolveMemo.results``: the same LM
+    solution, and its linearisation and one-step fold scores with it; shared, read-only)."""
     t0 = time.perf_counter()
     s = p.setup
     if start is None:
@@ -447,8 +449,15 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     else:
         staged, used = None, np.array([i for i in p.indices(calibration=True) if len(p.marker_ids[i])], int)
         X_b0, X_t0 = start
+    keys = _lm_keys(p, used, sig_k, loss, loss_k, max_iterations) if p.memo is not None else None
+    result_key = None
+    if staged is None and keys is not None:
+        result_key = _result_key(p, used, keys[1], method)
+        hit = p.memo.get("results", result_key)
+        if hit is not None and hit[0] is p.marker_map:
+            return hit[1]
     g = _HandEyeGraph(p, used, X_b0, X_t0, sig_k, loss, loss_k)
-    result, history, status, message = _solve_lm(g, used, sig_k, loss, loss_k, max_iterations)
+    result, history, status, message = _solve_lm(g, used, sig_k, loss, loss_k, max_iterations, keys)
     X_b, X_t = result.atPose3(g.B).matrix(), result.atPose3(g.T).matrix()
     intr = result.atVector(g.K) if sig_k is not None else g.intrinsics
     if staged is None:      # an internal solve (CV candidates, fold solves): scored by its caller, not its residuals
@@ -457,8 +466,8 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         residuals, moved_mm, moved_deg = _residuals_and_corrections(g, result, used, X_b, X_t, intr)
     # one linearisation at the solution for the marginals and the one-step folds (leave_out_image_rms); an internal
     # solve (a given start: CV candidates, fold solves) is scored by its folds only: no sigmas, no validation, and
-    # linearised only when one-step folds score it (a re-solved fold never is)
-    lin = g.graph.linearize(result) if staged is not None else None
+    # linearised only when one-step folds score it (a re-solved fold never is); once per graph and solution
+    lin = _linearized(g, result, keys) if staged is not None else None
     sigmas = _hand_eye_sigmas(g, result, lin) if staged is not None else np.full(12 + (g.S is not None), np.nan)
     names = [f"{n}.{c}" for n in (s.base_side, s.tool_side)
              for c in ("rx_rad", "ry_rad", "rz_rad", "x_m", "y_m", "z_m")]
@@ -491,9 +500,12 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     res._image_factors = g.image_factors    # noqa: SLF001 - unsaved: the one-step folds (leave_out_image_rms)
     res._linear = lin                       # noqa: SLF001 - unsaved: the graph linearised at the solution
     if staged is None:
+        res._linearize = partial(_linearized, g, result, keys)  # noqa: SLF001 - unsaved: leave_out_image_rms's
         res.metrics["n_calibration"] = int(p.is_calibration.sum())
         res.metrics["n_validation"] = int((~p.is_calibration).sum())
         res.set_warnings([])
+        if result_key is not None and status == "converged":    # as the memo's LM solution: the same result again
+            p.memo.results[result_key] = (p.marker_map, res)
         return res
     return _finish(res, p, staged.warnings, staged.frame_check)
 
@@ -517,21 +529,58 @@ def _graph_key(p: HandEyeProblem, used, sig_k: np.ndarray | None, loss: str, los
     return digest("graph", *parts)
 
 
-def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
-              ) -> tuple[gtsam.Values, list, str, str]:
+def _lm_keys(p: HandEyeProblem, used, sig_k: np.ndarray | None, loss: str, loss_k: float, max_iterations: int
+             ) -> tuple[bytes, bytes]:
+    """(the graph's key, its LM solution's key at ``p.memo``'s tolerance): :func:`_graph_key`, and that key with the
+    tolerance when it is not the solver's 1e-8 (a looser stop is another solution)."""
+    full = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
+    tol = p.memo.relative_tolerance
+    return full, full if tol == 1e-8 else digest("lm tolerance", full, tol)
+
+
+def _result_key(p: HandEyeProblem, used, lm_key: bytes, method: str) -> bytes:
+    """What an internal solve's result records besides its LM solution (``lm_key``, :func:`_lm_keys`): the feature
+    ids of the images ``used`` (the marker-corner scale's marker count), the skipped images, the image counts and
+    the hand-eye method; the marker map is the entry's (compared by identity)."""
+    return digest("internal result", lm_key, method, tuple(p.skipped), len(p.image_names),
+                  int(p.is_calibration.sum()), *(np.asarray(p.marker_ids[i], np.int64) for i in used))
+
+
+def _linearized(g: _HandEyeGraph, values: gtsam.Values, keys: tuple[bytes, bytes] | None
+                ) -> gtsam.GaussianFactorGraph:
+    """``g``'s graph linearised at ``values``, an LM solution of it — with ``g.p.memo`` once per graph content,
+    marker map and solution object (``SolveMemo.linear``, ``keys`` from :func:`_lm_keys`): the returned solve of a
+    graph a CV candidate solved (or the reverse) shares the memo's LM solution, and so its linearisation, to the bit.
+    Read-only (marginals, one-step folds)."""
+    memo = g.p.memo
+    if memo is None or keys is None:
+        return g.graph.linearize(values)
+    key = (keys[0], id(g.p.marker_map))
+    hit = memo.linear.get(key)
+    found = hit is not None and hit[0] is g.p.marker_map and hit[1] is values
+    memo.counts[f"linear {'hit' if found else 'miss'}"] += 1
+    if found:
+        return hit[2]
+    lin = g.graph.linearize(values)
+    memo.linear[key] = (g.p.marker_map, values, lin)
+    return lin
+
+
+def _solve_lm(g: _HandEyeGraph, used, sig_k: np.ndarray | None, loss: str, loss_k: float, max_iterations: int,
+              keys: tuple[bytes, bytes] | None = None) -> tuple[gtsam.Values, list, str, str]:
     """:func:`~fgcal.solvers.core.lm.levenberg_marquardt` of ``g`` from its values — or, with ``p.memo``, the solution
     of a graph with the same content solved before (exact), else from the last solution of the same structure
     (:func:`_warm_values`). A warm start LM cannot improve on is the minimum (``no_decrease`` -> converged).
 
     A looser stop (``p.memo.relative_tolerance`` above 1e-8: re-solved folds, refit candidates, only scored) is
     another solution, kept under its own key; it takes the graph's converged solution where there is one, and a
-    later solve of the graph to 1e-8 starts where it stopped (``SolveMemo.loose``)."""
+    later solve of the graph to 1e-8 starts where it stopped (``SolveMemo.loose``). ``keys``: :func:`_lm_keys`
+    if the caller has them."""
     p = g.p
     if p.memo is None:
         return levenberg_marquardt(g.graph, g.values, max_iterations, 1e-8, 1e-7, None)
     tol = p.memo.relative_tolerance
-    full = _graph_key(p, used, sig_k, loss, loss_k, max_iterations)
-    key = full if tol == 1e-8 else digest("lm tolerance", full, tol)
+    full, key = keys or _lm_keys(p, used, sig_k, loss, loss_k, max_iterations)
     hit = p.memo.get("lm", key) or (p.memo.get("lm", full) if key != full else None)
     if hit is not None:
         return hit
@@ -748,9 +797,18 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
     of_factor = getattr(result, "_image_factors", None)
     if of_factor is None:
         raise InputError("leave_out_image_rms: the result does not keep its hand-eye graph")
+    key = None
+    if score.memo is not None:      # a result shared by two CVs (SolveMemo.results) is scored once per score problem
+        key = (tuple(tuple(sorted(f)) for f in folds), _score_key(score))
+        hit = getattr(result, "_left_out", {}).get(key)
+        score.memo.counts[f"left-out {'hit' if hit is not None else 'miss'}"] += 1
+        if hit is not None:
+            result._fold_steps = hit[1]     # noqa: SLF001 - unsaved: those folds' one-step solutions
+            return dict(hit[0])
     lin = getattr(result, "_linear", None)
-    if lin is None:     # an internal solve: linearised here, once
-        lin = result._linear = graph.linearize(values)  # noqa: SLF001 - unsaved, as _solve_graph_once's
+    if lin is None:     # an internal solve: linearised here, once (with the memo: once per graph and solution)
+        linearize = getattr(result, "_linearize", None)
+        lin = result._linear = linearize() if linearize is not None else graph.linearize(values)  # noqa: SLF001
     out: dict[int, float] = {}
     steps = result._fold_steps = {}     # noqa: SLF001 - unsaved: where resolved_image_rms starts each fold
     for fold in folds:
@@ -760,7 +818,20 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
                 g.push_back(lin.at(f))
         moved = steps[frozenset(fold)] = values.retract(g.optimize())
         out.update(fold_image_rms(score, result.camera, result.marker_map, moved, fold))
+    if key is not None:
+        result.__dict__.setdefault("_left_out", {})[key] = (dict(out), steps)
     return out
+
+
+def _score_key(score: HandEyeProblem) -> bytes:
+    """What :func:`fold_image_rms` reads of the problem it scores: its images (names, calibration flags, feature ids,
+    corners, reported poses), setup and image size / lens model (the scoring camera's intrinsics and target points
+    come from the result)."""
+    return digest("score", score.setup.name, score.camera.model, score.camera.width, score.camera.height,
+                  score.image_names, score.is_calibration,
+                  *(x for i in range(len(score.image_names)) for x in (np.asarray(score.marker_ids[i], np.int64),
+                                                                       np.asarray(score.corners_px[i], float),
+                                                                       score.T_base_tool[i])))
 
 
 def fold_image_rms(score: HandEyeProblem, camera: Camera, marker_map: MarkerMap, moved: gtsam.Values,
