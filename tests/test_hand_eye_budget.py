@@ -148,3 +148,30 @@ def test_re_solved_folds_start_at_their_one_step_solution(monkeypatch):
     assert sorted(runs[True]) == sorted(tight) and tight
     rel = np.array([runs[True][i] / tight[i] - 1 for i in tight])
     assert np.max(np.abs(rel)) < 0.01, rel
+
+
+def test_a_graph_solved_again_returns_its_result_and_its_linearisation():
+    """SolveMemo.results / .linear (docs/speed.md section 20): an internal solve of a graph solved before returns that
+    result (its one-step fold scores kept), and a returned solve linearises at a CV candidate's solution once. The
+    default solve with them and with both built again each time: the same result to the bit."""
+    class _Sink(dict):
+        def __setitem__(self, key: object, value: object) -> None:
+            pass
+
+    class Rebuilds(SolveMemo):      # shares the LM solutions as before; results and linearisations built again
+        def __setattr__(self, name: str, value: object) -> None:
+            super().__setattr__(name, _Sink() if name in ("results", "linear") else value)
+
+    p = replace(problem(0, 1e-5, m=8, n_val=2), tool_sigma_m=None, tool_sigma_rad=None)
+    memo, again = SolveMemo(), Rebuilds()
+    res = H.solve_hand_eye_problem(replace(p, memo=memo), "graph", {"outliers": None})
+    ref = H.solve_hand_eye_problem(replace(p, memo=again), "graph", {"outliers": None})
+    assert memo.counts["results hit"] >= 1 and memo.counts["left-out hit"] >= 1 and memo.counts["linear hit"] >= 1
+    assert again.counts["results hit"] == again.counts["left-out hit"] == again.counts["linear hit"] == 0
+    assert again.counts["linear miss"] > memo.counts["linear miss"]
+    assert res.metrics["choices"] == ref.metrics["choices"]
+    assert res.metrics["tool_pose_prior_cv"] == ref.metrics["tool_pose_prior_cv"]
+    assert np.array_equal(res.parameter_sigmas, ref.parameter_sigmas)
+    assert res.validation_reprojection_rms_px == ref.validation_reprojection_rms_px
+    for name, T in res.transforms.items():
+        assert np.array_equal(T, ref.transforms[name]), name
