@@ -1383,9 +1383,10 @@ CANDIDATE_TOLERANCE = 1e-4
 
 #: LM's relative cost decrease at which a fold of :func:`resolved_image_rms` stops (with a memo; the solver's
 #: 1e-8 otherwise): the fold solves only score their left-out images, and each starts at its one-step solution,
-#: so most stop after one iteration (the verdict's ratio and bound within 0.6 % of folds solved to 1e-5 from the
-#: previous fold's solution, inside the 0.1-1.4 % start dependence of the folds themselves; docs/hand-eye.md)
-RESOLVED_FOLD_TOLERANCE = 1e-3
+#: so most stop after one iteration. 1e-2 (1e-3 until docs/speed.md section 20): on the real split 2 and the five
+#: borderline renders of docs/hand-eye.md the verdict's ratio and bound within 0.35 % of 1e-3's and 0.6 % of folds
+#: solved to 1e-8, every grade the same; split 2's default solve 70 fewer Jacobian evaluations of 534
+RESOLVED_FOLD_TOLERANCE = 1e-2
 
 
 def declared_margin(scores: np.ndarray) -> dict[str, float]:
