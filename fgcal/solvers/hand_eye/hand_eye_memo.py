@@ -25,8 +25,8 @@ reported poses, camera and settings, never object identity):
   content of its graph, its LM tolerance and what else the result records: an internal solve of a graph solved
   before returns that result object (its linearisation and one-step fold scores included) instead of building it
   again around the memo's LM solution (:func:`fgcal.solvers.hand_eye.hand_eye_only._solve_graph_once`);
-* ``linear``: a graph linearised at an LM solution, by the graph's content and marker map and kept with that
-  solution (the same ``gtsam.Values`` object): the marginals of a returned solve whose LM solution a CV candidate
+* ``linear``: a graph linearised at an LM solution, by the graph's content (target points to the bit) and kept with
+  that solution (the same ``gtsam.Values`` object): the marginals of a returned solve whose LM solution a CV candidate
   linearised for its one-step folds, or the reverse, linearise once
   (:func:`fgcal.solvers.hand_eye.hand_eye_only._linearized`).
 
@@ -73,14 +73,14 @@ class SolveMemo:
     points: dict[tuple, tuple] = field(default_factory=dict)
     #: an internal solve's result key -> (its marker map, the CalibrationResult): shared, read-only (scored only)
     results: dict[bytes, tuple] = field(default_factory=dict)
-    #: (graph key, id of its marker map) -> (that map, the LM solution, the graph linearised there)
-    linear: dict[tuple, tuple] = field(default_factory=dict)
+    #: a graph's content -> (its LM solution, the graph linearised there)
+    linear: dict[bytes, tuple] = field(default_factory=dict)
     #: LM's relative cost decrease to stop at (the solver's 1e-8; looser inside the re-solved folds of
     #: :func:`fgcal.solvers.hand_eye.hand_eye_only.resolved_image_rms`, which only score left-out images)
     relative_tolerance: float = 1e-8
     counts: Counter = field(default_factory=Counter)
 
-    def get(self, cache: str, key: bytes | tuple) -> tuple | None:
+    def get(self, cache: str, key: bytes) -> tuple | None:
         hit = getattr(self, cache).get(key)
         self.counts[f"{cache} {'hit' if hit is not None else 'miss'}"] += 1
         return hit

@@ -548,21 +548,23 @@ def _result_key(p: HandEyeProblem, used, lm_key: bytes, method: str) -> bytes:
 
 def _linearized(g: _HandEyeGraph, values: gtsam.Values, keys: tuple[bytes, bytes] | None
                 ) -> gtsam.GaussianFactorGraph:
-    """``g``'s graph linearised at ``values``, an LM solution of it — with ``g.p.memo`` once per graph content,
-    marker map and solution object (``SolveMemo.linear``, ``keys`` from :func:`_lm_keys`): the returned solve of a
-    graph a CV candidate solved (or the reverse) shares the memo's LM solution, and so its linearisation, to the bit.
-    Read-only (marginals, one-step folds)."""
+    """``g``'s graph linearised at ``values``, an LM solution of it — with ``g.p.memo`` once per graph content and
+    solution object (``SolveMemo.linear``, ``keys`` from :func:`_lm_keys`, with each image's target points to the
+    bit: the graph key's rounded points let a marker map and its per-corner point map share an LM solution, not a
+    linearisation unless their points are equal): the returned solve of a graph a CV candidate solved (or the
+    reverse) shares the memo's LM solution, and so its linearisation, to the bit. Read-only (marginals, one-step
+    folds)."""
     memo = g.p.memo
     if memo is None or keys is None:
         return g.graph.linearize(values)
-    key = (keys[0], id(g.p.marker_map))
+    key = digest("linear", keys[0], *(g.points[i][0] for i in sorted(g.points)))
     hit = memo.linear.get(key)
-    found = hit is not None and hit[0] is g.p.marker_map and hit[1] is values
+    found = hit is not None and hit[0] is values
     memo.counts[f"linear {'hit' if found else 'miss'}"] += 1
     if found:
-        return hit[2]
+        return hit[1]
     lin = g.graph.linearize(values)
-    memo.linear[key] = (g.p.marker_map, values, lin)
+    memo.linear[key] = (values, lin)
     return lin
 
 
