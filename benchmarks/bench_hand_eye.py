@@ -10,9 +10,11 @@ For each set the hand-eye problem is built once (detection, split), then, back t
   rejection CV, trust checks).
 
 CPU time (``time.process_time``) of this process, median of the repeats; the ratio default / plain is printed and
-written to ``--out`` (JSON) with the load average. Sets: the real ROS-I ChArUco hand-eye set in ``../shared``
-(``--splits``: split seeds) and a rendered corner-level eye-in-hand set without declared tool sigmas (the tests'
-``make_dataset``), clean and with the declared fx, fy 5 % off (``--render``).
+written to ``--out`` (JSON) with the load average, and beside it the ratio of the fastest repeats (``ratio_min``:
+on a loaded machine a repeat's CPU time grows with the contention, by up to 2x here, the fastest least). Sets: the
+real ROS-I ChArUco hand-eye set in ``../shared`` (``--splits``: split seeds) and a rendered corner-level eye-in-hand
+set without declared tool sigmas (the tests' ``make_dataset``), clean and with the declared fx, fy 5 % off
+(``--render``).
 
 ``--save FILE`` writes each default solve's choices, held-out reprojection and verdict; ``--against FILE`` prints
 the differences from such a file (a change must not move them):
@@ -76,7 +78,7 @@ def time_pair(p, repeats: int) -> dict:  # noqa: ANN001 - HandEyeProblem
         default.append(t2 - t1)
     mp, md = statistics.median(plain), statistics.median(default)
     return {"plain_s": plain, "default_s": default, "plain_median_s": mp, "default_median_s": md,
-            "ratio": md / mp, "fingerprint": fingerprint(res)}
+            "ratio": md / mp, "ratio_min": min(default) / min(plain), "fingerprint": fingerprint(res)}
 
 
 def real_problems(splits: list[int], tmp: Path, real: Path = REAL):  # noqa: ANN201
@@ -119,12 +121,14 @@ def main(argv: list[str] | None = None) -> int:
             rows[name] = time_pair(p, args.repeats)
             r = rows[name]
             print(f"{name}: plain {r['plain_median_s']:.3f} s, default {r['default_median_s']:.3f} s CPU "
-                  f"(median of {args.repeats}) -> {r['ratio']:.2f}x (budget {BUDGET:g}x); "
+                  f"(median of {args.repeats}) -> {r['ratio']:.2f}x (budget {BUDGET:g}x; fastest repeats "
+                  f"{r['ratio_min']:.2f}x); "
                   f"{json.dumps(r['fingerprint'], default=str)}", flush=True)
     out = {"machine_load_start": load0, "machine_load_end": os.getloadavg(), "repeats": args.repeats,
            "budget": BUDGET, "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "sets": rows}
     print(f"load average {load0[0]:.1f} -> {out['machine_load_end'][0]:.1f}; ratios "
-          + ", ".join(f"{n} {r['ratio']:.2f}x" for n, r in rows.items()))
+          + ", ".join(f"{n} {r['ratio']:.2f}x" for n, r in rows.items())
+          + "; fastest repeats " + ", ".join(f"{r['ratio_min']:.2f}x" for r in rows.values()))
     for path, data in ((args.out, out), (args.save, {n: r["fingerprint"] for n, r in rows.items()})):
         if path is not None:
             tmp_path = path.with_suffix(path.suffix + ".tmp")
