@@ -55,3 +55,33 @@ def _nothing_written_into_the_checkout():
     yield
     new = sorted(set(os.listdir(REPO)) - before - _BUILD_ARTIFACTS)
     assert not new, f"the suite wrote into the checkout {REPO}: {new[:10]}"
+
+
+#: Wall seconds per test file in a full run at load ~11 (2026-12-25, the lead's per-test log summed by file), the
+#: files over ~45 s. Only their ranking matters: with ``--dist loadfile`` one file runs on one worker, and xdist's
+#: default order (files with the most tests first) left heavy files with few tests (test_report_tracker,
+#: test_cli_pipeline, test_error_model_camera) to the end, where one worker ran them while the other idled. Heaviest
+#: file first (longest-processing-time scheduling) keeps both workers busy to the end. A file not listed keeps its
+#: collection order after these; a stale entry only costs balance, never coverage.
+FILE_COST_S = {
+    "test_report_tracker.py": 444, "test_cli_pipeline.py": 265, "test_parallel.py": 258, "test_sim_effects.py": 204,
+    "test_report.py": 182, "test_plan.py": 166, "test_trust.py": 142, "test_rosbag_import.py": 115,
+    "test_fuzz.py": 112, "test_error_model_camera.py": 111, "test_outliers.py": 93, "test_solve_end_to_end.py": 93,
+    "test_identify_runaway.py": 82, "test_tracker_choices.py": 65, "test_eye_in_hand_render.py": 61,
+    "test_camera_models.py": 61, "test_verdict.py": 55, "test_board_detect.py": 53, "test_handeye_only.py": 53,
+    "test_cli_history.py": 52, "test_install.py": 51, "test_hand_eye_cv.py": 51, "test_intrinsics_rejection.py": 46,
+    "test_input_surfaces.py": 45,
+}
+
+
+def pytest_configure(config):
+    """xdist reorders the files by test count unless told not to: keep the order of
+    :func:`pytest_collection_modifyitems` (the same as ``--no-loadscope-reorder``; an explicit flag is the same)."""
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(items):
+    """Heaviest files of :data:`FILE_COST_S` first, the rest in collection order (a stable sort on the file name
+    only: deterministic, so every xdist worker collects the same order; tests within a file keep theirs)."""
+    items.sort(key=lambda item: -FILE_COST_S.get(item.path.name, 0))
