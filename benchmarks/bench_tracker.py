@@ -1,0 +1,132 @@
+"""Budget of the default tracker solve (issue 18): its CPU time over one graph solve of the model it chose.
+
+For each UR10 laser-tracker series in ``../shared`` (``--series``, default B and A; imported once with
+``fgcal.import_ipa_series``), back to back in this process, ``--repeats`` times each:
+
+* default: ``solve_measurements(ds)``, what ``fgcal solve`` runs on a tracker dataset (error model, joint harmonics,
+  prior scale and whitening by CV on the calibration rows, the graph, the outlier refit, the trust checks);
+* graph: one graph solve of the model the default chose, with its prior scale and whitening
+  (``solve_measurements(ds, model=..., prior_scale=..., sigma_xyz=..., sigma_rot=..., estimate_noise=False,
+  outliers=False)``): nothing chosen, no refit.
+
+CPU time (``time.process_time``) of this process, median of the repeats; the ratio default / graph is printed and
+written to ``--out`` (JSON) with the load average. Run it with one BLAS thread (``OPENBLAS_NUM_THREADS=1``; set
+here when unset, before numpy is imported). ``--save FILE`` writes each default solve's choices (model with its
+harmonic pairs, prior scale, sigmas, each harmonic step's fold picks) and held-out error; ``--against FILE`` prints
+the differences from such a file (a speed change must not move the choices):
+
+    .venv/bin/python benchmarks/bench_tracker.py --series B A --repeats 3 --out /tmp/bench-tracker.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+DATA = REPO.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"
+#: the budget of issue 18: the default solve at most this many graph solves
+BUDGET = 3.0
+
+
+def graph_options(result) -> dict:  # noqa: ANN001 - CalibrationResult
+    """One graph solve of what ``result`` (a default solve) chose: nothing decided, no outlier refit."""
+    o = result.options
+    return {"model": o["model"], "prior_scale": o["prior_scale"], "sigma_xyz": o["sigma_xyz"],
+            "sigma_rot": o["sigma_rot"], "estimate_noise": False, "outliers": False}
+
+
+def fingerprint(result) -> dict:  # noqa: ANN001 - CalibrationResult
+    """What a budget change must not move: the choices (harmonic steps with their fold picks) and the held-out
+    error."""
+    m, o = result.metrics, result.options
+    choices = {c["what"]: c["chosen"] for c in m.get("choices", [])}
+    harm = next((c for c in m.get("choices", []) if c.get("what") == "harmonics"), None)
+    return {"model": o.get("model"), "prior_scale": o.get("prior_scale"), "sigma_xyz": o.get("sigma_xyz"),
+            "sigma_rot": o.get("sigma_rot"), "choices": choices,
+            "harmonic_steps": [[r["candidate"], r["chosen"]] for r in harm["rows"]] if harm else [],
+            "held_out_mm": m["validation"]["position_mean_mm"],
+            "verdict": result.verdict.status if result.verdict is not None else None}
+
+
+def time_pair(ds, repeats: int) -> dict:  # noqa: ANN001 - Dataset
+    """Default and graph back to back ``repeats`` times: CPU seconds each, medians, ratio, the last default."""
+    from fgcal import solve_measurements
+
+    default, graph, res = [], [], None
+    for _ in range(repeats):
+        t0 = time.process_time()
+        res = solve_measurements(ds)
+        t1 = time.process_time()
+        g = solve_measurements(ds, **graph_options(res))
+        t2 = time.process_time()
+        default.append(t1 - t0)
+        graph.append(t2 - t1)
+    md, mg = statistics.median(default), statistics.median(graph)
+    return {"default_s": default, "graph_s": graph, "default_median_s": md, "graph_median_s": mg,
+            "ratio": md / mg, "ratios": [d / g for d, g in zip(default, graph, strict=True)],
+            "graph_held_out_mm": g.metrics["validation"]["position_mean_mm"], "fingerprint": fingerprint(res)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--series", nargs="*", default=["B", "A"], help="IPA UR10 series letters")
+    ap.add_argument("--data", type=Path, default=DATA, help="the ipa-ur10-lasertracker folder")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", type=Path, help="write the numbers as JSON")
+    ap.add_argument("--save", type=Path, help="write the default solves' fingerprints (JSON)")
+    ap.add_argument("--against", type=Path, help="compare the fingerprints with a --save file")
+    args = ap.parse_args(argv)
+    import fgcal
+
+    load0 = os.getloadavg()
+    rows: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for s in args.series:
+            src = next(args.data.rglob(f"Series_{s}"), None)
+            if src is None:
+                print(f"Series_{s}: not under {args.data}; skipped")
+                continue
+            ds = fgcal.load_dataset(fgcal.import_ipa_series(src, Path(tmp) / s))
+            rows[s] = r = time_pair(ds, args.repeats)
+            print(f"Series {s}: default {r['default_median_s']:.2f} s, graph {r['graph_median_s']:.2f} s CPU "
+                  f"(median of {args.repeats}) -> {r['ratio']:.2f}x (runs "
+                  + ", ".join(f"{x:.2f}x" for x in r["ratios"]) + f"; budget {BUDGET:g}x); load "
+                  f"{os.getloadavg()[0]:.1f}; {json.dumps(r['fingerprint'], default=str)}", flush=True)
+    out = {"machine_load_start": load0, "machine_load_end": os.getloadavg(), "repeats": args.repeats,
+           "budget": BUDGET, "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+           "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "series": rows}
+    print(f"load average {load0[0]:.1f} -> {out['machine_load_end'][0]:.1f}; ratios "
+          + ", ".join(f"{n} {r['ratio']:.2f}x" for n, r in rows.items()))
+    for path, data in ((args.out, out), (args.save, {n: r["fingerprint"] for n, r in rows.items()})):
+        if path is not None:
+            tmp_path = path.with_suffix(path.suffix + ".tmp")
+            tmp_path.write_text(json.dumps(data, indent=1, default=str) + "\n")
+            tmp_path.replace(path)
+    if args.against is not None:
+        before = json.loads(args.against.read_text())
+        for n, r in rows.items():
+            b, a = before.get(n), json.loads(json.dumps(r["fingerprint"], default=str))
+            if b is None:
+                print(f"{n}: not in {args.against}")
+                continue
+            diffs = [f"{k}: {b.get(k)} -> {a.get(k)}" for k in a if k != "held_out_mm" and a.get(k) != b.get(k)]
+            dv = abs(a["held_out_mm"] - b["held_out_mm"])
+            print(f"{n}: held-out {b['held_out_mm']:.4f} -> {a['held_out_mm']:.4f} mm (|d| {dv:.2e})"
+                  + ("; " + "; ".join(diffs) if diffs else "; choices and verdict identical"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
