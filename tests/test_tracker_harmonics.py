@@ -67,7 +67,7 @@ def test_fold_scan_equals_the_per_rows_scan(k21):
     picks, with the same decreases to 1e-8 relative (a 60-row render, harmonics 3..40)."""
     from fgcal.factors.tracker import whitening
     from fgcal.solvers.core.model_selection import grouped_kfold
-    from fgcal.solvers.tracker.tracker_harmonics import _basis, _System
+    from fgcal.solvers.tracker.tracker_harmonics import _FoldBasis, _System
 
     robot, Q, M, pid = k21
     Q, M, pid = Q[:60], M[:60], pid[:60]
@@ -75,11 +75,11 @@ def test_fold_scan_equals_the_per_rows_scan(k21):
     system = _System(f, robot, Q, M, POSE, whitening(POSE, *SIG), "huber", 3.0)
     splits, joints, ks = grouped_kfold(pid, 5, 0), tuple(range(6)), np.arange(3, 41)
     taken = {(0, 21)}
-    fast = system.scan_folds(_basis(Q, joints, ks), splits, taken, ks)
+    fast = system.scan_folds(_FoldBasis(Q, joints, ks, splits), taken)
     exact = [next(t for t in system.scan(Q, joints, 3, 40, rows) if t[1:] not in taken)
              for rows in [None] + [sp.calibration for sp in splits]]
     assert [t[1:] for t in fast] == [t[1:] for t in exact]
     assert len({t[1:] for t in exact[1:]}) > 1       # the folds do not all agree: the test sees each fold's sums
     np.testing.assert_allclose([t[0] for t in fast], [t[0] for t in exact], rtol=1e-8)
     with pytest.raises(ValueError, match="partition"):
-        system.scan_folds(_basis(Q, joints, ks), splits[:4], taken, ks)
+        _FoldBasis(Q, joints, ks, splits[:4])

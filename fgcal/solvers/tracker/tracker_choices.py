@@ -125,6 +125,7 @@ class TrackerSelection:
     chosen: Candidate
     candidates: dict[tuple[str, float | None], Candidate]
     splits: list[Split]
+    frames: TrackerFit | None = None
 
 
 def _prior_weights(model: ErrorModel, robot: Robot, scale: float | None) -> np.ndarray:
@@ -175,7 +176,8 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
                       blocked_joints: Sequence[int] = (0, 1, 2), blocked_share: float = 0.2, loss: str = "huber",
                       loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None,
                       T_tracker_base0: np.ndarray | None = None, choose_prior: bool = True,
-                      fold_splits: Callable[..., list[Split]] = blocked_splits) -> TrackerSelection:
+                      fold_splits: Callable[..., list[Split]] = blocked_splits, frames: TrackerFit | None = None,
+                      starts: Sequence[TrackerFit] = ()) -> TrackerSelection:
     """The model-selection table of :func:`fgcal.solvers.core.model_selection.select_model` by one Gauss–Newton step
     per fold (module doc), and the choice by the same rule.
 
@@ -183,7 +185,9 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
     (logged). ``choose_prior`` False: the chosen model's prior scale is ``prior_scales[0]`` (no ridge rule).
     ``fold_splits``: the blocked folds the rule decides on, ``(Q, pose_id, blocked_joints, blocked_share,
     joint_names) -> [Split]`` (default :func:`~fgcal.solvers.core.model_selection.blocked_splits`; a study of other
-    fold schemes passes its own).
+    fold schemes passes its own). ``frames``: the nominal-model frames fit of these rows from an earlier call
+    (:attr:`TrackerSelection.frames`, the same inputs: not fitted again); ``starts``: fits of these rows to
+    warm-start the candidates from (as the nested candidates fitted before them do).
     """
     t0 = time.perf_counter()
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
@@ -195,15 +199,16 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
     splits = grouped_kfold(pose_id, k, seed) + fold_splits(Q, pose_id, blocked_joints, blocked_share,
                                                           robot.joint_names)
     w = whitening(kind, sigma_xyz, sigma_rot)
-    ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, T_tracker_base0, T_tool_probe0, loss=loss, loss_k=loss_k,
-                    relative_tolerance=FIT_TOLERANCE)
-    frames = TrackerFit(ErrorModel.from_name("frames", robot), np.zeros(0), ff.T_tracker_base, ff.T_tool_probe, 0,
-                        ff.cost, ff.converged)
+    if frames is None:
+        ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, T_tracker_base0, T_tool_probe0, loss=loss,
+                        loss_k=loss_k, relative_tolerance=FIT_TOLERANCE)
+        frames = TrackerFit(ErrorModel.from_name("frames", robot), np.zeros(0), ff.T_tracker_base, ff.T_tool_probe, 0,
+                            ff.cost, ff.converged)
     models = candidate_models(candidates, robot, Q, "fast model selection", M, kind, w,
-                              (ff.T_tracker_base, ff.T_tool_probe), loss, loss_k)
+                              (frames.T_tracker_base, frames.T_tool_probe), loss, loss_k)
     if not models:
         raise InputError("select_model_fast: no candidate model applies to this robot")
-    fitted: list[TrackerFit] = []
+    fitted: list[TrackerFit] = list(starts)
     table: dict[tuple[str, float | None], Candidate] = {}
     systems: dict[str, tuple[FoldSystem, tuple[int, float]]] = {}   # per model: folds, (rank, cond) of its Jacobian
 
@@ -254,7 +259,7 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
                                   selection_reason(best, chosen, rbest, rchosen),
                                   {sk: [x.name for x in splits if x.kind == sk] for sk in SPLIT_KINDS},
                                   {"total_s": time.perf_counter() - t0, "folds": len(splits), "method": "one-step"})
-    return TrackerSelection(sel, table[(rchosen["model"], rchosen["prior_scale"])], table, splits)
+    return TrackerSelection(sel, table[(rchosen["model"], rchosen["prior_scale"])], table, splits, frames)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -459,7 +464,7 @@ def _with_harmonics(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q
                             DEFAULT_PRIOR_SCALES if prior_scale is AUTO else (fixed_prior,), loss=loss,
                             loss_k=loss_k, T_tool_probe0=init.get("T_tool_probe"),
                             T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale is AUTO,
-                            blocked_joints=blocked_joints)
+                            blocked_joints=blocked_joints, frames=sel.frames, starts=(h.fit,))
     out.selection, out.model, out.prior_scale = sel.selection, sel.chosen.fit.model.name, sel.chosen.prior_scale
     return sel
 

@@ -56,11 +56,14 @@ def with_pairs(model: ErrorModel, pairs: tuple[tuple[int, int], ...]) -> ErrorMo
 class _System:
     """The cost of a fit linearised (A = [δ | base | probe], e), the joint columns ∂e/∂q_eff and the prior."""
 
-    def __init__(self, fit: TrackerFit, robot: Robot, Q, M, kind, w, loss, loss_k) -> None:  # noqa: ANN001
+    def __init__(self, fit: TrackerFit, robot: Robot, Q, M, kind, w, loss, loss_k,  # noqa: ANN001
+                 own: bool = False) -> None:
         m = fit.model
         lin = fit.linearisation     # fit_tracker's, at the fit: reused when it is this cost's (same residuals)
         e = None
-        if lin is not None and lin.d == len(w) and len(lin.e) == len(Q) * len(w):
+        if own and lin is not None:   # ``own``: fitted here by fit_tracker with these rows, whitening and loss
+            e = lin.e
+        elif lin is not None and lin.d == len(w) and len(lin.e) == len(Q) * len(w):
             e, _ = model_tracker_residual(m, robot, fit.delta, Q, fit.T_tracker_base, fit.T_tool_probe, M, kind, w,
                                           loss, loss_k)
             e = lin.e if np.array_equal(e, lin.e) else None
@@ -125,39 +128,35 @@ class _System:
             out += [(float(v), int(j), int(k)) for v, k in zip(dec, ks, strict=True)]
         return sorted(out, reverse=True)
 
-    def scan_folds(self, basis: dict[int, np.ndarray], splits: list[Split], taken: set[tuple[int, int]],
-                   ks: np.ndarray) -> list[tuple[float, int, int] | None]:
-        """:meth:`scan` on all rows and on each split's calibration rows at once: the best pair not ``taken`` as
-        (decrease, joint, k) of all rows, then of each split (None: every pair taken).
+    def scan_folds(self, basis: _FoldBasis, taken: set[tuple[int, int]]) -> list[tuple[float, int, int] | None]:
+        """:meth:`scan` on all rows and on each of ``basis.splits``' calibration rows at once: the best pair not
+        ``taken`` as (decrease, joint, k) of all rows, then of each split (None: every pair taken).
 
-        The splits' validation rows must partition the rows (a k-fold): the rows' sums (the pair's cross terms
-        with the system, its own terms) are formed per validation block once, all rows' as their sum and a
-        split's calibration rows' as that less its block; a split's own normal equations are formed directly.
-        ``basis``: per joint ``[sin(k q_j) | cos(k q_j)]`` (m, 2K) for the ``ks``."""
-        V = np.stack([sp.validation for sp in splits])                       # (F, m)
-        if not np.array_equal(V.sum(axis=0), np.ones(V.shape[1])):
-            raise InputError("harmonic scan: the splits' validation rows must partition the rows (a k-fold)")
-        m, d, K = V.shape[1], self.d, len(ks)
-        A = self.A.reshape(m, d, -1)
-        e = self.e.reshape(m, d)
-        W = np.concatenate([np.ones((1, m)), ~V], axis=0)                   # (1 + F, m): all rows, then each split
+        The pair's sums over rows (its cross terms with the system, its own terms) are formed per validation block
+        once (the rows in block order, :class:`_FoldBasis`), all rows' as their sum and a split's calibration rows'
+        as that less its block; a split's own normal equations are formed directly."""
+        perm, cuts, K = basis.perm, basis.cuts, len(basis.ks)
+        m, d = len(perm), self.d
+        A = self.A.reshape(m, d, -1)[perm]
+        e = self.e.reshape(m, d)[perm]
+        W = np.ones((1 + len(cuts) - 1, m))                                 # (1 + F, m): all rows, then each split
+        for f in range(len(cuts) - 1):
+            W[1 + f, cuts[f]: cuts[f + 1]] = 0.0
         inv = []
-        for rows in [None] + [sp.calibration for sp in splits]:
+        for rows in [None] + [sp.calibration for sp in basis.splits]:
             H, g = self.normal(rows)
             Hp = np.linalg.pinv(H, rcond=1e-12)
             inv.append((Hp, Hp @ g))
         pt = 1.0 / PRIOR_SIGMAS["periodic_rad"] ** 2
-        dec = np.full((1 + len(splits), len(basis), K), -np.inf)
-        joints = sorted(basis)
-        for jj, j in enumerate(joints):
-            col = self.Jq[:, :, j]                                            # (m, d) ∂e/∂q_eff,j
+        dec = np.full((len(inv), len(basis.joints), K), -np.inf)
+        for jj, j in enumerate(basis.joints):
+            col = self.Jq[perm, :, j]                                         # (m, d) ∂e/∂q_eff,j, block order
             B = basis[j]
             s, c = B[:, :K], B[:, K:]
             colA = np.einsum("md,mdp->mp", col, A)
-            Cv = np.stack([colA[v].T @ B[v] for v in V])                      # (F, p', 2K): per validation block
+            Cv = np.stack([colA[a:b].T @ B[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)])  # (F, p', 2K)
             C_all = Cv.sum(axis=0)
-            cc = np.einsum("md,md->m", col, col)
-            Wc = W * cc
+            Wc = W * np.einsum("md,md->m", col, col)
             ss, cs, sc = Wc @ (s * s), Wc @ (c * c), Wc @ (s * c)             # (1 + F, K)
             be = (W * np.einsum("md,md->m", col, e)) @ B                      # (1 + F, 2K)
             for i, (Hp, Hg) in enumerate(inv):
@@ -169,27 +168,49 @@ class _System:
                 S12 = sc[i] - np.einsum("pk,pk->k", C[:, :K], Z[:, K:])
                 b1, b2 = b[:K], b[K:]
                 dec[i, jj] = (S22 * b1**2 - 2 * S12 * b1 * b2 + S11 * b2**2) / (S11 * S22 - S12**2)
-        kpos = {int(k): i for i, k in enumerate(ks)}
+        kpos = {int(k): i for i, k in enumerate(basis.ks)}
         for j, k in taken:
-            if j in basis and k in kpos:
-                dec[:, joints.index(j), kpos[k]] = -np.inf
+            if j in basis.joints and k in kpos:
+                dec[:, basis.joints.index(j), kpos[k]] = -np.inf
         out = []
         for i in range(len(dec)):
             flat = np.where(np.isnan(dec[i]), -np.inf, dec[i]).ravel()
             a = int(np.argmax(flat))
-            out.append(None if flat[a] == -np.inf else (float(flat[a]), joints[a // K], int(ks[a % K])))
+            out.append(None if flat[a] == -np.inf else (float(flat[a]), basis.joints[a // K], int(basis.ks[a % K])))
         return out
 
 
-def _basis(Q: np.ndarray, joints, ks: np.ndarray) -> dict[int, np.ndarray]:  # noqa: ANN001
-    """Per joint ``[sin(k q_j) | cos(k q_j)]`` (m, 2K) for the harmonic numbers ``ks`` (the scan's, once)."""
-    return {int(j): np.concatenate([np.sin(np.outer(Q[:, j], ks)), np.cos(np.outer(Q[:, j], ks))], axis=1)
-            for j in joints}
+#: the largest sin / cos basis [bytes] :class:`_FoldBasis` keeps for all joints (else formed per joint and scan)
+BASIS_CACHE_BYTES = 200e6
 
 
-def _step_score(fit: TrackerFit, robot: Robot, system: _System, Q, M, kind, rows: np.ndarray, val: np.ndarray,  # noqa: ANN001
-                pair: tuple[int, int] | None) -> float:
-    """Mean position error [mm] on ``val`` after one Gauss–Newton step on ``rows`` with ``pair`` added (None: none)."""
+class _FoldBasis:
+    """The scan's ``[sin(k q_j) | cos(k q_j)]`` (m, 2K) per joint for the harmonic numbers ``ks``, its rows ordered
+    by the k-fold ``splits``' validation blocks (``perm``; block f is rows ``cuts[f]:cuts[f + 1]``). Kept for every
+    joint when it fits :data:`BASIS_CACHE_BYTES`, else formed per request."""
+
+    def __init__(self, Q: np.ndarray, joints, ks: np.ndarray, splits: list[Split]) -> None:  # noqa: ANN001
+        V = np.stack([sp.validation for sp in splits])
+        if not np.array_equal(V.sum(axis=0), np.ones(V.shape[1])):
+            raise InputError("harmonic scan: the splits' validation rows must partition the rows (a k-fold)")
+        self.splits, self.joints, self.ks = list(splits), [int(j) for j in joints], np.asarray(ks)
+        self.perm = np.concatenate([np.flatnonzero(v) for v in V])
+        self.cuts = np.concatenate([[0], np.cumsum(V.sum(axis=1))])
+        self._q = np.asarray(Q, float)[self.perm]
+        keep = len(self.perm) * 2 * len(self.ks) * 8 * len(self.joints) <= BASIS_CACHE_BYTES
+        self._cache = {j: self._form(j) for j in self.joints} if keep else {}
+
+    def _form(self, j: int) -> np.ndarray:
+        kq = np.outer(self._q[:, j], self.ks)
+        return np.concatenate([np.sin(kq), np.cos(kq)], axis=1)
+
+    def __getitem__(self, j: int) -> np.ndarray:
+        return self._cache[j] if j in self._cache else self._form(j)
+
+
+def _pair_step(fit: TrackerFit, robot: Robot, system: _System, Q: np.ndarray, rows: np.ndarray,
+               pair: tuple[int, int] | None) -> TrackerFit:
+    """One Gauss–Newton step from ``fit`` on ``rows`` (bool) with ``pair`` added to the model (None: none)."""
     H, g = system.normal(rows)
     p = fit.model.n_params
     model = fit.model
@@ -214,9 +235,16 @@ def _step_score(fit: TrackerFit, robot: Robot, system: _System, Q, M, kind, rows
         for f, v in zip(("sin", "cos"), dx[-2:], strict=True):
             full[pos[f"{robot.joint_names[pair[0]]}.periodic_{f}{pair[1]}"]] = v
         delta = full
-    Xb = fit.T_tracker_base @ exp_se3(dx[p: p + 6])
-    Xt = fit.T_tool_probe @ exp_se3(dx[p + 6: p + 12])
-    return float(evaluate(model.apply(robot, delta), Xb, Xt, Q[val], M[val], kind)["position_mean_mm"])
+    return TrackerFit(model, delta, fit.T_tracker_base @ exp_se3(dx[p: p + 6]),
+                      fit.T_tool_probe @ exp_se3(dx[p + 6: p + 12]), 0, float("nan"), False)
+
+
+def _step_score(fit: TrackerFit, robot: Robot, system: _System, Q, M, kind, rows: np.ndarray, val: np.ndarray,  # noqa: ANN001
+                pair: tuple[int, int] | None) -> float:
+    """Mean position error [mm] on ``val`` after one Gauss–Newton step on ``rows`` with ``pair`` added (None: none)."""
+    f = _pair_step(fit, robot, system, Q, rows, pair)
+    return float(evaluate(f.model.apply(robot, f.delta), f.T_tracker_base, f.T_tool_probe, Q[val], M[val],
+                          kind)["position_mean_mm"])
 
 
 def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray,
@@ -229,12 +257,11 @@ def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarra
     joints = tuple(i for i, jt in enumerate(robot.joints) if jt.type == "revolute")
     splits = grouped_kfold(pose_id, folds, seed)
     out = HarmonicSelection(fit.model.name, tuple(fit.model.pairs), [], fit)
-    ks = np.arange(kmin, kmax + 1)
-    basis = _basis(Q, joints, ks)
-    for _ in range(int(max_pairs)):
-        system = _System(fit, robot, Q, M, kind, w, loss, loss_k)
+    basis = _FoldBasis(Q, joints, np.arange(kmin, kmax + 1), splits)
+    for step in range(int(max_pairs)):
+        system = _System(fit, robot, Q, M, kind, w, loss, loss_k, own=step > 0)
         taken = set(fit.model.pairs)
-        best, *fold_best = system.scan_folds(basis, splits, taken, ks)
+        best, *fold_best = system.scan_folds(basis, taken)
         if best is None:
             break
         cur, new, picks = [], [], []
@@ -251,9 +278,9 @@ def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarra
                           "paired_diff_mm": float(diff.mean()), "paired_se_mm": se, "kept": kept})
         if not kept:
             break
-        model = with_pairs(fit.model, tuple(sorted(taken | {(best[1], best[2])})))
-        start = TrackerFit(model, model.delta_from(fit.model, robot, fit.delta), fit.T_tracker_base,
-                           fit.T_tool_probe, 0, float("nan"), False)
+        # the re-fit starts from the scan's step on all rows with the pair (its LM stops at the same minimum)
+        start = _pair_step(fit, robot, system, Q, np.ones(len(Q), bool), best[1:])
+        model = start.model
         fit = fit_tracker(model, robot, Q, M, kind, sigma_xyz, sigma_rot, 1.0, loss, loss_k, start=start)
         out.model, out.pairs, out.fit = model.name, tuple(model.pairs), fit
     return out
