@@ -315,6 +315,22 @@ def _initial_frames(start: Robot, Q: np.ndarray, M: np.ndarray, kind: Measuremen
     return ff.T_tracker_base, ff.T_tool_probe
 
 
+def _dense_start(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType,
+                 sigma_xyz: float, sigma_rot: float, opts: TrackerOptions, delta0: np.ndarray, Xb0: np.ndarray,
+                 Xt0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A warm start (δ, both frames) taken to the minimum of the same cost by the dense LM
+    (:func:`fgcal.solvers.core.model_selection.fit_tracker`, the graph's tolerance; it only accepts steps that
+    decrease the cost): the graph then confirms it in an iteration or two instead of taking its steps itself
+    (a graph iteration costs several dense ones)."""
+    from fgcal.solvers.core.model_selection import TrackerFit, fit_tracker
+
+    start = TrackerFit(model, delta0, Xb0, Xt0, 0, float("nan"), False)
+    f = fit_tracker(model, robot, Q, M, kind, sigma_xyz, sigma_rot, opts.prior_scale, opts.loss, opts.loss_k,
+                    max_iterations=min(int(opts.max_iterations), 30), relative_tolerance=opts.relative_tolerance,
+                    start=start, near=True)
+    return f.delta, f.T_tracker_base, f.T_tool_probe
+
+
 def _tracker_graph(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType,
                    sigma_xyz: float, sigma_rot: float, opts: TrackerOptions, delta0: np.ndarray,
                    frames0: tuple[np.ndarray, np.ndarray], pose_id: np.ndarray):
@@ -419,6 +435,8 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray,
     delta0 = np.asarray(init.get("delta", model.zero()), float)
     _check_enough(model, robot, delta0, len(Q), d, kind)
     Xb0, Xt0 = _initial_frames(model.apply(robot, delta0), Q, M, kind, sigma_xyz, sigma_rot, init, opts)
+    if "delta" in init and p and kind is POSE and not opts.estimate_joints:
+        delta0, Xb0, Xt0 = _dense_start(model, robot, Q, M, kind, sigma_xyz, sigma_rot, opts, delta0, Xb0, Xt0)
     pose_id = np.arange(len(Q)) if pose_id is None else np.asarray(pose_id, int)
     if pose_id.shape != (len(Q),):
         raise InputError(f"pose_id must have shape ({len(Q)},), got {pose_id.shape}")

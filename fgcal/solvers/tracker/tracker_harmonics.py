@@ -35,6 +35,7 @@ from fgcal.solvers.tracker.tracker import evaluate
 
 #: the scan's harmonic numbers (cycles per joint revolution) and the most pairs one solve adds
 KMIN, KMAX, MAX_PAIRS = 3, 400, 8
+REFIT_TOLERANCE = 1e-6
 
 
 @dataclass
@@ -281,7 +282,8 @@ def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarra
         # the re-fit starts from the scan's step on all rows with the pair (its LM stops at the same minimum)
         start = _pair_step(fit, robot, system, Q, np.ones(len(Q), bool), best[1:])
         model = start.model
-        fit = fit_tracker(model, robot, Q, M, kind, sigma_xyz, sigma_rot, 1.0, loss, loss_k, start=start)
+        fit = fit_tracker(model, robot, Q, M, kind, sigma_xyz, sigma_rot, 1.0, loss, loss_k, start=start,
+                          relative_tolerance=REFIT_TOLERANCE)
         out.model, out.pairs, out.fit = model.name, tuple(model.pairs), fit
     return out
 
