@@ -220,12 +220,14 @@ def tracker_factor(keys: TrackerKeys, T_home: np.ndarray, Q: np.ndarray, measure
 
 def model_tracker_residual(model: ErrorModel, robot: Robot, delta: np.ndarray, Q: np.ndarray, X_b: np.ndarray,
                            X_t: np.ndarray, measured: np.ndarray, kind: MeasurementType, weights: np.ndarray,
-                           loss: str = "none", loss_k: float = 3.0, jacobians: bool = False, joint_jacobian: bool = True
+                           loss: str = "none", loss_k: float = 3.0, jacobians: bool = False,
+                           joint_jacobian: bool = True, effective_joint_jacobian: bool = False
                            ) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
     """:func:`tracker_residual` with the kinematics of ``model`` at ``delta`` around ``robot``.
 
-    Returns e (m d,) and, with ``jacobians``, ``delta`` (m d, p), ``base`` and ``probe`` (m d, 6) and (with
-    ``joint_jacobian``) ``q`` (m, d, n) w.r.t. the joint readings.
+    Returns e (m d,) and, with ``jacobians``, ``delta`` (m d, p), ``base`` and ``probe`` (m d, 6), (with
+    ``joint_jacobian``) ``q`` (m, d, n) w.r.t. the joint readings and (with ``effective_joint_jacobian``) ``q_eff``
+    (m, d, n) w.r.t. the model's effective joint values.
     """
     tw = model.twists(robot, delta)
     Qe = model.effective_joints(robot, delta, Q)
@@ -241,6 +243,8 @@ def model_tracker_residual(model: ErrorModel, robot: Robot, delta: np.ndarray, Q
     out = {"delta": Jd, "base": J["base"], "probe": J["probe"]}
     if joint_jacobian:
         out["q"] = J["q"] @ model.joint_jacobian(robot, delta, Q)
+    if effective_joint_jacobian:
+        out["q_eff"] = J["q"]
     return e, out
 
 

@@ -181,11 +181,13 @@ def candidate_models(candidates: Sequence[str], robot: Robot, Q: np.ndarray, wha
 class Linearisation:
     """The tracker cost linearised at a fit: whitened, robustified residuals ``e`` (m d,) and their Jacobian
     ``A`` (m d, p + 12) w.r.t. δ and right perturbations of ``T_tracker_base``, ``T_tool_probe`` (measurement-major,
-    ``d`` rows per measurement; the prior is not included)."""
+    ``d`` rows per measurement; the prior is not included); ``Jq``: (m, d, n) ∂e/∂(effective joint values) at the
+    same point (the joint-harmonic scan's columns; None if not kept)."""
 
     e: np.ndarray
     A: np.ndarray
     d: int
+    Jq: np.ndarray | None = None
 
 
 @dataclass
@@ -209,8 +211,8 @@ def linearise(model: ErrorModel, robot: Robot, delta: np.ndarray, T_tracker_base
               weights: np.ndarray, loss: str, loss_k: float) -> Linearisation:
     """:class:`Linearisation` of the tracker cost at (δ, the two frames) (:func:`model_tracker_residual`)."""
     e, J = model_tracker_residual(model, robot, delta, Q, T_tracker_base, T_tool_probe, measured, kind, weights,
-                                  loss, loss_k, jacobians=True, joint_jacobian=False)
-    return Linearisation(e, np.concatenate([J["delta"], J["base"], J["probe"]], axis=1), len(weights))
+                                  loss, loss_k, jacobians=True, joint_jacobian=False, effective_joint_jacobian=True)
+    return Linearisation(e, np.concatenate([J["delta"], J["base"], J["probe"]], axis=1), len(weights), J["q_eff"])
 
 
 def retract(fit: TrackerFit, robot: Robot, dx: np.ndarray) -> TrackerFit:

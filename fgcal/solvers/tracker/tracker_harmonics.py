@@ -25,12 +25,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fgcal.errors import InputError
-from fgcal.factors.tracker import model_tracker_residual, tracker_residual, whitening
+from fgcal.factors.tracker import model_tracker_residual, whitening
 from fgcal.kinematics.error_model import PRIOR_SIGMAS, ErrorModel
 from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import MeasurementType
-from fgcal.solvers.core.model_selection import Split, TrackerFit, fit_tracker, grouped_kfold
+from fgcal.solvers.core.model_selection import Split, TrackerFit, fit_tracker, grouped_kfold, linearise
 from fgcal.solvers.tracker.tracker import evaluate
 
 #: the scan's harmonic numbers (cycles per joint revolution) and the most pairs one solve adds
@@ -55,34 +55,26 @@ def with_pairs(model: ErrorModel, pairs: tuple[tuple[int, int], ...]) -> ErrorMo
 
 
 class _System:
-    """The cost of a fit linearised (A = [δ | base | probe], e), the joint columns ∂e/∂q_eff and the prior."""
+    """The cost of a fit linearised (A = [δ | base | probe], e), the joint columns ∂e/∂q_eff and the prior (the fit's
+    own :class:`~fgcal.solvers.core.model_selection.Linearisation` when it is this cost's)."""
 
     def __init__(self, fit: TrackerFit, robot: Robot, Q, M, kind, w, loss, loss_k,  # noqa: ANN001
                  own: bool = False) -> None:
         m = fit.model
         lin = fit.linearisation     # fit_tracker's, at the fit: reused when it is this cost's (same residuals)
-        e = None
-        if own and lin is not None:   # ``own``: fitted here by fit_tracker with these rows, whitening and loss
-            e = lin.e
-        elif lin is not None and lin.d == len(w) and len(lin.e) == len(Q) * len(w):
+        ok = lin is not None and lin.Jq is not None and lin.d == len(w) and len(lin.e) == len(Q) * len(w)
+        if ok and not own:          # ``own``: fitted here by fit_tracker with these rows, whitening and loss
             e, _ = model_tracker_residual(m, robot, fit.delta, Q, fit.T_tracker_base, fit.T_tool_probe, M, kind, w,
                                           loss, loss_k)
-            e = lin.e if np.array_equal(e, lin.e) else None
-        if e is None:
-            e, J = model_tracker_residual(m, robot, fit.delta, Q, fit.T_tracker_base, fit.T_tool_probe, M, kind, w,
-                                          loss, loss_k, jacobians=True, joint_jacobian=False)
-            A = np.concatenate([J["delta"], J["base"], J["probe"]], axis=1)
-        else:
-            A = lin.A
-        _, Jq = tracker_residual(m.twists(robot, fit.delta), m.home(robot, fit.delta),
-                                 m.effective_joints(robot, fit.delta, Q), fit.T_tracker_base, fit.T_tool_probe, M,
-                                 kind, w, loss, loss_k, jacobians=True)
-        self.e, self.Jq, self.d = e, Jq["q"], len(w)
-        self.A = A
+            ok = np.array_equal(e, lin.e)
+        if not ok:
+            lin = linearise(m, robot, fit.delta, fit.T_tracker_base, fit.T_tool_probe, Q, M, kind, w, loss, loss_k)
+        self.e, self.A, self.Jq, self.d = lin.e, lin.A, lin.Jq, lin.d
         self.p = m.n_params
         self.pw = 1.0 / m.prior_sigmas(robot, 1.0)
         self.delta = fit.delta
         self._normal: dict = {}
+        self._rows_j: dict = {}
 
     def normal(self, rows: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(H, g) of the rows (None: all), the prior included; formed once per rows (callers must not change them)."""
@@ -128,6 +120,17 @@ class _System:
             dec = (S22 * b1**2 - 2 * S12 * b1 * b2 + S11 * b2**2) / det
             out += [(float(v), int(j), int(k)) for v, k in zip(dec, ks, strict=True)]
         return sorted(out, reverse=True)
+
+    def pair_terms(self, Q: np.ndarray, rows: np.ndarray, j: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Aᵀt (p', 2), tᵀt (2, 2), tᵀe (2,)) of the pair's two columns t = sin / cos(k q_j) ∂e/∂q_eff,j on ``rows``
+        (bool), from the joint's per-row products (formed once per joint)."""
+        if j not in self._rows_j:
+            col, m = self.Jq[:, :, j], len(self.Jq)
+            self._rows_j[j] = (np.einsum("md,mdp->mp", col, self.A.reshape(m, self.d, -1)),
+                               np.einsum("md,md->m", col, col), np.einsum("md,md->m", col, self.e.reshape(m, self.d)))
+        colA, cc, ce = self._rows_j[j]
+        B = np.stack([np.sin(k * Q[rows, j]), np.cos(k * Q[rows, j])], axis=1)
+        return colA[rows].T @ B, (B * cc[rows, None]).T @ B, B.T @ ce[rows]
 
     def scan_folds(self, basis: _FoldBasis, taken: set[tuple[int, int]]) -> list[tuple[float, int, int] | None]:
         """:meth:`scan` on all rows and on each of ``basis.splits``' calibration rows at once: the best pair not
@@ -216,16 +219,10 @@ def _pair_step(fit: TrackerFit, robot: Robot, system: _System, Q: np.ndarray, ro
     p = fit.model.n_params
     model = fit.model
     if pair is not None:
-        j, k = pair
-        col = system.Jq[:, :, j]
-        Jt = np.stack([(col * np.sin(k * Q[:, j])[:, None]).ravel(), (col * np.cos(k * Q[:, j])[:, None]).ravel()],
-                      axis=1)[np.repeat(rows, system.d)]
-        A = system.A[np.repeat(rows, system.d)]
-        e = system.e[np.repeat(rows, system.d)]
-        C = A.T @ Jt
+        C, T, te = system.pair_terms(Q, rows, *pair)
         pt = 1.0 / PRIOR_SIGMAS["periodic_rad"] ** 2
-        H = np.block([[H, C], [C.T, Jt.T @ Jt + pt * np.eye(2)]])
-        g = np.concatenate([g, Jt.T @ e])
+        H = np.block([[H, C], [C.T, T + pt * np.eye(2)]])
+        g = np.concatenate([g, te])
         model = with_pairs(fit.model, tuple(sorted(set(fit.model.pairs) | {pair})))
     s = np.sqrt(np.maximum(np.diag(H), 1e-300))
     dx = -np.linalg.lstsq(H / np.outer(s, s), g / s, rcond=1e-12)[0] / s
