@@ -155,13 +155,12 @@ class _System:
         dec = np.full((len(inv), len(basis.joints), K), -np.inf)
         for jj, j in enumerate(basis.joints):
             col = self.Jq[perm, :, j]                                         # (m, d) ∂e/∂q_eff,j, block order
-            B = basis[j]
-            s, c = B[:, :K], B[:, K:]
+            B, P = basis[j]
             colA = np.einsum("md,mdp->mp", col, A)
             Cv = np.stack([colA[a:b].T @ B[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)])  # (F, p', 2K)
             C_all = Cv.sum(axis=0)
             Wc = W * np.einsum("md,md->m", col, col)
-            ss, cs, sc = Wc @ (s * s), Wc @ (c * c), Wc @ (s * c)             # (1 + F, K)
+            ss, cs, sc = np.split(Wc @ P, 3, axis=1)                          # (1 + F, K) each
             be = (W * np.einsum("md,md->m", col, e)) @ B                      # (1 + F, 2K)
             for i, (Hp, Hg) in enumerate(inv):
                 C = C_all if i == 0 else C_all - Cv[i - 1]
@@ -184,14 +183,14 @@ class _System:
         return out
 
 
-#: the largest sin / cos basis [bytes] :class:`_FoldBasis` keeps for all joints (else formed per joint and scan)
+#: the most bytes :class:`_FoldBasis` keeps for all joints (else formed per joint and scan)
 BASIS_CACHE_BYTES = 200e6
 
 
 class _FoldBasis:
-    """The scan's ``[sin(k q_j) | cos(k q_j)]`` (m, 2K) per joint for the harmonic numbers ``ks``, its rows ordered
-    by the k-fold ``splits``' validation blocks (``perm``; block f is rows ``cuts[f]:cuts[f + 1]``). Kept for every
-    joint when it fits :data:`BASIS_CACHE_BYTES`, else formed per request."""
+    """The scan's ``[sin(k q_j) | cos(k q_j)]`` (m, 2K) and ``[sin² | cos² | sin cos]`` (m, 3K) per joint for the
+    harmonic numbers ``ks``, their rows ordered by the k-fold ``splits``' validation blocks (``perm``; block f is rows
+    ``cuts[f]:cuts[f + 1]``). Kept for every joint when they fit :data:`BASIS_CACHE_BYTES`, else formed per request."""
 
     def __init__(self, Q: np.ndarray, joints, ks: np.ndarray, splits: list[Split]) -> None:  # noqa: ANN001
         V = np.stack([sp.validation for sp in splits])
@@ -201,14 +200,15 @@ class _FoldBasis:
         self.perm = np.concatenate([np.flatnonzero(v) for v in V])
         self.cuts = np.concatenate([[0], np.cumsum(V.sum(axis=1))])
         self._q = np.asarray(Q, float)[self.perm]
-        keep = len(self.perm) * 2 * len(self.ks) * 8 * len(self.joints) <= BASIS_CACHE_BYTES
+        keep = len(self.perm) * 5 * len(self.ks) * 8 * len(self.joints) <= BASIS_CACHE_BYTES
         self._cache = {j: self._form(j) for j in self.joints} if keep else {}
 
-    def _form(self, j: int) -> np.ndarray:
+    def _form(self, j: int) -> tuple[np.ndarray, np.ndarray]:
         kq = np.outer(self._q[:, j], self.ks)
-        return np.concatenate([np.sin(kq), np.cos(kq)], axis=1)
+        s, c = np.sin(kq), np.cos(kq)
+        return np.concatenate([s, c], axis=1), np.concatenate([s * s, c * c, s * c], axis=1)
 
-    def __getitem__(self, j: int) -> np.ndarray:
+    def __getitem__(self, j: int) -> tuple[np.ndarray, np.ndarray]:
         return self._cache[j] if j in self._cache else self._form(j)
 
 
