@@ -62,11 +62,12 @@ def test_with_pairs_adds_to_a_product_term():
     assert with_pairs(m, tuple(sorted(set(m.pairs) | {(2, 17)}))).name == "dh+compliance[2,3]+periodic[1k1,1k2,3k17]"
 
 
-def test_fold_scan_equals_the_per_rows_scan(k21):
+def test_fold_scan_equals_the_per_rows_scan(k21, monkeypatch):
     """The scan of all rows and of every fold at once (block sums) picks what the direct scan of each row set
     picks, with the same decreases to 1e-8 relative (a 60-row render, harmonics 3..40)."""
     from fgcal.factors.tracker import whitening
     from fgcal.solvers.core.model_selection import grouped_kfold
+    from fgcal.solvers.tracker import tracker_harmonics as th
     from fgcal.solvers.tracker.tracker_harmonics import _FoldBasis, _System
 
     robot, Q, M, pid = k21
@@ -81,5 +82,7 @@ def test_fold_scan_equals_the_per_rows_scan(k21):
     assert [t[1:] for t in fast] == [t[1:] for t in exact]
     assert len({t[1:] for t in exact[1:]}) > 1       # the folds do not all agree: the test sees each fold's sums
     np.testing.assert_allclose([t[0] for t in fast], [t[0] for t in exact], rtol=1e-8)
+    monkeypatch.setattr(th, "BASIS_CACHE_BYTES", 0)       # a large set: the basis formed per joint and scan
+    assert system.scan_folds(_FoldBasis(Q, joints, ks, splits), taken) == fast
     with pytest.raises(ValueError, match="partition"):
         _FoldBasis(Q, joints, ks, splits[:4])

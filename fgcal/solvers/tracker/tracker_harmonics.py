@@ -184,13 +184,14 @@ class _System:
 
 
 #: the most bytes :class:`_FoldBasis` keeps for all joints (else formed per joint and scan)
-BASIS_CACHE_BYTES = 200e6
+BASIS_CACHE_BYTES = 400e6
 
 
 class _FoldBasis:
     """The scan's ``[sin(k q_j) | cos(k q_j)]`` (m, 2K) and ``[sin² | cos² | sin cos]`` (m, 3K) per joint for the
     harmonic numbers ``ks``, their rows ordered by the k-fold ``splits``' validation blocks (``perm``; block f is rows
-    ``cuts[f]:cuts[f + 1]``). Kept for every joint when they fit :data:`BASIS_CACHE_BYTES`, else formed per request."""
+    ``cuts[f]:cuts[f + 1]``). Kept for every joint when they fit :data:`BASIS_CACHE_BYTES` (first the basis, then the
+    products), else formed per request."""
 
     def __init__(self, Q: np.ndarray, joints, ks: np.ndarray, splits: list[Split]) -> None:  # noqa: ANN001
         V = np.stack([sp.validation for sp in splits])
@@ -200,16 +201,21 @@ class _FoldBasis:
         self.perm = np.concatenate([np.flatnonzero(v) for v in V])
         self.cuts = np.concatenate([[0], np.cumsum(V.sum(axis=1))])
         self._q = np.asarray(Q, float)[self.perm]
-        keep = len(self.perm) * 5 * len(self.ks) * 8 * len(self.joints) <= BASIS_CACHE_BYTES
-        self._cache = {j: self._form(j) for j in self.joints} if keep else {}
+        size = len(self.perm) * len(self.ks) * 8 * len(self.joints)     # one (m, K) block for every joint
+        self._basis = {j: self._form(j) for j in self.joints} if 2 * size <= BASIS_CACHE_BYTES else {}
+        self._products = {j: self._times(self._basis[j]) for j in self.joints} if 5 * size <= BASIS_CACHE_BYTES else {}
 
-    def _form(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+    def _form(self, j: int) -> np.ndarray:
         kq = np.outer(self._q[:, j], self.ks)
-        s, c = np.sin(kq), np.cos(kq)
-        return np.concatenate([s, c], axis=1), np.concatenate([s * s, c * c, s * c], axis=1)
+        return np.concatenate([np.sin(kq), np.cos(kq)], axis=1)
+
+    def _times(self, B: np.ndarray) -> np.ndarray:
+        s, c = B[:, : len(self.ks)], B[:, len(self.ks):]
+        return np.concatenate([s * s, c * c, s * c], axis=1)
 
     def __getitem__(self, j: int) -> tuple[np.ndarray, np.ndarray]:
-        return self._cache[j] if j in self._cache else self._form(j)
+        B = self._basis[j] if j in self._basis else self._form(j)
+        return B, (self._products[j] if j in self._products else self._times(B))
 
 
 def _pair_step(fit: TrackerFit, robot: Robot, system: _System, Q: np.ndarray, rows: np.ndarray,
