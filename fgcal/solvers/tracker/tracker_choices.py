@@ -126,6 +126,12 @@ class TrackerSelection:
     candidates: dict[tuple[str, float | None], Candidate]
     splits: list[Split]
     frames: TrackerFit | None = None
+    finish: Callable[[], TrackerSelection] | None = field(default=None, repr=False)
+
+    def complete(self) -> TrackerSelection:
+        """The selection with its prior-scale rows (``select_model_fast(..., defer_ridge=True)`` leaves them to
+        this call; otherwise itself)."""
+        return self if self.finish is None else self.finish()
 
 
 def _prior_weights(model: ErrorModel, robot: Robot, scale: float | None) -> np.ndarray:
@@ -177,7 +183,7 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
                       loss_k: float = 3.0, T_tool_probe0: np.ndarray | None = None,
                       T_tracker_base0: np.ndarray | None = None, choose_prior: bool = True,
                       fold_splits: Callable[..., list[Split]] = blocked_splits, frames: TrackerFit | None = None,
-                      starts: Sequence[TrackerFit] = ()) -> TrackerSelection:
+                      starts: Sequence[TrackerFit] = (), defer_ridge: bool = False) -> TrackerSelection:
     """The model-selection table of :func:`fgcal.solvers.core.model_selection.select_model` by one Gauss–Newton step
     per fold (module doc), and the choice by the same rule.
 
@@ -187,7 +193,10 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
     joint_names) -> [Split]`` (default :func:`~fgcal.solvers.core.model_selection.blocked_splits`; a study of other
     fold schemes passes its own). ``frames``: the nominal-model frames fit of these rows from an earlier call
     (:attr:`TrackerSelection.frames`, the same inputs: not fitted again); ``starts``: fits of these rows to
-    warm-start the candidates from (as the nested candidates fitted before them do).
+    warm-start the candidates from (as the nested candidates fitted before them do). ``defer_ridge``: the chosen
+    model's other prior scales are left to :meth:`TrackerSelection.complete` (the selection returned has the models'
+    scale-1 rows, its candidate the chosen model at scale 1): a caller that may move on to another model (the joint
+    harmonics) scores them only if it does not.
     """
     t0 = time.perf_counter()
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
@@ -239,27 +248,35 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
     order = [table[(m.name, 1.0)].row for m in models if (m.name, 1.0) in table]
     best, chosen = pick(order, key=lambda r: r["free_parameters"])
     base = table[(chosen["model"], 1.0)]
-    ridge = [base.row]
-    if base.fit.model.n_params:
-        for s in prior_scales:
-            if s == 1.0:
-                continue
-            # the same linear system with another prior: one step from the scale-1 solution, for all rows and folds
-            try:
-                f = systems[chosen["model"]][0].step(base.fit, robot, _prior_weights(base.fit.model, robot, s))
-                ridge.append(add(f, s, base.fit))
-            except FgcalError as exc:
-                log.info("fast model selection: %s at prior scale %s left out (%s)", chosen["model"], s, exc)
-    if choose_prior:
-        rbest, rchosen = pick(ridge, key=lambda r: np.inf if r["prior_scale"] is None else r["prior_scale"])
-    else:
-        rchosen = rbest = next((r for r in ridge if r["prior_scale"] == prior_scales[0]), ridge[0])
-    rows = order + ridge[1:]
-    sel = SelectionResult.of_rows(rows, chosen["model"], rchosen["prior_scale"],
-                                  selection_reason(best, chosen, rbest, rchosen),
-                                  {sk: [x.name for x in splits if x.kind == sk] for sk in SPLIT_KINDS},
-                                  {"total_s": time.perf_counter() - t0, "folds": len(splits), "method": "one-step"})
-    return TrackerSelection(sel, table[(rchosen["model"], rchosen["prior_scale"])], table, splits, frames)
+    split_names = {sk: [x.name for x in splits if x.kind == sk] for sk in SPLIT_KINDS}
+
+    def finish() -> TrackerSelection:
+        ridge = [base.row]
+        if base.fit.model.n_params:
+            for s in prior_scales:
+                if s == 1.0:
+                    continue
+                # the same linear system with another prior: one step from the scale-1 solution, all rows and folds
+                try:
+                    f = systems[chosen["model"]][0].step(base.fit, robot, _prior_weights(base.fit.model, robot, s))
+                    ridge.append(add(f, s, base.fit))
+                except FgcalError as exc:
+                    log.info("fast model selection: %s at prior scale %s left out (%s)", chosen["model"], s, exc)
+        if choose_prior:
+            rbest, rchosen = pick(ridge, key=lambda r: np.inf if r["prior_scale"] is None else r["prior_scale"])
+        else:
+            rchosen = rbest = next((r for r in ridge if r["prior_scale"] == prior_scales[0]), ridge[0])
+        sel = SelectionResult.of_rows(order + ridge[1:], chosen["model"], rchosen["prior_scale"],
+                                      selection_reason(best, chosen, rbest, rchosen), split_names,
+                                      {"total_s": time.perf_counter() - t0, "folds": len(splits),
+                                       "method": "one-step"})
+        return TrackerSelection(sel, table[(rchosen["model"], rchosen["prior_scale"])], table, splits, frames)
+    if not defer_ridge:
+        return finish()
+    first = SelectionResult.of_rows(order, chosen["model"], 1.0, selection_reason(best, chosen, base.row, base.row),
+                                    split_names, {"total_s": time.perf_counter() - t0, "folds": len(splits),
+                                                  "method": "one-step"})
+    return TrackerSelection(first, base, table, splits, frames, finish)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -401,7 +418,7 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
                             DEFAULT_PRIOR_SCALES if prior_scale is AUTO else (fixed_prior,), loss=loss,
                             loss_k=loss_k, T_tool_probe0=init.get("T_tool_probe"),
                             T_tracker_base0=init.get("T_tracker_base"), choose_prior=prior_scale is AUTO,
-                            blocked_joints=blocked_joints)
+                            blocked_joints=blocked_joints, defer_ridge=harmonics and model is None)
     out.selection, out.model, out.prior_scale = sel.selection, sel.chosen.fit.model.name, sel.chosen.prior_scale
     if harmonics and model is None:
         sel = _with_harmonics(out, sel, robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot, prior_scale, fixed_prior,
@@ -443,8 +460,13 @@ def _with_harmonics(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q
     models = rows[:len({r["model"] for r in rows})]
     chosen = next(r for r in models if r["model"] == out.model)
     out.choices.append(_choice("model", models, [r["model"] for r in models], chosen))
+
+    def without() -> TrackerSelection:     # no pair kept: the default-list choice with its prior-scale rows
+        done = sel.complete()
+        out.selection, out.model, out.prior_scale = done.selection, done.chosen.fit.model.name, done.chosen.prior_scale
+        return done
     if any(j.type != "revolute" for j in robot.joints) or ErrorModel.from_name(out.model, robot).kind == "frames":
-        return sel
+        return without()
     c1 = sel.candidates.get((out.model, 1.0))     # the scale-1 fit (a full LM fit; the other scales are steps)
     start = c1.fit if c1 is not None else None
     if start is None:
@@ -459,7 +481,7 @@ def _with_harmonics(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q
                               "(re-run in each fold) beats the model by more than one paired standard error",
                               unit="mm"))
     if h.model == out.model:
-        return sel
+        return without()
     sel = select_model_fast(robot, Q, M, pose_id, kind, sigma_xyz, sigma_rot, (h.model,),
                             DEFAULT_PRIOR_SCALES if prior_scale is AUTO else (fixed_prior,), loss=loss,
                             loss_k=loss_k, T_tool_probe0=init.get("T_tool_probe"),
