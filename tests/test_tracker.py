@@ -277,6 +277,30 @@ def test_graph_and_staged_with_noise_reach_noise_level(robot, tmp_path):
     g.save(tmp_path / "res")
 
 
+def test_warm_start_at_the_minimum_is_confirmed_not_iterated(robot, monkeypatch):
+    """A start with δ goes to the dense LM's minimum first; the graph there only confirms it (0 LM iterations) and its
+    covariance / identifiability come from that one linearisation, equal to the ones of linearising again."""
+    from fgcal.kinematics.error_model import ErrorModel
+    from fgcal.solvers.core.model_selection import fit_tracker
+    from fgcal.solvers.tracker import tracker as tr
+
+    sx, sr = 1e-5, 5e-5
+    _, Q, M, _, Xt = _synthetic(robot, 30, 5, sx, sr)
+    f = fit_tracker(ErrorModel.from_name("dh", robot), robot, Q, M, POSE, sx, sr, 1.0, T_tool_probe0=Xt)
+    near = {"delta": 0.9 * f.delta, "T_tracker_base": f.T_tracker_base, "T_tool_probe": f.T_tool_probe}
+    opts = TrackerOptions(model="dh")
+    warm = solve_tracker(robot, Q, M, POSE, sx, sr, opts, init=near)
+    assert warm.converged and warm.metrics["iterations"] == 0 and "dense warm start" in warm.message
+    at_f = evaluate(f.robot, f.T_tracker_base, f.T_tool_probe, Q, M)["position_errors_mm"]
+    at_warm = evaluate(warm.robot, warm.transforms["T_tracker_base"], warm.transforms["T_tool_probe"], Q, M)
+    np.testing.assert_allclose(at_warm["position_errors_mm"], at_f, atol=1e-4)     # the same minimum [mm]
+    monkeypatch.setattr(tr, "_data_part", lambda *a: None)     # the covariance from linearising the graphs again
+    again = solve_tracker(robot, Q, M, POSE, sx, sr, opts, init=near)
+    np.testing.assert_allclose(warm.parameter_sigmas, again.parameter_sigmas, rtol=1e-9)
+    np.testing.assert_allclose(warm.identifiability.singular_values, again.identifiability.singular_values, rtol=1e-9)
+    assert warm.identifiability.rank == again.identifiability.rank
+
+
 # ---------------------------------------------------------------------------------------------------------
 # importer
 

@@ -144,6 +144,19 @@ def at_minimum(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     return cost - float(lin.error(step)) <= relative_tolerance * max(cost, 1e-300)
 
 
+def _graph_minimum(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, relative_tolerance: float
+                   ) -> tuple[float, gtsam.GaussianFactorGraph] | None:
+    """(cost, linearisation) of ``graph`` at ``values`` when a Gauss–Newton step from there would decrease the cost
+    by at most ``relative_tolerance`` of it (:func:`at_minimum` at the graph's own tolerance), else None."""
+    cost = float(graph.error(values))
+    lin = graph.linearize(values)
+    try:
+        step = lin.optimize()
+    except RuntimeError:
+        return None
+    return (cost, lin) if cost - float(lin.error(step)) <= relative_tolerance * max(cost, 1e-300) else None
+
+
 def default_model(robot: Robot) -> str:
     """The tracker's default error model for ``robot``: ``dh+compliance`` with a mass model, else ``dh``
     (:func:`fgcal.solvers.core.model_choice.resolve_model_name`)."""
@@ -375,16 +388,35 @@ def _tracker_graph(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray
     return graph, data_graph, values, joint_keys
 
 
+def _data_part(lin: gtsam.GaussianFactorGraph, graph: gtsam.NonlinearFactorGraph,
+               data_graph: gtsam.NonlinearFactorGraph) -> gtsam.GaussianFactorGraph | None:
+    """The data graph's factors of ``lin`` (``graph`` linearised): the graph's last ``data_graph.size()`` factors
+    when they are the data graph's (as :func:`_tracker_graph` builds them), else None."""
+    n0 = graph.size() - data_graph.size()
+    if n0 < 0 or lin.size() != graph.size():
+        return None
+    wrappers = [graph.at(i) for i in range(graph.size())]      # alive: pybind11 returns these same objects below
+    if any(data_graph.at(j) is not wrappers[n0 + j] for j in range(data_graph.size())):
+        return None
+    out = gtsam.GaussianFactorGraph()
+    for i in range(n0, lin.size()):
+        out.push_back(lin.at(i))
+    return out
+
+
 def _tracker_covariance(res: CalibrationResult, graph: gtsam.NonlinearFactorGraph,
                         data_graph: gtsam.NonlinearFactorGraph, result: gtsam.Values, p: int,
-                        nuisance: list[int]) -> None:
+                        nuisance: list[int], lin: gtsam.GaussianFactorGraph | None = None) -> None:
     """Marginal covariance (GTSAM's, or the Schur complement's pseudo-inverse with joint variables or when it
-    fails), sigmas, correlation and identifiability of a tracker solve, stored in ``res``."""
+    fails), sigmas, correlation and identifiability of a tracker solve, stored in ``res``. ``lin``: ``graph``
+    linearised at ``result`` if known (then neither graph is linearised again: the data graph's factors are the
+    graph's last ones, :func:`_tracker_graph`)."""
     pkeys = ([K.MODEL_PARAMS] if p else []) + [K.T_TRACKER_BASE, K.T_TOOL_PROBE]
+    data_lin = _data_part(lin, graph, data_graph) if lin is not None and not nuisance else None
     try:
         cov = None
         if not nuisance:
-            jm = gtsam.Marginals(graph, result).jointMarginalCovariance(pkeys)
+            jm = gtsam.Marginals(graph if data_lin is None else lin, result).jointMarginalCovariance(pkeys)
             cov = np.block([[jm.at(a, b) for b in pkeys] for a in pkeys])
             res.metrics["covariance_method"] = "marginals"
     except RuntimeError:
@@ -397,8 +429,9 @@ def _tracker_covariance(res: CalibrationResult, graph: gtsam.NonlinearFactorGrap
     safe = np.where(sig > 0, sig, 1.0)
     res.covariance = cov
     res.correlation = cov / safe[:, None] / safe[None, :]
-    res.identifiability = identifiability_from_information(
-        schur_information(data_graph, result, pkeys, nuisance), res.parameter_names, DEFAULT_RCOND)
+    data_info = schur_information(data_graph, result, pkeys, nuisance) if data_lin is None else \
+        np.asarray(data_lin.hessian(gtsam.Ordering(pkeys))[0])
+    res.identifiability = identifiability_from_information(data_info, res.parameter_names, DEFAULT_RCOND)
     res.set_model_values(res.model_values.with_compliance_sigmas(res.parameter_names, sig))
 
 
@@ -435,7 +468,8 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray,
     delta0 = np.asarray(init.get("delta", model.zero()), float)
     _check_enough(model, robot, delta0, len(Q), d, kind)
     Xb0, Xt0 = _initial_frames(model.apply(robot, delta0), Q, M, kind, sigma_xyz, sigma_rot, init, opts)
-    if "delta" in init and p and kind is POSE and not opts.estimate_joints:
+    dense = "delta" in init and p and kind is POSE and not opts.estimate_joints
+    if dense:
         delta0, Xb0, Xt0 = _dense_start(model, robot, Q, M, kind, sigma_xyz, sigma_rot, opts, delta0, Xb0, Xt0)
     pose_id = np.arange(len(Q)) if pose_id is None else np.asarray(pose_id, int)
     if pose_id.shape != (len(Q),):
@@ -445,8 +479,15 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray,
                                                            sigma_rot, opts, delta0, (Xb0, Xt0), pose_id)
     t_build = time.perf_counter() - t0
 
-    result, history, status, message = levenberg_marquardt(graph, values, opts.max_iterations,
-                                                           opts.relative_tolerance, LAMBDA_INITIAL, progress)
+    at_start = _graph_minimum(graph, values, opts.relative_tolerance) if dense else None
+    lin = None                # the graph linearised at the result, when known
+    if at_start is not None:  # the dense start is the graph's minimum to its tolerance: LM would not move
+        cost0, lin = at_start
+        result, history, status, message = values, [Iteration(0, cost0, "whitened cost", "-", {})], "converged", \
+            "the dense warm start is at the graph's minimum (no Gauss-Newton decrease above the tolerance)"
+    else:
+        result, history, status, message = levenberg_marquardt(graph, values, opts.max_iterations,
+                                                               opts.relative_tolerance, LAMBDA_INITIAL, progress)
     if "delta" in init and status != "converged":      # a warm start (e.g. the cross-validated dense solution)
         if status == "no_decrease" and at_minimum(graph, values):
             status, message = "converged", "the warm start is at the minimum (no Gauss-Newton decrease left)"
@@ -465,7 +506,7 @@ def solve_tracker(robot: Robot, Q: np.ndarray, measured: np.ndarray,
     noise.keep(res, graph, result, tracker=kind)   # variance components (solvers/core/noise.py)
     t2 = time.perf_counter()
     if opts.compute_covariance:
-        _tracker_covariance(res, graph, data_graph, result, p, list(joint_keys.values()))
+        _tracker_covariance(res, graph, data_graph, result, p, list(joint_keys.values()), lin)
     res.timings = {"build": t_build, "solve": t_solve, "covariance": time.perf_counter() - t2,
                    "total": time.perf_counter() - t0}
     res.metrics["iterations"] = len(history) - 1
