@@ -206,6 +206,13 @@ class _FoldBasis:
         self._products = {j: self._times(self._basis[j]) for j in self.joints} if 5 * size <= BASIS_CACHE_BYTES else {}
 
     def _form(self, j: int) -> np.ndarray:
+        if len(self.ks) > 1 and np.all(np.diff(self.ks) == 1):   # consecutive k: powers of exp(i q), ~k eps accurate
+            z = np.exp(1j * self._q[:, j])
+            Z = np.empty((len(z), len(self.ks)), complex)
+            Z[:, 0] = z ** int(self.ks[0])
+            Z[:, 1:] = z[:, None]
+            Z = np.cumprod(Z, axis=1)
+            return np.concatenate([Z.imag, Z.real], axis=1)
         kq = np.outer(self._q[:, j], self.ks)
         return np.concatenate([np.sin(kq), np.cos(kq)], axis=1)
 
