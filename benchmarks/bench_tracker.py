@@ -9,10 +9,11 @@ For each UR10 laser-tracker series in ``../shared`` (``--series``, default B and
   (``solve_measurements(ds, model=..., prior_scale=..., sigma_xyz=..., sigma_rot=..., estimate_noise=False,
   outliers=False)``): nothing chosen, no refit.
 
-CPU time (``time.process_time``) of this process, median of the repeats; the ratio default / graph is printed and
+CPU time (``time.process_time``) of this process, median of the repeats (after one untimed pair: ``--no-warmup``
+to time the first solves too); the ratio of the medians default / graph and each repeat's ratio are printed and
 written to ``--out`` (JSON) with the load average. Run it with one BLAS thread (``OPENBLAS_NUM_THREADS=1``; set
 here when unset, before numpy is imported). ``--save FILE`` writes each default solve's choices (model with its
-harmonic pairs, prior scale, sigmas, each harmonic step's fold picks) and held-out error; ``--against FILE`` prints
+harmonic pairs, prior scale, sigmas, each harmonic step: pair and kept) and held-out error; ``--against FILE`` prints
 the differences from such a file (a speed change must not move the choices):
 
     .venv/bin/python benchmarks/bench_tracker.py --series B A --repeats 3 --out /tmp/bench-tracker.json
@@ -60,11 +61,14 @@ def fingerprint(result) -> dict:  # noqa: ANN001 - CalibrationResult
             "verdict": result.verdict.status if result.verdict is not None else None}
 
 
-def time_pair(ds, repeats: int) -> dict:  # noqa: ANN001 - Dataset
-    """Default and graph back to back ``repeats`` times: CPU seconds each, medians, ratio, the last default."""
+def time_pair(ds, repeats: int, warmup: bool = True) -> dict:  # noqa: ANN001 - Dataset
+    """Default and graph back to back ``repeats`` times (after an untimed pair with ``warmup``): CPU seconds each,
+    medians, ratio, the last default."""
     from fgcal import solve_measurements
 
     default, graph, res = [], [], None
+    if warmup:      # the process's one-time imports and caches (both sides' first solve pays them): not timed
+        solve_measurements(ds, **graph_options(solve_measurements(ds)))
     for _ in range(repeats):
         t0 = time.process_time()
         res = solve_measurements(ds)
@@ -84,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--series", nargs="*", default=["B", "A"], help="IPA UR10 series letters")
     ap.add_argument("--data", type=Path, default=DATA, help="the ipa-ur10-lasertracker folder")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--warmup", action=argparse.BooleanOptionalAction, default=True,
+                    help="an untimed default + graph solve per series first (one-time imports and caches)")
     ap.add_argument("--out", type=Path, help="write the numbers as JSON")
     ap.add_argument("--save", type=Path, help="write the default solves' fingerprints (JSON)")
     ap.add_argument("--against", type=Path, help="compare the fingerprints with a --save file")
@@ -99,12 +105,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"Series_{s}: not under {args.data}; skipped")
                 continue
             ds = fgcal.load_dataset(fgcal.import_ipa_series(src, Path(tmp) / s))
-            rows[s] = r = time_pair(ds, args.repeats)
+            rows[s] = r = time_pair(ds, args.repeats, args.warmup)
             print(f"Series {s}: default {r['default_median_s']:.2f} s, graph {r['graph_median_s']:.2f} s CPU "
                   f"(median of {args.repeats}) -> {r['ratio']:.2f}x (runs "
                   + ", ".join(f"{x:.2f}x" for x in r["ratios"]) + f"; budget {BUDGET:g}x); load "
                   f"{os.getloadavg()[0]:.1f}; {json.dumps(r['fingerprint'], default=str)}", flush=True)
     out = {"machine_load_start": load0, "machine_load_end": os.getloadavg(), "repeats": args.repeats,
+           "warmup": args.warmup,
            "budget": BUDGET, "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
            "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "series": rows}
     print(f"load average {load0[0]:.1f} -> {out['machine_load_end'][0]:.1f}; ratios "
