@@ -69,6 +69,7 @@ from fgcal.solvers.camera.graph_covariance import (
 from fgcal.solvers.core import noise
 from fgcal.solvers.core.lm import levenberg_marquardt
 from fgcal.solvers.core.model_choice import DEFAULT_MODEL, resolve_model_name
+from fgcal.solvers.tracker.tracker_dense import dense_lm
 
 POSE = MeasurementType.POSE
 log = logging.getLogger(__name__)
@@ -332,16 +333,14 @@ def _dense_start(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, 
                  sigma_xyz: float, sigma_rot: float, opts: TrackerOptions, delta0: np.ndarray, Xb0: np.ndarray,
                  Xt0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A warm start (δ, both frames) taken to the minimum of the same cost by the dense LM
-    (:func:`fgcal.solvers.core.model_selection.fit_tracker`, the graph's tolerance; it only accepts steps that
-    decrease the cost): the graph then confirms it in an iteration or two instead of taking its steps itself
-    (a graph iteration costs several dense ones)."""
-    from fgcal.solvers.core.model_selection import TrackerFit, fit_tracker
-
-    start = TrackerFit(model, delta0, Xb0, Xt0, 0, float("nan"), False)
-    f = fit_tracker(model, robot, Q, M, kind, sigma_xyz, sigma_rot, opts.prior_scale, opts.loss, opts.loss_k,
-                    max_iterations=min(int(opts.max_iterations), 30), relative_tolerance=opts.relative_tolerance,
-                    start=start, near=True)
-    return f.delta, f.T_tracker_base, f.T_tool_probe
+    (:func:`fgcal.solvers.tracker.tracker_dense.dense_lm`, as the CV's ``fit_tracker``; the graph's tolerance; it
+    only accepts steps that decrease the cost): the graph then confirms it (:func:`_graph_minimum`) instead of
+    taking its steps itself (a graph iteration costs several dense ones)."""
+    prior_w = 1.0 / model.prior_sigmas(robot, opts.prior_scale) if opts.prior_scale is not None else model.zero()
+    delta, Xb, Xt, *_ = dense_lm(model, robot, Q, M, kind, whitening(kind, sigma_xyz, sigma_rot), opts.loss,
+                                 opts.loss_k, prior_w, np.asarray(delta0, float).copy(), Xb0, Xt0,
+                                 min(int(opts.max_iterations), 30), opts.relative_tolerance, near=True)
+    return delta, Xb, Xt
 
 
 def _tracker_graph(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind: MeasurementType,
