@@ -165,13 +165,15 @@ def test_fold_fit_from_the_full_fits_linearisation_equals_linearising_the_fold(s
         calls.append(1)
         return real(*a, **k)
 
-    ms.linearise = counting
+    from fgcal.solvers.tracker import tracker_dense as td  # the LM core (fit_tracker's) linearises there
+
+    ms.linearise = td.linearise = counting
     try:
         reused = ms.fold_fit(*args, rule=ms.FoldFit(1e-8, reuse_start=True))
         n_reused = len(calls)
         own = ms.fold_fit(*args, rule=ms.FoldFit(1e-8, reuse_start=False))
     finally:
-        ms.linearise = real
+        ms.linearise = td.linearise = real
     assert n_reused < len(calls) - n_reused              # the start's linearisation saved
     np.testing.assert_allclose(reused.delta, own.delta, rtol=1e-7, atol=1e-10)
     default = ms.fold_fit(*args)
