@@ -51,13 +51,13 @@ def graph_options(result) -> dict:  # noqa: ANN001 - CalibrationResult
 def fingerprint(result) -> dict:  # noqa: ANN001 - CalibrationResult
     """What a budget change must not move: the choices (harmonic steps with their fold picks) and the held-out
     error."""
-    m, o = result.metrics, result.options
-    choices = {c["what"]: c["chosen"] for c in m.get("choices", [])}
-    harm = next((c for c in m.get("choices", []) if c.get("what") == "harmonics"), None)
+    o = result.options
+    choices = {c.what: c.chosen for c in result.choices}
+    harm = next((c for c in result.choices if c.what == "harmonics"), None)
     return {"model": o.get("model"), "prior_scale": o.get("prior_scale"), "sigma_xyz": o.get("sigma_xyz"),
             "sigma_rot": o.get("sigma_rot"), "choices": choices,
-            "harmonic_steps": [[r["candidate"], r["chosen"]] for r in harm["rows"]] if harm else [],
-            "held_out_mm": m["validation"]["position_mean_mm"],
+            "harmonic_steps": [[r["candidate"], r["chosen"]] for r in harm.rows] if harm else [],
+            "held_out_mm": result.validation.position_mean_mm,
             "verdict": result.verdict.status if result.verdict is not None else None}
 
 
@@ -80,7 +80,7 @@ def time_pair(ds, repeats: int, warmup: bool = True) -> dict:  # noqa: ANN001 - 
     md, mg = statistics.median(default), statistics.median(graph)
     return {"default_s": default, "graph_s": graph, "default_median_s": md, "graph_median_s": mg,
             "ratio": md / mg, "ratios": [d / g for d, g in zip(default, graph, strict=True)],
-            "graph_held_out_mm": g.metrics["validation"]["position_mean_mm"], "fingerprint": fingerprint(res)}
+            "graph_held_out_mm": g.validation.position_mean_mm, "fingerprint": fingerprint(res)}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 from fgcal.io.robot_file import load_robot
+from fgcal.records.noise_estimate import NoiseEstimate
+from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.verdict import CALIBRATED, NOT_TRUSTED
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.core import trust
@@ -153,8 +155,8 @@ def test_kinematic_fit_check_trips_when_readings_do_not_explain_the_images():
 
 def test_noise_inflation_warns_and_clean_noise_passes():
     def est(s):
-        return {"groups": {"corners": {"declared": 0.3, "estimated": 0.3, "identifiable": True},
-                           "encoder": {"declared": 1e-4, "estimated": s * 1e-4, "identifiable": True}}}
+        return NoiseEstimate({"corners": 0.3, "encoder": 1e-4}, {"corners": 0.3, "encoder": s * 1e-4},
+                             identifiable={"corners": True, "encoder": True})
     assert trust.noise_inflation(est(1.1)).status == "pass"
     c = trust.noise_inflation(est(13.0), used=False)
     assert c.status == "warn" and "encoder" in c.reason and "declared" in c.reason
@@ -167,10 +169,12 @@ def test_intrinsics_rms_far_above_the_corner_noise_fails():
 
 
 def test_target_scale_check_needs_size_and_significance():
-    assert trust.target_scale({"scale": 0.98, "sigma": 0.002}, None, "the marker length").status == "fail"
-    assert trust.target_scale({"scale": 0.996, "sigma": 0.001}, None, "x").status == "pass"    # within 0.5 %
-    assert trust.target_scale({"scale": 0.98, "sigma": 0.01}, None, "x").status == "pass"      # not significant
-    assert trust.target_scale({"scale": 0.98, "sigma": 0.002}, {"scale": 0.05}, "x").status == "pass"   # robot file
+    E = TargetScaleEvidence
+    assert trust.target_scale(E(0.98, 0.002), None, "the marker length").status == "fail"
+    assert trust.target_scale(E(0.996, 0.001), None, "x").status == "pass"    # within 0.5 %
+    assert trust.target_scale(E(0.98, 0.01), None, "x").status == "pass"      # not significant
+    assert trust.target_scale(E(0.98, 0.002), {"scale": 0.05}, "x").status == "pass"   # robot file
+    assert trust.target_scale(None, None, "x").status == "skip"
 
 
 def test_plausibility_passes_a_calibrated_robot_and_fails_another_robot(cell, clean):

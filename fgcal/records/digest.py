@@ -18,6 +18,9 @@ import numpy as np
 
 from fgcal.io.markdown import markdown_table
 from fgcal.kinematics.lie import log_so3
+from fgcal.records.choices import Choice
+from fgcal.records.noise_estimate import UNITS
+from fgcal.records.scales import MarkerCornerScale
 
 #: per-image rows shown in report.md (worst first); the full list is in calibration.yaml
 WORST_IMAGES = 5
@@ -93,15 +96,14 @@ CHOICES_COLUMNS = ["choice", "chosen", "baseline", "left-out RMS per candidate [
                    "note"]
 
 
-def choices_rows(metrics: Mapping) -> list[list[Any]]:
-    """Rows of ``metrics["choices"]``: each data-dependent default and its cross-validation evidence."""
+def choices_rows(choices: Sequence[Choice]) -> list[list[Any]]:
+    """Rows of a result's choices (:attr:`~fgcal.records.result.CalibrationResult.choices`): each data-dependent
+    default and its cross-validation evidence."""
     rows = []
-    for c in metrics.get("choices") or []:
-        if not isinstance(c, Mapping):
-            continue
+    for c in choices:
         cands = []
-        u = str(c.get("unit") or "px")   # the tracker's choices are in mm (left-out mean position error)
-        for r in c.get("rows") or []:
+        u = c.unit or "px"   # the tracker's choices are in mm (left-out mean position error)
+        for r in c.rows:
             try:
                 text = f"{r['candidate']} {float(r[f'mean_{u}']):.3f}"
                 if r.get(f"se_{u}"):
@@ -111,8 +113,7 @@ def choices_rows(metrics: Mapping) -> list[list[Any]]:
             except (KeyError, TypeError, ValueError):
                 continue
             cands.append(text + (" (chosen)" if r.get("chosen") else ""))
-        rows.append([str(c.get("what", "")), str(c.get("chosen", "")), str(c.get("baseline", "")),
-                     "; ".join(cands) or None, str(c.get("note") or "") or None])
+        rows.append([c.what, c.chosen, c.baseline, "; ".join(cands) or None, c.note or None])
     return rows
 
 
@@ -176,7 +177,7 @@ def image_rows(result: Any) -> tuple[list[list[Any]], str]:
     """Rows ``[set, images, RMS, median, worst images]`` of the per-image RMS and a note on where the rest is."""
     rows = []
     ev = result.camera_evaluation
-    for per, label, total in ((result.metrics.get("per_image_rms_px"), "calibration", result.reprojection_rms_px),
+    for per, label, total in ((result.per_image_rms_px, "calibration", result.reprojection_rms_px),
                               (ev.per_image_rms_px, "validation (predicted from the joint readings)",
                                ev.reprojection_rms_px)):
         if not isinstance(per, Mapping) or not per:
@@ -214,31 +215,32 @@ def _solve_rows(result: Any) -> list[list[Any]]:
     if result.residuals is not None and len(result.residuals.du):
         rms = ", ".join(f"{k} {v:.4g}" for k, v in result.residuals.rms_by_column().items())
         rows.append(["residual RMS per column", f"{rms} ({len(result.residuals.du)} residuals)"])
-    noise = m.get("noise_estimation")
-    if isinstance(noise, Mapping) and isinstance(noise.get("groups"), Mapping):
-        parts = [f"{g} {_num(d, 'estimated'):.4g} {d.get('unit', '')} (declared {_num(d, 'declared'):.4g})"
-                 for g, d in noise["groups"].items() if isinstance(d, Mapping)]
-        rows.append(["noise estimate" + (" (used)" if noise.get("used") else " (not used)"), "; ".join(parts)])
-    scale = m.get("target_scale_evidence")
-    if isinstance(scale, Mapping) and scale.get("scale") is not None:
-        rows.append(["target scale", f"{_num(scale, 'scale'):.5f} ± {_num(scale, 'sigma'):.5f}"])
+    noise = result.noise_estimation
+    if noise is not None:
+        parts = [f"{g} {float(noise.estimated[g]):.4g} {UNITS.get(g, '')} (declared {float(d):.4g})"
+                 for g, d in noise.declared.items()]
+        rows.append(["noise estimate" + (" (used)" if noise.used else " (not used)"), "; ".join(parts)])
+    scale = result.target_scale_evidence
+    if scale is not None:
+        rows.append(["target scale", f"{float(scale.scale):.5f} ± {float(scale.sigma):.5f}"])
     mcs = marker_corner_scale_text(result.camera_evaluation.marker_corner_scale)
     if mcs:
         rows.append(["marker-corner scale", mcs])
     return rows
 
 
-def marker_corner_scale_text(mcs: Mapping | None) -> str:
+def marker_corner_scale_text(mcs: MarkerCornerScale | None) -> str:
     """A marker-corner scale (:attr:`~fgcal.records.camera_evaluation.CameraEvaluation.marker_corner_scale`,
     ChArUco ``features: both``) in words: the estimated scale of the marker corners about their marker centres with
     its 1σ [%], or the measured one and why it was not estimated; "" without marker corners (None)."""
-    if not isinstance(mcs, Mapping) or mcs.get("scale_percent") is None:
+    if mcs is None:
         return ""
-    if mcs.get("estimated"):
-        sig = _num(mcs, "sigma_percent")
-        return (f"{_num(mcs, 'scale_percent'):+.3f} %" + (f" ± {sig:.3f} %" if math.isfinite(sig) else "")
-                + f" (estimated, {mcs.get('n_markers', '?')} calibration markers)")
-    return f"{_num(mcs, 'scale_percent'):+.3f} % ({mcs.get('note', 'measured after the solve')})"
+    pct = float(mcs.scale_percent)
+    if mcs.estimated:
+        sig = math.nan if mcs.sigma_percent is None else float(mcs.sigma_percent)
+        return (f"{pct:+.3f} %" + (f" ± {sig:.3f} %" if math.isfinite(sig) else "")
+                + f" (estimated, {'?' if mcs.n_markers is None else mcs.n_markers} calibration markers)")
+    return f"{pct:+.3f} % ({mcs.note or 'measured after the solve'})"
 
 
 def _transform_rows(result: Any) -> list[list[Any]]:
@@ -276,7 +278,7 @@ def result_markdown(result: Any, folder: str = ".", dataset: str | None = None) 
         out += ["## Checks", "", markdown_table(CHECKS_COLUMNS, checks_rows(v),
                                                 note="docs/trust.md: what each check measures and its thresholds."),
                 ""]
-    choices = choices_rows(result.metrics)
+    choices = choices_rows(result.choices)
     if choices:
         out += ["## Choices", "", markdown_table(CHOICES_COLUMNS, choices,
                                                  note="Defaults decided on this dataset by grouped cross-validation "
