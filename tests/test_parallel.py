@@ -149,6 +149,19 @@ def test_workers_run_without_dask_s_profiler_thread(client):
     assert seen == parallel.QUIET_WORKERS and seen["distributed.worker.profile.enabled"] is False
 
 
+def frozen_objects(_x: int) -> int:
+    import gc
+
+    return gc.get_freeze_count()
+
+
+def test_workers_freeze_the_objects_they_started_with(client):
+    """dask_setup: the fork server's modules and the worker's start-up objects are out of the collector's way."""
+    with parallel.using(client):
+        counts = parallel.run_tasks(frozen_objects, [0, 1], ["a", "b"])
+    assert min(counts) > 10_000       # numpy, dask, fgcal's solvers: ~110,000 objects at the worker's start
+
+
 @pytest.mark.parametrize("where", ["serial", "cluster"])
 def test_a_failing_task_is_named_and_keeps_its_class(client, where: str):
     c = client if where == "cluster" else None

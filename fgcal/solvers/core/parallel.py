@@ -183,7 +183,7 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
             tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch, _restored(saved):
         local = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
                              silence_logs=logging.ERROR, local_directory=scratch, env=env,
-                             **({"preload": list(preload)} if preload else {}))
+                             preload=[*preload, __name__])     # the last: dask_setup below
         try:
             local.scale(int(workers))       # started in the background (LocalCluster(n_workers=N) waits for them)
             # by address: a Client of the cluster object would wait for the workers
@@ -196,6 +196,18 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
                 client.close()
         finally:
             local.close()
+
+
+def dask_setup(worker: Any) -> None:
+    """dask's worker preload hook (this module is the last of :func:`cluster`'s ``preload``): ``gc.freeze()`` as
+    the worker has started — the modules it was forked with (dask, numpy, scipy, gtsam, cv2, fgcal's solvers) and
+    its own start-up objects go to the collector's permanent generation, so that the full collections during the
+    tasks do not traverse them again and again (Python's documented use after a fork; measured in
+    docs/speed.md section 21). Reference counting still frees them; the tasks' own objects are collected as
+    before."""
+    import gc
+
+    gc.freeze()
 
 
 def _start_method(preload: Sequence[str]) -> str:
