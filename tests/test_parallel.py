@@ -162,6 +162,31 @@ def test_workers_freeze_the_objects_they_started_with(client):
     assert min(counts) > 10_000       # numpy, dask, fgcal's solvers: ~110,000 objects at the worker's start
 
 
+IDLE_RUNS = []
+
+
+def note_idle() -> None:
+    IDLE_RUNS.append(os.getpid())
+
+
+def idle_runs(_x: int) -> tuple[int, int]:
+    return os.getpid(), len(IDLE_RUNS)
+
+
+def test_a_worker_with_nothing_left_in_its_stage_runs_the_idle_task_once(client):
+    with parallel.using(client, idle=note_idle) as ex:
+        assert parallel.run_tasks(add, [1], ["one"], shared=(1,)) == [2]     # 2 workers, 1 task
+        assert parallel.run_tasks(add, [2], ["two"], shared=(1,)) == [3]
+        assert len(ex.warmed) == 2                                           # once per worker, not per stage
+        for f in ex.warmed.values():
+            assert f.result() is None
+        runs = dict(parallel.run_tasks(idle_runs, [0, 1], ["a", "b"]))
+    assert len(runs) == 2 and set(runs.values()) == {1}, runs
+    with parallel.using(client) as ex:                                       # none given: nothing extra runs
+        parallel.run_tasks(add, [1], ["one"], shared=(1,))
+        assert ex.warmed == {}
+
+
 @pytest.mark.parametrize("where", ["serial", "cluster"])
 def test_a_failing_task_is_named_and_keeps_its_class(client, where: str):
     c = client if where == "cluster" else None

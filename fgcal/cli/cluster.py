@@ -48,11 +48,13 @@ def add_scheduler_argument(p: argparse.ArgumentParser) -> None:
 
 
 @contextmanager
-def execution_for(args: argparse.Namespace, stage: str = "", preload: Sequence[str] = ()) -> Iterator[object]:
+def execution_for(args: argparse.Namespace, stage: str = "", preload: Sequence[str] = (),
+                  idle: Callable[[], object] | None = None) -> Iterator[object]:
     """The command's execution layer: a LocalCluster of ``--workers`` processes, the ``--scheduler`` cluster, or
     this process (``--workers 1`` or not given). Library calls inside use it; at the end one line per stage of
     tasks goes to stderr (``9 of 9 learning curve tasks done on 2 workers in 12.3 s``), unless ``--quiet``.
-    ``preload``: modules the LocalCluster's workers import as they start (``parallel.cluster``)."""
+    ``preload``: modules the LocalCluster's workers import as they start (``parallel.cluster``); ``idle``: what
+    each worker runs once when a stage has nothing left for it (``parallel.Execution.idle``)."""
     from fgcal.errors import InputError
     from fgcal.solvers.core import parallel
 
@@ -60,7 +62,7 @@ def execution_for(args: argparse.Namespace, stage: str = "", preload: Sequence[s
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
     scheduler = getattr(args, "scheduler", None)
-    with parallel.cluster(workers, scheduler, preload=preload) as client, parallel.using(client) as ex:
+    with parallel.cluster(workers, scheduler, preload=preload) as client, parallel.using(client, idle) as ex:
         try:
             yield ex
         finally:

@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     # the main solve and the learning-curve points: --workers processes, started now (their fork server runs since
     # the command's start, cli.main), so that they register while this process imports what it needs and prepares
     # the problem (docs/speed.md section 15)
-    with execution_for(args, preload=WORKER_PRELOAD):
+    with execution_for(args, preload=WORKER_PRELOAD, idle=warm_figures):   # on a worker done with its solves
         from fgcal.experiments.compare import PAPER_SIZES, compare
         from fgcal.report import write_report
         from fgcal.solvers.core.model_choice import wants_auto
@@ -139,6 +139,14 @@ def run(args: argparse.Namespace) -> int:
             for name, why in problem.skipped:
                 print(f"skipped {name}: {why}")
     return _finish(comp, folder)
+
+
+def warm_figures() -> None:
+    """What a worker runs when compare's solves have nothing left for it: matplotlib and a first figure
+    (``fgcal.report.figures.warm_up``), before the report's figures come (by reference: this module is light)."""
+    from fgcal.report.figures import warm_up
+
+    warm_up()
 
 
 def run_tracker(args: argparse.Namespace, ds, out, progress) -> int:  # noqa: ANN001 - Dataset, Path, StageProgress

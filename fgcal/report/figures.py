@@ -68,6 +68,17 @@ def _figure(**kwargs: object) -> Figure:
     return Figure(**kwargs)
 
 
+def warm_up() -> None:
+    """Import matplotlib and draw a labelled 1x1-inch PNG (Agg, the fonts): what a process's first figure would
+    otherwise pay (0.4-0.5 s on 2026-12-25's machine), e.g. on a cluster worker that has finished its solves while
+    the other still solves (``fgcal compare --workers N``, docs/speed.md section 21)."""
+    import io
+
+    fig = _figure(figsize=(1, 1))
+    fig.add_subplot().set_title("fgcal")
+    fig.savefig(io.BytesIO(), format="png")
+
+
 def _save(fig: Figure, path: Path) -> None:
     fig.savefig(path)
 

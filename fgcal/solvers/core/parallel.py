@@ -56,15 +56,21 @@ BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THR
 #: 2-worker cluster (AMD EPYC 2 cores, load 7-12, 2026-12-24): the task's wall time 13.5 / 12.7 s with dask's
 #: defaults, 8.0 / 8.7 s with these, 7.2 / 8.5 s in this process; the worker's other threads used 0.42-0.46 s CPU
 #: per ~3.5 s task with the defaults, 0.05-0.07 s with these (docs/speed.md).
+#: The memory monitor (spill / pause / terminate thresholds, in the worker and its nanny) every 1 s instead of
+#: 100 ms: an idle 2-worker cluster's CPU per 10 s, command (scheduler, nannies) 0.17 -> 0.09-0.11 s, each worker
+#: 0.06-0.08 -> 0.03-0.04 s with ``NO_TASK_AHEAD``'s no work stealing (load 10-12, 2026-12-25, docs/speed.md 21).
 QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.interval": "5s",
-                 "distributed.admin.system-monitor.disk": False, "distributed.admin.tick.interval": "500ms"}
+                 "distributed.admin.system-monitor.disk": False, "distributed.admin.tick.interval": "500ms",
+                 "distributed.worker.memory.monitor-interval": "1s"}
 
 
 #: dask settings of fgcal's LocalCluster scheduler: a worker is sent one task at a time (dask's default 1.1 sends a
 #: second one ahead to a worker with one thread; the worker then starts that one when it finishes the first, even
 #: when a task of higher priority, e.g. the next step of compare's main chain, has become ready meanwhile: measured
 #: 3 s of wall time lost that way at load 8 on the demo, docs/speed.md section 8)
-NO_TASK_AHEAD = {"distributed.scheduler.worker-saturation": 1.0}
+#: No work stealing either: :func:`_run_on` places every task itself, one per worker (the stealing extension's
+#: periodic pass over the workers' queues then only costs the scheduler's event loop time).
+NO_TASK_AHEAD = {"distributed.scheduler.worker-saturation": 1.0, "distributed.scheduler.work-stealing": False}
 
 
 class TaskError(FgcalError):
@@ -98,6 +104,11 @@ class Execution:
     client: Any = None
     counts: dict[str, list[int]] = field(default_factory=dict)   # stage -> [done, failed, total]
     seconds: dict[str, float] = field(default_factory=dict)
+    #: run once on each worker of ``client`` when it has nothing to do (every task of its stage handed out), e.g.
+    #: the imports of a later stage's tasks: ``fgcal compare`` draws its report's figures on the workers after the
+    #: solves, and a worker that is done with its solves imports matplotlib then, not at its first figure
+    idle: Callable[[], Any] | None = None
+    warmed: dict[str, Any] = field(default_factory=dict)         # worker address -> the future of its idle task
 
     @property
     def workers(self) -> int:
@@ -117,14 +128,16 @@ _CURRENT: ContextVar[Execution | None] = ContextVar("fgcal_execution", default=N
 
 
 @contextmanager
-def using(client: Any) -> Iterator[Execution]:
-    """Library calls inside that are given no ``client`` run their tasks on this one (None: in this process)."""
-    ex = Execution(client)
+def using(client: Any, idle: Callable[[], Any] | None = None) -> Iterator[Execution]:
+    """Library calls inside that are given no ``client`` run their tasks on this one (None: in this process).
+    ``idle``: :attr:`Execution.idle` (a module-level function; its value and errors are not used)."""
+    ex = Execution(client, idle=idle)
     token = _CURRENT.set(ex)
     try:
         yield ex
     finally:
         _CURRENT.reset(token)
+        ex.warmed.clear()
 
 
 def current_client() -> Any:
@@ -471,6 +484,8 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
     ran_on: dict[int, str] = {}
     running = as_completed(loop=client.loop)
     slots = _Slots(client)
+    ex = _CURRENT.get()
+    idle = ex.idle if ex is not None and ex.client is client else None
 
     def submit() -> None:
         while ready and running.count() < slots():
@@ -487,6 +502,10 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
                                        pure=False, **where)
             index[futures[i].key] = i
             running.add(futures[i])
+        if idle is not None and not ready and all(f is not None for f in futures):
+            for w in [w for w in free if w not in ex.warmed]:     # nothing left for it in this stage
+                ex.warmed[w] = client.submit(_idle_call, idle, key=f"fgcal-idle-{tag}-{len(ex.warmed)}",
+                                             pure=False, workers=[w], allow_other_workers=False)
 
     try:
         submit()
@@ -520,6 +539,15 @@ def _worker_slots(client: Any) -> list[str]:
         return []
     threads = {addr: int(w.get("nthreads", 1) or 1) for addr, w in sorted(workers.items())}
     return [addr for k in range(max(threads.values(), default=0)) for addr, n in threads.items() if k < n]
+
+
+def _idle_call(fn: Callable[[], Any]) -> None:
+    """:attr:`Execution.idle` on a worker: nothing comes back (an error would only matter to the task that needs
+    what it prepares, which then does it itself)."""
+    try:
+        fn()
+    except Exception as exc:  # noqa: BLE001 - a preparation only
+        log.debug("idle task %s failed: %s", getattr(fn, "__name__", fn), exc)
 
 
 def _call_on_worker(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any
