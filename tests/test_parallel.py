@@ -149,17 +149,21 @@ def test_workers_run_without_dask_s_profiler_thread(client):
     assert seen == parallel.QUIET_WORKERS and seen["distributed.worker.profile.enabled"] is False
 
 
-def frozen_objects(_x: int) -> int:
+def frozen_objects(*args: object) -> tuple[int, int]:
     import gc
 
-    return gc.get_freeze_count()
+    return os.getpid(), gc.get_freeze_count()
 
 
-def test_workers_freeze_the_objects_they_started_with(client):
-    """dask_setup: the fork server's modules and the worker's start-up objects are out of the collector's way."""
+def test_workers_freeze_the_objects_they_started_with_and_each_run_s_shared_arguments(client):
+    """dask_setup: the fork server's modules and the worker's start-up objects are out of the collector's way;
+    so are the shared arguments of a run (compare's problem) from its first task on that worker."""
     with parallel.using(client):
-        counts = parallel.run_tasks(frozen_objects, [0, 1], ["a", "b"])
-    assert min(counts) > 10_000       # numpy, dask, fgcal's solvers: ~110,000 objects at the worker's start
+        before = dict(parallel.run_tasks(frozen_objects, [0, 1], ["a", "b"]))
+        shared = [[k] for k in range(5000)]
+        after = dict(parallel.run_tasks(frozen_objects, [0, 1], ["a", "b"], shared=(shared,)))
+    assert min(before.values()) > 10_000    # numpy, dask, fgcal's solvers: ~110,000 objects at the worker's start
+    assert set(after) == set(before) and all(after[p] >= before[p] + 5000 for p in before), (before, after)
 
 
 IDLE_RUNS = []

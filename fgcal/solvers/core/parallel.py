@@ -220,7 +220,15 @@ def dask_setup(worker: Any) -> None:
     before."""
     import gc
 
+    global _OWN_WORKER
+    _OWN_WORKER = True
     gc.freeze()
+
+
+#: this process is a worker of :func:`cluster` (set by :func:`dask_setup`; not a worker of a ``--scheduler`` cluster,
+#: whose collector fgcal leaves alone) and the :func:`_run_on` calls whose shared arguments it has frozen
+_OWN_WORKER = False
+_FROZEN_RUNS: set[str] = set()
 
 
 def _start_method(preload: Sequence[str]) -> str:
@@ -497,7 +505,7 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
                 w = next((ran_on[j] for j in t.after if ran_on.get(j) in free), free[0])
                 free.remove(w)
                 where = {"workers": [w], "allow_other_workers": True}
-            futures[i] = client.submit(_call_on_worker, t.fn, len(shared_f), t.after_positions, *shared_f, *args,
+            futures[i] = client.submit(_call_on_worker, t.fn, len(shared_f), t.after_positions, tag, *shared_f, *args,
                                        priority=t.priority, key=f"fgcal-{stage.replace(' ', '_')}-{i}-{tag}",
                                        pure=False, **where)
             index[futures[i].key] = i
@@ -550,10 +558,17 @@ def _idle_call(fn: Callable[[], Any]) -> None:
         log.debug("idle task %s failed: %s", getattr(fn, "__name__", fn), exc)
 
 
-def _call_on_worker(fn: Callable, n_shared: int, deps: tuple[int, ...], *args: Any
+def _call_on_worker(fn: Callable, n_shared: int, deps: tuple[int, ...], run: str, *args: Any
                     ) -> tuple[bool, Any, float, float, str | None]:
     """:func:`_call` on a worker, with the worker's address at the end (the dispatcher of :func:`_run_on` sends the
-    next task there)."""
+    next task there). On a worker of :func:`cluster` (:func:`dask_setup`) the first task of a run (``run``: the
+    :func:`_run_on` call) with shared arguments first freezes them, e.g. compare's problem, which every task of the
+    run reads: the full collections during its tasks then leave them alone, as the modules (docs/speed.md 21)."""
+    if n_shared and _OWN_WORKER and run not in _FROZEN_RUNS:
+        import gc
+
+        _FROZEN_RUNS.add(run)
+        gc.freeze()
     try:
         from distributed import get_worker
 
