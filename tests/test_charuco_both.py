@@ -125,7 +125,7 @@ def test_staged_pnp_places_the_marker_corners_at_the_estimated_scale(tmp_path):
 def test_features_both_with_a_marker_missing_a_corner_is_refused(tmp_path):
     problem = board_problem(BOTH, seed=4, n=12, sigma_px=0.1)
     _write_dataset(tmp_path, problem, shrink=1.0, drop_one_corner=True)
-    with pytest.raises(InputError, match="needs the 4 corners of each marker"):
+    with pytest.raises(InputError, match=r"corners\.csv: image \S+: features: both needs the 4 corners of each marker"):
         fgcal.solve(fgcal.load_dataset(tmp_path), "staged")
 
 

@@ -246,6 +246,11 @@ def _calibrate_camera(ds: Dataset, camera_model: str | Auto | None) -> CameraSta
                        None if sel is None else sel.to_dict(), warning, res.features or None)
 
 
+def _is_corner_level(ds: Dataset) -> bool:
+    """The dataset's corners come from its corners.csv (no images folder), not from detection."""
+    return (ds.root / "corners.csv").is_file() and not (ds.root / "images").is_dir()
+
+
 def _corners_csv(ds: Dataset) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Corner-level datasets: corners.csv -> image -> (ids, corners) (:func:`fgcal.io.corners_file.read_corners_csv`
     with the target's points per feature)."""
@@ -285,7 +290,7 @@ def detection_stage(ds: Dataset, workers: int = 1, progress: Callable[[int, int]
     (``markers_refine_fallback``, ``refine_fallback_reasons``) and ``fallback`` maps image name -> (k,) bool.
     """
     camera = camera if camera is not None else ds.camera
-    if (ds.root / "corners.csv").is_file() and not (ds.root / "images").is_dir():
+    if _is_corner_level(ds):
         return DetectionStage(_corners_csv(ds), {"detection": "corners.csv"})
     from fgcal.vision.boards import has_both_features, is_point_board
 
@@ -410,13 +415,14 @@ def _marker_sigmas(name: str, quads: np.ndarray, fb: np.ndarray, noise_model: st
     return ok, sig
 
 
-def _both_kinds(name: str, ids: np.ndarray, corners: np.ndarray, fb: np.ndarray, sigma: np.ndarray,
+def _both_kinds(where: str, name: str, ids: np.ndarray, corners: np.ndarray, fb: np.ndarray, sigma: np.ndarray,
                 kind: np.ndarray, noise_model: str | None, max_view_angle_rad: float | None,
                 skipped: list, dropped: dict[str, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A ``features: both`` image: saddle corners keep ``noise.pixel_sigma`` and kind ``saddle``; marker corners
     (4 consecutive features per marker) get kind ``edge`` / ``subpix`` (``fb``: the edge fit failed) — or the
     refinement ``noise_model`` names — and, with a ``noise_model``, the sigma of that refinement from the marker's
-    size and obliqueness (markers beyond the view-angle limit dropped, as for ``features: markers``)."""
+    size and obliqueness (markers beyond the view-angle limit dropped, as for ``features: markers``); ``where``: the
+    corners' source for messages (corners.csv or the images folder)."""
     from fgcal.vision.boards import MARKER_CORNER_ID_BASE, is_marker_corner_id
 
     is_m = is_marker_corner_id(ids)
@@ -424,7 +430,7 @@ def _both_kinds(name: str, ids: np.ndarray, corners: np.ndarray, fb: np.ndarray,
         return ids, corners, sigma, kind
     m_pos = np.flatnonzero(is_m)
     if len(m_pos) % 4 or np.any(np.diff(ids[m_pos].reshape(-1, 4), axis=1) != 1):
-        raise InputError(f"image {name}: features: both needs the 4 corners of each marker, ids "
+        raise InputError(f"{where}: image {name}: features: both needs the 4 corners of each marker, ids "
                          f"{MARKER_CORNER_ID_BASE} + 4 x marker id + corner 0..3 in a row; got marker-corner ids "
                          f"{ids[m_pos].tolist()[:12]}")
     quads = corners[m_pos].reshape(-1, 4, 2)
@@ -475,6 +481,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
     from fgcal.vision.boards import BoardFeatures, has_both_features
 
     both = has_both_features(ds.target)
+    source = str(ds.root / ("corners.csv" if _is_corner_level(ds) else "images"))
     for k, name in enumerate(s.image):
         name = str(name)
         if name in ds.missing_images:
@@ -490,7 +497,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
         sigma = np.full((len(ids), n_pts), pix)
         kind = np.full(len(ids), "saddle" if n_pts == 1 else "declared", dtype=object)
         if both and len(ids):
-            ids, corners, sigma, kind = _both_kinds(name, ids, corners, fb, sigma, kind, noise_model,
+            ids, corners, sigma, kind = _both_kinds(source, name, ids, corners, fb, sigma, kind, noise_model,
                                                     max_view_angle_rad, skipped, dropped)
         if noise_model is not None and len(ids) and n_pts == 4:
             ok, sig = _marker_sigmas(name, corners, fb, noise_model, max_view_angle_rad, skipped, dropped, 1)
