@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fgcal.errors import InputError
+from fgcal.factors.robust import Loss
 from fgcal.kinematics.setup import MeasurementType
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.core.outliers import DROPPED_SIGMA_PX, OutlierOptions, Rejections, reject_image, robust_sigma
@@ -76,8 +77,9 @@ def test_robust_sigma_and_options():
     assert robust_sigma(r) == pytest.approx(1.4826 * 1.1774, rel=0.03)     # Rayleigh median = 1.1774 σ
     with pytest.raises(InputError, match="OutlierOptions.refit_k must be > 0"):
         OutlierOptions(refit_k=-1)
-    with pytest.raises(InputError, match="final_loss"):
+    with pytest.raises(InputError, match=r"final_loss must be one of \('none', 'huber', 'cauchy'\), got 'tukey'"):
         OutlierOptions(final_loss="tukey")
+    assert OutlierOptions(final_loss="none").final_loss is Loss.NONE     # plain least squares on what the refit kept
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -76,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (also used as the process status by the console script)."""
     if argv is None:        # the process's own command line: the interpreter ends after it
+        atexit.unregister(_no_collection_at_exit)      # once, however often main() is called
         atexit.register(_no_collection_at_exit)
     _start_workers_from_argv(sys.argv[1:] if argv is None else list(argv))
     parser = build_parser()
@@ -113,12 +114,13 @@ OUTPUT_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EP
 
 
 def _no_collection_at_exit() -> None:
-    """The last ``atexit`` handler of the CLI's process (registered first): ``gc.freeze()``, so that the
+    """An ``atexit`` handler of the CLI's process (registered as :func:`main` starts): ``gc.freeze()``, so that the
     interpreter's finalisation does not run the cyclic garbage collector over every object of the loaded modules
-    (numpy, scipy, gtsam, cv2, dask, matplotlib: ~0.3 s CPU per command, docs/speed.md section 21). The objects are
-    still released by reference counting as the modules are cleared; the other ``atexit`` handlers (logging's
-    flush, multiprocessing's and dask's finalisers) have run before it; only cyclic garbage left at exit is not
-    collected, which the operating system frees with the process."""
+    (numpy, scipy, gtsam, cv2, dask, matplotlib: ~0.3 s CPU per command, docs/speed.md section 21). The handlers
+    registered later (multiprocessing's and dask's finalisers) run before it, those of modules imported earlier
+    (logging's flush) after it; neither needs a collection. The objects are still released by reference counting as
+    the modules are cleared; only cyclic garbage left at exit is not collected, which the operating system frees
+    with the process."""
     import gc
 
     gc.freeze()

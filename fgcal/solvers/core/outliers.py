@@ -50,7 +50,8 @@ class OutlierOptions:
         refit_k: after the robust solve, corners beyond ``refit_k`` robust sigmas of the graph's
             residuals are left out and the graph solved again (None: no refit).
         final_loss: loss of the refit solve (a :class:`~fgcal.factors.robust.Loss`; Cauchy: graduated from the
-            Huber solution, for what the refit threshold let through).
+            Huber solution, for what the refit threshold let through; none: plain least squares on what the refit
+            kept).
         marker_min_corners: a marker keeping fewer corners than this is dropped whole (0: never, the
             default: with independent corner outliers it threw good corners away, docs/reliability-solvers.md).
         refit_cv: the graph chooses the refit threshold by grouped cross-validation on the calibration part

@@ -563,11 +563,14 @@ def _call_on_worker(fn: Callable, n_shared: int, deps: tuple[int, ...], run: str
     """:func:`_call` on a worker, with the worker's address at the end (the dispatcher of :func:`_run_on` sends the
     next task there). On a worker of :func:`cluster` (:func:`dask_setup`) the first task of a run (``run``: the
     :func:`_run_on` call) with shared arguments first freezes them, e.g. compare's problem, which every task of the
-    run reads: the full collections during its tasks then leave them alone, as the modules (docs/speed.md 21)."""
+    run reads: the full collections during its tasks then leave them alone, as the modules (docs/speed.md 21). A
+    collection first frees what earlier runs left as cyclic garbage, which a freeze would otherwise keep for good
+    (frozen objects are never collected; the shared arguments themselves are freed by their reference counts)."""
     if n_shared and _OWN_WORKER and run not in _FROZEN_RUNS:
         import gc
 
         _FROZEN_RUNS.add(run)
+        gc.collect()     # earlier runs' cyclic garbage (e.g. a hand-eye solve's memo) is freed, not frozen for good
         gc.freeze()
     try:
         from distributed import get_worker
