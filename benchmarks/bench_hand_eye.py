@@ -36,6 +36,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from benchmarks._budget_report import check_against, write_outputs  # noqa: E402
+
 REAL = REPO.parent / "shared" / "datasets" / "ical-charuco-static" / "test_set_charuco"
 #: the budget of issue 18: the default solve at most this many plain solves
 BUDGET = 3.0
@@ -128,22 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average {load0[0]:.1f} -> {out['machine_load_end'][0]:.1f}; ratios "
           + ", ".join(f"{n} {r['ratio']:.2f}x" for n, r in rows.items())
           + "; fastest repeats " + ", ".join(f"{r['ratio_min']:.2f}x" for r in rows.values()))
-    for path, data in ((args.out, out), (args.save, {n: r["fingerprint"] for n, r in rows.items()})):
-        if path is not None:
-            tmp_path = path.with_suffix(path.suffix + ".tmp")
-            tmp_path.write_text(json.dumps(data, indent=1, default=str) + "\n")
-            tmp_path.replace(path)
+    write_outputs(args.out, args.save, out, rows)
     if args.against is not None:
-        before = json.loads(args.against.read_text())
-        for n, r in rows.items():
-            b, a = before.get(n), json.loads(json.dumps(r["fingerprint"], default=str))
-            if b is None:
-                print(f"{n}: not in {args.against}")
-                continue
-            diffs = [f"{k}: {b.get(k)} -> {a.get(k)}" for k in a if k != "validation_px" and a.get(k) != b.get(k)]
-            dv = abs((a["validation_px"] or 0) - (b["validation_px"] or 0))
-            print(f"{n}: held-out {b['validation_px']:.4f} -> {a['validation_px']:.4f} px (|d| {dv:.2e})"
-                  + ("; " + "; ".join(diffs) if diffs else "; choices and verdict identical"))
+        check_against(args.against, rows, "validation_px", "px")
     return 0
 
 

@@ -36,6 +36,8 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from benchmarks._budget_report import check_against, write_outputs  # noqa: E402
+
 DATA = REPO.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"
 #: the budget of issue 18: the default solve at most this many graph solves
 BUDGET = 3.0
@@ -116,22 +118,9 @@ def main(argv: list[str] | None = None) -> int:
            "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "series": rows}
     print(f"load average {load0[0]:.1f} -> {out['machine_load_end'][0]:.1f}; ratios "
           + ", ".join(f"{n} {r['ratio']:.2f}x" for n, r in rows.items()))
-    for path, data in ((args.out, out), (args.save, {n: r["fingerprint"] for n, r in rows.items()})):
-        if path is not None:
-            tmp_path = path.with_suffix(path.suffix + ".tmp")
-            tmp_path.write_text(json.dumps(data, indent=1, default=str) + "\n")
-            tmp_path.replace(path)
+    write_outputs(args.out, args.save, out, rows)
     if args.against is not None:
-        before = json.loads(args.against.read_text())
-        for n, r in rows.items():
-            b, a = before.get(n), json.loads(json.dumps(r["fingerprint"], default=str))
-            if b is None:
-                print(f"{n}: not in {args.against}")
-                continue
-            diffs = [f"{k}: {b.get(k)} -> {a.get(k)}" for k in a if k != "held_out_mm" and a.get(k) != b.get(k)]
-            dv = abs(a["held_out_mm"] - b["held_out_mm"])
-            print(f"{n}: held-out {b['held_out_mm']:.4f} -> {a['held_out_mm']:.4f} mm (|d| {dv:.2e})"
-                  + ("; " + "; ".join(diffs) if diffs else "; choices and verdict identical"))
+        check_against(args.against, rows, "held_out_mm", "mm")
     return 0
 
 
