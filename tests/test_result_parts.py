@@ -26,7 +26,7 @@ from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.result import CalibrationResult, load_result
 from fgcal.records.scales import MarkerCornerScale, TargetScaleEvidence
-from fgcal.records.validation import Split, Validation
+from fgcal.records.validation import SplitCounts, Validation
 from fgcal.records.verdict import Verdict
 from fgcal.records.warnings import Warnings
 from fgcal.solvers.core import choices as solver_choices
@@ -355,14 +355,21 @@ def test_the_covariance_summary_and_the_split_are_set_once_and_saved_as_flat_key
     assert res.covariance_summary is None and res.split is None
     res.metrics["covariance_rank"] = 7                      # a stale key of a summary before
     res.set_covariance_summary(CovarianceSummary("marginals", None, 1.002, 0.004, True))
-    res.set_split(Split(30, 10))
+    res.set_split(SplitCounts(30, 10))
     res.set_staged_initialisation_s(1.5)
     assert "covariance_rank" not in res.metrics
     keys = [k for k in res.metrics if k in CovarianceSummary.KEYS]
     assert keys == ["covariance_method", "target_scale", "target_scale_sigma", "scale_determined"]
     back = load_result(res.save(tmp_path / "r"))
     assert back.covariance_summary == CovarianceSummary("marginals", None, 1.002, 0.004, True)
-    assert back.split == Split(30, 10) and back.metrics["staged_initialisation_s"] == 1.5
+    assert back.split == SplitCounts(30, 10) and back.metrics["staged_initialisation_s"] == 1.5
     back.set_covariance_summary(CovarianceSummary("schur-pinv", 12))
     assert back.covariance_summary == CovarianceSummary("schur-pinv", 12)
     assert "target_scale" not in back.metrics and "scale_determined" not in back.metrics
+
+
+def test_a_record_setter_refuses_another_type():
+    res = _result()
+    with pytest.raises(InputError, match="set outliers: expected a OutlierSummary, got dict"):
+        res.set_outliers({"corners_dropped": {}})
+    assert "outliers" not in res.metrics

@@ -47,7 +47,7 @@ from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.scales import TargetScaleEvidence
 from fgcal.records.tool_prior import ToolPriorSelection
-from fgcal.records.validation import Split, Validation
+from fgcal.records.validation import SplitCounts, Validation
 from fgcal.records.verdict import Verdict, verdict_for
 from fgcal.records.warnings import Warnings
 from fgcal.validate import Spelling, show
@@ -120,6 +120,8 @@ def _part_setter(key: str, record: type) -> Any:
     """``set_<part>(value)``: record a ``record`` in ``metrics[key]`` (its ``to_dict``; in place of one recorded
     before)."""
     def set_part(self: CalibrationResult, value: Any) -> None:
+        if not isinstance(value, record):
+            raise InputError(f"set {key}: expected a {record.__name__}, got {type(value).__name__}")
         self.metrics[key] = value.to_dict()
 
     set_part.__doc__ = f"Record a :class:`{record.__name__}` in ``metrics[\"{key}\"]`` (in place of one before)."
@@ -283,11 +285,11 @@ class CalibrationResult:
         return Warnings.from_dict(self.metrics.get("warnings", []), "metrics.warnings")
 
     @property
-    def split(self) -> Split | None:
+    def split(self) -> SplitCounts | None:
         """The calibration / validation counts (``metrics["n_calibration"]``, ``n_validation``), or None."""
-        return Split.from_metrics(self.metrics)
+        return SplitCounts.from_metrics(self.metrics)
 
-    def set_split(self, split: Split) -> None:
+    def set_split(self, split: SplitCounts) -> None:
         """Record ``split``'s counts in ``metrics`` (in place of those before)."""
         for key, value in split.to_dict().items():
             self.metrics[key] = value

@@ -70,7 +70,7 @@ class Validation:
 
 
 @dataclass(frozen=True)
-class Split:
+class SplitCounts:
     """How many configurations (rows, images) calibrated and how many validated (``metrics["n_calibration"]``,
     ``metrics["n_validation"]``: flat keys, set once by :meth:`fgcal.records.result.CalibrationResult.set_split`)."""
 
@@ -81,8 +81,8 @@ class Split:
         return {"n_calibration": int(self.n_calibration), "n_validation": int(self.n_validation)}
 
     @staticmethod
-    def from_metrics(metrics: Mapping) -> Split | None:
+    def from_metrics(metrics: Mapping) -> SplitCounts | None:
         """From a result's metrics (None without ``n_calibration``)."""
         if "n_calibration" not in metrics:
             return None
-        return Split(int(metrics["n_calibration"]), int(metrics.get("n_validation", 0)))
+        return SplitCounts(int(metrics["n_calibration"]), int(metrics.get("n_validation", 0)))

@@ -20,7 +20,7 @@ from fgcal.io.dataset import Dataset, Kind, calibration_rows, require_calibratio
 from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult
-from fgcal.records.validation import Split, Validation
+from fgcal.records.validation import SplitCounts, Validation
 from fgcal.solvers.core import noise
 from fgcal.solvers.core.inputs import CAMERA_MODEL_CHOICES, prepare, skip_counts
 from fgcal.solvers.core.model_choice import wants_auto
@@ -552,7 +552,7 @@ def solve_measurements(ds: Dataset, method: str = "graph", *, split_seed: int | 
                       s.measured[val], meas.type)
         res.set_validation(Validation.from_dict({k: v for k, v in ev.items()
                                                  if not k.endswith(("_errors_mm", "_errors_deg"))}))
-    res.set_split(Split(int(cal.sum()), int(val.sum())))
+    res.set_split(SplitCounts(int(cal.sum()), int(val.sum())))
     if res.converged and res.robot is not None:
         from fgcal.records.verdict import verdict_for
         from fgcal.solvers.core.trust import tracker_checks

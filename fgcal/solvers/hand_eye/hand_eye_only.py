@@ -40,7 +40,7 @@ from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.records.camera_evaluation import CameraEvaluation
 from fgcal.records.result import CalibrationResult, Residuals
-from fgcal.records.validation import Split, Validation
+from fgcal.records.validation import SplitCounts, Validation
 from fgcal.records.warnings import Warnings
 from fgcal.solvers.camera.evaluate import estimated_scale_metrics, predicting_marker_map
 from fgcal.solvers.camera.staged import pnp_per_image
@@ -232,7 +232,7 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: Sequence[str], 
         scores = Validation.from_dict(v)
         res.set_validation(scores)
         res.set_camera_evaluation(replace(res.camera_evaluation, reprojection_rms_px=scores.reprojection_rms_px))
-    res.set_split(Split(int(p.is_calibration.sum()), int((~p.is_calibration).sum())))
+    res.set_split(SplitCounts(int(p.is_calibration.sum()), int((~p.is_calibration).sum())))
     res.set_warnings(Warnings(tuple(warnings)))
     if fc is not None:
         res.set_frame_check(fc)
@@ -502,7 +502,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     res._linear = lin                       # noqa: SLF001 - unsaved: the graph linearised at the solution
     if staged is None:
         res._linearize = partial(_linearized, g, result, keys)  # noqa: SLF001 - unsaved: leave_out_image_rms's
-        res.set_split(Split(int(p.is_calibration.sum()), int((~p.is_calibration).sum())))
+        res.set_split(SplitCounts(int(p.is_calibration.sum()), int((~p.is_calibration).sum())))
         res.set_warnings(Warnings())
         if result_key is not None and status == "converged":    # as the memo's LM solution: the same result again
             p.memo.results[result_key] = (p.marker_map, res)
