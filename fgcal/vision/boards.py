@@ -635,6 +635,12 @@ def has_both_features(target: Any) -> bool:
                                                                                               BoardFeatures.AUTO)
 
 
+def chooses_features(target: Any) -> bool:
+    """True for a ChArUco board whose features are chosen by cross-validation (``features: auto``: saddle corners
+    alone or with the marker corners)."""
+    return getattr(target, "kind", "") == "charuco" and getattr(target, "features", None) is BoardFeatures.AUTO
+
+
 def _from_dict(cls: type, data: Any, where: str, error: type[Exception], kind: str,
                required: tuple[str, ...], optional: tuple[str, ...] = ()) -> Any:
     if not isinstance(data, dict):

@@ -478,7 +478,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
     known = set(mm.ids)
     n_pts = mm.points_per_feature
     dropped: dict[str, int] = {}
-    from fgcal.vision.boards import BoardFeatures, has_both_features
+    from fgcal.vision.boards import BoardFeatures, chooses_features, has_both_features
 
     both = has_both_features(ds.target)
     source = str(ds.root / ("corners.csv" if _is_corner_level(ds) else "images"))
@@ -527,7 +527,7 @@ def problem_from_dataset(ds: Dataset, camera: Camera, detections: dict[str, tupl
     return VisionProblem(ds.setup, ds.robot, camera, mm, names, np.array(cfgs, int), joints, is_cal, obs,
                          joint_sigma_rad=ds.noise.joint_sigma_rad, pixel_sigma_px=pix,
                          initial=dict(ds.initial), truth=truth, skipped=skipped, dropped=dropped,
-                         features=BoardFeatures.AUTO if both and ds.target.features is BoardFeatures.AUTO else "")
+                         features=BoardFeatures.AUTO if chooses_features(ds.target) else "")
 
 
 def prepare(ds: Dataset, *, workers: int = 1, progress: Callable[[str, int, int], None] | None = None,

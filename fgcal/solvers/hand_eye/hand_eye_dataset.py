@@ -33,9 +33,9 @@ def solve_hand_eye_dataset(ds, method: str = "graph", *, workers: int = 1, progr
     t0 = time.perf_counter()
     kw = {"workers": workers, "progress": progress, "refine": refine, "split_seed": split_seed,
           "pixel_sigma_px": opts.get("pixel_sigma_px"), "camera_model": camera_model}
-    from fgcal.vision.boards import BoardFeatures
+    from fgcal.vision.boards import chooses_features
 
-    if getattr(ds.target, "kind", "") == "charuco" and ds.target.features is BoardFeatures.AUTO:
+    if chooses_features(ds.target):
         result, info, p = solve_hand_eye_features(ds, method, opts, **kw)     # the kinds chosen by CV
     else:
         p, info = hand_eye_problem(ds, **kw)

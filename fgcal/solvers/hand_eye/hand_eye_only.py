@@ -55,7 +55,7 @@ from fgcal.solvers.hand_eye.hand_eye_cv import (
 )
 from fgcal.solvers.hand_eye.hand_eye_frames import FrameCheck, check_frames_or_raise, consistency
 from fgcal.solvers.hand_eye.hand_eye_memo import SolveMemo, digest
-from fgcal.vision.boards import MARKER_CORNER_ID_BASE, BoardFeatures
+from fgcal.vision.boards import MARKER_CORNER_ID_BASE, chooses_features
 from fgcal.vision.camera import Camera
 from fgcal.vision.targets import MarkerMap
 
@@ -1026,7 +1026,7 @@ def hand_eye_problem(ds, *, workers: int = 1, progress=None, refine: str = "auto
     from fgcal.errors import DatasetError
     from fgcal.solvers.core.inputs import camera_stage, dataset_marker_map, detection_stage
 
-    if getattr(ds.target, "kind", "") == "charuco" and ds.target.features is BoardFeatures.AUTO:
+    if chooses_features(ds.target):
         ds = replace(ds, target=replace(ds.target, features="corners"))
     s = ds.samples
     if s.T_base_tool is None:
