@@ -511,7 +511,7 @@ def _run_on(client: Any, tasks: Sequence[Task], shared: Sequence[Any], stage: st
             index[futures[i].key] = i
             running.add(futures[i])
         if idle is not None and not ready and all(f is not None for f in futures):
-            for w in [w for w in free if w not in ex.warmed]:     # nothing left for it in this stage
+            for w in [w for w in dict.fromkeys(free) if w not in ex.warmed]:   # nothing left for it in this stage
                 ex.warmed[w] = client.submit(_idle_call, idle, key=f"fgcal-idle-{tag}-{len(ex.warmed)}",
                                              pure=False, workers=[w], allow_other_workers=False)
 

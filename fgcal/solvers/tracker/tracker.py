@@ -136,24 +136,18 @@ def at_minimum(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                relative_tolerance: float = WARM_START_TOLERANCE) -> bool:
     """Whether a Gauss–Newton step from ``values`` would decrease the cost of ``graph`` by less than
     ``relative_tolerance`` of it: LM that cannot decrease the cost from there started at the minimum."""
-    cost = float(graph.error(values))
-    lin = graph.linearize(values)
-    try:
-        step = lin.optimize()
-    except RuntimeError:      # an indeterminate linear system: not a minimum to accept
-        return False
-    return cost - float(lin.error(step)) <= relative_tolerance * max(cost, 1e-300)
+    return _graph_minimum(graph, values, relative_tolerance) is not None
 
 
 def _graph_minimum(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, relative_tolerance: float
                    ) -> tuple[float, gtsam.GaussianFactorGraph] | None:
     """(cost, linearisation) of ``graph`` at ``values`` when a Gauss–Newton step from there would decrease the cost
-    by at most ``relative_tolerance`` of it (:func:`at_minimum` at the graph's own tolerance), else None."""
+    by at most ``relative_tolerance`` of it (:func:`at_minimum`), else None."""
     cost = float(graph.error(values))
     lin = graph.linearize(values)
     try:
         step = lin.optimize()
-    except RuntimeError:
+    except RuntimeError:      # an indeterminate linear system: not a minimum to accept
         return None
     return (cost, lin) if cost - float(lin.error(step)) <= relative_tolerance * max(cost, 1e-300) else None
 
