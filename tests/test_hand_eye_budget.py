@@ -49,7 +49,7 @@ def test_refit_candidates_stop_early_and_the_returned_one_is_solved_to_the_solve
     assert any(1e-8 < d < H.CANDIDATE_TOLERANCE for d in last), last            # the loose stop ended a solve
     h = [it.cost for it in res.history]
     assert res.converged and (h[-2] - h[-1]) / h[-2] <= 1e-8 and res.frame_check is not None
-    assert not getattr(res, "_provisional", False)
+    assert not res.solve_state.provisional
     assert refit_choice(res)["chosen"] == "4 robust σ (declared)" and res.metrics["outliers"]["corners_dropped"]
     monkeypatch.setattr(H, "CANDIDATE_TOLERANCE", 1e-8)
     ref = H.solve_hand_eye_problem(hand_eye[1], "graph", opts)
@@ -126,8 +126,8 @@ def test_left_out_images_are_scored_as_their_residual_tables_are():
 
 def test_re_solved_folds_start_at_their_one_step_solution(monkeypatch):
     """resolved_image_rms with the candidate's one-step fold solutions as starts (leave_out_image_rms keeps them,
-    ``_fold_steps``): fewer fold LM iterations than from the previous fold's solution, the left-out RMS within 1 %
-    of folds solved to 1e-8 from their own start (no memo)."""
+    ``solve_state.fold_steps``): fewer fold LM iterations than from the previous fold's solution, the left-out RMS
+    within 1 % of folds solved to 1e-8 from their own start (no memo)."""
     wrong = replace(CAMERA, fx=1.03 * CAMERA.fx, fy=1.03 * CAMERA.fy)
     p = replace(problem(3, 1e-5, m=10, n_val=2), camera=wrong, tool_sigma_m=0.0, tool_sigma_rad=0.0)
     folds = H.image_folds(p)
@@ -139,9 +139,9 @@ def test_re_solved_folds_start_at_their_one_step_solution(monkeypatch):
         fold = H.fold_settings(q, settings)
         cand = fold.solve(q)
         H.leave_out_image_rms(cand, q, folds)
-        assert sorted(cand._fold_steps) == sorted(frozenset(f) for f in folds)
+        assert sorted(cand.solve_state.fold_steps) == sorted(frozenset(f) for f in folds)
         calls = record_lm(monkeypatch)
-        runs[started] = H.resolved_image_rms(q, fold.solve, folds, cand._fold_steps if started else None)
+        runs[started] = H.resolved_image_rms(q, fold.solve, folds, cand.solve_state.fold_steps if started else None)
         runs[started, "iterations"] = sum(len(h) - 1 for _, h, _ in calls)
         monkeypatch.undo()
     assert runs[True, "iterations"] < runs[False, "iterations"]

@@ -373,3 +373,30 @@ def test_a_record_setter_refuses_another_type():
     with pytest.raises(InputError, match="set outliers: expected a OutlierSummary, got dict"):
         res.set_outliers({"corners_dropped": {}})
     assert "outliers" not in res.metrics
+
+
+def test_the_solve_state_is_a_field_that_is_neither_saved_nor_pickled(tmp_path):
+    """``solve_state`` (the graph at the solution, issue 21): set on construction, linearised once on first use, left
+    behind by pickling (a worker's result) and by the result folder, not in the result's repr."""
+    import pickle
+
+    import gtsam
+
+    from fgcal.records.solve_state import SolveState
+
+    key = gtsam.symbol("x", 0)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    graph.add(gtsam.PriorFactorVector(key, np.ones(2), gtsam.noiseModel.Isotropic.Sigma(2, 0.5)))
+    values.insert(key, np.zeros(2))
+    state = SolveState(graph, values, image_factors={0: "img0"})
+    res = replace(_result(), solve_state=state)
+    assert res.in_process_attachments() == ["solve_state"] and "solve_state" not in repr(res)
+    lin = state.linearized()
+    assert state.linearized() is lin and lin.size() == 1
+    A, b = lin.jacobian()
+    assert np.allclose(A, 2 * np.eye(2)) and np.allclose(b, [2.0, 2.0])      # whitened: 1 / 0.5, -(0 - 1) / 0.5
+    back = pickle.loads(pickle.dumps(res))
+    assert back.solve_state is None and res.solve_state is state and back.message == res.message
+    assert "solve_state" not in yaml.safe_dump(res.to_mapping())
+    res.save(tmp_path / "r")
+    assert load_result(tmp_path / "r").solve_state is None

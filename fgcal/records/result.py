@@ -46,6 +46,7 @@ from fgcal.records.model_values import ModelValues
 from fgcal.records.noise_estimate import NoiseEstimate
 from fgcal.records.outlier_summary import OutlierSummary
 from fgcal.records.scales import TargetScaleEvidence
+from fgcal.records.solve_state import SolveState
 from fgcal.records.tool_prior import ToolPriorSelection
 from fgcal.records.validation import SplitCounts, Validation
 from fgcal.records.verdict import Verdict, verdict_for
@@ -152,6 +153,8 @@ class CalibrationResult:
         error_model: the kinematic error model the solver fitted (:class:`~fgcal.kinematics.error_model.ErrorModel`
             of ``robot_nominal``; ``free_twists`` for the twists themselves: the staged method, a graph with
             ``poe``), None without a robot; :attr:`model_values` (``metrics["model"]``) holds its physical values.
+        solve_state: the factor graph at the solution (:class:`~fgcal.records.solve_state.SolveState`) for later
+            in-process work (the noise estimate, one-step folds), set by a graph solver; not saved, not pickled.
     """
 
     method: str
@@ -182,6 +185,7 @@ class CalibrationResult:
     replay: Any = field(default=None, repr=False, compare=False)
     kind: Kind | None = None
     error_model: ErrorModel | None = None
+    solve_state: SolveState | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.setup is not None:
@@ -195,10 +199,11 @@ class CalibrationResult:
         return TRACKER_SETUP_TEXT if self.setup is None else self.setup.name
 
     def in_process_attachments(self) -> list[str]:
-        """Names of what a solver attached for later in-process work (private attributes that are not fields: a
-        GTSAM graph for the noise estimate, a deferred covariance, the outlier refit's robust start)."""
+        """Names of what a solver keeps for later in-process work: :attr:`solve_state` when set, and the private
+        attributes that are not fields (a deferred covariance, the outlier refit's robust start)."""
         names = {f.name for f in fields(self)}
-        return [k for k in vars(self) if k.startswith("_") and k not in names]
+        return ["solve_state"] * (self.solve_state is not None) + \
+            [k for k in vars(self) if k.startswith("_") and k not in names]
 
     def __getstate__(self) -> dict:
         """A pickled result (sent to or from a worker) leaves its in-process attachments behind: they hold GTSAM

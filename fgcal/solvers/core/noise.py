@@ -25,8 +25,8 @@ pseudo-observation: it
 takes part in the hat matrix but its sigma is not estimated. With a robust loss the residuals and Jacobian rows
 carry the IRLS weights of the solution (the estimate then describes the inliers).
 
-The solvers keep their graph and solution on the result with :func:`keep`; this module never changes a solver,
-it re-runs it with new sigmas (:func:`iterate`).
+The solvers keep their graph and solution on the result (its ``solve_state``, :func:`keep`); this module never
+changes a solver, it re-runs it with new sigmas (:func:`iterate`).
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ from fgcal.factors.tracker import declared_sigmas, noise_groups
 from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.records.noise_estimate import UNITS, NoiseEstimate
 from fgcal.records.result import CalibrationResult
+from fgcal.records.solve_state import SolveState
 from fgcal.solvers.core import redundancy, rounds
 from fgcal.validate import AUTO
 
@@ -73,10 +74,11 @@ def corner_groups(kinds: set[str] | np.ndarray) -> dict[str, str]:
 
 def keep(result: CalibrationResult, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
          tracker: MeasurementType | None = None, row_groups: dict[int, list[str]] | None = None) -> None:
-    """Keep a solver's graph and solution on its result (not saved) for :func:`group_statistics`
-    (``tracker``: the measurement type of a tracker graph; ``row_groups``: graph factor
-    index -> the noise group of each of its rows, for reprojection factors whose corners are in several groups)."""
-    result._noise_linearization = (graph, values, tracker, row_groups)   # noqa: SLF001 - private, unsaved
+    """Keep a solver's graph and solution on its result (:attr:`~CalibrationResult.solve_state`, not saved) for
+    :func:`group_statistics` (``tracker``: the measurement type of a tracker graph; ``row_groups``: graph factor
+    index -> the noise group of each of its rows, for reprojection factors whose corners are in several groups), in
+    place of a state kept before. A solver that builds its result with its state passes ``solve_state=`` instead."""
+    result.solve_state = SolveState(graph, values, tracker, row_groups)
 
 
 def kept_values(result: CalibrationResult) -> gtsam.Values:
@@ -93,10 +95,10 @@ def kept_graph(result: CalibrationResult) -> tuple[gtsam.NonlinearFactorGraph, g
 
 def _kept(result: CalibrationResult
           ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, MeasurementType | None, dict | None]:
-    kept = getattr(result, "_noise_linearization", None)
+    kept = result.solve_state
     if kept is None:
         raise InputError(f"noise estimation: the {result.method} solver did not keep its graph (solvers.noise.keep)")
-    return kept
+    return kept.graph, kept.values, kept.tracker, kept.row_groups
 
 
 def result_statistics(result: CalibrationResult) -> dict[str, GroupStatistics]:

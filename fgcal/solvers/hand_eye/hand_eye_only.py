@@ -40,6 +40,7 @@ from fgcal.kinematics.lie import inv_se3, log_so3
 from fgcal.kinematics.setup import Setup, get_setup
 from fgcal.records.camera_evaluation import CameraEvaluation
 from fgcal.records.result import CalibrationResult, Residuals
+from fgcal.records.solve_state import SolveState
 from fgcal.records.validation import SplitCounts, Validation
 from fgcal.records.warnings import Warnings
 from fgcal.solvers.camera.evaluate import estimated_scale_metrics, predicting_marker_map
@@ -476,6 +477,8 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
     if g.S is not None:
         names.append(K.MARKER_CORNER_SCALE_NAME)
         vals.append(g.scale(result))
+    state = _HandEyeSolveState(g.graph, result, row_groups=g.row_groups or None, image_factors=g.image_factors,
+                               linear=lin, hand_eye_graph=g, keys=keys)
     res = CalibrationResult(
         method="graph", setup=s, kind=Kind.HAND_EYE, robot=None, robot_nominal=None, converged=status == "converged",
         status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
@@ -492,16 +495,13 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         timings={"total": time.perf_counter() - t0},
         options={"loss": loss, "loss_k": loss_k, "max_iterations": max_iterations, "handeye_method": method,
                  "estimate_intrinsics": sig_k is not None, "tool_pose_prior": "declared",
-                 "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad})
+                 "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad},
+        solve_state=state)
     scale = estimated_scale_metrics(res, n_markers=len({int(m) for i in used for m in p.marker_ids[i]
                                                         if m >= MARKER_CORNER_ID_BASE}) // 4)
     if scale is not None:
         res.set_camera_evaluation(CameraEvaluation(marker_corner_scale=scale))
-    noise.keep(res, g.graph, result, row_groups=g.row_groups or None)
-    res._image_factors = g.image_factors    # noqa: SLF001 - unsaved: the one-step folds (leave_out_image_rms)
-    res._linear = lin                       # noqa: SLF001 - unsaved: the graph linearised at the solution
     if staged is None:
-        res._linearize = partial(_linearized, g, result, keys)  # noqa: SLF001 - unsaved: leave_out_image_rms's
         res.set_split(SplitCounts(int(p.is_calibration.sum()), int((~p.is_calibration).sum())))
         res.set_warnings(Warnings())
         if result_key is not None and status == "converged":    # as the memo's LM solution: the same result again
@@ -544,6 +544,18 @@ def _result_key(p: HandEyeProblem, used, lm_key: bytes, method: str) -> bytes:
     the hand-eye method; the marker map is the entry's (compared by identity)."""
     return digest("internal result", lm_key, method, tuple(p.skipped), len(p.image_names),
                   int(p.is_calibration.sum()), *(np.asarray(p.marker_ids[i], np.int64) for i in used))
+
+
+@dataclass(eq=False)
+class _HandEyeSolveState(SolveState):
+    """The hand-eye graph's :class:`~fgcal.records.solve_state.SolveState`: linearised on first use by
+    :func:`_linearized` (with the problem's memo once per graph content and solution; ``keys``: :func:`_lm_keys`)."""
+
+    hand_eye_graph: _HandEyeGraph | None = field(default=None, repr=False)
+    keys: tuple[bytes, bytes] | None = field(default=None, repr=False)
+
+    def _linearize(self) -> gtsam.GaussianFactorGraph:
+        return _linearized(self.hand_eye_graph, self.values, self.keys)
 
 
 def _linearized(g: _HandEyeGraph, values: gtsam.Values, keys: tuple[bytes, bytes] | None
@@ -795,24 +807,21 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
     The fold's calibration images of ``score`` (a problem with the same images, e.g. the corners another
     candidate keeps) are then predicted through their *reported* tool poses (:func:`reprojection`). Returns image
     index into ``score`` -> left-out RMS [px]. ``result``: a hand-eye graph solve (it keeps its graph)."""
-    graph, values = noise.kept_graph(result)
-    of_factor = getattr(result, "_image_factors", None)
-    if of_factor is None:
+    state = result.solve_state
+    if state is None or state.image_factors is None:
         raise InputError("leave_out_image_rms: the result does not keep its hand-eye graph")
+    values, of_factor = state.values, state.image_factors
     key = None
     if score.memo is not None:      # a result shared by two CVs (SolveMemo.results) is scored once per score problem
         key = (tuple(tuple(sorted(f)) for f in folds), _score_key(score))
-        hit = getattr(result, "_left_out", {}).get(key)
+        hit = state.left_out.get(key)
         score.memo.counts[f"left-out {'hit' if hit is not None else 'miss'}"] += 1
         if hit is not None:
-            result._fold_steps = hit[1]     # noqa: SLF001 - unsaved: those folds' one-step solutions
+            state.fold_steps = hit[1]       # those folds' one-step solutions
             return dict(hit[0])
-    lin = getattr(result, "_linear", None)
-    if lin is None:     # an internal solve: linearised here, once (with the memo: once per graph and solution)
-        linearize = getattr(result, "_linearize", None)
-        lin = result._linear = linearize() if linearize is not None else graph.linearize(values)  # noqa: SLF001
+    lin = state.linearized()    # an internal solve: linearised here, once (with the memo: once per graph and solution)
     out: dict[int, float] = {}
-    steps = result._fold_steps = {}     # noqa: SLF001 - unsaved: where resolved_image_rms starts each fold
+    steps = state.fold_steps = {}       # where resolved_image_rms starts each fold
     for fold in folds:
         g = gtsam.GaussianFactorGraph()
         for f in range(lin.size()):
@@ -821,7 +830,7 @@ def leave_out_image_rms(result: CalibrationResult, score: HandEyeProblem, folds:
         moved = steps[frozenset(fold)] = values.retract(g.optimize())
         out.update(fold_image_rms(score, result.camera, result.marker_map, moved, fold))
     if key is not None:
-        result.__dict__.setdefault("_left_out", {})[key] = (dict(out), steps)
+        state.left_out[key] = (dict(out), steps)
     return out
 
 
@@ -1169,7 +1178,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
             if provisional and not opts.get("estimate_noise"):
                 with _memo_tolerance(q.memo, CANDIDATE_TOLERANCE):
                     r = once(q, None)
-                r._provisional = True       # noqa: SLF001 - unsaved: finish() solves it again
+                r.solve_state.provisional = True        # finish() solves it again
                 return r
             return once(q, check)
 
@@ -1193,7 +1202,7 @@ def solve_hand_eye_problem(p: HandEyeProblem, method: str, opts: dict) -> Calibr
         refit_ms.clear()
 
         def finish(q: HandEyeProblem, r: CalibrationResult) -> CalibrationResult:
-            return graph_with(st)(q) if getattr(r, "_provisional", False) else r
+            return graph_with(st)(q) if r.solve_state is not None and r.solve_state.provisional else r
         return solve_hand_eye_robust(p, graph_with(st), lambda q: solve_hand_eye_staged(q, he_method, None,
                                                                                         False).result,
                                      consistency, outliers, image_drop_confirmation(),
@@ -1296,8 +1305,8 @@ def intrinsics_cv(p: HandEyeProblem, settings: GraphSettings, sigma_m: float | N
             # the trust check's verdict turns on this bound: score it on re-solved folds, the one-step folds'
             # reference (their ratios ran 1-6 % lower on the real ChArUco set, docs/hand-eye.md)
             scored = [resolved_image_rms(q, replace(fold, estimate_intrinsics=e).solve, folds,
-                                         getattr(r, "_fold_steps", None)) for e, (_, r) in zip((False, True), cands,
-                                                                                                strict=True)]
+                                         None if r.solve_state is None else r.solve_state.fold_steps)
+                      for e, (_, r) in zip((False, True), cands, strict=True)]
             common = sorted(set(scored[0]) & set(scored[1]))
             if common:
                 c.rows[1].update(declared_margin(np.array([[sc[i] for i in common] for sc in scored])),
@@ -1331,7 +1340,7 @@ def resolved_image_rms(p: HandEyeProblem, solve: Callable[[HandEyeProblem], Cali
     reference of :func:`leave_out_image_rms`' one Gauss–Newton step (tests/test_hand_eye_cv.py). With the problem's
     memo each fold stops at :data:`RESOLVED_FOLD_TOLERANCE` (restored afterwards), warm-started at its entry of
     ``starts`` (fold as a
-    frozenset of names -> values: the candidate's one-step solution of that fold, ``_fold_steps`` of
+    frozenset of names -> values: the candidate's one-step solution of that fold, ``solve_state.fold_steps`` after
     :func:`leave_out_image_rms`) or else at the previous fold's solution."""
     out: dict[int, float] = {}
     with _memo_tolerance(p.memo, RESOLVED_FOLD_TOLERANCE):    # the fold solves only score their left-out images
