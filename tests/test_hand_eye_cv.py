@@ -103,6 +103,7 @@ def test_bad_input_is_named():
     res = solve_hand_eye_graph(small, tool_pose_prior="cv", loss="none")
     assert res.options["tool_sigma_m"] == 0 and "tool_pose_prior_cv" not in res.metrics
     assert any("too few to choose it by cross-validation" in w for w in res.warnings)
+    assert res.warnings.codes == ("tool_pose_prior_held",) and res.metrics["warning_codes"] == list(res.warnings.codes)
     with pytest.raises(InputError, match="calibration images are too few"):
         select_tool_prior(lambda s: None, lambda r: {}, p.image_names, None)
     with pytest.raises(InputError, match="finite and >= 0"):

@@ -193,11 +193,25 @@ def test_millimetres_are_named(tmp_path):
         fgcal.solve(fgcal.load_dataset(root), "staged")
 
 
+def test_a_poor_consistency_no_frame_fix_explains_is_warned_with_its_code(monkeypatch):
+    """6 mm as given, nothing fits clearly better, not hopeless: solved, warned as ``hand_eye_consistency_poor``."""
+    from fgcal.records.frame_check import FrameCheck
+    from fgcal.solvers.hand_eye import hand_eye_frames as F
+
+    fc = FrameCheck({"as given": {"position_mean_mm": 6.1, "rotation_mean_deg": 0.2},
+                     "inverted": {"position_mean_mm": 40.0, "rotation_mean_deg": 3.0}}, "as given", True)
+    monkeypatch.setattr(F, "frame_check", lambda *a, **k: fc)
+    warnings: list[tuple[str, str]] = []
+    assert F.check_frames_or_raise(EYE_IN_HAND, np.eye(4)[None], np.eye(4)[None], "shah", True, warnings) is fc
+    assert warnings == [("hand_eye_consistency_poor",
+                         "hand-eye consistency is poor (6.1 mm / 0.20 deg) but no frame fix fits better")]
+
+
 def test_sanity_check_can_be_disabled(tmp_path):
     root, _ = make_dataset(tmp_path / "ds", "eye-in-hand", poses="T_tool_base")
     res = fgcal.solve(fgcal.load_dataset(root), "staged", check_frames=False)
     assert res.metrics["hand_eye_consistency_mean_mm"] > 20       # solved as told, and visibly poor
-    assert any("frame check" in w for w in res.warnings)
+    assert any("frame check" in w for w in res.warnings) and "frame_check_not_enforced" in res.warnings.codes
 
 
 def test_good_data_passes_the_check(tmp_path):

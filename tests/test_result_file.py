@@ -97,7 +97,7 @@ def test_the_typed_warnings_and_scales_load_from_main_s_spelling_and_save_it_aga
     raw["metrics"].update(added)
     (folder / "calibration.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     res = load_result(folder)
-    assert list(res.warnings) == added["warnings"]
+    assert list(res.warnings) == added["warnings"] and res.warnings.codes == ("", "")   # written before the codes
     scale = res.camera_evaluation.marker_corner_scale
     assert (scale.estimated, scale.n_markers, scale.note) == (False, 48, added["marker_corner_scale"]["note"])
     assert (res.target_scale_evidence.scale, res.target_scale_evidence.status) == (1.0004, "converged")

@@ -272,15 +272,27 @@ def test_warnings_and_the_tracker_calibration_scores_are_typed(tmp_path):
     assert res.warnings == Warnings() and not res.warnings
     res.set_warnings(Warnings(("frame check: inverted fits better",)))
     copy = replace(res, metrics=dict(res.metrics))
-    copy.add_warning("tool-pose prior held")
+    assert "warning_codes" not in res.metrics                  # no code: the file as before the codes
+    copy.add_warning("tool_pose_prior_held", "tool-pose prior held")
     assert list(res.warnings) == ["frame check: inverted fits better"]           # the copy has its own list
     assert copy.warnings.texts == ("frame check: inverted fits better", "tool-pose prior held")
+    assert copy.warnings.codes == ("", "tool_pose_prior_held")
     assert copy.metrics["warnings"] == ["frame check: inverted fits better", "tool-pose prior held"]   # the file's
+    assert copy.metrics["warning_codes"] == ["", "tool_pose_prior_held"]
+    with pytest.raises(InputError, match=r"warning code 'held' is not one of \['frame_check_not_enforced'"):
+        copy.add_warning("held", "tool-pose prior held")
     fit = Validation(n=160, position_mean_mm=0.33, position_rms_mm=0.37, position_max_mm=0.99,
                      orientation_mean_deg=0.04, orientation_max_deg=0.1)
     copy.set_calibration_scores(fit)
     back = load_result(copy.save(tmp_path / "r"))
     assert back.calibration_scores == fit and back.warnings == copy.warnings
+    assert back.warnings.pairs() == [("", "frame check: inverted fits better"),
+                                     ("tool_pose_prior_held", "tool-pose prior held")]
+    back.metrics["warning_codes"] = ["tool_pose_prior_held"]
+    with pytest.raises(InputError, match=r"metrics.warning_codes: expected one code .* per warning \(2\)"):
+        _ = back.warnings
+    back.set_warnings(Warnings(("a",)))
+    assert "warning_codes" not in back.metrics and back.warnings.codes == ("",)
     back.metrics["warnings"] = "inverted"
     with pytest.raises(InputError, match=r"metrics.warnings: expected a list of texts"):
         _ = back.warnings

@@ -50,7 +50,7 @@ from fgcal.records.solve_state import SolveState
 from fgcal.records.tool_prior import ToolPriorSelection
 from fgcal.records.validation import SplitCounts, Validation
 from fgcal.records.verdict import Verdict, verdict_for
-from fgcal.records.warnings import Warnings
+from fgcal.records.warnings import CODES_KEY, Warnings
 from fgcal.validate import Spelling, show
 
 
@@ -285,9 +285,11 @@ class CalibrationResult:
 
     @property
     def warnings(self) -> Warnings:
-        """What the solve warns of (``metrics["warnings"]``: :class:`~fgcal.records.warnings.Warnings`, empty when
-        none was recorded); not a list of texts is an InputError naming ``metrics.warnings``."""
-        return Warnings.from_dict(self.metrics.get("warnings", []), "metrics.warnings")
+        """What the solve warns of (``metrics["warnings"]`` and their codes ``metrics["warning_codes"]``:
+        :class:`~fgcal.records.warnings.Warnings`, empty when none was recorded); not a list of texts is an
+        InputError naming ``metrics.warnings``, codes that are not one per text one naming
+        ``metrics.warning_codes``."""
+        return Warnings.from_metrics(self.metrics)
 
     @property
     def split(self) -> SplitCounts | None:
@@ -318,12 +320,18 @@ class CalibrationResult:
             self.metrics[key] = value
 
     def set_warnings(self, warnings: Warnings) -> None:
-        """Record ``warnings`` in ``metrics["warnings"]`` (in place of those before)."""
-        self.metrics["warnings"] = warnings.to_dict()
+        """Record ``warnings`` in ``metrics["warnings"]`` and their codes in ``metrics["warning_codes"]`` (in place
+        of those before; no codes key when no warning has a code)."""
+        new = warnings.to_metrics()
+        if CODES_KEY not in new:
+            self.metrics.pop(CODES_KEY, None)
+        for key, value in new.items():      # in place: a key written before keeps its position
+            self.metrics[key] = value
 
-    def add_warning(self, text: str) -> None:
-        """Record one more warning after those recorded (a new list: a result copied from this one keeps its own)."""
-        self.set_warnings(self.warnings.added(text))
+    def add_warning(self, code: str, text: str) -> None:
+        """Record one more warning (``code``: a key of :data:`fgcal.records.warnings.CODES`) after those recorded
+        (new lists: a result copied from this one keeps its own)."""
+        self.set_warnings(self.warnings.added(code, text))
 
     def set_bootstrap(self, summary: BootstrapSummary) -> None:
         """Record ``summary`` in ``metrics["bootstrap"]`` and in the verdict when there is one."""
@@ -458,7 +466,8 @@ TYPED_KEYS: dict[str, str] = {
     "validation": "validation", "calibration": "calibration_scores", "target_scale_evidence": "target_scale_evidence",
     "tool_pose_prior_cv": "tool_pose_prior_cv", "n_calibration": "split", "n_validation": "split",
     **{key: "covariance_summary" for key in CovarianceSummary.KEYS},
-    "warnings": "warnings", "reprojection_rms_px": "reprojection_rms_px", "per_image_rms_px": "per_image_rms_px",
+    "warnings": "warnings", CODES_KEY: "warnings", "reprojection_rms_px": "reprojection_rms_px",
+    "per_image_rms_px": "per_image_rms_px",
     **{key: f"camera_evaluation.{name}" for name, key in SAVED_KEYS.items()}}
 
 

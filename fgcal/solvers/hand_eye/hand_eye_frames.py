@@ -109,22 +109,23 @@ def _frame_message(setup: Setup, fc: FrameCheck, fixes: dict[str, str] | None = 
 
 
 def check_frames_or_raise(setup: Setup, T_bt: np.ndarray, T_ct: np.ndarray, method: str, enforce: bool,
-                          warnings: list[str], alternatives: dict[str, tuple[np.ndarray, str]] | None = None
+                          warnings: list[tuple[str, str]], alternatives: dict[str, tuple[np.ndarray, str]] | None = None
                           ) -> FrameCheck:
     """The frame check of the calibration poses ``T_bt`` (T_base_tool) and their PnP ``T_ct`` (T_cam_target):
     raises :class:`~fgcal.errors.SolveError` when ``enforce`` and the frames look wrong, else appends the
-    diagnosis to ``warnings``; returns the check (results record it: ``set_frame_check``). ``alternatives``: more
-    hypotheses, what -> (T_base_tool of the same images under a column mistake, the fix to name)."""
+    diagnosis to ``warnings`` as (code, text) (:data:`fgcal.records.warnings.CODES`); returns the check (results
+    record it: ``set_frame_check``). ``alternatives``: more hypotheses, what -> (T_base_tool of the same images
+    under a column mistake, the fix to name)."""
     alternatives = alternatives or {}
     fc = frame_check(setup, T_bt, T_ct, method, {w: T for w, (T, _) in alternatives.items()})
     msg = _frame_message(setup, fc, {w: fix for w, (_, fix) in alternatives.items()})
     if msg is not None:
         if enforce:
             raise SolveError(f"hand-eye ({setup.name}): {msg}")
-        warnings.append(f"frame check (not enforced): {msg}")
+        warnings.append(("frame_check_not_enforced", f"frame check (not enforced): {msg}"))
         log.warning("hand-eye frame check: %s", msg)
     elif fc.poor:
         g = fc.hypotheses["as given"]
-        warnings.append(f"hand-eye consistency is poor ({g['position_mean_mm']:.1f} mm / "
-                        f"{g['rotation_mean_deg']:.2f} deg) but no frame fix fits better")
+        warnings.append(("hand_eye_consistency_poor", f"hand-eye consistency is poor ({g['position_mean_mm']:.1f} mm / "
+                         f"{g['rotation_mean_deg']:.2f} deg) but no frame fix fits better"))
     return fc

@@ -224,7 +224,7 @@ def validation_metrics(p: HandEyeProblem, T_base_side: np.ndarray, T_tool_side: 
     return out
 
 
-def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: Sequence[str], fc: FrameCheck | None,
+def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: Warnings, fc: FrameCheck | None,
             validate: bool = True
             ) -> CalibrationResult:
     X_b, X_t = res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]
@@ -234,7 +234,7 @@ def _finish(res: CalibrationResult, p: HandEyeProblem, warnings: Sequence[str], 
         res.set_validation(scores)
         res.set_camera_evaluation(replace(res.camera_evaluation, reprojection_rms_px=scores.reprojection_rms_px))
     res.set_split(SplitCounts(int(p.is_calibration.sum()), int((~p.is_calibration).sum())))
-    res.set_warnings(Warnings(tuple(warnings)))
+    res.set_warnings(warnings)
     if fc is not None:
         res.set_frame_check(fc)
     return res
@@ -286,7 +286,7 @@ def _pnp(p: HandEyeProblem, images: np.ndarray, mm: MarkerMap, camera: Camera, s
     return np.stack(poses), np.array(used, int), res
 
 
-def _staged_core(p: HandEyeProblem, method: str, check_frames: bool | None, warnings: list[str]):
+def _staged_core(p: HandEyeProblem, method: str, check_frames: bool | None, warnings: list[tuple[str, str]]):
     """PnP + AX = ZB (+ the frame check) of ``p``'s calibration images, once per content (``p.memo``)."""
     cal = p.indices(calibration=True)
     key = None
@@ -308,7 +308,8 @@ def _staged_core(p: HandEyeProblem, method: str, check_frames: bool | None, warn
     return out
 
 
-def _staged_solve(p: HandEyeProblem, cal: np.ndarray, method: str, check_frames: bool | None, warnings: list[str]):
+def _staged_solve(p: HandEyeProblem, cal: np.ndarray, method: str, check_frames: bool | None,
+                  warnings: list[tuple[str, str]]):
     skipped = list(p.skipped)
     T_ct, used, residuals = _pnp(p, cal, p.marker_map, p.camera, skipped)
     used = cal[used]
@@ -360,7 +361,7 @@ def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames:
     outlier gate, on images whose frames the returned solve checks). ``validate`` False: no validation metrics
     (a staged start or gate nobody scores: the graph's start, the outlier gates, the CVs' shared start)."""
     t0 = time.perf_counter()
-    warnings: list[str] = []
+    warnings: list[tuple[str, str]] = []      # (code, text)
     X_b, X_t, stats, T_ct, used, residuals, skipped, fc = _staged_core(p, method, check_frames, warnings)
     dp, dr = consistency(p.setup, p.T_base_tool[used], T_ct, X_b, X_t)
     res = CalibrationResult(
@@ -373,7 +374,7 @@ def solve_hand_eye_staged(p: HandEyeProblem, method: str = "shah", check_frames:
                  "hand_eye_consistency_mean_mm": float(dp.mean()), "hand_eye_consistency_max_mm": float(dp.max()),
                  "hand_eye_consistency_mean_deg": float(dr.mean()), "hand_eye_consistency_max_deg": float(dr.max())},
         timings={"total": time.perf_counter() - t0}, options={"handeye_method": method})
-    return StagedHandEye(_finish(res, p, warnings, fc, validate), T_ct, used)
+    return StagedHandEye(_finish(res, p, Warnings.of(warnings), fc, validate), T_ct, used)
 
 
 def hand_eye_intrinsics_sigmas(p: HandEyeProblem, estimate: bool | None, sigmas) -> np.ndarray | None:
@@ -918,6 +919,7 @@ def _solve_with_cv_prior(p: HandEyeProblem, settings: GraphSettings, check_frame
     if not can_cross_validate(p.pose_id[cal]):
         res = solve(replace(p, tool_sigma_m=0.0, tool_sigma_rad=0.0), check_frames)
         res.add_warning(
+            "tool_pose_prior_held",
             f"tool-pose prior: {len(cal)} calibration images at {len(np.unique(p.pose_id[cal]))} poses are too few "
             "to choose it by cross-validation; the reported poses were held (sigma 0). Declare "
             "noise.tool_sigma_m / noise.tool_sigma_rad in dataset.yaml to use your own")
