@@ -232,19 +232,15 @@ def check(calibration, dataset, **options):  # noqa: ANN001, ANN201
     return _check(calibration, dataset, **options)
 
 
+#: sub-namespaces imported on first use (module, "": the module itself): ``fgcal.history.open`` / ``add`` /
+#: ``query`` / ``checks`` / ``load`` (docs/history.md)
+_NAMESPACES: dict[str, tuple[str, str]] = {"history": ("fgcal.solvers.drift.calibration_history", "")}
+
+
 def __getattr__(name: str):  # noqa: ANN202 - lazy sub-namespaces and names
-    if name == "history":   # fgcal.history.open / add / query / checks / load (docs/history.md)
-        import fgcal.solvers.drift.calibration_history as history
+    from fgcal._lazy import lazy_attribute
 
-        return history
-    if name in _LAZY or name in _FIRST_USE:
-        from importlib import import_module
-
-        module, attr = _LAZY.get(name) or _FIRST_USE[name]
-        value = getattr(import_module(module), attr)
-        globals()[name] = value          # the next lookup is a plain attribute
-        return value
-    raise AttributeError(f"module 'fgcal' has no attribute {name!r}")
+    return lazy_attribute(globals(), "fgcal", name, _NAMESPACES, _LAZY, _FIRST_USE)
 
 
 def __dir__() -> list[str]:

@@ -81,4 +81,4 @@ def test_the_footprint_sees_a_kind_wired_in(tmp_path: Path) -> None:
 
 
 def test_the_tool_uses_the_layer_order_of_test_layers() -> None:
-    assert _tool().LAYERS == test_layers.LAYERS
+    assert _tool().LAYERS == test_layers.LAYERS and _tool().IN_LAYER == test_layers.IN_LAYER

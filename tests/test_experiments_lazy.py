@@ -54,3 +54,18 @@ def test_the_cli_entry_imports_no_numpy_before_it_can_start_the_fork_server():
             "print(heavy, fgcal.Robot.__module__, fgcal.load_robot.__module__, fgcal.identify.__module__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO).stdout
     assert out.split() == ["[]", "fgcal.kinematics.robot", "fgcal.io.robot_file", "fgcal.solvers.core.identify"]
+
+
+def test_both_packages_resolve_through_the_one_helper_and_keep_what_they_resolved():
+    """``fgcal`` and ``fgcal.experiments`` share ``fgcal._lazy.lazy_attribute``: a table's name is stored in the
+    package (the next lookup a plain attribute), a module entry ("" attribute: ``fgcal.history``) is the module."""
+    import pytest
+
+    import fgcal
+    import fgcal.solvers.drift.calibration_history as history
+
+    assert fgcal.history is history and vars(fgcal)["history"] is history
+    assert fgcal.solve_hand_eye_problem is vars(fgcal)["solve_hand_eye_problem"]
+    assert experiments.grouped_kfold is vars(experiments)["grouped_kfold"]
+    with pytest.raises(AttributeError, match=r"^module 'fgcal' has no attribute 'not_a_name'$"):
+        fgcal.not_a_name  # noqa: B018

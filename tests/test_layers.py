@@ -21,8 +21,9 @@ SKIPPED = {"report": {"solvers", "experiments"}}
 #: Outside the order: ``fgcal/__init__.py``, the package's public face (imports any layer; only ``cli`` may
 #: import it back), and ``fgcal/testing.py``, the Jacobian-check helpers of the tests (import nothing of fgcal).
 OUTSIDE = {"__init__", "testing"}
-#: Modules at the top that belong to a layer: ``fgcal/__main__.py`` (``python -m fgcal``) is the CLI
-IN_LAYER = {"__main__": "cli"}
+#: Modules at the top that belong to a layer: ``fgcal/__main__.py`` (``python -m fgcal``) is the CLI;
+#: ``fgcal/_lazy.py`` (the packages' import-on-first-use ``__getattr__``, standard library only) sits with errors
+IN_LAYER = {"__main__": "cli", "_lazy": "errors"}
 #: Cycles between modules of one layer that are known and owned elsewhere; each entry is a debt (remove it
 #: when the cycle is gone: the test then keeps it gone).
 KNOWN_CYCLES: set[tuple[str, str]] = set()   # none left (issue 9 broke the last two)

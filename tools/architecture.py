@@ -81,9 +81,13 @@ def _module_name(rel: str) -> str:
     return ".".join(["fgcal", *parts[:-1]] + ([] if parts[-1] == "__init__" else [parts[-1]]))
 
 
+#: modules at the top that belong to a layer (tests/test_layers.py's ``IN_LAYER``)
+IN_LAYER = {"__main__": "cli", "_lazy": "errors"}
+
+
 def layer_of(rel: str) -> str:
     top = rel.split("/")[0].removesuffix(".py")
-    return "cli" if top == "__main__" else top
+    return IN_LAYER.get(top, top)
 
 
 def first_sentence(doc: str | None) -> str:

@@ -102,15 +102,9 @@ __all__ = ["DEMO_SIZES", "PAPER_SIZES", "TRACKER_SIZES", "compare", "compare_han
 
 
 def __getattr__(name: str):  # noqa: ANN202 - names imported on first use
-    if name in _LAZY:
-        from importlib import import_module
+    from fgcal._lazy import lazy_attribute
 
-        module, attr = _LAZY[name]
-        value = import_module(module)
-        value = getattr(value, attr) if attr else value
-        globals()[name] = value          # the next lookup is a plain attribute
-        return value
-    raise AttributeError(f"module 'fgcal.experiments' has no attribute {name!r}")
+    return lazy_attribute(globals(), "fgcal.experiments", name, _LAZY)
 
 
 def __dir__() -> list[str]:
