@@ -479,7 +479,7 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         names.append(K.MARKER_CORNER_SCALE_NAME)
         vals.append(g.scale(result))
     state = _HandEyeSolveState(g.graph, result, row_groups=g.row_groups or None, image_factors=g.image_factors,
-                               linear=lin, hand_eye_graph=g, keys=keys)
+                               linear=lin, hand_eye_graph=g if lin is None else None, keys=keys)
     res = CalibrationResult(
         method="graph", setup=s, kind=Kind.HAND_EYE, robot=None, robot_nominal=None, converged=status == "converged",
         status=status, message=message, transforms=s.named(X_b, X_t), marker_map=p.marker_map,
@@ -550,12 +550,16 @@ def _result_key(p: HandEyeProblem, used, lm_key: bytes, method: str) -> bytes:
 @dataclass(eq=False)
 class _HandEyeSolveState(SolveState):
     """The hand-eye graph's :class:`~fgcal.records.solve_state.SolveState`: linearised on first use by
-    :func:`_linearized` (with the problem's memo once per graph content and solution; ``keys``: :func:`_lm_keys`)."""
+    :func:`_linearized` (with the problem's memo once per graph content and solution; ``keys``: :func:`_lm_keys`).
+    ``hand_eye_graph`` (and through it the problem and its memo) is kept only by a state not linearised yet: an
+    internal solve's."""
 
     hand_eye_graph: _HandEyeGraph | None = field(default=None, repr=False)
     keys: tuple[bytes, bytes] | None = field(default=None, repr=False)
 
     def _linearize(self) -> gtsam.GaussianFactorGraph:
+        if self.hand_eye_graph is None:
+            return super()._linearize()
         return _linearized(self.hand_eye_graph, self.values, self.keys)
 
 
