@@ -272,15 +272,27 @@ def test_warnings_and_the_tracker_calibration_scores_are_typed(tmp_path):
     assert res.warnings == Warnings() and not res.warnings
     res.set_warnings(Warnings(("frame check: inverted fits better",)))
     copy = replace(res, metrics=dict(res.metrics))
-    copy.add_warning("tool-pose prior held")
+    assert "warning_codes" not in res.metrics                  # no code: the file as before the codes
+    copy.add_warning("tool_pose_prior_held", "tool-pose prior held")
     assert list(res.warnings) == ["frame check: inverted fits better"]           # the copy has its own list
     assert copy.warnings.texts == ("frame check: inverted fits better", "tool-pose prior held")
+    assert copy.warnings.codes == ("", "tool_pose_prior_held")
     assert copy.metrics["warnings"] == ["frame check: inverted fits better", "tool-pose prior held"]   # the file's
+    assert copy.metrics["warning_codes"] == ["", "tool_pose_prior_held"]
+    with pytest.raises(InputError, match=r"warning code 'held' is not one of \['frame_check_not_enforced'"):
+        copy.add_warning("held", "tool-pose prior held")
     fit = Validation(n=160, position_mean_mm=0.33, position_rms_mm=0.37, position_max_mm=0.99,
                      orientation_mean_deg=0.04, orientation_max_deg=0.1)
     copy.set_calibration_scores(fit)
     back = load_result(copy.save(tmp_path / "r"))
     assert back.calibration_scores == fit and back.warnings == copy.warnings
+    assert back.warnings.pairs() == [("", "frame check: inverted fits better"),
+                                     ("tool_pose_prior_held", "tool-pose prior held")]
+    back.metrics["warning_codes"] = ["tool_pose_prior_held"]
+    with pytest.raises(InputError, match=r"metrics.warning_codes: expected one code .* per warning \(2\)"):
+        _ = back.warnings
+    back.set_warnings(Warnings(("a",)))
+    assert "warning_codes" not in back.metrics and back.warnings.codes == ("",)
     back.metrics["warnings"] = "inverted"
     with pytest.raises(InputError, match=r"metrics.warnings: expected a list of texts"):
         _ = back.warnings
@@ -373,3 +385,30 @@ def test_a_record_setter_refuses_another_type():
     with pytest.raises(InputError, match="set outliers: expected a OutlierSummary, got dict"):
         res.set_outliers({"corners_dropped": {}})
     assert "outliers" not in res.metrics
+
+
+def test_the_solve_state_is_a_field_that_is_neither_saved_nor_pickled(tmp_path):
+    """``solve_state`` (the graph at the solution, issue 21): set on construction, linearised once on first use, left
+    behind by pickling (a worker's result) and by the result folder, not in the result's repr."""
+    import pickle
+
+    import gtsam
+
+    from fgcal.records.solve_state import SolveState
+
+    key = gtsam.symbol("x", 0)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    graph.add(gtsam.PriorFactorVector(key, np.ones(2), gtsam.noiseModel.Isotropic.Sigma(2, 0.5)))
+    values.insert(key, np.zeros(2))
+    state = SolveState(graph, values, image_factors={0: "img0"})
+    res = replace(_result(), solve_state=state)
+    assert res.in_process_attachments() == ["solve_state"] and "solve_state" not in repr(res)
+    lin = state.linearized()
+    assert state.linearized() is lin and lin.size() == 1
+    A, b = lin.jacobian()
+    assert np.allclose(A, 2 * np.eye(2)) and np.allclose(b, [2.0, 2.0])      # whitened: 1 / 0.5, -(0 - 1) / 0.5
+    back = pickle.loads(pickle.dumps(res))
+    assert back.solve_state is None and res.solve_state is state and back.message == res.message
+    assert "solve_state" not in yaml.safe_dump(res.to_mapping())
+    res.save(tmp_path / "r")
+    assert load_result(tmp_path / "r").solve_state is None
