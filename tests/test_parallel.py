@@ -382,14 +382,14 @@ def test_a_default_solve_detached_pickles():
         bad = rng.random(o.corners_px.shape[:2]) < 0.1
         obs[i] = ImageCorners(o.marker_ids, o.corners_px + 2.5 * bad[..., None], o.sigma_px)
     res = solve_problem(replace(problem, observations=obs), "graph")
-    start = getattr(res, "_refit_start", None)
+    start = res.solve_state.refit_start
     assert start is not None and start.robust is not res, "no refit solve: the test no longer covers the case"
     sent = pickle.loads(pickle.dumps(res))       # pickling alone leaves the attachments behind
-    assert sent.in_process_attachments() and all(getattr(sent, k) is None for k in sent.in_process_attachments())
-    assert res._refit_start is start                                   # noqa: SLF001 - the sender keeps its own
+    assert res.in_process_attachments() == ["solve_state"] and sent.solve_state is None
+    assert res.solve_state.refit_start is start                        # the sender keeps its own
     back = pickle.loads(pickle.dumps(parallel.detach(res)))
     assert back.converged == res.converged and np.array_equal(back.parameter_values, res.parameter_values)
-    assert res._refit_start is None   # noqa: SLF001 - detach frees them in this process
+    assert res.solve_state is None    # detach frees them in this process
 
 
 def test_any_new_in_process_attachment_is_left_behind_when_pickled():

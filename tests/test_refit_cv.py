@@ -87,7 +87,7 @@ def test_the_refit_threshold_is_cross_validated_on_the_same_corners(cells):
     assert res.options["outliers"]["refit_k"] == {"4 robust σ (declared)": 4.0, "no refit": None,
                                                   "8 robust σ": 8.0}[c["chosen"]]
     # the other thresholds from the same robust solve: no refit keeps every corner the gate kept
-    other = refit(res._refit_start, None)[0]                         # noqa: SLF001
+    other = refit(res.solve_state.refit_start, None)[0]
     assert "refit" not in other.metrics["outliers"]["corners_dropped"]
     assert other.options["outliers"]["refit_k"] is None
 

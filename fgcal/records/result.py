@@ -199,8 +199,9 @@ class CalibrationResult:
         return TRACKER_SETUP_TEXT if self.setup is None else self.setup.name
 
     def in_process_attachments(self) -> list[str]:
-        """Names of what a solver keeps for later in-process work: :attr:`solve_state` when set, and the private
-        attributes that are not fields (a deferred covariance, the outlier refit's robust start)."""
+        """Names of what a solver keeps for later in-process work: :attr:`solve_state` when set (the graph, a
+        deferred covariance, the outlier refit's robust start), and any private attribute that is not a field (fgcal
+        sets none; a safety net for code that attaches one)."""
         names = {f.name for f in fields(self)}
         return ["solve_state"] * (self.solve_state is not None) + \
             [k for k in vars(self) if k.startswith("_") and k not in names]

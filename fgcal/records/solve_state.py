@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import gtsam
+import numpy as np
 
 from fgcal.kinematics.setup import MeasurementType
 
@@ -35,6 +36,13 @@ class SolveState:
             candidates: solved again if returned).
         linear: the graph linearised at the solution when the solver has it already; else :meth:`linearized`
             computes it on first use.
+        inputs: what the graph was built from, ``(problem, options, init)``, for solves that rebuild it (the camera
+            graph's one-step folds and its target-scale check), None when not recorded.
+        refit_start: the outlier stages' robust solve this result was refitted from
+            (:class:`fgcal.solvers.core.outliers.RefitStart`: the refit CV solves other thresholds from it).
+        rows_kept: bool (m,), the measurement rows an outlier refit kept (tracker graph; its refit CV scores on them).
+        covariance_pending: the covariance is not computed yet (a solve inside
+            :func:`fgcal.solvers.core.rounds.deferred_covariance`); :meth:`compute_covariance` computes it.
     """
 
     graph: gtsam.NonlinearFactorGraph
@@ -46,6 +54,10 @@ class SolveState:
     fold_steps: dict[frozenset, gtsam.Values] | None = field(default=None, repr=False)
     provisional: bool = False
     linear: gtsam.GaussianFactorGraph | None = field(default=None, repr=False)
+    inputs: tuple | None = field(default=None, repr=False)
+    refit_start: object | None = field(default=None, repr=False)
+    rows_kept: np.ndarray | None = field(default=None, repr=False)
+    covariance_pending: bool = False
 
     def linearized(self) -> gtsam.GaussianFactorGraph:
         """The graph linearised at the solution, computed on first use (read-only: the marginals, the one-step
@@ -53,6 +65,10 @@ class SolveState:
         if self.linear is None:
             self.linear = self._linearize()
         return self.linear
+
+    def compute_covariance(self, result: object) -> None:
+        """Compute ``result``'s marginal covariances into it (a solver whose covariance can wait overrides it)."""
+        raise NotImplementedError(f"{type(self).__name__} computes no covariance")
 
     def _linearize(self) -> gtsam.GaussianFactorGraph:
         """``graph.linearize(values)``; a solver whose linearisations are shared between solves overrides it."""

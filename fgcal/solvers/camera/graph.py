@@ -60,6 +60,7 @@ from fgcal.kinematics.setup import Setup
 from fgcal.records.model_values import ModelValues
 from fgcal.records.problem import VisionProblem
 from fgcal.records.result import CalibrationResult, Residuals
+from fgcal.records.solve_state import SolveState
 from fgcal.solvers.core import noise, rounds
 from fgcal.solvers.core.lm import is_indeterminate, levenberg_marquardt
 from fgcal.solvers.core.model_choice import DEFAULT_MODEL, resolve_model_name
@@ -701,12 +702,25 @@ def solve_graph(problem: VisionProblem, options: GraphOptions | None = None, ini
     t_solve = time.perf_counter() - t0 - t_build
     out = _assemble(problem, opts, L, result, history, status, message, skipped,
                     {"n_residuals": int(n_dof), "n_variables": int(n_var)})
-    noise.keep(out, graph, result, row_groups=L.row_groups)   # for the variance-component estimate (core/noise.py)
-    out._graph_inputs = (problem, opts, init)   # noqa: SLF001 - unsaved: leave_out_residuals rebuilds the graph
+    # kept for the variance-component estimate (core/noise.py), the one-step folds and a deferred covariance
+    out.solve_state = GraphState(graph, result, row_groups=L.row_groups, inputs=(problem, opts, init),
+                                 data_graph=data_graph, layout=L)
     out.timings = {"build": t_build, "solve": t_solve, "covariance": 0.0, "total": time.perf_counter() - t0}
     if opts.compute_covariance:
-        rounds.covariance(out, lambda: _covariance(out, graph, data_graph, result, L))
+        rounds.covariance(out)
     return out
+
+
+@dataclass(eq=False)
+class GraphState(SolveState):
+    """The camera graph's :class:`~fgcal.records.solve_state.SolveState`, with what its covariance needs: the graph
+    of the data factors alone (``data_graph``) and the variables' layout."""
+
+    data_graph: gtsam.NonlinearFactorGraph | None = field(default=None, repr=False)
+    layout: _Layout | None = field(default=None, repr=False)
+
+    def compute_covariance(self, result: CalibrationResult) -> None:
+        _covariance(result, self.graph, self.data_graph, self.values, self.layout)
 
 
 def _minimise(graph: gtsam.NonlinearFactorGraph, values0: gtsam.Values, warm: gtsam.Values | None,
@@ -737,6 +751,13 @@ def _covariance(out: CalibrationResult, graph: gtsam.NonlinearFactorGraph, data_
         out.set_model_values(out.model_values.with_compliance_sigmas(out.parameter_names, out.parameter_sigmas))
 
 
+def graph_inputs(result: CalibrationResult) -> tuple:
+    """``(problem, options, init)`` a camera graph result was solved from (:func:`solve_graph` keeps them on its
+    solve state), ``(None, None, None)`` for another result."""
+    state = result.solve_state
+    return (None, None, None) if state is None or state.inputs is None else state.inputs
+
+
 def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]],
                         score: VisionProblem | None = None) -> dict[int, np.ndarray]:
     """Cross-validation of a solved graph by one Gauss–Newton step per fold (no re-solve).
@@ -755,7 +776,7 @@ def leave_out_residuals(result: CalibrationResult, folds: Sequence[Sequence[int]
     Returns image index -> (k, 2) predicted minus measured corners [px] (corners an outlier stage left out are
     not scored). Measured against full re-solves of each fold in tests/test_graph_cv.py.
     """
-    problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
+    problem, opts, init = graph_inputs(result)
     if problem is None:
         raise InputError("leave_out_residuals: the result does not keep its graph (a result from solve_graph)")
     if score is not None:

@@ -170,10 +170,10 @@ def target_scale_evidence(result: CalibrationResult) -> TargetScaleEvidence | No
     lengths. Returns its :class:`~fgcal.records.scales.TargetScaleEvidence` (None when the result keeps no graph or
     the solve fails):
     a scale far from 1 means the declared marker length / square size (or the focal lengths) is off."""
-    from fgcal.solvers.camera.graph import model_name, solve_graph
+    from fgcal.solvers.camera.graph import graph_inputs, model_name, solve_graph
     from fgcal.solvers.core import noise
 
-    problem, opts, init = getattr(result, "_graph_inputs", (None, None, None))
+    problem, opts, init = graph_inputs(result)
     if problem is None or not result.converged:
         return None
     if result.error_model.free_twists:   # the twists themselves: the prior on their line lengths
@@ -314,6 +314,7 @@ def choose_features(problem, g, graph_solve: Callable, folds: Sequence[np.ndarra
     and the GraphOptions it was solved with (``g``, or for ``both`` the balanced marker-corner sigmas). A candidate
     whose solve fails is listed and not chosen; the baseline's failure is raised.
     """
+    from fgcal.solvers.camera.graph import graph_inputs
     from fgcal.vision.boards import AUTO_FEATURES
 
     subs = {f: feature_subproblem(problem, f) for f in AUTO_FEATURES}
@@ -326,7 +327,8 @@ def choose_features(problem, g, graph_solve: Callable, folds: Sequence[np.ndarra
             log.info("features: auto: the %s candidate failed (%s)", f, str(exc).splitlines()[0])
             cands.append((f, None))
     saddle = dict(cands).get("corners")
-    score = getattr(saddle, "_graph_inputs", (subs["corners"],))[0]   # the saddle corners that candidate kept
+    kept = None if saddle is None else graph_inputs(saddle)[0]
+    score = subs["corners"] if kept is None else kept   # the saddle corners that candidate kept
     note = "" if folds is None else "every candidate scored on the same left-out saddle corners"
     if balance:
         note = "; ".join(n for n in (note, f"both: {balance}") if n)
@@ -516,9 +518,10 @@ def choose_refit(result: CalibrationResult, folds: Sequence[np.ndarray] | None
     other corners, not by that corner. A looser threshold leaves out a subset, so the same count is the same corners.
     ``result``: a solve of :func:`fgcal.solvers.core.outliers.solve_graph_robust` at the declared threshold. Returns
     as :func:`choose`."""
+    from fgcal.solvers.camera.graph import graph_inputs
     from fgcal.solvers.core.outliers import refit, refit_rejections
 
-    start = getattr(result, "_refit_start", None)
+    start = None if result.solve_state is None else result.solve_state.refit_start
     k0 = None if start is None else start.opts.refit_k
     base_name = "declared" if k0 is None else refit_names(k0)[k0]
     if start is None or k0 is None:
@@ -529,6 +532,6 @@ def choose_refit(result: CalibrationResult, folds: Sequence[np.ndarray] | None
         return rej.corners.get("refit", 0), lambda: refit(start, k, (p, rej))[0]
     out = result.outliers
     n0 = (out.corners_dropped or {}).get("refit", 0) if out is not None else 0
-    score = result._graph_inputs[0]     # noqa: SLF001 - the corners the declared threshold keeps
+    score = graph_inputs(result)[0]     # the corners the declared threshold keeps
     c, chosen, ms, _ = choose_refit_threshold(k0, result, n0, at, folds, score.image_names, score=score)
     return c, chosen, ms

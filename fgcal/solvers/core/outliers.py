@@ -257,11 +257,11 @@ def refit(start: RefitStart, k: float | None, rejected: tuple[VisionProblem, Rej
         # built at the robust solve's values as before; LM starts at its full solution (incl. δ, joints)
         begin = solution(result) if result.status == "converged" else None
         result = solve_graph(problem, final, initial_values(result), progress=start.progress, start=begin)
-    if result is not start.robust or not hasattr(result, "_refit_start"):   # the robust solve: finished once
+    if result is not start.robust or result.solve_state.refit_start is None:   # the robust solve: finished once
         result.skipped = list(result.skipped) + rej.skipped
         result.set_outliers(rej.summary())
     result.note_options(outliers={**{f: getattr(opts, f) for f in opts.__dataclass_fields__}, "refit_k": k})
-    result._refit_start = start     # noqa: SLF001 - unsaved: another threshold from the same robust solve
+    result.solve_state.refit_start = start      # another threshold from the same robust solve
     return result, problem
 
 
@@ -583,7 +583,8 @@ class TrackerRefit:
     """The tracker refit stage at one threshold (:func:`solve_tracker_robust`): ``key`` (hashable: the rows its first
     round leaves out — equal keys give the same rounds), and ``solve()`` (memoised; the robust solve itself when
     nothing is left out), after which ``keep`` (bool (m,): the rows kept) and ``limit`` (the last round's threshold,
-    text) are set; the result keeps ``keep`` as ``_rows_kept`` (the refit CV scores each candidate on its rows)."""
+    text) are set; the result's solve state keeps ``keep`` as ``rows_kept`` (the refit CV scores each candidate on
+    its rows)."""
 
     key: bytes
     _solve: object              # () -> (CalibrationResult, keep, limit)
@@ -594,7 +595,7 @@ class TrackerRefit:
     def solve(self):  # noqa: ANN201 - CalibrationResult
         if self._result is None:
             self._result, self.keep, self.limit = self._solve()
-            self._result._rows_kept = self.keep      # noqa: SLF001 - unsaved: the refit CV's rows
+            self._result.solve_state.rows_kept = self.keep      # the refit CV's rows
         return self._result
 
 

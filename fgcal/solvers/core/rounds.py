@@ -15,7 +15,7 @@ repeated solves are wasted work, and this module lets the graph skip them withou
   start moves it; docs/joint-graph.md). Only converged solutions are warm starts; a warm-started solve that
   does not converge is repeated from the caller's values.
 * **the covariance**: inside :func:`deferred_covariance` the graph keeps the covariance computation of each
-  result on it instead of running it; the caller runs it for the one result it returns with
+  result pending on its solve state instead of running it; the caller runs it for the one result it returns with
   :func:`finish_covariance` (the others are discarded).
 
 Both travel in context variables, because the solves are reached through callbacks that fix their arguments
@@ -26,7 +26,7 @@ Both travel in context variables, because the solves are reached through callbac
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
@@ -126,22 +126,23 @@ def deferred_covariance() -> Iterator[None]:
         _DEFER.reset(token)
 
 
-def covariance(result, compute: Callable[[], None]) -> None:  # noqa: ANN001 - CalibrationResult
-    """Run a result's covariance computation ``compute()`` now, or keep it on the result when deferred."""
-    result._covariance_pending = compute   # noqa: SLF001 - a private, unsaved attachment
+def covariance(result) -> None:  # noqa: ANN001 - CalibrationResult
+    """Compute a result's covariance (its :class:`~fgcal.records.solve_state.SolveState`'s ``compute_covariance``)
+    now, or mark it pending on the state when deferred."""
+    result.solve_state.covariance_pending = True
     if not _DEFER.get():
         finish_covariance(result)
 
 
 def finish_covariance(result) -> None:  # noqa: ANN001 - CalibrationResult
-    """Run the covariance computation a result keeps (no-op if none, or while still inside a deferring context);
-    its time is added to ``result.timings``."""
-    compute = getattr(result, "_covariance_pending", None)
-    if compute is None or _DEFER.get():
+    """Compute the covariance a result's solve state has pending (no-op if none, or while still inside a deferring
+    context); its time is added to ``result.timings``."""
+    state = result.solve_state
+    if state is None or not state.covariance_pending or _DEFER.get():
         return
     t0 = time.perf_counter()
-    compute()
-    result._covariance_pending = None   # noqa: SLF001
+    state.compute_covariance(result)
+    state.covariance_pending = False
     dt = time.perf_counter() - t0
     result.timings["covariance"] = result.timings.get("covariance", 0.0) + dt
     result.timings["total"] = result.timings.get("total", 0.0) + dt

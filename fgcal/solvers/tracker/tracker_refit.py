@@ -43,11 +43,11 @@ RULE = ("grouped 5-fold cross-validation over the calibration rows (configuratio
 def left_out_position_mm(result: CalibrationResult, robot: Robot, Q: np.ndarray, M: np.ndarray,
                          kind: MeasurementType, splits: Sequence[Split], scored: np.ndarray) -> dict[int, float]:
     """Row index -> position error [mm] of that calibration row predicted by the fold that left it out, for the
-    rows ``scored`` (bool (m,)). ``result``: a tracker graph solve on the rows it keeps (``_rows_kept``, all rows
-    without); each fold is one Gauss–Newton step from its solution without the fold's rows (the model, prior scale,
-    whitening and loss of ``result.options``)."""
+    rows ``scored`` (bool (m,)). ``result``: a tracker graph solve on the rows it keeps (its solve state's
+    ``rows_kept``, all rows without); each fold is one Gauss–Newton step from its solution without the fold's rows
+    (the model, prior scale, whitening and loss of ``result.options``)."""
     o = result.options
-    keep = getattr(result, "_rows_kept", None)
+    keep = None if result.solve_state is None else result.solve_state.rows_kept
     keep = np.ones(len(Q), bool) if keep is None else np.asarray(keep, bool)
     model = ErrorModel.from_name(o.get("model") or default_model(robot), robot)
     delta = np.asarray(result.parameter_values[:model.n_params], float)
