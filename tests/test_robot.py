@@ -121,6 +121,32 @@ def test_joint_validation():
         Joint("j", "revolute", [0, 0, 1, 0, 0, 0], (1.0, -1.0))
 
 
+
+def test_unchecked_copy_equals_the_checked_one_and_still_refuses_nan(ur5):
+    """``with_twists(checked=False)`` (the error models' per-step copy) builds the same robot as the checked copy,
+    read-only like it, and still refuses non-finite numbers and a compliance without a mass model; the checked copy
+    (every user path) still refuses a home pose that is not rigid."""
+    tw = ur5.twists * 1.001
+    T = ur5.T_home @ exp_se3(np.array([0.01, 0, 0, 0.002, 0, 0]))
+    fast, full = ur5.with_twists(tw, T, checked=False), ur5.with_twists(tw, T)
+    np.testing.assert_array_equal(fast.parameters(), full.parameters())
+    assert [(j.name, j.type, j.limits, j.velocity) for j in fast.joints] == [
+        (j.name, j.type, j.limits, j.velocity) for j in full.joints]
+    np.testing.assert_array_equal(fast.fk(np.full(6, 0.3)), full.fk(np.full(6, 0.3)))
+    assert not fast.T_home.flags.writeable and not fast.joints[2].twist.flags.writeable
+    assert ur5.with_twists(tw, checked=False).T_home is ur5.T_home
+    bad = tw.copy()
+    bad[1, 4] = np.nan
+    with pytest.raises(InputError, match="NaN or inf"):
+        ur5.with_twists(bad, checked=False)
+    with pytest.raises(InputError, match="NaN or inf"):
+        ur5.with_twists(tw, np.full((4, 4), np.inf), checked=False)
+    with pytest.raises(InputError, match="compliance needs a mass model"):
+        Robot("bare", ur5.joints, ur5.T_home).with_twists(tw, checked=False, compliance=np.full(6, 1e-6))
+    with pytest.raises(InputError, match="not a rigid transform"):
+        ur5.with_twists(tw, np.diag([1.0, 2.0, 1.0, 1.0]))
+
+
 ROBOT_OK = """format: fgcal-robot/1
 name: two
 joints:

@@ -517,15 +517,17 @@ class ErrorModel:
     def twists(self, robot: Robot, delta: np.ndarray) -> np.ndarray:
         """(n, 6) twists at δ."""
         delta = self._check_delta(delta)
-        return np.stack([self._joint_twist(robot.twists[i], self._block(delta, i))[0] for i in range(self.n_joints)])
+        tw0 = robot.twists     # stacked once (the property stacks the joints' twists on every access)
+        return np.stack([self._joint_twist(tw0[i], self._block(delta, i))[0] for i in range(self.n_joints)])
 
     def twist_jacobian(self, robot: Robot, delta: np.ndarray) -> np.ndarray:
         """(6n, p) ∂ξ/∂δ (rows: the twists of joints 1..n)."""
         delta = self._check_delta(delta)
         n, per = self.n_joints, self._per_joint
         D = np.zeros((6 * n, self.n_params))
+        tw0 = robot.twists
         for i in range(n):
-            D[6 * i: 6 * i + 6, per * i: per * (i + 1)] = self._joint_twist(robot.twists[i], self._block(delta, i))[1]
+            D[6 * i: 6 * i + 6, per * i: per * (i + 1)] = self._joint_twist(tw0[i], self._block(delta, i))[1]
         return D
 
     def home(self, robot: Robot, delta: np.ndarray) -> np.ndarray:
@@ -681,10 +683,10 @@ class ErrorModel:
         theta = self._offsets(delta)
         G = np.eye(4)
         baked = tw.copy()
-        for i in range(self.n_joints):
+        for i in range(self.n_joints if np.any(theta != 0) else 0):   # no offsets: G stays I (exactly)
             baked[i] = adjoint(G) @ tw[i]
             G = G @ exp_se3(tw[i] * theta[i])
-        out = robot.with_twists(baked, G @ T_home)
+        fields = {}
         mm = self._mass_model(robot, delta)   # with the estimated gravity direction (``gravity`` term)
         if self.payload:
             mass = mm.payload_mass_kg + float(delta[self._i_pay])
@@ -694,12 +696,13 @@ class ErrorModel:
                                  "the robot file's mass_model)")
             mm = mm.with_payload(mass, mm.payload_com_tool_m)
         if self.payload or self.gravity:
-            out = replace(out, mass_model=mm)
+            fields["mass_model"] = mm
         if self.compliance or robot.compliance is not None:
-            out = replace(out, compliance=self._compliance_values(robot, delta))
+            fields["compliance"] = self._compliance_values(robot, delta)
         if self.periodic:
-            out = replace(out, joint_periodic=self._periodic_values(robot, delta))
-        return out
+            fields["joint_periodic"] = self._periodic_values(robot, delta)
+        # a validated robot moved by the chart (rigid home by construction): not re-validated per solver step
+        return robot.with_twists(baked, G @ T_home, checked=False, **fields)
 
     def values(self, robot: Robot, delta: np.ndarray) -> dict:
         """Physical values at δ: ``joint_gain_ppm``, ``pitch_m``, ``offset_rad``, ``compliance_urad_per_nm`` (and

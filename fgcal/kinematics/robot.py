@@ -197,13 +197,50 @@ class Robot:
                        name=self.name if name is None else name,
                        source=self.source if source is None else source)
 
-    def with_twists(self, twists: np.ndarray, T_home: np.ndarray | None = None) -> Robot:
-        """A copy with new (n, 6) twists (and optionally a new home pose)."""
+    def with_twists(self, twists: np.ndarray, T_home: np.ndarray | None = None, *, checked: bool = True,
+                    **fields: object) -> Robot:
+        """A copy with new (n, 6) twists (optionally a new home pose and other ``fields``, e.g. ``compliance``).
+
+        ``checked`` False (internal: :meth:`fgcal.kinematics.error_model.ErrorModel.apply` per solver step) skips
+        what a move of this already validated robot cannot break — the rigidity of a home pose that is a product of
+        rigid transforms, the joints' names, types and limits, a twist's non-zero ω of a chart that keeps it so —
+        and still refuses NaN or inf twists or home pose, a compliance without a mass model and malformed periodic
+        coefficients. Everything a user gives (robot files, the constructor) is checked in full.
+        """
         twists = np.asarray(twists, dtype=float)
         if twists.shape != (self.n_joints, 6):
             raise InputError(f"expected twists of shape ({self.n_joints}, 6), got {twists.shape}")
-        joints = tuple(replace(j, twist=t) for j, t in zip(self.joints, twists, strict=True))
-        return replace(self, joints=joints, T_home=self.T_home if T_home is None else T_home)
+        if checked:
+            joints = tuple(replace(j, twist=t) for j, t in zip(self.joints, twists, strict=True))
+            return replace(self, joints=joints, T_home=self.T_home if T_home is None else T_home, **fields)
+        return self._moved(twists, T_home, fields)
+
+    def _moved(self, twists: np.ndarray, T_home: np.ndarray | None, fields: dict) -> Robot:
+        """:meth:`with_twists` with ``checked=False``: a copy of this robot's fields (no constructor), its arrays
+        read-only as the constructor leaves them."""
+        T = self.T_home if T_home is None else np.array(T_home, dtype=float)
+        if T.shape != (4, 4) or not (np.all(np.isfinite(twists)) and np.all(np.isfinite(T))):
+            raise InputError(f"robot {self.name!r}: twists or home pose with NaN or inf (or a home pose not 4 x 4)")
+        T.setflags(write=False)
+        joints = []
+        for j, t in zip(self.joints, twists, strict=True):
+            joint = object.__new__(Joint)
+            joint.__dict__.update(j.__dict__)
+            t = t.copy()
+            t.setflags(write=False)
+            joint.__dict__["twist"] = t
+            joints.append(joint)
+        unknown = set(fields) - set(self.__dataclass_fields__)
+        if unknown:
+            raise TypeError(f"Robot.with_twists: unknown fields {sorted(unknown)}")
+        out = object.__new__(Robot)
+        out.__dict__.update(self.__dict__)
+        out.__dict__.update(fields, joints=tuple(joints), T_home=T)
+        out._check_compliance()
+        if out.joint_periodic is not None and "joint_periodic" in fields:
+            out.__dict__["joint_periodic"] = check_coefficients(
+                out.joint_periodic, len(joints), f"robot {self.name!r}: joint_periodic")
+        return out
 
     # ---- kinematics --------------------------------------------------------------------------
     def _check_q(self, q: np.ndarray) -> tuple[np.ndarray, bool]:

@@ -49,7 +49,9 @@ from fgcal.factors.tracker import (
 )
 from fgcal.io.dataset import Kind
 from fgcal.kinematics.error_model import ErrorModel, parse_model
+from fgcal.kinematics.gravity import gravity_torque
 from fgcal.kinematics.lie import exp_se3, inv_se3, pose_parameters
+from fgcal.kinematics.periodic import periodic_error
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.metrics import (
@@ -604,13 +606,62 @@ def prediction_errors(robot: Robot, T_tracker_base: np.ndarray, T_tool_probe: np
     """
     Q, M = check_measurements(Q, measured, kind, robot.n_joints)
     T = predict(robot.twists, robot.T_home, robot.effective_joints(Q), T_tracker_base, T_tool_probe)
-    B = inv_se3(T_tracker_base)
+    T_ref, T_pred = _in_base(T, M, T_tracker_base, kind)
     if kind is POSE:
-        T_ref, T_pred = B @ M, B @ T
         return TrackerErrors(position_errors_mm(T_ref, T_pred), orientation_errors_deg(T_ref, T_pred),
                              per_axis_position_errors_mm(T_ref, T_pred), per_axis_orientation_errors_deg(T_ref, T_pred))
-    d = 1e3 * (T[:, :3, 3] - M) @ B[:3, :3].T
-    return TrackerErrors(np.linalg.norm(d, axis=1), np.full(len(Q), np.nan), d, np.full((len(Q), 3), np.nan))
+    return TrackerErrors(np.linalg.norm(T_pred, axis=1), np.full(len(Q), np.nan), T_pred, np.full((len(Q), 3), np.nan))
+
+
+def _in_base(T: np.ndarray, M: np.ndarray, T_tracker_base: np.ndarray, kind: MeasurementType
+             ) -> tuple[np.ndarray | None, np.ndarray]:
+    """Measured and predicted probe poses (m, 4, 4) in the robot base frame; for points (None, the (m, 3) position
+    error [mm] along the base axes)."""
+    B = inv_se3(T_tracker_base)
+    if kind is POSE:
+        return B @ M, B @ T
+    return None, 1e3 * (T[:, :3, 3] - M) @ B[:3, :3].T
+
+
+class HeldOutRows:
+    """Rows evaluated for one model after another (a CV fold's validation rows): the position errors of
+    :func:`prediction_errors` alone (the same arithmetic; the orientation and per-axis errors not formed), with the
+    gravity torques of :meth:`Robot.effective_joints` at these rows computed once per mass model (a fold's robots
+    share their mass model unless the error model moves it)."""
+
+    #: mass models whose torques are kept (the latest)
+    KEEP = 4
+
+    def __init__(self, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType | str = POSE) -> None:
+        self.kind = get_measurement_type(kind)
+        Q = np.asarray(Q, dtype=float)
+        self.Q, self.M = check_measurements(Q, measured, self.kind, Q.shape[1] if Q.ndim == 2 else -1)
+        self._torques: list[tuple[object, np.ndarray]] = []
+
+    def _torque(self, mass_model) -> np.ndarray:  # noqa: ANN001 - MassModel
+        for mm, tau in self._torques:
+            if mm is mass_model:
+                return tau
+        tau = gravity_torque(mass_model, self.Q)
+        self._torques = [*self._torques[-(self.KEEP - 1):], (mass_model, tau)]
+        return tau
+
+    def effective_joints(self, robot: Robot) -> np.ndarray:
+        """``robot.effective_joints(Q)`` (the same sums as :meth:`Robot.effective_joints`), the torque cached."""
+        out = self.Q
+        if robot.has_compliance:
+            out = out + robot.compliance[None] * self._torque(robot.mass_model)
+        if robot.has_periodic:
+            out = out + periodic_error(robot.joint_periodic, self.Q)
+        return out
+
+    def position_mm(self, robot: Robot, T_tracker_base: np.ndarray, T_tool_probe: np.ndarray) -> np.ndarray:
+        """(m,) position errors [mm]: ``prediction_errors(robot, ...).position_mm`` of these rows."""
+        if robot.n_joints != self.Q.shape[1]:
+            raise InputError(f"robot {robot.name!r} has {robot.n_joints} joints, the rows {self.Q.shape[1]}")
+        T = predict(robot.twists, robot.T_home, self.effective_joints(robot), T_tracker_base, T_tool_probe)
+        T_ref, T_pred = _in_base(T, self.M, T_tracker_base, self.kind)
+        return position_errors_mm(T_ref, T_pred) if self.kind is POSE else np.linalg.norm(T_pred, axis=1)
 
 
 def evaluate(robot: Robot, T_tracker_base: np.ndarray, T_tool_probe: np.ndarray, Q: np.ndarray,
@@ -708,6 +759,7 @@ def evaluate_across_series(robot: Robot, Q_cal: np.ndarray, M_cal: np.ndarray, Q
     return out
 
 
-__all__ = ["FrameFit", "METHODS", "TrackerErrors", "TrackerOptions", "analyse", "evaluate", "evaluate_across_series",
-           "evaluate_within_series", "fit_frames", "initial_tracker_base", "kabsch", "prediction_errors",
-           "solve_staged_tracker", "default_model", "model_gauge_factor", "solve_tracker", "split_by_pose"]
+__all__ = ["FrameFit", "HeldOutRows", "METHODS", "TrackerErrors", "TrackerOptions", "analyse", "evaluate",
+           "evaluate_across_series", "evaluate_within_series", "fit_frames", "initial_tracker_base", "kabsch",
+           "prediction_errors", "solve_staged_tracker", "default_model", "model_gauge_factor", "solve_tracker",
+           "split_by_pose"]

@@ -54,7 +54,7 @@ from fgcal.solvers.core.model_selection import (
     selection_reason,
 )
 from fgcal.solvers.core.noise import statistics_of
-from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, evaluate, fit_frames
+from fgcal.solvers.tracker.tracker import WARM_START_TOLERANCE, HeldOutRows, fit_frames
 from fgcal.validate import AUTO, Auto
 
 log = logging.getLogger(__name__)
@@ -127,6 +127,7 @@ class TrackerSelection:
     splits: list[Split]
     frames: TrackerFit | None = None
     finish: Callable[[], TrackerSelection] | None = field(default=None, repr=False)
+    held_out: list[HeldOutRows] = field(default_factory=list, repr=False)
 
     def complete(self) -> TrackerSelection:
         """The selection with its prior-scale rows (``select_model_fast(..., defer_ridge=True)`` leaves them to
@@ -138,15 +139,19 @@ def _prior_weights(model: ErrorModel, robot: Robot, scale: float | None) -> np.n
     return 1.0 / model.prior_sigmas(robot, scale) if scale is not None else np.zeros(model.n_params)
 
 
-def _scores(fit: TrackerFit, system: FoldSystem, prior_w: np.ndarray, robot: Robot, Q: np.ndarray, M: np.ndarray,
-            kind: MeasurementType, splits: Sequence[Split]) -> tuple[dict, list[np.ndarray]]:
+def held_out_rows(Q: np.ndarray, M: np.ndarray, kind: MeasurementType, splits: Sequence[Split]) -> list[HeldOutRows]:
+    """Each split's validation rows, evaluated for every candidate (:class:`HeldOutRows`)."""
+    return [HeldOutRows(Q[sp.validation], M[sp.validation], kind) for sp in splits]
+
+
+def _scores(fit: TrackerFit, system: FoldSystem, prior_w: np.ndarray, robot: Robot, splits: Sequence[Split],
+            held_out: Sequence[HeldOutRows]) -> tuple[dict, list[np.ndarray]]:
     """Per split kind ``{mean_mm, se_mm, rms_mm, max_mm, folds_mm}`` (as select_model's rows) and the left-out
-    position errors [mm] of each split's validation rows."""
+    position errors [mm] of each split's validation rows (``held_out``: :func:`held_out_rows` of the splits)."""
     errs = []
-    for k, sp in enumerate(splits):
+    for k, rows in enumerate(held_out):
         f = system.step(fit, robot, prior_w, k)
-        errs.append(evaluate(f.robot, f.T_tracker_base, f.T_tool_probe, Q[sp.validation], M[sp.validation],
-                             kind)["position_errors_mm"])
+        errs.append(rows.position_mm(f.robot, f.T_tracker_base, f.T_tool_probe))
     per_kind = {}
     for sk in SPLIT_KINDS:
         idx = [k for k, sp in enumerate(splits) if sp.kind == sk]
@@ -207,6 +212,7 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
         raise InputError("select_model_fast: a fixed prior scale needs exactly one entry in prior_scales")
     splits = grouped_kfold(pose_id, k, seed) + fold_splits(Q, pose_id, blocked_joints, blocked_share,
                                                           robot.joint_names)
+    held_out = held_out_rows(Q, M, kind, splits)
     w = whitening(kind, sigma_xyz, sigma_rot)
     if frames is None:
         ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, T_tracker_base0, T_tool_probe0, loss=loss,
@@ -224,7 +230,7 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
     def add(fit: TrackerFit, scale: float | None, center: TrackerFit) -> dict:
         """Score ``fit`` (at prior ``scale``): the folds are steps from ``center``, where the system was taken."""
         system, (rank, cond) = systems[fit.model.name]
-        per_kind, errs = _scores(center, system, _prior_weights(fit.model, robot, scale), robot, Q, M, kind, splits)
+        per_kind, errs = _scores(center, system, _prior_weights(fit.model, robot, scale), robot, splits, held_out)
         gauge = fit.model.gauge(robot, fit.delta).count
         row = {"model": fit.model.name, "prior_scale": scale, "free_parameters": fit.model.n_params + 12 - gauge,
                "rank": rank, "cond": cond, **per_kind}
@@ -270,13 +276,14 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
                                       selection_reason(best, chosen, rbest, rchosen), split_names,
                                       {"total_s": time.perf_counter() - t0, "folds": len(splits),
                                        "method": "one-step"})
-        return TrackerSelection(sel, table[(rchosen["model"], rchosen["prior_scale"])], table, splits, frames)
+        return TrackerSelection(sel, table[(rchosen["model"], rchosen["prior_scale"])], table, splits, frames,
+                                held_out=held_out)
     if not defer_ridge:
         return finish()
     first = SelectionResult.of_rows(order, chosen["model"], 1.0, selection_reason(best, chosen, base.row, base.row),
                                     split_names, {"total_s": time.perf_counter() - t0, "folds": len(splits),
                                                   "method": "one-step"})
-    return TrackerSelection(first, base, table, splits, frames, finish)
+    return TrackerSelection(first, base, table, splits, frames, finish, held_out)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -508,7 +515,7 @@ def _decide_noise(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: 
     lin = fit.linearisation or linearise(fit.model, robot, fit.delta, fit.T_tracker_base, fit.T_tool_probe, Q, M,
                                          kind, w, loss, loss_k)
     per_kind, errs = _scores(fit, FoldSystem.of(lin, sel.splits), _prior_weights(fit.model, robot, c.prior_scale),
-                             robot, Q, M, kind, sel.splits)
+                             robot, sel.splits, sel.held_out or held_out_rows(Q, M, kind, sel.splits))
     cand = Candidate(fit, c.prior_scale, {**c.row, **per_kind}, errs)
     rows = [c.row, cand.row]
     _, chosen = pick(rows, key=lambda r: 0 if r is c.row else 1)

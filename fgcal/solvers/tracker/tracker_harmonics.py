@@ -31,7 +31,7 @@ from fgcal.kinematics.lie import exp_se3
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import MeasurementType
 from fgcal.solvers.core.model_selection import Split, TrackerFit, fit_tracker, grouped_kfold, linearise
-from fgcal.solvers.tracker.tracker import evaluate
+from fgcal.solvers.tracker.tracker import HeldOutRows
 
 #: the scan's harmonic numbers (cycles per joint revolution) and the most pairs one solve adds
 KMIN, KMAX, MAX_PAIRS = 3, 400, 8
@@ -250,12 +250,12 @@ def _pair_step(fit: TrackerFit, robot: Robot, system: _System, Q: np.ndarray, ro
                       fit.T_tool_probe @ exp_se3(dx[p + 6: p + 12]), 0, float("nan"), False)
 
 
-def _step_score(fit: TrackerFit, robot: Robot, system: _System, Q, M, kind, rows: np.ndarray, val: np.ndarray,  # noqa: ANN001
+def _step_score(fit: TrackerFit, robot: Robot, system: _System, Q: np.ndarray, rows: np.ndarray, val: HeldOutRows,
                 pair: tuple[int, int] | None) -> float:
-    """Mean position error [mm] on ``val`` after one Gauss–Newton step on ``rows`` with ``pair`` added (None: none)."""
+    """Mean position error [mm] on the rows ``val`` after one Gauss–Newton step on ``rows`` with ``pair`` added
+    (None: none)."""
     f = _pair_step(fit, robot, system, Q, rows, pair)
-    return float(evaluate(f.model.apply(robot, f.delta), f.T_tracker_base, f.T_tool_probe, Q[val], M[val],
-                          kind)["position_mean_mm"])
+    return float(val.position_mm(f.model.apply(robot, f.delta), f.T_tracker_base, f.T_tool_probe).mean())
 
 
 def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray,
@@ -267,6 +267,7 @@ def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarra
     w = whitening(kind, sigma_xyz, sigma_rot)
     joints = tuple(i for i, jt in enumerate(robot.joints) if jt.type == "revolute")
     splits = grouped_kfold(pose_id, folds, seed)
+    held_out = [HeldOutRows(Q[sp.validation], M[sp.validation], kind) for sp in splits]
     out = HarmonicSelection(fit.model.name, tuple(fit.model.pairs), [], fit)
     basis = _FoldBasis(Q, joints, np.arange(kmin, kmax + 1), splits)
     for step in range(int(max_pairs)):
@@ -276,11 +277,11 @@ def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarra
         if best is None:
             break
         cur, new, picks = [], [], []
-        for sp, fb in zip(splits, fold_best, strict=True):
+        for sp, val, fb in zip(splits, held_out, fold_best, strict=True):
             pick = fb[1:] if fb else None
             picks.append([pick[0] + 1, pick[1]] if pick else None)
-            cur.append(_step_score(fit, robot, system, Q, M, kind, sp.calibration, sp.validation, None))
-            new.append(_step_score(fit, robot, system, Q, M, kind, sp.calibration, sp.validation, pick))
+            cur.append(_step_score(fit, robot, system, Q, sp.calibration, val, None))
+            new.append(_step_score(fit, robot, system, Q, sp.calibration, val, pick))
         diff = np.asarray(new) - np.asarray(cur)
         se = float(np.std(diff, ddof=1) / np.sqrt(len(diff)))
         kept = bool(diff.mean() < -se)
