@@ -71,6 +71,8 @@ def dense_lm(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
         return float(e @ e + np.sum((prior_w * d) ** 2))
 
     far = False         # a far start (fgcal.factors.robust): most residuals outliers
+    if first is None and near:      # the gradient-exact Jacobian from the start: linearised there at once
+        first = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
     if first is not None:
         cost, lin = float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
     else:
@@ -97,7 +99,10 @@ def dense_lm(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
                     break
                 d_n = delta + dx[:p]
                 b_n, t_n = Xb @ exp_se3(dx[p: p + 6]), Xt @ exp_se3(dx[p + 6:])
-                c = cost_of(d_n, b_n, t_n)
+                # linearised at the trial point (its residuals give the cost): nearly every step is accepted, and
+                # the next iteration linearises there (a rejected step costs one Jacobian in vain)
+                trial = linearise(model, robot, d_n, b_n, t_n, Q, M, kind, w, loss, loss_k)
+                c = float(trial.e @ trial.e + np.sum((prior_w * d_n) ** 2))
                 if c <= cost:
                     lam = max(lam / 10, 1e-12)
                     break
@@ -108,8 +113,7 @@ def dense_lm(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
                 converged = True
                 break
             rel = (cost - c) / max(cost, 1e-300)
-            delta, Xb, Xt, cost = d_n, b_n, t_n, c
-            lin = None
+            delta, Xb, Xt, cost, lin = d_n, b_n, t_n, c, trial
             if rel < relative_tolerance:
                 converged = True
                 break
