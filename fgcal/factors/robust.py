@@ -35,8 +35,9 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -108,6 +109,45 @@ def robust_census(reweighted: bool = False) -> Iterator[RobustCensus]:
 def reweighted_jacobian() -> contextlib.AbstractContextManager[RobustCensus]:
     """:func:`robust_census` with the reweighted Jacobian."""
     return robust_census(reweighted=True)
+
+
+@dataclass
+class RobustPhases:
+    """What :func:`robust_phases` ran: ``start()``'s value, the reweighted phase's outcome (``first``; None: a near
+    start, not run), the gradient-exact phase's (``second``; None: not run — the first phase did not converge, no
+    robust residual was beyond its threshold there (``differs`` False), or no iteration was left), and ``differs``
+    (the reweighted and gradient-exact Jacobians differed somewhere in the first phase)."""
+
+    start: Any
+    first: Any | None
+    second: Any | None
+    differs: bool = False
+
+
+def robust_phases(start: Callable[[], Any], run: Callable[[Any, int, float], Any], resume: Callable[[Any], Any],
+                  ended: Callable[[Any], tuple[int, bool]], max_iterations: int, relative_tolerance: float,
+                  near: bool = False) -> RobustPhases:
+    """The two-phase robust solve of every iterative solver with robust factors (the module docstring): the one
+    implementation behind :func:`fgcal.solvers.core.lm.levenberg_marquardt` (GTSAM's LM), the tracker's
+    ``fit_frames`` (Gauss–Newton) and ``tracker_dense.dense_lm`` (dense LM).
+
+    ``start()`` evaluates the cost at the start (its robust residuals counted by :func:`robust_census`; its value is
+    the state a phase starts from). A far start — more than :data:`FAR_START_OUTLIER_SHARE` of them outliers, and not
+    ``near`` — runs ``run(state, max_iterations, max(relative_tolerance, REWEIGHTED_TOLERANCE))`` inside
+    :func:`reweighted_jacobian`, then, when ``ended(outcome)`` = (iterations used, converged) says it converged, its
+    Jacobians differed and iterations are left, ``run(resume(outcome), the iterations left, relative_tolerance)`` with
+    the gradient-exact Jacobian. A near start runs the latter alone, from ``start()``'s state with every iteration.
+    """
+    with robust_census() as census:
+        state = start()
+    if near or census.outlier_share <= FAR_START_OUTLIER_SHARE:
+        return RobustPhases(state, None, run(state, int(max_iterations), relative_tolerance))
+    with reweighted_jacobian() as outliers:
+        first = run(state, int(max_iterations), max(relative_tolerance, REWEIGHTED_TOLERANCE))
+    used, converged = ended(first)
+    if not (converged and outliers.differs) or used >= int(max_iterations):
+        return RobustPhases(state, first, None, outliers.differs)
+    return RobustPhases(state, first, run(resume(first), int(max_iterations) - used, relative_tolerance), True)
 
 
 def robust_scale(a: np.ndarray, loss: str | Loss, k: float) -> tuple[np.ndarray, np.ndarray]:

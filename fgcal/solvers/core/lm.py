@@ -148,34 +148,32 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     continue the history and ``max_iterations`` bounds both together. Phase 2 also runs when phase 1 ends
     ``no_decrease``.
     """
-    from fgcal.factors.robust import (
-        FAR_START_OUTLIER_SHARE,
-        REWEIGHTED_TOLERANCE,
-        reweighted_jacobian,
-        robust_census,
-    )
+    from fgcal.factors.robust import robust_phases
 
-    with robust_census() as census:
-        cost0 = float(graph.error(values))
-    if census.outlier_share <= FAR_START_OUTLIER_SHARE:
-        return _levenberg_marquardt(graph, values, max_iterations, relative_tolerance, lambda_initial, progress, cost0)
-    with reweighted_jacobian() as outliers:
-        result, history, status, message = _levenberg_marquardt(graph, values, max_iterations,
-                                                                max(relative_tolerance, REWEIGHTED_TOLERANCE),
-                                                                lambda_initial, progress, cost0)
-    left = int(max_iterations) - (len(history) - 1)
-    if status not in ("converged", "no_decrease") or not outliers.differs:
+    def start() -> tuple[gtsam.Values, float, int]:      # a phase's state: values, their cost, iterations before
+        return values, float(graph.error(values)), 0
+
+    def run(state: tuple[gtsam.Values, float, int], budget: int, tolerance: float
+            ) -> tuple[gtsam.Values, list[Iteration], str, str]:
+        at, cost, shift = state
+        report = progress
+        if progress is not None and shift:
+            def report(it: int, cost: float) -> None:
+                progress(it + shift, cost)
+        return _levenberg_marquardt(graph, at, budget, tolerance, lambda_initial, report, cost)
+
+    phases = robust_phases(start, run, lambda out: (out[0], out[1][-1].cost, len(out[1]) - 1),
+                           lambda out: (len(out[1]) - 1, out[2] in ("converged", "no_decrease")), max_iterations,
+                           relative_tolerance)
+    if phases.first is None:
+        return phases.second
+    result, history, status, message = phases.first
+    if phases.second is None:
+        if status in ("converged", "no_decrease") and phases.differs:   # phase 1 stopped at its own, looser tolerance
+            return result, history, "max_iterations", f"hit the iteration limit ({max_iterations})"
         return result, history, status, message
-    if left < 1:       # phase 1 stopped at its own, looser tolerance
-        return result, history, "max_iterations", f"hit the iteration limit ({max_iterations})"
     shift = len(history) - 1
-    if progress is not None:
-        def progress2(it: int, cost: float) -> None:
-            progress(it + shift, cost)
-    else:
-        progress2 = None
-    result2, history2, status2, message2 = _levenberg_marquardt(graph, result, left, relative_tolerance,
-                                                                lambda_initial, progress2, history[-1].cost)
+    result2, history2, status2, message2 = phases.second
     if status2 == "linear_solve_failed":
         return result, history, status, message
     history += [Iteration(h.iteration + shift, h.cost, h.cost_name, h.cost_unit, h.info) for h in history2[1:]]

@@ -31,14 +31,7 @@ import numpy as np
 from fgcal.errors import InputError, SolveError
 from fgcal.factors import keys as K
 from fgcal.factors.gauge import gauge_factor, model_gauge_basis
-from fgcal.factors.robust import (
-    FAR_START_OUTLIER_SHARE,
-    REWEIGHTED_TOLERANCE,
-    Loss,
-    parse_loss,
-    reweighted_jacobian,
-    robust_census,
-)
+from fgcal.factors.robust import Loss, parse_loss, robust_phases
 from fgcal.factors.tracker import (
     check_measurements,
     model_tracker_factor,
@@ -249,18 +242,11 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
         return Xb, Xt, cost, converged, it
 
     # from a far start two phases (fgcal.factors.robust): the reweighted Jacobian, then the gradient-exact one
-    with robust_census() as census:
-        cost = cost_of(Xb, Xt)
-    if census.outlier_share <= FAR_START_OUTLIER_SHARE:
-        Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost, max_iterations)
-        return FrameFit(Xb, Xt, it, cost, converged)
-    with reweighted_jacobian() as outliers:
-        Xb, Xt, cost, converged, it = gauss_newton(Xb, Xt, cost, max_iterations,
-                                                   max(relative_tolerance, REWEIGHTED_TOLERANCE))
-    if converged and outliers.differs and it < max_iterations:
-        Xb, Xt, cost, converged, it2 = gauss_newton(Xb, Xt, cost, max_iterations - it)
-        it += it2
-    return FrameFit(Xb, Xt, it, cost, converged)
+    phases = robust_phases(lambda: (Xb, Xt, cost_of(Xb, Xt)), lambda st, n, tol: gauss_newton(*st, n, tol),
+                           lambda out: out[:3], lambda out: (out[4], out[3]), max_iterations, relative_tolerance)
+    ran = [out for out in (phases.first, phases.second) if out is not None]
+    Xb, Xt, cost, converged, _ = ran[-1]
+    return FrameFit(Xb, Xt, sum(out[4] for out in ran), cost, converged)
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fgcal.factors.robust import FAR_START_OUTLIER_SHARE, REWEIGHTED_TOLERANCE, reweighted_jacobian, robust_census
+from fgcal.factors.robust import robust_phases
 from fgcal.factors.tracker import model_tracker_residual
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import exp_se3
@@ -70,15 +70,13 @@ def dense_lm(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
         e, _ = model_tracker_residual(model, robot, d, Q, b, t, M, kind, w, loss, loss_k)
         return float(e @ e + np.sum((prior_w * d) ** 2))
 
-    far = False         # a far start (fgcal.factors.robust): most residuals outliers
-    if first is None and near:      # the gradient-exact Jacobian from the start: linearised there at once
-        first = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
-    if first is not None:
-        cost, lin = float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
-    else:
-        with robust_census() as census:
-            cost, lin = cost_of(delta, Xb, Xt), None
-        far = not near and census.outlier_share > FAR_START_OUTLIER_SHARE
+    def start() -> tuple:   # a phase's state: δ, both frames, the cost there and the cost linearised there (or None)
+        if first is not None:
+            return delta, Xb, Xt, float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
+        if near:            # the gradient-exact Jacobian from the start: linearised there at once
+            lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
+            return delta, Xb, Xt, float(lin.e @ lin.e + np.sum((prior_w * delta) ** 2)), lin
+        return delta, Xb, Xt, cost_of(delta, Xb, Xt), None
 
     def damped_gn(delta, Xb, Xt, cost, lin, n, relative_tolerance=relative_tolerance):  # noqa: ANN001, ANN202
         lam, converged, iterations = 1e-4, False, 0
@@ -119,18 +117,14 @@ def dense_lm(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
                 break
         return delta, Xb, Xt, cost, lin, converged, iterations
 
-    # from a far start two phases (fgcal.factors.robust): the reweighted Jacobian, then the gradient-exact one
-    if far:
-        with reweighted_jacobian() as outliers:
-            delta, Xb, Xt, cost, _, converged, iterations = damped_gn(delta, Xb, Xt, cost, None, max_iterations,
-                                                                      max(relative_tolerance, REWEIGHTED_TOLERANCE))
-        lin, phase2 = None, converged and outliers.differs
-    else:   # a near start: the gradient-exact Jacobian from there
-        iterations, phase2, converged = 0, True, False
-    if phase2 and iterations < max_iterations:
-        delta, Xb, Xt, cost, lin, converged, it2 = damped_gn(delta, Xb, Xt, cost, lin, max_iterations - iterations)
-        iterations += it2
-    return delta, Xb, Xt, iterations, cost, converged, lin
+    # from a far start two phases (fgcal.factors.robust): the reweighted Jacobian, then the gradient-exact one (from
+    # the first phase's end, its reweighted linearisation not handed on)
+    phases = robust_phases(start, lambda st, n, tol: damped_gn(*st, n, tol), lambda out: (*out[:4], None),
+                           lambda out: (out[6], out[5]), max_iterations, relative_tolerance,
+                           near=near or first is not None)
+    ran = [out for out in (phases.first, phases.second) if out is not None]
+    delta, Xb, Xt, cost, lin, converged, _ = ran[-1]
+    return delta, Xb, Xt, sum(out[6] for out in ran), cost, converged, lin if phases.second is not None else None
 
 
 __all__ = ["Linearisation", "dense_lm", "linearise", "normal_equations"]
