@@ -5,7 +5,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from fgcal.factors.robust import apply_robust, reweighted_jacobian
+from fgcal.factors.robust import REWEIGHTED_TOLERANCE, apply_robust, reweighted_jacobian, robust_phases
 from fgcal.kinematics.lie import exp_se3
 from fgcal.sim.corners import simulate_corner_problem
 from fgcal.solvers.camera.graph import LAMBDA_INITIAL, GraphOptions, build_graph
@@ -131,3 +131,27 @@ def test_levenberg_marquardt_ends_at_a_stationary_point_of_the_robust_cost(rng, 
     assert status_old == "converged"
     assert np.linalg.norm(gradient(old)) > 1e-3 * scale
     assert graph.error(values) < graph.error(old)
+
+
+@pytest.mark.parametrize("start_norm, used, converged, phases", [
+    (0.5, 3, True, [(0, 10, 1e-9, "exact")]),                                       # near: the exact Jacobian only
+    (5.0, 3, True, [(0, 10, REWEIGHTED_TOLERANCE, "reweighted"), (1, 7, 1e-9, "exact")]),   # far: both, one budget
+    (5.0, 3, False, [(0, 10, REWEIGHTED_TOLERANCE, "reweighted")]),                 # phase 1 did not converge
+    (5.0, 10, True, [(0, 10, REWEIGHTED_TOLERANCE, "reweighted")]),                 # no iteration left
+])
+def test_robust_phases_runs_the_reweighted_phase_from_a_far_start_only(start_norm, used, converged, phases):
+    """The one two-phase robust start of LM, fit_frames and dense_lm (fgcal.factors.robust.robust_phases): which
+    phases run, with which Jacobian, tolerance and share of the iteration budget."""
+    outliers = np.full((8, 2), 5.0)                    # beyond the Huber threshold 3: the two Jacobians differ
+    calls = []
+
+    def run(state, budget, tolerance):
+        _, J = apply_robust(outliers, "huber", 3.0)
+        calls.append((state, budget, tolerance, "reweighted" if np.allclose(J[0], J[0, 0, 0] * np.eye(2)) else "exact"))
+        return state + 1, used, converged
+
+    out = robust_phases(lambda: apply_robust(np.full((8, 2), start_norm), "huber", 3.0) and 0, run,
+                        lambda o: o[0], lambda o: (o[1], o[2]), 10, 1e-9)
+    assert calls == phases
+    assert (out.first is None) == (start_norm < 3) and (out.second is None) == (len(phases) == 1 and start_norm > 3)
+    assert out.differs == (start_norm > 3)

@@ -14,14 +14,15 @@ import yaml
 from fgcal.errors import InputError
 from fgcal.io.dataset import load_dataset, write_dataset_files
 from fgcal.io.robot_file import load_robot
+from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.setup import MeasurementType
 from fgcal.records.digest import choices_rows
 from fgcal.solvers.core.choices import Choice
 from fgcal.solvers.core.model_selection import select_model
 from fgcal.solvers.pipeline import solve_measurements
-from fgcal.solvers.tracker.tracker import default_model
+from fgcal.solvers.tracker.tracker import HeldOutRows, default_model, evaluate
 from fgcal.solvers.tracker.tracker_choices import MIN_CONFIGURATIONS, decide, select_model_fast
-from tests.tracker_sets import T_TOOL_PROBE, UR10, tracker_set
+from tests.tracker_sets import T_TOOL_PROBE, T_TRACKER_BASE, UR10, tracker_set
 
 POSE = MeasurementType.POSE
 
@@ -155,3 +156,24 @@ def test_cv_harmonics_is_a_bool_of_the_graph_only(small):
             solve_measurements(load_dataset(small), cv_harmonics=bad)
     with pytest.raises(InputError, match="cv_harmonics applies to the tracker graph's model choice only"):
         solve_measurements(load_dataset(small), "staged", cv_harmonics=False)
+
+
+def test_held_out_rows_give_evaluates_position_errors(small):
+    """:class:`HeldOutRows` (how the CV folds score a candidate) gives :func:`evaluate`'s position errors for robots
+    with and without compliance and periodic terms, its gravity torques kept per mass model."""
+    ds = load_dataset(small)
+    robot, Q, M = ds.robot, ds.samples.joints[:25], ds.samples.measured[:25]
+    rows = HeldOutRows(Q, M, POSE)
+    rng = np.random.default_rng(3)
+    for name in ("dh", "dh+compliance", "dh+compliance+periodic x2", "offsets"):
+        model = ErrorModel.from_name(name, robot)
+        for _ in range(2):
+            rob = model.apply(robot, 1e-4 * rng.standard_normal(model.n_params))
+            want = evaluate(rob, T_TRACKER_BASE, T_TOOL_PROBE, Q, M, POSE)["position_errors_mm"]
+            np.testing.assert_allclose(rows.position_mm(rob, T_TRACKER_BASE, T_TOOL_PROBE), want, rtol=1e-12)
+    assert len(rows._torques) == 1      # one mass model: its torques at these rows computed once
+    points = HeldOutRows(Q, M[:, :3, 3], MeasurementType.POINT)
+    np.testing.assert_allclose(points.position_mm(robot, T_TRACKER_BASE, T_TOOL_PROBE), evaluate(
+        robot, T_TRACKER_BASE, T_TOOL_PROBE, Q, M[:, :3, 3], MeasurementType.POINT)["position_errors_mm"], rtol=1e-12)
+    with pytest.raises(InputError, match="joints"):
+        HeldOutRows(Q[:, :5], M, POSE).position_mm(robot, T_TRACKER_BASE, T_TOOL_PROBE)
