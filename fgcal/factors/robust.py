@@ -19,8 +19,9 @@ step is the IRLS step, fast from anywhere, but its fixed point is not the minimu
 (:data:`REWEIGHTED_TOLERANCE`), then, from there, with ``M`` to the minimum of the same cost
 (:func:`fgcal.solvers.core.lm.levenberg_marquardt`, the tracker's ``fit_frames`` and ``fit_tracker``: when
 more than :data:`FAR_START_OUTLIER_SHARE` of the robust residuals are outliers at the start, counted by
-:func:`robust_census`). Every other linearisation (covariances, one-step folds, noise estimates) uses ``M``. The
-Huber ρ is convex, so its minimum does not depend on the path; Cauchy's is not.
+:func:`robust_census`; the control flow written once, :func:`robust_phases`). Every other linearisation
+(covariances, one-step folds, noise estimates) uses ``M``. The Huber ρ is convex, so its minimum does not depend on
+the path; Cauchy's is not.
 
 History (docs/speed.md section 17): until 2026-12-25 the Jacobian was ``s(a) I``. Its model gradient
 ``s² Jᵀ r = (2ρ/a²) Jᵀ r`` is not ρ's (Huber outliers: ~2x too much weight), so LM "converged" where the
