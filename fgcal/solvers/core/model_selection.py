@@ -180,7 +180,8 @@ def candidate_models(candidates: Sequence[str], robot: Robot, Q: np.ndarray, wha
 @dataclass
 class TrackerFit:
     """Result of :func:`fit_tracker`: model parameters, the two frames [m], iterations, final cost, status, and
-    the cost linearised at the solution (``linearisation``: None when the fit stopped on its iteration limit)."""
+    the cost linearised at the solution (``linearisation``: None when only the reweighted first phase of a far start
+    ran, :func:`fgcal.factors.robust.robust_phases`)."""
 
     model: ErrorModel
     delta: np.ndarray
