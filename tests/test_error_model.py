@@ -247,6 +247,25 @@ def test_camera_graph_solves_a_periodic_model():
     assert set(res.metrics["model"]["periodic_amplitude_urad"]) == {"shoulder_lift", "elbow"}
 
 
+@pytest.mark.parametrize("name", ["dh+gains", "offsets+compliance", "dh+compliance+periodic x2", "poe"])
+def test_apply_checks_the_robot_unless_told_not_to(ur10, rng, name):
+    """``apply`` (public: validated as the constructor does) and ``apply(checked=False)`` (the solvers' trial steps)
+    build the same robot; a δ whose chart zeroes a revolute joint's ω (a gain of -1) is refused only when checked."""
+    model = ErrorModel.from_name(name, ur10)
+    d = _delta(model, rng)
+    if model.compliance:
+        d[model.n_params - len(model.compliance):] = 1e-5
+    fast, full = model.apply(ur10, d, checked=False), model.apply(ur10, d)
+    np.testing.assert_array_equal(fast.parameters(), full.parameters())
+    Q = rng.uniform(-np.pi, np.pi, size=(6, 6))
+    np.testing.assert_array_equal(fast.fk(Q), full.fk(Q))
+    if "gains" in name:
+        d[model.parameter_names(ur10).index("shoulder_pan.gain")] = -1.0
+        with pytest.raises(InputError, match="'shoulder_pan': a revolute joint needs ω ≠ 0"):
+            model.apply(ur10, d)
+        assert not np.any(model.apply(ur10, d, checked=False).twists[0, :3])
+
+
 def test_negative_payload_estimate_is_refused(ur10):
     model = ErrorModel.from_name("dh+compliance+payload", ur10)
     d = model.zero()

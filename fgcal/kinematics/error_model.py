@@ -674,9 +674,13 @@ class ErrorModel:
         return J
 
     # ---- results ---------------------------------------------------------------------------------
-    def apply(self, robot: Robot, delta: np.ndarray) -> Robot:
+    def apply(self, robot: Robot, delta: np.ndarray, *, checked: bool = True) -> Robot:
         """The robot at δ: twists of the chart, offsets baked in exactly (later twists and the home rotated by
-        ``exp(ξ_i θ_i)``), compliance set on the robot (its mass model kept)."""
+        ``exp(ξ_i θ_i)``), compliance set on the robot (its mass model kept).
+
+        ``checked`` (default) validates the robot as the constructor does (a δ whose chart gives a revolute joint
+        ω = 0, e.g. a gain of -1, is an InputError naming the joint); False (internal: a solver's trial steps and
+        fold scores, :meth:`Robot.with_twists`) refuses only NaN or inf."""
         delta = self._check_delta(delta)
         tw = self.twists(robot, delta)
         T_home = self.home(robot, delta)
@@ -701,8 +705,8 @@ class ErrorModel:
             fields["compliance"] = self._compliance_values(robot, delta)
         if self.periodic:
             fields["joint_periodic"] = self._periodic_values(robot, delta)
-        # a validated robot moved by the chart (rigid home by construction): not re-validated per solver step
-        return robot.with_twists(baked, G @ T_home, checked=False, **fields)
+        # unchecked: a validated robot moved by the chart (rigid home by construction), per solver step
+        return robot.with_twists(baked, G @ T_home, checked=checked, **fields)
 
     def values(self, robot: Robot, delta: np.ndarray) -> dict:
         """Physical values at δ: ``joint_gain_ppm``, ``pitch_m``, ``offset_rad``, ``compliance_urad_per_nm`` (and

@@ -43,7 +43,7 @@ def identify_with_model(robot: Robot, Q: np.ndarray, T_a: np.ndarray, model: str
         return float(y @ y), y
 
     def record(d, it, step, rank, cost, lam=0.0):
-        rob = em.apply(robot, d)
+        rob = em.apply(robot, d, checked=False)
         val = None if validation is None else summarize_errors(validation[1], rob.fk(validation[0]))
         rec = IterationRecord(it, summarize_errors(T_a, rob.fk(Q)), val, step, rank, cost, 1.0, lam)
         if callback is not None:

@@ -200,7 +200,7 @@ def retract(fit: TrackerFit, robot: Robot, dx: np.ndarray) -> TrackerFit:
     delta = fit.delta + dx[:p]
     return TrackerFit(fit.model, delta, fit.T_tracker_base @ exp_se3(dx[p: p + 6]),
                       fit.T_tool_probe @ exp_se3(dx[p + 6:]), fit.iterations, float("nan"), fit.converged,
-                      fit.model.apply(robot, delta))
+                      fit.model.apply(robot, delta, checked=False))
 
 
 def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType | str,
@@ -232,7 +232,7 @@ def fit_tracker(model: ErrorModel, robot: Robot, Q: np.ndarray, measured: np.nda
     delta, Xb, Xt, iterations, cost, converged, lin = dense_lm(model, robot, Q, M, kind, w, loss, loss_k, prior_w,
                                                               delta, Xb, Xt, max_iterations, relative_tolerance,
                                                               first, near)
-    return TrackerFit(model, delta, Xb, Xt, iterations, cost, converged, model.apply(robot, delta), lin)
+    return TrackerFit(model, delta, Xb, Xt, iterations, cost, converged, model.apply(robot, delta, checked=False), lin)
 
 
 def jacobian_rank_cond(fit: TrackerFit, robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType,

@@ -255,7 +255,7 @@ def _step_score(fit: TrackerFit, robot: Robot, system: _System, Q: np.ndarray, r
     """Mean position error [mm] on the rows ``val`` after one Gauss–Newton step on ``rows`` with ``pair`` added
     (None: none)."""
     f = _pair_step(fit, robot, system, Q, rows, pair)
-    return float(val.position_mm(f.model.apply(robot, f.delta), f.T_tracker_base, f.T_tool_probe).mean())
+    return float(val.position_mm(f.model.apply(robot, f.delta, checked=False), f.T_tracker_base, f.T_tool_probe).mean())
 
 
 def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray,

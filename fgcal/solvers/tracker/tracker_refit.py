@@ -56,7 +56,7 @@ def left_out_position_mm(result: CalibrationResult, robot: Robot, Q: np.ndarray,
     lin = linearise(model, robot, delta, Xb, Xt, Q[keep], M[keep], kind, w, o["loss"], o["loss_k"])
     system = FoldSystem.of(lin, [replace(sp, calibration=sp.calibration[keep], validation=sp.validation[keep])
                                  for sp in splits])
-    fit = TrackerFit(model, delta, Xb, Xt, 0, float("nan"), True, model.apply(robot, delta))
+    fit = TrackerFit(model, delta, Xb, Xt, 0, float("nan"), True, model.apply(robot, delta, checked=False))
     prior_w = _prior_weights(model, robot, o.get("prior_scale"))
     out: dict[int, float] = {}
     for f, sp in enumerate(splits):
