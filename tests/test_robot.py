@@ -145,6 +145,8 @@ def test_unchecked_copy_equals_the_checked_one_and_still_refuses_nan(ur5):
         Robot("bare", ur5.joints, ur5.T_home).with_twists(tw, checked=False, compliance=np.full(6, 1e-6))
     with pytest.raises(InputError, match="not a rigid transform"):
         ur5.with_twists(tw, np.diag([1.0, 2.0, 1.0, 1.0]))
+    with pytest.raises(TypeError, match=r"cannot set: \['joints'\]"):     # as the checked copy refuses it
+        ur5.with_twists(tw, checked=False, joints=ur5.joints)
 
 
 ROBOT_OK = """format: fgcal-robot/1

@@ -218,6 +218,9 @@ class Robot:
     def _moved(self, twists: np.ndarray, T_home: np.ndarray | None, fields: dict) -> Robot:
         """:meth:`with_twists` with ``checked=False``: a copy of this robot's fields (no constructor), its arrays
         read-only as the constructor leaves them."""
+        unknown = set(fields) - (set(self.__dataclass_fields__) - {"joints"})
+        if unknown:     # (``joints``: the checked copy's replace() refuses it twice given, too)
+            raise TypeError(f"Robot.with_twists: fields it cannot set: {sorted(unknown)}")
         T = self.T_home if T_home is None else np.array(T_home, dtype=float)
         if T.shape != (4, 4) or not (np.all(np.isfinite(twists)) and np.all(np.isfinite(T))):
             raise InputError(f"robot {self.name!r}: twists or home pose with NaN or inf (or a home pose not 4 x 4)")
@@ -230,9 +233,6 @@ class Robot:
             t.setflags(write=False)
             joint.__dict__["twist"] = t
             joints.append(joint)
-        unknown = set(fields) - set(self.__dataclass_fields__)
-        if unknown:
-            raise TypeError(f"Robot.with_twists: unknown fields {sorted(unknown)}")
         out = object.__new__(Robot)
         out.__dict__.update(self.__dict__)
         out.__dict__.update(fields, joints=tuple(joints), T_home=T)

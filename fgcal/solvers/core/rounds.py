@@ -30,8 +30,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import gtsam
+
+if TYPE_CHECKING:
+    from fgcal.records.result import CalibrationResult
 
 
 @dataclass
@@ -126,7 +130,7 @@ def deferred_covariance() -> Iterator[None]:
         _DEFER.reset(token)
 
 
-def covariance(result) -> None:  # noqa: ANN001 - CalibrationResult
+def covariance(result: CalibrationResult) -> None:
     """Compute a result's covariance (its :class:`~fgcal.records.solve_state.SolveState`'s ``compute_covariance``)
     now, or mark it pending on the state when deferred."""
     result.solve_state.covariance_pending = True
@@ -134,7 +138,7 @@ def covariance(result) -> None:  # noqa: ANN001 - CalibrationResult
         finish_covariance(result)
 
 
-def finish_covariance(result) -> None:  # noqa: ANN001 - CalibrationResult
+def finish_covariance(result: CalibrationResult) -> None:
     """Compute the covariance a result's solve state has pending (no-op if none, or while still inside a deferring
     context); its time is added to ``result.timings``."""
     state = result.solve_state

@@ -560,7 +560,9 @@ class _HandEyeSolveState(SolveState):
     def _linearize(self) -> gtsam.GaussianFactorGraph:
         if self.hand_eye_graph is None:
             return super()._linearize()
-        return _linearized(self.hand_eye_graph, self.values, self.keys)
+        lin = _linearized(self.hand_eye_graph, self.values, self.keys)
+        self.hand_eye_graph = None      # linearised: the graph (the problem, its memo) is not needed any more
+        return lin
 
 
 def _linearized(g: _HandEyeGraph, values: gtsam.Values, keys: tuple[bytes, bytes] | None

@@ -42,7 +42,7 @@ from fgcal.factors.tracker import (
 )
 from fgcal.io.dataset import Kind
 from fgcal.kinematics.error_model import ErrorModel, parse_model
-from fgcal.kinematics.gravity import gravity_torque
+from fgcal.kinematics.gravity import MassModel, gravity_torque
 from fgcal.kinematics.lie import exp_se3, inv_se3, pose_parameters
 from fgcal.kinematics.periodic import periodic_error
 from fgcal.kinematics.robot import Robot
@@ -622,9 +622,9 @@ class HeldOutRows:
         self.kind = get_measurement_type(kind)
         Q = np.asarray(Q, dtype=float)
         self.Q, self.M = check_measurements(Q, measured, self.kind, Q.shape[1] if Q.ndim == 2 else -1)
-        self._torques: list[tuple[object, np.ndarray]] = []
+        self._torques: list[tuple[MassModel, np.ndarray]] = []
 
-    def _torque(self, mass_model) -> np.ndarray:  # noqa: ANN001 - MassModel
+    def _torque(self, mass_model: MassModel) -> np.ndarray:
         for mm, tau in self._torques:
             if mm is mass_model:
                 return tau
