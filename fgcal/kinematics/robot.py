@@ -201,11 +201,13 @@ class Robot:
                     **fields: object) -> Robot:
         """A copy with new (n, 6) twists (optionally a new home pose and other ``fields``, e.g. ``compliance``).
 
-        ``checked`` False (internal: :meth:`fgcal.kinematics.error_model.ErrorModel.apply` per solver step) skips
-        what a move of this already validated robot cannot break — the rigidity of a home pose that is a product of
-        rigid transforms, the joints' names, types and limits, a twist's non-zero ω of a chart that keeps it so —
-        and still refuses NaN or inf twists or home pose, a compliance without a mass model and malformed periodic
-        coefficients. Everything a user gives (robot files, the constructor) is checked in full.
+        ``checked`` False (internal: ``ErrorModel.apply(..., checked=False)``, a solver's trial steps and fold
+        scores) skips what a move of this already validated robot does not break in practice — the rigidity of a
+        home pose that is a product of rigid transforms, the joints' names, types and limits, a revolute twist's
+        non-zero ω (a chart can zero it: a gain of -1) — and still refuses NaN or inf twists or home pose, a
+        compliance without a mass model and malformed periodic coefficients. Everything a user gives or gets (robot
+        files, the constructor, :meth:`~fgcal.kinematics.error_model.ErrorModel.apply` by default, a result's
+        robot) is checked in full.
         """
         twists = np.asarray(twists, dtype=float)
         if twists.shape != (self.n_joints, 6):
