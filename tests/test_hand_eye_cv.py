@@ -239,6 +239,13 @@ def test_one_step_folds_agree_with_re_solved_folds(case):
     res = solve(p)
     folds = image_folds(score)
     one, full = leave_out_image_rms(res, score, folds), {}
+    if case == "held poses":    # an internal solve (a given start) is linearised by its folds, then keeps only that
+        inner = solve_hand_eye_graph(p, loss="none", estimate_noise=False, tool_pose_prior="declared",
+                                     check_frames=None,
+                                     start=(res.transforms[p.setup.base_side], res.transforms[p.setup.tool_side]))
+        assert inner.solve_state.linear is None and inner.solve_state.hand_eye_graph is not None
+        assert leave_out_image_rms(inner, score, folds).keys() == one.keys()
+        assert inner.solve_state.linear is not None and inner.solve_state.hand_eye_graph is None
     for f in folds:
         fold = solve(replace(p, is_calibration=p.is_calibration & ~np.isin(p.image_names, list(f))))
         idx = [i for i, n in enumerate(p.image_names) if n in f]
