@@ -45,8 +45,8 @@ class SolveState:
             :func:`fgcal.solvers.core.rounds.deferred_covariance`); :meth:`compute_covariance` computes it.
     """
 
-    graph: gtsam.NonlinearFactorGraph
-    values: gtsam.Values
+    graph: gtsam.NonlinearFactorGraph = field(repr=False)     # (GTSAM's repr prints every factor)
+    values: gtsam.Values = field(repr=False)
     tracker: MeasurementType | None = None
     row_groups: dict[int, list[str]] | None = None
     image_factors: dict[int, str] | None = None
