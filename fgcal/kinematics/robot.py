@@ -201,11 +201,13 @@ class Robot:
                     **fields: object) -> Robot:
         """A copy with new (n, 6) twists (optionally a new home pose and other ``fields``, e.g. ``compliance``).
 
-        ``checked`` False (internal: :meth:`fgcal.kinematics.error_model.ErrorModel.apply` per solver step) skips
-        what a move of this already validated robot cannot break — the rigidity of a home pose that is a product of
-        rigid transforms, the joints' names, types and limits, a twist's non-zero ω of a chart that keeps it so —
-        and still refuses NaN or inf twists or home pose, a compliance without a mass model and malformed periodic
-        coefficients. Everything a user gives (robot files, the constructor) is checked in full.
+        ``checked`` False (internal: ``ErrorModel.apply(..., checked=False)``, a solver's trial steps and fold
+        scores) skips what a move of this already validated robot does not break in practice — the rigidity of a
+        home pose that is a product of rigid transforms, the joints' names, types and limits, a revolute twist's
+        non-zero ω (a chart can zero it: a gain of -1) — and still refuses NaN or inf twists or home pose, a
+        compliance without a mass model and malformed periodic coefficients. Everything a user gives or gets (robot
+        files, the constructor, :meth:`~fgcal.kinematics.error_model.ErrorModel.apply` by default, a result's
+        robot) is checked in full.
         """
         twists = np.asarray(twists, dtype=float)
         if twists.shape != (self.n_joints, 6):
@@ -218,6 +220,9 @@ class Robot:
     def _moved(self, twists: np.ndarray, T_home: np.ndarray | None, fields: dict) -> Robot:
         """:meth:`with_twists` with ``checked=False``: a copy of this robot's fields (no constructor), its arrays
         read-only as the constructor leaves them."""
+        unknown = set(fields) - (set(self.__dataclass_fields__) - {"joints"})
+        if unknown:     # (``joints``: the checked copy's replace() refuses it twice given, too)
+            raise TypeError(f"Robot.with_twists: fields it cannot set: {sorted(unknown)}")
         T = self.T_home if T_home is None else np.array(T_home, dtype=float)
         if T.shape != (4, 4) or not (np.all(np.isfinite(twists)) and np.all(np.isfinite(T))):
             raise InputError(f"robot {self.name!r}: twists or home pose with NaN or inf (or a home pose not 4 x 4)")
@@ -230,9 +235,6 @@ class Robot:
             t.setflags(write=False)
             joint.__dict__["twist"] = t
             joints.append(joint)
-        unknown = set(fields) - set(self.__dataclass_fields__)
-        if unknown:
-            raise TypeError(f"Robot.with_twists: unknown fields {sorted(unknown)}")
         out = object.__new__(Robot)
         out.__dict__.update(self.__dict__)
         out.__dict__.update(fields, joints=tuple(joints), T_home=T)
