@@ -401,8 +401,10 @@ def test_the_solve_state_is_a_field_that_is_neither_saved_nor_pickled(tmp_path):
     graph.add(gtsam.PriorFactorVector(key, np.ones(2), gtsam.noiseModel.Isotropic.Sigma(2, 0.5)))
     values.insert(key, np.zeros(2))
     state = SolveState(graph, values, image_factors={0: "img0"})
-    res = replace(_result(), solve_state=state)
+    res = _result()
+    res.solve_state = state
     assert res.in_process_attachments() == ["solve_state"] and "solve_state" not in repr(res)
+    assert replace(res, message="a copy").solve_state is None       # a copy does not share the original's graph
     lin = state.linearized()
     assert state.linearized() is lin and lin.size() == 1
     A, b = lin.jacobian()

@@ -154,7 +154,9 @@ class CalibrationResult:
             of ``robot_nominal``; ``free_twists`` for the twists themselves: the staged method, a graph with
             ``poe``), None without a robot; :attr:`model_values` (``metrics["model"]``) holds its physical values.
         solve_state: the factor graph at the solution (:class:`~fgcal.records.solve_state.SolveState`) for later
-            in-process work (the noise estimate, one-step folds), set by a graph solver; not saved, not pickled.
+            in-process work (the noise estimate, one-step folds), set by a graph solver once the result is made;
+            not saved, not pickled, and not carried by ``dataclasses.replace`` (a copy starts without it: the
+            state is of the original's solution).
     """
 
     method: str
@@ -185,7 +187,7 @@ class CalibrationResult:
     replay: Any = field(default=None, repr=False, compare=False)
     kind: Kind | None = None
     error_model: ErrorModel | None = None
-    solve_state: SolveState | None = field(default=None, repr=False, compare=False)
+    solve_state: SolveState | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.setup is not None:

@@ -77,7 +77,7 @@ def keep(result: CalibrationResult, graph: gtsam.NonlinearFactorGraph, values: g
     """Keep a solver's graph and solution on its result (:attr:`~CalibrationResult.solve_state`, not saved) for
     :func:`group_statistics` (``tracker``: the measurement type of a tracker graph; ``row_groups``: graph factor
     index -> the noise group of each of its rows, for reprojection factors whose corners are in several groups), in
-    place of a state kept before. A solver that builds its result with its state passes ``solve_state=`` instead."""
+    place of a state kept before. A solver with a state of its own sets ``result.solve_state`` instead."""
     result.solve_state = SolveState(graph, values, tracker, row_groups)
 
 

@@ -470,8 +470,7 @@ def hand_eye_refit(result: CalibrationResult, data: CheckData, hyp: Hypothesis, 
                   parameter_values=np.array(result.parameter_values, float, copy=True),
                   parameter_sigmas=np.array(result.parameter_sigmas, float, copy=True),
                   correlation=None if result.correlation is None else np.array(result.correlation, copy=True),
-                  message=f"hand-eye refit of {name} from a drift check ({fit.text})",
-                  solve_state=None)     # the kept graph is of the transforms before the refit
+                  message=f"hand-eye refit of {name} from a drift check ({fit.text})")
     idx = [out.parameter_names.index(f"{name}.{c}") for c in ("rx_rad", "ry_rad", "rz_rad", "x_m", "y_m", "z_m")
            if f"{name}.{c}" in out.parameter_names]
     sig = np.sqrt(np.clip(np.diag(fit.covariance), 0, None))

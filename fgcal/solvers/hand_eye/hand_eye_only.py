@@ -496,8 +496,8 @@ def _solve_graph_once(p: HandEyeProblem, loss: str, loss_k: float, max_iteration
         timings={"total": time.perf_counter() - t0},
         options={"loss": loss, "loss_k": loss_k, "max_iterations": max_iterations, "handeye_method": method,
                  "estimate_intrinsics": sig_k is not None, "tool_pose_prior": "declared",
-                 "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad},
-        solve_state=state)
+                 "tool_sigma_m": p.tool_sigma_m, "tool_sigma_rad": p.tool_sigma_rad})
+    res.solve_state = state
     scale = estimated_scale_metrics(res, n_markers=len({int(m) for i in used for m in p.marker_ids[i]
                                                         if m >= MARKER_CORNER_ID_BASE}) // 4)
     if scale is not None:
