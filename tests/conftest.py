@@ -43,6 +43,49 @@ def ur5():
     return load_robot(REPO / "configs" / "robots" / "ur5.yaml")
 
 
+_QUICK_PNG: list[bytes] = []
+
+
+def quick_savefig(fig, fname, *args, **kwargs) -> None:  # noqa: ANN001, ARG001 - Figure.savefig's signature
+    """``Figure.savefig`` without the drawing: the figure's artists are built as before (every plotting function
+    runs on the test's data), but constrained layout and rasterisation, ~3/4 of a report's figure time, are left
+    out; the file gets one small real PNG (drawn once per process). Only for tests that do not look at the images:
+    tests/test_report.py and tests/test_report_tracker.py keep drawing every figure of each report kind."""
+    if not _QUICK_PNG:
+        import io
+
+        from matplotlib.figure import Figure
+
+        small = Figure(figsize=(2, 1), dpi=100)
+        small.add_subplot().set_title("fgcal test figure")
+        buf = io.BytesIO()
+        _REAL_SAVEFIG[0](small, buf, format="png")
+        _QUICK_PNG.append(buf.getvalue())
+    if hasattr(fname, "write"):
+        fname.write(_QUICK_PNG[0])
+    else:
+        Path(fname).write_bytes(_QUICK_PNG[0])
+
+
+_REAL_SAVEFIG: list = []
+
+
+def use_quick_figures(mp: pytest.MonkeyPatch) -> None:
+    """Patch :func:`quick_savefig` in with ``mp`` (a test's monkeypatch, or ``pytest.MonkeyPatch.context()`` in a
+    module-scoped fixture)."""
+    from matplotlib.figure import Figure
+
+    if not _REAL_SAVEFIG:
+        _REAL_SAVEFIG.append(Figure.savefig)
+    mp.setattr(Figure, "savefig", quick_savefig)
+
+
+@pytest.fixture
+def quick_figures(monkeypatch):
+    """Report and plan figures built but not drawn in this test (:func:`quick_savefig`)."""
+    use_quick_figures(monkeypatch)
+
+
 #: what may appear in the checkout while the suite runs (the wheel build of tests/test_install.py, caches)
 _BUILD_ARTIFACTS = {"build", "dist", "fgcal.egg-info", ".pytest_cache", ".ruff_cache", ".venv", ".fgcal-cache"}
 

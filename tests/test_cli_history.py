@@ -41,7 +41,7 @@ def test_solve_adds_to_the_history_and_list_show_it(cell, capsys):
     assert "#2   2020-01-01T00:00:00Z" in out and "* #1" in out       # the older date is not in force
 
 
-def test_plan_check_simulate_check_and_report(cell, capsys):
+def test_plan_check_simulate_check_and_report(cell, capsys, quick_figures):
     tmp, db = cell
     plan = tmp / "plan"
     assert main(["plan", "--check", "cell-1/ur5", "--db", str(db), "-n", "6", "--candidates", "150", "--min-markers",

@@ -29,7 +29,7 @@ def test_every_subcommand_has_help(capsys):
         assert "usage: fgcal" in capsys.readouterr().out
 
 
-def test_simulate_detect_solve_on_rendered_images(rendered, tmp_path, capsys):
+def test_simulate_detect_solve_on_rendered_images(rendered, tmp_path, capsys, quick_figures):
     assert (rendered / "images").is_dir() and len(list((rendered / "calibration").glob("*.png"))) == 20
     assert main(["detect", str(rendered), "--against-truth", "--workers", "2"]) == 0
     out = capsys.readouterr().out

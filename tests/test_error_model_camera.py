@@ -79,7 +79,8 @@ def camera_dataset(tmp_path_factory):
     return simulate(cfg, tmp_path_factory.mktemp("cam") / "ds")
 
 
-def test_cli_camera_select_model_solve_auto_and_report(camera_dataset, tmp_path, monkeypatch, capsys):
+def test_cli_camera_select_model_solve_auto_and_report(camera_dataset, tmp_path, monkeypatch, capsys,
+                                                        quick_figures):
     import functools
 
     import fgcal.solvers.camera.camera_model_selection as cms

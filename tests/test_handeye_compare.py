@@ -36,7 +36,7 @@ def test_opencv_closed_forms_recover_both_setups(setup_name, method):
     assert np.abs(other.T_cam_target(inv_se3(T_bt), U2, V2) - T_ct).max() < 1e-6
 
 
-def test_compare_cli_on_hand_eye_only_data(tmp_path, capsys):
+def test_compare_cli_on_hand_eye_only_data(tmp_path, capsys, quick_figures):
     setup = "eye-in-hand"       # both setups' OpenCV conventions are checked above
     root, _ = make_dataset(tmp_path / "ds", setup, m=18)
     out = tmp_path / "rep"

@@ -15,7 +15,7 @@ from fgcal.plan.design import _gains, criterion_value, select
 from fgcal.plan.information import information_factors, parameter_model, pose_information
 from fgcal.plan.tour import joint_space_tour, tour_length
 from fgcal.testing import numerical_jacobian
-from tests.conftest import REPO
+from tests.conftest import REPO, use_quick_figures
 from tests.scenes import Q_CENTER, Q_SPREAD, small_scene
 
 SIM_CONFIG = REPO / "configs" / "sim" / "paper_ur5_ram.yaml"
@@ -244,7 +244,7 @@ def test_bad_requests_say_what_to_change():
         replace(cell, noise_model="magic")
 
 
-def test_cli_plan_target_and_existing(tmp_path):
+def test_cli_plan_target_and_existing(tmp_path, monkeypatch):
     from fgcal.cli.main import main
     from fgcal.sim.simulate import load_sim_config, simulate
 
@@ -258,6 +258,7 @@ def test_cli_plan_target_and_existing(tmp_path):
 
     with open(out / "poses.csv", encoding="utf-8") as f:   # the config's min_markers (4) is honoured
         assert all(int(r["markers_in_view"]) >= 4 for r in csv.DictReader(f))
+    use_quick_figures(monkeypatch)      # the figure was drawn and checked above: the next plans build theirs only
     assert main(["plan", str(SIM_CONFIG), "-n", "6", "--out", str(out)]) == 1            # no --force
     assert main(["plan", str(SIM_CONFIG), "--target-mm", "2.0", "--candidates", "200", "--out", str(out),
                  "--force"]) == 0
@@ -275,7 +276,7 @@ def test_cli_plan_target_and_existing(tmp_path):
     assert main(["plan", str(SIM_CONFIG), "-n", "4", "--min-markers", "40", "--out", str(tmp_path / "x")]) == 1
 
 
-def test_simulate_renders_exactly_the_planned_poses(tmp_path):
+def test_simulate_renders_exactly_the_planned_poses(tmp_path, quick_figures):
     import fgcal
     from fgcal.cli.main import main
 

@@ -150,7 +150,7 @@ def test_write_report_refuses_to_overwrite_and_is_atomic(report, tmp_path, monke
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]          # no temp folder left behind
 
 
-def test_cli_compare_report_force_and_bad_input(tmp_path, capsys):
+def test_cli_compare_report_force_and_bad_input(tmp_path, capsys, quick_figures):
     ds = _dataset(tmp_path / "small", n_calibration=10, n_validation=4)
     out = tmp_path / "cmp"
     assert main(["compare", str(ds), "--out", str(out), "--no-learning-curve", "-q"]) == 0
@@ -180,7 +180,7 @@ def test_cli_bad_input_is_one_line_exit_1(argv, tmp_path, capsys):
     assert err.count("\n") == 1 and err.startswith("fgcal ")
 
 
-def test_tutorial_script_runs(tmp_path, capsys):
+def test_tutorial_script_runs(tmp_path, capsys, quick_figures):
     mod = runpy.run_path(str(REPO / "examples" / "compare.py"))
     folder = mod["main"](tmp_path)
     assert (folder / "report.html").is_file() and (tmp_path / "graph-convergence.png").is_file()

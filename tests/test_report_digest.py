@@ -65,7 +65,7 @@ def test_next_steps_name_the_folder_and_the_commands(saved):
     assert f"fgcal export {root / 'res'}" in text
 
 
-def test_fgcal_report_of_a_single_result_has_the_verdict_and_next_commands(saved, capsys):
+def test_fgcal_report_of_a_single_result_has_the_verdict_and_next_commands(saved, capsys, quick_figures):
     res, root = saved
     out = root / "report"
     assert main(["report", str(root / "res"), "--out", str(out), "-q"]) == 0

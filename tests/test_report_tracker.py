@@ -40,7 +40,8 @@ def synthetic(tmp_path_factory) -> Path:
 def small(tmp_path_factory) -> Path:
     """A 60-configuration set for the CLI tests: they test the command's wiring (output, exit codes, the interrupt),
     which does not need the 160 configurations whose numbers test_synthetic_tracker_report checks (each compare on
-    those cost ~10 s of CPU)."""
+    those cost ~10 s of CPU). Those tests and the real Series B report build their figures without drawing them
+    (tests.conftest.quick_figures: 3/4 of a compare's CPU here); test_synthetic_tracker_report draws every one."""
     return make_tracker_dataset(tmp_path_factory.mktemp("tracker-small") / "ds", m=60, repeats=5)
 
 
@@ -109,7 +110,7 @@ def test_synthetic_tracker_report(report):
         assert ys[-1] == pytest.approx(comp.runs[m].accuracy["tracker"]["position_mean_mm"])   # full set reused
 
 
-def test_cli_compare_tracker(small, tmp_path, capsys):
+def test_cli_compare_tracker(small, tmp_path, capsys, quick_figures):
     out = tmp_path / "cli-report"
     assert main(["compare", str(small), "--out", str(out), "--no-learning-curve", "--split-seed", "2"]) == 0
     text = capsys.readouterr().out
@@ -119,7 +120,7 @@ def test_cli_compare_tracker(small, tmp_path, capsys):
     assert main(["compare", str(small), "--out", str(out), "--no-learning-curve"]) == 1     # exists, no --force
 
 
-def test_cli_compare_interrupted_leaves_nothing(small, tmp_path, monkeypatch, capsys):
+def test_cli_compare_interrupted_leaves_nothing(small, tmp_path, monkeypatch, capsys, quick_figures):
     """Ctrl-C (KeyboardInterrupt) while the report folder is being written: exit 130, no report folder, no
     temp folder. The interrupt is raised right after the figures were written into the temp folder, so the
     test does not race a real signal against the writer (it used to, and lost under load)."""
@@ -144,7 +145,7 @@ def test_cli_compare_interrupted_leaves_nothing(small, tmp_path, monkeypatch, ca
 
 
 @pytest.mark.skipif(not SERIES_B.is_dir(), reason="shared IPA UR10 data (../shared) not present")
-def test_real_series_b_report(tmp_path):
+def test_real_series_b_report(tmp_path, quick_figures):
     from fgcal.io.importers.ipa_ur10 import import_ipa_series
 
     ds = load_dataset(import_ipa_series(SERIES_B, tmp_path / "b"))
