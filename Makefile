@@ -8,6 +8,8 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test lint clean
 
+# the pip upgrade stays: the venv's own pip (23.2, ensurepip) installs the project too, but slower (fresh clone,
+# 2026-12-25, load ~8: 70 s, against 3 s upgrade + 43 s install)
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
@@ -17,8 +19,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/fgcal demo
 
+# compileall first: with PYTHONDONTWRITEBYTECODE set (as in this machine's environment) every process of the suite (2 xdist workers, the
+# dask workers' fork servers, the CLI subprocesses) otherwise compiles fgcal's 45k lines again (0.3-2 s CPU each)
 test: $(STAMP)
 	$(BIN)/ruff check fgcal tests tools examples benchmarks studies
+	$(BIN)/python -m compileall -q -j 0 fgcal tests
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 lint: $(STAMP)
