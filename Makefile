@@ -19,8 +19,8 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/fgcal demo
 
-# compileall first: with PYTHONDONTWRITEBYTECODE set (as in this machine's environment) every process of the suite (2 xdist workers, the
-# dask workers' fork servers, the CLI subprocesses) otherwise compiles fgcal's 45k lines again (0.3-2 s CPU each)
+# compileall first: with PYTHONDONTWRITEBYTECODE set (as in this machine's environment) every process of the
+# suite (2 xdist workers, the dask fork servers, the CLI subprocesses) otherwise compiles fgcal's 45k lines again
 test: $(STAMP)
 	$(BIN)/ruff check fgcal tests tools examples benchmarks studies
 	$(BIN)/python -m compileall -q -j 0 fgcal tests
