@@ -100,20 +100,25 @@ def _nothing_written_into_the_checkout():
     assert not new, f"the suite wrote into the checkout {REPO}: {new[:10]}"
 
 
-#: Wall seconds per test file in a full run at load ~11 (2026-12-25, the lead's per-test log summed by file), the
-#: files over ~45 s. Only their ranking matters: with ``--dist loadfile`` one file runs on one worker, and xdist's
-#: default order (files with the most tests first) left heavy files with few tests (test_report_tracker,
-#: test_cli_pipeline, test_error_model_camera) to the end, where one worker ran them while the other idled. Heaviest
-#: file first (longest-processing-time scheduling) keeps both workers busy to the end. A file not listed keeps its
-#: collection order after these; a stale entry only costs balance, never coverage.
+#: Wall seconds per test file in a full run at load ~6 (2026-12-25 12:28-12:41 UTC, per-test durations summed by
+#: file; the files that take the quick_figures fixture since then scaled by their measured CPU), the files over ~15 s.
+#: Only their ranking matters: with ``--dist loadfile`` one file runs on one worker, and xdist's default order (files
+#: with the most tests first) left heavy files with few tests (test_report_tracker, test_cli_pipeline,
+#: test_error_model_camera) to the end, where one worker ran them while the other idled. Heaviest file first
+#: (longest-processing-time scheduling) keeps both workers busy to the end. A file not listed keeps its collection
+#: order after these; a stale entry only costs balance, never coverage. Refresh from a full run's durations
+#: (docs/testing.md).
 FILE_COST_S = {
-    "test_report_tracker.py": 444, "test_cli_pipeline.py": 265, "test_parallel.py": 258, "test_sim_effects.py": 204,
-    "test_report.py": 182, "test_plan.py": 166, "test_trust.py": 142, "test_rosbag_import.py": 115,
-    "test_fuzz.py": 112, "test_error_model_camera.py": 111, "test_outliers.py": 93, "test_solve_end_to_end.py": 93,
-    "test_identify_runaway.py": 82, "test_tracker_choices.py": 65, "test_eye_in_hand_render.py": 61,
-    "test_camera_models.py": 61, "test_verdict.py": 55, "test_board_detect.py": 53, "test_handeye_only.py": 53,
-    "test_cli_history.py": 52, "test_install.py": 51, "test_hand_eye_cv.py": 51, "test_intrinsics_rejection.py": 46,
-    "test_input_surfaces.py": 45,
+    "test_cli_pipeline.py": 98, "test_parallel.py": 92, "test_report_tracker.py": 76, "test_solve_end_to_end.py": 54,
+    "test_fuzz.py": 53, "test_outliers.py": 51, "test_report.py": 47, "test_error_model_camera.py": 47,
+    "test_camera_models.py": 43, "test_rosbag_import.py": 42, "test_plan.py": 38, "test_trust.py": 35,
+    "test_handeye_compare.py": 31, "test_intrinsics_rejection.py": 29, "test_identify.py": 28,
+    "test_tracker_choices.py": 27, "test_drift.py": 26, "test_hand_eye_cv.py": 25, "test_eye_in_hand_render.py": 24,
+    "test_refit_cv.py": 23, "test_ical_positioner.py": 22, "test_handeye_only.py": 21, "test_board_detect.py": 21,
+    "test_charuco_both.py": 21, "test_sim_effects.py": 20, "test_cli_history.py": 19, "test_report_digest.py": 19,
+    "test_boards_solve.py": 19, "test_input_surfaces.py": 18, "test_outputs.py": 17, "test_model_selection.py": 17,
+    "test_deploy_exports.py": 17, "test_layers.py": 17, "test_robot.py": 16, "test_install.py": 16,
+    "test_noise.py": 15,
 }
 
 
