@@ -204,6 +204,12 @@ def test_a_failing_task_is_named_and_keeps_its_class(client, where: str):
         parallel.map_tasks(square, [1, 2, 3], ["a", "b"], shared=(0,), client=c)
 
 
+def test_the_local_cluster_keeps_every_broadcast_copy(client):
+    """dask's active memory manager would drop all but one copy of the broadcast inputs within 2 s: a worker that
+    died holding the last one would take them along (its task then cancelled, not run again)."""
+    assert client.amm.running() is False
+
+
 def test_a_worker_that_dies_has_its_task_run_again(client, tmp_path: Path):
     marker = tmp_path / "died"
     assert parallel.run_tasks(die_once, [0, 1, 2], ["a", "b", "c"], shared=(str(marker),), client=client) == \

@@ -72,6 +72,13 @@ QUIET_WORKERS = {"distributed.worker.profile.enabled": False, "distributed.admin
 #: periodic pass over the workers' queues then only costs the scheduler's event loop time).
 NO_TASK_AHEAD = {"distributed.scheduler.worker-saturation": 1.0, "distributed.scheduler.work-stealing": False}
 
+#: No active memory manager on fgcal's LocalCluster scheduler: its default policy (ReduceReplicas, every 2 s) drops
+#: all but one copy of the inputs :func:`_run_on` broadcasts to every worker (measured: 2 replicas -> 1 after 2 s,
+#: distributed 2026.11.0); when the worker holding the last copy dies, the scattered data cannot be recomputed and
+#: every task that needs it is cancelled ("already forgotten") instead of run again on another worker — the
+#: occasional failure of tests/test_parallel.py::test_a_worker_that_dies_has_its_task_run_again.
+KEEP_BROADCAST_COPIES = {"distributed.scheduler.active-memory-manager.start": False}
+
 
 class TaskError(FgcalError):
     """A task failed with an exception that cannot carry the task's name itself (or its worker died)."""
@@ -192,7 +199,7 @@ def cluster(workers: int = 1, scheduler: str | None = None, timeout_s: float = 2
         env = {**env, **_path_environment()}
     saved = {v: os.environ.get(v) for v in env}
     with dask.config.set({"distributed.nanny.pre-spawn-environ": {**pre, **env}, **QUIET_WORKERS, **NO_TASK_AHEAD,
-                          "distributed.worker.multiprocessing-method": method}), \
+                          **KEEP_BROADCAST_COPIES, "distributed.worker.multiprocessing-method": method}), \
             tempfile.TemporaryDirectory(prefix="fgcal-dask-") as scratch, _restored(saved):
         local = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
                              silence_logs=logging.ERROR, local_directory=scratch, env=env,
