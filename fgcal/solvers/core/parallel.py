@@ -643,10 +643,10 @@ def _values(outcomes: Sequence[TaskOutcome]) -> list[Any]:
 
 
 def detach(result: Any) -> Any:
-    """A :class:`~fgcal.records.result.CalibrationResult` without what it keeps for later in-process work (every
-    private non-field attribute a solver attached: the GTSAM graph for the noise estimate, a deferred covariance,
-    the outlier refit's robust start), in place. Pickling drops them anyway (``CalibrationResult.__getstate__``);
-    detach also frees them in this process."""
+    """A :class:`~fgcal.records.result.CalibrationResult` without what it keeps for later in-process work (its
+    ``solve_state``: the GTSAM graph for the noise estimate, a deferred covariance, the outlier refit's robust start;
+    and any private attribute code attached), in place. Pickling drops them anyway
+    (``CalibrationResult.__getstate__``); detach also frees them in this process."""
     for name in result.in_process_attachments():
         setattr(result, name, None)
     return result
