@@ -252,6 +252,8 @@ def test_real_graph_and_staged_on_held_out_sweeps(real_ds):
     for method in ("graph", "staged"):
         res = fgcal.solve(real_ds, method=method)
         assert res.converged, (method, res.status)
+        whats = [c.what for c in res.choices]
+        assert len(whats) == len(set(whats)), whats     # each choice once (the model was listed twice for frames)
         v = res.metrics["validation"]
         assert v["n"] == 48 and res.metrics["n_calibration"] == 157
         assert v["position_mean_mm"] <= 1.02 * nominal["position_mean_mm"], (method, v, nominal)

@@ -432,7 +432,7 @@ def decide(robot: Robot, Q: np.ndarray, M: np.ndarray, pose_id: np.ndarray, kind
                               loss, loss_k, init, blocked_joints)
     rows = [r.to_dict() for r in sel.selection.rows]     # the working form of the choices' tables
     n_models = len({r["model"] for r in rows})
-    if model is None and not any(c.what == "harmonics" for c in out.choices):
+    if model is None and not any(c.what == "model" for c in out.choices):     # _with_harmonics records it first
         models = rows[:n_models]
         chosen = next(r for r in models if r["model"] == out.model)
         out.choices.append(_choice("model", models, [r["model"] for r in models], chosen))
