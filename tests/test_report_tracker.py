@@ -118,6 +118,9 @@ def test_cli_compare_tracker(small, tmp_path, capsys, quick_figures):
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["learning_curve"] is None and "seed 2" in summary["info"]["split"]
     assert main(["compare", str(small), "--out", str(out), "--no-learning-curve"]) == 1     # exists, no --force
+    # a saved tracker result renders again (its residuals are position / orientation errors, not pixels)
+    assert main(["report", str(out / "results" / "graph"), "--out", str(tmp_path / "again")]) == 0
+    assert "CALIBRATED" in (tmp_path / "again" / "report.md").read_text(encoding="utf-8")
 
 
 def test_cli_compare_interrupted_leaves_nothing(small, tmp_path, monkeypatch, capsys, quick_figures):

@@ -157,9 +157,10 @@ def plot_per_axis(comp: Comparison, path: Path) -> bool:
 
 
 def plot_reprojection(comp: Comparison, path: Path) -> bool:
-    """Histogram of per-corner reprojection residual lengths [px] per method."""
+    """Histogram of per-corner reprojection residual lengths [px] per method (methods with pixel residuals: a
+    tracker result's are position / orientation errors)."""
     data = {m: r.result.residuals.norm for m, r in comp.runs.items()
-            if r.result.residuals is not None and len(r.result.residuals.du)}
+            if r.result.residuals is not None and r.result.residuals.unit == "px" and len(r.result.residuals.du)}
     if not data:
         return False
     hi = max(float(np.percentile(v, 99.5)) for v in data.values())
