@@ -188,6 +188,19 @@ def test_plausibility_passes_a_calibrated_robot_and_fails_another_robot(cell, cl
     assert tolerant.status == "pass"
 
 
+def test_plausibility_and_scale_skip_with_the_reason_when_the_poses_cannot_register():
+    ur10 = load_robot(REPO / "configs" / "robots" / "ur10.yaml")
+    few = trust.plausibility(ur10, ur10, np.zeros((3, 6)))[0]
+    assert few.status == "skip" and "too few configurations (3 < 4)" in few.summary
+    Q = np.zeros((20, 6))
+    Q[:, 1:3] = [-1.2, 1.1]
+    Q[:, 0] = np.linspace(-1.0, 1.0, 20)     # the tool turns about the base z axis only (as a tracker series that
+    for check in (trust.plausibility(ur10, ur10, Q)[0],     # holds the tool orientation): no registration
+                  trust.kinematic_scale(ur10, ur10, Q, None, "")):
+        assert check.status == "skip" and "registration to the nominal robot failed" in check.summary, check
+        assert "about one axis" in check.summary
+
+
 def test_a_refuted_lens_model_fails_and_an_unrefuted_one_passes():
     assert trust.lens_model("").status == "pass"
     c = trust.lens_model("pinhole-radtan kept: the calibration images are predicted 13x better by fisheye")

@@ -288,24 +288,25 @@ class KinematicChange:
     reach_m: float
 
 
-def kinematic_change(nominal: Any, calibrated: Any, Q: np.ndarray) -> KinematicChange | None:
+def kinematic_change(nominal: Any, calibrated: Any, Q: np.ndarray) -> KinematicChange | str:
     """The change between two robots' forward kinematics at the configurations ``Q``, free of the gauge.
 
     No camera or tracker measurement fixes where the base frame is or where on the flange the tool frame sits,
     so the calibrated robot is first registered to the nominal one (``FK_nom ≈ G · FK_cal · H``, rigid G, H);
     what is left is the kinematic change the calibration made. A similarity on the registered tool positions
-    gives its uniform scale. None with fewer than 4 configurations.
+    gives its uniform scale. Returns why not (a text) with fewer than 4 configurations or when the registration
+    fails (e.g. tool orientations all about one axis: a laser-tracker series that holds the tool orientation).
     """
     from fgcal.solvers.core.handeye import handeye_eye_to_hand
 
     if len(Q) < 4:
-        return None
+        return f"too few configurations ({len(Q)} < 4)"
     A = calibrated.fk(calibrated.effective_joints(Q)) if hasattr(calibrated, "effective_joints") else calibrated.fk(Q)
     B = nominal.fk(Q)
     try:
         G, H_inv, _ = handeye_eye_to_hand(B, A, refine=True, sigma_position_m=1e-4, sigma_rotation_rad=1e-4)
-    except Exception:   # noqa: BLE001 - a degenerate motion: nothing to register
-        return None
+    except Exception as exc:   # noqa: BLE001 - e.g. a degenerate motion: nothing to register
+        return f"the base / tool registration to the nominal robot failed on these poses ({str(exc).splitlines()[0]})"
     H = np.linalg.inv(H_inv)
     pred = G @ A @ H
     d = np.linalg.norm(pred[:, :3, 3] - B[:, :3, 3], axis=1)
@@ -324,8 +325,8 @@ def plausibility(nominal: Any, calibrated: Any, Q: np.ndarray, tolerance: Mappin
     defaults (max(PLAUSIBLE_POSITION_MM, PLAUSIBLE_REACH_FRACTION x reach), PLAUSIBLE_SCALE).
     """
     ch = kinematic_change(nominal, calibrated, np.asarray(Q, float))
-    if ch is None:
-        return [Check("plausibility", SKIP, "too few configurations to compare with the nominal robot")]
+    if isinstance(ch, str):
+        return [Check("plausibility", SKIP, f"not compared with the nominal robot: {ch}")]
     tol = dict(tolerance or {})
     pos_tol = float(tol.get("position_mm", max(PLAUSIBLE_POSITION_MM, PLAUSIBLE_REACH_FRACTION * 1e3 * ch.reach_m)))
     name = getattr(nominal, "name", "the nominal robot")
@@ -350,8 +351,8 @@ def kinematic_scale(nominal: Any, calibrated: Any, Q: np.ndarray, tolerance: Map
     """The uniform scale of the calibrated tool positions against the nominal robot's (measurements in metres,
     e.g. a tracker: a scale beyond PLAUSIBLE_SCALE means a wrong length unit or robot file)."""
     ch = kinematic_change(nominal, calibrated, np.asarray(Q, float))
-    if ch is None:
-        return Check("scale", SKIP, "too few configurations")
+    if isinstance(ch, str):
+        return Check("scale", SKIP, f"not measured: {ch}")
     tol = float(dict(tolerance or {}).get("scale", PLAUSIBLE_SCALE))
     name = getattr(nominal, "name", "the nominal robot")
     summary = f"uniform scale of the calibrated robot against nominal {name}: {ch.scale:.4f} (tolerance ±{tol:g})"
