@@ -196,3 +196,17 @@ def test_good_robot_file_and_inline_mapping(tmp_path):
     assert robot.n_joints == 2 and robot.joints[1].limits == (-2 * np.pi, 2 * np.pi)
     inline = load_robot(yaml.safe_load(ROBOT_OK))
     np.testing.assert_array_equal(inline.twists, robot.twists)
+
+
+def test_effective_joints_take_the_callers_torque_of_the_same_mass_model():
+    from fgcal.kinematics.gravity import gravity_torque
+    from fgcal.sim.robots import compliant_robot
+    from tests.conftest import REPO
+
+    rng = np.random.default_rng(4)
+    robot = compliant_robot(load_robot(REPO / "configs" / "robots" / "ur10.yaml"), rng)
+    Q = random_configurations(robot, 5, rng)
+    tau = gravity_torque(robot.mass_model, Q)
+    assert np.array_equal(robot.effective_joints(Q, tau), robot.effective_joints(Q))
+    assert np.array_equal(robot.effective_joints(Q[0], tau[0]), robot.effective_joints(Q[0]))
+    assert not np.allclose(robot.effective_joints(Q, 2 * tau), robot.effective_joints(Q))    # the torque is used

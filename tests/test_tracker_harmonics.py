@@ -62,6 +62,40 @@ def test_with_pairs_adds_to_a_product_term():
     assert with_pairs(m, tuple(sorted(set(m.pairs) | {(2, 17)}))).name == "dh+compliance[2,3]+periodic[1k1,1k2,3k17]"
 
 
+def _direct_scan(system, Q: np.ndarray, joints, kmin: int, kmax: int,  # noqa: ANN001 - a _System
+                 rows: np.ndarray | None = None) -> list[tuple[float, int, int]]:
+    """The reference for :meth:`_System.scan_folds`: [(decrease, joint, k)] of adding sin / cos(k q_j) to the
+    linearised cost of ``rows`` (None: all), best first, formed directly on those rows."""
+    from fgcal.kinematics.error_model import PRIOR_SIGMAS
+
+    sel = np.ones(len(Q), bool) if rows is None else rows
+    H, g = system.normal(rows)
+    Hp = np.linalg.pinv(H, rcond=1e-12)
+    Hg = Hp @ g
+    m, d = int(sel.sum()), system.d
+    A = system.A[np.repeat(sel, d)].reshape(m, d, -1)
+    e = system.e[np.repeat(sel, d)].reshape(m, d)
+    ks = np.arange(kmin, kmax + 1)
+    pt = 1.0 / PRIOR_SIGMAS["periodic_rad"] ** 2
+    out = []
+    for j in joints:
+        col = system.Jq[sel][:, :, j]                                    # (m, d) ∂e/∂q_eff,j
+        B = np.concatenate([np.sin(np.outer(Q[sel, j], ks)), np.cos(np.outer(Q[sel, j], ks))], axis=1)  # (m, 2K)
+        C = np.einsum("md,mdp->mp", col, A).T @ B                        # (p', 2K) Aᵀ Jt
+        cc = np.einsum("md,md->m", col, col)
+        b = np.einsum("md,md->m", col, e) @ B - C.T @ Hg                 # (2K,)
+        Z = Hp @ C
+        K = len(ks)
+        s, c = B[:, :K], B[:, K:]
+        S11 = cc @ (s * s) + pt - np.einsum("pk,pk->k", C[:, :K], Z[:, :K])
+        S22 = cc @ (c * c) + pt - np.einsum("pk,pk->k", C[:, K:], Z[:, K:])
+        S12 = cc @ (s * c) - np.einsum("pk,pk->k", C[:, :K], Z[:, K:])
+        b1, b2 = b[:K], b[K:]
+        dec = (S22 * b1**2 - 2 * S12 * b1 * b2 + S11 * b2**2) / (S11 * S22 - S12**2)
+        out += [(float(v), int(j), int(k)) for v, k in zip(dec, ks, strict=True)]
+    return sorted(out, reverse=True)
+
+
 def test_fold_scan_equals_the_per_rows_scan(k21, monkeypatch):
     """The scan of all rows and of every fold at once (block sums) picks what the direct scan of each row set
     picks, with the same decreases to 1e-8 relative (a 60-row render, harmonics 3..40)."""
@@ -77,7 +111,7 @@ def test_fold_scan_equals_the_per_rows_scan(k21, monkeypatch):
     splits, joints, ks = grouped_kfold(pid, 5, 0), tuple(range(6)), np.arange(3, 41)
     taken = {(0, 21)}
     fast = system.scan_folds(_FoldBasis(Q, joints, ks, splits), taken)
-    exact = [next(t for t in system.scan(Q, joints, 3, 40, rows) if t[1:] not in taken)
+    exact = [next(t for t in _direct_scan(system, Q, joints, 3, 40, rows) if t[1:] not in taken)
              for rows in [None] + [sp.calibration for sp in splits]]
     assert [t[1:] for t in fast] == [t[1:] for t in exact]
     assert len({t[1:] for t in exact[1:]}) > 1       # the folds do not all agree: the test sees each fold's sums

@@ -124,6 +124,10 @@ class RobustPhases:
     second: Any | None
     differs: bool = False
 
+    def outcomes(self) -> list[Any]:
+        """The outcomes of the phases that ran, in order (the last is where the solve ended)."""
+        return [out for out in (self.first, self.second) if out is not None]
+
 
 def robust_phases(start: Callable[[], Any], run: Callable[[Any, int, float], Any], resume: Callable[[Any], Any],
                   ended: Callable[[Any], tuple[int, bool]], max_iterations: int, relative_tolerance: float,

@@ -133,17 +133,19 @@ class Robot:
         """True when non-zero periodic joint errors are set."""
         return self.joint_periodic is not None and bool(np.any(self.joint_periodic != 0))
 
-    def effective_joints(self, q: np.ndarray) -> np.ndarray:
-        """Joint angles the kinematics see: ``q + c ⊙ τ(q) + Δq_periodic(q)`` (each term when set; same shape)."""
+    def effective_joints(self, q: np.ndarray, torque: np.ndarray | None = None) -> np.ndarray:
+        """Joint angles the kinematics see: ``q + c ⊙ τ(q) + Δq_periodic(q)`` (each term when set; same shape).
+        ``torque``: τ(q) of this robot's mass model when the caller has it (read only with a compliance)."""
         Q, single = self._check_q(q)
-        Q = self._effective(Q)
+        Q = self._effective(Q, None if torque is None else np.asarray(torque, float).reshape(Q.shape))
         return Q[0] if single else Q
 
-    def _effective(self, Q: np.ndarray) -> np.ndarray:
+    def _effective(self, Q: np.ndarray, torque: np.ndarray | None = None) -> np.ndarray:
         """:meth:`effective_joints` of joint values already checked by :meth:`_check_q` ((m, n))."""
         out = Q
         if self.has_compliance:
-            out = out + self.compliance[None] * gravity_torque(self.mass_model, Q)
+            tau = gravity_torque(self.mass_model, Q) if torque is None else torque
+            out = out + self.compliance[None] * tau
         if self.has_periodic:
             out = out + periodic_error(self.joint_periodic, Q)
         return out

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 
 import gtsam
@@ -44,7 +44,6 @@ from fgcal.io.dataset import Kind
 from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.gravity import MassModel, gravity_torque
 from fgcal.kinematics.lie import exp_se3, inv_se3, pose_parameters
-from fgcal.kinematics.periodic import periodic_error
 from fgcal.kinematics.robot import Robot
 from fgcal.kinematics.setup import MeasurementType, get_measurement_type
 from fgcal.metrics import (
@@ -244,7 +243,7 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
     # from a far start two phases (fgcal.factors.robust): the reweighted Jacobian, then the gradient-exact one
     phases = robust_phases(lambda: (Xb, Xt, cost_of(Xb, Xt)), lambda st, n, tol: gauss_newton(*st, n, tol),
                            lambda out: out[:3], lambda out: (out[4], out[3]), max_iterations, relative_tolerance)
-    ran = [out for out in (phases.first, phases.second) if out is not None]
+    ran = phases.outcomes()
     Xb, Xt, cost, converged, _ = ran[-1]
     return FrameFit(Xb, Xt, sum(out[4] for out in ran), cost, converged)
 
@@ -633,13 +632,14 @@ class HeldOutRows:
         return tau
 
     def effective_joints(self, robot: Robot) -> np.ndarray:
-        """``robot.effective_joints(Q)`` (the same sums as :meth:`Robot.effective_joints`), the torque cached."""
-        out = self.Q
-        if robot.has_compliance:
-            out = out + robot.compliance[None] * self._torque(robot.mass_model)
-        if robot.has_periodic:
-            out = out + periodic_error(robot.joint_periodic, self.Q)
-        return out
+        """``robot.effective_joints(Q)`` with the gravity torque of its mass model cached."""
+        return robot.effective_joints(self.Q, self._torque(robot.mass_model) if robot.has_compliance else None)
+
+    @classmethod
+    def of_splits(cls, Q: np.ndarray, measured: np.ndarray, kind: MeasurementType, splits: Sequence
+                  ) -> list[HeldOutRows]:
+        """One per split (a :class:`fgcal.solvers.core.model_selection.Split`): its validation rows."""
+        return [cls(Q[sp.validation], measured[sp.validation], kind) for sp in splits]
 
     def position_mm(self, robot: Robot, T_tracker_base: np.ndarray, T_tool_probe: np.ndarray) -> np.ndarray:
         """(m,) position errors [mm]: ``prediction_errors(robot, ...).position_mm`` of these rows."""

@@ -139,15 +139,10 @@ def _prior_weights(model: ErrorModel, robot: Robot, scale: float | None) -> np.n
     return 1.0 / model.prior_sigmas(robot, scale) if scale is not None else np.zeros(model.n_params)
 
 
-def held_out_rows(Q: np.ndarray, M: np.ndarray, kind: MeasurementType, splits: Sequence[Split]) -> list[HeldOutRows]:
-    """Each split's validation rows, evaluated for every candidate (:class:`HeldOutRows`)."""
-    return [HeldOutRows(Q[sp.validation], M[sp.validation], kind) for sp in splits]
-
-
 def _scores(fit: TrackerFit, system: FoldSystem, prior_w: np.ndarray, robot: Robot, splits: Sequence[Split],
             held_out: Sequence[HeldOutRows]) -> tuple[dict, list[np.ndarray]]:
     """Per split kind ``{mean_mm, se_mm, rms_mm, max_mm, folds_mm}`` (as select_model's rows) and the left-out
-    position errors [mm] of each split's validation rows (``held_out``: :func:`held_out_rows` of the splits)."""
+    position errors [mm] of each split's validation rows (``held_out``: :meth:`HeldOutRows.of_splits` of the splits)."""
     errs = []
     for k, rows in enumerate(held_out):
         f = system.step(fit, robot, prior_w, k)
@@ -212,7 +207,7 @@ def select_model_fast(robot: Robot, Q: np.ndarray, measured: np.ndarray, pose_id
         raise InputError("select_model_fast: a fixed prior scale needs exactly one entry in prior_scales")
     splits = grouped_kfold(pose_id, k, seed) + fold_splits(Q, pose_id, blocked_joints, blocked_share,
                                                           robot.joint_names)
-    held_out = held_out_rows(Q, M, kind, splits)
+    held_out = HeldOutRows.of_splits(Q, M, kind, splits)
     w = whitening(kind, sigma_xyz, sigma_rot)
     if frames is None:
         ff = fit_frames(robot, Q, M, kind, sigma_xyz, sigma_rot, T_tracker_base0, T_tool_probe0, loss=loss,
@@ -515,7 +510,7 @@ def _decide_noise(out: TrackerDefaults, sel: TrackerSelection, robot: Robot, Q: 
     lin = fit.linearisation or linearise(fit.model, robot, fit.delta, fit.T_tracker_base, fit.T_tool_probe, Q, M,
                                          kind, w, loss, loss_k)
     per_kind, errs = _scores(fit, FoldSystem.of(lin, sel.splits), _prior_weights(fit.model, robot, c.prior_scale),
-                             robot, sel.splits, sel.held_out or held_out_rows(Q, M, kind, sel.splits))
+                             robot, sel.splits, sel.held_out or HeldOutRows.of_splits(Q, M, kind, sel.splits))
     cand = Candidate(fit, c.prior_scale, {**c.row, **per_kind}, errs)
     rows = [c.row, cand.row]
     _, chosen = pick(rows, key=lambda r: 0 if r is c.row else 1)

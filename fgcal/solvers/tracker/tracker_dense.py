@@ -66,17 +66,17 @@ def dense_lm(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
     converged, the linearisation at the solution or None)."""
     p = model.n_params
 
-    def cost_of(d, b, t):
-        e, _ = model_tracker_residual(model, robot, d, Q, b, t, M, kind, w, loss, loss_k)
+    def total(e: np.ndarray, d: np.ndarray) -> float:     # the cost of residuals e at δ = d, the prior included
         return float(e @ e + np.sum((prior_w * d) ** 2))
 
     def start() -> tuple:   # a phase's state: δ, both frames, the cost there and the cost linearised there (or None)
         if first is not None:
-            return delta, Xb, Xt, float(first.e @ first.e + np.sum((prior_w * delta) ** 2)), first
+            return delta, Xb, Xt, total(first.e, delta), first
         if near:            # the gradient-exact Jacobian from the start: linearised there at once
             lin = linearise(model, robot, delta, Xb, Xt, Q, M, kind, w, loss, loss_k)
-            return delta, Xb, Xt, float(lin.e @ lin.e + np.sum((prior_w * delta) ** 2)), lin
-        return delta, Xb, Xt, cost_of(delta, Xb, Xt), None
+            return delta, Xb, Xt, total(lin.e, delta), lin
+        e, _ = model_tracker_residual(model, robot, delta, Q, Xb, Xt, M, kind, w, loss, loss_k)
+        return delta, Xb, Xt, total(e, delta), None
 
     def damped_gn(delta, Xb, Xt, cost, lin, n, relative_tolerance=relative_tolerance):  # noqa: ANN001, ANN202
         lam, converged, iterations = 1e-4, False, 0
@@ -100,7 +100,7 @@ def dense_lm(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
                 # linearised at the trial point (its residuals give the cost): nearly every step is accepted, and
                 # the next iteration linearises there (a rejected step costs one Jacobian in vain)
                 trial = linearise(model, robot, d_n, b_n, t_n, Q, M, kind, w, loss, loss_k)
-                c = float(trial.e @ trial.e + np.sum((prior_w * d_n) ** 2))
+                c = total(trial.e, d_n)
                 if c <= cost:
                     lam = max(lam / 10, 1e-12)
                     break
@@ -122,7 +122,7 @@ def dense_lm(model: ErrorModel, robot: Robot, Q: np.ndarray, M: np.ndarray, kind
     phases = robust_phases(start, lambda st, n, tol: damped_gn(*st, n, tol), lambda out: (*out[:4], None),
                            lambda out: (out[6], out[5]), max_iterations, relative_tolerance,
                            near=near or first is not None)
-    ran = [out for out in (phases.first, phases.second) if out is not None]
+    ran = phases.outcomes()
     delta, Xb, Xt, cost, lin, converged, _ = ran[-1]
     return delta, Xb, Xt, sum(out[6] for out in ran), cost, converged, lin if phases.second is not None else None
 

@@ -90,37 +90,6 @@ class _System:
         g[: self.p] += self.pw**2 * self.delta
         return H, g
 
-    def scan(self, Q: np.ndarray, joints, kmin: int, kmax: int, rows: np.ndarray | None = None  # noqa: ANN001
-             ) -> list[tuple[float, int, int]]:
-        """[(decrease, joint, k)] of adding sin / cos(k q_j), best first (on ``rows`` only, if given)."""
-        sel = np.ones(len(Q), bool) if rows is None else rows
-        H, g = self.normal(rows)
-        Hp = np.linalg.pinv(H, rcond=1e-12)
-        Hg = Hp @ g
-        m, d = int(sel.sum()), self.d
-        A = self.A[np.repeat(sel, d)].reshape(m, d, -1)
-        e = self.e[np.repeat(sel, d)].reshape(m, d)
-        ks = np.arange(kmin, kmax + 1)
-        pt = 1.0 / PRIOR_SIGMAS["periodic_rad"] ** 2
-        out = []
-        for j in joints:
-            col = self.Jq[sel][:, :, j]                                      # (m, d) ∂e/∂q_eff,j
-            B = np.concatenate([np.sin(np.outer(Q[sel, j], ks)), np.cos(np.outer(Q[sel, j], ks))], axis=1)  # (m, 2K)
-            C = np.einsum("md,mdp->mp", col, A).T @ B                        # (p', 2K) Aᵀ Jt
-            cc = np.einsum("md,md->m", col, col)
-            b = np.einsum("md,md->m", col, e) @ B - C.T @ Hg                 # (2K,)
-            Z = Hp @ C
-            K = len(ks)
-            s, c = B[:, :K], B[:, K:]
-            S11 = cc @ (s * s) + pt - np.einsum("pk,pk->k", C[:, :K], Z[:, :K])
-            S22 = cc @ (c * c) + pt - np.einsum("pk,pk->k", C[:, K:], Z[:, K:])
-            S12 = cc @ (s * c) - np.einsum("pk,pk->k", C[:, :K], Z[:, K:])
-            b1, b2 = b[:K], b[K:]
-            det = S11 * S22 - S12**2
-            dec = (S22 * b1**2 - 2 * S12 * b1 * b2 + S11 * b2**2) / det
-            out += [(float(v), int(j), int(k)) for v, k in zip(dec, ks, strict=True)]
-        return sorted(out, reverse=True)
-
     def pair_terms(self, Q: np.ndarray, rows: np.ndarray, j: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Aᵀt (p', 2), tᵀt (2, 2), tᵀe (2,)) of the pair's two columns t = sin / cos(k q_j) ∂e/∂q_eff,j on ``rows``
         (bool), from the joint's per-row products (formed once per joint)."""
@@ -133,8 +102,10 @@ class _System:
         return colA[rows].T @ B, (B * cc[rows, None]).T @ B, B.T @ ce[rows]
 
     def scan_folds(self, basis: _FoldBasis, taken: set[tuple[int, int]]) -> list[tuple[float, int, int] | None]:
-        """:meth:`scan` on all rows and on each of ``basis.splits``' calibration rows at once: the best pair not
-        ``taken`` as (decrease, joint, k) of all rows, then of each split (None: every pair taken).
+        """The scan of the pairs sin / cos(k q_j) on all rows and on each of ``basis.splits``' calibration rows at
+        once: the best pair not ``taken`` as (decrease, joint, k) of all rows, then of each split (None: every pair
+        taken); the decrease is the cost's by the pair's Gauss–Newton step with the system's other columns
+        (tests/test_tracker_harmonics.py checks it against a direct scan of each row set).
 
         The pair's sums over rows (its cross terms with the system, its own terms) are formed per validation block
         once (the rows in block order, :class:`_FoldBasis`), all rows' as their sum and a split's calibration rows'
@@ -267,7 +238,7 @@ def forward_harmonics(fit: TrackerFit, robot: Robot, Q: np.ndarray, M: np.ndarra
     w = whitening(kind, sigma_xyz, sigma_rot)
     joints = tuple(i for i, jt in enumerate(robot.joints) if jt.type == "revolute")
     splits = grouped_kfold(pose_id, folds, seed)
-    held_out = [HeldOutRows(Q[sp.validation], M[sp.validation], kind) for sp in splits]
+    held_out = HeldOutRows.of_splits(Q, M, kind, splits)
     out = HarmonicSelection(fit.model.name, tuple(fit.model.pairs), [], fit)
     basis = _FoldBasis(Q, joints, np.arange(kmin, kmax + 1), splits)
     for step in range(int(max_pairs)):
