@@ -3,8 +3,33 @@ the default solves' fingerprints against a ``--save`` file of an earlier run."""
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
+import time
 from pathlib import Path
+
+
+def add_output_arguments(ap: argparse.ArgumentParser) -> None:
+    """``--out``, ``--save`` and ``--against`` (what :func:`finish` reads)."""
+    ap.add_argument("--out", type=Path, help="write the numbers as JSON")
+    ap.add_argument("--save", type=Path, help="write the default solves' fingerprints (JSON)")
+    ap.add_argument("--against", type=Path, help="compare the fingerprints with a --save file")
+
+
+def finish(args: argparse.Namespace, load0: tuple[float, float, float], rows: dict[str, dict], rows_key: str,
+           budget: float, held_out_key: str, unit: str, extra: dict | None = None, tail: str = "") -> None:
+    """The end of a budget benchmark: its JSON (the load before / after, ``args.repeats``, ``extra``, the budget, the
+    date and ``rows`` under ``rows_key``), the summary line of the ratios (``tail`` appended), :func:`write_outputs`
+    and, with ``--against``, :func:`check_against` on ``held_out_key`` [``unit``]."""
+    out = {"machine_load_start": load0, "machine_load_end": os.getloadavg(), "repeats": args.repeats,
+           **(extra or {}), "budget": budget, "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+           rows_key: rows}
+    print(f"load average {load0[0]:.1f} -> {out['machine_load_end'][0]:.1f}; ratios "
+          + ", ".join(f"{n} {r['ratio']:.2f}x" for n, r in rows.items()) + tail)
+    write_outputs(args.out, args.save, out, rows)
+    if args.against is not None:
+        check_against(args.against, rows, held_out_key, unit)
 
 
 def write_outputs(out_path: Path | None, save_path: Path | None, out: dict, rows: dict[str, dict]) -> None:

@@ -36,7 +36,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from benchmarks._budget_report import check_against, write_outputs  # noqa: E402
+from benchmarks._budget_report import add_output_arguments, finish  # noqa: E402
 
 REAL = REPO.parent / "shared" / "datasets" / "ical-charuco-static" / "test_set_charuco"
 #: the budget of issue 18: the default solve at most this many plain solves
@@ -107,9 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--real", type=Path, default=REAL, help="the ROS-I test_set_charuco folder")
     ap.add_argument("--render", action=argparse.BooleanOptionalAction, default=True, help="the rendered sets too")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", type=Path, help="write the numbers as JSON")
-    ap.add_argument("--save", type=Path, help="write the default solves' fingerprints (JSON)")
-    ap.add_argument("--against", type=Path, help="compare the fingerprints with a --save file")
+    add_output_arguments(ap)
     args = ap.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     load0 = os.getloadavg()
@@ -125,14 +123,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"(median of {args.repeats}) -> {r['ratio']:.2f}x (budget {BUDGET:g}x; fastest repeats "
                   f"{r['ratio_min']:.2f}x); "
                   f"{json.dumps(r['fingerprint'], default=str)}", flush=True)
-    out = {"machine_load_start": load0, "machine_load_end": os.getloadavg(), "repeats": args.repeats,
-           "budget": BUDGET, "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "sets": rows}
-    print(f"load average {load0[0]:.1f} -> {out['machine_load_end'][0]:.1f}; ratios "
-          + ", ".join(f"{n} {r['ratio']:.2f}x" for n, r in rows.items())
-          + "; fastest repeats " + ", ".join(f"{r['ratio_min']:.2f}x" for r in rows.values()))
-    write_outputs(args.out, args.save, out, rows)
-    if args.against is not None:
-        check_against(args.against, rows, "validation_px", "px")
+    finish(args, load0, rows, "sets", BUDGET, "validation_px", "px",
+           tail="; fastest repeats " + ", ".join(f"{r['ratio_min']:.2f}x" for r in rows.values()))
     return 0
 
 

@@ -36,7 +36,7 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from benchmarks._budget_report import check_against, write_outputs  # noqa: E402
+from benchmarks._budget_report import add_output_arguments, finish  # noqa: E402
 
 DATA = REPO.parent / "shared" / "datasets" / "ipa-ur10-lasertracker"
 #: the budget of issue 18: the default solve at most this many graph solves
@@ -92,9 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--warmup", action=argparse.BooleanOptionalAction, default=True,
                     help="an untimed default + graph solve per series first (one-time imports and caches)")
-    ap.add_argument("--out", type=Path, help="write the numbers as JSON")
-    ap.add_argument("--save", type=Path, help="write the default solves' fingerprints (JSON)")
-    ap.add_argument("--against", type=Path, help="compare the fingerprints with a --save file")
+    add_output_arguments(ap)
     args = ap.parse_args(argv)
     import fgcal
 
@@ -112,15 +110,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"(median of {args.repeats}) -> {r['ratio']:.2f}x (runs "
                   + ", ".join(f"{x:.2f}x" for x in r["ratios"]) + f"; budget {BUDGET:g}x); load "
                   f"{os.getloadavg()[0]:.1f}; {json.dumps(r['fingerprint'], default=str)}", flush=True)
-    out = {"machine_load_start": load0, "machine_load_end": os.getloadavg(), "repeats": args.repeats,
-           "warmup": args.warmup,
-           "budget": BUDGET, "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
-           "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "series": rows}
-    print(f"load average {load0[0]:.1f} -> {out['machine_load_end'][0]:.1f}; ratios "
-          + ", ".join(f"{n} {r['ratio']:.2f}x" for n, r in rows.items()))
-    write_outputs(args.out, args.save, out, rows)
-    if args.against is not None:
-        check_against(args.against, rows, "held_out_mm", "mm")
+    finish(args, load0, rows, "series", BUDGET, "held_out_mm", "mm",
+           {"warmup": args.warmup, "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS")})
     return 0
 
 
