@@ -16,11 +16,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# compileall first: with PYTHONDONTWRITEBYTECODE set (as in this machine's environment) every process (the
+# command, the dask fork server and workers; in the suite also its 2 xdist workers and CLI subprocesses) otherwise
+# compiles fgcal's 45k lines again on every run; an installed wheel has its bytecode from pip (docs/speed.md 27)
 demo: $(STAMP)
+	$(BIN)/python -m compileall -q -j 0 fgcal
 	$(BIN)/fgcal demo
 
-# compileall first: with PYTHONDONTWRITEBYTECODE set (as in this machine's environment) every process of the
-# suite (2 xdist workers, the dask fork servers, the CLI subprocesses) otherwise compiles fgcal's 45k lines again
 test: $(STAMP)
 	$(BIN)/ruff check fgcal tests tools examples benchmarks studies
 	$(BIN)/python -m compileall -q -j 0 fgcal tests

@@ -70,6 +70,16 @@ def _tree_cpu(pid: int, seen: dict[int, float]) -> None:
     seen.update((q, stats[q][1]) for q in tree if q in stats)
 
 
+def compile_sources() -> None:
+    """fgcal's bytecode, as an installed wheel has it (pip compiles at install; ``make demo`` / ``make test`` run
+    compileall): with PYTHONDONTWRITEBYTECODE set, as in this machine's environment, a checkout without it compiles
+    fgcal's sources again in every process of every run — in the command, the dask fork server and the workers'
+    later imports (``compare --workers 2``: the command's CPU 2.93 s without it, 1.57-1.79 s with it, AMD EPYC 2
+    cores, 2026-12-25, docs/speed.md section 27)."""
+    subprocess.run([sys.executable, "-m", "compileall", "-q", "-j", "0", str(REPO / "fgcal")], check=True,
+                   stdout=subprocess.DEVNULL)
+
+
 def timed(cmd: list[str], cwd: Path | None = None) -> dict:
     """Run ``cmd`` under /usr/bin/time -v: wall [s], user + system CPU [s], peak RSS [MB], return code.
 
@@ -266,6 +276,7 @@ def main() -> None:
     ap.add_argument("--ceres-python", default=sys.executable, help="a Python that imports pyceres (part ceres)")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-suite.json"))
     args = ap.parse_args()
+    compile_sources()
     path = Path(args.out)
     data = json.loads(path.read_text()) if path.is_file() else {"machine": machine(), "parts": {}}
     for name in args.parts:
