@@ -110,6 +110,25 @@ def test_synthetic_tracker_report(report):
         assert ys[-1] == pytest.approx(comp.runs[m].accuracy["tracker"]["position_mean_mm"])   # full set reused
 
 
+def _without_times(d):  # noqa: ANN001, ANN202 - summary.json without its run times
+    if isinstance(d, dict):
+        return {k: _without_times(v) for k, v in d.items() if not (k.endswith("_s") or k.startswith("timings"))}
+    return [_without_times(x) for x in d] if isinstance(d, list) else d
+
+
+def test_cli_compare_tracker_runs_its_learning_curve_on_the_workers(small, tmp_path, capsys, quick_figures):
+    """``--workers 2`` on a tracker dataset: the learning-curve points on a LocalCluster (before 2026-12-25 the
+    option started a fork server and ran every solve in the command), the same report as one worker."""
+    summaries = []
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        assert main(["compare", str(small), "--out", str(out), "--sizes", "10,20", "--workers", str(w)]) == 0
+        err = capsys.readouterr().err
+        assert ("2 of 2 learning curve tasks done on 2 workers" in err) == (w == 2), err
+        summaries.append(_without_times(json.loads((out / "summary.json").read_text(encoding="utf-8"))))
+    assert summaries[0] == summaries[1] and len(summaries[0]["learning_curve"]["rows"]) >= 4
+
+
 def test_cli_compare_tracker(small, tmp_path, capsys, quick_figures):
     out = tmp_path / "cli-report"
     assert main(["compare", str(small), "--out", str(out), "--no-learning-curve", "--split-seed", "2"]) == 0

@@ -20,6 +20,10 @@ HELP = ("Calibrate a dataset with the paper's staged pipeline and the joint fact
 WORKER_PRELOAD = ("fgcal.experiments.compare", "fgcal.solvers.camera.staged", "fgcal.solvers.camera.graph",
                   "fgcal.solvers.core.outliers")
 
+#: what the learning-curve tasks of a tracker dataset import (the workers, as they start, while this process runs
+#: the main solves; their fork server, started before the dataset was read, has the camera solvers' modules)
+TRACKER_PRELOAD = ("fgcal.experiments.tracker",)
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(worker_preload=WORKER_PRELOAD)
@@ -81,8 +85,11 @@ def run(args: argparse.Namespace) -> int:
     ds = fgcal.load_dataset(args.dataset)
     from fgcal.io.dataset import Kind
 
-    if ds.kind is Kind.TRACKER:
-        return run_tracker(args, ds, out, progress)
+    if ds.kind is Kind.TRACKER:     # its learning-curve points on --workers processes (or --scheduler's cluster)
+        from fgcal.cli.cluster import execution_for
+
+        with execution_for(args, preload=TRACKER_PRELOAD):
+            return run_tracker(args, ds, out, progress)
     if ds.kind is Kind.HAND_EYE:      # hand-eye only (tool poses): OpenCV's closed forms next to fgcal's
         from fgcal.cli.hand_eye_compare import run_hand_eye
 
