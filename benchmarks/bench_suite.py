@@ -19,7 +19,8 @@ replaces its entry under ``parts`` and the replaced run is kept under ``previous
   config, ``--default-solve-size`` calibration + validation configurations, 400 + 100: no detection), each in its
   own process under ``/usr/bin/time -v`` (CPU time, peak RSS), ``--repeat`` times each, alternating;
 * ``compare``: ``fgcal compare`` on the demo dataset (``datasets/ur5-ram-sim``, the demo's sizes), ``--workers 1``
-  then ``2``; the two reports must agree (summary.json without times).
+  and ``2``, ``--compare-repeat`` times each in ABBA order (speed-up: the ratio of the medians); every report must
+  agree (summary.json without times).
 
     .venv/bin/python benchmarks/bench_suite.py [--parts solve compare] [--out docs/benchmarks/bench-suite.json]
 """
@@ -30,6 +31,7 @@ import argparse
 import json
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -52,7 +54,45 @@ def machine() -> dict:
 
 
 def _tree_cpu(pid: int, seen: dict[int, float]) -> None:
-    """Add to ``seen`` (pid -> user + system CPU [s]) every process below ``pid`` as it is now (/proc)."""
+    """Add to ``seen`` (pid -> user + system CPU [s]) every process below ``pid`` as it is now (/proc).
+
+    The tree is walked through each thread's ``children`` file (0.3 ms a poll), not by reading every process's
+    ``stat`` (3.8 ms a poll of ~80 processes here, every 50 ms: 7 % of a core, taken from the run when it keeps
+    both cores busy, e.g. ``compare --workers 2`` and not ``--workers 1``); where the kernel has no ``children``
+    files, every process is read. Processes seen before stay in the tree (a worker whose parent has gone)."""
+    if not os.path.exists(f"/proc/{pid}/task/{pid}/children"):
+        return _tree_cpu_by_parents(pid, seen)
+    tree: set[int] = set()
+    todo = [pid, *seen]
+    while todo:
+        q = todo.pop()
+        if q in tree:
+            continue
+        tree.add(q)
+        try:
+            for task in os.listdir(f"/proc/{q}/task"):
+                with open(f"/proc/{q}/task/{task}/children") as fh:
+                    todo.extend(int(c) for c in fh.read().split())
+        except OSError:
+            continue
+    for q in tree:
+        cpu = _process_cpu(q)
+        if cpu is not None:
+            seen[q] = cpu
+
+
+def _process_cpu(pid: int) -> float | None:
+    """User + system CPU [s] of a process (None: gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            r = fh.read().rsplit(")", 1)[1].split()
+        return (int(r[11]) + int(r[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _tree_cpu_by_parents(pid: int, seen: dict[int, float]) -> None:
+    """:func:`_tree_cpu` from every process's parent (a kernel without ``children`` files)."""
     tick = os.sysconf("SC_CLK_TCK")
     stats = {}
     for d in (d for d in os.listdir("/proc") if d.isdigit()):
@@ -250,15 +290,20 @@ def part_compare(args: argparse.Namespace) -> list[dict]:
     rows, reports = [], []
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run([*FGCAL, "detect", str(demo), "-q"], check=False)   # the detection cache: not timed
-        for w in (1, 2):
-            out = Path(tmp) / f"r{w}"
-            row = timed([*FGCAL, "compare", str(demo), "--out", str(out), "--sizes", DEMO_SIZES, "--workers", str(w)])
-            row["workers"] = w
-            rows.append(row)
-            reports.append(_without_times(json.loads((out / "summary.json").read_text())))
-            print(f"compare workers {w}: {row['wall_s']:.1f} s", flush=True)
-    rows[-1]["identical_to_workers_1"] = reports[0] == reports[1]
-    rows[-1]["speedup"] = rows[0]["wall_s"] / rows[1]["wall_s"]
+        for k in range(args.compare_repeat):
+            for w in (1, 2) if k % 2 == 0 else (2, 1):     # ABBA: a drift of the machine's speed hits both
+                out = Path(tmp) / f"r{w}-{k}"
+                row = timed([*FGCAL, "compare", str(demo), "--out", str(out), "--sizes", DEMO_SIZES, "--workers",
+                             str(w)])
+                row.update(workers=w, repeat=k)
+                rows.append(row)
+                reports.append(_without_times(json.loads((out / "summary.json").read_text())))
+                print(f"compare workers {w}: {row['wall_s']:.1f} s", flush=True)
+    walls = {w: statistics.median(r["wall_s"] for r in rows if r["workers"] == w) for w in (1, 2)}
+    rows[-1]["identical_to_workers_1"] = all(r == reports[0] for r in reports)
+    rows[-1]["speedup"] = walls[1] / walls[2]      # the ratio of the medians over the repeats
+    print(f"compare: median {walls[1]:.2f} s on 1 worker, {walls[2]:.2f} s on 2: {walls[1] / walls[2]:.2f}x over "
+          f"{args.compare_repeat} runs each, reports identical: {rows[-1]['identical_to_workers_1']}", flush=True)
     return rows
 
 
@@ -272,6 +317,9 @@ def main() -> None:
     ap.add_argument("--default-solve-size", type=int, nargs=2, default=[400, 100], metavar=("N_CAL", "N_VAL"),
                     help="part default-solve: calibration and validation configurations")
     ap.add_argument("--repeat", type=int, default=2, help="part default-solve: runs of each variant")
+    ap.add_argument("--compare-repeat", type=int, default=4,
+                    help="part compare: runs of each worker count, in ABBA order; the speed-up is the ratio of the "
+                         "medians (this machine's speed drifts by up to 2x within minutes, docs/speed.md 27)")
     ap.add_argument("--pyceres-note", default="see docs/speed.md")
     ap.add_argument("--ceres-python", default=sys.executable, help="a Python that imports pyceres (part ceres)")
     ap.add_argument("--out", default=str(REPO / "docs" / "bench-suite.json"))
