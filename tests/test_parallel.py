@@ -444,3 +444,25 @@ def test_the_fork_server_s_environment_is_dask_s_without_importing_distributed()
             "a.get('OMP_NUM_THREADS'))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["True", "1"]
+
+
+def test_the_fork_server_s_environment_needs_dask_only_where_the_user_configured_it(tmp_path: Path):
+    """No DASK_* variable and no dask YAML folder: distributed's defaults without importing dask (the server starts
+    0.13 s sooner); a user's setting (a YAML file in DASK_CONFIG) is read through dask. The folders are dask's."""
+    import dask.config
+
+    dask_folders = [f for f in dask.config._get_paths() if os.path.isdir(f)]
+    assert sorted(f for f in parallel._dask_config_sources() if not f.startswith("DASK_")) == sorted(dask_folders)
+    code = ("import sys; from fgcal.solvers.core import parallel as p; a = p._pre_spawn_environ(); "
+            "print('dask' in sys.modules, a.get('OMP_NUM_THREADS'), a.get('FGCAL_TEST_VAR'))")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DASK_")}
+    env["HOME"] = str(tmp_path)     # no ~/.config/dask
+    if not any(f for f in dask_folders if not f.startswith(os.path.expanduser("~"))):    # e.g. no /etc/dask
+        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+        assert run.stdout.split() == ["False", "1", "None"]
+    (tmp_path / "dask").mkdir()
+    (tmp_path / "dask" / "nanny.yaml").write_text(
+        "distributed:\n  nanny:\n    pre-spawn-environ:\n      FGCAL_TEST_VAR: '7'\n", encoding="utf-8")
+    env["DASK_CONFIG"] = str(tmp_path / "dask")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert run.stdout.split() == ["True", "1", "7"]

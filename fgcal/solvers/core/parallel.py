@@ -298,11 +298,14 @@ def start_fork_server(preload: Sequence[str] = ()) -> bool:
 
 def _pre_spawn_environ() -> dict:
     """dask's ``distributed.nanny.pre-spawn-environ`` (the user's config over distributed's defaults) without
-    importing distributed (which adds its defaults to dask's config as it is imported)."""
-    import dask.config
-
+    importing distributed (which adds its defaults to dask's config as it is imported), and without importing dask
+    either where no configuration of the user's can change it (:func:`_dask_config_sources` finds none):
+    distributed's defaults then, 0.13 s sooner — the fork server that waits for this is what ``compare --workers
+    2``'s first task waits for (docs/speed.md section 27)."""
     key = "distributed.nanny.pre-spawn-environ"
     if "distributed" in sys.modules:
+        import dask.config
+
         return dict(dask.config.get(key, {}) or {})
     import importlib.util
 
@@ -310,12 +313,29 @@ def _pre_spawn_environ() -> dict:
 
     spec = importlib.util.find_spec("distributed")
     if spec is None or spec.origin is None:    # pragma: no cover - a dependency of fgcal
+        import dask.config
+
         return dict(dask.config.get(key, {}) or {})
     with open(os.path.join(os.path.dirname(spec.origin), "distributed.yaml"), encoding="utf-8") as f:
         # libyaml's loader where PyYAML has it: the same dict, 2 ms instead of 20-40 ms before the server can start
         defaults = yaml.load(f, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # noqa: S506 - a safe loader
-    return dict(dask.config.merge(defaults["distributed"]["nanny"]["pre-spawn-environ"] or {},
-                                  dask.config.get(key, {}) or {}))
+    defaults = defaults["distributed"]["nanny"]["pre-spawn-environ"] or {}
+    if "dask" not in sys.modules and not _dask_config_sources():
+        return dict(defaults)
+    import dask.config
+
+    return dict(dask.config.merge(defaults, dask.config.get(key, {}) or {}))
+
+
+def _dask_config_sources() -> list[str]:
+    """Where dask would find a configuration of the user's: the ``DASK_*`` environment variables and the folders
+    of dask's YAML files that exist (``dask.config._get_paths()``'s list, which a test compares with this one)."""
+    import site
+
+    folders = [os.getenv("DASK_ROOT_CONFIG", "/etc/dask"), os.path.join(sys.prefix, "etc", "dask"),
+               *[os.path.join(prefix, "etc", "dask") for prefix in site.PREFIXES],
+               os.path.join(os.path.expanduser("~"), ".config", "dask"), os.environ.get("DASK_CONFIG", "")]
+    return [k for k in os.environ if k.startswith("DASK_")] + [f for f in folders if f and os.path.isdir(f)]
 
 
 @contextmanager
