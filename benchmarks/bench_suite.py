@@ -76,32 +76,24 @@ def _tree_cpu(pid: int, seen: dict[int, float]) -> None:
         except OSError:
             continue
     for q in tree:
-        cpu = _process_cpu(q)
-        if cpu is not None:
-            seen[q] = cpu
+        stat = _stat(q)
+        if stat is not None:
+            seen[q] = stat[1]
 
 
-def _process_cpu(pid: int) -> float | None:
-    """User + system CPU [s] of a process (None: gone)."""
+def _stat(pid: int) -> tuple[int, float] | None:
+    """A process's parent and user + system CPU [s] (None: gone)."""
     try:
         with open(f"/proc/{pid}/stat") as fh:
             r = fh.read().rsplit(")", 1)[1].split()
-        return (int(r[11]) + int(r[12])) / os.sysconf("SC_CLK_TCK")
+        return int(r[1]), (int(r[11]) + int(r[12])) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return None
 
 
 def _tree_cpu_by_parents(pid: int, seen: dict[int, float]) -> None:
     """:func:`_tree_cpu` from every process's parent (a kernel without ``children`` files)."""
-    tick = os.sysconf("SC_CLK_TCK")
-    stats = {}
-    for d in (d for d in os.listdir("/proc") if d.isdigit()):
-        try:
-            with open(f"/proc/{d}/stat") as fh:
-                r = fh.read().rsplit(")", 1)[1].split()
-            stats[int(d)] = (int(r[1]), (int(r[11]) + int(r[12])) / tick)
-        except (OSError, IndexError, ValueError):
-            continue
+    stats = {int(d): st for d in os.listdir("/proc") if d.isdigit() and (st := _stat(int(d))) is not None}
     tree, grew = {pid} | set(seen), True
     while grew:
         new = {q for q, (ppid, _) in stats.items() if ppid in tree and q not in tree}

@@ -335,7 +335,8 @@ def _dask_config_sources() -> list[str]:
     folders = [os.getenv("DASK_ROOT_CONFIG", "/etc/dask"), os.path.join(sys.prefix, "etc", "dask"),
                *[os.path.join(prefix, "etc", "dask") for prefix in site.PREFIXES],
                os.path.join(os.path.expanduser("~"), ".config", "dask"), os.environ.get("DASK_CONFIG", "")]
-    return [k for k in os.environ if k.startswith("DASK_")] + [f for f in folders if f and os.path.isdir(f)]
+    found = [f for f in dict.fromkeys(folders) if f and os.path.isdir(f)]      # dask lists sys.prefix twice
+    return [k for k in os.environ if k.startswith("DASK_")] + found
 
 
 @contextmanager
