@@ -14,6 +14,7 @@ from fgcal.factors import keys as K
 from fgcal.factors.gauge import tracker_gauge_directions
 from fgcal.factors.tracker import (
     TrackerKeys,
+    frame_residual,
     model_tracker_factor,
     model_tracker_residual,
     predict,
@@ -24,6 +25,7 @@ from fgcal.factors.tracker import (
 from fgcal.io.dataset import Kind, load_dataset
 from fgcal.io.importers.ipa_ur10 import euler_xyz_intrinsic, import_ipa_series, load_ipa_series
 from fgcal.io.robot_file import load_robot
+from fgcal.kinematics.chain import prefix_products
 from fgcal.kinematics.error_model import ErrorModel
 from fgcal.kinematics.lie import adjoint, exp_se3, inv_se3
 from fgcal.kinematics.setup import MEASUREMENT_TYPES, MeasurementType, get_measurement_type
@@ -85,6 +87,28 @@ def test_residual_jacobians_match_central_differences(robot, kind):
         Jn = numerical_jacobian(f, Q[b]).reshape(len(Q), d, -1)
         assert_jacobian_close(J["q"][b], Jn[b], **tol, what=f"q[{b}]")
         assert np.abs(np.delete(Jn, b, axis=0)).max() < 1e-9   # a measurement depends only on its own joints
+
+
+@pytest.mark.parametrize("kind", [POSE, POINT])
+def test_frame_residual_is_the_tracker_residual_with_the_kinematics_held(robot, kind):
+    """fit_frames' residual from T_base_tool computed once: tracker_residual's residuals and base / probe Jacobians
+    (with a robust loss too), and without a loss those Jacobians match central differences."""
+    tw, Q, Xb, Xt, T = _scene(robot, noise=0.2)
+    M = T if kind is POSE else T[:, :3, 3]
+    w = whitening(kind, 1e-3, 1e-2)
+    F = prefix_products(tw, Q)[:, -1] @ robot.T_home
+    e0, J0 = tracker_residual(tw, robot.T_home, Q, Xb, Xt, M, kind, w, "huber", 3.0, jacobians=True)
+    e1, J1 = frame_residual(F, Xb, Xt, M, kind, w, "huber", 3.0, jacobians=True)
+    assert set(J1) == {"base", "probe"}
+    assert np.allclose(e1, e0, rtol=1e-12, atol=1e-12)
+    for b in ("base", "probe"):
+        assert np.allclose(J1[b], J0[b], rtol=1e-12, atol=1e-12), b
+    _, J = frame_residual(F, Xb, Xt, M, kind, w, jacobians=True)     # no loss: the Jacobian of e itself
+    tol = {"atol": 1e-5, "rtol": 1e-5}
+    assert_jacobian_close(J["base"], numerical_jacobian(
+        lambda x: frame_residual(F, Xb @ exp_se3(x), Xt, M, kind, w)[0], np.zeros(6)), **tol, what="base")
+    assert_jacobian_close(J["probe"], numerical_jacobian(
+        lambda x: frame_residual(F, Xb, Xt @ exp_se3(x), M, kind, w)[0], np.zeros(6)), **tol, what="probe")
 
 
 def test_huber_is_applied_per_measurement(robot):

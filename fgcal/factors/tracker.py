@@ -112,10 +112,35 @@ def tracker_residual(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b:
         e: (m * d,) residual vector (measurement-major); J: None or a dict with ``twists`` (m d, 6n),
         ``q`` (m, d, n) (each measurement's own joints), ``base`` (m d, 6) and ``probe`` (m d, 6).
     """
-    loss = parse_loss(loss)
     m, n = Q.shape
     P = prefix_products(twists, Q)
-    F = P[:, -1] @ T_home                                   # (m, 4, 4) T_base_tool
+    e, parts = _frame_terms(P[:, -1] @ T_home, X_b, X_t, measured, kind, weights, loss, loss_k, jacobians)
+    if parts is None:
+        return e, None
+    G, scale, J = parts
+    d = len(weights)
+    Jid = identification_jacobian(twists, None, Q, P)       # (m, 6, 6n): base-frame perturbation per δξ
+    Js = space_jacobian(twists, P)                          # (m, 6, n)
+    return e, {"twists": scale(G @ Jid).reshape(m * d, 6 * n), "q": scale(G @ Js), **J}
+
+
+def frame_residual(T_base_tool: np.ndarray, X_b: np.ndarray, X_t: np.ndarray, measured: np.ndarray,
+                   kind: MeasurementType, weights: np.ndarray, loss: str = "none", loss_k: float = 3.0,
+                   jacobians: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
+    """:func:`tracker_residual` with the kinematics held: from the (m, 4, 4) ``T_base_tool`` of the measurements
+    (computed once by a caller that fits only the frames, e.g. ``fit_frames``), the same residuals and the
+    ``base`` / ``probe`` Jacobians only (no joint-twist or joint Jacobians)."""
+    e, parts = _frame_terms(T_base_tool, X_b, X_t, measured, kind, weights, loss, loss_k, jacobians)
+    return e, None if parts is None else parts[2]
+
+
+def _frame_terms(F: np.ndarray, X_b: np.ndarray, X_t: np.ndarray, measured: np.ndarray, kind: MeasurementType,
+                 weights: np.ndarray, loss: str, loss_k: float, jacobians: bool) -> tuple[np.ndarray, tuple | None]:
+    """The residuals at ``T_base_tool`` = F and, with ``jacobians``, (G: base-frame η -> error, the whitening and
+    robust row scaling, the ``base`` / ``probe`` Jacobians): what :func:`tracker_residual` and
+    :func:`frame_residual` share."""
+    loss = parse_loss(loss)
+    m = len(F)
     FXt = F @ X_t
     T_pred = X_b @ FXt
     r = raw_errors(T_pred, measured, kind)                  # (m, d)
@@ -123,8 +148,6 @@ def tracker_residual(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b:
     if not jacobians:
         return e.ravel(), None
     d = e.shape[1]
-    Jid = identification_jacobian(twists, None, Q, P)       # (m, 6, 6n): base-frame perturbation per δξ
-    Js = space_jacobian(twists, P)                          # (m, 6, n)
 
     def scale(X: np.ndarray) -> np.ndarray:                  # (m, d, p): whiten the rows, then the robust M
         X = weights[None, :, None] * X
@@ -139,13 +162,9 @@ def tracker_residual(twists: np.ndarray, T_home: np.ndarray, Q: np.ndarray, X_b:
         J_probe = np.zeros((m, 3, 6))
         J_probe[:, :, 3:] = FXt[:, :3, :3]  # δt_p = R_t v  ->  X_b R_F R_t v
         J_probe = X_b[:3, :3] @ J_probe
-    J = {
-        "twists": scale(G @ Jid).reshape(m * d, 6 * n),
-        "q": scale(G @ Js),
-        "base": scale(G).reshape(m * d, 6),    # X_b Exp(δ) F X_t: δ is already a base-frame η
-        "probe": scale(J_probe).reshape(m * d, 6),
-    }
-    return e.ravel(), J
+    J = {"base": scale(G).reshape(m * d, 6),    # X_b Exp(δ) F X_t: δ is already a base-frame η
+         "probe": scale(J_probe).reshape(m * d, 6)}
+    return e.ravel(), (G, scale, J)
 
 
 @dataclass(frozen=True)

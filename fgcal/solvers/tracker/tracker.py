@@ -34,13 +34,14 @@ from fgcal.factors.gauge import gauge_factor, model_gauge_basis
 from fgcal.factors.robust import Loss, parse_loss, robust_phases
 from fgcal.factors.tracker import (
     check_measurements,
+    frame_residual,
     model_tracker_factor,
     predict,
     residual_dim,
-    tracker_residual,
     whitening,
 )
 from fgcal.io.dataset import Kind
+from fgcal.kinematics.chain import prefix_products
 from fgcal.kinematics.error_model import ErrorModel, parse_model
 from fgcal.kinematics.gravity import MassModel, gravity_torque
 from fgcal.kinematics.lie import exp_se3, inv_se3, pose_parameters
@@ -207,18 +208,19 @@ def fit_frames(robot: Robot, Q: np.ndarray, measured: np.ndarray, kind: Measurem
         raise InputError("fit_frames: nothing to estimate (estimate_base and estimate_probe are both False)")
     if len(Q) * len(w) < 6 * len(blocks):
         raise SolveError(f"fit_frames: {len(Q)} measurements are too few for {6 * len(blocks)} unknowns")
-    tw, Th = robot.twists, robot.T_home
-    Q = robot.effective_joints(Q)   # gravity compliance of a calibrated robot (constants here)
+    # the kinematics are held: T_base_tool of every measurement once (with the gravity compliance of a calibrated
+    # robot, constants here), not in every residual
+    F = prefix_products(robot.twists, robot.effective_joints(Q))[:, -1] @ robot.T_home
 
     def cost_of(Xb_, Xt_):
-        e, _ = tracker_residual(tw, Th, Q, Xb_, Xt_, measured, kind, w, loss, loss_k)
+        e, _ = frame_residual(F, Xb_, Xt_, measured, kind, w, loss, loss_k)
         return float(e @ e)
 
     def gauss_newton(Xb, Xt, cost, n, relative_tolerance=relative_tolerance):  # noqa: ANN001, ANN202 - one phase
         converged, it = False, 0
         for _ in range(n):
             it += 1
-            e, J = tracker_residual(tw, Th, Q, Xb, Xt, measured, kind, w, loss, loss_k, jacobians=True)
+            e, J = frame_residual(F, Xb, Xt, measured, kind, w, loss, loss_k, jacobians=True)
             A = np.concatenate([J[b] for b in blocks], axis=1)
             dx = np.linalg.lstsq(A, -e, rcond=1e-12)[0]
             step = 1.0
