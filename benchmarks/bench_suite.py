@@ -314,7 +314,7 @@ def main() -> None:
                          "medians (this machine's speed drifts by up to 2x within minutes, docs/speed.md 27)")
     ap.add_argument("--pyceres-note", default="see docs/speed.md")
     ap.add_argument("--ceres-python", default=sys.executable, help="a Python that imports pyceres (part ceres)")
-    ap.add_argument("--out", default=str(REPO / "docs" / "bench-suite.json"))
+    ap.add_argument("--out", default=str(REPO / "docs" / "benchmarks" / "bench-suite.json"))
     args = ap.parse_args()
     compile_sources()
     path = Path(args.out)
