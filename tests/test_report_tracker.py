@@ -116,7 +116,8 @@ def _without_times(d):  # noqa: ANN001, ANN202 - summary.json without its run ti
     return [_without_times(x) for x in d] if isinstance(d, list) else d
 
 
-def test_cli_compare_tracker_runs_its_learning_curve_on_the_workers(small, tmp_path, capsys, quick_figures):
+def test_cli_compare_tracker_runs_its_learning_curve_on_the_workers(small, tmp_path, capsys, quick_figures,
+                                                                      monkeypatch):
     """``--workers 2`` on a tracker dataset: the learning-curve points on a LocalCluster (before 2026-12-25 the
     option started a fork server and ran every solve in the command), the same report as one worker."""
     summaries = []
@@ -127,6 +128,13 @@ def test_cli_compare_tracker_runs_its_learning_curve_on_the_workers(small, tmp_p
         assert ("2 of 2 learning curve tasks done on 2 workers" in err) == (w == 2), err
         summaries.append(_without_times(json.loads((out / "summary.json").read_text(encoding="utf-8"))))
     assert summaries[0] == summaries[1] and len(summaries[0]["learning_curve"]["rows"]) >= 4
+    # without a learning curve nothing would run on a cluster: none is started
+    from fgcal.solvers.core import parallel
+
+    def no_cluster(*_a, **_k):
+        raise AssertionError("a cluster was started for a tracker compare without a learning curve")
+    monkeypatch.setattr(parallel, "cluster", no_cluster)
+    assert main(["compare", str(small), "--out", str(tmp_path / "no-lc"), "--no-learning-curve", "--workers", "2"]) == 0
 
 
 def test_cli_compare_tracker(small, tmp_path, capsys, quick_figures):

@@ -86,9 +86,12 @@ def run(args: argparse.Namespace) -> int:
     from fgcal.io.dataset import Kind
 
     if ds.kind is Kind.TRACKER:     # its learning-curve points on --workers processes (or --scheduler's cluster)
+        from contextlib import nullcontext
+
         from fgcal.cli.cluster import execution_for
 
-        with execution_for(args, preload=TRACKER_PRELOAD):
+        # its main solves run here: without a learning curve there are no tasks for a cluster
+        with nullcontext() if args.no_learning_curve else execution_for(args, preload=TRACKER_PRELOAD):
             return run_tracker(args, ds, out, progress)
     if ds.kind is Kind.HAND_EYE:      # hand-eye only (tool poses): OpenCV's closed forms next to fgcal's
         from fgcal.cli.hand_eye_compare import run_hand_eye
