@@ -302,29 +302,28 @@ def _pre_spawn_environ() -> dict:
     either where no configuration of the user's can change it (:func:`_dask_config_sources` finds none):
     distributed's defaults then, 0.13 s sooner — the fork server that waits for this is what ``compare --workers
     2``'s first task waits for (docs/speed.md section 27)."""
-    key = "distributed.nanny.pre-spawn-environ"
-    if "distributed" in sys.modules:
-        import dask.config
+    defaults = None if "distributed" in sys.modules else _distributed_pre_spawn_defaults()
+    if defaults is not None and "dask" not in sys.modules and not _dask_config_sources():
+        return dict(defaults)
+    import dask.config
 
-        return dict(dask.config.get(key, {}) or {})
+    user = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+    return user if defaults is None else dict(dask.config.merge(defaults, user))
+
+
+def _distributed_pre_spawn_defaults() -> dict | None:
+    """distributed's own ``nanny.pre-spawn-environ`` from its YAML file, without importing it (None: not found)."""
     import importlib.util
 
     import yaml
 
     spec = importlib.util.find_spec("distributed")
     if spec is None or spec.origin is None:    # pragma: no cover - a dependency of fgcal
-        import dask.config
-
-        return dict(dask.config.get(key, {}) or {})
+        return None
     with open(os.path.join(os.path.dirname(spec.origin), "distributed.yaml"), encoding="utf-8") as f:
         # libyaml's loader where PyYAML has it: the same dict, 2 ms instead of 20-40 ms before the server can start
         defaults = yaml.load(f, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # noqa: S506 - a safe loader
-    defaults = defaults["distributed"]["nanny"]["pre-spawn-environ"] or {}
-    if "dask" not in sys.modules and not _dask_config_sources():
-        return dict(defaults)
-    import dask.config
-
-    return dict(dask.config.merge(defaults, dask.config.get(key, {}) or {}))
+    return defaults["distributed"]["nanny"]["pre-spawn-environ"] or {}
 
 
 def _dask_config_sources() -> list[str]:
