@@ -316,6 +316,8 @@ def main() -> None:
     ap.add_argument("--ceres-python", default=sys.executable, help="a Python that imports pyceres (part ceres)")
     ap.add_argument("--out", default=str(REPO / "docs" / "benchmarks" / "bench-suite.json"))
     args = ap.parse_args()
+    if args.compare_repeat < 1 or args.repeat < 1:
+        ap.error("--compare-repeat and --repeat must be >= 1")
     compile_sources()
     path = Path(args.out)
     data = json.loads(path.read_text()) if path.is_file() else {"machine": machine(), "parts": {}}
